@@ -1,0 +1,703 @@
+"""The shared scene model: statics, movable objects, arrangement, goal, and the scene file format.
+
+File format ``casco-scene`` version 1 (a directory):
+
+    my_scene/
+      scene.json          the description below
+      meshes/<name>.obj   convex parts given as meshes (``v``/``f`` lines, full float precision)
+      crops/<name>.png    optional color crop of a movable object (for the risk estimator)
+
+``scene.json``::
+
+    {
+      "format": "casco-scene", "version": 1, "name": "tabletop-3",
+      "robot_base": {"position": [x, y, z], "quaternion": [w, x, y, z]},
+      "q_start": [7 floats, rad],
+      "goal": {"kind": "joints", "q": [7 floats]}
+            | {"kind": "pose", "position": [...], "quaternion": [...]}
+            | {"kind": "object", "target": "<object name>", "standoff": 0.10},
+      "workspace": {"lower": [x, y, z], "upper": [x, y, z]},
+      "statics": [{"name", "pose", "friction", "rgba", "shapes": [shape, ...]}],
+      "objects": [{"name", "label", "pose", "mass" (kg, > 0), "friction" (> 0),
+                   "risk_level" (0..4 or null = not yet assessed), "risk_rationale" (str or null),
+                   "never_disturb" (bool), "rgba", "crop" (relative png path or null),
+                   "shapes": [shape, ...]}],
+      "metadata": {...free-form JSON...}
+    }
+
+A shape is one convex part in its body's frame: ``{"kind": "box", "size": [hx, hy, hz]}``,
+``{"kind": "cylinder", "size": [radius, half_height]}`` (axis z), ``{"kind": "sphere",
+"size": [radius]}`` or ``{"kind": "mesh", "file": "meshes/x.obj"}``, each with ``"position"``
+and ``"quaternion"`` (w, x, y, z). Quaternions must have unit norm within 1e-6.
+
+Saving writes a sibling temporary directory and swaps it in, so a failed save leaves the
+previous file (or nothing) in place, never half a scene.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from casco_robot.errors import SceneFormatError
+from casco_robot.geometry import normalize_quaternion, quat_angle
+
+FORMAT_NAME = "casco-scene"
+FORMAT_VERSION = 1
+RISK_LEVELS = (0, 1, 2, 3, 4)
+SHAPE_KINDS = ("box", "cylinder", "sphere", "mesh")
+SHAPE_SIZE_LEN = {"box": 3, "cylinder": 2, "sphere": 1}
+GOAL_KINDS = ("joints", "pose", "object")
+
+# Arrangement keys quantize far finer than any displacement tolerance (1 cm, 10 deg):
+# 1 micrometre and 1e-6 of a quaternion component.
+KEY_POSITION_QUANTUM = 1e-6
+KEY_QUATERNION_QUANTUM = 1e-6
+
+
+# ----------------------------------------------------------------------------- poses
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform: position (m) and unit quaternion (w, x, y, z)."""
+
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    @staticmethod
+    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> "Pose":
+        return Pose(tuple(float(v) for v in position), tuple(float(v) for v in quaternion))
+
+    @property
+    def p(self) -> np.ndarray:
+        return np.array(self.position)
+
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self.quaternion)
+
+    def matrix(self) -> np.ndarray:
+        from casco_robot.geometry import pose_matrix
+
+        return pose_matrix(self.position, self.quaternion)
+
+
+# ----------------------------------------------------------------------------- arrangement
+
+
+class Arrangement:
+    """Poses of all movable objects, in scene order. Immutable; hashed and compared by a canonical key.
+
+    The key quantizes positions to 1 um and quaternions (w >= 0) to 1e-6, so two arrangements
+    the planner cannot tell apart physically share a key, while any real displacement changes it.
+    """
+
+    __slots__ = ("positions", "quaternions", "key", "_hash")
+
+    def __init__(self, positions, quaternions):
+        p = np.array(positions, dtype=float).reshape(-1, 3)
+        q = normalize_quaternion(np.array(quaternions, dtype=float).reshape(-1, 4))
+        if len(p) != len(q):
+            raise ValueError(f"arrangement has {len(p)} positions but {len(q)} quaternions")
+        p.setflags(write=False)
+        q.setflags(write=False)
+        self.positions = p
+        self.quaternions = q
+        kp = np.round(p / KEY_POSITION_QUANTUM).astype(np.int64)
+        kq = np.round(q / KEY_QUATERNION_QUANTUM).astype(np.int64)
+        self.key = kp.tobytes() + kq.tobytes()
+        self._hash = hash(self.key)
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Arrangement) and self.key == other.key
+
+    def __repr__(self) -> str:
+        return f"Arrangement(m={len(self)}, key={self._hash & 0xFFFFFFFF:08x})"
+
+    def pose(self, i: int) -> Pose:
+        return Pose.of(self.positions[i], self.quaternions[i])
+
+    def deviation(self, reference: "Arrangement") -> tuple[np.ndarray, np.ndarray]:
+        """Per-object position distance (m) and rotation angle (rad) from ``reference``."""
+        dp = np.linalg.norm(self.positions - reference.positions, axis=1)
+        dr = quat_angle(self.quaternions, reference.quaternions)
+        return dp, dr
+
+    def max_deviation(self, reference: "Arrangement") -> tuple[float, float]:
+        dp, dr = self.deviation(reference)
+        return (float(dp.max(initial=0.0)), float(dr.max(initial=0.0)))
+
+    def displaced_mask(self, reference: "Arrangement", position_tol: float, rotation_tol: float) -> np.ndarray:
+        dp, dr = self.deviation(reference)
+        return (dp > position_tol) | (dr > rotation_tol)
+
+    def to_json(self) -> dict:
+        return {"positions": self.positions.tolist(), "quaternions": self.quaternions.tolist()}
+
+    @staticmethod
+    def from_json(d: dict) -> "Arrangement":
+        return Arrangement(d["positions"], d["quaternions"])
+
+
+# ----------------------------------------------------------------------------- scene parts
+
+
+@dataclass(eq=False)
+class Shape:
+    """One convex part, in the frame of the body that owns it."""
+
+    kind: Literal["box", "cylinder", "sphere", "mesh"]
+    size: tuple[float, ...] = ()
+    pose: Pose = field(default_factory=Pose)
+    vertices: np.ndarray | None = None  # (n, 3) for kind == "mesh"
+    faces: np.ndarray | None = None  # (k, 3) int, for kind == "mesh"
+
+    @staticmethod
+    def box(half_extents, pose: Pose | None = None) -> "Shape":
+        return Shape("box", tuple(float(v) for v in half_extents), pose or Pose())
+
+    @staticmethod
+    def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> "Shape":
+        return Shape("cylinder", (float(radius), float(half_height)), pose or Pose())
+
+    @staticmethod
+    def sphere(radius: float, pose: Pose | None = None) -> "Shape":
+        return Shape("sphere", (float(radius),), pose or Pose())
+
+    @staticmethod
+    def mesh(vertices, faces, pose: Pose | None = None) -> "Shape":
+        v = np.asarray(vertices, dtype=float).reshape(-1, 3)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        return Shape("mesh", (), pose or Pose(), v, f)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Shape):
+            return NotImplemented
+        same = self.kind == other.kind and self.size == other.size and self.pose == other.pose
+        if self.kind == "mesh":
+            same = same and np.array_equal(self.vertices, other.vertices) and np.array_equal(self.faces, other.faces)
+        return same
+
+    def local_vertices(self) -> np.ndarray:
+        """Points of the part in its body frame (box corners, cylinder rim samples, mesh vertices)."""
+        if self.kind == "box":
+            hx, hy, hz = self.size
+            pts = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        elif self.kind == "cylinder":
+            r, h = self.size
+            a = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+            ring = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+            pts = np.concatenate([np.c_[ring, np.full(24, -h)], np.c_[ring, np.full(24, h)]])
+        elif self.kind == "sphere":
+            (r,) = self.size
+            pts = np.array([[s * r * (i == 0), s * r * (i == 1), s * r * (i == 2)] for i in range(3) for s in (-1, 1)])
+        else:
+            pts = np.asarray(self.vertices)
+        T = self.pose.matrix()
+        return pts @ T[:3, :3].T + T[:3, 3]
+
+    def volume(self) -> float:
+        if self.kind == "box":
+            return float(8.0 * np.prod(self.size))
+        if self.kind == "cylinder":
+            r, h = self.size
+            return float(np.pi * r * r * 2 * h)
+        if self.kind == "sphere":
+            return float(4.0 / 3.0 * np.pi * self.size[0] ** 3)
+        import trimesh
+
+        return float(trimesh.Trimesh(self.vertices, self.faces, process=False).convex_hull.volume)
+
+
+@dataclass(eq=False)
+class StaticObstacle:
+    """Immutable environment geometry (table, shelf boards, walls): a hard constraint for planning."""
+
+    name: str
+    shapes: list[Shape]
+    pose: Pose = field(default_factory=Pose)
+    friction: float = 0.8
+    rgba: tuple[float, float, float, float] = (0.6, 0.5, 0.4, 1.0)
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, StaticObstacle):
+            return NotImplemented
+        return (self.name, self.pose, self.friction, self.rgba) == (other.name, other.pose, other.friction, other.rgba) and self.shapes == other.shapes
+
+
+@dataclass(eq=False)
+class MovableObject:
+    """A rigid object the robot may push. ``risk_level`` None means not yet assessed."""
+
+    name: str
+    label: str
+    shapes: list[Shape]
+    pose: Pose
+    mass: float
+    friction: float = 0.6
+    risk_level: int | None = None
+    risk_rationale: str | None = None
+    never_disturb: bool = False
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
+    crop: np.ndarray | None = None  # H x W x 3 uint8 color crop seen by the camera
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, MovableObject):
+            return NotImplemented
+        a = (self.name, self.label, self.pose, self.mass, self.friction, self.risk_level, self.risk_rationale, self.never_disturb, self.rgba)
+        b = (other.name, other.label, other.pose, other.mass, other.friction, other.risk_level, other.risk_rationale, other.never_disturb, other.rgba)
+        if a != b or self.shapes != other.shapes:
+            return False
+        if (self.crop is None) != (other.crop is None):
+            return False
+        return self.crop is None or np.array_equal(self.crop, other.crop)
+
+    def local_vertices(self) -> np.ndarray:
+        return np.concatenate([s.local_vertices() for s in self.shapes])
+
+    def volume(self) -> float:
+        return float(sum(s.volume() for s in self.shapes))
+
+
+@dataclass(frozen=True)
+class Goal:
+    """Where the arm must go: a joint configuration, an end-effector (TCP) pose, or a pre-grasp at a target object."""
+
+    kind: Literal["joints", "pose", "object"]
+    q: tuple[float, ...] | None = None
+    pose: Pose | None = None
+    target: str | None = None
+    standoff: float = 0.10
+
+    @staticmethod
+    def joints(q) -> "Goal":
+        return Goal("joints", q=tuple(float(v) for v in q))
+
+    @staticmethod
+    def at_pose(pose: Pose) -> "Goal":
+        return Goal("pose", pose=pose)
+
+    @staticmethod
+    def at_object(target: str, standoff: float = 0.10) -> "Goal":
+        return Goal("object", target=target, standoff=float(standoff))
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned box in the world frame; an object leaving it is a planning failure."""
+
+    lower: tuple[float, float, float] = (-1.5, -1.5, -0.1)
+    upper: tuple[float, float, float] = (1.5, 1.5, 2.0)
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(points)
+        return np.all((p >= np.array(self.lower)) & (p <= np.array(self.upper)), axis=1)
+
+
+@dataclass(eq=False)
+class Scene:
+    """Everything the planner needs to know about one planning episode's world."""
+
+    name: str
+    statics: list[StaticObstacle]
+    objects: list[MovableObject]
+    q_start: tuple[float, ...]
+    goal: Goal
+    robot_base: Pose = field(default_factory=Pose)
+    workspace: Workspace = field(default_factory=Workspace)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        names = [o.name for o in self.objects] + [s.name for s in self.statics]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"scene '{self.name}': duplicate names {sorted(dup)}")
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Scene):
+            return NotImplemented
+        a = (self.name, self.q_start, self.goal, self.robot_base, self.workspace, self.metadata)
+        b = (other.name, other.q_start, other.goal, other.robot_base, other.workspace, other.metadata)
+        return a == b and self.statics == other.statics and self.objects == other.objects
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.objects)
+
+    def object_index(self, name: str) -> int:
+        for i, o in enumerate(self.objects):
+            if o.name == name:
+                return i
+        raise KeyError(f"no movable object named '{name}'; objects are {list(self.object_names)}")
+
+    def arrangement(self) -> Arrangement:
+        if not self.objects:
+            return Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
+        return Arrangement([o.pose.position for o in self.objects], [o.pose.quaternion for o in self.objects])
+
+    def with_arrangement(self, arrangement: Arrangement) -> "Scene":
+        """A copy whose object poses are ``arrangement``."""
+        if len(arrangement) != len(self.objects):
+            raise ValueError(f"arrangement has {len(arrangement)} poses, scene has {len(self.objects)} objects")
+        objs = [replace(o, pose=arrangement.pose(i)) for i, o in enumerate(self.objects)]
+        return replace(self, objects=objs)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        return save_scene(self, path)
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> "Scene":
+        return load_scene(path)
+
+
+# ----------------------------------------------------------------------------- OBJ meshes
+
+
+def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    lines = ["# casco-robot convex part"]
+    lines += ["v %r %r %r" % tuple(float(c) for c in v) for v in vertices]
+    lines += ["f %d %d %d" % tuple(int(i) + 1 for i in f) for f in faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    verts, faces = [], []
+    for ln, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts or parts[0].startswith("#"):
+            continue
+        if parts[0] == "v":
+            verts.append([float(x) for x in parts[1:4]])
+        elif parts[0] == "f":
+            idx = [int(p.split("/")[0]) for p in parts[1:]]
+            for k in range(1, len(idx) - 1):  # fan-triangulate polygons
+                faces.append([idx[0] - 1, idx[k] - 1, idx[k + 1] - 1])
+    v = np.array(verts, dtype=float).reshape(-1, 3)
+    f = np.array(faces, dtype=np.int64).reshape(-1, 3)
+    if len(v) < 4:
+        raise ValueError(f"mesh has {len(v)} vertices; a convex part needs at least 4")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError("face index out of range")
+    return v, f
+
+
+# ----------------------------------------------------------------------------- saving
+
+
+def _pose_json(p: Pose) -> dict:
+    return {"position": list(p.position), "quaternion": list(p.quaternion)}
+
+
+def _safe_filename(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
+    def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
+        out = []
+        for k, s in enumerate(shapes):
+            d: dict[str, Any] = {"kind": s.kind}
+            if s.kind == "mesh":
+                rel = f"meshes/{_safe_filename(owner)}_{k}.obj"
+                if mesh_writer:
+                    mesh_writer(rel, s)
+                d["file"] = rel
+            else:
+                d["size"] = list(s.size)
+            d.update(_pose_json(s.pose))
+            out.append(d)
+        return out
+
+    g = scene.goal
+    goal: dict[str, Any] = {"kind": g.kind}
+    if g.kind == "joints":
+        goal["q"] = list(g.q)
+    elif g.kind == "pose":
+        goal.update(_pose_json(g.pose))
+    else:
+        goal["target"] = g.target
+        goal["standoff"] = g.standoff
+    objects = []
+    for o in scene.objects:
+        crop = None
+        if o.crop is not None:
+            crop = f"crops/{_safe_filename(o.name)}.png"
+            if crop_writer:
+                crop_writer(crop, o.crop)
+        objects.append(
+            {
+                "name": o.name,
+                "label": o.label,
+                "pose": _pose_json(o.pose),
+                "mass": o.mass,
+                "friction": o.friction,
+                "risk_level": o.risk_level,
+                "risk_rationale": o.risk_rationale,
+                "never_disturb": o.never_disturb,
+                "rgba": list(o.rgba),
+                "crop": crop,
+                "shapes": shapes_json(o.name, o.shapes),
+            }
+        )
+    return {
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "name": scene.name,
+        "robot_base": _pose_json(scene.robot_base),
+        "q_start": list(scene.q_start),
+        "goal": goal,
+        "workspace": {"lower": list(scene.workspace.lower), "upper": list(scene.workspace.upper)},
+        "statics": [
+            {"name": s.name, "pose": _pose_json(s.pose), "friction": s.friction, "rgba": list(s.rgba), "shapes": shapes_json(s.name, s.shapes)}
+            for s in scene.statics
+        ],
+        "objects": objects,
+        "metadata": scene.metadata,
+    }
+
+
+def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
+    """Write ``scene`` as a scene directory at ``path``, atomically (all or nothing)."""
+    import cv2
+
+    target = Path(path)
+    if target.name == "scene.json":
+        target = target.parent
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        (tmp / "meshes").mkdir()
+        (tmp / "crops").mkdir()
+
+        def mesh_writer(rel: str, s: Shape):
+            write_obj(tmp / rel, s.vertices, s.faces)
+
+        def crop_writer(rel: str, img: np.ndarray):
+            if not cv2.imwrite(str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
+                raise OSError(f"could not write crop {rel}")
+
+        doc = scene_to_json(scene, mesh_writer, crop_writer)
+        (tmp / "scene.json").write_text(json.dumps(doc, indent=1, allow_nan=False))
+        old = None
+        if target.exists():
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            os.replace(target, old)
+        os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+class _Reader:
+    """Walks a JSON document, raising SceneFormatError with the field's path on the first bad value."""
+
+    def __init__(self, file: Path):
+        self.file = file
+
+    def fail(self, path: str, problem: str):
+        raise SceneFormatError(self.file, path, problem)
+
+    def get(self, d: dict, key: str, path: str, optional: bool = False, default=None):
+        if not isinstance(d, dict):
+            self.fail(path, f"expected an object, got {type(d).__name__}")
+        if key not in d:
+            if optional:
+                return default
+            self.fail(f"{path}.{key}" if path else key, "missing")
+        return d[key]
+
+    def number(self, v, path: str, positive: bool = False) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(path, f"expected a number, got {type(v).__name__} {v!r}")
+        if not np.isfinite(v):
+            self.fail(path, f"must be finite, got {v!r}")
+        if positive and v <= 0:
+            self.fail(path, f"must be > 0, got {v!r}")
+        return float(v)
+
+    def string(self, v, path: str) -> str:
+        if not isinstance(v, str) or not v:
+            self.fail(path, f"expected a non-empty string, got {type(v).__name__} {v!r}")
+        return v
+
+    def vector(self, v, n: int, path: str) -> tuple[float, ...]:
+        if not isinstance(v, list):
+            self.fail(path, f"expected a list of {n} numbers, got {type(v).__name__}")
+        if len(v) != n:
+            self.fail(path, f"expected {n} numbers, got {len(v)}")
+        return tuple(self.number(x, f"{path}[{i}]") for i, x in enumerate(v))
+
+    def quaternion(self, v, path: str) -> tuple[float, float, float, float]:
+        q = self.vector(v, 4, path)
+        n = float(np.linalg.norm(q))
+        if abs(n - 1.0) > 1e-6:
+            self.fail(path, f"quaternion (w, x, y, z) must have unit norm, has norm {n:.6g}")
+        return q
+
+    def pose(self, d, path: str) -> Pose:
+        return Pose(self.vector(self.get(d, "position", path), 3, f"{path}.position"), self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"))
+
+    def rgba(self, v, path: str) -> tuple[float, float, float, float]:
+        c = self.vector(v, 4, path)
+        if not all(0.0 <= x <= 1.0 for x in c):
+            self.fail(path, f"rgba components must lie in [0, 1], got {list(c)}")
+        return c
+
+
+def _load_shape(r: _Reader, root: Path, d: dict, path: str) -> Shape:
+    kind = r.get(d, "kind", path)
+    if kind not in SHAPE_KINDS:
+        r.fail(f"{path}.kind", f"unknown shape kind {kind!r}; valid kinds are {list(SHAPE_KINDS)}")
+    pose = Pose(r.vector(r.get(d, "position", path), 3, f"{path}.position"), r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"))
+    if kind == "mesh":
+        rel = r.string(r.get(d, "file", path), f"{path}.file")
+        f = (root / rel).resolve()
+        if root.resolve() not in f.parents:
+            r.fail(f"{path}.file", f"mesh path {rel!r} leaves the scene directory")
+        if not f.is_file():
+            r.fail(f"{path}.file", f"mesh file {rel!r} does not exist")
+        try:
+            v, faces = read_obj(f)
+        except (ValueError, UnicodeDecodeError) as e:
+            r.fail(f"{path}.file", f"mesh file {rel!r} is not a valid OBJ: {e}")
+        return Shape("mesh", (), pose, v, faces)
+    n = SHAPE_SIZE_LEN[kind]
+    size = r.vector(r.get(d, "size", path), n, f"{path}.size")
+    if any(s <= 0 for s in size):
+        r.fail(f"{path}.size", f"sizes must be > 0, got {list(size)}")
+    return Shape(kind, size, pose)
+
+
+def _load_shapes(r: _Reader, root: Path, d: dict, path: str) -> list[Shape]:
+    shapes = r.get(d, "shapes", path)
+    if not isinstance(shapes, list) or not shapes:
+        r.fail(f"{path}.shapes", "expected a non-empty list of shapes")
+    return [_load_shape(r, root, s, f"{path}.shapes[{k}]") for k, s in enumerate(shapes)]
+
+
+def load_scene(path: str | os.PathLike) -> Scene:
+    """Read and validate a scene directory (or its ``scene.json``). Raises SceneFormatError naming the bad field."""
+    import cv2
+
+    p = Path(path)
+    file = p / "scene.json" if p.is_dir() else p
+    root = file.parent
+    r = _Reader(file)
+    if not file.is_file():
+        raise SceneFormatError(file, "<file>", "no such scene file")
+    try:
+        doc = json.loads(file.read_text())
+    except json.JSONDecodeError as e:
+        raise SceneFormatError(file, "<file>", f"not valid JSON (truncated or corrupted?): {e}") from None
+    except UnicodeDecodeError as e:
+        raise SceneFormatError(file, "<file>", f"not UTF-8 text: {e}") from None
+    if not isinstance(doc, dict):
+        r.fail("<root>", "expected a JSON object")
+    if r.get(doc, "format", "") != FORMAT_NAME:
+        r.fail("format", f"expected {FORMAT_NAME!r}, got {doc.get('format')!r}")
+    version = r.get(doc, "version", "")
+    if version != FORMAT_VERSION:
+        r.fail("version", f"unsupported version {version!r}; this build reads version {FORMAT_VERSION}")
+    name = r.string(r.get(doc, "name", ""), "name")
+    base = r.pose(r.get(doc, "robot_base", ""), "robot_base")
+    q_start = r.vector(r.get(doc, "q_start", ""), 7, "q_start")
+
+    gd = r.get(doc, "goal", "")
+    kind = r.get(gd, "kind", "goal")
+    if kind == "joints":
+        goal = Goal("joints", q=r.vector(r.get(gd, "q", "goal"), 7, "goal.q"))
+    elif kind == "pose":
+        goal = Goal("pose", pose=r.pose(gd, "goal"))
+    elif kind == "object":
+        goal = Goal("object", target=r.string(r.get(gd, "target", "goal"), "goal.target"), standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True))
+    else:
+        r.fail("goal.kind", f"unknown goal kind {kind!r}; valid kinds are {list(GOAL_KINDS)}")
+
+    wd = r.get(doc, "workspace", "")
+    ws = Workspace(r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"), r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"))
+    if not all(a < b for a, b in zip(ws.lower, ws.upper)):
+        r.fail("workspace", f"lower {list(ws.lower)} must be below upper {list(ws.upper)} on every axis")
+
+    statics_doc = r.get(doc, "statics", "")
+    if not isinstance(statics_doc, list):
+        r.fail("statics", "expected a list")
+    statics = []
+    for i, sd in enumerate(statics_doc):
+        sp = f"statics[{i}]"
+        statics.append(
+            StaticObstacle(
+                name=r.string(r.get(sd, "name", sp), f"{sp}.name"),
+                shapes=_load_shapes(r, root, sd, sp),
+                pose=r.pose(r.get(sd, "pose", sp), f"{sp}.pose"),
+                friction=r.number(r.get(sd, "friction", sp), f"{sp}.friction", positive=True),
+                rgba=r.rgba(r.get(sd, "rgba", sp), f"{sp}.rgba"),
+            )
+        )
+
+    objects_doc = r.get(doc, "objects", "")
+    if not isinstance(objects_doc, list):
+        r.fail("objects", "expected a list")
+    objects = []
+    for i, od in enumerate(objects_doc):
+        op = f"objects[{i}]"
+        level = r.get(od, "risk_level", op)
+        if level is not None and (isinstance(level, bool) or level not in RISK_LEVELS):
+            r.fail(f"{op}.risk_level", f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null")
+        rationale = r.get(od, "risk_rationale", op, True, None)
+        if rationale is not None and not isinstance(rationale, str):
+            r.fail(f"{op}.risk_rationale", "expected a string or null")
+        nd = r.get(od, "never_disturb", op)
+        if not isinstance(nd, bool):
+            r.fail(f"{op}.never_disturb", f"expected true or false, got {nd!r}")
+        crop = None
+        crop_rel = r.get(od, "crop", op, True, None)
+        if crop_rel is not None:
+            crop_rel = r.string(crop_rel, f"{op}.crop")
+            img = cv2.imread(str(root / crop_rel), cv2.IMREAD_COLOR)
+            if img is None:
+                r.fail(f"{op}.crop", f"crop image {crop_rel!r} is missing or unreadable")
+            crop = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        objects.append(
+            MovableObject(
+                name=r.string(r.get(od, "name", op), f"{op}.name"),
+                label=r.string(r.get(od, "label", op), f"{op}.label"),
+                shapes=_load_shapes(r, root, od, op),
+                pose=r.pose(r.get(od, "pose", op), f"{op}.pose"),
+                mass=r.number(r.get(od, "mass", op), f"{op}.mass", positive=True),
+                friction=r.number(r.get(od, "friction", op), f"{op}.friction", positive=True),
+                risk_level=level,
+                risk_rationale=rationale,
+                never_disturb=nd,
+                rgba=r.rgba(r.get(od, "rgba", op), f"{op}.rgba"),
+                crop=crop,
+            )
+        )
+    metadata = r.get(doc, "metadata", "", True, {})
+    if not isinstance(metadata, dict):
+        r.fail("metadata", "expected an object")
+    if goal.kind == "object" and goal.target not in [o.name for o in objects]:
+        r.fail("goal.target", f"no movable object named {goal.target!r}; objects are {[o.name for o in objects]}")
+    try:
+        return Scene(name, statics, objects, q_start, goal, base, ws, metadata)
+    except ValueError as e:
+        r.fail("objects", str(e))

@@ -1,0 +1,1 @@
+"""execution package of casco-robot."""

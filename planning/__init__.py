@@ -1,0 +1,1 @@
+"""Planning: roadmap, transition model (physics rollouts), CaSCo search, heuristics, baselines, goals."""

@@ -1,0 +1,89 @@
+"""The transition model Simulate(X, q_e) -> (X', A_e, B_e) | failure, as the search sees it.
+
+The search is generic over this protocol: the MuJoCo rollout model implements it for real
+scenes, a synthetic table-driven model implements it for tests. Object sets are bitmasks
+(bit i = object i in scene order), so paid sets and unions are single integer operations.
+
+Semantics (DESIGN.md, "Rollout of an edge"):
+- displacement is measured from the episode-start arrangement the model was built with,
+  not from the edge's start arrangement; an object belongs to an edge's sets when it is out
+  of tolerance of its episode-start pose at some time during the edge *and* moved during
+  this edge (an object displaced earlier that lies still is not re-reported);
+- ``direct`` (A_e) = displaced objects that touched a robot geom during the edge,
+  ``cascade`` (B_e) = the other displaced objects; the two are disjoint;
+- a failed transition has ``failure`` set to a short reason ("blocked", "never_disturb",
+  "left_workspace", "fell_off_support", "unsettled") and no successor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from casco_robot.scene import Arrangement
+
+Edge = tuple[int, int]  # directed roadmap edge (u, v), vertex indices
+
+FAILURE_REASONS = ("blocked", "never_disturb", "left_workspace", "fell_off_support", "unsettled")
+
+
+@dataclass(frozen=True)
+class Transition:
+    """Outcome of one edge from one arrangement."""
+
+    arrangement: Arrangement | None  # X' (None on failure)
+    direct: int = 0  # A_e bitmask
+    cascade: int = 0  # B_e bitmask
+    failure: str | None = None
+    simulated: bool = True  # False when the contact-free shortcut answered without physics
+    detail: str = ""  # human-readable context for a failure (which object, how far)
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+    @property
+    def displaced(self) -> int:
+        """Y_e = A_e | B_e."""
+        return self.direct | self.cascade
+
+
+@runtime_checkable
+class TransitionModel(Protocol):
+    """What the search calls. Implementations are deterministic: equal inputs give equal outputs."""
+
+    @property
+    def num_objects(self) -> int: ...
+
+    def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
+        """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at the edge's first vertex)."""
+        ...
+
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
+        """Several rollouts at once (on all cores where the model can); same results as one at a time."""
+        ...
+
+    def certain_direct(self, edge: Edge) -> int:
+        """Bitmask of objects that *must* be displaced on ``edge`` if still within tolerance of their
+        episode-start pose when it begins (no simulation needed; 0 when the model knows none).
+        Soundness is the implementation's obligation: the certain-displacement heuristic relies on it."""
+        ...
+
+
+def bits(mask: int) -> list[int]:
+    """Indices of the set bits of ``mask``."""
+    out, i = [], 0
+    while mask:
+        if mask & 1:
+            out.append(i)
+        mask >>= 1
+        i += 1
+    return out
+
+
+def mask_of(indices) -> int:
+    m = 0
+    for i in indices:
+        m |= 1 << int(i)
+    return m

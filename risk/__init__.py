@@ -1,0 +1,1 @@
+"""risk package of casco-robot."""
