@@ -1,0 +1,283 @@
+"""Rerun logging: the one module that owns entity paths and timelines. Every stage logs through it.
+
+Timelines:
+- ``frame``  (sequence): perception, one step per camera frame;
+- ``search`` (sequence): planning, one step per search iteration (each simulated transition);
+- ``time``   (duration, s): execution, the robot's clock.
+
+Entity paths (all 3-D data in the robot base / world frame, z up):
+
+    camera                      Pinhole + pose of the camera      (frame)
+    camera/color, camera/depth  images                            (frame)
+    camera/segments             instance segmentation image       (frame)
+    perception/points           cropped point cloud               (frame)
+    perception/segments/<k>     points of segment k               (frame)
+    world/statics/<name>        static obstacles (static)
+    world/objects/<name>        object meshes, risk-colored, labelled; poses on search/time
+    world/robot/<geom>          robot link meshes; poses on time
+    planning/roadmap            roadmap edges as TCP polylines (static)
+    planning/routes             candidate (diversified) routes (static)
+    planning/path               the chosen path's TCP polyline    (search)
+    search/{states,rollouts,lower_bound,upper_bound}   scalars    (search)
+    execution/predicted         predicted object positions after each edge (time)
+    execution/observed          observed object positions after each edge  (time)
+    execution/events            replanning and other events as text        (time)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+TIMELINES = ("frame", "search", "time")
+
+# Risk level -> RGB (negligible green .. critical red); unassessed objects are grey.
+RISK_COLORS = {0: (46, 204, 113), 1: (163, 217, 66), 2: (241, 196, 15), 3: (230, 126, 34), 4: (231, 76, 60), None: (150, 150, 150)}
+RISK_NAMES = {0: "negligible", 1: "low", 2: "medium", 3: "high", 4: "critical", None: "unassessed"}
+
+
+@dataclass
+class RerunTarget:
+    """Where the log goes: ``save`` to a .rrd file, ``spawn`` a viewer, ``connect`` to a remote viewer, or ``off``."""
+
+    mode: str = "off"
+    path: str | None = None  # file for save, address for connect
+
+    @staticmethod
+    def parse(spec: str | None) -> "RerunTarget":
+        """``"save FILE"``, ``"spawn"``, ``"connect ADDR"``, ``"off"`` or None."""
+        if not spec or spec == "off":
+            return RerunTarget("off")
+        parts = spec.split(maxsplit=1)
+        if parts[0] == "spawn":
+            return RerunTarget("spawn")
+        if parts[0] in ("save", "connect") and len(parts) == 2:
+            return RerunTarget(parts[0], parts[1])
+        from casco_robot.errors import ConfigError
+
+        raise ConfigError(f"rerun target {spec!r} not understood; use 'spawn', 'save FILE', 'connect ADDR' or 'off'")
+
+
+def _shape_mesh(shape):
+    """trimesh of a scene Shape in its body frame."""
+    import trimesh
+
+    if shape.kind == "box":
+        m = trimesh.creation.box(extents=2 * np.asarray(shape.size))
+    elif shape.kind == "cylinder":
+        m = trimesh.creation.cylinder(radius=shape.size[0], height=2 * shape.size[1], sections=24)
+    elif shape.kind == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=shape.size[0])
+    else:
+        m = trimesh.Trimesh(shape.vertices, shape.faces, process=False).convex_hull
+    m.apply_transform(shape.pose.matrix())
+    return m
+
+
+def _body_mesh(shapes):
+    import trimesh
+
+    return trimesh.util.concatenate([_shape_mesh(s) for s in shapes])
+
+
+def _quat_xyzw(q_wxyz) -> list[float]:
+    w, x, y, z = (float(v) for v in q_wxyz)
+    return [x, y, z, w]
+
+
+class RerunLog:
+    """A recording stream plus helpers for every casco-robot stage. ``RerunLog(RerunTarget("off"))`` logs nothing."""
+
+    def __init__(self, target: RerunTarget | None = None, application_id: str = "casco-robot"):
+        self.target = target or RerunTarget("off")
+        self.enabled = self.target.mode != "off"
+        self.rec = None
+        self._robot_logged = False
+        self._object_names: tuple[str, ...] = ()
+        if not self.enabled:
+            return
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rr.RecordingStream(application_id)
+        if self.target.mode == "save":
+            Path(self.target.path).parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(self.target.path)
+        elif self.target.mode == "spawn":
+            self.rec.spawn()
+        elif self.target.mode == "connect":
+            self.rec.connect_grpc(self.target.path)
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def close(self) -> None:
+        if self.rec is not None:
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+            self.enabled = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ------------------------------------------------------------------ timelines
+
+    def at_frame(self, k: int) -> None:
+        if self.enabled:
+            self.rec.set_time("frame", sequence=int(k))
+
+    def at_search(self, k: int) -> None:
+        if self.enabled:
+            self.rec.set_time("search", sequence=int(k))
+
+    def at_time(self, seconds: float) -> None:
+        if self.enabled:
+            self.rec.set_time("time", duration=float(seconds))
+
+    # ------------------------------------------------------------------ perception
+
+    def log_frame(self, k: int, color: np.ndarray, depth: np.ndarray, intrinsics, T_base_camera: np.ndarray, segments: np.ndarray | None = None) -> None:
+        """Camera images at frame ``k``. ``intrinsics`` has fx, fy, cx, cy, width, height."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        self.at_frame(k)
+        R = T_base_camera[:3, :3]
+        self.rec.log("camera", rr.Transform3D(translation=T_base_camera[:3, 3], mat3x3=R))
+        self.rec.log(
+            "camera",
+            rr.Pinhole(focal_length=[intrinsics.fx, intrinsics.fy], principal_point=[intrinsics.cx, intrinsics.cy], resolution=[intrinsics.width, intrinsics.height], camera_xyz=rr.ViewCoordinates.RDF),
+        )
+        self.rec.log("camera/color", rr.Image(color))
+        self.rec.log("camera/depth", rr.DepthImage(np.nan_to_num(depth, nan=0.0), meter=1.0))
+        if segments is not None:
+            self.rec.log("camera/segments", rr.SegmentationImage(segments.astype(np.uint16)))
+
+    def log_points(self, k: int, points: np.ndarray, colors: np.ndarray | None = None) -> None:
+        if self.enabled:
+            self.at_frame(k)
+            self.rec.log("perception/points", self.rr.Points3D(points, colors=colors, radii=0.002))
+
+    def log_segments(self, k: int, segments: list[np.ndarray], labels: list[str] | None = None) -> None:
+        if not self.enabled:
+            return
+        self.at_frame(k)
+        for i, pts in enumerate(segments):
+            lab = [labels[i]] if labels else None
+            self.rec.log(f"perception/segments/{i}", self.rr.Points3D(pts, radii=0.003, class_ids=np.full(len(pts), i + 1), labels=lab, show_labels=False))
+
+    # ------------------------------------------------------------------ scene
+
+    def log_scene(self, scene) -> None:
+        """Statics (static) and object meshes, colored by risk level and labelled with label and level."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        for st in scene.statics:
+            m = _body_mesh(st.shapes)
+            self.rec.log(f"world/statics/{st.name}", rr.Transform3D(translation=st.pose.position, quaternion=rr.Quaternion(xyzw=_quat_xyzw(st.pose.quaternion))), static=True)
+            self.rec.log(f"world/statics/{st.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=[int(255 * c) for c in st.rgba[:3]]), static=True)
+        for o in scene.objects:
+            m = _body_mesh(o.shapes)
+            color = RISK_COLORS.get(o.risk_level, RISK_COLORS[None])
+            self.rec.log(f"world/objects/{o.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=list(color)), static=True)
+            text = f"{o.label} ({RISK_NAMES.get(o.risk_level, '?')}{', never disturb' if o.never_disturb else ''})"
+            self.rec.log(f"world/objects/{o.name}/label", rr.Points3D([[0, 0, 0.0]], labels=[text], radii=0.001, colors=[color]), static=True)
+        self._object_names = scene.object_names
+        self.log_arrangement(scene.arrangement())
+
+    def log_arrangement(self, arrangement) -> None:
+        """Object poses at the current time of whichever timeline was set last."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        for i, name in enumerate(self._object_names):
+            self.rec.log(f"world/objects/{name}", rr.Transform3D(translation=arrangement.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(arrangement.quaternions[i]))))
+
+    # ------------------------------------------------------------------ robot
+
+    def _log_robot_meshes(self, robot) -> None:
+        import trimesh
+
+        rr = self.rr
+        for go in robot.geom_model.geometryObjects:
+            path = getattr(go, "meshPath", "")
+            if path and Path(path).is_file():
+                m = trimesh.load(path, force="mesh")
+                m.apply_scale(np.asarray(go.meshScale))
+            else:
+                g = go.geometry
+                m = trimesh.creation.box(extents=2 * np.asarray(g.halfSide)) if hasattr(g, "halfSide") else trimesh.creation.icosphere(radius=0.02)
+            self.rec.log(f"world/robot/{go.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=[230, 230, 235]), static=True)
+        self._robot_logged = True
+
+    def log_robot(self, robot, q: np.ndarray, base_T: np.ndarray | None = None) -> None:
+        """Robot link poses at configuration ``q`` (at the current time of the active timeline)."""
+        if not self.enabled:
+            return
+        import pinocchio as pin
+
+        if not self._robot_logged:
+            self._log_robot_meshes(robot)
+        base_T = np.eye(4) if base_T is None else base_T
+        pin.framesForwardKinematics(robot.model, robot.data, np.asarray(q, dtype=float))
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.geom_model, robot.geom_data)
+        for i, go in enumerate(robot.geom_model.geometryObjects):
+            T = base_T @ robot.geom_data.oMg[i].homogeneous
+            self.rec.log(f"world/robot/{go.name}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+
+    # ------------------------------------------------------------------ planning
+
+    def log_roadmap(self, tcp_positions: np.ndarray, edges: np.ndarray) -> None:
+        """Roadmap edges as straight TCP segments (an approximation of the joint-space edge's TCP path)."""
+        if self.enabled and len(edges):
+            strips = np.stack([tcp_positions[edges[:, 0]], tcp_positions[edges[:, 1]]], axis=1)
+            self.rec.log("planning/roadmap", self.rr.LineStrips3D(strips, radii=0.0007, colors=[[120, 120, 160]]), static=True)
+
+    def log_routes(self, tcp_paths: list[np.ndarray]) -> None:
+        if self.enabled and tcp_paths:
+            self.rec.log("planning/routes", self.rr.LineStrips3D(tcp_paths, radii=0.002, colors=[[90, 160, 255]]), static=True)
+
+    def log_path(self, tcp_path: np.ndarray) -> None:
+        if self.enabled:
+            self.rec.log("planning/path", self.rr.LineStrips3D([tcp_path], radii=0.005, colors=[[255, 60, 200]]))
+
+    def log_search(self, iteration: int, states: int, rollouts: int, lower_bound: float, upper_bound: float) -> None:
+        if not self.enabled:
+            return
+        rr = self.rr
+        self.at_search(iteration)
+        self.rec.log("search/states", rr.Scalars(float(states)))
+        self.rec.log("search/rollouts", rr.Scalars(float(rollouts)))
+        self.rec.log("search/lower_bound", rr.Scalars(float(lower_bound)))
+        if np.isfinite(upper_bound):
+            self.rec.log("search/upper_bound", rr.Scalars(float(upper_bound)))
+
+    # ------------------------------------------------------------------ execution
+
+    def log_predicted_vs_observed(self, seconds: float, predicted, observed) -> None:
+        if not self.enabled:
+            return
+        self.at_time(seconds)
+        self.rec.log("execution/predicted", self.rr.Points3D(predicted.positions, radii=0.006, colors=[[90, 160, 255]]))
+        self.rec.log("execution/observed", self.rr.Points3D(observed.positions, radii=0.006, colors=[[255, 140, 40]]))
+
+    def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
+        if self.enabled:
+            self.at_time(seconds)
+            self.rec.log("execution/events", self.rr.TextLog(text, level=level))
+
+
+def read_rrd_entities(path: str | Path) -> dict[str, set[str]]:
+    """Entity paths of a saved .rrd file mapped to the timelines their data is on (tests and tooling)."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, set[str]] = {}
+    for chunk in RrdReader(str(path)).store().stream():
+        ent = str(chunk.entity_path)
+        out.setdefault(ent, set()).update(chunk.timeline_names)
+    return out
