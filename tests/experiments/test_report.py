@@ -1,0 +1,30 @@
+import numpy as np
+from scipy import stats
+
+from experiments.report import optimal_agreement, paired_ci, table_i, table_ii
+
+
+def _rec(inst, method, risk, success=True, cost=None):
+    return dict(family="tabletop", instance=inst, method=method, success=success, realized_risk=risk, direct_count=1, cascade_count=0, displacement_m=0.1, planning_time_s=1.0, states=5, rollouts=3, status="optimal", planned_cost=risk if cost is None else cost)
+
+
+def test_paired_ci_is_the_t_interval():
+    d = np.array([1.0, 2.0, 4.0, 3.0, 0.0])
+    m, lo, hi, n = paired_ci(d)
+    half = stats.t.ppf(0.975, 4) * d.std(ddof=1) / np.sqrt(5)
+    assert (m, n) == (2.0, 5) and np.isclose(lo, 2 - half) and np.isclose(hi, 2 + half)
+    assert paired_ci([])[3] == 0
+
+
+def test_tables_use_successes_and_pairs_only():
+    recs = [_rec(0, "casco_fast", 1), _rec(1, "casco_fast", 2), _rec(0, "shortest_soft", 5), _rec(1, "shortest_soft", 9, success=False)]
+    t1 = table_i(recs)
+    assert "| tabletop | Shortest Soft | 1/2 | 5.00 |" in t1  # the failed run is not in the median
+    t2 = table_ii(recs)
+    assert "| tabletop | Shortest Soft | 1 | 4.00 [4.00, 4.00]" in t2  # only instance 0 is paired
+
+
+def test_optimal_agreement_flags_disagreement():
+    recs = [_rec(0, "casco_dijkstra", 3), _rec(0, "casco_hmcr", 3), _rec(1, "casco_dijkstra", 3), _rec(1, "casco_hmcr", 4)]
+    agree, total, bad = optimal_agreement(recs)
+    assert (agree, total) == (1, 2) and "tabletop/1" in bad[0]
