@@ -101,3 +101,120 @@ def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
         workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
         metadata={"family": "tabletop", "seed": seed},
     )
+
+
+# ----------------------------------------------------------------------------- families
+
+TARGET_LABELS = ("mug", "soda can", "plastic bottle", "cardboard box")
+
+
+def _place(rng, objects, placed, cat, region, gap, name, support_z, tries=400):
+    """Rejection-sample one object of ``cat`` in ``region`` = (x0, x1, y0, y1) keeping ``gap`` to the others."""
+    r = footprint_radius(cat)
+    for _ in range(tries):
+        x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
+        if all(np.hypot(x - px, y - py) >= r + pr + gap for px, py, pr in placed):
+            placed.append((x, y, r))
+            objects.append(make_object(name, cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
+            return True
+    return False
+
+
+def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
+    """Tabletop family: 8-14 objects packed around a target so that reaching it needs contact.
+
+    The target sits mid-table; three to five objects stand in the corridor between the robot
+    and the target, the rest fill the table around them with 0.5-2 cm gaps, so pushes cascade.
+    The goal is a pre-grasp pose at the target (approach from the robot's side).
+    """
+    rng = np.random.default_rng(10_000 + seed)
+    n = int(rng.integers(8, 15)) if n_objects is None else n_objects
+    objects: list[MovableObject] = []
+    placed: list[tuple[float, float, float]] = []
+    tcat = category(TARGET_LABELS[int(rng.integers(len(TARGET_LABELS)))])
+    tx, ty = rng.uniform(0.62, 0.68), rng.uniform(-0.08, 0.08)
+    placed.append((tx, ty, footprint_radius(tcat)))
+    objects.append(make_object("target_" + tcat.label.replace(" ", "_"), tcat, tx, ty, float(rng.uniform(-np.pi, np.pi))))
+    n_front = min(n - 1, int(rng.integers(3, 6)))
+    k = 0
+    while len(objects) < 1 + n_front and k < 200:
+        k += 1
+        cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
+        _place(rng, objects, placed, cat, (tx - 0.26, tx - 0.07, ty - 0.09, ty + 0.09), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", TABLE_TOP_Z)
+    k = 0
+    while len(objects) < n and k < 2000:
+        k += 1
+        cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
+        _place(rng, objects, placed, cat, (0.40, 0.80, -0.24, 0.24), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", TABLE_TOP_Z)
+    return Scene(
+        name=f"tabletop-{seed}",
+        statics=table_statics(),
+        objects=objects,
+        q_start=tuple(Q_HOME.tolist()),
+        goal=Goal.at_object(objects[0].name, standoff=0.02),
+        workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
+        metadata={"family": "tabletop", "seed": seed},
+    )
+
+
+SHELF_BOARD_Z = 0.30  # top surface of the board the objects stand on
+SHELF_FRONT_X = 0.56
+SHELF_BACK_X = 0.88
+SHELF_HALF_WIDTH = 0.40
+SHELF_CLEAR_HEIGHT = 0.34  # board to the board above
+
+
+def shelf_statics() -> list[StaticObstacle]:
+    wood = (0.62, 0.48, 0.33, 1.0)
+    cx = 0.5 * (SHELF_FRONT_X + SHELF_BACK_X)
+    hx = 0.5 * (SHELF_BACK_X - SHELF_FRONT_X)
+    top_z = SHELF_BOARD_Z + SHELF_CLEAR_HEIGHT
+    return [
+        StaticObstacle("shelf_cabinet", [Shape.box((hx, SHELF_HALF_WIDTH, 0.5 * SHELF_BOARD_Z))], Pose.of((cx, 0.0, 0.5 * SHELF_BOARD_Z)), rgba=wood),
+        StaticObstacle("shelf_board_upper", [Shape.box((hx, SHELF_HALF_WIDTH, 0.01))], Pose.of((cx, 0.0, top_z + 0.01)), rgba=wood),
+        StaticObstacle("shelf_back", [Shape.box((0.01, SHELF_HALF_WIDTH, 0.5 * top_z + 0.01))], Pose.of((SHELF_BACK_X + 0.01, 0.0, 0.5 * top_z + 0.01)), rgba=wood),
+        StaticObstacle("shelf_side_left", [Shape.box((hx, 0.01, 0.5 * top_z + 0.01))], Pose.of((cx, SHELF_HALF_WIDTH + 0.01, 0.5 * top_z + 0.01)), rgba=wood),
+        StaticObstacle("shelf_side_right", [Shape.box((hx, 0.01, 0.5 * top_z + 0.01))], Pose.of((cx, -SHELF_HALF_WIDTH - 0.01, 0.5 * top_z + 0.01)), rgba=wood),
+    ]
+
+
+SHELF_CATEGORIES = ("cardboard box", "sponge", "plastic bottle", "soda can", "mug", "glass bottle", "wine glass", "bowl")
+
+
+def shelf_instance(seed: int, n_objects: int | None = None) -> Scene:
+    """Shelf family: a shelf with boards (static), objects on one board, the target at the back.
+
+    Two to four objects stand in front of the target, the rest fill the board; reaching the
+    target's pre-grasp pose goes through the front objects.
+    """
+    rng = np.random.default_rng(20_000 + seed)
+    n = int(rng.integers(5, 9)) if n_objects is None else n_objects
+    objects: list[MovableObject] = []
+    placed: list[tuple[float, float, float]] = []
+    tcat = category(("soda can", "plastic bottle", "mug")[int(rng.integers(3))])
+    tx, ty = SHELF_BACK_X - 0.07, rng.uniform(-0.12, 0.12)
+    placed.append((tx, ty, footprint_radius(tcat)))
+    objects.append(make_object("target_" + tcat.label.replace(" ", "_"), tcat, tx, ty, 0.0, SHELF_BOARD_Z))
+    n_front = min(n - 1, int(rng.integers(2, 5)))
+    k = 0
+    while len(objects) < 1 + n_front and k < 300:
+        k += 1
+        cat = category(SHELF_CATEGORIES[int(rng.integers(len(SHELF_CATEGORIES)))])
+        _place(rng, objects, placed, cat, (SHELF_FRONT_X + 0.05, tx - 0.08, ty - 0.07, ty + 0.07), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", SHELF_BOARD_Z)
+    k = 0
+    while len(objects) < n and k < 2000:
+        k += 1
+        cat = category(SHELF_CATEGORIES[int(rng.integers(len(SHELF_CATEGORIES)))])
+        _place(rng, objects, placed, cat, (SHELF_FRONT_X + 0.05, SHELF_BACK_X - 0.05, -SHELF_HALF_WIDTH + 0.06, SHELF_HALF_WIDTH - 0.06), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", SHELF_BOARD_Z)
+    return Scene(
+        name=f"shelf-{seed}",
+        statics=shelf_statics(),
+        objects=objects,
+        q_start=tuple(Q_HOME.tolist()),
+        goal=Goal.at_object(objects[0].name, standoff=0.02),
+        workspace=Workspace((-0.2, -0.8, SHELF_BOARD_Z - 0.05), (1.2, 0.8, 1.5)),
+        metadata={"family": "shelf", "seed": seed},
+    )
+
+
+FAMILIES = {"tabletop": tabletop_instance, "shelf": shelf_instance}
