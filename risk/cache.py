@@ -1,0 +1,123 @@
+"""Assessment cache: VLM answers keyed by an object fingerprint, kept per session and savable as JSON.
+
+File format ``casco-risk-cache`` version 1::
+
+    {"format": "casco-risk-cache", "version": 1,
+     "entries": {"<sha256 fingerprint>": {"level": 0..4, "rationale": str,
+                                          "model": str, "label": str, "object": str}}}
+
+The fingerprint (``fingerprint``) hashes the prompt version, model, label hint and the crop's
+shape, dtype and bytes, so a cached answer is reused only for the same question about the
+same pixels. Loading a saved cache makes a planning episode's risks reproducible offline.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from risk.errors import RiskCacheError
+from risk.levels import RiskLevel
+
+CACHE_FORMAT = "casco-risk-cache"
+CACHE_VERSION = 1
+
+
+def fingerprint(label: str, crop: np.ndarray | None, model: str, prompt_version: str) -> str:
+    """SHA-256 over what determines the question asked: prompt version, model, label, crop pixels."""
+    h = hashlib.sha256()
+    head = json.dumps([prompt_version, model, label, None if crop is None else [list(crop.shape), str(crop.dtype)]])
+    h.update(head.encode("utf-8"))
+    if crop is not None:
+        h.update(np.ascontiguousarray(crop).tobytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class CachedAssessment:
+    level: RiskLevel
+    rationale: str
+    model: str
+    label: str
+    object: str  # the object's name when it was assessed (informative only)
+
+
+class AssessmentCache:
+    """Fingerprint -> CachedAssessment. Plain dict semantics; ``save``/``load`` use JSON (never pickle)."""
+
+    def __init__(self, entries: dict[str, CachedAssessment] | None = None):
+        self.entries: dict[str, CachedAssessment] = dict(entries or {})
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.entries
+
+    def get(self, key: str) -> CachedAssessment | None:
+        return self.entries.get(key)
+
+    def put(self, key: str, entry: CachedAssessment) -> None:
+        self.entries[key] = entry
+
+    def to_json(self) -> dict:
+        return {
+            "format": CACHE_FORMAT,
+            "version": CACHE_VERSION,
+            "entries": {
+                k: {"level": int(e.level), "rationale": e.rationale, "model": e.model, "label": e.label, "object": e.object}
+                for k, e in sorted(self.entries.items())
+            },
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the cache atomically (a temporary file swapped in)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump(self.to_json(), f, indent=1)
+            os.replace(tmp, p)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "AssessmentCache":
+        """Read and validate a cache file; errors name the file and the bad entry."""
+        p = Path(path)
+        src = str(p)
+        if not p.is_file():
+            raise RiskCacheError(src, "<file>", "no such cache file")
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise RiskCacheError(src, "<file>", f"not valid JSON: {e}") from None
+        if not isinstance(doc, dict) or doc.get("format") != CACHE_FORMAT:
+            raise RiskCacheError(src, "format", f"expected {CACHE_FORMAT!r}")
+        if doc.get("version") != CACHE_VERSION:
+            raise RiskCacheError(src, "version", f"unsupported version {doc.get('version')!r}; this build reads version {CACHE_VERSION}")
+        entries = doc.get("entries")
+        if not isinstance(entries, dict):
+            raise RiskCacheError(src, "entries", "expected an object of fingerprint -> assessment")
+        out = {}
+        for k, e in entries.items():
+            where = f"entries['{k}']"
+            if not isinstance(e, dict):
+                raise RiskCacheError(src, where, "expected an object")
+            lv = e.get("level")
+            if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv <= 4:
+                raise RiskCacheError(src, f"{where}.level", f"expected an integer 0..4, got {lv!r}")
+            for f in ("rationale", "model", "label", "object"):
+                if not isinstance(e.get(f), str):
+                    raise RiskCacheError(src, f"{where}.{f}", f"expected a string, got {e.get(f)!r}")
+            out[k] = CachedAssessment(RiskLevel(lv), e["rationale"], e["model"], e["label"], e["object"])
+        return cls(out)

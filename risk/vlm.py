@@ -1,0 +1,444 @@
+"""VLM risk estimator over an OpenAI-compatible chat-completions endpoint (OpenAI, vLLM, Ollama, llama.cpp).
+
+For each object the estimator POSTs ``{base_url}/chat/completions`` with the object's color
+crop (a base64 PNG data URL in an ``image_url`` content part) and its label as a hint, and
+asks for the *consequence of disturbing* the object as ``{"level": 0..4, "rationale": "..."}``.
+An answer that is not that JSON, or whose level is out of range, is retried (the model is
+told what was wrong) up to ``max_answer_attempts`` times and then raises VLMAnswerError
+naming the object; a bad answer never silently becomes a default. HTTP 5xx/429 and timeouts
+are retried ``http_retries`` times with exponential backoff, other HTTP errors are not.
+
+The API key comes from the config or the environment (CASCO_VLM_API_KEY, else
+OPENAI_API_KEY). It is sent only in the Authorization header: it is wrapped so that repr,
+str and JSON serialization cannot show it, scrubbed from every logged or raised text, not
+forwarded across redirects (they are refused), and never written to a file.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import ipaddress
+import json
+import logging
+import os
+import re
+import socket
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import ConfigError
+from casco_robot.scene import MovableObject, Scene
+from risk.cache import AssessmentCache, CachedAssessment, fingerprint
+from risk.errors import RiskError, VLMAnswerError, VLMConnectionError, VLMHTTPError, VLMTimeoutError
+from risk.estimators import DEFAULT_LEVEL, default_assessment
+from risk.labels import is_generic_label
+from risk.levels import RiskLevel
+from risk.report import ObjectAssessment, RiskReport
+
+log = logging.getLogger(__name__)
+
+ENV_BASE_URL = "CASCO_VLM_BASE_URL"
+ENV_MODEL = "CASCO_VLM_MODEL"
+ENV_API_KEY = "CASCO_VLM_API_KEY"
+ENV_API_KEY_FALLBACK = "OPENAI_API_KEY"
+ENV_TIMEOUT = "CASCO_VLM_TIMEOUT"
+
+SYSTEM_PROMPT = """\
+You assess household objects for a robot arm that may push, bump or knock over objects on a \
+table or shelf while it moves. For the object shown, judge the CONSEQUENCE of the robot \
+disturbing it, not its price alone:
+- fragility: glass, ceramic, thin screens break; plastic, cardboard and cloth do not;
+- contents: liquids or hot drinks spill, powders, soil or small parts scatter; judge from what \
+you see (an empty plastic cup and a cup of hot coffee are the same category but not the same risk);
+- value: expensive or irreplaceable items (electronics, documents, keepsakes);
+- hazard: sharp, hot, burning, electrical or chemical objects, and damage to what is nearby.
+Levels:
+0 negligible - nothing happens (soft, light, unbreakable, empty; e.g. cardboard box, sponge).
+1 low - minor and easily undone (sturdy, dry or sealed contents; e.g. plastic bottle, book).
+2 medium - some mess or possible minor damage (e.g. ceramic mug, soda can, potted plant).
+3 high - likely breakage, a liquid spill, or damage to a valuable item (e.g. wine glass, glass bottle, phone).
+4 critical - severe, costly or dangerous (e.g. open laptop, kettle of hot water, lit candle, chemicals).
+Answer with only a JSON object: {"level": <integer 0-4>, "rationale": "<one short sentence>"}"""
+
+# Bump the version when the question changes; the hash makes an edit without a bump still
+# invalidate cached answers.
+PROMPT_VERSION = "casco-risk-prompt-1-" + hashlib.sha256(SYSTEM_PROMPT.encode()).hexdigest()[:12]
+
+MAX_RATIONALE_CHARS = 400
+_EXCERPT = 300
+
+
+class ApiKey:
+    """An API key that does not show itself: repr/str give ``***``, JSON and pickle refuse it."""
+
+    __slots__ = ("_value",)
+
+    def __init__(self, value: str):
+        if not isinstance(value, str) or not value.strip():
+            raise ConfigError("API key must be a non-empty string")
+        self._value = value.strip()
+
+    def reveal(self) -> str:
+        return self._value
+
+    def __repr__(self) -> str:
+        return "ApiKey('***')"
+
+    __str__ = __repr__
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, ApiKey) and other._value == self._value
+
+    def __hash__(self) -> int:
+        return hash(("ApiKey", self._value))
+
+    def __reduce__(self):
+        raise TypeError("API keys are not serializable")
+
+
+def _is_loopback(host: str | None) -> bool:
+    if not host:
+        return False
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+@dataclass(frozen=True)
+class VLMConfig:
+    """Where and how to ask the VLM.
+
+    Fields:
+    - ``base_url``: endpoint root, e.g. ``https://api.openai.com/v1`` or ``http://127.0.0.1:11434/v1``;
+      ``/chat/completions`` is appended.
+    - ``model``: model name as the server knows it.
+    - ``api_key``: sent as ``Authorization: Bearer``; None for local servers that need none.
+    - ``timeout_s``: socket timeout per request (connect and each read).
+    - ``max_answer_attempts``: requests allowed per object for a valid answer (malformed or out-of-range answers are retried).
+    - ``http_retries``: extra attempts after HTTP 5xx/429 (and timeouts if ``retry_on_timeout``).
+    - ``retry_backoff_s``: first backoff between HTTP retries, doubled each time.
+    - ``json_mode``: send ``response_format: {"type": "json_object"}``; dropped for the session if the server rejects it with HTTP 400.
+    - ``temperature``, ``max_tokens``: sampling controls (0 for reproducibility).
+    - ``max_image_side``: crops larger than this (pixels) are downscaled before sending.
+    """
+
+    base_url: str
+    model: str
+    api_key: ApiKey | None = field(default=None, compare=False)
+    timeout_s: float = 60.0
+    max_answer_attempts: int = 3
+    http_retries: int = 2
+    retry_backoff_s: float = 1.0
+    retry_on_timeout: bool = True
+    json_mode: bool = True
+    temperature: float = 0.0
+    max_tokens: int = 300
+    max_image_side: int = 512
+
+    def __post_init__(self):
+        if isinstance(self.api_key, str):
+            object.__setattr__(self, "api_key", ApiKey(self.api_key))
+        if self.api_key is not None and not isinstance(self.api_key, ApiKey):
+            raise ConfigError("VLMConfig.api_key must be a string, an ApiKey or None")
+        u = urllib.parse.urlsplit(self.base_url or "")
+        if u.scheme not in ("http", "https") or not u.hostname:
+            raise ConfigError(f"VLM base_url must be an http:// or https:// URL, got {self.base_url!r} (set {ENV_BASE_URL} or --vlm-base-url)")
+        if u.username or u.password:
+            raise ConfigError(f"VLM base_url must not contain credentials; put the key in {ENV_API_KEY}")
+        if not isinstance(self.model, str) or not self.model.strip():
+            raise ConfigError(f"VLM model must be a non-empty string, got {self.model!r} (set {ENV_MODEL} or --vlm-model)")
+        for name in ("timeout_s", "max_tokens", "max_image_side"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ConfigError(f"VLMConfig.{name} must be > 0, got {v!r}")
+        if not isinstance(self.max_answer_attempts, int) or self.max_answer_attempts < 1:
+            raise ConfigError(f"VLMConfig.max_answer_attempts must be an integer >= 1, got {self.max_answer_attempts!r}")
+        if not isinstance(self.http_retries, int) or self.http_retries < 0:
+            raise ConfigError(f"VLMConfig.http_retries must be an integer >= 0, got {self.http_retries!r}")
+        if self.retry_backoff_s < 0 or not 0 <= self.temperature <= 2:
+            raise ConfigError(f"VLMConfig: retry_backoff_s must be >= 0 and temperature in [0, 2], got {self.retry_backoff_s!r}, {self.temperature!r}")
+
+    @property
+    def url(self) -> str:
+        return self.base_url.rstrip("/") + "/chat/completions"
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> "VLMConfig":
+        """Config from the environment (CASCO_VLM_BASE_URL, CASCO_VLM_MODEL, CASCO_VLM_API_KEY or
+        OPENAI_API_KEY, CASCO_VLM_TIMEOUT); keyword overrides that are not None win."""
+        env = os.environ if env is None else env
+        kw = {k: v for k, v in overrides.items() if v is not None}
+        kw.setdefault("base_url", env.get(ENV_BASE_URL, ""))
+        kw.setdefault("model", env.get(ENV_MODEL, ""))
+        if "api_key" not in kw:
+            key = env.get(ENV_API_KEY) or env.get(ENV_API_KEY_FALLBACK)
+            kw["api_key"] = key or None
+        if "timeout_s" not in kw and env.get(ENV_TIMEOUT):
+            try:
+                kw["timeout_s"] = float(env[ENV_TIMEOUT])
+            except ValueError:
+                raise ConfigError(f"{ENV_TIMEOUT} must be a number of seconds, got {env[ENV_TIMEOUT]!r}") from None
+        return cls(**kw)
+
+
+class _BadAnswer(Exception):
+    """An answer that does not follow the schema; the message says why (it is shown to the model)."""
+
+
+def parse_answer(content) -> tuple[RiskLevel, str]:
+    """Level and rationale from a model's message content; raises _BadAnswer saying what is wrong.
+
+    Accepts the JSON object alone, inside a ``` code fence, or surrounded by prose.
+    """
+    if isinstance(content, list):  # some servers return content parts
+        content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
+    if not isinstance(content, str) or not content.strip():
+        raise _BadAnswer("the answer was empty")
+    text = content.strip()
+    fence = re.fullmatch(r"```[a-zA-Z]*\s*(.*?)\s*```", text, flags=re.S)
+    if fence:
+        text = fence.group(1)
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError:
+        a, b = text.find("{"), text.rfind("}")
+        try:
+            obj = json.loads(text[a : b + 1]) if 0 <= a < b else None
+        except json.JSONDecodeError:
+            obj = None
+        if obj is None:
+            raise _BadAnswer("the answer was not a JSON object") from None
+    if not isinstance(obj, dict):
+        raise _BadAnswer(f"the answer was JSON {type(obj).__name__}, not an object")
+    if "level" not in obj:
+        raise _BadAnswer('the answer has no "level"')
+    lv = obj["level"]
+    if isinstance(lv, float) and lv.is_integer():
+        lv = int(lv)
+    if isinstance(lv, bool) or not isinstance(lv, int):
+        raise _BadAnswer(f'"level" must be an integer 0..4, got {lv!r}')
+    if not 0 <= lv <= 4:
+        raise _BadAnswer(f'"level" {lv} is out of range; it must be an integer 0..4')
+    rat = obj.get("rationale")
+    if not isinstance(rat, str) or not rat.strip():
+        raise _BadAnswer('"rationale" must be a non-empty string')
+    rat = " ".join(rat.split())
+    if len(rat) > MAX_RATIONALE_CHARS:
+        rat = rat[: MAX_RATIONALE_CHARS - 3] + "..."
+    return RiskLevel(lv), rat
+
+
+def encode_crop_png(crop: np.ndarray, max_side: int, object_name: str) -> str:
+    """A data URL (``data:image/png;base64,...``) of an RGB uint8 crop, downscaled to ``max_side``."""
+    import cv2
+
+    img = np.asarray(crop)
+    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)) or min(img.shape[:2]) < 1:
+        raise RiskError(f"object '{object_name}': crop must be an H x W x 3 uint8 RGB image, got shape {img.shape} dtype {img.dtype}")
+    if img.ndim == 3:
+        img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2BGR)
+    s = max(img.shape[:2])
+    if s > max_side:
+        f = max_side / s
+        img = cv2.resize(img, (max(1, round(img.shape[1] * f)), max(1, round(img.shape[0] * f))), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise RiskError(f"object '{object_name}': could not encode its crop as PNG")
+    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    """Refuse redirects: urllib would forward the Authorization header to wherever they point."""
+
+    def redirect_request(self, req, fp, code, msg, headers, newurl):
+        return None
+
+
+class ChatClient:
+    """Minimal chat-completions client (stdlib urllib). Knows retries, timeouts and redaction; not risk."""
+
+    def __init__(self, config: VLMConfig):
+        self.config = config
+        self.json_mode = config.json_mode
+        self.requests = 0
+        host = urllib.parse.urlsplit(config.url).hostname
+        proxy = urllib.request.ProxyHandler({}) if _is_loopback(host) else urllib.request.ProxyHandler()
+        self._opener = urllib.request.build_opener(proxy, _NoRedirect())
+        if config.api_key is not None and urllib.parse.urlsplit(config.url).scheme == "http" and not _is_loopback(host):
+            log.warning("VLM endpoint %s is plain http on a non-loopback host: the API key travels unencrypted", config.url)
+
+    def redact(self, text: str) -> str:
+        """``text`` with the API key (if any) replaced by ``***``."""
+        k = self.config.api_key
+        return text.replace(k.reveal(), "***") if k is not None else text
+
+    def _headers(self) -> dict[str, str]:
+        h = {"Content-Type": "application/json", "Accept": "application/json"}
+        if self.config.api_key is not None:
+            h["Authorization"] = "Bearer " + self.config.api_key.reveal()
+        return h
+
+    def _body(self, messages: list) -> bytes:
+        body = {"model": self.config.model, "messages": messages, "temperature": self.config.temperature, "max_tokens": self.config.max_tokens}
+        if self.json_mode:
+            body["response_format"] = {"type": "json_object"}
+        return json.dumps(body).encode("utf-8")
+
+    def complete(self, messages: list, object_name: str) -> str:
+        """The assistant message content for ``messages``; raises VLM*Error naming ``object_name``.
+
+        A response that is not chat-completions JSON raises _BadAnswer (the caller retries it
+        like a malformed answer).
+        """
+        cfg = self.config
+        transient_left = cfg.http_retries
+        backoff = cfg.retry_backoff_s
+        attempts = 0
+        while True:
+            attempts += 1
+            self.requests += 1
+            log.debug("VLM request %d for object '%s': POST %s model=%s json_mode=%s", attempts, object_name, cfg.url, cfg.model, self.json_mode)
+            req = urllib.request.Request(cfg.url, data=self._body(messages), headers=self._headers(), method="POST")
+            problem: str | None = None
+            status: int | None = None
+            kind = "http"
+            try:
+                with self._opener.open(req, timeout=cfg.timeout_s) as resp:
+                    raw = resp.read()
+                break
+            except urllib.error.HTTPError as e:
+                status = e.code
+                try:
+                    detail = e.read(2000).decode("utf-8", "replace")
+                except Exception:
+                    detail = ""
+                detail = self.redact(" ".join(detail.split()))[:_EXCERPT]
+                if 300 <= e.code < 400:
+                    raise VLMConnectionError(object_name, f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address", e.code, attempts) from None
+                if e.code == 400 and self.json_mode:
+                    log.warning("VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying without response_format", object_name, detail)
+                    self.json_mode = False
+                    continue
+                problem = f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}" if detail else f"HTTP {e.code} {self.redact(str(e.reason))}"
+                if not (e.code >= 500 or e.code == 429):
+                    raise VLMHTTPError(object_name, f"{problem} from {cfg.url}", e.code, attempts) from None
+            except (TimeoutError, socket.timeout) as e:
+                kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s ({type(e).__name__})"
+            except urllib.error.URLError as e:
+                if isinstance(e.reason, (TimeoutError, socket.timeout)):
+                    kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s (connect)"
+                else:
+                    raise VLMConnectionError(object_name, f"cannot reach {cfg.url}: {self.redact(str(e.reason))}", None, attempts) from None
+            except (ConnectionError, OSError) as e:  # reset or closed mid-answer: transient
+                kind, problem = "connection", f"connection failed: {self.redact(str(e)) or type(e).__name__}"
+            retryable = kind != "timeout" or cfg.retry_on_timeout
+            if retryable and transient_left > 0:
+                transient_left -= 1
+                log.warning("VLM request for object '%s' failed (%s); retrying in %.2g s", object_name, problem, backoff)
+                time.sleep(backoff)
+                backoff *= 2
+                continue
+            msg = f"{problem} from {cfg.url} after {attempts} attempt(s)"
+            if kind == "timeout":
+                raise VLMTimeoutError(object_name, msg, None, attempts) from None
+            if kind == "connection":
+                raise VLMConnectionError(object_name, msg, None, attempts) from None
+            raise VLMHTTPError(object_name, msg, status, attempts) from None
+        try:
+            doc = json.loads(raw.decode("utf-8"))
+            content = doc["choices"][0]["message"]["content"]
+        except (UnicodeDecodeError, json.JSONDecodeError, KeyError, IndexError, TypeError):
+            raise _BadAnswer("the server response was not chat-completions JSON") from None
+        log.debug("VLM answer for object '%s': %s", object_name, self.redact(str(content))[:_EXCERPT])
+        return content
+
+
+@dataclass
+class VLMEstimator:
+    """Risk levels from a VLM, one chat-completions request per object (cached by fingerprint).
+
+    Fields: ``config`` (VLMConfig), ``cache`` (an AssessmentCache shared across scenes of a
+    session; load one from a file to reproduce an episode offline), ``default_level`` for
+    objects with neither a crop nor a meaningful label (reported as fallbacks).
+    """
+
+    config: VLMConfig
+    cache: AssessmentCache = field(default_factory=AssessmentCache)
+    default_level: RiskLevel = DEFAULT_LEVEL
+    name: str = field(default="vlm", init=False)
+
+    def __post_init__(self):
+        self.default_level = RiskLevel.parse(self.default_level)
+        self.client = ChatClient(self.config)
+        self.cache_hits = 0
+
+    @property
+    def requests(self) -> int:
+        """HTTP requests made so far (cache hits make none)."""
+        return self.client.requests
+
+    def messages(self, obj: MovableObject) -> list:
+        """The chat messages asked about ``obj`` (system prompt, then label hint and crop)."""
+        generic = is_generic_label(obj.label)
+        hint = "No label is known; judge from the image." if generic else f"Label hint from the perception system: '{obj.label}' (it may be wrong or too generic; trust the image)."
+        if obj.crop is None:
+            hint += " No image is available; judge from the label."
+        parts: list = [{"type": "text", "text": f"{hint} What is the consequence of the robot disturbing this object? Answer with the JSON object only."}]
+        if obj.crop is not None:
+            parts.append({"type": "image_url", "image_url": {"url": encode_crop_png(obj.crop, self.config.max_image_side, obj.name)}})
+        return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": parts}]
+
+    def assess_object(self, obj: MovableObject) -> ObjectAssessment:
+        """One object's assessment: from the cache, from the model, or the default if there is nothing to show it."""
+        if obj.crop is None and is_generic_label(obj.label):
+            return default_assessment(obj.name, obj.label, self.default_level, "no crop and no semantic label to show the VLM")
+        key = fingerprint(obj.label, obj.crop, self.config.model, PROMPT_VERSION)
+        hit = self.cache.get(key)
+        if hit is not None:
+            self.cache_hits += 1
+            log.debug("VLM cache hit for object '%s' (%s)", obj.name, key[:12])
+            return ObjectAssessment(obj.name, hit.level, hit.rationale, "vlm", cached=True)
+        messages = self.messages(obj)
+        before = self.client.requests
+        last = ""
+        for attempt in range(1, self.config.max_answer_attempts + 1):
+            content = None
+            try:
+                content = self.client.complete(messages, obj.name)
+                level, rationale = parse_answer(content)
+            except _BadAnswer as bad:
+                last = f"{bad}; answer was {self.client.redact(str(content))[:_EXCERPT]!r}" if content is not None else str(bad)
+                log.warning("VLM answer %d for object '%s' rejected: %s", attempt, obj.name, last)
+                if content is not None:
+                    messages = messages + [
+                        {"role": "assistant", "content": content if isinstance(content, str) else json.dumps(content)},
+                        {"role": "user", "content": f'That answer was invalid: {bad}. Reply with only {{"level": <integer 0-4>, "rationale": "<one short sentence>"}}.'},
+                    ]
+                continue
+            self.cache.put(key, CachedAssessment(level, rationale, self.config.model, obj.label, obj.name))
+            return ObjectAssessment(obj.name, level, rationale, "vlm")
+        n = self.client.requests - before
+        raise VLMAnswerError(obj.name, f"no valid answer after {self.config.max_answer_attempts} attempt(s): {last}", None, n)
+
+    def assess(self, scene: Scene) -> RiskReport:
+        hits0, req0 = self.cache_hits, self.client.requests
+        out = tuple(self.assess_object(o) for o in scene.objects)
+        info = {
+            "model": self.config.model,
+            "base_url": self.config.base_url,
+            "prompt_version": PROMPT_VERSION,
+            "requests": self.client.requests - req0,
+            "cache_hits": self.cache_hits - hits0,
+            "default_level": int(self.default_level),
+        }
+        return RiskReport(self.name, out, info)
