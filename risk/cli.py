@@ -13,17 +13,34 @@ from pathlib import Path
 from casco_robot.errors import CascoError
 from casco_robot.scene import load_scene, save_scene
 from risk.cache import AssessmentCache
-from risk.estimators import DEFAULT_LEVEL, LabelTableEstimator, ManualEstimator
+from risk.estimators import DEFAULT_LEVEL, FallbackChain, LabelTableEstimator, ManualEstimator
 from risk.labels import LabelTable
 from risk.levels import RiskLevel, RiskWeights
 from risk.report import apply_report, format_risk_table
 from risk.vlm import VLMConfig, VLMEstimator
 
 
+ESTIMATORS = ("table", "manual", "vlm")
+
+
+def _estimator_list(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in ESTIMATORS]
+    if not names or bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"invalid estimator {text!r}; choose from {', '.join(ESTIMATORS)} or a comma-separated chain of distinct ones")
+    return names
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="casco-robot risk", description="Assess the semantic risk of every movable object of a scene.")
     p.add_argument("scene", help="scene directory (or its scene.json)")
-    p.add_argument("--estimator", choices=("table", "manual", "vlm"), default="table", help="table: shipped label table (default, offline); manual: levels in the scene file; vlm: OpenAI-compatible endpoint")
+    p.add_argument(
+        "--estimator",
+        type=_estimator_list,
+        default=["table"],
+        help="table: shipped label table (default, offline); manual: levels in the scene file; vlm: OpenAI-compatible endpoint; "
+        "a comma-separated chain such as manual,table or table,vlm asks each next estimator only about the previous one's fallbacks",
+    )
     p.add_argument("--default-level", default=str(int(DEFAULT_LEVEL)), help="level for objects with no usable label/crop: 0..4 or a name (default: 2 medium)")
     p.add_argument("--labels", help="a custom label table (TOML or JSON) instead of the shipped one")
     p.add_argument("--missing", choices=("error", "default"), default="error", help="manual estimator: objects without a level are an error (default) or get the default level")
@@ -45,15 +62,19 @@ def risk_main(argv: list[str] | None = None) -> int:
         weights = RiskWeights.parse(args.weights) if args.weights else RiskWeights()
         default_level = RiskLevel.parse(args.default_level)
         cache = None
-        if args.estimator == "table":
-            table = LabelTable.load(args.labels) if args.labels else None
-            estimator = LabelTableEstimator(table, default_level)
-        elif args.estimator == "manual":
-            estimator = ManualEstimator(args.missing, default_level)
-        else:
-            config = VLMConfig.from_env(base_url=args.vlm_base_url, model=args.vlm_model, timeout_s=args.vlm_timeout)
-            cache = AssessmentCache.load(args.cache) if args.cache and Path(args.cache).is_file() else AssessmentCache()
-            estimator = VLMEstimator(config, cache, default_level)
+        chain = []
+        for k, kind in enumerate(args.estimator):
+            last = k == len(args.estimator) - 1
+            if kind == "table":
+                table = LabelTable.load(args.labels) if args.labels else None
+                chain.append(LabelTableEstimator(table, default_level))
+            elif kind == "manual":
+                chain.append(ManualEstimator(args.missing if last else "default", default_level))
+            else:
+                config = VLMConfig.from_env(base_url=args.vlm_base_url, model=args.vlm_model, timeout_s=args.vlm_timeout)
+                cache = AssessmentCache.load(args.cache) if args.cache and Path(args.cache).is_file() else AssessmentCache()
+                chain.append(VLMEstimator(config, cache, default_level))
+        estimator = chain[0] if len(chain) == 1 else FallbackChain(chain)
         try:
             report = estimator.assess(scene)
         finally:

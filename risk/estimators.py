@@ -84,3 +84,42 @@ class ManualEstimator:
             else:
                 out.append(ObjectAssessment(o.name, RiskLevel(o.risk_level), o.risk_rationale or "set in the scene file", "manual", never_disturb=o.never_disturb))
         return RiskReport(self.name, tuple(out), {"default_level": int(self.default_level)})
+
+
+@dataclass
+class FallbackChain:
+    """Estimators tried in order: each one assesses only the objects the previous ones fell back on.
+
+    E.g. ``FallbackChain([ManualEstimator(missing="default"), LabelTableEstimator()])`` keeps
+    the levels written in the scene file and fills the rest from the table; ``[table, vlm]``
+    asks the VLM only about labels the table does not know. The last estimator's fallbacks
+    stand as the report's fallbacks.
+    """
+
+    estimators: list
+    name: str = field(default="", init=False)
+
+    def __post_init__(self):
+        if not self.estimators:
+            from casco_robot.errors import ConfigError
+
+            raise ConfigError("FallbackChain needs at least one estimator")
+        self.name = "+".join(e.name for e in self.estimators)
+
+    def assess(self, scene: Scene) -> RiskReport:
+        from dataclasses import replace
+
+        final: dict[str, object] = {}
+        info: dict[str, object] = {}
+        todo = list(scene.objects)
+        for k, est in enumerate(self.estimators):
+            if not todo:
+                break
+            rep = est.assess(replace(scene, objects=todo))
+            info.update({f"{est.name}.{key}": v for key, v in rep.info.items()})
+            last = k == len(self.estimators) - 1
+            for a in rep.assessments:
+                if a.source != "default" or last:
+                    final[a.name] = a
+            todo = [o for o in todo if o.name not in final]
+        return RiskReport(self.name, tuple(final[o.name] for o in scene.objects), info)

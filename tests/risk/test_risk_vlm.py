@@ -354,3 +354,35 @@ def test_parse_answer_accepts(content, expected):
 def test_parse_answer_rejects(content, problem):
     with pytest.raises(_BadAnswer, match=problem):
         parse_answer(content)
+
+
+def test_cli_vlm_reads_key_from_env_and_keeps_a_cache(vlm, logs, tmp_path, monkeypatch, capsys):
+    from casco_robot.scene import load_scene, save_scene
+    from risk.cli import risk_main
+
+    s = vlm(answer(3, "Glass, may shatter."))
+    path = save_scene(make_scene([("vase", "vase", crop(20))]), tmp_path / "scene")
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.setenv("CASCO_VLM_API_KEY", KEY)
+    cache = tmp_path / "cache.json"
+    argv = [str(path), "--estimator", "vlm", "--vlm-base-url", s.base_url, "--vlm-model", "test-vlm", "--cache", str(cache), "--save"]
+    assert risk_main(argv) == 0
+    assert risk_main(argv) == 0  # second run answered from the cache file
+    out, err = capsys.readouterr()
+    assert "Glass, may shatter." in out and "vlm (cached)" in out
+    assert len(s.requests) == 1
+    assert load_scene(path).objects[0].risk_level == 3
+    assert KEY not in (path / "scene.json").read_text() and KEY not in cache.read_text()
+    assert_key_safe(s, logs, out, err)
+
+
+def test_chain_asks_the_vlm_only_about_what_the_table_does_not_know(vlm, logs):
+    from risk import FallbackChain, LabelTableEstimator
+
+    s = vlm(answer(1, "A closed cardboard parcel."))
+    scene = make_scene([("mug", "mug", crop(30)), ("seg_7", "unknown", crop(31)), ("seg_8", "object", None)])
+    rep = FallbackChain([LabelTableEstimator(), VLMEstimator(config(s))]).assess(scene)
+    assert [a.source for a in rep.assessments] == ["table", "vlm", "default"]
+    assert rep.fallbacks == ("seg_8",) and rep["seg_7"].level == RiskLevel.LOW
+    assert len(s.requests) == 1 and rep.info["vlm.requests"] == 1
+    assert_key_safe(s, logs)
