@@ -237,3 +237,11 @@ def test_format_risk_table_lists_every_object_level_and_rationale():
     assert "2 medium" in row and "default" in row and "yes" in row
     assert "default level used for 1 object(s)" in lines[-1] and "thing" in lines[-1]
     assert "not assessed" in format_risk_table(scene)
+
+
+def test_docs_list_every_shipped_category_with_its_level():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "risk.md").read_text()
+    for c in LabelTable.load().categories:
+        assert f"| {int(c.level)} {c.level.label} | {c.name} |" in doc, f"docs/risk.md misses category '{c.name}'"
