@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import http.client
 import ipaddress
 import json
 import logging
@@ -127,7 +128,10 @@ class VLMConfig:
     - ``max_answer_attempts``: requests allowed per object for a valid answer (malformed or out-of-range answers are retried).
     - ``http_retries``: extra attempts after HTTP 5xx/429 (and timeouts if ``retry_on_timeout``).
     - ``retry_backoff_s``: first backoff between HTTP retries, doubled each time.
-    - ``json_mode``: send ``response_format: {"type": "json_object"}``; dropped for the session if the server rejects it with HTTP 400.
+    - ``json_mode``: send ``response_format: {"type": "json_object"}``. A server that rejects a request
+      with HTTP 400 naming ``response_format``, ``max_tokens`` or ``temperature`` gets it again without
+      that parameter (``max_completion_tokens`` instead of ``max_tokens``), remembered for the session;
+      an unexplained 400 drops json mode once, then is an error.
     - ``temperature``, ``max_tokens``: sampling controls (0 for reproducibility).
     - ``max_image_side``: crops larger than this (pixels) are downscaled before sending.
     """
@@ -270,6 +274,8 @@ class ChatClient:
     def __init__(self, config: VLMConfig):
         self.config = config
         self.json_mode = config.json_mode
+        self.send_temperature = True
+        self.tokens_param = "max_tokens"
         self.requests = 0
         host = urllib.parse.urlsplit(config.url).hostname
         proxy = urllib.request.ProxyHandler({}) if _is_loopback(host) else urllib.request.ProxyHandler()
@@ -289,10 +295,28 @@ class ChatClient:
         return h
 
     def _body(self, messages: list) -> bytes:
-        body = {"model": self.config.model, "messages": messages, "temperature": self.config.temperature, "max_tokens": self.config.max_tokens}
+        body = {"model": self.config.model, "messages": messages, self.tokens_param: self.config.max_tokens}
+        if self.send_temperature:
+            body["temperature"] = self.config.temperature
         if self.json_mode:
             body["response_format"] = {"type": "json_object"}
         return json.dumps(body).encode("utf-8")
+
+    def _adapt(self, detail: str, object_name: str) -> bool:
+        """Drop a request parameter the server says it does not take; False if there is nothing left to drop."""
+        text = detail.lower()
+        change = None
+        if "response_format" in text and self.json_mode:
+            self.json_mode, change = False, "without response_format"
+        elif "max_tokens" in text and self.tokens_param == "max_tokens":
+            self.tokens_param, change = "max_completion_tokens", "with max_completion_tokens"
+        elif "temperature" in text and self.send_temperature:
+            self.send_temperature, change = False, "without temperature"
+        elif self.json_mode:
+            self.json_mode, change = False, "without response_format"
+        if change:
+            log.warning("VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying %s", object_name, detail, change)
+        return change is not None
 
     def complete(self, messages: list, object_name: str) -> str:
         """The assistant message content for ``messages``; raises VLM*Error naming ``object_name``.
@@ -312,6 +336,7 @@ class ChatClient:
             problem: str | None = None
             status: int | None = None
             kind = "http"
+            wait = backoff
             try:
                 with self._opener.open(req, timeout=cfg.timeout_s) as resp:
                     raw = resp.read()
@@ -325,11 +350,12 @@ class ChatClient:
                 detail = self.redact(" ".join(detail.split()))[:_EXCERPT]
                 if 300 <= e.code < 400:
                     raise VLMConnectionError(object_name, f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address", e.code, attempts) from None
-                if e.code == 400 and self.json_mode:
-                    log.warning("VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying without response_format", object_name, detail)
-                    self.json_mode = False
+                if e.code == 400 and self._adapt(detail, object_name):
                     continue
                 problem = f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}" if detail else f"HTTP {e.code} {self.redact(str(e.reason))}"
+                retry_after = (e.headers.get("Retry-After") or "").strip() if e.headers else ""
+                if retry_after.isdigit():  # the server knows best when it will take requests again
+                    wait = max(backoff, min(float(retry_after), 60.0))
                 if not (e.code >= 500 or e.code == 429):
                     raise VLMHTTPError(object_name, f"{problem} from {cfg.url}", e.code, attempts) from None
             except (TimeoutError, socket.timeout) as e:
@@ -339,13 +365,13 @@ class ChatClient:
                     kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s (connect)"
                 else:
                     raise VLMConnectionError(object_name, f"cannot reach {cfg.url}: {self.redact(str(e.reason))}", None, attempts) from None
-            except (ConnectionError, OSError) as e:  # reset or closed mid-answer: transient
-                kind, problem = "connection", f"connection failed: {self.redact(str(e)) or type(e).__name__}"
+            except (ConnectionError, OSError, http.client.HTTPException) as e:  # reset or cut off mid-answer: transient
+                kind, problem = "connection", f"connection failed: {type(e).__name__} {self.redact(str(e))}".rstrip()
             retryable = kind != "timeout" or cfg.retry_on_timeout
             if retryable and transient_left > 0:
                 transient_left -= 1
-                log.warning("VLM request for object '%s' failed (%s); retrying in %.2g s", object_name, problem, backoff)
-                time.sleep(backoff)
+                log.warning("VLM request for object '%s' failed (%s); retrying in %.2g s", object_name, problem, wait)
+                time.sleep(wait)
                 backoff *= 2
                 continue
             msg = f"{problem} from {cfg.url} after {attempts} attempt(s)"

@@ -79,7 +79,7 @@ class ScriptedVLM:
                         ).encode()
                         self.send_response(200)
                         self.send_header("Content-Type", "application/json")
-                    self.send_header("Content-Length", str(len(data)))
+                    self.send_header("Content-Length", str(step.get("length", len(data))))
                     self.end_headers()
                     self.wfile.write(data)
                 except (BrokenPipeError, ConnectionResetError):
@@ -211,10 +211,16 @@ def test_http_500_errors_after_retries_with_status_and_never_echoes_the_key(vlm,
     assert_key_safe(s, logs, msg)
 
 
-def test_http_500_then_good_answer_recovers(vlm, logs):
-    s = vlm({"status": 503, "body": "busy"}, answer(4, "Expensive electronics."))
-    rep = VLMEstimator(config(s)).assess(make_scene([("laptop", "laptop", crop(5))]))
-    assert rep["laptop"].level == RiskLevel.CRITICAL and len(s.requests) == 2
+def test_transient_failures_then_good_answer_recovers(vlm, logs):
+    s = vlm(
+        {"status": 503, "body": "busy"},
+        {"status": 429, "body": "slow down", "headers": {"Retry-After": "0"}},
+        {"raw": b'{"choi', "length": 200},  # connection cut mid-answer
+        answer(4, "Expensive electronics."),
+    )
+    rep = VLMEstimator(config(s, http_retries=3)).assess(make_scene([("laptop", "laptop", crop(5))]))
+    assert rep["laptop"].level == RiskLevel.CRITICAL and len(s.requests) == 4
+    assert logs.text.count("retrying in") == 3
     assert_key_safe(s, logs)
 
 
@@ -242,6 +248,24 @@ def test_server_without_json_mode_gets_the_request_again_without_response_format
     assert "response_format" in s.requests[0]["body"]
     assert all("response_format" not in r["body"] for r in s.requests[1:])  # remembered for the session
     assert len(s.requests) == 3
+    assert_key_safe(s, logs)
+
+
+def test_http_400_naming_parameters_adapts_the_request_then_fails_when_nothing_is_left(vlm, logs):
+    s = vlm(
+        {"status": 400, "body": "Unsupported parameter: 'max_tokens'; use 'max_completion_tokens'"},
+        {"status": 400, "body": "temperature: only the default (1) is supported"},
+        answer(2, "Ceramic."),
+    )
+    rep = VLMEstimator(config(s)).assess(make_scene([("bowl", "bowl", crop(14))]))
+    assert rep["bowl"].level == RiskLevel.MEDIUM
+    b = [r["body"] for r in s.requests]
+    assert "max_tokens" in b[0] and "max_completion_tokens" in b[1] and "max_tokens" not in b[1]
+    assert "temperature" in b[1] and "temperature" not in b[2] and "response_format" in b[2]
+    s2 = vlm({"status": 400, "body": "image input is not supported by this model"})
+    with pytest.raises(VLMHTTPError, match="'bowl'.*HTTP 400.*image input is not supported"):
+        VLMEstimator(config(s2)).assess(make_scene([("bowl", "bowl", crop(14))]))
+    assert len(s2.requests) == 2  # json mode dropped once, then the error
     assert_key_safe(s, logs)
 
 
