@@ -159,6 +159,8 @@ class VLMConfig:
             raise ConfigError(f"VLM base_url must be an http:// or https:// URL, got {self.base_url!r} (set {ENV_BASE_URL} or --vlm-base-url)")
         if u.username or u.password:
             raise ConfigError(f"VLM base_url must not contain credentials; put the key in {ENV_API_KEY}")
+        if u.query or u.fragment:
+            raise ConfigError("VLM base_url must not have a query string or fragment ('/chat/completions' is appended to its path)")
         if not isinstance(self.model, str) or not self.model.strip():
             raise ConfigError(f"VLM model must be a non-empty string, got {self.model!r} (set {ENV_MODEL} or --vlm-model)")
         for name in ("timeout_s", "max_tokens", "max_image_side"):

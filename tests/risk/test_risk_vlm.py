@@ -346,6 +346,10 @@ def test_config_from_env_hides_the_key():
     with pytest.raises(ConfigError, match="must not contain credentials") as ei:
         VLMConfig(base_url=f"https://user:{KEY}@h/v1", model="m")
     assert KEY not in str(ei.value)
+    with pytest.raises(ConfigError, match="query string"):
+        VLMConfig(base_url=f"https://h/v1?key={KEY}", model="m")
+    with pytest.raises(ConfigError, match="http:// or https://"):
+        VLMConfig(base_url="ftp://h/v1", model="m")
 
 
 @pytest.mark.parametrize(
