@@ -7,7 +7,7 @@ from typing import Literal
 
 from casco_robot.scene import Scene
 from risk.errors import RiskNotAssessedError
-from risk.labels import LabelTable, is_generic_label
+from risk.labels import LabelTable, is_generic_label, normalize_label
 from risk.levels import RiskLevel
 from risk.report import ObjectAssessment, RiskReport
 
@@ -50,7 +50,8 @@ class LabelTableEstimator:
                 out.append(default_assessment(o.name, o.label, self.default_level, "label not in the label table"))
                 continue
             c = m.category
-            out.append(ObjectAssessment(o.name, c.level, f"{c.rationale} (label '{o.label}' matched '{c.name}')", "table"))
+            same = normalize_label(o.label) == normalize_label(c.name)
+            out.append(ObjectAssessment(o.name, c.level, c.rationale if same else f"{c.rationale} (label '{o.label}' read as '{c.name}')", "table"))
         return RiskReport(self.name, tuple(out), {"label_table": self.table.source, "default_level": int(self.default_level)})
 
 

@@ -164,5 +164,5 @@ def format_risk_table(scene: Scene, report: RiskReport | None = None, weights: R
     out = [f"risk of scene '{scene.name}'" + (f" (estimator: {report.estimator})" if report is not None else ""), line(header)]
     out += [line(r) for r in rows]
     if report is not None and report.fallbacks:
-        out.append(f"default level used for {len(report.fallbacks)} object(s) with no usable label or crop: {', '.join(report.fallbacks)}")
+        out.append(f"default level used for {len(report.fallbacks)} object(s) the estimator could not assess: {', '.join(report.fallbacks)}")
     return "\n".join(out).rstrip() + "\n"

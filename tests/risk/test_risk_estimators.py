@@ -245,3 +245,9 @@ def test_docs_list_every_shipped_category_with_its_level():
     doc = (Path(__file__).resolve().parents[2] / "docs" / "risk.md").read_text()
     for c in LabelTable.load().categories:
         assert f"| {int(c.level)} {c.level.label} | {c.name} |" in doc, f"docs/risk.md misses category '{c.name}'"
+
+
+def test_table_rationale_says_how_an_unusual_label_was_read():
+    rep = LabelTableEstimator().assess(make_scene([("a", "Wine_Glasses_3", None, False), ("b", "tumbler", None, False)]))
+    assert "read as" not in rep["a"].rationale
+    assert rep["b"].rationale.endswith("(label 'tumbler' read as 'wine glass')")
