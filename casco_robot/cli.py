@@ -64,10 +64,31 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("scene", help="scene directory or scene.json")
     e.add_argument("--mjcf", required=True, help="output .xml path")
     e.set_defaults(func=_cmd_scene_export)
+
+    for name, (_, help_text) in _delegated().items():
+        sub.add_parser(name, help=help_text, add_help=False)  # listed in --help; parsed by its package
     return p
 
 
+def _delegated() -> dict[str, tuple[str, str]]:
+    """Subcommands whose parser lives with their package: name -> (module:function, help)."""
+    return {
+        "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
+    }
+
+
+def _run_delegated(name: str, argv: list[str]) -> int:
+    import importlib
+
+    target, _ = _delegated()[name]
+    mod, fn = target.split(":")
+    return int(getattr(importlib.import_module(mod), fn)(argv) or 0)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in _delegated():
+        return _run_delegated(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

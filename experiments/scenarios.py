@@ -33,9 +33,9 @@ CATEGORIES: tuple[Category, ...] = (
     Category("book", "box", (0.07, 0.05, 0.02), 0.4, 0.5, 1, (0.55, 0.15, 0.2, 1)),
     Category("soda can", "cylinder", (0.033, 0.06), 0.35, 0.5, 2, (0.85, 0.1, 0.1, 1)),
     Category("bowl", "cylinder", (0.06, 0.03), 0.3, 0.6, 2, (0.95, 0.95, 0.9, 1)),
-    Category("mug", "cylinder", (0.04, 0.05), 0.3, 0.6, 3, (0.2, 0.5, 0.3, 1)),
+    Category("mug", "cylinder", (0.04, 0.05), 0.3, 0.6, 2, (0.2, 0.5, 0.3, 1)),
     Category("glass bottle", "cylinder", (0.035, 0.11), 0.5, 0.4, 3, (0.3, 0.75, 0.5, 0.8)),
-    Category("wine glass", "cylinder", (0.035, 0.08), 0.15, 0.4, 4, (0.85, 0.9, 0.95, 0.6)),
+    Category("wine glass", "cylinder", (0.035, 0.08), 0.15, 0.4, 3, (0.85, 0.9, 0.95, 0.6)),
 )
 
 TABLE_TOP_Z = 0.0

@@ -28,3 +28,12 @@ def test_optimal_agreement_flags_disagreement():
     recs = [_rec(0, "casco_dijkstra", 3), _rec(0, "casco_hmcr", 3), _rec(1, "casco_dijkstra", 3), _rec(1, "casco_hmcr", 4)]
     agree, total, bad = optimal_agreement(recs)
     assert (agree, total) == (1, 2) and "tabletop/1" in bad[0]
+
+
+def test_scenario_categories_carry_the_label_tables_levels():
+    from experiments.scenarios import CATEGORIES
+    from risk.labels import LabelTable
+
+    table = LabelTable.load()
+    for c in CATEGORIES:
+        assert int(table.match(c.label).category.level) == c.risk_level, c.label
