@@ -1,0 +1,312 @@
+"""Plan execution with discrepancy-triggered replanning (the paper's section of that name).
+
+For each edge of the plan the executor times the straight joint segment with the shared time
+law, checks it, sends it to the backend, observes the arrangement and compares it with the
+plan's prediction. When the largest object error exceeds the threshold delta (position, or
+rotation), it replans from the current vertex with the observed arrangement; the objects
+already displaced count as paid, so the new plan is not charged for them again. The paid set is
+the union of what the observations show out of tolerance of the episode start and what the
+executed edges' predicted direct/cascade sets say (an object may have been displaced and come
+back within tolerance, which an observation after the edge cannot see).
+
+The planner is reached only through two plain things: a :class:`Plan` and a ``replan``
+callable ``(current_vertex, observed_arrangement, paid_mask) -> Plan | None``. Object sets are
+bitmasks over the scene's objects (bit i = object i), as in :mod:`planning.transition`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError, ConfigError
+from casco_robot.scene import Arrangement
+from casco_robot.timing import time_edge
+from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
+from planning.transition import bits, mask_of
+
+
+class ExecutionError(CascoError):
+    """Execution stopped early (backend fault, bad plan). ``report`` holds what was done up to then."""
+
+    def __init__(self, message: str, report: "ExecutionReport"):
+        super().__init__(message)
+        self.report = report
+
+
+@dataclass
+class Plan:
+    """What the executor needs from a planner's result.
+
+    ``vertices``: the roadmap path v_0..v_n. ``vertex_configs``: (N, 7) joint configurations of
+    all roadmap vertices (indexed by vertex id). ``predicted``: the predicted arrangement after
+    each edge (n entries). ``direct`` / ``cascade``: the predicted A_e / B_e bitmasks per edge.
+    ``cost``: the planner's objective value (informational).
+    """
+
+    vertices: list[int]
+    vertex_configs: np.ndarray
+    predicted: list[Arrangement]
+    direct: list[int]
+    cascade: list[int]
+    cost: float = math.nan
+
+    def __post_init__(self):
+        self.vertices = [int(v) for v in self.vertices]
+        self.vertex_configs = np.asarray(self.vertex_configs, dtype=float)
+        if not self.vertices:
+            raise ConfigError("plan has no vertices")
+        if self.vertex_configs.ndim != 2 or self.vertex_configs.shape[1] != 7:
+            raise ConfigError(f"plan vertex_configs must have shape (N, 7), got {self.vertex_configs.shape}")
+        n = len(self.vertices) - 1
+        for name in ("predicted", "direct", "cascade"):
+            if len(getattr(self, name)) != n:
+                raise ConfigError(f"plan has {n} edges but {len(getattr(self, name))} entries in '{name}'")
+        bad = [v for v in self.vertices if not 0 <= v < len(self.vertex_configs)]
+        if bad:
+            raise ConfigError(f"plan vertices {bad} are not roadmap vertices (0..{len(self.vertex_configs) - 1})")
+
+    @property
+    def num_edges(self) -> int:
+        return len(self.vertices) - 1
+
+    def edge(self, k: int) -> tuple[int, int]:
+        return self.vertices[k], self.vertices[k + 1]
+
+
+Replanner = Callable[[int, Arrangement, int], "Plan | None"]
+
+
+@dataclass
+class ExecutorOptions:
+    """Settings of the executor.
+
+    ``speed_factor``: the time law's speed factor (must equal the planner's, so what was
+    predicted is what is executed). ``discrepancy_position`` (m) / ``discrepancy_rotation``
+    (rad): the threshold delta on the largest object error against the prediction.
+    ``displacement_position`` / ``displacement_rotation``: the displacement tolerance against the
+    episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
+    ``log_rate_hz``: rate of robot poses logged to Rerun. ``check``: the trajectory check.
+    ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex.
+    """
+
+    speed_factor: float = 0.5
+    discrepancy_position: float = 0.02
+    discrepancy_rotation: float = math.radians(15.0)
+    displacement_position: float = 0.01
+    displacement_rotation: float = math.radians(10.0)
+    max_replans: int = 3
+    log_rate_hz: float = 30.0
+    check: TrajectoryCheck | None = None
+    start_tolerance: float = 1e-2
+
+
+@dataclass
+class EdgeRecord:
+    """One executed edge: what was commanded and how the observation compared with the prediction."""
+
+    index: int  # position in the execution (0, 1, ... across replans)
+    edge: tuple[int, int]
+    start_time: float  # s on the execution clock (sum of executed trajectory durations)
+    duration: float  # s, the timed trajectory's
+    wall_time: float  # s spent in the backend's follow (real time on hardware)
+    position_error: float  # max over objects of |observed - predicted| (m); nan without observation
+    rotation_error: float  # rad
+    worst_object: int  # index of the object with the largest position error (-1 without observation)
+    predicted_displaced: int  # A_e | B_e of the plan
+
+
+@dataclass
+class ReplanRecord:
+    """One replan: why (which object, how far off) and what came of it."""
+
+    after_edge: int  # EdgeRecord.index of the edge whose outcome triggered it
+    vertex: int
+    object_index: int
+    object_name: str
+    position_error: float
+    rotation_error: float
+    paid: int  # bitmask handed to the replanner
+    new_plan_edges: int | None  # None: the replanner found no plan
+    wall_time: float
+
+    @property
+    def reason(self) -> str:
+        return f"{self.object_name} is {self.position_error * 100:.1f} cm / {math.degrees(self.rotation_error):.1f} deg off the prediction"
+
+
+@dataclass
+class ExecutionReport:
+    """The outcome of one run.
+
+    ``status``: "reached_goal", "replan_limit" (delta exceeded again after ``max_replans``),
+    "no_plan" (the replanner found none), or "fault" (the backend stopped; see ``error``).
+    ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
+    start after any edge; ``realized_risk``: the sum of their risks.
+    """
+
+    status: str
+    edges: list[EdgeRecord] = field(default_factory=list)
+    replans: list[ReplanRecord] = field(default_factory=list)
+    displaced: int = 0
+    displaced_names: list[str] = field(default_factory=list)
+    realized_risk: float = 0.0
+    predicted_paid: int = 0
+    start_arrangement: Arrangement | None = None
+    final_arrangement: Arrangement | None = None
+    final_vertex: int = -1
+    execution_time: float = 0.0
+    error: str | None = None
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.status == "reached_goal"
+
+
+class Executor:
+    """Runs plans on a backend (see the module docstring).
+
+    ``risks``: r_i per object in scene order. ``object_names``: for reports (default "object i").
+    ``rerun``: a casco_robot.rerun_log.RerunLog (robot motion, predicted vs observed, events on
+    the ``time`` timeline); ``robot`` (casco_robot.robot.Robot) and ``base_T`` (4x4 world pose of
+    the robot base) are needed only to log robot poses.
+    """
+
+    def __init__(self, backend: RobotBackend, risks: Sequence[float], object_names: Sequence[str] | None = None, options: ExecutorOptions | None = None, rerun=None, robot=None, base_T: np.ndarray | None = None):
+        self.backend = backend
+        self.risks = np.asarray(risks, dtype=float)
+        if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
+            raise ConfigError(f"risks must be a vector of finite values >= 0, got {risks}")
+        self.object_names = list(object_names) if object_names is not None else [f"object {i}" for i in range(len(self.risks))]
+        if len(self.object_names) != len(self.risks):
+            raise ConfigError(f"{len(self.object_names)} object names for {len(self.risks)} risks")
+        self.options = options or ExecutorOptions()
+        if self.options.max_replans < 0:
+            raise ConfigError(f"max_replans must be >= 0, got {self.options.max_replans}")
+        self.rerun = rerun if rerun is not None and getattr(rerun, "enabled", False) else None
+        self.robot = robot
+        self.base_T = base_T
+
+    def risk_of(self, mask: int) -> float:
+        return float(sum(self.risks[i] for i in bits(mask)))
+
+    def run(self, plan: Plan, replan: Replanner, start_arrangement: Arrangement | None = None) -> ExecutionReport:
+        """Execute ``plan``; replan with ``replan`` on discrepancies. Raises ExecutionError on a fault (``.report`` attached).
+
+        ``start_arrangement``: the episode-start arrangement displacement is measured from
+        (default: observed now, before moving).
+        """
+        o = self.options
+        b = self.backend
+        x0 = start_arrangement if start_arrangement is not None else b.observe_arrangement()
+        if x0 is not None and len(x0) != len(self.risks):
+            raise ConfigError(f"start arrangement has {len(x0)} objects but {len(self.risks)} risks were given")
+        report = ExecutionReport(status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0)
+        q_now = b.read_joints()
+        off = np.abs(q_now - plan.vertex_configs[plan.vertices[0]]).max()
+        if off > o.start_tolerance:
+            raise ExecutionError(f"robot is {off:.4f} rad from the plan's first vertex {plan.vertices[0]} (tolerance {o.start_tolerance} rad)", report)
+        clock = 0.0
+        k = 0
+        while k < plan.num_edges:
+            u, v = plan.edge(k)
+            trajectory = time_edge(plan.vertex_configs[u], plan.vertex_configs[v], o.speed_factor)
+            try:
+                # Checked here too, so a bad edge is refused before the backend is even asked.
+                validate_trajectory(trajectory, b.read_joints(), o.check)
+            except CascoError as e:
+                report.status, report.error = "fault", f"edge {u}->{v} refused: {e}"
+                self._finish(report, clock)
+                raise ExecutionError(report.error, report) from e
+            wall0 = time.perf_counter()
+            try:
+                b.follow(trajectory)
+            except (BackendError, CascoError) as e:
+                report.status, report.error = "fault", f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}"
+                self._safe_stop()
+                self._event(clock, report.error, "ERROR")
+                self._finish(report, clock)
+                raise ExecutionError(report.error, report) from e
+            wall = time.perf_counter() - wall0
+            self._log_motion(trajectory, clock)
+            clock += trajectory.duration
+            report.final_vertex = v
+            report.predicted_paid |= plan.direct[k] | plan.cascade[k]
+            observed = b.observe_arrangement()
+            rec = EdgeRecord(len(report.edges), (u, v), clock - trajectory.duration, trajectory.duration, wall, math.nan, math.nan, -1, plan.direct[k] | plan.cascade[k])
+            report.edges.append(rec)
+            if observed is None:  # blind backend: follow the plan open loop
+                self._event(clock, f"edge {u}->{v}: no observation, continuing open loop", "WARN")
+                k += 1
+                continue
+            report.final_arrangement = observed
+            if x0 is not None:
+                report.displaced |= mask_of(np.nonzero(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))[0])
+            predicted = plan.predicted[k]
+            dp, dr = observed.deviation(predicted)
+            worst = int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
+            rec.position_error = float(dp.max(initial=0.0))
+            rec.rotation_error = float(dr.max(initial=0.0))
+            rec.worst_object = worst
+            if self.rerun is not None:
+                self.rerun.log_predicted_vs_observed(clock, predicted, observed)
+                self.rerun.log_arrangement(observed)
+            if worst < 0 or (dp[worst] <= o.discrepancy_position and dr[worst] <= o.discrepancy_rotation):
+                k += 1
+                continue
+            # Discrepancy above delta: replan from here, with what is already displaced as paid.
+            if len(report.replans) >= o.max_replans:
+                report.status = "replan_limit"
+                report.error = f"discrepancy after edge {u}->{v} ({self.object_names[worst]} {dp[worst] * 100:.1f} cm, {math.degrees(dr[worst]):.1f} deg off) but the {o.max_replans} allowed replans are used up"
+                self._event(clock, report.error, "ERROR")
+                self._finish(report, clock)
+                return report
+            paid = report.displaced | report.predicted_paid
+            wall0 = time.perf_counter()
+            new_plan = replan(v, observed, paid)
+            rp = ReplanRecord(rec.index, v, worst, self.object_names[worst], float(dp[worst]), float(dr[worst]), paid, None if new_plan is None else new_plan.num_edges, time.perf_counter() - wall0)
+            report.replans.append(rp)
+            self._event(clock, f"replanning at vertex {v}: {rp.reason}; paid {[self.object_names[i] for i in bits(paid)]}", "WARN")
+            if new_plan is None:
+                report.status, report.error = "no_plan", f"replanner found no plan from vertex {v} after: {rp.reason}"
+                self._finish(report, clock)
+                return report
+            if new_plan.vertices[0] != v:
+                report.status, report.error = "fault", f"replanner returned a plan starting at vertex {new_plan.vertices[0]}, not at the current vertex {v}"
+                self._finish(report, clock)
+                raise ExecutionError(report.error, report)
+            plan, k = new_plan, 0
+        report.status = "reached_goal"
+        self._finish(report, clock)
+        return report
+
+    # ------------------------------------------------------------------ helpers
+
+    def _finish(self, report: ExecutionReport, clock: float) -> None:
+        report.execution_time = clock
+        report.displaced_names = [self.object_names[i] for i in bits(report.displaced)]
+        report.realized_risk = self.risk_of(report.displaced)
+        self._event(clock, f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}")
+
+    def _safe_stop(self) -> None:
+        try:
+            self.backend.stop()
+        except CascoError:
+            pass  # the fault being reported is the one that matters
+
+    def _event(self, clock: float, text: str, level: str = "INFO") -> None:
+        if self.rerun is not None:
+            self.rerun.log_event(clock, text, level)
+
+    def _log_motion(self, trajectory, clock: float) -> None:
+        if self.rerun is None or self.robot is None:
+            return
+        t = trajectory.times(self.options.log_rate_hz)
+        q = trajectory.sample(t)[0]
+        for tk, qk in zip(t, q):
+            self.rerun.at_time(clock + float(tk))
+            self.rerun.log_robot(self.robot, qk, self.base_T)

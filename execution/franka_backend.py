@@ -1,0 +1,178 @@
+"""Real Franka backend on the official ``pylibfranka`` bindings (optional extra ``casco-robot[franka]``).
+
+A trajectory is checked in full before the control loop starts (:func:`validate_trajectory`
+at 1 kHz, then the exact command stream once more), and every command is checked again right
+before it is written. The stream starts where the arm really is: the small offset between the
+measured joints and the edge's first vertex is blended out along the path parameter,
+``q_cmd(t) = q(t) + (1 - s(t)) (q_measured - q_u)``, so the first command equals the current
+position (libfranka rejects a jump) and the edge still ends exactly at q_v. Any exception in the
+control loop stops the arm, puts the backend in fault state and is re-raised as BackendError.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from casco_robot.errors import TrajectoryError
+from casco_robot.robot import Q_MAX, Q_MIN
+from casco_robot.scene import Arrangement
+from casco_robot.timing import EdgeTrajectory, Limits, check_limits
+from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+
+NOT_INSTALLED = "pylibfranka is not installed: pip install casco-robot[franka]"
+
+
+class FrankaUnavailable(BackendError):
+    """pylibfranka is missing, or no robot answers at the given address."""
+
+
+def import_pylibfranka():
+    """The ``pylibfranka`` module, or FrankaUnavailable saying how to install it."""
+    try:
+        return importlib.import_module("pylibfranka")
+    except ImportError as e:
+        raise FrankaUnavailable(f"{NOT_INSTALLED} ({e})") from e
+
+
+@dataclass
+class FrankaOptions:
+    """Settings of the Franka backend.
+
+    ``realtime``: "enforce" (libfranka refuses to run without a real-time kernel) or "ignore".
+    ``controller``: the robot's internal controller tracking the joint positions,
+    "joint_impedance" or "cartesian_impedance".
+    ``check``: the pre-motion check (None = full Panda limits at 1 kHz).
+    ``collision_thresholds``: (lower torque 7, upper torque 7, lower force 6, upper force 6)
+    passed to ``set_collision_behavior`` at connection, or None to keep the robot's settings.
+    ``final_tolerance``: largest joint error (rad) at the end of a trajectory before the motion
+    counts as failed (the arm was held back, for example by an unexpectedly heavy object).
+    """
+
+    realtime: str = "enforce"
+    controller: str = "joint_impedance"
+    check: TrajectoryCheck | None = None
+    collision_thresholds: tuple | None = None
+    final_tolerance: float = 0.02
+
+
+class FrankaBackend:
+    """A Franka Panda reached through libfranka's FCI at ``address``.
+
+    ``observer()`` returns the observed arrangement (camera + perception); without one the
+    backend cannot see objects and ``observe_arrangement`` returns None. ``module`` replaces the
+    imported pylibfranka (tests inject a fake). Counters: ``follow_calls``, ``executed``,
+    ``commands_sent`` (control-loop writes in total), ``faulted`` (message or None).
+    """
+
+    def __init__(self, address: str, options: FrankaOptions | None = None, observer: Callable[[], Arrangement | None] | None = None, module=None):
+        self.franka = module if module is not None else import_pylibfranka()
+        self.address = address
+        self.options = options or FrankaOptions()
+        self.observer = observer
+        o, fr = self.options, self.franka
+        if o.realtime not in ("enforce", "ignore"):
+            raise BackendError(f"FrankaOptions.realtime must be 'enforce' or 'ignore', got {o.realtime!r}")
+        if o.controller not in ("joint_impedance", "cartesian_impedance"):
+            raise BackendError(f"FrankaOptions.controller must be 'joint_impedance' or 'cartesian_impedance', got {o.controller!r}")
+        rt = fr.RealtimeConfig.kEnforce if o.realtime == "enforce" else fr.RealtimeConfig.kIgnore
+        self._mode = fr.ControllerMode.JointImpedance if o.controller == "joint_impedance" else fr.ControllerMode.CartesianImpedance
+        try:
+            self.robot = fr.Robot(address, rt)
+        except Exception as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
+            raise FrankaUnavailable(f"no Franka robot reachable at address {address!r}: {type(e).__name__}: {e}") from e
+        if o.collision_thresholds is not None:
+            self.robot.set_collision_behavior(*[list(map(float, x)) for x in o.collision_thresholds])
+        self.faulted: str | None = None
+        self.follow_calls = 0
+        self.executed = 0
+        self.commands_sent = 0
+
+    # ------------------------------------------------------------------ state
+
+    def read_joints(self) -> np.ndarray:
+        return np.array(self.robot.read_once().q, dtype=float)
+
+    def observe_arrangement(self) -> Arrangement | None:
+        return self.observer() if self.observer is not None else None
+
+    def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
+        move_to(self, q, speed_factor)
+
+    def stop(self) -> None:
+        try:
+            self.robot.stop()
+        except Exception as e:
+            raise BackendError(f"Franka at {self.address!r} did not accept stop(): {type(e).__name__}: {e}") from e
+
+    def reset(self) -> None:
+        """Run libfranka's automatic error recovery and clear the fault state (the operator's decision)."""
+        try:
+            self.robot.automatic_error_recovery()
+        except Exception as e:
+            raise BackendError(f"error recovery failed on the Franka at {self.address!r}: {type(e).__name__}: {e}") from e
+        self.faulted = None
+
+    # ------------------------------------------------------------------ motion
+
+    def command_stream(self, trajectory: EdgeTrajectory, q_measured: np.ndarray) -> np.ndarray:
+        """The 1 kHz joint-position commands for ``trajectory`` from ``q_measured``, checked against the limits."""
+        check = self.options.check or TrajectoryCheck()
+        t, q, _, _, _ = validate_trajectory(trajectory, q_measured, check)
+        offset = np.asarray(q_measured, dtype=float) - q[0]
+        s, sd, sdd, sddd = trajectory.path_parameter(t)
+        d = trajectory.delta
+        cmd = q + np.outer(1.0 - s, offset)
+        # Exact derivatives of the blended stream: the offset term only subtracts (s', s'', s''') * offset.
+        derivs = [np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd)]
+        bad = check_limits(cmd, *derivs, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
+        if bad:
+            raise TrajectoryError(f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}")
+        return cmd
+
+    def follow(self, trajectory: EdgeTrajectory) -> None:
+        """Stream ``trajectory`` in libfranka's 1 kHz loop. TrajectoryError: nothing moved. BackendError: the arm stopped on a fault."""
+        self.follow_calls += 1
+        if self.faulted is not None:
+            raise BackendError(f"Franka at {self.address!r} is in fault state ({self.faulted}); call reset() after checking the robot")
+        q_measured = self.read_joints()
+        cmd = self.command_stream(trajectory, q_measured)
+        rate = (self.options.check or TrajectoryCheck()).rate_hz
+        v_step = Limits.panda(1.0).velocity / rate * (1.0 + 1e-6)
+        fr = self.franka
+        self.executed += 1
+        last = len(cmd) - 1
+        elapsed, k_prev = 0.0, 0
+        try:
+            control = self.robot.start_joint_position_control(self._mode)
+            while True:
+                _, period = control.readOnce()
+                elapsed += period.to_sec()
+                k = min(int(round(elapsed * rate)), last)
+                q_k = cmd[k]
+                # Last line of defence: a command the pre-check did not see (index arithmetic gone wrong) is never written.
+                if np.any(q_k < Q_MIN) or np.any(q_k > Q_MAX) or np.any(np.abs(q_k - cmd[k_prev]) > v_step * max(k - k_prev, 1)):
+                    raise TrajectoryError(f"command {k} failed the per-cycle limit check")
+                command = fr.JointPositions(q_k.tolist())
+                if k == last:
+                    command.motion_finished = True
+                control.writeOnce(command)
+                self.commands_sent += 1
+                k_prev = k
+                if k == last:
+                    break
+        except Exception as e:
+            self.faulted = f"{type(e).__name__}: {e}"
+            try:
+                self.robot.stop()
+            except Exception as stop_error:  # report both; the original fault is what matters
+                self.faulted += f" (stop() also failed: {stop_error})"
+            raise BackendError(f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}") from e
+        q_end = self.read_joints()
+        err = np.abs(q_end - trajectory.q_end)
+        if err.max() > self.options.final_tolerance:
+            self.faulted = f"arm ended {err.max():.3f} rad from the trajectory's end (joint {int(err.argmax()) + 1})"
+            raise BackendError(f"Franka at {self.address!r}: {self.faulted}")
