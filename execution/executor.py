@@ -152,7 +152,7 @@ class ExecutionReport:
     status: str
     edges: list[EdgeRecord] = field(default_factory=list)
     replans: list[ReplanRecord] = field(default_factory=list)
-    displaced: int = 0
+    displaced: int = 0  # only as complete as the observations (see ``observed_edges``)
     displaced_names: list[str] = field(default_factory=list)
     realized_risk: float = 0.0
     predicted_paid: int = 0
@@ -160,6 +160,7 @@ class ExecutionReport:
     final_arrangement: Arrangement | None = None
     final_vertex: int = -1
     execution_time: float = 0.0
+    observed_edges: int = 0  # edges after which the backend returned an observation
     error: str | None = None
 
     @property
@@ -214,8 +215,8 @@ class Executor:
         k = 0
         while k < plan.num_edges:
             u, v = plan.edge(k)
-            trajectory = time_edge(plan.vertex_configs[u], plan.vertex_configs[v], o.speed_factor)
             try:
+                trajectory = time_edge(plan.vertex_configs[u], plan.vertex_configs[v], o.speed_factor)
                 # Checked here too, so a bad edge is refused before the backend is even asked.
                 validate_trajectory(trajectory, b.read_joints(), o.check)
             except CascoError as e:
@@ -244,6 +245,7 @@ class Executor:
                 k += 1
                 continue
             report.final_arrangement = observed
+            report.observed_edges += 1
             if x0 is not None:
                 report.displaced |= mask_of(np.nonzero(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))[0])
             predicted = plan.predicted[k]

@@ -164,12 +164,14 @@ class FrankaBackend:
                 k_prev = k
                 if k == last:
                     break
-        except Exception as e:
+        except BaseException as e:  # also Ctrl-C: the arm must never be left with a half-streamed motion
             self.faulted = f"{type(e).__name__}: {e}"
             try:
                 self.robot.stop()
             except Exception as stop_error:  # report both; the original fault is what matters
                 self.faulted += f" (stop() also failed: {stop_error})"
+            if not isinstance(e, Exception):
+                raise
             raise BackendError(f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}") from e
         q_end = self.read_joints()
         err = np.abs(q_end - trajectory.q_end)

@@ -26,9 +26,10 @@ class ControlException(RuntimeError):
 class FakeArm:
     """Joint state plus everything written to it. ``fail_after`` cycles of a motion, the next write raises ControlException."""
 
-    def __init__(self, q, fail_after: int | None = None):
+    def __init__(self, q, fail_after: int | None = None, fail_with: BaseException | None = None):
         self.q = np.array(q, dtype=float)
         self.fail_after = fail_after
+        self.fail_with = fail_with  # raised instead of the reflex ControlException
         self.written: list[np.ndarray] = []  # every command of every motion
         self.finished_flags: list[bool] = []
         self.motions_started = 0
@@ -76,6 +77,8 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
         def writeOnce(self, command):
             arm = self.arm
             if arm.fail_after is not None and self.cycles >= arm.fail_after:
+                if arm.fail_with is not None:
+                    raise arm.fail_with
                 raise ControlException("libfranka: Move command aborted: motion aborted by reflex! ['joint_motion_generator_velocity_discontinuity']")
             self.cycles += 1
             arm.written.append(np.array(command.q))

@@ -120,8 +120,8 @@ def test_franka_backend_with_no_robot_at_the_address_names_it(monkeypatch):
         FrankaBackend("10.0.0.7")
 
 
-def _franka(q, fail_after=None):
-    arm = fake_pylibfranka.FakeArm(q, fail_after)
+def _franka(q, fail_after=None, fail_with=None):
+    arm = fake_pylibfranka.FakeArm(q, fail_after, fail_with)
     return FrankaBackend("robot", FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})), arm
 
 
@@ -163,3 +163,11 @@ def test_franka_control_exception_stops_and_refuses_further_motion():
     assert len(arm.written) == 200 and arm.motions_started == 1
     fb.reset()
     assert arm.recoveries == 1 and fb.faulted is None
+
+
+def test_franka_interrupt_mid_stream_stops_the_arm_and_propagates():
+    q = vertex_configs()
+    fb, arm = _franka(q[1], fail_after=50, fail_with=KeyboardInterrupt())
+    with pytest.raises(KeyboardInterrupt):
+        fb.follow(time_edge(q[1], q[2], 0.5))
+    assert arm.stops == 1 and "KeyboardInterrupt" in fb.faulted and len(arm.written) == 50

@@ -155,3 +155,17 @@ def test_bad_inputs_are_named(believed):
     with pytest.raises(ExecutionError, match="from the plan's first vertex 0"):
         Executor(backend, RISKS).run(plan, lambda v, x, z: None)
     assert backend.executed == 0
+
+
+def test_plan_edge_beyond_the_joint_limits_is_refused_before_anything_moves(believed):
+    scene, x0, _, plan = believed
+    q = vertex_configs().copy()
+    q[1, 3] = 0.5  # joint 4's upper limit is -0.0698
+    bad = Plan(plan.vertices, q, plan.predicted, plan.direct, plan.cascade)
+    sim = SimulatedBackend(scene)
+    backend = Recording(sim)
+    qpos = sim.data.qpos.copy()
+    with pytest.raises(ExecutionError, match=r"edge 0->1 refused: .*joints \[4\]") as err:
+        Executor(backend, RISKS).run(bad, lambda v, x, z: None)
+    assert backend.calls == [] and sim.executed == 0 and np.array_equal(sim.data.qpos, qpos) and sim.time == 0.0
+    assert err.value.report.status == "fault" and err.value.report.edges == []
