@@ -143,7 +143,7 @@ class ReplanRecord:
 class ExecutionReport:
     """The outcome of one run.
 
-    ``status``: "reached_goal", "replan_limit" (delta exceeded again after ``max_replans``),
+    ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
     "no_plan" (the replanner found none), or "fault" (the backend stopped; see ``error``).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
     start after any edge; ``realized_risk``: the sum of their risks.
@@ -249,6 +249,10 @@ class Executor:
             if x0 is not None:
                 report.displaced |= mask_of(np.nonzero(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))[0])
             predicted = plan.predicted[k]
+            if len(observed) != len(predicted):
+                report.status, report.error = "fault", f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}"
+                self._finish(report, clock)
+                raise ExecutionError(report.error, report)
             dp, dr = observed.deviation(predicted)
             worst = int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
             rec.position_error = float(dp.max(initial=0.0))
@@ -258,6 +262,10 @@ class Executor:
                 self.rerun.log_predicted_vs_observed(clock, predicted, observed)
                 self.rerun.log_arrangement(observed)
             if worst < 0 or (dp[worst] <= o.discrepancy_position and dr[worst] <= o.discrepancy_rotation):
+                k += 1
+                continue
+            if k == plan.num_edges - 1:  # at the goal nothing is left to replan; the edge record keeps the error
+                self._event(clock, f"discrepancy at the goal: {self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction", "WARN")
                 k += 1
                 continue
             # Discrepancy above delta: replan from here, with what is already displaced as paid.

@@ -125,20 +125,24 @@ def test_backend_fault_mid_edge_stops_cleanly_with_no_further_commands(believed)
         sim.move_to(vertex_configs()[2])
 
 
-def test_replan_limit_and_no_plan_are_reported(believed):
+def test_replan_limit_no_plan_and_discrepancy_at_the_goal(believed):
     scene, x0, rollout, plan = believed
-    # a plan that predicts the block never moves: every push looks like a discrepancy
+    # a plan that predicts the block never moves: the push looks like a discrepancy
     wrong = Plan(plan.vertices, plan.vertex_configs, [x0, x0, x0], plan.direct, plan.cascade)
-
-    def stubborn(vertex, observed, paid):
-        i = ROUTE.index(vertex)
-        return Plan(ROUTE[i:], plan.vertex_configs, [x0] * (len(ROUTE) - 1 - i), [0] * (len(ROUTE) - 1 - i), [0] * (len(ROUTE) - 1 - i))
-
-    report = Executor(SimulatedBackend(scene), RISKS, options=ExecutorOptions(max_replans=1)).run(wrong, stubborn)
-    assert report.status == "replan_limit" and len(report.replans) == 1 and "replans are used up" in report.error
+    report = Executor(SimulatedBackend(scene), RISKS, options=ExecutorOptions(max_replans=0)).run(wrong, lambda v, x, z: pytest.fail("replanned"))
+    assert report.status == "replan_limit" and report.replans == [] and "0 allowed replans are used up" in report.error
+    assert report.final_vertex == 2 and len(report.edges) == 2
     report = Executor(SimulatedBackend(scene), RISKS).run(wrong, lambda v, x, z: None)
     assert report.status == "no_plan" and report.replans[0].new_plan_edges is None and report.final_vertex == 2
     assert report.realized_risk == RISKS[0]
+
+    def stubborn(vertex, observed, paid):  # keeps predicting the start arrangement
+        n = len(ROUTE) - 1 - ROUTE.index(vertex)
+        return Plan(ROUTE[ROUTE.index(vertex) :], plan.vertex_configs, [x0] * n, [0] * n, [0] * n)
+
+    # the stubborn plan is off again after its last edge: at the goal that is recorded, not replanned
+    report = Executor(SimulatedBackend(scene), RISKS, options=ExecutorOptions(max_replans=1)).run(wrong, stubborn)
+    assert report.status == "reached_goal" and len(report.replans) == 1 and report.edges[-1].position_error > 0.02
 
 
 def test_bad_inputs_are_named(believed):
