@@ -11,7 +11,6 @@ from casco_robot.timing import Limits, check_limits
 from execution.backend import BackendError
 from execution.executor import ExecutionError, Executor, ExecutorOptions, Plan
 from execution.sim_backend import Perturbation, SimOptions, SimulatedBackend
-from planning.transition import bits
 from tests.execution.helpers import POS_TOL, RISKS, ROT_TOL, RemainingPathReplanner, Rollout, make_scene, vertex_configs
 
 ROUTE = [0, 1, 2, 3]
