@@ -132,3 +132,46 @@ def look_at_board_poses(
 
 
 __all__ = ["BoardRenderer", "RenderOptions", "look_at_board_poses", "noise_image", "invert"]
+
+
+@dataclass
+class SyntheticRig:
+    """A robot + camera + board with known truth, for tests and the accuracy benchmark.
+
+    T_camera / T_board are the truth in the hand-eye model's terms (see calibration.handeye):
+    eye-to-hand: T_base_camera / T_flange_board; eye-in-hand: T_flange_camera / T_base_board.
+    """
+
+    setup: str
+    spec: CharucoBoardSpec
+    intrinsics: Intrinsics
+    T_camera: np.ndarray
+    T_board: np.ndarray
+
+    @classmethod
+    def default(cls, setup: str, spec: CharucoBoardSpec | None = None, intrinsics: Intrinsics | None = None) -> SyntheticRig:
+        spec = spec or CharucoBoardSpec()
+        intrinsics = intrinsics or Intrinsics(1280, 720, 920.0, 918.0, 641.3, 358.2)
+        rot = lambda v: cv2.Rodrigues(np.asarray(v, dtype=float))[0]  # noqa: E731
+        if setup == "eye-to-hand":
+            # Camera 1.3 m in front of the base looking back and down; board 6 cm off the flange.
+            R_cam = rot([0.0, 0.0, np.pi / 2]) @ rot([-np.pi / 2 - 0.5, 0.0, 0.0])
+            T_camera = make_transform(R_cam, [1.3, 0.1, 0.7])
+            T_board = make_transform(rot([0.05, -0.1, 0.3]), [-0.14, -0.10, 0.06])
+        elif setup == "eye-in-hand":
+            # Wrist camera offset from the flange axis; board lying on the table.
+            T_camera = make_transform(rot([0.02, -0.03, -np.pi / 4]), [0.055, -0.02, 0.04])
+            T_board = make_transform(rot([0.0, 0.0, 0.4]), [0.45, -0.1, 0.01])
+        else:
+            raise ValueError(f"unknown setup {setup!r}")
+        return cls(setup, spec, intrinsics, T_camera, T_board)
+
+    def flange_pose(self, T_camera_board: np.ndarray) -> np.ndarray:
+        """The flange pose at which the camera sees the board at T_camera_board (C = X^-1 M Y)."""
+        M = self.T_camera @ T_camera_board @ invert(self.T_board)
+        return M if self.setup == "eye-to-hand" else invert(M)
+
+    def camera_board(self, T_base_flange: np.ndarray) -> np.ndarray:
+        """The board pose the camera sees with the flange at T_base_flange."""
+        M = T_base_flange if self.setup == "eye-to-hand" else invert(T_base_flange)
+        return invert(self.T_camera) @ M @ self.T_board
