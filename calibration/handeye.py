@@ -68,6 +68,8 @@ class HandEyeOptions:
         outlier_factor: a view is an outlier if its residual exceeds outlier_factor * median ...
         outlier_min_position_mm, outlier_min_rotation_deg: ... and also these floors, so that
             a set of uniformly good views is never thinned.
+        outlier_max_position_mm, outlier_max_rotation_deg: a view above these is always an
+            outlier, however bad the median is (so mostly-bad data cannot vote itself in).
         max_outlier_fraction: at most this fraction of the views may be dropped as outliers;
             needing more means the data is inconsistent and calibration fails.
     """
@@ -79,12 +81,17 @@ class HandEyeOptions:
     outlier_factor: float = 3.0
     outlier_min_position_mm: float = 3.0
     outlier_min_rotation_deg: float = 0.3
+    outlier_max_position_mm: float = 10.0
+    outlier_max_rotation_deg: float = 1.0
     max_outlier_fraction: float = 0.34
 
     def __post_init__(self) -> None:
         self.method = str(self.method).upper()
         if self.method not in METHODS:
             raise ConfigError(f"hand-eye method {self.method!r} is unknown; valid: {', '.join(METHODS)}")
+        if not (self.outlier_min_position_mm <= self.outlier_max_position_mm
+                and self.outlier_min_rotation_deg <= self.outlier_max_rotation_deg):
+            raise ConfigError("outlier_min_* thresholds must not exceed outlier_max_*")
         if self.min_views < 3:
             raise ConfigError(f"min_views must be >= 3, got {self.min_views}")
 
@@ -346,8 +353,8 @@ def calibrate_hand_eye(
         res = view_residuals(setup, X, Y, active, center, intrinsics)
         pos = np.array([r.position_mm for r in res])
         rot = np.array([r.rotation_deg for r in res])
-        thr_pos = max(opts.outlier_factor * float(np.median(pos)), opts.outlier_min_position_mm)
-        thr_rot = max(opts.outlier_factor * float(np.median(rot)), opts.outlier_min_rotation_deg)
+        thr_pos = float(np.clip(opts.outlier_factor * np.median(pos), opts.outlier_min_position_mm, opts.outlier_max_position_mm))
+        thr_rot = float(np.clip(opts.outlier_factor * np.median(rot), opts.outlier_min_rotation_deg, opts.outlier_max_rotation_deg))
         score = np.maximum(pos / thr_pos, rot / thr_rot)
         worst = int(np.argmax(score))
         if score[worst] <= 1.0:

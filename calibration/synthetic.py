@@ -131,7 +131,6 @@ def look_at_board_poses(
     return poses
 
 
-__all__ = ["BoardRenderer", "RenderOptions", "look_at_board_poses", "noise_image", "invert"]
 
 
 @dataclass
@@ -175,3 +174,30 @@ class SyntheticRig:
         """The board pose the camera sees with the flange at T_base_flange."""
         M = T_base_flange if self.setup == "eye-to-hand" else invert(T_base_flange)
         return invert(self.T_camera) @ M @ self.T_board
+
+
+def synthetic_views(
+    rig: SyntheticRig,
+    n_views: int,
+    rng: np.random.Generator,
+    *,
+    n_garbage: int = 0,
+    render: RenderOptions | None = None,
+    occluded_fraction: float = 0.3,
+) -> list:
+    """n_views rendered board views of the rig (a fraction of them partially occluded) plus
+    n_garbage noise images named ``garbage_<k>``, interleaved. Returns CapturedView objects."""
+    from calibration.views import CapturedView
+
+    base = render or RenderOptions()
+    occluding = BoardRenderer(rig.spec, rig.intrinsics, RenderOptions(**{**base.__dict__, "occlusion": base.occlusion or 0.06}))
+    clean = BoardRenderer(rig.spec, rig.intrinsics, RenderOptions(**{**base.__dict__, "occlusion": 0.0}))
+    views = []
+    for i, C in enumerate(look_at_board_poses(rig.spec, n_views, rng)):
+        renderer = occluding if rng.uniform() < occluded_fraction else clean
+        views.append(CapturedView(f"view_{i:03d}", renderer.render(C, rng), rig.flange_pose(C)))
+    for k in range(n_garbage):
+        T = views[int(rng.integers(len(views)))].T_base_flange if views else np.eye(4)
+        pos = int(rng.integers(len(views) + 1))
+        views.insert(pos, CapturedView(f"garbage_{k}", noise_image(rig.intrinsics, rng), T.copy()))
+    return views
