@@ -39,6 +39,7 @@ class CalibrationResult:
     """Everything a calibration run found.
 
     rejected: (view name, reason) for views not used at all (no board, too few corners, bad PnP).
+    observations: the detected views handed to hand-eye (kept so `resolve` can try another method).
     hand_eye.dropped: views used for detection but dropped as hand-eye outliers.
     intrinsics_rms_px: reprojection RMS of intrinsics calibration, None if intrinsics were given.
     """
@@ -49,6 +50,7 @@ class CalibrationResult:
     hand_eye: HandEyeResult
     rejected: list[tuple[str, str]]
     intrinsics_rms_px: float | None = None
+    observations: list[HandEyeObservation] = field(default_factory=list, repr=False)
     created: str = field(default_factory=lambda: dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"))
 
     @property
@@ -73,6 +75,11 @@ class CalibrationResult:
             self.setup, self.T_camera.copy(), self.intrinsics, self.hand_eye.method,
             self.summary(), self.created, self.hand_eye.T_board.copy(), self.board,
         )
+
+    def resolve(self, options: HandEyeOptions) -> CalibrationResult:
+        """The same detections solved again with other hand-eye options (e.g. another method)."""
+        he = calibrate_hand_eye(self.observations, self.setup, options=options, intrinsics=self.intrinsics, board_center=self.board.center)
+        return CalibrationResult(self.setup, self.board, self.intrinsics, he, list(self.rejected), self.intrinsics_rms_px, self.observations)
 
     def report(self) -> str:
         """Human-readable report: solution, residuals per view, and every view left out and why."""
@@ -153,7 +160,7 @@ def calibrate_views(
     if len(observations) < opts.hand_eye.min_views:
         raise CalibrationError(_too_few(len(observations), rejected, "solve hand-eye", opts.hand_eye.min_views))
     result = calibrate_hand_eye(observations, setup, options=opts.hand_eye, intrinsics=intrinsics, board_center=board.center)
-    return CalibrationResult(setup, board, intrinsics, result, rejected, intrinsics_rms)
+    return CalibrationResult(setup, board, intrinsics, result, rejected, intrinsics_rms, observations)
 
 
 def _too_few(n: int, rejected: list[tuple[str, str]], what: str, need: int = 3) -> str:

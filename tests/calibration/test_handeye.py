@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration.calibrate import CalibrationOptions, calibrate_views
+from calibration.calibrate import calibrate_views
 from calibration.errors import CalibrationError
 from calibration.handeye import (
     METHODS,
@@ -35,18 +35,18 @@ def errors(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
 
 @pytest.fixture(scope="module", params=SETUPS)
 def scenario(request):
-    """18 rendered views (noise, blur, some partially occluded) and 3 garbage frames."""
+    """18 rendered views (noise, blur, some partially occluded) and 3 garbage frames, detected once."""
     rig = SyntheticRig.default(request.param)
     views = synthetic_views(rig, 18, np.random.default_rng(11), n_garbage=3, render=RENDER, occluded_fraction=0.35)
-    return rig, views
+    detected = calibrate_views(views, rig.setup, board=rig.spec, intrinsics=rig.intrinsics)
+    return rig, views, detected
 
 
 @pytest.mark.parametrize("refine", [True, False], ids=["refined", "closed-form"])
 @pytest.mark.parametrize("method", METHODS)
 def test_recovers_truth_with_garbage_views(scenario, method, refine):
-    rig, views = scenario
-    opts = CalibrationOptions(hand_eye=HandEyeOptions(method=method, refine=refine))
-    result = calibrate_views(views, rig.setup, board=rig.spec, intrinsics=rig.intrinsics, options=opts)
+    rig, views, detected = scenario
+    result = detected.resolve(HandEyeOptions(method=method, refine=refine))
     dpos, drot = errors(result.T_camera, rig.T_camera)
     assert dpos < POS_TOL_MM and drot < ROT_TOL_DEG, (dpos, drot)
     # The board transform solved alongside is also right.
@@ -75,7 +75,7 @@ def test_closed_form_math_is_exact_on_noise_free_poses():
 
 
 def test_wrong_robot_pose_is_dropped_as_outlier(scenario):
-    rig, views = scenario
+    rig, views, _ = scenario
     bad = [CapturedView(v.name, v.image, v.T_base_flange.copy()) for v in views]
     target = next(v for v in bad if v.name == "view_004")
     # A flange pose 25 mm and 1.5 deg off (e.g. a stale joint reading).
