@@ -62,6 +62,9 @@ class HandEyeOptions:
         method: closed-form solver, one of METHODS (TSAI, PARK, HORAUD, ANDREFF, DANIILIDIS
             via cv2.calibrateHandEye; SHAH, LI via cv2.calibrateRobotWorldHandEye).
         refine: refine the closed-form answer by minimising corner reprojection error.
+        robot_position_sigma_mm, robot_rotation_deg: expected per-view error of the flange
+            poses (forward kinematics); the refinement weighs image against robot evidence
+            with them. Set both to 0 to treat the robot poses as exact.
         min_views: fewest usable views accepted (3 gives the two independent motions needed).
         min_rotation_deg: the largest relative rotation between any two flange poses must
             exceed this, and the rotation axes must not all be parallel.
@@ -76,6 +79,8 @@ class HandEyeOptions:
 
     method: str = "PARK"
     refine: bool = True
+    robot_position_sigma_mm: float = 0.5
+    robot_rotation_sigma_deg: float = 0.05
     min_views: int = 3
     min_rotation_deg: float = 5.0
     outlier_factor: float = 3.0
@@ -265,28 +270,83 @@ def refine_reprojection(
     Y: np.ndarray,
     observations: Sequence[HandEyeObservation],
     intrinsics: Intrinsics,
+    *,
+    robot_sigma: tuple[float, float] | None = (0.5e-3, np.radians(0.05)),
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Jointly refine X and Y by minimising the reprojection error of every corner in every view."""
-    M = robot_motions(setup, [o.T_base_flange for o in observations])
+    """Jointly refine X and Y by minimising the reprojection error of every corner in every view.
+
+    robot_sigma = (metres, radians): the flange poses are not exact (forward kinematics, joint
+    readings), so each view gets a small flange-frame correction with a Gaussian prior of that
+    size, and the pixel error is weighted by the noise the PnP fits show. This is the maximum
+    likelihood estimate under both noise sources; treating the robot as exact (None) lets
+    robot error leak into the weakly observed depth direction.
+    """
+    F = [np.asarray(o.T_base_flange, dtype=float) for o in observations]
     K, dist = intrinsics.camera_matrix, intrinsics.dist_coeffs
     obj = [np.asarray(o.object_points, dtype=np.float64) for o in observations]
     img = [np.asarray(o.image_points, dtype=np.float64) for o in observations]
+    n = len(observations)
+    with_robot = robot_sigma is not None
 
+    # Pixel noise from the single-view PnP fits (corrected for the 6 fitted parameters).
+    sq, dof = 0.0, 0
+    for o, i, C in zip(obj, img, (o.T_camera_board for o in observations)):
+        rvec, tvec = to_rvec_tvec(C)
+        proj, _ = cv2.projectPoints(o, rvec, tvec, K, dist)
+        sq += float(np.sum((proj.reshape(-1, 2) - i) ** 2))
+        dof += max(2 * len(o) - 6, 1)
+    sigma_px = max(np.sqrt(sq / dof), 0.05)
+
+    # Perturbations local to the initial solution keep the problem well scaled (a rotation about
+    # the base origin would swing a camera 1 m away through large translations).
     def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return from_rvec_tvec(p[0:3], p[3:6]), from_rvec_tvec(p[6:9], p[9:12])
+        return X @ from_rvec_tvec(p[0:3], p[3:6]), Y @ from_rvec_tvec(p[6:9], p[9:12])
+
+    def view_residual(k: int, X_inv: np.ndarray, Yp: np.ndarray, d: np.ndarray | None) -> np.ndarray:
+        Fk = F[k] if d is None else F[k] @ from_rvec_tvec(d[:3], d[3:])
+        m = Fk if setup == "eye-to-hand" else invert(Fk)
+        rvec, tvec = to_rvec_tvec(X_inv @ m @ Yp)
+        proj, _ = cv2.projectPoints(obj[k], rvec, tvec, K, dist)
+        return (proj.reshape(-1, 2) - img[k]).ravel() / sigma_px
+
+    prior_scale = None if not with_robot else np.array([1 / robot_sigma[1]] * 3 + [1 / robot_sigma[0]] * 3)
+
+    def deltas(p: np.ndarray) -> list[np.ndarray | None]:
+        return [p[12 + 6 * k : 18 + 6 * k] for k in range(n)] if with_robot else [None] * n
 
     def residual(p: np.ndarray) -> np.ndarray:
         Xp, Yp = unpack(p)
         X_inv = invert(Xp)
-        out = []
-        for m, o, i in zip(M, obj, img):
-            rvec, tvec = to_rvec_tvec(X_inv @ m @ Yp)
-            proj, _ = cv2.projectPoints(o, rvec, tvec, K, dist)
-            out.append((proj.reshape(-1, 2) - i).ravel())
+        out = [view_residual(k, X_inv, Yp, d) for k, d in enumerate(deltas(p))]
+        if with_robot:
+            out.append((p[12:].reshape(n, 6) * prior_scale).ravel())
         return np.concatenate(out)
 
-    p0 = np.concatenate([*to_rvec_tvec(X), *to_rvec_tvec(Y)])
-    sol = least_squares(residual, p0, method="lm", x_scale="jac")
+    rows = np.cumsum([0] + [2 * len(o) for o in obj])
+    n_img = int(rows[-1])
+
+    def jacobian(p: np.ndarray) -> np.ndarray:
+        # Forward differences, block-sparse: view k depends on X, Y and its own correction only.
+        h = 1e-7
+        r0 = residual(p)
+        J = np.zeros((len(r0), len(p)))
+        for j in range(12):
+            q = p.copy()
+            q[j] += h
+            J[:, j] = (residual(q) - r0) / h
+        if with_robot:
+            Xp, Yp = unpack(p)
+            X_inv = invert(Xp)
+            for k, d in enumerate(deltas(p)):
+                for j in range(6):
+                    dq = d.copy()
+                    dq[j] += h
+                    J[rows[k] : rows[k + 1], 12 + 6 * k + j] = (view_residual(k, X_inv, Yp, dq) - r0[rows[k] : rows[k + 1]]) / h
+            J[n_img:, 12:] = np.diag(np.tile(prior_scale, n))
+        return J
+
+    p0 = np.zeros(12 + (6 * n if with_robot else 0))
+    sol = least_squares(residual, p0, jac=jacobian, method="lm", x_scale="jac")
     return unpack(sol.x)
 
 
@@ -342,6 +402,9 @@ def calibrate_hand_eye(
     can_refine = opts.refine and intrinsics is not None and all(
         o.object_points is not None and o.image_points is not None for o in active
     )
+    robot_sigma = None
+    if opts.robot_position_sigma_mm > 0 and opts.robot_rotation_sigma_deg > 0:
+        robot_sigma = (opts.robot_position_sigma_mm / 1000.0, float(np.radians(opts.robot_rotation_sigma_deg)))
     max_dropped = int(np.floor(opts.max_outlier_fraction * len(active)))
     dropped: list[tuple[str, str]] = []
     outliers: list[HandEyeObservation] = []
@@ -349,7 +412,7 @@ def calibrate_hand_eye(
         check_motion_diversity([o.name for o in active], [o.T_base_flange for o in active], opts.min_rotation_deg)
         X, Y = solve_closed_form(setup, opts.method, [o.T_base_flange for o in active], [o.T_camera_board for o in active])
         if can_refine:
-            X, Y = refine_reprojection(setup, X, Y, active, intrinsics)
+            X, Y = refine_reprojection(setup, X, Y, active, intrinsics, robot_sigma=robot_sigma)
         res = view_residuals(setup, X, Y, active, center, intrinsics)
         pos = np.array([r.position_mm for r in res])
         rot = np.array([r.rotation_deg for r in res])

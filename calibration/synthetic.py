@@ -184,9 +184,14 @@ def synthetic_views(
     n_garbage: int = 0,
     render: RenderOptions | None = None,
     occluded_fraction: float = 0.3,
+    flange_noise: tuple[float, float] = (0.0, 0.0),
 ) -> list:
     """n_views rendered board views of the rig (a fraction of them partially occluded) plus
-    n_garbage noise images named ``garbage_<k>``, interleaved. Returns CapturedView objects."""
+    n_garbage noise images named ``garbage_<k>``, interleaved. Returns CapturedView objects.
+
+    flange_noise: (metres, radians) std. dev. of the error added to each recorded flange pose,
+    standing in for forward-kinematics error (the image is rendered at the true pose).
+    """
     from calibration.views import CapturedView
 
     base = render or RenderOptions()
@@ -195,7 +200,11 @@ def synthetic_views(
     views = []
     for i, C in enumerate(look_at_board_poses(rig.spec, n_views, rng)):
         renderer = occluding if rng.uniform() < occluded_fraction else clean
-        views.append(CapturedView(f"view_{i:03d}", renderer.render(C, rng), rig.flange_pose(C)))
+        F = rig.flange_pose(C)
+        if flange_noise[0] > 0 or flange_noise[1] > 0:
+            dR, _ = cv2.Rodrigues(rng.normal(0.0, flange_noise[1], 3))
+            F = F @ make_transform(dR, rng.normal(0.0, flange_noise[0], 3))
+        views.append(CapturedView(f"view_{i:03d}", renderer.render(C, rng), F))
     for k in range(n_garbage):
         T = views[int(rng.integers(len(views)))].T_base_flange if views else np.eye(4)
         pos = int(rng.integers(len(views) + 1))

@@ -148,3 +148,22 @@ def test_bad_options_name_valid_values():
     assert HandEyeOptions(method="tsai").method == "TSAI"
     T = make_transform(np.eye(3), [1, 2, 3])
     assert np.allclose(invert(T) @ T, np.eye(4))
+
+
+def test_refinement_with_exact_robot_model(scenario):
+    """Robot poses treated as exact (no per-view correction) is the other refinement mode."""
+    rig, _, detected = scenario
+    result = detected.resolve(HandEyeOptions(robot_position_sigma_mm=0.0, robot_rotation_sigma_deg=0.0))
+    assert result.hand_eye.refined
+    dpos, drot = errors(result.T_camera, rig.T_camera)
+    assert dpos < POS_TOL_MM and drot < ROT_TOL_DEG
+
+
+def test_residuals_are_reported_per_view(scenario):
+    rig, views, detected = scenario
+    s = detected.summary()
+    names = {r["name"] for r in s["per_view"]}
+    assert names == {r.name for r in detected.hand_eye.residuals}
+    assert all(r["position_mm"] < 1.0 and r["rotation_deg"] < 0.2 for r in s["per_view"] if r["status"] == "used")
+    assert s["views_used"] == len(detected.hand_eye.used)
+    assert {r["name"] for r in s["rejected"]} >= {v.name for v in views if v.name.startswith("garbage")}
