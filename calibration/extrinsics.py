@@ -33,6 +33,7 @@ from calibration.board import CharucoBoardSpec
 from calibration.errors import CalibrationError, CalibrationFormatError
 from calibration.handeye import METHODS, SETUPS
 from calibration.intrinsics import Intrinsics
+from calibration.transforms import is_rigid
 from calibration.views import parse_intrinsics, parse_transform, write_json_atomic
 from casco_robot.errors import CascoError
 
@@ -94,6 +95,11 @@ def save_extrinsics(path: str | os.PathLike, extrinsics: Extrinsics) -> Path:
     e = extrinsics
     if e.setup not in SETUPS:
         raise CascoError(f"save_extrinsics: setup {e.setup!r} is unknown; valid: {', '.join(SETUPS)}")
+    for name, T in (("T_camera", e.T_camera), ("T_board", e.T_board)):
+        if T is not None and not is_rigid(np.asarray(T, dtype=float), tol=1e-6):
+            raise CascoError(f"save_extrinsics: {name} is not a rigid 4x4 transform")
+    if e.method not in METHODS:
+        raise CascoError(f"save_extrinsics: method {e.method!r} is unknown; valid: {', '.join(METHODS)}")
     doc: dict[str, Any] = {
         "format": EXTRINSICS_FORMAT,
         "version": EXTRINSICS_VERSION,

@@ -97,6 +97,8 @@ class HandEyeOptions:
         if not (self.outlier_min_position_mm <= self.outlier_max_position_mm
                 and self.outlier_min_rotation_deg <= self.outlier_max_rotation_deg):
             raise ConfigError("outlier_min_* thresholds must not exceed outlier_max_*")
+        if self.robot_position_sigma_mm < 0 or self.robot_rotation_sigma_deg < 0:
+            raise ConfigError("robot_position_sigma_mm and robot_rotation_sigma_deg must be >= 0")
         if self.min_views < 3:
             raise ConfigError(f"min_views must be >= 3, got {self.min_views}")
 

@@ -12,6 +12,7 @@ from calibration.errors import CalibrationError, CalibrationFormatError
 from calibration.extrinsics import Extrinsics, load_extrinsics, save_extrinsics
 from calibration.intrinsics import Intrinsics
 from calibration.transforms import make_transform
+from casco_robot.errors import CascoError
 from casco_robot.geometry import matrix_to_quat
 
 INTR = Intrinsics(1280, 720, 920.0, 918.0, 641.3, 358.2, (0.01, -0.02, 0.0, 0.0, 0.001))
@@ -144,3 +145,15 @@ def test_unreadable_files(tmp_path):
     p.write_text("[1, 2]")
     with pytest.raises(CalibrationFormatError, match="top level"):
         load_extrinsics(p)
+
+
+def test_writer_refuses_invalid_extrinsics(tmp_path):
+    e = _extrinsics()
+    e.T_camera = 2.0 * e.T_camera
+    with pytest.raises(CascoError, match="T_camera is not a rigid"):
+        save_extrinsics(tmp_path / "cam.json", e)
+    e = _extrinsics()
+    e.method = "MAGIC"
+    with pytest.raises(CascoError, match="method"):
+        save_extrinsics(tmp_path / "cam.json", e)
+    assert not (tmp_path / "cam.json").exists()
