@@ -74,6 +74,7 @@ def _delegated() -> dict[str, tuple[str, str]]:
     """Subcommands whose parser lives with their package: name -> (module:function, help)."""
     return {
         "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
+        "calibrate": ("calibration.cli:calibrate_main", "ChArUco hand-eye calibration; writes the extrinsics file perception reads"),
     }
 
 
