@@ -1,0 +1,142 @@
+"""Convex decomposition of non-convex completed bodies: CoACD in a subprocess, cached by mesh hash.
+
+CoACD can take a minute or crash the interpreter on a bad mesh, so it runs in a child
+process (``python -m perception.coacd_worker``) with a timeout. Results are cached on disk
+as JSON keyed by a SHA-256 of the mesh (vertices rounded to 1e-7 m, faces) and the CoACD
+parameters. On a timeout, a crash, or an empty result the convex hull is returned instead
+and the reason is reported in ``DecompositionInfo.note``.
+
+Cache entry ``<cache_dir>/<sha256>.json``: ``{"format": "casco-coacd-cache", "version": 1,
+"parts": [{"vertices": [[x, y, z], ...], "faces": [[i, j, k], ...]}, ...]}``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CACHE_FORMAT = "casco-coacd-cache"
+CACHE_VERSION = 1
+
+
+def default_cache_dir() -> Path:
+    """``$CASCO_CACHE_DIR/coacd`` or ``~/.cache/casco-robot/coacd``."""
+    root = os.environ.get("CASCO_CACHE_DIR")
+    return Path(root) / "coacd" if root else Path.home() / ".cache" / "casco-robot" / "coacd"
+
+
+@dataclass
+class CoacdParams:
+    """Parameters passed to ``coacd.run_coacd`` (part of the cache key)."""
+
+    threshold: float = 0.05  # concavity threshold: lower = more, tighter parts
+    max_convex_hull: int = 8
+    preprocess_resolution: int = 30
+    resolution: int = 1000
+    mcts_iterations: int = 100
+    seed: int = 0
+
+
+@dataclass
+class DecompositionOptions:
+    """``enabled`` False returns the convex hull without running CoACD (fast, for tests and benchmarks)."""
+
+    enabled: bool = True
+    timeout: float = 60.0  # s per mesh
+    cache_dir: Path | None = field(default_factory=default_cache_dir)  # None = no cache
+    params: CoacdParams = field(default_factory=CoacdParams)
+
+
+@dataclass
+class DecompositionInfo:
+    source: str  # "coacd" | "cache" | "hull"
+    seconds: float
+    note: str = ""
+
+
+def mesh_key(vertices: np.ndarray, faces: np.ndarray, params: CoacdParams) -> str:
+    h = hashlib.sha256()
+    h.update(np.round(np.asarray(vertices, dtype=np.float64) * 1e7).astype(np.int64).tobytes())
+    h.update(np.asarray(faces, dtype=np.int64).tobytes())
+    h.update(json.dumps(asdict(params), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def convex_hull_part(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    hull = trimesh.Trimesh(np.asarray(vertices, dtype=float), process=False).convex_hull
+    return np.asarray(hull.vertices), np.asarray(hull.faces)
+
+
+def _read_cache(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("format") != CACHE_FORMAT or doc.get("version") != CACHE_VERSION:
+            return None
+        parts = [(np.asarray(p["vertices"], dtype=float).reshape(-1, 3), np.asarray(p["faces"], dtype=np.int64).reshape(-1, 3)) for p in doc["parts"]]
+        return parts or None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # a corrupted entry is recomputed, not trusted
+
+
+def _write_json_atomic(path: Path, doc: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(doc, f)
+    os.replace(tmp, path)
+
+
+def _parts_doc(parts) -> dict:
+    return {"format": CACHE_FORMAT, "version": CACHE_VERSION, "parts": [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]}
+
+
+def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdParams, timeout: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """CoACD parts of a closed mesh, computed in a child process. Raises RuntimeError or TimeoutError."""
+    with tempfile.TemporaryDirectory(prefix="casco-coacd-") as d:
+        inp, out = Path(d) / "in.json", Path(d) / "out.json"
+        inp.write_text(json.dumps({"vertices": np.asarray(vertices).tolist(), "faces": np.asarray(faces).tolist(), "params": asdict(params)}))
+        try:
+            root = str(Path(__file__).resolve().parent.parent)  # so the child imports this same package
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+            r = subprocess.run([sys.executable, "-m", "perception.coacd_worker", str(inp), str(out)], capture_output=True, text=True, timeout=timeout, env=env)
+        except subprocess.TimeoutExpired:
+            raise TimeoutError(f"CoACD did not finish within {timeout} s") from None
+        if r.returncode != 0 or not out.is_file():
+            tail = (r.stderr or "").strip().splitlines()[-1:] or ["no output"]
+            raise RuntimeError(f"CoACD worker failed (exit code {r.returncode}): {tail[0]}")
+        parts = _read_cache(out)
+        if not parts:
+            raise RuntimeError("CoACD returned no parts")
+        return parts
+
+
+def convex_parts(vertices: np.ndarray, faces: np.ndarray, options: DecompositionOptions | None = None) -> tuple[list[tuple[np.ndarray, np.ndarray]], DecompositionInfo]:
+    """Convex parts of a closed mesh: cached CoACD result, fresh CoACD result, or the convex hull."""
+    opts = options or DecompositionOptions()
+    t0 = time.perf_counter()
+    if not opts.enabled:
+        return [convex_hull_part(vertices)], DecompositionInfo("hull", time.perf_counter() - t0, "CoACD disabled")
+    key = mesh_key(vertices, faces, opts.params)
+    entry = opts.cache_dir / f"{key}.json" if opts.cache_dir is not None else None
+    if entry is not None and entry.is_file():
+        parts = _read_cache(entry)
+        if parts:
+            return parts, DecompositionInfo("cache", time.perf_counter() - t0)
+    try:
+        parts = run_coacd_subprocess(vertices, faces, opts.params, opts.timeout)
+    except (TimeoutError, RuntimeError, OSError) as e:
+        return [convex_hull_part(vertices)], DecompositionInfo("hull", time.perf_counter() - t0, f"fell back to the convex hull: {e}")
+    if entry is not None:
+        _write_json_atomic(entry, _parts_doc(parts))
+    return parts, DecompositionInfo("coacd", time.perf_counter() - t0)

@@ -1,0 +1,136 @@
+"""RGB-D frames: color, metric depth, pinhole intrinsics, timestamp and the camera pose in the robot base frame.
+
+Camera frame convention (OpenCV / RealSense): x right, y down, z forward along the optical axis.
+Depth is the z coordinate in that frame (not the ray length), in meters; 0 or NaN = no measurement.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+
+
+class FrameError(CascoError):
+    """A frame is malformed or unusable (wrong shape or dtype, no valid depth, bad pose)."""
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels; ``width`` x ``height`` is the image size."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self):
+        if not (self.fx > 0 and self.fy > 0):
+            raise FrameError(f"intrinsics: focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
+        if not (int(self.width) > 0 and int(self.height) > 0):
+            raise FrameError(f"intrinsics: image size must be positive, got {self.width}x{self.height}")
+
+    @staticmethod
+    def from_fov(width: int, height: int, fov_x_deg: float) -> "Intrinsics":
+        """Square pixels, principal point at the image center, horizontal field of view ``fov_x_deg``."""
+        f = 0.5 * width / np.tan(np.radians(fov_x_deg) / 2.0)
+        return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def to_json(self) -> dict:
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
+
+    @staticmethod
+    def from_json(d: dict) -> "Intrinsics":
+        return Intrinsics(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"]))
+
+
+def check_transform(T, what: str = "T_base_camera") -> np.ndarray:
+    """``T`` as a 4x4 float rigid transform, or FrameError naming what is wrong with it."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        raise FrameError(f"{what}: expected a 4x4 matrix, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise FrameError(f"{what}: contains NaN or inf")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise FrameError(f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)")
+    return T
+
+
+@dataclass(eq=False)
+class Frame:
+    """One RGB-D frame.
+
+    ``instance_ids`` (H x W int32, -1 = background or static) and ``instance_labels``
+    (id -> label) are ground truth that only the simulated camera provides; they let the
+    offline pipeline label segments the way a perfect detector would.
+    """
+
+    color: np.ndarray  # H x W x 3 uint8, RGB
+    depth: np.ndarray  # H x W float32, meters; 0 or NaN = missing
+    intrinsics: Intrinsics
+    timestamp: float = 0.0  # s
+    T_base_camera: np.ndarray = field(default_factory=lambda: np.eye(4))
+    instance_ids: np.ndarray | None = None
+    instance_labels: dict[int, str] | None = None
+
+    def __post_init__(self):
+        h, w = self.intrinsics.height, self.intrinsics.width
+        self.color = np.asarray(self.color)
+        self.depth = np.asarray(self.depth)
+        if self.color.shape != (h, w, 3) or self.color.dtype != np.uint8:
+            raise FrameError(f"frame color: expected ({h}, {w}, 3) uint8 (from the intrinsics), got {self.color.shape} {self.color.dtype}")
+        if self.depth.shape != (h, w):
+            raise FrameError(f"frame depth: expected shape ({h}, {w}) (from the intrinsics), got {self.depth.shape}")
+        if not np.issubdtype(self.depth.dtype, np.floating):
+            raise FrameError(f"frame depth: expected float meters, got {self.depth.dtype}; convert uint16 with depth_from_uint16")
+        self.depth = self.depth.astype(np.float32, copy=False)
+        self.T_base_camera = check_transform(self.T_base_camera)
+        if self.instance_ids is not None:
+            self.instance_ids = np.asarray(self.instance_ids)
+            if self.instance_ids.shape != (h, w) or not np.issubdtype(self.instance_ids.dtype, np.integer):
+                raise FrameError(f"frame instance_ids: expected ({h}, {w}) integers, got {self.instance_ids.shape} {self.instance_ids.dtype}")
+            self.instance_ids = self.instance_ids.astype(np.int32, copy=False)
+
+    def valid_depth(self) -> np.ndarray:
+        """Boolean mask of pixels with a finite, positive depth."""
+        d = self.depth
+        return np.isfinite(d) & (d > 0)
+
+
+def depth_from_uint16(raw: np.ndarray, depth_scale: float) -> np.ndarray:
+    """uint16 depth counts to float32 meters; ``depth_scale`` is counts per meter (RealSense default 1000)."""
+    if depth_scale <= 0:
+        raise FrameError(f"depth_scale must be > 0 counts per meter, got {depth_scale}")
+    d = np.asarray(raw).astype(np.float32) / np.float32(depth_scale)
+    return d
+
+
+def depth_to_uint16(depth: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Float meters to uint16 counts; missing (0/NaN) -> 0, beyond the range -> 0 (no measurement)."""
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    counts = np.round(d * depth_scale)
+    counts[(counts < 0) | (counts > 65535)] = 0
+    return counts.astype(np.uint16)
+
+
+def load_T_base_camera(path: str | os.PathLike) -> np.ndarray:
+    """T_base_camera from a calibration extrinsics file (``calibration.extrinsics.load_extrinsics``).
+
+    Imported lazily so that perception works without the calibration package installed
+    or finished; then pass the 4x4 matrix directly instead.
+    """
+    try:
+        from calibration.extrinsics import load_extrinsics  # type: ignore[import-not-found]
+    except ImportError as e:
+        raise FrameError(f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix") from None
+    ext = load_extrinsics(path)
+    return check_transform(ext.T_base_camera, f"{path}: T_base_camera")

@@ -1,0 +1,294 @@
+"""Object reconstruction: a closed body per segment, completed down to its support.
+
+A single view sees the top and the front of an object, never its bottom or back. Objects on
+a table rest on it, so the body is completed by extrusion: the segment's points are projected
+onto the support plane, their footprint is extruded from the plane up to the object's top.
+
+- If the footprint is a rectangle or a disc (hull area > ``box_fill`` / ``cylinder_fill``
+  of the fitted shape), the body is a box or a cylinder: exact primitives that MuJoCo collides robustly.
+- Otherwise the footprint's convex hull is extruded (one convex mesh part).
+- If the footprint is clearly non-convex (occupied area / hull area < ``convex_solidity``)
+  the completed body is a 2.5-D column mesh from the height map, and it is split into convex
+  parts by CoACD (``perception.decomposition``; in a subprocess, cached, falls back to the hull).
+
+Reported "centroid" = the completed body's center (footprint center at half the top height),
+which for a box or cylinder is its true center whenever the top face is visible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.geometry import matrix_to_quat
+from casco_robot.scene import Pose, Shape
+from perception.decomposition import DecompositionOptions, convex_parts
+from perception.segmentation import Segment, SupportPlane
+
+# Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow
+# things such as bowls and glasses are light). Unknown labels get DEFAULT_DENSITY.
+DENSITY_PRIOR: dict[str, float] = {
+    "cardboard box": 270.0,
+    "sponge": 90.0,
+    "plastic bottle": 590.0,
+    "book": 700.0,
+    "soda can": 850.0,
+    "bowl": 450.0,
+    "mug": 600.0,
+    "glass bottle": 600.0,
+    "wine glass": 250.0,
+}
+DEFAULT_DENSITY = 400.0
+
+
+@dataclass
+class ReconstructionOptions:
+    """Completion and shape fitting parameters (lengths in meters)."""
+
+    top_percentile: float = 99.0  # robust top: median of points above 90% of this percentile height
+    # footprint hull area / fitted primitive area needed to accept a box (min-area rectangle) or a
+    # cylinder (min enclosing circle); a disc fills its rectangle by pi/4, a square its circle by 2/pi
+    box_fill: float = 0.85
+    cylinder_fill: float = 0.82
+    # an occluded footprint becomes a cylinder when ``arc_fraction`` of its boundary lies within
+    # ``arc_tolerance`` of one circle (radius <= ``arc_max_radius``) that encloses it
+    arc_fraction: float = 0.6
+    arc_tolerance: float = 0.002
+    arc_max_radius: float = 0.15
+    seed: int = 0
+    convex_solidity: float = 0.75  # footprint occupied / hull area below this -> non-convex body
+    grid: float = 0.005  # footprint occupancy cell for the convexity test and column meshes
+    min_size: float = 0.005  # m; thinner bodies are clamped (MuJoCo needs positive sizes)
+    density: dict[str, float] = field(default_factory=lambda: dict(DENSITY_PRIOR))
+    default_density: float = DEFAULT_DENSITY
+    decomposition: DecompositionOptions = field(default_factory=DecompositionOptions)
+
+
+@dataclass
+class ReconstructedObject:
+    """A completed body: convex parts in the body frame, body pose, volume (m^3), mass (kg) and how it was made."""
+
+    shapes: list[Shape]
+    pose: Pose
+    volume: float
+    mass: float
+    kind: str  # "box" | "cylinder" | "hull" | "decomposed" | "hull-fallback"
+    height: float
+    footprint: np.ndarray  # (k, 2) footprint hull in the body frame
+    note: str = ""
+
+
+def plane_frame(support: SupportPlane, origin_xy: np.ndarray) -> np.ndarray:
+    """A frame on the support plane: z = plane normal, x = world x projected onto the plane."""
+    n = support.normal
+    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    x /= np.linalg.norm(x)
+    y = np.cross(n, x)
+    p0 = np.array([origin_xy[0], origin_xy[1], 0.0])
+    p0[2] = -(support.offset + n[0] * p0[0] + n[1] * p0[1]) / n[2]
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, n, p0
+    return T
+
+
+def _hull2d(xy: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    return xy[ConvexHull(xy).vertices]
+
+
+def _polygon_area(p: np.ndarray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(abs(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+
+def _perimeter_samples(poly: np.ndarray, step: float) -> np.ndarray:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    out = []
+    for p, q in zip(a, b):
+        n = max(1, int(np.ceil(np.linalg.norm(q - p) / step)))
+        t = np.arange(n)[:, None] / n
+        out.append(p + t * (q - p))
+    return np.concatenate(out)
+
+
+def arc_circle(hull: np.ndarray, tol: float, max_radius: float, rng: np.random.Generator, trials: int = 400) -> tuple[np.ndarray, float, float]:
+    """Circle through most of a footprint's boundary: (center, radius, fraction of the perimeter on it).
+
+    An occluded disc's footprint is a disc cut by the occluder's shadow; its boundary is still
+    mostly an arc of the true circle, so a RANSAC circle on the boundary recovers the center.
+    The circle must enclose the whole footprint.
+    """
+    P = _perimeter_samples(hull, 0.001)
+    best = (np.zeros(2), 0.0, 0.0)
+    if len(hull) < 3:
+        return best
+    tri = rng.integers(0, len(hull), size=(trials, 3))
+    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    A, B, C = hull[tri[:, 0]], hull[tri[:, 1]], hull[tri[:, 2]]
+    d = 2 * (A[:, 0] * (B[:, 1] - C[:, 1]) + B[:, 0] * (C[:, 1] - A[:, 1]) + C[:, 0] * (A[:, 1] - B[:, 1]))
+    ok = np.abs(d) > 1e-12
+    A, B, C, d = A[ok], B[ok], C[ok], d[ok]
+    a2, b2, c2 = (A**2).sum(1), (B**2).sum(1), (C**2).sum(1)
+    ux = (a2 * (B[:, 1] - C[:, 1]) + b2 * (C[:, 1] - A[:, 1]) + c2 * (A[:, 1] - B[:, 1])) / d
+    uy = (a2 * (C[:, 0] - B[:, 0]) + b2 * (A[:, 0] - C[:, 0]) + c2 * (B[:, 0] - A[:, 0])) / d
+    centers = np.c_[ux, uy]
+    radii = np.linalg.norm(A - centers, axis=1)
+    keep = radii <= max_radius
+    centers, radii = centers[keep], radii[keep]
+    if not len(radii):
+        return best
+    dist = np.linalg.norm(P[None] - centers[:, None], axis=2)  # (candidates, samples)
+    frac = (np.abs(dist - radii[:, None]) < tol).mean(axis=1)
+    frac[(dist > radii[:, None] + tol).any(axis=1)] = 0.0
+    k = int(frac.argmax())
+    if frac[k] == 0:
+        return best
+    # least-squares refinement (Kasa) on the boundary samples on the circle
+    on = np.abs(dist[k] - radii[k]) < tol
+    Q = P[on]
+    M = np.c_[2 * Q, np.ones(len(Q))]
+    sol, *_ = np.linalg.lstsq(M, (Q**2).sum(1), rcond=None)
+    c = sol[:2]
+    r = float(np.sqrt(max(sol[2] + c @ c, 1e-12)))
+    if r > max_radius or (np.linalg.norm(P - c, axis=1) > r + tol).any():
+        c, r = centers[k], float(radii[k])
+    return c, r, float(frac[k])
+
+
+def _polygon_centroid(p: np.ndarray) -> np.ndarray:
+    x, y = p[:, 0], p[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = cross.sum() / 2.0
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
+
+
+def extrude(polygon: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closed prism over a convex counter-clockwise polygon, z from -height/2 to +height/2."""
+    k = len(polygon)
+    lo = np.c_[polygon, np.full(k, -height / 2)]
+    hi = np.c_[polygon, np.full(k, height / 2)]
+    v = np.concatenate([lo, hi])
+    faces = []
+    for i in range(1, k - 1):
+        faces.append([0, i + 1, i])  # bottom, facing down
+        faces.append([k, k + i, k + i + 1])  # top, facing up
+    for i in range(k):
+        j = (i + 1) % k
+        faces += [[i, j, k + j], [i, k + j, k + i]]
+    return v, np.array(faces, dtype=np.int64)
+
+
+def voxel_surface(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed surface (integer-grid vertices, outward triangles) of the union of occupied voxels."""
+    occ = np.pad(np.asarray(occ, dtype=bool), 1)
+    quads = []
+    # unit square corners of a face normal to each axis, counter-clockwise seen from +axis
+    corner = {0: [(0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1)], 1: [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)], 2: [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]}
+    for ax in range(3):
+        a = np.moveaxis(occ, ax, 0)
+        for sign in (1, -1):
+            face = a[1:] & ~a[:-1] if sign < 0 else a[:-1] & ~a[1:]
+            idx = np.argwhere(face)
+            idx[:, 0] += 1  # both differences index the cell pair (i, i+1); the face is on plane i+1
+            cells = np.zeros_like(idx)
+            cells[:, ax] = idx[:, 0]
+            others = [k for k in range(3) if k != ax]
+            cells[:, others[0]], cells[:, others[1]] = idx[:, 1], idx[:, 2]
+            c = np.asarray(corner[ax])
+            q = cells[:, None, :] + c[None]
+            quads.append(q if sign > 0 else q[:, ::-1])
+    q = np.concatenate(quads).reshape(-1, 3)
+    verts, inv = np.unique(q, axis=0, return_inverse=True)
+    inv = inv.reshape(-1, 4)
+    faces = np.concatenate([inv[:, [0, 1, 2]], inv[:, [0, 2, 3]]])
+    return verts.astype(float) - 1.0, faces
+
+
+def _column_mesh(uv: np.ndarray, h: np.ndarray, grid: float, top: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Closed 2.5-D mesh: one column per occupied footprint cell up to that cell's height."""
+    from scipy import ndimage
+
+    ij = np.floor(uv / grid).astype(np.int64)
+    ij0 = ij.min(axis=0)
+    ij -= ij0
+    nz = max(1, int(np.ceil(top / grid)))
+    hmap = np.zeros(ij.max(axis=0) + 1)
+    np.maximum.at(hmap, (ij[:, 0], ij[:, 1]), h)
+    occ = ndimage.binary_closing(hmap > 0, iterations=1) | (hmap > 0)
+    hmap = np.where(occ & (hmap <= 0), ndimage.maximum_filter(hmap, size=3), hmap)
+    levels = np.clip(np.ceil(hmap / grid).astype(int), 0, nz)
+    vox = np.arange(nz)[None, None, :] < levels[:, :, None]
+    if vox.sum() < 8:
+        return None
+    v, f = voxel_surface(vox)
+    v = v * grid
+    v[:, :2] += ij0 * grid
+    v[:, 2] = np.clip(v[:, 2], 0.0, top) - top / 2.0
+    return v, f
+
+
+def reconstruct_segment(seg: Segment, support: SupportPlane, label: str | None = None, options: ReconstructionOptions | None = None) -> ReconstructedObject:
+    """The completed body of one segment on its support (see the module docstring)."""
+    import cv2
+
+    opts = options or ReconstructionOptions()
+    label = seg.label if label is None else label
+    c = seg.points.mean(axis=0)
+    T0 = plane_frame(support, c[:2])
+    local = (seg.points - T0[:3, 3]) @ T0[:3, :3]
+    uv, h = local[:, :2], local[:, 2]
+    p = np.percentile(h, opts.top_percentile)
+    top = float(max(np.median(h[h >= 0.9 * p]), opts.min_size))
+
+    hull = _hull2d(uv)
+    a_hull = _polygon_area(hull)
+    (rcx, rcy), (rw, rh), rang = cv2.minAreaRect(hull.astype(np.float32))
+    (ccx, ccy), cr = cv2.minEnclosingCircle(hull.astype(np.float32))
+    rect_fill = a_hull / max(rw * rh, 1e-12)
+    circ_fill = a_hull / max(np.pi * cr * cr, 1e-12)
+
+    ij = np.unique(np.floor(uv / opts.grid).astype(np.int64), axis=0)
+    solidity = len(ij) * opts.grid**2 / max(a_hull, 1e-12)
+
+    note = ""
+    kind = None
+    ms = opts.min_size
+    if rect_fill >= opts.box_fill and rect_fill >= circ_fill:
+        kind, center, yaw = "box", np.array([rcx, rcy]), np.radians(rang)
+        shapes = [Shape.box((max(rw / 2, ms), max(rh / 2, ms), top / 2))]
+        foot = np.array([[-rw, -rh], [rw, -rh], [rw, rh], [-rw, rh]]) / 2
+    elif circ_fill >= opts.cylinder_fill and circ_fill > rect_fill:
+        kind, center, yaw = "cylinder", np.array([ccx, ccy]), 0.0
+        shapes = [Shape.cylinder(max(cr, ms), top / 2)]
+        a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+        foot = cr * np.c_[np.cos(a), np.sin(a)]
+    else:
+        ac, ar, afrac = arc_circle(hull, opts.arc_tolerance, opts.arc_max_radius, np.random.default_rng(opts.seed))
+        if afrac >= opts.arc_fraction:
+            kind, center, yaw = "cylinder", ac, 0.0
+            shapes = [Shape.cylinder(max(ar, ms), top / 2)]
+            a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+            foot = ar * np.c_[np.cos(a), np.sin(a)]
+            note = f"occluded disc completed from {afrac:.0%} of its boundary"
+    if kind is None:
+        center, yaw = _polygon_centroid(hull), 0.0
+        foot = hull - center
+        hull_v, hull_f = extrude(foot, top)
+        kind, shapes = "hull", [Shape.mesh(hull_v, hull_f)]
+        if solidity < opts.convex_solidity:
+            col = _column_mesh(uv - center, h, opts.grid, top)
+            if col is not None:
+                parts, info = convex_parts(col[0], col[1], opts.decomposition)
+                kind = "decomposed" if info.source in ("coacd", "cache") else "hull-fallback"
+                note = info.note
+                if kind == "decomposed":
+                    shapes = [Shape.mesh(v, f) for v, f in parts]
+    Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+    R = T0[:3, :3] @ Rz
+    pos = T0[:3, 3] + T0[:3, :3] @ np.array([center[0], center[1], top / 2])
+    volume = float(sum(s.volume() for s in shapes))
+    density = opts.density.get(label, opts.default_density)
+    return ReconstructedObject(shapes, Pose.of(pos, matrix_to_quat(R)), volume, density * volume, kind, top, foot, note)

@@ -1,0 +1,275 @@
+"""Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by Euclidean clustering.
+
+Pipeline: back-project all frames into the base frame, crop to the workspace, voxel down-sample,
+find near-horizontal planes with a large footprint (supports), assign every remaining point
+to the nearest support below it, cluster those points, and label each cluster.
+
+Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
+with fewer than ``min_cluster_voxels`` voxels (noise), a cluster touching the workspace crop
+boundary, and a cluster touching the image border in every frame that sees it (both would be
+cut off, so its reconstruction would be wrong).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from perception.frames import Frame
+from perception.pointcloud import PointCloud, backproject, crop_mask, merge, voxel_downsample
+
+UNKNOWN_LABEL = "unknown"
+
+
+class SupportPlaneError(CascoError):
+    """No support plane (table top, shelf board) was found in the point cloud."""
+
+
+@dataclass
+class SegmentationOptions:
+    """Parameters of support detection and clustering (lengths in meters, base frame)."""
+
+    crop_lower: tuple[float, float, float] = (0.0, -0.7, -0.1)  # workspace crop box
+    crop_upper: tuple[float, float, float] = (1.2, 0.7, 1.0)
+    voxel: float = 0.004  # down-sampling for plane search and clustering
+    plane_distance: float = 0.006  # RANSAC inlier distance; a few noise sigmas at 1 m
+    plane_iterations: int = 300
+    max_tilt_deg: float = 15.0  # supports are near horizontal
+    min_support_area: float = 0.04  # m^2 of visible surface: more than any object top, so a book is not a table
+    max_supports: int = 3
+    max_plane_attempts: int = 8
+    min_object_height: float = 0.008  # points closer to a support belong to it
+    max_object_height: float = 0.6
+    cluster_eps: float = 0.012  # neighbour distance linking points of one object; < the 3 cm gap
+    min_cluster_voxels: int = 25
+    boundary_margin: float = 0.006
+    seed: int = 0  # RANSAC seed, for reproducible results
+
+
+@dataclass
+class SupportPlane:
+    """A support plane n . p + d = 0 (n unit, pointing up) and its footprint (convex hull in xy)."""
+
+    normal: np.ndarray
+    offset: float
+    hull_xy: np.ndarray  # (k, 2) counter-clockwise
+    inliers: np.ndarray  # (n, 3) voxel points on the plane
+
+    @property
+    def height(self) -> float:
+        """z of the plane above the footprint's center."""
+        c = self.hull_xy.mean(axis=0)
+        n = self.normal
+        return float(-(self.offset + n[0] * c[0] + n[1] * c[1]) / n[2])
+
+    def signed_height(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        return point_in_convex_polygon(xy, self.hull_xy, margin)
+
+
+@dataclass
+class Segment:
+    """One object segment: indices into the merged cloud, its points, support index and label."""
+
+    index: int
+    point_index: np.ndarray
+    points: np.ndarray
+    support: int
+    label: str = UNKNOWN_LABEL
+    instance: int | None = None  # ground-truth instance id (simulated frames only)
+    label_purity: float = 0.0  # fraction of the segment's labelled pixels that voted for ``label``
+
+
+@dataclass
+class SkippedCluster:
+    n_points: int
+    centroid: tuple[float, float, float]
+    reason: str
+
+
+@dataclass
+class Segmentation:
+    cloud: PointCloud
+    supports: list[SupportPlane]
+    segments: list[Segment]
+    skipped: list[SkippedCluster] = field(default_factory=list)
+    n_unsupported: int = 0  # points above no support (ignored)
+
+
+def point_in_convex_polygon(xy: np.ndarray, poly: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Points inside the counter-clockwise convex polygon ``poly`` grown by ``margin``."""
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    e = b - a
+    el = np.linalg.norm(e, axis=1)
+    e = e / np.maximum(el, 1e-12)[:, None]
+    # signed distance to the left of each edge (inside > 0)
+    d = (xy[:, None, 0] - a[None, :, 0]) * e[None, :, 1] * -1 + (xy[:, None, 1] - a[None, :, 1]) * e[None, :, 0]
+    return np.all(d >= -margin, axis=1)
+
+
+def _convex_hull_2d(xy: np.ndarray) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    h = ConvexHull(xy)
+    return xy[h.vertices]  # scipy gives counter-clockwise order in 2-D
+
+
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane through ``points``: unit normal (pointing up) and offset."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    if n[2] < 0:
+        n = -n
+    return n, float(-n @ c)
+
+
+def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
+    """Near-horizontal planes with a footprint of at least ``min_support_area``, largest first."""
+    import open3d as o3d
+    o3d.utility.random.seed(opts.seed)
+    supports: list[SupportPlane] = []
+    remaining = points
+    min_points = 3 * 10
+    for _ in range(opts.max_plane_attempts):
+        if len(supports) >= opts.max_supports or len(remaining) < min_points:
+            break
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
+        model, inl = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
+        inl = np.asarray(inl, dtype=np.int64)
+        if len(inl) < min_points:
+            break
+        keep = np.ones(len(remaining), dtype=bool)
+        keep[inl] = False
+        n, d = fit_plane(remaining[inl])
+        # the refit plane's inliers (RANSAC's model is only as good as its best 3 points)
+        on = np.abs(remaining @ n + d) < opts.plane_distance
+        tilt = np.degrees(np.arccos(np.clip(n[2], -1.0, 1.0)))
+        if tilt <= opts.max_tilt_deg and on.sum() >= min_points:
+            n, d = fit_plane(remaining[on])
+            on = np.abs(remaining @ n + d) < opts.plane_distance
+            xy = remaining[on][:, :2]
+            # covered area (occupied voxel cells), not the hull: tops of several objects at
+            # one height span a wide hull but cover little
+            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0)
+            area = len(cells) * opts.voxel**2
+            if area >= opts.min_support_area and len(xy) >= 3:
+                supports.append(SupportPlane(n, d, _convex_hull_2d(xy), remaining[on]))
+                keep &= ~on
+        remaining = remaining[keep]
+    return supports
+
+
+def frames_cloud(frames: list[Frame], opts: SegmentationOptions) -> PointCloud:
+    cloud = merge([backproject(f, i) for i, f in enumerate(frames)])
+    return cloud.select(crop_mask(cloud.points, opts.crop_lower, opts.crop_upper))
+
+
+def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
+    n = len(points)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    return labels
+
+
+def _touches_image_border(seg_frames: np.ndarray, seg_pixels: np.ndarray, frames: list[Frame]) -> bool:
+    for k in np.unique(seg_frames):
+        K = frames[k].intrinsics
+        v, u = np.divmod(seg_pixels[seg_frames == k], K.width)
+        if not (u.min() <= 1 or v.min() <= 1 or u.max() >= K.width - 2 or v.max() >= K.height - 2):
+            return False
+    return True
+
+
+def _vote_label(frames: list[Frame], seg_frames: np.ndarray, seg_pixels: np.ndarray) -> tuple[str, int | None, float]:
+    votes: dict[tuple[int, int], int] = {}
+    for k in np.unique(seg_frames):
+        f = frames[k]
+        if f.instance_ids is None:
+            continue
+        ids = f.instance_ids.ravel()[seg_pixels[seg_frames == k]]
+        ids = ids[ids >= 0]
+        for i, c in zip(*np.unique(ids, return_counts=True)):
+            votes[(k, int(i))] = votes.get((k, int(i)), 0) + int(c)
+    if not votes:
+        return UNKNOWN_LABEL, None, 0.0
+    # instance ids index the rendered scene's objects, so they agree across frames of one scene
+    per_id: dict[int, int] = {}
+    for (_, i), c in votes.items():
+        per_id[i] = per_id.get(i, 0) + c
+    best = max(per_id, key=per_id.get)
+    labels = next(f.instance_labels for f in frames if f.instance_labels is not None)
+    return labels.get(best, UNKNOWN_LABEL), best, per_id[best] / sum(per_id.values())
+
+
+def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None = None) -> Segmentation:
+    """Support planes and object segments of one or more calibrated frames of the same scene.
+
+    Raises FrameError for frames without any depth and SupportPlaneError when nothing
+    in the crop looks like a table top or shelf board.
+    """
+    opts = opts or SegmentationOptions()
+    frames = [frames] if isinstance(frames, Frame) else list(frames)
+    cloud = frames_cloud(frames, opts)
+    if len(cloud) == 0:
+        raise SupportPlaneError(f"no depth point lies inside the workspace crop {opts.crop_lower}..{opts.crop_upper}; is T_base_camera right?")
+    vox, inverse = voxel_downsample(cloud.points, opts.voxel)
+    supports = detect_supports(vox, opts)
+    if not supports:
+        raise SupportPlaneError(
+            f"no support plane: no plane within {opts.max_tilt_deg} deg of horizontal with a footprint of "
+            f"at least {opts.min_support_area} m^2 among {len(vox)} voxels in the crop"
+        )
+    # each voxel goes to the closest support below it (a shelf board above the table wins)
+    best_h = np.full(len(vox), np.inf)
+    best_s = np.full(len(vox), -1)
+    on_support = np.zeros(len(vox), dtype=bool)
+    for s, sp in enumerate(supports):
+        h = sp.signed_height(vox)
+        inside = sp.contains_xy(vox[:, :2], margin=opts.voxel)
+        on_support |= inside & (np.abs(h) < opts.min_object_height)
+        cand = inside & (h >= opts.min_object_height) & (h <= opts.max_object_height) & (h < best_h)
+        best_h[cand] = h[cand]
+        best_s[cand] = s
+    obj_vox = np.flatnonzero((best_s >= 0) & ~on_support)
+    n_unsupported = int(((best_s < 0) & ~on_support).sum())
+
+    segments: list[Segment] = []
+    skipped: list[SkippedCluster] = []
+    if len(obj_vox):
+        labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
+        voxel_cluster = np.full(len(vox), -1)
+        voxel_cluster[obj_vox] = labels
+        point_cluster = voxel_cluster[inverse]
+        lo, hi = np.asarray(opts.crop_lower), np.asarray(opts.crop_upper)
+        order = np.argsort(point_cluster, kind="stable")
+        starts = np.searchsorted(point_cluster[order], np.arange(labels.max() + 2))
+        for c in range(labels.max() + 1):
+            n_vox = int((labels == c).sum())
+            idx = order[starts[c] : starts[c + 1]]
+            pts = cloud.points[idx]
+            centroid = tuple(float(v) for v in pts.mean(axis=0))
+            if n_vox < opts.min_cluster_voxels:
+                skipped.append(SkippedCluster(len(idx), centroid, f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise"))
+                continue
+            if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(pts.max(axis=0) >= hi - opts.boundary_margin):
+                skipped.append(SkippedCluster(len(idx), centroid, "touches the workspace crop boundary (object cut off)"))
+                continue
+            fi, px = cloud.frame_index[idx], cloud.pixel[idx]
+            if _touches_image_border(fi, px, frames):
+                skipped.append(SkippedCluster(len(idx), centroid, "touches the image border in every frame that sees it (object cut off)"))
+                continue
+            support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
+            label, inst, purity = _vote_label(frames, fi, px)
+            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity))
+    return Segmentation(cloud, supports, segments, skipped, n_unsupported)
