@@ -34,6 +34,7 @@ class SegmentationOptions:
     crop_lower: tuple[float, float, float] = (0.0, -0.7, -0.1)  # workspace crop box
     crop_upper: tuple[float, float, float] = (1.2, 0.7, 1.0)
     voxel: float = 0.004  # down-sampling for plane search and clustering
+    plane_voxel: float = 0.01  # coarser grid for the RANSAC plane search
     plane_distance: float = 0.006  # RANSAC inlier distance; a few noise sigmas at 1 m
     plane_iterations: int = 300
     max_tilt_deg: float = 15.0  # supports are near horizontal
@@ -130,37 +131,46 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
-    """Near-horizontal planes with a footprint of at least ``min_support_area``, largest first."""
+    """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first.
+
+    RANSAC runs on a coarse voxel grid (``plane_voxel``) for speed; each plane is then refit
+    by least squares on the fine points within ``plane_distance``.
+    """
     import open3d as o3d
+
     o3d.utility.random.seed(opts.seed)
+    coarse, _ = voxel_downsample(points, opts.plane_voxel)
     supports: list[SupportPlane] = []
-    remaining = points
-    min_points = 3 * 10
+    free = np.ones(len(points), dtype=bool)  # fine points not yet claimed by a support
+    remaining = coarse
     for _ in range(opts.max_plane_attempts):
-        if len(supports) >= opts.max_supports or len(remaining) < min_points:
+        if len(supports) >= opts.max_supports or len(remaining) < 10:
             break
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
-        model, inl = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
+        _, inl = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
         inl = np.asarray(inl, dtype=np.int64)
-        if len(inl) < min_points:
+        # RANSAC finds the plane with the most inliers: when even that one covers less than a
+        # support's area, no support is left
+        if len(inl) * opts.plane_voxel**2 < opts.min_support_area:
             break
         keep = np.ones(len(remaining), dtype=bool)
         keep[inl] = False
         n, d = fit_plane(remaining[inl])
-        # the refit plane's inliers (RANSAC's model is only as good as its best 3 points)
-        on = np.abs(remaining @ n + d) < opts.plane_distance
         tilt = np.degrees(np.arccos(np.clip(n[2], -1.0, 1.0)))
-        if tilt <= opts.max_tilt_deg and on.sum() >= min_points:
-            n, d = fit_plane(remaining[on])
-            on = np.abs(remaining @ n + d) < opts.plane_distance
-            xy = remaining[on][:, :2]
-            # covered area (occupied voxel cells), not the hull: tops of several objects at
-            # one height span a wide hull but cover little
-            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0)
+        if tilt <= opts.max_tilt_deg:
+            on = free & (np.abs(points @ n + d) < opts.plane_distance)
+            if on.sum() >= 3:
+                n, d = fit_plane(points[on])
+                on = free & (np.abs(points @ n + d) < opts.plane_distance)
+            xy = points[on][:, :2]
+            # covered area (occupied cells), not the hull: tops of several objects at one
+            # height span a wide hull but cover little
+            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2))
             area = len(cells) * opts.voxel**2
             if area >= opts.min_support_area and len(xy) >= 3:
-                supports.append(SupportPlane(n, d, _convex_hull_2d(xy), remaining[on]))
-                keep &= ~on
+                supports.append(SupportPlane(n, d, _convex_hull_2d(xy), points[on]))
+                free &= ~on
+                keep &= np.abs(remaining @ n + d) >= opts.plane_distance
         remaining = remaining[keep]
     return supports
 

@@ -159,3 +159,21 @@ class SimulatedCamera:
         instance_ids = np.where(depth > 0, instance_ids, -1).astype(np.int32)
         labels = {i: o.label for i, o in enumerate(scene.objects)}
         return Frame(color, depth, self.intrinsics, float(timestamp), T.copy(), instance_ids, labels)
+
+
+class SimulatedSource:
+    """A FrameSource of ``n_frames`` renders of ``scene`` at ``fps`` (fresh depth noise per frame)."""
+
+    def __init__(self, camera: SimulatedCamera, scene: Scene, n_frames: int = 1, fps: float = 30.0):
+        self.camera, self.scene, self.n_frames, self.fps = camera, scene, int(n_frames), float(fps)
+        self._i = 0
+
+    def read(self) -> Frame | None:
+        if self._i >= self.n_frames:
+            return None
+        f = self.camera.render(self.scene, timestamp=self._i / self.fps)
+        self._i += 1
+        return f
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,69 @@
+"""Accuracy of a perceived Scene against the Scene the simulated camera rendered.
+
+Objects are matched through the ground-truth instance id each segment voted for. The
+centroid error is the distance between the completed body's center (its pose position) and
+the true object's center; nothing is measured against the visible points only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from casco_robot.scene import Scene
+from perception.scene_builder import SceneBuildResult
+
+
+@dataclass
+class ObjectError:
+    truth: str  # true object name
+    label: str
+    true_kind: str  # shape kind of the true object's first part
+    kind: str  # how the body was reconstructed
+    centroid_error: float  # m
+    volume_ratio: float  # reconstructed / true volume
+    label_correct: bool
+
+
+@dataclass
+class SceneError:
+    n_true: int
+    n_found: int
+    duplicates: int  # segments matched to an already matched object (an object split in two)
+    unmatched: int  # segments without a ground-truth instance
+    support_height_error: float  # m, first support vs the true support height
+    objects: list[ObjectError]
+
+    @property
+    def count_exact(self) -> bool:
+        return self.n_found == self.n_true and self.duplicates == 0 and self.unmatched == 0
+
+
+def evaluate(result: SceneBuildResult, truth: Scene, true_support_height: float = 0.0) -> SceneError:
+    """Per-object errors of ``result`` against ``truth`` (the rendered scene)."""
+    seen: set[int] = set()
+    dup = unmatched = 0
+    errs: list[ObjectError] = []
+    for obj, seg, rec in zip(result.scene.objects, result.segments, result.objects):
+        if seg.instance is None:
+            unmatched += 1
+            continue
+        if seg.instance in seen:
+            dup += 1
+            continue
+        seen.add(seg.instance)
+        t = truth.objects[seg.instance]
+        errs.append(
+            ObjectError(
+                t.name,
+                obj.label,
+                t.shapes[0].kind,
+                rec.kind,
+                float(np.linalg.norm(obj.pose.p - t.pose.p)),
+                rec.volume / t.volume(),
+                obj.label == t.label,
+            )
+        )
+    h = result.segmentation.supports[0].height if result.segmentation.supports else np.nan
+    return SceneError(len(truth.objects), len(result.scene.objects), dup, unmatched, abs(h - true_support_height), errs)

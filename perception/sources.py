@@ -1,0 +1,342 @@
+"""Frame sources behind one interface, and the recording directory format.
+
+Sources: a RealSense camera (Open3D ``t.io.RealSenseSensor``), a RealSense bag file
+(``t.io.RSBagReader``), a recorded directory (``RecordingSource``) and the simulated camera
+(``perception.simcamera.SimulatedSource``). ``Recorder`` writes the directory format from any.
+
+Recording directory format ``casco-recording`` version 1::
+
+    my_recording/
+      recording.json
+      color/000000.png       8-bit RGB color (PNG)
+      depth/000000.png       16-bit single-channel depth counts; meters = counts / depth_scale;
+                             0 = no measurement
+      instances/000000.png   optional 16-bit ground-truth instance id + 1 (0 = none; simulated frames)
+
+``recording.json``::
+
+    {"format": "casco-recording", "version": 1,
+     "depth_scale": 10000.0,                  counts per meter (0.1 mm steps, up to 6.55 m)
+     "intrinsics": {"fx", "fy", "cx", "cy", "width", "height"},   pixels, shared by all frames
+     "frames": [{"timestamp": 0.0,            seconds
+                 "color": "color/000000.png", "depth": "depth/000000.png",
+                 "T_base_camera": [[4 x 4]],  camera pose in the robot base frame (m)
+                 "instances": "instances/000000.png" or null,
+                 "labels": {"0": "mug", ...} or null}]}
+
+Every field is validated when the recording is opened and every image when its frame is
+read; a problem raises RecordingFormatError naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from perception.frames import Frame, FrameError, Intrinsics, check_transform, depth_from_uint16, depth_to_uint16, load_T_base_camera
+
+RECORDING_FORMAT = "casco-recording"
+RECORDING_VERSION = 1
+DEFAULT_DEPTH_SCALE = 10000.0  # counts per meter
+
+
+class CameraNotFoundError(CascoError):
+    """No RealSense camera could be opened (not connected, busy, or unsupported configuration)."""
+
+
+class RecordingFormatError(CascoError):
+    """A recording directory or bag file is missing, malformed or corrupted. Names the file and field."""
+
+    def __init__(self, file, field: str, problem: str):
+        self.file, self.field, self.problem = str(file), field, problem
+        super().__init__(f"{self.file}: field '{field}': {problem}")
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """Anything that yields frames: ``read()`` returns the next Frame, or None at the end of the stream."""
+
+    def read(self) -> Frame | None: ...
+
+    def close(self) -> None: ...
+
+
+def iter_frames(source: FrameSource, max_frames: int | None = None) -> Iterator[Frame]:
+    """Frames of ``source`` until it ends or ``max_frames`` were read."""
+    n = 0
+    while max_frames is None or n < max_frames:
+        f = source.read()
+        if f is None:
+            return
+        n += 1
+        yield f
+
+
+def resolve_T_base_camera(T_base_camera=None, extrinsics_path: str | os.PathLike | None = None) -> np.ndarray:
+    """The camera pose: from the calibration extrinsics file if given, else the matrix, else identity (camera frame)."""
+    if extrinsics_path is not None:
+        return load_T_base_camera(extrinsics_path)
+    if T_base_camera is None:
+        return np.eye(4)
+    return check_transform(T_base_camera)
+
+
+def _intrinsics_from_o3d(intr, width: int, height: int) -> Intrinsics:
+    K = np.asarray(intr.intrinsic_matrix)
+    return Intrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
+
+
+def _frame_from_rgbd(im, intrinsics: Intrinsics, depth_scale: float, timestamp: float, T: np.ndarray) -> Frame:
+    color = np.asarray(im.color.as_tensor().numpy())
+    if color.ndim == 3 and color.shape[2] == 4:
+        color = color[..., :3]
+    depth = np.asarray(im.depth.as_tensor().numpy()).reshape(intrinsics.height, intrinsics.width)
+    return Frame(color.astype(np.uint8), depth_from_uint16(depth, depth_scale), intrinsics, timestamp, T)
+
+
+class RealSenseSource:
+    """Live frames from a RealSense camera, depth aligned to color.
+
+    ``config``: RealSense options as Open3D's ``RealSenseSensorConfig`` map, e.g.
+    ``{"serial": "...", "color_resolution": "640,480", "depth_resolution": "640,480", "fps": "30"}``.
+    Raises CameraNotFoundError naming the problem when no camera can be opened.
+    """
+
+    def __init__(self, T_base_camera=None, extrinsics_path=None, config: dict[str, str] | None = None, device_index: int = 0):
+        import open3d as o3d
+
+        self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)
+        devices = o3d.t.io.RealSenseSensor.enumerate_devices()
+        if not devices:
+            raise CameraNotFoundError(
+                "no RealSense camera found (Open3D RealSenseSensor.enumerate_devices() lists none): check that it is "
+                "plugged into a USB 3 port, that udev rules give you access, and that no other process holds it"
+            )
+        if not (config and "serial" in config) and not 0 <= device_index < len(devices):
+            raise CameraNotFoundError(f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected")
+        self._sensor = o3d.t.io.RealSenseSensor()
+        try:
+            self._sensor.init_sensor(o3d.t.io.RealSenseSensorConfig(config or {}), device_index, "")
+            self._sensor.start_capture(False)
+        except RuntimeError as e:
+            raise CameraNotFoundError(f"RealSense camera could not be opened with config {config or {}}: {str(e).strip().splitlines()[-1]}") from None
+        md = self._sensor.get_metadata()
+        self.depth_scale = float(md.depth_scale)
+        self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
+
+    def read(self) -> Frame | None:
+        im = self._sensor.capture_frame(True, True)
+        return _frame_from_rgbd(im, self.intrinsics, self.depth_scale, self._sensor.get_timestamp() * 1e-6, self.T_base_camera)
+
+    def close(self) -> None:
+        self._sensor.stop_capture()
+
+
+class BagSource:
+    """Frames from a RealSense ``.bag`` file (depth aligned to color when it was recorded)."""
+
+    def __init__(self, path: str | os.PathLike, T_base_camera=None, extrinsics_path=None):
+        import open3d as o3d
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise RecordingFormatError(self.path, "<file>", "no such bag file")
+        self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)
+        self._reader = o3d.t.io.RSBagReader()
+        if not self._reader.open(str(self.path)):
+            raise RecordingFormatError(self.path, "<file>", "Open3D RSBagReader cannot open it (not a RealSense bag, or corrupted)")
+        md = self._reader.metadata
+        self.depth_scale = float(md.depth_scale)
+        self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
+
+    def read(self) -> Frame | None:
+        if self._reader.is_eof():
+            return None
+        im = self._reader.next_frame()
+        if im.is_empty():
+            return None
+        return _frame_from_rgbd(im, self.intrinsics, self.depth_scale, self._reader.get_timestamp() * 1e-6, self.T_base_camera)
+
+    def close(self) -> None:
+        self._reader.close()
+
+
+# ----------------------------------------------------------------------------- recordings
+
+
+def _read_png(path: Path, file_field: str, manifest: Path, *, color: bool) -> np.ndarray:
+    import cv2
+
+    if not path.is_file():
+        raise RecordingFormatError(manifest, file_field, f"image {path.name!r} does not exist")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise RecordingFormatError(path, file_field, "not a readable PNG (truncated or corrupted?)")
+    if color:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    if img.dtype != np.uint16 or img.ndim != 2:
+        raise RecordingFormatError(path, file_field, f"expected a 16-bit single-channel PNG, got {img.dtype} with shape {img.shape}")
+    return img
+
+
+class RecordingSource:
+    """Frames of a recording directory (format in the module docstring). Validates the manifest on open."""
+
+    def __init__(self, path: str | os.PathLike):
+        root = Path(path)
+        self.root = root
+        self.manifest = root / "recording.json"
+        m = self.manifest
+        if not root.is_dir():
+            raise RecordingFormatError(root, "<dir>", "no such recording directory")
+        if not m.is_file():
+            raise RecordingFormatError(m, "<file>", "missing; a recording directory holds recording.json, color/ and depth/")
+        try:
+            doc = json.loads(m.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise RecordingFormatError(m, "<file>", f"not valid JSON (truncated or corrupted?): {e}") from None
+        if not isinstance(doc, dict):
+            raise RecordingFormatError(m, "<root>", "expected a JSON object")
+        if doc.get("format") != RECORDING_FORMAT:
+            raise RecordingFormatError(m, "format", f"expected {RECORDING_FORMAT!r}, got {doc.get('format')!r}")
+        if doc.get("version") != RECORDING_VERSION:
+            raise RecordingFormatError(m, "version", f"unsupported version {doc.get('version')!r}; this build reads version {RECORDING_VERSION}")
+        scale = doc.get("depth_scale")
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
+            raise RecordingFormatError(m, "depth_scale", f"expected a positive number of counts per meter, got {scale!r}")
+        self.depth_scale = float(scale)
+        try:
+            self.intrinsics = Intrinsics.from_json(doc["intrinsics"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise RecordingFormatError(m, "intrinsics", f"expected an object with fx, fy, cx, cy, width, height: {e!r}") from None
+        except FrameError as e:
+            raise RecordingFormatError(m, "intrinsics", str(e)) from None
+        frames = doc.get("frames")
+        if not isinstance(frames, list):
+            raise RecordingFormatError(m, "frames", "expected a list")
+        self._entries = []
+        for i, fd in enumerate(frames):
+            p = f"frames[{i}]"
+            if not isinstance(fd, dict):
+                raise RecordingFormatError(m, p, "expected an object")
+            for key in ("color", "depth"):
+                rel = fd.get(key)
+                if not isinstance(rel, str):
+                    raise RecordingFormatError(m, f"{p}.{key}", f"expected a relative image path, got {rel!r}")
+                if not (root / rel).is_file():
+                    raise RecordingFormatError(m, f"{p}.{key}", f"image {rel!r} does not exist")
+            ts = fd.get("timestamp")
+            if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not np.isfinite(ts):
+                raise RecordingFormatError(m, f"{p}.timestamp", f"expected seconds as a number, got {ts!r}")
+            try:
+                T = check_transform(np.asarray(fd.get("T_base_camera"), dtype=float), "T_base_camera")
+            except (FrameError, ValueError, TypeError) as e:
+                raise RecordingFormatError(m, f"{p}.T_base_camera", str(e)) from None
+            inst = fd.get("instances")
+            if inst is not None and (not isinstance(inst, str) or not (root / inst).is_file()):
+                raise RecordingFormatError(m, f"{p}.instances", f"instance image {inst!r} does not exist")
+            labels = fd.get("labels")
+            if labels is not None:
+                if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
+                    raise RecordingFormatError(m, f"{p}.labels", "expected an object mapping instance ids to label strings")
+                try:
+                    labels = {int(k): v for k, v in labels.items()}
+                except ValueError:
+                    raise RecordingFormatError(m, f"{p}.labels", f"instance ids must be integers, got {list(labels)}") from None
+            self._entries.append((fd["color"], fd["depth"], float(ts), T, inst, labels))
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def frame(self, i: int) -> Frame:
+        """Frame ``i`` (random access); raises RecordingFormatError naming a bad image."""
+        color_rel, depth_rel, ts, T, inst_rel, labels = self._entries[i]
+        p = f"frames[{i}]"
+        K = self.intrinsics
+        color = _read_png(self.root / color_rel, f"{p}.color", self.manifest, color=True)
+        raw = _read_png(self.root / depth_rel, f"{p}.depth", self.manifest, color=False)
+        for name, img in ((f"{p}.color", color), (f"{p}.depth", raw)):
+            if img.shape[:2] != (K.height, K.width):
+                raise RecordingFormatError(self.manifest, name, f"image is {img.shape[1]}x{img.shape[0]} but intrinsics say {K.width}x{K.height}")
+        ids = None
+        if inst_rel is not None:
+            ids_raw = _read_png(self.root / inst_rel, f"{p}.instances", self.manifest, color=False)
+            if ids_raw.shape != (K.height, K.width):
+                raise RecordingFormatError(self.manifest, f"{p}.instances", f"image is {ids_raw.shape[1]}x{ids_raw.shape[0]} but intrinsics say {K.width}x{K.height}")
+            ids = ids_raw.astype(np.int32) - 1
+        return Frame(color, depth_from_uint16(raw, self.depth_scale), K, ts, T, ids, labels)
+
+    def read(self) -> Frame | None:
+        if self._next >= len(self._entries):
+            return None
+        self._next += 1
+        return self.frame(self._next - 1)
+
+    def close(self) -> None:
+        pass
+
+
+class Recorder:
+    """Writes frames from any source as a recording directory; the manifest is rewritten after every frame,
+    so an interrupted recording is still readable up to its last frame."""
+
+    def __init__(self, path: str | os.PathLike, depth_scale: float = DEFAULT_DEPTH_SCALE):
+        if not depth_scale > 0:
+            raise FrameError(f"depth_scale must be > 0 counts per meter, got {depth_scale}")
+        self.root = Path(path)
+        self.depth_scale = float(depth_scale)
+        if (self.root / "recording.json").exists():
+            raise FrameError(f"{self.root} already holds a recording; choose a new directory")
+        for sub in ("color", "depth"):
+            (self.root / sub).mkdir(parents=True, exist_ok=True)
+        self.intrinsics: Intrinsics | None = None
+        self._frames: list[dict] = []
+
+    def write(self, frame: Frame) -> None:
+        import cv2
+
+        if self.intrinsics is None:
+            self.intrinsics = frame.intrinsics
+        elif frame.intrinsics != self.intrinsics:
+            raise FrameError(f"recording {self.root}: intrinsics changed from {self.intrinsics} to {frame.intrinsics}; start a new recording")
+        i = len(self._frames)
+        entry = {"timestamp": float(frame.timestamp), "color": f"color/{i:06d}.png", "depth": f"depth/{i:06d}.png", "T_base_camera": frame.T_base_camera.tolist(), "instances": None, "labels": None}
+        cv2.imwrite(str(self.root / entry["color"]), cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(self.root / entry["depth"]), depth_to_uint16(frame.depth, self.depth_scale))
+        if frame.instance_ids is not None:
+            (self.root / "instances").mkdir(exist_ok=True)
+            entry["instances"] = f"instances/{i:06d}.png"
+            cv2.imwrite(str(self.root / entry["instances"]), np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
+            entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
+        self._frames.append(entry)
+        self._write_manifest()
+
+    def _write_manifest(self) -> None:
+        doc = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION, "depth_scale": self.depth_scale, "intrinsics": self.intrinsics.to_json(), "frames": self._frames}
+        tmp = self.root / "recording.json.tmp"
+        tmp.write_text(json.dumps(doc, indent=1))
+        os.replace(tmp, self.root / "recording.json")
+
+    def record(self, source: FrameSource, max_frames: int | None = None) -> int:
+        """Copy frames of ``source`` (until it ends or ``max_frames``); returns how many were written."""
+        n = 0
+        for f in iter_frames(source, max_frames):
+            self.write(f)
+            n += 1
+        return n
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
