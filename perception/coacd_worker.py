@@ -28,6 +28,7 @@ def main(argv: list[str]) -> int:
         max_convex_hull=p["max_convex_hull"],
         preprocess_resolution=p["preprocess_resolution"],
         resolution=p["resolution"],
+        mcts_nodes=p["mcts_nodes"],
         mcts_iterations=p["mcts_iterations"],
         seed=p["seed"],
     )

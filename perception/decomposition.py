@@ -26,6 +26,7 @@ import numpy as np
 
 CACHE_FORMAT = "casco-coacd-cache"
 CACHE_VERSION = 1
+WORKER_MODULE = "perception.coacd_worker"
 
 
 def default_cache_dir() -> Path:
@@ -38,11 +39,12 @@ def default_cache_dir() -> Path:
 class CoacdParams:
     """Parameters passed to ``coacd.run_coacd`` (part of the cache key)."""
 
-    threshold: float = 0.05  # concavity threshold: lower = more, tighter parts
-    max_convex_hull: int = 8
-    preprocess_resolution: int = 30
-    resolution: int = 1000
-    mcts_iterations: int = 100
+    threshold: float = 0.08  # concavity threshold: lower = more, tighter parts (and slower)
+    max_convex_hull: int = 6
+    preprocess_resolution: int = 20
+    resolution: int = 500
+    mcts_nodes: int = 10
+    mcts_iterations: int = 40
     seed: int = 0
 
 
@@ -109,7 +111,7 @@ def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdP
         try:
             root = str(Path(__file__).resolve().parent.parent)  # so the child imports this same package
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-            r = subprocess.run([sys.executable, "-m", "perception.coacd_worker", str(inp), str(out)], capture_output=True, text=True, timeout=timeout, env=env)
+            r = subprocess.run([sys.executable, "-m", WORKER_MODULE, str(inp), str(out)], capture_output=True, text=True, timeout=timeout, env=env)
         except subprocess.TimeoutExpired:
             raise TimeoutError(f"CoACD did not finish within {timeout} s") from None
         if r.returncode != 0 or not out.is_file():

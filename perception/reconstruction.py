@@ -8,7 +8,7 @@ onto the support plane, their footprint is extruded from the plane up to the obj
   of the fitted shape), the body is a box or a cylinder: exact primitives that MuJoCo collides robustly.
 - Otherwise the footprint's convex hull is extruded (one convex mesh part).
 - If the footprint is clearly non-convex (occupied area / hull area < ``convex_solidity``)
-  the completed body is a 2.5-D column mesh from the height map, and it is split into convex
+  the completed body is the occupied footprint extruded to the top, and it is split into convex
   parts by CoACD (``perception.decomposition``; in a subprocess, cached, falls back to the hull).
 
 Reported "centroid" = the completed body's center (footprint center at half the top height),
@@ -207,26 +207,34 @@ def voxel_surface(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return verts.astype(float) - 1.0, faces
 
 
-def _column_mesh(uv: np.ndarray, h: np.ndarray, grid: float, top: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """Closed 2.5-D mesh: one column per occupied footprint cell up to that cell's height."""
+def footprint_prism(uv: np.ndarray, grid: float, top: float, simplify_cells: float = 1.5) -> tuple[np.ndarray, np.ndarray] | None:
+    """Closed mesh of the occupied footprint (cells of ``grid``, gaps closed, holes filled) extruded to ``top``.
+
+    The top is flat: a single view's height map of a non-convex object is too ragged to be
+    worth decomposing, while its footprint carries the shape that matters for pushing.
+    """
+    import cv2
     from scipy import ndimage
 
     ij = np.floor(uv / grid).astype(np.int64)
-    ij0 = ij.min(axis=0)
+    ij0 = ij.min(axis=0) - 1
     ij -= ij0
-    nz = max(1, int(np.ceil(top / grid)))
-    hmap = np.zeros(ij.max(axis=0) + 1)
-    np.maximum.at(hmap, (ij[:, 0], ij[:, 1]), h)
-    occ = ndimage.binary_closing(hmap > 0, iterations=1) | (hmap > 0)
-    hmap = np.where(occ & (hmap <= 0), ndimage.maximum_filter(hmap, size=3), hmap)
-    levels = np.clip(np.ceil(hmap / grid).astype(int), 0, nz)
-    vox = np.arange(nz)[None, None, :] < levels[:, :, None]
-    if vox.sum() < 8:
+    occ = np.zeros(ij.max(axis=0) + 2, dtype=bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    occ = ndimage.binary_fill_holes(ndimage.binary_closing(occ, iterations=1))
+    lab, n = ndimage.label(occ)
+    if n == 0:
         return None
-    v, f = voxel_surface(vox)
-    v = v * grid
-    v[:, :2] += ij0 * grid
-    v[:, 2] = np.clip(v[:, 2], 0.0, top) - top / 2.0
+    occ = lab == (np.bincount(lab.ravel())[1:].argmax() + 1)  # one connected body
+    # straighten the outline: sensor noise makes it ragged, and every notch would cost CoACD parts
+    contours, _ = cv2.findContours(occ.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    outline = cv2.approxPolyDP(max(contours, key=cv2.contourArea), simplify_cells, True)
+    occ = cv2.fillPoly(np.zeros(occ.shape, np.uint8), [outline], 1).astype(bool)
+    if occ.sum() < 3:
+        return None
+    v, f = voxel_surface(occ[:, :, None])
+    v[:, :2] = (v[:, :2] + ij0) * grid
+    v[:, 2] = (v[:, 2] - 0.5) * top
     return v, f
 
 
@@ -279,7 +287,7 @@ def reconstruct_segment(seg: Segment, support: SupportPlane, label: str | None =
         hull_v, hull_f = extrude(foot, top)
         kind, shapes = "hull", [Shape.mesh(hull_v, hull_f)]
         if solidity < opts.convex_solidity:
-            col = _column_mesh(uv - center, h, opts.grid, top)
+            col = footprint_prism(uv - center, opts.grid, top)
             if col is not None:
                 parts, info = convex_parts(col[0], col[1], opts.decomposition)
                 kind = "decomposed" if info.source in ("coacd", "cache") else "hull-fallback"
