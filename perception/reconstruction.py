@@ -234,7 +234,9 @@ def footprint_prism(uv: np.ndarray, grid: float, top: float, simplify_cells: flo
         return None
     v, f = voxel_surface(occ[:, :, None])
     v[:, :2] = (v[:, :2] + ij0) * grid
-    v[:, 2] = (v[:, 2] - 0.5) * top
+    # a millimetre-quantized height keeps the mesh (and its CoACD cache key) identical when the
+    # same frame is processed again and the plane fit differs in the last digits
+    v[:, 2] = (v[:, 2] - 0.5) * round(top, 3)
     return v, f
 
 
