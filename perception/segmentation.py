@@ -1,8 +1,11 @@
 """Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by Euclidean clustering.
 
 Pipeline: back-project all frames into the base frame, crop to the workspace, voxel down-sample,
-find near-horizontal planes with a large footprint (supports), assign every remaining point
-to the nearest support below it, cluster those points, and label each cluster.
+find near-horizontal planes with a large visible area (supports), drop each support's own
+points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
+the nearest support below it, cluster those points (Euclidean clustering: points closer than
+``cluster_eps`` are one object), and label each cluster by a majority vote of the
+ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
 with fewer than ``min_cluster_voxels`` voxels (noise), a cluster touching the workspace crop
@@ -43,6 +46,10 @@ class SegmentationOptions:
     max_plane_attempts: int = 8
     min_object_height: float = 0.008  # points closer to a support belong to it
     max_object_height: float = 0.6
+    # points up to this far below a support plane and within ``support_edge_margin`` of its
+    # footprint are the support's own edge faces (a shelf board's front), never objects
+    support_edge_depth: float = 0.03
+    support_edge_margin: float = 0.012
     cluster_eps: float = 0.012  # neighbour distance linking points of one object; < the 3 cm gap
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
@@ -248,6 +255,9 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
         h = sp.signed_height(vox)
         inside = sp.contains_xy(vox[:, :2], margin=opts.voxel)
         on_support |= inside & (np.abs(h) < opts.min_object_height)
+        # the board's (or table's) own front edge lies just below its plane: structure, not an object
+        near = sp.contains_xy(vox[:, :2], margin=opts.support_edge_margin)
+        on_support |= near & (h > -opts.support_edge_depth) & (h < opts.min_object_height)
         cand = inside & (h >= opts.min_object_height) & (h <= opts.max_object_height) & (h < best_h)
         best_h[cand] = h[cand]
         best_s[cand] = s
