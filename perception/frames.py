@@ -38,7 +38,7 @@ class Intrinsics:
     @staticmethod
     def from_fov(width: int, height: int, fov_x_deg: float) -> "Intrinsics":
         """Square pixels, principal point at the image center, horizontal field of view ``fov_x_deg``."""
-        f = 0.5 * width / np.tan(np.radians(fov_x_deg) / 2.0)
+        f = float(0.5 * width / np.tan(np.radians(fov_x_deg) / 2.0))
         return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
 
     def matrix(self) -> np.ndarray:

@@ -151,3 +151,49 @@ def test_frame_validation_names_the_bad_field():
         Frame(np.zeros((6, 8, 3), np.uint8), np.zeros((6, 8), np.float32), K, T_base_camera=np.diag([1, 1, 2, 1.0]))
     with pytest.raises(FrameError, match="focal"):
         Intrinsics(0, 1, 0, 0, 8, 6)
+
+
+def test_scene_from_a_recording_matches_the_scene_from_the_live_frame(recording, frames):
+    from perception.decomposition import DecompositionOptions
+    from perception.reconstruction import ReconstructionOptions
+    from perception.scene_builder import SceneBuildOptions, build_scene
+
+    opts = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    live = build_scene(frames[0], opts).scene
+    replay = build_scene(RecordingSource(recording).frame(0), opts).scene
+    assert [o.label for o in replay.objects] == [o.label for o in live.objects] and len(live.objects) == 5
+    dp = np.linalg.norm(replay.arrangement().positions - live.arrangement().positions, axis=1)
+    # 0.1 mm depth steps are far below the sensor noise; a fit may flip a hull vertex, no more
+    assert np.median(dp) < 2e-4 and dp.max() < 0.005, dp
+
+
+def test_frames_without_ground_truth_give_unknown_labels_and_the_default_density(frames):
+    from perception.decomposition import DecompositionOptions
+    from perception.reconstruction import DEFAULT_DENSITY, ReconstructionOptions
+    from perception.scene_builder import SceneBuildOptions, build_scene
+
+    f = frames[0]
+    real = Frame(f.color, f.depth, f.intrinsics, f.timestamp, f.T_base_camera)
+    r = build_scene(real, SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))))
+    assert len(r.scene.objects) == 5
+    assert all(o.label == "unknown" for o in r.scene.objects)
+    assert [o.name for o in r.scene.objects] == [f"unknown_{i}" for i in range(5)]
+    for o, rec in zip(r.scene.objects, r.objects):
+        assert o.mass == pytest.approx(DEFAULT_DENSITY * rec.volume)
+
+
+def test_object_crop_and_color_show_the_object(frames):
+    from perception.decomposition import DecompositionOptions
+    from perception.reconstruction import ReconstructionOptions
+    from perception.scene_builder import SceneBuildOptions, build_scene
+
+    truth = tabletop(4, 5, gap=0.03)
+    r = build_scene(frames[0], SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))))
+    for o, s in zip(r.scene.objects, r.segments):
+        t = truth.objects[s.instance]
+        ys, xs = np.nonzero(frames[0].instance_ids == s.instance)
+        # the crop is the object's pixel bounding box plus padding
+        assert abs(o.crop.shape[0] - (np.ptp(ys) + 1 + 8)) <= 10 and abs(o.crop.shape[1] - (np.ptp(xs) + 1 + 8)) <= 10
+        # mean color has the hue of the true rgba (shading only scales it)
+        c, want = np.array(o.rgba[:3]), np.array(t.rgba[:3])
+        assert np.dot(c / np.linalg.norm(c), want / np.linalg.norm(want)) > 0.97, (t.label, c, want)
