@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casco_robot.errors import CascoError
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
@@ -40,6 +41,10 @@ DENSITY_PRIOR: dict[str, float] = {
     "wine glass": 250.0,
 }
 DEFAULT_DENSITY = 400.0
+
+
+class ReconstructionError(CascoError):
+    """A segment cannot be completed into a body (too few points, or a degenerate footprint)."""
 
 
 @dataclass
@@ -253,8 +258,13 @@ def reconstruct_segment(seg: Segment, support: SupportPlane, label: str | None =
     p = np.percentile(h, opts.top_percentile)
     top = float(max(np.median(h[h >= 0.9 * p]), opts.min_size))
 
-    hull = _hull2d(uv)
+    try:
+        hull = _hull2d(uv)
+    except Exception as e:  # scipy's QhullError: all points on a line, or too few
+        raise ReconstructionError(f"segment {seg.index} ({len(uv)} points): degenerate footprint, no 2-D hull ({type(e).__name__})") from None
     a_hull = _polygon_area(hull)
+    if a_hull < opts.min_size**2:
+        raise ReconstructionError(f"segment {seg.index}: footprint area {a_hull:.2e} m^2 is below {opts.min_size}^2")
     (rcx, rcy), (rw, rh), rang = cv2.minAreaRect(hull.astype(np.float32))
     (ccx, ccy), cr = cv2.minEnclosingCircle(hull.astype(np.float32))
     rect_fill = a_hull / max(rw * rh, 1e-12)

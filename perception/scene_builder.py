@@ -15,8 +15,8 @@ import numpy as np
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace
 from perception.frames import Frame
-from perception.reconstruction import ReconstructedObject, ReconstructionOptions, plane_frame, reconstruct_segment
-from perception.segmentation import Segment, Segmentation, SegmentationOptions, SupportPlane, segment_frames
+from perception.reconstruction import ReconstructedObject, ReconstructionError, ReconstructionOptions, plane_frame, reconstruct_segment
+from perception.segmentation import Segment, Segmentation, SegmentationOptions, SkippedCluster, SupportPlane, segment_frames
 
 
 @dataclass
@@ -105,8 +105,14 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
     objects: list[MovableObject] = []
     recon: list[ReconstructedObject] = []
     taken: set[str] = set()
+    kept: list[Segment] = []
     for s in tqdm(seg.segments, desc="decomposition", unit="object", disable=not opts.progress, leave=False):
-        r = reconstruct_segment(s, seg.supports[s.support], options=opts.reconstruction)
+        try:
+            r = reconstruct_segment(s, seg.supports[s.support], options=opts.reconstruction)
+        except ReconstructionError as e:
+            seg.skipped.append(SkippedCluster(len(s.point_index), tuple(float(v) for v in s.points.mean(axis=0)), f"not reconstructed: {e}"))
+            continue
+        kept.append(s)
         rgba = tuple(float(c) for c in seg.cloud.colors[s.point_index].mean(axis=0) / 255.0) + (1.0,)
         objects.append(
             MovableObject(
@@ -150,4 +156,4 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
             "reconstruction": [r.kind for r in recon],
         },
     )
-    return SceneBuildResult(scene, seg, recon, list(seg.segments), {"segmentation": t1 - t0, "reconstruction": t2 - t1, "total": t2 - t0})
+    return SceneBuildResult(scene, seg, recon, kept, {"segmentation": t1 - t0, "reconstruction": t2 - t1, "total": t2 - t0})

@@ -85,3 +85,27 @@ def test_cluster_cut_by_the_image_border_is_skipped_and_reported():
         K = cam.intrinsics
         v, u = np.divmod(seg.cloud.pixel[s.point_index], K.width)
         assert u.min() > 1 and v.min() > 1 and u.max() < K.width - 2 and v.max() < K.height - 2
+
+
+def test_degenerate_segment_is_a_reconstruction_error_and_the_builder_skips_it(frame, monkeypatch):
+    import perception.scene_builder as sb
+    from perception.reconstruction import ReconstructionError, reconstruct_segment
+    from perception.segmentation import Segment
+
+    seg = segment_frames(frame)
+    line = np.c_[np.linspace(0.5, 0.6, 40), np.full(40, 0.1), np.linspace(0.01, 0.05, 40)]
+    with pytest.raises(ReconstructionError, match="degenerate footprint"):
+        reconstruct_segment(Segment(0, np.arange(40), line, 0), seg.supports[0])
+    # one segment failing does not fail the scene: it is skipped with the reason
+    calls = {"n": 0}
+
+    def flaky(s, support, label=None, options=None):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise ReconstructionError("segment 1: synthetic failure")
+        return reconstruct_segment(s, support, label, options)
+
+    monkeypatch.setattr(sb, "reconstruct_segment", flaky)
+    r = build_scene(frame, _opts())
+    assert len(r.scene.objects) == 5 and len(r.segments) == 5
+    assert any("not reconstructed: segment 1: synthetic failure" in k["reason"] for k in r.scene.metadata["skipped_clusters"])

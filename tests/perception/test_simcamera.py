@@ -1,6 +1,6 @@
 import numpy as np
 
-from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle
+from casco_robot.scene import Goal, Pose, Scene, Shape, StaticObstacle
 from experiments.scenarios import tabletop
 from perception.frames import Intrinsics
 from perception.pointcloud import backproject, voxel_downsample
