@@ -108,23 +108,38 @@ class Segmentation:
     n_unsupported: int = 0  # points above no support (ignored)
 
 
+def polygon_inside_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance of each point inside the counter-clockwise convex polygon ``poly`` from its
+    nearest edge line (negative outside)."""
+    a = poly
+    e = np.roll(poly, -1, axis=0) - a
+    e = e / np.maximum(np.linalg.norm(e, axis=1), 1e-12)[:, None]
+    # left-of-edge distance, edge by edge (keeps memory at O(points))
+    d = np.full(len(xy), np.inf)
+    for (ax, ay), (ex, ey) in zip(a, e):
+        np.minimum(d, (xy[:, 1] - ay) * ex - (xy[:, 0] - ax) * ey, out=d)
+    return d
+
+
 def point_in_convex_polygon(xy: np.ndarray, poly: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Points inside the counter-clockwise convex polygon ``poly`` grown by ``margin``."""
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a
-    el = np.linalg.norm(e, axis=1)
-    e = e / np.maximum(el, 1e-12)[:, None]
-    # signed distance to the left of each edge (inside > 0)
-    d = (xy[:, None, 0] - a[None, :, 0]) * e[None, :, 1] * -1 + (xy[:, None, 1] - a[None, :, 1]) * e[None, :, 0]
-    return np.all(d >= -margin, axis=1)
+    return polygon_inside_distance(xy, poly) >= -margin
 
 
-def _convex_hull_2d(xy: np.ndarray) -> np.ndarray:
+def _convex_hull_2d(xy: np.ndarray, simplify: float = 0.002) -> np.ndarray:
+    """Counter-clockwise convex hull, with vertices closer than ``simplify`` to a chord dropped
+    (a noisy table edge has hundreds of hull vertices; membership tests cost one pass each)."""
+    import cv2
     from scipy.spatial import ConvexHull
 
-    h = ConvexHull(xy)
-    return xy[h.vertices]  # scipy gives counter-clockwise order in 2-D
+    h = xy[ConvexHull(xy).vertices]  # scipy gives counter-clockwise order in 2-D
+    if simplify > 0 and len(h) > 8:
+        s = cv2.approxPolyDP(h.astype(np.float32).reshape(-1, 1, 2), simplify, True).reshape(-1, 2).astype(float)
+        if len(s) >= 3:
+            # approxPolyDP keeps a subset of the vertices (still convex); keep counter-clockwise
+            area2 = np.sum(s[:, 0] * np.roll(s[:, 1], -1) - np.roll(s[:, 0], -1) * s[:, 1])
+            h = s if area2 > 0 else s[::-1]
+    return h
 
 
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -253,10 +268,11 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
     on_support = np.zeros(len(vox), dtype=bool)
     for s, sp in enumerate(supports):
         h = sp.signed_height(vox)
-        inside = sp.contains_xy(vox[:, :2], margin=opts.voxel)
+        dist = polygon_inside_distance(vox[:, :2], sp.hull_xy)
+        inside = dist >= -opts.voxel
         on_support |= inside & (np.abs(h) < opts.min_object_height)
         # the board's (or table's) own front edge lies just below its plane: structure, not an object
-        near = sp.contains_xy(vox[:, :2], margin=opts.support_edge_margin)
+        near = dist >= -opts.support_edge_margin
         on_support |= near & (h > -opts.support_edge_depth) & (h < opts.min_object_height)
         cand = inside & (h >= opts.min_object_height) & (h <= opts.max_object_height) & (h < best_h)
         best_h[cand] = h[cand]
