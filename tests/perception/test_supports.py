@@ -44,6 +44,17 @@ def test_table_and_shelf_board_are_both_supports_and_objects_sit_on_the_right_on
         assert abs(r.segmentation.supports[seg.support].height - want) < 0.005, t.name
         assert abs(o.pose.p[2] - rec.height / 2 - want) < 0.005, t.name
     assert max(x.centroid_error for x in e.objects) < 0.01
+    # objects on the board stay on the detected board slab
+    import mujoco
+
+    from casco_robot.world import World
+
+    world = World(r.scene)
+    d = world.make_data()
+    x0 = world.get_arrangement(d)
+    for _ in range(int(1.0 / world.model.opt.timestep)):
+        mujoco.mj_step(world.model, d)
+    assert world.get_arrangement(d).deviation(x0)[0].max() < 0.005
 
 
 def test_configured_static_layout_replaces_detected_supports():
