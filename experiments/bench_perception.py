@@ -33,6 +33,17 @@ def _ms(ts: list[float]) -> str:
     return f"median {1e3 * statistics.median(ts):7.1f} ms  (min {1e3 * min(ts):.1f}, max {1e3 * max(ts):.1f}, n={len(ts)})"
 
 
+class _Clock:
+    """Wall and process CPU time of a block (CPU time is what the code costs on a busy machine)."""
+
+    def __enter__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.w, time.process_time() - self.c
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_perception", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenes", type=int, default=20, help="seeded tabletop scenes for the accuracy summary")
@@ -51,7 +62,10 @@ def main(argv: list[str] | None = None) -> int:
 
     cam = SimulatedCamera(seed=0)
     K = cam.intrinsics
-    print(f"camera {K.width}x{K.height}, eye {cam.T_base_camera[:3, 3].round(3).tolist()}, noise on")
+    import os
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"camera {K.width}x{K.height}, eye {cam.T_base_camera[:3, 3].round(3).tolist()}, noise on; {os.cpu_count()} CPUs, load average {load:.1f}")
     scene = tabletop(0, a.objects, gap=0.03)
     hulls = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
 
@@ -68,16 +82,18 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     build_scene(frame, hulls)
     cold = time.perf_counter() - t
-    segs, builds = [], []
+    segs, builds, segs_cpu, builds_cpu = [], [], [], []
     for _ in range(a.repeats):
-        t = time.perf_counter()
-        segment_frames(frame, hulls.segmentation)
-        segs.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        r = build_scene(frame, hulls)
-        builds.append(time.perf_counter() - t)
-    print(f"segmentation (640x480 frame): {_ms(segs)}")
-    print(f"scene build, {len(r.scene.objects)} objects, hulls/primitives: cold (first call in process) {1e3 * cold:.1f} ms; warm {_ms(builds)}")
+        with _Clock() as c:
+            segment_frames(frame, hulls.segmentation)
+        segs.append(c.wall)
+        segs_cpu.append(c.cpu)
+        with _Clock() as c:
+            r = build_scene(frame, hulls)
+        builds.append(c.wall)
+        builds_cpu.append(c.cpu)
+    print(f"segmentation (640x480 frame): wall {_ms(segs)}; cpu median {1e3 * statistics.median(segs_cpu):.1f} ms")
+    print(f"scene build, {len(r.scene.objects)} objects, hulls/primitives: cold (first call in process) {1e3 * cold:.1f} ms; warm wall {_ms(builds)}; cpu median {1e3 * statistics.median(builds_cpu):.1f} ms")
 
     # non-convex objects: CoACD in a subprocess, cold cache vs warm cache
     # 7 tabletop objects beyond x = 0.53 and 3 L-shaped brackets in a row in front of the robot
@@ -91,13 +107,14 @@ def main(argv: list[str] | None = None) -> int:
         rc = build_scene(mframe, opts)
         cold_c = time.perf_counter() - t
         opts.progress = False
-        warm_c = []
+        warm_c, warm_cpu = [], []
         for _ in range(a.repeats):
-            t = time.perf_counter()
-            rw = build_scene(mframe, opts)
-            warm_c.append(time.perf_counter() - t)
+            with _Clock() as c:
+                rw = build_scene(mframe, opts)
+            warm_c.append(c.wall)
+            warm_cpu.append(c.cpu)
     kinds = [o.kind for o in rc.objects]
-    print(f"scene build, {len(rc.scene.objects)} objects ({kinds.count('decomposed')} decomposed by CoACD): cold cache {1e3 * cold_c:.1f} ms; warm cache {_ms(warm_c)}")
+    print(f"scene build, {len(rc.scene.objects)} objects ({kinds.count('decomposed')} decomposed by CoACD): cold cache {1e3 * cold_c:.1f} ms; warm cache wall {_ms(warm_c)}; cpu median {1e3 * statistics.median(warm_cpu):.1f} ms")
     assert [o.kind for o in rw.objects] == kinds
 
     errs, vols, heights, exact, per_scene = [], [], [], 0, []
