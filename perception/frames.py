@@ -122,15 +122,30 @@ def depth_to_uint16(depth: np.ndarray, depth_scale: float) -> np.ndarray:
     return counts.astype(np.uint16)
 
 
-def load_T_base_camera(path: str | os.PathLike) -> np.ndarray:
-    """T_base_camera from a calibration extrinsics file (``calibration.extrinsics.load_extrinsics``).
-
-    Imported lazily so that perception works without the calibration package installed
-    or finished; then pass the 4x4 matrix directly instead.
-    """
+def _load_extrinsics(path):
     try:
         from calibration.extrinsics import load_extrinsics  # type: ignore[import-not-found]
     except ImportError as e:
         raise FrameError(f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix") from None
-    ext = load_extrinsics(path)
-    return check_transform(ext.T_base_camera, f"{path}: T_base_camera")
+    return load_extrinsics(path)
+
+
+def load_T_base_camera(path: str | os.PathLike, T_base_flange=None) -> np.ndarray:
+    """T_base_camera from a calibration extrinsics file (``calibration.extrinsics.load_extrinsics``).
+
+    An eye-in-hand camera needs the current flange pose ``T_base_flange`` (forward kinematics).
+    Imported lazily so that perception works without the calibration package; then pass the
+    4x4 matrix directly instead.
+    """
+    ext = _load_extrinsics(path)
+    if hasattr(ext, "camera_in_base"):
+        T = ext.camera_in_base(None if T_base_flange is None else check_transform(T_base_flange, "T_base_flange"))
+    else:
+        T = ext.T_base_camera
+    return check_transform(T, f"{path}: T_base_camera")
+
+
+def load_intrinsics(path: str | os.PathLike) -> Intrinsics:
+    """The pinhole intrinsics stored in a calibration extrinsics file (distortion is not modelled here)."""
+    k = _load_extrinsics(path).intrinsics
+    return Intrinsics(float(k.fx), float(k.fy), float(k.cx), float(k.cy), int(k.width), int(k.height))

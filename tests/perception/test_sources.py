@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from experiments.scenarios import tabletop
-from perception.frames import Frame, FrameError, Intrinsics, load_T_base_camera
+from perception.frames import Frame, FrameError, Intrinsics, load_intrinsics, load_T_base_camera
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import (
     BagSource,
@@ -130,10 +130,22 @@ def test_bag_source_rejects_missing_and_corrupted_bags(tmp_path):
 def test_extrinsics_file_hook_uses_calibration_lazily(monkeypatch, tmp_path):
     T = np.eye(4)
     T[:3, 3] = (1.0, 0.0, 0.5)
+    K = types.SimpleNamespace(fx=500.0, fy=501.0, cx=320.0, cy=240.0, width=640, height=480, distortion=())
+
+    class FakeExtrinsics:  # the calibration package's interface: camera_in_base(T_base_flange)
+        intrinsics = K
+
+        def camera_in_base(self, T_base_flange=None):
+            return T if T_base_flange is None else T_base_flange @ T
+
     fake = types.ModuleType("calibration.extrinsics")
-    fake.load_extrinsics = lambda path: types.SimpleNamespace(T_base_camera=T, path=path)
+    fake.load_extrinsics = lambda path: FakeExtrinsics()
     monkeypatch.setitem(sys.modules, "calibration.extrinsics", fake)
     assert np.array_equal(load_T_base_camera(tmp_path / "ext.json"), T)
+    Tf = np.eye(4)
+    Tf[:3, 3] = (0.0, 0.2, 0.0)
+    assert np.allclose(load_T_base_camera(tmp_path / "ext.json", T_base_flange=Tf)[:3, 3], (1.0, 0.2, 0.5))
+    assert load_intrinsics(tmp_path / "ext.json") == Intrinsics(500.0, 501.0, 320.0, 240.0, 640, 480)
     monkeypatch.setitem(sys.modules, "calibration.extrinsics", None)
     with pytest.raises(FrameError, match="calibration.extrinsics is not available"):
         load_T_base_camera(tmp_path / "ext.json")
