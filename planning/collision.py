@@ -1,0 +1,527 @@
+"""Static collision checking for the roadmap: the Panda against the scene's static obstacles, plus self-collision.
+
+Movable objects are ignored here on purpose (they are soft obstacles; the rollouts price them).
+
+Geometry model (sound, conservative). Every collision geometry of the pinocchio Panda model
+(link meshes, hand mesh, finger boxes) is replaced by its convex hull, cut into slabs along
+its longest axis, and each slab is enclosed in one sphere (centre = slab bounding-box centre,
+radius = farthest slab vertex; a ball containing a convex piece's vertices contains the piece).
+The union of spheres therefore contains the robot, so "spheres free" implies "robot free".
+Static shapes are exact boxes, cylinders and spheres; a static mesh is replaced by its
+bounding box in its own frame (again a superset). Self-collision uses the SRDF-enabled link
+pairs of ``Robot.geom_model`` (the world model filters robot-robot contacts by contype bits,
+so they cannot come from MuJoCo). All of it is numpy-batched over configurations.
+
+Clearance. ``clearance(Q)`` is a lower bound on min(distance robot-statics - margin, distance
+between SRDF-enabled link pairs); a configuration is free when it exceeds ``eps``.
+
+Edge checking resolution (how the Cartesian motion between checks is bounded). For a joint
+step dq, a point p attached to link j moves at most sum_{i<=j} |dq_i| * dist(p, axis_i). We
+bound dist(p, axis_i) over all configurations by the chain length from joint i's origin to p
+(sum of the fixed distances between consecutive joint origins, plus |p - origin of p's joint|;
+triangle inequality, constant over configurations). This gives per sphere s the Lipschitz
+weights R[i, s] and for the whole robot R_i = max_s (R[i, s] + r_s), so M(dq) = sum_i |dq_i| R_i
+bounds the Cartesian motion of every robot point. The distance of a link pair (a, b) is frame
+invariant, so it changes at most by the motion of b's points in a's frame, which only the
+joints after a's joint cause. Along an edge q(t) = q_a + t (q_b - q_a) we check at t = 0 and
+t = 1 and advance from both ends (conservative advancement) by the largest step for which no
+sphere can move farther than its measured clearance, no link pair can close its measured
+distance, and no robot point moves more than ``max_step`` (default 0.25 m). Hence between two
+consecutive checks every robot point moves at most min(its current clearance, max_step): the
+whole continuous segment is certified free, not only the sampled configurations, without
+inflating the statics. An edge is rejected as soon as a clearance at a check is below ``eps``
+(a grazing edge is rejected, not looped on). planning/roadmap.py tests re-check sampled edges
+independently with MuJoCo (mesh convex hulls) and pinocchio (meshes) at 5 mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from casco_robot.robot import Robot, default_robot
+from casco_robot.scene import Scene
+
+
+class CollisionModelError(CascoError):
+    """The robot or a static obstacle cannot be turned into the collision model."""
+
+
+@dataclass
+class CollisionOptions:
+    """Settings of the static collision checker.
+
+    margin: clearance (m) demanded from statics beyond the sphere model (already conservative).
+    eps: a configuration is free when its clearance exceeds this (m); an edge whose clearance at a
+        check falls below it is rejected, so edges grazing an obstacle are not looped on.
+    max_step: cap (m) on the Cartesian motion of any robot point between consecutive edge checks.
+    slab_ratio: slab thickness relative to a geometry's mean cross-section (smaller = tighter, more spheres).
+    """
+
+    margin: float = 0.0
+    eps: float = 1e-3
+    max_step: float = 0.25
+    slab_ratio: float = 0.6
+    chunk: int = 8192  # configurations per numpy batch (bounds memory)
+
+
+def _rz(q: np.ndarray) -> np.ndarray:
+    c, s = np.cos(q), np.sin(q)
+    R = np.zeros(q.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+class BatchKinematics:
+    """Numpy forward kinematics of the Panda's seven revolute-z joints for many configurations at once."""
+
+    def __init__(self, robot: Robot):
+        m = robot.model
+        for i in range(1, 8):
+            if m.joints[i].shortname() != "JointModelRZ":
+                raise CollisionModelError(f"joint {m.names[i]} is {m.joints[i].shortname()}, batch FK expects revolute-z joints")
+            if m.parents[i] != i - 1:
+                raise CollisionModelError(f"joint {m.names[i]} does not follow joint {i - 1}: not a serial chain")
+        self.R0 = np.stack([m.jointPlacements[i].rotation for i in range(1, 8)])  # (7,3,3) placement in parent joint
+        self.p0 = np.stack([m.jointPlacements[i].translation for i in range(1, 8)])
+        tcp = m.frames[robot.tcp_id]
+        if tcp.parentJoint != 7:
+            raise CollisionModelError("TCP frame is not attached to joint 7")
+        self.tcp = tcp.placement.homogeneous.copy()
+
+    def joint_frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (B,8,3,3) and origins (B,8,3) of frames 0 (base) .. 7 in the base frame."""
+        Q = np.atleast_2d(Q)
+        B = Q.shape[0]
+        R = np.empty((B, 8, 3, 3))
+        p = np.empty((B, 8, 3))
+        R[:, 0], p[:, 0] = np.eye(3), 0.0
+        Rz = _rz(Q)
+        for i in range(7):
+            Rp = R[:, i]
+            p[:, i + 1] = p[:, i] + Rp @ self.p0[i]
+            R[:, i + 1] = (Rp @ self.R0[i]) @ Rz[:, i]
+        return R, p
+
+    def tcp_poses(self, Q: np.ndarray) -> np.ndarray:
+        """TCP poses (B,4,4) in the base frame."""
+        R, p = self.joint_frames(Q)
+        T = np.zeros((len(R), 4, 4))
+        T[:, :3, :3] = R[:, 7] @ self.tcp[:3, :3]
+        T[:, :3, 3] = p[:, 7] + R[:, 7] @ self.tcp[:3, 3]
+        T[:, 3, 3] = 1.0
+        return T
+
+
+@dataclass
+class SphereModel:
+    """Spheres enclosing the robot: centre in its joint frame, radius, joint index (0 = base) and link name."""
+
+    centers: np.ndarray  # (S,3)
+    radii: np.ndarray  # (S,)
+    joint: np.ndarray  # (S,) int
+    link: list[str] = field(default_factory=list)
+    self_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))  # (P,2) sphere index pairs
+
+
+def _geometry_vertices(geom) -> np.ndarray:
+    """Vertices of one pinocchio collision geometry in its parent joint's frame."""
+    import trimesh
+
+    g = geom.geometry
+    kind = type(g).__name__
+    if kind == "Box":
+        h = np.asarray(g.halfSide)
+        pts = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+    elif geom.meshPath and geom.meshPath.lower().endswith((".stl", ".obj", ".dae", ".ply")):
+        mesh = trimesh.load(geom.meshPath, force="mesh")
+        pts = np.asarray(mesh.vertices) * np.asarray(geom.meshScale)
+    else:
+        raise CollisionModelError(f"robot collision geometry {geom.name} has unsupported type {kind}")
+    T = geom.placement.homogeneous
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def _enclosing_spheres(points: np.ndarray, slab_ratio: float) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres whose union contains the convex hull of ``points``: one per slab along the longest axis."""
+    import trimesh
+
+    hull = trimesh.convex.convex_hull(points)
+    to_obb, extents = trimesh.bounds.oriented_bounds(hull)
+    order = np.argsort(extents)[::-1]
+    axis_len = extents[order[0]]
+    cross = 0.5 * (extents[order[1]] + extents[order[2]])
+    n = max(1, int(np.ceil(axis_len / max(slab_ratio * cross, 1e-3))))
+    from_obb = np.linalg.inv(to_obb)
+    axis_w = from_obb[:3, :3][:, order[0]]  # longest axis in the joint frame
+    t = hull.vertices @ axis_w
+    edges = np.linspace(t.min(), t.max(), n + 1)
+    # vertices of hull ∩ slab = hull vertices inside the slab + crossings of hull edges with the slab planes
+    ev = hull.vertices[hull.edges_unique]  # (n_edges, 2, 3)
+    et = t[hull.edges_unique]
+    cuts = []
+    for plane in edges[1:-1]:
+        cross = (et[:, 0] - plane) * (et[:, 1] - plane) < 0
+        a, b, ta, tb = ev[cross, 0], ev[cross, 1], et[cross, 0], et[cross, 1]
+        cuts.append(a + ((plane - ta) / (tb - ta))[:, None] * (b - a))
+    cuts = np.concatenate(cuts) if cuts else np.zeros((0, 3))
+    tc = cuts @ axis_w
+    centers, radii = [], []
+    tol = 1e-9 + 1e-9 * abs(axis_len)
+    for k in range(n):
+        v = np.vstack([hull.vertices[(t >= edges[k] - tol) & (t <= edges[k + 1] + tol)], cuts[(tc >= edges[k] - 1e-7) & (tc <= edges[k + 1] + 1e-7)]])
+        if len(v) == 0:
+            continue
+        lo, hi = v.min(0), v.max(0)
+        c = 0.5 * (lo + hi)
+        centers.append(c)
+        radii.append(float(np.linalg.norm(v - c, axis=1).max()) + 1e-5)
+    return np.array(centers), np.array(radii)
+
+
+def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
+    """Spheres enclosing every collision geometry of ``robot`` and the SRDF-enabled self-collision sphere pairs."""
+    gm = robot.geom_model
+    # one convex hull per link (union of its geometries: fewer, slightly larger spheres, fewer pairs)
+    link_of = [geom.name.rsplit("_", 1)[0] for geom in gm.geometryObjects]
+    link_names = list(dict.fromkeys(link_of))
+    centers, radii, joints, links, sphere_link = [], [], [], [], []
+    for li, name in enumerate(link_names):
+        members = [g for g, ln in zip(gm.geometryObjects, link_of) if ln == name]
+        pts = np.concatenate([_geometry_vertices(g) for g in members])
+        c, r = _enclosing_spheres(pts, slab_ratio)
+        centers.append(c)
+        radii.append(r)
+        joints += [members[0].parentJoint] * len(r)
+        links += [name] * len(r)
+        sphere_link += [li] * len(r)
+    sphere_link = np.array(sphere_link)
+    link_pairs = {tuple(sorted((link_names.index(link_of[cp.first]), link_names.index(link_of[cp.second])))) for cp in gm.collisionPairs}
+    pairs = []
+    for la, lb in sorted(link_pairs):
+        a, b = np.flatnonzero(sphere_link == la), np.flatnonzero(sphere_link == lb)
+        pairs.append(np.stack(np.meshgrid(a, b, indexing="ij"), -1).reshape(-1, 2))
+    sp = np.concatenate(pairs) if pairs else np.zeros((0, 2), int)
+    order = np.argsort(np.array(joints), kind="stable")  # spheres grouped by joint for the batched transform
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    C, Rr, J = np.concatenate(centers)[order], np.concatenate(radii)[order], np.array(joints)[order]
+    return SphereModel(C, Rr, J, [links[i] for i in order], inv[sp])
+
+
+def _link_pair_table(s: SphereModel):
+    """Per link: sphere slice, joint, bounding-sphere centre; per enabled link pair: link indices and summed bounding radii."""
+    names = list(dict.fromkeys(s.link))
+    slices, joint, center, radius = [], [], [], []
+    for name in names:
+        idx = np.flatnonzero(np.array(s.link) == name)
+        a0, a1 = int(idx.min()), int(idx.max()) + 1
+        if a1 - a0 != len(idx):
+            raise CollisionModelError(f"spheres of link {name} are not contiguous")
+        c = 0.5 * (s.centers[a0:a1].min(0) + s.centers[a0:a1].max(0))
+        slices.append((a0, a1))
+        joint.append(int(s.joint[a0]))
+        center.append(c)
+        radius.append(float((np.linalg.norm(s.centers[a0:a1] - c, axis=1) + s.radii[a0:a1]).max()))
+    pairs = sorted({tuple(sorted((names.index(s.link[i]), names.index(s.link[j])))) for i, j in s.self_pairs})
+    pa = np.array([p[0] for p in pairs], int)
+    pb = np.array([p[1] for p in pairs], int)
+    radius = np.array(radius)
+    return slices, np.array(joint), np.array(center), pa, pb, radius[pa] + radius[pb] if len(pa) else np.zeros(0)
+
+
+def lipschitz_radii(robot: Robot, spheres: SphereModel) -> np.ndarray:
+    """R_i (7,): bound, over all configurations, on the distance from joint i's axis to any robot point beyond it.
+
+    Includes the sphere radii, so M(dq) = sum |dq_i| R_i bounds the motion of every point of every sphere.
+    """
+    m = robot.model
+    link_len = np.array([np.linalg.norm(m.jointPlacements[i].translation) for i in range(1, 8)])  # |o_i - o_{i-1}|
+    R = np.zeros(7)
+    for c, r, j in zip(spheres.centers, spheres.radii, spheres.joint):
+        for i in range(1, j + 1):  # joint i (1-based) moves spheres on joints >= i
+            chain = link_len[i:j].sum()  # from origin of joint i to origin of joint j
+            R[i - 1] = max(R[i - 1], chain + np.linalg.norm(c) + r)
+    return R
+
+
+def sphere_lipschitz(robot: Robot, spheres: SphereModel) -> np.ndarray:
+    """(7,S): R[i, s] bounds, over all configurations, the distance from joint i+1's axis to sphere s's centre (0 if not moved)."""
+    m = robot.model
+    link_len = np.array([np.linalg.norm(m.jointPlacements[i].translation) for i in range(1, 8)])
+    R = np.zeros((7, len(spheres.radii)))
+    for s, (c, j) in enumerate(zip(spheres.centers, spheres.joint)):
+        for i in range(1, j + 1):
+            R[i - 1, s] = link_len[i:j].sum() + np.linalg.norm(c)
+    return R
+
+
+@dataclass
+class _Statics:
+    box_R: np.ndarray
+    box_p: np.ndarray
+    box_h: np.ndarray
+    cyl_R: np.ndarray
+    cyl_p: np.ndarray
+    cyl_rh: np.ndarray
+    sph_p: np.ndarray
+    sph_r: np.ndarray
+
+
+def _statics_in_base(scene: Scene) -> _Statics:
+    T_base = np.linalg.inv(scene.robot_base.matrix())
+    boxes, cyls, sphs = [], [], []
+    for st in scene.statics:
+        T_st = T_base @ st.pose.matrix()
+        for k, shape in enumerate(st.shapes):
+            T = T_st @ shape.pose.matrix()
+            if shape.kind == "box":
+                boxes.append((T, np.asarray(shape.size, float)))
+            elif shape.kind == "cylinder":
+                cyls.append((T, np.asarray(shape.size, float)))
+            elif shape.kind == "sphere":
+                sphs.append((T, float(shape.size[0])))
+            elif shape.kind == "mesh":
+                v = np.asarray(shape.vertices, float)
+                if len(v) == 0:
+                    raise CollisionModelError(f"static '{st.name}' shape {k}: mesh without vertices")
+                lo, hi = v.min(0), v.max(0)  # bounding box in the shape frame: a superset of the mesh
+                Tc = T.copy()
+                Tc[:3, 3] = T[:3, :3] @ (0.5 * (lo + hi)) + T[:3, 3]
+                boxes.append((Tc, 0.5 * (hi - lo)))
+            else:
+                raise CollisionModelError(f"static '{st.name}' shape {k}: unknown kind {shape.kind!r}")
+
+    def stack(items, i, shape):
+        return np.array([it[i] for it in items]).reshape(shape)
+
+    return _Statics(
+        box_R=stack([(b[0][:3, :3],) for b in boxes], 0, (-1, 3, 3)),
+        box_p=stack([(b[0][:3, 3],) for b in boxes], 0, (-1, 3)),
+        box_h=stack([(b[1],) for b in boxes], 0, (-1, 3)),
+        cyl_R=stack([(c[0][:3, :3],) for c in cyls], 0, (-1, 3, 3)),
+        cyl_p=stack([(c[0][:3, 3],) for c in cyls], 0, (-1, 3)),
+        cyl_rh=stack([(c[1],) for c in cyls], 0, (-1, 2)),
+        sph_p=stack([(s[0][:3, 3],) for s in sphs], 0, (-1, 3)),
+        sph_r=np.array([s[1] for s in sphs], float),
+    )
+
+
+class StaticCollisionChecker:
+    """Batched, conservative collision checks of Panda configurations and straight joint-space edges against statics.
+
+    Configurations are (B,7) arrays in the robot's joint order; everything is in the robot base frame.
+    ``checks`` counts configurations evaluated (for the benchmark).
+    """
+
+    def __init__(self, scene: Scene, robot: Robot | None = None, options: CollisionOptions | None = None):
+        self.robot = robot or default_robot()
+        self.options = options or CollisionOptions()
+        self.kin = BatchKinematics(self.robot)
+        self.spheres = build_sphere_model(self.robot, self.options.slab_ratio)
+        self.R = lipschitz_radii(self.robot, self.spheres)
+        self._Rs = sphere_lipschitz(self.robot, self.spheres)  # (7,S)
+        (self._link_slices, self._link_joint, self._link_center, self._pair_a, self._pair_b, self._pair_r) = _link_pair_table(self.spheres)
+        # (7,P): motion of link b's sphere centres in link a's frame: only joints after a's joint move them
+        self._Rp = np.zeros((7, len(self._pair_a)))
+        for p, (la, lb) in enumerate(zip(self._pair_a, self._pair_b)):
+            b0, b1 = self._link_slices[lb]
+            self._Rp[self._link_joint[la] :, p] = self._Rs[self._link_joint[la] :, b0:b1].max(1)
+        # sphere centres followed by link bounding centres, transformed together per joint
+        self._all_centers = np.concatenate([self.spheres.centers, self._link_center])
+        all_joint = np.concatenate([self.spheres.joint, self._link_joint])
+        self._joint_groups = [(int(j), np.flatnonzero(all_joint == j), self._all_centers[all_joint == j].T.copy()) for j in np.unique(all_joint)]
+        self.statics = _statics_in_base(scene)
+        self.q_min, self.q_max = self.robot.q_min, self.robot.q_max
+        self.checks = 0
+
+    # ---------------------------------------------------------------- configurations
+
+    def sphere_centers(self, Q: np.ndarray) -> np.ndarray:
+        """(B,S,3) sphere centres in the base frame (also keeps the link bounding centres for the self broadphase)."""
+        R, p = self.kin.joint_frames(Q)
+        S = len(self.spheres.radii)
+        out = np.empty((len(R), self._all_centers.shape[0], 3))
+        for j, idx, cT in self._joint_groups:
+            out[:, idx] = np.swapaxes(R[:, j] @ cT, 1, 2) + p[:, j, None]
+        self._link_world = out[:, S:]
+        return out[:, :S]
+
+    def _static_distance(self, C: np.ndarray) -> np.ndarray:
+        """(B,S) signed distance of each sphere to the nearest static shape (negative = penetration), minus the margin."""
+        st, r = self.statics, self.spheres.radii[: C.shape[1]]
+        d = np.full(C.shape[:2], np.inf)
+        for R, p, h in zip(st.box_R, st.box_p, st.box_h):
+            q = np.abs((C - p) @ R) - h
+            out = np.sqrt(np.einsum("bsi,bsi->bs", np.maximum(q, 0.0), np.maximum(q, 0.0)))
+            d = np.minimum(d, out + np.minimum(q.max(-1), 0.0))
+        for R, p, (rad, hh) in zip(st.cyl_R, st.cyl_p, st.cyl_rh):
+            loc = (C - p) @ R
+            q = np.stack([np.linalg.norm(loc[..., :2], axis=-1) - rad, np.abs(loc[..., 2]) - hh], -1)
+            out = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+            d = np.minimum(d, out + np.minimum(q.max(-1), 0.0))
+        for p, rad in zip(st.sph_p, st.sph_r):
+            d = np.minimum(d, np.linalg.norm(C - p, axis=-1) - rad)
+        return d - r - self.options.margin
+
+    def _self_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
+        """(B,P) lower bounds on the distance of each SRDF-enabled link pair.
+
+        Each link's spheres are enclosed in one bounding sphere; a link pair keeps that (smaller,
+        still valid) bound where it is at least ``needed`` (B,P) (no more precision is used there)
+        and is refined sphere by sphere elsewhere.
+        """
+        r = self.spheres.radii
+        G = self._link_world
+        coarse = np.linalg.norm(G[:, self._pair_a] - G[:, self._pair_b], axis=-1) - self._pair_r
+        low = coarse < needed
+        for p in np.flatnonzero(low.any(0)):
+            near = np.flatnonzero(low[:, p])
+            (a0, a1), (b0, b1) = self._link_slices[self._pair_a[p]], self._link_slices[self._pair_b[p]]
+            diff = C[near, a0:a1, None, :] - C[near, None, b0:b1, :]
+            fine = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff)) - r[a0:a1, None] - r[None, b0:b1]
+            coarse[near, p] = fine.reshape(len(near), -1).min(-1)
+        return coarse
+
+    def clearance(self, Q: np.ndarray) -> np.ndarray:
+        """(B,) lower bound (m) on the distance between the robot and statics and between SRDF-enabled link pairs."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        out = np.empty(len(Q))
+        ch = self.options.chunk
+        for a in range(0, len(Q), ch):
+            C = self.sphere_centers(Q[a : a + ch])
+            ds = self._static_distance(C).min(-1)
+            dp = self._self_distance(C, ds[:, None]).min(-1) if self._pair_a.size else np.inf
+            out[a : a + ch] = np.minimum(ds, dp)
+        self.checks += len(Q)
+        return out
+
+    def safe_steps(self, Q: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For configurations Q (B,7) moving along D (B,7): (clearance (B,), largest safe parameter step (B,)).
+
+        Moving by t * D with t below the step keeps every sphere's clearance positive: a sphere
+        with static clearance d_s moves at most t * sum_i |D_i| R[i, s] (planning.collision
+        docstring); a link pair (a, b) changes its distance at most by the motion of b's spheres
+        in a's frame, which only joints after a's joint cause. The step is also capped so that
+        no robot point moves more than ``max_step``.
+        """
+        Q, D = np.atleast_2d(Q), np.atleast_2d(D)
+        clear, step = np.empty(len(Q)), np.empty(len(Q))
+        ch = self.options.chunk
+        absD = np.abs(D)
+        for a in range(0, len(Q), ch):
+            C = self.sphere_centers(Q[a : a + ch])
+            Ad = absD[a : a + ch]
+            ds = self._static_distance(C)
+            t = np.minimum(self.options.max_step / np.maximum(Ad @ self.R, 1e-12), (ds / np.maximum(Ad @ self._Rs, 1e-12)).min(-1))
+            c = ds.min(-1)
+            if self._pair_a.size:
+                Mp = np.maximum(Ad @ self._Rp, 1e-12)
+                dp = self._self_distance(C, t[:, None] * Mp)
+                t = np.minimum(t, (dp / Mp).min(-1))
+                c = np.minimum(c, dp.min(-1))
+            clear[a : a + ch], step[a : a + ch] = c, t
+        self.checks += len(Q)
+        return clear, step
+
+    def hand_clearance(self, T_tcp: np.ndarray) -> float:
+        """Static clearance (m) of the spheres on the last joint (link7, hand, fingers) for a TCP pose (4x4, base frame).
+
+        A necessary condition for any configuration reaching that TCP pose to be free; needs no IK.
+        The last joint's spheres come last in the sphere order.
+        """
+        T7 = np.asarray(T_tcp, dtype=float) @ np.linalg.inv(self.kin.tcp)
+        s = self.spheres
+        first = int(np.searchsorted(s.joint, 7))
+        C = np.full((1, len(s.radii), 3), 1e6)  # spheres of other joints parked far away
+        C[0, first:] = s.centers[first:] @ T7[:3, :3].T + T7[:3, 3]
+        return float(self._static_distance(C)[0, first:].min())
+
+    def config_free(self, Q: np.ndarray) -> np.ndarray:
+        """(B,) bool: within joint limits and collision-free against statics and itself."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        ok = np.all((Q >= self.q_min) & (Q <= self.q_max), axis=1)
+        return ok & (self.clearance(Q) > self.options.eps)
+
+    def is_free(self, q: np.ndarray) -> bool:
+        return bool(self.config_free(np.asarray(q, dtype=float)[None])[0])
+
+    # ---------------------------------------------------------------- edges
+
+    def motion_bound(self, dQ: np.ndarray) -> np.ndarray:
+        """(B,) bound (m) on the Cartesian motion of any robot point for the joint displacements dQ (B,7)."""
+        return np.abs(np.atleast_2d(dQ)) @ self.R
+
+    def edges_free(self, QA: np.ndarray, QB: np.ndarray, return_checks: bool = False, on_progress=None):
+        """(E,) bool: the straight segments QA[e] -> QB[e] are collision-free (conservative advancement, both ends).
+
+        With ``return_checks`` also the (edge, t) parameters that were checked; ``on_progress(n)``
+        is called with the number of edges decided in each round.
+        """
+        QA, QB = np.atleast_2d(QA).astype(float), np.atleast_2d(QB).astype(float)
+        D = QB - QA
+        E = len(QA)
+        ta, tb = np.zeros(E), np.ones(E)
+        free = np.zeros(E, bool)
+        active = np.arange(E)
+        eps = self.options.eps
+        log = [] if return_checks else None
+        while len(active):
+            n = len(active)
+            Qs = np.concatenate([QA[active] + ta[active, None] * D[active], QA[active] + tb[active, None] * D[active]])
+            c, st = self.safe_steps(Qs, np.concatenate([D[active], D[active]]))
+            if log is not None:
+                log += list(zip(active.tolist(), ta[active].tolist())) + list(zip(active.tolist(), tb[active].tolist()))
+            hit = (c[:n] <= eps) | (c[n:] <= eps)
+            ta[active] += st[:n]
+            tb[active] -= st[n:]
+            done = ~hit & (ta[active] >= tb[active])
+            free[active[done]] = True
+            active = active[~hit & ~done]
+            if on_progress is not None:
+                on_progress(n - len(active))
+        return (free, log) if return_checks else free
+
+
+class MujocoStaticChecker:
+    """Independent reference checker: MuJoCo (convex hulls of the link meshes) robot vs statics + pinocchio self-collision.
+
+    One configuration at a time; used to verify roadmaps and to compare speed.
+    """
+
+    def __init__(self, scene: Scene, robot: Robot | None = None):
+        import dataclasses
+
+        import mujoco
+
+        from casco_robot.scene import Goal
+        from casco_robot.world import build_spec
+
+        self.robot = robot or default_robot()
+        bare = dataclasses.replace(scene, objects=[], goal=Goal.joints(scene.q_start))
+        self.model = build_spec(bare).compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        robot_bodies = {i for i in range(m.nbody) if m.body(i).name.startswith("panda_")}
+        self.geom_is_robot = np.array([m.geom_bodyid[g] in robot_bodies for g in range(m.ngeom)])
+        self.qadr = np.array([m.jnt_qposadr[m.joint(f"panda_joint{i}").id] for i in range(1, 8)])
+        self._mj = mujoco
+        self.checks = 0
+
+    def static_collision(self, q: np.ndarray) -> bool:
+        mj, d = self._mj, self.data
+        d.qpos[self.qadr] = q
+        mj.mj_kinematics(self.model, d)
+        mj.mj_collision(self.model, d)
+        self.checks += 1
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < 0 and self.geom_is_robot[c.geom1] != self.geom_is_robot[c.geom2]:
+                return True
+        return False
+
+    def is_free(self, q: np.ndarray) -> bool:
+        q = np.asarray(q, dtype=float)
+        return not self.static_collision(q) and not self.robot.self_collision(q)

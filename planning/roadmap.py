@@ -1,0 +1,595 @@
+"""The roadmap: a PRM in the Panda's 7-D joint space, statics hard, movable objects soft, with K diversified routes.
+
+Construction (``build_roadmap``):
+1. Goal configurations from ``planning.goals.resolve_goal`` (IK, collision-free); the start is
+   ``scene.q_start``. Both must be free of statics and self-collision.
+2. Nodes (reproducible from ``params.seed``), all collision-free:
+   - ``focus_fraction`` of them have their TCP in the clutter region: the box around the movable
+     objects (grown by ``focus_margin`` sideways, up to ``focus_height`` above the highest
+     object top), i.e. above the table or inside the shelf, with the gripper pointing forward or
+     down (TCP z axis no more than ``focus_up_max`` upwards). Drawn by rejection from batches of
+     uniform samples through batched forward kinematics (no IK, so it is fast);
+   - ``goal_fraction`` are Gaussian perturbations of the goal configurations (sigma ``goal_sigma``),
+     so the final approach has alternatives;
+   - the rest are uniform within the joint limits.
+3. Edges: each node to its ``k_neighbors`` nearest nodes (scipy cKDTree, Euclidean joint-space
+   metric scaled by ``joint_weights``), start and goals to ``k_terminal``; every straight edge
+   is certified free by ``StaticCollisionChecker.edges_free`` (see planning.collision for the
+   Cartesian bound between checks).
+4. Routes: ``n_routes`` start-goal routes by repeated Dijkstra; after each route its edges'
+   weights are multiplied by ``route_penalty`` so the next one prefers other edges; a route
+   whose vertex sequence repeats an earlier one is not kept (penalty applied again and retried).
+
+Cache (``load_or_build``): one ``.npz`` per key (no pickle; loaded with allow_pickle=False).
+The key is a SHA-256 over the robot model (URDF and SRDF text), the statics, the robot base,
+the start, the goal (with the target object's pose and shape for object goals) and the
+parameters. The file stores its key and a SHA-256 digest of its arrays: a file whose key
+differs (stale) or whose content does not match its digest / cannot be read (corrupted) is
+rebuilt with a ``RoadmapCacheWarning``, never trusted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from casco_robot.robot import Robot, default_robot, panda_srdf, panda_urdf
+from casco_robot.scene import Scene
+from planning.collision import CollisionOptions, StaticCollisionChecker
+from planning.goals import GoalOptions, resolve_goal
+
+FORMAT_VERSION = 1
+
+
+class RoadmapError(CascoError):
+    """The roadmap cannot be built as asked (start in collision, start and goal not connected, bad parameters)."""
+
+
+class RoadmapCacheError(CascoError):
+    """A roadmap cache file is unreadable, corrupted or was built for another key."""
+
+
+class RoadmapCacheWarning(UserWarning):
+    """A cache file was stale or corrupted and has been rebuilt."""
+
+
+@dataclass
+class RoadmapParams:
+    """Roadmap construction parameters (all of them enter the cache key).
+
+    n_nodes: sampled nodes (start and goal configurations come on top). Paper: 1200.
+    k_neighbors: nearest neighbours each node is connected to (before collision checks).
+    k_terminal: nearest neighbours the start and each goal are connected to.
+    n_routes: diversified start-goal routes K. Paper: 15.
+    seed: random seed of the node sampling.
+    focus_fraction: share of nodes whose TCP lies in the clutter region.
+    goal_fraction: share of nodes sampled around the goal configurations.
+    goal_sigma: standard deviation (rad) of those samples.
+    focus_margin: horizontal growth (m) of the objects' bounding box for the clutter region.
+    focus_height: height (m) of the clutter region above the highest object top.
+    focus_up_max: largest upward component of the TCP approach axis accepted in the clutter region.
+    joint_weights: per-joint weights of the joint-space metric (None = unweighted).
+    route_penalty: weight multiplier on the edges of found routes (> 1).
+    max_route_attempts: Dijkstra runs allowed to find the K distinct routes.
+    workers: processes for edge checking (1 = in-process).
+    collision: collision checker options.
+    goals: goal resolution options.
+    """
+
+    n_nodes: int = 1200
+    k_neighbors: int = 15
+    k_terminal: int = 30
+    n_routes: int = 15
+    seed: int = 0
+    focus_fraction: float = 0.45
+    goal_fraction: float = 0.05
+    goal_sigma: float = 0.35
+    focus_margin: float = 0.15
+    focus_height: float = 0.30
+    focus_up_max: float = 0.3
+    joint_weights: tuple[float, ...] | None = None
+    route_penalty: float = 2.0
+    max_route_attempts: int = 200
+    workers: int = 1
+    collision: CollisionOptions = field(default_factory=CollisionOptions)
+    goals: GoalOptions = field(default_factory=GoalOptions)
+
+    def validate(self) -> None:
+        if self.n_nodes < 2:
+            raise RoadmapError(f"n_nodes must be >= 2, got {self.n_nodes}")
+        if not 1 <= self.k_neighbors < self.n_nodes:
+            raise RoadmapError(f"k_neighbors must be in [1, n_nodes), got {self.k_neighbors}")
+        if self.n_routes < 1:
+            raise RoadmapError(f"n_routes must be >= 1, got {self.n_routes}")
+        if not (0 <= self.focus_fraction and 0 <= self.goal_fraction and self.focus_fraction + self.goal_fraction <= 1):
+            raise RoadmapError(f"focus_fraction + goal_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction}")
+        if self.route_penalty <= 1.0:
+            raise RoadmapError(f"route_penalty must be > 1, got {self.route_penalty}")
+        if self.joint_weights is not None and (len(self.joint_weights) != 7 or min(self.joint_weights) <= 0):
+            raise RoadmapError(f"joint_weights must be 7 positive numbers, got {self.joint_weights}")
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_json(d: dict) -> "RoadmapParams":
+        d = dict(d)
+        d["collision"] = CollisionOptions(**d["collision"])
+        g = dict(d["goals"])
+        g["yaw_offsets"], g["height_offsets"] = tuple(g["yaw_offsets"]), tuple(g["height_offsets"])
+        d["goals"] = GoalOptions(**g)
+        if d.get("joint_weights") is not None:
+            d["joint_weights"] = tuple(d["joint_weights"])
+        return RoadmapParams(**d)
+
+
+@dataclass(eq=False)
+class Roadmap:
+    """A PRM: vertices ``configs`` (N,7); undirected edges as sorted adjacency arrays with joint-space lengths.
+
+    ``neighbors[u]`` (int array) and ``lengths[u]`` (float array, same order) list u's edges.
+    ``start`` is the start vertex, ``goals`` the goal vertices, ``routes`` K start-goal vertex
+    lists, ``key`` the cache key it was built for. ``vertex_ids`` maps vertices to the vertices
+    of the roadmap this one was cut from (identity for a built roadmap).
+    """
+
+    configs: np.ndarray
+    neighbors: list[np.ndarray]
+    lengths: list[np.ndarray]
+    start: int
+    goals: np.ndarray
+    routes: list[list[int]]
+    params: RoadmapParams
+    key: str
+    vertex_ids: np.ndarray | None = None
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def num_vertices(self) -> int:
+        return len(self.configs)
+
+    @property
+    def num_edges(self) -> int:
+        return int(sum(len(n) for n in self.neighbors) // 2)
+
+    def edges(self) -> np.ndarray:
+        """(E,2) undirected edges, u < v."""
+        out = [np.stack([np.full(len(n), u), n], 1) for u, n in enumerate(self.neighbors) if len(n)]
+        e = np.concatenate(out) if out else np.zeros((0, 2), int)
+        return e[e[:, 0] < e[:, 1]]
+
+    def edge_length(self, u: int, v: int) -> float:
+        i = np.searchsorted(self.neighbors[u], v)
+        if i >= len(self.neighbors[u]) or self.neighbors[u][i] != v:
+            raise KeyError(f"no roadmap edge ({u}, {v})")
+        return float(self.lengths[u][i])
+
+    def has_edge(self, u: int, v: int) -> bool:
+        n = self.neighbors[u]
+        i = np.searchsorted(n, v)
+        return bool(i < len(n) and n[i] == v)
+
+    def is_goal(self, v: int) -> bool:
+        return bool(np.any(self.goals == v))
+
+    def path_length(self, path: list[int]) -> float:
+        return float(sum(self.edge_length(a, b) for a, b in zip(path[:-1], path[1:])))
+
+    def subgraph(self, routes: list[list[int]] | None = None, induced: bool = False) -> "Roadmap":
+        """The roadmap restricted to the union of ``routes`` (default: its own routes).
+
+        Keeps the routes' vertices and, by default, only the routes' edges; with ``induced`` every
+        roadmap edge between kept vertices. Vertices are renumbered; ``vertex_ids`` gives the
+        original numbers.
+        """
+        routes = self.routes if routes is None else routes
+        if not routes:
+            raise RoadmapError("subgraph needs at least one route")
+        for r in routes:
+            for a, b in zip(r[:-1], r[1:]):
+                if not self.has_edge(a, b):
+                    raise RoadmapError(f"route step ({a}, {b}) is not a roadmap edge")
+        keep = np.unique(np.concatenate([np.asarray(r, int) for r in routes] + [[self.start], self.goals]))
+        new = np.full(self.num_vertices, -1, int)
+        new[keep] = np.arange(len(keep))
+        if induced:
+            allowed = None
+        else:
+            allowed = {(min(a, b), max(a, b)) for r in routes for a, b in zip(r[:-1], r[1:])}
+        nbrs, lens = [], []
+        for u in keep:
+            n, l = self.neighbors[u], self.lengths[u]
+            m = new[n] >= 0
+            if allowed is not None:
+                m &= np.array([(min(u, v), max(u, v)) in allowed for v in n], bool)
+            order = np.argsort(new[n[m]])
+            nbrs.append(new[n[m]][order])
+            lens.append(l[m][order])
+        base_ids = self.vertex_ids if self.vertex_ids is not None else np.arange(self.num_vertices)
+        return Roadmap(
+            configs=self.configs[keep],
+            neighbors=nbrs,
+            lengths=lens,
+            start=int(new[self.start]),
+            goals=new[self.goals],
+            routes=[[int(new[v]) for v in r] for r in routes],
+            params=self.params,
+            key=self.key,
+            vertex_ids=base_ids[keep],
+            stats=dict(self.stats),
+        )
+
+    # ------------------------------------------------------------------ persistence
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        deg = np.array([len(n) for n in self.neighbors], np.int64)
+        rl = np.array([len(r) for r in self.routes], np.int64)
+        return {
+            "format_version": np.array([FORMAT_VERSION], np.int64),
+            "key": np.frombuffer(self.key.encode(), np.uint8),
+            "params": np.frombuffer(json.dumps(self.params.to_json(), sort_keys=True).encode(), np.uint8),
+            "configs": np.ascontiguousarray(self.configs, np.float64),
+            "adj_ptr": np.concatenate([[0], np.cumsum(deg)]).astype(np.int64),
+            "adj_idx": np.concatenate(self.neighbors).astype(np.int64) if self.neighbors else np.zeros(0, np.int64),
+            "adj_len": np.concatenate(self.lengths).astype(np.float64) if self.lengths else np.zeros(0),
+            "start": np.array([self.start], np.int64),
+            "goals": np.asarray(self.goals, np.int64),
+            "route_ptr": np.concatenate([[0], np.cumsum(rl)]).astype(np.int64),
+            "route_idx": np.concatenate([np.asarray(r, np.int64) for r in self.routes]) if self.routes else np.zeros(0, np.int64),
+            "vertex_ids": np.asarray(self.vertex_ids if self.vertex_ids is not None else np.arange(self.num_vertices), np.int64),
+            "stats": np.frombuffer(json.dumps(self.stats, sort_keys=True, default=float).encode(), np.uint8),
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the roadmap to ``path`` (.npz, no pickle) atomically, with a digest of its content."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = self._arrays()
+        arrays["digest"] = np.frombuffer(_digest(arrays), np.uint8)
+        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+        return path
+
+    @staticmethod
+    def load(path: str | os.PathLike, expected_key: str | None = None) -> "Roadmap":
+        """Read a roadmap; raises RoadmapCacheError when unreadable, corrupted or (with ``expected_key``) stale."""
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                a = {k: z[k] for k in z.files}
+        except Exception as e:  # zip/CRC/format errors all mean: do not trust this file
+            raise RoadmapCacheError(f"{path}: unreadable roadmap file ({type(e).__name__}: {e})") from e
+        need = ("format_version", "key", "params", "configs", "adj_ptr", "adj_idx", "adj_len", "start", "goals", "route_ptr", "route_idx", "vertex_ids", "stats", "digest")
+        missing = [k for k in need if k not in a]
+        if missing:
+            raise RoadmapCacheError(f"{path}: missing arrays {missing}")
+        if int(a["format_version"][0]) != FORMAT_VERSION:
+            raise RoadmapCacheError(f"{path}: format version {int(a['format_version'][0])}, expected {FORMAT_VERSION}")
+        digest = a.pop("digest")
+        if bytes(digest) != _digest(a):
+            raise RoadmapCacheError(f"{path}: content does not match its digest (corrupted)")
+        key = bytes(a["key"]).decode()
+        if expected_key is not None and key != expected_key:
+            raise RoadmapCacheError(f"{path}: built for key {key[:16]}..., expected {expected_key[:16]}... (stale)")
+        try:
+            params = RoadmapParams.from_json(json.loads(bytes(a["params"]).decode()))
+            ptr, idx, ln = a["adj_ptr"], a["adj_idx"], a["adj_len"]
+            n = len(a["configs"])
+            if len(ptr) != n + 1 or ptr[-1] != len(idx) or len(ln) != len(idx):
+                raise ValueError("adjacency arrays are inconsistent")
+            rp, ri = a["route_ptr"], a["route_idx"]
+            return Roadmap(
+                configs=a["configs"],
+                neighbors=np.split(idx, ptr[1:-1]),
+                lengths=np.split(ln, ptr[1:-1]),
+                start=int(a["start"][0]),
+                goals=a["goals"],
+                routes=[ri[rp[i] : rp[i + 1]].tolist() for i in range(len(rp) - 1)],
+                params=params,
+                key=key,
+                vertex_ids=a["vertex_ids"],
+                stats=json.loads(bytes(a["stats"]).decode()),
+            )
+        except Exception as e:
+            raise RoadmapCacheError(f"{path}: invalid roadmap content ({type(e).__name__}: {e})") from e
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> bytes:
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        v = np.ascontiguousarray(arrays[k])
+        h.update(k.encode())
+        h.update(str(v.dtype).encode())
+        h.update(str(v.shape).encode())
+        h.update(v.tobytes())
+    return h.digest()
+
+
+# ---------------------------------------------------------------------- key
+
+
+def _shape_json(s) -> dict:
+    d = {"kind": s.kind, "size": list(s.size), "pose": [list(s.pose.position), list(s.pose.quaternion)]}
+    if s.kind == "mesh":
+        d["mesh"] = hashlib.sha256(np.ascontiguousarray(s.vertices, np.float64).tobytes() + np.ascontiguousarray(s.faces, np.int64).tobytes()).hexdigest()
+    return d
+
+
+def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
+    """SHA-256 cache key over robot model, statics, robot base, start, goal and parameters."""
+    g = scene.goal
+    goal = {"kind": g.kind, "q": g.q, "standoff": g.standoff, "target": g.target}
+    if g.pose is not None:
+        goal["pose"] = [list(g.pose.position), list(g.pose.quaternion)]
+    if g.kind == "object" and g.target in scene.object_names:
+        obj = scene.objects[scene.object_index(g.target)]
+        goal["target_pose"] = [list(obj.pose.position), list(obj.pose.quaternion)]
+        goal["target_shapes"] = [_shape_json(s) for s in obj.shapes]
+    doc = {
+        "format": FORMAT_VERSION,
+        "urdf": hashlib.sha256(panda_urdf(False).encode()).hexdigest(),
+        "srdf": hashlib.sha256(panda_srdf().encode()).hexdigest(),
+        "statics": [{"name": s.name, "pose": [list(s.pose.position), list(s.pose.quaternion)], "shapes": [_shape_json(x) for x in s.shapes]} for s in scene.statics],
+        "robot_base": [list(scene.robot_base.position), list(scene.robot_base.quaternion)],
+        "q_start": list(scene.q_start),
+        "goal": goal,
+        "params": params.to_json(),
+    }
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=float).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------- construction
+
+
+def clutter_region(scene: Scene, params: RoadmapParams) -> tuple[np.ndarray, np.ndarray] | None:
+    """Axis-aligned box (lower, upper) in the robot base frame where reaching through clutter happens, or None."""
+    if not scene.objects:
+        return None
+    T_inv = np.linalg.inv(scene.robot_base.matrix())
+    pts = []
+    for o in scene.objects:
+        T = T_inv @ o.pose.matrix()
+        pts.append(o.local_vertices() @ T[:3, :3].T + T[:3, 3])
+    pts = np.concatenate(pts)
+    lo, hi = pts.min(0), pts.max(0)
+    m = params.focus_margin
+    return np.array([lo[0] - m, lo[1] - m, lo[2]]), np.array([hi[0] + m, hi[1] + m, hi[2] + params.focus_height])
+
+
+def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    q_min, q_max = checker.q_min, checker.q_max
+    n = params.n_nodes
+    n_goal = int(round(params.goal_fraction * n)) if len(goal_q) else 0
+    region = clutter_region(scene, params)
+    n_focus = int(round(params.focus_fraction * n)) if region is not None else 0
+    n_uniform = n - n_goal - n_focus
+    batch = 4096
+    drawn = 0
+
+    def collect(count, propose, max_draws):
+        nonlocal drawn
+        got, total = [], 0
+        draws = 0
+        while total < count:
+            if draws > max_draws:
+                raise RoadmapError(f"node sampling: only {total} of {count} free samples after {draws} draws (scene too cluttered or region unreachable)")
+            Q = propose()
+            draws += len(Q)
+            Q = Q[checker.config_free(Q)]
+            got.append(Q)
+            total += len(Q)
+        drawn += draws
+        return np.concatenate(got)[:count]
+
+    def uniform():
+        return rng.uniform(q_min, q_max, (batch, 7))
+
+    def focused():
+        Q = rng.uniform(q_min, q_max, (batch * 4, 7))
+        T = checker.kin.tcp_poses(Q)
+        p, z = T[:, :3, 3], T[:, :3, 2]
+        inside = np.all((p >= region[0]) & (p <= region[1]), axis=1) & (z[:, 2] <= params.focus_up_max)
+        return Q[inside]
+
+    def around_goal():
+        g = goal_q[rng.integers(len(goal_q), size=batch)]
+        return np.clip(g + rng.normal(0.0, params.goal_sigma, g.shape), q_min, q_max)
+
+    parts = [collect(n_uniform, uniform, 200 * n + 10**5)]
+    if n_focus:
+        parts.append(collect(n_focus, focused, 20000 * n_focus + 10**6))
+    if n_goal:
+        parts.append(collect(n_goal, around_goal, 200 * n_goal + 10**5))
+    return np.concatenate(parts), {"uniform": n_uniform, "focused": n_focus, "around_goal": n_goal, "drawn": drawn}
+
+
+_WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
+
+
+def _check_edges_worker(args):
+    QA, QB = args
+    c = _WORKER_CHECKER
+    before = c.checks
+    ok = c.edges_free(QA, QB)
+    return ok, c.checks - before
+
+
+def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> np.ndarray:
+    """(E,2) unique candidate pairs u < v: k nearest neighbours (terminals: k_terminal), in the metric's coordinates."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(X)
+    k = min(params.k_neighbors + 1, len(X))
+    _, nn = tree.query(X, k=k)
+    pairs = [np.stack([np.repeat(np.arange(len(X)), k - 1), nn[:, 1:].ravel()], 1)]
+    kt = min(params.k_terminal + 1, len(X))
+    if n_terminals:
+        _, nt = tree.query(X[:n_terminals], k=kt)
+        pairs.append(np.stack([np.repeat(np.arange(n_terminals), kt - 1), nt[:, 1:].ravel()], 1))
+    e = np.sort(np.concatenate(pairs), axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    return np.unique(e, axis=0)
+
+
+def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: int, goals: np.ndarray, k: int, penalty: float, max_attempts: int) -> list[list[int]]:
+    """Up to ``k`` start-goal vertex lists with pairwise distinct sequences (Dijkstra with multiplicative edge penalties)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    w = weights.astype(float).copy()
+    eid = {(int(a), int(b)): i for i, (a, b) in enumerate(edges)}
+    routes: list[list[int]] = []
+    seen: set[tuple[int, ...]] = set()
+    for _ in range(max_attempts):
+        if len(routes) >= k:
+            break
+        g = coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
+        dist, pred = dijkstra(g, directed=True, indices=start, return_predecessors=True)
+        gd = dist[goals]
+        if not np.isfinite(gd).any():
+            break
+        v = int(goals[int(np.argmin(gd))])
+        path = [v]
+        while v != start:
+            v = int(pred[v])
+            path.append(v)
+        path.reverse()
+        ids = [eid[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:])]
+        w[ids] *= penalty
+        if tuple(path) not in seen:
+            seen.add(tuple(path))
+            routes.append(path)
+        if len(path) == 2:  # a direct start-goal edge: penalising it long enough makes other routes cheaper
+            continue
+    return routes
+
+
+def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: bool = True, robot: Robot | None = None) -> Roadmap:
+    """Build the PRM of ``scene`` (see the module docstring). Raises RoadmapError / GoalError when impossible."""
+    from tqdm import tqdm
+
+    params = params or RoadmapParams()
+    params.validate()
+    t0 = time.perf_counter()
+    robot = robot or default_robot()
+    checker = StaticCollisionChecker(scene, robot, params.collision)
+    bar = tqdm(total=4, desc=f"roadmap {scene.name}", disable=not progress, leave=False)
+    timings = {}
+
+    bar.set_postfix_str("goal IK")
+    q_start = np.asarray(scene.q_start, dtype=float)
+    if not checker.is_free(q_start):
+        raise RoadmapError(f"start configuration {np.round(q_start, 4).tolist()} of scene '{scene.name}' collides with a static obstacle or itself (or is outside the joint limits)")
+    goal_q = resolve_goal(scene, robot, checker, params.goals).configs
+    timings["goals"] = time.perf_counter() - t0
+    bar.update()
+
+    bar.set_postfix_str("sampling")
+    t = time.perf_counter()
+    rng = np.random.default_rng(params.seed)
+    samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
+    configs = np.concatenate([q_start[None], goal_q, samples])
+    n_term = 1 + len(goal_q)
+    timings["sampling"] = time.perf_counter() - t
+    bar.update()
+
+    bar.set_postfix_str("edges")
+    t = time.perf_counter()
+    w = np.ones(7) if params.joint_weights is None else np.asarray(params.joint_weights, float)
+    X = configs * w
+    cand = _candidate_edges(X, params, n_term)
+    checks_before = checker.checks
+    edge_bar = tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False) if params.workers <= 1 else None
+    if params.workers > 1 and len(cand) > 2000:
+        import multiprocessing as mp
+
+        global _WORKER_CHECKER
+        _WORKER_CHECKER = checker
+        parts = np.array_split(np.random.default_rng(0).permutation(len(cand)), params.workers)  # balanced halves
+        try:
+            with mp.get_context("fork").Pool(params.workers) as pool:
+                res = pool.map(_check_edges_worker, [(configs[cand[p, 0]], configs[cand[p, 1]]) for p in parts])
+        finally:
+            _WORKER_CHECKER = None
+        ok = np.zeros(len(cand), bool)
+        for p, (o, _) in zip(parts, res):
+            ok[p] = o
+        edge_checks = int(sum(n for _, n in res))
+    else:
+        ok = checker.edges_free(configs[cand[:, 0]], configs[cand[:, 1]], on_progress=edge_bar.update if edge_bar is not None else None)
+        edge_checks = checker.checks - checks_before
+    if edge_bar is not None:
+        edge_bar.close()
+    edges = cand[ok]
+    lengths = np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
+    timings["edges"] = time.perf_counter() - t
+    bar.update()
+
+    bar.set_postfix_str("routes")
+    t = time.perf_counter()
+    n = len(configs)
+    goals = np.arange(1, n_term)
+    routes = diversified_routes(n, edges, lengths, 0, goals, params.n_routes, params.route_penalty, params.max_route_attempts)
+    if not routes:
+        raise RoadmapError(f"scene '{scene.name}': the start is not connected to any goal configuration in a roadmap of {n} vertices and {len(edges)} edges; raise n_nodes or k_neighbors")
+    if len(routes) < params.n_routes:
+        warnings.warn(f"scene '{scene.name}': only {len(routes)} distinct routes of {params.n_routes} requested", RuntimeWarning, stacklevel=2)
+    timings["routes"] = time.perf_counter() - t
+    bar.update()
+    bar.close()
+
+    order = np.lexsort((np.r_[edges[:, 1], edges[:, 0]], np.r_[edges[:, 0], edges[:, 1]]))
+    src = np.r_[edges[:, 0], edges[:, 1]][order]
+    dst = np.r_[edges[:, 1], edges[:, 0]][order]
+    ln = np.r_[lengths, lengths][order]
+    ptr = np.searchsorted(src, np.arange(n + 1))
+    stats = {
+        "candidate_edges": int(len(cand)),
+        "edges": int(len(edges)),
+        "edge_checks": edge_checks,
+        **{f"nodes_{k}": v for k, v in sample_stats.items()},
+        **{f"time_{k}": v for k, v in timings.items()},
+        "time_total": time.perf_counter() - t0,
+    }
+    return Roadmap(
+        configs=configs,
+        neighbors=np.split(dst, ptr[1:-1]),
+        lengths=np.split(ln, ptr[1:-1]),
+        start=0,
+        goals=goals,
+        routes=routes,
+        params=params,
+        key=roadmap_key(scene, params),
+        vertex_ids=np.arange(n),
+        stats=stats,
+    )
+
+
+def cache_path(cache_dir: str | os.PathLike, key: str) -> Path:
+    return Path(cache_dir) / f"roadmap-{key[:24]}.npz"
+
+
+def load_or_build(scene: Scene, params: RoadmapParams | None = None, cache_dir: str | os.PathLike = ".casco-cache", progress: bool = True, robot: Robot | None = None) -> Roadmap:
+    """The cached roadmap for (robot, statics, start, goal, params), built and saved when missing, stale or corrupted."""
+    params = params or RoadmapParams()
+    key = roadmap_key(scene, params)
+    path = cache_path(cache_dir, key)
+    if path.exists():
+        try:
+            return Roadmap.load(path, expected_key=key)
+        except RoadmapCacheError as e:
+            warnings.warn(f"rebuilding roadmap: {e}", RoadmapCacheWarning, stacklevel=2)
+    rm = build_roadmap(scene, params, progress=progress, robot=robot)
+    rm.save(path)
+    return rm
