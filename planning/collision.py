@@ -23,14 +23,17 @@ triangle inequality, constant over configurations). This gives per sphere s the 
 weights R[i, s] and for the whole robot R_i = max_s (R[i, s] + r_s), so M(dq) = sum_i |dq_i| R_i
 bounds the Cartesian motion of every robot point. The distance of a link pair (a, b) is frame
 invariant, so it changes at most by the motion of b's points in a's frame, which only the
-joints after a's joint cause. Along an edge q(t) = q_a + t (q_b - q_a) we check at t = 0 and
-t = 1 and advance from both ends (conservative advancement) by the largest step for which no
-sphere can move farther than its measured clearance, no link pair can close its measured
-distance, and no robot point moves more than ``max_step`` (default 0.25 m). Hence between two
-consecutive checks every robot point moves at most min(its current clearance, max_step): the
-whole continuous segment is certified free, not only the sampled configurations, without
-inflating the statics. An edge is rejected as soon as a clearance at a check is below ``eps``
-(a grazing edge is rejected, not looped on). planning/roadmap.py tests re-check sampled edges
+joints after a's joint cause. So a check at q gives a safe radius rho(q) (``safe_steps``):
+moving along the edge by less than rho(q) (in the edge's parameter) no sphere moves farther
+than its measured clearance, no link pair closes its measured distance, and no robot point
+moves more than ``max_step`` (default 0.25 m). Edges are checked at both ends and then by
+bisection: a piece between two checks is certified when their safe radii cover it, otherwise
+its midpoint is checked. Hence between two consecutive checks every robot point moves at
+most the clearance certified at one of them (and at most 2 * max_step in all): the whole
+continuous segment is certified free, not only the sampled configurations, without
+inflating the statics. An edge is rejected at the first check whose clearance is below
+``eps``; midpoints first means colliding edges are rejected after a few checks. The
+tests (tests/planning/test_roadmap.py) re-check sampled edges
 independently with MuJoCo (mesh convex hulls) and pinocchio (meshes) at 5 mm.
 """
 
@@ -64,6 +67,7 @@ class CollisionOptions:
     eps: float = 1e-3
     max_step: float = 0.25
     slab_ratio: float = 0.6
+    refine: float = 0.05  # m; ``clearance`` is the sphere model's exact distance below this, a lower bound above
     chunk: int = 8192  # configurations per numpy batch (bounds memory)
 
 
@@ -232,6 +236,10 @@ def _link_pair_table(s: SphereModel):
     return slices, np.array(joint), np.array(center), pa, pb, radius[pa] + radius[pb] if len(pa) else np.zeros(0)
 
 
+def _link_radii(s: SphereModel, slices, centers) -> list[float]:
+    return [float((np.linalg.norm(s.centers[a0:a1] - c, axis=1) + s.radii[a0:a1]).max()) for (a0, a1), c in zip(slices, centers)]
+
+
 def lipschitz_radii(robot: Robot, spheres: SphereModel) -> np.ndarray:
     """R_i (7,): bound, over all configurations, on the distance from joint i's axis to any robot point beyond it.
 
@@ -259,54 +267,48 @@ def sphere_lipschitz(robot: Robot, spheres: SphereModel) -> np.ndarray:
 
 
 @dataclass
-class _Statics:
-    box_R: np.ndarray
-    box_p: np.ndarray
-    box_h: np.ndarray
-    cyl_R: np.ndarray
-    cyl_p: np.ndarray
-    cyl_rh: np.ndarray
-    sph_p: np.ndarray
-    sph_r: np.ndarray
+class StaticShape:
+    """One static primitive in the robot base frame: kind box (half extents), cylinder (radius, half height) or sphere (radius)."""
+
+    kind: str
+    R: np.ndarray  # (3,3) shape frame in the base frame
+    p: np.ndarray  # (3,)
+    size: np.ndarray
+    name: str = ""
+
+    def distance(self, X: np.ndarray) -> np.ndarray:
+        """Signed distance (negative inside) of points X (...,3) to the shape."""
+        if self.kind == "sphere":
+            return np.linalg.norm(X - self.p, axis=-1) - self.size[0]
+        loc = (X - self.p) @ self.R
+        if self.kind == "box":
+            q = np.abs(loc) - self.size
+        else:
+            q = np.stack([np.sqrt(loc[..., 0] ** 2 + loc[..., 1] ** 2) - self.size[0], np.abs(loc[..., 2]) - self.size[1]], -1)
+        m = np.maximum(q, 0.0)
+        return np.sqrt((m * m).sum(-1)) + np.minimum(q.max(-1), 0.0)
 
 
-def _statics_in_base(scene: Scene) -> _Statics:
+def statics_in_base(scene: Scene) -> list[StaticShape]:
+    """The scene's static shapes as primitives in the robot base frame (a static mesh becomes its bounding box)."""
     T_base = np.linalg.inv(scene.robot_base.matrix())
-    boxes, cyls, sphs = [], [], []
+    out = []
     for st in scene.statics:
         T_st = T_base @ st.pose.matrix()
         for k, shape in enumerate(st.shapes):
             T = T_st @ shape.pose.matrix()
-            if shape.kind == "box":
-                boxes.append((T, np.asarray(shape.size, float)))
-            elif shape.kind == "cylinder":
-                cyls.append((T, np.asarray(shape.size, float)))
-            elif shape.kind == "sphere":
-                sphs.append((T, float(shape.size[0])))
+            name = f"{st.name}:{k}"
+            if shape.kind in ("box", "cylinder", "sphere"):
+                out.append(StaticShape(shape.kind, T[:3, :3].copy(), T[:3, 3].copy(), np.asarray(shape.size, float), name))
             elif shape.kind == "mesh":
                 v = np.asarray(shape.vertices, float)
                 if len(v) == 0:
                     raise CollisionModelError(f"static '{st.name}' shape {k}: mesh without vertices")
                 lo, hi = v.min(0), v.max(0)  # bounding box in the shape frame: a superset of the mesh
-                Tc = T.copy()
-                Tc[:3, 3] = T[:3, :3] @ (0.5 * (lo + hi)) + T[:3, 3]
-                boxes.append((Tc, 0.5 * (hi - lo)))
+                out.append(StaticShape("box", T[:3, :3].copy(), T[:3, :3] @ (0.5 * (lo + hi)) + T[:3, 3], 0.5 * (hi - lo), name))
             else:
                 raise CollisionModelError(f"static '{st.name}' shape {k}: unknown kind {shape.kind!r}")
-
-    def stack(items, i, shape):
-        return np.array([it[i] for it in items]).reshape(shape)
-
-    return _Statics(
-        box_R=stack([(b[0][:3, :3],) for b in boxes], 0, (-1, 3, 3)),
-        box_p=stack([(b[0][:3, 3],) for b in boxes], 0, (-1, 3)),
-        box_h=stack([(b[1],) for b in boxes], 0, (-1, 3)),
-        cyl_R=stack([(c[0][:3, :3],) for c in cyls], 0, (-1, 3, 3)),
-        cyl_p=stack([(c[0][:3, 3],) for c in cyls], 0, (-1, 3)),
-        cyl_rh=stack([(c[1],) for c in cyls], 0, (-1, 2)),
-        sph_p=stack([(s[0][:3, 3],) for s in sphs], 0, (-1, 3)),
-        sph_r=np.array([s[1] for s in sphs], float),
-    )
+    return out
 
 
 class StaticCollisionChecker:
@@ -329,11 +331,13 @@ class StaticCollisionChecker:
         for p, (la, lb) in enumerate(zip(self._pair_a, self._pair_b)):
             b0, b1 = self._link_slices[lb]
             self._Rp[self._link_joint[la] :, p] = self._Rs[self._link_joint[la] :, b0:b1].max(1)
+        self._link_r = np.array(_link_radii(self.spheres, self._link_slices, self._link_center))
+        self._RL = np.stack([self._Rs[:, a0:a1].max(1) for a0, a1 in self._link_slices], 1)  # (7,L) per link
         # sphere centres followed by link bounding centres, transformed together per joint
         self._all_centers = np.concatenate([self.spheres.centers, self._link_center])
         all_joint = np.concatenate([self.spheres.joint, self._link_joint])
         self._joint_groups = [(int(j), np.flatnonzero(all_joint == j), self._all_centers[all_joint == j].T.copy()) for j in np.unique(all_joint)]
-        self.statics = _statics_in_base(scene)
+        self.statics = statics_in_base(scene)
         self.q_min, self.q_max = self.robot.q_min, self.robot.q_max
         self.checks = 0
 
@@ -349,22 +353,23 @@ class StaticCollisionChecker:
         self._link_world = out[:, S:]
         return out[:, :S]
 
-    def _static_distance(self, C: np.ndarray) -> np.ndarray:
-        """(B,S) signed distance of each sphere to the nearest static shape (negative = penetration), minus the margin."""
-        st, r = self.statics, self.spheres.radii[: C.shape[1]]
-        d = np.full(C.shape[:2], np.inf)
-        for R, p, h in zip(st.box_R, st.box_p, st.box_h):
-            q = np.abs((C - p) @ R) - h
-            out = np.sqrt(np.einsum("bsi,bsi->bs", np.maximum(q, 0.0), np.maximum(q, 0.0)))
-            d = np.minimum(d, out + np.minimum(q.max(-1), 0.0))
-        for R, p, (rad, hh) in zip(st.cyl_R, st.cyl_p, st.cyl_rh):
-            loc = (C - p) @ R
-            q = np.stack([np.linalg.norm(loc[..., :2], axis=-1) - rad, np.abs(loc[..., 2]) - hh], -1)
-            out = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
-            d = np.minimum(d, out + np.minimum(q.max(-1), 0.0))
-        for p, rad in zip(st.sph_p, st.sph_r):
-            d = np.minimum(d, np.linalg.norm(C - p, axis=-1) - rad)
-        return d - r - self.options.margin
+    def _static_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
+        """(B,L) lower bound per link on its distance to the statics, minus the margin.
+
+        Broadphase: a link's bounding sphere against each static shape; where that bound is
+        below ``needed`` (B,L) the link's spheres are checked one by one.
+        """
+        r, G = self.spheres.radii, self._link_world
+        out = np.full(G.shape[:2], np.inf)
+        for shape in self.statics:
+            d = shape.distance(G) - self._link_r
+            low = d < needed
+            for l in np.flatnonzero(low.any(0)):
+                rows = np.flatnonzero(low[:, l])
+                a0, a1 = self._link_slices[l]
+                d[rows, l] = (shape.distance(C[rows, a0:a1]) - r[a0:a1]).min(-1)
+            np.minimum(out, d, out=out)
+        return out - self.options.margin
 
     def _self_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
         """(B,P) lower bounds on the distance of each SRDF-enabled link pair.
@@ -392,8 +397,8 @@ class StaticCollisionChecker:
         ch = self.options.chunk
         for a in range(0, len(Q), ch):
             C = self.sphere_centers(Q[a : a + ch])
-            ds = self._static_distance(C).min(-1)
-            dp = self._self_distance(C, ds[:, None]).min(-1) if self._pair_a.size else np.inf
+            ds = self._static_distance(C, np.full((len(C), 1), self.options.refine)).min(-1)
+            dp = self._self_distance(C, np.minimum(ds, self.options.refine)[:, None]).min(-1) if self._pair_a.size else np.inf
             out[a : a + ch] = np.minimum(ds, dp)
         self.checks += len(Q)
         return out
@@ -414,8 +419,10 @@ class StaticCollisionChecker:
         for a in range(0, len(Q), ch):
             C = self.sphere_centers(Q[a : a + ch])
             Ad = absD[a : a + ch]
-            ds = self._static_distance(C)
-            t = np.minimum(self.options.max_step / np.maximum(Ad @ self.R, 1e-12), (ds / np.maximum(Ad @ self._Rs, 1e-12)).min(-1))
+            t = self.options.max_step / np.maximum(Ad @ self.R, 1e-12)
+            ML = np.maximum(Ad @ self._RL, 1e-12)
+            ds = self._static_distance(C, t[:, None] * ML)
+            t = np.minimum(t, (ds / ML).min(-1))
             c = ds.min(-1)
             if self._pair_a.size:
                 Mp = np.maximum(Ad @ self._Rp, 1e-12)
@@ -430,14 +437,13 @@ class StaticCollisionChecker:
         """Static clearance (m) of the spheres on the last joint (link7, hand, fingers) for a TCP pose (4x4, base frame).
 
         A necessary condition for any configuration reaching that TCP pose to be free; needs no IK.
-        The last joint's spheres come last in the sphere order.
         """
         T7 = np.asarray(T_tcp, dtype=float) @ np.linalg.inv(self.kin.tcp)
         s = self.spheres
-        first = int(np.searchsorted(s.joint, 7))
-        C = np.full((1, len(s.radii), 3), 1e6)  # spheres of other joints parked far away
-        C[0, first:] = s.centers[first:] @ T7[:3, :3].T + T7[:3, 3]
-        return float(self._static_distance(C)[0, first:].min())
+        on7 = s.joint == 7
+        C = s.centers[on7] @ T7[:3, :3].T + T7[:3, 3]
+        d = min((float((shape.distance(C) - s.radii[on7]).min()) for shape in self.statics), default=np.inf)
+        return d - self.options.margin
 
     def config_free(self, Q: np.ndarray) -> np.ndarray:
         """(B,) bool: within joint limits and collision-free against statics and itself."""
@@ -455,34 +461,48 @@ class StaticCollisionChecker:
         return np.abs(np.atleast_2d(dQ)) @ self.R
 
     def edges_free(self, QA: np.ndarray, QB: np.ndarray, return_checks: bool = False, on_progress=None):
-        """(E,) bool: the straight segments QA[e] -> QB[e] are collision-free (conservative advancement, both ends).
+        """(E,) bool: the straight segments QA[e] -> QB[e] are certified collision-free.
 
-        With ``return_checks`` also the (edge, t) parameters that were checked; ``on_progress(n)``
-        is called with the number of edges decided in each round.
+        Bisection with certification: every checked parameter t gets a safe radius rho(t)
+        (``safe_steps``); a piece [t0, t1] between checks is certified when rho(t0) + rho(t1) >=
+        t1 - t0 (the two certified intervals cover it), else its midpoint is checked next. An
+        edge dies at the first check with clearance below ``eps``: colliding edges are usually
+        found at the first midpoints. With ``return_checks`` also the list of (edge, t) checked;
+        ``on_progress(n)`` gets the number of edges decided in each round.
         """
         QA, QB = np.atleast_2d(QA).astype(float), np.atleast_2d(QB).astype(float)
         D = QB - QA
         E = len(QA)
-        ta, tb = np.zeros(E), np.ones(E)
-        free = np.zeros(E, bool)
-        active = np.arange(E)
         eps = self.options.eps
-        log = [] if return_checks else None
-        while len(active):
-            n = len(active)
-            Qs = np.concatenate([QA[active] + ta[active, None] * D[active], QA[active] + tb[active, None] * D[active]])
-            c, st = self.safe_steps(Qs, np.concatenate([D[active], D[active]]))
+        c, rho = self.safe_steps(np.concatenate([QA, QB]), np.concatenate([D, D]))
+        alive = (c[:E] > eps) & (c[E:] > eps)
+        log = [(e, 0.0) for e in range(E)] + [(e, 1.0) for e in range(E)] if return_checks else None
+        # pieces still to certify: edge, t0, t1, rho(t0), rho(t1)
+        e = np.flatnonzero(alive)
+        t0, t1, r0, r1 = np.zeros(len(e)), np.ones(len(e)), rho[:E][e], rho[E:][e]
+        open_ = r0 + r1 < 1.0
+        e, t0, t1, r0, r1 = e[open_], t0[open_], t1[open_], r0[open_], r1[open_]
+        undecided = np.zeros(E, bool)
+        undecided[e] = True
+        if on_progress is not None:
+            on_progress(E - int(undecided.sum()))
+        while len(e):
+            tm = 0.5 * (t0 + t1)
+            cm, rm = self.safe_steps(QA[e] + tm[:, None] * D[e], D[e])
             if log is not None:
-                log += list(zip(active.tolist(), ta[active].tolist())) + list(zip(active.tolist(), tb[active].tolist()))
-            hit = (c[:n] <= eps) | (c[n:] <= eps)
-            ta[active] += st[:n]
-            tb[active] -= st[n:]
-            done = ~hit & (ta[active] >= tb[active])
-            free[active[done]] = True
-            active = active[~hit & ~done]
+                log += list(zip(e.tolist(), tm.tolist()))
+            alive[e[cm <= eps]] = False
+            e2 = np.concatenate([e, e])
+            a2, b2 = np.concatenate([t0, tm]), np.concatenate([tm, t1])
+            ra, rb = np.concatenate([r0, rm]), np.concatenate([rm, r1])
+            keep = alive[e2] & (ra + rb < b2 - a2)
+            e, t0, t1, r0, r1 = e2[keep], a2[keep], b2[keep], ra[keep], rb[keep]
+            still = np.zeros(E, bool)
+            still[e] = True
             if on_progress is not None:
-                on_progress(n - len(active))
-        return (free, log) if return_checks else free
+                on_progress(int((undecided & ~still).sum()))
+            undecided = still
+        return (alive, log) if return_checks else alive
 
 
 class MujocoStaticChecker:
