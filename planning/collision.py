@@ -25,7 +25,7 @@ bounds the Cartesian motion of every robot point. The distance of a link pair (a
 invariant, so it changes at most by the motion of b's points in a's frame, which only the
 joints after a's joint cause. So a check at q gives a safe radius rho(q) (``safe_steps``):
 moving along the edge by less than rho(q) (in the edge's parameter) no sphere moves farther
-than its measured clearance, no link pair closes its measured distance, and no robot point
+than its measured clearance minus eps/2, no link pair closes its measured distance, and no robot point
 moves more than ``max_step`` (default 0.25 m). Edges are checked at both ends and then by
 bisection: a piece between two checks is certified when their safe radii cover it, otherwise
 its midpoint is checked. Hence between two consecutive checks every robot point moves at
@@ -416,18 +416,19 @@ class StaticCollisionChecker:
         clear, step = np.empty(len(Q)), np.empty(len(Q))
         ch = self.options.chunk
         absD = np.abs(D)
+        slack = 0.5 * self.options.eps  # certified pieces keep at least eps/2 of clearance, not merely touch
         for a in range(0, len(Q), ch):
             C = self.sphere_centers(Q[a : a + ch])
             Ad = absD[a : a + ch]
             t = self.options.max_step / np.maximum(Ad @ self.R, 1e-12)
             ML = np.maximum(Ad @ self._RL, 1e-12)
             ds = self._static_distance(C, t[:, None] * ML)
-            t = np.minimum(t, (ds / ML).min(-1))
+            t = np.minimum(t, ((ds - slack) / ML).min(-1))
             c = ds.min(-1)
             if self._pair_a.size:
                 Mp = np.maximum(Ad @ self._Rp, 1e-12)
                 dp = self._self_distance(C, t[:, None] * Mp)
-                t = np.minimum(t, (dp / Mp).min(-1))
+                t = np.minimum(t, ((dp - slack) / Mp).min(-1))
                 c = np.minimum(c, dp.min(-1))
             clear[a : a + ch], step[a : a + ch] = c, t
         self.checks += len(Q)
