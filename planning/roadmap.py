@@ -48,6 +48,7 @@ from planning.collision import CollisionOptions, StaticCollisionChecker
 from planning.goals import GoalOptions, resolve_goal
 
 FORMAT_VERSION = 1
+PARALLEL_MIN_EDGES = 2000  # below this, forking workers costs more than it saves
 
 
 class RoadmapError(CascoError):
@@ -326,6 +327,14 @@ def _shape_json(s) -> dict:
     return d
 
 
+def _result_params(params: RoadmapParams) -> dict:
+    """The parameters that can change the roadmap (process count and batch size cannot)."""
+    d = params.to_json()
+    d.pop("workers")
+    d["collision"].pop("chunk")
+    return d
+
+
 def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
     """SHA-256 cache key over robot model, statics, robot base, start, goal and parameters."""
     g = scene.goal
@@ -344,7 +353,7 @@ def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
         "robot_base": [list(scene.robot_base.position), list(scene.robot_base.quaternion)],
         "q_start": list(scene.q_start),
         "goal": goal,
-        "params": params.to_json(),
+        "params": _result_params(params),
     }
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=float).encode()).hexdigest()
 
@@ -467,11 +476,9 @@ def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: in
         path.reverse()
         ids = [eid[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:])]
         w[ids] *= penalty
-        if tuple(path) not in seen:
+        if tuple(path) not in seen:  # a repeat is dropped; its edges were penalised again, so the next run differs
             seen.add(tuple(path))
             routes.append(path)
-        if len(path) == 2:  # a direct start-goal edge: penalising it long enough makes other routes cheaper
-            continue
     return routes
 
 
@@ -511,7 +518,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     cand = _candidate_edges(X, params, n_term)
     checks_before = checker.checks
     edge_bar = tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False) if params.workers <= 1 else None
-    if params.workers > 1 and len(cand) > 2000:
+    if params.workers > 1 and len(cand) >= PARALLEL_MIN_EDGES:
         import multiprocessing as mp
 
         global _WORKER_CHECKER

@@ -48,22 +48,47 @@ def test_nodes_free_and_within_limits(roadmap, reference):
         assert reference.is_free(q)
 
 
-def test_sampled_edges_free_under_dense_independent_check(roadmap, reference):
-    """Re-check edges with MuJoCo (robot vs statics) and pinocchio (self) every 5 mm of Cartesian motion."""
-    checker = StaticCollisionChecker(reference_scene := tabletop(0, 8))
-    del reference_scene
+def dense_check(scene, roadmap, reference, n_low: int, n_random: int, step: float = 0.005):
+    """Re-check edges with MuJoCo (robot vs statics) and pinocchio (self) every ``step`` m of Cartesian motion.
+
+    The edges whose lowest checked TCP comes closest to the statics are the risky ones: take
+    ``n_low`` of those (by midpoint TCP height) plus ``n_random`` random ones.
+    """
+    checker = StaticCollisionChecker(scene)
     edges = roadmap.edges()
     rng = np.random.default_rng(0)
-    # edges near the table are the risky ones: take the 20 whose midpoint TCP is lowest, plus 15 random
     mids = 0.5 * (roadmap.configs[edges[:, 0]] + roadmap.configs[edges[:, 1]])
-    low = np.argsort(checker.kin.tcp_poses(mids)[:, 2, 3])[:20]
-    pick = np.unique(np.r_[low, rng.choice(len(edges), 15, replace=False)])
+    low = np.argsort(checker.clearance(mids))[:n_low]
+    pick = np.unique(np.r_[low, rng.choice(len(edges), n_random, replace=False)])
     for u, v in edges[pick]:
         qa, qb = roadmap.configs[u], roadmap.configs[v]
-        n = int(np.ceil(checker.motion_bound(qb - qa)[0] / 0.005)) + 1
+        n = int(np.ceil(checker.motion_bound(qb - qa)[0] / step)) + 1
         for t in np.linspace(0.0, 1.0, n):
             q = qa + t * (qb - qa)
             assert reference.is_free(q), f"edge ({u}, {v}) collides at t={t:.4f}"
+    return len(pick)
+
+
+def test_sampled_edges_free_under_dense_independent_check(scene, roadmap, reference):
+    assert dense_check(scene, roadmap, reference, n_low=20, n_random=15) >= 30
+
+
+def test_shelf_roadmap_edges_free_and_routes_reach_into_the_shelf():
+    from experiments.shelf import shelf
+
+    sc = shelf(0, 6)
+    rm = build_roadmap(sc, PARAMS, progress=False)
+    assert len(rm.routes) == PARAMS.n_routes
+    dense_check(sc, rm, MujocoStaticChecker(sc), n_low=12, n_random=6)
+
+
+def test_parallel_edge_checking_gives_the_same_roadmap(scene, roadmap, monkeypatch):
+    import planning.roadmap as rmod
+
+    monkeypatch.setattr(rmod, "PARALLEL_MIN_EDGES", 1)
+    par = build_roadmap(scene, dataclasses.replace(PARAMS, workers=2), progress=False)
+    np.testing.assert_array_equal(par.edges(), roadmap.edges())
+    assert par.routes == roadmap.routes and par.key == roadmap.key  # the process count is not part of the key
 
 
 def test_edge_through_obstacle_is_rejected(scene, reference):
