@@ -39,6 +39,7 @@ independently with MuJoCo (mesh convex hulls) and pinocchio (meshes) at 5 mm.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -215,8 +216,19 @@ def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
     return SphereModel(C, Rr, J, [links[i] for i in order], inv[sp])
 
 
+_SPHERE_MODELS: "weakref.WeakKeyDictionary[Robot, dict[float, SphereModel]]" = weakref.WeakKeyDictionary()
+
+
+def _cached_sphere_model(robot: Robot, slab_ratio: float) -> SphereModel:
+    """The sphere model depends only on the robot: build it once per robot (reading meshes takes ~0.5 s)."""
+    models = _SPHERE_MODELS.setdefault(robot, {})
+    if slab_ratio not in models:
+        models[slab_ratio] = build_sphere_model(robot, slab_ratio)
+    return models[slab_ratio]
+
+
 def _link_pair_table(s: SphereModel):
-    """Per link: sphere slice, joint, bounding-sphere centre; per enabled link pair: link indices and summed bounding radii."""
+    """Per link: sphere slice, joint, bounding-sphere centre and radius; the enabled link pairs (first, second link index)."""
     names = list(dict.fromkeys(s.link))
     slices, joint, center, radius = [], [], [], []
     for name in names:
@@ -232,12 +244,7 @@ def _link_pair_table(s: SphereModel):
     pairs = sorted({tuple(sorted((names.index(s.link[i]), names.index(s.link[j])))) for i, j in s.self_pairs})
     pa = np.array([p[0] for p in pairs], int)
     pb = np.array([p[1] for p in pairs], int)
-    radius = np.array(radius)
-    return slices, np.array(joint), np.array(center), pa, pb, radius[pa] + radius[pb] if len(pa) else np.zeros(0)
-
-
-def _link_radii(s: SphereModel, slices, centers) -> list[float]:
-    return [float((np.linalg.norm(s.centers[a0:a1] - c, axis=1) + s.radii[a0:a1]).max()) for (a0, a1), c in zip(slices, centers)]
+    return slices, np.array(joint), np.array(center), np.array(radius), pa, pb
 
 
 def lipschitz_radii(robot: Robot, spheres: SphereModel) -> np.ndarray:
@@ -322,16 +329,16 @@ class StaticCollisionChecker:
         self.robot = robot or default_robot()
         self.options = options or CollisionOptions()
         self.kin = BatchKinematics(self.robot)
-        self.spheres = build_sphere_model(self.robot, self.options.slab_ratio)
+        self.spheres = _cached_sphere_model(self.robot, self.options.slab_ratio)
         self.R = lipschitz_radii(self.robot, self.spheres)
         self._Rs = sphere_lipschitz(self.robot, self.spheres)  # (7,S)
-        (self._link_slices, self._link_joint, self._link_center, self._pair_a, self._pair_b, self._pair_r) = _link_pair_table(self.spheres)
+        (self._link_slices, self._link_joint, self._link_center, self._link_r, self._pair_a, self._pair_b) = _link_pair_table(self.spheres)
+        self._pair_r = self._link_r[self._pair_a] + self._link_r[self._pair_b]
         # (7,P): motion of link b's sphere centres in link a's frame: only joints after a's joint move them
         self._Rp = np.zeros((7, len(self._pair_a)))
         for p, (la, lb) in enumerate(zip(self._pair_a, self._pair_b)):
             b0, b1 = self._link_slices[lb]
             self._Rp[self._link_joint[la] :, p] = self._Rs[self._link_joint[la] :, b0:b1].max(1)
-        self._link_r = np.array(_link_radii(self.spheres, self._link_slices, self._link_center))
         self._RL = np.stack([self._Rs[:, a0:a1].max(1) for a0, a1 in self._link_slices], 1)  # (7,L) per link
         # sphere centres followed by link bounding centres, transformed together per joint
         self._all_centers = np.concatenate([self.spheres.centers, self._link_center])
