@@ -137,7 +137,8 @@ class RoadmapParams:
 class Roadmap:
     """A PRM: vertices ``configs`` (N,7); undirected edges as sorted adjacency arrays with joint-space lengths.
 
-    ``neighbors[u]`` (int array) and ``lengths[u]`` (float array, same order) list u's edges.
+    ``neighbors[u]`` (sorted int array) and ``lengths[u]`` (float array, same order) list u's
+    edges; a length is the joint-space distance under the roadmap's metric (``joint_weights``).
     ``start`` is the start vertex, ``goals`` the goal vertices, ``routes`` K start-goal vertex
     lists, ``key`` the cache key it was built for. ``vertex_ids`` maps vertices to the vertices
     of the roadmap this one was cut from (identity for a built roadmap).
@@ -153,6 +154,11 @@ class Roadmap:
     key: str
     vertex_ids: np.ndarray | None = None
     stats: dict = field(default_factory=dict)
+
+    @property
+    def hash(self) -> str:
+        """The cache key (hash of robot model, statics, start, goal and parameters) this roadmap was built for."""
+        return self.key
 
     @property
     def num_vertices(self) -> int:

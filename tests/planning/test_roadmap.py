@@ -189,6 +189,18 @@ def test_stale_file_is_refused(roadmap, tmp_path):
         Roadmap.load(path, expected_key="0" * 64)
 
 
+def test_stale_cache_file_is_rebuilt_with_warning(scene, roadmap, tmp_path):
+    """A file at the cache path of other parameters (say, written by an older build) is not trusted."""
+    other = dataclasses.replace(PARAMS, n_routes=3)
+    key = roadmap_key(scene, other)
+    roadmap.save(cache_path(tmp_path, key))
+    with pytest.warns(RoadmapCacheWarning, match="stale"):
+        rebuilt = load_or_build(scene, other, cache_dir=tmp_path, progress=False)
+    assert rebuilt.key == key and len(rebuilt.routes) == 3
+    assert rebuilt.routes == roadmap.routes[:3]  # same roadmap, fewer routes
+    assert Roadmap.load(cache_path(tmp_path, key), expected_key=key).routes == rebuilt.routes
+
+
 def test_corrupted_cache_is_rebuilt_with_warning(scene, roadmap, tmp_path):
     path = roadmap.save(cache_path(tmp_path, roadmap.key))
     data = bytearray(path.read_bytes())
