@@ -72,13 +72,6 @@ class CollisionOptions:
     chunk: int = 8192  # configurations per numpy batch (bounds memory)
 
 
-def _rz(q: np.ndarray) -> np.ndarray:
-    c, s = np.cos(q), np.sin(q)
-    R = np.zeros(q.shape + (3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
-    return R
-
-
 class BatchKinematics:
     """Numpy forward kinematics of the Panda's seven revolute-z joints for many configurations at once."""
 
@@ -103,11 +96,15 @@ class BatchKinematics:
         R = np.empty((B, 8, 3, 3))
         p = np.empty((B, 8, 3))
         R[:, 0], p[:, 0] = np.eye(3), 0.0
-        Rz = _rz(Q)
+        c, sn = np.cos(Q), np.sin(Q)
         for i in range(7):
             Rp = R[:, i]
-            p[:, i + 1] = p[:, i] + Rp @ self.p0[i]
-            R[:, i + 1] = (Rp @ self.R0[i]) @ Rz[:, i]
+            p[:, i + 1] = p[:, i] + (Rp.reshape(-1, 3) @ self.p0[i]).reshape(B, 3)
+            M = (Rp.reshape(-1, 3) @ self.R0[i]).reshape(B, 3, 3)  # one GEMM for the whole batch
+            ci, si = c[:, i, None], sn[:, i, None]
+            R[:, i + 1, :, 0] = M[:, :, 0] * ci + M[:, :, 1] * si  # times Rz(q_i): mixes columns 0 and 1
+            R[:, i + 1, :, 1] = M[:, :, 1] * ci - M[:, :, 0] * si
+            R[:, i + 1, :, 2] = M[:, :, 2]
         return R, p
 
     def tcp_poses(self, Q: np.ndarray) -> np.ndarray:
@@ -296,6 +293,42 @@ class StaticShape:
         return np.sqrt((m * m).sum(-1)) + np.minimum(q.max(-1), 0.0)
 
 
+class ShapeGroup:
+    """All static primitives of one kind, evaluated together: ``distance(X)`` (...,3) -> (...,K), component-wise numpy."""
+
+    def __init__(self, kind: str, shapes: list[StaticShape]):
+        self.kind = kind
+        self.R = np.array([s.R for s in shapes]).reshape(-1, 3, 3)
+        self.p = np.array([s.p for s in shapes]).reshape(-1, 3)
+        self.size = np.array([s.size for s in shapes])
+        self.names = [s.name for s in shapes]
+
+    def __len__(self) -> int:
+        return len(self.p)
+
+    def distance(self, X: np.ndarray) -> np.ndarray:
+        dx, dy, dz = (X[..., i, None] - self.p[:, i] for i in range(3))
+        if self.kind == "sphere":
+            return np.sqrt(dx * dx + dy * dy + dz * dz) - self.size[:, 0]
+        R = self.R
+        lx = dx * R[:, 0, 0] + dy * R[:, 1, 0] + dz * R[:, 2, 0]
+        ly = dx * R[:, 0, 1] + dy * R[:, 1, 1] + dz * R[:, 2, 1]
+        lz = dx * R[:, 0, 2] + dy * R[:, 1, 2] + dz * R[:, 2, 2]
+        if self.kind == "box":
+            q = [np.abs(lx) - self.size[:, 0], np.abs(ly) - self.size[:, 1], np.abs(lz) - self.size[:, 2]]
+        else:  # cylinder along its z axis
+            q = [np.sqrt(lx * lx + ly * ly) - self.size[:, 0], np.abs(lz) - self.size[:, 1]]
+        out = sum(np.maximum(qi, 0.0) ** 2 for qi in q)
+        inside = q[0]
+        for qi in q[1:]:
+            inside = np.maximum(inside, qi)
+        return np.sqrt(out) + np.minimum(inside, 0.0)
+
+
+def group_statics(shapes: list[StaticShape]) -> list[ShapeGroup]:
+    return [ShapeGroup(k, [s for s in shapes if s.kind == k]) for k in ("box", "cylinder", "sphere") if any(s.kind == k for s in shapes)]
+
+
 def statics_in_base(scene: Scene) -> list[StaticShape]:
     """The scene's static shapes as primitives in the robot base frame (a static mesh becomes its bounding box)."""
     T_base = np.linalg.inv(scene.robot_base.matrix())
@@ -345,6 +378,7 @@ class StaticCollisionChecker:
         all_joint = np.concatenate([self.spheres.joint, self._link_joint])
         self._joint_groups = [(int(j), np.flatnonzero(all_joint == j), self._all_centers[all_joint == j].T.copy()) for j in np.unique(all_joint)]
         self.statics = statics_in_base(scene)
+        self._groups = group_statics(self.statics)
         self.q_min, self.q_max = self.robot.q_min, self.robot.q_max
         self.checks = 0
 
@@ -355,27 +389,29 @@ class StaticCollisionChecker:
         R, p = self.kin.joint_frames(Q)
         S = len(self.spheres.radii)
         out = np.empty((len(R), self._all_centers.shape[0], 3))
+        B = len(R)
         for j, idx, cT in self._joint_groups:
-            out[:, idx] = np.swapaxes(R[:, j] @ cT, 1, 2) + p[:, j, None]
+            out[:, idx] = np.swapaxes((R[:, j].reshape(-1, 3) @ cT).reshape(B, 3, -1), 1, 2) + p[:, j, None]
         self._link_world = out[:, S:]
         return out[:, :S]
 
     def _static_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
         """(B,L) lower bound per link on its distance to the statics, minus the margin.
 
-        Broadphase: a link's bounding sphere against each static shape; where that bound is
-        below ``needed`` (B,L) the link's spheres are checked one by one.
+        Broadphase: a link's bounding sphere against all static shapes; on the rows where that
+        bound is below ``needed`` (B,L) the link's spheres are checked one by one.
         """
         r, G = self.spheres.radii, self._link_world
         out = np.full(G.shape[:2], np.inf)
-        for shape in self.statics:
-            d = shape.distance(G) - self._link_r
-            low = d < needed
+        for group in self._groups:
+            d = group.distance(G) - self._link_r[:, None]  # (B,L,K)
+            dmin = d.min(-1)
+            low = dmin < needed
             for l in np.flatnonzero(low.any(0)):
                 rows = np.flatnonzero(low[:, l])
                 a0, a1 = self._link_slices[l]
-                d[rows, l] = (shape.distance(C[rows, a0:a1]) - r[a0:a1]).min(-1)
-            np.minimum(out, d, out=out)
+                dmin[rows, l] = (group.distance(C[rows, a0:a1]) - r[a0:a1, None]).min(axis=(1, 2))
+            np.minimum(out, dmin, out=out)
         return out - self.options.margin
 
     def _self_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
@@ -450,7 +486,7 @@ class StaticCollisionChecker:
         s = self.spheres
         on7 = s.joint == 7
         C = s.centers[on7] @ T7[:3, :3].T + T7[:3, 3]
-        d = min((float((shape.distance(C) - s.radii[on7]).min()) for shape in self.statics), default=np.inf)
+        d = min((float((g.distance(C) - s.radii[on7, None]).min()) for g in self._groups), default=np.inf)
         return d - self.options.margin
 
     def config_free(self, Q: np.ndarray) -> np.ndarray:
