@@ -132,11 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", default="1,2", help="comma-separated process counts for edge checking")
     ap.add_argument("--no-ompl", action="store_true")
     ap.add_argument("--ompl-timeout", type=float, default=300.0)
+    ap.add_argument("--check-samples", type=int, default=20000, help="random configurations for the checks/s measurement")
     args = ap.parse_args(argv)
 
     print(f"roadmap benchmark: N = {args.nodes} nodes, K = {args.routes} routes, k = {args.k}")
     print("\nstatic collision checks per second (tabletop scene, random configurations; wall / CPU):")
-    for name, (w, c) in bench_checks(SCENES["tabletop"](args.seed)).items():
+    for name, (w, c) in bench_checks(SCENES["tabletop"](args.seed), n=args.check_samples, n_ref=max(1, args.check_samples // 10)).items():
         print(f"  {name:<50s} {w:>10.0f} /s   {c:>10.0f} /s CPU")
 
     ompl_missing = False
