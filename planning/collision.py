@@ -395,24 +395,46 @@ class StaticCollisionChecker:
         self._link_world = out[:, S:]
         return out[:, :S]
 
-    def _static_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
-        """(B,L) lower bound per link on its distance to the statics, minus the margin.
+    def _static_distance(self, C: np.ndarray, scale: np.ndarray, cap: np.ndarray | float, slack: float = 0.0) -> np.ndarray:
+        """(B,L) lower bounds per link on its distance to the statics, minus the margin.
 
-        Broadphase: a link's bounding sphere against all static shapes; on the rows where that
-        bound is below ``needed`` (B,L) the link's spheres are checked one by one.
+        Broadphase: each link's bounding sphere against all static shapes. A link's spheres are
+        checked one by one only where it matters: for the link minimising (d - slack) / scale in
+        a row while that ratio is below ``cap`` (repeated until the minimiser is exact), and for
+        links whose bound is below ``eps``. So min over links of (d - slack) / scale is exact
+        wherever it is below ``cap``, and so is the clearance wherever it is below ``eps``.
         """
         r, G = self.spheres.radii, self._link_world
-        out = np.full(G.shape[:2], np.inf)
+        B, L = G.shape[:2]
+        d = np.full((B, L), np.inf)
         for group in self._groups:
-            d = group.distance(G) - self._link_r[:, None]  # (B,L,K)
-            dmin = d.min(-1)
-            low = dmin < needed
-            for l in np.flatnonzero(low.any(0)):
-                rows = np.flatnonzero(low[:, l])
+            np.minimum(d, (group.distance(G) - self._link_r[:, None]).min(-1), out=d)
+        d -= self.options.margin
+        refined = np.zeros((B, L), bool)
+        rows_all = np.arange(B)
+
+        def refine(mask):
+            for l in np.flatnonzero(mask.any(0)):
+                rows = np.flatnonzero(mask[:, l])
                 a0, a1 = self._link_slices[l]
-                dmin[rows, l] = (group.distance(C[rows, a0:a1]) - r[a0:a1, None]).min(axis=(1, 2))
-            np.minimum(out, dmin, out=out)
-        return out - self.options.margin
+                fine = np.full(len(rows), np.inf)
+                for group in self._groups:
+                    np.minimum(fine, (group.distance(C[rows, a0:a1]) - r[a0:a1, None]).min(axis=(1, 2)), out=fine)
+                d[rows, l] = fine - self.options.margin
+                refined[rows, l] = True
+
+        cap = np.broadcast_to(np.asarray(cap, float), (B,))
+        for _ in range(L):
+            val = (d - slack) / scale
+            j = val.argmin(1)
+            m = (val[rows_all, j] < cap) & ~refined[rows_all, j]
+            if not m.any():
+                break
+            mask = np.zeros((B, L), bool)
+            mask[rows_all[m], j[m]] = True
+            refine(mask)
+        refine((d <= self.options.eps) & ~refined)
+        return d
 
     def _self_distance(self, C: np.ndarray, needed: np.ndarray) -> np.ndarray:
         """(B,P) lower bounds on the distance of each SRDF-enabled link pair.
@@ -440,7 +462,7 @@ class StaticCollisionChecker:
         ch = self.options.chunk
         for a in range(0, len(Q), ch):
             C = self.sphere_centers(Q[a : a + ch])
-            ds = self._static_distance(C, np.full((len(C), 1), self.options.refine)).min(-1)
+            ds = self._static_distance(C, np.ones((1, self._link_r.size)), self.options.refine).min(-1)
             dp = self._self_distance(C, np.minimum(ds, self.options.refine)[:, None]).min(-1) if self._pair_a.size else np.inf
             out[a : a + ch] = np.minimum(ds, dp)
         self.checks += len(Q)
@@ -465,7 +487,7 @@ class StaticCollisionChecker:
             Ad = absD[a : a + ch]
             t = self.options.max_step / np.maximum(Ad @ self.R, 1e-12)
             ML = np.maximum(Ad @ self._RL, 1e-12)
-            ds = self._static_distance(C, t[:, None] * ML)
+            ds = self._static_distance(C, ML, t, slack)
             t = np.minimum(t, ((ds - slack) / ML).min(-1))
             c = ds.min(-1)
             if self._pair_a.size:
