@@ -6,10 +6,13 @@
   horizontally from the robot's side: the approach direction a is the horizontal direction
   from the robot base to the object, rotated by a few yaw offsets; the TCP sits at the
   object's mid-height, ``standoff`` metres in front of the object's surface along a (the
-  surface is the object's extreme point along -a). The gripper's fingers close horizontally,
-  so the opening between them is a vertical slot (a side grasp of an upright object). When
-  the hand would hit a static at that height (a low object on a table), higher TCP heights
-  are tried.
+  surface is the object's extreme point along -a, from ``Shape.local_vertices``: exact for
+  boxes, a 24-gon for cylinders, i.e. within 0.4 mm for a 4 cm radius). By default the
+  fingers close horizontally, so the opening between them is a vertical slot (a side grasp
+  of an upright object); with the fingers closing vertically the hand is ~20 cm tall and hits
+  the table for most objects, so that orientation only comes after. When the hand would hit
+  a static at that height (a low object on a table), higher TCP heights are tried. Candidate
+  poses whose hand alone already collides are dropped before any IK.
 
 Movable objects are ignored (soft): only statics and self-collision are checked.
 """
@@ -37,6 +40,7 @@ class GoalOptions:
     per_pose: IK solutions kept per candidate TCP pose.
     yaw_offsets: approach yaws (rad) tried around the base-to-object direction, in order.
     height_offsets: TCP heights (m) above the object's mid-height tried, in order.
+    finger_axes: direction the fingers close along ("horizontal": vertical slot; "vertical"), in order.
     ik_seeds: random IK restarts per pose (after the start configuration and Q_HOME).
     rng_seed: seed of the random IK restarts.
     """
@@ -45,6 +49,7 @@ class GoalOptions:
     per_pose: int = 2
     yaw_offsets: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7)
     height_offsets: tuple[float, ...] = (0.0, 0.03, 0.06)
+    finger_axes: tuple[str, ...] = ("horizontal", "vertical")
     ik_seeds: int = 12
     rng_seed: int = 0
     min_clearance: float = 0.01  # m; goal configurations this close to statics are hard to connect
@@ -73,13 +78,22 @@ def pregrasp_poses(scene: Scene, target: str, standoff: float, options: GoalOpti
     mid_z = 0.5 * (lo[2] + hi[2])
     yaw0 = float(np.arctan2(center[1], center[0]))
     poses = []
+    for axis in opt.finger_axes:
+        if axis not in ("horizontal", "vertical"):
+            raise GoalError(f"finger axis {axis!r} is neither 'horizontal' nor 'vertical'")
+        poses += _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt)
+    return poses
+
+
+def _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt: GoalOptions) -> list[np.ndarray]:
+    poses = []
     for dz in opt.height_offsets:
         for dyaw in opt.yaw_offsets:
             a = np.array([np.cos(yaw0 + dyaw), np.sin(yaw0 + dyaw), 0.0])  # approach direction = TCP z axis
             surface = float(np.max((verts - center) @ -a))  # extent of the object towards the robot
             p = center - a * (surface + standoff)
             p[2] = mid_z + dz
-            y = np.array([-a[1], a[0], 0.0])  # finger motion horizontal: a vertical slot between the fingers
+            y = np.array([-a[1], a[0], 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])  # finger motion axis
             x = np.cross(y, a)
             T = np.eye(4)
             T[:3, :3] = np.stack([x, y, a], axis=1)

@@ -126,7 +126,8 @@ class RoadmapParams:
         d = dict(d)
         d["collision"] = CollisionOptions(**d["collision"])
         g = dict(d["goals"])
-        g["yaw_offsets"], g["height_offsets"] = tuple(g["yaw_offsets"]), tuple(g["height_offsets"])
+        for k in ("yaw_offsets", "height_offsets", "finger_axes"):
+            g[k] = tuple(g[k])
         d["goals"] = GoalOptions(**g)
         if d.get("joint_weights") is not None:
             d["joint_weights"] = tuple(d["joint_weights"])

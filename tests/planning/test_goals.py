@@ -76,3 +76,15 @@ def test_unreachable_object_gives_clear_error(scene):
 def test_unknown_target_is_named(scene):
     with pytest.raises(GoalError, match="'no_such_object'"):
         resolve_goal(dataclasses.replace(scene, goal=Goal.at_object("no_such_object")))
+
+
+def test_pregrasp_candidates_cover_yaws_heights_and_finger_axes(scene):
+    opt = GoalOptions(yaw_offsets=(0.0, 0.5), height_offsets=(0.0, 0.03), finger_axes=("horizontal", "vertical"))
+    poses = pregrasp_poses(scene, scene.goal.target, 0.1, opt)
+    assert len(poses) == 8
+    for T in poses:
+        np.testing.assert_allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-12)
+        assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+    assert all(abs(T[2, 1]) < 1e-12 for T in poses[:4]) and all(T[2, 1] == pytest.approx(1.0) for T in poses[4:])
+    with pytest.raises(GoalError, match="finger axis"):
+        pregrasp_poses(scene, scene.goal.target, 0.1, GoalOptions(finger_axes=("diagonal",)))
