@@ -492,7 +492,7 @@ class StaticCollisionChecker:
             c = ds.min(-1)
             if self._pair_a.size:
                 Mp = np.maximum(Ad @ self._Rp, 1e-12)
-                dp = self._self_distance(C, t[:, None] * Mp)
+                dp = self._self_distance(C, np.maximum(t[:, None] * Mp, 2.0 * self.options.eps))  # exact near eps: no false hits
                 t = np.minimum(t, ((dp - slack) / Mp).min(-1))
                 c = np.minimum(c, dp.min(-1))
             clear[a : a + ch], step[a : a + ch] = c, t
