@@ -81,7 +81,8 @@ class RoadmapParams:
     joint_weights: per-joint weights of the joint-space metric (None = unweighted).
     route_penalty: weight multiplier on the edges of found routes (> 1).
     max_route_attempts: Dijkstra runs allowed to find the K distinct routes.
-    workers: processes for edge checking (1 = in-process).
+    workers: processes for edge checking (1 = in-process; forked workers share the checker; the
+        result does not depend on it, so it is not part of the cache key).
     collision: collision checker options.
     goals: goal resolution options.
     """
@@ -100,7 +101,7 @@ class RoadmapParams:
     joint_weights: tuple[float, ...] | None = None
     route_penalty: float = 2.0
     max_route_attempts: int = 200
-    workers: int = 1
+    workers: int = 2
     collision: CollisionOptions = field(default_factory=CollisionOptions)
     goals: GoalOptions = field(default_factory=GoalOptions)
 
@@ -524,9 +525,11 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     X = configs * w
     cand = _candidate_edges(X, params, n_term)
     checks_before = checker.checks
-    edge_bar = tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False) if params.workers <= 1 else None
-    if params.workers > 1 and len(cand) >= PARALLEL_MIN_EDGES:
-        import multiprocessing as mp
+    import multiprocessing as mp
+
+    parallel = params.workers > 1 and len(cand) >= PARALLEL_MIN_EDGES and "fork" in mp.get_all_start_methods()
+    edge_bar = None if parallel else tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False)
+    if parallel:
 
         global _WORKER_CHECKER
         _WORKER_CHECKER = checker
@@ -541,7 +544,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
             ok[p] = o
         edge_checks = int(sum(n for _, n in res))
     else:
-        ok = checker.edges_free(configs[cand[:, 0]], configs[cand[:, 1]], on_progress=edge_bar.update if edge_bar is not None else None)
+        ok = checker.edges_free(configs[cand[:, 0]], configs[cand[:, 1]], on_progress=edge_bar.update)
         edge_checks = checker.checks - checks_before
     if edge_bar is not None:
         edge_bar.close()
