@@ -1,0 +1,501 @@
+"""MuJoCo transition model: Simulate(X, q_e) -> (X', A_e, B_e) | failure (DESIGN.md, "Rollout of an edge").
+
+One rollout: reset the data completely (no warm start survives between rollouts), robot at rest
+at q_u, objects at rest at X; every physics step the position actuators get the Ruckig-timed
+edge sample q_d(t_{k+1}) plus a velocity feed-forward (kv/kp) qd_d(t_{k+1}), which turns the
+actuators' damping into damping about the reference velocity, so the free arm tracks the path
+within millimetres instead of lagging by centimetres; after the edge's duration the arm holds
+q_v until every object has settled or the cap is hit.
+
+Per step the hot loop only sets ctrl, steps, copies qpos/qvel into a preallocated chunk buffer
+and glances at the contact list (robot geoms have the lowest ids, so one ``min`` tells whether
+any contact involves the robot). Every ``check_interval`` steps the chunk is checked with
+vectorised numpy, so "at some time during the edge" is evaluated at every physics step.
+
+Decisions (all thresholds in ``RolloutOptions``):
+- *blocked*: the robot's deviation from the commanded configuration exceeds
+  ``blocked_deviation`` (default 2 cm), where deviation is ``R @ |q - q_d|`` with R the
+  ``RobotSweep.deviation_weights``: an upper bound on how far *any point of any link* is from
+  where the commanded configuration puts it. So below the bound no robot point is off by more
+  than 2 cm, which is what the certain-displacement shrink needs (``max_deviation``).
+- *left_workspace*: an object's origin leaves ``scene.workspace`` at any step.
+- *fell_off_support*: after the rollout, an object's lowest point lies more than ``fall_drop``
+  (default 2 cm) below its lowest point at the episode start. A toppled bottle keeps its lowest
+  point on the table, so toppling is a displacement, not a failure; dropping off the table
+  (or off another object it stood on) is a failure.
+- *never_disturb*: such an object is displaced on this edge.
+- *unsettled*: some object still moves faster than the settle speeds at the cap.
+- *snap*: an object whose final pose is within ``snap_position`` / ``snap_rotation`` of its pose
+  at the edge's start keeps that pose exactly, so untouched objects never split states.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from casco_robot.geometry import normalize_quaternion
+from casco_robot.scene import Arrangement, Scene
+from casco_robot.timing import time_edge
+from casco_robot.world import PhysicsOptions, World
+from planning.sweep import RobotSweep
+from planning.transition import Edge, Transition
+
+
+class RolloutError(CascoError):
+    """Bad input to the transition model (unknown vertex, wrong arrangement size, bad option)."""
+
+
+@dataclass
+class RolloutOptions:
+    """Settings of the MuJoCo transition model. Lengths in m, angles in rad, times in s."""
+
+    speed_factor: float = 0.5  # Ruckig limits scale of the edge time law (same as the executor's)
+    position_tolerance: float = 0.01  # displaced: origin farther than this from its episode-start position
+    rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
+    snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
+    snap_rotation: float = float(np.radians(0.5))
+    blocked_deviation: float = 0.02  # any robot point this far off its commanded place -> "blocked"
+    free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    contact_slack: float = 0.005  # penetration MuJoCo's soft contacts may reach (certain-displacement shrink)
+    settle_linear_speed: float = 0.01  # m/s, every object below this ...
+    settle_angular_speed: float = 0.1  # rad/s ... and this ...
+    settle_window: float = 0.1  # ... for this long after the edge ends = settled
+    settle_cap: float = 3.0  # hold at most this long after the edge ends, then "unsettled"
+    fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
+    check_interval: int = 25  # physics steps between vectorised checks
+    shortcut: bool = True  # answer contact-free edges without physics
+    shortcut_clearance: float = 0.005  # extra clearance of the shortcut beyond sampling and deviation terms
+    sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
+    feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
+    workers: int = 1  # processes simulate_batch uses (1 = in this process)
+    cache_size: int = 4096  # edges whose trajectory and sweep are kept
+    physics: PhysicsOptions = field(default_factory=PhysicsOptions)
+
+    def validate(self) -> None:
+        positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.speed_factor <= 1:
+            raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
+        if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
+            raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
+        if self.check_interval < 1 or self.workers < 1:
+            raise RolloutError(f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}")
+
+    @property
+    def max_deviation(self) -> float:
+        """Largest robot deviation (any point) of a transition that is not a failure: what the
+        certain-displacement shrink must cover."""
+        return self.blocked_deviation
+
+
+@dataclass
+class RolloutStats:
+    """Counters of the transition model (the planner's cost is counted in ``rollouts``)."""
+
+    rollouts: int = 0  # physics rollouts run
+    shortcuts: int = 0  # evaluations answered by the contact-free shortcut (no physics)
+    shortcut_checks: int = 0  # shortcut tests run (served or not)
+    physics_steps: int = 0
+    simulation_time: float = 0.0  # wall s inside physics rollouts
+    shortcut_time: float = 0.0  # wall s inside shortcut tests
+    failures: dict = field(default_factory=dict)  # reason -> count
+    max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
+
+    def add(self, other: "RolloutStats") -> None:
+        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "simulation_time", "shortcut_time"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        for k, v in other.failures.items():
+            self.failures[k] = self.failures.get(k, 0) + v
+        self.max_free_deviation = max(self.max_free_deviation, other.max_free_deviation)
+
+
+class _EdgeData:
+    __slots__ = ("ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain")
+
+    def __init__(self):
+        self.certain = None
+
+
+class MujocoTransitionModel:
+    """The transition model of one planning episode, backed by a MuJoCo World of ``scene``.
+
+    ``vertex_configs`` (N, 7): joint configurations of the roadmap vertices; an edge is a pair
+    of indices into it. ``start_arrangement`` is X0, the episode start every displacement is
+    measured from (default: the scene's arrangement).
+    """
+
+    def __init__(self, scene: Scene, vertex_configs: np.ndarray, options: RolloutOptions | None = None, start_arrangement: Arrangement | None = None):
+        import mujoco
+
+        self._mujoco = mujoco
+        self.options = options or RolloutOptions()
+        self.options.validate()
+        self.scene = scene
+        v = np.asarray(vertex_configs, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 7:
+            raise RolloutError(f"vertex_configs must have shape (N, 7), got {v.shape}")
+        self.vertex_configs = v
+        self.world = World(scene, self.options.physics)
+        w, m = self.world, self.world.model
+        self.model = m
+        self.data = mujoco.MjData(m)
+        self.sweep = RobotSweep(w)
+        self.start_arrangement = start_arrangement if start_arrangement is not None else scene.arrangement()
+        self._check_arrangement(self.start_arrangement, "start_arrangement")
+        self.stats = RolloutStats()
+        self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
+        self._pool = None
+
+        n_obj = w.num_objects
+        self._n_obj = n_obj
+        # Contiguous layouts let the hot loop use views instead of gathers.
+        if not np.array_equal(w.arm_qpos_adr, np.arange(7)) or not np.array_equal(w.arm_actuators, np.arange(7)) or m.nu != 7:
+            raise RolloutError("world layout: the arm must own qpos[0:7] and actuators 0..6")
+        if n_obj and not np.array_equal(w.object_qpos_adr, 7 + 7 * np.arange(n_obj)):
+            raise RolloutError("world layout: object free joints must follow the arm in qpos")
+        n_robot = int(w.geom_is_robot.sum())
+        if not w.geom_is_robot[:n_robot].all():
+            raise RolloutError("world layout: robot geoms must have the lowest geom ids")
+        self._n_robot_geoms = n_robot
+        self._geom_object = w.geom_object.astype(np.int64)
+        kp = m.actuator_gainprm[:7, 0]
+        kv = -m.actuator_biasprm[:7, 2]
+        self._kp, self._kv = kp.copy(), kv.copy()
+        self._id_model = self._id_data = None
+        self._R = self.sweep.deviation_weights
+
+        opt = self.options
+        self._dt = float(m.opt.timestep)
+        self._window_steps = max(1, int(round(opt.settle_window / self._dt)))
+        self._cap_steps = int(round(opt.settle_cap / self._dt))
+        c = opt.check_interval
+        self._qbuf = np.zeros((c, m.nq))
+        self._vbuf = np.zeros((c, m.nv))
+        self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
+        self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
+        ws = scene.workspace
+        self._ws_lower, self._ws_upper = np.array(ws.lower), np.array(ws.upper)
+        self._never_disturb = np.array([o.never_disturb for o in scene.objects], dtype=bool)
+        # Object points for the support check (lowest point), padded to one array.
+        pts = [o.local_vertices() for o in scene.objects]
+        k = max((len(p) for p in pts), default=1)
+        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(n_obj, k, 3)
+        self._start_low = self._lowest_points(self.start_arrangement.positions, self.start_arrangement.quaternions)
+
+    # ------------------------------------------------------------------ protocol
+
+    @property
+    def num_objects(self) -> int:
+        return self._n_obj
+
+    def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
+        """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at rest at the edge's first vertex)."""
+        self._check_arrangement(arrangement, "arrangement")
+        ed = self._edge(edge)
+        if self.options.shortcut and self._shortcut_free(arrangement, ed):
+            return Transition(arrangement, 0, 0, None, simulated=False)
+        return self._rollout(arrangement, ed)
+
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
+        """Several (X, e) at once; with ``options.workers > 1`` the physics runs in worker processes.
+        Results equal one-at-a-time ``simulate`` bit for bit (same model, full reset per rollout)."""
+        out: list[Transition | None] = [None] * len(queries)
+        todo = []
+        for i, (x, e) in enumerate(queries):
+            self._check_arrangement(x, f"queries[{i}] arrangement")
+            ed = self._edge(e)
+            if self.options.shortcut and self._shortcut_free(x, ed):
+                out[i] = Transition(x, 0, 0, None, simulated=False)
+            else:
+                todo.append(i)
+        if self.options.workers > 1 and len(todo) > 1:
+            from planning.batch import WorkerPool
+
+            if self._pool is None:
+                self._pool = WorkerPool(self, self.options.workers)
+            results = self._pool.run([(queries[i][0], tuple(int(v) for v in queries[i][1])) for i in todo])
+            for i, (tr, st) in zip(todo, results):
+                out[i] = tr
+                self.stats.add(st)
+        else:
+            for i in todo:
+                out[i] = self._rollout(queries[i][0], self._edge(queries[i][1]))
+        return out  # type: ignore[return-value]
+
+    def certain_direct(self, edge: Edge) -> int:
+        """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
+        shrunk by the position tolerance, the rotation tolerance's chord, the largest non-failing
+        robot deviation and the contact slack) that, if still within tolerance when the edge begins,
+        they must be displaced on it (or the transition fails)."""
+        ed = self._edge(edge)
+        if ed.certain is None:
+            opt = self.options
+            ed.certain = self.sweep.certain_overlaps(
+                ed.geom_pos, ed.geom_mat, self.scene.objects, self.start_arrangement,
+                erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack,
+            )
+        return ed.certain
+
+    def close(self) -> None:
+        """Stop worker processes (if any were started)."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ helpers
+
+    def _check_arrangement(self, x: Arrangement, what: str) -> None:
+        if not isinstance(x, Arrangement):
+            raise RolloutError(f"{what} must be an Arrangement, got {type(x).__name__}")
+        if len(x) != self.world.num_objects:
+            raise RolloutError(f"{what} has {len(x)} poses but the scene has {self.world.num_objects} objects")
+
+    def _edge(self, edge: Edge) -> _EdgeData:
+        try:
+            u, v = int(edge[0]), int(edge[1])
+        except (TypeError, ValueError, IndexError):
+            raise RolloutError(f"edge must be a pair of vertex indices (u, v), got {edge!r}") from None
+        n = len(self.vertex_configs)
+        if not (0 <= u < n and 0 <= v < n):
+            raise RolloutError(f"edge {(u, v)} names a vertex outside 0..{n - 1}")
+        key = (u, v)
+        ed = self._cache.get(key)
+        if ed is not None:
+            self._cache.move_to_end(key)
+            return ed
+        q_u, q_v = self.vertex_configs[u], self.vertex_configs[v]
+        ed = _EdgeData()
+        traj = time_edge(q_u, q_v, self.options.speed_factor)
+        n_steps = int(np.ceil(traj.duration / self._dt - 1e-9))
+        t = np.minimum((np.arange(n_steps) + 1) * self._dt, traj.duration)
+        if n_steps:
+            q = traj.sample(t)[0]
+            # The force of step k acts from the state at t_k: its target (and feed-forward) is the
+            # reference at t_k, and the state it produces is compared with the reference at t_k+1.
+            qa, qda, qdda, _ = traj.sample(t - self._dt)
+        else:
+            q = qa = qda = qdda = np.zeros((0, 7))
+        ed.q_cmd = np.ascontiguousarray(q)
+        ed.ctrl = np.ascontiguousarray(qa + self._feedforward(qa, qda, qdda))
+        ed.q_end = q_v.copy()
+        ed.configs = self.sweep.samples(q_u, q_v, self.options.sweep_resolution)
+        ed.geom_pos, ed.geom_mat = self.sweep.robot_geom_poses(ed.configs)
+        self._cache[key] = ed
+        if len(self._cache) > self.options.cache_size:
+            self._cache.popitem(last=False)
+        return ed
+
+    def _feedforward(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Offsets of the position targets that make the actuators' PD act about the reference:
+        (kv qd_d + tau_ff) / kp, with tau_ff the arm's inverse dynamics along the reference."""
+        if not self.options.feedforward:
+            return np.zeros_like(q)
+        mujoco = self._mujoco
+        if self._id_model is None:
+            from casco_robot.robot import mujoco_robot_spec
+
+            spec = mujoco_robot_spec()
+            spec.option.timestep = self._dt
+            self._id_model = spec.compile()
+            self._id_data = mujoco.MjData(self._id_model)
+        mi, di = self._id_model, self._id_data
+        tau = np.empty_like(q)
+        for k in range(len(q)):
+            di.qpos[:7], di.qvel[:7], di.qacc[:7] = q[k], qd[k], qdd[k]
+            mujoco.mj_inverse(mi, di)
+            tau[k] = di.qfrc_inverse[:7]
+        return (qd * self._kv + tau) / self._kp
+
+    @property
+    def shortcut_margin(self) -> float:
+        """Clearance the commanded sweep must keep: half the sampling step (every point between two
+        checks is that close to a checked one), the free arm's deviation, and a clearance."""
+        o = self.options
+        return 0.5 * o.sweep_resolution + o.free_deviation + o.shortcut_clearance
+
+    def _shortcut_free(self, x: Arrangement, ed: _EdgeData) -> bool:
+        t0 = time.perf_counter()
+        free = self.sweep.clear_of_objects(ed.configs, ed.geom_pos, x, self.shortcut_margin)
+        st = self.stats
+        st.shortcut_checks += 1
+        st.shortcuts += int(free)
+        st.shortcut_time += time.perf_counter() - t0
+        return free
+
+    def _lowest_points(self, positions: np.ndarray, quats: np.ndarray) -> np.ndarray:
+        if self._n_obj == 0:
+            return np.zeros(0)
+        w, x, y, z = (quats[:, i : i + 1] for i in range(4))
+        row = np.concatenate([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)  # third row of R
+        return positions[:, 2] + np.einsum("okj,oj->ok", self._obj_pts, row).min(axis=1)
+
+    # ------------------------------------------------------------------ the rollout
+
+    def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
+        mujoco = self._mujoco
+        m, d, opt = self.model, self.data, self.options
+        t_start = time.perf_counter()
+        n_obj = self._n_obj
+        mujoco.mj_resetData(m, d)
+        q_u = ed.configs[0]
+        d.qpos[:7] = q_u
+        d.ctrl[:7] = q_u
+        if n_obj:
+            ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
+            ob[:, :3] = x.positions
+            ob[:, 3:] = x.quaternions
+        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
+        ps, qs = x.positions, x.quaternions
+        pt2 = opt.position_tolerance**2
+        sp2 = opt.snap_position**2
+        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+
+        out_tol = np.zeros(n_obj, dtype=bool)
+        moved = np.zeros(n_obj, dtype=bool)
+        touched = np.zeros(n_obj, dtype=bool)
+        contact_seen = False
+        free_dev = 0.0
+        failure, detail = None, ""
+        calm_run = 0
+        settled = n_obj == 0
+
+        ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
+        n_traj = len(ctrl_seq)
+        total = n_traj + self._cap_steps
+        chunk = opt.check_interval
+        qbuf, vbuf = self._qbuf, self._vbuf
+        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
+        nrg = self._n_robot_geoms
+        geom_object = self._geom_object
+        step_fn = mujoco.mj_step
+        R = self._R
+        cmd_rows = np.empty((chunk, 7))
+        step = 0
+        while step < total:
+            c = min(chunk, total - step)
+            s0 = step
+            first_touch = -1
+            for j in range(c):
+                if step < n_traj:
+                    ctrl[:] = ctrl_seq[step]
+                elif step == n_traj:
+                    ctrl[:] = q_end
+                step_fn(m, d)
+                qbuf[j] = qpos
+                vbuf[j] = qvel
+                if d.ncon:
+                    g = d.contact.geom
+                    if g.min() < nrg:
+                        r = g < nrg
+                        o = geom_object[g]
+                        hit = np.concatenate([o[r[:, 0], 1], o[r[:, 1], 0]])
+                        hit = hit[hit >= 0]
+                        if hit.size:
+                            touched[hit] = True
+                            if first_touch < 0:
+                                first_touch = j
+                step += 1
+            rows = slice(0, c)
+            # tracking: deviation bound of any robot point from its commanded place
+            a, b = s0, min(s0 + c, n_traj)
+            if b > a:
+                cmd_rows[: b - a] = q_cmd[a:b]
+            cmd_rows[max(b - a, 0) : c] = q_end
+            dev = np.abs(qbuf[rows, :7] - cmd_rows[:c]) @ R
+            if not contact_seen:
+                upto = c if first_touch < 0 else first_touch
+                if upto:
+                    free_dev = max(free_dev, float(dev[:upto].max()))
+                contact_seen = first_touch >= 0
+            if n_obj:
+                obj = qbuf[rows, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
+                pos, quat = obj[:, :, :3], obj[:, :, 3:]
+                dp0 = ((pos - p0) ** 2).sum(-1)
+                dq0 = np.abs((quat * q0).sum(-1))
+                out_tol |= ((dp0 > pt2) | (dq0 < self._cos_rot_tol)).any(axis=0)
+                dps = ((pos - ps) ** 2).sum(-1)
+                dqs = np.abs((quat * qs).sum(-1))
+                moved |= ((dps > sp2) | (dqs < self._cos_snap_rot)).any(axis=0)
+            if dev.max() > opt.blocked_deviation:
+                k = int(np.argmax(dev > opt.blocked_deviation))
+                failure, detail = "blocked", f"robot deviation {dev[k] * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
+                break
+            if n_obj:
+                outside = ((pos < self._ws_lower) | (pos > self._ws_upper)).any(axis=(0, 2))
+                if outside.any():
+                    i = int(np.argmax(outside))
+                    failure, detail = "left_workspace", f"object {self.scene.objects[i].name!r} left the workspace"
+                    break
+                bad = out_tol & moved & self._never_disturb
+                if bad.any():
+                    i = int(np.argmax(bad))
+                    failure, detail = "never_disturb", f"never-disturb object {self.scene.objects[i].name!r} displaced"
+                    break
+                if step > n_traj:
+                    vel = vbuf[rows, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
+                    calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
+                    calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
+                    if calm.all():
+                        calm_run += c
+                    else:
+                        calm_run = c - 1 - int(np.nonzero(~calm)[0][-1])
+                    if calm_run >= self._window_steps:
+                        settled = True
+                        break
+            elif step >= n_traj + self._window_steps:
+                break
+        steps_done = step
+        if failure is None and not settled:
+            failure, detail = "unsettled", f"objects still moving {opt.settle_cap:.1f} s after the edge"
+        pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
+        quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
+        if failure is None and n_obj:
+            low = self._lowest_points(pos_end, quat_end)
+            fell = low < self._start_low - opt.fall_drop
+            if fell.any():
+                i = int(np.argmax(fell))
+                failure, detail = "fell_off_support", f"object {self.scene.objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
+
+        st = self.stats
+        st.rollouts += 1
+        st.physics_steps += steps_done
+        st.max_free_deviation = max(st.max_free_deviation, free_dev)
+        if failure is not None:
+            st.failures[failure] = st.failures.get(failure, 0) + 1
+            st.simulation_time += time.perf_counter() - t_start
+            return Transition(None, 0, 0, failure, True, detail)
+        # snap: objects that ended (almost) where the edge started keep their exact pose
+        dps = ((pos_end - ps) ** 2).sum(-1)
+        dqs = np.abs((quat_end * qs).sum(-1))
+        keep = (dps <= sp2) & (dqs >= self._cos_snap_rot)
+        if keep.all():
+            x_new = x
+        else:
+            pos_end[keep] = ps[keep]
+            quat_end[keep] = qs[keep]
+            x_new = Arrangement(pos_end, quat_end)
+        displaced = out_tol & moved
+        direct = int(sum(1 << int(i) for i in np.nonzero(displaced & touched)[0]))
+        cascade = int(sum(1 << int(i) for i in np.nonzero(displaced & ~touched)[0]))
+        st.simulation_time += time.perf_counter() - t_start
+        return Transition(x_new, direct, cascade, None, True)
