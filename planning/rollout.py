@@ -19,7 +19,7 @@ Decisions (all thresholds in ``RolloutOptions``):
   where the commanded configuration puts it. So below the bound no robot point is off by more
   than 2 cm, which is what the certain-displacement shrink needs (``max_deviation``).
 - *left_workspace*: an object's origin leaves ``scene.workspace`` at any step.
-- *fell_off_support*: after the rollout, an object's lowest point lies more than ``fall_drop``
+- *fell_off_support*: at a check, an object's lowest point lies more than ``fall_drop``
   (default 2 cm) below its lowest point at the episode start. A toppled bottle keeps its lowest
   point on the table, so toppling is a displacement, not a failure; dropping off the table
   (or off another object it stood on) is a failure.
@@ -63,8 +63,8 @@ class RolloutOptions:
     blocked_deviation: float = 0.02  # any robot point this far off its commanded place -> "blocked"
     free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
     contact_slack: float = 0.005  # penetration MuJoCo's soft contacts may reach (certain-displacement shrink)
-    settle_linear_speed: float = 0.01  # m/s, every object below this ...
-    settle_angular_speed: float = 0.1  # rad/s ... and this ...
+    settle_linear_speed: float = 0.002  # m/s, every object below this ...
+    settle_angular_speed: float = 0.02  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
     settle_cap: float = 3.0  # hold at most this long after the edge ends, then "unsettled"
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
@@ -441,6 +441,12 @@ class MujocoTransitionModel:
                 failure, detail = "blocked", f"robot deviation {dev[k] * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
                 break
             if n_obj:
+                low = self._lowest_points(pos[-1], quat[-1])
+                fell = low < self._start_low - opt.fall_drop
+                if fell.any():
+                    i = int(np.argmax(fell))
+                    failure, detail = "fell_off_support", f"object {self.scene.objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
+                    break
                 outside = ((pos < self._ws_lower) | (pos > self._ws_upper)).any(axis=(0, 2))
                 if outside.any():
                     i = int(np.argmax(outside))
@@ -469,13 +475,6 @@ class MujocoTransitionModel:
             failure, detail = "unsettled", f"objects still moving {opt.settle_cap:.1f} s after the edge"
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
         quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
-        if failure is None and n_obj:
-            low = self._lowest_points(pos_end, quat_end)
-            fell = low < self._start_low - opt.fall_drop
-            if fell.any():
-                i = int(np.argmax(fell))
-                failure, detail = "fell_off_support", f"object {self.scene.objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
-
         st = self.stats
         st.rollouts += 1
         st.physics_steps += steps_done

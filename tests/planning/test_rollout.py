@@ -1,0 +1,208 @@
+"""The MuJoCo transition model on hand-built scenes: the TCP (pointing down, hand across the motion)
+moves along a line at table height through objects, on IK-chosen roadmap vertices."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
+from experiments.scenarios import category, make_object, table_statics
+from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
+from planning.transition import TransitionModel, bits
+
+X_LINE = 0.5  # the TCP moves along y at this x
+Z_PUSH = 0.02  # TCP height: fingertips 2 cm above the table top, below every object's top
+
+
+def tcp_down(p) -> np.ndarray:
+    """TCP pose pointing down with the fingers spread along x, so the hand is narrow along y."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = p
+    return T
+
+
+def line_configs(ys, x=X_LINE, z=Z_PUSH) -> np.ndarray:
+    """IK configurations with the TCP at (x, y, z) for each y, each seeded by the previous one."""
+    rob = default_robot()
+    out, prev = [], Q_HOME
+    for y in ys:
+        q = rob.ik(tcp_down((x, y, z)), seeds=[prev])
+        out.append(q)
+        prev = q
+    return np.array(out)
+
+
+def scene_of(objects, statics=None, workspace=None) -> Scene:
+    return Scene(
+        "hand-built", table_statics() if statics is None else statics, objects, tuple(Q_HOME.tolist()), Goal.joints(Q_HOME),
+        workspace=workspace or Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
+    )
+
+
+def gap_to(model: MujocoTransitionModel, q, obj: int, x: Arrangement) -> float:
+    """Signed distance between the robot at q and object ``obj`` at x (MuJoCo's collision shapes)."""
+    m, d = model.model, mujoco.MjData(model.model)
+    model.world.set_arrangement(d, x)
+    d.qpos[:7] = q
+    mujoco.mj_kinematics(m, d)
+    og = np.nonzero(model.world.geom_object == obj)[0]
+    return min(mujoco.mj_geomDistance(m, d, int(g), int(o), 1.0, None) for g in model.sweep.robot_geoms for o in og)
+
+
+def box_and_glass():
+    box = make_object("box", category("cardboard box"), X_LINE, -0.05)
+    glass = make_object("glass", category("mug"), X_LINE, 0.03)
+    glass.label = "glass"
+    return scene_of([box, glass])
+
+
+def test_protocol_and_bad_input():
+    sc = box_and_glass()
+    tm = MujocoTransitionModel(sc, line_configs([-0.2, -0.15]))
+    assert isinstance(tm, TransitionModel) and tm.num_objects == 2
+    with pytest.raises(RolloutError, match="outside 0..1"):
+        tm.simulate(sc.arrangement(), (0, 2))
+    with pytest.raises(RolloutError, match="1 poses but the scene has 2"):
+        tm.simulate(Arrangement(np.zeros((1, 3)), [[1.0, 0, 0, 0]]), (0, 1))
+    with pytest.raises(RolloutError, match=r"shape \(N, 7\)"):
+        MujocoTransitionModel(sc, np.zeros((3, 6)))
+    with pytest.raises(RolloutError, match="speed_factor"):
+        MujocoTransitionModel(sc, line_configs([-0.2]), RolloutOptions(speed_factor=1.5))
+
+
+def test_push_box_into_glass_box_direct_glass_cascade():
+    sc = box_and_glass()
+    tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09]))
+    x0 = sc.arrangement()
+    tr = tm.simulate(x0, (0, 1))
+    assert tr.ok and tr.simulated, tr.detail
+    assert tr.direct == 0b01 and tr.cascade == 0b10
+    dp, _ = tr.arrangement.deviation(x0)
+    assert dp[0] > 0.01 and dp[1] > 0.01  # both really moved beyond the 1 cm tolerance
+    assert tr.arrangement.positions[1, 1] > x0.positions[1, 1]  # the glass was pushed along +y
+    assert tm.stats.rollouts == 1 and tm.stats.physics_steps > 0
+
+
+def test_sweep_past_everything_empty_sets_bit_equal_arrangement():
+    objs = [make_object(f"o{i}", category(c), X_LINE + 0.19, y) for i, (c, y) in enumerate([("cardboard box", -0.15), ("mug", 0.0), ("soda can", 0.12)])]
+    sc = scene_of(objs)
+    V = line_configs([-0.2, -0.05, 0.1, 0.2])  # passes 4-8 cm from every object
+    x0 = sc.arrangement()
+    full = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False))
+    fast = MujocoTransitionModel(sc, V)
+    x = x0
+    for e in [(0, 1), (1, 2), (2, 3)]:
+        tr = full.simulate(x, e)
+        assert tr.ok and tr.simulated and tr.direct == 0 and tr.cascade == 0
+        assert tr.arrangement.key == x0.key
+        assert np.array_equal(tr.arrangement.positions, x0.positions) and np.array_equal(tr.arrangement.quaternions, x0.quaternions)
+        x = tr.arrangement
+        sc_tr = fast.simulate(x0, e)
+        assert not sc_tr.simulated and sc_tr.arrangement is x0 and sc_tr.displaced == 0
+    assert full.stats.rollouts == 3 and fast.stats.rollouts == 0 and fast.stats.shortcuts == 3
+
+
+def test_push_against_wall_is_blocked():
+    box = make_object("box", category("cardboard box"), X_LINE, 0.03)  # spans y -0.005 .. 0.065
+    wall = StaticObstacle("wall", [Shape.box((0.05, 0.01, 0.06))], Pose.of((X_LINE, 0.085, 0.06)))
+    sc = scene_of([box], statics=table_statics() + [wall])
+    tm = MujocoTransitionModel(sc, line_configs([-0.1, -0.03, 0.04]))
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.ok and tr.displaced == 0  # first edge: up to the box
+    tr2 = tm.simulate(tr.arrangement, (1, 2))  # second: would push it 7 cm, the wall allows 1 cm
+    assert tr2.failure == "blocked" and tr2.arrangement is None
+    assert "deviation" in tr2.detail
+    assert tm.stats.failures == {"blocked": 1}
+
+
+def test_displacing_a_never_disturb_object_fails():
+    box = make_object("box", category("cardboard box"), X_LINE, -0.05)
+    box.never_disturb = True
+    sc = scene_of([box])
+    tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09]))
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.failure == "never_disturb" and "'box'" in tr.detail
+
+
+def test_pushing_an_object_off_the_table_fails():
+    box = make_object("box", category("cardboard box"), X_LINE, 0.43)  # table edge at y = 0.5
+    sc = scene_of([box])
+    tm = MujocoTransitionModel(sc, line_configs([0.33, 0.39, 0.45, 0.5]))
+    x = sc.arrangement()
+    outcomes = []
+    for e in [(0, 1), (1, 2), (2, 3)]:
+        tr = tm.simulate(x, e)
+        outcomes.append(tr.failure)
+        if not tr.ok:
+            break
+        x = tr.arrangement
+    assert outcomes[-1] == "fell_off_support", outcomes
+
+
+def test_creeping_6mm_per_edge_is_displaced_on_the_second_edge():
+    box = make_object("box", category("cardboard box"), X_LINE, -0.05)
+    sc = scene_of([box])
+    x0 = sc.arrangement()
+    probe = MujocoTransitionModel(sc, line_configs([-0.15]))
+    # TCP y at first contact: the hand moves along y, so the gap shrinks 1:1 with the TCP's y
+    y_touch = -0.15 + gap_to(probe, probe.vertex_configs[0], 0, x0)
+    V = line_configs([-0.15, y_touch + 0.008, y_touch + 0.016])  # ~2 mm of each 8 mm go into contact compliance
+    tm = MujocoTransitionModel(sc, V)
+    tr1 = tm.simulate(x0, (0, 1))
+    assert tr1.ok and tr1.displaced == 0, tr1
+    d1 = float(tr1.arrangement.deviation(x0)[0][0])
+    assert 0.004 < d1 < 0.0095  # crept, below the 1 cm tolerance: not displaced, but its new pose is kept
+    tr2 = tm.simulate(tr1.arrangement, (1, 2))
+    d2_edge = float(tr2.arrangement.deviation(tr1.arrangement)[0][0])
+    d2 = float(tr2.arrangement.deviation(x0)[0][0])
+    assert 0.004 < d2_edge < 0.0095 and d2 > 0.01  # this edge alone moved it < 1 cm; from the episode start > 1 cm
+    assert tr2.ok and tr2.direct == 0b1 and tr2.cascade == 0
+
+
+def test_already_displaced_object_lying_still_is_not_reported_again():
+    sc = box_and_glass()
+    tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09, -0.2]), RolloutOptions(shortcut=False))
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.displaced == 0b11
+    back = tm.simulate(tr.arrangement, (1, 2))  # the arm retreats: both stay out of tolerance but lie still
+    assert back.ok and back.displaced == 0
+    assert back.arrangement.key == tr.arrangement.key
+
+
+def test_determinism_50_repeats_and_batch_equals_serial():
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09, -0.05])
+    tm = MujocoTransitionModel(sc, V)
+    x0 = sc.arrangement()
+    ref = tm.simulate(x0, (0, 1))
+    assert ref.simulated
+    for _ in range(49):
+        tr = tm.simulate(x0, (0, 1))
+        assert tr.arrangement.key == ref.arrangement.key and (tr.direct, tr.cascade, tr.failure) == (ref.direct, ref.cascade, ref.failure)
+        assert tr.arrangement.positions.tobytes() == ref.arrangement.positions.tobytes()
+    # a fresh model and a 2-worker batch give the same bytes
+    queries = [(x0, (0, 1)), (x0, (1, 2)), (ref.arrangement, (1, 2)), (x0, (0, 2)), (x0, (1, 0))]
+    serial = [MujocoTransitionModel(sc, V).simulate(x, e) for x, e in queries]
+    with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as par:
+        batch = par.simulate_batch(queries)
+        assert par.stats.rollouts == sum(t.simulated for t in serial)
+    for s, b in zip(serial, batch):
+        assert (s.direct, s.cascade, s.failure, s.simulated) == (b.direct, b.cascade, b.failure, b.simulated)
+        if s.ok:
+            assert s.arrangement.key == b.arrangement.key
+            assert s.arrangement.positions.tobytes() == b.arrangement.positions.tobytes()
+            assert s.arrangement.quaternions.tobytes() == b.arrangement.quaternions.tobytes()
+    assert serial[0].arrangement.key == ref.arrangement.key
+
+
+def test_free_arm_tracks_within_the_shortcut_bound():
+    sc = scene_of([make_object("far", category("mug"), 0.9, 0.4)])
+    rob = default_robot()
+    rng = np.random.default_rng(0)
+    V = np.array([Q_HOME] + [rob.ik(tcp_down((rng.uniform(0.3, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(0.15, 0.5)))) for _ in range(4)])
+    tm = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, speed_factor=1.0))
+    for e in [(0, 1), (1, 2), (2, 3), (3, 4)]:
+        assert tm.simulate(sc.arrangement(), e).ok
+    assert 0 < tm.stats.max_free_deviation < tm.options.free_deviation / 2
