@@ -170,5 +170,6 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
         vols = np.array([s.volume() for s in obj.shapes])
         masses = obj.mass * vols / vols.sum()
         for k, shape in enumerate(obj.shapes):
-            _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, opt, mass=float(masses[k]))
+            g = _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, opt, mass=float(masses[k]))
+            g.condim = 6  # every contact of an object gets torsional and rolling friction (condim 3 ignores them)
     return spec
