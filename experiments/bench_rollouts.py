@@ -1,0 +1,151 @@
+"""Rollout benchmark: raw physics speed, transition-model speed, batching, shortcut cost.
+
+    python -m experiments.bench_rollouts [--edges N] [--seed S] [--objects M]
+
+Prints: raw ``mj_step`` steps/s of the world model (10-object tabletop, robot holding still);
+rollout steps/s through the transition model (physics steps / wall time inside rollouts);
+rollouts/s with 1 and 2 worker processes on the same queries; mean rollout wall time; mean
+shortcut test time and the fraction of edges the shortcut serves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from casco_robot.errors import IKError
+from casco_robot.robot import Q_HOME, IKOptions, default_robot
+from casco_robot.scene import Scene
+from experiments.scenarios import tabletop
+
+
+def tcp_down_yaw(p, yaw: float) -> np.ndarray:
+    """TCP pose pointing down at ``p`` with the hand turned by ``yaw`` about the vertical."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+    T[:3, 3] = p
+    return T
+
+
+def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: int = 0, max_tcp_step: float = 0.15):
+    """Random short edges among and above a tabletop's objects: vertices are IK configurations of a
+    downward TCP at x in [0.35, 0.8], y in [-0.3, 0.3], z in [0.02, 0.25] (collision-free with the
+    statics along the whole edge); edges join vertices whose TCPs are at most ``max_tcp_step`` apart.
+    Returns (vertex_configs (N, 7), edges [(u, v), ...])."""
+    import mujoco
+
+    from casco_robot.world import World
+
+    rng = np.random.default_rng(seed)
+    rob = default_robot()
+    world = World(scene)
+    m, d = world.model, mujoco.MjData(world.model)
+    robot_geoms = np.nonzero(world.geom_is_robot)[0]
+    static_geoms = np.nonzero(world.geom_is_static)[0]
+
+    def static_clear(q) -> bool:
+        d.qpos[world.arm_qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        return all(mujoco.mj_geomDistance(m, d, int(g), int(s), 0.01, None) > 0.005 for g in robot_geoms for s in static_geoms)
+
+    opts = IKOptions(seeds=4, rng_seed=seed)
+    configs, tcps = [], []
+    while len(configs) < n_vertices:
+        p = (rng.uniform(0.35, 0.8), rng.uniform(-0.3, 0.3), rng.uniform(0.02, 0.25))
+        try:
+            q = rob.ik(tcp_down_yaw(p, rng.uniform(-np.pi / 2, np.pi / 2)), seeds=[Q_HOME], options=opts, accept=static_clear)
+        except IKError:
+            continue
+        configs.append(q)
+        tcps.append(p)
+    V = np.array(configs)
+    P = np.array(tcps)
+    pairs = [(i, j) for i in range(n_vertices) for j in range(n_vertices) if i != j and np.linalg.norm(P[i] - P[j]) < max_tcp_step]
+    rng.shuffle(pairs)
+    edges = []
+    for u, v in pairs:
+        if len(edges) >= n_edges:
+            break
+        if all(static_clear(V[u] + s * (V[v] - V[u])) for s in np.linspace(0.0, 1.0, 9)[1:-1]):
+            edges.append((int(u), int(v)))
+    return V, edges
+
+
+def raw_steps_per_second(scene: Scene, steps: int = 4000) -> float:
+    import mujoco
+
+    from casco_robot.world import World
+
+    world = World(scene)
+    d = world.make_data()
+    t = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(world.model, d)
+    return steps / (time.perf_counter() - t)
+
+
+def main(argv=None) -> int:
+    from planning.rollout import MujocoTransitionModel, RolloutOptions
+
+    ap = argparse.ArgumentParser(prog="bench_rollouts", description=__doc__.splitlines()[0])
+    ap.add_argument("--edges", type=int, default=120, help="random edges to evaluate")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--objects", type=int, default=10)
+    args = ap.parse_args(argv)
+
+    scene = tabletop(seed=args.seed, n_objects=args.objects)
+    print(f"scene {scene.name}: {args.objects} objects")
+    raw = raw_steps_per_second(scene)
+    print(f"raw mj_step: {raw:,.0f} steps/s")
+
+    t = time.perf_counter()
+    V, edges = random_edges(scene, n_edges=args.edges, seed=args.seed)
+    print(f"{len(edges)} random edges among {len(V)} IK vertices ({time.perf_counter() - t:.1f} s to generate)")
+    x0 = scene.arrangement()
+
+    # shortcut cost and coverage (edge preparation excluded: trajectories are cached per edge)
+    tm = MujocoTransitionModel(scene, V, RolloutOptions())
+    t = time.perf_counter()
+    for e in edges:
+        tm._edge(e)
+    prep = (time.perf_counter() - t) / len(edges)
+    served = sum(tm._shortcut_free(x0, tm._edge(e)) for e in edges)
+    st = tm.stats
+    print(f"edge preparation (time law, feed-forward, sweep samples; cached): {prep * 1e3:.2f} ms/edge")
+    print(f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges")
+
+    # rollouts through the transition model, one process
+    queries = [(x0, e) for e in edges]
+    one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
+    for e in edges:
+        one._edge(e)
+    t = time.perf_counter()
+    serial = [one.simulate(x, e) for x, e in queries]
+    wall1 = time.perf_counter() - t
+    s1 = one.stats
+    print(f"transition model: {s1.physics_steps / s1.simulation_time:,.0f} steps/s inside rollouts ({s1.physics_steps / s1.simulation_time / raw:.2f} of raw), "
+          f"{s1.physics_steps / wall1:,.0f} steps/s end to end")
+    print(f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)")
+    fails = {k: v for k, v in sorted(s1.failures.items())}
+    displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
+    print(f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}")
+    print(f"1 worker: {len(queries) / wall1:.2f} rollouts/s")
+
+    with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
+        for e in edges:
+            two._edge(e)
+        two.simulate_batch(queries[:2])  # start the pool (fork) outside the timing
+        t = time.perf_counter()
+        batch = two.simulate_batch(queries)
+        wall2 = time.perf_counter() - t
+    same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(serial, batch))
+    print(f"2 workers: {len(queries) / wall2:.2f} rollouts/s = {wall1 / wall2:.2f}x one (identical results: {same})")
+    print(f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
