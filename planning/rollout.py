@@ -244,6 +244,12 @@ class MujocoTransitionModel:
             )
         return ed.certain
 
+    def contact_free(self, arrangement: Arrangement, edge: Edge) -> bool:
+        """The contact-free shortcut's verdict: the commanded sweep of ``edge`` keeps ``shortcut_margin``
+        from every object at ``arrangement`` (so the rollout would be (X, 0, 0)). Counted in the stats."""
+        self._check_arrangement(arrangement, "arrangement")
+        return self._shortcut_free(arrangement, self._edge(edge))
+
     def close(self) -> None:
         """Stop worker processes (if any were started)."""
         if self._pool is not None:

@@ -1,0 +1,51 @@
+"""Soundness of the physics-free answers against full rollouts, on random short edges among and above
+the objects of a cluttered 10-object tabletop: the contact-free shortcut never calls an edge free
+that displaces something, and every certain-displacement label is displaced in the rollout."""
+
+import pytest
+
+from experiments.bench_rollouts import random_edges
+from experiments.scenarios import tabletop
+from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.transition import bits
+
+
+def check_soundness(seed: int, n_edges: int) -> dict:
+    scene = tabletop(seed=seed, n_objects=10)
+    V, edges = random_edges(scene, n_vertices=120, n_edges=n_edges, seed=seed)
+    x0 = scene.arrangement()
+    with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as tm:
+        free = [tm.contact_free(x0, e) for e in edges]
+        certain = [tm.certain_direct(e) for e in edges]
+        results = tm.simulate_batch([(x0, e) for e in edges])
+        stats = tm.stats
+    unsound_free = [(e, r) for e, f, r in zip(edges, free, results) if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x0.key)]
+    labels = [(e, i, r) for e, c, r in zip(edges, certain, results) for i in bits(c)]
+    unsound_labels = [(e, i, r) for e, i, r in labels if r.ok and not (r.displaced >> i) & 1]
+    touched = sum(r.ok and r.displaced != 0 for r in results) + sum(not r.ok for r in results)
+    return {
+        "edges": len(edges), "free": sum(free), "unsound_free": unsound_free, "labels": len(labels),
+        "labels_on_success": sum(r.ok for _, _, r in labels), "unsound_labels": unsound_labels,
+        "touching_edges": touched, "max_free_deviation": stats.max_free_deviation, "failures": stats.failures,
+    }
+
+
+def assert_sound(out: dict, free_deviation_bound: float = RolloutOptions().free_deviation):
+    print(out | {"unsound_free": len(out["unsound_free"]), "unsound_labels": len(out["unsound_labels"])})
+    assert out["unsound_free"] == []
+    assert out["unsound_labels"] == []
+    # the sample is not trivial: the shortcut serves some edges, many edges touch objects
+    assert 0.1 * out["edges"] < out["free"] < 0.9 * out["edges"]
+    assert out["touching_edges"] > 0.3 * out["edges"]
+    assert out["max_free_deviation"] < free_deviation_bound  # the premise of the shortcut's margin
+
+
+def test_shortcut_and_certain_labels_sound_on_random_edges_smoke():
+    assert_sound(check_soundness(seed=0, n_edges=60))
+
+
+@pytest.mark.slow
+def test_shortcut_and_certain_labels_sound_on_500_random_edges():
+    out = check_soundness(seed=1, n_edges=500)
+    assert_sound(out)
+    assert out["labels"] > 0
