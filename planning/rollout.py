@@ -13,11 +13,11 @@ any contact involves the robot). Every ``check_interval`` steps the chunk is che
 vectorised numpy, so "at some time during the edge" is evaluated at every physics step.
 
 Decisions (all thresholds in ``RolloutOptions``):
-- *blocked*: the robot's deviation from the commanded configuration exceeds
-  ``blocked_deviation`` (default 2 cm), where deviation is ``R @ |q - q_d|`` with R the
-  ``RobotSweep.deviation_weights``: an upper bound on how far *any point of any link* is from
-  where the commanded configuration puts it. So below the bound no robot point is off by more
-  than 2 cm, which is what the certain-displacement shrink needs (``max_deviation``).
+- *blocked*: some point of some robot link is farther than ``blocked_deviation`` (default
+  2 cm) from where the commanded configuration puts it. Screened every step with the cheap bound
+  ``R @ |q - q_d|`` (``RobotSweep.deviation_weights``) and confirmed exactly on the link hulls'
+  vertices. So in a transition that does not fail, no robot point is off by more than 2 cm,
+  which is what the certain-displacement shrink needs (``max_deviation``).
 - *left_workspace*: an object's origin leaves ``scene.workspace`` at any step.
 - *fell_off_support*: at a check, an object's lowest point lies more than ``fall_drop``
   (default 2 cm) below its lowest point at the episode start. A toppled bottle keeps its lowest
@@ -108,6 +108,7 @@ class RolloutStats:
     shortcut_time: float = 0.0  # wall s inside shortcut tests
     failures: dict = field(default_factory=dict)  # reason -> count
     max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
+    max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
 
     def add(self, other: "RolloutStats") -> None:
         for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "simulation_time", "shortcut_time"):
@@ -115,6 +116,7 @@ class RolloutStats:
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
         self.max_free_deviation = max(self.max_free_deviation, other.max_free_deviation)
+        self.max_penetration = max(self.max_penetration, other.max_penetration)
 
 
 class _EdgeData:
@@ -381,6 +383,8 @@ class MujocoTransitionModel:
         touched = np.zeros(n_obj, dtype=bool)
         contact_seen = False
         free_dev = 0.0
+        penetration = 0.0
+        start_overlap = False
         failure, detail = None, ""
         calm_run = 0
         settled = n_obj == 0
@@ -414,13 +418,17 @@ class MujocoTransitionModel:
                     if g.min() < nrg:
                         r = g < nrg
                         o = geom_object[g]
-                        hit = np.concatenate([o[r[:, 0], 1], o[r[:, 1], 0]])
-                        hit = hit[hit >= 0]
-                        if hit.size:
-                            touched[hit] = True
+                        robot_object = (r[:, 0] & (o[:, 1] >= 0)) | (r[:, 1] & (o[:, 0] >= 0))
+                        if robot_object.any():
+                            touched[o[robot_object].max(axis=1)] = True
+                            depth = -float(d.contact.dist[robot_object].min())
+                            if depth > penetration:
+                                penetration = depth
                             if first_touch < 0:
                                 first_touch = j
                 step += 1
+            if s0 == 0:
+                start_overlap = first_touch == 0
             rows = slice(0, c)
             # tracking: deviation bound of any robot point from its commanded place
             a, b = s0, min(s0 + c, n_traj)
@@ -443,9 +451,14 @@ class MujocoTransitionModel:
                 dqs = np.abs((quat * qs).sum(-1))
                 moved |= ((dps > sp2) | (dqs < self._cos_snap_rot)).any(axis=0)
             if dev.max() > opt.blocked_deviation:
-                k = int(np.argmax(dev > opt.blocked_deviation))
-                failure, detail = "blocked", f"robot deviation {dev[k] * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
-                break
+                # the weighted bound is conservative (about 2x): decide on the exact deviation
+                for k in np.nonzero(dev > opt.blocked_deviation)[0]:
+                    exact = self.sweep.max_point_deviation(qbuf[k, :7], cmd_rows[k])
+                    if exact > opt.blocked_deviation:
+                        failure, detail = "blocked", f"robot deviation {exact * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
+                        break
+                if failure is not None:
+                    break
             if n_obj:
                 low = self._lowest_points(pos[-1], quat[-1])
                 fell = low < self._start_low - opt.fall_drop
@@ -485,6 +498,8 @@ class MujocoTransitionModel:
         st.rollouts += 1
         st.physics_steps += steps_done
         st.max_free_deviation = max(st.max_free_deviation, free_dev)
+        if failure is None and not start_overlap:  # an overlap the edge starts in is not the contact model's doing
+            st.max_penetration = max(st.max_penetration, penetration)
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
             st.simulation_time += time.perf_counter() - t_start

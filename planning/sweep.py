@@ -121,6 +121,9 @@ class RobotSweep:
         self.object_geoms = np.nonzero(world.geom_object >= 0)[0]
         self.object_geom_owner = world.geom_object[self.object_geoms]
         self.deviation_weights = self._deviation_weights()
+        local = [geom_local_points(m, int(g)) for g in self.robot_geoms]
+        self._vert_geom = np.concatenate([np.full(len(p), g) for g, p in zip(self.robot_geoms, local)])
+        self._vert_local = np.concatenate(local)
         # inner balls: (geom index into robot_geoms, centre in geom frame, radius)
         owner, centres, radii = [], [], []
         for k, g in enumerate(self.robot_geoms):
@@ -131,6 +134,19 @@ class RobotSweep:
         self.ball_geom = np.array(owner, dtype=int)
         self.ball_centre = np.array(centres, dtype=float).reshape(-1, 3)
         self.ball_radius = np.array(radii, dtype=float)
+
+    def max_point_deviation(self, q_a: np.ndarray, q_b: np.ndarray) -> float:
+        """Exact largest distance between the positions of any robot point at q_a and at q_b (a rigid
+        motion moves a convex hull's points farthest at its vertices, so the hull vertices suffice)."""
+        mujoco = self._mujoco
+        m, d = self.model, self.data
+        out = []
+        for q in (q_a, q_b):
+            d.qpos[self.world.arm_qpos_adr] = q
+            mujoco.mj_kinematics(m, d)
+            g = self._vert_geom
+            out.append(d.geom_xpos[g] + np.einsum("nij,nj->ni", d.geom_xmat[g].reshape(-1, 3, 3), self._vert_local))
+        return float(np.sqrt(((out[0] - out[1]) ** 2).sum(axis=1).max()))
 
     def _deviation_weights(self) -> np.ndarray:
         """R_i from joint-anchor chain lengths plus each link's farthest hull point from its own joint

@@ -26,7 +26,8 @@ def check_soundness(seed: int, n_edges: int) -> dict:
     return {
         "edges": len(edges), "free": sum(free), "unsound_free": unsound_free, "labels": len(labels),
         "labels_on_success": sum(r.ok for _, _, r in labels), "unsound_labels": unsound_labels,
-        "touching_edges": touched, "max_free_deviation": stats.max_free_deviation, "failures": stats.failures,
+        "touching_edges": touched, "max_free_deviation": stats.max_free_deviation,
+        "max_penetration": stats.max_penetration, "failures": stats.failures,
     }
 
 
@@ -38,6 +39,7 @@ def assert_sound(out: dict, free_deviation_bound: float = RolloutOptions().free_
     assert 0.1 * out["edges"] < out["free"] < 0.9 * out["edges"]
     assert out["touching_edges"] > 0.3 * out["edges"]
     assert out["max_free_deviation"] < free_deviation_bound  # the premise of the shortcut's margin
+    assert out["max_penetration"] < RolloutOptions().contact_slack  # the premise of the certain labels' slack
 
 
 def test_shortcut_and_certain_labels_sound_on_random_edges_smoke():
