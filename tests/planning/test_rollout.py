@@ -206,3 +206,20 @@ def test_free_arm_tracks_within_the_shortcut_bound():
     for e in [(0, 1), (1, 2), (2, 3), (3, 4)]:
         assert tm.simulate(sc.arrangement(), e).ok
     assert 0 < tm.stats.max_free_deviation < tm.options.free_deviation / 2
+
+
+def test_certain_direct_label_when_the_hand_passes_through_an_object():
+    from casco_robot.scene import MovableObject
+
+    tall = MovableObject("tall_box", "cereal box", [Shape.box((0.05, 0.04, 0.08))], Pose.of((X_LINE, -0.03, 0.08)), mass=0.3)
+    low = make_object("can", category("soda can"), X_LINE + 0.2, 0.0)  # far off the path
+    sc = scene_of([tall, low])
+    V = line_configs([-0.2, -0.12, -0.04], z=0.06)
+    tm = MujocoTransitionModel(sc, V)
+    assert tm.certain_direct((0, 1)) == 0  # stops 1.5 cm short of the box
+    assert tm.certain_direct((1, 2)) == 0b01  # the hand's commanded path goes through the box's core
+    tr = tm.simulate(sc.arrangement(), (1, 2))
+    assert tr.ok and tr.direct == 0b01 and tr.cascade == 0
+    # with a 3x larger allowed deviation the shrunk box is too small to be certain
+    loose = MujocoTransitionModel(sc, V, RolloutOptions(blocked_deviation=0.06))
+    assert loose.certain_direct((1, 2)) == 0
