@@ -146,6 +146,7 @@ class MujocoTransitionModel:
             raise RolloutError(f"vertex_configs must have shape (N, 7), got {v.shape}")
         self.vertex_configs = v
         self.world = World(scene, self.options.physics)
+        self._add_contact_sensors()
         w, m = self.world, self.world.model
         self.model = m
         self.data = mujoco.MjData(m)
@@ -181,6 +182,7 @@ class MujocoTransitionModel:
         c = opt.check_interval
         self._qbuf = np.zeros((c, m.nq))
         self._vbuf = np.zeros((c, m.nv))
+        self._sbuf = np.zeros((c, max(m.nsensordata, 1)))
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
         self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
         ws = scene.workspace
@@ -271,6 +273,29 @@ class MujocoTransitionModel:
             pass
 
     # ------------------------------------------------------------------ helpers
+
+    def _add_contact_sensors(self) -> None:
+        """One MuJoCo contact sensor per object: contacts between the robot's subtree and the object,
+        reporting (number found, smallest distance). The hot loop then copies sensordata instead of
+        scanning the contact list in Python. Sensors change no geom or body id, so the World's maps stay valid."""
+        mujoco = self._mujoco
+        w = self.world
+        spec = w.spec
+        for o in self.scene.objects:
+            s = spec.add_sensor()
+            s.name = f"robot_contact:{o.name}"
+            s.type = mujoco.mjtSensor.mjSENS_CONTACT
+            s.objtype = mujoco.mjtObj.mjOBJ_XBODY  # subtree
+            s.objname = "panda_link0"
+            s.reftype = mujoco.mjtObj.mjOBJ_BODY
+            s.refname = f"obj:{o.name}"
+            s.intprm[0] = 1 | 8  # data: found, dist
+            s.intprm[1] = 1  # reduce: mindist
+            s.intprm[2] = 1  # num
+        w.model = spec.compile()
+        m = w.model
+        if m.nsensordata != 2 * len(self.scene.objects) or (len(self.scene.objects) and m.sensor_adr[-1] != m.nsensordata - 2):
+            raise RolloutError(f"unexpected sensor layout: {m.nsensor} sensors, {m.nsensordata} values")
 
     def _check_arrangement(self, x: Arrangement, what: str) -> None:
         if not isinstance(x, Arrangement):
@@ -394,9 +419,8 @@ class MujocoTransitionModel:
         total = n_traj + self._cap_steps
         chunk = opt.check_interval
         qbuf, vbuf = self._qbuf, self._vbuf
-        qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
-        nrg = self._n_robot_geoms
-        geom_object = self._geom_object
+        qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
+        sbuf = self._sbuf
         step_fn = mujoco.mj_step
         R = self._R
         cmd_rows = np.empty((chunk, 7))
@@ -413,23 +437,19 @@ class MujocoTransitionModel:
                 step_fn(m, d)
                 qbuf[j] = qpos
                 vbuf[j] = qvel
-                if d.ncon:
-                    g = d.contact.geom
-                    if g.min() < nrg:
-                        r = g < nrg
-                        o = geom_object[g]
-                        robot_object = (r[:, 0] & (o[:, 1] >= 0)) | (r[:, 1] & (o[:, 0] >= 0))
-                        if robot_object.any():
-                            touched[o[robot_object].max(axis=1)] = True
-                            depth = -float(d.contact.dist[robot_object].min())
-                            if depth > penetration:
-                                penetration = depth
-                            if first_touch < 0:
-                                first_touch = j
+                sbuf[j] = sens
                 step += 1
+            rows = slice(0, c)
+            if n_obj:
+                found = sbuf[rows, 0::2] > 0.5  # (c, n_obj) robot touches object
+                if found.any():
+                    touched |= found.any(axis=0)
+                    first_touch = int(np.argmax(found.any(axis=1)))
+                    depth = -float(sbuf[rows, 1::2][found].min())
+                    if depth > penetration:
+                        penetration = depth
             if s0 == 0:
                 start_overlap = first_touch == 0
-            rows = slice(0, c)
             # tracking: deviation bound of any robot point from its commanded place
             a, b = s0, min(s0 + c, n_traj)
             if b > a:
