@@ -11,6 +11,7 @@ shortcut test time and the fraction of edges the shortcut serves.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -74,17 +75,44 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
     return V, edges
 
 
-def raw_steps_per_second(scene: Scene, steps: int = 4000) -> float:
+def raw_steps_per_second(scene: Scene, steps: int = 4000) -> tuple[float, float]:
+    """Bare ``mj_step`` of the world model, robot holding still: (steps per wall s, steps per CPU s)."""
     import mujoco
 
     from casco_robot.world import World
 
     world = World(scene)
     d = world.make_data()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in range(steps):
         mujoco.mj_step(world.model, d)
-    return steps / (time.perf_counter() - t)
+    return steps / (time.perf_counter() - t), steps / (time.process_time() - c)
+
+
+def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, float]:
+    """Bare ``mj_step`` replaying exactly the rollouts' control sequences and step counts (same model,
+    same contacts, no checks): the fair physics-only baseline of the transition model's hot loop."""
+    import mujoco
+
+    m, d = model.model, model.data
+    n_obj = model.num_objects
+    t, c = time.perf_counter(), time.process_time()
+    for (x, e), n in zip(queries, steps_per_query):
+        ed = model._edge(e)
+        mujoco.mj_resetData(m, d)
+        d.qpos[:7] = ed.configs[0]
+        d.ctrl[:7] = ed.configs[0]
+        ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
+        ob[:, :3], ob[:, 3:] = x.positions, x.quaternions
+        nt = len(ed.ctrl)
+        for k in range(n):
+            if k < nt:
+                d.ctrl[:] = ed.ctrl[k]
+            elif k == nt:
+                d.ctrl[:] = ed.q_end
+            mujoco.mj_step(m, d)
+    total = sum(steps_per_query)
+    return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
 
 def main(argv=None) -> int:
@@ -98,8 +126,9 @@ def main(argv=None) -> int:
 
     scene = tabletop(seed=args.seed, n_objects=args.objects)
     print(f"scene {scene.name}: {args.objects} objects")
-    raw = raw_steps_per_second(scene)
-    print(f"raw mj_step: {raw:,.0f} steps/s")
+    raw, raw_cpu = raw_steps_per_second(scene)
+    print(f"raw mj_step (robot holding, objects resting): {raw:,.0f} steps/s wall, {raw_cpu:,.0f} steps/CPU-s")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (wall figures shrink when other processes compete)")
 
     t = time.perf_counter()
     V, edges = random_edges(scene, n_edges=args.edges, seed=args.seed)
@@ -122,17 +151,27 @@ def main(argv=None) -> int:
     one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
     for e in edges:
         one._edge(e)
+    steps = []
     t = time.perf_counter()
-    serial = [one.simulate(x, e) for x, e in queries]
+    serial = []
+    for x, e in queries:
+        s0 = one.stats.physics_steps
+        serial.append(one.simulate(x, e))
+        steps.append(one.stats.physics_steps - s0)
     wall1 = time.perf_counter() - t
     s1 = one.stats
-    print(f"transition model: {s1.physics_steps / s1.simulation_time:,.0f} steps/s inside rollouts ({s1.physics_steps / s1.simulation_time / raw:.2f} of raw), "
-          f"{s1.physics_steps / wall1:,.0f} steps/s end to end")
-    print(f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)")
+    rep, rep_cpu = replay_steps_per_second(one, queries, steps)
+    model_wall = s1.physics_steps / s1.simulation_time
+    model_cpu = s1.physics_steps / s1.simulation_cpu_time
+    print(f"bare mj_step replaying the same rollouts: {rep:,.0f} steps/s wall, {rep_cpu:,.0f} steps/CPU-s")
+    print(f"transition model: {model_wall:,.0f} steps/s wall, {model_cpu:,.0f} steps/CPU-s inside rollouts = "
+          f"{model_cpu / rep_cpu:.2f} of the bare replay, {model_cpu / raw_cpu:.2f} of raw resting (CPU-time ratios)")
+    print(f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
+          f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)")
     fails = {k: v for k, v in sorted(s1.failures.items())}
     displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
     print(f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}")
-    print(f"1 worker: {len(queries) / wall1:.2f} rollouts/s")
+    print(f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s")
 
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
         for e in edges:
@@ -141,8 +180,10 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         batch = two.simulate_batch(queries)
         wall2 = time.perf_counter() - t
+    cpu2 = two.stats.simulation_cpu_time
     same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(serial, batch))
-    print(f"2 workers: {len(queries) / wall2:.2f} rollouts/s = {wall1 / wall2:.2f}x one (identical results: {same})")
+    print(f"2 workers: {len(queries) / wall2:.2f} rollouts/s wall = {wall1 / wall2:.2f}x one (identical results: {same}); "
+          f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {s1.simulation_cpu_time / wall1:.2f})")
     print(f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)")
     return 0
 

@@ -105,13 +105,14 @@ class RolloutStats:
     shortcut_checks: int = 0  # shortcut tests run (served or not)
     physics_steps: int = 0
     simulation_time: float = 0.0  # wall s inside physics rollouts
+    simulation_cpu_time: float = 0.0  # CPU s of the simulating process(es) inside physics rollouts
     shortcut_time: float = 0.0  # wall s inside shortcut tests
     failures: dict = field(default_factory=dict)  # reason -> count
     max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
     max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
 
     def add(self, other: "RolloutStats") -> None:
-        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "simulation_time", "shortcut_time"):
+        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "simulation_time", "simulation_cpu_time", "shortcut_time"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
@@ -388,6 +389,7 @@ class MujocoTransitionModel:
         mujoco = self._mujoco
         m, d, opt = self.model, self.data, self.options
         t_start = time.perf_counter()
+        c_start = time.process_time()
         n_obj = self._n_obj
         mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
@@ -523,6 +525,7 @@ class MujocoTransitionModel:
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
             st.simulation_time += time.perf_counter() - t_start
+            st.simulation_cpu_time += time.process_time() - c_start
             return Transition(None, 0, 0, failure, True, detail)
         # snap: objects that ended (almost) where the edge started keep their exact pose
         dps = ((pos_end - ps) ** 2).sum(-1)
@@ -538,4 +541,5 @@ class MujocoTransitionModel:
         direct = int(sum(1 << int(i) for i in np.nonzero(displaced & touched)[0]))
         cascade = int(sum(1 << int(i) for i in np.nonzero(displaced & ~touched)[0]))
         st.simulation_time += time.perf_counter() - t_start
+        st.simulation_cpu_time += time.process_time() - c_start
         return Transition(x_new, direct, cascade, None, True)
