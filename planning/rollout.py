@@ -412,6 +412,7 @@ class MujocoTransitionModel:
         free_dev = 0.0
         penetration = 0.0
         start_overlap = False
+        ref_act, ref_cmd, ref_exact = None, None, 0.0  # last exactly evaluated deviation (actual, commanded, distance)
         failure, detail = None, ""
         calm_run = 0
         settled = n_obj == 0
@@ -475,7 +476,14 @@ class MujocoTransitionModel:
             if dev.max() > opt.blocked_deviation:
                 # the weighted bound is conservative (about 2x): decide on the exact deviation
                 for k in np.nonzero(dev > opt.blocked_deviation)[0]:
+                    # triangle inequality on the largest point distance, D(a, c) <= R|a - a_ref| + D(a_ref, c_ref)
+                    # + R|c - c_ref|: skip the exact check while that bound stays below the limit
+                    if ref_act is not None:
+                        bound = ref_exact + float(np.abs(qbuf[k, :7] - ref_act) @ R) + float(np.abs(cmd_rows[k] - ref_cmd) @ R)
+                        if bound <= opt.blocked_deviation:
+                            continue
                     exact = self.sweep.max_point_deviation(qbuf[k, :7], cmd_rows[k])
+                    ref_act, ref_cmd, ref_exact = qbuf[k, :7].copy(), cmd_rows[k].copy(), exact
                     if exact > opt.blocked_deviation:
                         failure, detail = "blocked", f"robot deviation {exact * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
                         break

@@ -140,11 +140,11 @@ class RobotSweep:
         motion moves a convex hull's points farthest at its vertices, so the hull vertices suffice)."""
         mujoco = self._mujoco
         m, d = self.model, self.data
+        g = self._vert_geom
         out = []
         for q in (q_a, q_b):
             d.qpos[self.world.arm_qpos_adr] = q
             mujoco.mj_kinematics(m, d)
-            g = self._vert_geom
             out.append(d.geom_xpos[g] + np.einsum("nij,nj->ni", d.geom_xmat[g].reshape(-1, 3, 3), self._vert_local))
         return float(np.sqrt(((out[0] - out[1]) ** 2).sum(axis=1).max()))
 
