@@ -27,7 +27,7 @@ class PhysicsOptions:
     timestep: float = 0.002  # s
     integrator: str = "implicitfast"
     torsional_friction: float = 0.005
-    rolling_friction: float = 0.0001
+    rolling_friction: float = 0.001  # m; MuJoCo's soft rolling constraint acts far weaker than this Coulomb value suggests
     noslip_iterations: int = 0
 
 
