@@ -168,8 +168,6 @@ class MujocoTransitionModel:
         n_robot = int(w.geom_is_robot.sum())
         if not w.geom_is_robot[:n_robot].all():
             raise RolloutError("world layout: robot geoms must have the lowest geom ids")
-        self._n_robot_geoms = n_robot
-        self._geom_object = w.geom_object.astype(np.int64)
         kp = m.actuator_gainprm[:7, 0]
         kv = -m.actuator_biasprm[:7, 2]
         self._kp, self._kv = kp.copy(), kv.copy()

@@ -18,13 +18,23 @@ def check_soundness(seed: int, n_edges: int) -> dict:
         free = [tm.contact_free(x0, e) for e in edges]
         certain = [tm.certain_direct(e) for e in edges]
         results = tm.simulate_batch([(x0, e) for e in edges])
+        # second edges from the arrangements the first ones produced (objects toppled, shifted), robot
+        # continuing from where the first edge ended
+        follow = []
+        for e, r in zip(edges, results):
+            if r.ok and r.displaced:
+                follow += [(r.arrangement, e2) for e2 in edges if e2[0] == e[1]][:3]
+        free2 = [tm.contact_free(x, e2) for x, e2 in follow]
+        results2 = tm.simulate_batch(follow)
         stats = tm.stats
+    unsound_free2 = [(x, e2) for (x, e2), f, r in zip(follow, free2, results2) if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x.key)]
     unsound_free = [(e, r) for e, f, r in zip(edges, free, results) if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x0.key)]
     labels = [(e, i, r) for e, c, r in zip(edges, certain, results) for i in bits(c)]
     unsound_labels = [(e, i, r) for e, i, r in labels if r.ok and not (r.displaced >> i) & 1]
     touched = sum(r.ok and r.displaced != 0 for r in results) + sum(not r.ok for r in results)
     return {
         "edges": len(edges), "free": sum(free), "unsound_free": unsound_free, "labels": len(labels),
+        "second_edges": len(follow), "second_free": sum(free2), "unsound_second_free": unsound_free2,
         "labels_on_success": sum(r.ok for _, _, r in labels), "unsound_labels": unsound_labels,
         "touching_edges": touched, "max_free_deviation": stats.max_free_deviation,
         "max_penetration": stats.max_penetration, "failures": stats.failures,
@@ -32,8 +42,8 @@ def check_soundness(seed: int, n_edges: int) -> dict:
 
 
 def assert_sound(out: dict, free_deviation_bound: float = RolloutOptions().free_deviation):
-    print(out | {"unsound_free": len(out["unsound_free"]), "unsound_labels": len(out["unsound_labels"])})
-    assert out["unsound_free"] == []
+    print(out | {k: len(out[k]) for k in ("unsound_free", "unsound_labels", "unsound_second_free")})
+    assert out["unsound_free"] == [] and out["unsound_second_free"] == []
     assert out["unsound_labels"] == []
     # the sample is not trivial: the shortcut serves some edges, many edges touch objects
     assert 0.1 * out["edges"] < out["free"] < 0.9 * out["edges"]
