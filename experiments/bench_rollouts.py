@@ -115,6 +115,37 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
 
+def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]:
+    """For comparison with worker processes: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
+    fixed-length open-loop rollouts (trajectory then hold, ``nstep`` steps, no early stop, no checks).
+    Returns physics steps per wall second for 1 and 2 threads."""
+    import mujoco
+    from mujoco import rollout
+
+    m = model.model
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    d = mujoco.MjData(m)
+    ctrl = np.zeros((len(queries), nstep, m.nu))
+    init = np.zeros((len(queries), mujoco.mj_stateSize(m, spec)))
+    for i, (x, e) in enumerate(queries):
+        ed = model._edge(e)
+        n = min(len(ed.ctrl), nstep)
+        ctrl[i, :n] = ed.ctrl[:n]
+        ctrl[i, n:] = ed.q_end
+        mujoco.mj_resetData(m, d)
+        d.qpos[:7] = ed.configs[0]
+        model.world.set_arrangement(d, x)
+        mujoco.mj_getState(m, d, init[i], spec)
+    rates = {}
+    for threads in (1, 2):
+        datas = [mujoco.MjData(m) for _ in range(threads)]
+        rollout.rollout(m, datas, init[:threads], ctrl[:threads])
+        t = time.perf_counter()
+        rollout.rollout(m, datas, init, ctrl)
+        rates[threads] = len(queries) * nstep / (time.perf_counter() - t)
+    return rates
+
+
 def main(argv=None) -> int:
     from planning.rollout import MujocoTransitionModel, RolloutOptions
 
@@ -184,6 +215,9 @@ def main(argv=None) -> int:
     same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(serial, batch))
     print(f"2 workers: {len(queries) / wall2:.2f} rollouts/s wall = {wall1 / wall2:.2f}x one (identical results: {same}); "
           f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {s1.simulation_cpu_time / wall1:.2f})")
+    rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
+    print(f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
+          f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x")
     print(f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)")
     return 0
 

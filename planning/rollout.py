@@ -1,16 +1,22 @@
 """MuJoCo transition model: Simulate(X, q_e) -> (X', A_e, B_e) | failure (DESIGN.md, "Rollout of an edge").
 
-One rollout: reset the data completely (no warm start survives between rollouts), robot at rest
-at q_u, objects at rest at X; every physics step the position actuators get the Ruckig-timed
-edge sample q_d(t_{k+1}) plus a velocity feed-forward (kv/kp) qd_d(t_{k+1}), which turns the
-actuators' damping into damping about the reference velocity, so the free arm tracks the path
-within millimetres instead of lagging by centimetres; after the edge's duration the arm holds
-q_v until every object has settled or the cap is hit.
+One rollout: reset the data completely (``mj_resetData``: no warm start survives between
+rollouts), robot at rest at q_u, objects at rest at X. Physics step k starts from the state at
+t_k, so its position targets are the Ruckig-timed edge sample q_d(t_k) plus a feed-forward
+offset (kv qd_d + tau_ID) / kp, tau_ID the arm's inverse dynamics along the reference: the
+actuators' PD then acts about the reference, and the free arm tracks the commanded path within
+0.25 mm (measured; without it, it lags by up to a centimetre at the link tips). After the edge's
+duration the arm holds q_v until every object has settled or the cap is hit.
 
-Per step the hot loop only sets ctrl, steps, copies qpos/qvel into a preallocated chunk buffer
-and glances at the contact list (robot geoms have the lowest ids, so one ``min`` tells whether
-any contact involves the robot). Every ``check_interval`` steps the chunk is checked with
-vectorised numpy, so "at some time during the edge" is evaluated at every physics step.
+Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
+preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
+object (robot subtree vs the object: number of contacts, smallest distance), so no Python
+touches the contact list. Every ``check_interval`` steps the chunk is checked with vectorised
+numpy, so "at some time during the edge" is evaluated at every physics step.
+
+Outcome: ``direct`` = displaced objects with a robot contact at some step of the rollout,
+``cascade`` = the other displaced ones, where displaced = out of tolerance of the episode-start
+pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step.
 
 Decisions (all thresholds in ``RolloutOptions``):
 - *blocked*: some point of some robot link is farther than ``blocked_deviation`` (default

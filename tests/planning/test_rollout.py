@@ -223,3 +223,26 @@ def test_certain_direct_label_when_the_hand_passes_through_an_object():
     # with a 3x larger allowed deviation the shrunk box is too small to be certain
     loose = MujocoTransitionModel(sc, V, RolloutOptions(blocked_deviation=0.06))
     assert loose.certain_direct((1, 2)) == 0
+
+
+def test_deviation_weights_bound_every_link_point():
+    """R @ |dq| bounds the exact largest link-point displacement for any configuration change,
+    and is within a small factor of it (it screens the blocked check and sizes sweep samples)."""
+    sc = box_and_glass()
+    tm = MujocoTransitionModel(sc, line_configs([-0.2]))
+    rob = default_robot()
+    rng = np.random.default_rng(1)
+    ratios = []
+    for _ in range(200):
+        q = rob.random_configuration(rng)
+        dq = rng.normal(size=7) * rng.choice([0.001, 0.01, 0.1])
+        exact = tm.sweep.max_point_deviation(q, q + dq)
+        bound = float(tm.sweep.deviation_weights @ np.abs(dq))
+        assert exact <= bound * (1 + 1e-9)
+        ratios.append(bound / exact)
+    assert np.median(ratios) < 4.0
+    # the sweep samples respect the resolution: consecutive samples move no point more than it
+    V = line_configs([-0.2, 0.1])
+    cfg = tm.sweep.samples(V[0], V[1], 0.01)
+    steps = [tm.sweep.max_point_deviation(a, b) for a, b in zip(cfg[:-1], cfg[1:])]
+    assert max(steps) <= 0.01 and len(cfg) > 5
