@@ -68,7 +68,7 @@ class RolloutOptions:
     snap_rotation: float = float(np.radians(0.5))
     blocked_deviation: float = 0.02  # any robot point this far off its commanded place -> "blocked"
     free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
-    contact_slack: float = 0.005  # penetration MuJoCo's soft contacts may reach (certain-displacement shrink)
+    contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
@@ -452,9 +452,13 @@ class MujocoTransitionModel:
                 if found.any():
                     touched |= found.any(axis=0)
                     first_touch = int(np.argmax(found.any(axis=1)))
-                    depth = -float(sbuf[rows, 1::2][found].min())
-                    if depth > penetration:
-                        penetration = depth
+                    reported = np.where(found, -sbuf[rows, 1::2], 0.0)
+                    if reported.max() > penetration:
+                        # reported depths above half the slack are re-measured geometrically
+                        for j, i in np.argwhere(reported > max(penetration, 0.5 * opt.contact_slack)):
+                            penetration = max(penetration, self.sweep.penetration(qbuf[j], int(i)))
+                        small = reported <= 0.5 * opt.contact_slack
+                        penetration = max(penetration, float(reported[small].max(initial=0.0)))
             if s0 == 0:
                 start_overlap = first_touch == 0
             # tracking: deviation bound of any robot point from its commanded place

@@ -148,6 +148,21 @@ class RobotSweep:
             out.append(d.geom_xpos[g] + np.einsum("nij,nj->ni", d.geom_xmat[g].reshape(-1, 3, 3), self._vert_local))
         return float(np.sqrt(((out[0] - out[1]) ** 2).sum(axis=1).max()))
 
+    def penetration(self, qpos: np.ndarray, obj: int) -> float:
+        """Geometric penetration depth (>= 0) of the robot into object ``obj`` at the full state ``qpos``
+        (MuJoCo's signed distance of the convex shapes; the contact list's reported depth can jump along a
+        non-minimal normal for a step or two, e.g. a finger box sliding over a lying can)."""
+        mujoco = self._mujoco
+        m, d = self.model, self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        depth = 0.0
+        for og in self.object_geoms[self.object_geom_owner == obj]:
+            for g in self.robot_geoms:
+                dist = mujoco.mj_geomDistance(m, d, int(g), int(og), 0.0, None)
+                depth = max(depth, -dist)
+        return depth
+
     def _deviation_weights(self) -> np.ndarray:
         """R_i from joint-anchor chain lengths plus each link's farthest hull point from its own joint
         (both are configuration independent: anchors and hulls are fixed in their link frames)."""
