@@ -53,7 +53,7 @@ def assert_sound(out: dict, free_deviation_bound: float = RolloutOptions().free_
 
 
 def test_shortcut_and_certain_labels_sound_on_random_edges_smoke():
-    assert_sound(check_soundness(seed=0, n_edges=60))
+    assert_sound(check_soundness(seed=0, n_edges=150))
 
 
 @pytest.mark.slow
