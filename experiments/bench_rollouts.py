@@ -99,6 +99,8 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     t, c = time.perf_counter(), time.process_time()
     for (x, e), n in zip(queries, steps_per_query):
         ed = model._edge(e)
+        if ed.ctrl is None:
+            model._trajectory(ed)
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]
         d.ctrl[:7] = ed.configs[0]
@@ -129,6 +131,8 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
     init = np.zeros((len(queries), mujoco.mj_stateSize(m, spec)))
     for i, (x, e) in enumerate(queries):
         ed = model._edge(e)
+        if ed.ctrl is None:
+            model._trajectory(ed)
         n = min(len(ed.ctrl), nstep)
         ctrl[i, :n] = ed.ctrl[:n]
         ctrl[i, n:] = ed.q_end
@@ -172,16 +176,20 @@ def main(argv=None) -> int:
     for e in edges:
         tm._edge(e)
     prep = (time.perf_counter() - t) / len(edges)
+    t = time.perf_counter()
+    for e in edges:
+        tm._trajectory(tm._edge(e))
+    prep_traj = (time.perf_counter() - t) / len(edges)
     served = sum(tm._shortcut_free(x0, tm._edge(e)) for e in edges)
     st = tm.stats
-    print(f"edge preparation (time law, feed-forward, sweep samples; cached): {prep * 1e3:.2f} ms/edge")
+    print(f"edge preparation, cached per edge: sweep samples {prep * 1e3:.2f} ms; time law + feed-forward (first rollout only) {prep_traj * 1e3:.2f} ms")
     print(f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges")
 
     # rollouts through the transition model, one process
     queries = [(x0, e) for e in edges]
     one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
     for e in edges:
-        one._edge(e)
+        one._trajectory(one._edge(e))
     steps = []
     t = time.perf_counter()
     serial = []
@@ -206,7 +214,7 @@ def main(argv=None) -> int:
 
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
         for e in edges:
-            two._edge(e)
+            two._trajectory(two._edge(e))
         two.simulate_batch(queries[:2])  # start the pool (fork) outside the timing
         t = time.perf_counter()
         batch = two.simulate_batch(queries)

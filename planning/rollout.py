@@ -131,6 +131,7 @@ class _EdgeData:
 
     def __init__(self):
         self.certain = None
+        self.ctrl = self.q_cmd = None
 
 
 class MujocoTransitionModel:
@@ -323,18 +324,6 @@ class MujocoTransitionModel:
             return ed
         q_u, q_v = self.vertex_configs[u], self.vertex_configs[v]
         ed = _EdgeData()
-        traj = time_edge(q_u, q_v, self.options.speed_factor)
-        n_steps = int(np.ceil(traj.duration / self._dt - 1e-9))
-        t = np.minimum((np.arange(n_steps) + 1) * self._dt, traj.duration)
-        if n_steps:
-            q = traj.sample(t)[0]
-            # The force of step k acts from the state at t_k: its target (and feed-forward) is the
-            # reference at t_k, and the state it produces is compared with the reference at t_k+1.
-            qa, qda, qdda, _ = traj.sample(t - self._dt)
-        else:
-            q = qa = qda = qdda = np.zeros((0, 7))
-        ed.q_cmd = np.ascontiguousarray(q)
-        ed.ctrl = np.ascontiguousarray(qa + self._feedforward(qa, qda, qdda))
         ed.q_end = q_v.copy()
         ed.configs = self.sweep.samples(q_u, q_v, self.options.sweep_resolution)
         ed.geom_pos, ed.geom_mat = self.sweep.robot_geom_poses(ed.configs)
@@ -342,6 +331,22 @@ class MujocoTransitionModel:
         if len(self._cache) > self.options.cache_size:
             self._cache.popitem(last=False)
         return ed
+
+    def _trajectory(self, ed: _EdgeData) -> None:
+        """The edge's control sequence, built on first rollout (shortcut and certain labels need only the sweep)."""
+        q_u, q_v = ed.configs[0], ed.q_end
+        traj = time_edge(q_u, q_v, self.options.speed_factor)
+        n_steps = int(np.ceil(traj.duration / self._dt - 1e-9))
+        if n_steps:
+            # The force of step k acts from the state at t_k: its target (and feed-forward) is the
+            # reference at t_k, and the state it produces is compared with the reference at t_k+1.
+            k = np.arange(n_steps)
+            q = traj.sample(np.minimum((k + 1) * self._dt, traj.duration))[0]
+            qa, qda, qdda, _ = traj.sample(k * self._dt)
+        else:
+            q = qa = qda = qdda = np.zeros((0, 7))
+        ed.q_cmd = np.ascontiguousarray(q)
+        ed.ctrl = np.ascontiguousarray(qa + self._feedforward(qa, qda, qdda))
 
     def _feedforward(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Offsets of the position targets that make the actuators' PD act about the reference:
@@ -421,6 +426,8 @@ class MujocoTransitionModel:
         calm_run = 0
         settled = n_obj == 0
 
+        if ed.ctrl is None:
+            self._trajectory(ed)
         ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
         n_traj = len(ctrl_seq)
         total = n_traj + self._cap_steps
