@@ -342,17 +342,21 @@ class MujocoTransitionModel:
             # reference at t_k, and the state it produces is compared with the reference at t_k+1.
             k = np.arange(n_steps)
             q = traj.sample(np.minimum((k + 1) * self._dt, traj.duration))[0]
-            qa, qda, qdda, _ = traj.sample(k * self._dt)
+            s, sd, sdd, _ = traj.path_parameter(k * self._dt)
+            ctrl = q_u + np.outer(s, traj.delta) + self._feedforward(q_u, traj.delta, s, sd, sdd)
         else:
-            q = qa = qda = qdda = np.zeros((0, 7))
+            q = ctrl = np.zeros((0, 7))
         ed.q_cmd = np.ascontiguousarray(q)
-        ed.ctrl = np.ascontiguousarray(qa + self._feedforward(qa, qda, qdda))
+        ed.ctrl = np.ascontiguousarray(ctrl)
 
-    def _feedforward(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Offsets of the position targets that make the actuators' PD act about the reference:
-        (kv qd_d + tau_ff) / kp, with tau_ff the arm's inverse dynamics along the reference."""
+    def _feedforward(self, q_u: np.ndarray, delta: np.ndarray, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray) -> np.ndarray:
+        """Offsets of the position targets that make the actuators' PD act about the reference
+        q(s) = q_u + s delta: (kv qd + tau) / kp with tau the arm's inverse dynamics. On a straight
+        joint-space path tau = M(q) delta sdd + c(q, delta) sd^2 + b delta sd (gravity is compensated),
+        so M(q) delta and c(q, delta) are evaluated at a few s and interpolated."""
+        n = len(s)
         if not self.options.feedforward:
-            return np.zeros_like(q)
+            return np.zeros((n, 7))
         mujoco = self._mujoco
         if self._id_model is None:
             from casco_robot.robot import mujoco_robot_spec
@@ -362,11 +366,22 @@ class MujocoTransitionModel:
             self._id_model = spec.compile()
             self._id_data = mujoco.MjData(self._id_model)
         mi, di = self._id_model, self._id_data
-        tau = np.empty_like(q)
-        for k in range(len(q)):
-            di.qpos[:7], di.qvel[:7], di.qacc[:7] = q[k], qd[k], qdd[k]
+        damping = mi.dof_damping[:7]
+        nodes = np.linspace(0.0, 1.0, 17)
+        inertia, coriolis = np.empty((len(nodes), 7)), np.empty((len(nodes), 7))
+        for j, sj in enumerate(nodes):
+            di.qpos[:7] = q_u + sj * delta
+            di.qvel[:7], di.qacc[:7] = 0.0, delta
             mujoco.mj_inverse(mi, di)
-            tau[k] = di.qfrc_inverse[:7]
+            inertia[j] = di.qfrc_inverse[:7]
+            di.qvel[:7], di.qacc[:7] = delta, 0.0
+            mujoco.mj_inverse(mi, di)
+            coriolis[j] = di.qfrc_inverse[:7] - damping * delta
+        sc = np.clip(s, 0.0, 1.0)
+        A = np.stack([np.interp(sc, nodes, inertia[:, i]) for i in range(7)], axis=1)
+        C = np.stack([np.interp(sc, nodes, coriolis[:, i]) for i in range(7)], axis=1)
+        qd = np.outer(sd, delta)
+        tau = A * sdd[:, None] + C * (sd * sd)[:, None] + damping * qd
         return (qd * self._kv + tau) / self._kp
 
     @property
