@@ -246,3 +246,23 @@ def test_deviation_weights_bound_every_link_point():
     cfg = tm.sweep.samples(V[0], V[1], 0.01)
     steps = [tm.sweep.max_point_deviation(a, b) for a, b in zip(cfg[:-1], cfg[1:])]
     assert max(steps) <= 0.01 and len(cfg) > 5
+
+
+def test_shortcut_margin_near_misses():
+    """The shortcut serves a pass at 2 cm, refuses one at 0.8 cm (inside its 1.2 cm margin), and the
+    refused pass still displaces nothing in the rollout (the shortcut is conservative, not exact)."""
+    V = line_configs([-0.2, 0.2])
+    probe = MujocoTransitionModel(scene_of([make_object("box", category("cardboard box"), X_LINE + 0.3, 0.0)]), V)
+    x_probe = probe.scene.arrangement()
+    configs = probe.sweep.samples(V[0], V[1], 0.002)
+    gap_far = min(gap_to(probe, q, 0, x_probe) for q in configs)  # box 30 cm off the line along x
+    assert probe.shortcut_margin == pytest.approx(0.012)
+    for clearance, free in [(0.02, True), (0.008, False)]:
+        # move the box along x so that its closest approach to the sweep is ``clearance``
+        sc = scene_of([make_object("box", category("cardboard box"), X_LINE + 0.3 - (gap_far - clearance), 0.0)])
+        tm = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False))
+        x0 = sc.arrangement()
+        assert min(gap_to(tm, q, 0, x0) for q in configs) == pytest.approx(clearance, abs=1e-3)
+        assert tm.contact_free(x0, (0, 1)) is free
+        tr = tm.simulate(x0, (0, 1))
+        assert tr.ok and tr.displaced == 0 and tr.arrangement.key == x0.key
