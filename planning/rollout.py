@@ -38,6 +38,7 @@ Decisions (all thresholds in ``RolloutOptions``):
 from __future__ import annotations
 
 import time
+import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -179,6 +180,7 @@ class MujocoTransitionModel:
         kv = -m.actuator_biasprm[:7, 2]
         self._kp, self._kv = kp.copy(), kv.copy()
         self._id_model = self._id_data = None
+        self._warned_free = False
         self._R = self.sweep.deviation_weights
 
         opt = self.options
@@ -558,6 +560,11 @@ class MujocoTransitionModel:
         st.rollouts += 1
         st.physics_steps += steps_done
         st.max_free_deviation = max(st.max_free_deviation, free_dev)
+        if free_dev > opt.free_deviation and not self._warned_free:
+            # the shortcut's margin assumes the free arm stays this close to its path
+            self._warned_free = True
+            warnings.warn(f"free-arm deviation {free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
+                          f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=2)
         if failure is None and not start_overlap:  # an overlap the edge starts in is not the contact model's doing
             st.max_penetration = max(st.max_penetration, penetration)
         if failure is not None:
