@@ -27,7 +27,7 @@ class PhysicsOptions:
     timestep: float = 0.002  # s
     integrator: str = "implicitfast"
     torsional_friction: float = 0.005
-    rolling_friction: float = 0.0001
+    rolling_friction: float = 0.001  # m; MuJoCo's soft rolling constraint acts far weaker than this Coulomb value suggests
     noslip_iterations: int = 0
 
 
@@ -170,5 +170,6 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
         vols = np.array([s.volume() for s in obj.shapes])
         masses = obj.mass * vols / vols.sum()
         for k, shape in enumerate(obj.shapes):
-            _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, opt, mass=float(masses[k]))
+            g = _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, opt, mass=float(masses[k]))
+            g.condim = 6  # every contact of an object gets torsional and rolling friction (condim 3 ignores them)
     return spec
