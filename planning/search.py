@@ -1,0 +1,566 @@
+"""CaSCo search: optimal lazy best-first search over augmented states (v, X, Z), the paper's Algorithm 1.
+
+Incremental formulation: one open list holds two kinds of entries,
+
+- a *state* entry (v, X, Z) reached through simulated transitions only, keyed by
+  f = F(s) (lower bound on the final paid risk, see heuristics.py) plus the secondary terms;
+- a *pending* entry (s, e) for an out-edge e of an expanded state whose outcome from X is not
+  cached: the unsimulated transition contributes its lower bound and no successor.
+
+Popping the best pending entry simulates exactly that transition (the first unsimulated
+transition of the minimum-lower-bound candidate route, as in Algorithm 1) and pushes its real
+successor; re-searching from scratch is unnecessary because every other candidate's bound is
+still in the open list. A goal reached through simulated transitions sets the upper bound UB;
+the search stops when the smallest key in the open list is >= UB, which proves optimality
+because every key is a lower bound on the routes through its entry.
+
+Exactness: with lambda_length = 0 the key of a state is (risk(Z | U), length): risk of a mask,
+computed by one function in a fixed order, so equal-risk routes compare equal and the route
+returned is lexicographically optimal in (risk, length). The length heuristic is the roadmap
+distance to the goal (admissible and consistent), so ties are resolved A*-style, not by luck.
+
+Duplicate detection is on the full state and keeps the smallest g; since g's risk part is a
+function of Z alone, "smaller g" means shorter. A state reached again more cheaply is
+re-expanded (needed only when a heuristic's value grew between two expansions).
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import ConfigError
+from casco_robot.scene import Arrangement
+from planning.graph import RoadmapGraph, SearchInputError
+from planning.heuristics import (
+    HEURISTICS,
+    INF,
+    CachedEvolutionHeuristic,
+    CertainHeuristic,
+    MaxHeuristic,
+    RiskTable,
+    ZeroHeuristic,
+)
+from planning.transition import Edge, Transition, TransitionModel
+
+STATUSES = ("optimal", "budget", "no path")
+COST_MODES = ("full", "direct_only")
+
+State = tuple[int, int, int]  # (vertex, interned arrangement id, paid mask)
+
+
+@dataclass
+class SearchOptions:
+    """Options of :func:`casco_search`.
+
+    Fields:
+        heuristic: "zero" (CaSCo-Dijkstra), "mcr" (the paper's h_MCR), "certain" (certain-
+            displacement bound, no simulation), "max" (max of mcr and certain), "combined"
+            (this project's bound: cached evolution charging A|B, certain suffix).
+        time_budget_s: wall-clock budget (None: unlimited). When exhausted the best route found
+            so far is returned with status "budget". A simulation already started finishes.
+        batch_size: pending transitions simulated per ``model.simulate_batch`` call; the
+            extra ones are the next best pending entries. The optimal cost does not change.
+        lambda_length: weight of the secondary path-length term J + lambda * L (default 0:
+            length only breaks ties between equal-risk routes).
+        frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
+            replaced by their intersection (still admissible and consistent, weaker).
+        cost_mode: "full" charges A_e | B_e (CaSCo); "direct_only" charges only A_e (the
+            Direct-Only Dynamic baseline; only "zero" and "mcr" are valid heuristics there,
+            because certain labels hold only for objects never displaced, paid or not).
+        on_iteration: called with the live SearchStats after every simulation batch and every
+            upper-bound improvement (for logging, e.g. to Rerun).
+        record_trace: keep every generated state and transition with its bounds (tests).
+        clock: time source (seconds); tests inject a fake clock to check the budget.
+    """
+
+    heuristic: str = "mcr"
+    time_budget_s: float | None = None
+    batch_size: int = 1
+    lambda_length: float = 0.0
+    frontier_cap: int = 64
+    cost_mode: str = "full"
+    on_iteration: Callable[["SearchStats"], None] | None = None
+    record_trace: bool = False
+    clock: Callable[[], float] = time.perf_counter
+
+    def validate(self) -> None:
+        if self.heuristic not in HEURISTICS:
+            raise ConfigError(f"heuristic {self.heuristic!r} is not one of {HEURISTICS}")
+        if self.cost_mode not in COST_MODES:
+            raise ConfigError(f"cost_mode {self.cost_mode!r} is not one of {COST_MODES}")
+        if self.cost_mode == "direct_only" and self.heuristic not in ("zero", "mcr"):
+            raise ConfigError(
+                f"heuristic {self.heuristic!r} is not admissible with cost_mode 'direct_only' "
+                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'")
+        if self.time_budget_s is not None and not self.time_budget_s > 0:
+            raise ConfigError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
+        if int(self.batch_size) != self.batch_size or self.batch_size < 1:
+            raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
+        if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
+            raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
+        if int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
+            raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
+
+
+@dataclass
+class SearchStats:
+    """Counters and timings of one search. Times in seconds; search_time_s excludes simulation."""
+
+    iterations: int = 0  # open-list pops
+    expansions: int = 0  # state entries expanded
+    distinct_states: int = 0  # distinct (v, X, Z) generated, start included
+    rollouts: int = 0  # transitions simulated with physics (Transition.simulated)
+    shortcuts: int = 0  # transitions answered by the contact-free shortcut
+    cache_hits: int = 0  # transition look-ups answered from the cache
+    failures: int = 0  # evaluated transitions that failed
+    simulation_batches: int = 0
+    lazy_reevaluations: int = 0  # state entries re-pushed because their bound grew
+    search_time_s: float = 0.0
+    simulation_time_s: float = 0.0
+    heuristic_time_s: float = 0.0
+    total_time_s: float = 0.0
+    lower_bound: float = 0.0
+    upper_bound: float = INF
+    bounds: list[tuple[int, float, float]] = field(default_factory=list)  # (iteration, LB, UB) on change
+
+    @property
+    def evaluations(self) -> int:
+        """Transitions evaluated by the model (rollouts + shortcuts)."""
+        return self.rollouts + self.shortcuts
+
+
+@dataclass
+class SearchTrace:
+    """Everything tests need to check admissibility and consistency (record_trace=True).
+
+    ``bounds[state]`` lists every F value the heuristic gave that state (push, re-evaluations);
+    ``transitions`` holds (s, edge, s', F(s), F(s'), F_pending(s, edge)) with all three
+    computed on the same cache snapshot, right after the transition was looked up.
+    """
+
+    arrangements: list[Arrangement]
+    bounds: dict[State, list[float]] = field(default_factory=dict)
+    transitions: list[tuple[State, Edge, State, float, float, float]] = field(default_factory=list)
+
+
+@dataclass
+class SearchResult:
+    """Outcome of a search.
+
+    ``path`` is the vertex sequence (empty when no route was found); for its k-th edge,
+    ``arrangements[k]`` is the predicted arrangement after it and ``direct[k]``/``cascade[k]``
+    the bitmasks A_e/B_e. ``cost`` is what the search minimized (pay-once risk under
+    cost_mode, Z0 excluded), ``risk`` the full pay-once risk of A|B along the route under
+    the model (equal to cost in "full" mode), ``length`` the summed edge length.
+    """
+
+    status: str
+    path: list[int]
+    arrangements: list[Arrangement]
+    direct: list[int]
+    cascade: list[int]
+    cost: float
+    risk: float
+    length: float
+    paid: int  # final paid mask, Z0 included
+    stats: SearchStats
+    trace: SearchTrace | None = None
+
+    @property
+    def found(self) -> bool:
+        return bool(self.path)
+
+
+class Outcome:
+    """A cached transition with the successor arrangement interned."""
+
+    __slots__ = ("next_x", "direct", "cascade", "failure", "simulated")
+
+    def __init__(self, next_x: int, direct: int, cascade: int, failure: str | None, simulated: bool):
+        self.next_x = next_x
+        self.direct = direct
+        self.cascade = cascade
+        self.failure = failure
+        self.simulated = simulated
+
+
+class TransitionCache:
+    """Simulated outcomes keyed by (arrangement id, directed edge); failures are cached too.
+
+    Tracks, per node (u, X), how many of u's goal-reachable out-edges are cached, so the
+    cache-reading heuristics know which nodes are still open (have an unsimulated exit).
+    """
+
+    def __init__(self, relevant_out: Sequence[Sequence[int]]):
+        self.relevant_out = relevant_out
+        self.table: dict[tuple[int, int, int], Outcome] = {}
+        self._count: dict[tuple[int, int], int] = {}
+        self.listeners: list[Callable[[int, int, bool], None]] = []
+
+    def get(self, x: int, u: int, w: int) -> Outcome | None:
+        return self.table.get((x, u, w))
+
+    def is_open(self, u: int, x: int) -> bool:
+        return self._count.get((u, x), 0) < len(self.relevant_out[u])
+
+    def put(self, x: int, u: int, w: int, outcome: Outcome) -> None:
+        self.table[(x, u, w)] = outcome
+        n = self._count.get((u, x), 0) + 1
+        self._count[(u, x)] = n
+        closed = n >= len(self.relevant_out[u])
+        for listener in self.listeners:
+            listener(u, x, closed)
+
+
+class _Arrangements:
+    """Interning: one id per arrangement key."""
+
+    def __init__(self):
+        self.items: list[Arrangement] = []
+        self.ids: dict[bytes, int] = {}
+
+    def intern(self, arrangement: Arrangement) -> int:
+        i = self.ids.get(arrangement.key)
+        if i is None:
+            i = len(self.items)
+            self.ids[arrangement.key] = i
+            self.items.append(arrangement)
+        return i
+
+
+def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -> tuple[np.ndarray, set[int], int]:
+    n = graph.num_vertices
+    if not isinstance(model, TransitionModel):
+        raise SearchInputError(f"model {type(model).__name__} does not implement the TransitionModel protocol")
+    m = int(model.num_objects)
+    r = np.asarray(risks, dtype=float)
+    if r.shape != (m,):
+        raise SearchInputError(f"risks has shape {r.shape}, expected ({m},) for the model's {m} objects")
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise SearchInputError(f"risks must be finite and >= 0, got {r.tolist()}")
+    if isinstance(start, (bool, np.bool_)) or not isinstance(start, (int, np.integer)) or not 0 <= start < n:
+        raise SearchInputError(f"start {start!r} is not a vertex (valid: 0..{n - 1})")
+    goals_in = [goal] if isinstance(goal, (int, np.integer)) else list(goal)
+    if not goals_in:
+        raise SearchInputError("goal is an empty set of vertices")
+    for g in goals_in:
+        if isinstance(g, (bool, np.bool_)) or not isinstance(g, (int, np.integer)) or not 0 <= g < n:
+            raise SearchInputError(f"goal vertex {g!r} is not a vertex (valid: 0..{n - 1})")
+    if not isinstance(x0, Arrangement):
+        raise SearchInputError(f"x0 must be an Arrangement, got {type(x0).__name__}")
+    if len(x0) != m:
+        raise SearchInputError(f"x0 has {len(x0)} objects, the model has {m}")
+    if not isinstance(paid, (int, np.integer)) or paid < 0 or paid >> m:
+        raise SearchInputError(f"paid (initial paid mask Z0) must be an int in [0, 2^{m}), got {paid!r}")
+    return r, {int(g) for g in goals_in}, int(paid)
+
+
+def casco_search(graph: RoadmapGraph | Sequence[Sequence[int]], model: TransitionModel, risks, start: int,
+                 goal: int | Sequence[int], x0: Arrangement, *, paid: int = 0,
+                 options: SearchOptions | None = None) -> SearchResult:
+    """Find the route from ``start`` to ``goal`` minimizing pay-once risk under ``model`` (Algorithm 1).
+
+    Args:
+        graph: a RoadmapGraph or plain adjacency lists ``neighbors[u]``.
+        model: the transition model (MuJoCo rollouts or synthetic).
+        risks: r_i >= 0 per object, in scene order.
+        start: start vertex; goal: a goal vertex or a collection of goal vertices.
+        x0: arrangement at the start.
+        paid: initial paid set Z0 as a bitmask (replanning: objects already displaced this
+            episode; they are never charged again). Objects out of tolerance of the model's
+            episode-start pose must be in it, or the certain bound is not sound.
+        options: SearchOptions (defaults: h_MCR, no budget, batch 1).
+    """
+    options = options or SearchOptions()
+    options.validate()
+    graph = RoadmapGraph.of(graph)
+    r, goals, paid = _validate_inputs(graph, model, risks, start, goal, x0, paid)
+    return _Search(graph, model, r, int(start), goals, x0, paid, options).run()
+
+
+class _Search:
+    def __init__(self, graph: RoadmapGraph, model, risks, start, goals, x0, paid, options: SearchOptions):
+        self.t_begin = options.clock()
+        self.graph, self.model, self.start, self.goals, self.opt = graph, model, start, goals, options
+        self.stats = SearchStats()
+        self.risk = RiskTable(risks, paid)
+        self.paid0 = paid
+        self.full = options.cost_mode == "full"
+        self.lam = float(options.lambda_length)
+        self.hlen = graph.distance_to(goals)
+        # Only edges into vertices that can still reach a goal can lie on a route; goals end routes.
+        self.relevant_out = [
+            () if u in goals else tuple(w for w in ws if self.hlen[w] < INF) for u, ws in enumerate(graph.neighbors)
+        ]
+        self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
+        self.arr = _Arrangements()
+        self.cache = TransitionCache(self.relevant_out)
+        self.h = self._make_heuristic(options)
+        self.trace = SearchTrace(self.arr.items) if options.record_trace else None
+        self.x0 = self.arr.intern(x0)
+        self.m = int(model.num_objects)
+
+    def _make_heuristic(self, o: SearchOptions):
+        name = o.heuristic
+        if name == "zero":
+            return ZeroHeuristic(self.risk)
+        certain = None
+        if name in ("certain", "max", "combined"):
+            labels = {}
+            limit = 1 << int(self.model.num_objects)
+            for u, ws in enumerate(self.relevant_out):
+                for w in ws:
+                    lab = int(self.model.certain_direct((u, w)))
+                    if lab < 0 or lab >= limit:
+                        raise SearchInputError(f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
+                                               f"{self.model.num_objects} objects")
+                    if lab:
+                        labels[(u, w)] = lab
+            certain = CertainHeuristic(self.relevant_out, self.goals, labels, self.risk, o.frontier_cap)
+            if name == "certain":
+                return certain
+        if name == "combined":
+            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
+                                         charge="displaced" if self.full else "direct", suffix=certain,
+                                         name="combined")
+        else:
+            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct")
+        self.cache.listeners.append(h.on_cached)
+        return h if name != "max" else MaxHeuristic([h, certain])
+
+    # -- heuristic calls, timed -----------------------------------------------------------
+    def _state_bound(self, s: State) -> float:
+        t = time.perf_counter()
+        value = self.h.state_bound(*s)
+        self.stats.heuristic_time_s += time.perf_counter() - t
+        if self.trace is not None:
+            self.trace.bounds.setdefault(s, []).append(value)
+        return value
+
+    def _pending_bound(self, s: State, e: Edge) -> float:
+        t = time.perf_counter()
+        value = self.h.pending_bound(s[0], s[1], s[2], e)
+        self.stats.heuristic_time_s += time.perf_counter() - t
+        return value
+
+    # -- main loop ---------------------------------------------------------------------------
+    def run(self) -> SearchResult:
+        o, st = self.opt, self.stats
+        s0: State = (self.start, self.x0, self.paid0)
+        self.best_g: dict[State, float] = {s0: 0.0}
+        self.parent: dict[State, tuple[State, Edge]] = {}
+        self.expanded: dict[State, float] = {}
+        self.ub = (INF, INF)
+        self.best_goal: State | None = None
+        self.heap: list = []
+        self.counter = 0
+        self.lb = 0.0
+        status = None
+        if self.start in self.goals:
+            self.ub, self.best_goal = (0.0, 0.0), s0
+        elif self.hlen[self.start] < INF:
+            f = self._state_bound(s0)
+            if f < INF:
+                self._push(f, 0.0, self.start, 0, s0, None, f)
+        deadline = None if o.time_budget_s is None else self.t_begin + o.time_budget_s
+        self._record_bounds()
+        while self.heap:
+            if deadline is not None and o.clock() >= deadline:
+                status = "budget"
+                break
+            entry = heapq.heappop(self.heap)
+            st.iterations += 1
+            if (entry[0], entry[1]) >= self.ub:
+                self.heap.clear()
+                break
+            kind, s, g, e, fr = entry[3], entry[4], entry[5], entry[6], entry[7]
+            if g > self.best_g[s]:
+                continue  # stale: the state was reached more cheaply since
+            if kind == 0:
+                if self.h.dynamic:
+                    fr_now = self._state_bound(s)
+                    if fr_now > fr:
+                        st.lazy_reevaluations += 1
+                        self._push(fr_now, g, s[0], 0, s, None, fr_now)
+                        continue
+                if self.expanded.get(s, INF) <= g:
+                    continue
+                self._raise_lb(entry[0])
+                self.expanded[s] = g
+                self._expand(s, g)
+            else:
+                self._raise_lb(entry[0])
+                out = self.cache.get(s[1], e[0], e[1])
+                if out is not None:
+                    st.cache_hits += 1
+                    if out.failure is None:
+                        self._generate(s, g, e, out)
+                else:
+                    self._simulate_batch(entry)
+        if status is None:
+            status = "optimal" if self.best_goal is not None else "no path"
+            if self.best_goal is not None:
+                self.lb = max(self.lb, self.ub[0])
+        self._record_bounds()
+        return self._result(status)
+
+    def _push(self, fr: float, g: float, v: int, kind: int, s: State, e: Edge | None, fr_raw: float) -> None:
+        if kind == 0:
+            sec = g + self.hlen[v]
+        else:
+            sec = g + self.elen[e] + self.hlen[e[1]]
+        key = (fr + self.lam * sec, sec)
+        if key >= self.ub:
+            return  # upper-bound pruning
+        self.counter += 1
+        # Among equal keys prefer the newest entry (depth first): reaches an upper bound sooner.
+        heapq.heappush(self.heap, (key[0], key[1], -self.counter, kind, s, g, e, fr_raw))
+
+    def _expand(self, s: State, g: float) -> None:
+        st = self.stats
+        st.expansions += 1
+        v, x, z = s
+        for w in self.relevant_out[v]:
+            e = (v, w)
+            out = self.cache.get(x, v, w)
+            if out is None:
+                fp = self._pending_bound(s, e)
+                if fp < INF:
+                    self._push(fp, g, v, 1, s, e, fp)
+            else:
+                st.cache_hits += 1
+                if out.failure is None:
+                    self._generate(s, g, e, out)
+
+    def _generate(self, s: State, g: float, e: Edge, out: Outcome) -> None:
+        charged = out.direct | out.cascade if self.full else out.direct
+        w = e[1]
+        s2: State = (w, out.next_x, s[2] | charged)
+        g2 = g + self.elen[e]
+        if self.trace is not None:
+            self.trace.transitions.append((s, e, s2, self.h.state_bound(*s), self.h.state_bound(*s2),
+                                           self.h.pending_bound(s[0], s[1], s[2], e)))
+        old = self.best_g.get(s2)
+        if old is not None and g2 >= old:
+            return
+        self.best_g[s2] = g2
+        self.parent[s2] = (s, e)
+        if w in self.goals:
+            key = (self.risk(s2[2]) + self.lam * g2, g2)
+            if key < self.ub:
+                self.ub, self.best_goal = key, s2
+                self._record_bounds()
+                if self.opt.on_iteration is not None:
+                    self.opt.on_iteration(self._live_stats())
+            return
+        fr = self._state_bound(s2)
+        if fr < INF:
+            self._push(fr, g2, w, 0, s2, None, fr)
+
+    def _simulate_batch(self, first) -> None:
+        o, st = self.opt, self.stats
+        batch = [first]
+        seen = {(first[4][1], first[6])}
+        if o.batch_size > 1:
+            stash = []
+            lookahead = 0
+            while len(batch) < o.batch_size and self.heap and lookahead < 8 * o.batch_size:
+                nxt = heapq.heappop(self.heap)
+                lookahead += 1
+                if (nxt[0], nxt[1]) >= self.ub:
+                    stash.append(nxt)
+                    break
+                s, g, e = nxt[4], nxt[5], nxt[6]
+                if (nxt[3] == 1 and g <= self.best_g[s] and self.cache.get(s[1], e[0], e[1]) is None
+                        and (s[1], e) not in seen):
+                    batch.append(nxt)
+                    seen.add((s[1], e))
+                else:
+                    stash.append(nxt)
+            for nxt in stash:
+                heapq.heappush(self.heap, nxt)
+        queries = [(self.arr.items[ent[4][1]], ent[6]) for ent in batch]
+        t = time.perf_counter()
+        results: list[Transition] = (self.model.simulate_batch(queries) if len(queries) > 1
+                                     else [self.model.simulate(*queries[0])])
+        st.simulation_time_s += time.perf_counter() - t
+        st.simulation_batches += 1
+        if len(results) != len(queries):
+            raise SearchInputError(f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries")
+        for ent, tr in zip(batch, results):
+            s, g, e = ent[4], ent[5], ent[6]
+            if tr.simulated:
+                st.rollouts += 1
+            else:
+                st.shortcuts += 1
+            if tr.failure is None:
+                if tr.arrangement is None or len(tr.arrangement) != self.m:
+                    raise SearchInputError(f"model returned a successful transition for edge {e} without a valid "
+                                           f"arrangement of {self.m} objects")
+                out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
+            else:
+                st.failures += 1
+                out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
+            self.cache.put(s[1], e[0], e[1], out)
+        for ent in batch:
+            s, g, e = ent[4], ent[5], ent[6]
+            out = self.cache.get(s[1], e[0], e[1])
+            if out.failure is None:
+                self._generate(s, g, e, out)
+        self._record_bounds()
+        if o.on_iteration is not None:
+            self.opt.on_iteration(self._live_stats())
+
+    # -- bookkeeping -------------------------------------------------------------------------
+    def _raise_lb(self, f: float) -> None:
+        # The popped key is the smallest lower bound in the open list; earlier ones stay valid.
+        if f > self.lb:
+            self.lb = min(f, self.ub[0])
+            self._record_bounds()
+
+    def _record_bounds(self) -> None:
+        b = self.stats.bounds
+        item = (self.stats.iterations, self.lb, self.ub[0])
+        if not b or b[-1][1:] != item[1:]:
+            b.append(item)
+
+    def _live_stats(self) -> SearchStats:
+        st = self.stats
+        st.distinct_states = len(self.best_g)
+        st.lower_bound, st.upper_bound = self.lb, self.ub[0]
+        st.total_time_s = self.opt.clock() - self.t_begin
+        st.search_time_s = st.total_time_s - st.simulation_time_s
+        return st
+
+    def _result(self, status: str) -> SearchResult:
+        st = self._live_stats()
+        path, arrs, direct, cascade = [], [], [], []
+        paid, full_paid, length = self.paid0, self.paid0, 0.0
+        if self.best_goal is not None:
+            states = [self.best_goal]
+            edges = []
+            while states[-1] in self.parent:
+                prev, e = self.parent[states[-1]]
+                states.append(prev)
+                edges.append(e)
+            states.reverse()
+            edges.reverse()
+            path = [s[0] for s in states]
+            for s, e in zip(states, edges):
+                out = self.cache.get(s[1], e[0], e[1])
+                arrs.append(self.arr.items[out.next_x])
+                direct.append(out.direct)
+                cascade.append(out.cascade)
+                full_paid |= out.direct | out.cascade
+                length += self.elen[e]
+            paid = self.best_goal[2]
+        cost = self.risk(paid) if path else INF
+        risk = self.risk(full_paid) if path else INF
+        return SearchResult(status=status, path=path, arrangements=arrs, direct=direct, cascade=cascade,
+                            cost=cost, risk=risk, length=length if path else INF, paid=paid, stats=st,
+                            trace=self.trace)

@@ -1,0 +1,452 @@
+"""A seeded, table-driven synthetic world implementing TransitionModel, and brute-force reference solvers.
+
+Each object i has a discrete state 0..K-1 (0 = its episode-start pose), encoded in the
+Arrangement as x = 0.1 * state (y = 0.5 * i, z = 0, identity orientation). Any change of
+state is a displacement (the object left its start pose during the edge or started away from
+it). Per directed edge the tables say
+
+- *contacts*: objects the robot sweeps through, each with a push table state -> new state
+  (None: not reached in that state, K: pushed out of the workspace) and an optional condition
+  "only while object j is in state q" (j shields or exposes i), so direct sets depend on the
+  arrangement;
+- *blocks*: "fails ('blocked') while object j is in state q";
+
+and per (object, arrival state) *cascade* rules push a third object when it is in given
+states, transitively, each object moving at most once per edge. A moved never-disturb object
+fails the transition. Edges that reach nothing are answered as the contact-free shortcut
+(``simulated=False``).
+
+``certain_direct(e)`` lists the objects with an unconditional contact rule that pushes them in
+state 0: whenever such an object is still at its start pose, the edge displaces it (or fails).
+
+With ``static=True`` outcomes ignore the arrangement (fixed direct and cascade sets, fixed
+failures): a walk then costs the risk of the union of its edges' sets, and erasing its loops
+gives a simple path that costs no more, so the simple-path optimum equals the optimum over the
+augmented state space. In the dynamic world a walk may be cheaper (push a blocker away, come
+back), which is why :func:`exhaustive_search` is the reference and simple paths are a check.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.scene import Arrangement
+from planning.graph import RoadmapGraph
+from planning.heuristics import INF, RiskTable
+from planning.transition import Edge, Transition
+
+STATE_SPACING = 0.1  # x offset per discrete state, far above the arrangement key's quantum
+
+
+@dataclass(frozen=True)
+class ContactRule:
+    obj: int
+    push: tuple[int | None, ...]  # per current state: new state, None (no contact) or K (leaves workspace)
+    condition: tuple[int, int] | None = None  # (j, q): contact only while object j is in state q
+
+
+@dataclass(frozen=True)
+class CascadeRule:
+    target: int  # object pushed
+    from_states: frozenset[int]  # pushed only if currently in one of these
+    to_state: int
+
+
+class SyntheticModel:
+    """Deterministic table-driven TransitionModel (see module docstring)."""
+
+    def __init__(self, num_objects: int, num_states: int, contacts: dict[Edge, list[ContactRule]],
+                 cascades: dict[tuple[int, int], list[CascadeRule]], blocks: dict[Edge, list[tuple[int, int]]],
+                 never_disturb: int = 0):
+        self._m = int(num_objects)
+        self.num_states = int(num_states)
+        self.contacts = contacts
+        self.cascades = cascades
+        self.blocks = blocks
+        self.never_disturb = int(never_disturb)
+        self.calls = 0
+
+    @property
+    def num_objects(self) -> int:
+        return self._m
+
+    def encode(self, states: Sequence[int]) -> Arrangement:
+        pos = [(STATE_SPACING * s, 0.5 * i, 0.0) for i, s in enumerate(states)]
+        return Arrangement(pos, [(1.0, 0.0, 0.0, 0.0)] * self._m)
+
+    def decode(self, arrangement: Arrangement) -> list[int]:
+        return [int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0]]
+
+    def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
+        self.calls += 1
+        states = self.decode(arrangement)
+        for j, q in self.blocks.get(edge, ()):
+            if states[j] == q:
+                return Transition(None, failure="blocked", detail=f"object {j} in state {q} blocks edge {edge}")
+        new = list(states)
+        direct = 0
+        moved = 0
+        queue = deque()
+        for rule in self.contacts.get(edge, ()):
+            if rule.condition is not None and states[rule.condition[0]] != rule.condition[1]:
+                continue
+            t = rule.push[states[rule.obj]]
+            if t is None:
+                continue
+            if t >= self.num_states:
+                return Transition(None, failure="left_workspace", detail=f"object {rule.obj} pushed off")
+            new[rule.obj] = t
+            direct |= 1 << rule.obj
+            moved |= 1 << rule.obj
+            queue.append(rule.obj)
+        if not direct:
+            return Transition(arrangement, simulated=False)  # contact-free shortcut
+        while queue:
+            i = queue.popleft()
+            for c in self.cascades.get((i, new[i]), ()):
+                if moved >> c.target & 1 or new[c.target] not in c.from_states or new[c.target] == c.to_state:
+                    continue
+                new[c.target] = c.to_state
+                moved |= 1 << c.target
+                queue.append(c.target)
+        if moved & self.never_disturb:
+            return Transition(None, failure="never_disturb", detail="a never-disturb object moved")
+        return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
+
+    def simulate_batch(self, queries):
+        return [self.simulate(a, e) for a, e in queries]
+
+    def certain_direct(self, edge: Edge) -> int:
+        mask = 0
+        for rule in self.contacts.get(edge, ()):
+            if rule.condition is None and rule.push[0] is not None:
+                mask |= 1 << rule.obj
+        return mask
+
+
+class DelayedModel:
+    """Wraps a TransitionModel so every transition costs time: real sleep, or advancing a fake clock."""
+
+    def __init__(self, inner, seconds: float, advance: Callable[[float], None] | None = None):
+        self.inner, self.seconds, self.advance = inner, float(seconds), advance
+
+    @property
+    def num_objects(self) -> int:
+        return self.inner.num_objects
+
+    def _wait(self, n: int) -> None:
+        if self.advance is not None:
+            self.advance(self.seconds * n)
+        else:
+            time.sleep(self.seconds * n)
+
+    def simulate(self, arrangement, edge):
+        self._wait(1)
+        return self.inner.simulate(arrangement, edge)
+
+    def simulate_batch(self, queries):
+        self._wait(len(queries))
+        return self.inner.simulate_batch(queries)
+
+    def certain_direct(self, edge):
+        return self.inner.certain_direct(edge)
+
+
+@dataclass
+class SyntheticInstance:
+    """One seeded planning problem: pass its fields to casco_search."""
+
+    seed: int
+    graph: RoadmapGraph
+    model: SyntheticModel
+    risks: np.ndarray
+    start: int
+    goal: int
+    x0: Arrangement
+    static: bool = False
+    points: np.ndarray = field(default=None, repr=False)
+
+    def problem(self) -> dict:
+        return dict(graph=self.graph, model=self.model, risks=self.risks, start=self.start, goal=self.goal,
+                    x0=self.x0)
+
+
+def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np.ndarray]:
+    pts = rng.random((n, 2))
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    adj = [set() for _ in range(n)]
+    k = int(rng.integers(2, 4))
+    for u in range(n):
+        for w in np.argsort(d[u])[1:k + 1]:
+            adj[u].add(int(w))
+            adj[int(w)].add(u)
+    # Join components through their closest vertex pair so every instance is connected.
+    while True:
+        comp = [-1] * n
+        c = 0
+        for s in range(n):
+            if comp[s] < 0:
+                stack = [s]
+                comp[s] = c
+                while stack:
+                    u = stack.pop()
+                    for w in adj[u]:
+                        if comp[w] < 0:
+                            comp[w] = c
+                            stack.append(w)
+                c += 1
+        if c == 1:
+            break
+        a = [u for u in range(n) if comp[u] == 0]
+        b = [u for u in range(n) if comp[u] != 0]
+        sub = d[np.ix_(a, b)]
+        i, j = np.unravel_index(np.argmin(sub), sub.shape)
+        adj[a[i]].add(b[j])
+        adj[b[j]].add(a[i])
+    return [sorted(s) for s in adj], pts
+
+
+def make_instance(seed: int, *, static: bool = False, vertices: tuple[int, int] = (8, 14),
+                  objects: tuple[int, int] = (3, 6), num_states: int = 3) -> SyntheticInstance:
+    """A seeded random synthetic planning problem (same seed, same instance)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(vertices[0], vertices[1] + 1))
+    m = int(rng.integers(objects[0], objects[1] + 1))
+    K = int(num_states)
+    adj, pts = _random_graph(rng, n)
+    start = int(np.argmin(pts[:, 0]))
+    # Goal: the vertex farthest in hops from the start, so routes have several edges.
+    hops = {start: 0}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for u in frontier:
+            for w in adj[u]:
+                if w not in hops:
+                    hops[w] = hops[u] + 1
+                    nxt.append(w)
+        frontier = nxt
+    goal = max(hops, key=lambda v: (hops[v], v))
+    # Risk values with deliberate ties, zeros and non-dyadic decimals (exact tie handling).
+    risks = rng.choice([0.0, 0.1, 0.2, 0.3, 1.0, 1.0, 2.0, 3.0, 5.0, 8.0], size=m)
+    never_disturb = (1 << int(rng.integers(m))) if rng.random() < 0.2 else 0
+    contacts: dict[Edge, list[ContactRule]] = {}
+    blocks: dict[Edge, list[tuple[int, int]]] = {}
+    cascades: dict[tuple[int, int], list[CascadeRule]] = {}
+    for u in range(n):
+        for w in adj[u]:
+            e = (u, w)
+            touched = rng.choice(m, size=int(rng.choice([0, 0, 1, 1, 1, 2])), replace=False)
+            rules = []
+            for i in touched:
+                i = int(i)
+                if static:
+                    push = tuple(s + 1 if s + 1 < K else K - 2 for s in range(K))
+                    rules.append(ContactRule(i, push))
+                    continue
+                # Mostly pushed further from the start (objects rarely come back), sometimes
+                # out of this sweep's reach, rarely off the workspace or back to the start pose.
+                push = []
+                for s in range(K):
+                    draw = rng.random()
+                    if s > 0 and draw < 0.5:
+                        push.append(None)
+                    elif draw > 0.97:
+                        push.append(K)
+                    elif s > 0 and draw > 0.92:
+                        push.append(0)
+                    else:
+                        push.append(int(rng.choice([t for t in range(1, K) if t != s])))
+                cond = None
+                if m > 1 and rng.random() < 0.2:
+                    j = int(rng.choice([j for j in range(m) if j != i]))
+                    cond = (j, int(rng.integers(K)))
+                rules.append(ContactRule(i, tuple(push), cond))
+            if rules:
+                contacts[e] = rules
+            if rng.random() < 0.07:
+                if static:
+                    blocks[e] = [(-1, -1)]  # always blocked
+                else:
+                    blocks[e] = [(int(rng.integers(m)), int(rng.integers(K)))]
+    for i in range(m):
+        for t in range(K):
+            if m > 1 and rng.random() < 0.3:
+                k = int(rng.choice([k for k in range(m) if k != i]))
+                if static:
+                    cascades[(i, t)] = [CascadeRule(k, frozenset(range(K)), -1)]
+                else:
+                    fs = frozenset(int(q) for q in rng.choice(K, size=int(rng.integers(1, K + 1)), replace=False))
+                    cascades[(i, t)] = [CascadeRule(k, fs, int(rng.integers(1, K)))]
+        if static:
+            # Static cascades must not depend on arrival state: share the first rule found.
+            rule = next((cascades[(i, t)][0] for t in range(K) if (i, t) in cascades), None)
+            for t in range(K):
+                cascades.pop((i, t), None)
+            if rule is not None:
+                for t in range(K):
+                    cascades[(i, t)] = [rule]
+    model = SyntheticModel(m, K, contacts, cascades, blocks, never_disturb)
+    if static:
+        model = _StaticCascadeModel(model)
+    graph = RoadmapGraph.of(adj, edge_length=lambda u, w, p=pts: float(np.linalg.norm(p[u] - p[w])))
+    x0 = model.encode([0] * m)
+    return SyntheticInstance(seed, graph, model, risks, start, goal, x0, static, pts)
+
+
+class _StaticCascadeModel(SyntheticModel):
+    """Static variant: every rule fires whatever the arrangement; a push advances the object's state
+    (0 -> 1 -> ... -> K-1 -> K-2 -> K-1 ...), so the sets stay fixed while arrangements keep changing."""
+
+    def __init__(self, base: SyntheticModel):
+        super().__init__(base.num_objects, base.num_states, base.contacts, base.cascades, base.blocks,
+                         base.never_disturb)
+
+    def simulate(self, arrangement, edge):
+        if self.blocks.get(edge):
+            self.calls += 1
+            return Transition(None, failure="blocked", detail=f"edge {edge} always blocked")
+        self.calls += 1
+        states = self.decode(arrangement)
+        new = list(states)
+        direct = moved = 0
+        queue = deque()
+        for rule in self.contacts.get(edge, ()):
+            new[rule.obj] = rule.push[states[rule.obj]]
+            direct |= 1 << rule.obj
+            moved |= 1 << rule.obj
+            queue.append(rule.obj)
+        if not direct:
+            return Transition(arrangement, simulated=False)
+        while queue:
+            i = queue.popleft()
+            for c in self.cascades.get((i, 0), ()):
+                if moved >> c.target & 1:
+                    continue
+                new[c.target] = new[c.target] + 1 if new[c.target] + 1 < self.num_states else self.num_states - 2
+                moved |= 1 << c.target
+                queue.append(c.target)
+        if moved & self.never_disturb:
+            return Transition(None, failure="never_disturb", detail="a never-disturb object moved")
+        return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
+
+
+# ----------------------------------------------------------------------------- brute force
+
+
+@dataclass
+class ExhaustiveResult:
+    """Full expansion of the augmented state space reachable from the start.
+
+    ``total_to_go[(v, arrangement key, Z)]`` is the least final paid risk over completions from
+    that state (risk(Z_goal), inf when the goal is unreachable), i.e. g + h* in the search's terms.
+    """
+
+    optimum: float
+    total_to_go: dict[tuple[int, bytes, int], float]
+    num_states: int
+    num_transitions: int
+
+
+def exhaustive_search(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
+                      *, paid: int = 0, cost_mode: str = "full", max_states: int = 2_000_000) -> ExhaustiveResult:
+    """Simulate every edge from every reachable (v, X, Z); the exact optimum and cost-to-go of every state."""
+    graph = RoadmapGraph.of(graph)
+    goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
+    risk = RiskTable(np.asarray(risks, float), paid)
+    outcomes: dict[tuple[bytes, Edge], Transition] = {}
+    arr_of: dict[bytes, Arrangement] = {x0.key: x0}
+    s0 = (start, x0.key, paid)
+    index = {s0: 0}
+    states = [s0]
+    succ: list[list[int]] = [[]]
+    queue = deque([0])
+    transitions = 0
+    while queue:
+        i = queue.popleft()
+        v, xk, z = states[i]
+        if v in goals:
+            continue  # routes end at the first goal vertex
+        for w in graph.neighbors[v]:
+            key = (xk, (v, w))
+            tr = outcomes.get(key)
+            if tr is None:
+                tr = model.simulate(arr_of[xk], (v, w))
+                outcomes[key] = tr
+            if tr.failure is not None:
+                continue
+            transitions += 1
+            charged = tr.direct | tr.cascade if cost_mode == "full" else tr.direct
+            arr_of.setdefault(tr.arrangement.key, tr.arrangement)
+            s2 = (w, tr.arrangement.key, z | charged)
+            j = index.get(s2)
+            if j is None:
+                j = len(states)
+                if j >= max_states:
+                    raise RuntimeError(f"exhaustive search exceeded {max_states} states")
+                index[s2] = j
+                states.append(s2)
+                succ.append([])
+                queue.append(j)
+            succ[i].append(j)
+    # Value of a state = min over goal states reachable from it of risk(Z_goal): propagate goal
+    # values backward in increasing order; the first value to reach a state is its minimum.
+    pred: list[list[int]] = [[] for _ in states]
+    for i, js in enumerate(succ):
+        for j in js:
+            pred[j].append(i)
+    value = [INF] * len(states)
+    goal_ids = sorted((risk(s[2]), i) for i, s in enumerate(states) if s[0] in goals)
+    for val, gi in goal_ids:
+        if value[gi] < INF:
+            continue
+        value[gi] = val
+        stack = [gi]
+        while stack:
+            j = stack.pop()
+            for i in pred[j]:
+                if value[i] == INF:
+                    value[i] = val
+                    stack.append(i)
+    table = {s: value[i] for i, s in enumerate(states)}
+    return ExhaustiveResult(value[0], table, len(states), transitions)
+
+
+def simple_path_optimum(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
+                        *, paid: int = 0, cost_mode: str = "full") -> float:
+    """Least pay-once risk over all *simple* start-goal paths, each simulated edge by edge (branch and bound:
+    risk never decreases along a path, so cutting partial paths at the best complete cost is exact)."""
+    graph = RoadmapGraph.of(graph)
+    goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
+    risk = RiskTable(np.asarray(risks, float), paid)
+    outcomes: dict[tuple[bytes, Edge], Transition] = {}
+    best = INF
+    on_path = [False] * graph.num_vertices
+
+    def dfs(v: int, x: Arrangement, z: int) -> None:
+        nonlocal best
+        if risk(z) >= best:
+            return
+        if v in goals:
+            best = risk(z)
+            return
+        on_path[v] = True
+        for w in graph.neighbors[v]:
+            if on_path[w]:
+                continue
+            key = (x.key, (v, w))
+            tr = outcomes.get(key)
+            if tr is None:
+                tr = outcomes[key] = model.simulate(x, (v, w))
+            if tr.failure is None:
+                charged = tr.direct | tr.cascade if cost_mode == "full" else tr.direct
+                dfs(w, tr.arrangement, z | charged)
+        on_path[v] = False
+
+    dfs(start, x0, paid)
+    return best
