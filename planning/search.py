@@ -120,6 +120,8 @@ class SearchStats:
     failures: int = 0  # evaluated transitions that failed
     simulation_batches: int = 0
     lazy_reevaluations: int = 0  # state entries re-pushed because their bound grew
+    frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
+    frontier_merges: int = 0  # certain-label frontier sets merged by the cap
     search_time_s: float = 0.0
     simulation_time_s: float = 0.0
     heuristic_time_s: float = 0.0
@@ -139,13 +141,17 @@ class SearchTrace:
     """Everything tests need to check admissibility and consistency (record_trace=True).
 
     ``bounds[state]`` lists every F value the heuristic gave that state (push, re-evaluations);
-    ``transitions`` holds (s, edge, s', F(s), F(s'), F_pending(s, edge)) with all three
-    computed on the same cache snapshot, right after the transition was looked up.
+    ``transitions`` holds (s, edge, s', F(s), F(s')), both computed on the same cache snapshot
+    right after the transition was looked up; ``pending`` holds (s, edge, F(s), F_pending)
+    when a pending entry is pushed and ``resolved`` (s, edge, F_pending, s', F(s')) when it
+    is answered (F_pending as pushed, F(s') on the cache at that moment).
     """
 
     arrangements: list[Arrangement]
     bounds: dict[State, list[float]] = field(default_factory=dict)
-    transitions: list[tuple[State, Edge, State, float, float, float]] = field(default_factory=list)
+    transitions: list[tuple[State, Edge, State, float, float]] = field(default_factory=list)
+    pending: list[tuple[State, Edge, float, float]] = field(default_factory=list)
+    resolved: list[tuple[State, Edge, float, State, float]] = field(default_factory=list)
 
 
 @dataclass
@@ -399,7 +405,7 @@ class _Search:
                 if out is not None:
                     st.cache_hits += 1
                     if out.failure is None:
-                        self._generate(s, g, e, out)
+                        self._generate(s, g, e, out, fr)
                 else:
                     self._simulate_batch(entry)
         if status is None:
@@ -430,6 +436,8 @@ class _Search:
             out = self.cache.get(x, v, w)
             if out is None:
                 fp = self._pending_bound(s, e)
+                if self.trace is not None:
+                    self.trace.pending.append((s, e, self.h.state_bound(*s), fp))
                 if fp < INF:
                     self._push(fp, g, v, 1, s, e, fp)
             else:
@@ -437,14 +445,16 @@ class _Search:
                 if out.failure is None:
                     self._generate(s, g, e, out)
 
-    def _generate(self, s: State, g: float, e: Edge, out: Outcome) -> None:
+    def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None:
         charged = out.direct | out.cascade if self.full else out.direct
         w = e[1]
         s2: State = (w, out.next_x, s[2] | charged)
         g2 = g + self.elen[e]
         if self.trace is not None:
-            self.trace.transitions.append((s, e, s2, self.h.state_bound(*s), self.h.state_bound(*s2),
-                                           self.h.pending_bound(s[0], s[1], s[2], e)))
+            f2 = self.h.state_bound(*s2)
+            self.trace.transitions.append((s, e, s2, self.h.state_bound(*s), f2))
+            if pending_bound is not None:
+                self.trace.resolved.append((s, e, pending_bound, s2, f2))
         old = self.best_g.get(s2)
         if old is not None and g2 >= old:
             return
@@ -511,7 +521,7 @@ class _Search:
             s, g, e = ent[4], ent[5], ent[6]
             out = self.cache.get(s[1], e[0], e[1])
             if out.failure is None:
-                self._generate(s, g, e, out)
+                self._generate(s, g, e, out, ent[7])
         self._record_bounds()
         if o.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
@@ -535,6 +545,14 @@ class _Search:
         st.lower_bound, st.upper_bound = self.lb, self.ub[0]
         st.total_time_s = self.opt.clock() - self.t_begin
         st.search_time_s = st.total_time_s - st.simulation_time_s
+        parts = self.h.parts if isinstance(self.h, MaxHeuristic) else [self.h]
+        for p in parts:
+            if isinstance(p, CachedEvolutionHeuristic):
+                st.frontier_computations = p.frontier_computations
+                if p.suffix is not None:
+                    st.frontier_merges = p.suffix.merges
+            elif isinstance(p, CertainHeuristic):
+                st.frontier_merges = p.merges
         return st
 
     def _result(self, status: str) -> SearchResult:

@@ -70,20 +70,40 @@ class SyntheticModel:
         self.blocks = blocks
         self.never_disturb = int(never_disturb)
         self.calls = 0
+        # Outcomes are pure functions of (states, edge); memoized so brute force and several
+        # searches on one instance stay cheap. ``calls`` still counts every request.
+        self._memo: dict[tuple[bytes, Edge], Transition] = {}
+        self._encoded: dict[tuple[int, ...], Arrangement] = {}
+        self._decoded: dict[bytes, tuple[int, ...]] = {}
 
     @property
     def num_objects(self) -> int:
         return self._m
 
     def encode(self, states: Sequence[int]) -> Arrangement:
-        pos = [(STATE_SPACING * s, 0.5 * i, 0.0) for i, s in enumerate(states)]
-        return Arrangement(pos, [(1.0, 0.0, 0.0, 0.0)] * self._m)
+        states = tuple(states)
+        arr = self._encoded.get(states)
+        if arr is None:
+            pos = [(STATE_SPACING * s, 0.5 * i, 0.0) for i, s in enumerate(states)]
+            arr = self._encoded[states] = Arrangement(pos, [(1.0, 0.0, 0.0, 0.0)] * self._m)
+        return arr
 
     def decode(self, arrangement: Arrangement) -> list[int]:
-        return [int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0]]
+        states = self._decoded.get(arrangement.key)
+        if states is None:
+            states = self._decoded[arrangement.key] = tuple(
+                int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0].tolist())
+        return list(states)
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         self.calls += 1
+        key = (arrangement.key, (int(edge[0]), int(edge[1])))
+        tr = self._memo.get(key)
+        if tr is None:
+            tr = self._memo[key] = self._rollout(arrangement, key[1])
+        return tr
+
+    def _rollout(self, arrangement: Arrangement, edge: Edge) -> Transition:
         states = self.decode(arrangement)
         for j, q in self.blocks.get(edge, ()):
             if states[j] == q:
@@ -307,11 +327,9 @@ class _StaticCascadeModel(SyntheticModel):
         super().__init__(base.num_objects, base.num_states, base.contacts, base.cascades, base.blocks,
                          base.never_disturb)
 
-    def simulate(self, arrangement, edge):
+    def _rollout(self, arrangement, edge):
         if self.blocks.get(edge):
-            self.calls += 1
             return Transition(None, failure="blocked", detail=f"edge {edge} always blocked")
-        self.calls += 1
         states = self.decode(arrangement)
         new = list(states)
         direct = moved = 0
