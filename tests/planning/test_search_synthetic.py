@@ -93,6 +93,16 @@ def test_no_variant_evaluates_more_transitions_than_dijkstra_in_total():
     assert totals["certain"] < totals["zero"]  # the certain bound actually prunes
 
 
+def test_cache_reading_heuristics_do_prune():
+    # h_MCR is positive wherever its frontier is closed; count states where it exceeded g.
+    for variant in ("mcr", "combined"):
+        positive = 0
+        for inst, _, runs in suite():
+            risk = RiskTable(inst.risks)
+            positive += sum(max(v) > risk(s[2]) for s, v in runs[variant].trace.bounds.items())
+        assert positive > 0, variant
+
+
 def _state_key(res, s):
     v, x, z = s
     return (v, res.trace.arrangements[x].key, z)
