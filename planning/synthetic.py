@@ -62,8 +62,9 @@ class SyntheticModel:
 
     def __init__(self, num_objects: int, num_states: int, contacts: dict[Edge, list[ContactRule]],
                  cascades: dict[tuple[int, int], list[CascadeRule]], blocks: dict[Edge, list[tuple[int, int]]],
-                 never_disturb: int = 0):
+                 never_disturb: int = 0, memoize: bool = True):
         self._m = int(num_objects)
+        self.memoize = bool(memoize)
         self.num_states = int(num_states)
         self.contacts = contacts
         self.cascades = cascades
@@ -81,26 +82,31 @@ class SyntheticModel:
         return self._m
 
     def encode(self, states: Sequence[int]) -> Arrangement:
-        states = tuple(states)
+        states = tuple(int(s) for s in states)
         arr = self._encoded.get(states)
         if arr is None:
             pos = [(STATE_SPACING * s, 0.5 * i, 0.0) for i, s in enumerate(states)]
-            arr = self._encoded[states] = Arrangement(pos, [(1.0, 0.0, 0.0, 0.0)] * self._m)
+            arr = Arrangement(pos, [(1.0, 0.0, 0.0, 0.0)] * self._m)
+            if self.memoize:
+                self._encoded[states] = arr
         return arr
 
     def decode(self, arrangement: Arrangement) -> list[int]:
         states = self._decoded.get(arrangement.key)
         if states is None:
-            states = self._decoded[arrangement.key] = tuple(
-                int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0].tolist())
+            states = tuple(int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0].tolist())
+            if self.memoize:
+                self._decoded[arrangement.key] = states
         return list(states)
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         self.calls += 1
         key = (arrangement.key, (int(edge[0]), int(edge[1])))
-        tr = self._memo.get(key)
+        tr = self._memo.get(key) if self.memoize else None
         if tr is None:
-            tr = self._memo[key] = self._rollout(arrangement, key[1])
+            tr = self._rollout(arrangement, key[1])
+            if self.memoize:
+                self._memo[key] = tr
         return tr
 
     def _rollout(self, arrangement: Arrangement, edge: Edge) -> Transition:
@@ -232,8 +238,11 @@ def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np
 
 
 def make_instance(seed: int, *, static: bool = False, vertices: tuple[int, int] = (8, 14),
-                  objects: tuple[int, int] = (3, 6), num_states: int = 3) -> SyntheticInstance:
-    """A seeded random synthetic planning problem (same seed, same instance)."""
+                  objects: tuple[int, int] = (3, 6), num_states: int = 3, memoize: bool = True) -> SyntheticInstance:
+    """A seeded random synthetic planning problem (same seed, same instance).
+
+    ``memoize`` keeps every outcome in the model (fast brute force and repeated searches in
+    tests); benchmarks turn it off so every variant pays for its own rollouts."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(vertices[0], vertices[1] + 1))
     m = int(rng.integers(objects[0], objects[1] + 1))
@@ -311,7 +320,7 @@ def make_instance(seed: int, *, static: bool = False, vertices: tuple[int, int] 
             if rule is not None:
                 for t in range(K):
                     cascades[(i, t)] = [rule]
-    model = SyntheticModel(m, K, contacts, cascades, blocks, never_disturb)
+    model = SyntheticModel(m, K, contacts, cascades, blocks, never_disturb, memoize)
     if static:
         model = _StaticCascadeModel(model)
     graph = RoadmapGraph.of(adj, edge_length=lambda u, w, p=pts: float(np.linalg.norm(p[u] - p[w])))
@@ -325,7 +334,7 @@ class _StaticCascadeModel(SyntheticModel):
 
     def __init__(self, base: SyntheticModel):
         super().__init__(base.num_objects, base.num_states, base.contacts, base.cascades, base.blocks,
-                         base.never_disturb)
+                         base.never_disturb, base.memoize)
 
     def _rollout(self, arrangement, edge):
         if self.blocks.get(edge):
