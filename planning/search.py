@@ -372,7 +372,7 @@ class _Search:
         elif self.hlen[self.start] < INF:
             f = self._state_bound(s0)
             if f < INF:
-                self._push(f, 0.0, self.start, 0, s0, None, f)
+                self._push(f, 0.0, 0, s0, None)
         deadline = None if o.time_budget_s is None else self.t_begin + o.time_budget_s
         self._record_bounds()
         while self.heap:
@@ -392,7 +392,7 @@ class _Search:
                     fr_now = self._state_bound(s)
                     if fr_now > fr:
                         st.lazy_reevaluations += 1
-                        self._push(fr_now, g, s[0], 0, s, None, fr_now)
+                        self._push(fr_now, g, 0, s, None)
                         continue
                 if self.expanded.get(s, INF) <= g:
                     continue
@@ -415,9 +415,10 @@ class _Search:
         self._record_bounds()
         return self._result(status)
 
-    def _push(self, fr: float, g: float, v: int, kind: int, s: State, e: Edge | None, fr_raw: float) -> None:
+    def _push(self, fr: float, g: float, kind: int, s: State, e: Edge | None) -> None:
+        """Open-list entry (primary key, secondary key, tie-break, kind, state, g_length, edge, risk bound)."""
         if kind == 0:
-            sec = g + self.hlen[v]
+            sec = g + self.hlen[s[0]]
         else:
             sec = g + self.elen[e] + self.hlen[e[1]]
         key = (fr + self.lam * sec, sec)
@@ -425,7 +426,7 @@ class _Search:
             return  # upper-bound pruning
         self.counter += 1
         # Among equal keys prefer the newest entry (depth first): reaches an upper bound sooner.
-        heapq.heappush(self.heap, (key[0], key[1], -self.counter, kind, s, g, e, fr_raw))
+        heapq.heappush(self.heap, (key[0], key[1], -self.counter, kind, s, g, e, fr))
 
     def _expand(self, s: State, g: float) -> None:
         st = self.stats
@@ -439,7 +440,7 @@ class _Search:
                 if self.trace is not None:
                     self.trace.pending.append((s, e, self.h.state_bound(*s), fp))
                 if fp < INF:
-                    self._push(fp, g, v, 1, s, e, fp)
+                    self._push(fp, g, 1, s, e)
             else:
                 st.cache_hits += 1
                 if out.failure is None:
@@ -470,7 +471,7 @@ class _Search:
             return
         fr = self._state_bound(s2)
         if fr < INF:
-            self._push(fr, g2, w, 0, s2, None, fr)
+            self._push(fr, g2, 0, s2, None)
 
     def _simulate_batch(self, first) -> None:
         o, st = self.opt, self.stats
