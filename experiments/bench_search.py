@@ -25,13 +25,14 @@ from planning.search import SearchOptions, casco_search
 from planning.synthetic import DelayedModel, make_instance
 
 
-def synthetic_problems(dynamic: int, static: int, seed0: int = 0, delay: float = 0.0) -> list[dict]:
+def synthetic_problems(dynamic: int, static: int, seed0: int = 0, delay: float = 0.0,
+                       vertices: tuple[int, int] = (8, 14), objects: tuple[int, int] = (3, 6)) -> list[dict]:
     """Seeded synthetic problems: ``dynamic`` arrangement-dependent worlds, ``static`` static ones."""
     out = []
     for k in range(dynamic + static):
         is_static = k >= dynamic
         seed = seed0 + (k if not is_static else 100_000 + k - dynamic)
-        inst = make_instance(seed, static=is_static, memoize=False)  # each variant pays its own rollouts
+        inst = make_instance(seed, static=is_static, memoize=False, vertices=vertices, objects=objects)  # each variant pays its own rollouts
         p = inst.problem()
         if delay > 0:
             p["model"] = DelayedModel(p["model"], delay)
@@ -84,11 +85,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--variants", default=",".join(HEURISTICS), help=f"comma list of {HEURISTICS}")
     ap.add_argument("--batch", type=int, default=1, help="pending transitions per simulate_batch call")
     ap.add_argument("--delay", type=float, default=0.0, help="seconds each transition costs (real sleep)")
+    ap.add_argument("--vertices", default="8,14", help="roadmap size range lo,hi")
+    ap.add_argument("--objects", default="3,6", help="object count range lo,hi")
+    ap.add_argument("--budget", type=float, default=None, help="time budget per search (s)")
     args = ap.parse_args(argv)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-    problems = synthetic_problems(args.instances, args.static, args.seed0, args.delay)
+    rng_pair = lambda text: tuple(int(t) for t in text.split(","))  # noqa: E731
+    problems = synthetic_problems(args.instances, args.static, args.seed0, args.delay,
+                                  rng_pair(args.vertices), rng_pair(args.objects))
     parts = {"dynamic": problems[:args.instances], "static": problems[args.instances:]}
-    rows = {label: run_suite(subset, variants, batch_size=args.batch) for label, subset in parts.items() if subset}
+    rows = {label: run_suite(subset, variants, batch_size=args.batch, time_budget_s=args.budget)
+            for label, subset in parts.items() if subset}
     rows["all"] = {v: [r for part in rows.values() for r in part[v]] for v in variants}
     for label, table in rows.items():
         print(f"\n== synthetic {label} (batch {args.batch}, delay {args.delay} s) ==")

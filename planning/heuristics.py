@@ -66,6 +66,10 @@ class Heuristic(Protocol):
 
     def state_bound(self, v: int, x: int, z: int) -> float: ...
 
+    def quick_bound(self, v: int, x: int, z: int) -> float:
+        """A cheap admissible bound <= state_bound (e.g. a value from before the cache grew)."""
+        ...
+
     def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float: ...
 
 
@@ -105,6 +109,8 @@ class ZeroHeuristic:
 
     def state_bound(self, v, x, z):
         return self.risk(z)
+
+    quick_bound = state_bound
 
     def pending_bound(self, v, x, z, edge):
         return self.risk(z)
@@ -184,6 +190,9 @@ class CertainHeuristic:
             self._state_memo[key] = value
         return value
 
+    def quick_bound(self, v, x, z):
+        return self.state_bound(v, x, z)
+
     def edge_bound(self, u: int, w: int, z: int) -> float:
         """Bound over routes whose next edge is (u, w)."""
         key = (u, w, z)
@@ -216,7 +225,10 @@ class CachedEvolutionHeuristic:
     """
 
     def __init__(self, cache: CacheView, relevant_out: Sequence[Sequence[int]], goals: set[int], risk: RiskTable,
-                 *, charge: str = "direct", suffix: CertainHeuristic | None = None, name: str = "mcr"):
+                 *, charge: str = "direct", suffix: CertainHeuristic | None = None, name: str = "mcr",
+                 label_limit: int | None = None):
+        if label_limit is not None and label_limit < 1:
+            raise ConfigError(f"label_limit must be >= 1 or None, got {label_limit}")
         if charge not in ("direct", "displaced"):
             raise ConfigError(f"charge must be 'direct' or 'displaced', got {charge!r}")
         self.name = name
@@ -228,10 +240,13 @@ class CachedEvolutionHeuristic:
         self.charge_displaced = charge == "displaced"
         self.suffix = suffix
         self._memo: dict[tuple[int, int], list[int]] = {}
+        self._stale: dict[tuple[int, int], list[int]] = {}  # invalidated frontiers: still lower bounds
         self._deps: dict[tuple[int, int], list[tuple[int, int]]] = {}
         self._exits: dict[tuple[int, int], list[int]] = {}
+        self.label_limit = label_limit
         self.frontier_computations = 0
         self.labels_created = 0
+        self.truncations = 0
 
     # -- cache events ---------------------------------------------------------------
     def on_cached(self, u: int, x: int, closed: bool) -> None:
@@ -240,7 +255,9 @@ class CachedEvolutionHeuristic:
             return  # an open node stays a zero-suffix terminal: nothing depending on it changes
         self._exits.pop((u, x), None)
         for key in self._deps.pop((u, x), ()):
-            self._memo.pop(key, None)
+            fam = self._memo.pop(key, None)
+            if fam is not None:
+                self._stale[key] = fam
 
     # -- bounds -----------------------------------------------------------------------
     def _exit_sets(self, u: int, x: int) -> list[int]:
@@ -271,18 +288,33 @@ class CachedEvolutionHeuristic:
         heap = [(0, 0, v, x, 0)]
         counter = 1
         cache, goals, relevant_out = self.cache, self.goals, self.relevant_out
+        budget = self.label_limit if self.label_limit is not None else -1
         while heap:
+            if budget == 0:
+                # Too large to finish: every unfinished label is itself a lower bound on the routes
+                # through it (sets only grow along a route), so keep them as frontier sets. The
+                # result stays admissible (forever: the cache only adds to routes), not
+                # necessarily consistent, which the search tolerates by re-expanding states.
+                self.truncations += 1
+                for _, _, u, y, acc in heap:
+                    if acc in labels[(u, y)]:
+                        _insert_minimal(terminals, acc)
+                break
             _, _, u, y, acc = heapq.heappop(heap)
             if acc not in labels[(u, y)] or _dominated(acc, terminals):
                 continue
             if u in goals:
                 _insert_minimal(terminals, acc)
+                if acc == 0:
+                    break  # the empty set dominates everything still queued
                 continue
             if cache.is_open(u, y):
                 deps.append((u, y))
                 for s in self._exit_sets(u, y):
                     _insert_minimal(terminals, acc | s)
                 if self.suffix is None:
+                    if acc == 0:
+                        break
                     continue  # zero suffix dominates every continuation through cached edges
             for w in relevant_out[u]:
                 out = cache.get(y, u, w)
@@ -296,9 +328,11 @@ class CachedEvolutionHeuristic:
                 if not _insert_minimal(fam_n, nxt):
                     continue
                 self.labels_created += 1
+                budget -= 1
                 heapq.heappush(heap, (nxt.bit_count(), counter, w, out.next_x, nxt))
                 counter += 1
         self._memo[key] = terminals
+        self._stale.pop(key, None)
         for node in deps:
             self._deps.setdefault(node, []).append(key)
         return terminals
@@ -306,6 +340,17 @@ class CachedEvolutionHeuristic:
     def state_bound(self, v, x, z):
         risk = self.risk
         return min((risk(z | s) for s in self.frontier(v, x)), default=INF)
+
+    def quick_bound(self, v, x, z):
+        """The memoized frontier even if invalidated since (h only grows with the cache), else the
+        cache-free part (zero, or the certain bound of the combined heuristic)."""
+        fam = self._memo.get((v, x))
+        if fam is None:
+            fam = self._stale.get((v, x))
+        if fam is None:
+            return self.suffix.state_bound(v, x, z) if self.suffix is not None else self.risk(z)
+        risk = self.risk
+        return min((risk(z | s) for s in fam), default=INF)
 
     def pending_bound(self, v, x, z, edge):
         if self.suffix is None:
@@ -323,6 +368,9 @@ class MaxHeuristic:
 
     def state_bound(self, v, x, z):
         return max(p.state_bound(v, x, z) for p in self.parts)
+
+    def quick_bound(self, v, x, z):
+        return max(p.quick_bound(v, x, z) for p in self.parts)
 
     def pending_bound(self, v, x, z, edge):
         return max(p.pending_bound(v, x, z, edge) for p in self.parts)

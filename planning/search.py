@@ -69,6 +69,10 @@ class SearchOptions:
             length only breaks ties between equal-risk routes).
         frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
             replaced by their intersection (still admissible and consistent, weaker).
+        mcr_label_limit: most labels one h_MCR / combined frontier computation may create;
+            beyond it the unfinished labels become frontier sets (admissible, possibly
+            inconsistent: states are then re-expanded when reached more cheaply; counted in
+            stats.frontier_truncations). None: no limit.
         cost_mode: "full" charges A_e | B_e (CaSCo); "direct_only" charges only A_e (the
             Direct-Only Dynamic baseline; only "zero" and "mcr" are valid heuristics there,
             because certain labels hold only for objects never displaced, paid or not).
@@ -83,6 +87,7 @@ class SearchOptions:
     batch_size: int = 1
     lambda_length: float = 0.0
     frontier_cap: int = 64
+    mcr_label_limit: int | None = 2000
     cost_mode: str = "full"
     on_iteration: Callable[["SearchStats"], None] | None = None
     record_trace: bool = False
@@ -103,6 +108,9 @@ class SearchOptions:
             raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
         if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
             raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
+        if self.mcr_label_limit is not None and (int(self.mcr_label_limit) != self.mcr_label_limit
+                                                 or self.mcr_label_limit < 1):
+            raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
         if int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
             raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
 
@@ -122,6 +130,7 @@ class SearchStats:
     lazy_reevaluations: int = 0  # state entries re-pushed because their bound grew
     frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
     frontier_merges: int = 0  # certain-label frontier sets merged by the cap
+    frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
     search_time_s: float = 0.0
     simulation_time_s: float = 0.0
     heuristic_time_s: float = 0.0
@@ -333,9 +342,10 @@ class _Search:
         if name == "combined":
             h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
                                          charge="displaced" if self.full else "direct", suffix=certain,
-                                         name="combined")
+                                         name="combined", label_limit=o.mcr_label_limit)
         else:
-            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct")
+            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct",
+                                         label_limit=o.mcr_label_limit)
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
 
@@ -343,6 +353,18 @@ class _Search:
     def _state_bound(self, s: State) -> float:
         t = time.perf_counter()
         value = self.h.state_bound(*s)
+        self.stats.heuristic_time_s += time.perf_counter() - t
+        if self.trace is not None:
+            self.trace.bounds.setdefault(s, []).append(value)
+        return value
+
+    def _quick_bound(self, s: State) -> float:
+        # Cache-reading bounds are computed exactly only when an entry is popped: a state pushed
+        # but never popped (pruned at the end, out of budget) never pays for its frontier.
+        if not self.h.dynamic:
+            return self._state_bound(s)
+        t = time.perf_counter()
+        value = self.h.quick_bound(*s)
         self.stats.heuristic_time_s += time.perf_counter() - t
         if self.trace is not None:
             self.trace.bounds.setdefault(s, []).append(value)
@@ -370,7 +392,7 @@ class _Search:
         if self.start in self.goals:
             self.ub, self.best_goal = (0.0, 0.0), s0
         elif self.hlen[self.start] < INF:
-            f = self._state_bound(s0)
+            f = self._quick_bound(s0)
             if f < INF:
                 self._push(f, 0.0, 0, s0, None)
         deadline = None if o.time_budget_s is None else self.t_begin + o.time_budget_s
@@ -469,7 +491,7 @@ class _Search:
                 if self.opt.on_iteration is not None:
                     self.opt.on_iteration(self._live_stats())
             return
-        fr = self._state_bound(s2)
+        fr = self._quick_bound(s2)
         if fr < INF:
             self._push(fr, g2, 0, s2, None)
 
@@ -550,6 +572,7 @@ class _Search:
         for p in parts:
             if isinstance(p, CachedEvolutionHeuristic):
                 st.frontier_computations = p.frontier_computations
+                st.frontier_truncations = p.truncations
                 if p.suffix is not None:
                     st.frontier_merges = p.suffix.merges
             elif isinstance(p, CertainHeuristic):

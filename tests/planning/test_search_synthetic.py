@@ -126,6 +126,7 @@ def test_heuristic_is_consistent_on_every_evaluated_transition(variant):
     checked = 0
     for inst, ref, runs in suite():
         tr = runs[variant].trace
+        assert runs[variant].stats.frontier_truncations == 0  # exact frontiers: consistency is guaranteed
         for s, e, s2, f, f2 in tr.transitions:
             # h(s) <= c(s, s') + h(s')  <=>  F(s) <= F(s') (bounds on the final paid risk)
             assert f <= f2, (inst.seed, variant, s, e, s2, f, f2)
