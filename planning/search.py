@@ -22,6 +22,17 @@ distance to the goal (admissible and consistent), so ties are resolved A*-style,
 Duplicate detection is on the full state and keeps the smallest g; since g's risk part is a
 function of Z alone, "smaller g" means shorter. A state reached again more cheaply is
 re-expanded (needed only when a heuristic's value grew between two expansions).
+
+Growing heuristics (h_MCR, combined read the transition cache): a value computed earlier is
+still a lower bound after the cache grew, so entries are pushed with a cheap (possibly stale)
+bound and the exact current bound is computed when the entry is popped; if it grew, the entry
+is re-pushed instead of expanded. Optimality needs only admissibility of every stored key.
+
+Note on h_MCR in this lazy setting: a state with an unsimulated out-edge has h_MCR = 0 and its
+pending entries have f = g, exactly as under h = 0, and consistency forbids pruning any
+ancestor of such a state below UB. So h_MCR changes which *simulated* states are expanded
+but not which transitions get simulated (up to ties); the certain bound, which gives pending
+entries a positive bound without simulation, is what saves rollouts.
 """
 
 from __future__ import annotations
