@@ -1,0 +1,126 @@
+"""One planning episode end to end: goal -> roadmap -> transition model -> CaSCo search.
+
+``Planner(scene, risks, options)`` resolves the goal by IK, loads or builds the roadmap (cached),
+builds the MuJoCo transition model of the episode (X0 = the scene's arrangement) and answers
+``plan()`` for the start and ``replan(vertex, observed, paid)`` for discrepancy-triggered
+replanning. The roadmap, transition model and its cache of edge data are shared between the
+first plan and every replan of the episode.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from casco_robot.scene import Arrangement, Scene
+from planning.graph import RoadmapGraph
+from planning.roadmap import Roadmap, RoadmapParams, load_or_build
+from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.search import SearchOptions, SearchResult, casco_search
+
+GRAPH_MODES = ("routes", "roadmap")
+
+
+@dataclass
+class PlannerOptions:
+    """Options of a planning episode.
+
+    Fields:
+        graph: "routes" searches the union of the K diversified routes (the paper's setting),
+            "roadmap" the whole roadmap.
+        roadmap: PRM parameters (node count, k, routes, seed, ...).
+        rollout: transition model settings (tolerances, settling, shortcut, workers).
+        search: search settings (heuristic, budget, batch size).
+        cache_dir: where roadmaps are cached (None: never cached).
+    """
+
+    graph: str = "routes"
+    roadmap: RoadmapParams = field(default_factory=RoadmapParams)
+    rollout: RolloutOptions = field(default_factory=RolloutOptions)
+    search: SearchOptions = field(default_factory=SearchOptions)
+    cache_dir: str | None = ".casco-cache"
+    progress: bool = False
+
+
+@dataclass
+class PlanResult:
+    """A plan: the search result plus what produced it."""
+
+    search: SearchResult
+    roadmap: Roadmap
+    graph: RoadmapGraph
+    setup_time_s: float  # goal + roadmap + transition model
+
+    @property
+    def found(self) -> bool:
+        return self.search.found
+
+    @property
+    def path(self) -> list[int]:
+        return self.search.path
+
+
+class PlanningError(CascoError):
+    """The planner could not be set up (bad options, unreachable goal)."""
+
+
+class Planner:
+    """The planning episode of one scene. Call ``close()`` (or use ``with``) to stop worker processes."""
+
+    def __init__(self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None):
+        self.options = options or PlannerOptions()
+        if self.options.graph not in GRAPH_MODES:
+            raise PlanningError(f"PlannerOptions.graph {self.options.graph!r} is not one of {GRAPH_MODES}")
+        self.scene = scene
+        self.risks = np.asarray(risks, dtype=float)
+        if self.risks.shape != (len(scene.objects),):
+            raise PlanningError(f"risks has shape {self.risks.shape}, the scene has {len(scene.objects)} objects")
+        t0 = time.perf_counter()
+        if roadmap is None:
+            if self.options.cache_dir is None:
+                from planning.roadmap import build_roadmap
+
+                roadmap = build_roadmap(scene, self.options.roadmap, progress=self.options.progress)
+            else:
+                roadmap = load_or_build(scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress)
+        self.roadmap = roadmap
+        self.graph = self._graph()
+        self.model = MujocoTransitionModel(scene, roadmap.configs, self.options.rollout, start_arrangement=scene.arrangement())
+        self.setup_time_s = time.perf_counter() - t0
+
+    def _graph(self) -> RoadmapGraph:
+        """Search graph in the roadmap's own vertex numbering (so edges index ``roadmap.configs``)."""
+        rm = self.roadmap
+        if self.options.graph == "roadmap":
+            neighbors = [tuple(int(w) for w in ws) for ws in rm.neighbors]
+        else:
+            if not rm.routes:
+                raise PlanningError("the roadmap has no start-goal route: the goal is not connected to the start")
+            adj: list[set[int]] = [set() for _ in range(rm.num_vertices)]
+            for r in rm.routes:
+                for a, b in zip(r[:-1], r[1:]):
+                    adj[a].add(int(b))
+                    adj[b].add(int(a))
+            neighbors = [tuple(sorted(a)) for a in adj]
+        return RoadmapGraph.of(neighbors, edge_length=rm.edge_length)
+
+    def close(self) -> None:
+        self.model.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def plan(self, search: SearchOptions | None = None) -> PlanResult:
+        """Plan from the roadmap's start vertex and the scene's arrangement."""
+        return self.replan(self.roadmap.start, self.scene.arrangement(), 0, search)
+
+    def replan(self, vertex: int, arrangement: Arrangement, paid: int, search: SearchOptions | None = None) -> PlanResult:
+        """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced."""
+        res = casco_search(self.graph, self.model, self.risks, int(vertex), [int(g) for g in self.roadmap.goals], arrangement, paid=int(paid), options=search or self.options.search)
+        return PlanResult(res, self.roadmap, self.graph, self.setup_time_s)
