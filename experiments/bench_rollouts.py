@@ -117,6 +117,32 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
 
+def _raw_child(scene, steps, conn) -> None:
+    wall, _ = raw_steps_per_second(scene, steps)
+    conn.send_bytes(repr(wall).encode())
+    conn.close()
+
+
+def parallel_ceiling(scene: Scene, steps: int = 6000) -> float:
+    """Aggregate bare ``mj_step`` rate of two independent forked processes over that of one: what the
+    machine offers two workers right now (2.0 on two free cores; less when other work competes)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+
+    def run(n: int) -> float:
+        pipes = [ctx.Pipe(duplex=False) for _ in range(n)]
+        procs = [ctx.Process(target=_raw_child, args=(scene, steps, w)) for _, w in pipes]
+        for p in procs:
+            p.start()
+        rates = [float(r.recv_bytes().decode()) for r, _ in pipes]
+        for p in procs:
+            p.join()
+        return sum(rates)
+
+    return run(2) / run(1)
+
+
 def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]:
     """For comparison with worker processes: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
     fixed-length open-loop rollouts (trajectory then hold, ``nstep`` steps, no early stop, no checks).
@@ -212,6 +238,8 @@ def main(argv=None) -> int:
     print(f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}")
     print(f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s")
 
+    ceiling = parallel_ceiling(scene)
+    print(f"parallel ceiling now: two independent bare mj_step processes run {ceiling:.2f}x one")
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
         for e in edges:
             two._trajectory(two._edge(e))
