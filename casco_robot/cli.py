@@ -1,42 +1,271 @@
-"""The ``casco-robot`` command line. Each subcommand is a thin wrapper over a library function."""
+"""The ``casco-robot`` command line. Each subcommand is a thin wrapper over a library function.
+
+Configuration: one TOML file (``--config FILE``) whose sections fill the option dataclasses
+(``[roadmap]``, ``[rollout]``, ``[search]``, ``[planner]``, ``[executor]``, ``[pipeline]``,
+``[target]``); flags override it. ``casco-robot config`` prints every default.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from casco_robot.errors import CascoError
+from casco_robot.errors import CascoError, ConfigError
+
+DEMO_RRD = "out/demo.rrd"
+TASK_FILE = "casco-task.json"  # beside a recording: what to reach (written by `record --sim`)
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    import numpy as np
+# ----------------------------------------------------------------------------- configuration
 
-    from casco_robot.robot import default_robot
-    from casco_robot.timing import time_edge
-    from casco_robot.world import World
-    from experiments.scenarios import tabletop
 
-    t0 = time.perf_counter()
-    scene = tabletop(seed=args.seed, n_objects=args.objects)
-    robot = default_robot()
-    world = World(scene)
-    t_build = time.perf_counter() - t0
-    print(f"scene {scene.name}: {len(scene.statics)} statics, {len(scene.objects)} movable objects, goal: {scene.goal.kind} {scene.goal.target or ''}")
-    for o in scene.objects:
-        p = o.pose.position
-        print(f"  {o.name:<20} {o.label:<15} level {o.risk_level}  mass {o.mass:.2f} kg  at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f})")
-    m = world.model
-    print(f"pinocchio model: nq={robot.model.nq}, {len(robot.geom_model.geometryObjects)} collision geometries, {len(robot.geom_model.collisionPairs)} self-collision pairs (SRDF)")
-    print(f"MuJoCo world: {m.nbody} bodies, {m.ngeom} geoms, nq={m.nq}, nu={m.nu}, timestep {m.opt.timestep * 1e3:.1f} ms (built in {t_build:.2f} s)")
-    q0 = np.asarray(scene.q_start)
-    tr = time_edge(q0, q0 + 0.3, args.speed)
-    print(f"sample edge (0.3 rad per joint) at speed factor {args.speed}: {tr.duration:.3f} s")
+@dataclass
+class RunConfig:
+    """Options of one pipeline run, assembled from the defaults, a TOML file and flags."""
+
+    planner: object = None
+    executor: object = None
+    pipeline: object = None
+    target: object = None
+    demo: dict = field(default_factory=dict)
+
+    @staticmethod
+    def defaults() -> "RunConfig":
+        from casco_robot.pipeline import PipelineOptions, TargetSpec
+        from execution.executor import ExecutorOptions
+        from planning.planner import PlannerOptions
+        from planning.search import SearchOptions
+
+        popt = PlannerOptions(search=SearchOptions(heuristic="certain", time_budget_s=60.0))
+        return RunConfig(popt, ExecutorOptions(speed_factor=popt.rollout.speed_factor), PipelineOptions(), TargetSpec(), {"seed": 0, "objects": 6})
+
+
+def load_config(path: str | None) -> RunConfig:
+    from casco_robot.config import fill, load_toml, section
+
+    cfg = RunConfig.defaults()
+    if not path:
+        return cfg
+    doc = load_toml(path)
+    known = {"roadmap", "rollout", "search", "planner", "executor", "pipeline", "target", "demo"}
+    unknown = sorted(set(doc) - known)
+    if unknown:
+        raise ConfigError(f"{path}: unknown section(s) {unknown}; sections are {sorted(known)}")
+    p = cfg.planner
+    planner_top = {k: v for k, v in section(doc, "planner").items()}
+    p = fill(type(p), planner_top, "planner", base=p)
+    p = replace(p, roadmap=fill(type(p.roadmap), section(doc, "roadmap"), "roadmap", base=p.roadmap))
+    p = replace(p, rollout=fill(type(p.rollout), section(doc, "rollout"), "rollout", base=p.rollout))
+    p = replace(p, search=fill(type(p.search), section(doc, "search"), "search", base=p.search))
+    cfg.planner = p
+    cfg.executor = fill(type(cfg.executor), section(doc, "executor"), "executor", base=cfg.executor)
+    cfg.pipeline = fill(type(cfg.pipeline), section(doc, "pipeline"), "pipeline", base=cfg.pipeline)
+    cfg.target = fill(type(cfg.target), section(doc, "target"), "target", base=cfg.target)
+    d = section(doc, "demo")
+    bad = sorted(set(d) - {"seed", "objects"})
+    if bad:
+        raise ConfigError(f"[demo]: unknown key(s) {bad}; valid keys are ['objects', 'seed']")
+    cfg.demo.update(d)
+    return cfg
+
+
+def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
+    s = cfg.planner.search
+    if getattr(args, "budget", None) is not None:
+        s = replace(s, time_budget_s=args.budget)
+    if getattr(args, "heuristic", None):
+        s = replace(s, heuristic=args.heuristic)
+    rm = cfg.planner.roadmap
+    if getattr(args, "nodes", None):
+        rm = replace(rm, n_nodes=args.nodes)
+    if getattr(args, "routes", None):
+        rm = replace(rm, n_routes=args.routes)
+    cfg.planner = replace(cfg.planner, search=s, roadmap=rm, progress=not getattr(args, "quiet", False))
+    if getattr(args, "cache_dir", None):
+        cfg.planner = replace(cfg.planner, cache_dir=args.cache_dir)
+    t = cfg.target
+    if getattr(args, "target", None):
+        t = replace(t, name=args.target)
+    if getattr(args, "target_label", None):
+        t = replace(t, label=args.target_label)
+    if getattr(args, "target_point", None):
+        t = replace(t, point=tuple(args.target_point))
+    cfg.target = t
+    cfg.pipeline = replace(cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False))
+    if getattr(args, "estimator", None):
+        cfg.pipeline = replace(cfg.pipeline, estimator=args.estimator)
+    return cfg
+
+
+def _rerun(args, default_save: str | None):
+    from casco_robot.rerun_log import RerunLog, RerunTarget
+
+    spec = " ".join(args.rerun) if getattr(args, "rerun", None) else (f"save {default_save}" if default_save else None)
+    return RerunLog(RerunTarget.parse(spec))
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def demo_world(seed: int, objects: int):
+    """The embedded default: a generated tabletop scene and the simulated camera looking at it."""
+    from experiments.scenarios import tabletop_instance
+    from perception.simcamera import SimulatedCamera
+
+    return tabletop_instance(seed, objects), SimulatedCamera(seed=seed)
+
+
+def _sim_backend_factory(true_scene=None):
+    from casco_robot.pipeline import tracking_observer
+    from execution.sim_backend import SimulatedBackend
+
+    def make(perceived):
+        if true_scene is None:  # offline: the perceived scene stands in for the world
+            return SimulatedBackend(perceived)
+        return SimulatedBackend(true_scene, observer=tracking_observer(perceived, true_scene))
+
+    return make
+
+
+def _finish(result, log, rrd: str | None) -> int:
+    print()
+    print(result.summary())
+    log.close()
+    if rrd:
+        print(f"\nRerun recording saved to {rrd} (open it with: rerun {rrd})")
+    ok = result.execution is None or result.execution.reached_goal
+    return 0 if ok else 1
+
+
+def _cmd_demo(args) -> int:
+    from casco_robot.pipeline import run_pipeline
+
+    cfg = _apply_common_flags(load_config(args.config), args)
+    seed = args.seed if args.seed is not None else cfg.demo["seed"]
+    n = args.objects if args.objects is not None else cfg.demo["objects"]
+    true_scene, camera = demo_world(seed, n)
+    target = true_scene.objects[0]
+    opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
+    rrd = None if args.rerun else DEMO_RRD
+    log = _rerun(args, rrd)
+    print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
+    result = run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
+    return _finish(result, log, rrd)
+
+
+def _read_task(recording: Path) -> dict:
+    f = recording / TASK_FILE
+    if not f.is_file():
+        return {}
+    try:
+        return json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{f}: not valid JSON: {e}") from None
+
+
+def _cmd_run(args) -> int:
+    from casco_robot.pipeline import run_pipeline
+
+    cfg = _apply_common_flags(load_config(args.config), args)
+    log = _rerun(args, None)
+    if args.recording:
+        from perception.sources import RecordingSource
+
+        rec = Path(args.recording)
+        source = RecordingSource(rec)
+        task = _read_task(rec)
+        if task.get("target_point") and cfg.target.point is None and cfg.target.name is None and cfg.target.label is None:
+            cfg.pipeline = replace(cfg.pipeline, target=replace(cfg.target, point=tuple(task["target_point"])))
+        make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
+    else:
+        from perception.sources import RealSenseSource, require_realsense
+
+        require_realsense()  # a missing camera is the first thing to report
+        if not args.calibration:
+            raise ConfigError("run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)")
+        source = RealSenseSource(extrinsics_path=args.calibration)
+        make_backend = _sim_backend_factory(None)
+    if args.robot == "franka":
+        from execution.franka_backend import FrankaBackend
+
+        if not args.robot_ip:
+            raise ConfigError("--robot franka needs --robot-ip ADDRESS")
+        make_backend = lambda scene: FrankaBackend(args.robot_ip)  # noqa: E731
+    if args.plan_only:
+        make_backend = None
+    try:
+        result = run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log)
+    finally:
+        source.close()
+    if args.save_plan:
+        _save_plan(result, Path(args.save_plan))
+    return _finish(result, log, None)
+
+
+def _save_plan(result, path: Path) -> None:
+    res = result.plan.search
+    doc = {"format": "casco-plan", "version": 1, "status": res.status, "path": res.path, "cost": res.cost, "direct": res.direct, "cascade": res.cascade, "target": result.target, "objects": list(result.scene.object_names)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1))
+    print(f"plan written to {path}")
+
+
+def _cmd_record(args) -> int:
+    from perception.sources import Recorder
+
+    out = Path(args.out)
+    if args.sim:
+        from perception.simcamera import SimulatedSource
+
+        true_scene, camera = demo_world(args.seed, args.objects)
+        source = SimulatedSource(camera, true_scene, n_frames=args.frames)
+        task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label}
+    else:
+        from perception.sources import RealSenseSource
+
+        if not args.calibration:
+            raise ConfigError("record from a camera needs --calibration FILE")
+        source = RealSenseSource(extrinsics_path=args.calibration)
+        task = {"source": "realsense"}
+    rec = Recorder(out)
+    try:
+        n = rec.record(source, max_frames=args.frames)
+    finally:
+        rec.close()
+        source.close()
+    (out / TASK_FILE).write_text(json.dumps(task, indent=1))
+    print(f"recorded {n} frame(s) to {out}")
     return 0
 
 
-def _cmd_scene_export(args: argparse.Namespace) -> int:
+def _cmd_plan(args) -> int:
+    import numpy as np
+
+    from casco_robot.pipeline import assess_risk, _weights
+    from casco_robot.scene import load_scene
+    from planning.planner import Planner
+
+    cfg = _apply_common_flags(load_config(args.config), args)
+    scene = load_scene(args.scene)
+    scene, report, risks = assess_risk(scene, args.estimator or "manual,table", _weights(cfg.pipeline.weights))
+    t = time.perf_counter()
+    with Planner(scene, risks, cfg.planner) as planner:
+        res = planner.plan().search
+    st = res.stats
+    print(f"scene {scene.name}: {len(scene.objects)} objects, risks {np.round(risks, 1).tolist()}")
+    print(f"status {res.status}: path {res.path}, planned risk {res.cost:.2f}, length {res.length:.2f} rad")
+    for k, (a, b) in enumerate(zip(res.direct, res.cascade)):
+        names = lambda m: [scene.objects[i].name for i in range(len(scene.objects)) if m >> i & 1]  # noqa: E731
+        print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names(a)}  cascade {names(b)}")
+    print(f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s")
+    return 0 if res.found else 1
+
+
+def _cmd_scene_export(args) -> int:
     from casco_robot.scene import load_scene
     from casco_robot.world import build_spec
 
@@ -48,15 +277,81 @@ def _cmd_scene_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_config(args) -> int:
+    from casco_robot.config import to_toml
+
+    cfg = RunConfig.defaults()
+    p = cfg.planner
+    print("# casco-robot configuration: every section and its defaults")
+    print(to_toml({"planner": p, "roadmap": p.roadmap, "rollout": p.rollout, "search": p.search, "executor": cfg.executor, "pipeline": cfg.pipeline, "target": cfg.target}))
+    print("[demo]\nseed = 0\nobjects = 6")
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+
+
+def _add_planning_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="TOML configuration file (see `casco-robot config`)")
+    p.add_argument("--budget", type=float, help="search time budget in seconds")
+    p.add_argument("--heuristic", choices=["zero", "mcr", "certain", "max", "combined"], help="search heuristic")
+    p.add_argument("--nodes", type=int, help="roadmap nodes (paper: 1200)")
+    p.add_argument("--routes", type=int, help="diversified routes K (paper: 15)")
+    p.add_argument("--cache-dir", help="roadmap cache directory (default .casco-cache)")
+    p.add_argument("--estimator", help="risk estimator chain: table, manual, vlm, or e.g. manual,table")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _add_target_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--target", help="name of the perceived object to reach")
+    p.add_argument("--target-label", help="label of the object to reach (nearest to --target-point if several)")
+    p.add_argument("--target-point", type=float, nargs=3, metavar=("X", "Y", "Z"), help="reach the object nearest to this point (robot base frame, m)")
+
+
+def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rerun", nargs="+", metavar="MODE", help="'spawn', 'save FILE', 'connect ADDR' or 'off'")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    d = sub.add_parser("demo", help="the embedded default: a simulated tabletop scene, no camera, robot or network")
-    d.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
-    d.add_argument("--objects", type=int, default=10, help="number of movable objects (default 10)")
-    d.add_argument("--speed", type=float, default=0.5, help="speed factor of the time law, (0, 1] (default 0.5)")
+    d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")
+    d.add_argument("--seed", type=int, help="scene seed (default 0)")
+    d.add_argument("--objects", type=int, help="number of movable objects (default 6)")
+    _add_planning_flags(d)
+    _add_target_flags(d)
+    _add_rerun_flag(d)
     d.set_defaults(func=_cmd_demo)
+
+    r = sub.add_parser("run", help="perceive, assess, plan and execute from a camera or a recording")
+    src = r.add_mutually_exclusive_group(required=True)
+    src.add_argument("--camera", action="store_true", help="live RealSense camera")
+    src.add_argument("--recording", metavar="DIR", help="a recording directory (offline replay)")
+    r.add_argument("--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)")
+    r.add_argument("--robot", choices=["sim", "franka"], default="sim", help="execution backend (default sim)")
+    r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
+    r.add_argument("--frames", type=int, default=1, help="frames fused by perception (default 1)")
+    r.add_argument("--plan-only", action="store_true", help="stop after planning")
+    r.add_argument("--save-plan", metavar="FILE", help="write the plan as JSON")
+    _add_planning_flags(r)
+    _add_target_flags(r)
+    _add_rerun_flag(r)
+    r.set_defaults(func=_cmd_run)
+
+    rec = sub.add_parser("record", help="record RGB-D frames to a recording directory")
+    rec.add_argument("--out", required=True, help="new directory to write")
+    rec.add_argument("--sim", action="store_true", help="record the demo scene through the simulated camera")
+    rec.add_argument("--calibration", metavar="FILE", help="extrinsics file (camera recordings)")
+    rec.add_argument("--frames", type=int, default=1, help="frames to record (default 1)")
+    rec.add_argument("--seed", type=int, default=0, help="demo scene seed (with --sim)")
+    rec.add_argument("--objects", type=int, default=6, help="demo scene objects (with --sim)")
+    rec.set_defaults(func=_cmd_record)
+
+    pl = sub.add_parser("plan", help="plan on a scene file and print the plan")
+    pl.add_argument("scene", help="scene directory or scene.json")
+    _add_planning_flags(pl)
+    pl.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("scene", help="scene file tools")
     ssub = s.add_subparsers(dest="scene_command", required=True, metavar="SUBCOMMAND")
@@ -64,6 +359,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("scene", help="scene directory or scene.json")
     e.add_argument("--mjcf", required=True, help="output .xml path")
     e.set_defaults(func=_cmd_scene_export)
+
+    c = sub.add_parser("config", help="print the configuration sections with their defaults")
+    c.set_defaults(func=_cmd_config)
 
     for name, (_, help_text) in _delegated().items():
         sub.add_parser(name, help=help_text, add_help=False)  # listed in --help; parsed by its package

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from casco_robot.control import ArmController
 from casco_robot.errors import ConfigError
 from casco_robot.geometry import quat_multiply, yaw_quat
 from casco_robot.scene import Arrangement, Pose, Scene
@@ -133,6 +134,7 @@ class SimulatedBackend:
             self._own_contact_friction(rescaled)
         self.observer = observer
         self.data = mujoco.MjData(self.world.model)
+        self._controller = ArmController(self.world.model)
         self.reset()
 
     def _own_contact_friction(self, names: set[str]) -> None:
@@ -194,14 +196,14 @@ class SimulatedBackend:
         dt = m.opt.timestep
         n = int(np.ceil(trajectory.duration / dt - 1e-9))
         fault_step = self._fault_step(index, trajectory.duration, dt, n)
-        # Command for step k is the trajectory at the end of that step, so the arm arrives on time.
-        q_cmd = trajectory.sample(np.minimum((np.arange(n) + 1) * dt, trajectory.duration))[0] if n else np.zeros((0, 7))
+        # The planner's control law (casco_robot.control): what was predicted is what runs.
+        ctrl, q_cmd = self._controller.targets(trajectory)
         wall0, sim0 = time.perf_counter(), d.time
         limit = self.options.tracking_error_limit
         for k in range(n):
             if k == fault_step:
                 self._fault(f"injected fault {k * dt:.3f} s into trajectory #{index}")
-            d.ctrl[w.arm_actuators] = q_cmd[k]
+            d.ctrl[w.arm_actuators] = ctrl[k]
             mujoco.mj_step(m, d)
             err = np.abs(d.qpos[w.arm_qpos_adr] - q_cmd[k]).max()
             if err > limit:

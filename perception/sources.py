@@ -100,6 +100,19 @@ def _frame_from_rgbd(im, intrinsics: Intrinsics, depth_scale: float, timestamp: 
     return Frame(color.astype(np.uint8), depth_from_uint16(depth, depth_scale), intrinsics, timestamp, T)
 
 
+def require_realsense() -> list:
+    """The connected RealSense devices; CameraNotFoundError naming the problem when there are none."""
+    import open3d as o3d
+
+    devices = o3d.t.io.RealSenseSensor.enumerate_devices()
+    if not devices:
+        raise CameraNotFoundError(
+            "no RealSense camera found (Open3D RealSenseSensor.enumerate_devices() lists none): check that it is "
+            "plugged into a USB 3 port, that udev rules give you access, and that no other process holds it"
+        )
+    return devices
+
+
 class RealSenseSource:
     """Live frames from a RealSense camera, depth aligned to color.
 
@@ -111,15 +124,10 @@ class RealSenseSource:
     def __init__(self, T_base_camera=None, extrinsics_path=None, config: dict[str, str] | None = None, device_index: int = 0):
         import open3d as o3d
 
-        self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)
-        devices = o3d.t.io.RealSenseSensor.enumerate_devices()
-        if not devices:
-            raise CameraNotFoundError(
-                "no RealSense camera found (Open3D RealSenseSensor.enumerate_devices() lists none): check that it is "
-                "plugged into a USB 3 port, that udev rules give you access, and that no other process holds it"
-            )
+        devices = require_realsense()
         if not (config and "serial" in config) and not 0 <= device_index < len(devices):
             raise CameraNotFoundError(f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected")
+        self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)  # after the device check: a missing camera is the first thing to report
         self._sensor = o3d.t.io.RealSenseSensor()
         try:
             self._sensor.init_sensor(o3d.t.io.RealSenseSensorConfig(config or {}), device_index, "")

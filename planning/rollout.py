@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casco_robot.control import ArmController
 from casco_robot.errors import CascoError
 from casco_robot.geometry import normalize_quaternion
 from casco_robot.scene import Arrangement, Scene
@@ -176,10 +177,7 @@ class MujocoTransitionModel:
         n_robot = int(w.geom_is_robot.sum())
         if not w.geom_is_robot[:n_robot].all():
             raise RolloutError("world layout: robot geoms must have the lowest geom ids")
-        kp = m.actuator_gainprm[:7, 0]
-        kv = -m.actuator_biasprm[:7, 2]
-        self._kp, self._kv = kp.copy(), kv.copy()
-        self._id_model = self._id_data = None
+        self._controller = ArmController(m, self.options.feedforward)
         self._warned_free = False
         self._R = self.sweep.deviation_weights
 
@@ -336,55 +334,8 @@ class MujocoTransitionModel:
 
     def _trajectory(self, ed: _EdgeData) -> None:
         """The edge's control sequence, built on first rollout (shortcut and certain labels need only the sweep)."""
-        q_u, q_v = ed.configs[0], ed.q_end
-        traj = time_edge(q_u, q_v, self.options.speed_factor)
-        n_steps = int(np.ceil(traj.duration / self._dt - 1e-9))
-        if n_steps:
-            # The force of step k acts from the state at t_k: its target (and feed-forward) is the
-            # reference at t_k, and the state it produces is compared with the reference at t_k+1.
-            k = np.arange(n_steps)
-            q = traj.sample(np.minimum((k + 1) * self._dt, traj.duration))[0]
-            s, sd, sdd, _ = traj.path_parameter(k * self._dt)
-            ctrl = q_u + np.outer(s, traj.delta) + self._feedforward(q_u, traj.delta, s, sd, sdd)
-        else:
-            q = ctrl = np.zeros((0, 7))
-        ed.q_cmd = np.ascontiguousarray(q)
-        ed.ctrl = np.ascontiguousarray(ctrl)
-
-    def _feedforward(self, q_u: np.ndarray, delta: np.ndarray, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray) -> np.ndarray:
-        """Offsets of the position targets that make the actuators' PD act about the reference
-        q(s) = q_u + s delta: (kv qd + tau) / kp with tau the arm's inverse dynamics. On a straight
-        joint-space path tau = M(q) delta sdd + c(q, delta) sd^2 + b delta sd (gravity is compensated),
-        so M(q) delta and c(q, delta) are evaluated at a few s and interpolated."""
-        n = len(s)
-        if not self.options.feedforward:
-            return np.zeros((n, 7))
-        mujoco = self._mujoco
-        if self._id_model is None:
-            from casco_robot.robot import mujoco_robot_spec
-
-            spec = mujoco_robot_spec()
-            spec.option.timestep = self._dt
-            self._id_model = spec.compile()
-            self._id_data = mujoco.MjData(self._id_model)
-        mi, di = self._id_model, self._id_data
-        damping = mi.dof_damping[:7]
-        nodes = np.linspace(0.0, 1.0, 17)
-        inertia, coriolis = np.empty((len(nodes), 7)), np.empty((len(nodes), 7))
-        for j, sj in enumerate(nodes):
-            di.qpos[:7] = q_u + sj * delta
-            di.qvel[:7], di.qacc[:7] = 0.0, delta
-            mujoco.mj_inverse(mi, di)
-            inertia[j] = di.qfrc_inverse[:7]
-            di.qvel[:7], di.qacc[:7] = delta, 0.0
-            mujoco.mj_inverse(mi, di)
-            coriolis[j] = di.qfrc_inverse[:7] - damping * delta
-        sc = np.clip(s, 0.0, 1.0)
-        A = np.stack([np.interp(sc, nodes, inertia[:, i]) for i in range(7)], axis=1)
-        C = np.stack([np.interp(sc, nodes, coriolis[:, i]) for i in range(7)], axis=1)
-        qd = np.outer(sd, delta)
-        tau = A * sdd[:, None] + C * (sd * sd)[:, None] + damping * qd
-        return (qd * self._kv + tau) / self._kp
+        traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
+        ed.ctrl, ed.q_cmd = self._controller.targets(traj)
 
     @property
     def shortcut_margin(self) -> float:

@@ -1,24 +1,19 @@
 """Test scene, a minimal MuJoCo rollout of the believed world and a replanner built on it.
 
-The rollout follows the planner's rollout semantics closely enough for the executor's tests:
-robot at rest at q_u, objects at rest at X, ctrl = q(t) of the shared time law at every step,
-then hold q_v until the objects settle (the same settle rule as the simulated backend).
+The prediction is the planner's MujocoTransitionModel of the believed world.
 """
 
 from __future__ import annotations
 
 import functools
 
-import mujoco
 import numpy as np
 
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Arrangement, Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace
-from casco_robot.timing import time_edge
-from casco_robot.world import World
 from execution.executor import Plan
 from execution.sim_backend import SimOptions
-from planning.transition import mask_of
+from planning.rollout import MujocoTransitionModel, RolloutOptions
 
 SPEED = 0.5
 POS_TOL, ROT_TOL = 0.01, np.radians(10.0)
@@ -57,50 +52,20 @@ def vertex_configs() -> np.ndarray:
 
 
 class Rollout:
-    """Simulate(X, e) in the believed world: (X', A_e, B_e) with displacement from the episode start x0."""
+    """Simulate(X, e) in the believed world with the planner's own transition model (same control law
+    as the simulated backend), so an unperturbed execution must match the prediction."""
 
     def __init__(self, scene: Scene, configs: np.ndarray, x0: Arrangement, options: SimOptions | None = None):
-        self.world = World(scene)
-        self.data = mujoco.MjData(self.world.model)
+        self.model = MujocoTransitionModel(scene, configs, RolloutOptions(speed_factor=SPEED, shortcut=False), start_arrangement=x0)
         self.configs = configs
         self.x0 = x0
-        self.options = options or SimOptions()
         self.calls = 0
 
     def simulate(self, x: Arrangement, u: int, v: int) -> tuple[Arrangement, int, int]:
         self.calls += 1
-        w, m, d, o = self.world, self.world.model, self.data, self.options
-        w.reset(d, self.configs[u], x)
-        tr = time_edge(self.configs[u], self.configs[v], SPEED)
-        dt = m.opt.timestep
-        n = int(np.ceil(tr.duration / dt - 1e-9))
-        q_cmd = tr.sample(np.minimum((np.arange(n) + 1) * dt, tr.duration))[0]
-        touched = np.zeros(w.num_objects, bool)
-        out = np.zeros(w.num_objects, bool)
-        start = x
-
-        def step(target):
-            d.ctrl[w.arm_actuators] = target
-            mujoco.mj_step(m, d)
-            for c in d.contact[: d.ncon]:
-                g1, g2 = c.geom1, c.geom2
-                if w.geom_is_robot[g1] and w.geom_object[g2] >= 0:
-                    touched[w.geom_object[g2]] = True
-                if w.geom_is_robot[g2] and w.geom_object[g1] >= 0:
-                    touched[w.geom_object[g1]] = True
-            out[:] |= w.get_arrangement(d).displaced_mask(self.x0, POS_TOL, ROT_TOL)
-
-        for k in range(n):
-            step(q_cmd[k])
-        dofs = w.object_dof_adr[:, None] + np.arange(6)
-        for k in range(int(round(o.settle_time / dt))):
-            step(tr.q_end)
-            if k + 1 >= int(round(o.min_hold / dt)) and np.abs(d.qvel[dofs]).max() < o.settle_speed:
-                break
-        x1 = w.get_arrangement(d)
-        moved = x1.displaced_mask(start, 1e-4, 1e-3)
-        displaced = out & moved
-        return x1, mask_of(np.nonzero(displaced & touched)[0]), mask_of(np.nonzero(displaced & ~touched)[0])
+        t = self.model.simulate(x, (u, v))
+        assert t.ok, t.failure
+        return t.arrangement, t.direct, t.cascade
 
     def plan(self, path: list[int], x: Arrangement) -> Plan:
         predicted, direct, cascade = [], [], []

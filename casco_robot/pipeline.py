@@ -1,0 +1,270 @@
+"""The pipeline: frames -> perception -> risk -> plan -> execute with replanning, one function.
+
+``run_pipeline`` is what ``casco-robot demo``, ``run --recording``, ``run --camera`` and the
+tests call. Each stage logs through the Rerun module and is timed; the result carries the
+perceived scene, the risk report, the plan and the execution report.
+
+The target object is chosen among the *perceived* objects: by name or label, or the one
+nearest to a point (the simulated demo passes the true target's position, the way a user
+would click on it).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.errors import CascoError
+from casco_robot.rerun_log import RerunLog
+from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scene import Arrangement, Goal, Scene
+
+
+class PipelineError(CascoError):
+    """A pipeline stage could not proceed (no frames, no objects, unknown target, no plan)."""
+
+
+@dataclass
+class TargetSpec:
+    """Which perceived object to reach: ``name`` or ``label`` (nearest to ``point`` among ties), or just ``point``."""
+
+    name: str | None = None
+    label: str | None = None
+    point: tuple[float, float, float] | None = None
+    standoff: float = 0.02  # m, pre-grasp distance from the object's surface
+
+    def choose(self, scene: Scene) -> str:
+        objs = scene.objects
+        if not objs:
+            raise PipelineError("perception found no movable objects, so there is no target to reach")
+        if self.name is not None:
+            if self.name not in scene.object_names:
+                raise PipelineError(f"target {self.name!r} is not among the perceived objects {list(scene.object_names)}")
+            return self.name
+        cands = objs
+        if self.label is not None:
+            cands = [o for o in objs if o.label == self.label]
+            if not cands:
+                raise PipelineError(f"no perceived object has label {self.label!r}; labels are {sorted({o.label for o in objs})}")
+        if self.point is None:
+            if len(cands) > 1 and self.label is None:
+                raise PipelineError("say which object to reach: a target name, a label or a point")
+            return cands[0].name
+        p = np.asarray(self.point, dtype=float)
+        return min(cands, key=lambda o: float(np.linalg.norm(np.asarray(o.pose.position) - p))).name
+
+
+@dataclass
+class PipelineOptions:
+    """Everything a run needs besides its frame source and backend."""
+
+    target: TargetSpec = field(default_factory=TargetSpec)
+    frames: int = 1  # frames fused by perception
+    estimator: str = "table"  # risk estimator chain, as for ``casco-robot risk``
+    weights: tuple[float, ...] = (0.0, 1.0, 3.0, 10.0, 30.0)
+    planner: object = None  # planning.planner.PlannerOptions (None: defaults)
+    executor: object = None  # execution.executor.ExecutorOptions (None: defaults)
+    execute: bool = True
+    progress: bool = True
+
+
+@dataclass
+class PipelineResult:
+    scene: Scene  # the perceived scene, risk levels applied, goal set
+    risks: np.ndarray
+    risk_report: object
+    plan: object  # planning.planner.PlanResult
+    execution: object | None  # execution.executor.ExecutionReport
+    timings: dict[str, float]
+    target: str
+
+    def summary(self) -> str:
+        """The final summary table: objects, levels, displaced (planned / realized), risk, time per stage."""
+        s = self.scene
+        res = self.plan.search
+        planned = 0
+        for a, b in zip(res.direct, res.cascade):
+            planned |= a | b
+        realized = self.execution.displaced if self.execution is not None else 0
+        rows = [f"{'object':<24} {'label':<16} {'level':>5} {'risk':>6}  {'planned':<8} {'realized':<8}"]
+        for i, o in enumerate(s.objects):
+            mark = "target" if o.name == self.target else ""
+            p = "direct" if any(d >> i & 1 for d in res.direct) else ("cascade" if planned >> i & 1 else "")
+            r = "moved" if realized >> i & 1 else ""
+            rows.append(f"{o.name:<24} {o.label:<16} {o.risk_level!s:>5} {self.risks[i]:>6.1f}  {p:<8} {r:<8} {mark}")
+        st = res.stats
+        rows.append("")
+        rows.append(f"plan: {res.status}, {len(res.path) - 1 if res.path else 0} edges, planned risk {res.cost:.1f}; {st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states")
+        if self.execution is not None:
+            e = self.execution
+            rows.append(f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, realized risk {e.realized_risk:.1f}")
+        rows.append("time per stage: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
+        return "\n".join(rows)
+
+
+def _weights(values):
+    from risk.levels import RiskWeights
+
+    return RiskWeights.from_sequence(values)
+
+
+def assess_risk(scene: Scene, estimator: str, weights):
+    """Apply the estimator chain (e.g. "table", "manual,table") and return (scene with levels, report, r)."""
+    from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
+    from risk.report import apply_report, risks_vector
+
+    chain = []
+    for kind in [k.strip() for k in estimator.split(",") if k.strip()]:
+        if kind == "table":
+            chain.append(LabelTableEstimator())
+        elif kind == "manual":
+            chain.append(ManualEstimator("default"))
+        elif kind == "vlm":
+            from risk.vlm import VLMConfig, VLMEstimator
+
+            chain.append(VLMEstimator(VLMConfig.from_env()))
+        else:
+            raise PipelineError(f"unknown risk estimator {kind!r}; use table, manual, vlm or a comma-separated chain")
+    est = chain[0] if len(chain) == 1 else FallbackChain(chain)
+    report = est.assess(scene)
+    scene = apply_report(scene, report)
+    return scene, report, risks_vector(scene, weights)
+
+
+def to_execution_plan(plan_result):
+    from execution.executor import Plan
+
+    res = plan_result.search
+    return Plan(res.path, plan_result.roadmap.configs, res.arrangements, res.direct, res.cascade, res.cost)
+
+
+def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | None, options: PipelineOptions | None = None, log: RerunLog | None = None, scene_options=None) -> PipelineResult:
+    """Run every stage. ``frames_or_source`` is a list of Frames or a FrameSource;
+    ``make_backend(perceived_scene)`` returns the robot backend (None: plan only)."""
+    from perception.scene_builder import SceneBuildOptions, build_scene
+    from perception.sources import iter_frames
+    from planning.planner import Planner, PlannerOptions
+
+    opt = options or PipelineOptions()
+    log = log or RerunLog()
+    timings: dict[str, float] = {}
+
+    t = time.perf_counter()
+    frames = list(frames_or_source) if isinstance(frames_or_source, (list, tuple)) else list(iter_frames(frames_or_source, opt.frames))
+    if not frames:
+        raise PipelineError("the frame source delivered no frames")
+    for k, f in enumerate(frames):
+        log.log_frame(k, f.color, f.depth, f.intrinsics, f.T_base_camera, f.instance_ids + 1 if f.instance_ids is not None else None)
+    sb = scene_options or SceneBuildOptions(q_start=tuple(Q_HOME.tolist()), progress=opt.progress)
+    built = build_scene(frames, sb)
+    timings["perception"] = time.perf_counter() - t
+    log.at_frame(len(frames) - 1)
+    log.log_segments(len(frames) - 1, [seg.points for seg in built.segments], [o.label for o in built.scene.objects])
+
+    t = time.perf_counter()
+    target = opt.target.choose(built.scene)
+    scene = built.scene
+    scene.goal = Goal.at_object(target, standoff=opt.target.standoff)
+    weights = _weights(opt.weights)
+    scene, report, risks = assess_risk(scene, opt.estimator, weights)
+    timings["risk"] = time.perf_counter() - t
+    log.log_scene(scene)
+
+    t = time.perf_counter()
+    popt = opt.planner or PlannerOptions(progress=opt.progress)
+    planner = Planner(scene, risks, popt)
+    try:
+        robot = default_robot()
+        rm = planner.roadmap
+        tcp = np.array([robot.fk(q)[:3, 3] for q in rm.configs])
+        log.log_roadmap(tcp, np.asarray(rm.edges()))
+        log.log_routes([tcp[np.asarray(r)] for r in rm.routes])
+        plan = _plan_with_logging(planner, log)
+        timings["planning"] = time.perf_counter() - t
+        if not plan.found:
+            raise PipelineError(f"no plan: search ended with status {plan.search.status!r} after {plan.search.stats.rollouts} rollouts")
+        log.log_path(tcp[np.asarray(plan.path)])
+        for k, x in enumerate(plan.search.arrangements):
+            log.at_search(plan.search.stats.iterations + k + 1)
+            log.log_arrangement(x)
+
+        execution = None
+        if opt.execute and make_backend is not None:
+            from execution.executor import Executor, ExecutorOptions
+
+            t = time.perf_counter()
+            backend = make_backend(scene)
+            eopt = opt.executor or ExecutorOptions(speed_factor=popt.rollout.speed_factor)
+            executor = Executor(backend, risks, scene.object_names, eopt, rerun=log, robot=robot, base_T=scene.robot_base.matrix())
+
+            def replan(vertex: int, observed: Arrangement, paid: int):
+                log.log_event(0.0, f"replanning from vertex {vertex}")
+                p = planner.replan(vertex, observed, paid)
+                return to_execution_plan(p) if p.found else None
+
+            execution = executor.run(to_execution_plan(plan), replan, start_arrangement=scene.arrangement())
+            timings["execution"] = time.perf_counter() - t
+    finally:
+        planner.close()
+    return PipelineResult(scene, risks, report, plan, execution, timings, target)
+
+
+def _plan_with_logging(planner, log: RerunLog):
+    from dataclasses import replace
+
+    base = planner.options.search
+
+    def on_iteration(stats):
+        log.log_search(stats.iterations, stats.distinct_states, stats.rollouts, stats.lower_bound, stats.upper_bound)
+        if base.on_iteration is not None:
+            base.on_iteration(stats)
+
+    return planner.plan(replace(base, on_iteration=on_iteration))
+
+
+# ----------------------------------------------------------------------------- simulated world
+
+
+def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
+    """For each perceived object, the index of the nearest true object (by position), -1 if none within 5 cm."""
+    out = np.full(len(perceived.objects), -1, dtype=int)
+    if not true.objects:
+        return out
+    tp = np.array([o.pose.position for o in true.objects])
+    for i, o in enumerate(perceived.objects):
+        d = np.linalg.norm(tp[:, :2] - np.asarray(o.pose.position)[:2], axis=1)
+        j = int(np.argmin(d))
+        if d[j] < 0.05:
+            out[i] = j
+    return out
+
+
+def tracking_observer(perceived: Scene, true: Scene):
+    """Observation of the perceived objects from a simulated true world: each perceived object moves
+    as the true object it stands for (its start pose composed with that object's motion)."""
+    from casco_robot.geometry import quat_multiply
+
+    match = match_objects(perceived, true)
+    x_p0 = perceived.arrangement()
+    x_t0 = true.arrangement()
+
+    def observe(world, data) -> Arrangement:
+        xt = world.get_arrangement(data)
+        pos = x_p0.positions.copy()
+        quat = x_p0.quaternions.copy()
+        for i, j in enumerate(match):
+            if j < 0:
+                continue
+            q0_inv = x_t0.quaternions[j] * np.array([1.0, -1.0, -1.0, -1.0])
+            dq = quat_multiply(xt.quaternions[j], q0_inv)
+            from casco_robot.geometry import quat_to_matrix
+
+            R = quat_to_matrix(dq)
+            pos[i] = xt.positions[j] + R @ (x_p0.positions[i] - x_t0.positions[j])
+            quat[i] = quat_multiply(dq, x_p0.quaternions[i])
+        return Arrangement(pos, quat)
+
+    return observe
