@@ -154,6 +154,8 @@ def _cmd_demo(args) -> int:
     log = _rerun(args, rrd)
     print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
     result = run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
+    if args.save_plan:
+        _save_plan(result, Path(args.save_plan))
     return _finish(result, log, rrd)
 
 
@@ -319,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")
     d.add_argument("--seed", type=int, help="scene seed (default 0)")
     d.add_argument("--objects", type=int, help="number of movable objects (default 6)")
+    d.add_argument("--save-plan", metavar="FILE", help="write the plan as JSON")
     _add_planning_flags(d)
     _add_target_flags(d)
     _add_rerun_flag(d)

@@ -181,9 +181,17 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
         tilt = np.degrees(np.arccos(np.clip(n[2], -1.0, 1.0)))
         if tilt <= opts.max_tilt_deg:
             on = free & (np.abs(points @ n + d) < opts.plane_distance)
-            if on.sum() >= 3:
+            # Refit until the inlier set is a fixed point: Open3D's multi-threaded RANSAC varies
+            # by ~1e-7 m between runs, the fixed point does not, so the same frames give the
+            # same scene bit for bit (and the same roadmap cache key).
+            for _ in range(8):
+                if on.sum() < 3:
+                    break
                 n, d = fit_plane(points[on])
-                on = free & (np.abs(points @ n + d) < opts.plane_distance)
+                on_next = free & (np.abs(points @ n + d) < opts.plane_distance)
+                if np.array_equal(on_next, on):
+                    break
+                on = on_next
             xy = points[on][:, :2]
             # covered area (occupied cells), not the hull: tops of several objects at one
             # height span a wide hull but cover little

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.scene import Scene, Shape
-from perception.frames import Frame, Intrinsics, check_transform
+from perception.frames import Frame, Intrinsics, check_transform, depth_from_uint16, depth_to_uint16
 
 BACKGROUND_RGB = (40, 40, 48)
 
@@ -105,6 +105,7 @@ class SimulatedCamera:
     noise: DepthNoise = field(default_factory=DepthNoise)
     seed: int = 0
     max_range: float = 6.0  # m; hits farther away are missing
+    depth_scale: float | None = 10000.0  # counts per meter of the uint16 depth a sensor delivers (None: float depth); equals the recording default, so a recorded frame is the live frame
 
     def __post_init__(self):
         self.T_base_camera = check_transform(self.T_base_camera)
@@ -156,6 +157,8 @@ class SimulatedCamera:
         color = np.clip(rgb_lut[g_idx] * shade[..., None], 0, 255).astype(np.uint8)
 
         depth = self.noise.apply(depth, self._rng)
+        if self.depth_scale is not None:
+            depth = depth_from_uint16(depth_to_uint16(depth, self.depth_scale), self.depth_scale)
         instance_ids = np.where(depth > 0, instance_ids, -1).astype(np.int32)
         labels = {i: o.label for i, o in enumerate(scene.objects)}
         return Frame(color, depth, self.intrinsics, float(timestamp), T.copy(), instance_ids, labels)
