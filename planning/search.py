@@ -61,7 +61,7 @@ from planning.transition import Edge, Transition, TransitionModel
 STATUSES = ("optimal", "budget", "no path")
 COST_MODES = ("full", "direct_only")
 
-State = tuple[int, int, int]  # (vertex, interned arrangement id, paid mask)
+State = tuple[int, int, int, int]  # (vertex, interned arrangement id, paid mask, reachable mask C)
 
 
 @dataclass
@@ -84,6 +84,15 @@ class SearchOptions:
             beyond it the unfinished labels become frontier sets (admissible, possibly
             inconsistent: states are then re-expanded when reached more cheaply; counted in
             stats.frontier_truncations). None: no limit.
+        simple_paths: routes may not revisit a roadmap vertex (the issue's optimality: the best
+            *simple* start-goal path). The state then carries C, the set of vertices reachable
+            from its vertex without revisiting (see "Simple paths" in the module docstring);
+            the search stays exact for that problem and the augmented space is finite.
+            False: walks may revisit vertices (DESIGN.md; possibly infinite zero-cost plateaus).
+        length_optimal: True returns the lexicographic optimum in (risk, length) (stops when
+            the smallest key is >= (UB risk, UB length)); False returns a risk-optimal route
+            and stops as soon as no open entry's risk bound is below UB (length then only
+            orders the search: equal-risk alternatives are not explored to prove shortness).
         cost_mode: "full" charges A_e | B_e (CaSCo); "direct_only" charges only A_e (the
             Direct-Only Dynamic baseline; only "zero" and "mcr" are valid heuristics there,
             because certain labels hold only for objects never displaced, paid or not).
@@ -100,6 +109,8 @@ class SearchOptions:
     frontier_cap: int = 64
     mcr_label_limit: int | None = 2000
     cost_mode: str = "full"
+    simple_paths: bool = False
+    length_optimal: bool = True
     on_iteration: Callable[["SearchStats"], None] | None = None
     record_trace: bool = False
     clock: Callable[[], float] = time.perf_counter
@@ -330,6 +341,11 @@ class _Search:
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
+        self.simple = bool(options.simple_paths)
+        self.goal_mask = sum(1 << g for g in goals)
+        self._reach_memo: dict[tuple[int, int], int] = {}
+        # Simple-path mode: a state's labels (C, g) per (v, X, Z), none dominating another.
+        self.labels: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
 
     def _make_heuristic(self, o: SearchOptions):
         name = o.heuristic
@@ -363,7 +379,7 @@ class _Search:
     # -- heuristic calls, timed -----------------------------------------------------------
     def _state_bound(self, s: State) -> float:
         t = time.perf_counter()
-        value = self.h.state_bound(*s)
+        value = self.h.state_bound(s[0], s[1], s[2])
         self.stats.heuristic_time_s += time.perf_counter() - t
         if self.trace is not None:
             self.trace.bounds.setdefault(s, []).append(value)
@@ -375,7 +391,7 @@ class _Search:
         if not self.h.dynamic:
             return self._state_bound(s)
         t = time.perf_counter()
-        value = self.h.quick_bound(*s)
+        value = self.h.quick_bound(s[0], s[1], s[2])
         self.stats.heuristic_time_s += time.perf_counter() - t
         if self.trace is not None:
             self.trace.bounds.setdefault(s, []).append(value)
@@ -390,7 +406,10 @@ class _Search:
     # -- main loop ---------------------------------------------------------------------------
     def run(self) -> SearchResult:
         o, st = self.opt, self.stats
-        s0: State = (self.start, self.x0, self.paid0)
+        c0 = self._reach(self.start, ((1 << self.graph.num_vertices) - 1) & ~(1 << self.start)) if self.simple else 0
+        s0: State = (self.start, self.x0, self.paid0, c0)
+        if self.simple:
+            self.labels[s0[:3]] = [(c0, 0.0)]
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
         self.expanded: dict[State, float] = {}
@@ -402,7 +421,7 @@ class _Search:
         status = None
         if self.start in self.goals:
             self.ub, self.best_goal = (0.0, 0.0), s0
-        elif self.hlen[self.start] < INF:
+        elif self.hlen[self.start] < INF and (not self.simple or c0 & self.goal_mask):
             f = self._quick_bound(s0)
             if f < INF:
                 self._push(f, 0.0, 0, s0, None)
@@ -414,7 +433,7 @@ class _Search:
                 break
             entry = heapq.heappop(self.heap)
             st.iterations += 1
-            if (entry[0], entry[1]) >= self.ub:
+            if self._beyond_ub(entry[0], entry[1]):
                 self.heap.clear()
                 break
             kind, s, g, e, fr = entry[3], entry[4], entry[5], entry[6], entry[7]
@@ -455,7 +474,7 @@ class _Search:
         else:
             sec = g + self.elen[e] + self.hlen[e[1]]
         key = (fr + self.lam * sec, sec)
-        if key >= self.ub:
+        if self._beyond_ub(key[0], key[1]):
             return  # upper-bound pruning
         self.counter += 1
         # Among equal keys prefer the newest entry (depth first): reaches an upper bound sooner.
@@ -464,14 +483,16 @@ class _Search:
     def _expand(self, s: State, g: float) -> None:
         st = self.stats
         st.expansions += 1
-        v, x, z = s
+        v, x, z, c = s
         for w in self.relevant_out[v]:
+            if self.simple and not self._may_enter(w, c):
+                continue
             e = (v, w)
             out = self.cache.get(x, v, w)
             if out is None:
                 fp = self._pending_bound(s, e)
                 if self.trace is not None:
-                    self.trace.pending.append((s, e, self.h.state_bound(*s), fp))
+                    self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), fp))
                 if fp < INF:
                     self._push(fp, g, 1, s, e)
             else:
@@ -482,16 +503,21 @@ class _Search:
     def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None:
         charged = out.direct | out.cascade if self.full else out.direct
         w = e[1]
-        s2: State = (w, out.next_x, s[2] | charged)
+        c2 = self._reach(w, s[3] & ~(1 << w)) if self.simple else 0
+        s2: State = (w, out.next_x, s[2] | charged, c2)
         g2 = g + self.elen[e]
         if self.trace is not None:
-            f2 = self.h.state_bound(*s2)
-            self.trace.transitions.append((s, e, s2, self.h.state_bound(*s), f2))
+            f2 = self.h.state_bound(s2[0], s2[1], s2[2])
+            self.trace.transitions.append((s, e, s2, self.h.state_bound(s[0], s[1], s[2]), f2))
             if pending_bound is not None:
                 self.trace.resolved.append((s, e, pending_bound, s2, f2))
-        old = self.best_g.get(s2)
-        if old is not None and g2 >= old:
-            return
+        if self.simple:
+            if not self._insert_label(s2, g2):
+                return
+        else:
+            old = self.best_g.get(s2)
+            if old is not None and g2 >= old:
+                return
         self.best_g[s2] = g2
         self.parent[s2] = (s, e)
         if w in self.goals:
@@ -516,7 +542,7 @@ class _Search:
             while len(batch) < o.batch_size and self.heap and lookahead < 8 * o.batch_size:
                 nxt = heapq.heappop(self.heap)
                 lookahead += 1
-                if (nxt[0], nxt[1]) >= self.ub:
+                if self._beyond_ub(nxt[0], nxt[1]):
                     stash.append(nxt)
                     break
                 s, g, e = nxt[4], nxt[5], nxt[6]
@@ -559,6 +585,60 @@ class _Search:
         self._record_bounds()
         if o.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
+
+    # -- simple paths ------------------------------------------------------------------------
+    def _reach(self, w: int, allowed: int) -> int:
+        """C: the vertices of ``allowed`` reachable from w by simple continuations (goals end routes,
+        so they are reached but not passed through). Completions from w are exactly the simple
+        paths from w inside C, so C (not the visited set) is what a state needs."""
+        key = (w, allowed)
+        c = self._reach_memo.get(key)
+        if c is None:
+            c, stack = 0, [w]
+            out = self.relevant_out
+            while stack:
+                u = stack.pop()
+                for y in out[u]:
+                    bit = 1 << y
+                    if allowed & bit and not c & bit:
+                        c |= bit
+                        stack.append(y)
+            self._reach_memo[key] = c
+        return c
+
+    def _may_enter(self, w: int, c: int) -> bool:
+        """w is unvisited and a goal is still reachable from it without revisiting."""
+        if not c >> w & 1:
+            return False
+        return bool(self.goal_mask >> w & 1) or bool(self._reach(w, c & ~(1 << w)) & self.goal_mask)
+
+    def _insert_label(self, s2: State, g2: float) -> bool:
+        """Dominance on (v, X, Z): a label (C, g) with C superset of C2 and g <= g2 has every completion
+        of s2 at no greater length, so s2 is dropped (exact); labels s2 dominates are retired."""
+        key = s2[:3]
+        c2 = s2[3]
+        family = self.labels.get(key)
+        if family is None:
+            self.labels[key] = [(c2, g2)]
+            return True
+        for c, g in family:
+            if c2 & ~c == 0 and g <= g2:
+                return False
+        keep = []
+        for c, g in family:
+            if c & ~c2 == 0 and g2 <= g:
+                self.best_g[(key[0], key[1], key[2], c)] = -INF  # its open entries become stale
+            else:
+                keep.append((c, g))
+        keep.append((c2, g2))
+        self.labels[key] = keep
+        return True
+
+    def _beyond_ub(self, k0: float, k1: float) -> bool:
+        """An entry with this key cannot lead to a better route than the incumbent."""
+        if self.opt.length_optimal:
+            return (k0, k1) >= self.ub
+        return k0 >= self.ub[0]
 
     # -- bookkeeping -------------------------------------------------------------------------
     def _raise_lb(self, f: float) -> None:

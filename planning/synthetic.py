@@ -446,25 +446,36 @@ def exhaustive_search(graph: RoadmapGraph, model, risks, start: int, goal: int |
 
 def simple_path_optimum(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
                         *, paid: int = 0, cost_mode: str = "full") -> float:
-    """Least pay-once risk over all *simple* start-goal paths, each simulated edge by edge (branch and bound:
-    risk never decreases along a path, so cutting partial paths at the best complete cost is exact)."""
+    """Least pay-once risk over all *simple* start-goal paths, each simulated edge by edge."""
+    return simple_path_reference(graph, model, risks, start, goal, x0, paid=paid, cost_mode=cost_mode)[0]
+
+
+def simple_path_reference(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
+                          *, paid: int = 0, cost_mode: str = "full", z: int | None = None,
+                          allowed: int | None = None) -> tuple[float, float]:
+    """Lexicographic optimum (risk, length) over the simple paths from ``start`` that enter only vertices of
+    ``allowed`` (default: all but ``start``), from arrangement ``x0`` and paid mask ``z`` (default ``paid``).
+
+    Branch and bound: risk and length never decrease along a path, so cutting a partial path at the
+    best complete (risk, length) is exact. ``risks`` are charged except for the objects in ``paid``
+    (the episode's Z0), as in the search. Routes end at the first goal vertex.
+    """
     graph = RoadmapGraph.of(graph)
     goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
     risk = RiskTable(np.asarray(risks, float), paid)
     outcomes: dict[tuple[bytes, Edge], Transition] = {}
-    best = INF
-    on_path = [False] * graph.num_vertices
+    best = (INF, INF)
+    free = [bool(allowed >> u & 1) if allowed is not None else u != start for u in range(graph.num_vertices)]
 
-    def dfs(v: int, x: Arrangement, z: int) -> None:
+    def dfs(v: int, x: Arrangement, z: int, length: float) -> None:
         nonlocal best
-        if risk(z) >= best:
+        if (risk(z), length) >= best:
             return
         if v in goals:
-            best = risk(z)
+            best = (risk(z), length)
             return
-        on_path[v] = True
         for w in graph.neighbors[v]:
-            if on_path[w]:
+            if not free[w]:
                 continue
             key = (x.key, (v, w))
             tr = outcomes.get(key)
@@ -472,8 +483,9 @@ def simple_path_optimum(graph: RoadmapGraph, model, risks, start: int, goal: int
                 tr = outcomes[key] = model.simulate(x, (v, w))
             if tr.failure is None:
                 charged = tr.direct | tr.cascade if cost_mode == "full" else tr.direct
-                dfs(w, tr.arrangement, z | charged)
-        on_path[v] = False
+                free[w] = False
+                dfs(w, tr.arrangement, z | charged, length + graph.length(v, w))
+                free[w] = True
 
-    dfs(start, x0, paid)
+    dfs(start, x0, paid if z is None else z, 0.0)
     return best

@@ -10,7 +10,7 @@ import pytest
 
 from planning.heuristics import RiskTable
 from planning.search import SearchOptions, casco_search
-from planning.synthetic import exhaustive_search, make_instance, simple_path_optimum
+from planning.synthetic import exhaustive_search, make_instance, simple_path_optimum, simple_path_reference
 
 DYNAMIC_SEEDS = range(240)
 STATIC_SEEDS = range(1000, 1060)
@@ -104,7 +104,7 @@ def test_cache_reading_heuristics_do_prune():
 
 
 def _state_key(res, s):
-    v, x, z = s
+    v, x, z = s[:3]
     return (v, res.trace.arrangements[x].key, z)
 
 
@@ -222,3 +222,93 @@ def test_certain_labels_are_sound():
                     assert label & at_start & ~tr.displaced == 0, (inst.seed, e, states)
                     checked += 1
     assert checked > 1000
+
+
+# -- simple paths: the issue's problem (no roadmap vertex revisited), against simple-path enumeration --
+
+
+@functools.cache
+def simple_suite():
+    """The same 300 instances with simple_paths=True: lexicographic reference and one traced search per variant."""
+    out = []
+    for inst, _, _ in suite():
+        ref = simple_path_reference(**inst.problem())
+        runs = {h: casco_search(**inst.problem(), options=SearchOptions(heuristic=h, simple_paths=True,
+                                                                          record_trace=True))
+                for h in VARIANTS}
+        out.append((inst, ref, runs))
+    return out
+
+
+def _is_simple(path):
+    return len(set(path)) == len(path)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_simple_paths_every_variant_returns_the_enumerated_optimum(variant):
+    for inst, (risk, length), runs in simple_suite():
+        res = runs[variant]
+        assert res.cost == risk, (inst.seed, inst.static, variant, res.cost, risk)
+        assert res.status == ("no path" if risk == np.inf else "optimal")
+        if res.found:
+            assert _is_simple(res.path), res.path
+            assert res.length == pytest.approx(length, rel=1e-12, abs=1e-12)  # lexicographic (risk, length)
+
+
+def test_simple_paths_differ_from_walks_where_revisiting_helps():
+    # The walk optimum is a lower bound; somewhere only a revisiting walk reaches it (so the two modes
+    # are different problems and both are needed).
+    differs = 0
+    for (inst, walk_ref, _), (_, (risk, _), _) in zip(suite(), simple_suite()):
+        assert risk >= walk_ref.optimum
+        differs += risk > walk_ref.optimum
+    assert differs >= 1
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_simple_paths_risk_only_stopping_keeps_the_risk_and_saves_work(variant):
+    saved = 0
+    for inst, (risk, length), runs in simple_suite()[::2]:
+        res = casco_search(**inst.problem(), options=SearchOptions(heuristic=variant, simple_paths=True,
+                                                                     length_optimal=False))
+        assert res.cost == risk, (inst.seed, variant)
+        if res.found:
+            assert _is_simple(res.path) and res.length >= length - 1e-12
+        saved += runs[variant].stats.evaluations - res.stats.evaluations
+        assert res.stats.evaluations <= runs[variant].stats.evaluations
+    assert saved > 0
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_simple_paths_heuristic_is_admissible_and_consistent(variant):
+    # F(s) <= the brute-force simple-path cost-to-go of (v, X, Z, C) at every traced state, and
+    # F(s) <= F(s') on every evaluated transition.
+    checked = 0
+    for inst, _, runs in simple_suite()[::5]:
+        res, p = runs[variant], inst.problem()
+        for s, values in res.trace.bounds.items():
+            v, x, z, c = s
+            truth = simple_path_reference(**(p | {"start": v, "x0": res.trace.arrangements[x]}), z=z, allowed=c)[0]
+            assert max(values) <= truth, (inst.seed, variant, s, values, truth)
+            checked += 1
+        for s, e, s2, f, f2 in res.trace.transitions:
+            assert f <= f2 and s2[0] not in (s[0],) and s2[3] & ~s[3] == 0  # C only shrinks
+    assert checked > 300
+
+
+def test_simple_paths_with_initial_paid_set_and_goal_sets():
+    for index in range(0, len(suite()), 7):
+        inst, problem, paid, _ = paid_and_goal_set_case(index)
+        risk, _ = simple_path_reference(**problem, paid=paid)
+        for variant in ("zero", "certain", "combined"):
+            res = casco_search(**problem, paid=paid, options=SearchOptions(heuristic=variant, simple_paths=True))
+            assert res.cost == risk, (inst.seed, variant)
+            if res.found:
+                assert res.path[-1] in problem["goal"] and _is_simple(res.path)
+
+
+def test_simple_paths_batched_evaluation_gives_the_same_optimum():
+    for inst, (risk, _), _ in simple_suite()[1::3]:
+        res = casco_search(**inst.problem(), options=SearchOptions(heuristic="certain", simple_paths=True,
+                                                                     batch_size=3, length_optimal=False))
+        assert res.cost == risk
