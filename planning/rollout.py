@@ -164,6 +164,7 @@ class MujocoTransitionModel:
         self._check_arrangement(self.start_arrangement, "start_arrangement")
         self.stats = RolloutStats()
         self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
+        self._certain_labels: dict[Edge, int] = {}  # outlives the edge cache: one int per edge
         self._pool = None
 
         n_obj = w.num_objects
@@ -246,14 +247,20 @@ class MujocoTransitionModel:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
         shrunk by the position tolerance, the rotation tolerance's chord, the largest non-failing
         robot deviation and the contact slack) that, if still within tolerance when the edge begins,
-        they must be displaced on it (or the transition fails)."""
+        they must be displaced on it (or the transition fails). The label depends only on the swept
+        set, so (u, v) and (v, u) share it: a known reverse label is reused."""
         ed = self._edge(edge)
+        if ed.certain is None:
+            rev = self._certain_labels.get((int(edge[1]), int(edge[0])))
+            if rev is not None:
+                ed.certain = rev
         if ed.certain is None:
             opt = self.options
             ed.certain = self.sweep.certain_overlaps(
                 ed.geom_pos, ed.geom_mat, self.scene.objects, self.start_arrangement,
                 erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack,
             )
+        self._certain_labels[(int(edge[0]), int(edge[1]))] = ed.certain
         return ed.certain
 
     def contact_free(self, arrangement: Arrangement, edge: Edge) -> bool:
