@@ -6,8 +6,11 @@
 - Uniform-MCR: unit object costs, static labels from X0 (exact MCR, ties by length).
 - Weighted Static MCR: the semantic weights on the same static labels.
 - Direct-Only Dynamic: the CaSCo search with simulated scene evolution charging only A_e.
-- CaSCo-Dijkstra (h = 0), CaSCo-h_MCR, and casco_fast (the max of h_MCR and the
-  certain-displacement bound, with batched evaluation on both cores).
+- CaSCo-Dijkstra (h = 0), CaSCo-h_MCR, and casco_fast (the project's fastest optimal variant,
+  ``planning.planner.FAST_HEURISTIC``, with the base options' batch size).
+
+Every search method solves the same problem as the planner's options say (by default the
+risk-optimal simple start-goal path, 300 s budget), only heuristic and cost mode differ.
 
 Static labels are geometric: the objects whose collision shapes, at X0, the robot's collision
 geometry touches (signed distance below ``label_margin``) somewhere along the commanded sweep.
@@ -22,7 +25,7 @@ import numpy as np
 
 from casco_robot.scene import Arrangement
 from planning.mcr import shortest_path, solve_mcr
-from planning.planner import Planner
+from planning.planner import FAST_HEURISTIC, Planner
 from planning.search import SearchOptions, SearchResult
 
 METHODS = (
@@ -106,7 +109,7 @@ def _search_method(planner: Planner, method: str, base: SearchOptions) -> Method
         "direct_only_dynamic": replace(base, heuristic="mcr", cost_mode="direct_only", batch_size=1),
         "casco_dijkstra": replace(base, heuristic="zero", cost_mode="full", batch_size=1),
         "casco_hmcr": replace(base, heuristic="mcr", cost_mode="full", batch_size=1),
-        "casco_fast": replace(base, heuristic="max", cost_mode="full"),
+        "casco_fast": replace(base, heuristic=FAST_HEURISTIC, cost_mode="full"),
     }[method]
     t = time.perf_counter()
     res = planner.plan(opts).search
@@ -118,7 +121,7 @@ def run_method(planner: Planner, method: str, search: SearchOptions | None = Non
     """Plan with ``method`` on the planner's roadmap/graph, start arrangement and risks."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; methods are {list(METHODS)}")
-    search = search or SearchOptions()
+    search = search or planner.options.search
     if method in ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_fast"):
         return _search_method(planner, method, search)
     t = time.perf_counter()

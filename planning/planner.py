@@ -5,6 +5,13 @@ builds the MuJoCo transition model of the episode (X0 = the scene's arrangement)
 ``plan()`` for the start and ``replan(vertex, observed, paid)`` for discrepancy-triggered
 replanning. The roadmap, transition model and its cache of edge data are shared between the
 first plan and every replan of the episode.
+
+Search defaults (``planner_search_options``): the issue's problem, i.e. risk-optimal over *simple*
+start-goal paths (no roadmap vertex revisited: the augmented space is then finite, so the
+search always terminates), risk-only stopping (length orders the search and breaks ties
+among the routes it finds, but equal-risk alternatives are not explored to prove
+shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
+``FAST_HEURISTIC`` (see its comment for the measurements behind the choice).
 """
 
 from __future__ import annotations
@@ -23,6 +30,19 @@ from planning.search import SearchOptions, SearchResult, casco_search
 
 GRAPH_MODES = ("routes", "roadmap")
 
+# The project's fastest optimal variant on the MuJoCo families (tabletop/shelf seeds 0-5, routes
+# union, simple paths, risk-only stopping). Measured: the certain bound saves rollouts only on
+# some shelf scenes, and its labels cost a sweep-overlap test per roadmap edge up front; h_MCR
+# cannot save rollouts over lazy Dijkstra (see planning/search.py) and costs frontier
+# computations. Numbers in experiments/bench_search.py --mujoco.
+FAST_HEURISTIC = "certain"
+
+
+def planner_search_options(**overrides) -> SearchOptions:
+    """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC."""
+    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0)
+    return SearchOptions(**(base | overrides))
+
 
 @dataclass
 class PlannerOptions:
@@ -33,14 +53,15 @@ class PlannerOptions:
             "roadmap" the whole roadmap.
         roadmap: PRM parameters (node count, k, routes, seed, ...).
         rollout: transition model settings (tolerances, settling, shortcut, workers).
-        search: search settings (heuristic, budget, batch size).
+        search: search settings (default ``planner_search_options()``: simple paths, risk-only
+            stopping, 300 s budget, the fastest optimal heuristic).
         cache_dir: where roadmaps are cached (None: never cached).
     """
 
     graph: str = "routes"
     roadmap: RoadmapParams = field(default_factory=RoadmapParams)
     rollout: RolloutOptions = field(default_factory=RolloutOptions)
-    search: SearchOptions = field(default_factory=SearchOptions)
+    search: SearchOptions = field(default_factory=planner_search_options)
     cache_dir: str | None = ".casco-cache"
     progress: bool = False
 
