@@ -1,0 +1,176 @@
+"""The CaSCo search on MuJoCo scenes: the paper's cascade example, variants agreeing on a 200-node roadmap
+of a 6-object shelf scene, certain-displacement labels confirmed by rollouts (the bulk of that check,
+over random tabletop edges, is tests/planning/test_rollout_soundness.py; its >= 1,000-label version
+is the slow test here)."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from casco_robot.robot import Q_HOME, default_robot
+from experiments.scenarios import category, make_object, shelf_instance
+from planning.baselines import run_method
+from planning.heuristics import HEURISTICS
+from planning.planner import Planner, PlannerOptions, planner_search_options
+from planning.roadmap import Roadmap, RoadmapParams
+from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.transition import bits
+from risk.levels import RiskWeights
+from tests.planning.test_rollout import Z_PUSH, scene_of, tcp_down
+
+W = RiskWeights()
+
+
+def hand_roadmap(configs: np.ndarray, edges, start: int, goal: int) -> Roadmap:
+    """A Roadmap over hand-chosen IK vertices (joint-space edge lengths), every edge listed once."""
+    n = len(configs)
+    adj: list[list[int]] = [[] for _ in range(n)]
+    for u, v in edges:
+        adj[u].append(v)
+        adj[v].append(u)
+    neighbors = [np.array(sorted(a), dtype=int) for a in adj]
+    lengths = [np.array([float(np.linalg.norm(configs[u] - configs[v])) for v in nb]) for u, nb in enumerate(neighbors)]
+    return Roadmap(configs, neighbors, lengths, start, np.array([goal]), [], RoadmapParams(), "hand-made")
+
+
+@functools.cache
+def cascade_scene():
+    """The paper's cascade example. A low-risk box (risk w[1]) stands in front of a fragile wine glass
+    (risk w[3]). Both routes from the start (TCP at table height, 11 cm before the box) directly touch
+    the box: route A (0-1-2-7, shorter) pushes it along +y into the glass, route B (0-3-4-5-6-7) goes
+    around and pushes it along +x, away from the glass. Vertices are IK solutions of TCP positions."""
+    rob = default_robot()
+
+    def ik(p, seed):
+        return rob.ik(tcp_down(p), seeds=[seed])
+
+    box = make_object("box", category("cardboard box"), 0.5, -0.05)
+    glass = make_object("glass", category("wine glass"), 0.5, 0.12)
+    scene = scene_of([box, glass])
+    q0 = ik((0.5, -0.16, Z_PUSH), Q_HOME)
+    q1 = ik((0.5, 0.03, Z_PUSH), q0)  # A: push the box 8 cm along +y, into the glass
+    q2 = ik((0.5, 0.03, 0.30), q1)
+    q3 = ik((0.36, -0.16, Z_PUSH), q0)  # B: around the box ...
+    q4 = ik((0.36, -0.05, Z_PUSH), q3)
+    q5 = ik((0.56, -0.05, Z_PUSH), q4)  # ... and push it along +x
+    q6 = ik((0.56, -0.05, 0.30), q5)
+    q7 = ik((0.5, 0.0, 0.40), q2)
+    configs = np.array([q0, q1, q2, q3, q4, q5, q6, q7])
+    edges = [(0, 1), (1, 2), (2, 7), (0, 3), (3, 4), (4, 5), (5, 6), (6, 7)]
+    risks = np.array([W[1], W[3]])
+    return scene, hand_roadmap(configs, edges, 0, 7), risks
+
+
+ROUTE_A, ROUTE_B = [0, 1, 2, 7], [0, 3, 4, 5, 6, 7]
+
+
+@pytest.fixture(scope="module")
+def cascade_planner():
+    scene, roadmap, risks = cascade_scene()
+    with Planner(scene, risks, PlannerOptions(graph="roadmap", cache_dir=None), roadmap=roadmap) as pl:
+        yield pl
+
+
+def test_cascade_example_physics_as_described(cascade_planner):
+    # Route A: the box is displaced directly and the glass through the cascade; route B touches only the box.
+    model, x0 = cascade_planner.model, cascade_planner.scene.arrangement()
+    for route, expect_cascade in ((ROUTE_A, 0b10), (ROUTE_B, 0)):
+        x, direct, cascade = x0, 0, 0
+        for e in zip(route, route[1:]):
+            tr = model.simulate(x, e)
+            assert tr.ok, (e, tr.failure, tr.detail)
+            x, direct, cascade = tr.arrangement, direct | tr.direct, cascade | tr.cascade
+        assert direct == 0b01 and cascade == expect_cascade, (route, direct, cascade)
+    lengths = [sum(cascade_planner.graph.length(u, w) for u, w in zip(r, r[1:])) for r in (ROUTE_A, ROUTE_B)]
+    assert lengths[0] < lengths[1]  # the cascading route is the shorter one
+
+
+@pytest.mark.parametrize("heuristic", HEURISTICS)
+def test_casco_takes_the_route_without_the_cascade(cascade_planner, heuristic):
+    res = cascade_planner.plan(planner_search_options(heuristic=heuristic)).search
+    assert res.status == "optimal" and res.path == ROUTE_B
+    assert res.cost == res.risk == W[1] and all(c == 0 for c in res.cascade)
+
+
+def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
+    base = planner_search_options(length_optimal=True)  # equal planned costs: the shorter route wins the tie
+    direct = run_method(cascade_planner, "direct_only_dynamic", base)
+    assert direct.status == "optimal" and direct.path == ROUTE_A
+    assert direct.planned_cost == W[1]  # it charges only the box on either route ...
+    assert direct.search.risk == W[1] + W[3]  # ... and its route knocks the glass over through the box
+    for method in ("casco_dijkstra", "casco_hmcr", "casco_fast"):
+        res = run_method(cascade_planner, method, base)
+        assert res.path == ROUTE_B and res.planned_cost == W[1], method
+
+
+# -- a shelf scene (6 objects) on a 200-node roadmap (search graph: the union of its 15 routes) -------
+
+
+@pytest.fixture(scope="module")
+def shelf_planner(tmp_path_factory):
+    scene = shelf_instance(7)  # optimum 10 (a glass bottle), about 25 rollouts per variant
+    risks = np.array([W[o.risk_level] for o in scene.objects])
+    opts = PlannerOptions(roadmap=RoadmapParams(n_nodes=200), cache_dir=str(tmp_path_factory.mktemp("roadmaps")))
+    with Planner(scene, risks, opts) as pl:
+        yield pl
+
+
+def test_shelf_scene_all_variants_return_the_same_risk(shelf_planner):
+    pl = shelf_planner
+    assert 5 <= len(pl.scene.objects) <= 8 and pl.roadmap.num_vertices >= 200
+    results = {}
+    for h in HEURISTICS:
+        results[h] = pl.plan(planner_search_options(heuristic=h, time_budget_s=120.0)).search
+    results["certain, batch 3"] = pl.plan(planner_search_options(heuristic="certain", batch_size=3)).search
+    results["zero, length-optimal"] = pl.plan(planner_search_options(heuristic="zero", length_optimal=True)).search
+    costs = {k: r.cost for k, r in results.items()}
+    assert all(r.status == "optimal" for r in results.values()), {k: r.status for k, r in results.items()}
+    assert len(set(costs.values())) == 1, costs
+    for r in results.values():
+        assert len(set(r.path)) == len(r.path)  # simple paths
+        assert r.path[0] == pl.roadmap.start and pl.roadmap.is_goal(r.path[-1])
+    # replaying the route through the model reproduces its reported risk
+    r = results["certain"]
+    x, paid = pl.scene.arrangement(), 0
+    for e in zip(r.path, r.path[1:]):
+        tr = pl.model.simulate(x, e)
+        assert tr.ok
+        x, paid = tr.arrangement, paid | tr.displaced
+    assert sum(pl.risks[i] for i in bits(paid)) == r.cost
+
+
+def certain_labels_confirmed(scene, configs, edges, workers=2) -> tuple[int, int, list]:
+    """Roll out every edge with a certain label from X0: (labels, labels on successful rollouts, violations)."""
+    with MujocoTransitionModel(scene, configs, RolloutOptions(shortcut=False, workers=workers)) as tm:
+        labelled = [(e, tm.certain_direct(e)) for e in edges]
+        labelled = [(e, c) for e, c in labelled if c]
+        x0 = scene.arrangement()
+        results = tm.simulate_batch([(x0, e) for e, _ in labelled])
+    labels = [(e, i, r) for (e, c), r in zip(labelled, results) for i in bits(c)]
+    bad = [(e, i, r.failure) for e, i, r in labels if r.ok and not r.displaced >> i & 1]
+    return len(labels), sum(r.ok for _, _, r in labels), bad
+
+
+def test_certain_labels_of_the_search_graph_confirmed_by_rollouts(shelf_planner):
+    # The labels the certain heuristic used on this scene (both directions of every searched edge).
+    pl = shelf_planner
+    n, ok, bad = certain_labels_confirmed(pl.scene, pl.roadmap.configs, list(pl.graph.edges()))
+    assert bad == [] and n > 0, (n, ok, bad)
+
+
+@pytest.mark.slow
+def test_certain_labels_confirmed_by_rollouts_over_1000_labels():
+    # Random short edges in a cluttered tabletop (the rollout soundness test's generator), enough of
+    # them for >= 1,000 (edge, object) labels; every label on a successful rollout is displaced.
+    from experiments.bench_rollouts import random_edges
+    from experiments.scenarios import tabletop
+
+    scene = tabletop(seed=3, n_objects=8)
+    configs, edges = random_edges(scene, n_vertices=200, n_edges=2500, seed=3)
+    n, ok, bad = certain_labels_confirmed(scene, configs, edges)
+    print(f"certain labels: {n}, on successful rollouts: {ok}, violated: {len(bad)}")
+    assert bad == [] and n >= 1000, (n, ok, bad[:5])
