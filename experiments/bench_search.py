@@ -1,13 +1,20 @@
 """Benchmark of the CaSCo search variants: planning time, distinct states, rollouts per variant.
 
     python -m experiments.bench_search [--instances 200] [--static 50] [--variants zero,mcr,...]
-                                       [--batch 1] [--delay 0.0]
+                                       [--batch 1] [--delay 0.0] [--simple] [--risk-only]
+    python -m experiments.bench_search --instances 0 --static 0 --mujoco tabletop,shelf --seeds 0-5
+                                       [--budget 300] [--workers 1] [--nodes 1200] [--cache-dir DIR]
 
 The suite is a list of *problems* (dicts with graph, model, risks, start, goal, x0, name), so
 any transition model can be benchmarked: today the seeded synthetic worlds, later MuJoCo
 scenes through :func:`run_suite` with problems built from a roadmap and the rollout model.
 ``--delay`` makes every transition cost real seconds (a stand-in for physics), which shows
 how planning time follows rollouts when simulation dominates.
+
+``--mujoco`` runs the planner's problem (experiments.scenarios families, roadmap cached in
+``--cache-dir``, union of the K routes, simple paths, risk-only stopping unless overridden)
+with a fresh transition model per (scene, variant), so every variant pays its own edge
+preparation and certain labels; time is ``Planner.plan`` wall time (roadmap loading excluded).
 """
 
 from __future__ import annotations
@@ -41,8 +48,16 @@ def synthetic_problems(dynamic: int, static: int, seed0: int = 0, delay: float =
     return out
 
 
+def _row(name: str, res, wall: float) -> dict:
+    st = res.stats
+    return dict(name=name, status=res.status, cost=res.cost, time_s=wall, search_s=st.search_time_s,
+                sim_s=st.simulation_time_s, heur_s=st.heuristic_time_s, states=st.distinct_states,
+                rollouts=st.rollouts, shortcuts=st.shortcuts, evaluations=st.evaluations)
+
+
 def run_suite(problems: Iterable[dict], variants: Sequence[str], *, batch_size: int = 1,
-              time_budget_s: float | None = None) -> dict[str, list[dict]]:
+              time_budget_s: float | None = None, simple_paths: bool = False,
+              length_optimal: bool = True) -> dict[str, list[dict]]:
     """Run every variant on every problem; one row of numbers per (variant, problem)."""
     rows: dict[str, list[dict]] = {v: [] for v in variants}
     for p in problems:
@@ -50,13 +65,45 @@ def run_suite(problems: Iterable[dict], variants: Sequence[str], *, batch_size: 
         for v in variants:
             t = time.perf_counter()
             res = casco_search(**args, paid=p.get("paid", 0),
-                               options=SearchOptions(heuristic=v, batch_size=batch_size, time_budget_s=time_budget_s))
-            wall = time.perf_counter() - t
-            st = res.stats
-            rows[v].append(dict(name=p.get("name", ""), status=res.status, cost=res.cost, time_s=wall,
-                                search_s=st.search_time_s, sim_s=st.simulation_time_s, heur_s=st.heuristic_time_s,
-                                states=st.distinct_states, rollouts=st.rollouts, shortcuts=st.shortcuts,
-                                evaluations=st.evaluations))
+                               options=SearchOptions(heuristic=v, batch_size=batch_size, time_budget_s=time_budget_s,
+                                                     simple_paths=simple_paths, length_optimal=length_optimal))
+            rows[v].append(_row(p.get("name", ""), res, time.perf_counter() - t))
+    return rows
+
+
+def run_mujoco(family: str, seeds: Sequence[int], variants: Sequence[str], *, batch_size: int = 1,
+               time_budget_s: float | None = 300.0, workers: int = 1, n_nodes: int | None = None,
+               cache_dir: str | None = ".casco-cache", simple_paths: bool = True, length_optimal: bool = False,
+               log=print) -> dict[str, list[dict]]:
+    """The planner on ``family`` scenes (tabletop | shelf) per seed, every variant with a fresh model."""
+    from experiments.scenarios import shelf_instance, tabletop_instance
+    from planning.planner import Planner, PlannerOptions, planner_search_options
+    from planning.roadmap import RoadmapParams
+    from planning.rollout import RolloutOptions
+    from risk.levels import RiskWeights
+
+    make = {"tabletop": tabletop_instance, "shelf": shelf_instance}.get(family)
+    if make is None:
+        raise SystemExit(f"unknown MuJoCo family {family!r} (tabletop, shelf)")
+    weights = RiskWeights()
+    rows: dict[str, list[dict]] = {v: [] for v in variants}
+    for seed in seeds:
+        scene = make(seed)
+        risks = np.array([weights[o.risk_level] for o in scene.objects])
+        params = RoadmapParams() if n_nodes is None else RoadmapParams(n_nodes=n_nodes)
+        opts = PlannerOptions(roadmap=params, rollout=RolloutOptions(workers=workers), cache_dir=cache_dir)
+        roadmap = None
+        for v in variants:
+            with Planner(scene, risks, opts, roadmap=roadmap) as planner:
+                roadmap = planner.roadmap
+                search = planner_search_options(heuristic=v, batch_size=batch_size, time_budget_s=time_budget_s,
+                                                simple_paths=simple_paths, length_optimal=length_optimal)
+                t = time.perf_counter()
+                res = planner.plan(search).search
+                row = _row(f"{family}-{seed}", res, time.perf_counter() - t)
+            rows[v].append(row)
+            log(f"  {row['name']:<12} {v:<9} {row['status']:<8} cost {row['cost']:<6} {row['time_s']:7.2f} s "
+                f"rollouts {row['rollouts']:4d} shortcuts {row['shortcuts']:4d} states {row['states']:5d}")
     return rows
 
 
@@ -68,7 +115,7 @@ def summarize(rows: dict[str, list[dict]]) -> str:
     for v, rs in rows.items():
         med = lambda key: statistics.median(r[key] for r in rs)  # noqa: E731
         solved = sum(r["status"] == "optimal" and np.isfinite(r["cost"]) for r in rs)
-        lines.append(f"{v:<10}{solved:>8}{1e3 * med('time_s'):>10.2f}{1e3 * med('search_s'):>10.2f}"
+        lines.append(f"{v:<10}{solved:>8}{1e3 * med('time_s'):>10.1f}{1e3 * med('search_s'):>10.2f}"
                      f"{1e3 * med('heur_s'):>9.2f}{med('states'):>8.1f}{med('rollouts'):>9.1f}{med('shortcuts'):>9.1f}"
                      f"{sum(r['evaluations'] for r in rs):>10d}{sum(r['time_s'] for r in rs):>9.2f}")
     names = list(rows)
@@ -87,19 +134,44 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--delay", type=float, default=0.0, help="seconds each transition costs (real sleep)")
     ap.add_argument("--vertices", default="8,14", help="roadmap size range lo,hi")
     ap.add_argument("--objects", default="3,6", help="object count range lo,hi")
-    ap.add_argument("--budget", type=float, default=None, help="time budget per search (s)")
+    ap.add_argument("--budget", type=float, default=None, help="time budget per search (s; MuJoCo default 300)")
+    ap.add_argument("--simple", action="store_true", help="synthetic: simple paths only (the planner's problem)")
+    ap.add_argument("--risk-only", action="store_true", help="synthetic: stop on risk alone (length_optimal=False)")
+    ap.add_argument("--mujoco", default="", help="comma list of MuJoCo families (tabletop, shelf)")
+    ap.add_argument("--seeds", default="0-5", help="MuJoCo seeds: 'a-b' or a comma list")
+    ap.add_argument("--workers", type=int, default=1, help="MuJoCo: rollout processes (use with --batch > 1)")
+    ap.add_argument("--nodes", type=int, default=None, help="MuJoCo: roadmap nodes (default: the roadmap's 1200)")
+    ap.add_argument("--cache-dir", default=".casco-cache", help="MuJoCo: roadmap cache directory")
+    ap.add_argument("--walks", action="store_true", help="MuJoCo: allow revisits (default simple paths)")
+    ap.add_argument("--length-optimal", action="store_true", help="MuJoCo: lexicographic (risk, length) stopping")
     args = ap.parse_args(argv)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     rng_pair = lambda text: tuple(int(t) for t in text.split(","))  # noqa: E731
     problems = synthetic_problems(args.instances, args.static, args.seed0, args.delay,
                                   rng_pair(args.vertices), rng_pair(args.objects))
     parts = {"dynamic": problems[:args.instances], "static": problems[args.instances:]}
-    rows = {label: run_suite(subset, variants, batch_size=args.batch, time_budget_s=args.budget)
+    rows = {label: run_suite(subset, variants, batch_size=args.batch, time_budget_s=args.budget,
+                             simple_paths=args.simple, length_optimal=not args.risk_only)
             for label, subset in parts.items() if subset}
-    rows["all"] = {v: [r for part in rows.values() for r in part[v]] for v in variants}
+    if rows:
+        rows["all"] = {v: [r for part in rows.values() for r in part[v]] for v in variants}
+    mode = f"batch {args.batch}, {'simple paths' if args.simple else 'walks'}, {'risk-only' if args.risk_only else 'lexicographic'}"
     for label, table in rows.items():
-        print(f"\n== synthetic {label} (batch {args.batch}, delay {args.delay} s) ==")
+        print(f"\n== synthetic {label} ({mode}, delay {args.delay} s) ==")
         print(summarize(table))
+    if args.mujoco:
+        if "-" in args.seeds:
+            lo, hi = (int(t) for t in args.seeds.split("-"))
+            seeds = list(range(lo, hi + 1))
+        else:
+            seeds = [int(t) for t in args.seeds.split(",")]
+        for family in [f.strip() for f in args.mujoco.split(",") if f.strip()]:
+            print(f"\n== MuJoCo {family} seeds {seeds} (batch {args.batch}, workers {args.workers}) ==", flush=True)
+            table = run_mujoco(family, seeds, variants, batch_size=args.batch,
+                               time_budget_s=300.0 if args.budget is None else args.budget, workers=args.workers,
+                               n_nodes=args.nodes, cache_dir=args.cache_dir, simple_paths=not args.walks,
+                               length_optimal=args.length_optimal)
+            print(summarize(table))
     return 0
 
 
