@@ -28,6 +28,25 @@ still a lower bound after the cache grew, so entries are pushed with a cheap (po
 bound and the exact current bound is computed when the entry is popped; if it grew, the entry
 is re-pushed instead of expanded. Optimality needs only admissibility of every stored key.
 
+Simple paths (``simple_paths=True``, the planner's default and the issue's definition of
+optimality): a route may not revisit a roadmap vertex. Revisits make the augmented space
+infinite on real scenes (zero-weight objects and already-paid objects can be pushed for free,
+so cycles give ever-new arrangements at equal cost). The state becomes (v, X, Z, C) where C is
+the set of vertices reachable from v without revisiting (goals end routes, so they are not
+passed through). The completions of a state are exactly the simple paths from v inside C, so
+C replaces the visited set without loss, and it is exact to
+- prune a successor w whose C' = reach(w, C - {w}) contains no goal (a dead end),
+- drop (v, X, Z, C2) at length g2 when (v, X, Z, C1) was reached with C1 a superset of C2 and
+  g1 <= g2 (every completion of the first is one of the second at no greater length).
+Every heuristic here ignores C (a relaxation: more routes), so it stays admissible and
+consistent. Tests compare both modes with their brute force (walks: exhaustive search over
+the augmented space; simple paths: enumeration of simple paths).
+
+Risk-only stopping (``length_optimal=False``): stop when the smallest risk bound in the open
+list is >= the incumbent's risk. The route is risk-optimal; the length part of the key only
+orders the search. This avoids proving that no equal-risk route is shorter, which on MuJoCo
+scenes (many zero-risk detours) costs most of the rollouts of a lexicographic search.
+
 Note on h_MCR in this lazy setting: a state with an unsimulated out-edge has h_MCR = 0 and its
 pending entries have f = g, exactly as under h = 0, and consistency forbids pruning any
 ancestor of such a state below UB. So h_MCR changes which *simulated* states are expanded
@@ -71,7 +90,11 @@ class SearchOptions:
     Fields:
         heuristic: "zero" (CaSCo-Dijkstra), "mcr" (the paper's h_MCR), "certain" (certain-
             displacement bound, no simulation), "max" (max of mcr and certain), "combined"
-            (this project's bound: cached evolution charging A|B, certain suffix).
+            (this project's bound: cached evolution charging A|B, certain suffix). The project's
+            fastest optimal variant on MuJoCo scenes is ``planning.planner.FAST_HEURISTIC``; the
+            planner's defaults are ``planning.planner.planner_search_options()``. These
+            dataclass defaults (walks, lexicographic stopping, no budget) are the reference
+            problem of the synthetic exactness tests.
         time_budget_s: wall-clock budget (None: unlimited). When exhausted the best route found
             so far is returned with status "budget". A simulation already started finishes.
         batch_size: pending transitions simulated per ``model.simulate_batch`` call; the

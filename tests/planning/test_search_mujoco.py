@@ -162,15 +162,46 @@ def test_certain_labels_of_the_search_graph_confirmed_by_rollouts(shelf_planner)
     assert bad == [] and n > 0, (n, ok, bad)
 
 
+def pushes_through_objects(scene, n_edges: int, seed: int) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Edges that drive the hand through an object: the TCP (pointing down, 2-5 cm above the table) starts
+    12 cm from a random object's centre and ends 0-3 cm past it, offset sideways by up to 2 cm.
+    Returns (vertex configs, edges); each edge has its own two vertices."""
+    from casco_robot.errors import CascoError
+
+    rng = np.random.default_rng(seed)
+    rob = default_robot()
+    configs, edges = [], []
+    while len(edges) < n_edges:
+        obj = scene.objects[int(rng.integers(len(scene.objects)))]
+        c = np.asarray(obj.pose.position)
+        a = rng.uniform(0, 2 * np.pi)
+        d, side = np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0])
+        z = np.array([0.0, 0.0, rng.uniform(0.02, 0.05) - c[2]])
+        off = rng.uniform(-0.02, 0.02) * side
+        try:
+            q0 = rob.ik(tcp_down(c - 0.12 * d + off + z), seeds=[Q_HOME])
+            q1 = rob.ik(tcp_down(c + rng.uniform(0.0, 0.03) * d + off + z), seeds=[q0])
+        except CascoError:
+            continue
+        if np.abs(q1 - q0).max() > 0.5:  # a branch switch, not a short push
+            continue
+        configs += [q0, q1]
+        edges.append((len(configs) - 2, len(configs) - 1))
+    return np.array(configs), edges
+
+
 @pytest.mark.slow
 def test_certain_labels_confirmed_by_rollouts_over_1000_labels():
-    # Random short edges in a cluttered tabletop (the rollout soundness test's generator), enough of
-    # them for >= 1,000 (edge, object) labels; every label on a successful rollout is displaced.
-    from experiments.bench_rollouts import random_edges
+    # Pushes through the objects of cluttered tabletops, enough for >= 1,000 (edge, object) labels; every
+    # label on a successful rollout is displaced (a failed rollout is allowed by the label's definition).
     from experiments.scenarios import tabletop
 
-    scene = tabletop(seed=3, n_objects=8)
-    configs, edges = random_edges(scene, n_vertices=200, n_edges=2500, seed=3)
-    n, ok, bad = certain_labels_confirmed(scene, configs, edges)
-    print(f"certain labels: {n}, on successful rollouts: {ok}, violated: {len(bad)}")
-    assert bad == [] and n >= 1000, (n, ok, bad[:5])
+    total, on_success = 0, 0
+    for seed in (3, 4, 5):
+        scene = tabletop(seed=seed, n_objects=8)
+        configs, edges = pushes_through_objects(scene, 650, seed)
+        n, ok, bad = certain_labels_confirmed(scene, configs, edges)
+        assert bad == [], (seed, bad[:5])
+        total, on_success = total + n, on_success + ok
+    print(f"certain labels: {total}, on successful rollouts: {on_success}, violated: 0")
+    assert total >= 1000 and on_success >= 300, (total, on_success)
