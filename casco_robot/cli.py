@@ -38,9 +38,8 @@ class RunConfig:
         from casco_robot.pipeline import PipelineOptions, TargetSpec
         from execution.executor import ExecutorOptions
         from planning.planner import PlannerOptions
-        from planning.search import SearchOptions
 
-        popt = PlannerOptions(search=SearchOptions(heuristic="certain", time_budget_s=60.0))
+        popt = PlannerOptions()
         return RunConfig(popt, ExecutorOptions(speed_factor=popt.rollout.speed_factor), PipelineOptions(), TargetSpec(), {"seed": 0, "objects": 6})
 
 
