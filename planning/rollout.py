@@ -165,6 +165,7 @@ class MujocoTransitionModel:
         self.stats = RolloutStats()
         self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
         self._certain_labels: dict[Edge, int] = {}  # outlives the edge cache: one int per edge
+        self._object_bounds: np.ndarray | None = None  # largest vertex distance from each object's origin
         self._pool = None
 
         n_obj = w.num_objects
@@ -256,10 +257,23 @@ class MujocoTransitionModel:
                 ed.certain = rev
         if ed.certain is None:
             opt = self.options
-            ed.certain = self.sweep.certain_overlaps(
-                ed.geom_pos, ed.geom_mat, self.scene.objects, self.start_arrangement,
-                erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack,
-            )
+            # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
+            # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
+            x0 = self.start_arrangement
+            if self._object_bounds is None:
+                self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects])
+            rb = self.model.geom_rbound[self.sweep.robot_geoms]
+            gap = np.linalg.norm(ed.geom_pos[:, :, None, :] - x0.positions[None, None], axis=-1) - rb[None, :, None]
+            near = np.nonzero((gap < self._object_bounds[None, None, :]).any(axis=(0, 1)))[0]
+            ed.certain = 0
+            if len(near):
+                sub = self.sweep.certain_overlaps(
+                    ed.geom_pos, ed.geom_mat, [self.scene.objects[i] for i in near], Arrangement(x0.positions[near], x0.quaternions[near]),
+                    erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack,
+                )
+                for k, i in enumerate(near):
+                    if sub >> k & 1:
+                        ed.certain |= 1 << int(i)
         self._certain_labels[(int(edge[0]), int(edge[1]))] = ed.certain
         return ed.certain
 
