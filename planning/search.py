@@ -98,7 +98,9 @@ class SearchOptions:
         time_budget_s: wall-clock budget (None: unlimited). When exhausted the best route found
             so far is returned with status "budget". A simulation already started finishes.
         batch_size: pending transitions simulated per ``model.simulate_batch`` call; the
-            extra ones are the next best pending entries. The optimal cost does not change.
+            extra ones are the next best pending entries (with a cache-free heuristic the
+            search works ahead in key order, expanding states, to find them). The optimal
+            cost does not change.
         lambda_length: weight of the secondary path-length term J + lambda * L (default 0:
             length only breaks ties between equal-risk routes).
         frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
@@ -569,10 +571,28 @@ class _Search:
                     stash.append(nxt)
                     break
                 s, g, e = nxt[4], nxt[5], nxt[6]
-                if (nxt[3] == 1 and g <= self.best_g[s] and self.cache.get(s[1], e[0], e[1]) is None
-                        and (s[1], e) not in seen):
-                    batch.append(nxt)
-                    seen.add((s[1], e))
+                if g > self.best_g[s]:
+                    continue  # stale: the main loop would drop it too
+                if nxt[3] == 1:
+                    out = self.cache.get(s[1], e[0], e[1])
+                    if out is None and (s[1], e) not in seen:
+                        batch.append(nxt)
+                        seen.add((s[1], e))
+                    elif out is not None and not self.h.dynamic:
+                        st.iterations += 1
+                        st.cache_hits += 1
+                        if out.failure is None:
+                            self._generate(s, g, e, out, nxt[7])
+                    else:
+                        stash.append(nxt)
+                elif not self.h.dynamic:
+                    # Work ahead: expand the state now (in key order, as the main loop would) so that
+                    # its pending edges can join this batch. Exact: every entry below UB is still
+                    # processed, and a state reached more cheaply later is re-expanded.
+                    st.iterations += 1
+                    if self.expanded.get(s, INF) > g:
+                        self.expanded[s] = g
+                        self._expand(s, g)
                 else:
                     stash.append(nxt)
             for nxt in stash:
