@@ -30,11 +30,15 @@ from planning.search import SearchOptions, SearchResult, casco_search
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The project's fastest optimal variant on the MuJoCo families (tabletop/shelf seeds 0-5, routes
-# union, simple paths, risk-only stopping). Measured: the certain bound saves rollouts only on
-# some shelf scenes, and its labels cost a sweep-overlap test per roadmap edge up front; h_MCR
-# cannot save rollouts over lazy Dijkstra (see planning/search.py) and costs frontier
-# computations. Numbers in experiments/bench_search.py --mujoco.
+# The project's fastest optimal variant on the MuJoCo families (experiments/bench_search.py --mujoco:
+# tabletop and shelf seeds 0-5, union of the 15 routes of the 1200-node roadmap, simple paths,
+# risk-only stopping, fresh model per variant, 1 worker). Median planning time / rollouts:
+#   tabletop: zero 2.06 s / 23, mcr 2.10 / 23, certain 2.38 / 23, max 2.42 / 23, combined 2.37 / 23
+#   shelf:    zero 2.65 s / 31, mcr 2.58 / 31, certain 2.11 / 26.5, max 2.09 / 26.5, combined 2.21 / 26.5
+# All variants agree on every risk. h_MCR never saves a rollout over lazy Dijkstra (see
+# planning/search.py); the certain bound saves rollouts on shelf scenes (up to 28 -> 5) for a
+# label setup of about 0.35 s, so it is chosen: rollouts are the cost that grows with the scene.
+# Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
 FAST_HEURISTIC = "certain"
 
 
