@@ -146,6 +146,9 @@ class Planner:
         return self.replan(self.roadmap.start, self.scene.arrangement(), 0, search)
 
     def replan(self, vertex: int, arrangement: Arrangement, paid: int, search: SearchOptions | None = None) -> PlanResult:
-        """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced."""
+        """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced.
+
+        With simple paths the new route is simple from ``vertex`` on (vertices the robot passed
+        before the replan may be used again: the scene has changed since)."""
         res = casco_search(self.graph, self.model, self.risks, int(vertex), [int(g) for g in self.roadmap.goals], arrangement, paid=int(paid), options=search or self.options.search)
         return PlanResult(res, self.roadmap, self.graph, self.setup_time_s)
