@@ -104,8 +104,30 @@ def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
 
 
 # ----------------------------------------------------------------------------- families
+#
+# Both families build the same kind of layout around a target: a *front ring* of objects just
+# in front of the target as seen from the robot (the pre-grasp approaches horizontally from the
+# robot's side, within +-40 deg of the base-to-target direction, so the hand at the goal
+# overlaps the ring), a *corridor* of objects further towards the robot, and a fill. Front-ring
+# objects are at least as tall as the target's mid-height plus 3 cm, so the hand cannot pass
+# over them. Gaps are 0.5-1.5 cm, so pushed objects push their neighbours (cascades).
 
 TARGET_LABELS = ("mug", "soda can", "plastic bottle", "cardboard box")
+# Off the approach axis: an object straight in front would sit between the open fingers and be
+# jammed against the target by the palm (a "blocked" failure), not pushed aside.
+RING_ANGLES = (0.9, -0.9)  # rad around the target-to-base direction
+
+
+def _half_height(cat: Category) -> float:
+    return cat.size[2] if cat.kind == "box" else cat.size[1]
+
+
+def _free(placed, x: float, y: float, r: float, gap: float) -> bool:
+    return all(np.hypot(x - px, y - py) >= r + pr + gap for px, py, pr in placed)
+
+
+def _name(cat: Category, i: int) -> str:
+    return f"{cat.label.replace(' ', '_')}_{i}"
 
 
 def _place(rng, objects, placed, cat, region, gap, name, support_z, tries=400):
@@ -113,39 +135,70 @@ def _place(rng, objects, placed, cat, region, gap, name, support_z, tries=400):
     r = footprint_radius(cat)
     for _ in range(tries):
         x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
-        if all(np.hypot(x - px, y - py) >= r + pr + gap for px, py, pr in placed):
+        if _free(placed, x, y, r, gap):
             placed.append((x, y, r))
             objects.append(make_object(name, cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
             return True
     return False
 
 
+def _clutter_around(rng, target: Category, tx: float, ty: float, n: int, cats: tuple[Category, ...], support_z: float,
+                    corridor: tuple[float, float], fill_region: tuple[float, float, float, float], max_height: float) -> list[MovableObject]:
+    """Target, front ring, corridor and fill (see the comment above); returns the objects, target first."""
+    objects: list[MovableObject] = []
+    rt = footprint_radius(target)
+    placed = [(tx, ty, rt)]
+    objects.append(make_object("target_" + target.label.replace(" ", "_"), target, tx, ty, float(rng.uniform(-np.pi, np.pi)), support_z))
+    phi0 = float(np.arctan2(-ty, -tx))  # target -> robot base
+    tall = [c for c in cats if 2 * _half_height(c) >= _half_height(target) + 0.03 and 2 * _half_height(c) <= max_height]
+    n_ring = min(n - 1, len(RING_ANGLES))
+    for k in range(n_ring):
+        for _ in range(50):
+            cat = tall[int(rng.integers(len(tall)))] if k < 2 else cats[int(rng.integers(len(cats)))]
+            r, gap = footprint_radius(cat), float(rng.uniform(0.005, 0.015))
+            a = phi0 + RING_ANGLES[k] + float(rng.uniform(-0.12, 0.12))
+            d = rt + r + gap + 0.002
+            x, y = tx + d * np.cos(a), ty + d * np.sin(a)
+            if _free(placed, x, y, r, 0.004) and fill_region[0] <= x <= fill_region[1] and fill_region[2] <= y <= fill_region[3]:
+                placed.append((x, y, r))
+                objects.append(make_object(_name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
+                break
+    # Corridor: between the ring and the robot, along the approach direction.
+    n_corr = min(n - len(objects), int(rng.integers(3, 6)))
+    ux, uy = np.cos(phi0), np.sin(phi0)
+    goal_n = len(objects) + n_corr
+    for _ in range(300):
+        if len(objects) >= goal_n:
+            break
+        cat = cats[int(rng.integers(len(cats)))]
+        r, gap = footprint_radius(cat), float(rng.uniform(0.005, 0.015))
+        s, t = rng.uniform(*corridor), rng.uniform(-0.09, 0.09)
+        x, y = tx + s * ux - t * uy, ty + s * uy + t * ux
+        if _free(placed, x, y, r, gap) and fill_region[0] <= x <= fill_region[1] and fill_region[2] <= y <= fill_region[3]:
+            placed.append((x, y, r))
+            objects.append(make_object(_name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
+    for _ in range(3000):
+        if len(objects) >= n:
+            break
+        cat = cats[int(rng.integers(len(cats)))]
+        _place(rng, objects, placed, cat, fill_region, float(rng.uniform(0.005, 0.015)), _name(cat, len(objects)), support_z, tries=1)
+    return objects
+
+
 def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
     """Tabletop family: 8-14 objects packed around a target so that reaching it needs contact.
 
-    The target sits mid-table; three to five objects stand in the corridor between the robot
-    and the target, the rest fill the table around them with 0.5-2 cm gaps, so pushes cascade.
-    The goal is a pre-grasp pose at the target (approach from the robot's side).
+    The target sits mid-table; a front ring and a corridor stand between it and the robot, the
+    rest fills the table around them with 0.5-1.5 cm gaps, so pushes cascade. The goal is a
+    pre-grasp pose at the target (approach from the robot's side, 2 cm standoff).
     """
     rng = np.random.default_rng(10_000 + seed)
-    n = int(rng.integers(8, 15)) if n_objects is None else n_objects
-    objects: list[MovableObject] = []
-    placed: list[tuple[float, float, float]] = []
+    n = int(rng.integers(8, 15)) if n_objects is None else int(n_objects)
+    if n < 1:
+        raise ValueError(f"n_objects must be >= 1, got {n_objects}")
     tcat = category(TARGET_LABELS[int(rng.integers(len(TARGET_LABELS)))])
     tx, ty = rng.uniform(0.62, 0.68), rng.uniform(-0.08, 0.08)
-    placed.append((tx, ty, footprint_radius(tcat)))
-    objects.append(make_object("target_" + tcat.label.replace(" ", "_"), tcat, tx, ty, float(rng.uniform(-np.pi, np.pi))))
-    n_front = min(n - 1, int(rng.integers(3, 6)))
-    k = 0
-    while len(objects) < 1 + n_front and k < 200:
-        k += 1
-        cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
-        _place(rng, objects, placed, cat, (tx - 0.26, tx - 0.07, ty - 0.09, ty + 0.09), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", TABLE_TOP_Z)
-    k = 0
-    while len(objects) < n and k < 2000:
-        k += 1
-        cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
-        _place(rng, objects, placed, cat, (0.40, 0.80, -0.24, 0.24), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", TABLE_TOP_Z)
+    objects = _clutter_around(rng, tcat, tx, ty, n, CATEGORIES, TABLE_TOP_Z, (0.07, 0.26), (0.38, 0.85, -0.26, 0.26), 1.0)
     return Scene(
         name=f"tabletop-{seed}",
         statics=table_statics(),
@@ -157,62 +210,54 @@ def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
     )
 
 
-SHELF_BOARD_Z = 0.30  # top surface of the board the objects stand on
-SHELF_FRONT_X = 0.56
-SHELF_BACK_X = 0.88
+# Shelf: open front towards the robot (base at the origin, x forward), four boards, two side
+# walls and a back wall, all static; the objects stand on the second board.
+SHELF_FRONT_X = 0.45  # m, front edge of the boards
+SHELF_DEPTH = 0.32
+SHELF_BACK_X = SHELF_FRONT_X + SHELF_DEPTH
 SHELF_HALF_WIDTH = 0.40
-SHELF_CLEAR_HEIGHT = 0.34  # board to the board above
+BOARD_THICKNESS = 0.02
+BOARD_TOPS = (0.05, 0.40, 0.75, 1.10)  # m, z of each board's top face
+SHELF_BOARD_Z = BOARD_TOPS[1]  # the board the objects stand on
+WALL_THICKNESS = 0.02
+SHELF_CATEGORIES = tuple(c for c in CATEGORIES if 2 * _half_height(c) < BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03)
 
 
 def shelf_statics() -> list[StaticObstacle]:
-    wood = (0.62, 0.48, 0.33, 1.0)
-    cx = 0.5 * (SHELF_FRONT_X + SHELF_BACK_X)
-    hx = 0.5 * (SHELF_BACK_X - SHELF_FRONT_X)
-    top_z = SHELF_BOARD_Z + SHELF_CLEAR_HEIGHT
-    return [
-        StaticObstacle("shelf_cabinet", [Shape.box((hx, SHELF_HALF_WIDTH, 0.5 * SHELF_BOARD_Z))], Pose.of((cx, 0.0, 0.5 * SHELF_BOARD_Z)), rgba=wood),
-        StaticObstacle("shelf_board_upper", [Shape.box((hx, SHELF_HALF_WIDTH, 0.01))], Pose.of((cx, 0.0, top_z + 0.01)), rgba=wood),
-        StaticObstacle("shelf_back", [Shape.box((0.01, SHELF_HALF_WIDTH, 0.5 * top_z + 0.01))], Pose.of((SHELF_BACK_X + 0.01, 0.0, 0.5 * top_z + 0.01)), rgba=wood),
-        StaticObstacle("shelf_side_left", [Shape.box((hx, 0.01, 0.5 * top_z + 0.01))], Pose.of((cx, SHELF_HALF_WIDTH + 0.01, 0.5 * top_z + 0.01)), rgba=wood),
-        StaticObstacle("shelf_side_right", [Shape.box((hx, 0.01, 0.5 * top_z + 0.01))], Pose.of((cx, -SHELF_HALF_WIDTH - 0.01, 0.5 * top_z + 0.01)), rgba=wood),
-    ]
-
-
-SHELF_CATEGORIES = ("cardboard box", "sponge", "plastic bottle", "soda can", "mug", "glass bottle", "wine glass", "bowl")
+    """Boards, two side walls and a back wall as static boxes of one obstacle."""
+    cx = SHELF_FRONT_X + SHELF_DEPTH / 2
+    half = (SHELF_DEPTH / 2, SHELF_HALF_WIDTH, BOARD_THICKNESS / 2)
+    shapes = [Shape.box(half, Pose.of((0.0, 0.0, top - BOARD_THICKNESS / 2))) for top in BOARD_TOPS]
+    z0, z1 = BOARD_TOPS[0] - BOARD_THICKNESS, BOARD_TOPS[-1]
+    zc, hz = 0.5 * (z0 + z1), 0.5 * (z1 - z0)
+    for side in (-1.0, 1.0):
+        shapes.append(Shape.box((SHELF_DEPTH / 2, WALL_THICKNESS / 2, hz), Pose.of((0.0, side * (SHELF_HALF_WIDTH + WALL_THICKNESS / 2), zc))))
+    shapes.append(Shape.box((WALL_THICKNESS / 2, SHELF_HALF_WIDTH + WALL_THICKNESS, hz), Pose.of((SHELF_DEPTH / 2 + WALL_THICKNESS / 2, 0.0, zc))))
+    return [StaticObstacle("shelf", shapes, Pose.of((cx, 0.0, 0.0)), friction=0.7, rgba=(0.6, 0.45, 0.3, 1))]
 
 
 def shelf_instance(seed: int, n_objects: int | None = None) -> Scene:
-    """Shelf family: a shelf with boards (static), objects on one board, the target at the back.
+    """Shelf family: a shelf with static boards, 6-9 objects on one board, the target at the back.
 
-    Two to four objects stand in front of the target, the rest fill the board; reaching the
-    target's pre-grasp pose goes through the front objects.
+    The target stands near the back wall; the front ring and corridor between it and the open
+    front are what the arm reaches through; the rest fills the board.
     """
     rng = np.random.default_rng(20_000 + seed)
-    n = int(rng.integers(5, 9)) if n_objects is None else n_objects
-    objects: list[MovableObject] = []
-    placed: list[tuple[float, float, float]] = []
+    n = int(rng.integers(6, 10)) if n_objects is None else int(n_objects)
+    if n < 1:
+        raise ValueError(f"n_objects must be >= 1, got {n_objects}")
     tcat = category(("soda can", "plastic bottle", "mug")[int(rng.integers(3))])
-    tx, ty = SHELF_BACK_X - 0.07, rng.uniform(-0.12, 0.12)
-    placed.append((tx, ty, footprint_radius(tcat)))
-    objects.append(make_object("target_" + tcat.label.replace(" ", "_"), tcat, tx, ty, 0.0, SHELF_BOARD_Z))
-    n_front = min(n - 1, int(rng.integers(2, 5)))
-    k = 0
-    while len(objects) < 1 + n_front and k < 300:
-        k += 1
-        cat = category(SHELF_CATEGORIES[int(rng.integers(len(SHELF_CATEGORIES)))])
-        _place(rng, objects, placed, cat, (SHELF_FRONT_X + 0.05, tx - 0.08, ty - 0.07, ty + 0.07), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", SHELF_BOARD_Z)
-    k = 0
-    while len(objects) < n and k < 2000:
-        k += 1
-        cat = category(SHELF_CATEGORIES[int(rng.integers(len(SHELF_CATEGORIES)))])
-        _place(rng, objects, placed, cat, (SHELF_FRONT_X + 0.05, SHELF_BACK_X - 0.05, -SHELF_HALF_WIDTH + 0.06, SHELF_HALF_WIDTH - 0.06), float(rng.uniform(0.005, 0.02)), f"{cat.label.replace(' ', '_')}_{len(objects)}", SHELF_BOARD_Z)
+    tx, ty = SHELF_BACK_X - footprint_radius(tcat) - 0.03, float(rng.uniform(-0.10, 0.10))
+    region = (SHELF_FRONT_X + 0.05, SHELF_BACK_X - 0.04, -SHELF_HALF_WIDTH + 0.06, SHELF_HALF_WIDTH - 0.06)
+    height = BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03
+    objects = _clutter_around(rng, tcat, tx, ty, n, SHELF_CATEGORIES, SHELF_BOARD_Z, (0.07, 0.22), region, height)
     return Scene(
         name=f"shelf-{seed}",
         statics=shelf_statics(),
         objects=objects,
         q_start=tuple(Q_HOME.tolist()),
         goal=Goal.at_object(objects[0].name, standoff=0.02),
-        workspace=Workspace((-0.2, -0.8, SHELF_BOARD_Z - 0.05), (1.2, 0.8, 1.5)),
+        workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
         metadata={"family": "shelf", "seed": seed},
     )
 

@@ -1,0 +1,150 @@
+"""``casco-robot bench``: the paper's evaluation (families x methods, replayed) and the topic benchmarks.
+
+    casco-robot bench --family tabletop shelf --instances 20 --methods all --budget 300 \\
+                      --nodes 1200 --routes 15 --sweep 20 --out bench-results
+    casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
+    casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
+    casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
+
+Results are JSON lines in ``OUT/results.jsonl`` (sweep: ``OUT/sweep.jsonl``); rerunning the
+same command skips what is already recorded. Each invocation appends its wall time and
+configuration to ``OUT/runs.jsonl``, which the report states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from planning.baselines import METHODS
+
+DELEGATES = {
+    "rollouts": "experiments.bench_rollouts",
+    "roadmap": "experiments.bench_roadmap",
+    "search": "experiments.bench_search",
+    "perception": "experiments.bench_perception",
+    "calibration": "calibration.bench",
+    "execution": "experiments.bench_execution",
+}
+
+SMOKE = dict(instances=2, nodes=200, routes=4, budget=20.0, sweep=2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="casco-robot bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--family", nargs="+", choices=("tabletop", "shelf"), default=["tabletop", "shelf"])
+    p.add_argument("--instances", type=int, default=20, help="instances 0..N-1 per family")
+    p.add_argument("--first-instance", type=int, default=0)
+    p.add_argument("--methods", nargs="+", default=["all"], help=f"'all' or some of {list(METHODS)}")
+    p.add_argument("--budget", type=float, default=300.0, help="per-run planning budget (s)")
+    p.add_argument("--nodes", type=int, default=1200, help="roadmap nodes N")
+    p.add_argument("--routes", type=int, default=15, help="diversified routes K")
+    p.add_argument("--sweep", type=int, default=0, help="roadmap sweep: this many roadmap seeds over instance 0 of each family")
+    p.add_argument("--sweep-methods", nargs="+", default=["all"])
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--out", default="bench-results", help="results directory")
+    p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
+    p.add_argument("--report", action="store_true", help="write the report from the results (after running, if anything is pending)")
+    p.add_argument("--report-path", default="docs/benchmarks.md")
+    p.add_argument("--no-run", action="store_true", help="only write the report")
+    p.add_argument("--smoke", action="store_true", help=f"smoke configuration {SMOKE}")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def _methods(names: list[str]) -> list[str]:
+    if names == ["all"]:
+        return list(METHODS)
+    bad = [m for m in names if m not in METHODS]
+    if bad:
+        raise SystemExit(f"unknown methods {bad}; methods are {list(METHODS)} or 'all'")
+    return names
+
+
+def machine() -> str:
+    try:
+        cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), platform.processor())
+    except OSError:
+        cpu = platform.processor()
+    return f"{os.cpu_count()} CPU cores ({cpu}), no GPU, Python {platform.python_version()}, {platform.system()}"
+
+
+def bench_main(argv: list[str] | None = None) -> int:
+    """Entry point of ``casco-robot bench``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATES:
+        import importlib
+
+        rc = importlib.import_module(DELEGATES[argv[0]]).main(argv[1:])
+        return rc if isinstance(rc, int) else 0
+    a = _parser().parse_args(argv)
+    if a.smoke:
+        for k, v in SMOKE.items():
+            if _parser().get_default(k) == getattr(a, k):
+                setattr(a, k, v)
+    from experiments.report import read_records, write_report
+    from experiments.runner import BenchConfig, run
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    methods = _methods(a.methods)
+    cfg = BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget)
+    if not a.no_run:
+        t0 = time.time()
+        res = run(out / "results.jsonl", a.family, range(a.first_instance, a.first_instance + a.instances), methods, [cfg], a.workers, a.cache_dir, not a.quiet)
+        sw = {"jobs": 0, "records": 0, "wall_time_s": 0.0}
+        if a.sweep:
+            sweep_cfgs = [BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s) for s in range(1, a.sweep + 1)]
+            sw = run(out / "sweep.jsonl", a.family, [a.first_instance], _methods(a.sweep_methods), sweep_cfgs, a.workers, a.cache_dir, not a.quiet)
+        meta = dict(argv=argv, families=a.family, instances=a.instances, methods=methods, config=cfg.name, sweep=a.sweep, started=t0,
+                    wall_time_s=time.time() - t0, main=res, sweep_run=sw, machine=machine())
+        with open(out / "runs.jsonl", "a") as f:
+            f.write(json.dumps(meta) + "\n")
+        if not a.quiet:
+            print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
+    if a.report or a.no_run:
+        records = read_records(out / "results.jsonl")
+        sweep = read_records(out / "sweep.jsonl")
+        runs = read_records(out / "runs.jsonl")
+        path = write_report(records, Path(a.report_path), sweep=sweep, header=report_header(records, sweep, runs))
+        if not a.quiet:
+            print(f"report: {path}")
+    return 0
+
+
+def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> str:
+    """What was run, on what, for how long (from the records themselves)."""
+    configs = sorted({r["config"] for r in records})
+    fams = sorted({r["family"] for r in records})
+    inst = {f: sorted({r["instance"] for r in records if r["family"] == f}) for f in fams}
+    wall = sum(r.get("wall_time_s", 0.0) for r in runs)
+    cmds = ["casco-robot bench " + " ".join(r.get("argv", [])) for r in runs]
+    lines = [
+        "# Benchmarks: CaSCo and baselines, replay-evaluated",
+        "",
+        "Generated by `casco-robot bench ... --report` from the JSON-lines results; every number below comes from those records.",
+        "",
+        f"- Machine: {runs[-1]['machine'] if runs else machine()}.",
+        f"- Total wall time of the runs behind this report: {wall:.0f} s ({wall / 60:.1f} min) over {len(runs)} invocation(s).",
+        f"- Configurations: {', '.join(configs)} (N roadmap nodes, K routes, B per-run budget in s, rs roadmap seed, graph = union of the K routes).",
+        "- Instances: " + "; ".join(f"{f} {len(inst[f])} ({inst[f][0]}..{inst[f][-1]})" for f in fams if inst[f]) + ".",
+        f"- Sweep: {len({r['config'] for r in sweep})} roadmaps over instance {sorted({r['instance'] for r in sweep})} per family." if sweep else "- Sweep: not run.",
+        "- Commands: " + "; ".join(f"`{c}`" for c in cmds) if cmds else "",
+        "- Success = the replayed path reaches the goal with no failure. A search stopped by the budget (status `budget`) is evaluated on the best route it had found; with none it is a failure.",
+        "- Risk weights by level 0..4: 0, 1, 3, 10, 30. Displacement = sum over objects of the distance between final and initial origin (m).",
+    ]
+    st = {}
+    for r in records:
+        st.setdefault(r["method"], {}).setdefault(r["status"], 0)
+        st[r["method"]][r["status"]] += 1
+    lines += ["", "Search outcomes per method (all families): " + "; ".join(f"{m}: " + ", ".join(f"{k} {v}" for k, v in sorted(s.items())) for m, s in st.items()), ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(bench_main())
