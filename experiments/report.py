@@ -35,7 +35,7 @@ METHOD_NAMES = {
     "direct_only_dynamic": "Direct-Only Dynamic",
     "casco_dijkstra": "CaSCo-Dijkstra",
     "casco_hmcr": "CaSCo-h_MCR",
-    "casco_fast": "CaSCo-fast (h_max, batched)",
+    "casco_fast": "CaSCo-fast (h_max)",
 }
 REFERENCE = "casco_fast"
 
@@ -85,8 +85,17 @@ def _methods(records) -> list[str]:
     return [m for m in METHOD_ORDER if m in present] + sorted(present - set(METHOD_ORDER))
 
 
+def _failures(rs: list[dict]) -> str:
+    """Replay failure reasons with counts, e.g. "blocked 3, no path 1"."""
+    c: dict[str, int] = defaultdict(int)
+    for r in rs:
+        if not r["success"]:
+            c[r.get("failure") or "?"] += 1
+    return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "–"
+
+
 def table_i(records: list[dict]) -> str:
-    lines = ["| family | method | success | median risk | median direct | median cascade-only | median displacement (m) |", "|---|---|---|---|---|---|---|"]
+    lines = ["| family | method | success | median risk | median direct | median cascade-only | median displacement (m) | stopped by budget | replay failures |", "|---|---|---|---|---|---|---|---|---|"]
     by = defaultdict(list)
     for r in records:
         by[(r["family"], r["method"])].append(r)
@@ -98,7 +107,8 @@ def table_i(records: list[dict]) -> str:
             ok = [r for r in rs if r["success"]]
             lines.append(
                 f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | {_fmt(_median(r['realized_risk'] for r in ok))} | "
-                f"{_fmt(_median(r['direct_count'] for r in ok), 1)} | {_fmt(_median(r['cascade_count'] for r in ok), 1)} | {_fmt(_median(r['displacement_m'] for r in ok), 3)} |"
+                f"{_fmt(_median(r['direct_count'] for r in ok), 1)} | {_fmt(_median(r['cascade_count'] for r in ok), 1)} | {_fmt(_median(r['displacement_m'] for r in ok), 3)} | "
+                f"{sum(r.get('status') == 'budget' for r in rs)} | {_failures(rs)} |"
             )
     return "\n".join(lines)
 
@@ -134,11 +144,12 @@ def table_ii(records: list[dict], reference: str = REFERENCE) -> str:
 
 def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
-    lines = ["| family | variant | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |", "|---|---|---|---|---|---|---|"]
+    lines = ["| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |", "|---|---|---|---|---|---|---|---|"]
     for fam in sorted({r["family"] for r in records}):
         for m in variants:
-            rs = [r for r in records if r["family"] == fam and r["method"] == m and r["success"]]
-            if not rs:
+            allr = [r for r in records if r["family"] == fam and r["method"] == m]
+            rs = [r for r in allr if r["success"]]
+            if not allr:
                 continue
             if m == "casco_dijkstra":
                 dt = dr = "–"
@@ -148,7 +159,7 @@ def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "ca
                 dt = f"{_fmt(a[0])} [{_fmt(a[1])}, {_fmt(a[2])}]"
                 dr = f"{_fmt(b[0], 1)} [{_fmt(b[1], 1)}, {_fmt(b[2], 1)}]"
             lines.append(
-                f"| {fam} | {METHOD_NAMES.get(m, m)} | {_fmt(_median(r['planning_time_s'] for r in rs))} | {_fmt(_median(r['states'] for r in rs), 0)} | {_fmt(_median(r['rollouts'] for r in rs), 1)} | {dt} | {dr} |"
+                f"| {fam} | {METHOD_NAMES.get(m, m)} | {sum(r.get('status') == 'optimal' for r in allr)}/{len(allr)} | {_fmt(_median(r['planning_time_s'] for r in rs))} | {_fmt(_median(r['states'] for r in rs), 0)} | {_fmt(_median(r['rollouts'] for r in rs), 1)} | {dt} | {dr} |"
             )
     return "\n".join(lines)
 
@@ -169,6 +180,27 @@ def optimal_agreement(records: list[dict], variants=("casco_dijkstra", "casco_hm
         else:
             bad.append(f"{key[0]}/{key[1]}: {costs}")
     return agree, total, bad
+
+
+def checks(records: list[dict]) -> str:
+    """The issue's expected outcomes, each stated as it came out in these records."""
+    out = []
+    casco = ("casco_dijkstra", "casco_hmcr", "casco_fast")
+    for fam in sorted({r["family"] for r in records}):
+        rs = [r for r in records if r["family"] == fam]
+        n_inst = len({r["instance"] for r in rs})
+        for m in casco:
+            k = sum(r["success"] for r in rs if r["method"] == m)
+            out.append(f"- {fam}: {METHOD_NAMES[m]} succeeds on {k}/{n_inst} instances.")
+        ref = _median(r["realized_risk"] for r in rs if r["method"] == REFERENCE and r["success"])
+        worse = [METHOD_NAMES.get(m, m) for m in _methods(rs) if m not in casco and _median(r["realized_risk"] for r in rs if r["method"] == m and r["success"]) < ref]
+        out.append(f"- {fam}: median realized risk of {METHOD_NAMES[REFERENCE]} = {_fmt(ref)}; baselines with a lower median over their own successes: {', '.join(worse) or 'none'}.")
+        for v in ("casco_fast", "casco_hmcr"):
+            t = _paired(records, fam, v, "casco_dijkstra", "planning_time_s")
+            ro = _paired(records, fam, v, "casco_dijkstra", "rollouts")
+            tm = _median(r["planning_time_s"] for r in rs if r["method"] == v and r["success"])
+            out.append(f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s.")
+    return "\n".join(out)
 
 
 def sweep_table(records: list[dict]) -> str:
@@ -247,7 +279,9 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
         table_ii(records),
         "\n## Table III: search effort of the optimal variants",
         table_iii(records),
-        f"\nOptimal variants agree on planned risk on {agree}/{total} instances." + ("" if not bad else " Disagreements: " + "; ".join(bad)),
+        f"\nOptimal variants agree on planned risk on {agree}/{total} instances where at least two proved optimality." + ("" if not bad else " Disagreements: " + "; ".join(bad)),
+        "\n## Expected outcomes, as they came out",
+        checks(records),
     ]
     if sweep:
         parts += ["\n## Roadmap sweep (one layout, independently sampled roadmaps)", sweep_table(sweep)]

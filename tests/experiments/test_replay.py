@@ -1,0 +1,63 @@
+"""Replay evaluation: a fresh simulation reproduces CaSCo's prediction; static labels miss cascades."""
+
+import numpy as np
+import pytest
+
+from experiments.replay import replay_path
+from experiments.runner import scene_risks
+from experiments.scenarios import shelf_instance
+from planning.baselines import StaticLabels, run_method
+from planning.planner import Planner, PlannerOptions
+from planning.roadmap import RoadmapParams
+from planning.search import SearchOptions
+from planning.transition import bits
+
+
+@pytest.fixture(scope="module")
+def episode(tmp_path_factory):
+    scene = shelf_instance(1)
+    risks = scene_risks(scene)
+    planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=200, n_routes=4, workers=1), cache_dir=str(tmp_path_factory.mktemp("cache"))))
+    res = run_method(planner, "casco_fast", SearchOptions(time_budget_s=60))
+    yield scene, risks, planner, res
+    planner.close()
+
+
+def test_casco_prediction_equals_its_replay(episode):
+    scene, risks, planner, res = episode
+    assert res.status == "optimal" and res.path
+    rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=list(planner.roadmap.goals))
+    assert rep.success and rep.edges_replayed == len(res.path) - 1
+    # deterministic physics: the fresh replay realizes exactly the predicted sets and cost
+    s = res.search
+    pred_direct = 0
+    pred_all = 0
+    for a, b in zip(s.direct, s.cascade):
+        pred_direct |= a
+        pred_all |= a | b
+    assert rep.displaced == pred_all and rep.direct == pred_direct
+    assert rep.realized_risk == pytest.approx(res.planned_cost) == pytest.approx(sum(risks[i] for i in bits(rep.displaced)))
+    assert np.allclose(rep.final_positions, s.arrangements[-1].positions, atol=1e-6)
+    assert rep.displacement_m == pytest.approx(np.linalg.norm(rep.final_positions - scene.arrangement().positions, axis=1).sum())
+
+
+def test_static_labels_miss_realized_cascades(episode):
+    """Along the same route, the static labels at X0 predict fewer objects than the replay displaces:
+    the cascade-only objects are exactly what a static-label baseline cannot see."""
+    scene, risks, planner, res = episode
+    labels = StaticLabels(planner)
+    predicted = 0
+    for u, v in zip(res.path[:-1], res.path[1:]):
+        predicted |= labels(u, v)
+    rep = replay_path(scene, planner.roadmap.configs, res.path, risks)
+    unseen = rep.displaced & ~predicted
+    assert rep.cascade and unseen, (bits(predicted), bits(rep.displaced))
+    assert unseen & rep.cascade  # at least one object moved only through another one
+    static_cost = sum(risks[i] for i in bits(predicted))
+    assert rep.realized_risk > static_cost
+
+
+def test_empty_path_is_a_failure(episode):
+    scene, risks, planner, _ = episode
+    rep = replay_path(scene, planner.roadmap.configs, [], risks)
+    assert not rep.success and rep.failure == "no path" and rep.realized_risk == 0.0

@@ -1,0 +1,63 @@
+"""The smoke configuration end to end: every method planned, replayed and reported from real runs."""
+
+import json
+import re
+
+import pytest
+
+from experiments.cli import bench_main
+from experiments.report import METHOD_NAMES
+from planning.baselines import METHODS
+
+
+def _records(path):
+    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+
+
+def _check_report(out, report, families, n_instances):
+    recs = _records(out / "results.jsonl")
+    text = report.read_text()
+    assert len(recs) == len(families) * n_instances * len(METHODS)
+    for r in recs:
+        # realized risk is the pay-once sum of the weights of the realized displaced objects
+        assert r["realized_risk"] == pytest.approx(sum(r["object_risks"][i] for i in r["displaced"]))
+        assert set(r["direct"]) <= set(r["displaced"]) and r["direct_count"] == len(r["direct"])
+        assert r["cascade_count"] == len(r["displaced"]) - len(r["direct"])
+        if r["success"]:
+            assert r["edges_replayed"] == r["path_edges"] > 0 and r["failure"] is None
+        if r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast", "direct_only_dynamic") and r["success"]:
+            # the model's prediction is what the fresh replay realizes (deterministic physics)
+            assert r["predicted_risk"] == pytest.approx(r["realized_risk"])
+    for fam in families:
+        for m in METHODS:
+            ok = sum(r["success"] for r in recs if r["family"] == fam and r["method"] == m)
+            row = re.search(rf"^\| {fam} \| {re.escape(METHOD_NAMES[m])} \| (\d+)/(\d+) \|", text, re.M)
+            assert row, (fam, m)
+            assert (int(row.group(1)), int(row.group(2))) == (ok, n_instances)
+    assert "Table II" in text and "Table III" in text and "Roadmap sweep" in text
+    assert (report.parent / f"{report.stem}_risk.png").stat().st_size > 1000
+    assert (report.parent / f"{report.stem}_effort.png").stat().st_size > 1000
+    assert "Total wall time" in text and "no GPU" in text
+    return recs
+
+
+def test_smoke_bench_runs_every_method_and_reports(tmp_path):
+    out, report = tmp_path / "res", tmp_path / "docs" / "benchmarks.md"
+    rc = bench_main(["--smoke", "--sweep", "1", "--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--report", "--report-path", str(report), "--quiet"])
+    assert rc == 0
+    recs = _check_report(out, report, ["shelf", "tabletop"], 2)
+    sweep = _records(out / "sweep.jsonl")
+    assert {r["roadmap_seed"] for r in sweep} == {1} and len(sweep) == 2 * len(METHODS)
+    # optimal variants agree on every instance they all solved
+    for fam in ("shelf", "tabletop"):
+        for i in (0, 1):
+            costs = {r["planned_cost"] for r in recs if r["family"] == fam and r["instance"] == i and r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast") and r["status"] == "optimal"}
+            assert len(costs) <= 1, (fam, i, costs)
+
+
+@pytest.mark.slow
+def test_full_scale_bench(tmp_path):
+    """The issue's full configuration on both families (20 instances, N = 1200, K = 15, 300 s): hours."""
+    out, report = tmp_path / "res", tmp_path / "benchmarks.md"
+    assert bench_main(["--instances", "20", "--nodes", "1200", "--routes", "15", "--budget", "300", "--sweep", "20", "--out", str(out), "--report", "--report-path", str(report), "--quiet"]) == 0
+    _check_report(out, report, ["shelf", "tabletop"], 20)
