@@ -48,6 +48,11 @@ def test_smoke_bench_runs_every_method_and_reports(tmp_path):
     recs = _check_report(out, report, ["shelf", "tabletop"], 2)
     sweep = _records(out / "sweep.jsonl")
     assert {r["roadmap_seed"] for r in sweep} == {1} and len(sweep) == 2 * len(METHODS)
+    # every smoke instance needs contact: Collision-Free finds no route on any of them, while
+    # CaSCo's replayed path succeeds on at least half even on this small roadmap (at full scale
+    # see docs/benchmarks.md)
+    assert all(r["status"] == "no path" for r in recs if r["method"] == "collision_free")
+    assert sum(r["success"] for r in recs if r["method"] == "casco_fast") >= 2
     # optimal variants agree on every instance they all solved
     for fam in ("shelf", "tabletop"):
         for i in (0, 1):
