@@ -136,8 +136,27 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         f"- Sweep: {len({r['config'] for r in sweep})} roadmaps over instance {sorted({r['instance'] for r in sweep})} per family." if sweep else "- Sweep: not run.",
         "- Commands: " + "; ".join(f"`{c}`" for c in cmds) if cmds else "",
         "- Success = the replayed path reaches the goal with no failure. A search stopped by the budget (status `budget`) is evaluated on the best route it had found; with none it is a failure.",
+        "- Each run is one process on one core (two workers on the two cores); casco_fast = h_max (max of h_MCR and the certain-displacement bound) with one transition per batch, since both cores are already busy. Planning time excludes roadmap construction.",
         "- Risk weights by level 0..4: 0, 1, 3, 10, 30. Displacement = sum over objects of the distance between final and initial origin (m).",
     ]
+    short = []
+    for f in fams:
+        if len(inst[f]) < 20:
+            short.append(f"{f} has {len(inst[f])} instances, not 20")
+    budgets = sorted({r["budget_s"] for r in records})
+    if budgets and max(budgets) < 300:
+        short.append(f"the per-run budget is {', '.join(f'{b:g}' for b in budgets)} s, not 300 s")
+    nodes = sorted({(r["n_nodes"], r["n_routes"]) for r in records})
+    if any(nk != (1200, 15) for nk in nodes):
+        short.append(f"roadmaps (N, K) = {nodes}, not (1200, 15)")
+    n_sweep = len({r["config"] for r in sweep})
+    if n_sweep < 20:
+        short.append(f"the sweep has {n_sweep} roadmaps, not 20")
+    budget_runs = sum(r.get("status") == "budget" for r in records)
+    if budget_runs:
+        short.append(f"{budget_runs}/{len(records)} runs were stopped by the budget, so their routes are not proved optimal and their times are the budget")
+    if short:
+        lines += ["", "**Not at the issue's full scale:** " + "; ".join(short) + "."]
     st = {}
     for r in records:
         st.setdefault(r["method"], {}).setdefault(r["status"], 0)
