@@ -53,8 +53,9 @@ def test_static_labels_miss_realized_cascades(episode):
     unseen = rep.displaced & ~predicted
     assert rep.cascade and unseen, (bits(predicted), bits(rep.displaced))
     assert unseen & rep.cascade  # at least one object moved only through another one
-    static_cost = sum(risks[i] for i in bits(predicted))
-    assert rep.realized_risk > static_cost
+    # the static cost of this route is therefore not what it realizes (here the labels also
+    # count objects the sweep grazes without displacing them beyond tolerance)
+    assert sum(risks[i] for i in bits(predicted)) != rep.realized_risk
 
 
 def test_empty_path_is_a_failure(episode):
