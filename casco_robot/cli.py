@@ -375,6 +375,7 @@ def _delegated() -> dict[str, tuple[str, str]]:
     return {
         "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
         "calibrate": ("calibration.cli:calibrate_main", "ChArUco hand-eye calibration; writes the extrinsics file perception reads"),
+        "bench": ("experiments.cli:bench_main", "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks"),
     }
 
 
