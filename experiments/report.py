@@ -17,16 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-METHOD_ORDER = (
-    "collision_free",
-    "shortest_soft",
-    "uniform_mcr",
-    "weighted_static_mcr",
-    "direct_only_dynamic",
-    "casco_dijkstra",
-    "casco_hmcr",
-    "casco_fast",
-)
+from planning.baselines import METHODS
+
+METHOD_ORDER = METHODS  # the baselines module's order: baselines first, CaSCo variants last
 METHOD_NAMES = {
     "collision_free": "Collision-Free",
     "shortest_soft": "Shortest Soft",
