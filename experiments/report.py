@@ -28,7 +28,7 @@ METHOD_NAMES = {
     "direct_only_dynamic": "Direct-Only Dynamic",
     "casco_dijkstra": "CaSCo-Dijkstra",
     "casco_hmcr": "CaSCo-h_MCR",
-    "casco_fast": "CaSCo-fast (h_max)",
+    "casco_fast": "CaSCo-fast (certain bound)",
 }
 REFERENCE = "casco_fast"
 

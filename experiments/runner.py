@@ -117,9 +117,8 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
     from experiments.replay import replay_path
     from experiments.scenarios import FAMILIES
     from planning.baselines import StaticLabels, run_method
-    from planning.planner import Planner, PlannerOptions
+    from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
-    from planning.search import SearchOptions
 
     cfg = BenchConfig(**config)
     scene = FAMILIES[family](instance)
@@ -142,9 +141,10 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
     setup = time.perf_counter() - t0
     try:
         labels = StaticLabels(planner)
-        search = SearchOptions(time_budget_s=cfg.budget_s, batch_size=1)
+        # the planner's problem (simple paths, risk-only stopping) for every search method
+        search = planner_search_options(time_budget_s=cfg.budget_s, batch_size=1)
         for m in methods:
-            so = SearchOptions(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size) if m == "casco_fast" else search
+            so = planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size) if m == "casco_fast" else search
             res = run_method(planner, m, so, labels)
             rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
             r = dict(base, method=m, status=res.status, success=bool(rep.success), failure=rep.failure,
