@@ -26,7 +26,8 @@ def test_demo_completes_prints_summary_and_logs_every_stage(tmp_path, capsys):
     assert "/planning/roadmap" in ent and "/planning/routes" in ent and "/planning/path" in ent
     assert any(e.startswith("/world/robot/") and "time" in tl for e, tl in ent.items())
     assert "time" in ent["/execution/observed"] and "time" in ent["/execution/predicted"]
-    assert sum(e.startswith("/world/objects/") and not e.endswith("/label") for e in ent) == 4
+    logged = {e.split("/")[3] for e in ent if e.startswith("/world/objects/")}
+    assert logged == set(doc["objects"]) and len(logged) >= 2  # every perceived object, with its risk-colored mesh
 
 
 def test_recording_from_the_simulated_camera_replays_to_the_same_plan(tmp_path, capsys):
