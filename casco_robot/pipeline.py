@@ -245,11 +245,12 @@ def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
 def tracking_observer(perceived: Scene, true: Scene):
     """Observation of the perceived objects from a simulated true world: each perceived object moves
     as the true object it stands for (its start pose composed with that object's motion)."""
-    from casco_robot.geometry import quat_multiply
+    from casco_robot.geometry import quat_multiply, quat_to_matrix
 
     match = match_objects(perceived, true)
     x_p0 = perceived.arrangement()
     x_t0 = true.arrangement()
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
 
     def observe(world, data) -> Arrangement:
         xt = world.get_arrangement(data)
@@ -258,12 +259,8 @@ def tracking_observer(perceived: Scene, true: Scene):
         for i, j in enumerate(match):
             if j < 0:
                 continue
-            q0_inv = x_t0.quaternions[j] * np.array([1.0, -1.0, -1.0, -1.0])
-            dq = quat_multiply(xt.quaternions[j], q0_inv)
-            from casco_robot.geometry import quat_to_matrix
-
-            R = quat_to_matrix(dq)
-            pos[i] = xt.positions[j] + R @ (x_p0.positions[i] - x_t0.positions[j])
+            dq = quat_multiply(xt.quaternions[j], x_t0.quaternions[j] * conj)  # the true object's rotation since the start
+            pos[i] = xt.positions[j] + quat_to_matrix(dq) @ (x_p0.positions[i] - x_t0.positions[j])
             quat[i] = quat_multiply(dq, x_p0.quaternions[i])
         return Arrangement(pos, quat)
 

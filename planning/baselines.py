@@ -60,7 +60,6 @@ class StaticLabels:
 
     def __init__(self, planner: Planner, arrangement: Arrangement | None = None, label_margin: float = 0.0):
         self.model = planner.model
-        self.sweep = planner.model.sweep
         self.x0 = arrangement if arrangement is not None else planner.scene.arrangement()
         self.margin = float(label_margin)
         self._cache: dict[tuple[int, int], int] = {}
@@ -71,38 +70,10 @@ class StaticLabels:
         lab = self._cache.get(key)
         if lab is None:
             t = time.perf_counter()
-            lab = self._touched(key)
+            lab = self.model.objects_touched(self.x0, key, self.margin)
             self.time_s += time.perf_counter() - t
             self._cache[key] = lab
         return lab
-
-    def _touched(self, edge: tuple[int, int]) -> int:
-        import mujoco
-
-        ed = self.model._edge(edge)
-        sw = self.sweep
-        m, d, w = sw.model, sw.data, sw.world
-        if len(sw.object_geoms) == 0:
-            return 0
-        oc = sw.object_geom_centres(self.x0)
-        gap = np.linalg.norm(ed.geom_pos[:, :, None, :] - oc[None, None], axis=-1) - m.geom_rbound[sw.robot_geoms][None, :, None] - m.geom_rbound[sw.object_geoms][None, None, :]
-        cand = np.argwhere(gap < self.margin)
-        if len(cand) == 0:
-            return 0
-        w.set_arrangement(d, self.x0)
-        owner = sw.object_geom_owner
-        mask, current = 0, -1
-        for k, i, j in cand:
-            if mask >> int(owner[j]) & 1:
-                continue
-            if k != current:
-                d.qpos[w.arm_qpos_adr] = ed.configs[k]
-                mujoco.mj_kinematics(m, d)
-                current = k
-            if mujoco.mj_geomDistance(m, d, int(sw.robot_geoms[i]), int(sw.object_geoms[j]), max(self.margin, 1e-3), None) < self.margin:
-                mask |= 1 << int(owner[j])
-        return mask
-
 
 def _search_method(planner: Planner, method: str, base: SearchOptions) -> MethodResult:
     opts = {

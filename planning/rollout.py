@@ -281,6 +281,13 @@ class MujocoTransitionModel:
         self._check_arrangement(arrangement, "arrangement")
         return self._shortcut_free(arrangement, self._edge(edge))
 
+    def objects_touched(self, arrangement: Arrangement, edge: Edge, margin: float = 0.0) -> int:
+        """Bitmask of objects at ``arrangement`` that the commanded sweep of ``edge`` comes closer than
+        ``margin`` to (geometric, no physics): the static labels of the MCR baselines."""
+        self._check_arrangement(arrangement, "arrangement")
+        ed = self._edge(edge)
+        return self.sweep.objects_within(ed.configs, ed.geom_pos, arrangement, margin)
+
     def close(self) -> None:
         """Stop worker processes (if any were started)."""
         if self._pool is not None:

@@ -239,10 +239,15 @@ class RobotSweep:
     def clear_of_objects(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> bool:
         """True iff at every configuration every robot geom is farther than ``margin`` from every object geom
         (MuJoCo signed distance on the collision shapes) with the objects at ``arrangement``."""
+        return self.objects_within(configs, geom_pos, arrangement, margin, first_only=True) == 0
+
+    def objects_within(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float, first_only: bool = False) -> int:
+        """Bitmask of objects some robot geom comes closer than ``margin`` to at some configuration
+        (``first_only``: stop at the first such object; the shortcut only needs to know whether one exists)."""
         mujoco = self._mujoco
         m, d, w = self.model, self.data, self.world
         if len(self.object_geoms) == 0:
-            return True
+            return 0
         oc = self.object_geom_centres(arrangement)
         rb_r = m.geom_rbound[self.robot_geoms]
         rb_o = m.geom_rbound[self.object_geoms]
@@ -250,20 +255,26 @@ class RobotSweep:
         gap = np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1) - rb_r[None, :, None] - rb_o[None, None, :]
         cand = np.argwhere(gap < margin)
         if len(cand) == 0:
-            return True
+            return 0
         order = np.argsort(gap[cand[:, 0], cand[:, 1], cand[:, 2]], kind="stable")
         cand = cand[order]
         w.set_arrangement(d, arrangement)
-        current = -1
+        owner = self.object_geom_owner
+        distmax = max(margin, 1e-3)
+        mask, current = 0, -1
         adr = w.arm_qpos_adr
         for k, i, j in cand:
+            if mask >> int(owner[j]) & 1:
+                continue
             if k != current:
                 d.qpos[adr] = configs[k]
                 mujoco.mj_kinematics(m, d)
                 current = k
-            if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), margin, None) < margin:
-                return False
-        return True
+            if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None) < margin:
+                mask |= 1 << int(owner[j])
+                if first_only:
+                    return mask
+        return mask
 
     # ------------------------------------------------------------------ certain displacement
 
