@@ -21,7 +21,6 @@ Lengths are metres; transforms map points of the right-hand frame into the left-
 from __future__ import annotations
 
 import datetime as dt
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ from calibration.errors import CalibrationError, CalibrationFormatError
 from calibration.handeye import METHODS, SETUPS
 from calibration.intrinsics import Intrinsics
 from calibration.transforms import is_rigid
-from calibration.views import parse_intrinsics, parse_transform, write_json_atomic
+from calibration.views import parse_intrinsics, parse_transform, read_json_document, write_json_atomic
 from casco_robot.errors import CascoError
 
 EXTRINSICS_FORMAT = "casco-extrinsics"
@@ -122,25 +121,7 @@ def save_extrinsics(path: str | os.PathLike, extrinsics: Extrinsics) -> Path:
 def load_extrinsics(path: str | os.PathLike) -> Extrinsics:
     """Read and validate an extrinsics file. Raises CalibrationFormatError naming the bad field."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CalibrationFormatError(str(path), "", "file does not exist") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CalibrationFormatError(str(path), "", f"not valid JSON: {exc}") from None
-
-    def bad(field: str, problem: str) -> CalibrationFormatError:
-        return CalibrationFormatError(str(path), field, problem)
-
-    if not isinstance(doc, dict):
-        raise bad("", "top level must be an object")
-    if doc.get("format") != EXTRINSICS_FORMAT:
-        raise bad("format", f"must be {EXTRINSICS_FORMAT!r}, got {doc.get('format')!r}")
-    version = doc.get("version")
-    if isinstance(version, bool) or not isinstance(version, int):
-        raise bad("version", f"must be an integer, got {version!r}")
-    if version != EXTRINSICS_VERSION:
-        raise bad("version", f"unsupported version {version}; this reader knows {EXTRINSICS_VERSION}")
+    doc, bad = read_json_document(path, EXTRINSICS_FORMAT, EXTRINSICS_VERSION, "file does not exist")
     unknown = set(doc) - _KNOWN_KEYS
     if unknown:
         raise bad(sorted(unknown)[0], f"unknown field; valid: {', '.join(sorted(_KNOWN_KEYS))}")

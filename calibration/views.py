@@ -108,22 +108,7 @@ def load_views(directory: str | os.PathLike) -> ViewSet:
     """Read a views directory; raises CalibrationFormatError naming the bad field."""
     d = Path(directory)
     path = d / VIEWS_INDEX
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CalibrationFormatError(str(path), "", "no views.json in the directory") from None
-    except json.JSONDecodeError as exc:
-        raise CalibrationFormatError(str(path), "", f"not valid JSON: {exc}") from None
-
-    def bad(field: str, problem: str) -> CalibrationFormatError:
-        return CalibrationFormatError(str(path), field, problem)
-
-    if not isinstance(doc, dict):
-        raise bad("", "top level must be an object")
-    if doc.get("format") != VIEWS_FORMAT:
-        raise bad("format", f"must be {VIEWS_FORMAT!r}, got {doc.get('format')!r}")
-    if doc.get("version") != VIEWS_VERSION:
-        raise bad("version", f"unsupported version {doc.get('version')!r}; this reader knows {VIEWS_VERSION}")
+    doc, bad = read_json_document(path, VIEWS_FORMAT, VIEWS_VERSION, "no views.json in the directory")
     board = None
     if doc.get("board") is not None:
         try:
@@ -209,6 +194,31 @@ def parse_intrinsics(value: Any, bad) -> Intrinsics:
     if problems:
         raise bad(*problems[0])
     return Intrinsics(*(value[k] for k in required), tuple(dist))
+
+
+def read_json_document(path: Path, fmt: str, version: int, missing: str):
+    """The JSON object in ``path`` with its ``format`` and ``version`` checked, and a ``bad(field, problem)``
+    that builds the CalibrationFormatError naming this file."""
+
+    def bad(field: str, problem: str) -> CalibrationFormatError:
+        return CalibrationFormatError(str(path), field, problem)
+
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise bad("", missing) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise bad("", f"not valid JSON: {exc}") from None
+    if not isinstance(doc, dict):
+        raise bad("", "top level must be an object")
+    if doc.get("format") != fmt:
+        raise bad("format", f"must be {fmt!r}, got {doc.get('format')!r}")
+    v = doc.get("version")
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise bad("version", f"must be an integer, got {v!r}")
+    if v != version:
+        raise bad("version", f"unsupported version {v}; this reader knows {version}")
+    return doc, bad
 
 
 def write_json_atomic(path: str | os.PathLike, doc: Any) -> None:
