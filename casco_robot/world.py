@@ -29,6 +29,8 @@ class PhysicsOptions:
     torsional_friction: float = 0.005
     rolling_friction: float = 0.001  # m; MuJoCo's soft rolling constraint acts far weaker than this Coulomb value suggests
     noslip_iterations: int = 0
+    cone: str = "pyramidal"  # friction cone: "pyramidal" or "elliptic"
+    impratio: float = 1.0  # friction-to-normal impedance ratio (> 1 with elliptic cones: less slip)
 
 
 class World:
@@ -145,6 +147,8 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
     spec.option.timestep = opt.timestep
     spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{opt.integrator.upper()}")
     spec.option.noslip_iterations = opt.noslip_iterations
+    spec.option.cone = getattr(mujoco.mjtCone, f"mjCONE_{opt.cone.upper()}")
+    spec.option.impratio = opt.impratio
     base = spec.body("panda_link0")
     base.pos = list(scene.robot_base.position)
     base.quat = list(scene.robot_base.quaternion)

@@ -55,7 +55,7 @@ def _decode_query(buf: bytes, n_obj: int) -> tuple[Arrangement, tuple[int, int]]
 def _encode_result(tr: Transition, stats) -> bytes:
     head = {
         "failure": tr.failure, "detail": tr.detail, "direct": str(tr.direct), "cascade": str(tr.cascade), "simulated": tr.simulated,
-        "stats": {"rollouts": stats.rollouts, "physics_steps": stats.physics_steps, "simulation_time": stats.simulation_time, "simulation_cpu_time": stats.simulation_cpu_time,
+        "stats": {"rollouts": stats.rollouts, "physics_steps": stats.physics_steps, "skipped_steps": stats.skipped_steps, "simulation_time": stats.simulation_time, "simulation_cpu_time": stats.simulation_cpu_time,
                   "failures": stats.failures, "max_free_deviation": stats.max_free_deviation,
                   "max_penetration": stats.max_penetration},
     }
@@ -75,7 +75,7 @@ def _decode_result(buf: bytes, n_obj: int):
     if len(buf) > 8 + n:
         x = _decode_arrangement(buf, 8 + n, n_obj)
     s = head["stats"]
-    st = RolloutStats(rollouts=s["rollouts"], physics_steps=s["physics_steps"], simulation_time=s["simulation_time"], simulation_cpu_time=s["simulation_cpu_time"], failures=dict(s["failures"]), max_free_deviation=s["max_free_deviation"],
+    st = RolloutStats(rollouts=s["rollouts"], physics_steps=s["physics_steps"], skipped_steps=s["skipped_steps"], simulation_time=s["simulation_time"], simulation_cpu_time=s["simulation_cpu_time"], failures=dict(s["failures"]), max_free_deviation=s["max_free_deviation"],
                       max_penetration=s["max_penetration"])
     tr = Transition(x, int(head["direct"]), int(head["cascade"]), head["failure"], head["simulated"], head["detail"])
     return tr, st

@@ -74,11 +74,15 @@ class RolloutOptions:
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
-    settle_cap: float = 3.0  # hold at most this long after the edge ends, then "unsettled"
+    # Hold at most this long after the edge ends, then "unsettled". Objects leaning on each other can
+    # creep at 2-4 mm/s for seconds under soft contacts; accepting such a scene as settled would break
+    # the contact-free shortcut (the objects go on creeping on the next edge), so creep stays a failure.
+    settle_cap: float = 3.0
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
     shortcut_clearance: float = 0.005  # extra clearance of the shortcut beyond sampling and deviation terms
+    skip_free_prefix: bool = True  # start the physics where the sweep first comes within the shortcut margin of an object
     sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
     feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
@@ -112,6 +116,7 @@ class RolloutStats:
     shortcuts: int = 0  # evaluations answered by the contact-free shortcut (no physics)
     shortcut_checks: int = 0  # shortcut tests run (served or not)
     physics_steps: int = 0
+    skipped_steps: int = 0  # free-prefix steps not simulated (skip_free_prefix)
     simulation_time: float = 0.0  # wall s inside physics rollouts
     simulation_cpu_time: float = 0.0  # CPU s of the simulating process(es) inside physics rollouts
     shortcut_time: float = 0.0  # wall s inside shortcut tests
@@ -120,7 +125,7 @@ class RolloutStats:
     max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
 
     def add(self, other: "RolloutStats") -> None:
-        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "simulation_time", "simulation_cpu_time", "shortcut_time"):
+        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
@@ -129,11 +134,11 @@ class RolloutStats:
 
 
 class _EdgeData:
-    __slots__ = ("ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain")
+    __slots__ = ("ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain", "traj", "s_end")
 
     def __init__(self):
         self.certain = None
-        self.ctrl = self.q_cmd = None
+        self.ctrl = self.q_cmd = self.traj = self.s_end = None
 
 
 class MujocoTransitionModel:
@@ -364,6 +369,21 @@ class MujocoTransitionModel:
         """The edge's control sequence, built on first rollout (shortcut and certain labels need only the sweep)."""
         traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
         ed.ctrl, ed.q_cmd = self._controller.targets(traj)
+        ed.traj = traj
+        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[0]  # path parameter at the end of each step
+
+    def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData) -> int:
+        """Physics steps at the start of the edge that cannot touch an object at ``x``: the commanded
+        sweep keeps the shortcut margin up to the sample before its first approach, and the free arm
+        stays within ``free_deviation`` of its command, so until then the rollout is the reference
+        motion with the objects at rest (0 when the edge starts near an object)."""
+        if not self.options.skip_free_prefix or self._n_obj == 0 or len(ed.ctrl) == 0:
+            return 0
+        k = self.sweep.first_approach(ed.configs, ed.geom_pos, x, self.shortcut_margin)
+        if k == 0:
+            return 0
+        s_safe = (k - 1) / (len(ed.configs) - 1)
+        return int(np.searchsorted(ed.s_end, s_safe, side="right"))
 
     @property
     def shortcut_margin(self) -> float:
@@ -427,6 +447,11 @@ class MujocoTransitionModel:
         ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
         n_traj = len(ctrl_seq)
         total = n_traj + self._cap_steps
+        step = first = self._free_prefix_steps(x, ed)
+        if first:  # the arm starts on its reference state at the end of the free prefix
+            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([first * self._dt]))[:2])
+            d.qpos[:7] = q0_ref
+            d.qvel[:7] = qd0_ref
         chunk = opt.check_interval
         qbuf, vbuf = self._qbuf, self._vbuf
         qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
@@ -434,7 +459,6 @@ class MujocoTransitionModel:
         step_fn = mujoco.mj_step
         R = self._R
         cmd_rows = np.empty((chunk, 7))
-        step = 0
         while step < total:
             c = min(chunk, total - step)
             s0 = step
@@ -462,7 +486,7 @@ class MujocoTransitionModel:
                             penetration = max(penetration, self.sweep.penetration(qbuf[j], int(i)))
                         small = reported <= 0.5 * opt.contact_slack
                         penetration = max(penetration, float(reported[small].max(initial=0.0)))
-            if s0 == 0:
+            if s0 == first:
                 start_overlap = first_touch == 0
             # tracking: deviation bound of any robot point from its commanded place
             a, b = s0, min(s0 + c, n_traj)
@@ -530,7 +554,7 @@ class MujocoTransitionModel:
                         break
             elif step >= n_traj + self._window_steps:
                 break
-        steps_done = step
+        steps_done = step - first
         if failure is None and not settled:
             failure, detail = "unsettled", f"objects still moving {opt.settle_cap:.1f} s after the edge"
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
@@ -538,6 +562,7 @@ class MujocoTransitionModel:
         st = self.stats
         st.rollouts += 1
         st.physics_steps += steps_done
+        st.skipped_steps += first
         st.max_free_deviation = max(st.max_free_deviation, free_dev)
         if free_dev > opt.free_deviation and not self._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path

@@ -276,6 +276,34 @@ class RobotSweep:
                     return mask
         return mask
 
+    def first_approach(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> int:
+        """Index of the first configuration at which some robot geom comes closer than ``margin`` to some
+        object geom at ``arrangement`` (``len(configs)`` if none does): the sweep before it is contact-free."""
+        mujoco = self._mujoco
+        m, d, w = self.model, self.data, self.world
+        n = len(configs)
+        if len(self.object_geoms) == 0 or n == 0:
+            return n
+        oc = self.object_geom_centres(arrangement)
+        rb_r = m.geom_rbound[self.robot_geoms]
+        rb_o = m.geom_rbound[self.object_geoms]
+        gap = np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1) - rb_r[None, :, None] - rb_o[None, None, :]
+        cand = np.argwhere(gap < margin)  # row-major: sorted by configuration index
+        if len(cand) == 0:
+            return n
+        w.set_arrangement(d, arrangement)
+        distmax = max(margin, 1e-3)
+        adr = w.arm_qpos_adr
+        current = -1
+        for k, i, j in cand:
+            if k != current:
+                d.qpos[adr] = configs[k]
+                mujoco.mj_kinematics(m, d)
+                current = k
+            if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None) < margin:
+                return int(k)
+        return n
+
     # ------------------------------------------------------------------ certain displacement
 
     def certain_overlaps(self, geom_pos: np.ndarray, geom_mat: np.ndarray, objects, arrangement: Arrangement, erosion: float, rotation_tol: float, slack: float) -> int:

@@ -266,3 +266,28 @@ def test_shortcut_margin_near_misses():
         assert tm.contact_free(x0, (0, 1)) is free
         tr = tm.simulate(x0, (0, 1))
         assert tr.ok and tr.displaced == 0 and tr.arrangement.key == x0.key
+
+
+def test_free_prefix_is_skipped_and_the_push_outcome_is_unchanged():
+    """The physics starts where the sweep first comes within the shortcut margin of an object; the
+    skipped prefix is clear of every object and the push gives the full rollout's sets."""
+    sc = box_and_glass()
+    V = line_configs([-0.30, -0.09])  # 15 cm of free motion before the hand reaches the box
+    x0 = sc.arrangement()
+    full = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
+    skip = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False))
+    a, b = full.simulate(x0, (0, 1)), skip.simulate(x0, (0, 1))
+    assert a.ok and b.ok and (a.direct, a.cascade) == (b.direct, b.cascade) == (0b1, 0b10)
+    assert np.abs(a.arrangement.positions - b.arrangement.positions).max() < 0.005
+    assert full.stats.skipped_steps == 0 and skip.stats.skipped_steps > 0.5 * len(skip._edge((0, 1)).ctrl)  # most of the approach
+    # the prefix ends before the first sample within the margin, and every sample before it keeps the margin
+    ed = skip._edge((0, 1))
+    k = skip.sweep.first_approach(ed.configs, ed.geom_pos, x0, skip.shortcut_margin)
+    assert 0 < k < len(ed.configs)
+    assert skip.sweep.objects_within(ed.configs[:k], ed.geom_pos[:k], x0, skip.shortcut_margin) == 0
+    assert skip.sweep.objects_within(ed.configs[k : k + 1], ed.geom_pos[k : k + 1], x0, skip.shortcut_margin) != 0
+    n_skip = skip._free_prefix_steps(x0, ed)
+    assert ed.s_end[n_skip - 1] <= (k - 1) / (len(ed.configs) - 1) < ed.s_end[n_skip]
+    # an edge that starts next to an object simulates from its first step
+    tr = skip.simulate(b.arrangement, (1, 0))
+    assert skip._free_prefix_steps(b.arrangement, skip._edge((1, 0))) == 0 and tr.simulated
