@@ -5,6 +5,10 @@
     casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
     casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
     casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
+    casco-robot bench select --family tabletop shelf --count 20   # the verified instance table
+
+Instance i of a family is the i-th layout that needs contact and that CaSCo solves
+(``experiments/instances.json``, see :mod:`experiments.instances`).
 
 Results are JSON lines in ``OUT/results.jsonl`` (sweep: ``OUT/sweep.jsonl``); rerunning the
 same command skips what is already recorded. Each invocation appends its wall time and
@@ -30,6 +34,7 @@ DELEGATES = {
     "perception": "experiments.bench_perception",
     "calibration": "calibration.bench",
     "execution": "experiments.bench_execution",
+    "select": "experiments.instances",
 }
 
 SMOKE = dict(instances=2, nodes=200, routes=4, budget=20.0, sweep=2)
@@ -117,6 +122,27 @@ def bench_main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _instance_line(records: list[dict]) -> str:
+    """Which layouts the instances are and how they were chosen (the verified table)."""
+    from experiments.instances import CRITERION, load_table
+
+    try:
+        table = load_table()
+    except Exception as e:  # the report still states what it can
+        return f"- Instance table: unreadable ({e})."
+    parts = []
+    for f in sorted({r["family"] for r in records}):
+        seeds = sorted({(r["instance"], r["layout_seed"]) for r in records if r["family"] == f and "layout_seed" in r})
+        rejected = table["families"].get(f, {}).get("rejected", {})
+        reasons: dict[str, int] = {}
+        for why in rejected.values():
+            reasons[why] = reasons.get(why, 0) + 1
+        parts.append(f"{f} layout seeds {[s for _, s in seeds]} ({len(rejected)} layouts rejected before the last: "
+                     + (", ".join(f"{n} × {why}" for why, n in sorted(reasons.items())) or "none") + ")")
+    return ("- Instance i is the i-th layout of its family that passes the check of `casco-robot bench select` "
+            f"(`experiments/instances.json`: {CRITERION}; N = 1200, K = 15, roadmap seed 0): " + "; ".join(parts) + ".")
+
+
 def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> str:
     """What was run, on what, for how long (from the records themselves)."""
     configs = sorted({r["config"] for r in records})
@@ -133,6 +159,7 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         f"- Total wall time of the runs behind this report: {wall:.0f} s ({wall / 60:.1f} min) over {len(runs)} invocation(s).",
         f"- Configurations: {', '.join(configs)} (N roadmap nodes, K routes, B per-run budget in s, rs roadmap seed, graph = union of the K routes).",
         "- Instances: " + "; ".join(f"{f} {len(inst[f])} ({inst[f][0]}..{inst[f][-1]})" for f in fams if inst[f]) + ".",
+        _instance_line(records),
         f"- Sweep: {len({r['config'] for r in sweep})} roadmaps over instance {sorted({r['instance'] for r in sweep})} per family." if sweep else "- Sweep: not run.",
         "- Commands: " + "; ".join(f"`{c}`" for c in cmds) if cmds else "",
         "- Success = the replayed path reaches the goal with no failure. A search stopped by the budget (status `budget`) is evaluated on the best route it had found; with none it is a failure.",

@@ -246,7 +246,8 @@ def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "ca
             data = [[r[key] for r in records if r["family"] == fam and r["method"] == v and r["success"]] for v in vs]
             ax.boxplot([d if d else [np.nan] for d in data])
             ax.set_xticks(range(1, len(vs) + 1), [METHOD_NAMES.get(v, v) for v in vs], fontsize=8)
-            ax.set_yscale("log")
+            if any(x > 0 for d in data for x in d):  # log scale needs a positive value (a smoke run may need no rollout)
+                ax.set_yscale("log")
             ax.set_title(f"{fam}: {label}")
             ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()

@@ -115,15 +115,15 @@ def scene_risks(scene) -> np.ndarray:
 def run_job(family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None) -> list[dict]:
     """Plan with every method on one instance, replay each path, append and return the records."""
     from experiments.replay import replay_path
-    from experiments.scenarios import FAMILIES
+    from experiments.instances import benchmark_instance
     from planning.baselines import StaticLabels, run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
 
     cfg = BenchConfig(**config)
-    scene = FAMILIES[family](instance)
+    scene = benchmark_instance(family, instance)
     risks = scene_risks(scene)
-    base = dict(family=family, instance=int(instance), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
+    base = dict(family=family, instance=int(instance), layout_seed=int(scene.metadata["seed"]), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
                 roadmap_seed=cfg.roadmap_seed, n_objects=len(scene.objects), object_risks=risks.tolist(), object_names=[o.name for o in scene.objects])
     params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # pool workers cannot fork
     out: list[dict] = []

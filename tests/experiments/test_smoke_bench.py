@@ -48,11 +48,18 @@ def test_smoke_bench_runs_every_method_and_reports(tmp_path):
     recs = _check_report(out, report, ["shelf", "tabletop"], 2)
     sweep = _records(out / "sweep.jsonl")
     assert {r["roadmap_seed"] for r in sweep} == {1} and len(sweep) == 2 * len(METHODS)
-    # every smoke instance needs contact: Collision-Free finds no route on any of them, while
-    # CaSCo's replayed path succeeds on at least half even on this small roadmap (at full scale
-    # see docs/benchmarks.md)
+    # every smoke instance needs contact: Collision-Free finds no route on any of them. The instances
+    # are verified solvable at N = 1200, not on this small roadmap; but CaSCo is optimal over the
+    # simple paths of whatever roadmap it gets, so wherever some method's simple path succeeds in
+    # replay (same model), CaSCo succeeds too with a realized risk no higher
     assert all(r["status"] == "no path" for r in recs if r["method"] == "collision_free")
-    assert sum(r["success"] for r in recs if r["method"] == "casco_fast") >= 2
+    assert sum(r["success"] for r in recs if r["method"] == "casco_fast") >= 1
+    for fam in ("shelf", "tabletop"):
+        for i in (0, 1):
+            casco = next(r for r in recs if r["family"] == fam and r["instance"] == i and r["method"] == "casco_fast")
+            for r in recs:
+                if r["family"] == fam and r["instance"] == i and r["success"] and len(set(r["path"])) == len(r["path"]):
+                    assert casco["success"] and casco["realized_risk"] <= r["realized_risk"] + 1e-9, (fam, i, r["method"])
     # optimal variants agree on every instance they all solved
     for fam in ("shelf", "tabletop"):
         for i in (0, 1):
