@@ -11,7 +11,8 @@ scenes through :func:`run_suite` with problems built from a roadmap and the roll
 ``--delay`` makes every transition cost real seconds (a stand-in for physics), which shows
 how planning time follows rollouts when simulation dominates.
 
-``--mujoco`` runs the planner's problem (experiments.scenarios families, roadmap cached in
+``--mujoco`` runs the planner's problem on benchmark instances (``--seeds`` = instance indices of
+:mod:`experiments.instances`; roadmap cached in
 ``--cache-dir``, union of the K routes, simple paths, risk-only stopping unless overridden)
 with a fresh transition model per (scene, variant), so every variant pays its own edge
 preparation and certain labels; time is ``Planner.plan`` wall time (roadmap loading excluded).
@@ -75,16 +76,16 @@ def run_mujoco(family: str, seeds: Sequence[int], variants: Sequence[str], *, ba
                time_budget_s: float | None = 300.0, workers: int = 1, n_nodes: int | None = None,
                cache_dir: str | None = ".casco-cache", simple_paths: bool = True, length_optimal: bool = False,
                log=print) -> dict[str, list[dict]]:
-    """The planner on ``family`` scenes (tabletop | shelf) per seed, every variant with a fresh model."""
-    from experiments.scenarios import shelf_instance, tabletop_instance
+    """The planner on benchmark instances ``seeds`` of ``family`` (tabletop | shelf), every variant with a fresh model."""
+    from experiments.instances import benchmark_instance
     from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
     from planning.rollout import RolloutOptions
     from risk.levels import RiskWeights
 
-    make = {"tabletop": tabletop_instance, "shelf": shelf_instance}.get(family)
-    if make is None:
+    if family not in ("tabletop", "shelf"):
         raise SystemExit(f"unknown MuJoCo family {family!r} (tabletop, shelf)")
+    make = lambda i: benchmark_instance(family, i)  # noqa: E731
     weights = RiskWeights()
     rows: dict[str, list[dict]] = {v: [] for v in variants}
     for seed in seeds:

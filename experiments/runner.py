@@ -2,7 +2,8 @@
 
 A *job* is one (family, instance, roadmap seed): the worker builds the scene, the planner
 (roadmap cached on disk) and the static labels once, then runs every pending method of that
-job with the per-run time budget, replays each returned path in a fresh simulation
+job with the per-run time budget (each search method on a fresh transition model, so none
+finds edge data warm from the one before), replays each returned path in a fresh simulation
 (:mod:`experiments.replay`) and appends one JSON line per (job, method) to the results file
 (one ``write`` per line on an append-mode file, so lines from the two workers never mix).
 
@@ -145,6 +146,8 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
         search = planner_search_options(time_budget_s=cfg.budget_s, batch_size=1)
         for m in methods:
             so = planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size) if m == "casco_fast" else search
+            if m in SEARCH_METHODS:
+                planner.fresh_model()  # no edge data left warm by the previous method: each search pays its own
             res = run_method(planner, m, so, labels)
             rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
             r = dict(base, method=m, status=res.status, success=bool(rep.success), failure=rep.failure,

@@ -135,6 +135,13 @@ class Planner:
     def close(self) -> None:
         self.model.close()
 
+    def fresh_model(self) -> MujocoTransitionModel:
+        """Replace the transition model by a new one (empty edge cache, labels and stats), so the next
+        search pays its own edge preparation: what comparisons of planning time between methods need."""
+        self.model.close()
+        self.model = MujocoTransitionModel(self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement())
+        return self.model
+
     def __enter__(self):
         return self
 

@@ -266,13 +266,13 @@ class MujocoTransitionModel:
             if self._object_bounds is None:
                 self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects])
             rb = self.model.geom_rbound[self.sweep.robot_geoms]
-            gap = np.linalg.norm(ed.geom_pos[:, :, None, :] - x0.positions[None, None], axis=-1) - rb[None, :, None]
-            near = np.nonzero((gap < self._object_bounds[None, None, :]).any(axis=(0, 1)))[0]
+            d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
+            near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
             ed.certain = 0
             if len(near):
                 sub = self.sweep.certain_overlaps(
                     ed.geom_pos, ed.geom_mat, [self.scene.objects[i] for i in near], Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack,
+                    erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack, bounds=self._object_bounds[near],
                 )
                 for k, i in enumerate(near):
                     if sub >> k & 1:

@@ -134,6 +134,8 @@ class RobotSweep:
         self.ball_geom = np.array(owner, dtype=int)
         self.ball_centre = np.array(centres, dtype=float).reshape(-1, 3)
         self.ball_radius = np.array(radii, dtype=float)
+        # balls are grouped by geom: those of robot geom k are ball_ptr[k]:ball_ptr[k + 1]
+        self._ball_ptr = np.searchsorted(self.ball_geom, np.arange(len(self.robot_geoms) + 1))
 
     def max_point_deviation(self, q_a: np.ndarray, q_b: np.ndarray) -> float:
         """Exact largest distance between the positions of any robot point at q_a and at q_b (a rigid
@@ -306,21 +308,37 @@ class RobotSweep:
 
     # ------------------------------------------------------------------ certain displacement
 
-    def certain_overlaps(self, geom_pos: np.ndarray, geom_mat: np.ndarray, objects, arrangement: Arrangement, erosion: float, rotation_tol: float, slack: float) -> int:
+    def certain_overlaps(self, geom_pos: np.ndarray, geom_mat: np.ndarray, objects, arrangement: Arrangement, erosion: float, rotation_tol: float, slack: float,
+                         bounds: np.ndarray | None = None) -> int:
         """Bitmask of objects that an inner ball of the robot penetrates by more than ``slack`` at some
         configuration for *every* object pose within (position ``erosion`` includes the position tolerance
-        and robot deviation; rotation ``rotation_tol``) of ``arrangement``."""
+        and robot deviation; rotation ``rotation_tol``) of ``arrangement``. ``bounds``: each object's
+        largest vertex distance from its origin (computed when not given)."""
         if len(self.ball_radius) == 0:
             return 0
-        centres = geom_pos[:, self.ball_geom] + np.einsum("kbij,bj->kbi", geom_mat[:, self.ball_geom], self.ball_centre)
-        centres = centres.reshape(-1, 3)
-        radii = np.tile(self.ball_radius, geom_pos.shape[0])
         chord = 2.0 * np.sin(rotation_tol / 2.0)
+        rb = self.model.geom_rbound[self.robot_geoms]
+        ptr = self._ball_ptr
         mask = 0
         for i, obj in enumerate(objects):
             p, q = arrangement.positions[i], arrangement.quaternions[i]
-            bound = float(np.linalg.norm(obj.local_vertices(), axis=1).max())
-            near = np.linalg.norm(centres - p, axis=1) < bound + radii.max()
+            bound = float(np.linalg.norm(obj.local_vertices(), axis=1).max()) if bounds is None else float(bounds[i])
+            # A ball lies inside its geom's bounding sphere, so it can reach within bound + its radius of
+            # the origin only if the geom's centre comes within bound + rbound: expand just those (sample, geom) pairs.
+            d2 = ((geom_pos - p) ** 2).sum(-1)
+            kk, gg = np.nonzero(d2 < (bound + rb[None, :]) ** 2)
+            if len(kk) == 0:
+                continue
+            starts, counts = ptr[gg], ptr[gg + 1] - ptr[gg]
+            total = int(counts.sum())
+            if total == 0:
+                continue
+            pair = np.repeat(np.arange(len(kk)), counts)
+            ball = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(total)
+            k_of, g_of = kk[pair], gg[pair]
+            centres = geom_pos[k_of, g_of] + np.einsum("nij,nj->ni", geom_mat[k_of, g_of], self.ball_centre[ball])
+            radii = self.ball_radius[ball]
+            near = ((centres - p) ** 2).sum(-1) < (bound + radii) ** 2
             if not near.any():
                 continue
             y = _rotate_inv(q[None], centres[near] - p)  # object body frame
