@@ -31,6 +31,8 @@ METHOD_NAMES = {
     "casco_fast": "CaSCo-fast (certain bound)",
 }
 REFERENCE = "casco_fast"
+# The goal for the median planning time of the default variant on this machine (s).
+TIME_GOALS = {"tabletop": 2.6, "shelf": 1.1}
 
 
 def read_records(path: str | Path) -> list[dict]:
@@ -193,6 +195,10 @@ def checks(records: list[dict]) -> str:
             ro = _paired(records, fam, v, "casco_dijkstra", "rollouts")
             tm = _median(r["planning_time_s"] for r in rs if r["method"] == v and r["success"])
             out.append(f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s.")
+        goal = TIME_GOALS.get(fam)
+        if goal is not None:
+            tm = _median(r["planning_time_s"] for r in rs if r["method"] == REFERENCE and r["success"])
+            out.append(f"- {fam}: time goal for {METHOD_NAMES[REFERENCE]}: median under {goal:g} s; measured {_fmt(tm)} s: {'met' if tm < goal else 'not met'}.")
     return "\n".join(out)
 
 
@@ -221,9 +227,12 @@ def plot_risk(records: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, len(fams), figsize=(6 * len(fams), 4.5), squeeze=False)
     for ax, fam in zip(axes[0], fams):
         data = [[r["realized_risk"] for r in records if r["family"] == fam and r["method"] == m and r["success"]] for m in methods]
+        runs = [sum(r["family"] == fam and r["method"] == m for r in records) for m in methods]
         ax.boxplot([d if d else [np.nan] for d in data], showfliers=True)
-        ax.set_xticks(range(1, len(methods) + 1), [METHOD_NAMES.get(m, m) for m in methods], rotation=35, ha="right", fontsize=8)
-        ax.set_title(f"{fam}: realized risk (successful runs)")
+        # a baseline's box covers only the instances it solved: the counts say how many
+        labels = [f"{METHOD_NAMES.get(m, m)} ({len(d)}/{n})" for m, d, n in zip(methods, data, runs)]
+        ax.set_xticks(range(1, len(methods) + 1), labels, rotation=35, ha="right", fontsize=8)
+        ax.set_title(f"{fam}: realized risk of successful runs")
         ax.set_ylabel("realized semantic risk")
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()

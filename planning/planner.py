@@ -30,14 +30,18 @@ from planning.search import SearchOptions, SearchResult, casco_search
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The project's fastest optimal variant on the MuJoCo families (experiments/bench_search.py --mujoco:
-# tabletop and shelf seeds 0-5, union of the 15 routes of the 1200-node roadmap, simple paths,
-# risk-only stopping, fresh model per variant, 1 worker). Median planning time / rollouts:
-#   tabletop: zero 2.06 s / 23, mcr 2.10 / 23, certain 2.38 / 23, max 2.42 / 23, combined 2.37 / 23
-#   shelf:    zero 2.65 s / 31, mcr 2.58 / 31, certain 2.11 / 26.5, max 2.09 / 26.5, combined 2.21 / 26.5
-# All variants agree on every risk. h_MCR never saves a rollout over lazy Dijkstra (see
-# planning/search.py); the certain bound saves rollouts on shelf scenes (up to 28 -> 5) for a
-# label setup of about 0.35 s, so it is chosen: rollouts are the cost that grows with the scene.
+# The planner's default optimal variant. Measured at full scale (docs/benchmarks.md, Table III: 20
+# verified instances per family, N = 1200, K = 15, fresh transition model per method, two runs
+# sharing the two cores), median planning time / rollouts:
+#   tabletop: Dijkstra 2.41 s / 25.5, h_MCR 2.26 / 25.5, certain 2.43 / 23
+#   shelf:    Dijkstra 3.43 s / 32,   h_MCR 3.43 / 32,   certain 4.08 / 32
+# and alone on the machine (experiments/bench_search.py --mujoco tabletop --seeds 0-9):
+#   tabletop: zero 2.20 s / 24, mcr 2.20 / 24, certain 1.95 / 21.5.
+# All variants agree on every risk. h_MCR never saves a rollout over *lazy* Dijkstra (a state
+# with an unsimulated out-edge has h_MCR = 0, see planning/search.py). The certain bound saves
+# rollouts where the sweeps cut deep into objects (tabletop) for a label setup of 0.2-0.4 s that
+# it loses on the shelf, where it saves none. It stays the default: rollouts are the cost that
+# grows with the scene (heavier clutter, slower physics), the setup only with the edge count.
 # Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
 FAST_HEURISTIC = "certain"
 
