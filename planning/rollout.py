@@ -8,6 +8,15 @@ actuators' PD then acts about the reference, and the free arm tracks the command
 0.25 mm (measured; without it, it lags by up to a centimetre at the link tips). After the edge's
 duration the arm holds q_v until every object has settled or the cap is hit.
 
+Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
+that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
+stays within ``free_deviation`` of its command, so the physics starts there with the arm on its
+reference state (position and velocity) and the objects at rest. It skips 13-44 % of a search's
+physics steps. The outcome is not bit-equal to the full rollout (the arm starts without its
+0.2 mm tracking error): 75 of 82 search transitions on three shelf scenes gave the same sets and
+failure; perturbing the start arrangement by 20 um changes 12 of 83, so the skip stays within the
+physics' own sensitivity. Replays use the same model, so what is planned is what is replayed.
+
 Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
 preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
 object (robot subtree vs the object: number of contacts, smallest distance), so no Python
