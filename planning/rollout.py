@@ -224,11 +224,15 @@ class MujocoTransitionModel:
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at rest at the edge's first vertex)."""
+        return self.shortcut_answer(arrangement, edge) or self._rollout(arrangement, self._edge(edge))
+
+    def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
+        """``simulate``'s answer when it needs no physics (shortcut enabled and the edge contact-free
+        at ``arrangement``), else None. Lets a batching search fill its batches with real rollouts."""
         self._check_arrangement(arrangement, "arrangement")
-        ed = self._edge(edge)
-        if self.options.shortcut and self._shortcut_free(arrangement, ed):
+        if self.options.shortcut and self._shortcut_free(arrangement, self._edge(edge)):
             return Transition(arrangement, 0, 0, None, simulated=False)
-        return self._rollout(arrangement, ed)
+        return None
 
     def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         """Several (X, e) at once; with ``options.workers > 1`` the physics runs in worker processes.

@@ -559,6 +559,15 @@ class _Search:
 
     def _simulate_batch(self, first) -> None:
         o, st = self.opt, self.stats
+        # With batching, entries the model answers without physics (its contact-free shortcut) are
+        # answered on the spot, so a batch holds ``batch_size`` physics rollouts rather than a mix.
+        answer = getattr(self.model, "shortcut_answer", None) if o.batch_size > 1 else None
+        if answer is not None:
+            tr = answer(self.arr.items[first[4][1]], first[6])
+            if tr is not None:
+                self._record_outcome(first, tr)
+                self._finish([first])
+                return
         batch = [first]
         seen = {(first[4][1], first[6])}
         if o.batch_size > 1:
@@ -576,6 +585,12 @@ class _Search:
                 if nxt[3] == 1:
                     out = self.cache.get(s[1], e[0], e[1])
                     if out is None and (s[1], e) not in seen:
+                        tr = answer(self.arr.items[s[1]], e) if answer is not None else None
+                        if tr is not None:
+                            st.iterations += 1
+                            self._record_outcome(nxt, tr)
+                            self._finish([nxt])
+                            continue
                         batch.append(nxt)
                         seen.add((s[1], e))
                     elif out is not None and not self.h.dynamic:
@@ -606,27 +621,36 @@ class _Search:
         if len(results) != len(queries):
             raise SearchInputError(f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries")
         for ent, tr in zip(batch, results):
-            s, g, e = ent[4], ent[5], ent[6]
-            if tr.simulated:
-                st.rollouts += 1
-            else:
-                st.shortcuts += 1
-            if tr.failure is None:
-                if tr.arrangement is None or len(tr.arrangement) != self.m:
-                    raise SearchInputError(f"model returned a successful transition for edge {e} without a valid "
-                                           f"arrangement of {self.m} objects")
-                out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
-            else:
-                st.failures += 1
-                out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
-            self.cache.put(s[1], e[0], e[1], out)
+            self._record_outcome(ent, tr)
+        self._finish(batch)
+
+    def _record_outcome(self, ent, tr: Transition) -> None:
+        """Count and cache the model's answer for a pending entry."""
+        st = self.stats
+        s, e = ent[4], ent[6]
+        if tr.simulated:
+            st.rollouts += 1
+        else:
+            st.shortcuts += 1
+        if tr.failure is None:
+            if tr.arrangement is None or len(tr.arrangement) != self.m:
+                raise SearchInputError(f"model returned a successful transition for edge {e} without a valid "
+                                       f"arrangement of {self.m} objects")
+            out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
+        else:
+            st.failures += 1
+            out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
+        self.cache.put(s[1], e[0], e[1], out)
+
+    def _finish(self, batch) -> None:
+        """Generate the successors of answered entries, then record bounds and report progress."""
         for ent in batch:
             s, g, e = ent[4], ent[5], ent[6]
             out = self.cache.get(s[1], e[0], e[1])
             if out.failure is None:
                 self._generate(s, g, e, out, ent[7])
         self._record_bounds()
-        if o.on_iteration is not None:
+        if self.opt.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
 
     # -- simple paths ------------------------------------------------------------------------

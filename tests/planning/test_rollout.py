@@ -291,3 +291,16 @@ def test_free_prefix_is_skipped_and_the_push_outcome_is_unchanged():
     # an edge that starts next to an object simulates from its first step
     tr = skip.simulate(b.arrangement, (1, 0))
     assert skip._free_prefix_steps(b.arrangement, skip._edge((1, 0))) == 0 and tr.simulated
+
+
+def test_shortcut_answer_only_when_the_shortcut_is_on_and_the_edge_is_free():
+    sc = box_and_glass()
+    V = line_configs([-0.30, -0.25, -0.09])  # (0, 1) passes clear of the box, (1, 2) pushes it
+    x0 = sc.arrangement()
+    fast = MujocoTransitionModel(sc, V)
+    full = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False))
+    tr = fast.shortcut_answer(x0, (0, 1))
+    assert tr is not None and not tr.simulated and tr.arrangement is x0 and tr.displaced == 0
+    assert fast.shortcut_answer(x0, (1, 2)) is None  # contact: only physics can answer
+    assert full.shortcut_answer(x0, (0, 1)) is None  # shortcut disabled
+    assert fast.stats.rollouts == 0

@@ -143,6 +143,29 @@ def test_shelf_scene_all_variants_return_the_same_risk(shelf_planner):
     assert sum(pl.risks[i] for i in bits(paid)) == r.cost
 
 
+def test_batches_hold_physics_rollouts_only(shelf_planner):
+    """With batching, the search answers contact-free entries through the model's shortcut on the
+    spot, so what reaches simulate_batch is real rollouts; the optimum is unchanged."""
+    pl = shelf_planner
+    ref = pl.plan(planner_search_options(heuristic="certain")).search
+    sent = []
+    model = pl.model
+    orig = model.simulate_batch
+
+    def spy(queries):
+        sent.extend(queries)
+        return orig(queries)
+
+    model.simulate_batch = spy
+    try:
+        res = pl.plan(planner_search_options(heuristic="certain", batch_size=2)).search
+    finally:
+        del model.simulate_batch
+    assert res.status == "optimal" and res.cost == ref.cost
+    assert sent and all(model.shortcut_answer(x, e) is None for x, e in sent)
+    assert res.stats.rollouts == ref.stats.rollouts and res.stats.simulation_batches < ref.stats.simulation_batches
+
+
 def certain_labels_confirmed(scene, configs, edges, workers=2) -> tuple[int, int, list]:
     """Roll out every edge with a certain label from X0: (labels, labels on successful rollouts, violations)."""
     with MujocoTransitionModel(scene, configs, RolloutOptions(shortcut=False, workers=workers)) as tm:
