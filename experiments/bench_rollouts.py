@@ -211,9 +211,10 @@ def main(argv=None) -> int:
     print(f"edge preparation, cached per edge: sweep samples {prep * 1e3:.2f} ms; time law + feed-forward (first rollout only) {prep_traj * 1e3:.2f} ms")
     print(f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges")
 
-    # rollouts through the transition model, one process
+    # rollouts through the transition model, one process; the full physics from the edge's first
+    # step, so the bare replay below steps exactly the same states (the free-prefix skip is measured after)
     queries = [(x0, e) for e in edges]
-    one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
+    one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
     for e in edges:
         one._trajectory(one._edge(e))
     steps = []
@@ -237,6 +238,17 @@ def main(argv=None) -> int:
     displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
     print(f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}")
     print(f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s")
+    skip = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
+    for e in edges:
+        skip._trajectory(skip._edge(e))
+    t = time.perf_counter()
+    skipped = [skip.simulate(x, e) for x, e in queries]
+    wall_s = time.perf_counter() - t
+    ss = skip.stats
+    agree = sum((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) for a, b in zip(serial, skipped))
+    print(f"with the free-prefix skip (default): mean rollout {wall_s / len(queries) * 1e3:.1f} ms wall, {ss.physics_steps / len(queries):.0f} steps "
+          f"({ss.skipped_steps / (ss.physics_steps + ss.skipped_steps):.0%} of the steps skipped), {len(queries) / wall_s:.2f} rollouts/s; "
+          f"same sets and failure as the full rollout on {agree}/{len(queries)} edges")
 
     ceiling = parallel_ceiling(scene)
     print(f"parallel ceiling now: two independent bare mj_step processes run {ceiling:.2f}x one")
@@ -248,9 +260,9 @@ def main(argv=None) -> int:
         batch = two.simulate_batch(queries)
         wall2 = time.perf_counter() - t
     cpu2 = two.stats.simulation_cpu_time
-    same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(serial, batch))
-    print(f"2 workers: {len(queries) / wall2:.2f} rollouts/s wall = {wall1 / wall2:.2f}x one (identical results: {same}); "
-          f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {s1.simulation_cpu_time / wall1:.2f})")
+    same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(skipped, batch))
+    print(f"2 workers (default options): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
+          f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {ss.simulation_cpu_time / wall_s:.2f})")
     rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
     print(f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
           f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x")
