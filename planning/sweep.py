@@ -246,65 +246,48 @@ class RobotSweep:
     def objects_within(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float, first_only: bool = False) -> int:
         """Bitmask of objects some robot geom comes closer than ``margin`` to at some configuration
         (``first_only``: stop at the first such object; the shortcut only needs to know whether one exists)."""
+        found: set[int] = set()
+        for _, obj in self._close_pairs(configs, geom_pos, arrangement, margin, nearest_first=True, skip=found):
+            found.add(obj)
+            if first_only:
+                break
+        return sum(1 << o for o in found)
+
+    def first_approach(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> int:
+        """Index of the first configuration at which some robot geom comes closer than ``margin`` to some
+        object geom at ``arrangement`` (``len(configs)`` if none does): the sweep before it is contact-free."""
+        return next((k for k, _ in self._close_pairs(configs, geom_pos, arrangement, margin, nearest_first=False)), len(configs))
+
+    def _close_pairs(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float, nearest_first: bool, skip=()):
+        """Yield (configuration index, object) for every (configuration, robot geom, object geom) closer than
+        ``margin`` (MuJoCo signed distance on the collision shapes), objects in ``skip`` left out. Bounding
+        spheres prune the pairs; they come nearest first, or in configuration order."""
         mujoco = self._mujoco
         m, d, w = self.model, self.data, self.world
-        if len(self.object_geoms) == 0:
-            return 0
+        if len(self.object_geoms) == 0 or len(configs) == 0:
+            return
         oc = self.object_geom_centres(arrangement)
         rb_r = m.geom_rbound[self.robot_geoms]
         rb_o = m.geom_rbound[self.object_geoms]
-        # bounding-sphere gap for every (sample, robot geom, object geom)
         gap = np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1) - rb_r[None, :, None] - rb_o[None, None, :]
-        cand = np.argwhere(gap < margin)
-        if len(cand) == 0:
-            return 0
-        order = np.argsort(gap[cand[:, 0], cand[:, 1], cand[:, 2]], kind="stable")
-        cand = cand[order]
+        cand = np.argwhere(gap < margin)  # row-major: configuration order
+        if nearest_first:
+            cand = cand[np.argsort(gap[cand[:, 0], cand[:, 1], cand[:, 2]], kind="stable")]
         w.set_arrangement(d, arrangement)
         owner = self.object_geom_owner
         distmax = max(margin, 1e-3)
-        mask, current = 0, -1
         adr = w.arm_qpos_adr
+        current = -1
         for k, i, j in cand:
-            if mask >> int(owner[j]) & 1:
+            obj = int(owner[j])
+            if obj in skip:
                 continue
             if k != current:
                 d.qpos[adr] = configs[k]
                 mujoco.mj_kinematics(m, d)
                 current = k
             if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None) < margin:
-                mask |= 1 << int(owner[j])
-                if first_only:
-                    return mask
-        return mask
-
-    def first_approach(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> int:
-        """Index of the first configuration at which some robot geom comes closer than ``margin`` to some
-        object geom at ``arrangement`` (``len(configs)`` if none does): the sweep before it is contact-free."""
-        mujoco = self._mujoco
-        m, d, w = self.model, self.data, self.world
-        n = len(configs)
-        if len(self.object_geoms) == 0 or n == 0:
-            return n
-        oc = self.object_geom_centres(arrangement)
-        rb_r = m.geom_rbound[self.robot_geoms]
-        rb_o = m.geom_rbound[self.object_geoms]
-        gap = np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1) - rb_r[None, :, None] - rb_o[None, None, :]
-        cand = np.argwhere(gap < margin)  # row-major: sorted by configuration index
-        if len(cand) == 0:
-            return n
-        w.set_arrangement(d, arrangement)
-        distmax = max(margin, 1e-3)
-        adr = w.arm_qpos_adr
-        current = -1
-        for k, i, j in cand:
-            if k != current:
-                d.qpos[adr] = configs[k]
-                mujoco.mj_kinematics(m, d)
-                current = k
-            if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None) < margin:
-                return int(k)
-        return n
+                yield int(k), obj
 
     # ------------------------------------------------------------------ certain displacement
 
