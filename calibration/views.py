@@ -15,9 +15,7 @@ views.json:
 
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +29,8 @@ from calibration.errors import CalibrationFormatError
 from calibration.intrinsics import Intrinsics, validate_intrinsics_values
 from calibration.transforms import is_rigid
 from casco_robot.errors import CascoError
+from casco_robot.jsondoc import read_json_document as _read_document
+from casco_robot.jsondoc import write_json_atomic
 
 VIEWS_FORMAT = "casco-calibration-views"
 VIEWS_VERSION = 1
@@ -199,40 +199,6 @@ def parse_intrinsics(value: Any, bad) -> Intrinsics:
 def read_json_document(path: Path, fmt: str, version: int, missing: str):
     """The JSON object in ``path`` with its ``format`` and ``version`` checked, and a ``bad(field, problem)``
     that builds the CalibrationFormatError naming this file."""
-
-    def bad(field: str, problem: str) -> CalibrationFormatError:
-        return CalibrationFormatError(str(path), field, problem)
-
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise bad("", missing) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise bad("", f"not valid JSON: {exc}") from None
-    if not isinstance(doc, dict):
-        raise bad("", "top level must be an object")
-    if doc.get("format") != fmt:
-        raise bad("format", f"must be {fmt!r}, got {doc.get('format')!r}")
-    v = doc.get("version")
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise bad("version", f"must be an integer, got {v!r}")
-    if v != version:
-        raise bad("version", f"unsupported version {v}; this reader knows {version}")
-    return doc, bad
+    return _read_document(path, fmt, version, missing, CalibrationFormatError)
 
 
-def write_json_atomic(path: str | os.PathLike, doc: Any) -> None:
-    """Write JSON so that readers see either the old file or the complete new one, never a partial file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f, indent=2)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -21,13 +21,12 @@ guarantee holds for roadmap seed 0 only, and the sweep reports what other roadma
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
-import os
 import time
 from pathlib import Path
 
 from casco_robot.errors import CascoError
+from casco_robot.jsondoc import read_json_document, write_json_atomic
 
 TABLE_PATH = Path(__file__).with_name("instances.json")
 TABLE_FORMAT = "casco-instances"
@@ -39,25 +38,20 @@ class InstanceError(CascoError):
     """An instance index the shipped table does not cover, or a malformed table."""
 
 
+def _table_error(file: str, field: str, problem: str) -> InstanceError:
+    return InstanceError(f"{file}: field '{field}': {problem}" if field else f"{file}: {problem}")
+
+
 def load_table(path: Path = TABLE_PATH) -> dict:
     """The instance table, validated (names the file and the field that is wrong)."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InstanceError(f"{path}: no instance table; create it with `casco-robot bench select`") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InstanceError(f"{path}: not a JSON document ({e})") from None
-    if not isinstance(doc, dict) or doc.get("format") != TABLE_FORMAT:
-        raise InstanceError(f"{path}: field 'format' must be {TABLE_FORMAT!r}")
-    if doc.get("version") != TABLE_VERSION:
-        raise InstanceError(f"{path}: field 'version' must be {TABLE_VERSION}, got {doc.get('version')!r}")
+    doc, bad = read_json_document(path, TABLE_FORMAT, TABLE_VERSION, "no instance table; create it with `casco-robot bench select`", _table_error)
     fams = doc.get("families")
     if not isinstance(fams, dict):
-        raise InstanceError(f"{path}: field 'families' must be an object")
+        raise bad("families", "must be an object")
     for name, entry in fams.items():
         layouts = entry.get("layouts") if isinstance(entry, dict) else None
         if not isinstance(layouts, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in layouts):
-            raise InstanceError(f"{path}: field 'families.{name}.layouts' must be a list of non-negative integers")
+            raise bad(f"families.{name}.layouts", "must be a list of non-negative integers")
     return doc
 
 
@@ -161,9 +155,7 @@ def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
         doc["families"] = load_table(path)["families"]
     for fam, entry in families.items():
         doc["families"][fam] = {"layouts": entry["layouts"], "rejected": entry["rejected"]}
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_json_atomic(path, doc, indent=1)
     return Path(path)
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.jsondoc import write_json_atomic
+
 CACHE_FORMAT = "casco-coacd-cache"
 CACHE_VERSION = 1
 WORKER_MODULE = "perception.coacd_worker"
@@ -91,14 +93,6 @@ def _read_cache(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
         return None  # a corrupted entry is recomputed, not trusted
 
 
-def _write_json_atomic(path: Path, doc: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(doc, f)
-    os.replace(tmp, path)
-
-
 def _parts_doc(parts) -> dict:
     return {"format": CACHE_FORMAT, "version": CACHE_VERSION, "parts": [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]}
 
@@ -140,5 +134,5 @@ def convex_parts(vertices: np.ndarray, faces: np.ndarray, options: Decomposition
     except (TimeoutError, RuntimeError, OSError) as e:
         return [convex_hull_part(vertices)], DecompositionInfo("hull", time.perf_counter() - t0, f"fell back to the convex hull: {e}")
     if entry is not None:
-        _write_json_atomic(entry, _parts_doc(parts))
+        write_json_atomic(entry, _parts_doc(parts), indent=None)
     return parts, DecompositionInfo("coacd", time.perf_counter() - t0)

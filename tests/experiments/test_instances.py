@@ -37,10 +37,10 @@ def test_out_of_range_instance_and_malformed_tables_are_named(tmp_path):
     with pytest.raises(InstanceError, match=r"families\.tabletop\.layouts"):
         load_table(bad)
     bad.write_text(json.dumps(doc | {"version": 7}))
-    with pytest.raises(InstanceError, match="'version' must be 1"):
+    with pytest.raises(InstanceError, match="field 'version': unsupported version 7"):
         load_table(bad)
     bad.write_text("{not json")
-    with pytest.raises(InstanceError, match="not a JSON document"):
+    with pytest.raises(InstanceError, match="not valid JSON"):
         load_table(bad)
     with pytest.raises(InstanceError, match="no instance table"):
         load_table(tmp_path / "missing.json")
