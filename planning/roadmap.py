@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casco_robot.errors import CascoError
+from casco_robot.errors import CascoError, IKError
 from casco_robot.robot import Robot, default_robot, panda_srdf, panda_urdf
 from casco_robot.scene import Scene
 from planning.collision import CollisionOptions, StaticCollisionChecker
@@ -80,6 +80,10 @@ class RoadmapParams:
     focus_up_max: largest upward component of the TCP approach axis accepted in the clutter region.
     joint_weights: per-joint weights of the joint-space metric (None = unweighted).
     route_penalty: weight multiplier on the edges of found routes (> 1).
+    approach_distance: for pose and object goals, > 0 adds per goal configuration an approach
+        vertex with the TCP this far back along its approach axis (IK seeded by the goal), and
+        the goal is reached only through the straight approach edge from it (0 = goals join the
+        k-NN graph like any vertex).
     max_route_attempts: Dijkstra runs allowed to find the K distinct routes.
     workers: processes for edge checking (1 = in-process; forked workers share the checker; the
         result does not depend on it, so it is not part of the cache key).
@@ -100,6 +104,7 @@ class RoadmapParams:
     focus_up_max: float = 0.3
     joint_weights: tuple[float, ...] | None = None
     route_penalty: float = 2.0
+    approach_distance: float = 0.0
     max_route_attempts: int = 200
     workers: int = 2
     collision: CollisionOptions = field(default_factory=CollisionOptions)
@@ -442,6 +447,28 @@ def _check_edges_worker(args):
     return ok, c.checks - before
 
 
+def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, scene_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(goals, approaches): per goal configuration an approach configuration with the TCP ``distance``
+    back along the goal's approach axis, collision-free and joined to its goal by a free straight
+    edge; goals without one are dropped (a joint-space goal has no approach axis: kept as is)."""
+    if goal.tcp_poses is None:
+        return goal.configs, np.zeros((0, 7))
+    kept, out = [], []
+    for q, T in zip(goal.configs, goal.tcp_poses):
+        Tp = np.array(T, dtype=float)
+        Tp[:3, 3] -= distance * Tp[:3, 2]  # the TCP z axis is the approach direction
+        try:
+            qp = robot.ik(Tp, seeds=[q])
+        except IKError:
+            continue
+        if checker.is_free(qp) and checker.edges_free(qp[None], q[None])[0]:
+            kept.append(q)
+            out.append(qp)
+    if not out:
+        raise RoadmapError(f"scene '{scene_name}': no collision-free approach configuration {distance} m back from any goal configuration")
+    return np.array(kept), np.array(out)
+
+
 def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> np.ndarray:
     """(E,2) unique candidate pairs u < v: k nearest neighbours (terminals: k_terminal), in the metric's coordinates."""
     from scipy.spatial import cKDTree
@@ -506,7 +533,11 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     q_start = np.asarray(scene.q_start, dtype=float)
     if not checker.is_free(q_start):
         raise RoadmapError(f"start configuration {np.round(q_start, 4).tolist()} of scene '{scene.name}' collides with a static obstacle or itself (or is outside the joint limits)")
-    goal_q = resolve_goal(scene, robot, checker, params.goals).configs
+    goal = resolve_goal(scene, robot, checker, params.goals)
+    goal_q = goal.configs
+    approach_q = np.zeros((0, 7))
+    if params.approach_distance > 0:
+        goal_q, approach_q = _approach_configs(robot, checker, goal, params.approach_distance, scene.name)
     timings["goals"] = time.perf_counter() - t0
     bar.update()
 
@@ -514,8 +545,9 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     t = time.perf_counter()
     rng = np.random.default_rng(params.seed)
     samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
-    configs = np.concatenate([q_start[None], goal_q, samples])
+    configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
     n_term = 1 + len(goal_q)
+    n_knn_term = n_term + len(approach_q)  # start, goals and approach vertices get k_terminal neighbours
     timings["sampling"] = time.perf_counter() - t
     bar.update()
 
@@ -523,7 +555,13 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     t = time.perf_counter()
     w = np.ones(7) if params.joint_weights is None else np.asarray(params.joint_weights, float)
     X = configs * w
-    cand = _candidate_edges(X, params, n_term)
+    cand = _candidate_edges(X, params, n_knn_term)
+    if len(approach_q):
+        # a goal is entered only from its approach vertex, along the straight approach edge
+        is_goal = (cand >= 1) & (cand < n_term)
+        cand = cand[~is_goal.any(axis=1)]
+        own = np.stack([np.arange(1, n_term), np.arange(n_term, n_knn_term)], axis=1)
+        cand = np.unique(np.concatenate([own, cand]), axis=0)
     checks_before = checker.checks
     import multiprocessing as mp
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from casco_robot.robot import default_robot
-from experiments.scenarios import tabletop
+from experiments.scenarios import tabletop, tabletop_instance
 from planning.collision import CollisionOptions, MujocoStaticChecker, StaticCollisionChecker
 from planning.roadmap import (
     Roadmap,
@@ -255,3 +255,21 @@ def test_bad_parameters_and_colliding_start_are_named(scene, reference):
     bad = dataclasses.replace(scene, q_start=tuple(q.tolist()))
     with pytest.raises(RoadmapError, match="start configuration"):
         build_roadmap(bad, PARAMS, progress=False)
+
+
+def test_approach_vertices_are_the_only_way_into_the_goals():
+    """approach_distance > 0: each goal's one neighbour is its approach vertex, whose TCP stands the
+    distance back along the goal's approach axis with the same orientation; routes end on that edge."""
+    sc = tabletop_instance(2)
+    d = 0.08
+    rm = build_roadmap(sc, dataclasses.replace(PARAMS, n_nodes=300, approach_distance=d), progress=False)
+    kin = StaticCollisionChecker(sc).kin
+    for g in rm.goals:
+        (a,) = rm.neighbors[int(g)]
+        assert not rm.is_goal(int(a))
+        Tg, Ta = kin.tcp_poses(rm.configs[[int(g), int(a)]])
+        np.testing.assert_allclose(Ta[:3, 3], Tg[:3, 3] - d * Tg[:3, 2], atol=2e-3)
+        np.testing.assert_allclose(Ta[:3, :3], Tg[:3, :3], atol=1e-2)
+    assert rm.routes and all(rm.is_goal(r[-1]) and rm.neighbors[r[-1]].tolist() == [r[-2]] for r in rm.routes)
+    # and the default roadmap is untouched by the option
+    assert RoadmapParams().approach_distance == 0.0
