@@ -224,7 +224,8 @@ class MujocoTransitionModel:
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at rest at the edge's first vertex)."""
-        return self.shortcut_answer(arrangement, edge) or self._rollout(arrangement, self._edge(edge))
+        tr = self.shortcut_answer(arrangement, edge)
+        return tr if tr is not None else self._rollout(arrangement, self._edge(edge))
 
     def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
         """``simulate``'s answer when it needs no physics (shortcut enabled and the edge contact-free
