@@ -55,8 +55,7 @@ def test_first_tabletop_instance_passes_the_criterion_again(tmp_path):
 
 def test_a_rejected_layout_is_rejected_again(tmp_path):
     entry = load_table()["families"]["tabletop"]
-    if not entry["rejected"]:
-        pytest.skip("no tabletop layout was rejected")
+    assert entry["rejected"], "the criterion rejected no tabletop layout: it would not be checking anything"
     seed, reason = next(iter(entry["rejected"].items()))
     v = verify_layout("tabletop", int(seed), cache_dir=str(tmp_path))
     assert not v["accepted"] and v["reason"] == reason
