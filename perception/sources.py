@@ -30,7 +30,6 @@ read; a problem raises RecordingFormatError naming the file and the field.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -39,6 +38,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from casco_robot.errors import CascoError
+from casco_robot.jsondoc import read_json_document, write_json_atomic
 from perception.frames import Frame, FrameError, Intrinsics, check_transform, depth_from_uint16, depth_to_uint16, load_T_base_camera
 
 RECORDING_FORMAT = "casco-recording"
@@ -203,18 +203,7 @@ class RecordingSource:
         m = self.manifest
         if not root.is_dir():
             raise RecordingFormatError(root, "<dir>", "no such recording directory")
-        if not m.is_file():
-            raise RecordingFormatError(m, "<file>", "missing; a recording directory holds recording.json, color/ and depth/")
-        try:
-            doc = json.loads(m.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise RecordingFormatError(m, "<file>", f"not valid JSON (truncated or corrupted?): {e}") from None
-        if not isinstance(doc, dict):
-            raise RecordingFormatError(m, "<root>", "expected a JSON object")
-        if doc.get("format") != RECORDING_FORMAT:
-            raise RecordingFormatError(m, "format", f"expected {RECORDING_FORMAT!r}, got {doc.get('format')!r}")
-        if doc.get("version") != RECORDING_VERSION:
-            raise RecordingFormatError(m, "version", f"unsupported version {doc.get('version')!r}; this build reads version {RECORDING_VERSION}")
+        doc, _ = read_json_document(m, RECORDING_FORMAT, RECORDING_VERSION, "missing; a recording directory holds recording.json, color/ and depth/", RecordingFormatError)
         scale = doc.get("depth_scale")
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
             raise RecordingFormatError(m, "depth_scale", f"expected a positive number of counts per meter, got {scale!r}")
@@ -328,9 +317,7 @@ class Recorder:
 
     def _write_manifest(self) -> None:
         doc = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION, "depth_scale": self.depth_scale, "intrinsics": self.intrinsics.to_json(), "frames": self._frames}
-        tmp = self.root / "recording.json.tmp"
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, self.root / "recording.json")
+        write_json_atomic(self.root / "recording.json", doc, indent=1)
 
     def record(self, source: FrameSource, max_frames: int | None = None) -> int:
         """Copy frames of ``source`` (until it ends or ``max_frames``); returns how many were written."""
