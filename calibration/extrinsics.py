@@ -33,7 +33,7 @@ from calibration.errors import CalibrationError, CalibrationFormatError
 from calibration.handeye import METHODS, SETUPS
 from calibration.intrinsics import Intrinsics
 from calibration.transforms import is_rigid
-from calibration.views import parse_intrinsics, parse_transform, read_json_document, write_json_atomic
+from calibration.views import parse_board, parse_intrinsics, parse_transform, read_json_document, write_json_atomic
 from casco_robot.errors import CascoError
 
 EXTRINSICS_FORMAT = "casco-extrinsics"
@@ -139,12 +139,7 @@ def load_extrinsics(path: str | os.PathLike) -> Extrinsics:
     if "intrinsics" not in doc:
         raise bad("intrinsics", "missing")
     intrinsics = parse_intrinsics(doc["intrinsics"], lambda f, p: bad(f"intrinsics.{f}" if f else "intrinsics", p))
-    board = None
-    if doc.get("board") is not None:
-        try:
-            board = CharucoBoardSpec.from_dict(doc["board"])
-        except (CascoError, TypeError) as exc:
-            raise bad("board", str(exc)) from None
+    board = parse_board(doc, bad)
     method = doc.get("method")
     if method not in METHODS:
         raise bad("method", f"must be one of {', '.join(METHODS)}, got {method!r}")

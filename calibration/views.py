@@ -109,12 +109,7 @@ def load_views(directory: str | os.PathLike) -> ViewSet:
     d = Path(directory)
     path = d / VIEWS_INDEX
     doc, bad = read_json_document(path, VIEWS_FORMAT, VIEWS_VERSION, "no views.json in the directory")
-    board = None
-    if doc.get("board") is not None:
-        try:
-            board = CharucoBoardSpec.from_dict(doc["board"])
-        except (CascoError, TypeError) as exc:
-            raise bad("board", str(exc)) from None
+    board = parse_board(doc, bad)
     intrinsics = None
     if doc.get("intrinsics") is not None:
         intrinsics = parse_intrinsics(doc["intrinsics"], lambda f, p: bad(f"intrinsics.{f}", p))
@@ -194,6 +189,16 @@ def parse_intrinsics(value: Any, bad) -> Intrinsics:
     if problems:
         raise bad(*problems[0])
     return Intrinsics(*(value[k] for k in required), tuple(dist))
+
+
+def parse_board(doc: dict, bad) -> CharucoBoardSpec | None:
+    """The optional ``board`` field of a calibration document (None when absent)."""
+    if doc.get("board") is None:
+        return None
+    try:
+        return CharucoBoardSpec.from_dict(doc["board"])
+    except (CascoError, TypeError) as exc:
+        raise bad("board", str(exc)) from None
 
 
 def read_json_document(path: Path, fmt: str, version: int, missing: str):

@@ -117,7 +117,7 @@ class Planner:
                 roadmap = load_or_build(scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress)
         self.roadmap = roadmap
         self.graph = self._graph()
-        self.model = MujocoTransitionModel(scene, roadmap.configs, self.options.rollout, start_arrangement=scene.arrangement())
+        self.model = self._new_model()
         self.setup_time_s = time.perf_counter() - t0
 
     def _graph(self) -> RoadmapGraph:
@@ -143,8 +143,12 @@ class Planner:
         """Replace the transition model by a new one (empty edge cache, labels and stats), so the next
         search pays its own edge preparation: what comparisons of planning time between methods need."""
         self.model.close()
-        self.model = MujocoTransitionModel(self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement())
+        self.model = self._new_model()
         return self.model
+
+    def _new_model(self) -> MujocoTransitionModel:
+        """The episode's transition model: X0 = the scene's arrangement, on the roadmap's vertices."""
+        return MujocoTransitionModel(self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement())
 
     def __enter__(self):
         return self
