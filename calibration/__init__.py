@@ -1,24 +1,61 @@
 """calibration package of casco-robot: ChArUco detection, intrinsics, hand-eye calibration, extrinsics files.
 
 Perception reads the result with ``load_extrinsics(path) -> Extrinsics``.
+
+Every name below is importable from here and imported from its module on first use, so
+``import calibration`` does not load OpenCV. Units: m and rad; ``Extrinsics.T_camera`` is T_base_camera (eye-to-hand) or T_flange_camera
+(eye-in-hand), a 4 x 4 transform of camera-frame points (OpenCV: x right, y down, z forward).
 """
 
-from calibration.board import BoardDetection, BoardDetector, BoardPose, CharucoBoardSpec
-from calibration.calibrate import CalibrationOptions, CalibrationResult, calibrate_views
-from calibration.capture import CalibrationBackend, CalibrationCamera, capture_and_calibrate, capture_views
-from calibration.errors import CalibrationError, CalibrationFormatError
-from calibration.extrinsics import Extrinsics, load_extrinsics, save_extrinsics
-from calibration.handeye import METHODS, SETUPS, HandEyeOptions, HandEyeResult, calibrate_hand_eye
-from calibration.intrinsics import Intrinsics, calibrate_intrinsics
-from calibration.views import CapturedView, ViewSet, load_views, save_views
+_EXPORTS = {
+    "BoardDetection": "calibration.board",
+    "BoardDetector": "calibration.board",
+    "BoardPose": "calibration.board",
+    "CharucoBoardSpec": "calibration.board",
+    "CalibrationOptions": "calibration.calibrate",
+    "CalibrationResult": "calibration.calibrate",
+    "calibrate_views": "calibration.calibrate",
+    "CalibrationBackend": "calibration.capture",
+    "CalibrationCamera": "calibration.capture",
+    "capture_and_calibrate": "calibration.capture",
+    "capture_views": "calibration.capture",
+    "CalibrationError": "calibration.errors",
+    "CalibrationFormatError": "calibration.errors",
+    "Extrinsics": "calibration.extrinsics",
+    "load_extrinsics": "calibration.extrinsics",
+    "save_extrinsics": "calibration.extrinsics",
+    "METHODS": "calibration.handeye",
+    "SETUPS": "calibration.handeye",
+    "HandEyeOptions": "calibration.handeye",
+    "HandEyeResult": "calibration.handeye",
+    "calibrate_hand_eye": "calibration.handeye",
+    "Intrinsics": "calibration.intrinsics",
+    "calibrate_intrinsics": "calibration.intrinsics",
+    "CapturedView": "calibration.views",
+    "ViewSet": "calibration.views",
+    "load_views": "calibration.views",
+    "save_views": "calibration.views",
+}
+__all__ = sorted(_EXPORTS)
 
-__all__ = [
-    "BoardDetection", "BoardDetector", "BoardPose", "CharucoBoardSpec",
-    "CalibrationOptions", "CalibrationResult", "calibrate_views",
-    "CalibrationBackend", "CalibrationCamera", "capture_and_calibrate", "capture_views",
-    "CalibrationError", "CalibrationFormatError",
-    "Extrinsics", "load_extrinsics", "save_extrinsics",
-    "METHODS", "SETUPS", "HandEyeOptions", "HandEyeResult", "calibrate_hand_eye",
-    "Intrinsics", "calibrate_intrinsics",
-    "CapturedView", "ViewSet", "load_views", "save_views",
-]
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -1,3 +1,89 @@
-"""casco-robot: cascade-aware soft-collision motion planning for a Franka arm."""
+"""casco-robot: cascade-aware soft-collision motion planning for a Franka arm.
+
+This package is the shared model every other package stands on, and the app on top of them.
+The names a user needs, importable from here (``from casco_robot import Scene, MovableObject``);
+each is imported from its module on first use, so ``import casco_robot`` stays cheap.
+
+- :mod:`casco_robot.scene`: ``Scene``, ``StaticObstacle``, ``MovableObject``, ``Shape``,
+  ``Pose``, ``Goal``, ``Workspace``, ``Arrangement``, ``load_scene`` / ``save_scene``.
+- :mod:`casco_robot.robot`: ``Robot`` (pinocchio kinematics, IK), ``default_robot``, ``Q_HOME``,
+  the Panda's limits ``Q_MIN``, ``Q_MAX``, ``V_MAX``, ``A_MAX``, ``J_MAX``.
+- :mod:`casco_robot.world`: ``World`` (the MuJoCo model of a scene), ``PhysicsOptions``, ``build_spec``.
+- :mod:`casco_robot.timing`: ``time_edge`` (the one Ruckig time law of an edge), ``EdgeTrajectory``.
+- :mod:`casco_robot.rerun_log`: ``RerunLog``, ``RerunTarget``, ``read_rrd_entities`` (docs/rerun.md).
+- :mod:`casco_robot.pipeline`: ``run_pipeline``, ``PipelineOptions``, ``PipelineResult``,
+  ``TargetSpec``, ``assess_risk``.
+- :mod:`casco_robot.errors`: ``CascoError`` (base of every error the project raises),
+  ``SceneFormatError``, ``ConfigError``, ``IKError``, ``TrajectoryError``.
+
+Conventions: lengths in m, angles in rad, masses in kg, times in s. Poses are (position,
+unit quaternion (w, x, y, z)) in the world frame, z up; the robot base sits at
+``Scene.robot_base`` (identity in the shipped scenes); shapes are given in their body's frame.
+Joint configurations are the Panda's 7 arm joints in rad.
+"""
 
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    "Scene": "casco_robot.scene",
+    "StaticObstacle": "casco_robot.scene",
+    "MovableObject": "casco_robot.scene",
+    "Shape": "casco_robot.scene",
+    "Pose": "casco_robot.scene",
+    "Goal": "casco_robot.scene",
+    "Workspace": "casco_robot.scene",
+    "Arrangement": "casco_robot.scene",
+    "load_scene": "casco_robot.scene",
+    "save_scene": "casco_robot.scene",
+    "Robot": "casco_robot.robot",
+    "IKOptions": "casco_robot.robot",
+    "default_robot": "casco_robot.robot",
+    "Q_HOME": "casco_robot.robot",
+    "Q_MIN": "casco_robot.robot",
+    "Q_MAX": "casco_robot.robot",
+    "V_MAX": "casco_robot.robot",
+    "A_MAX": "casco_robot.robot",
+    "J_MAX": "casco_robot.robot",
+    "World": "casco_robot.world",
+    "PhysicsOptions": "casco_robot.world",
+    "build_spec": "casco_robot.world",
+    "time_edge": "casco_robot.timing",
+    "EdgeTrajectory": "casco_robot.timing",
+    "RerunLog": "casco_robot.rerun_log",
+    "RerunTarget": "casco_robot.rerun_log",
+    "read_rrd_entities": "casco_robot.rerun_log",
+    "run_pipeline": "casco_robot.pipeline",
+    "PipelineOptions": "casco_robot.pipeline",
+    "PipelineResult": "casco_robot.pipeline",
+    "PipelineError": "casco_robot.pipeline",
+    "TargetSpec": "casco_robot.pipeline",
+    "assess_risk": "casco_robot.pipeline",
+    "CascoError": "casco_robot.errors",
+    "SceneFormatError": "casco_robot.errors",
+    "ConfigError": "casco_robot.errors",
+    "IKError": "casco_robot.errors",
+    "TrajectoryError": "casco_robot.errors",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -73,6 +73,10 @@ class PipelineOptions:
 
 @dataclass
 class PipelineResult:
+    """What a run produced: the perceived scene (levels applied, goal set), r_i, the risk report,
+    the plan (``planning.PlanResult``), the execution report (None when planning only), seconds
+    per stage, and the target object's name."""
+
     scene: Scene  # the perceived scene, risk levels applied, goal set
     risks: np.ndarray
     risk_report: object

@@ -1,12 +1,62 @@
 """Execution: robot backends behind one protocol, and the executor with discrepancy-triggered replanning.
 
-- :mod:`execution.backend`: ``RobotBackend`` protocol, ``validate_trajectory`` (the 1 kHz limit
-  check every backend runs before moving), ``BackendError``.
-- :mod:`execution.sim_backend`: ``SimulatedBackend`` (MuJoCo world of a perturbed true scene),
-  ``Perturbation``, ``SimOptions``.
-- :mod:`execution.franka_backend`: ``FrankaBackend`` on pylibfranka (extra ``casco-robot[franka]``).
-- :mod:`execution.executor`: ``Plan``, ``Executor``, ``ExecutorOptions``, ``ExecutionReport``.
+The names a user needs, importable from here (``from execution import Executor, SimulatedBackend``);
+each is imported from its module on first use, so ``import execution`` needs neither MuJoCo nor
+pylibfranka.
 
-Modules are imported explicitly (``from execution.executor import Executor``) so that importing
-the package never needs MuJoCo or pylibfranka.
+- :mod:`execution.backend`: ``RobotBackend`` protocol, ``validate_trajectory`` (the 1 kHz limit
+  check every backend runs before moving), ``TrajectoryCheck``, ``BackendError``.
+- :mod:`execution.sim_backend`: ``SimulatedBackend`` (MuJoCo world of a perturbed true scene),
+  ``Perturbation``, ``perturb_scene``, ``SimOptions``.
+- :mod:`execution.franka_backend`: ``FrankaBackend`` on pylibfranka (extra ``casco-robot[franka]``).
+- :mod:`execution.executor`: ``Plan``, ``Executor``, ``ExecutorOptions``, ``ExecutionReport``,
+  ``EdgeRecord``, ``ReplanRecord``.
+
+Conventions: joint configurations in rad (7 arm joints), object poses in the world frame, times
+on the execution clock in s (sum of executed trajectory durations), discrepancy thresholds in m
+and rad; object sets are bitmasks in scene order, as in :mod:`planning.transition`.
 """
+
+_EXPORTS = {
+    "RobotBackend": "execution.backend",
+    "BackendError": "execution.backend",
+    "TrajectoryCheck": "execution.backend",
+    "validate_trajectory": "execution.backend",
+    "SimulatedBackend": "execution.sim_backend",
+    "SimOptions": "execution.sim_backend",
+    "Perturbation": "execution.sim_backend",
+    "perturb_scene": "execution.sim_backend",
+    "FrankaBackend": "execution.franka_backend",
+    "FrankaOptions": "execution.franka_backend",
+    "FrankaUnavailable": "execution.franka_backend",
+    "Plan": "execution.executor",
+    "Executor": "execution.executor",
+    "ExecutorOptions": "execution.executor",
+    "ExecutionReport": "execution.executor",
+    "ExecutionError": "execution.executor",
+    "EdgeRecord": "execution.executor",
+    "ReplanRecord": "execution.executor",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

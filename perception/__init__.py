@@ -7,5 +7,60 @@
 - ``perception.reconstruction``, ``perception.decomposition``: completed bodies, convex parts (CoACD)
 - ``perception.scene_builder``: ``build_scene(frames, options) -> SceneBuildResult``
 
+The names below are importable from here (``from perception import build_scene, SimulatedCamera``)
+and imported from their module on first use, so ``import perception`` does not load Open3D.
+Conventions: color H x W x 3 uint8, depth H x W in m (0 = no return), intrinsics in pixels,
+``T_base_camera`` the 4 x 4 camera pose in the robot base frame (z up); every point and pose
+perception produces is in the robot base frame.
+
 See docs/perception.md for the recording format and the pipeline.
 """
+
+_EXPORTS = {
+    "Frame": "perception.frames",
+    "Intrinsics": "perception.frames",
+    "FrameError": "perception.frames",
+    "load_T_base_camera": "perception.frames",
+    "load_intrinsics": "perception.frames",
+    "FrameSource": "perception.sources",
+    "RealSenseSource": "perception.sources",
+    "BagSource": "perception.sources",
+    "RecordingSource": "perception.sources",
+    "Recorder": "perception.sources",
+    "CameraNotFoundError": "perception.sources",
+    "RecordingFormatError": "perception.sources",
+    "iter_frames": "perception.sources",
+    "SimulatedCamera": "perception.simcamera",
+    "SimulatedSource": "perception.simcamera",
+    "DepthNoise": "perception.simcamera",
+    "look_at": "perception.simcamera",
+    "SegmentationOptions": "perception.segmentation",
+    "ReconstructionOptions": "perception.reconstruction",
+    "DecompositionOptions": "perception.decomposition",
+    "SceneBuildOptions": "perception.scene_builder",
+    "SceneBuildResult": "perception.scene_builder",
+    "build_scene": "perception.scene_builder",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

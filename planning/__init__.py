@@ -1,1 +1,81 @@
-"""Planning: roadmap, transition model (physics rollouts), CaSCo search, heuristics, baselines, goals."""
+"""Planning: roadmap, transition model (MuJoCo rollouts), CaSCo search, heuristics, baselines, goals.
+
+The names a user needs, importable from here (``from planning import Planner, PlannerOptions``);
+each lives in the module named in ``_EXPORTS`` and is imported on first use, so ``import
+planning`` loads neither MuJoCo nor pinocchio.
+
+Conventions: lengths in m, angles in rad, times in s. Joint configurations are (7,) arrays of
+the Panda's arm joints (rad). Poses and arrangements are in the world frame (z up; the robot
+base pose is ``Scene.robot_base``). Object sets are bitmasks over the scene's objects in scene
+order (bit i = object i; ``bits`` / ``mask_of`` convert). Risks are the r_i >= 0 of the objects,
+in scene order (``risk.risks_vector``). See docs/design.md for the planning semantics.
+
+- ``Planner(scene, risks, PlannerOptions())``: one planning episode (goal by IK, cached roadmap,
+  transition model); ``plan()`` and ``replan(vertex, arrangement, paid)`` give a ``PlanResult``.
+- ``SearchOptions`` / ``planner_search_options()``, ``casco_search``, ``SearchResult``,
+  ``SearchStats``: the CaSCo search on any ``TransitionModel``.
+- ``RoadmapParams``, ``Roadmap``, ``build_roadmap``, ``load_or_build``: the PRM.
+- ``RolloutOptions``, ``MujocoTransitionModel``, ``Transition``, ``FAILURE_REASONS``: Simulate(X, e).
+- ``METHODS``, ``run_method``, ``MethodResult``: the paper's baselines on the planner's roadmap.
+"""
+
+_EXPORTS = {
+    "Planner": "planning.planner",
+    "PlannerOptions": "planning.planner",
+    "PlanResult": "planning.planner",
+    "PlanningError": "planning.planner",
+    "planner_search_options": "planning.planner",
+    "FAST_HEURISTIC": "planning.planner",
+    "GRAPH_MODES": "planning.planner",
+    "SearchOptions": "planning.search",
+    "SearchResult": "planning.search",
+    "SearchStats": "planning.search",
+    "casco_search": "planning.search",
+    "HEURISTICS": "planning.heuristics",
+    "RoadmapGraph": "planning.graph",
+    "SearchInputError": "planning.graph",
+    "RoadmapParams": "planning.roadmap",
+    "Roadmap": "planning.roadmap",
+    "RoadmapError": "planning.roadmap",
+    "build_roadmap": "planning.roadmap",
+    "load_or_build": "planning.roadmap",
+    "RolloutOptions": "planning.rollout",
+    "RolloutError": "planning.rollout",
+    "RolloutStats": "planning.rollout",
+    "MujocoTransitionModel": "planning.rollout",
+    "Transition": "planning.transition",
+    "TransitionModel": "planning.transition",
+    "FAILURE_REASONS": "planning.transition",
+    "bits": "planning.transition",
+    "mask_of": "planning.transition",
+    "GoalOptions": "planning.goals",
+    "GoalError": "planning.goals",
+    "resolve_goal": "planning.goals",
+    "METHODS": "planning.baselines",
+    "MethodResult": "planning.baselines",
+    "run_method": "planning.baselines",
+    "solve_mcr": "planning.mcr",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -83,6 +83,7 @@ def bits(mask: int) -> list[int]:
 
 
 def mask_of(indices) -> int:
+    """Bitmask with the bits of ``indices`` set (the inverse of :func:`bits`)."""
     m = 0
     for i in indices:
         m |= 1 << int(i)

@@ -5,30 +5,63 @@ Estimators (all follow ``RiskEstimator``: ``assess(scene) -> RiskReport``):
 scene file), ``VLMEstimator`` (OpenAI-compatible chat-completions endpoint), and
 ``FallbackChain`` (each next estimator only for the previous one's fallbacks).
 ``apply_report`` writes a report into a scene; ``risks_vector`` gives the planner its r_i.
+
+Every name below is importable from here and imported from its module on first use, so
+``import risk`` stays cheap.
 """
 
-from risk.cache import AssessmentCache, fingerprint
-from risk.errors import (
-    LabelTableError,
-    RiskCacheError,
-    RiskError,
-    RiskNotAssessedError,
-    VLMAnswerError,
-    VLMConnectionError,
-    VLMError,
-    VLMHTTPError,
-    VLMTimeoutError,
-)
-from risk.estimators import DEFAULT_LEVEL, FallbackChain, LabelTableEstimator, ManualEstimator
-from risk.labels import LabelTable, is_generic_label, normalize_label
-from risk.levels import RiskLevel, RiskWeights
-from risk.report import ObjectAssessment, RiskEstimator, RiskReport, apply_report, format_risk_table, never_disturb_mask, risks_vector
-from risk.vlm import ApiKey, VLMConfig, VLMEstimator
+_EXPORTS = {
+    "AssessmentCache": "risk.cache",
+    "fingerprint": "risk.cache",
+    "LabelTableError": "risk.errors",
+    "RiskCacheError": "risk.errors",
+    "RiskError": "risk.errors",
+    "RiskNotAssessedError": "risk.errors",
+    "VLMAnswerError": "risk.errors",
+    "VLMConnectionError": "risk.errors",
+    "VLMError": "risk.errors",
+    "VLMHTTPError": "risk.errors",
+    "VLMTimeoutError": "risk.errors",
+    "DEFAULT_LEVEL": "risk.estimators",
+    "FallbackChain": "risk.estimators",
+    "LabelTableEstimator": "risk.estimators",
+    "ManualEstimator": "risk.estimators",
+    "LabelTable": "risk.labels",
+    "is_generic_label": "risk.labels",
+    "normalize_label": "risk.labels",
+    "RiskLevel": "risk.levels",
+    "RiskWeights": "risk.levels",
+    "ObjectAssessment": "risk.report",
+    "RiskEstimator": "risk.report",
+    "RiskReport": "risk.report",
+    "apply_report": "risk.report",
+    "format_risk_table": "risk.report",
+    "never_disturb_mask": "risk.report",
+    "risks_vector": "risk.report",
+    "ApiKey": "risk.vlm",
+    "VLMConfig": "risk.vlm",
+    "VLMEstimator": "risk.vlm",
+}
+__all__ = sorted(_EXPORTS)
 
-__all__ = [
-    "ApiKey", "AssessmentCache", "DEFAULT_LEVEL", "FallbackChain", "LabelTable", "LabelTableError", "LabelTableEstimator", "ManualEstimator",
-    "ObjectAssessment", "RiskCacheError", "RiskError", "RiskEstimator", "RiskLevel", "RiskNotAssessedError", "RiskReport",
-    "RiskWeights", "VLMAnswerError", "VLMConfig", "VLMConnectionError", "VLMError", "VLMEstimator", "VLMHTTPError",
-    "VLMTimeoutError", "apply_report", "fingerprint", "format_risk_table", "is_generic_label", "never_disturb_mask",
-    "normalize_label", "risks_vector",
-]
+
+def __getattr__(name: str):
+    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
+    # is imported the first time the name is used (submodules too, as eager imports allowed).
+    import importlib
+
+    module = _EXPORTS.get(name)
+    if module is None:
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
