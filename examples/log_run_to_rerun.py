@@ -85,12 +85,11 @@ if args.figure:
     ax[1].legend()
     predicted = series(args.out, "/execution/predicted", "Points3D:positions", "time")
     observed = series(args.out, "/execution/observed", "Points3D:positions", "time")
-    for k, ((t, p), (_, o)) in enumerate(zip(predicted, observed)):  # one pair per executed edge
+    for k, ((_, p), (_, o)) in enumerate(zip(predicted, observed)):  # one pair per executed edge
         p, o = np.asarray(p), np.asarray(o)
         ax[2].plot(np.stack([p[:, 1], o[:, 1]]), np.stack([p[:, 0], o[:, 0]]), color="0.7", lw=0.8)
         ax[2].scatter(p[:, 1], p[:, 0], s=30, marker="o", facecolors="none", edgecolors="tab:blue", label="predicted" if k == 0 else None)
         ax[2].scatter(o[:, 1], o[:, 0], s=30, marker="x", color="tab:orange", label="observed" if k == 0 else None)
-        ax[2].annotate(f"t={t / 1e9:.1f} s", (o[0, 1], o[0, 0]), fontsize=7, xytext=(3, 3), textcoords="offset points")
     path = np.asarray(series(args.out, "/planning/path", "LineStrips3D:strips", "search")[-1][1][0])
     ax[2].plot(path[:, 1], path[:, 0], color="tab:pink", label="planning/path (TCP)")
     ax[2].set_xlabel("y (m)")
@@ -98,7 +97,7 @@ if args.figure:
     ax[2].invert_xaxis()
     ax[2].set_aspect("equal")
     ax[2].set_title("execution/predicted vs observed  (timeline 'time')")
-    ax[2].legend(fontsize=8)
+    ax[2].legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(args.figure, dpi=90)
     print(f"figure written to {args.figure}")
