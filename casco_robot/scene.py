@@ -158,7 +158,10 @@ class Arrangement:
 
 @dataclass(eq=False)
 class Shape:
-    """One convex part, in the frame of the body that owns it."""
+    """One convex part, in the frame of the body that owns it (``pose`` relative to that frame).
+
+    ``size`` in m: box half extents (hx, hy, hz), cylinder (radius, half height) along its z axis,
+    sphere (radius); meshes carry ``vertices`` (m) and triangle ``faces`` instead."""
 
     kind: Literal["box", "cylinder", "sphere", "mesh"]
     size: tuple[float, ...] = ()
@@ -241,7 +244,11 @@ class StaticObstacle:
 
 @dataclass(eq=False)
 class MovableObject:
-    """A rigid object the robot may push. ``risk_level`` None means not yet assessed."""
+    """A rigid object the robot may push. ``risk_level`` None means not yet assessed.
+
+    ``shapes``: convex parts in the object's frame; ``pose``: the object frame in the world frame;
+    ``mass`` in kg (> 0); ``friction``: sliding coefficient (> 0); ``risk_level`` 0..4;
+    ``never_disturb``: displacing it makes a transition fail; ``crop``: H x W x 3 uint8 image."""
 
     name: str
     label: str
@@ -275,7 +282,10 @@ class MovableObject:
 
 @dataclass(frozen=True)
 class Goal:
-    """Where the arm must go: a joint configuration, an end-effector (TCP) pose, or a pre-grasp at a target object."""
+    """Where the arm must go: a joint configuration, an end-effector (TCP) pose, or a pre-grasp at a target object.
+
+    ``q``: 7 joint angles (rad); ``pose``: TCP pose in the world frame; ``target``: object name,
+    reached at a pre-grasp pose ``standoff`` m in front of its surface."""
 
     kind: Literal["joints", "pose", "object"]
     q: tuple[float, ...] | None = None
@@ -310,7 +320,11 @@ class Workspace:
 
 @dataclass(eq=False)
 class Scene:
-    """Everything the planner needs to know about one planning episode's world."""
+    """Everything the planner needs to know about one planning episode's world.
+
+    Poses are in the world frame (z up, m); ``robot_base`` is the Panda base's pose in it;
+    ``q_start`` holds the 7 arm joint angles (rad); objects are in scene order (bit i of every
+    object-set bitmask = ``objects[i]``)."""
 
     name: str
     statics: list[StaticObstacle]
