@@ -15,7 +15,7 @@ import os
 
 from casco_robot.pipeline import to_execution_plan
 from execution import Executor, ExecutorOptions, Perturbation, SimulatedBackend
-from experiments import tabletop_instance
+from experiments import benchmark_instance
 from planning import Planner, PlannerOptions, RoadmapParams, planner_search_options
 from risk import risks_vector
 
@@ -23,7 +23,7 @@ parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--smoke", action="store_true", default=os.environ.get("CASCO_EXAMPLES_SMOKE") == "1")
 args = parser.parse_args()
 
-scene = tabletop_instance(0, n_objects=6)
+scene = benchmark_instance("shelf", 1)  # a verified benchmark instance; levels come with its objects
 risks = risks_vector(scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
 options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")

@@ -2,28 +2,28 @@
 
     python examples/plan_scene_file.py [SCENE_DIR] [--smoke]
 
-SCENE_DIR is a ``casco-scene`` directory (``casco-robot scene export`` and ``Scene.save`` write
-them). Without one, the example writes the demo's tabletop scene (seed 0, 6 objects) to
-``example_scene/`` and plans on that. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1) plans on a small
-roadmap with a short budget, as the test suite does.
+SCENE_DIR is a ``casco-scene`` directory (``Scene.save`` writes one; the format is documented in
+``casco_robot/scene.py``). Without one, the example writes shelf benchmark instance 1 (8 objects
+on a shelf board) to ``example_scene/`` and plans on that. ``--smoke`` (or
+CASCO_EXAMPLES_SMOKE=1) plans on a small roadmap with a short budget, as the test suite does.
 """
 
 import argparse
 import os
 
 from casco_robot import load_scene
-from experiments import tabletop_instance
+from experiments import benchmark_instance
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options
 from risk import LabelTableEstimator, apply_report, format_risk_table, risks_vector
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("scene", nargs="?", help="scene directory (default: write the demo scene to example_scene/)")
+parser.add_argument("scene", nargs="?", help="scene directory (default: write shelf instance 1 to example_scene/)")
 parser.add_argument("--smoke", action="store_true", default=os.environ.get("CASCO_EXAMPLES_SMOKE") == "1")
 args = parser.parse_args()
 
 if args.scene is None:
     args.scene = "example_scene"
-    tabletop_instance(0, n_objects=6).save(args.scene)
+    benchmark_instance("shelf", 1).save(args.scene)
 scene = load_scene(args.scene)  # validates every field; a bad one is named in the error
 
 # Risk levels from the shipped label table, then r_i = w_level (default weights 0, 1, 3, 10, 30).

@@ -12,7 +12,7 @@ plans and meets them only here. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): small r
 import argparse
 import os
 
-from experiments import replay_path, tabletop_instance
+from experiments import benchmark_instance, replay_path
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options, run_method
 from risk import risks_vector
 
@@ -20,7 +20,7 @@ parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--smoke", action="store_true", default=os.environ.get("CASCO_EXAMPLES_SMOKE") == "1")
 args = parser.parse_args()
 
-scene = tabletop_instance(0, n_objects=6)  # levels come with the generated objects
+scene = benchmark_instance("shelf", 1)  # a verified benchmark instance; levels come with its objects
 risks = risks_vector(scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
 options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")
