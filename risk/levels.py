@@ -16,6 +16,7 @@ Default weights (0, 1, 3, 10, 30), and why:
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -49,7 +50,7 @@ class RiskLevel(IntEnum):
                 return cls(int(value))
         elif isinstance(value, str):
             s = value.strip().lower()
-            if s.isdigit() and 0 <= int(s) <= 4:
+            if s.isdecimal() and 0 <= int(s) <= 4:  # isdigit() would let "²" through to a bare ValueError
                 return cls(int(s))
             for m in cls:
                 if m.label == s:
@@ -74,10 +75,12 @@ class RiskWeights:
         w = self.as_tuple()
         names = [m.label for m in RiskLevel]
         for name, v in zip(names, w):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ConfigError(f"risk weight '{name}' must be a finite number, got {v!r}")
             if v < 0:
                 raise ConfigError(f"risk weight '{name}' must be >= 0, got {v!r}")
+            object.__setattr__(self, name, float(v) + 0.0)  # plain floats, -0.0 read as 0.0
+        w = self.as_tuple()
         for k in range(1, 5):
             if w[k] < w[k - 1]:
                 raise ConfigError(
@@ -90,7 +93,15 @@ class RiskWeights:
         vals = list(values)
         if len(vals) != 5:
             raise ConfigError(f"risk weights need 5 values (levels 0..4), got {len(vals)}: {vals}")
-        return cls(*[float(v) if not isinstance(v, bool) else v for v in vals])
+        out = []
+        for m, v in zip(RiskLevel, vals):
+            if isinstance(v, str):
+                try:
+                    v = float(v)
+                except ValueError:
+                    raise ConfigError(f"risk weight '{m.label}' must be a finite number, got {v!r}") from None
+            out.append(v)
+        return cls(*out)
 
     @classmethod
     def parse(cls, text: str) -> "RiskWeights":

@@ -167,12 +167,14 @@ class VLMConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise ConfigError(f"VLMConfig.{name} must be > 0, got {v!r}")
-        if not isinstance(self.max_answer_attempts, int) or self.max_answer_attempts < 1:
+        if isinstance(self.max_answer_attempts, bool) or not isinstance(self.max_answer_attempts, int) or self.max_answer_attempts < 1:
             raise ConfigError(f"VLMConfig.max_answer_attempts must be an integer >= 1, got {self.max_answer_attempts!r}")
-        if not isinstance(self.http_retries, int) or self.http_retries < 0:
+        if isinstance(self.http_retries, bool) or not isinstance(self.http_retries, int) or self.http_retries < 0:
             raise ConfigError(f"VLMConfig.http_retries must be an integer >= 0, got {self.http_retries!r}")
-        if self.retry_backoff_s < 0 or not 0 <= self.temperature <= 2:
-            raise ConfigError(f"VLMConfig: retry_backoff_s must be >= 0 and temperature in [0, 2], got {self.retry_backoff_s!r}, {self.temperature!r}")
+        for name, high, valid in (("retry_backoff_s", float("inf"), "a finite number >= 0"), ("temperature", 2.0, "a number in [0, 2]")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= high and v < float("inf")):
+                raise ConfigError(f"VLMConfig.{name} must be {valid}, got {v!r}")
 
     @property
     def url(self) -> str:
