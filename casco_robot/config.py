@@ -9,6 +9,7 @@ defaults are the dataclasses' own defaults; ``casco-robot config --defaults`` pr
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -35,6 +36,9 @@ def _check_type(value, tp, where: str):
     if tp is typing.Any:
         return value
     if origin in (typing.Union, types.UnionType):
+        given = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is not None and len(given) == 1:  # an optional value: the specific complaint of its type
+            return _check_type(value, given[0], where)
         for alt in typing.get_args(tp):
             try:
                 return _check_type(value, alt, where)
@@ -59,7 +63,9 @@ def _check_type(value, tp, where: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
-        return float(value)
+        if not math.isfinite(value):  # TOML has nan and inf; no option means either
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        return float(value) + 0.0  # -0.0 is 0.0
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")

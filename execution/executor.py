@@ -104,6 +104,20 @@ class ExecutorOptions:
     check: TrajectoryCheck | None = None
     start_tolerance: float = 1e-2
 
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ConfigError naming the first bad field (also when filled from a config file)."""
+        for name in ("speed_factor", "discrepancy_position", "discrepancy_rotation", "displacement_position", "displacement_rotation", "log_rate_hz", "start_tolerance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
+                raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
+        if self.speed_factor > 1:
+            raise ConfigError(f"ExecutorOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
+        if isinstance(self.max_replans, bool) or not isinstance(self.max_replans, int) or self.max_replans < 0:
+            raise ConfigError(f"ExecutorOptions.max_replans must be an integer >= 0, got {self.max_replans!r}")
+
 
 @dataclass
 class EdgeRecord:
@@ -186,8 +200,7 @@ class Executor:
         if len(self.object_names) != len(self.risks):
             raise ConfigError(f"{len(self.object_names)} object names for {len(self.risks)} risks")
         self.options = options or ExecutorOptions()
-        if self.options.max_replans < 0:
-            raise ConfigError(f"max_replans must be >= 0, got {self.options.max_replans}")
+        self.options.validate()  # fields may have been set after construction
         self.rerun = rerun if rerun is not None and getattr(rerun, "enabled", False) else None
         self.robot = robot
         self.base_T = base_T

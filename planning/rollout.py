@@ -109,6 +109,13 @@ class RolloutOptions:
             raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
         if self.check_interval < 1 or self.workers < 1:
             raise RolloutError(f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}")
+        # Margins the contact-free shortcut and the certain-displacement shrink add: negative would make them unsound.
+        for name in ("free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"):
+            if not getattr(self, name) >= 0:
+                raise RolloutError(f"RolloutOptions.{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("settle_linear_speed", "settle_angular_speed"):
+            if not getattr(self, name) > 0:
+                raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
 
     @property
     def max_deviation(self) -> float:

@@ -151,14 +151,14 @@ class SearchOptions:
                 "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ConfigError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
-        if int(self.batch_size) != self.batch_size or self.batch_size < 1:
+        if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 1:
             raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
         if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
             raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
-        if self.mcr_label_limit is not None and (int(self.mcr_label_limit) != self.mcr_label_limit
+        if self.mcr_label_limit is not None and (isinstance(self.mcr_label_limit, bool) or int(self.mcr_label_limit) != self.mcr_label_limit
                                                  or self.mcr_label_limit < 1):
             raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
-        if int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
+        if isinstance(self.frontier_cap, bool) or int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
             raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
 
 
