@@ -67,10 +67,11 @@ def adjacency(num_vertices: int, edges) -> list[list[int]]:
     return [sorted(a) for a in adj]
 
 
-def oracle(model, neighbors: Sequence[Sequence[int]], risks, start: int, goals, x0) -> tuple[float, list[tuple[float, list[int]]]]:
+def oracle(model, neighbors: Sequence[Sequence[int]], risks, start: int, goals, x0, paid: int = 0) -> tuple[float, list[tuple[float, list[int]]]]:
     """(optimum, [(pay-once risk, path)] of every simple start-goal path whose rollouts all succeed).
 
-    Routes end at the first goal vertex they enter, as in the search."""
+    ``paid``: objects already paid for (a replan's Z0), never charged. Routes end at the first goal
+    vertex they enter, as in the search."""
     goals = set(int(g) for g in goals)
     found: list[tuple[float, list[int]]] = []
 
@@ -78,8 +79,8 @@ def oracle(model, neighbors: Sequence[Sequence[int]], risks, start: int, goals, 
         v = path[-1]
         if v in goals:
             risk = 0.0
-            for i, r in enumerate(risks):  # by hand: each displaced object once
-                if displaced >> i & 1:
+            for i, r in enumerate(risks):  # by hand: each displaced object once, none of Z0
+                if displaced >> i & 1 and not paid >> i & 1:
                     risk += float(r)
             found.append((risk, list(path)))
             return
@@ -104,12 +105,12 @@ VARIANTS = [dict(heuristic=h) for h in HEURISTICS] + [
 ]
 
 
-def assert_variants_reach(planner: Planner, model: MemoModel, neighbors, optimum: float, paths) -> None:
+def assert_variants_reach(planner: Planner, model: MemoModel, neighbors, optimum: float, paths, paid: int = 0) -> None:
     rm = planner.roadmap
     x0 = planner.scene.arrangement()
     feasible = {tuple(p): r for r, p in paths}
     for v in VARIANTS:
-        res = casco_search(neighbors, model, planner.risks, rm.start, [int(g) for g in rm.goals], x0,
+        res = casco_search(neighbors, model, planner.risks, rm.start, [int(g) for g in rm.goals], x0, paid=paid,
                            options=planner_search_options(**v))
         assert res.status == "optimal", (v, res.status)
         assert res.cost == optimum, (v, res.cost, optimum)
@@ -129,6 +130,22 @@ def test_cascade_example_oracle():
         calls = model.calls
         assert_variants_reach(pl, model, neighbors, optimum, paths)
         assert model.calls == calls  # every transition the search needed, the oracle had rolled out
+
+
+@pytest.mark.parametrize("paid", [0b01, 0b10, 0b11])
+def test_cascade_example_oracle_with_a_paid_set(paid):
+    # A replan's Z0: paid objects are free, so with the box paid the route around it costs nothing,
+    # and with the glass paid the shorter cascading route costs no more than the detour.
+    scene, roadmap, risks = cascade_scene()
+    with Planner(scene, risks, PlannerOptions(graph="roadmap", cache_dir=None), roadmap=roadmap) as pl:
+        model = MemoModel(pl.model)
+        neighbors = adjacency(roadmap.num_vertices, roadmap.edges())
+        optimum, paths = oracle(model, neighbors, risks, roadmap.start, roadmap.goals, scene.arrangement(), paid=paid)
+        charged = {0b01: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): W[3]}, 0b10: {tuple(ROUTE_B): W[1], (0, 1, 2, 7): W[1]},
+                   0b11: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): 0.0}}[paid]
+        assert {tuple(p): r for r, p in paths} == charged
+        assert optimum == min(charged.values())
+        assert_variants_reach(pl, model, neighbors, optimum, paths, paid=paid)
 
 
 def shelf_oracle(seed: int, n_routes: int, roadmap_dir):
