@@ -15,6 +15,7 @@ from calibration.handeye import METHODS, SETUPS, HandEyeOptions
 from calibration.intrinsics import Intrinsics
 from calibration.views import load_views
 from casco_robot.errors import CascoError
+from casco_robot.jsondoc import write_json_atomic
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,10 +53,10 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
         result = calibrate_views(viewset.views, args.setup, board=board, intrinsics=intrinsics, options=options)
         save_extrinsics(args.out, result.to_extrinsics())
         if args.report is not None:
-            args.report.write_text(json.dumps(result.summary(), indent=2) + "\n")
+            write_json_atomic(args.report, result.summary(), indent=2)
     except CascoError as exc:
-        print(f"calibration failed: {exc}", file=sys.stderr)
-        return 1
+        print(f"casco-robot calibrate: error: {exc}", file=sys.stderr)
+        return 2  # bad input, as every casco-robot command (see the README's exit codes)
     print(result.report())
     print(f"wrote {args.out}")
     return 0

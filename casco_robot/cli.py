@@ -3,6 +3,15 @@
 Configuration: one TOML file (``--config FILE``) whose sections fill the option dataclasses
 (``[roadmap]``, ``[rollout]``, ``[search]``, ``[planner]``, ``[executor]``, ``[pipeline]``,
 ``[target]``); flags override it. ``casco-robot config`` prints every default.
+
+Exit codes, the same for every subcommand (delegated ones included): 0 done; 1 the command ran
+but its outcome is negative (no plan found, goal not reached); 2 bad input or environment (a
+usage error, an invalid file or value, an unwritable output, a missing device), reported as one
+line ``casco-robot: error: ...``; 130 interrupted (Ctrl-C), reported as one line.
+
+Every output file is written to a temporary file and renamed into place (``casco_robot.jsondoc``),
+so an interrupt never leaves a truncated recording, plan or export; outputs are probed for
+writability before any long computation.
 """
 
 from __future__ import annotations
@@ -14,7 +23,9 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from casco_robot.errors import CascoError, ConfigError
+from casco_robot.errors import CascoError, ConfigError, OutputError
+
+EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 DEMO_RRD = "out/demo.rrd"
 TASK_FILE = "casco-task.json"  # beside a recording: what to reach (written by `record --sim`)
@@ -69,23 +80,64 @@ def load_config(path: str | None) -> RunConfig:
     if bad:
         raise ConfigError(f"[demo]: unknown key(s) {bad}; valid keys are ['objects', 'seed']")
     cfg.demo.update(d)
+    _check_config(cfg, path)
     return cfg
 
 
+def _check_config(cfg: RunConfig, path: str) -> None:
+    """Values that parse but mean nothing, named by file and section (the dataclasses check types only)."""
+    from planning.roadmap import RoadmapError
+
+    try:
+        cfg.planner.roadmap.validate()
+    except RoadmapError as e:
+        raise ConfigError(f"{path}: [roadmap] {e}") from None
+    b = cfg.planner.search.time_budget_s
+    if b is not None and not b > 0:
+        raise ConfigError(f"{path}: [search] time_budget_s must be > 0 seconds (or absent for no budget), got {b!r}")
+    if cfg.pipeline.frames < 1:
+        raise ConfigError(f"{path}: [pipeline] frames must be >= 1, got {cfg.pipeline.frames!r}")
+    for key, low in (("objects", 1), ("seed", 0)):
+        v = cfg.demo[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ConfigError(f"{path}: [demo] {key} must be an integer >= {low}, got {v!r}")
+
+
+def _check_flag(args, name: str, low: float, what: str = "an integer") -> None:
+    """Refuse ``--name`` below ``low`` (0 routes, 0 nodes, negative counts): argparse only checks the type."""
+    v = getattr(args, name.replace("-", "_"), None)
+    if v is not None and v < low:
+        raise ConfigError(f"--{name} must be {what} >= {low:g}, got {v:g}")
+
+
+def _check_budget(args) -> None:
+    b = getattr(args, "budget", None)
+    if b is not None and not b > 0:
+        raise ConfigError(f"--budget must be > 0 seconds, got {b:g}")
+
+
 def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
+    _check_budget(args)
+    _check_flag(args, "nodes", 2)
+    _check_flag(args, "routes", 1)
     s = cfg.planner.search
     if getattr(args, "budget", None) is not None:
         s = replace(s, time_budget_s=args.budget)
     if getattr(args, "heuristic", None):
         s = replace(s, heuristic=args.heuristic)
     rm = cfg.planner.roadmap
-    if getattr(args, "nodes", None):
+    if getattr(args, "nodes", None) is not None:
         rm = replace(rm, n_nodes=args.nodes)
-    if getattr(args, "routes", None):
+    if getattr(args, "routes", None) is not None:
         rm = replace(rm, n_routes=args.routes)
+    try:
+        rm.validate()  # a flag can make the configuration's values inconsistent (k_neighbors >= nodes)
+    except CascoError as e:
+        raise ConfigError(f"roadmap options: {e}") from None
     cfg.planner = replace(cfg.planner, search=s, roadmap=rm, progress=not getattr(args, "quiet", False))
     if getattr(args, "cache_dir", None):
         cfg.planner = replace(cfg.planner, cache_dir=args.cache_dir)
+    cfg.planner = replace(cfg.planner, cache_dir=_usable_cache_dir(cfg.planner.cache_dir))
     t = cfg.target
     if getattr(args, "target", None):
         t = replace(t, name=args.target)
@@ -100,11 +152,48 @@ def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
     return cfg
 
 
-def _rerun(args, default_save: str | None):
-    from casco_robot.rerun_log import RerunLog, RerunTarget
+def _usable_cache_dir(cache_dir: str | None) -> str | None:
+    """The roadmap cache folder, or None (plan without a cache) with a warning when it cannot be written."""
+    if cache_dir is None:
+        return None
+    from casco_robot.jsondoc import check_writable_dir
+
+    try:
+        check_writable_dir(cache_dir)
+    except OutputError as e:
+        _warn(f"{e}; planning without the roadmap cache")
+        return None
+    return cache_dir
+
+
+def _warn(message: str) -> None:
+    print(f"casco-robot: warning: {message}", file=sys.stderr)
+
+
+def _rerun_target(args, default_save: str | None):
+    """The Rerun target, with a save file probed for writability (before any computation)."""
+    from casco_robot.jsondoc import check_writable
+    from casco_robot.rerun_log import RerunTarget
 
     spec = " ".join(args.rerun) if getattr(args, "rerun", None) else (f"save {default_save}" if default_save else None)
-    return RerunLog(RerunTarget.parse(spec))
+    target = RerunTarget.parse(spec)
+    if target.mode == "save":
+        check_writable(target.path)
+    return target
+
+
+def _rerun(target):
+    from casco_robot.rerun_log import RerunLog
+
+    return RerunLog(target)
+
+
+def _check_outputs(*paths) -> None:
+    from casco_robot.jsondoc import check_writable
+
+    for p in paths:
+        if p:
+            check_writable(p)
 
 
 # ----------------------------------------------------------------------------- commands
@@ -130,32 +219,46 @@ def _sim_backend_factory(true_scene=None):
     return make
 
 
-def _finish(result, log, rrd: str | None) -> int:
+def _finish(result, log, rrd: str | None, save_plan: str | None) -> int:
+    """Print the summary, then write the outputs: a failing save never hides the result."""
     print()
     print(result.summary())
     log.close()
     if rrd:
         print(f"\nRerun recording saved to {rrd} (open it with: rerun {rrd})")
+    if save_plan:
+        _save_plan(result, Path(save_plan))
     ok = result.execution is None or result.execution.reached_goal
-    return 0 if ok else 1
+    return EXIT_OK if ok else EXIT_NEGATIVE
+
+
+def _pipeline_with_log(target, run):
+    """``run(log)`` with a RerunLog on ``target``; an error or interrupt discards the partial recording."""
+    log = _rerun(target)
+    try:
+        return run(log), log
+    except BaseException:
+        log.abort()
+        raise
 
 
 def _cmd_demo(args) -> int:
     from casco_robot.pipeline import run_pipeline
 
     cfg = _apply_common_flags(load_config(args.config), args)
+    _check_flag(args, "objects", 1)
+    _check_flag(args, "seed", 0)
     seed = args.seed if args.seed is not None else cfg.demo["seed"]
     n = args.objects if args.objects is not None else cfg.demo["objects"]
+    rrd = None if args.rerun else DEMO_RRD
+    target_spec = _rerun_target(args, rrd)
+    _check_outputs(args.save_plan)
     true_scene, camera = demo_world(seed, n)
     target = true_scene.objects[0]
     opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
-    rrd = None if args.rerun else DEMO_RRD
-    log = _rerun(args, rrd)
     print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
-    result = run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
-    if args.save_plan:
-        _save_plan(result, Path(args.save_plan))
-    return _finish(result, log, rrd)
+    result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log))
+    return _finish(result, log, rrd, args.save_plan)
 
 
 def _read_task(recording: Path) -> dict:
@@ -172,12 +275,17 @@ def _cmd_run(args) -> int:
     from casco_robot.pipeline import run_pipeline
 
     cfg = _apply_common_flags(load_config(args.config), args)
-    log = _rerun(args, None)
+    _check_flag(args, "frames", 1)
+    target_spec = _rerun_target(args, None)
+    _check_outputs(args.save_plan)
     if args.recording:
         from perception.sources import RecordingSource
 
         rec = Path(args.recording)
         source = RecordingSource(rec)
+        if args.frames > len(source):
+            source.close()
+            raise ConfigError(f"--frames {args.frames}: recording {rec} has only {len(source)} frame(s)")
         task = _read_task(rec)
         if task.get("target_point") and cfg.target.point is None and cfg.target.name is None and cfg.target.label is None:
             cfg.pipeline = replace(cfg.pipeline, target=replace(cfg.target, point=tuple(task["target_point"])))
@@ -199,26 +307,30 @@ def _cmd_run(args) -> int:
     if args.plan_only:
         make_backend = None
     try:
-        result = run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log)
+        result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log))
     finally:
         source.close()
-    if args.save_plan:
-        _save_plan(result, Path(args.save_plan))
-    return _finish(result, log, None)
+    return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
 
 
 def _save_plan(result, path: Path) -> None:
+    from casco_robot.jsondoc import write_json_atomic
+
     res = result.plan.search
     doc = {"format": "casco-plan", "version": 1, "status": res.status, "path": res.path, "cost": res.cost, "direct": res.direct, "cascade": res.cascade, "target": result.target, "objects": list(result.scene.object_names)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=1))
+    write_json_atomic(path, doc, indent=1)
     print(f"plan written to {path}")
 
 
 def _cmd_record(args) -> int:
+    from casco_robot.jsondoc import check_writable_dir, write_json_atomic
     from perception.sources import Recorder
 
+    _check_flag(args, "frames", 1)
+    _check_flag(args, "objects", 1)
+    _check_flag(args, "seed", 0)
     out = Path(args.out)
+    check_writable_dir(out)
     if args.sim:
         from perception.simcamera import SimulatedSource
 
@@ -238,7 +350,7 @@ def _cmd_record(args) -> int:
     finally:
         rec.close()
         source.close()
-    (out / TASK_FILE).write_text(json.dumps(task, indent=1))
+    write_json_atomic(out / TASK_FILE, task, indent=1)
     print(f"recorded {n} frame(s) to {out}")
     return 0
 
@@ -247,11 +359,12 @@ def _cmd_plan(args) -> int:
     import numpy as np
 
     from casco_robot.pipeline import assess_risk, _weights
-    from casco_robot.scene import load_scene
+    from casco_robot.scene import check_plausible, load_scene
     from planning.planner import Planner
 
     cfg = _apply_common_flags(load_config(args.config), args)
     scene = load_scene(args.scene)
+    check_plausible(scene, source=str(args.scene), warn=_warn)
     scene, report, risks = assess_risk(scene, args.estimator or "manual,table", _weights(cfg.pipeline.weights))
     t = time.perf_counter()
     with Planner(scene, risks, cfg.planner) as planner:
@@ -263,17 +376,19 @@ def _cmd_plan(args) -> int:
         names = lambda m: [scene.objects[i].name for i in range(len(scene.objects)) if m >> i & 1]  # noqa: E731
         print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names(a)}  cascade {names(b)}")
     print(f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s")
-    return 0 if res.found else 1
+    return EXIT_OK if res.found else EXIT_NEGATIVE
 
 
 def _cmd_scene_export(args) -> int:
+    from casco_robot.jsondoc import check_writable, write_text_atomic
     from casco_robot.scene import load_scene
     from casco_robot.world import build_spec
 
+    check_writable(args.mjcf)
     scene = load_scene(args.scene)
     spec = build_spec(scene)
     spec.compile()
-    Path(args.mjcf).write_text(spec.to_xml())
+    write_text_atomic(args.mjcf, spec.to_xml())
     print(f"wrote {args.mjcf}")
     return 0
 
@@ -384,19 +499,40 @@ def _run_delegated(name: str, argv: list[str]) -> int:
 
     target, _ = _delegated()[name]
     mod, fn = target.split(":")
-    return int(getattr(importlib.import_module(mod), fn)(argv) or 0)
+    try:
+        return int(getattr(importlib.import_module(mod), fn)(argv) or 0)
+    except SystemExit as e:  # argparse (2) and `raise SystemExit("message")` (1 by Python's rule) alike
+        if isinstance(e.code, str):
+            print(f"casco-robot {name}: error: {e.code}", file=sys.stderr)
+            return EXIT_ERROR
+        return EXIT_OK if e.code is None else int(e.code)
+
+
+def _one_line_warnings() -> None:
+    """Library warnings (stale caches, overlapping bodies) as one line each, without source lines."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"casco-robot: warning: {message}", file=file or sys.stderr)
+
+    warnings.showwarning = show
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in _delegated():
-        return _run_delegated(argv[0], argv[1:])
-    args = build_parser().parse_args(argv)
+    _one_line_warnings()
+    name = argv[0] if argv and argv[0] in _delegated() else None
     try:
+        if name:
+            return _run_delegated(name, argv[1:])
+        args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
     except CascoError as e:
-        print(f"casco-robot: error: {e}", file=sys.stderr)
-        return 2
+        print(f"casco-robot{' ' + name if name else ''}: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"casco-robot{' ' + name if name else ''}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

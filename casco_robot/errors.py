@@ -27,3 +27,11 @@ class TrajectoryError(CascoError):
 
 class ConfigError(CascoError):
     """A configuration value is missing or out of range."""
+
+
+class OutputError(CascoError):
+    """An output file or folder cannot be written (read-only folder, a parent that is a file, disk full)."""
+
+
+class ImplausibleSceneError(CascoError):
+    """A scene cannot exist physically (bodies overlap beyond tolerance). Names the bodies and the depth."""

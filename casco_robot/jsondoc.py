@@ -1,9 +1,17 @@
-"""Versioned JSON documents: one reader that checks ``format`` and ``version`` and one atomic writer.
+"""Versioned JSON documents and atomic output files.
 
 Every file the project writes as JSON (calibration extrinsics and views, the decomposition
 cache, the benchmark instance table) carries a ``format`` name and an integer ``version``.
 The reader names the file and the field that is wrong through the caller's error type, so
 each subsystem keeps its own exception class.
+
+Every output file (JSON documents, plans, recordings' manifests, Rerun recordings, reports,
+exports, caches) goes through ``atomic_output``: it is written to a temporary file beside its
+destination and renamed into place only when complete, so an interrupt or a crash leaves the
+previous file (or nothing), never a truncated one. The file gets the permissions the user's
+umask gives a new file (``tempfile`` alone would leave it 0600). ``check_writable`` probes a
+destination before a long computation, so an unwritable output fails in seconds, not after
+planning.
 """
 
 from __future__ import annotations
@@ -11,9 +19,13 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from casco_robot.errors import OutputError
 
 ErrorFactory = Callable[[str, str, str], Exception]  # (file, field, problem) -> exception to raise
 
@@ -44,19 +56,116 @@ def read_json_document(path: str | os.PathLike, fmt: str, version: int, missing:
     return doc, bad
 
 
-def write_json_atomic(path: str | os.PathLike, doc: Any, indent: int | None = 2) -> None:
-    """Write JSON so that readers see either the old file or the complete new one, never a partial file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+_UMASK_LOCK = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process umask (reading it means setting it, so briefly and under a lock)."""
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _make_parent(path: Path) -> None:
+    """Create ``path``'s folder, naming the ancestor that is a file or not writable if that fails."""
+    parent = path.parent
+    for anc in [parent, *parent.parents]:
+        if anc.exists():
+            if not anc.is_dir():
+                raise OutputError(f"cannot write {path}: {anc} is a file, not a folder")
+            break
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=indent)
-            f.write("\n")
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: cannot create folder {parent}: {_why(e)}") from None
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """Raise OutputError (one line) unless a file can be created at ``path``; creates missing parent folders.
+
+    Probes by creating and removing a temporary file beside ``path``: permission bits alone
+    say nothing for root or on a read-only mount."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"cannot write {path}: it is a folder")
+    _make_parent(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: folder {path.parent} is not writable ({_why(e)})") from None
+    os.close(fd)
+    os.unlink(tmp)
+    return path
+
+
+def check_writable_dir(path: str | os.PathLike) -> Path:
+    """Raise OutputError unless ``path`` is (or can be created as) a folder files can be written into."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"cannot write into {path}: it is a file, not a folder")
+    check_writable(path / ".casco-probe")
+    return path
+
+
+def reserve_temp(path: str | os.PathLike) -> Path:
+    """An empty temporary file beside ``path`` (same folder, so the final rename is atomic); it keeps
+    ``path``'s suffix so writers that infer a format from the name still do. OutputError if impossible."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"cannot write {path}: it is a folder")
+    _make_parent(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    except OSError as e:
+        raise OutputError(f"cannot write {path}: folder {path.parent} is not writable ({_why(e)})") from None
+    os.close(fd)
+    return Path(tmp)
+
+
+def commit_temp(tmp: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Give ``tmp`` the umask's permissions for a new file and rename it onto ``path``."""
+    tmp, path = Path(tmp), Path(path)
+    try:
+        os.chmod(tmp, 0o666 & ~current_umask())
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {path}: {_why(e)}") from None
+    return path
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write; renamed onto ``path`` when the block ends normally,
+    removed when it raises (KeyboardInterrupt included). OSErrors become a one-line OutputError."""
+    path = Path(path)
+    tmp = reserve_temp(path)
+    try:
+        try:
+            yield tmp
+        except OSError as e:
+            raise OutputError(f"cannot write {path}: {_why(e)}") from None
+        commit_temp(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically, with umask permissions."""
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    return path
+
+
+def write_json_atomic(path: str | os.PathLike, doc: Any, indent: int | None = 2) -> None:
+    """Write JSON so that readers see either the old file or the complete new one, never a partial file."""
+    write_text_atomic(path, json.dumps(doc, indent=indent) + "\n")

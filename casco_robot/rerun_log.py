@@ -102,9 +102,14 @@ class RerunLog:
 
         self.rr = rr
         self.rec = rr.RecordingStream(application_id)
+        self._tmp: Path | None = None
         if self.target.mode == "save":
-            Path(self.target.path).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(self.target.path)
+            from casco_robot.jsondoc import reserve_temp
+
+            # streamed into a temporary file renamed into place on close(): an interrupted run
+            # keeps the previous recording instead of a truncated one
+            self._tmp = reserve_temp(self.target.path)
+            self.rec.save(str(self._tmp))
         elif self.target.mode == "spawn":
             self.rec.spawn()
         elif self.target.mode == "connect":
@@ -112,17 +117,38 @@ class RerunLog:
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def close(self) -> None:
+        """Flush and end the stream; a saved recording replaces the file at its path only now."""
         if self.rec is not None:
             self.rec.flush()
             self.rec.disconnect()
             self.rec = None
             self.enabled = False
+            if self._tmp is not None:
+                from casco_robot.jsondoc import commit_temp
+
+                tmp, self._tmp = self._tmp, None
+                commit_temp(tmp, self.target.path)
+
+    def abort(self) -> None:
+        """End the stream and drop a partial saved recording (the previous file stays)."""
+        if self.rec is not None:
+            try:
+                self.rec.disconnect()
+            finally:
+                self.rec = None
+                self.enabled = False
+                if self._tmp is not None:
+                    self._tmp.unlink(missing_ok=True)
+                    self._tmp = None
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
     # ------------------------------------------------------------------ timelines
 

@@ -48,6 +48,7 @@ import numpy as np
 
 from casco_robot.errors import SceneFormatError
 from casco_robot.geometry import normalize_quaternion, quat_angle
+from casco_robot.jsondoc import current_umask
 
 FORMAT_NAME = "casco-scene"
 FORMAT_VERSION = 1
@@ -480,6 +481,7 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a saved scene is an ordinary folder
         (tmp / "meshes").mkdir()
         (tmp / "crops").mkdir()
 
@@ -701,3 +703,86 @@ def load_scene(path: str | os.PathLike) -> Scene:
         return Scene(name, statics, objects, q_start, goal, base, ws, metadata)
     except ValueError as e:
         r.fail("objects", str(e))
+
+
+# ----------------------------------------------------------------------------- physical plausibility
+
+# A perceived or hand-written scene may put a part a little into the table or into a neighbour
+# (depth noise, a rounded pose): the simulator resolves that by a small push at the first step.
+# Beyond a centimetre the first step is an explosion, not a push, and every rollout inherits it.
+PENETRATION_IGNORE = 1e-3  # m: below this, resting contact as the simulator itself leaves it
+PENETRATION_REFUSE = 1e-2  # m: above this, the scene is refused
+
+
+@dataclass(frozen=True)
+class Penetration:
+    """Two bodies that overlap in the scene's start arrangement, and by how much (m)."""
+
+    a: str  # a movable object's name
+    b: str  # another movable object's or a static obstacle's name
+    depth: float
+
+    def describe(self) -> str:
+        return f"'{self.a}' is {self.depth * 100:.1f} cm into '{self.b}'"
+
+
+def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Penetration]:
+    """Pairs (object, object) and (object, static) whose shapes overlap deeper than ``min_depth``,
+    deepest first; each pair once, at its deepest contact. Uses MuJoCo's own collision detection
+    (the same geoms the rollouts simulate) on the start arrangement; the robot is left out."""
+    import mujoco
+
+    from casco_robot.world import World
+
+    if not scene.objects:
+        return []
+    world = World(scene)
+    m = world.model
+    d = world.make_data()
+    world.reset(d, np.asarray(scene.q_start, dtype=float), scene.arrangement())
+    mujoco.mj_forward(m, d)
+    statics_by_body = {}
+    for st in scene.statics:
+        statics_by_body[m.body(f"static:{st.name}").id] = st.name
+    deepest: dict[tuple[str, str], float] = {}
+    for c in d.contact[: d.ncon]:
+        g1, g2 = int(c.geom1), int(c.geom2)
+        if world.geom_is_robot[g1] or world.geom_is_robot[g2] or -c.dist <= min_depth:
+            continue
+        names = []
+        for g in (g1, g2):
+            k = world.geom_object[g]
+            names.append(scene.objects[k].name if k >= 0 else statics_by_body.get(int(m.geom_bodyid[g]), m.geom(g).name))
+        if names[0] == names[1]:
+            continue
+        if world.geom_object[g1] < 0:  # the movable object first
+            names.reverse()
+        key = (names[0], names[1])
+        deepest[key] = max(deepest.get(key, 0.0), float(-c.dist))
+    return sorted((Penetration(a, b, dep) for (a, b), dep in deepest.items()), key=lambda p: -p.depth)
+
+
+def check_plausible(scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None) -> list[Penetration]:
+    """Refuse a scene whose bodies overlap by more than ``refuse_above`` (ImplausibleSceneError naming
+    the objects and depths); report shallower overlaps through ``warn`` (default: ``warnings.warn``)."""
+    import warnings
+
+    from casco_robot.errors import ImplausibleSceneError
+
+    found = penetrations(scene)
+    where = source or f"scene '{scene.name}'"
+    bad = [p for p in found if p.depth > refuse_above]
+    if bad:
+        raise ImplausibleSceneError(f"{where}: physically impossible start: {'; '.join(p.describe() for p in bad)} "
+                                    f"(overlaps above {refuse_above * 100:.0f} cm are refused)")
+    if found:
+        msg = f"{where}: overlapping bodies (below the {refuse_above * 100:.0f} cm refusal tolerance; the simulator will push them apart): {'; '.join(p.describe() for p in found)}"
+        if warn is None:
+            warnings.warn(msg, ImplausibleSceneWarning, stacklevel=2)
+        else:
+            warn(msg)
+    return found
+
+
+class ImplausibleSceneWarning(UserWarning):
+    """A scene's bodies overlap a little (below the refusal tolerance)."""

@@ -7,7 +7,12 @@ parameters. On a timeout, a crash, or an empty result the convex hull is returne
 and the reason is reported in ``DecompositionInfo.note``.
 
 Cache entry ``<cache_dir>/<sha256>.json``: ``{"format": "casco-coacd-cache", "version": 1,
-"parts": [{"vertices": [[x, y, z], ...], "faces": [[i, j, k], ...]}, ...]}``.
+"key": "<sha256 mesh key>", "digest": "<sha256 of the parts>",
+"parts": [{"vertices": [[x, y, z], ...], "faces": [[i, j, k], ...]}, ...]}``. An entry is served
+only if its key is the one asked for and its parts match its digest (like the roadmap cache):
+valid JSON with edited geometry would otherwise change every plan made on the object. A stale
+or corrupted entry is recomputed with a ``DecompositionCacheWarning``; an unwritable cache
+folder warns and decomposes without caching.
 """
 
 from __future__ import annotations
@@ -19,16 +24,22 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from casco_robot.errors import OutputError
 from casco_robot.jsondoc import write_json_atomic
 
 CACHE_FORMAT = "casco-coacd-cache"
 CACHE_VERSION = 1
 WORKER_MODULE = "perception.coacd_worker"
+
+
+class DecompositionCacheWarning(UserWarning):
+    """A decomposition cache entry was stale, corrupted or could not be written; the parts were recomputed."""
 
 
 def default_cache_dir() -> Path:
@@ -82,19 +93,40 @@ def convex_hull_part(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(hull.vertices), np.asarray(hull.faces)
 
 
-def _read_cache(path: Path) -> list[tuple[np.ndarray, np.ndarray]] | None:
+def parts_digest(parts) -> str:
+    """SHA-256 over every part's vertices (float64) and faces (int64), with their shapes."""
+    h = hashlib.sha256()
+    for v, f in parts:
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        f = np.ascontiguousarray(f, dtype=np.int64)
+        h.update(str((v.shape, f.shape)).encode())
+        h.update(v.tobytes())
+        h.update(f.tobytes())
+    return h.hexdigest()
+
+
+def _read_cache(path: Path, key: str | None = None) -> tuple[list[tuple[np.ndarray, np.ndarray]] | None, str]:
+    """The parts in ``path`` and "" when the entry is sound, else None and why it is not trusted."""
     try:
         doc = json.loads(path.read_text())
         if doc.get("format") != CACHE_FORMAT or doc.get("version") != CACHE_VERSION:
-            return None
+            return None, f"format/version is not {CACHE_FORMAT!r} {CACHE_VERSION}"
+        if key is not None and doc.get("key") != key:
+            return None, "it was written for another mesh or parameters (stale)"
         parts = [(np.asarray(p["vertices"], dtype=float).reshape(-1, 3), np.asarray(p["faces"], dtype=np.int64).reshape(-1, 3)) for p in doc["parts"]]
-        return parts or None
-    except (OSError, ValueError, KeyError, TypeError):
-        return None  # a corrupted entry is recomputed, not trusted
+        if not parts:
+            return None, "it holds no parts"
+        if doc.get("digest") != parts_digest(parts):
+            return None, "its parts do not match its digest (edited or corrupted)"
+        return parts, ""
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        return None, f"it cannot be read ({e})"  # a corrupted entry is recomputed, not trusted
 
 
-def _parts_doc(parts) -> dict:
-    return {"format": CACHE_FORMAT, "version": CACHE_VERSION, "parts": [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]}
+def _parts_doc(parts, key: str | None = None) -> dict:
+    doc = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "key": key, "digest": parts_digest(parts)}
+    doc["parts"] = [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]
+    return doc
 
 
 def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdParams, timeout: float) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -111,9 +143,9 @@ def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdP
         if r.returncode != 0 or not out.is_file():
             tail = (r.stderr or "").strip().splitlines()[-1:] or ["no output"]
             raise RuntimeError(f"CoACD worker failed (exit code {r.returncode}): {tail[0]}")
-        parts = _read_cache(out)
+        parts, why = _read_cache(out)
         if not parts:
-            raise RuntimeError("CoACD returned no parts")
+            raise RuntimeError(f"CoACD output unusable: {why}")
         return parts
 
 
@@ -126,13 +158,17 @@ def convex_parts(vertices: np.ndarray, faces: np.ndarray, options: Decomposition
     key = mesh_key(vertices, faces, opts.params)
     entry = opts.cache_dir / f"{key}.json" if opts.cache_dir is not None else None
     if entry is not None and entry.is_file():
-        parts = _read_cache(entry)
+        parts, why = _read_cache(entry, key)
         if parts:
             return parts, DecompositionInfo("cache", time.perf_counter() - t0)
+        warnings.warn(f"recomputing convex decomposition: cache entry {entry} is not used: {why}", DecompositionCacheWarning, stacklevel=2)
     try:
         parts = run_coacd_subprocess(vertices, faces, opts.params, opts.timeout)
     except (TimeoutError, RuntimeError, OSError) as e:
         return [convex_hull_part(vertices)], DecompositionInfo("hull", time.perf_counter() - t0, f"fell back to the convex hull: {e}")
     if entry is not None:
-        write_json_atomic(entry, _parts_doc(parts), indent=None)
+        try:
+            write_json_atomic(entry, _parts_doc(parts, key), indent=None)
+        except OutputError as e:
+            warnings.warn(f"decomposition not cached: {e}", DecompositionCacheWarning, stacklevel=2)
     return parts, DecompositionInfo("coacd", time.perf_counter() - t0)

@@ -4,11 +4,15 @@ File format ``casco-risk-cache`` version 1::
 
     {"format": "casco-risk-cache", "version": 1,
      "entries": {"<sha256 fingerprint>": {"level": 0..4, "rationale": str,
-                                          "model": str, "label": str, "object": str}}}
+                                          "model": str, "label": str, "object": str,
+                                          "digest": "<sha256 of the fingerprint and answer>"}}}
 
 The fingerprint (``fingerprint``) hashes the prompt version, model, label hint and the crop's
 shape, dtype and bytes, so a cached answer is reused only for the same question about the
 same pixels. Loading a saved cache makes a planning episode's risks reproducible offline.
+Each entry carries a digest binding its answer to its fingerprint (like the roadmap cache), so a
+hand-edited level is not served as the VLM's answer: an entry whose digest is missing or does
+not match is dropped with a ``RiskCacheWarning`` and the object is asked again.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +41,15 @@ def fingerprint(label: str, crop: np.ndarray | None, model: str, prompt_version:
     if crop is not None:
         h.update(np.ascontiguousarray(crop).tobytes())
     return h.hexdigest()
+
+
+class RiskCacheWarning(UserWarning):
+    """Cache entries were dropped because their digest did not match (edited or corrupted); they are re-assessed."""
+
+
+def entry_digest(key: str, level: int, rationale: str, model: str, label: str) -> str:
+    """SHA-256 over a fingerprint and the answer stored for it."""
+    return hashlib.sha256(json.dumps([key, int(level), rationale, model, label]).encode("utf-8")).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -71,23 +84,18 @@ class AssessmentCache:
             "format": CACHE_FORMAT,
             "version": CACHE_VERSION,
             "entries": {
-                k: {"level": int(e.level), "rationale": e.rationale, "model": e.model, "label": e.label, "object": e.object}
+                k: {"level": int(e.level), "rationale": e.rationale, "model": e.model, "label": e.label, "object": e.object,
+                    "digest": entry_digest(k, e.level, e.rationale, e.model, e.label)}
                 for k, e in sorted(self.entries.items())
             },
         }
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the cache atomically (a temporary file swapped in)."""
+        from casco_robot.jsondoc import write_json_atomic
+
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.to_json(), f, indent=1)
-            os.replace(tmp, p)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_json_atomic(p, self.to_json(), indent=1)
         return p
 
     @classmethod
@@ -109,6 +117,7 @@ class AssessmentCache:
         if not isinstance(entries, dict):
             raise RiskCacheError(src, "entries", "expected an object of fingerprint -> assessment")
         out = {}
+        dropped = []
         for k, e in entries.items():
             where = f"entries['{k}']"
             if not isinstance(e, dict):
@@ -119,5 +128,11 @@ class AssessmentCache:
             for f in ("rationale", "model", "label", "object"):
                 if not isinstance(e.get(f), str):
                     raise RiskCacheError(src, f"{where}.{f}", f"expected a string, got {e.get(f)!r}")
+            if e.get("digest") != entry_digest(k, lv, e["rationale"], e["model"], e["label"]):
+                dropped.append(f"{e['object']} (level {lv})")
+                continue
             out[k] = CachedAssessment(RiskLevel(lv), e["rationale"], e["model"], e["label"], e["object"])
+        if dropped:
+            warnings.warn(f"{src}: {len(dropped)} cache entr{'y' if len(dropped) == 1 else 'ies'} do not match their digest "
+                          f"(edited or corrupted) and will be assessed again: {', '.join(dropped)}", RiskCacheWarning, stacklevel=2)
         return cls(out)

@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def risk_main(argv: list[str] | None = None) -> int:
-    """Entry point of ``casco-robot risk``. Returns the process exit code (0 ok, 1 error)."""
+    """Entry point of ``casco-robot risk``. Returns the process exit code (0 ok, 2 bad input)."""
     args = build_parser().parse_args(argv)
     try:
         scene = load_scene(args.scene)
@@ -87,7 +87,7 @@ def risk_main(argv: list[str] | None = None) -> int:
             print(f"saved assessed scene to {out}")
     except CascoError as e:
         print(f"casco-robot risk: error: {e}", file=sys.stderr)
-        return 1
+        return 2  # bad input, as every casco-robot command (see the README's exit codes)
     return 0
 
 

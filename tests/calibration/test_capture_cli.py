@@ -174,7 +174,7 @@ def test_views_directory_round_trip_and_errors(tmp_path):
 
 
 def test_cli_reports_errors(tmp_path, capsys):
-    assert calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")]) == 1
+    assert calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")]) == 2
     assert "no views.json" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--method", "MAGIC", "--out", "x.json"])

@@ -35,7 +35,7 @@ def test_table_estimator_prints_levels_and_saves_them(tmp_path, capsys):
 
 def test_manual_estimator_errors_name_missing_objects(tmp_path, capsys):
     path = scene_dir(tmp_path, [("a", "mug", 2), ("b", "vase", None)])
-    assert risk_main([str(path), "--estimator", "manual"]) == 1
+    assert risk_main([str(path), "--estimator", "manual"]) == 2
     assert "['b']" in capsys.readouterr().err
     assert risk_main([str(path), "--estimator", "manual", "--missing", "default", "--save", str(tmp_path / "out")]) == 0
     assert [o.risk_level for o in load_scene(tmp_path / "out").objects] == [2, 2]
@@ -43,13 +43,13 @@ def test_manual_estimator_errors_name_missing_objects(tmp_path, capsys):
 
 def test_bad_options_are_reported_not_raised(tmp_path, capsys):
     path = scene_dir(tmp_path, [("a", "mug", None)])
-    assert risk_main([str(path), "--weights", "0,1,3,2,30"]) == 1
+    assert risk_main([str(path), "--weights", "0,1,3,2,30"]) == 2
     assert "non-decreasing" in capsys.readouterr().err
-    assert risk_main([str(path), "--default-level", "9"]) == 1
+    assert risk_main([str(path), "--default-level", "9"]) == 2
     assert "valid levels" in capsys.readouterr().err
-    assert risk_main([str(tmp_path / "nope")]) == 1
+    assert risk_main([str(tmp_path / "nope")]) == 2
     assert "no such scene file" in capsys.readouterr().err
-    assert risk_main([str(path), "--estimator", "vlm"]) == 1  # no endpoint configured
+    assert risk_main([str(path), "--estimator", "vlm"]) == 2  # no endpoint configured
     assert "CASCO_VLM_BASE_URL" in capsys.readouterr().err
 
 
