@@ -108,7 +108,18 @@ def check_writable_dir(path: str | os.PathLike) -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"cannot write into {path}: it is a file, not a folder")
-    check_writable(path / ".casco-probe")
+    for anc in path.parents:
+        if anc.exists():
+            if not anc.is_dir():
+                raise OutputError(f"cannot create folder {path}: {anc} is a file, not a folder")
+            break
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".casco-", suffix=".probe", dir=path)
+    except OSError as e:
+        raise OutputError(f"cannot write into folder {path}: {_why(e)}") from None
+    os.close(fd)
+    os.unlink(tmp)
     return path
 
 

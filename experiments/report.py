@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.jsondoc import atomic_output, write_text_atomic
 from planning.baselines import METHODS
 
 METHOD_ORDER = METHODS  # the baselines module's order: baselines first, CaSCo variants last
@@ -236,7 +237,8 @@ def plot_risk(records: list[dict], path: Path) -> None:
         ax.set_ylabel("realized semantic risk")
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_output(path) as tmp:  # a figure interrupted half-written never replaces the last one
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -260,7 +262,8 @@ def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "ca
             ax.set_title(f"{fam}: {label}")
             ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_output(path) as tmp:  # a figure interrupted half-written never replaces the last one
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
 
 
@@ -289,5 +292,5 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
     if sweep:
         parts += ["\n## Roadmap sweep (one layout, independently sampled roadmaps)", sweep_table(sweep)]
     parts += [f"\n![realized risk]({risk_png.name})", f"\n![search effort]({effort_png.name})", ""]
-    out.write_text("\n\n".join(p for p in parts if p is not None))
+    write_text_atomic(out, "\n\n".join(p for p in parts if p is not None))
     return out

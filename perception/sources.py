@@ -305,15 +305,25 @@ class Recorder:
             raise FrameError(f"recording {self.root}: intrinsics changed from {self.intrinsics} to {frame.intrinsics}; start a new recording")
         i = len(self._frames)
         entry = {"timestamp": float(frame.timestamp), "color": f"color/{i:06d}.png", "depth": f"depth/{i:06d}.png", "T_base_camera": frame.T_base_camera.tolist(), "instances": None, "labels": None}
-        cv2.imwrite(str(self.root / entry["color"]), cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
-        cv2.imwrite(str(self.root / entry["depth"]), depth_to_uint16(frame.depth, self.depth_scale))
+        self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+        self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
         if frame.instance_ids is not None:
             (self.root / "instances").mkdir(exist_ok=True)
             entry["instances"] = f"instances/{i:06d}.png"
-            cv2.imwrite(str(self.root / entry["instances"]), np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
+            self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
             entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
         self._frames.append(entry)
         self._write_manifest()
+
+    def _imwrite(self, rel: str, img: np.ndarray) -> None:
+        """One image, complete or not at all (the manifest names it only after this returns)."""
+        import cv2
+
+        from casco_robot.jsondoc import atomic_output
+
+        with atomic_output(self.root / rel) as tmp:
+            if not cv2.imwrite(str(tmp), img):
+                raise OSError(f"OpenCV could not write {rel}")
 
     def _write_manifest(self) -> None:
         doc = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION, "depth_scale": self.depth_scale, "intrinsics": self.intrinsics.to_json(), "frames": self._frames}
