@@ -508,20 +508,18 @@ def _run_delegated(name: str, argv: list[str]) -> int:
         return EXIT_OK if e.code is None else int(e.code)
 
 
-def _one_line_warnings() -> None:
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
     """Library warnings (stale caches, overlapping bodies) as one line each, without source lines."""
-    import warnings
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        print(f"casco-robot: warning: {message}", file=file or sys.stderr)
-
-    warnings.showwarning = show
+    print(f"casco-robot: warning: {message}", file=file or sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     argv = list(sys.argv[1:] if argv is None else argv)
-    _one_line_warnings()
     name = argv[0] if argv and argv[0] in _delegated() else None
+    shown = warnings.showwarning
+    warnings.showwarning = _one_line_warning
     try:
         if name:
             return _run_delegated(name, argv[1:])
@@ -533,6 +531,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"casco-robot{' ' + name if name else ''}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

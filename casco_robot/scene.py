@@ -716,14 +716,39 @@ PENETRATION_REFUSE = 1e-2  # m: above this, the scene is refused
 
 @dataclass(frozen=True)
 class Penetration:
-    """Two bodies that overlap in the scene's start arrangement, and by how much (m)."""
+    """Two bodies that overlap in the scene's start arrangement, and by how much.
+
+    ``depth`` is the penetration depth proper: the shortest translation that separates them
+    (m). Sinking into a thin support, that can be the way out through the bottom, so for a
+    static below the object ``below_top`` also says how far the object's lowest point is under
+    the static's top surface (m; None when the object does not stand over it)."""
 
     a: str  # a movable object's name
     b: str  # another movable object's or a static obstacle's name
     depth: float
+    below_top: float | None = None
 
     def describe(self) -> str:
-        return f"'{self.a}' is {self.depth * 100:.1f} cm into '{self.b}'"
+        extra = f", its bottom {self.below_top * 100:.1f} cm below the top of '{self.b}'" if self.below_top else ""
+        return f"'{self.a}' is {self.depth * 100:.1f} cm into '{self.b}'{extra}"
+
+
+def _world_points(points: np.ndarray, pose: Pose) -> np.ndarray:
+    T = pose.matrix()
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def _below_top(obj: "MovableObject", static: "StaticObstacle") -> float | None:
+    """How far ``obj``'s lowest point is under the top of a part of ``static`` it stands over and reaches into."""
+    o = _world_points(obj.local_vertices(), obj.pose)
+    c, bottom, top = obj.pose.p, o[:, 2].min(), o[:, 2].max()
+    best = None
+    for sh in static.shapes:
+        w = _world_points(sh.local_vertices(), static.pose)
+        lo, hi = w.min(axis=0), w.max(axis=0)
+        if lo[0] <= c[0] <= hi[0] and lo[1] <= c[1] <= hi[1] and bottom < hi[2] and top > lo[2]:
+            best = max(best or 0.0, float(hi[2] - bottom))
+    return best
 
 
 def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Penetration]:
@@ -759,7 +784,12 @@ def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Pe
             names.reverse()
         key = (names[0], names[1])
         deepest[key] = max(deepest.get(key, 0.0), float(-c.dist))
-    return sorted((Penetration(a, b, dep) for (a, b), dep in deepest.items()), key=lambda p: -p.depth)
+    statics = {st.name: st for st in scene.statics}
+    out = []
+    for (a, b), dep in deepest.items():
+        below = _below_top(scene.objects[scene.object_index(a)], statics[b]) if b in statics else None
+        out.append(Penetration(a, b, dep, below))
+    return sorted(out, key=lambda p: -max(p.depth, p.below_top or 0.0))
 
 
 def check_plausible(scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None) -> list[Penetration]:
@@ -771,7 +801,7 @@ def check_plausible(scene: Scene, source: str | None = None, refuse_above: float
 
     found = penetrations(scene)
     where = source or f"scene '{scene.name}'"
-    bad = [p for p in found if p.depth > refuse_above]
+    bad = [p for p in found if max(p.depth, p.below_top or 0.0) > refuse_above]
     if bad:
         raise ImplausibleSceneError(f"{where}: physically impossible start: {'; '.join(p.describe() for p in bad)} "
                                     f"(overlaps above {refuse_above * 100:.0f} cm are refused)")
