@@ -15,7 +15,7 @@ from calibration.handeye import METHODS, SETUPS, HandEyeOptions
 from calibration.intrinsics import Intrinsics
 from calibration.views import load_views
 from casco_robot.errors import CascoError
-from casco_robot.jsondoc import write_json_atomic
+from casco_robot.jsondoc import check_writable, write_json_atomic
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,6 +39,9 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
     """Run calibration from a views directory; prints the report. Returns a process exit code."""
     args = build_parser().parse_args(argv)
     try:
+        for out in (args.out, args.report):  # unwritable outputs fail before the solve
+            if out is not None:
+                check_writable(out)
         viewset = load_views(args.from_dir)
         board = viewset.board or CharucoBoardSpec()
         if args.board is not None:

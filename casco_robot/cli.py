@@ -221,6 +221,7 @@ def _sim_backend_factory(true_scene=None):
 
 def _finish(result, log, rrd: str | None, save_plan: str | None) -> int:
     """Print the summary, then write the outputs: a failing save never hides the result."""
+    _raise_if_interrupted(log)
     print()
     print(result.summary())
     log.close()
@@ -513,26 +514,105 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"casco-robot: warning: {message}", file=file or sys.stderr)
 
 
+class _Interrupt:
+    """Whether SIGINT arrived during this command. The signal, not the exception, decides: a Ctrl-C
+    inside a C extension's initialization surfaces as ``ImportError: initialization failed``, and
+    libraries that guard optional imports with ``except BaseException`` (trimesh) swallow it."""
+
+    seen = False
+    deferred = False
+
+    @classmethod
+    def handler(cls, signum, frame):
+        cls.seen = True
+        if not cls.deferred:
+            raise KeyboardInterrupt
+
+
+def _preload_native_modules() -> None:
+    """Import the modules whose import a Ctrl-C corrupts (Open3D's pybind11 initialization; trimesh,
+    which swallows it in its optional imports) with the interrupt held until they are loaded."""
+    import importlib
+
+    _Interrupt.deferred = True
+    try:
+        for name in ("trimesh", "open3d"):
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                pass  # optional here; the stage that needs it reports it
+    finally:
+        _Interrupt.deferred = False
+    if _Interrupt.seen:
+        raise KeyboardInterrupt
+
+
+def _raise_if_interrupted(log=None) -> None:
+    """Before committing outputs: a Ctrl-C that some library swallowed still stops the command."""
+    if _Interrupt.seen:
+        if log is not None:
+            log.abort()
+        raise KeyboardInterrupt
+
+
+def _install_interrupt_handler():
+    import signal
+    import threading
+
+    _Interrupt.seen = _Interrupt.deferred = False
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return None  # ignored (a background job) or someone else's handler: leave it
+    return signal.signal(signal.SIGINT, _Interrupt.handler)
+
+
+def _forget_unhandled_interrupt() -> None:
+    """CPython 3.11/3.12 remember a KeyboardInterrupt that crossed PyRun_String (pybind11 modules
+    such as Open3D run code that way) and then end the process by SIGINT, whatever main returned;
+    the interrupt has been handled here, so the exit status must be 130."""
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (ValueError, AttributeError, OSError):
+        pass  # another interpreter: nothing to forget
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
     import warnings
 
     argv = list(sys.argv[1:] if argv is None else argv)
     name = argv[0] if argv and argv[0] in _delegated() else None
+    prog = f"casco-robot{' ' + name if name else ''}"
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
+    previous = _install_interrupt_handler()
     try:
         if name:
             return _run_delegated(name, argv[1:])
         args = build_parser().parse_args(argv)
-        return int(args.func(args) or 0)
-    except CascoError as e:
-        print(f"casco-robot{' ' + name if name else ''}: error: {e}", file=sys.stderr)
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        print(f"casco-robot{' ' + name if name else ''}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        if previous is not None and args.command in ("demo", "run", "record", "plan"):
+            _preload_native_modules()
+        code = int(args.func(args) or 0)
+        _raise_if_interrupted()
+        return code
+    except BaseException as e:
+        if _Interrupt.seen or isinstance(e, KeyboardInterrupt):
+            print(f"{prog}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
+            _forget_unhandled_interrupt()
+            return EXIT_INTERRUPTED
+        if isinstance(e, CascoError):
+            print(f"{prog}: error: {e}", file=sys.stderr)
+            return EXIT_ERROR
+        if isinstance(e, OSError):  # a file the command could not read or write that no check above named
+            where = f"{e.filename}: " if e.filename else ""
+            print(f"{prog}: error: {where}{e.strerror or e}", file=sys.stderr)
+            return EXIT_ERROR
+        raise
     finally:
         warnings.showwarning = shown
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":

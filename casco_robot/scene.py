@@ -46,7 +46,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from casco_robot.errors import SceneFormatError
+from casco_robot.errors import OutputError, SceneFormatError
 from casco_robot.geometry import normalize_quaternion, quat_angle
 from casco_robot.jsondoc import current_umask
 
@@ -475,10 +475,14 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
     """Write ``scene`` as a scene directory at ``path``, atomically (all or nothing)."""
     import cv2
 
+    from casco_robot.jsondoc import check_writable_dir
+
     target = Path(path)
     if target.name == "scene.json":
         target = target.parent
-    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.exists() and not target.is_dir():
+        raise OutputError(f"cannot save a scene folder at {target}: it is a file")
+    check_writable_dir(target.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a saved scene is an ordinary folder
@@ -501,6 +505,9 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
         os.replace(tmp, target)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputError(f"cannot save scene {target}: {e.strerror or e}") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from casco_robot.errors import CascoError
+from casco_robot.jsondoc import check_writable, check_writable_dir
 from casco_robot.scene import load_scene, save_scene
 from risk.cache import AssessmentCache
 from risk.estimators import DEFAULT_LEVEL, FallbackChain, LabelTableEstimator, ManualEstimator
@@ -58,6 +59,10 @@ def risk_main(argv: list[str] | None = None) -> int:
     """Entry point of ``casco-robot risk``. Returns the process exit code (0 ok, 2 bad input)."""
     args = build_parser().parse_args(argv)
     try:
+        if args.save is not None:  # an unwritable destination fails now, not after paid VLM requests
+            check_writable_dir(Path(args.save or args.scene).resolve().parent)
+        if args.cache:
+            check_writable(args.cache)
         scene = load_scene(args.scene)
         weights = RiskWeights.parse(args.weights) if args.weights else RiskWeights()
         default_level = RiskLevel.parse(args.default_level)

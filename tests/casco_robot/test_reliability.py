@@ -140,6 +140,33 @@ def test_ctrl_c_in_demo_keeps_the_previous_recording_prints_one_line_and_exits_1
     assert sorted(p.name for p in out.iterdir()) == ["demo.rrd"]  # no temporary left behind
 
 
+def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_130(monkeypatch, capsys):
+    def swallowing_command(args):  # what trimesh's `except BaseException` around optional imports does
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+        except BaseException:
+            pass
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_config", swallowing_command)
+    assert main(["config"]) == 130
+    one_line_error(capsys.readouterr().err, "interrupted")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # main restores the handler
+
+
+def test_a_swallowed_ctrl_c_commits_no_recording(tmp_path, monkeypatch):
+    from casco_robot.rerun_log import RerunLog, RerunTarget
+
+    rrd = tmp_path / "demo.rrd"
+    rrd.write_bytes(b"previous good recording")
+    log = RerunLog(RerunTarget("save", str(rrd)))
+    monkeypatch.setattr(cli._Interrupt, "seen", True)
+    with pytest.raises(KeyboardInterrupt):
+        cli._finish(object(), log, str(rrd), str(tmp_path / "plan.json"))
+    assert rrd.read_bytes() == b"previous good recording" and sorted(p.name for p in tmp_path.iterdir()) == ["demo.rrd"]
+
+
 # ----------------------------------------------------------------------------- unwritable outputs
 
 
@@ -157,6 +184,21 @@ def test_an_output_under_a_file_is_one_line_before_any_computation(argv, needle,
     rc = main([a.format(f=a_file) for a in argv])
     line = one_line_error(capsys.readouterr().err, "cannot", needle)
     assert rc == 2 and "is a file" in line
+
+
+def test_delegated_commands_report_unwritable_outputs_in_one_line(tmp_path, a_file, capsys):
+    from experiments.scenarios import tabletop_instance
+
+    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    for argv, prefix in (
+        (["risk", str(scene), "--save", str(a_file / "out")], "casco-robot risk: error:"),
+        (["risk", str(scene), "--estimator", "vlm", "--cache", str(a_file / "c.json")], "casco-robot risk: error:"),
+        (["calibrate", "--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(a_file / "e.json")], "casco-robot calibrate: error:"),
+        (["bench", "--no-run", "--out", str(a_file / "b")], "casco-robot bench: error:"),
+    ):
+        rc = main(argv)
+        line = one_line_error(capsys.readouterr().err, "not-a-folder")
+        assert rc == 2 and line.startswith(prefix), (argv, line)
 
 
 def test_a_read_only_folder_is_reported_before_any_computation(tmp_path, monkeypatch, no_world, capsys):

@@ -73,7 +73,8 @@ def test_timeout_crash_and_corrupted_cache_fall_back_or_recompute(tmp_path, monk
     # a corrupted cache entry is recomputed, not trusted
     opts = DecompositionOptions(cache_dir=tmp_path, timeout=0.01)
     (tmp_path / f"{mesh_key(v, f, opts.params)}.json").write_text("{ truncated")
-    _, info = convex_parts(v, f, opts)
+    with pytest.warns(dec.DecompositionCacheWarning, match="cannot be read"):
+        _, info = convex_parts(v, f, opts)
     assert info.source == "hull"
     assert convex_parts(v, f, DecompositionOptions(enabled=False))[1].note == "CoACD disabled"
 
