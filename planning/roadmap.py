@@ -269,10 +269,10 @@ class Roadmap:
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = self._arrays()
         arrays["digest"] = np.frombuffer(_digest(arrays), np.uint8)
-        tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-        with open(tmp, "wb") as f:
+        from casco_robot.jsondoc import atomic_output
+
+        with atomic_output(path) as tmp, open(tmp, "wb") as f:  # an interrupted save leaves no partial file
             np.savez(f, **arrays)
-        os.replace(tmp, path)
         return path
 
     @staticmethod
