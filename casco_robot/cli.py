@@ -246,9 +246,9 @@ def _pipeline_with_log(target, run):
 def _cmd_demo(args) -> int:
     from casco_robot.pipeline import run_pipeline
 
-    cfg = _apply_common_flags(load_config(args.config), args)
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
+    cfg = _apply_common_flags(load_config(args.config), args)
     seed = args.seed if args.seed is not None else cfg.demo["seed"]
     n = args.objects if args.objects is not None else cfg.demo["objects"]
     rrd = None if args.rerun else DEMO_RRD
@@ -275,8 +275,8 @@ def _read_task(recording: Path) -> dict:
 def _cmd_run(args) -> int:
     from casco_robot.pipeline import run_pipeline
 
-    cfg = _apply_common_flags(load_config(args.config), args)
     _check_flag(args, "frames", 1)
+    cfg = _apply_common_flags(load_config(args.config), args)
     target_spec = _rerun_target(args, None)
     _check_outputs(args.save_plan)
     if args.recording:
