@@ -168,6 +168,24 @@ def _read_task(recording: Path) -> dict:
         raise ConfigError(f"{f}: not valid JSON: {e}") from None
 
 
+def _task_target(cfg, task: dict, rec: Path):
+    """The recording's task names its target (label at a point) and how many objects it shows:
+    replay reaches that object or refuses (TargetSpec.choose), unless target flags override it."""
+    opt = cfg.pipeline
+    if task.get("expected_objects") is not None:
+        n = task["expected_objects"]
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise ConfigError(f"{rec / TASK_FILE}: 'expected_objects' must be a positive integer, got {n!r}")
+        opt = replace(opt, expected_objects=n)
+    if cfg.target.point is None and cfg.target.name is None and cfg.target.label is None and task.get("target_point"):
+        point = task["target_point"]
+        if not (isinstance(point, list) and len(point) == 3 and all(isinstance(v, (int, float)) for v in point)):
+            raise ConfigError(f"{rec / TASK_FILE}: 'target_point' must be three numbers, got {point!r}")
+        label = task.get("target_label")
+        opt = replace(opt, target=replace(cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None))
+    return opt
+
+
 def _cmd_run(args) -> int:
     from casco_robot.pipeline import run_pipeline
 
@@ -179,8 +197,7 @@ def _cmd_run(args) -> int:
         rec = Path(args.recording)
         source = RecordingSource(rec)
         task = _read_task(rec)
-        if task.get("target_point") and cfg.target.point is None and cfg.target.name is None and cfg.target.label is None:
-            cfg.pipeline = replace(cfg.pipeline, target=replace(cfg.target, point=tuple(task["target_point"])))
+        cfg.pipeline = _task_target(cfg, task, rec)
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
     else:
         from perception.sources import RealSenseSource, require_realsense
@@ -224,7 +241,7 @@ def _cmd_record(args) -> int:
 
         true_scene, camera = demo_world(args.seed, args.objects)
         source = SimulatedSource(camera, true_scene, n_frames=args.frames)
-        task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label}
+        task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label, "expected_objects": len(true_scene.objects)}
     else:
         from perception.sources import RealSenseSource
 
@@ -392,6 +409,9 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in _delegated():
         return _run_delegated(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
+    import warnings
+
+    warnings.formatwarning = lambda message, category, *a, **k: f"casco-robot: warning: {message}\n"  # one line, as errors are
     try:
         return int(args.func(args) or 0)
     except CascoError as e:

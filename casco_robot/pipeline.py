@@ -27,34 +27,80 @@ class PipelineError(CascoError):
     """A pipeline stage could not proceed (no frames, no objects, unknown target, no plan)."""
 
 
+TARGET_RADIUS = 0.05  # m: a target point farther than this from every perceived body names nothing perceived
+
+
+def distance_to_object(obj, point) -> float:
+    """Distance (m) from ``point`` to the object's body (0 inside): boxes, cylinders and spheres
+    exactly, meshes by their vertices' bounding box in the part frame (never farther than the hull)."""
+    T = obj.pose.matrix()
+    p_body = T[:3, :3].T @ (np.asarray(point, dtype=float) - T[:3, 3])
+    best = np.inf
+    for s in obj.shapes:
+        Ts = s.pose.matrix()
+        q = Ts[:3, :3].T @ (p_body - Ts[:3, 3])
+        if s.kind == "box":
+            d = float(np.linalg.norm(np.maximum(np.abs(q) - np.asarray(s.size), 0.0)))
+        elif s.kind == "cylinder":
+            d = float(np.hypot(max(np.hypot(q[0], q[1]) - s.size[0], 0.0), max(abs(q[2]) - s.size[1], 0.0)))
+        elif s.kind == "sphere":
+            d = max(float(np.linalg.norm(q)) - s.size[0], 0.0)
+        else:
+            v = np.asarray(s.vertices, dtype=float)
+            d = float(np.linalg.norm(np.maximum(np.maximum(v.min(axis=0) - q, q - v.max(axis=0)), 0.0)))
+        best = min(best, d)
+    return best
+
+
+def perceived_listing(scene: Scene) -> str:
+    """One line naming every perceived object: name (label) at x, y, z."""
+    if not scene.objects:
+        return "nothing"
+    return "; ".join(f"{o.name} ({o.label}) at ({o.pose.position[0]:.3f}, {o.pose.position[1]:.3f}, {o.pose.position[2]:.3f})" for o in scene.objects)
+
+
 @dataclass
 class TargetSpec:
-    """Which perceived object to reach: ``name`` or ``label`` (nearest to ``point`` among ties), or just ``point``."""
+    """Which perceived object to reach: ``name``, or ``label`` (the one nearest to ``point`` among
+    several), or just ``point``. A point must lie within ``radius`` of the chosen object's body:
+    the target is never silently swapped for whatever happens to be nearest."""
 
     name: str | None = None
     label: str | None = None
     point: tuple[float, float, float] | None = None
     standoff: float = 0.02  # m, pre-grasp distance from the object's surface
+    radius: float = TARGET_RADIUS
 
     def choose(self, scene: Scene) -> str:
+        """The target's name; PipelineError (one line listing what was perceived) when it was not perceived."""
         objs = scene.objects
+        seen = perceived_listing(scene)
         if not objs:
             raise PipelineError("perception found no movable objects, so there is no target to reach")
         if self.name is not None:
             if self.name not in scene.object_names:
-                raise PipelineError(f"target {self.name!r} is not among the perceived objects {list(scene.object_names)}")
+                raise PipelineError(f"target {self.name!r} was not perceived; perceived: {seen}")
             return self.name
         cands = objs
         if self.label is not None:
             cands = [o for o in objs if o.label == self.label]
             if not cands:
-                raise PipelineError(f"no perceived object has label {self.label!r}; labels are {sorted({o.label for o in objs})}")
+                raise PipelineError(f"no perceived object has label {self.label!r}; perceived: {seen}")
         if self.point is None:
-            if len(cands) > 1 and self.label is None:
-                raise PipelineError("say which object to reach: a target name, a label or a point")
+            if len(cands) > 1:
+                what = f"{len(cands)} perceived objects have label {self.label!r}" if self.label is not None else "several objects were perceived"
+                raise PipelineError(f"{what}: say which one to reach with a target name or a point; perceived: {seen}")
             return cands[0].name
         p = np.asarray(self.point, dtype=float)
-        return min(cands, key=lambda o: float(np.linalg.norm(np.asarray(o.pose.position) - p))).name
+        d = [distance_to_object(o, p) for o in cands]
+        k = int(np.argmin(d))
+        if d[k] > self.radius:
+            what = f"object labelled {self.label!r}" if self.label is not None else "perceived object"
+            raise PipelineError(
+                f"no {what} within {self.radius * 100:.0f} cm of the target point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) "
+                f"(nearest: {cands[k].name}, {d[k] * 100:.1f} cm away); perceived: {seen}"
+            )
+        return cands[k].name
 
 
 @dataclass
@@ -69,6 +115,9 @@ class PipelineOptions:
     executor: object = None  # execution.executor.ExecutorOptions (None: defaults)
     execute: bool = True
     progress: bool = True
+    expected_objects: int | None = None  # objects the task expects (a recording's task says); fewer perceived warns, far fewer fails
+    quality: object = None  # perception.quality.QualityOptions (None: defaults)
+    observer: Callable | None = None  # make_observer(perceived_scene, built) -> executor observer (camera tracking); None: the backend's
 
 
 @dataclass
@@ -80,6 +129,7 @@ class PipelineResult:
     execution: object | None  # execution.executor.ExecutionReport
     timings: dict[str, float]
     target: str
+    warnings: list[str] = field(default_factory=list)  # degraded-frame warnings
 
     def summary(self) -> str:
         """The final summary table: objects, levels, displaced (planned / realized), risk, time per stage."""
@@ -163,6 +213,11 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
     timings["perception"] = time.perf_counter() - t
     log.at_frame(len(frames) - 1)
     log.log_segments(len(frames) - 1, [seg.points for seg in built.segments], [o.label for o in built.scene.objects])
+    from perception.quality import check_quality
+
+    warned = check_quality(frames, built.segmentation.supports, len(built.scene.objects), opt.expected_objects, opt.quality)
+    for w in warned:
+        log.log_event(0.0, w, "WARN")
 
     t = time.perf_counter()
     target = opt.target.choose(built.scene)
@@ -209,7 +264,7 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
             timings["execution"] = time.perf_counter() - t
     finally:
         planner.close()
-    return PipelineResult(scene, risks, report, plan, execution, timings, target)
+    return PipelineResult(scene, risks, report, plan, execution, timings, target, warned)
 
 
 def _plan_with_logging(planner, log: RerunLog):

@@ -51,6 +51,17 @@ class SegmentationOptions:
     support_edge_depth: float = 0.03
     support_edge_margin: float = 0.012
     cluster_eps: float = 0.012  # neighbour distance linking points of one object; < the 3 cm gap
+    # Touching objects (packed clutter): a link longer than ``short_link`` joins two voxels only
+    # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
+    # surface does not fold inwards between them (a concave crease, where two bodies meet,
+    # deeper than ``concave_sin``). Links shorter than ``short_link`` always hold, so texture
+    # edges inside one surface do not split an object. ``separate_touching`` False: plain
+    # Euclidean clustering.
+    separate_touching: bool = True
+    short_link: float = 0.0045
+    color_edge: float = 0.06
+    concave_sin: float = 0.25
+    normal_radius: float = 0.012
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -152,6 +163,22 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(-n @ c)
 
 
+def _largest_connected_area(cells: np.ndarray, cell: float) -> float:
+    """Area (m^2) of the largest 8-connected region of occupied grid cells."""
+    from scipy import ndimage
+
+    if len(cells) == 0:
+        return 0.0
+    ij = cells - cells.min(axis=0) + 1
+    grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
+    if n == 0:
+        return 0.0
+    counts = np.bincount(lab[grid])[1:]
+    return float(counts.max()) * cell**2
+
+
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
     """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first.
 
@@ -195,8 +222,10 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             xy = points[on][:, :2]
             # covered area (occupied cells), not the hull: tops of several objects at one
             # height span a wide hull but cover little
-            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2))
-            area = len(cells) * opts.voxel**2
+            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2), dtype=np.int64)
+            # one connected surface: the tops of packed objects at one height (a book, two
+            # sponges, bowl rims) can together cover a board's area, but each is its own island
+            area = _largest_connected_area(cells, opts.voxel)
             if area >= opts.min_support_area and len(xy) >= 3:
                 supports.append(SupportPlane(n, d, _convex_hull_2d(xy), points[on]))
                 free &= ~on
@@ -220,6 +249,45 @@ def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
     return labels
+
+
+def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray | None, opts: SegmentationOptions) -> np.ndarray:
+    """Connected components of the voxel graph: Euclidean links, cut at color edges and concave creases."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(opts.cluster_eps, output_type="ndarray")
+    n = len(points)
+    if opts.separate_touching and len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = points[i] - points[j]
+        dist = np.linalg.norm(d, axis=1)
+        chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
+        same_color = np.abs(chroma[i] - chroma[j]).max(axis=1) < opts.color_edge
+        keep = same_color
+        if normals is not None:
+            # convex or flat: (n_i - n_j) . (x_i - x_j) >= 0 up to noise; concave below
+            fold = np.einsum("ij,ij->i", normals[i] - normals[j], d) / np.maximum(dist, 1e-9)
+            keep &= fold > -opts.concave_sin
+        keep |= dist < opts.short_link
+        pairs = pairs[keep]
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    return labels
+
+
+def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float) -> np.ndarray:
+    """Unit normals of the voxel cloud, oriented towards the nearest camera."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
+    nrm = np.asarray(pcd.normals)
+    to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
+    flip = np.einsum("ij,ij->i", nrm, to_eye) < 0
+    nrm[flip] *= -1
+    return nrm
 
 
 def _touches_image_border(seg_frames: np.ndarray, seg_pixels: np.ndarray, frames: list[Frame]) -> bool:
@@ -291,7 +359,14 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
     segments: list[Segment] = []
     skipped: list[SkippedCluster] = []
     if len(obj_vox):
-        labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
+        if opts.separate_touching:
+            vcol = np.stack([np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)], axis=1)
+            vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
+            eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
+            pts = vox[obj_vox]
+            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts)
+        else:
+            labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
         voxel_cluster = np.full(len(vox), -1)
         voxel_cluster[obj_vox] = labels
         point_cluster = voxel_cluster[inverse]
