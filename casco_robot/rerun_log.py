@@ -266,6 +266,24 @@ class RerunLog:
         self.rec.log("execution/predicted", self.rr.Points3D(predicted.positions, radii=0.006, colors=[[90, 160, 255]]))
         self.rec.log("execution/observed", self.rr.Points3D(observed.positions, radii=0.006, colors=[[255, 140, 40]]))
 
+    def log_tracking(self, seconds: float, k: int, frame, observation, predicted, names) -> None:
+        """Camera tracking after an edge: the frame it used and every tracked pose beside the predicted one,
+        on the ``time`` timeline (``execution/tracked/<name>`` poses, ``execution/tracking`` points)."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        self.at_time(seconds)
+        x = observation.arrangement
+        status = [o.status for o in observation.objects]
+        self.rec.log("execution/camera/color", rr.Image(frame.color))
+        self.rec.log("execution/camera/depth", rr.DepthImage(np.nan_to_num(frame.depth, nan=0.0), meter=1.0))
+        self.rec.log("execution/camera/observation", rr.TextLog(f"observation {k}: frame t={frame.timestamp:.3f} s, estimated in {observation.seconds * 1e3:.0f} ms"))
+        self.rec.log("execution/tracking/tracked", rr.Points3D(x.positions, radii=0.007, colors=[[60, 200, 90]], labels=[f"{n}: {st}" for n, st in zip(names, status)], show_labels=False))
+        if predicted is not None:
+            self.rec.log("execution/tracking/predicted", rr.Points3D(predicted.positions, radii=0.007, colors=[[90, 160, 255]], labels=list(names), show_labels=False))
+        for i, name in enumerate(names):
+            self.rec.log(f"execution/tracked/{name}", rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i])), axis_length=0.05))
+
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
         if self.enabled:
             self.at_time(seconds)

@@ -175,10 +175,14 @@ class Executor:
     ``rerun``: a casco_robot.rerun_log.RerunLog (robot motion, predicted vs observed, events on
     the ``time`` timeline); ``robot`` (casco_robot.robot.Robot) and ``base_T`` (4x4 world pose of
     the robot base) are needed only to log robot poses.
+    ``observer(predicted, clock)``: observes the arrangement after each edge instead of the
+    backend (a camera tracker, perception.tracking.CameraObserver, given the plan's prediction
+    as its prior); None: ``backend.observe_arrangement()``.
     """
 
-    def __init__(self, backend: RobotBackend, risks: Sequence[float], object_names: Sequence[str] | None = None, options: ExecutorOptions | None = None, rerun=None, robot=None, base_T: np.ndarray | None = None):
+    def __init__(self, backend: RobotBackend, risks: Sequence[float], object_names: Sequence[str] | None = None, options: ExecutorOptions | None = None, rerun=None, robot=None, base_T: np.ndarray | None = None, observer: Callable | None = None):
         self.backend = backend
+        self.observer = observer
         self.risks = np.asarray(risks, dtype=float)
         if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
             raise ConfigError(f"risks must be a vector of finite values >= 0, got {risks}")
@@ -203,7 +207,10 @@ class Executor:
         """
         o = self.options
         b = self.backend
-        x0 = start_arrangement if start_arrangement is not None else b.observe_arrangement()
+        if start_arrangement is not None:
+            x0 = start_arrangement
+        else:
+            x0 = self.observer(None, 0.0) if self.observer is not None else b.observe_arrangement()
         if x0 is not None and len(x0) != len(self.risks):
             raise ConfigError(f"start arrangement has {len(x0)} objects but {len(self.risks)} risks were given")
         report = ExecutionReport(status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0)
@@ -237,7 +244,7 @@ class Executor:
             clock += trajectory.duration
             report.final_vertex = v
             report.predicted_paid |= plan.direct[k] | plan.cascade[k]
-            observed = b.observe_arrangement()
+            observed = self.observer(plan.predicted[k], clock) if self.observer is not None else b.observe_arrangement()
             rec = EdgeRecord(len(report.edges), (u, v), clock - trajectory.duration, trajectory.duration, wall, math.nan, math.nan, -1, plan.direct[k] | plan.cascade[k])
             report.edges.append(rec)
             if observed is None:  # blind backend: follow the plan open loop

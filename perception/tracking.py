@@ -1,0 +1,425 @@
+"""Object tracking from the camera between edges: every known object's pose from a new frame.
+
+After an executed edge the executor needs the *observed* arrangement (the paper's
+discrepancy-triggered replanning). The tracker registers each object's model (its perceived
+convex parts, sampled on the surface) to the new frame's points, starting from a prior pose
+(the plan's predicted pose after the edge, and the last tracked pose as a second hypothesis):
+
+1. The frame's points in the base frame, cropped, voxelized; the support's own points dropped
+   (the supports of the first perception are kept: the table does not move).
+2. Coarse to fine (``max_correspondence`` stages): every point goes to the object whose
+   camera-facing model surface is nearest (objects compete for points, so a neighbour's
+   points do not drag a pose); each object's points are registered to its model with Open3D's
+   ICP (point-to-point on the coarse stage, point-to-plane after).
+3. A cylinder's spin about its own axis is unobservable: it is taken from the prior, so only
+   what the camera can see (position, tilt) can raise a discrepancy.
+4. Events: *vanished* (too few points, and the camera sees past the place where the object
+   should be), *occluded* (too few points because something is in front: the prior is kept),
+   *fell* (its axis tilted more than ``fell_tilt`` from the start, or it is below its support),
+   *appeared* (a cluster of points no known object explains).
+
+The robot is not removed from the frame: on the real arm points of the arm near an object
+could be taken for it (the simulated camera renders the objects and the statics only).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from casco_robot.geometry import matrix_to_quat, quat_to_matrix
+from casco_robot.scene import Arrangement, MovableObject, Scene
+from perception.frames import Frame
+from perception.pointcloud import crop_mask, voxel_downsample
+from perception.segmentation import SegmentationOptions, SupportPlane, _euclidean_clusters, polygon_inside_distance
+
+
+@dataclass
+class TrackingOptions:
+    """Registration settings (lengths in meters)."""
+
+    voxel: float = 0.004
+    pixel_stride: int = 2  # every 2nd pixel: 2.4 mm apart at 1 m, still finer than the voxel
+    model_spacing: float = 0.004  # surface sample spacing of each object's model
+    max_correspondence: tuple[float, ...] = (0.015, 0.006)  # ICP stages, coarse to fine
+    lost_violation: float = 0.25  # share of an object's visible model the camera sees past: lost, search again
+    search_radius: float = 0.15  # m, planar re-detection range around the prior
+    iterations: int = 20  # ICP iterations per stage
+    min_points: int = 30  # fewer assigned voxels: the object is not seen (occluded or vanished)
+    see_through: float = 0.02  # measured depth this far behind the model surface: the camera sees past it
+    fell_tilt: float = math.radians(45.0)
+    appear_distance: float = 0.02  # points farther than this from every model may be a new object
+    appear_min_voxels: int = 40
+    seed: int = 0
+
+
+@dataclass
+class TrackedObject:
+    name: str
+    status: str  # "tracked" | "occluded" | "vanished" | "fell"
+    n_points: int  # voxels assigned on the last stage
+    rmse: float  # m, ICP inlier RMSE on the last stage (nan when not registered)
+
+
+@dataclass
+class Appeared:
+    centroid: tuple[float, float, float]
+    n_voxels: int
+
+
+@dataclass
+class Observation:
+    """One camera observation: the tracked arrangement (scene order) and what happened to each object."""
+
+    arrangement: Arrangement
+    objects: list[TrackedObject]
+    appeared: list[Appeared]
+    timestamp: float  # of the frame it came from
+    seconds: float  # wall time of the estimate (frame capture excluded)
+
+    def events(self) -> list[str]:
+        out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
+        out += [f"unknown object appeared at ({a.centroid[0]:.3f}, {a.centroid[1]:.3f}, {a.centroid[2]:.3f}), {a.n_voxels} voxels" for a in self.appeared]
+        return out
+
+
+def _surface_samples(obj: MovableObject, spacing: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Points and outward normals on the object's convex parts, in the body frame (area-uniform)."""
+    from perception.simcamera import shape_mesh
+
+    pts, nrm = [], []
+    for s in obj.shapes:
+        v, f = shape_mesh(s)
+        tri = v[f]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = 0.5 * np.linalg.norm(cross, axis=1)
+        n = max(int(area.sum() / spacing**2), 50)
+        k = rng.choice(len(f), size=n, p=area / area.sum())
+        a, b = rng.random((2, n))
+        flip = a + b > 1
+        a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+        t = tri[k]
+        pts.append(t[:, 0] + a[:, None] * (t[:, 1] - t[:, 0]) + b[:, None] * (t[:, 2] - t[:, 0]))
+        fn = cross[k] / np.maximum(np.linalg.norm(cross[k], axis=1, keepdims=True), 1e-12)
+        # faces of a convex part point away from its center
+        c = v.mean(axis=0)
+        fn[np.einsum("ij,ij->i", fn, pts[-1] - c) < 0] *= -1
+        nrm.append(fn)
+    return np.concatenate(pts), np.concatenate(nrm)
+
+
+def _is_cylinder(obj: MovableObject) -> bool:
+    return len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder"
+
+
+def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def _pose_T(position, quaternion) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quat_to_matrix(np.asarray(quaternion)), position
+    return T
+
+
+def _despin(R_new: np.ndarray, R_prior: np.ndarray, axis_body: np.ndarray) -> np.ndarray:
+    """R_new with the spin about the body axis taken from R_prior: the minimal rotation that
+    carries the prior axis onto the new axis, applied to R_prior."""
+    a, b = R_prior @ axis_body, R_new @ axis_body
+    v, c = np.cross(a, b), float(np.clip(a @ b, -1.0, 1.0))
+    s = np.linalg.norm(v)
+    if s < 1e-12:
+        return R_prior if c > 0 else R_new
+    k = v / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    ang = math.atan2(s, c)
+    return (np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K) @ R_prior
+
+
+class ObjectTracker:
+    """Tracks the objects of ``scene`` (the perceived scene) in new frames (see the module docstring).
+
+    ``supports``: the support planes of the first perception (None: detected in each frame).
+    """
+
+    def __init__(self, scene: Scene, supports: list[SupportPlane] | None = None, options: TrackingOptions | None = None, segmentation: SegmentationOptions | None = None):
+        self.scene = scene
+        self.options = options or TrackingOptions()
+        self.seg = segmentation or SegmentationOptions()
+        self.supports = supports
+        rng = np.random.default_rng(self.options.seed)
+        self.models = [_surface_samples(o, self.options.model_spacing, rng) for o in scene.objects]
+        self.start = scene.arrangement()
+        self.last = self.start
+        self.history: list[Observation] = []
+
+    # ------------------------------------------------------------------ points
+
+    def _object_points(self, frames: list[Frame]) -> tuple[np.ndarray, list[SupportPlane]]:
+        """Voxelized points above a support (within the object height band, inside its footprint)."""
+        s, st = self.seg, self.options.pixel_stride
+        pts = []
+        for f in frames:
+            K = f.intrinsics
+            d = f.depth[::st, ::st].astype(np.float64)
+            v, u = np.nonzero(np.isfinite(d) & (d > 0))
+            z = d[v, u]
+            pc = np.stack([(u * st - K.cx) / K.fx * z, (v * st - K.cy) / K.fy * z, z], axis=1)
+            pts.append(_transform(f.T_base_camera, pc))
+        pts = np.concatenate(pts)
+        pts = pts[crop_mask(pts, s.crop_lower, s.crop_upper)]
+        vox, _ = voxel_downsample(pts, self.options.voxel)
+        supports = self.supports
+        if supports is None:
+            from perception.segmentation import detect_supports
+
+            supports = detect_supports(vox, s)
+        keep = np.zeros(len(vox), dtype=bool)
+        for sp in supports:
+            h = sp.signed_height(vox)
+            keep |= (polygon_inside_distance(vox[:, :2], sp.hull_xy) >= -s.voxel) & (h >= s.min_object_height) & (h <= s.max_object_height)
+        return vox[keep], supports
+
+    def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
+        """The object's model points at pose ``T`` that face a camera (for a convex part: the visible side)."""
+        p = _transform(T, self.models[i][0])
+        n = self.models[i][1] @ T[:3, :3].T
+        to_eye = eyes[np.argmin(np.linalg.norm(p[:, None] - eyes[None], axis=2), axis=1)] - p
+        return p[np.einsum("ij,ij->i", n, to_eye) > 0]
+
+    def _icp(self, src: np.ndarray, target: np.ndarray, corr: float) -> tuple[np.ndarray, float]:
+        """Rigid transform of ``src`` onto ``target`` (point-to-point ICP, Open3D) and the inlier RMSE."""
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
+        b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
+        r = reg.registration_icp(a, b, corr, np.eye(4), reg.TransformationEstimationPointToPoint(), reg.ICPConvergenceCriteria(max_iteration=self.options.iterations))
+        return np.asarray(r.transformation), float(r.inlier_rmse)
+
+    def _apply(self, A: np.ndarray, T: np.ndarray, i: int) -> np.ndarray:
+        """The object's pose after the observed points moved by ``A`` onto its model at ``T``."""
+        Tn = np.linalg.inv(A) @ T
+        if _is_cylinder(self.scene.objects[i]):
+            Tn[:3, :3] = _despin(Tn[:3, :3], T[:3, :3], self.scene.objects[i].shapes[0].pose.matrix()[:3, 2])
+        return Tn
+
+    def _register(self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses, assigned counts, RMSEs."""
+        from scipy.spatial import cKDTree
+
+        T = [t.copy() for t in T_init]
+        n_obj = len(T)
+        active = list(range(n_obj)) if active is None else active
+        counts = np.zeros(n_obj, dtype=int)
+        rmse = np.full(n_obj, np.nan)
+        for corr in self.options.max_correspondence:
+            vis = [self._visible_model(T[i], i, eyes) for i in active]
+            allp = np.concatenate(vis) if vis else np.zeros((0, 3))
+            own = np.concatenate([np.full(len(v), i) for i, v in zip(active, vis)]) if vis else np.zeros(0, dtype=int)
+            if len(P) == 0 or len(allp) == 0:
+                break
+            dist, j = cKDTree(allp).query(P, distance_upper_bound=corr)
+            owner = np.where(np.isfinite(dist), own[np.minimum(j, len(own) - 1)], -1)
+            for i, v in zip(active, vis):
+                src = P[owner == i]
+                counts[i] = len(src)
+                if len(src) < self.options.min_points:
+                    rmse[i] = np.nan
+                    continue
+                A, rmse[i] = self._icp(src, v, corr)
+                T[i] = self._apply(A, T[i], i)
+        return T, counts, rmse
+
+    def _depth_check(self, frames: list[Frame], pts: np.ndarray) -> tuple[int, int, int]:
+        """Model points against the measured depth: (matched, occluded: something in front, violated:
+        the camera sees past the point). Missing depth is a dropout, not evidence."""
+        tol = self.options.see_through
+        match = front = viol = 0
+        for f in frames:
+            pc = _transform(np.linalg.inv(f.T_base_camera), pts)
+            K = f.intrinsics
+            z = pc[:, 2]
+            ok = z > 0.05
+            u = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+            v = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+            inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+            d = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+            zz = z[ok][inside]
+            has = d > 0
+            match += int((has & (np.abs(d - zz) <= tol)).sum())
+            front += int((has & (d < zz - tol)).sum())
+            viol += int((has & (d > zz + tol)).sum())
+        return match, front, viol
+
+    def _search(self, frames: list[Frame], P: np.ndarray, T0: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
+        """Re-detection of a lost object among the points ``P`` no other object explains: each
+        cluster of them within ``search_radius`` of ``T0`` is a candidate place (the visible model's
+        centroid moved onto the cluster's, a few yaws for non-cylinders); the candidate whose visible
+        model best agrees with the measured depth (matches minus twice the points the camera sees
+        past) is refined by ICP on the points near it."""
+        from scipy.spatial import cKDTree
+
+        o = self.options
+        if len(P) < o.min_points:
+            return T0
+        labels = _euclidean_clusters(P, self.seg.cluster_eps)
+        yaws = [0.0] if _is_cylinder(self.scene.objects[i]) else [0.0, -0.4, 0.4]
+        best, best_T = -np.inf, T0
+        for c in range(labels.max() + 1):
+            Q = P[labels == c]
+            if len(Q) < o.min_points or np.linalg.norm(Q.mean(axis=0)[:2] - T0[:2, 3]) > o.search_radius:
+                continue
+            for yaw in yaws:
+                cy, sy = math.cos(yaw), math.sin(yaw)
+                T = T0.copy()
+                T[:3, :3] = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ T0[:3, :3]
+                vis = self._visible_model(T, i, eyes)
+                T[:2, 3] += Q.mean(axis=0)[:2] - vis.mean(axis=0)[:2]
+                m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+                if m - 2 * v > best:
+                    best, best_T = m - 2 * v, T
+        T = best_T
+        for corr in (0.03, *o.max_correspondence):
+            vis = self._visible_model(T, i, eyes)
+            d, _ = cKDTree(vis).query(P, distance_upper_bound=corr)
+            src = P[np.isfinite(d)]
+            if len(src) < o.min_points:
+                break
+            A, _ = self._icp(src, vis, corr)
+            T = self._apply(A, T, i)
+        return T
+
+    def _violation(self, frames: list[Frame], T: np.ndarray, i: int, eyes: np.ndarray) -> float:
+        m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+        return v / max(m + f + v, 1)
+
+    def _unseen_status(self, frames: list[Frame], T: np.ndarray, i: int) -> str:
+        """Why an object has no points: "occluded" when most of the depth measured where its model
+        projects lies in front of it, else "vanished" (the camera sees past it, or nothing is there)."""
+        pts = _transform(T, self.models[i][0])
+        front = total = 0
+        for f in frames:
+            pc = _transform(np.linalg.inv(f.T_base_camera), pts)
+            K = f.intrinsics
+            z = pc[:, 2]
+            ok = z > 0.05
+            u = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+            v = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+            inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+            d = f.depth[v[inside], u[inside]]
+            zz = z[ok][inside]
+            total += int(inside.sum())
+            front += int((np.isfinite(d) & (d > 0) & (d < zz - self.options.see_through)).sum())
+        return "occluded" if total > 0 and front > 0.5 * total else "vanished"
+
+    def observe(self, frames: Frame | list[Frame], prior: Arrangement | None = None) -> Observation:
+        """The tracked arrangement in ``frames``, starting from ``prior`` (the predicted arrangement;
+        None: the last tracked one). An object whose registered model the camera sees past
+        (``lost_violation``) is searched for again among the points no other object explains."""
+        from scipy.spatial import cKDTree
+
+        frames = [frames] if isinstance(frames, Frame) else list(frames)
+        t0 = time.perf_counter()
+        o = self.options
+        n_obj = len(self.scene.objects)
+        P, supports = self._object_points(frames)
+        eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
+        x = prior if prior is not None else self.last
+        T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
+        T, counts, rmse = self._register(P, T_init, eyes)
+        lost = [i for i in range(n_obj) if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation]
+        if lost and len(P):
+            good = [i for i in range(n_obj) if i not in lost]
+            claimed = np.zeros(len(P), dtype=bool)
+            if good:
+                d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(P, distance_upper_bound=o.appear_distance / 2)
+                claimed = np.isfinite(d)
+            free = P[~claimed]
+            for i in lost:
+                Ts = self._search(frames, free, T_init[i], i, eyes)
+                if self._violation(frames, Ts, i, eyes) <= o.lost_violation:
+                    T[i] = Ts
+            # the re-detected objects and their neighbours compete for the points again
+            T, counts, rmse = self._register(P, T, eyes)
+        start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
+        positions, quats, tracked = [], [], []
+        for i, obj in enumerate(self.scene.objects):
+            Ti, n = T[i], int(counts[i])
+            status = "tracked"
+            if n < o.min_points or self._violation(frames, Ti, i, eyes) > o.lost_violation:
+                Ti = T_init[i]
+                status = self._unseen_status(frames, Ti, i)
+            else:
+                up = Ti[:3, :3] @ self._axis(i)
+                below = any(sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports)
+                if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
+                    status = "fell"
+            positions.append(Ti[:3, 3].copy())
+            quats.append(matrix_to_quat(Ti[:3, :3]))
+            tracked.append(TrackedObject(obj.name, status, n, float(rmse[i])))
+        arrangement = Arrangement(np.array(positions), np.array(quats))
+        # points no model explains: a new object?
+        appeared = []
+        if len(P):
+            d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in range(n_obj)] + [np.full((1, 3), 1e6)])).query(P, distance_upper_bound=o.appear_distance)
+            far = P[~np.isfinite(d)]
+            if len(far) >= o.appear_min_voxels:
+                labels = _euclidean_clusters(far, self.seg.cluster_eps)
+                for c in range(labels.max() + 1):
+                    m = labels == c
+                    if m.sum() >= o.appear_min_voxels:
+                        appeared.append(Appeared(tuple(float(v) for v in far[m].mean(axis=0)), int(m.sum())))
+        obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), time.perf_counter() - t0)
+        self.last = arrangement
+        self.history.append(obs)
+        return obs
+
+    def _axis(self, i: int) -> np.ndarray:
+        """The object's up axis in its body frame (a cylinder's axis, else body z)."""
+        obj = self.scene.objects[i]
+        return obj.shapes[0].pose.matrix()[:3, 2] if _is_cylinder(obj) else np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class CameraObserver:
+    """The executor's observer on a camera: capture frames after an edge, track every object.
+
+    ``capture()`` returns the frames of the moment (a RealSense read, or the simulated camera
+    rendering the simulated true world). ``rerun`` logs tracked poses beside the predicted ones
+    on the ``time`` timeline, with the frame they came from.
+    """
+
+    tracker: ObjectTracker
+    capture: Callable[[], list[Frame]]
+    rerun: object = None
+    observations: list[Observation] = field(default_factory=list)
+    capture_seconds: list[float] = field(default_factory=list)
+
+    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Arrangement:
+        t = time.perf_counter()
+        frames = self.capture()
+        self.capture_seconds.append(time.perf_counter() - t)
+        obs = self.tracker.observe(frames, predicted)
+        self.observations.append(obs)
+        log = self.rerun
+        if log is not None and getattr(log, "enabled", False) and clock is not None:
+            log.log_tracking(clock, len(self.observations) - 1, frames[-1], obs, predicted, self.tracker.scene.object_names)
+            for e in obs.events():
+                log.log_event(clock, f"camera: {e}", "WARN")
+        return obs.arrangement
+
+
+def simulated_capture(camera, backend) -> Callable[[], list[Frame]]:
+    """Frames of the simulated true world: ``camera`` renders ``backend``'s scene with its objects where
+    the physics has them now (not the ground-truth arrangement handed to the executor)."""
+
+    def capture() -> list[Frame]:
+        x = backend.world.get_arrangement(backend.data)
+        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time))]
+
+    return capture
