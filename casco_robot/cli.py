@@ -152,6 +152,11 @@ def _cmd_demo(args) -> int:
     rrd = None if args.rerun else DEMO_RRD
     log = _rerun(args, rrd)
     print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
+    from casco_robot.pipeline import camera_observer
+    from perception.tracking import simulated_capture
+
+    # observe through the simulated camera rendering the true world after each edge, not ground truth
+    opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
     result = run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
     if args.save_plan:
         _save_plan(result, Path(args.save_plan))
@@ -207,6 +212,10 @@ def _cmd_run(args) -> int:
             raise ConfigError("run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)")
         source = RealSenseSource(extrinsics_path=args.calibration)
         make_backend = _sim_backend_factory(None)
+        from casco_robot.pipeline import camera_observer
+
+        # the camera watches execution: tracked poses after each edge, on either backend
+        cfg.pipeline = replace(cfg.pipeline, observer=camera_observer(lambda backend: lambda: [_next_frame(source)]))
     if args.robot == "franka":
         from execution.franka_backend import FrankaBackend
 
@@ -222,6 +231,13 @@ def _cmd_run(args) -> int:
     if args.save_plan:
         _save_plan(result, Path(args.save_plan))
     return _finish(result, log, None)
+
+
+def _next_frame(source):
+    f = source.read()
+    if f is None:
+        raise ConfigError("the camera delivered no frame to observe the arrangement after an edge")
+    return f
 
 
 def _save_plan(result, path: Path) -> None:

@@ -117,7 +117,7 @@ class PipelineOptions:
     progress: bool = True
     expected_objects: int | None = None  # objects the task expects (a recording's task says); fewer perceived warns, far fewer fails
     quality: object = None  # perception.quality.QualityOptions (None: defaults)
-    observer: Callable | None = None  # make_observer(perceived_scene, built) -> executor observer (camera tracking); None: the backend's
+    observer: Callable | None = None  # make_observer(perceived_scene, scene_build_result, backend, log) -> the executor's observer (camera tracking); None: the backend observes
 
 
 @dataclass
@@ -253,7 +253,8 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
             t = time.perf_counter()
             backend = make_backend(scene)
             eopt = opt.executor or ExecutorOptions(speed_factor=popt.rollout.speed_factor)
-            executor = Executor(backend, risks, scene.object_names, eopt, rerun=log, robot=robot, base_T=scene.robot_base.matrix())
+            observer = opt.observer(scene, built, backend, log) if opt.observer is not None else None
+            executor = Executor(backend, risks, scene.object_names, eopt, rerun=log, robot=robot, base_T=scene.robot_base.matrix(), observer=observer)
 
             def replan(vertex: int, observed: Arrangement, paid: int):
                 log.log_event(0.0, f"replanning from vertex {vertex}")
@@ -295,6 +296,18 @@ def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
         if d[j] < 0.05:
             out[i] = j
     return out
+
+
+def camera_observer(capture: Callable):
+    """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
+    returns after each edge (perception.tracking), starting from the supports perception found."""
+
+    def make(scene: Scene, built, backend, log):
+        from perception.tracking import CameraObserver, ObjectTracker
+
+        return CameraObserver(ObjectTracker(scene, built.segmentation.supports), capture(backend), rerun=log)
+
+    return make
 
 
 def tracking_observer(perceived: Scene, true: Scene):

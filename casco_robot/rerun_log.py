@@ -282,7 +282,8 @@ class RerunLog:
         if predicted is not None:
             self.rec.log("execution/tracking/predicted", rr.Points3D(predicted.positions, radii=0.007, colors=[[90, 160, 255]], labels=list(names), show_labels=False))
         for i, name in enumerate(names):
-            self.rec.log(f"execution/tracked/{name}", rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i])), axis_length=0.05))
+            self.rec.log(f"execution/tracked/{name}", rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i]))))
+            self.rec.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
 
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
         if self.enabled:

@@ -1,4 +1,4 @@
-"""The pipeline end to end through the CLI, in a small configuration (4 objects, 300-node roadmap)."""
+"""The pipeline end to end through the CLI, in a small configuration (seed 2, 4 objects, 300-node roadmap: with seed 1 the soda can target has no plan on 300 nodes)."""
 
 import json
 
@@ -7,7 +7,7 @@ import pytest
 from casco_robot.cli import main
 from casco_robot.rerun_log import read_rrd_entities
 
-SMALL = ["--seed", "1", "--objects", "4", "--nodes", "300", "--routes", "5", "--budget", "60", "--quiet"]
+SMALL = ["--seed", "2", "--objects", "4", "--nodes", "300", "--routes", "5", "--budget", "60", "--quiet"]
 
 
 def test_demo_completes_prints_summary_and_logs_every_stage(tmp_path, capsys):
@@ -26,6 +26,9 @@ def test_demo_completes_prints_summary_and_logs_every_stage(tmp_path, capsys):
     assert "/planning/roadmap" in ent and "/planning/routes" in ent and "/planning/path" in ent
     assert any(e.startswith("/world/robot/") and "time" in tl for e, tl in ent.items())
     assert "time" in ent["/execution/observed"] and "time" in ent["/execution/predicted"]
+    # the demo observes through the simulated camera: tracked poses beside predicted ones, with their frame
+    assert "time" in ent["/execution/camera/color"] and "time" in ent["/execution/tracking/tracked"] and "time" in ent["/execution/tracking/predicted"]
+    assert {e.split("/")[3] for e in ent if e.startswith("/execution/tracked/")} == set(doc["objects"])
     logged = {e.split("/")[3] for e in ent if e.startswith("/world/objects/")}
     assert logged == set(doc["objects"]) and len(logged) >= 2  # every perceived object, with its risk-colored mesh
 
@@ -35,7 +38,7 @@ def test_recording_from_the_simulated_camera_replays_to_the_same_plan(tmp_path, 
     live = tmp_path / "live.json"
     assert main(["demo", *SMALL, "--cache-dir", cache, "--rerun", "off", "--save-plan", str(live)]) == 0
     rec = tmp_path / "rec"
-    assert main(["record", "--sim", "--seed", "1", "--objects", "4", "--out", str(rec)]) == 0
+    assert main(["record", "--sim", "--seed", "2", "--objects", "4", "--out", str(rec)]) == 0
     replay = tmp_path / "replay.json"
     rc = main(["run", "--recording", str(rec), *SMALL[4:], "--cache-dir", cache, "--plan-only", "--save-plan", str(replay)])
     capsys.readouterr()

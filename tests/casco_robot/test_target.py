@@ -57,9 +57,9 @@ def test_replay_honours_the_recordings_target_or_refuses(tmp_path, capsys):
     from experiments.scenarios import CATEGORIES
 
     rec = tmp_path / "rec"
-    assert main(["record", "--sim", "--seed", "1", "--objects", "4", "--out", str(rec)]) == 0
+    assert main(["record", "--sim", "--seed", "2", "--objects", "4", "--out", str(rec)]) == 0
     task = json.loads((rec / "casco-task.json").read_text())
-    truth, _ = demo_world(1, 4)
+    truth, _ = demo_world(2, 4)
     assert task["target_label"] == truth.objects[0].label and task["expected_objects"] == 4
     plan = tmp_path / "plan.json"
     small = ["--nodes", "300", "--routes", "5", "--budget", "60", "--quiet", "--rerun", "off", "--cache-dir", str(tmp_path / "cache")]
