@@ -126,6 +126,16 @@ def _pose_T(position, quaternion) -> np.ndarray:
     return T
 
 
+def _rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 def _despin(R_new: np.ndarray, R_prior: np.ndarray, axis_body: np.ndarray) -> np.ndarray:
     """R_new with the spin about the body axis taken from R_prior: the minimal rotation that
     carries the prior axis onto the new axis, applied to R_prior."""
@@ -268,16 +278,19 @@ class ObjectTracker:
         if len(P) < o.min_points:
             return T0
         labels = _euclidean_clusters(P, self.seg.cluster_eps)
-        yaws = [0.0] if _is_cylinder(self.scene.objects[i]) else [0.0, -0.4, 0.4]
+        # upright at a few yaws, and tipped over (lying on a side, lowest point where it was)
+        rots = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
+        rots += [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
+        low = _transform(T0, self.models[i][0])[:, 2].min()
         best, best_T = -np.inf, T0
         for c in range(labels.max() + 1):
             Q = P[labels == c]
             if len(Q) < o.min_points or np.linalg.norm(Q.mean(axis=0)[:2] - T0[:2, 3]) > o.search_radius:
                 continue
-            for yaw in yaws:
-                cy, sy = math.cos(yaw), math.sin(yaw)
+            for R in rots:
                 T = T0.copy()
-                T[:3, :3] = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ T0[:3, :3]
+                T[:3, :3] = R
+                T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
                 vis = self._visible_model(T, i, eyes)
                 T[:2, 3] += Q.mean(axis=0)[:2] - vis.mean(axis=0)[:2]
                 m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))

@@ -1,0 +1,107 @@
+"""Camera tracking between edges: poses from the simulated camera rendering the true world (never ground truth)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from casco_robot.geometry import axis_angle_quat, quat_multiply
+from casco_robot.scene import Arrangement, MovableObject, Pose, Shape
+from execution.executor import Executor
+from execution.sim_backend import Perturbation, SimulatedBackend
+from perception.segmentation import segment_frames
+from perception.simcamera import SimulatedCamera
+from perception.tracking import CameraObserver, ObjectTracker, simulated_capture
+from tests.execution.helpers import RISKS, RemainingPathReplanner, Rollout, make_scene, vertex_configs
+
+ROUTE = [0, 1, 2, 3]
+
+
+class BlindBackend:
+    """The simulated robot with its ground-truth observation taken away: only the camera can see."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def read_joints(self):
+        return self.sim.read_joints()
+
+    def follow(self, trajectory):
+        self.sim.follow(trajectory)
+
+    def stop(self):
+        self.sim.stop()
+
+    def move_to(self, q, speed_factor=0.2):
+        self.sim.move_to(q, speed_factor)
+
+    def observe_arrangement(self):
+        pytest.fail("the executor asked the backend for ground truth")
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scene = make_scene()
+    camera = SimulatedCamera(seed=1)
+    supports = segment_frames(camera.render(scene)).supports
+    return scene, camera, supports
+
+
+def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
+    scene, camera, supports = setup
+    x0 = scene.arrangement()
+    rollout = Rollout(scene, vertex_configs(), x0)
+    plan = rollout.plan(ROUTE, x0)
+    sim = SimulatedBackend(scene, perturbation=Perturbation(friction_scale={"block": 0.2}))
+    render = simulated_capture(camera, sim)
+    truths = []
+
+    def capture():  # the camera's frame; the truth is kept aside only to grade the estimate
+        truths.append(sim.world.get_arrangement(sim.data))
+        return render()
+
+    observer = CameraObserver(ObjectTracker(scene, supports), capture)
+    replanner = RemainingPathReplanner(rollout, ROUTE)
+    report = Executor(BlindBackend(sim), RISKS, scene.object_names, observer=observer).run(plan, replanner, start_arrangement=x0)
+    assert report.status == "reached_goal" and report.final_vertex == 3
+    assert len(report.replans) == 1 and report.replans[0].object_name == "block" and report.replans[0].position_error > 0.03
+    # the replan started from what the camera saw, and that was where the block really was
+    vertex, observed, paid = replanner.calls[0]
+    assert vertex == 2 and observed == observer.observations[1].arrangement and paid & 1
+    for ob, truth in zip(observer.observations, truths):
+        dp, _ = truth.deviation(ob.arrangement)
+        assert dp.max() < 0.004, dp
+    truth = sim.world.get_arrangement(sim.data)
+    dp, _ = truth.deviation(report.final_arrangement)
+    assert dp.max() < 0.004, dp
+    assert len(observer.observations) == 3 and all(o.status == "tracked" for ob in observer.observations for o in ob.objects)
+
+
+def test_static_scene_is_tracked_within_3mm_and_nothing_is_reported(setup):
+    scene, camera, supports = setup
+    tracker = ObjectTracker(scene, supports)
+    obs = tracker.observe(camera.render(scene), scene.arrangement())
+    dp, dr = obs.arrangement.deviation(scene.arrangement())
+    assert dp.max() < 0.003 and dr.max() < math.radians(2.0), (dp, dr)
+    assert obs.events() == [] and obs.seconds < 2.0
+
+
+def test_vanished_fallen_and_appeared_objects_are_reported(setup):
+    scene, camera, supports = setup
+    tracker = ObjectTracker(scene, supports)
+    x = scene.arrangement()
+    pos, quat = x.positions.copy(), x.quaternions.copy()
+    pos[2] = (0.75, -0.2, -1.0)  # the can is gone (fell off the table, out of view)
+    quat[1] = quat_multiply(axis_angle_quat((1.0, 0.0, 0.0), math.pi / 2), quat[1])  # the mug lies on its side
+    pos[1] = (0.5, 0.30, 0.035)
+    true = scene.with_arrangement(Arrangement(pos, quat))
+    sponge = MovableObject("sponge", "sponge", [Shape.box((0.045, 0.03, 0.02))], Pose.of((0.65, 0.15, 0.02)), 0.02)
+    true = replace(true, objects=[*true.objects, sponge])
+    obs = tracker.observe(camera.render(true), x)
+    status = {o.name: o.status for o in obs.objects}
+    assert status == {"block": "tracked", "mug": "fell", "can": "vanished"}, status
+    assert len(obs.appeared) == 1 and np.linalg.norm(np.array(obs.appeared[0].centroid[:2]) - (0.65, 0.15)) < 0.02
+    assert "can vanished" in obs.events() and "mug fell" in obs.events()
+    dp, _ = obs.arrangement.deviation(Arrangement(pos, quat))
+    assert dp[0] < 0.003 and dp[1] < 0.01, dp
