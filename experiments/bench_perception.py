@@ -1,8 +1,12 @@
 """Perception benchmark: simulated-camera render time, segmentation time for a 640x480 frame,
 scene-build time (10 objects, cold and warm), CoACD cold vs cached, and accuracy over seeded
-tabletop scenes.
+tabletop scenes; packed clutter (the benchmark's tabletop instances and a 5 mm-gap family);
+valid depth vs random dropout; camera tracking over executed pushes.
 
     python -m experiments.bench_perception [--scenes 20] [--objects 10] [--repeats 5]
+    python -m experiments.bench_perception --only packed [--scenes 20]
+    python -m experiments.bench_perception --only dropout
+    python -m experiments.bench_perception --only tracking [--push-edges 20]
 """
 
 from __future__ import annotations
@@ -44,12 +48,227 @@ class _Clock:
         self.wall, self.cpu = time.perf_counter() - self.w, time.process_time() - self.c
 
 
+def _hulls():
+    from perception.decomposition import DecompositionOptions
+    from perception.reconstruction import ReconstructionOptions
+    from perception.scene_builder import SceneBuildOptions
+
+    return SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+
+
+HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels of 4 mm, not perceivable from this view
+
+
+def visible_pixels(truth, camera) -> np.ndarray:
+    """Pixels of each true object in a noise-free render from ``camera``'s pose."""
+    from perception.simcamera import DepthNoise, SimulatedCamera
+
+    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth)
+    return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
+
+
+def one_to_one(result, truth, frame) -> tuple[int, list[float], list[str]]:
+    """True objects found one-to-one: exactly one segment whose pixels are mostly (> 90 %) this
+    object and no other segment mostly it. Returns (count, their centroid errors, what went wrong)."""
+    owners: dict[int, list] = {}
+    for seg, obj in zip(result.segments, result.scene.objects):
+        if seg.instance is not None and seg.label_purity > 0.9:
+            owners.setdefault(seg.instance, []).append(obj)
+    merged = {seg.instance for seg in result.segments if seg.instance is not None and seg.label_purity <= 0.9}
+    n, errs, notes = 0, [], []
+    for i, t in enumerate(truth.objects):
+        found = owners.get(i, [])
+        if len(found) == 1:
+            n += 1
+            errs.append(float(np.linalg.norm(found[0].pose.p - t.pose.p)))
+        else:
+            why = "split" if len(found) > 1 else ("merged" if i in merged else "missed")
+            notes.append(f"{t.name} {why}")
+    return n, errs, notes
+
+
+def packed(n_scenes: int) -> None:
+    """Packed clutter, one view, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects."""
+    from experiments.scenarios import tabletop, tabletop_instance
+    from perception.scene_builder import build_scene
+    from perception.simcamera import SimulatedCamera
+
+    cam = SimulatedCamera(seed=0)
+    opts = _hulls()
+    for name, make in (("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance), ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005))):
+        found = total = exact = hidden = found_visible = 0
+        errs, walls, cpus, notes = [], [], [], []
+        for seed in range(n_scenes):
+            truth = make(seed)
+            vis = visible_pixels(truth, cam)
+            f = cam.render(truth)
+            build_scene(f, opts)  # warm
+            with _Clock() as c:
+                r = build_scene(f, opts)
+            walls.append(c.wall)
+            cpus.append(c.cpu)
+            k, e, why = one_to_one(r, truth, f)
+            hid = {truth.objects[i].name for i in np.flatnonzero(vis < HIDDEN_PIXELS)}
+            hidden += len(hid)
+            found_visible += k - sum(1 for o in hid if not any(w.startswith(o + " ") for w in why))
+            why = [w + (" (hidden: " + str(int(vis[truth.object_index(w.split()[0])])) + " px visible)" if w.split()[0] in hid else "") for w in why]
+            found += k
+            total += len(truth.objects)
+            exact += k == len(truth.objects) and len(r.scene.objects) == len(truth.objects)
+            errs += e
+            notes += [f"seed {seed}: {w}" for w in why]
+        e = np.array(errs)
+        print(f"packed clutter, {name}, {n_scenes} scenes, one view, noise on:")
+        print(f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); of those visible (>= {HIDDEN_PIXELS} px): {found_visible}/{total - hidden} ({100 * found_visible / max(total - hidden, 1):.1f} %); scenes exact {exact}/{n_scenes}")
+        print(f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm")
+        print(f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms")
+        if notes:
+            print("  not one-to-one: " + "; ".join(notes))
+
+
+def dropout(n_scenes: int = 5) -> None:
+    """Valid depth share over the table and objects found vs uniformly random depth dropout."""
+    from experiments.scenarios import tabletop_instance
+    from perception.quality import valid_depth_share
+    from perception.scene_builder import build_scene
+    from perception.segmentation import SupportPlaneError
+    from perception.simcamera import DepthNoise, SimulatedCamera
+
+    opts = _hulls()
+    print(f"random depth dropout, {n_scenes} tabletop instances, one view:")
+    for p in (0.002, 0.1, 0.3, 0.5, 0.7, 0.9, 0.95, 0.98):
+        shares, found, total = [], 0, 0
+        for seed in range(n_scenes):
+            truth = tabletop_instance(seed)
+            f = SimulatedCamera(seed=seed, noise=DepthNoise(random_dropout=p)).render(truth)
+            total += len(truth.objects)
+            try:
+                r = build_scene(f, opts)
+            except SupportPlaneError:
+                continue
+            shares.append(valid_depth_share(f, r.segmentation.supports)[0])
+            found += one_to_one(r, truth, f)[0]
+        print(f"  dropout {p:5.3f}: valid depth over the table {np.mean(shares) if shares else float('nan'):6.1%}; objects found one-to-one {found}/{total}")
+
+
+def _push_waypoints(x: float, y: float) -> list[tuple[float, float, float]]:
+    """A sweep along +y at hand height 3 cm from outside the clutter to the object at (x, y)."""
+    return [(x, -0.36, 0.25), (x, -0.36, 0.03), (x, y + 0.02, 0.03), (x, y + 0.02, 0.25)]
+
+
+def tracking(push_edges: int) -> None:
+    """Camera tracking over executed pushes in tabletop instances: each edge executed on the
+    simulated robot; after it the simulated camera renders the true world and the tracker
+    estimates every perceived object's pose from the last tracked one (no planner prediction:
+    the harder prior). Ground truth of a perceived object = its first-view pose moved as the true
+    object it stands for moved. Rotation error: a cylinder's tilt (its spin is unobservable), a
+    box's whole rotation."""
+    from casco_robot.errors import CascoError
+    from casco_robot.geometry import quat_angle, quat_to_matrix
+    from casco_robot.pipeline import match_objects, tracking_observer
+    from casco_robot.robot import Q_HOME, default_robot
+    from casco_robot.timing import time_edge
+    from experiments.scenarios import tabletop_instance
+    from execution.sim_backend import SimulatedBackend
+    from perception.scene_builder import build_scene
+    from perception.simcamera import SimulatedCamera
+    from perception.tracking import ObjectTracker, simulated_capture
+
+    robot = default_robot()
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
+    pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
+    confusion: dict[tuple[str, str], int] = {}
+    pushes = edges = scenes = 0
+    seed = 0
+    while pushes < push_edges and seed < 200:
+        truth = tabletop_instance(seed)
+        seed += 1
+        cam = SimulatedCamera(seed=seed)
+        built = build_scene(cam.render(truth), _hulls())
+        perceived = built.scene
+        if not perceived.objects or (match_objects(perceived, truth) < 0).any():
+            continue
+        tgt = truth.objects[0].pose.p
+        try:
+            qs, q = [], Q_HOME
+            for w in _push_waypoints(float(tgt[0]), float(tgt[1])):
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R, w
+                q = robot.ik(T, seeds=[q])
+                qs.append(q)
+        except CascoError:
+            continue
+        sim = SimulatedBackend(truth)
+        truth_of = tracking_observer(perceived, truth)  # grading only
+        tracker = ObjectTracker(perceived, built.segmentation.supports)
+        capture = simulated_capture(cam, sim)
+        scenes += 1
+        try:
+            sim.move_to(qs[0], 0.5)
+            for u, v in zip(qs[:-1], qs[1:]):
+                before = sim.world.get_arrangement(sim.data)
+                sim.follow(time_edge(u, v, 0.5))
+                after = sim.world.get_arrangement(sim.data)
+                moved = before.deviation(after)[0].max() > 0.01
+                vis_after = visible_pixels(truth.with_arrangement(after), cam)
+                t0 = time.perf_counter()
+                frames = capture()
+                cap_s.append(time.perf_counter() - t0)
+                with _Clock() as c:
+                    obs = tracker.observe(frames)
+                est_s.append(c.wall)
+                est_cpu.append(c.cpu)
+                edges += 1
+                if not moved:
+                    continue
+                pushes += 1
+                gt = truth_of(sim.world, sim.data)
+                dp, _ = obs.arrangement.deviation(gt)
+                match = match_objects(perceived, truth)
+                for i, obj in enumerate(perceived.objects):
+                    j = match[i]
+                    up_true = quat_to_matrix(after.quaternions[j]) @ np.array([0.0, 0.0, 1.0])
+                    up0 = quat_to_matrix(truth.objects[j].pose.q) @ np.array([0.0, 0.0, 1.0])
+                    toppled = float(up_true @ up0) < np.cos(np.radians(45.0))
+                    gone = after.positions[j, 2] < 0.0 or vis_after[j] < HIDDEN_PIXELS
+                    cls = "gone/hidden" if gone else ("toppled" if toppled else "upright")
+                    key = (cls, obs.objects[i].status)
+                    confusion[key] = confusion.get(key, 0) + 1
+                    if cls != "upright":
+                        continue
+                    pos_err.append(float(dp[i]))
+                    if len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder":
+                        a = quat_to_matrix(obs.arrangement.quaternions[i])[:, 2] @ quat_to_matrix(gt.quaternions[i])[:, 2]
+                        rot_err.append(float(np.arccos(np.clip(a, -1.0, 1.0))))
+                    else:
+                        rot_err.append(float(quat_angle(obs.arrangement.quaternions[i], gt.quaternions[i])))
+        except CascoError as e:
+            print(f"  scene {seed - 1}: stopped ({e})")
+    pe, re = np.array(pos_err), np.degrees(np.array(rot_err))
+    print(f"tracking: {scenes} tabletop instances, {edges} executed edges, {pushes} of them pushed an object (> 1 cm); errors of every object still upright and visible after those:")
+    print(f"  position error: median {1e3 * np.median(pe):.2f} mm, p95 {1e3 * np.percentile(pe, 95):.2f} mm, max {1e3 * pe.max():.2f} mm (n={len(pe)})")
+    print(f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg")
+    print(f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}")
+    print("  truth after a push -> tracker status: " + ", ".join(f"{a} -> {b}: {n}" for (a, b), n in sorted(confusion.items())))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_perception", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenes", type=int, default=20, help="seeded tabletop scenes for the accuracy summary")
     p.add_argument("--objects", type=int, default=10)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--only", choices=("speed", "packed", "dropout", "tracking"), help="run one part (default: all)")
+    p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
     a = p.parse_args(argv)
+    if a.only == "packed":
+        packed(a.scenes)
+        return 0
+    if a.only == "dropout":
+        dropout()
+        return 0
+    if a.only == "tracking":
+        tracking(a.push_edges)
+        return 0
 
     from casco_robot.scene import Scene
     from experiments.scenarios import TABLE_TOP_Z, tabletop
@@ -136,6 +355,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  support plane height error: max {1e3 * max(heights):.2f} mm")
     print(f"  volume ratio (reconstructed / true): min {vols.min():.3f}, median {np.median(vols):.3f}, max {vols.max():.3f}")
     print(f"  render + build per scene: {_ms(per_scene)}")
+    if a.only is None:
+        packed(a.scenes)
+        dropout()
+        tracking(a.push_edges)
     return 0
 
 

@@ -54,13 +54,15 @@ class SegmentationOptions:
     # Touching objects (packed clutter): a link longer than ``short_link`` joins two voxels only
     # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
     # surface does not fold inwards between them (a concave crease, where two bodies meet,
-    # deeper than ``concave_sin``). Links shorter than ``short_link`` always hold, so texture
+    # deeper than ``concave_sin``) and no camera sees past its midpoint by more than
+    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` always hold, so texture
     # edges inside one surface do not split an object. ``separate_touching`` False: plain
     # Euclidean clustering.
     separate_touching: bool = True
     short_link: float = 0.0045
     color_edge: float = 0.06
     concave_sin: float = 0.25
+    gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
     normal_radius: float = 0.012
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
@@ -163,19 +165,22 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(-n @ c)
 
 
-def _largest_connected_area(cells: np.ndarray, cell: float) -> float:
-    """Area (m^2) of the largest 8-connected region of occupied grid cells."""
+def _largest_connected_area(cells: np.ndarray, cell: float, link: int = 3) -> float:
+    """Area (m^2) of the occupied grid cells in the largest 8-connected region of the ``link``
+    times coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one
+    surface (95 % of the pixels dropped) still hangs together while object tops apart do not."""
     from scipy import ndimage
 
     if len(cells) == 0:
         return 0.0
-    ij = cells - cells.min(axis=0) + 1
+    coarse = np.floor_divide(cells, link)
+    ij = coarse - coarse.min(axis=0) + 1
     grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
     lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
     if n == 0:
         return 0.0
-    counts = np.bincount(lab[grid])[1:]
+    counts = np.bincount(lab[ij[:, 0], ij[:, 1]])[1:]  # fine cells per coarse region
     return float(counts.max()) * cell**2
 
 
@@ -251,8 +256,29 @@ def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
     return labels
 
 
-def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray | None, opts: SegmentationOptions) -> np.ndarray:
-    """Connected components of the voxel graph: Euclidean links, cut at color edges and concave creases."""
+def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
+    """For each point, whether some frame measures depth more than ``tol`` behind it: empty space."""
+    out = np.zeros(len(points), dtype=bool)
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        pc = points @ T[:3, :3].T + T[:3, 3]
+        K = f.intrinsics
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.full(len(points), -1)
+        v = np.full(len(points), -1)
+        u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+        v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+        inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        d = np.zeros(len(points))
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        out |= inside & (d > 0) & (d > z + tol)
+    return out
+
+
+def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray | None, opts: SegmentationOptions, frames: list[Frame] | None = None) -> np.ndarray:
+    """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
+    creases and where a camera sees past the link's midpoint (a gap between two bodies)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -270,6 +296,9 @@ def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray |
             # convex or flat: (n_i - n_j) . (x_i - x_j) >= 0 up to noise; concave below
             fold = np.einsum("ij,ij->i", normals[i] - normals[j], d) / np.maximum(dist, 1e-9)
             keep &= fold > -opts.concave_sin
+        if frames:
+            long_ = np.flatnonzero(keep & (dist >= opts.short_link))
+            keep[long_[_sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
         keep |= dist < opts.short_link
         pairs = pairs[keep]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
@@ -364,7 +393,7 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
             eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
             pts = vox[obj_vox]
-            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts)
+            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts, frames)
         else:
             labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
         voxel_cluster = np.full(len(vox), -1)
