@@ -159,8 +159,9 @@ def _push_waypoints(x: float, y: float) -> list[tuple[float, float, float]]:
 def tracking(push_edges: int) -> None:
     """Camera tracking over executed pushes in tabletop instances: each edge executed on the
     simulated robot; after it the simulated camera renders the true world and the tracker
-    estimates every perceived object's pose from the last tracked one (no planner prediction:
-    the harder prior). Ground truth of a perceived object = its first-view pose moved as the true
+    estimates every perceived object's pose starting from the planner's prediction (the perceived
+    scene's rollout of the edge from the last tracked arrangement, as the executor would give it;
+    the last tracked arrangement where that rollout fails). Ground truth of a perceived object = its first-view pose moved as the true
     object it stands for moved. Rotation error: a cylinder's tilt (its spin is unobservable), a
     box's whole rotation."""
     from casco_robot.errors import CascoError
@@ -173,6 +174,7 @@ def tracking(push_edges: int) -> None:
     from perception.scene_builder import build_scene
     from perception.simcamera import SimulatedCamera
     from perception.tracking import ObjectTracker, simulated_capture
+    from planning.rollout import MujocoTransitionModel, RolloutOptions
 
     robot = default_robot()
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
@@ -201,12 +203,14 @@ def tracking(push_edges: int) -> None:
         sim = SimulatedBackend(truth)
         truth_of = tracking_observer(perceived, truth)  # grading only
         tracker = ObjectTracker(perceived, built.segmentation.supports)
+        model = MujocoTransitionModel(perceived, np.array(qs), RolloutOptions(speed_factor=0.5), start_arrangement=perceived.arrangement())
         capture = simulated_capture(cam, sim)
         scenes += 1
         try:
             sim.move_to(qs[0], 0.5)
-            for u, v in zip(qs[:-1], qs[1:]):
+            for k, (u, v) in enumerate(zip(qs[:-1], qs[1:])):
                 before = sim.world.get_arrangement(sim.data)
+                pred = model.simulate(tracker.last, (k, k + 1))
                 sim.follow(time_edge(u, v, 0.5))
                 after = sim.world.get_arrangement(sim.data)
                 moved = before.deviation(after)[0].max() > 0.01
@@ -215,7 +219,7 @@ def tracking(push_edges: int) -> None:
                 frames = capture()
                 cap_s.append(time.perf_counter() - t0)
                 with _Clock() as c:
-                    obs = tracker.observe(frames)
+                    obs = tracker.observe(frames, pred.arrangement if pred.ok else None)
                 est_s.append(c.wall)
                 est_cpu.append(c.cpu)
                 edges += 1
