@@ -81,6 +81,8 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float], list[str]]:
         if len(found) == 1:
             n += 1
             errs.append(float(np.linalg.norm(found[0].pose.p - t.pose.p)))
+            if errs[-1] > 0.01:
+                notes.append(f"{t.name} found, centroid {1e3 * errs[-1]:.0f} mm off")
         else:
             why = "split" if len(found) > 1 else ("merged" if i in merged else "missed")
             notes.append(f"{t.name} {why}")
@@ -110,7 +112,7 @@ def packed(n_scenes: int) -> None:
             k, e, why = one_to_one(r, truth, f)
             hid = {truth.objects[i].name for i in np.flatnonzero(vis < HIDDEN_PIXELS)}
             hidden += len(hid)
-            found_visible += k - sum(1 for o in hid if not any(w.startswith(o + " ") for w in why))
+            found_visible += k - sum(1 for o in hid if not any(w.startswith(o + " ") and " found," not in w for w in why))
             why = [w + (" (hidden: " + str(int(vis[truth.object_index(w.split()[0])])) + " px visible)" if w.split()[0] in hid else "") for w in why]
             found += k
             total += len(truth.objects)
@@ -123,7 +125,7 @@ def packed(n_scenes: int) -> None:
         print(f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm")
         print(f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms")
         if notes:
-            print("  not one-to-one: " + "; ".join(notes))
+            print("  not one-to-one, or off by more than 10 mm: " + "; ".join(notes))
 
 
 def dropout(n_scenes: int = 5) -> None:

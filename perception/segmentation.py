@@ -64,6 +64,11 @@ class SegmentationOptions:
     concave_sin: float = 0.25
     gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
     normal_radius: float = 0.012
+    # occlusion splits: see _merge_occlusion_splits
+    merge_gap: float = 0.12  # the shadow of a 9 cm wide object
+    merge_top: float = 0.01
+    merge_fill: float = 0.85  # = ReconstructionOptions.box_fill: one box explains the union
+    merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -306,6 +311,85 @@ def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray |
     return labels
 
 
+def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
+    """For each point, whether some frame measures a surface more than ``tol`` in front of it."""
+    out = np.zeros(len(points), dtype=bool)
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        pc = points @ T[:3, :3].T + T[:3, 3]
+        K = f.intrinsics
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.full(len(points), -1)
+        v = np.full(len(points), -1)
+        u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+        v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+        inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        d = np.zeros(len(points))
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        out |= inside & (d > 0) & (d < z - tol)
+    return out
+
+
+def _merge_occlusion_splits(points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions) -> np.ndarray:
+    """Rejoin the pieces of one object that a nearer object's shadow cut apart.
+
+    Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
+    lie within ``merge_gap``, the straight line between their closest points is positively
+    hidden (for ``merge_hidden`` of its points some camera measures a surface in front: whatever
+    separates them is nearer; missing depth is no evidence), and the union's footprint fills its minimum-area
+    rectangle by at least ``merge_fill`` (a book cut by a bottle's shadow; two round objects side
+    by side fill less than that only when apart, so they also need the hidden line).
+    """
+    import cv2
+    from scipy.spatial import ConvexHull, cKDTree
+
+    n = labels.max() + 1
+    chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
+    members = [np.flatnonzero(labels == c) for c in range(n)]
+    big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
+    info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
+    parent = list(range(n))
+
+    def find(c):
+        while parent[c] != c:
+            parent[c] = parent[parent[c]]
+            c = parent[c]
+        return c
+
+    def rect_fill(xy):
+        try:
+            h = xy[ConvexHull(xy).vertices].astype(np.float32)
+        except Exception:
+            return 0.0
+        (_, (w, hh), _) = cv2.minAreaRect(h)
+        return cv2.contourArea(h) / max(w * hh, 1e-12)
+
+    for a_i, a in enumerate(big):
+        for b in big[a_i + 1 :]:
+            if find(a) == find(b):
+                continue
+            (ca, ta), (cb, tb) = info[a], info[b]
+            if np.abs(ca - cb).max() >= opts.color_edge or abs(ta - tb) > opts.merge_top:
+                continue
+            pa, pb = points[members[a]], points[members[b]]
+            d, k = cKDTree(pb).query(pa, distance_upper_bound=opts.merge_gap)
+            if not np.isfinite(d).any():
+                continue
+            ia = int(np.argmin(d))
+            p0, p1 = pa[ia], pb[k[ia]]
+            steps = max(int(np.linalg.norm(p1 - p0) / 0.004), 2)
+            line = p0 + (p1 - p0) * (np.arange(1, steps) / steps)[:, None]
+            if _hidden(frames, line, opts.gap_depth).mean() < opts.merge_hidden:
+                continue
+            if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
+                continue
+            parent[find(b)] = find(a)
+    roots = np.array([find(c) for c in range(n)])
+    _, relabel = np.unique(roots, return_inverse=True)
+    return relabel[labels]
+
+
 def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float) -> np.ndarray:
     """Unit normals of the voxel cloud, oriented towards the nearest camera."""
     import open3d as o3d
@@ -394,6 +478,7 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
             pts = vox[obj_vox]
             labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts, frames)
+            labels = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
             labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
         voxel_cluster = np.full(len(vox), -1)
