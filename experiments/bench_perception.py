@@ -182,6 +182,7 @@ def tracking(push_edges: int) -> None:
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
     pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
     confusion: dict[tuple[str, str], int] = {}
+    worst: list[str] = []
     pushes = edges = scenes = 0
     seed = 0
     while pushes < push_edges and seed < 200:
@@ -243,6 +244,9 @@ def tracking(push_edges: int) -> None:
                     if cls != "upright":
                         continue
                     pos_err.append(float(dp[i]))
+                    if dp[i] > 0.02:
+                        prior_off = float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i])) if pred.ok else float("nan")
+                        worst.append(f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)")
                     if len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder":
                         a = quat_to_matrix(obs.arrangement.quaternions[i])[:, 2] @ quat_to_matrix(gt.quaternions[i])[:, 2]
                         rot_err.append(float(np.arccos(np.clip(a, -1.0, 1.0))))
@@ -255,6 +259,8 @@ def tracking(push_edges: int) -> None:
     print(f"  position error: median {1e3 * np.median(pe):.2f} mm, p95 {1e3 * np.percentile(pe, 95):.2f} mm, max {1e3 * pe.max():.2f} mm (n={len(pe)})")
     print(f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg")
     print(f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}")
+    if worst:
+        print("  upright objects off by more than 2 cm: " + "; ".join(worst))
     print("  truth after a push -> tracker status: " + ", ".join(f"{a} -> {b}: {n}" for (a, b), n in sorted(confusion.items())))
 
 

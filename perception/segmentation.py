@@ -380,7 +380,8 @@ def _merge_occlusion_splits(points: np.ndarray, labels: np.ndarray, colors: np.n
             p0, p1 = pa[ia], pb[k[ia]]
             steps = max(int(np.linalg.norm(p1 - p0) / 0.004), 2)
             line = p0 + (p1 - p0) * (np.arange(1, steps) / steps)[:, None]
-            if _hidden(frames, line, opts.gap_depth).mean() < opts.merge_hidden:
+            # hidden from a camera and seen through by none (several views: any one may show the gap)
+            if (_hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)).mean() < opts.merge_hidden:
                 continue
             if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
                 continue
