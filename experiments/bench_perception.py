@@ -183,6 +183,7 @@ def tracking(push_edges: int) -> None:
     pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
     confusion: dict[tuple[str, str], int] = {}
     worst: list[str] = []
+    with_pred: list[bool] = []
     pushes = edges = scenes = 0
     seed = 0
     while pushes < push_edges and seed < 200:
@@ -244,6 +245,7 @@ def tracking(push_edges: int) -> None:
                     if cls != "upright":
                         continue
                     pos_err.append(float(dp[i]))
+                    with_pred.append(pred.ok)
                     if dp[i] > 0.02:
                         prior_off = float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i])) if pred.ok else float("nan")
                         worst.append(f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)")
@@ -258,6 +260,11 @@ def tracking(push_edges: int) -> None:
     print(f"tracking: {scenes} tabletop instances, {edges} executed edges, {pushes} of them pushed an object (> 1 cm); errors of every object still upright and visible after those:")
     print(f"  position error: median {1e3 * np.median(pe):.2f} mm, p95 {1e3 * np.percentile(pe, 95):.2f} mm, max {1e3 * pe.max():.2f} mm (n={len(pe)})")
     print(f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg")
+    wp = np.array(with_pred)
+    if wp.any():
+        print(f"  where the planner's prediction existed (as in execution, n={int(wp.sum())}): position median {1e3 * np.median(pe[wp]):.2f} mm, max {1e3 * pe[wp].max():.2f} mm; rotation median {np.median(re[wp]):.2f} deg, max {re[wp].max():.2f} deg")
+    if (~wp).any():
+        print(f"  where its rollout failed (prior: the last tracked pose, n={int((~wp).sum())}): position median {1e3 * np.median(pe[~wp]):.2f} mm, max {1e3 * pe[~wp].max():.2f} mm")
     print(f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}")
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))

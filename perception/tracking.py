@@ -296,12 +296,17 @@ class ObjectTracker:
                 m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
                 if m - 2 * v > best:
                     best, best_T = m - 2 * v, T
-        T = best_T
-        for corr in (0.03, *o.max_correspondence):
+        return self._refine(P, best_T, i, eyes, (0.03, *o.max_correspondence))
+
+    def _refine(self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None) -> np.ndarray:
+        """ICP of object ``i`` alone on the points ``P`` near its visible model, coarse to fine."""
+        from scipy.spatial import cKDTree
+
+        for corr in stages or self.options.max_correspondence:
             vis = self._visible_model(T, i, eyes)
             d, _ = cKDTree(vis).query(P, distance_upper_bound=corr)
             src = P[np.isfinite(d)]
-            if len(src) < o.min_points:
+            if len(src) < self.options.min_points:
                 break
             A, _ = self._icp(src, vis, corr)
             T = self._apply(A, T, i)
@@ -369,6 +374,17 @@ class ObjectTracker:
                 status = self._unseen_status(frames, Ti, i)
             else:
                 up = Ti[:3, :3] @ self._axis(i)
+                if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt:
+                    # a fall is a strong claim: keep it only if it explains the depth better than
+                    # the object standing where the registration put it
+                    Tu = T_init[i].copy()
+                    Tu[:2, 3] = Ti[:2, 3]
+                    Tu = self._refine(P, Tu, i, eyes)
+                    m_f, _, v_f = self._depth_check(frames, self._visible_model(Ti, i, eyes))
+                    m_u, _, v_u = self._depth_check(frames, self._visible_model(Tu, i, eyes))
+                    if m_u - 2 * v_u >= m_f - 2 * v_f:
+                        Ti = Tu
+                        up = Ti[:3, :3] @ self._axis(i)
                 below = any(sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports)
                 if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
                     status = "fell"
