@@ -51,6 +51,24 @@ class SegmentationOptions:
     support_edge_depth: float = 0.03
     support_edge_margin: float = 0.012
     cluster_eps: float = 0.012  # neighbour distance linking points of one object; < the 3 cm gap
+    # Touching objects (packed clutter): a link longer than ``short_link`` joins two voxels only
+    # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
+    # surface does not fold inwards between them (a concave crease, where two bodies meet,
+    # deeper than ``concave_sin``) and no camera sees past its midpoint by more than
+    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` always hold, so texture
+    # edges inside one surface do not split an object. ``separate_touching`` False: plain
+    # Euclidean clustering.
+    separate_touching: bool = True
+    short_link: float = 0.0045
+    color_edge: float = 0.06
+    concave_sin: float = 0.25
+    gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
+    normal_radius: float = 0.012
+    # occlusion splits: see _merge_occlusion_splits
+    merge_gap: float = 0.12  # the shadow of a 9 cm wide object
+    merge_top: float = 0.01
+    merge_fill: float = 0.85  # = ReconstructionOptions.box_fill: one box explains the union
+    merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -152,6 +170,25 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(-n @ c)
 
 
+def _largest_connected_area(cells: np.ndarray, cell: float, link: int = 3) -> float:
+    """Area (m^2) of the occupied grid cells in the largest 8-connected region of the ``link``
+    times coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one
+    surface (95 % of the pixels dropped) still hangs together while object tops apart do not."""
+    from scipy import ndimage
+
+    if len(cells) == 0:
+        return 0.0
+    coarse = np.floor_divide(cells, link)
+    ij = coarse - coarse.min(axis=0) + 1
+    grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
+    if n == 0:
+        return 0.0
+    counts = np.bincount(lab[ij[:, 0], ij[:, 1]])[1:]  # fine cells per coarse region
+    return float(counts.max()) * cell**2
+
+
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
     """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first.
 
@@ -195,8 +232,10 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             xy = points[on][:, :2]
             # covered area (occupied cells), not the hull: tops of several objects at one
             # height span a wide hull but cover little
-            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2))
-            area = len(cells) * opts.voxel**2
+            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2), dtype=np.int64)
+            # one connected surface: the tops of packed objects at one height (a book, two
+            # sponges, bowl rims) can together cover a board's area, but each is its own island
+            area = _largest_connected_area(cells, opts.voxel)
             if area >= opts.min_support_area and len(xy) >= 3:
                 supports.append(SupportPlane(n, d, _convex_hull_2d(xy), points[on]))
                 free &= ~on
@@ -220,6 +259,149 @@ def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
     return labels
+
+
+def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
+    """For each point, whether some frame measures depth more than ``tol`` behind it: empty space."""
+    out = np.zeros(len(points), dtype=bool)
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        pc = points @ T[:3, :3].T + T[:3, 3]
+        K = f.intrinsics
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.full(len(points), -1)
+        v = np.full(len(points), -1)
+        u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+        v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+        inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        d = np.zeros(len(points))
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        out |= inside & (d > 0) & (d > z + tol)
+    return out
+
+
+def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray | None, opts: SegmentationOptions, frames: list[Frame] | None = None) -> np.ndarray:
+    """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
+    creases and where a camera sees past the link's midpoint (a gap between two bodies)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(opts.cluster_eps, output_type="ndarray")
+    n = len(points)
+    if opts.separate_touching and len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = points[i] - points[j]
+        dist = np.linalg.norm(d, axis=1)
+        chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
+        same_color = np.abs(chroma[i] - chroma[j]).max(axis=1) < opts.color_edge
+        keep = same_color
+        if normals is not None:
+            # convex or flat: (n_i - n_j) . (x_i - x_j) >= 0 up to noise; concave below
+            fold = np.einsum("ij,ij->i", normals[i] - normals[j], d) / np.maximum(dist, 1e-9)
+            keep &= fold > -opts.concave_sin
+        if frames:
+            long_ = np.flatnonzero(keep & (dist >= opts.short_link))
+            keep[long_[_sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
+        keep |= dist < opts.short_link
+        pairs = pairs[keep]
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    return labels
+
+
+def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
+    """For each point, whether some frame measures a surface more than ``tol`` in front of it."""
+    out = np.zeros(len(points), dtype=bool)
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        pc = points @ T[:3, :3].T + T[:3, 3]
+        K = f.intrinsics
+        z = pc[:, 2]
+        ok = z > 0.05
+        u = np.full(len(points), -1)
+        v = np.full(len(points), -1)
+        u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+        v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+        inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+        d = np.zeros(len(points))
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        out |= inside & (d > 0) & (d < z - tol)
+    return out
+
+
+def _merge_occlusion_splits(points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions) -> np.ndarray:
+    """Rejoin the pieces of one object that a nearer object's shadow cut apart.
+
+    Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
+    lie within ``merge_gap``, the straight line between their closest points is positively
+    hidden (for ``merge_hidden`` of its points some camera measures a surface in front: whatever
+    separates them is nearer; missing depth is no evidence), and the union's footprint fills its minimum-area
+    rectangle by at least ``merge_fill`` (a book cut by a bottle's shadow; two round objects side
+    by side fill less than that only when apart, so they also need the hidden line).
+    """
+    import cv2
+    from scipy.spatial import ConvexHull, cKDTree
+
+    n = labels.max() + 1
+    chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
+    members = [np.flatnonzero(labels == c) for c in range(n)]
+    big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
+    info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
+    parent = list(range(n))
+
+    def find(c):
+        while parent[c] != c:
+            parent[c] = parent[parent[c]]
+            c = parent[c]
+        return c
+
+    def rect_fill(xy):
+        try:
+            h = xy[ConvexHull(xy).vertices].astype(np.float32)
+        except Exception:
+            return 0.0
+        (_, (w, hh), _) = cv2.minAreaRect(h)
+        return cv2.contourArea(h) / max(w * hh, 1e-12)
+
+    for a_i, a in enumerate(big):
+        for b in big[a_i + 1 :]:
+            if find(a) == find(b):
+                continue
+            (ca, ta), (cb, tb) = info[a], info[b]
+            if np.abs(ca - cb).max() >= opts.color_edge or abs(ta - tb) > opts.merge_top:
+                continue
+            pa, pb = points[members[a]], points[members[b]]
+            d, k = cKDTree(pb).query(pa, distance_upper_bound=opts.merge_gap)
+            if not np.isfinite(d).any():
+                continue
+            ia = int(np.argmin(d))
+            p0, p1 = pa[ia], pb[k[ia]]
+            steps = max(int(np.linalg.norm(p1 - p0) / 0.004), 2)
+            line = p0 + (p1 - p0) * (np.arange(1, steps) / steps)[:, None]
+            # hidden from a camera and seen through by none (several views: any one may show the gap)
+            if (_hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)).mean() < opts.merge_hidden:
+                continue
+            if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
+                continue
+            parent[find(b)] = find(a)
+    roots = np.array([find(c) for c in range(n)])
+    _, relabel = np.unique(roots, return_inverse=True)
+    return relabel[labels]
+
+
+def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float) -> np.ndarray:
+    """Unit normals of the voxel cloud, oriented towards the nearest camera."""
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
+    nrm = np.asarray(pcd.normals)
+    to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
+    flip = np.einsum("ij,ij->i", nrm, to_eye) < 0
+    nrm[flip] *= -1
+    return nrm
 
 
 def _touches_image_border(seg_frames: np.ndarray, seg_pixels: np.ndarray, frames: list[Frame]) -> bool:
@@ -291,7 +473,15 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
     segments: list[Segment] = []
     skipped: list[SkippedCluster] = []
     if len(obj_vox):
-        labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
+        if opts.separate_touching:
+            vcol = np.stack([np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)], axis=1)
+            vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
+            eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
+            pts = vox[obj_vox]
+            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts, frames)
+            labels = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
+        else:
+            labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
         voxel_cluster = np.full(len(vox), -1)
         voxel_cluster[obj_vox] = labels
         point_cluster = voxel_cluster[inverse]
