@@ -234,7 +234,7 @@ def test_an_unwritable_cache_dir_warns_and_plans_without_the_cache(a_file, capsy
 
 def test_run_prints_its_summary_before_failing_to_save_the_plan(tmp_path, a_file, monkeypatch, capsys):
     rec = tmp_path / "rec"
-    assert main(["record", "--sim", "--seed", "1", "--objects", "3", "--out", str(rec)]) == 0
+    assert main(["record", "--sim", "--seed", "2", "--objects", "3", "--out", str(rec)]) == 0
     monkeypatch.setattr(cli, "_check_outputs", lambda *p: None)  # the folder turns unwritable during planning
     rc = main(["run", "--recording", str(rec), *SMALL[4:], "--cache-dir", str(tmp_path / "cache"), "--plan-only", "--save-plan", str(a_file / "plan.json")])
     cap = capsys.readouterr()
