@@ -20,17 +20,52 @@ STATIC_BITS = (1, 2)
 OBJECT_BITS = (1, 3)
 
 
+# Rolling and torsional resistance per object category, as MuJoCo's contact lengths (m): rolling
+# torque = rolling * normal force, spin torque = torsional * normal force. Rolling values are the
+# lever arms of rolling friction of the engineering handbooks (Lust CDA3000 Engineering Guide
+# Table 7.22, NORD drive calculator: steel on steel 0.5 mm, wood on steel 1.2 mm, plastic on steel
+# 2.0 mm): a rigid glass, metal or ceramic body on a wooden or laminate table is the "wood on steel"
+# pair, a plastic bottle the "plastic" one; cardboard, sponge and paper deform more. Torsional
+# values are mu * a * 2/3 of a contact patch of radius a = 5 mm spinning under Coulomb friction
+# (a rigid rim on a table; a soft sponge has a wider patch). With elliptic cones and impratio 10 a
+# rolling can then stops where Coulomb rolling resistance says (d = v0^2 (1 + I/mr^2) r / (2 b g),
+# within 3 % at 0.1-0.3 m/s, docs/transition.md); MuJoCo's default soft pyramidal cone lets it
+# roll on with an exponential tail instead (time constant about 1.4 s).
+RESISTANCE_PRIORS: dict[str, tuple[float, float]] = {  # label -> (rolling m, torsional m)
+    "soda can": (0.0012, 0.0017),
+    "glass bottle": (0.0012, 0.0013),
+    "wine glass": (0.0012, 0.0013),
+    "mug": (0.0012, 0.002),
+    "bowl": (0.0012, 0.002),
+    "plastic bottle": (0.002, 0.0017),
+    "book": (0.003, 0.0017),
+    "cardboard box": (0.003, 0.002),
+    "sponge": (0.005, 0.006),
+}
+DEFAULT_RESISTANCE = (0.0012, 0.0017)  # an unknown label: a rigid body on a wooden table
+
+
+def resistance_of(label: str) -> tuple[float, float]:
+    """(rolling, torsional) contact lengths (m) of an object category (``RESISTANCE_PRIORS``)."""
+    return RESISTANCE_PRIORS.get(label, DEFAULT_RESISTANCE)
+
+
 @dataclass
 class PhysicsOptions:
     """Simulation settings of the world model."""
 
     timestep: float = 0.002  # s
     integrator: str = "implicitfast"
-    torsional_friction: float = 0.005
-    rolling_friction: float = 0.001  # m; MuJoCo's soft rolling constraint acts far weaker than this Coulomb value suggests
+    # None: per category from RESISTANCE_PRIORS; a number overrides every object's value
+    torsional_friction: float | None = None
+    rolling_friction: float | None = None
     noslip_iterations: int = 0
-    cone: str = "pyramidal"  # friction cone: "pyramidal" or "elliptic"
-    impratio: float = 1.0  # friction-to-normal impedance ratio (> 1 with elliptic cones: less slip)
+    # Elliptic cones with impratio 10 make friction, torsional and rolling resistance act like dry
+    # (Coulomb) friction: a toppled can stops instead of rolling on with a soft constraint's creep.
+    cone: str = "elliptic"  # friction cone: "pyramidal" or "elliptic"
+    impratio: float = 10.0  # friction-to-normal impedance ratio (> 1 with elliptic cones: less slip)
+    sleep: bool = False  # MuJoCo 4 island sleeping (mjENBL_SLEEP); measured in docs/transition.md
+    sleep_tolerance: float = 1e-3  # velocity below which a tree may fall asleep
 
 
 class World:
@@ -106,7 +141,7 @@ class World:
         return data.site_xpos[self.tcp_site].copy()
 
 
-def _add_shape_geom(spec, body, shape: Shape, name: str, rgba, friction: float, bits, options: PhysicsOptions, mass: float | None = None):
+def _add_shape_geom(spec, body, shape: Shape, name: str, rgba, friction: float, bits, resistance: tuple[float, float], mass: float | None = None):
     import mujoco
 
     g = body.add_geom()
@@ -130,7 +165,7 @@ def _add_shape_geom(spec, body, shape: Shape, name: str, rgba, friction: float, 
         g.type = mujoco.mjtGeom.mjGEOM_MESH
         g.meshname = mesh.name
     g.rgba = list(rgba)
-    g.friction = [friction, options.torsional_friction, options.rolling_friction]
+    g.friction = [friction, *resistance]
     g.contype, g.conaffinity = bits
     if mass is not None:
         g.mass = mass
@@ -149,6 +184,9 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
     spec.option.noslip_iterations = opt.noslip_iterations
     spec.option.cone = getattr(mujoco.mjtCone, f"mjCONE_{opt.cone.upper()}")
     spec.option.impratio = opt.impratio
+    if opt.sleep:
+        spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        spec.option.sleep_tolerance = opt.sleep_tolerance
     base = spec.body("panda_link0")
     base.pos = list(scene.robot_base.position)
     base.quat = list(scene.robot_base.quaternion)
@@ -164,16 +202,20 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
         body.pos = list(st.pose.position)
         body.quat = list(st.pose.quaternion)
         for k, shape in enumerate(st.shapes):
-            _add_shape_geom(spec, body, shape, f"static:{st.name}:{k}", st.rgba, st.friction, STATIC_BITS, opt)
+            # zero resistance on statics: MuJoCo takes the larger of two geoms' values, so the object's category decides
+            _add_shape_geom(spec, body, shape, f"static:{st.name}:{k}", st.rgba, st.friction, STATIC_BITS, (0.0, 0.0))
     for obj in scene.objects:
         body = world.add_body()
         body.name = f"obj:{obj.name}"
         body.pos = list(obj.pose.position)
         body.quat = list(obj.pose.quaternion)
         body.add_freejoint().name = f"obj:{obj.name}"
+        rolling, torsional = resistance_of(obj.label)
+        resistance = (opt.torsional_friction if opt.torsional_friction is not None else torsional,
+                      opt.rolling_friction if opt.rolling_friction is not None else rolling)
         vols = np.array([s.volume() for s in obj.shapes])
         masses = obj.mass * vols / vols.sum()
         for k, shape in enumerate(obj.shapes):
-            g = _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, opt, mass=float(masses[k]))
+            g = _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, resistance, mass=float(masses[k]))
             g.condim = 6  # every contact of an object gets torsional and rolling friction (condim 3 ignores them)
     return spec

@@ -77,16 +77,23 @@ class RolloutOptions:
     rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
     snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
     snap_rotation: float = float(np.radians(0.5))
-    blocked_deviation: float = 0.02  # any robot point this far off its commanded place -> "blocked"
+    blocked_deviation: float = 0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
+    # An impact transient is not a stopped arm: a 5 kg box hit at speed deflects the arm beyond 2 cm for
+    # 30-60 ms and the arm then pushes it; an arm held by a wall or a 20 kg box stays deflected for good.
+    blocked_duration: float = 0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
+    blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
+    force_limit: float | None = None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
     free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
-    # Hold at most this long after the edge ends, then "unsettled". Objects leaning on each other can
-    # creep at 2-4 mm/s for seconds under soft contacts; accepting such a scene as settled would break
-    # the contact-free shortcut (the objects go on creeping on the next edge), so creep stays a failure.
-    settle_cap: float = 3.0
+    # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
+    # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
+    # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
+    settle_cap: float = 20.0
+    # Coarser physics step once the arm has stopped (settle phase); None = the physics timestep.
+    settle_timestep: float | None = None
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
@@ -99,7 +106,7 @@ class RolloutOptions:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
 
     def validate(self) -> None:
-        positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
+        positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "blocked_duration", "blocked_peak", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
@@ -107,13 +114,20 @@ class RolloutOptions:
             raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
         if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
             raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
+        if self.blocked_peak < self.blocked_deviation:
+            raise RolloutError(f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}")
+        if self.force_limit is not None and not self.force_limit > 0:
+            raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
+        if self.settle_timestep is not None and not self.settle_timestep > 0:
+            raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if self.check_interval < 1 or self.workers < 1:
             raise RolloutError(f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}")
 
     @property
     def max_deviation(self) -> float:
-        """Largest robot deviation (any point) of a transition that is not a failure: what the
-        certain-displacement shrink must cover."""
+        """Robot deviation (any point) the certain-displacement shrink covers. A transient beyond it is
+        forgiven only when no certain-labelled object slipped past undisplaced (``_rollout``), so the
+        labels stay sound with the tight bound."""
         return self.blocked_deviation
 
 
@@ -132,18 +146,22 @@ class RolloutStats:
     failures: dict = field(default_factory=dict)  # reason -> count
     max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
     max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
+    settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
+    settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
+    max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
 
     def add(self, other: "RolloutStats") -> None:
-        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time"):
+        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time", "settle_steps", "settle_time"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
         self.max_free_deviation = max(self.max_free_deviation, other.max_free_deviation)
         self.max_penetration = max(self.max_penetration, other.max_penetration)
+        self.max_peak_force = max(self.max_peak_force, other.max_peak_force)
 
 
 class _EdgeData:
-    __slots__ = ("ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain", "traj", "s_end")
+    __slots__ = ("key", "ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain", "traj", "s_end")
 
     def __init__(self):
         self.certain = None
@@ -199,8 +217,10 @@ class MujocoTransitionModel:
 
         opt = self.options
         self._dt = float(m.opt.timestep)
-        self._window_steps = max(1, int(round(opt.settle_window / self._dt)))
-        self._cap_steps = int(round(opt.settle_cap / self._dt))
+        # settle phase: from ``_switch_steps`` after the edge's end the step may be coarser (settle_timestep)
+        self._settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else self._dt
+        self._switch_steps = int(round(0.05 / self._dt)) if opt.settle_timestep is not None else 0  # the arm stops within 50 ms
+        self._cap_steps = self._switch_steps + int(round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt))
         c = opt.check_interval
         self._qbuf = np.zeros((c, m.nq))
         self._vbuf = np.zeros((c, m.nv))
@@ -328,26 +348,32 @@ class MujocoTransitionModel:
     # ------------------------------------------------------------------ helpers
 
     def _add_contact_sensors(self) -> None:
-        """One MuJoCo contact sensor per object: contacts between the robot's subtree and the object,
-        reporting (number found, smallest distance). The hot loop then copies sensordata instead of
-        scanning the contact list in Python. Sensors change no geom or body id, so the World's maps stay valid."""
+        """Two MuJoCo contact sensors per object on the contacts between the robot's subtree and the object:
+        (number found, smallest distance) and the net contact force (3, world frame). The hot loop then
+        copies sensordata instead of scanning the contact list in Python; sensordata is (n_obj, 5) rows
+        [found, dist, fx, fy, fz]. Sensors change no geom or body id, so the World's maps stay valid."""
         mujoco = self._mujoco
         w = self.world
         spec = w.spec
         for o in self.scene.objects:
-            s = spec.add_sensor()
-            s.name = f"robot_contact:{o.name}"
-            s.type = mujoco.mjtSensor.mjSENS_CONTACT
-            s.objtype = mujoco.mjtObj.mjOBJ_XBODY  # subtree
-            s.objname = "panda_link0"
-            s.reftype = mujoco.mjtObj.mjOBJ_BODY
-            s.refname = f"obj:{o.name}"
-            s.intprm[0] = 1 | 8  # data: found, dist
-            s.intprm[1] = 1  # reduce: mindist
-            s.intprm[2] = 1  # num
+            for kind, data, reduce in (("contact", 1 | 8, 1), ("force", 2, 3)):  # found|dist, mindist; force, netforce
+                s = spec.add_sensor()
+                s.name = f"robot_{kind}:{o.name}"
+                s.type = mujoco.mjtSensor.mjSENS_CONTACT
+                s.objtype = mujoco.mjtObj.mjOBJ_XBODY  # subtree
+                s.objname = "panda_link0"
+                s.reftype = mujoco.mjtObj.mjOBJ_BODY
+                s.refname = f"obj:{o.name}"
+                s.intprm[0] = data
+                s.intprm[1] = reduce
+                s.intprm[2] = 1  # num
+        if self.options.physics.sleep:
+            # the arm may fall asleep while it holds q_v: a resting arm costs nothing in the settle phase
+            spec.body("panda_link1").sleep = mujoco.mjtSleepPolicy.mjSLEEP_ALLOWED
         w.model = spec.compile()
         m = w.model
-        if m.nsensordata != 2 * len(self.scene.objects) or (len(self.scene.objects) and m.sensor_adr[-1] != m.nsensordata - 2):
+        n = len(self.scene.objects)
+        if m.nsensordata != 5 * n or (n and (m.sensor_adr[-1] != m.nsensordata - 3 or m.sensor_dim[0] != 2)):
             raise RolloutError(f"unexpected sensor layout: {m.nsensor} sensors, {m.nsensordata} values")
 
     def _check_arrangement(self, x: Arrangement, what: str) -> None:
@@ -371,6 +397,7 @@ class MujocoTransitionModel:
             return ed
         q_u, q_v = self.vertex_configs[u], self.vertex_configs[v]
         ed = _EdgeData()
+        ed.key = key
         ed.q_end = q_v.copy()
         ed.configs = self.sweep.samples(q_u, q_v, self.options.sweep_resolution)
         ed.geom_pos, ed.geom_mat = self.sweep.robot_geom_poses(ed.configs)
@@ -424,12 +451,36 @@ class MujocoTransitionModel:
 
     # ------------------------------------------------------------------ the rollout
 
+    def _deviation_over(self, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list) -> np.ndarray:
+        """Per step of a chunk: 0 = every robot point within blocked_deviation of its commanded place,
+        1 = some point beyond it, 2 = beyond blocked_peak. ``dev`` is the cheap upper bound R|q - q_d|
+        (about 2x conservative); exact link-hull deviations are computed only where neither it nor the
+        triangle inequality around the last exact value (``ref`` = [actual, commanded, distance])
+        decides: |D(a, c) - D(a_ref, c_ref)| <= R|a - a_ref| + R|c - c_ref|."""
+        opt, R = self.options, self._R
+        thr, peak = opt.blocked_deviation, opt.blocked_peak
+        out = np.zeros(len(dev), dtype=np.int8)
+        for k in np.nonzero(dev > thr)[0]:
+            if ref[0] is not None:
+                slack = float(np.abs(qa[k] - ref[0]) @ R) + float(np.abs(qc[k] - ref[1]) @ R)
+                lo, hi = ref[2] - slack, ref[2] + slack
+                if hi <= thr:
+                    continue
+                if lo > thr and min(hi, dev[k]) <= peak:
+                    out[k] = 1
+                    continue
+            exact = self.sweep.max_point_deviation(qa[k], qc[k])
+            ref[0], ref[1], ref[2] = qa[k].copy(), qc[k].copy(), exact
+            out[k] = 2 if exact > peak else int(exact > thr)
+        return out
+
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
         mujoco = self._mujoco
         m, d, opt = self.model, self.data, self.options
         t_start = time.perf_counter()
         c_start = time.process_time()
         n_obj = self._n_obj
+        m.opt.timestep = self._dt  # a previous rollout may have left the settle step
         mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
         d.qpos[:7] = q_u
@@ -450,16 +501,20 @@ class MujocoTransitionModel:
         contact_seen = False
         free_dev = 0.0
         penetration = 0.0
+        peak_force = 0.0
         start_overlap = False
-        ref_act, ref_cmd, ref_exact = None, None, 0.0  # last exactly evaluated deviation (actual, commanded, distance)
+        ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
+        over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
+        transient = False  # the deviation went beyond blocked_deviation at some step and came back
         failure, detail = None, ""
-        calm_run = 0
+        calm_time = 0.0
         settled = n_obj == 0
 
         if ed.ctrl is None:
             self._trajectory(ed)
         ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
         n_traj = len(ctrl_seq)
+        switch = n_traj + self._switch_steps if opt.settle_timestep is not None else -1
         total = n_traj + self._cap_steps
         step = first = self._free_prefix_steps(x, ed)
         if first:  # the arm starts on its reference state at the end of the free prefix
@@ -473,8 +528,15 @@ class MujocoTransitionModel:
         step_fn = mujoco.mj_step
         R = self._R
         cmd_rows = np.empty((chunk, 7))
+        dt = self._dt
+
+        def time_at(k: int) -> float:  # simulated time at the end of step k (0-based count of steps done)
+            return k * self._dt if switch < 0 or k <= switch else switch * self._dt + (k - switch) * self._settle_dt
+
         while step < total:
-            c = min(chunk, total - step)
+            if step == switch:  # the arm has stopped: the settle phase may take a coarser step
+                m.opt.timestep = dt = self._settle_dt
+            c = min(chunk, total - step, switch - step if step < switch else chunk)
             s0 = step
             first_touch = -1
             for j in range(c):
@@ -489,17 +551,26 @@ class MujocoTransitionModel:
                 step += 1
             rows = slice(0, c)
             if n_obj:
-                found = sbuf[rows, 0::2] > 0.5  # (c, n_obj) robot touches object
+                sb = sbuf[rows].reshape(c, n_obj, 5)
+                found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
                 if found.any():
                     touched |= found.any(axis=0)
                     first_touch = int(np.argmax(found.any(axis=1)))
-                    reported = np.where(found, -sbuf[rows, 1::2], 0.0)
+                    reported = np.where(found, -sb[:, :, 1], 0.0)
                     if reported.max() > penetration:
                         # reported depths above half the slack are re-measured geometrically
                         for j, i in np.argwhere(reported > max(penetration, 0.5 * opt.contact_slack)):
                             penetration = max(penetration, self.sweep.penetration(qbuf[j], int(i)))
                         small = reported <= 0.5 * opt.contact_slack
                         penetration = max(penetration, float(reported[small].max(initial=0.0)))
+                    f2 = (sb[:, :, 2:5] ** 2).sum(-1)
+                    chunk_peak = float(np.sqrt(f2.max()))
+                    if chunk_peak > peak_force:
+                        peak_force = chunk_peak
+                        if opt.force_limit is not None and peak_force > opt.force_limit:
+                            k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
+                            failure, detail = "blocked", f"robot-object contact force {peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={time_at(s0 + int(k) + 1):.3f} s"
+                            break
             if s0 == first:
                 start_overlap = first_touch == 0
             # tracking: deviation bound of any robot point from its commanded place
@@ -522,19 +593,17 @@ class MujocoTransitionModel:
                 dps = ((pos - ps) ** 2).sum(-1)
                 dqs = np.abs((quat * qs).sum(-1))
                 moved |= ((dps > sp2) | (dqs < self._cos_snap_rot)).any(axis=0)
-            if dev.max() > opt.blocked_deviation:
-                # the weighted bound is conservative (about 2x): decide on the exact deviation
-                for k in np.nonzero(dev > opt.blocked_deviation)[0]:
-                    # triangle inequality on the largest point distance, D(a, c) <= R|a - a_ref| + D(a_ref, c_ref)
-                    # + R|c - c_ref|: skip the exact check while that bound stays below the limit
-                    if ref_act is not None:
-                        bound = ref_exact + float(np.abs(qbuf[k, :7] - ref_act) @ R) + float(np.abs(cmd_rows[k] - ref_cmd) @ R)
-                        if bound <= opt.blocked_deviation:
-                            continue
-                    exact = self.sweep.max_point_deviation(qbuf[k, :7], cmd_rows[k])
-                    ref_act, ref_cmd, ref_exact = qbuf[k, :7].copy(), cmd_rows[k].copy(), exact
-                    if exact > opt.blocked_deviation:
-                        failure, detail = "blocked", f"robot deviation {exact * 100:.1f} cm > {opt.blocked_deviation * 100:.1f} cm at t={(s0 + k + 1) * self._dt:.3f} s"
+            if over_time > 0.0 or dev.max() > opt.blocked_deviation:
+                over = self._deviation_over(dev, qbuf[rows, :7], cmd_rows[:c], ref)
+                if over.any():
+                    transient = True
+                for k in range(c):
+                    if over[k] == 2:
+                        failure, detail = "blocked", f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={time_at(s0 + k + 1):.3f} s"
+                        break
+                    over_time = over_time + dt if over[k] else 0.0
+                    if over_time >= opt.blocked_duration - 1e-9:
+                        failure, detail = "blocked", f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={time_at(s0 + k + 1):.3f} s"
                         break
                 if failure is not None:
                     break
@@ -555,41 +624,60 @@ class MujocoTransitionModel:
                     i = int(np.argmax(bad))
                     failure, detail = "never_disturb", f"never-disturb object {self.scene.objects[i].name!r} displaced"
                     break
-                if step > n_traj:
+                if step > n_traj and over_time == 0.0:
                     vel = vbuf[rows, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
                     calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
                     calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
                     if calm.all():
-                        calm_run += c
+                        calm_time += c * dt
                     else:
-                        calm_run = c - 1 - int(np.nonzero(~calm)[0][-1])
-                    if calm_run >= self._window_steps:
+                        calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * dt
+                    if calm_time >= opt.settle_window - 1e-9:
                         settled = True
                         break
-            elif step >= n_traj + self._window_steps:
+            elif step >= n_traj and time_at(step) - time_at(n_traj) >= opt.settle_window - 1e-9:
                 break
         steps_done = step - first
         if failure is None and not settled:
-            failure, detail = "unsettled", f"objects still moving {opt.settle_cap:.1f} s after the edge"
+            vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
+            lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
+            moving = [f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)" for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]]
+            failure, detail = "unsettled", f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}"
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
         quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
+        m.opt.timestep = self._dt
         st = self.stats
         st.rollouts += 1
         st.physics_steps += steps_done
         st.skipped_steps += first
+        st.settle_steps += max(step - max(n_traj, first), 0)
+        st.settle_time += max(time_at(step) - time_at(max(n_traj, first)), 0.0)
         st.max_free_deviation = max(st.max_free_deviation, free_dev)
+        st.max_peak_force = max(st.max_peak_force, peak_force)
         if free_dev > opt.free_deviation and not self._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path
             self._warned_free = True
             warnings.warn(f"free-arm deviation {free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
                           f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=2)
+        displaced = out_tol & moved
+        if failure is None and transient and n_obj:
+            # A forgiven transient deflected the arm beyond the bound the certain labels assume: an object the
+            # commanded sweep passes through that is still within tolerance and was not displaced means the
+            # arm was pushed around it, i.e. stopped on its path (keeps certain_direct sound).
+            dp = ((ps - p0) ** 2).sum(-1)
+            dq = np.abs((qs * q0).sum(-1))
+            within = (dp <= pt2) & (dq >= self._cos_rot_tol)
+            missed = self.certain_direct(ed.key) & int(sum(1 << int(i) for i in np.nonzero(within & ~displaced)[0]))
+            if missed:
+                names = [self.scene.objects[i].name for i in range(n_obj) if missed >> i & 1]
+                failure, detail = "blocked", f"arm deflected past {', '.join(names)} (its commanded sweep passes through)"
         if failure is None and not start_overlap:  # an overlap the edge starts in is not the contact model's doing
             st.max_penetration = max(st.max_penetration, penetration)
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
             st.simulation_time += time.perf_counter() - t_start
             st.simulation_cpu_time += time.process_time() - c_start
-            return Transition(None, 0, 0, failure, True, detail)
+            return Transition(None, 0, 0, failure, True, detail, peak_force)
         # snap: objects that ended (almost) where the edge started keep their exact pose
         dps = ((pos_end - ps) ** 2).sum(-1)
         dqs = np.abs((quat_end * qs).sum(-1))
@@ -600,9 +688,8 @@ class MujocoTransitionModel:
             pos_end[keep] = ps[keep]
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
-        displaced = out_tol & moved
         direct = int(sum(1 << int(i) for i in np.nonzero(displaced & touched)[0]))
         cascade = int(sum(1 << int(i) for i in np.nonzero(displaced & ~touched)[0]))
         st.simulation_time += time.perf_counter() - t_start
         st.simulation_cpu_time += time.process_time() - c_start
-        return Transition(x_new, direct, cascade, None, True)
+        return Transition(x_new, direct, cascade, None, True, "", peak_force)

@@ -12,7 +12,11 @@ Semantics (DESIGN.md, "Rollout of an edge"):
 - ``direct`` (A_e) = displaced objects that touched a robot geom during the edge,
   ``cascade`` (B_e) = the other displaced objects; the two are disjoint;
 - a failed transition has ``failure`` set to a short reason ("blocked", "never_disturb",
-  "left_workspace", "fell_off_support", "unsettled") and no successor.
+  "left_workspace", "fell_off_support", "unsettled") and no successor; "blocked" = the arm
+  stayed off its commanded path (not an impact transient) or, with a force limit set, pushed
+  harder than the limit;
+- ``peak_force`` is the largest robot-object contact force of the rollout, recorded for every
+  simulated edge (failed or not), so an evaluation can judge a plan at any force limit.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ class Transition:
     failure: str | None = None
     simulated: bool = True  # False when the contact-free shortcut answered without physics
     detail: str = ""  # human-readable context for a failure (which object, how far)
+    peak_force: float = 0.0  # N, largest robot-object contact force during the rollout (0 without physics)
 
     @property
     def ok(self) -> bool:

@@ -148,7 +148,7 @@ def test_creeping_6mm_per_edge_is_displaced_on_the_second_edge():
     probe = MujocoTransitionModel(sc, line_configs([-0.15]))
     # TCP y at first contact: the hand moves along y, so the gap shrinks 1:1 with the TCP's y
     y_touch = -0.15 + gap_to(probe, probe.vertex_configs[0], 0, x0)
-    V = line_configs([-0.15, y_touch + 0.008, y_touch + 0.016])  # ~2 mm of each 8 mm go into contact compliance
+    V = line_configs([-0.15, y_touch + 0.0095, y_touch + 0.019])  # ~3 mm of each 9.5 mm go into contact compliance
     tm = MujocoTransitionModel(sc, V)
     tr1 = tm.simulate(x0, (0, 1))
     assert tr1.ok and tr1.displaced == 0, tr1
@@ -162,7 +162,8 @@ def test_creeping_6mm_per_edge_is_displaced_on_the_second_edge():
 
 
 def test_already_displaced_object_lying_still_is_not_reported_again():
-    sc = box_and_glass()
+    # a flat book slides where a tall box pushed low tips onto the hand (and falls back when it retreats)
+    sc = scene_of([make_object("book", category("book"), X_LINE, -0.06), make_object("can", category("soda can"), X_LINE, 0.03)])
     tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09, -0.2]), RolloutOptions(shortcut=False))
     tr = tm.simulate(sc.arrangement(), (0, 1))
     assert tr.displaced == 0b11
@@ -304,3 +305,70 @@ def test_shortcut_answer_only_when_the_shortcut_is_on_and_the_edge_is_free():
     assert fast.shortcut_answer(x0, (1, 2)) is None  # contact: only physics can answer
     assert full.shortcut_answer(x0, (0, 1)) is None  # shortcut disabled
     assert fast.stats.rollouts == 0
+
+
+def heavy_box_scene(mass: float) -> Scene:
+    box = make_object("box", category("cardboard box"), X_LINE, 0.0)
+    box.mass = mass
+    return scene_of([box])
+
+
+def test_impact_transient_is_not_blocked_a_stopped_arm_is():
+    V = line_configs([-0.3, 0.05])  # 35 cm at full speed into the box
+    instant = RolloutOptions(blocked_duration=1e-6, blocked_peak=0.02)  # the old criterion: any 2 cm sample
+    sc = heavy_box_scene(2.5)  # the hit deflects the arm beyond 2 cm for about 80 ms, then the arm pushes it
+    tr = MujocoTransitionModel(sc, V).simulate(sc.arrangement(), (0, 1))
+    assert tr.ok and tr.direct == 0b1, tr.detail
+    assert MujocoTransitionModel(sc, V, instant).simulate(sc.arrangement(), (0, 1)).failure == "blocked"
+    sc = heavy_box_scene(20.0)  # the arm cannot move it: deflected for good
+    tr = MujocoTransitionModel(sc, V).simulate(sc.arrangement(), (0, 1))
+    assert tr.failure == "blocked" and "deviation" in tr.detail
+
+
+def test_peak_contact_force_recorded_and_force_limit_blocks():
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09, -0.2])
+    x0 = sc.arrangement()
+    tm = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False))
+    push = tm.simulate(x0, (0, 1))
+    assert push.ok and 1.0 < push.peak_force < 500.0  # a box of 0.15 kg pushed at speed: tens of newtons
+    free = tm.simulate(x0, (2, 0))  # ends 6 cm short of the box: no contact
+    assert free.ok and free.peak_force == 0.0
+    assert tm.stats.max_peak_force == push.peak_force
+    limited = MujocoTransitionModel(sc, V, RolloutOptions(force_limit=0.5 * push.peak_force)).simulate(x0, (0, 1))
+    assert limited.failure == "blocked" and "contact force" in limited.detail and "'box'" in limited.detail
+    assert limited.peak_force > 0.5 * push.peak_force
+    loose = MujocoTransitionModel(sc, V, RolloutOptions(force_limit=2.0 * push.peak_force)).simulate(x0, (0, 1))
+    assert (loose.direct, loose.cascade, loose.failure, loose.peak_force) == (push.direct, push.cascade, None, push.peak_force)
+    with MujocoTransitionModel(sc, V, RolloutOptions(workers=2, shortcut=False)) as par:
+        batch = par.simulate_batch([(x0, (0, 1)), (x0, (2, 0)), (x0, (2, 1))])
+        assert par.stats.max_peak_force == max(t.peak_force for t in batch)
+    assert batch[0].peak_force == push.peak_force and batch[1].peak_force == 0.0 and batch[2].peak_force > 1.0
+    with pytest.raises(RolloutError, match="force_limit"):
+        RolloutOptions(force_limit=0.0).validate()
+
+
+def test_cap_is_a_safety_net_that_names_the_moving_objects():
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09])
+    x0 = sc.arrangement()
+    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.02)).simulate(x0, (0, 1))
+    assert tr.failure == "unsettled" and "glass" in tr.detail and "mm/s" in tr.detail, tr.detail
+    assert RolloutOptions().settle_cap >= 20.0
+    with pytest.raises(RolloutError, match="blocked_peak"):
+        RolloutOptions(blocked_peak=0.01).validate()
+    with pytest.raises(RolloutError, match="settle_timestep"):
+        RolloutOptions(settle_timestep=-1.0).validate()
+
+
+def test_toppled_bottle_rolls_to_rest_before_the_cap():
+    """A tall bottle knocked over by the hand lies still within seconds: the rollout is not 'unsettled'."""
+    bottle = make_object("bottle", category("glass bottle"), X_LINE, 0.0)
+    sc = scene_of([bottle])
+    V = line_configs([-0.15, 0.08], z=0.15)  # the hand sweeps through the bottle at 15 cm height
+    tm = MujocoTransitionModel(sc, V)
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.ok and tr.direct == 0b1, tr.detail
+    _, rot = tr.arrangement.deviation(sc.arrangement())
+    assert rot[0] > np.radians(60)  # it toppled
+    assert tm.stats.settle_time < 5.0

@@ -1,0 +1,258 @@
+"""Transition-model fidelity benchmark: verdict stability, rollouts ending at the cap, settling cost.
+
+    python -m experiments.bench_transition [--instances 0-3] [--edges 200] [--perturb 5] [--smoke]
+                                           [--physics new|old] [--cache-dir DIR]
+
+1. Real searches: the planner's default search on benchmark instances of both families
+   (:mod:`experiments.instances`); every physics rollout the search runs is recorded as a query
+   (start arrangement, edge) with its verdict. Per search: planning time, rollouts, rollouts that
+   ended at the settle cap ("unsettled"), simulated settle time.
+2. Verdict stability: ``--edges`` queries drawn evenly from the recorded ones are re-simulated in
+   ``--perturb`` perturbed copies of their scene: every object shifted horizontally by up to
+   ``--shift`` (m) and turned about the vertical by up to ``--turn`` (deg), the same rigid nudge
+   applied to the episode start X0 and to the query's arrangement, so a nudge of the scene and not a
+   displacement. An edge is stable when (direct set, cascade set, failure) is the same in the
+   unperturbed and every perturbed rollout. Reported with the free-prefix skip on and off.
+3. Settle-phase options on the same queries: seconds per rollout and agreement with the default,
+   for the settle step (``RolloutOptions.settle_timestep``) and MuJoCo island sleeping
+   (``PhysicsOptions.sleep``).
+
+``--physics old`` runs everything with the transition model's previous settings (soft pyramidal
+cones, one rolling resistance for all, 3 s settle cap, blocked at the first 2 cm sample) as a
+baseline on the same code. ``--smoke`` is a seconds-long run of every stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from casco_robot.scene import Arrangement
+
+
+def old_settings():
+    """The transition model's settings before issue 16 (the baseline of ``--physics old``)."""
+    from casco_robot.world import PhysicsOptions
+    from planning.rollout import RolloutOptions
+
+    phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
+    return RolloutOptions(settle_cap=3.0, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
+
+
+def record_rollouts(model) -> list:
+    """Wrap ``model._rollout`` so that every physics rollout appends (arrangement, edge, transition)."""
+    log = []
+    inner = model._rollout
+
+    def recording(x, ed):
+        tr = inner(x, ed)
+        log.append((x, ed.key, tr))
+        return tr
+
+    model._rollout = recording
+    return log
+
+
+def nudge(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
+    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical through its origin."""
+    c, s = np.cos(turn / 2), np.sin(turn / 2)
+    q = x.quaternions
+    # yaw(turn) * q, Hamilton product with (c, 0, 0, s)
+    w, a, b, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)
+    p = x.positions.copy()
+    p[:, :2] += shift
+    return Arrangement(p, out)
+
+
+def run_searches(families, instances, rollout_opts, cache_dir, log=print):
+    """Plan every instance with the planner's default search; returns per-search rows and the recorded queries."""
+    from experiments.instances import benchmark_instance
+    from planning.planner import Planner, PlannerOptions
+    from risk.levels import RiskWeights
+
+    weights = RiskWeights()
+    rows, episodes = [], []
+    for family in families:
+        for i in instances:
+            scene = benchmark_instance(family, i)
+            risks = np.array([weights[o.risk_level] for o in scene.objects])
+            with Planner(scene, risks, PlannerOptions(rollout=rollout_opts, cache_dir=cache_dir)) as planner:
+                rec = record_rollouts(planner.model)
+                t = time.perf_counter()
+                res = planner.plan()
+                wall = time.perf_counter() - t
+                st = planner.model.stats
+                row = dict(name=f"{family}-{i}", family=family, status=res.search.status, cost=res.search.cost, time_s=wall,
+                           rollouts=st.rollouts, capped=st.failures.get("unsettled", 0), failures=dict(st.failures),
+                           settle_s=st.settle_time, sim_s=st.simulation_time, peak_force=st.max_peak_force)
+                rows.append(row)
+                episodes.append((scene, planner.roadmap.configs, rec))
+                log(f"  {row['name']:<12} {row['status']:<8} cost {row['cost']:<6} {wall:7.2f} s  rollouts {row['rollouts']:3d}  "
+                    f"at cap {row['capped']:2d}  settle {st.settle_time:6.1f} s simulated  failures {row['failures']}", flush=True)
+    return rows, episodes
+
+
+def pick_queries(episodes, n: int, seed: int = 0):
+    """``n`` recorded queries spread evenly over the episodes (as many from each as it has, round robin)."""
+    rng = np.random.default_rng(seed)
+    pools = [list(rng.permutation(len(rec))) for _, _, rec in episodes]
+    out = []
+    while len(out) < n and any(pools):
+        for k, pool in enumerate(pools):
+            if pool and len(out) < n:
+                out.append((k, int(pool.pop())))
+    return out
+
+
+def verdict(tr) -> tuple:
+    return (tr.direct, tr.cascade, tr.failure)
+
+
+def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1):
+    """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes."""
+    from planning.rollout import MujocoTransitionModel
+
+    rng = np.random.default_rng(seed)
+    by_ep: dict[int, list[int]] = {}
+    for k, j in picks:
+        by_ep.setdefault(k, []).append(j)
+    results: dict[tuple[int, int], list[tuple]] = {}
+    steps = 0
+    for k, js in by_ep.items():
+        scene, V, rec = episodes[k]
+        x0 = scene.arrangement()
+        n = len(scene.objects)
+        base = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0)
+        for j in js:
+            x, e, _ = rec[j]
+            results[(k, j)] = [verdict(base.simulate(x, e))]
+        steps += base.stats.physics_steps
+        base.close()
+        for _ in range(perturb):
+            r = shift * np.sqrt(rng.uniform(0, 1, n))  # uniform over the disk of radius shift
+            ang = rng.uniform(0, 2 * np.pi, n)
+            dxy = np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1)
+            dth = np.radians(rng.uniform(-turn_deg, turn_deg, n))
+            x0p = nudge(x0, dxy, dth)
+            model = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0p)
+            for j in js:
+                x, e, _ = rec[j]
+                results[(k, j)].append(verdict(model.simulate(nudge(x, dxy, dth), e)))
+            steps += model.stats.physics_steps
+            model.close()
+    return results, steps
+
+
+def settle_options(episodes, picks, opts, variants):
+    """Seconds per rollout and agreement with ``opts`` for each (name, options) variant, same queries."""
+    from planning.rollout import MujocoTransitionModel
+
+    out = {}
+    ref = None
+    for name, o in [("default", opts)] + variants:
+        verdicts, wall, steps, settle = [], 0.0, 0, 0.0
+        for k in sorted({k for k, _ in picks}):
+            scene, V, rec = episodes[k]
+            model = MujocoTransitionModel(scene, V, replace(o, shortcut=False, workers=1), start_arrangement=scene.arrangement())
+            for kk, j in picks:
+                if kk == k:
+                    x, e, _ = rec[j]
+                    model._trajectory(model._edge(e))  # edge preparation outside the timing
+                    t = time.perf_counter()
+                    verdicts.append(verdict(model.simulate(x, e)))
+                    wall += time.perf_counter() - t
+            steps += model.stats.physics_steps
+            settle += model.stats.settle_time
+            model.close()
+        if ref is None:
+            ref = verdicts
+        same = sum(a == b for a, b in zip(ref, verdicts))
+        out[name] = dict(ms=1e3 * wall / max(len(verdicts), 1), steps=steps / max(len(verdicts), 1), same=same, n=len(verdicts),
+                         settle=settle / max(len(verdicts), 1))
+    return out
+
+
+def parse_range(text: str) -> list[int]:
+    if "-" in text:
+        lo, hi = (int(t) for t in text.split("-"))
+        return list(range(lo, hi + 1))
+    return [int(t) for t in text.split(",") if t.strip()]
+
+
+def main(argv=None) -> int:
+    from casco_robot.world import PhysicsOptions
+    from planning.rollout import RolloutOptions
+
+    ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
+    ap.add_argument("--families", default="tabletop,shelf")
+    ap.add_argument("--instances", default="0-3", help="benchmark instance indices per family: 'a-b' or a comma list")
+    ap.add_argument("--edges", type=int, default=200, help="recorded queries to perturb")
+    ap.add_argument("--perturb", type=int, default=5, help="nudged copies of the scene per query")
+    ap.add_argument("--shift", type=float, default=0.001, help="largest horizontal shift per object (m)")
+    ap.add_argument("--turn", type=float, default=1.0, help="largest turn about the vertical per object (deg)")
+    ap.add_argument("--physics", choices=("new", "old"), default="new", help="old: the settings before issue 16 (baseline)")
+    ap.add_argument("--no-options", action="store_true", help="skip the settle-phase option comparison")
+    ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
+    ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
+    args = ap.parse_args(argv)
+    if args.smoke:
+        args.instances, args.edges, args.perturb = "0", 6, 2
+    families = [f.strip() for f in args.families.split(",") if f.strip()]
+    opts = old_settings() if args.physics == "old" else RolloutOptions()
+    print(f"physics: {args.physics}; machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}", flush=True)
+
+    print("\n== searches (planner default) ==", flush=True)
+    rows, episodes = run_searches(families, parse_range(args.instances), opts, args.cache_dir)
+    for fam in families:
+        rs = [r for r in rows if r["family"] == fam]
+        if rs:
+            print(f"{fam}: median planning time {statistics.median(r['time_s'] for r in rs):.2f} s, rollouts at the cap per search "
+                  f"{[r['capped'] for r in rs]}, median rollouts {statistics.median(r['rollouts'] for r in rs):.0f}, "
+                  f"peak contact force per search {[round(r['peak_force']) for r in rs]} N", flush=True)
+    recorded = sum(len(rec) for _, _, rec in episodes)
+    picks = pick_queries(episodes, args.edges)
+    fam_of = {k: episodes[k][0].name for k in range(len(episodes))}
+    print(f"\n== verdict stability: {len(picks)} of {recorded} recorded rollouts, {args.perturb} nudges "
+          f"(<= {args.shift * 1e3:.1f} mm, <= {args.turn:.1f} deg per object) ==", flush=True)
+    for skip in (True, False):
+        o = replace(opts, skip_free_prefix=skip)
+        t = time.perf_counter()
+        res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn)
+        stable = {key: len(set(v)) == 1 for key, v in res.items()}
+        per_fam = {}
+        for (k, j), ok in stable.items():
+            fam = rows[k]["family"]
+            a, b = per_fam.get(fam, (0, 0))
+            per_fam[fam] = (a + ok, b + 1)
+        n_ok = sum(stable.values())
+        fails = sum(v[0][2] is not None for v in res.values())
+        print(f"free-prefix skip {'on ' if skip else 'off'}: stable {n_ok}/{len(stable)} = {n_ok / max(len(stable), 1):.1%} "
+              f"({', '.join(f'{f} {a}/{b}' for f, (a, b) in per_fam.items())}); unperturbed failures {fails}; "
+              f"{time.perf_counter() - t:.0f} s", flush=True)
+        flips = {}
+        for key, v in res.items():
+            if len(set(v)) > 1:
+                kinds = "failure" if len({x[2] for x in v}) > 1 else "sets"
+                flips[kinds] = flips.get(kinds, 0) + 1
+        if flips:
+            print(f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}", flush=True)
+    if not args.no_options:
+        print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
+        variants = [("settle step 4 ms", replace(opts, settle_timestep=0.004)),
+                    ("settle step 8 ms", replace(opts, settle_timestep=0.008)),
+                    ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True)))]
+        table = settle_options(episodes, picks, opts, variants)
+        for name, r in table.items():
+            print(f"{name:<18} {r['ms']:7.1f} ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
+                  f"same verdict as default {r['same']}/{r['n']}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
