@@ -41,7 +41,7 @@ def old_settings():
     from planning.rollout import RolloutOptions
 
     phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
-    return RolloutOptions(settle_cap=3.0, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
+    return RolloutOptions(settle_cap=3.0, settle_timestep=None, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
 
 
 def record_rollouts(model) -> list:

@@ -15,7 +15,14 @@ Metrics (all over the realized rollouts):
   moved only through other objects);
 - ``displacement_m``: sum over objects of the straight-line distance between the object's
   origin at the end of the replay and at the start (m). It is an end-state measure: an
-  object pushed away and back counts little, which is why the displaced *set* is reported too.
+  object pushed away and back counts little, which is why the displaced *set* is reported too;
+- ``peak_force_n``: the largest robot-object contact force (N) over the replayed edges
+  (``edge_peak_forces`` per edge, the failed edge included).
+
+Force-based blocked criterion: a replay with ``RolloutOptions.force_limit = F`` runs the same
+physics as one without until the first step whose contact force exceeds F, where it fails. So
+``success_at(F)`` = success without a limit and ``peak_force_n <= F``, exactly, from one replay:
+the evaluation reports success at the deviation criterion alone and at any force setting.
 
 On a failure the metrics cover the edges replayed up to and including the failed one's
 predecessors; ``success`` is False and ``failure`` names the reason.
@@ -46,6 +53,8 @@ class ReplayResult:
     displacement_m: float
     replay_time_s: float
     final_positions: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
+    peak_force_n: float = 0.0  # largest robot-object contact force over the replayed edges (N)
+    edge_peak_forces: list = field(default_factory=list)  # per replayed edge, the failed one included (N)
 
     @property
     def displaced(self) -> int:
@@ -58,6 +67,10 @@ class ReplayResult:
     @property
     def cascade_count(self) -> int:
         return len(bits(self.cascade))
+
+    def success_at(self, force_limit: float | None) -> bool:
+        """Success had the replay run with ``RolloutOptions.force_limit = force_limit`` (None = no force criterion)."""
+        return self.success and (force_limit is None or self.peak_force_n <= force_limit)
 
 
 def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks: np.ndarray, goals: list[int] | None = None,
@@ -79,8 +92,10 @@ def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks
         direct = cascade = 0
         failure = None
         done = 0
+        forces = []
         for u, v in zip(path[:-1], path[1:]):
             t = model.simulate(x, (int(u), int(v)))
+            forces.append(float(t.peak_force))
             if not t.ok:
                 failure = t.failure
                 break
@@ -96,4 +111,5 @@ def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks
     displaced = direct | cascade
     risk = float(sum(risks[i] for i in bits(displaced)))
     disp = float(np.linalg.norm(x.positions - x0.positions, axis=1).sum())
-    return ReplayResult(failure is None, failure, done, direct, cascade, risk, disp, time.perf_counter() - t0, x.positions.copy())
+    return ReplayResult(failure is None, failure, done, direct, cascade, risk, disp, time.perf_counter() - t0, x.positions.copy(),
+                        max(forces, default=0.0), forces)

@@ -108,6 +108,44 @@ def table_i(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+FORCE_LIMITS = (100.0,)  # N: force-based blocked settings the report evaluates besides the deviation criterion
+
+
+def success_at(r: dict, force_limit: float | None) -> bool | None:
+    """A record's success had its replay used ``RolloutOptions.force_limit`` (exact: see experiments.replay);
+    None when the record has no peak force (written before forces were recorded)."""
+    if force_limit is None:
+        return bool(r["success"])
+    if r.get("peak_force_n") is None:
+        return None
+    return bool(r["success"]) and r["peak_force_n"] <= force_limit
+
+
+def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> str:
+    """Success under the deviation criterion alone (2 cm sustained) and with each force-based blocked
+    setting, with the peak robot-object contact force of the successful replays."""
+    limits = list(limits)
+    head = "| family | method | success (deviation) | " + " | ".join(f"success at {f:.0f} N" for f in limits) + " | median peak force (N) | max peak force (N) |"
+    lines = [head, "|" + "---|" * (5 + len(limits))]
+    by = defaultdict(list)
+    for r in records:
+        by[(r["family"], r["method"])].append(r)
+    for fam in sorted({r["family"] for r in records}):
+        for m in _methods(records):
+            rs = by.get((fam, m), [])
+            if not rs:
+                continue
+            ok = [r for r in rs if r["success"]]
+            cells = []
+            for f in limits:
+                got = [success_at(r, f) for r in rs]
+                cells.append("–" if any(g is None for g in got) else f"{sum(got)}/{len(rs)}")
+            forces = [r["peak_force_n"] for r in ok if r.get("peak_force_n") is not None]
+            lines.append(f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | " + " | ".join(cells)
+                         + f" | {_fmt(_median(forces), 0)} | {_fmt(max(forces), 0) if forces else '–'} |")
+    return "\n".join(lines)
+
+
 def _paired(records, fam, a, b, key):
     idx = {(r["instance"], r["method"]): r for r in records if r["family"] == fam}
     diffs = []
@@ -277,6 +315,10 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
         header,
         "## Table I: realized outcomes (medians over successful runs)",
         table_i(records),
+        "\n## Success by blocked criterion",
+        "Deviation: blocked = a robot point off its commanded place by more than 2 cm for 0.2 s (or 6 cm at once). "
+        "At F N: additionally blocked when a robot-object contact force exceeds F (the Franka's reflex).\n",
+        table_force(records),
         f"\n## Table II: paired mean differences against {METHOD_NAMES[REFERENCE]}",
         "Positive = the method displaced more (risk, objects, metres) than CaSCo on the same instance.\n",
         table_ii(records),

@@ -157,7 +157,8 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
                      shortcuts=int(res.shortcuts), path=[int(v) for v in res.path], path_edges=max(0, len(res.path) - 1), edges_replayed=rep.edges_replayed,
                      displaced=[int(i) for i in range(len(scene.objects)) if rep.displaced >> i & 1],
                      direct=[int(i) for i in range(len(scene.objects)) if rep.direct >> i & 1],
-                     setup_time_s=setup, replay_time_s=rep.replay_time_s, done=True)
+                     setup_time_s=setup, replay_time_s=rep.replay_time_s, done=True,
+                     peak_force_n=rep.peak_force_n, edge_peak_forces=rep.edge_peak_forces)
             if res.search is not None:
                 r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
             _append(out_path, r)

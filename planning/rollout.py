@@ -92,8 +92,11 @@ class RolloutOptions:
     # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
     # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
     settle_cap: float = 20.0
-    # Coarser physics step once the arm has stopped (settle phase); None = the physics timestep.
-    settle_timestep: float | None = None
+    # Physics step once the arm has stopped (settle phase, from 50 ms after the edge's end); None = the
+    # physics timestep. 4 ms cuts a rollout's CPU time by about 28 % with the same verdict on 53 of 54
+    # search rollouts (docs/transition.md); the held arm and resting objects stay stable at that step.
+    settle_timestep: float | None = 0.004
+    settle_noslip_iterations: int = 0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
@@ -217,9 +220,11 @@ class MujocoTransitionModel:
 
         opt = self.options
         self._dt = float(m.opt.timestep)
+        self._noslip = int(m.opt.noslip_iterations)
         # settle phase: from ``_switch_steps`` after the edge's end the step may be coarser (settle_timestep)
         self._settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else self._dt
-        self._switch_steps = int(round(0.05 / self._dt)) if opt.settle_timestep is not None else 0  # the arm stops within 50 ms
+        self._settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
+        self._switch_steps = int(round(0.05 / self._dt)) if self._settle_phase else 0  # the arm stops within 50 ms
         self._cap_steps = self._switch_steps + int(round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt))
         c = opt.check_interval
         self._qbuf = np.zeros((c, m.nq))
@@ -480,7 +485,8 @@ class MujocoTransitionModel:
         t_start = time.perf_counter()
         c_start = time.process_time()
         n_obj = self._n_obj
-        m.opt.timestep = self._dt  # a previous rollout may have left the settle step
+        m.opt.timestep = self._dt  # a previous rollout may have left the settle phase's settings
+        m.opt.noslip_iterations = self._noslip
         mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
         d.qpos[:7] = q_u
@@ -514,7 +520,7 @@ class MujocoTransitionModel:
             self._trajectory(ed)
         ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
         n_traj = len(ctrl_seq)
-        switch = n_traj + self._switch_steps if opt.settle_timestep is not None else -1
+        switch = n_traj + self._switch_steps if self._settle_phase else -1
         total = n_traj + self._cap_steps
         step = first = self._free_prefix_steps(x, ed)
         if first:  # the arm starts on its reference state at the end of the free prefix
@@ -536,6 +542,7 @@ class MujocoTransitionModel:
         while step < total:
             if step == switch:  # the arm has stopped: the settle phase may take a coarser step
                 m.opt.timestep = dt = self._settle_dt
+                m.opt.noslip_iterations = opt.settle_noslip_iterations
             c = min(chunk, total - step, switch - step if step < switch else chunk)
             s0 = step
             first_touch = -1
@@ -646,6 +653,7 @@ class MujocoTransitionModel:
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
         quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
         m.opt.timestep = self._dt
+        m.opt.noslip_iterations = self._noslip
         st = self.stats
         st.rollouts += 1
         st.physics_steps += steps_done

@@ -15,7 +15,7 @@ from planning.transition import bits
 
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory):
-    scene = shelf_instance(1)
+    scene = shelf_instance(2)  # its CaSCo path cascades into objects of nonzero risk that the static labels miss
     risks = scene_risks(scene)
     planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=200, n_routes=4, workers=1), cache_dir=str(tmp_path_factory.mktemp("cache"))))
     res = run_method(planner, "casco_fast", SearchOptions(time_budget_s=60))
@@ -62,3 +62,19 @@ def test_empty_path_is_a_failure(episode):
     scene, risks, planner, _ = episode
     rep = replay_path(scene, planner.roadmap.configs, [], risks)
     assert not rep.success and rep.failure == "no path" and rep.realized_risk == 0.0
+
+
+def test_replay_records_peak_forces_and_success_at_a_force_limit_is_exact(episode):
+    """success_at(F) from one unlimited replay equals a replay run with force_limit F, below and above the peak."""
+    from planning.rollout import RolloutOptions
+
+    scene, risks, planner, res = episode
+    goals = list(planner.roadmap.goals)
+    rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=goals)
+    assert rep.success and len(rep.edge_peak_forces) == rep.edges_replayed
+    assert rep.peak_force_n == max(rep.edge_peak_forces) > 0.0  # CaSCo's path pushes something on this shelf
+    for f in (0.5 * rep.peak_force_n, 1.01 * rep.peak_force_n):
+        limited = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=goals, options=RolloutOptions(force_limit=f))
+        assert limited.success == rep.success_at(f)
+        if not limited.success:
+            assert limited.failure == "blocked"

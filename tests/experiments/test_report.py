@@ -37,3 +37,14 @@ def test_scenario_categories_carry_the_label_tables_levels():
     table = LabelTable.load()
     for c in CATEGORIES:
         assert int(table.match(c.label).category.level) == c.risk_level, c.label
+
+
+def test_force_table_counts_success_at_the_limit_and_marks_old_records():
+    from experiments.report import success_at, table_force
+
+    recs = [dict(_rec(0, "casco_fast", 1), peak_force_n=40.0), dict(_rec(1, "casco_fast", 2), peak_force_n=130.0),
+            dict(_rec(2, "casco_fast", 2, success=False), peak_force_n=10.0), _rec(0, "shortest_soft", 5)]
+    t = table_force(recs, limits=(100.0,))
+    assert "| tabletop | CaSCo-fast (certain bound) | 2/3 | 1/3 | 85 | 130 |" in t, t  # median over the 2 successes
+    assert "| tabletop | Shortest Soft | 1/1 | – |" in t  # no force recorded: not guessed
+    assert success_at(recs[1], None) and not success_at(recs[1], 100.0) and success_at(recs[3], 100.0) is None
