@@ -13,9 +13,10 @@
    applied to the episode start X0 and to the query's arrangement, so a nudge of the scene and not a
    displacement. An edge is stable when (direct set, cascade set, failure) is the same in the
    unperturbed and every perturbed rollout. Reported with the free-prefix skip on and off.
-3. Settle-phase options on the same queries: seconds per rollout and agreement with the default,
-   for the settle step (``RolloutOptions.settle_timestep``) and MuJoCo island sleeping
-   (``PhysicsOptions.sleep``).
+3. Settle-phase options on the same queries: CPU ms per rollout and agreement with the default,
+   for the settle step (``RolloutOptions.settle_timestep``), noslip iterations in the settle phase
+   and MuJoCo island sleeping (``PhysicsOptions.sleep``). CPU time, not wall time: the figures
+   hold on a shared machine.
 
 ``--physics old`` runs everything with the transition model's previous settings (soft pyramidal
 cones, one rolling resistance for all, 3 s settle cap, blocked at the first 2 cm sample) as a
@@ -84,16 +85,16 @@ def run_searches(families, instances, rollout_opts, cache_dir, log=print):
             risks = np.array([weights[o.risk_level] for o in scene.objects])
             with Planner(scene, risks, PlannerOptions(rollout=rollout_opts, cache_dir=cache_dir)) as planner:
                 rec = record_rollouts(planner.model)
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 res = planner.plan()
-                wall = time.perf_counter() - t
+                wall, cpu = time.perf_counter() - t, time.process_time() - c
                 st = planner.model.stats
-                row = dict(name=f"{family}-{i}", family=family, status=res.search.status, cost=res.search.cost, time_s=wall,
+                row = dict(name=f"{family}-{i}", family=family, status=res.search.status, cost=res.search.cost, time_s=wall, cpu_s=cpu,
                            rollouts=st.rollouts, capped=st.failures.get("unsettled", 0), failures=dict(st.failures),
                            settle_s=st.settle_time, sim_s=st.simulation_time, peak_force=st.max_peak_force)
                 rows.append(row)
                 episodes.append((scene, planner.roadmap.configs, rec))
-                log(f"  {row['name']:<12} {row['status']:<8} cost {row['cost']:<6} {wall:7.2f} s  rollouts {row['rollouts']:3d}  "
+                log(f"  {row['name']:<12} {row['status']:<8} cost {row['cost']:<6} {wall:7.2f} s wall {cpu:6.2f} s CPU  rollouts {row['rollouts']:3d}  "
                     f"at cap {row['capped']:2d}  settle {st.settle_time:6.1f} s simulated  failures {row['failures']}", flush=True)
     return rows, episodes
 
@@ -164,9 +165,9 @@ def settle_options(episodes, picks, opts, variants):
                 if kk == k:
                     x, e, _ = rec[j]
                     model._trajectory(model._edge(e))  # edge preparation outside the timing
-                    t = time.perf_counter()
+                    t = time.process_time()
                     verdicts.append(verdict(model.simulate(x, e)))
-                    wall += time.perf_counter() - t
+                    wall += time.process_time() - t
             steps += model.stats.physics_steps
             settle += model.stats.settle_time
             model.close()
@@ -212,7 +213,8 @@ def main(argv=None) -> int:
     for fam in families:
         rs = [r for r in rows if r["family"] == fam]
         if rs:
-            print(f"{fam}: median planning time {statistics.median(r['time_s'] for r in rs):.2f} s, rollouts at the cap per search "
+            print(f"{fam}: median planning time {statistics.median(r['time_s'] for r in rs):.2f} s wall, "
+                  f"{statistics.median(r['cpu_s'] for r in rs):.2f} s CPU, rollouts at the cap per search "
                   f"{[r['capped'] for r in rs]}, median rollouts {statistics.median(r['rollouts'] for r in rs):.0f}, "
                   f"peak contact force per search {[round(r['peak_force']) for r in rs]} N", flush=True)
     recorded = sum(len(rec) for _, _, rec in episodes)
@@ -244,12 +246,13 @@ def main(argv=None) -> int:
             print(f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}", flush=True)
     if not args.no_options:
         print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
-        variants = [("settle step 4 ms", replace(opts, settle_timestep=0.004)),
-                    ("settle step 8 ms", replace(opts, settle_timestep=0.008)),
+        variants = [("settle step 2 ms", replace(opts, settle_timestep=None)),
+                    ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
+                    ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
                     ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True)))]
         table = settle_options(episodes, picks, opts, variants)
         for name, r in table.items():
-            print(f"{name:<18} {r['ms']:7.1f} ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
+            print(f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
                   f"same verdict as default {r['same']}/{r['n']}", flush=True)
     return 0
 

@@ -668,10 +668,11 @@ class MujocoTransitionModel:
             warnings.warn(f"free-arm deviation {free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
                           f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=2)
         displaced = out_tol & moved
-        if failure is None and transient and n_obj:
-            # A forgiven transient deflected the arm beyond the bound the certain labels assume: an object the
-            # commanded sweep passes through that is still within tolerance and was not displaced means the
-            # arm was pushed around it, i.e. stopped on its path (keeps certain_direct sound).
+        if failure is None and (transient or penetration > opt.contact_slack) and n_obj:
+            # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
+            # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
+            # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
+            # (keeps certain_direct sound).
             dp = ((ps - p0) ** 2).sum(-1)
             dq = np.abs((qs * q0).sum(-1))
             within = (dp <= pt2) & (dq >= self._cos_rot_tol)
