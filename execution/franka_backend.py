@@ -48,6 +48,9 @@ class FrankaOptions:
     ``check``: the pre-motion check (None = full Panda limits at 1 kHz).
     ``collision_thresholds``: (lower torque 7, upper torque 7, lower force 6, upper force 6)
     passed to ``set_collision_behavior`` at connection, or None to keep the robot's settings.
+    ``force_limit``: how hard the arm may push (N), the same value as the planner's
+    ``RolloutOptions.force_limit``; when set (and ``collision_thresholds`` is None) the thresholds
+    are ``collision_thresholds_for(force_limit)``, so a plan never needs a push the reflexes stop.
     ``final_tolerance``: largest joint error (rad) at the end of a trajectory before the motion
     counts as failed (the arm was held back, for example by an unexpectedly heavy object).
     """
@@ -56,7 +59,24 @@ class FrankaOptions:
     controller: str = "joint_impedance"
     check: TrajectoryCheck | None = None
     collision_thresholds: tuple | None = None
+    force_limit: float | None = None
     final_tolerance: float = 0.02
+
+
+PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # Nm, Franka datasheet
+
+
+def collision_thresholds_for(force_limit: float) -> tuple:
+    """``set_collision_behavior`` thresholds that stop the arm at a contact force of ``force_limit`` N:
+    Cartesian force thresholds = the limit, Cartesian torque thresholds = the limit times 0.1 m (a
+    contact on the hand), joint torque thresholds at the joints' torque limits, so the force criterion
+    (the one the planner checks) is the reflex that decides. Lower (contact) = upper (collision)."""
+    f = float(force_limit)
+    if not f > 0:
+        raise BackendError(f"force_limit must be > 0 N, got {force_limit!r}")
+    torque = list(PANDA_TORQUE_LIMITS)
+    wrench = [f, f, f, 0.1 * f, 0.1 * f, 0.1 * f]
+    return (torque, list(torque), wrench, list(wrench))
 
 
 class FrankaBackend:
@@ -84,8 +104,11 @@ class FrankaBackend:
             self.robot = fr.Robot(address, rt)
         except Exception as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
             raise FrankaUnavailable(f"no Franka robot reachable at address {address!r}: {type(e).__name__}: {e}") from e
-        if o.collision_thresholds is not None:
-            self.robot.set_collision_behavior(*[list(map(float, x)) for x in o.collision_thresholds])
+        thresholds = o.collision_thresholds
+        if thresholds is None and o.force_limit is not None:
+            thresholds = collision_thresholds_for(o.force_limit)
+        if thresholds is not None:
+            self.robot.set_collision_behavior(*[list(map(float, x)) for x in thresholds])
         self.faulted: str | None = None
         self.follow_calls = 0
         self.executed = 0

@@ -35,6 +35,7 @@ class FakeArm:
         self.motions_started = 0
         self.stops = 0
         self.recoveries = 0
+        self.collision_thresholds = None  # what set_collision_behavior was given
 
 
 def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
@@ -105,7 +106,7 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
             self.arm.recoveries += 1
 
         def set_collision_behavior(self, *thresholds):
-            pass
+            self.arm.collision_thresholds = thresholds
 
     mod.RealtimeConfig, mod.ControllerMode, mod.Duration = RealtimeConfig, ControllerMode, Duration
     mod.JointPositions, mod.RobotState, mod.Robot = JointPositions, RobotState, Robot

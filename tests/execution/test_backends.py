@@ -171,3 +171,19 @@ def test_franka_interrupt_mid_stream_stops_the_arm_and_propagates():
     with pytest.raises(KeyboardInterrupt):
         fb.follow(time_edge(q[1], q[2], 0.5))
     assert arm.stops == 1 and "KeyboardInterrupt" in fb.faulted and len(arm.written) == 50
+
+
+def test_franka_collision_thresholds_come_from_the_planners_force_limit():
+    from execution.franka_backend import collision_thresholds_for
+    from planning.rollout import RolloutOptions
+
+    limit = RolloutOptions(force_limit=100.0).force_limit  # one setting for the planner and the robot
+    arm = fake_pylibfranka.FakeArm(vertex_configs()[0])
+    FrankaBackend("robot", FrankaOptions(realtime="ignore", force_limit=limit), module=fake_pylibfranka.make_module({"robot": arm}))
+    lower_tau, upper_tau, lower_f, upper_f = arm.collision_thresholds
+    assert upper_f[:3] == [100.0] * 3 and lower_f[:3] == [100.0] * 3 and upper_tau == [87.0] * 4 + [12.0] * 3
+    arm2 = fake_pylibfranka.FakeArm(vertex_configs()[0])
+    FrankaBackend("robot", FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm2}))
+    assert arm2.collision_thresholds is None  # no limit: the robot keeps its own settings
+    with pytest.raises(BackendError, match="force_limit must be > 0"):
+        collision_thresholds_for(0.0)
