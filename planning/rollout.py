@@ -6,7 +6,10 @@ t_k, so its position targets are the Ruckig-timed edge sample q_d(t_k) plus a fe
 offset (kv qd_d + tau_ID) / kp, tau_ID the arm's inverse dynamics along the reference: the
 actuators' PD then acts about the reference, and the free arm tracks the commanded path within
 0.25 mm (measured; without it, it lags by up to a centimetre at the link tips). After the edge's
-duration the arm holds q_v until every object has settled or the cap is hit.
+duration the arm holds q_v until every object is at rest, however long that takes; the cap
+(``settle_cap``, 20 s) is a safety net. From 50 ms after the edge's end (the arm has stopped) the
+settle phase runs at ``settle_timestep`` (4 ms): the same verdicts at about 28 % less CPU per
+rollout (docs/transition.md, which also has the measurements of noslip and island sleeping).
 
 Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
 that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
@@ -28,18 +31,26 @@ Outcome: ``direct`` = displaced objects with a robot contact at some step of the
 pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step.
 
 Decisions (all thresholds in ``RolloutOptions``):
-- *blocked*: some point of some robot link is farther than ``blocked_deviation`` (default
-  2 cm) from where the commanded configuration puts it. Screened every step with the cheap bound
-  ``R @ |q - q_d|`` (``RobotSweep.deviation_weights``) and confirmed exactly on the link hulls'
-  vertices. So in a transition that does not fail, no robot point is off by more than 2 cm,
-  which is what the certain-displacement shrink needs (``max_deviation``).
+- *blocked*: the arm is really stopped: some point of some robot link stays farther than
+  ``blocked_deviation`` (2 cm) from where the commanded configuration puts it for
+  ``blocked_duration`` (0.2 s), or is ever farther than ``blocked_peak`` (6 cm). An impact
+  transient (a 2.5 kg box hit at full speed: 2.2 cm for 80 ms, then pushed) is not blocked.
+  Screened every step with the cheap bound ``R @ |q - q_d|`` (``RobotSweep.deviation_weights``)
+  and decided exactly on the link hulls' vertices. The certain-displacement shrink still assumes
+  2 cm (``max_deviation``) and ``contact_slack``: a transition whose deviation went beyond 2 cm or
+  whose penetration beyond the slack, and that leaves a certain-labelled object within tolerance
+  undisplaced, is blocked too (the arm was pushed around the object), so the labels stay sound.
+  With ``force_limit`` set, a robot-object contact force above it is blocked as well (the
+  Franka's reflex; the same value sets its collision thresholds). Every rollout reports its peak
+  robot-object contact force (``Transition.peak_force``, from one net-force contact sensor per object).
 - *left_workspace*: an object's origin leaves ``scene.workspace`` at any step.
 - *fell_off_support*: at a check, an object's lowest point lies more than ``fall_drop``
   (default 2 cm) below its lowest point at the episode start. A toppled bottle keeps its lowest
   point on the table, so toppling is a displacement, not a failure; dropping off the table
   (or off another object it stood on) is a failure.
 - *never_disturb*: such an object is displaced on this edge.
-- *unsettled*: some object still moves faster than the settle speeds at the cap.
+- *unsettled*: some object still moves faster than the settle speeds at the safety cap; the
+  detail names the objects and their speeds.
 - *snap*: an object whose final pose is within ``snap_position`` / ``snap_rotation`` of its pose
   at the edge's start keeps that pose exactly, so untouched objects never split states.
 """
