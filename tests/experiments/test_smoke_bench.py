@@ -35,6 +35,7 @@ def _check_report(out, report, families, n_instances):
             assert row, (fam, m)
             assert (int(row.group(1)), int(row.group(2))) == (ok, n_instances)
     assert "Table II" in text and "Table III" in text and "Roadmap sweep" in text
+    assert "Success by blocked criterion" in text and all(r["peak_force_n"] == max(r["edge_peak_forces"], default=0.0) for r in recs)
     assert (report.parent / f"{report.stem}_risk.png").stat().st_size > 1000
     assert (report.parent / f"{report.stem}_effort.png").stat().st_size > 1000
     assert "Total wall time" in text and "no GPU" in text
