@@ -199,6 +199,7 @@ def main(argv=None) -> int:
     ap.add_argument("--turn", type=float, default=1.0, help="largest turn about the vertical per object (deg)")
     ap.add_argument("--physics", choices=("new", "old"), default="new", help="old: the settings before issue 16 (baseline)")
     ap.add_argument("--no-options", action="store_true", help="skip the settle-phase option comparison")
+    ap.add_argument("--skip", choices=("both", "on", "off"), default="both", help="free-prefix skip settings to measure stability with")
     ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
     args = ap.parse_args(argv)
@@ -222,7 +223,7 @@ def main(argv=None) -> int:
     fam_of = {k: episodes[k][0].name for k in range(len(episodes))}
     print(f"\n== verdict stability: {len(picks)} of {recorded} recorded rollouts, {args.perturb} nudges "
           f"(<= {args.shift * 1e3:.1f} mm, <= {args.turn:.1f} deg per object) ==", flush=True)
-    for skip in (True, False):
+    for skip in {"both": (True, False), "on": (True,), "off": (False,)}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
         res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn)
@@ -233,14 +234,17 @@ def main(argv=None) -> int:
             a, b = per_fam.get(fam, (0, 0))
             per_fam[fam] = (a + ok, b + 1)
         n_ok = sum(stable.values())
+        # what the search's cost sees: the displaced set Y = A | B (pay-once risk) and the failure
+        n_y = sum(len({(a | b, f) for a, b, f in v}) == 1 for v in res.values())
         fails = sum(v[0][2] is not None for v in res.values())
         print(f"free-prefix skip {'on ' if skip else 'off'}: stable {n_ok}/{len(stable)} = {n_ok / max(len(stable), 1):.1%} "
-              f"({', '.join(f'{f} {a}/{b}' for f, (a, b) in per_fam.items())}); unperturbed failures {fails}; "
+              f"({', '.join(f'{f} {a}/{b}' for f, (a, b) in per_fam.items())}); stable on (displaced set, failure) {n_y}/{len(stable)} = "
+              f"{n_y / max(len(stable), 1):.1%}; unperturbed failures {fails}; "
               f"{time.perf_counter() - t:.0f} s", flush=True)
         flips = {}
         for key, v in res.items():
             if len(set(v)) > 1:
-                kinds = "failure" if len({x[2] for x in v}) > 1 else "sets"
+                kinds = "failure" if len({x[2] for x in v}) > 1 else "direct set" if len({x[0] for x in v}) > 1 else "cascade set only"
                 flips[kinds] = flips.get(kinds, 0) + 1
         if flips:
             print(f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}", flush=True)
