@@ -2,8 +2,9 @@
 
 For each object the estimator POSTs ``{base_url}/chat/completions`` with the object's color
 crop (a base64 PNG data URL in an ``image_url`` content part) and its label as a hint, and
-asks for the *consequence of disturbing* the object as ``{"level": 0..4, "rationale": "..."}``.
-An answer that is not that JSON, or whose level is out of range, is retried (the model is
+asks for the *consequence of disturbing* the object as ``{"level": 0..4, "rationale": "..."}``,
+requested as structured output with that schema (``ANSWER_SCHEMA``). A text-only model
+(``images=False``) gets the label and the scene context it can use instead of the crop. An answer that is not that JSON, or whose level is out of range, is retried (the model is
 told what was wrong) up to ``max_answer_attempts`` times and then raises VLMAnswerError
 naming the object; a bad answer never silently becomes a default. HTTP 5xx/429 and timeouts
 are retried ``http_retries`` times with exponential backoff, other HTTP errors are not.
@@ -50,6 +51,7 @@ ENV_MODEL = "CASCO_VLM_MODEL"
 ENV_API_KEY = "CASCO_VLM_API_KEY"
 ENV_API_KEY_FALLBACK = "OPENAI_API_KEY"
 ENV_TIMEOUT = "CASCO_VLM_TIMEOUT"
+ENV_IMAGES = "CASCO_VLM_IMAGES"
 
 SYSTEM_PROMPT = """\
 You assess household objects for a robot arm that may push, bump or knock over objects on a \
@@ -74,6 +76,34 @@ PROMPT_VERSION = "casco-risk-prompt-1-" + hashlib.sha256(SYSTEM_PROMPT.encode())
 
 MAX_RATIONALE_CHARS = 400
 _EXCERPT = 300
+
+# The answer's schema, kept to the subset every structured-output server accepts in strict mode
+# (all fields required, no extra fields, no length constraints): the level is an enum, so a
+# constrained decoder cannot produce one out of range.
+ANSWER_SCHEMA = {
+    "type": "object",
+    "properties": {
+        "level": {"type": "integer", "enum": [0, 1, 2, 3, 4]},
+        "rationale": {"type": "string"},
+    },
+    "required": ["level", "rationale"],
+    "additionalProperties": False,
+}
+SCHEMA_NAME = "casco_risk_assessment"
+
+# What the schema needs: JSON framing and a level (~12 tokens) and one short sentence (up to
+# ~40 words, ~60 tokens); the rest is headroom. A model that rambles is cut here instead of at
+# the timeout, and the cut answer is retried with a note that it was too long.
+ANSWER_MAX_TOKENS = 96
+
+# Structured-output forms, most specific first. A server that refuses one gets the next, for
+# the rest of the session: OpenAI, vLLM, Ollama and llama.cpp's server take json_schema;
+# llama-cpp-python's server takes a schema inside json_object; plain json_object only promises
+# JSON; "none" sends no response_format at all.
+RESPONSE_FORMATS = ("json_schema", "json_object_schema", "json_object", "none")
+
+# Scene context for a text-only model: objects whose footprints are closer than this are "nearby".
+NEARBY_M = 0.10
 
 
 class ApiKey:
@@ -128,12 +158,19 @@ class VLMConfig:
     - ``max_answer_attempts``: requests allowed per object for a valid answer (malformed or out-of-range answers are retried).
     - ``http_retries``: extra attempts after HTTP 5xx/429 (and timeouts if ``retry_on_timeout``).
     - ``retry_backoff_s``: first backoff between HTTP retries, doubled each time.
-    - ``json_mode``: send ``response_format: {"type": "json_object"}``. A server that rejects a request
-      with HTTP 400 naming ``response_format``, ``max_tokens`` or ``temperature`` gets it again without
-      that parameter (``max_completion_tokens`` instead of ``max_tokens``), remembered for the session;
-      an unexplained 400 drops json mode once, then is an error.
-    - ``temperature``, ``max_tokens``: sampling controls (0 for reproducibility).
+    - ``response_format``: the first structured-output form asked for, one of ``RESPONSE_FORMATS``:
+      ``json_schema`` (OpenAI strict schema, the default), ``json_object_schema``
+      (``{"type": "json_object", "schema": ...}``, llama-cpp-python), ``json_object`` (JSON, no
+      schema) or ``none``. A server that refuses the form (an HTTP 4xx/5xx naming
+      ``response_format``, ``json_schema``, ``json_object`` or ``schema``) gets the request again with
+      the next form, remembered for the session. A server that rejects a request with HTTP 400 naming
+      ``max_tokens`` or ``temperature`` gets it again without that parameter (``max_completion_tokens``
+      instead of ``max_tokens``); an unexplained 400 drops ``response_format`` once, then is an error.
+    - ``temperature``, ``max_tokens``: sampling controls (0 for reproducibility; ``ANSWER_MAX_TOKENS``,
+      what the answer's schema needs).
     - ``max_image_side``: crops larger than this (pixels) are downscaled before sending.
+    - ``images``: send the crop; False for a text-only model, which gets the label and the scene
+      context it can use (size, mass, height above the floor, nearby objects) instead.
     """
 
     base_url: str
@@ -144,10 +181,11 @@ class VLMConfig:
     http_retries: int = 2
     retry_backoff_s: float = 1.0
     retry_on_timeout: bool = True
-    json_mode: bool = True
+    response_format: str = "json_schema"
     temperature: float = 0.0
-    max_tokens: int = 300
+    max_tokens: int = ANSWER_MAX_TOKENS
     max_image_side: int = 512
+    images: bool = True
 
     def __post_init__(self):
         if isinstance(self.api_key, str):
@@ -171,6 +209,10 @@ class VLMConfig:
             raise ConfigError(f"VLMConfig.max_answer_attempts must be an integer >= 1, got {self.max_answer_attempts!r}")
         if not isinstance(self.http_retries, int) or self.http_retries < 0:
             raise ConfigError(f"VLMConfig.http_retries must be an integer >= 0, got {self.http_retries!r}")
+        if self.response_format not in RESPONSE_FORMATS:
+            raise ConfigError(f"VLMConfig.response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {self.response_format!r}")
+        if not isinstance(self.images, bool):
+            raise ConfigError(f"VLMConfig.images must be true or false, got {self.images!r}")
         if self.retry_backoff_s < 0 or not 0 <= self.temperature <= 2:
             raise ConfigError(f"VLMConfig: retry_backoff_s must be >= 0 and temperature in [0, 2], got {self.retry_backoff_s!r}, {self.temperature!r}")
 
@@ -181,7 +223,8 @@ class VLMConfig:
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> "VLMConfig":
         """Config from the environment (CASCO_VLM_BASE_URL, CASCO_VLM_MODEL, CASCO_VLM_API_KEY or
-        OPENAI_API_KEY, CASCO_VLM_TIMEOUT); keyword overrides that are not None win."""
+        OPENAI_API_KEY, CASCO_VLM_TIMEOUT, CASCO_VLM_IMAGES=0 for a text-only model); keyword
+        overrides that are not None win."""
         env = os.environ if env is None else env
         kw = {k: v for k, v in overrides.items() if v is not None}
         kw.setdefault("base_url", env.get(ENV_BASE_URL, ""))
@@ -194,6 +237,11 @@ class VLMConfig:
                 kw["timeout_s"] = float(env[ENV_TIMEOUT])
             except ValueError:
                 raise ConfigError(f"{ENV_TIMEOUT} must be a number of seconds, got {env[ENV_TIMEOUT]!r}") from None
+        if "images" not in kw and env.get(ENV_IMAGES, "").strip():
+            flag = env[ENV_IMAGES].strip().lower()
+            if flag not in ("0", "1", "true", "false", "yes", "no"):
+                raise ConfigError(f"{ENV_IMAGES} must be 1 or 0 (send crops or not), got {env[ENV_IMAGES]!r}")
+            kw["images"] = flag in ("1", "true", "yes")
         return cls(**kw)
 
 
@@ -275,8 +323,9 @@ class ChatClient:
 
     def __init__(self, config: VLMConfig):
         self.config = config
-        self.json_mode = config.json_mode
+        self.response_format = config.response_format
         self.send_temperature = True
+        self.finish_reason: str | None = None
         self.tokens_param = "max_tokens"
         self.requests = 0
         host = urllib.parse.urlsplit(config.url).hostname
@@ -296,44 +345,72 @@ class ChatClient:
             h["Authorization"] = "Bearer " + self.config.api_key.reveal()
         return h
 
+    def response_format_body(self) -> dict | None:
+        """The ``response_format`` the next request carries (None: the parameter is left out)."""
+        if self.response_format == "json_schema":
+            return {"type": "json_schema", "json_schema": {"name": SCHEMA_NAME, "strict": True, "schema": ANSWER_SCHEMA}}
+        if self.response_format == "json_object_schema":
+            return {"type": "json_object", "schema": ANSWER_SCHEMA}
+        if self.response_format == "json_object":
+            return {"type": "json_object"}
+        return None
+
     def _body(self, messages: list) -> bytes:
         body = {"model": self.config.model, "messages": messages, self.tokens_param: self.config.max_tokens}
         if self.send_temperature:
             body["temperature"] = self.config.temperature
-        if self.json_mode:
-            body["response_format"] = {"type": "json_object"}
+        fmt = self.response_format_body()
+        if fmt is not None:
+            body["response_format"] = fmt
         return json.dumps(body).encode("utf-8")
 
+    def _step_format(self, to: str, status: int, detail: str, object_name: str) -> None:
+        log.warning("VLM endpoint refused response_format %s for '%s' (HTTP %d: %s); asking with %s from now on", self.response_format, object_name, status, detail, to)
+        self.response_format = to
+
+    def _refuses_format(self, status: int, detail: str, object_name: str) -> bool:
+        """Step down the structured-output forms if the error names the one sent; False if it does not."""
+        if self.response_format == "none" or status < 400:
+            return False
+        text = detail.lower()
+        if not any(w in text for w in ("response_format", "json_schema", "json_object", "schema")):
+            return False
+        nxt = RESPONSE_FORMATS[RESPONSE_FORMATS.index(self.response_format) + 1]
+        self._step_format(nxt, status, detail, object_name)
+        return True
+
     def _adapt(self, detail: str, object_name: str) -> bool:
-        """Drop a request parameter the server says it does not take; False if there is nothing left to drop."""
+        """After an HTTP 400 that did not name the response format: drop a parameter the server says it
+        does not take, or else (once) the response format; False if there is nothing left to drop."""
         text = detail.lower()
         change = None
-        if "response_format" in text and self.json_mode:
-            self.json_mode, change = False, "without response_format"
-        elif "max_tokens" in text and self.tokens_param == "max_tokens":
+        if "max_tokens" in text and self.tokens_param == "max_tokens":
             self.tokens_param, change = "max_completion_tokens", "with max_completion_tokens"
         elif "temperature" in text and self.send_temperature:
             self.send_temperature, change = False, "without temperature"
-        elif self.json_mode:
-            self.json_mode, change = False, "without response_format"
+        elif self.response_format != "none":
+            self._step_format("none", 400, detail, object_name)
+            return True
         if change:
             log.warning("VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying %s", object_name, detail, change)
         return change is not None
 
     def complete(self, messages: list, object_name: str) -> str:
         """The assistant message content for ``messages``; raises VLM*Error naming ``object_name``.
+        ``finish_reason`` keeps the answer's (``length``: cut at ``max_tokens``).
 
         A response that is not chat-completions JSON raises _BadAnswer (the caller retries it
         like a malformed answer).
         """
         cfg = self.config
+        self.finish_reason = None
         transient_left = cfg.http_retries
         backoff = cfg.retry_backoff_s
         attempts = 0
         while True:
             attempts += 1
             self.requests += 1
-            log.debug("VLM request %d for object '%s': POST %s model=%s json_mode=%s", attempts, object_name, cfg.url, cfg.model, self.json_mode)
+            log.debug("VLM request %d for object '%s': POST %s model=%s response_format=%s", attempts, object_name, cfg.url, cfg.model, self.response_format)
             req = urllib.request.Request(cfg.url, data=self._body(messages), headers=self._headers(), method="POST")
             problem: str | None = None
             status: int | None = None
@@ -352,6 +429,8 @@ class ChatClient:
                 detail = self.redact(" ".join(detail.split()))[:_EXCERPT]
                 if 300 <= e.code < 400:
                     raise VLMConnectionError(object_name, f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address", e.code, attempts) from None
+                if self._refuses_format(e.code, detail, object_name):
+                    continue
                 if e.code == 400 and self._adapt(detail, object_name):
                     continue
                 problem = f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}" if detail else f"HTTP {e.code} {self.redact(str(e.reason))}"
@@ -384,11 +463,38 @@ class ChatClient:
             raise VLMHTTPError(object_name, msg, status, attempts) from None
         try:
             doc = json.loads(raw.decode("utf-8"))
-            content = doc["choices"][0]["message"]["content"]
+            choice = doc["choices"][0]
+            content = choice["message"]["content"]
+            self.finish_reason = choice.get("finish_reason")
         except (UnicodeDecodeError, json.JSONDecodeError, KeyError, IndexError, TypeError):
             raise _BadAnswer("the server response was not chat-completions JSON") from None
         log.debug("VLM answer for object '%s': %s", object_name, self.redact(str(content))[:_EXCERPT])
         return content
+
+
+def _world_points(obj: MovableObject) -> np.ndarray:
+    T = obj.pose.matrix()
+    return obj.local_vertices() @ T[:3, :3].T + T[:3, 3]
+
+
+def scene_context(obj: MovableObject, scene: Scene | None) -> str:
+    """What a text-only model can use instead of the crop: the object's size, mass and height above
+    the floor, and the labels of the objects next to it (what a cascade would reach first)."""
+    pts = _world_points(obj)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    w, d, h = ((hi - lo) * 100).round().astype(int)
+    text = f"Size {w} x {d} x {h} cm, mass {obj.mass * 1000:.0f} g, its base {lo[2]:.2f} m above the floor."
+    if scene is not None:
+        near = []
+        for o in scene.objects:
+            if o is obj or o.name == obj.name:
+                continue
+            q = _world_points(o)
+            gap = np.maximum(0.0, np.maximum(q.min(axis=0)[:2] - hi[:2], lo[:2] - q.max(axis=0)[:2]))
+            if float(np.hypot(*gap)) < NEARBY_M:
+                near.append(o.label if not is_generic_label(o.label) else "an unidentified object")
+        text += f" Next to it (within {NEARBY_M * 100:.0f} cm): {', '.join(near)}." if near else " Nothing else stands next to it."
+    return text
 
 
 @dataclass
@@ -415,28 +521,37 @@ class VLMEstimator:
         """HTTP requests made so far (cache hits make none)."""
         return self.client.requests
 
-    def messages(self, obj: MovableObject) -> list:
-        """The chat messages asked about ``obj`` (system prompt, then label hint and crop)."""
+    def messages(self, obj: MovableObject, scene: Scene | None = None) -> list:
+        """The chat messages asked about ``obj`` (system prompt, then label hint and crop, or for a
+        text-only model the label and ``scene_context``)."""
         generic = is_generic_label(obj.label)
+        ask = "What is the consequence of the robot disturbing this object? Answer with the JSON object only."
+        if not self.config.images:
+            text = f"This model receives no image. Label from the perception system: '{obj.label}'. {scene_context(obj, scene)} {ask}"
+            return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": text}]
         hint = "No label is known; judge from the image." if generic else f"Label hint from the perception system: '{obj.label}' (it may be wrong or too generic; trust the image)."
         if obj.crop is None:
             hint += " No image is available; judge from the label."
-        parts: list = [{"type": "text", "text": f"{hint} What is the consequence of the robot disturbing this object? Answer with the JSON object only."}]
+        parts: list = [{"type": "text", "text": f"{hint} {ask}"}]
         if obj.crop is not None:
             parts.append({"type": "image_url", "image_url": {"url": encode_crop_png(obj.crop, self.config.max_image_side, obj.name)}})
         return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": parts}]
 
-    def assess_object(self, obj: MovableObject) -> ObjectAssessment:
+    def assess_object(self, obj: MovableObject, scene: Scene | None = None) -> ObjectAssessment:
         """One object's assessment: from the cache, from the model, or the default if there is nothing to show it."""
-        if obj.crop is None and is_generic_label(obj.label):
-            return default_assessment(obj.name, obj.label, self.default_level, "no crop and no semantic label to show the VLM")
-        key = fingerprint(obj.label, obj.crop, self.config.model, PROMPT_VERSION)
+        if is_generic_label(obj.label) and (obj.crop is None or not self.config.images):
+            why = "no crop and no semantic label to show the VLM" if self.config.images else "no semantic label to tell a text-only model"
+            return default_assessment(obj.name, obj.label, self.default_level, why)
+        messages = self.messages(obj, scene)
+        if self.config.images:
+            key = fingerprint(obj.label, obj.crop, self.config.model, PROMPT_VERSION)
+        else:  # the question is the text: label and scene context
+            key = fingerprint(messages[1]["content"], None, self.config.model, PROMPT_VERSION)
         hit = self.cache.get(key)
         if hit is not None:
             self.cache_hits += 1
             log.debug("VLM cache hit for object '%s' (%s)", obj.name, key[:12])
             return ObjectAssessment(obj.name, hit.level, hit.rationale, "vlm", cached=True)
-        messages = self.messages(obj)
         before = self.client.requests
         last = ""
         for attempt in range(1, self.config.max_answer_attempts + 1):
@@ -445,12 +560,15 @@ class VLMEstimator:
                 content = self.client.complete(messages, obj.name)
                 level, rationale = parse_answer(content)
             except _BadAnswer as bad:
-                last = f"{bad}; answer was {self.client.redact(str(content))[:_EXCERPT]!r}" if content is not None else str(bad)
+                why = str(bad)
+                if self.client.finish_reason == "length":
+                    why += f" (it was cut off at the {self.config.max_tokens}-token limit; keep the rationale to one short sentence)"
+                last = f"{why}; answer was {self.client.redact(str(content))[:_EXCERPT]!r}" if content is not None else why
                 log.warning("VLM answer %d for object '%s' rejected: %s", attempt, obj.name, last)
                 if content is not None:
                     messages = messages + [
                         {"role": "assistant", "content": content if isinstance(content, str) else json.dumps(content)},
-                        {"role": "user", "content": f'That answer was invalid: {bad}. Reply with only {{"level": <integer 0-4>, "rationale": "<one short sentence>"}}.'},
+                        {"role": "user", "content": f'That answer was invalid: {why}. Reply with only {{"level": <integer 0-4>, "rationale": "<one short sentence>"}}.'},
                     ]
                 continue
             self.cache.put(key, CachedAssessment(level, rationale, self.config.model, obj.label, obj.name))
@@ -460,7 +578,7 @@ class VLMEstimator:
 
     def assess(self, scene: Scene) -> RiskReport:
         hits0, req0 = self.cache_hits, self.client.requests
-        out = tuple(self.assess_object(o) for o in scene.objects)
+        out = tuple(self.assess_object(o, scene) for o in scene.objects)
         info = {
             "model": self.config.model,
             "base_url": self.config.base_url,
@@ -468,5 +586,7 @@ class VLMEstimator:
             "requests": self.client.requests - req0,
             "cache_hits": self.cache_hits - hits0,
             "default_level": int(self.default_level),
+            "response_format": self.client.response_format,
+            "images": self.config.images,
         }
         return RiskReport(self.name, out, info)

@@ -32,7 +32,7 @@ from risk import (
     VLMTimeoutError,
     apply_report,
 )
-from risk.vlm import parse_answer, _BadAnswer
+from risk.vlm import ANSWER_MAX_TOKENS, ANSWER_SCHEMA, RESPONSE_FORMATS, parse_answer, scene_context, _BadAnswer
 
 KEY = "sk-test-S3CRET-0123456789abcdef"
 
@@ -46,7 +46,8 @@ class ScriptedVLM:
 
     Steps: {"content": str} answers with that message content; {"status": int, "body": str}
     answers with an HTTP error; {"sleep": s, ...} waits first; {"raw": bytes} sends a raw body;
-    {"echo_auth": True} puts the received Authorization header into an error body.
+    {"echo_auth": True} puts the received Authorization header into an error body;
+    {"finish_reason": "length"} marks an answer cut at max_tokens.
     """
 
     def __init__(self, script):
@@ -75,7 +76,7 @@ class ScriptedVLM:
                             self.send_header(k, v)
                     else:
                         data = step["raw"] if "raw" in step else json.dumps(
-                            {"id": "x", "object": "chat.completion", "choices": [{"index": 0, "message": {"role": "assistant", "content": step["content"]}, "finish_reason": "stop"}]}
+                            {"id": "x", "object": "chat.completion", "choices": [{"index": 0, "message": {"role": "assistant", "content": step["content"]}, "finish_reason": step.get("finish_reason", "stop")}]}
                         ).encode()
                         self.send_response(200)
                         self.send_header("Content-Type", "application/json")
@@ -151,7 +152,9 @@ def test_good_answer_sends_crop_label_and_schema_request(vlm, logs):
     req = s.requests[0]
     assert req["path"] == "/v1/chat/completions"
     body = req["body"]
-    assert body["model"] == "test-vlm" and body["response_format"] == {"type": "json_object"} and body["temperature"] == 0
+    assert body["model"] == "test-vlm" and body["temperature"] == 0 and body["max_tokens"] == ANSWER_MAX_TOKENS
+    assert body["response_format"] == {"type": "json_schema", "json_schema": {"name": "casco_risk_assessment", "strict": True, "schema": ANSWER_SCHEMA}}
+    assert rep.info["response_format"] == "json_schema" and rep.info["images"] is True
     system, user = body["messages"]
     assert system["role"] == "system" and "CONSEQUENCE" in system["content"] and '"level"' in system["content"]
     text = next(p for p in user["content"] if p["type"] == "text")["text"]
@@ -240,15 +243,110 @@ def test_redirects_are_refused_so_the_key_is_not_forwarded(vlm, logs):
     assert_key_safe(s, logs)
 
 
+def formats(server) -> list:
+    """The response_format each request carried (None: left out)."""
+    return [r["body"].get("response_format") for r in server.requests]
+
+
+PLAIN_SCHEMA = {"type": "json_object", "schema": ANSWER_SCHEMA}
+
+
+def test_llama_cpp_python_refusing_json_schema_gets_json_object_with_schema_for_the_session(vlm, logs):
+    # what llama-cpp-python 0.3's server answers to the OpenAI json_schema form: HTTP 500, not 400
+    refusal = {"status": 500, "body": '{"error": {"message": "[{\'type\': \'literal_error\', \'loc\': (\'body\', \'response_format\', \'type\'), \'msg\': \"Input should be \'text\' or \'json_object\'\"}]"}}'}
+    s = vlm(refusal, answer(0, "Soft."))
+    est = VLMEstimator(config(s, http_retries=0))  # a refusal is not a transient failure: no retry budget used
+    rep = est.assess(make_scene([("sponge", "sponge", crop(7)), ("towel", "towel", crop(8))]))
+    assert rep.levels() == {"sponge": RiskLevel.NEGLIGIBLE, "towel": RiskLevel.NEGLIGIBLE}
+    assert formats(s)[0]["type"] == "json_schema"
+    assert formats(s)[1:] == [PLAIN_SCHEMA, PLAIN_SCHEMA]  # remembered for the session
+    assert rep.info["response_format"] == "json_object_schema" and "refused response_format json_schema" in logs.text
+    assert_key_safe(s, logs)
+
+
+def test_server_refusing_a_schema_inside_json_object_gets_plain_json_object(vlm, logs):
+    s = vlm(
+        {"status": 400, "body": "response_format.type 'json_schema' is not supported"},
+        {"status": 422, "body": "response_format: extra field 'schema' not permitted"},
+        answer(1, "Sturdy plastic."),
+    )
+    est = VLMEstimator(config(s))
+    rep = est.assess(make_scene([("bottle", "plastic bottle", crop(2)), ("cup", "plastic cup", crop(3))]))
+    assert rep["bottle"].level == RiskLevel.LOW and rep["cup"].level == RiskLevel.LOW
+    assert [f["type"] for f in formats(s)[:2]] == ["json_schema", "json_object"] and "schema" in formats(s)[1]
+    assert formats(s)[2:] == [{"type": "json_object"}] * 2
+    assert est.client.response_format == "json_object"
+    assert_key_safe(s, logs)
+
+
 def test_server_without_json_mode_gets_the_request_again_without_response_format(vlm, logs):
     s = vlm({"status": 400, "body": "unknown field response_format"}, answer(0, "Soft."))
-    est = VLMEstimator(config(s))
+    est = VLMEstimator(config(s, response_format="json_object"))
     rep = est.assess(make_scene([("sponge", "sponge", crop(7)), ("towel", "towel", crop(8))]))
     assert rep["sponge"].level == RiskLevel.NEGLIGIBLE
-    assert "response_format" in s.requests[0]["body"]
-    assert all("response_format" not in r["body"] for r in s.requests[1:])  # remembered for the session
-    assert len(s.requests) == 3
+    assert formats(s) == [{"type": "json_object"}, None, None]  # remembered for the session
+    assert rep.info["response_format"] == "none"
     assert_key_safe(s, logs)
+
+
+def test_the_whole_response_format_chain_then_an_error_when_nothing_is_left(vlm, logs):
+    s = vlm(
+        {"status": 400, "body": "json_schema: unknown type"},
+        {"status": 400, "body": "schema is not a field of response_format"},
+        {"status": 400, "body": "json_object: unsupported response_format"},
+        {"status": 400, "body": "response_format: what is that"},
+    )
+    with pytest.raises(VLMHTTPError, match="'vase'.*HTTP 400.*what is that"):
+        VLMEstimator(config(s)).assess(make_scene([("vase", "vase", crop(40))]))
+    assert [None if f is None else (f["type"], "schema" in f or "json_schema" in f) for f in formats(s)] == [
+        ("json_schema", True), ("json_object", True), ("json_object", False), None
+    ]
+    assert RESPONSE_FORMATS == ("json_schema", "json_object_schema", "json_object", "none")
+    assert_key_safe(s, logs)
+
+
+def test_a_500_that_does_not_name_the_format_is_retried_not_stepped_down(vlm, logs):
+    s = vlm({"status": 500, "body": "out of memory"}, answer(2, "Ceramic."))
+    rep = VLMEstimator(config(s, http_retries=1)).assess(make_scene([("bowl", "bowl", crop(41))]))
+    assert rep["bowl"].level == RiskLevel.MEDIUM
+    assert [f["type"] for f in formats(s)] == ["json_schema", "json_schema"]
+    assert_key_safe(s, logs)
+
+
+def test_answer_cut_at_max_tokens_is_retried_with_a_note_that_it_was_too_long(vlm, logs):
+    s = vlm({"content": '{"level": 3, "rationale": "A wine glass is made of thin', "finish_reason": "length"}, answer(3, "Thin glass."))
+    rep = VLMEstimator(config(s, max_tokens=12)).assess(make_scene([("glass", "wine glass", crop(42))]))
+    assert rep["glass"].level == RiskLevel.HIGH and rep["glass"].rationale == "Thin glass."
+    assert [r["body"]["max_tokens"] for r in s.requests] == [12, 12]
+    note = s.requests[1]["body"]["messages"][-1]["content"]
+    assert "cut off at the 12-token limit" in note
+    assert_key_safe(s, logs)
+
+
+def test_text_only_model_gets_label_and_scene_context_instead_of_the_crop(vlm, logs):
+    s = vlm(answer(3, "Glass next to a laptop."), answer(4, "Expensive."), answer(3, "Glass, alone."))
+    scene = make_scene([("glass", "wine glass", crop(50)), ("laptop", "laptop", crop(51)), ("seg_9", "unknown", crop(52))])
+    # make_scene spaces objects 10 cm apart (6 cm wide): glass and laptop are 4 cm apart, seg_9 beyond the laptop
+    est = VLMEstimator(config(s, images=False))
+    rep = est.assess(scene)
+    assert [a.source for a in rep.assessments] == ["vlm", "vlm", "default"]  # an unlabelled crop tells a text model nothing
+    assert len(s.requests) == 2 and rep.info["images"] is False
+    text = s.requests[0]["body"]["messages"][1]["content"]
+    assert isinstance(text, str) and "image_url" not in json.dumps(s.requests[0]["body"])
+    assert "'wine glass'" in text and "no image" in text
+    assert "Size 6 x 6 x 10 cm, mass 200 g" in text and "Next to it (within 10 cm): laptop." in text
+    assert "wine glass, an unidentified object" in s.requests[1]["body"]["messages"][1]["content"]
+    # the cache key is the question: the same glass without its neighbour is asked again
+    alone = make_scene([("glass", "wine glass", crop(50))])
+    assert est.assess(alone)["glass"].rationale == "Glass, alone." and len(s.requests) == 3
+    assert "Nothing else stands next to it." in s.requests[2]["body"]["messages"][1]["content"]
+    assert est.assess(alone)["glass"].cached and len(s.requests) == 3
+    assert_key_safe(s, logs)
+
+
+def test_scene_context_reads_height_above_the_floor():
+    obj = MovableObject("cup", "mug", [Shape.cylinder(0.04, 0.05)], Pose.of((0.5, 0.0, 0.80)), 0.3)
+    assert scene_context(obj, None) == "Size 8 x 8 x 10 cm, mass 300 g, its base 0.75 m above the floor."
 
 
 def test_http_400_naming_parameters_adapts_the_request_then_fails_when_nothing_is_left(vlm, logs):
@@ -261,11 +359,11 @@ def test_http_400_naming_parameters_adapts_the_request_then_fails_when_nothing_i
     assert rep["bowl"].level == RiskLevel.MEDIUM
     b = [r["body"] for r in s.requests]
     assert "max_tokens" in b[0] and "max_completion_tokens" in b[1] and "max_tokens" not in b[1]
-    assert "temperature" in b[1] and "temperature" not in b[2] and "response_format" in b[2]
+    assert "temperature" in b[1] and "temperature" not in b[2] and b[2]["response_format"]["type"] == "json_schema"
     s2 = vlm({"status": 400, "body": "image input is not supported by this model"})
     with pytest.raises(VLMHTTPError, match="'bowl'.*HTTP 400.*image input is not supported"):
         VLMEstimator(config(s2)).assess(make_scene([("bowl", "bowl", crop(14))]))
-    assert len(s2.requests) == 2  # json mode dropped once, then the error
+    assert len(s2.requests) == 2 and formats(s2)[1] is None  # response_format dropped once, then the error
     assert_key_safe(s, logs)
 
 
@@ -350,6 +448,12 @@ def test_config_from_env_hides_the_key():
         VLMConfig(base_url=f"https://h/v1?key={KEY}", model="m")
     with pytest.raises(ConfigError, match="http:// or https://"):
         VLMConfig(base_url="ftp://h/v1", model="m")
+    assert VLMConfig.from_env({**env, "CASCO_VLM_IMAGES": "0"}).images is False
+    assert VLMConfig.from_env(env).images is True
+    with pytest.raises(ConfigError, match="CASCO_VLM_IMAGES"):
+        VLMConfig.from_env({**env, "CASCO_VLM_IMAGES": "maybe"})
+    with pytest.raises(ConfigError, match="response_format must be one of json_schema"):
+        VLMConfig(base_url="http://h/v1", model="m", response_format="json")
 
 
 @pytest.mark.parametrize(
