@@ -47,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vlm-base-url", help="endpoint root, e.g. http://127.0.0.1:11434/v1 (default: $CASCO_VLM_BASE_URL)")
     p.add_argument("--vlm-model", help="model name (default: $CASCO_VLM_MODEL)")
     p.add_argument("--vlm-timeout", type=float, help="seconds per request (default: $CASCO_VLM_TIMEOUT or 60)")
+    p.add_argument("--vlm-text-only", action="store_true", default=None, help="the model reads text only: send the label and scene context, no crop (default: $CASCO_VLM_IMAGES=0)")
     p.add_argument("--cache", help="JSON assessment cache: read if it exists, updated after a VLM run")
     p.add_argument("--weights", default=None, help="five comma-separated weights for levels 0..4 (default 0,1,3,10,30)")
     p.add_argument("--critical-never-disturb", action="store_true", help="make every critical object a hard constraint")
@@ -71,7 +72,7 @@ def risk_main(argv: list[str] | None = None) -> int:
             elif kind == "manual":
                 chain.append(ManualEstimator(args.missing if last else "default", default_level))
             else:
-                config = VLMConfig.from_env(base_url=args.vlm_base_url, model=args.vlm_model, timeout_s=args.vlm_timeout)
+                config = VLMConfig.from_env(base_url=args.vlm_base_url, model=args.vlm_model, timeout_s=args.vlm_timeout, images=False if args.vlm_text_only else None)
                 cache = AssessmentCache.load(args.cache) if args.cache and Path(args.cache).is_file() else AssessmentCache()
                 chain.append(VLMEstimator(config, cache, default_level))
         estimator = chain[0] if len(chain) == 1 else FallbackChain(chain)

@@ -518,3 +518,16 @@ def test_chain_asks_the_vlm_only_about_what_the_table_does_not_know(vlm, logs):
     assert rep.fallbacks == ("seg_8",) and rep["seg_7"].level == RiskLevel.LOW
     assert len(s.requests) == 1 and rep.info["vlm.requests"] == 1
     assert_key_safe(s, logs)
+
+
+def test_cli_vlm_text_only_sends_no_crop(vlm, logs, tmp_path, monkeypatch, capsys):
+    from casco_robot.scene import save_scene
+    from risk.cli import risk_main
+
+    s = vlm(answer(2, "Ceramic."))
+    path = save_scene(make_scene([("mug", "mug", crop(21))]), tmp_path / "scene")
+    monkeypatch.setenv("CASCO_VLM_API_KEY", KEY)
+    assert risk_main([str(path), "--estimator", "vlm", "--vlm-base-url", s.base_url, "--vlm-model", "m", "--vlm-text-only"]) == 0
+    assert "Ceramic." in capsys.readouterr().out
+    assert len(s.requests) == 1 and isinstance(s.requests[0]["body"]["messages"][1]["content"], str)
+    assert_key_safe(s, logs)
