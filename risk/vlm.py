@@ -478,22 +478,25 @@ def _world_points(obj: MovableObject) -> np.ndarray:
 
 
 def scene_context(obj: MovableObject, scene: Scene | None) -> str:
-    """What a text-only model can use instead of the crop: the object's size, mass and height above
-    the floor, and the labels of the objects next to it (what a cascade would reach first)."""
+    """What a text-only model can use instead of the crop: the object's size, mass, how high it stands
+    (above the robot's base, i.e. the surface the arm is mounted on), and the labels of the objects
+    next to it (what a cascade would reach first)."""
     pts = _world_points(obj)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     w, d, h = ((hi - lo) * 100).round().astype(int)
-    text = f"Size {w} x {d} x {h} cm, mass {obj.mass * 1000:.0f} g, its base {lo[2]:.2f} m above the floor."
-    if scene is not None:
-        near = []
-        for o in scene.objects:
-            if o is obj or o.name == obj.name:
-                continue
-            q = _world_points(o)
-            gap = np.maximum(0.0, np.maximum(q.min(axis=0)[:2] - hi[:2], lo[:2] - q.max(axis=0)[:2]))
-            if float(np.hypot(*gap)) < NEARBY_M:
-                near.append(o.label if not is_generic_label(o.label) else "an unidentified object")
-        text += f" Next to it (within {NEARBY_M * 100:.0f} cm): {', '.join(near)}." if near else " Nothing else stands next to it."
+    text = f"Size {w} x {d} x {h} cm, mass {obj.mass * 1000:.0f} g"
+    if scene is None:
+        return text + "."
+    text += f", its base {lo[2] - scene.robot_base.position[2]:+.2f} m above the robot's base."
+    near = []
+    for o in scene.objects:
+        if o is obj or o.name == obj.name:
+            continue
+        q = _world_points(o)
+        gap = np.maximum(0.0, np.maximum(q.min(axis=0)[:2] - hi[:2], lo[:2] - q.max(axis=0)[:2]))
+        if float(np.hypot(*gap)) < NEARBY_M:
+            near.append(o.label if not is_generic_label(o.label) else "an unidentified object")
+    text += f" Next to it (within {NEARBY_M * 100:.0f} cm): {', '.join(near)}." if near else " Nothing else stands next to it."
     return text
 
 

@@ -344,9 +344,11 @@ def test_text_only_model_gets_label_and_scene_context_instead_of_the_crop(vlm, l
     assert_key_safe(s, logs)
 
 
-def test_scene_context_reads_height_above_the_floor():
+def test_scene_context_says_how_high_the_object_stands():
     obj = MovableObject("cup", "mug", [Shape.cylinder(0.04, 0.05)], Pose.of((0.5, 0.0, 0.80)), 0.3)
-    assert scene_context(obj, None) == "Size 8 x 8 x 10 cm, mass 300 g, its base 0.75 m above the floor."
+    assert scene_context(obj, None) == "Size 8 x 8 x 10 cm, mass 300 g."
+    shelf = Scene("s", [], [obj], (0.0,) * 7, Goal.joints([0.0] * 7), robot_base=Pose.of((0.0, 0.0, 0.25)))
+    assert scene_context(obj, shelf) == "Size 8 x 8 x 10 cm, mass 300 g, its base +0.50 m above the robot's base. Nothing else stands next to it."
 
 
 def test_http_400_naming_parameters_adapts_the_request_then_fails_when_nothing_is_left(vlm, logs):
@@ -531,3 +533,19 @@ def test_cli_vlm_text_only_sends_no_crop(vlm, logs, tmp_path, monkeypatch, capsy
     assert "Ceramic." in capsys.readouterr().out
     assert len(s.requests) == 1 and isinstance(s.requests[0]["body"]["messages"][1]["content"], str)
     assert_key_safe(s, logs)
+
+
+def test_bench_risk_vlm_scores_a_model_against_the_label_table(vlm, capsys, tmp_path):
+    from experiments.bench_risk_vlm import main
+
+    s = vlm(answer(1, "Light."))  # the first 9 shipped categories are 8 negligible ones and a low one
+    out = tmp_path / "bench.json"
+    assert main(["--base-url", s.base_url, "--model", "m", "--limit", "9", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for key in ("vlm", "vlm,table"):
+        r = doc[key]
+        assert r["n"] == 9 and r["exact"] == pytest.approx(1 / 9) and r["within_one"] == 1.0
+        assert r["confusion"][0][1] == 8 and r["confusion"][1][1] == 1
+    assert doc["vlm,table"]["sources"] == {"vlm": 9, "table": 0, "default": 0}
+    assert len(s.requests) == 18 and all(isinstance(r["body"]["messages"][1]["content"], str) for r in s.requests)
+    assert "exact agreement 11.1%, within one level 100.0%" in capsys.readouterr().out
