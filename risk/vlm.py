@@ -4,9 +4,10 @@ For each object the estimator POSTs ``{base_url}/chat/completions`` with the obj
 crop (a base64 PNG data URL in an ``image_url`` content part) and its label as a hint, and
 asks for the *consequence of disturbing* the object as ``{"level": 0..4, "rationale": "..."}``,
 requested as structured output with that schema (``ANSWER_SCHEMA``). A text-only model
-(``images=False``) gets the label and the scene context it can use instead of the crop. An answer that is not that JSON, or whose level is out of range, is retried (the model is
-told what was wrong) up to ``max_answer_attempts`` times and then raises VLMAnswerError
-naming the object; a bad answer never silently becomes a default. HTTP 5xx/429 and timeouts
+(``images=False``) gets the label and the scene context it can use instead of the crop. An
+answer that is not that JSON, or whose level is out of range, is retried (the model is told
+what was wrong) up to ``max_answer_attempts`` times and then raises VLMAnswerError naming the
+object; a bad answer never silently becomes a default. HTTP 5xx/429 and timeouts
 are retried ``http_retries`` times with exponential backoff, other HTTP errors are not.
 
 The API key comes from the config or the environment (CASCO_VLM_API_KEY, else
@@ -170,7 +171,7 @@ class VLMConfig:
       what the answer's schema needs).
     - ``max_image_side``: crops larger than this (pixels) are downscaled before sending.
     - ``images``: send the crop; False for a text-only model, which gets the label and the scene
-      context it can use (size, mass, height above the floor, nearby objects) instead.
+      context it can use (size, mass, height above the robot's base, nearby objects) instead.
     """
 
     base_url: str
