@@ -1,6 +1,6 @@
 """Benchmark of a real model as the risk estimator: its levels against the label table.
 
-    python -m experiments.bench_risk_vlm [--base-url URL --model NAME] [--threads N] [--limit K] [--json PATH]
+    python -m experiments.bench_risk_vlm [--base-url URL --model NAME] [--threads N] [--stride K] [--limit K] [--json PATH]
 
 One object per label-table category, labelled with the category name, each alone on the table
 (scene context: size and mass from the scenario categories where they exist, else a neutral
@@ -123,10 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None, help="llama.cpp threads for the local model")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds per request")
     p.add_argument("--limit", type=int, default=None, help="only the first K categories (a smoke run)")
+    p.add_argument("--stride", type=int, default=1, help="every K-th category (the table is sorted by level, so this keeps every level)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     table = LabelTable.load()
-    objects = category_objects(table)[: args.limit]
+    objects = category_objects(table)[:: args.stride][: args.limit]
     load0 = os.getloadavg()[0]
 
     def bench(config: VLMConfig) -> dict:

@@ -2,7 +2,10 @@
 with the Gemma 3 270M GGUF that PyPI ships (the ``local-vlm`` extra).
 
 The model reads text only, so its ``VLMConfig`` has ``images=False``: it is told the label and
-the scene context instead of shown the crop. The server takes the answer's schema inside
+the scene context instead of shown the crop. The GGUF carries no chat template, so the server
+is started with llama-cpp-python's ``gemma`` chat format, which drops system messages; the
+config therefore has ``system_role=False`` (instructions at the top of the user turn, as Gemma's
+own template puts them). The server takes the answer's schema inside
 ``json_object`` (the client finds that out on its first request and remembers it).
 
 ``python -m risk.local [--port 8080]`` assembles the model file and runs the server in the
@@ -59,7 +62,7 @@ def free_port() -> int:
 def server_command(model: Path, port: int, host: str = "127.0.0.1", n_threads: int | None = None) -> list[str]:
     """The command that runs llama-cpp-python's server for ``model`` on ``host:port``."""
     cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(model), "--model_alias", MODEL_ALIAS,
-           "--host", host, "--port", str(port), "--n_ctx", str(N_CTX)]
+           "--host", host, "--port", str(port), "--n_ctx", str(N_CTX), "--chat_format", "gemma"]
     if n_threads:
         cmd += ["--n_threads", str(n_threads)]
     return cmd
@@ -85,7 +88,7 @@ class LocalModelServer:
         self.startup_s = float("nan")
 
     def config(self, **overrides) -> VLMConfig:
-        return VLMConfig(base_url=self.base_url, model=MODEL_ALIAS, images=False, **overrides)
+        return VLMConfig(base_url=self.base_url, model=MODEL_ALIAS, images=False, system_role=False, **overrides)
 
     def _log_tail(self) -> str:
         self._log.flush()

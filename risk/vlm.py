@@ -69,11 +69,11 @@ Levels:
 2 medium - some mess or possible minor damage (e.g. ceramic mug, soda can, potted plant).
 3 high - likely breakage, a liquid spill, or damage to a valuable item (e.g. wine glass, glass bottle, phone).
 4 critical - severe, costly or dangerous (e.g. open laptop, kettle of hot water, lit candle, chemicals).
-Answer with only a JSON object: {"level": <integer 0-4>, "rationale": "<one short sentence>"}"""
+Answer with only a JSON object with two keys: "level", the integer 0 to 4, and "rationale", one short sentence of your own saying why."""
 
 # Bump the version when the question changes; the hash makes an edit without a bump still
 # invalidate cached answers.
-PROMPT_VERSION = "casco-risk-prompt-1-" + hashlib.sha256(SYSTEM_PROMPT.encode()).hexdigest()[:12]
+PROMPT_VERSION = "casco-risk-prompt-2-" + hashlib.sha256(SYSTEM_PROMPT.encode()).hexdigest()[:12]
 
 MAX_RATIONALE_CHARS = 400
 _EXCERPT = 300
@@ -172,6 +172,8 @@ class VLMConfig:
     - ``max_image_side``: crops larger than this (pixels) are downscaled before sending.
     - ``images``: send the crop; False for a text-only model, which gets the label and the scene
       context it can use (size, mass, height above the robot's base, nearby objects) instead.
+    - ``system_role``: send the instructions as a system message; False puts them at the top of the
+      user turn (what Gemma's own chat template does), for chat formats that drop system messages.
     """
 
     base_url: str
@@ -187,6 +189,7 @@ class VLMConfig:
     max_tokens: int = ANSWER_MAX_TOKENS
     max_image_side: int = 512
     images: bool = True
+    system_role: bool = True
 
     def __post_init__(self):
         if isinstance(self.api_key, str):
@@ -212,8 +215,9 @@ class VLMConfig:
             raise ConfigError(f"VLMConfig.http_retries must be an integer >= 0, got {self.http_retries!r}")
         if self.response_format not in RESPONSE_FORMATS:
             raise ConfigError(f"VLMConfig.response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {self.response_format!r}")
-        if not isinstance(self.images, bool):
-            raise ConfigError(f"VLMConfig.images must be true or false, got {self.images!r}")
+        for name in ("images", "system_role"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"VLMConfig.{name} must be true or false, got {getattr(self, name)!r}")
         if self.retry_backoff_s < 0 or not 0 <= self.temperature <= 2:
             raise ConfigError(f"VLMConfig: retry_backoff_s must be >= 0 and temperature in [0, 2], got {self.retry_backoff_s!r}, {self.temperature!r}")
 
@@ -288,6 +292,8 @@ def parse_answer(content) -> tuple[RiskLevel, str]:
     if not isinstance(rat, str) or not rat.strip():
         raise _BadAnswer('"rationale" must be a non-empty string')
     rat = " ".join(rat.split())
+    if re.fullmatch(r"<[^<>]*>", rat):  # a small model copying a template's placeholder, e.g. "<one short sentence>"
+        raise _BadAnswer(f'"rationale" {rat!r} is a placeholder; write the reason for this object')
     if len(rat) > MAX_RATIONALE_CHARS:
         rat = rat[: MAX_RATIONALE_CHARS - 3] + "..."
     return RiskLevel(lv), rat
@@ -532,6 +538,8 @@ class VLMEstimator:
         ask = "What is the consequence of the robot disturbing this object? Answer with the JSON object only."
         if not self.config.images:
             text = f"This model receives no image. Label from the perception system: '{obj.label}'. {scene_context(obj, scene)} {ask}"
+            if not self.config.system_role:
+                return [{"role": "user", "content": f"{SYSTEM_PROMPT}\n\n{text}"}]
             return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": text}]
         hint = "No label is known; judge from the image." if generic else f"Label hint from the perception system: '{obj.label}' (it may be wrong or too generic; trust the image)."
         if obj.crop is None:
@@ -539,6 +547,8 @@ class VLMEstimator:
         parts: list = [{"type": "text", "text": f"{hint} {ask}"}]
         if obj.crop is not None:
             parts.append({"type": "image_url", "image_url": {"url": encode_crop_png(obj.crop, self.config.max_image_side, obj.name)}})
+        if not self.config.system_role:
+            return [{"role": "user", "content": [{"type": "text", "text": SYSTEM_PROMPT}, *parts]}]
         return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": parts}]
 
     def assess_object(self, obj: MovableObject, scene: Scene | None = None) -> ObjectAssessment:
@@ -550,7 +560,7 @@ class VLMEstimator:
         if self.config.images:
             key = fingerprint(obj.label, obj.crop, self.config.model, PROMPT_VERSION)
         else:  # the question is the text: label and scene context
-            key = fingerprint(messages[1]["content"], None, self.config.model, PROMPT_VERSION)
+            key = fingerprint(messages[-1]["content"], None, self.config.model, PROMPT_VERSION)
         hit = self.cache.get(key)
         if hit is not None:
             self.cache_hits += 1
@@ -572,7 +582,7 @@ class VLMEstimator:
                 if content is not None:
                     messages = messages + [
                         {"role": "assistant", "content": content if isinstance(content, str) else json.dumps(content)},
-                        {"role": "user", "content": f'That answer was invalid: {why}. Reply with only {{"level": <integer 0-4>, "rationale": "<one short sentence>"}}.'},
+                        {"role": "user", "content": f'That answer was invalid: {why}. Reply with only the JSON object: "level" (integer 0 to 4) and "rationale" (one short sentence saying why).'},
                     ]
                 continue
             self.cache.put(key, CachedAssessment(level, rationale, self.config.model, obj.label, obj.name))

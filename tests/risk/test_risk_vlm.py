@@ -483,6 +483,7 @@ def test_parse_answer_accepts(content, expected):
         ('{"level": 2.5, "rationale": "x"}', "must be an integer"),
         ('{"level": 2, "rationale": ""}', "rationale"),
         ('{"level": 2}', "rationale"),
+        ('{"level": 0, "rationale": " <one short sentence> "}', "placeholder"),
     ],
 )
 def test_parse_answer_rejects(content, problem):
