@@ -550,3 +550,17 @@ def test_bench_risk_vlm_scores_a_model_against_the_label_table(vlm, capsys, tmp_
     assert doc["vlm,table"]["sources"] == {"vlm": 9, "table": 0, "default": 0}
     assert len(s.requests) == 18 and all(isinstance(r["body"]["messages"][1]["content"], str) for r in s.requests)
     assert "exact agreement 11.1%, within one level 100.0%" in capsys.readouterr().out
+
+
+def test_without_a_system_role_the_instructions_open_the_user_turn(vlm, logs):
+    from risk.vlm import SYSTEM_PROMPT
+
+    s = vlm(answer(2, "Ceramic."), answer(3, "Glass."))
+    VLMEstimator(config(s, images=False, system_role=False)).assess(make_scene([("mug", "mug", None)]))
+    VLMEstimator(config(s, system_role=False)).assess(make_scene([("vase", "vase", crop(60))]))
+    text_only, with_crop = (r["body"]["messages"] for r in s.requests)
+    assert [m["role"] for m in text_only] == ["user"] and text_only[0]["content"].startswith(SYSTEM_PROMPT + "\n\n")
+    assert "'mug'" in text_only[0]["content"]
+    assert [m["role"] for m in with_crop] == ["user"] and with_crop[0]["content"][0] == {"type": "text", "text": SYSTEM_PROMPT}
+    assert [p["type"] for p in with_crop[0]["content"]] == ["text", "text", "image_url"]
+    assert_key_safe(s, logs)
