@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     model = model_path()
     print(f"serving {model.name} as '{MODEL_ALIAS}' on http://127.0.0.1:{args.port}/v1; point the estimator at it with\n"
-          f"  CASCO_VLM_BASE_URL=http://127.0.0.1:{args.port}/v1 CASCO_VLM_MODEL={MODEL_ALIAS} CASCO_VLM_IMAGES=0", flush=True)
+          f"  CASCO_VLM_BASE_URL=http://127.0.0.1:{args.port}/v1 CASCO_VLM_MODEL={MODEL_ALIAS} CASCO_VLM_IMAGES=0 CASCO_VLM_SYSTEM_ROLE=0", flush=True)
     os.execv(sys.executable, server_command(model, args.port, n_threads=args.threads))
     return 0  # not reached
 

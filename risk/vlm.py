@@ -53,6 +53,7 @@ ENV_API_KEY = "CASCO_VLM_API_KEY"
 ENV_API_KEY_FALLBACK = "OPENAI_API_KEY"
 ENV_TIMEOUT = "CASCO_VLM_TIMEOUT"
 ENV_IMAGES = "CASCO_VLM_IMAGES"
+ENV_SYSTEM_ROLE = "CASCO_VLM_SYSTEM_ROLE"
 
 SYSTEM_PROMPT = """\
 You assess household objects for a robot arm that may push, bump or knock over objects on a \
@@ -228,8 +229,9 @@ class VLMConfig:
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> "VLMConfig":
         """Config from the environment (CASCO_VLM_BASE_URL, CASCO_VLM_MODEL, CASCO_VLM_API_KEY or
-        OPENAI_API_KEY, CASCO_VLM_TIMEOUT, CASCO_VLM_IMAGES=0 for a text-only model); keyword
-        overrides that are not None win."""
+        OPENAI_API_KEY, CASCO_VLM_TIMEOUT, CASCO_VLM_IMAGES=0 for a text-only model,
+        CASCO_VLM_SYSTEM_ROLE=0 for a chat format without system messages); keyword overrides that
+        are not None win."""
         env = os.environ if env is None else env
         kw = {k: v for k, v in overrides.items() if v is not None}
         kw.setdefault("base_url", env.get(ENV_BASE_URL, ""))
@@ -242,11 +244,12 @@ class VLMConfig:
                 kw["timeout_s"] = float(env[ENV_TIMEOUT])
             except ValueError:
                 raise ConfigError(f"{ENV_TIMEOUT} must be a number of seconds, got {env[ENV_TIMEOUT]!r}") from None
-        if "images" not in kw and env.get(ENV_IMAGES, "").strip():
-            flag = env[ENV_IMAGES].strip().lower()
-            if flag not in ("0", "1", "true", "false", "yes", "no"):
-                raise ConfigError(f"{ENV_IMAGES} must be 1 or 0 (send crops or not), got {env[ENV_IMAGES]!r}")
-            kw["images"] = flag in ("1", "true", "yes")
+        for var, name, what in ((ENV_IMAGES, "images", "send crops or not"), (ENV_SYSTEM_ROLE, "system_role", "send a system message or not")):
+            if name not in kw and env.get(var, "").strip():
+                flag = env[var].strip().lower()
+                if flag not in ("0", "1", "true", "false", "yes", "no"):
+                    raise ConfigError(f"{var} must be 1 or 0 ({what}), got {env[var]!r}")
+                kw[name] = flag in ("1", "true", "yes")
         return cls(**kw)
 
 

@@ -451,7 +451,8 @@ def test_config_from_env_hides_the_key():
     with pytest.raises(ConfigError, match="http:// or https://"):
         VLMConfig(base_url="ftp://h/v1", model="m")
     assert VLMConfig.from_env({**env, "CASCO_VLM_IMAGES": "0"}).images is False
-    assert VLMConfig.from_env(env).images is True
+    assert VLMConfig.from_env(env).images is True and VLMConfig.from_env(env).system_role is True
+    assert VLMConfig.from_env({**env, "CASCO_VLM_SYSTEM_ROLE": "no"}).system_role is False
     with pytest.raises(ConfigError, match="CASCO_VLM_IMAGES"):
         VLMConfig.from_env({**env, "CASCO_VLM_IMAGES": "maybe"})
     with pytest.raises(ConfigError, match="response_format must be one of json_schema"):
