@@ -11,7 +11,8 @@ Instance i of a family is the i-th layout that needs contact and that CaSCo solv
 (``experiments/instances.json``, see :mod:`experiments.instances`).
 
 Results are JSON lines in ``OUT/results.jsonl`` (sweep: ``OUT/sweep.jsonl``); rerunning the
-same command skips what is already recorded. Each invocation appends its wall time and
+same command skips what is already recorded. ``--executor ray [--address ADDR]`` runs every
+(family, instance, method, configuration) as a Ray task (:mod:`experiments.ray_runner`). Each invocation appends its wall time and
 configuration to ``OUT/runs.jsonl``, which the report states.
 """
 
@@ -51,7 +52,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--routes", type=int, default=15, help="diversified routes K")
     p.add_argument("--sweep", type=int, default=0, help="roadmap sweep: this many roadmap seeds over instance 0 of each family")
     p.add_argument("--sweep-methods", nargs="+", default=["all"])
-    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (local pool), or CPUs of the local Ray instance")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: a pool of worker processes on this machine; ray: one Ray task per run (pip install 'casco-robot[cluster]')")
+    p.add_argument("--address", default=None, help="with --executor ray: a running Ray cluster (e.g. HEAD_IP:6379, or 'auto'); "
+                   "without it a local Ray instance is started for the run")
     p.add_argument("--out", default="bench-results", help="results directory")
     p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
     p.add_argument("--report", action="store_true", help="write the report from the results (after running, if anything is pending)")
@@ -99,19 +104,47 @@ def bench_main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     methods = _methods(a.methods)
     cfg = BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget)
+    if a.address and a.executor != "ray":
+        raise SystemExit("bench: --address is the Ray cluster of --executor ray; add --executor ray")
+    if a.workers < 1:
+        raise SystemExit(f"bench: --workers must be >= 1, got {a.workers}")
     if not a.no_run:
         t0 = time.time()
-        res = run(out / "results.jsonl", a.family, range(a.first_instance, a.first_instance + a.instances), methods, [cfg], a.workers, a.cache_dir, not a.quiet)
-        sw = {"jobs": 0, "records": 0, "wall_time_s": 0.0}
-        if a.sweep:
-            sweep_cfgs = [BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s) for s in range(1, a.sweep + 1)]
-            sw = run(out / "sweep.jsonl", a.family, [a.first_instance], _methods(a.sweep_methods), sweep_cfgs, a.workers, a.cache_dir, not a.quiet)
+        from contextlib import nullcontext
+
+        from experiments.ray_runner import RayUnavailable, ray_session, run_ray
+
+        if a.executor == "ray":
+            def execute(path, instances, meths, cfgs):
+                return run_ray(path, a.family, instances, meths, cfgs, address=a.address, num_cpus=a.workers, cache_dir=a.cache_dir, progress=not a.quiet)
+        else:
+            def execute(path, instances, meths, cfgs):
+                return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
+        try:
+            with ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup:  # one Ray start for both
+                res = execute(out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg])
+                sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
+                if a.sweep:
+                    sweep_cfgs = [BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s) for s in range(1, a.sweep + 1)]
+                    sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
+        except KeyboardInterrupt:
+            # one line, no traceback: the workers are stopped and every finished run is recorded
+            print(f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue", file=sys.stderr)
+            return 130
+        except RayUnavailable as e:
+            print(f"bench: {e}", file=sys.stderr)
+            return 2
         meta = dict(argv=argv, families=a.family, instances=a.instances, methods=methods, config=cfg.name, sweep=a.sweep, started=t0,
-                    wall_time_s=time.time() - t0, main=res, sweep_run=sw, machine=machine())
+                    wall_time_s=time.time() - t0, main=res, sweep_run=sw, machine=machine(), executor=a.executor, startup_s=startup)
         with open(out / "runs.jsonl", "a") as f:
             f.write(json.dumps(meta) + "\n")
         if not a.quiet:
             print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
+        failed = res.get("failed", 0) + sw.get("failed", 0)
+        if failed:
+            errs = res.get("errors", []) + sw.get("errors", [])
+            print(f"bench: {failed} runs failed and are not recorded (the same command retries them)" + (f"; first: {errs[0]}" if errs else ""), file=sys.stderr)
+            return 1
     if a.report or a.no_run:
         records = read_records(out / "results.jsonl")
         sweep = read_records(out / "sweep.jsonl")

@@ -3,9 +3,12 @@
 A *job* is one (family, instance, roadmap seed): the worker builds the scene, the planner
 (roadmap cached on disk) and the static labels once, then runs every pending method of that
 job with the per-run time budget (each search method on a fresh transition model, so none
-finds edge data warm from the one before), replays each returned path in a fresh simulation
-(:mod:`experiments.replay`) and appends one JSON line per (job, method) to the results file
-(one ``write`` per line on an append-mode file, so lines from the two workers never mix).
+finds edge data warm from the one before) and replays each returned path in a fresh simulation
+(:mod:`experiments.replay`). Each record goes back to the driver as soon as its method is done;
+the driver alone appends it to the results file (one ``write`` per line), so a worker that dies
+mid-method leaves nothing behind, and workers die with the driver (parent-death signal plus a
+watchdog), so a killed driver leaves no process writing or computing. ``--executor ray`` runs
+the same records as Ray tasks (:mod:`experiments.ray_runner`).
 
 Only plain values cross process boundaries (family name, integers, option dicts); workers
 build everything themselves. A record's key is (family, instance, method, config); a rerun
@@ -21,8 +24,11 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -113,8 +119,12 @@ def scene_risks(scene) -> np.ndarray:
     return np.array([w[o.risk_level] for o in scene.objects], dtype=float)
 
 
-def run_job(family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None) -> list[dict]:
-    """Plan with every method on one instance, replay each path, append and return the records."""
+def job_records(family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None) -> Iterator[dict]:
+    """Plan with every method on one instance and replay each path; yields one record per method as it completes.
+
+    Builds everything from plain values (the instance id through the instance table, the
+    configuration's roadmap parameters), so it runs the same in a pool worker and in a Ray task.
+    """
     from experiments.replay import replay_path
     from experiments.instances import benchmark_instance
     from planning.baselines import StaticLabels, run_method
@@ -126,19 +136,16 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
     risks = scene_risks(scene)
     base = dict(family=family, instance=int(instance), layout_seed=int(scene.metadata["seed"]), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
                 roadmap_seed=cfg.roadmap_seed, n_objects=len(scene.objects), object_risks=risks.tolist(), object_names=[o.name for o in scene.objects])
-    params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # pool workers cannot fork
-    out: list[dict] = []
+    params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # a worker holds one core: no nested pool
     t0 = time.perf_counter()
     try:
         planner = Planner(scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, cache_dir=cache_dir))
     except Exception as e:  # an instance the planner cannot set up is a failure of every method, recorded
         for m in methods:
-            r = dict(base, method=m, status="setup error", success=False, failure=f"{type(e).__name__}: {e}", planned_cost=None, realized_risk=None,
-                     direct_count=None, cascade_count=None, displacement_m=None, planning_time_s=None, states=0, rollouts=0, shortcuts=0,
-                     path=[], displaced=[], setup_time_s=time.perf_counter() - t0, replay_time_s=0.0, done=True)
-            _append(out_path, r)
-            out.append(r)
-        return out
+            yield dict(base, method=m, status="setup error", success=False, failure=f"{type(e).__name__}: {e}", planned_cost=None, realized_risk=None,
+                       direct_count=None, cascade_count=None, displacement_m=None, planning_time_s=None, states=0, rollouts=0, shortcuts=0,
+                       path=[], displaced=[], setup_time_s=time.perf_counter() - t0, replay_time_s=0.0, done=True)
+        return
     setup = time.perf_counter() - t0
     try:
         labels = StaticLabels(planner)
@@ -160,15 +167,157 @@ def run_job(family: str, instance: int, methods: Sequence[str], config: dict, ou
                      setup_time_s=setup, replay_time_s=rep.replay_time_s, done=True)
             if res.search is not None:
                 r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
-            _append(out_path, r)
-            out.append(r)
+            yield r
     finally:
         planner.close()
+
+
+def run_job(family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None) -> list[dict]:
+    """In the driver's own process: every method of one job, each record appended as it completes."""
+    out = []
+    for r in job_records(family, instance, methods, config, cache_dir):
+        _append(out_path, r)
+        out.append(r)
     return out
 
 
-def _run_job_args(args) -> list[dict]:
-    return run_job(*args)
+class ResultsWriter:
+    """The driver's results file: the one writer, one ``write`` per line, never a key twice."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.done = set(load_done(self.path))
+        self.written = 0
+
+    def append(self, record: dict) -> bool:
+        key = record_key(record)
+        if key in self.done:  # a retried job can finish a method twice; the first record stands
+            return False
+        _append(str(self.path), record)
+        self.done.add(key)
+        self.written += 1
+        return True
+
+
+class Progress:
+    """One bar on the driver over every run (job x method): done, running and failed."""
+
+    def __init__(self, total: int, enabled: bool, desc: str = "bench"):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=desc, unit="run", disable=not enabled)
+        self.running = 0
+        self.failed = 0
+
+    def update(self, done: int = 0, running: int | None = None, failed: int = 0) -> None:
+        self.failed += failed
+        if running is not None:
+            self.running = running
+        self.bar.set_postfix_str(f"running {self.running}, failed {self.failed}", refresh=False)
+        self.bar.update(done)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _set_parent_death_signal() -> None:
+    """Linux: the kernel sends SIGKILL to this process when the process that started it dies."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
+def _watch_parent(parent: int) -> None:
+    """Any POSIX: exit as soon as the driver is gone (a worker outliving it would only waste the cores)."""
+    while True:
+        if os.getppid() != parent:
+            os._exit(1)
+        time.sleep(0.5)
+
+
+def _pool_worker(conn, parent: int, job: tuple) -> None:
+    """A pool worker: runs one job, sends each record to the driver over its own pipe; never writes files."""
+    _set_parent_death_signal()
+    if os.getppid() != parent:  # the driver died before the death signal was armed
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    from tqdm import tqdm
+
+    # tqdm's default lock is a named semaphore in a spawned interpreter; one held by a worker the
+    # driver kills on Ctrl-C would be reported as leaked. A worker shows no bars: a thread lock does
+    tqdm.set_lock(threading.RLock())
+    family, instance, methods, config, cache_dir = job
+    for r in job_records(family, instance, methods, config, cache_dir):
+        conn.send(("record", r))
+    conn.send(("done", None))
+    conn.close()
+
+
+def _start_worker(ctx, job: Job, cache_dir: str | None):
+    """Start one pool worker on ``job``; it inherits an ignored SIGINT, so Ctrl-C reaches the driver alone."""
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_pool_worker, args=(send, os.getpid(), (job.family, job.instance, list(job.methods), job.config, cache_dir)), daemon=True)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        proc.start()
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, old)
+    send.close()
+    return proc, recv
+
+
+def _run_pool(jobs: list[Job], writer: ResultsWriter, workers: int, cache_dir: str | None, bar: Progress, retries: int = 1) -> int:
+    """Jobs in worker processes (one fresh interpreter per job), records streamed back and written by the driver.
+
+    A worker that dies mid-job loses only the method it was running: its job is started again
+    with the methods not yet recorded, up to ``retries`` times; then those runs count as failed.
+    """
+    from multiprocessing.connection import wait
+
+    ctx = mp.get_context("spawn")  # fresh interpreters: no inherited MuJoCo state or threads
+    queue = [(j, 0) for j in jobs]
+    running: dict = {}  # recv connection -> (process, job, attempt)
+    n = 0
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                job, attempt = queue.pop(0)
+                proc, recv = _start_worker(ctx, job, cache_dir)
+                running[recv] = (proc, job, attempt)
+            bar.update(running=len(running))
+            for recv in wait(list(running)):
+                proc, job, attempt = running[recv]
+                try:
+                    kind, r = recv.recv()
+                except (EOFError, OSError):  # the worker is gone without saying "done"
+                    kind, r = "died", None
+                if kind == "record":
+                    if writer.append(r):
+                        n += 1
+                        bar.update(done=1)
+                    continue
+                recv.close()
+                proc.join()
+                del running[recv]
+                if kind == "died":
+                    left = [m for m in job.methods if (job.family, job.instance, m, BenchConfig(**job.config).name) not in writer.done]
+                    if left and attempt < retries:
+                        queue.append((Job(job.family, job.instance, left, job.config), attempt + 1))
+                    elif left:
+                        bar.update(failed=len(left))
+    finally:
+        for proc, _, _ in running.values():  # interrupted: no worker outlives the driver
+            proc.kill()
+        for proc, _, _ in running.values():
+            proc.join()
+        bar.update(running=0)
+    return n
 
 
 def pending_jobs(out_path: Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig]) -> list[Job]:
@@ -189,26 +338,26 @@ def pending_jobs(out_path: Path, families: Sequence[str], instances: Sequence[in
 
 def run(out_path: str | Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig],
         workers: int = 2, cache_dir: str | None = ".casco-cache", progress: bool = True) -> dict:
-    """Run every pending job; returns {"jobs": n, "records": n, "wall_time_s": s}. Records go to ``out_path``."""
-    from tqdm import tqdm
+    """Run every pending job; returns {"jobs", "records", "failed", "wall_time_s"}. Records go to ``out_path``.
 
+    ``workers`` <= 1 runs the jobs in this process; otherwise in that many worker processes,
+    which send their records to this process (the only writer) and die with it.
+    """
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     jobs = pending_jobs(out_path, families, instances, methods, configs)
     t0 = time.perf_counter()
+    bar = Progress(sum(len(j.methods) for j in jobs), progress)
     n = 0
-    args = [(j.family, j.instance, j.methods, j.config, str(out_path), cache_dir) for j in jobs]
-    bar = tqdm(total=sum(len(j.methods) for j in jobs), desc="bench", unit="run", disable=not progress)
-    if workers <= 1 or len(args) <= 1:
-        for a in args:
-            rs = run_job(*a)
-            n += len(rs)
-            bar.update(len(rs))
-    else:
-        ctx = mp.get_context("spawn")  # fresh interpreters: no inherited MuJoCo state or threads
-        with ctx.Pool(min(workers, len(args)), maxtasksperchild=1) as pool:
-            for rs in pool.imap_unordered(_run_job_args, args):
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            for j in jobs:
+                bar.update(running=1)
+                rs = run_job(j.family, j.instance, j.methods, j.config, str(out_path), cache_dir)
                 n += len(rs)
-                bar.update(len(rs))
-    bar.close()
-    return {"jobs": len(jobs), "records": n, "wall_time_s": time.perf_counter() - t0}
+                bar.update(done=len(rs), running=0)
+        else:
+            n = _run_pool(jobs, ResultsWriter(out_path), min(workers, len(jobs)), cache_dir, bar)
+    finally:
+        bar.close()
+    return {"jobs": len(jobs), "records": n, "failed": bar.failed, "wall_time_s": time.perf_counter() - t0}

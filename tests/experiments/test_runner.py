@@ -30,7 +30,7 @@ def test_rerun_skips_done_keys_and_redoes_cut_lines(tmp_path, monkeypatch):
     assert len(lines) == 3 and all(json.loads(l)["done"] for l in lines)  # the cut line is gone
     assert len(load_done(out)) == 3
     r3 = run(out, ["tabletop"], [0], ["collision_free", "shortest_soft", "uniform_mcr"], [CFG], workers=1, cache_dir=cache, progress=False)
-    assert r3 == {"jobs": 0, "records": 0, "wall_time_s": pytest.approx(r3["wall_time_s"])}
+    assert r3 == {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": pytest.approx(r3["wall_time_s"])}
 
 
 def test_pending_jobs_per_config_and_unknown_method(tmp_path):
