@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs everything casco-robot needs on a fresh Debian machine (run as root, or with sudo
 # available for the system packages): Open3D's libusb, then a virtual environment in .venv
-# with the package and its test extra. Safe to run again; it only adds what is missing.
+# with the package and its test extra (EXTRAS=test,cluster adds Ray for `bench --executor ray`).
+# Safe to run again; it only adds what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,4 +19,4 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -e ".[${EXTRAS:-test}]"

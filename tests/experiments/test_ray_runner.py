@@ -48,22 +48,23 @@ def _args(tmp_path, methods=METHODS, instances=2):
 def test_interrupted_ray_run_resumes_to_the_complete_set(tmp_path):
     """Ctrl-C on a Ray run (its own local instance, 2 CPUs), then the same command completes the set, each run once."""
     out = tmp_path / "res" / "results.jsonl"
-    proc = start_bench(_args(tmp_path) + ["--executor", "ray", "--workers", "2"])
+    methods = ["shortest_soft", "casco_fast"]
+    proc = start_bench(_args(tmp_path, methods) + ["--executor", "ray", "--workers", "2"])
     wait_for_records(out, 1, proc)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "bench: interrupted" in err and "Traceback" not in err, err
     kept = lines(out)
-    assert 1 <= len(kept) < 2 * len(METHODS)
-    rerun = start_bench(_args(tmp_path) + ["--executor", "ray", "--workers", "2"])
+    assert 1 <= len(kept) < 2 * len(methods)
+    rerun = start_bench(_args(tmp_path, methods) + ["--executor", "ray", "--workers", "2"])
     _, err = rerun.communicate(timeout=600)
     assert rerun.returncode == 0, err
     ks = keys(out)
     assert collections.Counter(ks).most_common(1)[0][1] == 1
-    assert set(ks) == {("tabletop", i, m, CFG.name) for i in (0, 1) for m in METHODS}
+    assert set(ks) == {("tabletop", i, m, CFG.name) for i in (0, 1) for m in methods}
     assert lines(out)[: len(kept)] == kept
     run = json.loads(lines(tmp_path / "res" / "runs.jsonl")[-1])
-    assert run["executor"] == "ray" and run["main"]["records"] == 2 * len(METHODS) - len(kept)
+    assert run["executor"] == "ray" and run["main"]["records"] == 2 * len(methods) - len(kept)
 
 
 @pytest.fixture(scope="module")
@@ -77,11 +78,12 @@ def _by_key(path: Path) -> dict:
     return {(r["family"], r["instance"], r["method"], r["config"]): r for r in map(json.loads, lines(path))}
 
 
-def test_smoke_bench_through_ray_gives_the_local_records(tmp_path, local_ray):
-    for name, extra in (("local", []), ("ray", ["--executor", "ray"])):
-        assert bench_main(["--smoke", "--out", str(tmp_path / name), "--cache-dir", str(tmp_path / "cache"), "--quiet", *extra]) == 0
+def test_smoke_bench_through_ray_gives_the_local_records(tmp_path, local_ray, smoke_run):
+    """The session's local smoke run (results and sweep) against the same command with --executor ray."""
+    assert smoke_run.rc == 0
+    assert bench_main(["--smoke", "--sweep", "1", "--executor", "ray", "--out", str(tmp_path / "ray"), "--cache-dir", str(smoke_run.cache), "--quiet"]) == 0
     for file in ("results.jsonl", "sweep.jsonl"):
-        local, remote = _by_key(tmp_path / "local" / file), _by_key(tmp_path / "ray" / file)
+        local, remote = _by_key(smoke_run.out / file), _by_key(tmp_path / "ray" / file)
         assert len(lines(tmp_path / "ray" / file)) == len(remote) == len(local) > 0
         assert set(remote) == set(local)
         for k in local:

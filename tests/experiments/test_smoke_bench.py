@@ -41,10 +41,9 @@ def _check_report(out, report, families, n_instances):
     return recs
 
 
-def test_smoke_bench_runs_every_method_and_reports(tmp_path):
-    out, report = tmp_path / "res", tmp_path / "docs" / "benchmarks.md"
-    rc = bench_main(["--smoke", "--sweep", "1", "--out", str(out), "--cache-dir", str(tmp_path / "cache"), "--report", "--report-path", str(report), "--quiet"])
-    assert rc == 0
+def test_smoke_bench_runs_every_method_and_reports(smoke_run):
+    out, report = smoke_run.out, smoke_run.report
+    assert smoke_run.rc == 0
     recs = _check_report(out, report, ["shelf", "tabletop"], 2)
     sweep = _records(out / "sweep.jsonl")
     assert {r["roadmap_seed"] for r in sweep} == {1} and len(sweep) == 2 * len(METHODS)
