@@ -148,13 +148,15 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
         return
     setup = time.perf_counter() - t0
     try:
-        labels = StaticLabels(planner)
+        labels = None  # the static labels of the non-search methods, computed once when the first needs them
         # the planner's problem (simple paths, risk-only stopping) for every search method
         search = planner_search_options(time_budget_s=cfg.budget_s, batch_size=1)
         for m in methods:
             so = planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size) if m == "casco_fast" else search
             if m in SEARCH_METHODS:
                 planner.fresh_model()  # no edge data left warm by the previous method: each search pays its own
+            elif labels is None:
+                labels = StaticLabels(planner)
             res = run_method(planner, m, so, labels)
             rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
             r = dict(base, method=m, status=res.status, success=bool(rep.success), failure=rep.failure,

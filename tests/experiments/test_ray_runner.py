@@ -4,7 +4,6 @@ import collections
 import json
 import os
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -21,20 +20,6 @@ METHODS = ["shortest_soft", "weighted_static_mcr", "casco_dijkstra", "casco_fast
 # but the model, so they match too, and are compared)
 SAME = ("status", "success", "failure", "path", "displaced", "direct", "planned_cost", "predicted_risk", "realized_risk",
         "direct_count", "cascade_count", "rollouts", "layout_seed", "object_risks", "edges_replayed")
-
-
-def test_executor_ray_without_ray_says_how_to_install(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError, as when it is not installed
-    rc = bench_main(["--family", "tabletop", "--instances", "1", "--methods", "shortest_soft", "--nodes", "150", "--routes", "3",
-                     "--executor", "ray", "--out", str(tmp_path / "res"), "--cache-dir", str(tmp_path / "cache"), "--quiet"])
-    err = capsys.readouterr().err
-    assert rc == 2 and "--executor ray needs Ray" in err and "pip install 'casco-robot[cluster]'" in err
-    assert not (tmp_path / "res" / "results.jsonl").exists()
-
-
-def test_address_needs_the_ray_executor(tmp_path):
-    with pytest.raises(SystemExit, match="--address is the Ray cluster of --executor ray"):
-        bench_main(["--address", "auto", "--out", str(tmp_path), "--quiet"])
 
 
 ray = pytest.importorskip("ray", reason="the Ray tests need the 'cluster' extra")

@@ -1,11 +1,15 @@
-"""The local pool's life cycle: workers die with the driver, the driver alone writes, Ctrl-C is one line."""
+"""The local pool's life cycle (workers die with the driver, the driver alone writes, Ctrl-C is one line); executor arguments."""
 
 import collections
 import json
 import os
 import signal
+import sys
 import time
 
+import pytest
+
+from experiments.cli import bench_main
 from experiments.runner import BenchConfig
 from tests.experiments.benchproc import alive, descendants, keys, lines, start_bench, wait_for_records
 
@@ -60,3 +64,17 @@ def test_ctrl_c_stops_the_workers_with_one_line(tmp_path):
     assert [ln for ln in err.splitlines() if ln.strip()] == [f"bench: interrupted; finished runs are recorded in {tmp_path / 'res'}; run the same command again to continue"]
     assert not _gone(workers, 10.0)
     assert all(json.loads(ln)["done"] for ln in lines(out))
+
+
+def test_executor_ray_without_ray_says_how_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError, as when it is not installed
+    rc = bench_main(["--family", "tabletop", "--instances", "1", "--methods", "shortest_soft", "--nodes", "150", "--routes", "3",
+                     "--executor", "ray", "--out", str(tmp_path / "res"), "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--executor ray needs Ray" in err and "pip install 'casco-robot[cluster]'" in err
+    assert not (tmp_path / "res" / "results.jsonl").exists()
+
+
+def test_address_needs_the_ray_executor(tmp_path):
+    with pytest.raises(SystemExit, match="--address is the Ray cluster of --executor ray"):
+        bench_main(["--address", "auto", "--out", str(tmp_path), "--quiet"])
