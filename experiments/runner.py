@@ -319,7 +319,18 @@ def _run_pool(jobs: list[Job], writer: ResultsWriter, workers: int, cache_dir: s
         for proc, _, _ in running.values():
             proc.join()
         bar.update(running=0)
+        _stop_resource_tracker()
     return n
+
+
+def _stop_resource_tracker() -> None:
+    """Stop and reap the helper process ``spawn`` starts beside the workers, so the driver leaves none behind."""
+    from multiprocessing import resource_tracker
+
+    try:
+        resource_tracker._resource_tracker._stop()  # private in 3.11-3.13; it restarts on demand
+    except Exception:
+        pass
 
 
 def pending_jobs(out_path: Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig]) -> list[Job]:

@@ -63,3 +63,17 @@ def alive(pids: set[int]) -> set[int]:
         if state != "Z":
             out.add(p)
     return out
+
+
+def group(pgid: int) -> set[int]:
+    """Living processes of process group ``pgid`` (what a terminal's job would still hold)."""
+    out = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                fields = Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                out.add(int(d))
+    return out

@@ -11,7 +11,7 @@ import pytest
 
 from experiments.cli import bench_main
 from experiments.runner import BenchConfig
-from tests.experiments.benchproc import alive, descendants, keys, lines, start_bench, wait_for_records
+from tests.experiments.benchproc import alive, descendants, group, keys, lines, start_bench, wait_for_records
 
 METHODS = ["shortest_soft", "casco_dijkstra", "casco_fast"]
 CONFIG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10).name
@@ -47,6 +47,7 @@ def test_killed_driver_takes_its_workers_and_the_rerun_neither_duplicates_nor_lo
     _, err = rerun.communicate(timeout=600)
     assert rerun.returncode == 0, err
     assert "leaked" not in err and "Traceback" not in err, err  # a clean run of the pool warns about nothing
+    assert not group(rerun.pid), "the finished run left processes behind"
     ks = keys(out)
     assert collections.Counter(ks).most_common(1)[0][1] == 1
     assert set(ks) == {("tabletop", i, m, CONFIG) for i in (0, 1) for m in METHODS}
