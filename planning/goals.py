@@ -38,6 +38,9 @@ class GoalOptions:
 
     max_solutions: goal configurations kept in total (distinct IK solutions).
     per_pose: IK solutions kept per candidate TCP pose.
+    region: the goal is a region of pre-grasps: solutions are collected over the candidate
+        poses until ``max_solutions`` (one approach yaw after another, each its own goal vertex,
+        any of them ends the search); False stops at the first reachable pose.
     yaw_offsets: approach yaws (rad) tried around the base-to-object direction, in order.
     height_offsets: TCP heights (m) above the object's mid-height tried, in order.
     finger_axes: direction the fingers close along ("horizontal": vertical slot; "vertical"), in order.
@@ -45,9 +48,10 @@ class GoalOptions:
     rng_seed: seed of the random IK restarts.
     """
 
-    max_solutions: int = 4
-    per_pose: int = 2
-    yaw_offsets: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7)
+    max_solutions: int = 6
+    per_pose: int = 1
+    region: bool = True
+    yaw_offsets: tuple[float, ...] = (0.0, 0.35, -0.35, 0.7, -0.7, 1.05, -1.05)
     height_offsets: tuple[float, ...] = (0.0, 0.03, 0.06)
     finger_axes: tuple[str, ...] = ("horizontal", "vertical")
     ik_seeds: int = 12
@@ -124,8 +128,8 @@ def _ik_goal(robot: Robot, checker, targets: list[np.ndarray], seeds: list[np.nd
             failures.append(getattr(robot, "_last_ik_failure", "no solution"))
         if len(configs) >= opt.max_solutions:
             break
-        if configs and len(configs) >= opt.per_pose:
-            break  # the most preferred reachable pose is enough
+        if not opt.region and configs and len(configs) >= opt.per_pose:
+            break  # a single pre-grasp: the most preferred reachable pose is enough
     if not configs:
         raise GoalError(f"{what}: no collision-free IK solution for any of {len(screened)} candidate TCP poses; first failure: {failures[0] if failures else '?'}")
     return GoalConfigs(np.array(configs), np.array(poses))

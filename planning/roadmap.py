@@ -78,12 +78,28 @@ class RoadmapParams:
     focus_margin: horizontal growth (m) of the objects' bounding box for the clutter region.
     focus_height: height (m) of the clutter region above the highest object top.
     focus_up_max: largest upward component of the TCP approach axis accepted in the clutter region.
+    side_fraction: share of nodes sampled in task space for reaching *through* the clutter from
+        the side: the TCP between the support and the clutter tops, the approach axis near
+        horizontal (pointing away from the robot base, yaw spread ``side_yaw_spread``) and the
+        fingers closing horizontally, turned into configurations by IK seeded from the goal
+        configurations. k-NN edges between them then move the hand sideways through the gaps
+        instead of coming down onto the objects.
+    side_yaw_spread: half-width (rad) of the side samples' approach yaw around the radial direction.
+    side_tilt: largest downward tilt (rad) of the side samples' approach axis.
     joint_weights: per-joint weights of the joint-space metric (None = unweighted).
     route_penalty: weight multiplier on the edges of found routes (> 1).
+    corridor_penalty: weight multiplier on every edge touching a vertex whose TCP lies within
+        ``corridor_radius`` of a found route's TCP path (the route's own vertices included), so
+        the next route takes another vertex and another workspace corridor, not only another
+        edge (1 = edge penalties only).
+    corridor_radius: radius (m) of a route's workspace corridor.
     approach_distance: for pose and object goals, > 0 adds per goal configuration an approach
         vertex with the TCP this far back along its approach axis (IK seeded by the goal), and
         the goal is reached only through the straight approach edge from it (0 = goals join the
         k-NN graph like any vertex).
+    approach_steps: approach vertices per goal, evenly spaced back to ``approach_distance``; only
+        the outermost joins the k-NN graph, so every route ends with a straight insertion along
+        the approach axis (a chain of short edges: the TCP stays close to the line).
     max_route_attempts: Dijkstra runs allowed to find the K distinct routes.
     workers: processes for edge checking (1 = in-process; forked workers share the checker; the
         result does not depend on it, so it is not part of the cache key).
@@ -103,8 +119,14 @@ class RoadmapParams:
     focus_height: float = 0.30
     focus_up_max: float = 0.3
     joint_weights: tuple[float, ...] | None = None
+    side_fraction: float = 0.0
+    side_yaw_spread: float = 0.8
+    side_tilt: float = 0.35
     route_penalty: float = 2.0
+    corridor_penalty: float = 1.0
+    corridor_radius: float = 0.04
     approach_distance: float = 0.0
+    approach_steps: int = 1
     max_route_attempts: int = 200
     workers: int = 2
     collision: CollisionOptions = field(default_factory=CollisionOptions)
@@ -117,10 +139,16 @@ class RoadmapParams:
             raise RoadmapError(f"k_neighbors must be in [1, n_nodes), got {self.k_neighbors}")
         if self.n_routes < 1:
             raise RoadmapError(f"n_routes must be >= 1, got {self.n_routes}")
-        if not (0 <= self.focus_fraction and 0 <= self.goal_fraction and self.focus_fraction + self.goal_fraction <= 1):
-            raise RoadmapError(f"focus_fraction + goal_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction}")
+        if not (0 <= self.focus_fraction and 0 <= self.goal_fraction and 0 <= self.side_fraction and self.focus_fraction + self.goal_fraction + self.side_fraction <= 1):
+            raise RoadmapError(f"focus_fraction + goal_fraction + side_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction} + {self.side_fraction}")
         if self.route_penalty <= 1.0:
             raise RoadmapError(f"route_penalty must be > 1, got {self.route_penalty}")
+        if self.approach_steps < 1:
+            raise RoadmapError(f"approach_steps must be >= 1, got {self.approach_steps}")
+        if self.corridor_penalty < 1.0:
+            raise RoadmapError(f"corridor_penalty must be >= 1, got {self.corridor_penalty}")
+        if self.corridor_radius < 0.0:
+            raise RoadmapError(f"corridor_radius must be >= 0, got {self.corridor_radius}")
         if self.joint_weights is not None and (len(self.joint_weights) != 7 or min(self.joint_weights) <= 0):
             raise RoadmapError(f"joint_weights must be 7 positive numbers, got {self.joint_weights}")
 
@@ -395,7 +423,8 @@ def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: Roadmap
     n_goal = int(round(params.goal_fraction * n)) if len(goal_q) else 0
     region = clutter_region(scene, params)
     n_focus = int(round(params.focus_fraction * n)) if region is not None else 0
-    n_uniform = n - n_goal - n_focus
+    n_side = int(round(params.side_fraction * n)) if region is not None and len(goal_q) else 0
+    n_uniform = n - n_goal - n_focus - n_side
     batch = 4096
     drawn = 0
 
@@ -433,7 +462,66 @@ def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: Roadmap
         parts.append(collect(n_focus, focused, 20000 * n_focus + 10**6))
     if n_goal:
         parts.append(collect(n_goal, around_goal, 200 * n_goal + 10**5))
-    return np.concatenate(parts), {"uniform": n_uniform, "focused": n_focus, "around_goal": n_goal, "drawn": drawn}
+    side_stats = {"side": 0}
+    if n_side:
+        side, side_stats = _side_samples(checker, scene, params, goal_q, n_side, rng)
+        parts.append(side)
+        if len(side) < n_side:  # IK may fall short: the remainder is uniform
+            n_uniform += n_side - len(side)
+            parts.append(collect(n_side - len(side), uniform, 200 * n + 10**5))
+    return np.concatenate(parts), {"uniform": n_uniform, "focused": n_focus, "around_goal": n_goal, "drawn": drawn, **side_stats}
+
+
+def side_poses(scene: Scene, params: RoadmapParams, count: int, rng: np.random.Generator) -> np.ndarray:
+    """(count,4,4) TCP poses (robot base frame) for reaching through the clutter from the side.
+
+    Position: uniform over the objects' footprint (grown by ``focus_margin``), height between the
+    support (the lowest object bottom) and the highest object top. Orientation: approach axis (TCP
+    z) horizontal within ``side_yaw_spread`` of the radial direction from the base, tilted down by
+    up to ``side_tilt``; the fingers close horizontally, so the hand is flat and slides between
+    objects instead of resting on them."""
+    T_inv = np.linalg.inv(scene.robot_base.matrix())
+    pts = np.concatenate([o.local_vertices() @ (T_inv @ o.pose.matrix())[:3, :3].T + (T_inv @ o.pose.matrix())[:3, 3] for o in scene.objects])
+    lo, hi = pts.min(0), pts.max(0)
+    m = params.focus_margin
+    p = rng.uniform([lo[0] - m, lo[1] - m, lo[2]], [hi[0] + m, hi[1], hi[2]], (count, 3))
+    p[:, 1] = rng.uniform(lo[1] - m, hi[1] + m, count)
+    yaw = np.arctan2(p[:, 1], p[:, 0]) + rng.uniform(-params.side_yaw_spread, params.side_yaw_spread, count)
+    tilt = rng.uniform(0.0, params.side_tilt, count)
+    a = np.stack([np.cos(yaw) * np.cos(tilt), np.sin(yaw) * np.cos(tilt), -np.sin(tilt)], 1)  # approach axis
+    y = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros(count)], 1)  # finger axis, horizontal
+    x = np.cross(y, a)
+    T = np.zeros((count, 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3], T[:, 3, 3] = x, y, a, p, 1.0
+    return T
+
+
+def _side_samples(checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, count: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """Collision-free configurations for ``side_poses``: short IK from the nearest goal configuration
+    (the pre-grasp is itself a side approach, so few iterations are needed); poses whose hand alone
+    hits a static are dropped before IK."""
+    from casco_robot.robot import IKOptions
+
+    robot = checker.robot
+    ik_opt = IKOptions(position_tol=2e-3, rotation_tol=2e-2, max_iterations=60, seeds=0, rng_seed=int(rng.integers(2**31)))
+    goal_tcp = checker.kin.tcp_poses(goal_q)[:, :3, 3]
+    out, tried, screened = [], 0, 0
+    max_tries = 6 * count
+    while len(out) < count and tried < max_tries:
+        batch = side_poses(scene, params, min(64, max_tries - tried), rng)
+        tried += len(batch)
+        for T in batch:
+            if checker.hand_clearance(T) <= 0.0:
+                screened += 1
+                continue
+            seed = goal_q[int(np.argmin(np.linalg.norm(goal_tcp - T[:3, 3], axis=1)))]
+            for q in robot.ik_solutions(T, seeds=[seed], options=ik_opt, accept=robot.within_limits, max_solutions=1):
+                if checker.is_free(q):
+                    out.append(q)
+                break
+            if len(out) >= count:
+                break
+    return (np.array(out) if out else np.zeros((0, 7))), {"side": len(out), "side_tried": tried, "side_hand_hits": screened}
 
 
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
@@ -447,26 +535,34 @@ def _check_edges_worker(args):
     return ok, c.checks - before
 
 
-def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, scene_name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(goals, approaches): per goal configuration an approach configuration with the TCP ``distance``
-    back along the goal's approach axis, collision-free and joined to its goal by a free straight
-    edge; goals without one are dropped (a joint-space goal has no approach axis: kept as is)."""
+def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(goals, approaches): per goal configuration a chain of ``steps`` approach configurations with the
+    TCP evenly spaced back to ``distance`` along the goal's approach axis (same orientation), each
+    collision-free and joined to the previous one by a free straight edge; goals without a full
+    chain are dropped (a joint-space goal has no approach axis: kept as is). ``approaches`` is
+    (steps * goals, 7), level by level (innermost first)."""
     if goal.tcp_poses is None:
         return goal.configs, np.zeros((0, 7))
-    kept, out = [], []
+    kept, chains = [], []
     for q, T in zip(goal.configs, goal.tcp_poses):
-        Tp = np.array(T, dtype=float)
-        Tp[:3, 3] -= distance * Tp[:3, 2]  # the TCP z axis is the approach direction
-        try:
-            qp = robot.ik(Tp, seeds=[q])
-        except IKError:
-            continue
-        if checker.is_free(qp) and checker.edges_free(qp[None], q[None])[0]:
+        chain, prev = [], q
+        for k in range(1, steps + 1):
+            Tp = np.array(T, dtype=float)
+            Tp[:3, 3] -= distance * k / steps * Tp[:3, 2]  # the TCP z axis is the approach direction
+            try:
+                qp = robot.ik(Tp, seeds=[prev])
+            except IKError:
+                break
+            if not (checker.is_free(qp) and checker.edges_free(qp[None], prev[None])[0]):
+                break
+            chain.append(qp)
+            prev = qp
+        if len(chain) == steps:
             kept.append(q)
-            out.append(qp)
-    if not out:
-        raise RoadmapError(f"scene '{scene_name}': no collision-free approach configuration {distance} m back from any goal configuration")
-    return np.array(kept), np.array(out)
+            chains.append(chain)
+    if not chains:
+        raise RoadmapError(f"scene '{scene_name}': no collision-free approach of {steps} step(s) {distance} m back from any goal configuration")
+    return np.array(kept), np.concatenate([np.array([c[k] for c in chains]) for k in range(steps)])
 
 
 def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> np.ndarray:
@@ -486,11 +582,26 @@ def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> 
     return np.unique(e, axis=0)
 
 
-def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: int, goals: np.ndarray, k: int, penalty: float, max_attempts: int) -> list[list[int]]:
-    """Up to ``k`` start-goal vertex lists with pairwise distinct sequences (Dijkstra with multiplicative edge penalties)."""
+def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: int, goals: np.ndarray, k: int, penalty: float, max_attempts: int,
+                       tcp: np.ndarray | None = None, corridor_penalty: float = 1.0, corridor_radius: float = 0.0) -> list[list[int]]:
+    """Up to ``k`` start-goal vertex lists with pairwise distinct sequences (Dijkstra with multiplicative penalties).
+
+    After each route its edges' weights are multiplied by ``penalty``; with ``tcp`` (n,3 TCP
+    positions of the vertices) and ``corridor_penalty`` > 1, every edge touching a vertex within
+    ``corridor_radius`` of the route's TCP points (its own vertices included, start and goals
+    excluded: every route shares those) is multiplied by ``corridor_penalty`` too, so later
+    routes avoid the vertices and the workspace corridor of earlier ones, not only their edges."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
+    corridor = tcp is not None and corridor_penalty > 1.0
+    if corridor:
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(tcp)
+        terminal = np.zeros(n, bool)
+        terminal[start] = True
+        terminal[np.asarray(goals, int)] = True
     w = weights.astype(float).copy()
     eid = {(int(a), int(b)): i for i, (a, b) in enumerate(edges)}
     routes: list[list[int]] = []
@@ -511,6 +622,14 @@ def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: in
         path.reverse()
         ids = [eid[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:])]
         w[ids] *= penalty
+        if corridor:
+            near = np.zeros(n, bool)
+            near[path] = True
+            if corridor_radius > 0:
+                for hits in tree.query_ball_point(tcp[path], corridor_radius):
+                    near[hits] = True
+            near &= ~terminal
+            w[near[edges[:, 0]] | near[edges[:, 1]]] *= corridor_penalty
         if tuple(path) not in seen:  # a repeat is dropped; its edges were penalised again, so the next run differs
             seen.add(tuple(path))
             routes.append(path)
@@ -537,7 +656,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     goal_q = goal.configs
     approach_q = np.zeros((0, 7))
     if params.approach_distance > 0:
-        goal_q, approach_q = _approach_configs(robot, checker, goal, params.approach_distance, scene.name)
+        goal_q, approach_q = _approach_configs(robot, checker, goal, params.approach_distance, params.approach_steps, scene.name)
     timings["goals"] = time.perf_counter() - t0
     bar.update()
 
@@ -547,6 +666,8 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
     configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
     n_term = 1 + len(goal_q)
+    n_goal = n_term - 1
+    n_inner = n_term + max(0, len(approach_q) - n_goal)  # inner approach vertices: n_term .. n_inner-1
     n_knn_term = n_term + len(approach_q)  # start, goals and approach vertices get k_terminal neighbours
     timings["sampling"] = time.perf_counter() - t
     bar.update()
@@ -557,10 +678,12 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     X = configs * w
     cand = _candidate_edges(X, params, n_knn_term)
     if len(approach_q):
-        # a goal is entered only from its approach vertex, along the straight approach edge
-        is_goal = (cand >= 1) & (cand < n_term)
-        cand = cand[~is_goal.any(axis=1)]
-        own = np.stack([np.arange(1, n_term), np.arange(n_term, n_knn_term)], axis=1)
+        # a goal is entered only through its approach chain, along the approach axis: goals and
+        # inner approach vertices keep only their chain edges, the outermost joins the k-NN graph
+        chained = (cand >= 1) & (cand < n_inner)
+        cand = cand[~chained.any(axis=1)]
+        levels = np.arange(1, n_term)[None] + n_goal * np.arange(params.approach_steps + 1)[:, None]  # (steps+1, goals): goal, a_1, ..., a_steps
+        own = np.concatenate([np.stack([levels[k], levels[k + 1]], axis=1) for k in range(params.approach_steps)])
         cand = np.unique(np.concatenate([own, cand]), axis=0)
     checks_before = checker.checks
     import multiprocessing as mp
@@ -595,7 +718,9 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     t = time.perf_counter()
     n = len(configs)
     goals = np.arange(1, n_term)
-    routes = diversified_routes(n, edges, lengths, 0, goals, params.n_routes, params.route_penalty, params.max_route_attempts)
+    tcp = checker.kin.tcp_poses(configs)[:, :3, 3] if params.corridor_penalty > 1.0 else None
+    routes = diversified_routes(n, edges, lengths, 0, goals, params.n_routes, params.route_penalty, params.max_route_attempts,
+                                tcp=tcp, corridor_penalty=params.corridor_penalty, corridor_radius=params.corridor_radius)
     if not routes:
         raise RoadmapError(f"scene '{scene.name}': the start is not connected to any goal configuration in a roadmap of {n} vertices and {len(edges)} edges; raise n_nodes or k_neighbors")
     if len(routes) < params.n_routes:

@@ -103,6 +103,11 @@ class SearchOptions:
             cost does not change.
         lambda_length: weight of the secondary path-length term J + lambda * L (default 0:
             length only breaks ties between equal-risk routes).
+        certain_edge_limit: the certain bound needs a label per edge of the searched graph before
+            the first rollout (a sweep and an overlap test each, ~10 ms); above this many
+            goal-reachable directed edges it is not prepared and the bound is zero instead
+            (CaSCo-Dijkstra, lazy: edges are swept when the search first evaluates them), so a
+            whole-roadmap search starts at once (stats.certain_skipped). None: no limit.
         frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
             replaced by their intersection (still admissible and consistent, weaker).
         mcr_label_limit: most labels one h_MCR / combined frontier computation may create;
@@ -132,6 +137,7 @@ class SearchOptions:
     batch_size: int = 1
     lambda_length: float = 0.0
     frontier_cap: int = 64
+    certain_edge_limit: int | None = None
     mcr_label_limit: int | None = 2000
     cost_mode: str = "full"
     simple_paths: bool = False
@@ -158,6 +164,8 @@ class SearchOptions:
         if self.mcr_label_limit is not None and (int(self.mcr_label_limit) != self.mcr_label_limit
                                                  or self.mcr_label_limit < 1):
             raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
+        if self.certain_edge_limit is not None and (int(self.certain_edge_limit) != self.certain_edge_limit or self.certain_edge_limit < 0):
+            raise ConfigError(f"certain_edge_limit must be an integer >= 0 or None, got {self.certain_edge_limit}")
         if int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
             raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
 
@@ -178,6 +186,10 @@ class SearchStats:
     frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
     frontier_merges: int = 0  # certain-label frontier sets merged by the cap
     frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
+    certain_skipped: bool = False  # the certain bound was not prepared (certain_edge_limit)
+    certain_labels: int = 0  # edges whose certain label was prepared up front
+    prepare_time_s: float = 0.0  # setup before the first pop (edge lengths, certain labels, ...)
+    first_simulation_s: float | None = None  # search start to the first transition evaluation
     search_time_s: float = 0.0
     simulation_time_s: float = 0.0
     heuristic_time_s: float = 0.0
@@ -369,6 +381,7 @@ class _Search:
         self.simple = bool(options.simple_paths)
         self.goal_mask = sum(1 << g for g in goals)
         self._reach_memo: dict[tuple[int, int], int] = {}
+        self.stats.prepare_time_s = options.clock() - self.t_begin
         # Simple-path mode: a state's labels (C, g) per (v, X, Z), none dominating another.
         self.labels: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
 
@@ -380,7 +393,12 @@ class _Search:
         if name in ("certain", "max", "combined"):
             labels = {}
             limit = 1 << int(self.model.num_objects)
-            for u, ws in enumerate(self.relevant_out):
+            n_edges = sum(len(ws) for ws in self.relevant_out)
+            if o.certain_edge_limit is not None and n_edges > o.certain_edge_limit:
+                self.stats.certain_skipped = True
+                if name == "certain":
+                    return ZeroHeuristic(self.risk)
+            for u, ws in enumerate(self.relevant_out if not self.stats.certain_skipped else ()):
                 for w in ws:
                     lab = int(self.model.certain_direct((u, w)))
                     if lab < 0 or lab >= limit:
@@ -388,6 +406,7 @@ class _Search:
                                                f"{self.model.num_objects} objects")
                     if lab:
                         labels[(u, w)] = lab
+            self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
             certain = CertainHeuristic(self.relevant_out, self.goals, labels, self.risk, o.frontier_cap)
             if name == "certain":
                 return certain
@@ -559,6 +578,8 @@ class _Search:
 
     def _simulate_batch(self, first) -> None:
         o, st = self.opt, self.stats
+        if st.first_simulation_s is None:
+            st.first_simulation_s = o.clock() - self.t_begin
         # With batching, entries the model answers without physics (its contact-free shortcut) are
         # answered on the spot, so a batch holds ``batch_size`` physics rollouts rather than a mix.
         answer = getattr(self.model, "shortcut_answer", None) if o.batch_size > 1 else None
