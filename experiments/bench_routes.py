@@ -225,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache-dir", type=str, default=".casco-cache")
     ap.add_argument("--no-route-replays", action="store_true")
     ap.add_argument("--routes-only", action="store_true", help="build and replay the routes, do not plan")
+    ap.add_argument("--summary-only", action="store_true", help="run nothing: summarize the layouts already recorded in --results")
     ap.add_argument("--graph", choices=["routes", "roadmap"], default=None, help="searched graph (default: the planner's)")
     ap.add_argument("--roadmap", nargs="*", default=[], metavar="FIELD=VALUE", help="RoadmapParams overrides, e.g. n_routes=30 side_fraction=0.3")
     a = ap.parse_args(argv)
@@ -251,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     for fam in a.family:
         seeds = _parse_seeds(a.seeds) if a.seeds else list((SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
         for s in seeds:
-            if (fam, s) in done:
+            if (fam, s) in done or a.summary_only:
                 continue
             r = evaluate_layout(fam, s, budget, a.cache_dir, route_replays=not a.no_route_replays, roadmap=overrides, graph=a.graph, plan=not a.routes_only)
             done[(fam, s)] = r
@@ -262,6 +263,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"risk={r.get('realized_risk')} dod={r.get('dod', {}).get('realized_risk')}", flush=True)
     wanted = {(fam, s) for fam in a.family for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])}
     records = [r for k, r in done.items() if k in wanted]
+    missing = sorted(wanted - set(done))
+    if missing:
+        print(f"not run: {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing))
     text, figures = summarize(records)
     print(text)
     print(f"wall time {time.perf_counter() - t0:.0f} s")
@@ -270,7 +274,8 @@ def main(argv: list[str] | None = None) -> int:
         plot(records, fig)
         out.write_text("# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
                        "Produced by `python -m experiments.bench_routes " + " ".join(argv if argv is not None else __import__("sys").argv[1:]) + "`.\n\n"
-                       + text + f"\n![routes]({fig.name})\n\n## Per layout\n\n" + per_layout_table(records) + "\n")
+                       + text + (f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n" if missing else "")
+                       + f"\n![routes]({fig.name})\n\n## Per layout\n\n" + per_layout_table(records) + "\n")
         print(f"wrote {out} and {fig}")
     return 0
 

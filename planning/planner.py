@@ -44,11 +44,17 @@ GRAPH_MODES = ("routes", "roadmap")
 # grows with the scene (heavier clutter, slower physics), the setup only with the edge count.
 # Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
 FAST_HEURISTIC = "certain"
+# The certain bound labels every goal-reachable edge before the first rollout (~1.5 ms per directed
+# edge alone on the machine, 12.5 ms under 8x load: 245 edges of a K = 30 route union took 3.1 s).
+# Above this many edges (a whole roadmap: ~24,000) the search starts at once with the zero bound
+# instead, every edge swept when the search first evaluates it (issue #15: first rollout < 1 s).
+CERTAIN_EDGE_LIMIT = 600
 
 
 def planner_search_options(**overrides) -> SearchOptions:
-    """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC."""
-    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0)
+    """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC
+    (prepared up front only on graphs of at most CERTAIN_EDGE_LIMIT edges)."""
+    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0, certain_edge_limit=CERTAIN_EDGE_LIMIT)
     return SearchOptions(**(base | overrides))
 
 

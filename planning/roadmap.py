@@ -110,23 +110,23 @@ class RoadmapParams:
     n_nodes: int = 1200
     k_neighbors: int = 15
     k_terminal: int = 30
-    n_routes: int = 15
+    n_routes: int = 30
     seed: int = 0
-    focus_fraction: float = 0.45
+    focus_fraction: float = 0.2
     goal_fraction: float = 0.05
     goal_sigma: float = 0.35
     focus_margin: float = 0.15
     focus_height: float = 0.30
     focus_up_max: float = 0.3
     joint_weights: tuple[float, ...] | None = None
-    side_fraction: float = 0.0
+    side_fraction: float = 0.3
     side_yaw_spread: float = 0.8
     side_tilt: float = 0.35
     route_penalty: float = 2.0
-    corridor_penalty: float = 1.0
+    corridor_penalty: float = 1.5
     corridor_radius: float = 0.04
-    approach_distance: float = 0.0
-    approach_steps: int = 1
+    approach_distance: float = 0.24
+    approach_steps: int = 3
     max_route_attempts: int = 200
     workers: int = 2
     collision: CollisionOptions = field(default_factory=CollisionOptions)
@@ -535,14 +535,16 @@ def _check_edges_worker(args):
     return ok, c.checks - before
 
 
-def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str) -> tuple[np.ndarray, np.ndarray]:
-    """(goals, approaches): per goal configuration a chain of ``steps`` approach configurations with the
-    TCP evenly spaced back to ``distance`` along the goal's approach axis (same orientation), each
-    collision-free and joined to the previous one by a free straight edge; goals without a full
-    chain are dropped (a joint-space goal has no approach axis: kept as is). ``approaches`` is
-    (steps * goals, 7), level by level (innermost first)."""
+def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(goals, approaches, chain, n_inner): per goal configuration a chain of up to ``steps`` approach
+    configurations with the TCP evenly spaced back to ``distance`` along the goal's approach axis
+    (same orientation), each collision-free and joined to the previous one by a free straight edge.
+    A chain stops where the next step is infeasible (a static in the way, no IK): the goal keeps the
+    steps it has; goals without even one are dropped (a joint-space goal has no approach axis: kept
+    as is). ``approaches`` lists the ``n_inner`` inner vertices first, then one outermost vertex per
+    goal; ``chain`` (P,2) holds the chain edges numbered as [start, goals..., approaches...]."""
     if goal.tcp_poses is None:
-        return goal.configs, np.zeros((0, 7))
+        return goal.configs, np.zeros((0, 7)), np.zeros((0, 2), int), 0
     kept, chains = [], []
     for q, T in zip(goal.configs, goal.tcp_poses):
         chain, prev = [], q
@@ -557,12 +559,20 @@ def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, dista
                 break
             chain.append(qp)
             prev = qp
-        if len(chain) == steps:
+        if chain:
             kept.append(q)
             chains.append(chain)
     if not chains:
-        raise RoadmapError(f"scene '{scene_name}': no collision-free approach of {steps} step(s) {distance} m back from any goal configuration")
-    return np.array(kept), np.concatenate([np.array([c[k] for c in chains]) for k in range(steps)])
+        raise RoadmapError(f"scene '{scene_name}': no collision-free approach configuration {distance / steps:.3f} m back from any goal configuration")
+    m = len(kept)
+    n_inner = sum(len(c) - 1 for c in chains)
+    inner, outer, pairs = [], [], []
+    for g, c in enumerate(chains):
+        ids = [1 + g] + [1 + m + len(inner) + k for k in range(len(c) - 1)] + [1 + m + n_inner + g]
+        pairs += list(zip(ids[:-1], ids[1:]))
+        inner += c[:-1]
+        outer.append(c[-1])
+    return np.array(kept), np.array(inner + outer), np.array(pairs, int), n_inner
 
 
 def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> np.ndarray:
@@ -654,9 +664,9 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
         raise RoadmapError(f"start configuration {np.round(q_start, 4).tolist()} of scene '{scene.name}' collides with a static obstacle or itself (or is outside the joint limits)")
     goal = resolve_goal(scene, robot, checker, params.goals)
     goal_q = goal.configs
-    approach_q = np.zeros((0, 7))
+    approach_q, chain, n_inner_approach = np.zeros((0, 7)), np.zeros((0, 2), int), 0
     if params.approach_distance > 0:
-        goal_q, approach_q = _approach_configs(robot, checker, goal, params.approach_distance, params.approach_steps, scene.name)
+        goal_q, approach_q, chain, n_inner_approach = _approach_configs(robot, checker, goal, params.approach_distance, params.approach_steps, scene.name)
     timings["goals"] = time.perf_counter() - t0
     bar.update()
 
@@ -666,8 +676,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
     configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
     n_term = 1 + len(goal_q)
-    n_goal = n_term - 1
-    n_inner = n_term + max(0, len(approach_q) - n_goal)  # inner approach vertices: n_term .. n_inner-1
+    n_inner = n_term + n_inner_approach  # inner approach vertices: n_term .. n_inner-1
     n_knn_term = n_term + len(approach_q)  # start, goals and approach vertices get k_terminal neighbours
     timings["sampling"] = time.perf_counter() - t
     bar.update()
@@ -682,9 +691,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
         # inner approach vertices keep only their chain edges, the outermost joins the k-NN graph
         chained = (cand >= 1) & (cand < n_inner)
         cand = cand[~chained.any(axis=1)]
-        levels = np.arange(1, n_term)[None] + n_goal * np.arange(params.approach_steps + 1)[:, None]  # (steps+1, goals): goal, a_1, ..., a_steps
-        own = np.concatenate([np.stack([levels[k], levels[k + 1]], axis=1) for k in range(params.approach_steps)])
-        cand = np.unique(np.concatenate([own, cand]), axis=0)
+        cand = np.unique(np.concatenate([np.sort(chain, axis=1), cand]), axis=0)
     checks_before = checker.checks
     import multiprocessing as mp
 

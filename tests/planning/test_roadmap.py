@@ -158,7 +158,7 @@ def test_focused_nodes_have_tcp_in_clutter_region(scene, roadmap):
 
 def test_subgraph_is_union_of_routes(roadmap):
     sub = roadmap.subgraph()
-    union = set().union(*map(set, roadmap.routes))
+    union = set().union(*map(set, roadmap.routes)) | set(roadmap.goals.tolist())  # every goal is kept, on a route or not
     assert set(sub.vertex_ids.tolist()) == union
     assert sub.num_edges == len({(min(a, b), max(a, b)) for r in roadmap.routes for a, b in zip(r[:-1], r[1:])})
     for r_sub, r in zip(sub.routes, roadmap.routes):
@@ -262,7 +262,7 @@ def test_approach_vertices_are_the_only_way_into_the_goals():
     distance back along the goal's approach axis with the same orientation; routes end on that edge."""
     sc = tabletop_instance(2)
     d = 0.08
-    rm = build_roadmap(sc, dataclasses.replace(PARAMS, n_nodes=300, approach_distance=d), progress=False)
+    rm = build_roadmap(sc, dataclasses.replace(PARAMS, n_nodes=300, approach_distance=d, approach_steps=1), progress=False)
     kin = StaticCollisionChecker(sc).kin
     for g in rm.goals:
         (a,) = rm.neighbors[int(g)]
@@ -271,5 +271,5 @@ def test_approach_vertices_are_the_only_way_into_the_goals():
         np.testing.assert_allclose(Ta[:3, 3], Tg[:3, 3] - d * Tg[:3, 2], atol=2e-3)
         np.testing.assert_allclose(Ta[:3, :3], Tg[:3, :3], atol=1e-2)
     assert rm.routes and all(rm.is_goal(r[-1]) and rm.neighbors[r[-1]].tolist() == [r[-2]] for r in rm.routes)
-    # and the default roadmap is untouched by the option
-    assert RoadmapParams().approach_distance == 0.0
+    # and the default roadmap enters its goals through approach chains (issue #15)
+    assert RoadmapParams().approach_distance > 0 and RoadmapParams().approach_steps >= 1
