@@ -165,6 +165,20 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
     return "\n".join(lines), figures
 
 
+def setting_text() -> str:
+    """The defaults the records were planned with (read from the code, so the page stays true)."""
+    from planning.planner import PlannerOptions
+
+    o = PlannerOptions()
+    r, g, s = o.roadmap, o.roadmap.goals, o.search
+    return (f"Setting (the planner's defaults): graph = {o.graph}; N = {r.n_nodes}, K = {r.n_routes} routes (edge penalty {r.route_penalty}, "
+            f"corridor penalty {r.corridor_penalty} within {r.corridor_radius} m of earlier routes' TCP paths); samples: {r.side_fraction:.0%} side-entry "
+            f"(task space + IK), {r.focus_fraction:.0%} clutter box, {r.goal_fraction:.0%} around the goals, the rest uniform; goal region: up to "
+            f"{g.max_solutions} pre-grasps over approach yaws {[round(y, 2) for y in g.yaw_offsets]} rad, each entered through an approach chain of "
+            f"{r.approach_steps} steps {r.approach_distance} m back along its axis; search: {s.heuristic} bound (prepared only up to "
+            f"{s.certain_edge_limit} edges), simple paths, {s.time_budget_s:g} s budget. Rollout: today's transition model.\n")
+
+
 def per_layout_table(records: list[dict]) -> str:
     rows = ["| family | seed | status | replay | routes ok / K | goals | plan s | build s | risk CaSCo | risk DOD | paths differ |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(records, key=lambda r: (r["family"], r["seed"])):
@@ -274,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(records, fig)
         out.write_text("# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
                        "Produced by `python -m experiments.bench_routes " + " ".join(argv if argv is not None else __import__("sys").argv[1:]) + "`.\n\n"
-                       + text + (f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n" if missing else "")
+                       + setting_text() + "\n" + text + (f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n" if missing else "")
                        + f"\n![routes]({fig.name})\n\n## Per layout\n\n" + per_layout_table(records) + "\n")
         print(f"wrote {out} and {fig}")
     return 0

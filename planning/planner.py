@@ -44,11 +44,12 @@ GRAPH_MODES = ("routes", "roadmap")
 # grows with the scene (heavier clutter, slower physics), the setup only with the edge count.
 # Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
 FAST_HEURISTIC = "certain"
-# The certain bound labels every goal-reachable edge before the first rollout (~1.5 ms per directed
-# edge alone on the machine, 12.5 ms under 8x load: 245 edges of a K = 30 route union took 3.1 s).
-# Above this many edges (a whole roadmap: ~24,000) the search starts at once with the zero bound
-# instead, every edge swept when the search first evaluates it (issue #15: first rollout < 1 s).
-CERTAIN_EDGE_LIMIT = 600
+# The certain bound labels every goal-reachable edge before the first rollout: 0.2-0.4 s for a K = 15
+# route union alone on the machine (above), i.e. ~2-3 ms per directed edge; 245 edges of a K = 30
+# union took 3.1-4.1 s under load ~16 on the 2 cores. Above this many edges (K = 60 routes: ~480; a
+# whole roadmap: ~24,000) the search starts at once with the zero bound instead, every edge swept when
+# the search first evaluates it (issue #15: first rollout within ~1 s).
+CERTAIN_EDGE_LIMIT = 400
 
 
 def planner_search_options(**overrides) -> SearchOptions:
