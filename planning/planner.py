@@ -11,7 +11,13 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (see its comment for the measurements behind the choice).
+``FAST_HEURISTIC`` (see its comment for the measurements behind the choice), prepared up front only
+on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the lazy zero bound).
+
+Roadmap defaults (``RoadmapParams``, issue #15): K = 30 routes diversified by edge and workspace-
+corridor penalties, side-entry samples for reaching through clutter, and a goal region of up to six
+pre-grasp yaws, each entered along its approach axis through a chain of approach vertices
+(docs/routes.md has the measurements).
 """
 
 from __future__ import annotations
