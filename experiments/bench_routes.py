@@ -144,7 +144,12 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
         differ = sum(r["path"] != r["dod"]["path"] for r in found_both)
         diffs = [r["dod"]["realized_risk"] - r["realized_risk"] for r in both]
         m, lo, hi, k = paired_ci(diffs)
-        f = dict(layouts=n, success=ok, budget_stops=budget, budget_stops_success=budget_ok, no_path=nopath, setup_errors=setup_err, failures=fails,
+        tp = [r.get("time_parts", {}) for r in rs if r.get("time_parts")]
+        time_split = dict(rollouts=_median([r.get("rollouts") for r in rs if "rollouts" in r]), simulation_s=_median([t.get("simulation_s") for t in tp]),
+                          search_s=_median([t.get("search_s") for t in tp]), prepare_s=_median([t.get("prepare_s") for t in tp]),
+                          first_simulation_s=_median([t.get("first_simulation_s") for t in tp]), certain_labels=_median([t.get("certain_labels") for t in tp]),
+                          graph_edges=_median([r.get("graph_edges") for r in rs if "graph_edges" in r]))
+        f = dict(time_split=time_split, layouts=n, success=ok, budget_stops=budget, budget_stops_success=budget_ok, no_path=nopath, setup_errors=setup_err, failures=fails,
                  routes_ok_median=_median(routes_ok), routes_ok_min=min(routes_ok) if routes_ok else None, planning_time_median_s=_median(t_plan),
                  planning_time_max_s=max((x for x in t_plan if x is not None), default=float("nan")), roadmap_build_median_s=_median(t_build),
                  paths_differ=differ, both_found=len(found_both), risk_diff_mean=m, risk_diff_lo=lo, risk_diff_hi=hi, risk_diff_n=k,
@@ -158,6 +163,9 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
             f"no path: {nopath}; setup errors: {setup_err}; failures: {fails or 'none'}",
             f"- replay-successful routes per layout in the searched graph: median **{f['routes_ok_median']:g}** (min {f['routes_ok_min']}) of K",
             f"- planning time of the defaults: median **{f['planning_time_median_s']:.2f} s** (max {f['planning_time_max_s']:.1f} s); roadmap build apart: median {f['roadmap_build_median_s']:.1f} s",
+            f"- where the planning time goes (medians): {time_split['rollouts']:g} rollouts, simulation {time_split['simulation_s']:.2f} s, search bookkeeping "
+            f"{time_split['search_s']:.2f} s of which up-front preparation {time_split['prepare_s']:.2f} s ({time_split['certain_labels']:g} certain labels on a "
+            f"{time_split['graph_edges']:g}-edge graph); first rollout after {time_split['first_simulation_s']:.2f} s",
             f"- CaSCo vs Direct-Only Dynamic: paths differ on **{differ} of {len(found_both)}** layouts where both return one; realized risk DOD - CaSCo on the {k} where both replay "
             f"successfully: mean **{m:.2f}**, 95% CI [{lo:.2f}, {hi:.2f}] (medians CaSCo {f['casco_risk_median']:g}, DOD {f['dod_risk_median']:g})",
             "",
@@ -284,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     if out is not None:
-        fig = out.with_name(out.stem + "_routes.png")
+        fig = out.with_suffix(".png")
         plot(records, fig)
         out.write_text("# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
                        "Produced by `python -m experiments.bench_routes " + " ".join(argv if argv is not None else __import__("sys").argv[1:]) + "`.\n\n"
