@@ -144,12 +144,14 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
         differ = sum(r["path"] != r["dod"]["path"] for r in found_both)
         diffs = [r["dod"]["realized_risk"] - r["realized_risk"] for r in both]
         m, lo, hi, k = paired_ci(diffs)
+        found = [r for r in rs if r.get("path")]
+        agree = sum(r.get("planned_risk") is not None and r.get("realized_risk") is not None and abs(r["planned_risk"] - r["realized_risk"]) < 1e-9 for r in found)
         tp = [r.get("time_parts", {}) for r in rs if r.get("time_parts")]
         time_split = dict(rollouts=_median([r.get("rollouts") for r in rs if "rollouts" in r]), simulation_s=_median([t.get("simulation_s") for t in tp]),
                           search_s=_median([t.get("search_s") for t in tp]), prepare_s=_median([t.get("prepare_s") for t in tp]),
                           first_simulation_s=_median([t.get("first_simulation_s") for t in tp]), certain_labels=_median([t.get("certain_labels") for t in tp]),
                           graph_edges=_median([r.get("graph_edges") for r in rs if "graph_edges" in r]))
-        f = dict(time_split=time_split, layouts=n, success=ok, budget_stops=budget, budget_stops_success=budget_ok, no_path=nopath, setup_errors=setup_err, failures=fails,
+        f = dict(time_split=time_split, prediction_agrees=agree, paths_found=len(found), layouts=n, success=ok, budget_stops=budget, budget_stops_success=budget_ok, no_path=nopath, setup_errors=setup_err, failures=fails,
                  routes_ok_median=_median(routes_ok), routes_ok_min=min(routes_ok) if routes_ok else None, planning_time_median_s=_median(t_plan),
                  planning_time_max_s=max((x for x in t_plan if x is not None), default=float("nan")), roadmap_build_median_s=_median(t_build),
                  paths_differ=differ, both_found=len(found_both), risk_diff_mean=m, risk_diff_lo=lo, risk_diff_hi=hi, risk_diff_n=k,
@@ -161,6 +163,7 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
             "",
             f"- planner defaults reach the goal in replay: **{ok}/{n} ({100.0 * ok / max(n, 1):.0f}%)**; budget stops: {budget} ({budget_ok} of them replay-successful); "
             f"no path: {nopath}; setup errors: {setup_err}; failures: {fails or 'none'}",
+            f"- planned risk = realized risk in the fresh replay on {agree} of the {len(found)} paths the defaults returned",
             f"- replay-successful routes per layout in the searched graph: median **{f['routes_ok_median']:g}** (min {f['routes_ok_min']}) of K",
             f"- planning time of the defaults: median **{f['planning_time_median_s']:.2f} s** (max {f['planning_time_max_s']:.1f} s); roadmap build apart: median {f['roadmap_build_median_s']:.1f} s",
             f"- where the planning time goes (medians): {time_split['rollouts']:g} rollouts, simulation {time_split['simulation_s']:.2f} s, search bookkeeping "

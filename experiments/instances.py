@@ -32,6 +32,12 @@ TABLE_PATH = Path(__file__).with_name("instances.json")
 TABLE_FORMAT = "casco-instances"
 TABLE_VERSION = 1
 CRITERION = "Collision-Free finds no path; casco_fast returns an optimal route within the budget; its replay reaches the goal"
+# The roadmap the shipped table was verified on: the paper's N = 1200, K = 15, roadmap seed 0, with
+# the sampling and single pre-grasp goal from before issue #15 (no side-entry samples, no approach
+# chains, edge penalties only). Pinned so the table stays reproducible; the planner's defaults have
+# moved on (planning.roadmap.RoadmapParams), and a table for them is regenerated with `bench select`.
+TABLE_ROADMAP = dict(n_nodes=1200, n_routes=15, seed=0, focus_fraction=0.45, side_fraction=0.0, approach_distance=0.0, corridor_penalty=1.0)
+TABLE_GOALS = dict(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7))
 
 
 class InstanceError(CascoError):
@@ -86,6 +92,7 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     from experiments.scenarios import FAMILIES
     from planning.baselines import run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
+    from planning.goals import GoalOptions
     from planning.roadmap import RoadmapParams
 
     t0 = time.perf_counter()
@@ -93,7 +100,8 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     risks = scene_risks(scene)
     out = dict(family=family, seed=int(seed), n_objects=len(scene.objects))
     try:
-        planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=1200, n_routes=15, seed=0, workers=1), cache_dir=cache_dir))
+        params = RoadmapParams(**TABLE_ROADMAP, goals=GoalOptions(**TABLE_GOALS), workers=1)
+        planner = Planner(scene, risks, PlannerOptions(roadmap=params, cache_dir=cache_dir))
     except CascoError as e:
         return out | dict(accepted=False, reason=f"planner setup: {e}", time_s=time.perf_counter() - t0)
     try:

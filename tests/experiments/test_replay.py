@@ -7,6 +7,7 @@ from experiments.replay import replay_path
 from experiments.runner import scene_risks
 from experiments.scenarios import shelf_instance
 from planning.baselines import StaticLabels, run_method
+from planning.goals import GoalOptions
 from planning.planner import Planner, PlannerOptions
 from planning.roadmap import RoadmapParams
 from planning.search import SearchOptions
@@ -17,7 +18,13 @@ from planning.transition import bits
 def episode(tmp_path_factory):
     scene = shelf_instance(1)
     risks = scene_risks(scene)
-    planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=200, n_routes=4, workers=1), cache_dir=str(tmp_path_factory.mktemp("cache"))))
+    # A roadmap whose CaSCo route pushes an object into another one (the static-label test needs a
+    # cascade): 200 nodes and 4 routes with the sampling before issue #15 (single pre-grasp, no
+    # side-entry samples or approach chains). Replay agreement on the default graphs is what
+    # experiments/bench_routes.py measures (planned = realized risk on every route found there).
+    params = RoadmapParams(n_nodes=200, n_routes=4, workers=1, focus_fraction=0.45, side_fraction=0.0, approach_distance=0.0, corridor_penalty=1.0,
+                           goals=GoalOptions(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7)))
+    planner = Planner(scene, risks, PlannerOptions(roadmap=params, cache_dir=str(tmp_path_factory.mktemp("cache"))))
     res = run_method(planner, "casco_fast", SearchOptions(time_budget_s=60))
     yield scene, risks, planner, res
     planner.close()
