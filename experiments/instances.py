@@ -85,6 +85,15 @@ def benchmark_instance(family: str, instance: int, table: dict | None = None):
     return scene
 
 
+def table_roadmap_params(n_nodes: int = 1200, n_routes: int = 15, seed: int = 0, workers: int = 1):
+    """RoadmapParams with the sampling and goal of the shipped table (TABLE_ROADMAP), at any N, K, seed."""
+    from planning.goals import GoalOptions
+    from planning.roadmap import RoadmapParams
+
+    fixed = {k: v for k, v in TABLE_ROADMAP.items() if k not in ("n_nodes", "n_routes", "seed")}
+    return RoadmapParams(n_nodes=n_nodes, n_routes=n_routes, seed=seed, workers=workers, goals=GoalOptions(**TABLE_GOALS), **fixed)
+
+
 def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache", budget_s: float = 300.0) -> dict:
     """Check layout ``seed`` of ``family`` against the criterion; returns {"seed", "accepted", "reason", ...}."""
     from experiments.replay import replay_path
@@ -92,16 +101,13 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     from experiments.scenarios import FAMILIES
     from planning.baselines import run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.goals import GoalOptions
-    from planning.roadmap import RoadmapParams
 
     t0 = time.perf_counter()
     scene = FAMILIES[family](seed)
     risks = scene_risks(scene)
     out = dict(family=family, seed=int(seed), n_objects=len(scene.objects))
     try:
-        params = RoadmapParams(**TABLE_ROADMAP, goals=GoalOptions(**TABLE_GOALS), workers=1)
-        planner = Planner(scene, risks, PlannerOptions(roadmap=params, cache_dir=cache_dir))
+        planner = Planner(scene, risks, PlannerOptions(roadmap=table_roadmap_params(), cache_dir=cache_dir))
     except CascoError as e:
         return out | dict(accepted=False, reason=f"planner setup: {e}", time_s=time.perf_counter() - t0)
     try:

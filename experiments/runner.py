@@ -116,17 +116,17 @@ def scene_risks(scene) -> np.ndarray:
 def run_job(family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None) -> list[dict]:
     """Plan with every method on one instance, replay each path, append and return the records."""
     from experiments.replay import replay_path
-    from experiments.instances import benchmark_instance
+    from experiments.instances import benchmark_instance, table_roadmap_params
     from planning.baselines import StaticLabels, run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.roadmap import RoadmapParams
 
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)
     risks = scene_risks(scene)
     base = dict(family=family, instance=int(instance), layout_seed=int(scene.metadata["seed"]), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
                 roadmap_seed=cfg.roadmap_seed, n_objects=len(scene.objects), object_risks=risks.tolist(), object_names=[o.name for o in scene.objects])
-    params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # pool workers cannot fork
+    # the roadmap family the instances were verified on (experiments.instances.TABLE_ROADMAP); pool workers cannot fork
+    params = table_roadmap_params(cfg.n_nodes, cfg.n_routes, cfg.roadmap_seed, workers=1)
     out: list[dict] = []
     t0 = time.perf_counter()
     try:
