@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         fig = out.with_suffix(".png")
         plot(records, fig)
         out.write_text("# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
-                       "Produced by `python -m experiments.bench_routes " + " ".join(argv if argv is not None else __import__("sys").argv[1:]) + "`.\n\n"
+                       "Produced by `python -m experiments.bench_routes --family " + " ".join(a.family) + (f" --seeds {a.seeds}" if a.seeds else "") + (" --smoke" if a.smoke else "") + "`.\n\n"
                        + setting_text() + "\n" + text + (f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n" if missing else "")
                        + f"\n![routes]({fig.name})\n\n## Per layout\n\n" + per_layout_table(records) + "\n")
         print(f"wrote {out} and {fig}")
