@@ -32,6 +32,12 @@ TABLE_PATH = Path(__file__).with_name("instances.json")
 TABLE_FORMAT = "casco-instances"
 TABLE_VERSION = 1
 CRITERION = "Collision-Free finds no path; casco_fast returns an optimal route within the budget; its replay reaches the goal"
+# The roadmap the shipped table was verified on: the paper's N = 1200, K = 15, roadmap seed 0, with
+# the sampling and single pre-grasp goal from before issue #15 (no side-entry samples, no approach
+# chains, edge penalties only). Pinned so the table stays reproducible; the planner's defaults have
+# moved on (planning.roadmap.RoadmapParams), and a table for them is regenerated with `bench select`.
+TABLE_ROADMAP = dict(n_nodes=1200, n_routes=15, seed=0, focus_fraction=0.45, side_fraction=0.0, approach_distance=0.0, corridor_penalty=1.0)
+TABLE_GOALS = dict(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7))
 
 
 class InstanceError(CascoError):
@@ -79,6 +85,15 @@ def benchmark_instance(family: str, instance: int, table: dict | None = None):
     return scene
 
 
+def table_roadmap_params(n_nodes: int = 1200, n_routes: int = 15, seed: int = 0, workers: int = 1):
+    """RoadmapParams with the sampling and goal of the shipped table (TABLE_ROADMAP), at any N, K, seed."""
+    from planning.goals import GoalOptions
+    from planning.roadmap import RoadmapParams
+
+    fixed = {k: v for k, v in TABLE_ROADMAP.items() if k not in ("n_nodes", "n_routes", "seed")}
+    return RoadmapParams(n_nodes=n_nodes, n_routes=n_routes, seed=seed, workers=workers, goals=GoalOptions(**TABLE_GOALS), **fixed)
+
+
 def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache", budget_s: float = 300.0) -> dict:
     """Check layout ``seed`` of ``family`` against the criterion; returns {"seed", "accepted", "reason", ...}."""
     from experiments.replay import replay_path
@@ -86,14 +101,13 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     from experiments.scenarios import FAMILIES
     from planning.baselines import run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.roadmap import RoadmapParams
 
     t0 = time.perf_counter()
     scene = FAMILIES[family](seed)
     risks = scene_risks(scene)
     out = dict(family=family, seed=int(seed), n_objects=len(scene.objects))
     try:
-        planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=1200, n_routes=15, seed=0, workers=1), cache_dir=cache_dir))
+        planner = Planner(scene, risks, PlannerOptions(roadmap=table_roadmap_params(), cache_dir=cache_dir))
     except CascoError as e:
         return out | dict(accepted=False, reason=f"planner setup: {e}", time_s=time.perf_counter() - t0)
     try:

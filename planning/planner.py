@@ -11,7 +11,13 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (see its comment for the measurements behind the choice).
+``FAST_HEURISTIC`` (see its comment for the measurements behind the choice), prepared up front only
+on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the lazy zero bound).
+
+Roadmap defaults (``RoadmapParams``, issue #15): K = 30 routes diversified by edge and workspace-
+corridor penalties, side-entry samples for reaching through clutter, and a goal region of up to six
+pre-grasp yaws, each entered along its approach axis through a chain of approach vertices
+(docs/routes.md has the measurements).
 """
 
 from __future__ import annotations
@@ -44,11 +50,18 @@ GRAPH_MODES = ("routes", "roadmap")
 # grows with the scene (heavier clutter, slower physics), the setup only with the edge count.
 # Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
 FAST_HEURISTIC = "certain"
+# The certain bound labels every goal-reachable edge before the first rollout: 0.2-0.4 s for a K = 15
+# route union alone on the machine (above), i.e. ~2-3 ms per directed edge; 245 edges of a K = 30
+# union took 3.1-4.1 s under load ~16 on the 2 cores. Above this many edges (K = 60 routes: ~480; a
+# whole roadmap: ~24,000) the search starts at once with the zero bound instead, every edge swept when
+# the search first evaluates it (issue #15: first rollout within ~1 s).
+CERTAIN_EDGE_LIMIT = 400
 
 
 def planner_search_options(**overrides) -> SearchOptions:
-    """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC."""
-    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0)
+    """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC
+    (prepared up front only on graphs of at most CERTAIN_EDGE_LIMIT edges)."""
+    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0, certain_edge_limit=CERTAIN_EDGE_LIMIT)
     return SearchOptions(**(base | overrides))
 
 
