@@ -1,21 +1,22 @@
-"""The benchmark instances: layouts of each family kept by rejection, shipped as a table.
+"""The benchmark instances: layout seeds of each family, filtered by method-independent checks.
 
-The layout generators (:mod:`experiments.scenarios`) draw a scene from a seed; not every draw is
-a fair benchmark instance. Instance ``i`` of a family is the ``i``-th layout seed that passes
-:func:`verify_layout` in the paper's setting (N = 1200, K = 15, roadmap seed 0, union of the
-routes):
+The layout generators (:mod:`experiments.scenarios`) draw a scene from a seed. Instance ``i`` of a
+family is the ``i``-th seed, counting from 0, that passes :func:`verify_layout`, whose checks no
+planning method takes part in (the paper's "independently sampled instances"):
 
-- the instance needs contact: Collision-Free finds no path on the roadmap;
-- CaSCo solves it: the fastest optimal variant proves an optimal route within the 300 s budget,
-  and replaying that route from the initial scene reaches the goal.
+- the scene is at rest: simulated for 1 s with the arm holding its start configuration, no object
+  moves more than 5 mm (nothing interpenetrates, nothing stands on an edge and tips over);
+- the goal has a collision-free IK solution (statics and self-collision; movable objects are soft);
+- the instance needs contact: Collision-Free (movable objects hard) finds no path on the roadmap
+  every method shares (the planner's default roadmap, roadmap seed 0).
 
-Verification runs the planner (seconds per layout), so the accepted seeds are computed once by
+Whether CaSCo or any other method solves an instance plays no part: every method's failures are
+reported. The accepted seeds are computed by
 
     casco-robot bench select --family tabletop shelf --count 20
 
-and shipped in ``experiments/instances.json`` together with every rejected seed and why, so the
-table can be audited and regenerated. The roadmap sweep varies the roadmap over instance 0: the
-guarantee holds for roadmap seed 0 only, and the sweep reports what other roadmaps give.
+and shipped in ``experiments/instances.json`` with every rejected seed and why, so the table can
+be audited and regenerated. The roadmap sweep varies the roadmap over instance 0.
 """
 
 from __future__ import annotations
@@ -25,13 +26,17 @@ import multiprocessing as mp
 import time
 from pathlib import Path
 
+import numpy as np
+
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
 
 TABLE_PATH = Path(__file__).with_name("instances.json")
 TABLE_FORMAT = "casco-instances"
 TABLE_VERSION = 1
-CRITERION = "Collision-Free finds no path; casco_fast returns an optimal route within the budget; its replay reaches the goal"
+CRITERION = "the scene rests (no object moves > 5 mm in 1 s); the goal has a collision-free IK solution; Collision-Free finds no path"
+REST_SECONDS = 1.0
+REST_TOLERANCE_M = 0.005
 
 
 class InstanceError(CascoError):
@@ -79,34 +84,49 @@ def benchmark_instance(family: str, instance: int, table: dict | None = None):
     return scene
 
 
-def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache", budget_s: float = 300.0) -> dict:
-    """Check layout ``seed`` of ``family`` against the criterion; returns {"seed", "accepted", "reason", ...}."""
-    from experiments.replay import replay_path
-    from experiments.runner import scene_risks
+def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
+    """Largest object displacement (m) after simulating ``scene`` for ``seconds`` with the arm holding, and whose."""
+    import mujoco
+
+    from casco_robot.world import World
+
+    world = World(scene)
+    data = world.make_data()
+    x0 = world.object_positions(data).copy()
+    for _ in range(int(round(seconds / world.model.opt.timestep))):
+        mujoco.mj_step(world.model, data)
+    d = np.linalg.norm(world.object_positions(data) - x0, axis=1)
+    i = int(np.argmax(d))
+    return float(d[i]), scene.objects[i].name
+
+
+def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache") -> dict:
+    """Check layout ``seed`` of ``family`` against the method-independent criterion; returns {"seed", "accepted", "reason", ...}."""
     from experiments.scenarios import FAMILIES
+
+    return dict(family=family, seed=int(seed)) | verify_scene(FAMILIES[family](seed), cache_dir)
+
+
+def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
+    """The criterion on one scene: {"accepted", "reason", "n_objects", "rest_motion_m", "time_s"}."""
     from planning.baselines import run_method
-    from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.roadmap import RoadmapParams
+    from planning.planner import Planner, PlannerOptions
 
     t0 = time.perf_counter()
-    scene = FAMILIES[family](seed)
-    risks = scene_risks(scene)
-    out = dict(family=family, seed=int(seed), n_objects=len(scene.objects))
+    out = dict(n_objects=len(scene.objects))
+    motion, who = scene_rest_motion(scene)
+    out["rest_motion_m"] = round(motion, 5)
+    if motion > REST_TOLERANCE_M:
+        return out | dict(accepted=False, reason=f"not at rest: {who} moves {motion * 1000:.1f} mm in {REST_SECONDS:g} s", time_s=time.perf_counter() - t0)
+    risks = np.array([float(o.risk_level) for o in scene.objects])  # Collision-Free ignores risks
     try:
-        planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(n_nodes=1200, n_routes=15, seed=0, workers=1), cache_dir=cache_dir))
-    except CascoError as e:
-        return out | dict(accepted=False, reason=f"planner setup: {e}", time_s=time.perf_counter() - t0)
+        planner = Planner(scene, risks, PlannerOptions(cache_dir=cache_dir))
+    except CascoError as e:  # the goal resolution (IK) fails here, before any search
+        return out | dict(accepted=False, reason=f"goal: {e}", time_s=time.perf_counter() - t0)
     try:
         free = run_method(planner, "collision_free")
         if free.path:
             return out | dict(accepted=False, reason="needs no contact: Collision-Free finds a path", time_s=time.perf_counter() - t0)
-        res = run_method(planner, "casco_fast", planner_search_options(time_budget_s=budget_s, batch_size=1))
-        out |= dict(status=res.status, risk=None if not res.path else float(res.planned_cost), rollouts=int(res.rollouts), planning_time_s=res.planning_time_s)
-        if res.status != "optimal":
-            return out | dict(accepted=False, reason=f"CaSCo: {res.status}", time_s=time.perf_counter() - t0)
-        rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
-        if not rep.success:
-            return out | dict(accepted=False, reason=f"CaSCo's route fails in replay: {rep.failure}", time_s=time.perf_counter() - t0)
         return out | dict(accepted=True, reason="", time_s=time.perf_counter() - t0)
     finally:
         planner.close()
@@ -149,8 +169,11 @@ def select(family: str, count: int, workers: int = 2, cache_dir: str | None = ".
 
 def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
     """Write (or update) the table atomically; families not given keep their entries."""
+    from planning.planner import PlannerOptions
+
+    opt = PlannerOptions()
     doc = {"format": TABLE_FORMAT, "version": TABLE_VERSION, "criterion": CRITERION,
-           "setting": {"n_nodes": 1200, "n_routes": 15, "roadmap_seed": 0, "graph": "routes", "budget_s": 300.0}, "families": {}}
+           "setting": {"n_nodes": opt.roadmap.n_nodes, "n_routes": opt.roadmap.n_routes, "roadmap_seed": opt.roadmap.seed, "graph": opt.graph}, "families": {}}
     if Path(path).exists():
         doc["families"] = load_table(path)["families"]
     for fam, entry in families.items():

@@ -31,8 +31,6 @@ METHOD_NAMES = {
     "casco_fast": "CaSCo-fast (certain bound)",
 }
 REFERENCE = "casco_fast"
-# The issue's goal for the median planning time of the default variant on this machine (s).
-TIME_GOALS = {"tabletop": 2.6, "shelf": 1.1}
 
 
 def read_records(path: str | Path) -> list[dict]:
@@ -137,6 +135,50 @@ def table_ii(records: list[dict], reference: str = REFERENCE) -> str:
     return "\n".join(lines)
 
 
+def failure_penalty(record: dict) -> float:
+    """The risk charged to a failed run in the all-instance comparison: every object of the scene displaced."""
+    return float(sum(record.get("object_risks") or [])) if record.get("object_risks") else math.nan
+
+
+def _charged_risk(r: dict) -> float:
+    return float(r["realized_risk"]) if r["success"] else failure_penalty(r)
+
+
+def _all_instances(records, fam, a, b):
+    """Per instance both methods ran on: (success_a - success_b, charged risk a - charged risk b)."""
+    idx = {(r["instance"], r["method"]): r for r in records if r["family"] == fam}
+    ds, dr = [], []
+    for (inst, m), r in idx.items():
+        rb = idx.get((inst, b))
+        if m != a or rb is None:
+            continue
+        ds.append(float(r["success"]) - float(rb["success"]))
+        dr.append(_charged_risk(r) - _charged_risk(rb))
+    return paired_ci(ds), paired_ci(dr)
+
+
+def table_ii_all(records: list[dict], reference: str = REFERENCE) -> str:
+    """Every instance counts: success-rate difference and risk with a failure charged as the scene's total risk."""
+    lines = ["| family | method | n | success rate − CaSCo's [95% CI] | Δ risk, failure = all objects displaced [95% CI] |", "|---|---|---|---|---|"]
+    for fam in sorted({r["family"] for r in records}):
+        for m in _methods(records):
+            if m == reference:
+                continue
+            s_, r_ = _all_instances(records, fam, m, reference)
+            lines.append(f"| {fam} | {METHOD_NAMES.get(m, m)} | {s_[3]} | {_fmt(s_[0])} [{_fmt(s_[1])}, {_fmt(s_[2])}] | {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}] |")
+    return "\n".join(lines)
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95% Wilson score interval of a success rate k/n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    z, p = 1.959964, k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
 def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
     lines = ["| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |", "|---|---|---|---|---|---|---|---|"]
@@ -177,28 +219,73 @@ def optimal_agreement(records: list[dict], variants=("casco_dijkstra", "casco_hm
     return agree, total, bad
 
 
-def checks(records: list[dict]) -> str:
-    """The issue's expected outcomes, each stated as it came out in these records."""
+PAPER = {
+    "casco_success": "CaSCo succeeds on every instance (100%)",
+    "static": "the static baselines (Uniform-MCR, Weighted Static MCR) succeed less often than CaSCo and displace more risk",
+    "direct_only": "Direct-Only Dynamic realizes more risk and more cascade-only objects than CaSCo (shelf: +7.16 risk, +2.42 cascade-only, intervals above zero)",
+    "effort": "h_MCR needs fewer rollouts than CaSCo-Dijkstra at the same optimum",
+}
+
+
+def claims(records: list[dict]) -> list[dict]:
+    """Each claim of the paper, per family, judged from the records: {"family", "claim", "held", "evidence"}."""
     out = []
-    casco = ("casco_dijkstra", "casco_hmcr", "casco_fast")
     for fam in sorted({r["family"] for r in records}):
         rs = [r for r in records if r["family"] == fam]
-        n_inst = len({r["instance"] for r in rs})
-        for m in casco:
-            k = sum(r["success"] for r in rs if r["method"] == m)
-            out.append(f"- {fam}: {METHOD_NAMES[m]} succeeds on {k}/{n_inst} instances.")
-        ref = _median(r["realized_risk"] for r in rs if r["method"] == REFERENCE and r["success"])
-        worse = [METHOD_NAMES.get(m, m) for m in _methods(rs) if m not in casco and _median(r["realized_risk"] for r in rs if r["method"] == m and r["success"]) < ref]
-        out.append(f"- {fam}: median realized risk of {METHOD_NAMES[REFERENCE]} = {_fmt(ref)}; baselines with a lower median over their own successes: {', '.join(worse) or 'none'}.")
+        ref = [r for r in rs if r["method"] == REFERENCE]
+        if not ref:
+            continue
+        k, n = sum(r["success"] for r in ref), len(ref)
+        lo, hi = wilson(k, n)
+        fails = _failures(ref)
+        out.append(dict(family=fam, claim=PAPER["casco_success"], held=k == n,
+                        evidence=f"{METHOD_NAMES[REFERENCE]} {k}/{n} = {100 * k / n:.0f}% [95% CI {100 * lo:.0f}, {100 * hi:.0f}]; failures: {fails}"))
+        held, ev = True, []
+        for m in ("uniform_mcr", "weighted_static_mcr"):
+            mr = [r for r in rs if r["method"] == m]
+            if not mr:
+                continue
+            km = sum(r["success"] for r in mr)
+            (ds, dslo, dshi, nn), (dr, drlo, drhi, _) = _all_instances(records, fam, m, REFERENCE)
+            pr = _paired(records, fam, m, REFERENCE, "realized_risk")
+            held &= km < k and dr > 0 and (np.isnan(pr[0]) or pr[0] >= 0)
+            ev.append(f"{METHOD_NAMES[m]} {km}/{len(mr)}, success − CaSCo's {_fmt(ds)} [{_fmt(dslo)}, {_fmt(dshi)}], "
+                      f"Δ risk (failure charged) {_fmt(dr)} [{_fmt(drlo)}, {_fmt(drhi)}], Δ risk on {pr[3]} both-solved {_fmt(pr[0])} [{_fmt(pr[1])}, {_fmt(pr[2])}]")
+        if ev:
+            out.append(dict(family=fam, claim=PAPER["static"], held=held, evidence="; ".join(ev)))
+        r_ = _paired(records, fam, "direct_only_dynamic", REFERENCE, "realized_risk")
+        c_ = _paired(records, fam, "direct_only_dynamic", REFERENCE, "cascade_count")
+        if r_[3]:
+            both = [(_path_of(rs, i, "direct_only_dynamic"), _path_of(rs, i, REFERENCE)) for i in sorted({r["instance"] for r in rs})]
+            differ = sum(1 for a, b in both if a is not None and b is not None and a != b)
+            out.append(dict(family=fam, claim=PAPER["direct_only"], held=bool(r_[1] > 0 and c_[1] > 0),
+                            evidence=f"on {r_[3]} both-solved instances: Δ risk {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}], "
+                                     f"Δ cascade-only {_fmt(c_[0])} [{_fmt(c_[1])}, {_fmt(c_[2])}]; paths differ on {differ} instances"))
+        t_ = _paired(records, fam, "casco_hmcr", "casco_dijkstra", "rollouts")
+        if t_[3]:
+            out.append(dict(family=fam, claim=PAPER["effort"], held=bool(t_[2] < 0),
+                            evidence=f"Δ rollouts h_MCR − Dijkstra on {t_[3]} instances {_fmt(t_[0], 1)} [{_fmt(t_[1], 1)}, {_fmt(t_[2], 1)}]"))
+    return out
+
+
+def _path_of(rs, inst, method):
+    for r in rs:
+        if r["instance"] == inst and r["method"] == method:
+            return tuple(r.get("path") or ())
+    return None
+
+
+def checks(records: list[dict]) -> str:
+    """The paper's claims as held / not held from these records, then the variants' agreement and time."""
+    out = [f"- **{'held' if c['held'] else 'not held'}** ({c['family']}): {c['claim']}. {c['evidence']}." for c in claims(records)]
+    for fam in sorted({r["family"] for r in records}):
+        rs = [r for r in records if r["family"] == fam]
         for v in ("casco_fast", "casco_hmcr"):
             t = _paired(records, fam, v, "casco_dijkstra", "planning_time_s")
             ro = _paired(records, fam, v, "casco_dijkstra", "rollouts")
             tm = _median(r["planning_time_s"] for r in rs if r["method"] == v and r["success"])
-            out.append(f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s.")
-        goal = TIME_GOALS.get(fam)
-        if goal is not None:
-            tm = _median(r["planning_time_s"] for r in rs if r["method"] == REFERENCE and r["success"])
-            out.append(f"- {fam}: time goal for {METHOD_NAMES[REFERENCE]}: median under {goal:g} s; measured {_fmt(tm)} s: {'met' if tm < goal else 'not met'}.")
+            if t[3]:
+                out.append(f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s.")
     return "\n".join(out)
 
 
@@ -280,10 +367,13 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
         f"\n## Table II: paired mean differences against {METHOD_NAMES[REFERENCE]}",
         "Positive = the method displaced more (risk, objects, metres) than CaSCo on the same instance.\n",
         table_ii(records),
+        f"\n## Table II-b: every instance counts ({METHOD_NAMES[REFERENCE]} as reference)",
+        "Differences over all instances both methods ran on, failures included: success rate (a failure is 0, a success 1) and realized risk with a failed run charged the total risk of its scene (every object displaced). Negative success / positive risk = worse than CaSCo.\n",
+        table_ii_all(records),
         "\n## Table III: search effort of the optimal variants",
         table_iii(records),
         f"\nOptimal variants agree on planned risk on {agree}/{total} instances where at least two proved optimality." + ("" if not bad else " Disagreements: " + "; ".join(bad)),
-        "\n## Expected outcomes, as they came out",
+        "\n## The paper's claims, as they came out in these records",
         checks(records),
     ]
     if sweep:

@@ -36,7 +36,24 @@ CATEGORIES: tuple[Category, ...] = (
     Category("mug", "cylinder", (0.04, 0.05), 0.3, 0.6, 2, (0.2, 0.5, 0.3, 1)),
     Category("glass bottle", "cylinder", (0.035, 0.11), 0.5, 0.4, 3, (0.3, 0.75, 0.5, 0.8)),
     Category("wine glass", "cylinder", (0.035, 0.08), 0.15, 0.4, 3, (0.85, 0.9, 0.95, 0.6)),
+    # Categories of the benchmark families (the demo's tabletop() draws only from the ones above,
+    # so its scenes stay what they were). Sizes and masses of common household items: a 12 cm
+    # tissue box, a 330 g canned-food tin, a 1 l milk carton full, a closed 13" laptop lying flat,
+    # a 250 ml glass of water, a pillar candle, a pill bottle, a 1 l bleach bottle. Frictions are
+    # typical static coefficients of the material on wood / laminate (glass 0.4, ceramic 0.5,
+    # coated cardboard 0.5-0.6, plastic 0.45, aluminium 0.35 with rubber feet taken as 0.6).
+    Category("tissue box", "box", (0.06, 0.06, 0.065), 0.12, 0.55, 0, (0.9, 0.9, 0.95, 1)),
+    Category("food can", "cylinder", (0.038, 0.055), 0.40, 0.45, 1, (0.7, 0.7, 0.72, 1)),
+    Category("plastic cup", "cylinder", (0.04, 0.055), 0.02, 0.45, 1, (0.95, 0.6, 0.2, 1)),
+    Category("milk carton", "box", (0.035, 0.035, 0.0975), 1.05, 0.5, 2, (0.95, 0.95, 0.95, 1)),
+    Category("glass of water", "cylinder", (0.037, 0.06), 0.35, 0.4, 3, (0.7, 0.85, 1.0, 0.6)),
+    Category("ceramic vase", "cylinder", (0.05, 0.1), 0.7, 0.5, 3, (0.25, 0.35, 0.7, 1)),
+    Category("candle", "cylinder", (0.035, 0.05), 0.35, 0.5, 4, (0.98, 0.95, 0.85, 1)),
+    Category("medicine bottle", "cylinder", (0.022, 0.04), 0.08, 0.45, 4, (0.9, 0.55, 0.15, 1)),
+    Category("cleaning chemical", "cylinder", (0.045, 0.12), 1.1, 0.45, 4, (0.95, 0.95, 0.3, 1)),
+    Category("laptop", "box", (0.16, 0.11, 0.01), 1.4, 0.6, 4, (0.6, 0.6, 0.65, 1)),
 )
+DEMO_CATEGORIES = CATEGORIES[:9]
 
 TABLE_TOP_Z = 0.0
 
@@ -85,7 +102,7 @@ def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
         attempts += 1
         if attempts > 20000:
             raise RuntimeError(f"could not place {n_objects} objects (seed {seed}); lower n_objects or gap")
-        cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
+        cat = DEMO_CATEGORIES[int(rng.integers(len(DEMO_CATEGORIES)))]
         r = footprint_radius(cat)
         x, y = rng.uniform(0.4, 0.75), rng.uniform(-0.25, 0.25)
         if any(np.hypot(x - px, y - py) < r + pr + gap for px, py, pr in placed):
@@ -105,17 +122,31 @@ def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
 
 # ----------------------------------------------------------------------------- families
 #
-# Both families build the same kind of layout around a target: a *front ring* of objects just
-# in front of the target as seen from the robot (the pre-grasp approaches horizontally from the
-# robot's side, within +-40 deg of the base-to-target direction, so the hand at the goal
-# overlaps the ring), a *corridor* of objects further towards the robot, and a fill. Front-ring
-# objects are at least as tall as the target's mid-height plus 3 cm, so the hand cannot pass
-# over them. Gaps are 0.5-1.5 cm, so pushed objects push their neighbours (cascades).
+# Both benchmark families build one kind of layout around a target, made so that cascade
+# reasoning has something to decide. The pre-grasp approaches horizontally from the robot's
+# side (planning/goals.py), so the hand at the goal sweeps the two *ring* positions beside the
+# target, at about +-0.9 rad around the target-to-base direction; approach yaws turned towards
+# one side sweep mostly that side's ring object.
+#
+# - On the *cascade side* (left or right, drawn at random) the ring object is of level 0-1 and
+#   a level 3-4 object stands 0.5-1.5 cm beyond it along the direction the hand pushes it
+#   (outward from the approach axis, a little forward): pushing the cheap object drives it into
+#   the expensive one.
+# - On the *free side* the ring object is of level 1-2 with free space behind it.
+# - One or two objects of level <= 2 stand in the corridor between the ring and the robot, and a
+#   few fill objects (any category) stand elsewhere, all with 1-3 cm gaps.
+#
+# A direct-only planner sees the cheaper direct contact on the cascade side; the cascade it
+# causes is what CaSCo accounts for. Ring objects reach at least 1 cm above the target's
+# mid-height (the TCP height at the pre-grasp), so the hand touches them.
 
 TARGET_LABELS = ("mug", "soda can", "plastic bottle", "cardboard box")
 # Off the approach axis: an object straight in front would sit between the open fingers and be
 # jammed against the target by the palm (a "blocked" failure), not pushed aside.
-RING_ANGLES = (0.9, -0.9)  # rad around the target-to-base direction
+RING_ANGLE = 0.9  # rad around the target-to-base direction
+GAP = (0.01, 0.03)  # m, surface gaps between neighbours
+CASCADE_GAP = (0.005, 0.015)  # m, between the cascade side's ring object and the object behind it
+FREE_BEHIND = 0.08  # m of free space kept behind the free side's ring object
 
 
 def _half_height(cat: Category) -> float:
@@ -130,75 +161,123 @@ def _name(cat: Category, i: int) -> str:
     return f"{cat.label.replace(' ', '_')}_{i}"
 
 
-def _place(rng, objects, placed, cat, region, gap, name, support_z, tries=400):
-    """Rejection-sample one object of ``cat`` in ``region`` = (x0, x1, y0, y1) keeping ``gap`` to the others."""
-    r = footprint_radius(cat)
-    for _ in range(tries):
-        x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
-        if _free(placed, x, y, r, gap):
-            placed.append((x, y, r))
-            objects.append(make_object(name, cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
-            return True
-    return False
+def _inside(region, x: float, y: float, r: float) -> bool:
+    return region[0] + r <= x <= region[1] - r and region[2] + r <= y <= region[3] - r
 
 
-def _clutter_around(rng, target: Category, tx: float, ty: float, n: int, cats: tuple[Category, ...], support_z: float,
-                    corridor: tuple[float, float], fill_region: tuple[float, float, float, float], max_height: float) -> list[MovableObject]:
-    """Target, front ring, corridor and fill (see the comment above); returns the objects, target first."""
+def _cascade_layout(rng, target: Category, tx: float, ty: float, n: int, cats: tuple[Category, ...], support_z: float,
+                    region: tuple[float, float, float, float], max_height: float) -> tuple[list[MovableObject], dict]:
+    """Target, both ring sides, corridor and fill (see the comment above): (objects, target first; structure)."""
     objects: list[MovableObject] = []
+    placed: list[tuple[float, float, float]] = []
+    reserved: list[tuple[float, float, float]] = []  # kept free of fill (the free side's space)
+
+    def add(cat: Category, x: float, y: float, name: str | None = None) -> MovableObject:
+        placed.append((x, y, footprint_radius(cat)))
+        o = make_object(name or _name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z)
+        objects.append(o)
+        return o
+
+    def pick(pool: list[Category]) -> Category:
+        return pool[int(rng.integers(len(pool)))]
+
     rt = footprint_radius(target)
-    placed = [(tx, ty, rt)]
-    objects.append(make_object("target_" + target.label.replace(" ", "_"), target, tx, ty, float(rng.uniform(-np.pi, np.pi)), support_z))
+    add(target, tx, ty, "target_" + target.label.replace(" ", "_"))
     phi0 = float(np.arctan2(-ty, -tx))  # target -> robot base
-    tall = [c for c in cats if 2 * _half_height(c) >= _half_height(target) + 0.03 and 2 * _half_height(c) <= max_height]
-    n_ring = min(n - 1, len(RING_ANGLES))
-    for k in range(n_ring):
-        for _ in range(50):
-            cat = tall[int(rng.integers(len(tall)))] if k < 2 else cats[int(rng.integers(len(cats)))]
-            r, gap = footprint_radius(cat), float(rng.uniform(0.005, 0.015))
-            a = phi0 + RING_ANGLES[k] + float(rng.uniform(-0.12, 0.12))
-            d = rt + r + gap + 0.002
+    w = np.array([np.cos(phi0), np.sin(phi0)])
+    reach = _half_height(target) + 0.01
+    fits = [c for c in cats if 2 * _half_height(c) <= max_height and footprint_radius(c) <= 0.07]
+    ring = [c for c in fits if 2 * _half_height(c) >= reach]
+    low, mid = [c for c in ring if c.risk_level <= 1], [c for c in ring if 1 <= c.risk_level <= 2]
+    high = [c for c in fits if c.risk_level >= 3]
+    cascade_side = 1 if rng.uniform() < 0.5 else -1
+    structure: dict = {"cascade_side": "left" if cascade_side > 0 else "right"}
+
+    def ring_spot(side: int, cat: Category) -> tuple[float, float, np.ndarray] | None:
+        for _ in range(60):
+            a = phi0 + side * (RING_ANGLE + float(rng.uniform(-0.12, 0.12)))
+            d = rt + footprint_radius(cat) + float(rng.uniform(*GAP))
             x, y = tx + d * np.cos(a), ty + d * np.sin(a)
-            if _free(placed, x, y, r, 0.004) and fill_region[0] <= x <= fill_region[1] and fill_region[2] <= y <= fill_region[3]:
-                placed.append((x, y, r))
-                objects.append(make_object(_name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
-                break
+            if _free(placed, x, y, footprint_radius(cat), GAP[0]) and _inside(region, x, y, footprint_radius(cat)):
+                rel = np.array([x - tx, y - ty])
+                out = rel - (rel @ w) * w
+                out /= np.linalg.norm(out)
+                beta = float(rng.uniform(0.0, 0.5))  # the hand pushes outward and a little forward (-w)
+                push = np.cos(beta) * out - np.sin(beta) * w
+                return x, y, push / np.linalg.norm(push)
+        return None
+
+    # Cascade side: a cheap ring object, an expensive one just behind it along the push.
+    for _ in range(40):
+        ca, ch = pick(low), pick(high)
+        spot = ring_spot(cascade_side, ca)
+        if spot is None:
+            continue
+        x, y, push = spot
+        g = float(rng.uniform(*CASCADE_GAP))
+        hx, hy = np.array([x, y]) + (footprint_radius(ca) + footprint_radius(ch) + g) * push
+        placed.append((x, y, footprint_radius(ca)))
+        ok = _free(placed, hx, hy, footprint_radius(ch), 0.004) and _inside(region, hx, hy, footprint_radius(ch))
+        placed.pop()
+        if ok:
+            a_obj = add(ca, x, y)
+            h_obj = add(ch, float(hx), float(hy))
+            structure |= {"cascade_front": a_obj.name, "cascade_behind": h_obj.name, "cascade_gap_m": round(g, 4)}
+            break
+    # Free side: a medium ring object with nothing behind it.
+    for _ in range(40):
+        cm = pick(mid)
+        spot = ring_spot(-cascade_side, cm)
+        if spot is None:
+            continue
+        x, y, push = spot
+        rm = footprint_radius(cm)
+        cx, cy = np.array([x, y]) + (rm + FREE_BEHIND / 2) * push
+        if not _free(placed, float(cx), float(cy), FREE_BEHIND / 2, 0.0):
+            continue
+        m_obj = add(cm, x, y)
+        reserved.append((float(cx), float(cy), FREE_BEHIND / 2))
+        structure |= {"free_front": m_obj.name}
+        break
     # Corridor: between the ring and the robot, along the approach direction.
-    n_corr = min(n - len(objects), int(rng.integers(3, 6)))
-    ux, uy = np.cos(phi0), np.sin(phi0)
+    calm = [c for c in fits if c.risk_level <= 2]
+    n_corr = min(n - len(objects), int(rng.integers(1, 3)))
     goal_n = len(objects) + n_corr
     for _ in range(300):
         if len(objects) >= goal_n:
             break
-        cat = cats[int(rng.integers(len(cats)))]
-        r, gap = footprint_radius(cat), float(rng.uniform(0.005, 0.015))
-        s, t = rng.uniform(*corridor), rng.uniform(-0.09, 0.09)
-        x, y = tx + s * ux - t * uy, ty + s * uy + t * ux
-        if _free(placed, x, y, r, gap) and fill_region[0] <= x <= fill_region[1] and fill_region[2] <= y <= fill_region[3]:
-            placed.append((x, y, r))
-            objects.append(make_object(_name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z))
+        cat = pick(calm)
+        r = footprint_radius(cat)
+        s_, t_ = rng.uniform(0.13, 0.24), rng.uniform(-0.08, 0.08)
+        x, y = tx + s_ * w[0] - t_ * w[1], ty + s_ * w[1] + t_ * w[0]
+        if _free(placed, x, y, r, float(rng.uniform(*GAP))) and _free(reserved, x, y, r, 0.0) and _inside(region, x, y, r):
+            add(cat, x, y)
     for _ in range(3000):
         if len(objects) >= n:
             break
         cat = cats[int(rng.integers(len(cats)))]
-        _place(rng, objects, placed, cat, fill_region, float(rng.uniform(0.005, 0.015)), _name(cat, len(objects)), support_z, tries=1)
-    return objects
+        if 2 * _half_height(cat) > max_height:
+            continue
+        r = footprint_radius(cat)
+        x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
+        if _inside(region, x, y, r) and _free(placed, x, y, r, float(rng.uniform(*GAP))) and _free(reserved, x, y, r, 0.0):
+            add(cat, x, y)
+    return objects, structure
 
 
 def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
-    """Tabletop family: 8-14 objects packed around a target so that reaching it needs contact.
+    """Tabletop family: 7-11 objects around a target mid-table, with a cascade side and a free side.
 
-    The target sits mid-table; a front ring and a corridor stand between it and the robot, the
-    rest fills the table around them with 0.5-1.5 cm gaps, so pushes cascade. The goal is a
-    pre-grasp pose at the target (approach from the robot's side, 2 cm standoff).
+    The goal is a pre-grasp pose at the target (approach from the robot's side, 2 cm standoff);
+    ``scene.metadata["structure"]`` names the cascade side's pair and the free side's object.
     """
     rng = np.random.default_rng(10_000 + seed)
-    n = int(rng.integers(8, 15)) if n_objects is None else int(n_objects)
+    n = int(rng.integers(7, 12)) if n_objects is None else int(n_objects)
     if n < 1:
         raise ValueError(f"n_objects must be >= 1, got {n_objects}")
     tcat = category(TARGET_LABELS[int(rng.integers(len(TARGET_LABELS)))])
-    tx, ty = rng.uniform(0.62, 0.68), rng.uniform(-0.08, 0.08)
-    objects = _clutter_around(rng, tcat, tx, ty, n, CATEGORIES, TABLE_TOP_Z, (0.07, 0.26), (0.38, 0.85, -0.26, 0.26), 1.0)
+    tx, ty = rng.uniform(0.60, 0.66), rng.uniform(-0.08, 0.08)
+    objects, structure = _cascade_layout(rng, tcat, tx, ty, n, CATEGORIES, TABLE_TOP_Z, (0.30, 0.92, -0.45, 0.45), 1.0)
     return Scene(
         name=f"tabletop-{seed}",
         statics=table_statics(),
@@ -206,7 +285,7 @@ def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
         q_start=tuple(Q_HOME.tolist()),
         goal=Goal.at_object(objects[0].name, standoff=0.02),
         workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
-        metadata={"family": "tabletop", "seed": seed},
+        metadata={"family": "tabletop", "seed": seed, "structure": structure},
     )
 
 
@@ -237,20 +316,20 @@ def shelf_statics() -> list[StaticObstacle]:
 
 
 def shelf_instance(seed: int, n_objects: int | None = None) -> Scene:
-    """Shelf family: a shelf with static boards, 6-9 objects on one board, the target at the back.
+    """Shelf family: a shelf with static boards, 6-8 objects on one board, the target near the back.
 
-    The target stands near the back wall; the front ring and corridor between it and the open
-    front are what the arm reaches through; the rest fills the board.
+    Same structure as the tabletop family (cascade side, free side, corridor towards the open
+    front, fill); ``scene.metadata["structure"]`` names it.
     """
     rng = np.random.default_rng(20_000 + seed)
-    n = int(rng.integers(6, 10)) if n_objects is None else int(n_objects)
+    n = int(rng.integers(6, 9)) if n_objects is None else int(n_objects)
     if n < 1:
         raise ValueError(f"n_objects must be >= 1, got {n_objects}")
     tcat = category(("soda can", "plastic bottle", "mug")[int(rng.integers(3))])
-    tx, ty = SHELF_BACK_X - footprint_radius(tcat) - 0.03, float(rng.uniform(-0.10, 0.10))
-    region = (SHELF_FRONT_X + 0.05, SHELF_BACK_X - 0.04, -SHELF_HALF_WIDTH + 0.06, SHELF_HALF_WIDTH - 0.06)
+    tx, ty = SHELF_BACK_X - footprint_radius(tcat) - 0.03, float(rng.uniform(-0.08, 0.08))
+    region = (SHELF_FRONT_X + 0.01, SHELF_BACK_X - 0.005, -SHELF_HALF_WIDTH + 0.01, SHELF_HALF_WIDTH - 0.01)
     height = BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03
-    objects = _clutter_around(rng, tcat, tx, ty, n, SHELF_CATEGORIES, SHELF_BOARD_Z, (0.07, 0.22), region, height)
+    objects, structure = _cascade_layout(rng, tcat, tx, ty, n, SHELF_CATEGORIES, SHELF_BOARD_Z, region, height)
     return Scene(
         name=f"shelf-{seed}",
         statics=shelf_statics(),
@@ -258,7 +337,7 @@ def shelf_instance(seed: int, n_objects: int | None = None) -> Scene:
         q_start=tuple(Q_HOME.tolist()),
         goal=Goal.at_object(objects[0].name, standoff=0.02),
         workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
-        metadata={"family": "shelf", "seed": seed},
+        metadata={"family": "shelf", "seed": seed, "structure": structure},
     )
 
 

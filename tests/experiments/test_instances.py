@@ -1,11 +1,13 @@
-"""The verified instance table: well formed, consistent with its own verdicts, and its first tabletop
-instance really needs contact and is solved by CaSCo (re-verified from scratch)."""
+"""The instance table: well formed, consistent with its own verdicts, re-verified from scratch, and each
+method-independent check rejects what it names."""
 
 import json
 
 import pytest
 
-from experiments.instances import TABLE_PATH, InstanceError, benchmark_instance, layout_seed, load_table, verify_layout
+import numpy as np
+
+from experiments.instances import TABLE_PATH, InstanceError, benchmark_instance, layout_seed, load_table, verify_layout, verify_scene
 from experiments.scenarios import FAMILIES
 
 
@@ -46,16 +48,36 @@ def test_out_of_range_instance_and_malformed_tables_are_named(tmp_path):
         load_table(tmp_path / "missing.json")
 
 
-def test_first_tabletop_instance_passes_the_criterion_again(tmp_path):
-    seed = layout_seed("tabletop", 0)
-    v = verify_layout("tabletop", seed, cache_dir=str(tmp_path))
-    assert v["accepted"], v
-    assert v["status"] == "optimal" and v["risk"] > 0  # contact was needed and paid for
+def test_first_instances_pass_the_criterion_again(tmp_path):
+    for fam in FAMILIES:
+        v = verify_layout(fam, layout_seed(fam, 0), cache_dir=str(tmp_path))
+        assert v["accepted"], v
+        assert v["rest_motion_m"] <= 0.005
 
 
-def test_a_rejected_layout_is_rejected_again(tmp_path):
-    entry = load_table()["families"]["tabletop"]
-    assert entry["rejected"], "the criterion rejected no tabletop layout: it would not be checking anything"
-    seed, reason = next(iter(entry["rejected"].items()))
-    v = verify_layout("tabletop", int(seed), cache_dir=str(tmp_path))
-    assert not v["accepted"] and v["reason"] == reason
+def test_the_criterion_rejects_what_it_names(tmp_path):
+    """Each check rejects a scene that fails it, and names why; none of them runs a planning method but Collision-Free."""
+    scene = FAMILIES["tabletop"](layout_seed("tabletop", 0))
+    lifted = scene
+    o = lifted.objects[1]
+    o.pose = type(o.pose).of(tuple(o.pose.position + np.array([0.0, 0.0, 0.05])), tuple(o.pose.quaternion))
+    v = verify_scene(lifted, cache_dir=str(tmp_path))
+    assert not v["accepted"] and v["reason"].startswith(f"not at rest: {o.name} moves")
+    alone = FAMILIES["tabletop"](layout_seed("tabletop", 0))
+    alone.objects = alone.objects[:1]  # the target alone: nothing stands in the way
+    v = verify_scene(alone, cache_dir=str(tmp_path))
+    assert not v["accepted"] and v["reason"] == "needs no contact: Collision-Free finds a path"
+    far = FAMILIES["tabletop"](layout_seed("tabletop", 0))
+    far.objects = far.objects[:1]
+    t = far.objects[0]
+    # on the table's far corner, 1.0 m from the base: beyond the Panda's reach
+    t.pose = type(t.pose).of((0.90, 0.44, float(t.pose.position[2])), tuple(t.pose.quaternion))
+    v = verify_scene(far, cache_dir=str(tmp_path))
+    assert not v["accepted"] and v["reason"].startswith("goal: ")
+
+
+def test_rejected_layouts_are_rejected_again(tmp_path):
+    for fam in FAMILIES:
+        for seed, reason in list(load_table()["families"][fam]["rejected"].items())[:1]:
+            v = verify_layout(fam, int(seed), cache_dir=str(tmp_path))
+            assert not v["accepted"] and v["reason"] == reason

@@ -37,3 +37,35 @@ def test_scenario_categories_carry_the_label_tables_levels():
     table = LabelTable.load()
     for c in CATEGORIES:
         assert int(table.match(c.label).category.level) == c.risk_level, c.label
+
+
+def test_all_instance_comparison_charges_a_failure_the_scenes_total_risk():
+    from experiments.report import table_ii_all
+
+    def rec(inst, method, risk, success=True):
+        return _rec(inst, method, risk, success) | dict(object_risks=[1.0, 10.0, 3.0])
+
+    recs = [rec(0, "casco_fast", 1), rec(1, "casco_fast", 2), rec(0, "shortest_soft", 5), rec(1, "shortest_soft", None, success=False)]
+    row = next(line for line in table_ii_all(recs).splitlines() if "Shortest Soft" in line)
+    # success: (1-1, 0-1) -> mean -0.5; risk: (5-1, 14-2) -> mean 8
+    assert "| tabletop | Shortest Soft | 2 | -0.50 [" in row and "| 8.00 [" in row
+
+
+def test_claims_are_judged_from_the_records():
+    from experiments.report import claims, wilson
+
+    def rec(inst, method, risk, success=True, cascade=0, path=(0, 1)):
+        return _rec(inst, method, risk, success) | dict(family="shelf", object_risks=[1.0, 10.0], cascade_count=cascade, path=list(path))
+
+    recs = []
+    for i in range(6):
+        recs += [rec(i, "casco_fast", 1.0, path=(0, 2)), rec(i, "direct_only_dynamic", 11.0 + i % 2, cascade=1 + i % 2),
+                 rec(i, "uniform_mcr", 5.0, success=i < 3), rec(i, "casco_dijkstra", 1.0), rec(i, "casco_hmcr", 1.0)]
+    recs.append(rec(6, "casco_fast", None, success=False))
+    by = {c["claim"].split(" ")[0] + c["claim"].split(" ")[1]: c for c in claims(recs)}
+    assert not by["CaSCosucceeds"]["held"] and "6/7" in by["CaSCosucceeds"]["evidence"]
+    assert by["Direct-OnlyDynamic"]["held"] and "paths differ on 6" in by["Direct-OnlyDynamic"]["evidence"]
+    assert by["thestatic"]["held"]
+    assert not by["h_MCRneeds"]["held"]  # equal rollouts: no saving
+    lo, hi = wilson(6, 7)
+    assert 0.48 < lo < 0.5 and 0.97 < hi < 0.98
