@@ -1,13 +1,14 @@
 """``casco-robot bench``: the paper's evaluation (families x methods, replayed) and the topic benchmarks.
 
     casco-robot bench --family tabletop shelf --instances 20 --methods all --budget 300 \\
-                      --nodes 1200 --routes 15 --sweep 20 --out bench-results
+                      --nodes 1200 --routes 30 --sweep 20 --out bench-results
     casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
     casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
     casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
     casco-robot bench select --family tabletop shelf --count 20   # the verified instance table
 
-Instance i of a family is the i-th layout that needs contact and that CaSCo solves
+Instance i of a family is the i-th layout seed that passes checks no planning method but
+Collision-Free takes part in (at rest, goal IK exists, contact needed)
 (``experiments/instances.json``, see :mod:`experiments.instances`).
 
 Results are JSON lines in ``OUT/results.jsonl`` (sweep: ``OUT/sweep.jsonl``); rerunning the
@@ -27,6 +28,7 @@ import time
 from pathlib import Path
 
 from planning.baselines import METHODS
+from planning.roadmap import RoadmapParams
 
 DELEGATES = {
     "rollouts": "experiments.bench_rollouts",
@@ -48,8 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--first-instance", type=int, default=0)
     p.add_argument("--methods", nargs="+", default=["all"], help=f"'all' or some of {list(METHODS)}")
     p.add_argument("--budget", type=float, default=300.0, help="per-run planning budget (s)")
-    p.add_argument("--nodes", type=int, default=1200, help="roadmap nodes N")
-    p.add_argument("--routes", type=int, default=15, help="diversified routes K")
+    p.add_argument("--nodes", type=int, default=RoadmapParams().n_nodes, help="roadmap nodes N (default: the planner's)")
+    p.add_argument("--routes", type=int, default=RoadmapParams().n_routes, help="diversified routes K (default: the planner's)")
     p.add_argument("--sweep", type=int, default=0, help="roadmap sweep: this many roadmap seeds over instance 0 of each family")
     p.add_argument("--sweep-methods", nargs="+", default=["all"])
     p.add_argument("--workers", type=int, default=2, help="worker processes (local pool), or CPUs of the local Ray instance")
@@ -173,7 +175,7 @@ def _instance_line(records: list[dict]) -> str:
         parts.append(f"{f} layout seeds {[s for _, s in seeds]} ({len(rejected)} layouts rejected before the last: "
                      + (", ".join(f"{n} × {why}" for why, n in sorted(reasons.items())) or "none") + ")")
     return ("- Instance i is the i-th layout of its family that passes the check of `casco-robot bench select` "
-            f"(`experiments/instances.json`: {CRITERION}; N = 1200, K = 15, roadmap seed 0): " + "; ".join(parts) + ".")
+            f"(`experiments/instances.json`: {CRITERION}; the planner's default roadmap, roadmap seed 0): " + "; ".join(parts) + ".")
 
 
 def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> str:
@@ -208,8 +210,9 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
     if budgets and max(budgets) < 300:
         short.append(f"the per-run budget is {', '.join(f'{b:g}' for b in budgets)} s, not 300 s")
     nodes = sorted({(r["n_nodes"], r["n_routes"]) for r in records})
-    if any(nk != (1200, 15) for nk in nodes):
-        short.append(f"roadmaps (N, K) = {nodes}, not (1200, 15)")
+    full = (RoadmapParams().n_nodes, RoadmapParams().n_routes)
+    if any(nk != full for nk in nodes):
+        short.append(f"roadmaps (N, K) = {nodes}, not the planner's {full}")
     n_sweep = len({r["config"] for r in sweep})
     if n_sweep < 20:
         short.append(f"the sweep has {n_sweep} roadmaps, not 20")

@@ -129,6 +129,7 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
     from experiments.instances import benchmark_instance
     from planning.baselines import StaticLabels, run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
+    from planning.roadmap import RoadmapParams
 
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)

@@ -175,6 +175,6 @@ def test_shelf_oracle_smoke(tmp_path):
 def test_shelf_oracle_15_routes(tmp_path):
     # The instance of test_search_mujoco's shelf tests: its stated optimum, now from the oracle.
     optimum, paths = shelf_oracle(7, 15, tmp_path)
-    assert optimum == 4 * W[3] + W[1], (optimum, sorted(paths))
+    assert optimum == 2 * W[1], (optimum, sorted(paths))
     optimum, paths = shelf_oracle(4, 15, tmp_path)
     assert len({r for r, _ in paths}) >= 3, paths

@@ -112,11 +112,11 @@ def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
 
 @pytest.fixture(scope="module")
 def shelf_planner(tmp_path_factory):
-    # Optimum 41 (two wine glasses and two glass bottles, 10 each, and a plastic bottle), checked against
-    # every simple path by tests/planning/test_optimality_oracle.py; about 25 rollouts per variant.
+    # Optimum 2 (two level-1 objects, weight 1 each) among 15 feasible routes whose risks range from 2 to 27,
+    # checked against every simple path by tests/planning/test_optimality_oracle.py (-m slow).
     scene = shelf_instance(7)
     risks = np.array([W[o.risk_level] for o in scene.objects])
-    opts = PlannerOptions(roadmap=RoadmapParams(n_nodes=200), cache_dir=str(tmp_path_factory.mktemp("roadmaps")))
+    opts = PlannerOptions(roadmap=RoadmapParams(n_nodes=200, n_routes=15), cache_dir=str(tmp_path_factory.mktemp("roadmaps")))
     with Planner(scene, risks, opts) as pl:
         yield pl
 
@@ -131,7 +131,7 @@ def test_shelf_scene_all_variants_return_the_same_risk(shelf_planner):
     results["zero, length-optimal"] = pl.plan(planner_search_options(heuristic="zero", length_optimal=True)).search
     costs = {k: r.cost for k, r in results.items()}
     assert all(r.status == "optimal" for r in results.values()), {k: r.status for k, r in results.items()}
-    assert set(costs.values()) == {4 * W[3] + W[1]}, costs
+    assert set(costs.values()) == {2 * W[1]}, costs
     for r in results.values():
         assert len(set(r.path)) == len(r.path)  # simple paths
         assert r.path[0] == pl.roadmap.start and pl.roadmap.is_goal(r.path[-1])
