@@ -56,7 +56,6 @@ entries a positive bound without simulation, is what saves rollouts.
 
 from __future__ import annotations
 
-import heapq
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -75,12 +74,13 @@ from planning.heuristics import (
     RiskTable,
     ZeroHeuristic,
 )
+from planning.lookahead import BatchLookahead
+from planning.openlist import OpenEntry, OpenList, State
+from planning.simple_paths import SimplePathLabels
 from planning.transition import Edge, Transition, TransitionModel
 
 STATUSES = ("optimal", "budget", "no path")
 COST_MODES = ("full", "direct_only")
-
-State = tuple[int, int, int, int]  # (vertex, interned arrangement id, paid mask, reachable mask C)
 
 
 @dataclass
@@ -358,6 +358,8 @@ def casco_search(graph: RoadmapGraph | Sequence[Sequence[int]], model: Transitio
 
 
 class _Search:
+    """One run of Algorithm 1 (see the module docstring); ``casco_search`` validates the inputs."""
+
     def __init__(self, graph: RoadmapGraph, model, risks, start, goals, x0, paid, options: SearchOptions):
         self.t_begin = options.clock()
         self.graph, self.model, self.start, self.goals, self.opt = graph, model, start, goals, options
@@ -380,10 +382,9 @@ class _Search:
         self.m = int(model.num_objects)
         self.simple = bool(options.simple_paths)
         self.goal_mask = sum(1 << g for g in goals)
-        self._reach_memo: dict[tuple[int, int], int] = {}
+        self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
+        self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.stats.prepare_time_s = options.clock() - self.t_begin
-        # Simple-path mode: a state's labels (C, g) per (v, X, Z), none dominating another.
-        self.labels: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
 
     def _make_heuristic(self, o: SearchOptions):
         name = o.heuristic
@@ -447,20 +448,25 @@ class _Search:
         self.stats.heuristic_time_s += time.perf_counter() - t
         return value
 
-    # -- main loop ---------------------------------------------------------------------------
+    # -- Algorithm 1 -------------------------------------------------------------------------
     def run(self) -> SearchResult:
+        """The paper's Algorithm 1, incrementally: pop the open entry with the smallest lower bound;
+        a state entry is expanded (its cached out-edges give successors, the others pending
+        entries), a pending entry is simulated (with batching, together with the next best ones);
+        a goal reached through simulated transitions lowers the upper bound UB; stop when the
+        smallest bound in the open list cannot beat UB."""
         o, st = self.opt, self.stats
-        c0 = self._reach(self.start, ((1 << self.graph.num_vertices) - 1) & ~(1 << self.start)) if self.simple else 0
+        all_vertices = (1 << self.graph.num_vertices) - 1
+        c0 = self.paths.successor_reach(self.start, all_vertices) if self.simple else 0
         s0: State = (self.start, self.x0, self.paid0, c0)
         if self.simple:
-            self.labels[s0[:3]] = [(c0, 0.0)]
+            self.paths.insert(s0[:3], c0, 0.0)
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
         self.expanded: dict[State, float] = {}
         self.ub = (INF, INF)
         self.best_goal: State | None = None
-        self.heap: list = []
-        self.counter = 0
+        self.open = OpenList()
         self.lb = 0.0
         status = None
         if self.start in self.goals:
@@ -468,42 +474,43 @@ class _Search:
         elif self.hlen[self.start] < INF and (not self.simple or c0 & self.goal_mask):
             f = self._quick_bound(s0)
             if f < INF:
-                self._push(f, 0.0, 0, s0, None)
+                self._push_state(f, 0.0, s0)
         deadline = None if o.time_budget_s is None else self.t_begin + o.time_budget_s
         self._record_bounds()
-        while self.heap:
+        while self.open:
             if deadline is not None and o.clock() >= deadline:
                 status = "budget"
                 break
-            entry = heapq.heappop(self.heap)
+            entry = self.open.pop()
             st.iterations += 1
-            if self._beyond_ub(entry[0], entry[1]):
-                self.heap.clear()
+            if self._beyond_ub(entry.key, entry.length_key):
+                self.open.clear()  # every other entry's bound is at least as large: UB is optimal
                 break
-            kind, s, g, e, fr = entry[3], entry[4], entry[5], entry[6], entry[7]
+            s, g = entry.state, entry.g
             if g > self.best_g[s]:
                 continue  # stale: the state was reached more cheaply since
-            if kind == 0:
+            if not entry.pending:
                 if self.h.dynamic:
-                    fr_now = self._state_bound(s)
-                    if fr_now > fr:
+                    f_now = self._state_bound(s)
+                    if f_now > entry.risk_bound:  # the bound grew with the cache: queue again
                         st.lazy_reevaluations += 1
-                        self._push(fr_now, g, 0, s, None)
+                        self._push_state(f_now, g, s)
                         continue
                 if self.expanded.get(s, INF) <= g:
                     continue
-                self._raise_lb(entry[0])
+                self._raise_lb(entry.key)
                 self.expanded[s] = g
                 self._expand(s, g)
             else:
-                self._raise_lb(entry[0])
+                self._raise_lb(entry.key)
+                e = entry.edge
                 out = self.cache.get(s[1], e[0], e[1])
-                if out is not None:
+                if out is not None:  # answered since it was pushed (by a batch)
                     st.cache_hits += 1
                     if out.failure is None:
-                        self._generate(s, g, e, out, fr)
+                        self._generate(s, g, e, out, entry.risk_bound)
                 else:
-                    self._simulate_batch(entry)
+                    self._simulate(entry)
         if status is None:
             status = "optimal" if self.best_goal is not None else "no path"
             if self.best_goal is not None:
@@ -511,25 +518,28 @@ class _Search:
         self._record_bounds()
         return self._result(status)
 
-    def _push(self, fr: float, g: float, kind: int, s: State, e: Edge | None) -> None:
-        """Open-list entry (primary key, secondary key, tie-break, kind, state, g_length, edge, risk bound)."""
-        if kind == 0:
-            sec = g + self.hlen[s[0]]
-        else:
-            sec = g + self.elen[e] + self.hlen[e[1]]
-        key = (fr + self.lam * sec, sec)
-        if self._beyond_ub(key[0], key[1]):
+    # -- the steps of Algorithm 1 ------------------------------------------------------------
+    def _push_state(self, fr: float, g: float, s: State) -> None:
+        """Queue state s (route length g) with risk bound fr."""
+        self._push(fr, g + self.hlen[s[0]], False, s, g, None)
+
+    def _push_pending(self, fr: float, g: float, s: State, e: Edge) -> None:
+        """Queue the unsimulated edge e out of state s with its lower bound fr."""
+        self._push(fr, g + self.elen[e] + self.hlen[e[1]], True, s, g, e)
+
+    def _push(self, fr: float, sec: float, pending: bool, s: State, g: float, e: Edge | None) -> None:
+        key = fr + self.lam * sec
+        if self._beyond_ub(key, sec):
             return  # upper-bound pruning
-        self.counter += 1
-        # Among equal keys prefer the newest entry (depth first): reaches an upper bound sooner.
-        heapq.heappush(self.heap, (key[0], key[1], -self.counter, kind, s, g, e, fr))
+        self.open.push(key, sec, pending, s, g, e, fr)
 
     def _expand(self, s: State, g: float) -> None:
+        """Successors through cached out-edges of s; a pending entry for every uncached one."""
         st = self.stats
         st.expansions += 1
         v, x, z, c = s
         for w in self.relevant_out[v]:
-            if self.simple and not self._may_enter(w, c):
+            if self.simple and not self.paths.may_enter(w, c):
                 continue
             e = (v, w)
             out = self.cache.get(x, v, w)
@@ -538,16 +548,18 @@ class _Search:
                 if self.trace is not None:
                     self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), fp))
                 if fp < INF:
-                    self._push(fp, g, 1, s, e)
+                    self._push_pending(fp, g, s, e)
             else:
                 st.cache_hits += 1
                 if out.failure is None:
                     self._generate(s, g, e, out)
 
     def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None:
+        """The successor of s through the answered edge e: pay for what it displaced, keep it if it
+        is new or shorter, update UB at a goal, else queue it."""
         charged = out.direct | out.cascade if self.full else out.direct
         w = e[1]
-        c2 = self._reach(w, s[3] & ~(1 << w)) if self.simple else 0
+        c2 = self.paths.successor_reach(w, s[3]) if self.simple else 0
         s2: State = (w, out.next_x, s[2] | charged, c2)
         g2 = g + self.elen[e]
         if self.trace is not None:
@@ -556,8 +568,11 @@ class _Search:
             if pending_bound is not None:
                 self.trace.resolved.append((s, e, pending_bound, s2, f2))
         if self.simple:
-            if not self._insert_label(s2, g2):
-                return
+            retired = self.paths.insert(s2[:3], c2, g2)
+            if retired is None:
+                return  # dominated by a label with a superset of reachable vertices, no longer
+            for c in retired:
+                self.best_g[(s2[0], s2[1], s2[2], c)] = -INF  # its open entries become stale
         else:
             old = self.best_g.get(s2)
             if old is not None and g2 >= old:
@@ -574,66 +589,18 @@ class _Search:
             return
         fr = self._quick_bound(s2)
         if fr < INF:
-            self._push(fr, g2, 0, s2, None)
+            self._push_state(fr, g2, s2)
 
-    def _simulate_batch(self, first) -> None:
-        o, st = self.opt, self.stats
+    def _simulate(self, first: OpenEntry) -> None:
+        """Simulate the pending entry ``first`` (with batching, with the next best pending entries)
+        and generate the successors."""
+        st = self.stats
         if st.first_simulation_s is None:
-            st.first_simulation_s = o.clock() - self.t_begin
-        # With batching, entries the model answers without physics (its contact-free shortcut) are
-        # answered on the spot, so a batch holds ``batch_size`` physics rollouts rather than a mix.
-        answer = getattr(self.model, "shortcut_answer", None) if o.batch_size > 1 else None
-        if answer is not None:
-            tr = answer(self.arr.items[first[4][1]], first[6])
-            if tr is not None:
-                self._record_outcome(first, tr)
-                self._finish([first])
-                return
-        batch = [first]
-        seen = {(first[4][1], first[6])}
-        if o.batch_size > 1:
-            stash = []
-            lookahead = 0
-            while len(batch) < o.batch_size and self.heap and lookahead < 8 * o.batch_size:
-                nxt = heapq.heappop(self.heap)
-                lookahead += 1
-                if self._beyond_ub(nxt[0], nxt[1]):
-                    stash.append(nxt)
-                    break
-                s, g, e = nxt[4], nxt[5], nxt[6]
-                if g > self.best_g[s]:
-                    continue  # stale: the main loop would drop it too
-                if nxt[3] == 1:
-                    out = self.cache.get(s[1], e[0], e[1])
-                    if out is None and (s[1], e) not in seen:
-                        tr = answer(self.arr.items[s[1]], e) if answer is not None else None
-                        if tr is not None:
-                            st.iterations += 1
-                            self._record_outcome(nxt, tr)
-                            self._finish([nxt])
-                            continue
-                        batch.append(nxt)
-                        seen.add((s[1], e))
-                    elif out is not None and not self.h.dynamic:
-                        st.iterations += 1
-                        st.cache_hits += 1
-                        if out.failure is None:
-                            self._generate(s, g, e, out, nxt[7])
-                    else:
-                        stash.append(nxt)
-                elif not self.h.dynamic:
-                    # Work ahead: expand the state now (in key order, as the main loop would) so that
-                    # its pending edges can join this batch. Exact: every entry below UB is still
-                    # processed, and a state reached more cheaply later is re-expanded.
-                    st.iterations += 1
-                    if self.expanded.get(s, INF) > g:
-                        self.expanded[s] = g
-                        self._expand(s, g)
-                else:
-                    stash.append(nxt)
-            for nxt in stash:
-                heapq.heappush(self.heap, nxt)
-        queries = [(self.arr.items[ent[4][1]], ent[6]) for ent in batch]
+            st.first_simulation_s = self.opt.clock() - self.t_begin
+        batch = self.lookahead.collect(first) if self.lookahead is not None else [first]
+        if not batch:
+            return  # the model answered ``first`` without physics
+        queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
         t = time.perf_counter()
         results: list[Transition] = (self.model.simulate_batch(queries) if len(queries) > 1
                                      else [self.model.simulate(*queries[0])])
@@ -645,10 +612,15 @@ class _Search:
             self._record_outcome(ent, tr)
         self._finish(batch)
 
-    def _record_outcome(self, ent, tr: Transition) -> None:
+    def _answer(self, ent: OpenEntry, tr: Transition) -> None:
+        """A pending entry answered without physics (the look-ahead's shortcut answers)."""
+        self._record_outcome(ent, tr)
+        self._finish([ent])
+
+    def _record_outcome(self, ent: OpenEntry, tr: Transition) -> None:
         """Count and cache the model's answer for a pending entry."""
         st = self.stats
-        s, e = ent[4], ent[6]
+        s, e = ent.state, ent.edge
         if tr.simulated:
             st.rollouts += 1
         else:
@@ -663,64 +635,16 @@ class _Search:
             out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
         self.cache.put(s[1], e[0], e[1], out)
 
-    def _finish(self, batch) -> None:
+    def _finish(self, batch: list[OpenEntry]) -> None:
         """Generate the successors of answered entries, then record bounds and report progress."""
         for ent in batch:
-            s, g, e = ent[4], ent[5], ent[6]
+            s, e = ent.state, ent.edge
             out = self.cache.get(s[1], e[0], e[1])
             if out.failure is None:
-                self._generate(s, g, e, out, ent[7])
+                self._generate(s, ent.g, e, out, ent.risk_bound)
         self._record_bounds()
         if self.opt.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
-
-    # -- simple paths ------------------------------------------------------------------------
-    def _reach(self, w: int, allowed: int) -> int:
-        """C: the vertices of ``allowed`` reachable from w by simple continuations (goals end routes,
-        so they are reached but not passed through). Completions from w are exactly the simple
-        paths from w inside C, so C (not the visited set) is what a state needs."""
-        key = (w, allowed)
-        c = self._reach_memo.get(key)
-        if c is None:
-            c, stack = 0, [w]
-            out = self.relevant_out
-            while stack:
-                u = stack.pop()
-                for y in out[u]:
-                    bit = 1 << y
-                    if allowed & bit and not c & bit:
-                        c |= bit
-                        stack.append(y)
-            self._reach_memo[key] = c
-        return c
-
-    def _may_enter(self, w: int, c: int) -> bool:
-        """w is unvisited and a goal is still reachable from it without revisiting."""
-        if not c >> w & 1:
-            return False
-        return bool(self.goal_mask >> w & 1) or bool(self._reach(w, c & ~(1 << w)) & self.goal_mask)
-
-    def _insert_label(self, s2: State, g2: float) -> bool:
-        """Dominance on (v, X, Z): a label (C, g) with C superset of C2 and g <= g2 has every completion
-        of s2 at no greater length, so s2 is dropped (exact); labels s2 dominates are retired."""
-        key = s2[:3]
-        c2 = s2[3]
-        family = self.labels.get(key)
-        if family is None:
-            self.labels[key] = [(c2, g2)]
-            return True
-        for c, g in family:
-            if c2 & ~c == 0 and g <= g2:
-                return False
-        keep = []
-        for c, g in family:
-            if c & ~c2 == 0 and g2 <= g:
-                self.best_g[(key[0], key[1], key[2], c)] = -INF  # its open entries become stale
-            else:
-                keep.append((c, g))
-        keep.append((c2, g2))
-        self.labels[key] = keep
-        return True
 
     def _beyond_ub(self, k0: float, k1: float) -> bool:
         """An entry with this key cannot lead to a better route than the incumbent."""
