@@ -13,6 +13,8 @@ each is imported from its module on first use, so ``import casco_robot`` stays c
 - :mod:`casco_robot.rerun_log`: ``RerunLog``, ``RerunTarget``, ``read_rrd_entities`` (docs/rerun.md).
 - :mod:`casco_robot.pipeline`: ``run_pipeline``, ``PipelineOptions``, ``PipelineResult``,
   ``TargetSpec``, ``assess_risk``.
+- :mod:`casco_robot.objectsets`: object sets as bitmasks (bit i = object i in scene order):
+  ``bits``, ``mask_of``, ``names_of``, ``pay_once_risk``.
 - :mod:`casco_robot.errors`: ``CascoError`` (base of every error the project raises),
   ``SceneFormatError``, ``ConfigError``, ``IKError``, ``TrajectoryError``.
 
@@ -24,7 +26,13 @@ Joint configurations are the Panda's 7 arm joints in rad.
 
 __version__ = "0.1.0"
 
+from casco_robot.lazy import lazy_exports
+
 _EXPORTS = {
+    "bits": "casco_robot.objectsets",
+    "mask_of": "casco_robot.objectsets",
+    "names_of": "casco_robot.objectsets",
+    "pay_once_risk": "casco_robot.objectsets",
     "Scene": "casco_robot.scene",
     "StaticObstacle": "casco_robot.scene",
     "MovableObject": "casco_robot.scene",
@@ -67,23 +75,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
-    # is imported the first time the name is used (submodules too, as eager imports allowed).
-    import importlib
-
-    module = _EXPORTS.get(name)
-    if module is None:
-        try:
-            return importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"{__name__}.{name}":
-                raise
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

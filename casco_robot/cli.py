@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from casco_robot.objectsets import names_of
 from casco_robot.errors import CascoError, ConfigError, OutputError
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -408,9 +409,9 @@ def _cmd_plan(args) -> int:
     st = res.stats
     print(f"scene {scene.name}: {len(scene.objects)} objects, risks {np.round(risks, 1).tolist()}")
     print(f"status {res.status}: path {res.path}, planned risk {res.cost:.2f}, length {res.length:.2f} rad")
+    names = [o.name for o in scene.objects]
     for k, (a, b) in enumerate(zip(res.direct, res.cascade)):
-        names = lambda m: [scene.objects[i].name for i in range(len(scene.objects)) if m >> i & 1]  # noqa: E731
-        print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names(a)}  cascade {names(b)}")
+        print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names_of(a, names)}  cascade {names_of(b, names)}")
     print(f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s")
     return EXIT_OK if res.found else EXIT_NEGATIVE
 

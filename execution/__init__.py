@@ -17,6 +17,8 @@ on the execution clock in s (sum of executed trajectory durations), discrepancy 
 and rad; object sets are bitmasks in scene order, as in :mod:`planning.transition`.
 """
 
+from casco_robot.lazy import lazy_exports
+
 _EXPORTS = {
     "RobotBackend": "execution.backend",
     "BackendError": "execution.backend",
@@ -40,23 +42,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
-    # is imported the first time the name is used (submodules too, as eager imports allowed).
-    import importlib
-
-    module = _EXPORTS.get(name)
-    if module is None:
-        try:
-            return importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"{__name__}.{name}":
-                raise
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

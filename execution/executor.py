@@ -27,7 +27,7 @@ from casco_robot.errors import CascoError, ConfigError
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
-from planning.transition import bits, mask_of
+from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 
 
 class ExecutionError(CascoError):
@@ -210,7 +210,7 @@ class Executor:
         self.base_T = base_T
 
     def risk_of(self, mask: int) -> float:
-        return float(sum(self.risks[i] for i in bits(mask)))
+        return pay_once_risk(mask, self.risks)
 
     def run(self, plan: Plan, replan: Replanner, start_arrangement: Arrangement | None = None) -> ExecutionReport:
         """Execute ``plan``; replan with ``replan`` on discrepancies. Raises ExecutionError on a fault (``.report`` attached).
@@ -267,7 +267,7 @@ class Executor:
             report.final_arrangement = observed
             report.observed_edges += 1
             if x0 is not None:
-                report.displaced |= mask_of(np.nonzero(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))[0])
+                report.displaced |= mask_where(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))
             predicted = plan.predicted[k]
             if len(observed) != len(predicted):
                 report.status, report.error = "fault", f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}"
@@ -300,7 +300,7 @@ class Executor:
             new_plan = replan(v, observed, paid)
             rp = ReplanRecord(rec.index, v, worst, self.object_names[worst], float(dp[worst]), float(dr[worst]), paid, None if new_plan is None else new_plan.num_edges, time.perf_counter() - wall0)
             report.replans.append(rp)
-            self._event(clock, f"replanning at vertex {v}: {rp.reason}; paid {[self.object_names[i] for i in bits(paid)]}", "WARN")
+            self._event(clock, f"replanning at vertex {v}: {rp.reason}; paid {names_of(paid, self.object_names)}", "WARN")
             if new_plan is None:
                 report.status, report.error = "no_plan", f"replanner found no plan from vertex {v} after: {rp.reason}"
                 self._finish(report, clock)
@@ -318,7 +318,7 @@ class Executor:
 
     def _finish(self, report: ExecutionReport, clock: float) -> None:
         report.execution_time = clock
-        report.displaced_names = [self.object_names[i] for i in bits(report.displaced)]
+        report.displaced_names = names_of(report.displaced, self.object_names)
         report.realized_risk = self.risk_of(report.displaced)
         self._event(clock, f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}")
 

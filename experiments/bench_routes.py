@@ -50,13 +50,13 @@ def evaluate_layout(family: str, seed: int, budget_s: float | None = None, cache
     from dataclasses import replace
 
     from casco_robot.errors import CascoError
-    from experiments.runner import scene_risks
+    from risk.report import risks_vector
     from experiments.scenarios import FAMILIES
     from planning.baselines import run_method
     from planning.planner import Planner, PlannerOptions
 
     scene = FAMILIES[family](seed)
-    risks = scene_risks(scene)
+    risks = risks_vector(scene)
     rec = dict(family=family, seed=int(seed), n_objects=len(scene.objects))
     options = PlannerOptions(cache_dir=cache_dir)
     if budget_s is not None:

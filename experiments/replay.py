@@ -35,9 +35,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from casco_robot.objectsets import bits, pay_once_risk
 from casco_robot.scene import Scene
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from planning.transition import bits
 
 
 @dataclass
@@ -109,7 +109,7 @@ def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks
         failure = "not at goal"
     cascade &= ~direct
     displaced = direct | cascade
-    risk = float(sum(risks[i] for i in bits(displaced)))
+    risk = pay_once_risk(displaced, risks)
     disp = float(np.linalg.norm(x.positions - x0.positions, axis=1).sum())
     return ReplayResult(failure is None, failure, done, direct, cascade, risk, disp, time.perf_counter() - t0, x.positions.copy(),
                         max(forces, default=0.0), forces)

@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.objectsets import bits
 from planning.baselines import METHODS
+from risk.report import risks_vector
 
 SEARCH_METHODS = ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_fast")
 
@@ -111,14 +113,6 @@ def _append(path: str, record: dict) -> None:
         os.close(fd)
 
 
-def scene_risks(scene) -> np.ndarray:
-    """r_i = w_{l_i} with the default weights (0, 1, 3, 10, 30) from each object's risk level."""
-    from risk.levels import RiskWeights
-
-    w = RiskWeights()
-    return np.array([w[o.risk_level] for o in scene.objects], dtype=float)
-
-
 def job_records(family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None) -> Iterator[dict]:
     """Plan with every method on one instance and replay each path; yields one record per method as it completes.
 
@@ -133,7 +127,7 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
 
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)
-    risks = scene_risks(scene)
+    risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
     base = dict(family=family, instance=int(instance), layout_seed=int(scene.metadata["seed"]), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
                 roadmap_seed=cfg.roadmap_seed, n_objects=len(scene.objects), object_risks=risks.tolist(), object_names=[o.name for o in scene.objects])
     params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # a worker holds one core: no nested pool
@@ -164,8 +158,8 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
                      realized_risk=rep.realized_risk, direct_count=rep.direct_count, cascade_count=rep.cascade_count,
                      displacement_m=rep.displacement_m, planning_time_s=res.planning_time_s, states=int(res.states), rollouts=int(res.rollouts),
                      shortcuts=int(res.shortcuts), path=[int(v) for v in res.path], path_edges=max(0, len(res.path) - 1), edges_replayed=rep.edges_replayed,
-                     displaced=[int(i) for i in range(len(scene.objects)) if rep.displaced >> i & 1],
-                     direct=[int(i) for i in range(len(scene.objects)) if rep.direct >> i & 1],
+                     displaced=bits(rep.displaced),
+                     direct=bits(rep.direct),
                      setup_time_s=setup, replay_time_s=rep.replay_time_s, done=True,
                      peak_force_n=rep.peak_force_n, edge_peak_forces=rep.edge_peak_forces)
             if res.search is not None:

@@ -7,7 +7,7 @@ planning`` loads neither MuJoCo nor pinocchio.
 Conventions: lengths in m, angles in rad, times in s. Joint configurations are (7,) arrays of
 the Panda's arm joints (rad). Poses and arrangements are in the world frame (z up; the robot
 base pose is ``Scene.robot_base``). Object sets are bitmasks over the scene's objects in scene
-order (bit i = object i; ``bits`` / ``mask_of`` convert). Risks are the r_i >= 0 of the objects,
+order (bit i = object i; ``bits`` / ``mask_of`` from :mod:`casco_robot.objectsets` convert). Risks are the r_i >= 0 of the objects,
 in scene order (``risk.risks_vector``). See docs/design.md for the planning semantics.
 
 - ``Planner(scene, risks, PlannerOptions())``: one planning episode (goal by IK, cached roadmap,
@@ -18,6 +18,8 @@ in scene order (``risk.risks_vector``). See docs/design.md for the planning sema
 - ``RolloutOptions``, ``MujocoTransitionModel``, ``Transition``, ``FAILURE_REASONS``: Simulate(X, e).
 - ``METHODS``, ``run_method``, ``MethodResult``: the paper's baselines on the planner's roadmap.
 """
+
+from casco_robot.lazy import lazy_exports
 
 _EXPORTS = {
     "Planner": "planning.planner",
@@ -46,36 +48,17 @@ _EXPORTS = {
     "Transition": "planning.transition",
     "TransitionModel": "planning.transition",
     "FAILURE_REASONS": "planning.transition",
-    "bits": "planning.transition",
-    "mask_of": "planning.transition",
+    "bits": "casco_robot.objectsets",
+    "mask_of": "casco_robot.objectsets",
     "GoalOptions": "planning.goals",
     "GoalError": "planning.goals",
     "resolve_goal": "planning.goals",
     "METHODS": "planning.baselines",
     "MethodResult": "planning.baselines",
     "run_method": "planning.baselines",
-    "solve_mcr": "planning.mcr",
+    "solve_mcr": "planning.static_mcr",
 }
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
-    # is imported the first time the name is used (submodules too, as eager imports allowed).
-    import importlib
-
-    module = _EXPORTS.get(name)
-    if module is None:
-        try:
-            return importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"{__name__}.{name}":
-                raise
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

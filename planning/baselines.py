@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from casco_robot.scene import Arrangement
-from planning.mcr import shortest_path, solve_mcr
+from planning.static_mcr import shortest_path, solve_mcr
 from planning.planner import FAST_HEURISTIC, Planner
 from planning.search import SearchOptions, SearchResult
 

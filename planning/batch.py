@@ -66,24 +66,20 @@ def _encode_result(tr: Transition, stats) -> bytes:
     return struct.pack("<q", len(h)) + h + body
 
 
-def _decode_result(buf: bytes, n_obj: int):
-    from planning.rollout import RolloutStats
-
+def _decode_result(buf: bytes, n_obj: int, stats_type):
     (n,) = struct.unpack_from("<q", buf, 0)
     head = json.loads(buf[8 : 8 + n].decode())
     x = None
     if len(buf) > 8 + n:
         x = _decode_arrangement(buf, 8 + n, n_obj)
     s = head["stats"]
-    st = RolloutStats(rollouts=s["rollouts"], physics_steps=s["physics_steps"], skipped_steps=s["skipped_steps"], simulation_time=s["simulation_time"], simulation_cpu_time=s["simulation_cpu_time"], failures=dict(s["failures"]), max_free_deviation=s["max_free_deviation"],
+    st = stats_type(rollouts=s["rollouts"], physics_steps=s["physics_steps"], skipped_steps=s["skipped_steps"], simulation_time=s["simulation_time"], simulation_cpu_time=s["simulation_cpu_time"], failures=dict(s["failures"]), max_free_deviation=s["max_free_deviation"],
                       max_penetration=s["max_penetration"], settle_steps=s["settle_steps"], settle_time=s["settle_time"], max_peak_force=s["max_peak_force"])
     tr = Transition(x, int(head["direct"]), int(head["cascade"]), head["failure"], head["simulated"], head["detail"], float(head["peak_force"]))
     return tr, st
 
 
 def _worker_main(model, conn) -> None:
-    from planning.rollout import RolloutStats
-
     n_obj = model.num_objects
     while True:
         try:
@@ -93,7 +89,7 @@ def _worker_main(model, conn) -> None:
         if not buf:
             break
         x, edge = _decode_query(buf, n_obj)
-        model.stats = RolloutStats()
+        model.stats = type(model.stats)()
         try:
             tr = model._rollout(x, model._edge(edge))
         except Exception as e:  # report instead of hanging the parent
@@ -110,6 +106,7 @@ class WorkerPool:
             raise CascoError("batched rollouts need the 'fork' start method (POSIX); set RolloutOptions.workers=1")
         ctx = mp.get_context("fork")
         self.n_obj = model.num_objects
+        self.stats_type = type(model.stats)  # the model's RolloutStats: the pool needs no import of it
         self.conns = []
         self.procs = []
         for _ in range(workers):
@@ -139,7 +136,7 @@ class WorkerPool:
                 except EOFError:
                     raise CascoError("a rollout worker died") from None
                 i = busy.pop(conn)
-                tr, st = _decode_result(buf, self.n_obj)
+                tr, st = _decode_result(buf, self.n_obj, self.stats_type)
                 if tr.failure == "error":
                     raise CascoError(f"rollout worker failed on query {i}: {tr.detail}")
                 results[i] = (tr, st)

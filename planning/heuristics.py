@@ -25,42 +25,18 @@ import heapq
 from collections.abc import Sequence
 from typing import Protocol
 
-import numpy as np
 
 from casco_robot.errors import ConfigError
+from casco_robot.objectsets import RiskTable
 
 INF = float("inf")
 
 HEURISTICS = ("zero", "mcr", "certain", "max", "combined")
 
 
-class RiskTable:
-    """risk(mask) = sum of r_i over the set bits of ``mask`` not in the initial paid set, in index order.
-
-    A fixed summation order makes risk() monotone under set inclusion even in floating point,
-    which the exact comparisons of the search (f >= UB, ties) rely on.
-    """
-
-    def __init__(self, risks: np.ndarray, paid0: int = 0):
-        self.risks = [float(r) for r in risks]
-        self.paid0 = int(paid0)
-        self._memo: dict[int, float] = {}
-
-    def __call__(self, mask: int) -> float:
-        value = self._memo.get(mask)
-        if value is None:
-            m = mask & ~self.paid0
-            value, i = 0.0, 0
-            while m:
-                if m & 1:
-                    value += self.risks[i]
-                m >>= 1
-                i += 1
-            self._memo[mask] = value
-        return value
-
-
 class Heuristic(Protocol):
+    """What the search asks of a bound (all of them answer in final paid risk, see above)."""
+
     name: str
     dynamic: bool  # True when bounds may grow with the transition cache (re-evaluate on pop)
 
@@ -207,8 +183,9 @@ class CertainHeuristic:
         return self.edge_bound(edge[0], edge[1], z)
 
 
-class CachedEvolutionHeuristic:
-    """h over simulator-predicted evolution through the transition cache, with a Pareto frontier per (v, X).
+class HMCRHeuristic:
+    """h_MCR of the paper: a bound over simulator-predicted evolution through the transition cache,
+    with a Pareto frontier per (v, X). (The static MCR of the baselines is planning/static_mcr.py.)
 
     ``charge="direct"``, ``suffix=None`` is the paper's h_MCR: min over roadmap routes of the
     risk of the unpaid objects directly displaced along the cached evolution, zero beyond the

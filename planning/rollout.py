@@ -68,9 +68,11 @@ import numpy as np
 from casco_robot.control import ArmController
 from casco_robot.errors import CascoError
 from casco_robot.geometry import normalize_quaternion
+from casco_robot.objectsets import mask_where
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import PhysicsOptions, World
+from planning.batch import WorkerPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
@@ -291,8 +293,6 @@ class MujocoTransitionModel:
             else:
                 todo.append(i)
         if self.options.workers > 1 and len(todo) > 1:
-            from planning.batch import WorkerPool
-
             if self._pool is None:
                 self._pool = WorkerPool(self, self.options.workers)
             results = self._pool.run([(queries[i][0], tuple(int(v) for v in queries[i][1])) for i in todo])
@@ -715,8 +715,8 @@ class MujocoTransitionModel:
             pos_end[keep] = ps[keep]
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
-        direct = int(sum(1 << int(i) for i in np.nonzero(displaced & touched)[0]))
-        cascade = int(sum(1 << int(i) for i in np.nonzero(displaced & ~touched)[0]))
+        direct = mask_where(displaced & touched)
+        cascade = mask_where(displaced & ~touched)
         st.simulation_time += time.perf_counter() - t_start
         st.simulation_cpu_time += time.process_time() - c_start
         return Transition(x_new, direct, cascade, None, True, "", peak_force)

@@ -63,15 +63,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import ConfigError
+from casco_robot.objectsets import RiskTable
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph, SearchInputError
 from planning.heuristics import (
     HEURISTICS,
     INF,
-    CachedEvolutionHeuristic,
+    HMCRHeuristic,
     CertainHeuristic,
     MaxHeuristic,
-    RiskTable,
+    Heuristic,
     ZeroHeuristic,
 )
 from planning.lookahead import BatchLookahead
@@ -376,7 +377,7 @@ class _Search:
         self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
-        self.h = self._make_heuristic(options)
+        self.h: Heuristic = self._make_heuristic(options)
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
@@ -412,11 +413,11 @@ class _Search:
             if name == "certain":
                 return certain
         if name == "combined":
-            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
+            h = HMCRHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
                                          charge="displaced" if self.full else "direct", suffix=certain,
                                          name="combined", label_limit=o.mcr_label_limit)
         else:
-            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct",
+            h = HMCRHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct",
                                          label_limit=o.mcr_label_limit)
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
@@ -673,7 +674,7 @@ class _Search:
         st.search_time_s = st.total_time_s - st.simulation_time_s
         parts = self.h.parts if isinstance(self.h, MaxHeuristic) else [self.h]
         for p in parts:
-            if isinstance(p, CachedEvolutionHeuristic):
+            if isinstance(p, HMCRHeuristic):
                 st.frontier_computations = p.frontier_computations
                 st.frontier_truncations = p.truncations
                 if p.suffix is not None:

@@ -37,7 +37,8 @@ import numpy as np
 
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph
-from planning.heuristics import INF, RiskTable
+from casco_robot.objectsets import RiskTable
+from planning.heuristics import INF
 from planning.transition import Edge, Transition
 
 STATE_SPACING = 0.1  # x offset per discrete state, far above the arrangement key's quantum

@@ -74,22 +74,3 @@ class TransitionModel(Protocol):
         episode-start pose when it begins (no simulation needed; 0 when the model knows none).
         Soundness is the implementation's obligation: the certain-displacement heuristic relies on it."""
         ...
-
-
-def bits(mask: int) -> list[int]:
-    """Indices of the set bits of ``mask``."""
-    out, i = [], 0
-    while mask:
-        if mask & 1:
-            out.append(i)
-        mask >>= 1
-        i += 1
-    return out
-
-
-def mask_of(indices) -> int:
-    """Bitmask with the bits of ``indices`` set (the inverse of :func:`bits`)."""
-    m = 0
-    for i in indices:
-        m |= 1 << int(i)
-    return m

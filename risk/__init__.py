@@ -10,6 +10,8 @@ Every name below is importable from here and imported from its module on first u
 ``import risk`` stays cheap.
 """
 
+from casco_robot.lazy import lazy_exports
+
 _EXPORTS = {
     "AssessmentCache": "risk.cache",
     "fingerprint": "risk.cache",
@@ -45,23 +47,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    # Lazy attribute access (PEP 562): `import PKG` stays cheap, the module that defines a name
-    # is imported the first time the name is used (submodules too, as eager imports allowed).
-    import importlib
-
-    module = _EXPORTS.get(name)
-    if module is None:
-        try:
-            return importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"{__name__}.{name}":
-                raise
-            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

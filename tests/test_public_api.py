@@ -25,7 +25,8 @@ def test_every_exported_name_resolves_to_a_documented_object(package):
         if (inspect.isclass(obj) or inspect.isfunction(obj)) and (not doc or doc.startswith(f"{obj.__name__}(")):
             undocumented.append(name)
         if inspect.isclass(obj) or inspect.isfunction(obj):
-            assert obj.__module__.split(".")[0] == package, f"{package}.{name} comes from {obj.__module__}"
+            # a package's own name, or one of the shared model it hands on (planning's bits / mask_of)
+            assert obj.__module__.split(".")[0] in (package, "casco_robot"), f"{package}.{name} comes from {obj.__module__}"
     assert not undocumented, f"{package} exports names without a docstring: {undocumented}"
     with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
         getattr(pkg, "not_a_name")

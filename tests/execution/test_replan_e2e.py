@@ -23,7 +23,7 @@ from execution.executor import Executor, ExecutorOptions
 from execution.sim_backend import Perturbation, SimulatedBackend
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
-from planning.transition import bits
+from casco_robot.objectsets import bits
 from tests.execution.helpers import POS_TOL, RISKS, ROT_TOL, SPEED, make_scene, vertex_configs
 from tests.planning.test_search_mujoco import hand_roadmap
 

@@ -4,20 +4,20 @@ import numpy as np
 import pytest
 
 from experiments.replay import replay_path
-from experiments.runner import scene_risks
+from risk.report import risks_vector
 from experiments.scenarios import shelf_instance
 from planning.baselines import StaticLabels, run_method
 from planning.goals import GoalOptions
 from planning.planner import Planner, PlannerOptions
 from planning.roadmap import RoadmapParams
 from planning.search import SearchOptions
-from planning.transition import bits
+from casco_robot.objectsets import bits
 
 
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory):
     scene = shelf_instance(2)  # its CaSCo path cascades into objects of nonzero risk that the static labels miss
-    risks = scene_risks(scene)
+    risks = risks_vector(scene)
     # A roadmap whose CaSCo route pushes an object into another one (the static-label test needs a
     # cascade): 200 nodes and 4 routes with the sampling before issue #15 (single pre-grasp, no
     # side-entry samples or approach chains). Replay agreement on the default graphs is what

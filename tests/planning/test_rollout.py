@@ -9,7 +9,8 @@ from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
 from experiments.scenarios import category, make_object, table_statics
 from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
-from planning.transition import TransitionModel, bits
+from casco_robot.objectsets import bits
+from planning.transition import TransitionModel
 
 X_LINE = 0.5  # the TCP moves along y at this x
 Z_PUSH = 0.02  # TCP height: fingertips 2 cm above the table top, below every object's top

@@ -7,7 +7,7 @@ import pytest
 from experiments.bench_rollouts import random_edges
 from experiments.scenarios import tabletop
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from planning.transition import bits
+from casco_robot.objectsets import bits
 
 
 def check_soundness(seed: int, n_edges: int) -> dict:

@@ -7,7 +7,7 @@ import pytest
 
 from casco_robot.errors import CascoError, ConfigError
 from planning.graph import RoadmapGraph, SearchInputError
-from planning.heuristics import RiskTable
+from casco_robot.objectsets import RiskTable
 from planning.search import SearchOptions, casco_search
 from planning.synthetic import (CascadeRule, ContactRule, DelayedModel, SyntheticModel, exhaustive_search,
                                 make_instance)

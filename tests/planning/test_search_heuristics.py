@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planning.heuristics import CachedEvolutionHeuristic, CertainHeuristic, RiskTable
+from casco_robot.objectsets import RiskTable
+from planning.heuristics import CertainHeuristic, HMCRHeuristic
 from planning.search import Outcome, TransitionCache
 
 # diamond: 0 -> 1 -> 3 and 0 -> 2 -> 3, goal 3
@@ -26,7 +27,7 @@ def test_certain_frontier_keeps_subset_minimal_label_unions():
 def test_mcr_frontier_follows_cached_evolution_and_grows_with_the_cache():
     relevant = DIAMOND
     cache = TransitionCache(relevant)
-    h = CachedEvolutionHeuristic(cache, relevant, {3}, RISK)
+    h = HMCRHeuristic(cache, relevant, {3}, RISK)
     cache.listeners.append(h.on_cached)
     assert h.frontier(0, 0) == [0]  # nothing cached: zero beyond the first unsimulated edge
     cache.put(0, 0, 1, Outcome(1, 0b001, 0b010, None, True))  # pushes a directly, b by cascade
@@ -36,5 +37,5 @@ def test_mcr_frontier_follows_cached_evolution_and_grows_with_the_cache():
     assert h.state_bound(0, 0, 0) == 1.0
     cache.put(1, 1, 3, Outcome(2, 0b100, 0, None, True))
     assert h.frontier(0, 0) == [0b101] and h.state_bound(0, 0, 0b100) == 5.0
-    full = CachedEvolutionHeuristic(cache, relevant, {3}, RISK, charge="displaced")
+    full = HMCRHeuristic(cache, relevant, {3}, RISK, charge="displaced")
     assert full.frontier(0, 0) == [0b111]

@@ -18,7 +18,7 @@ from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import Roadmap, RoadmapParams
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from planning.transition import bits
+from casco_robot.objectsets import bits
 from risk.levels import RiskWeights
 from tests.planning.test_rollout import Z_PUSH, scene_of, tcp_down
 

@@ -8,7 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
-from planning.heuristics import RiskTable
+from casco_robot.objectsets import RiskTable
 from planning.search import SearchOptions, casco_search
 from planning.synthetic import exhaustive_search, make_instance, simple_path_optimum, simple_path_reference
 

@@ -2,7 +2,8 @@ import itertools
 
 import numpy as np
 
-from planning.mcr import mask_weight, shortest_path, solve_mcr
+from casco_robot.objectsets import pay_once_risk
+from planning.static_mcr import shortest_path, solve_mcr
 
 
 def _random_instance(rng):
@@ -48,7 +49,7 @@ def test_mcr_matches_brute_force_on_200_random_graphs():
             mask = 0
             for u, v in zip(p, p[1:]):
                 mask |= labels[(u, v)]
-            key = (mask_weight(mask, w), sum(length(u, v) for u, v in zip(p, p[1:])))
+            key = (pay_once_risk(mask, w), sum(length(u, v) for u, v in zip(p, p[1:])))
             best = key if best is None or key < best else best
         if best is None:
             assert res.path is None
@@ -60,7 +61,7 @@ def test_mcr_matches_brute_force_on_200_random_graphs():
         for u, v in zip(res.path, res.path[1:]):
             assert v in nbr[u]
             mask |= labels[(u, v)]
-        assert mask_weight(mask, w) == res.cost
+        assert pay_once_risk(mask, w) == res.cost
 
 
 def test_shortest_path_with_blocked_edges():

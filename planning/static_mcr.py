@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from casco_robot.objectsets import pay_once_risk
+
 
 @dataclass
 class MCRResult:
@@ -27,16 +29,6 @@ class MCRResult:
     covered: int  # bitmask of the union
     length: float
     labels_expanded: int
-
-
-def mask_weight(mask: int, weights: np.ndarray) -> float:
-    w, i = 0.0, 0
-    while mask:
-        if mask & 1:
-            w += float(weights[i])
-        mask >>= 1
-        i += 1
-    return w
 
 
 def solve_mcr(
@@ -82,7 +74,7 @@ def solve_mcr(
             if any((m & m2) == m and d <= d2 + 1e-12 for m, d in settled.get(w, ())):
                 continue
             parent[next_id] = (lid, w)
-            heapq.heappush(heap, (mask_weight(m2, weights) if m2 != mask else cost, d2, next_id, w, m2))
+            heapq.heappush(heap, (pay_once_risk(m2, weights) if m2 != mask else cost, d2, next_id, w, m2))
             next_id += 1
             pushed += 1
             if pushed > max_labels:
