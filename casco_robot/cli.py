@@ -396,7 +396,8 @@ def _cmd_plan(args) -> int:
     import numpy as np
 
     from casco_robot.pipeline import assess_risk, _weights
-    from casco_robot.scene import check_plausible, load_scene
+    from casco_robot.scene import load_scene
+    from casco_robot.plausibility import check_plausible
     from planning.planner import Planner
 
     cfg = _apply_common_flags(load_config(args.config), args)

@@ -24,7 +24,8 @@ from casco_robot import cli
 from casco_robot.cli import main
 from casco_robot.errors import ImplausibleSceneError, OutputError
 from casco_robot.jsondoc import atomic_output, check_writable, write_json_atomic, write_text_atomic
-from casco_robot.scene import Pose, check_plausible, penetrations
+from casco_robot.scene import Pose
+from casco_robot.plausibility import check_plausible, penetrations
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "3", "--budget", "60", "--quiet"]
