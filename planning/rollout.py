@@ -68,7 +68,7 @@ import numpy as np
 from casco_robot.control import ArmController
 from casco_robot.errors import CascoError
 from casco_robot.geometry import normalize_quaternion
-from casco_robot.objectsets import mask_where
+from casco_robot.objectsets import mask_where, names_of
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import PhysicsOptions, World
@@ -191,6 +191,33 @@ class _EdgeData:
         self.ctrl = self.q_cmd = self.traj = self.s_end = None
 
 
+class _RolloutState:
+    """What one rollout accumulates chunk by chunk (object flags in scene order, lengths in m, times in s)."""
+
+    __slots__ = ("out_tol", "moved", "touched", "first_touch", "contact_seen", "free_dev", "penetration", "peak_force",
+                 "start_overlap", "ref", "over_time", "transient", "failure", "detail", "calm_time", "settled",
+                 "n_traj", "switch", "total", "dt", "step", "first", "ps", "qs", "pos_last", "quat_last")
+
+    def __init__(self, n_obj: int):
+        self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
+        self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
+        self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
+        self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
+        self.contact_seen = False
+        self.free_dev = 0.0  # largest deviation bound before the first contact
+        self.penetration = 0.0
+        self.peak_force = 0.0
+        self.start_overlap = False  # the edge starts in contact
+        self.ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
+        self.over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
+        self.transient = False  # the deviation went beyond blocked_deviation at some step
+        self.failure: str | None = None
+        self.detail = ""
+        self.calm_time = 0.0
+        self.settled = n_obj == 0
+        self.pos_last = self.quat_last = None
+
+
 class MujocoTransitionModel:
     """The transition model of one planning episode, backed by a MuJoCo World of ``scene``.
 
@@ -250,6 +277,7 @@ class MujocoTransitionModel:
         self._qbuf = np.zeros((c, m.nq))
         self._vbuf = np.zeros((c, m.nv))
         self._sbuf = np.zeros((c, max(m.nsensordata, 1)))
+        self._cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
         self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
         ws = scene.workspace
@@ -498,14 +526,35 @@ class MujocoTransitionModel:
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        mujoco = self._mujoco
-        m, d, opt = self.model, self.data, self.options
+        """Simulate(X, e) with physics, in its phases: start (reset, free prefix), the chunked contact
+        and settle phases (each chunk of physics steps checked for every failure), the verdict."""
         t_start = time.perf_counter()
         c_start = time.process_time()
+        if ed.ctrl is None:
+            self._trajectory(ed)
+        r = self._start(x, ed)
+        while r.step < r.total:
+            c, s0 = self._advance(r, ed)
+            if self._check_contacts(r, c, s0):
+                break
+            self._track_displacement(r, c)
+            if self._check_tracking(r, ed, c, s0) or self._check_objects(r, c) or self._check_settled(r, c, s0):
+                break
+        tr = self._verdict(r, x, ed)
+        self.stats.simulation_time += time.perf_counter() - t_start
+        self.stats.simulation_cpu_time += time.process_time() - c_start
+        return tr
+
+    # -- phases of a rollout ---------------------------------------------------------------------
+
+    def _start(self, x: Arrangement, ed: _EdgeData) -> _RolloutState:
+        """Full reset, robot at rest at q_u, objects at rest at X; with a free prefix the physics
+        starts at its end, the arm on its reference state (position and velocity)."""
+        m, d = self.model, self.data
         n_obj = self._n_obj
         m.opt.timestep = self._dt  # a previous rollout may have left the settle phase's settings
         m.opt.noslip_iterations = self._noslip
-        mujoco.mj_resetData(m, d)
+        self._mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
         d.qpos[:7] = q_u
         d.ctrl[:7] = q_u
@@ -513,157 +562,186 @@ class MujocoTransitionModel:
             ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
             ob[:, :3] = x.positions
             ob[:, 3:] = x.quaternions
-        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
-        ps, qs = x.positions, x.quaternions
-        pt2 = opt.position_tolerance**2
-        sp2 = opt.snap_position**2
-        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
-
-        out_tol = np.zeros(n_obj, dtype=bool)
-        moved = np.zeros(n_obj, dtype=bool)
-        touched = np.zeros(n_obj, dtype=bool)
-        contact_seen = False
-        free_dev = 0.0
-        penetration = 0.0
-        peak_force = 0.0
-        start_overlap = False
-        ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
-        over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
-        transient = False  # the deviation went beyond blocked_deviation at some step and came back
-        failure, detail = None, ""
-        calm_time = 0.0
-        settled = n_obj == 0
-
-        if ed.ctrl is None:
-            self._trajectory(ed)
-        ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
-        n_traj = len(ctrl_seq)
-        switch = n_traj + self._switch_steps if self._settle_phase else -1
-        total = n_traj + self._cap_steps
-        step = first = self._free_prefix_steps(x, ed)
-        if first:  # the arm starts on its reference state at the end of the free prefix
-            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([first * self._dt]))[:2])
+        r = _RolloutState(n_obj)
+        r.n_traj = len(ed.ctrl)
+        r.switch = r.n_traj + self._switch_steps if self._settle_phase else -1
+        r.total = r.n_traj + self._cap_steps
+        r.dt = self._dt
+        r.step = r.first = self._free_prefix_steps(x, ed)
+        if r.first:
+            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([r.first * self._dt]))[:2])
             d.qpos[:7] = q0_ref
             d.qvel[:7] = qd0_ref
-        chunk = opt.check_interval
-        qbuf, vbuf = self._qbuf, self._vbuf
+        r.ps, r.qs = x.positions, x.quaternions
+        return r
+
+    def _time_at(self, r: _RolloutState, k: int) -> float:
+        """Simulated time at the end of step k (0-based count of steps done)."""
+        if r.switch < 0 or k <= r.switch:
+            return k * self._dt
+        return r.switch * self._dt + (k - r.switch) * self._settle_dt
+
+    def _advance(self, r: _RolloutState, ed: _EdgeData) -> tuple[int, int]:
+        """Up to ``check_interval`` physics steps into the chunk buffers (the edge's targets, then
+        hold q_v); at the settle switch the step may become coarser. Returns (steps, first step)."""
+        m, d, opt = self.model, self.data, self.options
+        step = r.step
+        if step == r.switch:  # the arm has stopped: the settle phase may take a coarser step
+            m.opt.timestep = r.dt = self._settle_dt
+            m.opt.noslip_iterations = opt.settle_noslip_iterations
+        c = min(opt.check_interval, r.total - step, r.switch - step if step < r.switch else opt.check_interval)
+        s0 = step
+        qbuf, vbuf, sbuf = self._qbuf, self._vbuf, self._sbuf
         qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
-        sbuf = self._sbuf
-        step_fn = mujoco.mj_step
-        R = self._R
-        cmd_rows = np.empty((chunk, 7))
-        dt = self._dt
+        ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, r.n_traj
+        step_fn = self._mujoco.mj_step
+        for j in range(c):
+            if step < n_traj:
+                ctrl[:] = ctrl_seq[step]
+            elif step == n_traj:
+                ctrl[:] = q_end
+            step_fn(m, d)
+            qbuf[j] = qpos
+            vbuf[j] = qvel
+            sbuf[j] = sens
+            step += 1
+        r.step = step
+        return c, s0
 
-        def time_at(k: int) -> float:  # simulated time at the end of step k (0-based count of steps done)
-            return k * self._dt if switch < 0 or k <= switch else switch * self._dt + (k - switch) * self._settle_dt
+    def _check_contacts(self, r: _RolloutState, c: int, s0: int) -> bool:
+        """Robot-object contacts of the chunk: which objects were touched, the deepest penetration,
+        the peak contact force (blocked above ``force_limit``). True when the rollout failed."""
+        opt, n_obj = self.options, self._n_obj
+        r.first_touch = -1
+        if n_obj:
+            sb = self._sbuf[:c].reshape(c, n_obj, 5)
+            found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
+            if found.any():
+                r.touched |= found.any(axis=0)
+                r.first_touch = int(np.argmax(found.any(axis=1)))
+                reported = np.where(found, -sb[:, :, 1], 0.0)
+                if reported.max() > r.penetration:
+                    # reported depths above half the slack are re-measured geometrically
+                    for j, i in np.argwhere(reported > max(r.penetration, 0.5 * opt.contact_slack)):
+                        r.penetration = max(r.penetration, self.sweep.penetration(self._qbuf[j], int(i)))
+                    small = reported <= 0.5 * opt.contact_slack
+                    r.penetration = max(r.penetration, float(reported[small].max(initial=0.0)))
+                f2 = (sb[:, :, 2:5] ** 2).sum(-1)
+                chunk_peak = float(np.sqrt(f2.max()))
+                if chunk_peak > r.peak_force:
+                    r.peak_force = chunk_peak
+                    if opt.force_limit is not None and r.peak_force > opt.force_limit:
+                        k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
+                        r.failure, r.detail = "blocked", f"robot-object contact force {r.peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(r, s0 + int(k) + 1):.3f} s"
+                        return True
+        if s0 == r.first:
+            r.start_overlap = r.first_touch == 0
+        return False
 
-        while step < total:
-            if step == switch:  # the arm has stopped: the settle phase may take a coarser step
-                m.opt.timestep = dt = self._settle_dt
-                m.opt.noslip_iterations = opt.settle_noslip_iterations
-            c = min(chunk, total - step, switch - step if step < switch else chunk)
-            s0 = step
-            first_touch = -1
-            for j in range(c):
-                if step < n_traj:
-                    ctrl[:] = ctrl_seq[step]
-                elif step == n_traj:
-                    ctrl[:] = q_end
-                step_fn(m, d)
-                qbuf[j] = qpos
-                vbuf[j] = qvel
-                sbuf[j] = sens
-                step += 1
-            rows = slice(0, c)
-            if n_obj:
-                sb = sbuf[rows].reshape(c, n_obj, 5)
-                found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
-                if found.any():
-                    touched |= found.any(axis=0)
-                    first_touch = int(np.argmax(found.any(axis=1)))
-                    reported = np.where(found, -sb[:, :, 1], 0.0)
-                    if reported.max() > penetration:
-                        # reported depths above half the slack are re-measured geometrically
-                        for j, i in np.argwhere(reported > max(penetration, 0.5 * opt.contact_slack)):
-                            penetration = max(penetration, self.sweep.penetration(qbuf[j], int(i)))
-                        small = reported <= 0.5 * opt.contact_slack
-                        penetration = max(penetration, float(reported[small].max(initial=0.0)))
-                    f2 = (sb[:, :, 2:5] ** 2).sum(-1)
-                    chunk_peak = float(np.sqrt(f2.max()))
-                    if chunk_peak > peak_force:
-                        peak_force = chunk_peak
-                        if opt.force_limit is not None and peak_force > opt.force_limit:
-                            k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
-                            failure, detail = "blocked", f"robot-object contact force {peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={time_at(s0 + int(k) + 1):.3f} s"
-                            break
-            if s0 == first:
-                start_overlap = first_touch == 0
-            # tracking: deviation bound of any robot point from its commanded place
-            a, b = s0, min(s0 + c, n_traj)
-            if b > a:
-                cmd_rows[: b - a] = q_cmd[a:b]
-            cmd_rows[max(b - a, 0) : c] = q_end
-            dev = np.abs(qbuf[rows, :7] - cmd_rows[:c]) @ R
-            if not contact_seen:
-                upto = c if first_touch < 0 else first_touch
-                if upto:
-                    free_dev = max(free_dev, float(dev[:upto].max()))
-                contact_seen = first_touch >= 0
-            if n_obj:
-                obj = qbuf[rows, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
-                pos, quat = obj[:, :, :3], obj[:, :, 3:]
-                dp0 = ((pos - p0) ** 2).sum(-1)
-                dq0 = np.abs((quat * q0).sum(-1))
-                out_tol |= ((dp0 > pt2) | (dq0 < self._cos_rot_tol)).any(axis=0)
-                dps = ((pos - ps) ** 2).sum(-1)
-                dqs = np.abs((quat * qs).sum(-1))
-                moved |= ((dps > sp2) | (dqs < self._cos_snap_rot)).any(axis=0)
-            if over_time > 0.0 or dev.max() > opt.blocked_deviation:
-                over = self._deviation_over(dev, qbuf[rows, :7], cmd_rows[:c], ref)
-                if over.any():
-                    transient = True
-                for k in range(c):
-                    if over[k] == 2:
-                        failure, detail = "blocked", f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={time_at(s0 + k + 1):.3f} s"
-                        break
-                    over_time = over_time + dt if over[k] else 0.0
-                    if over_time >= opt.blocked_duration - 1e-9:
-                        failure, detail = "blocked", f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={time_at(s0 + k + 1):.3f} s"
-                        break
-                if failure is not None:
-                    break
-            if n_obj:
-                low = self._lowest_points(pos[-1], quat[-1])
-                fell = low < self._start_low - opt.fall_drop
-                if fell.any():
-                    i = int(np.argmax(fell))
-                    failure, detail = "fell_off_support", f"object {self.scene.objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
-                    break
-                outside = ((pos < self._ws_lower) | (pos > self._ws_upper)).any(axis=(0, 2))
-                if outside.any():
-                    i = int(np.argmax(outside))
-                    failure, detail = "left_workspace", f"object {self.scene.objects[i].name!r} left the workspace"
-                    break
-                bad = out_tol & moved & self._never_disturb
-                if bad.any():
-                    i = int(np.argmax(bad))
-                    failure, detail = "never_disturb", f"never-disturb object {self.scene.objects[i].name!r} displaced"
-                    break
-                if step > n_traj and over_time == 0.0:
-                    vel = vbuf[rows, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
-                    calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
-                    calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
-                    if calm.all():
-                        calm_time += c * dt
-                    else:
-                        calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * dt
-                    if calm_time >= opt.settle_window - 1e-9:
-                        settled = True
-                        break
-            elif step >= n_traj and time_at(step) - time_at(n_traj) >= opt.settle_window - 1e-9:
-                break
-        steps_done = step - first
-        if failure is None and not settled:
+    def _track_displacement(self, r: _RolloutState, c: int) -> None:
+        """Displaced at some step of the chunk = out of tolerance of the episode-start pose X0, and
+        moved beyond the snap threshold from the edge-start pose."""
+        n_obj = self._n_obj
+        if not n_obj:
+            return
+        opt = self.options
+        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
+        obj = self._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
+        pos, quat = obj[:, :, :3], obj[:, :, 3:]
+        dp0 = ((pos - p0) ** 2).sum(-1)
+        dq0 = np.abs((quat * q0).sum(-1))
+        r.out_tol |= ((dp0 > opt.position_tolerance**2) | (dq0 < self._cos_rot_tol)).any(axis=0)
+        dps = ((pos - r.ps) ** 2).sum(-1)
+        dqs = np.abs((quat * r.qs).sum(-1))
+        r.moved |= ((dps > opt.snap_position**2) | (dqs < self._cos_snap_rot)).any(axis=0)
+        r.pos_last, r.quat_last = pos[-1], quat[-1]
+
+    def _check_tracking(self, r: _RolloutState, ed: _EdgeData, c: int, s0: int) -> bool:
+        """Deviation of the arm from its commanded path: the free arm's deviation before the first
+        contact (the shortcut margin's assumption) and *blocked* (sustained or peak deviation).
+        True when the rollout failed."""
+        opt = self.options
+        qbuf, cmd_rows = self._qbuf, self._cmd_rows
+        a, b = s0, min(s0 + c, r.n_traj)
+        if b > a:
+            cmd_rows[: b - a] = ed.q_cmd[a:b]
+        cmd_rows[max(b - a, 0) : c] = ed.q_end
+        dev = np.abs(qbuf[:c, :7] - cmd_rows[:c]) @ self._R
+        if not r.contact_seen:
+            upto = c if r.first_touch < 0 else r.first_touch
+            if upto:
+                r.free_dev = max(r.free_dev, float(dev[:upto].max()))
+            r.contact_seen = r.first_touch >= 0
+        if r.over_time > 0.0 or dev.max() > opt.blocked_deviation:
+            over = self._deviation_over(dev, qbuf[:c, :7], cmd_rows[:c], r.ref)
+            if over.any():
+                r.transient = True
+            for k in range(c):
+                if over[k] == 2:
+                    r.failure, r.detail = "blocked", f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(r, s0 + k + 1):.3f} s"
+                    return True
+                r.over_time = r.over_time + r.dt if over[k] else 0.0
+                if r.over_time >= opt.blocked_duration - 1e-9:
+                    r.failure, r.detail = "blocked", f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(r, s0 + k + 1):.3f} s"
+                    return True
+        return False
+
+    def _check_objects(self, r: _RolloutState, c: int) -> bool:
+        """Object failures at the chunk's end: fell off its support, left the workspace, a
+        never_disturb object displaced. True when the rollout failed."""
+        if not self._n_obj:
+            return False
+        objects, pos = self.scene.objects, r.pos_last
+        low = self._lowest_points(pos, r.quat_last)
+        fell = low < self._start_low - self.options.fall_drop
+        if fell.any():
+            i = int(np.argmax(fell))
+            r.failure, r.detail = "fell_off_support", f"object {objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
+            return True
+        obj = self._qbuf[:c, 7 : 7 + 7 * self._n_obj].reshape(c, self._n_obj, 7)
+        outside = ((obj[:, :, :3] < self._ws_lower) | (obj[:, :, :3] > self._ws_upper)).any(axis=(0, 2))
+        if outside.any():
+            i = int(np.argmax(outside))
+            r.failure, r.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
+            return True
+        bad = r.out_tol & r.moved & self._never_disturb
+        if bad.any():
+            i = int(np.argmax(bad))
+            r.failure, r.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
+            return True
+        return False
+
+    def _check_settled(self, r: _RolloutState, c: int, s0: int) -> bool:
+        """Settle phase (the arm holds q_v): every object below the settle speeds for
+        ``settle_window``. True when the rollout is over (settled)."""
+        opt, n_obj, n_traj = self.options, self._n_obj, r.n_traj
+        if n_obj:
+            if r.step > n_traj and r.over_time == 0.0:
+                vel = self._vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
+                lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+                calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
+                calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
+                if calm.all():
+                    r.calm_time += c * r.dt
+                else:
+                    r.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * r.dt
+                if r.calm_time >= opt.settle_window - 1e-9:
+                    r.settled = True
+                    return True
+            return False
+        return r.step >= n_traj and self._time_at(r, r.step) - self._time_at(r, n_traj) >= opt.settle_window - 1e-9
+
+    def _verdict(self, r: _RolloutState, x: Arrangement, ed: _EdgeData) -> Transition:
+        """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
+        then snap and the sets A_e (touched) and B_e (the other displaced ones); stats counted."""
+        m, d, opt = self.model, self.data, self.options
+        n_obj, step, n_traj, first = self._n_obj, r.step, r.n_traj, r.first
+        ps, qs = r.ps, r.qs
+        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
+        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+        qpos, qvel = d.qpos, d.qvel
+        failure, detail = r.failure, r.detail
+        if failure is None and not r.settled:
             vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
             lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
             moving = [f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)" for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]]
@@ -674,49 +752,42 @@ class MujocoTransitionModel:
         m.opt.noslip_iterations = self._noslip
         st = self.stats
         st.rollouts += 1
-        st.physics_steps += steps_done
+        st.physics_steps += step - first
         st.skipped_steps += first
         st.settle_steps += max(step - max(n_traj, first), 0)
-        st.settle_time += max(time_at(step) - time_at(max(n_traj, first)), 0.0)
-        st.max_free_deviation = max(st.max_free_deviation, free_dev)
-        st.max_peak_force = max(st.max_peak_force, peak_force)
-        if free_dev > opt.free_deviation and not self._warned_free:
+        st.settle_time += max(self._time_at(r, step) - self._time_at(r, max(n_traj, first)), 0.0)
+        st.max_free_deviation = max(st.max_free_deviation, r.free_dev)
+        st.max_peak_force = max(st.max_peak_force, r.peak_force)
+        if r.free_dev > opt.free_deviation and not self._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path
             self._warned_free = True
-            warnings.warn(f"free-arm deviation {free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
-                          f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=2)
-        displaced = out_tol & moved
-        if failure is None and (transient or penetration > opt.contact_slack) and n_obj:
+            warnings.warn(f"free-arm deviation {r.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
+                          f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=3)
+        displaced = r.out_tol & r.moved
+        if failure is None and (r.transient or r.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
             # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
             # (keeps certain_direct sound).
             dp = ((ps - p0) ** 2).sum(-1)
             dq = np.abs((qs * q0).sum(-1))
-            within = (dp <= pt2) & (dq >= self._cos_rot_tol)
-            missed = self.certain_direct(ed.key) & int(sum(1 << int(i) for i in np.nonzero(within & ~displaced)[0]))
+            within = (dp <= opt.position_tolerance**2) & (dq >= self._cos_rot_tol)
+            missed = self.certain_direct(ed.key) & mask_where(within & ~displaced)
             if missed:
-                names = [self.scene.objects[i].name for i in range(n_obj) if missed >> i & 1]
-                failure, detail = "blocked", f"arm deflected past {', '.join(names)} (its commanded sweep passes through)"
-        if failure is None and not start_overlap:  # an overlap the edge starts in is not the contact model's doing
-            st.max_penetration = max(st.max_penetration, penetration)
+                failure, detail = "blocked", f"arm deflected past {', '.join(names_of(missed, [o.name for o in self.scene.objects]))} (its commanded sweep passes through)"
+        if failure is None and not r.start_overlap:  # an overlap the edge starts in is not the contact model's doing
+            st.max_penetration = max(st.max_penetration, r.penetration)
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
-            st.simulation_time += time.perf_counter() - t_start
-            st.simulation_cpu_time += time.process_time() - c_start
-            return Transition(None, 0, 0, failure, True, detail, peak_force)
+            return Transition(None, 0, 0, failure, True, detail, r.peak_force)
         # snap: objects that ended (almost) where the edge started keep their exact pose
         dps = ((pos_end - ps) ** 2).sum(-1)
         dqs = np.abs((quat_end * qs).sum(-1))
-        keep = (dps <= sp2) & (dqs >= self._cos_snap_rot)
+        keep = (dps <= opt.snap_position**2) & (dqs >= self._cos_snap_rot)
         if keep.all():
             x_new = x
         else:
             pos_end[keep] = ps[keep]
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
-        direct = mask_where(displaced & touched)
-        cascade = mask_where(displaced & ~touched)
-        st.simulation_time += time.perf_counter() - t_start
-        st.simulation_cpu_time += time.process_time() - c_start
-        return Transition(x_new, direct, cascade, None, True, "", peak_force)
+        return Transition(x_new, mask_where(displaced & r.touched), mask_where(displaced & ~r.touched), None, True, "", r.peak_force)
