@@ -3,7 +3,7 @@
 Each section of the file (``[roadmap]``, ``[rollout]``, ``[search]``, ...) names fields of one
 option dataclass. Values are checked against the dataclass's field types, unknown keys are
 errors that list the valid ones, and command-line flags override the file. The documented
-defaults are the dataclasses' own defaults; ``casco-robot config --defaults`` prints them.
+defaults are the dataclasses' own defaults; ``casco-robot config`` prints them.
 """
 
 from __future__ import annotations

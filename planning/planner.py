@@ -6,7 +6,7 @@ builds the MuJoCo transition model of the episode (X0 = the scene's arrangement)
 replanning. The roadmap, transition model and its cache of edge data are shared between the
 first plan and every replan of the episode.
 
-Search defaults (``planner_search_options``): the issue's problem, i.e. risk-optimal over *simple*
+Search defaults (``planner_search_options``): the planner's problem, i.e. risk-optimal over *simple*
 start-goal paths (no roadmap vertex revisited: the augmented space is then finite, so the
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove

@@ -28,13 +28,13 @@ still a lower bound after the cache grew, so entries are pushed with a cheap (po
 bound and the exact current bound is computed when the entry is popped; if it grew, the entry
 is re-pushed instead of expanded. Optimality needs only admissibility of every stored key.
 
-Simple paths (``simple_paths=True``, the planner's default and the issue's definition of
-optimality): a route may not revisit a roadmap vertex. Revisits make the augmented space
+Simple paths (``simple_paths=True``, the planner's default: the optimum is the best *simple*
+start-goal path, docs/design.md): a route may not revisit a roadmap vertex. Revisits make the augmented space
 infinite on real scenes (zero-weight objects and already-paid objects can be pushed for free,
 so cycles give ever-new arrangements at equal cost). The state becomes (v, X, Z, C) where C is
 the set of vertices reachable from v without revisiting (goals end routes, so they are not
 passed through). The completions of a state are exactly the simple paths from v inside C, so
-C replaces the visited set without loss, and it is exact to
+C replaces the visited set without loss (planning/simple_paths.py), and it is exact to
 - prune a successor w whose C' = reach(w, C - {w}) contains no goal (a dead end),
 - drop (v, X, Z, C2) at length g2 when (v, X, Z, C1) was reached with C1 a superset of C2 and
   g1 <= g2 (every completion of the first is one of the second at no greater length).
@@ -115,7 +115,7 @@ class SearchOptions:
             beyond it the unfinished labels become frontier sets (admissible, possibly
             inconsistent: states are then re-expanded when reached more cheaply; counted in
             stats.frontier_truncations). None: no limit.
-        simple_paths: routes may not revisit a roadmap vertex (the issue's optimality: the best
+        simple_paths: routes may not revisit a roadmap vertex (the planner's optimality: the best
             *simple* start-goal path). The state then carries C, the set of vertices reachable
             from its vertex without revisiting (see "Simple paths" in the module docstring);
             the search stays exact for that problem and the augmented space is finite.
