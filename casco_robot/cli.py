@@ -47,6 +47,7 @@ class RunConfig:
 
     @staticmethod
     def defaults() -> "RunConfig":
+        """Every option at its default (what ``casco-robot config`` prints)."""
         from casco_robot.pipeline import PipelineOptions, TargetSpec
         from execution.executor import ExecutorOptions
         from planning.planner import PlannerOptions
@@ -58,6 +59,7 @@ class RunConfig:
 
 
 def load_config(path: str | None) -> RunConfig:
+    """The defaults overridden by the TOML file at ``path`` (None: defaults); ConfigError names an unknown table or key."""
     from casco_robot.config import fill, load_toml, section
 
     cfg = RunConfig.defaults()
@@ -467,6 +469,7 @@ def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``casco-robot`` argument parser with its subcommands."""
     p = argparse.ArgumentParser(prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm.")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -615,6 +618,7 @@ def _forget_unhandled_interrupt() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``casco-robot`` with ``argv`` (default: the process arguments); returns the exit code."""
     import signal
     import warnings
 

@@ -22,6 +22,7 @@ T = TypeVar("T")
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
+    """The TOML document at ``path``; ConfigError if it is missing or not valid TOML."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"configuration file {p} does not exist")
@@ -99,6 +100,7 @@ def fill(cls: type[T], values: dict[str, Any] | None, section: str = "", base: T
 
 
 def section(doc: dict[str, Any], name: str) -> dict[str, Any]:
+    """Table ``name`` of ``doc`` (empty if absent); ConfigError if it is not a table."""
     s = doc.get(name, {})
     if not isinstance(s, dict):
         raise ConfigError(f"[{name}] must be a table")

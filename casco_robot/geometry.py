@@ -13,6 +13,7 @@ def normalize_quaternion(q: np.ndarray) -> np.ndarray:
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = np.asarray(q, dtype=float)
     return np.array(
         [
@@ -43,6 +44,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (w, x, y, z)."""
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
     return np.array(
@@ -62,16 +64,19 @@ def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def axis_angle_quat(axis, angle: float) -> np.ndarray:
+    """Unit quaternion of a rotation by ``angle`` (rad) about ``axis``."""
     axis = np.asarray(axis, dtype=float)
     axis = axis / np.linalg.norm(axis)
     return normalize_quaternion(np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis]))
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
+    """Unit quaternion of a rotation by ``yaw`` (rad) about z."""
     return axis_angle_quat([0.0, 0.0, 1.0], yaw)
 
 
 def pose_matrix(position, quaternion) -> np.ndarray:
+    """4x4 homogeneous transform of a position and a quaternion (w, x, y, z)."""
     T = np.eye(4)
     T[:3, :3] = quat_to_matrix(quaternion)
     T[:3, 3] = position

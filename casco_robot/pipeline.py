@@ -189,6 +189,7 @@ def assess_risk(scene: Scene, estimator: str, weights):
 
 
 def to_execution_plan(plan_result):
+    """The executor's Plan of a planner's PlanResult."""
     from execution.executor import Plan
 
     res = plan_result.search

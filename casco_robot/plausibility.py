@@ -33,6 +33,7 @@ class Penetration:
     below_top: float | None = None
 
     def describe(self) -> str:
+        """One line naming the two bodies and how deep they overlap (cm)."""
         extra = f", its bottom {self.below_top * 100:.1f} cm below the top of '{self.b}'" if self.below_top else ""
         return f"'{self.a}' is {self.depth * 100:.1f} cm into '{self.b}'{extra}"
 

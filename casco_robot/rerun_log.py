@@ -153,14 +153,17 @@ class RerunLog:
     # ------------------------------------------------------------------ timelines
 
     def at_frame(self, k: int) -> None:
+        """Set the ``frame`` timeline (perception frame k)."""
         if self.enabled:
             self.rec.set_time("frame", sequence=int(k))
 
     def at_search(self, k: int) -> None:
+        """Set the ``search`` timeline (search iteration k)."""
         if self.enabled:
             self.rec.set_time("search", sequence=int(k))
 
     def at_time(self, seconds: float) -> None:
+        """Set the ``time`` timeline (execution time in s)."""
         if self.enabled:
             self.rec.set_time("time", duration=float(seconds))
 
@@ -184,11 +187,13 @@ class RerunLog:
             self.rec.log("camera/segments", rr.SegmentationImage(segments.astype(np.uint16)))
 
     def log_points(self, k: int, points: np.ndarray, colors: np.ndarray | None = None) -> None:
+        """Log a point cloud of frame k."""
         if self.enabled:
             self.at_frame(k)
             self.rec.log("perception/points", self.rr.Points3D(points, colors=colors, radii=0.002))
 
     def log_segments(self, k: int, segments: list[np.ndarray], labels: list[str] | None = None) -> None:
+        """Log the segmented object point clouds of frame k, one entity per segment."""
         if not self.enabled:
             return
         self.at_frame(k)
@@ -265,14 +270,17 @@ class RerunLog:
             self.rec.log("planning/roadmap", self.rr.LineStrips3D(strips, radii=0.0007, colors=[[120, 120, 160]]), static=True)
 
     def log_routes(self, tcp_paths: list[np.ndarray]) -> None:
+        """Log the roadmap routes as end-effector polylines (static)."""
         if self.enabled and tcp_paths:
             self.rec.log("planning/routes", self.rr.LineStrips3D(tcp_paths, radii=0.002, colors=[[90, 160, 255]]), static=True)
 
     def log_path(self, tcp_path: np.ndarray) -> None:
+        """Log the planned path as an end-effector polyline."""
         if self.enabled:
             self.rec.log("planning/path", self.rr.LineStrips3D([tcp_path], radii=0.005, colors=[[255, 60, 200]]))
 
     def log_search(self, iteration: int, states: int, rollouts: int, lower_bound: float, upper_bound: float) -> None:
+        """Log the search's progress at an iteration: states, rollouts, lower and upper bound."""
         if not self.enabled:
             return
         rr = self.rr
@@ -286,6 +294,7 @@ class RerunLog:
     # ------------------------------------------------------------------ execution
 
     def log_predicted_vs_observed(self, seconds: float, predicted, observed) -> None:
+        """Log the predicted and the observed arrangement at execution time ``seconds``."""
         if not self.enabled:
             return
         self.at_time(seconds)
@@ -312,6 +321,7 @@ class RerunLog:
             self.rec.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
 
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
+        """Log an execution event (text, level) at execution time ``seconds``."""
         if self.enabled:
             self.at_time(seconds)
             self.rec.log("execution/events", self.rr.TextLog(text, level=level))

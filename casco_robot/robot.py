@@ -70,6 +70,7 @@ def panda_urdf(for_mujoco: bool = False) -> str:
 
 @functools.lru_cache(maxsize=1)
 def panda_srdf() -> str:
+    """The Panda's SRDF text (self-collision pairs to ignore) from example-robot-data."""
     return (panda_description_dir() / "srdf" / "panda.srdf").read_text()
 
 
@@ -138,6 +139,7 @@ class Robot:
         return self.frame_pose(q, TCP_FRAME)
 
     def flange_pose(self, q: np.ndarray) -> np.ndarray:
+        """4x4 world pose of the flange at configuration q."""
         return self.frame_pose(q, FLANGE_FRAME)
 
     def jacobian(self, q: np.ndarray, frame: str = TCP_FRAME) -> np.ndarray:
@@ -150,6 +152,7 @@ class Robot:
         return pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
 
     def within_limits(self, q: np.ndarray, margin: float = 0.0) -> bool:
+        """True if q lies within the joint limits shrunk by ``margin`` (rad)."""
         q = np.asarray(q)
         return bool(np.all(q >= self.q_min + margin) and np.all(q <= self.q_max - margin))
 
@@ -159,6 +162,7 @@ class Robot:
         return bool(pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, dtype=float), True))
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration drawn uniformly within the joint limits."""
         return rng.uniform(self.q_min, self.q_max)
 
     # ------------------------------------------------------------------ inverse kinematics
@@ -226,6 +230,7 @@ class Robot:
 
 @functools.lru_cache(maxsize=1)
 def default_robot() -> Robot:
+    """A Robot with the default Panda model."""
     return Robot()
 
 

@@ -75,17 +75,21 @@ class Pose:
 
     @staticmethod
     def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> "Pose":
+        """A Pose from any position and quaternion sequences (stored as float tuples)."""
         return Pose(tuple(float(v) for v in position), tuple(float(v) for v in quaternion))
 
     @property
     def p(self) -> np.ndarray:
+        """The position as a (3,) array (m)."""
         return np.array(self.position)
 
     @property
     def q(self) -> np.ndarray:
+        """The quaternion (w, x, y, z) as a (4,) array."""
         return np.array(self.quaternion)
 
     def matrix(self) -> np.ndarray:
+        """The 4x4 homogeneous transform."""
         from casco_robot.geometry import pose_matrix
 
         return pose_matrix(self.position, self.quaternion)
@@ -130,6 +134,7 @@ class Arrangement:
         return f"Arrangement(m={len(self)}, key={self._hash & 0xFFFFFFFF:08x})"
 
     def pose(self, i: int) -> Pose:
+        """Pose of object i."""
         return Pose.of(self.positions[i], self.quaternions[i])
 
     def deviation(self, reference: "Arrangement") -> tuple[np.ndarray, np.ndarray]:
@@ -139,18 +144,22 @@ class Arrangement:
         return dp, dr
 
     def max_deviation(self, reference: "Arrangement") -> tuple[float, float]:
+        """Largest position (m) and rotation (rad) deviation of any object from ``reference``."""
         dp, dr = self.deviation(reference)
         return (float(dp.max(initial=0.0)), float(dr.max(initial=0.0)))
 
     def displaced_mask(self, reference: "Arrangement", position_tol: float, rotation_tol: float) -> np.ndarray:
+        """Boolean per object: out of ``position_tol`` (m) or ``rotation_tol`` (rad) of ``reference``."""
         dp, dr = self.deviation(reference)
         return (dp > position_tol) | (dr > rotation_tol)
 
     def to_json(self) -> dict:
+        """The poses as a JSON-ready dict."""
         return {"positions": self.positions.tolist(), "quaternions": self.quaternions.tolist()}
 
     @staticmethod
     def from_json(d: dict) -> "Arrangement":
+        """An Arrangement from :meth:`to_json`'s dict."""
         return Arrangement(d["positions"], d["quaternions"])
 
 
@@ -172,18 +181,22 @@ class Shape:
 
     @staticmethod
     def box(half_extents, pose: Pose | None = None) -> "Shape":
+        """A box with ``half_extents`` (m) at ``pose`` in the owner's frame."""
         return Shape("box", tuple(float(v) for v in half_extents), pose or Pose())
 
     @staticmethod
     def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> "Shape":
+        """A z-axis cylinder (m) at ``pose`` in the owner's frame."""
         return Shape("cylinder", (float(radius), float(half_height)), pose or Pose())
 
     @staticmethod
     def sphere(radius: float, pose: Pose | None = None) -> "Shape":
+        """A sphere (m) at ``pose`` in the owner's frame."""
         return Shape("sphere", (float(radius),), pose or Pose())
 
     @staticmethod
     def mesh(vertices, faces, pose: Pose | None = None) -> "Shape":
+        """A convex mesh part: vertices (n, 3) in m, triangle faces (k, 3)."""
         v = np.asarray(vertices, dtype=float).reshape(-1, 3)
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         return Shape("mesh", (), pose or Pose(), v, f)
@@ -215,6 +228,7 @@ class Shape:
         return pts @ T[:3, :3].T + T[:3, 3]
 
     def volume(self) -> float:
+        """Volume in m^3 (a mesh: of its convex hull)."""
         if self.kind == "box":
             return float(8.0 * np.prod(self.size))
         if self.kind == "cylinder":
@@ -275,9 +289,11 @@ class MovableObject:
         return self.crop is None or np.array_equal(self.crop, other.crop)
 
     def local_vertices(self) -> np.ndarray:
+        """Points of all parts in the object frame (box corners, cylinder rim samples, mesh vertices)."""
         return np.concatenate([s.local_vertices() for s in self.shapes])
 
     def volume(self) -> float:
+        """Summed volume of the parts (m^3)."""
         return float(sum(s.volume() for s in self.shapes))
 
 
@@ -296,14 +312,17 @@ class Goal:
 
     @staticmethod
     def joints(q) -> "Goal":
+        """A goal joint configuration (rad)."""
         return Goal("joints", q=tuple(float(v) for v in q))
 
     @staticmethod
     def at_pose(pose: Pose) -> "Goal":
+        """A goal end-effector pose (resolved by IK)."""
         return Goal("pose", pose=pose)
 
     @staticmethod
     def at_object(target: str, standoff: float = 0.10) -> "Goal":
+        """A goal pre-grasp of object ``target`` at ``standoff`` (m) (resolved by IK)."""
         return Goal("object", target=target, standoff=float(standoff))
 
 
@@ -315,6 +334,7 @@ class Workspace:
     upper: tuple[float, float, float] = (1.5, 1.5, 2.0)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
+        """Boolean per point (n, 3): inside the workspace box."""
         p = np.atleast_2d(points)
         return np.all((p >= np.array(self.lower)) & (p <= np.array(self.upper)), axis=1)
 
@@ -351,15 +371,18 @@ class Scene:
 
     @property
     def object_names(self) -> tuple[str, ...]:
+        """The movable objects' names in scene order."""
         return tuple(o.name for o in self.objects)
 
     def object_index(self, name: str) -> int:
+        """Scene index of the object named ``name``; KeyError naming the known ones."""
         for i, o in enumerate(self.objects):
             if o.name == name:
                 return i
         raise KeyError(f"no movable object named '{name}'; objects are {list(self.object_names)}")
 
     def arrangement(self) -> Arrangement:
+        """The movable objects' current poses (X0 of a planning episode)."""
         if not self.objects:
             return Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
         return Arrangement([o.pose.position for o in self.objects], [o.pose.quaternion for o in self.objects])
@@ -372,10 +395,12 @@ class Scene:
         return replace(self, objects=objs)
 
     def save(self, path: str | os.PathLike) -> Path:
+        """Write the scene file (see :func:`save_scene`); returns its path."""
         return save_scene(self, path)
 
     @staticmethod
     def load(path: str | os.PathLike) -> "Scene":
+        """Read a scene file (see :func:`load_scene`)."""
         return load_scene(path)
 
 
@@ -383,6 +408,7 @@ class Scene:
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Write a triangle mesh as a Wavefront OBJ file (vertices in m)."""
     lines = ["# casco-robot convex part"]
     lines += ["v %r %r %r" % tuple(float(c) for c in v) for v in vertices]
     lines += ["f %d %d %d" % tuple(int(i) + 1 for i in f) for f in faces]
@@ -390,6 +416,7 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and triangle faces of an OBJ file (polygons fan-triangulated); ValueError if it is no convex part."""
     verts, faces = [], []
     for ln, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
@@ -422,6 +449,7 @@ def _safe_filename(name: str) -> str:
 
 
 def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
+    """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
     def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
         out = []
         for k, s in enumerate(shapes):

@@ -27,6 +27,7 @@ class Limits:
 
     @staticmethod
     def panda(speed_factor: float = 0.5) -> "Limits":
+        """The Panda's velocity, acceleration and jerk limits scaled by ``speed_factor`` (f, f^2, f^3)."""
         if not 0.0 < speed_factor <= 1.0:
             raise TrajectoryError(f"speed factor must lie in (0, 1], got {speed_factor}")
         f = float(speed_factor)
@@ -107,6 +108,7 @@ class EdgeTrajectory:
         return t
 
     def sample_rate(self, rate_hz: float):
+        """Times at ``rate_hz`` and the trajectory's samples there: (t, q, qd, qdd)."""
         t = self.times(rate_hz)
         return (t, *self.sample(t))
 

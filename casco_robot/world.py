@@ -101,9 +101,11 @@ class World:
 
     @property
     def num_objects(self) -> int:
+        """Number of movable objects."""
         return len(self.scene.objects)
 
     def make_data(self):
+        """New MjData at the scene's start configuration and arrangement."""
         d = self._mujoco.MjData(self.model)
         self.reset(d, np.asarray(self.scene.q_start), self.scene.arrangement())
         return d
@@ -118,6 +120,7 @@ class World:
         mujoco.mj_forward(self.model, data)
 
     def set_arrangement(self, data, arrangement: Arrangement) -> None:
+        """Put the objects at ``arrangement``, at rest."""
         if len(arrangement) != self.num_objects:
             raise ValueError(f"arrangement has {len(arrangement)} poses, world has {self.num_objects} objects")
         for i, adr in enumerate(self.object_qpos_adr):
@@ -126,18 +129,23 @@ class World:
             data.qvel[self.object_dof_adr[i] : self.object_dof_adr[i] + 6] = 0.0
 
     def object_positions(self, data) -> np.ndarray:
+        """(m, 3) object positions in ``data`` (world frame)."""
         return data.qpos[self.object_qpos_adr[:, None] + np.arange(3)]
 
     def object_quaternions(self, data) -> np.ndarray:
+        """(m, 4) object quaternions (w, x, y, z) in ``data``, as MuJoCo holds them."""
         return data.qpos[self.object_qpos_adr[:, None] + 3 + np.arange(4)]
 
     def get_arrangement(self, data) -> Arrangement:
+        """The objects' poses in ``data`` as an Arrangement (quaternions normalised)."""
         return Arrangement(self.object_positions(data), normalize_quaternion(self.object_quaternions(data)))
 
     def arm_q(self, data) -> np.ndarray:
+        """A copy of the arm's 7 joint positions in ``data``."""
         return data.qpos[self.arm_qpos_adr].copy()
 
     def tcp_position(self, data) -> np.ndarray:
+        """A copy of the tool centre point's world position in ``data``."""
         return data.site_xpos[self.tcp_site].copy()
 
 

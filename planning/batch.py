@@ -147,6 +147,7 @@ class WorkerPool:
         return results
 
     def close(self) -> None:
+        """Stop the workers (only in the process that started them)."""
         if os.getpid() != self.pid:
             return
         for conn in self.conns:

@@ -307,6 +307,7 @@ class ShapeGroup:
         return len(self.p)
 
     def distance(self, X: np.ndarray) -> np.ndarray:
+        """Signed distance from points X (..., 3) to every shape of the group (..., n); negative inside."""
         dx, dy, dz = (X[..., i, None] - self.p[:, i] for i in range(3))
         if self.kind == "sphere":
             return np.sqrt(dx * dx + dy * dy + dz * dz) - self.size[:, 0]
@@ -326,6 +327,7 @@ class ShapeGroup:
 
 
 def group_statics(shapes: list[StaticShape]) -> list[ShapeGroup]:
+    """The static shapes grouped by kind, for vectorised distance queries."""
     return [ShapeGroup(k, [s for s in shapes if s.kind == k]) for k in ("box", "cylinder", "sphere") if any(s.kind == k for s in shapes)]
 
 
@@ -518,6 +520,7 @@ class StaticCollisionChecker:
         return ok & (self.clearance(Q) > self.options.eps)
 
     def is_free(self, q: np.ndarray) -> bool:
+        """True if configuration q is free of static and self collisions."""
         return bool(self.config_free(np.asarray(q, dtype=float)[None])[0])
 
     # ---------------------------------------------------------------- edges
@@ -597,6 +600,7 @@ class MujocoStaticChecker:
         self.checks = 0
 
     def static_collision(self, q: np.ndarray) -> bool:
+        """True if the robot at q touches a static obstacle in MuJoCo's collision model."""
         mj, d = self._mj, self.data
         d.qpos[self.qadr] = q
         mj.mj_kinematics(self.model, d)
@@ -609,5 +613,6 @@ class MujocoStaticChecker:
         return False
 
     def is_free(self, q: np.ndarray) -> bool:
+        """True if q is free of static collisions (MuJoCo) and self collisions."""
         q = np.asarray(q, dtype=float)
         return not self.static_collision(q) and not self.robot.self_collision(q)

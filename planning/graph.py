@@ -59,14 +59,17 @@ class RoadmapGraph:
 
     @property
     def num_vertices(self) -> int:
+        """Number of vertices."""
         return len(self.neighbors)
 
     def edges(self) -> Iterable[tuple[int, int]]:
+        """Every directed edge (u, w)."""
         for u, ws in enumerate(self.neighbors):
             for w in ws:
                 yield (u, w)
 
     def length(self, u: int, w: int) -> float:
+        """Length of edge (u, w) (1 without an ``edge_length``); SearchInputError if not finite and >= 0."""
         if self.edge_length is None:
             return 1.0
         value = float(self.edge_length(u, w))
@@ -75,6 +78,7 @@ class RoadmapGraph:
         return value
 
     def predecessors(self) -> list[list[int]]:
+        """Reverse adjacency lists: ``pred[w]`` = every u with an edge (u, w)."""
         pred: list[list[int]] = [[] for _ in self.neighbors]
         for u, ws in enumerate(self.neighbors):
             for w in ws:

@@ -40,21 +40,29 @@ class Heuristic(Protocol):
     name: str
     dynamic: bool  # True when bounds may grow with the transition cache (re-evaluate on pop)
 
-    def state_bound(self, v: int, x: int, z: int) -> float: ...
+    def state_bound(self, v: int, x: int, z: int) -> float:
+        """F(s): a lower bound on the final paid risk of every completion of state (v, x, z)."""
+        ...
 
     def quick_bound(self, v: int, x: int, z: int) -> float:
         """A cheap admissible bound <= state_bound (e.g. a value from before the cache grew)."""
         ...
 
-    def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float: ...
+    def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float:
+        """A lower bound on the completions of (v, x, z) that start with the unsimulated ``edge``."""
+        ...
 
 
 class CacheView(Protocol):
     """What the cache-reading heuristics need from the search's transition cache."""
 
-    def get(self, x: int, u: int, w: int): ...  # Outcome (next_x, direct, cascade, failure) or None
+    def get(self, x: int, u: int, w: int):
+        """The cached outcome (next_x, direct, cascade, failure) of edge (u, w) from x, or None."""
+        ...
 
-    def is_open(self, u: int, x: int) -> bool: ...  # some goal-reachable out-edge of u not cached at x
+    def is_open(self, u: int, x: int) -> bool:
+        """True if some goal-reachable out-edge of u is not cached at x."""
+        ...
 
 
 def _dominated(mask: int, family: Sequence[int]) -> bool:
@@ -84,11 +92,13 @@ class ZeroHeuristic:
         self.risk = risk
 
     def state_bound(self, v, x, z):
+        """risk(z): h = 0."""
         return self.risk(z)
 
     quick_bound = state_bound
 
     def pending_bound(self, v, x, z, edge):
+        """risk(z): h = 0."""
         return self.risk(z)
 
 
@@ -159,6 +169,7 @@ class CertainHeuristic:
         return meet
 
     def state_bound(self, v, x, z):
+        """min over v's certain-label frontier of risk(z | labels) (memoized per (v, z))."""
         key = (v, z)
         value = self._state_memo.get(key)
         if value is None:
@@ -167,6 +178,7 @@ class CertainHeuristic:
         return value
 
     def quick_bound(self, v, x, z):
+        """The same as :meth:`state_bound` (the bound does not read the cache)."""
         return self.state_bound(v, x, z)
 
     def edge_bound(self, u: int, w: int, z: int) -> float:
@@ -180,6 +192,7 @@ class CertainHeuristic:
         return value
 
     def pending_bound(self, v, x, z, edge):
+        """The bound over routes whose next edge is ``edge``."""
         return self.edge_bound(edge[0], edge[1], z)
 
 
@@ -315,6 +328,7 @@ class HMCRHeuristic:
         return terminals
 
     def state_bound(self, v, x, z):
+        """min over the frontier P(v, x) of risk(z | P): h_MCR on the cache as it is now."""
         risk = self.risk
         return min((risk(z | s) for s in self.frontier(v, x)), default=INF)
 
@@ -330,6 +344,7 @@ class HMCRHeuristic:
         return min((risk(z | s) for s in fam), default=INF)
 
     def pending_bound(self, v, x, z, edge):
+        """risk(z) (zero beyond the first unsimulated edge), or the certain bound of ``edge`` when combined."""
         if self.suffix is None:
             return self.risk(z)
         return self.suffix.edge_bound(edge[0], edge[1], z)
@@ -344,10 +359,13 @@ class MaxHeuristic:
         self.dynamic = any(p.dynamic for p in self.parts)
 
     def state_bound(self, v, x, z):
+        """The largest of the parts' state bounds."""
         return max(p.state_bound(v, x, z) for p in self.parts)
 
     def quick_bound(self, v, x, z):
+        """The largest of the parts' quick bounds."""
         return max(p.quick_bound(v, x, z) for p in self.parts)
 
     def pending_bound(self, v, x, z, edge):
+        """The largest of the parts' pending bounds."""
         return max(p.pending_bound(v, x, z, edge) for p in self.parts)

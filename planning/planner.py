@@ -11,10 +11,10 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (see its comment for the measurements behind the choice), prepared up front only
+``FAST_HEURISTIC`` (docs/measurements.md has the measurements behind the choice), prepared up front only
 on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the lazy zero bound).
 
-Roadmap defaults (``RoadmapParams``, issue #15): K = 30 routes diversified by edge and workspace-
+Roadmap defaults (``RoadmapParams``): K = 30 routes diversified by edge and workspace-
 corridor penalties, side-entry samples for reaching through clutter, and a goal region of up to six
 pre-grasp yaws, each entered along its approach axis through a chain of approach vertices
 (docs/routes.md has the measurements).
@@ -36,25 +36,11 @@ from planning.search import SearchOptions, SearchResult, casco_search
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The planner's default optimal variant. Measured at full scale (docs/benchmarks.md, Table III: 20
-# verified instances per family, N = 1200, K = 15, fresh transition model per method, two runs
-# sharing the two cores), median planning time / rollouts:
-#   tabletop: Dijkstra 2.41 s / 25.5, h_MCR 2.26 / 25.5, certain 2.43 / 23
-#   shelf:    Dijkstra 3.43 s / 32,   h_MCR 3.43 / 32,   certain 4.08 / 32
-# and alone on the machine (experiments/bench_search.py --mujoco tabletop --seeds 0-9):
-#   tabletop: zero 2.20 s / 24, mcr 2.20 / 24, certain 1.95 / 21.5.
-# All variants agree on every risk. h_MCR never saves a rollout over *lazy* Dijkstra (a state
-# with an unsimulated out-edge has h_MCR = 0, see planning/search.py). The certain bound saves
-# rollouts where the sweeps cut deep into objects (tabletop) for a label setup of 0.2-0.4 s that
-# it loses on the shelf, where it saves none. It stays the default: rollouts are the cost that
-# grows with the scene (heavier clutter, slower physics), the setup only with the edge count.
-# Batching on 2 workers measured no gain on these scenes (rollouts are short and uneven).
+# The planner's default optimal variant: of the exact variants it needs the fewest rollouts where sweeps cut
+# deep into clutter, and rollouts are the cost that grows with the scene (docs/measurements.md).
 FAST_HEURISTIC = "certain"
-# The certain bound labels every goal-reachable edge before the first rollout: 0.2-0.4 s for a K = 15
-# route union alone on the machine (above), i.e. ~2-3 ms per directed edge; 245 edges of a K = 30
-# union took 3.1-4.1 s under load ~16 on the 2 cores. Above this many edges (K = 60 routes: ~480; a
-# whole roadmap: ~24,000) the search starts at once with the zero bound instead, every edge swept when
-# the search first evaluates it (issue #15: first rollout within ~1 s).
+# The certain bound labels every goal-reachable edge before the first rollout (a few ms per edge): above
+# this many edges the search starts at once with the lazy zero bound instead (docs/measurements.md).
 CERTAIN_EDGE_LIMIT = 400
 
 
@@ -98,10 +84,12 @@ class PlanResult:
 
     @property
     def found(self) -> bool:
+        """True if the search found a route."""
         return self.search.found
 
     @property
     def path(self) -> list[int]:
+        """The roadmap vertex path of the plan."""
         return self.search.path
 
 
@@ -150,6 +138,7 @@ class Planner:
         return RoadmapGraph.of(neighbors, edge_length=rm.edge_length)
 
     def close(self) -> None:
+        """Stop the transition model's worker processes."""
         self.model.close()
 
     def fresh_model(self) -> MujocoTransitionModel:

@@ -133,6 +133,7 @@ class RoadmapParams:
     goals: GoalOptions = field(default_factory=GoalOptions)
 
     def validate(self) -> None:
+        """Raise RoadmapError naming the first parameter outside its range."""
         if self.n_nodes < 2:
             raise RoadmapError(f"n_nodes must be >= 2, got {self.n_nodes}")
         if not 1 <= self.k_neighbors < self.n_nodes:
@@ -153,10 +154,12 @@ class RoadmapParams:
             raise RoadmapError(f"joint_weights must be 7 positive numbers, got {self.joint_weights}")
 
     def to_json(self) -> dict:
+        """The parameters as a JSON-ready dict (nested options included)."""
         return dataclasses.asdict(self)
 
     @staticmethod
     def from_json(d: dict) -> "RoadmapParams":
+        """Parameters from :meth:`to_json`'s dict (tuples and nested options restored)."""
         d = dict(d)
         d["collision"] = CollisionOptions(**d["collision"])
         g = dict(d["goals"])
@@ -197,10 +200,12 @@ class Roadmap:
 
     @property
     def num_vertices(self) -> int:
+        """Number of roadmap vertices."""
         return len(self.configs)
 
     @property
     def num_edges(self) -> int:
+        """Number of undirected roadmap edges."""
         return int(sum(len(n) for n in self.neighbors) // 2)
 
     def edges(self) -> np.ndarray:
@@ -210,20 +215,24 @@ class Roadmap:
         return e[e[:, 0] < e[:, 1]]
 
     def edge_length(self, u: int, v: int) -> float:
+        """Length of edge (u, v) in the roadmap's joint metric; KeyError if there is no such edge."""
         i = np.searchsorted(self.neighbors[u], v)
         if i >= len(self.neighbors[u]) or self.neighbors[u][i] != v:
             raise KeyError(f"no roadmap edge ({u}, {v})")
         return float(self.lengths[u][i])
 
     def has_edge(self, u: int, v: int) -> bool:
+        """True if (u, v) is a roadmap edge."""
         n = self.neighbors[u]
         i = np.searchsorted(n, v)
         return bool(i < len(n) and n[i] == v)
 
     def is_goal(self, v: int) -> bool:
+        """True if vertex v is one of the goal vertices."""
         return bool(np.any(self.goals == v))
 
     def path_length(self, path: list[int]) -> float:
+        """Summed edge length of a vertex path."""
         return float(sum(self.edge_length(a, b) for a, b in zip(path[:-1], path[1:])))
 
     def subgraph(self, routes: list[list[int]] | None = None, induced: bool = False) -> "Roadmap":
@@ -764,6 +773,7 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
 
 
 def cache_path(cache_dir: str | os.PathLike, key: str) -> Path:
+    """File of the cached roadmap with key ``key`` in ``cache_dir``."""
     return Path(cache_dir) / f"roadmap-{key[:24]}.npz"
 
 

@@ -14,11 +14,9 @@ rollout (docs/transition.md, which also has the measurements of noslip and islan
 Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
 that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
 stays within ``free_deviation`` of its command, so the physics starts there with the arm on its
-reference state (position and velocity) and the objects at rest. It skips 13-44 % of a search's
-physics steps. The outcome is not bit-equal to the full rollout (the arm starts without its
-0.2 mm tracking error): 75 of 82 search transitions on three shelf scenes gave the same sets and
-failure; perturbing the start arrangement by 20 um changes 12 of 83, so the skip stays within the
-physics' own sensitivity. Replays use the same model, so what is planned is what is replayed.
+reference state (position and velocity) and the objects at rest. The outcome is not bit-equal to
+the full rollout (the arm starts without its 0.2 mm tracking error) but differs less than a 20 um
+nudge of the scene does (docs/measurements.md). Replays use the same model, so what is planned is what is replayed.
 
 Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
 preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
@@ -122,6 +120,7 @@ class RolloutOptions:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
 
     def validate(self) -> None:
+        """Raise RolloutError naming the first option outside its range."""
         positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "blocked_duration", "blocked_peak", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -174,6 +173,7 @@ class RolloutStats:
     max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
 
     def add(self, other: "RolloutStats") -> None:
+        """Accumulate another model's counters (a worker's) into these."""
         for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time", "settle_steps", "settle_time"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
@@ -293,6 +293,7 @@ class MujocoTransitionModel:
 
     @property
     def num_objects(self) -> int:
+        """Number of movable objects of the scene."""
         return self._n_obj
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:

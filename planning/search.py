@@ -148,6 +148,7 @@ class SearchOptions:
     clock: Callable[[], float] = time.perf_counter
 
     def validate(self) -> None:
+        """Raise ConfigError naming the first option outside its range or an inadmissible combination."""
         if self.heuristic not in HEURISTICS:
             raise ConfigError(f"heuristic {self.heuristic!r} is not one of {HEURISTICS}")
         if self.cost_mode not in COST_MODES:
@@ -248,6 +249,7 @@ class SearchResult:
 
     @property
     def found(self) -> bool:
+        """True if a route to the goal was found."""
         return bool(self.path)
 
 
@@ -278,12 +280,15 @@ class TransitionCache:
         self.listeners: list[Callable[[int, int, bool], None]] = []
 
     def get(self, x: int, u: int, w: int) -> Outcome | None:
+        """The cached outcome of edge (u, w) from arrangement id x, or None."""
         return self.table.get((x, u, w))
 
     def is_open(self, u: int, x: int) -> bool:
+        """True while some goal-reachable out-edge of u is not cached at arrangement id x."""
         return self._count.get((u, x), 0) < len(self.relevant_out[u])
 
     def put(self, x: int, u: int, w: int, outcome: Outcome) -> None:
+        """Cache an outcome and tell the listeners (the cache-reading heuristics)."""
         self.table[(x, u, w)] = outcome
         n = self._count.get((u, x), 0) + 1
         self._count[(u, x)] = n

@@ -80,9 +80,11 @@ class SyntheticModel:
 
     @property
     def num_objects(self) -> int:
+        """Number of objects m."""
         return self._m
 
     def encode(self, states: Sequence[int]) -> Arrangement:
+        """The arrangement that stands for the per-object discrete states ``states``."""
         states = tuple(int(s) for s in states)
         arr = self._encoded.get(states)
         if arr is None:
@@ -93,6 +95,7 @@ class SyntheticModel:
         return arr
 
     def decode(self, arrangement: Arrangement) -> list[int]:
+        """The per-object discrete states an arrangement stands for (inverse of :meth:`encode`)."""
         states = self._decoded.get(arrangement.key)
         if states is None:
             states = tuple(int(round(x / STATE_SPACING)) for x in arrangement.positions[:, 0].tolist())
@@ -101,6 +104,7 @@ class SyntheticModel:
         return list(states)
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
+        """Apply the contact and cascade rules of ``edge`` to ``arrangement`` (memoized)."""
         self.calls += 1
         key = (arrangement.key, (int(edge[0]), int(edge[1])))
         tr = self._memo.get(key) if self.memoize else None
@@ -146,9 +150,11 @@ class SyntheticModel:
         return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
 
     def simulate_batch(self, queries):
+        """One :meth:`simulate` per query, in order."""
         return [self.simulate(a, e) for a, e in queries]
 
     def certain_direct(self, edge: Edge) -> int:
+        """Objects an unconditional contact rule of ``edge`` always pushes (sound certain labels)."""
         mask = 0
         for rule in self.contacts.get(edge, ()):
             if rule.condition is None and rule.push[0] is not None:
@@ -164,6 +170,7 @@ class DelayedModel:
 
     @property
     def num_objects(self) -> int:
+        """Number of objects of the wrapped model."""
         return self.inner.num_objects
 
     def _wait(self, n: int) -> None:
@@ -173,14 +180,17 @@ class DelayedModel:
             time.sleep(self.seconds * n)
 
     def simulate(self, arrangement, edge):
+        """The wrapped model's answer, after advancing the fake clock by one delay."""
         self._wait(1)
         return self.inner.simulate(arrangement, edge)
 
     def simulate_batch(self, queries):
+        """The wrapped model's answers, after one delay per query."""
         self._wait(len(queries))
         return self.inner.simulate_batch(queries)
 
     def certain_direct(self, edge):
+        """The wrapped model's certain labels."""
         return self.inner.certain_direct(edge)
 
 
@@ -199,6 +209,7 @@ class SyntheticInstance:
     points: np.ndarray = field(default=None, repr=False)
 
     def problem(self) -> dict:
+        """The keyword arguments of ``casco_search`` for this instance."""
         return dict(graph=self.graph, model=self.model, risks=self.risks, start=self.start, goal=self.goal,
                     x0=self.x0)
 

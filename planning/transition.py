@@ -46,6 +46,7 @@ class Transition:
 
     @property
     def ok(self) -> bool:
+        """True if the transition did not fail."""
         return self.failure is None
 
     @property
@@ -59,7 +60,9 @@ class TransitionModel(Protocol):
     """What the search calls. Implementations are deterministic: equal inputs give equal outputs."""
 
     @property
-    def num_objects(self) -> int: ...
+    def num_objects(self) -> int:
+        """Number of objects m (bit i of every mask is object i)."""
+        ...
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at the edge's first vertex)."""
