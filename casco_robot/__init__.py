@@ -11,7 +11,7 @@ each is imported from its module on first use, so ``import casco_robot`` stays c
 - :mod:`casco_robot.world`: ``World`` (the MuJoCo model of a scene), ``PhysicsOptions``, ``build_spec``.
 - :mod:`casco_robot.timing`: ``time_edge`` (the one Ruckig time law of an edge), ``EdgeTrajectory``.
 - :mod:`casco_robot.rerun_log`: ``RerunLog``, ``RerunTarget``, ``read_rrd_entities`` (docs/rerun.md).
-- :mod:`casco_robot.pipeline`: ``run_pipeline``, ``PipelineOptions``, ``PipelineResult``,
+- :mod:`casco_robot.app.pipeline`: ``run_pipeline``, ``PipelineOptions``, ``PipelineResult``,
   ``TargetSpec``, ``assess_risk``.
 - :mod:`casco_robot.objectsets`: object sets as bitmasks (bit i = object i in scene order):
   ``bits``, ``mask_of``, ``names_of``, ``pay_once_risk``.
@@ -60,12 +60,12 @@ _EXPORTS = {
     "RerunLog": "casco_robot.rerun_log",
     "RerunTarget": "casco_robot.rerun_log",
     "read_rrd_entities": "casco_robot.rerun_log",
-    "run_pipeline": "casco_robot.pipeline",
-    "PipelineOptions": "casco_robot.pipeline",
-    "PipelineResult": "casco_robot.pipeline",
-    "PipelineError": "casco_robot.pipeline",
-    "TargetSpec": "casco_robot.pipeline",
-    "assess_risk": "casco_robot.pipeline",
+    "run_pipeline": "casco_robot.app.pipeline",
+    "PipelineOptions": "casco_robot.app.pipeline",
+    "PipelineResult": "casco_robot.app.pipeline",
+    "PipelineError": "casco_robot.app.pipeline",
+    "TargetSpec": "casco_robot.app.pipeline",
+    "assess_risk": "casco_robot.app.pipeline",
     "CascoError": "casco_robot.errors",
     "SceneFormatError": "casco_robot.errors",
     "ConfigError": "casco_robot.errors",

@@ -12,7 +12,7 @@ import os
 
 import numpy as np
 
-from casco_robot import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace, Q_HOME
+from casco_robot import Q_HOME, Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options
 from risk import RiskWeights, risks_vector
 

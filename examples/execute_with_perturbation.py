@@ -13,7 +13,7 @@ already displaced counted as paid. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): smal
 import argparse
 import os
 
-from casco_robot.pipeline import to_execution_plan
+from casco_robot.app.pipeline import to_execution_plan
 from execution import Executor, ExecutorOptions, Perturbation, SimulatedBackend
 from experiments import benchmark_instance
 from planning import Planner, PlannerOptions, RoadmapParams, planner_search_options

@@ -16,10 +16,10 @@ import numpy as np
 from rerun.chunk import RrdReader
 
 from casco_robot import PipelineOptions, RerunLog, RerunTarget, TargetSpec, read_rrd_entities, run_pipeline
-from casco_robot.pipeline import tracking_observer
 from execution import SimulatedBackend
 from experiments import tabletop_instance
 from perception import SimulatedCamera
+from perception.evaluation import tracking_observer
 from planning import PlannerOptions, RoadmapParams, planner_search_options
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

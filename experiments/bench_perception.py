@@ -168,11 +168,11 @@ def tracking(push_edges: int) -> None:
     box's whole rotation."""
     from casco_robot.errors import CascoError
     from casco_robot.geometry import quat_angle, quat_to_matrix
-    from casco_robot.pipeline import match_objects, tracking_observer
     from casco_robot.robot import Q_HOME, default_robot
     from casco_robot.timing import time_edge
-    from experiments.scenarios import tabletop_instance
     from execution.sim_backend import SimulatedBackend
+    from experiments.scenarios import tabletop_instance
+    from perception.evaluation import match_objects, tracking_observer
     from perception.scene_builder import build_scene
     from perception.simcamera import SimulatedCamera
     from perception.tracking import ObjectTracker, simulated_capture

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from casco_robot.scene import Scene
+from casco_robot.geometry import quat_multiply, quat_to_matrix
+from casco_robot.scene import Arrangement, Scene
 from perception.scene_builder import SceneBuildResult
 
 
@@ -67,3 +68,43 @@ def evaluate(result: SceneBuildResult, truth: Scene, true_support_height: float 
         )
     h = result.segmentation.supports[0].height if result.segmentation.supports else np.nan
     return SceneError(len(truth.objects), len(result.scene.objects), dup, unmatched, abs(h - true_support_height), errs)
+
+
+# ----------------------------------------------------------------------------- perceived vs true objects
+
+
+def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
+    """For each perceived object, the index of the nearest true object (by position), -1 if none within 5 cm."""
+    out = np.full(len(perceived.objects), -1, dtype=int)
+    if not true.objects:
+        return out
+    tp = np.array([o.pose.position for o in true.objects])
+    for i, o in enumerate(perceived.objects):
+        d = np.linalg.norm(tp[:, :2] - np.asarray(o.pose.position)[:2], axis=1)
+        j = int(np.argmin(d))
+        if d[j] < 0.05:
+            out[i] = j
+    return out
+
+
+def tracking_observer(perceived: Scene, true: Scene):
+    """Observation of the perceived objects from a simulated true world: each perceived object moves
+    as the true object it stands for (its start pose composed with that object's motion)."""
+    match = match_objects(perceived, true)
+    x_p0 = perceived.arrangement()
+    x_t0 = true.arrangement()
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
+
+    def observe(world, data) -> Arrangement:
+        xt = world.get_arrangement(data)
+        pos = x_p0.positions.copy()
+        quat = x_p0.quaternions.copy()
+        for i, j in enumerate(match):
+            if j < 0:
+                continue
+            dq = quat_multiply(xt.quaternions[j], x_t0.quaternions[j] * conj)  # the true object's rotation since the start
+            pos[i] = xt.positions[j] + quat_to_matrix(dq) @ (x_p0.positions[i] - x_t0.positions[j])
+            quat[i] = quat_multiply(dq, x_p0.quaternions[i])
+        return Arrangement(pos, quat)
+
+    return observe

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casco_robot import cli
-from casco_robot.cli import main
+from casco_robot.app import cli
+from casco_robot.app.cli import main
 from casco_robot.errors import ImplausibleSceneError, OutputError
 from casco_robot.jsondoc import atomic_output, check_writable, write_json_atomic, write_text_atomic
 from casco_robot.scene import Pose
@@ -133,7 +133,7 @@ def test_ctrl_c_in_demo_keeps_the_previous_recording_prints_one_line_and_exits_1
     out = tmp_path / "out"
     out.mkdir()
     (out / "demo.rrd").write_bytes(b"previous good recording")
-    cmd = [sys.executable, "-m", "casco_robot.cli", "demo", *SMALL, "--cache-dir", str(tmp_path / "cache")]
+    cmd = [sys.executable, "-m", "casco_robot.app.cli", "demo", *SMALL, "--cache-dir", str(tmp_path / "cache")]
     code, stdout, stderr = _sigint_after(cmd, tmp_path, "demo: tabletop scene", delay=1.0)
     assert code == 130, (stdout, stderr)
     one_line_error(stderr, "interrupted")

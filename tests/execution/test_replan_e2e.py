@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from casco_robot.pipeline import to_execution_plan
+from casco_robot.app.pipeline import to_execution_plan
 from casco_robot.scene import Pose
 from execution.executor import Executor, ExecutorOptions
 from execution.sim_backend import Perturbation, SimulatedBackend

@@ -21,6 +21,16 @@ from casco_robot.errors import CascoError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Arrangement, Goal, Scene
+from execution.executor import Executor, ExecutorOptions, Plan
+from perception.quality import check_quality
+from perception.scene_builder import SceneBuildOptions, build_scene
+from perception.sources import iter_frames
+from perception.tracking import CameraObserver, ObjectTracker
+from planning.planner import Planner, PlannerOptions
+from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
+from risk.levels import RiskWeights
+from risk.report import apply_report, risks_vector
+from risk.vlm import VLMConfig, VLMEstimator
 
 
 class PipelineError(CascoError):
@@ -160,16 +170,11 @@ class PipelineResult:
 
 
 def _weights(values):
-    from risk.levels import RiskWeights
-
     return RiskWeights.from_sequence(values)
 
 
 def assess_risk(scene: Scene, estimator: str, weights):
     """Apply the estimator chain (e.g. "table", "manual,table") and return (scene with levels, report, r)."""
-    from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
-    from risk.report import apply_report, risks_vector
-
     chain = []
     for kind in [k.strip() for k in estimator.split(",") if k.strip()]:
         if kind == "table":
@@ -177,8 +182,6 @@ def assess_risk(scene: Scene, estimator: str, weights):
         elif kind == "manual":
             chain.append(ManualEstimator("default"))
         elif kind == "vlm":
-            from risk.vlm import VLMConfig, VLMEstimator
-
             chain.append(VLMEstimator(VLMConfig.from_env()))
         else:
             raise PipelineError(f"unknown risk estimator {kind!r}; use table, manual, vlm or a comma-separated chain")
@@ -190,8 +193,6 @@ def assess_risk(scene: Scene, estimator: str, weights):
 
 def to_execution_plan(plan_result):
     """The executor's Plan of a planner's PlanResult."""
-    from execution.executor import Plan
-
     res = plan_result.search
     return Plan(res.path, plan_result.roadmap.configs, res.arrangements, res.direct, res.cascade, res.cost)
 
@@ -199,10 +200,6 @@ def to_execution_plan(plan_result):
 def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | None, options: PipelineOptions | None = None, log: RerunLog | None = None, scene_options=None) -> PipelineResult:
     """Run every stage. ``frames_or_source`` is a list of Frames or a FrameSource;
     ``make_backend(perceived_scene)`` returns the robot backend (None: plan only)."""
-    from perception.scene_builder import SceneBuildOptions, build_scene
-    from perception.sources import iter_frames
-    from planning.planner import Planner, PlannerOptions
-
     opt = options or PipelineOptions()
     log = log or RerunLog()
     timings: dict[str, float] = {}
@@ -218,7 +215,6 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
     timings["perception"] = time.perf_counter() - t
     log.at_frame(len(frames) - 1)
     log.log_segments(len(frames) - 1, [seg.points for seg in built.segments], [o.label for o in built.scene.objects])
-    from perception.quality import check_quality
 
     warned = check_quality(frames, built.segmentation.supports, len(built.scene.objects), opt.expected_objects, opt.quality)
     for w in warned:
@@ -253,8 +249,6 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
 
         execution = None
         if opt.execute and make_backend is not None:
-            from execution.executor import Executor, ExecutorOptions
-
             t = time.perf_counter()
             backend = make_backend(scene)
             eopt = opt.executor or ExecutorOptions(speed_factor=popt.rollout.speed_factor)
@@ -289,52 +283,13 @@ def _plan_with_logging(planner, log: RerunLog):
 # ----------------------------------------------------------------------------- simulated world
 
 
-def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
-    """For each perceived object, the index of the nearest true object (by position), -1 if none within 5 cm."""
-    out = np.full(len(perceived.objects), -1, dtype=int)
-    if not true.objects:
-        return out
-    tp = np.array([o.pose.position for o in true.objects])
-    for i, o in enumerate(perceived.objects):
-        d = np.linalg.norm(tp[:, :2] - np.asarray(o.pose.position)[:2], axis=1)
-        j = int(np.argmin(d))
-        if d[j] < 0.05:
-            out[i] = j
-    return out
-
-
 def camera_observer(capture: Callable):
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
     returns after each edge (perception.tracking), starting from the supports perception found."""
 
     def make(scene: Scene, built, backend, log):
-        from perception.tracking import CameraObserver, ObjectTracker
-
         return CameraObserver(ObjectTracker(scene, built.segmentation.supports), capture(backend), rerun=log)
 
     return make
 
 
-def tracking_observer(perceived: Scene, true: Scene):
-    """Observation of the perceived objects from a simulated true world: each perceived object moves
-    as the true object it stands for (its start pose composed with that object's motion)."""
-    from casco_robot.geometry import quat_multiply, quat_to_matrix
-
-    match = match_objects(perceived, true)
-    x_p0 = perceived.arrangement()
-    x_t0 = true.arrangement()
-    conj = np.array([1.0, -1.0, -1.0, -1.0])
-
-    def observe(world, data) -> Arrangement:
-        xt = world.get_arrangement(data)
-        pos = x_p0.positions.copy()
-        quat = x_p0.quaternions.copy()
-        for i, j in enumerate(match):
-            if j < 0:
-                continue
-            dq = quat_multiply(xt.quaternions[j], x_t0.quaternions[j] * conj)  # the true object's rotation since the start
-            pos[i] = xt.positions[j] + quat_to_matrix(dq) @ (x_p0.positions[i] - x_t0.positions[j])
-            quat[i] = quat_multiply(dq, x_p0.quaternions[i])
-        return Arrangement(pos, quat)
-
-    return observe

@@ -23,8 +23,25 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from casco_robot.objectsets import names_of
+from casco_robot.app.config import fill, load_toml, section, to_toml
+from casco_robot.app.pipeline import PipelineOptions, TargetSpec, _weights, assess_risk, camera_observer, run_pipeline
 from casco_robot.errors import CascoError, ConfigError, OutputError
+from casco_robot.jsondoc import check_writable, check_writable_dir, write_json_atomic, write_text_atomic
+from casco_robot.objectsets import names_of
+from casco_robot.plausibility import check_plausible
+from casco_robot.rerun_log import RerunLog, RerunTarget
+from casco_robot.scene import load_scene
+from casco_robot.world import build_spec
+from execution.executor import ExecutorOptions
+from execution.franka_backend import FrankaBackend
+from execution.sim_backend import SimulatedBackend
+from experiments.scenarios import tabletop_instance
+from perception.evaluation import tracking_observer
+from perception.simcamera import SimulatedCamera, SimulatedSource
+from perception.sources import RealSenseSource, Recorder, RecordingSource, require_realsense
+from perception.tracking import simulated_capture
+from planning.planner import Planner, PlannerOptions
+from planning.roadmap import RoadmapError
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -46,12 +63,8 @@ class RunConfig:
     demo: dict = field(default_factory=dict)
 
     @staticmethod
-    def defaults() -> "RunConfig":
+    def defaults() -> RunConfig:
         """Every option at its default (what ``casco-robot config`` prints)."""
-        from casco_robot.pipeline import PipelineOptions, TargetSpec
-        from execution.executor import ExecutorOptions
-        from planning.planner import PlannerOptions
-
         popt = PlannerOptions()
         # seed 3: with seed 0 perception used to merge two touching mugs into one box (the plan
         # reached that); perceived correctly, the target mug has no plan at N = 1200
@@ -60,8 +73,6 @@ class RunConfig:
 
 def load_config(path: str | None) -> RunConfig:
     """The defaults overridden by the TOML file at ``path`` (None: defaults); ConfigError names an unknown table or key."""
-    from casco_robot.config import fill, load_toml, section
-
     cfg = RunConfig.defaults()
     if not path:
         return cfg
@@ -91,8 +102,6 @@ def load_config(path: str | None) -> RunConfig:
 
 def _check_config(cfg: RunConfig, path: str) -> None:
     """Values that parse but mean nothing, named by file and section (the dataclasses check types only)."""
-    from planning.roadmap import RoadmapError
-
     try:
         cfg.planner.roadmap.validate()
     except RoadmapError as e:
@@ -161,7 +170,6 @@ def _usable_cache_dir(cache_dir: str | None) -> str | None:
     """The roadmap cache folder, or None (plan without a cache) with a warning when it cannot be written."""
     if cache_dir is None:
         return None
-    from casco_robot.jsondoc import check_writable_dir
 
     try:
         check_writable_dir(cache_dir)
@@ -177,9 +185,6 @@ def _warn(message: str) -> None:
 
 def _rerun_target(args, default_save: str | None):
     """The Rerun target, with a save file probed for writability (before any computation)."""
-    from casco_robot.jsondoc import check_writable
-    from casco_robot.rerun_log import RerunTarget
-
     spec = " ".join(args.rerun) if getattr(args, "rerun", None) else (f"save {default_save}" if default_save else None)
     target = RerunTarget.parse(spec)
     if target.mode == "save":
@@ -188,14 +193,10 @@ def _rerun_target(args, default_save: str | None):
 
 
 def _rerun(target):
-    from casco_robot.rerun_log import RerunLog
-
     return RerunLog(target)
 
 
 def _check_outputs(*paths) -> None:
-    from casco_robot.jsondoc import check_writable
-
     for p in paths:
         if p:
             check_writable(p)
@@ -206,16 +207,10 @@ def _check_outputs(*paths) -> None:
 
 def demo_world(seed: int, objects: int):
     """The embedded default: a generated tabletop scene and the simulated camera looking at it."""
-    from experiments.scenarios import tabletop_instance
-    from perception.simcamera import SimulatedCamera
-
     return tabletop_instance(seed, objects), SimulatedCamera(seed=seed)
 
 
 def _sim_backend_factory(true_scene=None):
-    from casco_robot.pipeline import tracking_observer
-    from execution.sim_backend import SimulatedBackend
-
     def make(perceived):
         if true_scene is None:  # offline: the perceived scene stands in for the world
             return SimulatedBackend(perceived)
@@ -249,8 +244,6 @@ def _pipeline_with_log(target, run):
 
 
 def _cmd_demo(args) -> int:
-    from casco_robot.pipeline import run_pipeline
-
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     cfg = _apply_common_flags(load_config(args.config), args)
@@ -263,8 +256,6 @@ def _cmd_demo(args) -> int:
     target = true_scene.objects[0]
     opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
     print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
-    from casco_robot.pipeline import camera_observer
-    from perception.tracking import simulated_capture
 
     # observe through the simulated camera rendering the true world after each edge, not ground truth
     opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
@@ -301,15 +292,11 @@ def _task_target(cfg, task: dict, rec: Path):
 
 
 def _cmd_run(args) -> int:
-    from casco_robot.pipeline import run_pipeline
-
     _check_flag(args, "frames", 1)
     cfg = _apply_common_flags(load_config(args.config), args)
     target_spec = _rerun_target(args, None)
     _check_outputs(args.save_plan)
     if args.recording:
-        from perception.sources import RecordingSource
-
         rec = Path(args.recording)
         source = RecordingSource(rec)
         if args.frames > len(source):
@@ -319,20 +306,16 @@ def _cmd_run(args) -> int:
         cfg.pipeline = _task_target(cfg, task, rec)
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
     else:
-        from perception.sources import RealSenseSource, require_realsense
 
         require_realsense()  # a missing camera is the first thing to report
         if not args.calibration:
             raise ConfigError("run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)")
         source = RealSenseSource(extrinsics_path=args.calibration)
         make_backend = _sim_backend_factory(None)
-        from casco_robot.pipeline import camera_observer
 
         # the camera watches execution: tracked poses after each edge, on either backend
         cfg.pipeline = replace(cfg.pipeline, observer=camera_observer(lambda backend: lambda: [_next_frame(source)]))
     if args.robot == "franka":
-        from execution.franka_backend import FrankaBackend
-
         if not args.robot_ip:
             raise ConfigError("--robot franka needs --robot-ip ADDRESS")
         make_backend = lambda scene: FrankaBackend(args.robot_ip)  # noqa: E731
@@ -353,8 +336,6 @@ def _next_frame(source):
 
 
 def _save_plan(result, path: Path) -> None:
-    from casco_robot.jsondoc import write_json_atomic
-
     res = result.plan.search
     doc = {"format": "casco-plan", "version": 1, "status": res.status, "path": res.path, "cost": res.cost, "direct": res.direct, "cascade": res.cascade, "target": result.target, "objects": list(result.scene.object_names)}
     write_json_atomic(path, doc, indent=1)
@@ -362,22 +343,16 @@ def _save_plan(result, path: Path) -> None:
 
 
 def _cmd_record(args) -> int:
-    from casco_robot.jsondoc import check_writable_dir, write_json_atomic
-    from perception.sources import Recorder
-
     _check_flag(args, "frames", 1)
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     out = Path(args.out)
     check_writable_dir(out)
     if args.sim:
-        from perception.simcamera import SimulatedSource
-
         true_scene, camera = demo_world(args.seed, args.objects)
         source = SimulatedSource(camera, true_scene, n_frames=args.frames)
         task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label, "expected_objects": len(true_scene.objects)}
     else:
-        from perception.sources import RealSenseSource
 
         if not args.calibration:
             raise ConfigError("record from a camera needs --calibration FILE")
@@ -397,10 +372,6 @@ def _cmd_record(args) -> int:
 def _cmd_plan(args) -> int:
     import numpy as np
 
-    from casco_robot.pipeline import assess_risk, _weights
-    from casco_robot.scene import load_scene
-    from casco_robot.plausibility import check_plausible
-    from planning.planner import Planner
 
     cfg = _apply_common_flags(load_config(args.config), args)
     scene = load_scene(args.scene)
@@ -420,10 +391,6 @@ def _cmd_plan(args) -> int:
 
 
 def _cmd_scene_export(args) -> int:
-    from casco_robot.jsondoc import check_writable, write_text_atomic
-    from casco_robot.scene import load_scene
-    from casco_robot.world import build_spec
-
     check_writable(args.mjcf)
     scene = load_scene(args.scene)
     spec = build_spec(scene)
@@ -434,8 +401,6 @@ def _cmd_scene_export(args) -> int:
 
 
 def _cmd_config(args) -> int:
-    from casco_robot.config import to_toml
-
     cfg = RunConfig.defaults()
     p = cfg.planner
     print("# casco-robot configuration: every section and its defaults")
