@@ -59,7 +59,9 @@ class CharucoBoardSpec:
                 f"square_length {self.square_length}"
             )
         if self.dictionary not in DICTIONARIES:
-            raise ConfigError(f"board field 'dictionary': unknown {self.dictionary!r}; valid: {', '.join(DICTIONARIES)}")
+            raise ConfigError(
+                f"board field 'dictionary': unknown {self.dictionary!r}; valid: {', '.join(DICTIONARIES)}"
+            )
         n_markers = (self.squares_x * self.squares_y) // 2
         dict_size = int(self.dictionary.rsplit("_", 1)[-1]) if self.dictionary.rsplit("_", 1)[-1].isdigit() else None
         if dict_size is not None and n_markers > dict_size:

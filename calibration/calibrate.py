@@ -51,7 +51,7 @@ class CalibrationResult:
     rejected: list[tuple[str, str]]
     intrinsics_rms_px: float | None = None
     observations: list[HandEyeObservation] = field(default_factory=list, repr=False)
-    created: str = field(default_factory=lambda: dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"))
+    created: str = field(default_factory=lambda: dt.datetime.now(dt.UTC).isoformat(timespec="seconds"))
 
     @property
     def T_camera(self) -> np.ndarray:
@@ -72,14 +72,24 @@ class CalibrationResult:
 
     def to_extrinsics(self) -> Extrinsics:
         return Extrinsics(
-            self.setup, self.T_camera.copy(), self.intrinsics, self.hand_eye.method,
-            self.summary(), self.created, self.hand_eye.T_board.copy(), self.board,
+            self.setup,
+            self.T_camera.copy(),
+            self.intrinsics,
+            self.hand_eye.method,
+            self.summary(),
+            self.created,
+            self.hand_eye.T_board.copy(),
+            self.board,
         )
 
     def resolve(self, options: HandEyeOptions) -> CalibrationResult:
         """The same detections solved again with other hand-eye options (e.g. another method)."""
-        he = calibrate_hand_eye(self.observations, self.setup, options=options, intrinsics=self.intrinsics, board_center=self.board.center)
-        return CalibrationResult(self.setup, self.board, self.intrinsics, he, list(self.rejected), self.intrinsics_rms_px, self.observations)
+        he = calibrate_hand_eye(
+            self.observations, self.setup, options=options, intrinsics=self.intrinsics, board_center=self.board.center
+        )
+        return CalibrationResult(
+            self.setup, self.board, self.intrinsics, he, list(self.rejected), self.intrinsics_rms_px, self.observations
+        )
 
     def report(self) -> str:
         """Human-readable report: solution, residuals per view, and every view left out and why."""
@@ -141,25 +151,36 @@ def calibrate_views(
         if len(detections) < 3:
             raise CalibrationError(_too_few(len(detections), rejected, "calibrate intrinsics"))
         cal = calibrate_intrinsics(
-            [d.object_points for _, d in detections], [d.image_points for _, d in detections],
-            sizes.pop(), distortion_model=opts.distortion_model,
+            [d.object_points for _, d in detections],
+            [d.image_points for _, d in detections],
+            sizes.pop(),
+            distortion_model=opts.distortion_model,
         )
         intrinsics, intrinsics_rms = cal.intrinsics, cal.rms_px
     observations = []
     for v, det in detections:
         if (v.image.shape[1], v.image.shape[0]) != intrinsics.size:
-            rejected.append((v.name, f"image size {v.image.shape[1]}x{v.image.shape[0]} != intrinsics {intrinsics.width}x{intrinsics.height}"))
+            rejected.append(
+                (
+                    v.name,
+                    f"image size {v.image.shape[1]}x{v.image.shape[0]} != intrinsics {intrinsics.width}x{intrinsics.height}",
+                )
+            )
             continue
         pose = detector.estimate_pose(det, intrinsics)
         if pose.rms_px > opts.max_pnp_rms_px:
             rejected.append((v.name, f"board pose reprojects at {pose.rms_px:.2f} px > {opts.max_pnp_rms_px} px"))
             continue
         observations.append(
-            HandEyeObservation(v.name, np.asarray(v.T_base_flange, float), pose.T_camera_board, det.object_points, det.image_points)
+            HandEyeObservation(
+                v.name, np.asarray(v.T_base_flange, float), pose.T_camera_board, det.object_points, det.image_points
+            )
         )
     if len(observations) < opts.hand_eye.min_views:
         raise CalibrationError(_too_few(len(observations), rejected, "solve hand-eye", opts.hand_eye.min_views))
-    result = calibrate_hand_eye(observations, setup, options=opts.hand_eye, intrinsics=intrinsics, board_center=board.center)
+    result = calibrate_hand_eye(
+        observations, setup, options=opts.hand_eye, intrinsics=intrinsics, board_center=board.center
+    )
     return CalibrationResult(setup, board, intrinsics, result, rejected, intrinsics_rms, observations)
 
 

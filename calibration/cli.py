@@ -24,13 +24,19 @@ def build_parser() -> argparse.ArgumentParser:
         description="Hand-eye calibration of a camera against the robot from ChArUco views.",
     )
     p.add_argument("--from-dir", required=True, type=Path, help="views directory (views.json + images)")
-    p.add_argument("--setup", required=True, choices=SETUPS, help="fixed camera (eye-to-hand) or wrist camera (eye-in-hand)")
+    p.add_argument(
+        "--setup", required=True, choices=SETUPS, help="fixed camera (eye-to-hand) or wrist camera (eye-in-hand)"
+    )
     p.add_argument("--method", default="PARK", type=str.upper, choices=METHODS, help="closed-form hand-eye solver")
     p.add_argument("--out", required=True, type=Path, help="extrinsics file to write (JSON)")
-    p.add_argument("--intrinsics", type=Path, help="JSON camera metadata; default: views.json's, else calibrate from the views")
+    p.add_argument(
+        "--intrinsics", type=Path, help="JSON camera metadata; default: views.json's, else calibrate from the views"
+    )
     p.add_argument("--board", type=Path, help="JSON board description; default: views.json's, else the default board")
     p.add_argument("--min-corners", type=int, default=8, help="fewest ChArUco corners for a view to count")
-    p.add_argument("--no-refine", action="store_true", help="skip the reprojection refinement of the closed-form solution")
+    p.add_argument(
+        "--no-refine", action="store_true", help="skip the reprojection refinement of the closed-form solution"
+    )
     p.add_argument("--report", type=Path, help="also write the residual report (JSON) here")
     return p
 

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from calibration.board import CharucoBoardSpec
-from calibration.errors import CalibrationError, CalibrationFormatError
+from calibration.errors import CalibrationError
 from calibration.handeye import METHODS, SETUPS
 from calibration.intrinsics import Intrinsics
 from calibration.transforms import is_rigid
@@ -42,8 +42,16 @@ EXTRINSICS_VERSION = 1
 _CAMERA_KEY = {"eye-to-hand": "T_base_camera", "eye-in-hand": "T_flange_camera"}
 _BOARD_KEY = {"eye-to-hand": "T_flange_board", "eye-in-hand": "T_base_board"}
 _KNOWN_KEYS = {
-    "format", "version", "setup", "intrinsics", "board", "method", "residuals", "created",
-    *_CAMERA_KEY.values(), *_BOARD_KEY.values(),
+    "format",
+    "version",
+    "setup",
+    "intrinsics",
+    "board",
+    "method",
+    "residuals",
+    "created",
+    *_CAMERA_KEY.values(),
+    *_BOARD_KEY.values(),
 }
 
 
@@ -112,7 +120,7 @@ def save_extrinsics(path: str | os.PathLike, extrinsics: Extrinsics) -> Path:
         doc["board"] = e.board.to_dict()
     doc["method"] = e.method
     doc["residuals"] = _jsonable(e.residuals)
-    doc["created"] = e.created or dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    doc["created"] = e.created or dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     path = Path(path)
     write_json_atomic(path, doc)
     return path

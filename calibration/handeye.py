@@ -94,8 +94,10 @@ class HandEyeOptions:
         self.method = str(self.method).upper()
         if self.method not in METHODS:
             raise ConfigError(f"hand-eye method {self.method!r} is unknown; valid: {', '.join(METHODS)}")
-        if not (self.outlier_min_position_mm <= self.outlier_max_position_mm
-                and self.outlier_min_rotation_deg <= self.outlier_max_rotation_deg):
+        if not (
+            self.outlier_min_position_mm <= self.outlier_max_position_mm
+            and self.outlier_min_rotation_deg <= self.outlier_max_rotation_deg
+        ):
             raise ConfigError("outlier_min_* thresholds must not exceed outlier_max_*")
         if self.robot_position_sigma_mm < 0 or self.robot_rotation_sigma_deg < 0:
             raise ConfigError("robot_position_sigma_mm and robot_rotation_sigma_deg must be >= 0")
@@ -166,8 +168,16 @@ class HandEyeResult:
         rot = np.array([r.rotation_deg for r in used])
         out: dict[str, Any] = {
             "views_used": len(used),
-            "position_mm": {"median": float(np.median(pos)), "rms": float(np.sqrt(np.mean(pos**2))), "max": float(pos.max())},
-            "rotation_deg": {"median": float(np.median(rot)), "rms": float(np.sqrt(np.mean(rot**2))), "max": float(rot.max())},
+            "position_mm": {
+                "median": float(np.median(pos)),
+                "rms": float(np.sqrt(np.mean(pos**2))),
+                "max": float(pos.max()),
+            },
+            "rotation_deg": {
+                "median": float(np.median(rot)),
+                "rms": float(np.sqrt(np.mean(rot**2))),
+                "max": float(rot.max()),
+            },
             "per_view": [
                 {
                     "name": r.name,
@@ -199,7 +209,9 @@ def robot_motions(setup: str, T_base_flange: Sequence[np.ndarray]) -> list[np.nd
     return [invert(np.asarray(T, dtype=float)) for T in T_base_flange]
 
 
-def predict_board_poses(setup: str, T_camera: np.ndarray, T_board: np.ndarray, T_base_flange: Sequence[np.ndarray]) -> list[np.ndarray]:
+def predict_board_poses(
+    setup: str, T_camera: np.ndarray, T_board: np.ndarray, T_base_flange: Sequence[np.ndarray]
+) -> list[np.ndarray]:
     """Board poses in the camera frame that a solution predicts for the given flange poses."""
     X_inv = invert(T_camera)
     return [X_inv @ M @ T_board for M in robot_motions(setup, T_base_flange)]
@@ -236,7 +248,9 @@ def check_motion_diversity(names: Sequence[str], T_base_flange: Sequence[np.ndar
         )
 
 
-def solve_closed_form(setup: str, method: str, T_base_flange: Sequence[np.ndarray], T_camera_board: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def solve_closed_form(
+    setup: str, method: str, T_base_flange: Sequence[np.ndarray], T_camera_board: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
     """(X, Y) by one of OpenCV's closed-form methods; X = camera transform, Y = board transform."""
     _check_setup(setup)
     method = method.upper()
@@ -245,16 +259,20 @@ def solve_closed_form(setup: str, method: str, T_base_flange: Sequence[np.ndarra
     if method in HAND_EYE_METHODS:
         G = [invert(m) for m in M]
         R, t = cv2.calibrateHandEye(
-            [g[:3, :3] for g in G], [g[:3, 3].reshape(3, 1) for g in G],
-            [c[:3, :3] for c in C], [c[:3, 3].reshape(3, 1) for c in C],
+            [g[:3, :3] for g in G],
+            [g[:3, 3].reshape(3, 1) for g in G],
+            [c[:3, :3] for c in C],
+            [c[:3, 3].reshape(3, 1) for c in C],
             method=HAND_EYE_METHODS[method],
         )
         X = make_transform(R, t)
         Y = mean_transform([invert(m) @ X @ c for m, c in zip(M, C)])
     elif method in ROBOT_WORLD_METHODS:
         R_w, t_w, R_z, t_z = cv2.calibrateRobotWorldHandEye(
-            [c[:3, :3] for c in C], [c[:3, 3].reshape(3, 1) for c in C],
-            [m[:3, :3] for m in M], [m[:3, 3].reshape(3, 1) for m in M],
+            [c[:3, :3] for c in C],
+            [c[:3, 3].reshape(3, 1) for c in C],
+            [m[:3, :3] for m in M],
+            [m[:3, 3].reshape(3, 1) for m in M],
             method=ROBOT_WORLD_METHODS[method],
         )
         X = invert(make_transform(R_z, t_z))
@@ -343,7 +361,9 @@ def refine_reprojection(
                 for j in range(6):
                     dq = d.copy()
                     dq[j] += h
-                    J[rows[k] : rows[k + 1], 12 + 6 * k + j] = (view_residual(k, X_inv, Yp, dq) - r0[rows[k] : rows[k + 1]]) / h
+                    J[rows[k] : rows[k + 1], 12 + 6 * k + j] = (
+                        view_residual(k, X_inv, Yp, dq) - r0[rows[k] : rows[k + 1]]
+                    ) / h
             J[n_img:, 12:] = np.diag(np.tile(prior_scale, n))
         return J
 
@@ -369,7 +389,9 @@ def view_residuals(
         reproj = None
         if intrinsics is not None and o.object_points is not None and o.image_points is not None:
             rvec, tvec = to_rvec_tvec(P)
-            proj, _ = cv2.projectPoints(np.asarray(o.object_points, float), rvec, tvec, intrinsics.camera_matrix, intrinsics.dist_coeffs)
+            proj, _ = cv2.projectPoints(
+                np.asarray(o.object_points, float), rvec, tvec, intrinsics.camera_matrix, intrinsics.dist_coeffs
+            )
             reproj = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - o.image_points) ** 2, axis=1))))
         out.append(ViewResidual(o.name, float(dpos * 1000.0), rotation_angle_deg(P[:3, :3], C[:3, :3]), reproj))
     return out
@@ -401,8 +423,10 @@ def calibrate_hand_eye(
             f"hand-eye needs at least {opts.min_views} usable views, got {len(active)}"
             + (f" ({', '.join(names)})" if names else "")
         )
-    can_refine = opts.refine and intrinsics is not None and all(
-        o.object_points is not None and o.image_points is not None for o in active
+    can_refine = (
+        opts.refine
+        and intrinsics is not None
+        and all(o.object_points is not None and o.image_points is not None for o in active)
     )
     robot_sigma = None
     if opts.robot_position_sigma_mm > 0 and opts.robot_rotation_sigma_deg > 0:
@@ -412,29 +436,40 @@ def calibrate_hand_eye(
     outliers: list[HandEyeObservation] = []
     while True:
         check_motion_diversity([o.name for o in active], [o.T_base_flange for o in active], opts.min_rotation_deg)
-        X, Y = solve_closed_form(setup, opts.method, [o.T_base_flange for o in active], [o.T_camera_board for o in active])
+        X, Y = solve_closed_form(
+            setup, opts.method, [o.T_base_flange for o in active], [o.T_camera_board for o in active]
+        )
         if can_refine:
             X, Y = refine_reprojection(setup, X, Y, active, intrinsics, robot_sigma=robot_sigma)
         res = view_residuals(setup, X, Y, active, center, intrinsics)
         pos = np.array([r.position_mm for r in res])
         rot = np.array([r.rotation_deg for r in res])
-        thr_pos = float(np.clip(opts.outlier_factor * np.median(pos), opts.outlier_min_position_mm, opts.outlier_max_position_mm))
-        thr_rot = float(np.clip(opts.outlier_factor * np.median(rot), opts.outlier_min_rotation_deg, opts.outlier_max_rotation_deg))
+        thr_pos = float(
+            np.clip(opts.outlier_factor * np.median(pos), opts.outlier_min_position_mm, opts.outlier_max_position_mm)
+        )
+        thr_rot = float(
+            np.clip(opts.outlier_factor * np.median(rot), opts.outlier_min_rotation_deg, opts.outlier_max_rotation_deg)
+        )
         score = np.maximum(pos / thr_pos, rot / thr_rot)
         worst = int(np.argmax(score))
         if score[worst] <= 1.0:
             break
         r = res[worst]
         if len(dropped) + 1 > max_dropped or len(active) - 1 < opts.min_views:
-            bad = [f"{x.name} ({x.position_mm:.1f} mm, {x.rotation_deg:.2f} deg)" for x, s in zip(res, score) if s > 1.0]
+            bad = [
+                f"{x.name} ({x.position_mm:.1f} mm, {x.rotation_deg:.2f} deg)" for x, s in zip(res, score) if s > 1.0
+            ]
             raise CalibrationError(
                 "hand-eye residuals stay inconsistent after dropping "
                 f"{len(dropped)} view(s) ({', '.join(n for n, _ in dropped) or 'none'}); "
                 f"views above threshold {thr_pos:.1f} mm / {thr_rot:.2f} deg: {', '.join(bad)}"
             )
         dropped.append(
-            (r.name, f"outlier: residual {r.position_mm:.1f} mm / {r.rotation_deg:.2f} deg "
-                     f"above {thr_pos:.1f} mm / {thr_rot:.2f} deg")
+            (
+                r.name,
+                f"outlier: residual {r.position_mm:.1f} mm / {r.rotation_deg:.2f} deg "
+                f"above {thr_pos:.1f} mm / {thr_rot:.2f} deg",
+            )
         )
         outliers.append(active.pop(worst))
     out_res = view_residuals(setup, X, Y, outliers, center, intrinsics)

@@ -131,8 +131,6 @@ def look_at_board_poses(
     return poses
 
 
-
-
 @dataclass
 class SyntheticRig:
     """A robot + camera + board with known truth, for tests and the accuracy benchmark.
@@ -148,7 +146,9 @@ class SyntheticRig:
     T_board: np.ndarray
 
     @classmethod
-    def default(cls, setup: str, spec: CharucoBoardSpec | None = None, intrinsics: Intrinsics | None = None) -> SyntheticRig:
+    def default(
+        cls, setup: str, spec: CharucoBoardSpec | None = None, intrinsics: Intrinsics | None = None
+    ) -> SyntheticRig:
         spec = spec or CharucoBoardSpec()
         intrinsics = intrinsics or Intrinsics(1280, 720, 920.0, 918.0, 641.3, 358.2)
         rot = lambda v: cv2.Rodrigues(np.asarray(v, dtype=float))[0]  # noqa: E731
@@ -195,7 +195,9 @@ def synthetic_views(
     from calibration.views import CapturedView
 
     base = render or RenderOptions()
-    occluding = BoardRenderer(rig.spec, rig.intrinsics, RenderOptions(**{**base.__dict__, "occlusion": base.occlusion or 0.06}))
+    occluding = BoardRenderer(
+        rig.spec, rig.intrinsics, RenderOptions(**{**base.__dict__, "occlusion": base.occlusion or 0.06})
+    )
     clean = BoardRenderer(rig.spec, rig.intrinsics, RenderOptions(**{**base.__dict__, "occlusion": 0.0}))
     views = []
     for i, C in enumerate(look_at_board_poses(rig.spec, n_views, rng)):

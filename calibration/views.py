@@ -125,7 +125,7 @@ def load_views(directory: str | os.PathLike) -> ViewSet:
         if not isinstance(name, str) or not name or name in seen:
             raise bad(f"{where}.name", f"must be a unique non-empty string, got {name!r}")
         seen.add(name)
-        T = parse_transform(e.get("T_base_flange"), lambda p: bad(f"{where}.T_base_flange", p))
+        T = parse_transform(e.get("T_base_flange"), lambda p: bad(f"{where}.T_base_flange", p))  # noqa: B023
         image_file = e.get("image")
         if not isinstance(image_file, str) or Path(image_file).is_absolute() or ".." in Path(image_file).parts:
             raise bad(f"{where}.image", f"must be a file name relative to the directory, got {image_file!r}")
@@ -205,5 +205,3 @@ def read_json_document(path: Path, fmt: str, version: int, missing: str):
     """The JSON object in ``path`` with its ``format`` and ``version`` checked, and a ``bad(field, problem)``
     that builds the CalibrationFormatError naming this file."""
     return _read_document(path, fmt, version, missing, CalibrationFormatError)
-
-

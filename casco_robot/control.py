@@ -45,7 +45,9 @@ class ArmController:
         ctrl = traj.q_start + np.outer(s, traj.delta) + self._feedforward(traj.q_start, traj.delta, s, sd, sdd)
         return np.ascontiguousarray(ctrl), np.ascontiguousarray(q_ref)
 
-    def _feedforward(self, q_u: np.ndarray, delta: np.ndarray, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray) -> np.ndarray:
+    def _feedforward(
+        self, q_u: np.ndarray, delta: np.ndarray, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray
+    ) -> np.ndarray:
         """On a straight path tau = M(q) delta sdd + c(q, delta) sd^2 + b delta sd (gravity is
         compensated), so M(q) delta and c(q, delta) are evaluated at 17 points and interpolated."""
         n = len(s)

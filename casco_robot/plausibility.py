@@ -43,7 +43,7 @@ def _world_points(points: np.ndarray, pose: Pose) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
-def _below_top(obj: "MovableObject", static: "StaticObstacle") -> float | None:
+def _below_top(obj: MovableObject, static: StaticObstacle) -> float | None:
     """How far ``obj``'s lowest point is under the top of a part of ``static`` it stands over and reaches into."""
     o = _world_points(obj.local_vertices(), obj.pose)
     c, bottom, top = obj.pose.p, o[:, 2].min(), o[:, 2].max()
@@ -61,7 +61,6 @@ def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Pe
     deepest first; each pair once, at its deepest contact. Uses MuJoCo's own collision detection
     (the same geoms the rollouts simulate) on the start arrangement; the robot is left out."""
     import mujoco
-
 
     if not scene.objects:
         return []
@@ -81,7 +80,9 @@ def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Pe
         names = []
         for g in (g1, g2):
             k = world.geom_object[g]
-            names.append(scene.objects[k].name if k >= 0 else statics_by_body.get(int(m.geom_bodyid[g]), m.geom(g).name))
+            names.append(
+                scene.objects[k].name if k >= 0 else statics_by_body.get(int(m.geom_bodyid[g]), m.geom(g).name)
+            )
         if names[0] == names[1]:
             continue
         if world.geom_object[g1] < 0:  # the movable object first
@@ -96,18 +97,21 @@ def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Pe
     return sorted(out, key=lambda p: -max(p.depth, p.below_top or 0.0))
 
 
-def check_plausible(scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None) -> list[Penetration]:
+def check_plausible(
+    scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None
+) -> list[Penetration]:
     """Refuse a scene whose bodies overlap by more than ``refuse_above`` (ImplausibleSceneError naming
     the objects and depths); report shallower overlaps through ``warn`` (default: ``warnings.warn``)."""
     import warnings
-
 
     found = penetrations(scene)
     where = source or f"scene '{scene.name}'"
     bad = [p for p in found if max(p.depth, p.below_top or 0.0) > refuse_above]
     if bad:
-        raise ImplausibleSceneError(f"{where}: physically impossible start: {'; '.join(p.describe() for p in bad)} "
-                                    f"(overlaps above {refuse_above * 100:.0f} cm are refused)")
+        raise ImplausibleSceneError(
+            f"{where}: physically impossible start: {'; '.join(p.describe() for p in bad)} "
+            f"(overlaps above {refuse_above * 100:.0f} cm are refused)"
+        )
     if found:
         msg = f"{where}: overlapping bodies (below the {refuse_above * 100:.0f} cm refusal tolerance; the simulator will push them apart): {'; '.join(p.describe() for p in found)}"
         if warn is None:

@@ -34,7 +34,14 @@ import numpy as np
 TIMELINES = ("frame", "search", "time")
 
 # Risk level -> RGB (negligible green .. critical red); unassessed objects are grey.
-RISK_COLORS = {0: (46, 204, 113), 1: (163, 217, 66), 2: (241, 196, 15), 3: (230, 126, 34), 4: (231, 76, 60), None: (150, 150, 150)}
+RISK_COLORS = {
+    0: (46, 204, 113),
+    1: (163, 217, 66),
+    2: (241, 196, 15),
+    3: (230, 126, 34),
+    4: (231, 76, 60),
+    None: (150, 150, 150),
+}
 RISK_NAMES = {0: "negligible", 1: "low", 2: "medium", 3: "high", 4: "critical", None: "unassessed"}
 
 
@@ -46,7 +53,7 @@ class RerunTarget:
     path: str | None = None  # file for save, address for connect
 
     @staticmethod
-    def parse(spec: str | None) -> "RerunTarget":
+    def parse(spec: str | None) -> RerunTarget:
         """``"save FILE"``, ``"spawn"``, ``"connect ADDR"``, ``"off"`` or None."""
         if not spec or spec == "off":
             return RerunTarget("off")
@@ -169,7 +176,15 @@ class RerunLog:
 
     # ------------------------------------------------------------------ perception
 
-    def log_frame(self, k: int, color: np.ndarray, depth: np.ndarray, intrinsics, T_base_camera: np.ndarray, segments: np.ndarray | None = None) -> None:
+    def log_frame(
+        self,
+        k: int,
+        color: np.ndarray,
+        depth: np.ndarray,
+        intrinsics,
+        T_base_camera: np.ndarray,
+        segments: np.ndarray | None = None,
+    ) -> None:
         """Camera images at frame ``k``. ``intrinsics`` has fx, fy, cx, cy, width, height."""
         if not self.enabled:
             return
@@ -179,7 +194,12 @@ class RerunLog:
         self.rec.log("camera", rr.Transform3D(translation=T_base_camera[:3, 3], mat3x3=R))
         self.rec.log(
             "camera",
-            rr.Pinhole(focal_length=[intrinsics.fx, intrinsics.fy], principal_point=[intrinsics.cx, intrinsics.cy], resolution=[intrinsics.width, intrinsics.height], camera_xyz=rr.ViewCoordinates.RDF),
+            rr.Pinhole(
+                focal_length=[intrinsics.fx, intrinsics.fy],
+                principal_point=[intrinsics.cx, intrinsics.cy],
+                resolution=[intrinsics.width, intrinsics.height],
+                camera_xyz=rr.ViewCoordinates.RDF,
+            ),
         )
         self.rec.log("camera/color", rr.Image(color))
         self.rec.log("camera/depth", rr.DepthImage(np.nan_to_num(depth, nan=0.0), meter=1.0))
@@ -199,7 +219,10 @@ class RerunLog:
         self.at_frame(k)
         for i, pts in enumerate(segments):
             lab = [labels[i]] if labels else None
-            self.rec.log(f"perception/segments/{i}", self.rr.Points3D(pts, radii=0.003, class_ids=np.full(len(pts), i + 1), labels=lab, show_labels=False))
+            self.rec.log(
+                f"perception/segments/{i}",
+                self.rr.Points3D(pts, radii=0.003, class_ids=np.full(len(pts), i + 1), labels=lab, show_labels=False),
+            )
 
     # ------------------------------------------------------------------ scene
 
@@ -210,14 +233,42 @@ class RerunLog:
         rr = self.rr
         for st in scene.statics:
             m = _body_mesh(st.shapes)
-            self.rec.log(f"world/statics/{st.name}", rr.Transform3D(translation=st.pose.position, quaternion=rr.Quaternion(xyzw=_quat_xyzw(st.pose.quaternion))), static=True)
-            self.rec.log(f"world/statics/{st.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=[int(255 * c) for c in st.rgba[:3]]), static=True)
+            self.rec.log(
+                f"world/statics/{st.name}",
+                rr.Transform3D(
+                    translation=st.pose.position, quaternion=rr.Quaternion(xyzw=_quat_xyzw(st.pose.quaternion))
+                ),
+                static=True,
+            )
+            self.rec.log(
+                f"world/statics/{st.name}",
+                rr.Mesh3D(
+                    vertex_positions=m.vertices,
+                    triangle_indices=m.faces,
+                    vertex_normals=m.vertex_normals,
+                    albedo_factor=[int(255 * c) for c in st.rgba[:3]],
+                ),
+                static=True,
+            )
         for o in scene.objects:
             m = _body_mesh(o.shapes)
             color = RISK_COLORS.get(o.risk_level, RISK_COLORS[None])
-            self.rec.log(f"world/objects/{o.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=list(color)), static=True)
+            self.rec.log(
+                f"world/objects/{o.name}",
+                rr.Mesh3D(
+                    vertex_positions=m.vertices,
+                    triangle_indices=m.faces,
+                    vertex_normals=m.vertex_normals,
+                    albedo_factor=list(color),
+                ),
+                static=True,
+            )
             text = f"{o.label} ({RISK_NAMES.get(o.risk_level, '?')}{', never disturb' if o.never_disturb else ''})"
-            self.rec.log(f"world/objects/{o.name}/label", rr.Points3D([[0, 0, 0.0]], labels=[text], radii=0.001, colors=[color]), static=True)
+            self.rec.log(
+                f"world/objects/{o.name}/label",
+                rr.Points3D([[0, 0, 0.0]], labels=[text], radii=0.001, colors=[color]),
+                static=True,
+            )
         self._object_names = scene.object_names
         self.log_arrangement(scene.arrangement())
 
@@ -227,7 +278,13 @@ class RerunLog:
             return
         rr = self.rr
         for i, name in enumerate(self._object_names):
-            self.rec.log(f"world/objects/{name}", rr.Transform3D(translation=arrangement.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(arrangement.quaternions[i]))))
+            self.rec.log(
+                f"world/objects/{name}",
+                rr.Transform3D(
+                    translation=arrangement.positions[i],
+                    quaternion=rr.Quaternion(xyzw=_quat_xyzw(arrangement.quaternions[i])),
+                ),
+            )
 
     # ------------------------------------------------------------------ robot
 
@@ -242,8 +299,21 @@ class RerunLog:
                 m.apply_scale(np.asarray(go.meshScale))
             else:
                 g = go.geometry
-                m = trimesh.creation.box(extents=2 * np.asarray(g.halfSide)) if hasattr(g, "halfSide") else trimesh.creation.icosphere(radius=0.02)
-            self.rec.log(f"world/robot/{go.name}", rr.Mesh3D(vertex_positions=m.vertices, triangle_indices=m.faces, vertex_normals=m.vertex_normals, albedo_factor=[230, 230, 235]), static=True)
+                m = (
+                    trimesh.creation.box(extents=2 * np.asarray(g.halfSide))
+                    if hasattr(g, "halfSide")
+                    else trimesh.creation.icosphere(radius=0.02)
+                )
+            self.rec.log(
+                f"world/robot/{go.name}",
+                rr.Mesh3D(
+                    vertex_positions=m.vertices,
+                    triangle_indices=m.faces,
+                    vertex_normals=m.vertex_normals,
+                    albedo_factor=[230, 230, 235],
+                ),
+                static=True,
+            )
         self._robot_logged = True
 
     def log_robot(self, robot, q: np.ndarray, base_T: np.ndarray | None = None) -> None:
@@ -267,12 +337,16 @@ class RerunLog:
         """Roadmap edges as straight TCP segments (an approximation of the joint-space edge's TCP path)."""
         if self.enabled and len(edges):
             strips = np.stack([tcp_positions[edges[:, 0]], tcp_positions[edges[:, 1]]], axis=1)
-            self.rec.log("planning/roadmap", self.rr.LineStrips3D(strips, radii=0.0007, colors=[[120, 120, 160]]), static=True)
+            self.rec.log(
+                "planning/roadmap", self.rr.LineStrips3D(strips, radii=0.0007, colors=[[120, 120, 160]]), static=True
+            )
 
     def log_routes(self, tcp_paths: list[np.ndarray]) -> None:
         """Log the roadmap routes as end-effector polylines (static)."""
         if self.enabled and tcp_paths:
-            self.rec.log("planning/routes", self.rr.LineStrips3D(tcp_paths, radii=0.002, colors=[[90, 160, 255]]), static=True)
+            self.rec.log(
+                "planning/routes", self.rr.LineStrips3D(tcp_paths, radii=0.002, colors=[[90, 160, 255]]), static=True
+            )
 
     def log_path(self, tcp_path: np.ndarray) -> None:
         """Log the planned path as an end-effector polyline."""
@@ -312,12 +386,34 @@ class RerunLog:
         status = [o.status for o in observation.objects]
         self.rec.log("execution/camera/color", rr.Image(frame.color))
         self.rec.log("execution/camera/depth", rr.DepthImage(np.nan_to_num(frame.depth, nan=0.0), meter=1.0))
-        self.rec.log("execution/camera/observation", rr.TextLog(f"observation {k}: frame t={frame.timestamp:.3f} s, estimated in {observation.seconds * 1e3:.0f} ms"))
-        self.rec.log("execution/tracking/tracked", rr.Points3D(x.positions, radii=0.007, colors=[[60, 200, 90]], labels=[f"{n}: {st}" for n, st in zip(names, status)], show_labels=False))
+        self.rec.log(
+            "execution/camera/observation",
+            rr.TextLog(
+                f"observation {k}: frame t={frame.timestamp:.3f} s, estimated in {observation.seconds * 1e3:.0f} ms"
+            ),
+        )
+        self.rec.log(
+            "execution/tracking/tracked",
+            rr.Points3D(
+                x.positions,
+                radii=0.007,
+                colors=[[60, 200, 90]],
+                labels=[f"{n}: {st}" for n, st in zip(names, status)],
+                show_labels=False,
+            ),
+        )
         if predicted is not None:
-            self.rec.log("execution/tracking/predicted", rr.Points3D(predicted.positions, radii=0.007, colors=[[90, 160, 255]], labels=list(names), show_labels=False))
+            self.rec.log(
+                "execution/tracking/predicted",
+                rr.Points3D(
+                    predicted.positions, radii=0.007, colors=[[90, 160, 255]], labels=list(names), show_labels=False
+                ),
+            )
         for i, name in enumerate(names):
-            self.rec.log(f"execution/tracked/{name}", rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i]))))
+            self.rec.log(
+                f"execution/tracked/{name}",
+                rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i]))),
+            )
             self.rec.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
 
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:

@@ -39,7 +39,9 @@ def panda_description_dir() -> Path:
         d = Path(entry) / "cmeel.prefix" / "share" / "example-robot-data" / "robots" / "panda_description"
         if (d / "urdf" / "panda.urdf").is_file():
             return d
-    raise CascoError("example-robot-data is not installed: no panda_description found on sys.path (pip install example-robot-data)")
+    raise CascoError(
+        "example-robot-data is not installed: no panda_description found on sys.path (pip install example-robot-data)"
+    )
 
 
 @functools.lru_cache(maxsize=2)
@@ -159,7 +161,11 @@ class Robot:
     def self_collision(self, q: np.ndarray) -> bool:
         """True if any SRDF-enabled pair of links collides at ``q``."""
         pin = self._pin
-        return bool(pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, dtype=float), True))
+        return bool(
+            pin.computeCollisions(
+                self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, dtype=float), True
+            )
+        )
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
         """A configuration drawn uniformly within the joint limits."""
@@ -167,7 +173,9 @@ class Robot:
 
     # ------------------------------------------------------------------ inverse kinematics
 
-    def ik(self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None) -> np.ndarray:
+    def ik(
+        self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None
+    ) -> np.ndarray:
         """Joint configuration whose TCP reaches ``target`` (4x4, base frame), within limits.
 
         Tries the given seeds, then random ones. ``accept(q) -> bool`` can veto solutions
@@ -178,7 +186,9 @@ class Robot:
             return q
         raise IKError(self._last_ik_failure)
 
-    def ik_solutions(self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8):
+    def ik_solutions(
+        self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8
+    ):
         """Distinct IK solutions (generator), one per converging seed."""
         pin = self._pin
         opt = options or IKOptions()
@@ -195,7 +205,10 @@ class Robot:
             for _ in range(opt.max_iterations):
                 pin.framesForwardKinematics(self.model, self.data, q)
                 err6 = pin.log6(self.data.oMf[self.tcp_id].actInv(oMdes)).vector  # error in the TCP frame
-                if np.linalg.norm(err6[:3]) < opt.position_tol * 0.5 and np.linalg.norm(err6[3:]) < opt.rotation_tol * 0.5:
+                if (
+                    np.linalg.norm(err6[:3]) < opt.position_tol * 0.5
+                    and np.linalg.norm(err6[3:]) < opt.rotation_tol * 0.5
+                ):
                     break
                 J = pin.computeFrameJacobian(self.model, self.data, q, self.tcp_id, pin.ReferenceFrame.LOCAL)
                 Jlog = pin.Jlog6(self.data.oMf[self.tcp_id].actInv(oMdes))
@@ -243,7 +256,9 @@ def mujoco_robot_spec():
         if body.name.startswith("panda_"):
             body.gravcomp = 1.0
     kp = np.array([4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0])
-    kv = 2.0 * np.sqrt(kp * np.array([0.5, 0.5, 0.3, 0.3, 0.05, 0.05, 0.05]))  # ~critical damping at typical link inertia
+    kv = 2.0 * np.sqrt(
+        kp * np.array([0.5, 0.5, 0.3, 0.3, 0.05, 0.05, 0.05])
+    )  # ~critical damping at typical link inertia
     for i, name in enumerate(ARM_JOINTS):
         j = spec.joint(name)
         j.armature = 0.1
@@ -264,4 +279,3 @@ def mujoco_robot_spec():
     site = tcp.add_site()
     site.name = "tcp"
     return spec
-

@@ -74,7 +74,7 @@ class Pose:
     quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
     @staticmethod
-    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> "Pose":
+    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> Pose:
         """A Pose from any position and quaternion sequences (stored as float tuples)."""
         return Pose(tuple(float(v) for v in position), tuple(float(v) for v in quaternion))
 
@@ -137,18 +137,18 @@ class Arrangement:
         """Pose of object i."""
         return Pose.of(self.positions[i], self.quaternions[i])
 
-    def deviation(self, reference: "Arrangement") -> tuple[np.ndarray, np.ndarray]:
+    def deviation(self, reference: Arrangement) -> tuple[np.ndarray, np.ndarray]:
         """Per-object position distance (m) and rotation angle (rad) from ``reference``."""
         dp = np.linalg.norm(self.positions - reference.positions, axis=1)
         dr = quat_angle(self.quaternions, reference.quaternions)
         return dp, dr
 
-    def max_deviation(self, reference: "Arrangement") -> tuple[float, float]:
+    def max_deviation(self, reference: Arrangement) -> tuple[float, float]:
         """Largest position (m) and rotation (rad) deviation of any object from ``reference``."""
         dp, dr = self.deviation(reference)
         return (float(dp.max(initial=0.0)), float(dr.max(initial=0.0)))
 
-    def displaced_mask(self, reference: "Arrangement", position_tol: float, rotation_tol: float) -> np.ndarray:
+    def displaced_mask(self, reference: Arrangement, position_tol: float, rotation_tol: float) -> np.ndarray:
         """Boolean per object: out of ``position_tol`` (m) or ``rotation_tol`` (rad) of ``reference``."""
         dp, dr = self.deviation(reference)
         return (dp > position_tol) | (dr > rotation_tol)
@@ -158,7 +158,7 @@ class Arrangement:
         return {"positions": self.positions.tolist(), "quaternions": self.quaternions.tolist()}
 
     @staticmethod
-    def from_json(d: dict) -> "Arrangement":
+    def from_json(d: dict) -> Arrangement:
         """An Arrangement from :meth:`to_json`'s dict."""
         return Arrangement(d["positions"], d["quaternions"])
 
@@ -180,22 +180,22 @@ class Shape:
     faces: np.ndarray | None = None  # (k, 3) int, for kind == "mesh"
 
     @staticmethod
-    def box(half_extents, pose: Pose | None = None) -> "Shape":
+    def box(half_extents, pose: Pose | None = None) -> Shape:
         """A box with ``half_extents`` (m) at ``pose`` in the owner's frame."""
         return Shape("box", tuple(float(v) for v in half_extents), pose or Pose())
 
     @staticmethod
-    def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> "Shape":
+    def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> Shape:
         """A z-axis cylinder (m) at ``pose`` in the owner's frame."""
         return Shape("cylinder", (float(radius), float(half_height)), pose or Pose())
 
     @staticmethod
-    def sphere(radius: float, pose: Pose | None = None) -> "Shape":
+    def sphere(radius: float, pose: Pose | None = None) -> Shape:
         """A sphere (m) at ``pose`` in the owner's frame."""
         return Shape("sphere", (float(radius),), pose or Pose())
 
     @staticmethod
-    def mesh(vertices, faces, pose: Pose | None = None) -> "Shape":
+    def mesh(vertices, faces, pose: Pose | None = None) -> Shape:
         """A convex mesh part: vertices (n, 3) in m, triangle faces (k, 3)."""
         v = np.asarray(vertices, dtype=float).reshape(-1, 3)
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
@@ -254,7 +254,12 @@ class StaticObstacle:
     def __eq__(self, other) -> bool:
         if not isinstance(other, StaticObstacle):
             return NotImplemented
-        return (self.name, self.pose, self.friction, self.rgba) == (other.name, other.pose, other.friction, other.rgba) and self.shapes == other.shapes
+        return (self.name, self.pose, self.friction, self.rgba) == (
+            other.name,
+            other.pose,
+            other.friction,
+            other.rgba,
+        ) and self.shapes == other.shapes
 
 
 @dataclass(eq=False)
@@ -280,8 +285,28 @@ class MovableObject:
     def __eq__(self, other) -> bool:
         if not isinstance(other, MovableObject):
             return NotImplemented
-        a = (self.name, self.label, self.pose, self.mass, self.friction, self.risk_level, self.risk_rationale, self.never_disturb, self.rgba)
-        b = (other.name, other.label, other.pose, other.mass, other.friction, other.risk_level, other.risk_rationale, other.never_disturb, other.rgba)
+        a = (
+            self.name,
+            self.label,
+            self.pose,
+            self.mass,
+            self.friction,
+            self.risk_level,
+            self.risk_rationale,
+            self.never_disturb,
+            self.rgba,
+        )
+        b = (
+            other.name,
+            other.label,
+            other.pose,
+            other.mass,
+            other.friction,
+            other.risk_level,
+            other.risk_rationale,
+            other.never_disturb,
+            other.rgba,
+        )
         if a != b or self.shapes != other.shapes:
             return False
         if (self.crop is None) != (other.crop is None):
@@ -311,17 +336,17 @@ class Goal:
     standoff: float = 0.10
 
     @staticmethod
-    def joints(q) -> "Goal":
+    def joints(q) -> Goal:
         """A goal joint configuration (rad)."""
         return Goal("joints", q=tuple(float(v) for v in q))
 
     @staticmethod
-    def at_pose(pose: Pose) -> "Goal":
+    def at_pose(pose: Pose) -> Goal:
         """A goal end-effector pose (resolved by IK)."""
         return Goal("pose", pose=pose)
 
     @staticmethod
-    def at_object(target: str, standoff: float = 0.10) -> "Goal":
+    def at_object(target: str, standoff: float = 0.10) -> Goal:
         """A goal pre-grasp of object ``target`` at ``standoff`` (m) (resolved by IK)."""
         return Goal("object", target=target, standoff=float(standoff))
 
@@ -387,7 +412,7 @@ class Scene:
             return Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
         return Arrangement([o.pose.position for o in self.objects], [o.pose.quaternion for o in self.objects])
 
-    def with_arrangement(self, arrangement: Arrangement) -> "Scene":
+    def with_arrangement(self, arrangement: Arrangement) -> Scene:
         """A copy whose object poses are ``arrangement``."""
         if len(arrangement) != len(self.objects):
             raise ValueError(f"arrangement has {len(arrangement)} poses, scene has {len(self.objects)} objects")
@@ -399,7 +424,7 @@ class Scene:
         return save_scene(self, path)
 
     @staticmethod
-    def load(path: str | os.PathLike) -> "Scene":
+    def load(path: str | os.PathLike) -> Scene:
         """Read a scene file (see :func:`load_scene`)."""
         return load_scene(path)
 
@@ -418,7 +443,7 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n, 3) and triangle faces of an OBJ file (polygons fan-triangulated); ValueError if it is no convex part."""
     verts, faces = [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
+    for _ln, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
         if not parts or parts[0].startswith("#"):
             continue
@@ -450,6 +475,7 @@ def _safe_filename(name: str) -> str:
 
 def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
     """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
+
     def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
         out = []
         for k, s in enumerate(shapes):
@@ -505,7 +531,13 @@ def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
         "goal": goal,
         "workspace": {"lower": list(scene.workspace.lower), "upper": list(scene.workspace.upper)},
         "statics": [
-            {"name": s.name, "pose": _pose_json(s.pose), "friction": s.friction, "rgba": list(s.rgba), "shapes": shapes_json(s.name, s.shapes)}
+            {
+                "name": s.name,
+                "pose": _pose_json(s.pose),
+                "friction": s.friction,
+                "rgba": list(s.rgba),
+                "shapes": shapes_json(s.name, s.shapes),
+            }
             for s in scene.statics
         ],
         "objects": objects,
@@ -535,7 +567,9 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
             write_obj(tmp / rel, s.vertices, s.faces)
 
         def crop_writer(rel: str, img: np.ndarray):
-            if not cv2.imwrite(str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
+            if not cv2.imwrite(
+                str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)
+            ):
                 raise OSError(f"could not write crop {rel}")
 
         doc = scene_to_json(scene, mesh_writer, crop_writer)
@@ -606,7 +640,10 @@ class _Reader:
         return q
 
     def pose(self, d, path: str) -> Pose:
-        return Pose(self.vector(self.get(d, "position", path), 3, f"{path}.position"), self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"))
+        return Pose(
+            self.vector(self.get(d, "position", path), 3, f"{path}.position"),
+            self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"),
+        )
 
     def rgba(self, v, path: str) -> tuple[float, float, float, float]:
         c = self.vector(v, 4, path)
@@ -619,7 +656,10 @@ def _load_shape(r: _Reader, root: Path, d: dict, path: str) -> Shape:
     kind = r.get(d, "kind", path)
     if kind not in SHAPE_KINDS:
         r.fail(f"{path}.kind", f"unknown shape kind {kind!r}; valid kinds are {list(SHAPE_KINDS)}")
-    pose = Pose(r.vector(r.get(d, "position", path), 3, f"{path}.position"), r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"))
+    pose = Pose(
+        r.vector(r.get(d, "position", path), 3, f"{path}.position"),
+        r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"),
+    )
     if kind == "mesh":
         rel = r.string(r.get(d, "file", path), f"{path}.file")
         f = (root / rel).resolve()
@@ -680,12 +720,19 @@ def load_scene(path: str | os.PathLike) -> Scene:
     elif kind == "pose":
         goal = Goal("pose", pose=r.pose(gd, "goal"))
     elif kind == "object":
-        goal = Goal("object", target=r.string(r.get(gd, "target", "goal"), "goal.target"), standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True))
+        goal = Goal(
+            "object",
+            target=r.string(r.get(gd, "target", "goal"), "goal.target"),
+            standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True),
+        )
     else:
         r.fail("goal.kind", f"unknown goal kind {kind!r}; valid kinds are {list(GOAL_KINDS)}")
 
     wd = r.get(doc, "workspace", "")
-    ws = Workspace(r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"), r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"))
+    ws = Workspace(
+        r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"),
+        r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"),
+    )
     if not all(a < b for a, b in zip(ws.lower, ws.upper)):
         r.fail("workspace", f"lower {list(ws.lower)} must be below upper {list(ws.upper)} on every axis")
 
@@ -713,7 +760,10 @@ def load_scene(path: str | os.PathLike) -> Scene:
         op = f"objects[{i}]"
         level = r.get(od, "risk_level", op)
         if level is not None and (isinstance(level, bool) or level not in RISK_LEVELS):
-            r.fail(f"{op}.risk_level", f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null")
+            r.fail(
+                f"{op}.risk_level",
+                f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null",
+            )
         rationale = r.get(od, "risk_rationale", op, True, None)
         if rationale is not None and not isinstance(rationale, str):
             r.fail(f"{op}.risk_rationale", "expected a string or null")

@@ -26,7 +26,7 @@ class Limits:
     jerk: np.ndarray
 
     @staticmethod
-    def panda(speed_factor: float = 0.5) -> "Limits":
+    def panda(speed_factor: float = 0.5) -> Limits:
         """The Panda's velocity, acceleration and jerk limits scaled by ``speed_factor`` (f, f^2, f^3)."""
         if not 0.0 < speed_factor <= 1.0:
             raise TrajectoryError(f"speed factor must lie in (0, 1], got {speed_factor}")
@@ -48,7 +48,9 @@ class EdgeTrajectory:
         for name, q in (("start", self.q_start), ("end", self.q_end)):
             if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
                 bad = np.nonzero((q < Q_MIN - 1e-9) | (q > Q_MAX + 1e-9))[0]
-                raise TrajectoryError(f"edge {name} configuration outside the joint limits at joints {(bad + 1).tolist()}: {q[bad].round(4).tolist()}")
+                raise TrajectoryError(
+                    f"edge {name} configuration outside the joint limits at joints {(bad + 1).tolist()}: {q[bad].round(4).tolist()}"
+                )
         self.delta = self.q_end - self.q_start
         span = np.abs(self.delta)
         if span.max() < 1e-12:
@@ -118,7 +120,9 @@ def time_edge(q_start, q_end, speed_factor: float = 0.5) -> EdgeTrajectory:
     return EdgeTrajectory(q_start, q_end, Limits.panda(speed_factor))
 
 
-def check_limits(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray | None, limits: Limits, tol: float = 1e-6) -> list[str]:
+def check_limits(
+    q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray | None, limits: Limits, tol: float = 1e-6
+) -> list[str]:
     """Violations of position/velocity/acceleration/jerk limits in sampled trajectories (empty list = within limits)."""
     out = []
     if np.any(q < Q_MIN - tol) or np.any(q > Q_MAX + tol):

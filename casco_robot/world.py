@@ -149,7 +149,17 @@ class World:
         return data.site_xpos[self.tcp_site].copy()
 
 
-def _add_shape_geom(spec, body, shape: Shape, name: str, rgba, friction: float, bits, resistance: tuple[float, float], mass: float | None = None):
+def _add_shape_geom(
+    spec,
+    body,
+    shape: Shape,
+    name: str,
+    rgba,
+    friction: float,
+    bits,
+    resistance: tuple[float, float],
+    mass: float | None = None,
+):
     import mujoco
 
     g = body.add_geom()
@@ -219,11 +229,23 @@ def build_spec(scene: Scene, options: PhysicsOptions | None = None):
         body.quat = list(obj.pose.quaternion)
         body.add_freejoint().name = f"obj:{obj.name}"
         rolling, torsional = resistance_of(obj.label)
-        resistance = (opt.torsional_friction if opt.torsional_friction is not None else torsional,
-                      opt.rolling_friction if opt.rolling_friction is not None else rolling)
+        resistance = (
+            opt.torsional_friction if opt.torsional_friction is not None else torsional,
+            opt.rolling_friction if opt.rolling_friction is not None else rolling,
+        )
         vols = np.array([s.volume() for s in obj.shapes])
         masses = obj.mass * vols / vols.sum()
         for k, shape in enumerate(obj.shapes):
-            g = _add_shape_geom(spec, body, shape, f"obj:{obj.name}:{k}", obj.rgba, obj.friction, OBJECT_BITS, resistance, mass=float(masses[k]))
+            g = _add_shape_geom(
+                spec,
+                body,
+                shape,
+                f"obj:{obj.name}:{k}",
+                obj.rgba,
+                obj.friction,
+                OBJECT_BITS,
+                resistance,
+                mass=float(masses[k]),
+            )
             g.condim = 6  # every contact of an object gets torsional and rolling friction (condim 3 ignores them)
     return spec

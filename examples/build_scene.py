@@ -39,11 +39,45 @@ def beside_target(angle, gap):
 
 objects = [
     # name, label, shapes (in the object's frame), pose, mass (kg), friction, risk level 0..4
-    MovableObject("mug", "mug", [Shape.cylinder(0.04, 0.05)], upright(*target, 0.05), mass=0.3, friction=0.6, risk_level=2),
-    MovableObject("wine_glass", "wine glass", [Shape.cylinder(0.035, 0.08)], upright(*beside_target(1.5, 0.1), 0.08), mass=0.15, friction=0.4, risk_level=3),
-    MovableObject("box", "cardboard box", [Shape.box((0.04, 0.035, 0.05))], upright(*beside_target(-0.9, 0.1), 0.05, 0.3), mass=0.15, friction=0.6, risk_level=0),
-    MovableObject("sponge", "sponge", [Shape.box((0.045, 0.03, 0.02))], upright(*beside_target(0.0, 0.16), 0.02), mass=0.02, friction=0.9, risk_level=0),
-    MovableObject("can", "soda can", [Shape.cylinder(0.033, 0.06)], upright(*beside_target(0.45, 0.19), 0.06), mass=0.35, friction=0.5, risk_level=2),
+    MovableObject(
+        "mug", "mug", [Shape.cylinder(0.04, 0.05)], upright(*target, 0.05), mass=0.3, friction=0.6, risk_level=2
+    ),
+    MovableObject(
+        "wine_glass",
+        "wine glass",
+        [Shape.cylinder(0.035, 0.08)],
+        upright(*beside_target(1.5, 0.1), 0.08),
+        mass=0.15,
+        friction=0.4,
+        risk_level=3,
+    ),
+    MovableObject(
+        "box",
+        "cardboard box",
+        [Shape.box((0.04, 0.035, 0.05))],
+        upright(*beside_target(-0.9, 0.1), 0.05, 0.3),
+        mass=0.15,
+        friction=0.6,
+        risk_level=0,
+    ),
+    MovableObject(
+        "sponge",
+        "sponge",
+        [Shape.box((0.045, 0.03, 0.02))],
+        upright(*beside_target(0.0, 0.16), 0.02),
+        mass=0.02,
+        friction=0.9,
+        risk_level=0,
+    ),
+    MovableObject(
+        "can",
+        "soda can",
+        [Shape.cylinder(0.033, 0.06)],
+        upright(*beside_target(0.45, 0.19), 0.06),
+        mass=0.35,
+        friction=0.5,
+        risk_level=2,
+    ),
 ]
 scene = Scene(
     name="built-in-code",
@@ -56,11 +90,17 @@ scene = Scene(
 risks = risks_vector(scene, RiskWeights(negligible=0.0, low=1.0, medium=3.0, high=10.0, critical=30.0))
 
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
-options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")
+options = PlannerOptions(
+    roadmap=roadmap,
+    search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0),
+    cache_dir=".casco-cache",
+)
 with Planner(scene, risks, options) as planner:
     result = planner.plan().search
 
 print(f"{scene.name}: {len(objects)} objects, risks {dict(zip(scene.object_names, risks.tolist()))}")
 print(f"status {result.status}, planned risk {result.cost:.1f}, path {result.path}")
 for k, (a, b) in enumerate(zip(result.direct, result.cascade)):
-    print(f"  edge {k}: direct {[scene.object_names[i] for i in bits(a)]}, cascade {[scene.object_names[i] for i in bits(b)]}")
+    print(
+        f"  edge {k}: direct {[scene.object_names[i] for i in bits(a)]}, cascade {[scene.object_names[i] for i in bits(b)]}"
+    )

@@ -26,7 +26,11 @@ args = parser.parse_args()
 scene = benchmark_instance("shelf", 1)  # a verified benchmark instance; levels come with its objects
 risks = risks_vector(scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
-options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")
+options = PlannerOptions(
+    roadmap=roadmap,
+    search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0),
+    cache_dir=".casco-cache",
+)
 
 # Reality: each object shifted on the table by a seeded planar offset (std 2 cm). Perturbation can
 # also scale masses and frictions per object or at random (mass_scale, random_friction_scale, ...).
@@ -37,7 +41,9 @@ with Planner(scene, risks, options) as planner:
     print(f"plan: {plan.search.status}, {len(plan.path) - 1} edges, planned risk {plan.search.cost:.1f}")
 
     def replan(vertex, observed, paid):
-        print(f"  replanning from vertex {vertex} with paid set {[scene.object_names[i] for i in range(len(risks)) if paid >> i & 1]}")
+        print(
+            f"  replanning from vertex {vertex} with paid set {[scene.object_names[i] for i in range(len(risks)) if paid >> i & 1]}"
+        )
         new = planner.replan(vertex, observed, paid)
         return to_execution_plan(new) if new.found else None
 
@@ -47,8 +53,12 @@ with Planner(scene, risks, options) as planner:
     report = executor.run(to_execution_plan(plan), replan)
 
 for e in report.edges:
-    print(f"edge {e.index} {e.edge}: {e.duration:.2f} s, worst object {scene.object_names[e.worst_object] if e.worst_object >= 0 else '-'} "
-          f"{e.position_error * 100:.1f} cm off the prediction")
+    print(
+        f"edge {e.index} {e.edge}: {e.duration:.2f} s, worst object {scene.object_names[e.worst_object] if e.worst_object >= 0 else '-'} "
+        f"{e.position_error * 100:.1f} cm off the prediction"
+    )
 for r in report.replans:
     print(f"replan after edge {r.after_edge}: {r.reason}; new plan with {r.new_plan_edges} edges")
-print(f"execution: {report.status}, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:.1f}")
+print(
+    f"execution: {report.status}, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:.1f}"
+)

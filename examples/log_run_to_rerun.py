@@ -33,7 +33,9 @@ camera = SimulatedCamera(seed=0)  # looks at the table from (1.3, 0, 0.9) m; noi
 frame = camera.render(true_scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
 options = PipelineOptions(
-    target=TargetSpec(point=true_scene.objects[0].pose.position, standoff=0.02),  # the perceived object nearest this point
+    target=TargetSpec(
+        point=true_scene.objects[0].pose.position, standoff=0.02
+    ),  # the perceived object nearest this point
     planner=PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0)),
     progress=False,
 )
@@ -88,7 +90,15 @@ if args.figure:
     for k, ((_, p), (_, o)) in enumerate(zip(predicted, observed)):  # one pair per executed edge
         p, o = np.asarray(p), np.asarray(o)
         ax[2].plot(np.stack([p[:, 1], o[:, 1]]), np.stack([p[:, 0], o[:, 0]]), color="0.7", lw=0.8)
-        ax[2].scatter(p[:, 1], p[:, 0], s=30, marker="o", facecolors="none", edgecolors="tab:blue", label="predicted" if k == 0 else None)
+        ax[2].scatter(
+            p[:, 1],
+            p[:, 0],
+            s=30,
+            marker="o",
+            facecolors="none",
+            edgecolors="tab:blue",
+            label="predicted" if k == 0 else None,
+        )
         ax[2].scatter(o[:, 1], o[:, 0], s=30, marker="x", color="tab:orange", label="observed" if k == 0 else None)
     path = np.asarray(series(args.out, "/planning/path", "LineStrips3D:strips", "search")[-1][1][0])
     ax[2].plot(path[:, 1], path[:, 0], color="tab:pink", label="planning/path (TCP)")

@@ -33,13 +33,21 @@ print(format_risk_table(scene))
 
 # The paper's setting is 1200 nodes and 15 routes; smoke size keeps the example under a few seconds.
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
-options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")
+options = PlannerOptions(
+    roadmap=roadmap,
+    search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0),
+    cache_dir=".casco-cache",
+)
 
 with Planner(scene, risks, options) as planner:  # goal by IK, roadmap (cached), MuJoCo transition model
     result = planner.plan().search
 
 names = scene.object_names
-print(f"\nstatus {result.status}, planned risk {result.cost:.1f} (each displaced object paid once), {result.stats.rollouts} rollouts")
+print(
+    f"\nstatus {result.status}, planned risk {result.cost:.1f} (each displaced object paid once), {result.stats.rollouts} rollouts"
+)
 for k, (direct, cascade) in enumerate(zip(result.direct, result.cascade)):
     u, v = result.path[k], result.path[k + 1]
-    print(f"edge {k}: {u:>4} -> {v:<4} direct {[names[i] for i in bits(direct)]}  cascade {[names[i] for i in bits(cascade)]}")
+    print(
+        f"edge {k}: {u:>4} -> {v:<4} direct {[names[i] for i in bits(direct)]}  cascade {[names[i] for i in bits(cascade)]}"
+    )

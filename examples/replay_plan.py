@@ -23,17 +23,27 @@ args = parser.parse_args()
 scene = benchmark_instance("shelf", 1)  # a verified benchmark instance; levels come with its objects
 risks = risks_vector(scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
-options = PlannerOptions(roadmap=roadmap, search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0), cache_dir=".casco-cache")
+options = PlannerOptions(
+    roadmap=roadmap,
+    search=planner_search_options(time_budget_s=20.0 if args.smoke else 300.0),
+    cache_dir=".casco-cache",
+)
 names = scene.object_names
 
 with Planner(scene, risks, options) as planner:
     for method in ("casco_fast", "shortest_soft"):
         plan = run_method(planner, method)  # same roadmap, start arrangement and risks for every method
         replay = replay_path(scene, planner.roadmap.configs, plan.path, risks, goals=list(planner.roadmap.goals))
-        print(f"{method}: {plan.status}, {len(plan.path) - 1} edges, planned cost {plan.planned_cost:.1f}, {plan.rollouts} rollouts")
-        print(f"  replay: success {replay.success} ({replay.failure or 'no failure'}), realized risk {replay.realized_risk:.1f}, "
-              f"objects moved {replay.displacement_m:.3f} m in total")
-        print(f"  direct {[names[i] for i in bits(replay.direct)]}, cascade only {[names[i] for i in bits(replay.cascade)]}")
+        print(
+            f"{method}: {plan.status}, {len(plan.path) - 1} edges, planned cost {plan.planned_cost:.1f}, {plan.rollouts} rollouts"
+        )
+        print(
+            f"  replay: success {replay.success} ({replay.failure or 'no failure'}), realized risk {replay.realized_risk:.1f}, "
+            f"objects moved {replay.displacement_m:.3f} m in total"
+        )
+        print(
+            f"  direct {[names[i] for i in bits(replay.direct)]}, cascade only {[names[i] for i in bits(replay.cascade)]}"
+        )
         if plan.search is not None:
             predicted = 0
             for a, b in zip(plan.search.direct, plan.search.cascade):

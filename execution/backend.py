@@ -73,7 +73,9 @@ def validate_trajectory(trajectory: EdgeTrajectory, q_current: np.ndarray, check
         raise TrajectoryError(f"trajectory does not start at rest (|qd| up to {np.abs(qd[0]).max():.3g} rad/s)")
     violations = check_limits(q, qd, qdd, qddd, limits, tol=c.limit_tolerance)
     if violations:
-        raise TrajectoryError(f"trajectory of {duration:.3f} s sampled at {c.rate_hz:g} Hz violates the Panda limits: {'; '.join(violations)}")
+        raise TrajectoryError(
+            f"trajectory of {duration:.3f} s sampled at {c.rate_hz:g} Hz violates the Panda limits: {'; '.join(violations)}"
+        )
     return t, q, qd, qdd, qddd
 
 

@@ -24,16 +24,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
-from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 
 
 class ExecutionError(CascoError):
     """Execution stopped early (backend fault, bad plan). ``report`` holds what was done up to then."""
 
-    def __init__(self, message: str, report: "ExecutionReport"):
+    def __init__(self, message: str, report: ExecutionReport):
         super().__init__(message)
         self.report = report
 
@@ -109,7 +109,15 @@ class ExecutorOptions:
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field (also when filled from a config file)."""
-        for name in ("speed_factor", "discrepancy_position", "discrepancy_rotation", "displacement_position", "displacement_rotation", "log_rate_hz", "start_tolerance"):
+        for name in (
+            "speed_factor",
+            "discrepancy_position",
+            "discrepancy_rotation",
+            "displacement_position",
+            "displacement_rotation",
+            "log_rate_hz",
+            "start_tolerance",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
                 raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
@@ -194,13 +202,25 @@ class Executor:
     as its prior); None: ``backend.observe_arrangement()``.
     """
 
-    def __init__(self, backend: RobotBackend, risks: Sequence[float], object_names: Sequence[str] | None = None, options: ExecutorOptions | None = None, rerun=None, robot=None, base_T: np.ndarray | None = None, observer: Callable | None = None):
+    def __init__(
+        self,
+        backend: RobotBackend,
+        risks: Sequence[float],
+        object_names: Sequence[str] | None = None,
+        options: ExecutorOptions | None = None,
+        rerun=None,
+        robot=None,
+        base_T: np.ndarray | None = None,
+        observer: Callable | None = None,
+    ):
         self.backend = backend
         self.observer = observer
         self.risks = np.asarray(risks, dtype=float)
         if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
             raise ConfigError(f"risks must be a vector of finite values >= 0, got {risks}")
-        self.object_names = list(object_names) if object_names is not None else [f"object {i}" for i in range(len(self.risks))]
+        self.object_names = (
+            list(object_names) if object_names is not None else [f"object {i}" for i in range(len(self.risks))]
+        )
         if len(self.object_names) != len(self.risks):
             raise ConfigError(f"{len(self.object_names)} object names for {len(self.risks)} risks")
         self.options = options or ExecutorOptions()
@@ -226,11 +246,16 @@ class Executor:
             x0 = self.observer(None, 0.0) if self.observer is not None else b.observe_arrangement()
         if x0 is not None and len(x0) != len(self.risks):
             raise ConfigError(f"start arrangement has {len(x0)} objects but {len(self.risks)} risks were given")
-        report = ExecutionReport(status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0)
+        report = ExecutionReport(
+            status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0
+        )
         q_now = b.read_joints()
         off = np.abs(q_now - plan.vertex_configs[plan.vertices[0]]).max()
         if off > o.start_tolerance:
-            raise ExecutionError(f"robot is {off:.4f} rad from the plan's first vertex {plan.vertices[0]} (tolerance {o.start_tolerance} rad)", report)
+            raise ExecutionError(
+                f"robot is {off:.4f} rad from the plan's first vertex {plan.vertices[0]} (tolerance {o.start_tolerance} rad)",
+                report,
+            )
         clock = 0.0
         k = 0
         while k < plan.num_edges:
@@ -247,7 +272,10 @@ class Executor:
             try:
                 b.follow(trajectory)
             except (BackendError, CascoError) as e:
-                report.status, report.error = "fault", f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}"
+                report.status, report.error = (
+                    "fault",
+                    f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}",
+                )
                 self._safe_stop()
                 self._event(clock, report.error, "ERROR")
                 self._finish(report, clock)
@@ -258,7 +286,17 @@ class Executor:
             report.final_vertex = v
             report.predicted_paid |= plan.direct[k] | plan.cascade[k]
             observed = self.observer(plan.predicted[k], clock) if self.observer is not None else b.observe_arrangement()
-            rec = EdgeRecord(len(report.edges), (u, v), clock - trajectory.duration, trajectory.duration, wall, math.nan, math.nan, -1, plan.direct[k] | plan.cascade[k])
+            rec = EdgeRecord(
+                len(report.edges),
+                (u, v),
+                clock - trajectory.duration,
+                trajectory.duration,
+                wall,
+                math.nan,
+                math.nan,
+                -1,
+                plan.direct[k] | plan.cascade[k],
+            )
             report.edges.append(rec)
             if observed is None:  # blind backend: follow the plan open loop
                 self._event(clock, f"edge {u}->{v}: no observation, continuing open loop", "WARN")
@@ -267,14 +305,21 @@ class Executor:
             report.final_arrangement = observed
             report.observed_edges += 1
             if x0 is not None:
-                report.displaced |= mask_where(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))
+                report.displaced |= mask_where(
+                    observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation)
+                )
             predicted = plan.predicted[k]
             if len(observed) != len(predicted):
-                report.status, report.error = "fault", f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}"
+                report.status, report.error = (
+                    "fault",
+                    f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}",
+                )
                 self._finish(report, clock)
                 raise ExecutionError(report.error, report)
             dp, dr = observed.deviation(predicted)
-            worst = int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
+            worst = (
+                int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
+            )
             rec.position_error = float(dp.max(initial=0.0))
             rec.rotation_error = float(dr.max(initial=0.0))
             rec.worst_object = worst
@@ -285,7 +330,11 @@ class Executor:
                 k += 1
                 continue
             if k == plan.num_edges - 1:  # at the goal nothing is left to replan; the edge record keeps the error
-                self._event(clock, f"discrepancy at the goal: {self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction", "WARN")
+                self._event(
+                    clock,
+                    f"discrepancy at the goal: {self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction",
+                    "WARN",
+                )
                 k += 1
                 continue
             # Discrepancy above delta: replan from here, with what is already displaced as paid.
@@ -298,15 +347,30 @@ class Executor:
             paid = report.displaced | report.predicted_paid
             wall0 = time.perf_counter()
             new_plan = replan(v, observed, paid)
-            rp = ReplanRecord(rec.index, v, worst, self.object_names[worst], float(dp[worst]), float(dr[worst]), paid, None if new_plan is None else new_plan.num_edges, time.perf_counter() - wall0)
+            rp = ReplanRecord(
+                rec.index,
+                v,
+                worst,
+                self.object_names[worst],
+                float(dp[worst]),
+                float(dr[worst]),
+                paid,
+                None if new_plan is None else new_plan.num_edges,
+                time.perf_counter() - wall0,
+            )
             report.replans.append(rp)
-            self._event(clock, f"replanning at vertex {v}: {rp.reason}; paid {names_of(paid, self.object_names)}", "WARN")
+            self._event(
+                clock, f"replanning at vertex {v}: {rp.reason}; paid {names_of(paid, self.object_names)}", "WARN"
+            )
             if new_plan is None:
                 report.status, report.error = "no_plan", f"replanner found no plan from vertex {v} after: {rp.reason}"
                 self._finish(report, clock)
                 return report
             if new_plan.vertices[0] != v:
-                report.status, report.error = "fault", f"replanner returned a plan starting at vertex {new_plan.vertices[0]}, not at the current vertex {v}"
+                report.status, report.error = (
+                    "fault",
+                    f"replanner returned a plan starting at vertex {new_plan.vertices[0]}, not at the current vertex {v}",
+                )
                 self._finish(report, clock)
                 raise ExecutionError(report.error, report)
             plan, k = new_plan, 0
@@ -320,7 +384,10 @@ class Executor:
         report.execution_time = clock
         report.displaced_names = names_of(report.displaced, self.object_names)
         report.realized_risk = self.risk_of(report.displaced)
-        self._event(clock, f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}")
+        self._event(
+            clock,
+            f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}",
+        )
 
     def _safe_stop(self) -> None:
         try:

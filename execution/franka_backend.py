@@ -88,7 +88,13 @@ class FrankaBackend:
     ``commands_sent`` (control-loop writes in total), ``faulted`` (message or None).
     """
 
-    def __init__(self, address: str, options: FrankaOptions | None = None, observer: Callable[[], Arrangement | None] | None = None, module=None):
+    def __init__(
+        self,
+        address: str,
+        options: FrankaOptions | None = None,
+        observer: Callable[[], Arrangement | None] | None = None,
+        module=None,
+    ):
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address
         self.options = options or FrankaOptions()
@@ -97,12 +103,20 @@ class FrankaBackend:
         if o.realtime not in ("enforce", "ignore"):
             raise BackendError(f"FrankaOptions.realtime must be 'enforce' or 'ignore', got {o.realtime!r}")
         if o.controller not in ("joint_impedance", "cartesian_impedance"):
-            raise BackendError(f"FrankaOptions.controller must be 'joint_impedance' or 'cartesian_impedance', got {o.controller!r}")
+            raise BackendError(
+                f"FrankaOptions.controller must be 'joint_impedance' or 'cartesian_impedance', got {o.controller!r}"
+            )
         rt = fr.RealtimeConfig.kEnforce if o.realtime == "enforce" else fr.RealtimeConfig.kIgnore
-        self._mode = fr.ControllerMode.JointImpedance if o.controller == "joint_impedance" else fr.ControllerMode.CartesianImpedance
+        self._mode = (
+            fr.ControllerMode.JointImpedance
+            if o.controller == "joint_impedance"
+            else fr.ControllerMode.CartesianImpedance
+        )
         try:
             self.robot = fr.Robot(address, rt)
-        except Exception as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
+        except (
+            Exception
+        ) as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
             raise FrankaUnavailable(f"no Franka robot reachable at address {address!r}: {type(e).__name__}: {e}") from e
         thresholds = o.collision_thresholds
         if thresholds is None and o.force_limit is not None:
@@ -136,7 +150,9 @@ class FrankaBackend:
         try:
             self.robot.automatic_error_recovery()
         except Exception as e:
-            raise BackendError(f"error recovery failed on the Franka at {self.address!r}: {type(e).__name__}: {e}") from e
+            raise BackendError(
+                f"error recovery failed on the Franka at {self.address!r}: {type(e).__name__}: {e}"
+            ) from e
         self.faulted = None
 
     # ------------------------------------------------------------------ motion
@@ -153,14 +169,18 @@ class FrankaBackend:
         derivs = [np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd)]
         bad = check_limits(cmd, *derivs, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
         if bad:
-            raise TrajectoryError(f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}")
+            raise TrajectoryError(
+                f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"
+            )
         return cmd
 
     def follow(self, trajectory: EdgeTrajectory) -> None:
         """Stream ``trajectory`` in libfranka's 1 kHz loop. TrajectoryError: nothing moved. BackendError: the arm stopped on a fault."""
         self.follow_calls += 1
         if self.faulted is not None:
-            raise BackendError(f"Franka at {self.address!r} is in fault state ({self.faulted}); call reset() after checking the robot")
+            raise BackendError(
+                f"Franka at {self.address!r} is in fault state ({self.faulted}); call reset() after checking the robot"
+            )
         q_measured = self.read_joints()
         cmd = self.command_stream(trajectory, q_measured)
         rate = (self.options.check or TrajectoryCheck()).rate_hz
@@ -177,7 +197,11 @@ class FrankaBackend:
                 k = min(int(round(elapsed * rate)), last)
                 q_k = cmd[k]
                 # Last line of defence: a command the pre-check did not see (index arithmetic gone wrong) is never written.
-                if np.any(q_k < Q_MIN) or np.any(q_k > Q_MAX) or np.any(np.abs(q_k - cmd[k_prev]) > v_step * max(k - k_prev, 1)):
+                if (
+                    np.any(q_k < Q_MIN)
+                    or np.any(q_k > Q_MAX)
+                    or np.any(np.abs(q_k - cmd[k_prev]) > v_step * max(k - k_prev, 1))
+                ):
                     raise TrajectoryError(f"command {k} failed the per-cycle limit check")
                 command = fr.JointPositions(q_k.tolist())
                 if k == last:
@@ -195,7 +219,9 @@ class FrankaBackend:
                 self.faulted += f" (stop() also failed: {stop_error})"
             if not isinstance(e, Exception):
                 raise
-            raise BackendError(f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}") from e
+            raise BackendError(
+                f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}"
+            ) from e
         q_end = self.read_joints()
         err = np.abs(q_end - trajectory.q_end)
         if err.max() > self.options.final_tolerance:

@@ -53,7 +53,9 @@ def perturb_scene(scene: Scene, perturbation: Perturbation) -> Scene:
     for what, table in (("mass_scale", p.mass_scale), ("friction_scale", p.friction_scale)):
         for name, s in table.items():
             if name not in names:
-                raise ConfigError(f"perturbation {what} names unknown object {name!r}; objects are {list(scene.object_names)}")
+                raise ConfigError(
+                    f"perturbation {what} names unknown object {name!r}; objects are {list(scene.object_names)}"
+                )
             if not s > 0.0:
                 raise ConfigError(f"perturbation {what}[{name!r}] must be > 0, got {s}")
     for what, rng_ in (("random_mass_scale", p.random_mass_scale), ("random_friction_scale", p.random_friction_scale)):
@@ -119,7 +121,13 @@ class SimulatedBackend:
     ``faulted`` (the fault message or None), ``motion_time`` (s of trajectory executed).
     """
 
-    def __init__(self, scene: Scene, options: SimOptions | None = None, perturbation: Perturbation | None = None, observer: Observer | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        options: SimOptions | None = None,
+        perturbation: Perturbation | None = None,
+        observer: Observer | None = None,
+    ):
         import mujoco
 
         self._mujoco = mujoco
@@ -130,7 +138,11 @@ class SimulatedBackend:
         self.scene = scene if perturbation is None else perturb_scene(scene, perturbation)
         self.world = World(self.scene, self.options.physics)
         if perturbation is not None:
-            rescaled = set(perturbation.friction_scale) if perturbation.random_friction_scale is None else set(scene.object_names)
+            rescaled = (
+                set(perturbation.friction_scale)
+                if perturbation.random_friction_scale is None
+                else set(scene.object_names)
+            )
             self._own_contact_friction(rescaled)
         self.observer = observer
         self.data = mujoco.MjData(self.world.model)
@@ -187,7 +199,9 @@ class SimulatedBackend:
         """
         self.follow_calls += 1
         if self.faulted is not None:
-            raise BackendError(f"simulated robot is in fault state ({self.faulted}); call reset() before commanding motion")
+            raise BackendError(
+                f"simulated robot is in fault state ({self.faulted}); call reset() before commanding motion"
+            )
         validate_trajectory(trajectory, self.read_joints(), self.options.check)
         index = self.executed
         self.executed += 1
@@ -207,7 +221,9 @@ class SimulatedBackend:
             mujoco.mj_step(m, d)
             err = np.abs(d.qpos[w.arm_qpos_adr] - q_cmd[k]).max()
             if err > limit:
-                self._fault(f"tracking error {err:.3f} rad exceeds {limit} rad {(k + 1) * dt:.3f} s into trajectory #{index}")
+                self._fault(
+                    f"tracking error {err:.3f} rad exceeds {limit} rad {(k + 1) * dt:.3f} s into trajectory #{index}"
+                )
             if self.options.realtime and k % 10 == 9:
                 self._pace(wall0, sim0)
         self.motion_time += trajectory.duration

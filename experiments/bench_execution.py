@@ -62,7 +62,9 @@ def main(argv: list[str] | None = None) -> dict:
         "realtime_factor": sim_s / wall_s,
     }
     print(f"validate one edge at 1 kHz: median {results['validate_ms_median']:.2f} ms over {args.edges} edges")
-    print(f"simulated backend ({args.objects} objects): {sim_s:.2f} s simulated ({traj_s:.2f} s of trajectories) in {wall_s:.2f} s wall = {results['realtime_factor']:.1f}x real time")
+    print(
+        f"simulated backend ({args.objects} objects): {sim_s:.2f} s simulated ({traj_s:.2f} s of trajectories) in {wall_s:.2f} s wall = {results['realtime_factor']:.1f}x real time"
+    )
 
     if args.realtime_edges > 0:
         rt = SimulatedBackend(scene, SimOptions(realtime=True))

@@ -27,14 +27,19 @@ def _bracket(name: str, x: float, y: float, yaw: float):
     return MovableObject(
         name,
         "bracket",
-        [Shape.box((0.07, 0.012, 0.03), Pose.of((0.0, -0.058, 0.0))), Shape.box((0.012, 0.058, 0.03), Pose.of((0.058, 0.012, 0.0)))],
+        [
+            Shape.box((0.07, 0.012, 0.03), Pose.of((0.0, -0.058, 0.0))),
+            Shape.box((0.012, 0.058, 0.03), Pose.of((0.058, 0.012, 0.0))),
+        ],
         Pose.of((x, y, 0.03), yaw_quat(yaw)),
         0.3,
     )
 
 
 def _ms(ts: list[float]) -> str:
-    return f"median {1e3 * statistics.median(ts):7.1f} ms  (min {1e3 * min(ts):.1f}, max {1e3 * max(ts):.1f}, n={len(ts)})"
+    return (
+        f"median {1e3 * statistics.median(ts):7.1f} ms  (min {1e3 * min(ts):.1f}, max {1e3 * max(ts):.1f}, n={len(ts)})"
+    )
 
 
 class _Clock:
@@ -53,7 +58,9 @@ def _hulls():
     from perception.reconstruction import ReconstructionOptions
     from perception.scene_builder import SceneBuildOptions
 
-    return SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    return SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+    )
 
 
 HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels of 4 mm, not perceivable from this view
@@ -97,7 +104,10 @@ def packed(n_scenes: int) -> None:
 
     cam = SimulatedCamera(seed=0)
     opts = _hulls()
-    for name, make in (("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance), ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005))):
+    for name, make in (
+        ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
+        ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005)),
+    ):
         found = total = exact = hidden = found_visible = 0
         errs, walls, cpus, notes = [], [], [], []
         for seed in range(n_scenes):
@@ -112,8 +122,18 @@ def packed(n_scenes: int) -> None:
             k, e, why = one_to_one(r, truth, f)
             hid = {truth.objects[i].name for i in np.flatnonzero(vis < HIDDEN_PIXELS)}
             hidden += len(hid)
-            found_visible += k - sum(1 for o in hid if not any(w.startswith(o + " ") and " found," not in w for w in why))
-            why = [w + (" (hidden: " + str(int(vis[truth.object_index(w.split()[0])])) + " px visible)" if w.split()[0] in hid else "") for w in why]
+            found_visible += k - sum(
+                1 for o in hid if not any(w.startswith(o + " ") and " found," not in w for w in why)
+            )
+            why = [
+                w
+                + (
+                    " (hidden: " + str(int(vis[truth.object_index(w.split()[0])])) + " px visible)"
+                    if w.split()[0] in hid
+                    else ""
+                )
+                for w in why
+            ]
             found += k
             total += len(truth.objects)
             exact += k == len(truth.objects) and len(r.scene.objects) == len(truth.objects)
@@ -121,9 +141,15 @@ def packed(n_scenes: int) -> None:
             notes += [f"seed {seed}: {w}" for w in why]
         e = np.array(errs)
         print(f"packed clutter, {name}, {n_scenes} scenes, one view, noise on:")
-        print(f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); of those visible (>= {HIDDEN_PIXELS} px): {found_visible}/{total - hidden} ({100 * found_visible / max(total - hidden, 1):.1f} %); scenes exact {exact}/{n_scenes}")
-        print(f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm")
-        print(f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms")
+        print(
+            f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); of those visible (>= {HIDDEN_PIXELS} px): {found_visible}/{total - hidden} ({100 * found_visible / max(total - hidden, 1):.1f} %); scenes exact {exact}/{n_scenes}"
+        )
+        print(
+            f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
+        )
+        print(
+            f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms"
+        )
         if notes:
             print("  not one-to-one, or off by more than 10 mm: " + "; ".join(notes))
 
@@ -150,7 +176,9 @@ def dropout(n_scenes: int = 5) -> None:
                 continue
             shares.append(valid_depth_share(f, r.segmentation.supports)[0])
             found += one_to_one(r, truth, f)[0]
-        print(f"  dropout {p:5.3f}: valid depth over the table {np.mean(shares) if shares else float('nan'):6.1%}; objects found one-to-one {found}/{total}")
+        print(
+            f"  dropout {p:5.3f}: valid depth over the table {np.mean(shares) if shares else float('nan'):6.1%}; objects found one-to-one {found}/{total}"
+        )
 
 
 def _push_waypoints(x: float, y: float) -> list[tuple[float, float, float]]:
@@ -207,7 +235,9 @@ def tracking(push_edges: int) -> None:
         sim = SimulatedBackend(truth)
         truth_of = tracking_observer(perceived, truth)  # grading only
         tracker = ObjectTracker(perceived, built.segmentation.supports)
-        model = MujocoTransitionModel(perceived, np.array(qs), RolloutOptions(speed_factor=0.5), start_arrangement=perceived.arrangement())
+        model = MujocoTransitionModel(
+            perceived, np.array(qs), RolloutOptions(speed_factor=0.5), start_arrangement=perceived.arrangement()
+        )
         capture = simulated_capture(cam, sim)
         scenes += 1
         try:
@@ -247,28 +277,52 @@ def tracking(push_edges: int) -> None:
                     pos_err.append(float(dp[i]))
                     with_pred.append(pred.ok)
                     if dp[i] > 0.02:
-                        prior_off = float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i])) if pred.ok else float("nan")
-                        worst.append(f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)")
+                        prior_off = (
+                            float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i]))
+                            if pred.ok
+                            else float("nan")
+                        )
+                        worst.append(
+                            f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)"
+                        )
                     if len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder":
-                        a = quat_to_matrix(obs.arrangement.quaternions[i])[:, 2] @ quat_to_matrix(gt.quaternions[i])[:, 2]
+                        a = (
+                            quat_to_matrix(obs.arrangement.quaternions[i])[:, 2]
+                            @ quat_to_matrix(gt.quaternions[i])[:, 2]
+                        )
                         rot_err.append(float(np.arccos(np.clip(a, -1.0, 1.0))))
                     else:
                         rot_err.append(float(quat_angle(obs.arrangement.quaternions[i], gt.quaternions[i])))
         except CascoError as e:
             print(f"  scene {seed - 1}: stopped ({e})")
     pe, re = np.array(pos_err), np.degrees(np.array(rot_err))
-    print(f"tracking: {scenes} tabletop instances, {edges} executed edges, {pushes} of them pushed an object (> 1 cm); errors of every object still upright and visible after those:")
-    print(f"  position error: median {1e3 * np.median(pe):.2f} mm, p95 {1e3 * np.percentile(pe, 95):.2f} mm, max {1e3 * pe.max():.2f} mm (n={len(pe)})")
-    print(f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg")
+    print(
+        f"tracking: {scenes} tabletop instances, {edges} executed edges, {pushes} of them pushed an object (> 1 cm); errors of every object still upright and visible after those:"
+    )
+    print(
+        f"  position error: median {1e3 * np.median(pe):.2f} mm, p95 {1e3 * np.percentile(pe, 95):.2f} mm, max {1e3 * pe.max():.2f} mm (n={len(pe)})"
+    )
+    print(
+        f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg"
+    )
     wp = np.array(with_pred)
     if wp.any():
-        print(f"  where the planner's prediction existed (as in execution, n={int(wp.sum())}): position median {1e3 * np.median(pe[wp]):.2f} mm, max {1e3 * pe[wp].max():.2f} mm; rotation median {np.median(re[wp]):.2f} deg, max {re[wp].max():.2f} deg")
+        print(
+            f"  where the planner's prediction existed (as in execution, n={int(wp.sum())}): position median {1e3 * np.median(pe[wp]):.2f} mm, max {1e3 * pe[wp].max():.2f} mm; rotation median {np.median(re[wp]):.2f} deg, max {re[wp].max():.2f} deg"
+        )
     if (~wp).any():
-        print(f"  where its rollout failed (prior: the last tracked pose, n={int((~wp).sum())}): position median {1e3 * np.median(pe[~wp]):.2f} mm, max {1e3 * pe[~wp].max():.2f} mm")
-    print(f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}")
+        print(
+            f"  where its rollout failed (prior: the last tracked pose, n={int((~wp).sum())}): position median {1e3 * np.median(pe[~wp]):.2f} mm, max {1e3 * pe[~wp].max():.2f} mm"
+        )
+    print(
+        f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}"
+    )
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))
-    print("  truth after a push -> tracker status: " + ", ".join(f"{a} -> {b}: {n}" for (a, b), n in sorted(confusion.items())))
+    print(
+        "  truth after a push -> tracker status: "
+        + ", ".join(f"{a} -> {b}: {n}" for (a, b), n in sorted(confusion.items()))
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -303,9 +357,13 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"camera {K.width}x{K.height}, eye {cam.T_base_camera[:3, 3].round(3).tolist()}, noise on; {os.cpu_count()} CPUs, load average {load:.1f}")
+    print(
+        f"camera {K.width}x{K.height}, eye {cam.T_base_camera[:3, 3].round(3).tolist()}, noise on; {os.cpu_count()} CPUs, load average {load:.1f}"
+    )
     scene = tabletop(0, a.objects, gap=0.03)
-    hulls = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    hulls = SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+    )
 
     t = time.perf_counter()
     frame = cam.render(scene)
@@ -331,16 +389,24 @@ def main(argv: list[str] | None = None) -> int:
         builds.append(c.wall)
         builds_cpu.append(c.cpu)
     print(f"segmentation (640x480 frame): wall {_ms(segs)}; cpu median {1e3 * statistics.median(segs_cpu):.1f} ms")
-    print(f"scene build, {len(r.scene.objects)} objects, hulls/primitives: cold (first call in process) {1e3 * cold:.1f} ms; warm wall {_ms(builds)}; cpu median {1e3 * statistics.median(builds_cpu):.1f} ms")
+    print(
+        f"scene build, {len(r.scene.objects)} objects, hulls/primitives: cold (first call in process) {1e3 * cold:.1f} ms; warm wall {_ms(builds)}; cpu median {1e3 * statistics.median(builds_cpu):.1f} ms"
+    )
 
     # non-convex objects: CoACD in a subprocess, cold cache vs warm cache
     # 7 tabletop objects beyond x = 0.53 and 3 L-shaped brackets in a row in front of the robot
     mixed_objects = [o for o in tabletop(3, 12, gap=0.03).objects if o.pose.p[0] > 0.53][:7]
-    mixed_objects += [_bracket("bracket_a", 0.40, -0.19, 0.3), _bracket("bracket_b", 0.40, 0.19, -0.8), _bracket("bracket_c", 0.40, 0.0, 2.0)]
+    mixed_objects += [
+        _bracket("bracket_a", 0.40, -0.19, 0.3),
+        _bracket("bracket_b", 0.40, 0.19, -0.8),
+        _bracket("bracket_c", 0.40, 0.0, 2.0),
+    ]
     mixed = Scene("mixed", scene.statics, mixed_objects, scene.q_start, scene.goal)
     mframe = cam.render(mixed)
     with tempfile.TemporaryDirectory() as d:
-        opts = SceneBuildOptions(progress=True, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(cache_dir=Path(d))))
+        opts = SceneBuildOptions(
+            progress=True, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(cache_dir=Path(d)))
+        )
         t = time.perf_counter()
         rc = build_scene(mframe, opts)
         cold_c = time.perf_counter() - t
@@ -352,7 +418,9 @@ def main(argv: list[str] | None = None) -> int:
             warm_c.append(c.wall)
             warm_cpu.append(c.cpu)
     kinds = [o.kind for o in rc.objects]
-    print(f"scene build, {len(rc.scene.objects)} objects ({kinds.count('decomposed')} decomposed by CoACD): cold cache {1e3 * cold_c:.1f} ms; warm cache wall {_ms(warm_c)}; cpu median {1e3 * statistics.median(warm_cpu):.1f} ms")
+    print(
+        f"scene build, {len(rc.scene.objects)} objects ({kinds.count('decomposed')} decomposed by CoACD): cold cache {1e3 * cold_c:.1f} ms; warm cache wall {_ms(warm_c)}; cpu median {1e3 * statistics.median(warm_cpu):.1f} ms"
+    )
     assert [o.kind for o in rw.objects] == kinds
 
     errs, vols, heights, exact, per_scene = [], [], [], 0, []
@@ -370,9 +438,13 @@ def main(argv: list[str] | None = None) -> int:
     errs, vols = np.array(errs), np.array(vols)
     print(f"accuracy over {a.scenes} tabletop scenes x {a.objects} objects (gap 3 cm, one view, noise on):")
     print(f"  object count exact: {exact}/{a.scenes}")
-    print(f"  centroid error (completed body center vs true center): median {1e3 * np.median(errs):.2f} mm, p95 {1e3 * np.percentile(errs, 95):.2f} mm, max {1e3 * errs.max():.2f} mm")
+    print(
+        f"  centroid error (completed body center vs true center): median {1e3 * np.median(errs):.2f} mm, p95 {1e3 * np.percentile(errs, 95):.2f} mm, max {1e3 * errs.max():.2f} mm"
+    )
     print(f"  support plane height error: max {1e3 * max(heights):.2f} mm")
-    print(f"  volume ratio (reconstructed / true): min {vols.min():.3f}, median {np.median(vols):.3f}, max {vols.max():.3f}")
+    print(
+        f"  volume ratio (reconstructed / true): min {vols.min():.3f}, median {np.median(vols):.3f}, max {vols.max():.3f}"
+    )
     print(f"  render + build per scene: {_ms(per_scene)}")
     if a.only is None:
         packed(a.scenes)

@@ -78,8 +78,14 @@ def run_vlm(objects: list[MovableObject], table: LabelTable, config: VLMConfig) 
         tl = int(table.category(o.label).level)
         pairs.append((tl, int(a.level)))
         rows.append({"label": o.label, "table": tl, "model": int(a.level), "rationale": a.rationale})
-    return {**agreement(pairs), "times": times, "requests": est.requests, "failures": failures, "rows": rows,
-            "response_format": est.client.response_format}
+    return {
+        **agreement(pairs),
+        "times": times,
+        "requests": est.requests,
+        "failures": failures,
+        "rows": rows,
+        "response_format": est.client.response_format,
+    }
 
 
 def run_chain(objects: list[MovableObject], table: LabelTable, config: VLMConfig) -> dict:
@@ -94,7 +100,13 @@ def run_chain(objects: list[MovableObject], table: LabelTable, config: VLMConfig
     wall = time.perf_counter() - t0
     pairs = [(int(table.category(o.label).level), int(a.level)) for o, a in zip(objects, rep.assessments)]
     sources = {s: sum(a.source == s for a in rep.assessments) for s in ("vlm", "table", "default")}
-    return {**agreement(pairs), "wall_s": wall, "per_object_s": wall / len(objects), "requests": vlm.requests, "sources": sources}
+    return {
+        **agreement(pairs),
+        "wall_s": wall,
+        "per_object_s": wall / len(objects),
+        "requests": vlm.requests,
+        "sources": sources,
+    }
 
 
 def print_result(title: str, r: dict) -> None:
@@ -102,15 +114,21 @@ def print_result(title: str, r: dict) -> None:
     if r.get("error"):
         print(f"  failed: {r['error']}")
         return
-    print(f"  objects {r['n']}, exact agreement {r['exact']:.1%}, within one level {r['within_one']:.1%}, mean (model - table) {r['mean_signed_diff']:+.2f}")
+    print(
+        f"  objects {r['n']}, exact agreement {r['exact']:.1%}, within one level {r['within_one']:.1%}, mean (model - table) {r['mean_signed_diff']:+.2f}"
+    )
     if "times" in r:
         t = r["times"]
-        print(f"  time per object: mean {statistics.fmean(t):.2f} s, median {statistics.median(t):.2f} s, max {max(t):.2f} s; "
-              f"{r['requests']} requests, {len(r['failures'])} failures, response format {r['response_format']}")
+        print(
+            f"  time per object: mean {statistics.fmean(t):.2f} s, median {statistics.median(t):.2f} s, max {max(t):.2f} s; "
+            f"{r['requests']} requests, {len(r['failures'])} failures, response format {r['response_format']}"
+        )
         for f in r["failures"]:
             print(f"    {f}")
     else:
-        print(f"  wall {r['wall_s']:.1f} s, {r['per_object_s']:.2f} s/object, {r['requests']} requests, sources {r['sources']}")
+        print(
+            f"  wall {r['wall_s']:.1f} s, {r['per_object_s']:.2f} s/object, {r['requests']} requests, sources {r['sources']}"
+        )
     print("  confusion (rows: table level 0-4, columns: model level 0-4):")
     for lv, row in enumerate(r["confusion"]):
         print(f"    {lv}: " + " ".join(f"{v:3d}" for v in row))
@@ -123,7 +141,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None, help="llama.cpp threads for the local model")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds per request")
     p.add_argument("--limit", type=int, default=None, help="only the first K categories (a smoke run)")
-    p.add_argument("--stride", type=int, default=1, help="every K-th category (the table is sorted by level, so this keeps every level)")
+    p.add_argument(
+        "--stride",
+        type=int,
+        default=1,
+        help="every K-th category (the table is sorted by level, so this keeps every level)",
+    )
     p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     table = LabelTable.load()
@@ -144,12 +167,15 @@ def main(argv: list[str] | None = None) -> int:
         with LocalModelServer(n_threads=args.threads) as server:
             out, startup = bench(server.config(timeout_s=args.timeout)), server.startup_s
             config = server.config()
-    print(f"model {config.model} at {config.base_url} (text only), {len(objects)} label-table categories, "
-          f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs" + (f", server up in {startup:.1f} s" if startup else ""))
+    print(
+        f"model {config.model} at {config.base_url} (text only), {len(objects)} label-table categories, "
+        f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+        + (f", server up in {startup:.1f} s" if startup else "")
+    )
     print_result("VLM alone (--estimator vlm)", out["vlm"])
     print_result("fallback chain (--estimator vlm,table)", out["vlm,table"])
     disagree = [r for r in out["vlm"]["rows"] if r["table"] != r["model"]]
-    print(f"\nlargest disagreements (table -> model):")
+    print("\nlargest disagreements (table -> model):")
     for r in sorted(disagree, key=lambda r: -abs(r["table"] - r["model"]))[:8]:
         print(f"  {r['label']:20s} {r['table']} -> {r['model']}  {r['rationale']}")
     if args.json:

@@ -77,7 +77,14 @@ def bench_build(scene, params: RoadmapParams, cache_dir: str) -> dict:
         back = load_or_build(scene, params, cache_dir=cache_dir, progress=False)
         loads_key.append(time.perf_counter() - t)
     assert back.routes == rm.routes
-    return {"roadmap": rm, "wall": c.wall, "cpu": c.cpu, "load": statistics.median(loads), "load_or_build": statistics.median(loads_key), "bytes": path.stat().st_size}
+    return {
+        "roadmap": rm,
+        "wall": c.wall,
+        "cpu": c.cpu,
+        "load": statistics.median(loads),
+        "load_or_build": statistics.median(loads_key),
+        "bytes": path.stat().st_size,
+    }
 
 
 def bench_ompl(scene, params: RoadmapParams, timeout: float) -> dict | None:
@@ -115,8 +122,18 @@ def bench_ompl(scene, params: RoadmapParams, timeout: float) -> dict | None:
     planner.setup()
     start = time.perf_counter()
     with _Clock() as c:
-        planner.constructRoadmap(ob.PlannerTerminationCondition(lambda: planner.milestoneCount() >= params.n_nodes or time.perf_counter() - start > timeout))
-    out = {"wall": c.wall, "cpu": c.cpu, "milestones": planner.milestoneCount(), "edges": planner.edgeCount(), "timed_out": planner.milestoneCount() < params.n_nodes}
+        planner.constructRoadmap(
+            ob.PlannerTerminationCondition(
+                lambda: planner.milestoneCount() >= params.n_nodes or time.perf_counter() - start > timeout  # noqa: F821
+            )
+        )
+    out = {
+        "wall": c.wall,
+        "cpu": c.cpu,
+        "milestones": planner.milestoneCount(),
+        "edges": planner.edgeCount(),
+        "timed_out": planner.milestoneCount() < params.n_nodes,
+    }
     del planner, pdef, mv, si, space, bounds
     gc.collect()
     return out
@@ -132,22 +149,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", default="1,2", help="comma-separated process counts for edge checking")
     ap.add_argument("--no-ompl", action="store_true")
     ap.add_argument("--ompl-timeout", type=float, default=300.0)
-    ap.add_argument("--check-samples", type=int, default=20000, help="random configurations for the checks/s measurement")
+    ap.add_argument(
+        "--check-samples", type=int, default=20000, help="random configurations for the checks/s measurement"
+    )
     args = ap.parse_args(argv)
 
     print(f"roadmap benchmark: N = {args.nodes} nodes, K = {args.routes} routes, k = {args.k}")
     print("\nstatic collision checks per second (tabletop scene, random configurations; wall / CPU):")
-    for name, (w, c) in bench_checks(SCENES["tabletop"](args.seed), n=args.check_samples, n_ref=max(1, args.check_samples // 10)).items():
+    for name, (w, c) in bench_checks(
+        SCENES["tabletop"](args.seed), n=args.check_samples, n_ref=max(1, args.check_samples // 10)
+    ).items():
         print(f"  {name:<50s} {w:>10.0f} /s   {c:>10.0f} /s CPU")
 
     ompl_missing = False
     with tempfile.TemporaryDirectory() as cache_dir:
         for scene_name in args.scenes.split(","):
             scene = SCENES[scene_name](args.seed)
-            print(f"\n{scene_name} ({len(scene.statics)} statics with {sum(len(s.shapes) for s in scene.statics)} shapes, {len(scene.objects)} objects):")
+            print(
+                f"\n{scene_name} ({len(scene.statics)} statics with {sum(len(s.shapes) for s in scene.statics)} shapes, {len(scene.objects)} objects):"
+            )
             builds = {}
             for workers in [int(w) for w in args.workers.split(",")]:
-                params = RoadmapParams(n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed, workers=workers)
+                params = RoadmapParams(
+                    n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed, workers=workers
+                )
                 r = bench_build(scene, params, cache_dir)
                 rm, st = r["roadmap"], r["roadmap"].stats
                 builds[workers] = r
@@ -162,8 +187,12 @@ def main(argv: list[str] | None = None) -> int:
                     f"{len(set().union(*map(set, rm.routes)))} distinct vertices)"
                 )
                 print("    stages: " + ", ".join(f"{k[5:]} {v:.2f} s" for k, v in st.items() if k.startswith("time_")))
-                print(f"    {in_region.mean() * 100:.0f}% of vertices have their TCP in the clutter region; {via} of {len(rm.routes)} routes pass through it (an inner vertex there)")
-            print(f"  load from cache: {r['load'] * 1e3:.1f} ms (Roadmap.load), {r['load_or_build'] * 1e3:.1f} ms (load_or_build incl. key), file {r['bytes'] / 1e6:.2f} MB")
+                print(
+                    f"    {in_region.mean() * 100:.0f}% of vertices have their TCP in the clutter region; {via} of {len(rm.routes)} routes pass through it (an inner vertex there)"
+                )
+            print(
+                f"  load from cache: {r['load'] * 1e3:.1f} ms (Roadmap.load), {r['load_or_build'] * 1e3:.1f} ms (load_or_build incl. key), file {r['bytes'] / 1e6:.2f} MB"
+            )
             if not args.no_ompl:
                 params1 = RoadmapParams(n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed)
                 o = bench_ompl(scene, params1, args.ompl_timeout)
@@ -178,7 +207,9 @@ def main(argv: list[str] | None = None) -> int:
                         + f"  vs  casco roadmap {builds[w_best]['wall']:.2f} s wall ({w_best} process(es))"
                     )
     if ompl_missing:
-        print("\nOMPL comparison skipped: pip install ompl (in a separate environment) and put it on PYTHONPATH to include it.")
+        print(
+            "\nOMPL comparison skipped: pip install ompl (in a separate environment) and put it on PYTHONPATH to include it."
+        )
     return 0
 
 

@@ -50,21 +50,30 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
     def static_clear(q) -> bool:
         d.qpos[world.arm_qpos_adr] = q
         mujoco.mj_kinematics(m, d)
-        return all(mujoco.mj_geomDistance(m, d, int(g), int(s), 0.01, None) > 0.005 for g in robot_geoms for s in static_geoms)
+        return all(
+            mujoco.mj_geomDistance(m, d, int(g), int(s), 0.01, None) > 0.005 for g in robot_geoms for s in static_geoms
+        )
 
     opts = IKOptions(seeds=4, rng_seed=seed)
     configs, tcps = [], []
     while len(configs) < n_vertices:
         p = (rng.uniform(0.35, 0.8), rng.uniform(-0.3, 0.3), rng.uniform(0.02, 0.25))
         try:
-            q = rob.ik(tcp_down_yaw(p, rng.uniform(-np.pi / 2, np.pi / 2)), seeds=[Q_HOME], options=opts, accept=static_clear)
+            q = rob.ik(
+                tcp_down_yaw(p, rng.uniform(-np.pi / 2, np.pi / 2)), seeds=[Q_HOME], options=opts, accept=static_clear
+            )
         except IKError:
             continue
         configs.append(q)
         tcps.append(p)
     V = np.array(configs)
     P = np.array(tcps)
-    pairs = [(i, j) for i in range(n_vertices) for j in range(n_vertices) if i != j and np.linalg.norm(P[i] - P[j]) < max_tcp_step]
+    pairs = [
+        (i, j)
+        for i in range(n_vertices)
+        for j in range(n_vertices)
+        if i != j and np.linalg.norm(P[i] - P[j]) < max_tcp_step
+    ]
     rng.shuffle(pairs)
     edges = []
     for u, v in pairs:
@@ -189,7 +198,9 @@ def main(argv=None) -> int:
     print(f"scene {scene.name}: {args.objects} objects")
     raw, raw_cpu = raw_steps_per_second(scene)
     print(f"raw mj_step (robot holding, objects resting): {raw:,.0f} steps/s wall, {raw_cpu:,.0f} steps/CPU-s")
-    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (wall figures shrink when other processes compete)")
+    print(
+        f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (wall figures shrink when other processes compete)"
+    )
 
     t = time.perf_counter()
     V, edges = random_edges(scene, n_edges=args.edges, seed=args.seed)
@@ -208,8 +219,12 @@ def main(argv=None) -> int:
     prep_traj = (time.perf_counter() - t) / len(edges)
     served = sum(tm._shortcut_free(x0, tm._edge(e)) for e in edges)
     st = tm.stats
-    print(f"edge preparation, cached per edge: sweep samples {prep * 1e3:.2f} ms; time law + feed-forward (first rollout only) {prep_traj * 1e3:.2f} ms")
-    print(f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges")
+    print(
+        f"edge preparation, cached per edge: sweep samples {prep * 1e3:.2f} ms; time law + feed-forward (first rollout only) {prep_traj * 1e3:.2f} ms"
+    )
+    print(
+        f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges"
+    )
 
     # rollouts through the transition model, one process; the full physics from the edge's first
     # step, so the bare replay below steps exactly the same states (the free-prefix skip is measured after)
@@ -230,14 +245,22 @@ def main(argv=None) -> int:
     model_wall = s1.physics_steps / s1.simulation_time
     model_cpu = s1.physics_steps / s1.simulation_cpu_time
     print(f"bare mj_step replaying the same rollouts: {rep:,.0f} steps/s wall, {rep_cpu:,.0f} steps/CPU-s")
-    print(f"transition model: {model_wall:,.0f} steps/s wall, {model_cpu:,.0f} steps/CPU-s inside rollouts = "
-          f"{model_cpu / rep_cpu:.2f} of the bare replay, {model_cpu / raw_cpu:.2f} of raw resting (CPU-time ratios)")
-    print(f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
-          f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)")
+    print(
+        f"transition model: {model_wall:,.0f} steps/s wall, {model_cpu:,.0f} steps/CPU-s inside rollouts = "
+        f"{model_cpu / rep_cpu:.2f} of the bare replay, {model_cpu / raw_cpu:.2f} of raw resting (CPU-time ratios)"
+    )
+    print(
+        f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
+        f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)"
+    )
     fails = {k: v for k, v in sorted(s1.failures.items())}
     displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
-    print(f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}")
-    print(f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s")
+    print(
+        f"outcomes: {displaced} displace something, {sum(tr.ok and tr.displaced == 0 for tr in serial)} displace nothing, failures {fails}"
+    )
+    print(
+        f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s"
+    )
     skip = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
     for e in edges:
         skip._trajectory(skip._edge(e))
@@ -246,9 +269,11 @@ def main(argv=None) -> int:
     wall_s = time.perf_counter() - t
     ss = skip.stats
     agree = sum((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) for a, b in zip(serial, skipped))
-    print(f"with the free-prefix skip (default): mean rollout {wall_s / len(queries) * 1e3:.1f} ms wall, {ss.physics_steps / len(queries):.0f} steps "
-          f"({ss.skipped_steps / (ss.physics_steps + ss.skipped_steps):.0%} of the steps skipped), {len(queries) / wall_s:.2f} rollouts/s; "
-          f"same sets and failure as the full rollout on {agree}/{len(queries)} edges")
+    print(
+        f"with the free-prefix skip (default): mean rollout {wall_s / len(queries) * 1e3:.1f} ms wall, {ss.physics_steps / len(queries):.0f} steps "
+        f"({ss.skipped_steps / (ss.physics_steps + ss.skipped_steps):.0%} of the steps skipped), {len(queries) / wall_s:.2f} rollouts/s; "
+        f"same sets and failure as the full rollout on {agree}/{len(queries)} edges"
+    )
 
     ceiling = parallel_ceiling(scene)
     print(f"parallel ceiling now: two independent bare mj_step processes run {ceiling:.2f}x one")
@@ -260,13 +285,23 @@ def main(argv=None) -> int:
         batch = two.simulate_batch(queries)
         wall2 = time.perf_counter() - t
     cpu2 = two.stats.simulation_cpu_time
-    same = all((a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure) and (a.arrangement is None or a.arrangement.key == b.arrangement.key) for a, b in zip(skipped, batch))
-    print(f"2 workers (default options): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
-          f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {ss.simulation_cpu_time / wall_s:.2f})")
+    same = all(
+        (a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure)
+        and (a.arrangement is None or a.arrangement.key == b.arrangement.key)
+        for a, b in zip(skipped, batch)
+    )
+    print(
+        f"2 workers (default options): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
+        f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {ss.simulation_cpu_time / wall_s:.2f})"
+    )
     rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
-    print(f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
-          f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x")
-    print(f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)")
+    print(
+        f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
+        f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x"
+    )
+    print(
+        f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)"
+    )
     return 0
 
 

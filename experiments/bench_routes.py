@@ -38,11 +38,26 @@ SMOKE_SEEDS = {"tabletop": range(0, 2), "shelf": range(0, 2)}
 def _replay(scene, planner, path, risks):
     from experiments.replay import replay_path
 
-    return replay_path(scene, planner.roadmap.configs, list(path), risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
+    return replay_path(
+        scene,
+        planner.roadmap.configs,
+        list(path),
+        risks,
+        goals=[int(g) for g in planner.roadmap.goals],
+        options=planner.options.rollout,
+    )
 
 
-def evaluate_layout(family: str, seed: int, budget_s: float | None = None, cache_dir: str | None = ".casco-cache", route_replays: bool = True,
-                    roadmap: dict | None = None, graph: str | None = None, plan: bool = True) -> dict:
+def evaluate_layout(
+    family: str,
+    seed: int,
+    budget_s: float | None = None,
+    cache_dir: str | None = ".casco-cache",
+    route_replays: bool = True,
+    roadmap: dict | None = None,
+    graph: str | None = None,
+    plan: bool = True,
+) -> dict:
     """Plan layout ``seed`` of ``family`` with the planner's defaults and Direct-Only Dynamic; replay everything.
 
     ``roadmap`` overrides RoadmapParams fields and ``graph`` the searched graph (for measuring
@@ -50,10 +65,10 @@ def evaluate_layout(family: str, seed: int, budget_s: float | None = None, cache
     from dataclasses import replace
 
     from casco_robot.errors import CascoError
-    from risk.report import risks_vector
     from experiments.scenarios import FAMILIES
     from planning.baselines import run_method
     from planning.planner import Planner, PlannerOptions
+    from risk.report import risks_vector
 
     scene = FAMILIES[family](seed)
     risks = risks_vector(scene)
@@ -73,7 +88,12 @@ def evaluate_layout(family: str, seed: int, budget_s: float | None = None, cache
     try:
         planner = Planner(scene, risks, options)
     except CascoError as e:
-        return rec | dict(setup_error=f"{type(e).__name__}: {e}", success=False, status="setup error", setup_time_s=time.perf_counter() - t0)
+        return rec | dict(
+            setup_error=f"{type(e).__name__}: {e}",
+            success=False,
+            status="setup error",
+            setup_time_s=time.perf_counter() - t0,
+        )
     rec["setup_time_s"] = time.perf_counter() - t0
     rm = planner.roadmap
     rec["roadmap_build_s"] = float(rm.stats.get("time_total", float("nan")))
@@ -97,18 +117,35 @@ def evaluate_layout(family: str, seed: int, budget_s: float | None = None, cache
         res = planner.plan().search
         rec["planning_time_s"] = time.perf_counter() - t
         st = res.stats
-        rec["time_parts"] = dict(simulation_s=float(st.simulation_time_s), heuristic_s=float(st.heuristic_time_s), search_s=float(st.search_time_s),
-                                 prepare_s=float(st.prepare_time_s), first_simulation_s=st.first_simulation_s, certain_labels=int(st.certain_labels),
-                                 certain_skipped=bool(st.certain_skipped))
-        rec |= dict(status=res.status, path=[int(v) for v in res.path], planned_risk=float(res.cost) if np.isfinite(res.cost) else None,
-                    rollouts=int(st.rollouts), states=int(st.distinct_states))
+        rec["time_parts"] = dict(
+            simulation_s=float(st.simulation_time_s),
+            heuristic_s=float(st.heuristic_time_s),
+            search_s=float(st.search_time_s),
+            prepare_s=float(st.prepare_time_s),
+            first_simulation_s=st.first_simulation_s,
+            certain_labels=int(st.certain_labels),
+            certain_skipped=bool(st.certain_skipped),
+        )
+        rec |= dict(
+            status=res.status,
+            path=[int(v) for v in res.path],
+            planned_risk=float(res.cost) if np.isfinite(res.cost) else None,
+            rollouts=int(st.rollouts),
+            states=int(st.distinct_states),
+        )
         rep = _replay(scene, planner, res.path, risks)
         rec |= dict(success=bool(rep.success), failure=rep.failure, realized_risk=rep.realized_risk)
         planner.fresh_model()
         d = run_method(planner, "direct_only_dynamic")
         rep_d = _replay(scene, planner, d.path, risks)
-        rec["dod"] = dict(status=d.status, path=[int(v) for v in d.path], planning_time_s=d.planning_time_s, success=bool(rep_d.success),
-                          failure=rep_d.failure, realized_risk=rep_d.realized_risk)
+        rec["dod"] = dict(
+            status=d.status,
+            path=[int(v) for v in d.path],
+            planning_time_s=d.planning_time_s,
+            success=bool(rep_d.success),
+            failure=rep_d.failure,
+            realized_risk=rep_d.realized_risk,
+        )
     finally:
         planner.close()
     return rec
@@ -124,7 +161,10 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
     from experiments.report import paired_ci
 
     lines, figures = [], {}
-    for fam in sorted({r["family"] for r in records}, key=lambda f: ("tabletop", "shelf").index(f) if f in ("tabletop", "shelf") else 9):
+    for fam in sorted(
+        {r["family"] for r in records},
+        key=lambda f: ("tabletop", "shelf").index(f) if f in ("tabletop", "shelf") else 9,
+    ):
         rs = sorted((r for r in records if r["family"] == fam), key=lambda r: r["seed"])
         n = len(rs)
         ok = sum(bool(r.get("success")) for r in rs)
@@ -145,17 +185,47 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
         diffs = [r["dod"]["realized_risk"] - r["realized_risk"] for r in both]
         m, lo, hi, k = paired_ci(diffs)
         found = [r for r in rs if r.get("path")]
-        agree = sum(r.get("planned_risk") is not None and r.get("realized_risk") is not None and abs(r["planned_risk"] - r["realized_risk"]) < 1e-9 for r in found)
+        agree = sum(
+            r.get("planned_risk") is not None
+            and r.get("realized_risk") is not None
+            and abs(r["planned_risk"] - r["realized_risk"]) < 1e-9
+            for r in found
+        )
         tp = [r.get("time_parts", {}) for r in rs if r.get("time_parts")]
-        time_split = dict(rollouts=_median([r.get("rollouts") for r in rs if "rollouts" in r]), simulation_s=_median([t.get("simulation_s") for t in tp]),
-                          search_s=_median([t.get("search_s") for t in tp]), prepare_s=_median([t.get("prepare_s") for t in tp]),
-                          first_simulation_s=_median([t.get("first_simulation_s") for t in tp]), certain_labels=_median([t.get("certain_labels") for t in tp]),
-                          graph_edges=_median([r.get("graph_edges") for r in rs if "graph_edges" in r]))
-        f = dict(time_split=time_split, prediction_agrees=agree, paths_found=len(found), layouts=n, success=ok, budget_stops=budget, budget_stops_success=budget_ok, no_path=nopath, setup_errors=setup_err, failures=fails,
-                 routes_ok_median=_median(routes_ok), routes_ok_min=min(routes_ok) if routes_ok else None, planning_time_median_s=_median(t_plan),
-                 planning_time_max_s=max((x for x in t_plan if x is not None), default=float("nan")), roadmap_build_median_s=_median(t_build),
-                 paths_differ=differ, both_found=len(found_both), risk_diff_mean=m, risk_diff_lo=lo, risk_diff_hi=hi, risk_diff_n=k,
-                 casco_risk_median=_median([r["realized_risk"] for r in both]), dod_risk_median=_median([r["dod"]["realized_risk"] for r in both]))
+        time_split = dict(
+            rollouts=_median([r.get("rollouts") for r in rs if "rollouts" in r]),
+            simulation_s=_median([t.get("simulation_s") for t in tp]),
+            search_s=_median([t.get("search_s") for t in tp]),
+            prepare_s=_median([t.get("prepare_s") for t in tp]),
+            first_simulation_s=_median([t.get("first_simulation_s") for t in tp]),
+            certain_labels=_median([t.get("certain_labels") for t in tp]),
+            graph_edges=_median([r.get("graph_edges") for r in rs if "graph_edges" in r]),
+        )
+        f = dict(
+            time_split=time_split,
+            prediction_agrees=agree,
+            paths_found=len(found),
+            layouts=n,
+            success=ok,
+            budget_stops=budget,
+            budget_stops_success=budget_ok,
+            no_path=nopath,
+            setup_errors=setup_err,
+            failures=fails,
+            routes_ok_median=_median(routes_ok),
+            routes_ok_min=min(routes_ok) if routes_ok else None,
+            planning_time_median_s=_median(t_plan),
+            planning_time_max_s=max((x for x in t_plan if x is not None), default=float("nan")),
+            roadmap_build_median_s=_median(t_build),
+            paths_differ=differ,
+            both_found=len(found_both),
+            risk_diff_mean=m,
+            risk_diff_lo=lo,
+            risk_diff_hi=hi,
+            risk_diff_n=k,
+            casco_risk_median=_median([r["realized_risk"] for r in both]),
+            dod_risk_median=_median([r["dod"]["realized_risk"] for r in both]),
+        )
         figures[fam] = f
         seeds = f"{rs[0]['seed']}-{rs[-1]['seed']}" if rs else "-"
         lines += [
@@ -182,16 +252,21 @@ def setting_text() -> str:
 
     o = PlannerOptions()
     r, g, s = o.roadmap, o.roadmap.goals, o.search
-    return (f"Setting (the planner's defaults): graph = {o.graph}; N = {r.n_nodes}, K = {r.n_routes} routes (edge penalty {r.route_penalty}, "
-            f"corridor penalty {r.corridor_penalty} within {r.corridor_radius} m of earlier routes' TCP paths); samples: {r.side_fraction:.0%} side-entry "
-            f"(task space + IK), {r.focus_fraction:.0%} clutter box, {r.goal_fraction:.0%} around the goals, the rest uniform; goal region: up to "
-            f"{g.max_solutions} pre-grasps over approach yaws {[round(y, 2) for y in g.yaw_offsets]} rad, each entered through an approach chain of "
-            f"{r.approach_steps} steps {r.approach_distance} m back along its axis; search: {s.heuristic} bound (prepared only up to "
-            f"{s.certain_edge_limit} edges), simple paths, {s.time_budget_s:g} s budget. Rollout: today's transition model.\n")
+    return (
+        f"Setting (the planner's defaults): graph = {o.graph}; N = {r.n_nodes}, K = {r.n_routes} routes (edge penalty {r.route_penalty}, "
+        f"corridor penalty {r.corridor_penalty} within {r.corridor_radius} m of earlier routes' TCP paths); samples: {r.side_fraction:.0%} side-entry "
+        f"(task space + IK), {r.focus_fraction:.0%} clutter box, {r.goal_fraction:.0%} around the goals, the rest uniform; goal region: up to "
+        f"{g.max_solutions} pre-grasps over approach yaws {[round(y, 2) for y in g.yaw_offsets]} rad, each entered through an approach chain of "
+        f"{r.approach_steps} steps {r.approach_distance} m back along its axis; search: {s.heuristic} bound (prepared only up to "
+        f"{s.certain_edge_limit} edges), simple paths, {s.time_budget_s:g} s budget. Rollout: today's transition model.\n"
+    )
 
 
 def per_layout_table(records: list[dict]) -> str:
-    rows = ["| family | seed | status | replay | routes ok / K | goals | plan s | build s | risk CaSCo | risk DOD | paths differ |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| family | seed | status | replay | routes ok / K | goals | plan s | build s | risk CaSCo | risk DOD | paths differ |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in sorted(records, key=lambda r: (r["family"], r["seed"])):
         d = r.get("dod", {})
         rows.append(
@@ -212,8 +287,15 @@ def plot(records: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for fam in fams:
         rs = [r for r in records if r["family"] == fam and "routes_ok" in r]
-        axes[0].hist([r["routes_ok"] for r in rs], bins=np.arange(0, max([r.get("n_routes", 15) for r in rs] + [15]) + 2) - 0.5, alpha=0.6, label=fam)
-        ts = sorted(r["planning_time_s"] for r in records if r["family"] == fam and r.get("planning_time_s") is not None)
+        axes[0].hist(
+            [r["routes_ok"] for r in rs],
+            bins=np.arange(0, max([r.get("n_routes", 15) for r in rs] + [15]) + 2) - 0.5,
+            alpha=0.6,
+            label=fam,
+        )
+        ts = sorted(
+            r["planning_time_s"] for r in records if r["family"] == fam and r.get("planning_time_s") is not None
+        )
         axes[1].plot(ts, np.arange(1, len(ts) + 1) / max(len(ts), 1), label=fam)
     axes[0].set_xlabel("replay-successful routes per layout")
     axes[0].set_ylabel("layouts")
@@ -242,20 +324,40 @@ def _parse_seeds(text: str) -> list[int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_routes", description=__doc__.split("\n")[0])
     ap.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=["tabletop", "shelf"])
-    ap.add_argument("--seeds", type=str, default=None, help="layout seeds, e.g. 0-9,12 (default: tabletop 0-41, shelf 0-20)")
-    ap.add_argument("--smoke", action="store_true", help="two layouts per family, 60 s budget, markdown to a scratch file only if --out is given")
+    ap.add_argument(
+        "--seeds", type=str, default=None, help="layout seeds, e.g. 0-9,12 (default: tabletop 0-41, shelf 0-20)"
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="two layouts per family, 60 s budget, markdown to a scratch file only if --out is given",
+    )
     ap.add_argument("--budget", type=float, default=None, help="search time budget (s); default: the planner's")
-    ap.add_argument("--results", type=str, default="docs/bench-results/routes.jsonl", help="JSON-lines records (resumable)")
+    ap.add_argument(
+        "--results", type=str, default="docs/bench-results/routes.jsonl", help="JSON-lines records (resumable)"
+    )
     ap.add_argument("--out", type=str, default=None, help="markdown summary (default docs/routes.md; smoke: none)")
     ap.add_argument("--cache-dir", type=str, default=".casco-cache")
     ap.add_argument("--no-route-replays", action="store_true")
     ap.add_argument("--routes-only", action="store_true", help="build and replay the routes, do not plan")
-    ap.add_argument("--summary-only", action="store_true", help="run nothing: summarize the layouts already recorded in --results")
-    ap.add_argument("--graph", choices=["routes", "roadmap"], default=None, help="searched graph (default: the planner's)")
-    ap.add_argument("--roadmap", nargs="*", default=[], metavar="FIELD=VALUE", help="RoadmapParams overrides, e.g. n_routes=30 side_fraction=0.3")
+    ap.add_argument(
+        "--summary-only", action="store_true", help="run nothing: summarize the layouts already recorded in --results"
+    )
+    ap.add_argument(
+        "--graph", choices=["routes", "roadmap"], default=None, help="searched graph (default: the planner's)"
+    )
+    ap.add_argument(
+        "--roadmap",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="RoadmapParams overrides, e.g. n_routes=30 side_fraction=0.3",
+    )
     a = ap.parse_args(argv)
     budget = a.budget if a.budget is not None else (60.0 if a.smoke else None)
-    results = Path(a.results if not a.smoke or a.results != ap.get_default("results") else "docs/bench-results/routes-smoke.jsonl")
+    results = Path(
+        a.results if not a.smoke or a.results != ap.get_default("results") else "docs/bench-results/routes-smoke.jsonl"
+    )
     out = Path(a.out) if a.out else (None if a.smoke else Path("docs/routes.md"))
     results.parent.mkdir(parents=True, exist_ok=True)
     overrides = {}
@@ -279,14 +381,30 @@ def main(argv: list[str] | None = None) -> int:
         for s in seeds:
             if (fam, s) in done or a.summary_only:
                 continue
-            r = evaluate_layout(fam, s, budget, a.cache_dir, route_replays=not a.no_route_replays, roadmap=overrides, graph=a.graph, plan=not a.routes_only)
+            r = evaluate_layout(
+                fam,
+                s,
+                budget,
+                a.cache_dir,
+                route_replays=not a.no_route_replays,
+                roadmap=overrides,
+                graph=a.graph,
+                plan=not a.routes_only,
+            )
             done[(fam, s)] = r
             with open(results, "a") as f:
                 f.write(json.dumps(r, default=float) + "\n")
-            print(f"{fam} {s}: {r.get('status')} success={r.get('success')} routes_ok={r.get('routes_ok')}/{r.get('n_routes')} "
-                  f"plan={r.get('planning_time_s', float('nan')):.2f}s build={r.get('roadmap_build_s', float('nan')):.1f}s "
-                  f"risk={r.get('realized_risk')} dod={r.get('dod', {}).get('realized_risk')}", flush=True)
-    wanted = {(fam, s) for fam in a.family for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])}
+            print(
+                f"{fam} {s}: {r.get('status')} success={r.get('success')} routes_ok={r.get('routes_ok')}/{r.get('n_routes')} "
+                f"plan={r.get('planning_time_s', float('nan')):.2f}s build={r.get('roadmap_build_s', float('nan')):.1f}s "
+                f"risk={r.get('realized_risk')} dod={r.get('dod', {}).get('realized_risk')}",
+                flush=True,
+            )
+    wanted = {
+        (fam, s)
+        for fam in a.family
+        for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
+    }
     records = [r for k, r in done.items() if k in wanted]
     missing = sorted(wanted - set(done))
     if missing:
@@ -297,10 +415,25 @@ def main(argv: list[str] | None = None) -> int:
     if out is not None:
         fig = out.with_suffix(".png")
         plot(records, fig)
-        out.write_text("# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
-                       "Produced by `python -m experiments.bench_routes --family " + " ".join(a.family) + (f" --seeds {a.seeds}" if a.seeds else "") + (" --smoke" if a.smoke else "") + "`.\n\n"
-                       + setting_text() + "\n" + text + (f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n" if missing else "")
-                       + f"\n![routes]({fig.name})\n\n## Per layout\n\n" + per_layout_table(records) + "\n")
+        out.write_text(
+            "# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
+            "Produced by `python -m experiments.bench_routes --family "
+            + " ".join(a.family)
+            + (f" --seeds {a.seeds}" if a.seeds else "")
+            + (" --smoke" if a.smoke else "")
+            + "`.\n\n"
+            + setting_text()
+            + "\n"
+            + text
+            + (
+                f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n"
+                if missing
+                else ""
+            )
+            + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
+            + per_layout_table(records)
+            + "\n"
+        )
         print(f"wrote {out} and {fig}")
     return 0
 

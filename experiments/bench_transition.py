@@ -89,13 +89,27 @@ def run_searches(families, instances, rollout_opts, cache_dir, log=print):
                 res = planner.plan()
                 wall, cpu = time.perf_counter() - t, time.process_time() - c
                 st = planner.model.stats
-                row = dict(name=f"{family}-{i}", family=family, status=res.search.status, cost=res.search.cost, time_s=wall, cpu_s=cpu,
-                           rollouts=st.rollouts, capped=st.failures.get("unsettled", 0), failures=dict(st.failures),
-                           settle_s=st.settle_time, sim_s=st.simulation_time, peak_force=st.max_peak_force)
+                row = dict(
+                    name=f"{family}-{i}",
+                    family=family,
+                    status=res.search.status,
+                    cost=res.search.cost,
+                    time_s=wall,
+                    cpu_s=cpu,
+                    rollouts=st.rollouts,
+                    capped=st.failures.get("unsettled", 0),
+                    failures=dict(st.failures),
+                    settle_s=st.settle_time,
+                    sim_s=st.simulation_time,
+                    peak_force=st.max_peak_force,
+                )
                 rows.append(row)
                 episodes.append((scene, planner.roadmap.configs, rec))
-                log(f"  {row['name']:<12} {row['status']:<8} cost {row['cost']:<6} {wall:7.2f} s wall {cpu:6.2f} s CPU  rollouts {row['rollouts']:3d}  "
-                    f"at cap {row['capped']:2d}  settle {st.settle_time:6.1f} s simulated  failures {row['failures']}", flush=True)
+                log(
+                    f"  {row['name']:<12} {row['status']:<8} cost {row['cost']:<6} {wall:7.2f} s wall {cpu:6.2f} s CPU  rollouts {row['rollouts']:3d}  "
+                    f"at cap {row['capped']:2d}  settle {st.settle_time:6.1f} s simulated  failures {row['failures']}",
+                    flush=True,
+                )
     return rows, episodes
 
 
@@ -160,7 +174,9 @@ def settle_options(episodes, picks, opts, variants):
         verdicts, wall, steps, settle = [], 0.0, 0, 0.0
         for k in sorted({k for k, _ in picks}):
             scene, V, rec = episodes[k]
-            model = MujocoTransitionModel(scene, V, replace(o, shortcut=False, workers=1), start_arrangement=scene.arrangement())
+            model = MujocoTransitionModel(
+                scene, V, replace(o, shortcut=False, workers=1), start_arrangement=scene.arrangement()
+            )
             for kk, j in picks:
                 if kk == k:
                     x, e, _ = rec[j]
@@ -174,8 +190,13 @@ def settle_options(episodes, picks, opts, variants):
         if ref is None:
             ref = verdicts
         same = sum(a == b for a, b in zip(ref, verdicts))
-        out[name] = dict(ms=1e3 * wall / max(len(verdicts), 1), steps=steps / max(len(verdicts), 1), same=same, n=len(verdicts),
-                         settle=settle / max(len(verdicts), 1))
+        out[name] = dict(
+            ms=1e3 * wall / max(len(verdicts), 1),
+            steps=steps / max(len(verdicts), 1),
+            same=same,
+            n=len(verdicts),
+            settle=settle / max(len(verdicts), 1),
+        )
     return out
 
 
@@ -187,7 +208,6 @@ def parse_range(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
-    from casco_robot.world import PhysicsOptions
     from planning.rollout import RolloutOptions
 
     ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
@@ -197,9 +217,16 @@ def main(argv=None) -> int:
     ap.add_argument("--perturb", type=int, default=5, help="nudged copies of the scene per query")
     ap.add_argument("--shift", type=float, default=0.001, help="largest horizontal shift per object (m)")
     ap.add_argument("--turn", type=float, default=1.0, help="largest turn about the vertical per object (deg)")
-    ap.add_argument("--physics", choices=("new", "old"), default="new", help="old: the settings before issue 16 (baseline)")
+    ap.add_argument(
+        "--physics", choices=("new", "old"), default="new", help="old: the settings before issue 16 (baseline)"
+    )
     ap.add_argument("--no-options", action="store_true", help="skip the settle-phase option comparison")
-    ap.add_argument("--skip", choices=("both", "on", "off"), default="both", help="free-prefix skip settings to measure stability with")
+    ap.add_argument(
+        "--skip",
+        choices=("both", "on", "off"),
+        default="both",
+        help="free-prefix skip settings to measure stability with",
+    )
     ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
     args = ap.parse_args(argv)
@@ -214,22 +241,28 @@ def main(argv=None) -> int:
     for fam in families:
         rs = [r for r in rows if r["family"] == fam]
         if rs:
-            print(f"{fam}: median planning time {statistics.median(r['time_s'] for r in rs):.2f} s wall, "
-                  f"{statistics.median(r['cpu_s'] for r in rs):.2f} s CPU, rollouts at the cap per search "
-                  f"{[r['capped'] for r in rs]}, median rollouts {statistics.median(r['rollouts'] for r in rs):.0f}, "
-                  f"peak contact force per search {[round(r['peak_force']) for r in rs]} N", flush=True)
+            print(
+                f"{fam}: median planning time {statistics.median(r['time_s'] for r in rs):.2f} s wall, "
+                f"{statistics.median(r['cpu_s'] for r in rs):.2f} s CPU, rollouts at the cap per search "
+                f"{[r['capped'] for r in rs]}, median rollouts {statistics.median(r['rollouts'] for r in rs):.0f}, "
+                f"peak contact force per search {[round(r['peak_force']) for r in rs]} N",
+                flush=True,
+            )
     recorded = sum(len(rec) for _, _, rec in episodes)
     picks = pick_queries(episodes, args.edges)
     fam_of = {k: episodes[k][0].name for k in range(len(episodes))}
-    print(f"\n== verdict stability: {len(picks)} of {recorded} recorded rollouts, {args.perturb} nudges "
-          f"(<= {args.shift * 1e3:.1f} mm, <= {args.turn:.1f} deg per object) ==", flush=True)
+    print(
+        f"\n== verdict stability: {len(picks)} of {recorded} recorded rollouts, {args.perturb} nudges "
+        f"(<= {args.shift * 1e3:.1f} mm, <= {args.turn:.1f} deg per object) ==",
+        flush=True,
+    )
     for skip in {"both": (True, False), "on": (True,), "off": (False,)}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
         res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn)
         stable = {key: len(set(v)) == 1 for key, v in res.items()}
         per_fam = {}
-        for (k, j), ok in stable.items():
+        for (k, _j), ok in stable.items():
             fam = rows[k]["family"]
             a, b = per_fam.get(fam, (0, 0))
             per_fam[fam] = (a + ok, b + 1)
@@ -237,27 +270,44 @@ def main(argv=None) -> int:
         # what the search's cost sees: the displaced set Y = A | B (pay-once risk) and the failure
         n_y = sum(len({(a | b, f) for a, b, f in v}) == 1 for v in res.values())
         fails = sum(v[0][2] is not None for v in res.values())
-        print(f"free-prefix skip {'on ' if skip else 'off'}: stable {n_ok}/{len(stable)} = {n_ok / max(len(stable), 1):.1%} "
-              f"({', '.join(f'{f} {a}/{b}' for f, (a, b) in per_fam.items())}); stable on (displaced set, failure) {n_y}/{len(stable)} = "
-              f"{n_y / max(len(stable), 1):.1%}; unperturbed failures {fails}; "
-              f"{time.perf_counter() - t:.0f} s", flush=True)
+        print(
+            f"free-prefix skip {'on ' if skip else 'off'}: stable {n_ok}/{len(stable)} = {n_ok / max(len(stable), 1):.1%} "
+            f"({', '.join(f'{f} {a}/{b}' for f, (a, b) in per_fam.items())}); stable on (displaced set, failure) {n_y}/{len(stable)} = "
+            f"{n_y / max(len(stable), 1):.1%}; unperturbed failures {fails}; "
+            f"{time.perf_counter() - t:.0f} s",
+            flush=True,
+        )
         flips = {}
-        for key, v in res.items():
+        for _key, v in res.items():
             if len(set(v)) > 1:
-                kinds = "failure" if len({x[2] for x in v}) > 1 else "direct set" if len({x[0] for x in v}) > 1 else "cascade set only"
+                kinds = (
+                    "failure"
+                    if len({x[2] for x in v}) > 1
+                    else "direct set"
+                    if len({x[0] for x in v}) > 1
+                    else "cascade set only"
+                )
                 flips[kinds] = flips.get(kinds, 0) + 1
         if flips:
-            print(f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}", flush=True)
+            print(
+                f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}",
+                flush=True,
+            )
     if not args.no_options:
         print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
-        variants = [("settle step 2 ms", replace(opts, settle_timestep=None)),
-                    ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
-                    ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
-                    ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True)))]
+        variants = [
+            ("settle step 2 ms", replace(opts, settle_timestep=None)),
+            ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
+            ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
+            ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
+        ]
         table = settle_options(episodes, picks, opts, variants)
         for name, r in table.items():
-            print(f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
-                  f"same verdict as default {r['same']}/{r['n']}", flush=True)
+            print(
+                f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
+                f"same verdict as default {r['same']}/{r['n']}",
+                flush=True,
+            )
     return 0
 
 

@@ -44,24 +44,46 @@ SMOKE = dict(instances=2, nodes=200, routes=4, budget=20.0, sweep=2)
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="casco-robot bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="casco-robot bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--family", nargs="+", choices=("tabletop", "shelf"), default=["tabletop", "shelf"])
     p.add_argument("--instances", type=int, default=20, help="instances 0..N-1 per family")
     p.add_argument("--first-instance", type=int, default=0)
     p.add_argument("--methods", nargs="+", default=["all"], help=f"'all' or some of {list(METHODS)}")
     p.add_argument("--budget", type=float, default=300.0, help="per-run planning budget (s)")
-    p.add_argument("--nodes", type=int, default=RoadmapParams().n_nodes, help="roadmap nodes N (default: the planner's)")
-    p.add_argument("--routes", type=int, default=RoadmapParams().n_routes, help="diversified routes K (default: the planner's)")
-    p.add_argument("--sweep", type=int, default=0, help="roadmap sweep: this many roadmap seeds over instance 0 of each family")
+    p.add_argument(
+        "--nodes", type=int, default=RoadmapParams().n_nodes, help="roadmap nodes N (default: the planner's)"
+    )
+    p.add_argument(
+        "--routes", type=int, default=RoadmapParams().n_routes, help="diversified routes K (default: the planner's)"
+    )
+    p.add_argument(
+        "--sweep", type=int, default=0, help="roadmap sweep: this many roadmap seeds over instance 0 of each family"
+    )
     p.add_argument("--sweep-methods", nargs="+", default=["all"])
-    p.add_argument("--workers", type=int, default=2, help="worker processes (local pool), or CPUs of the local Ray instance")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local: a pool of worker processes on this machine; ray: one Ray task per run (pip install 'casco-robot[cluster]')")
-    p.add_argument("--address", default=None, help="with --executor ray: a running Ray cluster (e.g. HEAD_IP:6379, or 'auto'); "
-                   "without it a local Ray instance is started for the run")
+    p.add_argument(
+        "--workers", type=int, default=2, help="worker processes (local pool), or CPUs of the local Ray instance"
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a pool of worker processes on this machine; ray: one Ray task per run (pip install 'casco-robot[cluster]')",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="with --executor ray: a running Ray cluster (e.g. HEAD_IP:6379, or 'auto'); "
+        "without it a local Ray instance is started for the run",
+    )
     p.add_argument("--out", default="bench-results", help="results directory")
     p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
-    p.add_argument("--report", action="store_true", help="write the report from the results (after running, if anything is pending)")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="write the report from the results (after running, if anything is pending)",
+    )
     p.add_argument("--report-path", default="docs/benchmarks.md")
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument("--smoke", action="store_true", help=f"smoke configuration {SMOKE}")
@@ -80,7 +102,10 @@ def _methods(names: list[str]) -> list[str]:
 
 def machine() -> str:
     try:
-        cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), platform.processor())
+        cpu = next(
+            (ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
+            platform.processor(),
+        )
     except OSError:
         cpu = platform.processor()
     return f"{os.cpu_count()} CPU cores ({cpu}), no GPU, Python {platform.python_version()}, {platform.system()}"
@@ -117,27 +142,63 @@ def bench_main(argv: list[str] | None = None) -> int:
         from experiments.ray_runner import RayUnavailable, ray_session, run_ray
 
         if a.executor == "ray":
+
             def execute(path, instances, meths, cfgs):
-                return run_ray(path, a.family, instances, meths, cfgs, address=a.address, num_cpus=a.workers, cache_dir=a.cache_dir, progress=not a.quiet)
+                return run_ray(
+                    path,
+                    a.family,
+                    instances,
+                    meths,
+                    cfgs,
+                    address=a.address,
+                    num_cpus=a.workers,
+                    cache_dir=a.cache_dir,
+                    progress=not a.quiet,
+                )
         else:
+
             def execute(path, instances, meths, cfgs):
                 return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
+
         try:
-            with ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup:  # one Ray start for both
-                res = execute(out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg])
+            with (
+                ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup
+            ):  # one Ray start for both
+                res = execute(
+                    out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg]
+                )
                 sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
                 if a.sweep:
-                    sweep_cfgs = [BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s) for s in range(1, a.sweep + 1)]
+                    sweep_cfgs = [
+                        BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
+                        for s in range(1, a.sweep + 1)
+                    ]
                     sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
         except KeyboardInterrupt:
             # one line, no traceback: the workers are stopped and every finished run is recorded
-            print(f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue", file=sys.stderr)
+            print(
+                f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue",
+                file=sys.stderr,
+            )
             return 130
         except RayUnavailable as e:
             print(f"bench: {e}", file=sys.stderr)
             return 2
-        meta = dict(argv=argv, families=a.family, instances=a.instances, methods=methods, config=cfg.name, sweep=a.sweep, started=t0,
-                    wall_time_s=time.time() - t0, main=res, sweep_run=sw, machine=machine(), executor=a.executor, startup_s=startup)
+        meta = dict(
+            argv=argv,
+            families=a.family,
+            instances=a.instances,
+            methods=methods,
+            config=cfg.name,
+            sweep=a.sweep,
+            started=t0,
+            wall_time_s=time.time() - t0,
+            main=res,
+            sweep_run=sw,
+            machine=machine(),
+            executor=a.executor,
+            startup_s=startup,
+        )
         with open(out / "runs.jsonl", "a") as f:
             f.write(json.dumps(meta) + "\n")
         if not a.quiet:
@@ -145,7 +206,11 @@ def bench_main(argv: list[str] | None = None) -> int:
         failed = res.get("failed", 0) + sw.get("failed", 0)
         if failed:
             errs = res.get("errors", []) + sw.get("errors", [])
-            print(f"bench: {failed} runs failed and are not recorded (the same command retries them)" + (f"; first: {errs[0]}" if errs else ""), file=sys.stderr)
+            print(
+                f"bench: {failed} runs failed and are not recorded (the same command retries them)"
+                + (f"; first: {errs[0]}" if errs else ""),
+                file=sys.stderr,
+            )
             return 1
     if a.report or a.no_run:
         records = read_records(out / "results.jsonl")
@@ -172,10 +237,17 @@ def _instance_line(records: list[dict]) -> str:
         reasons: dict[str, int] = {}
         for why in rejected.values():
             reasons[why] = reasons.get(why, 0) + 1
-        parts.append(f"{f} layout seeds {[s for _, s in seeds]} ({len(rejected)} layouts rejected before the last: "
-                     + (", ".join(f"{n} × {why}" for why, n in sorted(reasons.items())) or "none") + ")")
-    return ("- Instance i is the i-th layout of its family that passes the check of `casco-robot bench select` "
-            f"(`experiments/instances.json`: {CRITERION}; the planner's default roadmap, roadmap seed 0): " + "; ".join(parts) + ".")
+        parts.append(
+            f"{f} layout seeds {[s for _, s in seeds]} ({len(rejected)} layouts rejected before the last: "
+            + (", ".join(f"{n} × {why}" for why, n in sorted(reasons.items())) or "none")
+            + ")"
+        )
+    return (
+        "- Instance i is the i-th layout of its family that passes the check of `casco-robot bench select` "
+        f"(`experiments/instances.json`: {CRITERION}; the planner's default roadmap, roadmap seed 0): "
+        + "; ".join(parts)
+        + "."
+    )
 
 
 def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> str:
@@ -195,7 +267,9 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         f"- Configurations: {', '.join(configs)} (N roadmap nodes, K routes, B per-run budget in s, rs roadmap seed, graph = union of the K routes).",
         "- Instances: " + "; ".join(f"{f} {len(inst[f])} ({inst[f][0]}..{inst[f][-1]})" for f in fams if inst[f]) + ".",
         _instance_line(records),
-        f"- Sweep: {len({r['config'] for r in sweep})} roadmaps over instance {sorted({r['instance'] for r in sweep})} per family." if sweep else "- Sweep: not run.",
+        f"- Sweep: {len({r['config'] for r in sweep})} roadmaps over instance {sorted({r['instance'] for r in sweep})} per family."
+        if sweep
+        else "- Sweep: not run.",
         "- Commands: " + "; ".join(f"`{c}`" for c in cmds) if cmds else "",
         "- Success = the replayed path reaches the goal with no failure. A search stopped by the budget (status `budget`) is evaluated on the best route it had found; with none it is a failure.",
         "- Each run is one process on one core (two workers on the two cores); casco_fast = the planner's default optimal variant (the certain-displacement bound, `planning.planner.FAST_HEURISTIC`) with one transition per batch, since both cores are already busy. Planning time excludes roadmap construction; every search method runs on a fresh transition model (no edge data warm from the method before).",
@@ -218,14 +292,21 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         short.append(f"the sweep has {n_sweep} roadmaps, not 20")
     budget_runs = sum(r.get("status") == "budget" for r in records)
     if budget_runs:
-        short.append(f"{budget_runs}/{len(records)} runs were stopped by the budget, so their routes are not proved optimal and their times are the budget")
+        short.append(
+            f"{budget_runs}/{len(records)} runs were stopped by the budget, so their routes are not proved optimal and their times are the budget"
+        )
     if short:
         lines += ["", "**Not at the issue's full scale:** " + "; ".join(short) + "."]
     st = {}
     for r in records:
         st.setdefault(r["method"], {}).setdefault(r["status"], 0)
         st[r["method"]][r["status"]] += 1
-    lines += ["", "Search outcomes per method (all families): " + "; ".join(f"{m}: " + ", ".join(f"{k} {v}" for k, v in sorted(s.items())) for m, s in st.items()), ""]
+    lines += [
+        "",
+        "Search outcomes per method (all families): "
+        + "; ".join(f"{m}: " + ", ".join(f"{k} {v}" for k, v in sorted(s.items())) for m, s in st.items()),
+        "",
+    ]
     return "\n".join(lines)
 
 

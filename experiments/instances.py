@@ -49,13 +49,17 @@ def _table_error(file: str, field: str, problem: str) -> InstanceError:
 
 def load_table(path: Path = TABLE_PATH) -> dict:
     """The instance table, validated (names the file and the field that is wrong)."""
-    doc, bad = read_json_document(path, TABLE_FORMAT, TABLE_VERSION, "no instance table; create it with `casco-robot bench select`", _table_error)
+    doc, bad = read_json_document(
+        path, TABLE_FORMAT, TABLE_VERSION, "no instance table; create it with `casco-robot bench select`", _table_error
+    )
     fams = doc.get("families")
     if not isinstance(fams, dict):
         raise bad("families", "must be an object")
     for name, entry in fams.items():
         layouts = entry.get("layouts") if isinstance(entry, dict) else None
-        if not isinstance(layouts, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in layouts):
+        if not isinstance(layouts, list) or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in layouts
+        ):
             raise bad(f"families.{name}.layouts", "must be a list of non-negative integers")
     return doc
 
@@ -69,8 +73,10 @@ def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
     doc = table if table is not None else load_table()
     layouts = doc["families"].get(family, {}).get("layouts", [])
     if not 0 <= int(instance) < len(layouts):
-        raise InstanceError(f"{family} instance {instance}: the instance table has {len(layouts)} verified {family} instances "
-                            f"(0..{len(layouts) - 1}); extend it with `casco-robot bench select --family {family} --count {int(instance) + 1}`")
+        raise InstanceError(
+            f"{family} instance {instance}: the instance table has {len(layouts)} verified {family} instances "
+            f"(0..{len(layouts) - 1}); extend it with `casco-robot bench select --family {family} --count {int(instance) + 1}`"
+        )
     return int(layouts[int(instance)])
 
 
@@ -118,16 +124,24 @@ def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
     motion, who = scene_rest_motion(scene)
     out["rest_motion_m"] = round(motion, 5)
     if motion > REST_TOLERANCE_M:
-        return out | dict(accepted=False, reason=f"not at rest: {who} moves {motion * 1000:.1f} mm in {REST_SECONDS:g} s", time_s=time.perf_counter() - t0)
+        return out | dict(
+            accepted=False,
+            reason=f"not at rest: {who} moves {motion * 1000:.1f} mm in {REST_SECONDS:g} s",
+            time_s=time.perf_counter() - t0,
+        )
     risks = np.array([float(o.risk_level) for o in scene.objects])  # Collision-Free ignores risks
     try:
-        planner = Planner(scene, risks, PlannerOptions(roadmap=RoadmapParams(workers=1), cache_dir=cache_dir))  # a pool worker: no nested pool
+        planner = Planner(
+            scene, risks, PlannerOptions(roadmap=RoadmapParams(workers=1), cache_dir=cache_dir)
+        )  # a pool worker: no nested pool
     except CascoError as e:  # the goal resolution (IK) fails here, before any search
         return out | dict(accepted=False, reason=f"goal: {e}", time_s=time.perf_counter() - t0)
     try:
         free = run_method(planner, "collision_free")
         if free.path:
-            return out | dict(accepted=False, reason="needs no contact: Collision-Free finds a path", time_s=time.perf_counter() - t0)
+            return out | dict(
+                accepted=False, reason="needs no contact: Collision-Free finds a path", time_s=time.perf_counter() - t0
+            )
         return out | dict(accepted=True, reason="", time_s=time.perf_counter() - t0)
     finally:
         planner.close()
@@ -137,7 +151,14 @@ def _verify_args(args) -> dict:
     return verify_layout(*args)
 
 
-def select(family: str, count: int, workers: int = 2, cache_dir: str | None = ".casco-cache", max_seed: int = 200, progress: bool = True) -> dict:
+def select(
+    family: str,
+    count: int,
+    workers: int = 2,
+    cache_dir: str | None = ".casco-cache",
+    max_seed: int = 200,
+    progress: bool = True,
+) -> dict:
     """The first ``count`` accepted layout seeds of ``family`` (in seed order) and the rejected ones before them."""
     from tqdm import tqdm
 
@@ -149,7 +170,9 @@ def select(family: str, count: int, workers: int = 2, cache_dir: str | None = ".
     with ctx.Pool(max(1, workers), maxtasksperchild=1) as pool:
         while len(accepted) < count:
             if seed >= max_seed:
-                raise InstanceError(f"{family}: only {len(accepted)} of {count} layouts among seeds 0..{max_seed - 1} pass: {CRITERION}")
+                raise InstanceError(
+                    f"{family}: only {len(accepted)} of {count} layouts among seeds 0..{max_seed - 1} pass: {CRITERION}"
+                )
             # a batch of at least one seed per worker; verdicts are kept in seed order
             batch = list(range(seed, min(max_seed, seed + max(workers, count - len(accepted)))))
             for v in pool.imap(_verify_args, [(family, s, cache_dir) for s in batch]):
@@ -173,8 +196,18 @@ def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
     from planning.planner import PlannerOptions
 
     opt = PlannerOptions()
-    doc = {"format": TABLE_FORMAT, "version": TABLE_VERSION, "criterion": CRITERION,
-           "setting": {"n_nodes": opt.roadmap.n_nodes, "n_routes": opt.roadmap.n_routes, "roadmap_seed": opt.roadmap.seed, "graph": opt.graph}, "families": {}}
+    doc = {
+        "format": TABLE_FORMAT,
+        "version": TABLE_VERSION,
+        "criterion": CRITERION,
+        "setting": {
+            "n_nodes": opt.roadmap.n_nodes,
+            "n_routes": opt.roadmap.n_routes,
+            "roadmap_seed": opt.roadmap.seed,
+            "graph": opt.graph,
+        },
+        "families": {},
+    }
     if Path(path).exists():
         doc["families"] = load_table(path)["families"]
     for fam, entry in families.items():
@@ -185,7 +218,9 @@ def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     """``casco-robot bench select``: verify layouts and write the instance table."""
-    p = argparse.ArgumentParser(prog="casco-robot bench select", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="casco-robot bench select", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--family", nargs="+", choices=("tabletop", "shelf"), default=["tabletop", "shelf"])
     p.add_argument("--count", type=int, default=20, help="verified instances per family")
     p.add_argument("--workers", type=int, default=2)
@@ -200,8 +235,10 @@ def main(argv: list[str] | None = None) -> int:
     for fam in a.family:
         chosen[fam] = select(fam, a.count, a.workers, a.cache_dir, progress=not a.quiet)
         tried = len(chosen[fam]["verdicts"])
-        print(f"{fam}: {a.count} instances from {tried} layouts tried; rejected {len(chosen[fam]['rejected'])}: "
-              + "; ".join(f"{s} ({r})" for s, r in chosen[fam]["rejected"].items()))
+        print(
+            f"{fam}: {a.count} instances from {tried} layouts tried; rejected {len(chosen[fam]['rejected'])}: "
+            + "; ".join(f"{s} ({r})" for s, r in chosen[fam]["rejected"].items())
+        )
     path = write_table(chosen, Path(a.out))
     print(f"instance table: {path} ({time.time() - t0:.0f} s)")
     return 0

@@ -1,6 +1,6 @@
 """Top views of benchmark layouts: every object's footprint coloured by risk level, the cascade pair and the free side marked.
 
-    python -m experiments.layouts --family tabletop shelf --seeds 0 1 2 3 --out docs/benchmark_layouts.png
+python -m experiments.layouts --family tabletop shelf --seeds 0 1 2 3 --out docs/benchmark_layouts.png
 """
 
 from __future__ import annotations
@@ -41,16 +41,45 @@ def plot_layouts(families, seeds, path: Path) -> Path:
                 else:
                     patch = Circle((x, y), footprint_radius(cat), fc=color, ec="k", lw=0.6)
                 ax.add_patch(patch)
-                mark = "T" if k == 0 else ("c" if o.name == st.get("cascade_front") else "C" if o.name == st.get("cascade_behind") else "f" if o.name == st.get("free_front") else "")
-                ax.text(x, y, mark or str(o.risk_level), ha="center", va="center", fontsize=7, weight="bold" if mark else None, clip_on=True)
+                mark = (
+                    "T"
+                    if k == 0
+                    else (
+                        "c"
+                        if o.name == st.get("cascade_front")
+                        else "C"
+                        if o.name == st.get("cascade_behind")
+                        else "f"
+                        if o.name == st.get("free_front")
+                        else ""
+                    )
+                )
+                ax.text(
+                    x,
+                    y,
+                    mark or str(o.risk_level),
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    weight="bold" if mark else None,
+                    clip_on=True,
+                )
             t = np.asarray(sc.objects[0].pose.position[:2])
-            ax.annotate("", xy=t - 0.09 * t / np.linalg.norm(t), xytext=t - 0.22 * t / np.linalg.norm(t), arrowprops=dict(arrowstyle="->", color="0.4"))
+            ax.annotate(
+                "",
+                xy=t - 0.09 * t / np.linalg.norm(t),
+                xytext=t - 0.22 * t / np.linalg.norm(t),
+                arrowprops=dict(arrowstyle="->", color="0.4"),
+            )
             ax.set_aspect("equal")
             ax.set_xlim(t[0] - 0.3, t[0] + 0.2)
             ax.set_ylim(t[1] - 0.3, t[1] + 0.3)
             ax.set_title(f"{fam} {seed}", fontsize=9)
             ax.tick_params(labelsize=6)
-    fig.suptitle("T target, c cheap object in front of C (level 3-4) on the cascade side, f free side; number = risk level; arrow = from the robot", fontsize=8)
+    fig.suptitle(
+        "T target, c cheap object in front of C (level 3-4) on the cascade side, f free side; number = risk level; arrow = from the robot",
+        fontsize=8,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -40,7 +40,9 @@ def _import_ray():
     try:
         import ray
     except ImportError as e:
-        raise RayUnavailable(f"--executor ray needs Ray, which is not installed ({e}); install it with: {INSTALL_HINT}") from None
+        raise RayUnavailable(
+            f"--executor ray needs Ray, which is not installed ({e}); install it with: {INSTALL_HINT}"
+        ) from None
     return ray
 
 
@@ -65,7 +67,9 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         else:
             ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
     except (ConnectionError, RuntimeError, ValueError) as e:
-        raise RayUnavailable(f"--address {address}: cannot connect to a Ray cluster ({type(e).__name__}: {e}); start one with `ray start --head`") from None
+        raise RayUnavailable(
+            f"--address {address}: cannot connect to a Ray cluster ({type(e).__name__}: {e}); start one with `ray start --head`"
+        ) from None
     try:
         yield time.perf_counter() - t0
     finally:
@@ -76,9 +80,18 @@ def _cpus(ray) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
-def run_ray(out_path: str | Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig],
-            address: str | None = None, num_cpus: int | None = None, cache_dir: str | None = ".casco-cache", progress: bool = True,
-            max_retries: int = 3) -> dict:
+def run_ray(
+    out_path: str | Path,
+    families: Sequence[str],
+    instances: Sequence[int],
+    methods: Sequence[str],
+    configs: Sequence[BenchConfig],
+    address: str | None = None,
+    num_cpus: int | None = None,
+    cache_dir: str | None = ".casco-cache",
+    progress: bool = True,
+    max_retries: int = 3,
+) -> dict:
     """Run every pending run as a Ray task; returns {"jobs", "records", "failed", "errors", "wall_time_s", "startup_s"}.
 
     With ``address`` None and Ray not yet initialized in this process, a local Ray instance with
@@ -128,7 +141,9 @@ def _run_tasks(runs: list[tuple], out_path: Path, cache_dir: str | None, progres
                     records = ray.get(ref)
                 except ray.exceptions.RayError as e:  # retries spent, or the task itself raised
                     msg = str(e).strip().splitlines()
-                    errors.append(f"{fam} {inst} {m} {BenchConfig(**cfg).name}: {type(e).__name__}: {msg[-1] if msg else ''}")
+                    errors.append(
+                        f"{fam} {inst} {m} {BenchConfig(**cfg).name}: {type(e).__name__}: {msg[-1] if msg else ''}"
+                    )
                     bar.update(failed=1)
                     continue
                 for r in records:

@@ -73,8 +73,14 @@ class ReplayResult:
         return self.success and (force_limit is None or self.peak_force_n <= force_limit)
 
 
-def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks: np.ndarray, goals: list[int] | None = None,
-                options: RolloutOptions | None = None) -> ReplayResult:
+def replay_path(
+    scene: Scene,
+    vertex_configs: np.ndarray,
+    path: list[int],
+    risks: np.ndarray,
+    goals: list[int] | None = None,
+    options: RolloutOptions | None = None,
+) -> ReplayResult:
     """Replay ``path`` (roadmap vertex indices into ``vertex_configs``) from ``scene``'s arrangement.
 
     An empty path is a failure ("no path"). ``goals`` (vertex indices), when given, must contain
@@ -111,5 +117,16 @@ def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks
     displaced = direct | cascade
     risk = pay_once_risk(displaced, risks)
     disp = float(np.linalg.norm(x.positions - x0.positions, axis=1).sum())
-    return ReplayResult(failure is None, failure, done, direct, cascade, risk, disp, time.perf_counter() - t0, x.positions.copy(),
-                        max(forces, default=0.0), forces)
+    return ReplayResult(
+        failure is None,
+        failure,
+        done,
+        direct,
+        cascade,
+        risk,
+        disp,
+        time.perf_counter() - t0,
+        x.positions.copy(),
+        max(forces, default=0.0),
+        forces,
+    )

@@ -89,7 +89,10 @@ def _failures(rs: list[dict]) -> str:
 
 
 def table_i(records: list[dict]) -> str:
-    lines = ["| family | method | success | median risk | median direct | median cascade-only | median displacement (m) | stopped by budget | replay failures |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| family | method | success | median risk | median direct | median cascade-only | median displacement (m) | stopped by budget | replay failures |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     by = defaultdict(list)
     for r in records:
         by[(r["family"], r["method"])].append(r)
@@ -124,7 +127,11 @@ def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> 
     """Success under the deviation criterion alone (2 cm sustained) and with each force-based blocked
     setting, with the peak robot-object contact force of the successful replays."""
     limits = list(limits)
-    head = "| family | method | success (deviation) | " + " | ".join(f"success at {f:.0f} N" for f in limits) + " | median peak force (N) | max peak force (N) |"
+    head = (
+        "| family | method | success (deviation) | "
+        + " | ".join(f"success at {f:.0f} N" for f in limits)
+        + " | median peak force (N) | max peak force (N) |"
+    )
     lines = [head, "|" + "---|" * (5 + len(limits))]
     by = defaultdict(list)
     for r in records:
@@ -140,8 +147,11 @@ def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> 
                 got = [success_at(r, f) for r in rs]
                 cells.append("–" if any(g is None for g in got) else f"{sum(got)}/{len(rs)}")
             forces = [r["peak_force_n"] for r in ok if r.get("peak_force_n") is not None]
-            lines.append(f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | " + " | ".join(cells)
-                         + f" | {_fmt(_median(forces), 0)} | {_fmt(max(forces), 0) if forces else '–'} |")
+            lines.append(
+                f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | "
+                + " | ".join(cells)
+                + f" | {_fmt(_median(forces), 0)} | {_fmt(max(forces), 0) if forces else '–'} |"
+            )
     return "\n".join(lines)
 
 
@@ -159,8 +169,16 @@ def _paired(records, fam, a, b, key):
 
 def table_ii(records: list[dict], reference: str = REFERENCE) -> str:
     """Paired mean differences (method - reference) over instances both solved."""
-    keys = [("realized_risk", "risk"), ("direct_count", "direct"), ("cascade_count", "cascade-only"), ("displacement_m", "displacement (m)")]
-    lines = ["| family | method | n | " + " | ".join(f"Δ {n} [95% CI]" for _, n in keys) + " |", "|---|---|---|" + "---|" * len(keys)]
+    keys = [
+        ("realized_risk", "risk"),
+        ("direct_count", "direct"),
+        ("cascade_count", "cascade-only"),
+        ("displacement_m", "displacement (m)"),
+    ]
+    lines = [
+        "| family | method | n | " + " | ".join(f"Δ {n} [95% CI]" for _, n in keys) + " |",
+        "|---|---|---|" + "---|" * len(keys),
+    ]
     for fam in sorted({r["family"] for r in records}):
         for m in _methods(records):
             if m == reference:
@@ -198,13 +216,18 @@ def _all_instances(records, fam, a, b):
 
 def table_ii_all(records: list[dict], reference: str = REFERENCE) -> str:
     """Every instance counts: success-rate difference and risk with a failure charged as the scene's total risk."""
-    lines = ["| family | method | n | success rate − CaSCo's [95% CI] | Δ risk, failure = all objects displaced [95% CI] |", "|---|---|---|---|---|"]
+    lines = [
+        "| family | method | n | success rate − CaSCo's [95% CI] | Δ risk, failure = all objects displaced [95% CI] |",
+        "|---|---|---|---|---|",
+    ]
     for fam in sorted({r["family"] for r in records}):
         for m in _methods(records):
             if m == reference:
                 continue
             s_, r_ = _all_instances(records, fam, m, reference)
-            lines.append(f"| {fam} | {METHOD_NAMES.get(m, m)} | {s_[3]} | {_fmt(s_[0])} [{_fmt(s_[1])}, {_fmt(s_[2])}] | {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}] |")
+            lines.append(
+                f"| {fam} | {METHOD_NAMES.get(m, m)} | {s_[3]} | {_fmt(s_[0])} [{_fmt(s_[1])}, {_fmt(s_[2])}] | {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}] |"
+            )
     return "\n".join(lines)
 
 
@@ -220,7 +243,10 @@ def wilson(k: int, n: int) -> tuple[float, float]:
 
 def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
-    lines = ["| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for fam in sorted({r["family"] for r in records}):
         for m in variants:
             allr = [r for r in records if r["family"] == fam and r["method"] == m]
@@ -240,7 +266,9 @@ def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "ca
     return "\n".join(lines)
 
 
-def optimal_agreement(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> tuple[int, int, list[str]]:
+def optimal_agreement(
+    records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")
+) -> tuple[int, int, list[str]]:
     """(instances where all optimal variants returned the same planned cost, instances compared, disagreements)."""
     by = defaultdict(dict)
     for r in records:
@@ -277,8 +305,14 @@ def claims(records: list[dict]) -> list[dict]:
         k, n = sum(r["success"] for r in ref), len(ref)
         lo, hi = wilson(k, n)
         fails = _failures(ref)
-        out.append(dict(family=fam, claim=PAPER["casco_success"], held=k == n,
-                        evidence=f"{METHOD_NAMES[REFERENCE]} {k}/{n} = {100 * k / n:.0f}% [95% CI {100 * lo:.0f}, {100 * hi:.0f}]; failures: {fails}"))
+        out.append(
+            dict(
+                family=fam,
+                claim=PAPER["casco_success"],
+                held=k == n,
+                evidence=f"{METHOD_NAMES[REFERENCE]} {k}/{n} = {100 * k / n:.0f}% [95% CI {100 * lo:.0f}, {100 * hi:.0f}]; failures: {fails}",
+            )
+        )
         held, ev = True, []
         for m in ("uniform_mcr", "weighted_static_mcr"):
             mr = [r for r in rs if r["method"] == m]
@@ -288,22 +322,39 @@ def claims(records: list[dict]) -> list[dict]:
             (ds, dslo, dshi, nn), (dr, drlo, drhi, _) = _all_instances(records, fam, m, REFERENCE)
             pr = _paired(records, fam, m, REFERENCE, "realized_risk")
             held &= km < k and dr > 0 and (np.isnan(pr[0]) or pr[0] >= 0)
-            ev.append(f"{METHOD_NAMES[m]} {km}/{len(mr)}, success − CaSCo's {_fmt(ds)} [{_fmt(dslo)}, {_fmt(dshi)}], "
-                      f"Δ risk (failure charged) {_fmt(dr)} [{_fmt(drlo)}, {_fmt(drhi)}], Δ risk on {pr[3]} both-solved {_fmt(pr[0])} [{_fmt(pr[1])}, {_fmt(pr[2])}]")
+            ev.append(
+                f"{METHOD_NAMES[m]} {km}/{len(mr)}, success − CaSCo's {_fmt(ds)} [{_fmt(dslo)}, {_fmt(dshi)}], "
+                f"Δ risk (failure charged) {_fmt(dr)} [{_fmt(drlo)}, {_fmt(drhi)}], Δ risk on {pr[3]} both-solved {_fmt(pr[0])} [{_fmt(pr[1])}, {_fmt(pr[2])}]"
+            )
         if ev:
             out.append(dict(family=fam, claim=PAPER["static"], held=held, evidence="; ".join(ev)))
         r_ = _paired(records, fam, "direct_only_dynamic", REFERENCE, "realized_risk")
         c_ = _paired(records, fam, "direct_only_dynamic", REFERENCE, "cascade_count")
         if r_[3]:
-            both = [(_path_of(rs, i, "direct_only_dynamic"), _path_of(rs, i, REFERENCE)) for i in sorted({r["instance"] for r in rs})]
+            both = [
+                (_path_of(rs, i, "direct_only_dynamic"), _path_of(rs, i, REFERENCE))
+                for i in sorted({r["instance"] for r in rs})
+            ]
             differ = sum(1 for a, b in both if a is not None and b is not None and a != b)
-            out.append(dict(family=fam, claim=PAPER["direct_only"], held=bool(r_[1] > 0 and c_[1] > 0),
-                            evidence=f"on {r_[3]} both-solved instances: Δ risk {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}], "
-                                     f"Δ cascade-only {_fmt(c_[0])} [{_fmt(c_[1])}, {_fmt(c_[2])}]; paths differ on {differ} instances"))
+            out.append(
+                dict(
+                    family=fam,
+                    claim=PAPER["direct_only"],
+                    held=bool(r_[1] > 0 and c_[1] > 0),
+                    evidence=f"on {r_[3]} both-solved instances: Δ risk {_fmt(r_[0])} [{_fmt(r_[1])}, {_fmt(r_[2])}], "
+                    f"Δ cascade-only {_fmt(c_[0])} [{_fmt(c_[1])}, {_fmt(c_[2])}]; paths differ on {differ} instances",
+                )
+            )
         t_ = _paired(records, fam, "casco_hmcr", "casco_dijkstra", "rollouts")
         if t_[3]:
-            out.append(dict(family=fam, claim=PAPER["effort"], held=bool(t_[2] < 0),
-                            evidence=f"Δ rollouts h_MCR − Dijkstra on {t_[3]} instances {_fmt(t_[0], 1)} [{_fmt(t_[1], 1)}, {_fmt(t_[2], 1)}]"))
+            out.append(
+                dict(
+                    family=fam,
+                    claim=PAPER["effort"],
+                    held=bool(t_[2] < 0),
+                    evidence=f"Δ rollouts h_MCR − Dijkstra on {t_[3]} instances {_fmt(t_[0], 1)} [{_fmt(t_[1], 1)}, {_fmt(t_[2], 1)}]",
+                )
+            )
     return out
 
 
@@ -316,7 +367,10 @@ def _path_of(rs, inst, method):
 
 def checks(records: list[dict]) -> str:
     """The paper's claims as held / not held from these records, then the variants' agreement and time."""
-    out = [f"- **{'held' if c['held'] else 'not held'}** ({c['family']}): {c['claim']}. {c['evidence']}." for c in claims(records)]
+    out = [
+        f"- **{'held' if c['held'] else 'not held'}** ({c['family']}): {c['claim']}. {c['evidence']}."
+        for c in claims(records)
+    ]
     for fam in sorted({r["family"] for r in records}):
         rs = [r for r in records if r["family"] == fam]
         for v in ("casco_fast", "casco_hmcr"):
@@ -324,12 +378,17 @@ def checks(records: list[dict]) -> str:
             ro = _paired(records, fam, v, "casco_dijkstra", "rollouts")
             tm = _median(r["planning_time_s"] for r in rs if r["method"] == v and r["success"])
             if t[3]:
-                out.append(f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s.")
+                out.append(
+                    f"- {fam}: {METHOD_NAMES[v]} vs CaSCo-Dijkstra on {t[3]} paired instances: mean Δ time {_fmt(t[0])} s, mean Δ rollouts {_fmt(ro[0], 1)}; its median planning time {_fmt(tm)} s."
+                )
     return "\n".join(out)
 
 
 def sweep_table(records: list[dict]) -> str:
-    lines = ["| family | method | roadmaps | success | median risk | median time (s) | median rollouts |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| family | method | roadmaps | success | median risk | median time (s) | median rollouts |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for fam in sorted({r["family"] for r in records}):
         for m in _methods(records):
             rs = [r for r in records if r["family"] == fam and r["method"] == m]
@@ -352,7 +411,10 @@ def plot_risk(records: list[dict], path: Path) -> None:
     methods = _methods(records)
     fig, axes = plt.subplots(1, len(fams), figsize=(6 * len(fams), 4.5), squeeze=False)
     for ax, fam in zip(axes[0], fams):
-        data = [[r["realized_risk"] for r in records if r["family"] == fam and r["method"] == m and r["success"]] for m in methods]
+        data = [
+            [r["realized_risk"] for r in records if r["family"] == fam and r["method"] == m and r["success"]]
+            for m in methods
+        ]
         runs = [sum(r["family"] == fam and r["method"] == m for r in records) for m in methods]
         ax.boxplot([d if d else [np.nan] for d in data], showfliers=True)
         # a baseline's box covers only the instances it solved: the counts say how many
@@ -382,7 +444,9 @@ def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "ca
             data = [[r[key] for r in records if r["family"] == fam and r["method"] == v and r["success"]] for v in vs]
             ax.boxplot([d if d else [np.nan] for d in data])
             ax.set_xticks(range(1, len(vs) + 1), [METHOD_NAMES.get(v, v) for v in vs], fontsize=8)
-            if any(x > 0 for d in data for x in d):  # log scale needs a positive value (a smoke run may need no rollout)
+            if any(
+                x > 0 for d in data for x in d
+            ):  # log scale needs a positive value (a smoke run may need no rollout)
                 ax.set_yscale("log")
             ax.set_title(f"{fam}: {label}")
             ax.grid(axis="y", alpha=0.3)
@@ -417,7 +481,8 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
         table_ii_all(records),
         "\n## Table III: search effort of the optimal variants",
         table_iii(records),
-        f"\nOptimal variants agree on planned risk on {agree}/{total} instances where at least two proved optimality." + ("" if not bad else " Disagreements: " + "; ".join(bad)),
+        f"\nOptimal variants agree on planned risk on {agree}/{total} instances where at least two proved optimality."
+        + ("" if not bad else " Disagreements: " + "; ".join(bad)),
         "\n## The paper's claims, as they came out in these records",
         checks(records),
     ]

@@ -113,14 +113,16 @@ def _append(path: str, record: dict) -> None:
         os.close(fd)
 
 
-def job_records(family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None) -> Iterator[dict]:
+def job_records(
+    family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None
+) -> Iterator[dict]:
     """Plan with every method on one instance and replay each path; yields one record per method as it completes.
 
     Builds everything from plain values (the instance id through the instance table, the
     configuration's roadmap parameters), so it runs the same in a pool worker and in a Ray task.
     """
-    from experiments.replay import replay_path
     from experiments.instances import benchmark_instance
+    from experiments.replay import replay_path
     from planning.baselines import StaticLabels, run_method
     from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
@@ -128,17 +130,48 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)
     risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
-    base = dict(family=family, instance=int(instance), layout_seed=int(scene.metadata["seed"]), config=cfg.name, n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, budget_s=cfg.budget_s,
-                roadmap_seed=cfg.roadmap_seed, n_objects=len(scene.objects), object_risks=risks.tolist(), object_names=[o.name for o in scene.objects])
-    params = RoadmapParams(n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1)  # a worker holds one core: no nested pool
+    base = dict(
+        family=family,
+        instance=int(instance),
+        layout_seed=int(scene.metadata["seed"]),
+        config=cfg.name,
+        n_nodes=cfg.n_nodes,
+        n_routes=cfg.n_routes,
+        budget_s=cfg.budget_s,
+        roadmap_seed=cfg.roadmap_seed,
+        n_objects=len(scene.objects),
+        object_risks=risks.tolist(),
+        object_names=[o.name for o in scene.objects],
+    )
+    params = RoadmapParams(
+        n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1
+    )  # a worker holds one core: no nested pool
     t0 = time.perf_counter()
     try:
         planner = Planner(scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, cache_dir=cache_dir))
     except Exception as e:  # an instance the planner cannot set up is a failure of every method, recorded
         for m in methods:
-            yield dict(base, method=m, status="setup error", success=False, failure=f"{type(e).__name__}: {e}", planned_cost=None, realized_risk=None,
-                       direct_count=None, cascade_count=None, displacement_m=None, planning_time_s=None, states=0, rollouts=0, shortcuts=0,
-                       path=[], displaced=[], setup_time_s=time.perf_counter() - t0, replay_time_s=0.0, done=True)
+            yield dict(
+                base,
+                method=m,
+                status="setup error",
+                success=False,
+                failure=f"{type(e).__name__}: {e}",
+                planned_cost=None,
+                realized_risk=None,
+                direct_count=None,
+                cascade_count=None,
+                displacement_m=None,
+                planning_time_s=None,
+                states=0,
+                rollouts=0,
+                shortcuts=0,
+                path=[],
+                displaced=[],
+                setup_time_s=time.perf_counter() - t0,
+                replay_time_s=0.0,
+                done=True,
+            )
         return
     setup = time.perf_counter() - t0
     try:
@@ -146,22 +179,50 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
         # the planner's problem (simple paths, risk-only stopping) for every search method
         search = planner_search_options(time_budget_s=cfg.budget_s, batch_size=1)
         for m in methods:
-            so = planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size) if m == "casco_fast" else search
+            so = (
+                planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size)
+                if m == "casco_fast"
+                else search
+            )
             if m in SEARCH_METHODS:
                 planner.fresh_model()  # no edge data left warm by the previous method: each search pays its own
             elif labels is None:
                 labels = StaticLabels(planner)
             res = run_method(planner, m, so, labels)
-            rep = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=[int(g) for g in planner.roadmap.goals], options=planner.options.rollout)
-            r = dict(base, method=m, status=res.status, success=bool(rep.success), failure=rep.failure,
-                     planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
-                     realized_risk=rep.realized_risk, direct_count=rep.direct_count, cascade_count=rep.cascade_count,
-                     displacement_m=rep.displacement_m, planning_time_s=res.planning_time_s, states=int(res.states), rollouts=int(res.rollouts),
-                     shortcuts=int(res.shortcuts), path=[int(v) for v in res.path], path_edges=max(0, len(res.path) - 1), edges_replayed=rep.edges_replayed,
-                     displaced=bits(rep.displaced),
-                     direct=bits(rep.direct),
-                     setup_time_s=setup, replay_time_s=rep.replay_time_s, done=True,
-                     peak_force_n=rep.peak_force_n, edge_peak_forces=rep.edge_peak_forces)
+            rep = replay_path(
+                scene,
+                planner.roadmap.configs,
+                res.path,
+                risks,
+                goals=[int(g) for g in planner.roadmap.goals],
+                options=planner.options.rollout,
+            )
+            r = dict(
+                base,
+                method=m,
+                status=res.status,
+                success=bool(rep.success),
+                failure=rep.failure,
+                planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
+                realized_risk=rep.realized_risk,
+                direct_count=rep.direct_count,
+                cascade_count=rep.cascade_count,
+                displacement_m=rep.displacement_m,
+                planning_time_s=res.planning_time_s,
+                states=int(res.states),
+                rollouts=int(res.rollouts),
+                shortcuts=int(res.shortcuts),
+                path=[int(v) for v in res.path],
+                path_edges=max(0, len(res.path) - 1),
+                edges_replayed=rep.edges_replayed,
+                displaced=bits(rep.displaced),
+                direct=bits(rep.direct),
+                setup_time_s=setup,
+                replay_time_s=rep.replay_time_s,
+                done=True,
+                peak_force_n=rep.peak_force_n,
+                edge_peak_forces=rep.edge_peak_forces,
+            )
             if res.search is not None:
                 r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
             yield r
@@ -169,7 +230,9 @@ def job_records(family: str, instance: int, methods: Sequence[str], config: dict
         planner.close()
 
 
-def run_job(family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None) -> list[dict]:
+def run_job(
+    family: str, instance: int, methods: Sequence[str], config: dict, out_path: str, cache_dir: str | None
+) -> list[dict]:
     """In the driver's own process: every method of one job, each record appended as it completes."""
     out = []
     for r in job_records(family, instance, methods, config, cache_dir):
@@ -257,7 +320,11 @@ def _pool_worker(conn, parent: int, job: tuple) -> None:
 def _start_worker(ctx, job: Job, cache_dir: str | None):
     """Start one pool worker on ``job``; it inherits an ignored SIGINT, so Ctrl-C reaches the driver alone."""
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_pool_worker, args=(send, os.getpid(), (job.family, job.instance, list(job.methods), job.config, cache_dir)), daemon=True)
+    proc = ctx.Process(
+        target=_pool_worker,
+        args=(send, os.getpid(), (job.family, job.instance, list(job.methods), job.config, cache_dir)),
+        daemon=True,
+    )
     main_thread = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
     try:
@@ -269,7 +336,9 @@ def _start_worker(ctx, job: Job, cache_dir: str | None):
     return proc, recv
 
 
-def _run_pool(jobs: list[Job], writer: ResultsWriter, workers: int, cache_dir: str | None, bar: Progress, retries: int = 1) -> int:
+def _run_pool(
+    jobs: list[Job], writer: ResultsWriter, workers: int, cache_dir: str | None, bar: Progress, retries: int = 1
+) -> int:
     """Jobs in worker processes (one fresh interpreter per job), records streamed back and written by the driver.
 
     A worker that dies mid-job loses only the method it was running: its job is started again
@@ -303,7 +372,11 @@ def _run_pool(jobs: list[Job], writer: ResultsWriter, workers: int, cache_dir: s
                 proc.join()
                 del running[recv]
                 if kind == "died":
-                    left = [m for m in job.methods if (job.family, job.instance, m, BenchConfig(**job.config).name) not in writer.done]
+                    left = [
+                        m
+                        for m in job.methods
+                        if (job.family, job.instance, m, BenchConfig(**job.config).name) not in writer.done
+                    ]
                     if left and attempt < retries:
                         queue.append((Job(job.family, job.instance, left, job.config), attempt + 1))
                     elif left:
@@ -328,7 +401,13 @@ def _stop_resource_tracker() -> None:
         pass
 
 
-def pending_jobs(out_path: Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig]) -> list[Job]:
+def pending_jobs(
+    out_path: Path,
+    families: Sequence[str],
+    instances: Sequence[int],
+    methods: Sequence[str],
+    configs: Sequence[BenchConfig],
+) -> list[Job]:
     """Jobs (family, instance, config) with the methods not yet recorded in ``out_path``."""
     for m in methods:
         if m not in METHODS:
@@ -344,8 +423,16 @@ def pending_jobs(out_path: Path, families: Sequence[str], instances: Sequence[in
     return jobs
 
 
-def run(out_path: str | Path, families: Sequence[str], instances: Sequence[int], methods: Sequence[str], configs: Sequence[BenchConfig],
-        workers: int = 2, cache_dir: str | None = ".casco-cache", progress: bool = True) -> dict:
+def run(
+    out_path: str | Path,
+    families: Sequence[str],
+    instances: Sequence[int],
+    methods: Sequence[str],
+    configs: Sequence[BenchConfig],
+    workers: int = 2,
+    cache_dir: str | None = ".casco-cache",
+    progress: bool = True,
+) -> dict:
     """Run every pending job; returns {"jobs", "records", "failed", "wall_time_s"}. Records go to ``out_path``.
 
     ``workers`` <= 1 runs the jobs in this process; otherwise in that many worker processes,

@@ -65,7 +65,9 @@ def category(label: str) -> Category:
     raise KeyError(f"unknown category {label!r}; known: {[c.label for c in CATEGORIES]}")
 
 
-def make_object(name: str, cat: Category, x: float, y: float, yaw: float = 0.0, support_z: float = TABLE_TOP_Z) -> MovableObject:
+def make_object(
+    name: str, cat: Category, x: float, y: float, yaw: float = 0.0, support_z: float = TABLE_TOP_Z
+) -> MovableObject:
     half_h = cat.size[2] if cat.kind == "box" else cat.size[1]
     shape = Shape.box(cat.size) if cat.kind == "box" else Shape.cylinder(cat.size[0], cat.size[1])
     return MovableObject(
@@ -85,7 +87,15 @@ def footprint_radius(cat: Category) -> float:
 
 
 def table_statics() -> list[StaticObstacle]:
-    return [StaticObstacle("table", [Shape.box((0.35, 0.5, 0.025))], Pose.of((0.6, 0.0, TABLE_TOP_Z - 0.025)), friction=0.8, rgba=(0.55, 0.45, 0.35, 1))]
+    return [
+        StaticObstacle(
+            "table",
+            [Shape.box((0.35, 0.5, 0.025))],
+            Pose.of((0.6, 0.0, TABLE_TOP_Z - 0.025)),
+            friction=0.8,
+            rgba=(0.55, 0.45, 0.35, 1),
+        )
+    ]
 
 
 def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
@@ -108,7 +118,9 @@ def tabletop(seed: int = 0, n_objects: int = 10, gap: float = 0.01) -> Scene:
         if any(np.hypot(x - px, y - py) < r + pr + gap for px, py, pr in placed):
             continue
         placed.append((x, y, r))
-        objects.append(make_object(f"{cat.label.replace(' ', '_')}_{len(objects)}", cat, x, y, float(rng.uniform(-np.pi, np.pi))))
+        objects.append(
+            make_object(f"{cat.label.replace(' ', '_')}_{len(objects)}", cat, x, y, float(rng.uniform(-np.pi, np.pi)))
+        )
     return Scene(
         name=f"tabletop-{seed}",
         statics=table_statics(),
@@ -165,8 +177,17 @@ def _inside(region, x: float, y: float, r: float) -> bool:
     return region[0] + r <= x <= region[1] - r and region[2] + r <= y <= region[3] - r
 
 
-def _cascade_layout(rng, target: Category, tx: float, ty: float, n: int, cats: tuple[Category, ...], support_z: float,
-                    region: tuple[float, float, float, float], max_height: float) -> tuple[list[MovableObject], dict]:
+def _cascade_layout(
+    rng,
+    target: Category,
+    tx: float,
+    ty: float,
+    n: int,
+    cats: tuple[Category, ...],
+    support_z: float,
+    region: tuple[float, float, float, float],
+    max_height: float,
+) -> tuple[list[MovableObject], dict]:
     """Target, both ring sides, corridor and fill (see the comment above): (objects, target first; structure)."""
     objects: list[MovableObject] = []
     placed: list[tuple[float, float, float]] = []
@@ -250,7 +271,11 @@ def _cascade_layout(rng, target: Category, tx: float, ty: float, n: int, cats: t
         r = footprint_radius(cat)
         s_, t_ = rng.uniform(0.13, 0.24), rng.uniform(-0.08, 0.08)
         x, y = tx + s_ * w[0] - t_ * w[1], ty + s_ * w[1] + t_ * w[0]
-        if _free(placed, x, y, r, float(rng.uniform(*GAP))) and _free(reserved, x, y, r, 0.0) and _inside(region, x, y, r):
+        if (
+            _free(placed, x, y, r, float(rng.uniform(*GAP)))
+            and _free(reserved, x, y, r, 0.0)
+            and _inside(region, x, y, r)
+        ):
             add(cat, x, y)
     for _ in range(3000):
         if len(objects) >= n:
@@ -260,7 +285,11 @@ def _cascade_layout(rng, target: Category, tx: float, ty: float, n: int, cats: t
             continue
         r = footprint_radius(cat)
         x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
-        if _inside(region, x, y, r) and _free(placed, x, y, r, float(rng.uniform(*GAP))) and _free(reserved, x, y, r, 0.0):
+        if (
+            _inside(region, x, y, r)
+            and _free(placed, x, y, r, float(rng.uniform(*GAP)))
+            and _free(reserved, x, y, r, 0.0)
+        ):
             add(cat, x, y)
     return objects, structure
 
@@ -299,7 +328,9 @@ BOARD_THICKNESS = 0.02
 BOARD_TOPS = (0.05, 0.40, 0.75, 1.10)  # m, z of each board's top face
 SHELF_BOARD_Z = BOARD_TOPS[1]  # the board the objects stand on
 WALL_THICKNESS = 0.02
-SHELF_CATEGORIES = tuple(c for c in CATEGORIES if 2 * _half_height(c) < BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03)
+SHELF_CATEGORIES = tuple(
+    c for c in CATEGORIES if 2 * _half_height(c) < BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03
+)
 
 
 def shelf_statics() -> list[StaticObstacle]:
@@ -310,8 +341,18 @@ def shelf_statics() -> list[StaticObstacle]:
     z0, z1 = BOARD_TOPS[0] - BOARD_THICKNESS, BOARD_TOPS[-1]
     zc, hz = 0.5 * (z0 + z1), 0.5 * (z1 - z0)
     for side in (-1.0, 1.0):
-        shapes.append(Shape.box((SHELF_DEPTH / 2, WALL_THICKNESS / 2, hz), Pose.of((0.0, side * (SHELF_HALF_WIDTH + WALL_THICKNESS / 2), zc))))
-    shapes.append(Shape.box((WALL_THICKNESS / 2, SHELF_HALF_WIDTH + WALL_THICKNESS, hz), Pose.of((SHELF_DEPTH / 2 + WALL_THICKNESS / 2, 0.0, zc))))
+        shapes.append(
+            Shape.box(
+                (SHELF_DEPTH / 2, WALL_THICKNESS / 2, hz),
+                Pose.of((0.0, side * (SHELF_HALF_WIDTH + WALL_THICKNESS / 2), zc)),
+            )
+        )
+    shapes.append(
+        Shape.box(
+            (WALL_THICKNESS / 2, SHELF_HALF_WIDTH + WALL_THICKNESS, hz),
+            Pose.of((SHELF_DEPTH / 2 + WALL_THICKNESS / 2, 0.0, zc)),
+        )
+    )
     return [StaticObstacle("shelf", shapes, Pose.of((cx, 0.0, 0.0)), friction=0.7, rgba=(0.6, 0.45, 0.3, 1))]
 
 

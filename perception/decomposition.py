@@ -113,7 +113,13 @@ def _read_cache(path: Path, key: str | None = None) -> tuple[list[tuple[np.ndarr
             return None, f"format/version is not {CACHE_FORMAT!r} {CACHE_VERSION}"
         if key is not None and doc.get("key") != key:
             return None, "it was written for another mesh or parameters (stale)"
-        parts = [(np.asarray(p["vertices"], dtype=float).reshape(-1, 3), np.asarray(p["faces"], dtype=np.int64).reshape(-1, 3)) for p in doc["parts"]]
+        parts = [
+            (
+                np.asarray(p["vertices"], dtype=float).reshape(-1, 3),
+                np.asarray(p["faces"], dtype=np.int64).reshape(-1, 3),
+            )
+            for p in doc["parts"]
+        ]
         if not parts:
             return None, "it holds no parts"
         if doc.get("digest") != parts_digest(parts):
@@ -129,15 +135,33 @@ def _parts_doc(parts, key: str | None = None) -> dict:
     return doc
 
 
-def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdParams, timeout: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def run_coacd_subprocess(
+    vertices: np.ndarray, faces: np.ndarray, params: CoacdParams, timeout: float
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """CoACD parts of a closed mesh, computed in a child process. Raises RuntimeError or TimeoutError."""
     with tempfile.TemporaryDirectory(prefix="casco-coacd-") as d:
         inp, out = Path(d) / "in.json", Path(d) / "out.json"
-        inp.write_text(json.dumps({"vertices": np.asarray(vertices).tolist(), "faces": np.asarray(faces).tolist(), "params": asdict(params)}))
+        inp.write_text(
+            json.dumps(
+                {
+                    "vertices": np.asarray(vertices).tolist(),
+                    "faces": np.asarray(faces).tolist(),
+                    "params": asdict(params),
+                }
+            )
+        )
         try:
             root = str(Path(__file__).resolve().parent.parent)  # so the child imports this same package
-            env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
-            r = subprocess.run([sys.executable, "-m", WORKER_MODULE, str(inp), str(out)], capture_output=True, text=True, timeout=timeout, env=env)
+            env = dict(
+                os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+            )
+            r = subprocess.run(
+                [sys.executable, "-m", WORKER_MODULE, str(inp), str(out)],
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                env=env,
+            )
         except subprocess.TimeoutExpired:
             raise TimeoutError(f"CoACD did not finish within {timeout} s") from None
         if r.returncode != 0 or not out.is_file():
@@ -149,7 +173,9 @@ def run_coacd_subprocess(vertices: np.ndarray, faces: np.ndarray, params: CoacdP
         return parts
 
 
-def convex_parts(vertices: np.ndarray, faces: np.ndarray, options: DecompositionOptions | None = None) -> tuple[list[tuple[np.ndarray, np.ndarray]], DecompositionInfo]:
+def convex_parts(
+    vertices: np.ndarray, faces: np.ndarray, options: DecompositionOptions | None = None
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], DecompositionInfo]:
     """Convex parts of a closed mesh: cached CoACD result, fresh CoACD result, or the convex hull."""
     opts = options or DecompositionOptions()
     t0 = time.perf_counter()
@@ -161,11 +187,17 @@ def convex_parts(vertices: np.ndarray, faces: np.ndarray, options: Decomposition
         parts, why = _read_cache(entry, key)
         if parts:
             return parts, DecompositionInfo("cache", time.perf_counter() - t0)
-        warnings.warn(f"recomputing convex decomposition: cache entry {entry} is not used: {why}", DecompositionCacheWarning, stacklevel=2)
+        warnings.warn(
+            f"recomputing convex decomposition: cache entry {entry} is not used: {why}",
+            DecompositionCacheWarning,
+            stacklevel=2,
+        )
     try:
         parts = run_coacd_subprocess(vertices, faces, opts.params, opts.timeout)
     except (TimeoutError, RuntimeError, OSError) as e:
-        return [convex_hull_part(vertices)], DecompositionInfo("hull", time.perf_counter() - t0, f"fell back to the convex hull: {e}")
+        return [convex_hull_part(vertices)], DecompositionInfo(
+            "hull", time.perf_counter() - t0, f"fell back to the convex hull: {e}"
+        )
     if entry is not None:
         try:
             write_json_atomic(entry, _parts_doc(parts, key), indent=None)

@@ -102,7 +102,9 @@ def tracking_observer(perceived: Scene, true: Scene):
         for i, j in enumerate(match):
             if j < 0:
                 continue
-            dq = quat_multiply(xt.quaternions[j], x_t0.quaternions[j] * conj)  # the true object's rotation since the start
+            dq = quat_multiply(
+                xt.quaternions[j], x_t0.quaternions[j] * conj
+            )  # the true object's rotation since the start
             pos[i] = xt.positions[j] + quat_to_matrix(dq) @ (x_p0.positions[i] - x_t0.positions[j])
             quat[i] = quat_multiply(dq, x_p0.quaternions[i])
         return Arrangement(pos, quat)

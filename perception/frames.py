@@ -36,7 +36,7 @@ class Intrinsics:
             raise FrameError(f"intrinsics: image size must be positive, got {self.width}x{self.height}")
 
     @staticmethod
-    def from_fov(width: int, height: int, fov_x_deg: float) -> "Intrinsics":
+    def from_fov(width: int, height: int, fov_x_deg: float) -> Intrinsics:
         """Square pixels, principal point at the image center, horizontal field of view ``fov_x_deg``."""
         f = float(0.5 * width / np.tan(np.radians(fov_x_deg) / 2.0))
         return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, int(width), int(height))
@@ -48,8 +48,10 @@ class Intrinsics:
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
 
     @staticmethod
-    def from_json(d: dict) -> "Intrinsics":
-        return Intrinsics(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"]))
+    def from_json(d: dict) -> Intrinsics:
+        return Intrinsics(
+            float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"])
+        )
 
 
 def check_transform(T, what: str = "T_base_camera") -> np.ndarray:
@@ -61,7 +63,9 @@ def check_transform(T, what: str = "T_base_camera") -> np.ndarray:
         raise FrameError(f"{what}: contains NaN or inf")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise FrameError(f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)")
+        raise FrameError(
+            f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)"
+        )
     return T
 
 
@@ -87,17 +91,23 @@ class Frame:
         self.color = np.asarray(self.color)
         self.depth = np.asarray(self.depth)
         if self.color.shape != (h, w, 3) or self.color.dtype != np.uint8:
-            raise FrameError(f"frame color: expected ({h}, {w}, 3) uint8 (from the intrinsics), got {self.color.shape} {self.color.dtype}")
+            raise FrameError(
+                f"frame color: expected ({h}, {w}, 3) uint8 (from the intrinsics), got {self.color.shape} {self.color.dtype}"
+            )
         if self.depth.shape != (h, w):
             raise FrameError(f"frame depth: expected shape ({h}, {w}) (from the intrinsics), got {self.depth.shape}")
         if not np.issubdtype(self.depth.dtype, np.floating):
-            raise FrameError(f"frame depth: expected float meters, got {self.depth.dtype}; convert uint16 with depth_from_uint16")
+            raise FrameError(
+                f"frame depth: expected float meters, got {self.depth.dtype}; convert uint16 with depth_from_uint16"
+            )
         self.depth = self.depth.astype(np.float32, copy=False)
         self.T_base_camera = check_transform(self.T_base_camera)
         if self.instance_ids is not None:
             self.instance_ids = np.asarray(self.instance_ids)
             if self.instance_ids.shape != (h, w) or not np.issubdtype(self.instance_ids.dtype, np.integer):
-                raise FrameError(f"frame instance_ids: expected ({h}, {w}) integers, got {self.instance_ids.shape} {self.instance_ids.dtype}")
+                raise FrameError(
+                    f"frame instance_ids: expected ({h}, {w}) integers, got {self.instance_ids.shape} {self.instance_ids.dtype}"
+                )
             self.instance_ids = self.instance_ids.astype(np.int32, copy=False)
 
     def valid_depth(self) -> np.ndarray:
@@ -126,7 +136,9 @@ def _load_extrinsics(path):
     try:
         from calibration.extrinsics import load_extrinsics  # type: ignore[import-not-found]
     except ImportError as e:
-        raise FrameError(f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix") from None
+        raise FrameError(
+            f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix"
+        ) from None
     return load_extrinsics(path)
 
 

@@ -25,8 +25,13 @@ class PointCloud:
     def __len__(self) -> int:
         return len(self.points)
 
-    def select(self, mask_or_index) -> "PointCloud":
-        return PointCloud(self.points[mask_or_index], self.colors[mask_or_index], self.frame_index[mask_or_index], self.pixel[mask_or_index])
+    def select(self, mask_or_index) -> PointCloud:
+        return PointCloud(
+            self.points[mask_or_index],
+            self.colors[mask_or_index],
+            self.frame_index[mask_or_index],
+            self.pixel[mask_or_index],
+        )
 
 
 def backproject(frame: Frame, frame_index: int = 0) -> PointCloud:
@@ -34,8 +39,14 @@ def backproject(frame: Frame, frame_index: int = 0) -> PointCloud:
     valid = frame.valid_depth()
     if not valid.any():
         n_nan = int(np.isnan(frame.depth).sum())
-        what = "all depth values are NaN" if n_nan == frame.depth.size else "no pixel has a finite positive depth (empty depth image?)"
-        raise FrameError(f"frame at t={frame.timestamp}: {what}; check that the depth stream is running and the camera sees the scene")
+        what = (
+            "all depth values are NaN"
+            if n_nan == frame.depth.size
+            else "no pixel has a finite positive depth (empty depth image?)"
+        )
+        raise FrameError(
+            f"frame at t={frame.timestamp}: {what}; check that the depth stream is running and the camera sees the scene"
+        )
     K = frame.intrinsics
     pix = np.flatnonzero(valid)
     v, u = np.divmod(pix, K.width)

@@ -72,7 +72,13 @@ def valid_depth_share(frame: Frame, supports: list[SupportPlane], stride: int = 
     return float(valid[looking].mean()), n
 
 
-def check_quality(frames: list[Frame], supports: list[SupportPlane], n_objects: int, expected_objects: int | None = None, options: QualityOptions | None = None) -> list[str]:
+def check_quality(
+    frames: list[Frame],
+    supports: list[SupportPlane],
+    n_objects: int,
+    expected_objects: int | None = None,
+    options: QualityOptions | None = None,
+) -> list[str]:
     """Warnings (also issued as DegradedFrameWarning) about degraded frames; DegradedFrameError below the error thresholds."""
     o = options or QualityOptions()
     out: list[str] = []
@@ -81,15 +87,23 @@ def check_quality(frames: list[Frame], supports: list[SupportPlane], n_objects: 
         if n == 0:
             continue
         if share < o.min_valid_depth:
-            raise DegradedFrameError(f"frame {k}: only {share:.0%} of the pixels looking at the table carry depth (< {o.min_valid_depth:.0%}); objects would be lost, so nothing is planned")
+            raise DegradedFrameError(
+                f"frame {k}: only {share:.0%} of the pixels looking at the table carry depth (< {o.min_valid_depth:.0%}); objects would be lost, so nothing is planned"
+            )
         if share < o.warn_valid_depth:
-            out.append(f"frame {k}: only {share:.0%} of the pixels looking at the table carry depth (< {o.warn_valid_depth:.0%}); objects may be missing")
+            out.append(
+                f"frame {k}: only {share:.0%} of the pixels looking at the table carry depth (< {o.warn_valid_depth:.0%}); objects may be missing"
+            )
     if expected_objects:
         ratio = n_objects / expected_objects
         if ratio < o.min_object_ratio:
-            raise DegradedFrameError(f"perceived {n_objects} objects where {expected_objects} are expected (< {o.min_object_ratio:.0%}); nothing is planned")
+            raise DegradedFrameError(
+                f"perceived {n_objects} objects where {expected_objects} are expected (< {o.min_object_ratio:.0%}); nothing is planned"
+            )
         if ratio < o.warn_object_ratio:
-            out.append(f"perceived {n_objects} objects where {expected_objects} are expected; the plan may push objects it cannot see")
+            out.append(
+                f"perceived {n_objects} objects where {expected_objects} are expected; the plan may push objects it cannot see"
+            )
     for w in out:
         warnings.warn(w, DegradedFrameWarning, stacklevel=2)
     return out

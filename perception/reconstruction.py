@@ -118,7 +118,9 @@ def _perimeter_samples(poly: np.ndarray, step: float) -> np.ndarray:
     return np.concatenate(out)
 
 
-def arc_circle(hull: np.ndarray, tol: float, max_radius: float, rng: np.random.Generator, trials: int = 400) -> tuple[np.ndarray, float, float]:
+def arc_circle(
+    hull: np.ndarray, tol: float, max_radius: float, rng: np.random.Generator, trials: int = 400
+) -> tuple[np.ndarray, float, float]:
     """Circle through most of a footprint's boundary: (center, radius, fraction of the perimeter on it).
 
     An occluded disc's footprint is a disc cut by the occluder's shadow; its boundary is still
@@ -191,7 +193,11 @@ def voxel_surface(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     occ = np.pad(np.asarray(occ, dtype=bool), 1)
     quads = []
     # unit square corners of a face normal to each axis, counter-clockwise seen from +axis
-    corner = {0: [(0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1)], 1: [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)], 2: [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]}
+    corner = {
+        0: [(0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1)],
+        1: [(0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)],
+        2: [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)],
+    }
     for ax in range(3):
         a = np.moveaxis(occ, ax, 0)
         for sign in (1, -1):
@@ -212,7 +218,9 @@ def voxel_surface(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return verts.astype(float) - 1.0, faces
 
 
-def footprint_prism(uv: np.ndarray, grid: float, top: float, simplify_cells: float = 1.5) -> tuple[np.ndarray, np.ndarray] | None:
+def footprint_prism(
+    uv: np.ndarray, grid: float, top: float, simplify_cells: float = 1.5
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Closed mesh of the occupied footprint (cells of ``grid``, gaps closed, holes filled) extruded to ``top``.
 
     The top is flat: a single view's height map of a non-convex object is too ragged to be
@@ -245,7 +253,9 @@ def footprint_prism(uv: np.ndarray, grid: float, top: float, simplify_cells: flo
     return v, f
 
 
-def reconstruct_segment(seg: Segment, support: SupportPlane, label: str | None = None, options: ReconstructionOptions | None = None) -> ReconstructedObject:
+def reconstruct_segment(
+    seg: Segment, support: SupportPlane, label: str | None = None, options: ReconstructionOptions | None = None
+) -> ReconstructedObject:
     """The completed body of one segment on its support (see the module docstring)."""
     import cv2
 
@@ -261,7 +271,9 @@ def reconstruct_segment(seg: Segment, support: SupportPlane, label: str | None =
     try:
         hull = _hull2d(uv)
     except Exception as e:  # scipy's QhullError: all points on a line, or too few
-        raise ReconstructionError(f"segment {seg.index} ({len(uv)} points): degenerate footprint, no 2-D hull ({type(e).__name__})") from None
+        raise ReconstructionError(
+            f"segment {seg.index} ({len(uv)} points): degenerate footprint, no 2-D hull ({type(e).__name__})"
+        ) from None
     a_hull = _polygon_area(hull)
     if a_hull < opts.min_size**2:
         raise ReconstructionError(f"segment {seg.index}: footprint area {a_hull:.2e} m^2 is below {opts.min_size}^2")

@@ -15,8 +15,21 @@ import numpy as np
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace
 from perception.frames import Frame
-from perception.reconstruction import ReconstructedObject, ReconstructionError, ReconstructionOptions, plane_frame, reconstruct_segment
-from perception.segmentation import Segment, Segmentation, SegmentationOptions, SkippedCluster, SupportPlane, segment_frames
+from perception.reconstruction import (
+    ReconstructedObject,
+    ReconstructionError,
+    ReconstructionOptions,
+    plane_frame,
+    reconstruct_segment,
+)
+from perception.segmentation import (
+    Segment,
+    Segmentation,
+    SegmentationOptions,
+    SkippedCluster,
+    SupportPlane,
+    segment_frames,
+)
 
 
 @dataclass
@@ -65,10 +78,14 @@ def support_static(support: SupportPlane, name: str, thickness: float, rgba) -> 
     Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
     R = T0[:3, :3] @ Rz
     pos = T0[:3, 3] + T0[:3, :3] @ np.array([cx, cy, 0.0]) - R[:, 2] * thickness / 2
-    return StaticObstacle(name, [Shape.box((w / 2, h / 2, thickness / 2))], Pose.of(pos, matrix_to_quat(R)), rgba=tuple(rgba))
+    return StaticObstacle(
+        name, [Shape.box((w / 2, h / 2, thickness / 2))], Pose.of(pos, matrix_to_quat(R)), rgba=tuple(rgba)
+    )
 
 
-def color_crop(frames: list[Frame], seg: Segment, cloud_frame: np.ndarray, cloud_pixel: np.ndarray, padding: int) -> np.ndarray:
+def color_crop(
+    frames: list[Frame], seg: Segment, cloud_frame: np.ndarray, cloud_pixel: np.ndarray, padding: int
+) -> np.ndarray:
     """Color crop of the segment's pixel bounding box in the frame that sees most of it."""
     fi = cloud_frame[seg.point_index]
     k = int(np.bincount(fi).argmax())
@@ -110,7 +127,11 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
         try:
             r = reconstruct_segment(s, seg.supports[s.support], options=opts.reconstruction)
         except ReconstructionError as e:
-            seg.skipped.append(SkippedCluster(len(s.point_index), tuple(float(v) for v in s.points.mean(axis=0)), f"not reconstructed: {e}"))
+            seg.skipped.append(
+                SkippedCluster(
+                    len(s.point_index), tuple(float(v) for v in s.points.mean(axis=0)), f"not reconstructed: {e}"
+                )
+            )
             continue
         kept.append(s)
         rgba = tuple(float(c) for c in seg.cloud.colors[s.point_index].mean(axis=0) / 255.0) + (1.0,)
@@ -131,7 +152,10 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
     if opts.statics is not None:
         statics = list(opts.statics)
     else:
-        statics = [support_static(sp, f"support_{k}", opts.support_thickness, opts.support_rgba) for k, sp in enumerate(seg.supports)]
+        statics = [
+            support_static(sp, f"support_{k}", opts.support_thickness, opts.support_rgba)
+            for k, sp in enumerate(seg.supports)
+        ]
     if opts.q_start is None:
         from casco_robot.robot import Q_HOME
 
@@ -152,8 +176,14 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
             "frames": len(frames),
             "timestamps": [f.timestamp for f in frames],
             "support_heights": [sp.height for sp in seg.supports],
-            "skipped_clusters": [{"n_points": k.n_points, "centroid": list(k.centroid), "reason": k.reason} for k in seg.skipped if k.n_points >= opts.segmentation.min_cluster_voxels],
+            "skipped_clusters": [
+                {"n_points": k.n_points, "centroid": list(k.centroid), "reason": k.reason}
+                for k in seg.skipped
+                if k.n_points >= opts.segmentation.min_cluster_voxels
+            ],
             "reconstruction": [r.kind for r in recon],
         },
     )
-    return SceneBuildResult(scene, seg, recon, kept, {"segmentation": t1 - t0, "reconstruction": t2 - t1, "total": t2 - t0})
+    return SceneBuildResult(
+        scene, seg, recon, kept, {"segmentation": t1 - t0, "reconstruction": t2 - t1, "total": t2 - t0}
+    )

@@ -232,7 +232,11 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             xy = points[on][:, :2]
             # covered area (occupied cells), not the hull: tops of several objects at one
             # height span a wide hull but cover little
-            cells = np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0) if len(xy) else np.zeros((0, 2), dtype=np.int64)
+            cells = (
+                np.unique(np.floor(xy / opts.voxel).astype(np.int64), axis=0)
+                if len(xy)
+                else np.zeros((0, 2), dtype=np.int64)
+            )
             # one connected surface: the tops of packed objects at one height (a book, two
             # sponges, bowl rims) can together cover a board's area, but each is its own island
             area = _largest_connected_area(cells, opts.voxel)
@@ -281,7 +285,13 @@ def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarra
     return out
 
 
-def _link_clusters(points: np.ndarray, colors: np.ndarray, normals: np.ndarray | None, opts: SegmentationOptions, frames: list[Frame] | None = None) -> np.ndarray:
+def _link_clusters(
+    points: np.ndarray,
+    colors: np.ndarray,
+    normals: np.ndarray | None,
+    opts: SegmentationOptions,
+    frames: list[Frame] | None = None,
+) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
     creases and where a camera sees past the link's midpoint (a gap between two bodies)."""
     from scipy.sparse import coo_matrix
@@ -331,7 +341,9 @@ def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
     return out
 
 
-def _merge_occlusion_splits(points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions) -> np.ndarray:
+def _merge_occlusion_splits(
+    points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions
+) -> np.ndarray:
     """Rejoin the pieces of one object that a nearer object's shadow cut apart.
 
     Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
@@ -381,7 +393,9 @@ def _merge_occlusion_splits(points: np.ndarray, labels: np.ndarray, colors: np.n
             steps = max(int(np.linalg.norm(p1 - p0) / 0.004), 2)
             line = p0 + (p1 - p0) * (np.arange(1, steps) / steps)[:, None]
             # hidden from a camera and seen through by none (several views: any one may show the gap)
-            if (_hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)).mean() < opts.merge_hidden:
+            if (
+                _hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)
+            ).mean() < opts.merge_hidden:
                 continue
             if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
                 continue
@@ -444,7 +458,9 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
     frames = [frames] if isinstance(frames, Frame) else list(frames)
     cloud = frames_cloud(frames, opts)
     if len(cloud) == 0:
-        raise SupportPlaneError(f"no depth point lies inside the workspace crop {opts.crop_lower}..{opts.crop_upper}; is T_base_camera right?")
+        raise SupportPlaneError(
+            f"no depth point lies inside the workspace crop {opts.crop_lower}..{opts.crop_upper}; is T_base_camera right?"
+        )
     vox, inverse = voxel_downsample(cloud.points, opts.voxel)
     supports = detect_supports(vox, opts)
     if not supports:
@@ -474,7 +490,10 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
     skipped: list[SkippedCluster] = []
     if len(obj_vox):
         if opts.separate_touching:
-            vcol = np.stack([np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)], axis=1)
+            vcol = np.stack(
+                [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
+                axis=1,
+            )
             vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
             eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
             pts = vox[obj_vox]
@@ -494,14 +513,28 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             pts = cloud.points[idx]
             centroid = tuple(float(v) for v in pts.mean(axis=0))
             if n_vox < opts.min_cluster_voxels:
-                skipped.append(SkippedCluster(len(idx), centroid, f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise"))
+                skipped.append(
+                    SkippedCluster(
+                        len(idx),
+                        centroid,
+                        f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise",
+                    )
+                )
                 continue
-            if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(pts.max(axis=0) >= hi - opts.boundary_margin):
-                skipped.append(SkippedCluster(len(idx), centroid, "touches the workspace crop boundary (object cut off)"))
+            if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(
+                pts.max(axis=0) >= hi - opts.boundary_margin
+            ):
+                skipped.append(
+                    SkippedCluster(len(idx), centroid, "touches the workspace crop boundary (object cut off)")
+                )
                 continue
             fi, px = cloud.frame_index[idx], cloud.pixel[idx]
             if _touches_image_border(fi, px, frames):
-                skipped.append(SkippedCluster(len(idx), centroid, "touches the image border in every frame that sees it (object cut off)"))
+                skipped.append(
+                    SkippedCluster(
+                        len(idx), centroid, "touches the image border in every frame that sees it (object cut off)"
+                    )
+                )
                 continue
             support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
             label, inst, purity = _vote_label(frames, fi, px)

@@ -105,7 +105,9 @@ class SimulatedCamera:
     noise: DepthNoise = field(default_factory=DepthNoise)
     seed: int = 0
     max_range: float = 6.0  # m; hits farther away are missing
-    depth_scale: float | None = 10000.0  # counts per meter of the uint16 depth a sensor delivers (None: float depth); equals the recording default, so a recorded frame is the live frame
+    depth_scale: float | None = (
+        10000.0  # counts per meter of the uint16 depth a sensor delivers (None: float depth); equals the recording default, so a recorded frame is the live frame
+    )
 
     def __post_init__(self):
         self.T_base_camera = check_transform(self.T_base_camera)

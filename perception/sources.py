@@ -39,7 +39,15 @@ import numpy as np
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
-from perception.frames import Frame, FrameError, Intrinsics, check_transform, depth_from_uint16, depth_to_uint16, load_T_base_camera
+from perception.frames import (
+    Frame,
+    FrameError,
+    Intrinsics,
+    check_transform,
+    depth_from_uint16,
+    depth_to_uint16,
+    load_T_base_camera,
+)
 
 RECORDING_FORMAT = "casco-recording"
 RECORDING_VERSION = 1
@@ -121,26 +129,36 @@ class RealSenseSource:
     Raises CameraNotFoundError naming the problem when no camera can be opened.
     """
 
-    def __init__(self, T_base_camera=None, extrinsics_path=None, config: dict[str, str] | None = None, device_index: int = 0):
+    def __init__(
+        self, T_base_camera=None, extrinsics_path=None, config: dict[str, str] | None = None, device_index: int = 0
+    ):
         import open3d as o3d
 
         devices = require_realsense()
         if not (config and "serial" in config) and not 0 <= device_index < len(devices):
-            raise CameraNotFoundError(f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected")
-        self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)  # after the device check: a missing camera is the first thing to report
+            raise CameraNotFoundError(
+                f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected"
+            )
+        self.T_base_camera = resolve_T_base_camera(
+            T_base_camera, extrinsics_path
+        )  # after the device check: a missing camera is the first thing to report
         self._sensor = o3d.t.io.RealSenseSensor()
         try:
             self._sensor.init_sensor(o3d.t.io.RealSenseSensorConfig(config or {}), device_index, "")
             self._sensor.start_capture(False)
         except RuntimeError as e:
-            raise CameraNotFoundError(f"RealSense camera could not be opened with config {config or {}}: {str(e).strip().splitlines()[-1]}") from None
+            raise CameraNotFoundError(
+                f"RealSense camera could not be opened with config {config or {}}: {str(e).strip().splitlines()[-1]}"
+            ) from None
         md = self._sensor.get_metadata()
         self.depth_scale = float(md.depth_scale)
         self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
 
     def read(self) -> Frame | None:
         im = self._sensor.capture_frame(True, True)
-        return _frame_from_rgbd(im, self.intrinsics, self.depth_scale, self._sensor.get_timestamp() * 1e-6, self.T_base_camera)
+        return _frame_from_rgbd(
+            im, self.intrinsics, self.depth_scale, self._sensor.get_timestamp() * 1e-6, self.T_base_camera
+        )
 
     def close(self) -> None:
         self._sensor.stop_capture()
@@ -158,7 +176,9 @@ class BagSource:
         self.T_base_camera = resolve_T_base_camera(T_base_camera, extrinsics_path)
         self._reader = o3d.t.io.RSBagReader()
         if not self._reader.open(str(self.path)):
-            raise RecordingFormatError(self.path, "<file>", "Open3D RSBagReader cannot open it (not a RealSense bag, or corrupted)")
+            raise RecordingFormatError(
+                self.path, "<file>", "Open3D RSBagReader cannot open it (not a RealSense bag, or corrupted)"
+            )
         md = self._reader.metadata
         self.depth_scale = float(md.depth_scale)
         self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
@@ -169,7 +189,9 @@ class BagSource:
         im = self._reader.next_frame()
         if im.is_empty():
             return None
-        return _frame_from_rgbd(im, self.intrinsics, self.depth_scale, self._reader.get_timestamp() * 1e-6, self.T_base_camera)
+        return _frame_from_rgbd(
+            im, self.intrinsics, self.depth_scale, self._reader.get_timestamp() * 1e-6, self.T_base_camera
+        )
 
     def close(self) -> None:
         self._reader.close()
@@ -189,7 +211,9 @@ def _read_png(path: Path, file_field: str, manifest: Path, *, color: bool) -> np
     if color:
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
     if img.dtype != np.uint16 or img.ndim != 2:
-        raise RecordingFormatError(path, file_field, f"expected a 16-bit single-channel PNG, got {img.dtype} with shape {img.shape}")
+        raise RecordingFormatError(
+            path, file_field, f"expected a 16-bit single-channel PNG, got {img.dtype} with shape {img.shape}"
+        )
     return img
 
 
@@ -203,15 +227,25 @@ class RecordingSource:
         m = self.manifest
         if not root.is_dir():
             raise RecordingFormatError(root, "<dir>", "no such recording directory")
-        doc, _ = read_json_document(m, RECORDING_FORMAT, RECORDING_VERSION, "missing; a recording directory holds recording.json, color/ and depth/", RecordingFormatError)
+        doc, _ = read_json_document(
+            m,
+            RECORDING_FORMAT,
+            RECORDING_VERSION,
+            "missing; a recording directory holds recording.json, color/ and depth/",
+            RecordingFormatError,
+        )
         scale = doc.get("depth_scale")
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
-            raise RecordingFormatError(m, "depth_scale", f"expected a positive number of counts per meter, got {scale!r}")
+            raise RecordingFormatError(
+                m, "depth_scale", f"expected a positive number of counts per meter, got {scale!r}"
+            )
         self.depth_scale = float(scale)
         try:
             self.intrinsics = Intrinsics.from_json(doc["intrinsics"])
         except (KeyError, TypeError, ValueError) as e:
-            raise RecordingFormatError(m, "intrinsics", f"expected an object with fx, fy, cx, cy, width, height: {e!r}") from None
+            raise RecordingFormatError(
+                m, "intrinsics", f"expected an object with fx, fy, cx, cy, width, height: {e!r}"
+            ) from None
         except FrameError as e:
             raise RecordingFormatError(m, "intrinsics", str(e)) from None
         frames = doc.get("frames")
@@ -241,11 +275,15 @@ class RecordingSource:
             labels = fd.get("labels")
             if labels is not None:
                 if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
-                    raise RecordingFormatError(m, f"{p}.labels", "expected an object mapping instance ids to label strings")
+                    raise RecordingFormatError(
+                        m, f"{p}.labels", "expected an object mapping instance ids to label strings"
+                    )
                 try:
                     labels = {int(k): v for k, v in labels.items()}
                 except ValueError:
-                    raise RecordingFormatError(m, f"{p}.labels", f"instance ids must be integers, got {list(labels)}") from None
+                    raise RecordingFormatError(
+                        m, f"{p}.labels", f"instance ids must be integers, got {list(labels)}"
+                    ) from None
             self._entries.append((fd["color"], fd["depth"], float(ts), T, inst, labels))
         self._next = 0
 
@@ -261,12 +299,20 @@ class RecordingSource:
         raw = _read_png(self.root / depth_rel, f"{p}.depth", self.manifest, color=False)
         for name, img in ((f"{p}.color", color), (f"{p}.depth", raw)):
             if img.shape[:2] != (K.height, K.width):
-                raise RecordingFormatError(self.manifest, name, f"image is {img.shape[1]}x{img.shape[0]} but intrinsics say {K.width}x{K.height}")
+                raise RecordingFormatError(
+                    self.manifest,
+                    name,
+                    f"image is {img.shape[1]}x{img.shape[0]} but intrinsics say {K.width}x{K.height}",
+                )
         ids = None
         if inst_rel is not None:
             ids_raw = _read_png(self.root / inst_rel, f"{p}.instances", self.manifest, color=False)
             if ids_raw.shape != (K.height, K.width):
-                raise RecordingFormatError(self.manifest, f"{p}.instances", f"image is {ids_raw.shape[1]}x{ids_raw.shape[0]} but intrinsics say {K.width}x{K.height}")
+                raise RecordingFormatError(
+                    self.manifest,
+                    f"{p}.instances",
+                    f"image is {ids_raw.shape[1]}x{ids_raw.shape[0]} but intrinsics say {K.width}x{K.height}",
+                )
             ids = ids_raw.astype(np.int32) - 1
         return Frame(color, depth_from_uint16(raw, self.depth_scale), K, ts, T, ids, labels)
 
@@ -302,9 +348,18 @@ class Recorder:
         if self.intrinsics is None:
             self.intrinsics = frame.intrinsics
         elif frame.intrinsics != self.intrinsics:
-            raise FrameError(f"recording {self.root}: intrinsics changed from {self.intrinsics} to {frame.intrinsics}; start a new recording")
+            raise FrameError(
+                f"recording {self.root}: intrinsics changed from {self.intrinsics} to {frame.intrinsics}; start a new recording"
+            )
         i = len(self._frames)
-        entry = {"timestamp": float(frame.timestamp), "color": f"color/{i:06d}.png", "depth": f"depth/{i:06d}.png", "T_base_camera": frame.T_base_camera.tolist(), "instances": None, "labels": None}
+        entry = {
+            "timestamp": float(frame.timestamp),
+            "color": f"color/{i:06d}.png",
+            "depth": f"depth/{i:06d}.png",
+            "T_base_camera": frame.T_base_camera.tolist(),
+            "instances": None,
+            "labels": None,
+        }
         self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
         self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
         if frame.instance_ids is not None:
@@ -326,7 +381,13 @@ class Recorder:
                 raise OSError(f"OpenCV could not write {rel}")
 
     def _write_manifest(self) -> None:
-        doc = {"format": RECORDING_FORMAT, "version": RECORDING_VERSION, "depth_scale": self.depth_scale, "intrinsics": self.intrinsics.to_json(), "frames": self._frames}
+        doc = {
+            "format": RECORDING_FORMAT,
+            "version": RECORDING_VERSION,
+            "depth_scale": self.depth_scale,
+            "intrinsics": self.intrinsics.to_json(),
+            "frames": self._frames,
+        }
         write_json_atomic(self.root / "recording.json", doc, indent=1)
 
     def record(self, source: FrameSource, max_frames: int | None = None) -> int:
@@ -340,7 +401,7 @@ class Recorder:
     def close(self) -> None:
         pass
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:

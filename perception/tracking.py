@@ -83,7 +83,10 @@ class Observation:
 
     def events(self) -> list[str]:
         out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
-        out += [f"unknown object appeared at ({a.centroid[0]:.3f}, {a.centroid[1]:.3f}, {a.centroid[2]:.3f}), {a.n_voxels} voxels" for a in self.appeared]
+        out += [
+            f"unknown object appeared at ({a.centroid[0]:.3f}, {a.centroid[1]:.3f}, {a.centroid[2]:.3f}), {a.n_voxels} voxels"
+            for a in self.appeared
+        ]
         return out
 
 
@@ -156,7 +159,13 @@ class ObjectTracker:
     ``supports``: the support planes of the first perception (None: detected in each frame).
     """
 
-    def __init__(self, scene: Scene, supports: list[SupportPlane] | None = None, options: TrackingOptions | None = None, segmentation: SegmentationOptions | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        supports: list[SupportPlane] | None = None,
+        options: TrackingOptions | None = None,
+        segmentation: SegmentationOptions | None = None,
+    ):
         self.scene = scene
         self.options = options or TrackingOptions()
         self.seg = segmentation or SegmentationOptions()
@@ -191,7 +200,11 @@ class ObjectTracker:
         keep = np.zeros(len(vox), dtype=bool)
         for sp in supports:
             h = sp.signed_height(vox)
-            keep |= (polygon_inside_distance(vox[:, :2], sp.hull_xy) >= -s.voxel) & (h >= s.min_object_height) & (h <= s.max_object_height)
+            keep |= (
+                (polygon_inside_distance(vox[:, :2], sp.hull_xy) >= -s.voxel)
+                & (h >= s.min_object_height)
+                & (h <= s.max_object_height)
+            )
         return vox[keep], supports
 
     def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
@@ -208,7 +221,14 @@ class ObjectTracker:
         reg = o3d.pipelines.registration
         a = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
         b = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target))
-        r = reg.registration_icp(a, b, corr, np.eye(4), reg.TransformationEstimationPointToPoint(), reg.ICPConvergenceCriteria(max_iteration=self.options.iterations))
+        r = reg.registration_icp(
+            a,
+            b,
+            corr,
+            np.eye(4),
+            reg.TransformationEstimationPointToPoint(),
+            reg.ICPConvergenceCriteria(max_iteration=self.options.iterations),
+        )
         return np.asarray(r.transformation), float(r.inlier_rmse)
 
     def _apply(self, A: np.ndarray, T: np.ndarray, i: int) -> np.ndarray:
@@ -218,7 +238,9 @@ class ObjectTracker:
             Tn[:3, :3] = _despin(Tn[:3, :3], T[:3, :3], self.scene.objects[i].shapes[0].pose.matrix()[:3, 2])
         return Tn
 
-    def _register(self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    def _register(
+        self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses, assigned counts, RMSEs."""
         from scipy.spatial import cKDTree
 
@@ -272,7 +294,6 @@ class ObjectTracker:
         centroid moved onto the cluster's, a few yaws for non-cylinders); the candidate whose visible
         model best agrees with the measured depth (matches minus twice the points the camera sees
         past) is refined by ICP on the points near it."""
-        from scipy.spatial import cKDTree
 
         o = self.options
         if len(P) < o.min_points:
@@ -298,7 +319,9 @@ class ObjectTracker:
                     best, best_T = m - 2 * v, T
         return self._refine(P, best_T, i, eyes, (0.03, *o.max_correspondence))
 
-    def _refine(self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None) -> np.ndarray:
+    def _refine(
+        self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None
+    ) -> np.ndarray:
         """ICP of object ``i`` alone on the points ``P`` near its visible model, coarse to fine."""
         from scipy.spatial import cKDTree
 
@@ -350,12 +373,18 @@ class ObjectTracker:
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
         T, counts, rmse = self._register(P, T_init, eyes)
-        lost = [i for i in range(n_obj) if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation]
+        lost = [
+            i
+            for i in range(n_obj)
+            if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation
+        ]
         if lost and len(P):
             good = [i for i in range(n_obj) if i not in lost]
             claimed = np.zeros(len(P), dtype=bool)
             if good:
-                d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(P, distance_upper_bound=o.appear_distance / 2)
+                d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(
+                    P, distance_upper_bound=o.appear_distance / 2
+                )
                 claimed = np.isfinite(d)
             free = P[~claimed]
             for i in lost:
@@ -385,7 +414,9 @@ class ObjectTracker:
                     if m_u - 2 * v_u >= m_f - 2 * v_f:
                         Ti = Tu
                         up = Ti[:3, :3] @ self._axis(i)
-                below = any(sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports)
+                below = any(
+                    sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports
+                )
                 if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
                     status = "fell"
             positions.append(Ti[:3, 3].copy())
@@ -395,7 +426,9 @@ class ObjectTracker:
         # points no model explains: a new object?
         appeared = []
         if len(P):
-            d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in range(n_obj)] + [np.full((1, 3), 1e6)])).query(P, distance_upper_bound=o.appear_distance)
+            d, _ = cKDTree(
+                np.concatenate([self._visible_model(T[i], i, eyes) for i in range(n_obj)] + [np.full((1, 3), 1e6)])
+            ).query(P, distance_upper_bound=o.appear_distance)
             far = P[~np.isfinite(d)]
             if len(far) >= o.appear_min_voxels:
                 labels = _euclidean_clusters(far, self.seg.cluster_eps)
@@ -437,7 +470,9 @@ class CameraObserver:
         self.observations.append(obs)
         log = self.rerun
         if log is not None and getattr(log, "enabled", False) and clock is not None:
-            log.log_tracking(clock, len(self.observations) - 1, frames[-1], obs, predicted, self.tracker.scene.object_names)
+            log.log_tracking(
+                clock, len(self.observations) - 1, frames[-1], obs, predicted, self.tracker.scene.object_names
+            )
             for e in obs.events():
                 log.log_event(clock, f"camera: {e}", "WARN")
         return obs.arrangement

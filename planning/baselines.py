@@ -24,9 +24,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from casco_robot.scene import Arrangement
-from planning.static_mcr import shortest_path, solve_mcr
 from planning.planner import FAST_HEURISTIC, Planner
 from planning.search import SearchOptions, SearchResult
+from planning.static_mcr import shortest_path, solve_mcr
 
 METHODS = (
     "collision_free",
@@ -75,6 +75,7 @@ class StaticLabels:
             self._cache[key] = lab
         return lab
 
+
 def _search_method(planner: Planner, method: str, base: SearchOptions) -> MethodResult:
     opts = {
         "direct_only_dynamic": replace(base, heuristic="mcr", cost_mode="direct_only", batch_size=1),
@@ -85,10 +86,22 @@ def _search_method(planner: Planner, method: str, base: SearchOptions) -> Method
     t = time.perf_counter()
     res = planner.plan(opts).search
     s = res.stats
-    return MethodResult(method, res.status, list(res.path), float(res.cost), time.perf_counter() - t, s.distinct_states, s.rollouts, s.shortcuts, res)
+    return MethodResult(
+        method,
+        res.status,
+        list(res.path),
+        float(res.cost),
+        time.perf_counter() - t,
+        s.distinct_states,
+        s.rollouts,
+        s.shortcuts,
+        res,
+    )
 
 
-def run_method(planner: Planner, method: str, search: SearchOptions | None = None, labels: StaticLabels | None = None) -> MethodResult:
+def run_method(
+    planner: Planner, method: str, search: SearchOptions | None = None, labels: StaticLabels | None = None
+) -> MethodResult:
     """Plan with ``method`` on the planner's roadmap/graph, start arrangement and risks."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; methods are {list(METHODS)}")
@@ -109,4 +122,13 @@ def run_method(planner: Planner, method: str, search: SearchOptions | None = Non
         return MethodResult(method, "found" if path else "no path", path or [], 0.0, time.perf_counter() - t, 0, 0, 0)
     weights = np.ones(len(planner.risks)) if method == "uniform_mcr" else planner.risks
     res = solve_mcr(g.neighbors, labels, weights, rm.start, goals, length)
-    return MethodResult(method, "optimal" if res.path else "no path", res.path or [], float(res.cost), time.perf_counter() - t, res.labels_expanded, 0, 0)
+    return MethodResult(
+        method,
+        "optimal" if res.path else "no path",
+        res.path or [],
+        float(res.cost),
+        time.perf_counter() - t,
+        res.labels_expanded,
+        0,
+        0,
+    )

@@ -26,7 +26,12 @@ from planning.transition import Transition
 
 
 def _encode_arrangement(x: Arrangement) -> bytes:
-    return struct.pack("<q", len(x.key)) + x.key + x.positions.astype("<f8").tobytes() + x.quaternions.astype("<f8").tobytes()
+    return (
+        struct.pack("<q", len(x.key))
+        + x.key
+        + x.positions.astype("<f8").tobytes()
+        + x.quaternions.astype("<f8").tobytes()
+    )
 
 
 def _decode_arrangement(buf: bytes, offset: int, n_obj: int) -> Arrangement:
@@ -54,10 +59,25 @@ def _decode_query(buf: bytes, n_obj: int) -> tuple[Arrangement, tuple[int, int]]
 
 def _encode_result(tr: Transition, stats) -> bytes:
     head = {
-        "failure": tr.failure, "detail": tr.detail, "direct": str(tr.direct), "cascade": str(tr.cascade), "simulated": tr.simulated, "peak_force": tr.peak_force,
-        "stats": {"settle_steps": stats.settle_steps, "settle_time": stats.settle_time, "max_peak_force": stats.max_peak_force, "rollouts": stats.rollouts, "physics_steps": stats.physics_steps, "skipped_steps": stats.skipped_steps, "simulation_time": stats.simulation_time, "simulation_cpu_time": stats.simulation_cpu_time,
-                  "failures": stats.failures, "max_free_deviation": stats.max_free_deviation,
-                  "max_penetration": stats.max_penetration},
+        "failure": tr.failure,
+        "detail": tr.detail,
+        "direct": str(tr.direct),
+        "cascade": str(tr.cascade),
+        "simulated": tr.simulated,
+        "peak_force": tr.peak_force,
+        "stats": {
+            "settle_steps": stats.settle_steps,
+            "settle_time": stats.settle_time,
+            "max_peak_force": stats.max_peak_force,
+            "rollouts": stats.rollouts,
+            "physics_steps": stats.physics_steps,
+            "skipped_steps": stats.skipped_steps,
+            "simulation_time": stats.simulation_time,
+            "simulation_cpu_time": stats.simulation_cpu_time,
+            "failures": stats.failures,
+            "max_free_deviation": stats.max_free_deviation,
+            "max_penetration": stats.max_penetration,
+        },
     }
     h = json.dumps(head).encode()
     body = b""
@@ -73,9 +93,28 @@ def _decode_result(buf: bytes, n_obj: int, stats_type):
     if len(buf) > 8 + n:
         x = _decode_arrangement(buf, 8 + n, n_obj)
     s = head["stats"]
-    st = stats_type(rollouts=s["rollouts"], physics_steps=s["physics_steps"], skipped_steps=s["skipped_steps"], simulation_time=s["simulation_time"], simulation_cpu_time=s["simulation_cpu_time"], failures=dict(s["failures"]), max_free_deviation=s["max_free_deviation"],
-                      max_penetration=s["max_penetration"], settle_steps=s["settle_steps"], settle_time=s["settle_time"], max_peak_force=s["max_peak_force"])
-    tr = Transition(x, int(head["direct"]), int(head["cascade"]), head["failure"], head["simulated"], head["detail"], float(head["peak_force"]))
+    st = stats_type(
+        rollouts=s["rollouts"],
+        physics_steps=s["physics_steps"],
+        skipped_steps=s["skipped_steps"],
+        simulation_time=s["simulation_time"],
+        simulation_cpu_time=s["simulation_cpu_time"],
+        failures=dict(s["failures"]),
+        max_free_deviation=s["max_free_deviation"],
+        max_penetration=s["max_penetration"],
+        settle_steps=s["settle_steps"],
+        settle_time=s["settle_time"],
+        max_peak_force=s["max_peak_force"],
+    )
+    tr = Transition(
+        x,
+        int(head["direct"]),
+        int(head["cascade"]),
+        head["failure"],
+        head["simulated"],
+        head["detail"],
+        float(head["peak_force"]),
+    )
     return tr, st
 
 

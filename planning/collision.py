@@ -79,7 +79,9 @@ class BatchKinematics:
         m = robot.model
         for i in range(1, 8):
             if m.joints[i].shortname() != "JointModelRZ":
-                raise CollisionModelError(f"joint {m.names[i]} is {m.joints[i].shortname()}, batch FK expects revolute-z joints")
+                raise CollisionModelError(
+                    f"joint {m.names[i]} is {m.joints[i].shortname()}, batch FK expects revolute-z joints"
+                )
             if m.parents[i] != i - 1:
                 raise CollisionModelError(f"joint {m.names[i]} does not follow joint {i - 1}: not a serial chain")
         self.R0 = np.stack([m.jointPlacements[i].rotation for i in range(1, 8)])  # (7,3,3) placement in parent joint
@@ -173,7 +175,12 @@ def _enclosing_spheres(points: np.ndarray, slab_ratio: float) -> tuple[np.ndarra
     centers, radii = [], []
     tol = 1e-9 + 1e-9 * abs(axis_len)
     for k in range(n):
-        v = np.vstack([hull.vertices[(t >= edges[k] - tol) & (t <= edges[k + 1] + tol)], cuts[(tc >= edges[k] - 1e-7) & (tc <= edges[k + 1] + 1e-7)]])
+        v = np.vstack(
+            [
+                hull.vertices[(t >= edges[k] - tol) & (t <= edges[k + 1] + tol)],
+                cuts[(tc >= edges[k] - 1e-7) & (tc <= edges[k + 1] + 1e-7)],
+            ]
+        )
         if len(v) == 0:
             continue
         lo, hi = v.min(0), v.max(0)
@@ -200,7 +207,10 @@ def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
         links += [name] * len(r)
         sphere_link += [li] * len(r)
     sphere_link = np.array(sphere_link)
-    link_pairs = {tuple(sorted((link_names.index(link_of[cp.first]), link_names.index(link_of[cp.second])))) for cp in gm.collisionPairs}
+    link_pairs = {
+        tuple(sorted((link_names.index(link_of[cp.first]), link_names.index(link_of[cp.second]))))
+        for cp in gm.collisionPairs
+    }
     pairs = []
     for la, lb in sorted(link_pairs):
         a, b = np.flatnonzero(sphere_link == la), np.flatnonzero(sphere_link == lb)
@@ -213,7 +223,7 @@ def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
     return SphereModel(C, Rr, J, [links[i] for i in order], inv[sp])
 
 
-_SPHERE_MODELS: "weakref.WeakKeyDictionary[Robot, dict[float, SphereModel]]" = weakref.WeakKeyDictionary()
+_SPHERE_MODELS: weakref.WeakKeyDictionary[Robot, dict[float, SphereModel]] = weakref.WeakKeyDictionary()
 
 
 def _cached_sphere_model(robot: Robot, slab_ratio: float) -> SphereModel:
@@ -288,7 +298,9 @@ class StaticShape:
         if self.kind == "box":
             q = np.abs(loc) - self.size
         else:
-            q = np.stack([np.sqrt(loc[..., 0] ** 2 + loc[..., 1] ** 2) - self.size[0], np.abs(loc[..., 2]) - self.size[1]], -1)
+            q = np.stack(
+                [np.sqrt(loc[..., 0] ** 2 + loc[..., 1] ** 2) - self.size[0], np.abs(loc[..., 2]) - self.size[1]], -1
+            )
         m = np.maximum(q, 0.0)
         return np.sqrt((m * m).sum(-1)) + np.minimum(q.max(-1), 0.0)
 
@@ -328,7 +340,11 @@ class ShapeGroup:
 
 def group_statics(shapes: list[StaticShape]) -> list[ShapeGroup]:
     """The static shapes grouped by kind, for vectorised distance queries."""
-    return [ShapeGroup(k, [s for s in shapes if s.kind == k]) for k in ("box", "cylinder", "sphere") if any(s.kind == k for s in shapes)]
+    return [
+        ShapeGroup(k, [s for s in shapes if s.kind == k])
+        for k in ("box", "cylinder", "sphere")
+        if any(s.kind == k for s in shapes)
+    ]
 
 
 def statics_in_base(scene: Scene) -> list[StaticShape]:
@@ -341,13 +357,19 @@ def statics_in_base(scene: Scene) -> list[StaticShape]:
             T = T_st @ shape.pose.matrix()
             name = f"{st.name}:{k}"
             if shape.kind in ("box", "cylinder", "sphere"):
-                out.append(StaticShape(shape.kind, T[:3, :3].copy(), T[:3, 3].copy(), np.asarray(shape.size, float), name))
+                out.append(
+                    StaticShape(shape.kind, T[:3, :3].copy(), T[:3, 3].copy(), np.asarray(shape.size, float), name)
+                )
             elif shape.kind == "mesh":
                 v = np.asarray(shape.vertices, float)
                 if len(v) == 0:
                     raise CollisionModelError(f"static '{st.name}' shape {k}: mesh without vertices")
                 lo, hi = v.min(0), v.max(0)  # bounding box in the shape frame: a superset of the mesh
-                out.append(StaticShape("box", T[:3, :3].copy(), T[:3, :3] @ (0.5 * (lo + hi)) + T[:3, 3], 0.5 * (hi - lo), name))
+                out.append(
+                    StaticShape(
+                        "box", T[:3, :3].copy(), T[:3, :3] @ (0.5 * (lo + hi)) + T[:3, 3], 0.5 * (hi - lo), name
+                    )
+                )
             else:
                 raise CollisionModelError(f"static '{st.name}' shape {k}: unknown kind {shape.kind!r}")
     return out
@@ -367,7 +389,9 @@ class StaticCollisionChecker:
         self.spheres = _cached_sphere_model(self.robot, self.options.slab_ratio)
         self.R = lipschitz_radii(self.robot, self.spheres)
         self._Rs = sphere_lipschitz(self.robot, self.spheres)  # (7,S)
-        (self._link_slices, self._link_joint, self._link_center, self._link_r, self._pair_a, self._pair_b) = _link_pair_table(self.spheres)
+        (self._link_slices, self._link_joint, self._link_center, self._link_r, self._pair_a, self._pair_b) = (
+            _link_pair_table(self.spheres)
+        )
         self._pair_r = self._link_r[self._pair_a] + self._link_r[self._pair_b]
         # (7,P): motion of link b's sphere centres in link a's frame: only joints after a's joint move them
         self._Rp = np.zeros((7, len(self._pair_a)))
@@ -378,7 +402,10 @@ class StaticCollisionChecker:
         # sphere centres followed by link bounding centres, transformed together per joint
         self._all_centers = np.concatenate([self.spheres.centers, self._link_center])
         all_joint = np.concatenate([self.spheres.joint, self._link_joint])
-        self._joint_groups = [(int(j), np.flatnonzero(all_joint == j), self._all_centers[all_joint == j].T.copy()) for j in np.unique(all_joint)]
+        self._joint_groups = [
+            (int(j), np.flatnonzero(all_joint == j), self._all_centers[all_joint == j].T.copy())
+            for j in np.unique(all_joint)
+        ]
         self.statics = statics_in_base(scene)
         self._groups = group_statics(self.statics)
         self.q_min, self.q_max = self.robot.q_min, self.robot.q_max
@@ -397,7 +424,9 @@ class StaticCollisionChecker:
         self._link_world = out[:, S:]
         return out[:, :S]
 
-    def _static_distance(self, C: np.ndarray, scale: np.ndarray, cap: np.ndarray | float, slack: float = 0.0) -> np.ndarray:
+    def _static_distance(
+        self, C: np.ndarray, scale: np.ndarray, cap: np.ndarray | float, slack: float = 0.0
+    ) -> np.ndarray:
         """(B,L) lower bounds per link on its distance to the statics, minus the margin.
 
         Broadphase: each link's bounding sphere against all static shapes. A link's spheres are
@@ -465,7 +494,11 @@ class StaticCollisionChecker:
         for a in range(0, len(Q), ch):
             C = self.sphere_centers(Q[a : a + ch])
             ds = self._static_distance(C, np.ones((1, self._link_r.size)), self.options.refine).min(-1)
-            dp = self._self_distance(C, np.minimum(ds, self.options.refine)[:, None]).min(-1) if self._pair_a.size else np.inf
+            dp = (
+                self._self_distance(C, np.minimum(ds, self.options.refine)[:, None]).min(-1)
+                if self._pair_a.size
+                else np.inf
+            )
             out[a : a + ch] = np.minimum(ds, dp)
         self.checks += len(Q)
         return out
@@ -494,7 +527,9 @@ class StaticCollisionChecker:
             c = ds.min(-1)
             if self._pair_a.size:
                 Mp = np.maximum(Ad @ self._Rp, 1e-12)
-                dp = self._self_distance(C, np.maximum(t[:, None] * Mp, 2.0 * self.options.eps))  # exact near eps: no false hits
+                dp = self._self_distance(
+                    C, np.maximum(t[:, None] * Mp, 2.0 * self.options.eps)
+                )  # exact near eps: no false hits
                 t = np.minimum(t, ((dp - slack) / Mp).min(-1))
                 c = np.minimum(c, dp.min(-1))
             clear[a : a + ch], step[a : a + ch] = c, t

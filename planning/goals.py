@@ -73,7 +73,9 @@ def pregrasp_poses(scene: Scene, target: str, standoff: float, options: GoalOpti
     try:
         obj = scene.objects[scene.object_index(target)]
     except (KeyError, ValueError, IndexError) as e:
-        raise GoalError(f"goal target '{target}' is not an object of scene '{scene.name}' (objects: {list(scene.object_names)})") from e
+        raise GoalError(
+            f"goal target '{target}' is not an object of scene '{scene.name}' (objects: {list(scene.object_names)})"
+        ) from e
     T_base_inv = np.linalg.inv(scene.robot_base.matrix())
     T_obj = T_base_inv @ obj.pose.matrix()
     verts = obj.local_vertices() @ T_obj[:3, :3].T + T_obj[:3, 3]  # object points in the base frame
@@ -97,7 +99,9 @@ def _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt: GoalOption
             surface = float(np.max((verts - center) @ -a))  # extent of the object towards the robot
             p = center - a * (surface + standoff)
             p[2] = mid_z + dz
-            y = np.array([-a[1], a[0], 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])  # finger motion axis
+            y = (
+                np.array([-a[1], a[0], 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])
+            )  # finger motion axis
             x = np.cross(y, a)
             T = np.eye(4)
             T[:3, :3] = np.stack([x, y, a], axis=1)
@@ -106,12 +110,18 @@ def _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt: GoalOption
     return poses
 
 
-def _ik_goal(robot: Robot, checker, targets: list[np.ndarray], seeds: list[np.ndarray], opt: GoalOptions, what: str) -> GoalConfigs:
+def _ik_goal(
+    robot: Robot, checker, targets: list[np.ndarray], seeds: list[np.ndarray], opt: GoalOptions, what: str
+) -> GoalConfigs:
     ik_opt = IKOptions(seeds=opt.ik_seeds, rng_seed=opt.rng_seed)
     configs, poses, failures = [], [], []
-    screened = [T for T in targets if checker.hand_clearance(T) > opt.min_clearance]  # the hand alone already collides: skip IK
+    screened = [
+        T for T in targets if checker.hand_clearance(T) > opt.min_clearance
+    ]  # the hand alone already collides: skip IK
     if not screened:
-        raise GoalError(f"{what}: at every one of {len(targets)} candidate TCP poses the hand itself collides with a static obstacle")
+        raise GoalError(
+            f"{what}: at every one of {len(targets)} candidate TCP poses the hand itself collides with a static obstacle"
+        )
 
     def accept(q):
         return bool(checker.clearance(q)[0] > opt.min_clearance) and robot.within_limits(q)
@@ -131,11 +141,15 @@ def _ik_goal(robot: Robot, checker, targets: list[np.ndarray], seeds: list[np.nd
         if not opt.region and configs and len(configs) >= opt.per_pose:
             break  # a single pre-grasp: the most preferred reachable pose is enough
     if not configs:
-        raise GoalError(f"{what}: no collision-free IK solution for any of {len(screened)} candidate TCP poses; first failure: {failures[0] if failures else '?'}")
+        raise GoalError(
+            f"{what}: no collision-free IK solution for any of {len(screened)} candidate TCP poses; first failure: {failures[0] if failures else '?'}"
+        )
     return GoalConfigs(np.array(configs), np.array(poses))
 
 
-def resolve_goal(scene: Scene, robot: Robot | None = None, checker=None, options: GoalOptions | None = None) -> GoalConfigs:
+def resolve_goal(
+    scene: Scene, robot: Robot | None = None, checker=None, options: GoalOptions | None = None
+) -> GoalConfigs:
     """Collision-free goal configurations for ``scene.goal`` (raises GoalError when there are none).
 
     ``checker`` is a planning.collision.StaticCollisionChecker of the scene (built when omitted).
@@ -161,5 +175,7 @@ def resolve_goal(scene: Scene, robot: Robot | None = None, checker=None, options
         return _ik_goal(robot, checker, [T], [q_start], opt, f"pose goal at {np.round(g.pose.p, 4).tolist()}")
     if g.kind == "object":
         targets = pregrasp_poses(scene, g.target, g.standoff, opt)
-        return _ik_goal(robot, checker, targets, [q_start], opt, f"pre-grasp of object '{g.target}' (standoff {g.standoff} m)")
+        return _ik_goal(
+            robot, checker, targets, [q_start], opt, f"pre-grasp of object '{g.target}' (standoff {g.standoff} m)"
+        )
     raise GoalError(f"unknown goal kind {g.kind!r} (expected joints, pose or object)")

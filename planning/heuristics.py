@@ -25,7 +25,6 @@ import heapq
 from collections.abc import Sequence
 from typing import Protocol
 
-
 from casco_robot.errors import ConfigError
 from casco_robot.objectsets import RiskTable
 
@@ -118,8 +117,14 @@ class CertainHeuristic:
     name = "certain"
     dynamic = False
 
-    def __init__(self, neighbors: Sequence[Sequence[int]], goals: set[int], labels: dict[tuple[int, int], int],
-                 risk: RiskTable, cap: int = 64):
+    def __init__(
+        self,
+        neighbors: Sequence[Sequence[int]],
+        goals: set[int],
+        labels: dict[tuple[int, int], int],
+        risk: RiskTable,
+        cap: int = 64,
+    ):
         if cap < 1:
             raise ConfigError(f"frontier_cap must be >= 1, got {cap}")
         self.risk = risk
@@ -214,9 +219,18 @@ class HMCRHeuristic:
     are cached, so any new cached edge there invalidates.
     """
 
-    def __init__(self, cache: CacheView, relevant_out: Sequence[Sequence[int]], goals: set[int], risk: RiskTable,
-                 *, charge: str = "direct", suffix: CertainHeuristic | None = None, name: str = "mcr",
-                 label_limit: int | None = None):
+    def __init__(
+        self,
+        cache: CacheView,
+        relevant_out: Sequence[Sequence[int]],
+        goals: set[int],
+        risk: RiskTable,
+        *,
+        charge: str = "direct",
+        suffix: CertainHeuristic | None = None,
+        name: str = "mcr",
+        label_limit: int | None = None,
+    ):
         if label_limit is not None and label_limit < 1:
             raise ConfigError(f"label_limit must be >= 1 or None, got {label_limit}")
         if charge not in ("direct", "displaced"):

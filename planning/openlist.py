@@ -41,8 +41,9 @@ class OpenList:
     def __bool__(self) -> bool:
         return bool(self._heap)
 
-    def push(self, key: float, length_key: float, pending: bool, state: State, g: float, edge: Edge | None,
-             risk_bound: float) -> None:
+    def push(
+        self, key: float, length_key: float, pending: bool, state: State, g: float, edge: Edge | None, risk_bound: float
+    ) -> None:
         """Add a new entry (it becomes the newest among equal keys)."""
         self._counter += 1
         heapq.heappush(self._heap, OpenEntry(key, length_key, -self._counter, pending, state, g, edge, risk_bound))

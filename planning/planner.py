@@ -47,7 +47,13 @@ CERTAIN_EDGE_LIMIT = 400
 def planner_search_options(**overrides) -> SearchOptions:
     """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC
     (prepared up front only on graphs of at most CERTAIN_EDGE_LIMIT edges)."""
-    base = dict(heuristic=FAST_HEURISTIC, simple_paths=True, length_optimal=False, time_budget_s=300.0, certain_edge_limit=CERTAIN_EDGE_LIMIT)
+    base = dict(
+        heuristic=FAST_HEURISTIC,
+        simple_paths=True,
+        length_optimal=False,
+        time_budget_s=300.0,
+        certain_edge_limit=CERTAIN_EDGE_LIMIT,
+    )
     return SearchOptions(**(base | overrides))
 
 
@@ -100,7 +106,9 @@ class PlanningError(CascoError):
 class Planner:
     """The planning episode of one scene. Call ``close()`` (or use ``with``) to stop worker processes."""
 
-    def __init__(self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None):
+    def __init__(
+        self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None
+    ):
         self.options = options or PlannerOptions()
         if self.options.graph not in GRAPH_MODES:
             raise PlanningError(f"PlannerOptions.graph {self.options.graph!r} is not one of {GRAPH_MODES}")
@@ -115,7 +123,9 @@ class Planner:
 
                 roadmap = build_roadmap(scene, self.options.roadmap, progress=self.options.progress)
             else:
-                roadmap = load_or_build(scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress)
+                roadmap = load_or_build(
+                    scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress
+                )
         self.roadmap = roadmap
         self.graph = self._graph()
         self.model = self._new_model()
@@ -150,7 +160,9 @@ class Planner:
 
     def _new_model(self) -> MujocoTransitionModel:
         """The episode's transition model: X0 = the scene's arrangement, on the roadmap's vertices."""
-        return MujocoTransitionModel(self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement())
+        return MujocoTransitionModel(
+            self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement()
+        )
 
     def __enter__(self):
         return self
@@ -162,10 +174,21 @@ class Planner:
         """Plan from the roadmap's start vertex and the scene's arrangement."""
         return self.replan(self.roadmap.start, self.scene.arrangement(), 0, search)
 
-    def replan(self, vertex: int, arrangement: Arrangement, paid: int, search: SearchOptions | None = None) -> PlanResult:
+    def replan(
+        self, vertex: int, arrangement: Arrangement, paid: int, search: SearchOptions | None = None
+    ) -> PlanResult:
         """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced.
 
         With simple paths the new route is simple from ``vertex`` on (vertices the robot passed
         before the replan may be used again: the scene has changed since)."""
-        res = casco_search(self.graph, self.model, self.risks, int(vertex), [int(g) for g in self.roadmap.goals], arrangement, paid=int(paid), options=search or self.options.search)
+        res = casco_search(
+            self.graph,
+            self.model,
+            self.risks,
+            int(vertex),
+            [int(g) for g in self.roadmap.goals],
+            arrangement,
+            paid=int(paid),
+            options=search or self.options.search,
+        )
         return PlanResult(res, self.roadmap, self.graph, self.setup_time_s)

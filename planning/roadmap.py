@@ -140,8 +140,15 @@ class RoadmapParams:
             raise RoadmapError(f"k_neighbors must be in [1, n_nodes), got {self.k_neighbors}")
         if self.n_routes < 1:
             raise RoadmapError(f"n_routes must be >= 1, got {self.n_routes}")
-        if not (0 <= self.focus_fraction and 0 <= self.goal_fraction and 0 <= self.side_fraction and self.focus_fraction + self.goal_fraction + self.side_fraction <= 1):
-            raise RoadmapError(f"focus_fraction + goal_fraction + side_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction} + {self.side_fraction}")
+        if not (
+            0 <= self.focus_fraction
+            and 0 <= self.goal_fraction
+            and 0 <= self.side_fraction
+            and self.focus_fraction + self.goal_fraction + self.side_fraction <= 1
+        ):
+            raise RoadmapError(
+                f"focus_fraction + goal_fraction + side_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction} + {self.side_fraction}"
+            )
         if self.route_penalty <= 1.0:
             raise RoadmapError(f"route_penalty must be > 1, got {self.route_penalty}")
         if self.approach_steps < 1:
@@ -158,7 +165,7 @@ class RoadmapParams:
         return dataclasses.asdict(self)
 
     @staticmethod
-    def from_json(d: dict) -> "RoadmapParams":
+    def from_json(d: dict) -> RoadmapParams:
         """Parameters from :meth:`to_json`'s dict (tuples and nested options restored)."""
         d = dict(d)
         d["collision"] = CollisionOptions(**d["collision"])
@@ -235,7 +242,7 @@ class Roadmap:
         """Summed edge length of a vertex path."""
         return float(sum(self.edge_length(a, b) for a, b in zip(path[:-1], path[1:])))
 
-    def subgraph(self, routes: list[list[int]] | None = None, induced: bool = False) -> "Roadmap":
+    def subgraph(self, routes: list[list[int]] | None = None, induced: bool = False) -> Roadmap:
         """The roadmap restricted to the union of ``routes`` (default: its own routes).
 
         Keeps the routes' vertices and, by default, only the routes' edges; with ``induced`` every
@@ -295,8 +302,12 @@ class Roadmap:
             "start": np.array([self.start], np.int64),
             "goals": np.asarray(self.goals, np.int64),
             "route_ptr": np.concatenate([[0], np.cumsum(rl)]).astype(np.int64),
-            "route_idx": np.concatenate([np.asarray(r, np.int64) for r in self.routes]) if self.routes else np.zeros(0, np.int64),
-            "vertex_ids": np.asarray(self.vertex_ids if self.vertex_ids is not None else np.arange(self.num_vertices), np.int64),
+            "route_idx": np.concatenate([np.asarray(r, np.int64) for r in self.routes])
+            if self.routes
+            else np.zeros(0, np.int64),
+            "vertex_ids": np.asarray(
+                self.vertex_ids if self.vertex_ids is not None else np.arange(self.num_vertices), np.int64
+            ),
             "stats": np.frombuffer(json.dumps(self.stats, sort_keys=True, default=float).encode(), np.uint8),
         }
 
@@ -313,7 +324,7 @@ class Roadmap:
         return path
 
     @staticmethod
-    def load(path: str | os.PathLike, expected_key: str | None = None) -> "Roadmap":
+    def load(path: str | os.PathLike, expected_key: str | None = None) -> Roadmap:
         """Read a roadmap; raises RoadmapCacheError when unreadable, corrupted or (with ``expected_key``) stale."""
         path = Path(path)
         try:
@@ -321,7 +332,22 @@ class Roadmap:
                 a = {k: z[k] for k in z.files}
         except Exception as e:  # zip/CRC/format errors all mean: do not trust this file
             raise RoadmapCacheError(f"{path}: unreadable roadmap file ({type(e).__name__}: {e})") from e
-        need = ("format_version", "key", "params", "configs", "adj_ptr", "adj_idx", "adj_len", "start", "goals", "route_ptr", "route_idx", "vertex_ids", "stats", "digest")
+        need = (
+            "format_version",
+            "key",
+            "params",
+            "configs",
+            "adj_ptr",
+            "adj_idx",
+            "adj_len",
+            "start",
+            "goals",
+            "route_ptr",
+            "route_idx",
+            "vertex_ids",
+            "stats",
+            "digest",
+        )
         missing = [k for k in need if k not in a]
         if missing:
             raise RoadmapCacheError(f"{path}: missing arrays {missing}")
@@ -373,7 +399,9 @@ def _digest(arrays: dict[str, np.ndarray]) -> bytes:
 def _shape_json(s) -> dict:
     d = {"kind": s.kind, "size": list(s.size), "pose": [list(s.pose.position), list(s.pose.quaternion)]}
     if s.kind == "mesh":
-        d["mesh"] = hashlib.sha256(np.ascontiguousarray(s.vertices, np.float64).tobytes() + np.ascontiguousarray(s.faces, np.int64).tobytes()).hexdigest()
+        d["mesh"] = hashlib.sha256(
+            np.ascontiguousarray(s.vertices, np.float64).tobytes() + np.ascontiguousarray(s.faces, np.int64).tobytes()
+        ).hexdigest()
     return d
 
 
@@ -399,7 +427,14 @@ def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
         "format": FORMAT_VERSION,
         "urdf": hashlib.sha256(panda_urdf(False).encode()).hexdigest(),
         "srdf": hashlib.sha256(panda_srdf().encode()).hexdigest(),
-        "statics": [{"name": s.name, "pose": [list(s.pose.position), list(s.pose.quaternion)], "shapes": [_shape_json(x) for x in s.shapes]} for s in scene.statics],
+        "statics": [
+            {
+                "name": s.name,
+                "pose": [list(s.pose.position), list(s.pose.quaternion)],
+                "shapes": [_shape_json(x) for x in s.shapes],
+            }
+            for s in scene.statics
+        ],
         "robot_base": [list(scene.robot_base.position), list(scene.robot_base.quaternion)],
         "q_start": list(scene.q_start),
         "goal": goal,
@@ -426,7 +461,9 @@ def clutter_region(scene: Scene, params: RoadmapParams) -> tuple[np.ndarray, np.
     return np.array([lo[0] - m, lo[1] - m, lo[2]]), np.array([hi[0] + m, hi[1] + m, hi[2] + params.focus_height])
 
 
-def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+def _sample_nodes(
+    checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, dict]:
     q_min, q_max = checker.q_min, checker.q_max
     n = params.n_nodes
     n_goal = int(round(params.goal_fraction * n)) if len(goal_q) else 0
@@ -443,7 +480,9 @@ def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: Roadmap
         draws = 0
         while total < count:
             if draws > max_draws:
-                raise RoadmapError(f"node sampling: only {total} of {count} free samples after {draws} draws (scene too cluttered or region unreachable)")
+                raise RoadmapError(
+                    f"node sampling: only {total} of {count} free samples after {draws} draws (scene too cluttered or region unreachable)"
+                )
             Q = propose()
             draws += len(Q)
             Q = Q[checker.config_free(Q)]
@@ -478,7 +517,13 @@ def _sample_nodes(checker: StaticCollisionChecker, scene: Scene, params: Roadmap
         if len(side) < n_side:  # IK may fall short: the remainder is uniform
             n_uniform += n_side - len(side)
             parts.append(collect(n_side - len(side), uniform, 200 * n + 10**5))
-    return np.concatenate(parts), {"uniform": n_uniform, "focused": n_focus, "around_goal": n_goal, "drawn": drawn, **side_stats}
+    return np.concatenate(parts), {
+        "uniform": n_uniform,
+        "focused": n_focus,
+        "around_goal": n_goal,
+        "drawn": drawn,
+        **side_stats,
+    }
 
 
 def side_poses(scene: Scene, params: RoadmapParams, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -490,7 +535,12 @@ def side_poses(scene: Scene, params: RoadmapParams, count: int, rng: np.random.G
     up to ``side_tilt``; the fingers close horizontally, so the hand is flat and slides between
     objects instead of resting on them."""
     T_inv = np.linalg.inv(scene.robot_base.matrix())
-    pts = np.concatenate([o.local_vertices() @ (T_inv @ o.pose.matrix())[:3, :3].T + (T_inv @ o.pose.matrix())[:3, 3] for o in scene.objects])
+    pts = np.concatenate(
+        [
+            o.local_vertices() @ (T_inv @ o.pose.matrix())[:3, :3].T + (T_inv @ o.pose.matrix())[:3, 3]
+            for o in scene.objects
+        ]
+    )
     lo, hi = pts.min(0), pts.max(0)
     m = params.focus_margin
     p = rng.uniform([lo[0] - m, lo[1] - m, lo[2]], [hi[0] + m, hi[1], hi[2]], (count, 3))
@@ -505,14 +555,23 @@ def side_poses(scene: Scene, params: RoadmapParams, count: int, rng: np.random.G
     return T
 
 
-def _side_samples(checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, count: int, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+def _side_samples(
+    checker: StaticCollisionChecker,
+    scene: Scene,
+    params: RoadmapParams,
+    goal_q: np.ndarray,
+    count: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, dict]:
     """Collision-free configurations for ``side_poses``: short IK from the nearest goal configuration
     (the pre-grasp is itself a side approach, so few iterations are needed); poses whose hand alone
     hits a static are dropped before IK."""
     from casco_robot.robot import IKOptions
 
     robot = checker.robot
-    ik_opt = IKOptions(position_tol=2e-3, rotation_tol=2e-2, max_iterations=60, seeds=0, rng_seed=int(rng.integers(2**31)))
+    ik_opt = IKOptions(
+        position_tol=2e-3, rotation_tol=2e-2, max_iterations=60, seeds=0, rng_seed=int(rng.integers(2**31))
+    )
     goal_tcp = checker.kin.tcp_poses(goal_q)[:, :3, 3]
     out, tried, screened = [], 0, 0
     max_tries = 6 * count
@@ -530,7 +589,11 @@ def _side_samples(checker: StaticCollisionChecker, scene: Scene, params: Roadmap
                 break
             if len(out) >= count:
                 break
-    return (np.array(out) if out else np.zeros((0, 7))), {"side": len(out), "side_tried": tried, "side_hand_hits": screened}
+    return (np.array(out) if out else np.zeros((0, 7))), {
+        "side": len(out),
+        "side_tried": tried,
+        "side_hand_hits": screened,
+    }
 
 
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
@@ -544,7 +607,9 @@ def _check_edges_worker(args):
     return ok, c.checks - before
 
 
-def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _approach_configs(
+    robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(goals, approaches, chain, n_inner): per goal configuration a chain of up to ``steps`` approach
     configurations with the TCP evenly spaced back to ``distance`` along the goal's approach axis
     (same orientation), each collision-free and joined to the previous one by a free straight edge.
@@ -572,7 +637,9 @@ def _approach_configs(robot: Robot, checker: StaticCollisionChecker, goal, dista
             kept.append(q)
             chains.append(chain)
     if not chains:
-        raise RoadmapError(f"scene '{scene_name}': no collision-free approach configuration {distance / steps:.3f} m back from any goal configuration")
+        raise RoadmapError(
+            f"scene '{scene_name}': no collision-free approach configuration {distance / steps:.3f} m back from any goal configuration"
+        )
     m = len(kept)
     n_inner = sum(len(c) - 1 for c in chains)
     inner, outer, pairs = [], [], []
@@ -601,8 +668,19 @@ def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> 
     return np.unique(e, axis=0)
 
 
-def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: int, goals: np.ndarray, k: int, penalty: float, max_attempts: int,
-                       tcp: np.ndarray | None = None, corridor_penalty: float = 1.0, corridor_radius: float = 0.0) -> list[list[int]]:
+def diversified_routes(
+    n: int,
+    edges: np.ndarray,
+    weights: np.ndarray,
+    start: int,
+    goals: np.ndarray,
+    k: int,
+    penalty: float,
+    max_attempts: int,
+    tcp: np.ndarray | None = None,
+    corridor_penalty: float = 1.0,
+    corridor_radius: float = 0.0,
+) -> list[list[int]]:
     """Up to ``k`` start-goal vertex lists with pairwise distinct sequences (Dijkstra with multiplicative penalties).
 
     After each route its edges' weights are multiplied by ``penalty``; with ``tcp`` (n,3 TCP
@@ -628,7 +706,9 @@ def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: in
     for _ in range(max_attempts):
         if len(routes) >= k:
             break
-        g = coo_matrix((np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)).tocsr()
+        g = coo_matrix(
+            (np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)
+        ).tocsr()
         dist, pred = dijkstra(g, directed=True, indices=start, return_predecessors=True)
         gd = dist[goals]
         if not np.isfinite(gd).any():
@@ -655,7 +735,9 @@ def diversified_routes(n: int, edges: np.ndarray, weights: np.ndarray, start: in
     return routes
 
 
-def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: bool = True, robot: Robot | None = None) -> Roadmap:
+def build_roadmap(
+    scene: Scene, params: RoadmapParams | None = None, progress: bool = True, robot: Robot | None = None
+) -> Roadmap:
     """Build the PRM of ``scene`` (see the module docstring). Raises RoadmapError / GoalError when impossible."""
     from tqdm import tqdm
 
@@ -670,12 +752,16 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     bar.set_postfix_str("goal IK")
     q_start = np.asarray(scene.q_start, dtype=float)
     if not checker.is_free(q_start):
-        raise RoadmapError(f"start configuration {np.round(q_start, 4).tolist()} of scene '{scene.name}' collides with a static obstacle or itself (or is outside the joint limits)")
+        raise RoadmapError(
+            f"start configuration {np.round(q_start, 4).tolist()} of scene '{scene.name}' collides with a static obstacle or itself (or is outside the joint limits)"
+        )
     goal = resolve_goal(scene, robot, checker, params.goals)
     goal_q = goal.configs
     approach_q, chain, n_inner_approach = np.zeros((0, 7)), np.zeros((0, 2), int), 0
     if params.approach_distance > 0:
-        goal_q, approach_q, chain, n_inner_approach = _approach_configs(robot, checker, goal, params.approach_distance, params.approach_steps, scene.name)
+        goal_q, approach_q, chain, n_inner_approach = _approach_configs(
+            robot, checker, goal, params.approach_distance, params.approach_steps, scene.name
+        )
     timings["goals"] = time.perf_counter() - t0
     bar.update()
 
@@ -707,7 +793,6 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     parallel = params.workers > 1 and len(cand) >= PARALLEL_MIN_EDGES and "fork" in mp.get_all_start_methods()
     edge_bar = None if parallel else tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False)
     if parallel:
-
         global _WORKER_CHECKER
         _WORKER_CHECKER = checker
         parts = np.array_split(np.random.default_rng(0).permutation(len(cand)), params.workers)  # balanced halves
@@ -735,12 +820,29 @@ def build_roadmap(scene: Scene, params: RoadmapParams | None = None, progress: b
     n = len(configs)
     goals = np.arange(1, n_term)
     tcp = checker.kin.tcp_poses(configs)[:, :3, 3] if params.corridor_penalty > 1.0 else None
-    routes = diversified_routes(n, edges, lengths, 0, goals, params.n_routes, params.route_penalty, params.max_route_attempts,
-                                tcp=tcp, corridor_penalty=params.corridor_penalty, corridor_radius=params.corridor_radius)
+    routes = diversified_routes(
+        n,
+        edges,
+        lengths,
+        0,
+        goals,
+        params.n_routes,
+        params.route_penalty,
+        params.max_route_attempts,
+        tcp=tcp,
+        corridor_penalty=params.corridor_penalty,
+        corridor_radius=params.corridor_radius,
+    )
     if not routes:
-        raise RoadmapError(f"scene '{scene.name}': the start is not connected to any goal configuration in a roadmap of {n} vertices and {len(edges)} edges; raise n_nodes or k_neighbors")
+        raise RoadmapError(
+            f"scene '{scene.name}': the start is not connected to any goal configuration in a roadmap of {n} vertices and {len(edges)} edges; raise n_nodes or k_neighbors"
+        )
     if len(routes) < params.n_routes:
-        warnings.warn(f"scene '{scene.name}': only {len(routes)} distinct routes of {params.n_routes} requested", RuntimeWarning, stacklevel=2)
+        warnings.warn(
+            f"scene '{scene.name}': only {len(routes)} distinct routes of {params.n_routes} requested",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     timings["routes"] = time.perf_counter() - t
     bar.update()
     bar.close()
@@ -777,7 +879,13 @@ def cache_path(cache_dir: str | os.PathLike, key: str) -> Path:
     return Path(cache_dir) / f"roadmap-{key[:24]}.npz"
 
 
-def load_or_build(scene: Scene, params: RoadmapParams | None = None, cache_dir: str | os.PathLike = ".casco-cache", progress: bool = True, robot: Robot | None = None) -> Roadmap:
+def load_or_build(
+    scene: Scene,
+    params: RoadmapParams | None = None,
+    cache_dir: str | os.PathLike = ".casco-cache",
+    progress: bool = True,
+    robot: Robot | None = None,
+) -> Roadmap:
     """The cached roadmap for (robot, statics, start, goal, params), built and saved when missing, stale or corrupted."""
     params = params or RoadmapParams()
     key = roadmap_key(scene, params)

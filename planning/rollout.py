@@ -88,13 +88,21 @@ class RolloutOptions:
     rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
     snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
     snap_rotation: float = float(np.radians(0.5))
-    blocked_deviation: float = 0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
+    blocked_deviation: float = (
+        0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
+    )
     # An impact transient is not a stopped arm: a 5 kg box hit at speed deflects the arm beyond 2 cm for
     # 30-60 ms and the arm then pushes it; an arm held by a wall or a 20 kg box stays deflected for good.
-    blocked_duration: float = 0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
+    blocked_duration: float = (
+        0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
+    )
     blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
-    force_limit: float | None = None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
-    free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    force_limit: float | None = (
+        None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
+    )
+    free_deviation: float = (
+        0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    )
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
@@ -107,12 +115,16 @@ class RolloutOptions:
     # physics timestep. 4 ms cuts a rollout's CPU time by about 28 % with the same verdict on 53 of 54
     # search rollouts (docs/transition.md); the held arm and resting objects stay stable at that step.
     settle_timestep: float | None = 0.004
-    settle_noslip_iterations: int = 0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
+    settle_noslip_iterations: int = (
+        0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
+    )
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
     shortcut_clearance: float = 0.005  # extra clearance of the shortcut beyond sampling and deviation terms
-    skip_free_prefix: bool = True  # start the physics where the sweep first comes within the shortcut margin of an object
+    skip_free_prefix: bool = (
+        True  # start the physics where the sweep first comes within the shortcut margin of an object
+    )
     sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
     feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
@@ -121,7 +133,18 @@ class RolloutOptions:
 
     def validate(self) -> None:
         """Raise RolloutError naming the first option outside its range."""
-        positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "blocked_duration", "blocked_peak", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
+        positive = (
+            "speed_factor",
+            "position_tolerance",
+            "rotation_tolerance",
+            "blocked_deviation",
+            "blocked_duration",
+            "blocked_peak",
+            "settle_window",
+            "settle_cap",
+            "sweep_resolution",
+            "fall_drop",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
@@ -130,13 +153,17 @@ class RolloutOptions:
         if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
             raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
         if self.blocked_peak < self.blocked_deviation:
-            raise RolloutError(f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}")
+            raise RolloutError(
+                f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
+            )
         if self.force_limit is not None and not self.force_limit > 0:
             raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
         if self.settle_timestep is not None and not self.settle_timestep > 0:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if self.check_interval < 1 or self.workers < 1:
-            raise RolloutError(f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}")
+            raise RolloutError(
+                f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}"
+            )
         # Margins the contact-free shortcut and the certain-displacement shrink add: negative would make them unsound.
         for name in ("free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"):
             if not getattr(self, name) >= 0:
@@ -167,14 +194,27 @@ class RolloutStats:
     shortcut_time: float = 0.0  # wall s inside shortcut tests
     failures: dict = field(default_factory=dict)  # reason -> count
     max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
-    max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
+    max_penetration: float = (
+        0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
+    )
     settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
     settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
     max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
 
-    def add(self, other: "RolloutStats") -> None:
+    def add(self, other: RolloutStats) -> None:
         """Accumulate another model's counters (a worker's) into these."""
-        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time", "settle_steps", "settle_time"):
+        for name in (
+            "rollouts",
+            "shortcuts",
+            "shortcut_checks",
+            "physics_steps",
+            "skipped_steps",
+            "simulation_time",
+            "simulation_cpu_time",
+            "shortcut_time",
+            "settle_steps",
+            "settle_time",
+        ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
@@ -194,9 +234,34 @@ class _EdgeData:
 class _RolloutState:
     """What one rollout accumulates chunk by chunk (object flags in scene order, lengths in m, times in s)."""
 
-    __slots__ = ("out_tol", "moved", "touched", "first_touch", "contact_seen", "free_dev", "penetration", "peak_force",
-                 "start_overlap", "ref", "over_time", "transient", "failure", "detail", "calm_time", "settled",
-                 "n_traj", "switch", "total", "dt", "step", "first", "ps", "qs", "pos_last", "quat_last")
+    __slots__ = (
+        "out_tol",
+        "moved",
+        "touched",
+        "first_touch",
+        "contact_seen",
+        "free_dev",
+        "penetration",
+        "peak_force",
+        "start_overlap",
+        "ref",
+        "over_time",
+        "transient",
+        "failure",
+        "detail",
+        "calm_time",
+        "settled",
+        "n_traj",
+        "switch",
+        "total",
+        "dt",
+        "step",
+        "first",
+        "ps",
+        "qs",
+        "pos_last",
+        "quat_last",
+    )
 
     def __init__(self, n_obj: int):
         self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
@@ -226,7 +291,13 @@ class MujocoTransitionModel:
     measured from (default: the scene's arrangement).
     """
 
-    def __init__(self, scene: Scene, vertex_configs: np.ndarray, options: RolloutOptions | None = None, start_arrangement: Arrangement | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        vertex_configs: np.ndarray,
+        options: RolloutOptions | None = None,
+        start_arrangement: Arrangement | None = None,
+    ):
         import mujoco
 
         self._mujoco = mujoco
@@ -254,7 +325,11 @@ class MujocoTransitionModel:
         n_obj = w.num_objects
         self._n_obj = n_obj
         # Contiguous layouts let the hot loop use views instead of gathers.
-        if not np.array_equal(w.arm_qpos_adr, np.arange(7)) or not np.array_equal(w.arm_actuators, np.arange(7)) or m.nu != 7:
+        if (
+            not np.array_equal(w.arm_qpos_adr, np.arange(7))
+            or not np.array_equal(w.arm_actuators, np.arange(7))
+            or m.nu != 7
+        ):
             raise RolloutError("world layout: the arm must own qpos[0:7] and actuators 0..6")
         if n_obj and not np.array_equal(w.object_qpos_adr, 7 + 7 * np.arange(n_obj)):
             raise RolloutError("world layout: object free joints must follow the arm in qpos")
@@ -272,7 +347,9 @@ class MujocoTransitionModel:
         self._settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else self._dt
         self._settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
         self._switch_steps = int(round(0.05 / self._dt)) if self._settle_phase else 0  # the arm stops within 50 ms
-        self._cap_steps = self._switch_steps + int(round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt))
+        self._cap_steps = self._switch_steps + int(
+            round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt)
+        )
         c = opt.check_interval
         self._qbuf = np.zeros((c, m.nq))
         self._vbuf = np.zeros((c, m.nv))
@@ -286,7 +363,9 @@ class MujocoTransitionModel:
         # Object points for the support check (lowest point), padded to one array.
         pts = [o.local_vertices() for o in scene.objects]
         k = max((len(p) for p in pts), default=1)
-        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(n_obj, k, 3)
+        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(
+            n_obj, k, 3
+        )
         self._start_low = self._lowest_points(self.start_arrangement.positions, self.start_arrangement.quaternions)
 
     # ------------------------------------------------------------------ protocol
@@ -350,15 +429,23 @@ class MujocoTransitionModel:
             # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
             x0 = self.start_arrangement
             if self._object_bounds is None:
-                self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects])
+                self._object_bounds = np.array(
+                    [np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects]
+                )
             rb = self.model.geom_rbound[self.sweep.robot_geoms]
             d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
             near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
             ed.certain = 0
             if len(near):
                 sub = self.sweep.certain_overlaps(
-                    ed.geom_pos, ed.geom_mat, [self.scene.objects[i] for i in near], Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack, bounds=self._object_bounds[near],
+                    ed.geom_pos,
+                    ed.geom_mat,
+                    [self.scene.objects[i] for i in near],
+                    Arrangement(x0.positions[near], x0.quaternions[near]),
+                    erosion=opt.position_tolerance + opt.max_deviation,
+                    rotation_tol=opt.rotation_tolerance,
+                    slack=opt.contact_slack,
+                    bounds=self._object_bounds[near],
                 )
                 for k, i in enumerate(near):
                     if sub >> k & 1:
@@ -463,7 +550,9 @@ class MujocoTransitionModel:
         traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
         ed.ctrl, ed.q_cmd = self._controller.targets(traj)
         ed.traj = traj
-        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[0]  # path parameter at the end of each step
+        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[
+            0
+        ]  # path parameter at the end of each step
 
     def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData) -> int:
         """Physics steps at the start of the edge that cannot touch an object at ``x``: the commanded
@@ -498,7 +587,9 @@ class MujocoTransitionModel:
         if self._n_obj == 0:
             return np.zeros(0)
         w, x, y, z = (quats[:, i : i + 1] for i in range(4))
-        row = np.concatenate([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)  # third row of R
+        row = np.concatenate(
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1
+        )  # third row of R
         return positions[:, 2] + np.einsum("okj,oj->ok", self._obj_pts, row).min(axis=1)
 
     # ------------------------------------------------------------------ the rollout
@@ -633,7 +724,10 @@ class MujocoTransitionModel:
                     r.peak_force = chunk_peak
                     if opt.force_limit is not None and r.peak_force > opt.force_limit:
                         k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
-                        r.failure, r.detail = "blocked", f"robot-object contact force {r.peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(r, s0 + int(k) + 1):.3f} s"
+                        r.failure, r.detail = (
+                            "blocked",
+                            f"robot-object contact force {r.peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(r, s0 + int(k) + 1):.3f} s",
+                        )
                         return True
         if s0 == r.first:
             r.start_overlap = r.first_touch == 0
@@ -679,11 +773,17 @@ class MujocoTransitionModel:
                 r.transient = True
             for k in range(c):
                 if over[k] == 2:
-                    r.failure, r.detail = "blocked", f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(r, s0 + k + 1):.3f} s"
+                    r.failure, r.detail = (
+                        "blocked",
+                        f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(r, s0 + k + 1):.3f} s",
+                    )
                     return True
                 r.over_time = r.over_time + r.dt if over[k] else 0.0
                 if r.over_time >= opt.blocked_duration - 1e-9:
-                    r.failure, r.detail = "blocked", f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(r, s0 + k + 1):.3f} s"
+                    r.failure, r.detail = (
+                        "blocked",
+                        f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(r, s0 + k + 1):.3f} s",
+                    )
                     return True
         return False
 
@@ -697,7 +797,10 @@ class MujocoTransitionModel:
         fell = low < self._start_low - self.options.fall_drop
         if fell.any():
             i = int(np.argmax(fell))
-            r.failure, r.detail = "fell_off_support", f"object {objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
+            r.failure, r.detail = (
+                "fell_off_support",
+                f"object {objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support",
+            )
             return True
         obj = self._qbuf[:c, 7 : 7 + 7 * self._n_obj].reshape(c, self._n_obj, 7)
         outside = ((obj[:, :, :3] < self._ws_lower) | (obj[:, :, :3] > self._ws_upper)).any(axis=(0, 2))
@@ -745,10 +848,18 @@ class MujocoTransitionModel:
         if failure is None and not r.settled:
             vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
             lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
-            moving = [f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)" for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]]
-            failure, detail = "unsettled", f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}"
+            moving = [
+                f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)"
+                for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]
+            ]
+            failure, detail = (
+                "unsettled",
+                f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}",
+            )
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
-        quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
+        quat_end = (
+            normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
+        )
         m.opt.timestep = self._dt
         m.opt.noslip_iterations = self._noslip
         st = self.stats
@@ -762,8 +873,12 @@ class MujocoTransitionModel:
         if r.free_dev > opt.free_deviation and not self._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path
             self._warned_free = True
-            warnings.warn(f"free-arm deviation {r.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
-                          f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=3)
+            warnings.warn(
+                f"free-arm deviation {r.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
+                f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed",
+                RuntimeWarning,
+                stacklevel=3,
+            )
         displaced = r.out_tol & r.moved
         if failure is None and (r.transient or r.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
@@ -775,7 +890,10 @@ class MujocoTransitionModel:
             within = (dp <= opt.position_tolerance**2) & (dq >= self._cos_rot_tol)
             missed = self.certain_direct(ed.key) & mask_where(within & ~displaced)
             if missed:
-                failure, detail = "blocked", f"arm deflected past {', '.join(names_of(missed, [o.name for o in self.scene.objects]))} (its commanded sweep passes through)"
+                failure, detail = (
+                    "blocked",
+                    f"arm deflected past {', '.join(names_of(missed, [o.name for o in self.scene.objects]))} (its commanded sweep passes through)",
+                )
         if failure is None and not r.start_overlap:  # an overlap the edge starts in is not the contact model's doing
             st.max_penetration = max(st.max_penetration, r.penetration)
         if failure is not None:
@@ -791,4 +909,6 @@ class MujocoTransitionModel:
             pos_end[keep] = ps[keep]
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
-        return Transition(x_new, mask_where(displaced & r.touched), mask_where(displaced & ~r.touched), None, True, "", r.peak_force)
+        return Transition(
+            x_new, mask_where(displaced & r.touched), mask_where(displaced & ~r.touched), None, True, "", r.peak_force
+        )

@@ -69,10 +69,10 @@ from planning.graph import RoadmapGraph, SearchInputError
 from planning.heuristics import (
     HEURISTICS,
     INF,
-    HMCRHeuristic,
     CertainHeuristic,
-    MaxHeuristic,
     Heuristic,
+    HMCRHeuristic,
+    MaxHeuristic,
     ZeroHeuristic,
 )
 from planning.lookahead import BatchLookahead
@@ -143,7 +143,7 @@ class SearchOptions:
     cost_mode: str = "full"
     simple_paths: bool = False
     length_optimal: bool = True
-    on_iteration: Callable[["SearchStats"], None] | None = None
+    on_iteration: Callable[[SearchStats], None] | None = None
     record_trace: bool = False
     clock: Callable[[], float] = time.perf_counter
 
@@ -156,17 +156,25 @@ class SearchOptions:
         if self.cost_mode == "direct_only" and self.heuristic not in ("zero", "mcr"):
             raise ConfigError(
                 f"heuristic {self.heuristic!r} is not admissible with cost_mode 'direct_only' "
-                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'")
+                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'"
+            )
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ConfigError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
         if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 1:
             raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
         if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
             raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
-        if self.mcr_label_limit is not None and (isinstance(self.mcr_label_limit, bool) or int(self.mcr_label_limit) != self.mcr_label_limit
-                                                 or self.mcr_label_limit < 1):
+        if self.mcr_label_limit is not None and (
+            isinstance(self.mcr_label_limit, bool)
+            or int(self.mcr_label_limit) != self.mcr_label_limit
+            or self.mcr_label_limit < 1
+        ):
             raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
-        if self.certain_edge_limit is not None and (isinstance(self.certain_edge_limit, bool) or int(self.certain_edge_limit) != self.certain_edge_limit or self.certain_edge_limit < 0):
+        if self.certain_edge_limit is not None and (
+            isinstance(self.certain_edge_limit, bool)
+            or int(self.certain_edge_limit) != self.certain_edge_limit
+            or self.certain_edge_limit < 0
+        ):
             raise ConfigError(f"certain_edge_limit must be an integer >= 0 or None, got {self.certain_edge_limit}")
         if isinstance(self.frontier_cap, bool) or int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
             raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
@@ -340,9 +348,17 @@ def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -
     return r, {int(g) for g in goals_in}, int(paid)
 
 
-def casco_search(graph: RoadmapGraph | Sequence[Sequence[int]], model: TransitionModel, risks, start: int,
-                 goal: int | Sequence[int], x0: Arrangement, *, paid: int = 0,
-                 options: SearchOptions | None = None) -> SearchResult:
+def casco_search(
+    graph: RoadmapGraph | Sequence[Sequence[int]],
+    model: TransitionModel,
+    risks,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    *,
+    paid: int = 0,
+    options: SearchOptions | None = None,
+) -> SearchResult:
     """Find the route from ``start`` to ``goal`` minimizing pay-once risk under ``model`` (Algorithm 1).
 
     Args:
@@ -409,8 +425,10 @@ class _Search:
                 for w in ws:
                     lab = int(self.model.certain_direct((u, w)))
                     if lab < 0 or lab >= limit:
-                        raise SearchInputError(f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
-                                               f"{self.model.num_objects} objects")
+                        raise SearchInputError(
+                            f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
+                            f"{self.model.num_objects} objects"
+                        )
                     if lab:
                         labels[(u, w)] = lab
             self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
@@ -418,12 +436,20 @@ class _Search:
             if name == "certain":
                 return certain
         if name == "combined":
-            h = HMCRHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
-                                         charge="displaced" if self.full else "direct", suffix=certain,
-                                         name="combined", label_limit=o.mcr_label_limit)
+            h = HMCRHeuristic(
+                self.cache,
+                self.relevant_out,
+                self.goals,
+                self.risk,
+                charge="displaced" if self.full else "direct",
+                suffix=certain,
+                name="combined",
+                label_limit=o.mcr_label_limit,
+            )
         else:
-            h = HMCRHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct",
-                                         label_limit=o.mcr_label_limit)
+            h = HMCRHeuristic(
+                self.cache, self.relevant_out, self.goals, self.risk, charge="direct", label_limit=o.mcr_label_limit
+            )
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
 
@@ -608,12 +634,15 @@ class _Search:
             return  # the model answered ``first`` without physics
         queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
         t = time.perf_counter()
-        results: list[Transition] = (self.model.simulate_batch(queries) if len(queries) > 1
-                                     else [self.model.simulate(*queries[0])])
+        results: list[Transition] = (
+            self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
+        )
         st.simulation_time_s += time.perf_counter() - t
         st.simulation_batches += 1
         if len(results) != len(queries):
-            raise SearchInputError(f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries")
+            raise SearchInputError(
+                f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries"
+            )
         for ent, tr in zip(batch, results):
             self._record_outcome(ent, tr)
         self._finish(batch)
@@ -633,8 +662,10 @@ class _Search:
             st.shortcuts += 1
         if tr.failure is None:
             if tr.arrangement is None or len(tr.arrangement) != self.m:
-                raise SearchInputError(f"model returned a successful transition for edge {e} without a valid "
-                                       f"arrangement of {self.m} objects")
+                raise SearchInputError(
+                    f"model returned a successful transition for edge {e} without a valid "
+                    f"arrangement of {self.m} objects"
+                )
             out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
         else:
             st.failures += 1
@@ -712,6 +743,16 @@ class _Search:
             paid = self.best_goal[2]
         cost = self.risk(paid) if path else INF
         risk = self.risk(full_paid) if path else INF
-        return SearchResult(status=status, path=path, arrangements=arrs, direct=direct, cascade=cascade,
-                            cost=cost, risk=risk, length=length if path else INF, paid=paid, stats=st,
-                            trace=self.trace)
+        return SearchResult(
+            status=status,
+            path=path,
+            arrangements=arrs,
+            direct=direct,
+            cascade=cascade,
+            cost=cost,
+            risk=risk,
+            length=length if path else INF,
+            paid=paid,
+            stats=st,
+            trace=self.trace,
+        )

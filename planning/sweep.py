@@ -238,12 +238,21 @@ class RobotSweep:
 
     # ------------------------------------------------------------------ shortcut
 
-    def clear_of_objects(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> bool:
+    def clear_of_objects(
+        self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float
+    ) -> bool:
         """True iff at every configuration every robot geom is farther than ``margin`` from every object geom
         (MuJoCo signed distance on the collision shapes) with the objects at ``arrangement``."""
         return self.objects_within(configs, geom_pos, arrangement, margin, first_only=True) == 0
 
-    def objects_within(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float, first_only: bool = False) -> int:
+    def objects_within(
+        self,
+        configs: np.ndarray,
+        geom_pos: np.ndarray,
+        arrangement: Arrangement,
+        margin: float,
+        first_only: bool = False,
+    ) -> int:
         """Bitmask of objects some robot geom comes closer than ``margin`` to at some configuration
         (``first_only``: stop at the first such object; the shortcut only needs to know whether one exists)."""
         found: set[int] = set()
@@ -256,9 +265,19 @@ class RobotSweep:
     def first_approach(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float) -> int:
         """Index of the first configuration at which some robot geom comes closer than ``margin`` to some
         object geom at ``arrangement`` (``len(configs)`` if none does): the sweep before it is contact-free."""
-        return next((k for k, _ in self._close_pairs(configs, geom_pos, arrangement, margin, nearest_first=False)), len(configs))
+        return next(
+            (k for k, _ in self._close_pairs(configs, geom_pos, arrangement, margin, nearest_first=False)), len(configs)
+        )
 
-    def _close_pairs(self, configs: np.ndarray, geom_pos: np.ndarray, arrangement: Arrangement, margin: float, nearest_first: bool, skip=()):
+    def _close_pairs(
+        self,
+        configs: np.ndarray,
+        geom_pos: np.ndarray,
+        arrangement: Arrangement,
+        margin: float,
+        nearest_first: bool,
+        skip=(),
+    ):
         """Yield (configuration index, object) for every (configuration, robot geom, object geom) closer than
         ``margin`` (MuJoCo signed distance on the collision shapes), objects in ``skip`` left out. Bounding
         spheres prune the pairs; they come nearest first, or in configuration order."""
@@ -269,7 +288,11 @@ class RobotSweep:
         oc = self.object_geom_centres(arrangement)
         rb_r = m.geom_rbound[self.robot_geoms]
         rb_o = m.geom_rbound[self.object_geoms]
-        gap = np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1) - rb_r[None, :, None] - rb_o[None, None, :]
+        gap = (
+            np.linalg.norm(geom_pos[:, :, None, :] - oc[None, None], axis=-1)
+            - rb_r[None, :, None]
+            - rb_o[None, None, :]
+        )
         cand = np.argwhere(gap < margin)  # row-major: configuration order
         if nearest_first:
             cand = cand[np.argsort(gap[cand[:, 0], cand[:, 1], cand[:, 2]], kind="stable")]
@@ -286,13 +309,25 @@ class RobotSweep:
                 d.qpos[adr] = configs[k]
                 mujoco.mj_kinematics(m, d)
                 current = k
-            if mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None) < margin:
+            if (
+                mujoco.mj_geomDistance(m, d, int(self.robot_geoms[i]), int(self.object_geoms[j]), distmax, None)
+                < margin
+            ):
                 yield int(k), obj
 
     # ------------------------------------------------------------------ certain displacement
 
-    def certain_overlaps(self, geom_pos: np.ndarray, geom_mat: np.ndarray, objects, arrangement: Arrangement, erosion: float, rotation_tol: float, slack: float,
-                         bounds: np.ndarray | None = None) -> int:
+    def certain_overlaps(
+        self,
+        geom_pos: np.ndarray,
+        geom_mat: np.ndarray,
+        objects,
+        arrangement: Arrangement,
+        erosion: float,
+        rotation_tol: float,
+        slack: float,
+        bounds: np.ndarray | None = None,
+    ) -> int:
         """Bitmask of objects that an inner ball of the robot penetrates by more than ``slack`` at some
         configuration for *every* object pose within (position ``erosion`` includes the position tolerance
         and robot deviation; rotation ``rotation_tol``) of ``arrangement``. ``bounds``: each object's

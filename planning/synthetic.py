@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casco_robot.objectsets import RiskTable
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph
-from casco_robot.objectsets import RiskTable
 from planning.heuristics import INF
 from planning.transition import Edge, Transition
 
@@ -61,9 +61,16 @@ class CascadeRule:
 class SyntheticModel:
     """Deterministic table-driven TransitionModel (see module docstring)."""
 
-    def __init__(self, num_objects: int, num_states: int, contacts: dict[Edge, list[ContactRule]],
-                 cascades: dict[tuple[int, int], list[CascadeRule]], blocks: dict[Edge, list[tuple[int, int]]],
-                 never_disturb: int = 0, memoize: bool = True):
+    def __init__(
+        self,
+        num_objects: int,
+        num_states: int,
+        contacts: dict[Edge, list[ContactRule]],
+        cascades: dict[tuple[int, int], list[CascadeRule]],
+        blocks: dict[Edge, list[tuple[int, int]]],
+        never_disturb: int = 0,
+        memoize: bool = True,
+    ):
         self._m = int(num_objects)
         self.memoize = bool(memoize)
         self.num_states = int(num_states)
@@ -210,8 +217,7 @@ class SyntheticInstance:
 
     def problem(self) -> dict:
         """The keyword arguments of ``casco_search`` for this instance."""
-        return dict(graph=self.graph, model=self.model, risks=self.risks, start=self.start, goal=self.goal,
-                    x0=self.x0)
+        return dict(graph=self.graph, model=self.model, risks=self.risks, start=self.start, goal=self.goal, x0=self.x0)
 
 
 def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np.ndarray]:
@@ -220,7 +226,7 @@ def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np
     adj = [set() for _ in range(n)]
     k = int(rng.integers(2, 4))
     for u in range(n):
-        for w in np.argsort(d[u])[1:k + 1]:
+        for w in np.argsort(d[u])[1 : k + 1]:
             adj[u].add(int(w))
             adj[int(w)].add(u)
     # Join components through their closest vertex pair so every instance is connected.
@@ -249,8 +255,15 @@ def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np
     return [sorted(s) for s in adj], pts
 
 
-def make_instance(seed: int, *, static: bool = False, vertices: tuple[int, int] = (8, 14),
-                  objects: tuple[int, int] = (3, 6), num_states: int = 3, memoize: bool = True) -> SyntheticInstance:
+def make_instance(
+    seed: int,
+    *,
+    static: bool = False,
+    vertices: tuple[int, int] = (8, 14),
+    objects: tuple[int, int] = (3, 6),
+    num_states: int = 3,
+    memoize: bool = True,
+) -> SyntheticInstance:
     """A seeded random synthetic planning problem (same seed, same instance).
 
     ``memoize`` keeps every outcome in the model (fast brute force and repeated searches in
@@ -345,8 +358,15 @@ class _StaticCascadeModel(SyntheticModel):
     (0 -> 1 -> ... -> K-1 -> K-2 -> K-1 ...), so the sets stay fixed while arrangements keep changing."""
 
     def __init__(self, base: SyntheticModel):
-        super().__init__(base.num_objects, base.num_states, base.contacts, base.cascades, base.blocks,
-                         base.never_disturb, base.memoize)
+        super().__init__(
+            base.num_objects,
+            base.num_states,
+            base.contacts,
+            base.cascades,
+            base.blocks,
+            base.never_disturb,
+            base.memoize,
+        )
 
     def _rollout(self, arrangement, edge):
         if self.blocks.get(edge):
@@ -392,8 +412,18 @@ class ExhaustiveResult:
     num_transitions: int
 
 
-def exhaustive_search(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
-                      *, paid: int = 0, cost_mode: str = "full", max_states: int = 2_000_000) -> ExhaustiveResult:
+def exhaustive_search(
+    graph: RoadmapGraph,
+    model,
+    risks,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    *,
+    paid: int = 0,
+    cost_mode: str = "full",
+    max_states: int = 2_000_000,
+) -> ExhaustiveResult:
     """Simulate every edge from every reachable (v, X, Z); the exact optimum and cost-to-go of every state."""
     graph = RoadmapGraph.of(graph)
     goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
@@ -456,15 +486,34 @@ def exhaustive_search(graph: RoadmapGraph, model, risks, start: int, goal: int |
     return ExhaustiveResult(value[0], table, len(states), transitions)
 
 
-def simple_path_optimum(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
-                        *, paid: int = 0, cost_mode: str = "full") -> float:
+def simple_path_optimum(
+    graph: RoadmapGraph,
+    model,
+    risks,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    *,
+    paid: int = 0,
+    cost_mode: str = "full",
+) -> float:
     """Least pay-once risk over all *simple* start-goal paths, each simulated edge by edge."""
     return simple_path_reference(graph, model, risks, start, goal, x0, paid=paid, cost_mode=cost_mode)[0]
 
 
-def simple_path_reference(graph: RoadmapGraph, model, risks, start: int, goal: int | Sequence[int], x0: Arrangement,
-                          *, paid: int = 0, cost_mode: str = "full", z: int | None = None,
-                          allowed: int | None = None) -> tuple[float, float]:
+def simple_path_reference(
+    graph: RoadmapGraph,
+    model,
+    risks,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    *,
+    paid: int = 0,
+    cost_mode: str = "full",
+    z: int | None = None,
+    allowed: int | None = None,
+) -> tuple[float, float]:
     """Lexicographic optimum (risk, length) over the simple paths from ``start`` that enter only vertices of
     ``allowed`` (default: all but ``start``), from arrangement ``x0`` and paid mask ``z`` (default ``paid``).
 

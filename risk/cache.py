@@ -84,8 +84,14 @@ class AssessmentCache:
             "format": CACHE_FORMAT,
             "version": CACHE_VERSION,
             "entries": {
-                k: {"level": int(e.level), "rationale": e.rationale, "model": e.model, "label": e.label, "object": e.object,
-                    "digest": entry_digest(k, e.level, e.rationale, e.model, e.label)}
+                k: {
+                    "level": int(e.level),
+                    "rationale": e.rationale,
+                    "model": e.model,
+                    "label": e.label,
+                    "object": e.object,
+                    "digest": entry_digest(k, e.level, e.rationale, e.model, e.label),
+                }
                 for k, e in sorted(self.entries.items())
             },
         }
@@ -99,7 +105,7 @@ class AssessmentCache:
         return p
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "AssessmentCache":
+    def load(cls, path: str | os.PathLike) -> AssessmentCache:
         """Read and validate a cache file; errors name the file and the bad entry."""
         p = Path(path)
         src = str(p)
@@ -112,7 +118,9 @@ class AssessmentCache:
         if not isinstance(doc, dict) or doc.get("format") != CACHE_FORMAT:
             raise RiskCacheError(src, "format", f"expected {CACHE_FORMAT!r}")
         if doc.get("version") != CACHE_VERSION:
-            raise RiskCacheError(src, "version", f"unsupported version {doc.get('version')!r}; this build reads version {CACHE_VERSION}")
+            raise RiskCacheError(
+                src, "version", f"unsupported version {doc.get('version')!r}; this build reads version {CACHE_VERSION}"
+            )
         entries = doc.get("entries")
         if not isinstance(entries, dict):
             raise RiskCacheError(src, "entries", "expected an object of fingerprint -> assessment")
@@ -133,6 +141,10 @@ class AssessmentCache:
                 continue
             out[k] = CachedAssessment(RiskLevel(lv), e["rationale"], e["model"], e["label"], e["object"])
         if dropped:
-            warnings.warn(f"{src}: {len(dropped)} cache entr{'y' if len(dropped) == 1 else 'ies'} do not match their digest "
-                          f"(edited or corrupted) and will be assessed again: {', '.join(dropped)}", RiskCacheWarning, stacklevel=2)
+            warnings.warn(
+                f"{src}: {len(dropped)} cache entr{'y' if len(dropped) == 1 else 'ies'} do not match their digest "
+                f"(edited or corrupted) and will be assessed again: {', '.join(dropped)}",
+                RiskCacheWarning,
+                stacklevel=2,
+            )
         return cls(out)

@@ -19,7 +19,12 @@ DEFAULT_LEVEL = RiskLevel.MEDIUM
 
 def default_assessment(name: str, label: str, level: RiskLevel, why: str) -> ObjectAssessment:
     """The fallback assessment, with a rationale that says it is one."""
-    return ObjectAssessment(name, RiskLevel.parse(level), f"default level ({RiskLevel.parse(level).label}): {why} (label '{label}')", "default")
+    return ObjectAssessment(
+        name,
+        RiskLevel.parse(level),
+        f"default level ({RiskLevel.parse(level).label}): {why} (label '{label}')",
+        "default",
+    )
 
 
 @dataclass
@@ -51,8 +56,17 @@ class LabelTableEstimator:
                 continue
             c = m.category
             same = normalize_label(o.label) == normalize_label(c.name)
-            out.append(ObjectAssessment(o.name, c.level, c.rationale if same else f"{c.rationale} (label '{o.label}' read as '{c.name}')", "table"))
-        return RiskReport(self.name, tuple(out), {"label_table": self.table.source, "default_level": int(self.default_level)})
+            out.append(
+                ObjectAssessment(
+                    o.name,
+                    c.level,
+                    c.rationale if same else f"{c.rationale} (label '{o.label}' read as '{c.name}')",
+                    "table",
+                )
+            )
+        return RiskReport(
+            self.name, tuple(out), {"label_table": self.table.source, "default_level": int(self.default_level)}
+        )
 
 
 @dataclass
@@ -77,13 +91,24 @@ class ManualEstimator:
     def assess(self, scene: Scene) -> RiskReport:
         unset = [o.name for o in scene.objects if o.risk_level is None]
         if unset and self.missing == "error":
-            raise RiskNotAssessedError(unset, "the manual estimator needs risk_level in the scene file for every object (or use missing='default')")
+            raise RiskNotAssessedError(
+                unset,
+                "the manual estimator needs risk_level in the scene file for every object (or use missing='default')",
+            )
         out = []
         for o in scene.objects:
             if o.risk_level is None:
                 out.append(default_assessment(o.name, o.label, self.default_level, "no level in the scene file"))
             else:
-                out.append(ObjectAssessment(o.name, RiskLevel(o.risk_level), o.risk_rationale or "set in the scene file", "manual", never_disturb=o.never_disturb))
+                out.append(
+                    ObjectAssessment(
+                        o.name,
+                        RiskLevel(o.risk_level),
+                        o.risk_rationale or "set in the scene file",
+                        "manual",
+                        never_disturb=o.never_disturb,
+                    )
+                )
         return RiskReport(self.name, tuple(out), {"default_level": int(self.default_level)})
 
 

@@ -29,9 +29,21 @@ GENERIC_WORDS = frozenset(
 )
 
 _IRREGULAR = {
-    "potatoes": "potato", "tomatoes": "tomato", "mice": "mouse", "knives": "knife", "leaves": "leaf",
-    "shelves": "shelf", "people": "person", "children": "child", "lens": "lens", "lenses": "lens",
-    "dice": "die", "teeth": "tooth", "feet": "foot", "series": "series", "species": "species",
+    "potatoes": "potato",
+    "tomatoes": "tomato",
+    "mice": "mouse",
+    "knives": "knife",
+    "leaves": "leaf",
+    "shelves": "shelf",
+    "people": "person",
+    "children": "child",
+    "lens": "lens",
+    "lenses": "lens",
+    "dice": "die",
+    "teeth": "tooth",
+    "feet": "foot",
+    "series": "series",
+    "species": "species",
 }
 
 
@@ -98,7 +110,11 @@ class LabelTable:
                     raise LabelTableError(source, f"category '{c.name}'", f"phrase {phrase!r} has no words")
                 prev = self._index.get(key)
                 if prev is not None and prev[0].name != c.name:
-                    raise LabelTableError(source, f"category '{c.name}'", f"phrase {phrase!r} is also claimed by category '{prev[0].name}' (as {prev[1]!r})")
+                    raise LabelTableError(
+                        source,
+                        f"category '{c.name}'",
+                        f"phrase {phrase!r} is also claimed by category '{prev[0].name}' (as {prev[1]!r})",
+                    )
                 self._index.setdefault(key, (c, phrase))
         self._longest = max((len(k) for k in self._index), default=0)
 
@@ -127,7 +143,7 @@ class LabelTable:
         return None if best is None else LabelMatch(best[0], best[1])
 
     @classmethod
-    def load(cls, path: str | Path | None = None) -> "LabelTable":
+    def load(cls, path: str | Path | None = None) -> LabelTable:
         """Read a label table (TOML or JSON, same schema); without a path, the shipped ``risk/data/labels.toml``."""
         if path is None:
             ref = resources.files("risk") / "data" / "labels.toml"
@@ -146,11 +162,15 @@ class LabelTable:
         return cls.from_dict(doc, source)
 
     @classmethod
-    def from_dict(cls, doc: dict, source: str = "<memory>") -> "LabelTable":
+    def from_dict(cls, doc: dict, source: str = "<memory>") -> LabelTable:
         if doc.get("format") != TABLE_FORMAT:
             raise LabelTableError(source, "format", f"expected {TABLE_FORMAT!r}, got {doc.get('format')!r}")
         if doc.get("version") != TABLE_VERSION:
-            raise LabelTableError(source, "version", f"unsupported version {doc.get('version')!r}; this build reads version {TABLE_VERSION}")
+            raise LabelTableError(
+                source,
+                "version",
+                f"unsupported version {doc.get('version')!r}; this build reads version {TABLE_VERSION}",
+            )
         rows = doc.get("category")
         if not isinstance(rows, list) or not rows:
             raise LabelTableError(source, "category", "expected a non-empty list of categories")
@@ -175,6 +195,8 @@ class LabelTable:
                 raise LabelTableError(source, f"{where}.synonyms", "expected a list of strings")
             unknown = set(row) - {"name", "level", "rationale", "synonyms"}
             if unknown:
-                raise LabelTableError(source, where, f"unknown keys {sorted(unknown)}; valid keys are name, level, rationale, synonyms")
+                raise LabelTableError(
+                    source, where, f"unknown keys {sorted(unknown)}; valid keys are name, level, rationale, synonyms"
+                )
             cats.append(LabelCategory(name.strip(), level, rationale.strip(), tuple(syn)))
         return cls(cats, source)

@@ -40,7 +40,7 @@ class RiskLevel(IntEnum):
         return self.name.lower()
 
     @classmethod
-    def parse(cls, value: "int | str | RiskLevel") -> "RiskLevel":
+    def parse(cls, value: int | str | RiskLevel) -> RiskLevel:
         """A level from an int 0..4, a digit string, or a name ("high", case-insensitive)."""
         valid = ", ".join(f"{int(m)}={m.label}" for m in cls)
         if isinstance(value, bool):
@@ -88,7 +88,7 @@ class RiskWeights:
                 )
 
     @classmethod
-    def from_sequence(cls, values: Sequence[float]) -> "RiskWeights":
+    def from_sequence(cls, values: Sequence[float]) -> RiskWeights:
         """Weights from five numbers in level order (e.g. parsed from ``"0,1,3,10,30"``)."""
         vals = list(values)
         if len(vals) != 5:
@@ -104,7 +104,7 @@ class RiskWeights:
         return cls(*out)
 
     @classmethod
-    def parse(cls, text: str) -> "RiskWeights":
+    def parse(cls, text: str) -> RiskWeights:
         """Weights from a comma-separated string of five numbers."""
         try:
             vals = [float(x) for x in text.split(",")]

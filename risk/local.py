@@ -41,7 +41,11 @@ def local_vlm_available() -> str | None:
             missing.append(mod)
         except OSError as e:  # llama_cpp's shared library failed to load
             missing.append(f"{mod} ({e})")
-    return f"the local-vlm extra is not installed (missing: {', '.join(missing)}); pip install 'casco-robot[local-vlm]'" if missing else None
+    return (
+        f"the local-vlm extra is not installed (missing: {', '.join(missing)}); pip install 'casco-robot[local-vlm]'"
+        if missing
+        else None
+    )
 
 
 def model_path() -> Path:
@@ -61,8 +65,23 @@ def free_port() -> int:
 
 def server_command(model: Path, port: int, host: str = "127.0.0.1", n_threads: int | None = None) -> list[str]:
     """The command that runs llama-cpp-python's server for ``model`` on ``host:port``."""
-    cmd = [sys.executable, "-m", "llama_cpp.server", "--model", str(model), "--model_alias", MODEL_ALIAS,
-           "--host", host, "--port", str(port), "--n_ctx", str(N_CTX), "--chat_format", "gemma"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "llama_cpp.server",
+        "--model",
+        str(model),
+        "--model_alias",
+        MODEL_ALIAS,
+        "--host",
+        host,
+        "--port",
+        str(port),
+        "--n_ctx",
+        str(N_CTX),
+        "--chat_format",
+        "gemma",
+    ]
     if n_threads:
         cmd += ["--n_threads", str(n_threads)]
     return cmd
@@ -95,17 +114,21 @@ class LocalModelServer:
         self._log.seek(0)
         return " | ".join(self._log.read().decode("utf-8", "replace").strip().splitlines()[-5:])
 
-    def __enter__(self) -> "LocalModelServer":
+    def __enter__(self) -> LocalModelServer:
         model = model_path()
         self._log = tempfile.TemporaryFile()
         t0 = time.perf_counter()
-        self.proc = subprocess.Popen(server_command(model, self.port, n_threads=self.n_threads), stdout=self._log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            server_command(model, self.port, n_threads=self.n_threads), stdout=self._log, stderr=subprocess.STDOUT
+        )
         opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))  # loopback: never via a proxy
         while True:
             if self.proc.poll() is not None:
                 tail = self._log_tail()
                 self._log.close()
-                raise RiskError(f"llama-cpp-python's server exited with code {self.proc.returncode} before answering: {tail}")
+                raise RiskError(
+                    f"llama-cpp-python's server exited with code {self.proc.returncode} before answering: {tail}"
+                )
             try:
                 with opener.open(self.base_url + "/models", timeout=2.0) as r:
                     r.read()
@@ -115,7 +138,9 @@ class LocalModelServer:
             if time.perf_counter() - t0 > self.startup_timeout_s:
                 tail = self._log_tail()
                 self.__exit__(None, None, None)
-                raise RiskError(f"llama-cpp-python's server did not answer on {self.base_url} within {self.startup_timeout_s:g} s: {tail}")
+                raise RiskError(
+                    f"llama-cpp-python's server did not answer on {self.base_url} within {self.startup_timeout_s:g} s: {tail}"
+                )
             time.sleep(0.2)
         self.startup_s = time.perf_counter() - t0
         return self
@@ -134,7 +159,10 @@ class LocalModelServer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m risk.local", description="Run llama-cpp-python's server with the Gemma 3 270M model on loopback.")
+    p = argparse.ArgumentParser(
+        prog="python -m risk.local",
+        description="Run llama-cpp-python's server with the Gemma 3 270M model on loopback.",
+    )
     p.add_argument("--port", type=int, default=8080)
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: llama.cpp's choice)")
     args = p.parse_args(argv)
@@ -143,8 +171,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m risk.local: error: {reason}", file=sys.stderr)
         return 1
     model = model_path()
-    print(f"serving {model.name} as '{MODEL_ALIAS}' on http://127.0.0.1:{args.port}/v1; point the estimator at it with\n"
-          f"  CASCO_VLM_BASE_URL=http://127.0.0.1:{args.port}/v1 CASCO_VLM_MODEL={MODEL_ALIAS} CASCO_VLM_IMAGES=0 CASCO_VLM_SYSTEM_ROLE=0", flush=True)
+    print(
+        f"serving {model.name} as '{MODEL_ALIAS}' on http://127.0.0.1:{args.port}/v1; point the estimator at it with\n"
+        f"  CASCO_VLM_BASE_URL=http://127.0.0.1:{args.port}/v1 CASCO_VLM_MODEL={MODEL_ALIAS} CASCO_VLM_IMAGES=0 CASCO_VLM_SYSTEM_ROLE=0",
+        flush=True,
+    )
     os.execv(sys.executable, server_command(model, args.port, n_threads=args.threads))
     return 0  # not reached
 

@@ -34,7 +34,9 @@ class ObjectAssessment:
 
     def __post_init__(self):
         if self.source not in SOURCES:
-            raise RiskError(f"object '{self.name}': unknown assessment source {self.source!r}; valid sources are {list(SOURCES)}")
+            raise RiskError(
+                f"object '{self.name}': unknown assessment source {self.source!r}; valid sources are {list(SOURCES)}"
+            )
         object.__setattr__(self, "level", RiskLevel.parse(self.level))
 
 
@@ -97,7 +99,9 @@ def apply_report(scene: Scene, report: RiskReport, *, critical_never_disturb: bo
     missing = [n for n in names if n not in by_name]
     extra = [n for n in by_name if n not in names]
     if missing or extra:
-        raise RiskError(f"risk report from '{report.estimator}' does not match scene '{scene.name}': missing objects {missing}, unknown objects {extra}")
+        raise RiskError(
+            f"risk report from '{report.estimator}' does not match scene '{scene.name}': missing objects {missing}, unknown objects {extra}"
+        )
     objects = []
     for o in scene.objects:
         a = by_name[o.name]
@@ -117,7 +121,9 @@ def apply_report(scene: Scene, report: RiskReport, *, critical_never_disturb: bo
 def _require_levels(scene: Scene) -> None:
     missing = [o.name for o in scene.objects if o.risk_level is None]
     if missing:
-        raise RiskNotAssessedError(missing, "run a risk estimator (casco-robot risk SCENE --save) or set risk_level in the scene file")
+        raise RiskNotAssessedError(
+            missing, "run a risk estimator (casco-robot risk SCENE --save) or set risk_level in the scene file"
+        )
 
 
 def risks_vector(scene: Scene, weights: RiskWeights | None = None) -> np.ndarray:
@@ -147,7 +153,12 @@ def format_risk_table(scene: Scene, report: RiskReport | None = None, weights: R
     for o in scene.objects:
         a = by_name.get(o.name)
         if a is not None:
-            level, rationale, source, hard = a.level, a.rationale, a.source + (" (cached)" if a.cached else ""), a.never_disturb or o.never_disturb
+            level, rationale, source, hard = (
+                a.level,
+                a.rationale,
+                a.source + (" (cached)" if a.cached else ""),
+                a.never_disturb or o.never_disturb,
+            )
         elif o.risk_level is not None:
             level, rationale, source, hard = RiskLevel(o.risk_level), o.risk_rationale or "", "scene", o.never_disturb
         else:
@@ -161,8 +172,13 @@ def format_risk_table(scene: Scene, report: RiskReport | None = None, weights: R
     def line(cells: Sequence[str]) -> str:
         return "  ".join(c.ljust(widths[k]) for k, c in enumerate(cells[:6])) + "  " + cells[6]
 
-    out = [f"risk of scene '{scene.name}'" + (f" (estimator: {report.estimator})" if report is not None else ""), line(header)]
+    out = [
+        f"risk of scene '{scene.name}'" + (f" (estimator: {report.estimator})" if report is not None else ""),
+        line(header),
+    ]
     out += [line(r) for r in rows]
     if report is not None and report.fallbacks:
-        out.append(f"default level used for {len(report.fallbacks)} object(s) the estimator could not assess: {', '.join(report.fallbacks)}")
+        out.append(
+            f"default level used for {len(report.fallbacks)} object(s) the estimator could not assess: {', '.join(report.fallbacks)}"
+        )
     return "\n".join(out).rstrip() + "\n"

@@ -199,27 +199,44 @@ class VLMConfig:
             raise ConfigError("VLMConfig.api_key must be a string, an ApiKey or None")
         u = urllib.parse.urlsplit(self.base_url or "")
         if u.scheme not in ("http", "https") or not u.hostname:
-            raise ConfigError(f"VLM base_url must be an http:// or https:// URL, got {self.base_url!r} (set {ENV_BASE_URL} or --vlm-base-url)")
+            raise ConfigError(
+                f"VLM base_url must be an http:// or https:// URL, got {self.base_url!r} (set {ENV_BASE_URL} or --vlm-base-url)"
+            )
         if u.username or u.password:
             raise ConfigError(f"VLM base_url must not contain credentials; put the key in {ENV_API_KEY}")
         if u.query or u.fragment:
-            raise ConfigError("VLM base_url must not have a query string or fragment ('/chat/completions' is appended to its path)")
+            raise ConfigError(
+                "VLM base_url must not have a query string or fragment ('/chat/completions' is appended to its path)"
+            )
         if not isinstance(self.model, str) or not self.model.strip():
-            raise ConfigError(f"VLM model must be a non-empty string, got {self.model!r} (set {ENV_MODEL} or --vlm-model)")
+            raise ConfigError(
+                f"VLM model must be a non-empty string, got {self.model!r} (set {ENV_MODEL} or --vlm-model)"
+            )
         for name in ("timeout_s", "max_tokens", "max_image_side"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise ConfigError(f"VLMConfig.{name} must be > 0, got {v!r}")
-        if isinstance(self.max_answer_attempts, bool) or not isinstance(self.max_answer_attempts, int) or self.max_answer_attempts < 1:
-            raise ConfigError(f"VLMConfig.max_answer_attempts must be an integer >= 1, got {self.max_answer_attempts!r}")
+        if (
+            isinstance(self.max_answer_attempts, bool)
+            or not isinstance(self.max_answer_attempts, int)
+            or self.max_answer_attempts < 1
+        ):
+            raise ConfigError(
+                f"VLMConfig.max_answer_attempts must be an integer >= 1, got {self.max_answer_attempts!r}"
+            )
         if isinstance(self.http_retries, bool) or not isinstance(self.http_retries, int) or self.http_retries < 0:
             raise ConfigError(f"VLMConfig.http_retries must be an integer >= 0, got {self.http_retries!r}")
         if self.response_format not in RESPONSE_FORMATS:
-            raise ConfigError(f"VLMConfig.response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {self.response_format!r}")
+            raise ConfigError(
+                f"VLMConfig.response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {self.response_format!r}"
+            )
         for name in ("images", "system_role"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"VLMConfig.{name} must be true or false, got {getattr(self, name)!r}")
-        for name, high, valid in (("retry_backoff_s", float("inf"), "a finite number >= 0"), ("temperature", 2.0, "a number in [0, 2]")):
+        for name, high, valid in (
+            ("retry_backoff_s", float("inf"), "a finite number >= 0"),
+            ("temperature", 2.0, "a number in [0, 2]"),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= high and v < float("inf")):
                 raise ConfigError(f"VLMConfig.{name} must be {valid}, got {v!r}")
@@ -229,7 +246,7 @@ class VLMConfig:
         return self.base_url.rstrip("/") + "/chat/completions"
 
     @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> "VLMConfig":
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> VLMConfig:
         """Config from the environment (CASCO_VLM_BASE_URL, CASCO_VLM_MODEL, CASCO_VLM_API_KEY or
         OPENAI_API_KEY, CASCO_VLM_TIMEOUT, CASCO_VLM_IMAGES=0 for a text-only model,
         CASCO_VLM_SYSTEM_ROLE=0 for a chat format without system messages); keyword overrides that
@@ -246,7 +263,10 @@ class VLMConfig:
                 kw["timeout_s"] = float(env[ENV_TIMEOUT])
             except ValueError:
                 raise ConfigError(f"{ENV_TIMEOUT} must be a number of seconds, got {env[ENV_TIMEOUT]!r}") from None
-        for var, name, what in ((ENV_IMAGES, "images", "send crops or not"), (ENV_SYSTEM_ROLE, "system_role", "send a system message or not")):
+        for var, name, what in (
+            (ENV_IMAGES, "images", "send crops or not"),
+            (ENV_SYSTEM_ROLE, "system_role", "send a system message or not"),
+        ):
             if name not in kw and env.get(var, "").strip():
                 flag = env[var].strip().lower()
                 if flag not in ("0", "1", "true", "false", "yes", "no"):
@@ -309,14 +329,23 @@ def encode_crop_png(crop: np.ndarray, max_side: int, object_name: str) -> str:
     import cv2
 
     img = np.asarray(crop)
-    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)) or min(img.shape[:2]) < 1:
-        raise RiskError(f"object '{object_name}': crop must be an H x W x 3 uint8 RGB image, got shape {img.shape} dtype {img.dtype}")
+    if (
+        img.dtype != np.uint8
+        or img.ndim not in (2, 3)
+        or (img.ndim == 3 and img.shape[2] not in (3, 4))
+        or min(img.shape[:2]) < 1
+    ):
+        raise RiskError(
+            f"object '{object_name}': crop must be an H x W x 3 uint8 RGB image, got shape {img.shape} dtype {img.dtype}"
+        )
     if img.ndim == 3:
         img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2BGR)
     s = max(img.shape[:2])
     if s > max_side:
         f = max_side / s
-        img = cv2.resize(img, (max(1, round(img.shape[1] * f)), max(1, round(img.shape[0] * f))), interpolation=cv2.INTER_AREA)
+        img = cv2.resize(
+            img, (max(1, round(img.shape[1] * f)), max(1, round(img.shape[0] * f))), interpolation=cv2.INTER_AREA
+        )
     ok, buf = cv2.imencode(".png", img)
     if not ok:
         raise RiskError(f"object '{object_name}': could not encode its crop as PNG")
@@ -344,7 +373,9 @@ class ChatClient:
         proxy = urllib.request.ProxyHandler({}) if _is_loopback(host) else urllib.request.ProxyHandler()
         self._opener = urllib.request.build_opener(proxy, _NoRedirect())
         if config.api_key is not None and urllib.parse.urlsplit(config.url).scheme == "http" and not _is_loopback(host):
-            log.warning("VLM endpoint %s is plain http on a non-loopback host: the API key travels unencrypted", config.url)
+            log.warning(
+                "VLM endpoint %s is plain http on a non-loopback host: the API key travels unencrypted", config.url
+            )
 
     def redact(self, text: str) -> str:
         """``text`` with the API key (if any) replaced by ``***``."""
@@ -360,7 +391,10 @@ class ChatClient:
     def response_format_body(self) -> dict | None:
         """The ``response_format`` the next request carries (None: the parameter is left out)."""
         if self.response_format == "json_schema":
-            return {"type": "json_schema", "json_schema": {"name": SCHEMA_NAME, "strict": True, "schema": ANSWER_SCHEMA}}
+            return {
+                "type": "json_schema",
+                "json_schema": {"name": SCHEMA_NAME, "strict": True, "schema": ANSWER_SCHEMA},
+            }
         if self.response_format == "json_object_schema":
             return {"type": "json_object", "schema": ANSWER_SCHEMA}
         if self.response_format == "json_object":
@@ -377,7 +411,14 @@ class ChatClient:
         return json.dumps(body).encode("utf-8")
 
     def _step_format(self, to: str, status: int, detail: str, object_name: str) -> None:
-        log.warning("VLM endpoint refused response_format %s for '%s' (HTTP %d: %s); asking with %s from now on", self.response_format, object_name, status, detail, to)
+        log.warning(
+            "VLM endpoint refused response_format %s for '%s' (HTTP %d: %s); asking with %s from now on",
+            self.response_format,
+            object_name,
+            status,
+            detail,
+            to,
+        )
         self.response_format = to
 
     def _refuses_format(self, status: int, detail: str, object_name: str) -> bool:
@@ -404,7 +445,12 @@ class ChatClient:
             self._step_format("none", 400, detail, object_name)
             return True
         if change:
-            log.warning("VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying %s", object_name, detail, change)
+            log.warning(
+                "VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying %s",
+                object_name,
+                detail,
+                change,
+            )
         return change is not None
 
     def complete(self, messages: list, object_name: str) -> str:
@@ -422,7 +468,14 @@ class ChatClient:
         while True:
             attempts += 1
             self.requests += 1
-            log.debug("VLM request %d for object '%s': POST %s model=%s response_format=%s", attempts, object_name, cfg.url, cfg.model, self.response_format)
+            log.debug(
+                "VLM request %d for object '%s': POST %s model=%s response_format=%s",
+                attempts,
+                object_name,
+                cfg.url,
+                cfg.model,
+                self.response_format,
+            )
             req = urllib.request.Request(cfg.url, data=self._body(messages), headers=self._headers(), method="POST")
             problem: str | None = None
             status: int | None = None
@@ -440,24 +493,35 @@ class ChatClient:
                     detail = ""
                 detail = self.redact(" ".join(detail.split()))[:_EXCERPT]
                 if 300 <= e.code < 400:
-                    raise VLMConnectionError(object_name, f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address", e.code, attempts) from None
+                    raise VLMConnectionError(
+                        object_name,
+                        f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address",
+                        e.code,
+                        attempts,
+                    ) from None
                 if self._refuses_format(e.code, detail, object_name):
                     continue
                 if e.code == 400 and self._adapt(detail, object_name):
                     continue
-                problem = f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}" if detail else f"HTTP {e.code} {self.redact(str(e.reason))}"
+                problem = (
+                    f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}"
+                    if detail
+                    else f"HTTP {e.code} {self.redact(str(e.reason))}"
+                )
                 retry_after = (e.headers.get("Retry-After") or "").strip() if e.headers else ""
                 if retry_after.isdigit():  # the server knows best when it will take requests again
                     wait = max(backoff, min(float(retry_after), 60.0))
                 if not (e.code >= 500 or e.code == 429):
                     raise VLMHTTPError(object_name, f"{problem} from {cfg.url}", e.code, attempts) from None
-            except (TimeoutError, socket.timeout) as e:
+            except TimeoutError as e:
                 kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s ({type(e).__name__})"
             except urllib.error.URLError as e:
                 if isinstance(e.reason, (TimeoutError, socket.timeout)):
                     kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s (connect)"
                 else:
-                    raise VLMConnectionError(object_name, f"cannot reach {cfg.url}: {self.redact(str(e.reason))}", None, attempts) from None
+                    raise VLMConnectionError(
+                        object_name, f"cannot reach {cfg.url}: {self.redact(str(e.reason))}", None, attempts
+                    ) from None
             except (ConnectionError, OSError, http.client.HTTPException) as e:  # reset or cut off mid-answer: transient
                 kind, problem = "connection", f"connection failed: {type(e).__name__} {self.redact(str(e))}".rstrip()
             retryable = kind != "timeout" or cfg.retry_on_timeout
@@ -508,7 +572,11 @@ def scene_context(obj: MovableObject, scene: Scene | None) -> str:
         gap = np.maximum(0.0, np.maximum(q.min(axis=0)[:2] - hi[:2], lo[:2] - q.max(axis=0)[:2]))
         if float(np.hypot(*gap)) < NEARBY_M:
             near.append(o.label if not is_generic_label(o.label) else "an unidentified object")
-    text += f" Next to it (within {NEARBY_M * 100:.0f} cm): {', '.join(near)}." if near else " Nothing else stands next to it."
+    text += (
+        f" Next to it (within {NEARBY_M * 100:.0f} cm): {', '.join(near)}."
+        if near
+        else " Nothing else stands next to it."
+    )
     return text
 
 
@@ -546,12 +614,21 @@ class VLMEstimator:
             if not self.config.system_role:
                 return [{"role": "user", "content": f"{SYSTEM_PROMPT}\n\n{text}"}]
             return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": text}]
-        hint = "No label is known; judge from the image." if generic else f"Label hint from the perception system: '{obj.label}' (it may be wrong or too generic; trust the image)."
+        hint = (
+            "No label is known; judge from the image."
+            if generic
+            else f"Label hint from the perception system: '{obj.label}' (it may be wrong or too generic; trust the image)."
+        )
         if obj.crop is None:
             hint += " No image is available; judge from the label."
         parts: list = [{"type": "text", "text": f"{hint} {ask}"}]
         if obj.crop is not None:
-            parts.append({"type": "image_url", "image_url": {"url": encode_crop_png(obj.crop, self.config.max_image_side, obj.name)}})
+            parts.append(
+                {
+                    "type": "image_url",
+                    "image_url": {"url": encode_crop_png(obj.crop, self.config.max_image_side, obj.name)},
+                }
+            )
         if not self.config.system_role:
             return [{"role": "user", "content": [{"type": "text", "text": SYSTEM_PROMPT}, *parts]}]
         return [{"role": "system", "content": SYSTEM_PROMPT}, {"role": "user", "content": parts}]
@@ -559,7 +636,11 @@ class VLMEstimator:
     def assess_object(self, obj: MovableObject, scene: Scene | None = None) -> ObjectAssessment:
         """One object's assessment: from the cache, from the model, or the default if there is nothing to show it."""
         if is_generic_label(obj.label) and (obj.crop is None or not self.config.images):
-            why = "no crop and no semantic label to show the VLM" if self.config.images else "no semantic label to tell a text-only model"
+            why = (
+                "no crop and no semantic label to show the VLM"
+                if self.config.images
+                else "no semantic label to tell a text-only model"
+            )
             return default_assessment(obj.name, obj.label, self.default_level, why)
         messages = self.messages(obj, scene)
         if self.config.images:
@@ -582,18 +663,25 @@ class VLMEstimator:
                 why = str(bad)
                 if self.client.finish_reason == "length":
                     why += f" (it was cut off at the {self.config.max_tokens}-token limit; keep the rationale to one short sentence)"
-                last = f"{why}; answer was {self.client.redact(str(content))[:_EXCERPT]!r}" if content is not None else why
+                last = (
+                    f"{why}; answer was {self.client.redact(str(content))[:_EXCERPT]!r}" if content is not None else why
+                )
                 log.warning("VLM answer %d for object '%s' rejected: %s", attempt, obj.name, last)
                 if content is not None:
                     messages = messages + [
                         {"role": "assistant", "content": content if isinstance(content, str) else json.dumps(content)},
-                        {"role": "user", "content": f'That answer was invalid: {why}. Reply with only the JSON object: "level" (integer 0 to 4) and "rationale" (one short sentence saying why).'},
+                        {
+                            "role": "user",
+                            "content": f'That answer was invalid: {why}. Reply with only the JSON object: "level" (integer 0 to 4) and "rationale" (one short sentence saying why).',
+                        },
                     ]
                 continue
             self.cache.put(key, CachedAssessment(level, rationale, self.config.model, obj.label, obj.name))
             return ObjectAssessment(obj.name, level, rationale, "vlm")
         n = self.client.requests - before
-        raise VLMAnswerError(obj.name, f"no valid answer after {self.config.max_answer_attempts} attempt(s): {last}", None, n)
+        raise VLMAnswerError(
+            obj.name, f"no valid answer after {self.config.max_answer_attempts} attempt(s): {last}", None, n
+        )
 
     def assess(self, scene: Scene) -> RiskReport:
         hits0, req0 = self.cache_hits, self.client.requests

@@ -41,7 +41,14 @@ def test_relative_links_resolve(doc):
 
 def test_readme_links_the_design_and_every_doc():
     links = {t.partition("#")[0] for t in relative_links(ROOT / "README.md")}
-    expected = {"docs/design.md", "docs/perception.md", "docs/risk.md", "docs/calibration.md", "docs/benchmarks.md", "docs/rerun.md"}
+    expected = {
+        "docs/design.md",
+        "docs/perception.md",
+        "docs/risk.md",
+        "docs/calibration.md",
+        "docs/benchmarks.md",
+        "docs/rerun.md",
+    }
     assert expected <= links, f"README.md does not link {sorted(expected - links)}"
     assert "DESIGN.md" not in (ROOT / "README.md").read_text(), "README.md still sends readers to an outside DESIGN.md"
 

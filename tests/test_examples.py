@@ -18,9 +18,20 @@ EXAMPLES = ROOT / "examples"
 EXPECTED = {
     "plan_scene_file.py": ["status optimal", "edge 0:", "direct [", "cascade ["],
     "build_scene.py": ["status optimal", "cascade"],
-    "replay_plan.py": ["casco_fast: optimal", "replay: success True", "the replay realizes the predicted displaced set: True", "shortest_soft:"],
+    "replay_plan.py": [
+        "casco_fast: optimal",
+        "replay: success True",
+        "the replay realizes the predicted displaced set: True",
+        "shortest_soft:",
+    ],
     "execute_with_perturbation.py": ["plan: optimal", "replan after edge", "execution: reached_goal, 1 replans"],
-    "log_run_to_rerun.py": ["execution: reached_goal", "/camera/color", "/search/upper_bound", "/execution/observed", "figure written to"],
+    "log_run_to_rerun.py": [
+        "execution: reached_goal",
+        "/camera/color",
+        "/search/upper_bound",
+        "/execution/observed",
+        "figure written to",
+    ],
 }
 EXTRA_ARGS = {"log_run_to_rerun.py": ["--figure", "run.png"]}
 

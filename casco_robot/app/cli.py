@@ -68,7 +68,13 @@ class RunConfig:
         popt = PlannerOptions()
         # seed 3: with seed 0 perception used to merge two touching mugs into one box (the plan
         # reached that); perceived correctly, the target mug has no plan at N = 1200
-        return RunConfig(popt, ExecutorOptions(speed_factor=popt.rollout.speed_factor), PipelineOptions(), TargetSpec(), {"seed": 3, "objects": 6})
+        return RunConfig(
+            popt,
+            ExecutorOptions(speed_factor=popt.rollout.speed_factor),
+            PipelineOptions(),
+            TargetSpec(),
+            {"seed": 3, "objects": 6},
+        )
 
 
 def load_config(path: str | None) -> RunConfig:
@@ -160,7 +166,9 @@ def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
     if getattr(args, "target_point", None):
         t = replace(t, point=tuple(args.target_point))
     cfg.target = t
-    cfg.pipeline = replace(cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False))
+    cfg.pipeline = replace(
+        cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False)
+    )
     if getattr(args, "estimator", None):
         cfg.pipeline = replace(cfg.pipeline, estimator=args.estimator)
     return cfg
@@ -255,11 +263,15 @@ def _cmd_demo(args) -> int:
     true_scene, camera = demo_world(seed, n)
     target = true_scene.objects[0]
     opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
-    print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
+    print(
+        f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}"
+    )
 
     # observe through the simulated camera rendering the true world after each edge, not ground truth
     opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
-    result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log))
+    result, log = _pipeline_with_log(
+        target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
+    )
     return _finish(result, log, rrd, args.save_plan)
 
 
@@ -287,7 +299,12 @@ def _task_target(cfg, task: dict, rec: Path):
         if not (isinstance(point, list) and len(point) == 3 and all(isinstance(v, (int, float)) for v in point)):
             raise ConfigError(f"{rec / TASK_FILE}: 'target_point' must be three numbers, got {point!r}")
         label = task.get("target_label")
-        opt = replace(opt, target=replace(cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None))
+        opt = replace(
+            opt,
+            target=replace(
+                cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None
+            ),
+        )
     return opt
 
 
@@ -306,10 +323,11 @@ def _cmd_run(args) -> int:
         cfg.pipeline = _task_target(cfg, task, rec)
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
     else:
-
         require_realsense()  # a missing camera is the first thing to report
         if not args.calibration:
-            raise ConfigError("run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)")
+            raise ConfigError(
+                "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
+            )
         source = RealSenseSource(extrinsics_path=args.calibration)
         make_backend = _sim_backend_factory(None)
 
@@ -322,7 +340,9 @@ def _cmd_run(args) -> int:
     if args.plan_only:
         make_backend = None
     try:
-        result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log))
+        result, log = _pipeline_with_log(
+            target_spec, lambda log: run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log)
+        )
     finally:
         source.close()
     return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
@@ -337,7 +357,17 @@ def _next_frame(source):
 
 def _save_plan(result, path: Path) -> None:
     res = result.plan.search
-    doc = {"format": "casco-plan", "version": 1, "status": res.status, "path": res.path, "cost": res.cost, "direct": res.direct, "cascade": res.cascade, "target": result.target, "objects": list(result.scene.object_names)}
+    doc = {
+        "format": "casco-plan",
+        "version": 1,
+        "status": res.status,
+        "path": res.path,
+        "cost": res.cost,
+        "direct": res.direct,
+        "cascade": res.cascade,
+        "target": result.target,
+        "objects": list(result.scene.object_names),
+    }
     write_json_atomic(path, doc, indent=1)
     print(f"plan written to {path}")
 
@@ -351,9 +381,15 @@ def _cmd_record(args) -> int:
     if args.sim:
         true_scene, camera = demo_world(args.seed, args.objects)
         source = SimulatedSource(camera, true_scene, n_frames=args.frames)
-        task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label, "expected_objects": len(true_scene.objects)}
+        task = {
+            "source": "simulated tabletop",
+            "seed": args.seed,
+            "objects": args.objects,
+            "target_point": list(true_scene.objects[0].pose.position),
+            "target_label": true_scene.objects[0].label,
+            "expected_objects": len(true_scene.objects),
+        }
     else:
-
         if not args.calibration:
             raise ConfigError("record from a camera needs --calibration FILE")
         source = RealSenseSource(extrinsics_path=args.calibration)
@@ -372,7 +408,6 @@ def _cmd_record(args) -> int:
 def _cmd_plan(args) -> int:
     import numpy as np
 
-
     cfg = _apply_common_flags(load_config(args.config), args)
     scene = load_scene(args.scene)
     check_plausible(scene, source=str(args.scene), warn=_warn)
@@ -385,8 +420,12 @@ def _cmd_plan(args) -> int:
     print(f"status {res.status}: path {res.path}, planned risk {res.cost:.2f}, length {res.length:.2f} rad")
     names = [o.name for o in scene.objects]
     for k, (a, b) in enumerate(zip(res.direct, res.cascade)):
-        print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names_of(a, names)}  cascade {names_of(b, names)}")
-    print(f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s")
+        print(
+            f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names_of(a, names)}  cascade {names_of(b, names)}"
+        )
+    print(
+        f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s"
+    )
     return EXIT_OK if res.found else EXIT_NEGATIVE
 
 
@@ -404,7 +443,19 @@ def _cmd_config(args) -> int:
     cfg = RunConfig.defaults()
     p = cfg.planner
     print("# casco-robot configuration: every section and its defaults")
-    print(to_toml({"planner": p, "roadmap": p.roadmap, "rollout": p.rollout, "search": p.search, "executor": cfg.executor, "pipeline": cfg.pipeline, "target": cfg.target}))
+    print(
+        to_toml(
+            {
+                "planner": p,
+                "roadmap": p.roadmap,
+                "rollout": p.rollout,
+                "search": p.search,
+                "executor": cfg.executor,
+                "pipeline": cfg.pipeline,
+                "target": cfg.target,
+            }
+        )
+    )
     print(f"[demo]\nseed = {cfg.demo['seed']}\nobjects = {cfg.demo['objects']}")
     return 0
 
@@ -426,7 +477,13 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
 def _add_target_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", help="name of the perceived object to reach")
     p.add_argument("--target-label", help="label of the object to reach (nearest to --target-point if several)")
-    p.add_argument("--target-point", type=float, nargs=3, metavar=("X", "Y", "Z"), help="reach the object nearest to this point (robot base frame, m)")
+    p.add_argument(
+        "--target-point",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="reach the object nearest to this point (robot base frame, m)",
+    )
 
 
 def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
@@ -435,7 +492,9 @@ def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``casco-robot`` argument parser with its subcommands."""
-    p = argparse.ArgumentParser(prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm.")
+    p = argparse.ArgumentParser(
+        prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm."
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")
@@ -451,7 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = r.add_mutually_exclusive_group(required=True)
     src.add_argument("--camera", action="store_true", help="live RealSense camera")
     src.add_argument("--recording", metavar="DIR", help="a recording directory (offline replay)")
-    r.add_argument("--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)")
+    r.add_argument(
+        "--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)"
+    )
     r.add_argument("--robot", choices=["sim", "franka"], default="sim", help="execution backend (default sim)")
     r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
     r.add_argument("--frames", type=int, default=1, help="frames fused by perception (default 1)")
@@ -495,8 +556,14 @@ def _delegated() -> dict[str, tuple[str, str]]:
     """Subcommands whose parser lives with their package: name -> (module:function, help)."""
     return {
         "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
-        "calibrate": ("calibration.cli:calibrate_main", "ChArUco hand-eye calibration; writes the extrinsics file perception reads"),
-        "bench": ("experiments.cli:bench_main", "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks"),
+        "calibrate": (
+            "calibration.cli:calibrate_main",
+            "ChArUco hand-eye calibration; writes the extrinsics file perception reads",
+        ),
+        "bench": (
+            "experiments.cli:bench_main",
+            "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks",
+        ),
     }
 
 
@@ -565,7 +632,10 @@ def _install_interrupt_handler():
     import threading
 
     _Interrupt.seen = _Interrupt.deferred = False
-    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
         return None  # ignored (a background job) or someone else's handler: leave it
     return signal.signal(signal.SIGINT, _Interrupt.handler)
 

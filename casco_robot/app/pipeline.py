@@ -66,7 +66,10 @@ def perceived_listing(scene: Scene) -> str:
     """One line naming every perceived object: name (label) at x, y, z."""
     if not scene.objects:
         return "nothing"
-    return "; ".join(f"{o.name} ({o.label}) at ({o.pose.position[0]:.3f}, {o.pose.position[1]:.3f}, {o.pose.position[2]:.3f})" for o in scene.objects)
+    return "; ".join(
+        f"{o.name} ({o.label}) at ({o.pose.position[0]:.3f}, {o.pose.position[1]:.3f}, {o.pose.position[2]:.3f})"
+        for o in scene.objects
+    )
 
 
 @dataclass
@@ -98,7 +101,11 @@ class TargetSpec:
                 raise PipelineError(f"no perceived object has label {self.label!r}; perceived: {seen}")
         if self.point is None:
             if len(cands) > 1:
-                what = f"{len(cands)} perceived objects have label {self.label!r}" if self.label is not None else "several objects were perceived"
+                what = (
+                    f"{len(cands)} perceived objects have label {self.label!r}"
+                    if self.label is not None
+                    else "several objects were perceived"
+                )
                 raise PipelineError(f"{what}: say which one to reach with a target name or a point; perceived: {seen}")
             return cands[0].name
         p = np.asarray(self.point, dtype=float)
@@ -125,9 +132,13 @@ class PipelineOptions:
     executor: object = None  # execution.executor.ExecutorOptions (None: defaults)
     execute: bool = True
     progress: bool = True
-    expected_objects: int | None = None  # objects the task expects (a recording's task says); fewer perceived warns, far fewer fails
+    expected_objects: int | None = (
+        None  # objects the task expects (a recording's task says); fewer perceived warns, far fewer fails
+    )
     quality: object = None  # perception.quality.QualityOptions (None: defaults)
-    observer: Callable | None = None  # make_observer(perceived_scene, scene_build_result, backend, log) -> the executor's observer (camera tracking); None: the backend observes
+    observer: Callable | None = (
+        None  # make_observer(perceived_scene, scene_build_result, backend, log) -> the executor's observer (camera tracking); None: the backend observes
+    )
 
 
 @dataclass
@@ -161,10 +172,14 @@ class PipelineResult:
             rows.append(f"{o.name:<24} {o.label:<16} {o.risk_level!s:>5} {self.risks[i]:>6.1f}  {p:<8} {r:<8} {mark}")
         st = res.stats
         rows.append("")
-        rows.append(f"plan: {res.status}, {len(res.path) - 1 if res.path else 0} edges, planned risk {res.cost:.1f}; {st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states")
+        rows.append(
+            f"plan: {res.status}, {len(res.path) - 1 if res.path else 0} edges, planned risk {res.cost:.1f}; {st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states"
+        )
         if self.execution is not None:
             e = self.execution
-            rows.append(f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, realized risk {e.realized_risk:.1f}")
+            rows.append(
+                f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, realized risk {e.realized_risk:.1f}"
+            )
         rows.append("time per stage: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
         return "\n".join(rows)
 
@@ -197,7 +212,13 @@ def to_execution_plan(plan_result):
     return Plan(res.path, plan_result.roadmap.configs, res.arrangements, res.direct, res.cascade, res.cost)
 
 
-def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | None, options: PipelineOptions | None = None, log: RerunLog | None = None, scene_options=None) -> PipelineResult:
+def run_pipeline(
+    frames_or_source,
+    make_backend: Callable[[Scene], object] | None,
+    options: PipelineOptions | None = None,
+    log: RerunLog | None = None,
+    scene_options=None,
+) -> PipelineResult:
     """Run every stage. ``frames_or_source`` is a list of Frames or a FrameSource;
     ``make_backend(perceived_scene)`` returns the robot backend (None: plan only)."""
     opt = options or PipelineOptions()
@@ -205,18 +226,31 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
     timings: dict[str, float] = {}
 
     t = time.perf_counter()
-    frames = list(frames_or_source) if isinstance(frames_or_source, (list, tuple)) else list(iter_frames(frames_or_source, opt.frames))
+    frames = (
+        list(frames_or_source)
+        if isinstance(frames_or_source, (list, tuple))
+        else list(iter_frames(frames_or_source, opt.frames))
+    )
     if not frames:
         raise PipelineError("the frame source delivered no frames")
     for k, f in enumerate(frames):
-        log.log_frame(k, f.color, f.depth, f.intrinsics, f.T_base_camera, f.instance_ids + 1 if f.instance_ids is not None else None)
+        log.log_frame(
+            k,
+            f.color,
+            f.depth,
+            f.intrinsics,
+            f.T_base_camera,
+            f.instance_ids + 1 if f.instance_ids is not None else None,
+        )
     sb = scene_options or SceneBuildOptions(q_start=tuple(Q_HOME.tolist()), progress=opt.progress)
     built = build_scene(frames, sb)
     timings["perception"] = time.perf_counter() - t
     log.at_frame(len(frames) - 1)
     log.log_segments(len(frames) - 1, [seg.points for seg in built.segments], [o.label for o in built.scene.objects])
 
-    warned = check_quality(frames, built.segmentation.supports, len(built.scene.objects), opt.expected_objects, opt.quality)
+    warned = check_quality(
+        frames, built.segmentation.supports, len(built.scene.objects), opt.expected_objects, opt.quality
+    )
     for w in warned:
         log.log_event(0.0, w, "WARN")
 
@@ -241,7 +275,9 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
         plan = _plan_with_logging(planner, log)
         timings["planning"] = time.perf_counter() - t
         if not plan.found:
-            raise PipelineError(f"no plan: search ended with status {plan.search.status!r} after {plan.search.stats.rollouts} rollouts")
+            raise PipelineError(
+                f"no plan: search ended with status {plan.search.status!r} after {plan.search.stats.rollouts} rollouts"
+            )
         log.log_path(tcp[np.asarray(plan.path)])
         for k, x in enumerate(plan.search.arrangements):
             log.at_search(plan.search.stats.iterations + k + 1)
@@ -253,7 +289,16 @@ def run_pipeline(frames_or_source, make_backend: Callable[[Scene], object] | Non
             backend = make_backend(scene)
             eopt = opt.executor or ExecutorOptions(speed_factor=popt.rollout.speed_factor)
             observer = opt.observer(scene, built, backend, log) if opt.observer is not None else None
-            executor = Executor(backend, risks, scene.object_names, eopt, rerun=log, robot=robot, base_T=scene.robot_base.matrix(), observer=observer)
+            executor = Executor(
+                backend,
+                risks,
+                scene.object_names,
+                eopt,
+                rerun=log,
+                robot=robot,
+                base_T=scene.robot_base.matrix(),
+                observer=observer,
+            )
 
             def replan(vertex: int, observed: Arrangement, paid: int):
                 log.log_event(0.0, f"replanning from vertex {vertex}")
@@ -291,5 +336,3 @@ def camera_observer(capture: Callable):
         return CameraObserver(ObjectTracker(scene, built.segmentation.supports), capture(backend), rerun=log)
 
     return make
-
-

@@ -85,8 +85,15 @@ def test_capture_and_calibrate_writes_true_extrinsics(tmp_path, setup):
     poses = joint_poses(rig, 19, seed=22)
     out = tmp_path / "extrinsics.json"
     result = capture_and_calibrate(
-        backend, camera, poses, fake_fk, setup=setup, out=out, board=rig.spec,
-        intrinsics=rig.intrinsics, save_dir=tmp_path / "views",
+        backend,
+        camera,
+        poses,
+        fake_fk,
+        setup=setup,
+        out=out,
+        board=rig.spec,
+        intrinsics=rig.intrinsics,
+        save_dir=tmp_path / "views",
     )
     assert camera.frames == 19
     np.testing.assert_allclose(backend.moves[-1], q_start)  # returned to the start configuration
@@ -101,7 +108,18 @@ def test_capture_and_calibrate_writes_true_extrinsics(tmp_path, setup):
     out2 = tmp_path / "cli.json"
     report = tmp_path / "report.json"
     code = calibrate_main(
-        ["--from-dir", str(tmp_path / "views"), "--setup", setup, "--method", "tsai", "--out", str(out2), "--report", str(report)]
+        [
+            "--from-dir",
+            str(tmp_path / "views"),
+            "--setup",
+            setup,
+            "--method",
+            "tsai",
+            "--out",
+            str(out2),
+            "--report",
+            str(report),
+        ]
     )
     assert code == 0
     ext2 = load_extrinsics(out2)
@@ -116,8 +134,14 @@ def test_capture_calibrates_intrinsics_when_not_given(tmp_path):
     backend = FakeBackend(rng)
     camera = FakeCamera(backend, rig, rng)
     result = capture_and_calibrate(
-        backend, camera, joint_poses(rig, 18, seed=32), fake_fk, setup="eye-in-hand",
-        out=tmp_path / "e.json", board=rig.spec, intrinsics=None,
+        backend,
+        camera,
+        joint_poses(rig, 18, seed=32),
+        fake_fk,
+        setup="eye-in-hand",
+        out=tmp_path / "e.json",
+        board=rig.spec,
+        intrinsics=None,
     )
     assert result.intrinsics_rms_px is not None and result.intrinsics_rms_px < 0.5
     assert result.intrinsics.fx == pytest.approx(rig.intrinsics.fx, rel=0.01)
@@ -131,8 +155,16 @@ def test_failed_calibration_writes_no_file(tmp_path):
     camera = FakeCamera(backend, rig, rng, blocked=set(range(10)))
     out = tmp_path / "e.json"
     with pytest.raises(CalibrationError, match="only 0 usable"):
-        capture_and_calibrate(backend, camera, joint_poses(rig, 5, 42), fake_fk, setup="eye-to-hand",
-                              out=out, board=rig.spec, intrinsics=rig.intrinsics)
+        capture_and_calibrate(
+            backend,
+            camera,
+            joint_poses(rig, 5, 42),
+            fake_fk,
+            setup="eye-to-hand",
+            out=out,
+            board=rig.spec,
+            intrinsics=rig.intrinsics,
+        )
     assert not out.exists()
     with pytest.raises(CalibrationError, match=r"joint_poses\[0\] must have 7"):
         capture_and_calibrate(backend, camera, [np.zeros(6)], fake_fk, setup="eye-to-hand", out=out)
@@ -143,8 +175,10 @@ def test_views_directory_round_trip_and_errors(tmp_path):
     rng = np.random.default_rng(51)
     img = BoardRenderer(rig.spec, rig.intrinsics).render(look_at_board_poses(rig.spec, 1, rng)[0], rng)
     img[0, 0] = (255, 0, 0)  # colour order must survive the PNG round trip
-    views = [CapturedView("a", img, make_transform(np.eye(3), [0.1, 0.2, 0.3]), np.arange(7.0)),
-             CapturedView("b", img[::-1].copy(), np.eye(4))]
+    views = [
+        CapturedView("a", img, make_transform(np.eye(3), [0.1, 0.2, 0.3]), np.arange(7.0)),
+        CapturedView("b", img[::-1].copy(), np.eye(4)),
+    ]
     save_views(tmp_path, views, board=rig.spec, intrinsics=rig.intrinsics)
     vs = load_views(tmp_path)
     assert vs.board == rig.spec and vs.intrinsics == rig.intrinsics
@@ -174,7 +208,9 @@ def test_views_directory_round_trip_and_errors(tmp_path):
 
 
 def test_cli_reports_errors(tmp_path, capsys):
-    assert calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")]) == 2
+    assert (
+        calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")]) == 2
+    )
     assert "no views.json" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         calibrate_main(["--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--method", "MAGIC", "--out", "x.json"])

@@ -26,10 +26,19 @@ def _T(angle=0.3, t=(1.3, 0.1, 0.7)):
 
 def _extrinsics(setup="eye-to-hand") -> Extrinsics:
     return Extrinsics(
-        setup, _T(), INTR, "PARK",
-        {"views_used": 15, "position_mm": {"median": 0.1, "max": 0.4}, "rotation_deg": {"median": 0.01, "max": 0.05},
-         "dropped": [{"name": "garbage_0", "reason": "no usable board"}]},
-        "2026-12-12T11:00:00+00:00", _T(0.1, (0.0, 0.0, 0.05)), CharucoBoardSpec(),
+        setup,
+        _T(),
+        INTR,
+        "PARK",
+        {
+            "views_used": 15,
+            "position_mm": {"median": 0.1, "max": 0.4},
+            "rotation_deg": {"median": 0.01, "max": 0.05},
+            "dropped": [{"name": "garbage_0", "reason": "no usable board"}],
+        },
+        "2026-12-12T11:00:00+00:00",
+        _T(0.1, (0.0, 0.0, 0.05)),
+        CharucoBoardSpec(),
     )
 
 
@@ -90,6 +99,7 @@ def _mutations():
             for k in keys[:-1]:
                 d = d[k]
             del d[keys[-1]]
+
         return f
 
     scaled = (2.0 * np.eye(4)).tolist()

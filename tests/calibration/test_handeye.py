@@ -102,7 +102,9 @@ def test_same_orientation_views_are_degenerate(setup):
     # Translate the flange only: every view has the same orientation.
     flange = [F0 @ make_transform(np.eye(3), d) for d in np.random.default_rng(8).uniform(-0.04, 0.04, (8, 3))]
     views = _render_at_flange_poses(rig, flange)
-    with pytest.raises(CalibrationError, match=r"degenerate views: the flange orientations differ by at most 0\.00 deg"):
+    with pytest.raises(
+        CalibrationError, match=r"degenerate views: the flange orientations differ by at most 0\.00 deg"
+    ):
         calibrate_views(views, setup, board=rig.spec, intrinsics=rig.intrinsics)
 
 
@@ -110,7 +112,10 @@ def test_rotations_about_one_axis_are_degenerate():
     rig = SyntheticRig.default("eye-in-hand")
     C0 = look_at_board_poses(rig.spec, 1, np.random.default_rng(7), max_tilt_deg=9.0)[0]
     F0 = rig.flange_pose(C0)
-    flange = [F0 @ make_transform(cv2.Rodrigues(np.array([0.0, 0.0, a]))[0], [0, 0, 0]) for a in np.radians([-20, -10, 0, 10, 20])]
+    flange = [
+        F0 @ make_transform(cv2.Rodrigues(np.array([0.0, 0.0, a]))[0], [0, 0, 0])
+        for a in np.radians([-20, -10, 0, 10, 20])
+    ]
     obs = [HandEyeObservation(f"v{i}", F, rig.camera_board(F)) for i, F in enumerate(flange)]
     with pytest.raises(CalibrationError, match="same axis"):
         calibrate_hand_eye(obs, "eye-in-hand")

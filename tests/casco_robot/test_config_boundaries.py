@@ -24,8 +24,15 @@ from planning.search import SearchOptions
 def _sections() -> dict[str, object]:
     cfg = RunConfig.defaults()
     p = cfg.planner
-    return {"roadmap": p.roadmap, "rollout": p.rollout, "search": p.search, "planner": p, "executor": cfg.executor,
-            "pipeline": cfg.pipeline, "target": cfg.target}
+    return {
+        "roadmap": p.roadmap,
+        "rollout": p.rollout,
+        "search": p.search,
+        "planner": p,
+        "executor": cfg.executor,
+        "pipeline": cfg.pipeline,
+        "target": cfg.target,
+    }
 
 
 def _numeric_fields() -> list[tuple[str, str, type]]:
@@ -47,8 +54,15 @@ NUMERIC = _numeric_fields()
 
 def test_the_sections_have_the_numeric_fields_this_file_checks():
     names = {(s, f) for s, f, _ in NUMERIC}
-    assert {("roadmap", "n_nodes"), ("rollout", "contact_slack"), ("search", "time_budget_s"), ("executor", "discrepancy_position"),
-            ("executor", "max_replans"), ("pipeline", "frames"), ("target", "standoff")} <= names
+    assert {
+        ("roadmap", "n_nodes"),
+        ("rollout", "contact_slack"),
+        ("search", "time_budget_s"),
+        ("executor", "discrepancy_position"),
+        ("executor", "max_replans"),
+        ("pipeline", "frames"),
+        ("target", "standoff"),
+    } <= names
     assert len(NUMERIC) >= 40
 
 
@@ -59,14 +73,28 @@ def _load(tmp_path, section: str, text: str):
 
 
 def _value(cfg: RunConfig, section: str, field: str):
-    obj = {"roadmap": cfg.planner.roadmap, "rollout": cfg.planner.rollout, "search": cfg.planner.search, "planner": cfg.planner,
-           "executor": cfg.executor, "pipeline": cfg.pipeline, "target": cfg.target}[section]
+    obj = {
+        "roadmap": cfg.planner.roadmap,
+        "rollout": cfg.planner.rollout,
+        "search": cfg.planner.search,
+        "planner": cfg.planner,
+        "executor": cfg.executor,
+        "pipeline": cfg.pipeline,
+        "target": cfg.target,
+    }[section]
     return getattr(obj, field)
 
 
-@pytest.mark.parametrize("toml_value, problem", [
-    ("true", "expected"), ("false", "expected"), ('"1"', "expected"), ("[1]", "expected"), ("{ a = 1 }", "expected"),
-])
+@pytest.mark.parametrize(
+    "toml_value, problem",
+    [
+        ("true", "expected"),
+        ("false", "expected"),
+        ('"1"', "expected"),
+        ("[1]", "expected"),
+        ("{ a = 1 }", "expected"),
+    ],
+)
 def test_non_numbers_are_refused_for_every_numeric_field(tmp_path, toml_value, problem):
     for section, field, _ in NUMERIC:
         with pytest.raises(ConfigError, match=rf"\[{section}\]\.{field}: .*{problem}"):
@@ -106,11 +134,28 @@ def test_minus_zero_reads_as_zero_and_ints_as_floats(tmp_path):
 # -- positive fields: -0.0 is 0 and is refused by the section's validation -----------------------------
 
 POSITIVE = {
-    "rollout": ["speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "settle_window", "settle_cap",
-                "sweep_resolution", "fall_drop", "settle_linear_speed", "settle_angular_speed"],
+    "rollout": [
+        "speed_factor",
+        "position_tolerance",
+        "rotation_tolerance",
+        "blocked_deviation",
+        "settle_window",
+        "settle_cap",
+        "sweep_resolution",
+        "fall_drop",
+        "settle_linear_speed",
+        "settle_angular_speed",
+    ],
     "search": ["time_budget_s"],
-    "executor": ["speed_factor", "discrepancy_position", "discrepancy_rotation", "displacement_position", "displacement_rotation",
-                 "log_rate_hz", "start_tolerance"],
+    "executor": [
+        "speed_factor",
+        "discrepancy_position",
+        "discrepancy_rotation",
+        "displacement_position",
+        "displacement_rotation",
+        "log_rate_hz",
+        "start_tolerance",
+    ],
 }
 NON_NEGATIVE = {
     "rollout": ["free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"],
@@ -131,7 +176,9 @@ def test_positive_fields_refuse_zero_minus_zero_and_negatives(tmp_path, section,
     for v in ("0.0", "-0.0", "-1e-12"):
         with pytest.raises(CascoError, match=field):
             _validated(tmp_path, section, f"{field} = {v}")
-    small = {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "rollout" else 1e-6  # above the snap thresholds
+    small = (
+        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "rollout" else 1e-6
+    )  # above the snap thresholds
     assert getattr(_validated(tmp_path, section, f"{field} = {small!r}"), field) == small
 
 
@@ -143,33 +190,43 @@ def test_non_negative_fields_take_zero_and_refuse_negatives(tmp_path, section, f
     assert getattr(_validated(tmp_path, section, f"{field} = -0.0"), field) == 0.0
 
 
-@pytest.mark.parametrize("section, field, bad, edge", [
-    ("rollout", "speed_factor", "1.0000001", "1.0"),
-    ("executor", "speed_factor", "1.0000001", "1.0"),
-    ("executor", "max_replans", "-1", "0"),
-    ("search", "batch_size", "0", "1"),
-    ("search", "frontier_cap", "0", "1"),
-    ("search", "mcr_label_limit", "0", "1"),
-    ("rollout", "check_interval", "0", "1"),
-    ("rollout", "workers", "0", "1"),
-])
+@pytest.mark.parametrize(
+    "section, field, bad, edge",
+    [
+        ("rollout", "speed_factor", "1.0000001", "1.0"),
+        ("executor", "speed_factor", "1.0000001", "1.0"),
+        ("executor", "max_replans", "-1", "0"),
+        ("search", "batch_size", "0", "1"),
+        ("search", "frontier_cap", "0", "1"),
+        ("search", "mcr_label_limit", "0", "1"),
+        ("rollout", "check_interval", "0", "1"),
+        ("rollout", "workers", "0", "1"),
+    ],
+)
 def test_range_edges(tmp_path, section, field, bad, edge):
     with pytest.raises(CascoError, match=field):
         _validated(tmp_path, section, f"{field} = {bad}")
     _validated(tmp_path, section, f"{field} = {edge}")
 
 
-@pytest.mark.parametrize("section, text, match", [
-    ("search", "heuristic = 'h_mcr'", "heuristic 'h_mcr' is not one of"),
-    ("search", "cost_mode = 'direct'", "cost_mode 'direct' is not one of"),
-    ("search", "heuristic = 1", r"\[search\]\.heuristic: expected a string"),
-    ("search", "simple_paths = 1", r"\[search\]\.simple_paths: expected true or false"),
-    ("planner", "progress = 'yes'", r"\[planner\]\.progress: expected true or false"),
-    ("rollout", "shortcut = 0", r"\[rollout\]\.shortcut: expected true or false"),
-    ("pipeline", "weights = [0, 1, 3, 10, true]", r"\[pipeline\]\.weights\[4\]: expected a number"),
-    ("pipeline", "weights = [0, 1, 3, 10, nan]", r"\[pipeline\]\.weights\[4\]: expected a finite number"),
-    ("roadmap", "joint_weights = [1, 1, 1, 1, 1, 1, inf]", r"\[roadmap\]\.joint_weights\[6\]: expected a finite number"),
-])
+@pytest.mark.parametrize(
+    "section, text, match",
+    [
+        ("search", "heuristic = 'h_mcr'", "heuristic 'h_mcr' is not one of"),
+        ("search", "cost_mode = 'direct'", "cost_mode 'direct' is not one of"),
+        ("search", "heuristic = 1", r"\[search\]\.heuristic: expected a string"),
+        ("search", "simple_paths = 1", r"\[search\]\.simple_paths: expected true or false"),
+        ("planner", "progress = 'yes'", r"\[planner\]\.progress: expected true or false"),
+        ("rollout", "shortcut = 0", r"\[rollout\]\.shortcut: expected true or false"),
+        ("pipeline", "weights = [0, 1, 3, 10, true]", r"\[pipeline\]\.weights\[4\]: expected a number"),
+        ("pipeline", "weights = [0, 1, 3, 10, nan]", r"\[pipeline\]\.weights\[4\]: expected a finite number"),
+        (
+            "roadmap",
+            "joint_weights = [1, 1, 1, 1, 1, 1, inf]",
+            r"\[roadmap\]\.joint_weights\[6\]: expected a finite number",
+        ),
+    ],
+)
 def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
     with pytest.raises(CascoError, match=match):
         _validated(tmp_path, section, text) if section in ("search",) else _load(tmp_path, section, text)
@@ -178,12 +235,26 @@ def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
 # -- the same options built in code ------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("field, value", [
-    ("speed_factor", True), ("speed_factor", "0.5"), ("speed_factor", math.nan), ("speed_factor", -0.0), ("speed_factor", 1.0000001),
-    ("discrepancy_position", 0.0), ("discrepancy_position", math.inf), ("discrepancy_rotation", -1.0), ("displacement_position", None),
-    ("displacement_rotation", math.nan), ("log_rate_hz", 0), ("start_tolerance", -0.0),
-    ("max_replans", -1), ("max_replans", True), ("max_replans", 1.0),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("speed_factor", True),
+        ("speed_factor", "0.5"),
+        ("speed_factor", math.nan),
+        ("speed_factor", -0.0),
+        ("speed_factor", 1.0000001),
+        ("discrepancy_position", 0.0),
+        ("discrepancy_position", math.inf),
+        ("discrepancy_rotation", -1.0),
+        ("displacement_position", None),
+        ("displacement_rotation", math.nan),
+        ("log_rate_hz", 0),
+        ("start_tolerance", -0.0),
+        ("max_replans", -1),
+        ("max_replans", True),
+        ("max_replans", 1.0),
+    ],
+)
 def test_executor_options_refuse_boundary_values(field, value):
     with pytest.raises(ConfigError, match=rf"ExecutorOptions\.{field}"):
         ExecutorOptions(**{field: value})
@@ -194,16 +265,33 @@ def test_executor_options_accept_their_edges():
     assert o.speed_factor == 1.0 and o.max_replans == 0
 
 
-@pytest.mark.parametrize("field, value", [("batch_size", True), ("frontier_cap", True), ("mcr_label_limit", True),
-                                          ("batch_size", 1.5), ("time_budget_s", -0.0), ("lambda_length", -1e-12),
-                                          ("lambda_length", math.nan)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("batch_size", True),
+        ("frontier_cap", True),
+        ("mcr_label_limit", True),
+        ("batch_size", 1.5),
+        ("time_budget_s", -0.0),
+        ("lambda_length", -1e-12),
+        ("lambda_length", math.nan),
+    ],
+)
 def test_search_options_refuse_boundary_values(field, value):
     with pytest.raises(ConfigError, match=field):
         SearchOptions(**{field: value}).validate()
 
 
-@pytest.mark.parametrize("field, value", [("contact_slack", -1e-9), ("free_deviation", -1e-9), ("settle_linear_speed", 0.0),
-                                          ("speed_factor", -0.0), ("position_tolerance", math.nan)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("contact_slack", -1e-9),
+        ("free_deviation", -1e-9),
+        ("settle_linear_speed", 0.0),
+        ("speed_factor", -0.0),
+        ("position_tolerance", math.nan),
+    ],
+)
 def test_rollout_options_refuse_boundary_values(field, value):
     with pytest.raises(CascoError, match=field):
         RolloutOptions(**{field: value}).validate()

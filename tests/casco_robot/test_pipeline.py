@@ -13,7 +13,9 @@ SMALL = ["--seed", "2", "--objects", "4", "--nodes", "300", "--routes", "5", "--
 def test_demo_completes_prints_summary_and_logs_every_stage(tmp_path, capsys):
     rrd = tmp_path / "demo.rrd"
     plan = tmp_path / "plan.json"
-    rc = main(["demo", *SMALL, "--cache-dir", str(tmp_path / "cache"), "--rerun", "save", str(rrd), "--save-plan", str(plan)])
+    rc = main(
+        ["demo", *SMALL, "--cache-dir", str(tmp_path / "cache"), "--rerun", "save", str(rrd), "--save-plan", str(plan)]
+    )
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "execution: reached_goal" in out and "time per stage: perception" in out
@@ -22,12 +24,20 @@ def test_demo_completes_prints_summary_and_logs_every_stage(tmp_path, capsys):
     ent = read_rrd_entities(rrd)
     assert "frame" in ent["/camera/color"] and "frame" in ent["/camera/depth"]
     assert any(e.startswith("/perception/segments/") and "frame" in tl for e, tl in ent.items())
-    assert "search" in ent["/search/states"] and "search" in ent["/search/rollouts"] and "search" in ent["/search/lower_bound"]
+    assert (
+        "search" in ent["/search/states"]
+        and "search" in ent["/search/rollouts"]
+        and "search" in ent["/search/lower_bound"]
+    )
     assert "/planning/roadmap" in ent and "/planning/routes" in ent and "/planning/path" in ent
     assert any(e.startswith("/world/robot/") and "time" in tl for e, tl in ent.items())
     assert "time" in ent["/execution/observed"] and "time" in ent["/execution/predicted"]
     # the demo observes through the simulated camera: tracked poses beside predicted ones, with their frame
-    assert "time" in ent["/execution/camera/color"] and "time" in ent["/execution/tracking/tracked"] and "time" in ent["/execution/tracking/predicted"]
+    assert (
+        "time" in ent["/execution/camera/color"]
+        and "time" in ent["/execution/tracking/tracked"]
+        and "time" in ent["/execution/tracking/predicted"]
+    )
     assert {e.split("/")[3] for e in ent if e.startswith("/execution/tracked/")} == set(doc["objects"])
     logged = {e.split("/")[3] for e in ent if e.startswith("/world/objects/")}
     assert logged == set(doc["objects"]) and len(logged) >= 2  # every perceived object, with its risk-colored mesh
@@ -40,11 +50,18 @@ def test_recording_from_the_simulated_camera_replays_to_the_same_plan(tmp_path, 
     rec = tmp_path / "rec"
     assert main(["record", "--sim", "--seed", "2", "--objects", "4", "--out", str(rec)]) == 0
     replay = tmp_path / "replay.json"
-    rc = main(["run", "--recording", str(rec), *SMALL[4:], "--cache-dir", cache, "--plan-only", "--save-plan", str(replay)])
+    rc = main(
+        ["run", "--recording", str(rec), *SMALL[4:], "--cache-dir", cache, "--plan-only", "--save-plan", str(replay)]
+    )
     capsys.readouterr()
     assert rc == 0
     a, b = json.loads(live.read_text()), json.loads(replay.read_text())
-    assert a["path"] == b["path"] and a["cost"] == b["cost"] and a["direct"] == b["direct"] and a["cascade"] == b["cascade"]
+    assert (
+        a["path"] == b["path"]
+        and a["cost"] == b["cost"]
+        and a["direct"] == b["direct"]
+        and a["cascade"] == b["cascade"]
+    )
     assert a["objects"] == b["objects"]
 
 
@@ -61,7 +78,9 @@ def test_config_file_overrides_defaults_and_bad_keys_are_named(tmp_path, capsys)
     f = tmp_path / "c.toml"
     f.write_text("[roadmap]\nn_nodes = 250\n[search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n")
     cfg = load_config(str(f))
-    assert cfg.planner.roadmap.n_nodes == 250 and cfg.planner.search.heuristic == "zero" and cfg.executor.max_replans == 1
+    assert (
+        cfg.planner.roadmap.n_nodes == 250 and cfg.planner.search.heuristic == "zero" and cfg.executor.max_replans == 1
+    )
     f.write_text("[roadmap]\nnodes = 250\n")
     assert main(["demo", "--config", str(f)]) == 2
     assert "[roadmap]: unknown key(s) ['nodes']" in capsys.readouterr().err

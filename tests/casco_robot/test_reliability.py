@@ -24,8 +24,8 @@ from casco_robot.app import cli
 from casco_robot.app.cli import main
 from casco_robot.errors import ImplausibleSceneError, OutputError
 from casco_robot.jsondoc import atomic_output, check_writable, write_json_atomic, write_text_atomic
-from casco_robot.scene import Pose
 from casco_robot.plausibility import check_plausible, penetrations
+from casco_robot.scene import Pose
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "3", "--budget", "60", "--quiet"]
@@ -114,8 +114,15 @@ def test_a_rerun_recording_replaces_the_previous_file_only_when_complete(tmp_pat
 def _sigint_after(cmd: list[str], cwd: Path, marker: str, delay: float, timeout: float = 240.0):
     """Run ``cmd``, send SIGINT ``delay`` s after ``marker`` appears on stdout; (code, stdout, stderr)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # a background job would ignore SIGINT
+    p = subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # a background job would ignore SIGINT
     out = []
     t0 = time.monotonic()
     for line in p.stdout:
@@ -194,7 +201,10 @@ def test_delegated_commands_report_unwritable_outputs_in_one_line(tmp_path, a_fi
     for argv, prefix in (
         (["risk", str(scene), "--save", str(a_file / "out")], "casco-robot risk: error:"),
         (["risk", str(scene), "--estimator", "vlm", "--cache", str(a_file / "c.json")], "casco-robot risk: error:"),
-        (["calibrate", "--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(a_file / "e.json")], "casco-robot calibrate: error:"),
+        (
+            ["calibrate", "--from-dir", str(tmp_path), "--setup", "eye-to-hand", "--out", str(a_file / "e.json")],
+            "casco-robot calibrate: error:",
+        ),
         (["bench", "--no-run", "--out", str(a_file / "b")], "casco-robot bench: error:"),
     ):
         rc = main(argv)
@@ -237,7 +247,19 @@ def test_run_prints_its_summary_before_failing_to_save_the_plan(tmp_path, a_file
     rec = tmp_path / "rec"
     assert main(["record", "--sim", "--seed", "2", "--objects", "3", "--out", str(rec)]) == 0
     monkeypatch.setattr(cli, "_check_outputs", lambda *p: None)  # the folder turns unwritable during planning
-    rc = main(["run", "--recording", str(rec), *SMALL[4:], "--cache-dir", str(tmp_path / "cache"), "--plan-only", "--save-plan", str(a_file / "plan.json")])
+    rc = main(
+        [
+            "run",
+            "--recording",
+            str(rec),
+            *SMALL[4:],
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--plan-only",
+            "--save-plan",
+            str(a_file / "plan.json"),
+        ]
+    )
     cap = capsys.readouterr()
     assert rc == 2
     assert "plan: " in cap.out and "planned risk" in cap.out  # the result is not lost
@@ -425,7 +447,10 @@ def test_every_command_uses_2_for_bad_input(tmp_path, capsys):
         (["risk", missing], "casco-robot risk: error:"),
         (["plan", missing], "casco-robot: error:"),
         (["scene", "export", missing, "--mjcf", str(tmp_path / "x.xml")], "casco-robot: error:"),
-        (["calibrate", "--from-dir", missing, "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")], "casco-robot calibrate: error:"),
+        (
+            ["calibrate", "--from-dir", missing, "--setup", "eye-to-hand", "--out", str(tmp_path / "e.json")],
+            "casco-robot calibrate: error:",
+        ),
         (["bench", "--no-run", "--methods", "nope", "--out", str(tmp_path / "b")], "casco-robot bench: error:"),
     ):
         rc = main(argv)

@@ -16,7 +16,19 @@ def rich_scene() -> Scene:
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     crop = (np.arange(12 * 10 * 3) % 251).astype(np.uint8).reshape(12, 10, 3)
     s.objects.append(
-        MovableObject("scanned", "mug", [Shape.mesh(verts, faces, Pose.of((0.001, 0, 0)))], Pose.of((0.5, 0.3, 0.05), yaw_quat(0.3)), 0.25, 0.7, 3, "fragile ceramic", True, (0.1, 0.2, 0.3, 1.0), crop)
+        MovableObject(
+            "scanned",
+            "mug",
+            [Shape.mesh(verts, faces, Pose.of((0.001, 0, 0)))],
+            Pose.of((0.5, 0.3, 0.05), yaw_quat(0.3)),
+            0.25,
+            0.7,
+            3,
+            "fragile ceramic",
+            True,
+            (0.1, 0.2, 0.3, 1.0),
+            crop,
+        )
     )
     s.metadata["note"] = {"a": [1, 2.5]}
     return s
@@ -61,10 +73,18 @@ def _corrupt(tmp_path, mutate):
     [
         (lambda d, p: d["objects"][1].pop("mass"), "objects[1].mass", "missing"),
         (lambda d, p: d["objects"][0].update(friction="high"), "objects[0].friction", "expected a number"),
-        (lambda d, p: d["objects"][2]["pose"].update(quaternion=[1, 1, 0, 0]), "objects[2].pose.quaternion", "unit norm"),
+        (
+            lambda d, p: d["objects"][2]["pose"].update(quaternion=[1, 1, 0, 0]),
+            "objects[2].pose.quaternion",
+            "unit norm",
+        ),
         (lambda d, p: d["objects"][0].update(risk_level=7), "objects[0].risk_level", "unknown risk level"),
         (lambda d, p: (p / "meshes" / "scanned_0.obj").unlink(), "objects[5].shapes[0].file", "does not exist"),
-        (lambda d, p: d["statics"][0]["shapes"][0].update(kind="cone"), "statics[0].shapes[0].kind", "unknown shape kind"),
+        (
+            lambda d, p: d["statics"][0]["shapes"][0].update(kind="cone"),
+            "statics[0].shapes[0].kind",
+            "unknown shape kind",
+        ),
         (lambda d, p: d.update(q_start=[0.0] * 6), "q_start", "expected 7 numbers"),
         (lambda d, p: d["goal"].update(target="ghost"), "goal.target", "no movable object named 'ghost'"),
         (lambda d, p: d.update(version=99), "version", "unsupported version"),

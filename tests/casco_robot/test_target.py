@@ -31,7 +31,10 @@ def test_point_on_a_body_picks_it_and_a_far_point_is_refused():
 
 def test_unperceived_name_and_label_are_refused_with_the_perceived_list():
     s = _scene()
-    with pytest.raises(PipelineError, match=r"target 'wine_glass_9' was not perceived; perceived: soda_can_0 \(soda can\) at \(0.600, 0.000, 0.060\); mug_1"):
+    with pytest.raises(
+        PipelineError,
+        match=r"target 'wine_glass_9' was not perceived; perceived: soda_can_0 \(soda can\) at \(0.600, 0.000, 0.060\); mug_1",
+    ):
         TargetSpec(name="wine_glass_9").choose(s)
     with pytest.raises(PipelineError, match=r"no perceived object has label 'glass bottle'; perceived: soda_can_0"):
         TargetSpec(label="glass bottle").choose(s)
@@ -41,7 +44,9 @@ def test_label_at_a_point_is_not_swapped_for_another_object_of_that_label_or_the
     s = _scene()
     assert TargetSpec(label="mug", point=(0.6, 0.2, 0.05)).choose(s) == "mug_1"
     # the mug is where the point is, but the task asks for a soda can there: refuse, do not pick the mug
-    with pytest.raises(PipelineError, match=r"no object labelled 'soda can' within 5 cm .* \(nearest: soda_can_0, 1[0-9].\d cm away\)"):
+    with pytest.raises(
+        PipelineError, match=r"no object labelled 'soda can' within 5 cm .* \(nearest: soda_can_0, 1[0-9].\d cm away\)"
+    ):
         TargetSpec(label="soda can", point=(0.6, 0.2, 0.05)).choose(s)
 
 
@@ -62,7 +67,19 @@ def test_replay_honours_the_recordings_target_or_refuses(tmp_path, capsys):
     truth, _ = demo_world(2, 4)
     assert task["target_label"] == truth.objects[0].label and task["expected_objects"] == 4
     plan = tmp_path / "plan.json"
-    small = ["--nodes", "300", "--routes", "5", "--budget", "60", "--quiet", "--rerun", "off", "--cache-dir", str(tmp_path / "cache")]
+    small = [
+        "--nodes",
+        "300",
+        "--routes",
+        "5",
+        "--budget",
+        "60",
+        "--quiet",
+        "--rerun",
+        "off",
+        "--cache-dir",
+        str(tmp_path / "cache"),
+    ]
     assert main(["run", "--recording", str(rec), "--plan-only", "--save-plan", str(plan), *small]) == 0
     doc = json.loads(plan.read_text())
     assert doc["target"].startswith(truth.objects[0].label.replace(" ", "_"))

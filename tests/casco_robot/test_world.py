@@ -48,7 +48,9 @@ def _lying_can_world(label: str, options=None):
     cat = category(label)
     o = make_object("can", cat, 0.6, 0.0)
     o = replace(o, pose=Pose.of((0.6, 0.0, cat.size[0]), (np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0)))
-    return World(Scene("lying", table_statics(), [o], tuple(Q_HOME.tolist()), Goal.joints(Q_HOME)), options), cat.size[0]
+    return World(Scene("lying", table_statics(), [o], tuple(Q_HOME.tolist()), Goal.joints(Q_HOME)), options), cat.size[
+        0
+    ]
 
 
 def _roll(world, radius: float, v0: float, limit_s: float = 10.0):

@@ -40,7 +40,11 @@ class FakeArm:
 
 def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
     mod = types.ModuleType("pylibfranka")
-    mod.FrankaException, mod.NetworkException, mod.ControlException = FrankaException, NetworkException, ControlException
+    mod.FrankaException, mod.NetworkException, mod.ControlException = (
+        FrankaException,
+        NetworkException,
+        ControlException,
+    )
 
     class RealtimeConfig:
         kEnforce, kIgnore = "kEnforce", "kIgnore"
@@ -80,7 +84,9 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
             if arm.fail_after is not None and self.cycles >= arm.fail_after:
                 if arm.fail_with is not None:
                     raise arm.fail_with
-                raise ControlException("libfranka: Move command aborted: motion aborted by reflex! ['joint_motion_generator_velocity_discontinuity']")
+                raise ControlException(
+                    "libfranka: Move command aborted: motion aborted by reflex! ['joint_motion_generator_velocity_discontinuity']"
+                )
             self.cycles += 1
             arm.written.append(np.array(command.q))
             arm.finished_flags.append(bool(command.motion_finished))
@@ -89,7 +95,9 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
     class Robot:
         def __init__(self, address, realtime_config=RealtimeConfig.kEnforce):
             if address not in arms:
-                raise NetworkException("libfranka: Connection to FCI refused. Please install FCI feature or enable FCI mode in Desk.")
+                raise NetworkException(
+                    "libfranka: Connection to FCI refused. Please install FCI feature or enable FCI mode in Desk."
+                )
             self.arm = arms[address]
 
         def read_once(self):

@@ -24,11 +24,36 @@ WAYPOINTS = [(0.5, -0.2, 0.25), (0.5, -0.2, 0.025), (0.5, 0.1, 0.025), (0.5, 0.1
 
 def make_scene() -> Scene:
     table = StaticObstacle("table", [Shape.box((0.35, 0.5, 0.025))], Pose.of((0.6, 0.0, -0.025)), friction=0.8)
-    block = MovableObject("block", "cardboard box", [Shape.box((0.04, 0.04, 0.035))], Pose.of((0.5, 0.0, 0.035)), mass=0.2, friction=0.6, risk_level=1)
-    mug = MovableObject("mug", "mug", [Shape.cylinder(0.035, 0.05)], Pose.of((0.5, 0.30, 0.05)), mass=0.3, friction=0.6, risk_level=3)
-    can = MovableObject("can", "soda can", [Shape.cylinder(0.033, 0.06)], Pose.of((0.75, -0.2, 0.06)), mass=0.35, friction=0.6, risk_level=2)
+    block = MovableObject(
+        "block",
+        "cardboard box",
+        [Shape.box((0.04, 0.04, 0.035))],
+        Pose.of((0.5, 0.0, 0.035)),
+        mass=0.2,
+        friction=0.6,
+        risk_level=1,
+    )
+    mug = MovableObject(
+        "mug", "mug", [Shape.cylinder(0.035, 0.05)], Pose.of((0.5, 0.30, 0.05)), mass=0.3, friction=0.6, risk_level=3
+    )
+    can = MovableObject(
+        "can",
+        "soda can",
+        [Shape.cylinder(0.033, 0.06)],
+        Pose.of((0.75, -0.2, 0.06)),
+        mass=0.35,
+        friction=0.6,
+        risk_level=2,
+    )
     q = vertex_configs()
-    return Scene("exec-test", [table], [block, mug, can], tuple(q[0].tolist()), Goal.joints(q[-1]), workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)))
+    return Scene(
+        "exec-test",
+        [table],
+        [block, mug, can],
+        tuple(q[0].tolist()),
+        Goal.joints(q[-1]),
+        workspace=Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
+    )
 
 
 RISKS = [1.0, 5.0, 2.0]  # block, mug, can
@@ -56,7 +81,9 @@ class Rollout:
     as the simulated backend), so an unperturbed execution must match the prediction."""
 
     def __init__(self, scene: Scene, configs: np.ndarray, x0: Arrangement, options: SimOptions | None = None):
-        self.model = MujocoTransitionModel(scene, configs, RolloutOptions(speed_factor=SPEED, shortcut=False), start_arrangement=x0)
+        self.model = MujocoTransitionModel(
+            scene, configs, RolloutOptions(speed_factor=SPEED, shortcut=False), start_arrangement=x0
+        )
         self.configs = configs
         self.x0 = x0
         self.calls = 0

@@ -81,13 +81,17 @@ def test_fault_after_time_budget():
 
 def test_perturbation_applies_scales_and_noise_and_names_bad_objects():
     scene = make_scene()
-    true = perturb_scene(scene, Perturbation(mass_scale={"mug": 3.0}, friction_scale={"block": 0.5}, position_noise=0.01, seed=4))
+    true = perturb_scene(
+        scene, Perturbation(mass_scale={"mug": 3.0}, friction_scale={"block": 0.5}, position_noise=0.01, seed=4)
+    )
     assert true.objects[1].mass == pytest.approx(0.9) and true.objects[0].friction == pytest.approx(0.3)
     assert true.objects[2].mass == scene.objects[2].mass
     dp, _ = true.arrangement().deviation(scene.arrangement())
     assert np.all(dp > 0) and np.all(dp < 0.05)
     assert np.allclose(true.arrangement().positions[:, 2], scene.arrangement().positions[:, 2])
-    again = perturb_scene(scene, Perturbation(mass_scale={"mug": 3.0}, friction_scale={"block": 0.5}, position_noise=0.01, seed=4))
+    again = perturb_scene(
+        scene, Perturbation(mass_scale={"mug": 3.0}, friction_scale={"block": 0.5}, position_noise=0.01, seed=4)
+    )
     assert again.arrangement() == true.arrangement()
     rnd = perturb_scene(scene, Perturbation(random_mass_scale=(0.5, 2.0), seed=1))
     ratios = [a.mass / b.mass for a, b in zip(rnd.objects, scene.objects)]
@@ -116,13 +120,17 @@ def test_franka_backend_without_pylibfranka_says_how_to_install(monkeypatch):
 
 def test_franka_backend_with_no_robot_at_the_address_names_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "pylibfranka", fake_pylibfranka.make_module({}))
-    with pytest.raises(FrankaUnavailable, match=r"no Franka robot reachable at address '10.0.0.7'.*NetworkException.*refused"):
+    with pytest.raises(
+        FrankaUnavailable, match=r"no Franka robot reachable at address '10.0.0.7'.*NetworkException.*refused"
+    ):
         FrankaBackend("10.0.0.7")
 
 
 def _franka(q, fail_after=None, fail_with=None):
     arm = fake_pylibfranka.FakeArm(q, fail_after, fail_with)
-    return FrankaBackend("robot", FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})), arm
+    return FrankaBackend(
+        "robot", FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})
+    ), arm
 
 
 def test_franka_streams_limit_respecting_1khz_commands_from_the_measured_joints():
@@ -179,7 +187,11 @@ def test_franka_collision_thresholds_come_from_the_planners_force_limit():
 
     limit = RolloutOptions(force_limit=100.0).force_limit  # one setting for the planner and the robot
     arm = fake_pylibfranka.FakeArm(vertex_configs()[0])
-    FrankaBackend("robot", FrankaOptions(realtime="ignore", force_limit=limit), module=fake_pylibfranka.make_module({"robot": arm}))
+    FrankaBackend(
+        "robot",
+        FrankaOptions(realtime="ignore", force_limit=limit),
+        module=fake_pylibfranka.make_module({"robot": arm}),
+    )
     lower_tau, upper_tau, lower_f, upper_f = arm.collision_thresholds
     assert upper_f[:3] == [100.0] * 3 and lower_f[:3] == [100.0] * 3 and upper_tau == [87.0] * 4 + [12.0] * 3
     arm2 = fake_pylibfranka.FakeArm(vertex_configs()[0])

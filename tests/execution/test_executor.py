@@ -128,7 +128,9 @@ def test_replan_limit_no_plan_and_discrepancy_at_the_goal(believed):
     scene, x0, rollout, plan = believed
     # a plan that predicts the block never moves: the push looks like a discrepancy
     wrong = Plan(plan.vertices, plan.vertex_configs, [x0, x0, x0], plan.direct, plan.cascade)
-    report = Executor(SimulatedBackend(scene), RISKS, options=ExecutorOptions(max_replans=0)).run(wrong, lambda v, x, z: pytest.fail("replanned"))
+    report = Executor(SimulatedBackend(scene), RISKS, options=ExecutorOptions(max_replans=0)).run(
+        wrong, lambda v, x, z: pytest.fail("replanned")
+    )
     assert report.status == "replan_limit" and report.replans == [] and "0 allowed replans are used up" in report.error
     assert report.final_vertex == 2 and len(report.edges) == 2
     report = Executor(SimulatedBackend(scene), RISKS).run(wrong, lambda v, x, z: None)

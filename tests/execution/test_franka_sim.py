@@ -16,7 +16,9 @@ from execution.backend import TrajectoryCheck  # noqa: E402
 from execution.executor import ExecutorOptions  # noqa: E402
 
 ADDRESS = os.environ.get("CASCO_FRANKA_SIM")
-pytestmark = pytest.mark.skipif(not ADDRESS, reason="set CASCO_FRANKA_SIM to the address of a running franka-sim server")
+pytestmark = pytest.mark.skipif(
+    not ADDRESS, reason="set CASCO_FRANKA_SIM to the address of a running franka-sim server"
+)
 
 
 def test_follow_a_timed_edge_on_franka_sim_and_come_back():
@@ -34,7 +36,12 @@ def test_follow_a_timed_edge_on_franka_sim_and_come_back():
     reached = fb.read_joints()
     back = time_edge(reached, q0, 0.3)
     fb.follow(back)
-    print("franka-sim tracking: max |q - target| after the edge", np.abs(reached - target).max(), "rad; commands sent", fb.commands_sent)
+    print(
+        "franka-sim tracking: max |q - target| after the edge",
+        np.abs(reached - target).max(),
+        "rad; commands sent",
+        fb.commands_sent,
+    )
     assert np.abs(reached - target).max() < 0.05
     assert np.abs(fb.read_joints() - q0).max() < 0.05
 
@@ -51,6 +58,8 @@ def test_executor_runs_a_plan_open_loop_on_franka_sim():
     configs = np.array([q0, q0 + np.array([0.1, 0.1, -0.1, 0.1, 0.1, -0.1, 0.1]), q0])
     empty = Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
     plan = Plan([0, 1, 2], configs, [empty, empty], [0, 0], [0, 0])
-    report = Executor(fb, [], options=ExecutorOptions(speed_factor=0.3, start_tolerance=0.05, check=loose)).run(plan, lambda v, x, z: None, start_arrangement=empty)
+    report = Executor(fb, [], options=ExecutorOptions(speed_factor=0.3, start_tolerance=0.05, check=loose)).run(
+        plan, lambda v, x, z: None, start_arrangement=empty
+    )
     assert report.status == "reached_goal" and len(report.edges) == 2 and report.replans == []
     assert np.abs(fb.read_joints() - q0).max() < 0.05

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 from casco_robot.app.pipeline import to_execution_plan
+from casco_robot.objectsets import bits
 from casco_robot.scene import Pose
 from execution.executor import Executor, ExecutorOptions
 from execution.sim_backend import Perturbation, SimulatedBackend
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
-from casco_robot.objectsets import bits
 from tests.execution.helpers import POS_TOL, RISKS, ROT_TOL, SPEED, make_scene, vertex_configs
 from tests.planning.test_search_mujoco import hand_roadmap
 
@@ -61,8 +61,12 @@ def hand_risk(mask: int) -> float:
 def episode():
     scene = believed_scene()
     roadmap = hand_roadmap(vertex_configs(), list(zip(ROUTE, ROUTE[1:])), ROUTE[0], ROUTE[-1])
-    opts = PlannerOptions(graph="roadmap", cache_dir=None, rollout=RolloutOptions(speed_factor=SPEED),
-                          search=planner_search_options(heuristic="certain"))
+    opts = PlannerOptions(
+        graph="roadmap",
+        cache_dir=None,
+        rollout=RolloutOptions(speed_factor=SPEED),
+        search=planner_search_options(heuristic="certain"),
+    )
     with Planner(scene, np.array(RISKS), opts, roadmap=roadmap) as planner:
         first = planner.plan()
         backend = SimulatedBackend(scene, perturbation=TRUTH)

@@ -13,8 +13,15 @@ ROOT = Path(__file__).resolve().parents[2]
 def start_bench(args: list[str]) -> subprocess.Popen:
     """``casco-robot bench ARGS`` of this checkout in its own session (so a signal can reach its whole group)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "casco_robot.app.cli", "bench", *args], cwd=ROOT, env=env, start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "casco_robot.app.cli", "bench", *args],
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def lines(path: Path) -> list[str]:

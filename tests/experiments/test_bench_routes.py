@@ -8,9 +8,20 @@ from experiments.bench_routes import _parse_seeds, summarize
 
 
 def _rec(seed, status, success, routes_ok, path, risk, dod_path, dod_risk, dod_success=True, t=1.0):
-    return dict(family="tabletop", seed=seed, status=status, success=success, failure=None if success else "blocked", routes_ok=routes_ok, n_routes=30,
-                planning_time_s=t, roadmap_build_s=10.0, path=path, realized_risk=risk,
-                dod=dict(path=dod_path, realized_risk=dod_risk, success=dod_success))
+    return dict(
+        family="tabletop",
+        seed=seed,
+        status=status,
+        success=success,
+        failure=None if success else "blocked",
+        routes_ok=routes_ok,
+        n_routes=30,
+        planning_time_s=t,
+        roadmap_build_s=10.0,
+        path=path,
+        realized_risk=risk,
+        dod=dict(path=dod_path, realized_risk=dod_risk, success=dod_success),
+    )
 
 
 def test_summary_counts_successes_budget_stops_and_paired_risk():

@@ -3,11 +3,18 @@ method-independent check rejects what it names."""
 
 import json
 
+import numpy as np
 import pytest
 
-import numpy as np
-
-from experiments.instances import TABLE_PATH, InstanceError, benchmark_instance, layout_seed, load_table, verify_layout, verify_scene
+from experiments.instances import (
+    TABLE_PATH,
+    InstanceError,
+    benchmark_instance,
+    layout_seed,
+    load_table,
+    verify_layout,
+    verify_scene,
+)
 from experiments.scenarios import FAMILIES
 
 
@@ -28,7 +35,9 @@ def test_shipped_table_covers_20_instances_per_family_in_seed_order():
 
 def test_out_of_range_instance_and_malformed_tables_are_named(tmp_path):
     n = len(load_table()["families"]["shelf"]["layouts"])
-    with pytest.raises(InstanceError, match=rf"shelf instance {n}: .*casco-robot bench select --family shelf --count {n + 1}"):
+    with pytest.raises(
+        InstanceError, match=rf"shelf instance {n}: .*casco-robot bench select --family shelf --count {n + 1}"
+    ):
         layout_seed("shelf", n)
     with pytest.raises(InstanceError, match="unknown family"):
         layout_seed("kitchen", 0)

@@ -18,16 +18,48 @@ CFG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10)
 METHODS = ["shortest_soft", "weighted_static_mcr", "casco_dijkstra", "casco_fast"]
 # what a run decides; timings and effort counters aside (the search's rollouts depend on nothing
 # but the model, so they match too, and are compared)
-SAME = ("status", "success", "failure", "path", "displaced", "direct", "planned_cost", "predicted_risk", "realized_risk",
-        "direct_count", "cascade_count", "rollouts", "layout_seed", "object_risks", "edges_replayed")
+SAME = (
+    "status",
+    "success",
+    "failure",
+    "path",
+    "displaced",
+    "direct",
+    "planned_cost",
+    "predicted_risk",
+    "realized_risk",
+    "direct_count",
+    "cascade_count",
+    "rollouts",
+    "layout_seed",
+    "object_risks",
+    "edges_replayed",
+)
 
 
 ray = pytest.importorskip("ray", reason="the Ray tests need the 'cluster' extra")
 
 
 def _args(tmp_path, methods=METHODS, instances=2):
-    return ["--family", "tabletop", "--instances", str(instances), "--nodes", str(CFG.n_nodes), "--routes", str(CFG.n_routes), "--budget", str(CFG.budget_s),
-            "--methods", *methods, "--out", str(tmp_path / "res"), "--cache-dir", str(tmp_path / "cache"), "--quiet"]
+    return [
+        "--family",
+        "tabletop",
+        "--instances",
+        str(instances),
+        "--nodes",
+        str(CFG.n_nodes),
+        "--routes",
+        str(CFG.n_routes),
+        "--budget",
+        str(CFG.budget_s),
+        "--methods",
+        *methods,
+        "--out",
+        str(tmp_path / "res"),
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--quiet",
+    ]
 
 
 def test_interrupted_ray_run_resumes_to_the_complete_set(tmp_path):
@@ -66,7 +98,23 @@ def _by_key(path: Path) -> dict:
 def test_smoke_bench_through_ray_gives_the_local_records(tmp_path, local_ray, smoke_run):
     """The session's local smoke run (results and sweep) against the same command with --executor ray."""
     assert smoke_run.rc == 0
-    assert bench_main(["--smoke", "--sweep", "1", "--executor", "ray", "--out", str(tmp_path / "ray"), "--cache-dir", str(smoke_run.cache), "--quiet"]) == 0
+    assert (
+        bench_main(
+            [
+                "--smoke",
+                "--sweep",
+                "1",
+                "--executor",
+                "ray",
+                "--out",
+                str(tmp_path / "ray"),
+                "--cache-dir",
+                str(smoke_run.cache),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     for file in ("results.jsonl", "sweep.jsonl"):
         local, remote = _by_key(smoke_run.out / file), _by_key(tmp_path / "ray" / file)
         assert len(lines(tmp_path / "ray" / file)) == len(remote) == len(local) > 0
@@ -94,7 +142,11 @@ def test_worker_killed_mid_task_is_retried_and_recorded_once(tmp_path, local_ray
 
     out = tmp_path / "results.jsonl"
     res = {}
-    t = threading.Thread(target=lambda: res.update(run_ray(out, ["tabletop"], [0, 1], METHODS, [CFG], cache_dir=str(tmp_path / "cache"), progress=False)))
+    t = threading.Thread(
+        target=lambda: res.update(
+            run_ray(out, ["tabletop"], [0, 1], METHODS, [CFG], cache_dir=str(tmp_path / "cache"), progress=False)
+        )
+    )
     t.start()
     killed = None
     t0 = time.monotonic()

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
+from casco_robot.objectsets import bits
 from experiments.replay import replay_path
-from risk.report import risks_vector
 from experiments.scenarios import shelf_instance
 from planning.baselines import StaticLabels, run_method
 from planning.goals import GoalOptions
 from planning.planner import Planner, PlannerOptions
 from planning.roadmap import RoadmapParams
 from planning.search import SearchOptions
-from casco_robot.objectsets import bits
+from risk.report import risks_vector
 
 
 @pytest.fixture(scope="module")
@@ -22,8 +22,16 @@ def episode(tmp_path_factory):
     # cascade): 200 nodes and 4 routes with the sampling before issue #15 (single pre-grasp, no
     # side-entry samples or approach chains). Replay agreement on the default graphs is what
     # experiments/bench_routes.py measures (planned = realized risk on every route found there).
-    params = RoadmapParams(n_nodes=200, n_routes=4, workers=1, focus_fraction=0.45, side_fraction=0.0, approach_distance=0.0, corridor_penalty=1.0,
-                           goals=GoalOptions(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7)))
+    params = RoadmapParams(
+        n_nodes=200,
+        n_routes=4,
+        workers=1,
+        focus_fraction=0.45,
+        side_fraction=0.0,
+        approach_distance=0.0,
+        corridor_penalty=1.0,
+        goals=GoalOptions(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7)),
+    )
     planner = Planner(scene, risks, PlannerOptions(roadmap=params, cache_dir=str(tmp_path_factory.mktemp("cache"))))
     res = run_method(planner, "casco_fast", SearchOptions(time_budget_s=60))
     yield scene, risks, planner, res
@@ -43,9 +51,15 @@ def test_casco_prediction_equals_its_replay(episode):
         pred_direct |= a
         pred_all |= a | b
     assert rep.displaced == pred_all and rep.direct == pred_direct
-    assert rep.realized_risk == pytest.approx(res.planned_cost) == pytest.approx(sum(risks[i] for i in bits(rep.displaced)))
+    assert (
+        rep.realized_risk
+        == pytest.approx(res.planned_cost)
+        == pytest.approx(sum(risks[i] for i in bits(rep.displaced)))
+    )
     assert np.allclose(rep.final_positions, s.arrangements[-1].positions, atol=1e-6)
-    assert rep.displacement_m == pytest.approx(np.linalg.norm(rep.final_positions - scene.arrangement().positions, axis=1).sum())
+    assert rep.displacement_m == pytest.approx(
+        np.linalg.norm(rep.final_positions - scene.arrangement().positions, axis=1).sum()
+    )
 
 
 def test_static_labels_miss_realized_cascades(episode):
@@ -81,7 +95,9 @@ def test_replay_records_peak_forces_and_success_at_a_force_limit_is_exact(episod
     assert rep.success and len(rep.edge_peak_forces) == rep.edges_replayed
     assert rep.peak_force_n == max(rep.edge_peak_forces) > 0.0  # CaSCo's path pushes something on this shelf
     for f in (0.5 * rep.peak_force_n, 1.01 * rep.peak_force_n):
-        limited = replay_path(scene, planner.roadmap.configs, res.path, risks, goals=goals, options=RolloutOptions(force_limit=f))
+        limited = replay_path(
+            scene, planner.roadmap.configs, res.path, risks, goals=goals, options=RolloutOptions(force_limit=f)
+        )
         assert limited.success == rep.success_at(f)
         if not limited.success:
             assert limited.failure == "blocked"

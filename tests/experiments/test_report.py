@@ -5,7 +5,21 @@ from experiments.report import optimal_agreement, paired_ci, table_i, table_ii
 
 
 def _rec(inst, method, risk, success=True, cost=None):
-    return dict(family="tabletop", instance=inst, method=method, success=success, realized_risk=risk, direct_count=1, cascade_count=0, displacement_m=0.1, planning_time_s=1.0, states=5, rollouts=3, status="optimal", planned_cost=risk if cost is None else cost)
+    return dict(
+        family="tabletop",
+        instance=inst,
+        method=method,
+        success=success,
+        realized_risk=risk,
+        direct_count=1,
+        cascade_count=0,
+        displacement_m=0.1,
+        planning_time_s=1.0,
+        states=5,
+        rollouts=3,
+        status="optimal",
+        planned_cost=risk if cost is None else cost,
+    )
 
 
 def test_paired_ci_is_the_t_interval():
@@ -17,7 +31,12 @@ def test_paired_ci_is_the_t_interval():
 
 
 def test_tables_use_successes_and_pairs_only():
-    recs = [_rec(0, "casco_fast", 1), _rec(1, "casco_fast", 2), _rec(0, "shortest_soft", 5), _rec(1, "shortest_soft", 9, success=False)]
+    recs = [
+        _rec(0, "casco_fast", 1),
+        _rec(1, "casco_fast", 2),
+        _rec(0, "shortest_soft", 5),
+        _rec(1, "shortest_soft", 9, success=False),
+    ]
     t1 = table_i(recs)
     assert "| tabletop | Shortest Soft | 1/2 | 5.00 |" in t1  # the failed run is not in the median
     t2 = table_ii(recs)
@@ -25,7 +44,12 @@ def test_tables_use_successes_and_pairs_only():
 
 
 def test_optimal_agreement_flags_disagreement():
-    recs = [_rec(0, "casco_dijkstra", 3), _rec(0, "casco_hmcr", 3), _rec(1, "casco_dijkstra", 3), _rec(1, "casco_hmcr", 4)]
+    recs = [
+        _rec(0, "casco_dijkstra", 3),
+        _rec(0, "casco_hmcr", 3),
+        _rec(1, "casco_dijkstra", 3),
+        _rec(1, "casco_hmcr", 4),
+    ]
     agree, total, bad = optimal_agreement(recs)
     assert (agree, total) == (1, 2) and "tabletop/1" in bad[0]
 
@@ -42,8 +66,12 @@ def test_scenario_categories_carry_the_label_tables_levels():
 def test_force_table_counts_success_at_the_limit_and_marks_old_records():
     from experiments.report import success_at, table_force
 
-    recs = [dict(_rec(0, "casco_fast", 1), peak_force_n=40.0), dict(_rec(1, "casco_fast", 2), peak_force_n=130.0),
-            dict(_rec(2, "casco_fast", 2, success=False), peak_force_n=10.0), _rec(0, "shortest_soft", 5)]
+    recs = [
+        dict(_rec(0, "casco_fast", 1), peak_force_n=40.0),
+        dict(_rec(1, "casco_fast", 2), peak_force_n=130.0),
+        dict(_rec(2, "casco_fast", 2, success=False), peak_force_n=10.0),
+        _rec(0, "shortest_soft", 5),
+    ]
     t = table_force(recs, limits=(100.0,))
     assert "| tabletop | CaSCo-fast (certain bound) | 2/3 | 1/3 | 85 | 130 |" in t, t  # median over the 2 successes
     assert "| tabletop | Shortest Soft | 1/1 | – |" in t  # no force recorded: not guessed
@@ -56,7 +84,12 @@ def test_all_instance_comparison_charges_a_failure_the_scenes_total_risk():
     def rec(inst, method, risk, success=True):
         return _rec(inst, method, risk, success) | dict(object_risks=[1.0, 10.0, 3.0])
 
-    recs = [rec(0, "casco_fast", 1), rec(1, "casco_fast", 2), rec(0, "shortest_soft", 5), rec(1, "shortest_soft", None, success=False)]
+    recs = [
+        rec(0, "casco_fast", 1),
+        rec(1, "casco_fast", 2),
+        rec(0, "shortest_soft", 5),
+        rec(1, "shortest_soft", None, success=False),
+    ]
     row = next(line for line in table_ii_all(recs).splitlines() if "Shortest Soft" in line)
     # success: (1-1, 0-1) -> mean -0.5; risk: (5-1, 14-2) -> mean 8
     assert "| tabletop | Shortest Soft | 2 | -0.50 [" in row and "| 8.00 [" in row
@@ -66,12 +99,19 @@ def test_claims_are_judged_from_the_records():
     from experiments.report import claims, wilson
 
     def rec(inst, method, risk, success=True, cascade=0, path=(0, 1)):
-        return _rec(inst, method, risk, success) | dict(family="shelf", object_risks=[1.0, 10.0], cascade_count=cascade, path=list(path))
+        return _rec(inst, method, risk, success) | dict(
+            family="shelf", object_risks=[1.0, 10.0], cascade_count=cascade, path=list(path)
+        )
 
     recs = []
     for i in range(6):
-        recs += [rec(i, "casco_fast", 1.0, path=(0, 2)), rec(i, "direct_only_dynamic", 11.0 + i % 2, cascade=1 + i % 2),
-                 rec(i, "uniform_mcr", 5.0, success=i < 3), rec(i, "casco_dijkstra", 1.0), rec(i, "casco_hmcr", 1.0)]
+        recs += [
+            rec(i, "casco_fast", 1.0, path=(0, 2)),
+            rec(i, "direct_only_dynamic", 11.0 + i % 2, cascade=1 + i % 2),
+            rec(i, "uniform_mcr", 5.0, success=i < 3),
+            rec(i, "casco_dijkstra", 1.0),
+            rec(i, "casco_hmcr", 1.0),
+        ]
     recs.append(rec(6, "casco_fast", None, success=False))
     by = {c["claim"].split(" ")[0] + c["claim"].split(" ")[1]: c for c in claims(recs)}
     assert not by["CaSCosucceeds"]["held"] and "6/7" in by["CaSCosucceeds"]["evidence"]

@@ -18,8 +18,27 @@ CONFIG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10).name
 
 
 def _args(tmp_path):
-    return ["--family", "tabletop", "--instances", "2", "--nodes", "150", "--routes", "3", "--budget", "10", "--methods", *METHODS,
-            "--workers", "2", "--out", str(tmp_path / "res"), "--cache-dir", str(tmp_path / "cache"), "--quiet"]
+    return [
+        "--family",
+        "tabletop",
+        "--instances",
+        "2",
+        "--nodes",
+        "150",
+        "--routes",
+        "3",
+        "--budget",
+        "10",
+        "--methods",
+        *METHODS,
+        "--workers",
+        "2",
+        "--out",
+        str(tmp_path / "res"),
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        "--quiet",
+    ]
 
 
 def _gone(pids: set[int], timeout: float) -> set[int]:
@@ -62,15 +81,36 @@ def test_ctrl_c_stops_the_workers_with_one_line(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)  # what the terminal sends to the foreground group on Ctrl-C
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert [ln for ln in err.splitlines() if ln.strip()] == [f"bench: interrupted; finished runs are recorded in {tmp_path / 'res'}; run the same command again to continue"]
+    assert [ln for ln in err.splitlines() if ln.strip()] == [
+        f"bench: interrupted; finished runs are recorded in {tmp_path / 'res'}; run the same command again to continue"
+    ]
     assert not _gone(workers, 10.0)
     assert all(json.loads(ln)["done"] for ln in lines(out))
 
 
 def test_executor_ray_without_ray_says_how_to_install(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError, as when it is not installed
-    rc = bench_main(["--family", "tabletop", "--instances", "1", "--methods", "shortest_soft", "--nodes", "150", "--routes", "3",
-                     "--executor", "ray", "--out", str(tmp_path / "res"), "--cache-dir", str(tmp_path / "cache"), "--quiet"])
+    rc = bench_main(
+        [
+            "--family",
+            "tabletop",
+            "--instances",
+            "1",
+            "--methods",
+            "shortest_soft",
+            "--nodes",
+            "150",
+            "--routes",
+            "3",
+            "--executor",
+            "ray",
+            "--out",
+            str(tmp_path / "res"),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and "--executor ray needs Ray" in err and "pip install 'casco-robot[cluster]'" in err
     assert not (tmp_path / "res" / "results.jsonl").exists()

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from experiments.scenarios import FAMILIES, SHELF_BOARD_Z, TABLE_TOP_Z, footprint_radius, category
+from experiments.scenarios import FAMILIES, SHELF_BOARD_Z, TABLE_TOP_Z, category, footprint_radius
 
 
 def _footprints(scene):
@@ -58,14 +58,19 @@ def test_every_layout_has_a_cascade_side_and_a_free_side(family):
         by = {o.name: o for o in sc.objects}
         front, behind, free = by[st["cascade_front"]], by[st["cascade_behind"]], by[st["free_front"]]
         assert front.risk_level <= 1 and behind.risk_level >= 3 and 1 <= free.risk_level <= 2, (family, seed)
-        gap = np.hypot(*(np.asarray(front.pose.position[:2]) - behind.pose.position[:2])) - footprint_radius(category(front.label)) - footprint_radius(category(behind.label))
+        gap = (
+            np.hypot(*(np.asarray(front.pose.position[:2]) - behind.pose.position[:2]))
+            - footprint_radius(category(front.label))
+            - footprint_radius(category(behind.label))
+        )
         assert 0.005 - 1e-9 <= gap <= 0.015 + 1e-9, (family, seed, gap)
         t = np.asarray(sc.objects[0].pose.position[:2])
         # the two ring objects stand on opposite sides of the approach axis (target -> base)
         axis = -t / np.linalg.norm(t)
+
         def side(o):
-            d = np.asarray(o.pose.position[:2]) - t
-            return np.sign(axis[0] * d[1] - axis[1] * d[0])
+            d = np.asarray(o.pose.position[:2]) - t  # noqa: B023
+            return np.sign(axis[0] * d[1] - axis[1] * d[0])  # noqa: B023
 
         assert side(front) == -side(free), (family, seed)
         # nothing stands within 8 cm behind the free side's ring object (away from the target)
@@ -74,7 +79,9 @@ def test_every_layout_has_a_cascade_side_and_a_free_side(family):
         probe = np.asarray(free.pose.position[:2]) + (footprint_radius(category(free.label)) + 0.04) * out
         for o in sc.objects:
             if o.name != free.name:
-                assert np.hypot(*(np.asarray(o.pose.position[:2]) - probe)) > footprint_radius(category(o.label)) + 0.01, (family, seed, o.name)
+                assert (
+                    np.hypot(*(np.asarray(o.pose.position[:2]) - probe)) > footprint_radius(category(o.label)) + 0.01
+                ), (family, seed, o.name)
         levels |= {o.risk_level for o in sc.objects}
     assert 4 in levels
 

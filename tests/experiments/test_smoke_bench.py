@@ -35,7 +35,9 @@ def _check_report(out, report, families, n_instances):
             assert row, (fam, m)
             assert (int(row.group(1)), int(row.group(2))) == (ok, n_instances)
     assert "Table II" in text and "Table III" in text and "Roadmap sweep" in text
-    assert "Success by blocked criterion" in text and all(r["peak_force_n"] == max(r["edge_peak_forces"], default=0.0) for r in recs)
+    assert "Success by blocked criterion" in text and all(
+        r["peak_force_n"] == max(r["edge_peak_forces"], default=0.0) for r in recs
+    )
     assert (report.parent / f"{report.stem}_risk.png").stat().st_size > 1000
     assert (report.parent / f"{report.stem}_effort.png").stat().st_size > 1000
     assert "Total wall time" in text and "no GPU" in text
@@ -59,11 +61,22 @@ def test_smoke_bench_runs_every_method_and_reports(smoke_run):
             casco = next(r for r in recs if r["family"] == fam and r["instance"] == i and r["method"] == "casco_fast")
             for r in recs:
                 if r["family"] == fam and r["instance"] == i and r["success"] and len(set(r["path"])) == len(r["path"]):
-                    assert casco["success"] and casco["realized_risk"] <= r["realized_risk"] + 1e-9, (fam, i, r["method"])
+                    assert casco["success"] and casco["realized_risk"] <= r["realized_risk"] + 1e-9, (
+                        fam,
+                        i,
+                        r["method"],
+                    )
     # optimal variants agree on every instance they all solved
     for fam in ("shelf", "tabletop"):
         for i in (0, 1):
-            costs = {r["planned_cost"] for r in recs if r["family"] == fam and r["instance"] == i and r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast") and r["status"] == "optimal"}
+            costs = {
+                r["planned_cost"]
+                for r in recs
+                if r["family"] == fam
+                and r["instance"] == i
+                and r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast")
+                and r["status"] == "optimal"
+            }
             assert len(costs) <= 1, (fam, i, costs)
 
 
@@ -71,5 +84,27 @@ def test_smoke_bench_runs_every_method_and_reports(smoke_run):
 def test_full_scale_bench(tmp_path):
     """The issue's full configuration on both families (20 instances, N = 1200, K = 15, 300 s): hours."""
     out, report = tmp_path / "res", tmp_path / "benchmarks.md"
-    assert bench_main(["--instances", "20", "--nodes", "1200", "--routes", "15", "--budget", "300", "--sweep", "20", "--out", str(out), "--report", "--report-path", str(report), "--quiet"]) == 0
+    assert (
+        bench_main(
+            [
+                "--instances",
+                "20",
+                "--nodes",
+                "1200",
+                "--routes",
+                "15",
+                "--budget",
+                "300",
+                "--sweep",
+                "20",
+                "--out",
+                str(out),
+                "--report",
+                "--report-path",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     _check_report(out, report, ["shelf", "tabletop"], 20)

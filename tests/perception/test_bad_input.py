@@ -14,7 +14,11 @@ from perception.simcamera import SimulatedCamera
 
 
 def _opts(**seg):
-    return SceneBuildOptions(progress=False, segmentation=SegmentationOptions(**seg), reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    return SceneBuildOptions(
+        progress=False,
+        segmentation=SegmentationOptions(**seg),
+        reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +82,10 @@ def test_cluster_cut_by_the_image_border_is_skipped_and_reported():
     truth = tabletop(5, 6, gap=0.03)
     # a narrow camera looking at one object's edge cuts it at the image border
     o = truth.objects[0]
-    cam = SimulatedCamera(Intrinsics.from_fov(320, 240, 30.0), look_at((o.pose.p[0] + 0.6, o.pose.p[1] + 0.04, 0.6), (o.pose.p[0], o.pose.p[1] + 0.04 + 0.12, 0.0)))
+    cam = SimulatedCamera(
+        Intrinsics.from_fov(320, 240, 30.0),
+        look_at((o.pose.p[0] + 0.6, o.pose.p[1] + 0.04, 0.6), (o.pose.p[0], o.pose.p[1] + 0.04 + 0.12, 0.0)),
+    )
     seg = segment_frames(cam.render(truth), SegmentationOptions(min_support_area=0.01))
     assert any("image border" in s.reason for s in seg.skipped), [s.reason for s in seg.skipped]
     for s in seg.segments:
@@ -108,4 +115,6 @@ def test_degenerate_segment_is_a_reconstruction_error_and_the_builder_skips_it(f
     monkeypatch.setattr(sb, "reconstruct_segment", flaky)
     r = build_scene(frame, _opts())
     assert len(r.scene.objects) == 5 and len(r.segments) == 5
-    assert any("not reconstructed: segment 1: synthetic failure" in k["reason"] for k in r.scene.metadata["skipped_clusters"])
+    assert any(
+        "not reconstructed: segment 1: synthetic failure" in k["reason"] for k in r.scene.metadata["skipped_clusters"]
+    )

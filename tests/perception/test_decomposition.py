@@ -83,13 +83,18 @@ def test_nonconvex_object_is_completed_decomposed_and_rests_in_mujoco(tmp_path):
     bracket = MovableObject(
         "bracket",
         "bracket",
-        [Shape.box((0.07, 0.015, 0.03), Pose.of((0.0, -0.055, 0.0))), Shape.box((0.015, 0.055, 0.03), Pose.of((0.055, 0.015, 0.0)))],
+        [
+            Shape.box((0.07, 0.015, 0.03), Pose.of((0.0, -0.055, 0.0))),
+            Shape.box((0.015, 0.055, 0.03), Pose.of((0.055, 0.015, 0.0))),
+        ],
         Pose.of((0.6, 0.0, 0.03)),
         0.3,
     )
     truth = Scene("bracket", table_statics(), [bracket], (0.0,) * 7, Goal.joints((0.0,) * 7))
     frame = SimulatedCamera(seed=2).render(truth)
-    opts = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(cache_dir=tmp_path)))
+    opts = SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(cache_dir=tmp_path))
+    )
     r = build_scene(frame, opts)
     assert len(r.objects) == 1
     rec = r.objects[0]

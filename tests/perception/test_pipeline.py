@@ -22,7 +22,9 @@ TABLE_CENTER = (0.6, 0.0, 0.0)
 
 
 def _options():
-    return SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    return SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+    )
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +79,9 @@ def test_most_bodies_are_fitted_primitives_of_the_right_kind(runs):
 def test_objects_carry_mass_crop_and_color(runs):
     for _, r, _ in runs:
         for o in r.scene.objects:
-            assert o.mass > 0 and o.crop is not None and o.crop.ndim == 3 and o.crop.shape[0] > 5 and o.crop.shape[1] > 5
+            assert (
+                o.mass > 0 and o.crop is not None and o.crop.ndim == 3 and o.crop.shape[0] > 5 and o.crop.shape[1] > 5
+            )
             assert o.risk_level is None
 
 

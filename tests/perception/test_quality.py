@@ -11,7 +11,9 @@ from perception.reconstruction import ReconstructionOptions
 from perception.scene_builder import SceneBuildOptions, build_scene
 from perception.simcamera import DepthNoise, SimulatedCamera
 
-OPTS = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+OPTS = SceneBuildOptions(
+    progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+)
 
 
 def _view(dropout: float):

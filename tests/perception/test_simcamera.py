@@ -21,7 +21,12 @@ def test_look_at_points_the_optical_axis_at_the_target_with_opencv_axes():
 
 
 def test_noise_free_depth_of_a_plane_backprojects_onto_the_plane():
-    cam = SimulatedCamera(Intrinsics.from_fov(160, 120, 60.0), look_at((0.0, 0.0, 1.0), (0.0, 0.01, 0.0)), DepthNoise(enabled=False), depth_scale=None)  # exact float depth
+    cam = SimulatedCamera(
+        Intrinsics.from_fov(160, 120, 60.0),
+        look_at((0.0, 0.0, 1.0), (0.0, 0.01, 0.0)),
+        DepthNoise(enabled=False),
+        depth_scale=None,
+    )  # exact float depth
     f = cam.render(_plane_scene(0.0))
     assert f.valid_depth().all()
     pts = backproject(f).points
@@ -73,7 +78,9 @@ def test_voxel_downsample_keeps_the_map_back_to_points():
 
 
 def test_default_camera_delivers_sensor_quantized_depth():
-    cam = SimulatedCamera(Intrinsics.from_fov(160, 120, 60.0), look_at((0.0, 0.0, 1.0), (0.0, 0.01, 0.0)), DepthNoise(enabled=False))
+    cam = SimulatedCamera(
+        Intrinsics.from_fov(160, 120, 60.0), look_at((0.0, 0.0, 1.0), (0.0, 0.01, 0.0)), DepthNoise(enabled=False)
+    )
     d = cam.render(_plane_scene(0.0)).depth
     counts = d.astype(np.float64) * cam.depth_scale
     assert np.abs(counts - np.round(counts)).max() < 1e-3  # whole counts of 0.1 mm, like a uint16 sensor

@@ -60,7 +60,9 @@ def test_recording_round_trip_is_identical_up_to_depth_quantization(recording, f
 
 
 def test_recorder_copies_any_source_and_refuses_to_overwrite(tmp_path, frames):
-    n = Recorder(tmp_path / "r2").record(SimulatedSource(SimulatedCamera(Intrinsics.from_fov(64, 48, 69.0)), tabletop(0, 2), n_frames=4), max_frames=2)
+    n = Recorder(tmp_path / "r2").record(
+        SimulatedSource(SimulatedCamera(Intrinsics.from_fov(64, 48, 69.0)), tabletop(0, 2), n_frames=4), max_frames=2
+    )
     assert n == 2 and len(RecordingSource(tmp_path / "r2")) == 2
     with pytest.raises(FrameError, match="already holds a recording"):
         Recorder(tmp_path / "r2")
@@ -79,17 +81,47 @@ def _edit_manifest(path, fn):
 
 CORRUPTIONS = {
     "missing manifest": (lambda p: (p / "recording.json").unlink(), "recording.json.*missing", False),
-    "truncated manifest": (lambda p: (p / "recording.json").write_text((p / "recording.json").read_text()[:50]), "not valid JSON", False),
+    "truncated manifest": (
+        lambda p: (p / "recording.json").write_text((p / "recording.json").read_text()[:50]),
+        "not valid JSON",
+        False,
+    ),
     "wrong format": (lambda p: _edit_manifest(p, lambda d: d.update(format="something")), "field 'format'", False),
     "future version": (lambda p: _edit_manifest(p, lambda d: d.update(version=7)), "field 'version'.*version 7", False),
     "bad depth scale": (lambda p: _edit_manifest(p, lambda d: d.update(depth_scale=-1)), "field 'depth_scale'", False),
     "bad intrinsics": (lambda p: _edit_manifest(p, lambda d: d["intrinsics"].pop("fx")), "field 'intrinsics'", False),
-    "missing depth image": (lambda p: (p / "depth" / "000001.png").unlink(), r"frames\[1\].depth.*does not exist", False),
-    "bad pose": (lambda p: _edit_manifest(p, lambda d: d["frames"][0].update(T_base_camera=[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])), r"frames\[0\].T_base_camera.*rigid", False),
-    "bad timestamp": (lambda p: _edit_manifest(p, lambda d: d["frames"][2].update(timestamp="noon")), r"frames\[2\].timestamp", False),
-    "truncated color png": (lambda p: (p / "color" / "000000.png").write_bytes((p / "color" / "000000.png").read_bytes()[:100]), r"frames\[0\].color.*not a readable PNG", True),
-    "8-bit depth png": (lambda p: cv2.imwrite(str(p / "depth" / "000000.png"), np.zeros((240, 320), np.uint8)), r"frames\[0\].depth.*16-bit", True),
-    "wrong image size": (lambda p: cv2.imwrite(str(p / "depth" / "000000.png"), np.zeros((24, 32), np.uint16)), r"frames\[0\].depth.*32x24.*320x240", True),
+    "missing depth image": (
+        lambda p: (p / "depth" / "000001.png").unlink(),
+        r"frames\[1\].depth.*does not exist",
+        False,
+    ),
+    "bad pose": (
+        lambda p: _edit_manifest(
+            p, lambda d: d["frames"][0].update(T_base_camera=[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+        ),
+        r"frames\[0\].T_base_camera.*rigid",
+        False,
+    ),
+    "bad timestamp": (
+        lambda p: _edit_manifest(p, lambda d: d["frames"][2].update(timestamp="noon")),
+        r"frames\[2\].timestamp",
+        False,
+    ),
+    "truncated color png": (
+        lambda p: (p / "color" / "000000.png").write_bytes((p / "color" / "000000.png").read_bytes()[:100]),
+        r"frames\[0\].color.*not a readable PNG",
+        True,
+    ),
+    "8-bit depth png": (
+        lambda p: cv2.imwrite(str(p / "depth" / "000000.png"), np.zeros((240, 320), np.uint8)),
+        r"frames\[0\].depth.*16-bit",
+        True,
+    ),
+    "wrong image size": (
+        lambda p: cv2.imwrite(str(p / "depth" / "000000.png"), np.zeros((24, 32), np.uint16)),
+        r"frames\[0\].depth.*32x24.*320x240",
+        True,
+    ),
 }
 
 
@@ -170,7 +202,9 @@ def test_scene_from_a_recording_matches_the_scene_from_the_live_frame(recording,
     from perception.reconstruction import ReconstructionOptions
     from perception.scene_builder import SceneBuildOptions, build_scene
 
-    opts = SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)))
+    opts = SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+    )
     live = build_scene(frames[0], opts).scene
     replay = build_scene(RecordingSource(recording).frame(0), opts).scene
     assert [o.label for o in replay.objects] == [o.label for o in live.objects] and len(live.objects) == 5
@@ -186,7 +220,12 @@ def test_frames_without_ground_truth_give_unknown_labels_and_the_default_density
 
     f = frames[0]
     real = Frame(f.color, f.depth, f.intrinsics, f.timestamp, f.T_base_camera)
-    r = build_scene(real, SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))))
+    r = build_scene(
+        real,
+        SceneBuildOptions(
+            progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+        ),
+    )
     assert len(r.scene.objects) == 5
     assert all(o.label == "unknown" for o in r.scene.objects)
     assert [o.name for o in r.scene.objects] == [f"unknown_{i}" for i in range(5)]
@@ -200,7 +239,12 @@ def test_object_crop_and_color_show_the_object(frames):
     from perception.scene_builder import SceneBuildOptions, build_scene
 
     truth = tabletop(4, 5, gap=0.03)
-    r = build_scene(frames[0], SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))))
+    r = build_scene(
+        frames[0],
+        SceneBuildOptions(
+            progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
+        ),
+    )
     for o, s in zip(r.scene.objects, r.segments):
         t = truth.objects[s.instance]
         ys, xs = np.nonzero(frames[0].instance_ids == s.instance)

@@ -15,7 +15,9 @@ BOARD_TOP = 0.20
 
 
 def _opts(**kw):
-    return SceneBuildOptions(progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)), **kw)
+    return SceneBuildOptions(
+        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False)), **kw
+    )
 
 
 def _shelf_scene() -> Scene:

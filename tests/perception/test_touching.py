@@ -43,7 +43,10 @@ def test_two_mugs_of_one_color_8mm_apart_one_behind_the_other_are_two_objects(se
 
 def test_a_can_6mm_from_a_bottle_is_cut_at_the_color_edge():
     # closer than 4.5 mm (``short_link``) links always hold, so texture edges cannot split an object
-    scene = _scene(make_object("can", category("soda can"), 0.62, 0.0), make_object("bottle", category("glass bottle"), 0.62, 0.074))
+    scene = _scene(
+        make_object("can", category("soda can"), 0.62, 0.0),
+        make_object("bottle", category("glass bottle"), 0.62, 0.074),
+    )
     assert _instances(scene, True) == [[0], [1]]
     assert _instances(scene, False) == [[0, 1]]
 

@@ -63,9 +63,15 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
 
     observer = CameraObserver(ObjectTracker(scene, supports), capture)
     replanner = RemainingPathReplanner(rollout, ROUTE)
-    report = Executor(BlindBackend(sim), RISKS, scene.object_names, observer=observer).run(plan, replanner, start_arrangement=x0)
+    report = Executor(BlindBackend(sim), RISKS, scene.object_names, observer=observer).run(
+        plan, replanner, start_arrangement=x0
+    )
     assert report.status == "reached_goal" and report.final_vertex == 3
-    assert len(report.replans) == 1 and report.replans[0].object_name == "block" and report.replans[0].position_error > 0.03
+    assert (
+        len(report.replans) == 1
+        and report.replans[0].object_name == "block"
+        and report.replans[0].position_error > 0.03
+    )
     # the replan started from what the camera saw, and that was where the block really was
     vertex, observed, paid = replanner.calls[0]
     assert vertex == 2 and observed == observer.observations[1].arrangement and paid & 1
@@ -75,7 +81,9 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
     truth = sim.world.get_arrangement(sim.data)
     dp, _ = truth.deviation(report.final_arrangement)
     assert dp.max() < 0.004, dp
-    assert len(observer.observations) == 3 and all(o.status == "tracked" for ob in observer.observations for o in ob.objects)
+    assert len(observer.observations) == 3 and all(
+        o.status == "tracked" for ob in observer.observations for o in ob.objects
+    )
 
 
 def test_static_scene_is_tracked_within_3mm_and_nothing_is_reported(setup):

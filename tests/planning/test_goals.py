@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from casco_robot.geometry import matrix_to_quat
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Goal, Pose
-from casco_robot.geometry import matrix_to_quat
 from experiments.scenarios import tabletop
 from planning.collision import MujocoStaticChecker, StaticCollisionChecker
 from planning.goals import GoalError, GoalOptions, pregrasp_poses, resolve_goal
@@ -59,7 +59,9 @@ def test_joint_goal_passes_through_and_colliding_joint_goal_is_refused(scene):
     np.testing.assert_array_equal(res.configs[0], Q_HOME)
     reference = MujocoStaticChecker(scene)
     rng = np.random.default_rng(0)
-    low = next(q for q in rng.uniform(default_robot().q_min, default_robot().q_max, (5000, 7)) if reference.static_collision(q))
+    low = next(
+        q for q in rng.uniform(default_robot().q_min, default_robot().q_max, (5000, 7)) if reference.static_collision(q)
+    )
     with pytest.raises(GoalError, match="collides"):
         resolve_goal(dataclasses.replace(scene, goal=Goal.joints(low)))
 

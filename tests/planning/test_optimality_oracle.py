@@ -67,7 +67,9 @@ def adjacency(num_vertices: int, edges) -> list[list[int]]:
     return [sorted(a) for a in adj]
 
 
-def oracle(model, neighbors: Sequence[Sequence[int]], risks, start: int, goals, x0, paid: int = 0) -> tuple[float, list[tuple[float, list[int]]]]:
+def oracle(
+    model, neighbors: Sequence[Sequence[int]], risks, start: int, goals, x0, paid: int = 0
+) -> tuple[float, list[tuple[float, list[int]]]]:
     """(optimum, [(pay-once risk, path)] of every simple start-goal path whose rollouts all succeed).
 
     ``paid``: objects already paid for (a replan's Z0), never charged. Routes end at the first goal
@@ -110,8 +112,16 @@ def assert_variants_reach(planner: Planner, model: MemoModel, neighbors, optimum
     x0 = planner.scene.arrangement()
     feasible = {tuple(p): r for r, p in paths}
     for v in VARIANTS:
-        res = casco_search(neighbors, model, planner.risks, rm.start, [int(g) for g in rm.goals], x0, paid=paid,
-                           options=planner_search_options(**v))
+        res = casco_search(
+            neighbors,
+            model,
+            planner.risks,
+            rm.start,
+            [int(g) for g in rm.goals],
+            x0,
+            paid=paid,
+            options=planner_search_options(**v),
+        )
         assert res.status == "optimal", (v, res.status)
         assert res.cost == optimum, (v, res.cost, optimum)
         # the route returned is one of the oracle's, with the risk the oracle gave it
@@ -141,8 +151,11 @@ def test_cascade_example_oracle_with_a_paid_set(paid):
         model = MemoModel(pl.model)
         neighbors = adjacency(roadmap.num_vertices, roadmap.edges())
         optimum, paths = oracle(model, neighbors, risks, roadmap.start, roadmap.goals, scene.arrangement(), paid=paid)
-        charged = {0b01: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): W[3]}, 0b10: {tuple(ROUTE_B): W[1], (0, 1, 2, 7): W[1]},
-                   0b11: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): 0.0}}[paid]
+        charged = {
+            0b01: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): W[3]},
+            0b10: {tuple(ROUTE_B): W[1], (0, 1, 2, 7): W[1]},
+            0b11: {tuple(ROUTE_B): 0.0, (0, 1, 2, 7): 0.0},
+        }[paid]
         assert {tuple(p): r for r, p in paths} == charged
         assert optimum == min(charged.values())
         assert_variants_reach(pl, model, neighbors, optimum, paths, paid=paid)

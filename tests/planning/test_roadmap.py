@@ -158,7 +158,9 @@ def test_focused_nodes_have_tcp_in_clutter_region(scene, roadmap):
 
 def test_subgraph_is_union_of_routes(roadmap):
     sub = roadmap.subgraph()
-    union = set().union(*map(set, roadmap.routes)) | set(roadmap.goals.tolist())  # every goal is kept, on a route or not
+    union = set().union(*map(set, roadmap.routes)) | set(
+        roadmap.goals.tolist()
+    )  # every goal is kept, on a route or not
     assert set(sub.vertex_ids.tolist()) == union
     assert sub.num_edges == len({(min(a, b), max(a, b)) for r in roadmap.routes for a, b in zip(r[:-1], r[1:])})
     for r_sub, r in zip(sub.routes, roadmap.routes):
@@ -262,7 +264,9 @@ def test_approach_vertices_are_the_only_way_into_the_goals():
     distance back along the goal's approach axis with the same orientation; routes end on that edge."""
     sc = tabletop_instance(2)
     d = 0.08
-    rm = build_roadmap(sc, dataclasses.replace(PARAMS, n_nodes=300, approach_distance=d, approach_steps=1), progress=False)
+    rm = build_roadmap(
+        sc, dataclasses.replace(PARAMS, n_nodes=300, approach_distance=d, approach_steps=1), progress=False
+    )
     kin = StaticCollisionChecker(sc).kin
     for g in rm.goals:
         (a,) = rm.neighbors[int(g)]

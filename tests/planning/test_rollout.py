@@ -9,7 +9,6 @@ from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
 from experiments.scenarios import category, make_object, table_statics
 from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
-from casco_robot.objectsets import bits
 from planning.transition import TransitionModel
 
 X_LINE = 0.5  # the TCP moves along y at this x
@@ -37,7 +36,11 @@ def line_configs(ys, x=X_LINE, z=Z_PUSH) -> np.ndarray:
 
 def scene_of(objects, statics=None, workspace=None) -> Scene:
     return Scene(
-        "hand-built", table_statics() if statics is None else statics, objects, tuple(Q_HOME.tolist()), Goal.joints(Q_HOME),
+        "hand-built",
+        table_statics() if statics is None else statics,
+        objects,
+        tuple(Q_HOME.tolist()),
+        Goal.joints(Q_HOME),
         workspace=workspace or Workspace((-0.2, -0.8, -0.05), (1.2, 0.8, 1.5)),
     )
 
@@ -87,7 +90,10 @@ def test_push_box_into_glass_box_direct_glass_cascade():
 
 
 def test_sweep_past_everything_empty_sets_bit_equal_arrangement():
-    objs = [make_object(f"o{i}", category(c), X_LINE + 0.19, y) for i, (c, y) in enumerate([("cardboard box", -0.15), ("mug", 0.0), ("soda can", 0.12)])]
+    objs = [
+        make_object(f"o{i}", category(c), X_LINE + 0.19, y)
+        for i, (c, y) in enumerate([("cardboard box", -0.15), ("mug", 0.0), ("soda can", 0.12)])
+    ]
     sc = scene_of(objs)
     V = line_configs([-0.2, -0.05, 0.1, 0.2])  # passes 4-8 cm from every object
     x0 = sc.arrangement()
@@ -98,7 +104,9 @@ def test_sweep_past_everything_empty_sets_bit_equal_arrangement():
         tr = full.simulate(x, e)
         assert tr.ok and tr.simulated and tr.direct == 0 and tr.cascade == 0
         assert tr.arrangement.key == x0.key
-        assert np.array_equal(tr.arrangement.positions, x0.positions) and np.array_equal(tr.arrangement.quaternions, x0.quaternions)
+        assert np.array_equal(tr.arrangement.positions, x0.positions) and np.array_equal(
+            tr.arrangement.quaternions, x0.quaternions
+        )
         x = tr.arrangement
         sc_tr = fast.simulate(x0, e)
         assert not sc_tr.simulated and sc_tr.arrangement is x0 and sc_tr.displaced == 0
@@ -164,7 +172,9 @@ def test_creeping_6mm_per_edge_is_displaced_on_the_second_edge():
 
 def test_already_displaced_object_lying_still_is_not_reported_again():
     # a flat book slides where a tall box pushed low tips onto the hand (and falls back when it retreats)
-    sc = scene_of([make_object("book", category("book"), X_LINE, -0.06), make_object("can", category("soda can"), X_LINE, 0.03)])
+    sc = scene_of(
+        [make_object("book", category("book"), X_LINE, -0.06), make_object("can", category("soda can"), X_LINE, 0.03)]
+    )
     tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09, -0.2]), RolloutOptions(shortcut=False))
     tr = tm.simulate(sc.arrangement(), (0, 1))
     assert tr.displaced == 0b11
@@ -182,7 +192,11 @@ def test_determinism_50_repeats_and_batch_equals_serial():
     assert ref.simulated
     for _ in range(49):
         tr = tm.simulate(x0, (0, 1))
-        assert tr.arrangement.key == ref.arrangement.key and (tr.direct, tr.cascade, tr.failure) == (ref.direct, ref.cascade, ref.failure)
+        assert tr.arrangement.key == ref.arrangement.key and (tr.direct, tr.cascade, tr.failure) == (
+            ref.direct,
+            ref.cascade,
+            ref.failure,
+        )
         assert tr.arrangement.positions.tobytes() == ref.arrangement.positions.tobytes()
     # a fresh model and a 2-worker batch give the same bytes
     queries = [(x0, (0, 1)), (x0, (1, 2)), (ref.arrangement, (1, 2)), (x0, (0, 2)), (x0, (1, 0))]
@@ -203,7 +217,10 @@ def test_free_arm_tracks_within_the_shortcut_bound():
     sc = scene_of([make_object("far", category("mug"), 0.9, 0.4)])
     rob = default_robot()
     rng = np.random.default_rng(0)
-    V = np.array([Q_HOME] + [rob.ik(tcp_down((rng.uniform(0.3, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(0.15, 0.5)))) for _ in range(4)])
+    V = np.array(
+        [Q_HOME]
+        + [rob.ik(tcp_down((rng.uniform(0.3, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(0.15, 0.5)))) for _ in range(4)]
+    )
     tm = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, speed_factor=1.0))
     for e in [(0, 1), (1, 2), (2, 3), (3, 4)]:
         assert tm.simulate(sc.arrangement(), e).ok
@@ -213,7 +230,9 @@ def test_free_arm_tracks_within_the_shortcut_bound():
 def test_certain_direct_label_when_the_hand_passes_through_an_object():
     from casco_robot.scene import MovableObject
 
-    tall = MovableObject("tall_box", "cereal box", [Shape.box((0.05, 0.04, 0.08))], Pose.of((X_LINE, -0.03, 0.08)), mass=0.3)
+    tall = MovableObject(
+        "tall_box", "cereal box", [Shape.box((0.05, 0.04, 0.08))], Pose.of((X_LINE, -0.03, 0.08)), mass=0.3
+    )
     low = make_object("can", category("soda can"), X_LINE + 0.2, 0.0)  # far off the path
     sc = scene_of([tall, low])
     V = line_configs([-0.2, -0.12, -0.04], z=0.06)
@@ -281,7 +300,9 @@ def test_free_prefix_is_skipped_and_the_push_outcome_is_unchanged():
     a, b = full.simulate(x0, (0, 1)), skip.simulate(x0, (0, 1))
     assert a.ok and b.ok and (a.direct, a.cascade) == (b.direct, b.cascade) == (0b1, 0b10)
     assert np.abs(a.arrangement.positions - b.arrangement.positions).max() < 0.005
-    assert full.stats.skipped_steps == 0 and skip.stats.skipped_steps > 0.5 * len(skip._edge((0, 1)).ctrl)  # most of the approach
+    assert full.stats.skipped_steps == 0 and skip.stats.skipped_steps > 0.5 * len(
+        skip._edge((0, 1)).ctrl
+    )  # most of the approach
     # the prefix ends before the first sample within the margin, and every sample before it keeps the margin
     ed = skip._edge((0, 1))
     k = skip.sweep.first_approach(ed.configs, ed.geom_pos, x0, skip.shortcut_margin)
@@ -340,7 +361,12 @@ def test_peak_contact_force_recorded_and_force_limit_blocks():
     assert limited.failure == "blocked" and "contact force" in limited.detail and "'box'" in limited.detail
     assert limited.peak_force > 0.5 * push.peak_force
     loose = MujocoTransitionModel(sc, V, RolloutOptions(force_limit=2.0 * push.peak_force)).simulate(x0, (0, 1))
-    assert (loose.direct, loose.cascade, loose.failure, loose.peak_force) == (push.direct, push.cascade, None, push.peak_force)
+    assert (loose.direct, loose.cascade, loose.failure, loose.peak_force) == (
+        push.direct,
+        push.cascade,
+        None,
+        push.peak_force,
+    )
     with MujocoTransitionModel(sc, V, RolloutOptions(workers=2, shortcut=False)) as par:
         batch = par.simulate_batch([(x0, (0, 1)), (x0, (2, 0)), (x0, (2, 1))])
         assert par.stats.max_peak_force == max(t.peak_force for t in batch)

@@ -4,10 +4,10 @@ that displaces something, and every certain-displacement label is displaced in t
 
 import pytest
 
+from casco_robot.objectsets import bits
 from experiments.bench_rollouts import random_edges
 from experiments.scenarios import tabletop
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from casco_robot.objectsets import bits
 
 
 def check_soundness(seed: int, n_edges: int) -> dict:
@@ -27,17 +27,33 @@ def check_soundness(seed: int, n_edges: int) -> dict:
         free2 = [tm.contact_free(x, e2) for x, e2 in follow]
         results2 = tm.simulate_batch(follow)
         stats = tm.stats
-    unsound_free2 = [(x, e2) for (x, e2), f, r in zip(follow, free2, results2) if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x.key)]
-    unsound_free = [(e, r) for e, f, r in zip(edges, free, results) if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x0.key)]
+    unsound_free2 = [
+        (x, e2)
+        for (x, e2), f, r in zip(follow, free2, results2)
+        if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x.key)
+    ]
+    unsound_free = [
+        (e, r)
+        for e, f, r in zip(edges, free, results)
+        if f and not (r.ok and r.displaced == 0 and r.arrangement.key == x0.key)
+    ]
     labels = [(e, i, r) for e, c, r in zip(edges, certain, results) for i in bits(c)]
     unsound_labels = [(e, i, r) for e, i, r in labels if r.ok and not (r.displaced >> i) & 1]
     touched = sum(r.ok and r.displaced != 0 for r in results) + sum(not r.ok for r in results)
     return {
-        "edges": len(edges), "free": sum(free), "unsound_free": unsound_free, "labels": len(labels),
-        "second_edges": len(follow), "second_free": sum(free2), "unsound_second_free": unsound_free2,
-        "labels_on_success": sum(r.ok for _, _, r in labels), "unsound_labels": unsound_labels,
-        "touching_edges": touched, "max_free_deviation": stats.max_free_deviation,
-        "max_penetration": stats.max_penetration, "failures": stats.failures,
+        "edges": len(edges),
+        "free": sum(free),
+        "unsound_free": unsound_free,
+        "labels": len(labels),
+        "second_edges": len(follow),
+        "second_free": sum(free2),
+        "unsound_second_free": unsound_free2,
+        "labels_on_success": sum(r.ok for _, _, r in labels),
+        "unsound_labels": unsound_labels,
+        "touching_edges": touched,
+        "max_free_deviation": stats.max_free_deviation,
+        "max_penetration": stats.max_penetration,
+        "failures": stats.failures,
     }
 
 

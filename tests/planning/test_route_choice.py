@@ -38,10 +38,19 @@ def test_side_poses_lie_in_the_clutter_with_a_flat_hand(scene):
     p = RoadmapParams()
     T = side_poses(scene, p, 500, rng)
     base_inv = np.linalg.inv(scene.robot_base.matrix())
-    z = np.concatenate([o.local_vertices() @ (base_inv @ o.pose.matrix())[:3, :3].T + (base_inv @ o.pose.matrix())[:3, 3] for o in scene.objects])[:, 2]
-    assert np.all(T[:, 2, 3] >= z.min() - 1e-9) and np.all(T[:, 2, 3] <= z.max() + 1e-9)  # between support and clutter tops
+    z = np.concatenate(
+        [
+            o.local_vertices() @ (base_inv @ o.pose.matrix())[:3, :3].T + (base_inv @ o.pose.matrix())[:3, 3]
+            for o in scene.objects
+        ]
+    )[:, 2]
+    assert np.all(T[:, 2, 3] >= z.min() - 1e-9) and np.all(
+        T[:, 2, 3] <= z.max() + 1e-9
+    )  # between support and clutter tops
     a = T[:, :3, 2]
-    assert np.all(a[:, 2] <= 1e-9) and np.all(a[:, 2] >= -np.sin(p.side_tilt) - 1e-9)  # approach near horizontal, tilted down at most
+    assert np.all(a[:, 2] <= 1e-9) and np.all(
+        a[:, 2] >= -np.sin(p.side_tilt) - 1e-9
+    )  # approach near horizontal, tilted down at most
     np.testing.assert_allclose(T[:, 2, 1], 0.0, atol=1e-9)  # fingers close horizontally
     radial = np.arctan2(T[:, 1, 3], T[:, 0, 3])
     off = np.angle(np.exp(1j * (np.arctan2(a[:, 1], a[:, 0]) - radial)))
@@ -55,12 +64,21 @@ def test_side_samples_are_free_and_reach_their_poses(scene):
     rm = build_roadmap(scene, params, progress=False)
     st = rm.stats
     assert st["nodes_side"] >= 0.5 * round(0.3 * params.n_nodes)
-    first = rm.num_vertices - params.n_nodes + st["nodes_uniform"] + st["nodes_focused"] + st["nodes_around_goal"] - (round(0.3 * params.n_nodes) - st["nodes_side"])
+    first = (
+        rm.num_vertices
+        - params.n_nodes
+        + st["nodes_uniform"]
+        + st["nodes_focused"]
+        + st["nodes_around_goal"]
+        - (round(0.3 * params.n_nodes) - st["nodes_side"])
+    )
     side = rm.configs[first : first + st["nodes_side"]]
     checker = StaticCollisionChecker(scene)
     assert checker.config_free(side).all()
     T = checker.kin.tcp_poses(side)
-    assert np.all(np.abs(T[:, 2, 1]) < 0.05) and np.all(T[:, 2, 2] < 0.05)  # IK kept the flat hand and the side approach
+    assert np.all(np.abs(T[:, 2, 1]) < 0.05) and np.all(
+        T[:, 2, 2] < 0.05
+    )  # IK kept the flat hand and the side approach
 
 
 def test_approach_chain_is_the_only_way_into_each_goal(scene):
@@ -114,7 +132,7 @@ def test_certain_edge_limit_skips_the_up_front_labels_and_stays_optimal(heuristi
         calls = []
         model = inst.model
         orig = model.certain_direct
-        model.certain_direct = lambda e, _o=orig: calls.append(e) or _o(e)
+        model.certain_direct = lambda e, _o=orig: calls.append(e) or _o(e)  # noqa: B023
         ref = casco_search(**inst.problem(), options=SearchOptions(heuristic=heuristic))
         n_ref = len(calls)
         calls.clear()

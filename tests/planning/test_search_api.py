@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 
 from casco_robot.errors import CascoError, ConfigError
-from planning.graph import RoadmapGraph, SearchInputError
 from casco_robot.objectsets import RiskTable
+from planning.graph import RoadmapGraph, SearchInputError
 from planning.search import SearchOptions, casco_search
-from planning.synthetic import (CascadeRule, ContactRule, DelayedModel, SyntheticModel, exhaustive_search,
-                                make_instance)
+from planning.synthetic import CascadeRule, ContactRule, DelayedModel, SyntheticModel, exhaustive_search, make_instance
 
 
 def cascade_example():
@@ -21,8 +20,9 @@ def cascade_example():
     cascades = {(0, 1): [CascadeRule(1, frozenset({0}), 1)]}
     model = SyntheticModel(2, 3, contacts, cascades, blocks={})
     pts = np.array([[0, 0], [1, 0], [1, 1], [2, 0]], float)
-    graph = RoadmapGraph.of([[1, 2], [0, 3], [0, 3], [1, 2]],
-                            edge_length=lambda u, w: float(np.linalg.norm(pts[u] - pts[w])))
+    graph = RoadmapGraph.of(
+        [[1, 2], [0, 3], [0, 3], [1, 2]], edge_length=lambda u, w: float(np.linalg.norm(pts[u] - pts[w]))
+    )
     return dict(graph=graph, model=model, risks=np.array([1.0, 10.0]), start=0, goal=3, x0=model.encode([0, 0]))
 
 
@@ -43,8 +43,10 @@ def test_result_replays_and_statistics_add_up():
     inst = make_instance(17)
     calls = inst.model.calls
     seen = []
-    res = casco_search(**inst.problem(), options=SearchOptions(heuristic="max", on_iteration=lambda s: seen.append(
-        (s.rollouts, s.upper_bound))))
+    res = casco_search(
+        **inst.problem(),
+        options=SearchOptions(heuristic="max", on_iteration=lambda s: seen.append((s.rollouts, s.upper_bound))),
+    )
     st = res.stats
     assert res.status == "optimal" and res.found
     assert st.rollouts + st.shortcuts == inst.model.calls - calls == st.evaluations > 0
@@ -75,11 +77,18 @@ def test_time_budget_returns_best_so_far_and_never_hangs():
         now = [0.0]
 
         def advance(dt):
-            now[0] += dt
+            now[0] += dt  # noqa: B023
 
         slow = DelayedModel(inst.model, 1.0, advance=advance)  # every transition costs 1 s of fake time
-        res = casco_search(inst.graph, slow, inst.risks, inst.start, inst.goal, inst.x0,
-                           options=SearchOptions(heuristic="zero", time_budget_s=budget - 0.5, clock=lambda: now[0]))
+        res = casco_search(
+            inst.graph,
+            slow,
+            inst.risks,
+            inst.start,
+            inst.goal,
+            inst.x0,
+            options=SearchOptions(heuristic="zero", time_budget_s=budget - 0.5, clock=lambda: now[0]),  # noqa: B023
+        )
         assert res.status in ("budget", "optimal")
         assert res.stats.evaluations <= budget  # stops at the first check after the deadline
         if res.status == "budget":
@@ -112,17 +121,20 @@ def test_lambda_length_trades_risk_for_length():
         assert heavy.cost >= base.cost and heavy.length <= base.length + 1e-9
 
 
-@pytest.mark.parametrize("change,needle", [
-    ({"risks": np.ones(2)}, "risks has shape"),
-    ({"risks": -np.ones(4)}, "risks must be finite and >= 0"),
-    ({"start": 99}, "start 99"),
-    ({"goal": [0, 42]}, "goal vertex 42"),
-    ({"goal": []}, "goal is an empty set"),
-    ({"x0": "nope"}, "x0 must be an Arrangement"),
-    ({"graph": [[1], [5]]}, "neighbors[1] contains 5"),
-    ({"graph": [[0]]}, "self-loop"),
-    ({"model": object()}, "TransitionModel"),
-])
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        ({"risks": np.ones(2)}, "risks has shape"),
+        ({"risks": -np.ones(4)}, "risks must be finite and >= 0"),
+        ({"start": 99}, "start 99"),
+        ({"goal": [0, 42]}, "goal vertex 42"),
+        ({"goal": []}, "goal is an empty set"),
+        ({"x0": "nope"}, "x0 must be an Arrangement"),
+        ({"graph": [[1], [5]]}, "neighbors[1] contains 5"),
+        ({"graph": [[0]]}, "self-loop"),
+        ({"model": object()}, "TransitionModel"),
+    ],
+)
 def test_bad_inputs_are_named(change, needle):
     inst = make_instance(0, objects=(4, 4))
     p = inst.problem() | change
@@ -139,15 +151,18 @@ def test_bad_x0_size_and_paid_mask_are_named():
         casco_search(**inst.problem(), paid=1 << 4)
 
 
-@pytest.mark.parametrize("options,needle", [
-    (dict(heuristic="astar"), "heuristic 'astar' is not one of"),
-    (dict(cost_mode="half"), "cost_mode 'half'"),
-    (dict(heuristic="certain", cost_mode="direct_only"), "not admissible with cost_mode 'direct_only'"),
-    (dict(batch_size=0), "batch_size"),
-    (dict(time_budget_s=0), "time_budget_s"),
-    (dict(lambda_length=-1), "lambda_length"),
-    (dict(frontier_cap=0), "frontier_cap"),
-])
+@pytest.mark.parametrize(
+    "options,needle",
+    [
+        (dict(heuristic="astar"), "heuristic 'astar' is not one of"),
+        (dict(cost_mode="half"), "cost_mode 'half'"),
+        (dict(heuristic="certain", cost_mode="direct_only"), "not admissible with cost_mode 'direct_only'"),
+        (dict(batch_size=0), "batch_size"),
+        (dict(time_budget_s=0), "time_budget_s"),
+        (dict(lambda_length=-1), "lambda_length"),
+        (dict(frontier_cap=0), "frontier_cap"),
+    ],
+)
 def test_bad_options_are_named(options, needle):
     inst = make_instance(0)
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(")):

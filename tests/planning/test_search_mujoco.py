@@ -6,11 +6,11 @@ is the slow test here)."""
 from __future__ import annotations
 
 import functools
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from casco_robot.objectsets import bits
 from casco_robot.robot import Q_HOME, default_robot
 from experiments.scenarios import category, make_object, shelf_instance
 from planning.baselines import run_method
@@ -18,7 +18,6 @@ from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import Roadmap, RoadmapParams
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from casco_robot.objectsets import bits
 from risk.levels import RiskWeights
 from tests.planning.test_rollout import Z_PUSH, scene_of, tcp_down
 
@@ -116,7 +115,9 @@ def shelf_planner(tmp_path_factory):
     # checked against every simple path by tests/planning/test_optimality_oracle.py (-m slow).
     scene = shelf_instance(7)
     risks = np.array([W[o.risk_level] for o in scene.objects])
-    opts = PlannerOptions(roadmap=RoadmapParams(n_nodes=200, n_routes=15), cache_dir=str(tmp_path_factory.mktemp("roadmaps")))
+    opts = PlannerOptions(
+        roadmap=RoadmapParams(n_nodes=200, n_routes=15), cache_dir=str(tmp_path_factory.mktemp("roadmaps"))
+    )
     with Planner(scene, risks, opts) as pl:
         yield pl
 

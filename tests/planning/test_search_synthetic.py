@@ -24,8 +24,9 @@ def suite():
     for seed, static in itertools.chain(((s, False) for s in DYNAMIC_SEEDS), ((s, True) for s in STATIC_SEEDS)):
         inst = make_instance(seed, static=static)
         ref = exhaustive_search(**inst.problem())
-        runs = {h: casco_search(**inst.problem(), options=SearchOptions(heuristic=h, record_trace=True))
-                for h in VARIANTS}
+        runs = {
+            h: casco_search(**inst.problem(), options=SearchOptions(heuristic=h, record_trace=True)) for h in VARIANTS
+        }
         out.append((inst, ref, runs))
     return out
 
@@ -47,8 +48,8 @@ def test_every_variant_returns_the_brute_force_optimum(variant):
 
 
 def test_returned_routes_replay_to_their_reported_cost():
-    for inst, ref, runs in suite():
-        for variant, res in runs.items():
+    for inst, _ref, runs in suite():
+        for _variant, res in runs.items():
             if not res.found:
                 continue
             assert res.path[0] == inst.start and res.path[-1] == inst.goal
@@ -124,7 +125,7 @@ def test_heuristic_never_exceeds_brute_force_cost_to_go(variant):
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_heuristic_is_consistent_on_every_evaluated_transition(variant):
     checked = 0
-    for inst, ref, runs in suite():
+    for inst, _ref, runs in suite():
         tr = runs[variant].trace
         assert runs[variant].stats.frontier_truncations == 0  # exact frontiers: consistency is guaranteed
         for s, e, s2, f, f2 in tr.transitions:
@@ -191,9 +192,10 @@ def test_initial_paid_set_and_goal_sets(variant):
 
 def test_a_tiny_certain_frontier_cap_stays_optimal_and_consistent():
     merged = 0
-    for inst, ref, runs in suite()[::4]:
-        res = casco_search(**inst.problem(), options=SearchOptions(heuristic="certain", frontier_cap=1,
-                                                                     record_trace=True))
+    for inst, ref, _runs in suite()[::4]:
+        res = casco_search(
+            **inst.problem(), options=SearchOptions(heuristic="certain", frontier_cap=1, record_trace=True)
+        )
         assert res.cost == ref.optimum
         merged += res.stats.frontier_merges > 0
         assert all(f <= f2 for *_, f, f2 in res.trace.transitions)
@@ -233,9 +235,10 @@ def simple_suite():
     out = []
     for inst, _, _ in suite():
         ref = simple_path_reference(**inst.problem())
-        runs = {h: casco_search(**inst.problem(), options=SearchOptions(heuristic=h, simple_paths=True,
-                                                                          record_trace=True))
-                for h in VARIANTS}
+        runs = {
+            h: casco_search(**inst.problem(), options=SearchOptions(heuristic=h, simple_paths=True, record_trace=True))
+            for h in VARIANTS
+        }
         out.append((inst, ref, runs))
     return out
 
@@ -259,7 +262,7 @@ def test_simple_paths_differ_from_walks_where_revisiting_helps():
     # The walk optimum is a lower bound; somewhere only a revisiting walk reaches it (so the two modes
     # are different problems and both are needed).
     differs = 0
-    for (inst, walk_ref, _), (_, (risk, _), _) in zip(suite(), simple_suite()):
+    for (_inst, walk_ref, _), (_, (risk, _), _) in zip(suite(), simple_suite()):
         assert risk >= walk_ref.optimum
         differs += risk > walk_ref.optimum
     assert differs >= 1
@@ -269,8 +272,9 @@ def test_simple_paths_differ_from_walks_where_revisiting_helps():
 def test_simple_paths_risk_only_stopping_keeps_the_risk_and_saves_work(variant):
     saved = 0
     for inst, (risk, length), runs in simple_suite()[::2]:
-        res = casco_search(**inst.problem(), options=SearchOptions(heuristic=variant, simple_paths=True,
-                                                                     length_optimal=False))
+        res = casco_search(
+            **inst.problem(), options=SearchOptions(heuristic=variant, simple_paths=True, length_optimal=False)
+        )
         assert res.cost == risk, (inst.seed, variant)
         if res.found:
             assert _is_simple(res.path) and res.length >= length - 1e-12
@@ -291,7 +295,7 @@ def test_simple_paths_heuristic_is_admissible_and_consistent(variant):
             truth = simple_path_reference(**(p | {"start": v, "x0": res.trace.arrangements[x]}), z=z, allowed=c)[0]
             assert max(values) <= truth, (inst.seed, variant, s, values, truth)
             checked += 1
-        for s, e, s2, f, f2 in res.trace.transitions:
+        for s, _e, s2, f, f2 in res.trace.transitions:
             assert f <= f2 and s2[0] not in (s[0],) and s2[3] & ~s[3] == 0  # C only shrinks
     assert checked > 300
 
@@ -309,6 +313,8 @@ def test_simple_paths_with_initial_paid_set_and_goal_sets():
 
 def test_simple_paths_batched_evaluation_gives_the_same_optimum():
     for inst, (risk, _), _ in simple_suite()[1::3]:
-        res = casco_search(**inst.problem(), options=SearchOptions(heuristic="certain", simple_paths=True,
-                                                                     batch_size=3, length_optimal=False))
+        res = casco_search(
+            **inst.problem(),
+            options=SearchOptions(heuristic="certain", simple_paths=True, batch_size=3, length_optimal=False),
+        )
         assert res.cost == risk

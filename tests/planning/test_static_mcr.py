@@ -43,7 +43,7 @@ def test_mcr_matches_brute_force_on_200_random_graphs():
     rng = np.random.default_rng(5)
     for _ in range(200):
         n, nbr, labels, w, length = _random_instance(rng)
-        res = solve_mcr(nbr, lambda u, v: labels[(u, v)], w, 0, {n - 1}, length)
+        res = solve_mcr(nbr, lambda u, v: labels[(u, v)], w, 0, {n - 1}, length)  # noqa: B023
         best = None
         for p in _simple_paths(nbr, 0, n - 1):
             mask = 0

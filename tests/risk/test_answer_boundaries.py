@@ -51,7 +51,9 @@ def test_answer_level_outside_0_to_4_integers_is_rejected(level, problem):
         parse_answer('{"level": %s, "rationale": "x"}' % level)
 
 
-@pytest.mark.parametrize("level, expected", [("0", 0), ("4", 4), ("4.0", 4), ("0.0", 0), ("-0.0", 0), ("-0", 0), ("2e0", 2)])
+@pytest.mark.parametrize(
+    "level, expected", [("0", 0), ("4", 4), ("4.0", 4), ("0.0", 0), ("-0.0", 0), ("-0", 0), ("2e0", 2)]
+)
 def test_answer_level_integral_numbers_are_read_as_that_level(level, expected):
     # An integral JSON number is the integer it equals: -0.0 is level 0, not "negative".
     lv, _ = parse_answer('{"level": %s, "rationale": "x"}' % level)
@@ -80,7 +82,9 @@ class _Server:
                 self.rfile.read(int(self.headers.get("Content-Length", 0)))
                 owner.requests += 1
                 content = owner.contents[min(owner.requests, len(owner.contents)) - 1]
-                data = json.dumps({"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}).encode()
+                data = json.dumps(
+                    {"choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}
+                ).encode()
                 self.send_response(200)
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(len(data)))
@@ -147,57 +151,124 @@ def test_estimator_reads_minus_zero_as_negligible(server):
 # -- VLM config options ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("field, value", [
-    ("timeout_s", 0), ("timeout_s", -0.0), ("timeout_s", True), ("timeout_s", "60"), ("timeout_s", math.nan),
-    ("max_tokens", 0), ("max_tokens", True), ("max_image_side", -1), ("max_image_side", "512"),
-    ("max_answer_attempts", 0), ("max_answer_attempts", True), ("max_answer_attempts", 3.0), ("max_answer_attempts", "3"),
-    ("http_retries", -1), ("http_retries", True), ("http_retries", 1.5),
-    ("temperature", 2.0000001), ("temperature", -0.1), ("temperature", True), ("temperature", "0"), ("temperature", math.nan),
-    ("retry_backoff_s", -1e-9), ("retry_backoff_s", "1"), ("retry_backoff_s", math.nan), ("retry_backoff_s", math.inf),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("timeout_s", 0),
+        ("timeout_s", -0.0),
+        ("timeout_s", True),
+        ("timeout_s", "60"),
+        ("timeout_s", math.nan),
+        ("max_tokens", 0),
+        ("max_tokens", True),
+        ("max_image_side", -1),
+        ("max_image_side", "512"),
+        ("max_answer_attempts", 0),
+        ("max_answer_attempts", True),
+        ("max_answer_attempts", 3.0),
+        ("max_answer_attempts", "3"),
+        ("http_retries", -1),
+        ("http_retries", True),
+        ("http_retries", 1.5),
+        ("temperature", 2.0000001),
+        ("temperature", -0.1),
+        ("temperature", True),
+        ("temperature", "0"),
+        ("temperature", math.nan),
+        ("retry_backoff_s", -1e-9),
+        ("retry_backoff_s", "1"),
+        ("retry_backoff_s", math.nan),
+        ("retry_backoff_s", math.inf),
+    ],
+)
 def test_vlm_config_rejects_values_at_the_boundary_naming_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         VLMConfig(base_url="http://127.0.0.1:1/v1", model="m", **{field: value})
 
 
 def test_vlm_config_accepts_the_edges_of_the_valid_range():
-    c = VLMConfig(base_url="http://127.0.0.1:1/v1", model="m", temperature=2.0, http_retries=0, max_answer_attempts=1, retry_backoff_s=-0.0)
+    c = VLMConfig(
+        base_url="http://127.0.0.1:1/v1",
+        model="m",
+        temperature=2.0,
+        http_retries=0,
+        max_answer_attempts=1,
+        retry_backoff_s=-0.0,
+    )
     assert c.temperature == 2.0 and c.http_retries == 0 and c.max_answer_attempts == 1
 
 
 # -- risk levels given by the user -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("value, expected", [
-    (0, 0), (4, 4), (np.int64(3), 3), ("4", 4), (" 2 ", 2), ("HIGH", 3), ("critical", 4), ("negligible", 0),
-])
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        (0, 0),
+        (4, 4),
+        (np.int64(3), 3),
+        ("4", 4),
+        (" 2 ", 2),
+        ("HIGH", 3),
+        ("critical", 4),
+        ("negligible", 0),
+    ],
+)
 def test_level_parse_accepts(value, expected):
     assert RiskLevel.parse(value) == expected
 
 
-@pytest.mark.parametrize("value", [
-    5, -1, 4.0000001, 4.0, -0.0, np.float64(2.0), "5", "-1", "-0", "4.0", "4.0000001", "", " ", "²", "1_0", "0x2",
-    True, False, np.bool_(True), None, [3], "very high",
-])
+@pytest.mark.parametrize(
+    "value",
+    [
+        5,
+        -1,
+        4.0000001,
+        4.0,
+        -0.0,
+        np.float64(2.0),
+        "5",
+        "-1",
+        "-0",
+        "4.0",
+        "4.0000001",
+        "",
+        " ",
+        "²",
+        "1_0",
+        "0x2",
+        True,
+        False,
+        np.bool_(True),
+        None,
+        [3],
+        "very high",
+    ],
+)
 def test_level_parse_rejects_with_the_valid_levels_listed(value):
-    with pytest.raises(ConfigError, match=r"invalid risk level .*valid levels are 0=negligible, 1=low, 2=medium, 3=high, 4=critical"):
+    with pytest.raises(
+        ConfigError, match=r"invalid risk level .*valid levels are 0=negligible, 1=low, 2=medium, 3=high, 4=critical"
+    ):
         RiskLevel.parse(value)
 
 
 # -- risk weights -------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(negligible=-1e-300), "'negligible' must be >= 0"),
-    (dict(low=math.nan), "'low' must be a finite number"),
-    (dict(critical=math.inf), "'critical' must be a finite number"),
-    (dict(low=True), "'low' must be a finite number"),
-    (dict(low=np.bool_(True)), "'low' must be a finite number"),
-    (dict(medium="3"), "'medium' must be a finite number"),
-    (dict(high=None), "'high' must be a finite number"),
-    (dict(low=3.0000001), "non-decreasing.*'medium'=3.0 is below 'low'=3.0000001"),
-    (dict(critical=9.9999999), "non-decreasing.*'critical'=9.9999999 is below 'high'=10.0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(negligible=-1e-300), "'negligible' must be >= 0"),
+        (dict(low=math.nan), "'low' must be a finite number"),
+        (dict(critical=math.inf), "'critical' must be a finite number"),
+        (dict(low=True), "'low' must be a finite number"),
+        (dict(low=np.bool_(True)), "'low' must be a finite number"),
+        (dict(medium="3"), "'medium' must be a finite number"),
+        (dict(high=None), "'high' must be a finite number"),
+        (dict(low=3.0000001), "non-decreasing.*'medium'=3.0 is below 'low'=3.0000001"),
+        (dict(critical=9.9999999), "non-decreasing.*'critical'=9.9999999 is below 'high'=10.0"),
+    ],
+)
 def test_weights_reject_boundary_values_naming_the_level(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         RiskWeights(**kwargs)
@@ -210,28 +281,34 @@ def test_weights_accept_equal_neighbours_numpy_numbers_and_minus_zero():
     assert math.copysign(1.0, w[0]) == 1.0  # -0.0 is stored as 0.0, so no "-0" in a risk table
 
 
-@pytest.mark.parametrize("values, match", [
-    (["a", 1, 3, 10, 30], "'negligible' must be a finite number, got 'a'"),
-    ([0, 1, 3, 10, None], "'critical' must be a finite number, got None"),
-    ([0, 1, 3, 10, True], "'critical' must be a finite number, got True"),
-    ([0, 1, 3, 10], "need 5 values"),
-    ([0, 1, 3, 10, 30, 100], "need 5 values"),
-])
+@pytest.mark.parametrize(
+    "values, match",
+    [
+        (["a", 1, 3, 10, 30], "'negligible' must be a finite number, got 'a'"),
+        ([0, 1, 3, 10, None], "'critical' must be a finite number, got None"),
+        ([0, 1, 3, 10, True], "'critical' must be a finite number, got True"),
+        ([0, 1, 3, 10], "need 5 values"),
+        ([0, 1, 3, 10, 30, 100], "need 5 values"),
+    ],
+)
 def test_weights_from_sequence_names_the_bad_value(values, match):
     with pytest.raises(ConfigError, match=match):
         RiskWeights.from_sequence(values)
 
 
-@pytest.mark.parametrize("text, match", [
-    ("0,1,3,10,nan", "'critical' must be a finite number"),
-    ("0,1,3,10,inf", "'critical' must be a finite number"),
-    ("0,1,3,10,1e400", "'critical' must be a finite number"),
-    ("0,1,3,10,-30", "'critical' must be >= 0"),
-    ("0,1,3,10,true", "5 comma-separated numbers"),
-    ("0,1,3,10,30,", "5 comma-separated numbers"),
-    ("0;1;3;10;30", "5 comma-separated numbers"),
-    ("0,1,3,10", "need 5 values"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("0,1,3,10,nan", "'critical' must be a finite number"),
+        ("0,1,3,10,inf", "'critical' must be a finite number"),
+        ("0,1,3,10,1e400", "'critical' must be a finite number"),
+        ("0,1,3,10,-30", "'critical' must be >= 0"),
+        ("0,1,3,10,true", "5 comma-separated numbers"),
+        ("0,1,3,10,30,", "5 comma-separated numbers"),
+        ("0;1;3;10;30", "5 comma-separated numbers"),
+        ("0,1,3,10", "need 5 values"),
+    ],
+)
 def test_weights_parse_rejects_boundary_text(text, match):
     with pytest.raises(ConfigError, match=match):
         RiskWeights.parse(text)

@@ -11,14 +11,24 @@ from risk.cli import risk_main
 
 def scene_dir(tmp_path, specs):
     objs = [
-        MovableObject(n, lbl, [Shape.box((0.03, 0.03, 0.05))], Pose.of((0.4 + 0.1 * i, 0.0, 0.05)), 0.2, risk_level=lv, crop=np.full((4, 4, 3), 40 * i, np.uint8))
+        MovableObject(
+            n,
+            lbl,
+            [Shape.box((0.03, 0.03, 0.05))],
+            Pose.of((0.4 + 0.1 * i, 0.0, 0.05)),
+            0.2,
+            risk_level=lv,
+            crop=np.full((4, 4, 3), 40 * i, np.uint8),
+        )
         for i, (n, lbl, lv) in enumerate(specs)
     ]
     return save_scene(Scene("cli-test", [], objs, (0.0,) * 7, Goal.joints([0.0] * 7)), tmp_path / "scene")
 
 
 def test_table_estimator_prints_levels_and_saves_them(tmp_path, capsys):
-    path = scene_dir(tmp_path, [("wine", "wine glass", None), ("box", "cardboard box", None), ("blob", "unknown", None)])
+    path = scene_dir(
+        tmp_path, [("wine", "wine glass", None), ("box", "cardboard box", None), ("blob", "unknown", None)]
+    )
     assert risk_main([str(path), "--default-level", "low"]) == 0
     out = capsys.readouterr().out
     assert "estimator: table" in out

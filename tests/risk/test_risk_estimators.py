@@ -34,8 +34,14 @@ def make_scene(specs) -> Scene:
     for i, (name, label, level, hard) in enumerate(specs):
         objs.append(
             MovableObject(
-                name, label, [Shape.box((0.03, 0.03, 0.05))], Pose.of((0.4 + 0.1 * i, 0.0, 0.05)), 0.2,
-                risk_level=level, risk_rationale=None if level is None else f"manual {name}", never_disturb=hard,
+                name,
+                label,
+                [Shape.box((0.03, 0.03, 0.05))],
+                Pose.of((0.4 + 0.1 * i, 0.0, 0.05)),
+                0.2,
+                risk_level=level,
+                risk_rationale=None if level is None else f"manual {name}",
+                never_disturb=hard,
                 crop=rng.integers(0, 255, (6, 5, 3), dtype=np.uint8),
             )
         )
@@ -94,7 +100,17 @@ def test_shipped_table_covers_at_least_40_categories_and_every_level():
 
 def test_glass_electronics_and_liquids_rank_above_cardboard_sponges_and_plastic():
     est = LabelTableEstimator()
-    high = ["wine glass", "glass bottle", "drinking glass", "laptop", "phone", "tablet", "soda can", "milk carton", "cup of coffee"]
+    high = [
+        "wine glass",
+        "glass bottle",
+        "drinking glass",
+        "laptop",
+        "phone",
+        "tablet",
+        "soda can",
+        "milk carton",
+        "cup of coffee",
+    ]
     low = ["cardboard box", "sponge", "plastic bottle", "plastic cup", "plastic container", "foam block"]
     scene = make_scene([(f"o{i}", lbl, None, False) for i, lbl in enumerate(high + low)])
     rep = est.assess(scene)
@@ -133,7 +149,14 @@ def test_label_matching_is_case_insensitive_with_synonyms_plurals_and_head_nouns
 
 
 def test_unknown_and_generic_labels_fall_back_to_the_configured_default():
-    scene = make_scene([("a", "unknown", None, False), ("b", "object_3", None, False), ("c", "zorblax", None, False), ("d", "mug", None, False)])
+    scene = make_scene(
+        [
+            ("a", "unknown", None, False),
+            ("b", "object_3", None, False),
+            ("c", "zorblax", None, False),
+            ("d", "mug", None, False),
+        ]
+    )
     rep = LabelTableEstimator(default_level=RiskLevel.HIGH).assess(scene)
     assert rep.fallbacks == ("a", "b", "c")
     assert [int(a.level) for a in rep.assessments] == [3, 3, 3, 2]
@@ -154,10 +177,14 @@ def _table_doc(rows):
 
 def test_table_file_errors_name_the_entry(tmp_path):
     with pytest.raises(LabelTableError, match="'cup'.*also claimed by category 'mug'"):
-        LabelTable.from_dict(_table_doc([
-            {"name": "mug", "level": 2, "rationale": "r", "synonyms": ["cups"]},
-            {"name": "cup", "level": 1, "rationale": "r"},
-        ]))
+        LabelTable.from_dict(
+            _table_doc(
+                [
+                    {"name": "mug", "level": 2, "rationale": "r", "synonyms": ["cups"]},
+                    {"name": "cup", "level": 1, "rationale": "r"},
+                ]
+            )
+        )
     with pytest.raises(LabelTableError, match=r"category\[0\] 'vase'.level"):
         LabelTable.from_dict(_table_doc([{"name": "vase", "level": 9, "rationale": "r"}]))
     with pytest.raises(LabelTableError, match="unknown keys"):
@@ -167,7 +194,9 @@ def test_table_file_errors_name_the_entry(tmp_path):
     with pytest.raises(LabelTableError, match="not valid TOML"):
         LabelTable.load(bad)
     good = tmp_path / "t.json"
-    good.write_text('{"format": "casco-risk-labels", "version": 1, "category": [{"name": "vase", "level": "high", "rationale": "glass"}]}')
+    good.write_text(
+        '{"format": "casco-risk-labels", "version": 1, "category": [{"name": "vase", "level": "high", "rationale": "glass"}]}'
+    )
     assert LabelTable.load(good).match("Vases").category.level == RiskLevel.HIGH
 
 
@@ -248,6 +277,8 @@ def test_docs_list_every_shipped_category_with_its_level():
 
 
 def test_table_rationale_says_how_an_unusual_label_was_read():
-    rep = LabelTableEstimator().assess(make_scene([("a", "Wine_Glasses_3", None, False), ("b", "tumbler", None, False)]))
+    rep = LabelTableEstimator().assess(
+        make_scene([("a", "Wine_Glasses_3", None, False), ("b", "tumbler", None, False)])
+    )
     assert "read as" not in rep["a"].rationale
     assert rep["b"].rationale.endswith("(label 'tumbler' read as 'wine glass')")

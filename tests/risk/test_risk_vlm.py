@@ -32,7 +32,7 @@ from risk import (
     VLMTimeoutError,
     apply_report,
 )
-from risk.vlm import ANSWER_MAX_TOKENS, ANSWER_SCHEMA, RESPONSE_FORMATS, parse_answer, scene_context, _BadAnswer
+from risk.vlm import ANSWER_MAX_TOKENS, ANSWER_SCHEMA, RESPONSE_FORMATS, _BadAnswer, parse_answer, scene_context
 
 KEY = "sk-test-S3CRET-0123456789abcdef"
 
@@ -75,9 +75,23 @@ class ScriptedVLM:
                         for k, v in step.get("headers", {}).items():
                             self.send_header(k, v)
                     else:
-                        data = step["raw"] if "raw" in step else json.dumps(
-                            {"id": "x", "object": "chat.completion", "choices": [{"index": 0, "message": {"role": "assistant", "content": step["content"]}, "finish_reason": step.get("finish_reason", "stop")}]}
-                        ).encode()
+                        data = (
+                            step["raw"]
+                            if "raw" in step
+                            else json.dumps(
+                                {
+                                    "id": "x",
+                                    "object": "chat.completion",
+                                    "choices": [
+                                        {
+                                            "index": 0,
+                                            "message": {"role": "assistant", "content": step["content"]},
+                                            "finish_reason": step.get("finish_reason", "stop"),
+                                        }
+                                    ],
+                                }
+                            ).encode()
+                        )
                         self.send_response(200)
                         self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(step.get("length", len(data))))
@@ -123,7 +137,10 @@ def crop(seed: int) -> np.ndarray:
 
 def make_scene(specs) -> Scene:
     """specs: (name, label, crop or None)."""
-    objs = [MovableObject(n, lbl, [Shape.box((0.03, 0.03, 0.05))], Pose.of((0.4 + 0.1 * i, 0.0, 0.05)), 0.2, crop=c) for i, (n, lbl, c) in enumerate(specs)]
+    objs = [
+        MovableObject(n, lbl, [Shape.box((0.03, 0.03, 0.05))], Pose.of((0.4 + 0.1 * i, 0.0, 0.05)), 0.2, crop=c)
+        for i, (n, lbl, c) in enumerate(specs)
+    ]
     return Scene("vlm-test", [], objs, (0.0,) * 7, Goal.joints([0.0] * 7))
 
 
@@ -153,7 +170,10 @@ def test_good_answer_sends_crop_label_and_schema_request(vlm, logs):
     assert req["path"] == "/v1/chat/completions"
     body = req["body"]
     assert body["model"] == "test-vlm" and body["temperature"] == 0 and body["max_tokens"] == ANSWER_MAX_TOKENS
-    assert body["response_format"] == {"type": "json_schema", "json_schema": {"name": "casco_risk_assessment", "strict": True, "schema": ANSWER_SCHEMA}}
+    assert body["response_format"] == {
+        "type": "json_schema",
+        "json_schema": {"name": "casco_risk_assessment", "strict": True, "schema": ANSWER_SCHEMA},
+    }
     assert rep.info["response_format"] == "json_schema" and rep.info["images"] is True
     system, user = body["messages"]
     assert system["role"] == "system" and "CONSEQUENCE" in system["content"] and '"level"' in system["content"]
@@ -167,7 +187,10 @@ def test_good_answer_sends_crop_label_and_schema_request(vlm, logs):
 
 
 def test_malformed_json_then_good_answer_is_retried(vlm, logs):
-    s = vlm({"content": "{level: 3, this is not json"}, {"content": '```json\n{"level": 1, "rationale": "Sturdy plastic."}\n```'})
+    s = vlm(
+        {"content": "{level: 3, this is not json"},
+        {"content": '```json\n{"level": 1, "rationale": "Sturdy plastic."}\n```'},
+    )
     rep = VLMEstimator(config(s)).assess(make_scene([("bottle", "plastic bottle", crop(2))]))
     assert rep["bottle"].level == RiskLevel.LOW and rep["bottle"].rationale == "Sturdy plastic."
     assert len(s.requests) == 2
@@ -253,7 +276,10 @@ PLAIN_SCHEMA = {"type": "json_object", "schema": ANSWER_SCHEMA}
 
 def test_llama_cpp_python_refusing_json_schema_gets_json_object_with_schema_for_the_session(vlm, logs):
     # what llama-cpp-python 0.3's server answers to the OpenAI json_schema form: HTTP 500, not 400
-    refusal = {"status": 500, "body": '{"error": {"message": "[{\'type\': \'literal_error\', \'loc\': (\'body\', \'response_format\', \'type\'), \'msg\': \"Input should be \'text\' or \'json_object\'\"}]"}}'}
+    refusal = {
+        "status": 500,
+        "body": "{\"error\": {\"message\": \"[{'type': 'literal_error', 'loc': ('body', 'response_format', 'type'), 'msg': \"Input should be 'text' or 'json_object'\"}]\"}}",
+    }
     s = vlm(refusal, answer(0, "Soft."))
     est = VLMEstimator(config(s, http_retries=0))  # a refusal is not a transient failure: no retry budget used
     rep = est.assess(make_scene([("sponge", "sponge", crop(7)), ("towel", "towel", crop(8))]))
@@ -299,7 +325,10 @@ def test_the_whole_response_format_chain_then_an_error_when_nothing_is_left(vlm,
     with pytest.raises(VLMHTTPError, match="'vase'.*HTTP 400.*what is that"):
         VLMEstimator(config(s)).assess(make_scene([("vase", "vase", crop(40))]))
     assert [None if f is None else (f["type"], "schema" in f or "json_schema" in f) for f in formats(s)] == [
-        ("json_schema", True), ("json_object", True), ("json_object", False), None
+        ("json_schema", True),
+        ("json_object", True),
+        ("json_object", False),
+        None,
     ]
     assert RESPONSE_FORMATS == ("json_schema", "json_object_schema", "json_object", "none")
     assert_key_safe(s, logs)
@@ -314,7 +343,10 @@ def test_a_500_that_does_not_name_the_format_is_retried_not_stepped_down(vlm, lo
 
 
 def test_answer_cut_at_max_tokens_is_retried_with_a_note_that_it_was_too_long(vlm, logs):
-    s = vlm({"content": '{"level": 3, "rationale": "A wine glass is made of thin', "finish_reason": "length"}, answer(3, "Thin glass."))
+    s = vlm(
+        {"content": '{"level": 3, "rationale": "A wine glass is made of thin', "finish_reason": "length"},
+        answer(3, "Thin glass."),
+    )
     rep = VLMEstimator(config(s, max_tokens=12)).assess(make_scene([("glass", "wine glass", crop(42))]))
     assert rep["glass"].level == RiskLevel.HIGH and rep["glass"].rationale == "Thin glass."
     assert [r["body"]["max_tokens"] for r in s.requests] == [12, 12]
@@ -325,11 +357,17 @@ def test_answer_cut_at_max_tokens_is_retried_with_a_note_that_it_was_too_long(vl
 
 def test_text_only_model_gets_label_and_scene_context_instead_of_the_crop(vlm, logs):
     s = vlm(answer(3, "Glass next to a laptop."), answer(4, "Expensive."), answer(3, "Glass, alone."))
-    scene = make_scene([("glass", "wine glass", crop(50)), ("laptop", "laptop", crop(51)), ("seg_9", "unknown", crop(52))])
+    scene = make_scene(
+        [("glass", "wine glass", crop(50)), ("laptop", "laptop", crop(51)), ("seg_9", "unknown", crop(52))]
+    )
     # make_scene spaces objects 10 cm apart (6 cm wide): glass and laptop are 4 cm apart, seg_9 beyond the laptop
     est = VLMEstimator(config(s, images=False))
     rep = est.assess(scene)
-    assert [a.source for a in rep.assessments] == ["vlm", "vlm", "default"]  # an unlabelled crop tells a text model nothing
+    assert [a.source for a in rep.assessments] == [
+        "vlm",
+        "vlm",
+        "default",
+    ]  # an unlabelled crop tells a text model nothing
     assert len(s.requests) == 2 and rep.info["images"] is False
     text = s.requests[0]["body"]["messages"][1]["content"]
     assert isinstance(text, str) and "image_url" not in json.dumps(s.requests[0]["body"])
@@ -348,7 +386,10 @@ def test_scene_context_says_how_high_the_object_stands():
     obj = MovableObject("cup", "mug", [Shape.cylinder(0.04, 0.05)], Pose.of((0.5, 0.0, 0.80)), 0.3)
     assert scene_context(obj, None) == "Size 8 x 8 x 10 cm, mass 300 g."
     shelf = Scene("s", [], [obj], (0.0,) * 7, Goal.joints([0.0] * 7), robot_base=Pose.of((0.0, 0.0, 0.25)))
-    assert scene_context(obj, shelf) == "Size 8 x 8 x 10 cm, mass 300 g, its base +0.50 m above the robot's base. Nothing else stands next to it."
+    assert (
+        scene_context(obj, shelf)
+        == "Size 8 x 8 x 10 cm, mass 300 g, its base +0.50 m above the robot's base. Nothing else stands next to it."
+    )
 
 
 def test_http_400_naming_parameters_adapts_the_request_then_fails_when_nothing_is_left(vlm, logs):
@@ -399,9 +440,13 @@ def test_cache_hits_make_no_request_and_saved_cache_reproduces_offline(vlm, logs
     dead = vlm({"status": 500, "body": "must not be called"})
     offline = VLMEstimator(config(dead), AssessmentCache.load(path))
     rep = offline.assess(scene)
-    assert rep.levels() == first.levels() and [a.rationale for a in rep.assessments] == [a.rationale for a in first.assessments]
+    assert rep.levels() == first.levels() and [a.rationale for a in rep.assessments] == [
+        a.rationale for a in first.assessments
+    ]
     assert dead.requests == []
-    other_model = VLMEstimator(dataclasses.replace(config(dead), model="other", http_retries=0), AssessmentCache.load(path))
+    other_model = VLMEstimator(
+        dataclasses.replace(config(dead), model="other", http_retries=0), AssessmentCache.load(path)
+    )
     with pytest.raises(VLMHTTPError):  # the fingerprint includes the model
         other_model.assess(scene)
     # the assessment saved with the scene carries level and rationale
@@ -412,7 +457,15 @@ def test_cache_hits_make_no_request_and_saved_cache_reproduces_offline(vlm, logs
 
 def test_cache_file_errors_name_the_entry(tmp_path):
     p = tmp_path / "c.json"
-    p.write_text(json.dumps({"format": "casco-risk-cache", "version": 1, "entries": {"abc": {"level": 9, "rationale": "r", "model": "m", "label": "l", "object": "o"}}}))
+    p.write_text(
+        json.dumps(
+            {
+                "format": "casco-risk-cache",
+                "version": 1,
+                "entries": {"abc": {"level": 9, "rationale": "r", "model": "m", "label": "l", "object": "o"}},
+            }
+        )
+    )
     with pytest.raises(RiskCacheError, match=r"entries\['abc'\].level"):
         AssessmentCache.load(p)
     p.write_text("{not json")
@@ -422,7 +475,9 @@ def test_cache_file_errors_name_the_entry(tmp_path):
 
 def test_object_without_crop_or_label_falls_back_without_a_request(vlm, logs):
     s = vlm(answer(1, "Sturdy."))
-    rep = VLMEstimator(config(s), default_level=RiskLevel.HIGH).assess(make_scene([("seg_1", "unknown", None), ("seg_2", "book", None), ("seg_3", "object", crop(13))]))
+    rep = VLMEstimator(config(s), default_level=RiskLevel.HIGH).assess(
+        make_scene([("seg_1", "unknown", None), ("seg_2", "book", None), ("seg_3", "object", crop(13))])
+    )
     assert rep.fallbacks == ("seg_1",) and rep["seg_1"].level == RiskLevel.HIGH
     assert len(s.requests) == 2  # the labelled object without crop and the crop without label were asked
     assert all(p["type"] == "text" for p in s.requests[0]["body"]["messages"][1]["content"])
@@ -431,9 +486,19 @@ def test_object_without_crop_or_label_falls_back_without_a_request(vlm, logs):
 
 
 def test_config_from_env_hides_the_key():
-    env = {"CASCO_VLM_BASE_URL": "http://127.0.0.1:9/v1", "CASCO_VLM_MODEL": "qwen2.5-vl", "OPENAI_API_KEY": KEY, "CASCO_VLM_TIMEOUT": "12"}
+    env = {
+        "CASCO_VLM_BASE_URL": "http://127.0.0.1:9/v1",
+        "CASCO_VLM_MODEL": "qwen2.5-vl",
+        "OPENAI_API_KEY": KEY,
+        "CASCO_VLM_TIMEOUT": "12",
+    }
     cfg = VLMConfig.from_env(env)
-    assert (cfg.base_url, cfg.model, cfg.timeout_s, cfg.api_key.reveal()) == ("http://127.0.0.1:9/v1", "qwen2.5-vl", 12.0, KEY)
+    assert (cfg.base_url, cfg.model, cfg.timeout_s, cfg.api_key.reveal()) == (
+        "http://127.0.0.1:9/v1",
+        "qwen2.5-vl",
+        12.0,
+        KEY,
+    )
     assert KEY not in repr(cfg) and KEY not in str(cfg) and "***" in repr(cfg)
     with pytest.raises(TypeError):
         json.dumps(dataclasses.asdict(cfg))
@@ -501,7 +566,18 @@ def test_cli_vlm_reads_key_from_env_and_keeps_a_cache(vlm, logs, tmp_path, monke
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     monkeypatch.setenv("CASCO_VLM_API_KEY", KEY)
     cache = tmp_path / "cache.json"
-    argv = [str(path), "--estimator", "vlm", "--vlm-base-url", s.base_url, "--vlm-model", "test-vlm", "--cache", str(cache), "--save"]
+    argv = [
+        str(path),
+        "--estimator",
+        "vlm",
+        "--vlm-base-url",
+        s.base_url,
+        "--vlm-model",
+        "test-vlm",
+        "--cache",
+        str(cache),
+        "--save",
+    ]
     assert risk_main(argv) == 0
     assert risk_main(argv) == 0  # second run answered from the cache file
     out, err = capsys.readouterr()
@@ -531,7 +607,12 @@ def test_cli_vlm_text_only_sends_no_crop(vlm, logs, tmp_path, monkeypatch, capsy
     s = vlm(answer(2, "Ceramic."))
     path = save_scene(make_scene([("mug", "mug", crop(21))]), tmp_path / "scene")
     monkeypatch.setenv("CASCO_VLM_API_KEY", KEY)
-    assert risk_main([str(path), "--estimator", "vlm", "--vlm-base-url", s.base_url, "--vlm-model", "m", "--vlm-text-only"]) == 0
+    assert (
+        risk_main(
+            [str(path), "--estimator", "vlm", "--vlm-base-url", s.base_url, "--vlm-model", "m", "--vlm-text-only"]
+        )
+        == 0
+    )
     assert "Ceramic." in capsys.readouterr().out
     assert len(s.requests) == 1 and isinstance(s.requests[0]["body"]["messages"][1]["content"], str)
     assert_key_safe(s, logs)
@@ -562,6 +643,9 @@ def test_without_a_system_role_the_instructions_open_the_user_turn(vlm, logs):
     text_only, with_crop = (r["body"]["messages"] for r in s.requests)
     assert [m["role"] for m in text_only] == ["user"] and text_only[0]["content"].startswith(SYSTEM_PROMPT + "\n\n")
     assert "'mug'" in text_only[0]["content"]
-    assert [m["role"] for m in with_crop] == ["user"] and with_crop[0]["content"][0] == {"type": "text", "text": SYSTEM_PROMPT}
+    assert [m["role"] for m in with_crop] == ["user"] and with_crop[0]["content"][0] == {
+        "type": "text",
+        "text": SYSTEM_PROMPT,
+    }
     assert [p["type"] for p in with_crop[0]["content"]] == ["text", "text", "image_url"]
     assert_key_safe(s, logs)

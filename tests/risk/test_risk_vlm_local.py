@@ -41,6 +41,8 @@ def test_real_model_gives_every_object_of_a_scene_a_valid_level_within_the_timeo
     # one refused request, then one answer per object (invalid answers would have cost more)
     assert rep.info["requests"] <= len(scene.objects) + 1 + 2, rep.info
     assert wall < TIMEOUT_S * len(scene.objects)
-    print(f"\n{len(scene.objects)} objects in {wall:.1f} s ({wall / len(scene.objects):.2f} s/object, server up in {server.startup_s:.1f} s), {rep.info['requests']} requests")
+    print(
+        f"\n{len(scene.objects)} objects in {wall:.1f} s ({wall / len(scene.objects):.2f} s/object, server up in {server.startup_s:.1f} s), {rep.info['requests']} requests"
+    )
     for a in rep.assessments:
         print(f"  {a.name:20s} {int(a.level)} {a.rationale}")
