@@ -231,58 +231,6 @@ class _EdgeData:
         self.ctrl = self.q_cmd = self.traj = self.s_end = None
 
 
-class _RolloutState:
-    """What one rollout accumulates chunk by chunk (object flags in scene order, lengths in m, times in s)."""
-
-    __slots__ = (
-        "out_tol",
-        "moved",
-        "touched",
-        "first_touch",
-        "contact_seen",
-        "free_dev",
-        "penetration",
-        "peak_force",
-        "start_overlap",
-        "ref",
-        "over_time",
-        "transient",
-        "failure",
-        "detail",
-        "calm_time",
-        "settled",
-        "n_traj",
-        "switch",
-        "total",
-        "dt",
-        "step",
-        "first",
-        "ps",
-        "qs",
-        "pos_last",
-        "quat_last",
-    )
-
-    def __init__(self, n_obj: int):
-        self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
-        self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
-        self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
-        self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
-        self.contact_seen = False
-        self.free_dev = 0.0  # largest deviation bound before the first contact
-        self.penetration = 0.0
-        self.peak_force = 0.0
-        self.start_overlap = False  # the edge starts in contact
-        self.ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
-        self.over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
-        self.transient = False  # the deviation went beyond blocked_deviation at some step
-        self.failure: str | None = None
-        self.detail = ""
-        self.calm_time = 0.0
-        self.settled = n_obj == 0
-        self.pos_last = self.quat_last = None
-
-
 class MujocoTransitionModel:
     """The transition model of one planning episode, backed by a MuJoCo World of ``scene``.
 
@@ -618,35 +566,98 @@ class MujocoTransitionModel:
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """Simulate(X, e) with physics, in its phases: start (reset, free prefix), the chunked contact
-        and settle phases (each chunk of physics steps checked for every failure), the verdict."""
+        """Simulate(X, e) with physics (one :class:`_Rollout`); counted in the stats."""
         t_start = time.perf_counter()
         c_start = time.process_time()
         if ed.ctrl is None:
             self._trajectory(ed)
-        r = self._start(x, ed)
-        while r.step < r.total:
-            c, s0 = self._advance(r, ed)
-            if self._check_contacts(r, c, s0):
-                break
-            self._track_displacement(r, c)
-            if self._check_tracking(r, ed, c, s0) or self._check_objects(r, c) or self._check_settled(r, c, s0):
-                break
-        tr = self._verdict(r, x, ed)
+        tr = _Rollout(self, x, ed).run()
         self.stats.simulation_time += time.perf_counter() - t_start
         self.stats.simulation_cpu_time += time.process_time() - c_start
         return tr
 
-    # -- phases of a rollout ---------------------------------------------------------------------
 
-    def _start(self, x: Arrangement, ed: _EdgeData) -> _RolloutState:
+class _Rollout:
+    """One physics rollout of one edge from one arrangement: its phases (start with the free prefix,
+    chunks of physics steps each checked for every failure, settle, verdict) and what they accumulate
+    (object flags in scene order, lengths in m, times in s)."""
+
+    __slots__ = (
+        "tm",
+        "x",
+        "ed",
+        "out_tol",
+        "moved",
+        "touched",
+        "first_touch",
+        "contact_seen",
+        "free_dev",
+        "penetration",
+        "peak_force",
+        "start_overlap",
+        "ref",
+        "over_time",
+        "transient",
+        "failure",
+        "detail",
+        "calm_time",
+        "settled",
+        "n_traj",
+        "switch",
+        "total",
+        "dt",
+        "step",
+        "first",
+        "ps",
+        "qs",
+        "pos_last",
+        "quat_last",
+    )
+
+    def __init__(self, tm: MujocoTransitionModel, x: Arrangement, ed: _EdgeData):
+        n_obj = tm._n_obj
+        self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
+        self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
+        self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
+        self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
+        self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
+        self.contact_seen = False
+        self.free_dev = 0.0  # largest deviation bound before the first contact
+        self.penetration = 0.0
+        self.peak_force = 0.0
+        self.start_overlap = False  # the edge starts in contact
+        self.ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
+        self.over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
+        self.transient = False  # the deviation went beyond blocked_deviation at some step
+        self.failure: str | None = None
+        self.detail = ""
+        self.calm_time = 0.0
+        self.settled = n_obj == 0
+        self.pos_last = self.quat_last = None
+
+    def run(self) -> Transition:
+        """Simulate(X, e) with physics: start, then chunks of physics steps each checked for every
+        failure (contacts, displacement, tracking, objects, settled), then the verdict."""
+        x, ed = self.x, self.ed
+        self._start(x, ed)
+        while self.step < self.total:
+            c, s0 = self._advance(ed)
+            if self._check_contacts(c, s0):
+                break
+            self._track_displacement(c)
+            if self._check_tracking(ed, c, s0) or self._check_objects(c) or self._check_settled(c, s0):
+                break
+        return self._verdict(x, ed)
+
+    def _start(self, x: Arrangement, ed: _EdgeData) -> None:
         """Full reset, robot at rest at q_u, objects at rest at X; with a free prefix the physics
         starts at its end, the arm on its reference state (position and velocity)."""
-        m, d = self.model, self.data
-        n_obj = self._n_obj
-        m.opt.timestep = self._dt  # a previous rollout may have left the settle phase's settings
-        m.opt.noslip_iterations = self._noslip
-        self._mujoco.mj_resetData(m, d)
+        tm = self.tm
+        m, d = tm.model, tm.data
+        n_obj = tm._n_obj
+        m.opt.timestep = tm._dt  # a previous rollout may have left the settle phase's settings
+        m.opt.noslip_iterations = tm._noslip
+        tm._mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
         d.qpos[:7] = q_u
         d.ctrl[:7] = q_u
@@ -654,39 +665,39 @@ class MujocoTransitionModel:
             ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
             ob[:, :3] = x.positions
             ob[:, 3:] = x.quaternions
-        r = _RolloutState(n_obj)
-        r.n_traj = len(ed.ctrl)
-        r.switch = r.n_traj + self._switch_steps if self._settle_phase else -1
-        r.total = r.n_traj + self._cap_steps
-        r.dt = self._dt
-        r.step = r.first = self._free_prefix_steps(x, ed)
-        if r.first:
-            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([r.first * self._dt]))[:2])
+        self.n_traj = len(ed.ctrl)
+        self.switch = self.n_traj + tm._switch_steps if tm._settle_phase else -1
+        self.total = self.n_traj + tm._cap_steps
+        self.dt = tm._dt
+        self.step = self.first = tm._free_prefix_steps(x, ed)
+        if self.first:
+            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([self.first * tm._dt]))[:2])
             d.qpos[:7] = q0_ref
             d.qvel[:7] = qd0_ref
-        r.ps, r.qs = x.positions, x.quaternions
-        return r
+        self.ps, self.qs = x.positions, x.quaternions
 
-    def _time_at(self, r: _RolloutState, k: int) -> float:
+    def _time_at(self, k: int) -> float:
         """Simulated time at the end of step k (0-based count of steps done)."""
-        if r.switch < 0 or k <= r.switch:
-            return k * self._dt
-        return r.switch * self._dt + (k - r.switch) * self._settle_dt
+        tm = self.tm
+        if self.switch < 0 or k <= self.switch:
+            return k * tm._dt
+        return self.switch * tm._dt + (k - self.switch) * tm._settle_dt
 
-    def _advance(self, r: _RolloutState, ed: _EdgeData) -> tuple[int, int]:
+    def _advance(self, ed: _EdgeData) -> tuple[int, int]:
         """Up to ``check_interval`` physics steps into the chunk buffers (the edge's targets, then
         hold q_v); at the settle switch the step may become coarser. Returns (steps, first step)."""
-        m, d, opt = self.model, self.data, self.options
-        step = r.step
-        if step == r.switch:  # the arm has stopped: the settle phase may take a coarser step
-            m.opt.timestep = r.dt = self._settle_dt
+        tm = self.tm
+        m, d, opt = tm.model, tm.data, tm.options
+        step = self.step
+        if step == self.switch:  # the arm has stopped: the settle phase may take a coarser step
+            m.opt.timestep = self.dt = tm._settle_dt
             m.opt.noslip_iterations = opt.settle_noslip_iterations
-        c = min(opt.check_interval, r.total - step, r.switch - step if step < r.switch else opt.check_interval)
+        c = min(opt.check_interval, self.total - step, self.switch - step if step < self.switch else opt.check_interval)
         s0 = step
-        qbuf, vbuf, sbuf = self._qbuf, self._vbuf, self._sbuf
+        qbuf, vbuf, sbuf = tm._qbuf, tm._vbuf, tm._sbuf
         qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
-        ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, r.n_traj
-        step_fn = self._mujoco.mj_step
+        ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, self.n_traj
+        step_fn = tm._mujoco.mj_step
         for j in range(c):
             if step < n_traj:
                 ctrl[:] = ctrl_seq[step]
@@ -697,159 +708,165 @@ class MujocoTransitionModel:
             vbuf[j] = qvel
             sbuf[j] = sens
             step += 1
-        r.step = step
+        self.step = step
         return c, s0
 
-    def _check_contacts(self, r: _RolloutState, c: int, s0: int) -> bool:
+    def _check_contacts(self, c: int, s0: int) -> bool:
         """Robot-object contacts of the chunk: which objects were touched, the deepest penetration,
         the peak contact force (blocked above ``force_limit``). True when the rollout failed."""
-        opt, n_obj = self.options, self._n_obj
-        r.first_touch = -1
+        tm = self.tm
+        opt, n_obj = tm.options, tm._n_obj
+        self.first_touch = -1
         if n_obj:
-            sb = self._sbuf[:c].reshape(c, n_obj, 5)
+            sb = tm._sbuf[:c].reshape(c, n_obj, 5)
             found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
             if found.any():
-                r.touched |= found.any(axis=0)
-                r.first_touch = int(np.argmax(found.any(axis=1)))
+                self.touched |= found.any(axis=0)
+                self.first_touch = int(np.argmax(found.any(axis=1)))
                 reported = np.where(found, -sb[:, :, 1], 0.0)
-                if reported.max() > r.penetration:
+                if reported.max() > self.penetration:
                     # reported depths above half the slack are re-measured geometrically
-                    for j, i in np.argwhere(reported > max(r.penetration, 0.5 * opt.contact_slack)):
-                        r.penetration = max(r.penetration, self.sweep.penetration(self._qbuf[j], int(i)))
+                    for j, i in np.argwhere(reported > max(self.penetration, 0.5 * opt.contact_slack)):
+                        self.penetration = max(self.penetration, tm.sweep.penetration(tm._qbuf[j], int(i)))
                     small = reported <= 0.5 * opt.contact_slack
-                    r.penetration = max(r.penetration, float(reported[small].max(initial=0.0)))
+                    self.penetration = max(self.penetration, float(reported[small].max(initial=0.0)))
                 f2 = (sb[:, :, 2:5] ** 2).sum(-1)
                 chunk_peak = float(np.sqrt(f2.max()))
-                if chunk_peak > r.peak_force:
-                    r.peak_force = chunk_peak
-                    if opt.force_limit is not None and r.peak_force > opt.force_limit:
+                if chunk_peak > self.peak_force:
+                    self.peak_force = chunk_peak
+                    if opt.force_limit is not None and self.peak_force > opt.force_limit:
                         k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
-                        r.failure, r.detail = (
+                        self.failure, self.detail = (
                             "blocked",
-                            f"robot-object contact force {r.peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(r, s0 + int(k) + 1):.3f} s",
+                            f"robot-object contact force {self.peak_force:.0f} N on {tm.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
                         )
                         return True
-        if s0 == r.first:
-            r.start_overlap = r.first_touch == 0
+        if s0 == self.first:
+            self.start_overlap = self.first_touch == 0
         return False
 
-    def _track_displacement(self, r: _RolloutState, c: int) -> None:
+    def _track_displacement(self, c: int) -> None:
         """Displaced at some step of the chunk = out of tolerance of the episode-start pose X0, and
         moved beyond the snap threshold from the edge-start pose."""
-        n_obj = self._n_obj
+        tm = self.tm
+        n_obj = tm._n_obj
         if not n_obj:
             return
-        opt = self.options
-        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
-        obj = self._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
+        opt = tm.options
+        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+        obj = tm._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
         pos, quat = obj[:, :, :3], obj[:, :, 3:]
         dp0 = ((pos - p0) ** 2).sum(-1)
         dq0 = np.abs((quat * q0).sum(-1))
-        r.out_tol |= ((dp0 > opt.position_tolerance**2) | (dq0 < self._cos_rot_tol)).any(axis=0)
-        dps = ((pos - r.ps) ** 2).sum(-1)
-        dqs = np.abs((quat * r.qs).sum(-1))
-        r.moved |= ((dps > opt.snap_position**2) | (dqs < self._cos_snap_rot)).any(axis=0)
-        r.pos_last, r.quat_last = pos[-1], quat[-1]
+        self.out_tol |= ((dp0 > opt.position_tolerance**2) | (dq0 < tm._cos_rot_tol)).any(axis=0)
+        dps = ((pos - self.ps) ** 2).sum(-1)
+        dqs = np.abs((quat * self.qs).sum(-1))
+        self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
+        self.pos_last, self.quat_last = pos[-1], quat[-1]
 
-    def _check_tracking(self, r: _RolloutState, ed: _EdgeData, c: int, s0: int) -> bool:
+    def _check_tracking(self, ed: _EdgeData, c: int, s0: int) -> bool:
         """Deviation of the arm from its commanded path: the free arm's deviation before the first
         contact (the shortcut margin's assumption) and *blocked* (sustained or peak deviation).
         True when the rollout failed."""
-        opt = self.options
-        qbuf, cmd_rows = self._qbuf, self._cmd_rows
-        a, b = s0, min(s0 + c, r.n_traj)
+        tm = self.tm
+        opt = tm.options
+        qbuf, cmd_rows = tm._qbuf, tm._cmd_rows
+        a, b = s0, min(s0 + c, self.n_traj)
         if b > a:
             cmd_rows[: b - a] = ed.q_cmd[a:b]
         cmd_rows[max(b - a, 0) : c] = ed.q_end
-        dev = np.abs(qbuf[:c, :7] - cmd_rows[:c]) @ self._R
-        if not r.contact_seen:
-            upto = c if r.first_touch < 0 else r.first_touch
+        dev = np.abs(qbuf[:c, :7] - cmd_rows[:c]) @ tm._R
+        if not self.contact_seen:
+            upto = c if self.first_touch < 0 else self.first_touch
             if upto:
-                r.free_dev = max(r.free_dev, float(dev[:upto].max()))
-            r.contact_seen = r.first_touch >= 0
-        if r.over_time > 0.0 or dev.max() > opt.blocked_deviation:
-            over = self._deviation_over(dev, qbuf[:c, :7], cmd_rows[:c], r.ref)
+                self.free_dev = max(self.free_dev, float(dev[:upto].max()))
+            self.contact_seen = self.first_touch >= 0
+        if self.over_time > 0.0 or dev.max() > opt.blocked_deviation:
+            over = tm._deviation_over(dev, qbuf[:c, :7], cmd_rows[:c], self.ref)
             if over.any():
-                r.transient = True
+                self.transient = True
             for k in range(c):
                 if over[k] == 2:
-                    r.failure, r.detail = (
+                    self.failure, self.detail = (
                         "blocked",
-                        f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(r, s0 + k + 1):.3f} s",
+                        f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(s0 + k + 1):.3f} s",
                     )
                     return True
-                r.over_time = r.over_time + r.dt if over[k] else 0.0
-                if r.over_time >= opt.blocked_duration - 1e-9:
-                    r.failure, r.detail = (
+                self.over_time = self.over_time + self.dt if over[k] else 0.0
+                if self.over_time >= opt.blocked_duration - 1e-9:
+                    self.failure, self.detail = (
                         "blocked",
-                        f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(r, s0 + k + 1):.3f} s",
+                        f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(s0 + k + 1):.3f} s",
                     )
                     return True
         return False
 
-    def _check_objects(self, r: _RolloutState, c: int) -> bool:
+    def _check_objects(self, c: int) -> bool:
         """Object failures at the chunk's end: fell off its support, left the workspace, a
         never_disturb object displaced. True when the rollout failed."""
-        if not self._n_obj:
+        tm = self.tm
+        if not tm._n_obj:
             return False
-        objects, pos = self.scene.objects, r.pos_last
-        low = self._lowest_points(pos, r.quat_last)
-        fell = low < self._start_low - self.options.fall_drop
+        objects, pos = tm.scene.objects, self.pos_last
+        low = tm._lowest_points(pos, self.quat_last)
+        fell = low < tm._start_low - tm.options.fall_drop
         if fell.any():
             i = int(np.argmax(fell))
-            r.failure, r.detail = (
+            self.failure, self.detail = (
                 "fell_off_support",
-                f"object {objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support",
+                f"object {objects[i].name!r} dropped {(tm._start_low[i] - low[i]) * 100:.1f} cm below its support",
             )
             return True
-        obj = self._qbuf[:c, 7 : 7 + 7 * self._n_obj].reshape(c, self._n_obj, 7)
-        outside = ((obj[:, :, :3] < self._ws_lower) | (obj[:, :, :3] > self._ws_upper)).any(axis=(0, 2))
+        obj = tm._qbuf[:c, 7 : 7 + 7 * tm._n_obj].reshape(c, tm._n_obj, 7)
+        outside = ((obj[:, :, :3] < tm._ws_lower) | (obj[:, :, :3] > tm._ws_upper)).any(axis=(0, 2))
         if outside.any():
             i = int(np.argmax(outside))
-            r.failure, r.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
+            self.failure, self.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
             return True
-        bad = r.out_tol & r.moved & self._never_disturb
+        bad = self.out_tol & self.moved & tm._never_disturb
         if bad.any():
             i = int(np.argmax(bad))
-            r.failure, r.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
+            self.failure, self.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
             return True
         return False
 
-    def _check_settled(self, r: _RolloutState, c: int, s0: int) -> bool:
+    def _check_settled(self, c: int, s0: int) -> bool:
         """Settle phase (the arm holds q_v): every object below the settle speeds for
         ``settle_window``. True when the rollout is over (settled)."""
-        opt, n_obj, n_traj = self.options, self._n_obj, r.n_traj
+        tm = self.tm
+        opt, n_obj, n_traj = tm.options, tm._n_obj, self.n_traj
         if n_obj:
-            if r.step > n_traj and r.over_time == 0.0:
-                vel = self._vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
+            if self.step > n_traj and self.over_time == 0.0:
+                vel = tm._vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
                 lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
                 calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
                 calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
                 if calm.all():
-                    r.calm_time += c * r.dt
+                    self.calm_time += c * self.dt
                 else:
-                    r.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * r.dt
-                if r.calm_time >= opt.settle_window - 1e-9:
-                    r.settled = True
+                    self.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * self.dt
+                if self.calm_time >= opt.settle_window - 1e-9:
+                    self.settled = True
                     return True
             return False
-        return r.step >= n_traj and self._time_at(r, r.step) - self._time_at(r, n_traj) >= opt.settle_window - 1e-9
+        return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
 
-    def _verdict(self, r: _RolloutState, x: Arrangement, ed: _EdgeData) -> Transition:
+    def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
         """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
         then snap and the sets A_e (touched) and B_e (the other displaced ones); stats counted."""
-        m, d, opt = self.model, self.data, self.options
-        n_obj, step, n_traj, first = self._n_obj, r.step, r.n_traj, r.first
-        ps, qs = r.ps, r.qs
-        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
+        tm = self.tm
+        m, d, opt = tm.model, tm.data, tm.options
+        n_obj, step, n_traj, first = tm._n_obj, self.step, self.n_traj, self.first
+        ps, qs = self.ps, self.qs
+        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
         lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
         qpos, qvel = d.qpos, d.qvel
-        failure, detail = r.failure, r.detail
-        if failure is None and not r.settled:
+        failure, detail = self.failure, self.detail
+        if failure is None and not self.settled:
             vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
             lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
             moving = [
-                f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)"
+                f"{tm.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)"
                 for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]
             ]
             failure, detail = (
@@ -860,49 +877,49 @@ class MujocoTransitionModel:
         quat_end = (
             normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
         )
-        m.opt.timestep = self._dt
-        m.opt.noslip_iterations = self._noslip
-        st = self.stats
+        m.opt.timestep = tm._dt
+        m.opt.noslip_iterations = tm._noslip
+        st = tm.stats
         st.rollouts += 1
         st.physics_steps += step - first
         st.skipped_steps += first
         st.settle_steps += max(step - max(n_traj, first), 0)
-        st.settle_time += max(self._time_at(r, step) - self._time_at(r, max(n_traj, first)), 0.0)
-        st.max_free_deviation = max(st.max_free_deviation, r.free_dev)
-        st.max_peak_force = max(st.max_peak_force, r.peak_force)
-        if r.free_dev > opt.free_deviation and not self._warned_free:
+        st.settle_time += max(self._time_at(step) - self._time_at(max(n_traj, first)), 0.0)
+        st.max_free_deviation = max(st.max_free_deviation, self.free_dev)
+        st.max_peak_force = max(st.max_peak_force, self.peak_force)
+        if self.free_dev > opt.free_deviation and not tm._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path
-            self._warned_free = True
+            tm._warned_free = True
             warnings.warn(
-                f"free-arm deviation {r.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
+                f"free-arm deviation {self.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
                 f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed",
                 RuntimeWarning,
-                stacklevel=3,
+                stacklevel=4,
             )
-        displaced = r.out_tol & r.moved
-        if failure is None and (r.transient or r.penetration > opt.contact_slack) and n_obj:
+        displaced = self.out_tol & self.moved
+        if failure is None and (self.transient or self.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
             # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
             # (keeps certain_direct sound).
             dp = ((ps - p0) ** 2).sum(-1)
             dq = np.abs((qs * q0).sum(-1))
-            within = (dp <= opt.position_tolerance**2) & (dq >= self._cos_rot_tol)
-            missed = self.certain_direct(ed.key) & mask_where(within & ~displaced)
+            within = (dp <= opt.position_tolerance**2) & (dq >= tm._cos_rot_tol)
+            missed = tm.certain_direct(ed.key) & mask_where(within & ~displaced)
             if missed:
                 failure, detail = (
                     "blocked",
-                    f"arm deflected past {', '.join(names_of(missed, [o.name for o in self.scene.objects]))} (its commanded sweep passes through)",
+                    f"arm deflected past {', '.join(names_of(missed, [o.name for o in tm.scene.objects]))} (its commanded sweep passes through)",
                 )
-        if failure is None and not r.start_overlap:  # an overlap the edge starts in is not the contact model's doing
-            st.max_penetration = max(st.max_penetration, r.penetration)
+        if failure is None and not self.start_overlap:  # an overlap the edge starts in is not the contact model's doing
+            st.max_penetration = max(st.max_penetration, self.penetration)
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
-            return Transition(None, 0, 0, failure, True, detail, r.peak_force)
+            return Transition(None, 0, 0, failure, True, detail, self.peak_force)
         # snap: objects that ended (almost) where the edge started keep their exact pose
         dps = ((pos_end - ps) ** 2).sum(-1)
         dqs = np.abs((quat_end * qs).sum(-1))
-        keep = (dps <= opt.snap_position**2) & (dqs >= self._cos_snap_rot)
+        keep = (dps <= opt.snap_position**2) & (dqs >= tm._cos_snap_rot)
         if keep.all():
             x_new = x
         else:
@@ -910,5 +927,11 @@ class MujocoTransitionModel:
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
         return Transition(
-            x_new, mask_where(displaced & r.touched), mask_where(displaced & ~r.touched), None, True, "", r.peak_force
+            x_new,
+            mask_where(displaced & self.touched),
+            mask_where(displaced & ~self.touched),
+            None,
+            True,
+            "",
+            self.peak_force,
         )
