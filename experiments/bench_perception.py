@@ -19,11 +19,25 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.errors import CascoError
+from casco_robot.geometry import quat_angle, quat_to_matrix, yaw_quat
+from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scene import MovableObject, Pose, Scene, Shape
+from casco_robot.timing import time_edge
+from execution.sim_backend import SimulatedBackend
+from experiments.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
+from perception.decomposition import DecompositionOptions
+from perception.evaluation import evaluate, match_objects, tracking_observer
+from perception.quality import valid_depth_share
+from perception.reconstruction import ReconstructionOptions
+from perception.scene_builder import SceneBuildOptions, build_scene
+from perception.segmentation import SupportPlaneError, segment_frames
+from perception.simcamera import DepthNoise, SimulatedCamera
+from perception.tracking import ObjectTracker, simulated_capture
+from planning.rollout import MujocoTransitionModel, RolloutOptions
+
 
 def _bracket(name: str, x: float, y: float, yaw: float):
-    from casco_robot.geometry import yaw_quat
-    from casco_robot.scene import MovableObject, Pose, Shape
-
     return MovableObject(
         name,
         "bracket",
@@ -54,10 +68,6 @@ class _Clock:
 
 
 def _hulls():
-    from perception.decomposition import DecompositionOptions
-    from perception.reconstruction import ReconstructionOptions
-    from perception.scene_builder import SceneBuildOptions
-
     return SceneBuildOptions(
         progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
     )
@@ -68,8 +78,6 @@ HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels
 
 def visible_pixels(truth, camera) -> np.ndarray:
     """Pixels of each true object in a noise-free render from ``camera``'s pose."""
-    from perception.simcamera import DepthNoise, SimulatedCamera
-
     f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth)
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
@@ -98,10 +106,6 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float], list[str]]:
 
 def packed(n_scenes: int) -> None:
     """Packed clutter, one view, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects."""
-    from experiments.scenarios import tabletop, tabletop_instance
-    from perception.scene_builder import build_scene
-    from perception.simcamera import SimulatedCamera
-
     cam = SimulatedCamera(seed=0)
     opts = _hulls()
     for name, make in (
@@ -156,12 +160,6 @@ def packed(n_scenes: int) -> None:
 
 def dropout(n_scenes: int = 5) -> None:
     """Valid depth share over the table and objects found vs uniformly random depth dropout."""
-    from experiments.scenarios import tabletop_instance
-    from perception.quality import valid_depth_share
-    from perception.scene_builder import build_scene
-    from perception.segmentation import SupportPlaneError
-    from perception.simcamera import DepthNoise, SimulatedCamera
-
     opts = _hulls()
     print(f"random depth dropout, {n_scenes} tabletop instances, one view:")
     for p in (0.002, 0.1, 0.3, 0.5, 0.7, 0.9, 0.95, 0.98):
@@ -194,18 +192,6 @@ def tracking(push_edges: int) -> None:
     the last tracked arrangement where that rollout fails). Ground truth of a perceived object = its first-view pose moved as the true
     object it stands for moved. Rotation error: a cylinder's tilt (its spin is unobservable), a
     box's whole rotation."""
-    from casco_robot.errors import CascoError
-    from casco_robot.geometry import quat_angle, quat_to_matrix
-    from casco_robot.robot import Q_HOME, default_robot
-    from casco_robot.timing import time_edge
-    from execution.sim_backend import SimulatedBackend
-    from experiments.scenarios import tabletop_instance
-    from perception.evaluation import match_objects, tracking_observer
-    from perception.scene_builder import build_scene
-    from perception.simcamera import SimulatedCamera
-    from perception.tracking import ObjectTracker, simulated_capture
-    from planning.rollout import MujocoTransitionModel, RolloutOptions
-
     robot = default_robot()
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
     pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
@@ -342,15 +328,6 @@ def main(argv: list[str] | None = None) -> int:
     if a.only == "tracking":
         tracking(a.push_edges)
         return 0
-
-    from casco_robot.scene import Scene
-    from experiments.scenarios import TABLE_TOP_Z, tabletop
-    from perception.decomposition import DecompositionOptions
-    from perception.evaluation import evaluate
-    from perception.reconstruction import ReconstructionOptions
-    from perception.scene_builder import SceneBuildOptions, build_scene
-    from perception.segmentation import segment_frames
-    from perception.simcamera import SimulatedCamera
 
     cam = SimulatedCamera(seed=0)
     K = cam.intrinsics

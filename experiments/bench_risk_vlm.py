@@ -27,6 +27,7 @@ from experiments.scenarios import CATEGORIES, make_object
 from risk.errors import VLMError
 from risk.estimators import FallbackChain, LabelTableEstimator
 from risk.labels import LabelTable
+from risk.local import LocalModelServer
 from risk.vlm import VLMConfig, VLMEstimator
 
 SPACING_M = 0.5  # objects this far apart have no neighbours in the scene context
@@ -162,8 +163,6 @@ def main(argv: list[str] | None = None) -> int:
         config = VLMConfig(base_url=args.base_url, model=args.model, images=False, timeout_s=args.timeout)
         out, startup = bench(config), None
     else:
-        from risk.local import LocalModelServer
-
         with LocalModelServer(n_threads=args.threads) as server:
             out, startup = bench(server.config(timeout_s=args.timeout)), server.startup_s
             config = server.config()

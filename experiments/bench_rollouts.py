@@ -19,7 +19,9 @@ import numpy as np
 from casco_robot.errors import IKError
 from casco_robot.robot import Q_HOME, IKOptions, default_robot
 from casco_robot.scene import Scene
+from casco_robot.world import World
 from experiments.scenarios import tabletop
+from planning.rollout import MujocoTransitionModel, RolloutOptions
 
 
 def tcp_down_yaw(p, yaw: float) -> np.ndarray:
@@ -37,8 +39,6 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
     statics along the whole edge); edges join vertices whose TCPs are at most ``max_tcp_step`` apart.
     Returns (vertex_configs (N, 7), edges [(u, v), ...])."""
     import mujoco
-
-    from casco_robot.world import World
 
     rng = np.random.default_rng(seed)
     rob = default_robot()
@@ -87,8 +87,6 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
 def raw_steps_per_second(scene: Scene, steps: int = 4000) -> tuple[float, float]:
     """Bare ``mj_step`` of the world model, robot holding still: (steps per wall s, steps per CPU s)."""
     import mujoco
-
-    from casco_robot.world import World
 
     world = World(scene)
     d = world.make_data()
@@ -186,8 +184,6 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
 
 
 def main(argv=None) -> int:
-    from planning.rollout import MujocoTransitionModel, RolloutOptions
-
     ap = argparse.ArgumentParser(prog="bench_rollouts", description=__doc__.splitlines()[0])
     ap.add_argument("--edges", type=int, default=120, help="random edges to evaluate")
     ap.add_argument("--seed", type=int, default=0)

@@ -31,13 +31,19 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.errors import CascoError
+from experiments.replay import replay_path
+from experiments.report import paired_ci
+from experiments.scenarios import FAMILIES
+from planning.baselines import run_method
+from planning.planner import Planner, PlannerOptions
+from risk.report import risks_vector
+
 DEFAULT_SEEDS = {"tabletop": range(0, 42), "shelf": range(0, 21)}
 SMOKE_SEEDS = {"tabletop": range(0, 2), "shelf": range(0, 2)}
 
 
 def _replay(scene, planner, path, risks):
-    from experiments.replay import replay_path
-
     return replay_path(
         scene,
         planner.roadmap.configs,
@@ -63,12 +69,6 @@ def evaluate_layout(
     ``roadmap`` overrides RoadmapParams fields and ``graph`` the searched graph (for measuring
     alternatives to the defaults); ``plan=False`` only builds and replays the routes."""
     from dataclasses import replace
-
-    from casco_robot.errors import CascoError
-    from experiments.scenarios import FAMILIES
-    from planning.baselines import run_method
-    from planning.planner import Planner, PlannerOptions
-    from risk.report import risks_vector
 
     scene = FAMILIES[family](seed)
     risks = risks_vector(scene)
@@ -158,8 +158,6 @@ def _median(xs) -> float:
 
 def summarize(records: list[dict]) -> tuple[str, dict]:
     """The must-show figures per family, as markdown and as a dict."""
-    from experiments.report import paired_ci
-
     lines, figures = [], {}
     for fam in sorted(
         {r["family"] for r in records},
@@ -248,8 +246,6 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
 
 def setting_text() -> str:
     """The defaults the records were planned with (read from the code, so the page stays true)."""
-    from planning.planner import PlannerOptions
-
     o = PlannerOptions()
     r, g, s = o.roadmap, o.roadmap.goals, o.search
     return (

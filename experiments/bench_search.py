@@ -28,9 +28,14 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from experiments.instances import benchmark_instance
 from planning.heuristics import HEURISTICS
+from planning.planner import Planner, PlannerOptions, planner_search_options
+from planning.roadmap import RoadmapParams
+from planning.rollout import RolloutOptions
 from planning.search import SearchOptions, casco_search
 from planning.synthetic import DelayedModel, make_instance
+from risk.levels import RiskWeights
 
 
 def synthetic_problems(
@@ -119,12 +124,6 @@ def run_mujoco(
     log=print,
 ) -> dict[str, list[dict]]:
     """The planner on benchmark instances ``seeds`` of ``family`` (tabletop | shelf), every variant with a fresh model."""
-    from experiments.instances import benchmark_instance
-    from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.roadmap import RoadmapParams
-    from planning.rollout import RolloutOptions
-    from risk.levels import RiskWeights
-
     if family not in ("tabletop", "shelf"):
         raise SystemExit(f"unknown MuJoCo family {family!r} (tabletop, shelf)")
     make = lambda i: benchmark_instance(family, i)  # noqa: E731

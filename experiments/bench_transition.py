@@ -34,13 +34,15 @@ from dataclasses import replace
 import numpy as np
 
 from casco_robot.scene import Arrangement
+from casco_robot.world import PhysicsOptions
+from experiments.instances import benchmark_instance
+from planning.planner import Planner, PlannerOptions
+from planning.rollout import MujocoTransitionModel, RolloutOptions
+from risk.levels import RiskWeights
 
 
 def old_settings():
     """The transition model's settings before issue 16 (the baseline of ``--physics old``)."""
-    from casco_robot.world import PhysicsOptions
-    from planning.rollout import RolloutOptions
-
     phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
     return RolloutOptions(settle_cap=3.0, settle_timestep=None, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
 
@@ -73,10 +75,6 @@ def nudge(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
 
 def run_searches(families, instances, rollout_opts, cache_dir, log=print):
     """Plan every instance with the planner's default search; returns per-search rows and the recorded queries."""
-    from experiments.instances import benchmark_instance
-    from planning.planner import Planner, PlannerOptions
-    from risk.levels import RiskWeights
-
     weights = RiskWeights()
     rows, episodes = [], []
     for family in families:
@@ -131,8 +129,6 @@ def verdict(tr) -> tuple:
 
 def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1):
     """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes."""
-    from planning.rollout import MujocoTransitionModel
-
     rng = np.random.default_rng(seed)
     by_ep: dict[int, list[int]] = {}
     for k, j in picks:
@@ -166,8 +162,6 @@ def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float
 
 def settle_options(episodes, picks, opts, variants):
     """Seconds per rollout and agreement with ``opts`` for each (name, options) variant, same queries."""
-    from planning.rollout import MujocoTransitionModel
-
     out = {}
     ref = None
     for name, o in [("default", opts)] + variants:
@@ -208,8 +202,6 @@ def parse_range(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
-    from planning.rollout import RolloutOptions
-
     ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="tabletop,shelf")
     ap.add_argument("--instances", default="0-3", help="benchmark instance indices per family: 'a-b' or a comma list")

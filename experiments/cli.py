@@ -27,6 +27,10 @@ import sys
 import time
 from pathlib import Path
 
+from experiments.instances import CRITERION, load_table
+from experiments.ray_runner import RayUnavailable, ray_session, run_ray
+from experiments.report import read_records, write_report
+from experiments.runner import BenchConfig, run
 from planning.baselines import METHODS
 from planning.roadmap import RoadmapParams
 
@@ -124,8 +128,6 @@ def bench_main(argv: list[str] | None = None) -> int:
         for k, v in SMOKE.items():
             if _parser().get_default(k) == getattr(a, k):
                 setattr(a, k, v)
-    from experiments.report import read_records, write_report
-    from experiments.runner import BenchConfig, run
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -138,8 +140,6 @@ def bench_main(argv: list[str] | None = None) -> int:
     if not a.no_run:
         t0 = time.time()
         from contextlib import nullcontext
-
-        from experiments.ray_runner import RayUnavailable, ray_session, run_ray
 
         if a.executor == "ray":
 
@@ -224,8 +224,6 @@ def bench_main(argv: list[str] | None = None) -> int:
 
 def _instance_line(records: list[dict]) -> str:
     """Which layouts the instances are and how they were chosen (the verified table)."""
-    from experiments.instances import CRITERION, load_table
-
     try:
         table = load_table()
     except Exception as e:  # the report still states what it can

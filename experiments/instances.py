@@ -30,6 +30,11 @@ import numpy as np
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
+from casco_robot.world import World
+from experiments.scenarios import FAMILIES
+from planning.baselines import run_method
+from planning.planner import Planner, PlannerOptions
+from planning.roadmap import RoadmapParams
 
 TABLE_PATH = Path(__file__).with_name("instances.json")
 TABLE_FORMAT = "casco-instances"
@@ -66,8 +71,6 @@ def load_table(path: Path = TABLE_PATH) -> dict:
 
 def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
     """The layout seed of benchmark instance ``instance`` of ``family``."""
-    from experiments.scenarios import FAMILIES
-
     if family not in FAMILIES:
         raise InstanceError(f"unknown family {family!r}; families are {sorted(FAMILIES)}")
     doc = table if table is not None else load_table()
@@ -82,8 +85,6 @@ def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
 
 def benchmark_instance(family: str, instance: int, table: dict | None = None):
     """Benchmark instance ``instance`` of ``family`` (a Scene), through the verified table."""
-    from experiments.scenarios import FAMILIES
-
     seed = layout_seed(family, instance, table)
     scene = FAMILIES[family](seed)
     scene.metadata["instance"] = int(instance)
@@ -93,8 +94,6 @@ def benchmark_instance(family: str, instance: int, table: dict | None = None):
 def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
     """Largest object displacement (m) after simulating ``scene`` for ``seconds`` with the arm holding, and whose."""
     import mujoco
-
-    from casco_robot.world import World
 
     world = World(scene)
     data = world.make_data()
@@ -108,17 +107,11 @@ def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]
 
 def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache") -> dict:
     """Check layout ``seed`` of ``family`` against the method-independent criterion; returns {"seed", "accepted", "reason", ...}."""
-    from experiments.scenarios import FAMILIES
-
     return dict(family=family, seed=int(seed)) | verify_scene(FAMILIES[family](seed), cache_dir)
 
 
 def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
     """The criterion on one scene: {"accepted", "reason", "n_objects", "rest_motion_m", "time_s"}."""
-    from planning.baselines import run_method
-    from planning.planner import Planner, PlannerOptions
-    from planning.roadmap import RoadmapParams
-
     t0 = time.perf_counter()
     out = dict(n_objects=len(scene.objects))
     motion, who = scene_rest_motion(scene)
@@ -193,8 +186,6 @@ def select(
 
 def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
     """Write (or update) the table atomically; families not given keep their entries."""
-    from planning.planner import PlannerOptions
-
     opt = PlannerOptions()
     doc = {
         "format": TABLE_FORMAT,

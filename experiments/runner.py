@@ -35,7 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.objectsets import bits
-from planning.baselines import METHODS
+from experiments.instances import benchmark_instance
+from experiments.replay import replay_path
+from planning.baselines import METHODS, StaticLabels, run_method
+from planning.planner import Planner, PlannerOptions, planner_search_options
+from planning.roadmap import RoadmapParams
 from risk.report import risks_vector
 
 SEARCH_METHODS = ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_fast")
@@ -121,12 +125,6 @@ def job_records(
     Builds everything from plain values (the instance id through the instance table, the
     configuration's roadmap parameters), so it runs the same in a pool worker and in a Ray task.
     """
-    from experiments.instances import benchmark_instance
-    from experiments.replay import replay_path
-    from planning.baselines import StaticLabels, run_method
-    from planning.planner import Planner, PlannerOptions, planner_search_options
-    from planning.roadmap import RoadmapParams
-
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)
     risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
