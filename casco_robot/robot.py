@@ -39,7 +39,9 @@ def panda_description_dir() -> Path:
         d = Path(entry) / "cmeel.prefix" / "share" / "example-robot-data" / "robots" / "panda_description"
         if (d / "urdf" / "panda.urdf").is_file():
             return d
-    raise CascoError("example-robot-data is not installed: no panda_description found on sys.path (pip install example-robot-data)")
+    raise CascoError(
+        "example-robot-data is not installed: no panda_description found on sys.path (pip install example-robot-data)"
+    )
 
 
 @functools.lru_cache(maxsize=2)
@@ -70,6 +72,7 @@ def panda_urdf(for_mujoco: bool = False) -> str:
 
 @functools.lru_cache(maxsize=1)
 def panda_srdf() -> str:
+    """The Panda's SRDF text (self-collision pairs to ignore) from example-robot-data."""
     return (panda_description_dir() / "srdf" / "panda.srdf").read_text()
 
 
@@ -138,6 +141,7 @@ class Robot:
         return self.frame_pose(q, TCP_FRAME)
 
     def flange_pose(self, q: np.ndarray) -> np.ndarray:
+        """4x4 world pose of the flange at configuration q."""
         return self.frame_pose(q, FLANGE_FRAME)
 
     def jacobian(self, q: np.ndarray, frame: str = TCP_FRAME) -> np.ndarray:
@@ -150,20 +154,28 @@ class Robot:
         return pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).copy()
 
     def within_limits(self, q: np.ndarray, margin: float = 0.0) -> bool:
+        """True if q lies within the joint limits shrunk by ``margin`` (rad)."""
         q = np.asarray(q)
         return bool(np.all(q >= self.q_min + margin) and np.all(q <= self.q_max - margin))
 
     def self_collision(self, q: np.ndarray) -> bool:
         """True if any SRDF-enabled pair of links collides at ``q``."""
         pin = self._pin
-        return bool(pin.computeCollisions(self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, dtype=float), True))
+        return bool(
+            pin.computeCollisions(
+                self.model, self.data, self.geom_model, self.geom_data, np.asarray(q, dtype=float), True
+            )
+        )
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """A configuration drawn uniformly within the joint limits."""
         return rng.uniform(self.q_min, self.q_max)
 
     # ------------------------------------------------------------------ inverse kinematics
 
-    def ik(self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None) -> np.ndarray:
+    def ik(
+        self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None
+    ) -> np.ndarray:
         """Joint configuration whose TCP reaches ``target`` (4x4, base frame), within limits.
 
         Tries the given seeds, then random ones. ``accept(q) -> bool`` can veto solutions
@@ -174,7 +186,9 @@ class Robot:
             return q
         raise IKError(self._last_ik_failure)
 
-    def ik_solutions(self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8):
+    def ik_solutions(
+        self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8
+    ):
         """Distinct IK solutions (generator), one per converging seed."""
         pin = self._pin
         opt = options or IKOptions()
@@ -191,7 +205,10 @@ class Robot:
             for _ in range(opt.max_iterations):
                 pin.framesForwardKinematics(self.model, self.data, q)
                 err6 = pin.log6(self.data.oMf[self.tcp_id].actInv(oMdes)).vector  # error in the TCP frame
-                if np.linalg.norm(err6[:3]) < opt.position_tol * 0.5 and np.linalg.norm(err6[3:]) < opt.rotation_tol * 0.5:
+                if (
+                    np.linalg.norm(err6[:3]) < opt.position_tol * 0.5
+                    and np.linalg.norm(err6[3:]) < opt.rotation_tol * 0.5
+                ):
                     break
                 J = pin.computeFrameJacobian(self.model, self.data, q, self.tcp_id, pin.ReferenceFrame.LOCAL)
                 Jlog = pin.Jlog6(self.data.oMf[self.tcp_id].actInv(oMdes))
@@ -226,6 +243,7 @@ class Robot:
 
 @functools.lru_cache(maxsize=1)
 def default_robot() -> Robot:
+    """A Robot with the default Panda model."""
     return Robot()
 
 
@@ -238,7 +256,9 @@ def mujoco_robot_spec():
         if body.name.startswith("panda_"):
             body.gravcomp = 1.0
     kp = np.array([4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0])
-    kv = 2.0 * np.sqrt(kp * np.array([0.5, 0.5, 0.3, 0.3, 0.05, 0.05, 0.05]))  # ~critical damping at typical link inertia
+    kv = 2.0 * np.sqrt(
+        kp * np.array([0.5, 0.5, 0.3, 0.3, 0.05, 0.05, 0.05])
+    )  # ~critical damping at typical link inertia
     for i, name in enumerate(ARM_JOINTS):
         j = spec.joint(name)
         j.armature = 0.1
@@ -259,4 +279,3 @@ def mujoco_robot_spec():
     site = tcp.add_site()
     site.name = "tcp"
     return spec
-

@@ -74,18 +74,22 @@ class Pose:
     quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
     @staticmethod
-    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> "Pose":
+    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> Pose:
+        """A Pose from any position and quaternion sequences (stored as float tuples)."""
         return Pose(tuple(float(v) for v in position), tuple(float(v) for v in quaternion))
 
     @property
     def p(self) -> np.ndarray:
+        """The position as a (3,) array (m)."""
         return np.array(self.position)
 
     @property
     def q(self) -> np.ndarray:
+        """The quaternion (w, x, y, z) as a (4,) array."""
         return np.array(self.quaternion)
 
     def matrix(self) -> np.ndarray:
+        """The 4x4 homogeneous transform."""
         from casco_robot.geometry import pose_matrix
 
         return pose_matrix(self.position, self.quaternion)
@@ -130,27 +134,32 @@ class Arrangement:
         return f"Arrangement(m={len(self)}, key={self._hash & 0xFFFFFFFF:08x})"
 
     def pose(self, i: int) -> Pose:
+        """Pose of object i."""
         return Pose.of(self.positions[i], self.quaternions[i])
 
-    def deviation(self, reference: "Arrangement") -> tuple[np.ndarray, np.ndarray]:
+    def deviation(self, reference: Arrangement) -> tuple[np.ndarray, np.ndarray]:
         """Per-object position distance (m) and rotation angle (rad) from ``reference``."""
         dp = np.linalg.norm(self.positions - reference.positions, axis=1)
         dr = quat_angle(self.quaternions, reference.quaternions)
         return dp, dr
 
-    def max_deviation(self, reference: "Arrangement") -> tuple[float, float]:
+    def max_deviation(self, reference: Arrangement) -> tuple[float, float]:
+        """Largest position (m) and rotation (rad) deviation of any object from ``reference``."""
         dp, dr = self.deviation(reference)
         return (float(dp.max(initial=0.0)), float(dr.max(initial=0.0)))
 
-    def displaced_mask(self, reference: "Arrangement", position_tol: float, rotation_tol: float) -> np.ndarray:
+    def displaced_mask(self, reference: Arrangement, position_tol: float, rotation_tol: float) -> np.ndarray:
+        """Boolean per object: out of ``position_tol`` (m) or ``rotation_tol`` (rad) of ``reference``."""
         dp, dr = self.deviation(reference)
         return (dp > position_tol) | (dr > rotation_tol)
 
     def to_json(self) -> dict:
+        """The poses as a JSON-ready dict."""
         return {"positions": self.positions.tolist(), "quaternions": self.quaternions.tolist()}
 
     @staticmethod
-    def from_json(d: dict) -> "Arrangement":
+    def from_json(d: dict) -> Arrangement:
+        """An Arrangement from :meth:`to_json`'s dict."""
         return Arrangement(d["positions"], d["quaternions"])
 
 
@@ -171,19 +180,23 @@ class Shape:
     faces: np.ndarray | None = None  # (k, 3) int, for kind == "mesh"
 
     @staticmethod
-    def box(half_extents, pose: Pose | None = None) -> "Shape":
+    def box(half_extents, pose: Pose | None = None) -> Shape:
+        """A box with ``half_extents`` (m) at ``pose`` in the owner's frame."""
         return Shape("box", tuple(float(v) for v in half_extents), pose or Pose())
 
     @staticmethod
-    def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> "Shape":
+    def cylinder(radius: float, half_height: float, pose: Pose | None = None) -> Shape:
+        """A z-axis cylinder (m) at ``pose`` in the owner's frame."""
         return Shape("cylinder", (float(radius), float(half_height)), pose or Pose())
 
     @staticmethod
-    def sphere(radius: float, pose: Pose | None = None) -> "Shape":
+    def sphere(radius: float, pose: Pose | None = None) -> Shape:
+        """A sphere (m) at ``pose`` in the owner's frame."""
         return Shape("sphere", (float(radius),), pose or Pose())
 
     @staticmethod
-    def mesh(vertices, faces, pose: Pose | None = None) -> "Shape":
+    def mesh(vertices, faces, pose: Pose | None = None) -> Shape:
+        """A convex mesh part: vertices (n, 3) in m, triangle faces (k, 3)."""
         v = np.asarray(vertices, dtype=float).reshape(-1, 3)
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         return Shape("mesh", (), pose or Pose(), v, f)
@@ -215,6 +228,7 @@ class Shape:
         return pts @ T[:3, :3].T + T[:3, 3]
 
     def volume(self) -> float:
+        """Volume in m^3 (a mesh: of its convex hull)."""
         if self.kind == "box":
             return float(8.0 * np.prod(self.size))
         if self.kind == "cylinder":
@@ -240,7 +254,12 @@ class StaticObstacle:
     def __eq__(self, other) -> bool:
         if not isinstance(other, StaticObstacle):
             return NotImplemented
-        return (self.name, self.pose, self.friction, self.rgba) == (other.name, other.pose, other.friction, other.rgba) and self.shapes == other.shapes
+        return (self.name, self.pose, self.friction, self.rgba) == (
+            other.name,
+            other.pose,
+            other.friction,
+            other.rgba,
+        ) and self.shapes == other.shapes
 
 
 @dataclass(eq=False)
@@ -266,8 +285,28 @@ class MovableObject:
     def __eq__(self, other) -> bool:
         if not isinstance(other, MovableObject):
             return NotImplemented
-        a = (self.name, self.label, self.pose, self.mass, self.friction, self.risk_level, self.risk_rationale, self.never_disturb, self.rgba)
-        b = (other.name, other.label, other.pose, other.mass, other.friction, other.risk_level, other.risk_rationale, other.never_disturb, other.rgba)
+        a = (
+            self.name,
+            self.label,
+            self.pose,
+            self.mass,
+            self.friction,
+            self.risk_level,
+            self.risk_rationale,
+            self.never_disturb,
+            self.rgba,
+        )
+        b = (
+            other.name,
+            other.label,
+            other.pose,
+            other.mass,
+            other.friction,
+            other.risk_level,
+            other.risk_rationale,
+            other.never_disturb,
+            other.rgba,
+        )
         if a != b or self.shapes != other.shapes:
             return False
         if (self.crop is None) != (other.crop is None):
@@ -275,9 +314,11 @@ class MovableObject:
         return self.crop is None or np.array_equal(self.crop, other.crop)
 
     def local_vertices(self) -> np.ndarray:
+        """Points of all parts in the object frame (box corners, cylinder rim samples, mesh vertices)."""
         return np.concatenate([s.local_vertices() for s in self.shapes])
 
     def volume(self) -> float:
+        """Summed volume of the parts (m^3)."""
         return float(sum(s.volume() for s in self.shapes))
 
 
@@ -295,15 +336,18 @@ class Goal:
     standoff: float = 0.10
 
     @staticmethod
-    def joints(q) -> "Goal":
+    def joints(q) -> Goal:
+        """A goal joint configuration (rad)."""
         return Goal("joints", q=tuple(float(v) for v in q))
 
     @staticmethod
-    def at_pose(pose: Pose) -> "Goal":
+    def at_pose(pose: Pose) -> Goal:
+        """A goal end-effector pose (resolved by IK)."""
         return Goal("pose", pose=pose)
 
     @staticmethod
-    def at_object(target: str, standoff: float = 0.10) -> "Goal":
+    def at_object(target: str, standoff: float = 0.10) -> Goal:
+        """A goal pre-grasp of object ``target`` at ``standoff`` (m) (resolved by IK)."""
         return Goal("object", target=target, standoff=float(standoff))
 
 
@@ -315,6 +359,7 @@ class Workspace:
     upper: tuple[float, float, float] = (1.5, 1.5, 2.0)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
+        """Boolean per point (n, 3): inside the workspace box."""
         p = np.atleast_2d(points)
         return np.all((p >= np.array(self.lower)) & (p <= np.array(self.upper)), axis=1)
 
@@ -351,20 +396,23 @@ class Scene:
 
     @property
     def object_names(self) -> tuple[str, ...]:
+        """The movable objects' names in scene order."""
         return tuple(o.name for o in self.objects)
 
     def object_index(self, name: str) -> int:
+        """Scene index of the object named ``name``; KeyError naming the known ones."""
         for i, o in enumerate(self.objects):
             if o.name == name:
                 return i
         raise KeyError(f"no movable object named '{name}'; objects are {list(self.object_names)}")
 
     def arrangement(self) -> Arrangement:
+        """The movable objects' current poses (X0 of a planning episode)."""
         if not self.objects:
             return Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
         return Arrangement([o.pose.position for o in self.objects], [o.pose.quaternion for o in self.objects])
 
-    def with_arrangement(self, arrangement: Arrangement) -> "Scene":
+    def with_arrangement(self, arrangement: Arrangement) -> Scene:
         """A copy whose object poses are ``arrangement``."""
         if len(arrangement) != len(self.objects):
             raise ValueError(f"arrangement has {len(arrangement)} poses, scene has {len(self.objects)} objects")
@@ -372,10 +420,12 @@ class Scene:
         return replace(self, objects=objs)
 
     def save(self, path: str | os.PathLike) -> Path:
+        """Write the scene file (see :func:`save_scene`); returns its path."""
         return save_scene(self, path)
 
     @staticmethod
-    def load(path: str | os.PathLike) -> "Scene":
+    def load(path: str | os.PathLike) -> Scene:
+        """Read a scene file (see :func:`load_scene`)."""
         return load_scene(path)
 
 
@@ -383,6 +433,7 @@ class Scene:
 
 
 def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Write a triangle mesh as a Wavefront OBJ file (vertices in m)."""
     lines = ["# casco-robot convex part"]
     lines += ["v %r %r %r" % tuple(float(c) for c in v) for v in vertices]
     lines += ["f %d %d %d" % tuple(int(i) + 1 for i in f) for f in faces]
@@ -390,8 +441,9 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) and triangle faces of an OBJ file (polygons fan-triangulated); ValueError if it is no convex part."""
     verts, faces = [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
+    for _ln, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
         if not parts or parts[0].startswith("#"):
             continue
@@ -422,6 +474,8 @@ def _safe_filename(name: str) -> str:
 
 
 def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
+    """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
+
     def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
         out = []
         for k, s in enumerate(shapes):
@@ -477,7 +531,13 @@ def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
         "goal": goal,
         "workspace": {"lower": list(scene.workspace.lower), "upper": list(scene.workspace.upper)},
         "statics": [
-            {"name": s.name, "pose": _pose_json(s.pose), "friction": s.friction, "rgba": list(s.rgba), "shapes": shapes_json(s.name, s.shapes)}
+            {
+                "name": s.name,
+                "pose": _pose_json(s.pose),
+                "friction": s.friction,
+                "rgba": list(s.rgba),
+                "shapes": shapes_json(s.name, s.shapes),
+            }
             for s in scene.statics
         ],
         "objects": objects,
@@ -507,7 +567,9 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
             write_obj(tmp / rel, s.vertices, s.faces)
 
         def crop_writer(rel: str, img: np.ndarray):
-            if not cv2.imwrite(str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
+            if not cv2.imwrite(
+                str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)
+            ):
                 raise OSError(f"could not write crop {rel}")
 
         doc = scene_to_json(scene, mesh_writer, crop_writer)
@@ -578,7 +640,10 @@ class _Reader:
         return q
 
     def pose(self, d, path: str) -> Pose:
-        return Pose(self.vector(self.get(d, "position", path), 3, f"{path}.position"), self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"))
+        return Pose(
+            self.vector(self.get(d, "position", path), 3, f"{path}.position"),
+            self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"),
+        )
 
     def rgba(self, v, path: str) -> tuple[float, float, float, float]:
         c = self.vector(v, 4, path)
@@ -591,7 +656,10 @@ def _load_shape(r: _Reader, root: Path, d: dict, path: str) -> Shape:
     kind = r.get(d, "kind", path)
     if kind not in SHAPE_KINDS:
         r.fail(f"{path}.kind", f"unknown shape kind {kind!r}; valid kinds are {list(SHAPE_KINDS)}")
-    pose = Pose(r.vector(r.get(d, "position", path), 3, f"{path}.position"), r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"))
+    pose = Pose(
+        r.vector(r.get(d, "position", path), 3, f"{path}.position"),
+        r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"),
+    )
     if kind == "mesh":
         rel = r.string(r.get(d, "file", path), f"{path}.file")
         f = (root / rel).resolve()
@@ -652,12 +720,19 @@ def load_scene(path: str | os.PathLike) -> Scene:
     elif kind == "pose":
         goal = Goal("pose", pose=r.pose(gd, "goal"))
     elif kind == "object":
-        goal = Goal("object", target=r.string(r.get(gd, "target", "goal"), "goal.target"), standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True))
+        goal = Goal(
+            "object",
+            target=r.string(r.get(gd, "target", "goal"), "goal.target"),
+            standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True),
+        )
     else:
         r.fail("goal.kind", f"unknown goal kind {kind!r}; valid kinds are {list(GOAL_KINDS)}")
 
     wd = r.get(doc, "workspace", "")
-    ws = Workspace(r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"), r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"))
+    ws = Workspace(
+        r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"),
+        r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"),
+    )
     if not all(a < b for a, b in zip(ws.lower, ws.upper)):
         r.fail("workspace", f"lower {list(ws.lower)} must be below upper {list(ws.upper)} on every axis")
 
@@ -685,7 +760,10 @@ def load_scene(path: str | os.PathLike) -> Scene:
         op = f"objects[{i}]"
         level = r.get(od, "risk_level", op)
         if level is not None and (isinstance(level, bool) or level not in RISK_LEVELS):
-            r.fail(f"{op}.risk_level", f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null")
+            r.fail(
+                f"{op}.risk_level",
+                f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null",
+            )
         rationale = r.get(od, "risk_rationale", op, True, None)
         if rationale is not None and not isinstance(rationale, str):
             r.fail(f"{op}.risk_rationale", "expected a string or null")
@@ -724,116 +802,3 @@ def load_scene(path: str | os.PathLike) -> Scene:
         return Scene(name, statics, objects, q_start, goal, base, ws, metadata)
     except ValueError as e:
         r.fail("objects", str(e))
-
-
-# ----------------------------------------------------------------------------- physical plausibility
-
-# A perceived or hand-written scene may put a part a little into the table or into a neighbour
-# (depth noise, a rounded pose): the simulator resolves that by a small push at the first step.
-# Beyond a centimetre the first step is an explosion, not a push, and every rollout inherits it.
-PENETRATION_IGNORE = 1e-3  # m: below this, resting contact as the simulator itself leaves it
-PENETRATION_REFUSE = 1e-2  # m: above this, the scene is refused
-
-
-@dataclass(frozen=True)
-class Penetration:
-    """Two bodies that overlap in the scene's start arrangement, and by how much.
-
-    ``depth`` is the penetration depth proper: the shortest translation that separates them
-    (m). Sinking into a thin support, that can be the way out through the bottom, so for a
-    static below the object ``below_top`` also says how far the object's lowest point is under
-    the static's top surface (m; None when the object does not stand over it)."""
-
-    a: str  # a movable object's name
-    b: str  # another movable object's or a static obstacle's name
-    depth: float
-    below_top: float | None = None
-
-    def describe(self) -> str:
-        extra = f", its bottom {self.below_top * 100:.1f} cm below the top of '{self.b}'" if self.below_top else ""
-        return f"'{self.a}' is {self.depth * 100:.1f} cm into '{self.b}'{extra}"
-
-
-def _world_points(points: np.ndarray, pose: Pose) -> np.ndarray:
-    T = pose.matrix()
-    return points @ T[:3, :3].T + T[:3, 3]
-
-
-def _below_top(obj: "MovableObject", static: "StaticObstacle") -> float | None:
-    """How far ``obj``'s lowest point is under the top of a part of ``static`` it stands over and reaches into."""
-    o = _world_points(obj.local_vertices(), obj.pose)
-    c, bottom, top = obj.pose.p, o[:, 2].min(), o[:, 2].max()
-    best = None
-    for sh in static.shapes:
-        w = _world_points(sh.local_vertices(), static.pose)
-        lo, hi = w.min(axis=0), w.max(axis=0)
-        if lo[0] <= c[0] <= hi[0] and lo[1] <= c[1] <= hi[1] and bottom < hi[2] and top > lo[2]:
-            best = max(best or 0.0, float(hi[2] - bottom))
-    return best
-
-
-def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Penetration]:
-    """Pairs (object, object) and (object, static) whose shapes overlap deeper than ``min_depth``,
-    deepest first; each pair once, at its deepest contact. Uses MuJoCo's own collision detection
-    (the same geoms the rollouts simulate) on the start arrangement; the robot is left out."""
-    import mujoco
-
-    from casco_robot.world import World
-
-    if not scene.objects:
-        return []
-    world = World(scene)
-    m = world.model
-    d = world.make_data()
-    world.reset(d, np.asarray(scene.q_start, dtype=float), scene.arrangement())
-    mujoco.mj_forward(m, d)
-    statics_by_body = {}
-    for st in scene.statics:
-        statics_by_body[m.body(f"static:{st.name}").id] = st.name
-    deepest: dict[tuple[str, str], float] = {}
-    for c in d.contact[: d.ncon]:
-        g1, g2 = int(c.geom1), int(c.geom2)
-        if world.geom_is_robot[g1] or world.geom_is_robot[g2] or -c.dist <= min_depth:
-            continue
-        names = []
-        for g in (g1, g2):
-            k = world.geom_object[g]
-            names.append(scene.objects[k].name if k >= 0 else statics_by_body.get(int(m.geom_bodyid[g]), m.geom(g).name))
-        if names[0] == names[1]:
-            continue
-        if world.geom_object[g1] < 0:  # the movable object first
-            names.reverse()
-        key = (names[0], names[1])
-        deepest[key] = max(deepest.get(key, 0.0), float(-c.dist))
-    statics = {st.name: st for st in scene.statics}
-    out = []
-    for (a, b), dep in deepest.items():
-        below = _below_top(scene.objects[scene.object_index(a)], statics[b]) if b in statics else None
-        out.append(Penetration(a, b, dep, below))
-    return sorted(out, key=lambda p: -max(p.depth, p.below_top or 0.0))
-
-
-def check_plausible(scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None) -> list[Penetration]:
-    """Refuse a scene whose bodies overlap by more than ``refuse_above`` (ImplausibleSceneError naming
-    the objects and depths); report shallower overlaps through ``warn`` (default: ``warnings.warn``)."""
-    import warnings
-
-    from casco_robot.errors import ImplausibleSceneError
-
-    found = penetrations(scene)
-    where = source or f"scene '{scene.name}'"
-    bad = [p for p in found if max(p.depth, p.below_top or 0.0) > refuse_above]
-    if bad:
-        raise ImplausibleSceneError(f"{where}: physically impossible start: {'; '.join(p.describe() for p in bad)} "
-                                    f"(overlaps above {refuse_above * 100:.0f} cm are refused)")
-    if found:
-        msg = f"{where}: overlapping bodies (below the {refuse_above * 100:.0f} cm refusal tolerance; the simulator will push them apart): {'; '.join(p.describe() for p in found)}"
-        if warn is None:
-            warnings.warn(msg, ImplausibleSceneWarning, stacklevel=2)
-        else:
-            warn(msg)
-    return found
-
-
-class ImplausibleSceneWarning(UserWarning):
-    """A scene's bodies overlap a little (below the refusal tolerance)."""

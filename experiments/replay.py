@@ -35,9 +35,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from casco_robot.objectsets import bits, pay_once_risk
 from casco_robot.scene import Scene
 from planning.rollout import MujocoTransitionModel, RolloutOptions
-from planning.transition import bits
 
 
 @dataclass
@@ -73,8 +73,14 @@ class ReplayResult:
         return self.success and (force_limit is None or self.peak_force_n <= force_limit)
 
 
-def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks: np.ndarray, goals: list[int] | None = None,
-                options: RolloutOptions | None = None) -> ReplayResult:
+def replay_path(
+    scene: Scene,
+    vertex_configs: np.ndarray,
+    path: list[int],
+    risks: np.ndarray,
+    goals: list[int] | None = None,
+    options: RolloutOptions | None = None,
+) -> ReplayResult:
     """Replay ``path`` (roadmap vertex indices into ``vertex_configs``) from ``scene``'s arrangement.
 
     An empty path is a failure ("no path"). ``goals`` (vertex indices), when given, must contain
@@ -109,7 +115,18 @@ def replay_path(scene: Scene, vertex_configs: np.ndarray, path: list[int], risks
         failure = "not at goal"
     cascade &= ~direct
     displaced = direct | cascade
-    risk = float(sum(risks[i] for i in bits(displaced)))
+    risk = pay_once_risk(displaced, risks)
     disp = float(np.linalg.norm(x.positions - x0.positions, axis=1).sum())
-    return ReplayResult(failure is None, failure, done, direct, cascade, risk, disp, time.perf_counter() - t0, x.positions.copy(),
-                        max(forces, default=0.0), forces)
+    return ReplayResult(
+        failure is None,
+        failure,
+        done,
+        direct,
+        cascade,
+        risk,
+        disp,
+        time.perf_counter() - t0,
+        x.positions.copy(),
+        max(forces, default=0.0),
+        forces,
+    )

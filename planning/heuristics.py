@@ -25,60 +25,43 @@ import heapq
 from collections.abc import Sequence
 from typing import Protocol
 
-import numpy as np
-
 from casco_robot.errors import ConfigError
+from casco_robot.objectsets import RiskTable
 
 INF = float("inf")
 
 HEURISTICS = ("zero", "mcr", "certain", "max", "combined")
 
 
-class RiskTable:
-    """risk(mask) = sum of r_i over the set bits of ``mask`` not in the initial paid set, in index order.
-
-    A fixed summation order makes risk() monotone under set inclusion even in floating point,
-    which the exact comparisons of the search (f >= UB, ties) rely on.
-    """
-
-    def __init__(self, risks: np.ndarray, paid0: int = 0):
-        self.risks = [float(r) for r in risks]
-        self.paid0 = int(paid0)
-        self._memo: dict[int, float] = {}
-
-    def __call__(self, mask: int) -> float:
-        value = self._memo.get(mask)
-        if value is None:
-            m = mask & ~self.paid0
-            value, i = 0.0, 0
-            while m:
-                if m & 1:
-                    value += self.risks[i]
-                m >>= 1
-                i += 1
-            self._memo[mask] = value
-        return value
-
-
 class Heuristic(Protocol):
+    """What the search asks of a bound (all of them answer in final paid risk, see above)."""
+
     name: str
     dynamic: bool  # True when bounds may grow with the transition cache (re-evaluate on pop)
 
-    def state_bound(self, v: int, x: int, z: int) -> float: ...
+    def state_bound(self, v: int, x: int, z: int) -> float:
+        """F(s): a lower bound on the final paid risk of every completion of state (v, x, z)."""
+        ...
 
     def quick_bound(self, v: int, x: int, z: int) -> float:
         """A cheap admissible bound <= state_bound (e.g. a value from before the cache grew)."""
         ...
 
-    def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float: ...
+    def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float:
+        """A lower bound on the completions of (v, x, z) that start with the unsimulated ``edge``."""
+        ...
 
 
 class CacheView(Protocol):
     """What the cache-reading heuristics need from the search's transition cache."""
 
-    def get(self, x: int, u: int, w: int): ...  # Outcome (next_x, direct, cascade, failure) or None
+    def get(self, x: int, u: int, w: int):
+        """The cached outcome (next_x, direct, cascade, failure) of edge (u, w) from x, or None."""
+        ...
 
-    def is_open(self, u: int, x: int) -> bool: ...  # some goal-reachable out-edge of u not cached at x
+    def is_open(self, u: int, x: int) -> bool:
+        """True if some goal-reachable out-edge of u is not cached at x."""
+        ...
 
 
 def _dominated(mask: int, family: Sequence[int]) -> bool:
@@ -108,11 +91,13 @@ class ZeroHeuristic:
         self.risk = risk
 
     def state_bound(self, v, x, z):
+        """risk(z): h = 0."""
         return self.risk(z)
 
     quick_bound = state_bound
 
     def pending_bound(self, v, x, z, edge):
+        """risk(z): h = 0."""
         return self.risk(z)
 
 
@@ -132,8 +117,14 @@ class CertainHeuristic:
     name = "certain"
     dynamic = False
 
-    def __init__(self, neighbors: Sequence[Sequence[int]], goals: set[int], labels: dict[tuple[int, int], int],
-                 risk: RiskTable, cap: int = 64):
+    def __init__(
+        self,
+        neighbors: Sequence[Sequence[int]],
+        goals: set[int],
+        labels: dict[tuple[int, int], int],
+        risk: RiskTable,
+        cap: int = 64,
+    ):
         if cap < 1:
             raise ConfigError(f"frontier_cap must be >= 1, got {cap}")
         self.risk = risk
@@ -183,6 +174,7 @@ class CertainHeuristic:
         return meet
 
     def state_bound(self, v, x, z):
+        """min over v's certain-label frontier of risk(z | labels) (memoized per (v, z))."""
         key = (v, z)
         value = self._state_memo.get(key)
         if value is None:
@@ -191,6 +183,7 @@ class CertainHeuristic:
         return value
 
     def quick_bound(self, v, x, z):
+        """The same as :meth:`state_bound` (the bound does not read the cache)."""
         return self.state_bound(v, x, z)
 
     def edge_bound(self, u: int, w: int, z: int) -> float:
@@ -204,11 +197,13 @@ class CertainHeuristic:
         return value
 
     def pending_bound(self, v, x, z, edge):
+        """The bound over routes whose next edge is ``edge``."""
         return self.edge_bound(edge[0], edge[1], z)
 
 
-class CachedEvolutionHeuristic:
-    """h over simulator-predicted evolution through the transition cache, with a Pareto frontier per (v, X).
+class HMCRHeuristic:
+    """h_MCR of the paper: a bound over simulator-predicted evolution through the transition cache,
+    with a Pareto frontier per (v, X). (The static MCR of the baselines is planning/static_mcr.py.)
 
     ``charge="direct"``, ``suffix=None`` is the paper's h_MCR: min over roadmap routes of the
     risk of the unpaid objects directly displaced along the cached evolution, zero beyond the
@@ -224,9 +219,18 @@ class CachedEvolutionHeuristic:
     are cached, so any new cached edge there invalidates.
     """
 
-    def __init__(self, cache: CacheView, relevant_out: Sequence[Sequence[int]], goals: set[int], risk: RiskTable,
-                 *, charge: str = "direct", suffix: CertainHeuristic | None = None, name: str = "mcr",
-                 label_limit: int | None = None):
+    def __init__(
+        self,
+        cache: CacheView,
+        relevant_out: Sequence[Sequence[int]],
+        goals: set[int],
+        risk: RiskTable,
+        *,
+        charge: str = "direct",
+        suffix: CertainHeuristic | None = None,
+        name: str = "mcr",
+        label_limit: int | None = None,
+    ):
         if label_limit is not None and label_limit < 1:
             raise ConfigError(f"label_limit must be >= 1 or None, got {label_limit}")
         if charge not in ("direct", "displaced"):
@@ -338,6 +342,7 @@ class CachedEvolutionHeuristic:
         return terminals
 
     def state_bound(self, v, x, z):
+        """min over the frontier P(v, x) of risk(z | P): h_MCR on the cache as it is now."""
         risk = self.risk
         return min((risk(z | s) for s in self.frontier(v, x)), default=INF)
 
@@ -353,6 +358,7 @@ class CachedEvolutionHeuristic:
         return min((risk(z | s) for s in fam), default=INF)
 
     def pending_bound(self, v, x, z, edge):
+        """risk(z) (zero beyond the first unsimulated edge), or the certain bound of ``edge`` when combined."""
         if self.suffix is None:
             return self.risk(z)
         return self.suffix.edge_bound(edge[0], edge[1], z)
@@ -367,10 +373,13 @@ class MaxHeuristic:
         self.dynamic = any(p.dynamic for p in self.parts)
 
     def state_bound(self, v, x, z):
+        """The largest of the parts' state bounds."""
         return max(p.state_bound(v, x, z) for p in self.parts)
 
     def quick_bound(self, v, x, z):
+        """The largest of the parts' quick bounds."""
         return max(p.quick_bound(v, x, z) for p in self.parts)
 
     def pending_bound(self, v, x, z, edge):
+        """The largest of the parts' pending bounds."""
         return max(p.pending_bound(v, x, z, edge) for p in self.parts)

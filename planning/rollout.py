@@ -14,11 +14,9 @@ rollout (docs/transition.md, which also has the measurements of noslip and islan
 Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
 that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
 stays within ``free_deviation`` of its command, so the physics starts there with the arm on its
-reference state (position and velocity) and the objects at rest. It skips 13-44 % of a search's
-physics steps. The outcome is not bit-equal to the full rollout (the arm starts without its
-0.2 mm tracking error): 75 of 82 search transitions on three shelf scenes gave the same sets and
-failure; perturbing the start arrangement by 20 um changes 12 of 83, so the skip stays within the
-physics' own sensitivity. Replays use the same model, so what is planned is what is replayed.
+reference state (position and velocity) and the objects at rest. The outcome is not bit-equal to
+the full rollout (the arm starts without its 0.2 mm tracking error) but differs less than a 20 um
+nudge of the scene does (docs/measurements.md). Replays use the same model, so what is planned is what is replayed.
 
 Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
 preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
@@ -68,9 +66,11 @@ import numpy as np
 from casco_robot.control import ArmController
 from casco_robot.errors import CascoError
 from casco_robot.geometry import normalize_quaternion
+from casco_robot.objectsets import mask_where, names_of
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import PhysicsOptions, World
+from planning.batch import WorkerPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
@@ -88,13 +88,21 @@ class RolloutOptions:
     rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
     snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
     snap_rotation: float = float(np.radians(0.5))
-    blocked_deviation: float = 0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
+    blocked_deviation: float = (
+        0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
+    )
     # An impact transient is not a stopped arm: a 5 kg box hit at speed deflects the arm beyond 2 cm for
     # 30-60 ms and the arm then pushes it; an arm held by a wall or a 20 kg box stays deflected for good.
-    blocked_duration: float = 0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
+    blocked_duration: float = (
+        0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
+    )
     blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
-    force_limit: float | None = None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
-    free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    force_limit: float | None = (
+        None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
+    )
+    free_deviation: float = (
+        0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    )
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
@@ -107,12 +115,16 @@ class RolloutOptions:
     # physics timestep. 4 ms cuts a rollout's CPU time by about 28 % with the same verdict on 53 of 54
     # search rollouts (docs/transition.md); the held arm and resting objects stay stable at that step.
     settle_timestep: float | None = 0.004
-    settle_noslip_iterations: int = 0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
+    settle_noslip_iterations: int = (
+        0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
+    )
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
     shortcut_clearance: float = 0.005  # extra clearance of the shortcut beyond sampling and deviation terms
-    skip_free_prefix: bool = True  # start the physics where the sweep first comes within the shortcut margin of an object
+    skip_free_prefix: bool = (
+        True  # start the physics where the sweep first comes within the shortcut margin of an object
+    )
     sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
     feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
@@ -120,7 +132,19 @@ class RolloutOptions:
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
 
     def validate(self) -> None:
-        positive = ("speed_factor", "position_tolerance", "rotation_tolerance", "blocked_deviation", "blocked_duration", "blocked_peak", "settle_window", "settle_cap", "sweep_resolution", "fall_drop")
+        """Raise RolloutError naming the first option outside its range."""
+        positive = (
+            "speed_factor",
+            "position_tolerance",
+            "rotation_tolerance",
+            "blocked_deviation",
+            "blocked_duration",
+            "blocked_peak",
+            "settle_window",
+            "settle_cap",
+            "sweep_resolution",
+            "fall_drop",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
@@ -129,13 +153,17 @@ class RolloutOptions:
         if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
             raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
         if self.blocked_peak < self.blocked_deviation:
-            raise RolloutError(f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}")
+            raise RolloutError(
+                f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
+            )
         if self.force_limit is not None and not self.force_limit > 0:
             raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
         if self.settle_timestep is not None and not self.settle_timestep > 0:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if self.check_interval < 1 or self.workers < 1:
-            raise RolloutError(f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}")
+            raise RolloutError(
+                f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}"
+            )
         # Margins the contact-free shortcut and the certain-displacement shrink add: negative would make them unsound.
         for name in ("free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"):
             if not getattr(self, name) >= 0:
@@ -166,13 +194,27 @@ class RolloutStats:
     shortcut_time: float = 0.0  # wall s inside shortcut tests
     failures: dict = field(default_factory=dict)  # reason -> count
     max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
-    max_penetration: float = 0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
+    max_penetration: float = (
+        0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
+    )
     settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
     settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
     max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
 
-    def add(self, other: "RolloutStats") -> None:
-        for name in ("rollouts", "shortcuts", "shortcut_checks", "physics_steps", "skipped_steps", "simulation_time", "simulation_cpu_time", "shortcut_time", "settle_steps", "settle_time"):
+    def add(self, other: RolloutStats) -> None:
+        """Accumulate another model's counters (a worker's) into these."""
+        for name in (
+            "rollouts",
+            "shortcuts",
+            "shortcut_checks",
+            "physics_steps",
+            "skipped_steps",
+            "simulation_time",
+            "simulation_cpu_time",
+            "shortcut_time",
+            "settle_steps",
+            "settle_time",
+        ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
             self.failures[k] = self.failures.get(k, 0) + v
@@ -197,7 +239,13 @@ class MujocoTransitionModel:
     measured from (default: the scene's arrangement).
     """
 
-    def __init__(self, scene: Scene, vertex_configs: np.ndarray, options: RolloutOptions | None = None, start_arrangement: Arrangement | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        vertex_configs: np.ndarray,
+        options: RolloutOptions | None = None,
+        start_arrangement: Arrangement | None = None,
+    ):
         import mujoco
 
         self._mujoco = mujoco
@@ -225,7 +273,11 @@ class MujocoTransitionModel:
         n_obj = w.num_objects
         self._n_obj = n_obj
         # Contiguous layouts let the hot loop use views instead of gathers.
-        if not np.array_equal(w.arm_qpos_adr, np.arange(7)) or not np.array_equal(w.arm_actuators, np.arange(7)) or m.nu != 7:
+        if (
+            not np.array_equal(w.arm_qpos_adr, np.arange(7))
+            or not np.array_equal(w.arm_actuators, np.arange(7))
+            or m.nu != 7
+        ):
             raise RolloutError("world layout: the arm must own qpos[0:7] and actuators 0..6")
         if n_obj and not np.array_equal(w.object_qpos_adr, 7 + 7 * np.arange(n_obj)):
             raise RolloutError("world layout: object free joints must follow the arm in qpos")
@@ -243,11 +295,14 @@ class MujocoTransitionModel:
         self._settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else self._dt
         self._settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
         self._switch_steps = int(round(0.05 / self._dt)) if self._settle_phase else 0  # the arm stops within 50 ms
-        self._cap_steps = self._switch_steps + int(round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt))
+        self._cap_steps = self._switch_steps + int(
+            round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt)
+        )
         c = opt.check_interval
         self._qbuf = np.zeros((c, m.nq))
         self._vbuf = np.zeros((c, m.nv))
         self._sbuf = np.zeros((c, max(m.nsensordata, 1)))
+        self._cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
         self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
         ws = scene.workspace
@@ -256,13 +311,16 @@ class MujocoTransitionModel:
         # Object points for the support check (lowest point), padded to one array.
         pts = [o.local_vertices() for o in scene.objects]
         k = max((len(p) for p in pts), default=1)
-        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(n_obj, k, 3)
+        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(
+            n_obj, k, 3
+        )
         self._start_low = self._lowest_points(self.start_arrangement.positions, self.start_arrangement.quaternions)
 
     # ------------------------------------------------------------------ protocol
 
     @property
     def num_objects(self) -> int:
+        """Number of movable objects of the scene."""
         return self._n_obj
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
@@ -291,8 +349,6 @@ class MujocoTransitionModel:
             else:
                 todo.append(i)
         if self.options.workers > 1 and len(todo) > 1:
-            from planning.batch import WorkerPool
-
             if self._pool is None:
                 self._pool = WorkerPool(self, self.options.workers)
             results = self._pool.run([(queries[i][0], tuple(int(v) for v in queries[i][1])) for i in todo])
@@ -321,15 +377,23 @@ class MujocoTransitionModel:
             # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
             x0 = self.start_arrangement
             if self._object_bounds is None:
-                self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects])
+                self._object_bounds = np.array(
+                    [np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects]
+                )
             rb = self.model.geom_rbound[self.sweep.robot_geoms]
             d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
             near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
             ed.certain = 0
             if len(near):
                 sub = self.sweep.certain_overlaps(
-                    ed.geom_pos, ed.geom_mat, [self.scene.objects[i] for i in near], Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation, rotation_tol=opt.rotation_tolerance, slack=opt.contact_slack, bounds=self._object_bounds[near],
+                    ed.geom_pos,
+                    ed.geom_mat,
+                    [self.scene.objects[i] for i in near],
+                    Arrangement(x0.positions[near], x0.quaternions[near]),
+                    erosion=opt.position_tolerance + opt.max_deviation,
+                    rotation_tol=opt.rotation_tolerance,
+                    slack=opt.contact_slack,
+                    bounds=self._object_bounds[near],
                 )
                 for k, i in enumerate(near):
                     if sub >> k & 1:
@@ -434,7 +498,9 @@ class MujocoTransitionModel:
         traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
         ed.ctrl, ed.q_cmd = self._controller.targets(traj)
         ed.traj = traj
-        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[0]  # path parameter at the end of each step
+        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[
+            0
+        ]  # path parameter at the end of each step
 
     def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData) -> int:
         """Physics steps at the start of the edge that cannot touch an object at ``x``: the commanded
@@ -469,7 +535,9 @@ class MujocoTransitionModel:
         if self._n_obj == 0:
             return np.zeros(0)
         w, x, y, z = (quats[:, i : i + 1] for i in range(4))
-        row = np.concatenate([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)  # third row of R
+        row = np.concatenate(
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1
+        )  # third row of R
         return positions[:, 2] + np.einsum("okj,oj->ok", self._obj_pts, row).min(axis=1)
 
     # ------------------------------------------------------------------ the rollout
@@ -498,14 +566,98 @@ class MujocoTransitionModel:
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        mujoco = self._mujoco
-        m, d, opt = self.model, self.data, self.options
+        """Simulate(X, e) with physics (one :class:`_Rollout`); counted in the stats."""
         t_start = time.perf_counter()
         c_start = time.process_time()
-        n_obj = self._n_obj
-        m.opt.timestep = self._dt  # a previous rollout may have left the settle phase's settings
-        m.opt.noslip_iterations = self._noslip
-        mujoco.mj_resetData(m, d)
+        if ed.ctrl is None:
+            self._trajectory(ed)
+        tr = _Rollout(self, x, ed).run()
+        self.stats.simulation_time += time.perf_counter() - t_start
+        self.stats.simulation_cpu_time += time.process_time() - c_start
+        return tr
+
+
+class _Rollout:
+    """One physics rollout of one edge from one arrangement: its phases (start with the free prefix,
+    chunks of physics steps each checked for every failure, settle, verdict) and what they accumulate
+    (object flags in scene order, lengths in m, times in s)."""
+
+    __slots__ = (
+        "tm",
+        "x",
+        "ed",
+        "out_tol",
+        "moved",
+        "touched",
+        "first_touch",
+        "contact_seen",
+        "free_dev",
+        "penetration",
+        "peak_force",
+        "start_overlap",
+        "ref",
+        "over_time",
+        "transient",
+        "failure",
+        "detail",
+        "calm_time",
+        "settled",
+        "n_traj",
+        "switch",
+        "total",
+        "dt",
+        "step",
+        "first",
+        "ps",
+        "qs",
+        "pos_last",
+        "quat_last",
+    )
+
+    def __init__(self, tm: MujocoTransitionModel, x: Arrangement, ed: _EdgeData):
+        n_obj = tm._n_obj
+        self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
+        self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
+        self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
+        self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
+        self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
+        self.contact_seen = False
+        self.free_dev = 0.0  # largest deviation bound before the first contact
+        self.penetration = 0.0
+        self.peak_force = 0.0
+        self.start_overlap = False  # the edge starts in contact
+        self.ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
+        self.over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
+        self.transient = False  # the deviation went beyond blocked_deviation at some step
+        self.failure: str | None = None
+        self.detail = ""
+        self.calm_time = 0.0
+        self.settled = n_obj == 0
+        self.pos_last = self.quat_last = None
+
+    def run(self) -> Transition:
+        """Simulate(X, e) with physics: start, then chunks of physics steps each checked for every
+        failure (contacts, displacement, tracking, objects, settled), then the verdict."""
+        x, ed = self.x, self.ed
+        self._start(x, ed)
+        while self.step < self.total:
+            c, s0 = self._advance(ed)
+            if self._check_contacts(c, s0):
+                break
+            self._track_displacement(c)
+            if self._check_tracking(ed, c, s0) or self._check_objects(c) or self._check_settled(c, s0):
+                break
+        return self._verdict(x, ed)
+
+    def _start(self, x: Arrangement, ed: _EdgeData) -> None:
+        """Full reset, robot at rest at q_u, objects at rest at X; with a free prefix the physics
+        starts at its end, the arm on its reference state (position and velocity)."""
+        tm = self.tm
+        m, d = tm.model, tm.data
+        n_obj = tm._n_obj
+        m.opt.timestep = tm._dt  # a previous rollout may have left the settle phase's settings
+        m.opt.noslip_iterations = tm._noslip
+        tm._mujoco.mj_resetData(m, d)
         q_u = ed.configs[0]
         d.qpos[:7] = q_u
         d.ctrl[:7] = q_u
@@ -513,210 +665,273 @@ class MujocoTransitionModel:
             ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
             ob[:, :3] = x.positions
             ob[:, 3:] = x.quaternions
-        p0, q0 = self.start_arrangement.positions, self.start_arrangement.quaternions
-        ps, qs = x.positions, x.quaternions
-        pt2 = opt.position_tolerance**2
-        sp2 = opt.snap_position**2
-        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
-
-        out_tol = np.zeros(n_obj, dtype=bool)
-        moved = np.zeros(n_obj, dtype=bool)
-        touched = np.zeros(n_obj, dtype=bool)
-        contact_seen = False
-        free_dev = 0.0
-        penetration = 0.0
-        peak_force = 0.0
-        start_overlap = False
-        ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
-        over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
-        transient = False  # the deviation went beyond blocked_deviation at some step and came back
-        failure, detail = None, ""
-        calm_time = 0.0
-        settled = n_obj == 0
-
-        if ed.ctrl is None:
-            self._trajectory(ed)
-        ctrl_seq, q_cmd, q_end = ed.ctrl, ed.q_cmd, ed.q_end
-        n_traj = len(ctrl_seq)
-        switch = n_traj + self._switch_steps if self._settle_phase else -1
-        total = n_traj + self._cap_steps
-        step = first = self._free_prefix_steps(x, ed)
-        if first:  # the arm starts on its reference state at the end of the free prefix
-            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([first * self._dt]))[:2])
+        self.n_traj = len(ed.ctrl)
+        self.switch = self.n_traj + tm._switch_steps if tm._settle_phase else -1
+        self.total = self.n_traj + tm._cap_steps
+        self.dt = tm._dt
+        self.step = self.first = tm._free_prefix_steps(x, ed)
+        if self.first:
+            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([self.first * tm._dt]))[:2])
             d.qpos[:7] = q0_ref
             d.qvel[:7] = qd0_ref
-        chunk = opt.check_interval
-        qbuf, vbuf = self._qbuf, self._vbuf
+        self.ps, self.qs = x.positions, x.quaternions
+
+    def _time_at(self, k: int) -> float:
+        """Simulated time at the end of step k (0-based count of steps done)."""
+        tm = self.tm
+        if self.switch < 0 or k <= self.switch:
+            return k * tm._dt
+        return self.switch * tm._dt + (k - self.switch) * tm._settle_dt
+
+    def _advance(self, ed: _EdgeData) -> tuple[int, int]:
+        """Up to ``check_interval`` physics steps into the chunk buffers (the edge's targets, then
+        hold q_v); at the settle switch the step may become coarser. Returns (steps, first step)."""
+        tm = self.tm
+        m, d, opt = tm.model, tm.data, tm.options
+        step = self.step
+        if step == self.switch:  # the arm has stopped: the settle phase may take a coarser step
+            m.opt.timestep = self.dt = tm._settle_dt
+            m.opt.noslip_iterations = opt.settle_noslip_iterations
+        c = min(opt.check_interval, self.total - step, self.switch - step if step < self.switch else opt.check_interval)
+        s0 = step
+        qbuf, vbuf, sbuf = tm._qbuf, tm._vbuf, tm._sbuf
         qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
-        sbuf = self._sbuf
-        step_fn = mujoco.mj_step
-        R = self._R
-        cmd_rows = np.empty((chunk, 7))
-        dt = self._dt
+        ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, self.n_traj
+        step_fn = tm._mujoco.mj_step
+        for j in range(c):
+            if step < n_traj:
+                ctrl[:] = ctrl_seq[step]
+            elif step == n_traj:
+                ctrl[:] = q_end
+            step_fn(m, d)
+            qbuf[j] = qpos
+            vbuf[j] = qvel
+            sbuf[j] = sens
+            step += 1
+        self.step = step
+        return c, s0
 
-        def time_at(k: int) -> float:  # simulated time at the end of step k (0-based count of steps done)
-            return k * self._dt if switch < 0 or k <= switch else switch * self._dt + (k - switch) * self._settle_dt
+    def _check_contacts(self, c: int, s0: int) -> bool:
+        """Robot-object contacts of the chunk: which objects were touched, the deepest penetration,
+        the peak contact force (blocked above ``force_limit``). True when the rollout failed."""
+        tm = self.tm
+        opt, n_obj = tm.options, tm._n_obj
+        self.first_touch = -1
+        if n_obj:
+            sb = tm._sbuf[:c].reshape(c, n_obj, 5)
+            found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
+            if found.any():
+                self.touched |= found.any(axis=0)
+                self.first_touch = int(np.argmax(found.any(axis=1)))
+                reported = np.where(found, -sb[:, :, 1], 0.0)
+                if reported.max() > self.penetration:
+                    # reported depths above half the slack are re-measured geometrically
+                    for j, i in np.argwhere(reported > max(self.penetration, 0.5 * opt.contact_slack)):
+                        self.penetration = max(self.penetration, tm.sweep.penetration(tm._qbuf[j], int(i)))
+                    small = reported <= 0.5 * opt.contact_slack
+                    self.penetration = max(self.penetration, float(reported[small].max(initial=0.0)))
+                f2 = (sb[:, :, 2:5] ** 2).sum(-1)
+                chunk_peak = float(np.sqrt(f2.max()))
+                if chunk_peak > self.peak_force:
+                    self.peak_force = chunk_peak
+                    if opt.force_limit is not None and self.peak_force > opt.force_limit:
+                        k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
+                        self.failure, self.detail = (
+                            "blocked",
+                            f"robot-object contact force {self.peak_force:.0f} N on {tm.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
+                        )
+                        return True
+        if s0 == self.first:
+            self.start_overlap = self.first_touch == 0
+        return False
 
-        while step < total:
-            if step == switch:  # the arm has stopped: the settle phase may take a coarser step
-                m.opt.timestep = dt = self._settle_dt
-                m.opt.noslip_iterations = opt.settle_noslip_iterations
-            c = min(chunk, total - step, switch - step if step < switch else chunk)
-            s0 = step
-            first_touch = -1
-            for j in range(c):
-                if step < n_traj:
-                    ctrl[:] = ctrl_seq[step]
-                elif step == n_traj:
-                    ctrl[:] = q_end
-                step_fn(m, d)
-                qbuf[j] = qpos
-                vbuf[j] = qvel
-                sbuf[j] = sens
-                step += 1
-            rows = slice(0, c)
-            if n_obj:
-                sb = sbuf[rows].reshape(c, n_obj, 5)
-                found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
-                if found.any():
-                    touched |= found.any(axis=0)
-                    first_touch = int(np.argmax(found.any(axis=1)))
-                    reported = np.where(found, -sb[:, :, 1], 0.0)
-                    if reported.max() > penetration:
-                        # reported depths above half the slack are re-measured geometrically
-                        for j, i in np.argwhere(reported > max(penetration, 0.5 * opt.contact_slack)):
-                            penetration = max(penetration, self.sweep.penetration(qbuf[j], int(i)))
-                        small = reported <= 0.5 * opt.contact_slack
-                        penetration = max(penetration, float(reported[small].max(initial=0.0)))
-                    f2 = (sb[:, :, 2:5] ** 2).sum(-1)
-                    chunk_peak = float(np.sqrt(f2.max()))
-                    if chunk_peak > peak_force:
-                        peak_force = chunk_peak
-                        if opt.force_limit is not None and peak_force > opt.force_limit:
-                            k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
-                            failure, detail = "blocked", f"robot-object contact force {peak_force:.0f} N on {self.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={time_at(s0 + int(k) + 1):.3f} s"
-                            break
-            if s0 == first:
-                start_overlap = first_touch == 0
-            # tracking: deviation bound of any robot point from its commanded place
-            a, b = s0, min(s0 + c, n_traj)
-            if b > a:
-                cmd_rows[: b - a] = q_cmd[a:b]
-            cmd_rows[max(b - a, 0) : c] = q_end
-            dev = np.abs(qbuf[rows, :7] - cmd_rows[:c]) @ R
-            if not contact_seen:
-                upto = c if first_touch < 0 else first_touch
-                if upto:
-                    free_dev = max(free_dev, float(dev[:upto].max()))
-                contact_seen = first_touch >= 0
-            if n_obj:
-                obj = qbuf[rows, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
-                pos, quat = obj[:, :, :3], obj[:, :, 3:]
-                dp0 = ((pos - p0) ** 2).sum(-1)
-                dq0 = np.abs((quat * q0).sum(-1))
-                out_tol |= ((dp0 > pt2) | (dq0 < self._cos_rot_tol)).any(axis=0)
-                dps = ((pos - ps) ** 2).sum(-1)
-                dqs = np.abs((quat * qs).sum(-1))
-                moved |= ((dps > sp2) | (dqs < self._cos_snap_rot)).any(axis=0)
-            if over_time > 0.0 or dev.max() > opt.blocked_deviation:
-                over = self._deviation_over(dev, qbuf[rows, :7], cmd_rows[:c], ref)
-                if over.any():
-                    transient = True
-                for k in range(c):
-                    if over[k] == 2:
-                        failure, detail = "blocked", f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={time_at(s0 + k + 1):.3f} s"
-                        break
-                    over_time = over_time + dt if over[k] else 0.0
-                    if over_time >= opt.blocked_duration - 1e-9:
-                        failure, detail = "blocked", f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={time_at(s0 + k + 1):.3f} s"
-                        break
-                if failure is not None:
-                    break
-            if n_obj:
-                low = self._lowest_points(pos[-1], quat[-1])
-                fell = low < self._start_low - opt.fall_drop
-                if fell.any():
-                    i = int(np.argmax(fell))
-                    failure, detail = "fell_off_support", f"object {self.scene.objects[i].name!r} dropped {(self._start_low[i] - low[i]) * 100:.1f} cm below its support"
-                    break
-                outside = ((pos < self._ws_lower) | (pos > self._ws_upper)).any(axis=(0, 2))
-                if outside.any():
-                    i = int(np.argmax(outside))
-                    failure, detail = "left_workspace", f"object {self.scene.objects[i].name!r} left the workspace"
-                    break
-                bad = out_tol & moved & self._never_disturb
-                if bad.any():
-                    i = int(np.argmax(bad))
-                    failure, detail = "never_disturb", f"never-disturb object {self.scene.objects[i].name!r} displaced"
-                    break
-                if step > n_traj and over_time == 0.0:
-                    vel = vbuf[rows, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
-                    calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
-                    calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
-                    if calm.all():
-                        calm_time += c * dt
-                    else:
-                        calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * dt
-                    if calm_time >= opt.settle_window - 1e-9:
-                        settled = True
-                        break
-            elif step >= n_traj and time_at(step) - time_at(n_traj) >= opt.settle_window - 1e-9:
-                break
-        steps_done = step - first
-        if failure is None and not settled:
+    def _track_displacement(self, c: int) -> None:
+        """Displaced at some step of the chunk = out of tolerance of the episode-start pose X0, and
+        moved beyond the snap threshold from the edge-start pose."""
+        tm = self.tm
+        n_obj = tm._n_obj
+        if not n_obj:
+            return
+        opt = tm.options
+        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+        obj = tm._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
+        pos, quat = obj[:, :, :3], obj[:, :, 3:]
+        dp0 = ((pos - p0) ** 2).sum(-1)
+        dq0 = np.abs((quat * q0).sum(-1))
+        self.out_tol |= ((dp0 > opt.position_tolerance**2) | (dq0 < tm._cos_rot_tol)).any(axis=0)
+        dps = ((pos - self.ps) ** 2).sum(-1)
+        dqs = np.abs((quat * self.qs).sum(-1))
+        self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
+        self.pos_last, self.quat_last = pos[-1], quat[-1]
+
+    def _check_tracking(self, ed: _EdgeData, c: int, s0: int) -> bool:
+        """Deviation of the arm from its commanded path: the free arm's deviation before the first
+        contact (the shortcut margin's assumption) and *blocked* (sustained or peak deviation).
+        True when the rollout failed."""
+        tm = self.tm
+        opt = tm.options
+        qbuf, cmd_rows = tm._qbuf, tm._cmd_rows
+        a, b = s0, min(s0 + c, self.n_traj)
+        if b > a:
+            cmd_rows[: b - a] = ed.q_cmd[a:b]
+        cmd_rows[max(b - a, 0) : c] = ed.q_end
+        dev = np.abs(qbuf[:c, :7] - cmd_rows[:c]) @ tm._R
+        if not self.contact_seen:
+            upto = c if self.first_touch < 0 else self.first_touch
+            if upto:
+                self.free_dev = max(self.free_dev, float(dev[:upto].max()))
+            self.contact_seen = self.first_touch >= 0
+        if self.over_time > 0.0 or dev.max() > opt.blocked_deviation:
+            over = tm._deviation_over(dev, qbuf[:c, :7], cmd_rows[:c], self.ref)
+            if over.any():
+                self.transient = True
+            for k in range(c):
+                if over[k] == 2:
+                    self.failure, self.detail = (
+                        "blocked",
+                        f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(s0 + k + 1):.3f} s",
+                    )
+                    return True
+                self.over_time = self.over_time + self.dt if over[k] else 0.0
+                if self.over_time >= opt.blocked_duration - 1e-9:
+                    self.failure, self.detail = (
+                        "blocked",
+                        f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(s0 + k + 1):.3f} s",
+                    )
+                    return True
+        return False
+
+    def _check_objects(self, c: int) -> bool:
+        """Object failures at the chunk's end: fell off its support, left the workspace, a
+        never_disturb object displaced. True when the rollout failed."""
+        tm = self.tm
+        if not tm._n_obj:
+            return False
+        objects, pos = tm.scene.objects, self.pos_last
+        low = tm._lowest_points(pos, self.quat_last)
+        fell = low < tm._start_low - tm.options.fall_drop
+        if fell.any():
+            i = int(np.argmax(fell))
+            self.failure, self.detail = (
+                "fell_off_support",
+                f"object {objects[i].name!r} dropped {(tm._start_low[i] - low[i]) * 100:.1f} cm below its support",
+            )
+            return True
+        obj = tm._qbuf[:c, 7 : 7 + 7 * tm._n_obj].reshape(c, tm._n_obj, 7)
+        outside = ((obj[:, :, :3] < tm._ws_lower) | (obj[:, :, :3] > tm._ws_upper)).any(axis=(0, 2))
+        if outside.any():
+            i = int(np.argmax(outside))
+            self.failure, self.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
+            return True
+        bad = self.out_tol & self.moved & tm._never_disturb
+        if bad.any():
+            i = int(np.argmax(bad))
+            self.failure, self.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
+            return True
+        return False
+
+    def _check_settled(self, c: int, s0: int) -> bool:
+        """Settle phase (the arm holds q_v): every object below the settle speeds for
+        ``settle_window``. True when the rollout is over (settled)."""
+        tm = self.tm
+        opt, n_obj, n_traj = tm.options, tm._n_obj, self.n_traj
+        if n_obj:
+            if self.step > n_traj and self.over_time == 0.0:
+                vel = tm._vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
+                lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+                calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
+                calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
+                if calm.all():
+                    self.calm_time += c * self.dt
+                else:
+                    self.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * self.dt
+                if self.calm_time >= opt.settle_window - 1e-9:
+                    self.settled = True
+                    return True
+            return False
+        return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
+
+    def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
+        """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
+        then snap and the sets A_e (touched) and B_e (the other displaced ones); stats counted."""
+        tm = self.tm
+        m, d, opt = tm.model, tm.data, tm.options
+        n_obj, step, n_traj, first = tm._n_obj, self.step, self.n_traj, self.first
+        ps, qs = self.ps, self.qs
+        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+        qpos, qvel = d.qpos, d.qvel
+        failure, detail = self.failure, self.detail
+        if failure is None and not self.settled:
             vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
             lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
-            moving = [f"{self.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)" for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]]
-            failure, detail = "unsettled", f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}"
+            moving = [
+                f"{tm.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)"
+                for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]
+            ]
+            failure, detail = (
+                "unsettled",
+                f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}",
+            )
         pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
-        quat_end = normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
-        m.opt.timestep = self._dt
-        m.opt.noslip_iterations = self._noslip
-        st = self.stats
+        quat_end = (
+            normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
+        )
+        m.opt.timestep = tm._dt
+        m.opt.noslip_iterations = tm._noslip
+        st = tm.stats
         st.rollouts += 1
-        st.physics_steps += steps_done
+        st.physics_steps += step - first
         st.skipped_steps += first
         st.settle_steps += max(step - max(n_traj, first), 0)
-        st.settle_time += max(time_at(step) - time_at(max(n_traj, first)), 0.0)
-        st.max_free_deviation = max(st.max_free_deviation, free_dev)
-        st.max_peak_force = max(st.max_peak_force, peak_force)
-        if free_dev > opt.free_deviation and not self._warned_free:
+        st.settle_time += max(self._time_at(step) - self._time_at(max(n_traj, first)), 0.0)
+        st.max_free_deviation = max(st.max_free_deviation, self.free_dev)
+        st.max_peak_force = max(st.max_peak_force, self.peak_force)
+        if self.free_dev > opt.free_deviation and not tm._warned_free:
             # the shortcut's margin assumes the free arm stays this close to its path
-            self._warned_free = True
-            warnings.warn(f"free-arm deviation {free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
-                          f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed", RuntimeWarning, stacklevel=2)
-        displaced = out_tol & moved
-        if failure is None and (transient or penetration > opt.contact_slack) and n_obj:
+            tm._warned_free = True
+            warnings.warn(
+                f"free-arm deviation {self.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
+                f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed",
+                RuntimeWarning,
+                stacklevel=4,
+            )
+        displaced = self.out_tol & self.moved
+        if failure is None and (self.transient or self.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
             # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
             # (keeps certain_direct sound).
             dp = ((ps - p0) ** 2).sum(-1)
             dq = np.abs((qs * q0).sum(-1))
-            within = (dp <= pt2) & (dq >= self._cos_rot_tol)
-            missed = self.certain_direct(ed.key) & int(sum(1 << int(i) for i in np.nonzero(within & ~displaced)[0]))
+            within = (dp <= opt.position_tolerance**2) & (dq >= tm._cos_rot_tol)
+            missed = tm.certain_direct(ed.key) & mask_where(within & ~displaced)
             if missed:
-                names = [self.scene.objects[i].name for i in range(n_obj) if missed >> i & 1]
-                failure, detail = "blocked", f"arm deflected past {', '.join(names)} (its commanded sweep passes through)"
-        if failure is None and not start_overlap:  # an overlap the edge starts in is not the contact model's doing
-            st.max_penetration = max(st.max_penetration, penetration)
+                failure, detail = (
+                    "blocked",
+                    f"arm deflected past {', '.join(names_of(missed, [o.name for o in tm.scene.objects]))} (its commanded sweep passes through)",
+                )
+        if failure is None and not self.start_overlap:  # an overlap the edge starts in is not the contact model's doing
+            st.max_penetration = max(st.max_penetration, self.penetration)
         if failure is not None:
             st.failures[failure] = st.failures.get(failure, 0) + 1
-            st.simulation_time += time.perf_counter() - t_start
-            st.simulation_cpu_time += time.process_time() - c_start
-            return Transition(None, 0, 0, failure, True, detail, peak_force)
+            return Transition(None, 0, 0, failure, True, detail, self.peak_force)
         # snap: objects that ended (almost) where the edge started keep their exact pose
         dps = ((pos_end - ps) ** 2).sum(-1)
         dqs = np.abs((quat_end * qs).sum(-1))
-        keep = (dps <= sp2) & (dqs >= self._cos_snap_rot)
+        keep = (dps <= opt.snap_position**2) & (dqs >= tm._cos_snap_rot)
         if keep.all():
             x_new = x
         else:
             pos_end[keep] = ps[keep]
             quat_end[keep] = qs[keep]
             x_new = Arrangement(pos_end, quat_end)
-        direct = int(sum(1 << int(i) for i in np.nonzero(displaced & touched)[0]))
-        cascade = int(sum(1 << int(i) for i in np.nonzero(displaced & ~touched)[0]))
-        st.simulation_time += time.perf_counter() - t_start
-        st.simulation_cpu_time += time.process_time() - c_start
-        return Transition(x_new, direct, cascade, None, True, "", peak_force)
+        return Transition(
+            x_new,
+            mask_where(displaced & self.touched),
+            mask_where(displaced & ~self.touched),
+            None,
+            True,
+            "",
+            self.peak_force,
+        )

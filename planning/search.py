@@ -28,13 +28,13 @@ still a lower bound after the cache grew, so entries are pushed with a cheap (po
 bound and the exact current bound is computed when the entry is popped; if it grew, the entry
 is re-pushed instead of expanded. Optimality needs only admissibility of every stored key.
 
-Simple paths (``simple_paths=True``, the planner's default and the issue's definition of
-optimality): a route may not revisit a roadmap vertex. Revisits make the augmented space
+Simple paths (``simple_paths=True``, the planner's default: the optimum is the best *simple*
+start-goal path, docs/design.md): a route may not revisit a roadmap vertex. Revisits make the augmented space
 infinite on real scenes (zero-weight objects and already-paid objects can be pushed for free,
 so cycles give ever-new arrangements at equal cost). The state becomes (v, X, Z, C) where C is
 the set of vertices reachable from v without revisiting (goals end routes, so they are not
 passed through). The completions of a state are exactly the simple paths from v inside C, so
-C replaces the visited set without loss, and it is exact to
+C replaces the visited set without loss (planning/simple_paths.py), and it is exact to
 - prune a successor w whose C' = reach(w, C - {w}) contains no goal (a dead end),
 - drop (v, X, Z, C2) at length g2 when (v, X, Z, C1) was reached with C1 a superset of C2 and
   g1 <= g2 (every completion of the first is one of the second at no greater length).
@@ -56,7 +56,6 @@ entries a positive bound without simulation, is what saves rollouts.
 
 from __future__ import annotations
 
-import heapq
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -64,23 +63,25 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import ConfigError
+from casco_robot.objectsets import RiskTable
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph, SearchInputError
 from planning.heuristics import (
     HEURISTICS,
     INF,
-    CachedEvolutionHeuristic,
     CertainHeuristic,
+    Heuristic,
+    HMCRHeuristic,
     MaxHeuristic,
-    RiskTable,
     ZeroHeuristic,
 )
+from planning.lookahead import BatchLookahead
+from planning.openlist import OpenEntry, OpenList, State
+from planning.simple_paths import SimplePathLabels
 from planning.transition import Edge, Transition, TransitionModel
 
 STATUSES = ("optimal", "budget", "no path")
 COST_MODES = ("full", "direct_only")
-
-State = tuple[int, int, int, int]  # (vertex, interned arrangement id, paid mask, reachable mask C)
 
 
 @dataclass
@@ -114,7 +115,7 @@ class SearchOptions:
             beyond it the unfinished labels become frontier sets (admissible, possibly
             inconsistent: states are then re-expanded when reached more cheaply; counted in
             stats.frontier_truncations). None: no limit.
-        simple_paths: routes may not revisit a roadmap vertex (the issue's optimality: the best
+        simple_paths: routes may not revisit a roadmap vertex (the planner's optimality: the best
             *simple* start-goal path). The state then carries C, the set of vertices reachable
             from its vertex without revisiting (see "Simple paths" in the module docstring);
             the search stays exact for that problem and the augmented space is finite.
@@ -142,11 +143,12 @@ class SearchOptions:
     cost_mode: str = "full"
     simple_paths: bool = False
     length_optimal: bool = True
-    on_iteration: Callable[["SearchStats"], None] | None = None
+    on_iteration: Callable[[SearchStats], None] | None = None
     record_trace: bool = False
     clock: Callable[[], float] = time.perf_counter
 
     def validate(self) -> None:
+        """Raise ConfigError naming the first option outside its range or an inadmissible combination."""
         if self.heuristic not in HEURISTICS:
             raise ConfigError(f"heuristic {self.heuristic!r} is not one of {HEURISTICS}")
         if self.cost_mode not in COST_MODES:
@@ -154,17 +156,25 @@ class SearchOptions:
         if self.cost_mode == "direct_only" and self.heuristic not in ("zero", "mcr"):
             raise ConfigError(
                 f"heuristic {self.heuristic!r} is not admissible with cost_mode 'direct_only' "
-                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'")
+                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'"
+            )
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ConfigError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
         if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 1:
             raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
         if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
             raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
-        if self.mcr_label_limit is not None and (isinstance(self.mcr_label_limit, bool) or int(self.mcr_label_limit) != self.mcr_label_limit
-                                                 or self.mcr_label_limit < 1):
+        if self.mcr_label_limit is not None and (
+            isinstance(self.mcr_label_limit, bool)
+            or int(self.mcr_label_limit) != self.mcr_label_limit
+            or self.mcr_label_limit < 1
+        ):
             raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
-        if self.certain_edge_limit is not None and (isinstance(self.certain_edge_limit, bool) or int(self.certain_edge_limit) != self.certain_edge_limit or self.certain_edge_limit < 0):
+        if self.certain_edge_limit is not None and (
+            isinstance(self.certain_edge_limit, bool)
+            or int(self.certain_edge_limit) != self.certain_edge_limit
+            or self.certain_edge_limit < 0
+        ):
             raise ConfigError(f"certain_edge_limit must be an integer >= 0 or None, got {self.certain_edge_limit}")
         if isinstance(self.frontier_cap, bool) or int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
             raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
@@ -247,6 +257,7 @@ class SearchResult:
 
     @property
     def found(self) -> bool:
+        """True if a route to the goal was found."""
         return bool(self.path)
 
 
@@ -277,12 +288,15 @@ class TransitionCache:
         self.listeners: list[Callable[[int, int, bool], None]] = []
 
     def get(self, x: int, u: int, w: int) -> Outcome | None:
+        """The cached outcome of edge (u, w) from arrangement id x, or None."""
         return self.table.get((x, u, w))
 
     def is_open(self, u: int, x: int) -> bool:
+        """True while some goal-reachable out-edge of u is not cached at arrangement id x."""
         return self._count.get((u, x), 0) < len(self.relevant_out[u])
 
     def put(self, x: int, u: int, w: int, outcome: Outcome) -> None:
+        """Cache an outcome and tell the listeners (the cache-reading heuristics)."""
         self.table[(x, u, w)] = outcome
         n = self._count.get((u, x), 0) + 1
         self._count[(u, x)] = n
@@ -334,9 +348,17 @@ def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -
     return r, {int(g) for g in goals_in}, int(paid)
 
 
-def casco_search(graph: RoadmapGraph | Sequence[Sequence[int]], model: TransitionModel, risks, start: int,
-                 goal: int | Sequence[int], x0: Arrangement, *, paid: int = 0,
-                 options: SearchOptions | None = None) -> SearchResult:
+def casco_search(
+    graph: RoadmapGraph | Sequence[Sequence[int]],
+    model: TransitionModel,
+    risks,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    *,
+    paid: int = 0,
+    options: SearchOptions | None = None,
+) -> SearchResult:
     """Find the route from ``start`` to ``goal`` minimizing pay-once risk under ``model`` (Algorithm 1).
 
     Args:
@@ -358,6 +380,8 @@ def casco_search(graph: RoadmapGraph | Sequence[Sequence[int]], model: Transitio
 
 
 class _Search:
+    """One run of Algorithm 1 (see the module docstring); ``casco_search`` validates the inputs."""
+
     def __init__(self, graph: RoadmapGraph, model, risks, start, goals, x0, paid, options: SearchOptions):
         self.t_begin = options.clock()
         self.graph, self.model, self.start, self.goals, self.opt = graph, model, start, goals, options
@@ -374,16 +398,15 @@ class _Search:
         self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
-        self.h = self._make_heuristic(options)
+        self.h: Heuristic = self._make_heuristic(options)
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
         self.simple = bool(options.simple_paths)
         self.goal_mask = sum(1 << g for g in goals)
-        self._reach_memo: dict[tuple[int, int], int] = {}
+        self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
+        self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.stats.prepare_time_s = options.clock() - self.t_begin
-        # Simple-path mode: a state's labels (C, g) per (v, X, Z), none dominating another.
-        self.labels: dict[tuple[int, int, int], list[tuple[int, float]]] = {}
 
     def _make_heuristic(self, o: SearchOptions):
         name = o.heuristic
@@ -402,8 +425,10 @@ class _Search:
                 for w in ws:
                     lab = int(self.model.certain_direct((u, w)))
                     if lab < 0 or lab >= limit:
-                        raise SearchInputError(f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
-                                               f"{self.model.num_objects} objects")
+                        raise SearchInputError(
+                            f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
+                            f"{self.model.num_objects} objects"
+                        )
                     if lab:
                         labels[(u, w)] = lab
             self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
@@ -411,12 +436,20 @@ class _Search:
             if name == "certain":
                 return certain
         if name == "combined":
-            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk,
-                                         charge="displaced" if self.full else "direct", suffix=certain,
-                                         name="combined", label_limit=o.mcr_label_limit)
+            h = HMCRHeuristic(
+                self.cache,
+                self.relevant_out,
+                self.goals,
+                self.risk,
+                charge="displaced" if self.full else "direct",
+                suffix=certain,
+                name="combined",
+                label_limit=o.mcr_label_limit,
+            )
         else:
-            h = CachedEvolutionHeuristic(self.cache, self.relevant_out, self.goals, self.risk, charge="direct",
-                                         label_limit=o.mcr_label_limit)
+            h = HMCRHeuristic(
+                self.cache, self.relevant_out, self.goals, self.risk, charge="direct", label_limit=o.mcr_label_limit
+            )
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
 
@@ -447,20 +480,25 @@ class _Search:
         self.stats.heuristic_time_s += time.perf_counter() - t
         return value
 
-    # -- main loop ---------------------------------------------------------------------------
+    # -- Algorithm 1 -------------------------------------------------------------------------
     def run(self) -> SearchResult:
+        """The paper's Algorithm 1, incrementally: pop the open entry with the smallest lower bound;
+        a state entry is expanded (its cached out-edges give successors, the others pending
+        entries), a pending entry is simulated (with batching, together with the next best ones);
+        a goal reached through simulated transitions lowers the upper bound UB; stop when the
+        smallest bound in the open list cannot beat UB."""
         o, st = self.opt, self.stats
-        c0 = self._reach(self.start, ((1 << self.graph.num_vertices) - 1) & ~(1 << self.start)) if self.simple else 0
+        all_vertices = (1 << self.graph.num_vertices) - 1
+        c0 = self.paths.successor_reach(self.start, all_vertices) if self.simple else 0
         s0: State = (self.start, self.x0, self.paid0, c0)
         if self.simple:
-            self.labels[s0[:3]] = [(c0, 0.0)]
+            self.paths.insert(s0[:3], c0, 0.0)
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
         self.expanded: dict[State, float] = {}
         self.ub = (INF, INF)
         self.best_goal: State | None = None
-        self.heap: list = []
-        self.counter = 0
+        self.open = OpenList()
         self.lb = 0.0
         status = None
         if self.start in self.goals:
@@ -468,42 +506,43 @@ class _Search:
         elif self.hlen[self.start] < INF and (not self.simple or c0 & self.goal_mask):
             f = self._quick_bound(s0)
             if f < INF:
-                self._push(f, 0.0, 0, s0, None)
+                self._push_state(f, 0.0, s0)
         deadline = None if o.time_budget_s is None else self.t_begin + o.time_budget_s
         self._record_bounds()
-        while self.heap:
+        while self.open:
             if deadline is not None and o.clock() >= deadline:
                 status = "budget"
                 break
-            entry = heapq.heappop(self.heap)
+            entry = self.open.pop()
             st.iterations += 1
-            if self._beyond_ub(entry[0], entry[1]):
-                self.heap.clear()
+            if self._beyond_ub(entry.key, entry.length_key):
+                self.open.clear()  # every other entry's bound is at least as large: UB is optimal
                 break
-            kind, s, g, e, fr = entry[3], entry[4], entry[5], entry[6], entry[7]
+            s, g = entry.state, entry.g
             if g > self.best_g[s]:
                 continue  # stale: the state was reached more cheaply since
-            if kind == 0:
+            if not entry.pending:
                 if self.h.dynamic:
-                    fr_now = self._state_bound(s)
-                    if fr_now > fr:
+                    f_now = self._state_bound(s)
+                    if f_now > entry.risk_bound:  # the bound grew with the cache: queue again
                         st.lazy_reevaluations += 1
-                        self._push(fr_now, g, 0, s, None)
+                        self._push_state(f_now, g, s)
                         continue
                 if self.expanded.get(s, INF) <= g:
                     continue
-                self._raise_lb(entry[0])
+                self._raise_lb(entry.key)
                 self.expanded[s] = g
                 self._expand(s, g)
             else:
-                self._raise_lb(entry[0])
+                self._raise_lb(entry.key)
+                e = entry.edge
                 out = self.cache.get(s[1], e[0], e[1])
-                if out is not None:
+                if out is not None:  # answered since it was pushed (by a batch)
                     st.cache_hits += 1
                     if out.failure is None:
-                        self._generate(s, g, e, out, fr)
+                        self._generate(s, g, e, out, entry.risk_bound)
                 else:
-                    self._simulate_batch(entry)
+                    self._simulate(entry)
         if status is None:
             status = "optimal" if self.best_goal is not None else "no path"
             if self.best_goal is not None:
@@ -511,25 +550,28 @@ class _Search:
         self._record_bounds()
         return self._result(status)
 
-    def _push(self, fr: float, g: float, kind: int, s: State, e: Edge | None) -> None:
-        """Open-list entry (primary key, secondary key, tie-break, kind, state, g_length, edge, risk bound)."""
-        if kind == 0:
-            sec = g + self.hlen[s[0]]
-        else:
-            sec = g + self.elen[e] + self.hlen[e[1]]
-        key = (fr + self.lam * sec, sec)
-        if self._beyond_ub(key[0], key[1]):
+    # -- the steps of Algorithm 1 ------------------------------------------------------------
+    def _push_state(self, fr: float, g: float, s: State) -> None:
+        """Queue state s (route length g) with risk bound fr."""
+        self._push(fr, g + self.hlen[s[0]], False, s, g, None)
+
+    def _push_pending(self, fr: float, g: float, s: State, e: Edge) -> None:
+        """Queue the unsimulated edge e out of state s with its lower bound fr."""
+        self._push(fr, g + self.elen[e] + self.hlen[e[1]], True, s, g, e)
+
+    def _push(self, fr: float, sec: float, pending: bool, s: State, g: float, e: Edge | None) -> None:
+        key = fr + self.lam * sec
+        if self._beyond_ub(key, sec):
             return  # upper-bound pruning
-        self.counter += 1
-        # Among equal keys prefer the newest entry (depth first): reaches an upper bound sooner.
-        heapq.heappush(self.heap, (key[0], key[1], -self.counter, kind, s, g, e, fr))
+        self.open.push(key, sec, pending, s, g, e, fr)
 
     def _expand(self, s: State, g: float) -> None:
+        """Successors through cached out-edges of s; a pending entry for every uncached one."""
         st = self.stats
         st.expansions += 1
         v, x, z, c = s
         for w in self.relevant_out[v]:
-            if self.simple and not self._may_enter(w, c):
+            if self.simple and not self.paths.may_enter(w, c):
                 continue
             e = (v, w)
             out = self.cache.get(x, v, w)
@@ -538,16 +580,18 @@ class _Search:
                 if self.trace is not None:
                     self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), fp))
                 if fp < INF:
-                    self._push(fp, g, 1, s, e)
+                    self._push_pending(fp, g, s, e)
             else:
                 st.cache_hits += 1
                 if out.failure is None:
                     self._generate(s, g, e, out)
 
     def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None:
+        """The successor of s through the answered edge e: pay for what it displaced, keep it if it
+        is new or shorter, update UB at a goal, else queue it."""
         charged = out.direct | out.cascade if self.full else out.direct
         w = e[1]
-        c2 = self._reach(w, s[3] & ~(1 << w)) if self.simple else 0
+        c2 = self.paths.successor_reach(w, s[3]) if self.simple else 0
         s2: State = (w, out.next_x, s[2] | charged, c2)
         g2 = g + self.elen[e]
         if self.trace is not None:
@@ -556,8 +600,11 @@ class _Search:
             if pending_bound is not None:
                 self.trace.resolved.append((s, e, pending_bound, s2, f2))
         if self.simple:
-            if not self._insert_label(s2, g2):
-                return
+            retired = self.paths.insert(s2[:3], c2, g2)
+            if retired is None:
+                return  # dominated by a label with a superset of reachable vertices, no longer
+            for c in retired:
+                self.best_g[(s2[0], s2[1], s2[2], c)] = -INF  # its open entries become stale
         else:
             old = self.best_g.get(s2)
             if old is not None and g2 >= old:
@@ -574,153 +621,67 @@ class _Search:
             return
         fr = self._quick_bound(s2)
         if fr < INF:
-            self._push(fr, g2, 0, s2, None)
+            self._push_state(fr, g2, s2)
 
-    def _simulate_batch(self, first) -> None:
-        o, st = self.opt, self.stats
+    def _simulate(self, first: OpenEntry) -> None:
+        """Simulate the pending entry ``first`` (with batching, with the next best pending entries)
+        and generate the successors."""
+        st = self.stats
         if st.first_simulation_s is None:
-            st.first_simulation_s = o.clock() - self.t_begin
-        # With batching, entries the model answers without physics (its contact-free shortcut) are
-        # answered on the spot, so a batch holds ``batch_size`` physics rollouts rather than a mix.
-        answer = getattr(self.model, "shortcut_answer", None) if o.batch_size > 1 else None
-        if answer is not None:
-            tr = answer(self.arr.items[first[4][1]], first[6])
-            if tr is not None:
-                self._record_outcome(first, tr)
-                self._finish([first])
-                return
-        batch = [first]
-        seen = {(first[4][1], first[6])}
-        if o.batch_size > 1:
-            stash = []
-            lookahead = 0
-            while len(batch) < o.batch_size and self.heap and lookahead < 8 * o.batch_size:
-                nxt = heapq.heappop(self.heap)
-                lookahead += 1
-                if self._beyond_ub(nxt[0], nxt[1]):
-                    stash.append(nxt)
-                    break
-                s, g, e = nxt[4], nxt[5], nxt[6]
-                if g > self.best_g[s]:
-                    continue  # stale: the main loop would drop it too
-                if nxt[3] == 1:
-                    out = self.cache.get(s[1], e[0], e[1])
-                    if out is None and (s[1], e) not in seen:
-                        tr = answer(self.arr.items[s[1]], e) if answer is not None else None
-                        if tr is not None:
-                            st.iterations += 1
-                            self._record_outcome(nxt, tr)
-                            self._finish([nxt])
-                            continue
-                        batch.append(nxt)
-                        seen.add((s[1], e))
-                    elif out is not None and not self.h.dynamic:
-                        st.iterations += 1
-                        st.cache_hits += 1
-                        if out.failure is None:
-                            self._generate(s, g, e, out, nxt[7])
-                    else:
-                        stash.append(nxt)
-                elif not self.h.dynamic:
-                    # Work ahead: expand the state now (in key order, as the main loop would) so that
-                    # its pending edges can join this batch. Exact: every entry below UB is still
-                    # processed, and a state reached more cheaply later is re-expanded.
-                    st.iterations += 1
-                    if self.expanded.get(s, INF) > g:
-                        self.expanded[s] = g
-                        self._expand(s, g)
-                else:
-                    stash.append(nxt)
-            for nxt in stash:
-                heapq.heappush(self.heap, nxt)
-        queries = [(self.arr.items[ent[4][1]], ent[6]) for ent in batch]
+            st.first_simulation_s = self.opt.clock() - self.t_begin
+        batch = self.lookahead.collect(first) if self.lookahead is not None else [first]
+        if not batch:
+            return  # the model answered ``first`` without physics
+        queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
         t = time.perf_counter()
-        results: list[Transition] = (self.model.simulate_batch(queries) if len(queries) > 1
-                                     else [self.model.simulate(*queries[0])])
+        results: list[Transition] = (
+            self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
+        )
         st.simulation_time_s += time.perf_counter() - t
         st.simulation_batches += 1
         if len(results) != len(queries):
-            raise SearchInputError(f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries")
+            raise SearchInputError(
+                f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries"
+            )
         for ent, tr in zip(batch, results):
             self._record_outcome(ent, tr)
         self._finish(batch)
 
-    def _record_outcome(self, ent, tr: Transition) -> None:
+    def _answer(self, ent: OpenEntry, tr: Transition) -> None:
+        """A pending entry answered without physics (the look-ahead's shortcut answers)."""
+        self._record_outcome(ent, tr)
+        self._finish([ent])
+
+    def _record_outcome(self, ent: OpenEntry, tr: Transition) -> None:
         """Count and cache the model's answer for a pending entry."""
         st = self.stats
-        s, e = ent[4], ent[6]
+        s, e = ent.state, ent.edge
         if tr.simulated:
             st.rollouts += 1
         else:
             st.shortcuts += 1
         if tr.failure is None:
             if tr.arrangement is None or len(tr.arrangement) != self.m:
-                raise SearchInputError(f"model returned a successful transition for edge {e} without a valid "
-                                       f"arrangement of {self.m} objects")
+                raise SearchInputError(
+                    f"model returned a successful transition for edge {e} without a valid "
+                    f"arrangement of {self.m} objects"
+                )
             out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
         else:
             st.failures += 1
             out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
         self.cache.put(s[1], e[0], e[1], out)
 
-    def _finish(self, batch) -> None:
+    def _finish(self, batch: list[OpenEntry]) -> None:
         """Generate the successors of answered entries, then record bounds and report progress."""
         for ent in batch:
-            s, g, e = ent[4], ent[5], ent[6]
+            s, e = ent.state, ent.edge
             out = self.cache.get(s[1], e[0], e[1])
             if out.failure is None:
-                self._generate(s, g, e, out, ent[7])
+                self._generate(s, ent.g, e, out, ent.risk_bound)
         self._record_bounds()
         if self.opt.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
-
-    # -- simple paths ------------------------------------------------------------------------
-    def _reach(self, w: int, allowed: int) -> int:
-        """C: the vertices of ``allowed`` reachable from w by simple continuations (goals end routes,
-        so they are reached but not passed through). Completions from w are exactly the simple
-        paths from w inside C, so C (not the visited set) is what a state needs."""
-        key = (w, allowed)
-        c = self._reach_memo.get(key)
-        if c is None:
-            c, stack = 0, [w]
-            out = self.relevant_out
-            while stack:
-                u = stack.pop()
-                for y in out[u]:
-                    bit = 1 << y
-                    if allowed & bit and not c & bit:
-                        c |= bit
-                        stack.append(y)
-            self._reach_memo[key] = c
-        return c
-
-    def _may_enter(self, w: int, c: int) -> bool:
-        """w is unvisited and a goal is still reachable from it without revisiting."""
-        if not c >> w & 1:
-            return False
-        return bool(self.goal_mask >> w & 1) or bool(self._reach(w, c & ~(1 << w)) & self.goal_mask)
-
-    def _insert_label(self, s2: State, g2: float) -> bool:
-        """Dominance on (v, X, Z): a label (C, g) with C superset of C2 and g <= g2 has every completion
-        of s2 at no greater length, so s2 is dropped (exact); labels s2 dominates are retired."""
-        key = s2[:3]
-        c2 = s2[3]
-        family = self.labels.get(key)
-        if family is None:
-            self.labels[key] = [(c2, g2)]
-            return True
-        for c, g in family:
-            if c2 & ~c == 0 and g <= g2:
-                return False
-        keep = []
-        for c, g in family:
-            if c & ~c2 == 0 and g2 <= g:
-                self.best_g[(key[0], key[1], key[2], c)] = -INF  # its open entries become stale
-            else:
-                keep.append((c, g))
-        keep.append((c2, g2))
-        self.labels[key] = keep
-        return True
 
     def _beyond_ub(self, k0: float, k1: float) -> bool:
         """An entry with this key cannot lead to a better route than the incumbent."""
@@ -749,7 +710,7 @@ class _Search:
         st.search_time_s = st.total_time_s - st.simulation_time_s
         parts = self.h.parts if isinstance(self.h, MaxHeuristic) else [self.h]
         for p in parts:
-            if isinstance(p, CachedEvolutionHeuristic):
+            if isinstance(p, HMCRHeuristic):
                 st.frontier_computations = p.frontier_computations
                 st.frontier_truncations = p.truncations
                 if p.suffix is not None:
@@ -782,6 +743,16 @@ class _Search:
             paid = self.best_goal[2]
         cost = self.risk(paid) if path else INF
         risk = self.risk(full_paid) if path else INF
-        return SearchResult(status=status, path=path, arrangements=arrs, direct=direct, cascade=cascade,
-                            cost=cost, risk=risk, length=length if path else INF, paid=paid, stats=st,
-                            trace=self.trace)
+        return SearchResult(
+            status=status,
+            path=path,
+            arrangements=arrs,
+            direct=direct,
+            cascade=cascade,
+            cost=cost,
+            risk=risk,
+            length=length if path else INF,
+            paid=paid,
+            stats=st,
+            trace=self.trace,
+        )

@@ -46,6 +46,7 @@ class Transition:
 
     @property
     def ok(self) -> bool:
+        """True if the transition did not fail."""
         return self.failure is None
 
     @property
@@ -59,7 +60,9 @@ class TransitionModel(Protocol):
     """What the search calls. Implementations are deterministic: equal inputs give equal outputs."""
 
     @property
-    def num_objects(self) -> int: ...
+    def num_objects(self) -> int:
+        """Number of objects m (bit i of every mask is object i)."""
+        ...
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at the edge's first vertex)."""
@@ -74,22 +77,3 @@ class TransitionModel(Protocol):
         episode-start pose when it begins (no simulation needed; 0 when the model knows none).
         Soundness is the implementation's obligation: the certain-displacement heuristic relies on it."""
         ...
-
-
-def bits(mask: int) -> list[int]:
-    """Indices of the set bits of ``mask``."""
-    out, i = [], 0
-    while mask:
-        if mask & 1:
-            out.append(i)
-        mask >>= 1
-        i += 1
-    return out
-
-
-def mask_of(indices) -> int:
-    """Bitmask with the bits of ``indices`` set (the inverse of :func:`bits`)."""
-    m = 0
-    for i in indices:
-        m |= 1 << int(i)
-    return m

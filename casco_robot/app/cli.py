@@ -23,7 +23,25 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from casco_robot.app.config import fill, load_toml, section, to_toml
+from casco_robot.app.pipeline import PipelineOptions, TargetSpec, _weights, assess_risk, camera_observer, run_pipeline
 from casco_robot.errors import CascoError, ConfigError, OutputError
+from casco_robot.jsondoc import check_writable, check_writable_dir, write_json_atomic, write_text_atomic
+from casco_robot.objectsets import names_of
+from casco_robot.plausibility import check_plausible
+from casco_robot.rerun_log import RerunLog, RerunTarget
+from casco_robot.scene import load_scene
+from casco_robot.world import build_spec
+from execution.executor import ExecutorOptions
+from execution.franka_backend import FrankaBackend
+from execution.sim_backend import SimulatedBackend
+from experiments.scenarios import tabletop_instance
+from perception.evaluation import tracking_observer
+from perception.simcamera import SimulatedCamera, SimulatedSource
+from perception.sources import RealSenseSource, Recorder, RecordingSource, require_realsense
+from perception.tracking import simulated_capture
+from planning.planner import Planner, PlannerOptions
+from planning.roadmap import RoadmapError
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -45,20 +63,22 @@ class RunConfig:
     demo: dict = field(default_factory=dict)
 
     @staticmethod
-    def defaults() -> "RunConfig":
-        from casco_robot.pipeline import PipelineOptions, TargetSpec
-        from execution.executor import ExecutorOptions
-        from planning.planner import PlannerOptions
-
+    def defaults() -> RunConfig:
+        """Every option at its default (what ``casco-robot config`` prints)."""
         popt = PlannerOptions()
         # seed 3: with seed 0 perception used to merge two touching mugs into one box (the plan
         # reached that); perceived correctly, the target mug has no plan at N = 1200
-        return RunConfig(popt, ExecutorOptions(speed_factor=popt.rollout.speed_factor), PipelineOptions(), TargetSpec(), {"seed": 3, "objects": 6})
+        return RunConfig(
+            popt,
+            ExecutorOptions(speed_factor=popt.rollout.speed_factor),
+            PipelineOptions(),
+            TargetSpec(),
+            {"seed": 3, "objects": 6},
+        )
 
 
 def load_config(path: str | None) -> RunConfig:
-    from casco_robot.config import fill, load_toml, section
-
+    """The defaults overridden by the TOML file at ``path`` (None: defaults); ConfigError names an unknown table or key."""
     cfg = RunConfig.defaults()
     if not path:
         return cfg
@@ -88,8 +108,6 @@ def load_config(path: str | None) -> RunConfig:
 
 def _check_config(cfg: RunConfig, path: str) -> None:
     """Values that parse but mean nothing, named by file and section (the dataclasses check types only)."""
-    from planning.roadmap import RoadmapError
-
     try:
         cfg.planner.roadmap.validate()
     except RoadmapError as e:
@@ -148,7 +166,9 @@ def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
     if getattr(args, "target_point", None):
         t = replace(t, point=tuple(args.target_point))
     cfg.target = t
-    cfg.pipeline = replace(cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False))
+    cfg.pipeline = replace(
+        cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False)
+    )
     if getattr(args, "estimator", None):
         cfg.pipeline = replace(cfg.pipeline, estimator=args.estimator)
     return cfg
@@ -158,7 +178,6 @@ def _usable_cache_dir(cache_dir: str | None) -> str | None:
     """The roadmap cache folder, or None (plan without a cache) with a warning when it cannot be written."""
     if cache_dir is None:
         return None
-    from casco_robot.jsondoc import check_writable_dir
 
     try:
         check_writable_dir(cache_dir)
@@ -174,9 +193,6 @@ def _warn(message: str) -> None:
 
 def _rerun_target(args, default_save: str | None):
     """The Rerun target, with a save file probed for writability (before any computation)."""
-    from casco_robot.jsondoc import check_writable
-    from casco_robot.rerun_log import RerunTarget
-
     spec = " ".join(args.rerun) if getattr(args, "rerun", None) else (f"save {default_save}" if default_save else None)
     target = RerunTarget.parse(spec)
     if target.mode == "save":
@@ -185,14 +201,10 @@ def _rerun_target(args, default_save: str | None):
 
 
 def _rerun(target):
-    from casco_robot.rerun_log import RerunLog
-
     return RerunLog(target)
 
 
 def _check_outputs(*paths) -> None:
-    from casco_robot.jsondoc import check_writable
-
     for p in paths:
         if p:
             check_writable(p)
@@ -203,16 +215,10 @@ def _check_outputs(*paths) -> None:
 
 def demo_world(seed: int, objects: int):
     """The embedded default: a generated tabletop scene and the simulated camera looking at it."""
-    from experiments.scenarios import tabletop_instance
-    from perception.simcamera import SimulatedCamera
-
     return tabletop_instance(seed, objects), SimulatedCamera(seed=seed)
 
 
 def _sim_backend_factory(true_scene=None):
-    from casco_robot.pipeline import tracking_observer
-    from execution.sim_backend import SimulatedBackend
-
     def make(perceived):
         if true_scene is None:  # offline: the perceived scene stands in for the world
             return SimulatedBackend(perceived)
@@ -246,8 +252,6 @@ def _pipeline_with_log(target, run):
 
 
 def _cmd_demo(args) -> int:
-    from casco_robot.pipeline import run_pipeline
-
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     cfg = _apply_common_flags(load_config(args.config), args)
@@ -259,13 +263,15 @@ def _cmd_demo(args) -> int:
     true_scene, camera = demo_world(seed, n)
     target = true_scene.objects[0]
     opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
-    print(f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}")
-    from casco_robot.pipeline import camera_observer
-    from perception.tracking import simulated_capture
+    print(
+        f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}"
+    )
 
     # observe through the simulated camera rendering the true world after each edge, not ground truth
     opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
-    result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log))
+    result, log = _pipeline_with_log(
+        target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
+    )
     return _finish(result, log, rrd, args.save_plan)
 
 
@@ -293,20 +299,21 @@ def _task_target(cfg, task: dict, rec: Path):
         if not (isinstance(point, list) and len(point) == 3 and all(isinstance(v, (int, float)) for v in point)):
             raise ConfigError(f"{rec / TASK_FILE}: 'target_point' must be three numbers, got {point!r}")
         label = task.get("target_label")
-        opt = replace(opt, target=replace(cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None))
+        opt = replace(
+            opt,
+            target=replace(
+                cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None
+            ),
+        )
     return opt
 
 
 def _cmd_run(args) -> int:
-    from casco_robot.pipeline import run_pipeline
-
     _check_flag(args, "frames", 1)
     cfg = _apply_common_flags(load_config(args.config), args)
     target_spec = _rerun_target(args, None)
     _check_outputs(args.save_plan)
     if args.recording:
-        from perception.sources import RecordingSource
-
         rec = Path(args.recording)
         source = RecordingSource(rec)
         if args.frames > len(source):
@@ -316,27 +323,26 @@ def _cmd_run(args) -> int:
         cfg.pipeline = _task_target(cfg, task, rec)
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
     else:
-        from perception.sources import RealSenseSource, require_realsense
-
         require_realsense()  # a missing camera is the first thing to report
         if not args.calibration:
-            raise ConfigError("run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)")
+            raise ConfigError(
+                "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
+            )
         source = RealSenseSource(extrinsics_path=args.calibration)
         make_backend = _sim_backend_factory(None)
-        from casco_robot.pipeline import camera_observer
 
         # the camera watches execution: tracked poses after each edge, on either backend
         cfg.pipeline = replace(cfg.pipeline, observer=camera_observer(lambda backend: lambda: [_next_frame(source)]))
     if args.robot == "franka":
-        from execution.franka_backend import FrankaBackend
-
         if not args.robot_ip:
             raise ConfigError("--robot franka needs --robot-ip ADDRESS")
         make_backend = lambda scene: FrankaBackend(args.robot_ip)  # noqa: E731
     if args.plan_only:
         make_backend = None
     try:
-        result, log = _pipeline_with_log(target_spec, lambda log: run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log))
+        result, log = _pipeline_with_log(
+            target_spec, lambda log: run_pipeline(source, make_backend, replace(cfg.pipeline, frames=args.frames), log)
+        )
     finally:
         source.close()
     return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
@@ -350,32 +356,40 @@ def _next_frame(source):
 
 
 def _save_plan(result, path: Path) -> None:
-    from casco_robot.jsondoc import write_json_atomic
-
     res = result.plan.search
-    doc = {"format": "casco-plan", "version": 1, "status": res.status, "path": res.path, "cost": res.cost, "direct": res.direct, "cascade": res.cascade, "target": result.target, "objects": list(result.scene.object_names)}
+    doc = {
+        "format": "casco-plan",
+        "version": 1,
+        "status": res.status,
+        "path": res.path,
+        "cost": res.cost,
+        "direct": res.direct,
+        "cascade": res.cascade,
+        "target": result.target,
+        "objects": list(result.scene.object_names),
+    }
     write_json_atomic(path, doc, indent=1)
     print(f"plan written to {path}")
 
 
 def _cmd_record(args) -> int:
-    from casco_robot.jsondoc import check_writable_dir, write_json_atomic
-    from perception.sources import Recorder
-
     _check_flag(args, "frames", 1)
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     out = Path(args.out)
     check_writable_dir(out)
     if args.sim:
-        from perception.simcamera import SimulatedSource
-
         true_scene, camera = demo_world(args.seed, args.objects)
         source = SimulatedSource(camera, true_scene, n_frames=args.frames)
-        task = {"source": "simulated tabletop", "seed": args.seed, "objects": args.objects, "target_point": list(true_scene.objects[0].pose.position), "target_label": true_scene.objects[0].label, "expected_objects": len(true_scene.objects)}
+        task = {
+            "source": "simulated tabletop",
+            "seed": args.seed,
+            "objects": args.objects,
+            "target_point": list(true_scene.objects[0].pose.position),
+            "target_label": true_scene.objects[0].label,
+            "expected_objects": len(true_scene.objects),
+        }
     else:
-        from perception.sources import RealSenseSource
-
         if not args.calibration:
             raise ConfigError("record from a camera needs --calibration FILE")
         source = RealSenseSource(extrinsics_path=args.calibration)
@@ -394,10 +408,6 @@ def _cmd_record(args) -> int:
 def _cmd_plan(args) -> int:
     import numpy as np
 
-    from casco_robot.pipeline import assess_risk, _weights
-    from casco_robot.scene import check_plausible, load_scene
-    from planning.planner import Planner
-
     cfg = _apply_common_flags(load_config(args.config), args)
     scene = load_scene(args.scene)
     check_plausible(scene, source=str(args.scene), warn=_warn)
@@ -408,18 +418,18 @@ def _cmd_plan(args) -> int:
     st = res.stats
     print(f"scene {scene.name}: {len(scene.objects)} objects, risks {np.round(risks, 1).tolist()}")
     print(f"status {res.status}: path {res.path}, planned risk {res.cost:.2f}, length {res.length:.2f} rad")
+    names = [o.name for o in scene.objects]
     for k, (a, b) in enumerate(zip(res.direct, res.cascade)):
-        names = lambda m: [scene.objects[i].name for i in range(len(scene.objects)) if m >> i & 1]  # noqa: E731
-        print(f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names(a)}  cascade {names(b)}")
-    print(f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s")
+        print(
+            f"  edge {k}: {res.path[k]} -> {res.path[k + 1]}  direct {names_of(a, names)}  cascade {names_of(b, names)}"
+        )
+    print(
+        f"{st.rollouts} rollouts, {st.shortcuts} shortcuts, {st.distinct_states} states, {st.cache_hits} cache hits; search {st.search_time_s:.2f} s, simulation {st.simulation_time_s:.2f} s; total {time.perf_counter() - t:.2f} s"
+    )
     return EXIT_OK if res.found else EXIT_NEGATIVE
 
 
 def _cmd_scene_export(args) -> int:
-    from casco_robot.jsondoc import check_writable, write_text_atomic
-    from casco_robot.scene import load_scene
-    from casco_robot.world import build_spec
-
     check_writable(args.mjcf)
     scene = load_scene(args.scene)
     spec = build_spec(scene)
@@ -430,12 +440,22 @@ def _cmd_scene_export(args) -> int:
 
 
 def _cmd_config(args) -> int:
-    from casco_robot.config import to_toml
-
     cfg = RunConfig.defaults()
     p = cfg.planner
     print("# casco-robot configuration: every section and its defaults")
-    print(to_toml({"planner": p, "roadmap": p.roadmap, "rollout": p.rollout, "search": p.search, "executor": cfg.executor, "pipeline": cfg.pipeline, "target": cfg.target}))
+    print(
+        to_toml(
+            {
+                "planner": p,
+                "roadmap": p.roadmap,
+                "rollout": p.rollout,
+                "search": p.search,
+                "executor": cfg.executor,
+                "pipeline": cfg.pipeline,
+                "target": cfg.target,
+            }
+        )
+    )
     print(f"[demo]\nseed = {cfg.demo['seed']}\nobjects = {cfg.demo['objects']}")
     return 0
 
@@ -457,7 +477,13 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
 def _add_target_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", help="name of the perceived object to reach")
     p.add_argument("--target-label", help="label of the object to reach (nearest to --target-point if several)")
-    p.add_argument("--target-point", type=float, nargs=3, metavar=("X", "Y", "Z"), help="reach the object nearest to this point (robot base frame, m)")
+    p.add_argument(
+        "--target-point",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="reach the object nearest to this point (robot base frame, m)",
+    )
 
 
 def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
@@ -465,7 +491,10 @@ def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm.")
+    """The ``casco-robot`` argument parser with its subcommands."""
+    p = argparse.ArgumentParser(
+        prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm."
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")
@@ -481,7 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = r.add_mutually_exclusive_group(required=True)
     src.add_argument("--camera", action="store_true", help="live RealSense camera")
     src.add_argument("--recording", metavar="DIR", help="a recording directory (offline replay)")
-    r.add_argument("--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)")
+    r.add_argument(
+        "--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)"
+    )
     r.add_argument("--robot", choices=["sim", "franka"], default="sim", help="execution backend (default sim)")
     r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
     r.add_argument("--frames", type=int, default=1, help="frames fused by perception (default 1)")
@@ -525,8 +556,14 @@ def _delegated() -> dict[str, tuple[str, str]]:
     """Subcommands whose parser lives with their package: name -> (module:function, help)."""
     return {
         "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
-        "calibrate": ("calibration.cli:calibrate_main", "ChArUco hand-eye calibration; writes the extrinsics file perception reads"),
-        "bench": ("experiments.cli:bench_main", "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks"),
+        "calibrate": (
+            "calibration.cli:calibrate_main",
+            "ChArUco hand-eye calibration; writes the extrinsics file perception reads",
+        ),
+        "bench": (
+            "experiments.cli:bench_main",
+            "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks",
+        ),
     }
 
 
@@ -595,7 +632,10 @@ def _install_interrupt_handler():
     import threading
 
     _Interrupt.seen = _Interrupt.deferred = False
-    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
         return None  # ignored (a background job) or someone else's handler: leave it
     return signal.signal(signal.SIGINT, _Interrupt.handler)
 
@@ -613,6 +653,7 @@ def _forget_unhandled_interrupt() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``casco-robot`` with ``argv`` (default: the process arguments); returns the exit code."""
     import signal
     import warnings
 

@@ -2,7 +2,8 @@ import itertools
 
 import numpy as np
 
-from planning.mcr import mask_weight, shortest_path, solve_mcr
+from casco_robot.objectsets import pay_once_risk
+from planning.static_mcr import shortest_path, solve_mcr
 
 
 def _random_instance(rng):
@@ -42,13 +43,13 @@ def test_mcr_matches_brute_force_on_200_random_graphs():
     rng = np.random.default_rng(5)
     for _ in range(200):
         n, nbr, labels, w, length = _random_instance(rng)
-        res = solve_mcr(nbr, lambda u, v: labels[(u, v)], w, 0, {n - 1}, length)
+        res = solve_mcr(nbr, lambda u, v: labels[(u, v)], w, 0, {n - 1}, length)  # noqa: B023
         best = None
         for p in _simple_paths(nbr, 0, n - 1):
             mask = 0
             for u, v in zip(p, p[1:]):
                 mask |= labels[(u, v)]
-            key = (mask_weight(mask, w), sum(length(u, v) for u, v in zip(p, p[1:])))
+            key = (pay_once_risk(mask, w), sum(length(u, v) for u, v in zip(p, p[1:])))
             best = key if best is None or key < best else best
         if best is None:
             assert res.path is None
@@ -60,7 +61,7 @@ def test_mcr_matches_brute_force_on_200_random_graphs():
         for u, v in zip(res.path, res.path[1:]):
             assert v in nbr[u]
             mask |= labels[(u, v)]
-        assert mask_weight(mask, w) == res.cost
+        assert pay_once_risk(mask, w) == res.cost
 
 
 def test_shortest_path_with_blocked_edges():
