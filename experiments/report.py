@@ -88,25 +88,29 @@ def _failures(rs: list[dict]) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "–"
 
 
-def table_i(records: list[dict]) -> str:
-    lines = [
-        "| family | method | success | median risk | median direct | median cascade-only | median displacement (m) | stopped by budget | replay failures |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+def _groups(records: list[dict]):
+    """(family, method, its records) in report order, for every pair that has records."""
     by = defaultdict(list)
     for r in records:
         by[(r["family"], r["method"])].append(r)
     for fam in sorted({r["family"] for r in records}):
         for m in _methods(records):
-            rs = by.get((fam, m), [])
-            if not rs:
-                continue
-            ok = [r for r in rs if r["success"]]
-            lines.append(
-                f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | {_fmt(_median(r['realized_risk'] for r in ok))} | "
-                f"{_fmt(_median(r['direct_count'] for r in ok), 1)} | {_fmt(_median(r['cascade_count'] for r in ok), 1)} | {_fmt(_median(r['displacement_m'] for r in ok), 3)} | "
-                f"{sum(r.get('status') == 'budget' for r in rs)} | {_failures(rs)} |"
-            )
+            if by.get((fam, m)):
+                yield fam, m, by[(fam, m)]
+
+
+def table_i(records: list[dict]) -> str:
+    lines = [
+        "| family | method | success | median risk | median direct | median cascade-only | median displacement (m) | stopped by budget | replay failures |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for fam, m, rs in _groups(records):
+        ok = [r for r in rs if r["success"]]
+        lines.append(
+            f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | {_fmt(_median(r['realized_risk'] for r in ok))} | "
+            f"{_fmt(_median(r['direct_count'] for r in ok), 1)} | {_fmt(_median(r['cascade_count'] for r in ok), 1)} | {_fmt(_median(r['displacement_m'] for r in ok), 3)} | "
+            f"{sum(r.get('status') == 'budget' for r in rs)} | {_failures(rs)} |"
+        )
     return "\n".join(lines)
 
 
@@ -133,25 +137,18 @@ def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> 
         + " | median peak force (N) | max peak force (N) |"
     )
     lines = [head, "|" + "---|" * (5 + len(limits))]
-    by = defaultdict(list)
-    for r in records:
-        by[(r["family"], r["method"])].append(r)
-    for fam in sorted({r["family"] for r in records}):
-        for m in _methods(records):
-            rs = by.get((fam, m), [])
-            if not rs:
-                continue
-            ok = [r for r in rs if r["success"]]
-            cells = []
-            for f in limits:
-                got = [success_at(r, f) for r in rs]
-                cells.append("–" if any(g is None for g in got) else f"{sum(got)}/{len(rs)}")
-            forces = [r["peak_force_n"] for r in ok if r.get("peak_force_n") is not None]
-            lines.append(
-                f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | "
-                + " | ".join(cells)
-                + f" | {_fmt(_median(forces), 0)} | {_fmt(max(forces), 0) if forces else '–'} |"
-            )
+    for fam, m, rs in _groups(records):
+        ok = [r for r in rs if r["success"]]
+        cells = []
+        for f in limits:
+            got = [success_at(r, f) for r in rs]
+            cells.append("–" if any(g is None for g in got) else f"{sum(got)}/{len(rs)}")
+        forces = [r["peak_force_n"] for r in ok if r.get("peak_force_n") is not None]
+        lines.append(
+            f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | "
+            + " | ".join(cells)
+            + f" | {_fmt(_median(forces), 0)} | {_fmt(max(forces), 0) if forces else '–'} |"
+        )
     return "\n".join(lines)
 
 
