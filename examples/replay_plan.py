@@ -20,7 +20,7 @@ parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--smoke", action="store_true", default=os.environ.get("CASCO_EXAMPLES_SMOKE") == "1")
 args = parser.parse_args()
 
-scene = benchmark_instance("shelf", 1)  # a verified benchmark instance; levels come with its objects
+scene = benchmark_instance("shelf", 1)  # a benchmark instance; levels come with its objects
 risks = risks_vector(scene)
 roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
 options = PlannerOptions(

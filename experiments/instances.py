@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="casco-robot bench select", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--family", nargs="+", choices=("tabletop", "shelf"), default=["tabletop", "shelf"])
-    p.add_argument("--count", type=int, default=20, help="verified instances per family")
+    p.add_argument("--count", type=int, default=20, help="instances per family")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--cache-dir", default=".casco-cache")
     p.add_argument("--out", default=str(TABLE_PATH), help="the instance table to write")
