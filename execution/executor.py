@@ -7,7 +7,12 @@ rotation), it replans from the current vertex with the observed arrangement; the
 already displaced count as paid, so the new plan is not charged for them again. The paid set is
 the union of what the observations show out of tolerance of the episode start and what the
 executed edges' predicted direct/cascade sets say (an object may have been displaced and come
-back within tolerance, which an observation after the edge cannot see).
+back within tolerance, which an observation after the edge cannot see), and of the objects an
+observer reports lost (vanished from view or fell: out of tolerance whatever pose it last had).
+
+A contact can leave the arm held slightly off the vertex it was sent to; the next edge then
+starts from the measured joints (a straight segment to its end vertex, timed by the same law)
+as long as they are within ``resync_tolerance`` of the vertex, and the run stops otherwise.
 
 The planner is reached only through two plain things: a :class:`Plan` and a ``replan``
 callable ``(current_vertex, observed_arrangement, paid_mask) -> Plan | None``. Object sets are
@@ -92,6 +97,9 @@ class ExecutorOptions:
     episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
     ``log_rate_hz``: rate of robot poses logged to Rerun. ``check``: the trajectory check.
     ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex.
+    ``resync_tolerance``: largest joint distance (rad) between the measured joints and the vertex an
+    edge starts from (an arm a contact held off its last vertex); the edge then starts from the
+    measured joints. Farther off, the run stops with a fault.
     """
 
     speed_factor: float = 0.5
@@ -103,6 +111,7 @@ class ExecutorOptions:
     log_rate_hz: float = 30.0
     check: TrajectoryCheck | None = None
     start_tolerance: float = 1e-2
+    resync_tolerance: float = 0.1
 
     def __post_init__(self):
         self.validate()
@@ -117,6 +126,7 @@ class ExecutorOptions:
             "displacement_rotation",
             "log_rate_hz",
             "start_tolerance",
+            "resync_tolerance",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
@@ -140,6 +150,8 @@ class EdgeRecord:
     rotation_error: float  # rad
     worst_object: int  # index of the object with the largest position error (-1 without observation)
     predicted_displaced: int  # A_e | B_e of the plan
+    start_offset: float = 0.0  # rad, measured joints vs the edge's start vertex (> 0: timed from the measured joints)
+    lost: int = 0  # objects the observer reported lost after this edge (bitmask)
 
 
 @dataclass
@@ -168,7 +180,8 @@ class ExecutionReport:
     ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
     "no_plan" (the replanner found none), or "fault" (the backend stopped; see ``error``).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
-    start after any edge; ``realized_risk``: the sum of their risks.
+    start after any edge, or reported lost (``lost``: vanished or fell) by the observer;
+    ``realized_risk``: the sum of their risks.
     """
 
     status: str
@@ -176,6 +189,7 @@ class ExecutionReport:
     replans: list[ReplanRecord] = field(default_factory=list)
     displaced: int = 0  # only as complete as the observations (see ``observed_edges``)
     displaced_names: list[str] = field(default_factory=list)
+    lost: int = 0
     realized_risk: float = 0.0
     predicted_paid: int = 0
     start_arrangement: Arrangement | None = None
@@ -199,7 +213,9 @@ class Executor:
     the robot base) are needed only to log robot poses.
     ``observer(predicted, clock)``: observes the arrangement after each edge instead of the
     backend (a camera tracker, perception.tracking.CameraObserver, given the plan's prediction
-    as its prior); None: ``backend.observe_arrangement()``.
+    as its prior), returning an Arrangement, or an observation with ``arrangement`` and ``lost``
+    (bitmask of the objects that vanished or fell; perception.tracking.Observation);
+    None: ``backend.observe_arrangement()``.
     """
 
     def __init__(
@@ -243,7 +259,9 @@ class Executor:
         if start_arrangement is not None:
             x0 = start_arrangement
         else:
-            x0 = self.observer(None, 0.0) if self.observer is not None else b.observe_arrangement()
+            x0, lost0 = self._observe(None, 0.0)
+            if lost0:  # not displaced by this execution; the start is what the observer has
+                self._event(0.0, f"the start observation lost {names_of(lost0, self.object_names)}", "WARN")
         if x0 is not None and len(x0) != len(self.risks):
             raise ConfigError(f"start arrangement has {len(x0)} objects but {len(self.risks)} risks were given")
         report = ExecutionReport(
@@ -260,8 +278,21 @@ class Executor:
         k = 0
         while k < plan.num_edges:
             u, v = plan.edge(k)
+            q_meas = b.read_joints()
+            start_off = float(np.abs(q_meas - plan.vertex_configs[u]).max())
+            if start_off > o.resync_tolerance:
+                report.status = "fault"
+                report.error = f"edge {u}->{v} refused: the arm is {start_off:.4f} rad from its start vertex {u} (re-sync tolerance {o.resync_tolerance} rad)"
+                self._event(clock, report.error, "ERROR")
+                self._finish(report, clock)
+                raise ExecutionError(report.error, report)
+            # an arm held off its vertex by a contact starts the edge where it is (a step command is refused)
+            resync = start_off > 0.5 * (o.check or TrajectoryCheck()).start_tolerance
+            if resync:
+                self._event(clock, f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}", "WARN")
             try:
-                trajectory = time_edge(plan.vertex_configs[u], plan.vertex_configs[v], o.speed_factor)
+                q_from = q_meas if resync else plan.vertex_configs[u]
+                trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
                 # Checked here too, so a bad edge is refused before the backend is even asked.
                 validate_trajectory(trajectory, b.read_joints(), o.check)
             except CascoError as e:
@@ -285,7 +316,7 @@ class Executor:
             clock += trajectory.duration
             report.final_vertex = v
             report.predicted_paid |= plan.direct[k] | plan.cascade[k]
-            observed = self.observer(plan.predicted[k], clock) if self.observer is not None else b.observe_arrangement()
+            observed, lost = self._observe(plan.predicted[k], clock)
             rec = EdgeRecord(
                 len(report.edges),
                 (u, v),
@@ -296,6 +327,8 @@ class Executor:
                 math.nan,
                 -1,
                 plan.direct[k] | plan.cascade[k],
+                start_offset=start_off if resync else 0.0,
+                lost=lost,
             )
             report.edges.append(rec)
             if observed is None:  # blind backend: follow the plan open loop
@@ -308,6 +341,10 @@ class Executor:
                 report.displaced |= mask_where(
                     observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation)
                 )
+            if lost & ~report.lost:
+                self._event(clock, f"after edge {u}->{v}: lost {names_of(lost & ~report.lost, self.object_names)} (counted displaced)", "WARN")
+            report.lost |= lost
+            report.displaced |= lost  # a vanished or fallen object left its tolerance: paid
             predicted = plan.predicted[k]
             if len(observed) != len(predicted):
                 report.status, report.error = (
@@ -379,6 +416,13 @@ class Executor:
         return report
 
     # ------------------------------------------------------------------ helpers
+
+    def _observe(self, predicted: Arrangement | None, clock: float) -> tuple[Arrangement | None, int]:
+        """The observed arrangement (None: blind backend) and the bitmask of objects the observer lost."""
+        out = self.observer(predicted, clock) if self.observer is not None else self.backend.observe_arrangement()
+        if out is None or isinstance(out, Arrangement):
+            return out, 0
+        return out.arrangement, int(out.lost)
 
     def _finish(self, report: ExecutionReport, clock: float) -> None:
         report.execution_time = clock

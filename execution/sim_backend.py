@@ -87,8 +87,11 @@ class SimOptions:
     """Settings of the simulated backend.
 
     ``realtime``: pace the physics to the wall clock (False: as fast as it computes).
-    ``settle_time``: longest hold (s) at the end of a trajectory while the objects come to rest;
-    ``min_hold``: shortest hold (s); ``settle_speed``: object speed (m/s, and rad/s) counted as rest.
+    At the end of a trajectory the arm holds q_v until the scene is at rest, with the planner's
+    rollout criterion (planning.rollout.RolloutOptions: every object below ``settle_linear_speed``
+    m/s and ``settle_angular_speed`` rad/s for ``settle_window`` s), so an observation never
+    catches an object still rolling; ``settle_time`` is the cap (s), a safety net as in the rollout.
+    ``min_hold``: shortest hold (s).
     ``tracking_error_limit``: joint error (rad) between command and state beyond which the arm
     faults, as the Franka's reflexes would.
     ``fail_on_edge``: 0-based index of the accepted trajectory during which a fault is injected,
@@ -99,9 +102,11 @@ class SimOptions:
 
     physics: PhysicsOptions | None = None
     realtime: bool = False
-    settle_time: float = 1.5
+    settle_time: float = 20.0
     min_hold: float = 0.2
-    settle_speed: float = 2e-3
+    settle_linear_speed: float = 0.002
+    settle_angular_speed: float = 0.05
+    settle_window: float = 0.1
     tracking_error_limit: float = 0.2
     fail_on_edge: int | None = None
     fail_at_fraction: float = 0.5
@@ -167,6 +172,7 @@ class SimulatedBackend:
         self.executed = 0
         self.stop_calls = 0
         self.motion_time = 0.0
+        self.settled, self.settle_seconds = True, 0.0
 
     @property
     def time(self) -> float:
@@ -244,18 +250,33 @@ class SimulatedBackend:
         raise BackendError(f"simulated robot fault: {message}")
 
     def _hold(self, q_end: np.ndarray, wall0: float, sim0: float) -> None:
+        """Hold ``q_end`` until every object has stayed below the settle speeds for ``settle_window``
+        (at least ``min_hold``, at most ``settle_time``). ``settle_seconds`` / ``settled`` record the last hold."""
         m, d, w = self.world.model, self.data, self.world
         d.ctrl[w.arm_actuators] = q_end
         dt = m.opt.timestep
         o = self.options
         min_steps, max_steps = int(round(o.min_hold / dt)), int(round(o.settle_time / dt))
-        dofs = w.object_dof_adr[:, None] + np.arange(6)
+        window = int(round(o.settle_window / dt))
+        adr = w.object_dof_adr
+        lin = adr[:, None] + np.arange(3)
+        ang = adr[:, None] + np.arange(3, 6)
+        lin2, ang2 = o.settle_linear_speed**2, o.settle_angular_speed**2
+        calm = 0
+        self.settled = False
+        k = 0
         for k in range(max_steps):
             self._mujoco.mj_step(m, d)
             if o.realtime and k % 10 == 9:
                 self._pace(wall0, sim0)
-            if k + 1 >= min_steps and (dofs.size == 0 or np.abs(d.qvel[dofs]).max() < o.settle_speed):
+            at_rest = adr.size == 0 or bool(
+                ((d.qvel[lin] ** 2).sum(axis=1) < lin2).all() and ((d.qvel[ang] ** 2).sum(axis=1) < ang2).all()
+            )
+            calm = calm + 1 if at_rest else 0
+            if k + 1 >= min_steps and calm >= window:
+                self.settled = True
                 break
+        self.settle_seconds = (k + 1) * dt
 
     def _pace(self, wall0: float, sim0: float) -> None:
         ahead = (self.data.time - sim0) - (time.perf_counter() - wall0)

@@ -81,6 +81,11 @@ class Observation:
     timestamp: float  # of the frame it came from
     seconds: float  # wall time of the estimate (frame capture excluded)
 
+    @property
+    def lost(self) -> int:
+        """Bitmask (scene order) of the objects that vanished or fell."""
+        return sum(1 << i for i, o in enumerate(self.objects) if o.status in ("vanished", "fell"))
+
     def events(self) -> list[str]:
         out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
         out += [
@@ -462,7 +467,8 @@ class CameraObserver:
     observations: list[Observation] = field(default_factory=list)
     capture_seconds: list[float] = field(default_factory=list)
 
-    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Arrangement:
+    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None):
+        """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
         t = time.perf_counter()
         frames = self.capture()
         self.capture_seconds.append(time.perf_counter() - t)
@@ -475,7 +481,7 @@ class CameraObserver:
             )
             for e in obs.events():
                 log.log_event(clock, f"camera: {e}", "WARN")
-        return obs.arrangement
+        return obs
 
 
 def simulated_capture(camera, backend) -> Callable[[], list[Frame]]:

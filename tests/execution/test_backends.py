@@ -199,3 +199,27 @@ def test_franka_collision_thresholds_come_from_the_planners_force_limit():
     assert arm2.collision_thresholds is None  # no limit: the robot keeps its own settings
     with pytest.raises(BackendError, match="force_limit must be > 0"):
         collision_thresholds_for(0.0)
+
+
+def test_sim_backend_holds_until_the_scene_is_at_rest_with_the_rollouts_criterion():
+    from planning.rollout import RolloutOptions
+
+    o, r = SimOptions(), RolloutOptions()
+    assert (o.settle_linear_speed, o.settle_angular_speed, o.settle_window, o.settle_time) == (
+        r.settle_linear_speed,
+        r.settle_angular_speed,
+        r.settle_window,
+        r.settle_cap,
+    )
+    q = vertex_configs()
+    for opts in (SimOptions(), SimOptions(settle_time=1.5)):
+        # the can slides on almost no friction: it takes ~3.4 s to stop, well past the edge
+        b = SimulatedBackend(make_scene(), opts, perturbation=Perturbation(friction_scale={"can": 0.01}))
+        adr = b.world.object_dof_adr[2]
+        b.data.qvel[adr + 1] = 0.2
+        b.follow(time_edge(q[0], q[1], 0.5))
+        speed = np.linalg.norm(b.data.qvel[adr : adr + 3])
+        if opts.settle_time == 1.5:  # the cap ends the hold with the can still sliding
+            assert not b.settled and b.settle_seconds == pytest.approx(1.5) and speed > 0.01
+        else:
+            assert b.settled and 2.0 < b.settle_seconds < 5.0 and speed < o.settle_linear_speed

@@ -174,3 +174,62 @@ def test_plan_edge_beyond_the_joint_limits_is_refused_before_anything_moves(beli
         Executor(backend, RISKS).run(bad, lambda v, x, z: None)
     assert backend.calls == [] and sim.executed == 0 and np.array_equal(sim.data.qpos, qpos) and sim.time == 0.0
     assert err.value.report.status == "fault" and err.value.report.edges == []
+
+
+class Deflecting(Recording):
+    """After the first edge the arm is left ``offset`` rad off on joint 7, as a contact holding the hand would."""
+
+    def __init__(self, backend, offset):
+        super().__init__(backend)
+        self.offset = offset
+
+    def follow(self, trajectory):
+        super().follow(trajectory)
+        if len(self.trajectories) == 1:
+            q = self.backend.read_joints()
+            q[6] += self.offset
+            self.backend.move_to(q, 0.5)
+
+
+def test_edge_after_a_deflection_starts_from_the_measured_joints(believed):
+    scene, x0, rollout, plan = believed
+    backend = Deflecting(SimulatedBackend(scene), 0.058)
+    report = Executor(backend, RISKS).run(plan, RemainingPathReplanner(rollout, ROUTE))
+    assert report.status == "reached_goal", report.error
+    assert abs(report.edges[1].start_offset - 0.058) < 2e-3 and report.edges[0].start_offset == 0.0
+    q_meas = backend.trajectories[1].sample(np.array([0.0]))[0][0]
+    assert abs(q_meas[6] - (vertex_configs()[1][6] + 0.058)) < 2e-3  # the second edge began where the arm was
+    assert np.abs(backend.read_joints() - vertex_configs()[3]).max() < 2e-3
+    assert_within_panda_limits_at_1khz(backend.trajectories)
+    # farther off than the re-sync tolerance: refused with the offset named, nothing more sent
+    backend = Deflecting(SimulatedBackend(scene), 0.058)
+    with pytest.raises(ExecutionError, match=r"0\.05\d+ rad from its start vertex 1 \(re-sync tolerance 0\.05 rad\)"):
+        Executor(backend, RISKS, options=ExecutorOptions(resync_tolerance=0.05)).run(
+            plan, RemainingPathReplanner(rollout, ROUTE)
+        )
+    assert len(backend.trajectories) == 1
+    with pytest.raises(ConfigError, match="resync_tolerance"):
+        ExecutorOptions(resync_tolerance=0.0)
+
+
+class Observation:
+    def __init__(self, arrangement, lost):
+        self.arrangement, self.lost = arrangement, lost
+
+
+def test_an_object_the_observer_lost_is_paid_in_the_replan_and_the_realized_risk(believed):
+    scene, x0, rollout, plan = believed
+    sim = SimulatedBackend(scene, perturbation=Perturbation(friction_scale={"block": 0.2}))
+
+    def observer(predicted, clock):  # ground truth, but the can (object 2) reported lost after every edge
+        x = sim.world.get_arrangement(sim.data)
+        return x if predicted is None else Observation(x, 0b100)
+
+    replanner = RemainingPathReplanner(rollout, ROUTE)
+    report = Executor(sim, RISKS, scene.object_names, observer=observer).run(plan, replanner)
+    assert report.status == "reached_goal" and len(report.replans) == 1
+    # the can never moved (it is within tolerance where the observer last had it), yet it is paid
+    assert report.replans[0].paid & 0b100 and replanner.calls[0][2] & 0b100
+    assert report.lost == 0b100 and "can" in report.displaced_names
+    assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
+    assert all(e.lost == 0b100 for e in report.edges)
