@@ -117,8 +117,11 @@ class SimulatedCamera:
         d = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, dtype=float)], axis=-1)
         self._dirs_cam = d / np.linalg.norm(d, axis=-1, keepdims=True)  # unit rays, camera frame
 
-    def render(self, scene: Scene, timestamp: float = 0.0) -> Frame:
-        """One frame of ``scene``: noisy depth, shaded color, instance ids (object index, -1 elsewhere)."""
+    def render(self, scene: Scene, timestamp: float = 0.0, arm_q: np.ndarray | None = None) -> Frame:
+        """One frame of ``scene``: noisy depth, shaded color, instance ids (object index, -1 elsewhere).
+
+        ``arm_q``: the arm's joints; its collision links are rendered too (at ``scene.robot_base``),
+        as a camera watching execution sees the arm. None: no arm."""
         import open3d as o3d
 
         rc = o3d.t.geometry.RaycastingScene()
@@ -134,6 +137,12 @@ class SimulatedCamera:
                 gid = rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
                 geom_instance[gid] = inst
                 geom_rgba[gid] = rgba
+        if arm_q is not None:
+            from perception.arm import ARM_RGBA, ArmModel
+
+            for v, f in ArmModel.of_scene(scene).meshes(arm_q):
+                gid = rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+                geom_instance[gid], geom_rgba[gid] = -1, ARM_RGBA
         T = self.T_base_camera
         dirs = self._dirs_cam @ T[:3, :3].T
         origin = np.broadcast_to(T[:3, 3], dirs.shape)

@@ -18,8 +18,9 @@ convex parts, sampled on the surface) to the new frame's points, starting from a
    *fell* (its axis tilted more than ``fell_tilt`` from the start, or it is below its support),
    *appeared* (a cluster of points no known object explains).
 
-The robot is not removed from the frame: on the real arm points of the arm near an object
-could be taken for it (the simulated camera renders the objects and the statics only).
+Given the arm's joints, the points on or within ``arm_margin`` of the arm's links (forward
+kinematics, perception.arm) are dropped first: the arm's own points are neither taken for an
+object nor pull one's ICP, nor reported as an appeared object.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class TrackingOptions:
     fell_tilt: float = math.radians(45.0)
     appear_distance: float = 0.02  # points farther than this from every model may be a new object
     appear_min_voxels: int = 40
+    arm_margin: float = 0.015  # points this close to an arm link (or inside one) are the arm's
     seed: int = 0
 
 
@@ -180,11 +182,22 @@ class ObjectTracker:
         self.start = scene.arrangement()
         self.last = self.start
         self.history: list[Observation] = []
+        self._arm = None
+
+    @property
+    def arm(self):
+        """The arm model that masks the arm's points (perception.arm.ArmModel at the scene's robot base)."""
+        if self._arm is None:
+            from perception.arm import ArmModel
+
+            self._arm = ArmModel.of_scene(self.scene, self.options.arm_margin)
+        return self._arm
 
     # ------------------------------------------------------------------ points
 
-    def _object_points(self, frames: list[Frame]) -> tuple[np.ndarray, list[SupportPlane]]:
-        """Voxelized points above a support (within the object height band, inside its footprint)."""
+    def _object_points(self, frames: list[Frame], arm_q: np.ndarray | None = None) -> tuple[np.ndarray, list[SupportPlane]]:
+        """Voxelized points above a support (within the object height band, inside its footprint),
+        without the arm's (at joints ``arm_q``; None: nothing masked)."""
         s, st = self.seg, self.options.pixel_stride
         pts = []
         for f in frames:
@@ -197,6 +210,8 @@ class ObjectTracker:
         pts = np.concatenate(pts)
         pts = pts[crop_mask(pts, s.crop_lower, s.crop_upper)]
         vox, _ = voxel_downsample(pts, self.options.voxel)
+        if arm_q is not None:
+            vox = vox[~self.arm.mask(vox, arm_q)]
         supports = self.supports
         if supports is None:
             from perception.segmentation import detect_supports
@@ -363,17 +378,20 @@ class ObjectTracker:
             front += int((np.isfinite(d) & (d > 0) & (d < zz - self.options.see_through)).sum())
         return "occluded" if total > 0 and front > 0.5 * total else "vanished"
 
-    def observe(self, frames: Frame | list[Frame], prior: Arrangement | None = None) -> Observation:
+    def observe(
+        self, frames: Frame | list[Frame], prior: Arrangement | None = None, arm_q: np.ndarray | None = None
+    ) -> Observation:
         """The tracked arrangement in ``frames``, starting from ``prior`` (the predicted arrangement;
         None: the last tracked one). An object whose registered model the camera sees past
-        (``lost_violation``) is searched for again among the points no other object explains."""
+        (``lost_violation``) is searched for again among the points no other object explains.
+        ``arm_q``: the arm's joints when the frames were taken (its points are masked; None: not masked)."""
         from scipy.spatial import cKDTree
 
         frames = [frames] if isinstance(frames, Frame) else list(frames)
         t0 = time.perf_counter()
         o = self.options
         n_obj = len(self.scene.objects)
-        P, supports = self._object_points(frames)
+        P, supports = self._object_points(frames, arm_q)
         eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
@@ -457,13 +475,15 @@ class CameraObserver:
     """The executor's observer on a camera: capture frames after an edge, track every object.
 
     ``capture()`` returns the frames of the moment (a RealSense read, or the simulated camera
-    rendering the simulated true world). ``rerun`` logs tracked poses beside the predicted ones
-    on the ``time`` timeline, with the frame they came from.
+    rendering the simulated true world). ``joints()`` reads the arm's joints (the backend's
+    ``read_joints``), so the arm's points are masked; None: not masked. ``rerun`` logs tracked
+    poses beside the predicted ones on the ``time`` timeline, with the frame they came from.
     """
 
     tracker: ObjectTracker
     capture: Callable[[], list[Frame]]
     rerun: object = None
+    joints: Callable[[], np.ndarray] | None = None
     observations: list[Observation] = field(default_factory=list)
     capture_seconds: list[float] = field(default_factory=list)
 
@@ -471,8 +491,9 @@ class CameraObserver:
         """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
         t = time.perf_counter()
         frames = self.capture()
+        q = None if self.joints is None else np.asarray(self.joints(), dtype=float)
         self.capture_seconds.append(time.perf_counter() - t)
-        obs = self.tracker.observe(frames, predicted)
+        obs = self.tracker.observe(frames, predicted, q)
         self.observations.append(obs)
         log = self.rerun
         if log is not None and getattr(log, "enabled", False) and clock is not None:
@@ -484,12 +505,14 @@ class CameraObserver:
         return obs
 
 
-def simulated_capture(camera, backend) -> Callable[[], list[Frame]]:
+def simulated_capture(camera, backend, arm: bool = True) -> Callable[[], list[Frame]]:
     """Frames of the simulated true world: ``camera`` renders ``backend``'s scene with its objects where
-    the physics has them now (not the ground-truth arrangement handed to the executor)."""
+    the physics has them now (not the ground-truth arrangement handed to the executor), and the arm
+    at its joints (``arm``)."""
 
     def capture() -> list[Frame]:
         x = backend.world.get_arrangement(backend.data)
-        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time))]
+        q = backend.read_joints() if arm else None
+        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time), arm_q=q)]
 
     return capture

@@ -330,9 +330,11 @@ def _plan_with_logging(planner, log: RerunLog):
 
 def camera_observer(capture: Callable):
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
-    returns after each edge (perception.tracking), starting from the supports perception found."""
+    returns after each edge (perception.tracking), starting from the supports perception found; the arm's
+    points are masked at the backend's measured joints."""
 
     def make(scene: Scene, built, backend, log):
-        return CameraObserver(ObjectTracker(scene, built.segmentation.supports), capture(backend), rerun=log)
+        tracker = ObjectTracker(scene, built.segmentation.supports)
+        return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints)  # masks the arm
 
     return make

@@ -61,7 +61,7 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
         truths.append(sim.world.get_arrangement(sim.data))
         return render()
 
-    observer = CameraObserver(ObjectTracker(scene, supports), capture)
+    observer = CameraObserver(ObjectTracker(scene, supports), capture, joints=sim.read_joints)  # the arm is in view
     replanner = RemainingPathReplanner(rollout, ROUTE)
     report = Executor(BlindBackend(sim), RISKS, scene.object_names, observer=observer).run(
         plan, replanner, start_arrangement=x0
@@ -84,6 +84,7 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
     assert len(observer.observations) == 3 and all(
         o.status == "tracked" for ob in observer.observations for o in ob.objects
     )
+    assert all(ob.events() == [] for ob in observer.observations)  # the arm's points were masked
 
 
 def test_static_scene_is_tracked_within_3mm_and_nothing_is_reported(setup):
@@ -113,3 +114,38 @@ def test_vanished_fallen_and_appeared_objects_are_reported(setup):
     assert "can vanished" in obs.events() and "mug fell" in obs.events()
     dp, _ = obs.arrangement.deviation(Arrangement(pos, quat))
     assert dp[0] < 0.003 and dp[1] < 0.01, dp
+
+
+def _hand_at(p, seed):
+    from casco_robot.robot import default_robot
+
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return default_robot().ik(T, seeds=[seed])
+
+
+def test_the_camera_sees_the_arm_and_the_tracker_masks_its_points(setup):
+    scene, camera, supports = setup
+    x = scene.arrangement()
+    q = _hand_at((0.5, -0.065, 0.03), vertex_configs()[1])  # the hand touching the block's -y face
+    with_arm, without = camera.render(scene, arm_q=q), camera.render(scene)
+    in_front = (with_arm.depth > 0) & (without.depth > 0) & (with_arm.depth < without.depth - 0.01)
+    assert ((with_arm.depth > 0) & (without.depth == 0)).sum() + in_front.sum() > 5000
+    assert in_front.sum() > 1000 and (with_arm.instance_ids[in_front] == -1).all()  # the arm is no object
+    # not masked, the arm is an unknown object; masked, nothing is reported and the poses hold
+    seen = ObjectTracker(scene, supports).observe(with_arm, x)
+    assert any("appeared" in e for e in seen.events()), seen.events()
+    masked = ObjectTracker(scene, supports).observe(with_arm, x, arm_q=q)
+    assert masked.events() == [] and all(o.status == "tracked" for o in masked.objects)
+    dp, _ = masked.arrangement.deviation(x)
+    assert dp.max() < 0.003, dp
+    # the block gone and the hand where it stood: only the block's loss is reported
+    pos = x.positions.copy()
+    pos[0] = (0.5, 0.0, -1.0)
+    gone = scene.with_arrangement(Arrangement(pos, x.quaternions))
+    q = _hand_at((0.5, 0.0, 0.03), vertex_configs()[2])
+    frame = camera.render(gone, arm_q=q)
+    assert any("appeared" in e for e in ObjectTracker(scene, supports).observe(frame, x).events())
+    masked = ObjectTracker(scene, supports).observe(frame, x, arm_q=q)
+    assert masked.objects[0].n_points == 0 and masked.events() == ["block vanished"] and masked.lost == 1

@@ -1,0 +1,83 @@
+"""The arm as the camera sees it: the Panda's collision links placed by forward kinematics.
+
+The simulated camera renders these meshes (so a frame shows the arm where it is), and the tracker
+drops every point within ``margin`` of them (inside counts too) before it registers objects: on
+the real robot the arm's own points would otherwise be taken for an object or pull an object's
+ICP. The collision meshes enclose the links (convex, a few mm larger than the visual surface), so
+the visible arm lies inside them; the margin covers calibration and joint-reading error.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+ARM_RGBA = (0.9, 0.9, 0.92, 1.0)
+
+
+@functools.lru_cache(maxsize=1)
+def _link_meshes() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Vertices and faces of each collision geometry of the default robot, in its parent joint's frame."""
+    import trimesh
+
+    from casco_robot.robot import default_robot
+
+    out = []
+    for go in default_robot().geom_model.geometryObjects:
+        path = getattr(go, "meshPath", "")
+        g = go.geometry
+        if hasattr(g, "halfSide"):  # the fingers are boxes
+            m = trimesh.creation.box(extents=2.0 * np.asarray(g.halfSide))
+        else:
+            m = trimesh.load(path, force="mesh")
+            m.apply_scale(np.asarray(go.meshScale))
+        out.append((np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64)))
+    return tuple(out)
+
+
+class ArmModel:
+    """The arm's link meshes at a configuration, in the world (the robot base at ``base_T``)."""
+
+    def __init__(self, base_T: np.ndarray | None = None, margin: float = 0.015):
+        from casco_robot.robot import default_robot
+
+        self.robot = default_robot()
+        self.base_T = np.eye(4) if base_T is None else np.asarray(base_T, dtype=float)
+        self.margin = float(margin)
+
+    @classmethod
+    def of_scene(cls, scene, margin: float = 0.015) -> ArmModel:
+        return cls(scene.robot_base.matrix(), margin)
+
+    def meshes(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(vertices, faces) of every link at joints ``q``, world frame."""
+        import pinocchio as pin
+
+        r = self.robot
+        pin.framesForwardKinematics(r.model, r.data, np.asarray(q, dtype=float))
+        pin.updateGeometryPlacements(r.model, r.data, r.geom_model, r.geom_data)
+        out = []
+        for (v, f), oMg in zip(_link_meshes(), r.geom_data.oMg):
+            T = self.base_T @ oMg.homogeneous
+            out.append((v @ T[:3, :3].T + T[:3, 3], f))
+        return out
+
+    def mask(self, points: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """True for each point inside a link or within ``margin`` of one."""
+        import open3d as o3d
+
+        if len(points) == 0:
+            return np.zeros(0, dtype=bool)
+        near = np.zeros(len(points), dtype=bool)
+        for v, f in self.meshes(q):
+            lo, hi = v.min(axis=0) - self.margin, v.max(axis=0) + self.margin
+            box = np.all((points >= lo) & (points <= hi), axis=1)
+            if not box.any():
+                continue
+            rc = o3d.t.geometry.RaycastingScene()
+            rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+            sd = rc.compute_signed_distance(o3d.core.Tensor(points[box].astype(np.float32))).numpy()
+            idx = np.nonzero(box)[0]
+            near[idx[sd < self.margin]] = True
+        return near
