@@ -76,9 +76,9 @@ def _hulls():
 HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels of 4 mm, not perceivable from this view
 
 
-def visible_pixels(truth, camera) -> np.ndarray:
-    """Pixels of each true object in a noise-free render from ``camera``'s pose."""
-    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth)
+def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
+    """Pixels of each true object in a noise-free render from ``camera``'s pose (the arm at ``arm_q`` in front, if given)."""
+    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth, arm_q=arm_q)
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
 
@@ -195,6 +195,7 @@ def tracking(push_edges: int) -> None:
     robot = default_robot()
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
     pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
+    phases: dict[str, list[float]] = {}
     confusion: dict[tuple[str, str], int] = {}
     worst: list[str] = []
     with_pred: list[bool] = []
@@ -231,17 +232,20 @@ def tracking(push_edges: int) -> None:
             for k, (u, v) in enumerate(zip(qs[:-1], qs[1:])):
                 before = sim.world.get_arrangement(sim.data)
                 pred = model.simulate(tracker.last, (k, k + 1))
-                sim.follow(time_edge(u, v, 0.5))
+                # from the measured joints, as the executor does after a contact held the arm off its vertex
+                sim.follow(time_edge(sim.read_joints(), v, 0.5))
                 after = sim.world.get_arrangement(sim.data)
                 moved = before.deviation(after)[0].max() > 0.01
-                vis_after = visible_pixels(truth.with_arrangement(after), cam)
+                vis_after = visible_pixels(truth.with_arrangement(after), cam, sim.read_joints())
                 t0 = time.perf_counter()
                 frames = capture()
                 cap_s.append(time.perf_counter() - t0)
                 with _Clock() as c:
-                    obs = tracker.observe(frames, pred.arrangement if pred.ok else None)
+                    obs = tracker.observe(frames, pred.arrangement if pred.ok else None, arm_q=sim.read_joints())
                 est_s.append(c.wall)
                 est_cpu.append(c.cpu)
+                for name, sec in obs.phases.items():
+                    phases.setdefault(name, []).append(sec)
                 edges += 1
                 if not moved:
                     continue
@@ -302,6 +306,10 @@ def tracking(push_edges: int) -> None:
         )
     print(
         f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}"
+    )
+    print(
+        "  estimate wall per step (points incl. arm mask, register, lost-object search, status/appeared): "
+        + ", ".join(f"{k} median {1e3 * statistics.median(v):.1f} / max {1e3 * max(v):.1f} ms" for k, v in phases.items())
     )
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))

@@ -1,7 +1,7 @@
 """The arm as the camera sees it: the Panda's collision links placed by forward kinematics.
 
 The simulated camera renders these meshes (so a frame shows the arm where it is), and the tracker
-drops every point within ``margin`` of them (inside counts too) before it registers objects: on
+drops every point within ``margin`` of their surfaces before it registers objects: on
 the real robot the arm's own points would otherwise be taken for an object or pull an object's
 ICP. The collision meshes enclose the links (convex, a few mm larger than the visual surface), so
 the visible arm lies inside them; the margin covers calibration and joint-reading error.
@@ -64,20 +64,27 @@ class ArmModel:
         return out
 
     def mask(self, points: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """True for each point inside a link or within ``margin`` of one."""
+        """True for each point within ``margin`` of a link's surface: the camera sees the arm's
+        surface, which lies inside the collision meshes by a few mm at most. Points outside every
+        link's bounding sphere (grown by the margin) are cleared without a distance query."""
         import open3d as o3d
 
-        if len(points) == 0:
-            return np.zeros(0, dtype=bool)
         near = np.zeros(len(points), dtype=bool)
-        for v, f in self.meshes(q):
-            lo, hi = v.min(axis=0) - self.margin, v.max(axis=0) + self.margin
-            box = np.all((points >= lo) & (points <= hi), axis=1)
-            if not box.any():
-                continue
-            rc = o3d.t.geometry.RaycastingScene()
+        if len(points) == 0:
+            return near
+        meshes = self.meshes(q)
+        centers = np.array([0.5 * (v.min(axis=0) + v.max(axis=0)) for v, _ in meshes])
+        radii = np.array([np.linalg.norm(v - c, axis=1).max() for (v, _), c in zip(meshes, centers)]) + self.margin
+        lo, hi = (centers - radii[:, None]).min(axis=0), (centers + radii[:, None]).max(axis=0)
+        cand = np.nonzero(np.all((points >= lo) & (points <= hi), axis=1))[0]
+        p = points[cand]
+        d2 = (p * p).sum(axis=1)[:, None] - 2.0 * p @ centers.T + (centers * centers).sum(axis=1)[None]
+        cand = cand[(d2 < radii[None] ** 2).any(axis=1)]
+        if len(cand) == 0:
+            return near
+        rc = o3d.t.geometry.RaycastingScene()
+        for v, f in meshes:
             rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
-            sd = rc.compute_signed_distance(o3d.core.Tensor(points[box].astype(np.float32))).numpy()
-            idx = np.nonzero(box)[0]
-            near[idx[sd < self.margin]] = True
+        d = rc.compute_distance(o3d.core.Tensor(points[cand].astype(np.float32))).numpy()
+        near[cand[d < self.margin]] = True
         return near

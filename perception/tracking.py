@@ -49,6 +49,13 @@ class TrackingOptions:
     max_correspondence: tuple[float, ...] = (0.015, 0.006)  # ICP stages, coarse to fine
     lost_violation: float = 0.25  # share of an object's visible model the camera sees past: lost, search again
     search_radius: float = 0.15  # m, planar re-detection range around the prior
+    # not found there (a push the prediction missed can carry an object farther): the few unexplained
+    # clusters within this range whose size fits best are tried, and a place is kept only if the
+    # model's visible surface mostly lies on measured depth (far_match of it)
+    far_radius: float = 0.5
+    far_candidates: int = 3
+    far_match: float = 0.6
+    far_height: float = 0.015  # m, largest height change of a far re-detection (it stands on its support)
     iterations: int = 20  # ICP iterations per stage
     min_points: int = 30  # fewer assigned voxels: the object is not seen (occluded or vanished)
     see_through: float = 0.02  # measured depth this far behind the model surface: the camera sees past it
@@ -82,6 +89,7 @@ class Observation:
     appeared: list[Appeared]
     timestamp: float  # of the frame it came from
     seconds: float  # wall time of the estimate (frame capture excluded)
+    phases: dict[str, float] = field(default_factory=dict)  # wall s per step: points, register, search, status
 
     @property
     def lost(self) -> int:
@@ -210,8 +218,6 @@ class ObjectTracker:
         pts = np.concatenate(pts)
         pts = pts[crop_mask(pts, s.crop_lower, s.crop_upper)]
         vox, _ = voxel_downsample(pts, self.options.voxel)
-        if arm_q is not None:
-            vox = vox[~self.arm.mask(vox, arm_q)]
         supports = self.supports
         if supports is None:
             from perception.segmentation import detect_supports
@@ -225,7 +231,10 @@ class ObjectTracker:
                 & (h >= s.min_object_height)
                 & (h <= s.max_object_height)
             )
-        return vox[keep], supports
+        vox = vox[keep]
+        if arm_q is not None:
+            vox = vox[~self.arm.mask(vox, arm_q)]
+        return vox, supports
 
     def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
         """The object's model points at pose ``T`` that face a camera (for a convex part: the visible side)."""
@@ -308,36 +317,63 @@ class ObjectTracker:
             viol += int((has & (d > zz + tol)).sum())
         return match, front, viol
 
-    def _search(self, frames: list[Frame], P: np.ndarray, T0: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
-        """Re-detection of a lost object among the points ``P`` no other object explains: each
-        cluster of them within ``search_radius`` of ``T0`` is a candidate place (the visible model's
-        centroid moved onto the cluster's, a few yaws for non-cylinders); the candidate whose visible
-        model best agrees with the measured depth (matches minus twice the points the camera sees
-        past) is refined by ICP on the points near it."""
+    def _search(
+        self, frames: list[Frame], P: np.ndarray, labels: np.ndarray, T0: np.ndarray, i: int, eyes: np.ndarray
+    ) -> tuple[np.ndarray, float, float]:
+        """Re-detection of a lost object among the points ``P`` no other object explains (clustered:
+        ``labels``). Each cluster within ``search_radius`` of ``T0`` is a candidate place (the visible
+        model's centroid moved onto the cluster's, a few yaws for non-cylinders, and tipped over);
+        none acceptable there, the ``far_candidates`` clusters within ``far_radius`` whose size best
+        fits the object's visible model are (upright only). The candidate whose visible model best agrees with the
+        measured depth (matches minus twice the points the camera sees past) is refined by ICP on the
+        points near it. Returns the pose, its violation share and its match share."""
 
         o = self.options
         if len(P) < o.min_points:
-            return T0
-        labels = _euclidean_clusters(P, self.seg.cluster_eps)
+            return T0, 1.0, 0.0
         # upright at a few yaws, and tipped over (lying on a side, lowest point where it was)
-        rots = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
-        rots += [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
+        upright = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
+        tipped = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
         low = _transform(T0, self.models[i][0])[:, 2].min()
-        best, best_T = -np.inf, T0
-        for c in range(labels.max() + 1):
-            Q = P[labels == c]
-            if len(Q) < o.min_points or np.linalg.norm(Q.mean(axis=0)[:2] - T0[:2, 3]) > o.search_radius:
+        free = labels >= 0
+        sizes = np.bincount(labels[free], minlength=labels.max() + 1)
+        centroids = {c: P[labels == c].mean(axis=0) for c in np.nonzero(sizes >= o.min_points)[0]}
+        dist = {c: float(np.linalg.norm(x[:2] - T0[:2, 3])) for c, x in centroids.items()}
+        near = [c for c in centroids if dist[c] <= o.search_radius]
+        # expected voxels of the visible model: its points per voxel area
+        n_vis = len(self._visible_model(T0, i, eyes)) * (o.model_spacing / o.voxel) ** 2
+        far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
+        far = sorted(far, key=lambda c: abs(math.log(sizes[c] / max(n_vis, 1.0))))[: o.far_candidates]
+        T_out, v_out, m_out = T0, 1.0, 0.0
+        # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
+        for stage, rots in ((near, upright + tipped), (far, upright)):
+            best, best_T = -np.inf, None
+            for c in stage:
+                for R in rots:
+                    T = T0.copy()
+                    T[:3, :3] = R
+                    T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
+                    vis = self._visible_model(T, i, eyes)
+                    T[:2, 3] += centroids[c][:2] - vis.mean(axis=0)[:2]
+                    m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+                    if m - 2 * v > best:
+                        best, best_T = m - 2 * v, T
+            if best_T is None:
                 continue
-            for R in rots:
-                T = T0.copy()
-                T[:3, :3] = R
-                T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
-                vis = self._visible_model(T, i, eyes)
-                T[:2, 3] += Q.mean(axis=0)[:2] - vis.mean(axis=0)[:2]
-                m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
-                if m - 2 * v > best:
-                    best, best_T = m - 2 * v, T
-        return self._refine(P, best_T, i, eyes, (0.03, *o.max_correspondence))
+            T = self._refine(P[free], best_T, i, eyes, (0.03, *o.max_correspondence))
+            m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+            T_out, v_out, m_out = T, v / max(m + f + v, 1), m / max(m + f + v, 1)
+            if stage is near:
+                if v_out <= o.lost_violation:
+                    break
+                continue
+            # far away: still standing on the support it stood on (ICP may sink a model into the table,
+            # where the table hides it from the depth check), mostly on measured depth
+            up = T[:3, :3] @ self._axis(i), T0[:3, :3] @ self._axis(i)
+            standing = abs(T[2, 3] - T0[2, 3]) <= o.far_height and float(up[0] @ up[1]) >= math.cos(o.fell_tilt)
+            if not standing or m_out < o.far_match:
+                T_out, v_out, m_out = T0, 1.0, 0.0
+        return T_out, v_out, m_out
 
     def _refine(
         self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None
@@ -389,9 +425,11 @@ class ObjectTracker:
 
         frames = [frames] if isinstance(frames, Frame) else list(frames)
         t0 = time.perf_counter()
+        phases: dict[str, float] = {}
         o = self.options
         n_obj = len(self.scene.objects)
         P, supports = self._object_points(frames, arm_q)
+        phases["points"] = time.perf_counter() - t0
         eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
@@ -401,6 +439,7 @@ class ObjectTracker:
             for i in range(n_obj)
             if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation
         ]
+        phases["register"] = time.perf_counter() - t0 - phases["points"]
         if lost and len(P):
             good = [i for i in range(n_obj) if i not in lost]
             claimed = np.zeros(len(P), dtype=bool)
@@ -410,12 +449,19 @@ class ObjectTracker:
                 )
                 claimed = np.isfinite(d)
             free = P[~claimed]
-            for i in lost:
-                Ts = self._search(frames, free, T_init[i], i, eyes)
-                if self._violation(frames, Ts, i, eyes) <= o.lost_violation:
-                    T[i] = Ts
-            # the re-detected objects and their neighbours compete for the points again
-            T, counts, rmse = self._register(P, T, eyes)
+            labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
+            found = False
+            # the largest objects first: a small one cannot take a big one's points
+            for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
+                Ts, viol, match = self._search(frames, free, labels, T_init[i], i, eyes)
+                if viol <= o.lost_violation:
+                    T[i], found = Ts, True
+                    # its points are no longer free for the next lost object
+                    d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(free, distance_upper_bound=o.appear_distance / 2)
+                    labels = np.where(np.isfinite(d), -1, labels)
+            if found:  # the re-detected objects and their neighbours compete for the points again
+                T, counts, rmse = self._register(P, T, eyes)
+        phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []
         for i, obj in enumerate(self.scene.objects):
@@ -459,7 +505,9 @@ class ObjectTracker:
                     m = labels == c
                     if m.sum() >= o.appear_min_voxels:
                         appeared.append(Appeared(tuple(float(v) for v in far[m].mean(axis=0)), int(m.sum())))
-        obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), time.perf_counter() - t0)
+        total = time.perf_counter() - t0
+        phases["status"] = total - phases["points"] - phases["register"] - phases["search"]
+        obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), total, phases)
         self.last = arrangement
         self.history.append(obs)
         return obs

@@ -149,3 +149,22 @@ def test_the_camera_sees_the_arm_and_the_tracker_masks_its_points(setup):
     assert any("appeared" in e for e in ObjectTracker(scene, supports).observe(frame, x).events())
     masked = ObjectTracker(scene, supports).observe(frame, x, arm_q=q)
     assert masked.objects[0].n_points == 0 and masked.events() == ["block vanished"] and masked.lost == 1
+
+
+def test_an_object_pushed_beyond_the_search_radius_is_found_again(setup):
+    scene, camera, supports = setup
+    x = scene.arrangement()
+    pos, quat = x.positions.copy(), x.quaternions.copy()
+    pos[0] = (0.55, -0.25, 0.035)  # the block 26 cm from where the prior has it, turned 0.3 rad
+    quat[0] = quat_multiply(axis_angle_quat((0.0, 0.0, 1.0), 0.3), quat[0])
+    moved = Arrangement(pos, quat)
+    tracker = ObjectTracker(scene, supports)
+    assert np.linalg.norm(pos[0, :2] - x.positions[0, :2]) > tracker.options.search_radius
+    obs = tracker.observe(camera.render(scene.with_arrangement(moved)), x)
+    assert [o.status for o in obs.objects] == ["tracked"] * 3 and obs.events() == []
+    dp, dr = obs.arrangement.deviation(moved)
+    assert dp.max() < 0.008 and dr.max() < math.radians(3.0), (dp, dr)  # within the displacement tolerance
+    # gone from the table: no other cluster is taken for it
+    pos[0] = (0.5, 0.0, -1.0)
+    obs = ObjectTracker(scene, supports).observe(camera.render(scene.with_arrangement(Arrangement(pos, quat))), x)
+    assert obs.events() == ["block vanished"]
