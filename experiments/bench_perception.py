@@ -272,8 +272,12 @@ def tracking(push_edges: int) -> None:
                             if pred.ok
                             else float("nan")
                         )
+                        # where another object truly is: a swap of look-alikes?
+                        other = np.linalg.norm(gt.positions - obs.arrangement.positions[i], axis=1)
+                        other[i] = np.inf
+                        o_ = int(np.argmin(other))
                         worst.append(
-                            f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)"
+                            f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off; {perceived.objects[o_].name} is {1e3 * other[o_]:.0f} mm from it)"
                         )
                     if len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder":
                         a = (

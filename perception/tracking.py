@@ -63,6 +63,9 @@ class TrackingOptions:
     appear_distance: float = 0.02  # points farther than this from every model may be a new object
     appear_min_voxels: int = 40
     arm_margin: float = 0.015  # points this close to an arm link (or inside one) are the arm's
+    # chromaticity (r, g, b over their sum) of an object's points farther than this from its perceived
+    # color: the registration sits on another object (look-alike shapes pushed in a row shift by one)
+    color_tolerance: float = 0.06
     seed: int = 0
 
 
@@ -187,6 +190,8 @@ class ObjectTracker:
         self.supports = supports
         rng = np.random.default_rng(self.options.seed)
         self.models = [_surface_samples(o, self.options.model_spacing, rng) for o in scene.objects]
+        rgb = np.array([o.rgba[:3] for o in scene.objects], dtype=float).reshape(-1, 3)
+        self.colors = rgb / np.maximum(rgb.sum(axis=1, keepdims=True), 1e-9)  # perceived chromaticity
         self.start = scene.arrangement()
         self.last = self.start
         self.history: list[Observation] = []
@@ -207,7 +212,7 @@ class ObjectTracker:
         """Voxelized points above a support (within the object height band, inside its footprint),
         without the arm's (at joints ``arm_q``; None: nothing masked)."""
         s, st = self.seg, self.options.pixel_stride
-        pts = []
+        pts, rgb = [], []
         for f in frames:
             K = f.intrinsics
             d = f.depth[::st, ::st].astype(np.float64)
@@ -215,9 +220,13 @@ class ObjectTracker:
             z = d[v, u]
             pc = np.stack([(u * st - K.cx) / K.fx * z, (v * st - K.cy) / K.fy * z, z], axis=1)
             pts.append(_transform(f.T_base_camera, pc))
-        pts = np.concatenate(pts)
-        pts = pts[crop_mask(pts, s.crop_lower, s.crop_upper)]
-        vox, _ = voxel_downsample(pts, self.options.voxel)
+            rgb.append(f.color[::st, ::st][v, u].astype(np.float64))
+        pts, rgb = np.concatenate(pts), np.concatenate(rgb)
+        inside = crop_mask(pts, s.crop_lower, s.crop_upper)
+        pts, rgb = pts[inside], rgb[inside]
+        vox, inv = voxel_downsample(pts, self.options.voxel)
+        col = np.stack([np.bincount(inv, weights=rgb[:, k], minlength=len(vox)) for k in range(3)], axis=1)
+        chroma = col / np.maximum(col.sum(axis=1, keepdims=True), 1e-9)
         supports = self.supports
         if supports is None:
             from perception.segmentation import detect_supports
@@ -231,10 +240,26 @@ class ObjectTracker:
                 & (h >= s.min_object_height)
                 & (h <= s.max_object_height)
             )
-        vox = vox[keep]
+        vox, chroma = vox[keep], chroma[keep]
         if arm_q is not None:
-            vox = vox[~self.arm.mask(vox, arm_q)]
+            off_arm = ~self.arm.mask(vox, arm_q)
+            vox, chroma = vox[off_arm], chroma[off_arm]
+        self._chroma = chroma  # of the points returned, for _color_off and the search
         return vox, supports
+
+    def _color_off(self, P: np.ndarray, C: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray) -> float:
+        """Chromaticity distance between the points on object ``i``'s visible model at ``T`` and its
+        perceived color (0 when too few points to tell)."""
+        from scipy.spatial import cKDTree
+
+        vis = self._visible_model(T, i, eyes)
+        if len(P) == 0 or len(vis) == 0:
+            return 0.0
+        d, _ = cKDTree(vis).query(P, distance_upper_bound=self.options.max_correspondence[-1])
+        on = np.isfinite(d)
+        if on.sum() < self.options.min_points:
+            return 0.0
+        return float(np.linalg.norm(C[on].mean(axis=0) - self.colors[i]))
 
     def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
         """The object's model points at pose ``T`` that face a camera (for a convex part: the visible side)."""
@@ -318,10 +343,19 @@ class ObjectTracker:
         return match, front, viol
 
     def _search(
-        self, frames: list[Frame], P: np.ndarray, labels: np.ndarray, T0: np.ndarray, i: int, eyes: np.ndarray
+        self,
+        frames: list[Frame],
+        P: np.ndarray,
+        C: np.ndarray,
+        labels: np.ndarray,
+        T0: np.ndarray,
+        i: int,
+        eyes: np.ndarray,
     ) -> tuple[np.ndarray, float, float]:
         """Re-detection of a lost object among the points ``P`` no other object explains (clustered:
-        ``labels``). Each cluster within ``search_radius`` of ``T0`` is a candidate place (the visible
+        ``labels`` >= 0), of the object's color (``color_tolerance``), clustered again; a clump much
+        larger than the object is cut into object-sized pieces by k-means. Each piece within
+        ``search_radius`` of ``T0`` is a candidate place (the visible
         model's centroid moved onto the cluster's, a few yaws for non-cylinders, and tipped over);
         none acceptable there, the ``far_candidates`` clusters within ``far_radius`` whose size best
         fits the object's visible model are (upright only). The candidate whose visible model best agrees with the
@@ -335,15 +369,32 @@ class ObjectTracker:
         upright = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
         tipped = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
         low = _transform(T0, self.models[i][0])[:, 2].min()
-        free = labels >= 0
-        sizes = np.bincount(labels[free], minlength=labels.max() + 1)
-        centroids = {c: P[labels == c].mean(axis=0) for c in np.nonzero(sizes >= o.min_points)[0]}
+        from scipy.cluster.vq import kmeans2
+
+        # only the free points of the object's color: objects pushed together into one clump
+        # separate by color; a clump of look-alikes is cut into object-sized pieces by k-means
+        free = (labels >= 0) & (np.linalg.norm(C - self.colors[i], axis=1) <= o.color_tolerance)
+        Pf = P[free]
+        if len(Pf) < o.min_points:
+            return T0, 1.0, 0.0
+        labels = _euclidean_clusters(Pf, self.seg.cluster_eps)
+        sizes_all = np.bincount(labels)
+        # expected voxels of the visible model: its points per voxel area
+        n_vis = max(len(self._visible_model(T0, i, eyes)) * (o.model_spacing / o.voxel) ** 2, 1.0)
+        centroids, sizes = {}, {}
+        for c in np.nonzero(sizes_all >= o.min_points)[0]:
+            idx = np.nonzero(labels == c)[0]
+            k = min(4, int(round(len(idx) / n_vis))) if len(idx) > 1.6 * n_vis else 1
+            parts = kmeans2(Pf[idx, :2], k, seed=o.seed, minit="++")[1] if k > 1 else np.zeros(len(idx), dtype=int)
+            for j in range(k):
+                sub = idx[parts == j]
+                if len(sub) >= o.min_points:
+                    key = len(centroids)
+                    centroids[key], sizes[key] = Pf[sub].mean(axis=0), len(sub)
         dist = {c: float(np.linalg.norm(x[:2] - T0[:2, 3])) for c, x in centroids.items()}
         near = [c for c in centroids if dist[c] <= o.search_radius]
-        # expected voxels of the visible model: its points per voxel area
-        n_vis = len(self._visible_model(T0, i, eyes)) * (o.model_spacing / o.voxel) ** 2
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
-        far = sorted(far, key=lambda c: abs(math.log(sizes[c] / max(n_vis, 1.0))))[: o.far_candidates]
+        far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         T_out, v_out, m_out = T0, 1.0, 0.0
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
         for stage, rots in ((near, upright + tipped), (far, upright)):
@@ -360,7 +411,7 @@ class ObjectTracker:
                         best, best_T = m - 2 * v, T
             if best_T is None:
                 continue
-            T = self._refine(P[free], best_T, i, eyes, (0.03, *o.max_correspondence))
+            T = self._refine(Pf, best_T, i, eyes, (0.03, *o.max_correspondence))
             m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
             T_out, v_out, m_out = T, v / max(m + f + v, 1), m / max(m + f + v, 1)
             if stage is near:
@@ -433,12 +484,17 @@ class ObjectTracker:
         eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
+        C = self._chroma
         T, counts, rmse = self._register(P, T_init, eyes)
-        lost = [
-            i
-            for i in range(n_obj)
-            if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation
-        ]
+
+        def off(i: int) -> bool:  # not seen, seen through, or sitting on another object's colors
+            return (
+                counts[i] < o.min_points
+                or self._violation(frames, T[i], i, eyes) > o.lost_violation
+                or self._color_off(P, C, T[i], i, eyes) > o.color_tolerance
+            )
+
+        lost = [i for i in range(n_obj) if off(i)]
         phases["register"] = time.perf_counter() - t0 - phases["points"]
         if lost and len(P):
             good = [i for i in range(n_obj) if i not in lost]
@@ -448,26 +504,28 @@ class ObjectTracker:
                     P, distance_upper_bound=o.appear_distance / 2
                 )
                 claimed = np.isfinite(d)
-            free = P[~claimed]
+            free, free_c = P[~claimed], C[~claimed]
             labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
-            found = False
+            found, failed = False, []
             # the largest objects first: a small one cannot take a big one's points
             for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
-                Ts, viol, match = self._search(frames, free, labels, T_init[i], i, eyes)
+                Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes)
                 if viol <= o.lost_violation:
                     T[i], found = Ts, True
                     # its points are no longer free for the next lost object
                     d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(free, distance_upper_bound=o.appear_distance / 2)
                     labels = np.where(np.isfinite(d), -1, labels)
+                else:
+                    failed.append(i)
             if found:  # the re-detected objects and their neighbours compete for the points again
-                T, counts, rmse = self._register(P, T, eyes)
+                T, counts, rmse = self._register(P, T, eyes, [j for j in range(n_obj) if j not in failed])
         phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []
         for i, obj in enumerate(self.scene.objects):
             Ti, n = T[i], int(counts[i])
             status = "tracked"
-            if n < o.min_points or self._violation(frames, Ti, i, eyes) > o.lost_violation:
+            if off(i):
                 Ti = T_init[i]
                 status = self._unseen_status(frames, Ti, i)
             else:
