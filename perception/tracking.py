@@ -54,7 +54,7 @@ class TrackingOptions:
     # model's visible surface mostly lies on measured depth (far_match of it)
     far_radius: float = 0.5
     far_candidates: int = 3
-    far_match: float = 0.6
+    far_match: float = 0.6  # of the visible model's points not hidden by something nearer
     far_height: float = 0.015  # m, largest height change of a far re-detection (it stands on its support)
     iterations: int = 20  # ICP iterations per stage
     min_points: int = 30  # fewer assigned voxels: the object is not seen (occluded or vanished)
@@ -195,6 +195,7 @@ class ObjectTracker:
         self.start = scene.arrangement()
         self.last = self.start
         self.history: list[Observation] = []
+        self.seen = np.zeros(len(scene.objects))  # voxels each object showed when last tracked
         self._arm = None
 
     @property
@@ -261,11 +262,15 @@ class ObjectTracker:
             return 0.0
         return float(np.linalg.norm(C[on].mean(axis=0) - self.colors[i]))
 
-    def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
-        """The object's model points at pose ``T`` that face a camera (for a convex part: the visible side)."""
-        p = _transform(T, self.models[i][0])
-        n = self.models[i][1] @ T[:3, :3].T
-        to_eye = eyes[np.argmin(np.linalg.norm(p[:, None] - eyes[None], axis=2), axis=1)] - p
+    def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray, every: int = 1) -> np.ndarray:
+        """The object's model points at pose ``T`` that face a camera (for a convex part: the visible
+        side); ``every``: every n-th model point only (scoring many candidate places)."""
+        p = _transform(T, self.models[i][0][::every])
+        n = self.models[i][1][::every] @ T[:3, :3].T
+        if len(eyes) == 1:
+            to_eye = eyes[0] - p
+        else:
+            to_eye = eyes[np.argmin(np.linalg.norm(p[:, None] - eyes[None], axis=2), axis=1)] - p
         return p[np.einsum("ij,ij->i", n, to_eye) > 0]
 
     def _icp(self, src: np.ndarray, target: np.ndarray, corr: float) -> tuple[np.ndarray, float]:
@@ -352,15 +357,17 @@ class ObjectTracker:
         i: int,
         eyes: np.ndarray,
     ) -> tuple[np.ndarray, float, float]:
-        """Re-detection of a lost object among the points ``P`` no other object explains (clustered:
-        ``labels`` >= 0), of the object's color (``color_tolerance``), clustered again; a clump much
-        larger than the object is cut into object-sized pieces by k-means. Each piece within
-        ``search_radius`` of ``T0`` is a candidate place (the visible
-        model's centroid moved onto the cluster's, a few yaws for non-cylinders, and tipped over);
-        none acceptable there, the ``far_candidates`` clusters within ``far_radius`` whose size best
-        fits the object's visible model are (upright only). The candidate whose visible model best agrees with the
-        measured depth (matches minus twice the points the camera sees past) is refined by ICP on the
-        points near it. Returns the pose, its violation share and its match share."""
+        """Re-detection of a lost object among the points ``P`` no other object explains (those with
+        ``labels`` >= 0) that have the object's color (``color_tolerance``), clustered again. Each
+        cluster and its halves and thirds (k-means: look-alikes pushed together) are candidate
+        pieces. The ``2 * far_candidates`` pieces of best size (against the visible model's) within
+        ``search_radius`` of ``T0`` are tried first (the visible model's centroid moved onto the
+        piece's, a few yaws for non-cylinders, and tipped over); none acceptable there, the
+        ``far_candidates`` best-sized pieces within ``far_radius`` are (upright only). The candidate
+        whose visible model best agrees with the measured depth (matches minus twice the points the
+        camera sees past) is refined by ICP on the points near it. Returns the pose, its violation
+        share and its match share (of the visible model's points nothing nearer hides)."""
+        from scipy.cluster.vq import kmeans2
 
         o = self.options
         if len(P) < o.min_points:
@@ -369,30 +376,33 @@ class ObjectTracker:
         upright = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
         tipped = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
         low = _transform(T0, self.models[i][0])[:, 2].min()
-        from scipy.cluster.vq import kmeans2
-
-        # only the free points of the object's color: objects pushed together into one clump
-        # separate by color; a clump of look-alikes is cut into object-sized pieces by k-means
+        # only the free points of the object's color: objects pushed together into one clump separate by color
         free = (labels >= 0) & (np.linalg.norm(C - self.colors[i], axis=1) <= o.color_tolerance)
         Pf = P[free]
         if len(Pf) < o.min_points:
             return T0, 1.0, 0.0
         labels = _euclidean_clusters(Pf, self.seg.cluster_eps)
         sizes_all = np.bincount(labels)
-        # expected voxels of the visible model: its points per voxel area
-        n_vis = max(len(self._visible_model(T0, i, eyes)) * (o.model_spacing / o.voxel) ** 2, 1.0)
+        # the voxels it showed when last tracked, else half its visible model (neighbours hide part of it)
+        n_vis = self.seen[i] if self.seen[i] > 0 else 0.5 * len(self._visible_model(T0, i, eyes))
+        n_vis = max(float(n_vis), 1.0)
         centroids, sizes = {}, {}
         for c in np.nonzero(sizes_all >= o.min_points)[0]:
             idx = np.nonzero(labels == c)[0]
-            k = min(4, int(round(len(idx) / n_vis))) if len(idx) > 1.6 * n_vis else 1
-            parts = kmeans2(Pf[idx, :2], k, seed=o.seed, minit="++")[1] if k > 1 else np.zeros(len(idx), dtype=int)
-            for j in range(k):
-                sub = idx[parts == j]
-                if len(sub) >= o.min_points:
-                    key = len(centroids)
-                    centroids[key], sizes[key] = Pf[sub].mean(axis=0), len(sub)
+            # a cluster may be this object alone or it and one or two look-alikes (the visible share
+            # of each is unknown): the whole, and its halves and thirds, are candidates
+            for k in range(1, 4):
+                if k > 1 and len(idx) < 0.5 * k * n_vis:
+                    break
+                parts = kmeans2(Pf[idx, :2], k, seed=o.seed, minit="++")[1] if k > 1 else np.zeros(len(idx), dtype=int)
+                for j in range(k):
+                    sub = idx[parts == j]
+                    if len(sub) >= o.min_points:
+                        key = len(centroids)
+                        centroids[key], sizes[key] = Pf[sub].mean(axis=0), len(sub)
         dist = {c: float(np.linalg.norm(x[:2] - T0[:2, 3])) for c, x in centroids.items()}
-        near = [c for c in centroids if dist[c] <= o.search_radius]
+        near = sorted((c for c in centroids if dist[c] <= o.search_radius), key=lambda c: abs(math.log(sizes[c] / n_vis)))
+        near = near[: 2 * o.far_candidates]
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         T_out, v_out, m_out = T0, 1.0, 0.0
@@ -404,16 +414,17 @@ class ObjectTracker:
                     T = T0.copy()
                     T[:3, :3] = R
                     T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
-                    vis = self._visible_model(T, i, eyes)
+                    vis = self._visible_model(T, i, eyes, 4)
                     T[:2, 3] += centroids[c][:2] - vis.mean(axis=0)[:2]
-                    m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+                    m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes, 4))
                     if m - 2 * v > best:
                         best, best_T = m - 2 * v, T
             if best_T is None:
                 continue
             T = self._refine(Pf, best_T, i, eyes, (0.03, *o.max_correspondence))
             m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
-            T_out, v_out, m_out = T, v / max(m + f + v, 1), m / max(m + f + v, 1)
+            # match share of the unhidden visible model: a re-found object often stands behind others
+            T_out, v_out, m_out = T, v / max(m + f + v, 1), m / max(m + v, 1)
             if stage is near:
                 if v_out <= o.lost_violation:
                     break
@@ -546,6 +557,8 @@ class ObjectTracker:
                 )
                 if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
                     status = "fell"
+            if status == "tracked":
+                self.seen[i] = n
             positions.append(Ti[:3, 3].copy())
             quats.append(matrix_to_quat(Ti[:3, :3]))
             tracked.append(TrackedObject(obj.name, status, n, float(rmse[i])))
