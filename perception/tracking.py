@@ -55,7 +55,7 @@ class TrackingOptions:
     far_radius: float = 0.5
     far_candidates: int = 3
     far_match: float = 0.6  # of the visible model's points not hidden by something nearer
-    far_height: float = 0.015  # m, largest height change of a far re-detection (it stands on its support)
+    far_height: float = 0.015  # m, largest height change of an upright re-detection (it stands on its support)
     iterations: int = 20  # ICP iterations per stage
     min_points: int = 30  # fewer assigned voxels: the object is not seen (occluded or vanished)
     see_through: float = 0.02  # measured depth this far behind the model surface: the camera sees past it
@@ -248,16 +248,10 @@ class ObjectTracker:
         self._chroma = chroma  # of the points returned, for _color_off and the search
         return vox, supports
 
-    def _color_off(self, P: np.ndarray, C: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray) -> float:
-        """Chromaticity distance between the points on object ``i``'s visible model at ``T`` and its
-        perceived color (0 when too few points to tell)."""
-        from scipy.spatial import cKDTree
-
-        vis = self._visible_model(T, i, eyes)
-        if len(P) == 0 or len(vis) == 0:
-            return 0.0
-        d, _ = cKDTree(vis).query(P, distance_upper_bound=self.options.max_correspondence[-1])
-        on = np.isfinite(d)
+    def _color_off(self, C: np.ndarray, owner: np.ndarray, i: int) -> float:
+        """Chromaticity distance between the points the registration gave object ``i`` (``owner``)
+        and its perceived color (0 when too few points to tell)."""
+        on = owner == i
         if on.sum() < self.options.min_points:
             return 0.0
         return float(np.linalg.norm(C[on].mean(axis=0) - self.colors[i]))
@@ -299,8 +293,9 @@ class ObjectTracker:
 
     def _register(
         self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None
-    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-        """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses, assigned counts, RMSEs."""
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses,
+        assigned counts, RMSEs and each point's object on the last stage (-1: none)."""
         from scipy.spatial import cKDTree
 
         T = [t.copy() for t in T_init]
@@ -308,6 +303,7 @@ class ObjectTracker:
         active = list(range(n_obj)) if active is None else active
         counts = np.zeros(n_obj, dtype=int)
         rmse = np.full(n_obj, np.nan)
+        owner = np.full(len(P), -1)
         for corr in self.options.max_correspondence:
             vis = [self._visible_model(T[i], i, eyes) for i in active]
             allp = np.concatenate(vis) if vis else np.zeros((0, 3))
@@ -324,7 +320,7 @@ class ObjectTracker:
                     continue
                 A, rmse[i] = self._icp(src, v, corr)
                 T[i] = self._apply(A, T[i], i)
-        return T, counts, rmse
+        return T, counts, rmse, owner
 
     def _depth_check(self, frames: list[Frame], pts: np.ndarray) -> tuple[int, int, int]:
         """Model points against the measured depth: (matched, occluded: something in front, violated:
@@ -405,11 +401,11 @@ class ObjectTracker:
         near = near[: 2 * o.far_candidates]
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
-        T_out, v_out, m_out = T0, 1.0, 0.0
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
         for stage, rots in ((near, upright + tipped), (far, upright)):
-            best, best_T = -np.inf, None
+            scored = []  # the best rotation per piece
             for c in stage:
+                best, best_T = -np.inf, None
                 for R in rots:
                     T = T0.copy()
                     T[:3, :3] = R
@@ -419,23 +415,22 @@ class ObjectTracker:
                     m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes, 4))
                     if m - 2 * v > best:
                         best, best_T = m - 2 * v, T
-            if best_T is None:
-                continue
-            T = self._refine(Pf, best_T, i, eyes, (0.03, *o.max_correspondence))
-            m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
-            # match share of the unhidden visible model: a re-found object often stands behind others
-            T_out, v_out, m_out = T, v / max(m + f + v, 1), m / max(m + v, 1)
-            if stage is near:
-                if v_out <= o.lost_violation:
-                    break
-                continue
-            # far away: still standing on the support it stood on (ICP may sink a model into the table,
-            # where the table hides it from the depth check), mostly on measured depth
-            up = T[:3, :3] @ self._axis(i), T0[:3, :3] @ self._axis(i)
-            standing = abs(T[2, 3] - T0[2, 3]) <= o.far_height and float(up[0] @ up[1]) >= math.cos(o.fell_tilt)
-            if not standing or m_out < o.far_match:
-                T_out, v_out, m_out = T0, 1.0, 0.0
-        return T_out, v_out, m_out
+                scored.append((best, c, best_T))
+            # the two best places are refined; the first that is consistent is kept
+            for _, c, T in sorted(scored, key=lambda x: -x[0])[:2]:
+                T = self._refine(Pf, T, i, eyes, (0.03, *o.max_correspondence))
+                m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+                viol = v / max(m + f + v, 1)
+                # match share of the unhidden visible model: a re-found object often stands behind others
+                match = m / max(m + v, 1)
+                # standing (axis within fell_tilt) on the support it stood on, or tipped over near it:
+                # upright but sunk or raised means ICP pushed the model into the table or onto another
+                up = float((T[:3, :3] @ self._axis(i)) @ (T0[:3, :3] @ self._axis(i)))
+                standing = up >= math.cos(o.fell_tilt) and abs(T[2, 3] - T0[2, 3]) <= o.far_height
+                ok = viol <= o.lost_violation and (standing or stage is near and up < math.cos(o.fell_tilt))
+                if ok and (stage is near or match >= o.far_match):
+                    return T, viol, match
+        return T0, 1.0, 0.0
 
     def _refine(
         self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None
@@ -496,13 +491,13 @@ class ObjectTracker:
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
         C = self._chroma
-        T, counts, rmse = self._register(P, T_init, eyes)
+        T, counts, rmse, owner = self._register(P, T_init, eyes)
 
         def off(i: int) -> bool:  # not seen, seen through, or sitting on another object's colors
             return (
                 counts[i] < o.min_points
                 or self._violation(frames, T[i], i, eyes) > o.lost_violation
-                or self._color_off(P, C, T[i], i, eyes) > o.color_tolerance
+                or self._color_off(C, owner, i) > o.color_tolerance
             )
 
         lost = [i for i in range(n_obj) if off(i)]
@@ -529,7 +524,7 @@ class ObjectTracker:
                 else:
                     failed.append(i)
             if found:  # the re-detected objects and their neighbours compete for the points again
-                T, counts, rmse = self._register(P, T, eyes, [j for j in range(n_obj) if j not in failed])
+                T, counts, rmse, owner = self._register(P, T, eyes, [j for j in range(n_obj) if j not in failed])
         phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []
