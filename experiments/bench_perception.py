@@ -199,6 +199,7 @@ def tracking(push_edges: int) -> None:
     confusion: dict[tuple[str, str], int] = {}
     worst: list[str] = []
     with_pred: list[bool] = []
+    was_tracked: list[bool] = []
     pushes = edges = scenes = 0
     seed = 0
     while pushes < push_edges and seed < 200:
@@ -266,6 +267,7 @@ def tracking(push_edges: int) -> None:
                         continue
                     pos_err.append(float(dp[i]))
                     with_pred.append(pred.ok)
+                    was_tracked.append(obs.objects[i].status == "tracked")
                     if dp[i] > 0.02:
                         prior_off = (
                             float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i]))
@@ -299,6 +301,11 @@ def tracking(push_edges: int) -> None:
     print(
         f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg"
     )
+    tr = np.array(was_tracked)
+    if tr.any():
+        print(
+            f"  of those the tracker reported tracked (n={int(tr.sum())}; the other {int((~tr).sum())} it reported lost, keeping the prior): position median {1e3 * np.median(pe[tr]):.2f} mm, p95 {1e3 * np.percentile(pe[tr], 95):.2f} mm, max {1e3 * pe[tr].max():.2f} mm; rotation median {np.median(re[tr]):.2f} deg, p95 {np.percentile(re[tr], 95):.2f} deg, max {re[tr].max():.2f} deg"
+        )
     wp = np.array(with_pred)
     if wp.any():
         print(

@@ -50,41 +50,42 @@ class ArmModel:
     def of_scene(cls, scene, margin: float = 0.015) -> ArmModel:
         return cls(scene.robot_base.matrix(), margin)
 
-    def meshes(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(vertices, faces) of every link at joints ``q``, world frame."""
+    def _placements(self, q: np.ndarray) -> list[np.ndarray]:
+        """World pose (4x4) of every link's collision geometry at joints ``q``."""
         import pinocchio as pin
 
         r = self.robot
         pin.framesForwardKinematics(r.model, r.data, np.asarray(q, dtype=float))
         pin.updateGeometryPlacements(r.model, r.data, r.geom_model, r.geom_data)
-        out = []
-        for (v, f), oMg in zip(_link_meshes(), r.geom_data.oMg):
-            T = self.base_T @ oMg.homogeneous
-            out.append((v @ T[:3, :3].T + T[:3, 3], f))
-        return out
+        return [self.base_T @ oMg.homogeneous for oMg in r.geom_data.oMg]
+
+    def meshes(self, q: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(vertices, faces) of every link at joints ``q``, world frame."""
+        return [(v @ T[:3, :3].T + T[:3, 3], f) for (v, f), T in zip(_link_meshes(), self._placements(q))]
 
     def mask(self, points: np.ndarray, q: np.ndarray) -> np.ndarray:
         """True for each point within ``margin`` of a link's surface: the camera sees the arm's
-        surface, which lies inside the collision meshes by a few mm at most. Points outside every
-        link's bounding sphere (grown by the margin) are cleared without a distance query."""
+        surface, which lies inside the collision meshes by a few mm at most. Only points inside a
+        link's own bounding box (in the link frame, grown by the margin) get a distance query."""
         import open3d as o3d
 
         near = np.zeros(len(points), dtype=bool)
         if len(points) == 0:
             return near
-        meshes = self.meshes(q)
-        centers = np.array([0.5 * (v.min(axis=0) + v.max(axis=0)) for v, _ in meshes])
-        radii = np.array([np.linalg.norm(v - c, axis=1).max() for (v, _), c in zip(meshes, centers)]) + self.margin
-        lo, hi = (centers - radii[:, None]).min(axis=0), (centers + radii[:, None]).max(axis=0)
-        cand = np.nonzero(np.all((points >= lo) & (points <= hi), axis=1))[0]
-        p = points[cand]
-        d2 = (p * p).sum(axis=1)[:, None] - 2.0 * p @ centers.T + (centers * centers).sum(axis=1)[None]
-        cand = cand[(d2 < radii[None] ** 2).any(axis=1)]
-        if len(cand) == 0:
+        cand = np.zeros(len(points), dtype=bool)
+        meshes = []
+        for (v, f), T in zip(_link_meshes(), self._placements(q)):
+            local = (points - T[:3, 3]) @ T[:3, :3]
+            inside = np.all((local >= v.min(axis=0) - self.margin) & (local <= v.max(axis=0) + self.margin), axis=1)
+            if inside.any():
+                cand |= inside
+                meshes.append((v @ T[:3, :3].T + T[:3, 3], f))
+        idx = np.nonzero(cand)[0]
+        if len(idx) == 0:
             return near
         rc = o3d.t.geometry.RaycastingScene()
         for v, f in meshes:
             rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
-        d = rc.compute_distance(o3d.core.Tensor(points[cand].astype(np.float32))).numpy()
-        near[cand[d < self.margin]] = True
+        d = rc.compute_distance(o3d.core.Tensor(points[idx].astype(np.float32))).numpy()
+        near[idx[d < self.margin]] = True
         return near

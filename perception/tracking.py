@@ -292,27 +292,37 @@ class ObjectTracker:
         return Tn
 
     def _register(
-        self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None
+        self,
+        P: np.ndarray,
+        T_init: list[np.ndarray],
+        eyes: np.ndarray,
+        compete: list[int] | None = None,
+        active: list[int] | None = None,
     ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
-        """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses,
-        assigned counts, RMSEs and each point's object on the last stage (-1: none)."""
+        """Coarse-to-fine competitive ICP: the ``compete`` objects (default all) share out the points,
+        the ``active`` ones (default: all competing) are registered to theirs. Returns poses,
+        assigned counts and RMSEs (of the active objects; 0 / nan for the others) and each point's
+        object on the last stage (-1: none)."""
         from scipy.spatial import cKDTree
 
         T = [t.copy() for t in T_init]
         n_obj = len(T)
-        active = list(range(n_obj)) if active is None else active
+        compete = list(range(n_obj)) if compete is None else compete
+        active = set(compete if active is None else active)
         counts = np.zeros(n_obj, dtype=int)
         rmse = np.full(n_obj, np.nan)
         owner = np.full(len(P), -1)
         for corr in self.options.max_correspondence:
-            vis = [self._visible_model(T[i], i, eyes) for i in active]
+            vis = [self._visible_model(T[i], i, eyes) for i in compete]
             allp = np.concatenate(vis) if vis else np.zeros((0, 3))
-            own = np.concatenate([np.full(len(v), i) for i, v in zip(active, vis)]) if vis else np.zeros(0, dtype=int)
+            own = np.concatenate([np.full(len(v), i) for i, v in zip(compete, vis)]) if vis else np.zeros(0, dtype=int)
             if len(P) == 0 or len(allp) == 0:
                 break
             dist, j = cKDTree(allp).query(P, distance_upper_bound=corr)
             owner = np.where(np.isfinite(dist), own[np.minimum(j, len(own) - 1)], -1)
-            for i, v in zip(active, vis):
+            for i, v in zip(compete, vis):
+                if i not in active:
+                    continue
                 src = P[owner == i]
                 counts[i] = len(src)
                 if len(src) < self.options.min_points:
@@ -512,19 +522,30 @@ class ObjectTracker:
                 claimed = np.isfinite(d)
             free, free_c = P[~claimed], C[~claimed]
             labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
-            found, failed = False, []
+            found, failed = [], []
             # the largest objects first: a small one cannot take a big one's points
             for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
                 Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes)
                 if viol <= o.lost_violation:
-                    T[i], found = Ts, True
+                    T[i] = Ts
+                    found.append(i)
                     # its points are no longer free for the next lost object
                     d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(free, distance_upper_bound=o.appear_distance / 2)
                     labels = np.where(np.isfinite(d), -1, labels)
                 else:
                     failed.append(i)
-            if found:  # the re-detected objects and their neighbours compete for the points again
-                T, counts, rmse, owner = self._register(P, T, eyes, [j for j in range(n_obj) if j not in failed])
+            if found:
+                # the points are shared out again among all but the objects not found; the re-detected
+                # objects and their neighbours (within 10 cm) are registered again, the others stay
+                compete = [j for j in range(n_obj) if j not in failed]
+                xy = np.array([T[j][:2, 3] for j in range(n_obj)])
+                near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
+                active = [j for j in compete if near[j]]
+                T, c2, r2, owner = self._register(P, T, eyes, compete, active)
+                for j in active:
+                    counts[j], rmse[j] = c2[j], r2[j]
+                for j in failed:
+                    counts[j] = 0
         phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []

@@ -130,7 +130,7 @@ def test_the_camera_sees_the_arm_and_the_tracker_masks_its_points(setup):
     x = scene.arrangement()
     q = _hand_at((0.5, -0.065, 0.03), vertex_configs()[1])  # the hand touching the block's -y face
     with_arm, without = camera.render(scene, arm_q=q), camera.render(scene)
-    in_front = (with_arm.depth > 0) & (without.depth > 0) & (with_arm.depth < without.depth - 0.01)
+    in_front = (with_arm.depth > 0) & (without.depth > 0) & (with_arm.depth < without.depth - 0.03)  # beyond noise
     assert ((with_arm.depth > 0) & (without.depth == 0)).sum() + in_front.sum() > 5000
     assert in_front.sum() > 1000 and (with_arm.instance_ids[in_front] == -1).all()  # the arm is no object
     # not masked, the arm is an unknown object; masked, nothing is reported and the poses hold
