@@ -168,3 +168,40 @@ def test_an_object_pushed_beyond_the_search_radius_is_found_again(setup):
     pos[0] = (0.5, 0.0, -1.0)
     obs = ObjectTracker(scene, supports).observe(camera.render(scene.with_arrangement(Arrangement(pos, quat))), x)
     assert obs.events() == ["block vanished"]
+
+
+class Vanishing(BlindBackend):
+    """After the first edge the can is gone from the table (out of view, held still far away)."""
+
+    def __init__(self, sim):
+        super().__init__(sim)
+        self.edges = 0
+
+    def follow(self, trajectory):
+        super().follow(trajectory)
+        self.edges += 1
+        if self.edges == 1:
+            w, d = self.sim.world, self.sim.data
+            body = w.object_body[2]
+            w.model.body_gravcomp[body] = 1.0
+            adr, dof = w.object_qpos_adr[2], w.object_dof_adr[2]
+            d.qpos[adr : adr + 3] = (3.0, 0.0, -1.0)
+            d.qvel[dof : dof + 6] = 0.0
+
+
+def test_an_object_the_camera_loses_during_execution_is_paid(setup):
+    scene, camera, supports = setup
+    x0 = scene.arrangement()
+    rollout = Rollout(scene, vertex_configs(), x0)
+    plan = rollout.plan(ROUTE, x0)
+    sim = SimulatedBackend(scene, perturbation=Perturbation(friction_scale={"block": 0.2}))
+    observer = CameraObserver(ObjectTracker(scene, supports), simulated_capture(camera, sim), joints=sim.read_joints)
+    replanner = RemainingPathReplanner(rollout, ROUTE)
+    report = Executor(Vanishing(sim), RISKS, scene.object_names, observer=observer).run(
+        plan, replanner, start_arrangement=x0
+    )
+    assert report.status == "reached_goal" and len(report.replans) == 1
+    assert [o.status for o in observer.observations[0].objects] == ["tracked", "tracked", "vanished"]
+    # the can's estimate stays where it stood (within tolerance of the start), yet it is paid
+    assert replanner.calls[0][2] & 0b100 and report.lost == 0b100
+    assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
