@@ -362,14 +362,15 @@ class ObjectTracker:
         T0: np.ndarray,
         i: int,
         eyes: np.ndarray,
+        far_stage: bool = False,
     ) -> tuple[np.ndarray, float, float]:
         """Re-detection of a lost object among the points ``P`` no other object explains (those with
         ``labels`` >= 0) that have the object's color (``color_tolerance``), clustered again. Each
         cluster and its halves and thirds (k-means: look-alikes pushed together) are candidate
         pieces. The ``2 * far_candidates`` pieces of best size (against the visible model's) within
-        ``search_radius`` of ``T0`` are tried first (the visible model's centroid moved onto the
-        piece's, a few yaws for non-cylinders, and tipped over); none acceptable there, the
-        ``far_candidates`` best-sized pieces within ``far_radius`` are (upright only). The candidate
+        ``search_radius`` of ``T0`` are tried (the visible model's centroid moved onto the piece's, a
+        few yaws for non-cylinders, and tipped over); with ``far_stage`` instead the
+        ``far_candidates`` best-sized pieces within ``far_radius`` (upright only). The candidate
         whose visible model best agrees with the measured depth (matches minus twice the points the
         camera sees past) is refined by ICP on the points near it. Returns the pose, its violation
         share and its match share (of the visible model's points nothing nearer hides)."""
@@ -412,7 +413,7 @@ class ObjectTracker:
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
-        for stage, rots in ((near, upright + tipped), (far, upright)):
+        for stage, rots in ((far, upright),) if far_stage else ((near, upright + tipped),):
             scored = []  # the best rotation per piece
             for c in stage:
                 best, best_T = -np.inf, None
@@ -522,18 +523,23 @@ class ObjectTracker:
                 claimed = np.isfinite(d)
             free, free_c = P[~claimed], C[~claimed]
             labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
-            found, failed = [], []
+            found = []
+            # near their priors first, then farther (so a look-alike's place is not taken from afar);
             # the largest objects first: a small one cannot take a big one's points
-            for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
-                Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes)
-                if viol <= o.lost_violation:
-                    T[i] = Ts
-                    found.append(i)
-                    # its points are no longer free for the next lost object
-                    d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(free, distance_upper_bound=o.appear_distance / 2)
-                    labels = np.where(np.isfinite(d), -1, labels)
-                else:
-                    failed.append(i)
+            for far_stage in (False, True):
+                for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
+                    if i in found:
+                        continue
+                    Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes, far_stage)
+                    if viol <= o.lost_violation:
+                        T[i] = Ts
+                        found.append(i)
+                        # its points are no longer free for the next lost object
+                        d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(
+                            free, distance_upper_bound=o.appear_distance / 2
+                        )
+                        labels = np.where(np.isfinite(d), -1, labels)
+            failed = [i for i in lost if i not in found]
             if found:
                 # the points are shared out again among all but the objects not found; the re-detected
                 # objects and their neighbours (within 10 cm) are registered again, the others stay
