@@ -76,9 +76,9 @@ def _hulls():
 HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels of 4 mm, not perceivable from this view
 
 
-def visible_pixels(truth, camera) -> np.ndarray:
-    """Pixels of each true object in a noise-free render from ``camera``'s pose."""
-    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth)
+def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
+    """Pixels of each true object in a noise-free render from ``camera``'s pose (the arm at ``arm_q`` in front, if given)."""
+    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth, arm_q=arm_q)
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
 
@@ -195,9 +195,11 @@ def tracking(push_edges: int) -> None:
     robot = default_robot()
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
     pos_err, rot_err, est_s, est_cpu, cap_s = [], [], [], [], []
+    phases: dict[str, list[float]] = {}
     confusion: dict[tuple[str, str], int] = {}
     worst: list[str] = []
     with_pred: list[bool] = []
+    was_tracked: list[bool] = []
     pushes = edges = scenes = 0
     seed = 0
     while pushes < push_edges and seed < 200:
@@ -231,17 +233,20 @@ def tracking(push_edges: int) -> None:
             for k, (u, v) in enumerate(zip(qs[:-1], qs[1:])):
                 before = sim.world.get_arrangement(sim.data)
                 pred = model.simulate(tracker.last, (k, k + 1))
-                sim.follow(time_edge(u, v, 0.5))
+                # from the measured joints, as the executor does after a contact held the arm off its vertex
+                sim.follow(time_edge(sim.read_joints(), v, 0.5))
                 after = sim.world.get_arrangement(sim.data)
                 moved = before.deviation(after)[0].max() > 0.01
-                vis_after = visible_pixels(truth.with_arrangement(after), cam)
+                vis_after = visible_pixels(truth.with_arrangement(after), cam, sim.read_joints())
                 t0 = time.perf_counter()
                 frames = capture()
                 cap_s.append(time.perf_counter() - t0)
                 with _Clock() as c:
-                    obs = tracker.observe(frames, pred.arrangement if pred.ok else None)
+                    obs = tracker.observe(frames, pred.arrangement if pred.ok else None, arm_q=sim.read_joints())
                 est_s.append(c.wall)
                 est_cpu.append(c.cpu)
+                for name, sec in obs.phases.items():
+                    phases.setdefault(name, []).append(sec)
                 edges += 1
                 if not moved:
                     continue
@@ -262,14 +267,19 @@ def tracking(push_edges: int) -> None:
                         continue
                     pos_err.append(float(dp[i]))
                     with_pred.append(pred.ok)
+                    was_tracked.append(obs.objects[i].status == "tracked")
                     if dp[i] > 0.02:
                         prior_off = (
                             float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i]))
                             if pred.ok
                             else float("nan")
                         )
+                        # where another object truly is: a swap of look-alikes?
+                        other = np.linalg.norm(gt.positions - obs.arrangement.positions[i], axis=1)
+                        other[i] = np.inf
+                        o_ = int(np.argmin(other))
                         worst.append(
-                            f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off)"
+                            f"scene {seed - 1} edge {k}: {obj.name} {obs.objects[i].status} {1e3 * dp[i]:.0f} mm off (prior {1e3 * prior_off:.0f} mm off; {perceived.objects[o_].name} is {1e3 * other[o_]:.0f} mm from it)"
                         )
                     if len(obj.shapes) == 1 and obj.shapes[0].kind == "cylinder":
                         a = (
@@ -291,6 +301,11 @@ def tracking(push_edges: int) -> None:
     print(
         f"  rotation error: median {np.median(re):.2f} deg, p95 {np.percentile(re, 95):.2f} deg, max {re.max():.2f} deg"
     )
+    tr = np.array(was_tracked)
+    if tr.any():
+        print(
+            f"  of those the tracker reported tracked (n={int(tr.sum())}; the other {int((~tr).sum())} it reported lost, keeping the prior): position median {1e3 * np.median(pe[tr]):.2f} mm, p95 {1e3 * np.percentile(pe[tr], 95):.2f} mm, max {1e3 * pe[tr].max():.2f} mm; rotation median {np.median(re[tr]):.2f} deg, p95 {np.percentile(re[tr], 95):.2f} deg, max {re[tr].max():.2f} deg"
+        )
     wp = np.array(with_pred)
     if wp.any():
         print(
@@ -302,6 +317,10 @@ def tracking(push_edges: int) -> None:
         )
     print(
         f"  per observation: estimate wall {_ms(est_s)}; cpu median {1e3 * statistics.median(est_cpu):.1f} ms, max {1e3 * max(est_cpu):.1f} ms; capture (simulated render) wall {_ms(cap_s)}"
+    )
+    print(
+        "  estimate wall per step (points incl. arm mask, register, lost-object search, status/appeared): "
+        + ", ".join(f"{k} median {1e3 * statistics.median(v):.1f} / max {1e3 * max(v):.1f} ms" for k, v in phases.items())
     )
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))

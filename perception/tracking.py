@@ -18,8 +18,9 @@ convex parts, sampled on the surface) to the new frame's points, starting from a
    *fell* (its axis tilted more than ``fell_tilt`` from the start, or it is below its support),
    *appeared* (a cluster of points no known object explains).
 
-The robot is not removed from the frame: on the real arm points of the arm near an object
-could be taken for it (the simulated camera renders the objects and the statics only).
+Given the arm's joints, the points on or within ``arm_margin`` of the arm's links (forward
+kinematics, perception.arm) are dropped first: the arm's own points are neither taken for an
+object nor pull one's ICP, nor reported as an appeared object.
 """
 
 from __future__ import annotations
@@ -48,12 +49,23 @@ class TrackingOptions:
     max_correspondence: tuple[float, ...] = (0.015, 0.006)  # ICP stages, coarse to fine
     lost_violation: float = 0.25  # share of an object's visible model the camera sees past: lost, search again
     search_radius: float = 0.15  # m, planar re-detection range around the prior
+    # not found there (a push the prediction missed can carry an object farther): the few unexplained
+    # clusters within this range whose size fits best are tried, and a place is kept only if the
+    # model's visible surface mostly lies on measured depth (far_match of it)
+    far_radius: float = 0.5
+    far_candidates: int = 3
+    far_match: float = 0.6  # of the visible model's points not hidden by something nearer
+    far_height: float = 0.015  # m, largest height change of an upright re-detection (it stands on its support)
     iterations: int = 20  # ICP iterations per stage
     min_points: int = 30  # fewer assigned voxels: the object is not seen (occluded or vanished)
     see_through: float = 0.02  # measured depth this far behind the model surface: the camera sees past it
     fell_tilt: float = math.radians(45.0)
     appear_distance: float = 0.02  # points farther than this from every model may be a new object
     appear_min_voxels: int = 40
+    arm_margin: float = 0.015  # points this close to an arm link (or inside one) are the arm's
+    # chromaticity (r, g, b over their sum) of an object's points farther than this from its perceived
+    # color: the registration sits on another object (look-alike shapes pushed in a row shift by one)
+    color_tolerance: float = 0.06
     seed: int = 0
 
 
@@ -80,6 +92,12 @@ class Observation:
     appeared: list[Appeared]
     timestamp: float  # of the frame it came from
     seconds: float  # wall time of the estimate (frame capture excluded)
+    phases: dict[str, float] = field(default_factory=dict)  # wall s per step: points, register, search, status
+
+    @property
+    def lost(self) -> int:
+        """Bitmask (scene order) of the objects that vanished or fell."""
+        return sum(1 << i for i, o in enumerate(self.objects) if o.status in ("vanished", "fell"))
 
     def events(self) -> list[str]:
         out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
@@ -172,16 +190,30 @@ class ObjectTracker:
         self.supports = supports
         rng = np.random.default_rng(self.options.seed)
         self.models = [_surface_samples(o, self.options.model_spacing, rng) for o in scene.objects]
+        rgb = np.array([o.rgba[:3] for o in scene.objects], dtype=float).reshape(-1, 3)
+        self.colors = rgb / np.maximum(rgb.sum(axis=1, keepdims=True), 1e-9)  # perceived chromaticity
         self.start = scene.arrangement()
         self.last = self.start
         self.history: list[Observation] = []
+        self.seen = np.zeros(len(scene.objects))  # voxels each object showed when last tracked
+        self._arm = None
+
+    @property
+    def arm(self):
+        """The arm model that masks the arm's points (perception.arm.ArmModel at the scene's robot base)."""
+        if self._arm is None:
+            from perception.arm import ArmModel
+
+            self._arm = ArmModel.of_scene(self.scene, self.options.arm_margin)
+        return self._arm
 
     # ------------------------------------------------------------------ points
 
-    def _object_points(self, frames: list[Frame]) -> tuple[np.ndarray, list[SupportPlane]]:
-        """Voxelized points above a support (within the object height band, inside its footprint)."""
+    def _object_points(self, frames: list[Frame], arm_q: np.ndarray | None = None) -> tuple[np.ndarray, list[SupportPlane]]:
+        """Voxelized points above a support (within the object height band, inside its footprint),
+        without the arm's (at joints ``arm_q``; None: nothing masked)."""
         s, st = self.seg, self.options.pixel_stride
-        pts = []
+        pts, rgb = [], []
         for f in frames:
             K = f.intrinsics
             d = f.depth[::st, ::st].astype(np.float64)
@@ -189,9 +221,13 @@ class ObjectTracker:
             z = d[v, u]
             pc = np.stack([(u * st - K.cx) / K.fx * z, (v * st - K.cy) / K.fy * z, z], axis=1)
             pts.append(_transform(f.T_base_camera, pc))
-        pts = np.concatenate(pts)
-        pts = pts[crop_mask(pts, s.crop_lower, s.crop_upper)]
-        vox, _ = voxel_downsample(pts, self.options.voxel)
+            rgb.append(f.color[::st, ::st][v, u].astype(np.float64))
+        pts, rgb = np.concatenate(pts), np.concatenate(rgb)
+        inside = crop_mask(pts, s.crop_lower, s.crop_upper)
+        pts, rgb = pts[inside], rgb[inside]
+        vox, inv = voxel_downsample(pts, self.options.voxel)
+        col = np.stack([np.bincount(inv, weights=rgb[:, k], minlength=len(vox)) for k in range(3)], axis=1)
+        chroma = col / np.maximum(col.sum(axis=1, keepdims=True), 1e-9)
         supports = self.supports
         if supports is None:
             from perception.segmentation import detect_supports
@@ -205,13 +241,30 @@ class ObjectTracker:
                 & (h >= s.min_object_height)
                 & (h <= s.max_object_height)
             )
-        return vox[keep], supports
+        vox, chroma = vox[keep], chroma[keep]
+        if arm_q is not None:
+            off_arm = ~self.arm.mask(vox, arm_q)
+            vox, chroma = vox[off_arm], chroma[off_arm]
+        self._chroma = chroma  # of the points returned, for _color_off and the search
+        return vox, supports
 
-    def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
-        """The object's model points at pose ``T`` that face a camera (for a convex part: the visible side)."""
-        p = _transform(T, self.models[i][0])
-        n = self.models[i][1] @ T[:3, :3].T
-        to_eye = eyes[np.argmin(np.linalg.norm(p[:, None] - eyes[None], axis=2), axis=1)] - p
+    def _color_off(self, C: np.ndarray, owner: np.ndarray, i: int) -> float:
+        """Chromaticity distance between the points the registration gave object ``i`` (``owner``)
+        and its perceived color (0 when too few points to tell)."""
+        on = owner == i
+        if on.sum() < self.options.min_points:
+            return 0.0
+        return float(np.linalg.norm(C[on].mean(axis=0) - self.colors[i]))
+
+    def _visible_model(self, T: np.ndarray, i: int, eyes: np.ndarray, every: int = 1) -> np.ndarray:
+        """The object's model points at pose ``T`` that face a camera (for a convex part: the visible
+        side); ``every``: every n-th model point only (scoring many candidate places)."""
+        p = _transform(T, self.models[i][0][::every])
+        n = self.models[i][1][::every] @ T[:3, :3].T
+        if len(eyes) == 1:
+            to_eye = eyes[0] - p
+        else:
+            to_eye = eyes[np.argmin(np.linalg.norm(p[:, None] - eyes[None], axis=2), axis=1)] - p
         return p[np.einsum("ij,ij->i", n, to_eye) > 0]
 
     def _icp(self, src: np.ndarray, target: np.ndarray, corr: float) -> tuple[np.ndarray, float]:
@@ -239,25 +292,37 @@ class ObjectTracker:
         return Tn
 
     def _register(
-        self, P: np.ndarray, T_init: list[np.ndarray], eyes: np.ndarray, active: list[int] | None = None
-    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-        """Coarse-to-fine competitive ICP of the ``active`` objects (default all). Returns poses, assigned counts, RMSEs."""
+        self,
+        P: np.ndarray,
+        T_init: list[np.ndarray],
+        eyes: np.ndarray,
+        compete: list[int] | None = None,
+        active: list[int] | None = None,
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        """Coarse-to-fine competitive ICP: the ``compete`` objects (default all) share out the points,
+        the ``active`` ones (default: all competing) are registered to theirs. Returns poses,
+        assigned counts and RMSEs (of the active objects; 0 / nan for the others) and each point's
+        object on the last stage (-1: none)."""
         from scipy.spatial import cKDTree
 
         T = [t.copy() for t in T_init]
         n_obj = len(T)
-        active = list(range(n_obj)) if active is None else active
+        compete = list(range(n_obj)) if compete is None else compete
+        active = set(compete if active is None else active)
         counts = np.zeros(n_obj, dtype=int)
         rmse = np.full(n_obj, np.nan)
+        owner = np.full(len(P), -1)
         for corr in self.options.max_correspondence:
-            vis = [self._visible_model(T[i], i, eyes) for i in active]
+            vis = [self._visible_model(T[i], i, eyes) for i in compete]
             allp = np.concatenate(vis) if vis else np.zeros((0, 3))
-            own = np.concatenate([np.full(len(v), i) for i, v in zip(active, vis)]) if vis else np.zeros(0, dtype=int)
+            own = np.concatenate([np.full(len(v), i) for i, v in zip(compete, vis)]) if vis else np.zeros(0, dtype=int)
             if len(P) == 0 or len(allp) == 0:
                 break
             dist, j = cKDTree(allp).query(P, distance_upper_bound=corr)
             owner = np.where(np.isfinite(dist), own[np.minimum(j, len(own) - 1)], -1)
-            for i, v in zip(active, vis):
+            for i, v in zip(compete, vis):
+                if i not in active:
+                    continue
                 src = P[owner == i]
                 counts[i] = len(src)
                 if len(src) < self.options.min_points:
@@ -265,7 +330,7 @@ class ObjectTracker:
                     continue
                 A, rmse[i] = self._icp(src, v, corr)
                 T[i] = self._apply(A, T[i], i)
-        return T, counts, rmse
+        return T, counts, rmse, owner
 
     def _depth_check(self, frames: list[Frame], pts: np.ndarray) -> tuple[int, int, int]:
         """Model points against the measured depth: (matched, occluded: something in front, violated:
@@ -288,36 +353,95 @@ class ObjectTracker:
             viol += int((has & (d > zz + tol)).sum())
         return match, front, viol
 
-    def _search(self, frames: list[Frame], P: np.ndarray, T0: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
-        """Re-detection of a lost object among the points ``P`` no other object explains: each
-        cluster of them within ``search_radius`` of ``T0`` is a candidate place (the visible model's
-        centroid moved onto the cluster's, a few yaws for non-cylinders); the candidate whose visible
-        model best agrees with the measured depth (matches minus twice the points the camera sees
-        past) is refined by ICP on the points near it."""
+    def _search(
+        self,
+        frames: list[Frame],
+        P: np.ndarray,
+        C: np.ndarray,
+        labels: np.ndarray,
+        T0: np.ndarray,
+        i: int,
+        eyes: np.ndarray,
+        far_stage: bool = False,
+    ) -> tuple[np.ndarray, float, float]:
+        """Re-detection of a lost object among the points ``P`` no other object explains (those with
+        ``labels`` >= 0) that have the object's color (``color_tolerance``), clustered again. Each
+        cluster and its halves and thirds (k-means: look-alikes pushed together) are candidate
+        pieces. The ``2 * far_candidates`` pieces of best size (against the visible model's) within
+        ``search_radius`` of ``T0`` are tried (the visible model's centroid moved onto the piece's, a
+        few yaws for non-cylinders, and tipped over); with ``far_stage`` instead the
+        ``far_candidates`` best-sized pieces within ``far_radius`` (upright only). The candidate
+        whose visible model best agrees with the measured depth (matches minus twice the points the
+        camera sees past) is refined by ICP on the points near it. Returns the pose, its violation
+        share and its match share (of the visible model's points nothing nearer hides)."""
+        from scipy.cluster.vq import kmeans2
 
         o = self.options
         if len(P) < o.min_points:
-            return T0
-        labels = _euclidean_clusters(P, self.seg.cluster_eps)
+            return T0, 1.0, 0.0
         # upright at a few yaws, and tipped over (lying on a side, lowest point where it was)
-        rots = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
-        rots += [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
+        upright = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
+        tipped = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
         low = _transform(T0, self.models[i][0])[:, 2].min()
-        best, best_T = -np.inf, T0
-        for c in range(labels.max() + 1):
-            Q = P[labels == c]
-            if len(Q) < o.min_points or np.linalg.norm(Q.mean(axis=0)[:2] - T0[:2, 3]) > o.search_radius:
-                continue
-            for R in rots:
-                T = T0.copy()
-                T[:3, :3] = R
-                T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
-                vis = self._visible_model(T, i, eyes)
-                T[:2, 3] += Q.mean(axis=0)[:2] - vis.mean(axis=0)[:2]
-                m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes))
-                if m - 2 * v > best:
-                    best, best_T = m - 2 * v, T
-        return self._refine(P, best_T, i, eyes, (0.03, *o.max_correspondence))
+        # only the free points of the object's color: objects pushed together into one clump separate by color
+        free = (labels >= 0) & (np.linalg.norm(C - self.colors[i], axis=1) <= o.color_tolerance)
+        Pf = P[free]
+        if len(Pf) < o.min_points:
+            return T0, 1.0, 0.0
+        labels = _euclidean_clusters(Pf, self.seg.cluster_eps)
+        sizes_all = np.bincount(labels)
+        # the voxels it showed when last tracked, else half its visible model (neighbours hide part of it)
+        n_vis = self.seen[i] if self.seen[i] > 0 else 0.5 * len(self._visible_model(T0, i, eyes))
+        n_vis = max(float(n_vis), 1.0)
+        centroids, sizes = {}, {}
+        for c in np.nonzero(sizes_all >= o.min_points)[0]:
+            idx = np.nonzero(labels == c)[0]
+            # a cluster may be this object alone or it and one or two look-alikes (the visible share
+            # of each is unknown): the whole, and its halves and thirds, are candidates
+            for k in range(1, 4):
+                if k > 1 and len(idx) < 0.5 * k * n_vis:
+                    break
+                parts = kmeans2(Pf[idx, :2], k, seed=o.seed, minit="++")[1] if k > 1 else np.zeros(len(idx), dtype=int)
+                for j in range(k):
+                    sub = idx[parts == j]
+                    if len(sub) >= o.min_points:
+                        key = len(centroids)
+                        centroids[key], sizes[key] = Pf[sub].mean(axis=0), len(sub)
+        dist = {c: float(np.linalg.norm(x[:2] - T0[:2, 3])) for c, x in centroids.items()}
+        near = sorted((c for c in centroids if dist[c] <= o.search_radius), key=lambda c: abs(math.log(sizes[c] / n_vis)))
+        near = near[: 2 * o.far_candidates]
+        far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
+        far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
+        # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
+        for stage, rots in ((far, upright),) if far_stage else ((near, upright + tipped),):
+            scored = []  # the best rotation per piece
+            for c in stage:
+                best, best_T = -np.inf, None
+                for R in rots:
+                    T = T0.copy()
+                    T[:3, :3] = R
+                    T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
+                    vis = self._visible_model(T, i, eyes, 4)
+                    T[:2, 3] += centroids[c][:2] - vis.mean(axis=0)[:2]
+                    m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes, 4))
+                    if m - 2 * v > best:
+                        best, best_T = m - 2 * v, T
+                scored.append((best, c, best_T))
+            # the two best places are refined; the first that is consistent is kept
+            for _, c, T in sorted(scored, key=lambda x: -x[0])[:2]:
+                T = self._refine(Pf, T, i, eyes, (0.03, *o.max_correspondence))
+                m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+                viol = v / max(m + f + v, 1)
+                # match share of the unhidden visible model: a re-found object often stands behind others
+                match = m / max(m + v, 1)
+                # standing (axis within fell_tilt) on the support it stood on, or tipped over near it:
+                # upright but sunk or raised means ICP pushed the model into the table or onto another
+                up = float((T[:3, :3] @ self._axis(i)) @ (T0[:3, :3] @ self._axis(i)))
+                standing = up >= math.cos(o.fell_tilt) and abs(T[2, 3] - T0[2, 3]) <= o.far_height
+                ok = viol <= o.lost_violation and (standing or stage is near and up < math.cos(o.fell_tilt))
+                if ok and (stage is near or match >= o.far_match):
+                    return T, viol, match
+        return T0, 1.0, 0.0
 
     def _refine(
         self, P: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray, stages: tuple[float, ...] | None = None
@@ -358,26 +482,37 @@ class ObjectTracker:
             front += int((np.isfinite(d) & (d > 0) & (d < zz - self.options.see_through)).sum())
         return "occluded" if total > 0 and front > 0.5 * total else "vanished"
 
-    def observe(self, frames: Frame | list[Frame], prior: Arrangement | None = None) -> Observation:
+    def observe(
+        self, frames: Frame | list[Frame], prior: Arrangement | None = None, arm_q: np.ndarray | None = None
+    ) -> Observation:
         """The tracked arrangement in ``frames``, starting from ``prior`` (the predicted arrangement;
         None: the last tracked one). An object whose registered model the camera sees past
-        (``lost_violation``) is searched for again among the points no other object explains."""
+        (``lost_violation``) is searched for again among the points no other object explains.
+        ``arm_q``: the arm's joints when the frames were taken (its points are masked; None: not masked)."""
         from scipy.spatial import cKDTree
 
         frames = [frames] if isinstance(frames, Frame) else list(frames)
         t0 = time.perf_counter()
+        phases: dict[str, float] = {}
         o = self.options
         n_obj = len(self.scene.objects)
-        P, supports = self._object_points(frames)
+        P, supports = self._object_points(frames, arm_q)
+        phases["points"] = time.perf_counter() - t0
         eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
-        T, counts, rmse = self._register(P, T_init, eyes)
-        lost = [
-            i
-            for i in range(n_obj)
-            if counts[i] < o.min_points or self._violation(frames, T[i], i, eyes) > o.lost_violation
-        ]
+        C = self._chroma
+        T, counts, rmse, owner = self._register(P, T_init, eyes)
+
+        def off(i: int) -> bool:  # not seen, seen through, or sitting on another object's colors
+            return (
+                counts[i] < o.min_points
+                or self._violation(frames, T[i], i, eyes) > o.lost_violation
+                or self._color_off(C, owner, i) > o.color_tolerance
+            )
+
+        lost = [i for i in range(n_obj) if off(i)]
+        phases["register"] = time.perf_counter() - t0 - phases["points"]
         if lost and len(P):
             good = [i for i in range(n_obj) if i not in lost]
             claimed = np.zeros(len(P), dtype=bool)
@@ -386,19 +521,44 @@ class ObjectTracker:
                     P, distance_upper_bound=o.appear_distance / 2
                 )
                 claimed = np.isfinite(d)
-            free = P[~claimed]
-            for i in lost:
-                Ts = self._search(frames, free, T_init[i], i, eyes)
-                if self._violation(frames, Ts, i, eyes) <= o.lost_violation:
-                    T[i] = Ts
-            # the re-detected objects and their neighbours compete for the points again
-            T, counts, rmse = self._register(P, T, eyes)
+            free, free_c = P[~claimed], C[~claimed]
+            labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
+            found = []
+            # near their priors first, then farther (so a look-alike's place is not taken from afar);
+            # the largest objects first: a small one cannot take a big one's points
+            for far_stage in (False, True):
+                for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
+                    if i in found:
+                        continue
+                    Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes, far_stage)
+                    if viol <= o.lost_violation:
+                        T[i] = Ts
+                        found.append(i)
+                        # its points are no longer free for the next lost object
+                        d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(
+                            free, distance_upper_bound=o.appear_distance / 2
+                        )
+                        labels = np.where(np.isfinite(d), -1, labels)
+            failed = [i for i in lost if i not in found]
+            if found:
+                # the points are shared out again among all but the objects not found; the re-detected
+                # objects and their neighbours (within 10 cm) are registered again, the others stay
+                compete = [j for j in range(n_obj) if j not in failed]
+                xy = np.array([T[j][:2, 3] for j in range(n_obj)])
+                near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
+                active = [j for j in compete if near[j]]
+                T, c2, r2, owner = self._register(P, T, eyes, compete, active)
+                for j in active:
+                    counts[j], rmse[j] = c2[j], r2[j]
+                for j in failed:
+                    counts[j] = 0
+        phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []
         for i, obj in enumerate(self.scene.objects):
             Ti, n = T[i], int(counts[i])
             status = "tracked"
-            if n < o.min_points or self._violation(frames, Ti, i, eyes) > o.lost_violation:
+            if off(i):
                 Ti = T_init[i]
                 status = self._unseen_status(frames, Ti, i)
             else:
@@ -419,6 +579,8 @@ class ObjectTracker:
                 )
                 if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
                     status = "fell"
+            if status == "tracked":
+                self.seen[i] = n
             positions.append(Ti[:3, 3].copy())
             quats.append(matrix_to_quat(Ti[:3, :3]))
             tracked.append(TrackedObject(obj.name, status, n, float(rmse[i])))
@@ -436,7 +598,9 @@ class ObjectTracker:
                     m = labels == c
                     if m.sum() >= o.appear_min_voxels:
                         appeared.append(Appeared(tuple(float(v) for v in far[m].mean(axis=0)), int(m.sum())))
-        obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), time.perf_counter() - t0)
+        total = time.perf_counter() - t0
+        phases["status"] = total - phases["points"] - phases["register"] - phases["search"]
+        obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), total, phases)
         self.last = arrangement
         self.history.append(obs)
         return obs
@@ -452,21 +616,25 @@ class CameraObserver:
     """The executor's observer on a camera: capture frames after an edge, track every object.
 
     ``capture()`` returns the frames of the moment (a RealSense read, or the simulated camera
-    rendering the simulated true world). ``rerun`` logs tracked poses beside the predicted ones
-    on the ``time`` timeline, with the frame they came from.
+    rendering the simulated true world). ``joints()`` reads the arm's joints (the backend's
+    ``read_joints``), so the arm's points are masked; None: not masked. ``rerun`` logs tracked
+    poses beside the predicted ones on the ``time`` timeline, with the frame they came from.
     """
 
     tracker: ObjectTracker
     capture: Callable[[], list[Frame]]
     rerun: object = None
+    joints: Callable[[], np.ndarray] | None = None
     observations: list[Observation] = field(default_factory=list)
     capture_seconds: list[float] = field(default_factory=list)
 
-    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Arrangement:
+    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None):
+        """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
         t = time.perf_counter()
         frames = self.capture()
+        q = None if self.joints is None else np.asarray(self.joints(), dtype=float)
         self.capture_seconds.append(time.perf_counter() - t)
-        obs = self.tracker.observe(frames, predicted)
+        obs = self.tracker.observe(frames, predicted, q)
         self.observations.append(obs)
         log = self.rerun
         if log is not None and getattr(log, "enabled", False) and clock is not None:
@@ -475,15 +643,17 @@ class CameraObserver:
             )
             for e in obs.events():
                 log.log_event(clock, f"camera: {e}", "WARN")
-        return obs.arrangement
+        return obs
 
 
-def simulated_capture(camera, backend) -> Callable[[], list[Frame]]:
+def simulated_capture(camera, backend, arm: bool = True) -> Callable[[], list[Frame]]:
     """Frames of the simulated true world: ``camera`` renders ``backend``'s scene with its objects where
-    the physics has them now (not the ground-truth arrangement handed to the executor)."""
+    the physics has them now (not the ground-truth arrangement handed to the executor), and the arm
+    at its joints (``arm``)."""
 
     def capture() -> list[Frame]:
         x = backend.world.get_arrangement(backend.data)
-        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time))]
+        q = backend.read_joints() if arm else None
+        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time), arm_q=q)]
 
     return capture

@@ -61,7 +61,7 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
         truths.append(sim.world.get_arrangement(sim.data))
         return render()
 
-    observer = CameraObserver(ObjectTracker(scene, supports), capture)
+    observer = CameraObserver(ObjectTracker(scene, supports), capture, joints=sim.read_joints)  # the arm is in view
     replanner = RemainingPathReplanner(rollout, ROUTE)
     report = Executor(BlindBackend(sim), RISKS, scene.object_names, observer=observer).run(
         plan, replanner, start_arrangement=x0
@@ -84,6 +84,7 @@ def test_camera_observed_slip_triggers_a_replan_and_the_goal_is_reached(setup):
     assert len(observer.observations) == 3 and all(
         o.status == "tracked" for ob in observer.observations for o in ob.objects
     )
+    assert all(ob.events() == [] for ob in observer.observations)  # the arm's points were masked
 
 
 def test_static_scene_is_tracked_within_3mm_and_nothing_is_reported(setup):
@@ -113,3 +114,94 @@ def test_vanished_fallen_and_appeared_objects_are_reported(setup):
     assert "can vanished" in obs.events() and "mug fell" in obs.events()
     dp, _ = obs.arrangement.deviation(Arrangement(pos, quat))
     assert dp[0] < 0.003 and dp[1] < 0.01, dp
+
+
+def _hand_at(p, seed):
+    from casco_robot.robot import default_robot
+
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return default_robot().ik(T, seeds=[seed])
+
+
+def test_the_camera_sees_the_arm_and_the_tracker_masks_its_points(setup):
+    scene, camera, supports = setup
+    x = scene.arrangement()
+    q = _hand_at((0.5, -0.065, 0.03), vertex_configs()[1])  # the hand touching the block's -y face
+    with_arm, without = camera.render(scene, arm_q=q), camera.render(scene)
+    in_front = (with_arm.depth > 0) & (without.depth > 0) & (with_arm.depth < without.depth - 0.03)  # beyond noise
+    assert ((with_arm.depth > 0) & (without.depth == 0)).sum() + in_front.sum() > 5000
+    assert in_front.sum() > 1000 and (with_arm.instance_ids[in_front] == -1).all()  # the arm is no object
+    # not masked, the arm is an unknown object; masked, nothing is reported and the poses hold
+    seen = ObjectTracker(scene, supports).observe(with_arm, x)
+    assert any("appeared" in e for e in seen.events()), seen.events()
+    masked = ObjectTracker(scene, supports).observe(with_arm, x, arm_q=q)
+    assert masked.events() == [] and all(o.status == "tracked" for o in masked.objects)
+    dp, _ = masked.arrangement.deviation(x)
+    assert dp.max() < 0.003, dp
+    # the block gone and the hand where it stood: only the block's loss is reported
+    pos = x.positions.copy()
+    pos[0] = (0.5, 0.0, -1.0)
+    gone = scene.with_arrangement(Arrangement(pos, x.quaternions))
+    q = _hand_at((0.5, 0.0, 0.03), vertex_configs()[2])
+    frame = camera.render(gone, arm_q=q)
+    assert any("appeared" in e for e in ObjectTracker(scene, supports).observe(frame, x).events())
+    masked = ObjectTracker(scene, supports).observe(frame, x, arm_q=q)
+    assert masked.objects[0].n_points == 0 and masked.events() == ["block vanished"] and masked.lost == 1
+
+
+def test_an_object_pushed_beyond_the_search_radius_is_found_again(setup):
+    scene, camera, supports = setup
+    x = scene.arrangement()
+    pos, quat = x.positions.copy(), x.quaternions.copy()
+    pos[0] = (0.55, -0.25, 0.035)  # the block 26 cm from where the prior has it, turned 0.3 rad
+    quat[0] = quat_multiply(axis_angle_quat((0.0, 0.0, 1.0), 0.3), quat[0])
+    moved = Arrangement(pos, quat)
+    tracker = ObjectTracker(scene, supports)
+    assert np.linalg.norm(pos[0, :2] - x.positions[0, :2]) > tracker.options.search_radius
+    obs = tracker.observe(camera.render(scene.with_arrangement(moved)), x)
+    assert [o.status for o in obs.objects] == ["tracked"] * 3 and obs.events() == []
+    dp, dr = obs.arrangement.deviation(moved)
+    assert dp.max() < 0.008 and dr.max() < math.radians(3.0), (dp, dr)  # within the displacement tolerance
+    # gone from the table: no other cluster is taken for it
+    pos[0] = (0.5, 0.0, -1.0)
+    obs = ObjectTracker(scene, supports).observe(camera.render(scene.with_arrangement(Arrangement(pos, quat))), x)
+    assert obs.events() == ["block vanished"]
+
+
+class Vanishing(BlindBackend):
+    """After the first edge the can is gone from the table (out of view, held still far away)."""
+
+    def __init__(self, sim):
+        super().__init__(sim)
+        self.edges = 0
+
+    def follow(self, trajectory):
+        super().follow(trajectory)
+        self.edges += 1
+        if self.edges == 1:
+            w, d = self.sim.world, self.sim.data
+            body = w.object_body[2]
+            w.model.body_gravcomp[body] = 1.0
+            adr, dof = w.object_qpos_adr[2], w.object_dof_adr[2]
+            d.qpos[adr : adr + 3] = (3.0, 0.0, -1.0)
+            d.qvel[dof : dof + 6] = 0.0
+
+
+def test_an_object_the_camera_loses_during_execution_is_paid(setup):
+    scene, camera, supports = setup
+    x0 = scene.arrangement()
+    rollout = Rollout(scene, vertex_configs(), x0)
+    plan = rollout.plan(ROUTE, x0)
+    sim = SimulatedBackend(scene, perturbation=Perturbation(friction_scale={"block": 0.2}))
+    observer = CameraObserver(ObjectTracker(scene, supports), simulated_capture(camera, sim), joints=sim.read_joints)
+    replanner = RemainingPathReplanner(rollout, ROUTE)
+    report = Executor(Vanishing(sim), RISKS, scene.object_names, observer=observer).run(
+        plan, replanner, start_arrangement=x0
+    )
+    assert report.status == "reached_goal" and len(report.replans) == 1
+    assert [o.status for o in observer.observations[0].objects] == ["tracked", "tracked", "vanished"]
+    # the can's estimate stays where it stood (within tolerance of the start), yet it is paid
+    assert replanner.calls[0][2] & 0b100 and report.lost == 0b100
+    assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
