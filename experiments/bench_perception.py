@@ -12,6 +12,7 @@ valid depth vs random dropout; camera tracking over executed pushes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import tempfile
 import time
@@ -82,9 +83,25 @@ def visible_pixels(truth, camera) -> np.ndarray:
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
 
-def one_to_one(result, truth, frame) -> tuple[int, list[float], list[str]]:
+VISIBLE_SHARE = 0.3  # the packed-clutter figures are also given over objects with at least this much of their projected area visible
+
+
+def visible_share(truth, camera, vis: np.ndarray) -> np.ndarray:
+    """Per true object: visible pixels / pixels it covers when rendered alone on the table (noise-free)."""
+    cam = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False))
+    alone = np.array(
+        [
+            max(int((cam.render(dataclasses.replace(truth, objects=[o])).instance_ids == 0).sum()), 1)
+            for o in truth.objects
+        ]
+    )
+    return vis / alone
+
+
+def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]]:
     """True objects found one-to-one: exactly one segment whose pixels are mostly (> 90 %) this
-    object and no other segment mostly it. Returns (count, their centroid errors, what went wrong)."""
+    object and no other segment mostly it. Returns (count, per true object its centroid error or
+    None when not found one-to-one, what went wrong)."""
     owners: dict[int, list] = {}
     for seg, obj in zip(result.segments, result.scene.objects):
         if seg.instance is not None and seg.label_purity > 0.9:
@@ -99,57 +116,63 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float], list[str]]:
             if errs[-1] > 0.01:
                 notes.append(f"{t.name} found, centroid {1e3 * errs[-1]:.0f} mm off")
         else:
+            errs.append(None)
             why = "split" if len(found) > 1 else ("merged" if i in merged else "missed")
             notes.append(f"{t.name} {why}")
     return n, errs, notes
 
 
 def packed(n_scenes: int) -> None:
-    """Packed clutter, one view, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects."""
+    """Packed clutter, one view, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects.
+
+    Besides the full figure, the figure over objects with at least ``VISIBLE_SHARE`` of their
+    projected area visible (visible pixels / pixels when rendered alone): one view cannot place an
+    object of which it sees a sliver, whatever the method."""
     cam = SimulatedCamera(seed=0)
     opts = _hulls()
     for name, make in (
         ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
         ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005)),
     ):
-        found = total = exact = hidden = found_visible = 0
-        errs, walls, cpus, notes = [], [], [], []
+        found = total = exact = n_vis = found_vis = 0
+        errs, errs_vis, walls, cpus, notes = [], [], [], [], []
         for seed in range(n_scenes):
             truth = make(seed)
             vis = visible_pixels(truth, cam)
+            share = visible_share(truth, cam, vis)
             f = cam.render(truth)
             build_scene(f, opts)  # warm
             with _Clock() as c:
                 r = build_scene(f, opts)
             walls.append(c.wall)
             cpus.append(c.cpu)
-            k, e, why = one_to_one(r, truth, f)
-            hid = {truth.objects[i].name for i in np.flatnonzero(vis < HIDDEN_PIXELS)}
-            hidden += len(hid)
-            found_visible += k - sum(
-                1 for o in hid if not any(w.startswith(o + " ") and " found," not in w for w in why)
-            )
-            why = [
-                w
-                + (
-                    " (hidden: " + str(int(vis[truth.object_index(w.split()[0])])) + " px visible)"
-                    if w.split()[0] in hid
-                    else ""
-                )
-                for w in why
-            ]
+            k, per_obj, why = one_to_one(r, truth, f)
             found += k
             total += len(truth.objects)
             exact += k == len(truth.objects) and len(r.scene.objects) == len(truth.objects)
-            errs += e
-            notes += [f"seed {seed}: {w}" for w in why]
-        e = np.array(errs)
+            for i, e in enumerate(per_obj):
+                if e is not None:
+                    errs.append(e)
+                if share[i] >= VISIBLE_SHARE:
+                    n_vis += 1
+                    if e is not None:
+                        found_vis += 1
+                        errs_vis.append(e)
+            notes += [
+                f"seed {seed}: {w} ({vis[truth.object_index(w.split()[0])]} px, "
+                f"{share[truth.object_index(w.split()[0])]:.0%} visible)"
+                for w in why
+            ]
+        e, ev = np.array(errs), np.array(errs_vis)
         print(f"packed clutter, {name}, {n_scenes} scenes, one view, noise on:")
         print(
-            f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); of those visible (>= {HIDDEN_PIXELS} px): {found_visible}/{total - hidden} ({100 * found_visible / max(total - hidden, 1):.1f} %); scenes exact {exact}/{n_scenes}"
+            f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); scenes exact {exact}/{n_scenes}"
         )
         print(
             f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
+        )
+        print(
+            f"  objects with >= {VISIBLE_SHARE:.0%} of their projected area visible: found {found_vis}/{n_vis} ({100 * found_vis / max(n_vis, 1):.1f} %); centroid error median {1e3 * np.median(ev):.2f} mm, p95 {1e3 * np.percentile(ev, 95):.2f} mm, max {1e3 * ev.max():.2f} mm"
         )
         print(
             f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms"

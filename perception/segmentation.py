@@ -64,10 +64,17 @@ class SegmentationOptions:
     concave_sin: float = 0.25
     gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
     normal_radius: float = 0.012
+    # depth continuity in the image (see _depth_jump_between): a jump larger than this between
+    # neighbouring valid pixels on the segment between two linked voxels is an occluding contour.
+    # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
+    depth_jump: float = 0.01
+    see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
     # occlusion splits: see _merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
     merge_top: float = 0.01
-    merge_fill: float = 0.85  # = ReconstructionOptions.box_fill: one box explains the union
+    merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
+    merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
+    merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
@@ -292,15 +299,61 @@ def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarra
     return out
 
 
+def _depth_jump_between(frames: list[Frame], a: np.ndarray, b: np.ndarray, see_tol: float, jump: float) -> np.ndarray:
+    """For each pair of points (a[k], b[k]), whether every frame that sees both of them measures a
+    depth jump larger than ``jump`` along the image segment between their pixels: the two are on
+    different bodies (one occludes the other, or a gap lies between them). A frame sees a point
+    when it measures its depth within ``see_tol``; pairs no frame sees both of carry no evidence
+    (False). Missing pixels are skipped, never taken as a jump, so random dropout does not cut."""
+    cut = np.zeros(len(a), dtype=bool)
+    if not len(a):
+        return cut
+    seen_whole = np.zeros(len(a), dtype=bool)
+    seen_any = np.zeros(len(a), dtype=bool)
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        K = f.intrinsics
+        uvz = []
+        for p in (a, b):
+            pc = p @ T[:3, :3].T + T[:3, 3]
+            z = np.maximum(pc[:, 2], 1e-6)
+            uvz.append((pc[:, 0] / z * K.fx + K.cx, pc[:, 1] / z * K.fy + K.cy, pc[:, 2]))
+        (ua, va, za), (ub, vb, zb) = uvz
+        n = int(np.clip(np.ceil(np.max(np.maximum(np.abs(ub - ua), np.abs(vb - va)), initial=0.0)), 1, 32)) + 1
+        t = np.linspace(0.0, 1.0, n)
+        u = np.round(ua[:, None] + (ub - ua)[:, None] * t).astype(int)
+        v = np.round(va[:, None] + (vb - va)[:, None] * t).astype(int)
+        inside = ((u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)).all(axis=1) & (za > 0.05) & (zb > 0.05)
+        d = np.zeros(u.shape)
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        sees = inside & (np.abs(d[:, 0] - za) < see_tol) & (np.abs(d[:, -1] - zb) < see_tol)
+        # jump between consecutive valid samples (a missing run is bridged)
+        valid = d > 0
+        idx = np.where(valid, np.arange(n)[None], -1)
+        last = np.maximum.accumulate(idx, axis=1)
+        prev = np.concatenate([np.full((len(d), 1), -1), last[:, :-1]], axis=1)
+        has = valid & (prev >= 0)
+        dprev = np.take_along_axis(d, np.maximum(prev, 0), axis=1)
+        big = (has & (np.abs(d - dprev) > jump)).any(axis=1)
+        seen_any |= sees
+        seen_whole |= sees & ~big
+    cut = seen_any & ~seen_whole
+    return cut
+
+
 def _link_clusters(
     points: np.ndarray,
     colors: np.ndarray,
-    normals: np.ndarray | None,
+    eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
-    creases and where a camera sees past the link's midpoint (a gap between two bodies)."""
+    creases and where a camera sees past the link's midpoint (a gap between two bodies).
+
+    Normals (for the crease test; ``eyes`` None: no crease test) are estimated within each
+    color region, so a voxel on one body next to a differently colored body keeps its own
+    surface's normal instead of a blend of both."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -314,14 +367,33 @@ def _link_clusters(
         chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
         same_color = np.abs(chroma[i] - chroma[j]).max(axis=1) < opts.color_edge
         keep = same_color
-        if normals is not None:
+        short = dist < opts.short_link
+        normals = None
+        if eyes is not None:
+            _, region = connected_components(
+                coo_matrix((np.ones(int(same_color.sum())), (i[same_color], j[same_color])), shape=(n, n)),
+                directed=False,
+            )
+            normals = _voxel_normals(points, eyes, opts.normal_radius, region)
             # convex or flat: (n_i - n_j) . (x_i - x_j) >= 0 up to noise; concave below
             fold = np.einsum("ij,ij->i", normals[i] - normals[j], d) / np.maximum(dist, 1e-9)
-            keep &= fold > -opts.concave_sin
+            concave = fold <= -opts.concave_sin
+            keep &= ~concave
+            # a short link across a color edge and a concave crease joins two bodies that noise
+            # brought within 4.5 mm (a texture edge lies on one convex or flat surface)
+            short &= same_color | ~concave
         if frames:
             long_ = np.flatnonzero(keep & (dist >= opts.short_link))
             keep[long_[_sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
-        keep |= dist < opts.short_link
+        if frames and opts.depth_jump > 0:
+            # a short link across a color edge (a texture edge, or two bodies noise brought within
+            # 4.5 mm) holds only where the image shows one continuous surface between its voxels:
+            # a depth jump between them is an occluding contour
+            test = np.flatnonzero(short & ~same_color)
+            jumped = _depth_jump_between(frames, points[i[test]], points[j[test]], opts.see_tolerance, opts.depth_jump)
+            keep[test[jumped]] = False
+            short[test[jumped]] = False
+        keep |= short
         pairs = pairs[keep]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
@@ -335,6 +407,41 @@ def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
         inside, z, d = _measured_depth(f, points)
         out |= inside & (d > 0) & (d < z - tol)
     return out
+
+
+def _free_share(frames: list[Frame], xy: np.ndarray, top: float, opts: SegmentationOptions) -> float:
+    """Share of the footprint samples ``xy`` at which some camera sees past the body's top face
+    (sampled 2 ``gap_depth`` below ``top``, so that noise on the top itself is no evidence):
+    free space where the body would have to be."""
+    pts = np.c_[xy, np.full(len(xy), top - 2 * opts.gap_depth)]
+    return float(_sees_past(frames, pts, opts.gap_depth).mean()) if len(pts) else 1.0
+
+
+def _one_primitive_fits(
+    union: np.ndarray, top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
+) -> bool:
+    """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
+    by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
+    primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
+    ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
+    table where their joint box or cylinder would have to be."""
+    import cv2
+
+    xy = union[:, :2].astype(np.float32)
+    step, m = opts.voxel, opts.merge_margin
+    candidates = []
+    if fill >= opts.merge_fill:
+        (cx, cy), (w, h), ang = cv2.minAreaRect(xy)
+        a, b = np.arange(-w / 2 + m, w / 2 - m + 1e-9, step), np.arange(-h / 2 + m, h / 2 - m + 1e-9, step)
+        g = np.stack(np.meshgrid(a, b), axis=-1).reshape(-1, 2)
+        t = np.radians(ang)
+        R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+        candidates.append(g @ R.T + (cx, cy))
+    (cx, cy), r = cv2.minEnclosingCircle(xy)
+    a = np.arange(-r + m, r - m + 1e-9, step)
+    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
+    candidates.append(g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy))
+    return any(len(c) and _free_share(frames, c, top, opts) <= opts.merge_free for c in candidates)
 
 
 def _merge_occlusion_splits(
@@ -393,7 +500,8 @@ def _merge_occlusion_splits(
                 _hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)
             ).mean() < opts.merge_hidden:
                 continue
-            if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
+            union = np.concatenate([pa, pb])
+            if not _one_primitive_fits(union, max(ta, tb), frames, opts, rect_fill(union[:, :2])):
                 continue
             parent[find(b)] = find(a)
     roots = np.array([find(c) for c in range(n)])
@@ -401,13 +509,22 @@ def _merge_occlusion_splits(
     return relabel[labels]
 
 
-def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float) -> np.ndarray:
-    """Unit normals of the voxel cloud, oriented towards the nearest camera."""
+def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: np.ndarray | None = None) -> np.ndarray:
+    """Unit normals of the voxel cloud, oriented towards the nearest camera; with ``region``,
+    each region's normals from its own points only."""
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
-    nrm = np.asarray(pcd.normals)
+    nrm = np.zeros_like(points)
+    nrm[:, 2] = 1.0
+    groups = [np.arange(len(points))] if region is None else np.split(
+        np.argsort(region, kind="stable"), np.cumsum(np.bincount(region))[:-1]
+    )
+    for g in groups:
+        if len(g) < 3:
+            continue
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[g]))
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
+        nrm[g] = np.asarray(pcd.normals)
     to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
     flip = np.einsum("ij,ij->i", nrm, to_eye) < 0
     nrm[flip] *= -1
@@ -493,7 +610,7 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
             eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
             pts = vox[obj_vox]
-            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts, frames)
+            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
             labels = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
             labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
