@@ -288,6 +288,16 @@ def reconstruct_segment(
     note = ""
     kind = None
     ms = opts.min_size
+    if seg.primitive is not None:
+        # pieces rejoined across a shadow: their union is explained by this primitive, checked
+        # against free space by the segmentation; the visible pieces alone would underestimate it
+        pc = np.array([seg.primitive[1][0], seg.primitive[1][1], c[2]])
+        cuv = ((pc - T0[:3, 3]) @ T0[:3, :3])[:2]
+        if seg.primitive[0] == "box":
+            (rw, rh), rang = seg.primitive[2], seg.primitive[3]
+            (rcx, rcy), rect_fill, circ_fill = cuv, 1.0, 0.0
+        else:
+            (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive[2], 0.0, 1.0
     if rect_fill >= opts.box_fill and rect_fill >= circ_fill:
         kind, center, yaw = "box", np.array([rcx, rcy]), np.radians(rang)
         shapes = [Shape.box((max(rw / 2, ms), max(rh / 2, ms), top / 2))]

@@ -69,6 +69,7 @@ class SegmentationOptions:
     # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
     depth_jump: float = 0.01
     see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
+    missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
     # occlusion splits: see _merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
     merge_top: float = 0.01
@@ -115,6 +116,8 @@ class Segment:
     label: str = UNKNOWN_LABEL
     instance: int | None = None  # ground-truth instance id (simulated frames only)
     label_purity: float = 0.0  # fraction of the segment's labelled pixels that voted for ``label``
+    # pieces rejoined across a shadow: the box or cylinder (base-frame xy) that explained the union
+    primitive: tuple | None = None
 
 
 @dataclass
@@ -299,12 +302,15 @@ def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarra
     return out
 
 
-def _depth_jump_between(frames: list[Frame], a: np.ndarray, b: np.ndarray, see_tol: float, jump: float) -> np.ndarray:
+def _depth_jump_between(
+    frames: list[Frame], a: np.ndarray, b: np.ndarray, see_tol: float, jump: float, missing_run: int = 0
+) -> np.ndarray:
     """For each pair of points (a[k], b[k]), whether every frame that sees both of them measures a
     depth jump larger than ``jump`` along the image segment between their pixels: the two are on
     different bodies (one occludes the other, or a gap lies between them). A frame sees a point
     when it measures its depth within ``see_tol``; pairs no frame sees both of carry no evidence
-    (False). Missing pixels are skipped, never taken as a jump, so random dropout does not cut."""
+    (False). Missing pixels are bridged; with ``missing_run`` > 0 a run of that many missing
+    pixels between the two also counts as a jump (depth sensors drop the pixels of a depth edge)."""
     cut = np.zeros(len(a), dtype=bool)
     if not len(a):
         return cut
@@ -335,6 +341,9 @@ def _depth_jump_between(frames: list[Frame], a: np.ndarray, b: np.ndarray, see_t
         has = valid & (prev >= 0)
         dprev = np.take_along_axis(d, np.maximum(prev, 0), axis=1)
         big = (has & (np.abs(d - dprev) > jump)).any(axis=1)
+        if missing_run > 0:
+            # a missing run between two valid samples: the gap from the last valid sample
+            big |= (has & (np.arange(n)[None] - prev > missing_run)).any(axis=1)
         seen_any |= sees
         seen_whole |= sees & ~big
     cut = seen_any & ~seen_whole
@@ -389,8 +398,14 @@ def _link_clusters(
             # a short link across a color edge (a texture edge, or two bodies noise brought within
             # 4.5 mm) holds only where the image shows one continuous surface between its voxels:
             # a depth jump between them is an occluding contour
-            test = np.flatnonzero(short & ~same_color)
-            jumped = _depth_jump_between(frames, points[i[test]], points[j[test]], opts.see_tolerance, opts.depth_jump)
+            # and so does a long link across a weak color edge (half ``color_edge`` or more: a
+            # cream candle beside a grey can differ in brightness more than in chromaticity); for
+            # these links a run of missing pixels between the voxels counts as a depth edge too
+            weak_edge = np.abs(chroma[i] - chroma[j]).max(axis=1) >= 0.5 * opts.color_edge
+            test = np.flatnonzero((short & ~same_color) | (keep & ~short & weak_edge))
+            jumped = _depth_jump_between(
+                frames, points[i[test]], points[j[test]], opts.see_tolerance, opts.depth_jump, opts.missing_run
+            )
             keep[test[jumped]] = False
             short[test[jumped]] = False
         keep |= short
@@ -418,16 +433,17 @@ def _free_share(frames: list[Frame], xy: np.ndarray, top: float, opts: Segmentat
 
 
 def _one_primitive_fits(
-    union: np.ndarray, top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
-) -> bool:
+    pieces: list[np.ndarray], top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
+) -> tuple | None:
     """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
     by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
     primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
     ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
-    table where their joint box or cylinder would have to be."""
+    table where their joint box or cylinder would have to be. Returns the primitive that fits
+    (``("box", (cx, cy), (w, h), angle_deg)`` or ``("cylinder", (cx, cy), r)``, base-frame xy) or None."""
     import cv2
 
-    xy = union[:, :2].astype(np.float32)
+    xy = np.concatenate(pieces)[:, :2].astype(np.float32)
     step, m = opts.voxel, opts.merge_margin
     candidates = []
     if fill >= opts.merge_fill:
@@ -436,25 +452,54 @@ def _one_primitive_fits(
         g = np.stack(np.meshgrid(a, b), axis=-1).reshape(-1, 2)
         t = np.radians(ang)
         R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-        candidates.append(g @ R.T + (cx, cy))
+        candidates.append((("box", (cx, cy), (w, h), ang), g @ R.T + (cx, cy)))
     (cx, cy), r = cv2.minEnclosingCircle(xy)
     a = np.arange(-r + m, r - m + 1e-9, step)
     g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
-    candidates.append(g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy))
-    return any(len(c) and _free_share(frames, c, top, opts) <= opts.merge_free for c in candidates)
+    candidates.append((("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
+    # of the consistent primitives, the one whose outline the visible outline follows (a bowl's
+    # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
+    from scipy.spatial import ConvexHull
+
+    # each piece's own outline: the union's hull would add the chord across the hidden part,
+    # which lies on the minimum-area rectangle's edge by construction
+    outline = []
+    for piece in pieces:
+        try:
+            hull = piece[ConvexHull(piece[:, :2]).vertices, :2].astype(float)
+        except Exception:
+            continue
+        nxt = np.roll(hull, -1, axis=0)
+        k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / 0.001).astype(int), 1)
+        outline += [p + (q - p) * (np.arange(m_)[:, None] / m_) for p, q, m_ in zip(hull, nxt, k)]
+    outline = np.concatenate(outline) if outline else xy.astype(float)
+
+    def on_outline(prim) -> float:
+        if prim[0] == "cylinder":
+            d = np.abs(np.linalg.norm(outline - prim[1], axis=1) - prim[2])
+        else:
+            t = np.radians(prim[3])
+            local = (outline - prim[1]) @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            d = np.minimum(prim[2][0] / 2 - np.abs(local[:, 0]), prim[2][1] / 2 - np.abs(local[:, 1]))
+        return float((np.abs(d) < 0.003).mean())
+
+    fits = [prim for prim, c in candidates if len(c) and _free_share(frames, c, top, opts) <= opts.merge_free]
+    return max(fits, key=on_outline) if fits else None
 
 
 def _merge_occlusion_splits(
     points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions
-) -> np.ndarray:
+) -> tuple[np.ndarray, dict[int, tuple]]:
     """Rejoin the pieces of one object that a nearer object's shadow cut apart.
 
     Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
     lie within ``merge_gap``, the straight line between their closest points is positively
     hidden (for ``merge_hidden`` of its points some camera measures a surface in front: whatever
-    separates them is nearer; missing depth is no evidence), and the union's footprint fills its minimum-area
-    rectangle by at least ``merge_fill`` (a book cut by a bottle's shadow; two round objects side
-    by side fill less than that only when apart, so they also need the hidden line).
+    separates them is nearer; missing depth is no evidence), and one box or cylinder around the
+    union lies where no camera sees past it (``_one_primitive_fits``: a book or a bowl cut by a
+    bottle's shadow; two cans behind one bottle are not one box, the table shows at its corners).
+    Returns the new labels and, per merged cluster, the primitive that explained it (the
+    completion's shape: the visible pieces alone underestimate it).
     """
     import cv2
     from scipy.spatial import ConvexHull, cKDTree
@@ -465,6 +510,7 @@ def _merge_occlusion_splits(
     big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
     info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
     parent = list(range(n))
+    hints: dict[int, tuple] = {}
 
     def find(c):
         while parent[c] != c:
@@ -484,10 +530,11 @@ def _merge_occlusion_splits(
         for b in big[a_i + 1 :]:
             if find(a) == find(b):
                 continue
-            (ca, ta), (cb, tb) = info[a], info[b]
+            ra, rb = find(a), find(b)
+            (ca, ta), (cb, tb) = info[ra], info[rb]
             if np.abs(ca - cb).max() >= opts.color_edge or abs(ta - tb) > opts.merge_top:
                 continue
-            pa, pb = points[members[a]], points[members[b]]
+            pa, pb = points[members[ra]], points[members[rb]]
             d, k = cKDTree(pb).query(pa, distance_upper_bound=opts.merge_gap)
             if not np.isfinite(d).any():
                 continue
@@ -500,13 +547,17 @@ def _merge_occlusion_splits(
                 _hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)
             ).mean() < opts.merge_hidden:
                 continue
-            union = np.concatenate([pa, pb])
-            if not _one_primitive_fits(union, max(ta, tb), frames, opts, rect_fill(union[:, :2])):
+            prim = _one_primitive_fits([pa, pb], max(ta, tb), frames, opts, rect_fill(np.concatenate([pa, pb])[:, :2]))
+            if prim is None:
                 continue
-            parent[find(b)] = find(a)
+            parent[rb] = ra
+            members[ra] = np.concatenate([members[ra], members[rb]])
+            info[ra] = (chroma[members[ra]].mean(axis=0), np.percentile(points[members[ra], 2], 95))
+            hints[ra] = prim
     roots = np.array([find(c) for c in range(n)])
-    _, relabel = np.unique(roots, return_inverse=True)
-    return relabel[labels]
+    uniq, relabel = np.unique(roots, return_inverse=True)
+    new_of = {int(r): k for k, r in enumerate(uniq)}
+    return relabel[labels], {new_of[r]: p for r, p in hints.items() if find(r) == r}
 
 
 def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: np.ndarray | None = None) -> np.ndarray:
@@ -611,9 +662,9 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
             pts = vox[obj_vox]
             labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
-            labels = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
+            labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
-            labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
+            labels, hints = _euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
         voxel_cluster = np.full(len(vox), -1)
         voxel_cluster[obj_vox] = labels
         point_cluster = voxel_cluster[inverse]
@@ -651,5 +702,5 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
                 continue
             support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
             label, inst, purity = _vote_label(frames, fi, px)
-            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity))
+            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
     return Segmentation(cloud, supports, segments, skipped, n_unsupported)

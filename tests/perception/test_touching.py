@@ -61,3 +61,64 @@ def test_a_book_cut_in_two_by_a_bottle_in_front_is_one_object():
     f = SimulatedCamera(seed=0).render(scene)
     pieces = [s for s in segment_frames(f, opts_no_merge).segments if s.instance == 0]
     assert len(pieces) == 2, "the case must really split the book without the rejoin"
+
+
+def test_two_cans_of_one_color_behind_one_bottle_stay_two_objects():
+    # the bottle hides the line between the cans, and their joint footprint (a stadium) fills its
+    # rectangle by 0.92: only the free space at the rectangle's corners (the camera sees the table
+    # where one joint box would have to be) keeps them apart
+    can = category("food can")
+    scene = _scene(
+        make_object("bottle", category("plastic bottle"), 0.644, 0.08),
+        make_object("can_a", can, 0.584, 0.135),
+        make_object("can_b", can, 0.593, 0.004),
+    )
+    assert _instances(scene, True) == [[0], [1], [2]]
+    f = SimulatedCamera(seed=0).render(scene)
+    no_free_space = replace(SegmentationOptions(), merge_free=1.0)
+    merged = [s for s in segment_frames(f, no_free_space).segments if s.instance in (1, 2)]
+    assert len(merged) == 1, "the case must really merge the cans without the free-space test"
+
+
+def test_a_bowl_cut_in_two_by_a_bottle_in_front_is_one_cylinder_centred_within_1cm():
+    # a disc cut by a shadow fills its rectangle by less than pi/4: the rejoin rests on one
+    # cylinder (the pieces' enclosing circle) lying where no camera sees past its top
+    from perception.reconstruction import reconstruct_segment
+
+    bowl = make_object("bowl", category("bowl"), 0.446, -0.062)
+    bottle = make_object("bottle", category("glass bottle"), 0.592, -0.056)
+    scene = _scene(bowl, bottle)
+    f = SimulatedCamera(seed=0).render(scene)
+    seg = segment_frames(f)
+    pieces = [s for s in seg.segments if s.instance == 0]
+    assert len(pieces) == 1
+    r = reconstruct_segment(pieces[0], seg.supports[pieces[0].support])
+    assert r.kind == "cylinder"
+    assert np.linalg.norm(r.pose.p - bowl.pose.p) < 0.01
+    opts_no_merge = replace(SegmentationOptions(), merge_hidden=1.1)
+    assert len([s for s in segment_frames(f, opts_no_merge).segments if s.instance == 0]) == 2
+
+
+def test_a_candle_beside_a_can_of_near_chromaticity_is_cut_at_the_dropped_depth_edge():
+    # cream and grey differ by 0.034 in chromaticity (< color_edge): the link across the 6 mm gap
+    # is a weak color edge, and the sensor dropped the gap's pixels (a depth edge)
+    scene = _scene(
+        make_object("can", category("food can"), 0.551, -0.028),
+        make_object("candle", category("candle"), 0.587, -0.098),
+    )
+    assert _instances(scene, True) == [[0], [1]]
+    f = SimulatedCamera(seed=0).render(scene)
+    no_edges = replace(SegmentationOptions(), missing_run=0, depth_jump=0.0)
+    merged = [s for s in segment_frames(f, no_edges).segments if s.instance in (0, 1)]
+    assert len(merged) == 1, "the case must really merge them without the depth-edge test"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_wine_glass_3mm_behind_a_mug_is_cut_at_the_color_edge_and_crease(seed):
+    # closer than short_link the links used to hold whatever the color: the mug's rim and the glass
+    # behind it meet in a concave crease (normals estimated per color region) across a color edge
+    scene = _scene(
+        make_object("mug", category("mug"), 0.661, -0.18),
+        make_object("glass", category("wine glass"), 0.583, -0.182),
+    )
+    assert _instances(scene, True, seed) == [[0], [1]]
