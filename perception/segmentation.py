@@ -77,6 +77,16 @@ class SegmentationOptions:
     merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
     merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
+    # partly hidden boxes: see _complete_hidden_boxes
+    complete_hidden: bool = True
+    complete_depth: float = 0.003  # free space tested this far below the body's top
+    complete_max: float = 0.1  # growth of a side into occluded space at most (the longest box side of a tabletop object)
+    box_fill: float = 0.85  # = ReconstructionOptions.box_fill / cylinder_fill: these footprints are complete
+    cylinder_fill: float = 0.82
+    # where in the occluded interval a hidden side is put: 0 = at the visible extent, 1 = as far
+    # as the evidence allows; 0.5, the middle, minimizes the expected error when every position
+    # in between is equally likely
+    complete_fraction: float = 0.5
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -424,11 +434,10 @@ def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
     return out
 
 
-def _free_share(frames: list[Frame], xy: np.ndarray, top: float, opts: SegmentationOptions) -> float:
-    """Share of the footprint samples ``xy`` at which some camera sees past the body's top face
-    (sampled 2 ``gap_depth`` below ``top``, so that noise on the top itself is no evidence):
-    free space where the body would have to be."""
-    pts = np.c_[xy, np.full(len(xy), top - 2 * opts.gap_depth)]
+def _free_share(frames: list[Frame], xy: np.ndarray, z: float, opts: SegmentationOptions) -> float:
+    """Share of the footprint samples ``xy`` at height ``z`` (just below a body's top face) at
+    which some camera sees past: free space where the body would have to be."""
+    pts = np.c_[xy, np.full(len(xy), z)]
     return float(_sees_past(frames, pts, opts.gap_depth).mean()) if len(pts) else 1.0
 
 
@@ -483,8 +492,124 @@ def _one_primitive_fits(
             d = np.minimum(prim[2][0] / 2 - np.abs(local[:, 0]), prim[2][1] / 2 - np.abs(local[:, 1]))
         return float((np.abs(d) < 0.003).mean())
 
-    fits = [prim for prim, c in candidates if len(c) and _free_share(frames, c, top, opts) <= opts.merge_free]
+    # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence
+    fits = [
+        prim
+        for prim, c in candidates
+        if len(c) and _free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
+    ]
     return max(fits, key=on_outline) if fits else None
+
+
+def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    hull = xy[ConvexHull(xy).vertices].astype(float)
+    nxt = np.roll(hull, -1, axis=0)
+    k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / step).astype(int), 1)
+    return np.concatenate([p + (q - p) * (np.arange(m)[:, None] / m) for p, q, m in zip(hull, nxt, k)])
+
+
+def _complete_hidden_boxes(
+    segments: list[Segment], supports: list[SupportPlane], frames: list[Frame], opts: SegmentationOptions
+) -> None:
+    """Complete partly hidden box-like segments to the largest box the evidence allows.
+
+    A segment whose footprint fills neither its rectangle (< ``box_fill``) nor its enclosing
+    circle is a body partly hidden (or non-convex). For each direction of its footprint hull's
+    edges, the footprint's bounding rectangle in that direction is grown side by side, in
+    ``voxel`` steps up to ``complete_max``, while the new strip lies where no camera sees past the
+    body's top (at most ``merge_free`` of the strip: the table shows there) and outside every
+    other segment's footprint hull (grown by ``short_link``: bodies do not interpenetrate).
+    The box kept is the one whose edges the visible outline follows best, provided it grew: the
+    hidden part lies in the camera's occluded space, and the largest box consistent with it is the
+    conservative completion (the planner never meets a body where it thought was free space).
+    Sets ``Segment.primitive``; round and non-convex footprints are left to the reconstruction."""
+    import cv2
+    from scipy.spatial import ConvexHull
+
+    hulls = []
+    for sg in segments:
+        try:
+            hulls.append(sg.points[ConvexHull(sg.points[:, :2]).vertices, :2])
+        except Exception:
+            hulls.append(None)
+    for k, sg in enumerate(segments):
+        if sg.primitive is not None or len(sg.points) < 10:
+            continue
+        xy = sg.points[:, :2]
+        try:
+            hull = xy[ConvexHull(xy).vertices]
+        except Exception:
+            continue
+        area = cv2.contourArea(hull.astype(np.float32))
+        (_, (w, h), _) = cv2.minAreaRect(hull.astype(np.float32))
+        (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
+        # round footprints (whole, or an arc of one circle: an occluded disc) are the
+        # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
+        rect_fill, circ_fill = area / max(w * h, 1e-12), area / max(np.pi * r * r, 1e-12)
+        # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
+        # shadow looks, from one view, exactly like a box cut parallel to that edge by the
+        # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
+        if rect_fill >= opts.box_fill or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
+            continue
+        from perception.reconstruction import arc_circle
+
+        if arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))[2] >= 0.6:
+            continue
+        base = supports[sg.support].height
+        top = float(np.percentile(sg.points[:, 2], 95))
+        # just below the top: lower, the body's own shadow behind it would pass for hidden space
+        z = max(top - opts.complete_depth, base + 0.5 * (top - base))
+        others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
+        outline = _outline_samples(xy)
+        edges = np.roll(hull, -1, axis=0) - hull
+        best = None
+        for e in edges[np.linalg.norm(edges, axis=1) >= 0.01]:
+            t = float(np.arctan2(e[1], e[0]))
+            R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            loc = xy @ R  # coordinates along (e, e-perpendicular)
+            lo, hi = loc.min(axis=0), loc.max(axis=0)
+            lo0, hi0 = lo.copy(), hi.copy()
+            for axis in (0, 1):
+                for sign in (-1, 1):
+                    for _ in range(int(opts.complete_max / opts.voxel)):
+                        edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
+                        other = 1 - axis
+                        along = np.arange(lo[other], hi[other] + 1e-9, opts.voxel)
+                        strip = np.zeros((len(along), 2))
+                        strip[:, axis], strip[:, other] = edge, along
+                        world = strip @ R.T
+                        if _free_share(frames, world, z, opts) > opts.merge_free:
+                            break
+                        # into positively occluded space only (missing depth is no evidence)
+                        pts = np.c_[world, np.full(len(world), z)]
+                        if _hidden(frames, pts, opts.gap_depth).mean() < 0.5:
+                            break
+                        if any(point_in_convex_polygon(world, _ccw(hl), opts.short_link).any() for hl in others):
+                            break
+                        if sign > 0:
+                            hi[axis] = edge
+                        else:
+                            lo[axis] = edge
+            if np.allclose(lo, lo0) and np.allclose(hi, hi0):
+                continue
+            lo = lo0 + opts.complete_fraction * (lo - lo0)
+            hi = hi0 + opts.complete_fraction * (hi - hi0)
+            c = 0.5 * (lo + hi) @ R.T
+            prim = ("box", (float(c[0]), float(c[1])), (float(hi[0] - lo[0]), float(hi[1] - lo[1])), float(np.degrees(t)))
+            ol = outline @ R
+            d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
+            score = float((np.abs(d) < 0.003).mean())
+            if best is None or score > best[0]:
+                best = (score, prim)
+        if best is not None:
+            sg.primitive = best[1]
+
+
+def _ccw(poly: np.ndarray) -> np.ndarray:
+    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    return poly if area2 > 0 else poly[::-1]
 
 
 def _merge_occlusion_splits(
@@ -703,4 +828,6 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
             label, inst, purity = _vote_label(frames, fi, px)
             segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
+    if opts.separate_touching and opts.complete_hidden:
+        _complete_hidden_boxes(segments, supports, frames, opts)
     return Segmentation(cloud, supports, segments, skipped, n_unsupported)
