@@ -555,7 +555,8 @@ def _complete_hidden_boxes(
             continue
         from perception.reconstruction import arc_circle
 
-        if arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))[2] >= 0.6:
+        arc = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))[2]
+        if arc >= 0.6:
             continue
         base = supports[sg.support].height
         top = float(np.percentile(sg.points[:, 2], 95))
@@ -603,7 +604,9 @@ def _complete_hidden_boxes(
             score = float((np.abs(d) < 0.003).mean())
             if best is None or score > best[0]:
                 best = (score, prim)
-        if best is not None:
+        # a box only where the visible outline follows the box's edges better than one arc
+        # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
+        if best is not None and best[0] > arc:
             sg.primitive = best[1]
 
 

@@ -122,3 +122,33 @@ def test_a_wine_glass_3mm_behind_a_mug_is_cut_at_the_color_edge_and_crease(seed)
         make_object("glass", category("wine glass"), 0.583, -0.182),
     )
     assert _instances(scene, True, seed) == [[0], [1]]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_sponge_partly_hidden_by_a_wine_glass_is_completed_to_a_box_within_12mm(seed):
+    # the glass in front cuts a corner off the sponge's footprint: the visible part's hull is
+    # ~28 mm off; the box grown into the occluded space (sides put mid-way) is within 12 mm
+    from perception.reconstruction import reconstruct_segment
+
+    sponge = make_object("sponge", category("sponge"), 0.633, -0.11, yaw=np.radians(55.6))
+    scene = _scene(sponge, make_object("glass", category("wine glass"), 0.723, -0.078))
+    f = SimulatedCamera(seed=seed).render(scene)
+    errors = {}
+    for on in (True, False):
+        seg = segment_frames(f, replace(SegmentationOptions(), complete_hidden=on))
+        (s,) = [s for s in seg.segments if s.instance == 0]
+        r = reconstruct_segment(s, seg.supports[s.support])
+        errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
+    assert errors[True][0] == "box" and errors[True][1] < 0.012, errors
+    assert errors[False][1] > 0.02, f"the case must really need the completion: {errors}"
+
+
+def test_fully_visible_boxes_and_cylinders_are_not_grown():
+    # 3 cm apart every box borders some neighbour's shadow; a footprint that fills its rectangle
+    # is whole, and none gets a completed primitive
+    from experiments.scenarios import tabletop
+
+    f = SimulatedCamera(seed=14).render(tabletop(14, 10, gap=0.03))
+    assert all(s.primitive is None for s in segment_frames(f).segments)
+    grown = replace(SegmentationOptions(), box_fill=1.01)  # every box-like footprint tried
+    assert any(s.primitive is not None for s in segment_frames(f, grown).segments), "the case must need the rule"
