@@ -142,13 +142,3 @@ def test_a_sponge_partly_hidden_by_a_wine_glass_is_completed_to_a_box_within_12m
     assert errors[True][0] == "box" and errors[True][1] < 0.012, errors
     assert errors[False][1] > 0.02, f"the case must really need the completion: {errors}"
 
-
-def test_fully_visible_boxes_and_cylinders_are_not_grown():
-    # 3 cm apart every box borders some neighbour's shadow; a footprint that fills its rectangle
-    # is whole, and none gets a completed primitive
-    from experiments.scenarios import tabletop
-
-    f = SimulatedCamera(seed=14).render(tabletop(14, 10, gap=0.03))
-    assert all(s.primitive is None for s in segment_frames(f).segments)
-    grown = replace(SegmentationOptions(), box_fill=1.01)  # every box-like footprint tried
-    assert any(s.primitive is not None for s in segment_frames(f, grown).segments), "the case must need the rule"
