@@ -11,6 +11,9 @@ onto the support plane, their footprint is extruded from the plane up to the obj
   the completed body is the occupied footprint extruded to the top, and it is split into convex
   parts by CoACD (``perception.decomposition``; in a subprocess, cached, falls back to the hull).
 
+- If the segmentation handed a primitive (``Segment.primitive``: pieces rejoined across a
+  shadow, or a partly hidden box grown into the occluded space), that box or cylinder.
+
 Reported "centroid" = the completed body's center (footprint center at half the top height),
 which for a box or cylinder is its true center whenever the top face is visible.
 """

@@ -1,10 +1,13 @@
-"""Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by Euclidean clustering.
+"""Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by clustering that separates touching objects.
 
 Pipeline: back-project all frames into the base frame, crop to the workspace, voxel down-sample,
 find near-horizontal planes with a large visible area (supports), drop each support's own
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
-the nearest support below it, cluster those points (Euclidean clustering: points closer than
-``cluster_eps`` are one object), and label each cluster by a majority vote of the
+the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
+links cut at color edges, concave creases and depth edges: ``_link_clusters``), rejoin pieces a
+nearer object's shadow cut apart when one box or cylinder explains them
+(``_merge_occlusion_splits``), complete partly hidden boxes into the occluded space
+(``_complete_hidden_boxes``), and label each cluster by a majority vote of the
 ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
@@ -55,8 +58,9 @@ class SegmentationOptions:
     # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
     # surface does not fold inwards between them (a concave crease, where two bodies meet,
     # deeper than ``concave_sin``) and no camera sees past its midpoint by more than
-    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` always hold, so texture
-    # edges inside one surface do not split an object. ``separate_touching`` False: plain
+    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` hold
+    # unless they cross a color edge and a concave crease or a depth edge, so texture edges
+    # inside one surface do not split an object. ``separate_touching`` False: plain
     # Euclidean clustering.
     separate_touching: bool = True
     short_link: float = 0.0045
@@ -80,7 +84,7 @@ class SegmentationOptions:
     # partly hidden boxes: see _complete_hidden_boxes
     complete_hidden: bool = True
     complete_depth: float = 0.003  # free space tested this far below the body's top
-    complete_max: float = 0.1  # growth of a side into occluded space at most (the longest box side of a tabletop object)
+    complete_max: float = 0.1  # a side grows at most this far (longer than any tabletop box side)
     box_fill: float = 0.85  # = ReconstructionOptions.box_fill / cylinder_fill: these footprints are complete
     cylinder_fill: float = 0.82
     # where in the occluded interval a hidden side is put: 0 = at the visible extent, 1 = as far
@@ -598,7 +602,12 @@ def _complete_hidden_boxes(
             lo = lo0 + opts.complete_fraction * (lo - lo0)
             hi = hi0 + opts.complete_fraction * (hi - hi0)
             c = 0.5 * (lo + hi) @ R.T
-            prim = ("box", (float(c[0]), float(c[1])), (float(hi[0] - lo[0]), float(hi[1] - lo[1])), float(np.degrees(t)))
+            prim = (
+                "box",
+                (float(c[0]), float(c[1])),
+                (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
+                float(np.degrees(t)),
+            )
             ol = outline @ R
             d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
             score = float((np.abs(d) < 0.003).mean())
@@ -695,8 +704,10 @@ def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: 
 
     nrm = np.zeros_like(points)
     nrm[:, 2] = 1.0
-    groups = [np.arange(len(points))] if region is None else np.split(
-        np.argsort(region, kind="stable"), np.cumsum(np.bincount(region))[:-1]
+    groups = (
+        [np.arange(len(points))]
+        if region is None
+        else np.split(np.argsort(region, kind="stable"), np.cumsum(np.bincount(region))[:-1])
     )
     for g in groups:
         if len(g) < 3:

@@ -141,4 +141,3 @@ def test_a_sponge_partly_hidden_by_a_wine_glass_is_completed_to_a_box_within_12m
         errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
     assert errors[True][0] == "box" and errors[True][1] < 0.012, errors
     assert errors[False][1] > 0.02, f"the case must really need the completion: {errors}"
-
