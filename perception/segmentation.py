@@ -319,17 +319,17 @@ def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarra
 def _depth_jump_between(
     frames: list[Frame], a: np.ndarray, b: np.ndarray, see_tol: float, jump: float, missing_run: int = 0
 ) -> np.ndarray:
-    """For each pair of points (a[k], b[k]), whether every frame that sees both of them measures a
+    """For each pair of points (a[k], b[k]), whether some frame that sees both of them measures a
     depth jump larger than ``jump`` along the image segment between their pixels: the two are on
-    different bodies (one occludes the other, or a gap lies between them). A frame sees a point
-    when it measures its depth within ``see_tol``; pairs no frame sees both of carry no evidence
-    (False). Missing pixels are bridged; with ``missing_run`` > 0 a run of that many missing
+    different bodies (one occludes the other, or a gap lies between them; on one convex body the
+    image segment between two visible points crosses only its visible surface, and a view in which
+    two bodies look continuous, one just behind the other's rim, is no evidence against another
+    view's jump). A frame sees a point when it measures its depth within ``see_tol``; pairs no
+    frame sees both of carry no evidence (False). Missing pixels are bridged; with ``missing_run`` > 0 a run of that many missing
     pixels between the two also counts as a jump (depth sensors drop the pixels of a depth edge)."""
     cut = np.zeros(len(a), dtype=bool)
     if not len(a):
         return cut
-    seen_whole = np.zeros(len(a), dtype=bool)
-    seen_any = np.zeros(len(a), dtype=bool)
     for f in frames:
         T = np.linalg.inv(f.T_base_camera)
         K = f.intrinsics
@@ -358,9 +358,7 @@ def _depth_jump_between(
         if missing_run > 0:
             # a missing run between two valid samples: the gap from the last valid sample
             big |= (has & (np.arange(n)[None] - prev > missing_run)).any(axis=1)
-        seen_any |= sees
-        seen_whole |= sees & ~big
-    cut = seen_any & ~seen_whole
+        cut |= sees & big
     return cut
 
 
@@ -392,9 +390,13 @@ def _link_clusters(
         keep = same_color
         short = dist < opts.short_link
         normals = None
+        cdiff = np.abs(chroma[i] - chroma[j]).max(axis=1)
+        weak_edge = cdiff >= 0.5 * opts.color_edge
         if eyes is not None:
+            # regions bounded by weak color edges too: a grey can's rim just in front of a
+            # bluish glass's side must keep the rim's normal for the crease between them to show
             _, region = connected_components(
-                coo_matrix((np.ones(int(same_color.sum())), (i[same_color], j[same_color])), shape=(n, n)),
+                coo_matrix((np.ones(int((~weak_edge).sum())), (i[~weak_edge], j[~weak_edge])), shape=(n, n)),
                 directed=False,
             )
             normals = _voxel_normals(points, eyes, opts.normal_radius, region)
@@ -415,7 +417,6 @@ def _link_clusters(
             # and so does a long link across a weak color edge (half ``color_edge`` or more: a
             # cream candle beside a grey can differ in brightness more than in chromaticity); for
             # these links a run of missing pixels between the voxels counts as a depth edge too
-            weak_edge = np.abs(chroma[i] - chroma[j]).max(axis=1) >= 0.5 * opts.color_edge
             test = np.flatnonzero((short & ~same_color) | (keep & ~short & weak_edge))
             jumped = _depth_jump_between(
                 frames, points[i[test]], points[j[test]], opts.see_tolerance, opts.depth_jump, opts.missing_run
@@ -698,8 +699,9 @@ def _merge_occlusion_splits(
 
 
 def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: np.ndarray | None = None) -> np.ndarray:
-    """Unit normals of the voxel cloud, oriented towards the nearest camera; with ``region``,
-    each region's normals from its own points only."""
+    """Unit normals of the voxel cloud, oriented towards ``eyes``: per point (n, 3) the camera
+    that saw it, or (k, 3) camera positions of which the nearest is taken; with ``region``, each
+    region's normals from its own points only."""
     import open3d as o3d
 
     nrm = np.zeros_like(points)
@@ -715,7 +717,10 @@ def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: 
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[g]))
         pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
         nrm[g] = np.asarray(pcd.normals)
-    to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
+    if eyes.shape == points.shape:  # per point, the camera that saw it
+        to_eye = eyes - points
+    else:
+        to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
     flip = np.einsum("ij,ij->i", nrm, to_eye) < 0
     nrm[flip] *= -1
     return nrm
@@ -798,8 +803,13 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
                 axis=1,
             )
             vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
-            eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
+            # each voxel's normal faces a camera that saw it (the nearest camera need not have:
+            # with several views, a side facing only the far camera would be flipped)
+            cams = np.array([f.T_base_camera[:3, 3] for f in frames])
+            seen_by = np.zeros(len(vox), dtype=np.int64)
+            seen_by[inverse] = cloud.frame_index
             pts = vox[obj_vox]
+            eyes = cams[seen_by[obj_vox]]
             labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
             labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:

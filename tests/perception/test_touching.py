@@ -141,3 +141,26 @@ def test_a_sponge_partly_hidden_by_a_wine_glass_is_completed_to_a_box_within_12m
         errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
     assert errors[True][0] == "box" and errors[True][1] < 0.012, errors
     assert errors[False][1] > 0.02, f"the case must really need the completion: {errors}"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_can_in_front_of_a_glass_seen_from_two_views_stays_two_objects(seed):
+    # grey can and bluish glass 7 mm apart differ by 0.055 in chromaticity (a weak edge). The side
+    # view sees the can's rim just in front of the glass's side: their crease shows only if each
+    # voxel's normal faces a camera that saw it (the front camera is nearer, and sees neither side)
+    from perception.simcamera import look_at
+
+    scene = _scene(
+        make_object("can", category("food can"), 0.584, 0.135),
+        make_object("glass", category("glass of water"), 0.59, 0.217),
+    )
+    side = SimulatedCamera(T_base_camera=look_at((0.6, -0.9, 0.9), (0.6, 0.0, 0.0)), seed=seed + 10)
+    frames = [SimulatedCamera(seed=seed).render(scene), side.render(scene)]
+    seg = segment_frames(frames)
+    owners = []
+    for s in seg.segments:
+        fi, px = seg.cloud.frame_index[s.point_index], seg.cloud.pixel[s.point_index]
+        ids = np.concatenate([frames[k].instance_ids.ravel()[px[fi == k]] for k in range(2)])
+        u, n = np.unique(ids[ids >= 0], return_counts=True)
+        owners.append(sorted(int(i) for i, c in zip(u, n) if c > 0.05 * n.sum()))
+    assert sorted(owners) == [[0], [1]]
