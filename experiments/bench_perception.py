@@ -33,7 +33,7 @@ from perception.quality import valid_depth_share
 from perception.reconstruction import ReconstructionOptions
 from perception.scene_builder import SceneBuildOptions, build_scene
 from perception.segmentation import SupportPlaneError, segment_frames
-from perception.simcamera import DepthNoise, SimulatedCamera
+from perception.simcamera import DepthNoise, SimulatedCamera, look_at
 from perception.tracking import ObjectTracker, simulated_capture
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 
@@ -122,13 +122,18 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]
     return n, errs, notes
 
 
-def packed(n_scenes: int) -> None:
-    """Packed clutter, one view, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects.
+SIDE_EYE = (0.6, -0.9, 0.9)  # the second view of ``packed --views 2``: from the robot's right, same target
+
+
+def packed(n_scenes: int, views: int = 1) -> None:
+    """Packed clutter, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects,
+    one view (or, ``views`` 2, fused with a side view; visibility is counted in the first view).
 
     Besides the full figure, the figure over objects with at least ``VISIBLE_SHARE`` of their
     projected area visible (visible pixels / pixels when rendered alone): one view cannot place an
     object of which it sees a sliver, whatever the method."""
     cam = SimulatedCamera(seed=0)
+    side = SimulatedCamera(T_base_camera=look_at(SIDE_EYE, (0.6, 0.0, 0.0)), seed=1)
     opts = _hulls()
     for name, make in (
         ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
@@ -141,9 +146,10 @@ def packed(n_scenes: int) -> None:
             vis = visible_pixels(truth, cam)
             share = visible_share(truth, cam, vis)
             f = cam.render(truth)
-            build_scene(f, opts)  # warm
+            frames = [f, side.render(truth)] if views == 2 else f
+            build_scene(frames, opts)  # warm
             with _Clock() as c:
-                r = build_scene(f, opts)
+                r = build_scene(frames, opts)
             walls.append(c.wall)
             cpus.append(c.cpu)
             k, per_obj, why = one_to_one(r, truth, f)
@@ -164,7 +170,9 @@ def packed(n_scenes: int) -> None:
                 for w in why
             ]
         e, ev = np.array(errs), np.array(errs_vis)
-        print(f"packed clutter, {name}, {n_scenes} scenes, one view, noise on:")
+        print(
+            f"packed clutter, {name}, {n_scenes} scenes, {'one view' if views == 1 else 'two views fused'}, noise on:"
+        )
         print(
             f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); scenes exact {exact}/{n_scenes}"
         )
@@ -341,9 +349,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--only", choices=("speed", "packed", "dropout", "tracking"), help="run one part (default: all)")
     p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
+    p.add_argument("--views", type=int, choices=(1, 2), default=1, help="packed: one view, or fused with a side view")
     a = p.parse_args(argv)
     if a.only == "packed":
-        packed(a.scenes)
+        packed(a.scenes, a.views)
         return 0
     if a.only == "dropout":
         dropout()
