@@ -11,6 +11,9 @@ onto the support plane, their footprint is extruded from the plane up to the obj
   the completed body is the occupied footprint extruded to the top, and it is split into convex
   parts by CoACD (``perception.decomposition``; in a subprocess, cached, falls back to the hull).
 
+- If the segmentation handed a primitive (``Segment.primitive``: pieces rejoined across a
+  shadow, or a partly hidden box grown into the occluded space), that box or cylinder.
+
 Reported "centroid" = the completed body's center (footprint center at half the top height),
 which for a box or cylinder is its true center whenever the top face is visible.
 """
@@ -288,6 +291,16 @@ def reconstruct_segment(
     note = ""
     kind = None
     ms = opts.min_size
+    if seg.primitive is not None:
+        # pieces rejoined across a shadow: their union is explained by this primitive, checked
+        # against free space by the segmentation; the visible pieces alone would underestimate it
+        pc = np.array([seg.primitive[1][0], seg.primitive[1][1], c[2]])
+        cuv = ((pc - T0[:3, 3]) @ T0[:3, :3])[:2]
+        if seg.primitive[0] == "box":
+            (rw, rh), rang = seg.primitive[2], seg.primitive[3]
+            (rcx, rcy), rect_fill, circ_fill = cuv, 1.0, 0.0
+        else:
+            (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive[2], 0.0, 1.0
     if rect_fill >= opts.box_fill and rect_fill >= circ_fill:
         kind, center, yaw = "box", np.array([rcx, rcy]), np.radians(rang)
         shapes = [Shape.box((max(rw / 2, ms), max(rh / 2, ms), top / 2))]

@@ -1,10 +1,13 @@
-"""Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by Euclidean clustering.
+"""Segmentation: support planes (table top, shelf boards) by RANSAC and object segments by clustering that separates touching objects.
 
 Pipeline: back-project all frames into the base frame, crop to the workspace, voxel down-sample,
 find near-horizontal planes with a large visible area (supports), drop each support's own
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
-the nearest support below it, cluster those points (Euclidean clustering: points closer than
-``cluster_eps`` are one object), and label each cluster by a majority vote of the
+the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
+links cut at color edges, concave creases and depth edges: ``_link_clusters``), rejoin pieces a
+nearer object's shadow cut apart when one box or cylinder explains them
+(``_merge_occlusion_splits``), complete partly hidden boxes into the occluded space
+(``_complete_hidden_boxes``), and label each cluster by a majority vote of the
 ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
@@ -55,8 +58,9 @@ class SegmentationOptions:
     # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
     # surface does not fold inwards between them (a concave crease, where two bodies meet,
     # deeper than ``concave_sin``) and no camera sees past its midpoint by more than
-    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` always hold, so texture
-    # edges inside one surface do not split an object. ``separate_touching`` False: plain
+    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` hold
+    # unless they cross a color edge and a concave crease or a depth edge, so texture edges
+    # inside one surface do not split an object. ``separate_touching`` False: plain
     # Euclidean clustering.
     separate_touching: bool = True
     short_link: float = 0.0045
@@ -64,11 +68,29 @@ class SegmentationOptions:
     concave_sin: float = 0.25
     gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
     normal_radius: float = 0.012
+    # depth continuity in the image (see _depth_jump_between): a jump larger than this between
+    # neighbouring valid pixels on the segment between two linked voxels is an occluding contour.
+    # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
+    depth_jump: float = 0.01
+    see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
+    missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
     # occlusion splits: see _merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
     merge_top: float = 0.01
-    merge_fill: float = 0.85  # = ReconstructionOptions.box_fill: one box explains the union
+    merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
+    merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
+    merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
+    # partly hidden boxes: see _complete_hidden_boxes
+    complete_hidden: bool = True
+    complete_depth: float = 0.003  # free space tested this far below the body's top
+    complete_max: float = 0.1  # a side grows at most this far (longer than any tabletop box side)
+    box_fill: float = 0.85  # = ReconstructionOptions.box_fill / cylinder_fill: these footprints are complete
+    cylinder_fill: float = 0.82
+    # where in the occluded interval a hidden side is put: 0 = at the visible extent, 1 = as far
+    # as the evidence allows; 0.5, the middle, minimizes the expected error when every position
+    # in between is equally likely
+    complete_fraction: float = 0.5
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -108,6 +130,8 @@ class Segment:
     label: str = UNKNOWN_LABEL
     instance: int | None = None  # ground-truth instance id (simulated frames only)
     label_purity: float = 0.0  # fraction of the segment's labelled pixels that voted for ``label``
+    # pieces rejoined across a shadow: the box or cylinder (base-frame xy) that explained the union
+    primitive: tuple | None = None
 
 
 @dataclass
@@ -292,15 +316,65 @@ def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarra
     return out
 
 
+def _depth_jump_between(
+    frames: list[Frame], a: np.ndarray, b: np.ndarray, see_tol: float, jump: float, missing_run: int = 0
+) -> np.ndarray:
+    """For each pair of points (a[k], b[k]), whether some frame that sees both of them measures a
+    depth jump larger than ``jump`` along the image segment between their pixels: the two are on
+    different bodies (one occludes the other, or a gap lies between them; on one convex body the
+    image segment between two visible points crosses only its visible surface, and a view in which
+    two bodies look continuous, one just behind the other's rim, is no evidence against another
+    view's jump). A frame sees a point when it measures its depth within ``see_tol``; pairs no
+    frame sees both of carry no evidence (False). Missing pixels are bridged; with ``missing_run`` > 0 a run of that many missing
+    pixels between the two also counts as a jump (depth sensors drop the pixels of a depth edge)."""
+    cut = np.zeros(len(a), dtype=bool)
+    if not len(a):
+        return cut
+    for f in frames:
+        T = np.linalg.inv(f.T_base_camera)
+        K = f.intrinsics
+        uvz = []
+        for p in (a, b):
+            pc = p @ T[:3, :3].T + T[:3, 3]
+            z = np.maximum(pc[:, 2], 1e-6)
+            uvz.append((pc[:, 0] / z * K.fx + K.cx, pc[:, 1] / z * K.fy + K.cy, pc[:, 2]))
+        (ua, va, za), (ub, vb, zb) = uvz
+        n = int(np.clip(np.ceil(np.max(np.maximum(np.abs(ub - ua), np.abs(vb - va)), initial=0.0)), 1, 32)) + 1
+        t = np.linspace(0.0, 1.0, n)
+        u = np.round(ua[:, None] + (ub - ua)[:, None] * t).astype(int)
+        v = np.round(va[:, None] + (vb - va)[:, None] * t).astype(int)
+        inside = ((u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)).all(axis=1) & (za > 0.05) & (zb > 0.05)
+        d = np.zeros(u.shape)
+        d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+        sees = inside & (np.abs(d[:, 0] - za) < see_tol) & (np.abs(d[:, -1] - zb) < see_tol)
+        # jump between consecutive valid samples (a missing run is bridged)
+        valid = d > 0
+        idx = np.where(valid, np.arange(n)[None], -1)
+        last = np.maximum.accumulate(idx, axis=1)
+        prev = np.concatenate([np.full((len(d), 1), -1), last[:, :-1]], axis=1)
+        has = valid & (prev >= 0)
+        dprev = np.take_along_axis(d, np.maximum(prev, 0), axis=1)
+        big = (has & (np.abs(d - dprev) > jump)).any(axis=1)
+        if missing_run > 0:
+            # a missing run between two valid samples: the gap from the last valid sample
+            big |= (has & (np.arange(n)[None] - prev > missing_run)).any(axis=1)
+        cut |= sees & big
+    return cut
+
+
 def _link_clusters(
     points: np.ndarray,
     colors: np.ndarray,
-    normals: np.ndarray | None,
+    eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
-    creases and where a camera sees past the link's midpoint (a gap between two bodies)."""
+    creases and where a camera sees past the link's midpoint (a gap between two bodies).
+
+    Normals (for the crease test; ``eyes`` None: no crease test) are estimated within each
+    color region, so a voxel on one body next to a differently colored body keeps its own
+    surface's normal instead of a blend of both."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -314,14 +388,42 @@ def _link_clusters(
         chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
         same_color = np.abs(chroma[i] - chroma[j]).max(axis=1) < opts.color_edge
         keep = same_color
-        if normals is not None:
+        short = dist < opts.short_link
+        normals = None
+        cdiff = np.abs(chroma[i] - chroma[j]).max(axis=1)
+        weak_edge = cdiff >= 0.5 * opts.color_edge
+        if eyes is not None:
+            # regions bounded by weak color edges too: a grey can's rim just in front of a
+            # bluish glass's side must keep the rim's normal for the crease between them to show
+            _, region = connected_components(
+                coo_matrix((np.ones(int((~weak_edge).sum())), (i[~weak_edge], j[~weak_edge])), shape=(n, n)),
+                directed=False,
+            )
+            normals = _voxel_normals(points, eyes, opts.normal_radius, region)
             # convex or flat: (n_i - n_j) . (x_i - x_j) >= 0 up to noise; concave below
             fold = np.einsum("ij,ij->i", normals[i] - normals[j], d) / np.maximum(dist, 1e-9)
-            keep &= fold > -opts.concave_sin
+            concave = fold <= -opts.concave_sin
+            keep &= ~concave
+            # a short link across a color edge and a concave crease joins two bodies that noise
+            # brought within 4.5 mm (a texture edge lies on one convex or flat surface)
+            short &= same_color | ~concave
         if frames:
             long_ = np.flatnonzero(keep & (dist >= opts.short_link))
             keep[long_[_sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
-        keep |= dist < opts.short_link
+        if frames and opts.depth_jump > 0:
+            # a short link across a color edge (a texture edge, or two bodies noise brought within
+            # 4.5 mm) holds only where the image shows one continuous surface between its voxels:
+            # a depth jump between them is an occluding contour
+            # and so does a long link across a weak color edge (half ``color_edge`` or more: a
+            # cream candle beside a grey can differ in brightness more than in chromaticity); for
+            # these links a run of missing pixels between the voxels counts as a depth edge too
+            test = np.flatnonzero((short & ~same_color) | (keep & ~short & weak_edge))
+            jumped = _depth_jump_between(
+                frames, points[i[test]], points[j[test]], opts.see_tolerance, opts.depth_jump, opts.missing_run
+            )
+            keep[test[jumped]] = False
+            short[test[jumped]] = False
+        keep |= short
         pairs = pairs[keep]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
@@ -337,17 +439,205 @@ def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
     return out
 
 
+def _free_share(frames: list[Frame], xy: np.ndarray, z: float, opts: SegmentationOptions) -> float:
+    """Share of the footprint samples ``xy`` at height ``z`` (just below a body's top face) at
+    which some camera sees past: free space where the body would have to be."""
+    pts = np.c_[xy, np.full(len(xy), z)]
+    return float(_sees_past(frames, pts, opts.gap_depth).mean()) if len(pts) else 1.0
+
+
+def _one_primitive_fits(
+    pieces: list[np.ndarray], top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
+) -> tuple | None:
+    """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
+    by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
+    primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
+    ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
+    table where their joint box or cylinder would have to be. Returns the primitive that fits
+    (``("box", (cx, cy), (w, h), angle_deg)`` or ``("cylinder", (cx, cy), r)``, base-frame xy) or None."""
+    import cv2
+
+    xy = np.concatenate(pieces)[:, :2].astype(np.float32)
+    step, m = opts.voxel, opts.merge_margin
+    candidates = []
+    if fill >= opts.merge_fill:
+        (cx, cy), (w, h), ang = cv2.minAreaRect(xy)
+        a, b = np.arange(-w / 2 + m, w / 2 - m + 1e-9, step), np.arange(-h / 2 + m, h / 2 - m + 1e-9, step)
+        g = np.stack(np.meshgrid(a, b), axis=-1).reshape(-1, 2)
+        t = np.radians(ang)
+        R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+        candidates.append((("box", (cx, cy), (w, h), ang), g @ R.T + (cx, cy)))
+    (cx, cy), r = cv2.minEnclosingCircle(xy)
+    a = np.arange(-r + m, r - m + 1e-9, step)
+    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
+    candidates.append((("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
+    # of the consistent primitives, the one whose outline the visible outline follows (a bowl's
+    # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
+    from scipy.spatial import ConvexHull
+
+    # each piece's own outline: the union's hull would add the chord across the hidden part,
+    # which lies on the minimum-area rectangle's edge by construction
+    outline = []
+    for piece in pieces:
+        try:
+            hull = piece[ConvexHull(piece[:, :2]).vertices, :2].astype(float)
+        except Exception:
+            continue
+        nxt = np.roll(hull, -1, axis=0)
+        k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / 0.001).astype(int), 1)
+        outline += [p + (q - p) * (np.arange(m_)[:, None] / m_) for p, q, m_ in zip(hull, nxt, k)]
+    outline = np.concatenate(outline) if outline else xy.astype(float)
+
+    def on_outline(prim) -> float:
+        if prim[0] == "cylinder":
+            d = np.abs(np.linalg.norm(outline - prim[1], axis=1) - prim[2])
+        else:
+            t = np.radians(prim[3])
+            local = (outline - prim[1]) @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            d = np.minimum(prim[2][0] / 2 - np.abs(local[:, 0]), prim[2][1] / 2 - np.abs(local[:, 1]))
+        return float((np.abs(d) < 0.003).mean())
+
+    # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence
+    fits = [
+        prim
+        for prim, c in candidates
+        if len(c) and _free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
+    ]
+    return max(fits, key=on_outline) if fits else None
+
+
+def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
+    from scipy.spatial import ConvexHull
+
+    hull = xy[ConvexHull(xy).vertices].astype(float)
+    nxt = np.roll(hull, -1, axis=0)
+    k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / step).astype(int), 1)
+    return np.concatenate([p + (q - p) * (np.arange(m)[:, None] / m) for p, q, m in zip(hull, nxt, k)])
+
+
+def _complete_hidden_boxes(
+    segments: list[Segment], supports: list[SupportPlane], frames: list[Frame], opts: SegmentationOptions
+) -> None:
+    """Complete partly hidden box-like segments to the largest box the evidence allows.
+
+    A segment whose footprint fills neither its rectangle (< ``box_fill``) nor its enclosing
+    circle is a body partly hidden (or non-convex). For each direction of its footprint hull's
+    edges, the footprint's bounding rectangle in that direction is grown side by side, in
+    ``voxel`` steps up to ``complete_max``, while the new strip lies where no camera sees past the
+    body's top (at most ``merge_free`` of the strip: the table shows there) and outside every
+    other segment's footprint hull (grown by ``short_link``: bodies do not interpenetrate).
+    The box kept is the one whose edges the visible outline follows best, provided it grew: the
+    hidden part lies in the camera's occluded space, and the largest box consistent with it is the
+    conservative completion (the planner never meets a body where it thought was free space).
+    Sets ``Segment.primitive``; round and non-convex footprints are left to the reconstruction."""
+    import cv2
+    from scipy.spatial import ConvexHull
+
+    hulls = []
+    for sg in segments:
+        try:
+            hulls.append(sg.points[ConvexHull(sg.points[:, :2]).vertices, :2])
+        except Exception:
+            hulls.append(None)
+    for k, sg in enumerate(segments):
+        if sg.primitive is not None or len(sg.points) < 10:
+            continue
+        xy = sg.points[:, :2]
+        try:
+            hull = xy[ConvexHull(xy).vertices]
+        except Exception:
+            continue
+        area = cv2.contourArea(hull.astype(np.float32))
+        (_, (w, h), _) = cv2.minAreaRect(hull.astype(np.float32))
+        (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
+        # round footprints (whole, or an arc of one circle: an occluded disc) are the
+        # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
+        rect_fill, circ_fill = area / max(w * h, 1e-12), area / max(np.pi * r * r, 1e-12)
+        # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
+        # shadow looks, from one view, exactly like a box cut parallel to that edge by the
+        # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
+        if rect_fill >= opts.box_fill or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
+            continue
+        from perception.reconstruction import arc_circle
+
+        arc = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))[2]
+        if arc >= 0.6:
+            continue
+        base = supports[sg.support].height
+        top = float(np.percentile(sg.points[:, 2], 95))
+        # just below the top: lower, the body's own shadow behind it would pass for hidden space
+        z = max(top - opts.complete_depth, base + 0.5 * (top - base))
+        others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
+        outline = _outline_samples(xy)
+        edges = np.roll(hull, -1, axis=0) - hull
+        best = None
+        for e in edges[np.linalg.norm(edges, axis=1) >= 0.01]:
+            t = float(np.arctan2(e[1], e[0]))
+            R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            loc = xy @ R  # coordinates along (e, e-perpendicular)
+            lo, hi = loc.min(axis=0), loc.max(axis=0)
+            lo0, hi0 = lo.copy(), hi.copy()
+            for axis in (0, 1):
+                for sign in (-1, 1):
+                    for _ in range(int(opts.complete_max / opts.voxel)):
+                        edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
+                        other = 1 - axis
+                        along = np.arange(lo[other], hi[other] + 1e-9, opts.voxel)
+                        strip = np.zeros((len(along), 2))
+                        strip[:, axis], strip[:, other] = edge, along
+                        world = strip @ R.T
+                        if _free_share(frames, world, z, opts) > opts.merge_free:
+                            break
+                        # into positively occluded space only (missing depth is no evidence)
+                        pts = np.c_[world, np.full(len(world), z)]
+                        if _hidden(frames, pts, opts.gap_depth).mean() < 0.5:
+                            break
+                        if any(point_in_convex_polygon(world, _ccw(hl), opts.short_link).any() for hl in others):
+                            break
+                        if sign > 0:
+                            hi[axis] = edge
+                        else:
+                            lo[axis] = edge
+            if np.allclose(lo, lo0) and np.allclose(hi, hi0):
+                continue
+            lo = lo0 + opts.complete_fraction * (lo - lo0)
+            hi = hi0 + opts.complete_fraction * (hi - hi0)
+            c = 0.5 * (lo + hi) @ R.T
+            prim = (
+                "box",
+                (float(c[0]), float(c[1])),
+                (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
+                float(np.degrees(t)),
+            )
+            ol = outline @ R
+            d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
+            score = float((np.abs(d) < 0.003).mean())
+            if best is None or score > best[0]:
+                best = (score, prim)
+        # a box only where the visible outline follows the box's edges better than one arc
+        # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
+        if best is not None and best[0] > arc:
+            sg.primitive = best[1]
+
+
+def _ccw(poly: np.ndarray) -> np.ndarray:
+    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    return poly if area2 > 0 else poly[::-1]
+
+
 def _merge_occlusion_splits(
     points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions
-) -> np.ndarray:
+) -> tuple[np.ndarray, dict[int, tuple]]:
     """Rejoin the pieces of one object that a nearer object's shadow cut apart.
 
     Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
     lie within ``merge_gap``, the straight line between their closest points is positively
     hidden (for ``merge_hidden`` of its points some camera measures a surface in front: whatever
-    separates them is nearer; missing depth is no evidence), and the union's footprint fills its minimum-area
-    rectangle by at least ``merge_fill`` (a book cut by a bottle's shadow; two round objects side
-    by side fill less than that only when apart, so they also need the hidden line).
+    separates them is nearer; missing depth is no evidence), and one box or cylinder around the
+    union lies where no camera sees past it (``_one_primitive_fits``: a book or a bowl cut by a
+    bottle's shadow; two cans behind one bottle are not one box, the table shows at its corners).
+    Returns the new labels and, per merged cluster, the primitive that explained it (the
+    completion's shape: the visible pieces alone underestimate it).
     """
     import cv2
     from scipy.spatial import ConvexHull, cKDTree
@@ -358,6 +648,7 @@ def _merge_occlusion_splits(
     big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
     info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
     parent = list(range(n))
+    hints: dict[int, tuple] = {}
 
     def find(c):
         while parent[c] != c:
@@ -377,10 +668,11 @@ def _merge_occlusion_splits(
         for b in big[a_i + 1 :]:
             if find(a) == find(b):
                 continue
-            (ca, ta), (cb, tb) = info[a], info[b]
+            ra, rb = find(a), find(b)
+            (ca, ta), (cb, tb) = info[ra], info[rb]
             if np.abs(ca - cb).max() >= opts.color_edge or abs(ta - tb) > opts.merge_top:
                 continue
-            pa, pb = points[members[a]], points[members[b]]
+            pa, pb = points[members[ra]], points[members[rb]]
             d, k = cKDTree(pb).query(pa, distance_upper_bound=opts.merge_gap)
             if not np.isfinite(d).any():
                 continue
@@ -393,22 +685,42 @@ def _merge_occlusion_splits(
                 _hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)
             ).mean() < opts.merge_hidden:
                 continue
-            if rect_fill(np.concatenate([pa, pb])[:, :2]) < opts.merge_fill:
+            prim = _one_primitive_fits([pa, pb], max(ta, tb), frames, opts, rect_fill(np.concatenate([pa, pb])[:, :2]))
+            if prim is None:
                 continue
-            parent[find(b)] = find(a)
+            parent[rb] = ra
+            members[ra] = np.concatenate([members[ra], members[rb]])
+            info[ra] = (chroma[members[ra]].mean(axis=0), np.percentile(points[members[ra], 2], 95))
+            hints[ra] = prim
     roots = np.array([find(c) for c in range(n)])
-    _, relabel = np.unique(roots, return_inverse=True)
-    return relabel[labels]
+    uniq, relabel = np.unique(roots, return_inverse=True)
+    new_of = {int(r): k for k, r in enumerate(uniq)}
+    return relabel[labels], {new_of[r]: p for r, p in hints.items() if find(r) == r}
 
 
-def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float) -> np.ndarray:
-    """Unit normals of the voxel cloud, oriented towards the nearest camera."""
+def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: np.ndarray | None = None) -> np.ndarray:
+    """Unit normals of the voxel cloud, oriented towards ``eyes``: per point (n, 3) the camera
+    that saw it, or (k, 3) camera positions of which the nearest is taken; with ``region``, each
+    region's normals from its own points only."""
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
-    nrm = np.asarray(pcd.normals)
-    to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
+    nrm = np.zeros_like(points)
+    nrm[:, 2] = 1.0
+    groups = (
+        [np.arange(len(points))]
+        if region is None
+        else np.split(np.argsort(region, kind="stable"), np.cumsum(np.bincount(region))[:-1])
+    )
+    for g in groups:
+        if len(g) < 3:
+            continue
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[g]))
+        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=24))
+        nrm[g] = np.asarray(pcd.normals)
+    if eyes.shape == points.shape:  # per point, the camera that saw it
+        to_eye = eyes - points
+    else:
+        to_eye = eyes[np.argmin(np.linalg.norm(points[:, None] - eyes[None], axis=2), axis=1)] - points
     flip = np.einsum("ij,ij->i", nrm, to_eye) < 0
     nrm[flip] *= -1
     return nrm
@@ -491,12 +803,17 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
                 axis=1,
             )
             vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
-            eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
+            # each voxel's normal faces a camera that saw it (the nearest camera need not have:
+            # with several views, a side facing only the far camera would be flipped)
+            cams = np.array([f.T_base_camera[:3, 3] for f in frames])
+            seen_by = np.zeros(len(vox), dtype=np.int64)
+            seen_by[inverse] = cloud.frame_index
             pts = vox[obj_vox]
-            labels = _link_clusters(pts, vcol[obj_vox], _voxel_normals(pts, eyes, opts.normal_radius), opts, frames)
-            labels = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
+            eyes = cams[seen_by[obj_vox]]
+            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
+            labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
-            labels = _euclidean_clusters(vox[obj_vox], opts.cluster_eps)
+            labels, hints = _euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
         voxel_cluster = np.full(len(vox), -1)
         voxel_cluster[obj_vox] = labels
         point_cluster = voxel_cluster[inverse]
@@ -534,5 +851,7 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
                 continue
             support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
             label, inst, purity = _vote_label(frames, fi, px)
-            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity))
+            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
+    if opts.separate_touching and opts.complete_hidden:
+        _complete_hidden_boxes(segments, supports, frames, opts)
     return Segmentation(cloud, supports, segments, skipped, n_unsupported)
