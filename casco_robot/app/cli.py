@@ -18,13 +18,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from casco_robot.app.config import fill, load_toml, section, to_toml
-from casco_robot.app.pipeline import PipelineOptions, TargetSpec, _weights, assess_risk, camera_observer, run_pipeline
+from casco_robot.app.pipeline import (
+    PipelineOptions,
+    TargetSpec,
+    _weights,
+    assess_risk,
+    camera_observer,
+    franka_factory,
+    run_pipeline,
+)
 from casco_robot.errors import CascoError, ConfigError, OutputError
 from casco_robot.jsondoc import check_writable, check_writable_dir, write_json_atomic, write_text_atomic
 from casco_robot.objectsets import names_of
@@ -33,7 +42,6 @@ from casco_robot.rerun_log import RerunLog, RerunTarget
 from casco_robot.scene import load_scene
 from casco_robot.world import build_spec
 from execution.executor import ExecutorOptions
-from execution.franka_backend import FrankaBackend
 from execution.sim_backend import SimulatedBackend
 from experiments.scenarios import tabletop_instance
 from perception.evaluation import tracking_observer
@@ -42,6 +50,7 @@ from perception.sources import RealSenseSource, Recorder, RecordingSource, requi
 from perception.tracking import simulated_capture
 from planning.planner import Planner, PlannerOptions
 from planning.roadmap import RoadmapError
+from planning.rollout import RolloutError
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -112,6 +121,10 @@ def _check_config(cfg: RunConfig, path: str) -> None:
         cfg.planner.roadmap.validate()
     except RoadmapError as e:
         raise ConfigError(f"{path}: [roadmap] {e}") from None
+    try:
+        cfg.planner.rollout.validate()
+    except RolloutError as e:
+        raise ConfigError(f"{path}: [rollout] {e}") from None
     b = cfg.planner.search.time_budget_s
     if b is not None and not b > 0:
         raise ConfigError(f"{path}: [search] time_budget_s must be > 0 seconds (or absent for no budget), got {b!r}")
@@ -145,6 +158,11 @@ def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
         s = replace(s, time_budget_s=args.budget)
     if getattr(args, "heuristic", None):
         s = replace(s, heuristic=args.heuristic)
+    fl = getattr(args, "force_limit", None)
+    if fl is not None:
+        if not (fl > 0 and math.isfinite(fl)):
+            raise ConfigError(f"--force-limit must be a force > 0 N, got {fl:g}")
+        cfg.planner = replace(cfg.planner, rollout=replace(cfg.planner.rollout, force_limit=fl))
     rm = cfg.planner.roadmap
     if getattr(args, "nodes", None) is not None:
         rm = replace(rm, n_nodes=args.nodes)
@@ -336,7 +354,7 @@ def _cmd_run(args) -> int:
     if args.robot == "franka":
         if not args.robot_ip:
             raise ConfigError("--robot franka needs --robot-ip ADDRESS")
-        make_backend = lambda scene: FrankaBackend(args.robot_ip)  # noqa: E731
+        make_backend = franka_factory(args.robot_ip, cfg.planner)
     if args.plan_only:
         make_backend = None
     try:
@@ -470,6 +488,13 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nodes", type=int, help="roadmap nodes (paper: 1200)")
     p.add_argument("--routes", type=int, help="diversified routes K (paper: 15)")
     p.add_argument("--cache-dir", help="roadmap cache directory (default .casco-cache)")
+    p.add_argument(
+        "--force-limit",
+        type=float,
+        metavar="N",
+        help="largest robot-object contact force (N) a plan may need; the same value sets the Franka's "
+        "collision thresholds ([rollout] force_limit; default off)",
+    )
     p.add_argument("--estimator", help="risk estimator chain: table, manual, vlm, or e.g. manual,table")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 

@@ -125,8 +125,11 @@ def to_toml(sections: dict[str, Any]) -> str:
     for name, obj in sections.items():
         out.append(f"[{name}]")
         for f in dataclasses.fields(obj):
-            v = fmt(getattr(obj, f.name))
+            raw = getattr(obj, f.name)
+            v = fmt(raw)
             if v is not None:
                 out.append(f"{f.name} = {v}")
+            elif raw is None:  # TOML has no null: an unset option is shown commented out
+                out.append(f"# {f.name} = (unset)")
         out.append("")
     return "\n".join(out)

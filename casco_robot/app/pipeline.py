@@ -325,6 +325,20 @@ def _plan_with_logging(planner, log: RerunLog):
     return planner.plan(replace(base, on_iteration=on_iteration))
 
 
+def franka_factory(address: str, planner: PlannerOptions, options=None, module=None) -> Callable:
+    """``make_backend`` for a Franka at ``address`` whose collision thresholds come from the planner's
+    force limit (``planner.rollout.force_limit``, ``[rollout] force_limit`` / ``--force-limit``): one
+    value, so the planner only plans pushes the robot's reflexes allow, and the robot stops where the
+    planner's model says "blocked". ``options`` (FrankaOptions) may set the rest; ``module`` replaces
+    pylibfranka (tests)."""
+    from dataclasses import replace
+
+    from execution.franka_backend import FrankaBackend, FrankaOptions
+
+    fopt = replace(options or FrankaOptions(), force_limit=planner.rollout.force_limit)
+    return lambda scene: FrankaBackend(address, fopt, module=module)
+
+
 # ----------------------------------------------------------------------------- simulated world
 
 
