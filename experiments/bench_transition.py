@@ -127,8 +127,62 @@ def verdict(tr) -> tuple:
     return (tr.direct, tr.cascade, tr.failure)
 
 
-def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1):
-    """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes."""
+class _Diagnosed:
+    """Per-rollout diagnostics for ``--classify``: each object's largest distance (m) and turn (rad)
+    from its episode-start pose over the rollout, and the failure detail; kept on the model as
+    ``last_diag`` (installed by :func:`diagnose`)."""
+
+
+def diagnose(model) -> None:
+    """Make ``model``'s rollouts record :class:`_Diagnosed` figures in ``model.last_diag``."""
+    import planning.rollout as pr
+
+    base = pr._Rollout
+
+    class Rollout(base):
+        __slots__ = ("dmax", "rmax")
+
+        def _track_displacement(self, c):
+            super()._track_displacement(c)
+            tm = self.tm
+            n = tm._n_obj
+            if not n:
+                return
+            obj = tm._qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
+            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+            d = np.sqrt(((obj[:, :, :3] - p0) ** 2).sum(-1)).max(0)
+            r = (2 * np.arccos(np.clip(np.abs((obj[:, :, 3:] * q0).sum(-1)), 0, 1))).max(0)
+            self.dmax = np.maximum(getattr(self, "dmax", d), d) if hasattr(self, "dmax") else d
+            self.rmax = np.maximum(self.rmax, r) if hasattr(self, "rmax") else r
+
+        def _verdict(self, x, ed):
+            tr = super()._verdict(x, ed)
+            tm = self.tm
+            tm.last_diag = dict(
+                dmax=getattr(self, "dmax", np.zeros(tm._n_obj)),
+                rmax=getattr(self, "rmax", np.zeros(tm._n_obj)),
+                detail=tr.detail,
+                touched=int(sum(1 << i for i in np.nonzero(self.touched)[0])),
+            )
+            return tr
+
+    model._rollout_cls = Rollout
+    inner = model._rollout
+
+    def rollout(x, ed):
+        saved = pr._Rollout
+        pr._Rollout = Rollout
+        try:
+            return inner(x, ed)
+        finally:
+            pr._Rollout = saved
+
+    model._rollout = rollout
+
+
+def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1, diag=None):
+    """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes
+    (with ``diag`` a dict, each rollout's :func:`diagnose` figures are appended to ``diag[query]``)."""
     rng = np.random.default_rng(seed)
     by_ep: dict[int, list[int]] = {}
     for k, j in picks:
@@ -140,9 +194,13 @@ def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float
         x0 = scene.arrangement()
         n = len(scene.objects)
         base = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0)
+        if diag is not None:
+            diagnose(base)
         for j in js:
             x, e, _ = rec[j]
             results[(k, j)] = [verdict(base.simulate(x, e))]
+            if diag is not None:
+                diag.setdefault((k, j), []).append(base.last_diag)
         steps += base.stats.physics_steps
         base.close()
         for _ in range(perturb):
@@ -152,12 +210,62 @@ def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float
             dth = np.radians(rng.uniform(-turn_deg, turn_deg, n))
             x0p = nudge(x0, dxy, dth)
             model = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0p)
+            if diag is not None:
+                diagnose(model)
             for j in js:
                 x, e, _ = rec[j]
                 results[(k, j)].append(verdict(model.simulate(nudge(x, dxy, dth), e)))
+                if diag is not None:
+                    diag[(k, j)].append(model.last_diag)
             steps += model.stats.physics_steps
             model.close()
     return results, steps
+
+
+def classify(res, diag, episodes, tol: float, rot_tol: float, log=print) -> dict:
+    """What makes each unstable edge flip: per flipping object, whether its membership is decided at
+    the displacement tolerance (largest displacement within a factor 2 of it on both sides: "near
+    tolerance") or by a bifurcation of the physics (displaced far beyond it in some runs, hardly moved
+    in others: "bifurcation"), or whether it only switches between A and B (grazing contact); and for
+    failure flips which failure. Returns counts per class; prints one line per flipping edge."""
+    counts: dict[str, int] = {}
+    for key, v in res.items():
+        if len(set(v)) == 1:
+            continue
+        k, _j = key
+        names = [o.name for o in episodes[k][0].objects]
+        ds = diag[key]
+        fails = sorted({str(x[2]) for x in v})
+        classes = []
+        if len(fails) > 1:
+            classes.append("failure " + "/".join(fails))
+        ok = [(x, d) for x, d in zip(v, ds) if x[2] is None]
+        lines = []
+        if len({(x[0], x[1]) for x, _ in ok}) > 1:
+            n = len(names)
+            for i in range(n):
+                mem = [(x[0] >> i & 1) * 1 + (x[1] >> i & 1) * 2 for x, _ in ok]  # 0 none, 1 direct, 2 cascade
+                if len(set(mem)) == 1:
+                    continue
+                dm = [d["dmax"][i] for _, d in ok]
+                rm = [d["rmax"][i] for _, d in ok]
+                # scale of the displacement relative to the tolerance: max of position / rot ratio
+                scale = [max(a / tol, b / rot_tol) for a, b in zip(dm, rm)]
+                if 0 not in mem:
+                    c = "direct<->cascade"
+                else:
+                    inside = [s_ for s_, m_ in zip(scale, mem) if m_ == 0]
+                    outside = [s_ for s_, m_ in zip(scale, mem) if m_ != 0]
+                    c = "near tolerance" if max(outside) < 2.0 and min(inside) > 0.5 else "bifurcation"
+                classes.append(c)
+                lines.append(
+                    f"{names[i]} {''.join('-DC'[m] for m in mem)} disp/tol {' '.join(f'{s_:.2f}' for s_ in scale)} ({c})"
+                )
+        for c in set(classes):
+            counts[c] = counts.get(c, 0) + 1
+        details = "; ".join(sorted({d["detail"].split(" at t=")[0] for d in ds if d["detail"]}))
+        log(f"  {episodes[k][0].name}{key}: {'; '.join(lines) or '-'} | failures {fails} {details}", flush=True)
+    return counts
 
 
 def settle_options(episodes, picks, opts, variants):
@@ -220,6 +328,7 @@ def main(argv=None) -> int:
         help="free-prefix skip settings to measure stability with",
     )
     ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
+    ap.add_argument("--classify", action="store_true", help="say per flipping edge which object flips and how")
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
     args = ap.parse_args(argv)
     if args.smoke:
@@ -251,7 +360,8 @@ def main(argv=None) -> int:
     for skip in {"both": (True, False), "on": (True,), "off": (False,)}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
-        res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn)
+        diag = {} if args.classify else None
+        res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn, diag=diag)
         stable = {key: len(set(v)) == 1 for key, v in res.items()}
         per_fam = {}
         for (k, _j), ok in stable.items():
@@ -285,6 +395,9 @@ def main(argv=None) -> int:
                 f"  what flips: {flips}; e.g. {[(fam_of[k], res[(k, j)]) for (k, j) in list(res)[:200] if len(set(res[(k, j)])) > 1][:3]}",
                 flush=True,
             )
+        if diag is not None:
+            counts = classify(res, diag, episodes, o.position_tolerance, o.rotation_tolerance)
+            print(f"  flipping edges by class (an edge may count in several): {counts}", flush=True)
     if not args.no_options:
         print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
         variants = [
