@@ -26,7 +26,9 @@ numpy, so "at some time during the edge" is evaluated at every physics step.
 
 Outcome: ``direct`` = displaced objects with a robot contact at some step of the rollout,
 ``cascade`` = the other displaced ones, where displaced = out of tolerance of the episode-start
-pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step.
+pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step;
+an object already out of tolerance of X0 when the edge starts (paid already) counts only when it
+moves out of tolerance of its edge-start pose, so its sub-tolerance jostling changes no set.
 
 Decisions (all thresholds in ``RolloutOptions``):
 - *blocked*: the arm is really stopped: some point of some robot link stays farther than
@@ -588,6 +590,8 @@ class _Rollout:
         "ed",
         "out_tol",
         "moved",
+        "moved_far",
+        "pre_out",
         "touched",
         "first_touch",
         "contact_seen",
@@ -619,6 +623,8 @@ class _Rollout:
         self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
         self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
         self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
+        self.moved_far = np.zeros(n_obj, dtype=bool)  # beyond the displacement tolerance from the edge's start
+        self.pre_out = np.zeros(n_obj, dtype=bool)  # already out of tolerance of X0 when the edge starts
         self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
         self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
         self.contact_seen = False
@@ -675,6 +681,11 @@ class _Rollout:
             d.qpos[:7] = q0_ref
             d.qvel[:7] = qd0_ref
         self.ps, self.qs = x.positions, x.quaternions
+        if n_obj:
+            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+            self.pre_out = (((x.positions - p0) ** 2).sum(-1) > tm.options.position_tolerance**2) | (
+                np.abs((x.quaternions * q0).sum(-1)) < tm._cos_rot_tol
+            )
 
     def _time_at(self, k: int) -> float:
         """Simulated time at the end of step k (0-based count of steps done)."""
@@ -762,6 +773,8 @@ class _Rollout:
         dps = ((pos - self.ps) ** 2).sum(-1)
         dqs = np.abs((quat * self.qs).sum(-1))
         self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
+        if self.pre_out.any():
+            self.moved_far |= ((dps > opt.position_tolerance**2) | (dqs < tm._cos_rot_tol)).any(axis=0)
         self.pos_last, self.quat_last = pos[-1], quat[-1]
 
     def _check_tracking(self, ed: _EdgeData, c: int, s0: int) -> bool:
@@ -823,12 +836,19 @@ class _Rollout:
             i = int(np.argmax(outside))
             self.failure, self.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
             return True
-        bad = self.out_tol & self.moved & tm._never_disturb
+        bad = self._displaced() & tm._never_disturb
         if bad.any():
             i = int(np.argmax(bad))
             self.failure, self.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
             return True
         return False
+
+    def _displaced(self) -> np.ndarray:
+        """Displaced during this edge: out of tolerance of X0 and moved beyond the snap threshold; an
+        object already out of tolerance when the edge starts only when it moves out of tolerance of its
+        edge-start pose (it is paid already, pay-once: its sub-tolerance jostling by neighbours and
+        contact jitter changes no cost, and would make the sets flip under a 1 mm nudge of the scene)."""
+        return self.out_tol & self.moved & (~self.pre_out | self.moved_far)
 
     def _check_settled(self, c: int, s0: int) -> bool:
         """Settle phase (the arm holds q_v): every object below the settle speeds for
@@ -896,7 +916,7 @@ class _Rollout:
                 RuntimeWarning,
                 stacklevel=4,
             )
-        displaced = self.out_tol & self.moved
+        displaced = self._displaced()
         if failure is None and (self.transient or self.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still

@@ -8,7 +8,8 @@ Semantics (DESIGN.md, "Rollout of an edge"):
 - displacement is measured from the episode-start arrangement the model was built with,
   not from the edge's start arrangement; an object belongs to an edge's sets when it is out
   of tolerance of its episode-start pose at some time during the edge *and* moved during
-  this edge (an object displaced earlier that lies still is not re-reported);
+  this edge (an object displaced earlier counts again only when it moves out of tolerance of its
+  pose at the edge's start: it is paid already, and its sub-tolerance jostling would only flip sets);
 - ``direct`` (A_e) = displaced objects that touched a robot geom during the edge,
   ``cascade`` (B_e) = the other displaced objects; the two are disjoint;
 - a failed transition has ``failure`` set to a short reason ("blocked", "never_disturb",

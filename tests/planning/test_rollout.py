@@ -183,6 +183,19 @@ def test_already_displaced_object_lying_still_is_not_reported_again():
     assert back.arrangement.key == tr.arrangement.key
 
 
+def test_already_displaced_object_is_reported_again_only_when_moved_out_of_tolerance_of_its_edge_start():
+    sc = scene_of([make_object("book", category("book"), X_LINE, -0.06)])
+    tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09, -0.084, -0.05]), RolloutOptions(shortcut=False))
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.direct == 1  # pushed 2.8 cm: out of tolerance of X0
+    nudged = tm.simulate(tr.arrangement, (1, 2))  # pushed 6 mm more: moved, but within tolerance of its edge start
+    shift = np.linalg.norm(nudged.arrangement.positions[0] - tr.arrangement.positions[0])
+    assert 0.003 < shift < 0.01 and nudged.ok and nudged.displaced == 0
+    pushed = tm.simulate(tr.arrangement, (1, 3))  # pushed 4 cm more: displaced again on this edge
+    assert np.linalg.norm(pushed.arrangement.positions[0] - tr.arrangement.positions[0]) > 0.01
+    assert pushed.direct == 1 and pushed.cascade == 0
+
+
 def test_determinism_50_repeats_and_batch_equals_serial():
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09, -0.05])
