@@ -97,29 +97,38 @@ def raw_steps_per_second(scene: Scene, steps: int = 4000) -> tuple[float, float]
 
 
 def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, float]:
-    """Bare ``mj_step`` replaying exactly the rollouts' control sequences and step counts (same model,
-    same contacts, no checks): the fair physics-only baseline of the transition model's hot loop."""
+    """Bare ``mj_step`` replaying exactly the rollouts' control sequences, step counts and step sizes
+    (the settle phase's coarser step from the same step on: same model, same states, same contacts, no
+    checks): the fair physics-only baseline of the transition model's hot loop. ``model`` must run
+    without the free-prefix skip (the replay starts every rollout at the edge's first step)."""
     import mujoco
 
     m, d = model.model, model.data
     n_obj = model.num_objects
+    dt, settle_dt = model._dt, model._settle_dt
+    noslip, settle_noslip = model._noslip, model.options.settle_noslip_iterations
     t, c = time.perf_counter(), time.process_time()
     for (x, e), n in zip(queries, steps_per_query):
         ed = model._edge(e)
         if ed.ctrl is None:
             model._trajectory(ed)
+        m.opt.timestep, m.opt.noslip_iterations = dt, noslip
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]
         d.ctrl[:7] = ed.configs[0]
         ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
         ob[:, :3], ob[:, 3:] = x.positions, x.quaternions
         nt = len(ed.ctrl)
+        switch = nt + model._switch_steps if model._settle_phase else -1
         for k in range(n):
             if k < nt:
                 d.ctrl[:] = ed.ctrl[k]
             elif k == nt:
                 d.ctrl[:] = ed.q_end
+            if k == switch:
+                m.opt.timestep, m.opt.noslip_iterations = settle_dt, settle_noslip
             mujoco.mj_step(m, d)
+    m.opt.timestep, m.opt.noslip_iterations = dt, noslip
     total = sum(steps_per_query)
     return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
@@ -188,6 +197,7 @@ def main(argv=None) -> int:
     ap.add_argument("--edges", type=int, default=120, help="random edges to evaluate")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--objects", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3, help="alternating model/replay rounds of the steps/s ratio")
     args = ap.parse_args(argv)
 
     scene = tabletop(seed=args.seed, n_objects=args.objects)
@@ -228,22 +238,42 @@ def main(argv=None) -> int:
     one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
     for e in edges:
         one._trajectory(one._edge(e))
-    steps = []
-    t = time.perf_counter()
-    serial = []
-    for x, e in queries:
-        s0 = one.stats.physics_steps
-        serial.append(one.simulate(x, e))
-        steps.append(one.stats.physics_steps - s0)
-    wall1 = time.perf_counter() - t
-    s1 = one.stats
-    rep, rep_cpu = replay_steps_per_second(one, queries, steps)
+    # Model and bare replay alternate, ``--repeats`` rounds on the same rollouts: a burst of load on a
+    # shared machine then shows as a spread between rounds instead of biasing one side of the ratio.
+    ratios, model_rates, replay_rates = [], [], []
+    for _ in range(args.repeats):
+        one.stats = type(one.stats)()
+        steps, serial = [], []
+        t = time.perf_counter()
+        for x, e in queries:
+            s0 = one.stats.physics_steps
+            serial.append(one.simulate(x, e))
+            steps.append(one.stats.physics_steps - s0)
+        wall1 = time.perf_counter() - t
+        s1 = one.stats
+        rep, rep_cpu = replay_steps_per_second(one, queries, steps)
+        model_cpu = s1.physics_steps / s1.simulation_cpu_time
+        ratios.append(model_cpu / rep_cpu)
+        model_rates.append(model_cpu)
+        replay_rates.append(rep_cpu)
     model_wall = s1.physics_steps / s1.simulation_time
-    model_cpu = s1.physics_steps / s1.simulation_cpu_time
-    print(f"bare mj_step replaying the same rollouts: {rep:,.0f} steps/s wall, {rep_cpu:,.0f} steps/CPU-s")
+    med = sorted(range(len(ratios)), key=lambda k: ratios[k])[len(ratios) // 2]
     print(
-        f"transition model: {model_wall:,.0f} steps/s wall, {model_cpu:,.0f} steps/CPU-s inside rollouts = "
-        f"{model_cpu / rep_cpu:.2f} of the bare replay, {model_cpu / raw_cpu:.2f} of raw resting (CPU-time ratios)"
+        f"bare mj_step replaying the same rollouts (same steps, step sizes and states): {rep:,.0f} steps/s wall, "
+        f"{replay_rates[med]:,.0f} steps/CPU-s"
+    )
+    print(
+        f"transition model: {model_wall:,.0f} steps/s wall, {model_rates[med]:,.0f} steps/CPU-s inside rollouts = "
+        f"{ratios[med]:.2f} of the bare replay (median of {len(ratios)} alternating rounds, range "
+        f"{min(ratios):.2f}-{max(ratios):.2f}), {model_rates[med] / raw_cpu:.2f} of raw resting (CPU-time ratios)"
+    )
+    # where the steps are: a few long contact-heavy rollouts carry most of them
+    order = np.argsort(steps)[::-1]
+    top = max(1, len(steps) // 10)
+    print(
+        f"steps per rollout: median {int(np.median(steps))}, the longest 10 % of the rollouts carry "
+        f"{sum(steps[i] for i in order[:top]) / max(sum(steps), 1):.0%} of the steps; settle phase "
+        f"{s1.settle_steps / max(s1.physics_steps, 1):.0%} of the steps"
     )
     print(
         f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
