@@ -33,11 +33,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from casco_robot.scene import Arrangement
 from casco_robot.world import PhysicsOptions
 from experiments.instances import benchmark_instance
 from planning.planner import Planner, PlannerOptions
 from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.rollout import nudge_arrangement as nudge
 from risk.levels import RiskWeights
 
 
@@ -59,18 +59,6 @@ def record_rollouts(model) -> list:
 
     model._rollout = recording
     return log
-
-
-def nudge(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
-    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical through its origin."""
-    c, s = np.cos(turn / 2), np.sin(turn / 2)
-    q = x.quaternions
-    # yaw(turn) * q, Hamilton product with (c, 0, 0, s)
-    w, a, b, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)
-    p = x.positions.copy()
-    p[:, :2] += shift
-    return Arrangement(p, out)
 
 
 def run_searches(families, instances, rollout_opts, cache_dir, log=print):
@@ -329,13 +317,20 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
     ap.add_argument("--classify", action="store_true", help="say per flipping edge which object flips and how")
+    ap.add_argument(
+        "--ensemble", type=int, default=1, help="RolloutOptions.ensemble: rollouts per verdict (nudged copies of X)"
+    )
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
     args = ap.parse_args(argv)
     if args.smoke:
         args.instances, args.edges, args.perturb = "0", 6, 2
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     opts = old_settings() if args.physics == "old" else RolloutOptions()
-    print(f"physics: {args.physics}; machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}", flush=True)
+    opts = replace(opts, ensemble=args.ensemble)
+    print(
+        f"physics: {args.physics}, ensemble {args.ensemble}; machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}",
+        flush=True,
+    )
 
     print("\n== searches (planner default) ==", flush=True)
     rows, episodes = run_searches(families, parse_range(args.instances), opts, args.cache_dir)

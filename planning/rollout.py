@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import time
 import warnings
+import zlib
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -75,6 +76,24 @@ from casco_robot.world import PhysicsOptions, World
 from planning.batch import WorkerPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
+
+
+def nudge_arrangement(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
+    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical
+    through its origin: a nudge of the scene, not a displacement."""
+    c, s = np.cos(turn / 2), np.sin(turn / 2)
+    w, a, b, z = (x.quaternions[:, i] for i in range(4))
+    q = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)  # yaw(turn) * q
+    p = x.positions.copy()
+    p[:, :2] += shift
+    return Arrangement(p, q)
+
+
+def random_nudge(n: int, shift: float, turn: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(shift (n, 2), turn (n,)) uniform over the disk of radius ``shift`` and over [-turn, turn]."""
+    r = shift * np.sqrt(rng.uniform(0, 1, n))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1), rng.uniform(-turn, turn, n)
 
 
 class RolloutError(CascoError):
@@ -129,6 +148,12 @@ class RolloutOptions:
     )
     sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
     feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
+    # Ensemble verdict: the edge is rolled out from X and from ``ensemble - 1`` nudged copies of X (every
+    # object shifted up to ``ensemble_shift`` and turned up to ``ensemble_turn`` about the vertical, seeded
+    # by (X, e), so deterministic); A and B are the unions, failure the majority's. 1 = off (one rollout).
+    ensemble: int = 1
+    ensemble_shift: float = 0.001
+    ensemble_turn: float = float(np.radians(1.0))
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
     cache_size: int = 4096  # edges whose trajectory and sweep are kept
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
@@ -162,6 +187,12 @@ class RolloutOptions:
             raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
         if self.settle_timestep is not None and not self.settle_timestep > 0:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
+        if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
+            raise RolloutError(f"RolloutOptions.ensemble must be an integer >= 1, got {self.ensemble!r}")
+        if not (self.ensemble_shift >= 0 and self.ensemble_turn >= 0):
+            raise RolloutError(
+                f"RolloutOptions.ensemble_shift and ensemble_turn must be >= 0, got {self.ensemble_shift!r}, {self.ensemble_turn!r}"
+            )
         if self.check_interval < 1 or self.workers < 1:
             raise RolloutError(
                 f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}"
@@ -269,7 +300,8 @@ class MujocoTransitionModel:
         self.stats = RolloutStats()
         self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
         self._certain_labels: dict[Edge, int] = {}  # outlives the edge cache: one int per edge
-        self._object_bounds: np.ndarray | None = None  # largest vertex distance from each object's origin
+        # largest vertex distance from each object's origin
+        self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in scene.objects])
         self._pool = None
 
         n_obj = w.num_objects
@@ -378,10 +410,6 @@ class MujocoTransitionModel:
             # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
             # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
             x0 = self.start_arrangement
-            if self._object_bounds is None:
-                self._object_bounds = np.array(
-                    [np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects]
-                )
             rb = self.model.geom_rbound[self.sweep.robot_geoms]
             d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
             near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
@@ -392,7 +420,7 @@ class MujocoTransitionModel:
                     ed.geom_mat,
                     [self.scene.objects[i] for i in near],
                     Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation,
+                    erosion=opt.position_tolerance + opt.max_deviation + self._nudge_reach,
                     rotation_tol=opt.rotation_tolerance,
                     slack=opt.contact_slack,
                     bounds=self._object_bounds[near],
@@ -522,7 +550,16 @@ class MujocoTransitionModel:
         """Clearance the commanded sweep must keep: half the sampling step (every point between two
         checks is that close to a checked one), the free arm's deviation, and a clearance."""
         o = self.options
-        return 0.5 * o.sweep_resolution + o.free_deviation + o.shortcut_clearance
+        return 0.5 * o.sweep_resolution + o.free_deviation + o.shortcut_clearance + self._nudge_reach
+
+    @property
+    def _nudge_reach(self) -> float:
+        """How far an ensemble nudge can move any point of any object (0 without an ensemble): the
+        shortcut margin and the certain labels' erosion include it, so both stay sound for every member."""
+        o = self.options
+        if o.ensemble <= 1 or self._n_obj == 0:
+            return 0.0
+        return o.ensemble_shift + float(self._object_bounds.max()) * 2.0 * np.sin(o.ensemble_turn / 2.0)
 
     def _shortcut_free(self, x: Arrangement, ed: _EdgeData) -> bool:
         t0 = time.perf_counter()
@@ -573,10 +610,51 @@ class MujocoTransitionModel:
         c_start = time.process_time()
         if ed.ctrl is None:
             self._trajectory(ed)
-        tr = _Rollout(self, x, ed).run()
+        tr = _Rollout(self, x, ed).run() if self.options.ensemble <= 1 else self._ensemble(x, ed)
         self.stats.simulation_time += time.perf_counter() - t_start
         self.stats.simulation_cpu_time += time.process_time() - c_start
         return tr
+
+    def _ensemble(self, x: Arrangement, ed: _EdgeData) -> Transition:
+        """The ensemble verdict (``RolloutOptions.ensemble``): rollouts from X and from nudged copies of X.
+        Fails when most members fail (the most frequent reason, ties to the earliest member); else A and
+        B are the unions over the members that did not fail, X' is the first such member's outcome with
+        the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
+        opt = self.options
+        seed = zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes())
+        rng = np.random.default_rng(seed)
+        members = [(x, _Rollout(self, x, ed).run())]
+        for _ in range(opt.ensemble - 1):
+            xk = nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng))
+            members.append((xk, _Rollout(self, xk, ed).run()))
+        peak = max(tr.peak_force for _, tr in members)
+        failed = [tr for _, tr in members if not tr.ok]
+        if 2 * len(failed) > len(members):
+            reasons = [tr.failure for tr in failed]
+            reason = max(reasons, key=lambda r: (reasons.count(r), -reasons.index(r)))
+            first = next(tr for tr in failed if tr.failure == reason)
+            detail = f"{len(failed)} of {len(members)} ensemble rollouts failed; first {reason}: {first.detail}"
+            return Transition(None, 0, 0, reason, True, detail, peak)
+        ok = [(xk, tr) for xk, tr in members if tr.ok]
+        direct = cascade = 0
+        for _, tr in ok:
+            direct |= tr.direct
+            cascade |= tr.cascade
+        cascade &= ~direct
+        xk, tr = ok[0]
+        if xk is x:
+            x_new = tr.arrangement
+        else:  # a nudged member: what it left unmoved (snapped to its nudged start) is where X has it
+            kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
+                tr.arrangement.quaternions == xk.quaternions
+            ).all(axis=1)
+            if kept.all():
+                x_new = x
+            else:
+                p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
+                p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
+                x_new = Arrangement(p, q)
+        return Transition(x_new, direct, cascade, None, True, "", peak)
 
 
 class _Rollout:

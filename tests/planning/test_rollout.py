@@ -196,6 +196,44 @@ def test_already_displaced_object_is_reported_again_only_when_moved_out_of_toler
     assert pushed.direct == 1 and pushed.cascade == 0
 
 
+def test_ensemble_verdict_is_the_union_of_nudged_rollouts_and_deterministic():
+    from planning.rollout import nudge_arrangement, random_nudge
+
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09, -0.05])
+    x0 = sc.arrangement()
+    # full rollouts (the ensemble's wider margin would start a free-prefix skip elsewhere)
+    ens = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, skip_free_prefix=False, ensemble=3))
+    tr = ens.simulate(x0, (0, 2))
+    assert ens.stats.rollouts == 3  # every member is a physics rollout, counted
+    again = MujocoTransitionModel(sc, V, ens.options).simulate(x0, (0, 2))
+    assert (again.direct, again.cascade, again.failure) == (tr.direct, tr.cascade, tr.failure)
+    assert again.arrangement.key == tr.arrangement.key
+    # the members, rolled out one by one with the same seeded nudges
+    single = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
+    rng = np.random.default_rng(zlib_seed(x0, (0, 2)))
+    members = [single.simulate(x0, (0, 2))]
+    for _ in range(2):
+        members.append(single.simulate(nudge_arrangement(x0, *random_nudge(2, 0.001, np.radians(1.0), rng)), (0, 2)))
+    assert all(m.ok for m in members) and tr.ok
+    direct = members[0].direct | members[1].direct | members[2].direct
+    assert (
+        tr.direct == direct and tr.cascade == (members[0].cascade | members[1].cascade | members[2].cascade) & ~direct
+    )
+    assert tr.arrangement.key == members[0].arrangement.key  # X' of the unnudged member
+    assert tr.peak_force == max(m.peak_force for m in members)
+    # the shortcut and the certain labels widen by the nudge's reach, so they hold for every member
+    assert ens.shortcut_margin > single.shortcut_margin + 0.001
+    with pytest.raises(RolloutError, match="ensemble must be an integer >= 1"):
+        RolloutOptions(ensemble=0).validate()
+
+
+def zlib_seed(x, edge) -> int:
+    import zlib
+
+    return zlib.crc32(x.key + np.asarray(edge, dtype="<i8").tobytes())
+
+
 def test_determinism_50_repeats_and_batch_equals_serial():
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09, -0.05])
