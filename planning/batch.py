@@ -130,7 +130,7 @@ def _worker_main(model, conn) -> None:
         x, edge = _decode_query(buf, n_obj)
         model.stats = type(model.stats)()
         try:
-            tr = model._rollout(x, model._edge(edge))
+            tr = model._single(x, model._edge(edge))  # one rollout: the parent combines ensemble members
         except Exception as e:  # report instead of hanging the parent
             tr = Transition(None, 0, 0, "error", True, f"{type(e).__name__}: {e}")
         conn.send_bytes(_encode_result(tr, model.stats))

@@ -382,17 +382,30 @@ class MujocoTransitionModel:
                 out[i] = Transition(x, 0, 0, None, simulated=False)
             else:
                 todo.append(i)
-        if self.options.workers > 1 and len(todo) > 1:
-            if self._pool is None:
-                self._pool = WorkerPool(self, self.options.workers)
-            results = self._pool.run([(queries[i][0], tuple(int(v) for v in queries[i][1])) for i in todo])
-            for i, (tr, st) in zip(todo, results):
-                out[i] = tr
-                self.stats.add(st)
+        if self.options.workers > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
+            # every ensemble member is one query of the pool (workers run single rollouts), so the
+            # members of one verdict run on all cores too
+            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in todo]
+            results = self._run_pool([(xk, queries[i][1]) for i, xs in zip(todo, members) for xk in xs])
+            k = 0
+            for i, xs in zip(todo, members):
+                trs = results[k : k + len(xs)]
+                k += len(xs)
+                out[i] = trs[0] if len(xs) == 1 else self._combine(queries[i][0], xs, trs)
         else:
             for i in todo:
                 out[i] = self._rollout(queries[i][0], self._edge(queries[i][1]))
         return out  # type: ignore[return-value]
+
+    def _run_pool(self, queries: list[tuple[Arrangement, Edge]]) -> list[Transition]:
+        """Single rollouts of ``queries`` in the worker processes; their counters added to the stats."""
+        if self._pool is None:
+            self._pool = WorkerPool(self, self.options.workers)
+        out = []
+        for tr, st in self._pool.run([(x, (int(e[0]), int(e[1]))) for x, e in queries]):
+            out.append(tr)
+            self.stats.add(st)
+        return out
 
     def certain_direct(self, edge: Edge) -> int:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
@@ -605,28 +618,42 @@ class MujocoTransitionModel:
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """Simulate(X, e) with physics (one :class:`_Rollout`); counted in the stats."""
+        """Simulate(X, e) with physics (one :class:`_Rollout`, or the ensemble's); counted in the stats."""
+        if self.options.ensemble > 1:
+            xs = self._members(x, ed)
+            if self.options.workers > 1:
+                return self._combine(x, xs, self._run_pool([(xk, ed.key) for xk in xs]))
+            return self._combine(x, xs, [self._single(xk, ed) for xk in xs])
+        return self._single(x, ed)
+
+    def _single(self, x: Arrangement, ed: _EdgeData) -> Transition:
+        """One physics rollout (what a worker process runs); timed in the stats."""
         t_start = time.perf_counter()
         c_start = time.process_time()
         if ed.ctrl is None:
             self._trajectory(ed)
-        tr = _Rollout(self, x, ed).run() if self.options.ensemble <= 1 else self._ensemble(x, ed)
+        tr = _Rollout(self, x, ed).run()
         self.stats.simulation_time += time.perf_counter() - t_start
         self.stats.simulation_cpu_time += time.process_time() - c_start
         return tr
 
-    def _ensemble(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """The ensemble verdict (``RolloutOptions.ensemble``): rollouts from X and from nudged copies of X.
+    def _members(self, x: Arrangement, ed: _EdgeData) -> list[Arrangement]:
+        """The start arrangements of the ensemble of (X, e): X, then ``ensemble - 1`` nudged copies drawn
+        from a generator seeded by (X, e) (deterministic, the same in every process)."""
+        opt = self.options
+        xs = [x]
+        if opt.ensemble > 1:
+            rng = np.random.default_rng(zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes()))
+            for _ in range(opt.ensemble - 1):
+                xs.append(nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng)))
+        return xs
+
+    def _combine(self, x: Arrangement, xs: list[Arrangement], trs: list[Transition]) -> Transition:
+        """The ensemble verdict (``RolloutOptions.ensemble``) from the members' rollouts (``xs[k]`` -> ``trs[k]``).
         Fails when most members fail (the most frequent reason, ties to the earliest member); else A and
         B are the unions over the members that did not fail, X' is the first such member's outcome with
         the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
-        opt = self.options
-        seed = zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes())
-        rng = np.random.default_rng(seed)
-        members = [(x, _Rollout(self, x, ed).run())]
-        for _ in range(opt.ensemble - 1):
-            xk = nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng))
-            members.append((xk, _Rollout(self, xk, ed).run()))
+        members = list(zip(xs, trs))
         peak = max(tr.peak_force for _, tr in members)
         failed = [tr for _, tr in members if not tr.ok]
         if 2 * len(failed) > len(members):

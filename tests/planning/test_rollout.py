@@ -1,6 +1,8 @@
 """The MuJoCo transition model on hand-built scenes: the TCP (pointing down, hand across the motion)
 moves along a line at table height through objects, on IK-chosen roadmap vertices."""
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -222,6 +224,15 @@ def test_ensemble_verdict_is_the_union_of_nudged_rollouts_and_deterministic():
     )
     assert tr.arrangement.key == members[0].arrangement.key  # X' of the unnudged member
     assert tr.peak_force == max(m.peak_force for m in members)
+    # two worker processes run the members of one verdict (and of a batch): the same bytes
+    with MujocoTransitionModel(sc, V, replace(ens.options, workers=2)) as par:
+        one = par.simulate(x0, (0, 2))
+        batch = par.simulate_batch([(x0, (0, 2)), (x0, (1, 2))])
+        assert par.stats.rollouts == 9
+    serial_b = ens.simulate(x0, (1, 2))
+    for a, b in ((one, tr), (batch[0], tr), (batch[1], serial_b)):
+        assert (a.direct, a.cascade, a.failure, a.peak_force) == (b.direct, b.cascade, b.failure, b.peak_force)
+        assert a.arrangement.positions.tobytes() == b.arrangement.positions.tobytes()
     # the shortcut and the certain labels widen by the nudge's reach, so they hold for every member
     assert ens.shortcut_margin > single.shortcut_margin + 0.001
     with pytest.raises(RolloutError, match="ensemble must be an integer >= 1"):
