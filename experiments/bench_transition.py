@@ -311,12 +311,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-options", action="store_true", help="skip the settle-phase option comparison")
     ap.add_argument(
         "--skip",
-        choices=("both", "on", "off"),
+        choices=("both", "on", "off", "none"),
         default="both",
         help="free-prefix skip settings to measure stability with",
     )
     ap.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache directory")
     ap.add_argument("--classify", action="store_true", help="say per flipping edge which object flips and how")
+    ap.add_argument("--vote", choices=("union", "mode"), default="union", help="RolloutOptions.ensemble_vote")
     ap.add_argument(
         "--ensemble", type=int, default=1, help="RolloutOptions.ensemble: rollouts per verdict (nudged copies of X)"
     )
@@ -326,9 +327,9 @@ def main(argv=None) -> int:
         args.instances, args.edges, args.perturb = "0", 6, 2
     families = [f.strip() for f in args.families.split(",") if f.strip()]
     opts = old_settings() if args.physics == "old" else RolloutOptions()
-    opts = replace(opts, ensemble=args.ensemble)
+    opts = replace(opts, ensemble=args.ensemble, ensemble_vote=args.vote)
     print(
-        f"physics: {args.physics}, ensemble {args.ensemble}; machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}",
+        f"physics: {args.physics}, ensemble {args.ensemble} ({args.vote}); machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}",
         flush=True,
     )
 
@@ -352,7 +353,7 @@ def main(argv=None) -> int:
         f"(<= {args.shift * 1e3:.1f} mm, <= {args.turn:.1f} deg per object) ==",
         flush=True,
     )
-    for skip in {"both": (True, False), "on": (True,), "off": (False,)}[args.skip]:
+    for skip in {"both": (True, False), "on": (True,), "off": (False,), "none": ()}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
         diag = {} if args.classify else None
@@ -400,6 +401,11 @@ def main(argv=None) -> int:
             ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
             ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
             ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
+            ("rest 4 mm/s 0.1/s", replace(opts, settle_linear_speed=0.004, settle_angular_speed=0.1)),
+            (
+                "settle step 6 ms, rest 4 mm/s 0.1/s",
+                replace(opts, settle_timestep=0.006, settle_linear_speed=0.004, settle_angular_speed=0.1),
+            ),
         ]
         table = settle_options(episodes, picks, opts, variants)
         for name, r in table.items():

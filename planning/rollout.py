@@ -125,8 +125,12 @@ class RolloutOptions:
         0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
     )
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
-    settle_linear_speed: float = 0.002  # m/s, every object below this ...
-    settle_angular_speed: float = 0.05  # rad/s ... and this ...
+    # At rest = what is left moves less than the snap threshold over the window (4 mm/s * 0.1 s = 0.4 mm,
+    # 0.1 rad/s * 0.1 s = 0.6 deg). A rolling can decelerates to a stop from there within milliseconds; what
+    # stays above 2 mm/s for seconds is soft-contact creep against the held arm. Against 2 mm/s and
+    # 0.05 rad/s: the same verdict on 199 of 200 search rollouts at 30 % less CPU (docs/transition.md).
+    settle_linear_speed: float = 0.004  # m/s, every object below this ...
+    settle_angular_speed: float = 0.1  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
     # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
     # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
@@ -152,6 +156,9 @@ class RolloutOptions:
     # object shifted up to ``ensemble_shift`` and turned up to ``ensemble_turn`` about the vertical, seeded
     # by (X, e), so deterministic); A and B are the unions, failure the majority's. 1 = off (one rollout).
     ensemble: int = 1
+    # "union": A and B are the unions over the members, failure the majority's; "mode": the members' most
+    # frequent verdict (A, B, failure), ties to the earliest member, X' from a member that gave it
+    ensemble_vote: str = "union"
     ensemble_shift: float = 0.001
     ensemble_turn: float = float(np.radians(1.0))
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
@@ -189,6 +196,8 @@ class RolloutOptions:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
             raise RolloutError(f"RolloutOptions.ensemble must be an integer >= 1, got {self.ensemble!r}")
+        if self.ensemble_vote not in ("union", "mode"):
+            raise RolloutError(f"RolloutOptions.ensemble_vote must be 'union' or 'mode', got {self.ensemble_vote!r}")
         if not (self.ensemble_shift >= 0 and self.ensemble_turn >= 0):
             raise RolloutError(
                 f"RolloutOptions.ensemble_shift and ensemble_turn must be >= 0, got {self.ensemble_shift!r}, {self.ensemble_turn!r}"
@@ -650,11 +659,19 @@ class MujocoTransitionModel:
 
     def _combine(self, x: Arrangement, xs: list[Arrangement], trs: list[Transition]) -> Transition:
         """The ensemble verdict (``RolloutOptions.ensemble``) from the members' rollouts (``xs[k]`` -> ``trs[k]``).
-        Fails when most members fail (the most frequent reason, ties to the earliest member); else A and
+        "mode" vote: the most frequent member verdict. "union" vote: fails when most members fail (the most frequent reason, ties to the earliest member); else A and
         B are the unions over the members that did not fail, X' is the first such member's outcome with
         the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
         members = list(zip(xs, trs))
         peak = max(tr.peak_force for _, tr in members)
+        if self.options.ensemble_vote == "mode":
+            votes = [(tr.direct, tr.cascade, tr.failure) for tr in trs]
+            k = max(range(len(votes)), key=lambda i: (votes.count(votes[i]), -i))
+            xk, tr = members[k]
+            if not tr.ok:
+                detail = f"{votes.count(votes[k])} of {len(votes)} ensemble rollouts: {tr.detail}"
+                return Transition(None, 0, 0, tr.failure, True, detail, peak)
+            return Transition(self._unnudged(x, xk, tr), tr.direct, tr.cascade, None, True, "", peak)
         failed = [tr for _, tr in members if not tr.ok]
         if 2 * len(failed) > len(members):
             reasons = [tr.failure for tr in failed]
@@ -669,19 +686,22 @@ class MujocoTransitionModel:
             cascade |= tr.cascade
         cascade &= ~direct
         xk, tr = ok[0]
+        return Transition(self._unnudged(x, xk, tr), direct, cascade, None, True, "", peak)
+
+    @staticmethod
+    def _unnudged(x: Arrangement, xk: Arrangement, tr: Transition) -> Arrangement:
+        """X' of the member that started at ``xk``: the objects it left unmoved (snapped to its nudged
+        start) are where X has them, so an untouched object never carries a nudge into the next state."""
         if xk is x:
-            x_new = tr.arrangement
-        else:  # a nudged member: what it left unmoved (snapped to its nudged start) is where X has it
-            kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
-                tr.arrangement.quaternions == xk.quaternions
-            ).all(axis=1)
-            if kept.all():
-                x_new = x
-            else:
-                p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
-                p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
-                x_new = Arrangement(p, q)
-        return Transition(x_new, direct, cascade, None, True, "", peak)
+            return tr.arrangement
+        kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
+            tr.arrangement.quaternions == xk.quaternions
+        ).all(axis=1)
+        if kept.all():
+            return x
+        p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
+        p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
+        return Arrangement(p, q)
 
 
 class _Rollout:

@@ -224,6 +224,15 @@ def test_ensemble_verdict_is_the_union_of_nudged_rollouts_and_deterministic():
     )
     assert tr.arrangement.key == members[0].arrangement.key  # X' of the unnudged member
     assert tr.peak_force == max(m.peak_force for m in members)
+    # the "mode" vote: the most frequent member verdict, X' from a member that gave it
+    mode = MujocoTransitionModel(sc, V, replace(ens.options, ensemble_vote="mode")).simulate(x0, (0, 2))
+    votes = [(m.direct, m.cascade, m.failure) for m in members]
+    best = max(votes, key=votes.count)
+    assert (mode.direct, mode.cascade, mode.failure) == best
+    if votes[0] == best:  # the unnudged member gave it: its X' exactly
+        assert mode.arrangement.key == members[0].arrangement.key
+    with pytest.raises(RolloutError, match="ensemble_vote must be 'union' or 'mode'"):
+        RolloutOptions(ensemble_vote="max").validate()
     # two worker processes run the members of one verdict (and of a batch): the same bytes
     with MujocoTransitionModel(sc, V, replace(ens.options, workers=2)) as par:
         one = par.simulate(x0, (0, 2))
@@ -441,7 +450,7 @@ def test_cap_is_a_safety_net_that_names_the_moving_objects():
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09])
     x0 = sc.arrangement()
-    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.02)).simulate(x0, (0, 1))
+    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.005)).simulate(x0, (0, 1))
     assert tr.failure == "unsettled" and "glass" in tr.detail and "mm/s" in tr.detail, tr.detail
     assert RolloutOptions().settle_cap >= 20.0
     with pytest.raises(RolloutError, match="blocked_peak"):
