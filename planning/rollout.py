@@ -132,6 +132,9 @@ class RolloutOptions:
     settle_linear_speed: float = 0.004  # m/s, every object below this ...
     settle_angular_speed: float = 0.1  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
+    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts
+    # (2-11 mm/s back and forth, 1 mm net over 16 s, measured) is at rest although never below the speeds
+    settle_still_window: float = 0.5
     # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
     # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
     # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
@@ -175,6 +178,7 @@ class RolloutOptions:
             "blocked_duration",
             "blocked_peak",
             "settle_window",
+            "settle_still_window",
             "settle_cap",
             "sweep_resolution",
             "fall_drop",
@@ -730,6 +734,7 @@ class _Rollout:
         "failure",
         "detail",
         "calm_time",
+        "still",
         "settled",
         "n_traj",
         "switch",
@@ -763,6 +768,7 @@ class _Rollout:
         self.failure: str | None = None
         self.detail = ""
         self.calm_time = 0.0
+        self.still = None  # (positions, quaternions, time) the objects have stayed within snap of
         self.settled = n_obj == 0
         self.pos_last = self.quat_last = None
 
@@ -993,8 +999,28 @@ class _Rollout:
                 if self.calm_time >= opt.settle_window - 1e-9:
                     self.settled = True
                     return True
+                if self._still_for(opt) >= opt.settle_still_window - 1e-9:
+                    self.settled = True
+                    return True
+            elif self.step > n_traj:
+                self.still = None
             return False
         return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
+
+    def _still_for(self, opt) -> float:
+        """Seconds every object has stayed within the snap thresholds of where it was when that began
+        (checked at chunk ends; restarts when one leaves them)."""
+        tm = self.tm
+        now = self._time_at(self.step)
+        pos, quat = self.pos_last, self.quat_last
+        if self.still is not None:
+            p, q, t0 = self.still
+            if (((pos - p) ** 2).sum(-1) <= opt.snap_position**2).all() and (
+                np.abs((quat * q).sum(-1)) >= tm._cos_snap_rot
+            ).all():
+                return now - t0
+        self.still = (pos.copy(), quat.copy(), now)
+        return 0.0
 
     def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
         """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,

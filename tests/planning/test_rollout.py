@@ -459,6 +459,25 @@ def test_cap_is_a_safety_net_that_names_the_moving_objects():
         RolloutOptions(settle_timestep=-1.0).validate()
 
 
+def test_objects_that_stay_within_the_snap_thresholds_are_at_rest_whatever_their_speed():
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09])
+    x0 = sc.arrangement()
+    ref_model = MujocoTransitionModel(sc, V)
+    ref = ref_model.simulate(x0, (0, 1))
+    # speeds no contact solver ever gets below: only the stillness criterion can end the settle phase
+    still = MujocoTransitionModel(sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12))
+    tr = still.simulate(x0, (0, 1))
+    assert tr.ok and (tr.direct, tr.cascade) == (ref.direct, ref.cascade), tr.detail
+    assert still.stats.settle_time < 3.0  # far from the 20 s cap
+    pos_dev, _ = tr.arrangement.deviation(ref.arrangement)
+    assert pos_dev.max() < 1e-3
+    never = MujocoTransitionModel(
+        sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12, settle_still_window=30.0)
+    )
+    assert never.simulate(x0, (0, 1)).failure == "unsettled"
+
+
 def test_toppled_bottle_rolls_to_rest_before_the_cap():
     """A tall bottle knocked over by the hand lies still within seconds: the rollout is not 'unsettled'."""
     bottle = make_object("bottle", category("glass bottle"), X_LINE, 0.0)
