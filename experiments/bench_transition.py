@@ -1,7 +1,8 @@
 """Transition-model fidelity benchmark: verdict stability, rollouts ending at the cap, settling cost.
 
     python -m experiments.bench_transition [--instances 0-3] [--edges 200] [--perturb 5] [--smoke]
-                                           [--physics new|old] [--cache-dir DIR]
+                                           [--physics new|old] [--cache-dir DIR] [--classify]
+                                           [--ensemble N] [--vote union|mode] [--skip both|on|off|none]
 
 1. Real searches: the planner's default search on benchmark instances of both families
    (:mod:`experiments.instances`); every physics rollout the search runs is recorded as a query
@@ -17,6 +18,11 @@
    for the settle step (``RolloutOptions.settle_timestep``), noslip iterations in the settle phase
    and MuJoCo island sleeping (``PhysicsOptions.sleep``). CPU time, not wall time: the figures
    hold on a shared machine.
+
+``--classify`` says per flipping edge which object's membership changes and its largest
+displacement over the tolerance in each rollout (near the tolerance, or a bifurcation of the
+physics), or which failures alternate. ``--ensemble N`` / ``--vote`` measure the ensemble verdict
+(``RolloutOptions.ensemble``) the same way: each nudged scene gets its own ensemble.
 
 ``--physics old`` runs everything with the transition model's previous settings (soft pyramidal
 cones, one rolling resistance for all, 3 s settle cap, blocked at the first 2 cm sample) as a
