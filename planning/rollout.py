@@ -125,12 +125,12 @@ class RolloutOptions:
         0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
     )
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
-    # At rest = what is left moves less than the snap threshold over the window (4 mm/s * 0.1 s = 0.4 mm,
-    # 0.1 rad/s * 0.1 s = 0.6 deg). A rolling can decelerates to a stop from there within milliseconds; what
-    # stays above 2 mm/s for seconds is soft-contact creep against the held arm. Against 2 mm/s and
-    # 0.05 rad/s: the same verdict on 199 of 200 search rollouts at 30 % less CPU (docs/transition.md).
-    settle_linear_speed: float = 0.004  # m/s, every object below this ...
-    settle_angular_speed: float = 0.1  # rad/s ... and this ...
+    # 4 mm/s and 0.1 rad/s (what is left moves less than the snap threshold over the window) gave the same
+    # verdict on 199 of 200 search rollouts at 30 % less CPU, but 3 of 609 second edges then broke the
+    # contact-free shortcut (an object settled while still moving kept moving on the next edge): kept at
+    # 2 mm/s and 0.05 rad/s, where the soundness test finds none (docs/transition.md)
+    settle_linear_speed: float = 0.002  # m/s, every object below this ...
+    settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
     # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts
     # (2-11 mm/s back and forth, 1 mm net over 16 s, measured) is at rest although never below the speeds
@@ -188,8 +188,14 @@ class RolloutOptions:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.speed_factor <= 1:
             raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
-        if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
-            raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
+        if self.snap_position >= self.position_tolerance:
+            raise RolloutError(
+                f"RolloutOptions.snap_position {self.snap_position!r} must be below position_tolerance {self.position_tolerance!r}"
+            )
+        if self.snap_rotation >= self.rotation_tolerance:
+            raise RolloutError(
+                f"RolloutOptions.snap_rotation {self.snap_rotation!r} must be below rotation_tolerance {self.rotation_tolerance!r}"
+            )
         if self.blocked_peak < self.blocked_deviation:
             raise RolloutError(
                 f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
