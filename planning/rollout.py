@@ -26,7 +26,9 @@ numpy, so "at some time during the edge" is evaluated at every physics step.
 
 Outcome: ``direct`` = displaced objects with a robot contact at some step of the rollout,
 ``cascade`` = the other displaced ones, where displaced = out of tolerance of the episode-start
-pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step.
+pose X0 at some step *and* moved beyond the snap threshold from the edge-start pose at some step;
+an object already out of tolerance of X0 when the edge starts (paid already) counts only when it
+moves out of tolerance of its edge-start pose, so its sub-tolerance jostling changes no set.
 
 Decisions (all thresholds in ``RolloutOptions``):
 - *blocked*: the arm is really stopped: some point of some robot link stays farther than
@@ -57,6 +59,7 @@ from __future__ import annotations
 
 import time
 import warnings
+import zlib
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -73,6 +76,24 @@ from casco_robot.world import PhysicsOptions, World
 from planning.batch import WorkerPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
+
+
+def nudge_arrangement(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
+    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical
+    through its origin: a nudge of the scene, not a displacement."""
+    c, s = np.cos(turn / 2), np.sin(turn / 2)
+    w, a, b, z = (x.quaternions[:, i] for i in range(4))
+    q = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)  # yaw(turn) * q
+    p = x.positions.copy()
+    p[:, :2] += shift
+    return Arrangement(p, q)
+
+
+def random_nudge(n: int, shift: float, turn: float, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(shift (n, 2), turn (n,)) uniform over the disk of radius ``shift`` and over [-turn, turn]."""
+    r = shift * np.sqrt(rng.uniform(0, 1, n))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1), rng.uniform(-turn, turn, n)
 
 
 class RolloutError(CascoError):
@@ -104,9 +125,16 @@ class RolloutOptions:
         0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
     )
     contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
+    # 4 mm/s and 0.1 rad/s (what is left moves less than the snap threshold over the window) gave the same
+    # verdict on 199 of 200 search rollouts at 30 % less CPU, but 3 of 609 second edges then broke the
+    # contact-free shortcut (an object settled while still moving kept moving on the next edge): kept at
+    # 2 mm/s and 0.05 rad/s, where the soundness test finds none (docs/transition.md)
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
+    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts
+    # (2-11 mm/s back and forth, 1 mm net over 16 s, measured) is at rest although never below the speeds
+    settle_still_window: float = 0.5
     # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
     # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
     # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
@@ -127,6 +155,15 @@ class RolloutOptions:
     )
     sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
     feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
+    # Ensemble verdict: the edge is rolled out from X and from ``ensemble - 1`` nudged copies of X (every
+    # object shifted up to ``ensemble_shift`` and turned up to ``ensemble_turn`` about the vertical, seeded
+    # by (X, e), so deterministic); A and B are the unions, failure the majority's. 1 = off (one rollout).
+    ensemble: int = 1
+    # "union": A and B are the unions over the members, failure the majority's; "mode": the members' most
+    # frequent verdict (A, B, failure), ties to the earliest member, X' from a member that gave it
+    ensemble_vote: str = "union"
+    ensemble_shift: float = 0.001
+    ensemble_turn: float = float(np.radians(1.0))
     workers: int = 1  # processes simulate_batch uses (1 = in this process)
     cache_size: int = 4096  # edges whose trajectory and sweep are kept
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
@@ -141,6 +178,7 @@ class RolloutOptions:
             "blocked_duration",
             "blocked_peak",
             "settle_window",
+            "settle_still_window",
             "settle_cap",
             "sweep_resolution",
             "fall_drop",
@@ -150,8 +188,14 @@ class RolloutOptions:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.speed_factor <= 1:
             raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
-        if self.snap_position >= self.position_tolerance or self.snap_rotation >= self.rotation_tolerance:
-            raise RolloutError("RolloutOptions: snap thresholds must be below the displacement tolerances")
+        if self.snap_position >= self.position_tolerance:
+            raise RolloutError(
+                f"RolloutOptions.snap_position {self.snap_position!r} must be below position_tolerance {self.position_tolerance!r}"
+            )
+        if self.snap_rotation >= self.rotation_tolerance:
+            raise RolloutError(
+                f"RolloutOptions.snap_rotation {self.snap_rotation!r} must be below rotation_tolerance {self.rotation_tolerance!r}"
+            )
         if self.blocked_peak < self.blocked_deviation:
             raise RolloutError(
                 f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
@@ -160,6 +204,14 @@ class RolloutOptions:
             raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
         if self.settle_timestep is not None and not self.settle_timestep > 0:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
+        if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
+            raise RolloutError(f"RolloutOptions.ensemble must be an integer >= 1, got {self.ensemble!r}")
+        if self.ensemble_vote not in ("union", "mode"):
+            raise RolloutError(f"RolloutOptions.ensemble_vote must be 'union' or 'mode', got {self.ensemble_vote!r}")
+        if not (self.ensemble_shift >= 0 and self.ensemble_turn >= 0):
+            raise RolloutError(
+                f"RolloutOptions.ensemble_shift and ensemble_turn must be >= 0, got {self.ensemble_shift!r}, {self.ensemble_turn!r}"
+            )
         if self.check_interval < 1 or self.workers < 1:
             raise RolloutError(
                 f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}"
@@ -267,7 +319,8 @@ class MujocoTransitionModel:
         self.stats = RolloutStats()
         self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
         self._certain_labels: dict[Edge, int] = {}  # outlives the edge cache: one int per edge
-        self._object_bounds: np.ndarray | None = None  # largest vertex distance from each object's origin
+        # largest vertex distance from each object's origin
+        self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in scene.objects])
         self._pool = None
 
         n_obj = w.num_objects
@@ -348,17 +401,30 @@ class MujocoTransitionModel:
                 out[i] = Transition(x, 0, 0, None, simulated=False)
             else:
                 todo.append(i)
-        if self.options.workers > 1 and len(todo) > 1:
-            if self._pool is None:
-                self._pool = WorkerPool(self, self.options.workers)
-            results = self._pool.run([(queries[i][0], tuple(int(v) for v in queries[i][1])) for i in todo])
-            for i, (tr, st) in zip(todo, results):
-                out[i] = tr
-                self.stats.add(st)
+        if self.options.workers > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
+            # every ensemble member is one query of the pool (workers run single rollouts), so the
+            # members of one verdict run on all cores too
+            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in todo]
+            results = self._run_pool([(xk, queries[i][1]) for i, xs in zip(todo, members) for xk in xs])
+            k = 0
+            for i, xs in zip(todo, members):
+                trs = results[k : k + len(xs)]
+                k += len(xs)
+                out[i] = trs[0] if len(xs) == 1 else self._combine(queries[i][0], xs, trs)
         else:
             for i in todo:
                 out[i] = self._rollout(queries[i][0], self._edge(queries[i][1]))
         return out  # type: ignore[return-value]
+
+    def _run_pool(self, queries: list[tuple[Arrangement, Edge]]) -> list[Transition]:
+        """Single rollouts of ``queries`` in the worker processes; their counters added to the stats."""
+        if self._pool is None:
+            self._pool = WorkerPool(self, self.options.workers)
+        out = []
+        for tr, st in self._pool.run([(x, (int(e[0]), int(e[1]))) for x, e in queries]):
+            out.append(tr)
+            self.stats.add(st)
+        return out
 
     def certain_direct(self, edge: Edge) -> int:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
@@ -376,10 +442,6 @@ class MujocoTransitionModel:
             # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
             # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
             x0 = self.start_arrangement
-            if self._object_bounds is None:
-                self._object_bounds = np.array(
-                    [np.linalg.norm(o.local_vertices(), axis=1).max() for o in self.scene.objects]
-                )
             rb = self.model.geom_rbound[self.sweep.robot_geoms]
             d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
             near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
@@ -390,7 +452,7 @@ class MujocoTransitionModel:
                     ed.geom_mat,
                     [self.scene.objects[i] for i in near],
                     Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation,
+                    erosion=opt.position_tolerance + opt.max_deviation + self._nudge_reach,
                     rotation_tol=opt.rotation_tolerance,
                     slack=opt.contact_slack,
                     bounds=self._object_bounds[near],
@@ -520,7 +582,16 @@ class MujocoTransitionModel:
         """Clearance the commanded sweep must keep: half the sampling step (every point between two
         checks is that close to a checked one), the free arm's deviation, and a clearance."""
         o = self.options
-        return 0.5 * o.sweep_resolution + o.free_deviation + o.shortcut_clearance
+        return 0.5 * o.sweep_resolution + o.free_deviation + o.shortcut_clearance + self._nudge_reach
+
+    @property
+    def _nudge_reach(self) -> float:
+        """How far an ensemble nudge can move any point of any object (0 without an ensemble): the
+        shortcut margin and the certain labels' erosion include it, so both stay sound for every member."""
+        o = self.options
+        if o.ensemble <= 1 or self._n_obj == 0:
+            return 0.0
+        return o.ensemble_shift + float(self._object_bounds.max()) * 2.0 * np.sin(o.ensemble_turn / 2.0)
 
     def _shortcut_free(self, x: Arrangement, ed: _EdgeData) -> bool:
         t0 = time.perf_counter()
@@ -566,7 +637,16 @@ class MujocoTransitionModel:
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """Simulate(X, e) with physics (one :class:`_Rollout`); counted in the stats."""
+        """Simulate(X, e) with physics (one :class:`_Rollout`, or the ensemble's); counted in the stats."""
+        if self.options.ensemble > 1:
+            xs = self._members(x, ed)
+            if self.options.workers > 1:
+                return self._combine(x, xs, self._run_pool([(xk, ed.key) for xk in xs]))
+            return self._combine(x, xs, [self._single(xk, ed) for xk in xs])
+        return self._single(x, ed)
+
+    def _single(self, x: Arrangement, ed: _EdgeData) -> Transition:
+        """One physics rollout (what a worker process runs); timed in the stats."""
         t_start = time.perf_counter()
         c_start = time.process_time()
         if ed.ctrl is None:
@@ -575,6 +655,63 @@ class MujocoTransitionModel:
         self.stats.simulation_time += time.perf_counter() - t_start
         self.stats.simulation_cpu_time += time.process_time() - c_start
         return tr
+
+    def _members(self, x: Arrangement, ed: _EdgeData) -> list[Arrangement]:
+        """The start arrangements of the ensemble of (X, e): X, then ``ensemble - 1`` nudged copies drawn
+        from a generator seeded by (X, e) (deterministic, the same in every process)."""
+        opt = self.options
+        xs = [x]
+        if opt.ensemble > 1:
+            rng = np.random.default_rng(zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes()))
+            for _ in range(opt.ensemble - 1):
+                xs.append(nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng)))
+        return xs
+
+    def _combine(self, x: Arrangement, xs: list[Arrangement], trs: list[Transition]) -> Transition:
+        """The ensemble verdict (``RolloutOptions.ensemble``) from the members' rollouts (``xs[k]`` -> ``trs[k]``).
+        "mode" vote: the most frequent member verdict. "union" vote: fails when most members fail (the most frequent reason, ties to the earliest member); else A and
+        B are the unions over the members that did not fail, X' is the first such member's outcome with
+        the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
+        members = list(zip(xs, trs))
+        peak = max(tr.peak_force for _, tr in members)
+        if self.options.ensemble_vote == "mode":
+            votes = [(tr.direct, tr.cascade, tr.failure) for tr in trs]
+            k = max(range(len(votes)), key=lambda i: (votes.count(votes[i]), -i))
+            xk, tr = members[k]
+            if not tr.ok:
+                detail = f"{votes.count(votes[k])} of {len(votes)} ensemble rollouts: {tr.detail}"
+                return Transition(None, 0, 0, tr.failure, True, detail, peak)
+            return Transition(self._unnudged(x, xk, tr), tr.direct, tr.cascade, None, True, "", peak)
+        failed = [tr for _, tr in members if not tr.ok]
+        if 2 * len(failed) > len(members):
+            reasons = [tr.failure for tr in failed]
+            reason = max(reasons, key=lambda r: (reasons.count(r), -reasons.index(r)))
+            first = next(tr for tr in failed if tr.failure == reason)
+            detail = f"{len(failed)} of {len(members)} ensemble rollouts failed; first {reason}: {first.detail}"
+            return Transition(None, 0, 0, reason, True, detail, peak)
+        ok = [(xk, tr) for xk, tr in members if tr.ok]
+        direct = cascade = 0
+        for _, tr in ok:
+            direct |= tr.direct
+            cascade |= tr.cascade
+        cascade &= ~direct
+        xk, tr = ok[0]
+        return Transition(self._unnudged(x, xk, tr), direct, cascade, None, True, "", peak)
+
+    @staticmethod
+    def _unnudged(x: Arrangement, xk: Arrangement, tr: Transition) -> Arrangement:
+        """X' of the member that started at ``xk``: the objects it left unmoved (snapped to its nudged
+        start) are where X has them, so an untouched object never carries a nudge into the next state."""
+        if xk is x:
+            return tr.arrangement
+        kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
+            tr.arrangement.quaternions == xk.quaternions
+        ).all(axis=1)
+        if kept.all():
+            return x
+        p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
+        p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
+        return Arrangement(p, q)
 
 
 class _Rollout:
@@ -588,6 +725,8 @@ class _Rollout:
         "ed",
         "out_tol",
         "moved",
+        "moved_far",
+        "pre_out",
         "touched",
         "first_touch",
         "contact_seen",
@@ -601,6 +740,7 @@ class _Rollout:
         "failure",
         "detail",
         "calm_time",
+        "still",
         "settled",
         "n_traj",
         "switch",
@@ -619,6 +759,8 @@ class _Rollout:
         self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
         self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
         self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
+        self.moved_far = np.zeros(n_obj, dtype=bool)  # beyond the displacement tolerance from the edge's start
+        self.pre_out = np.zeros(n_obj, dtype=bool)  # already out of tolerance of X0 when the edge starts
         self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
         self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
         self.contact_seen = False
@@ -632,6 +774,7 @@ class _Rollout:
         self.failure: str | None = None
         self.detail = ""
         self.calm_time = 0.0
+        self.still = None  # (positions, quaternions, time) the objects have stayed within snap of
         self.settled = n_obj == 0
         self.pos_last = self.quat_last = None
 
@@ -675,6 +818,11 @@ class _Rollout:
             d.qpos[:7] = q0_ref
             d.qvel[:7] = qd0_ref
         self.ps, self.qs = x.positions, x.quaternions
+        if n_obj:
+            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+            self.pre_out = (((x.positions - p0) ** 2).sum(-1) > tm.options.position_tolerance**2) | (
+                np.abs((x.quaternions * q0).sum(-1)) < tm._cos_rot_tol
+            )
 
     def _time_at(self, k: int) -> float:
         """Simulated time at the end of step k (0-based count of steps done)."""
@@ -762,6 +910,8 @@ class _Rollout:
         dps = ((pos - self.ps) ** 2).sum(-1)
         dqs = np.abs((quat * self.qs).sum(-1))
         self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
+        if self.pre_out.any():
+            self.moved_far |= ((dps > opt.position_tolerance**2) | (dqs < tm._cos_rot_tol)).any(axis=0)
         self.pos_last, self.quat_last = pos[-1], quat[-1]
 
     def _check_tracking(self, ed: _EdgeData, c: int, s0: int) -> bool:
@@ -823,12 +973,19 @@ class _Rollout:
             i = int(np.argmax(outside))
             self.failure, self.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
             return True
-        bad = self.out_tol & self.moved & tm._never_disturb
+        bad = self._displaced() & tm._never_disturb
         if bad.any():
             i = int(np.argmax(bad))
             self.failure, self.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
             return True
         return False
+
+    def _displaced(self) -> np.ndarray:
+        """Displaced during this edge: out of tolerance of X0 and moved beyond the snap threshold; an
+        object already out of tolerance when the edge starts only when it moves out of tolerance of its
+        edge-start pose (it is paid already, pay-once: its sub-tolerance jostling by neighbours and
+        contact jitter changes no cost, and would make the sets flip under a 1 mm nudge of the scene)."""
+        return self.out_tol & self.moved & (~self.pre_out | self.moved_far)
 
     def _check_settled(self, c: int, s0: int) -> bool:
         """Settle phase (the arm holds q_v): every object below the settle speeds for
@@ -848,8 +1005,28 @@ class _Rollout:
                 if self.calm_time >= opt.settle_window - 1e-9:
                     self.settled = True
                     return True
+                if self._still_for(opt) >= opt.settle_still_window - 1e-9:
+                    self.settled = True
+                    return True
+            elif self.step > n_traj:
+                self.still = None
             return False
         return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
+
+    def _still_for(self, opt) -> float:
+        """Seconds every object has stayed within the snap thresholds of where it was when that began
+        (checked at chunk ends; restarts when one leaves them)."""
+        tm = self.tm
+        now = self._time_at(self.step)
+        pos, quat = self.pos_last, self.quat_last
+        if self.still is not None:
+            p, q, t0 = self.still
+            if (((pos - p) ** 2).sum(-1) <= opt.snap_position**2).all() and (
+                np.abs((quat * q).sum(-1)) >= tm._cos_snap_rot
+            ).all():
+                return now - t0
+        self.still = (pos.copy(), quat.copy(), now)
+        return 0.0
 
     def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
         """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
@@ -896,7 +1073,7 @@ class _Rollout:
                 RuntimeWarning,
                 stacklevel=4,
             )
-        displaced = self.out_tol & self.moved
+        displaced = self._displaced()
         if failure is None and (self.transient or self.penetration > opt.contact_slack) and n_obj:
             # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still

@@ -1,6 +1,8 @@
 """The MuJoCo transition model on hand-built scenes: the TCP (pointing down, hand across the motion)
 moves along a line at table height through objects, on IK-chosen roadmap vertices."""
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -181,6 +183,75 @@ def test_already_displaced_object_lying_still_is_not_reported_again():
     back = tm.simulate(tr.arrangement, (1, 2))  # the arm retreats: both stay out of tolerance but lie still
     assert back.ok and back.displaced == 0
     assert back.arrangement.key == tr.arrangement.key
+
+
+def test_already_displaced_object_is_reported_again_only_when_moved_out_of_tolerance_of_its_edge_start():
+    sc = scene_of([make_object("book", category("book"), X_LINE, -0.06)])
+    tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09, -0.084, -0.05]), RolloutOptions(shortcut=False))
+    tr = tm.simulate(sc.arrangement(), (0, 1))
+    assert tr.direct == 1  # pushed 2.8 cm: out of tolerance of X0
+    nudged = tm.simulate(tr.arrangement, (1, 2))  # pushed 6 mm more: moved, but within tolerance of its edge start
+    shift = np.linalg.norm(nudged.arrangement.positions[0] - tr.arrangement.positions[0])
+    assert 0.003 < shift < 0.01 and nudged.ok and nudged.displaced == 0
+    pushed = tm.simulate(tr.arrangement, (1, 3))  # pushed 4 cm more: displaced again on this edge
+    assert np.linalg.norm(pushed.arrangement.positions[0] - tr.arrangement.positions[0]) > 0.01
+    assert pushed.direct == 1 and pushed.cascade == 0
+
+
+def test_ensemble_verdict_is_the_union_of_nudged_rollouts_and_deterministic():
+    from planning.rollout import nudge_arrangement, random_nudge
+
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09, -0.05])
+    x0 = sc.arrangement()
+    # full rollouts (the ensemble's wider margin would start a free-prefix skip elsewhere)
+    ens = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, skip_free_prefix=False, ensemble=3))
+    tr = ens.simulate(x0, (0, 2))
+    assert ens.stats.rollouts == 3  # every member is a physics rollout, counted
+    again = MujocoTransitionModel(sc, V, ens.options).simulate(x0, (0, 2))
+    assert (again.direct, again.cascade, again.failure) == (tr.direct, tr.cascade, tr.failure)
+    assert again.arrangement.key == tr.arrangement.key
+    # the members, rolled out one by one with the same seeded nudges
+    single = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
+    rng = np.random.default_rng(zlib_seed(x0, (0, 2)))
+    members = [single.simulate(x0, (0, 2))]
+    for _ in range(2):
+        members.append(single.simulate(nudge_arrangement(x0, *random_nudge(2, 0.001, np.radians(1.0), rng)), (0, 2)))
+    assert all(m.ok for m in members) and tr.ok
+    direct = members[0].direct | members[1].direct | members[2].direct
+    assert (
+        tr.direct == direct and tr.cascade == (members[0].cascade | members[1].cascade | members[2].cascade) & ~direct
+    )
+    assert tr.arrangement.key == members[0].arrangement.key  # X' of the unnudged member
+    assert tr.peak_force == max(m.peak_force for m in members)
+    # the "mode" vote: the most frequent member verdict, X' from a member that gave it
+    mode = MujocoTransitionModel(sc, V, replace(ens.options, ensemble_vote="mode")).simulate(x0, (0, 2))
+    votes = [(m.direct, m.cascade, m.failure) for m in members]
+    best = max(votes, key=votes.count)
+    assert (mode.direct, mode.cascade, mode.failure) == best
+    if votes[0] == best:  # the unnudged member gave it: its X' exactly
+        assert mode.arrangement.key == members[0].arrangement.key
+    with pytest.raises(RolloutError, match="ensemble_vote must be 'union' or 'mode'"):
+        RolloutOptions(ensemble_vote="max").validate()
+    # two worker processes run the members of one verdict (and of a batch): the same bytes
+    with MujocoTransitionModel(sc, V, replace(ens.options, workers=2)) as par:
+        one = par.simulate(x0, (0, 2))
+        batch = par.simulate_batch([(x0, (0, 2)), (x0, (1, 2))])
+        assert par.stats.rollouts == 9
+    serial_b = ens.simulate(x0, (1, 2))
+    for a, b in ((one, tr), (batch[0], tr), (batch[1], serial_b)):
+        assert (a.direct, a.cascade, a.failure, a.peak_force) == (b.direct, b.cascade, b.failure, b.peak_force)
+        assert a.arrangement.positions.tobytes() == b.arrangement.positions.tobytes()
+    # the shortcut and the certain labels widen by the nudge's reach, so they hold for every member
+    assert ens.shortcut_margin > single.shortcut_margin + 0.001
+    with pytest.raises(RolloutError, match="ensemble must be an integer >= 1"):
+        RolloutOptions(ensemble=0).validate()
+
+
+def zlib_seed(x, edge) -> int:
+    import zlib
+
+    return zlib.crc32(x.key + np.asarray(edge, dtype="<i8").tobytes())
 
 
 def test_determinism_50_repeats_and_batch_equals_serial():
@@ -379,13 +450,32 @@ def test_cap_is_a_safety_net_that_names_the_moving_objects():
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09])
     x0 = sc.arrangement()
-    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.02)).simulate(x0, (0, 1))
+    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.005)).simulate(x0, (0, 1))
     assert tr.failure == "unsettled" and "glass" in tr.detail and "mm/s" in tr.detail, tr.detail
     assert RolloutOptions().settle_cap >= 20.0
     with pytest.raises(RolloutError, match="blocked_peak"):
         RolloutOptions(blocked_peak=0.01).validate()
     with pytest.raises(RolloutError, match="settle_timestep"):
         RolloutOptions(settle_timestep=-1.0).validate()
+
+
+def test_objects_that_stay_within_the_snap_thresholds_are_at_rest_whatever_their_speed():
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09])
+    x0 = sc.arrangement()
+    ref_model = MujocoTransitionModel(sc, V)
+    ref = ref_model.simulate(x0, (0, 1))
+    # speeds no contact solver ever gets below: only the stillness criterion can end the settle phase
+    still = MujocoTransitionModel(sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12))
+    tr = still.simulate(x0, (0, 1))
+    assert tr.ok and (tr.direct, tr.cascade) == (ref.direct, ref.cascade), tr.detail
+    assert still.stats.settle_time < 3.0  # far from the 20 s cap
+    pos_dev, _ = tr.arrangement.deviation(ref.arrangement)
+    assert pos_dev.max() < 1e-3
+    never = MujocoTransitionModel(
+        sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12, settle_still_window=30.0)
+    )
+    assert never.simulate(x0, (0, 1)).failure == "unsettled"
 
 
 def test_toppled_bottle_rolls_to_rest_before_the_cap():
