@@ -198,6 +198,8 @@ class SearchStats:
     frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
     certain_skipped: bool = False  # the certain bound was not prepared (certain_edge_limit)
     certain_labels: int = 0  # edges whose certain label was prepared up front
+    seeded: bool = False  # the search started from a given incumbent route (casco_search(incumbent=...))
+    first_route_s: float | None = None  # search start to the first route held (the incumbent or a found one)
     prepare_time_s: float = 0.0  # setup before the first pop (edge lengths, certain labels, ...)
     first_simulation_s: float | None = None  # search start to the first transition evaluation
     search_time_s: float = 0.0
@@ -358,6 +360,7 @@ def casco_search(
     *,
     paid: int = 0,
     options: SearchOptions | None = None,
+    incumbent: Sequence[int] | None = None,
 ) -> SearchResult:
     """Find the route from ``start`` to ``goal`` minimizing pay-once risk under ``model`` (Algorithm 1).
 
@@ -371,12 +374,21 @@ def casco_search(
             episode; they are never charged again). Objects out of tolerance of the model's
             episode-start pose must be in it, or the certain bound is not sound.
         options: SearchOptions (defaults: h_MCR, no budget, batch 1).
+        incumbent: a start-goal vertex path of ``graph`` known beforehand (e.g. the optimum of a
+            subgraph). Its transitions are evaluated first (cached outcomes: no new rollouts) and,
+            if it succeeds under the model, it is the initial upper bound UB: the search then only
+            looks for strictly better routes, so "optimal" still means optimal on the whole graph
+            and a budget stop returns a route at least as good as the incumbent. An incumbent
+            that fails under the model is ignored (stats.seeded stays False).
     """
     options = options or SearchOptions()
     options.validate()
     graph = RoadmapGraph.of(graph)
     r, goals, paid = _validate_inputs(graph, model, risks, start, goal, x0, paid)
-    return _Search(graph, model, r, int(start), goals, x0, paid, options).run()
+    search = _Search(graph, model, r, int(start), goals, x0, paid, options)
+    if incumbent is not None:
+        search.seed(incumbent)
+    return search.run()
 
 
 class _Search:
@@ -406,7 +418,49 @@ class _Search:
         self.goal_mask = sum(1 << g for g in goals)
         self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
+        self.ub = (INF, INF)
+        self.best_goal: State | None = None
+        self.seed_chain: list[tuple[Edge, Outcome]] | None = None  # the incumbent's edges while it is the best
         self.stats.prepare_time_s = options.clock() - self.t_begin
+
+    def seed(self, path: Sequence[int]) -> None:
+        """Evaluate the incumbent route ``path`` under the model and, if it succeeds, make it UB."""
+        try:
+            path = [int(v) for v in path]
+        except (TypeError, ValueError):
+            raise SearchInputError(f"incumbent must be a sequence of vertices, got {path!r}") from None
+        if not path or path[0] != self.start or path[-1] not in self.goals:
+            raise SearchInputError(f"incumbent {path} does not lead from the start {self.start} to a goal")
+        if any(v in self.goals for v in path[:-1]) or (self.simple and len(set(path)) != len(path)):
+            raise SearchInputError(f"incumbent {path} passes through a goal or revisits a vertex")
+        x, z, g, chain = self.x0, self.paid0, 0.0, []
+        for u, w in zip(path[:-1], path[1:]):
+            if w not in self.relevant_out[u]:
+                raise SearchInputError(f"incumbent edge {(u, w)} is not an edge of the graph toward a goal")
+            out = self.cache.get(x, u, w)
+            if out is None:
+                tr = self.model.simulate(self.arr.items[x], (u, w))
+                ent = OpenEntry(0.0, 0.0, 0, True, (u, x, z, 0), g, (u, w), 0.0)
+                self._record_outcome(ent, tr)
+                out = self.cache.get(x, u, w)
+            if out.failure is not None:
+                return  # not a route under this model: search without it
+            z |= out.direct | out.cascade if self.full else out.direct
+            g += self.elen[(u, w)]
+            x = out.next_x
+            chain.append(((u, w), out))
+        key = (self.risk(z) + self.lam * g, g)
+        if key < self.ub:
+            self._new_incumbent(key, None)
+            self.seed_chain = chain
+            self.stats.seeded = True
+
+    def _new_incumbent(self, key: tuple[float, float], goal_state: State | None) -> None:
+        """A better route: UB = key; goal_state None means the seeded incumbent."""
+        self.ub, self.best_goal = key, goal_state
+        self.seed_chain = None
+        if self.stats.first_route_s is None:
+            self.stats.first_route_s = self.opt.clock() - self.t_begin
 
     def _make_heuristic(self, o: SearchOptions):
         name = o.heuristic
@@ -496,13 +550,11 @@ class _Search:
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
         self.expanded: dict[State, float] = {}
-        self.ub = (INF, INF)
-        self.best_goal: State | None = None
         self.open = OpenList()
         self.lb = 0.0
         status = None
         if self.start in self.goals:
-            self.ub, self.best_goal = (0.0, 0.0), s0
+            self._new_incumbent((0.0, 0.0), s0)
         elif self.hlen[self.start] < INF and (not self.simple or c0 & self.goal_mask):
             f = self._quick_bound(s0)
             if f < INF:
@@ -544,8 +596,8 @@ class _Search:
                 else:
                     self._simulate(entry)
         if status is None:
-            status = "optimal" if self.best_goal is not None else "no path"
-            if self.best_goal is not None:
+            status = "optimal" if self._has_route() else "no path"
+            if self._has_route():
                 self.lb = max(self.lb, self.ub[0])
         self._record_bounds()
         return self._result(status)
@@ -614,7 +666,7 @@ class _Search:
         if w in self.goals:
             key = (self.risk(s2[2]) + self.lam * g2, g2)
             if key < self.ub:
-                self.ub, self.best_goal = key, s2
+                self._new_incumbent(key, s2)
                 self._record_bounds()
                 if self.opt.on_iteration is not None:
                     self.opt.on_iteration(self._live_stats())
@@ -683,6 +735,9 @@ class _Search:
         if self.opt.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
 
+    def _has_route(self) -> bool:
+        return self.best_goal is not None or self.seed_chain is not None
+
     def _beyond_ub(self, k0: float, k1: float) -> bool:
         """An entry with this key cannot lead to a better route than the incumbent."""
         if self.opt.length_optimal:
@@ -723,7 +778,16 @@ class _Search:
         st = self._live_stats()
         path, arrs, direct, cascade = [], [], [], []
         paid, full_paid, length = self.paid0, self.paid0, 0.0
-        if self.best_goal is not None:
+        if self.seed_chain is not None:
+            path = [self.start] + [e[1] for e, _ in self.seed_chain]
+            for e, out in self.seed_chain:
+                arrs.append(self.arr.items[out.next_x])
+                direct.append(out.direct)
+                cascade.append(out.cascade)
+                full_paid |= out.direct | out.cascade
+                paid |= out.direct | out.cascade if self.full else out.direct
+                length += self.elen[e]
+        elif self.best_goal is not None:
             states = [self.best_goal]
             edges = []
             while states[-1] in self.parent:
