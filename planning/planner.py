@@ -23,7 +23,7 @@ pre-grasp yaws, each entered along its approach axis through a chain of approach
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -64,6 +64,10 @@ class PlannerOptions:
     Fields:
         graph: "routes" searches the union of the K diversified routes (the paper's setting),
             "roadmap" the whole roadmap.
+        seed_from_routes: with graph "roadmap", first solve the routes union (the same search
+            options, sharing the time budget) and start the whole-roadmap search from its route as
+            the incumbent: the result is then never worse than the routes optimum, is available
+            after seconds, and "optimal" still means optimal on the whole roadmap.
         roadmap: PRM parameters (node count, k, routes, seed, ...).
         rollout: transition model settings (tolerances, settling, shortcut, workers).
         search: search settings (default ``planner_search_options()``: simple paths, risk-only
@@ -72,6 +76,7 @@ class PlannerOptions:
     """
 
     graph: str = "routes"
+    seed_from_routes: bool = True
     roadmap: RoadmapParams = field(default_factory=RoadmapParams)
     rollout: RolloutOptions = field(default_factory=RolloutOptions)
     search: SearchOptions = field(default_factory=planner_search_options)
@@ -87,6 +92,7 @@ class PlanResult:
     roadmap: Roadmap
     graph: RoadmapGraph
     setup_time_s: float  # goal + roadmap + transition model
+    seed: SearchResult | None = None  # graph "roadmap": the routes-union search that gave the incumbent
 
     @property
     def found(self) -> bool:
@@ -127,14 +133,17 @@ class Planner:
                     scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress
                 )
         self.roadmap = roadmap
-        self.graph = self._graph()
+        self.graph = self._graph(self.options.graph)
+        self.routes_graph = (
+            self._graph("routes") if self.options.graph == "roadmap" and self.options.seed_from_routes and roadmap.routes else None
+        )
         self.model = self._new_model()
         self.setup_time_s = time.perf_counter() - t0
 
-    def _graph(self) -> RoadmapGraph:
+    def _graph(self, mode: str) -> RoadmapGraph:
         """Search graph in the roadmap's own vertex numbering (so edges index ``roadmap.configs``)."""
         rm = self.roadmap
-        if self.options.graph == "roadmap":
+        if mode == "roadmap":
             neighbors = [tuple(int(w) for w in ws) for ws in rm.neighbors]
         else:
             if not rm.routes:
@@ -180,15 +189,30 @@ class Planner:
         """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced.
 
         With simple paths the new route is simple from ``vertex`` on (vertices the robot passed
-        before the replan may be used again: the scene has changed since)."""
+        before the replan may be used again: the scene has changed since). With graph "roadmap" the
+        routes-union optimum from ``vertex`` (if the routes pass through it) seeds the search."""
+        options = search or self.options.search
+        goals = [int(g) for g in self.roadmap.goals]
+        seed, incumbent = None, None
+        t0 = options.clock()
+        if self.routes_graph is not None and self.routes_graph.neighbors[int(vertex)]:
+            seed = casco_search(
+                self.routes_graph, self.model, self.risks, int(vertex), goals, arrangement, paid=int(paid), options=options
+            )
+            incumbent = seed.path if seed.found else None
+            if options.time_budget_s is not None:
+                # the two searches share the budget (a spent budget still evaluates the incumbent)
+                rest = max(options.time_budget_s - (options.clock() - t0), 1e-6)
+                options = replace(options, time_budget_s=rest)
         res = casco_search(
             self.graph,
             self.model,
             self.risks,
             int(vertex),
-            [int(g) for g in self.roadmap.goals],
+            goals,
             arrangement,
             paid=int(paid),
-            options=search or self.options.search,
+            options=options,
+            incumbent=incumbent,
         )
-        return PlanResult(res, self.roadmap, self.graph, self.setup_time_s)
+        return PlanResult(res, self.roadmap, self.graph, self.setup_time_s, seed)

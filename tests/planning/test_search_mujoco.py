@@ -106,6 +106,26 @@ def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
         assert res.path == ROUTE_B and res.planned_cost == W[1], method
 
 
+
+@pytest.mark.parametrize("routes", [[ROUTE_A], [ROUTE_B]])
+def test_whole_roadmap_search_seeded_by_the_routes_optimum(routes):
+    # graph "roadmap" first solves the routes union; its route is the incumbent of the whole-roadmap search,
+    # which replaces it only by a strictly better one: here the cascade route A is beaten by B, B is kept.
+    from dataclasses import replace
+
+    scene, roadmap, risks = cascade_scene()
+    roadmap = replace(roadmap, routes=[list(r) for r in routes])
+    with Planner(scene, risks, PlannerOptions(graph="roadmap", cache_dir=None), roadmap=roadmap) as pl:
+        plan = pl.plan()
+        assert plan.seed is not None and plan.seed.status == "optimal" and plan.seed.path == routes[0]
+        res = plan.search
+        assert res.stats.seeded and res.status == "optimal" and res.path == ROUTE_B and res.cost == W[1]
+        assert res.stats.first_route_s is not None and res.stats.upper_bound == W[1]
+    opts = PlannerOptions(graph="roadmap", seed_from_routes=False, cache_dir=None)
+    with Planner(scene, risks, opts, roadmap=roadmap) as pl:
+        plan = pl.plan()
+        assert plan.seed is None and not plan.search.stats.seeded and plan.search.path == ROUTE_B
+
 # -- a shelf scene (6 objects) on a 200-node roadmap (search graph: the union of its 15 routes) -------
 
 
