@@ -201,6 +201,47 @@ class CertainHeuristic:
         return self.edge_bound(edge[0], edge[1], z)
 
 
+
+class EdgeCertainHeuristic:
+    """The certain bound without its suffix, one edge at a time: F(s) = risk(z), and a pending edge e is
+    bounded by risk(z | label(e)) with label(e) = model.certain_direct(e), computed when the entry
+    is first popped (``lazy_pending``: pushed with risk(z), raised before any simulation).
+
+    Why it holds: an unpaid object is still within tolerance of its episode-start pose (else it
+    would be in a displaced set, hence in Z), so the objects of label(e) not in z are displaced on
+    e and z' >= z | label(e). So risk(z) <= F_pending <= risk(z') = F(s'): admissible and
+    consistent. It needs no label up front (CertainHeuristic's backward fixpoint needs them all),
+    so it is the certain bound of graphs too large to label before the first rollout; one label
+    (a sweep and an overlap test, milliseconds) saves the rollout of an edge that would certainly
+    displace a risky object.
+    """
+
+    name = "certain-edge"
+    dynamic = False
+    lazy_pending = True
+
+    def __init__(self, label_of, risk: RiskTable):
+        self.label_of = label_of
+        self.risk = risk
+        self.labels: dict[tuple[int, int], int] = {}
+
+    def state_bound(self, v, x, z):
+        """risk(z)."""
+        return self.risk(z)
+
+    quick_bound = state_bound
+
+    def quick_pending_bound(self, v, x, z, edge):
+        """risk(z): what a pending entry is pushed with before its label is known."""
+        return self.risk(z)
+
+    def pending_bound(self, v, x, z, edge):
+        """risk(z | label(edge)); the label is computed on first use and kept."""
+        lab = self.labels.get(edge)
+        if lab is None:
+            lab = self.labels[edge] = self.label_of(edge)
+        return self.risk(z | lab)
+
 class HMCRHeuristic:
     """h_MCR of the paper: a bound over simulator-predicted evolution through the transition cache,
     with a Pareto frontier per (v, X). (The static MCR of the baselines is planning/static_mcr.py.)

@@ -70,6 +70,7 @@ from planning.heuristics import (
     HEURISTICS,
     INF,
     CertainHeuristic,
+    EdgeCertainHeuristic,
     Heuristic,
     HMCRHeuristic,
     MaxHeuristic,
@@ -198,6 +199,7 @@ class SearchStats:
     frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
     certain_skipped: bool = False  # the certain bound was not prepared (certain_edge_limit)
     certain_labels: int = 0  # edges whose certain label was prepared up front
+    edge_labels: int = 0  # certain labels computed lazily, one per popped pending edge (EdgeCertainHeuristic)
     seeded: bool = False  # the search started from a given incumbent route (casco_search(incumbent=...))
     first_route_s: float | None = None  # search start to the first route held (the incumbent or a found one)
     prepare_time_s: float = 0.0  # setup before the first pop (edge lengths, certain labels, ...)
@@ -411,6 +413,7 @@ class _Search:
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
         self.h: Heuristic = self._make_heuristic(options)
+        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
@@ -469,20 +472,14 @@ class _Search:
         certain = None
         if name in ("certain", "max", "combined"):
             labels = {}
-            limit = 1 << int(self.model.num_objects)
             n_edges = sum(len(ws) for ws in self.relevant_out)
             if o.certain_edge_limit is not None and n_edges > o.certain_edge_limit:
                 self.stats.certain_skipped = True
                 if name == "certain":
-                    return ZeroHeuristic(self.risk)
+                    return EdgeCertainHeuristic(self._certain_label, self.risk)
             for u, ws in enumerate(self.relevant_out if not self.stats.certain_skipped else ()):
                 for w in ws:
-                    lab = int(self.model.certain_direct((u, w)))
-                    if lab < 0 or lab >= limit:
-                        raise SearchInputError(
-                            f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
-                            f"{self.model.num_objects} objects"
-                        )
+                    lab = self._certain_label((u, w))
                     if lab:
                         labels[(u, w)] = lab
             self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
@@ -507,6 +504,13 @@ class _Search:
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
 
+    def _certain_label(self, e: Edge) -> int:
+        """model.certain_direct(e), checked to be a mask of the model's objects."""
+        lab = int(self.model.certain_direct(e))
+        if lab < 0 or lab >> int(self.model.num_objects):
+            raise SearchInputError(f"model.certain_direct({e}) = {lab} is not a mask of {self.model.num_objects} objects")
+        return lab
+
     # -- heuristic calls, timed -----------------------------------------------------------
     def _state_bound(self, s: State) -> float:
         t = time.perf_counter()
@@ -528,9 +532,12 @@ class _Search:
             self.trace.bounds.setdefault(s, []).append(value)
         return value
 
-    def _pending_bound(self, s: State, e: Edge) -> float:
+    def _pending_bound(self, s: State, e: Edge, quick: bool = False) -> float:
         t = time.perf_counter()
-        value = self.h.pending_bound(s[0], s[1], s[2], e)
+        if quick and self.lazy_pending:
+            value = self.h.quick_pending_bound(s[0], s[1], s[2], e)
+        else:
+            value = self.h.pending_bound(s[0], s[1], s[2], e)
         self.stats.heuristic_time_s += time.perf_counter() - t
         return value
 
@@ -594,6 +601,14 @@ class _Search:
                     if out.failure is None:
                         self._generate(s, g, e, out, entry.risk_bound)
                 else:
+                    if self.lazy_pending:
+                        f_now = self._pending_bound(s, e)
+                        if f_now > entry.risk_bound:  # the edge's own bound, first computed now: queue again
+                            st.lazy_reevaluations += 1
+                            if self.trace is not None:
+                                self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), f_now))
+                            self._push_pending(f_now, g, s, e)
+                            continue
                     self._simulate(entry)
         if status is None:
             status = "optimal" if self._has_route() else "no path"
@@ -628,7 +643,7 @@ class _Search:
             e = (v, w)
             out = self.cache.get(x, v, w)
             if out is None:
-                fp = self._pending_bound(s, e)
+                fp = self._pending_bound(s, e, quick=True)
                 if self.trace is not None:
                     self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), fp))
                 if fp < INF:
@@ -763,6 +778,8 @@ class _Search:
         st.lower_bound, st.upper_bound = self.lb, self.ub[0]
         st.total_time_s = self.opt.clock() - self.t_begin
         st.search_time_s = st.total_time_s - st.simulation_time_s
+        if isinstance(self.h, EdgeCertainHeuristic):
+            st.edge_labels = len(self.h.labels)
         parts = self.h.parts if isinstance(self.h, MaxHeuristic) else [self.h]
         for p in parts:
             if isinstance(p, HMCRHeuristic):
