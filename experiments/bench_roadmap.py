@@ -73,7 +73,9 @@ def run_instance(family: str, instance: int, budget_s: float | None, seed: bool,
             first_rollout_s=(
                 plan.seed.stats.first_simulation_s
                 if plan.seed is not None and plan.seed.stats.first_simulation_s is not None
-                else None if st.first_simulation_s is None else seed_time + st.first_simulation_s
+                else None
+                if st.first_simulation_s is None
+                else seed_time + st.first_simulation_s
             ),
             first_route_s=None if st.first_route_s is None else seed_time + st.first_route_s,
         )

@@ -201,7 +201,6 @@ class CertainHeuristic:
         return self.edge_bound(edge[0], edge[1], z)
 
 
-
 class EdgeCertainHeuristic:
     """The certain bound without its suffix, one edge at a time: F(s) = risk(z), and a pending edge e is
     bounded by risk(z | label(e)) with label(e) = model.certain_direct(e), computed when the entry
@@ -241,6 +240,7 @@ class EdgeCertainHeuristic:
         if lab is None:
             lab = self.labels[edge] = self.label_of(edge)
         return self.risk(z | lab)
+
 
 class HMCRHeuristic:
     """h_MCR of the paper: a bound over simulator-predicted evolution through the transition cache,

@@ -12,7 +12,9 @@ search always terminates), risk-only stopping (length orders the search and brea
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
 ``FAST_HEURISTIC`` (docs/measurements.md has the measurements behind the choice), prepared up front only
-on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the lazy zero bound).
+on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the per-edge lazy
+certain bound). ``graph="roadmap"`` first solves the routes union and searches the whole roadmap from
+its route as the incumbent (``seed_from_routes``; docs/roadmap-search.md).
 
 Roadmap defaults (``RoadmapParams``): K = 30 routes diversified by edge and workspace-
 corridor penalties, side-entry samples for reaching through clutter, and a goal region of up to six
@@ -40,7 +42,7 @@ GRAPH_MODES = ("routes", "roadmap")
 # deep into clutter, and rollouts are the cost that grows with the scene (docs/measurements.md).
 FAST_HEURISTIC = "certain"
 # The certain bound labels every goal-reachable edge before the first rollout (a few ms per edge): above
-# this many edges the search starts at once with the lazy zero bound instead (docs/measurements.md).
+# this many edges the search starts at once with the per-edge lazy certain bound instead (docs/measurements.md).
 CERTAIN_EDGE_LIMIT = 400
 
 
@@ -135,7 +137,9 @@ class Planner:
         self.roadmap = roadmap
         self.graph = self._graph(self.options.graph)
         self.routes_graph = (
-            self._graph("routes") if self.options.graph == "roadmap" and self.options.seed_from_routes and roadmap.routes else None
+            self._graph("routes")
+            if self.options.graph == "roadmap" and self.options.seed_from_routes and roadmap.routes
+            else None
         )
         self.model = self._new_model()
         self.setup_time_s = time.perf_counter() - t0
@@ -197,7 +201,14 @@ class Planner:
         t0 = options.clock()
         if self.routes_graph is not None and self.routes_graph.neighbors[int(vertex)]:
             seed = casco_search(
-                self.routes_graph, self.model, self.risks, int(vertex), goals, arrangement, paid=int(paid), options=options
+                self.routes_graph,
+                self.model,
+                self.risks,
+                int(vertex),
+                goals,
+                arrangement,
+                paid=int(paid),
+                options=options,
             )
             incumbent = seed.path if seed.found else None
             if options.time_budget_s is not None:

@@ -42,6 +42,11 @@ Every heuristic here ignores C (a relaxation: more routes), so it stays admissib
 consistent. Tests compare both modes with their brute force (walks: exhaustive search over
 the augmented space; simple paths: enumeration of simple paths).
 
+Incumbent (``casco_search(incumbent=path)``): a route known beforehand (the planner's whole-roadmap
+mode passes the routes-union optimum) is evaluated under the model first and, if it succeeds,
+is UB from the start; only strictly better routes replace it, so the stopping rule and its
+proof are unchanged.
+
 Risk-only stopping (``length_optimal=False``): stop when the smallest risk bound in the open
 list is >= the incumbent's risk. The route is risk-optimal; the length part of the key only
 orders the search. This avoids proving that no equal-risk route is shorter, which on MuJoCo
@@ -107,9 +112,10 @@ class SearchOptions:
             length only breaks ties between equal-risk routes).
         certain_edge_limit: the certain bound needs a label per edge of the searched graph before
             the first rollout (a sweep and an overlap test each, ~10 ms); above this many
-            goal-reachable directed edges it is not prepared and the bound is zero instead
-            (CaSCo-Dijkstra, lazy: edges are swept when the search first evaluates them), so a
-            whole-roadmap search starts at once (stats.certain_skipped). None: no limit.
+            goal-reachable directed edges it is not prepared (stats.certain_skipped) and
+            "certain" bounds each pending edge by its own label instead, computed when the entry
+            is first popped (EdgeCertainHeuristic, stats.edge_labels), so a whole-roadmap search
+            starts at once; "max"/"combined" use empty labels there. None: no limit.
         frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
             replaced by their intersection (still admissible and consistent, weaker).
         mcr_label_limit: most labels one h_MCR / combined frontier computation may create;
@@ -508,7 +514,9 @@ class _Search:
         """model.certain_direct(e), checked to be a mask of the model's objects."""
         lab = int(self.model.certain_direct(e))
         if lab < 0 or lab >> int(self.model.num_objects):
-            raise SearchInputError(f"model.certain_direct({e}) = {lab} is not a mask of {self.model.num_objects} objects")
+            raise SearchInputError(
+                f"model.certain_direct({e}) = {lab} is not a mask of {self.model.num_objects} objects"
+            )
         return lab
 
     # -- heuristic calls, timed -----------------------------------------------------------

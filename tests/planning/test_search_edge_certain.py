@@ -56,7 +56,7 @@ def test_bounds_are_admissible_and_consistent():
         tr = res.trace
         for s, values in tr.bounds.items():
             assert max(values) <= ref.total_to_go[_state_key(res, s)], (inst.seed, s)
-        for s, _e, s2, f, f2 in tr.transitions:
+        for _s, _e, _s2, f, f2 in tr.transitions:
             assert f <= f2
             checked += 1
         for s, e, f, fp in tr.pending:

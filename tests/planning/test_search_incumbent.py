@@ -88,9 +88,7 @@ def test_a_budget_stop_returns_the_incumbent():
             calls.append(None)  # noqa: B023
             return 0.0 if len(calls) == 1 else 10.0  # noqa: B023  (search start, then past the deadline)
 
-        opts = SearchOptions(
-            heuristic="zero", simple_paths=True, length_optimal=False, time_budget_s=0.5, clock=clock
-        )
+        opts = SearchOptions(heuristic="zero", simple_paths=True, length_optimal=False, time_budget_s=0.5, clock=clock)
         res = casco_search(**inst.problem(), options=opts, incumbent=route)
         # a zero-risk incumbent is optimal at once: nothing can have a key below UB
         assert res.status == ("optimal" if seed_cost == 0 else "budget")

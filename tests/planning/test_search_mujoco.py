@@ -106,7 +106,6 @@ def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
         assert res.path == ROUTE_B and res.planned_cost == W[1], method
 
 
-
 @pytest.mark.parametrize("routes", [[ROUTE_A], [ROUTE_B]])
 def test_whole_roadmap_search_seeded_by_the_routes_optimum(routes):
     # graph "roadmap" first solves the routes union; its route is the incumbent of the whole-roadmap search,
@@ -125,6 +124,7 @@ def test_whole_roadmap_search_seeded_by_the_routes_optimum(routes):
     with Planner(scene, risks, opts, roadmap=roadmap) as pl:
         plan = pl.plan()
         assert plan.seed is None and not plan.search.stats.seeded and plan.search.path == ROUTE_B
+
 
 # -- a shelf scene (6 objects) on a 200-node roadmap (search graph: the union of its 15 routes) -------
 
