@@ -306,6 +306,13 @@ def plot(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+WHOLE_ROADMAP = (
+    '\n## Whole roadmap (`PlannerOptions(graph="roadmap")`)\n\n'
+    "Searched from the routes-union optimum as its incumbent, with the per-edge lazy certain bound; "
+    "measured on benchmark instances by `python -m experiments.bench_roadmap`: "
+    "[roadmap-search.md](roadmap-search.md).\n"
+)
+
 def _parse_seeds(text: str) -> list[int]:
     out = []
     for part in text.split(","):
@@ -429,6 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
             + per_layout_table(records)
             + "\n"
+            + WHOLE_ROADMAP
         )
         print(f"wrote {out} and {fig}")
     return 0
