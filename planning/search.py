@@ -199,7 +199,7 @@ class SearchStats:
     cache_hits: int = 0  # transition look-ups answered from the cache
     failures: int = 0  # evaluated transitions that failed
     simulation_batches: int = 0
-    lazy_reevaluations: int = 0  # state entries re-pushed because their bound grew
+    lazy_reevaluations: int = 0  # entries re-pushed because their bound grew (states: cache; pending: edge label)
     frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
     frontier_merges: int = 0  # certain-label frontier sets merged by the cap
     frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
