@@ -1,141 +1,215 @@
-"""The whole-roadmap search (``PlannerOptions(graph="roadmap")``) on benchmark instances.
+"""Benchmark of the roadmap: static collision checks per second, build time of N = 1200 / K = 15, cache load time.
 
-One command (issue #15's last build item)::
+Usage: python -m experiments.bench_roadmap [--nodes 1200] [--routes 15] [--scenes tabletop,shelf] [--workers 1,2]
 
-    python -m experiments.bench_roadmap --family tabletop shelf --instances 0-4
-    python -m experiments.bench_roadmap --smoke                 # instance 0 of each family, 20 s budget
-
-Per instance (``experiments/instances.json``), with the planner's defaults except ``graph``: the
-routes union is searched first (its optimum seeds the whole-roadmap search, ``seed_from_routes``),
-then the whole roadmap from that incumbent, both on one transition model and one time budget.
-Printed and recorded per instance: the routes-union optimum (status, risk, time), the roadmap
-search's status, risk (vs the routes-union optimum), rollouts, total time, time to its first
-rollout and to its first route, and its lower bound at the stop. ``--no-seed`` runs the roadmap
-search alone (what ``graph="roadmap"`` did before the seed). Records: a JSON-lines file.
+If the ``ompl`` Python package is importable, OMPL's PRM is built in the same run with the same
+node count, neighbour count and this project's collision checker (state validity and a motion
+validator that certifies each edge like ours), and both times are printed side by side.
+Wall times on a shared machine include waiting for the CPU; CPU times are printed too.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import gc
+import statistics
+import tempfile
 import time
-from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-from experiments.instances import benchmark_instance
-from planning.planner import Planner, PlannerOptions
-from risk.report import risks_vector
+from experiments.scenarios import tabletop
+from experiments.shelf import shelf
+from planning.collision import MujocoStaticChecker, StaticCollisionChecker
+from planning.roadmap import Roadmap, RoadmapParams, build_roadmap, cache_path, clutter_region, load_or_build
+
+SCENES = {"tabletop": lambda seed: tabletop(seed, 10), "shelf": lambda seed: shelf(seed, 8)}
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if np.isfinite(x) else None
+class _Clock:
+    def __enter__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall, self.cpu = time.perf_counter() - self.wall, time.process_time() - self.cpu
 
 
-def run_instance(family: str, instance: int, budget_s: float | None, seed: bool, cache_dir: str | None) -> dict:
-    """Plan one benchmark instance on the whole roadmap; the record of what it returned and where the time went."""
-    scene = benchmark_instance(family, instance)
-    risks = risks_vector(scene)
-    options = PlannerOptions(graph="roadmap", seed_from_routes=seed, cache_dir=cache_dir)
-    if budget_s is not None:
-        options.search = replace(options.search, time_budget_s=float(budget_s))
-    rec = dict(family=family, instance=int(instance), seeded=bool(seed), budget_s=options.search.time_budget_s)
-    with Planner(scene, risks, options) as planner:
-        rec["graph_edges"] = int(sum(len(ws) for ws in planner.graph.neighbors) // 2)
+def bench_checks(scene, n: int = 20000, n_ref: int = 2000, seed: int = 0) -> dict:
+    """Collision checks per second: our batched sphere checker vs MuJoCo (statics) and pinocchio (self) one at a time."""
+    checker = StaticCollisionChecker(scene)
+    ref = MujocoStaticChecker(scene)
+    Q = np.random.default_rng(seed).uniform(checker.q_min, checker.q_max, (n, 7))
+    D = np.random.default_rng(seed + 1).normal(0.0, 0.5, Q.shape)
+    out = {}
+    with _Clock() as c:
+        checker.config_free(Q)
+    out["batched clearance (statics + self)"] = (n / c.wall, n / c.cpu)
+    with _Clock() as c:
+        checker.safe_steps(Q, D)
+    out["batched safe step (statics + self, edge checks)"] = (n / c.wall, n / c.cpu)
+    Qr = Q[:n_ref]
+    with _Clock() as c:
+        for q in Qr:
+            ref.static_collision(q)
+    out["MuJoCo mj_collision, statics only, per config"] = (n_ref / c.wall, n_ref / c.cpu)
+    with _Clock() as c:
+        for q in Qr:
+            ref.robot.self_collision(q)
+    out["pinocchio/coal self-collision, per config"] = (n_ref / c.wall, n_ref / c.cpu)
+    with _Clock() as c:
+        for q in Qr:
+            checker.is_free(q)
+    out["sphere checker one config per call"] = (n_ref / c.wall, n_ref / c.cpu)
+    return out
+
+
+def bench_build(scene, params: RoadmapParams, cache_dir: str) -> dict:
+    with _Clock() as c:
+        rm = build_roadmap(scene, params, progress=False)
+    path = rm.save(cache_path(cache_dir, rm.key))
+    loads, loads_key = [], []
+    for _ in range(5):
         t = time.perf_counter()
-        plan = planner.plan()
-        rec["time_s"] = time.perf_counter() - t
-        res, st = plan.search, plan.search.stats
-        seed_time = plan.seed.stats.total_time_s if plan.seed is not None else 0.0
-        if plan.seed is not None:
-            rec["routes"] = dict(
-                status=plan.seed.status,
-                risk=_finite(plan.seed.cost),
-                time_s=float(plan.seed.stats.total_time_s),
-                rollouts=int(plan.seed.stats.rollouts),
-                first_simulation_s=plan.seed.stats.first_simulation_s,
+        Roadmap.load(path, expected_key=rm.key)
+        loads.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        back = load_or_build(scene, params, cache_dir=cache_dir, progress=False)
+        loads_key.append(time.perf_counter() - t)
+    assert back.routes == rm.routes
+    return {
+        "roadmap": rm,
+        "wall": c.wall,
+        "cpu": c.cpu,
+        "load": statistics.median(loads),
+        "load_or_build": statistics.median(loads_key),
+        "bytes": path.stat().st_size,
+    }
+
+
+def bench_ompl(scene, params: RoadmapParams, timeout: float) -> dict | None:
+    """OMPL PRM with the same node count and k, using our checker for states and edges; None if ompl is missing."""
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+    except ImportError:
+        return None
+    checker = StaticCollisionChecker(scene, options=params.collision)
+    space = ob.RealVectorStateSpace(7)
+    bounds = ob.RealVectorBounds(7)
+    for i in range(7):
+        bounds.setLow(i, float(checker.q_min[i]))
+        bounds.setHigh(i, float(checker.q_max[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+
+    def vec(s):
+        return np.array([s[i] for i in range(7)])
+
+    si.setStateValidityChecker(lambda s: checker.is_free(vec(s)))
+
+    class CertifiedMotion(ob.MotionValidator):
+        def checkMotion(self, s1, s2, *rest):
+            return bool(checker.edges_free(vec(s1)[None], vec(s2)[None])[0])
+
+    mv = CertifiedMotion(si)
+    si.setMotionValidator(mv)
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    planner = og.PRM(si)
+    planner.setProblemDefinition(pdef)
+    planner.setMaxNearestNeighbors(params.k_neighbors)
+    planner.setup()
+    start = time.perf_counter()
+    with _Clock() as c:
+        planner.constructRoadmap(
+            ob.PlannerTerminationCondition(
+                lambda: planner.milestoneCount() >= params.n_nodes or time.perf_counter() - start > timeout  # noqa: F821
             )
-        rec |= dict(
-            status=res.status,
-            risk=_finite(res.cost),
-            improved=bool(plan.seed is not None and res.found and res.cost < plan.seed.cost),
-            rollouts=int(st.rollouts) + (plan.seed.stats.rollouts if plan.seed is not None else 0),
-            roadmap_rollouts=int(st.rollouts),
-            states=int(st.distinct_states),
-            expansions=int(st.expansions),
-            edge_labels=int(st.edge_labels),
-            raised_by_label=int(st.lazy_reevaluations),
-            lower_bound=_finite(st.lower_bound),
-            simulation_s=float(st.simulation_time_s),
-            search_s=float(st.search_time_s),
-            # times from the start of plan(): the seed search runs first
-            first_rollout_s=(
-                plan.seed.stats.first_simulation_s
-                if plan.seed is not None and plan.seed.stats.first_simulation_s is not None
-                else None
-                if st.first_simulation_s is None
-                else seed_time + st.first_simulation_s
-            ),
-            first_route_s=None if st.first_route_s is None else seed_time + st.first_route_s,
         )
-    return rec
-
-
-def _fmt(x, spec=".1f") -> str:
-    return "-" if x is None else format(x, spec)
-
-
-def row(rec: dict) -> str:
-    """One markdown table row of a record."""
-    r = rec.get("routes", {})
-    return (
-        f"| {rec['family']} {rec['instance']} | {r.get('status', '-')} {_fmt(r.get('risk'), 'g')} "
-        f"({_fmt(r.get('time_s'))} s) | {rec['status']} | {_fmt(rec['risk'], 'g')} | {rec['rollouts']} | "
-        f"{_fmt(rec['time_s'])} | {_fmt(rec['first_rollout_s'], '.2f')} | {_fmt(rec['first_route_s'], '.2f')} | "
-        f"{_fmt(rec['lower_bound'], 'g')} |"
-    )
-
-
-HEADER = (
-    "| instance | routes union: status risk (time) | roadmap status | risk | rollouts | time s | "
-    "first rollout s | first route s | LB at stop |\n|---|---|---|---|---|---|---|---|---|"
-)
-
-
-def _parse_range(text: str) -> list[int]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        try:
-            out.extend(range(int(a), int(b or a) + 1))
-        except ValueError:
-            raise SystemExit(f"--instances: {part!r} is not N or N-M") from None
+    out = {
+        "wall": c.wall,
+        "cpu": c.cpu,
+        "milestones": planner.milestoneCount(),
+        "edges": planner.edgeCount(),
+        "timed_out": planner.milestoneCount() < params.n_nodes,
+    }
+    del planner, pdef, mv, si, space, bounds
+    gc.collect()
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_roadmap", description=__doc__.split("\n")[0])
-    ap.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=["tabletop", "shelf"])
-    ap.add_argument("--instances", default="0-4", help="instance indices, e.g. 0-4 or 0,2,5 (default 0-4)")
-    ap.add_argument("--budget", type=float, default=None, help="search time budget (s); default: the planner's")
-    ap.add_argument("--no-seed", action="store_true", help="search the roadmap without the routes-union incumbent")
-    ap.add_argument("--out", default="docs/bench-results/roadmap.jsonl", help="JSON-lines records (appended)")
-    ap.add_argument("--cache-dir", default=".casco-cache")
-    ap.add_argument("--smoke", action="store_true", help="instance 0 of each family, 20 s budget, no records")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--nodes", type=int, default=1200)
+    ap.add_argument("--routes", type=int, default=15)
+    ap.add_argument("--k", type=int, default=15)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scenes", default="tabletop,shelf")
+    ap.add_argument("--workers", default="1,2", help="comma-separated process counts for edge checking")
+    ap.add_argument("--no-ompl", action="store_true")
+    ap.add_argument("--ompl-timeout", type=float, default=300.0)
+    ap.add_argument(
+        "--check-samples", type=int, default=20000, help="random configurations for the checks/s measurement"
+    )
     args = ap.parse_args(argv)
-    instances = [0] if args.smoke else _parse_range(args.instances)
-    budget = 20.0 if args.smoke else args.budget
-    print(HEADER, flush=True)
-    for family in args.family:
-        for i in instances:
-            rec = run_instance(family, i, budget, not args.no_seed, args.cache_dir)
-            print(row(rec), flush=True)
-            if not args.smoke and args.out:
-                path = Path(args.out)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                with path.open("a") as f:
-                    f.write(json.dumps(rec) + "\n")
+
+    print(f"roadmap benchmark: N = {args.nodes} nodes, K = {args.routes} routes, k = {args.k}")
+    print("\nstatic collision checks per second (tabletop scene, random configurations; wall / CPU):")
+    for name, (w, c) in bench_checks(
+        SCENES["tabletop"](args.seed), n=args.check_samples, n_ref=max(1, args.check_samples // 10)
+    ).items():
+        print(f"  {name:<50s} {w:>10.0f} /s   {c:>10.0f} /s CPU")
+
+    ompl_missing = False
+    with tempfile.TemporaryDirectory() as cache_dir:
+        for scene_name in args.scenes.split(","):
+            scene = SCENES[scene_name](args.seed)
+            print(
+                f"\n{scene_name} ({len(scene.statics)} statics with {sum(len(s.shapes) for s in scene.statics)} shapes, {len(scene.objects)} objects):"
+            )
+            builds = {}
+            for workers in [int(w) for w in args.workers.split(",")]:
+                params = RoadmapParams(
+                    n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed, workers=workers
+                )
+                r = bench_build(scene, params, cache_dir)
+                rm, st = r["roadmap"], r["roadmap"].stats
+                builds[workers] = r
+                region = clutter_region(scene, params)
+                tcp = StaticCollisionChecker(scene).kin.tcp_poses(rm.configs)[:, :3, 3]
+                in_region = np.all((tcp >= region[0]) & (tcp <= region[1]), axis=1)
+                via = sum(bool(in_region[r_[1:-1]].any()) for r_ in rm.routes)
+                print(
+                    f"  build, {workers} process(es): {r['wall']:.2f} s wall ({r['cpu']:.2f} s CPU in the main process) | "
+                    f"{rm.num_vertices} vertices, {rm.num_edges} edges of {st['candidate_edges']} candidates, "
+                    f"{st['edge_checks']} edge checks, {len(rm.routes)} routes (lengths {min(map(len, rm.routes))}-{max(map(len, rm.routes))} vertices, "
+                    f"{len(set().union(*map(set, rm.routes)))} distinct vertices)"
+                )
+                print("    stages: " + ", ".join(f"{k[5:]} {v:.2f} s" for k, v in st.items() if k.startswith("time_")))
+                print(
+                    f"    {in_region.mean() * 100:.0f}% of vertices have their TCP in the clutter region; {via} of {len(rm.routes)} routes pass through it (an inner vertex there)"
+                )
+            print(
+                f"  load from cache: {r['load'] * 1e3:.1f} ms (Roadmap.load), {r['load_or_build'] * 1e3:.1f} ms (load_or_build incl. key), file {r['bytes'] / 1e6:.2f} MB"
+            )
+            if not args.no_ompl:
+                params1 = RoadmapParams(n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed)
+                o = bench_ompl(scene, params1, args.ompl_timeout)
+                if o is None:
+                    ompl_missing = True
+                    print("  OMPL PRM: unavailable (the ompl package is not importable)")
+                else:
+                    w_best = min(builds, key=lambda w: builds[w]["wall"])
+                    print(
+                        f"  OMPL PRM (same checker, k = {args.k}): {o['wall']:.2f} s wall ({o['cpu']:.2f} s CPU) for {o['milestones']} milestones, {o['edges']} edges"
+                        + (" [stopped at the timeout]" if o["timed_out"] else "")
+                        + f"  vs  casco roadmap {builds[w_best]['wall']:.2f} s wall ({w_best} process(es))"
+                    )
+    if ompl_missing:
+        print(
+            "\nOMPL comparison skipped: pip install ompl (in a separate environment) and put it on PYTHONPATH to include it."
+        )
     return 0
 
 

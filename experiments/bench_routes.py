@@ -309,9 +309,10 @@ def plot(records: list[dict], path: Path) -> None:
 WHOLE_ROADMAP = (
     '\n## Whole roadmap (`PlannerOptions(graph="roadmap")`)\n\n'
     "Searched from the routes-union optimum as its incumbent, with the per-edge lazy certain bound; "
-    "measured on benchmark instances by `python -m experiments.bench_roadmap`: "
+    "measured on benchmark instances by `python -m experiments.bench_roadmap_search`: "
     "[roadmap-search.md](roadmap-search.md).\n"
 )
+
 
 def _parse_seeds(text: str) -> list[int]:
     out = []

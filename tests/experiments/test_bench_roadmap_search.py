@@ -1,10 +1,10 @@
-"""bench_roadmap: the whole-roadmap search returns at least the routes-union optimum (real instance, -m slow)."""
+"""bench_roadmap_search: the whole-roadmap search returns at least the routes-union optimum (real instance, -m slow)."""
 
 from __future__ import annotations
 
 import pytest
 
-from experiments.bench_roadmap import _parse_range, row, run_instance
+from experiments.bench_roadmap_search import _parse_range, row, run_instance
 
 
 def test_instance_ranges_and_rows():
