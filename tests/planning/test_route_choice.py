@@ -137,7 +137,11 @@ def test_certain_edge_limit_skips_the_up_front_labels_and_stays_optimal(heuristi
         n_ref = len(calls)
         calls.clear()
         lazy = casco_search(**inst.problem(), options=SearchOptions(heuristic=heuristic, certain_edge_limit=0))
-        assert calls == [] and lazy.stats.certain_skipped and lazy.stats.certain_labels == 0
+        assert lazy.stats.certain_skipped and lazy.stats.certain_labels == 0
+        if heuristic == "certain":  # the per-edge lazy bound: each label once, only for edges the search popped
+            assert len(calls) == len(set(calls)) == lazy.stats.edge_labels <= n_ref
+        else:  # max / combined run with empty labels
+            assert calls == []
         assert n_ref > 0 and ref.stats.certain_labels == n_ref
         assert lazy.cost == pytest.approx(ref.cost)
     with pytest.raises(Exception, match="certain_edge_limit"):
