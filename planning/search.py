@@ -42,6 +42,11 @@ Every heuristic here ignores C (a relaxation: more routes), so it stays admissib
 consistent. Tests compare both modes with their brute force (walks: exhaustive search over
 the augmented space; simple paths: enumeration of simple paths).
 
+Incumbent (``casco_search(incumbent=path)``): a route known beforehand (the planner's whole-roadmap
+mode passes the routes-union optimum) is evaluated under the model first and, if it succeeds,
+is UB from the start; only strictly better routes replace it, so the stopping rule and its
+proof are unchanged.
+
 Risk-only stopping (``length_optimal=False``): stop when the smallest risk bound in the open
 list is >= the incumbent's risk. The route is risk-optimal; the length part of the key only
 orders the search. This avoids proving that no equal-risk route is shorter, which on MuJoCo
@@ -70,6 +75,7 @@ from planning.heuristics import (
     HEURISTICS,
     INF,
     CertainHeuristic,
+    EdgeCertainHeuristic,
     Heuristic,
     HMCRHeuristic,
     MaxHeuristic,
@@ -106,9 +112,10 @@ class SearchOptions:
             length only breaks ties between equal-risk routes).
         certain_edge_limit: the certain bound needs a label per edge of the searched graph before
             the first rollout (a sweep and an overlap test each, ~10 ms); above this many
-            goal-reachable directed edges it is not prepared and the bound is zero instead
-            (CaSCo-Dijkstra, lazy: edges are swept when the search first evaluates them), so a
-            whole-roadmap search starts at once (stats.certain_skipped). None: no limit.
+            goal-reachable directed edges it is not prepared (stats.certain_skipped) and
+            "certain" bounds each pending edge by its own label instead, computed when the entry
+            is first popped (EdgeCertainHeuristic, stats.edge_labels), so a whole-roadmap search
+            starts at once; "max"/"combined" use empty labels there. None: no limit.
         frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
             replaced by their intersection (still admissible and consistent, weaker).
         mcr_label_limit: most labels one h_MCR / combined frontier computation may create;
@@ -192,12 +199,15 @@ class SearchStats:
     cache_hits: int = 0  # transition look-ups answered from the cache
     failures: int = 0  # evaluated transitions that failed
     simulation_batches: int = 0
-    lazy_reevaluations: int = 0  # state entries re-pushed because their bound grew
+    lazy_reevaluations: int = 0  # entries re-pushed because their bound grew (states: cache; pending: edge label)
     frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
     frontier_merges: int = 0  # certain-label frontier sets merged by the cap
     frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
     certain_skipped: bool = False  # the certain bound was not prepared (certain_edge_limit)
     certain_labels: int = 0  # edges whose certain label was prepared up front
+    edge_labels: int = 0  # certain labels computed lazily, one per popped pending edge (EdgeCertainHeuristic)
+    seeded: bool = False  # the search started from a given incumbent route (casco_search(incumbent=...))
+    first_route_s: float | None = None  # search start to the first route held (the incumbent or a found one)
     prepare_time_s: float = 0.0  # setup before the first pop (edge lengths, certain labels, ...)
     first_simulation_s: float | None = None  # search start to the first transition evaluation
     search_time_s: float = 0.0
@@ -358,6 +368,7 @@ def casco_search(
     *,
     paid: int = 0,
     options: SearchOptions | None = None,
+    incumbent: Sequence[int] | None = None,
 ) -> SearchResult:
     """Find the route from ``start`` to ``goal`` minimizing pay-once risk under ``model`` (Algorithm 1).
 
@@ -371,12 +382,21 @@ def casco_search(
             episode; they are never charged again). Objects out of tolerance of the model's
             episode-start pose must be in it, or the certain bound is not sound.
         options: SearchOptions (defaults: h_MCR, no budget, batch 1).
+        incumbent: a start-goal vertex path of ``graph`` known beforehand (e.g. the optimum of a
+            subgraph). Its transitions are evaluated first (cached outcomes: no new rollouts) and,
+            if it succeeds under the model, it is the initial upper bound UB: the search then only
+            looks for strictly better routes, so "optimal" still means optimal on the whole graph
+            and a budget stop returns a route at least as good as the incumbent. An incumbent
+            that fails under the model is ignored (stats.seeded stays False).
     """
     options = options or SearchOptions()
     options.validate()
     graph = RoadmapGraph.of(graph)
     r, goals, paid = _validate_inputs(graph, model, risks, start, goal, x0, paid)
-    return _Search(graph, model, r, int(start), goals, x0, paid, options).run()
+    search = _Search(graph, model, r, int(start), goals, x0, paid, options)
+    if incumbent is not None:
+        search.seed(incumbent)
+    return search.run()
 
 
 class _Search:
@@ -399,6 +419,7 @@ class _Search:
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
         self.h: Heuristic = self._make_heuristic(options)
+        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
@@ -406,7 +427,49 @@ class _Search:
         self.goal_mask = sum(1 << g for g in goals)
         self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
+        self.ub = (INF, INF)
+        self.best_goal: State | None = None
+        self.seed_chain: list[tuple[Edge, Outcome]] | None = None  # the incumbent's edges while it is the best
         self.stats.prepare_time_s = options.clock() - self.t_begin
+
+    def seed(self, path: Sequence[int]) -> None:
+        """Evaluate the incumbent route ``path`` under the model and, if it succeeds, make it UB."""
+        try:
+            path = [int(v) for v in path]
+        except (TypeError, ValueError):
+            raise SearchInputError(f"incumbent must be a sequence of vertices, got {path!r}") from None
+        if not path or path[0] != self.start or path[-1] not in self.goals:
+            raise SearchInputError(f"incumbent {path} does not lead from the start {self.start} to a goal")
+        if any(v in self.goals for v in path[:-1]) or (self.simple and len(set(path)) != len(path)):
+            raise SearchInputError(f"incumbent {path} passes through a goal or revisits a vertex")
+        x, z, g, chain = self.x0, self.paid0, 0.0, []
+        for u, w in zip(path[:-1], path[1:]):
+            if w not in self.relevant_out[u]:
+                raise SearchInputError(f"incumbent edge {(u, w)} is not an edge of the graph toward a goal")
+            out = self.cache.get(x, u, w)
+            if out is None:
+                tr = self.model.simulate(self.arr.items[x], (u, w))
+                ent = OpenEntry(0.0, 0.0, 0, True, (u, x, z, 0), g, (u, w), 0.0)
+                self._record_outcome(ent, tr)
+                out = self.cache.get(x, u, w)
+            if out.failure is not None:
+                return  # not a route under this model: search without it
+            z |= out.direct | out.cascade if self.full else out.direct
+            g += self.elen[(u, w)]
+            x = out.next_x
+            chain.append(((u, w), out))
+        key = (self.risk(z) + self.lam * g, g)
+        if key < self.ub:
+            self._new_incumbent(key, None)
+            self.seed_chain = chain
+            self.stats.seeded = True
+
+    def _new_incumbent(self, key: tuple[float, float], goal_state: State | None) -> None:
+        """A better route: UB = key; goal_state None means the seeded incumbent."""
+        self.ub, self.best_goal = key, goal_state
+        self.seed_chain = None
+        if self.stats.first_route_s is None:
+            self.stats.first_route_s = self.opt.clock() - self.t_begin
 
     def _make_heuristic(self, o: SearchOptions):
         name = o.heuristic
@@ -415,20 +478,14 @@ class _Search:
         certain = None
         if name in ("certain", "max", "combined"):
             labels = {}
-            limit = 1 << int(self.model.num_objects)
             n_edges = sum(len(ws) for ws in self.relevant_out)
             if o.certain_edge_limit is not None and n_edges > o.certain_edge_limit:
                 self.stats.certain_skipped = True
                 if name == "certain":
-                    return ZeroHeuristic(self.risk)
+                    return EdgeCertainHeuristic(self._certain_label, self.risk)
             for u, ws in enumerate(self.relevant_out if not self.stats.certain_skipped else ()):
                 for w in ws:
-                    lab = int(self.model.certain_direct((u, w)))
-                    if lab < 0 or lab >= limit:
-                        raise SearchInputError(
-                            f"model.certain_direct(({u}, {w})) = {lab} is not a mask of "
-                            f"{self.model.num_objects} objects"
-                        )
+                    lab = self._certain_label((u, w))
                     if lab:
                         labels[(u, w)] = lab
             self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
@@ -453,6 +510,15 @@ class _Search:
         self.cache.listeners.append(h.on_cached)
         return h if name != "max" else MaxHeuristic([h, certain])
 
+    def _certain_label(self, e: Edge) -> int:
+        """model.certain_direct(e), checked to be a mask of the model's objects."""
+        lab = int(self.model.certain_direct(e))
+        if lab < 0 or lab >> int(self.model.num_objects):
+            raise SearchInputError(
+                f"model.certain_direct({e}) = {lab} is not a mask of {self.model.num_objects} objects"
+            )
+        return lab
+
     # -- heuristic calls, timed -----------------------------------------------------------
     def _state_bound(self, s: State) -> float:
         t = time.perf_counter()
@@ -474,9 +540,12 @@ class _Search:
             self.trace.bounds.setdefault(s, []).append(value)
         return value
 
-    def _pending_bound(self, s: State, e: Edge) -> float:
+    def _pending_bound(self, s: State, e: Edge, quick: bool = False) -> float:
         t = time.perf_counter()
-        value = self.h.pending_bound(s[0], s[1], s[2], e)
+        if quick and self.lazy_pending:
+            value = self.h.quick_pending_bound(s[0], s[1], s[2], e)
+        else:
+            value = self.h.pending_bound(s[0], s[1], s[2], e)
         self.stats.heuristic_time_s += time.perf_counter() - t
         return value
 
@@ -496,13 +565,11 @@ class _Search:
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
         self.expanded: dict[State, float] = {}
-        self.ub = (INF, INF)
-        self.best_goal: State | None = None
         self.open = OpenList()
         self.lb = 0.0
         status = None
         if self.start in self.goals:
-            self.ub, self.best_goal = (0.0, 0.0), s0
+            self._new_incumbent((0.0, 0.0), s0)
         elif self.hlen[self.start] < INF and (not self.simple or c0 & self.goal_mask):
             f = self._quick_bound(s0)
             if f < INF:
@@ -542,10 +609,18 @@ class _Search:
                     if out.failure is None:
                         self._generate(s, g, e, out, entry.risk_bound)
                 else:
+                    if self.lazy_pending:
+                        f_now = self._pending_bound(s, e)
+                        if f_now > entry.risk_bound:  # the edge's own bound, first computed now: queue again
+                            st.lazy_reevaluations += 1
+                            if self.trace is not None:
+                                self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), f_now))
+                            self._push_pending(f_now, g, s, e)
+                            continue
                     self._simulate(entry)
         if status is None:
-            status = "optimal" if self.best_goal is not None else "no path"
-            if self.best_goal is not None:
+            status = "optimal" if self._has_route() else "no path"
+            if self._has_route():
                 self.lb = max(self.lb, self.ub[0])
         self._record_bounds()
         return self._result(status)
@@ -576,7 +651,7 @@ class _Search:
             e = (v, w)
             out = self.cache.get(x, v, w)
             if out is None:
-                fp = self._pending_bound(s, e)
+                fp = self._pending_bound(s, e, quick=True)
                 if self.trace is not None:
                     self.trace.pending.append((s, e, self.h.state_bound(s[0], s[1], s[2]), fp))
                 if fp < INF:
@@ -614,7 +689,7 @@ class _Search:
         if w in self.goals:
             key = (self.risk(s2[2]) + self.lam * g2, g2)
             if key < self.ub:
-                self.ub, self.best_goal = key, s2
+                self._new_incumbent(key, s2)
                 self._record_bounds()
                 if self.opt.on_iteration is not None:
                     self.opt.on_iteration(self._live_stats())
@@ -683,6 +758,9 @@ class _Search:
         if self.opt.on_iteration is not None:
             self.opt.on_iteration(self._live_stats())
 
+    def _has_route(self) -> bool:
+        return self.best_goal is not None or self.seed_chain is not None
+
     def _beyond_ub(self, k0: float, k1: float) -> bool:
         """An entry with this key cannot lead to a better route than the incumbent."""
         if self.opt.length_optimal:
@@ -708,6 +786,8 @@ class _Search:
         st.lower_bound, st.upper_bound = self.lb, self.ub[0]
         st.total_time_s = self.opt.clock() - self.t_begin
         st.search_time_s = st.total_time_s - st.simulation_time_s
+        if isinstance(self.h, EdgeCertainHeuristic):
+            st.edge_labels = len(self.h.labels)
         parts = self.h.parts if isinstance(self.h, MaxHeuristic) else [self.h]
         for p in parts:
             if isinstance(p, HMCRHeuristic):
@@ -723,7 +803,16 @@ class _Search:
         st = self._live_stats()
         path, arrs, direct, cascade = [], [], [], []
         paid, full_paid, length = self.paid0, self.paid0, 0.0
-        if self.best_goal is not None:
+        if self.seed_chain is not None:
+            path = [self.start] + [e[1] for e, _ in self.seed_chain]
+            for e, out in self.seed_chain:
+                arrs.append(self.arr.items[out.next_x])
+                direct.append(out.direct)
+                cascade.append(out.cascade)
+                full_paid |= out.direct | out.cascade
+                paid |= out.direct | out.cascade if self.full else out.direct
+                length += self.elen[e]
+        elif self.best_goal is not None:
             states = [self.best_goal]
             edges = []
             while states[-1] in self.parent:
