@@ -261,7 +261,7 @@ def tracking(push_edges: int) -> None:
         scenes += 1
         try:
             sim.move_to(qs[0], 0.5)
-            for k, (u, v) in enumerate(zip(qs[:-1], qs[1:])):
+            for k, (_u, v) in enumerate(zip(qs[:-1], qs[1:])):
                 before = sim.world.get_arrangement(sim.data)
                 pred = model.simulate(tracker.last, (k, k + 1))
                 # from the measured joints, as the executor does after a contact held the arm off its vertex

@@ -428,7 +428,7 @@ class ObjectTracker:
                         best, best_T = m - 2 * v, T
                 scored.append((best, c, best_T))
             # the two best places are refined; the first that is consistent is kept
-            for _, c, T in sorted(scored, key=lambda x: -x[0])[:2]:
+            for _, _c, T in sorted(scored, key=lambda x: -x[0])[:2]:
                 T = self._refine(Pf, T, i, eyes, (0.03, *o.max_correspondence))
                 m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
                 viol = v / max(m + f + v, 1)
