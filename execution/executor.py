@@ -289,7 +289,11 @@ class Executor:
             # an arm held off its vertex by a contact starts the edge where it is (a step command is refused)
             resync = start_off > 0.5 * (o.check or TrajectoryCheck()).start_tolerance
             if resync:
-                self._event(clock, f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}", "WARN")
+                self._event(
+                    clock,
+                    f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}",
+                    "WARN",
+                )
             try:
                 q_from = q_meas if resync else plan.vertex_configs[u]
                 trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
@@ -342,7 +346,11 @@ class Executor:
                     observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation)
                 )
             if lost & ~report.lost:
-                self._event(clock, f"after edge {u}->{v}: lost {names_of(lost & ~report.lost, self.object_names)} (counted displaced)", "WARN")
+                self._event(
+                    clock,
+                    f"after edge {u}->{v}: lost {names_of(lost & ~report.lost, self.object_names)} (counted displaced)",
+                    "WARN",
+                )
             report.lost |= lost
             report.displaced |= lost  # a vanished or fallen object left its tolerance: paid
             predicted = plan.predicted[k]

@@ -351,7 +351,9 @@ def tracking(push_edges: int) -> None:
     )
     print(
         "  estimate wall per step (points incl. arm mask, register, lost-object search, status/appeared): "
-        + ", ".join(f"{k} median {1e3 * statistics.median(v):.1f} / max {1e3 * max(v):.1f} ms" for k, v in phases.items())
+        + ", ".join(
+            f"{k} median {1e3 * statistics.median(v):.1f} / max {1e3 * max(v):.1f} ms" for k, v in phases.items()
+        )
     )
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))

@@ -209,7 +209,9 @@ class ObjectTracker:
 
     # ------------------------------------------------------------------ points
 
-    def _object_points(self, frames: list[Frame], arm_q: np.ndarray | None = None) -> tuple[np.ndarray, list[SupportPlane]]:
+    def _object_points(
+        self, frames: list[Frame], arm_q: np.ndarray | None = None
+    ) -> tuple[np.ndarray, list[SupportPlane]]:
         """Voxelized points above a support (within the object height band, inside its footprint),
         without the arm's (at joints ``arm_q``; None: nothing masked)."""
         s, st = self.seg, self.options.pixel_stride
@@ -408,7 +410,9 @@ class ObjectTracker:
                         key = len(centroids)
                         centroids[key], sizes[key] = Pf[sub].mean(axis=0), len(sub)
         dist = {c: float(np.linalg.norm(x[:2] - T0[:2, 3])) for c, x in centroids.items()}
-        near = sorted((c for c in centroids if dist[c] <= o.search_radius), key=lambda c: abs(math.log(sizes[c] / n_vis)))
+        near = sorted(
+            (c for c in centroids if dist[c] <= o.search_radius), key=lambda c: abs(math.log(sizes[c] / n_vis))
+        )
         near = near[: 2 * o.far_candidates]
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
