@@ -453,9 +453,26 @@ def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "ca
     plt.close(fig)
 
 
+# Everything from this line on in an existing report is written by hand and kept by ``write_report``.
+HAND_WRITTEN = "<!-- written by hand below this line: casco-robot bench --report keeps it -->"
+
+
+def hand_written_tail(out: Path) -> str | None:
+    """The hand-written part of an existing report (from the ``HAND_WRITTEN`` marker on), if any."""
+    if not out.is_file():
+        return None
+    text = out.read_text(encoding="utf-8")
+    i = text.find(HAND_WRITTEN)
+    return None if i < 0 else text[i:].rstrip("\n") + "\n"
+
+
 def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None, header: str = "") -> Path:
-    """Markdown report with Tables I-III, the sweep and plots beside it. Returns the Markdown path."""
+    """Markdown report with Tables I-III, the sweep and plots beside it. Returns the Markdown path.
+
+    A part of the existing report after the ``HAND_WRITTEN`` marker (notes on runs the records
+    do not hold) is carried over unchanged; the generated sections above it are replaced."""
     out.parent.mkdir(parents=True, exist_ok=True)
+    tail = hand_written_tail(out)
     stem = out.with_suffix("")
     risk_png = stem.parent / f"{stem.name}_risk.png"
     effort_png = stem.parent / f"{stem.name}_effort.png"
@@ -485,6 +502,6 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
     ]
     if sweep:
         parts += ["\n## Roadmap sweep (one layout, independently sampled roadmaps)", sweep_table(sweep)]
-    parts += [f"\n![realized risk]({risk_png.name})", f"\n![search effort]({effort_png.name})", ""]
+    parts += [f"\n![realized risk]({risk_png.name})", f"\n![search effort]({effort_png.name})", tail or ""]
     write_text_atomic(out, "\n\n".join(p for p in parts if p is not None))
     return out

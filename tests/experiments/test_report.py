@@ -120,3 +120,27 @@ def test_claims_are_judged_from_the_records():
     assert not by["h_MCRneeds"]["held"]  # equal rollouts: no saving
     lo, hi = wilson(6, 7)
     assert 0.48 < lo < 0.5 and 0.97 < hi < 0.98
+
+
+def test_write_report_keeps_the_hand_written_tail_and_replaces_the_tables(tmp_path):
+    import json
+    from pathlib import Path
+
+    from experiments.report import HAND_WRITTEN, write_report
+
+    shipped = Path(__file__).resolve().parents[2] / "docs" / "bench-results" / "results.jsonl"
+    recs = [json.loads(line) for line in shipped.read_text().splitlines() if line.strip()]
+    recs = [r for r in recs if r["instance"] in (0, 1)]
+    out = tmp_path / "benchmarks.md"
+    tail = f"{HAND_WRITTEN}\n\n## A run the records do not hold\n\nnotes by hand\n"
+    out.write_text("# stale report\n\n## Table I: stale numbers\n\n" + tail)
+    write_report(recs, out)
+    text = out.read_text()
+    assert "stale" not in text  # the generated part is replaced
+    assert text.endswith(tail) and text.count(HAND_WRITTEN) == 1
+    assert text.index("## Table III") < text.index(HAND_WRITTEN)
+    write_report(recs, out)  # regenerating again carries the tail over once, unchanged
+    assert out.read_text() == text
+    out.write_text("# no marker\n")
+    write_report(recs, out)
+    assert "# no marker" not in out.read_text() and HAND_WRITTEN not in out.read_text()
