@@ -197,11 +197,10 @@ class Planner:
         routes-union optimum from ``vertex`` (if the routes pass through it) seeds the search."""
         options = search or self.options.search
         goals = [int(g) for g in self.roadmap.goals]
-        seed, incumbent = None, None
-        t0 = options.clock()
-        if self.routes_graph is not None and self.routes_graph.neighbors[int(vertex)]:
-            seed = casco_search(
-                self.routes_graph,
+
+        def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent=None) -> SearchResult:
+            return casco_search(
+                graph,
                 self.model,
                 self.risks,
                 int(vertex),
@@ -209,21 +208,17 @@ class Planner:
                 arrangement,
                 paid=int(paid),
                 options=options,
+                incumbent=incumbent,
             )
+
+        seed, incumbent = None, None
+        t0 = options.clock()
+        if self.routes_graph is not None and self.routes_graph.neighbors[int(vertex)]:
+            seed = search_on(self.routes_graph, options)
             incumbent = seed.path if seed.found else None
             if options.time_budget_s is not None:
                 # the two searches share the budget (a spent budget still evaluates the incumbent)
                 rest = max(options.time_budget_s - (options.clock() - t0), 1e-6)
                 options = replace(options, time_budget_s=rest)
-        res = casco_search(
-            self.graph,
-            self.model,
-            self.risks,
-            int(vertex),
-            goals,
-            arrangement,
-            paid=int(paid),
-            options=options,
-            incumbent=incumbent,
-        )
+        res = search_on(self.graph, options, incumbent)
         return PlanResult(res, self.roadmap, self.graph, self.setup_time_s, seed)
