@@ -198,6 +198,7 @@ class SearchStats:
     shortcuts: int = 0  # transitions answered by the contact-free shortcut
     cache_hits: int = 0  # transition look-ups answered from the cache
     failures: int = 0  # evaluated transitions that failed
+    failure_kinds: dict[str, int] = field(default_factory=dict)  # failure reason -> count of those
     simulation_batches: int = 0
     lazy_reevaluations: int = 0  # entries re-pushed because their bound grew (states: cache; pending: edge label)
     frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
@@ -744,6 +745,7 @@ class _Search:
             out = Outcome(self.arr.intern(tr.arrangement), int(tr.direct), int(tr.cascade), None, tr.simulated)
         else:
             st.failures += 1
+            st.failure_kinds[tr.failure] = st.failure_kinds.get(tr.failure, 0) + 1
             out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
         self.cache.put(s[1], e[0], e[1], out)
 

@@ -275,9 +275,7 @@ def run_pipeline(
         plan = _plan_with_logging(planner, log)
         timings["planning"] = time.perf_counter() - t
         if not plan.found:
-            raise PipelineError(
-                f"no plan: search ended with status {plan.search.status!r} after {plan.search.stats.rollouts} rollouts"
-            )
+            raise PipelineError(no_plan_message(plan, planner.options.rollout.force_limit))
         log.log_path(tcp[np.asarray(plan.path)])
         for k, x in enumerate(plan.search.arrangements):
             log.at_search(plan.search.stats.iterations + k + 1)
@@ -323,6 +321,18 @@ def _plan_with_logging(planner, log: RerunLog):
             base.on_iteration(stats)
 
     return planner.plan(replace(base, on_iteration=on_iteration))
+
+
+def no_plan_message(plan, force_limit: float | None) -> str:
+    """One line saying why no route was found: the search's status and its failed transitions by kind."""
+    st = plan.search.stats
+    msg = f"no plan: search ended with status {plan.search.status!r} after {st.rollouts} rollouts"
+    if st.failure_kinds:
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(st.failure_kinds.items(), key=lambda kv: -kv[1]))
+        msg += f"; failed transitions: {kinds}"
+        if force_limit is not None and "blocked" in st.failure_kinds:
+            msg += f" (a contact force above --force-limit {force_limit:g} N counts as blocked)"
+    return msg
 
 
 def franka_factory(address: str, planner: PlannerOptions, options=None, module=None) -> Callable:

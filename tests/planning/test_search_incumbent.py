@@ -103,3 +103,26 @@ def test_bad_incumbents_are_named():
     for bad, what in (([inst.goal], "does not lead"), (route + route[-1:], "revisits"), (["a"], "sequence")):
         with pytest.raises(SearchInputError, match=what):
             casco_search(**inst.problem(), options=SearchOptions(simple_paths=True), incumbent=bad)
+
+
+def test_failed_transitions_are_counted_by_kind_and_named_in_the_no_plan_error():
+    from casco_robot.app.pipeline import no_plan_message
+
+    inst = make_instance(3)
+    s0 = inst.model.decode(inst.x0)
+    out_of_start = [(inst.start, int(w)) for w in inst.graph.neighbors[inst.start]]
+    for e in out_of_start:  # every way out of the start is blocked while object 0 stays put
+        inst.model.blocks[e] = [(0, int(s0[0]))]
+    inst.model._memo.clear()
+    res = casco_search(**inst.problem(), options=SearchOptions(simple_paths=True))
+    assert res.status == "no path"
+    # every evaluated way out failed (a way into a dead end is pruned, never evaluated)
+    n = res.stats.failures
+    assert 1 <= n <= len(out_of_start) and res.stats.failure_kinds == {"blocked": n}
+
+    class Plan:
+        search = res
+
+    msg = no_plan_message(Plan, 60.0)
+    assert f"failed transitions: blocked {n}" in msg and "--force-limit 60 N" in msg
+    assert "force-limit" not in no_plan_message(Plan, None)
