@@ -53,6 +53,9 @@ class SceneBuildOptions:
     robot_base: Pose = field(default_factory=Pose)
     workspace: Workspace | None = None
     progress: bool = True  # tqdm bar over the decomposition of segments
+    # The arm at q_start (at robot_base) may be in view: points within this distance of its collision
+    # links are dropped before segmentation, so the arm never becomes an object. None: nothing masked.
+    arm_margin: float | None = 0.015  # m
 
 
 @dataclass
@@ -105,6 +108,14 @@ def _object_name(label: str, i: int, taken: set[str]) -> str:
     return name
 
 
+def _start_joints(q_start) -> tuple[float, ...]:
+    if q_start is None:
+        from casco_robot.robot import Q_HOME
+
+        return tuple(float(v) for v in Q_HOME)
+    return tuple(float(v) for v in q_start)
+
+
 def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None = None) -> SceneBuildResult:
     """A MuJoCo-ready Scene from one or more calibrated RGB-D frames of the same moment.
 
@@ -116,7 +127,17 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
     opts = options or SceneBuildOptions()
     frames = [frames] if isinstance(frames, Frame) else list(frames)
     t0 = time.perf_counter()
-    seg = segment_frames(frames, opts.segmentation)
+    q_start = _start_joints(opts.q_start)
+    exclude = None
+    if opts.arm_margin is not None:
+        from perception.arm import ArmModel
+
+        arm = ArmModel(opts.robot_base.matrix(), opts.arm_margin)
+
+        def exclude(points: np.ndarray) -> np.ndarray:
+            return arm.mask(points, np.asarray(q_start))
+
+    seg = segment_frames(frames, opts.segmentation, exclude=exclude)
     t1 = time.perf_counter()
 
     objects: list[MovableObject] = []
@@ -156,12 +177,6 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
             support_static(sp, f"support_{k}", opts.support_thickness, opts.support_rgba)
             for k, sp in enumerate(seg.supports)
         ]
-    if opts.q_start is None:
-        from casco_robot.robot import Q_HOME
-
-        q_start = tuple(float(v) for v in Q_HOME)
-    else:
-        q_start = tuple(opts.q_start)
     ws = opts.workspace or Workspace(tuple(opts.segmentation.crop_lower), tuple(opts.segmentation.crop_upper))
     scene = Scene(
         name=opts.name,

@@ -285,10 +285,12 @@ def _cmd_demo(args) -> int:
         f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}"
     )
 
+    # the first frame shows the arm at its start (the scene builder masks it), as a real capture would
+    first = camera.render(true_scene, arm_q=true_scene.q_start)
     # observe through the simulated camera rendering the true world after each edge, not ground truth
     opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
     result, log = _pipeline_with_log(
-        target_spec, lambda log: run_pipeline([camera.render(true_scene)], _sim_backend_factory(true_scene), opt, log)
+        target_spec, lambda log: run_pipeline([first], _sim_backend_factory(true_scene), opt, log)
     )
     return _finish(result, log, rrd, args.save_plan)
 
