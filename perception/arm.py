@@ -72,15 +72,20 @@ class ArmModel:
         near = np.zeros(len(points), dtype=bool)
         if len(points) == 0:
             return near
-        cand = np.zeros(len(points), dtype=bool)
+        placed = [(v, f, T, v @ T[:3, :3].T + T[:3, 3]) for (v, f), T in zip(_link_meshes(), self._placements(q))]
+        # a full frame holds ~10^5 points: only those inside the whole arm's world box are tested per link
+        lo = np.min([w.min(axis=0) for *_, w in placed], axis=0) - self.margin
+        hi = np.max([w.max(axis=0) for *_, w in placed], axis=0) + self.margin
+        sub = np.nonzero(np.all((points >= lo) & (points <= hi), axis=1))[0]
+        cand = np.zeros(len(sub), dtype=bool)
         meshes = []
-        for (v, f), T in zip(_link_meshes(), self._placements(q)):
-            local = (points - T[:3, 3]) @ T[:3, :3]
+        for v, f, T, w in placed:
+            local = (points[sub] - T[:3, 3]) @ T[:3, :3]
             inside = np.all((local >= v.min(axis=0) - self.margin) & (local <= v.max(axis=0) + self.margin), axis=1)
             if inside.any():
                 cand |= inside
-                meshes.append((v @ T[:3, :3].T + T[:3, 3], f))
-        idx = np.nonzero(cand)[0]
+                meshes.append((w, f))
+        idx = sub[cand]
         if len(idx) == 0:
             return near
         rc = o3d.t.geometry.RaycastingScene()
