@@ -161,3 +161,21 @@ def load_intrinsics(path: str | os.PathLike) -> Intrinsics:
     """The pinhole intrinsics stored in a calibration extrinsics file (distortion is not modelled here)."""
     k = _load_extrinsics(path).intrinsics
     return Intrinsics(float(k.fx), float(k.fy), float(k.cx), float(k.cy), int(k.width), int(k.height))
+
+
+def measured_depth(f: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each point's depth in frame ``f`` and the depth ``f`` measured at its pixel: (inside, z, measured),
+    measured 0 where the pixel has no valid depth or the point projects outside the image."""
+    T = np.linalg.inv(f.T_base_camera)
+    pc = points @ T[:3, :3].T + T[:3, 3]
+    K = f.intrinsics
+    z = pc[:, 2]
+    ok = z > 0.05
+    u = np.full(len(points), -1)
+    v = np.full(len(points), -1)
+    u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
+    v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
+    inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    d = np.zeros(len(points))
+    d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
+    return inside, z, d

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import CascoError
-from perception.frames import Frame
+from perception.frames import Frame, measured_depth
 from perception.pointcloud import PointCloud, backproject, crop_mask, merge, voxel_downsample
 
 UNKNOWN_LABEL = "unknown"
@@ -289,29 +289,11 @@ def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
     return labels
 
 
-def _measured_depth(f: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each point's depth in frame ``f`` and the depth ``f`` measured at its pixel: (inside, z, measured),
-    measured 0 where the pixel has no valid depth or the point projects outside the image."""
-    T = np.linalg.inv(f.T_base_camera)
-    pc = points @ T[:3, :3].T + T[:3, 3]
-    K = f.intrinsics
-    z = pc[:, 2]
-    ok = z > 0.05
-    u = np.full(len(points), -1)
-    v = np.full(len(points), -1)
-    u[ok] = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
-    v[ok] = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
-    inside = ok & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    d = np.zeros(len(points))
-    d[inside] = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
-    return inside, z, d
-
-
 def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
     """For each point, whether some frame measures depth more than ``tol`` behind it: empty space."""
     out = np.zeros(len(points), dtype=bool)
     for f in frames:
-        inside, z, d = _measured_depth(f, points)
+        inside, z, d = measured_depth(f, points)
         out |= inside & (d > 0) & (d > z + tol)
     return out
 
@@ -434,7 +416,7 @@ def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
     """For each point, whether some frame measures a surface more than ``tol`` in front of it."""
     out = np.zeros(len(points), dtype=bool)
     for f in frames:
-        inside, z, d = _measured_depth(f, points)
+        inside, z, d = measured_depth(f, points)
         out |= inside & (d > 0) & (d < z - tol)
     return out
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from casco_robot.geometry import matrix_to_quat, quat_to_matrix
 from casco_robot.scene import Arrangement, MovableObject, Scene
-from perception.frames import Frame
+from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
 from perception.segmentation import SegmentationOptions, SupportPlane, _euclidean_clusters, polygon_inside_distance
 
@@ -340,15 +340,8 @@ class ObjectTracker:
         tol = self.options.see_through
         match = front = viol = 0
         for f in frames:
-            pc = _transform(np.linalg.inv(f.T_base_camera), pts)
-            K = f.intrinsics
-            z = pc[:, 2]
-            ok = z > 0.05
-            u = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
-            v = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
-            inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-            d = np.nan_to_num(f.depth[v[inside], u[inside]].astype(float), nan=0.0)
-            zz = z[ok][inside]
+            inside, z, d = measured_depth(f, pts)
+            d, zz = d[inside], z[inside]
             has = d > 0
             match += int((has & (np.abs(d - zz) <= tol)).sum())
             front += int((has & (d < zz - tol)).sum())
@@ -473,17 +466,9 @@ class ObjectTracker:
         pts = _transform(T, self.models[i][0])
         front = total = 0
         for f in frames:
-            pc = _transform(np.linalg.inv(f.T_base_camera), pts)
-            K = f.intrinsics
-            z = pc[:, 2]
-            ok = z > 0.05
-            u = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
-            v = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
-            inside = (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-            d = f.depth[v[inside], u[inside]]
-            zz = z[ok][inside]
+            inside, z, d = measured_depth(f, pts)
             total += int(inside.sum())
-            front += int((np.isfinite(d) & (d > 0) & (d < zz - self.options.see_through)).sum())
+            front += int((inside & (d > 0) & (d < z - self.options.see_through)).sum())
         return "occluded" if total > 0 and front > 0.5 * total else "vanished"
 
     def observe(
