@@ -426,6 +426,14 @@ class MujocoTransitionModel:
             self.stats.add(st)
         return out
 
+    def _beyond_tolerance(self, pos: np.ndarray, quat: np.ndarray, p_ref: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+        """True where an object's pose (any leading shape, last axis the objects' coordinates) is out of the
+        displacement tolerance (position or rotation) of its reference pose."""
+        o = self.options
+        return (((pos - p_ref) ** 2).sum(-1) > o.position_tolerance**2) | (
+            np.abs((quat * q_ref).sum(-1)) < self._cos_rot_tol
+        )
+
     def certain_direct(self, edge: Edge) -> int:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
         shrunk by the position tolerance, the rotation tolerance's chord, the largest non-failing
@@ -819,10 +827,8 @@ class _Rollout:
             d.qvel[:7] = qd0_ref
         self.ps, self.qs = x.positions, x.quaternions
         if n_obj:
-            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
-            self.pre_out = (((x.positions - p0) ** 2).sum(-1) > tm.options.position_tolerance**2) | (
-                np.abs((x.quaternions * q0).sum(-1)) < tm._cos_rot_tol
-            )
+            x0 = tm.start_arrangement
+            self.pre_out = tm._beyond_tolerance(x.positions, x.quaternions, x0.positions, x0.quaternions)
 
     def _time_at(self, k: int) -> float:
         """Simulated time at the end of step k (0-based count of steps done)."""
@@ -904,9 +910,7 @@ class _Rollout:
         p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
         obj = tm._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
         pos, quat = obj[:, :, :3], obj[:, :, 3:]
-        dp0 = ((pos - p0) ** 2).sum(-1)
-        dq0 = np.abs((quat * q0).sum(-1))
-        self.out_tol |= ((dp0 > opt.position_tolerance**2) | (dq0 < tm._cos_rot_tol)).any(axis=0)
+        self.out_tol |= tm._beyond_tolerance(pos, quat, p0, q0).any(axis=0)
         dps = ((pos - self.ps) ** 2).sum(-1)
         dqs = np.abs((quat * self.qs).sum(-1))
         self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
@@ -1079,9 +1083,7 @@ class _Rollout:
             # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
             # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
             # (keeps certain_direct sound).
-            dp = ((ps - p0) ** 2).sum(-1)
-            dq = np.abs((qs * q0).sum(-1))
-            within = (dp <= opt.position_tolerance**2) & (dq >= tm._cos_rot_tol)
+            within = ~tm._beyond_tolerance(ps, qs, p0, q0)
             missed = tm.certain_direct(ed.key) & mask_where(within & ~displaced)
             if missed:
                 failure, detail = (
