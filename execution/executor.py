@@ -298,7 +298,7 @@ class Executor:
                 q_from = q_meas if resync else plan.vertex_configs[u]
                 trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
                 # Checked here too, so a bad edge is refused before the backend is even asked.
-                validate_trajectory(trajectory, b.read_joints(), o.check)
+                validate_trajectory(trajectory, q_meas, o.check)
             except CascoError as e:
                 report.status, report.error = "fault", f"edge {u}->{v} refused: {e}"
                 self._finish(report, clock)
