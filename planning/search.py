@@ -803,35 +803,25 @@ class _Search:
 
     def _result(self, status: str) -> SearchResult:
         st = self._live_stats()
+        chain = self.seed_chain  # the route's (edge, outcome) pairs: the seeded incumbent's ...
+        if chain is None and self.best_goal is not None:  # ... or the found route's, through the parents
+            states, edges = [self.best_goal], []
+            while states[-1] in self.parent:
+                prev, e = self.parent[states[-1]]
+                states.append(prev)
+                edges.append(e)
+            chain = [(e, self.cache.get(s[1], e[0], e[1])) for s, e in zip(reversed(states), reversed(edges))]
         path, arrs, direct, cascade = [], [], [], []
         paid, full_paid, length = self.paid0, self.paid0, 0.0
-        if self.seed_chain is not None:
-            path = [self.start] + [e[1] for e, _ in self.seed_chain]
-            for e, out in self.seed_chain:
+        if chain is not None:
+            path = [self.start] + [e[1] for e, _ in chain]
+            for e, out in chain:
                 arrs.append(self.arr.items[out.next_x])
                 direct.append(out.direct)
                 cascade.append(out.cascade)
                 full_paid |= out.direct | out.cascade
                 paid |= out.direct | out.cascade if self.full else out.direct
                 length += self.elen[e]
-        elif self.best_goal is not None:
-            states = [self.best_goal]
-            edges = []
-            while states[-1] in self.parent:
-                prev, e = self.parent[states[-1]]
-                states.append(prev)
-                edges.append(e)
-            states.reverse()
-            edges.reverse()
-            path = [s[0] for s in states]
-            for s, e in zip(states, edges):
-                out = self.cache.get(s[1], e[0], e[1])
-                arrs.append(self.arr.items[out.next_x])
-                direct.append(out.direct)
-                cascade.append(out.cascade)
-                full_paid |= out.direct | out.cascade
-                length += self.elen[e]
-            paid = self.best_goal[2]
         cost = self.risk(paid) if path else INF
         risk = self.risk(full_paid) if path else INF
         return SearchResult(
