@@ -455,19 +455,14 @@ def _one_primitive_fits(
     candidates.append((("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
     # of the consistent primitives, the one whose outline the visible outline follows (a bowl's
     # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
-    from scipy.spatial import ConvexHull
-
     # each piece's own outline: the union's hull would add the chord across the hidden part,
     # which lies on the minimum-area rectangle's edge by construction
     outline = []
     for piece in pieces:
         try:
-            hull = piece[ConvexHull(piece[:, :2]).vertices, :2].astype(float)
-        except Exception:
+            outline.append(_outline_samples(piece[:, :2]))
+        except Exception:  # a degenerate (collinear) piece has no hull
             continue
-        nxt = np.roll(hull, -1, axis=0)
-        k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / 0.001).astype(int), 1)
-        outline += [p + (q - p) * (np.arange(m_)[:, None] / m_) for p, q, m_ in zip(hull, nxt, k)]
     outline = np.concatenate(outline) if outline else xy.astype(float)
 
     def on_outline(prim) -> float:
@@ -489,6 +484,7 @@ def _one_primitive_fits(
 
 
 def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
+    """Points every ``step`` along the convex hull of the 2-D points ``xy``."""
     from scipy.spatial import ConvexHull
 
     hull = xy[ConvexHull(xy).vertices].astype(float)
