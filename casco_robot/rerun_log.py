@@ -22,6 +22,9 @@ Entity paths (all 3-D data in the robot base / world frame, z up):
     execution/predicted         predicted object positions after each edge (time)
     execution/observed          observed object positions after each edge  (time)
     execution/events            replanning and other events as text        (time)
+    execution/replans           each replan: cause, vertex, paid, blocked / left-out objects (time)
+    execution/recoveries        each recovered fault: the blocked edge, where the hand stopped
+                                and where it backed off to (text + 2-point line)            (time)
 """
 
 from __future__ import annotations
@@ -415,6 +418,46 @@ class RerunLog:
                 rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i]))),
             )
             self.rec.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
+
+    def log_replan(self, seconds: float, replan, names) -> None:
+        """A replan (execution.executor.ReplanRecord) at execution time ``seconds``: why, from where, what
+        was paid, blocked or left out of the planner's scene, and whether a plan came back."""
+        if not self.enabled:
+            return
+        from casco_robot.objectsets import names_of
+
+        self.at_time(seconds)
+        parts = [f"replan at vertex {replan.vertex} ({replan.cause}): {replan.reason}"]
+        parts.append(f"paid {names_of(replan.paid, names)}")
+        if replan.absent:
+            parts.append(f"left out (vanished) {names_of(replan.absent, names)}")
+        if replan.blocked:
+            parts.append("blocked " + ", ".join(f"{u}->{v}" for u, v in replan.blocked))
+        parts.append("no plan" if replan.new_plan_edges is None else f"new plan of {replan.new_plan_edges} edges")
+        level = "ERROR" if replan.new_plan_edges is None else "WARN"
+        self.rec.log("execution/replans", self.rr.TextLog("; ".join(parts), level=level))
+
+    def log_recovery(self, seconds: float, recovery, stopped_at=None, backed_off_to=None) -> None:
+        """A recovered fault (execution.executor.RecoveryRecord) at execution time ``seconds``; with the
+        hand's positions where the fault stopped it and where it backed off to, a red line between them."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        self.at_time(seconds)
+        u, v = recovery.edge
+        self.rec.log(
+            "execution/recoveries",
+            rr.TextLog(
+                f"fault on edge {u}->{v} ({recovery.fault}); backed off {recovery.back_off:.3f} rad to vertex {u} "
+                f"in {recovery.back_off_duration:.2f} s; edge {u}->{v} blocked",
+                level="WARN",
+            ),
+        )
+        if stopped_at is not None and backed_off_to is not None:
+            self.rec.log(
+                "execution/recoveries/back_off",
+                rr.LineStrips3D([np.array([stopped_at, backed_off_to])], colors=[[230, 40, 40]], radii=0.004),
+            )
 
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
         """Log an execution event (text, level) at execution time ``seconds``."""

@@ -10,13 +10,27 @@ executed edges' predicted direct/cascade sets say (an object may have been displ
 back within tolerance, which an observation after the edge cannot see), and of the objects an
 observer reports lost (vanished from view or fell: out of tolerance whatever pose it last had).
 
+An object the observer newly reports lost triggers a replan too (its predicted pose is a ghost
+the discrepancy check cannot see past): the replan is told which objects vanished (``absent``),
+so the planner's scene leaves them out rather than planning through them where they were; a
+fallen object stays at the pose it was observed in. Both stay paid.
+
 A contact can leave the arm held slightly off the vertex it was sent to; the next edge then
 starts from the measured joints (a straight segment to its end vertex, timed by the same law)
 as long as they are within ``resync_tolerance`` of the vertex, and the run stops otherwise.
 
+A backend fault during an edge (the Franka's reflex, the simulated arm's tracking-error limit: the
+arm was blocked by what the believed scene did not hold) is recovered up to ``max_recoveries``
+times: the backend's ``recover()`` (libfranka's automatic error recovery), a timed move back to
+the edge's start vertex, an observation, and a replan from that vertex in which the edge is
+``blocked`` from the observed arrangement. Past the limit, or when recovery or the back-off
+fails, the run stops with a fault naming the edge.
+
 The planner is reached only through two plain things: a :class:`Plan` and a ``replan``
-callable ``(current_vertex, observed_arrangement, paid_mask) -> Plan | None``. Object sets are
-bitmasks over the scene's objects (bit i = object i), as in :mod:`planning.transition`.
+callable ``(current_vertex, observed_arrangement, paid_mask) -> Plan | None``, called with the
+keyword arguments ``absent`` (bitmask of vanished objects) and ``blocked`` (directed edges)
+only when they are not empty. Object sets are bitmasks over the scene's objects (bit i =
+object i), as in :mod:`planning.transition`.
 """
 
 from __future__ import annotations
@@ -97,6 +111,8 @@ class ExecutorOptions:
     episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
     ``log_rate_hz``: rate of robot poses logged to Rerun. ``check``: the trajectory check.
     ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex.
+    ``max_recoveries``: backend faults recovered per run (recover, back off, replan with the edge
+    blocked); 0: a fault stops the run.
     ``resync_tolerance``: largest joint distance (rad) between the measured joints and the vertex an
     edge starts from (an arm a contact held off its last vertex); the edge then starts from the
     measured joints. Farther off, the run stops with a fault.
@@ -112,6 +128,7 @@ class ExecutorOptions:
     check: TrajectoryCheck | None = None
     start_tolerance: float = 1e-2
     resync_tolerance: float = 0.1
+    max_recoveries: int = 2
 
     def __post_init__(self):
         self.validate()
@@ -133,8 +150,10 @@ class ExecutorOptions:
                 raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
         if self.speed_factor > 1:
             raise ConfigError(f"ExecutorOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
-        if isinstance(self.max_replans, bool) or not isinstance(self.max_replans, int) or self.max_replans < 0:
-            raise ConfigError(f"ExecutorOptions.max_replans must be an integer >= 0, got {self.max_replans!r}")
+        for name in ("max_replans", "max_recoveries"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"ExecutorOptions.{name} must be an integer >= 0, got {v!r}")
 
 
 @dataclass
@@ -152,6 +171,19 @@ class EdgeRecord:
     predicted_displaced: int  # A_e | B_e of the plan
     start_offset: float = 0.0  # rad, measured joints vs the edge's start vertex (> 0: timed from the measured joints)
     lost: int = 0  # objects the observer reported lost after this edge (bitmask)
+    fault: str | None = None  # the backend fault that stopped the edge (it was recovered; see ExecutionReport.recoveries)
+
+
+@dataclass
+class RecoveryRecord:
+    """One recovered backend fault: the edge it stopped, where the arm was, how it backed off."""
+
+    after_edge: int  # EdgeRecord.index of the edge the fault stopped
+    edge: tuple[int, int]
+    fault: str
+    stopped_at: np.ndarray  # measured joints after recover()
+    back_off: float  # rad, largest joint distance moved back to the edge's start vertex (0: already there)
+    back_off_duration: float  # s, the timed move back
 
 
 @dataclass
@@ -167,9 +199,17 @@ class ReplanRecord:
     paid: int  # bitmask handed to the replanner
     new_plan_edges: int | None  # None: the replanner found no plan
     wall_time: float
+    cause: str = "discrepancy"  # "discrepancy" (above delta), "lost" (the observer lost objects) or "blocked" (a recovered fault)
+    absent: int = 0  # vanished objects the replan's scene leaves out (bitmask)
+    blocked: tuple = ()  # directed edges blocked in the replan
+    lost_names: tuple = ()  # cause "lost": the objects newly lost
 
     @property
     def reason(self) -> str:
+        if self.cause == "blocked":
+            return f"the arm was stopped on edge {'; '.join(f'{u}->{v}' for u, v in self.blocked)}, blocked in the replan"
+        if self.cause == "lost":
+            return f"the camera lost {', '.join(self.lost_names)}"
         return f"{self.object_name} is {self.position_error * 100:.1f} cm / {math.degrees(self.rotation_error):.1f} deg off the prediction"
 
 
@@ -178,7 +218,8 @@ class ExecutionReport:
     """The outcome of one run.
 
     ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
-    "no_plan" (the replanner found none), or "fault" (the backend stopped; see ``error``).
+    "no_plan" (the replanner found none), or "fault" (the backend stopped and was not recovered; see
+    ``error``; ``recoveries`` lists the faults that were).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
     start after any edge, or reported lost (``lost``: vanished or fell) by the observer;
     ``realized_risk``: the sum of their risks.
@@ -187,6 +228,7 @@ class ExecutionReport:
     status: str
     edges: list[EdgeRecord] = field(default_factory=list)
     replans: list[ReplanRecord] = field(default_factory=list)
+    recoveries: list[RecoveryRecord] = field(default_factory=list)
     displaced: int = 0  # only as complete as the observations (see ``observed_edges``)
     displaced_names: list[str] = field(default_factory=list)
     lost: int = 0
@@ -249,17 +291,20 @@ class Executor:
         return pay_once_risk(mask, self.risks)
 
     def run(self, plan: Plan, replan: Replanner, start_arrangement: Arrangement | None = None) -> ExecutionReport:
-        """Execute ``plan``; replan with ``replan`` on discrepancies. Raises ExecutionError on a fault (``.report`` attached).
+        """Execute ``plan``; replan with ``replan`` on discrepancies, lost objects and recovered faults.
+        Raises ExecutionError on a fault that is not recovered (``.report`` attached).
 
         ``start_arrangement``: the episode-start arrangement displacement is measured from
         (default: observed now, before moving).
         """
         o = self.options
         b = self.backend
+        self._absent = 0  # objects the latest observation reports vanished
+        self._blocked: list[tuple[tuple[int, int], Arrangement]] = []  # edges a fault stopped, and from where
         if start_arrangement is not None:
             x0 = start_arrangement
         else:
-            x0, lost0 = self._observe(None, 0.0)
+            x0, lost0, _ = self._observe(None, 0.0)
             if lost0:  # not displaced by this execution; the start is what the observer has
                 self._event(0.0, f"the start observation lost {names_of(lost0, self.object_names)}", "WARN")
         if x0 is not None and len(x0) != len(self.risks):
@@ -307,20 +352,41 @@ class Executor:
             try:
                 b.follow(trajectory)
             except (BackendError, CascoError) as e:
-                report.status, report.error = (
-                    "fault",
-                    f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}",
+                error = f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}"
+                rec = EdgeRecord(
+                    len(report.edges),
+                    (u, v),
+                    clock,
+                    trajectory.duration,
+                    time.perf_counter() - wall0,
+                    math.nan,
+                    math.nan,
+                    -1,
+                    plan.direct[k] | plan.cascade[k],
+                    start_offset=start_off if resync else 0.0,
+                    fault=str(e),
                 )
-                self._safe_stop()
-                self._event(clock, report.error, "ERROR")
-                self._finish(report, clock)
-                raise ExecutionError(report.error, report) from e
+                clock += trajectory.duration  # at most this long: the fault stopped it before the end
+                if not self._recoverable(e, report):
+                    if isinstance(e, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
+                        error += f"; the {o.max_recoveries} allowed recoveries are used up"
+                    report.status, report.error = "fault", error
+                    self._safe_stop()
+                    self._event(clock, report.error, "ERROR")
+                    self._finish(report, clock)
+                    raise ExecutionError(report.error, report) from e
+                report.edges.append(rec)
+                plan, clock = self._recover(plan, k, rec, replan, report, clock)
+                if plan is None:
+                    return report
+                k = 0
+                continue
             wall = time.perf_counter() - wall0
             self._log_motion(trajectory, clock)
             clock += trajectory.duration
             report.final_vertex = v
             report.predicted_paid |= plan.direct[k] | plan.cascade[k]
-            observed, lost = self._observe(plan.predicted[k], clock)
+            observed, lost, _ = self._observe(plan.predicted[k], clock)
             rec = EdgeRecord(
                 len(report.edges),
                 (u, v),
@@ -339,20 +405,7 @@ class Executor:
                 self._event(clock, f"edge {u}->{v}: no observation, continuing open loop", "WARN")
                 k += 1
                 continue
-            report.final_arrangement = observed
-            report.observed_edges += 1
-            if x0 is not None:
-                report.displaced |= mask_where(
-                    observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation)
-                )
-            if lost & ~report.lost:
-                self._event(
-                    clock,
-                    f"after edge {u}->{v}: lost {names_of(lost & ~report.lost, self.object_names)} (counted displaced)",
-                    "WARN",
-                )
-            report.lost |= lost
-            report.displaced |= lost  # a vanished or fallen object left its tolerance: paid
+            newly_lost = self._account(report, observed, lost, clock, f"after edge {u}->{v}")
             predicted = plan.predicted[k]
             if len(observed) != len(predicted):
                 report.status, report.error = (
@@ -371,66 +424,208 @@ class Executor:
             if self.rerun is not None:
                 self.rerun.log_predicted_vs_observed(clock, predicted, observed)
                 self.rerun.log_arrangement(observed)
-            if worst < 0 or (dp[worst] <= o.discrepancy_position and dr[worst] <= o.discrepancy_rotation):
+            off_prediction = worst >= 0 and (dp[worst] > o.discrepancy_position or dr[worst] > o.discrepancy_rotation)
+            if not off_prediction and not newly_lost:
                 k += 1
                 continue
             if k == plan.num_edges - 1:  # at the goal nothing is left to replan; the edge record keeps the error
-                self._event(
-                    clock,
-                    f"discrepancy at the goal: {self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction",
-                    "WARN",
+                what = (
+                    f"{self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction"
+                    if off_prediction
+                    else f"lost {names_of(newly_lost, self.object_names)}"
                 )
+                self._event(clock, f"discrepancy at the goal: {what}", "WARN")
                 k += 1
                 continue
-            # Discrepancy above delta: replan from here, with what is already displaced as paid.
-            if len(report.replans) >= o.max_replans:
+            # Discrepancy above delta, or objects lost: replan from here, with what is already displaced as paid.
+            if len([r for r in report.replans if r.cause != "blocked"]) >= o.max_replans:
+                what = (
+                    f"{self.object_names[worst]} {dp[worst] * 100:.1f} cm, {math.degrees(dr[worst]):.1f} deg off"
+                    if off_prediction
+                    else f"lost {names_of(newly_lost, self.object_names)}"
+                )
                 report.status = "replan_limit"
-                report.error = f"discrepancy after edge {u}->{v} ({self.object_names[worst]} {dp[worst] * 100:.1f} cm, {math.degrees(dr[worst]):.1f} deg off) but the {o.max_replans} allowed replans are used up"
+                report.error = (
+                    f"discrepancy after edge {u}->{v} ({what}) but the {o.max_replans} allowed replans are used up"
+                )
                 self._event(clock, report.error, "ERROR")
                 self._finish(report, clock)
                 return report
-            paid = report.displaced | report.predicted_paid
-            wall0 = time.perf_counter()
-            new_plan = replan(v, observed, paid)
             rp = ReplanRecord(
                 rec.index,
                 v,
                 worst,
-                self.object_names[worst],
-                float(dp[worst]),
-                float(dr[worst]),
-                paid,
-                None if new_plan is None else new_plan.num_edges,
-                time.perf_counter() - wall0,
+                self.object_names[worst] if worst >= 0 else "",
+                float(dp[worst]) if worst >= 0 else 0.0,
+                float(dr[worst]) if worst >= 0 else 0.0,
+                0,
+                None,
+                0.0,
+                cause="discrepancy" if off_prediction else "lost",
+                lost_names=tuple(names_of(newly_lost, self.object_names)),
             )
-            report.replans.append(rp)
-            self._event(
-                clock, f"replanning at vertex {v}: {rp.reason}; paid {names_of(paid, self.object_names)}", "WARN"
-            )
-            if new_plan is None:
-                report.status, report.error = "no_plan", f"replanner found no plan from vertex {v} after: {rp.reason}"
-                self._finish(report, clock)
+            plan = self._replan(replan, rp, observed, report, clock)
+            if plan is None:
                 return report
-            if new_plan.vertices[0] != v:
-                report.status, report.error = (
-                    "fault",
-                    f"replanner returned a plan starting at vertex {new_plan.vertices[0]}, not at the current vertex {v}",
-                )
-                self._finish(report, clock)
-                raise ExecutionError(report.error, report)
-            plan, k = new_plan, 0
+            k = 0
         report.status = "reached_goal"
         self._finish(report, clock)
         return report
 
+    # ------------------------------------------------------------------ replanning and recovery
+
+    def _account(self, report: ExecutionReport, observed: Arrangement, lost: int, clock: float, when: str) -> int:
+        """Fold an observation into the report (displaced, lost); the newly lost objects' bitmask."""
+        o = self.options
+        report.final_arrangement = observed
+        report.observed_edges += 1
+        x0 = report.start_arrangement
+        if x0 is not None and len(observed) == len(x0):
+            report.displaced |= mask_where(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))
+        newly = lost & ~report.lost
+        if newly:
+            self._event(clock, f"{when}: lost {names_of(newly, self.object_names)} (counted displaced)", "WARN")
+        report.lost |= lost
+        report.displaced |= lost  # a vanished or fallen object left its tolerance: paid
+        return newly
+
+    def _blocked_here(self, observed: Arrangement) -> tuple[tuple[int, int], ...]:
+        """The edges a fault stopped from an arrangement the observation is still within delta of."""
+        o = self.options
+        out = []
+        for e, x in self._blocked:
+            if len(x) == len(observed) and e not in out:
+                dp, dr = observed.deviation(x)
+                if dp.max(initial=0.0) <= o.discrepancy_position and dr.max(initial=0.0) <= o.discrepancy_rotation:
+                    out.append(e)
+        return tuple(out)
+
+    def _replan(self, replan: Replanner, rp: ReplanRecord, observed: Arrangement, report: ExecutionReport, clock: float):
+        """Call the replanner (recording ``rp``); the new plan, or None with the report finished."""
+        v = rp.vertex
+        rp.paid = report.displaced | report.predicted_paid
+        rp.absent = self._absent
+        rp.blocked = self._blocked_here(observed)
+        extra = {}
+        if rp.absent:
+            extra["absent"] = rp.absent
+        if rp.blocked:
+            extra["blocked"] = rp.blocked
+        self._event(
+            clock,
+            f"replanning at vertex {v}: {rp.reason}; paid {names_of(rp.paid, self.object_names)}"
+            + (f"; left out of the planner's scene: {names_of(rp.absent, self.object_names)}" if rp.absent else ""),
+            "WARN",
+        )
+        wall0 = time.perf_counter()
+        try:
+            new_plan = replan(v, observed, rp.paid, **extra)
+            why = "found no plan"
+        except CascoError as e:  # a replanner's refusal (the target vanished, ...) ends the run like no plan
+            new_plan, why = None, f"refused: {e}"
+        rp.wall_time = time.perf_counter() - wall0
+        rp.new_plan_edges = None if new_plan is None else new_plan.num_edges
+        report.replans.append(rp)
+        if self.rerun is not None:
+            self.rerun.log_replan(clock, rp, self.object_names)
+        if new_plan is None:
+            report.status, report.error = "no_plan", f"replanner {why} from vertex {v} after: {rp.reason}"
+            self._event(clock, report.error, "ERROR")
+            self._finish(report, clock)
+            return None
+        if new_plan.vertices[0] != v:
+            report.status, report.error = (
+                "fault",
+                f"replanner returned a plan starting at vertex {new_plan.vertices[0]}, not at the current vertex {v}",
+            )
+            self._finish(report, clock)
+            raise ExecutionError(report.error, report)
+        return new_plan
+
+    def _recoverable(self, error: Exception, report: ExecutionReport) -> bool:
+        return (
+            isinstance(error, BackendError)
+            and callable(getattr(self.backend, "recover", None))
+            and len(report.recoveries) < self.options.max_recoveries
+        )
+
+    def _recover(self, plan: Plan, k: int, rec: EdgeRecord, replan: Replanner, report: ExecutionReport, clock: float):
+        """After a fault on edge ``k``: recover the backend, back off to the edge's start vertex, observe,
+        and replan from it with the edge blocked. Returns (new plan or None when the run ended, clock)."""
+        o, b = self.options, self.backend
+        u, v = plan.edge(k)
+        q_u = plan.vertex_configs[u]
+        self._event(clock, f"fault on edge {u}->{v}: {rec.fault}; recovering", "WARN")
+
+        def fail(message: str, cause: Exception | None = None):
+            report.status, report.error = "fault", message
+            self._safe_stop()
+            self._event(clock, message, "ERROR")
+            self._finish(report, clock)
+            raise ExecutionError(message, report) from cause
+
+        try:
+            b.recover()
+        except CascoError as e:
+            fail(f"backend failed on edge {u}->{v} ({rec.fault}) and did not recover: {e}", e)
+        q_stop = np.asarray(b.read_joints(), dtype=float)
+        back = float(np.abs(q_stop - q_u).max())
+        duration = 0.0
+        if back > 0.5 * (o.check or TrajectoryCheck()).start_tolerance:
+            try:
+                # the straight joint segment back to q_u, timed by the shared law (what was executed, reversed)
+                trajectory = time_edge(q_stop, q_u, o.speed_factor)
+                validate_trajectory(trajectory, q_stop, o.check)
+                b.follow(trajectory)
+            except CascoError as e:
+                fail(f"after a fault on edge {u}->{v} ({rec.fault}) the arm could not back off to vertex {u}: {e}", e)
+            self._log_motion(trajectory, clock)
+            duration = trajectory.duration
+        clock += duration
+        rcv = RecoveryRecord(rec.index, (u, v), rec.fault, q_stop, back, duration)
+        report.recoveries.append(rcv)
+        report.final_vertex = u
+        if self.rerun is not None:
+            self.rerun.log_recovery(clock, rcv, self._tcp(q_stop), self._tcp(q_u))
+        self._event(
+            clock, f"recovered: backed off {back:.3f} rad to vertex {u} in {duration:.2f} s; edge {u}->{v} blocked"
+        )
+        prior = report.final_arrangement if report.final_arrangement is not None else plan.predicted[k]
+        observed, lost, _ = self._observe(prior, clock)
+        if observed is None:  # blind: replan on the belief, the edge still blocked
+            observed = prior
+        else:
+            rec.lost = lost
+            self._account(report, observed, lost, clock, f"after backing off from edge {u}->{v}")
+            if self.rerun is not None:
+                self.rerun.log_arrangement(observed)
+        self._blocked.append(((u, v), observed))
+        rp = ReplanRecord(rec.index, u, -1, "", 0.0, 0.0, 0, None, 0.0, cause="blocked")
+        return self._replan(replan, rp, observed, report, clock), clock
+
+    def _tcp(self, q: np.ndarray) -> np.ndarray | None:
+        """The hand's world position at ``q`` (None without a robot model)."""
+        if self.robot is None:
+            return None
+        T = self.robot.fk(np.asarray(q, dtype=float))
+        if self.base_T is not None:
+            T = np.asarray(self.base_T) @ T
+        return T[:3, 3]
+
     # ------------------------------------------------------------------ helpers
 
-    def _observe(self, predicted: Arrangement | None, clock: float) -> tuple[Arrangement | None, int]:
-        """The observed arrangement (None: blind backend) and the bitmask of objects the observer lost."""
+    def _observe(self, predicted: Arrangement | None, clock: float) -> tuple[Arrangement | None, int, int]:
+        """The observed arrangement (None: blind backend), the bitmask of objects the observer lost and,
+        of those, the ones that vanished (no pose to plan on: the replan's scene leaves them out)."""
         out = self.observer(predicted, clock) if self.observer is not None else self.backend.observe_arrangement()
         if out is None or isinstance(out, Arrangement):
-            return out, 0
-        return out.arrangement, int(out.lost)
+            if out is not None:
+                self._absent = 0
+            return out, 0, 0
+        lost = int(out.lost)
+        vanished = int(getattr(out, "vanished", 0)) & lost
+        self._absent = vanished
+        return out.arrangement, lost, vanished
 
     def _finish(self, report: ExecutionReport, clock: float) -> None:
         report.execution_time = clock

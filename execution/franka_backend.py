@@ -145,6 +145,11 @@ class FrankaBackend:
         except Exception as e:
             raise BackendError(f"Franka at {self.address!r} did not accept stop(): {type(e).__name__}: {e}") from e
 
+    def recover(self) -> None:
+        """The executor's recovery after a reflex: libfranka's automatic error recovery (as :meth:`reset`);
+        the arm stays where the reflex stopped it. BackendError when the robot refuses."""
+        self.reset()
+
     def reset(self) -> None:
         """Run libfranka's automatic error recovery and clear the fault state (the operator's decision)."""
         try:

@@ -5,7 +5,9 @@ friction scales, seeded random scales, pose noise), so execution can meet the su
 discrepancy-triggered replanning is for. The physics steps with the arm's position actuators
 tracking the trajectory q(t) at every step, then holds the last configuration until the objects
 settle, faster than real time by default. Faults can be injected on request; after a fault the
-backend refuses motion until :meth:`SimulatedBackend.reset`, like a robot in reflex mode.
+backend refuses motion until :meth:`SimulatedBackend.recover` (the arm stays where the fault left
+it, as after libfranka's automatic error recovery) or :meth:`SimulatedBackend.reset`, like a robot
+in reflex mode.
 """
 
 from __future__ import annotations
@@ -123,7 +125,8 @@ class SimulatedBackend:
     ``observer(world, data)`` replaces the ground-truth observation (a simulated camera plus
     perception, later). Counters for tests and reports: ``follow_calls`` (every follow request,
     refused ones included), ``executed`` (trajectories accepted and run), ``stop_calls``,
-    ``faulted`` (the fault message or None), ``motion_time`` (s of trajectory executed).
+    ``faulted`` (the fault message or None), ``recoveries`` (faults cleared by recover()),
+    ``motion_time`` (s of trajectory executed).
     """
 
     def __init__(
@@ -168,6 +171,7 @@ class SimulatedBackend:
         q0 = np.asarray(self.scene.q_start if q is None else q, dtype=float)
         self.world.reset(self.data, q0, arrangement or self.scene.arrangement())
         self.faulted: str | None = None
+        self.recoveries = 0
         self.follow_calls = 0
         self.executed = 0
         self.stop_calls = 0
@@ -189,6 +193,15 @@ class SimulatedBackend:
 
     def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
         move_to(self, q, speed_factor)
+
+    def recover(self) -> None:
+        """Clear a fault where the arm is (libfranka's automatic error recovery; the world is not reset):
+        the arm holds its measured joints until it and the objects are at rest, then accepts motion."""
+        if self.faulted is None:
+            return
+        self.faulted = None
+        self.recoveries += 1
+        self._hold(self.read_joints(), time.perf_counter(), self.data.time)
 
     def stop(self) -> None:
         """Hold the current joint positions (the arm is at rest after every follow, so this only pins it)."""

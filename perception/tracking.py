@@ -99,6 +99,11 @@ class Observation:
         """Bitmask (scene order) of the objects that vanished or fell."""
         return sum(1 << i for i, o in enumerate(self.objects) if o.status in ("vanished", "fell"))
 
+    @property
+    def vanished(self) -> int:
+        """Bitmask of the lost objects with no observed pose (their pose is the prior's: a ghost)."""
+        return sum(1 << i for i, o in enumerate(self.objects) if o.status == "vanished")
+
     def events(self) -> list[str]:
         out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
         out += [

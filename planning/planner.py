@@ -25,6 +25,7 @@ pre-grasp yaws, each entered along its approach axis through a chain of approach
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -35,6 +36,7 @@ from planning.graph import RoadmapGraph
 from planning.roadmap import Roadmap, RoadmapParams, load_or_build
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.search import SearchOptions, SearchResult, casco_search
+from planning.transition import Edge, Transition
 
 GRAPH_MODES = ("routes", "roadmap")
 
@@ -105,6 +107,37 @@ class PlanResult:
     def path(self) -> list[int]:
         """The roadmap vertex path of the plan."""
         return self.search.path
+
+
+class BlockedEdges:
+    """``model`` with the directed ``edges`` failing ("blocked") from ``arrangement``: what the real arm
+    met there overrides the believed scene's rollout. Every other transition is the model's own."""
+
+    def __init__(self, model, arrangement: Arrangement, edges: Sequence[tuple[int, int]]):
+        self._model = model
+        self._at = arrangement
+        self._edges = {(int(u), int(v)) for u, v in edges}
+
+    def _blocked(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
+        if (int(edge[0]), int(edge[1])) in self._edges and arrangement == self._at:
+            return Transition(None, failure="blocked", detail=f"edge {edge[0]}->{edge[1]} stopped the real arm")
+        return None
+
+    def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
+        return self._blocked(arrangement, edge) or self._model.simulate(arrangement, edge)
+
+    def simulate_batch(self, queries) -> list[Transition]:
+        out = [self._blocked(x, e) for x, e in queries]
+        rest = [q for q, tr in zip(queries, out) if tr is None]
+        done = iter(self._model.simulate_batch(rest) if rest else [])
+        return [tr if tr is not None else next(done) for tr in out]
+
+    def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
+        answer = getattr(self._model, "shortcut_answer", None)
+        return self._blocked(arrangement, edge) or (answer(arrangement, edge) if answer is not None else None)
+
+    def __getattr__(self, name):  # num_objects, certain_direct, stats, ...: the model's
+        return getattr(self._model, name)
 
 
 class PlanningError(CascoError):
@@ -188,20 +221,28 @@ class Planner:
         return self.replan(self.roadmap.start, self.scene.arrangement(), 0, search)
 
     def replan(
-        self, vertex: int, arrangement: Arrangement, paid: int, search: SearchOptions | None = None
+        self,
+        vertex: int,
+        arrangement: Arrangement,
+        paid: int,
+        search: SearchOptions | None = None,
+        blocked: Sequence[tuple[int, int]] = (),
     ) -> PlanResult:
         """Plan from ``vertex`` with the objects at ``arrangement`` and ``paid`` already displaced.
 
         With simple paths the new route is simple from ``vertex`` on (vertices the robot passed
         before the replan may be used again: the scene has changed since). With graph "roadmap" the
-        routes-union optimum from ``vertex`` (if the routes pass through it) seeds the search."""
+        routes-union optimum from ``vertex`` (if the routes pass through it) seeds the search.
+        ``blocked``: directed edges the real arm was stopped on from ``arrangement`` (a reflex the
+        believed scene does not predict); from that arrangement they are failed transitions."""
         options = search or self.options.search
         goals = [int(g) for g in self.roadmap.goals]
+        model = BlockedEdges(self.model, arrangement, blocked) if blocked else self.model
 
         def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent=None) -> SearchResult:
             return casco_search(
                 graph,
-                self.model,
+                model,
                 self.risks,
                 int(vertex),
                 goals,

@@ -20,8 +20,9 @@ import numpy as np
 from casco_robot.errors import CascoError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
-from casco_robot.scene import Arrangement, Goal, Scene
+from casco_robot.scene import Goal, Scene
 from execution.executor import Executor, ExecutorOptions, Plan
+from execution.replanning import PlannerReplanner, execution_plan
 from perception.quality import check_quality
 from perception.scene_builder import SceneBuildOptions, build_scene
 from perception.sources import iter_frames
@@ -206,10 +207,9 @@ def assess_risk(scene: Scene, estimator: str, weights):
     return scene, report, risks_vector(scene, weights)
 
 
-def to_execution_plan(plan_result):
+def to_execution_plan(plan_result) -> Plan:
     """The executor's Plan of a planner's PlanResult."""
-    res = plan_result.search
-    return Plan(res.path, plan_result.roadmap.configs, res.arrangements, res.direct, res.cascade, res.cost)
+    return execution_plan(plan_result)
 
 
 def run_pipeline(
@@ -298,12 +298,9 @@ def run_pipeline(
                 observer=observer,
             )
 
-            def replan(vertex: int, observed: Arrangement, paid: int):
-                log.log_event(0.0, f"replanning from vertex {vertex}")
-                p = planner.replan(vertex, observed, paid)
-                return to_execution_plan(p) if p.found else None
-
-            execution = executor.run(to_execution_plan(plan), replan, start_arrangement=scene.arrangement())
+            # vanished objects are left out of the replan's scene, edges a recovered fault stopped are blocked
+            with PlannerReplanner(planner) as replan:
+                execution = executor.run(to_execution_plan(plan), replan, start_arrangement=scene.arrangement())
             timings["execution"] = time.perf_counter() - t
     finally:
         planner.close()

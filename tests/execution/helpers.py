@@ -105,15 +105,23 @@ class Rollout:
 
 
 class RemainingPathReplanner:
-    """Replans by re-predicting the rest of the original route from the observed arrangement; records its calls."""
+    """Replans by re-predicting the rest of the original route from the observed arrangement; records its
+    calls (vertex, observed, paid) and the keyword arguments of each (``absent``, ``blocked``) in
+    ``extras``. A route whose next edge is blocked has no alternative here: None. Absent objects stay
+    in the prediction (this stand-in's believed world is fixed; execution.replanning leaves them out)."""
 
     def __init__(self, rollout: Rollout, route: list[int]):
         self.rollout = rollout
         self.route = route
         self.calls: list[tuple[int, Arrangement, int]] = []
+        self.extras: list[dict] = []
 
-    def __call__(self, vertex: int, observed: Arrangement, paid: int) -> Plan | None:
+    def __call__(self, vertex: int, observed: Arrangement, paid: int, **extra) -> Plan | None:
         self.calls.append((vertex, observed, paid))
+        self.extras.append(extra)
         if vertex not in self.route:
+            return None
+        rest = self.route[self.route.index(vertex) :]
+        if tuple(rest[:2]) in {tuple(e) for e in extra.get("blocked", ())}:
             return None
         return self.rollout.plan(self.route[self.route.index(vertex) :], observed)

@@ -227,9 +227,14 @@ def test_an_object_the_observer_lost_is_paid_in_the_replan_and_the_realized_risk
 
     replanner = RemainingPathReplanner(rollout, ROUTE)
     report = Executor(sim, RISKS, scene.object_names, observer=observer).run(plan, replanner)
-    assert report.status == "reached_goal" and len(report.replans) == 1
+    # losing the can is a replan of its own (its pose is no observation); the slippery block is the second
+    assert report.status == "reached_goal" and [r.cause for r in report.replans] == ["lost", "discrepancy"]
+    assert report.replans[0].lost_names == ("can",) and report.replans[0].after_edge == 0
+    assert "the camera lost can" in report.replans[0].reason
     # the can never moved (it is within tolerance where the observer last had it), yet it is paid
     assert report.replans[0].paid & 0b100 and replanner.calls[0][2] & 0b100
+    # this observer says lost, not vanished: the replanner is not told to leave the can out
+    assert report.replans[0].absent == 0
     assert report.lost == 0b100 and "can" in report.displaced_names
     assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
     assert all(e.lost == 0b100 for e in report.edges)

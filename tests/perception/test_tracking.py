@@ -200,8 +200,10 @@ def test_an_object_the_camera_loses_during_execution_is_paid(setup):
     report = Executor(Vanishing(sim), RISKS, scene.object_names, observer=observer).run(
         plan, replanner, start_arrangement=x0
     )
-    assert report.status == "reached_goal" and len(report.replans) == 1
+    # the vanishing is a replan of its own, with the can left out; the slippery block's push is the second
+    assert report.status == "reached_goal" and [r.cause for r in report.replans] == ["lost", "discrepancy"]
     assert [o.status for o in observer.observations[0].objects] == ["tracked", "tracked", "vanished"]
+    assert replanner.extras[0] == {"absent": 0b100} and report.replans[0].absent == 0b100
     # the can's estimate stays where it stood (within tolerance of the start), yet it is paid
     assert replanner.calls[0][2] & 0b100 and report.lost == 0b100
     assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
