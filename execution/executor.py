@@ -171,7 +171,7 @@ class EdgeRecord:
     predicted_displaced: int  # A_e | B_e of the plan
     start_offset: float = 0.0  # rad, measured joints vs the edge's start vertex (> 0: timed from the measured joints)
     lost: int = 0  # objects the observer reported lost after this edge (bitmask)
-    fault: str | None = None  # the backend fault that stopped the edge (it was recovered; see ExecutionReport.recoveries)
+    fault: str | None = None  # the backend fault that stopped the edge (recovered: ExecutionReport.recoveries)
 
 
 @dataclass
@@ -207,7 +207,9 @@ class ReplanRecord:
     @property
     def reason(self) -> str:
         if self.cause == "blocked":
-            return f"the arm was stopped on edge {'; '.join(f'{u}->{v}' for u, v in self.blocked)}, blocked in the replan"
+            return (
+                f"the arm was stopped on edge {'; '.join(f'{u}->{v}' for u, v in self.blocked)}, blocked in the replan"
+            )
         if self.cause == "lost":
             return f"the camera lost {', '.join(self.lost_names)}"
         return f"{self.object_name} is {self.position_error * 100:.1f} cm / {math.degrees(self.rotation_error):.1f} deg off the prediction"
@@ -481,7 +483,9 @@ class Executor:
         report.observed_edges += 1
         x0 = report.start_arrangement
         if x0 is not None and len(observed) == len(x0):
-            report.displaced |= mask_where(observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation))
+            report.displaced |= mask_where(
+                observed.displaced_mask(x0, o.displacement_position, o.displacement_rotation)
+            )
         newly = lost & ~report.lost
         if newly:
             self._event(clock, f"{when}: lost {names_of(newly, self.object_names)} (counted displaced)", "WARN")
@@ -500,7 +504,9 @@ class Executor:
                     out.append(e)
         return tuple(out)
 
-    def _replan(self, replan: Replanner, rp: ReplanRecord, observed: Arrangement, report: ExecutionReport, clock: float):
+    def _replan(
+        self, replan: Replanner, rp: ReplanRecord, observed: Arrangement, report: ExecutionReport, clock: float
+    ):
         """Call the replanner (recording ``rp``); the new plan, or None with the report finished."""
         v = rp.vertex
         rp.paid = report.displaced | report.predicted_paid

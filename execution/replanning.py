@@ -92,6 +92,11 @@ class PlannerReplanner:
             self._reduced[absent] = Planner(scene, np.asarray(p.risks)[keep], p.options, roadmap=p.roadmap)
         return self._reduced[absent]
 
+    @property
+    def reduced_planners(self) -> dict[int, Planner]:
+        """The planners built for sets of absent objects (bitmask -> planner of the scene without them)."""
+        return dict(self._reduced)
+
     def close(self) -> None:
         """Stop the worker processes of the planners built for absent objects (not the episode's own)."""
         for p in self._reduced.values():

@@ -24,11 +24,22 @@ class ControlException(RuntimeError):
 
 
 class FakeArm:
-    """Joint state plus everything written to it. ``fail_after`` cycles of a motion, the next write raises ControlException."""
+    """Joint state plus everything written to it. ``fail_after`` cycles of a motion, the next write raises
+    ControlException: in every motion, or only in the motions (0-based, in order started) ``fail_motions``
+    names; ``refuse_recovery``: automatic_error_recovery raises ControlException."""
 
-    def __init__(self, q, fail_after: int | None = None, fail_with: BaseException | None = None):
+    def __init__(
+        self,
+        q,
+        fail_after: int | None = None,
+        fail_with: BaseException | None = None,
+        fail_motions: set[int] | None = None,
+        refuse_recovery: bool = False,
+    ):
         self.q = np.array(q, dtype=float)
         self.fail_after = fail_after
+        self.fail_motions = fail_motions
+        self.refuse_recovery = refuse_recovery
         self.fail_with = fail_with  # raised instead of the reflex ControlException
         self.written: list[np.ndarray] = []  # every command of every motion
         self.finished_flags: list[bool] = []
@@ -73,6 +84,7 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
     class ActiveControl:
         def __init__(self, arm):
             self.arm, self.first, self.cycles = arm, True, 0
+            self.motion = arm.motions_started - 1
 
         def readOnce(self):
             d = Duration(0.0 if self.first else 0.001)
@@ -81,7 +93,8 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
 
         def writeOnce(self, command):
             arm = self.arm
-            if arm.fail_after is not None and self.cycles >= arm.fail_after:
+            failing = arm.fail_motions is None or self.motion in arm.fail_motions
+            if arm.fail_after is not None and failing and self.cycles >= arm.fail_after:
                 if arm.fail_with is not None:
                     raise arm.fail_with
                 raise ControlException(
@@ -111,6 +124,8 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
             self.arm.stops += 1
 
         def automatic_error_recovery(self):
+            if self.arm.refuse_recovery:
+                raise ControlException("libfranka: automatic error recovery failed: the robot is in a safety state")
             self.arm.recoveries += 1
 
         def set_collision_behavior(self, *thresholds):

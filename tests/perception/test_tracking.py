@@ -207,3 +207,51 @@ def test_an_object_the_camera_loses_during_execution_is_paid(setup):
     # the can's estimate stays where it stood (within tolerance of the start), yet it is paid
     assert replanner.calls[0][2] & 0b100 and report.lost == 0b100
     assert report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
+
+
+def test_a_camera_observed_vanishing_triggers_a_replan_without_the_ghost_and_the_goal_is_reached(setup):
+    """Nothing else differs from the belief: the can leaving the table is the only surprise, seen only by
+    the simulated camera. Without the lost-object trigger the run would follow the old plan (the
+    can's estimate is its prior, so no discrepancy fires) and this test fails on the replans."""
+    from execution.executor import ExecutorOptions
+    from execution.replanning import PlannerReplanner, execution_plan
+    from planning.planner import Planner, PlannerOptions, planner_search_options
+    from planning.rollout import RolloutOptions
+    from tests.execution.helpers import SPEED
+    from tests.planning.test_search_mujoco import hand_roadmap
+
+    scene, camera, supports = setup
+    x0 = scene.arrangement()
+    roadmap = hand_roadmap(vertex_configs(), list(zip(ROUTE, ROUTE[1:])), ROUTE[0], ROUTE[-1])
+    opts = PlannerOptions(
+        cache_dir=None, rollout=RolloutOptions(speed_factor=SPEED), search=planner_search_options(heuristic="certain")
+    )
+    opts.graph = "roadmap"
+    with Planner(scene, np.array(RISKS), opts, roadmap=roadmap) as planner, PlannerReplanner(planner) as replanner:
+        first = planner.plan()
+        assert first.path == ROUTE
+        sim = SimulatedBackend(scene)
+        observer = CameraObserver(
+            ObjectTracker(scene, supports), simulated_capture(camera, sim), joints=sim.read_joints
+        )
+        executor = Executor(
+            Vanishing(sim), RISKS, scene.object_names, ExecutorOptions(speed_factor=SPEED), observer=observer
+        )
+        report = executor.run(execution_plan(first), replanner, start_arrangement=x0)
+        assert report.status == "reached_goal" and report.final_vertex == ROUTE[-1], report.error
+        assert [o.status for o in observer.observations[0].objects] == ["tracked", "tracked", "vanished"]
+        assert [(r.cause, r.after_edge, r.absent) for r in report.replans] == [("lost", 0, 0b100)]
+        assert report.edges[0].position_error < 0.02  # no discrepancy: the lost can alone triggered it
+        vertex, observed, paid, absent, blocked, res = replanner.calls[0]
+        assert vertex == 1 and absent == 0b100 and paid & 0b100 and blocked == ()
+        # the replan's scene has no can at all (not a ghost at its old pose), the same roadmap and X0
+        (sub,) = replanner.reduced_planners.values()
+        assert list(sub.scene.object_names) == ["block", "mug"] and sub.roadmap is planner.roadmap
+        assert sub.model.start_arrangement == Arrangement(x0.positions[:2], x0.quaternions[:2])
+        # the push still charges the block, once; the can is neither in the scene nor charged
+        assert paid == 0b100 and res.found and res.search.path == ROUTE[1:] and res.search.cost == RISKS[0]
+        # mapped back to the full scene, the can is held where it was observed, so it raises no discrepancy
+        plan = replanner(vertex, observed, paid, absent=absent)
+        assert all(np.array_equal(x.positions[2], observed.positions[2]) for x in plan.predicted)
+        assert plan.cascade == [0, 0] and plan.direct[0] == 0b1  # the push's A_e, in the full scene's bits
+        assert report.lost == 0b100 and report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
