@@ -25,6 +25,7 @@ from casco_robot.geometry import quat_angle, quat_to_matrix, yaw_quat
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import MovableObject, Pose, Scene, Shape
 from casco_robot.timing import time_edge
+from execution.backend import BackendError
 from execution.sim_backend import SimulatedBackend
 from experiments.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from perception.decomposition import DecompositionOptions
@@ -36,6 +37,7 @@ from perception.segmentation import SupportPlaneError, segment_frames
 from perception.simcamera import DepthNoise, SimulatedCamera, look_at
 from perception.tracking import ObjectTracker, simulated_capture
 from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.transition import Transition
 
 
 def _bracket(name: str, x: float, y: float, yaw: float):
@@ -232,6 +234,7 @@ def tracking(push_edges: int) -> None:
     with_pred: list[bool] = []
     was_tracked: list[bool] = []
     pushes = edges = scenes = 0
+    faults: list[str] = []  # edges the arm was stopped on (recovered, backed off, observed)
     seed = 0
     while pushes < push_edges and seed < 200:
         truth = tabletop_instance(seed)
@@ -264,8 +267,19 @@ def tracking(push_edges: int) -> None:
             for k, (_u, v) in enumerate(zip(qs[:-1], qs[1:])):
                 before = sim.world.get_arrangement(sim.data)
                 pred = model.simulate(tracker.last, (k, k + 1))
-                # from the measured joints, as the executor does after a contact held the arm off its vertex
-                sim.follow(time_edge(sim.read_joints(), v, 0.5))
+                fault = None
+                try:
+                    # from the measured joints, as the executor does after a contact held the arm off its vertex
+                    sim.follow(time_edge(sim.read_joints(), v, 0.5))
+                except BackendError as e:
+                    # the executor's recovery: clear the fault, back off to the edge's start vertex, observe
+                    # from there with the last tracked arrangement as the prior (this fixed sweep has no
+                    # other route, so the scene ends after that observation)
+                    fault = str(e)
+                    sim.recover()
+                    sim.follow(time_edge(sim.read_joints(), qs[k], 0.5))
+                    faults.append(f"scene {seed - 1} edge {k}: {fault}")
+                    pred = Transition(None, failure="blocked")
                 after = sim.world.get_arrangement(sim.data)
                 moved = before.deviation(after)[0].max() > 0.01
                 vis_after = visible_pixels(truth.with_arrangement(after), cam, sim.read_joints())
@@ -280,6 +294,8 @@ def tracking(push_edges: int) -> None:
                     phases.setdefault(name, []).append(sec)
                 edges += 1
                 if not moved:
+                    if fault is not None:
+                        break
                     continue
                 pushes += 1
                 gt = truth_of(sim.world, sim.data)
@@ -320,6 +336,8 @@ def tracking(push_edges: int) -> None:
                         rot_err.append(float(np.arccos(np.clip(a, -1.0, 1.0))))
                     else:
                         rot_err.append(float(quat_angle(obs.arrangement.quaternions[i], gt.quaternions[i])))
+                if fault is not None:
+                    break
         except CascoError as e:
             print(f"  scene {seed - 1}: stopped ({e})")
     pe, re = np.array(pos_err), np.degrees(np.array(rot_err))
@@ -357,6 +375,10 @@ def tracking(push_edges: int) -> None:
     )
     if worst:
         print("  upright objects off by more than 2 cm: " + "; ".join(worst))
+    print(
+        f"  edges ending in a fault (tracking-error limit: the arm blocked), recovered and backed off: {len(faults)}"
+        + "".join(f"\n    {f}" for f in faults)
+    )
     print(
         "  truth after a push -> tracker status: "
         + ", ".join(f"{a} -> {b}: {n}" for (a, b), n in sorted(confusion.items()))

@@ -66,6 +66,10 @@ class TrackingOptions:
     # chromaticity (r, g, b over their sum) of an object's points farther than this from its perceived
     # color: the registration sits on another object (look-alike shapes pushed in a row shift by one)
     color_tolerance: float = 0.06
+    # registered on fewer than this share of the voxels it showed when last tracked: the fit may sit on a
+    # remnant of the object or a neighbour (a sweep the prediction missed); the search then looks for a
+    # place that explains the measured depth better (else the registration stands: it may be occluded)
+    weak_fit: float = 0.25
     seed: int = 0
 
 
@@ -363,13 +367,14 @@ class ObjectTracker:
         i: int,
         eyes: np.ndarray,
         far_stage: bool = False,
+        tipped: bool = True,
     ) -> tuple[np.ndarray, float, float]:
         """Re-detection of a lost object among the points ``P`` no other object explains (those with
         ``labels`` >= 0) that have the object's color (``color_tolerance``), clustered again. Each
         cluster and its halves and thirds (k-means: look-alikes pushed together) are candidate
         pieces. The ``2 * far_candidates`` pieces of best size (against the visible model's) within
         ``search_radius`` of ``T0`` are tried (the visible model's centroid moved onto the piece's, a
-        few yaws for non-cylinders, and tipped over); with ``far_stage`` instead the
+        few yaws for non-cylinders, and tipped over unless not ``tipped``); with ``far_stage`` instead the
         ``far_candidates`` best-sized pieces within ``far_radius`` (upright only). The candidate
         whose visible model best agrees with the measured depth (matches minus twice the points the
         camera sees past) is refined by ICP on the points near it. Returns the pose, its violation
@@ -381,7 +386,7 @@ class ObjectTracker:
             return T0, 1.0, 0.0
         # upright at a few yaws, and tipped over (lying on a side, lowest point where it was)
         upright = [_rz(y) @ T0[:3, :3] for y in ((0.0,) if _is_cylinder(self.scene.objects[i]) else (0.0, -0.4, 0.4))]
-        tipped = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
+        tip = [_rz(y) @ _rx(math.pi / 2) @ T0[:3, :3] for y in np.arange(4) * math.pi / 4]
         low = _transform(T0, self.models[i][0])[:, 2].min()
         # only the free points of the object's color: objects pushed together into one clump separate by color
         free = (labels >= 0) & (np.linalg.norm(C - self.colors[i], axis=1) <= o.color_tolerance)
@@ -415,7 +420,7 @@ class ObjectTracker:
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
-        for stage, rots in ((far, upright),) if far_stage else ((near, upright + tipped),):
+        for stage, rots in ((far, upright),) if far_stage else ((near, upright + (tip if tipped else [])),):
             scored = []  # the best rotation per piece
             for c in stage:
                 best, best_T = -np.inf, None
@@ -506,9 +511,10 @@ class ObjectTracker:
             )
 
         lost = [i for i in range(n_obj) if off(i)]
+        weak = [i for i in range(n_obj) if i not in lost and counts[i] < o.weak_fit * self.seen[i]]
         phases["register"] = time.perf_counter() - t0 - phases["points"]
-        if lost and len(P):
-            good = [i for i in range(n_obj) if i not in lost]
+        if (lost or weak) and len(P):
+            good = [i for i in range(n_obj) if i not in lost]  # a weak registration keeps its points
             claimed = np.zeros(len(P), dtype=bool)
             if good:
                 d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(
@@ -533,13 +539,34 @@ class ObjectTracker:
                             free, distance_upper_bound=o.appear_distance / 2
                         )
                         labels = np.where(np.isfinite(d), -1, labels)
+            relocated = []
+            for i in weak:  # relocalised only where the depth agrees better than with the registration
+                m_r, _, v_r = self._depth_check(frames, self._visible_model(T[i], i, eyes))
+                for far_stage in (False, True):
+                    # upright only: a registration that merely weakened is no evidence of a fall
+                    Ts, viol, _ = self._search(frames, free, free_c, labels, T[i], i, eyes, far_stage, tipped=False)
+                    if viol > o.lost_violation:
+                        continue
+                    m_s, _, v_s = self._depth_check(frames, self._visible_model(Ts, i, eyes))
+                    if m_s - 2 * v_s > 2 * max(m_r - 2 * v_r, 0):
+                        T[i] = Ts
+                        relocated.append(i)
+                        d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(
+                            free, distance_upper_bound=o.appear_distance / 2
+                        )
+                        labels = np.where(np.isfinite(d), -1, labels)
+                        break
             failed = [i for i in lost if i not in found]
-            if found:
+            if found or relocated:
                 # the points are shared out again among all but the objects not found; the re-detected
-                # objects and their neighbours (within 10 cm) are registered again, the others stay
+                # objects and their neighbours (within 10 cm) are registered again, the others stay; a
+                # relocalised object alone (its neighbours' registrations were not in doubt)
                 compete = [j for j in range(n_obj) if j not in failed]
                 xy = np.array([T[j][:2, 3] for j in range(n_obj)])
-                near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
+                near = np.zeros(n_obj, dtype=bool)
+                if found:
+                    near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
+                near[relocated] = True
                 active = [j for j in compete if near[j]]
                 T, c2, r2, owner = self._register(P, T, eyes, compete, active)
                 for j in active:

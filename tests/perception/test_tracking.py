@@ -255,3 +255,26 @@ def test_a_camera_observed_vanishing_triggers_a_replan_without_the_ghost_and_the
         assert all(np.array_equal(x.positions[2], observed.positions[2]) for x in plan.predicted)
         assert plan.cascade == [0, 0] and plan.direct[0] == 0b1  # the push's A_e, in the full scene's bits
         assert report.lost == 0b100 and report.realized_risk == pytest.approx(RISKS[0] + RISKS[2])
+
+
+def test_a_registration_on_a_remnant_of_the_object_is_relocalised(setup):
+    """The block pushed 6 cm along +y with the prior where it stood: ICP from the prior holds on to the
+    few points near it (a remnant of its face), and the pose it reaches is taken for a fall. Fewer
+    points than ``weak_fit`` of those the block showed before sends it to the search, which finds the
+    upright place that explains the depth."""
+    from perception.tracking import TrackingOptions
+
+    scene, camera, supports = setup
+    x = scene.arrangement()
+    pos = x.positions.copy()
+    pos[0] += (0.0, 0.06, 0.0)
+    moved = Arrangement(pos, x.quaternions.copy())
+    results = {}
+    for weak_fit in (0.0, TrackingOptions().weak_fit):
+        tracker = ObjectTracker(scene, supports, TrackingOptions(weak_fit=weak_fit))
+        tracker.observe(camera.render(scene), x)  # the voxels the block shows, standing where it was
+        obs = tracker.observe(camera.render(scene.with_arrangement(moved)), x)
+        results[weak_fit] = (obs.objects[0].status, float(obs.arrangement.deviation(moved)[0][0]))
+    assert results[0.0][0] == "fell"  # without relocalisation: a false fall (paid, and a needless replan)
+    status, err = results[TrackingOptions().weak_fit]
+    assert status == "tracked" and err < 0.003, results
