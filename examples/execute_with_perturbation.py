@@ -7,14 +7,15 @@ every object stands a little off its believed place (2 cm standard deviation, as
 error would leave it). After each edge the executor compares
 the observed arrangement with the plan's prediction; when an object is more than 2 cm (or
 15 deg) off, it replans from the current vertex with the observed arrangement, the objects
-already displaced counted as paid. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): small roadmap.
+already displaced counted as paid. If the true world stops the arm (its tracking-error limit, as
+the Franka's reflexes would), the executor recovers, backs off to the edge's start vertex and
+replans with that edge blocked. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): small roadmap.
 """
 
 import argparse
 import os
 
-from casco_robot.app.pipeline import to_execution_plan
-from execution import Executor, ExecutorOptions, Perturbation, SimulatedBackend
+from execution import Executor, ExecutorOptions, Perturbation, PlannerReplanner, SimulatedBackend, execution_plan
 from experiments import benchmark_instance
 from planning import Planner, PlannerOptions, RoadmapParams, planner_search_options
 from risk import risks_vector
@@ -40,17 +41,13 @@ with Planner(scene, risks, options) as planner:
     plan = planner.plan()
     print(f"plan: {plan.search.status}, {len(plan.path) - 1} edges, planned risk {plan.search.cost:.1f}")
 
-    def replan(vertex, observed, paid):
-        print(
-            f"  replanning from vertex {vertex} with paid set {[scene.object_names[i] for i in range(len(risks)) if paid >> i & 1]}"
-        )
-        new = planner.replan(vertex, observed, paid)
-        return to_execution_plan(new) if new.found else None
-
+    # the executor's replan callable: Planner.replan with blocked edges, vanished objects left out
+    replan = PlannerReplanner(planner, on_replan=lambda vertex: print(f"  replanning from vertex {vertex}"))
     backend = SimulatedBackend(scene, perturbation=reality)  # realtime=False by default: faster than real time
     executor = Executor(backend, risks, scene.object_names, ExecutorOptions(speed_factor=options.rollout.speed_factor))
     # Displacement is measured from the arrangement observed before the first motion (the true one).
-    report = executor.run(to_execution_plan(plan), replan)
+    with replan:
+        report = executor.run(execution_plan(plan), replan)
 
 for e in report.edges:
     print(
@@ -58,7 +55,10 @@ for e in report.edges:
         f"{e.position_error * 100:.1f} cm off the prediction"
     )
 for r in report.replans:
-    print(f"replan after edge {r.after_edge}: {r.reason}; new plan with {r.new_plan_edges} edges")
+    paid = [scene.object_names[i] for i in range(len(risks)) if r.paid >> i & 1]
+    print(f"replan after edge {r.after_edge}: {r.reason}; paid {paid}; new plan with {r.new_plan_edges} edges")
+for c in report.recoveries:
+    print(f"recovered a fault on edge {c.edge}: backed off {c.back_off:.3f} rad; the edge was blocked in the replan")
 print(
     f"execution: {report.status}, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:.1f}"
 )

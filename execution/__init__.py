@@ -10,7 +10,9 @@ pylibfranka.
   ``Perturbation``, ``perturb_scene``, ``SimOptions``.
 - :mod:`execution.franka_backend`: ``FrankaBackend`` on pylibfranka (extra ``casco-robot[franka]``).
 - :mod:`execution.executor`: ``Plan``, ``Executor``, ``ExecutorOptions``, ``ExecutionReport``,
-  ``EdgeRecord``, ``ReplanRecord``.
+  ``EdgeRecord``, ``ReplanRecord``, ``RecoveryRecord``.
+- :mod:`execution.replanning`: ``PlannerReplanner`` (the executor's replan callable on a
+  ``planning.Planner``: blocked edges, vanished objects left out), ``execution_plan``.
 
 Conventions: joint configurations in rad (7 arm joints), object poses in the world frame, times
 on the execution clock in s (sum of executed trajectory durations), discrepancy thresholds in m
@@ -38,6 +40,9 @@ _EXPORTS = {
     "ExecutionError": "execution.executor",
     "EdgeRecord": "execution.executor",
     "ReplanRecord": "execution.executor",
+    "RecoveryRecord": "execution.executor",
+    "PlannerReplanner": "execution.replanning",
+    "execution_plan": "execution.replanning",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -179,7 +179,8 @@ class PipelineResult:
         if self.execution is not None:
             e = self.execution
             rows.append(
-                f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, realized risk {e.realized_risk:.1f}"
+                f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, "
+                f"{len(e.recoveries)} recovered faults, realized risk {e.realized_risk:.1f}"
             )
         rows.append("time per stage: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
         return "\n".join(rows)
