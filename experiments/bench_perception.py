@@ -4,7 +4,7 @@ tabletop scenes; packed clutter (the benchmark's tabletop instances and a 5 mm-g
 valid depth vs random dropout; camera tracking over executed pushes.
 
     python -m experiments.bench_perception [--scenes 20] [--objects 10] [--repeats 5]
-    python -m experiments.bench_perception --only packed [--scenes 20]
+    python -m experiments.bench_perception --only packed [--scenes 20] [--first 0] [--views 1]
     python -m experiments.bench_perception --only dropout
     python -m experiments.bench_perception --only tracking [--push-edges 20]
 """
@@ -125,9 +125,11 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]
 SIDE_EYE = (0.6, -0.9, 0.9)  # the second view of ``packed --views 2``: from the robot's right, same target
 
 
-def packed(n_scenes: int, views: int = 1) -> None:
+def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
     """Packed clutter, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects,
     one view (or, ``views`` 2, fused with a side view; visibility is counted in the first view).
+    Scenes are seeds ``first`` .. ``first + n_scenes - 1`` of each family (``--first 20``: a
+    held-out set for parameters chosen on seeds 0-19).
 
     Besides the full figure, the figure over objects with at least ``VISIBLE_SHARE`` of their
     projected area visible (visible pixels / pixels when rendered alone): one view cannot place an
@@ -141,7 +143,7 @@ def packed(n_scenes: int, views: int = 1) -> None:
     ):
         found = total = exact = n_vis = found_vis = 0
         errs, errs_vis, walls, cpus, notes = [], [], [], [], []
-        for seed in range(n_scenes):
+        for seed in range(first, first + n_scenes):
             truth = make(seed)
             vis = visible_pixels(truth, cam)
             share = visible_share(truth, cam, vis)
@@ -171,7 +173,7 @@ def packed(n_scenes: int, views: int = 1) -> None:
             ]
         e, ev = np.array(errs), np.array(errs_vis)
         print(
-            f"packed clutter, {name}, {n_scenes} scenes, {'one view' if views == 1 else 'two views fused'}, noise on:"
+            f"packed clutter, {name}, {n_scenes} scenes (seeds {first}-{first + n_scenes - 1}), {'one view' if views == 1 else 'two views fused'}, noise on:"
         )
         print(
             f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); scenes exact {exact}/{n_scenes}"
@@ -371,9 +373,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=("speed", "packed", "dropout", "tracking"), help="run one part (default: all)")
     p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
     p.add_argument("--views", type=int, choices=(1, 2), default=1, help="packed: one view, or fused with a side view")
+    p.add_argument("--first", type=int, default=0, help="packed: first scene seed (20: the held-out seeds 20-39)")
     a = p.parse_args(argv)
     if a.only == "packed":
-        packed(a.scenes, a.views)
+        packed(a.scenes, a.views, a.first)
         return 0
     if a.only == "dropout":
         dropout()

@@ -91,6 +91,10 @@ class SegmentationOptions:
     # as the evidence allows; 0.5, the middle, minimizes the expected error when every position
     # in between is equally likely
     complete_fraction: float = 0.5
+    # partly hidden cylinders: a footprint whose outline is an arc of one circle on at least this
+    # share of it (below the reconstruction's unconditional ``arc_fraction``) is completed to that
+    # circle when the disc lies where no camera sees past its top and clear of every neighbour
+    arc_occluded: float = 0.5
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -596,6 +600,29 @@ def _complete_hidden_boxes(
         # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
         if best is not None and best[0] > arc:
             sg.primitive = best[1]
+        elif arc >= opts.arc_occluded:
+            sg.primitive = _occluded_disc(hull, z, others, frames, opts)
+
+
+def _occluded_disc(
+    hull: np.ndarray, z: float, others: list[np.ndarray], frames: list[Frame], opts: SegmentationOptions
+) -> tuple | None:
+    """The circle of a footprint's boundary arc as a cylinder, if the occlusion allows it: the disc
+    (shrunk by ``merge_margin``) lies where no camera sees past it at height ``z`` (at most
+    ``merge_free``) and inside no other segment's footprint hull. A sliver of a can beside its
+    occluder has too short an arc for the unconditional completion (``arc_fraction``), yet its
+    circle is the only body the free space and the neighbours leave room for."""
+    from perception.reconstruction import arc_circle
+
+    c, r, _ = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
+    a = np.arange(-r + opts.merge_margin, r - opts.merge_margin + 1e-9, opts.voxel)
+    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
+    disc = g[np.linalg.norm(g, axis=1) <= r - opts.merge_margin] + c
+    if not len(disc) or _free_share(frames, disc, z, opts) > opts.merge_free:
+        return None
+    if any(point_in_convex_polygon(disc, _ccw(hl)).any() for hl in others):
+        return None
+    return ("cylinder", (float(c[0]), float(c[1])), float(r))
 
 
 def _ccw(poly: np.ndarray) -> np.ndarray:
