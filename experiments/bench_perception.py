@@ -83,6 +83,12 @@ def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
 
+# The packed figures are also given over objects with at least this many visible pixels (noise-free
+# render): a segment has ~0.6 voxels of 4 mm per visible pixel (median over 5 mm-gap scenes), so
+# fewer than 50 pixels make fewer voxels than ``min_cluster_voxels`` (25), a cluster the
+# segmentation discards as noise: no single view perceives such an object
+PERCEIVABLE_PIXELS = 50
+
 VISIBLE_SHARE = 0.3  # the packed-clutter figures are also given over objects with at least this much of their projected area visible
 
 
@@ -141,7 +147,8 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
         ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
         ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005)),
     ):
-        found = total = exact = n_vis = found_vis = 0
+        found = total = exact = n_vis = found_vis = n_px = found_px = 0
+        min_found_px = None
         errs, errs_vis, walls, cpus, notes = [], [], [], [], []
         for seed in range(first, first + n_scenes):
             truth = make(seed)
@@ -161,6 +168,10 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
             for i, e in enumerate(per_obj):
                 if e is not None:
                     errs.append(e)
+                    min_found_px = int(vis[i]) if min_found_px is None else min(min_found_px, int(vis[i]))
+                if vis[i] >= PERCEIVABLE_PIXELS:
+                    n_px += 1
+                    found_px += e is not None
                 if share[i] >= VISIBLE_SHARE:
                     n_vis += 1
                     if e is not None:
@@ -179,7 +190,10 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
             f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); scenes exact {exact}/{n_scenes}"
         )
         print(
-            f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
+            f"  of objects with >= {PERCEIVABLE_PIXELS} visible pixels: found {found_px}/{n_px} ({100 * found_px / max(n_px, 1):.1f} %); the fewest visible pixels of an object found: {min_found_px}"
+        )
+        print(
+            f"  centroid error of the objects found: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
         )
         print(
             f"  objects with >= {VISIBLE_SHARE:.0%} of their projected area visible: found {found_vis}/{n_vis} ({100 * found_vis / max(n_vis, 1):.1f} %); centroid error median {1e3 * np.median(ev):.2f} mm, p95 {1e3 * np.percentile(ev, 95):.2f} mm, max {1e3 * ev.max():.2f} mm"

@@ -164,3 +164,47 @@ def test_a_can_in_front_of_a_glass_seen_from_two_views_stays_two_objects(seed):
         u, n = np.unique(ids[ids >= 0], return_counts=True)
         owners.append(sorted(int(i) for i, c in zip(u, n) if c > 0.05 * n.sum()))
     assert sorted(owners) == [[0], [1]]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_mug_seen_as_a_sliver_beside_a_bottle_is_completed_to_its_cylinder_within_6mm(seed):
+    # the bottle in front hides all but a sliver of the mug: the sliver's outline is an arc of the
+    # mug's rim on 50-60 % of it, too short for the unconditional arc completion (60 %); the disc
+    # lies in the bottle's shadow (no camera sees past it) and clear of the bottle, so it is kept
+    from perception.reconstruction import reconstruct_segment
+
+    mug = make_object("mug", category("mug"), 0.4727, 0.1642)
+    scene = _scene(mug, make_object("bottle", category("glass bottle"), 0.56, 0.128))
+    f = SimulatedCamera(seed=seed).render(scene)
+    errors = {}
+    for arc in (0.5, 1.0):  # 1.0: the occlusion-checked completion switched off
+        seg = segment_frames(f, replace(SegmentationOptions(), arc_occluded=arc))
+        (s,) = [s for s in seg.segments if s.instance == 0]
+        r = reconstruct_segment(s, seg.supports[s.support])
+        errors[arc] = (r.kind, float(np.linalg.norm(r.pose.p - mug.pose.p)))
+    assert errors[0.5][0] == "cylinder" and errors[0.5][1] < 0.006, errors
+    assert errors[1.0][1] > 0.02, f"the case must really need the completion: {errors}"
+
+
+def test_an_arc_whose_circle_would_lie_in_seen_free_space_is_not_completed():
+    # a 41-point sliver of the mug (the bottle hides nearly all of it): one circle through 64 % of
+    # its outline has a 28 mm radius, 60 mm off the mug; the camera sees the table inside that disc
+    from scipy.spatial import ConvexHull
+
+    from perception.segmentation import _occluded_disc
+
+    scene = _scene(
+        make_object("mug", category("mug"), 0.4727, 0.1642),
+        make_object("bottle", category("glass bottle"), 0.56, 0.14),
+    )
+    f = SimulatedCamera(seed=1).render(scene)
+    seg = segment_frames(f)
+    (mug,) = [s for s in seg.segments if s.instance == 0]
+    (bottle,) = [s for s in seg.segments if s.instance == 1]
+    hull = mug.points[ConvexHull(mug.points[:, :2]).vertices, :2]
+    z = float(np.percentile(mug.points[:, 2], 95)) - 0.003
+    assert _occluded_disc(hull, z, [], [f], SegmentationOptions()) is None
+    # the bottle's own footprint is a whole disc in no free space: accepted
+    bh = bottle.points[ConvexHull(bottle.points[:, :2]).vertices, :2]
+    prim = _occluded_disc(bh, float(np.percentile(bottle.points[:, 2], 95)) - 0.003, [], [f], SegmentationOptions())
+    assert prim is not None and prim[0] == "cylinder" and abs(prim[2] - 0.035) < 0.004
