@@ -95,6 +95,11 @@ class SegmentationOptions:
     # share of it (below the reconstruction's unconditional ``arc_fraction``) is completed to that
     # circle when the disc lies where no camera sees past its top and clear of every neighbour
     arc_occluded: float = 0.5
+    # a footprint that fills its rectangle grows across a side only where that side lies along a
+    # nearer segment's shadow (``cut_share`` of the side within ``voxel`` of the shadow's edge)
+    complete_cut: bool = True
+    cut_share: float = 0.7
+    cut_fraction: float = 0.3
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -538,7 +543,8 @@ def _complete_hidden_boxes(
         # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
         # shadow looks, from one view, exactly like a box cut parallel to that edge by the
         # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
-        if rect_fill >= opts.box_fill or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
+        filled = rect_fill >= opts.box_fill
+        if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
             continue
         from perception.reconstruction import arc_circle
 
@@ -553,7 +559,21 @@ def _complete_hidden_boxes(
         outline = _outline_samples(xy)
         edges = np.roll(hull, -1, axis=0) - hull
         best = None
-        for e in edges[np.linalg.norm(edges, axis=1) >= 0.01]:
+        dirs = edges[np.linalg.norm(edges, axis=1) >= 0.01]
+        if filled:
+            # a footprint that fills its rectangle grows only across a side that another
+            # segment's shadow cut: in its own rectangle's directions, and only those sides
+            ang = np.radians(cv2.minAreaRect(hull.astype(np.float32))[2])
+            dirs = np.array([[np.cos(ang), np.sin(ang)]])
+            shadows = [
+                sh
+                for j, o in enumerate(segments)
+                if j != k
+                for sh in _shadows(o.points, z, frames)
+            ]
+            if not shadows:
+                continue
+        for e in dirs:
             t = float(np.arctan2(e[1], e[0]))
             R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
             loc = xy @ R  # coordinates along (e, e-perpendicular)
@@ -561,10 +581,15 @@ def _complete_hidden_boxes(
             lo0, hi0 = lo.copy(), hi.copy()
             for axis in (0, 1):
                 for sign in (-1, 1):
+                    if filled and not _on_shadow_boundary(outline, lo0, hi0, axis, sign, R, shadows, opts):
+                        continue
                     for _ in range(int(opts.complete_max / opts.voxel)):
                         edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
                         other = 1 - axis
-                        along = np.arange(lo[other], hi[other] + 1e-9, opts.voxel)
+                        # a cut side's strip is shrunk by merge_margin at both ends, as the rejoin
+                        # tests its primitive: rays graze past the noisy corners of the visible top
+                        m = opts.merge_margin if filled else 0.0
+                        along = np.arange(lo[other] + m, hi[other] - m + 1e-9, opts.voxel)
                         strip = np.zeros((len(along), 2))
                         strip[:, axis], strip[:, other] = edge, along
                         world = strip @ R.T
@@ -582,8 +607,9 @@ def _complete_hidden_boxes(
                             lo[axis] = edge
             if np.allclose(lo, lo0) and np.allclose(hi, hi0):
                 continue
-            lo = lo0 + opts.complete_fraction * (lo - lo0)
-            hi = hi0 + opts.complete_fraction * (hi - hi0)
+            frac = opts.cut_fraction if filled else opts.complete_fraction
+            lo = lo0 + frac * (lo - lo0)
+            hi = hi0 + frac * (hi - hi0)
             c = 0.5 * (lo + hi) @ R.T
             prim = (
                 "box",
@@ -623,6 +649,46 @@ def _occluded_disc(
     if any(point_in_convex_polygon(disc, _ccw(hl)).any() for hl in others):
         return None
     return ("cylinder", (float(c[0]), float(c[1])), float(r))
+
+
+def _shadows(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.ndarray]:
+    """Per frame, the shadow a segment casts on the horizontal plane at height ``z`` seen from that
+    frame's camera: the convex hull (counter-clockwise, xy) of its points above ``z`` projected
+    from the camera center onto the plane. Empty when no point rises above ``z``."""
+    from scipy.spatial import ConvexHull
+
+    above = points[points[:, 2] > z + 0.002]
+    out = []
+    if len(above) < 3:
+        return out
+    for f in frames:
+        c = f.T_base_camera[:3, 3]
+        if c[2] <= above[:, 2].max():
+            continue  # a camera below the segment's top: no shadow on the plane from above
+        t = (z - c[2]) / (above[:, 2] - c[2])
+        xy = c[:2] + t[:, None] * (above[:, :2] - c[:2])
+        try:
+            out.append(xy[ConvexHull(xy).vertices])
+        except Exception:
+            continue
+    return out
+
+
+def _on_shadow_boundary(
+    outline: np.ndarray, lo, hi, axis: int, sign: int, R: np.ndarray, shadows: list[np.ndarray], opts
+) -> bool:
+    """Whether the visible outline along one side of the rectangle [lo, hi] (frame ``R``; the side
+    at ``hi``/``lo`` of ``axis`` for ``sign`` +1/-1) follows the edge of a shadow: of the outline
+    samples nearest that side, ``cut_share`` lie within ``voxel`` of one shadow polygon's boundary.
+    There a nearer body's silhouette ended the visible top, not the body's own side."""
+    loc = outline @ R
+    gaps = np.stack([loc[:, 0] - lo[0], hi[0] - loc[:, 0], loc[:, 1] - lo[1], hi[1] - loc[:, 1]], axis=1)
+    mine = outline[np.argmin(np.abs(gaps), axis=1) == 2 * axis + (sign > 0)]
+    if len(mine) < 5:
+        return False
+    return any(
+        (np.abs(polygon_inside_distance(mine, _ccw(sh))) <= opts.voxel).mean() >= opts.cut_share for sh in shadows
+    )
 
 
 def _ccw(poly: np.ndarray) -> np.ndarray:
