@@ -73,6 +73,9 @@ class SegmentationOptions:
     # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
     depth_jump: float = 0.01
     see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
+    # links between two depth-continuous image surfaces of at least this many pixels are cut
+    # (see _surface_components); 0 switches the test off
+    surface_pixels: int = 100
     missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
     # occlusion splits: see _merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
@@ -353,12 +356,57 @@ def _depth_jump_between(
     return cut
 
 
+def _surface_components(
+    frames: list[Frame], cloud: PointCloud, keep: np.ndarray, jump: float, min_pixels: int
+) -> np.ndarray:
+    """Per cloud point, the id of the depth-continuous surface it lies on in its own frame: image
+    8-neighbours among the ``keep`` points (those above a support) join when their depths differ
+    by at most ``jump``; a missing pixel joins nothing. Surfaces under ``min_pixels`` (grazing
+    slivers at a silhouette, or what heavy dropout leaves) are -1: no evidence. Two objects of one
+    color whose gap the sensor dropped (depth-edge pixels) are two such surfaces; the visible
+    surface of one convex body is one."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    comp = np.full(len(cloud), -1, dtype=np.int64)
+    offset = 0
+    for k, f in enumerate(frames):
+        sel = np.flatnonzero((cloud.frame_index == k) & keep)
+        if not len(sel):
+            continue
+        H, W = f.depth.shape
+        img = np.full(H * W, -1, dtype=np.int64)
+        img[cloud.pixel[sel]] = np.arange(len(sel))
+        d = np.nan_to_num(f.depth.ravel().astype(float), nan=0.0)
+        a = cloud.pixel[sel]
+        ii, jj = [], []
+        col = a % W
+        for step, edge_ok in ((1, col != W - 1), (W, True), (W + 1, col != W - 1), (W - 1, col != 0)):
+            # 8-neighbours: a surface stays one through random dropout up to ~60 % of its pixels
+            # (site percolation on the 8-connected grid), as the dropout benchmark needs
+            b = a + step
+            ok = (b < H * W) & edge_ok
+            a_, b_ = a[ok], b[ok]
+            ok = img[b_] >= 0
+            a_, b_ = a_[ok], b_[ok]
+            ok = np.abs(d[a_] - d[b_]) <= jump
+            ii.append(img[a_[ok]])
+            jj.append(img[b_[ok]])
+        i, j = np.concatenate(ii), np.concatenate(jj)
+        n, lab = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(sel), len(sel))), directed=False)
+        size = np.bincount(lab, minlength=n)
+        comp[sel] = np.where(size[lab] >= min_pixels, lab + offset, -1)
+        offset += n
+    return comp
+
+
 def _link_clusters(
     points: np.ndarray,
     colors: np.ndarray,
     eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
+    surface: np.ndarray | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
     creases and where a camera sees past the link's midpoint (a gap between two bodies).
@@ -415,6 +463,11 @@ def _link_clusters(
             keep[test[jumped]] = False
             short[test[jumped]] = False
         keep |= short
+        if surface is not None:
+            # per voxel (surface id, frame): a link between two depth-continuous surfaces of one
+            # frame crosses a depth edge, whatever the colors (two same-colored bottles 6 mm apart)
+            sid, sfr = surface
+            keep &= ~((sid[i] >= 0) & (sid[j] >= 0) & (sid[i] != sid[j]) & (sfr[i] == sfr[j]))
         pairs = pairs[keep]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
@@ -886,7 +939,15 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             seen_by[inverse] = cloud.frame_index
             pts = vox[obj_vox]
             eyes = cams[seen_by[obj_vox]]
-            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
+            surface = None
+            if opts.surface_pixels > 0:
+                is_obj = np.zeros(len(vox), dtype=bool)
+                is_obj[obj_vox] = True
+                comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
+                vcomp = np.full(len(vox), -1, dtype=np.int64)
+                vcomp[inverse] = comp  # the same last-written point as seen_by
+                surface = (vcomp[obj_vox], seen_by[obj_vox])
+            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
             labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
             labels, hints = _euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}

@@ -208,3 +208,17 @@ def test_an_arc_whose_circle_would_lie_in_seen_free_space_is_not_completed():
     bh = bottle.points[ConvexHull(bottle.points[:, :2]).vertices, :2]
     prim = _occluded_disc(bh, float(np.percentile(bottle.points[:, 2], 95)) - 0.003, [], [f], SegmentationOptions())
     assert prim is not None and prim[0] == "cylinder" and abs(prim[2] - 0.035) < 0.004
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_two_bottles_of_one_color_6mm_apart_side_by_side_are_two_objects(seed):
+    # no color edge, no concave crease the normals show, and the camera never sees the table
+    # through the 6 mm gap (its pixels are depth edges the sensor drops): only the two
+    # depth-continuous image surfaces, which the dropped gap separates, tell the bottles apart
+    bottle = category("plastic bottle")
+    scene = _scene(make_object("a", bottle, 0.6653, -0.0727), make_object("b", bottle, 0.6339, -0.0145))
+    f = SimulatedCamera(seed=seed).render(scene)
+    for px, expect in ((100, 2), (0, 1)):  # 0: the surface test switched off
+        seg = segment_frames(f, replace(SegmentationOptions(), surface_pixels=px))
+        owners = sorted(s.instance for s in seg.segments if s.label_purity > 0.9)
+        assert len(seg.segments) == expect and (expect == 1 or owners == [0, 1]), (px, owners, len(seg.segments))
