@@ -101,7 +101,7 @@ class SegmentationOptions:
     # a footprint that fills its rectangle grows across a side only where that side lies along a
     # nearer segment's shadow (``cut_share`` of the side within ``voxel`` of the shadow's edge)
     complete_cut: bool = True
-    cut_share: float = 0.7
+    cut_share: float = 0.5
     cut_fraction: float = 0.3
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006

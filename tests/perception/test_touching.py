@@ -222,3 +222,24 @@ def test_two_bottles_of_one_color_6mm_apart_side_by_side_are_two_objects(seed):
         seg = segment_frames(f, replace(SegmentationOptions(), surface_pixels=px))
         owners = sorted(s.instance for s in seg.segments if s.label_purity > 0.9)
         assert len(seg.segments) == expect and (expect == 1 or owners == [0, 1]), (px, owners, len(seg.segments))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_sponge_cut_along_its_long_side_by_a_bottles_shadow_is_grown_into_it_within_8mm(seed):
+    # the bottle in front hides the sponge's +y 36 mm: the visible 24 mm strip fills its rectangle,
+    # so it would be taken whole (18 mm off); its +y outline follows the bottle's shadow edge
+    # (the bottle's points projected from the camera onto the sponge's top plane), so that side
+    # is a cut and grows into the occluded space
+    from perception.reconstruction import reconstruct_segment
+
+    sponge = make_object("sponge", category("sponge"), 0.5, 0.0)
+    scene = _scene(sponge, make_object("bottle", category("glass bottle"), 0.6, 0.03))
+    f = SimulatedCamera(seed=seed).render(scene)
+    errors = {}
+    for on in (True, False):
+        seg = segment_frames(f, replace(SegmentationOptions(), complete_cut=on))
+        (s,) = [s for s in seg.segments if s.instance == 0]
+        r = reconstruct_segment(s, seg.supports[s.support])
+        errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
+    assert errors[True][0] == "box" and errors[True][1] < 0.008, errors
+    assert errors[False][1] > 0.015, f"the case must really need the cut test: {errors}"
