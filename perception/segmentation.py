@@ -4,10 +4,11 @@ Pipeline: back-project all frames into the base frame, crop to the workspace, vo
 find near-horizontal planes with a large visible area (supports), drop each support's own
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
 the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
-links cut at color edges, concave creases and depth edges: ``_link_clusters``), rejoin pieces a
+links cut at color edges, concave creases, depth edges and between two depth-continuous image
+surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a
 nearer object's shadow cut apart when one box or cylinder explains them
-(``_merge_occlusion_splits``), complete partly hidden boxes into the occluded space
-(``_complete_hidden_boxes``), and label each cluster by a majority vote of the
+(``_merge_occlusion_splits``), complete partly hidden boxes and cylinders into the occluded
+space (``_complete_hidden_boxes``), and label each cluster by a majority vote of the
 ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
@@ -102,6 +103,10 @@ class SegmentationOptions:
     # nearer segment's shadow (``cut_share`` of the side within ``voxel`` of the shadow's edge)
     complete_cut: bool = True
     cut_share: float = 0.5
+    # where such a cut side is put in its occluded interval: a footprint that fills its rectangle
+    # shows most of its body, and shadows run far behind tall objects (of the four cuts in the
+    # packed scenes of seeds 0-39 the true side lay 0.07-0.57 of the interval out; 0.3 keeps them
+    # within 10 mm; chosen on seeds 0-39, checked on 40-59)
     cut_fraction: float = 0.3
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
@@ -569,7 +574,12 @@ def _complete_hidden_boxes(
     The box kept is the one whose edges the visible outline follows best, provided it grew: the
     hidden part lies in the camera's occluded space, and the largest box consistent with it is the
     conservative completion (the planner never meets a body where it thought was free space).
-    Sets ``Segment.primitive``; round and non-convex footprints are left to the reconstruction."""
+    A footprint that fills its rectangle grows too, but only in that rectangle's directions and
+    only across a side that a nearer segment's shadow cut (``_on_shadow_boundary``), its sides put
+    ``cut_fraction`` of the way out. A footprint whose outline is an arc on ``arc_occluded`` of it,
+    and which no box explains better, becomes that circle's cylinder if the occlusion allows it
+    (``_occluded_disc``). Sets ``Segment.primitive``; round and non-convex footprints are left to
+    the reconstruction."""
     import cv2
     from scipy.spatial import ConvexHull
 
