@@ -628,12 +628,7 @@ def _complete_hidden_boxes(
             # segment's shadow cut: in its own rectangle's directions, and only those sides
             ang = np.radians(cv2.minAreaRect(hull.astype(np.float32))[2])
             dirs = np.array([[np.cos(ang), np.sin(ang)]])
-            shadows = [
-                sh
-                for j, o in enumerate(segments)
-                if j != k
-                for sh in _shadows(o.points, z, frames)
-            ]
+            shadows = [sh for j, o in enumerate(segments) if j != k for sh in _shadows(o.points, z, frames)]
             if not shadows:
                 continue
         for e in dirs:
