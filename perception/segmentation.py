@@ -684,7 +684,7 @@ def _complete_hidden_boxes(
         # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
         if best is not None and best[0] > arc:
             sg.primitive = best[1]
-        elif arc >= opts.arc_occluded:
+        elif not filled and arc >= opts.arc_occluded:
             sg.primitive = _occluded_disc(hull, z, others, frames, opts)
 
 
