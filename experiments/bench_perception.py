@@ -4,7 +4,7 @@ tabletop scenes; packed clutter (the benchmark's tabletop instances and a 5 mm-g
 valid depth vs random dropout; camera tracking over executed pushes.
 
     python -m experiments.bench_perception [--scenes 20] [--objects 10] [--repeats 5]
-    python -m experiments.bench_perception --only packed [--scenes 20]
+    python -m experiments.bench_perception --only packed [--scenes 20] [--first 0] [--views 1]
     python -m experiments.bench_perception --only dropout
     python -m experiments.bench_perception --only tracking [--push-edges 20]
 """
@@ -85,6 +85,12 @@ def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
     return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
 
 
+# The packed figures are also given over objects with at least this many visible pixels (noise-free
+# render): a segment has ~0.6 voxels of 4 mm per visible pixel (median over 5 mm-gap scenes), so
+# fewer than 50 pixels make fewer voxels than ``min_cluster_voxels`` (25), a cluster the
+# segmentation discards as noise: no single view perceives such an object
+PERCEIVABLE_PIXELS = 50
+
 VISIBLE_SHARE = 0.3  # the packed-clutter figures are also given over objects with at least this much of their projected area visible
 
 
@@ -127,9 +133,11 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]
 SIDE_EYE = (0.6, -0.9, 0.9)  # the second view of ``packed --views 2``: from the robot's right, same target
 
 
-def packed(n_scenes: int, views: int = 1) -> None:
+def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
     """Packed clutter, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects,
     one view (or, ``views`` 2, fused with a side view; visibility is counted in the first view).
+    Scenes are seeds ``first`` .. ``first + n_scenes - 1`` of each family (``--first 20``: a
+    held-out set for parameters chosen on seeds 0-19).
 
     Besides the full figure, the figure over objects with at least ``VISIBLE_SHARE`` of their
     projected area visible (visible pixels / pixels when rendered alone): one view cannot place an
@@ -141,9 +149,10 @@ def packed(n_scenes: int, views: int = 1) -> None:
         ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
         ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005)),
     ):
-        found = total = exact = n_vis = found_vis = 0
+        found = total = exact = n_vis = found_vis = n_px = found_px = 0
+        min_found_px = None
         errs, errs_vis, walls, cpus, notes = [], [], [], [], []
-        for seed in range(n_scenes):
+        for seed in range(first, first + n_scenes):
             truth = make(seed)
             vis = visible_pixels(truth, cam)
             share = visible_share(truth, cam, vis)
@@ -161,6 +170,10 @@ def packed(n_scenes: int, views: int = 1) -> None:
             for i, e in enumerate(per_obj):
                 if e is not None:
                     errs.append(e)
+                    min_found_px = int(vis[i]) if min_found_px is None else min(min_found_px, int(vis[i]))
+                if vis[i] >= PERCEIVABLE_PIXELS:
+                    n_px += 1
+                    found_px += e is not None
                 if share[i] >= VISIBLE_SHARE:
                     n_vis += 1
                     if e is not None:
@@ -173,13 +186,16 @@ def packed(n_scenes: int, views: int = 1) -> None:
             ]
         e, ev = np.array(errs), np.array(errs_vis)
         print(
-            f"packed clutter, {name}, {n_scenes} scenes, {'one view' if views == 1 else 'two views fused'}, noise on:"
+            f"packed clutter, {name}, {n_scenes} scenes (seeds {first}-{first + n_scenes - 1}), {'one view' if views == 1 else 'two views fused'}, noise on:"
         )
         print(
             f"  objects found one-to-one: {found}/{total} ({100 * found / total:.1f} %); scenes exact {exact}/{n_scenes}"
         )
         print(
-            f"  centroid error of those: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
+            f"  of objects with >= {PERCEIVABLE_PIXELS} visible pixels: found {found_px}/{n_px} ({100 * found_px / max(n_px, 1):.1f} %); the fewest visible pixels of an object found: {min_found_px}"
+        )
+        print(
+            f"  centroid error of the objects found: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
         )
         print(
             f"  objects with >= {VISIBLE_SHARE:.0%} of their projected area visible: found {found_vis}/{n_vis} ({100 * found_vis / max(n_vis, 1):.1f} %); centroid error median {1e3 * np.median(ev):.2f} mm, p95 {1e3 * np.percentile(ev, 95):.2f} mm, max {1e3 * ev.max():.2f} mm"
@@ -393,9 +409,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=("speed", "packed", "dropout", "tracking"), help="run one part (default: all)")
     p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
     p.add_argument("--views", type=int, choices=(1, 2), default=1, help="packed: one view, or fused with a side view")
+    p.add_argument("--first", type=int, default=0, help="packed: first scene seed (20: the held-out seeds 20-39)")
     a = p.parse_args(argv)
     if a.only == "packed":
-        packed(a.scenes, a.views)
+        packed(a.scenes, a.views, a.first)
         return 0
     if a.only == "dropout":
         dropout()

@@ -4,10 +4,11 @@ Pipeline: back-project all frames into the base frame, crop to the workspace, vo
 find near-horizontal planes with a large visible area (supports), drop each support's own
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
 the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
-links cut at color edges, concave creases and depth edges: ``_link_clusters``), rejoin pieces a
+links cut at color edges, concave creases, depth edges and between two depth-continuous image
+surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a
 nearer object's shadow cut apart when one box or cylinder explains them
-(``_merge_occlusion_splits``), complete partly hidden boxes into the occluded space
-(``_complete_hidden_boxes``), and label each cluster by a majority vote of the
+(``_merge_occlusion_splits``), complete partly hidden boxes and cylinders into the occluded
+space (``_complete_hidden_boxes``), and label each cluster by a majority vote of the
 ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
@@ -73,6 +74,9 @@ class SegmentationOptions:
     # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
     depth_jump: float = 0.01
     see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
+    # links between two depth-continuous image surfaces of at least this many pixels are cut
+    # (see _surface_components); 0 switches the test off
+    surface_pixels: int = 100
     missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
     # occlusion splits: see _merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
@@ -91,6 +95,19 @@ class SegmentationOptions:
     # as the evidence allows; 0.5, the middle, minimizes the expected error when every position
     # in between is equally likely
     complete_fraction: float = 0.5
+    # partly hidden cylinders: a footprint whose outline is an arc of one circle on at least this
+    # share of it (below the reconstruction's unconditional ``arc_fraction``) is completed to that
+    # circle when the disc lies where no camera sees past its top and clear of every neighbour
+    arc_occluded: float = 0.5
+    # a footprint that fills its rectangle grows across a side only where that side lies along a
+    # nearer segment's shadow (``cut_share`` of the side within ``voxel`` of the shadow's edge)
+    complete_cut: bool = True
+    cut_share: float = 0.5
+    # where such a cut side is put in its occluded interval: a footprint that fills its rectangle
+    # shows most of its body, and shadows run far behind tall objects (of the four cuts in the
+    # packed scenes of seeds 0-39 the true side lay 0.07-0.57 of the interval out; 0.3 keeps them
+    # within 10 mm; chosen on seeds 0-39, checked on 40-59)
+    cut_fraction: float = 0.3
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
     seed: int = 0  # RANSAC seed, for reproducible results
@@ -344,12 +361,57 @@ def _depth_jump_between(
     return cut
 
 
+def _surface_components(
+    frames: list[Frame], cloud: PointCloud, keep: np.ndarray, jump: float, min_pixels: int
+) -> np.ndarray:
+    """Per cloud point, the id of the depth-continuous surface it lies on in its own frame: image
+    8-neighbours among the ``keep`` points (those above a support) join when their depths differ
+    by at most ``jump``; a missing pixel joins nothing. Surfaces under ``min_pixels`` (grazing
+    slivers at a silhouette, or what heavy dropout leaves) are -1: no evidence. Two objects of one
+    color whose gap the sensor dropped (depth-edge pixels) are two such surfaces; the visible
+    surface of one convex body is one."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    comp = np.full(len(cloud), -1, dtype=np.int64)
+    offset = 0
+    for k, f in enumerate(frames):
+        sel = np.flatnonzero((cloud.frame_index == k) & keep)
+        if not len(sel):
+            continue
+        H, W = f.depth.shape
+        img = np.full(H * W, -1, dtype=np.int64)
+        img[cloud.pixel[sel]] = np.arange(len(sel))
+        d = np.nan_to_num(f.depth.ravel().astype(float), nan=0.0)
+        a = cloud.pixel[sel]
+        ii, jj = [], []
+        col = a % W
+        for step, edge_ok in ((1, col != W - 1), (W, True), (W + 1, col != W - 1), (W - 1, col != 0)):
+            # 8-neighbours: a surface stays one through random dropout up to ~60 % of its pixels
+            # (site percolation on the 8-connected grid), as the dropout benchmark needs
+            b = a + step
+            ok = (b < H * W) & edge_ok
+            a_, b_ = a[ok], b[ok]
+            ok = img[b_] >= 0
+            a_, b_ = a_[ok], b_[ok]
+            ok = np.abs(d[a_] - d[b_]) <= jump
+            ii.append(img[a_[ok]])
+            jj.append(img[b_[ok]])
+        i, j = np.concatenate(ii), np.concatenate(jj)
+        n, lab = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(sel), len(sel))), directed=False)
+        size = np.bincount(lab, minlength=n)
+        comp[sel] = np.where(size[lab] >= min_pixels, lab + offset, -1)
+        offset += n
+    return comp
+
+
 def _link_clusters(
     points: np.ndarray,
     colors: np.ndarray,
     eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
+    surface: np.ndarray | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
     creases and where a camera sees past the link's midpoint (a gap between two bodies).
@@ -406,6 +468,11 @@ def _link_clusters(
             keep[test[jumped]] = False
             short[test[jumped]] = False
         keep |= short
+        if surface is not None:
+            # per voxel (surface id, frame): a link between two depth-continuous surfaces of one
+            # frame crosses a depth edge, whatever the colors (two same-colored bottles 6 mm apart)
+            sid, sfr = surface
+            keep &= ~((sid[i] >= 0) & (sid[j] >= 0) & (sid[i] != sid[j]) & (sfr[i] == sfr[j]))
         pairs = pairs[keep]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
@@ -507,7 +574,12 @@ def _complete_hidden_boxes(
     The box kept is the one whose edges the visible outline follows best, provided it grew: the
     hidden part lies in the camera's occluded space, and the largest box consistent with it is the
     conservative completion (the planner never meets a body where it thought was free space).
-    Sets ``Segment.primitive``; round and non-convex footprints are left to the reconstruction."""
+    A footprint that fills its rectangle grows too, but only in that rectangle's directions and
+    only across a side that a nearer segment's shadow cut (``_on_shadow_boundary``), its sides put
+    ``cut_fraction`` of the way out. A footprint whose outline is an arc on ``arc_occluded`` of it,
+    and which no box explains better, becomes that circle's cylinder if the occlusion allows it
+    (``_occluded_disc``). Sets ``Segment.primitive``; round and non-convex footprints are left to
+    the reconstruction."""
     import cv2
     from scipy.spatial import ConvexHull
 
@@ -534,7 +606,8 @@ def _complete_hidden_boxes(
         # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
         # shadow looks, from one view, exactly like a box cut parallel to that edge by the
         # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
-        if rect_fill >= opts.box_fill or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
+        filled = rect_fill >= opts.box_fill
+        if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
             continue
         from perception.reconstruction import arc_circle
 
@@ -549,7 +622,16 @@ def _complete_hidden_boxes(
         outline = _outline_samples(xy)
         edges = np.roll(hull, -1, axis=0) - hull
         best = None
-        for e in edges[np.linalg.norm(edges, axis=1) >= 0.01]:
+        dirs = edges[np.linalg.norm(edges, axis=1) >= 0.01]
+        if filled:
+            # a footprint that fills its rectangle grows only across a side that another
+            # segment's shadow cut: in its own rectangle's directions, and only those sides
+            ang = np.radians(cv2.minAreaRect(hull.astype(np.float32))[2])
+            dirs = np.array([[np.cos(ang), np.sin(ang)]])
+            shadows = [sh for j, o in enumerate(segments) if j != k for sh in _shadows(o.points, z, frames)]
+            if not shadows:
+                continue
+        for e in dirs:
             t = float(np.arctan2(e[1], e[0]))
             R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
             loc = xy @ R  # coordinates along (e, e-perpendicular)
@@ -557,10 +639,15 @@ def _complete_hidden_boxes(
             lo0, hi0 = lo.copy(), hi.copy()
             for axis in (0, 1):
                 for sign in (-1, 1):
+                    if filled and not _on_shadow_boundary(outline, lo0, hi0, axis, sign, R, shadows, opts):
+                        continue
                     for _ in range(int(opts.complete_max / opts.voxel)):
                         edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
                         other = 1 - axis
-                        along = np.arange(lo[other], hi[other] + 1e-9, opts.voxel)
+                        # a cut side's strip is shrunk by merge_margin at both ends, as the rejoin
+                        # tests its primitive: rays graze past the noisy corners of the visible top
+                        m = opts.merge_margin if filled else 0.0
+                        along = np.arange(lo[other] + m, hi[other] - m + 1e-9, opts.voxel)
                         strip = np.zeros((len(along), 2))
                         strip[:, axis], strip[:, other] = edge, along
                         world = strip @ R.T
@@ -578,8 +665,9 @@ def _complete_hidden_boxes(
                             lo[axis] = edge
             if np.allclose(lo, lo0) and np.allclose(hi, hi0):
                 continue
-            lo = lo0 + opts.complete_fraction * (lo - lo0)
-            hi = hi0 + opts.complete_fraction * (hi - hi0)
+            frac = opts.cut_fraction if filled else opts.complete_fraction
+            lo = lo0 + frac * (lo - lo0)
+            hi = hi0 + frac * (hi - hi0)
             c = 0.5 * (lo + hi) @ R.T
             prim = (
                 "box",
@@ -596,6 +684,69 @@ def _complete_hidden_boxes(
         # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
         if best is not None and best[0] > arc:
             sg.primitive = best[1]
+        elif not filled and arc >= opts.arc_occluded:
+            sg.primitive = _occluded_disc(hull, z, others, frames, opts)
+
+
+def _occluded_disc(
+    hull: np.ndarray, z: float, others: list[np.ndarray], frames: list[Frame], opts: SegmentationOptions
+) -> tuple | None:
+    """The circle of a footprint's boundary arc as a cylinder, if the occlusion allows it: the disc
+    (shrunk by ``merge_margin``) lies where no camera sees past it at height ``z`` (at most
+    ``merge_free``) and inside no other segment's footprint hull. A sliver of a can beside its
+    occluder has too short an arc for the unconditional completion (``arc_fraction``), yet its
+    circle is the only body the free space and the neighbours leave room for."""
+    from perception.reconstruction import arc_circle
+
+    c, r, _ = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
+    a = np.arange(-r + opts.merge_margin, r - opts.merge_margin + 1e-9, opts.voxel)
+    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
+    disc = g[np.linalg.norm(g, axis=1) <= r - opts.merge_margin] + c
+    if not len(disc) or _free_share(frames, disc, z, opts) > opts.merge_free:
+        return None
+    if any(point_in_convex_polygon(disc, _ccw(hl)).any() for hl in others):
+        return None
+    return ("cylinder", (float(c[0]), float(c[1])), float(r))
+
+
+def _shadows(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.ndarray]:
+    """Per frame, the shadow a segment casts on the horizontal plane at height ``z`` seen from that
+    frame's camera: the convex hull (counter-clockwise, xy) of its points above ``z`` projected
+    from the camera center onto the plane. Empty when no point rises above ``z``."""
+    from scipy.spatial import ConvexHull
+
+    above = points[points[:, 2] > z + 0.002]
+    out = []
+    if len(above) < 3:
+        return out
+    for f in frames:
+        c = f.T_base_camera[:3, 3]
+        if c[2] <= above[:, 2].max():
+            continue  # a camera below the segment's top: no shadow on the plane from above
+        t = (z - c[2]) / (above[:, 2] - c[2])
+        xy = c[:2] + t[:, None] * (above[:, :2] - c[:2])
+        try:
+            out.append(xy[ConvexHull(xy).vertices])
+        except Exception:
+            continue
+    return out
+
+
+def _on_shadow_boundary(
+    outline: np.ndarray, lo, hi, axis: int, sign: int, R: np.ndarray, shadows: list[np.ndarray], opts
+) -> bool:
+    """Whether the visible outline along one side of the rectangle [lo, hi] (frame ``R``; the side
+    at ``hi``/``lo`` of ``axis`` for ``sign`` +1/-1) follows the edge of a shadow: of the outline
+    samples nearest that side, ``cut_share`` lie within ``voxel`` of one shadow polygon's boundary.
+    There a nearer body's silhouette ended the visible top, not the body's own side."""
+    loc = outline @ R
+    gaps = np.stack([loc[:, 0] - lo[0], hi[0] - loc[:, 0], loc[:, 1] - lo[1], hi[1] - loc[:, 1]], axis=1)
+    mine = outline[np.argmin(np.abs(gaps), axis=1) == 2 * axis + (sign > 0)]
+    if len(mine) < 5:
+        return False
+    return any(
+        (np.abs(polygon_inside_distance(mine, _ccw(sh))) <= opts.voxel).mean() >= opts.cut_share for sh in shadows
+    )
 
 
 def _ccw(poly: np.ndarray) -> np.ndarray:
@@ -793,7 +944,15 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             seen_by[inverse] = cloud.frame_index
             pts = vox[obj_vox]
             eyes = cams[seen_by[obj_vox]]
-            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames)
+            surface = None
+            if opts.surface_pixels > 0:
+                is_obj = np.zeros(len(vox), dtype=bool)
+                is_obj[obj_vox] = True
+                comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
+                vcomp = np.full(len(vox), -1, dtype=np.int64)
+                vcomp[inverse] = comp  # the same last-written point as seen_by
+                surface = (vcomp[obj_vox], seen_by[obj_vox])
+            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
             labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
         else:
             labels, hints = _euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
