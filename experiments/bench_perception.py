@@ -76,7 +76,7 @@ def _hulls():
     )
 
 
-HIDDEN_PIXELS = 300  # fewer visible pixels (noise-free render): under 25 voxels of 4 mm, not perceivable from this view
+HIDDEN_PIXELS = 300  # fewer visible pixels (~0.6 voxels of 4 mm each): too little in view to judge a pose
 
 
 def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
