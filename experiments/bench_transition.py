@@ -142,7 +142,7 @@ def diagnose(model) -> None:
             n = tm._n_obj
             if not n:
                 return
-            obj = tm._qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
+            obj = self.sim.qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
             p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
             d = np.sqrt(((obj[:, :, :3] - p0) ** 2).sum(-1)).max(0)
             r = (2 * np.arccos(np.clip(np.abs((obj[:, :, 3:] * q0).sum(-1)), 0, 1))).max(0)

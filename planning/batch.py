@@ -1,202 +1,171 @@
-"""Worker processes for batched rollouts.
+"""Rollout threads of one transition model (``RolloutOptions.workers > 1``).
 
-Each worker is forked from the process that owns the transition model, so it starts with an
-identical compiled MuJoCo model (nothing is serialised: no pickle) and keeps it for its
-lifetime. Queries and answers travel over pipes as raw bytes: a little-endian header of int64s
-and the arrangement's float64 arrays. A worker runs the very same ``_rollout`` as the parent
-with a full data reset per rollout, so batched results equal one-at-a-time results bit for bit.
+MuJoCo's ``mj_step`` releases the GIL, so rollouts in threads of one process overlap on the
+cores with no pipes and no fork. Each thread owns a simulation context, created once: a copy of
+the compiled model (a rollout's settle phase changes the model's timestep), its own MjData, the
+sweep's kinematics data and the chunk buffers. A rollout in a thread runs the same code from the
+same full reset as in the calling thread, so its result equals the one-at-a-time result bit for bit.
 
-Forking (rather than spawning) costs milliseconds and shares the model pages copy-on-write;
-the pool is persistent, so the cost is paid once per transition model.
+Two uses:
+- ``simulate_batch`` runs its rollouts side by side (the calling thread takes its share);
+- speculation: the search names the transitions it will likely ask for next, the threads
+  simulate them while the search goes on, and the search's own request for one of them takes the
+  finished result (or waits for the running one, or runs a not yet started one itself). An unused
+  speculative rollout is wasted work on an otherwise idle core, never a different answer: the
+  search sees exactly the transitions it would have computed itself.
 """
 
 from __future__ import annotations
 
-import json
-import multiprocessing as mp
-import os
-import struct
-from multiprocessing.connection import wait
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
 
-import numpy as np
-
-from casco_robot.errors import CascoError
-from casco_robot.scene import Arrangement
-from planning.transition import Transition
+WAITING, RUNNING, DONE = 0, 1, 2
 
 
-def _encode_arrangement(x: Arrangement) -> bytes:
-    return (
-        struct.pack("<q", len(x.key))
-        + x.key
-        + x.positions.astype("<f8").tobytes()
-        + x.quaternions.astype("<f8").tobytes()
-    )
+class RolloutCancelled(Exception):
+    """Raised inside a rollout whose speculative task was cancelled (checked at every chunk)."""
 
 
-def _decode_arrangement(buf: bytes, offset: int, n_obj: int) -> Arrangement:
-    """The Arrangement exactly as encoded (arrays and key bit for bit; the constructor would renormalise)."""
-    (k,) = struct.unpack_from("<q", buf, offset)
-    key = bytes(buf[offset + 8 : offset + 8 + k])
-    a = np.frombuffer(buf, dtype="<f8", offset=offset + 8 + k, count=7 * n_obj)
-    p = np.array(a[: 3 * n_obj].reshape(n_obj, 3), dtype=float)
-    q = np.array(a[3 * n_obj :].reshape(n_obj, 4), dtype=float)
-    p.setflags(write=False)
-    q.setflags(write=False)
-    x = Arrangement.__new__(Arrangement)
-    x.positions, x.quaternions, x.key, x._hash = p, q, key, hash(key)
-    return x
+class Task:
+    """One unit of thread work: ``fn(context)`` -> Transition; ``key`` names a speculative
+    transition (arrangement key, edge) so that the search's request can find it."""
+
+    __slots__ = ("fn", "key", "speculative", "state", "result", "error", "cancelled", "stats", "cpu")
+
+    def __init__(self, fn: Callable, key=None, speculative: bool = False):
+        self.fn, self.key, self.speculative = fn, key, speculative
+        self.state = WAITING
+        self.result = self.error = self.stats = None
+        self.cancelled = False
+        self.cpu = 0.0  # thread CPU s the task took
 
 
-def _encode_query(x: Arrangement, edge: tuple[int, int]) -> bytes:
-    return struct.pack("<qq", edge[0], edge[1]) + _encode_arrangement(x)
+class ThreadPool:
+    """Persistent rollout threads, one simulation context each (``contexts``); ``new_stats()`` makes
+    the counters a task's rollout writes into (merged by the owner in its own thread: ``finished``)."""
 
+    def __init__(self, contexts: list, new_stats: Callable):
+        self.cv = threading.Condition()
+        self.queue: deque[Task] = deque()
+        self.keyed: dict = {}  # key -> speculative task not yet claimed
+        self._finished: list[Task] = []  # done tasks whose stats the owner has not merged
+        self.closed = False
+        self.new_stats = new_stats
+        self.threads = [threading.Thread(target=self._loop, args=(c,), daemon=True) for c in contexts]
+        for t in self.threads:
+            t.start()
 
-def _decode_query(buf: bytes, n_obj: int) -> tuple[Arrangement, tuple[int, int]]:
-    u, v = struct.unpack_from("<qq", buf, 0)
-    return _decode_arrangement(buf, 16, n_obj), (u, v)
+    @property
+    def size(self) -> int:
+        """Number of rollout threads (the calling thread not counted)."""
+        return len(self.threads)
 
+    def _loop(self, sim) -> None:
+        while True:
+            with self.cv:
+                while not self.queue and not self.closed:
+                    self.cv.wait()
+                if self.closed:
+                    return
+                task = self.queue.popleft()
+                task.state = RUNNING
+            sim.task, sim.stats = task, self.new_stats()
+            c = time.thread_time()
+            try:
+                task.result = task.fn(sim)
+            except RolloutCancelled:
+                task.result = None
+            except BaseException as e:  # handed to the thread that claims the task
+                task.error = e
+            task.cpu = time.thread_time() - c
+            task.stats, sim.task = sim.stats, None
+            with self.cv:
+                task.state = DONE
+                self._finished.append(task)
+                if task.key is not None and task.result is None and self.keyed.get(task.key) is task:
+                    del self.keyed[task.key]  # cancelled or failed: the owner computes it itself
+                self.cv.notify_all()
 
-def _encode_result(tr: Transition, stats) -> bytes:
-    head = {
-        "failure": tr.failure,
-        "detail": tr.detail,
-        "direct": str(tr.direct),
-        "cascade": str(tr.cascade),
-        "simulated": tr.simulated,
-        "peak_force": tr.peak_force,
-        "stats": {
-            "settle_steps": stats.settle_steps,
-            "settle_time": stats.settle_time,
-            "max_peak_force": stats.max_peak_force,
-            "rollouts": stats.rollouts,
-            "physics_steps": stats.physics_steps,
-            "skipped_steps": stats.skipped_steps,
-            "simulation_time": stats.simulation_time,
-            "simulation_cpu_time": stats.simulation_cpu_time,
-            "failures": stats.failures,
-            "max_free_deviation": stats.max_free_deviation,
-            "max_penetration": stats.max_penetration,
-        },
-    }
-    h = json.dumps(head).encode()
-    body = b""
-    if tr.arrangement is not None:
-        body = _encode_arrangement(tr.arrangement)
-    return struct.pack("<q", len(h)) + h + body
+    def submit(self, task: Task, front: bool = False) -> None:
+        """Queue a task (``front``: before the waiting speculative ones)."""
+        with self.cv:
+            if front:
+                self.queue.appendleft(task)
+            else:
+                self.queue.append(task)
+            if task.key is not None:
+                self.keyed[task.key] = task
+            self.cv.notify()
 
+    def holds(self, key) -> bool:
+        """True if a speculative task for ``key`` is waiting, running or done and not yet claimed."""
+        return key in self.keyed
 
-def _decode_result(buf: bytes, n_obj: int, stats_type):
-    (n,) = struct.unpack_from("<q", buf, 0)
-    head = json.loads(buf[8 : 8 + n].decode())
-    x = None
-    if len(buf) > 8 + n:
-        x = _decode_arrangement(buf, 8 + n, n_obj)
-    s = head["stats"]
-    st = stats_type(
-        rollouts=s["rollouts"],
-        physics_steps=s["physics_steps"],
-        skipped_steps=s["skipped_steps"],
-        simulation_time=s["simulation_time"],
-        simulation_cpu_time=s["simulation_cpu_time"],
-        failures=dict(s["failures"]),
-        max_free_deviation=s["max_free_deviation"],
-        max_penetration=s["max_penetration"],
-        settle_steps=s["settle_steps"],
-        settle_time=s["settle_time"],
-        max_peak_force=s["max_peak_force"],
-    )
-    tr = Transition(
-        x,
-        int(head["direct"]),
-        int(head["cascade"]),
-        head["failure"],
-        head["simulated"],
-        head["detail"],
-        float(head["peak_force"]),
-    )
-    return tr, st
+    def claim(self, task: Task) -> bool:
+        """False if ``task`` had not started (it is withdrawn: the caller runs it itself); else wait
+        until it is done and return True (its result, error or cancellation is then on the task)."""
+        with self.cv:
+            if task.state == WAITING:
+                self.queue.remove(task)
+                if task.key is not None and self.keyed.get(task.key) is task:
+                    del self.keyed[task.key]
+                return False
+            while task.state != DONE:
+                self.cv.wait()
+            if task.key is not None and self.keyed.get(task.key) is task:
+                del self.keyed[task.key]
+        if task.error is not None:
+            raise task.error
+        return True
 
+    def take(self, key) -> Task | None:
+        """The speculative task for ``key``, done (waited for if running); None if there is none or it
+        had not started (withdrawn) or was cancelled: the caller then computes the transition itself."""
+        task = self.keyed.get(key)
+        if task is None or not self.claim(task) or task.result is None:
+            return None
+        return task
 
-def _worker_main(model, conn) -> None:
-    n_obj = model.num_objects
-    while True:
-        try:
-            buf = conn.recv_bytes()
-        except EOFError:
-            break
-        if not buf:
-            break
-        x, edge = _decode_query(buf, n_obj)
-        model.stats = type(model.stats)()
-        try:
-            tr = model._single(x, model._edge(edge))  # one rollout: the parent combines ensemble members
-        except Exception as e:  # report instead of hanging the parent
-            tr = Transition(None, 0, 0, "error", True, f"{type(e).__name__}: {e}")
-        conn.send_bytes(_encode_result(tr, model.stats))
-    conn.close()
+    def withdraw_speculation(self) -> None:
+        """Drop the speculative tasks that have not started (running and finished ones stay)."""
+        with self.cv:
+            keep = deque(t for t in self.queue if not t.speculative)
+            for t in self.queue:
+                if t.speculative:
+                    self.keyed.pop(t.key, None)
+            self.queue = keep
 
+    def speculative_in_flight(self) -> int:
+        """Speculative tasks waiting or running."""
+        with self.cv:
+            return sum(1 for t in self.keyed.values() if t.state != DONE)
 
-class WorkerPool:
-    """A persistent pool of forked rollout workers for one transition model."""
+    def cancel_speculation(self) -> None:
+        """Drop the waiting speculative tasks and stop the running ones at their next chunk check."""
+        self.withdraw_speculation()
+        with self.cv:
+            for t in self.keyed.values():
+                if t.state == RUNNING:
+                    t.cancelled = True
 
-    def __init__(self, model, workers: int):
-        if "fork" not in mp.get_all_start_methods():
-            raise CascoError("batched rollouts need the 'fork' start method (POSIX); set RolloutOptions.workers=1")
-        ctx = mp.get_context("fork")
-        self.n_obj = model.num_objects
-        self.stats_type = type(model.stats)  # the model's RolloutStats: the pool needs no import of it
-        self.conns = []
-        self.procs = []
-        for _ in range(workers):
-            parent, child = ctx.Pipe(duplex=True)
-            p = ctx.Process(target=_worker_main, args=(model, child), daemon=True)
-            p.start()
-            child.close()
-            self.conns.append(parent)
-            self.procs.append(p)
-        self.pid = os.getpid()
-
-    def run(self, queries: list[tuple[Arrangement, tuple[int, int]]]):
-        """(Transition, RolloutStats) per query, in query order; queries go to whichever worker is free."""
-        results = [None] * len(queries)
-        busy: dict = {}
-        nxt = 0
-        for conn in self.conns:
-            if nxt >= len(queries):
-                break
-            conn.send_bytes(_encode_query(*queries[nxt]))
-            busy[conn] = nxt
-            nxt += 1
-        while busy:
-            for conn in wait(list(busy)):
-                try:
-                    buf = conn.recv_bytes()
-                except EOFError:
-                    raise CascoError("a rollout worker died") from None
-                i = busy.pop(conn)
-                tr, st = _decode_result(buf, self.n_obj, self.stats_type)
-                if tr.failure == "error":
-                    raise CascoError(f"rollout worker failed on query {i}: {tr.detail}")
-                results[i] = (tr, st)
-                if nxt < len(queries):
-                    conn.send_bytes(_encode_query(*queries[nxt]))
-                    busy[conn] = nxt
-                    nxt += 1
-        return results
+    def finished(self) -> list[Task]:
+        """The tasks done since the last call (their counters are the owner's to merge)."""
+        with self.cv:
+            out, self._finished = self._finished, []
+        return out
 
     def close(self) -> None:
-        """Stop the workers (only in the process that started them)."""
-        if os.getpid() != self.pid:
-            return
-        for conn in self.conns:
-            try:
-                conn.send_bytes(b"")
-                conn.close()
-            except (OSError, ValueError):
-                pass
-        for p in self.procs:
-            p.join(timeout=2.0)
-            if p.is_alive():
-                p.terminate()
-        self.conns, self.procs = [], []
+        """Stop the threads (a running rollout is cancelled at its next chunk check)."""
+        with self.cv:
+            self.closed = True
+            self.queue.clear()
+            for t in self.keyed.values():
+                t.cancelled = True
+            self.cv.notify_all()
+        for t in self.threads:
+            if t is not threading.current_thread():
+                t.join(timeout=5.0)
+        self.threads = []

@@ -57,6 +57,7 @@ Decisions (all thresholds in ``RolloutOptions``):
 
 from __future__ import annotations
 
+import copy
 import time
 import warnings
 import zlib
@@ -73,7 +74,7 @@ from casco_robot.objectsets import mask_where, names_of
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import PhysicsOptions, World
-from planning.batch import WorkerPool
+from planning.batch import RolloutCancelled, Task, ThreadPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
@@ -164,7 +165,7 @@ class RolloutOptions:
     ensemble_vote: str = "union"
     ensemble_shift: float = 0.001
     ensemble_turn: float = float(np.radians(1.0))
-    workers: int = 1  # processes simulate_batch uses (1 = in this process)
+    workers: int = 1  # threads the physics runs in, the calling one included (planning/batch.py; 1 = no threads)
     cache_size: int = 4096  # edges whose trajectory and sweep are kept
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
 
@@ -252,6 +253,9 @@ class RolloutStats:
     settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
     settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
     max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
+    speculative: int = 0  # rollouts started speculatively in a rollout thread (part of rollouts once done)
+    speculative_used: int = 0  # ... whose result a later request took
+    speculative_cancelled: int = 0  # ... stopped unfinished (the search ended), not in rollouts
 
     def add(self, other: RolloutStats) -> None:
         """Accumulate another model's counters (a worker's) into these."""
@@ -266,6 +270,9 @@ class RolloutStats:
             "shortcut_time",
             "settle_steps",
             "settle_time",
+            "speculative",
+            "speculative_used",
+            "speculative_cancelled",
         ):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for k, v in other.failures.items():
@@ -273,6 +280,24 @@ class RolloutStats:
         self.max_free_deviation = max(self.max_free_deviation, other.max_free_deviation)
         self.max_penetration = max(self.max_penetration, other.max_penetration)
         self.max_peak_force = max(self.max_peak_force, other.max_peak_force)
+
+
+class _SimContext:
+    """Where a rollout runs: a MuJoCo model and data, the sweep whose kinematics data the rollout's
+    exact checks use, the chunk buffers and the counters it writes. The calling thread's context holds
+    the transition model's own; each rollout thread owns one with a copy of the compiled model (the
+    settle phase changes its timestep) and its own data, so threads share nothing they write."""
+
+    __slots__ = ("model", "data", "sweep", "qbuf", "vbuf", "sbuf", "cmd_rows", "stats", "task")
+
+    def __init__(self, model, data, sweep: RobotSweep, check_interval: int, stats: RolloutStats):
+        self.model, self.data, self.sweep, self.stats = model, data, sweep, stats
+        c = check_interval
+        self.qbuf = np.zeros((c, model.nq))
+        self.vbuf = np.zeros((c, model.nv))
+        self.sbuf = np.zeros((c, max(model.nsensordata, 1)))
+        self.cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
+        self.task = None  # the thread task being run (its ``cancelled`` flag is checked per chunk)
 
 
 class _EdgeData:
@@ -351,11 +376,9 @@ class MujocoTransitionModel:
         self._cap_steps = self._switch_steps + int(
             round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt)
         )
-        c = opt.check_interval
-        self._qbuf = np.zeros((c, m.nq))
-        self._vbuf = np.zeros((c, m.nv))
-        self._sbuf = np.zeros((c, max(m.nsensordata, 1)))
-        self._cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
+        self._main = _SimContext(m, self.data, self.sweep, opt.check_interval, self.stats)
+        self._qbuf = self._main.qbuf  # the calling thread's chunk buffers (diagnostics read them)
+        self._free_memo: dict[tuple[bytes, Edge], bool] = {}  # contact-free shortcut verdicts by (X key, edge)
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
         self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
         ws = scene.workspace
@@ -377,53 +400,138 @@ class MujocoTransitionModel:
         return self._n_obj
 
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
-        """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at rest at the edge's first vertex)."""
+        """Roll out ``edge`` from ``arrangement`` (objects at rest, robot at rest at the edge's first vertex).
+        A speculative rollout of the same query (``speculate``) gives its result: the same transition."""
         tr = self.shortcut_answer(arrangement, edge)
-        return tr if tr is not None else self._rollout(arrangement, self._edge(edge))
+        if tr is not None:
+            return tr
+        ed = self._edge(edge)
+        if self._pool is not None:
+            self._merge_finished()
+            task = self._pool.take((arrangement.key, ed.key))
+            if task is not None:
+                self.stats.speculative_used += 1
+                return task.result
+        return self._rollout(arrangement, ed)
 
     def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
         """``simulate``'s answer when it needs no physics (shortcut enabled and the edge contact-free
         at ``arrangement``), else None. Lets a batching search fill its batches with real rollouts."""
         self._check_arrangement(arrangement, "arrangement")
         if self.options.shortcut and self._shortcut_free(arrangement, self._edge(edge)):
+            self.stats.shortcuts += 1
             return Transition(arrangement, 0, 0, None, simulated=False)
         return None
 
+    @property
+    def threads(self) -> int:
+        """Threads the physics may run in (the calling thread included): ``options.workers``."""
+        return self.options.workers
+
+    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]]) -> None:
+        """Transitions the caller will likely ask for next, best first: the rollout threads simulate
+        the first few that need physics (as many as keep every thread busy) while the caller goes on;
+        ``simulate`` then takes their results. Speculation the caller named before and did not name
+        again is dropped if it has not started. Nothing happens with one thread."""
+        if self.threads < 2:
+            return
+        pool = self._ensure_pool()
+        self._merge_finished()
+        pool.withdraw_speculation()
+        room = 2 * pool.size - pool.speculative_in_flight()  # one running and one queued per thread
+        for x, e in queries:
+            if room <= 0:
+                break
+            ed = self._edge(e)
+            key = (x.key, ed.key)
+            if pool.holds(key):
+                continue
+            if self.options.shortcut and self._shortcut_free(x, ed):
+                continue
+            if ed.ctrl is None:
+                self._trajectory(ed)  # the control sequence is built here: threads only read edge data
+            pool.submit(Task(lambda sim, x=x, ed=ed: self._rollout_in(sim, x, ed), key, speculative=True))
+            self.stats.speculative += 1
+            room -= 1
+
+    def end_speculation(self) -> None:
+        """The caller needs none of the speculative transitions: drop the waiting ones, stop the running
+        ones at their next chunk check (finished results are kept for a later request)."""
+        if self._pool is not None:
+            self._pool.cancel_speculation()
+            self._merge_finished()
+
     def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
-        """Several (X, e) at once; with ``options.workers > 1`` the physics runs in worker processes.
-        Results equal one-at-a-time ``simulate`` bit for bit (same model, full reset per rollout)."""
+        """Several (X, e) at once; with ``options.workers > 1`` the rollouts run side by side in threads
+        (every ensemble member is one rollout). Results equal one-at-a-time ``simulate`` bit for bit."""
         out: list[Transition | None] = [None] * len(queries)
         todo = []
         for i, (x, e) in enumerate(queries):
             self._check_arrangement(x, f"queries[{i}] arrangement")
             ed = self._edge(e)
             if self.options.shortcut and self._shortcut_free(x, ed):
+                self.stats.shortcuts += 1
                 out[i] = Transition(x, 0, 0, None, simulated=False)
             else:
                 todo.append(i)
-        if self.options.workers > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
-            # every ensemble member is one query of the pool (workers run single rollouts), so the
-            # members of one verdict run on all cores too
-            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in todo]
-            results = self._run_pool([(xk, queries[i][1]) for i, xs in zip(todo, members) for xk in xs])
+        if self.threads > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
+            self._merge_finished()
+            rest = []
+            for i in todo:
+                task = self._pool.take((queries[i][0].key, self._edge(queries[i][1]).key)) if self._pool else None
+                if task is not None:
+                    self.stats.speculative_used += 1
+                    out[i] = task.result
+                else:
+                    rest.append(i)
+            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in rest]
+            results = self._run_threads([(xk, self._edge(queries[i][1])) for i, xs in zip(rest, members) for xk in xs])
             k = 0
-            for i, xs in zip(todo, members):
+            for i, xs in zip(rest, members):
                 trs = results[k : k + len(xs)]
                 k += len(xs)
                 out[i] = trs[0] if len(xs) == 1 else self._combine(queries[i][0], xs, trs)
         else:
             for i in todo:
-                out[i] = self._rollout(queries[i][0], self._edge(queries[i][1]))
+                out[i] = self.simulate(*queries[i])
         return out  # type: ignore[return-value]
 
-    def _run_pool(self, queries: list[tuple[Arrangement, Edge]]) -> list[Transition]:
-        """Single rollouts of ``queries`` in the worker processes; their counters added to the stats."""
+    def _ensure_pool(self) -> ThreadPool:
         if self._pool is None:
-            self._pool = WorkerPool(self, self.options.workers)
-        out = []
-        for tr, st in self._pool.run([(x, (int(e[0]), int(e[1]))) for x, e in queries]):
-            out.append(tr)
-            self.stats.add(st)
+            contexts = []
+            for _ in range(self.threads - 1):
+                m = copy.copy(self.model)  # a deep copy: the settle phase writes m.opt
+                sweep = copy.copy(self.sweep)
+                sweep.model, sweep.data = m, self._mujoco.MjData(m)
+                contexts.append(_SimContext(m, self._mujoco.MjData(m), sweep, self.options.check_interval, None))
+            self._pool = ThreadPool(contexts, RolloutStats)
+        return self._pool
+
+    def _merge_finished(self) -> None:
+        """Add the counters of finished thread tasks to the stats (in the calling thread: no races)."""
+        if self._pool is None:
+            return
+        for task in self._pool.finished():
+            if task.stats is not None:
+                self.stats.add(task.stats)
+            if task.speculative and task.result is None and task.error is None:
+                self.stats.speculative_cancelled += 1
+
+    def _run_threads(self, queries: list[tuple[Arrangement, _EdgeData]]) -> list[Transition]:
+        """Single rollouts of ``queries`` side by side: the calling thread runs the first, the rollout
+        threads the others (ahead of any speculation); one not started when the caller gets to it is
+        run by the caller."""
+        pool = self._ensure_pool()
+        for _, ed in queries:
+            if ed.ctrl is None:
+                self._trajectory(ed)
+        tasks = [Task(lambda sim, x=x, ed=ed: self._single(x, ed, sim)) for x, ed in queries[1:]]
+        for t in reversed(tasks):
+            pool.submit(t, front=True)
+        out = [self._single(*queries[0], self._main)] if queries else []
+        for (x, ed), t in zip(queries[1:], tasks):
+            out.append(t.result if pool.claim(t) else self._single(x, ed, self._main))
+        self._merge_finished()
         return out
 
     def _beyond_tolerance(self, pos: np.ndarray, quat: np.ndarray, p_ref: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
@@ -440,7 +548,12 @@ class MujocoTransitionModel:
         robot deviation and the contact slack) that, if still within tolerance when the edge begins,
         they must be displaced on it (or the transition fails). The label depends only on the swept
         set, so (u, v) and (v, u) share it: a known reverse label is reused."""
-        ed = self._edge(edge)
+        return self._certain(self._edge(edge), self.sweep)
+
+    def _certain(self, ed: _EdgeData, sweep: RobotSweep) -> int:
+        """``certain_direct`` of a prepared edge, computed with ``sweep``'s kinematics data (a rollout
+        thread passes its own; two threads computing one label get the same value)."""
+        edge = ed.key
         if ed.certain is None:
             rev = self._certain_labels.get((int(edge[1]), int(edge[0])))
             if rev is not None:
@@ -450,12 +563,12 @@ class MujocoTransitionModel:
             # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
             # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
             x0 = self.start_arrangement
-            rb = self.model.geom_rbound[self.sweep.robot_geoms]
+            rb = self.model.geom_rbound[sweep.robot_geoms]
             d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
             near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
             ed.certain = 0
             if len(near):
-                sub = self.sweep.certain_overlaps(
+                sub = sweep.certain_overlaps(
                     ed.geom_pos,
                     ed.geom_mat,
                     [self.scene.objects[i] for i in near],
@@ -485,7 +598,7 @@ class MujocoTransitionModel:
         return self.sweep.objects_within(ed.configs, ed.geom_pos, arrangement, margin)
 
     def close(self) -> None:
-        """Stop worker processes (if any were started)."""
+        """Stop the rollout threads (if any were started)."""
         if self._pool is not None:
             self._pool.close()
             self._pool = None
@@ -572,14 +685,14 @@ class MujocoTransitionModel:
             0
         ]  # path parameter at the end of each step
 
-    def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData) -> int:
+    def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData, sweep: RobotSweep | None = None) -> int:
         """Physics steps at the start of the edge that cannot touch an object at ``x``: the commanded
         sweep keeps the shortcut margin up to the sample before its first approach, and the free arm
         stays within ``free_deviation`` of its command, so until then the rollout is the reference
         motion with the objects at rest (0 when the edge starts near an object)."""
         if not self.options.skip_free_prefix or self._n_obj == 0 or len(ed.ctrl) == 0:
             return 0
-        k = self.sweep.first_approach(ed.configs, ed.geom_pos, x, self.shortcut_margin)
+        k = (sweep or self.sweep).first_approach(ed.configs, ed.geom_pos, x, self.shortcut_margin)
         if k == 0:
             return 0
         s_safe = (k - 1) / (len(ed.configs) - 1)
@@ -602,12 +715,19 @@ class MujocoTransitionModel:
         return o.ensemble_shift + float(self._object_bounds.max()) * 2.0 * np.sin(o.ensemble_turn / 2.0)
 
     def _shortcut_free(self, x: Arrangement, ed: _EdgeData) -> bool:
-        t0 = time.perf_counter()
-        free = self.sweep.clear_of_objects(ed.configs, ed.geom_pos, x, self.shortcut_margin)
-        st = self.stats
-        st.shortcut_checks += 1
-        st.shortcuts += int(free)
-        st.shortcut_time += time.perf_counter() - t0
+        """The shortcut's geometric test, remembered per (X, e): speculation tests the queries it names,
+        and the search's own request then costs a look-up."""
+        key = (x.key, ed.key)
+        free = self._free_memo.get(key)
+        if free is None:
+            t0 = time.perf_counter()
+            free = self.sweep.clear_of_objects(ed.configs, ed.geom_pos, x, self.shortcut_margin)
+            st = self.stats
+            st.shortcut_checks += 1
+            st.shortcut_time += time.perf_counter() - t0
+            if len(self._free_memo) >= 200_000:
+                self._free_memo.clear()
+            self._free_memo[key] = free
         return free
 
     def _lowest_points(self, positions: np.ndarray, quats: np.ndarray) -> np.ndarray:
@@ -621,7 +741,7 @@ class MujocoTransitionModel:
 
     # ------------------------------------------------------------------ the rollout
 
-    def _deviation_over(self, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list) -> np.ndarray:
+    def _deviation_over(self, sweep: RobotSweep, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list) -> np.ndarray:
         """Per step of a chunk: 0 = every robot point within blocked_deviation of its commanded place,
         1 = some point beyond it, 2 = beyond blocked_peak. ``dev`` is the cheap upper bound R|q - q_d|
         (about 2x conservative); exact link-hull deviations are computed only where neither it nor the
@@ -639,29 +759,37 @@ class MujocoTransitionModel:
                 if lo > thr and min(hi, dev[k]) <= peak:
                     out[k] = 1
                     continue
-            exact = self.sweep.max_point_deviation(qa[k], qc[k])
+            exact = sweep.max_point_deviation(qa[k], qc[k])
             ref[0], ref[1], ref[2] = qa[k].copy(), qc[k].copy(), exact
             out[k] = 2 if exact > peak else int(exact > thr)
         return out
 
     def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """Simulate(X, e) with physics (one :class:`_Rollout`, or the ensemble's); counted in the stats."""
+        """Simulate(X, e) with physics in the calling thread (one :class:`_Rollout`, or the ensemble's,
+        whose members run side by side with more threads); counted in the stats."""
+        if self.options.ensemble > 1 and self.threads > 1:
+            xs = self._members(x, ed)
+            return self._combine(x, xs, self._run_threads([(xk, ed) for xk in xs]))
+        return self._rollout_in(self._main, x, ed)
+
+    def _rollout_in(self, sim: _SimContext, x: Arrangement, ed: _EdgeData) -> Transition:
+        """Simulate(X, e) with physics in the context ``sim`` (the ensemble's members one after the other)."""
         if self.options.ensemble > 1:
             xs = self._members(x, ed)
-            if self.options.workers > 1:
-                return self._combine(x, xs, self._run_pool([(xk, ed.key) for xk in xs]))
-            return self._combine(x, xs, [self._single(xk, ed) for xk in xs])
-        return self._single(x, ed)
+            return self._combine(x, xs, [self._single(xk, ed, sim) for xk in xs])
+        return self._single(x, ed, sim)
 
-    def _single(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """One physics rollout (what a worker process runs); timed in the stats."""
+    def _single(self, x: Arrangement, ed: _EdgeData, sim: _SimContext) -> Transition:
+        """One physics rollout in the context ``sim``; timed in its stats (CPU time of this thread)."""
+        if sim is self._main:
+            sim.stats = self.stats  # the model's counters (a caller may have replaced them)
         t_start = time.perf_counter()
-        c_start = time.process_time()
+        c_start = time.thread_time()
         if ed.ctrl is None:
             self._trajectory(ed)
-        tr = _Rollout(self, x, ed).run()
-        self.stats.simulation_time += time.perf_counter() - t_start
-        self.stats.simulation_cpu_time += time.process_time() - c_start
+        tr = _Rollout(self, sim, x, ed).run()
+        sim.stats.simulation_time += time.perf_counter() - t_start
+        sim.stats.simulation_cpu_time += time.thread_time() - c_start
         return tr
 
     def _members(self, x: Arrangement, ed: _EdgeData) -> list[Arrangement]:
@@ -729,6 +857,7 @@ class _Rollout:
 
     __slots__ = (
         "tm",
+        "sim",
         "x",
         "ed",
         "out_tol",
@@ -762,9 +891,10 @@ class _Rollout:
         "quat_last",
     )
 
-    def __init__(self, tm: MujocoTransitionModel, x: Arrangement, ed: _EdgeData):
+    def __init__(self, tm: MujocoTransitionModel, sim: _SimContext, x: Arrangement, ed: _EdgeData):
         n_obj = tm._n_obj
         self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
+        self.sim = sim  # the MuJoCo model, data, buffers and stats this rollout runs in (one per thread)
         self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
         self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
         self.moved_far = np.zeros(n_obj, dtype=bool)  # beyond the displacement tolerance from the edge's start
@@ -791,7 +921,10 @@ class _Rollout:
         failure (contacts, displacement, tracking, objects, settled), then the verdict."""
         x, ed = self.x, self.ed
         self._start(x, ed)
+        task = self.sim.task
         while self.step < self.total:
+            if task is not None and task.cancelled:
+                raise RolloutCancelled
             c, s0 = self._advance(ed)
             if self._check_contacts(c, s0):
                 break
@@ -804,7 +937,8 @@ class _Rollout:
         """Full reset, robot at rest at q_u, objects at rest at X; with a free prefix the physics
         starts at its end, the arm on its reference state (position and velocity)."""
         tm = self.tm
-        m, d = tm.model, tm.data
+        sim = self.sim
+        m, d = sim.model, sim.data
         n_obj = tm._n_obj
         m.opt.timestep = tm._dt  # a previous rollout may have left the settle phase's settings
         m.opt.noslip_iterations = tm._noslip
@@ -820,7 +954,7 @@ class _Rollout:
         self.switch = self.n_traj + tm._switch_steps if tm._settle_phase else -1
         self.total = self.n_traj + tm._cap_steps
         self.dt = tm._dt
-        self.step = self.first = tm._free_prefix_steps(x, ed)
+        self.step = self.first = tm._free_prefix_steps(x, ed, sim.sweep)
         if self.first:
             q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([self.first * tm._dt]))[:2])
             d.qpos[:7] = q0_ref
@@ -841,14 +975,15 @@ class _Rollout:
         """Up to ``check_interval`` physics steps into the chunk buffers (the edge's targets, then
         hold q_v); at the settle switch the step may become coarser. Returns (steps, first step)."""
         tm = self.tm
-        m, d, opt = tm.model, tm.data, tm.options
+        sim = self.sim
+        m, d, opt = sim.model, sim.data, tm.options
         step = self.step
         if step == self.switch:  # the arm has stopped: the settle phase may take a coarser step
             m.opt.timestep = self.dt = tm._settle_dt
             m.opt.noslip_iterations = opt.settle_noslip_iterations
         c = min(opt.check_interval, self.total - step, self.switch - step if step < self.switch else opt.check_interval)
         s0 = step
-        qbuf, vbuf, sbuf = tm._qbuf, tm._vbuf, tm._sbuf
+        qbuf, vbuf, sbuf = sim.qbuf, sim.vbuf, sim.sbuf
         qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
         ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, self.n_traj
         step_fn = tm._mujoco.mj_step
@@ -869,10 +1004,11 @@ class _Rollout:
         """Robot-object contacts of the chunk: which objects were touched, the deepest penetration,
         the peak contact force (blocked above ``force_limit``). True when the rollout failed."""
         tm = self.tm
+        sim = self.sim
         opt, n_obj = tm.options, tm._n_obj
         self.first_touch = -1
         if n_obj:
-            sb = tm._sbuf[:c].reshape(c, n_obj, 5)
+            sb = sim.sbuf[:c].reshape(c, n_obj, 5)
             found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
             if found.any():
                 self.touched |= found.any(axis=0)
@@ -881,7 +1017,7 @@ class _Rollout:
                 if reported.max() > self.penetration:
                     # reported depths above half the slack are re-measured geometrically
                     for j, i in np.argwhere(reported > max(self.penetration, 0.5 * opt.contact_slack)):
-                        self.penetration = max(self.penetration, tm.sweep.penetration(tm._qbuf[j], int(i)))
+                        self.penetration = max(self.penetration, sim.sweep.penetration(sim.qbuf[j], int(i)))
                     small = reported <= 0.5 * opt.contact_slack
                     self.penetration = max(self.penetration, float(reported[small].max(initial=0.0)))
                 f2 = (sb[:, :, 2:5] ** 2).sum(-1)
@@ -903,12 +1039,13 @@ class _Rollout:
         """Displaced at some step of the chunk = out of tolerance of the episode-start pose X0, and
         moved beyond the snap threshold from the edge-start pose."""
         tm = self.tm
+        sim = self.sim
         n_obj = tm._n_obj
         if not n_obj:
             return
         opt = tm.options
         p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
-        obj = tm._qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
+        obj = sim.qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
         pos, quat = obj[:, :, :3], obj[:, :, 3:]
         self.out_tol |= tm._beyond_tolerance(pos, quat, p0, q0).any(axis=0)
         dps = ((pos - self.ps) ** 2).sum(-1)
@@ -923,8 +1060,9 @@ class _Rollout:
         contact (the shortcut margin's assumption) and *blocked* (sustained or peak deviation).
         True when the rollout failed."""
         tm = self.tm
+        sim = self.sim
         opt = tm.options
-        qbuf, cmd_rows = tm._qbuf, tm._cmd_rows
+        qbuf, cmd_rows = sim.qbuf, sim.cmd_rows
         a, b = s0, min(s0 + c, self.n_traj)
         if b > a:
             cmd_rows[: b - a] = ed.q_cmd[a:b]
@@ -936,7 +1074,7 @@ class _Rollout:
                 self.free_dev = max(self.free_dev, float(dev[:upto].max()))
             self.contact_seen = self.first_touch >= 0
         if self.over_time > 0.0 or dev.max() > opt.blocked_deviation:
-            over = tm._deviation_over(dev, qbuf[:c, :7], cmd_rows[:c], self.ref)
+            over = tm._deviation_over(sim.sweep, dev, qbuf[:c, :7], cmd_rows[:c], self.ref)
             if over.any():
                 self.transient = True
             for k in range(c):
@@ -959,6 +1097,7 @@ class _Rollout:
         """Object failures at the chunk's end: fell off its support, left the workspace, a
         never_disturb object displaced. True when the rollout failed."""
         tm = self.tm
+        sim = self.sim
         if not tm._n_obj:
             return False
         objects, pos = tm.scene.objects, self.pos_last
@@ -971,7 +1110,7 @@ class _Rollout:
                 f"object {objects[i].name!r} dropped {(tm._start_low[i] - low[i]) * 100:.1f} cm below its support",
             )
             return True
-        obj = tm._qbuf[:c, 7 : 7 + 7 * tm._n_obj].reshape(c, tm._n_obj, 7)
+        obj = sim.qbuf[:c, 7 : 7 + 7 * tm._n_obj].reshape(c, tm._n_obj, 7)
         outside = ((obj[:, :, :3] < tm._ws_lower) | (obj[:, :, :3] > tm._ws_upper)).any(axis=(0, 2))
         if outside.any():
             i = int(np.argmax(outside))
@@ -995,10 +1134,11 @@ class _Rollout:
         """Settle phase (the arm holds q_v): every object below the settle speeds for
         ``settle_window``. True when the rollout is over (settled)."""
         tm = self.tm
+        sim = self.sim
         opt, n_obj, n_traj = tm.options, tm._n_obj, self.n_traj
         if n_obj:
             if self.step > n_traj and self.over_time == 0.0:
-                vel = tm._vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
+                vel = sim.vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
                 lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
                 calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
                 calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
@@ -1036,7 +1176,8 @@ class _Rollout:
         """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
         then snap and the sets A_e (touched) and B_e (the other displaced ones); stats counted."""
         tm = self.tm
-        m, d, opt = tm.model, tm.data, tm.options
+        sim = self.sim
+        m, d, opt = sim.model, sim.data, tm.options
         n_obj, step, n_traj, first = tm._n_obj, self.step, self.n_traj, self.first
         ps, qs = self.ps, self.qs
         p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
@@ -1060,7 +1201,7 @@ class _Rollout:
         )
         m.opt.timestep = tm._dt
         m.opt.noslip_iterations = tm._noslip
-        st = tm.stats
+        st = sim.stats
         st.rollouts += 1
         st.physics_steps += step - first
         st.skipped_steps += first
@@ -1084,7 +1225,7 @@ class _Rollout:
             # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
             # (keeps certain_direct sound).
             within = ~tm._beyond_tolerance(ps, qs, p0, q0)
-            missed = tm.certain_direct(ed.key) & mask_where(within & ~displaced)
+            missed = tm._certain(ed, sim.sweep) & mask_where(within & ~displaced)
             if missed:
                 failure, detail = (
                     "blocked",

@@ -61,6 +61,7 @@ entries a positive bound without simulation, is what saves rollouts.
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -428,6 +429,10 @@ class _Search:
         self.goal_mask = sum(1 << g for g in goals)
         self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
+        # Speculation (a model with rollout threads): before each evaluation the search names the
+        # transitions it will likely ask for next; the model may simulate them meanwhile. The search
+        # asks for exactly what it would without, so its order and result do not change.
+        self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
         self.ub = (INF, INF)
         self.best_goal: State | None = None
         self.seed_chain: list[tuple[Edge, Outcome]] | None = None  # the incumbent's edges while it is the best
@@ -619,6 +624,8 @@ class _Search:
                             self._push_pending(f_now, g, s, e)
                             continue
                     self._simulate(entry)
+        if self.speculate is not None:
+            self.model.end_speculation()
         if status is None:
             status = "optimal" if self._has_route() else "no path"
             if self._has_route():
@@ -710,6 +717,8 @@ class _Search:
             return  # the model answered ``first`` without physics
         queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
         t = time.perf_counter()
+        if self.speculate is not None:
+            self.speculate(self._likely_next({(ent.state[1], ent.edge) for ent in batch}))
         results: list[Transition] = (
             self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
         )
@@ -722,6 +731,56 @@ class _Search:
         for ent, tr in zip(batch, results):
             self._record_outcome(ent, tr)
         self._finish(batch)
+
+    def _likely_next(self, now: set, entries: int = 8, most: int = 4, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
+        """Uncached transitions the search will likely evaluate after the ones ``now`` evaluated, best
+        first: the edges of the best open entries below UB in key order (a pending entry's own edge, a
+        state entry's out-edges as its expansion would queue them) and, through an edge the model calls
+        contact-free (X unchanged, nothing paid), the out-edges of its end vertex, as the search will
+        dive there. At most ``tests`` contact-free tests (answers the model remembers for the search's
+        own request). Only a guess: speculation."""
+        out: list[tuple[Arrangement, Edge]] = []
+        seen = set(now)
+        free = getattr(self.model, "contact_free", None)
+        budget = tests
+        stack: list[tuple[int, int, int]] = []  # (vertex, arrangement id, reachable mask C) to dive from
+        for ent in heapq.nsmallest(entries, self.open._heap):
+            if self._beyond_ub(ent.key, ent.length_key):
+                break
+            if ent.g > self.best_g[ent.state]:
+                continue
+            v, x, _, c = ent.state
+            if ent.pending:
+                todo = [ent.edge]
+            elif self.expanded.get(ent.state, INF) <= ent.g:
+                continue
+            else:
+                todo = [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
+            stack.append((x, c, todo))
+            while stack and len(out) < most:
+                x, c, todo = stack.pop()
+                if not todo:
+                    continue
+                e = todo.pop(0)
+                stack.append((x, c, todo))
+                if (x, e) in seen or self.cache.get(x, e[0], e[1]) is not None:
+                    continue
+                seen.add((x, e))
+                arr = self.arr.items[x]
+                if free is not None and budget > 0:
+                    budget -= 1
+                    if free(arr, e):
+                        w = e[1]
+                        if w not in self.goals:
+                            c2 = self.paths.successor_reach(w, c) if self.simple else 0
+                            nxt = [(w, u) for u in self.relevant_out[w] if not self.simple or self.paths.may_enter(u, c2)]
+                            stack.append((x, c2, nxt))
+                        continue
+                out.append((arr, e))
+            stack.clear()
+            if len(out) >= most:
+                break
+        return out[:most]
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""

@@ -251,3 +251,24 @@ def test_certain_labels_confirmed_by_rollouts_over_1000_labels():
         total, on_success = total + n, on_success + ok
     print(f"certain labels: {total}, on successful rollouts: {on_success}, violated: 0")
     assert total >= 1000 and on_success >= 300, (total, on_success)
+
+
+@pytest.mark.parametrize("heuristic", ["certain", "zero"])
+def test_speculative_rollout_threads_change_no_answer(shelf_planner, heuristic):
+    """With a rollout thread the search names its likely next transitions and the thread simulates them
+    meanwhile; the search still asks for exactly what it would alone: the same route, arrangements, sets
+    and rollout count, bit for bit, with some of its rollouts taken from the thread."""
+    pl = shelf_planner
+    runs = {}
+    for workers in (1, 2):
+        opts = PlannerOptions(rollout=RolloutOptions(workers=workers), cache_dir=None)
+        with Planner(pl.scene, pl.risks, opts, roadmap=pl.roadmap) as p:
+            runs[workers] = (p.plan(planner_search_options(heuristic=heuristic)).search, p.model.stats)
+    (one, st1), (two, st2) = runs[1], runs[2]
+    assert one.status == two.status == "optimal"
+    assert (two.path, two.cost, two.direct, two.cascade) == (one.path, one.cost, one.direct, one.cascade)
+    assert [a.key for a in two.arrangements] == [a.key for a in one.arrangements]
+    assert two.stats.rollouts == one.stats.rollouts and two.stats.iterations == one.stats.iterations
+    assert st1.speculative == 0 and st2.speculative_used > 0
+    # every rollout the thread ran and the search took is one the search counted
+    assert st2.rollouts >= one.stats.rollouts >= st2.speculative_used
