@@ -1,7 +1,7 @@
 """Planning-time benchmark of the planner's default search on the verified benchmark instances.
 
     python -m experiments.bench_planning_time [--families shelf,tabletop] [--instances 0-5]
-                                              [--heuristic certain] [--workers auto] [--rounds 1]
+                                              [--heuristic certain] [--workers default] [--rounds 1]
                                               [--json OUT] [--cache-dir DIR]
 
 Per instance: wall and CPU seconds of ``Planner.plan`` (roadmap loaded beforehand, a fresh
@@ -43,8 +43,17 @@ def parse_range(text: str) -> list[int]:
     return out
 
 
-def parse_workers(text: str) -> int | str:
-    return "auto" if text == "auto" else int(text)
+def parse_workers(text: str) -> int | None:
+    """'default' (None: the RolloutOptions default) or a thread count."""
+    return None if text == "default" else int(text)
+
+
+def search_options(heuristic: str):
+    """The planner's default search with ``heuristic``; "certain-lazy" = "certain" with every edge's label
+    computed when its entry is first popped (certain_edge_limit 0) instead of all before the first rollout."""
+    if heuristic == "certain-lazy":
+        return planner_search_options(heuristic="certain", certain_edge_limit=0)
+    return planner_search_options(heuristic=heuristic)
 
 
 def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | None) -> dict:
@@ -53,8 +62,8 @@ def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | Non
     weights = RiskWeights()
     risks = np.array([weights[o.risk_level] for o in scene.objects])
     opts = PlannerOptions(
-        rollout=replace(RolloutOptions(), workers=workers),
-        search=planner_search_options(heuristic=heuristic),
+        rollout=RolloutOptions() if workers is None else replace(RolloutOptions(), workers=workers),
+        search=search_options(heuristic),
         cache_dir=cache_dir,
     )
     with Planner(scene, risks, opts) as planner:
@@ -76,8 +85,8 @@ def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | Non
             cpu_s=cpu,
             rollouts=s.stats.rollouts,
             physics_rollouts=ms.rollouts,
-            speculative_used=getattr(ms, "speculative_used", 0),
-            threads=getattr(planner.model, "threads", 1),
+            speculative_used=ms.speculative_used,
+            threads=planner.model.threads,
         )
 
 
@@ -86,7 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--families", default="shelf,tabletop")
     ap.add_argument("--instances", default="0-5")
     ap.add_argument("--heuristic", default="certain", help="comma-separated search heuristics")
-    ap.add_argument("--workers", default="auto", help="comma-separated RolloutOptions.workers (int or auto)")
+    ap.add_argument("--workers", default="default", help="comma-separated RolloutOptions.workers (int or 'default')")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--json", default=None)
     ap.add_argument("--cache-dir", default=".casco-cache")

@@ -33,7 +33,7 @@ class Task:
     """One unit of thread work: ``fn(context)`` -> Transition; ``key`` names a speculative
     transition (arrangement key, edge) so that the search's request can find it."""
 
-    __slots__ = ("fn", "key", "speculative", "state", "result", "error", "cancelled", "stats", "cpu")
+    __slots__ = ("fn", "key", "speculative", "state", "result", "error", "cancelled", "stats", "cpu", "wall")
 
     def __init__(self, fn: Callable, key=None, speculative: bool = False):
         self.fn, self.key, self.speculative = fn, key, speculative
@@ -41,6 +41,7 @@ class Task:
         self.result = self.error = self.stats = None
         self.cancelled = False
         self.cpu = 0.0  # thread CPU s the task took
+        self.wall = 0.0  # wall s from its start to its end
 
 
 class ThreadPool:
@@ -73,14 +74,14 @@ class ThreadPool:
                 task = self.queue.popleft()
                 task.state = RUNNING
             sim.task, sim.stats = task, self.new_stats()
-            c = time.thread_time()
+            c, t = time.thread_time(), time.perf_counter()
             try:
                 task.result = task.fn(sim)
             except RolloutCancelled:
                 task.result = None
             except BaseException as e:  # handed to the thread that claims the task
                 task.error = e
-            task.cpu = time.thread_time() - c
+            task.cpu, task.wall = time.thread_time() - c, time.perf_counter() - t
             task.stats, sim.task = sim.stats, None
             with self.cv:
                 task.state = DONE
@@ -119,6 +120,37 @@ class ThreadPool:
                 del self.keyed[task.key]
         if task.error is not None:
             raise task.error
+        return True
+
+    def steal(self, tasks: list[Task]) -> Task | None:
+        """The last of ``tasks`` that has not started, withdrawn for the caller to run (None if every one
+        has started): the caller works from the back while the threads take from the front."""
+        with self.cv:
+            for task in reversed(tasks):
+                if task.state == WAITING:
+                    self.queue.remove(task)
+                    if task.key is not None and self.keyed.get(task.key) is task:
+                        del self.keyed[task.key]
+                    task.state = DONE
+                    return task
+        return None
+
+    def run_waiting_speculation(self, sim) -> bool:
+        """Run the first waiting speculative task in the caller's context ``sim`` (it stays claimable
+        by its key); False if none waits. What a caller does while it waits for a running task."""
+        with self.cv:
+            task = next((t for t in self.queue if t.speculative), None)
+            if task is None:
+                return False
+            self.queue.remove(task)
+            task.state = RUNNING
+        try:
+            task.result = task.fn(sim)
+        except BaseException as e:
+            task.error = e
+        with self.cv:
+            task.state = DONE
+            self.cv.notify_all()
         return True
 
     def take(self, key) -> Task | None:

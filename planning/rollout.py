@@ -74,7 +74,7 @@ from casco_robot.objectsets import mask_where, names_of
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import PhysicsOptions, World
-from planning.batch import RolloutCancelled, Task, ThreadPool
+from planning.batch import RUNNING, RolloutCancelled, Task, ThreadPool
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
@@ -95,6 +95,14 @@ def random_nudge(n: int, shift: float, turn: float, rng) -> tuple[np.ndarray, np
     r = shift * np.sqrt(rng.uniform(0, 1, n))
     ang = rng.uniform(0, 2 * np.pi, n)
     return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1), rng.uniform(-turn, turn, n)
+
+
+# Speculation pays only while a rollout thread runs beside the caller's: when the threads get less than
+# this share of a core (measured per speculative rollout, thread CPU / wall), the cores are busy with other
+# work and speculation pauses, probing every SPECULATION_PROBE_EVERY-th request (docs/transition.md).
+SPECULATION_MIN_SHARE = 0.7
+SPECULATION_PROBE_EVERY = 16
+_CORE_SHARE = [1.0]  # running estimate of that share in this process (the machine's, not one model's)
 
 
 class RolloutError(CascoError):
@@ -347,6 +355,7 @@ class MujocoTransitionModel:
         # largest vertex distance from each object's origin
         self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in scene.objects])
         self._pool = None
+        self._spec_calls = 0
 
         n_obj = w.num_objects
         self._n_obj = n_obj
@@ -408,7 +417,11 @@ class MujocoTransitionModel:
         ed = self._edge(edge)
         if self._pool is not None:
             self._merge_finished()
-            task = self._pool.take((arrangement.key, ed.key))
+            key = (arrangement.key, ed.key)
+            running = self._pool.keyed.get(key)
+            while running is not None and running.state == RUNNING and self._pool.run_waiting_speculation(self._main):
+                pass  # while a thread simulates this one, the caller simulates the next guesses
+            task = self._pool.take(key)
             if task is not None:
                 self.stats.speculative_used += 1
                 return task.result
@@ -428,7 +441,7 @@ class MujocoTransitionModel:
         """Threads the physics may run in (the calling thread included): ``options.workers``."""
         return self.options.workers
 
-    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]]) -> None:
+    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]], depth: int = 2) -> None:
         """Transitions the caller will likely ask for next, best first: the rollout threads simulate
         the first few that need physics (as many as keep every thread busy) while the caller goes on;
         ``simulate`` then takes their results. Speculation the caller named before and did not name
@@ -438,7 +451,10 @@ class MujocoTransitionModel:
         pool = self._ensure_pool()
         self._merge_finished()
         pool.withdraw_speculation()
-        room = 2 * pool.size - pool.speculative_in_flight()  # one running and one queued per thread
+        self._spec_calls += 1
+        if _CORE_SHARE[0] < SPECULATION_MIN_SHARE and self._spec_calls % SPECULATION_PROBE_EVERY:
+            return  # the rollout threads get too little of a core (other work on the cores): probe now and then
+        room = depth * pool.size - pool.speculative_in_flight()  # one running, depth - 1 queued per thread
         for x, e in queries:
             if room <= 0:
                 break
@@ -516,6 +532,9 @@ class MujocoTransitionModel:
                 self.stats.add(task.stats)
             if task.speculative and task.result is None and task.error is None:
                 self.stats.speculative_cancelled += 1
+            if task.speculative and task.wall > 0.005:
+                # the share of a core the thread got: ~0.9-1 on free cores, ~0.5 when another process competes
+                _CORE_SHARE[0] = 0.7 * _CORE_SHARE[0] + 0.3 * min(task.cpu / task.wall, 1.0)
 
     def _run_threads(self, queries: list[tuple[Arrangement, _EdgeData]]) -> list[Transition]:
         """Single rollouts of ``queries`` side by side: the calling thread runs the first, the rollout
@@ -528,11 +547,14 @@ class MujocoTransitionModel:
         tasks = [Task(lambda sim, x=x, ed=ed: self._single(x, ed, sim)) for x, ed in queries[1:]]
         for t in reversed(tasks):
             pool.submit(t, front=True)
-        out = [self._single(*queries[0], self._main)] if queries else []
-        for (x, ed), t in zip(queries[1:], tasks):
-            out.append(t.result if pool.claim(t) else self._single(x, ed, self._main))
+        first = self._single(*queries[0], self._main) if queries else None
+        index = {id(t): k for k, t in enumerate(tasks)}
+        while (t := pool.steal(tasks)) is not None:  # the caller takes the batch's last waiting ones
+            t.result = self._single(*queries[1 + index[id(t)]], self._main)
+        for t in tasks:
+            pool.claim(t)
         self._merge_finished()
-        return out
+        return ([first] if queries else []) + [t.result for t in tasks]
 
     def _beyond_tolerance(self, pos: np.ndarray, quat: np.ndarray, p_ref: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
         """True where an object's pose (any leading shape, last axis the objects' coordinates) is out of the

@@ -420,19 +420,24 @@ class _Search:
         self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
-        self.h: Heuristic = self._make_heuristic(options)
-        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
-        self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
         self.simple = bool(options.simple_paths)
         self.goal_mask = sum(1 << g for g in goals)
         self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
-        self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         # Speculation (a model with rollout threads): before each evaluation the search names the
         # transitions it will likely ask for next; the model may simulate them meanwhile. The search
-        # asks for exactly what it would without, so its order and result do not change.
+        # asks for exactly what it would without, so its order and result do not change. The first
+        # guesses (the start's out-edges) go out before the heuristic prepares its labels.
         self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
+        if self.speculate is not None and start not in goals:
+            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.simple else 0
+            # the heuristic's preparation takes a while: enough guesses to keep a thread busy meanwhile
+            self.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
+        self.h: Heuristic = self._make_heuristic(options)
+        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
+        self.trace = SearchTrace(self.arr.items) if options.record_trace else None
+        self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.ub = (INF, INF)
         self.best_goal: State | None = None
         self.seed_chain: list[tuple[Edge, Outcome]] | None = None  # the incumbent's edges while it is the best
@@ -732,18 +737,15 @@ class _Search:
             self._record_outcome(ent, tr)
         self._finish(batch)
 
-    def _likely_next(self, now: set, entries: int = 8, most: int = 4, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
+    def _out_edges(self, v: int, c: int) -> list[Edge]:
+        """The out-edges of v an expansion with reachable mask c queues (simple paths: into C only)."""
+        return [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
+
+    def _likely_next(self, now: set, entries: int = 8) -> list[tuple[Arrangement, Edge]]:
         """Uncached transitions the search will likely evaluate after the ones ``now`` evaluated, best
         first: the edges of the best open entries below UB in key order (a pending entry's own edge, a
-        state entry's out-edges as its expansion would queue them) and, through an edge the model calls
-        contact-free (X unchanged, nothing paid), the out-edges of its end vertex, as the search will
-        dive there. At most ``tests`` contact-free tests (answers the model remembers for the search's
-        own request). Only a guess: speculation."""
-        out: list[tuple[Arrangement, Edge]] = []
-        seen = set(now)
-        free = getattr(self.model, "contact_free", None)
-        budget = tests
-        stack: list[tuple[int, int, int]] = []  # (vertex, arrangement id, reachable mask C) to dive from
+        state entry's out-edges as its expansion would queue them). Only a guess: speculation."""
+        seeds = []
         for ent in heapq.nsmallest(entries, self.open._heap):
             if self._beyond_ub(ent.key, ent.length_key):
                 break
@@ -751,18 +753,28 @@ class _Search:
                 continue
             v, x, _, c = ent.state
             if ent.pending:
-                todo = [ent.edge]
-            elif self.expanded.get(ent.state, INF) <= ent.g:
-                continue
-            else:
-                todo = [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
-            stack.append((x, c, todo))
+                seeds.append((x, c, [ent.edge]))
+            elif self.expanded.get(ent.state, INF) > ent.g:
+                seeds.append((x, c, self._out_edges(v, c)))
+        return self._dive(seeds, now)
+
+    def _dive(self, seeds: list, now: set, most: int = 4, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
+        """Up to ``most`` uncached transitions needing physics from ``seeds`` ((arrangement id, reachable
+        mask, edges), best first). Through an edge the model calls contact-free (X unchanged, nothing
+        paid) the search will dive on, so the out-edges of its end vertex come next, depth first. At most
+        ``tests`` contact-free tests (the model remembers them for the search's own request)."""
+        out: list[tuple[Arrangement, Edge]] = []
+        seen = set(now)
+        free = getattr(self.model, "contact_free", None)
+        budget = tests
+        for seed in seeds:
+            stack = [(seed[0], seed[1], list(seed[2]))]
             while stack and len(out) < most:
-                x, c, todo = stack.pop()
+                x, c, todo = stack[-1]
                 if not todo:
+                    stack.pop()
                     continue
                 e = todo.pop(0)
-                stack.append((x, c, todo))
                 if (x, e) in seen or self.cache.get(x, e[0], e[1]) is not None:
                     continue
                 seen.add((x, e))
@@ -773,14 +785,12 @@ class _Search:
                         w = e[1]
                         if w not in self.goals:
                             c2 = self.paths.successor_reach(w, c) if self.simple else 0
-                            nxt = [(w, u) for u in self.relevant_out[w] if not self.simple or self.paths.may_enter(u, c2)]
-                            stack.append((x, c2, nxt))
+                            stack.append((x, c2, self._out_edges(w, c2)))
                         continue
                 out.append((arr, e))
-            stack.clear()
             if len(out) >= most:
                 break
-        return out[:most]
+        return out
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""
