@@ -105,6 +105,9 @@ SPECULATION_PROBE_EVERY = 16
 _CORE_SHARE = [1.0]  # running estimate of that share in this process (the machine's, not one model's)
 
 
+CTRL_SPEC = 64  # mjSTATE_CTRL (MuJoCo 4.0.1): the controls a chunk's rollout call sets per step
+
+
 class RolloutError(CascoError):
     """Bad input to the transition model (unknown vertex, wrong arrangement size, bad option)."""
 
@@ -296,9 +299,27 @@ class _SimContext:
     the transition model's own; each rollout thread owns one with a copy of the compiled model (the
     settle phase changes its timestep) and its own data, so threads share nothing they write."""
 
-    __slots__ = ("model", "data", "sweep", "qbuf", "vbuf", "sbuf", "cmd_rows", "stats", "task")
+    __slots__ = (
+        "model",
+        "data",
+        "sweep",
+        "qbuf",
+        "vbuf",
+        "sbuf",
+        "cmd_rows",
+        "stats",
+        "task",
+        "stepper",
+        "state0",
+        "warm0",
+        "states",
+        "controls",
+    )
 
     def __init__(self, model, data, sweep: RobotSweep, check_interval: int, stats: RolloutStats):
+        import mujoco
+        from mujoco import _rollout
+
         self.model, self.data, self.sweep, self.stats = model, data, sweep, stats
         c = check_interval
         self.qbuf = np.zeros((c, model.nq))
@@ -306,6 +327,15 @@ class _SimContext:
         self.sbuf = np.zeros((c, max(model.nsensordata, 1)))
         self.cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
         self.task = None  # the thread task being run (its ``cancelled`` flag is checked per chunk)
+        # A chunk's steps in one call to MuJoCo's rollout (in this thread, GIL released for the whole
+        # chunk): from the data's full physics state and warm start, the chunk's controls, its states and
+        # sensor values out; it leaves the data at the chunk's end, as stepping one by one does, bit for bit.
+        self.stepper = _rollout.Rollout(nthread=0)
+        ns = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        self.state0 = np.zeros((1, ns))
+        self.warm0 = np.zeros((1, model.nv))
+        self.states = np.zeros((1, c, ns))
+        self.controls = np.zeros((1, c, model.nu))
 
 
 class _EdgeData:
@@ -386,6 +416,12 @@ class MujocoTransitionModel:
             round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt)
         )
         self._main = _SimContext(m, self.data, self.sweep, opt.check_interval, self.stats)
+        # MuJoCo's rollout steps a chunk from the full physics state; island sleeping keeps state outside it
+        self._chunked = not opt.physics.sleep
+        if int(mujoco.mjtState.mjSTATE_CTRL) != CTRL_SPEC:
+            raise RolloutError(f"MuJoCo's mjSTATE_CTRL is {int(mujoco.mjtState.mjSTATE_CTRL)}, expected {CTRL_SPEC}")
+        self._qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        self._qvel_at = self._qpos_at + m.nq
         self._qbuf = self._main.qbuf  # the calling thread's chunk buffers (diagnostics read them)
         self._free_memo: dict[tuple[bytes, Edge], bool] = {}  # contact-free shortcut verdicts by (X key, edge)
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
@@ -1006,8 +1042,23 @@ class _Rollout:
         c = min(opt.check_interval, self.total - step, self.switch - step if step < self.switch else opt.check_interval)
         s0 = step
         qbuf, vbuf, sbuf = sim.qbuf, sim.vbuf, sim.sbuf
-        qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
         ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, self.n_traj
+        if tm._chunked:
+            mujoco = tm._mujoco
+            k = min(max(n_traj - step, 0), c)  # steps of the chunk still on the edge's targets; then hold q_v
+            u = sim.controls[0, :c]
+            u[:k] = ctrl_seq[step : step + k]
+            u[k:] = q_end
+            mujoco.mj_getState(m, d, sim.state0[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+            sim.warm0[0] = d.qacc_warmstart
+            states = sim.states[:, :c]
+            sens = sbuf[None, :c] if m.nsensordata else None
+            sim.stepper.rollout([m], [d], c, CTRL_SPEC, sim.state0, sim.warm0, sim.controls[:, :c], states, sens, None)
+            qbuf[:c] = states[0, :, tm._qpos_at : tm._qpos_at + m.nq]
+            vbuf[:c] = states[0, :, tm._qvel_at : tm._qvel_at + m.nv]
+            self.step = step + c
+            return c, s0
+        qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
         step_fn = tm._mujoco.mj_step
         for j in range(c):
             if step < n_traj:
