@@ -4,7 +4,7 @@
 
 Prints: raw ``mj_step`` steps/s of the world model (10-object tabletop, robot holding still);
 rollout steps/s through the transition model (physics steps / wall time inside rollouts);
-rollouts/s with 1 and 2 worker processes on the same queries; mean rollout wall time; mean
+rollouts/s with 1 and 2 rollout threads on the same queries; mean rollout wall time; mean
 shortcut test time and the fraction of edges the shortcut serves.
 """
 
@@ -160,7 +160,7 @@ def parallel_ceiling(scene: Scene, steps: int = 6000) -> float:
 
 
 def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]:
-    """For comparison with worker processes: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
+    """For comparison with the transition model's threads: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
     fixed-length open-loop rollouts (trajectory then hold, ``nstep`` steps, no early stop, no checks).
     Returns physics steps per wall second for 1 and 2 threads."""
     import mujoco
@@ -306,7 +306,7 @@ def main(argv=None) -> int:
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
         for e in edges:
             two._trajectory(two._edge(e))
-        two.simulate_batch(queries[:2])  # start the pool (fork) outside the timing
+        two.simulate_batch(queries[:2])  # start the thread (its model copy) outside the timing
         t = time.perf_counter()
         batch = two.simulate_batch(queries)
         wall2 = time.perf_counter() - t
@@ -317,8 +317,8 @@ def main(argv=None) -> int:
         for a, b in zip(skipped, batch)
     )
     print(
-        f"2 workers (default options): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
-        f"the workers got {cpu2 / wall2:.2f} CPUs on average (1 worker got {ss.simulation_cpu_time / wall_s:.2f})"
+        f"2 threads (simulate_batch): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
+        f"the threads got {cpu2 / wall2:.2f} CPUs on average (1 thread got {ss.simulation_cpu_time / wall_s:.2f})"
     )
     rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
     print(

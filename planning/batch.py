@@ -83,6 +83,7 @@ class ThreadPool:
                 task.error = e
             task.cpu, task.wall = time.thread_time() - c, time.perf_counter() - t
             task.stats, sim.task = sim.stats, None
+            task.fn = None  # the closure holds the transition model: a finished task must not keep it alive
             with self.cv:
                 task.state = DONE
                 self._finished.append(task)
@@ -148,6 +149,7 @@ class ThreadPool:
             task.result = task.fn(sim)
         except BaseException as e:
             task.error = e
+        task.fn = None
         with self.cv:
             task.state = DONE
             self.cv.notify_all()
@@ -168,6 +170,7 @@ class ThreadPool:
             for t in self.queue:
                 if t.speculative:
                     self.keyed.pop(t.key, None)
+                    t.fn = None
             self.queue = keep
 
     def speculative_in_flight(self) -> int:

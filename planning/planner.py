@@ -38,9 +38,10 @@ from planning.search import SearchOptions, SearchResult, casco_search
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The planner's default optimal variant: of the exact variants it needs the fewest rollouts where sweeps cut
-# deep into clutter, and rollouts are the cost that grows with the scene (docs/measurements.md).
-FAST_HEURISTIC = "certain"
+# The planner's default optimal variant, by paired timings of the default search (docs/transition.md, "Planning
+# time with rollout threads"): lazy Dijkstra ("zero") runs 2-5 % more rollouts than the certain bound on the
+# verified instances but skips its up-front labels (0.25-0.4 s) and starts speculating at once.
+FAST_HEURISTIC = "zero"
 # The certain bound labels every goal-reachable edge before the first rollout (a few ms per edge): above
 # this many edges the search starts at once with the per-edge lazy certain bound instead (docs/measurements.md).
 CERTAIN_EDGE_LIMIT = 400

@@ -58,6 +58,7 @@ Decisions (all thresholds in ``RolloutOptions``):
 from __future__ import annotations
 
 import copy
+import os
 import time
 import warnings
 import zlib
@@ -106,6 +107,17 @@ _CORE_SHARE = [1.0]  # running estimate of that share in this process (the machi
 
 
 CTRL_SPEC = 64  # mjSTATE_CTRL (MuJoCo 4.0.1): the controls a chunk's rollout call sets per step
+
+
+def default_threads() -> int:
+    """``RolloutOptions.workers`` by default: 2 rollout threads (the caller's and one more) where this
+    process may run on at least two CPUs, else 1. More threads gain little: the search rarely has more
+    than two likely transitions ahead (docs/transition.md)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return 2 if n >= 2 else 1
 
 
 class RolloutError(CascoError):
@@ -176,7 +188,9 @@ class RolloutOptions:
     ensemble_vote: str = "union"
     ensemble_shift: float = 0.001
     ensemble_turn: float = float(np.radians(1.0))
-    workers: int = 1  # threads the physics runs in, the calling one included (planning/batch.py; 1 = no threads)
+    # threads the physics runs in, the calling one included (planning/batch.py; 1 = no threads): 2 where this
+    # process may use two cores; speculation pauses by itself while other work takes the cores
+    workers: int = field(default_factory=lambda: default_threads())
     cache_size: int = 4096  # edges whose trajectory and sweep are kept
     physics: PhysicsOptions = field(default_factory=PhysicsOptions)
 
