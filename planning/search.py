@@ -430,6 +430,7 @@ class _Search:
         # asks for exactly what it would without, so its order and result do not change. The first
         # guesses (the start's out-edges) go out before the heuristic prepares its labels.
         self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
+        self.free_known: dict[tuple[int, Edge], bool] = {}  # the model's contact-free verdicts the dives asked for
         if self.speculate is not None and start not in goals:
             c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.simple else 0
             # the heuristic's preparation takes a while: enough guesses to keep a thread busy meanwhile
@@ -762,7 +763,8 @@ class _Search:
         """Up to ``most`` uncached transitions needing physics from ``seeds`` ((arrangement id, reachable
         mask, edges), best first). Through an edge the model calls contact-free (X unchanged, nothing
         paid) the search will dive on, so the out-edges of its end vertex come next, depth first. At most
-        ``tests`` contact-free tests (the model remembers them for the search's own request)."""
+        ``tests`` new contact-free tests per call (the model remembers them for the search's own request,
+        the search in ``free_known`` for the next dive)."""
         out: list[tuple[Arrangement, Edge]] = []
         seen = set(now)
         free = getattr(self.model, "contact_free", None)
@@ -779,14 +781,16 @@ class _Search:
                     continue
                 seen.add((x, e))
                 arr = self.arr.items[x]
-                if free is not None and budget > 0:
+                known = self.free_known.get((x, e))
+                if known is None and free is not None and budget > 0:
                     budget -= 1
-                    if free(arr, e):
-                        w = e[1]
-                        if w not in self.goals:
-                            c2 = self.paths.successor_reach(w, c) if self.simple else 0
-                            stack.append((x, c2, self._out_edges(w, c2)))
-                        continue
+                    known = self.free_known[(x, e)] = bool(free(arr, e))
+                if known:
+                    w = e[1]
+                    if w not in self.goals:
+                        c2 = self.paths.successor_reach(w, c) if self.simple else 0
+                        stack.append((x, c2, self._out_edges(w, c2)))
+                    continue
                 out.append((arr, e))
             if len(out) >= most:
                 break
