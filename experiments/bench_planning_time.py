@@ -85,8 +85,8 @@ def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | Non
             cpu_s=cpu,
             rollouts=s.stats.rollouts,
             physics_rollouts=ms.rollouts,
-            speculative_used=ms.speculative_used,
-            threads=planner.model.threads,
+            speculative_used=getattr(ms, "speculative_used", 0),
+            threads=getattr(planner.model, "threads", 1),
         )
 
 

@@ -278,9 +278,9 @@ class RolloutStats:
     settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
     settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
     max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
-    speculative: int = 0  # rollouts started speculatively in a rollout thread (part of rollouts once done)
-    speculative_used: int = 0  # ... whose result a later request took
-    speculative_cancelled: int = 0  # ... stopped unfinished (the search ended), not in rollouts
+    speculative: int = 0  # speculative rollouts run (by a rollout thread or a waiting caller), part of rollouts
+    speculative_used: int = 0  # ... whose result a request took (the others were wasted work)
+    speculative_cancelled: int = 0  # speculative rollouts stopped unfinished (the search ended), not in rollouts
 
     def add(self, other: RolloutStats) -> None:
         """Accumulate another model's counters (a worker's) into these."""
@@ -470,9 +470,10 @@ class MujocoTransitionModel:
             key = (arrangement.key, ed.key)
             running = self._pool.keyed.get(key)
             while running is not None and running.state == RUNNING and self._pool.run_waiting_speculation(self._main):
-                pass  # while a thread simulates this one, the caller simulates the next guesses
+                self.stats.speculative += 1  # while a thread simulates this one, the caller simulates the next guesses
             task = self._pool.take(key)
             if task is not None:
+                self._merge_finished()  # its counters too
                 self.stats.speculative_used += 1
                 return task.result
         return self._rollout(arrangement, ed)
@@ -517,7 +518,6 @@ class MujocoTransitionModel:
             if ed.ctrl is None:
                 self._trajectory(ed)  # the control sequence is built here: threads only read edge data
             pool.submit(Task(lambda sim, x=x, ed=ed: self._rollout_in(sim, x, ed), key, speculative=True))
-            self.stats.speculative += 1
             room -= 1
 
     def end_speculation(self) -> None:
@@ -582,6 +582,8 @@ class MujocoTransitionModel:
                 self.stats.add(task.stats)
             if task.speculative and task.result is None and task.error is None:
                 self.stats.speculative_cancelled += 1
+            elif task.speculative:
+                self.stats.speculative += 1
             if task.speculative and task.wall > 0.005:
                 # the share of a core the thread got: ~0.9-1 on free cores, ~0.5 when another process competes
                 _CORE_SHARE[0] = 0.7 * _CORE_SHARE[0] + 0.3 * min(task.cpu / task.wall, 1.0)

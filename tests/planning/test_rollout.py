@@ -489,3 +489,42 @@ def test_toppled_bottle_rolls_to_rest_before_the_cap():
     _, rot = tr.arrangement.deviation(sc.arrangement())
     assert rot[0] > np.radians(60)  # it toppled
     assert tm.stats.settle_time < 5.0
+
+
+def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores():
+    """Speculative rollouts in a thread: a later request takes the same transition a fresh model computes;
+    ending the speculation stops what runs and drops what waits; and while the threads get too little of
+    a core (other work on the machine), speculation submits nothing but a probe every 16th request."""
+    import planning.rollout as pr
+
+    sc = box_and_glass()
+    V = line_configs([-0.15, -0.09, -0.05])
+    x0 = sc.arrangement()
+    queries = [(x0, (0, 1)), (x0, (1, 2)), (x0, (0, 2)), (x0, (2, 0))]
+    serial = [MujocoTransitionModel(sc, V, RolloutOptions(workers=1)).simulate(x, e) for x, e in queries]
+    with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
+        tm.speculate(queries, depth=len(queries))
+        got = [tm.simulate(x, e) for x, e in queries]
+        st = tm.stats
+        assert 0 < st.speculative_used <= st.speculative and st.rollouts == sum(t.simulated for t in serial)
+        for a, b in zip(got, serial):
+            assert (a.direct, a.cascade, a.failure, a.peak_force) == (b.direct, b.cascade, b.failure, b.peak_force)
+            if b.ok:
+                assert a.arrangement.positions.tobytes() == b.arrangement.positions.tobytes()
+        assert got[0].ok
+        later = [(got[0].arrangement, (1, 2)), (got[0].arrangement, (1, 0))]
+        tm.speculate(later, depth=len(later))
+        tm.end_speculation()
+        assert tm._pool.speculative_in_flight() <= 1  # at most the running one, stopped at its next chunk
+        assert tm.simulate(*later[0]).arrangement.key == MujocoTransitionModel(sc, V).simulate(*later[0]).arrangement.key
+    saved = pr._CORE_SHARE[0]
+    try:
+        pr._CORE_SHARE[0] = 0.1
+        with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
+            for _ in range(pr.SPECULATION_PROBE_EVERY - 1):
+                tm.speculate(queries[:1])
+                assert tm._pool.speculative_in_flight() == 0
+            tm.speculate(queries[:1])  # the probe
+            assert tm._pool.holds((x0.key, (0, 1)))
+    finally:
+        pr._CORE_SHARE[0] = saved

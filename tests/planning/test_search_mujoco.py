@@ -272,3 +272,4 @@ def test_speculative_rollout_threads_change_no_answer(shelf_planner, heuristic):
     assert st1.speculative == 0 and st2.speculative_used > 0
     # every rollout the thread ran and the search took is one the search counted
     assert st2.rollouts >= one.stats.rollouts >= st2.speculative_used
+    assert st2.speculative >= st2.speculative_used
