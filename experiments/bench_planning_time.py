@@ -1,7 +1,7 @@
 """Planning-time benchmark of the planner's default search on the verified benchmark instances.
 
     python -m experiments.bench_planning_time [--families shelf,tabletop] [--instances 0-5]
-                                              [--heuristic certain] [--workers default] [--rounds 1]
+                                              [--heuristic zero] [--workers default] [--rounds 1]
                                               [--json OUT] [--cache-dir DIR]
 
 Per instance: wall and CPU seconds of ``Planner.plan`` (roadmap loaded beforehand, a fresh
@@ -29,7 +29,7 @@ from dataclasses import replace
 import numpy as np
 
 from experiments.instances import benchmark_instance
-from planning.planner import Planner, PlannerOptions, planner_search_options
+from planning.planner import FAST_HEURISTIC, Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
 from risk.levels import RiskWeights
 
@@ -76,7 +76,7 @@ def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | Non
             name=f"{family}-{i}",
             family=family,
             heuristic=heuristic,
-            workers=str(workers),
+            workers="default" if workers is None else str(workers),
             status=s.status,
             cost=s.cost,
             length=s.length,
@@ -94,7 +94,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="shelf,tabletop")
     ap.add_argument("--instances", default="0-5")
-    ap.add_argument("--heuristic", default="certain", help="comma-separated search heuristics")
+    ap.add_argument(
+        "--heuristic", default=FAST_HEURISTIC, help="comma-separated search heuristics (default: the planner's)"
+    )
     ap.add_argument("--workers", default="default", help="comma-separated RolloutOptions.workers (int or 'default')")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--json", default=None)
@@ -113,7 +115,7 @@ def main(argv=None) -> int:
                     row["round"] = r
                     rows.append(row)
                     print(
-                        f"  {row['name']:<12} {h:<8} workers {str(w):<5} {row['status']:<8} cost {row['cost']:<6g} "
+                        f"  {row['name']:<12} {h:<8} workers {row['workers']:<7} {row['status']:<8} cost {row['cost']:<6g} "
                         f"{row['wall_s']:6.2f} s wall {row['cpu_s']:6.2f} s CPU  rollouts {row['rollouts']:3d} "
                         f"(physics {row['physics_rollouts']:3d}, speculative used {row['speculative_used']:3d}, "
                         f"threads {row['threads']})",
@@ -122,9 +124,9 @@ def main(argv=None) -> int:
     print("\nmedian over instances (and rounds):")
     for family in a.families.split(","):
         for h, w in configs:
-            sel = [r for r in rows if r["family"] == family and r["heuristic"] == h and r["workers"] == str(w)]
+            sel = [r for r in rows if r["family"] == family and r["heuristic"] == h and r["workers"] == ("default" if w is None else str(w))]
             print(
-                f"  {family:<9} {h:<8} workers {str(w):<5} wall {statistics.median(r['wall_s'] for r in sel):5.2f} s  "
+                f"  {family:<9} {h:<8} workers {'default' if w is None else w!s:<7} wall {statistics.median(r['wall_s'] for r in sel):5.2f} s  "
                 f"CPU {statistics.median(r['cpu_s'] for r in sel):5.2f} s  "
                 f"rollouts {sum(r['rollouts'] for r in sel)} (physics {sum(r['physics_rollouts'] for r in sel)})"
             )
