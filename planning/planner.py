@@ -113,7 +113,7 @@ class PlanningError(CascoError):
 
 
 class Planner:
-    """The planning episode of one scene. Call ``close()`` (or use ``with``) to stop worker processes."""
+    """The planning episode of one scene. Call ``close()`` (or use ``with``) to stop the rollout threads."""
 
     def __init__(
         self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None
@@ -162,7 +162,7 @@ class Planner:
         return RoadmapGraph.of(neighbors, edge_length=rm.edge_length)
 
     def close(self) -> None:
-        """Stop the transition model's worker processes."""
+        """Stop the transition model's rollout threads."""
         self.model.close()
 
     def fresh_model(self) -> MujocoTransitionModel:

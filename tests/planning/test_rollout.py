@@ -233,7 +233,7 @@ def test_ensemble_verdict_is_the_union_of_nudged_rollouts_and_deterministic():
         assert mode.arrangement.key == members[0].arrangement.key
     with pytest.raises(RolloutError, match="ensemble_vote must be 'union' or 'mode'"):
         RolloutOptions(ensemble_vote="max").validate()
-    # two worker processes run the members of one verdict (and of a batch): the same bytes
+    # two rollout threads run the members of one verdict (and of a batch): the same bytes
     with MujocoTransitionModel(sc, V, replace(ens.options, workers=2)) as par:
         one = par.simulate(x0, (0, 2))
         batch = par.simulate_batch([(x0, (0, 2)), (x0, (1, 2))])
@@ -491,12 +491,13 @@ def test_toppled_bottle_rolls_to_rest_before_the_cap():
     assert tm.stats.settle_time < 5.0
 
 
-def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores():
+def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores(monkeypatch):
     """Speculative rollouts in a thread: a later request takes the same transition a fresh model computes;
     ending the speculation stops what runs and drops what waits; and while the threads get too little of
     a core (other work on the machine), speculation submits nothing but a probe every 16th request."""
     import planning.rollout as pr
 
+    monkeypatch.setattr(pr, "_CORE_SHARE", [1.0])  # as on free cores (a busy machine may have lowered it)
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09, -0.05])
     x0 = sc.arrangement()
@@ -517,14 +518,10 @@ def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores():
         tm.end_speculation()
         assert tm._pool.speculative_in_flight() <= 1  # at most the running one, stopped at its next chunk
         assert tm.simulate(*later[0]).arrangement.key == MujocoTransitionModel(sc, V).simulate(*later[0]).arrangement.key
-    saved = pr._CORE_SHARE[0]
-    try:
-        pr._CORE_SHARE[0] = 0.1
-        with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
-            for _ in range(pr.SPECULATION_PROBE_EVERY - 1):
-                tm.speculate(queries[:1])
-                assert tm._pool.speculative_in_flight() == 0
-            tm.speculate(queries[:1])  # the probe
-            assert tm._pool.holds((x0.key, (0, 1)))
-    finally:
-        pr._CORE_SHARE[0] = saved
+    pr._CORE_SHARE[0] = 0.1
+    with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
+        for _ in range(pr.SPECULATION_PROBE_EVERY - 1):
+            tm.speculate(queries[:1])
+            assert tm._pool.speculative_in_flight() == 0
+        tm.speculate(queries[:1])  # the probe
+        assert tm._pool.holds((x0.key, (0, 1)))
