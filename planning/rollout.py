@@ -492,7 +492,7 @@ class MujocoTransitionModel:
         """Threads the physics may run in (the calling thread included): ``options.workers``."""
         return self.options.workers
 
-    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]], depth: int = 2) -> None:
+    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]], depth: int = 3) -> None:
         """Transitions the caller will likely ask for next, best first: the rollout threads simulate
         the first few that need physics (as many as keep every thread busy) while the caller goes on;
         ``simulate`` then takes their results. Speculation the caller named before and did not name
@@ -505,7 +505,8 @@ class MujocoTransitionModel:
         self._spec_calls += 1
         if _CORE_SHARE[0] < SPECULATION_MIN_SHARE and self._spec_calls % SPECULATION_PROBE_EVERY:
             return  # the rollout threads get too little of a core (other work on the cores): probe now and then
-        room = depth * pool.size - pool.speculative_in_flight()  # one running, depth - 1 queued per thread
+        # one running and depth - 1 queued per thread: 3 measured 0-4 % faster than 2 (shelf, tabletop 0-5)
+        room = depth * pool.size - pool.speculative_in_flight()
         for x, e in queries:
             if room <= 0:
                 break

@@ -759,7 +759,7 @@ class _Search:
                 seeds.append((x, c, self._out_edges(v, c)))
         return self._dive(seeds, now)
 
-    def _dive(self, seeds: list, now: set, most: int = 4, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
+    def _dive(self, seeds: list, now: set, most: int = 6, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
         """Up to ``most`` uncached transitions needing physics from ``seeds`` ((arrangement id, reachable
         mask, edges), best first). Through an edge the model calls contact-free (X unchanged, nothing
         paid) the search will dive on, so the out-edges of its end vertex come next, depth first. At most
