@@ -61,6 +61,7 @@ entries a positive bound without simulation, is what saves rollouts.
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -419,14 +420,24 @@ class _Search:
         self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
         self.arr = _Arrangements()
         self.cache = TransitionCache(self.relevant_out)
-        self.h: Heuristic = self._make_heuristic(options)
-        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
-        self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
         self.simple = bool(options.simple_paths)
         self.goal_mask = sum(1 << g for g in goals)
         self.paths = SimplePathLabels(self.relevant_out, self.goal_mask) if self.simple else None
+        # Speculation (a model with rollout threads): before each evaluation the search names the
+        # transitions it will likely ask for next; the model may simulate them meanwhile. The search
+        # asks for exactly what it would without, so its order and result do not change. The first
+        # guesses (the start's out-edges) go out before the heuristic prepares its labels.
+        self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
+        self.free_known: dict[tuple[int, Edge], bool] = {}  # the model's contact-free verdicts the dives asked for
+        if self.speculate is not None and start not in goals:
+            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.simple else 0
+            # the heuristic's preparation takes a while: enough guesses to keep a thread busy meanwhile
+            self.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
+        self.h: Heuristic = self._make_heuristic(options)
+        self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
+        self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.ub = (INF, INF)
         self.best_goal: State | None = None
@@ -619,6 +630,8 @@ class _Search:
                             self._push_pending(f_now, g, s, e)
                             continue
                     self._simulate(entry)
+        if self.speculate is not None:
+            self.model.end_speculation()
         if status is None:
             status = "optimal" if self._has_route() else "no path"
             if self._has_route():
@@ -710,6 +723,8 @@ class _Search:
             return  # the model answered ``first`` without physics
         queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
         t = time.perf_counter()
+        if self.speculate is not None:
+            self.speculate(self._likely_next({(ent.state[1], ent.edge) for ent in batch}))
         results: list[Transition] = (
             self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
         )
@@ -722,6 +737,64 @@ class _Search:
         for ent, tr in zip(batch, results):
             self._record_outcome(ent, tr)
         self._finish(batch)
+
+    def _out_edges(self, v: int, c: int) -> list[Edge]:
+        """The out-edges of v an expansion with reachable mask c queues (simple paths: into C only)."""
+        return [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
+
+    def _likely_next(self, now: set, entries: int = 8) -> list[tuple[Arrangement, Edge]]:
+        """Uncached transitions the search will likely evaluate after the ones ``now`` evaluated, best
+        first: the edges of the best open entries below UB in key order (a pending entry's own edge, a
+        state entry's out-edges as its expansion would queue them). Only a guess: speculation."""
+        seeds = []
+        for ent in heapq.nsmallest(entries, self.open._heap):
+            if self._beyond_ub(ent.key, ent.length_key):
+                break
+            if ent.g > self.best_g[ent.state]:
+                continue
+            v, x, _, c = ent.state
+            if ent.pending:
+                seeds.append((x, c, [ent.edge]))
+            elif self.expanded.get(ent.state, INF) > ent.g:
+                seeds.append((x, c, self._out_edges(v, c)))
+        return self._dive(seeds, now)
+
+    def _dive(self, seeds: list, now: set, most: int = 6, tests: int = 24) -> list[tuple[Arrangement, Edge]]:
+        """Up to ``most`` uncached transitions needing physics from ``seeds`` ((arrangement id, reachable
+        mask, edges), best first). Through an edge the model calls contact-free (X unchanged, nothing
+        paid) the search will dive on, so the out-edges of its end vertex come next, depth first. At most
+        ``tests`` new contact-free tests per call (the model remembers them for the search's own request,
+        the search in ``free_known`` for the next dive)."""
+        out: list[tuple[Arrangement, Edge]] = []
+        seen = set(now)
+        free = getattr(self.model, "contact_free", None)
+        budget = tests
+        for seed in seeds:
+            stack = [(seed[0], seed[1], list(seed[2]))]
+            while stack and len(out) < most:
+                x, c, todo = stack[-1]
+                if not todo:
+                    stack.pop()
+                    continue
+                e = todo.pop(0)
+                if (x, e) in seen or self.cache.get(x, e[0], e[1]) is not None:
+                    continue
+                seen.add((x, e))
+                arr = self.arr.items[x]
+                known = self.free_known.get((x, e))
+                if known is None and free is not None and budget > 0:
+                    budget -= 1
+                    known = self.free_known[(x, e)] = bool(free(arr, e))
+                if known:
+                    w = e[1]
+                    if w not in self.goals:
+                        c2 = self.paths.successor_reach(w, c) if self.simple else 0
+                        stack.append((x, c2, self._out_edges(w, c2)))
+                    continue
+                out.append((arr, e))
+            if len(out) >= most:
+                break
+        return out
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""
