@@ -5,7 +5,7 @@
     casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
     casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
     casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
-    casco-robot bench select --family tabletop shelf --count 20   # the instance table
+    casco-robot bench select --family tabletop shelf --count 40   # the instance table
 
 Instance i of a family is the i-th layout seed that passes checks no planning method but
 Collision-Free takes part in (at rest, goal IK exists, contact needed)

@@ -13,7 +13,7 @@ planning method takes part in (the paper's "independently sampled instances"):
 Whether CaSCo or any other method solves an instance plays no part: every method's failures are
 reported. The accepted seeds are computed by
 
-    casco-robot bench select --family tabletop shelf --count 20
+    casco-robot bench select --family tabletop shelf --count 40
 
 and shipped in ``experiments/instances.json`` with every rejected seed and why, so the table can
 be audited and regenerated. The roadmap sweep varies the roadmap over instance 0.
