@@ -31,7 +31,7 @@ options = PlannerOptions(
 names = scene.object_names
 
 with Planner(scene, risks, options) as planner:
-    for method in ("casco_fast", "shortest_soft"):
+    for method in ("casco_certain", "shortest_soft"):
         plan = run_method(planner, method)  # same roadmap, start arrangement and risks for every method
         replay = replay_path(scene, planner.roadmap.configs, plan.path, risks, goals=list(planner.roadmap.goals))
         print(

@@ -270,7 +270,7 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         else "- Sweep: not run.",
         "- Commands: " + "; ".join(f"`{c}`" for c in cmds) if cmds else "",
         "- Success = the replayed path reaches the goal with no failure. A search stopped by the budget (status `budget`) is evaluated on the best route it had found; with none it is a failure.",
-        "- Each run is one process on one core (two workers on the two cores); casco_fast = the planner's default optimal variant (the certain-displacement bound, `planning.planner.FAST_HEURISTIC`) with one transition per batch, since both cores are already busy. Planning time excludes roadmap construction; every search method runs on a fresh transition model (no edge data warm from the method before).",
+        "- Each run is one process on one core (two workers on the two cores); CaSCo-certain (the certain-displacement bound) is the reference of Tables I-II (every optimal variant returns the same planned risk), with one transition per batch, since both cores are already busy; the planner's default heuristic (`planning.planner.FAST_HEURISTIC`) is CaSCo-Dijkstra's. Planning time excludes roadmap construction; every search method runs on a fresh transition model (no edge data warm from the method before).",
         "- Medians of a method are over its own successful runs; Table II pairs each method with CaSCo on the instances where both succeeded, which is the like-for-like comparison when a baseline succeeds only on the easiest instances.",
         "- Risk weights by level 0..4: 0, 1, 3, 10, 30. Displacement = sum over objects of the distance between final and initial origin (m).",
     ]

@@ -29,9 +29,9 @@ METHOD_NAMES = {
     "direct_only_dynamic": "Direct-Only Dynamic",
     "casco_dijkstra": "CaSCo-Dijkstra",
     "casco_hmcr": "CaSCo-h_MCR",
-    "casco_fast": "CaSCo-fast (certain bound)",
+    "casco_certain": "CaSCo-certain (certain bound)",
 }
-REFERENCE = "casco_fast"
+REFERENCE = "casco_certain"
 
 
 def read_records(path: str | Path) -> list[dict]:
@@ -238,7 +238,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> str:
+def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_certain")) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
     lines = [
         "| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |",
@@ -264,7 +264,7 @@ def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "ca
 
 
 def optimal_agreement(
-    records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_fast")
+    records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_certain")
 ) -> tuple[int, int, list[str]]:
     """(instances where all optimal variants returned the same planned cost, instances compared, disagreements)."""
     by = defaultdict(dict)
@@ -370,7 +370,7 @@ def checks(records: list[dict]) -> str:
     ]
     for fam in sorted({r["family"] for r in records}):
         rs = [r for r in records if r["family"] == fam]
-        for v in ("casco_fast", "casco_hmcr"):
+        for v in ("casco_certain", "casco_hmcr"):
             t = _paired(records, fam, v, "casco_dijkstra", "planning_time_s")
             ro = _paired(records, fam, v, "casco_dijkstra", "rollouts")
             tm = _median(r["planning_time_s"] for r in rs if r["method"] == v and r["success"])
@@ -426,7 +426,7 @@ def plot_risk(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "casco_hmcr", "casco_fast")) -> None:
+def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "casco_hmcr", "casco_certain")) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

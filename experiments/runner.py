@@ -42,7 +42,7 @@ from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
 from risk.report import risks_vector
 
-SEARCH_METHODS = ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_fast")
+SEARCH_METHODS = ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_certain")
 
 
 @dataclass
@@ -55,7 +55,7 @@ class BenchConfig:
         budget_s: per-run planning time budget of the search methods (paper: 300 s).
         roadmap_seed: PRM sampling seed (the sweep varies it over one layout).
         graph: "routes" (union of the K routes, the paper's setting) or "roadmap".
-        batch_size: transitions casco_fast simulates per batch (in the worker, one process).
+        batch_size: transitions casco_certain simulates per batch (in the worker, one process).
     """
 
     n_nodes: int = 1200
@@ -179,7 +179,7 @@ def job_records(
         for m in methods:
             so = (
                 planner_search_options(time_budget_s=cfg.budget_s, batch_size=cfg.batch_size)
-                if m == "casco_fast"
+                if m == "casco_certain"
                 else search
             )
             if m in SEARCH_METHODS:

@@ -6,8 +6,8 @@
 - Uniform-MCR: unit object costs, static labels from X0 (exact MCR, ties by length).
 - Weighted Static MCR: the semantic weights on the same static labels.
 - Direct-Only Dynamic: the CaSCo search with simulated scene evolution charging only A_e.
-- CaSCo-Dijkstra (h = 0), CaSCo-h_MCR, and casco_fast (the project's fastest optimal variant,
-  ``planning.planner.FAST_HEURISTIC``, with the base options' batch size).
+- CaSCo-Dijkstra (h = 0; the planner's default, ``planning.planner.FAST_HEURISTIC``), CaSCo-h_MCR,
+  and CaSCo-certain (the certain-displacement bound, with the base options' batch size).
 
 Every search method solves the same problem as the planner's options say (by default the
 risk-optimal simple start-goal path, 300 s budget), only heuristic and cost mode differ.
@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from casco_robot.scene import Arrangement
-from planning.planner import FAST_HEURISTIC, Planner
+from planning.planner import Planner
 from planning.search import SearchOptions, SearchResult
 from planning.static_mcr import shortest_path, solve_mcr
 
@@ -36,7 +36,7 @@ METHODS = (
     "direct_only_dynamic",
     "casco_dijkstra",
     "casco_hmcr",
-    "casco_fast",
+    "casco_certain",
 )
 
 
@@ -81,7 +81,7 @@ def _search_method(planner: Planner, method: str, base: SearchOptions) -> Method
         "direct_only_dynamic": replace(base, heuristic="mcr", cost_mode="direct_only", batch_size=1),
         "casco_dijkstra": replace(base, heuristic="zero", cost_mode="full", batch_size=1),
         "casco_hmcr": replace(base, heuristic="mcr", cost_mode="full", batch_size=1),
-        "casco_fast": replace(base, heuristic=FAST_HEURISTIC, cost_mode="full"),
+        "casco_certain": replace(base, heuristic="certain", cost_mode="full"),
     }[method]
     t = time.perf_counter()
     res = planner.plan(opts).search
@@ -106,7 +106,7 @@ def run_method(
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; methods are {list(METHODS)}")
     search = search or planner.options.search
-    if method in ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_fast"):
+    if method in ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_certain"):
         return _search_method(planner, method, search)
     t = time.perf_counter()
     g = planner.graph

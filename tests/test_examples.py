@@ -19,7 +19,7 @@ EXPECTED = {
     "plan_scene_file.py": ["status optimal", "edge 0:", "direct [", "cascade ["],
     "build_scene.py": ["status optimal", "cascade"],
     "replay_plan.py": [
-        "casco_fast: optimal",
+        "casco_certain: optimal",
         "replay: success True",
         "the replay realizes the predicted displaced set: True",
         "shortest_soft:",

@@ -15,7 +15,7 @@ from experiments.runner import BenchConfig
 from tests.experiments.benchproc import keys, lines, start_bench, wait_for_records
 
 CFG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10)
-METHODS = ["shortest_soft", "weighted_static_mcr", "casco_dijkstra", "casco_fast"]
+METHODS = ["shortest_soft", "weighted_static_mcr", "casco_dijkstra", "casco_certain"]
 # what a run decides; timings and effort counters aside (the search's rollouts depend on nothing
 # but the model, so they match too, and are compared)
 SAME = (
@@ -65,7 +65,7 @@ def _args(tmp_path, methods=METHODS, instances=2):
 def test_interrupted_ray_run_resumes_to_the_complete_set(tmp_path):
     """Ctrl-C on a Ray run (its own local instance, 2 CPUs), then the same command completes the set, each run once."""
     out = tmp_path / "res" / "results.jsonl"
-    methods = ["shortest_soft", "casco_fast"]
+    methods = ["shortest_soft", "casco_certain"]
     proc = start_bench(_args(tmp_path, methods) + ["--executor", "ray", "--workers", "2"])
     wait_for_records(out, 1, proc)
     os.killpg(proc.pid, signal.SIGINT)

@@ -33,7 +33,7 @@ def episode(tmp_path_factory):
         goals=GoalOptions(max_solutions=4, per_pose=2, region=False, yaw_offsets=(0.0, 0.35, -0.35, 0.7, -0.7)),
     )
     planner = Planner(scene, risks, PlannerOptions(roadmap=params, cache_dir=str(tmp_path_factory.mktemp("cache"))))
-    res = run_method(planner, "casco_fast", SearchOptions(time_budget_s=60))
+    res = run_method(planner, "casco_certain", SearchOptions(time_budget_s=60))
     yield scene, risks, planner, res
     planner.close()
 

@@ -32,8 +32,8 @@ def test_paired_ci_is_the_t_interval():
 
 def test_tables_use_successes_and_pairs_only():
     recs = [
-        _rec(0, "casco_fast", 1),
-        _rec(1, "casco_fast", 2),
+        _rec(0, "casco_certain", 1),
+        _rec(1, "casco_certain", 2),
         _rec(0, "shortest_soft", 5),
         _rec(1, "shortest_soft", 9, success=False),
     ]
@@ -67,13 +67,13 @@ def test_force_table_counts_success_at_the_limit_and_marks_old_records():
     from experiments.report import success_at, table_force
 
     recs = [
-        dict(_rec(0, "casco_fast", 1), peak_force_n=40.0),
-        dict(_rec(1, "casco_fast", 2), peak_force_n=130.0),
-        dict(_rec(2, "casco_fast", 2, success=False), peak_force_n=10.0),
+        dict(_rec(0, "casco_certain", 1), peak_force_n=40.0),
+        dict(_rec(1, "casco_certain", 2), peak_force_n=130.0),
+        dict(_rec(2, "casco_certain", 2, success=False), peak_force_n=10.0),
         _rec(0, "shortest_soft", 5),
     ]
     t = table_force(recs, limits=(100.0,))
-    assert "| tabletop | CaSCo-fast (certain bound) | 2/3 | 1/3 | 85 | 130 |" in t, t  # median over the 2 successes
+    assert "| tabletop | CaSCo-certain (certain bound) | 2/3 | 1/3 | 85 | 130 |" in t, t  # median over the 2 successes
     assert "| tabletop | Shortest Soft | 1/1 | – |" in t  # no force recorded: not guessed
     assert success_at(recs[1], None) and not success_at(recs[1], 100.0) and success_at(recs[3], 100.0) is None
 
@@ -85,8 +85,8 @@ def test_all_instance_comparison_charges_a_failure_the_scenes_total_risk():
         return _rec(inst, method, risk, success) | dict(object_risks=[1.0, 10.0, 3.0])
 
     recs = [
-        rec(0, "casco_fast", 1),
-        rec(1, "casco_fast", 2),
+        rec(0, "casco_certain", 1),
+        rec(1, "casco_certain", 2),
         rec(0, "shortest_soft", 5),
         rec(1, "shortest_soft", None, success=False),
     ]
@@ -106,13 +106,13 @@ def test_claims_are_judged_from_the_records():
     recs = []
     for i in range(6):
         recs += [
-            rec(i, "casco_fast", 1.0, path=(0, 2)),
+            rec(i, "casco_certain", 1.0, path=(0, 2)),
             rec(i, "direct_only_dynamic", 11.0 + i % 2, cascade=1 + i % 2),
             rec(i, "uniform_mcr", 5.0, success=i < 3),
             rec(i, "casco_dijkstra", 1.0),
             rec(i, "casco_hmcr", 1.0),
         ]
-    recs.append(rec(6, "casco_fast", None, success=False))
+    recs.append(rec(6, "casco_certain", None, success=False))
     by = {c["claim"].split(" ")[0] + c["claim"].split(" ")[1]: c for c in claims(recs)}
     assert not by["CaSCosucceeds"]["held"] and "6/7" in by["CaSCosucceeds"]["evidence"]
     assert by["Direct-OnlyDynamic"]["held"] and "paths differ on 6" in by["Direct-OnlyDynamic"]["evidence"]

@@ -55,9 +55,15 @@ def test_rerun_skips_done_keys_and_redoes_cut_lines(tmp_path, monkeypatch):
 
 def test_pending_jobs_per_config_and_unknown_method(tmp_path):
     out = tmp_path / "r.jsonl"
-    out.write_text(json.dumps(dict(family="shelf", instance=1, method="casco_fast", config=CFG.name, done=True)) + "\n")
+    out.write_text(
+        json.dumps(dict(family="shelf", instance=1, method="casco_certain", config=CFG.name, done=True)) + "\n"
+    )
     jobs = pending_jobs(
-        out, ["shelf"], [0, 1], ["casco_fast"], [CFG, BenchConfig(n_nodes=150, n_routes=3, budget_s=10, roadmap_seed=4)]
+        out,
+        ["shelf"],
+        [0, 1],
+        ["casco_certain"],
+        [CFG, BenchConfig(n_nodes=150, n_routes=3, budget_s=10, roadmap_seed=4)],
     )
     assert [(j.instance, j.config["roadmap_seed"]) for j in jobs] == [(0, 0), (0, 4), (1, 4)]
     with pytest.raises(ValueError, match="unknown method 'astar'"):

@@ -13,7 +13,7 @@ from experiments.cli import bench_main
 from experiments.runner import BenchConfig
 from tests.experiments.benchproc import alive, descendants, group, keys, lines, start_bench, wait_for_records
 
-METHODS = ["shortest_soft", "casco_dijkstra", "casco_fast"]
+METHODS = ["shortest_soft", "casco_dijkstra", "casco_certain"]
 CONFIG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10).name
 
 

@@ -25,7 +25,7 @@ def _check_report(out, report, families, n_instances):
         assert r["cascade_count"] == len(r["displaced"]) - len(r["direct"])
         if r["success"]:
             assert r["edges_replayed"] == r["path_edges"] > 0 and r["failure"] is None
-        if r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast", "direct_only_dynamic") and r["success"]:
+        if r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_certain", "direct_only_dynamic") and r["success"]:
             # the model's prediction is what the fresh replay realizes (deterministic physics)
             assert r["predicted_risk"] == pytest.approx(r["realized_risk"])
     for fam in families:
@@ -55,10 +55,12 @@ def test_smoke_bench_runs_every_method_and_reports(smoke_run):
     # simple paths of whatever roadmap it gets, so wherever some method's simple path succeeds in
     # replay (same model), CaSCo succeeds too with a realized risk no higher
     assert all(r["status"] == "no path" for r in recs if r["method"] == "collision_free")
-    assert sum(r["success"] for r in recs if r["method"] == "casco_fast") >= 1
+    assert sum(r["success"] for r in recs if r["method"] == "casco_certain") >= 1
     for fam in ("shelf", "tabletop"):
         for i in (0, 1):
-            casco = next(r for r in recs if r["family"] == fam and r["instance"] == i and r["method"] == "casco_fast")
+            casco = next(
+                r for r in recs if r["family"] == fam and r["instance"] == i and r["method"] == "casco_certain"
+            )
             for r in recs:
                 if r["family"] == fam and r["instance"] == i and r["success"] and len(set(r["path"])) == len(r["path"]):
                     assert casco["success"] and casco["realized_risk"] <= r["realized_risk"] + 1e-9, (
@@ -74,7 +76,7 @@ def test_smoke_bench_runs_every_method_and_reports(smoke_run):
                 for r in recs
                 if r["family"] == fam
                 and r["instance"] == i
-                and r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_fast")
+                and r["method"] in ("casco_dijkstra", "casco_hmcr", "casco_certain")
                 and r["status"] == "optimal"
             }
             assert len(costs) <= 1, (fam, i, costs)

@@ -101,7 +101,7 @@ def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
     assert direct.status == "optimal" and direct.path == ROUTE_A
     assert direct.planned_cost == W[1]  # it charges only the box on either route ...
     assert direct.search.risk == W[1] + W[3]  # ... and its route knocks the glass over through the box
-    for method in ("casco_dijkstra", "casco_hmcr", "casco_fast"):
+    for method in ("casco_dijkstra", "casco_hmcr", "casco_certain"):
         res = run_method(cascade_planner, method, base)
         assert res.path == ROUTE_B and res.planned_cost == W[1], method
 
