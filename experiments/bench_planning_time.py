@@ -102,9 +102,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     ap.add_argument("--cache-dir", default=".casco-cache")
     a = ap.parse_args(argv)
-    configs = list(
-        itertools.product(a.heuristic.split(","), [parse_workers(w) for w in a.workers.split(",")])
-    )
+    configs = list(itertools.product(a.heuristic.split(","), [parse_workers(w) for w in a.workers.split(",")]))
     print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs; configs {configs}", flush=True)
     rows = []
     for family in a.families.split(","):
@@ -124,7 +122,13 @@ def main(argv=None) -> int:
     print("\nmedian over instances (and rounds):")
     for family in a.families.split(","):
         for h, w in configs:
-            sel = [r for r in rows if r["family"] == family and r["heuristic"] == h and r["workers"] == ("default" if w is None else str(w))]
+            sel = [
+                r
+                for r in rows
+                if r["family"] == family
+                and r["heuristic"] == h
+                and r["workers"] == ("default" if w is None else str(w))
+            ]
             print(
                 f"  {family:<9} {h:<8} workers {'default' if w is None else w!s:<7} wall {statistics.median(r['wall_s'] for r in sel):5.2f} s  "
                 f"CPU {statistics.median(r['cpu_s'] for r in sel):5.2f} s  "

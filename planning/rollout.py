@@ -816,7 +816,9 @@ class MujocoTransitionModel:
 
     # ------------------------------------------------------------------ the rollout
 
-    def _deviation_over(self, sweep: RobotSweep, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list) -> np.ndarray:
+    def _deviation_over(
+        self, sweep: RobotSweep, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list
+    ) -> np.ndarray:
         """Per step of a chunk: 0 = every robot point within blocked_deviation of its commanded place,
         1 = some point beyond it, 2 = beyond blocked_peak. ``dev`` is the cheap upper bound R|q - q_d|
         (about 2x conservative); exact link-hull deviations are computed only where neither it nor the

@@ -517,7 +517,9 @@ def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores(mo
         tm.speculate(later, depth=len(later))
         tm.end_speculation()
         assert tm._pool.speculative_in_flight() <= 1  # at most the running one, stopped at its next chunk
-        assert tm.simulate(*later[0]).arrangement.key == MujocoTransitionModel(sc, V).simulate(*later[0]).arrangement.key
+        assert (
+            tm.simulate(*later[0]).arrangement.key == MujocoTransitionModel(sc, V).simulate(*later[0]).arrangement.key
+        )
     pr._CORE_SHARE[0] = 0.1
     with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
         for _ in range(pr.SPECULATION_PROBE_EVERY - 1):
