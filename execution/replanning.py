@@ -98,7 +98,7 @@ class PlannerReplanner:
         return dict(self._reduced)
 
     def close(self) -> None:
-        """Stop the worker processes of the planners built for absent objects (not the episode's own)."""
+        """Stop the rollout threads of the planners built for absent objects (not the episode's own)."""
         for p in self._reduced.values():
             p.close()
         self._reduced.clear()
