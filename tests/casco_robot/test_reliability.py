@@ -158,9 +158,13 @@ def test_a_ctrl_c_that_a_library_swallows_still_ends_the_command_with_130(monkey
         return 0
 
     monkeypatch.setattr(cli, "_cmd_config", swallowing_command)
-    assert main(["config"]) == 130
-    one_line_error(capsys.readouterr().err, "interrupted")
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # main restores the handler
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # pytest as a background job ignores it
+    try:
+        assert main(["config"]) == 130
+        one_line_error(capsys.readouterr().err, "interrupted")
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # main restores the handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_a_swallowed_ctrl_c_commits_no_recording(tmp_path, monkeypatch):
