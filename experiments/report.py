@@ -286,7 +286,7 @@ def optimal_agreement(
 PAPER = {
     "casco_success": "CaSCo succeeds on every instance (100%)",
     "static": "the static baselines (Uniform-MCR, Weighted Static MCR) succeed less often than CaSCo and displace more risk",
-    "direct_only": "Direct-Only Dynamic realizes more risk and more cascade-only objects than CaSCo (shelf: +7.16 risk, +2.42 cascade-only, intervals above zero)",
+    "direct_only": "Direct-Only Dynamic realizes more risk and more cascade-only objects than CaSCo (in the paper: +7.16 risk on the shelf, +11.82 on the tabletop, intervals above zero)",
     "effort": "h_MCR needs fewer rollouts than CaSCo-Dijkstra at the same optimum",
 }
 
