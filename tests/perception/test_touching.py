@@ -30,6 +30,17 @@ def _instances(scene: Scene, separate: bool, seed: int = 0) -> list[list[int]]:
     return sorted(out)
 
 
+def _reconstructed(frame, obj, **options) -> tuple[str, float]:
+    """The primitive kind of ground-truth instance 0's segment, reconstructed under these segmentation
+    options, and its centre's distance from ``obj``'s true pose (m)."""
+    from perception.reconstruction import reconstruct_segment
+
+    seg = segment_frames(frame, replace(SegmentationOptions(), **options))
+    (s,) = [s for s in seg.segments if s.instance == 0]
+    r = reconstruct_segment(s, seg.supports[s.support])
+    return r.kind, float(np.linalg.norm(r.pose.p - obj.pose.p))
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_two_mugs_of_one_color_8mm_apart_one_behind_the_other_are_two_objects(seed):
     # the camera looks from +x, over the near mug's rim at the far mug: no color edge between them,
@@ -128,17 +139,10 @@ def test_a_wine_glass_3mm_behind_a_mug_is_cut_at_the_color_edge_and_crease(seed)
 def test_a_sponge_partly_hidden_by_a_wine_glass_is_completed_to_a_box_within_12mm(seed):
     # the glass in front cuts a corner off the sponge's footprint: the visible part's hull is
     # ~28 mm off; the box grown into the occluded space (sides put mid-way) is within 12 mm
-    from perception.reconstruction import reconstruct_segment
-
     sponge = make_object("sponge", category("sponge"), 0.633, -0.11, yaw=np.radians(55.6))
     scene = _scene(sponge, make_object("glass", category("wine glass"), 0.723, -0.078))
     f = SimulatedCamera(seed=seed).render(scene)
-    errors = {}
-    for on in (True, False):
-        seg = segment_frames(f, replace(SegmentationOptions(), complete_hidden=on))
-        (s,) = [s for s in seg.segments if s.instance == 0]
-        r = reconstruct_segment(s, seg.supports[s.support])
-        errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
+    errors = {on: _reconstructed(f, sponge, complete_hidden=on) for on in (True, False)}
     assert errors[True][0] == "box" and errors[True][1] < 0.012, errors
     assert errors[False][1] > 0.02, f"the case must really need the completion: {errors}"
 
@@ -171,17 +175,11 @@ def test_a_mug_seen_as_a_sliver_beside_a_bottle_is_completed_to_its_cylinder_wit
     # the bottle in front hides all but a sliver of the mug: the sliver's outline is an arc of the
     # mug's rim on 50-60 % of it, too short for the unconditional arc completion (60 %); the disc
     # lies in the bottle's shadow (no camera sees past it) and clear of the bottle, so it is kept
-    from perception.reconstruction import reconstruct_segment
-
     mug = make_object("mug", category("mug"), 0.4727, 0.1642)
     scene = _scene(mug, make_object("bottle", category("glass bottle"), 0.56, 0.128))
     f = SimulatedCamera(seed=seed).render(scene)
-    errors = {}
-    for arc in (0.5, 1.0):  # 1.0: the occlusion-checked completion switched off
-        seg = segment_frames(f, replace(SegmentationOptions(), arc_occluded=arc))
-        (s,) = [s for s in seg.segments if s.instance == 0]
-        r = reconstruct_segment(s, seg.supports[s.support])
-        errors[arc] = (r.kind, float(np.linalg.norm(r.pose.p - mug.pose.p)))
+    # 1.0: the occlusion-checked completion switched off
+    errors = {arc: _reconstructed(f, mug, arc_occluded=arc) for arc in (0.5, 1.0)}
     assert errors[0.5][0] == "cylinder" and errors[0.5][1] < 0.006, errors
     assert errors[1.0][1] > 0.02, f"the case must really need the completion: {errors}"
 
@@ -230,16 +228,9 @@ def test_a_sponge_cut_along_its_long_side_by_a_bottles_shadow_is_grown_into_it_w
     # so it would be taken whole (18 mm off); its +y outline follows the bottle's shadow edge
     # (the bottle's points projected from the camera onto the sponge's top plane), so that side
     # is a cut and grows into the occluded space
-    from perception.reconstruction import reconstruct_segment
-
     sponge = make_object("sponge", category("sponge"), 0.5, 0.0)
     scene = _scene(sponge, make_object("bottle", category("glass bottle"), 0.6, 0.03))
     f = SimulatedCamera(seed=seed).render(scene)
-    errors = {}
-    for on in (True, False):
-        seg = segment_frames(f, replace(SegmentationOptions(), complete_cut=on))
-        (s,) = [s for s in seg.segments if s.instance == 0]
-        r = reconstruct_segment(s, seg.supports[s.support])
-        errors[on] = (r.kind, float(np.linalg.norm(r.pose.p - sponge.pose.p)))
+    errors = {on: _reconstructed(f, sponge, complete_cut=on) for on in (True, False)}
     assert errors[True][0] == "box" and errors[True][1] < 0.008, errors
     assert errors[False][1] > 0.015, f"the case must really need the cut test: {errors}"
