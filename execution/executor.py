@@ -306,7 +306,7 @@ class Executor:
         if start_arrangement is not None:
             x0 = start_arrangement
         else:
-            x0, lost0, _ = self._observe(None, 0.0)
+            x0, lost0 = self._observe(None, 0.0)
             if lost0:  # not displaced by this execution; the start is what the observer has
                 self._event(0.0, f"the start observation lost {names_of(lost0, self.object_names)}", "WARN")
         if x0 is not None and len(x0) != len(self.risks):
@@ -372,11 +372,7 @@ class Executor:
                 if not self._recoverable(e, report):
                     if isinstance(e, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
                         error += f"; the {o.max_recoveries} allowed recoveries are used up"
-                    report.status, report.error = "fault", error
-                    self._safe_stop()
-                    self._event(clock, report.error, "ERROR")
-                    self._finish(report, clock)
-                    raise ExecutionError(report.error, report) from e
+                    self._fail(report, clock, error, e)
                 report.edges.append(rec)
                 plan, clock = self._recover(plan, k, rec, replan, report, clock)
                 if plan is None:
@@ -388,7 +384,7 @@ class Executor:
             clock += trajectory.duration
             report.final_vertex = v
             report.predicted_paid |= plan.direct[k] | plan.cascade[k]
-            observed, lost, _ = self._observe(plan.predicted[k], clock)
+            observed, lost = self._observe(plan.predicted[k], clock)
             rec = EdgeRecord(
                 len(report.edges),
                 (u, v),
@@ -563,17 +559,10 @@ class Executor:
         q_u = plan.vertex_configs[u]
         self._event(clock, f"fault on edge {u}->{v}: {rec.fault}; recovering", "WARN")
 
-        def fail(message: str, cause: Exception | None = None):
-            report.status, report.error = "fault", message
-            self._safe_stop()
-            self._event(clock, message, "ERROR")
-            self._finish(report, clock)
-            raise ExecutionError(message, report) from cause
-
         try:
             b.recover()
         except CascoError as e:
-            fail(f"backend failed on edge {u}->{v} ({rec.fault}) and did not recover: {e}", e)
+            self._fail(report, clock, f"backend failed on edge {u}->{v} ({rec.fault}) and did not recover: {e}", e)
         q_stop = np.asarray(b.read_joints(), dtype=float)
         back = float(np.abs(q_stop - q_u).max())
         duration = 0.0
@@ -584,7 +573,8 @@ class Executor:
                 validate_trajectory(trajectory, q_stop, o.check)
                 b.follow(trajectory)
             except CascoError as e:
-                fail(f"after a fault on edge {u}->{v} ({rec.fault}) the arm could not back off to vertex {u}: {e}", e)
+                msg = f"after a fault on edge {u}->{v} ({rec.fault}) the arm could not back off to vertex {u}: {e}"
+                self._fail(report, clock, msg, e)
             self._log_motion(trajectory, clock)
             duration = trajectory.duration
         clock += duration
@@ -597,7 +587,7 @@ class Executor:
             clock, f"recovered: backed off {back:.3f} rad to vertex {u} in {duration:.2f} s; edge {u}->{v} blocked"
         )
         prior = report.final_arrangement if report.final_arrangement is not None else plan.predicted[k]
-        observed, lost, _ = self._observe(prior, clock)
+        observed, lost = self._observe(prior, clock)
         if observed is None:  # blind: replan on the belief, the edge still blocked
             observed = prior
         else:
@@ -620,18 +610,18 @@ class Executor:
 
     # ------------------------------------------------------------------ helpers
 
-    def _observe(self, predicted: Arrangement | None, clock: float) -> tuple[Arrangement | None, int, int]:
-        """The observed arrangement (None: blind backend), the bitmask of objects the observer lost and,
-        of those, the ones that vanished (no pose to plan on: the replan's scene leaves them out)."""
+    def _observe(self, predicted: Arrangement | None, clock: float) -> tuple[Arrangement | None, int]:
+        """The observed arrangement (None: blind backend) and the bitmask of objects the observer lost;
+        of those, the ones that vanished (no pose to plan on: the replan's scene leaves them out) are
+        kept in ``self._absent`` for the next replan."""
         out = self.observer(predicted, clock) if self.observer is not None else self.backend.observe_arrangement()
         if out is None or isinstance(out, Arrangement):
             if out is not None:
                 self._absent = 0
-            return out, 0, 0
+            return out, 0
         lost = int(out.lost)
-        vanished = int(getattr(out, "vanished", 0)) & lost
-        self._absent = vanished
-        return out.arrangement, lost, vanished
+        self._absent = int(getattr(out, "vanished", 0)) & lost
+        return out.arrangement, lost
 
     def _finish(self, report: ExecutionReport, clock: float) -> None:
         report.execution_time = clock
@@ -641,6 +631,14 @@ class Executor:
             clock,
             f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}",
         )
+
+    def _fail(self, report: ExecutionReport, clock: float, message: str, cause: Exception | None = None):
+        """End the run on a fault that is not recovered: stop the arm, log, finish the report, raise."""
+        report.status, report.error = "fault", message
+        self._safe_stop()
+        self._event(clock, message, "ERROR")
+        self._finish(report, clock)
+        raise ExecutionError(message, report) from cause
 
     def _safe_stop(self) -> None:
         try:
