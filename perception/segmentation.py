@@ -554,10 +554,9 @@ def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
     """Points every ``step`` along the convex hull of the 2-D points ``xy``."""
     from scipy.spatial import ConvexHull
 
-    hull = xy[ConvexHull(xy).vertices].astype(float)
-    nxt = np.roll(hull, -1, axis=0)
-    k = np.maximum(np.ceil(np.linalg.norm(nxt - hull, axis=1) / step).astype(int), 1)
-    return np.concatenate([p + (q - p) * (np.arange(m)[:, None] / m) for p, q, m in zip(hull, nxt, k)])
+    from perception.reconstruction import _perimeter_samples
+
+    return _perimeter_samples(xy[ConvexHull(xy).vertices].astype(float), step)
 
 
 def _complete_hidden_boxes(
@@ -592,13 +591,11 @@ def _complete_hidden_boxes(
     for k, sg in enumerate(segments):
         if sg.primitive is not None or len(sg.points) < 10:
             continue
-        xy = sg.points[:, :2]
-        try:
-            hull = xy[ConvexHull(xy).vertices]
-        except Exception:
+        xy, hull = sg.points[:, :2], hulls[k]
+        if hull is None:
             continue
         area = cv2.contourArea(hull.astype(np.float32))
-        (_, (w, h), _) = cv2.minAreaRect(hull.astype(np.float32))
+        (_, (w, h), rect_deg) = cv2.minAreaRect(hull.astype(np.float32))
         (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
         # round footprints (whole, or an arc of one circle: an occluded disc) are the
         # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
@@ -611,7 +608,8 @@ def _complete_hidden_boxes(
             continue
         from perception.reconstruction import arc_circle
 
-        arc = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))[2]
+        circle = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
+        arc = circle[2]
         if arc >= 0.6:
             continue
         base = supports[sg.support].height
@@ -626,7 +624,7 @@ def _complete_hidden_boxes(
         if filled:
             # a footprint that fills its rectangle grows only across a side that another
             # segment's shadow cut: in its own rectangle's directions, and only those sides
-            ang = np.radians(cv2.minAreaRect(hull.astype(np.float32))[2])
+            ang = np.radians(rect_deg)
             dirs = np.array([[np.cos(ang), np.sin(ang)]])
             shadows = [sh for j, o in enumerate(segments) if j != k for sh in _shadows(o.points, z, frames)]
             if not shadows:
@@ -685,20 +683,26 @@ def _complete_hidden_boxes(
         if best is not None and best[0] > arc:
             sg.primitive = best[1]
         elif not filled and arc >= opts.arc_occluded:
-            sg.primitive = _occluded_disc(hull, z, others, frames, opts)
+            sg.primitive = _occluded_disc(hull, z, others, frames, opts, circle)
 
 
 def _occluded_disc(
-    hull: np.ndarray, z: float, others: list[np.ndarray], frames: list[Frame], opts: SegmentationOptions
+    hull: np.ndarray,
+    z: float,
+    others: list[np.ndarray],
+    frames: list[Frame],
+    opts: SegmentationOptions,
+    circle: tuple | None = None,
 ) -> tuple | None:
     """The circle of a footprint's boundary arc as a cylinder, if the occlusion allows it: the disc
     (shrunk by ``merge_margin``) lies where no camera sees past it at height ``z`` (at most
     ``merge_free``) and inside no other segment's footprint hull. A sliver of a can beside its
     occluder has too short an arc for the unconditional completion (``arc_fraction``), yet its
-    circle is the only body the free space and the neighbours leave room for."""
+    circle is the only body the free space and the neighbours leave room for. ``circle``: the
+    footprint's ``arc_circle`` when the caller has it already."""
     from perception.reconstruction import arc_circle
 
-    c, r, _ = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
+    c, r, _ = circle if circle is not None else arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
     a = np.arange(-r + opts.merge_margin, r - opts.merge_margin + 1e-9, opts.voxel)
     g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
     disc = g[np.linalg.norm(g, axis=1) <= r - opts.merge_margin] + c
