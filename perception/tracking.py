@@ -420,34 +420,34 @@ class ObjectTracker:
         far = [c for c in centroids if o.search_radius < dist[c] <= o.far_radius]
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
-        for stage, rots in ((far, upright),) if far_stage else ((near, upright + (tip if tipped else [])),):
-            scored = []  # the best rotation per piece
-            for c in stage:
-                best, best_T = -np.inf, None
-                for R in rots:
-                    T = T0.copy()
-                    T[:3, :3] = R
-                    T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
-                    vis = self._visible_model(T, i, eyes, 4)
-                    T[:2, 3] += centroids[c][:2] - vis.mean(axis=0)[:2]
-                    m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes, 4))
-                    if m - 2 * v > best:
-                        best, best_T = m - 2 * v, T
-                scored.append((best, c, best_T))
-            # the two best places are refined; the first that is consistent is kept
-            for _, _c, T in sorted(scored, key=lambda x: -x[0])[:2]:
-                T = self._refine(Pf, T, i, eyes, (0.03, *o.max_correspondence))
-                m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
-                viol = v / max(m + f + v, 1)
-                # match share of the unhidden visible model: a re-found object often stands behind others
-                match = m / max(m + v, 1)
-                # standing (axis within fell_tilt) on the support it stood on, or tipped over near it:
-                # upright but sunk or raised means ICP pushed the model into the table or onto another
-                up = float((T[:3, :3] @ self._axis(i)) @ (T0[:3, :3] @ self._axis(i)))
-                standing = up >= math.cos(o.fell_tilt) and abs(T[2, 3] - T0[2, 3]) <= o.far_height
-                ok = viol <= o.lost_violation and (standing or stage is near and up < math.cos(o.fell_tilt))
-                if ok and (stage is near or match >= o.far_match):
-                    return T, viol, match
+        stage, rots = (far, upright) if far_stage else (near, upright + (tip if tipped else []))
+        scored = []  # the best rotation per piece
+        for c in stage:
+            best, best_T = -np.inf, None
+            for R in rots:
+                T = T0.copy()
+                T[:3, :3] = R
+                T[2, 3] += low - _transform(T, self.models[i][0])[:, 2].min()
+                vis = self._visible_model(T, i, eyes, 4)
+                T[:2, 3] += centroids[c][:2] - vis.mean(axis=0)[:2]
+                m, _, v = self._depth_check(frames, self._visible_model(T, i, eyes, 4))
+                if m - 2 * v > best:
+                    best, best_T = m - 2 * v, T
+            scored.append((best, c, best_T))
+        # the two best places are refined; the first that is consistent is kept
+        for _, _c, T in sorted(scored, key=lambda x: -x[0])[:2]:
+            T = self._refine(Pf, T, i, eyes, (0.03, *o.max_correspondence))
+            m, f, v = self._depth_check(frames, self._visible_model(T, i, eyes))
+            viol = v / max(m + f + v, 1)
+            # match share of the unhidden visible model: a re-found object often stands behind others
+            match = m / max(m + v, 1)
+            # standing (axis within fell_tilt) on the support it stood on, or tipped over near it:
+            # upright but sunk or raised means ICP pushed the model into the table or onto another
+            up = float((T[:3, :3] @ self._axis(i)) @ (T0[:3, :3] @ self._axis(i)))
+            standing = up >= math.cos(o.fell_tilt) and abs(T[2, 3] - T0[2, 3]) <= o.far_height
+            ok = viol <= o.lost_violation and (standing or not far_stage and up < math.cos(o.fell_tilt))
+            if ok and (not far_stage or match >= o.far_match):
+                return T, viol, match
         return T0, 1.0, 0.0
 
     def _refine(
