@@ -106,9 +106,6 @@ SPECULATION_PROBE_EVERY = 16
 _CORE_SHARE = [1.0]  # running estimate of that share in this process (the machine's, not one model's)
 
 
-CTRL_SPEC = 64  # mjSTATE_CTRL (MuJoCo 4.0.1): the controls a chunk's rollout call sets per step
-
-
 def default_threads() -> int:
     """``RolloutOptions.workers`` by default: 2 rollout threads (the caller's and one more) where this
     process may run on at least two CPUs, else 1. More threads gain little: the search rarely has more
@@ -432,11 +429,9 @@ class MujocoTransitionModel:
         self._main = _SimContext(m, self.data, self.sweep, opt.check_interval, self.stats)
         # MuJoCo's rollout steps a chunk from the full physics state; island sleeping keeps state outside it
         self._chunked = not opt.physics.sleep
-        if int(mujoco.mjtState.mjSTATE_CTRL) != CTRL_SPEC:
-            raise RolloutError(f"MuJoCo's mjSTATE_CTRL is {int(mujoco.mjtState.mjSTATE_CTRL)}, expected {CTRL_SPEC}")
+        self._ctrl_spec = int(mujoco.mjtState.mjSTATE_CTRL)  # the controls a chunk's rollout call sets per step
         self._qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
         self._qvel_at = self._qpos_at + m.nq
-        self._qbuf = self._main.qbuf  # the calling thread's chunk buffers (diagnostics read them)
         self._free_memo: dict[tuple[bytes, Edge], bool] = {}  # contact-free shortcut verdicts by (X key, edge)
         self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
         self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
@@ -535,11 +530,8 @@ class MujocoTransitionModel:
         todo = []
         for i, (x, e) in enumerate(queries):
             self._check_arrangement(x, f"queries[{i}] arrangement")
-            ed = self._edge(e)
-            if self.options.shortcut and self._shortcut_free(x, ed):
-                self.stats.shortcuts += 1
-                out[i] = Transition(x, 0, 0, None, simulated=False)
-            else:
+            out[i] = self.shortcut_answer(x, e)
+            if out[i] is None:
                 todo.append(i)
         if self.threads > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
             self._merge_finished()
@@ -1072,7 +1064,9 @@ class _Rollout:
             sim.warm0[0] = d.qacc_warmstart
             states = sim.states[:, :c]
             sens = sbuf[None, :c] if m.nsensordata else None
-            sim.stepper.rollout([m], [d], c, CTRL_SPEC, sim.state0, sim.warm0, sim.controls[:, :c], states, sens, None)
+            sim.stepper.rollout(
+                [m], [d], c, tm._ctrl_spec, sim.state0, sim.warm0, sim.controls[:, :c], states, sens, None
+            )
             qbuf[:c] = states[0, :, tm._qpos_at : tm._qpos_at + m.nq]
             vbuf[:c] = states[0, :, tm._qvel_at : tm._qvel_at + m.nv]
             self.step = step + c
