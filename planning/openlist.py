@@ -56,6 +56,11 @@ class OpenList:
         """Return a popped entry unchanged (its tie-break number included)."""
         heapq.heappush(self._heap, entry)
 
+    def smallest(self, k: int) -> list[OpenEntry]:
+        """The ``k`` best entries in order, without removing them: in a binary heap they all lie in its
+        first 2**k - 1 slots, so the scan does not grow with the open list."""
+        return heapq.nsmallest(k, self._heap[: (1 << k) - 1])
+
     def clear(self) -> None:
         """Drop every entry (the search has proved that none can improve the incumbent)."""
         self._heap.clear()

@@ -61,7 +61,6 @@ entries a positive bound without simulation, is what saves rollouts.
 
 from __future__ import annotations
 
-import heapq
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -460,13 +459,11 @@ class _Search:
                 raise SearchInputError(f"incumbent edge {(u, w)} is not an edge of the graph toward a goal")
             out = self.cache.get(x, u, w)
             if out is None:
-                tr = self.model.simulate(self.arr.items[x], (u, w))
-                ent = OpenEntry(0.0, 0.0, 0, True, (u, x, z, 0), g, (u, w), 0.0)
-                self._record_outcome(ent, tr)
+                self._record_outcome(x, (u, w), self.model.simulate(self.arr.items[x], (u, w)))
                 out = self.cache.get(x, u, w)
             if out.failure is not None:
                 return  # not a route under this model: search without it
-            z |= out.direct | out.cascade if self.full else out.direct
+            z |= self._charged(out)
             g += self.elen[(u, w)]
             x = out.next_x
             chain.append(((u, w), out))
@@ -675,10 +672,15 @@ class _Search:
                 if out.failure is None:
                     self._generate(s, g, e, out)
 
+    def _charged(self, out: Outcome) -> int:
+        """What a path pays for an outcome: its direct and cascade sets, only the direct one in
+        cost mode "direct_only"."""
+        return out.direct | out.cascade if self.full else out.direct
+
     def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None:
         """The successor of s through the answered edge e: pay for what it displaced, keep it if it
         is new or shorter, update UB at a goal, else queue it."""
-        charged = out.direct | out.cascade if self.full else out.direct
+        charged = self._charged(out)
         w = e[1]
         c2 = self.paths.successor_reach(w, s[3]) if self.simple else 0
         s2: State = (w, out.next_x, s[2] | charged, c2)
@@ -735,7 +737,7 @@ class _Search:
                 f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries"
             )
         for ent, tr in zip(batch, results):
-            self._record_outcome(ent, tr)
+            self._record_outcome(ent.state[1], ent.edge, tr)
         self._finish(batch)
 
     def _out_edges(self, v: int, c: int) -> list[Edge]:
@@ -747,7 +749,7 @@ class _Search:
         first: the edges of the best open entries below UB in key order (a pending entry's own edge, a
         state entry's out-edges as its expansion would queue them). Only a guess: speculation."""
         seeds = []
-        for ent in heapq.nsmallest(entries, self.open._heap):
+        for ent in self.open.smallest(entries):
             if self._beyond_ub(ent.key, ent.length_key):
                 break
             if ent.g > self.best_g[ent.state]:
@@ -798,13 +800,12 @@ class _Search:
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""
-        self._record_outcome(ent, tr)
+        self._record_outcome(ent.state[1], ent.edge, tr)
         self._finish([ent])
 
-    def _record_outcome(self, ent: OpenEntry, tr: Transition) -> None:
-        """Count and cache the model's answer for a pending entry."""
+    def _record_outcome(self, x: int, e: Edge, tr: Transition) -> None:
+        """Count and cache the model's answer for edge ``e`` from arrangement id ``x``."""
         st = self.stats
-        s, e = ent.state, ent.edge
         if tr.simulated:
             st.rollouts += 1
         else:
@@ -820,7 +821,7 @@ class _Search:
             st.failures += 1
             st.failure_kinds[tr.failure] = st.failure_kinds.get(tr.failure, 0) + 1
             out = Outcome(-1, 0, 0, tr.failure, tr.simulated)
-        self.cache.put(s[1], e[0], e[1], out)
+        self.cache.put(x, e[0], e[1], out)
 
     def _finish(self, batch: list[OpenEntry]) -> None:
         """Generate the successors of answered entries, then record bounds and report progress."""
@@ -893,7 +894,7 @@ class _Search:
                 direct.append(out.direct)
                 cascade.append(out.cascade)
                 full_paid |= out.direct | out.cascade
-                paid |= out.direct | out.cascade if self.full else out.direct
+                paid |= self._charged(out)
                 length += self.elen[e]
         cost = self.risk(paid) if path else INF
         risk = self.risk(full_paid) if path else INF
