@@ -28,19 +28,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from experiments.instances import benchmark_instance
+from experiments.instances import benchmark_instance, parse_instances
 from planning.planner import FAST_HEURISTIC, Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
 from risk.levels import RiskWeights
-
-
-def parse_range(text: str) -> list[int]:
-    """'0-5' or '0,2,4' -> indices."""
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out.extend(range(int(a), int(b) + 1) if b else [int(a)])
-    return out
 
 
 def parse_workers(text: str) -> int | None:
@@ -106,7 +97,7 @@ def main(argv=None) -> int:
     print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} CPUs; configs {configs}", flush=True)
     rows = []
     for family in a.families.split(","):
-        for i in parse_range(a.instances):
+        for i in parse_instances(a.instances):
             for r in range(a.rounds):
                 for h, w in configs:
                     row = plan_once(family, i, h, w, a.cache_dir)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.instances import benchmark_instance
+from experiments.instances import benchmark_instance, parse_instances
 from planning.planner import Planner, PlannerOptions
 from risk.report import risks_vector
 
@@ -103,17 +103,6 @@ HEADER = (
 )
 
 
-def _parse_range(text: str) -> list[int]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        try:
-            out.extend(range(int(a), int(b or a) + 1))
-        except ValueError:
-            raise SystemExit(f"--instances: {part!r} is not N or N-M") from None
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_roadmap_search", description=__doc__.split("\n")[0])
     ap.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=["tabletop", "shelf"])
@@ -124,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache-dir", default=".casco-cache")
     ap.add_argument("--smoke", action="store_true", help="instance 0 of each family, 20 s budget, no records")
     args = ap.parse_args(argv)
-    instances = [0] if args.smoke else _parse_range(args.instances)
+    instances = [0] if args.smoke else parse_instances(args.instances)
     budget = 20.0 if args.smoke else args.budget
     print(HEADER, flush=True)
     for family in args.family:

@@ -40,7 +40,7 @@ from dataclasses import replace
 import numpy as np
 
 from casco_robot.world import PhysicsOptions
-from experiments.instances import benchmark_instance
+from experiments.instances import benchmark_instance, parse_instances
 from planning.planner import Planner, PlannerOptions
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.rollout import nudge_arrangement as nudge
@@ -296,13 +296,6 @@ def settle_options(episodes, picks, opts, variants):
     return out
 
 
-def parse_range(text: str) -> list[int]:
-    if "-" in text:
-        lo, hi = (int(t) for t in text.split("-"))
-        return list(range(lo, hi + 1))
-    return [int(t) for t in text.split(",") if t.strip()]
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="tabletop,shelf")
@@ -340,7 +333,7 @@ def main(argv=None) -> int:
     )
 
     print("\n== searches (planner default) ==", flush=True)
-    rows, episodes = run_searches(families, parse_range(args.instances), opts, args.cache_dir)
+    rows, episodes = run_searches(families, parse_instances(args.instances), opts, args.cache_dir)
     for fam in families:
         rs = [r for r in rows if r["family"] == fam]
         if rs:

@@ -83,6 +83,19 @@ def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
     return int(layouts[int(instance)])
 
 
+def parse_instances(text: str) -> list[int]:
+    """Instance indices from the benchmarks' ``--instances`` argument: 'N', 'N-M' or a comma list of
+    those ('0-2,5')."""
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        try:
+            out.extend(range(int(a), int(b or a) + 1))
+        except ValueError:
+            raise SystemExit(f"--instances: {part!r} is not N or N-M") from None
+    return out
+
+
 def benchmark_instance(family: str, instance: int, table: dict | None = None):
     """Benchmark instance ``instance`` of ``family`` (a Scene), through the verified table."""
     seed = layout_seed(family, instance, table)

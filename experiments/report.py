@@ -32,6 +32,7 @@ METHOD_NAMES = {
     "casco_certain": "CaSCo-certain (certain bound)",
 }
 REFERENCE = "casco_certain"
+OPTIMAL_VARIANTS = ("casco_dijkstra", "casco_hmcr", "casco_certain")
 
 
 def read_records(path: str | Path) -> list[dict]:
@@ -238,7 +239,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_certain")) -> str:
+def table_iii(records: list[dict], variants=OPTIMAL_VARIANTS) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
     lines = [
         "| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |",
@@ -263,9 +264,7 @@ def table_iii(records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "ca
     return "\n".join(lines)
 
 
-def optimal_agreement(
-    records: list[dict], variants=("casco_dijkstra", "casco_hmcr", "casco_certain")
-) -> tuple[int, int, list[str]]:
+def optimal_agreement(records: list[dict], variants=OPTIMAL_VARIANTS) -> tuple[int, int, list[str]]:
     """(instances where all optimal variants returned the same planned cost, instances compared, disagreements)."""
     by = defaultdict(dict)
     for r in records:
@@ -426,7 +425,7 @@ def plot_risk(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_effort(records: list[dict], path: Path, variants=("casco_dijkstra", "casco_hmcr", "casco_certain")) -> None:
+def plot_effort(records: list[dict], path: Path, variants=OPTIMAL_VARIANTS) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

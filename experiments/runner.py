@@ -37,12 +37,10 @@ import numpy as np
 from casco_robot.objectsets import bits
 from experiments.instances import benchmark_instance
 from experiments.replay import replay_path
-from planning.baselines import METHODS, StaticLabels, run_method
+from planning.baselines import METHODS, SEARCH_METHODS, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
 from risk.report import risks_vector
-
-SEARCH_METHODS = ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_certain")
 
 
 @dataclass

@@ -38,6 +38,7 @@ METHODS = (
     "casco_hmcr",
     "casco_certain",
 )
+SEARCH_METHODS = METHODS[4:]  # the CaSCo search with simulated scene evolution, in its four variants
 
 
 @dataclass
@@ -106,7 +107,7 @@ def run_method(
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; methods are {list(METHODS)}")
     search = search or planner.options.search
-    if method in ("direct_only_dynamic", "casco_dijkstra", "casco_hmcr", "casco_certain"):
+    if method in SEARCH_METHODS:
         return _search_method(planner, method, search)
     t = time.perf_counter()
     g = planner.graph

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.bench_roadmap_search import _parse_range, row, run_instance
+from experiments.bench_roadmap_search import row, run_instance
+from experiments.instances import parse_instances
 
 
 def test_instance_ranges_and_rows():
-    assert _parse_range("0-2,5") == [0, 1, 2, 5]
+    assert parse_instances("0-2,5") == [0, 1, 2, 5]
     with pytest.raises(SystemExit, match="'x'"):
-        _parse_range("x")
+        parse_instances("x")
     rec = dict(family="shelf", instance=3, routes=dict(status="optimal", risk=2.0, time_s=4.0), status="budget")
     rec |= dict(risk=1.0, rollouts=10, time_s=20.0, first_rollout_s=0.3, first_route_s=4.2, lower_bound=0.0)
     assert row(rec) == "| shelf 3 | optimal 2 (4.0 s) | budget | 1 | 10 | 20.0 | 0.30 | 4.20 | 0 |"
