@@ -1,6 +1,7 @@
 """casco-robot: cascade-aware soft-collision motion planning for a Franka arm.
 
-This package is the shared model every other package stands on, and the app on top of them.
+This package is the shared model every other package stands on; it imports none of them. The
+app that drives them all, the pipeline and the ``casco-robot`` command, is :mod:`casco_app`.
 The names a user needs, importable from here (``from casco_robot import Scene, MovableObject``);
 each is imported from its module on first use, so ``import casco_robot`` stays cheap.
 
@@ -11,8 +12,9 @@ each is imported from its module on first use, so ``import casco_robot`` stays c
 - :mod:`casco_robot.world`: ``World`` (the MuJoCo model of a scene), ``PhysicsOptions``, ``build_spec``.
 - :mod:`casco_robot.timing`: ``time_edge`` (the one Ruckig time law of an edge), ``EdgeTrajectory``.
 - :mod:`casco_robot.rerun_log`: ``RerunLog``, ``RerunTarget``, ``read_rrd_entities`` (docs/rerun.md).
-- :mod:`casco_robot.app.pipeline`: ``run_pipeline``, ``PipelineOptions``, ``PipelineResult``,
-  ``TargetSpec``, ``assess_risk``.
+- :mod:`casco_robot.scenarios`: the seeded scene families ``tabletop``, ``tabletop_instance``,
+  ``shelf_instance``; :mod:`casco_robot.instances`: ``benchmark_instance(family, i)``, the i-th
+  verified benchmark instance (``casco_robot/instances.json``).
 - :mod:`casco_robot.objectsets`: object sets as bitmasks (bit i = object i in scene order):
   ``bits``, ``mask_of``, ``names_of``, ``pay_once_risk``.
 - :mod:`casco_robot.errors`: ``CascoError`` (base of every error the project raises),
@@ -60,12 +62,10 @@ _EXPORTS = {
     "RerunLog": "casco_robot.rerun_log",
     "RerunTarget": "casco_robot.rerun_log",
     "read_rrd_entities": "casco_robot.rerun_log",
-    "run_pipeline": "casco_robot.app.pipeline",
-    "PipelineOptions": "casco_robot.app.pipeline",
-    "PipelineResult": "casco_robot.app.pipeline",
-    "PipelineError": "casco_robot.app.pipeline",
-    "TargetSpec": "casco_robot.app.pipeline",
-    "assess_risk": "casco_robot.app.pipeline",
+    "tabletop": "casco_robot.scenarios",
+    "tabletop_instance": "casco_robot.scenarios",
+    "shelf_instance": "casco_robot.scenarios",
+    "benchmark_instance": "casco_robot.instances",
     "CascoError": "casco_robot.errors",
     "SceneFormatError": "casco_robot.errors",
     "ConfigError": "casco_robot.errors",

@@ -15,8 +15,8 @@ replans with that edge blocked. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): small r
 import argparse
 import os
 
+from casco_robot import benchmark_instance
 from execution import Executor, ExecutorOptions, Perturbation, PlannerReplanner, SimulatedBackend, execution_plan
-from experiments import benchmark_instance
 from planning import Planner, PlannerOptions, RoadmapParams, planner_search_options
 from risk import risks_vector
 

@@ -15,9 +15,9 @@ import os
 import numpy as np
 from rerun.chunk import RrdReader
 
-from casco_robot import PipelineOptions, RerunLog, RerunTarget, TargetSpec, read_rrd_entities, run_pipeline
+from casco_app import PipelineOptions, TargetSpec, run_pipeline
+from casco_robot import RerunLog, RerunTarget, read_rrd_entities, tabletop_instance
 from execution import SimulatedBackend
-from experiments import tabletop_instance
 from perception import SimulatedCamera
 from perception.evaluation import tracking_observer
 from planning import PlannerOptions, RoadmapParams, planner_search_options

@@ -11,8 +11,7 @@ CASCO_EXAMPLES_SMOKE=1) plans on a small roadmap with a short budget, as the tes
 import argparse
 import os
 
-from casco_robot import load_scene
-from experiments import benchmark_instance
+from casco_robot import benchmark_instance, load_scene
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options
 from risk import LabelTableEstimator, apply_report, format_risk_table, risks_vector
 

@@ -12,7 +12,8 @@ plans and meets them only here. ``--smoke`` (or CASCO_EXAMPLES_SMOKE=1): small r
 import argparse
 import os
 
-from experiments import benchmark_instance, replay_path
+from casco_robot import benchmark_instance
+from experiments import replay_path
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options, run_method
 from risk import risks_vector
 

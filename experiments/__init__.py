@@ -1,11 +1,10 @@
-"""experiments package of casco-robot: scenario families, replay evaluation, benchmark runner, reports.
+"""experiments package of casco-robot: replay evaluation, benchmark runner, reports, topic benchmarks.
 
-The names below are importable from here (``from experiments import tabletop_instance, replay_path``)
-and imported from their module on first use.
+The names below are importable from here (``from experiments import replay_path``) and imported
+from their module on first use. The scene families the benchmarks draw from (``tabletop_instance``,
+``shelf_instance``, ``benchmark_instance``) live one floor down, in :mod:`casco_robot.scenarios`
+and :mod:`casco_robot.instances`, where the demo and the examples take them too.
 
-- ``tabletop``, ``tabletop_instance``, ``shelf_instance``: seeded scene generators (a Scene in
-  the world frame, lengths in m); ``benchmark_instance(family, i)``: the i-th verified
-  benchmark instance (``experiments/instances.json``).
 - ``replay_path(scene, vertex_configs, path, risks)``: a path executed from the initial scene in
   a fresh simulation (every edge simulated), the evaluation every method is judged by.
 """
@@ -13,10 +12,6 @@ and imported from their module on first use.
 from casco_robot.lazy import lazy_exports
 
 _EXPORTS = {
-    "tabletop": "experiments.scenarios",
-    "tabletop_instance": "experiments.scenarios",
-    "shelf_instance": "experiments.scenarios",
-    "benchmark_instance": "experiments.instances",
     "replay_path": "experiments.replay",
     "ReplayResult": "experiments.replay",
 }

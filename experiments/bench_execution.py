@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 from casco_robot.robot import Q_HOME, Q_MAX, Q_MIN
+from casco_robot.scenarios import tabletop
 from casco_robot.timing import time_edge
 from execution.backend import validate_trajectory
 from execution.sim_backend import SimOptions, SimulatedBackend
-from experiments.scenarios import tabletop
 
 
 def _random_targets(rng: np.random.Generator, n: int) -> list[np.ndarray]:

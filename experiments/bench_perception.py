@@ -23,11 +23,11 @@ import numpy as np
 from casco_robot.errors import CascoError
 from casco_robot.geometry import quat_angle, quat_to_matrix, yaw_quat
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from casco_robot.scene import MovableObject, Pose, Scene, Shape
 from casco_robot.timing import time_edge
 from execution.backend import BackendError
 from execution.sim_backend import SimulatedBackend
-from experiments.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate, match_objects, tracking_observer
 from perception.quality import valid_depth_share

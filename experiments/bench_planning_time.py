@@ -28,7 +28,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from experiments.instances import benchmark_instance, parse_instances
+from casco_robot.instances import benchmark_instance
+from experiments.instances import parse_instances
 from planning.planner import FAST_HEURISTIC, Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
 from risk.levels import RiskWeights

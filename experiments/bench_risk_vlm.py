@@ -22,8 +22,8 @@ import sys
 import time
 from dataclasses import replace
 
+from casco_robot.scenarios import CATEGORIES, make_object
 from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape
-from experiments.scenarios import CATEGORIES, make_object
 from risk.errors import VLMError
 from risk.estimators import FallbackChain, LabelTableEstimator
 from risk.labels import LabelTable

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from experiments.scenarios import tabletop
-from experiments.shelf import shelf
+from casco_robot.scenarios import shelf_instance as shelf
+from casco_robot.scenarios import tabletop
 from planning.collision import MujocoStaticChecker, StaticCollisionChecker
 from planning.roadmap import Roadmap, RoadmapParams, build_roadmap, cache_path, clutter_region, load_or_build
 

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.instances import benchmark_instance, parse_instances
+from casco_robot.instances import benchmark_instance
+from experiments.instances import parse_instances
 from planning.planner import Planner, PlannerOptions
 from risk.report import risks_vector
 

@@ -18,9 +18,9 @@ import numpy as np
 
 from casco_robot.errors import IKError
 from casco_robot.robot import Q_HOME, IKOptions, default_robot
+from casco_robot.scenarios import tabletop
 from casco_robot.scene import Scene
 from casco_robot.world import World
-from experiments.scenarios import tabletop
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 
 

@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.errors import CascoError
+from casco_robot.scenarios import FAMILIES
 from experiments.replay import replay_path
 from experiments.report import paired_ci
-from experiments.scenarios import FAMILIES
 from planning.baselines import run_method
 from planning.planner import Planner, PlannerOptions
 from risk.report import risks_vector

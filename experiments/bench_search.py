@@ -28,7 +28,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from experiments.instances import benchmark_instance
+from casco_robot.instances import benchmark_instance
 from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams

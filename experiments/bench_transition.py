@@ -39,8 +39,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from casco_robot.instances import benchmark_instance
 from casco_robot.world import PhysicsOptions
-from experiments.instances import benchmark_instance, parse_instances
+from experiments.instances import parse_instances
 from planning.planner import Planner, PlannerOptions
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.rollout import nudge_arrangement as nudge

@@ -27,7 +27,8 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.instances import CRITERION, load_table
+from casco_robot.instances import load_table
+from experiments.instances import CRITERION
 from experiments.ray_runner import RayUnavailable, ray_session, run_ray
 from experiments.report import read_records, write_report
 from experiments.runner import BenchConfig, run

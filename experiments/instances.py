@@ -1,6 +1,6 @@
 """The benchmark instances: layout seeds of each family, filtered by method-independent checks.
 
-The layout generators (:mod:`experiments.scenarios`) draw a scene from a seed. Instance ``i`` of a
+The layout generators (:mod:`casco_robot.scenarios`) draw a scene from a seed. Instance ``i`` of a
 family is the ``i``-th seed, counting from 0, that passes :func:`verify_layout`, whose checks no
 planning method takes part in (the paper's "independently sampled instances"):
 
@@ -15,7 +15,7 @@ reported. The accepted seeds are computed by
 
     casco-robot bench select --family tabletop shelf --count 40
 
-and shipped in ``experiments/instances.json`` with every rejected seed and why, so the table can
+and shipped in ``casco_robot/instances.json`` with every rejected seed and why, so the table can
 be audited and regenerated. The roadmap sweep varies the roadmap over instance 0.
 """
 
@@ -29,58 +29,23 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.errors import CascoError
-from casco_robot.jsondoc import read_json_document, write_json_atomic
+from casco_robot.instances import (
+    TABLE_FORMAT,
+    TABLE_PATH,
+    TABLE_VERSION,
+    InstanceError,
+    load_table,
+)
+from casco_robot.jsondoc import write_json_atomic
+from casco_robot.scenarios import FAMILIES
 from casco_robot.world import World
-from experiments.scenarios import FAMILIES
 from planning.baselines import run_method
 from planning.planner import Planner, PlannerOptions
 from planning.roadmap import RoadmapParams
 
-TABLE_PATH = Path(__file__).with_name("instances.json")
-TABLE_FORMAT = "casco-instances"
-TABLE_VERSION = 1
 CRITERION = "the scene rests (no object moves > 5 mm in 1 s); the goal has a collision-free IK solution; Collision-Free finds no path"
 REST_SECONDS = 1.0
 REST_TOLERANCE_M = 0.005
-
-
-class InstanceError(CascoError):
-    """An instance index the shipped table does not cover, or a malformed table."""
-
-
-def _table_error(file: str, field: str, problem: str) -> InstanceError:
-    return InstanceError(f"{file}: field '{field}': {problem}" if field else f"{file}: {problem}")
-
-
-def load_table(path: Path = TABLE_PATH) -> dict:
-    """The instance table, validated (names the file and the field that is wrong)."""
-    doc, bad = read_json_document(
-        path, TABLE_FORMAT, TABLE_VERSION, "no instance table; create it with `casco-robot bench select`", _table_error
-    )
-    fams = doc.get("families")
-    if not isinstance(fams, dict):
-        raise bad("families", "must be an object")
-    for name, entry in fams.items():
-        layouts = entry.get("layouts") if isinstance(entry, dict) else None
-        if not isinstance(layouts, list) or not all(
-            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in layouts
-        ):
-            raise bad(f"families.{name}.layouts", "must be a list of non-negative integers")
-    return doc
-
-
-def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
-    """The layout seed of benchmark instance ``instance`` of ``family``."""
-    if family not in FAMILIES:
-        raise InstanceError(f"unknown family {family!r}; families are {sorted(FAMILIES)}")
-    doc = table if table is not None else load_table()
-    layouts = doc["families"].get(family, {}).get("layouts", [])
-    if not 0 <= int(instance) < len(layouts):
-        raise InstanceError(
-            f"{family} instance {instance}: the instance table has {len(layouts)} verified {family} instances "
-            f"(0..{len(layouts) - 1}); extend it with `casco-robot bench select --family {family} --count {int(instance) + 1}`"
-        )
-    return int(layouts[int(instance)])
 
 
 def parse_instances(text: str) -> list[int]:
@@ -94,14 +59,6 @@ def parse_instances(text: str) -> list[int]:
         except ValueError:
             raise SystemExit(f"--instances: {part!r} is not N or N-M") from None
     return out
-
-
-def benchmark_instance(family: str, instance: int, table: dict | None = None):
-    """Benchmark instance ``instance`` of ``family`` (a Scene), through the verified table."""
-    seed = layout_seed(family, instance, table)
-    scene = FAMILIES[family](seed)
-    scene.metadata["instance"] = int(instance)
-    return scene
 
 
 def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]:

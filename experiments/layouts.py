@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.geometry import quat_to_matrix
-from experiments.scenarios import FAMILIES, category, footprint_radius
+from casco_robot.scenarios import FAMILIES, category, footprint_radius
 
 LEVEL_COLORS = ("#4daf4a", "#a6d854", "#ffd92f", "#fc8d62", "#e41a1c")  # levels 0..4
 

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from casco_robot.instances import benchmark_instance
 from casco_robot.objectsets import bits
-from experiments.instances import benchmark_instance
 from experiments.replay import replay_path
 from planning.baselines import METHODS, SEARCH_METHODS, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options

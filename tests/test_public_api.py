@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGES = ("casco_robot", "planning", "perception", "risk", "execution", "calibration", "experiments")
+PACKAGES = ("casco_app", "casco_robot", "planning", "perception", "risk", "execution", "calibration", "experiments")
 HEAVY = ("mujoco", "pinocchio", "open3d", "cv2", "rerun", "coacd", "ruckig", "trimesh", "pylibfranka")
 ROOT = Path(__file__).resolve().parents[1]
 

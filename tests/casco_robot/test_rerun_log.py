@@ -4,7 +4,7 @@ import pytest
 from casco_robot.errors import ConfigError
 from casco_robot.rerun_log import RerunLog, RerunTarget, read_rrd_entities
 from casco_robot.robot import Q_HOME, default_robot
-from experiments.scenarios import tabletop
+from casco_robot.scenarios import tabletop
 
 
 def test_saved_recording_has_entities_on_their_timelines(tmp_path):

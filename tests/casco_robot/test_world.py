@@ -1,9 +1,9 @@
 import mujoco
 import numpy as np
 
+from casco_robot.scenarios import tabletop
 from casco_robot.scene import Arrangement
 from casco_robot.world import World
-from experiments.scenarios import tabletop
 
 
 def test_ten_resting_objects_stay_within_1mm_for_1s_with_robot_holding():
@@ -42,8 +42,8 @@ def _lying_can_world(label: str, options=None):
     from dataclasses import replace
 
     from casco_robot.robot import Q_HOME
+    from casco_robot.scenarios import category, make_object, table_statics
     from casco_robot.scene import Goal, Pose, Scene
-    from experiments.scenarios import category, make_object, table_statics
 
     cat = category(label)
     o = make_object("can", cat, 0.6, 0.0)

@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from casco_robot.app.pipeline import to_execution_plan
+from casco_app.pipeline import to_execution_plan
 from casco_robot.objectsets import bits
 from casco_robot.scene import Pose
 from execution.executor import Executor, ExecutorOptions

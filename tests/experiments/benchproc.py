@@ -15,7 +15,7 @@ def start_bench(args: list[str]) -> subprocess.Popen:
     """``casco-robot bench ARGS`` of this checkout in its own session (so a signal can reach its whole group)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen(
-        [sys.executable, "-m", "casco_robot.app.cli", "bench", *args],
+        [sys.executable, "-m", "casco_app.cli", "bench", *args],
         cwd=ROOT,
         env=env,
         start_new_session=True,

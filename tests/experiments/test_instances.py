@@ -6,16 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from experiments.instances import (
-    TABLE_PATH,
-    InstanceError,
-    benchmark_instance,
-    layout_seed,
-    load_table,
-    verify_layout,
-    verify_scene,
-)
-from experiments.scenarios import FAMILIES
+from casco_robot.instances import TABLE_PATH, InstanceError, benchmark_instance, layout_seed, load_table
+from casco_robot.scenarios import FAMILIES
+from experiments.instances import verify_layout, verify_scene
 
 
 def test_shipped_table_covers_20_instances_per_family_in_seed_order():

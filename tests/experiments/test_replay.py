@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from casco_robot.objectsets import bits
+from casco_robot.scenarios import shelf_instance
 from experiments.replay import replay_path
-from experiments.scenarios import shelf_instance
 from planning.baselines import StaticLabels, run_method
 from planning.goals import GoalOptions
 from planning.planner import Planner, PlannerOptions

@@ -55,7 +55,7 @@ def test_optimal_agreement_flags_disagreement():
 
 
 def test_scenario_categories_carry_the_label_tables_levels():
-    from experiments.scenarios import CATEGORIES
+    from casco_robot.scenarios import CATEGORIES
     from risk.labels import LabelTable
 
     table = LabelTable.load()

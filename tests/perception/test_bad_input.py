@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from casco_robot.scenarios import tabletop
 from casco_robot.scene import Goal, Pose, Scene, Shape, StaticObstacle
-from experiments.scenarios import tabletop
 from perception.decomposition import DecompositionOptions
 from perception.frames import Frame, FrameError
 from perception.reconstruction import ReconstructionOptions

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from casco_robot.scenarios import table_statics
 from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape
 from casco_robot.world import World
-from experiments.scenarios import table_statics
 from perception.decomposition import DecompositionOptions, convex_parts, mesh_key
 from perception.reconstruction import ReconstructionOptions, voxel_surface
 from perception.scene_builder import SceneBuildOptions, build_scene

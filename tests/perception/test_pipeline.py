@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from casco_robot.scenarios import TABLE_TOP_Z, tabletop
 from casco_robot.world import World
-from experiments.scenarios import TABLE_TOP_Z, tabletop
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate
 from perception.reconstruction import ReconstructionOptions

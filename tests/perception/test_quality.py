@@ -4,7 +4,7 @@ import warnings
 
 import pytest
 
-from experiments.scenarios import tabletop_instance
+from casco_robot.scenarios import tabletop_instance
 from perception.decomposition import DecompositionOptions
 from perception.quality import DegradedFrameError, DegradedFrameWarning, check_quality, valid_depth_share
 from perception.reconstruction import ReconstructionOptions

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from casco_robot.app.cli import demo_world
+from casco_app.cli import demo_world
 from perception.evaluation import match_objects
 from perception.scene_builder import SceneBuildOptions, build_scene
 

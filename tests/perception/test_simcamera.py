@@ -1,7 +1,7 @@
 import numpy as np
 
+from casco_robot.scenarios import tabletop
 from casco_robot.scene import Goal, Pose, Scene, Shape, StaticObstacle
-from experiments.scenarios import tabletop
 from perception.frames import Intrinsics
 from perception.pointcloud import backproject, voxel_downsample
 from perception.simcamera import DepthNoise, SimulatedCamera, look_at

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from experiments.scenarios import tabletop
+from casco_robot.scenarios import tabletop
 from perception.frames import Frame, FrameError, Intrinsics, load_intrinsics, load_T_base_camera
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import (

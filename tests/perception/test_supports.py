@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from casco_robot.scenarios import CATEGORIES, make_object, table_statics, tabletop
 from casco_robot.scene import Goal, Pose, Scene, Shape, StaticObstacle
-from experiments.scenarios import CATEGORIES, make_object, table_statics, tabletop
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate
 from perception.reconstruction import ReconstructionOptions

@@ -9,8 +9,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from casco_robot.scenarios import category, make_object, table_statics
 from casco_robot.scene import Goal, Scene
-from experiments.scenarios import category, make_object, table_statics
 from perception.segmentation import SegmentationOptions, segment_frames
 from perception.simcamera import SimulatedCamera
 

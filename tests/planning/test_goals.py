@@ -9,8 +9,8 @@ import pytest
 
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scenarios import tabletop
 from casco_robot.scene import Goal, Pose
-from experiments.scenarios import tabletop
 from planning.collision import MujocoStaticChecker, StaticCollisionChecker
 from planning.goals import GoalError, GoalOptions, pregrasp_poses, resolve_goal
 

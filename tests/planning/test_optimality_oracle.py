@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from experiments.scenarios import shelf_instance
+from casco_robot.scenarios import shelf_instance
 from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams

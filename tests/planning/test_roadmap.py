@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from casco_robot.robot import default_robot
-from experiments.scenarios import tabletop, tabletop_instance
+from casco_robot.scenarios import tabletop, tabletop_instance
 from planning.collision import CollisionOptions, MujocoStaticChecker, StaticCollisionChecker
 from planning.roadmap import (
     Roadmap,
@@ -74,9 +74,9 @@ def test_sampled_edges_free_under_dense_independent_check(scene, roadmap, refere
 
 
 def test_shelf_roadmap_edges_free_and_routes_reach_into_the_shelf():
-    from experiments.shelf import shelf
+    from casco_robot.scenarios import shelf_instance
 
-    sc = shelf(0, 6)
+    sc = shelf_instance(0, 6)
     rm = build_roadmap(sc, PARAMS, progress=False)
     assert len(rm.routes) == PARAMS.n_routes
     dense_check(sc, rm, MujocoStaticChecker(sc), n_low=12, n_random=6)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.scenarios import category, make_object, table_statics
 from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
-from experiments.scenarios import category, make_object, table_statics
 from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
 from planning.transition import TransitionModel
 

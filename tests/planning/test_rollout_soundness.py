@@ -5,8 +5,8 @@ that displaces something, and every certain-displacement label is displaced in t
 import pytest
 
 from casco_robot.objectsets import bits
+from casco_robot.scenarios import tabletop
 from experiments.bench_rollouts import random_edges
-from experiments.scenarios import tabletop
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 
 

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from experiments.scenarios import tabletop_instance
+from casco_robot.scenarios import tabletop_instance
 from planning.collision import StaticCollisionChecker
 from planning.goals import GoalOptions, resolve_goal
 from planning.roadmap import RoadmapError, RoadmapParams, build_roadmap, diversified_routes, side_poses

@@ -106,7 +106,7 @@ def test_bad_incumbents_are_named():
 
 
 def test_failed_transitions_are_counted_by_kind_and_named_in_the_no_plan_error():
-    from casco_robot.app.pipeline import no_plan_message
+    from casco_app.pipeline import no_plan_message
 
     inst = make_instance(3)
     s0 = inst.model.decode(inst.x0)

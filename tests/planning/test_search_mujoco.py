@@ -12,7 +12,7 @@ import pytest
 
 from casco_robot.objectsets import bits
 from casco_robot.robot import Q_HOME, default_robot
-from experiments.scenarios import category, make_object, shelf_instance
+from casco_robot.scenarios import category, make_object, shelf_instance
 from planning.baselines import run_method
 from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
@@ -240,7 +240,7 @@ def pushes_through_objects(scene, n_edges: int, seed: int) -> tuple[np.ndarray, 
 def test_certain_labels_confirmed_by_rollouts_over_1000_labels():
     # Pushes through the objects of cluttered tabletops, enough for >= 1,000 (edge, object) labels; every
     # label on a successful rollout is displaced (a failed rollout is allowed by the label's definition).
-    from experiments.scenarios import tabletop
+    from casco_robot.scenarios import tabletop
 
     total, on_success = 0, 0
     for seed in (3, 4, 5):

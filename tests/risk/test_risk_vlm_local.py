@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from experiments.scenarios import tabletop
+from casco_robot.scenarios import tabletop
 from risk import RiskLevel, VLMEstimator
 from risk.local import LocalModelServer, local_vlm_available
 

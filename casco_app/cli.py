@@ -24,8 +24,8 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from casco_robot.app.config import fill, load_toml, section, to_toml
-from casco_robot.app.pipeline import (
+from casco_app.config import fill, load_toml, section, to_toml
+from casco_app.pipeline import (
     PipelineOptions,
     TargetSpec,
     _weights,
@@ -39,11 +39,11 @@ from casco_robot.jsondoc import check_writable, check_writable_dir, write_json_a
 from casco_robot.objectsets import names_of
 from casco_robot.plausibility import check_plausible
 from casco_robot.rerun_log import RerunLog, RerunTarget
+from casco_robot.scenarios import tabletop_instance
 from casco_robot.scene import load_scene
 from casco_robot.world import build_spec
 from execution.executor import ExecutorOptions
 from execution.sim_backend import SimulatedBackend
-from experiments.scenarios import tabletop_instance
 from perception.evaluation import tracking_observer
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import RealSenseSource, Recorder, RecordingSource, require_realsense

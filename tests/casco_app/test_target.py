@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from casco_robot.app.cli import main
-from casco_robot.app.pipeline import PipelineError, TargetSpec, distance_to_object
+from casco_app.cli import main
+from casco_app.pipeline import PipelineError, TargetSpec, distance_to_object
 from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape
 
 
@@ -58,8 +58,8 @@ def test_several_objects_and_no_choice_is_refused():
 def test_replay_honours_the_recordings_target_or_refuses(tmp_path, capsys):
     """A recording's task names its target (label at a point). Replay refuses when no object of
     that label was perceived there, instead of planning to whatever is nearest."""
-    from casco_robot.app.cli import demo_world
-    from experiments.scenarios import CATEGORIES
+    from casco_app.cli import demo_world
+    from casco_robot.scenarios import CATEGORIES
 
     rec = tmp_path / "rec"
     assert main(["record", "--sim", "--seed", "2", "--objects", "4", "--out", str(rec)]) == 0

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from casco_robot.app.cli import main
+from casco_app.cli import main
 from casco_robot.rerun_log import read_rrd_entities
 
 SMALL = ["--seed", "2", "--objects", "4", "--nodes", "300", "--routes", "5", "--budget", "60", "--quiet"]
@@ -73,7 +73,7 @@ def test_run_camera_without_a_camera_names_the_missing_device(capsys):
 
 
 def test_config_file_overrides_defaults_and_bad_keys_are_named(tmp_path, capsys):
-    from casco_robot.app.cli import load_config
+    from casco_app.cli import load_config
 
     f = tmp_path / "c.toml"
     f.write_text("[roadmap]\nn_nodes = 250\n[search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n")

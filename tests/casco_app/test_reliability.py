@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casco_robot.app import cli
-from casco_robot.app.cli import main
+from casco_app import cli
+from casco_app.cli import main
 from casco_robot.errors import ImplausibleSceneError, OutputError
 from casco_robot.jsondoc import atomic_output, check_writable, write_json_atomic, write_text_atomic
 from casco_robot.plausibility import check_plausible, penetrations
@@ -73,7 +73,7 @@ def test_an_interrupted_write_leaves_the_previous_file_and_no_temporary(tmp_path
 
 
 def test_outputs_get_the_users_umask_not_0600_or_0700(tmp_path):
-    from experiments.scenarios import tabletop_instance
+    from casco_robot.scenarios import tabletop_instance
     from perception.simcamera import SimulatedCamera, SimulatedSource
     from perception.sources import Recorder
 
@@ -140,7 +140,7 @@ def test_ctrl_c_in_demo_keeps_the_previous_recording_prints_one_line_and_exits_1
     out = tmp_path / "out"
     out.mkdir()
     (out / "demo.rrd").write_bytes(b"previous good recording")
-    cmd = [sys.executable, "-m", "casco_robot.app.cli", "demo", *SMALL, "--cache-dir", str(tmp_path / "cache")]
+    cmd = [sys.executable, "-m", "casco_app.cli", "demo", *SMALL, "--cache-dir", str(tmp_path / "cache")]
     code, stdout, stderr = _sigint_after(cmd, tmp_path, "demo: tabletop scene", delay=1.0)
     assert code == 130, (stdout, stderr)
     one_line_error(stderr, "interrupted")
@@ -199,7 +199,7 @@ def test_an_output_under_a_file_is_one_line_before_any_computation(argv, needle,
 
 
 def test_delegated_commands_report_unwritable_outputs_in_one_line(tmp_path, a_file, capsys):
-    from experiments.scenarios import tabletop_instance
+    from casco_robot.scenarios import tabletop_instance
 
     scene = tabletop_instance(0, 3).save(tmp_path / "scene")
     for argv, prefix in (
@@ -333,7 +333,7 @@ def test_more_frames_than_the_recording_has_is_refused(tmp_path, capsys):
 
 
 def _scene():
-    from experiments.scenarios import tabletop_instance
+    from casco_robot.scenarios import tabletop_instance
 
     return tabletop_instance(0, 3)
 

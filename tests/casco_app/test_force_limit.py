@@ -2,8 +2,8 @@
 
 import pytest
 
-from casco_robot.app.cli import _apply_common_flags, build_parser, load_config, main
-from casco_robot.app.pipeline import franka_factory
+from casco_app.cli import _apply_common_flags, build_parser, load_config, main
+from casco_app.pipeline import franka_factory
 from casco_robot.errors import ConfigError
 from execution.franka_backend import FrankaOptions
 from tests.execution import fake_pylibfranka

@@ -3,7 +3,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from casco_robot.app.config import fill, load_toml, to_toml
+from casco_app.config import fill, load_toml, to_toml
 from casco_robot.errors import ConfigError
 
 

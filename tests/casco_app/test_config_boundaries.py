@@ -14,7 +14,7 @@ import typing
 
 import pytest
 
-from casco_robot.app.cli import RunConfig, load_config
+from casco_app.cli import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError
 from execution.executor import ExecutorOptions
 from planning.rollout import RolloutOptions

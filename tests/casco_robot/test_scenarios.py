@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from experiments.scenarios import FAMILIES, SHELF_BOARD_Z, TABLE_TOP_Z, category, footprint_radius
+from casco_robot.scenarios import FAMILIES, SHELF_BOARD_Z, TABLE_TOP_Z, category, footprint_radius
 
 
 def _footprints(scene):
