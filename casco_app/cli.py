@@ -18,22 +18,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
-from casco_app.config import fill, load_toml, section, to_toml
+from casco_app.config import read_text
 from casco_app.pipeline import (
-    PipelineOptions,
-    TargetSpec,
     _weights,
     assess_risk,
     camera_observer,
     franka_factory,
     run_pipeline,
 )
+from casco_app.run_config import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError, OutputError
 from casco_robot.jsondoc import check_writable, check_writable_dir, write_json_atomic, write_text_atomic
 from casco_robot.objectsets import names_of
@@ -42,15 +40,12 @@ from casco_robot.rerun_log import RerunLog, RerunTarget
 from casco_robot.scenarios import tabletop_instance
 from casco_robot.scene import load_scene
 from casco_robot.world import build_spec
-from execution.executor import ExecutorOptions
 from execution.sim_backend import SimulatedBackend
 from perception.evaluation import tracking_observer
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import RealSenseSource, Recorder, RecordingSource, require_realsense
 from perception.tracking import simulated_capture
-from planning.planner import Planner, PlannerOptions
-from planning.roadmap import RoadmapError
-from planning.rollout import RolloutError
+from planning.planner import Planner
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -60,136 +55,39 @@ TASK_FILE = "casco-task.json"  # beside a recording: what to reach (written by `
 
 # ----------------------------------------------------------------------------- configuration
 
-
-@dataclass
-class RunConfig:
-    """Options of one pipeline run, assembled from the defaults, a TOML file and flags."""
-
-    planner: object = None
-    executor: object = None
-    pipeline: object = None
-    target: object = None
-    demo: dict = field(default_factory=dict)
-
-    @staticmethod
-    def defaults() -> RunConfig:
-        """Every option at its default (what ``casco-robot config`` prints)."""
-        popt = PlannerOptions()
-        # seed 3: with seed 0 perception used to merge two touching mugs into one box (the plan
-        # reached that); perceived correctly, the target mug has no plan at N = 1200
-        return RunConfig(
-            popt,
-            ExecutorOptions(speed_factor=popt.rollout.speed_factor),
-            PipelineOptions(),
-            TargetSpec(),
-            {"seed": 3, "objects": 6},
-        )
+# flag (argparse dest) -> the configuration value it overrides
+FLAG_VALUES = {
+    "budget": "planner.search.time_budget_s",
+    "heuristic": "planner.search.heuristic",
+    "force_limit": "planner.rollout.force_limit",
+    "nodes": "planner.roadmap.n_nodes",
+    "routes": "planner.roadmap.n_routes",
+    "cache_dir": "planner.cache_dir",
+    "target": "target.name",
+    "target_label": "target.label",
+    "target_point": "target.point",
+    "estimator": "pipeline.estimator",
+}
 
 
-def load_config(path: str | None) -> RunConfig:
-    """The defaults overridden by the TOML file at ``path`` (None: defaults); ConfigError names an unknown table or key."""
-    cfg = RunConfig.defaults()
-    if not path:
-        return cfg
-    doc = load_toml(path)
-    known = {"roadmap", "rollout", "search", "planner", "executor", "pipeline", "target", "demo"}
-    unknown = sorted(set(doc) - known)
-    if unknown:
-        raise ConfigError(f"{path}: unknown section(s) {unknown}; sections are {sorted(known)}")
-    p = cfg.planner
-    planner_top = {k: v for k, v in section(doc, "planner").items()}
-    p = fill(type(p), planner_top, "planner", base=p)
-    p = replace(p, roadmap=fill(type(p.roadmap), section(doc, "roadmap"), "roadmap", base=p.roadmap))
-    p = replace(p, rollout=fill(type(p.rollout), section(doc, "rollout"), "rollout", base=p.rollout))
-    p = replace(p, search=fill(type(p.search), section(doc, "search"), "search", base=p.search))
-    cfg.planner = p
-    cfg.executor = fill(type(cfg.executor), section(doc, "executor"), "executor", base=cfg.executor)
-    cfg.pipeline = fill(type(cfg.pipeline), section(doc, "pipeline"), "pipeline", base=cfg.pipeline)
-    cfg.target = fill(type(cfg.target), section(doc, "target"), "target", base=cfg.target)
-    d = section(doc, "demo")
-    bad = sorted(set(d) - {"seed", "objects"})
-    if bad:
-        raise ConfigError(f"[demo]: unknown key(s) {bad}; valid keys are ['objects', 'seed']")
-    cfg.demo.update(d)
-    _check_config(cfg, path)
-    return cfg
-
-
-def _check_config(cfg: RunConfig, path: str) -> None:
-    """Values that parse but mean nothing, named by file and section (the dataclasses check types only)."""
-    try:
-        cfg.planner.roadmap.validate()
-    except RoadmapError as e:
-        raise ConfigError(f"{path}: [roadmap] {e}") from None
-    try:
-        cfg.planner.rollout.validate()
-    except RolloutError as e:
-        raise ConfigError(f"{path}: [rollout] {e}") from None
-    b = cfg.planner.search.time_budget_s
-    if b is not None and not b > 0:
-        raise ConfigError(f"{path}: [search] time_budget_s must be > 0 seconds (or absent for no budget), got {b!r}")
-    if cfg.pipeline.frames < 1:
-        raise ConfigError(f"{path}: [pipeline] frames must be >= 1, got {cfg.pipeline.frames!r}")
-    for key, low in (("objects", 1), ("seed", 0)):
-        v = cfg.demo[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise ConfigError(f"{path}: [demo] {key} must be an integer >= {low}, got {v!r}")
-
-
-def _check_flag(args, name: str, low: float, what: str = "an integer") -> None:
-    """Refuse ``--name`` below ``low`` (0 routes, 0 nodes, negative counts): argparse only checks the type."""
+def _check_flag(args: argparse.Namespace, name: str, low: float, what: str = "an integer") -> None:
+    """Refuse ``--name`` below ``low`` (0 objects, negative seeds): argparse only checks the type."""
     v = getattr(args, name.replace("-", "_"), None)
     if v is not None and v < low:
         raise ConfigError(f"--{name} must be {what} >= {low:g}, got {v:g}")
 
 
-def _check_budget(args) -> None:
-    b = getattr(args, "budget", None)
-    if b is not None and not b > 0:
-        raise ConfigError(f"--budget must be > 0 seconds, got {b:g}")
-
-
-def _apply_common_flags(cfg: RunConfig, args) -> RunConfig:
-    _check_budget(args)
-    _check_flag(args, "nodes", 2)
-    _check_flag(args, "routes", 1)
-    s = cfg.planner.search
-    if getattr(args, "budget", None) is not None:
-        s = replace(s, time_budget_s=args.budget)
-    if getattr(args, "heuristic", None):
-        s = replace(s, heuristic=args.heuristic)
-    fl = getattr(args, "force_limit", None)
-    if fl is not None:
-        if not (fl > 0 and math.isfinite(fl)):
-            raise ConfigError(f"--force-limit must be a force > 0 N, got {fl:g}")
-        cfg.planner = replace(cfg.planner, rollout=replace(cfg.planner.rollout, force_limit=fl))
-    rm = cfg.planner.roadmap
-    if getattr(args, "nodes", None) is not None:
-        rm = replace(rm, n_nodes=args.nodes)
-    if getattr(args, "routes", None) is not None:
-        rm = replace(rm, n_routes=args.routes)
-    try:
-        rm.validate()  # a flag can make the configuration's values inconsistent (k_neighbors >= nodes)
-    except CascoError as e:
-        raise ConfigError(f"roadmap options: {e}") from None
-    cfg.planner = replace(cfg.planner, search=s, roadmap=rm, progress=not getattr(args, "quiet", False))
-    if getattr(args, "cache_dir", None):
-        cfg.planner = replace(cfg.planner, cache_dir=args.cache_dir)
-    cfg.planner = replace(cfg.planner, cache_dir=_usable_cache_dir(cfg.planner.cache_dir))
-    t = cfg.target
-    if getattr(args, "target", None):
-        t = replace(t, name=args.target)
-    if getattr(args, "target_label", None):
-        t = replace(t, label=args.target_label)
-    if getattr(args, "target_point", None):
-        t = replace(t, point=tuple(args.target_point))
-    cfg.target = t
-    cfg.pipeline = replace(
-        cfg.pipeline, target=t, planner=cfg.planner, executor=cfg.executor, progress=not getattr(args, "quiet", False)
-    )
-    if getattr(args, "estimator", None):
-        cfg.pipeline = replace(cfg.pipeline, estimator=args.estimator)
-    return cfg
+def _apply_common_flags(cfg: RunConfig, args: argparse.Namespace) -> RunConfig:
+    """``cfg`` with the planning and target flags applied, each checked where its option is defined."""
+    for dest, dotted in FLAG_VALUES.items():
+        value = getattr(args, dest, None)
+        if value is not None and value != "":
+            cfg = cfg.set(
+                dotted, list(value) if isinstance(value, tuple) else value, flag="--" + dest.replace("_", "-")
+            )
+    progress = not getattr(args, "quiet", False)
+    cfg = cfg.set("planner.progress", progress).set("pipeline.progress", progress)
+    return cfg.set("planner.cache_dir", _usable_cache_dir(cfg.pipeline.planner.cache_dir))
 
 
 def _usable_cache_dir(cache_dir: str | None) -> str | None:
@@ -273,14 +171,15 @@ def _cmd_demo(args) -> int:
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     cfg = _apply_common_flags(load_config(args.config), args)
-    seed = args.seed if args.seed is not None else cfg.demo["seed"]
-    n = args.objects if args.objects is not None else cfg.demo["objects"]
+    seed = args.seed if args.seed is not None else cfg.demo.seed
+    n = args.objects if args.objects is not None else cfg.demo.objects
     rrd = None if args.rerun else DEMO_RRD
     target_spec = _rerun_target(args, rrd)
     _check_outputs(args.save_plan)
     true_scene, camera = demo_world(seed, n)
     target = true_scene.objects[0]
-    opt = replace(cfg.pipeline, target=replace(cfg.target, point=cfg.target.point or target.pose.position))
+    spec = cfg.pipeline.target
+    opt = replace(cfg.pipeline, target=replace(spec, point=spec.point or target.pose.position))
     print(
         f"demo: tabletop scene seed {seed} with {n} objects, simulated camera, table risk estimator, simulated robot; target: the {target.label} at {tuple(round(v, 3) for v in target.pose.position)}"
     )
@@ -288,7 +187,7 @@ def _cmd_demo(args) -> int:
     # the first frame shows the arm at its start (the scene builder masks it), as a real capture would
     first = camera.render(true_scene, arm_q=true_scene.q_start)
     # observe through the simulated camera rendering the true world after each edge, not ground truth
-    opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend)))
+    opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend), opt.tracking))
     result, log = _pipeline_with_log(
         target_spec, lambda log: run_pipeline([first], _sim_backend_factory(true_scene), opt, log)
     )
@@ -300,7 +199,7 @@ def _read_task(recording: Path) -> dict:
     if not f.is_file():
         return {}
     try:
-        return json.loads(f.read_text())
+        return json.loads(read_text(f, "task file"))
     except json.JSONDecodeError as e:
         raise ConfigError(f"{f}: not valid JSON: {e}") from None
 
@@ -314,16 +213,15 @@ def _task_target(cfg, task: dict, rec: Path):
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ConfigError(f"{rec / TASK_FILE}: 'expected_objects' must be a positive integer, got {n!r}")
         opt = replace(opt, expected_objects=n)
-    if cfg.target.point is None and cfg.target.name is None and cfg.target.label is None and task.get("target_point"):
+    spec = opt.target
+    if spec.point is None and spec.name is None and spec.label is None and task.get("target_point"):
         point = task["target_point"]
         if not (isinstance(point, list) and len(point) == 3 and all(isinstance(v, (int, float)) for v in point)):
             raise ConfigError(f"{rec / TASK_FILE}: 'target_point' must be three numbers, got {point!r}")
         label = task.get("target_label")
         opt = replace(
             opt,
-            target=replace(
-                cfg.target, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None
-            ),
+            target=replace(spec, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None),
         )
     return opt
 
@@ -340,7 +238,7 @@ def _cmd_run(args) -> int:
             source.close()
             raise ConfigError(f"--frames {args.frames}: recording {rec} has only {len(source)} frame(s)")
         task = _read_task(rec)
-        cfg.pipeline = _task_target(cfg, task, rec)
+        cfg = replace(cfg, pipeline=_task_target(cfg, task, rec))
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
     else:
         require_realsense()  # a missing camera is the first thing to report
@@ -352,11 +250,12 @@ def _cmd_run(args) -> int:
         make_backend = _sim_backend_factory(None)
 
         # the camera watches execution: tracked poses after each edge, on either backend
-        cfg.pipeline = replace(cfg.pipeline, observer=camera_observer(lambda backend: lambda: [_next_frame(source)]))
+        observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking)
+        cfg = replace(cfg, pipeline=replace(cfg.pipeline, observer=observer))
     if args.robot == "franka":
         if not args.robot_ip:
             raise ConfigError("--robot franka needs --robot-ip ADDRESS")
-        make_backend = franka_factory(args.robot_ip, cfg.planner)
+        make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka)
     if args.plan_only:
         make_backend = None
     try:
@@ -433,7 +332,7 @@ def _cmd_plan(args) -> int:
     check_plausible(scene, source=str(args.scene), warn=_warn)
     scene, report, risks = assess_risk(scene, args.estimator or "manual,table", _weights(cfg.pipeline.weights))
     t = time.perf_counter()
-    with Planner(scene, risks, cfg.planner) as planner:
+    with Planner(scene, risks, cfg.pipeline.planner) as planner:
         res = planner.plan().search
     st = res.stats
     print(f"scene {scene.name}: {len(scene.objects)} objects, risks {np.round(risks, 1).tolist()}")
@@ -459,24 +358,9 @@ def _cmd_scene_export(args) -> int:
     return 0
 
 
-def _cmd_config(args) -> int:
-    cfg = RunConfig.defaults()
-    p = cfg.planner
-    print("# casco-robot configuration: every section and its defaults")
-    print(
-        to_toml(
-            {
-                "planner": p,
-                "roadmap": p.roadmap,
-                "rollout": p.rollout,
-                "search": p.search,
-                "executor": cfg.executor,
-                "pipeline": cfg.pipeline,
-                "target": cfg.target,
-            }
-        )
-    )
-    print(f"[demo]\nseed = {cfg.demo['seed']}\nobjects = {cfg.demo['objects']}")
+def _cmd_config(args: argparse.Namespace) -> int:
+    print("# casco-robot configuration: every table and its defaults (a file may hold any subset)")
+    print(RunConfig().to_toml())
     return 0
 
 

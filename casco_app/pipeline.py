@@ -13,20 +13,21 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
-from casco_robot.errors import CascoError
+from casco_robot.errors import CascoError, ConfigError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scene import Goal, Scene
 from execution.executor import Executor, ExecutorOptions, Plan
 from execution.replanning import PlannerReplanner, execution_plan
-from perception.quality import check_quality
+from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, build_scene
 from perception.sources import iter_frames
-from perception.tracking import CameraObserver, ObjectTracker
+from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
 from planning.planner import Planner, PlannerOptions
 from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
 from risk.levels import RiskWeights
@@ -123,23 +124,39 @@ class TargetSpec:
 
 @dataclass
 class PipelineOptions:
-    """Everything a run needs besides its frame source and backend."""
+    """Everything a run needs besides its frame source and backend.
 
+    ``frames``: frames fused by perception. ``estimator``: the risk estimator chain, as for
+    ``casco-robot risk``; ``weights``: w_0..w_4 of the risk levels. ``expected_objects``: objects
+    the task expects (a recording's task says); fewer perceived warns, far fewer fails.
+    ``observer(perceived_scene, scene_build_result, backend, log)`` makes the executor's observer
+    (camera tracking); None: the backend observes. ``execute``: False plans only.
+    """
+
+    planner: PlannerOptions = field(default_factory=PlannerOptions)
+    executor: ExecutorOptions = field(default_factory=ExecutorOptions)
+    perception: SceneBuildOptions = field(default_factory=SceneBuildOptions)
+    quality: QualityOptions = field(default_factory=QualityOptions)
+    tracking: TrackingOptions = field(default_factory=TrackingOptions)
     target: TargetSpec = field(default_factory=TargetSpec)
-    frames: int = 1  # frames fused by perception
-    estimator: str = "table"  # risk estimator chain, as for ``casco-robot risk``
+    frames: int = 1
+    estimator: str = "table"
     weights: tuple[float, ...] = (0.0, 1.0, 3.0, 10.0, 30.0)
-    planner: object = None  # planning.planner.PlannerOptions (None: defaults)
-    executor: object = None  # execution.executor.ExecutorOptions (None: defaults)
     execute: bool = True
     progress: bool = True
-    expected_objects: int | None = (
-        None  # objects the task expects (a recording's task says); fewer perceived warns, far fewer fails
-    )
-    quality: object = None  # perception.quality.QualityOptions (None: defaults)
-    observer: Callable | None = (
-        None  # make_observer(perceived_scene, scene_build_result, backend, log) -> the executor's observer (camera tracking); None: the backend observes
-    )
+    expected_objects: int | None = None
+    observer: Callable[..., Any] | None = None
+
+    def validate(self) -> None:
+        """ConfigError naming the value that means nothing (the option objects check their own)."""
+        if self.frames < 1:
+            raise ConfigError(f"frames must be >= 1, got {self.frames!r}")
+        if self.expected_objects is not None and self.expected_objects < 1:
+            raise ConfigError(f"expected_objects must be >= 1 (or absent), got {self.expected_objects!r}")
+        try:
+            RiskWeights.from_sequence(self.weights)
+        except CascoError as e:
+            raise ConfigError(f"weights: {e}") from None
 
 
 @dataclass
@@ -243,7 +260,7 @@ def run_pipeline(
             f.T_base_camera,
             f.instance_ids + 1 if f.instance_ids is not None else None,
         )
-    sb = scene_options or SceneBuildOptions(q_start=tuple(Q_HOME.tolist()), progress=opt.progress)
+    sb = scene_options or replace(opt.perception, q_start=tuple(Q_HOME.tolist()), progress=opt.progress)
     built = build_scene(frames, sb)
     timings["perception"] = time.perf_counter() - t
     log.at_frame(len(frames) - 1)
@@ -265,8 +282,7 @@ def run_pipeline(
     log.log_scene(scene)
 
     t = time.perf_counter()
-    popt = opt.planner or PlannerOptions(progress=opt.progress)
-    planner = Planner(scene, risks, popt)
+    planner = Planner(scene, risks, opt.planner)
     try:
         robot = default_robot()
         rm = planner.roadmap
@@ -286,13 +302,12 @@ def run_pipeline(
         if opt.execute and make_backend is not None:
             t = time.perf_counter()
             backend = make_backend(scene)
-            eopt = opt.executor or ExecutorOptions(speed_factor=popt.rollout.speed_factor)
             observer = opt.observer(scene, built, backend, log) if opt.observer is not None else None
             executor = Executor(
                 backend,
                 risks,
                 scene.object_names,
-                eopt,
+                opt.executor,
                 rerun=log,
                 robot=robot,
                 base_T=scene.robot_base.matrix(),
@@ -309,8 +324,6 @@ def run_pipeline(
 
 
 def _plan_with_logging(planner, log: RerunLog):
-    from dataclasses import replace
-
     base = planner.options.search
 
     def on_iteration(stats):
@@ -350,13 +363,13 @@ def franka_factory(address: str, planner: PlannerOptions, options=None, module=N
 # ----------------------------------------------------------------------------- simulated world
 
 
-def camera_observer(capture: Callable):
+def camera_observer(capture: Callable, options: TrackingOptions | None = None):
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
     returns after each edge (perception.tracking), starting from the supports perception found; the arm's
     points are masked at the backend's measured joints."""
 
     def make(scene: Scene, built, backend, log):
-        tracker = ObjectTracker(scene, built.segmentation.supports)
+        tracker = ObjectTracker(scene, built.segmentation.supports, options)
         return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints)  # masks the arm
 
     return make

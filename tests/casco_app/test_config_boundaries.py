@@ -14,7 +14,7 @@ import typing
 
 import pytest
 
-from casco_app.cli import RunConfig, load_config
+from casco_app.run_config import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError
 from execution.executor import ExecutorOptions
 from planning.rollout import RolloutOptions
@@ -22,17 +22,7 @@ from planning.search import SearchOptions
 
 
 def _sections() -> dict[str, object]:
-    cfg = RunConfig.defaults()
-    p = cfg.planner
-    return {
-        "roadmap": p.roadmap,
-        "rollout": p.rollout,
-        "search": p.search,
-        "planner": p,
-        "executor": cfg.executor,
-        "pipeline": cfg.pipeline,
-        "target": cfg.target,
-    }
+    return RunConfig().all_tables()
 
 
 def _numeric_fields() -> list[tuple[str, str, type]]:
@@ -55,9 +45,9 @@ NUMERIC = _numeric_fields()
 def test_the_sections_have_the_numeric_fields_this_file_checks():
     names = {(s, f) for s, f, _ in NUMERIC}
     assert {
-        ("roadmap", "n_nodes"),
-        ("rollout", "contact_slack"),
-        ("search", "time_budget_s"),
+        ("planner.roadmap", "n_nodes"),
+        ("planner.rollout", "contact_slack"),
+        ("planner.search", "time_budget_s"),
         ("executor", "discrepancy_position"),
         ("executor", "max_replans"),
         ("pipeline", "frames"),
@@ -73,16 +63,7 @@ def _load(tmp_path, section: str, text: str):
 
 
 def _value(cfg: RunConfig, section: str, field: str):
-    obj = {
-        "roadmap": cfg.planner.roadmap,
-        "rollout": cfg.planner.rollout,
-        "search": cfg.planner.search,
-        "planner": cfg.planner,
-        "executor": cfg.executor,
-        "pipeline": cfg.pipeline,
-        "target": cfg.target,
-    }[section]
-    return getattr(obj, field)
+    return getattr(cfg.all_tables()[section], field)
 
 
 @pytest.mark.parametrize(
@@ -134,7 +115,7 @@ def test_minus_zero_reads_as_zero_and_ints_as_floats(tmp_path):
 # -- positive fields: -0.0 is 0 and is refused by the section's validation -----------------------------
 
 POSITIVE = {
-    "rollout": [
+    "planner.rollout": [
         "speed_factor",
         "position_tolerance",
         "rotation_tolerance",
@@ -146,7 +127,7 @@ POSITIVE = {
         "settle_linear_speed",
         "settle_angular_speed",
     ],
-    "search": ["time_budget_s"],
+    "planner.search": ["time_budget_s"],
     "executor": [
         "speed_factor",
         "discrepancy_position",
@@ -158,15 +139,15 @@ POSITIVE = {
     ],
 }
 NON_NEGATIVE = {
-    "rollout": ["free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"],
-    "search": ["lambda_length"],
+    "planner.rollout": ["free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"],
+    "planner.search": ["lambda_length"],
 }
 
 
 def _validated(tmp_path, section: str, text: str):
     """load_config then the section's own validation (which the planner runs before using the options)."""
     cfg = _load(tmp_path, section, text)
-    obj = {"rollout": cfg.planner.rollout, "search": cfg.planner.search, "executor": cfg.executor}[section]
+    obj = cfg.all_tables()[section]
     obj.validate()
     return obj
 
@@ -177,7 +158,7 @@ def test_positive_fields_refuse_zero_minus_zero_and_negatives(tmp_path, section,
         with pytest.raises(CascoError, match=field):
             _validated(tmp_path, section, f"{field} = {v}")
     small = (
-        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "rollout" else 1e-6
+        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "planner.rollout" else 1e-6
     )  # above the snap thresholds
     assert getattr(_validated(tmp_path, section, f"{field} = {small!r}"), field) == small
 
@@ -193,14 +174,14 @@ def test_non_negative_fields_take_zero_and_refuse_negatives(tmp_path, section, f
 @pytest.mark.parametrize(
     "section, field, bad, edge",
     [
-        ("rollout", "speed_factor", "1.0000001", "1.0"),
+        ("planner.rollout", "speed_factor", "1.0000001", "1.0"),
         ("executor", "speed_factor", "1.0000001", "1.0"),
         ("executor", "max_replans", "-1", "0"),
-        ("search", "batch_size", "0", "1"),
-        ("search", "frontier_cap", "0", "1"),
-        ("search", "mcr_label_limit", "0", "1"),
-        ("rollout", "check_interval", "0", "1"),
-        ("rollout", "workers", "0", "1"),
+        ("planner.search", "batch_size", "0", "1"),
+        ("planner.search", "frontier_cap", "0", "1"),
+        ("planner.search", "mcr_label_limit", "0", "1"),
+        ("planner.rollout", "check_interval", "0", "1"),
+        ("planner.rollout", "workers", "0", "1"),
     ],
 )
 def test_range_edges(tmp_path, section, field, bad, edge):
@@ -212,24 +193,24 @@ def test_range_edges(tmp_path, section, field, bad, edge):
 @pytest.mark.parametrize(
     "section, text, match",
     [
-        ("search", "heuristic = 'h_mcr'", "heuristic 'h_mcr' is not one of"),
-        ("search", "cost_mode = 'direct'", "cost_mode 'direct' is not one of"),
-        ("search", "heuristic = 1", r"\[search\]\.heuristic: expected a string"),
-        ("search", "simple_paths = 1", r"\[search\]\.simple_paths: expected true or false"),
+        ("planner.search", "heuristic = 'h_mcr'", "heuristic 'h_mcr' is not one of"),
+        ("planner.search", "cost_mode = 'direct'", "cost_mode 'direct' is not one of"),
+        ("planner.search", "heuristic = 1", r"\[planner\.search\]\.heuristic: expected a string"),
+        ("planner.search", "simple_paths = 1", r"\[planner\.search\]\.simple_paths: expected true or false"),
         ("planner", "progress = 'yes'", r"\[planner\]\.progress: expected true or false"),
-        ("rollout", "shortcut = 0", r"\[rollout\]\.shortcut: expected true or false"),
+        ("planner.rollout", "shortcut = 0", r"\[planner\.rollout\]\.shortcut: expected true or false"),
         ("pipeline", "weights = [0, 1, 3, 10, true]", r"\[pipeline\]\.weights\[4\]: expected a number"),
         ("pipeline", "weights = [0, 1, 3, 10, nan]", r"\[pipeline\]\.weights\[4\]: expected a finite number"),
         (
-            "roadmap",
+            "planner.roadmap",
             "joint_weights = [1, 1, 1, 1, 1, 1, inf]",
-            r"\[roadmap\]\.joint_weights\[6\]: expected a finite number",
+            r"\[planner\.roadmap\]\.joint_weights\[6\]: expected a finite number",
         ),
     ],
 )
 def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
     with pytest.raises(CascoError, match=match):
-        _validated(tmp_path, section, text) if section in ("search",) else _load(tmp_path, section, text)
+        _validated(tmp_path, section, text) if section in ("planner.search",) else _load(tmp_path, section, text)
 
 
 # -- the same options built in code ------------------------------------------------------------------

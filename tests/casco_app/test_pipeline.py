@@ -76,15 +76,17 @@ def test_config_file_overrides_defaults_and_bad_keys_are_named(tmp_path, capsys)
     from casco_app.cli import load_config
 
     f = tmp_path / "c.toml"
-    f.write_text("[roadmap]\nn_nodes = 250\n[search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n")
+    f.write_text("[planner.roadmap]\nn_nodes = 250\n[planner.search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n")
     cfg = load_config(str(f))
     assert (
-        cfg.planner.roadmap.n_nodes == 250 and cfg.planner.search.heuristic == "zero" and cfg.executor.max_replans == 1
+        cfg.pipeline.planner.roadmap.n_nodes == 250
+        and cfg.pipeline.planner.search.heuristic == "zero"
+        and cfg.pipeline.executor.max_replans == 1
     )
-    f.write_text("[roadmap]\nnodes = 250\n")
+    f.write_text("[planner.roadmap]\nnodes = 250\n")
     assert main(["demo", "--config", str(f)]) == 2
-    assert "[roadmap]: unknown key(s) ['nodes']" in capsys.readouterr().err
+    assert "[planner.roadmap]: unknown key(s) ['nodes']" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo", "--help"])
     assert main(["config"]) == 0
-    assert "[search]" in capsys.readouterr().out
+    assert "[planner.search]" in capsys.readouterr().out

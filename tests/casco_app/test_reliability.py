@@ -242,7 +242,7 @@ def test_a_read_only_folder_is_reported_before_any_computation(tmp_path, monkeyp
 def test_an_unwritable_cache_dir_warns_and_plans_without_the_cache(a_file, capsys):
     args = cli.build_parser().parse_args(["plan", "scene", "--cache-dir", str(a_file)])
     cfg = cli._apply_common_flags(cli.load_config(None), args)
-    assert cfg.planner.cache_dir is None and cfg.pipeline.planner.cache_dir is None
+    assert cfg.pipeline.planner.cache_dir is None
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("casco-robot: warning:") and "without the roadmap cache" in err
 
@@ -306,9 +306,9 @@ def test_meaningless_flag_values_are_refused_naming_the_flag(argv, needle, tmp_p
     [
         ("[demo]\nobjects = 0\n", "[demo] objects"),
         ("[demo]\nobjects = -2\n", "[demo] objects"),
-        ("[roadmap]\nn_routes = 0\n", "[roadmap] n_routes"),
-        ("[roadmap]\nn_nodes = 0\n", "[roadmap] n_nodes"),
-        ("[search]\ntime_budget_s = -1.0\n", "[search] time_budget_s"),
+        ("[planner.roadmap]\nn_routes = 0\n", "[planner.roadmap] n_routes"),
+        ("[planner.roadmap]\nn_nodes = 0\n", "[planner.roadmap] n_nodes"),
+        ("[planner.search]\ntime_budget_s = -1.0\n", "[planner.search] time_budget_s"),
         ("[pipeline]\nframes = 0\n", "[pipeline] frames"),
     ],
 )
