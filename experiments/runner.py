@@ -221,6 +221,9 @@ def job_records(
             )
             if res.search is not None:
                 r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
+                # the search's failed transitions by kind, and the free arm's largest deviation in its rollouts
+                r["failure_kinds"] = dict(sorted(res.search.stats.failure_kinds.items()))
+                r["max_free_deviation_m"] = float(planner.model.stats.max_free_deviation)
             yield r
     finally:
         planner.close()
