@@ -28,8 +28,13 @@ class ArmController:
         self.kp = model.actuator_gainprm[:7, 0].copy()
         self.kv = -model.actuator_biasprm[:7, 2].copy()
         self.feedforward = feedforward
-        spec = mujoco_robot_spec()  # the bare arm: inverse dynamics without objects in contact
+        # The free arm's rigid-body inverse dynamics, so no constraint may enter it: the bare robot spec
+        # lets links collide with each other (the World filters those pairs), and near joint 6's limits the
+        # convex hulls of links 5 and 7 overlap by millimetres, which added hundreds of N m of phantom
+        # contact torque on joints 6-7 and drove the free arm off its path (tests/casco_robot/test_control.py).
+        spec = mujoco_robot_spec()
         spec.option.timestep = self.dt
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)  # contacts and joint limits
         self._id_model = spec.compile()
         self._id_data = mujoco.MjData(self._id_model)
 
