@@ -26,6 +26,7 @@ from casco_robot.objectsets import names_of
 from casco_robot.scene import Arrangement
 from execution.executor import Plan
 from planning.planner import Planner, PlanningError
+from planning.search import SearchOptions
 
 
 def execution_plan(plan_result) -> Plan:
@@ -44,11 +45,14 @@ def _expand(mask: int, keep: list[int]) -> int:
 
 class PlannerReplanner:
     """Replans with ``planner`` (see the module docstring). ``calls`` records (vertex, observed, paid,
-    absent, blocked, PlanResult) per call; ``on_replan(vertex)`` is called first (logging)."""
+    absent, blocked, PlanResult) per call; ``on_replan(vertex)`` is called first (logging).
+    ``search``: the replans' search options (None: the planner's own, ``planner.options.search``), so a
+    baseline that plans with other options (Direct-Only Dynamic) also replans with them."""
 
-    def __init__(self, planner: Planner, on_replan=None):
+    def __init__(self, planner: Planner, on_replan=None, search: SearchOptions | None = None):
         self.planner = planner
         self.on_replan = on_replan
+        self.search = search
         self.calls: list[tuple] = []
         self._reduced: dict[int, Planner] = {}
 
@@ -59,7 +63,7 @@ class PlannerReplanner:
         n = len(scene.objects)
         absent &= (1 << n) - 1
         if not absent:
-            res = self.planner.replan(vertex, observed, paid, blocked=blocked)
+            res = self.planner.replan(vertex, observed, paid, self.search, blocked=blocked)
             self.calls.append((vertex, observed, paid, 0, tuple(blocked), res))
             return execution_plan(res) if res.found else None
         goal = scene.goal
@@ -71,7 +75,7 @@ class PlannerReplanner:
         keep = [i for i in range(n) if not absent >> i & 1]
         sub = self._planner_without(absent, keep)
         x = Arrangement(observed.positions[keep], observed.quaternions[keep])
-        res = sub.replan(vertex, x, _compress(paid, keep), blocked=blocked)
+        res = sub.replan(vertex, x, _compress(paid, keep), self.search, blocked=blocked)
         self.calls.append((vertex, observed, paid, absent, tuple(blocked), res))
         if not res.found:
             return None

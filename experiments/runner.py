@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -80,8 +80,8 @@ def record_key(r: dict) -> tuple:
     return (r["family"], int(r["instance"]), r["method"], r["config"])
 
 
-def load_done(path: Path) -> dict[tuple, dict]:
-    """Complete records of ``path`` by key (later lines win). Rewrites the file without cut-short lines."""
+def load_done(path: Path, key: Callable[[dict], tuple] = record_key) -> dict[tuple, dict]:
+    """Complete records of ``path`` by ``key`` (later lines win). Rewrites the file without cut-short lines."""
     done: dict[tuple, dict] = {}
     if not path.exists():
         return done
@@ -98,7 +98,7 @@ def load_done(path: Path) -> dict[tuple, dict]:
             bad += 1
             continue
         good.append(line)
-        done[record_key(r)] = r
+        done[key(r)] = r
     if bad or (path.stat().st_size and not path.read_bytes().endswith(b"\n")):
         tmp = path.with_suffix(path.suffix + ".tmp")
         tmp.write_text("".join(g + "\n" for g in good))
@@ -241,15 +241,17 @@ def run_job(
 
 
 class ResultsWriter:
-    """The driver's results file: the one writer, one ``write`` per line, never a key twice."""
+    """The driver's results file: the one writer, one ``write`` per line, never a key twice.
+    ``key``: a record's identity (another benchmark's records have other keys)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, key: Callable[[dict], tuple] = record_key):
         self.path = Path(path)
-        self.done = set(load_done(self.path))
+        self.key = key
+        self.done = set(load_done(self.path, key))
         self.written = 0
 
     def append(self, record: dict) -> bool:
-        key = record_key(record)
+        key = self.key(record)
         if key in self.done:  # a retried job can finish a method twice; the first record stands
             return False
         _append(str(self.path), record)
