@@ -4,7 +4,7 @@
                       --nodes 1200 --routes 30 --sweep 20 --out bench-results
     casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
     casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
-    casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
+    casco-robot bench rollouts|roadmap|search|perception|calibration|execution|gap [args]
     casco-robot bench select --family tabletop shelf --count 40   # the instance table
 
 Instance i of a family is the i-th layout seed that passes checks no planning method but
@@ -42,6 +42,7 @@ DELEGATES = {
     "perception": "experiments.bench_perception",
     "calibration": "calibration.bench",
     "execution": "experiments.bench_execution",
+    "gap": "experiments.reality_gap",
     "select": "experiments.instances",
 }
 
