@@ -697,8 +697,10 @@ def _pool_job(job: tuple) -> list[dict]:
     from experiments.runner import _set_parent_death_signal
 
     _set_parent_death_signal()
-    family, instance, methods, worlds, loops, config, cache_dir = job
-    return list(instance_records(family, instance, methods, worlds, loops, config, cache_dir))
+    family, instance, methods, worlds, loops, config, cache_dir, done = job
+    return list(
+        instance_records(family, instance, methods, worlds, loops, config, cache_dir, lambda r: record_key(r) in done)
+    )
 
 
 def run(
@@ -714,7 +716,8 @@ def run(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Every pending run into ``out`` (the results file); {"records", "wall_time_s"}. With ``workers`` > 1
-    one (family, instance, method) job per worker process; the driver writes every record."""
+    one (family, instance) job per worker process, whose records go to the driver when the job is done
+    (an interrupted job is redone); the driver writes every record."""
     from tqdm import tqdm
 
     from experiments.runner import ResultsWriter
@@ -739,16 +742,16 @@ def run(
                         n += writer.append(r)
                         bar.update(1)
         else:
-            jobs = []  # method-major, so two workers build two instances' roadmaps, not one twice
-            for m in methods:
-                for fam in families:
-                    for i in instances:
-                        if any(
-                            not recorded(dict(family=fam, instance=i, world=w, method=m, loop=lp, config=config.name))
-                            for w in ws
-                            for lp in loops
-                        ):
-                            jobs.append((fam, i, [m], ws, list(loops), config, cache_dir))
+            jobs = []  # one per instance: it perceives once and builds its roadmap once for every method
+            for fam in families:
+                for i in instances:
+                    if any(
+                        not recorded(dict(family=fam, instance=i, world=w, method=m, loop=lp, config=config.name))
+                        for m in methods
+                        for w in ws
+                        for lp in loops
+                    ):
+                        jobs.append((fam, i, list(methods), ws, list(loops), config, cache_dir, set(writer.done)))
             with mp.get_context("spawn").Pool(workers, maxtasksperchild=1) as pool:
                 for rs in pool.imap_unordered(_pool_job, jobs):
                     for r in rs:
@@ -940,7 +943,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--nodes", type=int, default=RoadmapParams().n_nodes)
     p.add_argument("--routes", type=int, default=RoadmapParams().n_routes)
     p.add_argument("--budget", type=float, default=300.0, help="per-plan search budget (s)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (one (instance, method) job each)")
+    p.add_argument("--workers", type=int, default=1, help="worker processes (one instance each)")
     p.add_argument("--out", default="bench-gap", help="results directory (gap.jsonl, gap-runs.jsonl)")
     p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
     p.add_argument("--report", action="store_true", help="write the section into --report-path after running")
