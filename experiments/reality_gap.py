@@ -1,7 +1,7 @@
 """``casco-robot bench gap``: plans made on the perceived scene, executed in seeded true worlds.
 
 The replay evaluation (:mod:`experiments.replay`) judges a path in the planner's own physics. Here
-the plan meets a world it did not model (issue #33, docs/design.md "The world is not the model"):
+the plan meets a world it did not model (issue #33):
 
 1. **Belief.** The generator's scene (``casco_robot.instances.benchmark_instance``) is rendered by
    the simulated camera (seeded by the instance, the arm at its start in view) and built into a
