@@ -785,6 +785,11 @@ def executed(r: dict) -> bool:
     return "realized_risk" in r
 
 
+def _missed(r: dict) -> set[int]:
+    """True object indices perception did not see (no perceived object is theirs)."""
+    return {r["true_objects"].index(n) for n in r.get("missed_objects", [])}
+
+
 def summary(records: list[dict], reference: str = REFERENCE) -> list[dict]:
     """One row per (family, method, loop): the report's numbers (see :func:`report_section`)."""
     from experiments.report import paired_ci
@@ -825,11 +830,20 @@ def summary(records: list[dict], reference: str = REFERENCE) -> list[dict]:
                         delta=(d, lo, hi, n),
                         above_planned=sum(r["realized_above_planned"] for r in ex),
                         unplanned_by_level=[sum(r["unplanned_by_level"][k] for r in ex) for k in range(LEVELS)],
+                        unplanned_not_perceived=sum(len(set(r["unplanned"]) & _missed(r)) for r in ex),
                         replans=sum(r.get("replans", 0) for r in ex),
                         recoveries=sum(r.get("recoveries", 0) for r in ex),
                     )
                 )
     return rows
+
+
+def _shown(argv: Sequence[str]) -> list[str]:
+    """A command line as the report shows it: the output and cache folders named, not spelled out."""
+    out, hide = [], {"--out": "OUT", "--cache-dir": "CACHE", "--report-path": "REPORT"}
+    for k, a in enumerate(argv):
+        out.append(hide[argv[k - 1]] if k and argv[k - 1] in hide else a)
+    return out
 
 
 def report_section(records: list[dict], runs: list[dict] | None = None) -> str:
@@ -861,7 +875,7 @@ def report_section(records: list[dict], runs: list[dict] | None = None) -> str:
         wall = sum(r.get("wall_time_s", 0.0) for r in runs)
         lines.append(
             f"- Wall time of the runs behind this section: {wall:.0f} s over {len(runs)} invocation(s); commands: "
-            + "; ".join(f"`casco-robot bench gap {' '.join(r.get('argv', []))}`" for r in runs)
+            + "; ".join(f"`casco-robot bench gap {' '.join(_shown(r.get('argv', [])))}`" for r in runs)
             + "."
         )
     pf = {(r["family"], r["instance"]) for r in records if not r.get("perceived", True)}
@@ -877,10 +891,10 @@ def report_section(records: list[dict], runs: list[dict] | None = None) -> str:
     lines.append(f"- True worlds redrawn for not resting: {redraws}.")
     lines += [
         "- Δ realized risk: method − CaSCo (the planner's defaults, CaSCo-Dijkstra) on the same (instance, world, loop), over the runs both executed, mean and 95 % t-interval (`experiments.report.paired_ci`).",
-        "- Unplanned displaced: true objects displaced that the plan did not predict (or that perception missed), summed over the executed runs, by risk level 0/1/2/3/4.",
+        "- Unplanned displaced: true objects displaced that the plan did not predict, summed over the executed runs, by risk level 0/1/2/3/4; of them not perceived: those the belief does not hold at all (perception missed them).",
         "",
-        "| family | method | loop | runs | goal reached | executed | realized risk (mean) | planned risk (mean) | Δ realized vs CaSCo [95% CI] (n) | realized > planned | unplanned displaced by level 0/1/2/3/4 | replans | recovered faults |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| family | method | loop | runs | goal reached | executed | realized risk (mean) | planned risk (mean) | Δ realized vs CaSCo [95% CI] (n) | realized > planned | unplanned displaced by level 0/1/2/3/4 | of them not perceived | replans | recovered faults |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         d, lo, hi, n = row["delta"]
@@ -888,7 +902,7 @@ def report_section(records: list[dict], runs: list[dict] | None = None) -> str:
         lines.append(
             f"| {row['family']} | {name} | {row['loop']} | {row['runs']} | {row['goal_reached']}/{row['runs']} | {row['executed']} | "
             f"{_f(row['realized_mean'])} | {_f(row['planned_mean'])} | {_f(d)} [{_f(lo)}, {_f(hi)}] ({n}) | "
-            f"{row['above_planned']}/{row['executed']} | {'/'.join(str(k) for k in row['unplanned_by_level'])} | {row['replans']} | {row['recoveries']} |"
+            f"{row['above_planned']}/{row['executed']} | {'/'.join(str(k) for k in row['unplanned_by_level'])} | {row['unplanned_not_perceived']} | {row['replans']} | {row['recoveries']} |"
         )
     fails: dict[tuple[str, str, str], dict[str, int]] = {}
     for r in records:
