@@ -20,11 +20,18 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from types import FrameType
+from typing import Any, TextIO
+
+import numpy as np
 
 from casco_app.config import read_text
 from casco_app.pipeline import (
+    PipelineOptions,
+    PipelineResult,
     _weights,
     assess_risk,
     camera_observer,
@@ -38,12 +45,14 @@ from casco_robot.objectsets import names_of
 from casco_robot.plausibility import check_plausible
 from casco_robot.rerun_log import RerunLog, RerunTarget
 from casco_robot.scenarios import tabletop_instance
-from casco_robot.scene import load_scene
+from casco_robot.scene import Scene, load_scene
 from casco_robot.world import build_spec
+from execution.backend import RobotBackend
 from execution.sim_backend import SimulatedBackend
 from perception.evaluation import tracking_observer
+from perception.frames import Frame
 from perception.simcamera import SimulatedCamera, SimulatedSource
-from perception.sources import RealSenseSource, Recorder, RecordingSource, require_realsense
+from perception.sources import FrameSource, RealSenseSource, Recorder, RecordingSource, require_realsense
 from perception.tracking import simulated_capture
 from planning.planner import Planner
 
@@ -107,20 +116,20 @@ def _warn(message: str) -> None:
     print(f"casco-robot: warning: {message}", file=sys.stderr)
 
 
-def _rerun_target(args, default_save: str | None):
+def _rerun_target(args: argparse.Namespace, default_save: str | None) -> RerunTarget:
     """The Rerun target, with a save file probed for writability (before any computation)."""
     spec = " ".join(args.rerun) if getattr(args, "rerun", None) else (f"save {default_save}" if default_save else None)
     target = RerunTarget.parse(spec)
-    if target.mode == "save":
+    if target.mode == "save" and target.path:
         check_writable(target.path)
     return target
 
 
-def _rerun(target):
+def _rerun(target: RerunTarget) -> RerunLog:
     return RerunLog(target)
 
 
-def _check_outputs(*paths) -> None:
+def _check_outputs(*paths: str | None) -> None:
     for p in paths:
         if p:
             check_writable(p)
@@ -129,13 +138,13 @@ def _check_outputs(*paths) -> None:
 # ----------------------------------------------------------------------------- commands
 
 
-def demo_world(seed: int, objects: int):
+def demo_world(seed: int, objects: int) -> tuple[Scene, SimulatedCamera]:
     """The embedded default: a generated tabletop scene and the simulated camera looking at it."""
     return tabletop_instance(seed, objects), SimulatedCamera(seed=seed)
 
 
-def _sim_backend_factory(true_scene=None):
-    def make(perceived):
+def _sim_backend_factory(true_scene: Scene | None = None) -> Callable[[Scene], RobotBackend]:
+    def make(perceived: Scene) -> RobotBackend:
         if true_scene is None:  # offline: the perceived scene stands in for the world
             return SimulatedBackend(perceived)
         return SimulatedBackend(true_scene, observer=tracking_observer(perceived, true_scene))
@@ -143,7 +152,7 @@ def _sim_backend_factory(true_scene=None):
     return make
 
 
-def _finish(result, log, rrd: str | None, save_plan: str | None) -> int:
+def _finish(result: PipelineResult, log: RerunLog, rrd: str | None, save_plan: str | None) -> int:
     """Print the summary, then write the outputs: a failing save never hides the result."""
     _raise_if_interrupted(log)
     print()
@@ -157,7 +166,9 @@ def _finish(result, log, rrd: str | None, save_plan: str | None) -> int:
     return EXIT_OK if ok else EXIT_NEGATIVE
 
 
-def _pipeline_with_log(target, run):
+def _pipeline_with_log(
+    target: RerunTarget, run: Callable[[RerunLog], PipelineResult]
+) -> tuple[PipelineResult, RerunLog]:
     """``run(log)`` with a RerunLog on ``target``; an error or interrupt discards the partial recording."""
     log = _rerun(target)
     try:
@@ -167,7 +178,7 @@ def _pipeline_with_log(target, run):
         raise
 
 
-def _cmd_demo(args) -> int:
+def _cmd_demo(args: argparse.Namespace) -> int:
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
     cfg = _apply_common_flags(load_config(args.config), args)
@@ -185,7 +196,7 @@ def _cmd_demo(args) -> int:
     )
 
     # the first frame shows the arm at its start (the scene builder masks it), as a real capture would
-    first = camera.render(true_scene, arm_q=true_scene.q_start)
+    first = camera.render(true_scene, arm_q=np.asarray(true_scene.q_start))
     # observe through the simulated camera rendering the true world after each edge, not ground truth
     opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend), opt.tracking))
     result, log = _pipeline_with_log(
@@ -194,7 +205,7 @@ def _cmd_demo(args) -> int:
     return _finish(result, log, rrd, args.save_plan)
 
 
-def _read_task(recording: Path) -> dict:
+def _read_task(recording: Path) -> dict[str, Any]:
     f = recording / TASK_FILE
     if not f.is_file():
         return {}
@@ -204,7 +215,7 @@ def _read_task(recording: Path) -> dict:
         raise ConfigError(f"{f}: not valid JSON: {e}") from None
 
 
-def _task_target(cfg, task: dict, rec: Path):
+def _task_target(cfg: RunConfig, task: dict[str, Any], rec: Path) -> PipelineOptions:
     """The recording's task names its target (label at a point) and how many objects it shows:
     replay reaches that object or refuses (TargetSpec.choose), unless target flags override it."""
     opt = cfg.pipeline
@@ -221,22 +232,27 @@ def _task_target(cfg, task: dict, rec: Path):
         label = task.get("target_label")
         opt = replace(
             opt,
-            target=replace(spec, point=tuple(float(v) for v in point), label=label if isinstance(label, str) else None),
+            target=replace(
+                spec,
+                point=(float(point[0]), float(point[1]), float(point[2])),
+                label=label if isinstance(label, str) else None,
+            ),
         )
     return opt
 
 
-def _cmd_run(args) -> int:
+def _cmd_run(args: argparse.Namespace) -> int:
     _check_flag(args, "frames", 1)
     cfg = _apply_common_flags(load_config(args.config), args)
     target_spec = _rerun_target(args, None)
     _check_outputs(args.save_plan)
     if args.recording:
         rec = Path(args.recording)
-        source = RecordingSource(rec)
-        if args.frames > len(source):
-            source.close()
-            raise ConfigError(f"--frames {args.frames}: recording {rec} has only {len(source)} frame(s)")
+        recording = RecordingSource(rec)
+        source: FrameSource = recording
+        if args.frames > len(recording):
+            recording.close()
+            raise ConfigError(f"--frames {args.frames}: recording {rec} has only {len(recording)} frame(s)")
         task = _read_task(rec)
         cfg = replace(cfg, pipeline=_task_target(cfg, task, rec))
         make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
@@ -267,14 +283,14 @@ def _cmd_run(args) -> int:
     return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
 
 
-def _next_frame(source):
+def _next_frame(source: FrameSource) -> Frame:
     f = source.read()
     if f is None:
         raise ConfigError("the camera delivered no frame to observe the arrangement after an edge")
     return f
 
 
-def _save_plan(result, path: Path) -> None:
+def _save_plan(result: PipelineResult, path: Path) -> None:
     res = result.plan.search
     doc = {
         "format": "casco-plan",
@@ -291,7 +307,7 @@ def _save_plan(result, path: Path) -> None:
     print(f"plan written to {path}")
 
 
-def _cmd_record(args) -> int:
+def _cmd_record(args: argparse.Namespace) -> int:
     _check_flag(args, "frames", 1)
     _check_flag(args, "objects", 1)
     _check_flag(args, "seed", 0)
@@ -299,7 +315,7 @@ def _cmd_record(args) -> int:
     check_writable_dir(out)
     if args.sim:
         true_scene, camera = demo_world(args.seed, args.objects)
-        source = SimulatedSource(camera, true_scene, n_frames=args.frames)
+        source: FrameSource = SimulatedSource(camera, true_scene, n_frames=args.frames)
         task = {
             "source": "simulated tabletop",
             "seed": args.seed,
@@ -324,8 +340,7 @@ def _cmd_record(args) -> int:
     return 0
 
 
-def _cmd_plan(args) -> int:
-    import numpy as np
+def _cmd_plan(args: argparse.Namespace) -> int:
 
     cfg = _apply_common_flags(load_config(args.config), args)
     scene = load_scene(args.scene)
@@ -348,7 +363,7 @@ def _cmd_plan(args) -> int:
     return EXIT_OK if res.found else EXIT_NEGATIVE
 
 
-def _cmd_scene_export(args) -> int:
+def _cmd_scene_export(args: argparse.Namespace) -> int:
     check_writable(args.mjcf)
     scene = load_scene(args.scene)
     spec = build_spec(scene)
@@ -492,7 +507,14 @@ def _run_delegated(name: str, argv: list[str]) -> int:
         return EXIT_OK if e.code is None else int(e.code)
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+def _one_line_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
     """Library warnings (stale caches, overlapping bodies) as one line each, without source lines."""
     print(f"casco-robot: warning: {message}", file=file or sys.stderr)
 
@@ -506,7 +528,7 @@ class _Interrupt:
     deferred = False
 
     @classmethod
-    def handler(cls, signum, frame):
+    def handler(cls, signum: int, frame: FrameType | None) -> None:
         cls.seen = True
         if not cls.deferred:
             raise KeyboardInterrupt
@@ -530,7 +552,7 @@ def _preload_native_modules() -> None:
         raise KeyboardInterrupt
 
 
-def _raise_if_interrupted(log=None) -> None:
+def _raise_if_interrupted(log: RerunLog | None = None) -> None:
     """Before committing outputs: a Ctrl-C that some library swallowed still stops the command."""
     if _Interrupt.seen:
         if log is not None:
@@ -538,7 +560,7 @@ def _raise_if_interrupted(log=None) -> None:
         raise KeyboardInterrupt
 
 
-def _install_interrupt_handler():
+def _install_interrupt_handler() -> Any:
     import signal
     import threading
 

@@ -223,10 +223,11 @@ def _fmt(v: Any) -> str | None:
         return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
         items = [_fmt(x) for x in v]
-        return None if any(x is None for x in items) else "[" + ", ".join(items) + "]"  # type: ignore[arg-type]
+        known = [x for x in items if x is not None]
+        return "[" + ", ".join(known) + "]" if len(known) == len(items) else None
     if isinstance(v, dict):
-        items = [f"{_fmt(str(k))} = {_fmt(x)}" for k, x in v.items()]
-        return "{ " + ", ".join(items) + " }" if items else "{}"
+        pairs = [f"{_fmt(str(k))} = {_fmt(x)}" for k, x in v.items()]
+        return "{ " + ", ".join(pairs) + " }" if pairs else "{}"
     return None
 
 

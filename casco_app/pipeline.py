@@ -12,27 +12,34 @@ would click on it).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
-from casco_robot.scene import Goal, Scene
-from execution.executor import Executor, ExecutorOptions, Plan
+from casco_robot.scene import Goal, MovableObject, Scene
+from execution.backend import RobotBackend
+from execution.executor import ExecutionReport, Executor, ExecutorOptions, Plan
 from execution.replanning import PlannerReplanner, execution_plan
+from perception.frames import Frame
 from perception.quality import QualityOptions, check_quality
-from perception.scene_builder import SceneBuildOptions, build_scene
-from perception.sources import iter_frames
+from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
+from perception.sources import FrameSource, iter_frames
 from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
-from planning.planner import Planner, PlannerOptions
+from planning.planner import Planner, PlannerOptions, PlanResult
+from planning.search import SearchStats
 from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
 from risk.levels import RiskWeights
-from risk.report import apply_report, risks_vector
+from risk.report import RiskEstimator, RiskReport, apply_report, risks_vector
 from risk.vlm import VLMConfig, VLMEstimator
+
+if TYPE_CHECKING:
+    from execution.franka_backend import FrankaOptions
 
 
 class PipelineError(CascoError):
@@ -42,7 +49,7 @@ class PipelineError(CascoError):
 TARGET_RADIUS = 0.05  # m: a target point farther than this from every perceived body names nothing perceived
 
 
-def distance_to_object(obj, point) -> float:
+def distance_to_object(obj: MovableObject, point: ArrayLike) -> float:
     """Distance (m) from ``point`` to the object's body (0 inside): boxes, cylinders and spheres
     exactly, meshes by their vertices' bounding box in the part frame (never farther than the hull)."""
     T = obj.pose.matrix()
@@ -167,9 +174,9 @@ class PipelineResult:
 
     scene: Scene  # the perceived scene, risk levels applied, goal set
     risks: np.ndarray
-    risk_report: object
-    plan: object  # planning.planner.PlanResult
-    execution: object | None  # execution.executor.ExecutionReport
+    risk_report: RiskReport
+    plan: PlanResult
+    execution: ExecutionReport | None
     timings: dict[str, float]
     target: str
     warnings: list[str] = field(default_factory=list)  # degraded-frame warnings
@@ -203,13 +210,13 @@ class PipelineResult:
         return "\n".join(rows)
 
 
-def _weights(values):
+def _weights(values: Sequence[float]) -> RiskWeights:
     return RiskWeights.from_sequence(values)
 
 
-def assess_risk(scene: Scene, estimator: str, weights):
+def assess_risk(scene: Scene, estimator: str, weights: RiskWeights) -> tuple[Scene, RiskReport, np.ndarray]:
     """Apply the estimator chain (e.g. "table", "manual,table") and return (scene with levels, report, r)."""
-    chain = []
+    chain: list[RiskEstimator] = []
     for kind in [k.strip() for k in estimator.split(",") if k.strip()]:
         if kind == "table":
             chain.append(LabelTableEstimator())
@@ -225,17 +232,17 @@ def assess_risk(scene: Scene, estimator: str, weights):
     return scene, report, risks_vector(scene, weights)
 
 
-def to_execution_plan(plan_result) -> Plan:
+def to_execution_plan(plan_result: PlanResult) -> Plan:
     """The executor's Plan of a planner's PlanResult."""
     return execution_plan(plan_result)
 
 
 def run_pipeline(
-    frames_or_source,
-    make_backend: Callable[[Scene], object] | None,
+    frames_or_source: Sequence[Frame] | FrameSource,
+    make_backend: Callable[[Scene], RobotBackend] | None,
     options: PipelineOptions | None = None,
     log: RerunLog | None = None,
-    scene_options=None,
+    scene_options: SceneBuildOptions | None = None,
 ) -> PipelineResult:
     """Run every stage. ``frames_or_source`` is a list of Frames or a FrameSource;
     ``make_backend(perceived_scene)`` returns the robot backend (None: plan only)."""
@@ -246,7 +253,7 @@ def run_pipeline(
     t = time.perf_counter()
     frames = (
         list(frames_or_source)
-        if isinstance(frames_or_source, (list, tuple))
+        if isinstance(frames_or_source, Sequence)
         else list(iter_frames(frames_or_source, opt.frames))
     )
     if not frames:
@@ -323,10 +330,10 @@ def run_pipeline(
     return PipelineResult(scene, risks, report, plan, execution, timings, target, warned)
 
 
-def _plan_with_logging(planner, log: RerunLog):
+def _plan_with_logging(planner: Planner, log: RerunLog) -> PlanResult:
     base = planner.options.search
 
-    def on_iteration(stats):
+    def on_iteration(stats: SearchStats) -> None:
         log.log_search(stats.iterations, stats.distinct_states, stats.rollouts, stats.lower_bound, stats.upper_bound)
         if base.on_iteration is not None:
             base.on_iteration(stats)
@@ -334,7 +341,7 @@ def _plan_with_logging(planner, log: RerunLog):
     return planner.plan(replace(base, on_iteration=on_iteration))
 
 
-def no_plan_message(plan, force_limit: float | None) -> str:
+def no_plan_message(plan: PlanResult, force_limit: float | None) -> str:
     """One line saying why no route was found: the search's status and its failed transitions by kind."""
     st = plan.search.stats
     msg = f"no plan: search ended with status {plan.search.status!r} after {st.rollouts} rollouts"
@@ -346,7 +353,9 @@ def no_plan_message(plan, force_limit: float | None) -> str:
     return msg
 
 
-def franka_factory(address: str, planner: PlannerOptions, options=None, module=None) -> Callable:
+def franka_factory(
+    address: str, planner: PlannerOptions, options: FrankaOptions | None = None, module: Any = None
+) -> Callable[[Scene], RobotBackend]:
     """``make_backend`` for a Franka at ``address`` whose collision thresholds come from the planner's
     force limit (``planner.rollout.force_limit``, ``[rollout] force_limit`` / ``--force-limit``): one
     value, so the planner only plans pushes the robot's reflexes allow, and the robot stops where the
@@ -354,7 +363,7 @@ def franka_factory(address: str, planner: PlannerOptions, options=None, module=N
     pylibfranka (tests)."""
     from dataclasses import replace
 
-    from execution.franka_backend import FrankaBackend, FrankaOptions
+    from execution.franka_backend import FrankaBackend
 
     fopt = replace(options or FrankaOptions(), force_limit=planner.rollout.force_limit)
     return lambda scene: FrankaBackend(address, fopt, module=module)
@@ -363,12 +372,14 @@ def franka_factory(address: str, planner: PlannerOptions, options=None, module=N
 # ----------------------------------------------------------------------------- simulated world
 
 
-def camera_observer(capture: Callable, options: TrackingOptions | None = None):
+def camera_observer(
+    capture: Callable[[RobotBackend], Callable[[], list[Frame]]], options: TrackingOptions | None = None
+) -> Callable[..., CameraObserver]:
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
     returns after each edge (perception.tracking), starting from the supports perception found; the arm's
     points are masked at the backend's measured joints."""
 
-    def make(scene: Scene, built, backend, log):
+    def make(scene: Scene, built: SceneBuildResult, backend: RobotBackend, log: RerunLog) -> CameraObserver:
         tracker = ObjectTracker(scene, built.segmentation.supports, options)
         return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints)  # masks the arm
 
