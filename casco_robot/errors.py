@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 
 class CascoError(Exception):
     """Base class of every error casco-robot raises on purpose."""
@@ -10,7 +12,7 @@ class CascoError(Exception):
 class SceneFormatError(CascoError):
     """A scene file is malformed. Names the file and the field (a JSON path such as ``objects[2].pose.quaternion``)."""
 
-    def __init__(self, file: str, field: str, problem: str):
+    def __init__(self, file: str | os.PathLike, field: str, problem: str) -> None:
         self.file = str(file)
         self.field = field
         self.problem = problem

@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def normalize_quaternion(q: np.ndarray) -> np.ndarray:
+def normalize_quaternion(q: ArrayLike) -> np.ndarray:
     """Unit quaternion with w >= 0, so that q and -q (the same rotation) get one representation."""
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+def quat_to_matrix(q: ArrayLike) -> np.ndarray:
     """Rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = np.asarray(q, dtype=float)
     return np.array(
@@ -24,7 +25,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+def matrix_to_quat(R: ArrayLike) -> np.ndarray:
     """Rotation matrix to unit quaternion (Shepperd's method, stable for every rotation)."""
     R = np.asarray(R, dtype=float)
     t = np.trace(R)
@@ -57,13 +58,13 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def quat_angle(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """Rotation angle (rad) between unit quaternions; broadcasts over leading axes."""
     d = np.abs(np.sum(np.asarray(a) * np.asarray(b), axis=-1))
     return 2.0 * np.arccos(np.clip(d, 0.0, 1.0))
 
 
-def axis_angle_quat(axis, angle: float) -> np.ndarray:
+def axis_angle_quat(axis: ArrayLike, angle: float) -> np.ndarray:
     """Unit quaternion of a rotation by ``angle`` (rad) about ``axis``."""
     axis = np.asarray(axis, dtype=float)
     axis = axis / np.linalg.norm(axis)
@@ -75,7 +76,7 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return axis_angle_quat([0.0, 0.0, 1.0], yaw)
 
 
-def pose_matrix(position, quaternion) -> np.ndarray:
+def pose_matrix(position: ArrayLike, quaternion: ArrayLike) -> np.ndarray:
     """4x4 homogeneous transform of a position and a quaternion (w, x, y, z)."""
     T = np.eye(4)
     T[:3, :3] = quat_to_matrix(quaternion)

@@ -30,7 +30,9 @@ from casco_robot.errors import OutputError
 ErrorFactory = Callable[[str, str, str], Exception]  # (file, field, problem) -> exception to raise
 
 
-def read_json_document(path: str | os.PathLike, fmt: str, version: int, missing: str, error: ErrorFactory):
+def read_json_document(
+    path: str | os.PathLike, fmt: str, version: int, missing: str, error: ErrorFactory
+) -> tuple[dict[str, Any], Callable[[str, str], Exception]]:
     """The JSON object in ``path`` with its ``format`` and ``version`` checked, and ``bad(field, problem)``
     that builds the caller's error naming this file (for the caller's own field checks)."""
     path = Path(path)

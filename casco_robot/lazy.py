@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
+from typing import Any
 
 
-def lazy_exports(package: str, exports: dict[str, str], namespace: dict) -> tuple[Callable, Callable]:
+def lazy_exports(
+    package: str, exports: dict[str, str], namespace: dict[str, Any]
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """The module ``__getattr__`` and ``__dir__`` of ``package``: ``exports`` maps a public name to
     the module that defines it; ``namespace`` is the package's ``globals()`` (resolved names are
     cached there, so each is looked up once)."""
 
-    def __getattr__(name: str):
+    def __getattr__(name: str) -> Any:
         module = exports.get(name)
         if module is None:
             try:

@@ -10,13 +10,15 @@ equal and risk() is monotone under set inclusion even in floating point.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import SupportsInt
 
 import numpy as np
 
 
 def bits(mask: int) -> list[int]:
     """Indices of the set bits of ``mask``, ascending."""
-    out, i = [], 0
+    out: list[int] = []
+    i = 0
     while mask:
         if mask & 1:
             out.append(i)
@@ -25,7 +27,7 @@ def bits(mask: int) -> list[int]:
     return out
 
 
-def mask_of(indices: Iterable) -> int:
+def mask_of(indices: Iterable[SupportsInt]) -> int:
     """Bitmask with the bits of ``indices`` set (the inverse of :func:`bits`)."""
     m = 0
     for i in indices:
@@ -61,7 +63,7 @@ class RiskTable:
     :func:`pay_once_risk` is what their exact comparisons (f >= UB, ties) rely on.
     """
 
-    def __init__(self, risks: Sequence[float], paid0: int = 0):
+    def __init__(self, risks: Sequence[float], paid0: int = 0) -> None:
         self.risks = [float(r) for r in risks]
         self.paid0 = int(paid0)
         self._memo: dict[int, float] = {}
