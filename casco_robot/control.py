@@ -10,15 +10,20 @@ fraction of a millimetre (with plain targets it lags by up to a centimetre at th
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from casco_robot.timing import EdgeTrajectory
+
+if TYPE_CHECKING:
+    import mujoco
 
 
 class ArmController:
     """Position targets for the arm of a MuJoCo world (gains read from its actuators)."""
 
-    def __init__(self, model, feedforward: bool = True):
+    def __init__(self, model: mujoco.MjModel, feedforward: bool = True) -> None:
         import mujoco
 
         from casco_robot.robot import mujoco_robot_spec

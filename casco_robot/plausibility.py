@@ -3,6 +3,7 @@ on the geoms the rollouts simulate). Apart from scene.py because it needs the Wo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,7 +99,10 @@ def penetrations(scene: Scene, min_depth: float = PENETRATION_IGNORE) -> list[Pe
 
 
 def check_plausible(
-    scene: Scene, source: str | None = None, refuse_above: float = PENETRATION_REFUSE, warn=None
+    scene: Scene,
+    source: str | None = None,
+    refuse_above: float = PENETRATION_REFUSE,
+    warn: Callable[[str], object] | None = None,
 ) -> list[Penetration]:
     """Refuse a scene whose bodies overlap by more than ``refuse_above`` (ImplausibleSceneError naming
     the objects and depths); report shallower overlaps through ``warn`` (default: ``warnings.warn``)."""

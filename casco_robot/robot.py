@@ -9,20 +9,26 @@ from __future__ import annotations
 import functools
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import CascoError, IKError
 from casco_robot.geometry import rotation_error
+
+if TYPE_CHECKING:
+    import mujoco
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 TCP_FRAME = "panda_hand_tcp"
 FLANGE_FRAME = "panda_link8"
 FINGER_OPENING = 0.04  # m per finger, fully open
 
-# Franka datasheet / libfranka limits (DESIGN.md).
+# Franka datasheet / libfranka limits (docs/design.md, Robot).
 Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 V_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
@@ -55,9 +61,13 @@ def panda_urdf(for_mujoco: bool = False) -> str:
     for joint in root.iter("joint"):
         name = joint.get("name", "")
         if name.startswith("panda_finger_joint"):
-            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
-            origin = joint.find("origin")
-            xyz = np.array([float(v) for v in origin.get("xyz").split()]) + FINGER_OPENING * axis
+            axis_el, origin = joint.find("axis"), joint.find("origin")
+            axis_xyz = None if axis_el is None else axis_el.get("xyz")
+            origin_xyz = None if origin is None else origin.get("xyz")
+            if origin is None or axis_xyz is None or origin_xyz is None:
+                raise CascoError(f"the Panda URDF's {name} has no axis or origin xyz; cannot weld the finger open")
+            axis = np.array([float(v) for v in axis_xyz.split()])
+            xyz = np.array([float(v) for v in origin_xyz.split()]) + FINGER_OPENING * axis
             origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
             joint.set("type", "fixed")
             for tag in ("limit", "mimic", "axis", "dynamics", "safety_controller"):
@@ -97,7 +107,7 @@ class Robot:
     world builder places the base in the world with the scene's ``robot_base``.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         import pinocchio as pin
 
         self._pin = pin
@@ -115,7 +125,7 @@ class Robot:
         self.flange_id = self.model.getFrameId(FLANGE_FRAME)
         self.q_min, self.q_max = Q_MIN.copy(), Q_MAX.copy()
 
-    def _drop_same_joint_pairs(self):
+    def _drop_same_joint_pairs(self) -> None:
         """Geometries rigidly attached to one joint (hand, fingers and link7) cannot collide with each other."""
         gm = self.geom_model
         keep = []
@@ -174,7 +184,11 @@ class Robot:
     # ------------------------------------------------------------------ inverse kinematics
 
     def ik(
-        self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None
+        self,
+        target: np.ndarray,
+        seeds: list[np.ndarray] | None = None,
+        options: IKOptions | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
     ) -> np.ndarray:
         """Joint configuration whose TCP reaches ``target`` (4x4, base frame), within limits.
 
@@ -187,8 +201,13 @@ class Robot:
         raise IKError(self._last_ik_failure)
 
     def ik_solutions(
-        self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8
-    ):
+        self,
+        target: np.ndarray,
+        seeds: Sequence[ArrayLike] | None = None,
+        options: IKOptions | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
+        max_solutions: int = 8,
+    ) -> Iterator[np.ndarray]:
         """Distinct IK solutions (generator), one per converging seed."""
         pin = self._pin
         opt = options or IKOptions()
@@ -247,7 +266,7 @@ def default_robot() -> Robot:
     return Robot()
 
 
-def mujoco_robot_spec():
+def mujoco_robot_spec() -> mujoco.MjSpec:
     """MuJoCo spec of the Panda from the same URDF: position actuators with the Panda's torque limits, gravity compensated."""
     import mujoco
 

@@ -10,8 +10,10 @@ bend the path away from it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import TrajectoryError
 from casco_robot.robot import A_MAX, J_MAX, Q_MAX, Q_MIN, V_MAX
@@ -37,7 +39,7 @@ class Limits:
 class EdgeTrajectory:
     """Rest-to-rest timed motion along one edge. Sample it at any times or any rate."""
 
-    def __init__(self, q_start, q_end, limits: Limits):
+    def __init__(self, q_start: ArrayLike, q_end: ArrayLike, limits: Limits) -> None:
         import ruckig
 
         self.q_start = np.array(q_start, dtype=float)
@@ -53,9 +55,9 @@ class EdgeTrajectory:
                 )
         self.delta = self.q_end - self.q_start
         span = np.abs(self.delta)
+        self._traj: Any = None  # the Ruckig trajectory of s; None for a zero-length edge
         if span.max() < 1e-12:
             self.duration = 0.0
-            self._traj = None
             self._phase_ends = np.zeros(0)
             self._phase_jerk = np.zeros(0)
             return
@@ -78,7 +80,7 @@ class EdgeTrajectory:
         self._phase_ends = np.cumsum(np.asarray(prof.t, dtype=float))
         self._phase_jerk = np.asarray(prof.j, dtype=float)
 
-    def path_parameter(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def path_parameter(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """s, ds/dt, d2s/dt2, d3s/dt3 at times ``t`` (clamped to [0, duration])."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         s, sd, sdd, sddd = (np.zeros_like(t) for _ in range(4))
@@ -95,7 +97,7 @@ class EdgeTrajectory:
         sddd[inside] = self._phase_jerk[phase[inside]]
         return s, sd, sdd, sddd
 
-    def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def sample(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Joint positions, velocities, accelerations and jerks at times ``t``: arrays of shape (len(t), 7)."""
         s, sd, sdd, sddd = self.path_parameter(t)
         d = self.delta
@@ -109,13 +111,13 @@ class EdgeTrajectory:
             t = np.append(t, self.duration)
         return t
 
-    def sample_rate(self, rate_hz: float):
-        """Times at ``rate_hz`` and the trajectory's samples there: (t, q, qd, qdd)."""
+    def sample_rate(self, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Times at ``rate_hz`` and the trajectory's samples there: (t, q, qd, qdd, qddd)."""
         t = self.times(rate_hz)
         return (t, *self.sample(t))
 
 
-def time_edge(q_start, q_end, speed_factor: float = 0.5) -> EdgeTrajectory:
+def time_edge(q_start: ArrayLike, q_end: ArrayLike, speed_factor: float = 0.5) -> EdgeTrajectory:
     """Time the straight edge q_start -> q_end under the Panda limits scaled by ``speed_factor``."""
     return EdgeTrajectory(q_start, q_end, Limits.panda(speed_factor))
 
@@ -124,7 +126,7 @@ def check_limits(
     q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray | None, limits: Limits, tol: float = 1e-6
 ) -> list[str]:
     """Violations of position/velocity/acceleration/jerk limits in sampled trajectories (empty list = within limits)."""
-    out = []
+    out: list[str] = []
     if np.any(q < Q_MIN - tol) or np.any(q > Q_MAX + tol):
         out.append("position")
     checks = [("velocity", qd, limits.velocity), ("acceleration", qdd, limits.acceleration)]

@@ -8,12 +8,16 @@ link meshes overlap at the joints), statics do not collide with statics; every o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from casco_robot.geometry import normalize_quaternion
 from casco_robot.robot import ARM_JOINTS, mujoco_robot_spec
 from casco_robot.scene import Arrangement, Scene, Shape
+
+if TYPE_CHECKING:
+    import mujoco
 
 ROBOT_BITS = (2, 1)  # contype, conaffinity
 STATIC_BITS = (1, 2)
@@ -76,7 +80,7 @@ class World:
     geom or -1, ``geom_is_robot`` (ngeom,) bool, ``arm_qpos_adr``/``arm_dof_adr`` (7,).
     """
 
-    def __init__(self, scene: Scene, options: PhysicsOptions | None = None):
+    def __init__(self, scene: Scene, options: PhysicsOptions | None = None) -> None:
         import mujoco
 
         self.scene = scene
@@ -104,13 +108,13 @@ class World:
         """Number of movable objects."""
         return len(self.scene.objects)
 
-    def make_data(self):
+    def make_data(self) -> mujoco.MjData:
         """New MjData at the scene's start configuration and arrangement."""
         d = self._mujoco.MjData(self.model)
         self.reset(d, np.asarray(self.scene.q_start), self.scene.arrangement())
         return d
 
-    def reset(self, data, q_arm: np.ndarray, arrangement: Arrangement) -> None:
+    def reset(self, data: mujoco.MjData, q_arm: np.ndarray, arrangement: Arrangement) -> None:
         """Robot at rest at ``q_arm`` (actuators holding it), objects at rest at ``arrangement``."""
         mujoco = self._mujoco
         mujoco.mj_resetData(self.model, data)
@@ -119,7 +123,7 @@ class World:
         self.set_arrangement(data, arrangement)
         mujoco.mj_forward(self.model, data)
 
-    def set_arrangement(self, data, arrangement: Arrangement) -> None:
+    def set_arrangement(self, data: mujoco.MjData, arrangement: Arrangement) -> None:
         """Put the objects at ``arrangement``, at rest."""
         if len(arrangement) != self.num_objects:
             raise ValueError(f"arrangement has {len(arrangement)} poses, world has {self.num_objects} objects")
@@ -128,38 +132,39 @@ class World:
             data.qpos[adr + 3 : adr + 7] = arrangement.quaternions[i]
             data.qvel[self.object_dof_adr[i] : self.object_dof_adr[i] + 6] = 0.0
 
-    def object_positions(self, data) -> np.ndarray:
+    def object_positions(self, data: mujoco.MjData) -> np.ndarray:
         """(m, 3) object positions in ``data`` (world frame)."""
         return data.qpos[self.object_qpos_adr[:, None] + np.arange(3)]
 
-    def object_quaternions(self, data) -> np.ndarray:
+    def object_quaternions(self, data: mujoco.MjData) -> np.ndarray:
         """(m, 4) object quaternions (w, x, y, z) in ``data``, as MuJoCo holds them."""
         return data.qpos[self.object_qpos_adr[:, None] + 3 + np.arange(4)]
 
-    def get_arrangement(self, data) -> Arrangement:
+    def get_arrangement(self, data: mujoco.MjData) -> Arrangement:
         """The objects' poses in ``data`` as an Arrangement (quaternions normalised)."""
         return Arrangement(self.object_positions(data), normalize_quaternion(self.object_quaternions(data)))
 
-    def arm_q(self, data) -> np.ndarray:
+    def arm_q(self, data: mujoco.MjData) -> np.ndarray:
         """A copy of the arm's 7 joint positions in ``data``."""
         return data.qpos[self.arm_qpos_adr].copy()
 
-    def tcp_position(self, data) -> np.ndarray:
+    def tcp_position(self, data: mujoco.MjData) -> np.ndarray:
         """A copy of the tool centre point's world position in ``data``."""
         return data.site_xpos[self.tcp_site].copy()
 
 
 def _add_shape_geom(
-    spec,
-    body,
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
     shape: Shape,
     name: str,
-    rgba,
+    rgba: tuple[float, float, float, float],
     friction: float,
-    bits,
+    bits: tuple[int, int],
     resistance: tuple[float, float],
     mass: float | None = None,
-):
+) -> mujoco.MjsGeom:
+    """Add ``shape`` to ``body`` as a geom; ``resistance`` is (torsional, rolling), MuJoCo's order after sliding."""
     import mujoco
 
     g = body.add_geom()
@@ -190,7 +195,7 @@ def _add_shape_geom(
     return g
 
 
-def build_spec(scene: Scene, options: PhysicsOptions | None = None):
+def build_spec(scene: Scene, options: PhysicsOptions | None = None) -> mujoco.MjSpec:
     """The MjSpec of ``scene``: the Panda at ``robot_base``, statics welded to the world, objects on free joints."""
     import mujoco
 
