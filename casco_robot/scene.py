@@ -40,11 +40,13 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn, SupportsFloat
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import OutputError, SceneFormatError
 from casco_robot.geometry import normalize_quaternion, quat_angle
@@ -74,9 +76,11 @@ class Pose:
     quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
     @staticmethod
-    def of(position, quaternion=(1.0, 0.0, 0.0, 0.0)) -> Pose:
-        """A Pose from any position and quaternion sequences (stored as float tuples)."""
-        return Pose(tuple(float(v) for v in position), tuple(float(v) for v in quaternion))
+    def of(position: Iterable[SupportsFloat], quaternion: Iterable[SupportsFloat] = (1.0, 0.0, 0.0, 0.0)) -> Pose:
+        """A Pose from any position (3) and quaternion (4) sequences (stored as float tuples)."""
+        x, y, z = (float(v) for v in position)
+        w, qx, qy, qz = (float(v) for v in quaternion)
+        return Pose((x, y, z), (w, qx, qy, qz))
 
     @property
     def p(self) -> np.ndarray:
@@ -107,7 +111,7 @@ class Arrangement:
 
     __slots__ = ("positions", "quaternions", "key", "_hash")
 
-    def __init__(self, positions, quaternions):
+    def __init__(self, positions: ArrayLike, quaternions: ArrayLike) -> None:
         p = np.array(positions, dtype=float).reshape(-1, 3)
         q = normalize_quaternion(np.array(quaternions, dtype=float).reshape(-1, 4))
         if len(p) != len(q):
@@ -127,7 +131,7 @@ class Arrangement:
     def __hash__(self) -> int:
         return self._hash
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, Arrangement) and self.key == other.key
 
     def __repr__(self) -> str:
@@ -153,17 +157,24 @@ class Arrangement:
         dp, dr = self.deviation(reference)
         return (dp > position_tol) | (dr > rotation_tol)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         """The poses as a JSON-ready dict."""
         return {"positions": self.positions.tolist(), "quaternions": self.quaternions.tolist()}
 
     @staticmethod
-    def from_json(d: dict) -> Arrangement:
+    def from_json(d: dict[str, Any]) -> Arrangement:
         """An Arrangement from :meth:`to_json`'s dict."""
         return Arrangement(d["positions"], d["quaternions"])
 
 
 # ----------------------------------------------------------------------------- scene parts
+
+
+def _same_array(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    """Equal arrays (shape and values), or both None."""
+    if a is None or b is None:
+        return a is b
+    return np.array_equal(a, b)
 
 
 @dataclass(eq=False)
@@ -180,7 +191,7 @@ class Shape:
     faces: np.ndarray | None = None  # (k, 3) int, for kind == "mesh"
 
     @staticmethod
-    def box(half_extents, pose: Pose | None = None) -> Shape:
+    def box(half_extents: Iterable[SupportsFloat], pose: Pose | None = None) -> Shape:
         """A box with ``half_extents`` (m) at ``pose`` in the owner's frame."""
         return Shape("box", tuple(float(v) for v in half_extents), pose or Pose())
 
@@ -195,18 +206,18 @@ class Shape:
         return Shape("sphere", (float(radius),), pose or Pose())
 
     @staticmethod
-    def mesh(vertices, faces, pose: Pose | None = None) -> Shape:
+    def mesh(vertices: ArrayLike, faces: ArrayLike, pose: Pose | None = None) -> Shape:
         """A convex mesh part: vertices (n, 3) in m, triangle faces (k, 3)."""
         v = np.asarray(vertices, dtype=float).reshape(-1, 3)
         f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         return Shape("mesh", (), pose or Pose(), v, f)
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, Shape):
             return NotImplemented
         same = self.kind == other.kind and self.size == other.size and self.pose == other.pose
         if self.kind == "mesh":
-            same = same and np.array_equal(self.vertices, other.vertices) and np.array_equal(self.faces, other.faces)
+            same = same and _same_array(self.vertices, other.vertices) and _same_array(self.faces, other.faces)
         return same
 
     def local_vertices(self) -> np.ndarray:
@@ -251,7 +262,7 @@ class StaticObstacle:
     friction: float = 0.8
     rgba: tuple[float, float, float, float] = (0.6, 0.5, 0.4, 1.0)
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, StaticObstacle):
             return NotImplemented
         return (self.name, self.pose, self.friction, self.rgba) == (
@@ -282,7 +293,7 @@ class MovableObject:
     rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.7, 1.0)
     crop: np.ndarray | None = None  # H x W x 3 uint8 color crop seen by the camera
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, MovableObject):
             return NotImplemented
         a = (
@@ -309,9 +320,7 @@ class MovableObject:
         )
         if a != b or self.shapes != other.shapes:
             return False
-        if (self.crop is None) != (other.crop is None):
-            return False
-        return self.crop is None or np.array_equal(self.crop, other.crop)
+        return _same_array(self.crop, other.crop)
 
     def local_vertices(self) -> np.ndarray:
         """Points of all parts in the object frame (box corners, cylinder rim samples, mesh vertices)."""
@@ -336,7 +345,7 @@ class Goal:
     standoff: float = 0.10
 
     @staticmethod
-    def joints(q) -> Goal:
+    def joints(q: Iterable[SupportsFloat]) -> Goal:
         """A goal joint configuration (rad)."""
         return Goal("joints", q=tuple(float(v) for v in q))
 
@@ -381,13 +390,13 @@ class Scene:
     workspace: Workspace = field(default_factory=Workspace)
     metadata: dict[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         names = [o.name for o in self.objects] + [s.name for s in self.statics]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ValueError(f"scene '{self.name}': duplicate names {sorted(dup)}")
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         if not isinstance(other, Scene):
             return NotImplemented
         a = (self.name, self.q_start, self.goal, self.robot_base, self.workspace, self.metadata)
@@ -442,7 +451,8 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n, 3) and triangle faces of an OBJ file (polygons fan-triangulated); ValueError if it is no convex part."""
-    verts, faces = [], []
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
     for _ln, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
         if not parts or parts[0].startswith("#"):
@@ -465,7 +475,7 @@ def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
 # ----------------------------------------------------------------------------- saving
 
 
-def _pose_json(p: Pose) -> dict:
+def _pose_json(p: Pose) -> dict[str, Any]:
     return {"position": list(p.position), "quaternion": list(p.quaternion)}
 
 
@@ -473,10 +483,16 @@ def _safe_filename(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
-def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
+MeshWriter = Callable[[str, Shape], None]  # (path relative to the scene folder, mesh part)
+CropWriter = Callable[[str, np.ndarray], None]  # (path relative to the scene folder, RGB image)
+
+
+def scene_to_json(
+    scene: Scene, mesh_writer: MeshWriter | None = None, crop_writer: CropWriter | None = None
+) -> dict[str, Any]:
     """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
 
-    def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
+    def shapes_json(owner: str, shapes: list[Shape]) -> list[dict[str, Any]]:
         out = []
         for k, s in enumerate(shapes):
             d: dict[str, Any] = {"kind": s.kind}
@@ -494,8 +510,12 @@ def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
     g = scene.goal
     goal: dict[str, Any] = {"kind": g.kind}
     if g.kind == "joints":
+        if g.q is None:
+            raise ValueError(f"scene '{scene.name}': a joints goal without q")
         goal["q"] = list(g.q)
     elif g.kind == "pose":
+        if g.pose is None:
+            raise ValueError(f"scene '{scene.name}': a pose goal without pose")
         goal.update(_pose_json(g.pose))
     else:
         goal["target"] = g.target
@@ -563,10 +583,12 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
         (tmp / "meshes").mkdir()
         (tmp / "crops").mkdir()
 
-        def mesh_writer(rel: str, s: Shape):
+        def mesh_writer(rel: str, s: Shape) -> None:
+            if s.vertices is None or s.faces is None:
+                raise ValueError(f"mesh part {rel} has no vertices or faces")
             write_obj(tmp / rel, s.vertices, s.faces)
 
-        def crop_writer(rel: str, img: np.ndarray):
+        def crop_writer(rel: str, img: np.ndarray) -> None:
             if not cv2.imwrite(
                 str(tmp / rel), cv2.cvtColor(np.ascontiguousarray(img, dtype=np.uint8), cv2.COLOR_RGB2BGR)
             ):
@@ -596,13 +618,13 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
 class _Reader:
     """Walks a JSON document, raising SceneFormatError with the field's path on the first bad value."""
 
-    def __init__(self, file: Path):
+    def __init__(self, file: Path) -> None:
         self.file = file
 
-    def fail(self, path: str, problem: str):
+    def fail(self, path: str, problem: str) -> NoReturn:
         raise SceneFormatError(self.file, path, problem)
 
-    def get(self, d: dict, key: str, path: str, optional: bool = False, default=None):
+    def get(self, d: Any, key: str, path: str, optional: bool = False, default: Any = None) -> Any:
         if not isinstance(d, dict):
             self.fail(path, f"expected an object, got {type(d).__name__}")
         if key not in d:
@@ -611,7 +633,7 @@ class _Reader:
             self.fail(f"{path}.{key}" if path else key, "missing")
         return d[key]
 
-    def number(self, v, path: str, positive: bool = False) -> float:
+    def number(self, v: Any, path: str, positive: bool = False) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(path, f"expected a number, got {type(v).__name__} {v!r}")
         if not np.isfinite(v):
@@ -620,44 +642,52 @@ class _Reader:
             self.fail(path, f"must be > 0, got {v!r}")
         return float(v)
 
-    def string(self, v, path: str) -> str:
+    def string(self, v: Any, path: str) -> str:
         if not isinstance(v, str) or not v:
             self.fail(path, f"expected a non-empty string, got {type(v).__name__} {v!r}")
         return v
 
-    def vector(self, v, n: int, path: str) -> tuple[float, ...]:
+    def vector(self, v: Any, n: int, path: str) -> tuple[float, ...]:
         if not isinstance(v, list):
             self.fail(path, f"expected a list of {n} numbers, got {type(v).__name__}")
         if len(v) != n:
             self.fail(path, f"expected {n} numbers, got {len(v)}")
         return tuple(self.number(x, f"{path}[{i}]") for i, x in enumerate(v))
 
-    def quaternion(self, v, path: str) -> tuple[float, float, float, float]:
-        q = self.vector(v, 4, path)
+    def vector3(self, v: Any, path: str) -> tuple[float, float, float]:
+        x, y, z = self.vector(v, 3, path)
+        return x, y, z
+
+    def vector4(self, v: Any, path: str) -> tuple[float, float, float, float]:
+        a, b, c, d = self.vector(v, 4, path)
+        return a, b, c, d
+
+    def quaternion(self, v: Any, path: str) -> tuple[float, float, float, float]:
+        q = self.vector4(v, path)
         n = float(np.linalg.norm(q))
         if abs(n - 1.0) > 1e-6:
             self.fail(path, f"quaternion (w, x, y, z) must have unit norm, has norm {n:.6g}")
         return q
 
-    def pose(self, d, path: str) -> Pose:
+    def pose(self, d: Any, path: str) -> Pose:
         return Pose(
-            self.vector(self.get(d, "position", path), 3, f"{path}.position"),
+            self.vector3(self.get(d, "position", path), f"{path}.position"),
             self.quaternion(self.get(d, "quaternion", path), f"{path}.quaternion"),
         )
 
-    def rgba(self, v, path: str) -> tuple[float, float, float, float]:
-        c = self.vector(v, 4, path)
+    def rgba(self, v: Any, path: str) -> tuple[float, float, float, float]:
+        c = self.vector4(v, path)
         if not all(0.0 <= x <= 1.0 for x in c):
             self.fail(path, f"rgba components must lie in [0, 1], got {list(c)}")
         return c
 
 
-def _load_shape(r: _Reader, root: Path, d: dict, path: str) -> Shape:
+def _load_shape(r: _Reader, root: Path, d: Any, path: str) -> Shape:
     kind = r.get(d, "kind", path)
     if kind not in SHAPE_KINDS:
         r.fail(f"{path}.kind", f"unknown shape kind {kind!r}; valid kinds are {list(SHAPE_KINDS)}")
     pose = Pose(
-        r.vector(r.get(d, "position", path), 3, f"{path}.position"),
+        r.vector3(r.get(d, "position", path), f"{path}.position"),
         r.quaternion(r.get(d, "quaternion", path), f"{path}.quaternion"),
     )
     if kind == "mesh":
@@ -679,7 +709,7 @@ def _load_shape(r: _Reader, root: Path, d: dict, path: str) -> Shape:
     return Shape(kind, size, pose)
 
 
-def _load_shapes(r: _Reader, root: Path, d: dict, path: str) -> list[Shape]:
+def _load_shapes(r: _Reader, root: Path, d: Any, path: str) -> list[Shape]:
     shapes = r.get(d, "shapes", path)
     if not isinstance(shapes, list) or not shapes:
         r.fail(f"{path}.shapes", "expected a non-empty list of shapes")
@@ -730,8 +760,8 @@ def load_scene(path: str | os.PathLike) -> Scene:
 
     wd = r.get(doc, "workspace", "")
     ws = Workspace(
-        r.vector(r.get(wd, "lower", "workspace"), 3, "workspace.lower"),
-        r.vector(r.get(wd, "upper", "workspace"), 3, "workspace.upper"),
+        r.vector3(r.get(wd, "lower", "workspace"), "workspace.lower"),
+        r.vector3(r.get(wd, "upper", "workspace"), "workspace.upper"),
     )
     if not all(a < b for a, b in zip(ws.lower, ws.upper)):
         r.fail("workspace", f"lower {list(ws.lower)} must be below upper {list(ws.upper)} on every axis")
