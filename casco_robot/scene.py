@@ -716,14 +716,9 @@ def _load_shapes(r: _Reader, root: Path, d: Any, path: str) -> list[Shape]:
     return [_load_shape(r, root, s, f"{path}.shapes[{k}]") for k, s in enumerate(shapes)]
 
 
-def load_scene(path: str | os.PathLike) -> Scene:
-    """Read and validate a scene directory (or its ``scene.json``). Raises SceneFormatError naming the bad field."""
-    import cv2
-
-    p = Path(path)
-    file = p / "scene.json" if p.is_dir() else p
-    root = file.parent
-    r = _Reader(file)
+def _read_document(r: _Reader) -> dict[str, Any]:
+    """The scene file's JSON object, its format name and version checked."""
+    file = r.file
     if not file.is_file():
         raise SceneFormatError(file, "<file>", "no such scene file")
     try:
@@ -739,34 +734,38 @@ def load_scene(path: str | os.PathLike) -> Scene:
     version = r.get(doc, "version", "")
     if version != FORMAT_VERSION:
         r.fail("version", f"unsupported version {version!r}; this build reads version {FORMAT_VERSION}")
-    name = r.string(r.get(doc, "name", ""), "name")
-    base = r.pose(r.get(doc, "robot_base", ""), "robot_base")
-    q_start = r.vector(r.get(doc, "q_start", ""), 7, "q_start")
+    return doc
 
-    gd = r.get(doc, "goal", "")
+
+def _load_goal(r: _Reader, gd: Any) -> Goal:
+    """The ``goal`` section: joints, a TCP pose or a target object (checked against the objects later)."""
     kind = r.get(gd, "kind", "goal")
     if kind == "joints":
-        goal = Goal("joints", q=r.vector(r.get(gd, "q", "goal"), 7, "goal.q"))
-    elif kind == "pose":
-        goal = Goal("pose", pose=r.pose(gd, "goal"))
-    elif kind == "object":
-        goal = Goal(
+        return Goal("joints", q=r.vector(r.get(gd, "q", "goal"), 7, "goal.q"))
+    if kind == "pose":
+        return Goal("pose", pose=r.pose(gd, "goal"))
+    if kind == "object":
+        return Goal(
             "object",
             target=r.string(r.get(gd, "target", "goal"), "goal.target"),
             standoff=r.number(r.get(gd, "standoff", "goal", True, 0.10), "goal.standoff", positive=True),
         )
-    else:
-        r.fail("goal.kind", f"unknown goal kind {kind!r}; valid kinds are {list(GOAL_KINDS)}")
+    r.fail("goal.kind", f"unknown goal kind {kind!r}; valid kinds are {list(GOAL_KINDS)}")
 
-    wd = r.get(doc, "workspace", "")
+
+def _load_workspace(r: _Reader, wd: Any) -> Workspace:
+    """The ``workspace`` section: a box whose lower corner is below its upper one on every axis."""
     ws = Workspace(
         r.vector3(r.get(wd, "lower", "workspace"), "workspace.lower"),
         r.vector3(r.get(wd, "upper", "workspace"), "workspace.upper"),
     )
     if not all(a < b for a, b in zip(ws.lower, ws.upper)):
         r.fail("workspace", f"lower {list(ws.lower)} must be below upper {list(ws.upper)} on every axis")
+    return ws
 
-    statics_doc = r.get(doc, "statics", "")
+
+def _load_statics(r: _Reader, root: Path, statics_doc: Any) -> list[StaticObstacle]:
+    """The ``statics`` list."""
     if not isinstance(statics_doc, list):
         r.fail("statics", "expected a list")
     statics = []
@@ -781,48 +780,77 @@ def load_scene(path: str | os.PathLike) -> Scene:
                 rgba=r.rgba(r.get(sd, "rgba", sp), f"{sp}.rgba"),
             )
         )
+    return statics
 
-    objects_doc = r.get(doc, "objects", "")
+
+def _load_crop(r: _Reader, root: Path, od: Any, op: str) -> np.ndarray | None:
+    """An object's optional color crop (RGB), read from its PNG file."""
+    crop_rel = r.get(od, "crop", op, True, None)
+    if crop_rel is None:
+        return None
+    import cv2
+
+    crop_rel = r.string(crop_rel, f"{op}.crop")
+    img = cv2.imread(str(root / crop_rel), cv2.IMREAD_COLOR)
+    if img is None:
+        r.fail(f"{op}.crop", f"crop image {crop_rel!r} is missing or unreadable")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def _load_object(r: _Reader, root: Path, od: Any, op: str) -> MovableObject:
+    """One entry of the ``objects`` list (its risk fields and crop are checked first, as always)."""
+    level = r.get(od, "risk_level", op)
+    if level is not None and (isinstance(level, bool) or level not in RISK_LEVELS):
+        r.fail(
+            f"{op}.risk_level",
+            f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null",
+        )
+    rationale = r.get(od, "risk_rationale", op, True, None)
+    if rationale is not None and not isinstance(rationale, str):
+        r.fail(f"{op}.risk_rationale", "expected a string or null")
+    nd = r.get(od, "never_disturb", op)
+    if not isinstance(nd, bool):
+        r.fail(f"{op}.never_disturb", f"expected true or false, got {nd!r}")
+    crop = _load_crop(r, root, od, op)
+    return MovableObject(
+        name=r.string(r.get(od, "name", op), f"{op}.name"),
+        label=r.string(r.get(od, "label", op), f"{op}.label"),
+        shapes=_load_shapes(r, root, od, op),
+        pose=r.pose(r.get(od, "pose", op), f"{op}.pose"),
+        mass=r.number(r.get(od, "mass", op), f"{op}.mass", positive=True),
+        friction=r.number(r.get(od, "friction", op), f"{op}.friction", positive=True),
+        risk_level=level,
+        risk_rationale=rationale,
+        never_disturb=nd,
+        rgba=r.rgba(r.get(od, "rgba", op), f"{op}.rgba"),
+        crop=crop,
+    )
+
+
+def _load_objects(r: _Reader, root: Path, objects_doc: Any) -> list[MovableObject]:
+    """The ``objects`` list."""
     if not isinstance(objects_doc, list):
         r.fail("objects", "expected a list")
-    objects = []
-    for i, od in enumerate(objects_doc):
-        op = f"objects[{i}]"
-        level = r.get(od, "risk_level", op)
-        if level is not None and (isinstance(level, bool) or level not in RISK_LEVELS):
-            r.fail(
-                f"{op}.risk_level",
-                f"unknown risk level {level!r}; valid levels are 0 (negligible) .. 4 (critical) or null",
-            )
-        rationale = r.get(od, "risk_rationale", op, True, None)
-        if rationale is not None and not isinstance(rationale, str):
-            r.fail(f"{op}.risk_rationale", "expected a string or null")
-        nd = r.get(od, "never_disturb", op)
-        if not isinstance(nd, bool):
-            r.fail(f"{op}.never_disturb", f"expected true or false, got {nd!r}")
-        crop = None
-        crop_rel = r.get(od, "crop", op, True, None)
-        if crop_rel is not None:
-            crop_rel = r.string(crop_rel, f"{op}.crop")
-            img = cv2.imread(str(root / crop_rel), cv2.IMREAD_COLOR)
-            if img is None:
-                r.fail(f"{op}.crop", f"crop image {crop_rel!r} is missing or unreadable")
-            crop = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-        objects.append(
-            MovableObject(
-                name=r.string(r.get(od, "name", op), f"{op}.name"),
-                label=r.string(r.get(od, "label", op), f"{op}.label"),
-                shapes=_load_shapes(r, root, od, op),
-                pose=r.pose(r.get(od, "pose", op), f"{op}.pose"),
-                mass=r.number(r.get(od, "mass", op), f"{op}.mass", positive=True),
-                friction=r.number(r.get(od, "friction", op), f"{op}.friction", positive=True),
-                risk_level=level,
-                risk_rationale=rationale,
-                never_disturb=nd,
-                rgba=r.rgba(r.get(od, "rgba", op), f"{op}.rgba"),
-                crop=crop,
-            )
-        )
+    return [_load_object(r, root, od, f"objects[{i}]") for i, od in enumerate(objects_doc)]
+
+
+def load_scene(path: str | os.PathLike) -> Scene:
+    """Read and validate a scene directory (or its ``scene.json``). Raises SceneFormatError naming the bad field.
+
+    The sections are read in file order (header, base, start, goal, workspace, statics, objects,
+    metadata), so the field named is the first bad one."""
+    p = Path(path)
+    file = p / "scene.json" if p.is_dir() else p
+    root = file.parent
+    r = _Reader(file)
+    doc = _read_document(r)
+    name = r.string(r.get(doc, "name", ""), "name")
+    base = r.pose(r.get(doc, "robot_base", ""), "robot_base")
+    q_start = r.vector(r.get(doc, "q_start", ""), 7, "q_start")
+    goal = _load_goal(r, r.get(doc, "goal", ""))
+    ws = _load_workspace(r, r.get(doc, "workspace", ""))
+    statics = _load_statics(r, root, r.get(doc, "statics", ""))
+    objects = _load_objects(r, root, r.get(doc, "objects", ""))
     metadata = r.get(doc, "metadata", "", True, {})
     if not isinstance(metadata, dict):
         r.fail("metadata", "expected an object")
