@@ -29,10 +29,20 @@ Entity paths (all 3-D data in the robot base / world frame, z up):
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Protocol, SupportsFloat, cast
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import rerun
+    import trimesh
+
+    from casco_robot.robot import Robot
+    from casco_robot.scene import Arrangement, Scene, Shape
 
 TIMELINES = ("frame", "search", "time")
 
@@ -46,6 +56,88 @@ RISK_COLORS = {
     None: (150, 150, 150),
 }
 RISK_NAMES = {0: "negligible", 1: "low", 2: "medium", 3: "high", 4: "critical", None: "unassessed"}
+
+
+# What the log reads of the objects other stages hand it (this floor imports none of them):
+# perception's Intrinsics, Frame and tracking Observation, execution's ReplanRecord and RecoveryRecord.
+
+
+class IntrinsicsLike(Protocol):
+    """Pinhole intrinsics in pixels (``perception.Intrinsics``)."""
+
+    @property
+    def fx(self) -> float: ...
+    @property
+    def fy(self) -> float: ...
+    @property
+    def cx(self) -> float: ...
+    @property
+    def cy(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+
+
+class FrameLike(Protocol):
+    """One RGB-D frame (``perception.Frame``): color H x W x 3 uint8, depth H x W in m, timestamp in s."""
+
+    @property
+    def color(self) -> np.ndarray: ...
+    @property
+    def depth(self) -> np.ndarray: ...
+    @property
+    def timestamp(self) -> float: ...
+
+
+class TrackedLike(Protocol):
+    """One object's tracking status (``perception.tracking.TrackedObject``)."""
+
+    @property
+    def status(self) -> str: ...
+
+
+class ObservationLike(Protocol):
+    """A camera observation (``perception.tracking.Observation``): arrangement, per-object status, wall time."""
+
+    @property
+    def arrangement(self) -> Arrangement: ...
+    @property
+    def objects(self) -> Sequence[TrackedLike]: ...
+    @property
+    def seconds(self) -> float: ...
+
+
+class ReplanLike(Protocol):
+    """One replan (``execution.executor.ReplanRecord``)."""
+
+    @property
+    def vertex(self) -> int: ...
+    @property
+    def cause(self) -> str: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def paid(self) -> int: ...
+    @property
+    def absent(self) -> int: ...
+    @property
+    def blocked(self) -> Iterable[tuple[int, int]]: ...
+    @property
+    def new_plan_edges(self) -> int | None: ...
+
+
+class RecoveryLike(Protocol):
+    """One recovered fault (``execution.executor.RecoveryRecord``)."""
+
+    @property
+    def edge(self) -> tuple[int, int]: ...
+    @property
+    def fault(self) -> str: ...
+    @property
+    def back_off(self) -> float: ...
+    @property
+    def back_off_duration(self) -> float: ...
 
 
 @dataclass
@@ -70,7 +162,7 @@ class RerunTarget:
         raise ConfigError(f"rerun target {spec!r} not understood; use 'spawn', 'save FILE', 'connect ADDR' or 'off'")
 
 
-def _shape_mesh(shape):
+def _shape_mesh(shape: Shape) -> trimesh.Trimesh:
     """trimesh of a scene Shape in its body frame."""
     import trimesh
 
@@ -86,13 +178,14 @@ def _shape_mesh(shape):
     return m
 
 
-def _body_mesh(shapes):
+def _body_mesh(shapes: list[Shape]) -> trimesh.Trimesh:
     import trimesh
 
-    return trimesh.util.concatenate([_shape_mesh(s) for s in shapes])
+    # concatenate is typed as returning any Geometry; meshes concatenate to a mesh
+    return cast("trimesh.Trimesh", trimesh.util.concatenate([_shape_mesh(s) for s in shapes]))
 
 
-def _quat_xyzw(q_wxyz) -> list[float]:
+def _quat_xyzw(q_wxyz: Iterable[SupportsFloat]) -> list[float]:
     w, x, y, z = (float(v) for v in q_wxyz)
     return [x, y, z, w]
 
@@ -100,10 +193,10 @@ def _quat_xyzw(q_wxyz) -> list[float]:
 class RerunLog:
     """A recording stream plus helpers for every casco-robot stage. ``RerunLog(RerunTarget("off"))`` logs nothing."""
 
-    def __init__(self, target: RerunTarget | None = None, application_id: str = "casco-robot"):
+    def __init__(self, target: RerunTarget | None = None, application_id: str = "casco-robot") -> None:
         self.target = target or RerunTarget("off")
         self.enabled = self.target.mode != "off"
-        self.rec = None
+        self.rec: rerun.RecordingStream | None = None
         self._robot_logged = False
         self._object_names: tuple[str, ...] = ()
         if not self.enabled:
@@ -118,13 +211,28 @@ class RerunLog:
 
             # streamed into a temporary file renamed into place on close(): an interrupted run
             # keeps the previous recording instead of a truncated one
-            self._tmp = reserve_temp(self.target.path)
+            self._tmp = reserve_temp(self._target_path())
             self.rec.save(str(self._tmp))
         elif self.target.mode == "spawn":
             self.rec.spawn()
         elif self.target.mode == "connect":
-            self.rec.connect_grpc(self.target.path)
+            self.rec.connect_grpc(self._target_path())
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def _target_path(self) -> str:
+        """The file (save) or address (connect) of the target; ``RerunTarget.parse`` always gives one."""
+        if self.target.path is None:
+            from casco_robot.errors import ConfigError
+
+            raise ConfigError(f"rerun target {self.target.mode!r} needs a file or an address")
+        return self.target.path
+
+    @property
+    def _stream(self) -> rerun.RecordingStream:
+        """The open recording stream (``enabled`` is only true while there is one)."""
+        if self.rec is None:
+            raise RuntimeError("the Rerun recording stream is closed")
+        return self.rec
 
     def close(self) -> None:
         """Flush and end the stream; a saved recording replaces the file at its path only now."""
@@ -137,7 +245,7 @@ class RerunLog:
                 from casco_robot.jsondoc import commit_temp
 
                 tmp, self._tmp = self._tmp, None
-                commit_temp(tmp, self.target.path)
+                commit_temp(tmp, self._target_path())
 
     def abort(self) -> None:
         """End the stream and drop a partial saved recording (the previous file stays)."""
@@ -151,10 +259,12 @@ class RerunLog:
                     self._tmp.unlink(missing_ok=True)
                     self._tmp = None
 
-    def __enter__(self):
+    def __enter__(self) -> RerunLog:
         return self
 
-    def __exit__(self, exc_type, *exc):
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is None:
             self.close()
         else:
@@ -165,17 +275,17 @@ class RerunLog:
     def at_frame(self, k: int) -> None:
         """Set the ``frame`` timeline (perception frame k)."""
         if self.enabled:
-            self.rec.set_time("frame", sequence=int(k))
+            self._stream.set_time("frame", sequence=int(k))
 
     def at_search(self, k: int) -> None:
         """Set the ``search`` timeline (search iteration k)."""
         if self.enabled:
-            self.rec.set_time("search", sequence=int(k))
+            self._stream.set_time("search", sequence=int(k))
 
     def at_time(self, seconds: float) -> None:
         """Set the ``time`` timeline (execution time in s)."""
         if self.enabled:
-            self.rec.set_time("time", duration=float(seconds))
+            self._stream.set_time("time", duration=float(seconds))
 
     # ------------------------------------------------------------------ perception
 
@@ -184,7 +294,7 @@ class RerunLog:
         k: int,
         color: np.ndarray,
         depth: np.ndarray,
-        intrinsics,
+        intrinsics: IntrinsicsLike,
         T_base_camera: np.ndarray,
         segments: np.ndarray | None = None,
     ) -> None:
@@ -194,8 +304,8 @@ class RerunLog:
         rr = self.rr
         self.at_frame(k)
         R = T_base_camera[:3, :3]
-        self.rec.log("camera", rr.Transform3D(translation=T_base_camera[:3, 3], mat3x3=R))
-        self.rec.log(
+        self._stream.log("camera", rr.Transform3D(translation=T_base_camera[:3, 3], mat3x3=R))
+        self._stream.log(
             "camera",
             rr.Pinhole(
                 focal_length=[intrinsics.fx, intrinsics.fy],
@@ -204,16 +314,16 @@ class RerunLog:
                 camera_xyz=rr.ViewCoordinates.RDF,
             ),
         )
-        self.rec.log("camera/color", rr.Image(color))
-        self.rec.log("camera/depth", rr.DepthImage(np.nan_to_num(depth, nan=0.0), meter=1.0))
+        self._stream.log("camera/color", rr.Image(color))
+        self._stream.log("camera/depth", rr.DepthImage(np.nan_to_num(depth, nan=0.0), meter=1.0))
         if segments is not None:
-            self.rec.log("camera/segments", rr.SegmentationImage(segments.astype(np.uint16)))
+            self._stream.log("camera/segments", rr.SegmentationImage(segments.astype(np.uint16)))
 
     def log_points(self, k: int, points: np.ndarray, colors: np.ndarray | None = None) -> None:
         """Log a point cloud of frame k."""
         if self.enabled:
             self.at_frame(k)
-            self.rec.log("perception/points", self.rr.Points3D(points, colors=colors, radii=0.002))
+            self._stream.log("perception/points", self.rr.Points3D(points, colors=colors, radii=0.002))
 
     def log_segments(self, k: int, segments: list[np.ndarray], labels: list[str] | None = None) -> None:
         """Log the segmented object point clouds of frame k, one entity per segment."""
@@ -222,28 +332,28 @@ class RerunLog:
         self.at_frame(k)
         for i, pts in enumerate(segments):
             lab = [labels[i]] if labels else None
-            self.rec.log(
+            self._stream.log(
                 f"perception/segments/{i}",
                 self.rr.Points3D(pts, radii=0.003, class_ids=np.full(len(pts), i + 1), labels=lab, show_labels=False),
             )
 
     # ------------------------------------------------------------------ scene
 
-    def log_scene(self, scene) -> None:
+    def log_scene(self, scene: Scene) -> None:
         """Statics (static) and object meshes, colored by risk level and labelled with label and level."""
         if not self.enabled:
             return
         rr = self.rr
         for st in scene.statics:
             m = _body_mesh(st.shapes)
-            self.rec.log(
+            self._stream.log(
                 f"world/statics/{st.name}",
                 rr.Transform3D(
                     translation=st.pose.position, quaternion=rr.Quaternion(xyzw=_quat_xyzw(st.pose.quaternion))
                 ),
                 static=True,
             )
-            self.rec.log(
+            self._stream.log(
                 f"world/statics/{st.name}",
                 rr.Mesh3D(
                     vertex_positions=m.vertices,
@@ -256,7 +366,7 @@ class RerunLog:
         for o in scene.objects:
             m = _body_mesh(o.shapes)
             color = RISK_COLORS.get(o.risk_level, RISK_COLORS[None])
-            self.rec.log(
+            self._stream.log(
                 f"world/objects/{o.name}",
                 rr.Mesh3D(
                     vertex_positions=m.vertices,
@@ -267,7 +377,7 @@ class RerunLog:
                 static=True,
             )
             text = f"{o.label} ({RISK_NAMES.get(o.risk_level, '?')}{', never disturb' if o.never_disturb else ''})"
-            self.rec.log(
+            self._stream.log(
                 f"world/objects/{o.name}/label",
                 rr.Points3D([[0, 0, 0.0]], labels=[text], radii=0.001, colors=[color]),
                 static=True,
@@ -275,13 +385,13 @@ class RerunLog:
         self._object_names = scene.object_names
         self.log_arrangement(scene.arrangement())
 
-    def log_arrangement(self, arrangement) -> None:
+    def log_arrangement(self, arrangement: Arrangement) -> None:
         """Object poses at the current time of whichever timeline was set last."""
         if not self.enabled:
             return
         rr = self.rr
         for i, name in enumerate(self._object_names):
-            self.rec.log(
+            self._stream.log(
                 f"world/objects/{name}",
                 rr.Transform3D(
                     translation=arrangement.positions[i],
@@ -291,14 +401,14 @@ class RerunLog:
 
     # ------------------------------------------------------------------ robot
 
-    def _log_robot_meshes(self, robot) -> None:
+    def _log_robot_meshes(self, robot: Robot) -> None:
         import trimesh
 
         rr = self.rr
         for go in robot.geom_model.geometryObjects:
             path = getattr(go, "meshPath", "")
             if path and Path(path).is_file():
-                m = trimesh.load(path, force="mesh")
+                m = trimesh.load_mesh(path)  # what trimesh.load(path, force="mesh") does, typed
                 m.apply_scale(np.asarray(go.meshScale))
             else:
                 g = go.geometry
@@ -307,7 +417,7 @@ class RerunLog:
                     if hasattr(g, "halfSide")
                     else trimesh.creation.icosphere(radius=0.02)
                 )
-            self.rec.log(
+            self._stream.log(
                 f"world/robot/{go.name}",
                 rr.Mesh3D(
                     vertex_positions=m.vertices,
@@ -319,7 +429,7 @@ class RerunLog:
             )
         self._robot_logged = True
 
-    def log_robot(self, robot, q: np.ndarray, base_T: np.ndarray | None = None) -> None:
+    def log_robot(self, robot: Robot, q: np.ndarray, base_T: np.ndarray | None = None) -> None:
         """Robot link poses at configuration ``q`` (at the current time of the active timeline)."""
         if not self.enabled:
             return
@@ -332,7 +442,7 @@ class RerunLog:
         pin.updateGeometryPlacements(robot.model, robot.data, robot.geom_model, robot.geom_data)
         for i, go in enumerate(robot.geom_model.geometryObjects):
             T = base_T @ robot.geom_data.oMg[i].homogeneous
-            self.rec.log(f"world/robot/{go.name}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            self._stream.log(f"world/robot/{go.name}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
 
     # ------------------------------------------------------------------ planning
 
@@ -340,21 +450,21 @@ class RerunLog:
         """Roadmap edges as straight TCP segments (an approximation of the joint-space edge's TCP path)."""
         if self.enabled and len(edges):
             strips = np.stack([tcp_positions[edges[:, 0]], tcp_positions[edges[:, 1]]], axis=1)
-            self.rec.log(
+            self._stream.log(
                 "planning/roadmap", self.rr.LineStrips3D(strips, radii=0.0007, colors=[[120, 120, 160]]), static=True
             )
 
     def log_routes(self, tcp_paths: list[np.ndarray]) -> None:
         """Log the roadmap routes as end-effector polylines (static)."""
         if self.enabled and tcp_paths:
-            self.rec.log(
+            self._stream.log(
                 "planning/routes", self.rr.LineStrips3D(tcp_paths, radii=0.002, colors=[[90, 160, 255]]), static=True
             )
 
     def log_path(self, tcp_path: np.ndarray) -> None:
         """Log the planned path as an end-effector polyline."""
         if self.enabled:
-            self.rec.log("planning/path", self.rr.LineStrips3D([tcp_path], radii=0.005, colors=[[255, 60, 200]]))
+            self._stream.log("planning/path", self.rr.LineStrips3D([tcp_path], radii=0.005, colors=[[255, 60, 200]]))
 
     def log_search(self, iteration: int, states: int, rollouts: int, lower_bound: float, upper_bound: float) -> None:
         """Log the search's progress at an iteration: states, rollouts, lower and upper bound."""
@@ -362,23 +472,35 @@ class RerunLog:
             return
         rr = self.rr
         self.at_search(iteration)
-        self.rec.log("search/states", rr.Scalars(float(states)))
-        self.rec.log("search/rollouts", rr.Scalars(float(rollouts)))
-        self.rec.log("search/lower_bound", rr.Scalars(float(lower_bound)))
+        self._stream.log("search/states", rr.Scalars(float(states)))
+        self._stream.log("search/rollouts", rr.Scalars(float(rollouts)))
+        self._stream.log("search/lower_bound", rr.Scalars(float(lower_bound)))
         if np.isfinite(upper_bound):
-            self.rec.log("search/upper_bound", rr.Scalars(float(upper_bound)))
+            self._stream.log("search/upper_bound", rr.Scalars(float(upper_bound)))
 
     # ------------------------------------------------------------------ execution
 
-    def log_predicted_vs_observed(self, seconds: float, predicted, observed) -> None:
+    def log_predicted_vs_observed(self, seconds: float, predicted: Arrangement, observed: Arrangement) -> None:
         """Log the predicted and the observed arrangement at execution time ``seconds``."""
         if not self.enabled:
             return
         self.at_time(seconds)
-        self.rec.log("execution/predicted", self.rr.Points3D(predicted.positions, radii=0.006, colors=[[90, 160, 255]]))
-        self.rec.log("execution/observed", self.rr.Points3D(observed.positions, radii=0.006, colors=[[255, 140, 40]]))
+        self._stream.log(
+            "execution/predicted", self.rr.Points3D(predicted.positions, radii=0.006, colors=[[90, 160, 255]])
+        )
+        self._stream.log(
+            "execution/observed", self.rr.Points3D(observed.positions, radii=0.006, colors=[[255, 140, 40]])
+        )
 
-    def log_tracking(self, seconds: float, k: int, frame, observation, predicted, names) -> None:
+    def log_tracking(
+        self,
+        seconds: float,
+        k: int,
+        frame: FrameLike,
+        observation: ObservationLike,
+        predicted: Arrangement | None,
+        names: Sequence[str],
+    ) -> None:
         """Camera tracking after an edge: the frame it used and every tracked pose beside the predicted one,
         on the ``time`` timeline (``execution/tracked/<name>`` poses, ``execution/tracking`` points)."""
         if not self.enabled:
@@ -387,15 +509,15 @@ class RerunLog:
         self.at_time(seconds)
         x = observation.arrangement
         status = [o.status for o in observation.objects]
-        self.rec.log("execution/camera/color", rr.Image(frame.color))
-        self.rec.log("execution/camera/depth", rr.DepthImage(np.nan_to_num(frame.depth, nan=0.0), meter=1.0))
-        self.rec.log(
+        self._stream.log("execution/camera/color", rr.Image(frame.color))
+        self._stream.log("execution/camera/depth", rr.DepthImage(np.nan_to_num(frame.depth, nan=0.0), meter=1.0))
+        self._stream.log(
             "execution/camera/observation",
             rr.TextLog(
                 f"observation {k}: frame t={frame.timestamp:.3f} s, estimated in {observation.seconds * 1e3:.0f} ms"
             ),
         )
-        self.rec.log(
+        self._stream.log(
             "execution/tracking/tracked",
             rr.Points3D(
                 x.positions,
@@ -406,20 +528,20 @@ class RerunLog:
             ),
         )
         if predicted is not None:
-            self.rec.log(
+            self._stream.log(
                 "execution/tracking/predicted",
                 rr.Points3D(
                     predicted.positions, radii=0.007, colors=[[90, 160, 255]], labels=list(names), show_labels=False
                 ),
             )
         for i, name in enumerate(names):
-            self.rec.log(
+            self._stream.log(
                 f"execution/tracked/{name}",
                 rr.Transform3D(translation=x.positions[i], quaternion=rr.Quaternion(xyzw=_quat_xyzw(x.quaternions[i]))),
             )
-            self.rec.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
+            self._stream.log(f"execution/tracked/{name}", rr.TransformAxes3D(0.05))
 
-    def log_replan(self, seconds: float, replan, names) -> None:
+    def log_replan(self, seconds: float, replan: ReplanLike, names: Sequence[str]) -> None:
         """A replan (execution.executor.ReplanRecord) at execution time ``seconds``: why, from where, what
         was paid, blocked or left out of the planner's scene, and whether a plan came back."""
         if not self.enabled:
@@ -435,9 +557,15 @@ class RerunLog:
             parts.append("blocked " + ", ".join(f"{u}->{v}" for u, v in replan.blocked))
         parts.append("no plan" if replan.new_plan_edges is None else f"new plan of {replan.new_plan_edges} edges")
         level = "ERROR" if replan.new_plan_edges is None else "WARN"
-        self.rec.log("execution/replans", self.rr.TextLog("; ".join(parts), level=level))
+        self._stream.log("execution/replans", self.rr.TextLog("; ".join(parts), level=level))
 
-    def log_recovery(self, seconds: float, recovery, stopped_at=None, backed_off_to=None) -> None:
+    def log_recovery(
+        self,
+        seconds: float,
+        recovery: RecoveryLike,
+        stopped_at: np.ndarray | None = None,
+        backed_off_to: np.ndarray | None = None,
+    ) -> None:
         """A recovered fault (execution.executor.RecoveryRecord) at execution time ``seconds``; with the
         hand's positions where the fault stopped it and where it backed off to, a red line between them."""
         if not self.enabled:
@@ -445,7 +573,7 @@ class RerunLog:
         rr = self.rr
         self.at_time(seconds)
         u, v = recovery.edge
-        self.rec.log(
+        self._stream.log(
             "execution/recoveries",
             rr.TextLog(
                 f"fault on edge {u}->{v} ({recovery.fault}); backed off {recovery.back_off:.3f} rad to vertex {u} "
@@ -454,7 +582,7 @@ class RerunLog:
             ),
         )
         if stopped_at is not None and backed_off_to is not None:
-            self.rec.log(
+            self._stream.log(
                 "execution/recoveries/back_off",
                 rr.LineStrips3D([np.array([stopped_at, backed_off_to])], colors=[[230, 40, 40]], radii=0.004),
             )
@@ -463,7 +591,7 @@ class RerunLog:
         """Log an execution event (text, level) at execution time ``seconds``."""
         if self.enabled:
             self.at_time(seconds)
-            self.rec.log("execution/events", self.rr.TextLog(text, level=level))
+            self._stream.log("execution/events", self.rr.TextLog(text, level=level))
 
 
 def read_rrd_entities(path: str | Path) -> dict[str, set[str]]:
