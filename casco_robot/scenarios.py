@@ -6,7 +6,9 @@ the shipped label table gives the same label).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +167,7 @@ def _half_height(cat: Category) -> float:
     return cat.size[2] if cat.kind == "box" else cat.size[1]
 
 
-def _free(placed, x: float, y: float, r: float, gap: float) -> bool:
+def _free(placed: Iterable[tuple[float, float, float]], x: float, y: float, r: float, gap: float) -> bool:
     return all(np.hypot(x - px, y - py) >= r + pr + gap for px, py, pr in placed)
 
 
@@ -173,54 +175,54 @@ def _name(cat: Category, i: int) -> str:
     return f"{cat.label.replace(' ', '_')}_{i}"
 
 
-def _inside(region, x: float, y: float, r: float) -> bool:
+Region = tuple[float, float, float, float]  # x_min, x_max, y_min, y_max (m) of the support's usable area
+
+
+def _inside(region: Region, x: float, y: float, r: float) -> bool:
     return region[0] + r <= x <= region[1] - r and region[2] + r <= y <= region[3] - r
 
 
-def _cascade_layout(
-    rng,
-    target: Category,
-    tx: float,
-    ty: float,
-    n: int,
-    cats: tuple[Category, ...],
-    support_z: float,
-    region: tuple[float, float, float, float],
-    max_height: float,
-) -> tuple[list[MovableObject], dict]:
-    """Target, both ring sides, corridor and fill (see the comment above): (objects, target first; structure)."""
-    objects: list[MovableObject] = []
-    placed: list[tuple[float, float, float]] = []
-    reserved: list[tuple[float, float, float]] = []  # kept free of fill (the free side's space)
+class _Layout:
+    """A layout being built around a target: the objects so far (target first), their footprints
+    (x, y, radius), the space kept free of fill, and the one random stream every step draws from
+    in turn (so the steps' order is part of every family's scenes)."""
 
-    def add(cat: Category, x: float, y: float, name: str | None = None) -> MovableObject:
-        placed.append((x, y, footprint_radius(cat)))
-        o = make_object(name or _name(cat, len(objects)), cat, x, y, float(rng.uniform(-np.pi, np.pi)), support_z)
-        objects.append(o)
+    def __init__(
+        self, rng: np.random.Generator, target: Category, tx: float, ty: float, support_z: float, region: Region
+    ) -> None:
+        self.rng = rng
+        self.support_z = support_z
+        self.region = region
+        self.objects: list[MovableObject] = []
+        self.placed: list[tuple[float, float, float]] = []
+        self.reserved: list[tuple[float, float, float]] = []  # kept free of fill (the free side's space)
+        self.tx, self.ty = tx, ty
+        self.rt = footprint_radius(target)
+        self.add(target, tx, ty, "target_" + target.label.replace(" ", "_"))
+        self.phi0 = float(np.arctan2(-ty, -tx))  # target -> robot base
+        self.w = np.array([np.cos(self.phi0), np.sin(self.phi0)])
+
+    def add(self, cat: Category, x: float, y: float, name: str | None = None) -> MovableObject:
+        self.placed.append((x, y, footprint_radius(cat)))
+        yaw = float(self.rng.uniform(-np.pi, np.pi))
+        o = make_object(name or _name(cat, len(self.objects)), cat, x, y, yaw, self.support_z)
+        self.objects.append(o)
         return o
 
-    def pick(pool: list[Category]) -> Category:
-        return pool[int(rng.integers(len(pool)))]
+    def pick(self, pool: Sequence[Category]) -> Category:
+        return pool[int(self.rng.integers(len(pool)))]
 
-    rt = footprint_radius(target)
-    add(target, tx, ty, "target_" + target.label.replace(" ", "_"))
-    phi0 = float(np.arctan2(-ty, -tx))  # target -> robot base
-    w = np.array([np.cos(phi0), np.sin(phi0)])
-    reach = _half_height(target) + 0.01
-    fits = [c for c in cats if 2 * _half_height(c) <= max_height and footprint_radius(c) <= 0.07]
-    ring = [c for c in fits if 2 * _half_height(c) >= reach]
-    low, mid = [c for c in ring if c.risk_level <= 1], [c for c in ring if 1 <= c.risk_level <= 2]
-    high = [c for c in fits if c.risk_level >= 3]
-    cascade_side = 1 if rng.uniform() < 0.5 else -1
-    structure: dict = {"cascade_side": "left" if cascade_side > 0 else "right"}
-
-    def ring_spot(side: int, cat: Category) -> tuple[float, float, np.ndarray] | None:
+    def ring_spot(self, side: int, cat: Category) -> tuple[float, float, np.ndarray] | None:
+        """A free ring position beside the target on ``side`` and the unit direction the hand pushes it."""
+        rng, w = self.rng, self.w
         for _ in range(60):
-            a = phi0 + side * (RING_ANGLE + float(rng.uniform(-0.12, 0.12)))
-            d = rt + footprint_radius(cat) + float(rng.uniform(*GAP))
-            x, y = tx + d * np.cos(a), ty + d * np.sin(a)
-            if _free(placed, x, y, footprint_radius(cat), GAP[0]) and _inside(region, x, y, footprint_radius(cat)):
-                rel = np.array([x - tx, y - ty])
+            a = self.phi0 + side * (RING_ANGLE + float(rng.uniform(-0.12, 0.12)))
+            d = self.rt + footprint_radius(cat) + float(rng.uniform(*GAP))
+            x, y = self.tx + d * np.cos(a), self.ty + d * np.sin(a)
+            if _free(self.placed, x, y, footprint_radius(cat), GAP[0]) and _inside(
+                self.region, x, y, footprint_radius(cat)
+            ):
+                rel = np.array([x - self.tx, y - self.ty])
                 out = rel - (rel @ w) * w
                 out /= np.linalg.norm(out)
                 beta = float(rng.uniform(0.0, 0.5))  # the hand pushes outward and a little forward (-w)
@@ -228,57 +230,72 @@ def _cascade_layout(
                 return x, y, push / np.linalg.norm(push)
         return None
 
-    # Cascade side: a cheap ring object, an expensive one just behind it along the push.
+
+def _place_cascade_side(lay: _Layout, side: int, low: list[Category], high: list[Category]) -> dict[str, Any]:
+    """A cheap ring object, an expensive one just behind it along the push; their names and gap."""
     for _ in range(40):
-        ca, ch = pick(low), pick(high)
-        spot = ring_spot(cascade_side, ca)
+        ca, ch = lay.pick(low), lay.pick(high)
+        spot = lay.ring_spot(side, ca)
         if spot is None:
             continue
         x, y, push = spot
-        g = float(rng.uniform(*CASCADE_GAP))
+        g = float(lay.rng.uniform(*CASCADE_GAP))
         hx, hy = np.array([x, y]) + (footprint_radius(ca) + footprint_radius(ch) + g) * push
-        placed.append((x, y, footprint_radius(ca)))
-        ok = _free(placed, hx, hy, footprint_radius(ch), 0.004) and _inside(region, hx, hy, footprint_radius(ch))
-        placed.pop()
+        lay.placed.append((x, y, footprint_radius(ca)))
+        ok = _free(lay.placed, hx, hy, footprint_radius(ch), 0.004) and _inside(
+            lay.region, hx, hy, footprint_radius(ch)
+        )
+        lay.placed.pop()
         if ok:
-            a_obj = add(ca, x, y)
-            h_obj = add(ch, float(hx), float(hy))
-            structure |= {"cascade_front": a_obj.name, "cascade_behind": h_obj.name, "cascade_gap_m": round(g, 4)}
-            break
-    # Free side: a medium ring object with nothing behind it.
+            a_obj = lay.add(ca, x, y)
+            h_obj = lay.add(ch, float(hx), float(hy))
+            return {"cascade_front": a_obj.name, "cascade_behind": h_obj.name, "cascade_gap_m": round(g, 4)}
+    return {}
+
+
+def _place_free_side(lay: _Layout, side: int, mid: list[Category]) -> dict[str, Any]:
+    """A medium ring object with nothing behind it (that space reserved); its name."""
     for _ in range(40):
-        cm = pick(mid)
-        spot = ring_spot(-cascade_side, cm)
+        cm = lay.pick(mid)
+        spot = lay.ring_spot(side, cm)
         if spot is None:
             continue
         x, y, push = spot
         rm = footprint_radius(cm)
         cx, cy = np.array([x, y]) + (rm + FREE_BEHIND / 2) * push
-        if not _free(placed, float(cx), float(cy), FREE_BEHIND / 2, 0.0):
+        if not _free(lay.placed, float(cx), float(cy), FREE_BEHIND / 2, 0.0):
             continue
-        m_obj = add(cm, x, y)
-        reserved.append((float(cx), float(cy), FREE_BEHIND / 2))
-        structure |= {"free_front": m_obj.name}
-        break
-    # Corridor: between the ring and the robot, along the approach direction.
-    calm = [c for c in fits if c.risk_level <= 2]
-    n_corr = min(n - len(objects), int(rng.integers(1, 3)))
-    goal_n = len(objects) + n_corr
+        m_obj = lay.add(cm, x, y)
+        lay.reserved.append((float(cx), float(cy), FREE_BEHIND / 2))
+        return {"free_front": m_obj.name}
+    return {}
+
+
+def _place_corridor(lay: _Layout, calm: list[Category], n: int) -> None:
+    """One or two calm objects between the ring and the robot, along the approach direction (at most n in all)."""
+    rng, w = lay.rng, lay.w
+    n_corr = min(n - len(lay.objects), int(rng.integers(1, 3)))
+    goal_n = len(lay.objects) + n_corr
     for _ in range(300):
-        if len(objects) >= goal_n:
+        if len(lay.objects) >= goal_n:
             break
-        cat = pick(calm)
+        cat = lay.pick(calm)
         r = footprint_radius(cat)
         s_, t_ = rng.uniform(0.13, 0.24), rng.uniform(-0.08, 0.08)
-        x, y = tx + s_ * w[0] - t_ * w[1], ty + s_ * w[1] + t_ * w[0]
+        x, y = lay.tx + s_ * w[0] - t_ * w[1], lay.ty + s_ * w[1] + t_ * w[0]
         if (
-            _free(placed, x, y, r, float(rng.uniform(*GAP)))
-            and _free(reserved, x, y, r, 0.0)
-            and _inside(region, x, y, r)
+            _free(lay.placed, x, y, r, float(rng.uniform(*GAP)))
+            and _free(lay.reserved, x, y, r, 0.0)
+            and _inside(lay.region, x, y, r)
         ):
-            add(cat, x, y)
+            lay.add(cat, x, y)
+
+
+def _place_fill(lay: _Layout, cats: tuple[Category, ...], n: int, max_height: float) -> None:
+    """Fill objects of any category that fits under ``max_height``, anywhere free, up to n objects in all."""
+    rng, region = lay.rng, lay.region
     for _ in range(3000):
-        if len(objects) >= n:
+        if len(lay.objects) >= n:
             break
         cat = cats[int(rng.integers(len(cats)))]
         if 2 * _half_height(cat) > max_height:
@@ -287,11 +304,37 @@ def _cascade_layout(
         x, y = rng.uniform(region[0], region[1]), rng.uniform(region[2], region[3])
         if (
             _inside(region, x, y, r)
-            and _free(placed, x, y, r, float(rng.uniform(*GAP)))
-            and _free(reserved, x, y, r, 0.0)
+            and _free(lay.placed, x, y, r, float(rng.uniform(*GAP)))
+            and _free(lay.reserved, x, y, r, 0.0)
         ):
-            add(cat, x, y)
-    return objects, structure
+            lay.add(cat, x, y)
+
+
+def _cascade_layout(
+    rng: np.random.Generator,
+    target: Category,
+    tx: float,
+    ty: float,
+    n: int,
+    cats: tuple[Category, ...],
+    support_z: float,
+    region: Region,
+    max_height: float,
+) -> tuple[list[MovableObject], dict[str, Any]]:
+    """Target, both ring sides, corridor and fill (see the comment above): (objects, target first; structure)."""
+    lay = _Layout(rng, target, tx, ty, support_z, region)
+    reach = _half_height(target) + 0.01
+    fits = [c for c in cats if 2 * _half_height(c) <= max_height and footprint_radius(c) <= 0.07]
+    ring = [c for c in fits if 2 * _half_height(c) >= reach]
+    low, mid = [c for c in ring if c.risk_level <= 1], [c for c in ring if 1 <= c.risk_level <= 2]
+    high = [c for c in fits if c.risk_level >= 3]
+    cascade_side = 1 if rng.uniform() < 0.5 else -1
+    structure: dict[str, Any] = {"cascade_side": "left" if cascade_side > 0 else "right"}
+    structure |= _place_cascade_side(lay, cascade_side, low, high)
+    structure |= _place_free_side(lay, -cascade_side, mid)
+    _place_corridor(lay, [c for c in fits if c.risk_level <= 2], n)
+    _place_fill(lay, cats, n, max_height)
+    return lay.objects, structure
 
 
 def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
