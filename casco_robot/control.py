@@ -4,8 +4,8 @@ Both the planner's rollouts and the simulated execution backend steer the MuJoCo
 these targets, so what was predicted is what the simulated robot does. Physics step k starts
 from the state at t_k; its target is the reference q(t_k) plus a feed-forward offset
 (kv qd + tau) / kp, tau the arm's inverse dynamics along the straight joint-space path: the
-position actuators' PD then acts about the reference and the free arm tracks it within a
-fraction of a millimetre (with plain targets it lags by up to a centimetre at the link tips).
+position actuators' PD then acts about the reference and the free arm tracks it closely, where
+plain targets lag (figures: docs/measurements.md, "The shared model").
 """
 
 from __future__ import annotations

@@ -32,9 +32,9 @@ OBJECT_BITS = (1, 3)
 # pair, a plastic bottle the "plastic" one; cardboard, sponge and paper deform more. Torsional
 # values are mu * a * 2/3 of a contact patch of radius a = 5 mm spinning under Coulomb friction
 # (a rigid rim on a table; a soft sponge has a wider patch). With elliptic cones and impratio 10 a
-# rolling can then stops where Coulomb rolling resistance says (d = v0^2 (1 + I/mr^2) r / (2 b g),
-# within 3 % at 0.1-0.3 m/s, docs/transition.md); MuJoCo's default soft pyramidal cone lets it
-# roll on with an exponential tail instead (time constant about 1.4 s).
+# rolling can then stops where Coulomb rolling resistance says (d = v0^2 (1 + I/mr^2) r / (2 b g));
+# MuJoCo's default soft pyramidal cone lets it roll on with an exponential tail instead.
+# Measured: docs/transition.md, "Rolling and torsional resistance".
 RESISTANCE_PRIORS: dict[str, tuple[float, float]] = {  # label -> (rolling m, torsional m)
     "soda can": (0.0012, 0.0017),
     "glass bottle": (0.0012, 0.0013),
@@ -68,7 +68,8 @@ class PhysicsOptions:
     # (Coulomb) friction: a toppled can stops instead of rolling on with a soft constraint's creep.
     cone: str = "elliptic"  # friction cone: "pyramidal" or "elliptic"
     impratio: float = 10.0  # friction-to-normal impedance ratio (> 1 with elliptic cones: less slip)
-    sleep: bool = False  # MuJoCo 4 island sleeping (mjENBL_SLEEP); measured in docs/transition.md
+    # MuJoCo 4 island sleeping (mjENBL_SLEEP); measured in docs/transition.md, "Making the settle phase cheap"
+    sleep: bool = False
     sleep_tolerance: float = 1e-3  # velocity below which a tree may fall asleep
 
 
