@@ -158,7 +158,9 @@ def test_positive_fields_refuse_zero_minus_zero_and_negatives(tmp_path, section,
         with pytest.raises(CascoError, match=field):
             _validated(tmp_path, section, f"{field} = {v}")
     small = (
-        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "planner.rollout" else 1e-6
+        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6)
+        if section == "planner.rollout"
+        else 1e-6
     )  # above the snap thresholds
     assert getattr(_validated(tmp_path, section, f"{field} = {small!r}"), field) == small
 

@@ -76,7 +76,9 @@ def test_config_file_overrides_defaults_and_bad_keys_are_named(tmp_path, capsys)
     from casco_app.cli import load_config
 
     f = tmp_path / "c.toml"
-    f.write_text("[planner.roadmap]\nn_nodes = 250\n[planner.search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n")
+    f.write_text(
+        "[planner.roadmap]\nn_nodes = 250\n[planner.search]\nheuristic = 'zero'\n[executor]\nmax_replans = 1\n"
+    )
     cfg = load_config(str(f))
     assert (
         cfg.pipeline.planner.roadmap.n_nodes == 250
