@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from casco_robot.errors import CascoError
+from perception.footprint import polygon_inside_distance
 from perception.frames import Frame
-from perception.segmentation import SupportPlane, polygon_inside_distance
+from perception.segmentation import SupportPlane
 
 
 class DegradedFrameError(CascoError):

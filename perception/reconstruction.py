@@ -28,6 +28,7 @@ from casco_robot.errors import CascoError
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
+from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
 from perception.segmentation import Segment, SupportPlane
 
 # Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow
@@ -98,81 +99,6 @@ def plane_frame(support: SupportPlane, origin_xy: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, n, p0
     return T
-
-
-def _hull2d(xy: np.ndarray) -> np.ndarray:
-    from scipy.spatial import ConvexHull
-
-    return xy[ConvexHull(xy).vertices]
-
-
-def _polygon_area(p: np.ndarray) -> float:
-    x, y = p[:, 0], p[:, 1]
-    return 0.5 * float(abs(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
-
-
-def _perimeter_samples(poly: np.ndarray, step: float) -> np.ndarray:
-    a, b = poly, np.roll(poly, -1, axis=0)
-    out = []
-    for p, q in zip(a, b):
-        n = max(1, int(np.ceil(np.linalg.norm(q - p) / step)))
-        t = np.arange(n)[:, None] / n
-        out.append(p + t * (q - p))
-    return np.concatenate(out)
-
-
-def arc_circle(
-    hull: np.ndarray, tol: float, max_radius: float, rng: np.random.Generator, trials: int = 400
-) -> tuple[np.ndarray, float, float]:
-    """Circle through most of a footprint's boundary: (center, radius, fraction of the perimeter on it).
-
-    An occluded disc's footprint is a disc cut by the occluder's shadow; its boundary is still
-    mostly an arc of the true circle, so a RANSAC circle on the boundary recovers the center.
-    The circle must enclose the whole footprint.
-    """
-    P = _perimeter_samples(hull, 0.001)
-    best = (np.zeros(2), 0.0, 0.0)
-    if len(hull) < 3:
-        return best
-    tri = rng.integers(0, len(hull), size=(trials, 3))
-    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
-    A, B, C = hull[tri[:, 0]], hull[tri[:, 1]], hull[tri[:, 2]]
-    d = 2 * (A[:, 0] * (B[:, 1] - C[:, 1]) + B[:, 0] * (C[:, 1] - A[:, 1]) + C[:, 0] * (A[:, 1] - B[:, 1]))
-    ok = np.abs(d) > 1e-12
-    A, B, C, d = A[ok], B[ok], C[ok], d[ok]
-    a2, b2, c2 = (A**2).sum(1), (B**2).sum(1), (C**2).sum(1)
-    ux = (a2 * (B[:, 1] - C[:, 1]) + b2 * (C[:, 1] - A[:, 1]) + c2 * (A[:, 1] - B[:, 1])) / d
-    uy = (a2 * (C[:, 0] - B[:, 0]) + b2 * (A[:, 0] - C[:, 0]) + c2 * (B[:, 0] - A[:, 0])) / d
-    centers = np.c_[ux, uy]
-    radii = np.linalg.norm(A - centers, axis=1)
-    keep = radii <= max_radius
-    centers, radii = centers[keep], radii[keep]
-    if not len(radii):
-        return best
-    dist = np.linalg.norm(P[None] - centers[:, None], axis=2)  # (candidates, samples)
-    frac = (np.abs(dist - radii[:, None]) < tol).mean(axis=1)
-    frac[(dist > radii[:, None] + tol).any(axis=1)] = 0.0
-    k = int(frac.argmax())
-    if frac[k] == 0:
-        return best
-    # least-squares refinement (Kasa) on the boundary samples on the circle
-    on = np.abs(dist[k] - radii[k]) < tol
-    Q = P[on]
-    M = np.c_[2 * Q, np.ones(len(Q))]
-    sol, *_ = np.linalg.lstsq(M, (Q**2).sum(1), rcond=None)
-    c = sol[:2]
-    r = float(np.sqrt(max(sol[2] + c @ c, 1e-12)))
-    if r > max_radius or (np.linalg.norm(P - c, axis=1) > r + tol).any():
-        c, r = centers[k], float(radii[k])
-    return c, r, float(frac[k])
-
-
-def _polygon_centroid(p: np.ndarray) -> np.ndarray:
-    x, y = p[:, 0], p[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
-    cross = x * yn - xn * y
-    a = cross.sum() / 2.0
-    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * a)
 
 
 def extrude(polygon: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
@@ -272,12 +198,12 @@ def reconstruct_segment(
     top = float(max(np.median(h[h >= 0.9 * p]), opts.min_size))
 
     try:
-        hull = _hull2d(uv)
+        hull = hull2d(uv)
     except Exception as e:  # scipy's QhullError: all points on a line, or too few
         raise ReconstructionError(
             f"segment {seg.index} ({len(uv)} points): degenerate footprint, no 2-D hull ({type(e).__name__})"
         ) from None
-    a_hull = _polygon_area(hull)
+    a_hull = polygon_area(hull)
     if a_hull < opts.min_size**2:
         raise ReconstructionError(f"segment {seg.index}: footprint area {a_hull:.2e} m^2 is below {opts.min_size}^2")
     (rcx, rcy), (rw, rh), rang = cv2.minAreaRect(hull.astype(np.float32))
@@ -319,7 +245,7 @@ def reconstruct_segment(
             foot = ar * np.c_[np.cos(a), np.sin(a)]
             note = f"occluded disc completed from {afrac:.0%} of its boundary"
     if kind is None:
-        center, yaw = _polygon_centroid(hull), 0.0
+        center, yaw = polygon_centroid(hull), 0.0
         foot = hull - center
         hull_v, hull_f = extrude(foot, top)
         kind, shapes = "hull", [Shape.mesh(hull_v, hull_f)]

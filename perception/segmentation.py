@@ -24,6 +24,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import CascoError
+from perception.footprint import (
+    arc_circle,
+    ccw,
+    convex_hull_2d,
+    hull2d,
+    outline_samples,
+    point_in_convex_polygon,
+    polygon_inside_distance,
+    rect_fill,
+)
 from perception.frames import Frame, measured_depth
 from perception.pointcloud import PointCloud, backproject, crop_mask, merge, voxel_downsample
 
@@ -167,40 +177,6 @@ class Segmentation:
     n_unsupported: int = 0  # points above no support (ignored)
 
 
-def polygon_inside_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance of each point inside the counter-clockwise convex polygon ``poly`` from its
-    nearest edge line (negative outside)."""
-    a = poly
-    e = np.roll(poly, -1, axis=0) - a
-    e = e / np.maximum(np.linalg.norm(e, axis=1), 1e-12)[:, None]
-    # left-of-edge distance, edge by edge (keeps memory at O(points))
-    d = np.full(len(xy), np.inf)
-    for (ax, ay), (ex, ey) in zip(a, e):
-        np.minimum(d, (xy[:, 1] - ay) * ex - (xy[:, 0] - ax) * ey, out=d)
-    return d
-
-
-def point_in_convex_polygon(xy: np.ndarray, poly: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Points inside the counter-clockwise convex polygon ``poly`` grown by ``margin``."""
-    return polygon_inside_distance(xy, poly) >= -margin
-
-
-def _convex_hull_2d(xy: np.ndarray, simplify: float = 0.002) -> np.ndarray:
-    """Counter-clockwise convex hull, with vertices closer than ``simplify`` to a chord dropped
-    (a noisy table edge has hundreds of hull vertices; membership tests cost one pass each)."""
-    import cv2
-    from scipy.spatial import ConvexHull
-
-    h = xy[ConvexHull(xy).vertices]  # scipy gives counter-clockwise order in 2-D
-    if simplify > 0 and len(h) > 8:
-        s = cv2.approxPolyDP(h.astype(np.float32).reshape(-1, 1, 2), simplify, True).reshape(-1, 2).astype(float)
-        if len(s) >= 3:
-            # approxPolyDP keeps a subset of the vertices (still convex); keep counter-clockwise
-            area2 = np.sum(s[:, 0] * np.roll(s[:, 1], -1) - np.roll(s[:, 0], -1) * s[:, 1])
-            h = s if area2 > 0 else s[::-1]
-    return h
-
-
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane through ``points``: unit normal (pointing up) and offset."""
     c = points.mean(axis=0)
@@ -282,7 +258,7 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             # sponges, bowl rims) can together cover a board's area, but each is its own island
             area = _largest_connected_area(cells, opts.voxel)
             if area >= opts.min_support_area and len(xy) >= 3:
-                supports.append(SupportPlane(n, d, _convex_hull_2d(xy), points[on]))
+                supports.append(SupportPlane(n, d, convex_hull_2d(xy), points[on]))
                 free &= ~on
                 keep &= np.abs(remaining @ n + d) >= opts.plane_distance
         remaining = remaining[keep]
@@ -527,7 +503,7 @@ def _one_primitive_fits(
     outline = []
     for piece in pieces:
         try:
-            outline.append(_outline_samples(piece[:, :2]))
+            outline.append(outline_samples(piece[:, :2]))
         except Exception:  # a degenerate (collinear) piece has no hull
             continue
     outline = np.concatenate(outline) if outline else xy.astype(float)
@@ -548,15 +524,6 @@ def _one_primitive_fits(
         if len(c) and _free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
     ]
     return max(fits, key=on_outline) if fits else None
-
-
-def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
-    """Points every ``step`` along the convex hull of the 2-D points ``xy``."""
-    from scipy.spatial import ConvexHull
-
-    from perception.reconstruction import _perimeter_samples
-
-    return _perimeter_samples(xy[ConvexHull(xy).vertices].astype(float), step)
 
 
 def _complete_hidden_boxes(
@@ -580,12 +547,11 @@ def _complete_hidden_boxes(
     (``_occluded_disc``). Sets ``Segment.primitive``; round and non-convex footprints are left to
     the reconstruction."""
     import cv2
-    from scipy.spatial import ConvexHull
 
     hulls = []
     for sg in segments:
         try:
-            hulls.append(sg.points[ConvexHull(sg.points[:, :2]).vertices, :2])
+            hulls.append(hull2d(sg.points[:, :2]))
         except Exception:
             hulls.append(None)
     for k, sg in enumerate(segments):
@@ -606,8 +572,6 @@ def _complete_hidden_boxes(
         filled = rect_fill >= opts.box_fill
         if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
             continue
-        from perception.reconstruction import arc_circle
-
         circle = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
         arc = circle[2]
         if arc >= 0.6:
@@ -617,7 +581,7 @@ def _complete_hidden_boxes(
         # just below the top: lower, the body's own shadow behind it would pass for hidden space
         z = max(top - opts.complete_depth, base + 0.5 * (top - base))
         others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
-        outline = _outline_samples(xy)
+        outline = outline_samples(xy)
         edges = np.roll(hull, -1, axis=0) - hull
         best = None
         dirs = edges[np.linalg.norm(edges, axis=1) >= 0.01]
@@ -655,7 +619,7 @@ def _complete_hidden_boxes(
                         pts = np.c_[world, np.full(len(world), z)]
                         if _hidden(frames, pts, opts.gap_depth).mean() < 0.5:
                             break
-                        if any(point_in_convex_polygon(world, _ccw(hl), opts.short_link).any() for hl in others):
+                        if any(point_in_convex_polygon(world, ccw(hl), opts.short_link).any() for hl in others):
                             break
                         if sign > 0:
                             hi[axis] = edge
@@ -700,15 +664,13 @@ def _occluded_disc(
     occluder has too short an arc for the unconditional completion (``arc_fraction``), yet its
     circle is the only body the free space and the neighbours leave room for. ``circle``: the
     footprint's ``arc_circle`` when the caller has it already."""
-    from perception.reconstruction import arc_circle
-
     c, r, _ = circle if circle is not None else arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
     a = np.arange(-r + opts.merge_margin, r - opts.merge_margin + 1e-9, opts.voxel)
     g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
     disc = g[np.linalg.norm(g, axis=1) <= r - opts.merge_margin] + c
     if not len(disc) or _free_share(frames, disc, z, opts) > opts.merge_free:
         return None
-    if any(point_in_convex_polygon(disc, _ccw(hl)).any() for hl in others):
+    if any(point_in_convex_polygon(disc, ccw(hl)).any() for hl in others):
         return None
     return ("cylinder", (float(c[0]), float(c[1])), float(r))
 
@@ -717,8 +679,6 @@ def _shadows(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.ndarr
     """Per frame, the shadow a segment casts on the horizontal plane at height ``z`` seen from that
     frame's camera: the convex hull (counter-clockwise, xy) of its points above ``z`` projected
     from the camera center onto the plane. Empty when no point rises above ``z``."""
-    from scipy.spatial import ConvexHull
-
     above = points[points[:, 2] > z + 0.002]
     out = []
     if len(above) < 3:
@@ -730,7 +690,7 @@ def _shadows(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.ndarr
         t = (z - c[2]) / (above[:, 2] - c[2])
         xy = c[:2] + t[:, None] * (above[:, :2] - c[:2])
         try:
-            out.append(xy[ConvexHull(xy).vertices])
+            out.append(hull2d(xy))
         except Exception:
             continue
     return out
@@ -749,13 +709,8 @@ def _on_shadow_boundary(
     if len(mine) < 5:
         return False
     return any(
-        (np.abs(polygon_inside_distance(mine, _ccw(sh))) <= opts.voxel).mean() >= opts.cut_share for sh in shadows
+        (np.abs(polygon_inside_distance(mine, ccw(sh))) <= opts.voxel).mean() >= opts.cut_share for sh in shadows
     )
-
-
-def _ccw(poly: np.ndarray) -> np.ndarray:
-    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
-    return poly if area2 > 0 else poly[::-1]
 
 
 def _merge_occlusion_splits(
@@ -772,8 +727,7 @@ def _merge_occlusion_splits(
     Returns the new labels and, per merged cluster, the primitive that explained it (the
     completion's shape: the visible pieces alone underestimate it).
     """
-    import cv2
-    from scipy.spatial import ConvexHull, cKDTree
+    from scipy.spatial import cKDTree
 
     n = labels.max() + 1
     chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
@@ -788,14 +742,6 @@ def _merge_occlusion_splits(
             parent[c] = parent[parent[c]]
             c = parent[c]
         return c
-
-    def rect_fill(xy):
-        try:
-            h = xy[ConvexHull(xy).vertices].astype(np.float32)
-        except Exception:
-            return 0.0
-        (_, (w, hh), _) = cv2.minAreaRect(h)
-        return cv2.contourArea(h) / max(w * hh, 1e-12)
 
     for a_i, a in enumerate(big):
         for b in big[a_i + 1 :]:

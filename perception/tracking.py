@@ -34,9 +34,10 @@ import numpy as np
 
 from casco_robot.geometry import matrix_to_quat, quat_to_matrix
 from casco_robot.scene import Arrangement, MovableObject, Scene
+from perception.footprint import polygon_inside_distance
 from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
-from perception.segmentation import SegmentationOptions, SupportPlane, _euclidean_clusters, polygon_inside_distance
+from perception.segmentation import SegmentationOptions, SupportPlane, _euclidean_clusters
 
 
 @dataclass
