@@ -4,6 +4,7 @@
 - ``perception.sources``: FrameSource protocol, RealSenseSource, BagSource, RecordingSource, Recorder
 - ``perception.simcamera``: SimulatedCamera (Open3D raycasting, depth noise, ground-truth masks)
 - ``perception.pointcloud``, ``perception.segmentation``: base-frame points, supports, segments
+- ``perception.segments``: the types segmentation hands on (options, support planes, segments)
 - ``perception.reconstruction``, ``perception.decomposition``: completed bodies, convex parts (CoACD)
 - ``perception.scene_builder``: ``build_scene(frames, options) -> SceneBuildResult``
 
@@ -36,7 +37,7 @@ _EXPORTS = {
     "SimulatedSource": "perception.simcamera",
     "DepthNoise": "perception.simcamera",
     "look_at": "perception.simcamera",
-    "SegmentationOptions": "perception.segmentation",
+    "SegmentationOptions": "perception.segments",
     "ReconstructionOptions": "perception.reconstruction",
     "DecompositionOptions": "perception.decomposition",
     "SceneBuildOptions": "perception.scene_builder",

@@ -30,7 +30,7 @@ import numpy as np
 from casco_robot.errors import CascoError
 from perception.footprint import polygon_inside_distance
 from perception.frames import Frame
-from perception.segmentation import SupportPlane
+from perception.segments import SupportPlane
 
 
 class DegradedFrameError(CascoError):

@@ -29,7 +29,7 @@ from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
 from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
-from perception.segmentation import Segment, SupportPlane
+from perception.segments import Segment, SupportPlane
 
 # Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow
 # things such as bowls and glasses are light). Unknown labels get DEFAULT_DENSITY.

@@ -22,14 +22,8 @@ from perception.reconstruction import (
     plane_frame,
     reconstruct_segment,
 )
-from perception.segmentation import (
-    Segment,
-    Segmentation,
-    SegmentationOptions,
-    SkippedCluster,
-    SupportPlane,
-    segment_frames,
-)
+from perception.segmentation import Segmentation, SkippedCluster, segment_frames
+from perception.segments import Segment, SegmentationOptions, SupportPlane
 
 
 @dataclass

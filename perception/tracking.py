@@ -37,7 +37,8 @@ from casco_robot.scene import Arrangement, MovableObject, Scene
 from perception.footprint import polygon_inside_distance
 from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
-from perception.segmentation import SegmentationOptions, SupportPlane, _euclidean_clusters
+from perception.segmentation import _euclidean_clusters
+from perception.segments import SegmentationOptions, SupportPlane
 
 
 @dataclass
