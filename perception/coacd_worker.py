@@ -15,7 +15,7 @@ def main(argv: list[str]) -> int:
     import coacd
     import numpy as np
 
-    from perception.decomposition import _parts_doc
+    from perception.decomposition import parts_doc
 
     inp, out = Path(argv[0]), Path(argv[1])
     doc = json.loads(inp.read_text())
@@ -32,7 +32,7 @@ def main(argv: list[str]) -> int:
         mcts_iterations=p["mcts_iterations"],
         seed=p["seed"],
     )
-    out.write_text(json.dumps(_parts_doc([(np.asarray(v), np.asarray(f)) for v, f in parts])))
+    out.write_text(json.dumps(parts_doc([(np.asarray(v), np.asarray(f)) for v, f in parts])))
     return 0
 
 

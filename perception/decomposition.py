@@ -129,7 +129,7 @@ def _read_cache(path: Path, key: str | None = None) -> tuple[list[tuple[np.ndarr
         return None, f"it cannot be read ({e})"  # a corrupted entry is recomputed, not trusted
 
 
-def _parts_doc(parts, key: str | None = None) -> dict:
+def parts_doc(parts, key: str | None = None) -> dict:
     doc = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "key": key, "digest": parts_digest(parts)}
     doc["parts"] = [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]
     return doc
@@ -200,7 +200,7 @@ def convex_parts(
         )
     if entry is not None:
         try:
-            write_json_atomic(entry, _parts_doc(parts, key), indent=None)
+            write_json_atomic(entry, parts_doc(parts, key), indent=None)
         except OutputError as e:
             warnings.warn(f"decomposition not cached: {e}", DecompositionCacheWarning, stacklevel=2)
     return parts, DecompositionInfo("coacd", time.perf_counter() - t0)

@@ -51,23 +51,23 @@ class SegmentationOptions:
     concave_sin: float = 0.25
     gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
     normal_radius: float = 0.012
-    # depth continuity in the image (see _depth_jump_between): a jump larger than this between
+    # depth continuity in the image (see segmentation._depth_jump_between): a jump larger than this between
     # neighbouring valid pixels on the segment between two linked voxels is an occluding contour.
     # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
     depth_jump: float = 0.01
     see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
     # links between two depth-continuous image surfaces of at least this many pixels are cut
-    # (see _surface_components); 0 switches the test off
+    # (see segmentation._surface_components); 0 switches the test off
     surface_pixels: int = 100
     missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
-    # occlusion splits: see _merge_occlusion_splits
+    # occlusion splits: see perception.occlusion.merge_occlusion_splits
     merge_gap: float = 0.12  # the shadow of a 9 cm wide object
     merge_top: float = 0.01
     merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
     merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
     merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
-    # partly hidden boxes: see _complete_hidden_boxes
+    # partly hidden boxes: see perception.occlusion.complete_hidden_boxes
     complete_hidden: bool = True
     complete_depth: float = 0.003  # free space tested this far below the body's top
     complete_max: float = 0.1  # a side grows at most this far (longer than any tabletop box side)

@@ -37,7 +37,7 @@ from casco_robot.scene import Arrangement, MovableObject, Scene
 from perception.footprint import polygon_inside_distance
 from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
-from perception.segmentation import _euclidean_clusters
+from perception.segmentation import euclidean_clusters
 from perception.segments import SegmentationOptions, SupportPlane
 
 
@@ -395,7 +395,7 @@ class ObjectTracker:
         Pf = P[free]
         if len(Pf) < o.min_points:
             return T0, 1.0, 0.0
-        labels = _euclidean_clusters(Pf, self.seg.cluster_eps)
+        labels = euclidean_clusters(Pf, self.seg.cluster_eps)
         sizes_all = np.bincount(labels)
         # the voxels it showed when last tracked, else half its visible model (neighbours hide part of it)
         n_vis = self.seen[i] if self.seen[i] > 0 else 0.5 * len(self._visible_model(T0, i, eyes))
@@ -524,7 +524,7 @@ class ObjectTracker:
                 )
                 claimed = np.isfinite(d)
             free, free_c = P[~claimed], C[~claimed]
-            labels = _euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
+            labels = euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
             found = []
             # near their priors first, then farther (so a look-alike's place is not taken from afar);
             # the largest objects first: a small one cannot take a big one's points
@@ -616,7 +616,7 @@ class ObjectTracker:
             ).query(P, distance_upper_bound=o.appear_distance)
             far = P[~np.isfinite(d)]
             if len(far) >= o.appear_min_voxels:
-                labels = _euclidean_clusters(far, self.seg.cluster_eps)
+                labels = euclidean_clusters(far, self.seg.cluster_eps)
                 for c in range(labels.max() + 1):
                     m = labels == c
                     if m.sum() >= o.appear_min_voxels:

@@ -189,7 +189,7 @@ def test_an_arc_whose_circle_would_lie_in_seen_free_space_is_not_completed():
     # its outline has a 28 mm radius, 60 mm off the mug; the camera sees the table inside that disc
     from scipy.spatial import ConvexHull
 
-    from perception.segmentation import _occluded_disc
+    from perception.occlusion import occluded_disc
 
     scene = _scene(
         make_object("mug", category("mug"), 0.4727, 0.1642),
@@ -201,10 +201,10 @@ def test_an_arc_whose_circle_would_lie_in_seen_free_space_is_not_completed():
     (bottle,) = [s for s in seg.segments if s.instance == 1]
     hull = mug.points[ConvexHull(mug.points[:, :2]).vertices, :2]
     z = float(np.percentile(mug.points[:, 2], 95)) - 0.003
-    assert _occluded_disc(hull, z, [], [f], SegmentationOptions()) is None
+    assert occluded_disc(hull, z, [], [f], SegmentationOptions()) is None
     # the bottle's own footprint is a whole disc in no free space: accepted
     bh = bottle.points[ConvexHull(bottle.points[:, :2]).vertices, :2]
-    prim = _occluded_disc(bh, float(np.percentile(bottle.points[:, 2], 95)) - 0.003, [], [f], SegmentationOptions())
+    prim = occluded_disc(bh, float(np.percentile(bottle.points[:, 2], 95)) - 0.003, [], [f], SegmentationOptions())
     assert prim is not None and prim[0] == "cylinder" and abs(prim[2] - 0.035) < 0.004
 
 
