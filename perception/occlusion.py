@@ -32,7 +32,7 @@ from perception.footprint import (
     rect_fill,
 )
 from perception.frames import Frame, measured_depth
-from perception.segments import Segment, SegmentationOptions, SupportPlane
+from perception.segments import BoxPrimitive, CylinderPrimitive, Primitive, Segment, SegmentationOptions, SupportPlane
 
 
 def sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
@@ -100,13 +100,14 @@ def on_shadow_boundary(
 
 def one_primitive_fits(
     pieces: list[np.ndarray], top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
-) -> tuple | None:
+) -> Primitive | None:
     """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
     by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
     primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
     ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
     table where their joint box or cylinder would have to be. Returns the primitive that fits
-    (``("box", (cx, cy), (w, h), angle_deg)`` or ``("cylinder", (cx, cy), r)``, base-frame xy) or None."""
+    (``BoxPrimitive("box", (cx, cy), (w, h), angle_deg)`` or ``CylinderPrimitive("cylinder", (cx, cy), r)``,
+    base-frame xy) or None."""
     import cv2
 
     xy = np.concatenate(pieces)[:, :2].astype(np.float32)
@@ -118,11 +119,11 @@ def one_primitive_fits(
         g = np.stack(np.meshgrid(a, b), axis=-1).reshape(-1, 2)
         t = np.radians(ang)
         R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-        candidates.append((("box", (cx, cy), (w, h), ang), g @ R.T + (cx, cy)))
+        candidates.append((BoxPrimitive("box", (cx, cy), (w, h), ang), g @ R.T + (cx, cy)))
     (cx, cy), r = cv2.minEnclosingCircle(xy)
     a = np.arange(-r + m, r - m + 1e-9, step)
     g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
-    candidates.append((("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
+    candidates.append((CylinderPrimitive("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
     # of the consistent primitives, the one whose outline the visible outline follows (a bowl's
     # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
     # each piece's own outline: the union's hull would add the chord across the hidden part,
@@ -135,13 +136,13 @@ def one_primitive_fits(
             continue
     outline = np.concatenate(outline) if outline else xy.astype(float)
 
-    def on_outline(prim) -> float:
-        if prim[0] == "cylinder":
-            d = np.abs(np.linalg.norm(outline - prim[1], axis=1) - prim[2])
+    def on_outline(prim: Primitive) -> float:
+        if isinstance(prim, CylinderPrimitive):
+            d = np.abs(np.linalg.norm(outline - prim.center, axis=1) - prim.radius)
         else:
-            t = np.radians(prim[3])
-            local = (outline - prim[1]) @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-            d = np.minimum(prim[2][0] / 2 - np.abs(local[:, 0]), prim[2][1] / 2 - np.abs(local[:, 1]))
+            t = np.radians(prim.angle_deg)
+            local = (outline - prim.center) @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+            d = np.minimum(prim.size[0] / 2 - np.abs(local[:, 0]), prim.size[1] / 2 - np.abs(local[:, 1]))
         return float((np.abs(d) < 0.003).mean())
 
     # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence
@@ -155,7 +156,7 @@ def one_primitive_fits(
 
 def merge_occlusion_splits(
     points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions
-) -> tuple[np.ndarray, dict[int, tuple]]:
+) -> tuple[np.ndarray, dict[int, Primitive]]:
     """Rejoin the pieces of one object that a nearer object's shadow cut apart.
 
     Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
@@ -175,7 +176,7 @@ def merge_occlusion_splits(
     big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
     info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
     parent = list(range(n))
-    hints: dict[int, tuple] = {}
+    hints: dict[int, Primitive] = {}
 
     def find(c):
         while parent[c] != c:
@@ -322,7 +323,7 @@ def complete_hidden_boxes(
             lo = lo0 + frac * (lo - lo0)
             hi = hi0 + frac * (hi - hi0)
             c = 0.5 * (lo + hi) @ R.T
-            prim = (
+            prim = BoxPrimitive(
                 "box",
                 (float(c[0]), float(c[1])),
                 (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
@@ -348,7 +349,7 @@ def occluded_disc(
     frames: list[Frame],
     opts: SegmentationOptions,
     circle: tuple | None = None,
-) -> tuple | None:
+) -> Primitive | None:
     """The circle of a footprint's boundary arc as a cylinder, if the occlusion allows it: the disc
     (shrunk by ``merge_margin``) lies where no camera sees past it at height ``z`` (at most
     ``merge_free``) and inside no other segment's footprint hull. A sliver of a can beside its
@@ -363,4 +364,4 @@ def occluded_disc(
         return None
     if any(point_in_convex_polygon(disc, ccw(hl)).any() for hl in others):
         return None
-    return ("cylinder", (float(c[0]), float(c[1])), float(r))
+    return CylinderPrimitive("cylinder", (float(c[0]), float(c[1])), float(r))

@@ -29,7 +29,7 @@ from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
 from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
-from perception.segments import Segment, SupportPlane
+from perception.segments import BoxPrimitive, Segment, SupportPlane
 
 # Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow
 # things such as bowls and glasses are light). Unknown labels get DEFAULT_DENSITY.
@@ -220,13 +220,13 @@ def reconstruct_segment(
     if seg.primitive is not None:
         # pieces rejoined across a shadow: their union is explained by this primitive, checked
         # against free space by the segmentation; the visible pieces alone would underestimate it
-        pc = np.array([seg.primitive[1][0], seg.primitive[1][1], c[2]])
+        pc = np.array([seg.primitive.center[0], seg.primitive.center[1], c[2]])
         cuv = ((pc - T0[:3, 3]) @ T0[:3, :3])[:2]
-        if seg.primitive[0] == "box":
-            (rw, rh), rang = seg.primitive[2], seg.primitive[3]
+        if isinstance(seg.primitive, BoxPrimitive):
+            (rw, rh), rang = seg.primitive.size, seg.primitive.angle_deg
             (rcx, rcy), rect_fill, circ_fill = cuv, 1.0, 0.0
         else:
-            (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive[2], 0.0, 1.0
+            (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive.radius, 0.0, 1.0
     if rect_fill >= opts.box_fill and rect_fill >= circ_fill:
         kind, center, yaw = "box", np.array([rcx, rcy]), np.radians(rang)
         shapes = [Shape.box((max(rw / 2, ms), max(rh / 2, ms), top / 2))]

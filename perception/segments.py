@@ -8,12 +8,36 @@ those modules imports another only for a type. ``perception.segmentation`` re-ex
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, NamedTuple
 
 import numpy as np
 
 from perception.footprint import point_in_convex_polygon
 
 UNKNOWN_LABEL = "unknown"
+
+
+class BoxPrimitive(NamedTuple):
+    """A box footprint in the base frame's xy: center, side lengths (w, h) and the direction of the
+    ``w`` side in degrees (``cv2.minAreaRect``'s convention)."""
+
+    kind: Literal["box"]
+    center: tuple[float, float]
+    size: tuple[float, float]
+    angle_deg: float
+
+
+class CylinderPrimitive(NamedTuple):
+    """A disc footprint in the base frame's xy: center and radius."""
+
+    kind: Literal["cylinder"]
+    center: tuple[float, float]
+    radius: float
+
+
+# The shape the segmentation hands the reconstruction for a segment it completed (a tuple, so
+# ``primitive[0]`` is its kind and the fields follow in order)
+Primitive = BoxPrimitive | CylinderPrimitive
 
 
 @dataclass
@@ -130,4 +154,4 @@ class Segment:
     instance: int | None = None  # ground-truth instance id (simulated frames only)
     label_purity: float = 0.0  # fraction of the segment's labelled pixels that voted for ``label``
     # pieces rejoined across a shadow: the box or cylinder (base-frame xy) that explained the union
-    primitive: tuple | None = None
+    primitive: Primitive | None = None
