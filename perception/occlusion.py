@@ -238,108 +238,169 @@ def complete_hidden_boxes(
     and which no box explains better, becomes that circle's cylinder if the occlusion allows it
     (``occluded_disc``). Sets ``Segment.primitive``; round and non-convex footprints are left to
     the reconstruction."""
-    import cv2
+    hulls = _footprint_hulls(segments)
+    for k, sg in enumerate(segments):
+        hull = hulls[k]
+        if sg.primitive is not None or len(sg.points) < 10 or hull is None:
+            continue
+        others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
+        sg.primitive = _hidden_completion(k, segments, hull, others, supports[sg.support], frames, opts)
 
-    hulls = []
+
+def _footprint_hulls(segments: list[Segment]) -> list[np.ndarray | None]:
+    """Each segment's footprint hull (xy, counter-clockwise); None where its points are collinear."""
+    hulls: list[np.ndarray | None] = []
     for sg in segments:
         try:
             hulls.append(hull2d(sg.points[:, :2]))
         except Exception:
             hulls.append(None)
-    for k, sg in enumerate(segments):
-        if sg.primitive is not None or len(sg.points) < 10:
-            continue
-        xy, hull = sg.points[:, :2], hulls[k]
-        if hull is None:
-            continue
-        area = cv2.contourArea(hull.astype(np.float32))
-        (_, (w, h), rect_deg) = cv2.minAreaRect(hull.astype(np.float32))
-        (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
-        # round footprints (whole, or an arc of one circle: an occluded disc) are the
-        # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
-        rect_fill, circ_fill = area / max(w * h, 1e-12), area / max(np.pi * r * r, 1e-12)
-        # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
-        # shadow looks, from one view, exactly like a box cut parallel to that edge by the
-        # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
-        filled = rect_fill >= opts.box_fill
-        if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
-            continue
-        circle = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
-        arc = circle[2]
-        if arc >= 0.6:
-            continue
-        base = supports[sg.support].height
-        top = float(np.percentile(sg.points[:, 2], 95))
-        # just below the top: lower, the body's own shadow behind it would pass for hidden space
-        z = max(top - opts.complete_depth, base + 0.5 * (top - base))
-        others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
-        outline = outline_samples(xy)
+    return hulls
+
+
+def _hidden_completion(
+    k: int,
+    segments: list[Segment],
+    hull: np.ndarray,
+    others: list[np.ndarray],
+    support: SupportPlane,
+    frames: list[Frame],
+    opts: SegmentationOptions,
+) -> Primitive | None:
+    """The box or cylinder that completes segment ``k`` (footprint ``hull``; ``others``: the other
+    segments' footprint hulls) into the occluded space, or None (see ``complete_hidden_boxes``)."""
+    import cv2
+
+    sg = segments[k]
+    xy = sg.points[:, :2]
+    area = cv2.contourArea(hull.astype(np.float32))
+    (_, (w, h), rect_deg) = cv2.minAreaRect(hull.astype(np.float32))
+    (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
+    # round footprints (whole, or an arc of one circle: an occluded disc) are the
+    # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
+    rect_fill, circ_fill = area / max(w * h, 1e-12), area / max(np.pi * r * r, 1e-12)
+    # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
+    # shadow looks, from one view, exactly like a box cut parallel to that edge by the
+    # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
+    filled = rect_fill >= opts.box_fill
+    if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
+        return None
+    circle = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
+    arc = circle[2]
+    if arc >= 0.6:
+        return None
+    base = support.height
+    top = float(np.percentile(sg.points[:, 2], 95))
+    # just below the top: lower, the body's own shadow behind it would pass for hidden space
+    z = max(top - opts.complete_depth, base + 0.5 * (top - base))
+    outline = outline_samples(xy)
+    shadows: list[np.ndarray] = []
+    if filled:
+        # a footprint that fills its rectangle grows only across a side that another
+        # segment's shadow cut: in its own rectangle's directions, and only those sides
+        ang = np.radians(rect_deg)
+        dirs = np.array([[np.cos(ang), np.sin(ang)]])
+        shadows = [sh for j, o in enumerate(segments) if j != k for sh in shadow_hulls(o.points, z, frames)]
+        if not shadows:
+            return None
+    else:
         edges = np.roll(hull, -1, axis=0) - hull
-        best = None
         dirs = edges[np.linalg.norm(edges, axis=1) >= 0.01]
-        if filled:
-            # a footprint that fills its rectangle grows only across a side that another
-            # segment's shadow cut: in its own rectangle's directions, and only those sides
-            ang = np.radians(rect_deg)
-            dirs = np.array([[np.cos(ang), np.sin(ang)]])
-            shadows = [sh for j, o in enumerate(segments) if j != k for sh in shadow_hulls(o.points, z, frames)]
-            if not shadows:
+    best: tuple[float, Primitive] | None = None
+    for e in dirs:
+        grown = _grown_box(xy, outline, e, z, others, shadows, filled, frames, opts)
+        if grown is not None and (best is None or grown[0] > best[0]):
+            best = grown
+    # a box only where the visible outline follows the box's edges better than one arc
+    # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
+    if best is not None and best[0] > arc:
+        return best[1]
+    if not filled and arc >= opts.arc_occluded:
+        return occluded_disc(hull, z, others, frames, opts, circle)
+    return None
+
+
+def _grown_box(
+    xy: np.ndarray,
+    outline: np.ndarray,
+    e: np.ndarray,
+    z: float,
+    others: list[np.ndarray],
+    shadows: list[np.ndarray],
+    filled: bool,
+    frames: list[Frame],
+    opts: SegmentationOptions,
+) -> tuple[float, Primitive] | None:
+    """The bounding rectangle of the footprint points ``xy`` in direction ``e``, each side grown
+    into the occluded space at height ``z`` (``_grow_side``; a footprint that fills its rectangle,
+    ``filled``, only across sides on a shadow's edge) and put ``complete_fraction`` (or
+    ``cut_fraction``) of the way out, with the share of the visible ``outline`` within 3 mm of its
+    edges. None when no side grew."""
+    t = float(np.arctan2(e[1], e[0]))
+    R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    loc = xy @ R  # coordinates along (e, e-perpendicular)
+    lo, hi = loc.min(axis=0), loc.max(axis=0)
+    lo0, hi0 = lo.copy(), hi.copy()
+    for axis in (0, 1):
+        for sign in (-1, 1):
+            if filled and not on_shadow_boundary(outline, lo0, hi0, axis, sign, R, shadows, opts):
                 continue
-        for e in dirs:
-            t = float(np.arctan2(e[1], e[0]))
-            R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-            loc = xy @ R  # coordinates along (e, e-perpendicular)
-            lo, hi = loc.min(axis=0), loc.max(axis=0)
-            lo0, hi0 = lo.copy(), hi.copy()
-            for axis in (0, 1):
-                for sign in (-1, 1):
-                    if filled and not on_shadow_boundary(outline, lo0, hi0, axis, sign, R, shadows, opts):
-                        continue
-                    for _ in range(int(opts.complete_max / opts.voxel)):
-                        edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
-                        other = 1 - axis
-                        # a cut side's strip is shrunk by merge_margin at both ends, as the rejoin
-                        # tests its primitive: rays graze past the noisy corners of the visible top
-                        m = opts.merge_margin if filled else 0.0
-                        along = np.arange(lo[other] + m, hi[other] - m + 1e-9, opts.voxel)
-                        strip = np.zeros((len(along), 2))
-                        strip[:, axis], strip[:, other] = edge, along
-                        world = strip @ R.T
-                        if free_share(frames, world, z, opts) > opts.merge_free:
-                            break
-                        # into positively occluded space only (missing depth is no evidence)
-                        pts = np.c_[world, np.full(len(world), z)]
-                        if hidden(frames, pts, opts.gap_depth).mean() < 0.5:
-                            break
-                        if any(point_in_convex_polygon(world, ccw(hl), opts.short_link).any() for hl in others):
-                            break
-                        if sign > 0:
-                            hi[axis] = edge
-                        else:
-                            lo[axis] = edge
-            if np.allclose(lo, lo0) and np.allclose(hi, hi0):
-                continue
-            frac = opts.cut_fraction if filled else opts.complete_fraction
-            lo = lo0 + frac * (lo - lo0)
-            hi = hi0 + frac * (hi - hi0)
-            c = 0.5 * (lo + hi) @ R.T
-            prim = BoxPrimitive(
-                "box",
-                (float(c[0]), float(c[1])),
-                (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
-                float(np.degrees(t)),
-            )
-            ol = outline @ R
-            d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
-            score = float((np.abs(d) < 0.003).mean())
-            if best is None or score > best[0]:
-                best = (score, prim)
-        # a box only where the visible outline follows the box's edges better than one arc
-        # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
-        if best is not None and best[0] > arc:
-            sg.primitive = best[1]
-        elif not filled and arc >= opts.arc_occluded:
-            sg.primitive = occluded_disc(hull, z, others, frames, opts, circle)
+            _grow_side(lo, hi, axis, sign, R, z, others, filled, frames, opts)
+    if np.allclose(lo, lo0) and np.allclose(hi, hi0):
+        return None
+    frac = opts.cut_fraction if filled else opts.complete_fraction
+    lo = lo0 + frac * (lo - lo0)
+    hi = hi0 + frac * (hi - hi0)
+    c = 0.5 * (lo + hi) @ R.T
+    prim = BoxPrimitive(
+        "box",
+        (float(c[0]), float(c[1])),
+        (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
+        float(np.degrees(t)),
+    )
+    ol = outline @ R
+    d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
+    return float((np.abs(d) < 0.003).mean()), prim
+
+
+def _grow_side(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    axis: int,
+    sign: int,
+    R: np.ndarray,
+    z: float,
+    others: list[np.ndarray],
+    filled: bool,
+    frames: list[Frame],
+    opts: SegmentationOptions,
+) -> None:
+    """Move one side of the rectangle [lo, hi] (frame ``R``; the side at ``hi``/``lo`` of ``axis``
+    for ``sign`` +1/-1) outwards in place, ``voxel`` by ``voxel`` up to ``complete_max``, while the
+    new strip at height ``z`` lies where no camera sees past (at most ``merge_free``), in
+    positively occluded space and outside every footprint in ``others`` (grown by ``short_link``)."""
+    other = 1 - axis
+    # a cut side's strip is shrunk by merge_margin at both ends, as the rejoin
+    # tests its primitive: rays graze past the noisy corners of the visible top
+    m = opts.merge_margin if filled else 0.0
+    for _ in range(int(opts.complete_max / opts.voxel)):
+        edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
+        along = np.arange(lo[other] + m, hi[other] - m + 1e-9, opts.voxel)
+        strip = np.zeros((len(along), 2))
+        strip[:, axis], strip[:, other] = edge, along
+        world = strip @ R.T
+        if free_share(frames, world, z, opts) > opts.merge_free:
+            break
+        # into positively occluded space only (missing depth is no evidence)
+        pts = np.c_[world, np.full(len(world), z)]
+        if hidden(frames, pts, opts.gap_depth).mean() < 0.5:
+            break
+        if any(point_in_convex_polygon(world, ccw(hl), opts.short_link).any() for hl in others):
+            break
+        if sign > 0:
+            hi[axis] = edge
+        else:
+            lo[axis] = edge
 
 
 def occluded_disc(
