@@ -19,6 +19,7 @@ cut off, so its reconstruction would be wrong).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +29,7 @@ from perception.footprint import convex_hull_2d, polygon_inside_distance
 from perception.frames import Frame
 from perception.occlusion import complete_hidden_boxes, merge_occlusion_splits, sees_past
 from perception.pointcloud import PointCloud, backproject, crop_mask, merge, voxel_downsample
-from perception.segments import UNKNOWN_LABEL, Segment, SegmentationOptions, SupportPlane
+from perception.segments import UNKNOWN_LABEL, Primitive, Segment, SegmentationOptions, SupportPlane
 
 
 class SupportPlaneError(CascoError):
@@ -380,7 +381,11 @@ def _vote_label(frames: list[Frame], seg_frames: np.ndarray, seg_pixels: np.ndar
     return labels.get(best, UNKNOWN_LABEL), best, per_id[best] / sum(per_id.values())
 
 
-def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None = None, exclude=None) -> Segmentation:
+def segment_frames(
+    frames: Frame | list[Frame],
+    opts: SegmentationOptions | None = None,
+    exclude: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Segmentation:
     """Support planes and object segments of one or more calibrated frames of the same scene.
 
     ``exclude``: optional ``points (N, 3) -> bool (N,)``, True for points that belong to no object
@@ -405,7 +410,29 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             f"no support plane: no plane within {opts.max_tilt_deg} deg of horizontal with a footprint of "
             f"at least {opts.min_support_area} m^2 among {len(vox)} voxels in the crop"
         )
-    # each voxel goes to the closest support below it (a shelf board above the table wins)
+    best_s, on_support = _assign_supports(vox, supports, opts)
+    obj_vox = np.flatnonzero((best_s >= 0) & ~on_support)
+    n_unsupported = int(((best_s < 0) & ~on_support).sum())
+
+    segments: list[Segment] = []
+    skipped: list[SkippedCluster] = []
+    if len(obj_vox):
+        if opts.separate_touching:
+            labels, hints = _touching_clusters(frames, cloud, vox, inverse, obj_vox, opts)
+        else:
+            labels, hints = euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
+        segments, skipped = _cluster_segments(frames, cloud, inverse, obj_vox, labels, hints, best_s, opts)
+    if opts.separate_touching and opts.complete_hidden:
+        complete_hidden_boxes(segments, supports, frames, opts)
+    return Segmentation(cloud, supports, segments, skipped, n_unsupported)
+
+
+def _assign_supports(
+    vox: np.ndarray, supports: list[SupportPlane], opts: SegmentationOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per voxel, the closest support below it whose footprint holds it (a shelf board above the
+    table wins; -1: none within the object height band) and whether it is a support's own point
+    (on the plane, or its front face just below it)."""
     best_h = np.full(len(vox), np.inf)
     best_s = np.full(len(vox), -1)
     on_support = np.zeros(len(vox), dtype=bool)
@@ -420,75 +447,87 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
         cand = inside & (h >= opts.min_object_height) & (h <= opts.max_object_height) & (h < best_h)
         best_h[cand] = h[cand]
         best_s[cand] = s
-    obj_vox = np.flatnonzero((best_s >= 0) & ~on_support)
-    n_unsupported = int(((best_s < 0) & ~on_support).sum())
+    return best_s, on_support
 
+
+def _touching_clusters(
+    frames: list[Frame],
+    cloud: PointCloud,
+    vox: np.ndarray,
+    inverse: np.ndarray,
+    obj_vox: np.ndarray,
+    opts: SegmentationOptions,
+) -> tuple[np.ndarray, dict[int, Primitive]]:
+    """Cluster labels of the object voxels ``vox[obj_vox]`` with touching objects separated
+    (``_link_clusters``) and occlusion splits rejoined, and the primitive of each rejoined cluster."""
+    vcol = np.stack(
+        [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
+        axis=1,
+    )
+    vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
+    # each voxel's normal faces a camera that saw it (the nearest camera need not have:
+    # with several views, a side facing only the far camera would be flipped)
+    cams = np.array([f.T_base_camera[:3, 3] for f in frames])
+    seen_by = np.zeros(len(vox), dtype=np.int64)
+    seen_by[inverse] = cloud.frame_index
+    pts = vox[obj_vox]
+    eyes = cams[seen_by[obj_vox]]
+    surface = None
+    if opts.surface_pixels > 0:
+        is_obj = np.zeros(len(vox), dtype=bool)
+        is_obj[obj_vox] = True
+        comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
+        vcomp = np.full(len(vox), -1, dtype=np.int64)
+        vcomp[inverse] = comp  # the same last-written point as seen_by
+        surface = (vcomp[obj_vox], seen_by[obj_vox])
+    labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
+    return merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
+
+
+def _cluster_segments(
+    frames: list[Frame],
+    cloud: PointCloud,
+    inverse: np.ndarray,
+    obj_vox: np.ndarray,
+    labels: np.ndarray,
+    hints: dict[int, Primitive],
+    best_s: np.ndarray,
+    opts: SegmentationOptions,
+) -> tuple[list[Segment], list[SkippedCluster]]:
+    """One segment per cluster of the object voxels (``labels``, per ``obj_vox``), on the support
+    most of its voxels stand on, labelled by vote; the clusters that are noise or cut off skipped."""
     segments: list[Segment] = []
     skipped: list[SkippedCluster] = []
-    if len(obj_vox):
-        if opts.separate_touching:
-            vcol = np.stack(
-                [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
-                axis=1,
-            )
-            vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
-            # each voxel's normal faces a camera that saw it (the nearest camera need not have:
-            # with several views, a side facing only the far camera would be flipped)
-            cams = np.array([f.T_base_camera[:3, 3] for f in frames])
-            seen_by = np.zeros(len(vox), dtype=np.int64)
-            seen_by[inverse] = cloud.frame_index
-            pts = vox[obj_vox]
-            eyes = cams[seen_by[obj_vox]]
-            surface = None
-            if opts.surface_pixels > 0:
-                is_obj = np.zeros(len(vox), dtype=bool)
-                is_obj[obj_vox] = True
-                comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
-                vcomp = np.full(len(vox), -1, dtype=np.int64)
-                vcomp[inverse] = comp  # the same last-written point as seen_by
-                surface = (vcomp[obj_vox], seen_by[obj_vox])
-            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
-            labels, hints = merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
-        else:
-            labels, hints = euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
-        voxel_cluster = np.full(len(vox), -1)
-        voxel_cluster[obj_vox] = labels
-        point_cluster = voxel_cluster[inverse]
-        lo, hi = np.asarray(opts.crop_lower), np.asarray(opts.crop_upper)
-        order = np.argsort(point_cluster, kind="stable")
-        starts = np.searchsorted(point_cluster[order], np.arange(labels.max() + 2))
-        for c in range(labels.max() + 1):
-            n_vox = int((labels == c).sum())
-            idx = order[starts[c] : starts[c + 1]]
-            pts = cloud.points[idx]
-            centroid = tuple(float(v) for v in pts.mean(axis=0))
-            if n_vox < opts.min_cluster_voxels:
-                skipped.append(
-                    SkippedCluster(
-                        len(idx),
-                        centroid,
-                        f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise",
-                    )
-                )
-                continue
-            if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(
-                pts.max(axis=0) >= hi - opts.boundary_margin
-            ):
-                skipped.append(
-                    SkippedCluster(len(idx), centroid, "touches the workspace crop boundary (object cut off)")
-                )
-                continue
-            fi, px = cloud.frame_index[idx], cloud.pixel[idx]
-            if _touches_image_border(fi, px, frames):
-                skipped.append(
-                    SkippedCluster(
-                        len(idx), centroid, "touches the image border in every frame that sees it (object cut off)"
-                    )
-                )
-                continue
-            support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
-            label, inst, purity = _vote_label(frames, fi, px)
-            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
-    if opts.separate_touching and opts.complete_hidden:
-        complete_hidden_boxes(segments, supports, frames, opts)
-    return Segmentation(cloud, supports, segments, skipped, n_unsupported)
+    voxel_cluster = np.full(len(best_s), -1)
+    voxel_cluster[obj_vox] = labels
+    point_cluster = voxel_cluster[inverse]
+    order = np.argsort(point_cluster, kind="stable")
+    starts = np.searchsorted(point_cluster[order], np.arange(labels.max() + 2))
+    for c in range(labels.max() + 1):
+        n_vox = int((labels == c).sum())
+        idx = order[starts[c] : starts[c + 1]]
+        pts = cloud.points[idx]
+        fi, px = cloud.frame_index[idx], cloud.pixel[idx]
+        why = _skip_reason(n_vox, pts, fi, px, frames, opts)
+        if why is not None:
+            c0, c1, c2 = (float(v) for v in pts.mean(axis=0))
+            skipped.append(SkippedCluster(len(idx), (c0, c1, c2), why))
+            continue
+        support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
+        label, inst, purity = _vote_label(frames, fi, px)
+        segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
+    return segments, skipped
+
+
+def _skip_reason(
+    n_vox: int, pts: np.ndarray, fi: np.ndarray, px: np.ndarray, frames: list[Frame], opts: SegmentationOptions
+) -> str | None:
+    """Why a cluster (``n_vox`` voxels, its points, their frames and pixels) is no segment, or None."""
+    if n_vox < opts.min_cluster_voxels:
+        return f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise"
+    lo, hi = np.asarray(opts.crop_lower), np.asarray(opts.crop_upper)
+    if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(pts.max(axis=0) >= hi - opts.boundary_margin):
+        return "touches the workspace crop boundary (object cut off)"
+    if _touches_image_border(fi, px, frames):
+        return "touches the image border in every frame that sees it (object cut off)"
+    return None
