@@ -182,6 +182,17 @@ def _despin(R_new: np.ndarray, R_prior: np.ndarray, axis_body: np.ndarray) -> np
     return (np.eye(3) + math.sin(ang) * K + (1 - math.cos(ang)) * K @ K) @ R_prior
 
 
+@dataclass
+class _Fit:
+    """One observation's registration: per object its pose, the voxels assigned to it and its ICP
+    RMSE (of the last stage), and each point's object (-1: none)."""
+
+    poses: list[np.ndarray]
+    counts: np.ndarray
+    rmse: np.ndarray
+    owner: np.ndarray
+
+
 class ObjectTracker:
     """Tracks the objects of ``scene`` (the perceived scene) in new frames (see the module docstring).
 
@@ -490,8 +501,6 @@ class ObjectTracker:
         None: the last tracked one). An object whose registered model the camera sees past
         (``lost_violation``) is searched for again among the points no other object explains.
         ``arm_q``: the arm's joints when the frames were taken (its points are masked; None: not masked)."""
-        from scipy.spatial import cKDTree
-
         frames = [frames] if isinstance(frames, Frame) else list(frames)
         t0 = time.perf_counter()
         phases: dict[str, float] = {}
@@ -502,131 +511,223 @@ class ObjectTracker:
         eyes = np.array([f.T_base_camera[:3, 3] for f in frames])
         x = prior if prior is not None else self.last
         T_init = [_pose_T(x.positions[i], x.quaternions[i]) for i in range(n_obj)]
-        C = self._chroma
-        T, counts, rmse, owner = self._register(P, T_init, eyes)
-
-        def off(i: int) -> bool:  # not seen, seen through, or sitting on another object's colors
-            return (
-                counts[i] < o.min_points
-                or self._violation(frames, T[i], i, eyes) > o.lost_violation
-                or self._color_off(C, owner, i) > o.color_tolerance
-            )
-
-        lost = [i for i in range(n_obj) if off(i)]
-        weak = [i for i in range(n_obj) if i not in lost and counts[i] < o.weak_fit * self.seen[i]]
+        fit = _Fit(*self._register(P, T_init, eyes))
+        lost = [i for i in range(n_obj) if self._off(frames, fit, i, eyes)]
+        weak = [i for i in range(n_obj) if i not in lost and fit.counts[i] < o.weak_fit * self.seen[i]]
         phases["register"] = time.perf_counter() - t0 - phases["points"]
         if (lost or weak) and len(P):
-            good = [i for i in range(n_obj) if i not in lost]  # a weak registration keeps its points
-            claimed = np.zeros(len(P), dtype=bool)
-            if good:
-                d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(
-                    P, distance_upper_bound=o.appear_distance / 2
-                )
-                claimed = np.isfinite(d)
-            free, free_c = P[~claimed], C[~claimed]
-            labels = euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
-            found = []
-            # near their priors first, then farther (so a look-alike's place is not taken from afar);
-            # the largest objects first: a small one cannot take a big one's points
-            for far_stage in (False, True):
-                for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
-                    if i in found:
-                        continue
-                    Ts, viol, match = self._search(frames, free, free_c, labels, T_init[i], i, eyes, far_stage)
-                    if viol <= o.lost_violation:
-                        T[i] = Ts
-                        found.append(i)
-                        # its points are no longer free for the next lost object
-                        d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(
-                            free, distance_upper_bound=o.appear_distance / 2
-                        )
-                        labels = np.where(np.isfinite(d), -1, labels)
-            relocated = []
-            for i in weak:  # relocalised only where the depth agrees better than with the registration
-                m_r, _, v_r = self._depth_check(frames, self._visible_model(T[i], i, eyes))
-                for far_stage in (False, True):
-                    # upright only: a registration that merely weakened is no evidence of a fall
-                    Ts, viol, _ = self._search(frames, free, free_c, labels, T[i], i, eyes, far_stage, tipped=False)
-                    if viol > o.lost_violation:
-                        continue
-                    m_s, _, v_s = self._depth_check(frames, self._visible_model(Ts, i, eyes))
-                    if m_s - 2 * v_s > 2 * max(m_r - 2 * v_r, 0):
-                        T[i] = Ts
-                        relocated.append(i)
-                        d, _ = cKDTree(self._visible_model(Ts, i, eyes)).query(
-                            free, distance_upper_bound=o.appear_distance / 2
-                        )
-                        labels = np.where(np.isfinite(d), -1, labels)
-                        break
-            failed = [i for i in lost if i not in found]
-            if found or relocated:
-                # the points are shared out again among all but the objects not found; the re-detected
-                # objects and their neighbours (within 10 cm) are registered again, the others stay; a
-                # relocalised object alone (its neighbours' registrations were not in doubt)
-                compete = [j for j in range(n_obj) if j not in failed]
-                xy = np.array([T[j][:2, 3] for j in range(n_obj)])
-                near = np.zeros(n_obj, dtype=bool)
-                if found:
-                    near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
-                near[relocated] = True
-                active = [j for j in compete if near[j]]
-                T, c2, r2, owner = self._register(P, T, eyes, compete, active)
-                for j in active:
-                    counts[j], rmse[j] = c2[j], r2[j]
-                for j in failed:
-                    counts[j] = 0
+            self._search_again(frames, P, fit, T_init, lost, weak, eyes)
         phases["search"] = time.perf_counter() - t0 - phases["points"] - phases["register"]
         start_up = [quat_to_matrix(self.start.quaternions[i]) @ self._axis(i) for i in range(n_obj)]
         positions, quats, tracked = [], [], []
         for i, obj in enumerate(self.scene.objects):
-            Ti, n = T[i], int(counts[i])
-            status = "tracked"
-            if off(i):
-                Ti = T_init[i]
-                status = self._unseen_status(frames, Ti, i)
-            else:
-                up = Ti[:3, :3] @ self._axis(i)
-                if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt:
-                    # a fall is a strong claim: keep it only if it explains the depth better than
-                    # the object standing where the registration put it
-                    Tu = T_init[i].copy()
-                    Tu[:2, 3] = Ti[:2, 3]
-                    Tu = self._refine(P, Tu, i, eyes)
-                    m_f, _, v_f = self._depth_check(frames, self._visible_model(Ti, i, eyes))
-                    m_u, _, v_u = self._depth_check(frames, self._visible_model(Tu, i, eyes))
-                    if m_u - 2 * v_u >= m_f - 2 * v_f:
-                        Ti = Tu
-                        up = Ti[:3, :3] @ self._axis(i)
-                below = any(
-                    sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports
-                )
-                if math.acos(float(np.clip(up @ start_up[i], -1.0, 1.0))) > o.fell_tilt or below:
-                    status = "fell"
+            Ti, status = self._status(frames, P, fit, T_init[i], i, eyes, start_up[i], supports)
+            n = int(fit.counts[i])
             if status == "tracked":
                 self.seen[i] = n
             positions.append(Ti[:3, 3].copy())
             quats.append(matrix_to_quat(Ti[:3, :3]))
-            tracked.append(TrackedObject(obj.name, status, n, float(rmse[i])))
+            tracked.append(TrackedObject(obj.name, status, n, float(fit.rmse[i])))
         arrangement = Arrangement(np.array(positions), np.array(quats))
-        # points no model explains: a new object?
-        appeared = []
-        if len(P):
-            d, _ = cKDTree(
-                np.concatenate([self._visible_model(T[i], i, eyes) for i in range(n_obj)] + [np.full((1, 3), 1e6)])
-            ).query(P, distance_upper_bound=o.appear_distance)
-            far = P[~np.isfinite(d)]
-            if len(far) >= o.appear_min_voxels:
-                labels = euclidean_clusters(far, self.seg.cluster_eps)
-                for c in range(labels.max() + 1):
-                    m = labels == c
-                    if m.sum() >= o.appear_min_voxels:
-                        appeared.append(Appeared(tuple(float(v) for v in far[m].mean(axis=0)), int(m.sum())))
+        appeared = self._appeared(P, fit.poses, eyes)
         total = time.perf_counter() - t0
         phases["status"] = total - phases["points"] - phases["register"] - phases["search"]
         obs = Observation(arrangement, tracked, appeared, float(frames[-1].timestamp), total, phases)
         self.last = arrangement
         self.history.append(obs)
         return obs
+
+    def _off(self, frames: list[Frame], fit: _Fit, i: int, eyes: np.ndarray) -> bool:
+        """Whether object ``i``'s registration is lost: not seen, seen through, or sitting on another
+        object's colors."""
+        o = self.options
+        return bool(
+            fit.counts[i] < o.min_points
+            or self._violation(frames, fit.poses[i], i, eyes) > o.lost_violation
+            or self._color_off(self._chroma, fit.owner, i) > o.color_tolerance
+        )
+
+    def _search_again(
+        self,
+        frames: list[Frame],
+        P: np.ndarray,
+        fit: _Fit,
+        T_init: list[np.ndarray],
+        lost: list[int],
+        weak: list[int],
+        eyes: np.ndarray,
+    ) -> None:
+        """Search for the ``lost`` objects (from their priors ``T_init``) and relocalise the ``weak``
+        ones among the points no other object explains, then register the objects found and their
+        neighbours again (``fit`` updated in place)."""
+        n_obj = len(self.scene.objects)
+        good = [i for i in range(n_obj) if i not in lost]  # a weak registration keeps its points
+        free, free_c, labels = self._free_points(P, fit.poses, good, eyes)
+        found, labels = self._find_lost(frames, free, free_c, labels, fit.poses, T_init, lost, eyes)
+        relocated, labels = self._relocate_weak(frames, free, free_c, labels, fit.poses, weak, eyes)
+        failed = [i for i in lost if i not in found]
+        if found or relocated:
+            # the points are shared out again among all but the objects not found; the re-detected
+            # objects and their neighbours (within 10 cm) are registered again, the others stay; a
+            # relocalised object alone (its neighbours' registrations were not in doubt)
+            compete = [j for j in range(n_obj) if j not in failed]
+            xy = np.array([fit.poses[j][:2, 3] for j in range(n_obj)])
+            near = np.zeros(n_obj, dtype=bool)
+            if found:
+                near = np.linalg.norm(xy[:, None] - xy[found][None], axis=2).min(axis=1) < 0.1
+            near[relocated] = True
+            active = [j for j in compete if near[j]]
+            fit.poses, c2, r2, fit.owner = self._register(P, fit.poses, eyes, compete, active)
+            for j in active:
+                fit.counts[j], fit.rmse[j] = c2[j], r2[j]
+            for j in failed:
+                fit.counts[j] = 0
+
+    def _free_points(
+        self, P: np.ndarray, T: list[np.ndarray], good: list[int], eyes: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The points (and their chromaticities) farther than half ``appear_distance`` from the
+        visible models of the ``good`` objects at poses ``T``, and their Euclidean clusters."""
+        from scipy.spatial import cKDTree
+
+        o = self.options
+        C = self._chroma
+        claimed = np.zeros(len(P), dtype=bool)
+        if good:
+            d, _ = cKDTree(np.concatenate([self._visible_model(T[i], i, eyes) for i in good])).query(
+                P, distance_upper_bound=o.appear_distance / 2
+            )
+            claimed = np.isfinite(d)
+        free, free_c = P[~claimed], C[~claimed]
+        labels = euclidean_clusters(free, self.seg.cluster_eps) if len(free) else np.zeros(0, dtype=int)
+        return free, free_c, labels
+
+    def _claim(self, free: np.ndarray, labels: np.ndarray, T: np.ndarray, i: int, eyes: np.ndarray) -> np.ndarray:
+        """``labels`` with the free points that object ``i``'s visible model at ``T`` explains taken
+        out (-1): they are no longer free for the next object searched."""
+        from scipy.spatial import cKDTree
+
+        d, _ = cKDTree(self._visible_model(T, i, eyes)).query(
+            free, distance_upper_bound=self.options.appear_distance / 2
+        )
+        return np.where(np.isfinite(d), -1, labels)
+
+    def _find_lost(
+        self,
+        frames: list[Frame],
+        free: np.ndarray,
+        free_c: np.ndarray,
+        labels: np.ndarray,
+        T: list[np.ndarray],
+        T_init: list[np.ndarray],
+        lost: list[int],
+        eyes: np.ndarray,
+    ) -> tuple[list[int], np.ndarray]:
+        """Search for each lost object from its prior; the place found replaces its pose in ``T``.
+        Returns the objects found and the free points' labels without the points they took."""
+        found: list[int] = []
+        # near their priors first, then farther (so a look-alike's place is not taken from afar);
+        # the largest objects first: a small one cannot take a big one's points
+        for far_stage in (False, True):
+            for i in sorted(lost, key=lambda j: -len(self.models[j][0])):
+                if i in found:
+                    continue
+                Ts, viol, _match = self._search(frames, free, free_c, labels, T_init[i], i, eyes, far_stage)
+                if viol <= self.options.lost_violation:
+                    T[i] = Ts
+                    found.append(i)
+                    # its points are no longer free for the next lost object
+                    labels = self._claim(free, labels, Ts, i, eyes)
+        return found, labels
+
+    def _relocate_weak(
+        self,
+        frames: list[Frame],
+        free: np.ndarray,
+        free_c: np.ndarray,
+        labels: np.ndarray,
+        T: list[np.ndarray],
+        weak: list[int],
+        eyes: np.ndarray,
+    ) -> tuple[list[int], np.ndarray]:
+        """Search for each weakly registered object from its registration, upright only; the place
+        found replaces its pose in ``T`` only where the depth agrees with it better than with the
+        registration. Returns the objects relocated and the labels without the points they took."""
+        relocated: list[int] = []
+        for i in weak:  # relocalised only where the depth agrees better than with the registration
+            m_r, _, v_r = self._depth_check(frames, self._visible_model(T[i], i, eyes))
+            for far_stage in (False, True):
+                # upright only: a registration that merely weakened is no evidence of a fall
+                Ts, viol, _ = self._search(frames, free, free_c, labels, T[i], i, eyes, far_stage, tipped=False)
+                if viol > self.options.lost_violation:
+                    continue
+                m_s, _, v_s = self._depth_check(frames, self._visible_model(Ts, i, eyes))
+                if m_s - 2 * v_s > 2 * max(m_r - 2 * v_r, 0):
+                    T[i] = Ts
+                    relocated.append(i)
+                    labels = self._claim(free, labels, Ts, i, eyes)
+                    break
+        return relocated, labels
+
+    def _status(
+        self,
+        frames: list[Frame],
+        P: np.ndarray,
+        fit: _Fit,
+        T_prior: np.ndarray,
+        i: int,
+        eyes: np.ndarray,
+        start_up: np.ndarray,
+        supports: list[SupportPlane],
+    ) -> tuple[np.ndarray, str]:
+        """Object ``i``'s observed pose and status: not seen, the prior ``T_prior`` and why
+        (``_unseen_status``); seen, "fell" when its up axis left ``start_up`` by more than
+        ``fell_tilt`` (and standing explains the depth no better) or it is below its support, else
+        "tracked"."""
+        o = self.options
+        Ti = fit.poses[i]
+        if self._off(frames, fit, i, eyes):
+            return T_prior, self._unseen_status(frames, T_prior, i)
+        up = Ti[:3, :3] @ self._axis(i)
+        if math.acos(float(np.clip(up @ start_up, -1.0, 1.0))) > o.fell_tilt:
+            # a fall is a strong claim: keep it only if it explains the depth better than
+            # the object standing where the registration put it
+            Tu = T_prior.copy()
+            Tu[:2, 3] = Ti[:2, 3]
+            Tu = self._refine(P, Tu, i, eyes)
+            m_f, _, v_f = self._depth_check(frames, self._visible_model(Ti, i, eyes))
+            m_u, _, v_u = self._depth_check(frames, self._visible_model(Tu, i, eyes))
+            if m_u - 2 * v_u >= m_f - 2 * v_f:
+                Ti = Tu
+                up = Ti[:3, :3] @ self._axis(i)
+        below = any(sp.contains_xy(Ti[None, :2, 3])[0] and sp.signed_height(Ti[None, :3, 3])[0] < 0 for sp in supports)
+        if math.acos(float(np.clip(up @ start_up, -1.0, 1.0))) > o.fell_tilt or below:
+            return Ti, "fell"
+        return Ti, "tracked"
+
+    def _appeared(self, P: np.ndarray, T: list[np.ndarray], eyes: np.ndarray) -> list[Appeared]:
+        """Clusters of at least ``appear_min_voxels`` points farther than ``appear_distance`` from
+        every object's visible model: a new object?"""
+        from scipy.spatial import cKDTree
+
+        o = self.options
+        appeared: list[Appeared] = []
+        if not len(P):
+            return appeared
+        d, _ = cKDTree(
+            np.concatenate(
+                [self._visible_model(T[i], i, eyes) for i in range(len(self.scene.objects))] + [np.full((1, 3), 1e6)]
+            )
+        ).query(P, distance_upper_bound=o.appear_distance)
+        far = P[~np.isfinite(d)]
+        if len(far) >= o.appear_min_voxels:
+            labels = euclidean_clusters(far, self.seg.cluster_eps)
+            for c in range(labels.max() + 1):
+                m = labels == c
+                if m.sum() >= o.appear_min_voxels:
+                    c0, c1, c2 = (float(v) for v in far[m].mean(axis=0))
+                    appeared.append(Appeared((c0, c1, c2), int(m.sum())))
+        return appeared
 
     def _axis(self, i: int) -> np.ndarray:
         """The object's up axis in its body frame (a cylinder's axis, else body z)."""
