@@ -6,14 +6,13 @@ Two signs of a degraded frame, each with a warning and an error threshold:
   board) inside its footprint, i.e. pixels that look at the table or at something standing on
   it, the share that carries a depth value. Off-table pixels are left out because missing depth
   there (open space, far walls) says nothing about the objects. A clean simulated view keeps
-  97 % (the sensor model drops 90 % of the pixels on depth edges). Measured with uniformly
-  random dropout on 5 benchmark tabletop instances (54 objects, ``python -m
-  experiments.bench_perception --only dropout``), objects found one-to-one: 53 at 88 %, 68 %
-  and 29 % valid, 34 at 10 %, 17 at 5 % (the issue's 95 % dropout); at 2 % no table is found. Real loss is
-  not uniform: dark, shiny or transparent surfaces go missing whole, so every percent below a
-  clean view is a missing piece of some object. Hence a warning below ``warn_valid_depth`` =
-  0.85 (more than ten points below a clean view) and an error below ``min_valid_depth`` = 0.30
-  (where even uniform dropout starts losing objects).
+  nearly all of them (the sensor model drops 90 % of the pixels on depth edges); how many objects
+  are still found under uniformly random dropout is measured in
+  docs/measurements.md#perception-degraded-frame-thresholds.
+  Real loss is not uniform: dark, shiny or transparent surfaces go missing whole, so every percent
+  below a clean view is a missing piece of some object. Hence a warning below
+  ``warn_valid_depth`` = 0.85 (more than ten points below a clean view) and an error below
+  ``min_valid_depth`` = 0.30 (where even uniform dropout starts losing objects).
 - *Object shortfall*: when the caller knows how many objects to expect (a recording's task
   names it), perceiving fewer than ``warn_object_ratio`` of them is a warning and fewer than
   ``min_object_ratio`` an error: a plan over a scene with missing objects pushes what it

@@ -111,8 +111,9 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
         if tilt <= opts.max_tilt_deg:
             on = free & (np.abs(points @ n + d) < opts.plane_distance)
             # Refit until the inlier set is a fixed point: Open3D's multi-threaded RANSAC varies
-            # by ~1e-7 m between runs, the fixed point does not, so the same frames give the
-            # same scene bit for bit (and the same roadmap cache key).
+            # between runs, the fixed point does not, so the same frames give the same scene bit
+            # for bit (and the same roadmap cache key).
+            # Measured: docs/measurements.md#perception-the-support-planes-refit
             for _ in range(8):
                 if on.sum() < 3:
                     break
@@ -231,8 +232,8 @@ def _surface_components(
         ii, jj = [], []
         col = a % W
         for step, edge_ok in ((1, col != W - 1), (W, True), (W + 1, col != W - 1), (W - 1, col != 0)):
-            # 8-neighbours: a surface stays one through random dropout up to ~60 % of its pixels
-            # (site percolation on the 8-connected grid), as the dropout benchmark needs
+            # 8-neighbours: a surface stays one through heavy random dropout (site percolation on the
+            # 8-connected grid), as the dropout benchmark needs: docs/perception.md#segmentation, (e)
             b = a + step
             ok = (b < H * W) & edge_ok
             a_, b_ = a[ok], b[ok]

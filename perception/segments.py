@@ -110,9 +110,8 @@ class SegmentationOptions:
     complete_cut: bool = True
     cut_share: float = 0.5
     # where such a cut side is put in its occluded interval: a footprint that fills its rectangle
-    # shows most of its body, and shadows run far behind tall objects (of the four cuts in the
-    # packed scenes of seeds 0-39 the true side lay 0.07-0.57 of the interval out; 0.3 keeps them
-    # within 10 mm; chosen on seeds 0-39, checked on 40-59)
+    # shows most of its body, and shadows run far behind tall objects
+    # (measured: docs/measurements.md#perception-where-a-cut-side-is-put)
     cut_fraction: float = 0.3
     min_cluster_voxels: int = 25
     boundary_margin: float = 0.006
