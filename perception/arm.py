@@ -10,10 +10,24 @@ the visible arm lies inside them; the margin covers calibration and joint-readin
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    import open3d as o3d
+
+    from casco_robot.scene import Scene
+
 ARM_RGBA = (0.9, 0.9, 0.92, 1.0)
+
+
+def _tensor(a: np.ndarray) -> o3d.core.Tensor:
+    """``a`` as an Open3D tensor (its own dtype, on the CPU)."""
+    import open3d as o3d
+
+    # open3d's stub makes dtype and device required; at runtime they default to a's dtype and the CPU
+    return o3d.core.Tensor(a)  # type: ignore[call-overload]
 
 
 @functools.lru_cache(maxsize=1)
@@ -39,7 +53,7 @@ def _link_meshes() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
 class ArmModel:
     """The arm's link meshes at a configuration, in the world (the robot base at ``base_T``)."""
 
-    def __init__(self, base_T: np.ndarray | None = None, margin: float = 0.015):
+    def __init__(self, base_T: np.ndarray | None = None, margin: float = 0.015) -> None:
         from casco_robot.robot import default_robot
 
         self.robot = default_robot()
@@ -47,7 +61,7 @@ class ArmModel:
         self.margin = float(margin)
 
     @classmethod
-    def of_scene(cls, scene, margin: float = 0.015) -> ArmModel:
+    def of_scene(cls, scene: Scene, margin: float = 0.015) -> ArmModel:
         return cls(scene.robot_base.matrix(), margin)
 
     def _placements(self, q: np.ndarray) -> list[np.ndarray]:
@@ -90,7 +104,7 @@ class ArmModel:
             return near
         rc = o3d.t.geometry.RaycastingScene()
         for v, f in meshes:
-            rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
-        d = rc.compute_distance(o3d.core.Tensor(points[idx].astype(np.float32))).numpy()
+            rc.add_triangles(_tensor(v.astype(np.float32)), _tensor(f.astype(np.uint32)))
+        d = rc.compute_distance(_tensor(points[idx].astype(np.float32))).numpy()
         near[idx[d < self.margin]] = True
         return near

@@ -25,8 +25,10 @@ import sys
 import tempfile
 import time
 import warnings
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +95,7 @@ def convex_hull_part(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(hull.vertices), np.asarray(hull.faces)
 
 
-def parts_digest(parts) -> str:
+def parts_digest(parts: Iterable[tuple[np.ndarray, np.ndarray]]) -> str:
     """SHA-256 over every part's vertices (float64) and faces (int64), with their shapes."""
     h = hashlib.sha256()
     for v, f in parts:
@@ -129,7 +131,8 @@ def _read_cache(path: Path, key: str | None = None) -> tuple[list[tuple[np.ndarr
         return None, f"it cannot be read ({e})"  # a corrupted entry is recomputed, not trusted
 
 
-def parts_doc(parts, key: str | None = None) -> dict:
+def parts_doc(parts: list[tuple[np.ndarray, np.ndarray]], key: str | None = None) -> dict[str, Any]:
+    """The cache document of ``parts`` (format in the module docstring); ``key``: the mesh key it is for."""
     doc = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "key": key, "digest": parts_digest(parts)}
     doc["parts"] = [{"vertices": np.asarray(v).tolist(), "faces": np.asarray(f).tolist()} for v, f in parts]
     return doc

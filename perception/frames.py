@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from casco_robot.errors import CascoError
+
+if TYPE_CHECKING:
+    from calibration.extrinsics import Extrinsics
 
 
 class FrameError(CascoError):
@@ -29,7 +34,7 @@ class Intrinsics:
     width: int
     height: int
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not (self.fx > 0 and self.fy > 0):
             raise FrameError(f"intrinsics: focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
         if not (int(self.width) > 0 and int(self.height) > 0):
@@ -44,17 +49,17 @@ class Intrinsics:
     def matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
 
     @staticmethod
-    def from_json(d: dict) -> Intrinsics:
+    def from_json(d: dict[str, Any]) -> Intrinsics:
         return Intrinsics(
             float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"])
         )
 
 
-def check_transform(T, what: str = "T_base_camera") -> np.ndarray:
+def check_transform(T: npt.ArrayLike, what: str = "T_base_camera") -> np.ndarray:
     """``T`` as a 4x4 float rigid transform, or FrameError naming what is wrong with it."""
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4):
@@ -86,7 +91,7 @@ class Frame:
     instance_ids: np.ndarray | None = None
     instance_labels: dict[int, str] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         h, w = self.intrinsics.height, self.intrinsics.width
         self.color = np.asarray(self.color)
         self.depth = np.asarray(self.depth)
@@ -132,9 +137,9 @@ def depth_to_uint16(depth: np.ndarray, depth_scale: float) -> np.ndarray:
     return counts.astype(np.uint16)
 
 
-def _load_extrinsics(path):
+def _load_extrinsics(path: str | os.PathLike) -> Extrinsics:
     try:
-        from calibration.extrinsics import load_extrinsics  # type: ignore[import-not-found]
+        from calibration.extrinsics import load_extrinsics
     except ImportError as e:
         raise FrameError(
             f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix"
@@ -142,7 +147,7 @@ def _load_extrinsics(path):
     return load_extrinsics(path)
 
 
-def load_T_base_camera(path: str | os.PathLike, T_base_flange=None) -> np.ndarray:
+def load_T_base_camera(path: str | os.PathLike, T_base_flange: npt.ArrayLike | None = None) -> np.ndarray:
     """T_base_camera from a calibration extrinsics file (``calibration.extrinsics.load_extrinsics``).
 
     An eye-in-hand camera needs the current flange pose ``T_base_flange`` (forward kinematics).

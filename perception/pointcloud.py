@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from perception.frames import Frame, FrameError
 
@@ -25,7 +26,7 @@ class PointCloud:
     def __len__(self) -> int:
         return len(self.points)
 
-    def select(self, mask_or_index) -> PointCloud:
+    def select(self, mask_or_index: np.ndarray) -> PointCloud:
         return PointCloud(
             self.points[mask_or_index],
             self.colors[mask_or_index],
@@ -68,7 +69,7 @@ def merge(clouds: list[PointCloud]) -> PointCloud:
     )
 
 
-def crop_mask(points: np.ndarray, lower, upper) -> np.ndarray:
+def crop_mask(points: np.ndarray, lower: npt.ArrayLike, upper: npt.ArrayLike) -> np.ndarray:
     """Points inside the axis-aligned box [lower, upper] (the workspace crop)."""
     lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     return np.all((points >= lo) & (points <= hi), axis=1)

@@ -8,13 +8,26 @@ exercise exactly the code path a real camera feeds.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from casco_robot.scene import Scene, Shape
 from perception.frames import Frame, Intrinsics, check_transform, depth_from_uint16, depth_to_uint16
 
+if TYPE_CHECKING:
+    import open3d as o3d
+
 BACKGROUND_RGB = (40, 40, 48)
+
+
+def _tensor(a: np.ndarray) -> o3d.core.Tensor:
+    """``a`` as an Open3D tensor (its own dtype, on the CPU)."""
+    import open3d as o3d
+
+    # open3d's stub makes dtype and device required; at runtime they default to a's dtype and the CPU
+    return o3d.core.Tensor(a)  # type: ignore[call-overload]
 
 
 @dataclass
@@ -65,7 +78,7 @@ class DepthNoise:
         return noisy.astype(np.float32)
 
 
-def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at(eye: npt.ArrayLike, target: npt.ArrayLike, up: npt.ArrayLike = (0.0, 0.0, 1.0)) -> np.ndarray:
     """T_base_camera of a camera at ``eye`` whose optical axis points at ``target`` (OpenCV axes)."""
     eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
     z = target - eye
@@ -109,7 +122,7 @@ class SimulatedCamera:
         10000.0  # counts per meter of the uint16 depth a sensor delivers (None: float depth); equals the recording default, so a recorded frame is the live frame
     )
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.T_base_camera = check_transform(self.T_base_camera)
         self._rng = np.random.default_rng(self.seed)
         K = self.intrinsics
@@ -126,7 +139,7 @@ class SimulatedCamera:
 
         rc = o3d.t.geometry.RaycastingScene()
         geom_instance: dict[int, int] = {}
-        geom_rgba: dict[int, tuple] = {}
+        geom_rgba: dict[int, tuple[float, ...]] = {}
         bodies = [(st.pose, st.shapes, -1, st.rgba) for st in scene.statics]
         bodies += [(o.pose, o.shapes, i, o.rgba) for i, o in enumerate(scene.objects)]
         for pose, shapes, inst, rgba in bodies:
@@ -134,20 +147,20 @@ class SimulatedCamera:
             for s in shapes:
                 v, f = shape_mesh(s)
                 v = v @ Tb[:3, :3].T + Tb[:3, 3]
-                gid = rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+                gid = rc.add_triangles(_tensor(v.astype(np.float32)), _tensor(f.astype(np.uint32)))
                 geom_instance[gid] = inst
                 geom_rgba[gid] = rgba
         if arm_q is not None:
             from perception.arm import ARM_RGBA, ArmModel
 
             for v, f in ArmModel.of_scene(scene).meshes(arm_q):
-                gid = rc.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+                gid = rc.add_triangles(_tensor(v.astype(np.float32)), _tensor(f.astype(np.uint32)))
                 geom_instance[gid], geom_rgba[gid] = -1, ARM_RGBA
         T = self.T_base_camera
         dirs = self._dirs_cam @ T[:3, :3].T
         origin = np.broadcast_to(T[:3, 3], dirs.shape)
         rays = np.concatenate([origin, dirs], axis=-1).astype(np.float32)
-        hit = rc.cast_rays(o3d.core.Tensor(rays))
+        hit = rc.cast_rays(_tensor(rays))
         t = hit["t_hit"].numpy().astype(np.float64)
         gids = hit["geometry_ids"].numpy().astype(np.int64)
         normals = hit["primitive_normals"].numpy().astype(np.float64)
@@ -178,7 +191,7 @@ class SimulatedCamera:
 class SimulatedSource:
     """A FrameSource of ``n_frames`` renders of ``scene`` at ``fps`` (fresh depth noise per frame)."""
 
-    def __init__(self, camera: SimulatedCamera, scene: Scene, n_frames: int = 1, fps: float = 30.0):
+    def __init__(self, camera: SimulatedCamera, scene: Scene, n_frames: int = 1, fps: float = 30.0) -> None:
         self.camera, self.scene, self.n_frames, self.fps = camera, scene, int(n_frames), float(fps)
         self._i = 0
 

@@ -33,9 +33,10 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+import numpy.typing as npt
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
@@ -53,6 +54,12 @@ RECORDING_FORMAT = "casco-recording"
 RECORDING_VERSION = 1
 DEFAULT_DEPTH_SCALE = 10000.0  # counts per meter
 
+if TYPE_CHECKING:
+    import open3d as o3d
+
+# one validated frame entry of a manifest: color and depth paths, timestamp, pose, instance image path, labels
+_Entry = tuple[str, str, float, np.ndarray, str | None, dict[int, str] | None]
+
 
 class CameraNotFoundError(CascoError):
     """No RealSense camera could be opened (not connected, busy, or unsupported configuration)."""
@@ -61,7 +68,7 @@ class CameraNotFoundError(CascoError):
 class RecordingFormatError(CascoError):
     """A recording directory or bag file is missing, malformed or corrupted. Names the file and field."""
 
-    def __init__(self, file, field: str, problem: str):
+    def __init__(self, file: str | os.PathLike, field: str, problem: str) -> None:
         self.file, self.field, self.problem = str(file), field, problem
         super().__init__(f"{self.file}: field '{field}': {problem}")
 
@@ -86,7 +93,9 @@ def iter_frames(source: FrameSource, max_frames: int | None = None) -> Iterator[
         yield f
 
 
-def resolve_T_base_camera(T_base_camera=None, extrinsics_path: str | os.PathLike | None = None) -> np.ndarray:
+def resolve_T_base_camera(
+    T_base_camera: npt.ArrayLike | None = None, extrinsics_path: str | os.PathLike | None = None
+) -> np.ndarray:
     """The camera pose: from the calibration extrinsics file if given, else the matrix, else identity (camera frame)."""
     if extrinsics_path is not None:
         return load_T_base_camera(extrinsics_path)
@@ -95,12 +104,14 @@ def resolve_T_base_camera(T_base_camera=None, extrinsics_path: str | os.PathLike
     return check_transform(T_base_camera)
 
 
-def _intrinsics_from_o3d(intr, width: int, height: int) -> Intrinsics:
+def _intrinsics_from_o3d(intr: o3d.camera.PinholeCameraIntrinsic, width: int, height: int) -> Intrinsics:
     K = np.asarray(intr.intrinsic_matrix)
     return Intrinsics(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
 
 
-def _frame_from_rgbd(im, intrinsics: Intrinsics, depth_scale: float, timestamp: float, T: np.ndarray) -> Frame:
+def _frame_from_rgbd(
+    im: o3d.t.geometry.RGBDImage, intrinsics: Intrinsics, depth_scale: float, timestamp: float, T: np.ndarray
+) -> Frame:
     color = np.asarray(im.color.as_tensor().numpy())
     if color.ndim == 3 and color.shape[2] == 4:
         color = color[..., :3]
@@ -108,7 +119,7 @@ def _frame_from_rgbd(im, intrinsics: Intrinsics, depth_scale: float, timestamp: 
     return Frame(color.astype(np.uint8), depth_from_uint16(depth, depth_scale), intrinsics, timestamp, T)
 
 
-def require_realsense() -> list:
+def require_realsense() -> list[Any]:
     """The connected RealSense devices; CameraNotFoundError naming the problem when there are none."""
     import open3d as o3d
 
@@ -130,8 +141,12 @@ class RealSenseSource:
     """
 
     def __init__(
-        self, T_base_camera=None, extrinsics_path=None, config: dict[str, str] | None = None, device_index: int = 0
-    ):
+        self,
+        T_base_camera: npt.ArrayLike | None = None,
+        extrinsics_path: str | os.PathLike | None = None,
+        config: dict[str, str] | None = None,
+        device_index: int = 0,
+    ) -> None:
         import open3d as o3d
 
         devices = require_realsense()
@@ -167,7 +182,12 @@ class RealSenseSource:
 class BagSource:
     """Frames from a RealSense ``.bag`` file (depth aligned to color when it was recorded)."""
 
-    def __init__(self, path: str | os.PathLike, T_base_camera=None, extrinsics_path=None):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        T_base_camera: npt.ArrayLike | None = None,
+        extrinsics_path: str | os.PathLike | None = None,
+    ) -> None:
         import open3d as o3d
 
         self.path = Path(path)
@@ -220,7 +240,7 @@ def _read_png(path: Path, file_field: str, manifest: Path, *, color: bool) -> np
 class RecordingSource:
     """Frames of a recording directory (format in the module docstring). Validates the manifest on open."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike) -> None:
         root = Path(path)
         self.root = root
         self.manifest = root / "recording.json"
@@ -251,7 +271,7 @@ class RecordingSource:
         frames = doc.get("frames")
         if not isinstance(frames, list):
             raise RecordingFormatError(m, "frames", "expected a list")
-        self._entries = []
+        self._entries: list[_Entry] = []
         for i, fd in enumerate(frames):
             p = f"frames[{i}]"
             if not isinstance(fd, dict):
@@ -330,7 +350,7 @@ class Recorder:
     """Writes frames from any source as a recording directory; the manifest is rewritten after every frame,
     so an interrupted recording is still readable up to its last frame."""
 
-    def __init__(self, path: str | os.PathLike, depth_scale: float = DEFAULT_DEPTH_SCALE):
+    def __init__(self, path: str | os.PathLike, depth_scale: float = DEFAULT_DEPTH_SCALE) -> None:
         if not depth_scale > 0:
             raise FrameError(f"depth_scale must be > 0 counts per meter, got {depth_scale}")
         self.root = Path(path)
@@ -340,7 +360,7 @@ class Recorder:
         for sub in ("color", "depth"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)
         self.intrinsics: Intrinsics | None = None
-        self._frames: list[dict] = []
+        self._frames: list[dict[str, Any]] = []
 
     def write(self, frame: Frame) -> None:
         import cv2
@@ -368,7 +388,7 @@ class Recorder:
             self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
             entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
         self._frames.append(entry)
-        self._write_manifest()
+        self._write_manifest(self.intrinsics)
 
     def _imwrite(self, rel: str, img: np.ndarray) -> None:
         """One image, complete or not at all (the manifest names it only after this returns)."""
@@ -380,12 +400,12 @@ class Recorder:
             if not cv2.imwrite(str(tmp), img):
                 raise OSError(f"OpenCV could not write {rel}")
 
-    def _write_manifest(self) -> None:
+    def _write_manifest(self, intrinsics: Intrinsics) -> None:
         doc = {
             "format": RECORDING_FORMAT,
             "version": RECORDING_VERSION,
             "depth_scale": self.depth_scale,
-            "intrinsics": self.intrinsics.to_json(),
+            "intrinsics": intrinsics.to_json(),
             "frames": self._frames,
         }
         write_json_atomic(self.root / "recording.json", doc, indent=1)
@@ -404,5 +424,5 @@ class Recorder:
     def __enter__(self) -> Recorder:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
