@@ -7,13 +7,18 @@ the true object's center; nothing is measured against the visible points only.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from casco_robot.geometry import quat_multiply, quat_to_matrix
 from casco_robot.scene import Arrangement, Scene
 from perception.scene_builder import SceneBuildResult
+
+if TYPE_CHECKING:
+    from perception.tracking import MujocoWorld
 
 
 @dataclass
@@ -87,7 +92,7 @@ def match_objects(perceived: Scene, true: Scene) -> np.ndarray:
     return out
 
 
-def tracking_observer(perceived: Scene, true: Scene):
+def tracking_observer(perceived: Scene, true: Scene) -> Callable[[MujocoWorld, Any], Arrangement]:
     """Observation of the perceived objects from a simulated true world: each perceived object moves
     as the true object it stands for (its start pose composed with that object's motion)."""
     match = match_objects(perceived, true)
@@ -95,7 +100,7 @@ def tracking_observer(perceived: Scene, true: Scene):
     x_t0 = true.arrangement()
     conj = np.array([1.0, -1.0, -1.0, -1.0])
 
-    def observe(world, data) -> Arrangement:
+    def observe(world: MujocoWorld, data: Any) -> Arrangement:  # data: the world's mujoco.MjData
         xt = world.get_arrangement(data)
         pos = x_p0.positions.copy()
         quat = x_p0.quaternions.copy()

@@ -65,7 +65,7 @@ def shadow_hulls(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.n
     frame's camera: the convex hull (counter-clockwise, xy) of its points above ``z`` projected
     from the camera center onto the plane. Empty when no point rises above ``z``."""
     above = points[points[:, 2] > z + 0.002]
-    out = []
+    out: list[np.ndarray] = []
     if len(above) < 3:
         return out
     for f in frames:
@@ -82,7 +82,14 @@ def shadow_hulls(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.n
 
 
 def on_shadow_boundary(
-    outline: np.ndarray, lo, hi, axis: int, sign: int, R: np.ndarray, shadows: list[np.ndarray], opts
+    outline: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    axis: int,
+    sign: int,
+    R: np.ndarray,
+    shadows: list[np.ndarray],
+    opts: SegmentationOptions,
 ) -> bool:
     """Whether the visible outline along one side of the rectangle [lo, hi] (frame ``R``; the side
     at ``hi``/``lo`` of ``axis`` for ``sign`` +1/-1) follows the edge of a shadow: of the outline
@@ -112,7 +119,7 @@ def one_primitive_fits(
 
     xy = np.concatenate(pieces)[:, :2].astype(np.float32)
     step, m = opts.voxel, opts.merge_margin
-    candidates = []
+    candidates: list[tuple[Primitive, np.ndarray]] = []
     if fill >= opts.merge_fill:
         (cx, cy), (w, h), ang = cv2.minAreaRect(xy)
         a, b = np.arange(-w / 2 + m, w / 2 - m + 1e-9, step), np.arange(-h / 2 + m, h / 2 - m + 1e-9, step)
@@ -128,13 +135,13 @@ def one_primitive_fits(
     # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
     # each piece's own outline: the union's hull would add the chord across the hidden part,
     # which lies on the minimum-area rectangle's edge by construction
-    outline = []
+    outlines: list[np.ndarray] = []
     for piece in pieces:
         try:
-            outline.append(outline_samples(piece[:, :2]))
+            outlines.append(outline_samples(piece[:, :2]))
         except Exception:  # a degenerate (collinear) piece has no hull
             continue
-    outline = np.concatenate(outline) if outline else xy.astype(float)
+    outline = np.concatenate(outlines) if outlines else xy.astype(float)
 
     def on_outline(prim: Primitive) -> float:
         if isinstance(prim, CylinderPrimitive):
@@ -178,7 +185,7 @@ def merge_occlusion_splits(
     parent = list(range(n))
     hints: dict[int, Primitive] = {}
 
-    def find(c):
+    def find(c: int) -> int:
         while parent[c] != c:
             parent[c] = parent[parent[c]]
             c = parent[c]

@@ -8,6 +8,7 @@ known table or shelf model is better than its visible part).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,7 +64,7 @@ class SceneBuildResult:
     timings: dict[str, float]
 
 
-def support_static(support: SupportPlane, name: str, thickness: float, rgba) -> StaticObstacle:
+def support_static(support: SupportPlane, name: str, thickness: float, rgba: Sequence[float]) -> StaticObstacle:
     """A box slab whose top face is the support plane's visible extent (minimum-area rectangle)."""
     import cv2
 
@@ -76,7 +77,7 @@ def support_static(support: SupportPlane, name: str, thickness: float, rgba) -> 
     R = T0[:3, :3] @ Rz
     pos = T0[:3, 3] + T0[:3, :3] @ np.array([cx, cy, 0.0]) - R[:, 2] * thickness / 2
     return StaticObstacle(
-        name, [Shape.box((w / 2, h / 2, thickness / 2))], Pose.of(pos, matrix_to_quat(R)), rgba=tuple(rgba)
+        name, [Shape.box((w / 2, h / 2, thickness / 2))], Pose.of(pos, matrix_to_quat(R)), rgba=_rgba(rgba)
     )
 
 
@@ -102,7 +103,17 @@ def _object_name(label: str, i: int, taken: set[str]) -> str:
     return name
 
 
-def _start_joints(q_start) -> tuple[float, ...]:
+def _rgba(v: Sequence[float]) -> tuple[float, float, float, float]:
+    r, g, b, a = v
+    return (r, g, b, a)
+
+
+def _xyz(v: Sequence[float]) -> tuple[float, float, float]:
+    x, y, z = v
+    return (x, y, z)
+
+
+def _start_joints(q_start: Sequence[float] | None) -> tuple[float, ...]:
     if q_start is None:
         from casco_robot.robot import Q_HOME
 
@@ -142,14 +153,12 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
         try:
             r = reconstruct_segment(s, seg.supports[s.support], options=opts.reconstruction)
         except ReconstructionError as e:
-            seg.skipped.append(
-                SkippedCluster(
-                    len(s.point_index), tuple(float(v) for v in s.points.mean(axis=0)), f"not reconstructed: {e}"
-                )
-            )
+            centroid = _xyz([float(v) for v in s.points.mean(axis=0)])
+            seg.skipped.append(SkippedCluster(len(s.point_index), centroid, f"not reconstructed: {e}"))
             continue
         kept.append(s)
-        rgba = tuple(float(c) for c in seg.cloud.colors[s.point_index].mean(axis=0) / 255.0) + (1.0,)
+        r_, g_, b_ = (float(c) for c in seg.cloud.colors[s.point_index].mean(axis=0) / 255.0)
+        rgba = (r_, g_, b_, 1.0)
         objects.append(
             MovableObject(
                 name=_object_name(s.label, len(objects), taken),
@@ -171,7 +180,7 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
             support_static(sp, f"support_{k}", opts.support_thickness, opts.support_rgba)
             for k, sp in enumerate(seg.supports)
         ]
-    ws = opts.workspace or Workspace(tuple(opts.segmentation.crop_lower), tuple(opts.segmentation.crop_upper))
+    ws = opts.workspace or Workspace(_xyz(opts.segmentation.crop_lower), _xyz(opts.segmentation.crop_upper))
     scene = Scene(
         name=opts.name,
         statics=statics,

@@ -98,8 +98,8 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
         if len(supports) >= opts.max_supports or len(remaining) < 10:
             break
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
-        _, inl = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
-        inl = np.asarray(inl, dtype=np.int64)
+        _, inl_list = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
+        inl = np.asarray(inl_list, dtype=np.int64)
         # RANSAC finds the plane with the most inliers: when even that one covers less than a
         # support's area, no support is left
         if len(inl) * opts.plane_voxel**2 < opts.min_support_area:
@@ -256,14 +256,15 @@ def _link_clusters(
     eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
-    surface: np.ndarray | None = None,
+    surface: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
     creases and where a camera sees past the link's midpoint (a gap between two bodies).
 
     Normals (for the crease test; ``eyes`` None: no crease test) are estimated within each
     color region, so a voxel on one body next to a differently colored body keeps its own
-    surface's normal instead of a blend of both."""
+    surface's normal instead of a blend of both. ``surface``: per voxel, the id of its depth-continuous
+    image surface and its frame (``_surface_components``; None: no surface test)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -377,7 +378,7 @@ def _vote_label(frames: list[Frame], seg_frames: np.ndarray, seg_pixels: np.ndar
     per_id: dict[int, int] = {}
     for (_, i), c in votes.items():
         per_id[i] = per_id.get(i, 0) + c
-    best = max(per_id, key=per_id.get)
+    best = max(per_id, key=lambda i: per_id[i])
     labels = next(f.instance_labels for f in frames if f.instance_labels is not None)
     return labels.get(best, UNKNOWN_LABEL), best, per_id[best] / sum(per_id.values())
 
@@ -461,7 +462,7 @@ def _touching_clusters(
 ) -> tuple[np.ndarray, dict[int, Primitive]]:
     """Cluster labels of the object voxels ``vox[obj_vox]`` with touching objects separated
     (``_link_clusters``) and occlusion splits rejoined, and the primitive of each rejoined cluster."""
-    vcol = np.stack(
+    vcol: np.ndarray = np.stack(  # float: bincount with weights
         [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
         axis=1,
     )

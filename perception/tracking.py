@@ -27,10 +27,12 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from casco_robot.geometry import matrix_to_quat, quat_to_matrix
 from casco_robot.scene import Arrangement, MovableObject, Scene
@@ -39,6 +41,10 @@ from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
 from perception.segmentation import euclidean_clusters
 from perception.segments import SegmentationOptions, SupportPlane
+
+if TYPE_CHECKING:
+    from perception.arm import ArmModel
+    from perception.simcamera import SimulatedCamera
 
 
 @dataclass
@@ -152,7 +158,7 @@ def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
-def _pose_T(position, quaternion) -> np.ndarray:
+def _pose_T(position: npt.ArrayLike, quaternion: npt.ArrayLike) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = quat_to_matrix(np.asarray(quaternion)), position
     return T
@@ -205,7 +211,7 @@ class ObjectTracker:
         supports: list[SupportPlane] | None = None,
         options: TrackingOptions | None = None,
         segmentation: SegmentationOptions | None = None,
-    ):
+    ) -> None:
         self.scene = scene
         self.options = options or TrackingOptions()
         self.seg = segmentation or SegmentationOptions()
@@ -218,10 +224,11 @@ class ObjectTracker:
         self.last = self.start
         self.history: list[Observation] = []
         self.seen = np.zeros(len(scene.objects))  # voxels each object showed when last tracked
-        self._arm = None
+        self._arm: ArmModel | None = None
+        self._chroma = np.zeros((0, 3))  # of the points _object_points returned last
 
     @property
-    def arm(self):
+    def arm(self) -> ArmModel:
         """The arm model that masks the arm's points (perception.arm.ArmModel at the scene's robot base)."""
         if self._arm is None:
             from perception.arm import ArmModel
@@ -237,16 +244,17 @@ class ObjectTracker:
         """Voxelized points above a support (within the object height band, inside its footprint),
         without the arm's (at joints ``arm_q``; None: nothing masked)."""
         s, st = self.seg, self.options.pixel_stride
-        pts, rgb = [], []
+        pts_f: list[np.ndarray] = []
+        rgb_f: list[np.ndarray] = []
         for f in frames:
             K = f.intrinsics
             d = f.depth[::st, ::st].astype(np.float64)
             v, u = np.nonzero(np.isfinite(d) & (d > 0))
             z = d[v, u]
             pc = np.stack([(u * st - K.cx) / K.fx * z, (v * st - K.cy) / K.fy * z, z], axis=1)
-            pts.append(_transform(f.T_base_camera, pc))
-            rgb.append(f.color[::st, ::st][v, u].astype(np.float64))
-        pts, rgb = np.concatenate(pts), np.concatenate(rgb)
+            pts_f.append(_transform(f.T_base_camera, pc))
+            rgb_f.append(f.color[::st, ::st][v, u].astype(np.float64))
+        pts, rgb = np.concatenate(pts_f), np.concatenate(rgb_f)
         inside = crop_mask(pts, s.crop_lower, s.crop_upper)
         pts, rgb = pts[inside], rgb[inside]
         vox, inv = voxel_downsample(pts, self.options.voxel)
@@ -332,7 +340,7 @@ class ObjectTracker:
         T = [t.copy() for t in T_init]
         n_obj = len(T)
         compete = list(range(n_obj)) if compete is None else compete
-        active = set(compete if active is None else active)
+        active_set = set(compete if active is None else active)
         counts = np.zeros(n_obj, dtype=int)
         rmse = np.full(n_obj, np.nan)
         owner = np.full(len(P), -1)
@@ -345,7 +353,7 @@ class ObjectTracker:
             dist, j = cKDTree(allp).query(P, distance_upper_bound=corr)
             owner = np.where(np.isfinite(dist), own[np.minimum(j, len(own) - 1)], -1)
             for i, v in zip(compete, vis):
-                if i not in active:
+                if i not in active_set:
                     continue
                 src = P[owner == i]
                 counts[i] = len(src)
@@ -411,9 +419,10 @@ class ObjectTracker:
         # the voxels it showed when last tracked, else half its visible model (neighbours hide part of it)
         n_vis = self.seen[i] if self.seen[i] > 0 else 0.5 * len(self._visible_model(T0, i, eyes))
         n_vis = max(float(n_vis), 1.0)
-        centroids, sizes = {}, {}
-        for c in np.nonzero(sizes_all >= o.min_points)[0]:
-            idx = np.nonzero(labels == c)[0]
+        centroids: dict[int, np.ndarray] = {}
+        sizes: dict[int, int] = {}
+        for cl in np.nonzero(sizes_all >= o.min_points)[0]:
+            idx = np.nonzero(labels == cl)[0]
             # a cluster may be this object alone or it and one or two look-alikes (the visible share
             # of each is unknown): the whole, and its halves and thirds, are candidates
             for k in range(1, 4):
@@ -434,9 +443,9 @@ class ObjectTracker:
         far = sorted(far, key=lambda c: abs(math.log(sizes[c] / n_vis)))[: o.far_candidates]
         # far away only upright: a tipped-over pose can be fitted onto almost any low cluster
         stage, rots = (far, upright) if far_stage else (near, upright + (tip if tipped else []))
-        scored = []  # the best rotation per piece
+        scored: list[tuple[float, int, np.ndarray]] = []  # the best rotation per piece
         for c in stage:
-            best, best_T = -np.inf, None
+            best, best_T = -np.inf, T0  # the first rotation always replaces both (its score is finite)
             for R in rots:
                 T = T0.copy()
                 T[:3, :3] = R
@@ -735,6 +744,24 @@ class ObjectTracker:
         return obj.shapes[0].pose.matrix()[:3, 2] if _is_cylinder(obj) else np.array([0.0, 0.0, 1.0])
 
 
+class TrackingLog(Protocol):
+    """What ``CameraObserver`` logs to (``casco_robot.rerun_log.RerunLog``): tracked poses and events."""
+
+    enabled: bool
+
+    def log_tracking(
+        self,
+        seconds: float,
+        k: int,
+        frame: Frame,
+        observation: Observation,
+        predicted: Arrangement | None,
+        names: Sequence[str],
+    ) -> None: ...
+
+    def log_event(self, seconds: float, text: str, level: str = "INFO") -> None: ...
+
+
 @dataclass
 class CameraObserver:
     """The executor's observer on a camera: capture frames after an edge, track every object.
@@ -747,12 +774,12 @@ class CameraObserver:
 
     tracker: ObjectTracker
     capture: Callable[[], list[Frame]]
-    rerun: object = None
+    rerun: TrackingLog | None = None
     joints: Callable[[], np.ndarray] | None = None
     observations: list[Observation] = field(default_factory=list)
     capture_seconds: list[float] = field(default_factory=list)
 
-    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None):
+    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Observation:
         """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
         t = time.perf_counter()
         frames = self.capture()
@@ -770,7 +797,29 @@ class CameraObserver:
         return obs
 
 
-def simulated_capture(camera, backend, arm: bool = True) -> Callable[[], list[Frame]]:
+class MujocoWorld(Protocol):
+    """What perception reads of a ``casco_robot.world.World``: the objects' poses in a MuJoCo data."""
+
+    def get_arrangement(self, data: Any) -> Arrangement: ...
+
+
+class SimulatedWorld(Protocol):
+    """What ``simulated_capture`` reads of a simulated robot backend (``execution.sim_backend.SimulatedBackend``):
+    its MuJoCo world and data, the scene it simulates and the arm's joints."""
+
+    @property
+    def world(self) -> MujocoWorld: ...
+
+    @property
+    def data(self) -> Any: ...  # the world's mujoco.MjData
+
+    @property
+    def scene(self) -> Scene: ...
+
+    def read_joints(self) -> np.ndarray: ...
+
+
+def simulated_capture(camera: SimulatedCamera, backend: SimulatedWorld, arm: bool = True) -> Callable[[], list[Frame]]:
     """Frames of the simulated true world: ``camera`` renders ``backend``'s scene with its objects where
     the physics has them now (not the ground-truth arrangement handed to the executor), and the arm
     at its joints (``arm``)."""
