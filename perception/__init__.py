@@ -5,6 +5,7 @@
 - ``perception.simcamera``: SimulatedCamera (Open3D raycasting, depth noise, ground-truth masks)
 - ``perception.pointcloud``, ``perception.segmentation``: base-frame points, supports, segments
 - ``perception.segments``: the types segmentation hands on (options, support planes, segments)
+- ``perception.occlusion``, ``perception.footprint``: reasoning about hidden space, footprint geometry
 - ``perception.reconstruction``, ``perception.decomposition``: completed bodies, convex parts (CoACD)
 - ``perception.scene_builder``: ``build_scene(frames, options) -> SceneBuildResult``
 

@@ -5,11 +5,11 @@ find near-horizontal planes with a large visible area (supports), drop each supp
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
 the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
 links cut at color edges, concave creases, depth edges and between two depth-continuous image
-surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a
-nearer object's shadow cut apart when one box or cylinder explains them
-(``merge_occlusion_splits``), complete partly hidden boxes and cylinders into the occluded
-space (``complete_hidden_boxes``), and label each cluster by a majority vote of the
-ground-truth instance masks when the frames carry them ("unknown" otherwise).
+surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a nearer object's shadow
+cut apart when one box or cylinder explains them (``perception.occlusion.merge_occlusion_splits``),
+complete partly hidden boxes and cylinders into the occluded space
+(``perception.occlusion.complete_hidden_boxes``), and label each cluster by a majority vote of
+the ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
 with fewer than ``min_cluster_voxels`` voxels (noise), a cluster touching the workspace crop
