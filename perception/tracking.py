@@ -52,7 +52,8 @@ class TrackingOptions:
     """Registration settings (lengths in meters)."""
 
     voxel: float = 0.004
-    pixel_stride: int = 2  # every 2nd pixel: 2.4 mm apart at 1 m, still finer than the voxel
+    # every 2nd pixel: 4.3 mm apart at 1 m for the simulated camera (640 px over 69 deg, fx 466 px), about one voxel
+    pixel_stride: int = 2
     model_spacing: float = 0.004  # surface sample spacing of each object's model
     max_correspondence: tuple[float, ...] = (0.015, 0.006)  # ICP stages, coarse to fine
     lost_violation: float = 0.25  # share of an object's visible model the camera sees past: lost, search again
