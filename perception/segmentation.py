@@ -5,11 +5,11 @@ find near-horizontal planes with a large visible area (supports), drop each supp
 points and edge faces (up to ``support_edge_depth`` below it), assign every remaining point to
 the nearest support below it, cluster those points (voxels closer than ``cluster_eps`` linked,
 links cut at color edges, concave creases, depth edges and between two depth-continuous image
-surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a
-nearer object's shadow cut apart when one box or cylinder explains them
-(``_merge_occlusion_splits``), complete partly hidden boxes and cylinders into the occluded
-space (``_complete_hidden_boxes``), and label each cluster by a majority vote of the
-ground-truth instance masks when the frames carry them ("unknown" otherwise).
+surfaces: ``_link_clusters``, ``_surface_components``), rejoin pieces a nearer object's shadow
+cut apart when one box or cylinder explains them (``perception.occlusion.merge_occlusion_splits``),
+complete partly hidden boxes and cylinders into the occluded space
+(``perception.occlusion.complete_hidden_boxes``), and label each cluster by a majority vote of
+the ground-truth instance masks when the frames carry them ("unknown" otherwise).
 
 Documented skips (reported in ``Segmentation.skipped``, never silently dropped): a cluster
 with fewer than ``min_cluster_voxels`` voxels (noise), a cluster touching the workspace crop
@@ -19,136 +19,21 @@ cut off, so its reconstruction would be wrong).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from casco_robot.errors import CascoError
-from perception.frames import Frame, measured_depth
+from perception.footprint import convex_hull_2d, polygon_inside_distance
+from perception.frames import Frame
+from perception.occlusion import complete_hidden_boxes, merge_occlusion_splits, sees_past
 from perception.pointcloud import PointCloud, backproject, crop_mask, merge, voxel_downsample
-
-UNKNOWN_LABEL = "unknown"
+from perception.segments import UNKNOWN_LABEL, Primitive, Segment, SegmentationOptions, SupportPlane
 
 
 class SupportPlaneError(CascoError):
     """No support plane (table top, shelf board) was found in the point cloud."""
-
-
-@dataclass
-class SegmentationOptions:
-    """Parameters of support detection and clustering (lengths in meters, base frame)."""
-
-    crop_lower: tuple[float, float, float] = (0.0, -0.7, -0.1)  # workspace crop box
-    crop_upper: tuple[float, float, float] = (1.2, 0.7, 1.0)
-    voxel: float = 0.004  # down-sampling for plane search and clustering
-    plane_voxel: float = 0.01  # coarser grid for the RANSAC plane search
-    plane_distance: float = 0.006  # RANSAC inlier distance; a few noise sigmas at 1 m
-    plane_iterations: int = 300
-    max_tilt_deg: float = 15.0  # supports are near horizontal
-    min_support_area: float = 0.04  # m^2 of visible surface: more than any object top, so a book is not a table
-    max_supports: int = 3
-    max_plane_attempts: int = 8
-    min_object_height: float = 0.008  # points closer to a support belong to it
-    max_object_height: float = 0.6
-    # points up to this far below a support plane and within ``support_edge_margin`` of its
-    # footprint are the support's own edge faces (a shelf board's front), never objects
-    support_edge_depth: float = 0.03
-    support_edge_margin: float = 0.012
-    cluster_eps: float = 0.012  # neighbour distance linking points of one object; < the 3 cm gap
-    # Touching objects (packed clutter): a link longer than ``short_link`` joins two voxels only
-    # if their chromaticity (shading-invariant color) differs by less than ``color_edge`` and the
-    # surface does not fold inwards between them (a concave crease, where two bodies meet,
-    # deeper than ``concave_sin``) and no camera sees past its midpoint by more than
-    # ``gap_depth`` (empty space between two bodies of one color). Links shorter than ``short_link`` hold
-    # unless they cross a color edge and a concave crease or a depth edge, so texture edges
-    # inside one surface do not split an object. ``separate_touching`` False: plain
-    # Euclidean clustering.
-    separate_touching: bool = True
-    short_link: float = 0.0045
-    color_edge: float = 0.06
-    concave_sin: float = 0.25
-    gap_depth: float = 0.005  # a camera measuring this far behind a link's midpoint sees a gap (~3 noise sigmas at 1 m)
-    normal_radius: float = 0.012
-    # depth continuity in the image (see _depth_jump_between): a jump larger than this between
-    # neighbouring valid pixels on the segment between two linked voxels is an occluding contour.
-    # ~3.5 sigma of the difference of two noisy pixels at 1.2 m; 0 switches the test off
-    depth_jump: float = 0.01
-    see_tolerance: float = 0.01  # a frame sees a voxel when it measures its depth within this
-    # links between two depth-continuous image surfaces of at least this many pixels are cut
-    # (see _surface_components); 0 switches the test off
-    surface_pixels: int = 100
-    missing_run: int = 2  # missing pixels in a row between two voxels across a color edge: a depth edge
-    # occlusion splits: see _merge_occlusion_splits
-    merge_gap: float = 0.12  # the shadow of a 9 cm wide object
-    merge_top: float = 0.01
-    merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
-    merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
-    merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
-    merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
-    # partly hidden boxes: see _complete_hidden_boxes
-    complete_hidden: bool = True
-    complete_depth: float = 0.003  # free space tested this far below the body's top
-    complete_max: float = 0.1  # a side grows at most this far (longer than any tabletop box side)
-    box_fill: float = 0.85  # = ReconstructionOptions.box_fill / cylinder_fill: these footprints are complete
-    cylinder_fill: float = 0.82
-    # where in the occluded interval a hidden side is put: 0 = at the visible extent, 1 = as far
-    # as the evidence allows; 0.5, the middle, minimizes the expected error when every position
-    # in between is equally likely
-    complete_fraction: float = 0.5
-    # partly hidden cylinders: a footprint whose outline is an arc of one circle on at least this
-    # share of it (below the reconstruction's unconditional ``arc_fraction``) is completed to that
-    # circle when the disc lies where no camera sees past its top and clear of every neighbour
-    arc_occluded: float = 0.5
-    # a footprint that fills its rectangle grows across a side only where that side lies along a
-    # nearer segment's shadow (``cut_share`` of the side within ``voxel`` of the shadow's edge)
-    complete_cut: bool = True
-    cut_share: float = 0.5
-    # where such a cut side is put in its occluded interval: a footprint that fills its rectangle
-    # shows most of its body, and shadows run far behind tall objects (of the four cuts in the
-    # packed scenes of seeds 0-39 the true side lay 0.07-0.57 of the interval out; 0.3 keeps them
-    # within 10 mm; chosen on seeds 0-39, checked on 40-59)
-    cut_fraction: float = 0.3
-    min_cluster_voxels: int = 25
-    boundary_margin: float = 0.006
-    seed: int = 0  # RANSAC seed, for reproducible results
-
-
-@dataclass
-class SupportPlane:
-    """A support plane n . p + d = 0 (n unit, pointing up) and its footprint (convex hull in xy)."""
-
-    normal: np.ndarray
-    offset: float
-    hull_xy: np.ndarray  # (k, 2) counter-clockwise
-    inliers: np.ndarray  # (n, 3) voxel points on the plane
-
-    @property
-    def height(self) -> float:
-        """z of the plane above the footprint's center."""
-        c = self.hull_xy.mean(axis=0)
-        n = self.normal
-        return float(-(self.offset + n[0] * c[0] + n[1] * c[1]) / n[2])
-
-    def signed_height(self, points: np.ndarray) -> np.ndarray:
-        return points @ self.normal + self.offset
-
-    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        return point_in_convex_polygon(xy, self.hull_xy, margin)
-
-
-@dataclass
-class Segment:
-    """One object segment: indices into the merged cloud, its points, support index and label."""
-
-    index: int
-    point_index: np.ndarray
-    points: np.ndarray
-    support: int
-    label: str = UNKNOWN_LABEL
-    instance: int | None = None  # ground-truth instance id (simulated frames only)
-    label_purity: float = 0.0  # fraction of the segment's labelled pixels that voted for ``label``
-    # pieces rejoined across a shadow: the box or cylinder (base-frame xy) that explained the union
-    primitive: tuple | None = None
 
 
 @dataclass
@@ -165,40 +50,6 @@ class Segmentation:
     segments: list[Segment]
     skipped: list[SkippedCluster] = field(default_factory=list)
     n_unsupported: int = 0  # points above no support (ignored)
-
-
-def polygon_inside_distance(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Distance of each point inside the counter-clockwise convex polygon ``poly`` from its
-    nearest edge line (negative outside)."""
-    a = poly
-    e = np.roll(poly, -1, axis=0) - a
-    e = e / np.maximum(np.linalg.norm(e, axis=1), 1e-12)[:, None]
-    # left-of-edge distance, edge by edge (keeps memory at O(points))
-    d = np.full(len(xy), np.inf)
-    for (ax, ay), (ex, ey) in zip(a, e):
-        np.minimum(d, (xy[:, 1] - ay) * ex - (xy[:, 0] - ax) * ey, out=d)
-    return d
-
-
-def point_in_convex_polygon(xy: np.ndarray, poly: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Points inside the counter-clockwise convex polygon ``poly`` grown by ``margin``."""
-    return polygon_inside_distance(xy, poly) >= -margin
-
-
-def _convex_hull_2d(xy: np.ndarray, simplify: float = 0.002) -> np.ndarray:
-    """Counter-clockwise convex hull, with vertices closer than ``simplify`` to a chord dropped
-    (a noisy table edge has hundreds of hull vertices; membership tests cost one pass each)."""
-    import cv2
-    from scipy.spatial import ConvexHull
-
-    h = xy[ConvexHull(xy).vertices]  # scipy gives counter-clockwise order in 2-D
-    if simplify > 0 and len(h) > 8:
-        s = cv2.approxPolyDP(h.astype(np.float32).reshape(-1, 1, 2), simplify, True).reshape(-1, 2).astype(float)
-        if len(s) >= 3:
-            # approxPolyDP keeps a subset of the vertices (still convex); keep counter-clockwise
-            area2 = np.sum(s[:, 0] * np.roll(s[:, 1], -1) - np.roll(s[:, 0], -1) * s[:, 1])
-            h = s if area2 > 0 else s[::-1]
-    return h
 
 
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
@@ -247,8 +98,8 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
         if len(supports) >= opts.max_supports or len(remaining) < 10:
             break
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
-        _, inl = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
-        inl = np.asarray(inl, dtype=np.int64)
+        _, inl_list = pcd.segment_plane(opts.plane_distance, 3, opts.plane_iterations)
+        inl = np.asarray(inl_list, dtype=np.int64)
         # RANSAC finds the plane with the most inliers: when even that one covers less than a
         # support's area, no support is left
         if len(inl) * opts.plane_voxel**2 < opts.min_support_area:
@@ -260,8 +111,9 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
         if tilt <= opts.max_tilt_deg:
             on = free & (np.abs(points @ n + d) < opts.plane_distance)
             # Refit until the inlier set is a fixed point: Open3D's multi-threaded RANSAC varies
-            # by ~1e-7 m between runs, the fixed point does not, so the same frames give the
-            # same scene bit for bit (and the same roadmap cache key).
+            # between runs, the fixed point does not, so the same frames give the same scene bit
+            # for bit (and the same roadmap cache key).
+            # Measured: docs/measurements.md#perception-the-support-planes-refit
             for _ in range(8):
                 if on.sum() < 3:
                     break
@@ -282,7 +134,7 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             # sponges, bowl rims) can together cover a board's area, but each is its own island
             area = _largest_connected_area(cells, opts.voxel)
             if area >= opts.min_support_area and len(xy) >= 3:
-                supports.append(SupportPlane(n, d, _convex_hull_2d(xy), points[on]))
+                supports.append(SupportPlane(n, d, convex_hull_2d(xy), points[on]))
                 free &= ~on
                 keep &= np.abs(remaining @ n + d) >= opts.plane_distance
         remaining = remaining[keep]
@@ -294,7 +146,9 @@ def frames_cloud(frames: list[Frame], opts: SegmentationOptions) -> PointCloud:
     return cloud.select(crop_mask(cloud.points, opts.crop_lower, opts.crop_upper))
 
 
-def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
+def euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
+    """Cluster label of each point: connected components of the points closer than ``eps`` (plain
+    Euclidean clustering, no touching-object cuts)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -304,15 +158,6 @@ def _euclidean_clusters(points: np.ndarray, eps: float) -> np.ndarray:
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
     return labels
-
-
-def _sees_past(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
-    """For each point, whether some frame measures depth more than ``tol`` behind it: empty space."""
-    out = np.zeros(len(points), dtype=bool)
-    for f in frames:
-        inside, z, d = measured_depth(f, points)
-        out |= inside & (d > 0) & (d > z + tol)
-    return out
 
 
 def _depth_jump_between(
@@ -387,8 +232,8 @@ def _surface_components(
         ii, jj = [], []
         col = a % W
         for step, edge_ok in ((1, col != W - 1), (W, True), (W + 1, col != W - 1), (W - 1, col != 0)):
-            # 8-neighbours: a surface stays one through random dropout up to ~60 % of its pixels
-            # (site percolation on the 8-connected grid), as the dropout benchmark needs
+            # 8-neighbours: a surface stays one through heavy random dropout (site percolation on the
+            # 8-connected grid), as the dropout benchmark needs: docs/perception.md#segmentation, (e)
             b = a + step
             ok = (b < H * W) & edge_ok
             a_, b_ = a[ok], b[ok]
@@ -411,14 +256,15 @@ def _link_clusters(
     eyes: np.ndarray | None,
     opts: SegmentationOptions,
     frames: list[Frame] | None = None,
-    surface: np.ndarray | None = None,
+    surface: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Connected components of the voxel graph: Euclidean links, cut at color edges, concave
     creases and where a camera sees past the link's midpoint (a gap between two bodies).
 
     Normals (for the crease test; ``eyes`` None: no crease test) are estimated within each
     color region, so a voxel on one body next to a differently colored body keeps its own
-    surface's normal instead of a blend of both."""
+    surface's normal instead of a blend of both. ``surface``: per voxel, the id of its depth-continuous
+    image surface and its frame (``_surface_components``; None: no surface test)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -453,7 +299,7 @@ def _link_clusters(
             short &= same_color | ~concave
         if frames:
             long_ = np.flatnonzero(keep & (dist >= opts.short_link))
-            keep[long_[_sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
+            keep[long_[sees_past(frames, 0.5 * (points[i[long_]] + points[j[long_]]), opts.gap_depth)]] = False
         if frames and opts.depth_jump > 0:
             # a short link across a color edge (a texture edge, or two bodies noise brought within
             # 4.5 mm) holds only where the image shows one continuous surface between its voxels:
@@ -477,358 +323,6 @@ def _link_clusters(
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, labels = connected_components(g, directed=False)
     return labels
-
-
-def _hidden(frames: list[Frame], points: np.ndarray, tol: float) -> np.ndarray:
-    """For each point, whether some frame measures a surface more than ``tol`` in front of it."""
-    out = np.zeros(len(points), dtype=bool)
-    for f in frames:
-        inside, z, d = measured_depth(f, points)
-        out |= inside & (d > 0) & (d < z - tol)
-    return out
-
-
-def _free_share(frames: list[Frame], xy: np.ndarray, z: float, opts: SegmentationOptions) -> float:
-    """Share of the footprint samples ``xy`` at height ``z`` (just below a body's top face) at
-    which some camera sees past: free space where the body would have to be."""
-    pts = np.c_[xy, np.full(len(xy), z)]
-    return float(_sees_past(frames, pts, opts.gap_depth).mean()) if len(pts) else 1.0
-
-
-def _one_primitive_fits(
-    pieces: list[np.ndarray], top: float, frames: list[Frame], opts: SegmentationOptions, fill: float
-) -> tuple | None:
-    """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
-    by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
-    primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
-    ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
-    table where their joint box or cylinder would have to be. Returns the primitive that fits
-    (``("box", (cx, cy), (w, h), angle_deg)`` or ``("cylinder", (cx, cy), r)``, base-frame xy) or None."""
-    import cv2
-
-    xy = np.concatenate(pieces)[:, :2].astype(np.float32)
-    step, m = opts.voxel, opts.merge_margin
-    candidates = []
-    if fill >= opts.merge_fill:
-        (cx, cy), (w, h), ang = cv2.minAreaRect(xy)
-        a, b = np.arange(-w / 2 + m, w / 2 - m + 1e-9, step), np.arange(-h / 2 + m, h / 2 - m + 1e-9, step)
-        g = np.stack(np.meshgrid(a, b), axis=-1).reshape(-1, 2)
-        t = np.radians(ang)
-        R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-        candidates.append((("box", (cx, cy), (w, h), ang), g @ R.T + (cx, cy)))
-    (cx, cy), r = cv2.minEnclosingCircle(xy)
-    a = np.arange(-r + m, r - m + 1e-9, step)
-    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
-    candidates.append((("cylinder", (cx, cy), r), g[np.linalg.norm(g, axis=1) <= r - m] + (cx, cy)))
-    # of the consistent primitives, the one whose outline the visible outline follows (a bowl's
-    # arcs lie on its circle, a book's edges on its rectangle; the shadow's edges on neither)
-    # each piece's own outline: the union's hull would add the chord across the hidden part,
-    # which lies on the minimum-area rectangle's edge by construction
-    outline = []
-    for piece in pieces:
-        try:
-            outline.append(_outline_samples(piece[:, :2]))
-        except Exception:  # a degenerate (collinear) piece has no hull
-            continue
-    outline = np.concatenate(outline) if outline else xy.astype(float)
-
-    def on_outline(prim) -> float:
-        if prim[0] == "cylinder":
-            d = np.abs(np.linalg.norm(outline - prim[1], axis=1) - prim[2])
-        else:
-            t = np.radians(prim[3])
-            local = (outline - prim[1]) @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-            d = np.minimum(prim[2][0] / 2 - np.abs(local[:, 0]), prim[2][1] / 2 - np.abs(local[:, 1]))
-        return float((np.abs(d) < 0.003).mean())
-
-    # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence
-    fits = [
-        prim
-        for prim, c in candidates
-        if len(c) and _free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
-    ]
-    return max(fits, key=on_outline) if fits else None
-
-
-def _outline_samples(xy: np.ndarray, step: float = 0.001) -> np.ndarray:
-    """Points every ``step`` along the convex hull of the 2-D points ``xy``."""
-    from scipy.spatial import ConvexHull
-
-    from perception.reconstruction import _perimeter_samples
-
-    return _perimeter_samples(xy[ConvexHull(xy).vertices].astype(float), step)
-
-
-def _complete_hidden_boxes(
-    segments: list[Segment], supports: list[SupportPlane], frames: list[Frame], opts: SegmentationOptions
-) -> None:
-    """Complete partly hidden box-like segments to the largest box the evidence allows.
-
-    A segment whose footprint fills neither its rectangle (< ``box_fill``) nor its enclosing
-    circle is a body partly hidden (or non-convex). For each direction of its footprint hull's
-    edges, the footprint's bounding rectangle in that direction is grown side by side, in
-    ``voxel`` steps up to ``complete_max``, while the new strip lies where no camera sees past the
-    body's top (at most ``merge_free`` of the strip: the table shows there) and outside every
-    other segment's footprint hull (grown by ``short_link``: bodies do not interpenetrate).
-    The box kept is the one whose edges the visible outline follows best, provided it grew: the
-    hidden part lies in the camera's occluded space, and the largest box consistent with it is the
-    conservative completion (the planner never meets a body where it thought was free space).
-    A footprint that fills its rectangle grows too, but only in that rectangle's directions and
-    only across a side that a nearer segment's shadow cut (``_on_shadow_boundary``), its sides put
-    ``cut_fraction`` of the way out. A footprint whose outline is an arc on ``arc_occluded`` of it,
-    and which no box explains better, becomes that circle's cylinder if the occlusion allows it
-    (``_occluded_disc``). Sets ``Segment.primitive``; round and non-convex footprints are left to
-    the reconstruction."""
-    import cv2
-    from scipy.spatial import ConvexHull
-
-    hulls = []
-    for sg in segments:
-        try:
-            hulls.append(sg.points[ConvexHull(sg.points[:, :2]).vertices, :2])
-        except Exception:
-            hulls.append(None)
-    for k, sg in enumerate(segments):
-        if sg.primitive is not None or len(sg.points) < 10:
-            continue
-        xy, hull = sg.points[:, :2], hulls[k]
-        if hull is None:
-            continue
-        area = cv2.contourArea(hull.astype(np.float32))
-        (_, (w, h), rect_deg) = cv2.minAreaRect(hull.astype(np.float32))
-        (_, r) = cv2.minEnclosingCircle(hull.astype(np.float32))
-        # round footprints (whole, or an arc of one circle: an occluded disc) are the
-        # reconstruction's cylinders; a box cut parallel to an edge still fills its rectangle
-        rect_fill, circ_fill = area / max(w * h, 1e-12), area / max(np.pi * r * r, 1e-12)
-        # a footprint that fills its rectangle is taken as whole: a box edge next to a neighbour's
-        # shadow looks, from one view, exactly like a box cut parallel to that edge by the
-        # neighbour, and most such edges are true ones (3 cm gaps: every box borders a shadow)
-        filled = rect_fill >= opts.box_fill
-        if (filled and not opts.complete_cut) or (circ_fill >= opts.cylinder_fill and circ_fill > rect_fill):
-            continue
-        from perception.reconstruction import arc_circle
-
-        circle = arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
-        arc = circle[2]
-        if arc >= 0.6:
-            continue
-        base = supports[sg.support].height
-        top = float(np.percentile(sg.points[:, 2], 95))
-        # just below the top: lower, the body's own shadow behind it would pass for hidden space
-        z = max(top - opts.complete_depth, base + 0.5 * (top - base))
-        others = [hl for j, hl in enumerate(hulls) if j != k and hl is not None]
-        outline = _outline_samples(xy)
-        edges = np.roll(hull, -1, axis=0) - hull
-        best = None
-        dirs = edges[np.linalg.norm(edges, axis=1) >= 0.01]
-        if filled:
-            # a footprint that fills its rectangle grows only across a side that another
-            # segment's shadow cut: in its own rectangle's directions, and only those sides
-            ang = np.radians(rect_deg)
-            dirs = np.array([[np.cos(ang), np.sin(ang)]])
-            shadows = [sh for j, o in enumerate(segments) if j != k for sh in _shadows(o.points, z, frames)]
-            if not shadows:
-                continue
-        for e in dirs:
-            t = float(np.arctan2(e[1], e[0]))
-            R = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
-            loc = xy @ R  # coordinates along (e, e-perpendicular)
-            lo, hi = loc.min(axis=0), loc.max(axis=0)
-            lo0, hi0 = lo.copy(), hi.copy()
-            for axis in (0, 1):
-                for sign in (-1, 1):
-                    if filled and not _on_shadow_boundary(outline, lo0, hi0, axis, sign, R, shadows, opts):
-                        continue
-                    for _ in range(int(opts.complete_max / opts.voxel)):
-                        edge = (hi if sign > 0 else lo)[axis] + sign * opts.voxel
-                        other = 1 - axis
-                        # a cut side's strip is shrunk by merge_margin at both ends, as the rejoin
-                        # tests its primitive: rays graze past the noisy corners of the visible top
-                        m = opts.merge_margin if filled else 0.0
-                        along = np.arange(lo[other] + m, hi[other] - m + 1e-9, opts.voxel)
-                        strip = np.zeros((len(along), 2))
-                        strip[:, axis], strip[:, other] = edge, along
-                        world = strip @ R.T
-                        if _free_share(frames, world, z, opts) > opts.merge_free:
-                            break
-                        # into positively occluded space only (missing depth is no evidence)
-                        pts = np.c_[world, np.full(len(world), z)]
-                        if _hidden(frames, pts, opts.gap_depth).mean() < 0.5:
-                            break
-                        if any(point_in_convex_polygon(world, _ccw(hl), opts.short_link).any() for hl in others):
-                            break
-                        if sign > 0:
-                            hi[axis] = edge
-                        else:
-                            lo[axis] = edge
-            if np.allclose(lo, lo0) and np.allclose(hi, hi0):
-                continue
-            frac = opts.cut_fraction if filled else opts.complete_fraction
-            lo = lo0 + frac * (lo - lo0)
-            hi = hi0 + frac * (hi - hi0)
-            c = 0.5 * (lo + hi) @ R.T
-            prim = (
-                "box",
-                (float(c[0]), float(c[1])),
-                (float(hi[0] - lo[0]), float(hi[1] - lo[1])),
-                float(np.degrees(t)),
-            )
-            ol = outline @ R
-            d = np.minimum.reduce([ol[:, 0] - lo[0], hi[0] - ol[:, 0], ol[:, 1] - lo[1], hi[1] - ol[:, 1]])
-            score = float((np.abs(d) < 0.003).mean())
-            if best is None or score > best[0]:
-                best = (score, prim)
-        # a box only where the visible outline follows the box's edges better than one arc
-        # (a can's outline is mostly its rim's arc even where it fills its circle poorly)
-        if best is not None and best[0] > arc:
-            sg.primitive = best[1]
-        elif not filled and arc >= opts.arc_occluded:
-            sg.primitive = _occluded_disc(hull, z, others, frames, opts, circle)
-
-
-def _occluded_disc(
-    hull: np.ndarray,
-    z: float,
-    others: list[np.ndarray],
-    frames: list[Frame],
-    opts: SegmentationOptions,
-    circle: tuple | None = None,
-) -> tuple | None:
-    """The circle of a footprint's boundary arc as a cylinder, if the occlusion allows it: the disc
-    (shrunk by ``merge_margin``) lies where no camera sees past it at height ``z`` (at most
-    ``merge_free``) and inside no other segment's footprint hull. A sliver of a can beside its
-    occluder has too short an arc for the unconditional completion (``arc_fraction``), yet its
-    circle is the only body the free space and the neighbours leave room for. ``circle``: the
-    footprint's ``arc_circle`` when the caller has it already."""
-    from perception.reconstruction import arc_circle
-
-    c, r, _ = circle if circle is not None else arc_circle(hull, 0.002, 0.15, np.random.default_rng(opts.seed))
-    a = np.arange(-r + opts.merge_margin, r - opts.merge_margin + 1e-9, opts.voxel)
-    g = np.stack(np.meshgrid(a, a), axis=-1).reshape(-1, 2)
-    disc = g[np.linalg.norm(g, axis=1) <= r - opts.merge_margin] + c
-    if not len(disc) or _free_share(frames, disc, z, opts) > opts.merge_free:
-        return None
-    if any(point_in_convex_polygon(disc, _ccw(hl)).any() for hl in others):
-        return None
-    return ("cylinder", (float(c[0]), float(c[1])), float(r))
-
-
-def _shadows(points: np.ndarray, z: float, frames: list[Frame]) -> list[np.ndarray]:
-    """Per frame, the shadow a segment casts on the horizontal plane at height ``z`` seen from that
-    frame's camera: the convex hull (counter-clockwise, xy) of its points above ``z`` projected
-    from the camera center onto the plane. Empty when no point rises above ``z``."""
-    from scipy.spatial import ConvexHull
-
-    above = points[points[:, 2] > z + 0.002]
-    out = []
-    if len(above) < 3:
-        return out
-    for f in frames:
-        c = f.T_base_camera[:3, 3]
-        if c[2] <= above[:, 2].max():
-            continue  # a camera below the segment's top: no shadow on the plane from above
-        t = (z - c[2]) / (above[:, 2] - c[2])
-        xy = c[:2] + t[:, None] * (above[:, :2] - c[:2])
-        try:
-            out.append(xy[ConvexHull(xy).vertices])
-        except Exception:
-            continue
-    return out
-
-
-def _on_shadow_boundary(
-    outline: np.ndarray, lo, hi, axis: int, sign: int, R: np.ndarray, shadows: list[np.ndarray], opts
-) -> bool:
-    """Whether the visible outline along one side of the rectangle [lo, hi] (frame ``R``; the side
-    at ``hi``/``lo`` of ``axis`` for ``sign`` +1/-1) follows the edge of a shadow: of the outline
-    samples nearest that side, ``cut_share`` lie within ``voxel`` of one shadow polygon's boundary.
-    There a nearer body's silhouette ended the visible top, not the body's own side."""
-    loc = outline @ R
-    gaps = np.stack([loc[:, 0] - lo[0], hi[0] - loc[:, 0], loc[:, 1] - lo[1], hi[1] - loc[:, 1]], axis=1)
-    mine = outline[np.argmin(np.abs(gaps), axis=1) == 2 * axis + (sign > 0)]
-    if len(mine) < 5:
-        return False
-    return any(
-        (np.abs(polygon_inside_distance(mine, _ccw(sh))) <= opts.voxel).mean() >= opts.cut_share for sh in shadows
-    )
-
-
-def _ccw(poly: np.ndarray) -> np.ndarray:
-    area2 = np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
-    return poly if area2 > 0 else poly[::-1]
-
-
-def _merge_occlusion_splits(
-    points: np.ndarray, labels: np.ndarray, colors: np.ndarray, frames: list[Frame], opts: SegmentationOptions
-) -> tuple[np.ndarray, dict[int, tuple]]:
-    """Rejoin the pieces of one object that a nearer object's shadow cut apart.
-
-    Two clusters merge when they have one chromaticity, tops within ``merge_top`` of each other,
-    lie within ``merge_gap``, the straight line between their closest points is positively
-    hidden (for ``merge_hidden`` of its points some camera measures a surface in front: whatever
-    separates them is nearer; missing depth is no evidence), and one box or cylinder around the
-    union lies where no camera sees past it (``_one_primitive_fits``: a book or a bowl cut by a
-    bottle's shadow; two cans behind one bottle are not one box, the table shows at its corners).
-    Returns the new labels and, per merged cluster, the primitive that explained it (the
-    completion's shape: the visible pieces alone underestimate it).
-    """
-    import cv2
-    from scipy.spatial import ConvexHull, cKDTree
-
-    n = labels.max() + 1
-    chroma = colors / np.maximum(colors.sum(axis=1, keepdims=True), 1e-6)
-    members = [np.flatnonzero(labels == c) for c in range(n)]
-    big = [c for c in range(n) if len(members[c]) >= opts.min_cluster_voxels]
-    info = {c: (chroma[members[c]].mean(axis=0), np.percentile(points[members[c], 2], 95)) for c in big}
-    parent = list(range(n))
-    hints: dict[int, tuple] = {}
-
-    def find(c):
-        while parent[c] != c:
-            parent[c] = parent[parent[c]]
-            c = parent[c]
-        return c
-
-    def rect_fill(xy):
-        try:
-            h = xy[ConvexHull(xy).vertices].astype(np.float32)
-        except Exception:
-            return 0.0
-        (_, (w, hh), _) = cv2.minAreaRect(h)
-        return cv2.contourArea(h) / max(w * hh, 1e-12)
-
-    for a_i, a in enumerate(big):
-        for b in big[a_i + 1 :]:
-            if find(a) == find(b):
-                continue
-            ra, rb = find(a), find(b)
-            (ca, ta), (cb, tb) = info[ra], info[rb]
-            if np.abs(ca - cb).max() >= opts.color_edge or abs(ta - tb) > opts.merge_top:
-                continue
-            pa, pb = points[members[ra]], points[members[rb]]
-            d, k = cKDTree(pb).query(pa, distance_upper_bound=opts.merge_gap)
-            if not np.isfinite(d).any():
-                continue
-            ia = int(np.argmin(d))
-            p0, p1 = pa[ia], pb[k[ia]]
-            steps = max(int(np.linalg.norm(p1 - p0) / 0.004), 2)
-            line = p0 + (p1 - p0) * (np.arange(1, steps) / steps)[:, None]
-            # hidden from a camera and seen through by none (several views: any one may show the gap)
-            if (
-                _hidden(frames, line, opts.gap_depth) & ~_sees_past(frames, line, opts.gap_depth)
-            ).mean() < opts.merge_hidden:
-                continue
-            prim = _one_primitive_fits([pa, pb], max(ta, tb), frames, opts, rect_fill(np.concatenate([pa, pb])[:, :2]))
-            if prim is None:
-                continue
-            parent[rb] = ra
-            members[ra] = np.concatenate([members[ra], members[rb]])
-            info[ra] = (chroma[members[ra]].mean(axis=0), np.percentile(points[members[ra], 2], 95))
-            hints[ra] = prim
-    roots = np.array([find(c) for c in range(n)])
-    uniq, relabel = np.unique(roots, return_inverse=True)
-    new_of = {int(r): k for k, r in enumerate(uniq)}
-    return relabel[labels], {new_of[r]: p for r, p in hints.items() if find(r) == r}
 
 
 def _voxel_normals(points: np.ndarray, eyes: np.ndarray, radius: float, region: np.ndarray | None = None) -> np.ndarray:
@@ -884,12 +378,16 @@ def _vote_label(frames: list[Frame], seg_frames: np.ndarray, seg_pixels: np.ndar
     per_id: dict[int, int] = {}
     for (_, i), c in votes.items():
         per_id[i] = per_id.get(i, 0) + c
-    best = max(per_id, key=per_id.get)
+    best = max(per_id, key=lambda i: per_id[i])
     labels = next(f.instance_labels for f in frames if f.instance_labels is not None)
     return labels.get(best, UNKNOWN_LABEL), best, per_id[best] / sum(per_id.values())
 
 
-def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None = None, exclude=None) -> Segmentation:
+def segment_frames(
+    frames: Frame | list[Frame],
+    opts: SegmentationOptions | None = None,
+    exclude: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Segmentation:
     """Support planes and object segments of one or more calibrated frames of the same scene.
 
     ``exclude``: optional ``points (N, 3) -> bool (N,)``, True for points that belong to no object
@@ -914,7 +412,29 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
             f"no support plane: no plane within {opts.max_tilt_deg} deg of horizontal with a footprint of "
             f"at least {opts.min_support_area} m^2 among {len(vox)} voxels in the crop"
         )
-    # each voxel goes to the closest support below it (a shelf board above the table wins)
+    best_s, on_support = _assign_supports(vox, supports, opts)
+    obj_vox = np.flatnonzero((best_s >= 0) & ~on_support)
+    n_unsupported = int(((best_s < 0) & ~on_support).sum())
+
+    segments: list[Segment] = []
+    skipped: list[SkippedCluster] = []
+    if len(obj_vox):
+        if opts.separate_touching:
+            labels, hints = _touching_clusters(frames, cloud, vox, inverse, obj_vox, opts)
+        else:
+            labels, hints = euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
+        segments, skipped = _cluster_segments(frames, cloud, inverse, obj_vox, labels, hints, best_s, opts)
+    if opts.separate_touching and opts.complete_hidden:
+        complete_hidden_boxes(segments, supports, frames, opts)
+    return Segmentation(cloud, supports, segments, skipped, n_unsupported)
+
+
+def _assign_supports(
+    vox: np.ndarray, supports: list[SupportPlane], opts: SegmentationOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per voxel, the closest support below it whose footprint holds it (a shelf board above the
+    table wins; -1: none within the object height band) and whether it is a support's own point
+    (on the plane, or its front face just below it)."""
     best_h = np.full(len(vox), np.inf)
     best_s = np.full(len(vox), -1)
     on_support = np.zeros(len(vox), dtype=bool)
@@ -929,75 +449,87 @@ def segment_frames(frames: Frame | list[Frame], opts: SegmentationOptions | None
         cand = inside & (h >= opts.min_object_height) & (h <= opts.max_object_height) & (h < best_h)
         best_h[cand] = h[cand]
         best_s[cand] = s
-    obj_vox = np.flatnonzero((best_s >= 0) & ~on_support)
-    n_unsupported = int(((best_s < 0) & ~on_support).sum())
+    return best_s, on_support
 
+
+def _touching_clusters(
+    frames: list[Frame],
+    cloud: PointCloud,
+    vox: np.ndarray,
+    inverse: np.ndarray,
+    obj_vox: np.ndarray,
+    opts: SegmentationOptions,
+) -> tuple[np.ndarray, dict[int, Primitive]]:
+    """Cluster labels of the object voxels ``vox[obj_vox]`` with touching objects separated
+    (``_link_clusters``) and occlusion splits rejoined, and the primitive of each rejoined cluster."""
+    vcol: np.ndarray = np.stack(  # float: bincount with weights
+        [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
+        axis=1,
+    )
+    vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
+    # each voxel's normal faces a camera that saw it (the nearest camera need not have:
+    # with several views, a side facing only the far camera would be flipped)
+    cams = np.array([f.T_base_camera[:3, 3] for f in frames])
+    seen_by = np.zeros(len(vox), dtype=np.int64)
+    seen_by[inverse] = cloud.frame_index
+    pts = vox[obj_vox]
+    eyes = cams[seen_by[obj_vox]]
+    surface = None
+    if opts.surface_pixels > 0:
+        is_obj = np.zeros(len(vox), dtype=bool)
+        is_obj[obj_vox] = True
+        comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
+        vcomp = np.full(len(vox), -1, dtype=np.int64)
+        vcomp[inverse] = comp  # the same last-written point as seen_by
+        surface = (vcomp[obj_vox], seen_by[obj_vox])
+    labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
+    return merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
+
+
+def _cluster_segments(
+    frames: list[Frame],
+    cloud: PointCloud,
+    inverse: np.ndarray,
+    obj_vox: np.ndarray,
+    labels: np.ndarray,
+    hints: dict[int, Primitive],
+    best_s: np.ndarray,
+    opts: SegmentationOptions,
+) -> tuple[list[Segment], list[SkippedCluster]]:
+    """One segment per cluster of the object voxels (``labels``, per ``obj_vox``), on the support
+    most of its voxels stand on, labelled by vote; the clusters that are noise or cut off skipped."""
     segments: list[Segment] = []
     skipped: list[SkippedCluster] = []
-    if len(obj_vox):
-        if opts.separate_touching:
-            vcol = np.stack(
-                [np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=len(vox)) for k in range(3)],
-                axis=1,
-            )
-            vcol /= np.maximum(np.bincount(inverse, minlength=len(vox)), 1)[:, None]
-            # each voxel's normal faces a camera that saw it (the nearest camera need not have:
-            # with several views, a side facing only the far camera would be flipped)
-            cams = np.array([f.T_base_camera[:3, 3] for f in frames])
-            seen_by = np.zeros(len(vox), dtype=np.int64)
-            seen_by[inverse] = cloud.frame_index
-            pts = vox[obj_vox]
-            eyes = cams[seen_by[obj_vox]]
-            surface = None
-            if opts.surface_pixels > 0:
-                is_obj = np.zeros(len(vox), dtype=bool)
-                is_obj[obj_vox] = True
-                comp = _surface_components(frames, cloud, is_obj[inverse], opts.depth_jump, opts.surface_pixels)
-                vcomp = np.full(len(vox), -1, dtype=np.int64)
-                vcomp[inverse] = comp  # the same last-written point as seen_by
-                surface = (vcomp[obj_vox], seen_by[obj_vox])
-            labels = _link_clusters(pts, vcol[obj_vox], eyes, opts, frames, surface)
-            labels, hints = _merge_occlusion_splits(pts, labels, vcol[obj_vox], frames, opts)
-        else:
-            labels, hints = _euclidean_clusters(vox[obj_vox], opts.cluster_eps), {}
-        voxel_cluster = np.full(len(vox), -1)
-        voxel_cluster[obj_vox] = labels
-        point_cluster = voxel_cluster[inverse]
-        lo, hi = np.asarray(opts.crop_lower), np.asarray(opts.crop_upper)
-        order = np.argsort(point_cluster, kind="stable")
-        starts = np.searchsorted(point_cluster[order], np.arange(labels.max() + 2))
-        for c in range(labels.max() + 1):
-            n_vox = int((labels == c).sum())
-            idx = order[starts[c] : starts[c + 1]]
-            pts = cloud.points[idx]
-            centroid = tuple(float(v) for v in pts.mean(axis=0))
-            if n_vox < opts.min_cluster_voxels:
-                skipped.append(
-                    SkippedCluster(
-                        len(idx),
-                        centroid,
-                        f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise",
-                    )
-                )
-                continue
-            if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(
-                pts.max(axis=0) >= hi - opts.boundary_margin
-            ):
-                skipped.append(
-                    SkippedCluster(len(idx), centroid, "touches the workspace crop boundary (object cut off)")
-                )
-                continue
-            fi, px = cloud.frame_index[idx], cloud.pixel[idx]
-            if _touches_image_border(fi, px, frames):
-                skipped.append(
-                    SkippedCluster(
-                        len(idx), centroid, "touches the image border in every frame that sees it (object cut off)"
-                    )
-                )
-                continue
-            support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
-            label, inst, purity = _vote_label(frames, fi, px)
-            segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
-    if opts.separate_touching and opts.complete_hidden:
-        _complete_hidden_boxes(segments, supports, frames, opts)
-    return Segmentation(cloud, supports, segments, skipped, n_unsupported)
+    voxel_cluster = np.full(len(best_s), -1)
+    voxel_cluster[obj_vox] = labels
+    point_cluster = voxel_cluster[inverse]
+    order = np.argsort(point_cluster, kind="stable")
+    starts = np.searchsorted(point_cluster[order], np.arange(labels.max() + 2))
+    for c in range(labels.max() + 1):
+        n_vox = int((labels == c).sum())
+        idx = order[starts[c] : starts[c + 1]]
+        pts = cloud.points[idx]
+        fi, px = cloud.frame_index[idx], cloud.pixel[idx]
+        why = _skip_reason(n_vox, pts, fi, px, frames, opts)
+        if why is not None:
+            c0, c1, c2 = (float(v) for v in pts.mean(axis=0))
+            skipped.append(SkippedCluster(len(idx), (c0, c1, c2), why))
+            continue
+        support = int(np.bincount(best_s[voxel_cluster == c]).argmax())
+        label, inst, purity = _vote_label(frames, fi, px)
+        segments.append(Segment(len(segments), idx, pts, support, label, inst, purity, hints.get(c)))
+    return segments, skipped
+
+
+def _skip_reason(
+    n_vox: int, pts: np.ndarray, fi: np.ndarray, px: np.ndarray, frames: list[Frame], opts: SegmentationOptions
+) -> str | None:
+    """Why a cluster (``n_vox`` voxels, its points, their frames and pixels) is no segment, or None."""
+    if n_vox < opts.min_cluster_voxels:
+        return f"only {n_vox} voxels (< min_cluster_voxels={opts.min_cluster_voxels}): noise"
+    lo, hi = np.asarray(opts.crop_lower), np.asarray(opts.crop_upper)
+    if np.any(pts.min(axis=0) <= lo + opts.boundary_margin) or np.any(pts.max(axis=0) >= hi - opts.boundary_margin):
+        return "touches the workspace crop boundary (object cut off)"
+    if _touches_image_border(fi, px, frames):
+        return "touches the image border in every frame that sees it (object cut off)"
+    return None
