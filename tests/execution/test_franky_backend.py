@@ -1,0 +1,165 @@
+"""FrankyBackend against franky-sim over loopback (both from the test extra), and its pure parts.
+
+One franky-sim server (a subprocess on a free 127.x.y.z address, execution.franky_sim) serves the
+module's tests; the module is skipped where franky or franky-sim is not installed. franky-sim has
+no objects and estimates no external force, so the contact stop is triggered by the backend's
+``stop_after_s`` hook: the same franky reaction and stop motion with a time condition.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from casco_robot.errors import ConfigError, TrajectoryError
+from casco_robot.robot import TAU_MAX
+from casco_robot.scene import Arrangement
+from casco_robot.timing import time_edge
+from execution.backend import BackendError, RobotBackend
+from execution.franky_backend import FrankyBackend, FrankyOptions, FrankyUnavailable, robot_model_of
+from execution.reflexes import TORQUE_FRACTION, collision_thresholds
+
+EMPTY = Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
+
+
+# ----------------------------------------------------------------------------- pure
+
+
+def test_reflex_thresholds_come_from_one_force_and_keep_joint_torque_detection_on():
+    low = collision_thresholds(30.0)
+    assert low.upper_force[:3] == (30.0, 30.0, 30.0) and low.upper_force[3:] == pytest.approx((3.0, 3.0, 3.0))
+    # a 30 N push on the longest lever of each joint, below every torque limit
+    assert all(0 < t < lim for t, lim in zip(low.upper_torque, TAU_MAX))
+    assert low.upper_torque[0] == pytest.approx(30.0 * 0.95)
+    high = collision_thresholds(150.0)
+    # a force whose lever torque would exceed the joint: capped below the torque limit, never at it
+    assert all(t <= TORQUE_FRACTION * lim < lim for t, lim in zip(high.upper_torque, TAU_MAX))
+    assert all(
+        lo == pytest.approx(0.5 * up)
+        for lo, up in zip(high.lower_torque + high.lower_force, high.upper_torque + high.upper_force)
+    )
+    with pytest.raises(ConfigError, match="reflex force must be a finite number of newtons > 0"):
+        collision_thresholds(0.0)
+
+
+def test_robot_model_is_read_from_the_served_urdf():
+    assert robot_model_of('<?xml version="1.0" ?>\n<robot name="fr3">\n<joint name="fr3_joint1"/>') == "fr3"
+    assert robot_model_of("<robot name='panda'><joint name=\"panda_joint1\"/></robot>") == "panda"
+    assert robot_model_of('<robot name="arm"><joint name="panda_joint1" type="revolute"/></robot>') == "panda"
+    assert robot_model_of('<robot name="ur5"/>') is None
+
+
+def test_options_are_checked_and_a_missing_franky_says_how_to_install(monkeypatch):
+    with pytest.raises(ConfigError, match="robot_model must be one of"):
+        FrankyOptions(robot_model="fr4").validate()
+    with pytest.raises(ConfigError, match="force_limit must be a finite number of newtons"):
+        FrankyOptions(force_limit=-5.0).validate()
+    with pytest.raises(ConfigError, match="reflex_margin must be >= 1"):
+        FrankyOptions(reflex_margin=0.5).validate()
+    monkeypatch.setitem(sys.modules, "franky", None)
+    with pytest.raises(FrankyUnavailable, match=r"franky is not installed: pip install 'casco-robot\[franka\]'"):
+        FrankyBackend("127.0.0.1")
+
+
+# ----------------------------------------------------------------------------- franky-sim
+
+franky_sim = pytest.importorskip("execution.franky_sim")
+if not franky_sim.available():
+    pytest.skip("franky-control or franky-sim is not installed (test extra)", allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    with franky_sim.FrankySim(max_seconds=300.0) as s:
+        yield s
+
+
+def backend(sim, **options) -> FrankyBackend:
+    # short waits: franky-sim's estimated derivatives and its PD plant take ~1 s to come to rest
+    defaults = dict(
+        realtime="ignore", record_cycles=True, final_tolerance=0.03, rest_timeout=0.2, settle_tolerance=3e-3
+    )
+    return FrankyBackend(sim.address, FrankyOptions(**(defaults | options)))
+
+
+def commanded(fb: FrankyBackend) -> np.ndarray:
+    return np.array(fb.robot.state.q_d, dtype=float)
+
+
+def test_follows_a_timed_edge_on_franky_sim_and_comes_back(sim):
+    fb = backend(sim)
+    assert isinstance(fb, RobotBackend) and fb.model == "fr3" and fb.connect_time < 1.0
+    q0 = commanded(fb)
+    target = q0 + np.array([0.15, -0.1, 0.1, 0.1, -0.1, 0.1, 0.2])
+    edge = time_edge(q0, target, 0.5)
+    fb.follow(edge)
+    assert np.abs(fb.read_joints() - target).max() < 0.03
+    c = fb.last_cycles
+    # one control call per robot cycle the loop saw, over at least the law's duration
+    assert c.cycles + c.missed >= int(edge.duration * 1000) and c.robot_time >= edge.duration - 1e-9
+    # franky's own command stream: at most a 1.5 mrad step per cycle without gaps
+    if c.missed == 0:
+        assert c.max_step < 1.5e-3 and c.max_deviation < 2e-3
+    assert fb.executed == 1 and fb.faulted is None
+
+
+def test_refuses_a_trajectory_outside_the_fr3_limits_before_moving(sim):
+    fb = backend(sim)
+    q0 = commanded(fb)
+    low_wrist = q0.copy()
+    low_wrist[5] = 0.3  # inside the Panda's joint 6 range, below the FR3's 0.5445 rad
+    with pytest.raises(TrajectoryError, match=r"FR3's limits: position \(joints \[6\]\)"):
+        fb.follow(time_edge(q0, low_wrist, 0.5))
+    fast = q0 + np.array([0.6, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(TrajectoryError, match="FR3's limits: acceleration"):  # 15 rad/s² on joint 1, the FR3 has 10
+        fb.follow(time_edge(q0, fast, 1.0))
+    assert fb.executed == 0 and np.abs(commanded(fb) - q0).max() < 1e-9
+
+
+def test_a_robot_of_another_model_is_refused(sim):
+    with pytest.raises(FrankyUnavailable, match="is a fr3, the configuration says panda"):
+        backend(sim, robot_model="panda")
+
+
+def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_around_the_edge(sim):
+    from execution.executor import Executor, ExecutorOptions, Plan
+
+    # the stop fires in the edge's cruise phase (franky-sim's estimated accelerations are noisy)
+    fb = backend(sim, stop_after_s=0.25)
+    q = commanded(fb)
+    joint1 = np.eye(7)[0]
+    with pytest.raises(BackendError, match=r"contact force above 100 N 0.25\d s into the edge"):
+        fb.follow(time_edge(q, q + 0.7 * joint1, 0.8))
+    s = (fb.read_joints() - q)[0] / 0.7
+    assert 0.2 < s < 0.9 and fb.stops == 1  # stopped along the edge, short of its end
+    with pytest.raises(BackendError, match="fault state"):
+        fb.follow(time_edge(commanded(fb), q, 0.8))
+    fb.recover()
+    assert fb.faulted is None and fb.recoveries == 1
+
+    # the executor from where the arm stopped: the stop on 1->2 is recovered, the arm backs off to 1
+    # and goes around through 3
+    q = commanded(fb)
+    configs = np.array([q, q - 0.4 * joint1, q - 1.1 * joint1, q - 0.75 * joint1 + 0.1 * np.eye(7)[1]])
+    calls = []
+
+    def replan(vertex, observed, paid, **extra):
+        calls.append((vertex, extra))
+        return Plan([vertex, 3, 2], configs, [observed] * 2, [0, 0], [0, 0])
+
+    def follow(trajectory, inner=fb.follow):
+        fb.options.stop_after_s = 0.25 if fb.follow_calls == 2 else None  # the plan's second edge
+        inner(trajectory)
+
+    fb.follow = follow  # type: ignore[method-assign]
+    fb.follow_calls = 1
+    opts = ExecutorOptions(speed_factor=0.8, start_tolerance=0.03)
+    report = Executor(fb, [], options=opts).run(Plan([0, 1, 2], configs, [EMPTY] * 2, [0, 0], [0, 0]), replan, EMPTY)
+    assert report.status == "reached_goal", report.error
+    (rc,) = report.recoveries
+    assert rc.edge == (1, 2) and "contact force" in rc.fault and rc.back_off > 0.05
+    assert calls == [(1, {"blocked": ((1, 2),)})]
+    assert [e.edge for e in report.edges] == [(0, 1), (1, 2), (1, 3), (3, 2)]
+    assert np.abs(fb.read_joints() - configs[2]).max() < 0.03
