@@ -147,7 +147,8 @@ class FrankaBackend:
 
     def recover(self) -> None:
         """The executor's recovery after a reflex: libfranka's automatic error recovery (as :meth:`reset`);
-        the arm stays where the reflex stopped it. BackendError when the robot refuses."""
+        the arm stays where the reflex stopped it. BackendError when the robot refuses. ``follow`` has
+        released its control (libfranka refuses recovery and reads while one is owned)."""
         self.reset()
 
     def reset(self) -> None:
@@ -194,6 +195,11 @@ class FrankaBackend:
         self.executed += 1
         last = len(cmd) - 1
         elapsed, k_prev = 0.0, 0
+        # libfranka's control lock: the ActiveControl holds the robot's control mutex until a write with
+        # motion_finished or until the object is destroyed; meanwhile read_once(), another control (and
+        # recovery) are refused. After a fault the caller recovers inside its except block, whose
+        # traceback keeps this frame alive, so the control is dropped here before stop() and the raise.
+        control = None
         try:
             control = self.robot.start_joint_position_control(self._mode)
             while True:
@@ -217,6 +223,7 @@ class FrankaBackend:
                 if k == last:
                     break
         except BaseException as e:  # also Ctrl-C: the arm must never be left with a half-streamed motion
+            control = None  # release the control lock (destroying the ActiveControl) before anything else
             self.faulted = f"{type(e).__name__}: {e}"
             try:
                 self.robot.stop()
@@ -227,6 +234,7 @@ class FrankaBackend:
             raise BackendError(
                 f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}"
             ) from e
+        control = None  # finished: the last write released the lock; the object goes too
         q_end = self.read_joints()
         err = np.abs(q_end - trajectory.q_end)
         if err.max() > self.options.final_tolerance:
