@@ -22,6 +22,7 @@ from casco_robot.robot import Q_MAX, Q_MIN
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.reflexes import collision_thresholds
 
 NOT_INSTALLED = "pylibfranka is not installed: pip install casco-robot[franka]"
 
@@ -63,20 +64,15 @@ class FrankaOptions:
     final_tolerance: float = 0.02
 
 
-PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # Nm, Franka datasheet
-
-
 def collision_thresholds_for(force_limit: float) -> tuple:
-    """``set_collision_behavior`` thresholds that stop the arm at a contact force of ``force_limit`` N:
-    Cartesian force thresholds = the limit, Cartesian torque thresholds = the limit times 0.1 m (a
-    contact on the hand), joint torque thresholds at the joints' torque limits, so the force criterion
-    (the one the planner checks) is the reflex that decides. Lower (contact) = upper (collision)."""
-    f = float(force_limit)
-    if not f > 0:
+    """``set_collision_behavior`` thresholds whose reflex stops the arm at a contact force of ``force_limit``
+    N (:func:`execution.reflexes.collision_thresholds`): Cartesian force thresholds = the limit, moments
+    the limit on a 0.1 m lever, joint torque thresholds the limit on each joint's longest lever, capped
+    below the torque limits (at the torque limits the joint-side detection would be off). pylibfranka
+    has no reactions, so the reflex itself is the stop at the planner's force limit."""
+    if isinstance(force_limit, bool) or not isinstance(force_limit, (int, float)) or not float(force_limit) > 0:
         raise BackendError(f"force_limit must be > 0 N, got {force_limit!r}")
-    torque = list(PANDA_TORQUE_LIMITS)
-    wrench = [f, f, f, 0.1 * f, 0.1 * f, 0.1 * f]
-    return (torque, list(torque), wrench, list(wrench))
+    return collision_thresholds(float(force_limit)).as_lists()
 
 
 class FrankaBackend:

@@ -401,7 +401,9 @@ class FrankyBackend:
                 if time.perf_counter() > deadline:
                     self.robot.stop()
                     self.robot.join_motion(2.0)
-                    raise TimeoutError(f"the motion had not finished {time.perf_counter() - wall0:.1f} s after its start")
+                    raise TimeoutError(
+                        f"the motion had not finished {time.perf_counter() - wall0:.1f} s after its start"
+                    )
         except BaseException as e:  # also Ctrl-C: stop the arm, then report
             self.faulted = f"{type(e).__name__}: {e}"
             if not isinstance(e, Exception):

@@ -15,8 +15,7 @@ the *estimated external* load: joint torques (7, Nm) and Cartesian wrench at the
   switch the joint-side detection off (no external torque estimate reaches it before the joint
   saturates), and contacts on the links, which the Cartesian estimate at the hand misreads, would
   go unnoticed.
-- Lower thresholds are half the upper ones: the robot state's contact flags then mean "half the
-  limit", nothing acts on them.
+- Lower (contact) thresholds equal the upper ones, as before: nothing acts on the contact flags.
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ from casco_robot.robot import TAU_MAX
 LEVER_ARMS = (0.95, 0.95, 0.71, 0.63, 0.23, 0.23, 0.10)
 HAND_LEVER = 0.1  # m, lever of the Cartesian moment thresholds
 TORQUE_FRACTION = 0.8  # joint-torque thresholds stay at or below this share of the torque limits
-LOWER_FRACTION = 0.5  # contact (lower) thresholds as a share of the collision (upper) ones
 DEFAULT_FORCE_LIMIT = 100.0  # N, used by the franky backend when the configuration sets none
 
 
@@ -65,9 +63,4 @@ def collision_thresholds(reflex_force: float) -> CollisionThresholds:
     f = check_force_limit(reflex_force, "reflex force")
     upper_torque = tuple(min(f * r, TORQUE_FRACTION * float(t)) for r, t in zip(LEVER_ARMS, TAU_MAX))
     upper_force = (f, f, f, HAND_LEVER * f, HAND_LEVER * f, HAND_LEVER * f)
-    return CollisionThresholds(
-        tuple(LOWER_FRACTION * x for x in upper_torque),
-        upper_torque,
-        tuple(LOWER_FRACTION * x for x in upper_force),
-        upper_force,
-    )
+    return CollisionThresholds(upper_torque, upper_torque, upper_force, upper_force)

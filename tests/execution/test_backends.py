@@ -193,7 +193,9 @@ def test_franka_collision_thresholds_come_from_the_planners_force_limit():
         module=fake_pylibfranka.make_module({"robot": arm}),
     )
     lower_tau, upper_tau, lower_f, upper_f = arm.collision_thresholds
-    assert upper_f[:3] == [100.0] * 3 and lower_f[:3] == [100.0] * 3 and upper_tau == [87.0] * 4 + [12.0] * 3
+    assert upper_f[:3] == [100.0] * 3 and lower_f[:3] == [100.0] * 3 and lower_tau == upper_tau
+    # joint torque detection stays on: thresholds below the torque limits (87 Nm, 12 Nm)
+    assert all(t < lim for t, lim in zip(upper_tau, [87.0] * 4 + [12.0] * 3))
     arm2 = fake_pylibfranka.FakeArm(vertex_configs()[0])
     FrankaBackend("robot", FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm2}))
     assert arm2.collision_thresholds is None  # no limit: the robot keeps its own settings

@@ -36,10 +36,7 @@ def test_reflex_thresholds_come_from_one_force_and_keep_joint_torque_detection_o
     high = collision_thresholds(150.0)
     # a force whose lever torque would exceed the joint: capped below the torque limit, never at it
     assert all(t <= TORQUE_FRACTION * lim < lim for t, lim in zip(high.upper_torque, TAU_MAX))
-    assert all(
-        lo == pytest.approx(0.5 * up)
-        for lo, up in zip(high.lower_torque + high.lower_force, high.upper_torque + high.upper_force)
-    )
+    assert high.lower_torque == high.upper_torque and high.lower_force == high.upper_force
     with pytest.raises(ConfigError, match="reflex force must be a finite number of newtons > 0"):
         collision_thresholds(0.0)
 
