@@ -53,7 +53,7 @@ from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, check_f
 
 NOT_INSTALLED = "franky is not installed: pip install 'casco-robot[franka]' (the franky-control package)"
 MODELS = ("fr3", "panda")
-LIMIT_FLOOR = 1e-3  # share of a joint's full limits kept by a joint the edge barely moves (see _edge_limits)
+LIMIT_FLOOR = 1e-3  # share of a joint's full limits kept by a joint the edge barely moves (see edge_limits)
 MAX_CUTOFF_HZ = 1000.0  # libfranka's kMaxCutoffFrequency: its low-pass filter on the command is off
 
 
@@ -77,6 +77,65 @@ FR3_LIMITS = JointLimits(
     acceleration=np.full(7, 10.0),
     jerk=np.full(7, 5000.0),
 )
+
+
+def edge_limits(
+    trajectory: EdgeTrajectory, q_start: np.ndarray, maxima: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Joint velocity, acceleration and jerk limits under which Ruckig moves from ``q_start`` to the edge's
+    end with the edge's own profile of s: the edge's path-parameter limits (v_s = min_i v_i / |dq_i|, as
+    :class:`casco_robot.timing.EdgeTrajectory` computes them) times each joint's distance to go, so every
+    joint's time-optimal profile is the same s(t). A joint that barely moves keeps ``LIMIT_FLOOR`` of
+    its full Panda limits (a zero limit is no valid Ruckig input, and franky-sim's start state is not
+    exactly at rest); it then deviates from the segment by at most its own short travel (1.2e-4 rad
+    at most on 50 random edges). ``maxima``: the robot's own maxima (franky's ``*_limit.max``), which no
+    limit exceeds."""
+    span = np.abs(trajectory.delta)
+    moving = span > 1e-12
+    lim, full = trajectory.limits, Limits.panda(1.0)
+    d = np.abs(trajectory.q_end - np.asarray(q_start, dtype=float))
+    out = []
+    for k, (x, f) in enumerate(
+        zip((lim.velocity, lim.acceleration, lim.jerk), (full.velocity, full.acceleration, full.jerk))
+    ):
+        ratio = float(np.min(x[moving] / span[moving])) * (1 - 1e-9) if moving.any() else 0.0
+        y = np.maximum(ratio * d, LIMIT_FLOOR * f)
+        out.append(np.minimum(y, maxima[k]) if maxima is not None else y)
+    return out[0], out[1], out[2]
+
+
+def ruckig_commands(
+    q_start: np.ndarray,
+    q_end: np.ndarray,
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray],
+    rate_hz: float = 1000.0,
+    velocity: np.ndarray | None = None,
+    acceleration: np.ndarray | None = None,
+) -> np.ndarray:
+    """The joint commands franky's ``JointWaypointMotion`` computes from ``q_start`` (at rest, or with the
+    commanded ``velocity`` / ``acceleration`` it starts from) to ``q_end`` under ``limits`` (Ruckig, time
+    synchronisation, one update per cycle; command k is the state after k + 1 cycles), with the
+    ``ruckig`` package: an offline replica of franky's planner that needs no robot."""
+    import ruckig
+
+    otg = ruckig.Ruckig(7, 1.0 / rate_hz)
+    inp, out = ruckig.InputParameter(7), ruckig.OutputParameter(7)
+    v0 = np.zeros(7) if velocity is None else np.asarray(velocity, dtype=float)
+    a0 = np.zeros(7) if acceleration is None else np.asarray(acceleration, dtype=float)
+    inp.current_position = list(map(float, q_start))
+    inp.current_velocity, inp.current_acceleration = list(map(float, v0)), list(map(float, a0))
+    inp.target_position, inp.target_velocity, inp.target_acceleration = list(map(float, q_end)), [0.0] * 7, [0.0] * 7
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (list(map(float, x)) for x in limits)
+    inp.synchronization = ruckig.Synchronization.Time
+    commands = []
+    while True:
+        result = otg.update(inp, out)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise TrajectoryError(f"Ruckig refused the edge: {result}")
+        out.pass_to_input(inp)
+        commands.append(list(inp.current_position))
+        if result == ruckig.Result.Finished:
+            return np.array(commands)
 
 
 class FrankyUnavailable(BackendError):
@@ -190,7 +249,9 @@ class CycleStats:
     |measured - commanded| joint error (rad), the measured joints against the command sent before; ``max_deviation``: largest |command - time law| (rad),
     the time law sampled at the robot time plus one cycle (franky's command k is the law at k + 1 ms);
     ``duration``: the law's duration and ``robot_time`` the motion's length in robot time (s);
-    ``wall``: wall time of the move (s).
+    ``wall``: wall time of the move (s); ``start_velocity`` / ``start_acceleration``: the largest
+    commanded joint velocity (rad/s) and acceleration (rad/s²) franky started its Ruckig from (zero on a
+    robot at rest; franky-sim reports filtered finite differences).
     """
 
     cycles: int = 0
@@ -201,7 +262,13 @@ class CycleStats:
     duration: float = 0.0
     robot_time: float = 0.0
     wall: float = 0.0
+    start_velocity: float = 0.0
+    start_acceleration: float = 0.0
     time_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    commands: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (q_d, dq_d, ddq_d) franky started from
+    law: EdgeTrajectory | None = None  # the timed edge
+    limits: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the joint limits franky was given
 
 
 class FrankyBackend:
@@ -328,18 +395,6 @@ class FrankyBackend:
                 raise TrajectoryError(f"trajectory exceeds the FR3's limits: {'; '.join(bad)}")
         return t, q
 
-    def _edge_limits(self, trajectory: EdgeTrajectory, q_start: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Per-joint limits under which every joint's time-optimal profile is the edge's profile of s."""
-        span = np.abs(trajectory.delta)
-        moving = span > 1e-12
-        lim = trajectory.limits
-        ratios = [
-            float(np.min(x[moving] / span[moving])) * (1 - 1e-9) for x in (lim.velocity, lim.acceleration, lim.jerk)
-        ]
-        d = np.abs(trajectory.q_end - q_start)
-        full = (self._full.velocity, self._full.acceleration, self._full.jerk)
-        return tuple(np.minimum(np.maximum(r * d, LIMIT_FLOOR * f), m) for r, f, m in zip(ratios, full, self._max))
-
     def _wait_at_rest(self) -> Any:
         """The robot state once the commanded velocity and acceleration are at rest (at most ``rest_timeout``)."""
         o, t0 = self.options, time.perf_counter()
@@ -375,7 +430,7 @@ class FrankyBackend:
         self.command_path(trajectory, q_cmd)
         if trajectory.duration == 0.0:
             return
-        v, a, j = self._edge_limits(trajectory, q_cmd)
+        v, a, j = edge_limits(trajectory, q_cmd, self._max)
         self.robot.joint_velocity_limit.set(v.tolist())
         self.robot.joint_acceleration_limit.set(a.tolist())
         self.robot.joint_jerk_limit.set(j.tolist())
@@ -390,8 +445,15 @@ class FrankyBackend:
         reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
         motion.add_reaction(reaction)
         rec: list[tuple[float, float, list[float], list[float]]] = []
+        first: list[Any] = []  # the commanded state of the motion's first cycle, which franky starts from
         if o.record_cycles:
-            motion.register_callback(lambda s, dt, rel, ab, c: rec.append((rel.to_sec(), dt.to_sec(), c.q, s.q)))
+
+            def record(s: Any, dt: Any, rel: Any, ab: Any, c: Any) -> None:
+                if not rec:
+                    first.append((s.q_d, s.dq_d, s.ddq_d))
+                rec.append((rel.to_sec(), dt.to_sec(), c.q, s.q))
+
+            motion.register_callback(record)
         self.executed += 1
         wall0 = time.perf_counter()
         try:
@@ -420,6 +482,13 @@ class FrankyBackend:
             wall = time.perf_counter() - wall0
             if o.record_cycles:
                 self.last_cycles = _cycle_stats(rec, trajectory, q_cmd, wall)
+                start = tuple(
+                    np.array(x, dtype=float) for x in (first[0] if first else (state.q_d, state.dq_d, state.ddq_d))
+                )
+                self.last_cycles.start = (start[0], start[1], start[2])
+                self.last_cycles.limits = (v, a, j)
+                self.last_cycles.start_velocity = float(np.abs(start[1]).max())
+                self.last_cycles.start_acceleration = float(np.abs(start[2]).max())
                 self.cycle_log.append(self.last_cycles)
         q_end = self._settle()
         if fired:
@@ -455,7 +524,7 @@ def _cycle_stats(
     wall: float,
 ) -> CycleStats:
     if not rec:
-        return CycleStats(duration=trajectory.duration, wall=wall)
+        return CycleStats(duration=trajectory.duration, wall=wall, law=trajectory)
     rel = np.array([r[0] for r in rec])
     dt = np.array([r[1] for r in rec])
     cmd = np.array([r[2] for r in rec], dtype=float)
@@ -473,4 +542,6 @@ def _cycle_stats(
         robot_time=float(rel[-1]),
         wall=wall,
         time_steps=dt,
+        commands=cmd,
+        law=trajectory,
     )

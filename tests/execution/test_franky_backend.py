@@ -1,7 +1,7 @@
 """FrankyBackend against franky-sim over loopback (both from the test extra), and its pure parts.
 
 One franky-sim server (a subprocess on a free 127.x.y.z address, execution.franky_sim) serves the
-module's tests; the module is skipped where franky or franky-sim is not installed. franky-sim has
+module's tests; they are skipped where franky or franky-sim is not installed. franky-sim has
 no objects and estimates no external force, so the contact stop is triggered by the backend's
 ``stop_after_s`` hook: the same franky reaction and stop motion with a time condition.
 """
@@ -17,8 +17,16 @@ from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot import TAU_MAX
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
+from execution import franky_sim
 from execution.backend import BackendError, RobotBackend
-from execution.franky_backend import FrankyBackend, FrankyOptions, FrankyUnavailable, robot_model_of
+from execution.franky_backend import (
+    FrankyBackend,
+    FrankyOptions,
+    FrankyUnavailable,
+    edge_limits,
+    robot_model_of,
+    ruckig_commands,
+)
 from execution.reflexes import TORQUE_FRACTION, collision_thresholds
 
 EMPTY = Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
@@ -39,6 +47,35 @@ def test_reflex_thresholds_come_from_one_force_and_keep_joint_torque_detection_o
     assert high.lower_torque == high.upper_torque and high.lower_force == high.upper_force
     with pytest.raises(ConfigError, match="reflex force must be a finite number of newtons > 0"):
         collision_thresholds(0.0)
+
+
+def test_franky_planner_under_the_edge_limits_reproduces_the_time_law():
+    """franky's JointWaypointMotion is Ruckig with time synchronisation from the commanded state; under
+    edge_limits every joint's time-optimal profile is the edge's s(t), so the commands are the law."""
+    from casco_robot.robot import Q_HOME, Q_MAX, Q_MIN
+    from casco_robot.timing import Limits
+
+    rng = np.random.default_rng(3)
+    worst_law, worst_naive, off_segment = 0.0, 0.0, 0.0
+    for k in range(12):
+        q0 = np.clip(Q_HOME + rng.uniform(-0.5, 0.5, 7), Q_MIN + 0.05, Q_MAX - 0.05)
+        q1 = np.clip(q0 + rng.uniform(-0.6, 0.6, 7), Q_MIN + 0.05, Q_MAX - 0.05)
+        if k % 3 == 0:
+            q1[k % 7] = q0[k % 7]  # a joint that does not move
+        law = time_edge(q0, q1, 0.5)
+        commands = ruckig_commands(q0, q1, edge_limits(law, q0))
+        t = (np.arange(len(commands)) + 1) / 1000.0  # command k is the state after k + 1 cycles
+        assert abs(len(commands) / 1000.0 - law.duration) < 1e-3
+        worst_law = max(worst_law, float(np.abs(commands - law.sample(t)[0]).max()))
+        # franky's own limits times a speed factor: per-joint time-optimal profiles, off the segment
+        lim = Limits.panda(0.5)
+        naive = ruckig_commands(q0, q1, (lim.velocity, lim.acceleration, lim.jerk))
+        n = min(len(naive), len(commands))
+        worst_naive = max(worst_naive, float(np.abs(naive[:n] - law.sample(t[:n])[0]).max()))
+        s = np.clip((naive - q0) @ (q1 - q0) / ((q1 - q0) @ (q1 - q0)), 0.0, 1.0)
+        off_segment = max(off_segment, float(np.abs(naive - (q0 + np.outer(s, q1 - q0))).max()))
+    assert worst_law < 1e-9
+    assert worst_naive > 1e-2 and off_segment > 1e-2
 
 
 def test_robot_model_is_read_from_the_served_urdf():
@@ -62,9 +99,9 @@ def test_options_are_checked_and_a_missing_franky_says_how_to_install(monkeypatc
 
 # ----------------------------------------------------------------------------- franky-sim
 
-franky_sim = pytest.importorskip("execution.franky_sim")
-if not franky_sim.available():
-    pytest.skip("franky-control or franky-sim is not installed (test extra)", allow_module_level=True)
+needs_sim = pytest.mark.skipif(
+    not franky_sim.available(), reason="franky-control or franky-sim is not installed (test extra)"
+)
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +122,7 @@ def commanded(fb: FrankyBackend) -> np.ndarray:
     return np.array(fb.robot.state.q_d, dtype=float)
 
 
+@needs_sim
 def test_follows_a_timed_edge_on_franky_sim_and_comes_back(sim):
     fb = backend(sim)
     assert isinstance(fb, RobotBackend) and fb.model == "fr3" and fb.connect_time < 1.0
@@ -102,6 +140,7 @@ def test_follows_a_timed_edge_on_franky_sim_and_comes_back(sim):
     assert fb.executed == 1 and fb.faulted is None
 
 
+@needs_sim
 def test_refuses_a_trajectory_outside_the_fr3_limits_before_moving(sim):
     fb = backend(sim)
     q0 = commanded(fb)
@@ -115,11 +154,13 @@ def test_refuses_a_trajectory_outside_the_fr3_limits_before_moving(sim):
     assert fb.executed == 0 and np.abs(commanded(fb) - q0).max() < 1e-9
 
 
+@needs_sim
 def test_a_robot_of_another_model_is_refused(sim):
     with pytest.raises(FrankyUnavailable, match="is a fr3, the configuration says panda"):
         backend(sim, robot_model="panda")
 
 
+@needs_sim
 def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_around_the_edge(sim):
     from execution.executor import Executor, ExecutorOptions, Plan
 
