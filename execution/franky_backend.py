@@ -248,6 +248,8 @@ class CycleStats:
     ``max_step``: largest joint command change between two calls (rad); ``max_tracking``: largest
     |measured - commanded| joint error (rad), the measured joints against the command sent before; ``max_deviation``: largest |command - time law| (rad),
     the time law sampled at the robot time plus one cycle (franky's command k is the law at k + 1 ms);
+    ``max_off_path``: largest distance (rad, per joint) of a command from the straight segment it should
+    stay on, whatever its timing (the roadmap checked that segment);
     ``duration``: the law's duration and ``robot_time`` the motion's length in robot time (s);
     ``wall``: wall time of the move (s); ``start_velocity`` / ``start_acceleration``: the largest
     commanded joint velocity (rad/s) and acceleration (rad/s²) franky started its Ruckig from (zero on a
@@ -259,6 +261,7 @@ class CycleStats:
     max_step: float = 0.0
     max_tracking: float = 0.0
     max_deviation: float = 0.0
+    max_off_path: float = 0.0
     duration: float = 0.0
     robot_time: float = 0.0
     wall: float = 0.0
@@ -442,7 +445,8 @@ class FrankyBackend:
         if o.stop_after_s is not None:
             condition = condition | (M.REL_TIME > float(o.stop_after_s))
         reaction = fr.JointPositionReaction(condition, fr.JointStopMotion())
-        reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
+        if o.record_cycles:  # a Python callback would hold up the stop in the control thread until it has the GIL
+            reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
         motion.add_reaction(reaction)
         rec: list[tuple[float, float, list[float], list[float]]] = []
         first: list[Any] = []  # the commanded state of the motion's first cycle, which franky starts from
@@ -491,11 +495,12 @@ class FrankyBackend:
                 self.last_cycles.start_acceleration = float(np.abs(start[2]).max())
                 self.cycle_log.append(self.last_cycles)
         q_end = self._settle()
-        if fired:
+        # the stop motion ends where the reaction fired, short of q_v (the only way to tell without a callback)
+        short = float(np.abs(np.asarray(self.robot.state.q_d, dtype=float) - trajectory.q_end).max())
+        if fired or short > 1e-6:
             self.stops += 1
-            self.faulted = (
-                f"contact force above {F:g} N {fired[0]:.3f} s into the edge: franky's reaction stopped the arm"
-            )
+            when = f" {fired[0]:.3f} s into the edge" if fired else f", {short:.4f} rad short of its end"
+            self.faulted = f"contact force above {F:g} N{when}: franky's reaction stopped the arm"
             raise BackendError(f"Franka at {self.address!r}: {self.faulted}")
         err = np.abs(q_end - trajectory.q_end)
         if err.max() > o.final_tolerance:
@@ -532,12 +537,16 @@ def _cycle_stats(
     s = trajectory.path_parameter(rel + 1e-3)[0]
     law = q_start + np.outer(s, trajectory.q_end - q_start)
     steps = np.round(dt[1:] * 1000.0)
+    d = trajectory.q_end - q_start
+    along = np.clip((cmd - q_start) @ d / max(float(d @ d), 1e-300), 0.0, 1.0)
+    off_path = np.abs(cmd - (q_start + np.outer(along, d))).max(initial=0.0)
     return CycleStats(
         cycles=len(rec),
         missed=int(np.maximum(steps - 1, 0).sum()),
         max_step=float(np.abs(np.diff(cmd, axis=0)).max(initial=0.0)),
         max_tracking=float(np.abs(q[1:] - cmd[:-1]).max(initial=0.0)),
         max_deviation=float(np.abs(cmd - law).max()),
+        max_off_path=float(off_path),
         duration=trajectory.duration,
         robot_time=float(rel[-1]),
         wall=wall,

@@ -1,7 +1,7 @@
 """Franka control-loop benchmark: a plan with a pushing edge executed on franky-sim through the franky backend.
 
     python -m experiments.bench_franka [--family tabletop] [--instance 0] [--nodes 200] [--routes 4]
-        [--budget 30] [--slowdown 1.0] [--speed 0.5] [--edges-only]
+        [--budget 30] [--slowdown 1.0] [--speed 0.5] [--wrist-damping 100] [--rest-timeout 5]
 
 Plans a benchmark instance with a small roadmap (CaSCo, the planner's defaults otherwise), starts
 franky-sim on a free loopback address (execution.franky_sim), moves its FR3 to the plan's start
@@ -9,7 +9,7 @@ and runs the plan with the executor on :class:`execution.franky_backend.FrankyBa
 every control cycle. Prints per edge: the law's duration, the wall time of the move, control calls,
 missed robot cycles (libfranka's time step above 1 ms), the largest joint command step per cycle,
 the largest tracking error (measured against the command sent before), the largest deviation of
-franky's command from the project's time law, the commanded acceleration franky started from, and
+franky's command from the project's time law and from the straight segment (its timing aside), the commanded acceleration franky started from, and
 the deviation of an offline replica of franky's planner (the ``ruckig`` package, from rest) from
 the law; then the same over the run.
 
@@ -93,6 +93,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--budget", type=float, default=30.0, help="search time budget (s)")
     ap.add_argument("--slowdown", type=float, default=1.0, help="franky-sim: wall ms per robot cycle, at least")
     ap.add_argument("--speed", type=float, default=0.5, help="the time law's speed factor (the planner's)")
+    ap.add_argument("--wrist-damping", type=float, default=None, help="franky-sim: Nms/rad on joints 5-7")
     ap.add_argument("--rest-timeout", type=float, default=5.0, help="wait (s) for franky-sim's commanded state to rest")
     ap.add_argument("--cache-dir", default=".casco-cache")
     args = ap.parse_args(argv)
@@ -144,7 +145,10 @@ def main(argv: list[str] | None = None) -> dict:
     print("franky-sim's world has no objects: the pushes run as free motions (no contact, no external force)")
 
     out: dict = {"plan_edges": plan.num_edges, "pushing_edges": len(pushes), "edges": []}
-    with FrankySim(slowdown=args.slowdown) as sim:
+    from execution.franky_sim import WRIST_DAMPING
+
+    damping = WRIST_DAMPING if args.wrist_damping is None else args.wrist_damping
+    with FrankySim(slowdown=args.slowdown, wrist_damping=damping) as sim:
         assert sim.address is not None
         fopt = FrankyOptions(
             realtime="ignore", record_cycles=True, final_tolerance=0.03, rest_timeout=args.rest_timeout
@@ -169,7 +173,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"execution: {status}")
     header = (
         f"{'edge':>10} {'push':>4} {'law s':>6} {'wall s':>6} {'calls':>6} {'missed':>6} {'step mrad':>9}"
-        f" {'track mrad':>10} {'dev mrad':>8} {'start a':>8} {'offline':>8} {'replica':>8}"
+        f" {'track mrad':>10} {'dev mrad':>8} {'off path':>8} {'start a':>8} {'offline':>8} {'replica':>8}"
     )
     print(header)
     stats = fb.cycle_log[first:]
@@ -185,17 +189,27 @@ def main(argv: list[str] | None = None) -> dict:
         n = min(len(mine), len(c.commands))
         return float(np.abs(mine[:n] - c.commands[:n]).max()) if n else float("nan")
 
-    for rec, c in zip(report.edges if report is not None else [], stats):
-        index = [i for i in range(plan.num_edges) if plan.edge(i) == rec.edge]
+    # one row per motion: the executed edges in order, each fault's back-off right after its edge
+    labels: list[tuple[str, tuple[int, int] | None, Any]] = []
+    backed = {r.after_edge for r in report.recoveries if r.back_off_duration > 0} if report is not None else set()
+    for rec in report.edges if report is not None else []:
+        labels.append(("%d->%d" % rec.edge, rec.edge, rec))
+        if rec.index in backed:
+            labels.append(("back-off", None, None))
+    for (label, edge, rec), c in zip(labels, stats):
+        index = [i for i in range(plan.num_edges) if plan.edge(i) == edge]
         push = bool(index and plan.direct[index[0]])
         print(
-            f"{'%d->%d' % rec.edge:>10} {'yes' if push else '':>4} {c.duration:6.3f} {c.wall:6.2f} {c.cycles:6d} {c.missed:6d}"
-            f" {c.max_step * 1e3:9.2f} {c.max_tracking * 1e3:10.2f} {c.max_deviation * 1e3:8.3f}"
-            f" {c.start_acceleration:8.1e} {offline[rec.edge]:8.1e} {replica(c):8.1e}"
+            f"{label:>10} {'yes' if push else '':>4} {c.duration:6.3f} {c.wall:6.2f} {c.cycles:6d} {c.missed:6d}"
+            f" {c.max_step * 1e3:9.2f} {c.max_tracking * 1e3:10.2f} {c.max_deviation * 1e3:8.3f} {c.max_off_path * 1e3:8.3f}"
+            f" {c.start_acceleration:8.1e} {offline.get(edge, float('nan')) if edge else float('nan'):8.1e} {replica(c):8.1e}"
         )
+        if edge is None:
+            continue
         out["edges"].append(
             dict(
-                edge=rec.edge,
+                edge=edge,
+                fault=rec.fault,
                 push=push,
                 duration=c.duration,
                 wall=c.wall,
@@ -204,6 +218,7 @@ def main(argv: list[str] | None = None) -> dict:
                 max_step=c.max_step,
                 max_tracking=c.max_tracking,
                 max_deviation=c.max_deviation,
+                max_off_path=c.max_off_path,
             )
         )
     if stats:
@@ -214,16 +229,18 @@ def main(argv: list[str] | None = None) -> dict:
             max_step=max(c.max_step for c in stats),
             max_tracking=max(c.max_tracking for c in stats),
             max_deviation=max(c.max_deviation for c in stats),
+            max_off_path=max(c.max_off_path for c in stats),
             max_deviation_clean=max((c.max_deviation for c in clean), default=float("nan")),
             law_s=sum(c.duration for c in stats),
             wall_s=sum(c.wall for c in stats),
             load=load,
         )
         print(
-            f"all {len(stats)} edges: {out['cycles']} control calls, {out['missed']} missed cycles,"
+            f"all {len(stats)} motions: {out['cycles']} control calls, {out['missed']} missed cycles,"
             f" max command step {out['max_step'] * 1e3:.2f} mrad, max tracking error {out['max_tracking'] * 1e3:.1f} mrad,"
-            f" max deviation from the time law {out['max_deviation'] * 1e3:.3f} mrad"
-            f" ({out['max_deviation_clean'] * 1e3:.3f} mrad over the {len(clean)} edges without a missed cycle;"
+            f" max deviation from the time law {out['max_deviation'] * 1e3:.3f} mrad, from the segment"
+            f" {out['max_off_path'] * 1e3:.3f} mrad"
+            f" ({out['max_deviation_clean'] * 1e3:.3f} mrad over the {len(clean)} motions without a missed cycle;"
             f" offline replica of franky's planner {max(offline.values()):.1e} rad);"
             f" {out['law_s']:.2f} s of trajectories in {out['wall_s']:.2f} s wall; load average {load:.1f} on {os.cpu_count()} CPUs"
         )

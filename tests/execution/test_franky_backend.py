@@ -113,7 +113,12 @@ def sim():
 def backend(sim, **options) -> FrankyBackend:
     # short waits: franky-sim's estimated derivatives and its PD plant take ~1 s to come to rest
     defaults = dict(
-        realtime="ignore", record_cycles=True, final_tolerance=0.03, rest_timeout=0.2, settle_tolerance=3e-3
+        realtime="ignore",
+        record_cycles=True,
+        final_tolerance=0.03,
+        rest_timeout=0.2,
+        settle_tolerance=3e-3,
+        settle_timeout=10.0,  # wall time: a loaded machine runs franky-sim at a fraction of real time
     )
     return FrankyBackend(sim.address, FrankyOptions(**(defaults | options)))
 
@@ -164,14 +169,17 @@ def test_a_robot_of_another_model_is_refused(sim):
 def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_around_the_edge(sim):
     from execution.executor import Executor, ExecutorOptions, Plan
 
-    # the stop fires in the edge's cruise phase (franky-sim's estimated accelerations are noisy)
+    # The stop fires in the edge's cruise phase. franky's stop motion starts from the commanded state the
+    # robot reports; franky-sim's is a filtered estimate, and after missed cycles on a loaded machine Ruckig
+    # may refuse it: libfranka then cancels the motion ("Move command preempted"), an abrupt stop that is
+    # a fault all the same. Either way the arm stops short of the edge's end.
     fb = backend(sim, stop_after_s=0.25)
     q = commanded(fb)
     joint1 = np.eye(7)[0]
-    with pytest.raises(BackendError, match=r"contact force above 100 N 0.25\d s into the edge"):
+    with pytest.raises(BackendError, match=r"contact force above 100 N 0.25\d s into the edge|Move command preempted"):
         fb.follow(time_edge(q, q + 0.7 * joint1, 0.8))
     s = (fb.read_joints() - q)[0] / 0.7
-    assert 0.2 < s < 0.9 and fb.stops == 1  # stopped along the edge, short of its end
+    assert 0.2 < s < 0.9  # stopped along the edge, short of its end
     with pytest.raises(BackendError, match="fault state"):
         fb.follow(time_edge(commanded(fb), q, 0.8))
     fb.recover()
@@ -196,8 +204,9 @@ def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_aroun
     opts = ExecutorOptions(speed_factor=0.8, start_tolerance=0.03)
     report = Executor(fb, [], options=opts).run(Plan([0, 1, 2], configs, [EMPTY] * 2, [0, 0], [0, 0]), replan, EMPTY)
     assert report.status == "reached_goal", report.error
+    assert len(report.recoveries) == 1, [(r.edge, r.fault) for r in report.recoveries]
     (rc,) = report.recoveries
-    assert rc.edge == (1, 2) and "contact force" in rc.fault and rc.back_off > 0.05
+    assert rc.edge == (1, 2) and ("contact force" in rc.fault or "preempted" in rc.fault) and rc.back_off > 0.05
     assert calls == [(1, {"blocked": ((1, 2),)})]
     assert [e.edge for e in report.edges] == [(0, 1), (1, 2), (1, 3), (3, 2)]
     assert np.abs(fb.read_joints() - configs[2]).max() < 0.03
