@@ -8,17 +8,19 @@ rest to rest under the edge's limits. Before each motion the robot's joint limit
 edge's path-parameter limits times each joint's share of the motion, ``v_i = v_s |dq_i|`` (likewise
 acceleration and jerk), so every joint's time-optimal profile is the same profile of s: franky's
 time-synchronised Ruckig then moves all joints along the segment with s(t) equal to ours (joints
-that do not move get a floor of ``LIMIT_FLOOR`` times their full limits). Offline, with the Ruckig
-library in franky's configuration, this reproduces the timed edge to 2e-13 rad on 50 random
-edges; franky's global limits with a speed factor leave the segment by up to 3 cm-rad
-(docs/robot.md). franky's command k is the time law at (k + 1) ms.
+that barely move keep a floor of ``LIMIT_FLOOR`` times their full limits). Offline, with the Ruckig
+library in franky's configuration (:func:`ruckig_commands`), this reproduces the timed edge to
+2e-13 rad on 50 random edges; franky's global limits with a speed factor leave the segment by up
+to 3 cm-rad. On franky-sim franky's commands equal that replica bit for bit from the start state
+the simulator reports (docs/robot.md). franky's command k is the time law at (k + 1) ms.
 
 - Contact: a franky reaction (``Measure.FORCE_X/Y/Z``, the estimated external force at the hand)
   replaces the motion with a ``JointStopMotion`` when the force exceeds the force limit (the
   planner's ``force_limit``, :data:`execution.reflexes.DEFAULT_FORCE_LIMIT` when unset): a
-  controlled stop along the edge, reported as BackendError so the executor backs off and replans
-  with the edge blocked. The firmware's collision reflex (``set_collision_behavior``) is the
-  backstop at ``reflex_margin`` times the limit (:func:`execution.reflexes.collision_thresholds`).
+  controlled stop along the edge, told by the commanded position ending short of q_v and reported
+  as BackendError so the executor backs off and replans with the edge blocked. The firmware's
+  collision reflex (``set_collision_behavior``) is the backstop at ``reflex_margin`` times the
+  limit (:func:`execution.reflexes.collision_thresholds`).
 - A reflex or any control error (``franky.ControlException``) puts the backend in fault state;
   ``recover()`` runs franky's ``recover_from_errors`` (libfranka's automatic error recovery).
 - The connected robot's model is read from the URDF the robot serves (``Robot.model_urdf``); a
@@ -29,8 +31,9 @@ edges; franky's global limits with a speed factor leave the segment by up to 3 c
   and, on an FR3, the FR3's joint position, velocity, acceleration and jerk limits
   (``FR3_LIMITS``), before anything moves.
 - ``record_cycles``: a Python callback in franky's control loop records every cycle (command,
-  measured joints, time step) for :class:`CycleStats`. Off by default: on a real robot a callback
-  that waits for Python's GIL can delay the 1 kHz loop.
+  measured joints, time step) for :class:`CycleStats`, another the stop's time. Off by default: on
+  a real robot a callback that waits for Python's GIL delays the 1 kHz loop; without one no Python
+  runs in it.
 """
 
 from __future__ import annotations
