@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from casco_robot.robot import Q_MAX, Q_MIN
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.reflexes import collision_thresholds
 
 NOT_INSTALLED = "pylibfranka is not installed: pip install casco-robot[franka]"
 
@@ -30,7 +32,7 @@ class FrankaUnavailable(BackendError):
     """pylibfranka is missing, or no robot answers at the given address."""
 
 
-def import_pylibfranka():
+def import_pylibfranka() -> Any:
     """The ``pylibfranka`` module, or FrankaUnavailable saying how to install it."""
     try:
         return importlib.import_module("pylibfranka")
@@ -63,20 +65,15 @@ class FrankaOptions:
     final_tolerance: float = 0.02
 
 
-PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # Nm, Franka datasheet
-
-
 def collision_thresholds_for(force_limit: float) -> tuple:
-    """``set_collision_behavior`` thresholds that stop the arm at a contact force of ``force_limit`` N:
-    Cartesian force thresholds = the limit, Cartesian torque thresholds = the limit times 0.1 m (a
-    contact on the hand), joint torque thresholds at the joints' torque limits, so the force criterion
-    (the one the planner checks) is the reflex that decides. Lower (contact) = upper (collision)."""
-    f = float(force_limit)
-    if not f > 0:
+    """``set_collision_behavior`` thresholds whose reflex stops the arm at a contact force of ``force_limit``
+    N (:func:`execution.reflexes.collision_thresholds`): Cartesian force thresholds = the limit, moments
+    the limit on a 0.1 m lever, joint torque thresholds the limit on each joint's longest lever, capped
+    below the torque limits (at the torque limits the joint-side detection would be off). pylibfranka
+    has no reactions, so the reflex itself is the stop at the planner's force limit."""
+    if isinstance(force_limit, bool) or not isinstance(force_limit, (int, float)) or not float(force_limit) > 0:
         raise BackendError(f"force_limit must be > 0 N, got {force_limit!r}")
-    torque = list(PANDA_TORQUE_LIMITS)
-    wrench = [f, f, f, 0.1 * f, 0.1 * f, 0.1 * f]
-    return (torque, list(torque), wrench, list(wrench))
+    return collision_thresholds(float(force_limit)).as_lists()
 
 
 class FrankaBackend:
@@ -93,7 +90,7 @@ class FrankaBackend:
         address: str,
         options: FrankaOptions | None = None,
         observer: Callable[[], Arrangement | None] | None = None,
-        module=None,
+        module: Any = None,
     ):
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address
@@ -147,7 +144,8 @@ class FrankaBackend:
 
     def recover(self) -> None:
         """The executor's recovery after a reflex: libfranka's automatic error recovery (as :meth:`reset`);
-        the arm stays where the reflex stopped it. BackendError when the robot refuses."""
+        the arm stays where the reflex stopped it. BackendError when the robot refuses. ``follow`` has
+        released its control (libfranka refuses recovery and reads while one is owned)."""
         self.reset()
 
     def reset(self) -> None:
@@ -171,8 +169,8 @@ class FrankaBackend:
         d = trajectory.delta
         cmd = q + np.outer(1.0 - s, offset)
         # Exact derivatives of the blended stream: the offset term only subtracts (s', s'', s''') * offset.
-        derivs = [np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd)]
-        bad = check_limits(cmd, *derivs, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
+        qd, qdd, qddd = (np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd))
+        bad = check_limits(cmd, qd, qdd, qddd, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
         if bad:
             raise TrajectoryError(
                 f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"
@@ -194,6 +192,11 @@ class FrankaBackend:
         self.executed += 1
         last = len(cmd) - 1
         elapsed, k_prev = 0.0, 0
+        # libfranka's control lock: the ActiveControl holds the robot's control mutex until a write with
+        # motion_finished or until the object is destroyed; meanwhile read_once(), another control (and
+        # recovery) are refused. After a fault the caller recovers inside its except block, whose
+        # traceback keeps this frame alive, so the control is dropped here before stop() and the raise.
+        control = None
         try:
             control = self.robot.start_joint_position_control(self._mode)
             while True:
@@ -217,6 +220,7 @@ class FrankaBackend:
                 if k == last:
                     break
         except BaseException as e:  # also Ctrl-C: the arm must never be left with a half-streamed motion
+            control = None  # release the control lock (destroying the ActiveControl) before anything else
             self.faulted = f"{type(e).__name__}: {e}"
             try:
                 self.robot.stop()
@@ -227,6 +231,7 @@ class FrankaBackend:
             raise BackendError(
                 f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}"
             ) from e
+        control = None  # finished: the last write released the lock; the object goes too
         q_end = self.read_joints()
         err = np.abs(q_end - trajectory.q_end)
         if err.max() > self.options.final_tolerance:
