@@ -105,8 +105,9 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
 
     m, d = model.model, model.data
     n_obj = model.num_objects
-    dt, settle_dt = model._dt, model._settle_dt
-    noslip, settle_noslip = model._noslip, model.options.settle_noslip_iterations
+    setup = model.setup
+    dt, settle_dt = setup.dt, setup.settle_dt
+    noslip, settle_noslip = setup.noslip, model.options.settle_noslip_iterations
     t, c = time.perf_counter(), time.process_time()
     for (x, e), n in zip(queries, steps_per_query):
         ed = model._edge(e)
@@ -119,7 +120,7 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
         ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
         ob[:, :3], ob[:, 3:] = x.positions, x.quaternions
         nt = len(ed.ctrl)
-        switch = nt + model._switch_steps if model._settle_phase else -1
+        switch = nt + setup.switch_steps if setup.settle_phase else -1
         for k in range(n):
             if k < nt:
                 d.ctrl[:] = ed.ctrl[k]

@@ -129,21 +129,18 @@ class _Diagnosed:
 
 def diagnose(model) -> None:
     """Make ``model``'s rollouts record :class:`_Diagnosed` figures in ``model.last_diag``."""
-    import planning.rollout as pr
-
-    base = pr._Rollout
+    from planning.simulate import Rollout as base
 
     class Rollout(base):
         __slots__ = ("dmax", "rmax")
 
         def _track_displacement(self, c):
             super()._track_displacement(c)
-            tm = self.tm
-            n = tm._n_obj
+            n = self.setup.n_obj
             if not n:
                 return
-            obj = self.sim.qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
-            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+            obj = self.ctx.qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
+            p0, q0 = self.setup.x0.positions, self.setup.x0.quaternions
             d = np.sqrt(((obj[:, :, :3] - p0) ** 2).sum(-1)).max(0)
             r = (2 * np.arccos(np.clip(np.abs((obj[:, :, 3:] * q0).sum(-1)), 0, 1))).max(0)
             self.dmax = np.maximum(getattr(self, "dmax", d), d) if hasattr(self, "dmax") else d
@@ -151,27 +148,15 @@ def diagnose(model) -> None:
 
         def _verdict(self, x, ed):
             tr = super()._verdict(x, ed)
-            tm = self.tm
-            tm.last_diag = dict(
-                dmax=getattr(self, "dmax", np.zeros(tm._n_obj)),
-                rmax=getattr(self, "rmax", np.zeros(tm._n_obj)),
+            model.last_diag = dict(
+                dmax=getattr(self, "dmax", np.zeros(self.setup.n_obj)),
+                rmax=getattr(self, "rmax", np.zeros(self.setup.n_obj)),
                 detail=tr.detail,
                 touched=int(sum(1 << i for i in np.nonzero(self.touched)[0])),
             )
             return tr
 
     model._rollout_cls = Rollout
-    inner = model._rollout
-
-    def rollout(x, ed):
-        saved = pr._Rollout
-        pr._Rollout = Rollout
-        try:
-            return inner(x, ed)
-        finally:
-            pr._Rollout = saved
-
-    model._rollout = rollout
 
 
 def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1, diag=None):

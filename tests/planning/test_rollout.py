@@ -380,11 +380,11 @@ def test_free_prefix_is_skipped_and_the_push_outcome_is_unchanged():
     assert 0 < k < len(ed.configs)
     assert skip.sweep.objects_within(ed.configs[:k], ed.geom_pos[:k], x0, skip.shortcut_margin) == 0
     assert skip.sweep.objects_within(ed.configs[k : k + 1], ed.geom_pos[k : k + 1], x0, skip.shortcut_margin) != 0
-    n_skip = skip._free_prefix_steps(x0, ed)
+    n_skip = skip.setup.free_prefix_steps(x0, ed, skip.sweep)
     assert ed.s_end[n_skip - 1] <= (k - 1) / (len(ed.configs) - 1) < ed.s_end[n_skip]
     # an edge that starts next to an object simulates from its first step
     tr = skip.simulate(b.arrangement, (1, 0))
-    assert skip._free_prefix_steps(b.arrangement, skip._edge((1, 0))) == 0 and tr.simulated
+    assert skip.setup.free_prefix_steps(b.arrangement, skip._edge((1, 0)), skip.sweep) == 0 and tr.simulated
 
 
 def test_shortcut_answer_only_when_the_shortcut_is_on_and_the_edge_is_free():
