@@ -59,9 +59,10 @@ from __future__ import annotations
 
 import copy
 import time
-import zlib
 from collections import OrderedDict
 from collections.abc import Sequence
+from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -69,13 +70,17 @@ from casco_robot.control import ArmController
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from casco_robot.world import World
-from planning.batch import RUNNING, Task, ThreadPool
+from planning import ensemble
+from planning.batch import Task
+from planning.ensemble import nudge_arrangement, random_nudge
 from planning.rollout_options import RolloutError, RolloutOptions, RolloutStats
 from planning.simulate import EdgeData, Rollout, RolloutContext, RolloutSetup, lowest_points
+from planning.speculation import RolloutThreads
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
-# RolloutOptions, RolloutStats and RolloutError live in planning.rollout_options; importable from here too.
+# RolloutOptions, RolloutStats and RolloutError live in planning.rollout_options, the nudges in
+# planning.ensemble; importable from here too.
 __all__ = [
     "MujocoTransitionModel",
     "RolloutError",
@@ -86,30 +91,14 @@ __all__ = [
 ]
 
 
-def nudge_arrangement(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
-    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical
-    through its origin: a nudge of the scene, not a displacement."""
-    c, s = np.cos(turn / 2), np.sin(turn / 2)
-    w, a, b, z = (x.quaternions[:, i] for i in range(4))
-    q = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)  # yaw(turn) * q
-    p = x.positions.copy()
-    p[:, :2] += shift
-    return Arrangement(p, q)
-
-
-def random_nudge(n: int, shift: float, turn: float, rng) -> tuple[np.ndarray, np.ndarray]:
-    """(shift (n, 2), turn (n,)) uniform over the disk of radius ``shift`` and over [-turn, turn]."""
-    r = shift * np.sqrt(rng.uniform(0, 1, n))
-    ang = rng.uniform(0, 2 * np.pi, n)
-    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1), rng.uniform(-turn, turn, n)
-
-
-# Speculation pays only while a rollout thread runs beside the caller's: when the threads get less than
-# this share of a core (measured per speculative rollout, thread CPU / wall), the cores are busy with other
-# work and speculation pauses, probing every SPECULATION_PROBE_EVERY-th request (docs/transition.md).
-SPECULATION_MIN_SHARE = 0.7
-SPECULATION_PROBE_EVERY = 16
-_CORE_SHARE = [1.0]  # running estimate of that share in this process (the machine's, not one model's)
+def _thread_context(setup: RolloutSetup, model: Any, sweep: RobotSweep) -> RolloutContext:
+    """A rollout thread's context: a copy of the compiled ``model`` (the settle phase writes its options),
+    its own data and the sweep's own kinematics data."""
+    mujoco = setup.mujoco
+    m = copy.copy(model)  # a deep copy: the settle phase writes m.opt
+    thread_sweep = copy.copy(sweep)
+    thread_sweep.model, thread_sweep.data = m, mujoco.MjData(m)
+    return RolloutContext.create(setup, m, mujoco.MjData(m), thread_sweep, RolloutStats())
 
 
 class CertainLabels:
@@ -212,8 +201,6 @@ class MujocoTransitionModel:
         self._cache: OrderedDict[Edge, EdgeData] = OrderedDict()
         # largest vertex distance from each object's origin
         self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in scene.objects])
-        self._pool: ThreadPool | None = None
-        self._spec_calls = 0
         self._n_obj = w.num_objects
         self._check_layout()
         self._controller = ArmController(m, self.options.feedforward)
@@ -223,6 +210,8 @@ class MujocoTransitionModel:
         )
         self.setup = self._rollout_setup()
         self._main = RolloutContext.create(self.setup, m, self.data, self.sweep, self.stats)
+        # (the factory holds the compiled model, not this one: a dropped model is freed, and its threads stopped)
+        self._threads = RolloutThreads(self.threads - 1, partial(_thread_context, self.setup, m, self.sweep))
 
     def _check_layout(self) -> None:
         """Contiguous layouts let the hot loop use views instead of gathers: raise RolloutError otherwise."""
@@ -297,17 +286,9 @@ class MujocoTransitionModel:
         if tr is not None:
             return tr
         ed = self._edge(edge)
-        if self._pool is not None:
-            self._merge_finished()
-            key = (arrangement.key, ed.key)
-            running = self._pool.keyed.get(key)
-            while running is not None and running.state == RUNNING and self._pool.run_waiting_speculation(self._main):
-                self.stats.speculative += 1  # while a thread simulates this one, the caller simulates the next guesses
-            task = self._pool.take(key)
-            if task is not None:
-                self._merge_finished()  # its counters too
-                self.stats.speculative_used += 1
-                return task.result
+        tr = self._threads.speculated((arrangement.key, ed.key), self._main, self.stats)
+        if tr is not None:
+            return tr
         return self._rollout(arrangement, ed)
 
     def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
@@ -331,13 +312,10 @@ class MujocoTransitionModel:
         again is dropped if it has not started. Nothing happens with one thread."""
         if self.threads < 2:
             return
-        pool = self._ensure_pool()
-        self._merge_finished()
-        pool.withdraw_speculation()
-        self._spec_calls += 1
-        if _CORE_SHARE[0] < SPECULATION_MIN_SHARE and self._spec_calls % SPECULATION_PROBE_EVERY:
-            return  # the rollout threads get too little of a core (other work on the cores): probe now and then
-        # one running and depth - 1 queued per thread: 3 measured 0-4 % faster than 2 (shelf, tabletop 0-5)
+        pool = self._threads.begin_speculation(self.stats)
+        if pool is None:
+            return
+        # one running and depth - 1 queued per thread (docs/measurements.md#speculation)
         room = depth * pool.size - pool.speculative_in_flight()
         for x, e in queries:
             if room <= 0:
@@ -356,9 +334,7 @@ class MujocoTransitionModel:
     def end_speculation(self) -> None:
         """The caller needs none of the speculative transitions: drop the waiting ones, stop the running
         ones at their next chunk check (finished results are kept for a later request)."""
-        if self._pool is not None:
-            self._pool.cancel_speculation()
-            self._merge_finished()
+        self._threads.end_speculation(self.stats)
 
     def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         """Several (X, e) at once; with ``options.workers > 1`` the rollouts run side by side in threads
@@ -371,72 +347,36 @@ class MujocoTransitionModel:
             if out[i] is None:
                 todo.append(i)
         if self.threads > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
-            self._merge_finished()
+            self._threads.merge_finished(self.stats)
             rest = []
             for i in todo:
-                task = self._pool.take((queries[i][0].key, self._edge(queries[i][1]).key)) if self._pool else None
-                if task is not None:
-                    self.stats.speculative_used += 1
-                    out[i] = task.result
-                else:
+                out[i] = self._threads.take((queries[i][0].key, self._edge(queries[i][1]).key), self.stats)
+                if out[i] is None:
                     rest.append(i)
-            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in rest]
-            results = self._run_threads([(xk, self._edge(queries[i][1])) for i, xs in zip(rest, members) for xk in xs])
+            starts = [ensemble.members(queries[i][0], self._edge(queries[i][1]).key, self.options) for i in rest]
+            results = self._run_threads([(xk, self._edge(queries[i][1])) for i, xs in zip(rest, starts) for xk in xs])
             k = 0
-            for i, xs in zip(rest, members):
+            for i, xs in zip(rest, starts):
                 trs = results[k : k + len(xs)]
                 k += len(xs)
-                out[i] = trs[0] if len(xs) == 1 else self._combine(queries[i][0], xs, trs)
+                out[i] = trs[0] if len(xs) == 1 else ensemble.vote(queries[i][0], xs, trs, self.options.ensemble_vote)
         else:
             for i in todo:
                 out[i] = self.simulate(*queries[i])
-        return out  # type: ignore[return-value]
-
-    def _ensure_pool(self) -> ThreadPool:
-        if self._pool is None:
-            contexts = []
-            for _ in range(self.threads - 1):
-                m = copy.copy(self.model)  # a deep copy: the settle phase writes m.opt
-                sweep = copy.copy(self.sweep)
-                sweep.model, sweep.data = m, self._mujoco.MjData(m)
-                contexts.append(RolloutContext.create(self.setup, m, self._mujoco.MjData(m), sweep, RolloutStats()))
-            self._pool = ThreadPool(contexts, RolloutStats)
-        return self._pool
-
-    def _merge_finished(self) -> None:
-        """Add the counters of finished thread tasks to the stats (in the calling thread: no races)."""
-        if self._pool is None:
-            return
-        for task in self._pool.finished():
-            if task.stats is not None:
-                self.stats.add(task.stats)
-            if task.speculative and task.result is None and task.error is None:
-                self.stats.speculative_cancelled += 1
-            elif task.speculative:
-                self.stats.speculative += 1
-            if task.speculative and task.wall > 0.005:
-                # the share of a core the thread got: ~0.9-1 on free cores, ~0.5 when another process competes
-                _CORE_SHARE[0] = 0.7 * _CORE_SHARE[0] + 0.3 * min(task.cpu / task.wall, 1.0)
+        done = [tr for tr in out if tr is not None]
+        if len(done) != len(queries):
+            raise RolloutError("simulate_batch left a query unanswered")
+        return done
 
     def _run_threads(self, queries: list[tuple[Arrangement, EdgeData]]) -> list[Transition]:
         """Single rollouts of ``queries`` side by side: the calling thread runs the first, the rollout
         threads the others (ahead of any speculation); one not started when the caller gets to it is
         run by the caller."""
-        pool = self._ensure_pool()
         for _, ed in queries:
             if ed.ctrl is None:
                 self._trajectory(ed)
-        tasks = [Task(lambda sim, x=x, ed=ed: self._single(x, ed, sim)) for x, ed in queries[1:]]
-        for t in reversed(tasks):
-            pool.submit(t, front=True)
-        first = self._single(*queries[0], self._main) if queries else None
-        index = {id(t): k for k, t in enumerate(tasks)}
-        while (t := pool.steal(tasks)) is not None:  # the caller takes the batch's last waiting ones
-            t.result = self._single(*queries[1 + index[id(t)]], self._main)
-        for t in tasks:
-            pool.claim(t)
-        self._merge_finished()
-        return ([first] if queries else []) + [t.result for t in tasks]
+        jobs = [lambda sim, x=x, ed=ed: self._single(x, ed, sim) for x, ed in queries]
+        return self._threads.side_by_side(jobs, self._main, self.stats)
 
     def certain_direct(self, edge: Edge) -> int:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
@@ -461,9 +401,7 @@ class MujocoTransitionModel:
 
     def close(self) -> None:
         """Stop the rollout threads (if any were started)."""
-        if self._pool is not None:
-            self._pool.close()
-            self._pool = None
+        self._threads.close()
 
     def __enter__(self):
         return self
@@ -555,10 +493,7 @@ class MujocoTransitionModel:
     def _nudge_reach(self) -> float:
         """How far an ensemble nudge can move any point of any object (0 without an ensemble): the
         shortcut margin and the certain labels' erosion include it, so both stay sound for every member."""
-        o = self.options
-        if o.ensemble <= 1 or self._n_obj == 0:
-            return 0.0
-        return o.ensemble_shift + float(self._object_bounds.max()) * 2.0 * np.sin(o.ensemble_turn / 2.0)
+        return ensemble.nudge_reach(self.options, self._object_bounds)
 
     def _shortcut_free(self, x: Arrangement, ed: EdgeData) -> bool:
         """The shortcut's geometric test, remembered per (X, e): speculation tests the queries it names,
@@ -582,15 +517,15 @@ class MujocoTransitionModel:
         """Simulate(X, e) with physics in the calling thread (one :class:`~planning.simulate.Rollout`, or the ensemble's,
         whose members run side by side with more threads); counted in the stats."""
         if self.options.ensemble > 1 and self.threads > 1:
-            xs = self._members(x, ed)
-            return self._combine(x, xs, self._run_threads([(xk, ed) for xk in xs]))
+            xs = ensemble.members(x, ed.key, self.options)
+            return ensemble.vote(x, xs, self._run_threads([(xk, ed) for xk in xs]), self.options.ensemble_vote)
         return self._rollout_in(self._main, x, ed)
 
     def _rollout_in(self, sim: RolloutContext, x: Arrangement, ed: EdgeData) -> Transition:
         """Simulate(X, e) with physics in the context ``sim`` (the ensemble's members one after the other)."""
         if self.options.ensemble > 1:
-            xs = self._members(x, ed)
-            return self._combine(x, xs, [self._single(xk, ed, sim) for xk in xs])
+            xs = ensemble.members(x, ed.key, self.options)
+            return ensemble.vote(x, xs, [self._single(xk, ed, sim) for xk in xs], self.options.ensemble_vote)
         return self._single(x, ed, sim)
 
     def _single(self, x: Arrangement, ed: EdgeData, sim: RolloutContext) -> Transition:
@@ -605,60 +540,3 @@ class MujocoTransitionModel:
         sim.stats.simulation_time += time.perf_counter() - t_start
         sim.stats.simulation_cpu_time += time.thread_time() - c_start
         return tr
-
-    def _members(self, x: Arrangement, ed: EdgeData) -> list[Arrangement]:
-        """The start arrangements of the ensemble of (X, e): X, then ``ensemble - 1`` nudged copies drawn
-        from a generator seeded by (X, e) (deterministic, the same in every process)."""
-        opt = self.options
-        xs = [x]
-        if opt.ensemble > 1:
-            rng = np.random.default_rng(zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes()))
-            for _ in range(opt.ensemble - 1):
-                xs.append(nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng)))
-        return xs
-
-    def _combine(self, x: Arrangement, xs: list[Arrangement], trs: list[Transition]) -> Transition:
-        """The ensemble verdict (``RolloutOptions.ensemble``) from the members' rollouts (``xs[k]`` -> ``trs[k]``).
-        "mode" vote: the most frequent member verdict. "union" vote: fails when most members fail (the most frequent reason, ties to the earliest member); else A and
-        B are the unions over the members that did not fail, X' is the first such member's outcome with
-        the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
-        members = list(zip(xs, trs))
-        peak = max(tr.peak_force for _, tr in members)
-        if self.options.ensemble_vote == "mode":
-            votes = [(tr.direct, tr.cascade, tr.failure) for tr in trs]
-            k = max(range(len(votes)), key=lambda i: (votes.count(votes[i]), -i))
-            xk, tr = members[k]
-            if not tr.ok:
-                detail = f"{votes.count(votes[k])} of {len(votes)} ensemble rollouts: {tr.detail}"
-                return Transition(None, 0, 0, tr.failure, True, detail, peak)
-            return Transition(self._unnudged(x, xk, tr), tr.direct, tr.cascade, None, True, "", peak)
-        failed = [tr for _, tr in members if not tr.ok]
-        if 2 * len(failed) > len(members):
-            reasons = [tr.failure for tr in failed]
-            reason = max(reasons, key=lambda r: (reasons.count(r), -reasons.index(r)))
-            first = next(tr for tr in failed if tr.failure == reason)
-            detail = f"{len(failed)} of {len(members)} ensemble rollouts failed; first {reason}: {first.detail}"
-            return Transition(None, 0, 0, reason, True, detail, peak)
-        ok = [(xk, tr) for xk, tr in members if tr.ok]
-        direct = cascade = 0
-        for _, tr in ok:
-            direct |= tr.direct
-            cascade |= tr.cascade
-        cascade &= ~direct
-        xk, tr = ok[0]
-        return Transition(self._unnudged(x, xk, tr), direct, cascade, None, True, "", peak)
-
-    @staticmethod
-    def _unnudged(x: Arrangement, xk: Arrangement, tr: Transition) -> Arrangement:
-        """X' of the member that started at ``xk``: the objects it left unmoved (snapped to its nudged
-        start) are where X has them, so an untouched object never carries a nudge into the next state."""
-        if xk is x:
-            return tr.arrangement
-        kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
-            tr.arrangement.quaternions == xk.quaternions
-        ).all(axis=1)
-        if kept.all():
-            return x
-        p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
-        p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
-        return Arrangement(p, q)

@@ -495,9 +495,9 @@ def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores(mo
     """Speculative rollouts in a thread: a later request takes the same transition a fresh model computes;
     ending the speculation stops what runs and drops what waits; and while the threads get too little of
     a core (other work on the machine), speculation submits nothing but a probe every 16th request."""
-    import planning.rollout as pr
+    import planning.speculation as sp
 
-    monkeypatch.setattr(pr, "_CORE_SHARE", [1.0])  # as on free cores (a busy machine may have lowered it)
+    monkeypatch.setattr(sp, "_CORE_SHARE", [1.0])  # as on free cores (a busy machine may have lowered it)
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09, -0.05])
     x0 = sc.arrangement()
@@ -516,14 +516,14 @@ def test_speculation_gives_the_one_at_a_time_results_and_pauses_on_busy_cores(mo
         later = [(got[0].arrangement, (1, 2)), (got[0].arrangement, (1, 0))]
         tm.speculate(later, depth=len(later))
         tm.end_speculation()
-        assert tm._pool.speculative_in_flight() <= 1  # at most the running one, stopped at its next chunk
+        assert tm._threads.pool.speculative_in_flight() <= 1  # at most the running one, stopped at its next chunk
         assert (
             tm.simulate(*later[0]).arrangement.key == MujocoTransitionModel(sc, V).simulate(*later[0]).arrangement.key
         )
-    pr._CORE_SHARE[0] = 0.1
+    sp._CORE_SHARE[0] = 0.1
     with MujocoTransitionModel(sc, V, RolloutOptions(workers=2)) as tm:
-        for _ in range(pr.SPECULATION_PROBE_EVERY - 1):
+        for _ in range(sp.SPECULATION_PROBE_EVERY - 1):
             tm.speculate(queries[:1])
-            assert tm._pool.speculative_in_flight() == 0
+            assert tm._threads.pool.speculative_in_flight() == 0
         tm.speculate(queries[:1])  # the probe
-        assert tm._pool.holds((x0.key, (0, 1)))
+        assert tm._threads.pool.holds((x0.key, (0, 1)))

@@ -258,11 +258,11 @@ def test_speculative_rollout_threads_change_no_answer(shelf_planner, heuristic, 
     """With a rollout thread the search names its likely next transitions and the thread simulates them
     meanwhile; the search still asks for exactly what it would alone: the same route, arrangements, sets
     and rollout count, bit for bit, with some of its rollouts taken from the thread."""
-    import planning.rollout as pr
+    import planning.speculation as sp
 
     pl = shelf_planner
     runs = {}
-    monkeypatch.setattr(pr, "_CORE_SHARE", [1.0])  # as on free cores: speculation runs however busy the machine
+    monkeypatch.setattr(sp, "_CORE_SHARE", [1.0])  # as on free cores: speculation runs however busy the machine
     for workers in (1, 2):
         opts = PlannerOptions(rollout=RolloutOptions(workers=workers), cache_dir=None)
         with Planner(pl.scene, pl.risks, opts, roadmap=pl.roadmap) as p:
