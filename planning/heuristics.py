@@ -22,11 +22,12 @@ values stored in the open list stay valid lower bounds; the search re-evaluates 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Sequence
-from typing import Protocol
+from collections.abc import Callable, Sequence
+from typing import NamedTuple, Protocol
 
 from casco_robot.errors import ConfigError
 from casco_robot.objectsets import RiskTable
+from planning.transition import Edge
 
 INF = float("inf")
 
@@ -54,6 +55,8 @@ class Heuristic(Protocol):
 
 class CacheView(Protocol):
     """What the cache-reading heuristics need from the search's transition cache."""
+
+    listeners: list[Callable[[int, int, bool], None]]  # told (u, x, closed) when an edge out of (u, x) is cached
 
     def get(self, x: int, u: int, w: int):
         """The cached outcome (next_x, direct, cascade, failure) of edge (u, w) from x, or None."""
@@ -424,3 +427,72 @@ class MaxHeuristic:
     def pending_bound(self, v, x, z, edge):
         """The largest of the parts' pending bounds."""
         return max(p.pending_bound(v, x, z, edge) for p in self.parts)
+
+
+class PreparedHeuristic(NamedTuple):
+    """What :func:`make_heuristic` built: the bound, and how its certain labels were prepared."""
+
+    heuristic: Heuristic
+    certain_skipped: bool  # the up-front certain labels were skipped (more edges than certain_edge_limit)
+    certain_labels: int  # edges whose certain label was prepared up front
+
+
+def make_heuristic(
+    name: str,
+    risk: RiskTable,
+    cache: CacheView,
+    relevant_out: Sequence[Sequence[int]],
+    goals: set[int],
+    label_of: Callable[[Edge], int],
+    *,
+    charge_displaced: bool,
+    certain_edge_limit: int | None,
+    frontier_cap: int,
+    mcr_label_limit: int | None,
+) -> PreparedHeuristic:
+    """The bound ``name`` (one of HEURISTICS) of a search over ``relevant_out`` (the goal-reachable
+    out-edges of every vertex) toward ``goals``. ``label_of(e)`` is the model's certain label of edge e;
+    the certain bounds ("certain", "max", "combined") label every relevant edge here, in vertex order,
+    unless there are more than ``certain_edge_limit``: then "certain" becomes the per-edge lazy
+    :class:`EdgeCertainHeuristic` and "max" / "combined" use empty labels. ``charge_displaced``: the
+    search charges A_e | B_e (cost mode "full"; "combined" then charges both too). The cache-reading
+    bounds are registered as ``cache`` listeners."""
+    if name == "zero":
+        return PreparedHeuristic(ZeroHeuristic(risk), False, 0)
+    certain = None
+    skipped, labelled = False, 0
+    if name in ("certain", "max", "combined"):
+        labels = {}
+        n_edges = sum(len(ws) for ws in relevant_out)
+        if certain_edge_limit is not None and n_edges > certain_edge_limit:
+            skipped = True
+            if name == "certain":
+                return PreparedHeuristic(EdgeCertainHeuristic(label_of, risk), True, 0)
+        for u, ws in enumerate(relevant_out if not skipped else ()):
+            for w in ws:
+                lab = label_of((u, w))
+                if lab:
+                    labels[(u, w)] = lab
+        labelled = 0 if skipped else n_edges
+        certain = CertainHeuristic(relevant_out, goals, labels, risk, frontier_cap)
+        if name == "certain":
+            return PreparedHeuristic(certain, skipped, labelled)
+    if name == "combined":
+        h = HMCRHeuristic(
+            cache,
+            relevant_out,
+            goals,
+            risk,
+            charge="displaced" if charge_displaced else "direct",
+            suffix=certain,
+            name="combined",
+            label_limit=mcr_label_limit,
+        )
+    else:
+        h = HMCRHeuristic(cache, relevant_out, goals, risk, charge="direct", label_limit=mcr_label_limit)
+    cache.listeners.append(h.on_cached)
+    if name != "max":
+        return PreparedHeuristic(h, skipped, labelled)
+    if certain is None:  # cannot happen: "max" prepared its certain part above
+        raise ConfigError("heuristic 'max' needs its certain part")
+    return PreparedHeuristic(MaxHeuristic([h, certain]), skipped, labelled)

@@ -79,7 +79,7 @@ from planning.heuristics import (
     Heuristic,
     HMCRHeuristic,
     MaxHeuristic,
-    ZeroHeuristic,
+    make_heuristic,
 )
 from planning.lookahead import BatchLookahead
 from planning.openlist import OpenEntry, OpenList, State
@@ -480,44 +480,23 @@ class _Search:
         if self.stats.first_route_s is None:
             self.stats.first_route_s = self.opt.clock() - self.t_begin
 
-    def _make_heuristic(self, o: SearchOptions):
-        name = o.heuristic
-        if name == "zero":
-            return ZeroHeuristic(self.risk)
-        certain = None
-        if name in ("certain", "max", "combined"):
-            labels = {}
-            n_edges = sum(len(ws) for ws in self.relevant_out)
-            if o.certain_edge_limit is not None and n_edges > o.certain_edge_limit:
-                self.stats.certain_skipped = True
-                if name == "certain":
-                    return EdgeCertainHeuristic(self._certain_label, self.risk)
-            for u, ws in enumerate(self.relevant_out if not self.stats.certain_skipped else ()):
-                for w in ws:
-                    lab = self._certain_label((u, w))
-                    if lab:
-                        labels[(u, w)] = lab
-            self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
-            certain = CertainHeuristic(self.relevant_out, self.goals, labels, self.risk, o.frontier_cap)
-            if name == "certain":
-                return certain
-        if name == "combined":
-            h = HMCRHeuristic(
-                self.cache,
-                self.relevant_out,
-                self.goals,
-                self.risk,
-                charge="displaced" if self.full else "direct",
-                suffix=certain,
-                name="combined",
-                label_limit=o.mcr_label_limit,
-            )
-        else:
-            h = HMCRHeuristic(
-                self.cache, self.relevant_out, self.goals, self.risk, charge="direct", label_limit=o.mcr_label_limit
-            )
-        self.cache.listeners.append(h.on_cached)
-        return h if name != "max" else MaxHeuristic([h, certain])
+    def _make_heuristic(self, o: SearchOptions) -> Heuristic:
+        """The search's bound (planning.heuristics.make_heuristic), its label preparation counted."""
+        prepared = make_heuristic(
+            o.heuristic,
+            self.risk,
+            self.cache,
+            self.relevant_out,
+            self.goals,
+            self._certain_label,
+            charge_displaced=self.full,
+            certain_edge_limit=o.certain_edge_limit,
+            frontier_cap=o.frontier_cap,
+            mcr_label_limit=o.mcr_label_limit,
+        )
+        self.stats.certain_skipped = prepared.certain_skipped
+        self.stats.certain_labels = prepared.certain_labels
+        return prepared.heuristic
 
     def _certain_label(self, e: Edge) -> int:
         """model.certain_direct(e), checked to be a mask of the model's objects."""
