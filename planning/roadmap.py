@@ -738,7 +738,10 @@ def diversified_routes(
 def build_roadmap(
     scene: Scene, params: RoadmapParams | None = None, progress: bool = True, robot: Robot | None = None
 ) -> Roadmap:
-    """Build the PRM of ``scene`` (see the module docstring). Raises RoadmapError / GoalError when impossible."""
+    """Build the PRM of ``scene`` (see the module docstring). Raises RoadmapError / GoalError when impossible.
+
+    Four steps, each timed in ``Roadmap.stats``: the goal configurations (and their approach chains),
+    the node samples, the collision-checked k-NN edges, the diversified routes."""
     from tqdm import tqdm
 
     params = params or RoadmapParams()
@@ -750,6 +753,68 @@ def build_roadmap(
     timings = {}
 
     bar.set_postfix_str("goal IK")
+    q_start, goal_q, approach_q, chain, n_inner_approach = _terminal_configs(scene, robot, checker, params)
+    timings["goals"] = time.perf_counter() - t0
+    bar.update()
+
+    bar.set_postfix_str("sampling")
+    t = time.perf_counter()
+    rng = np.random.default_rng(params.seed)
+    samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
+    configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
+    n_term = 1 + len(goal_q)
+    timings["sampling"] = time.perf_counter() - t
+    bar.update()
+
+    bar.set_postfix_str("edges")
+    t = time.perf_counter()
+    w = np.ones(7) if params.joint_weights is None else np.asarray(params.joint_weights, float)
+    X = configs * w
+    cand = _knn_candidates(X, params, n_term, len(approach_q), n_inner_approach, chain)
+    ok, edge_checks = _check_candidates(checker, configs, cand, params, progress)
+    edges = cand[ok]
+    lengths = np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
+    timings["edges"] = time.perf_counter() - t
+    bar.update()
+
+    bar.set_postfix_str("routes")
+    t = time.perf_counter()
+    n = len(configs)
+    goals = np.arange(1, n_term)
+    routes = _routes(scene, checker, configs, edges, lengths, goals, params)
+    timings["routes"] = time.perf_counter() - t
+    bar.update()
+    bar.close()
+
+    neighbors, neighbor_lengths = _adjacency(n, edges, lengths)
+    stats = {
+        "candidate_edges": int(len(cand)),
+        "edges": int(len(edges)),
+        "edge_checks": edge_checks,
+        **{f"nodes_{k}": v for k, v in sample_stats.items()},
+        **{f"time_{k}": v for k, v in timings.items()},
+        "time_total": time.perf_counter() - t0,
+    }
+    return Roadmap(
+        configs=configs,
+        neighbors=neighbors,
+        lengths=neighbor_lengths,
+        start=0,
+        goals=goals,
+        routes=routes,
+        params=params,
+        key=roadmap_key(scene, params),
+        vertex_ids=np.arange(n),
+        stats=stats,
+    )
+
+
+def _terminal_configs(
+    scene: Scene, robot: Robot, checker: StaticCollisionChecker, params: RoadmapParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The roadmap's terminals: (q_start, goal configurations, approach vertices, approach chain edges,
+    number of inner approach vertices). The start must be free; the goals come from ``resolve_goal``
+    and, with ``approach_distance`` > 0, each gets its chain of approach vertices."""
     q_start = np.asarray(scene.q_start, dtype=float)
     if not checker.is_free(q_start):
         raise RoadmapError(
@@ -762,36 +827,37 @@ def build_roadmap(
         goal_q, approach_q, chain, n_inner_approach = _approach_configs(
             robot, checker, goal, params.approach_distance, params.approach_steps, scene.name
         )
-    timings["goals"] = time.perf_counter() - t0
-    bar.update()
+    return q_start, goal_q, approach_q, chain, n_inner_approach
 
-    bar.set_postfix_str("sampling")
-    t = time.perf_counter()
-    rng = np.random.default_rng(params.seed)
-    samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
-    configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
-    n_term = 1 + len(goal_q)
-    n_inner = n_term + n_inner_approach  # inner approach vertices: n_term .. n_inner-1
-    n_knn_term = n_term + len(approach_q)  # start, goals and approach vertices get k_terminal neighbours
-    timings["sampling"] = time.perf_counter() - t
-    bar.update()
 
-    bar.set_postfix_str("edges")
-    t = time.perf_counter()
-    w = np.ones(7) if params.joint_weights is None else np.asarray(params.joint_weights, float)
-    X = configs * w
-    cand = _candidate_edges(X, params, n_knn_term)
-    if len(approach_q):
-        # a goal is entered only through its approach chain, along the approach axis: goals and
-        # inner approach vertices keep only their chain edges, the outermost joins the k-NN graph
+def _knn_candidates(
+    X: np.ndarray, params: RoadmapParams, n_term: int, n_approach: int, n_inner_approach: int, chain: np.ndarray
+) -> np.ndarray:
+    """The candidate edges (sorted vertex pairs) among the weighted configurations ``X`` (start, the
+    ``n_term`` - 1 goals, the ``n_approach`` approach vertices, the samples): k-NN edges, where start,
+    goals and approach vertices get ``k_terminal`` neighbours. With approach vertices a goal is entered
+    only through its chain, along the approach axis: goals and the ``n_inner_approach`` inner approach
+    vertices keep only their ``chain`` edges, the outermost joins the k-NN graph."""
+    cand = _candidate_edges(X, params, n_term + n_approach)
+    if n_approach:
+        n_inner = n_term + n_inner_approach  # inner approach vertices: n_term .. n_inner-1
         chained = (cand >= 1) & (cand < n_inner)
         cand = cand[~chained.any(axis=1)]
         cand = np.unique(np.concatenate([np.sort(chain, axis=1), cand]), axis=0)
-    checks_before = checker.checks
+    return cand
+
+
+def _check_candidates(
+    checker: StaticCollisionChecker, configs: np.ndarray, cand: np.ndarray, params: RoadmapParams, progress: bool
+) -> tuple[np.ndarray, int]:
+    """(free flag per candidate edge, edge checks run): in ``params.workers`` forked processes sharing the
+    checker when there are enough candidates, else in this process."""
     import multiprocessing as mp
 
+    from tqdm import tqdm
+
+    checks_before = checker.checks
     parallel = params.workers > 1 and len(cand) >= PARALLEL_MIN_EDGES and "fork" in mp.get_all_start_methods()
-    edge_bar = None if parallel else tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False)
     if parallel:
         global _WORKER_CHECKER
         _WORKER_CHECKER = checker
@@ -804,21 +870,25 @@ def build_roadmap(
         ok = np.zeros(len(cand), bool)
         for p, (o, _) in zip(parts, res):
             ok[p] = o
-        edge_checks = int(sum(n for _, n in res))
-    else:
-        ok = checker.edges_free(configs[cand[:, 0]], configs[cand[:, 1]], on_progress=edge_bar.update)
-        edge_checks = checker.checks - checks_before
-    if edge_bar is not None:
-        edge_bar.close()
-    edges = cand[ok]
-    lengths = np.linalg.norm(X[edges[:, 1]] - X[edges[:, 0]], axis=1)
-    timings["edges"] = time.perf_counter() - t
-    bar.update()
+        return ok, int(sum(n for _, n in res))
+    edge_bar = tqdm(total=len(cand), desc="edges", unit="edge", disable=not progress, leave=False)
+    ok = checker.edges_free(configs[cand[:, 0]], configs[cand[:, 1]], on_progress=edge_bar.update)
+    edge_bar.close()
+    return ok, checker.checks - checks_before
 
-    bar.set_postfix_str("routes")
-    t = time.perf_counter()
+
+def _routes(
+    scene: Scene,
+    checker: StaticCollisionChecker,
+    configs: np.ndarray,
+    edges: np.ndarray,
+    lengths: np.ndarray,
+    goals: np.ndarray,
+    params: RoadmapParams,
+) -> list[list[int]]:
+    """The K diversified start-goal routes (``diversified_routes`` from vertex 0); RoadmapError when the
+    start reaches no goal, a warning when fewer than K distinct routes exist."""
     n = len(configs)
-    goals = np.arange(1, n_term)
     tcp = checker.kin.tcp_poses(configs)[:, :3, 3] if params.corridor_penalty > 1.0 else None
     routes = diversified_routes(
         n,
@@ -841,37 +911,20 @@ def build_roadmap(
         warnings.warn(
             f"scene '{scene.name}': only {len(routes)} distinct routes of {params.n_routes} requested",
             RuntimeWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-    timings["routes"] = time.perf_counter() - t
-    bar.update()
-    bar.close()
+    return routes
 
+
+def _adjacency(n: int, edges: np.ndarray, lengths: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per vertex its neighbours in increasing order and the edge lengths to them (both directions of
+    every undirected edge)."""
     order = np.lexsort((np.r_[edges[:, 1], edges[:, 0]], np.r_[edges[:, 0], edges[:, 1]]))
     src = np.r_[edges[:, 0], edges[:, 1]][order]
     dst = np.r_[edges[:, 1], edges[:, 0]][order]
     ln = np.r_[lengths, lengths][order]
     ptr = np.searchsorted(src, np.arange(n + 1))
-    stats = {
-        "candidate_edges": int(len(cand)),
-        "edges": int(len(edges)),
-        "edge_checks": edge_checks,
-        **{f"nodes_{k}": v for k, v in sample_stats.items()},
-        **{f"time_{k}": v for k, v in timings.items()},
-        "time_total": time.perf_counter() - t0,
-    }
-    return Roadmap(
-        configs=configs,
-        neighbors=np.split(dst, ptr[1:-1]),
-        lengths=np.split(ln, ptr[1:-1]),
-        start=0,
-        goals=goals,
-        routes=routes,
-        params=params,
-        key=roadmap_key(scene, params),
-        vertex_ids=np.arange(n),
-        stats=stats,
-    )
+    return np.split(dst, ptr[1:-1]), np.split(ln, ptr[1:-1])
 
 
 def cache_path(cache_dir: str | os.PathLike, key: str) -> Path:
