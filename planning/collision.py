@@ -227,7 +227,8 @@ _SPHERE_MODELS: weakref.WeakKeyDictionary[Robot, dict[float, SphereModel]] = wea
 
 
 def _cached_sphere_model(robot: Robot, slab_ratio: float) -> SphereModel:
-    """The sphere model depends only on the robot: build it once per robot (reading meshes takes ~0.5 s)."""
+    """The sphere model depends only on the robot: build it once per robot (reading its meshes is slow;
+    see docs/measurements.md#the-robots-sphere-model)."""
     models = _SPHERE_MODELS.setdefault(robot, {})
     if slab_ratio not in models:
         models[slab_ratio] = build_sphere_model(robot, slab_ratio)

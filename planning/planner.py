@@ -11,7 +11,7 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (docs/measurements.md has the measurements behind the choice), prepared up front only
+``FAST_HEURISTIC`` (docs/measurements.md#the-planners-default-heuristic has the measurements behind the choice), prepared up front only
 on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the per-edge lazy
 certain bound). ``graph="roadmap"`` first solves the routes union and searches the whole roadmap from
 its route as the incumbent (``seed_from_routes``; docs/roadmap-search.md).
@@ -40,12 +40,12 @@ from planning.transition import Edge, Transition
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The planner's default optimal variant, by paired timings of the default search (docs/transition.md, "Planning
-# time with rollout threads"): lazy Dijkstra ("zero") runs 2-5 % more rollouts than the certain bound on the
-# verified instances but skips its up-front labels (0.25-0.4 s) and starts speculating at once.
+# The planner's default optimal variant, by paired timings of the default search: lazy Dijkstra ("zero") runs
+# a few more rollouts than the certain bound but skips its up-front labels and starts speculating at once
+# (see docs/measurements.md#the-planners-default-heuristic).
 FAST_HEURISTIC = "zero"
-# The certain bound labels every goal-reachable edge before the first rollout (a few ms per edge): above
-# this many edges the search starts at once with the per-edge lazy certain bound instead (docs/measurements.md).
+# The certain bound labels every goal-reachable edge before the first rollout: above this many edges the search
+# starts at once with the per-edge lazy certain bound instead (see docs/measurements.md#when-the-certain-bound-is-prepared).
 CERTAIN_EDGE_LIMIT = 400
 
 

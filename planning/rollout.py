@@ -4,19 +4,20 @@ One rollout: reset the data completely (``mj_resetData``: no warm start survives
 rollouts), robot at rest at q_u, objects at rest at X. Physics step k starts from the state at
 t_k, so its position targets are the Ruckig-timed edge sample q_d(t_k) plus a feed-forward
 offset (kv qd_d + tau_ID) / kp, tau_ID the arm's inverse dynamics along the reference: the
-actuators' PD then acts about the reference, and the free arm tracks the commanded path within
-0.25 mm (measured; without it, it lags by up to a centimetre at the link tips). After the edge's
-duration the arm holds q_v until every object is at rest, however long that takes; the cap
-(``settle_cap``, 20 s) is a safety net. From 50 ms after the edge's end (the arm has stopped) the
-settle phase runs at ``settle_timestep`` (4 ms): the same verdicts at about 28 % less CPU per
-rollout (docs/transition.md, which also has the measurements of noslip and island sleeping).
+actuators' PD then acts about the reference, and the free arm tracks the commanded path closely
+(see docs/measurements.md#free-arm-tracking-and-contact-slack). After the edge's duration the arm
+holds q_v until every object is at rest, however long that takes; the cap (``settle_cap``, 20 s) is
+a safety net. From 50 ms after the edge's end (the arm has stopped) the settle phase runs at
+``settle_timestep`` (4 ms; see docs/transition.md#making-the-settle-phase-cheap, also for noslip and
+island sleeping).
 
 Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
 that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
 stays within ``free_deviation`` of its command, so the physics starts there with the arm on its
 reference state (position and velocity) and the objects at rest. The outcome is not bit-equal to
-the full rollout (the arm starts without its 0.2 mm tracking error) but differs less than a 20 um
-nudge of the scene does (docs/measurements.md). Replays use the same model, so what is planned is what is replayed.
+the full rollout (the arm starts without its tracking error) but stays within the physics' own
+sensitivity (see docs/measurements.md#the-free-prefix-of-a-rollout). Replays use the same model, so
+what is planned is what is replayed.
 
 Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
 preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
@@ -34,7 +35,7 @@ Decisions (all thresholds in ``RolloutOptions``):
 - *blocked*: the arm is really stopped: some point of some robot link stays farther than
   ``blocked_deviation`` (2 cm) from where the commanded configuration puts it for
   ``blocked_duration`` (0.2 s), or is ever farther than ``blocked_peak`` (6 cm). An impact
-  transient (a 2.5 kg box hit at full speed: 2.2 cm for 80 ms, then pushed) is not blocked.
+  transient is not blocked (see docs/transition.md#blocked--the-arm-is-really-stopped).
   Screened every step with the cheap bound ``R @ |q - q_d|`` (``RobotSweep.deviation_weights``)
   and decided exactly on the link hulls' vertices. The certain-displacement shrink still assumes
   2 cm (``max_deviation``) and ``contact_slack``: a transition whose deviation went beyond 2 cm or
@@ -315,7 +316,7 @@ class MujocoTransitionModel:
         pool = self._threads.begin_speculation(self.stats)
         if pool is None:
             return
-        # one running and depth - 1 queued per thread (docs/measurements.md#speculation)
+        # one running and depth - 1 queued per thread (see docs/measurements.md#speculation)
         room = depth * pool.size - pool.speculative_in_flight()
         for x, e in queries:
             if room <= 0:

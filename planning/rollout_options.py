@@ -20,7 +20,7 @@ from casco_robot.world import PhysicsOptions
 def default_threads() -> int:
     """``RolloutOptions.workers`` by default: 2 rollout threads (the caller's and one more) where this
     process may run on at least two CPUs, else 1. More threads gain little: the search rarely has more
-    than two likely transitions ahead (docs/transition.md)."""
+    than two likely transitions ahead (see docs/transition.md#planning-time-with-rollout-threads)."""
     try:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -44,40 +44,35 @@ class RolloutOptions:
     blocked_deviation: float = (
         0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
     )
-    # An impact transient is not a stopped arm: a 5 kg box hit at speed deflects the arm beyond 2 cm for
-    # 30-60 ms and the arm then pushes it; an arm held by a wall or a 20 kg box stays deflected for good.
-    blocked_duration: float = (
-        0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
-    )
+    # An impact transient is not a stopped arm: it deflects the arm beyond 2 cm for a moment and the arm then
+    # pushes; a held arm stays deflected (see docs/transition.md#blocked--the-arm-is-really-stopped)
+    blocked_duration: float = 0.2  # s the deviation must stay above blocked_deviation
     blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
     force_limit: float | None = (
         None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
     )
-    free_deviation: float = (
-        0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
+    # see docs/measurements.md#free-arm-tracking-and-contact-slack for both
+    free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (shortcut margin term)
+    contact_slack: float = (
+        0.005  # geometric robot-object penetration soft contacts may reach (certain-displacement shrink)
     )
-    contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
-    # 4 mm/s and 0.1 rad/s (what is left moves less than the snap threshold over the window) gave the same
-    # verdict on 199 of 200 search rollouts at 30 % less CPU, but 3 of 609 second edges then broke the
-    # contact-free shortcut (an object settled while still moving kept moving on the next edge): kept at
-    # 2 mm/s and 0.05 rad/s, where the soundness test finds none (docs/transition.md)
+    # Higher rest speeds are cheaper but break the contact-free shortcut (an object called at rest while still
+    # moving kept moving on the next edge): see docs/transition.md#making-the-settle-phase-cheap
     settle_linear_speed: float = 0.002  # m/s, every object below this ...
     settle_angular_speed: float = 0.05  # rad/s ... and this ...
     settle_window: float = 0.1  # ... for this long after the edge ends = settled
-    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts
-    # (2-11 mm/s back and forth, 1 mm net over 16 s, measured) is at rest although never below the speeds
+    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts is at
+    # rest although never below the speeds (see docs/transition.md#rollouts-run-until-the-scene-is-at-rest)
     settle_still_window: float = 0.5
     # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
-    # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
-    # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
+    # (a rollout that hits it is "unsettled" and names the objects still moving; see
+    # docs/measurements.md#the-settle-cap)
     settle_cap: float = 20.0
     # Physics step once the arm has stopped (settle phase, from 50 ms after the edge's end); None = the
-    # physics timestep. 4 ms cuts a rollout's CPU time by about 28 % with the same verdict on 53 of 54
-    # search rollouts (docs/transition.md); the held arm and resting objects stay stable at that step.
+    # physics timestep. The held arm and resting objects stay stable at 4 ms, at the same verdicts for less
+    # CPU (see docs/transition.md#making-the-settle-phase-cheap, also for the noslip iterations).
     settle_timestep: float | None = 0.004
-    settle_noslip_iterations: int = (
-        0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
-    )
+    settle_noslip_iterations: int = 0  # MuJoCo noslip iterations in the settle phase (end creep sooner; off)
     fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
     check_interval: int = 25  # physics steps between vectorised checks
     shortcut: bool = True  # answer contact-free edges without physics
@@ -96,7 +91,7 @@ class RolloutOptions:
     ensemble_vote: str = "union"
     ensemble_shift: float = 0.001
     ensemble_turn: float = float(np.radians(1.0))
-    # threads the physics runs in, the calling one included (planning/batch.py; 1 = no threads): 2 where this
+    # threads the physics runs in, the calling one included (planning/speculation.py; 1 = no threads): 2 where this
     # process may use two cores; speculation pauses by itself while other work takes the cores
     workers: int = field(default_factory=lambda: default_threads())
     cache_size: int = 4096  # edges whose trajectory and sweep are kept

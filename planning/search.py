@@ -111,7 +111,8 @@ class SearchOptions:
         lambda_length: weight of the secondary path-length term J + lambda * L (default 0:
             length only breaks ties between equal-risk routes).
         certain_edge_limit: the certain bound needs a label per edge of the searched graph before
-            the first rollout (a sweep and an overlap test each, ~10 ms); above this many
+            the first rollout (a sweep and an overlap test each; see
+            docs/measurements.md#when-the-certain-bound-is-prepared); above this many
             goal-reachable directed edges it is not prepared (stats.certain_skipped) and
             "certain" bounds each pending edge by its own label instead, computed when the entry
             is first popped (EdgeCertainHeuristic, stats.edge_labels), so a whole-roadmap search

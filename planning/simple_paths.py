@@ -94,8 +94,8 @@ class _Components:
     When every edge between two non-goal vertices has its reverse (a roadmap), what w reaches
     through ``allowed`` is its connected component among the non-goal vertices of allowed + {w},
     minus w, plus the goals of ``allowed`` adjacent to that component. All neighbours of an expanded
-    state share the same allowed + {w} = C, so one labelling (compiled, ~0.1 ms on a 24,000-edge
-    roadmap) answers all of them, where a bitmask search costs milliseconds per neighbour.
+    state share the same allowed + {w} = C, so one compiled labelling answers all of them, far cheaper
+    than a bitmask search per neighbour (see docs/measurements.md#simple-path-labelling).
     """
 
     def __init__(self, n: int, src, dst, goal_src, goal_dst, goal_mask: int):

@@ -57,7 +57,7 @@ class RolloutThreads:
             elif task.speculative:
                 stats.speculative += 1
             if task.speculative and task.wall > 0.005:
-                # the share of a core the thread got (docs/measurements.md#speculation)
+                # the share of a core the thread got (see docs/measurements.md#speculation)
                 _CORE_SHARE[0] = 0.7 * _CORE_SHARE[0] + 0.3 * min(task.cpu / task.wall, 1.0)
 
     def speculated(self, key: Hashable, caller: RolloutContext, stats: RolloutStats) -> Transition | None:
