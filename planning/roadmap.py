@@ -70,7 +70,8 @@ class RoadmapParams:
     n_nodes: sampled nodes (start and goal configurations come on top). Paper: 1200.
     k_neighbors: nearest neighbours each node is connected to (before collision checks).
     k_terminal: nearest neighbours the start and each goal are connected to.
-    n_routes: diversified start-goal routes K. Paper: 15.
+    n_routes: diversified start-goal routes K: 30 by default; the paper used 15 (why 30:
+        docs/measurements.md#routes-k--30).
     seed: random seed of the node sampling.
     focus_fraction: share of nodes whose TCP lies in the clutter region.
     goal_fraction: share of nodes sampled around the goal configurations.
