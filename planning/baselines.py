@@ -59,7 +59,7 @@ class MethodResult:
 class StaticLabels:
     """Geometric edge labels at X0 (cached per directed edge; symmetric)."""
 
-    def __init__(self, planner: Planner, arrangement: Arrangement | None = None, label_margin: float = 0.0):
+    def __init__(self, planner: Planner, arrangement: Arrangement | None = None, label_margin: float = 0.0) -> None:
         self.model = planner.model
         self.x0 = arrangement if arrangement is not None else planner.scene.arrangement()
         self.margin = float(label_margin)

@@ -34,8 +34,11 @@ class RoadmapGraph:
     edge_length: Callable[[int, int], float] | None = None
 
     @staticmethod
-    def of(graph: RoadmapGraph | Sequence[Sequence[int]], edge_length=None) -> RoadmapGraph:
+    def of(
+        graph: RoadmapGraph | Sequence[Sequence[int]], edge_length: Callable[[int, int], float] | None = None
+    ) -> RoadmapGraph:
         """Validate and normalize a graph given as a RoadmapGraph or plain adjacency lists."""
+        neighbors: Sequence[Sequence[int]]
         if isinstance(graph, RoadmapGraph):
             neighbors, length = graph.neighbors, graph.edge_length if edge_length is None else edge_length
         else:

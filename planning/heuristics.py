@@ -48,9 +48,18 @@ class Heuristic(Protocol):
         """A cheap admissible bound <= state_bound (e.g. a value from before the cache grew)."""
         ...
 
-    def pending_bound(self, v: int, x: int, z: int, edge: tuple[int, int]) -> float:
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """A lower bound on the completions of (v, x, z) that start with the unsimulated ``edge``."""
         ...
+
+
+class CachedOutcome(Protocol):
+    """A cached transition as the heuristics read it (planning.search.Outcome)."""
+
+    next_x: int  # the successor's arrangement id
+    direct: int
+    cascade: int
+    failure: str | None
 
 
 class CacheView(Protocol):
@@ -58,7 +67,7 @@ class CacheView(Protocol):
 
     listeners: list[Callable[[int, int, bool], None]]  # told (u, x, closed) when an edge out of (u, x) is cached
 
-    def get(self, x: int, u: int, w: int):
+    def get(self, x: int, u: int, w: int) -> CachedOutcome | None:
         """The cached outcome (next_x, direct, cascade, failure) of edge (u, w) from x, or None."""
         ...
 
@@ -90,16 +99,16 @@ class ZeroHeuristic:
     name = "zero"
     dynamic = False
 
-    def __init__(self, risk: RiskTable):
+    def __init__(self, risk: RiskTable) -> None:
         self.risk = risk
 
-    def state_bound(self, v, x, z):
+    def state_bound(self, v: int, x: int, z: int) -> float:
         """risk(z): h = 0."""
         return self.risk(z)
 
     quick_bound = state_bound
 
-    def pending_bound(self, v, x, z, edge):
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """risk(z): h = 0."""
         return self.risk(z)
 
@@ -127,7 +136,7 @@ class CertainHeuristic:
         labels: dict[tuple[int, int], int],
         risk: RiskTable,
         cap: int = 64,
-    ):
+    ) -> None:
         if cap < 1:
             raise ConfigError(f"frontier_cap must be >= 1, got {cap}")
         self.risk = risk
@@ -176,7 +185,7 @@ class CertainHeuristic:
         family.append(meet)
         return meet
 
-    def state_bound(self, v, x, z):
+    def state_bound(self, v: int, x: int, z: int) -> float:
         """min over v's certain-label frontier of risk(z | labels) (memoized per (v, z))."""
         key = (v, z)
         value = self._state_memo.get(key)
@@ -185,7 +194,7 @@ class CertainHeuristic:
             self._state_memo[key] = value
         return value
 
-    def quick_bound(self, v, x, z):
+    def quick_bound(self, v: int, x: int, z: int) -> float:
         """The same as :meth:`state_bound` (the bound does not read the cache)."""
         return self.state_bound(v, x, z)
 
@@ -199,7 +208,7 @@ class CertainHeuristic:
             self._pending_memo[key] = value
         return value
 
-    def pending_bound(self, v, x, z, edge):
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """The bound over routes whose next edge is ``edge``."""
         return self.edge_bound(edge[0], edge[1], z)
 
@@ -222,22 +231,22 @@ class EdgeCertainHeuristic:
     dynamic = False
     lazy_pending = True
 
-    def __init__(self, label_of, risk: RiskTable):
+    def __init__(self, label_of: Callable[[Edge], int], risk: RiskTable) -> None:
         self.label_of = label_of
         self.risk = risk
         self.labels: dict[tuple[int, int], int] = {}
 
-    def state_bound(self, v, x, z):
+    def state_bound(self, v: int, x: int, z: int) -> float:
         """risk(z)."""
         return self.risk(z)
 
     quick_bound = state_bound
 
-    def quick_pending_bound(self, v, x, z, edge):
+    def quick_pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """risk(z): what a pending entry is pushed with before its label is known."""
         return self.risk(z)
 
-    def pending_bound(self, v, x, z, edge):
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """risk(z | label(edge)); the label is computed on first use and kept."""
         lab = self.labels.get(edge)
         if lab is None:
@@ -274,7 +283,7 @@ class HMCRHeuristic:
         suffix: CertainHeuristic | None = None,
         name: str = "mcr",
         label_limit: int | None = None,
-    ):
+    ) -> None:
         if label_limit is not None and label_limit < 1:
             raise ConfigError(f"label_limit must be >= 1 or None, got {label_limit}")
         if charge not in ("direct", "displaced"):
@@ -385,12 +394,12 @@ class HMCRHeuristic:
             self._deps.setdefault(node, []).append(key)
         return terminals
 
-    def state_bound(self, v, x, z):
+    def state_bound(self, v: int, x: int, z: int) -> float:
         """min over the frontier P(v, x) of risk(z | P): h_MCR on the cache as it is now."""
         risk = self.risk
         return min((risk(z | s) for s in self.frontier(v, x)), default=INF)
 
-    def quick_bound(self, v, x, z):
+    def quick_bound(self, v: int, x: int, z: int) -> float:
         """The memoized frontier even if invalidated since (h only grows with the cache), else the
         cache-free part (zero, or the certain bound of the combined heuristic)."""
         fam = self._memo.get((v, x))
@@ -401,7 +410,7 @@ class HMCRHeuristic:
         risk = self.risk
         return min((risk(z | s) for s in fam), default=INF)
 
-    def pending_bound(self, v, x, z, edge):
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """risk(z) (zero beyond the first unsimulated edge), or the certain bound of ``edge`` when combined."""
         if self.suffix is None:
             return self.risk(z)
@@ -411,20 +420,20 @@ class HMCRHeuristic:
 class MaxHeuristic:
     """Pointwise maximum of admissible, consistent heuristics (again admissible and consistent)."""
 
-    def __init__(self, parts: Sequence, name: str = "max"):
+    def __init__(self, parts: Sequence[Heuristic], name: str = "max") -> None:
         self.parts = list(parts)
         self.name = name
         self.dynamic = any(p.dynamic for p in self.parts)
 
-    def state_bound(self, v, x, z):
+    def state_bound(self, v: int, x: int, z: int) -> float:
         """The largest of the parts' state bounds."""
         return max(p.state_bound(v, x, z) for p in self.parts)
 
-    def quick_bound(self, v, x, z):
+    def quick_bound(self, v: int, x: int, z: int) -> float:
         """The largest of the parts' quick bounds."""
         return max(p.quick_bound(v, x, z) for p in self.parts)
 
-    def pending_bound(self, v, x, z, edge):
+    def pending_bound(self, v: int, x: int, z: int, edge: Edge) -> float:
         """The largest of the parts' pending bounds."""
         return max(p.pending_bound(v, x, z, edge) for p in self.parts)
 

@@ -12,7 +12,12 @@ contact-free shortcut) are answered on the spot, so a batch holds physics rollou
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from planning.openlist import OpenEntry
+
+if TYPE_CHECKING:
+    from planning.search import _Search
 
 INF = float("inf")
 
@@ -21,7 +26,7 @@ class BatchLookahead:
     """Collects the batch of pending entries that start with ``first``; ``search`` is the running
     search (its open list, caches and the expand / generate / answer steps of Algorithm 1)."""
 
-    def __init__(self, search, batch_size: int):
+    def __init__(self, search: _Search, batch_size: int) -> None:
         self.search = search
         self.batch_size = batch_size
         self.max_pops = 8 * batch_size  # look no further ahead than this many entries
@@ -32,12 +37,12 @@ class BatchLookahead:
         ``first`` without physics (it is then already recorded and its successor generated)."""
         s = self.search
         if self.answer is not None:
-            tr = self.answer(s.arr.items[first.state[1]], first.edge)
+            tr = self.answer(s.arr.items[first.state[1]], first.pending_edge)
             if tr is not None:
                 s._answer(first, tr)
                 return []
         batch = [first]
-        seen = {(first.state[1], first.edge)}
+        seen = {(first.state[1], first.pending_edge)}
         put_back: list[OpenEntry] = []
         pops = 0
         while len(batch) < self.batch_size and s.open and pops < self.max_pops:
@@ -65,7 +70,7 @@ class BatchLookahead:
 
     def _take_pending(self, ent: OpenEntry, batch: list[OpenEntry], seen: set, put_back: list[OpenEntry]) -> None:
         s = self.search
-        x, e = ent.state[1], ent.edge
+        x, e = ent.state[1], ent.pending_edge
         out = s.cache.get(x, e[0], e[1])
         if out is None and (x, e) not in seen:
             tr = self.answer(s.arr.items[x], e) if self.answer is not None else None

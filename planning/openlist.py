@@ -30,6 +30,13 @@ class OpenEntry(NamedTuple):
     edge: Edge | None  # the unsimulated edge (pending entries only)
     risk_bound: float  # F: lower bound on the final paid risk, as pushed
 
+    @property
+    def pending_edge(self) -> Edge:
+        """The unsimulated edge of a pending entry (a state entry has none)."""
+        if self.edge is None:
+            raise ValueError(f"state entry {self.state} has no pending edge")
+        return self.edge
+
 
 class OpenList:
     """A binary heap of :class:`OpenEntry`; ``push`` numbers the entries for the tie-break."""

@@ -66,6 +66,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import ConfigError
 from casco_robot.objectsets import RiskTable
@@ -84,7 +85,7 @@ from planning.heuristics import (
 from planning.lookahead import BatchLookahead
 from planning.openlist import OpenEntry, OpenList, State
 from planning.simple_paths import SimplePathLabels
-from planning.transition import Edge, Transition, TransitionModel
+from planning.transition import Edge, SpeculatingModel, Transition, TransitionModel
 
 STATUSES = ("optimal", "budget", "no path")
 COST_MODES = ("full", "direct_only")
@@ -278,7 +279,7 @@ class Outcome:
 
     __slots__ = ("next_x", "direct", "cascade", "failure", "simulated")
 
-    def __init__(self, next_x: int, direct: int, cascade: int, failure: str | None, simulated: bool):
+    def __init__(self, next_x: int, direct: int, cascade: int, failure: str | None, simulated: bool) -> None:
         self.next_x = next_x
         self.direct = direct
         self.cascade = cascade
@@ -293,7 +294,7 @@ class TransitionCache:
     cache-reading heuristics know which nodes are still open (have an unsimulated exit).
     """
 
-    def __init__(self, relevant_out: Sequence[Sequence[int]]):
+    def __init__(self, relevant_out: Sequence[Sequence[int]]) -> None:
         self.relevant_out = relevant_out
         self.table: dict[tuple[int, int, int], Outcome] = {}
         self._count: dict[tuple[int, int], int] = {}
@@ -302,6 +303,10 @@ class TransitionCache:
     def get(self, x: int, u: int, w: int) -> Outcome | None:
         """The cached outcome of edge (u, w) from arrangement id x, or None."""
         return self.table.get((x, u, w))
+
+    def outcome(self, x: int, u: int, w: int) -> Outcome:
+        """The cached outcome of edge (u, w) from arrangement id x, which must be cached."""
+        return self.table[(x, u, w)]
 
     def is_open(self, u: int, x: int) -> bool:
         """True while some goal-reachable out-edge of u is not cached at arrangement id x."""
@@ -320,7 +325,7 @@ class TransitionCache:
 class _Arrangements:
     """Interning: one id per arrangement key."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.items: list[Arrangement] = []
         self.ids: dict[bytes, int] = {}
 
@@ -333,7 +338,17 @@ class _Arrangements:
         return i
 
 
-def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -> tuple[np.ndarray, set[int], int]:
+def _validate_inputs(
+    graph: RoadmapGraph,
+    model: TransitionModel,
+    risks: ArrayLike,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    paid: int,
+) -> tuple[np.ndarray, set[int], int]:
+    """The risks as an array, the goal vertices as a set and Z0 as an int; SearchInputError naming the
+    first input that is not what ``casco_search`` documents (the types are checked at run time too)."""
     n = graph.num_vertices
     if not isinstance(model, TransitionModel):
         raise SearchInputError(f"model {type(model).__name__} does not implement the TransitionModel protocol")
@@ -363,7 +378,7 @@ def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -
 def casco_search(
     graph: RoadmapGraph | Sequence[Sequence[int]],
     model: TransitionModel,
-    risks,
+    risks: ArrayLike,
     start: int,
     goal: int | Sequence[int],
     x0: Arrangement,
@@ -404,11 +419,21 @@ def casco_search(
 class _Search:
     """One run of Algorithm 1 (see the module docstring); ``casco_search`` validates the inputs."""
 
-    def __init__(self, graph: RoadmapGraph, model, risks, start, goals, x0, paid, options: SearchOptions):
+    def __init__(
+        self,
+        graph: RoadmapGraph,
+        model: TransitionModel,
+        risks: np.ndarray,
+        start: int,
+        goals: set[int],
+        x0: Arrangement,
+        paid: int,
+        options: SearchOptions,
+    ) -> None:
         self.t_begin = options.clock()
         self.graph, self.model, self.start, self.goals, self.opt = graph, model, start, goals, options
         self.stats = SearchStats()
-        self.risk = RiskTable(risks, paid)
+        self.risk = RiskTable(risks.tolist(), paid)  # the r_i as floats, in scene order
         self.paid0 = paid
         self.full = options.cost_mode == "full"
         self.lam = float(options.lambda_length)
@@ -429,14 +454,18 @@ class _Search:
         # transitions it will likely ask for next; the model may simulate them meanwhile. The search
         # asks for exactly what it would without, so its order and result do not change. The first
         # guesses (the start's out-edges) go out before the heuristic prepares its labels.
-        self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
+        self.speculating = model if isinstance(model, SpeculatingModel) and model.threads > 1 else None
         self.free_known: dict[tuple[int, Edge], bool] = {}  # the model's contact-free verdicts the dives asked for
-        if self.speculate is not None and start not in goals:
-            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.simple else 0
+        if self.speculating is not None and start not in goals:
+            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.paths is not None else 0
             # the heuristic's preparation takes a while: enough guesses to keep a thread busy meanwhile
-            self.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
+            self.speculating.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
         self.h: Heuristic = self._make_heuristic(options)
+        # a bound whose pending entries are pushed with a cheap bound and raised when first popped
         self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
+        self.quick_pending: Callable[[int, int, int, Edge], float] | None = (
+            getattr(self.h, "quick_pending_bound", None) if self.lazy_pending else None
+        )
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.ub = (INF, INF)
@@ -461,7 +490,7 @@ class _Search:
             out = self.cache.get(x, u, w)
             if out is None:
                 self._record_outcome(x, (u, w), self.model.simulate(self.arr.items[x], (u, w)))
-                out = self.cache.get(x, u, w)
+                out = self.cache.outcome(x, u, w)
             if out.failure is not None:
                 return  # not a route under this model: search without it
             z |= self._charged(out)
@@ -531,8 +560,8 @@ class _Search:
 
     def _pending_bound(self, s: State, e: Edge, quick: bool = False) -> float:
         t = time.perf_counter()
-        if quick and self.lazy_pending:
-            value = self.h.quick_pending_bound(s[0], s[1], s[2], e)
+        if quick and self.quick_pending is not None:
+            value = self.quick_pending(s[0], s[1], s[2], e)
         else:
             value = self.h.pending_bound(s[0], s[1], s[2], e)
         self.stats.heuristic_time_s += time.perf_counter() - t
@@ -547,9 +576,9 @@ class _Search:
         smallest bound in the open list cannot beat UB."""
         o, st = self.opt, self.stats
         all_vertices = (1 << self.graph.num_vertices) - 1
-        c0 = self.paths.successor_reach(self.start, all_vertices) if self.simple else 0
+        c0 = self.paths.successor_reach(self.start, all_vertices) if self.paths is not None else 0
         s0: State = (self.start, self.x0, self.paid0, c0)
-        if self.simple:
+        if self.paths is not None:
             self.paths.insert(s0[:3], c0, 0.0)
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
@@ -591,7 +620,7 @@ class _Search:
                 self._expand(s, g)
             else:
                 self._raise_lb(entry.key)
-                e = entry.edge
+                e = entry.pending_edge
                 out = self.cache.get(s[1], e[0], e[1])
                 if out is not None:  # answered since it was pushed (by a batch)
                     st.cache_hits += 1
@@ -607,8 +636,8 @@ class _Search:
                             self._push_pending(f_now, g, s, e)
                             continue
                     self._simulate(entry)
-        if self.speculate is not None:
-            self.model.end_speculation()
+        if self.speculating is not None:
+            self.speculating.end_speculation()
         if status is None:
             status = "optimal" if self._has_route() else "no path"
             if self._has_route():
@@ -637,7 +666,7 @@ class _Search:
         st.expansions += 1
         v, x, z, c = s
         for w in self.relevant_out[v]:
-            if self.simple and not self.paths.may_enter(w, c):
+            if self.paths is not None and not self.paths.may_enter(w, c):
                 continue
             e = (v, w)
             out = self.cache.get(x, v, w)
@@ -662,7 +691,7 @@ class _Search:
         is new or shorter, update UB at a goal, else queue it."""
         charged = self._charged(out)
         w = e[1]
-        c2 = self.paths.successor_reach(w, s[3]) if self.simple else 0
+        c2 = self.paths.successor_reach(w, s[3]) if self.paths is not None else 0
         s2: State = (w, out.next_x, s[2] | charged, c2)
         g2 = g + self.elen[e]
         if self.trace is not None:
@@ -670,7 +699,7 @@ class _Search:
             self.trace.transitions.append((s, e, s2, self.h.state_bound(s[0], s[1], s[2]), f2))
             if pending_bound is not None:
                 self.trace.resolved.append((s, e, pending_bound, s2, f2))
-        if self.simple:
+        if self.paths is not None:
             retired = self.paths.insert(s2[:3], c2, g2)
             if retired is None:
                 return  # dominated by a label with a superset of reachable vertices, no longer
@@ -703,10 +732,10 @@ class _Search:
         batch = self.lookahead.collect(first) if self.lookahead is not None else [first]
         if not batch:
             return  # the model answered ``first`` without physics
-        queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
+        queries = [(self.arr.items[ent.state[1]], ent.pending_edge) for ent in batch]
         t = time.perf_counter()
-        if self.speculate is not None:
-            self.speculate(self._likely_next({(ent.state[1], ent.edge) for ent in batch}))
+        if self.speculating is not None:
+            self.speculating.speculate(self._likely_next({(ent.state[1], ent.pending_edge) for ent in batch}))
         results: list[Transition] = (
             self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
         )
@@ -717,12 +746,13 @@ class _Search:
                 f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries"
             )
         for ent, tr in zip(batch, results):
-            self._record_outcome(ent.state[1], ent.edge, tr)
+            self._record_outcome(ent.state[1], ent.pending_edge, tr)
         self._finish(batch)
 
     def _out_edges(self, v: int, c: int) -> list[Edge]:
         """The out-edges of v an expansion with reachable mask c queues (simple paths: into C only)."""
-        return [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
+        paths = self.paths
+        return [(v, w) for w in self.relevant_out[v] if paths is None or paths.may_enter(w, c)]
 
     def _likely_next(self, now: set, entries: int = 8) -> list[tuple[Arrangement, Edge]]:
         """Uncached transitions the search will likely evaluate after the ones ``now`` evaluated, best
@@ -736,7 +766,7 @@ class _Search:
                 continue
             v, x, _, c = ent.state
             if ent.pending:
-                seeds.append((x, c, [ent.edge]))
+                seeds.append((x, c, [ent.pending_edge]))
             elif self.expanded.get(ent.state, INF) > ent.g:
                 seeds.append((x, c, self._out_edges(v, c)))
         return self._dive(seeds, now)
@@ -770,7 +800,7 @@ class _Search:
                 if known:
                     w = e[1]
                     if w not in self.goals:
-                        c2 = self.paths.successor_reach(w, c) if self.simple else 0
+                        c2 = self.paths.successor_reach(w, c) if self.paths is not None else 0
                         stack.append((x, c2, self._out_edges(w, c2)))
                     continue
                 out.append((arr, e))
@@ -780,7 +810,7 @@ class _Search:
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""
-        self._record_outcome(ent.state[1], ent.edge, tr)
+        self._record_outcome(ent.state[1], ent.pending_edge, tr)
         self._finish([ent])
 
     def _record_outcome(self, x: int, e: Edge, tr: Transition) -> None:
@@ -806,8 +836,8 @@ class _Search:
     def _finish(self, batch: list[OpenEntry]) -> None:
         """Generate the successors of answered entries, then record bounds and report progress."""
         for ent in batch:
-            s, e = ent.state, ent.edge
-            out = self.cache.get(s[1], e[0], e[1])
+            s, e = ent.state, ent.pending_edge
+            out = self.cache.outcome(s[1], e[0], e[1])
             if out.failure is None:
                 self._generate(s, ent.g, e, out, ent.risk_bound)
         self._record_bounds()
@@ -864,7 +894,7 @@ class _Search:
                 prev, e = self.parent[states[-1]]
                 states.append(prev)
                 edges.append(e)
-            chain = [(e, self.cache.get(s[1], e[0], e[1])) for s, e in zip(reversed(states), reversed(edges))]
+            chain = [(e, self.cache.outcome(s[1], e[0], e[1])) for s, e in zip(reversed(states), reversed(edges))]
         path, arrs, direct, cascade = [], [], [], []
         paid, full_paid, length = self.paid0, self.paid0, 0.0
         if chain is not None:

@@ -23,7 +23,7 @@ Label = tuple[int, float]  # (reachable mask C, route length g)
 class SimplePathLabels:
     """Reachable sets C (memoized) and the non-dominated labels (C, g) per (v, X, Z)."""
 
-    def __init__(self, relevant_out: Sequence[Sequence[int]], goal_mask: int):
+    def __init__(self, relevant_out: Sequence[Sequence[int]], goal_mask: int) -> None:
         self.relevant_out = relevant_out
         self.goal_mask = goal_mask
         self._reach_memo: dict[tuple[int, int], int] = {}
@@ -98,7 +98,9 @@ class _Components:
     than a bitmask search per neighbour (see docs/measurements.md#simple-path-labelling).
     """
 
-    def __init__(self, n: int, src, dst, goal_src, goal_dst, goal_mask: int):
+    def __init__(
+        self, n: int, src: np.ndarray, dst: np.ndarray, goal_src: np.ndarray, goal_dst: np.ndarray, goal_mask: int
+    ) -> None:
         self.n = n
         self.nbytes = (n + 7) // 8
         self.src, self.dst = src, dst

@@ -44,7 +44,7 @@ def solve_mcr(
     """Minimum-weight union of labels over start-goal paths (exact), shortest among the minima."""
     goals = set(goals)
     length = edge_length or (lambda u, v: 1.0)
-    weights = np.asarray(weights, dtype=float)
+    risks = np.asarray(weights, dtype=float).tolist()  # pay_once_risk reads them as floats
     settled: dict[int, list[tuple[int, float]]] = {}
     heap: list[tuple[float, float, int, int, int]] = [(0.0, 0.0, 0, start, 0)]
     parent: dict[int, tuple[int, int]] = {}  # label id -> (parent label id, vertex)
@@ -74,7 +74,7 @@ def solve_mcr(
             if any((m & m2) == m and d <= d2 + 1e-12 for m, d in settled.get(w, ())):
                 continue
             parent[next_id] = (lid, w)
-            heapq.heappush(heap, (pay_once_risk(m2, weights) if m2 != mask else cost, d2, next_id, w, m2))
+            heapq.heappush(heap, (pay_once_risk(m2, risks) if m2 != mask else cost, d2, next_id, w, m2))
             next_id += 1
             pushed += 1
             if pushed > max_labels:

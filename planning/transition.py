@@ -78,3 +78,26 @@ class TransitionModel(Protocol):
         episode-start pose when it begins (no simulation needed; 0 when the model knows none).
         Soundness is the implementation's obligation: the certain-displacement heuristic relies on it."""
         ...
+
+
+@runtime_checkable
+class SpeculatingModel(TransitionModel, Protocol):
+    """A transition model with rollout threads that may simulate what the caller will likely ask for next
+    (the MuJoCo model): the search names its guesses, the answers it asks for stay its own."""
+
+    @property
+    def threads(self) -> int:
+        """Threads the physics may run in, the calling thread included (speculation needs two)."""
+        ...
+
+    def speculate(self, queries: Sequence[tuple[Arrangement, Edge]], depth: int = 3) -> None:
+        """Transitions the caller will likely ask for next, best first."""
+        ...
+
+    def end_speculation(self) -> None:
+        """The caller needs none of the guesses any more."""
+        ...
+
+    def contact_free(self, arrangement: Arrangement, edge: Edge) -> bool:
+        """True if ``edge`` from ``arrangement`` needs no physics (the answer is (X, 0, 0))."""
+        ...
