@@ -20,9 +20,21 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Sequence
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    from planning.rollout_options import RolloutStats
+    from planning.transition import Transition
 
 WAITING, RUNNING, DONE = 0, 1, 2
+
+
+class Context(Protocol):
+    """What the pool writes into a thread's simulation context (planning.simulate.RolloutContext)."""
+
+    task: Task | None
+    stats: RolloutStats
 
 
 class RolloutCancelled(Exception):
@@ -35,10 +47,14 @@ class Task:
 
     __slots__ = ("fn", "key", "speculative", "state", "result", "error", "cancelled", "stats", "cpu", "wall")
 
-    def __init__(self, fn: Callable, key=None, speculative: bool = False):
-        self.fn, self.key, self.speculative = fn, key, speculative
+    def __init__(self, fn: Callable[[Any], Transition], key: Hashable | None = None, speculative: bool = False) -> None:
+        # the rollout, called with a thread's context; None once run (its closure holds the transition model)
+        self.fn: Callable[[Any], Transition] | None = fn
+        self.key, self.speculative = key, speculative
         self.state = WAITING
-        self.result = self.error = self.stats = None
+        self.result: Transition | None = None  # None: cancelled, failed or not run
+        self.error: BaseException | None = None
+        self.stats: RolloutStats | None = None
         self.cancelled = False
         self.cpu = 0.0  # thread CPU s the task took
         self.wall = 0.0  # wall s from its start to its end
@@ -48,10 +64,10 @@ class ThreadPool:
     """Persistent rollout threads, one simulation context each (``contexts``); ``new_stats()`` makes
     the counters a task's rollout writes into (merged by the owner in its own thread: ``finished``)."""
 
-    def __init__(self, contexts: list, new_stats: Callable):
+    def __init__(self, contexts: Sequence[Context], new_stats: Callable[[], RolloutStats]) -> None:
         self.cv = threading.Condition()
         self.queue: deque[Task] = deque()
-        self.keyed: dict = {}  # key -> speculative task not yet claimed
+        self.keyed: dict[Hashable, Task] = {}  # key -> speculative task not yet claimed
         self._finished: list[Task] = []  # done tasks whose stats the owner has not merged
         self.closed = False
         self.new_stats = new_stats
@@ -64,7 +80,7 @@ class ThreadPool:
         """Number of rollout threads (the calling thread not counted)."""
         return len(self.threads)
 
-    def _loop(self, sim) -> None:
+    def _loop(self, sim: Context) -> None:
         while True:
             with self.cv:
                 while not self.queue and not self.closed:
@@ -76,7 +92,7 @@ class ThreadPool:
             sim.task, sim.stats = task, self.new_stats()
             c, t = time.thread_time(), time.perf_counter()
             try:
-                task.result = task.fn(sim)
+                task.result = _run(task, sim)
             except RolloutCancelled:
                 task.result = None
             except BaseException as e:  # handed to the thread that claims the task
@@ -102,7 +118,7 @@ class ThreadPool:
                 self.keyed[task.key] = task
             self.cv.notify()
 
-    def holds(self, key) -> bool:
+    def holds(self, key: Hashable) -> bool:
         """True if a speculative task for ``key`` is waiting, running or done and not yet claimed."""
         return key in self.keyed
 
@@ -136,7 +152,7 @@ class ThreadPool:
                     return task
         return None
 
-    def run_waiting_speculation(self, sim) -> bool:
+    def run_waiting_speculation(self, sim: Context) -> bool:
         """Run the first waiting speculative task in the caller's context ``sim`` (it stays claimable
         by its key); False if none waits. What a caller does while it waits for a running task."""
         with self.cv:
@@ -146,7 +162,7 @@ class ThreadPool:
             self.queue.remove(task)
             task.state = RUNNING
         try:
-            task.result = task.fn(sim)
+            task.result = _run(task, sim)
         except BaseException as e:
             task.error = e
         task.fn = None
@@ -155,7 +171,7 @@ class ThreadPool:
             self.cv.notify_all()
         return True
 
-    def take(self, key) -> Task | None:
+    def take(self, key: Hashable) -> Task | None:
         """The speculative task for ``key``, done (waited for if running); None if there is none or it
         had not started (withdrawn) or was cancelled: the caller then computes the transition itself."""
         task = self.keyed.get(key)
@@ -168,7 +184,7 @@ class ThreadPool:
         with self.cv:
             keep = deque(t for t in self.queue if not t.speculative)
             for t in self.queue:
-                if t.speculative:
+                if t.speculative and t.key is not None:
                     self.keyed.pop(t.key, None)
                     t.fn = None
             self.queue = keep
@@ -200,7 +216,14 @@ class ThreadPool:
             for t in self.keyed.values():
                 t.cancelled = True
             self.cv.notify_all()
-        for t in self.threads:
-            if t is not threading.current_thread():
-                t.join(timeout=5.0)
+        for thread in self.threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=5.0)
         self.threads = []
+
+
+def _run(task: Task, sim: Context) -> Transition:
+    """``task.fn(sim)``; a task runs once (its function is dropped afterwards)."""
+    if task.fn is None:
+        raise RuntimeError("a rollout task ran twice")
+    return task.fn(sim)

@@ -116,7 +116,7 @@ class CertainLabels:
         object_bounds: np.ndarray,
         options: RolloutOptions,
         nudge_reach: float,
-    ):
+    ) -> None:
         self.objects = scene.objects
         self.x0 = x0
         self.geom_rbound = np.array(geom_rbound)  # bounding sphere radius of every geom
@@ -179,7 +179,7 @@ class MujocoTransitionModel:
         vertex_configs: np.ndarray,
         options: RolloutOptions | None = None,
         start_arrangement: Arrangement | None = None,
-    ):
+    ) -> None:
         import mujoco
 
         self._mujoco = mujoco
@@ -329,7 +329,7 @@ class MujocoTransitionModel:
                 continue
             if ed.ctrl is None:
                 self._trajectory(ed)  # the control sequence is built here: threads only read edge data
-            pool.submit(Task(lambda sim, x=x, ed=ed: self._rollout_in(sim, x, ed), key, speculative=True))
+            pool.submit(Task(partial(self._rollout_in, x=x, ed=ed), key, speculative=True))
             room -= 1
 
     def end_speculation(self) -> None:
@@ -376,7 +376,7 @@ class MujocoTransitionModel:
         for _, ed in queries:
             if ed.ctrl is None:
                 self._trajectory(ed)
-        jobs = [lambda sim, x=x, ed=ed: self._single(x, ed, sim) for x, ed in queries]
+        jobs = [partial(self._single, x, ed) for x, ed in queries]
         return self._threads.side_by_side(jobs, self._main, self.stats)
 
     def certain_direct(self, edge: Edge) -> int:
@@ -404,13 +404,13 @@ class MujocoTransitionModel:
         """Stop the rollout threads (if any were started)."""
         self._threads.close()
 
-    def __enter__(self):
+    def __enter__(self) -> MujocoTransitionModel:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __del__(self):
+    def __del__(self) -> None:
         try:
             self.close()
         except Exception:

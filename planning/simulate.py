@@ -235,7 +235,7 @@ class Rollout:
         "quat_last",
     )
 
-    def __init__(self, ctx: RolloutContext, x: Arrangement, ed: EdgeData):
+    def __init__(self, ctx: RolloutContext, x: Arrangement, ed: EdgeData) -> None:
         if ed.ctrl is None or ed.q_cmd is None or ed.traj is None:
             raise RolloutError(f"edge {ed.key} has no trajectory yet (MujocoTransitionModel._trajectory)")
         n_obj = ctx.setup.n_obj

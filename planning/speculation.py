@@ -109,8 +109,8 @@ class RolloutThreads:
         others (ahead of any speculation); one not started when the caller gets to it is run by the caller."""
         pool = self.started()
         tasks = [Task(job) for job in jobs[1:]]
-        for t in reversed(tasks):
-            pool.submit(t, front=True)
+        for task in reversed(tasks):
+            pool.submit(task, front=True)
         first = jobs[0](caller) if jobs else None
         index = {id(t): k for k, t in enumerate(tasks)}
         while (t := pool.steal(tasks)) is not None:  # the caller takes the batch's last waiting ones

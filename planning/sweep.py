@@ -19,9 +19,15 @@ distal to joint i from that joint's axis over all configurations.
 
 from __future__ import annotations
 
+from collections.abc import Container, Iterator, Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
-from casco_robot.scene import Arrangement, Shape
+from casco_robot.scene import Arrangement, MovableObject, Shape
+
+if TYPE_CHECKING:
+    from casco_robot.world import World
 
 
 def _rotate(quats: np.ndarray, vecs: np.ndarray) -> np.ndarray:
@@ -86,7 +92,7 @@ def _inscribed_balls(verts: np.ndarray, n_axis: int = 9, min_radius: float = 0.0
     return balls
 
 
-def geom_local_points(model, g: int) -> np.ndarray:
+def geom_local_points(model: Any, g: int) -> np.ndarray:
     """Points whose convex hull is MuJoCo's collision shape of geom ``g``, in the geom frame."""
     import mujoco
 
@@ -109,7 +115,7 @@ class RobotSweep:
     displacement) are inscribed in the same convex hulls MuJoCo collides.
     """
 
-    def __init__(self, world):
+    def __init__(self, world: World) -> None:
         import mujoco
 
         self._mujoco = mujoco
@@ -276,8 +282,8 @@ class RobotSweep:
         arrangement: Arrangement,
         margin: float,
         nearest_first: bool,
-        skip=(),
-    ):
+        skip: Container[int] = (),
+    ) -> Iterator[tuple[int, int]]:
         """Yield (configuration index, object) for every (configuration, robot geom, object geom) closer than
         ``margin`` (MuJoCo signed distance on the collision shapes), objects in ``skip`` left out. Bounding
         spheres prune the pairs; they come nearest first, or in configuration order."""
@@ -321,7 +327,7 @@ class RobotSweep:
         self,
         geom_pos: np.ndarray,
         geom_mat: np.ndarray,
-        objects,
+        objects: Sequence[MovableObject],
         arrangement: Arrangement,
         erosion: float,
         rotation_tol: float,
