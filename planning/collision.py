@@ -40,7 +40,9 @@ independently with MuJoCo (mesh convex hulls) and pinocchio (meshes) at 5 mm.
 from __future__ import annotations
 
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -75,7 +77,7 @@ class CollisionOptions:
 class BatchKinematics:
     """Numpy forward kinematics of the Panda's seven revolute-z joints for many configurations at once."""
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot) -> None:
         m = robot.model
         for i in range(1, 8):
             if m.joints[i].shortname() != "JointModelRZ":
@@ -130,8 +132,8 @@ class SphereModel:
     self_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))  # (P,2) sphere index pairs
 
 
-def _geometry_vertices(geom) -> np.ndarray:
-    """Vertices of one pinocchio collision geometry in its parent joint's frame."""
+def _geometry_vertices(geom: Any) -> np.ndarray:
+    """Vertices of one pinocchio collision geometry (a ``GeometryObject``) in its parent joint's frame."""
     import trimesh
 
     g = geom.geometry
@@ -141,6 +143,8 @@ def _geometry_vertices(geom) -> np.ndarray:
         pts = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
     elif geom.meshPath and geom.meshPath.lower().endswith((".stl", ".obj", ".dae", ".ply")):
         mesh = trimesh.load(geom.meshPath, force="mesh")
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise CollisionModelError(f"robot collision mesh {geom.meshPath} did not load as one mesh")
         pts = np.asarray(mesh.vertices) * np.asarray(geom.meshScale)
     else:
         raise CollisionModelError(f"robot collision geometry {geom.name} has unsupported type {kind}")
@@ -165,12 +169,12 @@ def _enclosing_spheres(points: np.ndarray, slab_ratio: float) -> tuple[np.ndarra
     # vertices of hull ∩ slab = hull vertices inside the slab + crossings of hull edges with the slab planes
     ev = hull.vertices[hull.edges_unique]  # (n_edges, 2, 3)
     et = t[hull.edges_unique]
-    cuts = []
+    crossings = []
     for plane in edges[1:-1]:
-        cross = (et[:, 0] - plane) * (et[:, 1] - plane) < 0
-        a, b, ta, tb = ev[cross, 0], ev[cross, 1], et[cross, 0], et[cross, 1]
-        cuts.append(a + ((plane - ta) / (tb - ta))[:, None] * (b - a))
-    cuts = np.concatenate(cuts) if cuts else np.zeros((0, 3))
+        crossing = (et[:, 0] - plane) * (et[:, 1] - plane) < 0
+        a, b, ta, tb = ev[crossing, 0], ev[crossing, 1], et[crossing, 0], et[crossing, 1]
+        crossings.append(a + ((plane - ta) / (tb - ta))[:, None] * (b - a))
+    cuts = np.concatenate(crossings) if crossings else np.zeros((0, 3))
     tc = cuts @ axis_w
     centers, radii = [], []
     tol = 1e-9 + 1e-9 * abs(axis_len)
@@ -196,7 +200,11 @@ def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
     # one convex hull per link (union of its geometries: fewer, slightly larger spheres, fewer pairs)
     link_of = [geom.name.rsplit("_", 1)[0] for geom in gm.geometryObjects]
     link_names = list(dict.fromkeys(link_of))
-    centers, radii, joints, links, sphere_link = [], [], [], [], []
+    centers: list[np.ndarray] = []
+    radii: list[np.ndarray] = []
+    joints: list[int] = []
+    links: list[str] = []
+    link_index: list[int] = []
     for li, name in enumerate(link_names):
         members = [g for g, ln in zip(gm.geometryObjects, link_of) if ln == name]
         pts = np.concatenate([_geometry_vertices(g) for g in members])
@@ -205,8 +213,8 @@ def build_sphere_model(robot: Robot, slab_ratio: float = 0.6) -> SphereModel:
         radii.append(r)
         joints += [members[0].parentJoint] * len(r)
         links += [name] * len(r)
-        sphere_link += [li] * len(r)
-    sphere_link = np.array(sphere_link)
+        link_index += [li] * len(r)
+    sphere_link = np.array(link_index)
     link_pairs = {
         tuple(sorted((link_names.index(link_of[cp.first]), link_names.index(link_of[cp.second]))))
         for cp in gm.collisionPairs
@@ -235,7 +243,9 @@ def _cached_sphere_model(robot: Robot, slab_ratio: float) -> SphereModel:
     return models[slab_ratio]
 
 
-def _link_pair_table(s: SphereModel):
+def _link_pair_table(
+    s: SphereModel,
+) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per link: sphere slice, joint, bounding-sphere centre and radius; the enabled link pairs (first, second link index)."""
     names = list(dict.fromkeys(s.link))
     slices, joint, center, radius = [], [], [], []
@@ -309,7 +319,7 @@ class StaticShape:
 class ShapeGroup:
     """All static primitives of one kind, evaluated together: ``distance(X)`` (...,3) -> (...,K), component-wise numpy."""
 
-    def __init__(self, kind: str, shapes: list[StaticShape]):
+    def __init__(self, kind: str, shapes: list[StaticShape]) -> None:
         self.kind = kind
         self.R = np.array([s.R for s in shapes]).reshape(-1, 3, 3)
         self.p = np.array([s.p for s in shapes]).reshape(-1, 3)
@@ -383,7 +393,7 @@ class StaticCollisionChecker:
     ``checks`` counts configurations evaluated (for the benchmark).
     """
 
-    def __init__(self, scene: Scene, robot: Robot | None = None, options: CollisionOptions | None = None):
+    def __init__(self, scene: Scene, robot: Robot | None = None, options: CollisionOptions | None = None) -> None:
         self.robot = robot or default_robot()
         self.options = options or CollisionOptions()
         self.kin = BatchKinematics(self.robot)
@@ -445,7 +455,7 @@ class StaticCollisionChecker:
         refined = np.zeros((B, L), bool)
         rows_all = np.arange(B)
 
-        def refine(mask):
+        def refine(mask: np.ndarray) -> None:
             for l in np.flatnonzero(mask.any(0)):
                 rows = np.flatnonzero(mask[:, l])
                 a0, a1 = self._link_slices[l]
@@ -565,7 +575,31 @@ class StaticCollisionChecker:
         """(B,) bound (m) on the Cartesian motion of any robot point for the joint displacements dQ (B,7)."""
         return np.abs(np.atleast_2d(dQ)) @ self.R
 
-    def edges_free(self, QA: np.ndarray, QB: np.ndarray, return_checks: bool = False, on_progress=None):
+    @overload
+    def edges_free(
+        self,
+        QA: np.ndarray,
+        QB: np.ndarray,
+        return_checks: Literal[False] = False,
+        on_progress: Callable[[int], object] | None = None,
+    ) -> np.ndarray: ...
+
+    @overload
+    def edges_free(
+        self,
+        QA: np.ndarray,
+        QB: np.ndarray,
+        return_checks: Literal[True],
+        on_progress: Callable[[int], object] | None = None,
+    ) -> tuple[np.ndarray, list[tuple[int, float]]]: ...
+
+    def edges_free(
+        self,
+        QA: np.ndarray,
+        QB: np.ndarray,
+        return_checks: bool = False,
+        on_progress: Callable[[int], object] | None = None,
+    ) -> np.ndarray | tuple[np.ndarray, list[tuple[int, float]]]:
         """(E,) bool: the straight segments QA[e] -> QB[e] are certified collision-free.
 
         Bisection with certification: every checked parameter t gets a safe radius rho(t)
@@ -607,7 +641,7 @@ class StaticCollisionChecker:
             if on_progress is not None:
                 on_progress(int((undecided & ~still).sum()))
             undecided = still
-        return (alive, log) if return_checks else alive
+        return (alive, log) if log is not None else alive  # log is kept exactly when return_checks
 
 
 class MujocoStaticChecker:
@@ -616,7 +650,7 @@ class MujocoStaticChecker:
     One configuration at a time; used to verify roadmaps and to compare speed.
     """
 
-    def __init__(self, scene: Scene, robot: Robot | None = None):
+    def __init__(self, scene: Scene, robot: Robot | None = None) -> None:
         import dataclasses
 
         import mujoco

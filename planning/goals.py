@@ -20,12 +20,16 @@ Movable objects are ignored (soft): only statics and self-collision are checked.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from casco_robot.errors import IKError
 from casco_robot.robot import IKOptions, Robot, default_robot
 from casco_robot.scene import Scene
+
+if TYPE_CHECKING:
+    from planning.collision import StaticCollisionChecker
 
 
 class GoalError(IKError):
@@ -91,7 +95,17 @@ def pregrasp_poses(scene: Scene, target: str, standoff: float, options: GoalOpti
     return poses
 
 
-def _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt: GoalOptions) -> list[np.ndarray]:
+def _pregrasp_family(
+    center: np.ndarray,
+    verts: np.ndarray,
+    mid_z: float,
+    yaw0: float,
+    standoff: float,
+    axis: str,
+    opt: GoalOptions,
+) -> list[np.ndarray]:
+    """The pre-grasp TCP poses around ``center`` (object points ``verts``, base frame) for one finger
+    ``axis``, over the height and yaw offsets of ``opt``, ``standoff`` in front of the object's surface."""
     poses = []
     for dz in opt.height_offsets:
         for dyaw in opt.yaw_offsets:
@@ -111,10 +125,19 @@ def _pregrasp_family(center, verts, mid_z, yaw0, standoff, axis, opt: GoalOption
 
 
 def _ik_goal(
-    robot: Robot, checker, targets: list[np.ndarray], seeds: list[np.ndarray], opt: GoalOptions, what: str
+    robot: Robot,
+    checker: StaticCollisionChecker,
+    targets: list[np.ndarray],
+    seeds: list[np.ndarray],
+    opt: GoalOptions,
+    what: str,
 ) -> GoalConfigs:
+    """Collision-free IK solutions for the TCP poses ``targets`` in order of preference (``what`` names
+    the goal in errors)."""
     ik_opt = IKOptions(seeds=opt.ik_seeds, rng_seed=opt.rng_seed)
-    configs, poses, failures = [], [], []
+    configs: list[np.ndarray] = []
+    poses: list[np.ndarray] = []
+    failures: list[str] = []
     screened = [
         T for T in targets if checker.hand_clearance(T) > opt.min_clearance
     ]  # the hand alone already collides: skip IK
@@ -123,7 +146,7 @@ def _ik_goal(
             f"{what}: at every one of {len(targets)} candidate TCP poses the hand itself collides with a static obstacle"
         )
 
-    def accept(q):
+    def accept(q: np.ndarray) -> bool:
         return bool(checker.clearance(q)[0] > opt.min_clearance) and robot.within_limits(q)
 
     for T in screened:
@@ -148,7 +171,10 @@ def _ik_goal(
 
 
 def resolve_goal(
-    scene: Scene, robot: Robot | None = None, checker=None, options: GoalOptions | None = None
+    scene: Scene,
+    robot: Robot | None = None,
+    checker: StaticCollisionChecker | None = None,
+    options: GoalOptions | None = None,
 ) -> GoalConfigs:
     """Collision-free goal configurations for ``scene.goal`` (raises GoalError when there are none).
 
@@ -171,9 +197,13 @@ def resolve_goal(
             raise GoalError(f"joint goal {np.round(q, 4).tolist()} collides with a static obstacle or itself")
         return GoalConfigs(q[None].copy(), None)
     if g.kind == "pose":
+        if g.pose is None:
+            raise GoalError("pose goal without a pose")
         T = np.linalg.inv(scene.robot_base.matrix()) @ g.pose.matrix()
         return _ik_goal(robot, checker, [T], [q_start], opt, f"pose goal at {np.round(g.pose.p, 4).tolist()}")
     if g.kind == "object":
+        if g.target is None:
+            raise GoalError("object goal without a target")
         targets = pregrasp_poses(scene, g.target, g.standoff, opt)
         return _ik_goal(
             robot, checker, targets, [q_start], opt, f"pre-grasp of object '{g.target}' (standoff {g.standoff} m)"

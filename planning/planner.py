@@ -27,6 +27,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from planning.graph import RoadmapGraph
 from planning.roadmap import Roadmap, RoadmapParams, load_or_build
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.search import SearchOptions, SearchResult, casco_search
-from planning.transition import Edge, Transition
+from planning.transition import Edge, Transition, TransitionModel
 
 GRAPH_MODES = ("routes", "roadmap")
 
@@ -49,10 +50,10 @@ FAST_HEURISTIC = "zero"
 CERTAIN_EDGE_LIMIT = 400
 
 
-def planner_search_options(**overrides) -> SearchOptions:
+def planner_search_options(**overrides: Any) -> SearchOptions:
     """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC
     (prepared up front only on graphs of at most CERTAIN_EDGE_LIMIT edges)."""
-    base = dict(
+    base: dict[str, Any] = dict(
         heuristic=FAST_HEURISTIC,
         simple_paths=True,
         length_optimal=False,
@@ -114,7 +115,7 @@ class BlockedEdges:
     """``model`` with the directed ``edges`` failing ("blocked") from ``arrangement``: what the real arm
     met there overrides the believed scene's rollout. Every other transition is the model's own."""
 
-    def __init__(self, model, arrangement: Arrangement, edges: Sequence[tuple[int, int]]):
+    def __init__(self, model: TransitionModel, arrangement: Arrangement, edges: Sequence[tuple[int, int]]) -> None:
         self._model = model
         self._at = arrangement
         self._edges = {(int(u), int(v)) for u, v in edges}
@@ -127,7 +128,7 @@ class BlockedEdges:
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         return self._blocked(arrangement, edge) or self._model.simulate(arrangement, edge)
 
-    def simulate_batch(self, queries) -> list[Transition]:
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         out = [self._blocked(x, e) for x, e in queries]
         rest = [q for q, tr in zip(queries, out) if tr is None]
         done = iter(self._model.simulate_batch(rest) if rest else [])
@@ -137,7 +138,7 @@ class BlockedEdges:
         answer = getattr(self._model, "shortcut_answer", None)
         return self._blocked(arrangement, edge) or (answer(arrangement, edge) if answer is not None else None)
 
-    def __getattr__(self, name):  # num_objects, certain_direct, stats, ...: the model's
+    def __getattr__(self, name: str) -> Any:  # num_objects, certain_direct, stats, ...: the model's
         return getattr(self._model, name)
 
 
@@ -150,7 +151,7 @@ class Planner:
 
     def __init__(
         self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None
-    ):
+    ) -> None:
         self.options = options or PlannerOptions()
         if self.options.graph not in GRAPH_MODES:
             raise PlanningError(f"PlannerOptions.graph {self.options.graph!r} is not one of {GRAPH_MODES}")
@@ -211,10 +212,10 @@ class Planner:
             self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement()
         )
 
-    def __enter__(self):
+    def __enter__(self) -> Planner:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def plan(self, search: SearchOptions | None = None) -> PlanResult:
@@ -238,9 +239,9 @@ class Planner:
         believed scene does not predict); from that arrangement they are failed transitions."""
         options = search or self.options.search
         goals = [int(g) for g in self.roadmap.goals]
-        model = BlockedEdges(self.model, arrangement, blocked) if blocked else self.model
+        model: TransitionModel = BlockedEdges(self.model, arrangement, blocked) if blocked else self.model
 
-        def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent=None) -> SearchResult:
+        def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent: list[int] | None = None) -> SearchResult:
             return casco_search(
                 graph,
                 model,

@@ -36,16 +36,18 @@ import json
 import os
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from casco_robot.errors import CascoError, IKError
 from casco_robot.robot import Robot, default_robot, panda_srdf, panda_urdf
-from casco_robot.scene import Scene
+from casco_robot.scene import Scene, Shape
 from planning.collision import CollisionOptions, StaticCollisionChecker
-from planning.goals import GoalOptions, resolve_goal
+from planning.goals import GoalConfigs, GoalOptions, resolve_goal
 
 FORMAT_VERSION = 1
 PARALLEL_MIN_EDGES = 2000  # below this, forking workers costs more than it saves
@@ -321,7 +323,7 @@ class Roadmap:
         from casco_robot.jsondoc import atomic_output
 
         with atomic_output(path) as tmp, open(tmp, "wb") as f:  # an interrupted save leaves no partial file
-            np.savez(f, **arrays)
+            np.savez(f, allow_pickle=False, **arrays)  # plain arrays only: the cache is never unpickled
         return path
 
     @staticmethod
@@ -397,8 +399,9 @@ def _digest(arrays: dict[str, np.ndarray]) -> bytes:
 # ---------------------------------------------------------------------- key
 
 
-def _shape_json(s) -> dict:
-    d = {"kind": s.kind, "size": list(s.size), "pose": [list(s.pose.position), list(s.pose.quaternion)]}
+def _shape_json(s: Shape) -> dict[str, Any]:
+    """A shape's kind, size, pose and (meshes) content digest, for the cache key."""
+    d: dict[str, Any] = {"kind": s.kind, "size": list(s.size), "pose": [list(s.pose.position), list(s.pose.quaternion)]}
     if s.kind == "mesh":
         d["mesh"] = hashlib.sha256(
             np.ascontiguousarray(s.vertices, np.float64).tobytes() + np.ascontiguousarray(s.faces, np.int64).tobytes()
@@ -417,7 +420,7 @@ def _result_params(params: RoadmapParams) -> dict:
 def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
     """SHA-256 cache key over robot model, statics, robot base, start, goal and parameters."""
     g = scene.goal
-    goal = {"kind": g.kind, "q": g.q, "standoff": g.standoff, "target": g.target}
+    goal: dict[str, Any] = {"kind": g.kind, "q": g.q, "standoff": g.standoff, "target": g.target}
     if g.pose is not None:
         goal["pose"] = [list(g.pose.position), list(g.pose.quaternion)]
     if g.kind == "object" and g.target in scene.object_names:
@@ -452,11 +455,11 @@ def clutter_region(scene: Scene, params: RoadmapParams) -> tuple[np.ndarray, np.
     if not scene.objects:
         return None
     T_inv = np.linalg.inv(scene.robot_base.matrix())
-    pts = []
+    parts = []
     for o in scene.objects:
         T = T_inv @ o.pose.matrix()
-        pts.append(o.local_vertices() @ T[:3, :3].T + T[:3, 3])
-    pts = np.concatenate(pts)
+        parts.append(o.local_vertices() @ T[:3, :3].T + T[:3, 3])
+    pts = np.concatenate(parts)
     lo, hi = pts.min(0), pts.max(0)
     m = params.focus_margin
     return np.array([lo[0] - m, lo[1] - m, lo[2]]), np.array([hi[0] + m, hi[1] + m, hi[2] + params.focus_height])
@@ -475,9 +478,10 @@ def _sample_nodes(
     batch = 4096
     drawn = 0
 
-    def collect(count, propose, max_draws):
+    def collect(count: int, propose: Callable[[], np.ndarray], max_draws: int) -> np.ndarray:
         nonlocal drawn
-        got, total = [], 0
+        got: list[np.ndarray] = []
+        total = 0
         draws = 0
         while total < count:
             if draws > max_draws:
@@ -492,17 +496,19 @@ def _sample_nodes(
         drawn += draws
         return np.concatenate(got)[:count]
 
-    def uniform():
+    def uniform() -> np.ndarray:
         return rng.uniform(q_min, q_max, (batch, 7))
 
-    def focused():
+    box_lo, box_hi = region if region is not None else (np.full(3, np.inf), np.full(3, -np.inf))  # None: n_focus = 0
+
+    def focused() -> np.ndarray:
         Q = rng.uniform(q_min, q_max, (batch * 4, 7))
         T = checker.kin.tcp_poses(Q)
         p, z = T[:, :3, 3], T[:, :3, 2]
-        inside = np.all((p >= region[0]) & (p <= region[1]), axis=1) & (z[:, 2] <= params.focus_up_max)
+        inside = np.all((p >= box_lo) & (p <= box_hi), axis=1) & (z[:, 2] <= params.focus_up_max)
         return Q[inside]
 
-    def around_goal():
+    def around_goal() -> np.ndarray:
         g = goal_q[rng.integers(len(goal_q), size=batch)]
         return np.clip(g + rng.normal(0.0, params.goal_sigma, g.shape), q_min, q_max)
 
@@ -574,7 +580,8 @@ def _side_samples(
         position_tol=2e-3, rotation_tol=2e-2, max_iterations=60, seeds=0, rng_seed=int(rng.integers(2**31))
     )
     goal_tcp = checker.kin.tcp_poses(goal_q)[:, :3, 3]
-    out, tried, screened = [], 0, 0
+    out: list[np.ndarray] = []
+    tried, screened = 0, 0
     max_tries = 6 * count
     while len(out) < count and tried < max_tries:
         batch = side_poses(scene, params, min(64, max_tries - tried), rng)
@@ -600,16 +607,19 @@ def _side_samples(
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
 
 
-def _check_edges_worker(args):
+def _check_edges_worker(args: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, int]:
+    """In a forked worker: (free flag per edge QA[e] -> QB[e], checks run) with the inherited checker."""
     QA, QB = args
     c = _WORKER_CHECKER
+    if c is None:
+        raise RoadmapError("edge-checking worker without a checker (it must be forked by _check_candidates)")
     before = c.checks
     ok = c.edges_free(QA, QB)
     return ok, c.checks - before
 
 
 def _approach_configs(
-    robot: Robot, checker: StaticCollisionChecker, goal, distance: float, steps: int, scene_name: str
+    robot: Robot, checker: StaticCollisionChecker, goal: GoalConfigs, distance: float, steps: int, scene_name: str
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(goals, approaches, chain, n_inner): per goal configuration a chain of up to ``steps`` approach
     configurations with the TCP evenly spaced back to ``distance`` along the goal's approach axis
@@ -620,9 +630,11 @@ def _approach_configs(
     goal; ``chain`` (P,2) holds the chain edges numbered as [start, goals..., approaches...]."""
     if goal.tcp_poses is None:
         return goal.configs, np.zeros((0, 7)), np.zeros((0, 2), int), 0
-    kept, chains = [], []
+    kept: list[np.ndarray] = []
+    chains: list[list[np.ndarray]] = []
     for q, T in zip(goal.configs, goal.tcp_poses):
-        chain, prev = [], q
+        chain: list[np.ndarray] = []
+        prev = q
         for k in range(1, steps + 1):
             Tp = np.array(T, dtype=float)
             Tp[:3, 3] -= distance * k / steps * Tp[:3, 2]  # the TCP z axis is the approach direction
@@ -643,7 +655,9 @@ def _approach_configs(
         )
     m = len(kept)
     n_inner = sum(len(c) - 1 for c in chains)
-    inner, outer, pairs = [], [], []
+    inner: list[np.ndarray] = []
+    outer: list[np.ndarray] = []
+    pairs: list[tuple[int, int]] = []
     for g, c in enumerate(chains):
         ids = [1 + g] + [1 + m + len(inner) + k for k in range(len(c) - 1)] + [1 + m + n_inner + g]
         pairs += list(zip(ids[:-1], ids[1:]))
@@ -692,11 +706,11 @@ def diversified_routes(
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    corridor = tcp is not None and corridor_penalty > 1.0
-    if corridor:
+    corridor_tcp = tcp if corridor_penalty > 1.0 else None
+    if corridor_tcp is not None:
         from scipy.spatial import cKDTree
 
-        tree = cKDTree(tcp)
+        tree = cKDTree(corridor_tcp)
         terminal = np.zeros(n, bool)
         terminal[start] = True
         terminal[np.asarray(goals, int)] = True
@@ -722,11 +736,11 @@ def diversified_routes(
         path.reverse()
         ids = [eid[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:])]
         w[ids] *= penalty
-        if corridor:
+        if corridor_tcp is not None:
             near = np.zeros(n, bool)
             near[path] = True
             if corridor_radius > 0:
-                for hits in tree.query_ball_point(tcp[path], corridor_radius):
+                for hits in tree.query_ball_point(corridor_tcp[path], corridor_radius):
                     near[hits] = True
             near &= ~terminal
             w[near[edges[:, 0]] | near[edges[:, 1]]] *= corridor_penalty
