@@ -34,12 +34,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.objectsets import RiskTable
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph
 from planning.heuristics import INF
-from planning.transition import Edge, Transition
+from planning.transition import Edge, Transition, TransitionModel
 
 STATE_SPACING = 0.1  # x offset per discrete state, far above the arrangement key's quantum
 
@@ -70,7 +71,7 @@ class SyntheticModel:
         blocks: dict[Edge, list[tuple[int, int]]],
         never_disturb: int = 0,
         memoize: bool = True,
-    ):
+    ) -> None:
         self._m = int(num_objects)
         self.memoize = bool(memoize)
         self.num_states = int(num_states)
@@ -129,7 +130,7 @@ class SyntheticModel:
         new = list(states)
         direct = 0
         moved = 0
-        queue = deque()
+        queue: deque[int] = deque()
         for rule in self.contacts.get(edge, ()):
             if rule.condition is not None and states[rule.condition[0]] != rule.condition[1]:
                 continue
@@ -156,7 +157,7 @@ class SyntheticModel:
             return Transition(None, failure="never_disturb", detail="a never-disturb object moved")
         return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
 
-    def simulate_batch(self, queries):
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         """One :meth:`simulate` per query, in order."""
         return [self.simulate(a, e) for a, e in queries]
 
@@ -172,7 +173,7 @@ class SyntheticModel:
 class DelayedModel:
     """Wraps a TransitionModel so every transition costs time: real sleep, or advancing a fake clock."""
 
-    def __init__(self, inner, seconds: float, advance: Callable[[float], None] | None = None):
+    def __init__(self, inner: TransitionModel, seconds: float, advance: Callable[[float], None] | None = None) -> None:
         self.inner, self.seconds, self.advance = inner, float(seconds), advance
 
     @property
@@ -186,17 +187,17 @@ class DelayedModel:
         else:
             time.sleep(self.seconds * n)
 
-    def simulate(self, arrangement, edge):
+    def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         """The wrapped model's answer, after advancing the fake clock by one delay."""
         self._wait(1)
         return self.inner.simulate(arrangement, edge)
 
-    def simulate_batch(self, queries):
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         """The wrapped model's answers, after one delay per query."""
         self._wait(len(queries))
         return self.inner.simulate_batch(queries)
 
-    def certain_direct(self, edge):
+    def certain_direct(self, edge: Edge) -> int:
         """The wrapped model's certain labels."""
         return self.inner.certain_direct(edge)
 
@@ -213,7 +214,7 @@ class SyntheticInstance:
     goal: int
     x0: Arrangement
     static: bool = False
-    points: np.ndarray = field(default=None, repr=False)
+    points: np.ndarray | None = field(default=None, repr=False)
 
     def problem(self) -> dict:
         """The keyword arguments of ``casco_search`` for this instance."""
@@ -223,7 +224,7 @@ class SyntheticInstance:
 def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np.ndarray]:
     pts = rng.random((n, 2))
     d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-    adj = [set() for _ in range(n)]
+    adj: list[set[int]] = [set() for _ in range(n)]
     k = int(rng.integers(2, 4))
     for u in range(n):
         for w in np.argsort(d[u])[1 : k + 1]:
@@ -305,22 +306,22 @@ def make_instance(
                     continue
                 # Mostly pushed further from the start (objects rarely come back), sometimes
                 # out of this sweep's reach, rarely off the workspace or back to the start pose.
-                push = []
+                pushes: list[int | None] = []
                 for s in range(K):
                     draw = rng.random()
                     if s > 0 and draw < 0.5:
-                        push.append(None)
+                        pushes.append(None)
                     elif draw > 0.97:
-                        push.append(K)
+                        pushes.append(K)
                     elif s > 0 and draw > 0.92:
-                        push.append(0)
+                        pushes.append(0)
                     else:
-                        push.append(int(rng.choice([t for t in range(1, K) if t != s])))
+                        pushes.append(int(rng.choice([t for t in range(1, K) if t != s])))
                 cond = None
                 if m > 1 and rng.random() < 0.2:
                     j = int(rng.choice([j for j in range(m) if j != i]))
                     cond = (j, int(rng.integers(K)))
-                rules.append(ContactRule(i, tuple(push), cond))
+                rules.append(ContactRule(i, tuple(pushes), cond))
             if rules:
                 contacts[e] = rules
             if rng.random() < 0.07:
@@ -348,7 +349,11 @@ def make_instance(
     model = SyntheticModel(m, K, contacts, cascades, blocks, never_disturb, memoize)
     if static:
         model = _StaticCascadeModel(model)
-    graph = RoadmapGraph.of(adj, edge_length=lambda u, w, p=pts: float(np.linalg.norm(p[u] - p[w])))
+
+    def edge_length(u: int, w: int) -> float:
+        return float(np.linalg.norm(pts[u] - pts[w]))
+
+    graph = RoadmapGraph.of(adj, edge_length=edge_length)
     x0 = model.encode([0] * m)
     return SyntheticInstance(seed, graph, model, risks, start, goal, x0, static, pts)
 
@@ -357,7 +362,7 @@ class _StaticCascadeModel(SyntheticModel):
     """Static variant: every rule fires whatever the arrangement; a push advances the object's state
     (0 -> 1 -> ... -> K-1 -> K-2 -> K-1 ...), so the sets stay fixed while arrangements keep changing."""
 
-    def __init__(self, base: SyntheticModel):
+    def __init__(self, base: SyntheticModel) -> None:
         super().__init__(
             base.num_objects,
             base.num_states,
@@ -368,15 +373,18 @@ class _StaticCascadeModel(SyntheticModel):
             base.memoize,
         )
 
-    def _rollout(self, arrangement, edge):
+    def _rollout(self, arrangement: Arrangement, edge: Edge) -> Transition:
         if self.blocks.get(edge):
             return Transition(None, failure="blocked", detail=f"edge {edge} always blocked")
         states = self.decode(arrangement)
         new = list(states)
         direct = moved = 0
-        queue = deque()
+        queue: deque[int] = deque()
         for rule in self.contacts.get(edge, ()):
-            new[rule.obj] = rule.push[states[rule.obj]]
+            t = rule.push[states[rule.obj]]
+            if t is None:
+                raise ValueError(f"static contact rule of object {rule.obj} without a push")  # static pushes never are
+            new[rule.obj] = t
             direct |= 1 << rule.obj
             moved |= 1 << rule.obj
             queue.append(rule.obj)
@@ -412,10 +420,17 @@ class ExhaustiveResult:
     num_transitions: int
 
 
+def _successor(tr: Transition) -> Arrangement:
+    """X' of a successful transition."""
+    if tr.arrangement is None:
+        raise ValueError("a successful transition without an arrangement")
+    return tr.arrangement
+
+
 def exhaustive_search(
     graph: RoadmapGraph,
-    model,
-    risks,
+    model: TransitionModel,
+    risks: ArrayLike,
     start: int,
     goal: int | Sequence[int],
     x0: Arrangement,
@@ -427,7 +442,7 @@ def exhaustive_search(
     """Simulate every edge from every reachable (v, X, Z); the exact optimum and cost-to-go of every state."""
     graph = RoadmapGraph.of(graph)
     goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
-    risk = RiskTable(np.asarray(risks, float), paid)
+    risk = RiskTable(np.asarray(risks, float).tolist(), paid)
     outcomes: dict[tuple[bytes, Edge], Transition] = {}
     arr_of: dict[bytes, Arrangement] = {x0.key: x0}
     s0 = (start, x0.key, paid)
@@ -451,8 +466,9 @@ def exhaustive_search(
                 continue
             transitions += 1
             charged = tr.direct | tr.cascade if cost_mode == "full" else tr.direct
-            arr_of.setdefault(tr.arrangement.key, tr.arrangement)
-            s2 = (w, tr.arrangement.key, z | charged)
+            nxt = _successor(tr)
+            arr_of.setdefault(nxt.key, nxt)
+            s2 = (w, nxt.key, z | charged)
             j = index.get(s2)
             if j is None:
                 j = len(states)
@@ -488,8 +504,8 @@ def exhaustive_search(
 
 def simple_path_optimum(
     graph: RoadmapGraph,
-    model,
-    risks,
+    model: TransitionModel,
+    risks: ArrayLike,
     start: int,
     goal: int | Sequence[int],
     x0: Arrangement,
@@ -503,8 +519,8 @@ def simple_path_optimum(
 
 def simple_path_reference(
     graph: RoadmapGraph,
-    model,
-    risks,
+    model: TransitionModel,
+    risks: ArrayLike,
     start: int,
     goal: int | Sequence[int],
     x0: Arrangement,
@@ -523,7 +539,7 @@ def simple_path_reference(
     """
     graph = RoadmapGraph.of(graph)
     goals = {goal} if isinstance(goal, (int, np.integer)) else set(goal)
-    risk = RiskTable(np.asarray(risks, float), paid)
+    risk = RiskTable(np.asarray(risks, float).tolist(), paid)
     outcomes: dict[tuple[bytes, Edge], Transition] = {}
     best = (INF, INF)
     free = [bool(allowed >> u & 1) if allowed is not None else u != start for u in range(graph.num_vertices)]
@@ -545,7 +561,7 @@ def simple_path_reference(
             if tr.failure is None:
                 charged = tr.direct | tr.cascade if cost_mode == "full" else tr.direct
                 free[w] = False
-                dfs(w, tr.arrangement, z | charged, length + graph.length(v, w))
+                dfs(w, _successor(tr), z | charged, length + graph.length(v, w))
                 free[w] = True
 
     dfs(start, x0, paid if z is None else z, 0.0)
