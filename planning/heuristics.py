@@ -54,7 +54,7 @@ class Heuristic(Protocol):
 
 
 class CachedOutcome(Protocol):
-    """A cached transition as the heuristics read it (planning.search.Outcome)."""
+    """A cached transition as the heuristics read it (planning.transition_cache.Outcome)."""
 
     next_x: int  # the successor's arrangement id
     direct: int
