@@ -30,13 +30,11 @@ rebuilt with a ``RoadmapCacheWarning``, never trusted.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
 import time
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,15 +44,31 @@ import numpy as np
 from casco_robot.errors import CascoError, IKError
 from casco_robot.robot import Robot, default_robot, panda_srdf, panda_urdf
 from casco_robot.scene import Scene, Shape
-from planning.collision import CollisionOptions, StaticCollisionChecker
-from planning.goals import GoalConfigs, GoalOptions, resolve_goal
+from planning.collision import StaticCollisionChecker
+from planning.goals import GoalConfigs, resolve_goal
+from planning.roadmap_params import RoadmapError, RoadmapParams
+from planning.routes import diversified_routes
+from planning.sampling import clutter_region, sample_nodes, side_poses
+
+# RoadmapParams and RoadmapError live in planning.roadmap_params, the node sampling in planning.sampling,
+# the diversified routes in planning.routes; importable from here too.
+__all__ = [
+    "Roadmap",
+    "RoadmapCacheError",
+    "RoadmapCacheWarning",
+    "RoadmapError",
+    "RoadmapParams",
+    "build_roadmap",
+    "cache_path",
+    "clutter_region",
+    "diversified_routes",
+    "load_or_build",
+    "roadmap_key",
+    "side_poses",
+]
 
 FORMAT_VERSION = 1
 PARALLEL_MIN_EDGES = 2000  # below this, forking workers costs more than it saves
-
-
-class RoadmapError(CascoError):
-    """The roadmap cannot be built as asked (start in collision, start and goal not connected, bad parameters)."""
 
 
 class RoadmapCacheError(CascoError):
@@ -63,122 +77,6 @@ class RoadmapCacheError(CascoError):
 
 class RoadmapCacheWarning(UserWarning):
     """A cache file was stale or corrupted and has been rebuilt."""
-
-
-@dataclass
-class RoadmapParams:
-    """Roadmap construction parameters (all of them enter the cache key).
-
-    n_nodes: sampled nodes (start and goal configurations come on top). Paper: 1200.
-    k_neighbors: nearest neighbours each node is connected to (before collision checks).
-    k_terminal: nearest neighbours the start and each goal are connected to.
-    n_routes: diversified start-goal routes K: 30 by default; the paper used 15 (why 30:
-        docs/measurements.md#routes-k--30).
-    seed: random seed of the node sampling.
-    focus_fraction: share of nodes whose TCP lies in the clutter region.
-    goal_fraction: share of nodes sampled around the goal configurations.
-    goal_sigma: standard deviation (rad) of those samples.
-    focus_margin: horizontal growth (m) of the objects' bounding box for the clutter region.
-    focus_height: height (m) of the clutter region above the highest object top.
-    focus_up_max: largest upward component of the TCP approach axis accepted in the clutter region.
-    side_fraction: share of nodes sampled in task space for reaching *through* the clutter from
-        the side: the TCP between the support and the clutter tops, the approach axis near
-        horizontal (pointing away from the robot base, yaw spread ``side_yaw_spread``) and the
-        fingers closing horizontally, turned into configurations by IK seeded from the goal
-        configurations. k-NN edges between them then move the hand sideways through the gaps
-        instead of coming down onto the objects.
-    side_yaw_spread: half-width (rad) of the side samples' approach yaw around the radial direction.
-    side_tilt: largest downward tilt (rad) of the side samples' approach axis.
-    joint_weights: per-joint weights of the joint-space metric (None = unweighted).
-    route_penalty: weight multiplier on the edges of found routes (> 1).
-    corridor_penalty: weight multiplier on every edge touching a vertex whose TCP lies within
-        ``corridor_radius`` of a found route's TCP path (the route's own vertices included), so
-        the next route takes another vertex and another workspace corridor, not only another
-        edge (1 = edge penalties only).
-    corridor_radius: radius (m) of a route's workspace corridor.
-    approach_distance: for pose and object goals, > 0 adds per goal configuration an approach
-        vertex with the TCP this far back along its approach axis (IK seeded by the goal), and
-        the goal is reached only through the straight approach edge from it (0 = goals join the
-        k-NN graph like any vertex).
-    approach_steps: approach vertices per goal, evenly spaced back to ``approach_distance``; only
-        the outermost joins the k-NN graph, so every route ends with a straight insertion along
-        the approach axis (a chain of short edges: the TCP stays close to the line).
-    max_route_attempts: Dijkstra runs allowed to find the K distinct routes.
-    workers: processes for edge checking (1 = in-process; forked workers share the checker; the
-        result does not depend on it, so it is not part of the cache key).
-    collision: collision checker options.
-    goals: goal resolution options.
-    """
-
-    n_nodes: int = 1200
-    k_neighbors: int = 15
-    k_terminal: int = 30
-    n_routes: int = 30
-    seed: int = 0
-    focus_fraction: float = 0.2
-    goal_fraction: float = 0.05
-    goal_sigma: float = 0.35
-    focus_margin: float = 0.15
-    focus_height: float = 0.30
-    focus_up_max: float = 0.3
-    joint_weights: tuple[float, ...] | None = None
-    side_fraction: float = 0.3
-    side_yaw_spread: float = 0.8
-    side_tilt: float = 0.35
-    route_penalty: float = 2.0
-    corridor_penalty: float = 1.5
-    corridor_radius: float = 0.04
-    approach_distance: float = 0.24
-    approach_steps: int = 3
-    max_route_attempts: int = 200
-    workers: int = 2
-    collision: CollisionOptions = field(default_factory=CollisionOptions)
-    goals: GoalOptions = field(default_factory=GoalOptions)
-
-    def validate(self) -> None:
-        """Raise RoadmapError naming the first parameter outside its range."""
-        if self.n_nodes < 2:
-            raise RoadmapError(f"n_nodes must be >= 2, got {self.n_nodes}")
-        if not 1 <= self.k_neighbors < self.n_nodes:
-            raise RoadmapError(f"k_neighbors must be in [1, n_nodes), got {self.k_neighbors}")
-        if self.n_routes < 1:
-            raise RoadmapError(f"n_routes must be >= 1, got {self.n_routes}")
-        if not (
-            0 <= self.focus_fraction
-            and 0 <= self.goal_fraction
-            and 0 <= self.side_fraction
-            and self.focus_fraction + self.goal_fraction + self.side_fraction <= 1
-        ):
-            raise RoadmapError(
-                f"focus_fraction + goal_fraction + side_fraction must be within [0, 1], got {self.focus_fraction} + {self.goal_fraction} + {self.side_fraction}"
-            )
-        if self.route_penalty <= 1.0:
-            raise RoadmapError(f"route_penalty must be > 1, got {self.route_penalty}")
-        if self.approach_steps < 1:
-            raise RoadmapError(f"approach_steps must be >= 1, got {self.approach_steps}")
-        if self.corridor_penalty < 1.0:
-            raise RoadmapError(f"corridor_penalty must be >= 1, got {self.corridor_penalty}")
-        if self.corridor_radius < 0.0:
-            raise RoadmapError(f"corridor_radius must be >= 0, got {self.corridor_radius}")
-        if self.joint_weights is not None and (len(self.joint_weights) != 7 or min(self.joint_weights) <= 0):
-            raise RoadmapError(f"joint_weights must be 7 positive numbers, got {self.joint_weights}")
-
-    def to_json(self) -> dict:
-        """The parameters as a JSON-ready dict (nested options included)."""
-        return dataclasses.asdict(self)
-
-    @staticmethod
-    def from_json(d: dict) -> RoadmapParams:
-        """Parameters from :meth:`to_json`'s dict (tuples and nested options restored)."""
-        d = dict(d)
-        d["collision"] = CollisionOptions(**d["collision"])
-        g = dict(d["goals"])
-        for k in ("yaw_offsets", "height_offsets", "finger_axes"):
-            g[k] = tuple(g[k])
-        d["goals"] = GoalOptions(**g)
-        if d.get("joint_weights") is not None:
-            d["joint_weights"] = tuple(d["joint_weights"])
-        return RoadmapParams(**d)
 
 
 @dataclass(eq=False)
@@ -450,160 +348,6 @@ def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
 # ---------------------------------------------------------------------- construction
 
 
-def clutter_region(scene: Scene, params: RoadmapParams) -> tuple[np.ndarray, np.ndarray] | None:
-    """Axis-aligned box (lower, upper) in the robot base frame where reaching through clutter happens, or None."""
-    if not scene.objects:
-        return None
-    T_inv = np.linalg.inv(scene.robot_base.matrix())
-    parts = []
-    for o in scene.objects:
-        T = T_inv @ o.pose.matrix()
-        parts.append(o.local_vertices() @ T[:3, :3].T + T[:3, 3])
-    pts = np.concatenate(parts)
-    lo, hi = pts.min(0), pts.max(0)
-    m = params.focus_margin
-    return np.array([lo[0] - m, lo[1] - m, lo[2]]), np.array([hi[0] + m, hi[1] + m, hi[2] + params.focus_height])
-
-
-def _sample_nodes(
-    checker: StaticCollisionChecker, scene: Scene, params: RoadmapParams, goal_q: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, dict]:
-    q_min, q_max = checker.q_min, checker.q_max
-    n = params.n_nodes
-    n_goal = int(round(params.goal_fraction * n)) if len(goal_q) else 0
-    region = clutter_region(scene, params)
-    n_focus = int(round(params.focus_fraction * n)) if region is not None else 0
-    n_side = int(round(params.side_fraction * n)) if region is not None and len(goal_q) else 0
-    n_uniform = n - n_goal - n_focus - n_side
-    batch = 4096
-    drawn = 0
-
-    def collect(count: int, propose: Callable[[], np.ndarray], max_draws: int) -> np.ndarray:
-        nonlocal drawn
-        got: list[np.ndarray] = []
-        total = 0
-        draws = 0
-        while total < count:
-            if draws > max_draws:
-                raise RoadmapError(
-                    f"node sampling: only {total} of {count} free samples after {draws} draws (scene too cluttered or region unreachable)"
-                )
-            Q = propose()
-            draws += len(Q)
-            Q = Q[checker.config_free(Q)]
-            got.append(Q)
-            total += len(Q)
-        drawn += draws
-        return np.concatenate(got)[:count]
-
-    def uniform() -> np.ndarray:
-        return rng.uniform(q_min, q_max, (batch, 7))
-
-    box_lo, box_hi = region if region is not None else (np.full(3, np.inf), np.full(3, -np.inf))  # None: n_focus = 0
-
-    def focused() -> np.ndarray:
-        Q = rng.uniform(q_min, q_max, (batch * 4, 7))
-        T = checker.kin.tcp_poses(Q)
-        p, z = T[:, :3, 3], T[:, :3, 2]
-        inside = np.all((p >= box_lo) & (p <= box_hi), axis=1) & (z[:, 2] <= params.focus_up_max)
-        return Q[inside]
-
-    def around_goal() -> np.ndarray:
-        g = goal_q[rng.integers(len(goal_q), size=batch)]
-        return np.clip(g + rng.normal(0.0, params.goal_sigma, g.shape), q_min, q_max)
-
-    parts = [collect(n_uniform, uniform, 200 * n + 10**5)]
-    if n_focus:
-        parts.append(collect(n_focus, focused, 20000 * n_focus + 10**6))
-    if n_goal:
-        parts.append(collect(n_goal, around_goal, 200 * n_goal + 10**5))
-    side_stats = {"side": 0}
-    if n_side:
-        side, side_stats = _side_samples(checker, scene, params, goal_q, n_side, rng)
-        parts.append(side)
-        if len(side) < n_side:  # IK may fall short: the remainder is uniform
-            n_uniform += n_side - len(side)
-            parts.append(collect(n_side - len(side), uniform, 200 * n + 10**5))
-    return np.concatenate(parts), {
-        "uniform": n_uniform,
-        "focused": n_focus,
-        "around_goal": n_goal,
-        "drawn": drawn,
-        **side_stats,
-    }
-
-
-def side_poses(scene: Scene, params: RoadmapParams, count: int, rng: np.random.Generator) -> np.ndarray:
-    """(count,4,4) TCP poses (robot base frame) for reaching through the clutter from the side.
-
-    Position: uniform over the objects' footprint (grown by ``focus_margin``), height between the
-    support (the lowest object bottom) and the highest object top. Orientation: approach axis (TCP
-    z) horizontal within ``side_yaw_spread`` of the radial direction from the base, tilted down by
-    up to ``side_tilt``; the fingers close horizontally, so the hand is flat and slides between
-    objects instead of resting on them."""
-    T_inv = np.linalg.inv(scene.robot_base.matrix())
-    pts = np.concatenate(
-        [
-            o.local_vertices() @ (T_inv @ o.pose.matrix())[:3, :3].T + (T_inv @ o.pose.matrix())[:3, 3]
-            for o in scene.objects
-        ]
-    )
-    lo, hi = pts.min(0), pts.max(0)
-    m = params.focus_margin
-    p = rng.uniform([lo[0] - m, lo[1] - m, lo[2]], [hi[0] + m, hi[1], hi[2]], (count, 3))
-    p[:, 1] = rng.uniform(lo[1] - m, hi[1] + m, count)
-    yaw = np.arctan2(p[:, 1], p[:, 0]) + rng.uniform(-params.side_yaw_spread, params.side_yaw_spread, count)
-    tilt = rng.uniform(0.0, params.side_tilt, count)
-    a = np.stack([np.cos(yaw) * np.cos(tilt), np.sin(yaw) * np.cos(tilt), -np.sin(tilt)], 1)  # approach axis
-    y = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros(count)], 1)  # finger axis, horizontal
-    x = np.cross(y, a)
-    T = np.zeros((count, 4, 4))
-    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2], T[:, :3, 3], T[:, 3, 3] = x, y, a, p, 1.0
-    return T
-
-
-def _side_samples(
-    checker: StaticCollisionChecker,
-    scene: Scene,
-    params: RoadmapParams,
-    goal_q: np.ndarray,
-    count: int,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, dict]:
-    """Collision-free configurations for ``side_poses``: short IK from the nearest goal configuration
-    (the pre-grasp is itself a side approach, so few iterations are needed); poses whose hand alone
-    hits a static are dropped before IK."""
-    from casco_robot.robot import IKOptions
-
-    robot = checker.robot
-    ik_opt = IKOptions(
-        position_tol=2e-3, rotation_tol=2e-2, max_iterations=60, seeds=0, rng_seed=int(rng.integers(2**31))
-    )
-    goal_tcp = checker.kin.tcp_poses(goal_q)[:, :3, 3]
-    out: list[np.ndarray] = []
-    tried, screened = 0, 0
-    max_tries = 6 * count
-    while len(out) < count and tried < max_tries:
-        batch = side_poses(scene, params, min(64, max_tries - tried), rng)
-        tried += len(batch)
-        for T in batch:
-            if checker.hand_clearance(T) <= 0.0:
-                screened += 1
-                continue
-            seed = goal_q[int(np.argmin(np.linalg.norm(goal_tcp - T[:3, 3], axis=1)))]
-            for q in robot.ik_solutions(T, seeds=[seed], options=ik_opt, accept=robot.within_limits, max_solutions=1):
-                if checker.is_free(q):
-                    out.append(q)
-                break
-            if len(out) >= count:
-                break
-    return (np.array(out) if out else np.zeros((0, 7))), {
-        "side": len(out),
-        "side_tried": tried,
-        "side_hand_hits": screened,
-    }
-
-
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
 
 
@@ -683,73 +427,6 @@ def _candidate_edges(X: np.ndarray, params: RoadmapParams, n_terminals: int) -> 
     return np.unique(e, axis=0)
 
 
-def diversified_routes(
-    n: int,
-    edges: np.ndarray,
-    weights: np.ndarray,
-    start: int,
-    goals: np.ndarray,
-    k: int,
-    penalty: float,
-    max_attempts: int,
-    tcp: np.ndarray | None = None,
-    corridor_penalty: float = 1.0,
-    corridor_radius: float = 0.0,
-) -> list[list[int]]:
-    """Up to ``k`` start-goal vertex lists with pairwise distinct sequences (Dijkstra with multiplicative penalties).
-
-    After each route its edges' weights are multiplied by ``penalty``; with ``tcp`` (n,3 TCP
-    positions of the vertices) and ``corridor_penalty`` > 1, every edge touching a vertex within
-    ``corridor_radius`` of the route's TCP points (its own vertices included, start and goals
-    excluded: every route shares those) is multiplied by ``corridor_penalty`` too, so later
-    routes avoid the vertices and the workspace corridor of earlier ones, not only their edges."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    corridor_tcp = tcp if corridor_penalty > 1.0 else None
-    if corridor_tcp is not None:
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(corridor_tcp)
-        terminal = np.zeros(n, bool)
-        terminal[start] = True
-        terminal[np.asarray(goals, int)] = True
-    w = weights.astype(float).copy()
-    eid = {(int(a), int(b)): i for i, (a, b) in enumerate(edges)}
-    routes: list[list[int]] = []
-    seen: set[tuple[int, ...]] = set()
-    for _ in range(max_attempts):
-        if len(routes) >= k:
-            break
-        g = coo_matrix(
-            (np.r_[w, w], (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])), shape=(n, n)
-        ).tocsr()
-        dist, pred = dijkstra(g, directed=True, indices=start, return_predecessors=True)
-        gd = dist[goals]
-        if not np.isfinite(gd).any():
-            break
-        v = int(goals[int(np.argmin(gd))])
-        path = [v]
-        while v != start:
-            v = int(pred[v])
-            path.append(v)
-        path.reverse()
-        ids = [eid[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:])]
-        w[ids] *= penalty
-        if corridor_tcp is not None:
-            near = np.zeros(n, bool)
-            near[path] = True
-            if corridor_radius > 0:
-                for hits in tree.query_ball_point(corridor_tcp[path], corridor_radius):
-                    near[hits] = True
-            near &= ~terminal
-            w[near[edges[:, 0]] | near[edges[:, 1]]] *= corridor_penalty
-        if tuple(path) not in seen:  # a repeat is dropped; its edges were penalised again, so the next run differs
-            seen.add(tuple(path))
-            routes.append(path)
-    return routes
-
-
 def build_roadmap(
     scene: Scene, params: RoadmapParams | None = None, progress: bool = True, robot: Robot | None = None
 ) -> Roadmap:
@@ -775,7 +452,7 @@ def build_roadmap(
     bar.set_postfix_str("sampling")
     t = time.perf_counter()
     rng = np.random.default_rng(params.seed)
-    samples, sample_stats = _sample_nodes(checker, scene, params, goal_q, rng)
+    samples, sample_stats = sample_nodes(checker, scene, params, goal_q, rng)
     configs = np.concatenate([q_start[None], goal_q, approach_q, samples])
     n_term = 1 + len(goal_q)
     timings["sampling"] = time.perf_counter() - t
