@@ -11,7 +11,7 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (docs/measurements.md#the-planners-default-heuristic has the measurements behind the choice), prepared up front only
+``FAST_HEURISTIC`` (see docs/measurements.md#the-planners-default-heuristic), prepared up front only
 on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the per-edge lazy
 certain bound). ``graph="roadmap"`` first solves the routes union and searches the whole roadmap from
 its route as the incumbent (``seed_from_routes``; docs/roadmap-search.md).
@@ -46,7 +46,8 @@ GRAPH_MODES = ("routes", "roadmap")
 # (see docs/measurements.md#the-planners-default-heuristic).
 FAST_HEURISTIC = "zero"
 # The certain bound labels every goal-reachable edge before the first rollout: above this many edges the search
-# starts at once with the per-edge lazy certain bound instead (see docs/measurements.md#when-the-certain-bound-is-prepared).
+# starts at once with the per-edge lazy certain bound instead
+# (see docs/measurements.md#when-the-certain-bound-is-prepared).
 CERTAIN_EDGE_LIMIT = 400
 
 

@@ -515,8 +515,8 @@ class MujocoTransitionModel:
     # ------------------------------------------------------------------ the rollout
 
     def _rollout(self, x: Arrangement, ed: EdgeData) -> Transition:
-        """Simulate(X, e) with physics in the calling thread (one :class:`~planning.simulate.Rollout`, or the ensemble's,
-        whose members run side by side with more threads); counted in the stats."""
+        """Simulate(X, e) with physics in the calling thread (one :class:`~planning.simulate.Rollout`, or the
+        ensemble's, whose members run side by side with more threads); counted in the stats."""
         if self.options.ensemble > 1 and self.threads > 1:
             xs = ensemble.members(x, ed.key, self.options)
             return ensemble.vote(x, xs, self._run_threads([(xk, ed) for xk in xs]), self.options.ensemble_vote)

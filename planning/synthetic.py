@@ -256,6 +256,21 @@ def _random_graph(rng: np.random.Generator, n: int) -> tuple[list[list[int]], np
     return [sorted(s) for s in adj], pts
 
 
+def _farthest_in_hops(adj: list[list[int]], start: int) -> int:
+    """The vertex farthest in hops from ``start`` (ties: the largest index)."""
+    hops = {start: 0}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for u in frontier:
+            for w in adj[u]:
+                if w not in hops:
+                    hops[w] = hops[u] + 1
+                    nxt.append(w)
+        frontier = nxt
+    return max(hops, key=lambda v: (hops[v], v))
+
+
 def make_instance(
     seed: int,
     *,
@@ -275,18 +290,7 @@ def make_instance(
     K = int(num_states)
     adj, pts = _random_graph(rng, n)
     start = int(np.argmin(pts[:, 0]))
-    # Goal: the vertex farthest in hops from the start, so routes have several edges.
-    hops = {start: 0}
-    frontier = [start]
-    while frontier:
-        nxt = []
-        for u in frontier:
-            for w in adj[u]:
-                if w not in hops:
-                    hops[w] = hops[u] + 1
-                    nxt.append(w)
-        frontier = nxt
-    goal = max(hops, key=lambda v: (hops[v], v))
+    goal = _farthest_in_hops(adj, start)  # so routes have several edges
     # Risk values with deliberate ties, zeros and non-dyadic decimals (exact tie handling).
     risks = rng.choice([0.0, 0.1, 0.2, 0.3, 1.0, 1.0, 2.0, 3.0, 5.0, 8.0], size=m)
     never_disturb = (1 << int(rng.integers(m))) if rng.random() < 0.2 else 0
