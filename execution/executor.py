@@ -45,7 +45,7 @@ import numpy as np
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 from casco_robot.scene import Arrangement
-from casco_robot.timing import time_edge
+from casco_robot.timing import EdgeTrajectory, time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
 
 
@@ -248,6 +248,32 @@ class ExecutionReport:
         return self.status == "reached_goal"
 
 
+@dataclass
+class _Discrepancy:
+    """Why an observation calls for a replan: the object farthest off the prediction relative to delta
+    (``worst``; ``off_prediction``: beyond delta), and the objects the observer newly lost."""
+
+    observed: Arrangement
+    worst: int  # -1: no objects
+    position: np.ndarray  # m per object, observed vs predicted
+    rotation: np.ndarray  # rad per object
+    off_prediction: bool
+    newly_lost: int
+
+    def at_goal(self, names: Sequence[str]) -> str:
+        """What is off, for the event of a discrepancy at the goal."""
+        if self.off_prediction:
+            return f"{names[self.worst]} {self.position[self.worst] * 100:.1f} cm off the prediction"
+        return f"lost {names_of(self.newly_lost, names)}"
+
+    def at_limit(self, names: Sequence[str]) -> str:
+        """What is off, for the error of a discrepancy with the replans used up."""
+        if self.off_prediction:
+            w = self.worst
+            return f"{names[w]} {self.position[w] * 100:.1f} cm, {math.degrees(self.rotation[w]):.1f} deg off"
+        return f"lost {names_of(self.newly_lost, names)}"
+
+
 class Executor:
     """Runs plans on a backend (see the module docstring).
 
@@ -298,11 +324,50 @@ class Executor:
 
         ``start_arrangement``: the episode-start arrangement displacement is measured from
         (default: observed now, before moving).
+
+        Per edge: time and check it, follow it, and then either handle the fault that stopped it
+        (recover, back off, replan with the edge blocked) or observe, compare with the prediction
+        and decide whether to go on, to replan from the edge's end vertex, or to stop.
         """
+        report = self._begin(plan, start_arrangement)
+        clock = 0.0
+        k = 0
+        while k < plan.num_edges:
+            trajectory, start_offset = self._timed_edge(plan, k, report, clock)
+            wall, fault = self._follow(trajectory)
+            if fault is not None:
+                rec = self._edge_record(plan, k, report, clock, trajectory, wall, start_offset, fault=str(fault))
+                clock += trajectory.duration  # at most this long: the fault stopped it before the end
+                new_plan, clock = self._handle_fault(plan, k, rec, fault, replan, report, clock)
+            else:
+                self._log_motion(trajectory, clock)
+                clock += trajectory.duration
+                observed, rec = self._observe_edge(plan, k, trajectory, wall, start_offset, report, clock)
+                found = self._discrepancy(plan, k, rec, observed, report, clock)
+                if found is None:  # on the prediction, or a blind backend: go on
+                    k += 1
+                    continue
+                if k == plan.num_edges - 1:  # at the goal nothing is left to replan; the edge record keeps the error
+                    self._event(clock, f"discrepancy at the goal: {found.at_goal(self.object_names)}", "WARN")
+                    k += 1
+                    continue
+                new_plan = self._replan_on(found, rec, replan, report, clock)
+            if new_plan is None:
+                return report
+            plan, k = new_plan, 0
+        report.status = "reached_goal"
+        self._finish(report, clock)
+        return report
+
+    # ------------------------------------------------------------------ the steps of an edge
+
+    def _begin(self, plan: Plan, start_arrangement: Arrangement | None) -> ExecutionReport:
+        """The report of a new run: the episode-start arrangement (given, or observed now) and the
+        check that the robot stands at the plan's first vertex."""
         o = self.options
-        b = self.backend
-        self._absent = 0  # objects the latest observation reports vanished
-        self._blocked: list[tuple[tuple[int, int], Arrangement]] = []  # edges a fault stopped, and from where
+        self._absent = 0
+        self._blocked = []
+        x0: Arrangement | None
         if start_arrangement is not None:
             x0 = start_arrangement
         else:
@@ -314,161 +379,196 @@ class Executor:
         report = ExecutionReport(
             status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0
         )
-        q_now = b.read_joints()
+        q_now = self.backend.read_joints()
         off = np.abs(q_now - plan.vertex_configs[plan.vertices[0]]).max()
         if off > o.start_tolerance:
             raise ExecutionError(
                 f"robot is {off:.4f} rad from the plan's first vertex {plan.vertices[0]} (tolerance {o.start_tolerance} rad)",
                 report,
             )
-        clock = 0.0
-        k = 0
-        while k < plan.num_edges:
-            u, v = plan.edge(k)
-            q_meas = b.read_joints()
-            start_off = float(np.abs(q_meas - plan.vertex_configs[u]).max())
-            if start_off > o.resync_tolerance:
-                report.status = "fault"
-                report.error = f"edge {u}->{v} refused: the arm is {start_off:.4f} rad from its start vertex {u} (re-sync tolerance {o.resync_tolerance} rad)"
-                self._event(clock, report.error, "ERROR")
-                self._finish(report, clock)
-                raise ExecutionError(report.error, report)
-            # an arm held off its vertex by a contact starts the edge where it is (a step command is refused)
-            resync = start_off > 0.5 * (o.check or TrajectoryCheck()).start_tolerance
-            if resync:
-                self._event(
-                    clock,
-                    f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}",
-                    "WARN",
-                )
-            try:
-                q_from = q_meas if resync else plan.vertex_configs[u]
-                trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
-                # Checked here too, so a bad edge is refused before the backend is even asked.
-                validate_trajectory(trajectory, q_meas, o.check)
-            except CascoError as e:
-                report.status, report.error = "fault", f"edge {u}->{v} refused: {e}"
-                self._finish(report, clock)
-                raise ExecutionError(report.error, report) from e
-            wall0 = time.perf_counter()
-            try:
-                b.follow(trajectory)
-            except (BackendError, CascoError) as e:
-                error = f"backend failed on edge {u}->{v} (execution edge {len(report.edges)}): {e}"
-                rec = EdgeRecord(
-                    len(report.edges),
-                    (u, v),
-                    clock,
-                    trajectory.duration,
-                    time.perf_counter() - wall0,
-                    math.nan,
-                    math.nan,
-                    -1,
-                    plan.direct[k] | plan.cascade[k],
-                    start_offset=start_off if resync else 0.0,
-                    fault=str(e),
-                )
-                clock += trajectory.duration  # at most this long: the fault stopped it before the end
-                if not self._recoverable(e, report):
-                    if isinstance(e, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
-                        error += f"; the {o.max_recoveries} allowed recoveries are used up"
-                    self._fail(report, clock, error, e)
-                report.edges.append(rec)
-                plan, clock = self._recover(plan, k, rec, replan, report, clock)
-                if plan is None:
-                    return report
-                k = 0
-                continue
-            wall = time.perf_counter() - wall0
-            self._log_motion(trajectory, clock)
-            clock += trajectory.duration
-            report.final_vertex = v
-            report.predicted_paid |= plan.direct[k] | plan.cascade[k]
-            observed, lost = self._observe(plan.predicted[k], clock)
-            rec = EdgeRecord(
-                len(report.edges),
-                (u, v),
-                clock - trajectory.duration,
-                trajectory.duration,
-                wall,
-                math.nan,
-                math.nan,
-                -1,
-                plan.direct[k] | plan.cascade[k],
-                start_offset=start_off if resync else 0.0,
-                lost=lost,
-            )
-            report.edges.append(rec)
-            if observed is None:  # blind backend: follow the plan open loop
-                self._event(clock, f"edge {u}->{v}: no observation, continuing open loop", "WARN")
-                k += 1
-                continue
-            newly_lost = self._account(report, observed, lost, clock, f"after edge {u}->{v}")
-            predicted = plan.predicted[k]
-            if len(observed) != len(predicted):
-                report.status, report.error = (
-                    "fault",
-                    f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}",
-                )
-                self._finish(report, clock)
-                raise ExecutionError(report.error, report)
-            dp, dr = observed.deviation(predicted)
-            worst = (
-                int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
-            )
-            rec.position_error = float(dp.max(initial=0.0))
-            rec.rotation_error = float(dr.max(initial=0.0))
-            rec.worst_object = worst
-            if self.rerun is not None:
-                self.rerun.log_predicted_vs_observed(clock, predicted, observed)
-                self.rerun.log_arrangement(observed)
-            off_prediction = worst >= 0 and (dp[worst] > o.discrepancy_position or dr[worst] > o.discrepancy_rotation)
-            if not off_prediction and not newly_lost:
-                k += 1
-                continue
-            if k == plan.num_edges - 1:  # at the goal nothing is left to replan; the edge record keeps the error
-                what = (
-                    f"{self.object_names[worst]} {dp[worst] * 100:.1f} cm off the prediction"
-                    if off_prediction
-                    else f"lost {names_of(newly_lost, self.object_names)}"
-                )
-                self._event(clock, f"discrepancy at the goal: {what}", "WARN")
-                k += 1
-                continue
-            # Discrepancy above delta, or objects lost: replan from here, with what is already displaced as paid.
-            if len([r for r in report.replans if r.cause != "blocked"]) >= o.max_replans:
-                what = (
-                    f"{self.object_names[worst]} {dp[worst] * 100:.1f} cm, {math.degrees(dr[worst]):.1f} deg off"
-                    if off_prediction
-                    else f"lost {names_of(newly_lost, self.object_names)}"
-                )
-                report.status = "replan_limit"
-                report.error = (
-                    f"discrepancy after edge {u}->{v} ({what}) but the {o.max_replans} allowed replans are used up"
-                )
-                self._event(clock, report.error, "ERROR")
-                self._finish(report, clock)
-                return report
-            rp = ReplanRecord(
-                rec.index,
-                v,
-                worst,
-                self.object_names[worst] if worst >= 0 else "",
-                float(dp[worst]) if worst >= 0 else 0.0,
-                float(dr[worst]) if worst >= 0 else 0.0,
-                0,
-                None,
-                0.0,
-                cause="discrepancy" if off_prediction else "lost",
-                lost_names=tuple(names_of(newly_lost, self.object_names)),
-            )
-            plan = self._replan(replan, rp, observed, report, clock)
-            if plan is None:
-                return report
-            k = 0
-        report.status = "reached_goal"
-        self._finish(report, clock)
         return report
+
+    def _timed_edge(self, plan: Plan, k: int, report: ExecutionReport, clock: float) -> tuple[EdgeTrajectory, float]:
+        """Edge ``k`` timed by the shared law and checked, from the measured joints when a contact held the arm
+        off its start vertex; and that offset (0 when timed from the vertex). Ends the run on a refusal."""
+        o = self.options
+        u, v = plan.edge(k)
+        q_meas = self.backend.read_joints()
+        start_off = float(np.abs(q_meas - plan.vertex_configs[u]).max())
+        if start_off > o.resync_tolerance:
+            report.status = "fault"
+            report.error = f"edge {u}->{v} refused: the arm is {start_off:.4f} rad from its start vertex {u} (re-sync tolerance {o.resync_tolerance} rad)"
+            self._event(clock, report.error, "ERROR")
+            self._finish(report, clock)
+            raise ExecutionError(report.error, report)
+        # an arm held off its vertex by a contact starts the edge where it is (a step command is refused)
+        resync = start_off > 0.5 * (o.check or TrajectoryCheck()).start_tolerance
+        if resync:
+            self._event(
+                clock,
+                f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}",
+                "WARN",
+            )
+        try:
+            q_from = q_meas if resync else plan.vertex_configs[u]
+            trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
+            # Checked here too, so a bad edge is refused before the backend is even asked.
+            validate_trajectory(trajectory, q_meas, o.check)
+        except CascoError as e:
+            report.status, report.error = "fault", f"edge {u}->{v} refused: {e}"
+            self._finish(report, clock)
+            raise ExecutionError(report.error, report) from e
+        return trajectory, (start_off if resync else 0.0)
+
+    def _follow(self, trajectory: EdgeTrajectory) -> tuple[float, CascoError | None]:
+        """Send ``trajectory`` to the backend: the wall time it took, and the fault that stopped it (None: done)."""
+        wall0 = time.perf_counter()
+        try:
+            self.backend.follow(trajectory)
+        except (BackendError, CascoError) as e:
+            return time.perf_counter() - wall0, e
+        return time.perf_counter() - wall0, None
+
+    def _edge_record(
+        self,
+        plan: Plan,
+        k: int,
+        report: ExecutionReport,
+        start_time: float,
+        trajectory: EdgeTrajectory,
+        wall: float,
+        start_offset: float,
+        lost: int = 0,
+        fault: str | None = None,
+    ) -> EdgeRecord:
+        """The record of edge ``k`` as the next execution edge, without observation errors yet."""
+        return EdgeRecord(
+            len(report.edges),
+            plan.edge(k),
+            start_time,
+            trajectory.duration,
+            wall,
+            math.nan,
+            math.nan,
+            -1,
+            plan.direct[k] | plan.cascade[k],
+            start_offset=start_offset,
+            lost=lost,
+            fault=fault,
+        )
+
+    def _handle_fault(
+        self,
+        plan: Plan,
+        k: int,
+        rec: EdgeRecord,
+        fault: CascoError,
+        replan: Replanner,
+        report: ExecutionReport,
+        clock: float,
+    ) -> tuple[Plan | None, float]:
+        """A fault stopped edge ``k``: recover and replan with the edge blocked (the new plan, or None when the
+        run ended; and the clock), or end the run with a fault when it cannot be recovered."""
+        o = self.options
+        u, v = plan.edge(k)
+        error = f"backend failed on edge {u}->{v} (execution edge {rec.index}): {fault}"
+        if not self._recoverable(fault, report):
+            if isinstance(fault, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
+                error += f"; the {o.max_recoveries} allowed recoveries are used up"
+            self._fail(report, clock, error, fault)
+        report.edges.append(rec)
+        return self._recover(plan, k, rec, str(fault), replan, report, clock)
+
+    def _observe_edge(
+        self,
+        plan: Plan,
+        k: int,
+        trajectory: EdgeTrajectory,
+        wall: float,
+        start_offset: float,
+        report: ExecutionReport,
+        clock: float,
+    ) -> tuple[Arrangement | None, EdgeRecord]:
+        """After edge ``k`` ended at ``clock``: its predicted sets counted, the arrangement observed (None: blind
+        backend) and the edge recorded."""
+        report.final_vertex = plan.vertices[k + 1]
+        report.predicted_paid |= plan.direct[k] | plan.cascade[k]
+        observed, lost = self._observe(plan.predicted[k], clock)
+        rec = self._edge_record(plan, k, report, clock - trajectory.duration, trajectory, wall, start_offset, lost)
+        report.edges.append(rec)
+        return observed, rec
+
+    def _discrepancy(
+        self,
+        plan: Plan,
+        k: int,
+        rec: EdgeRecord,
+        observed: Arrangement | None,
+        report: ExecutionReport,
+        clock: float,
+    ) -> _Discrepancy | None:
+        """Compare the observation after edge ``k`` with the prediction (errors into ``rec``): what is off by more
+        than delta or newly lost, or None when nothing is (or there is no observation: open loop)."""
+        o = self.options
+        u, v = plan.edge(k)
+        if observed is None:  # blind backend: follow the plan open loop
+            self._event(clock, f"edge {u}->{v}: no observation, continuing open loop", "WARN")
+            return None
+        newly_lost = self._account(report, observed, rec.lost, clock, f"after edge {u}->{v}")
+        predicted = plan.predicted[k]
+        if len(observed) != len(predicted):
+            report.status, report.error = (
+                "fault",
+                f"observation after edge {u}->{v} has {len(observed)} objects, the plan predicts {len(predicted)}",
+            )
+            self._finish(report, clock)
+            raise ExecutionError(report.error, report)
+        dp, dr = observed.deviation(predicted)
+        worst = int(np.argmax(np.maximum(dp / o.discrepancy_position, dr / o.discrepancy_rotation))) if len(dp) else -1
+        rec.position_error = float(dp.max(initial=0.0))
+        rec.rotation_error = float(dr.max(initial=0.0))
+        rec.worst_object = worst
+        if self.rerun is not None:
+            self.rerun.log_predicted_vs_observed(clock, predicted, observed)
+            self.rerun.log_arrangement(observed)
+        off_prediction = worst >= 0 and (dp[worst] > o.discrepancy_position or dr[worst] > o.discrepancy_rotation)
+        if not off_prediction and not newly_lost:
+            return None
+        return _Discrepancy(observed, worst, dp, dr, bool(off_prediction), newly_lost)
+
+    def _replan_on(
+        self,
+        found: _Discrepancy,
+        rec: EdgeRecord,
+        replan: Replanner,
+        report: ExecutionReport,
+        clock: float,
+    ) -> Plan | None:
+        """Discrepancy above delta, or objects lost, before the goal: replan from the edge's end vertex with what
+        is already displaced as paid (the new plan), or stop at the replan limit (None, the report finished)."""
+        o = self.options
+        u, v = rec.edge
+        if len([r for r in report.replans if r.cause != "blocked"]) >= o.max_replans:
+            report.status = "replan_limit"
+            report.error = f"discrepancy after edge {u}->{v} ({found.at_limit(self.object_names)}) but the {o.max_replans} allowed replans are used up"
+            self._event(clock, report.error, "ERROR")
+            self._finish(report, clock)
+            return None
+        worst, dp, dr = found.worst, found.position, found.rotation
+        rp = ReplanRecord(
+            rec.index,
+            v,
+            worst,
+            self.object_names[worst] if worst >= 0 else "",
+            float(dp[worst]) if worst >= 0 else 0.0,
+            float(dr[worst]) if worst >= 0 else 0.0,
+            0,
+            None,
+            0.0,
+            cause="discrepancy" if found.off_prediction else "lost",
+            lost_names=tuple(names_of(found.newly_lost, self.object_names)),
+        )
+        return self._replan(replan, rp, found.observed, report, clock)
 
     # ------------------------------------------------------------------ replanning and recovery
 
@@ -551,18 +651,20 @@ class Executor:
             and len(report.recoveries) < self.options.max_recoveries
         )
 
-    def _recover(self, plan: Plan, k: int, rec: EdgeRecord, replan: Replanner, report: ExecutionReport, clock: float):
+    def _recover(
+        self, plan: Plan, k: int, rec: EdgeRecord, fault: str, replan: Replanner, report: ExecutionReport, clock: float
+    ):
         """After a fault on edge ``k``: recover the backend, back off to the edge's start vertex, observe,
         and replan from it with the edge blocked. Returns (new plan or None when the run ended, clock)."""
         o, b = self.options, self.backend
         u, v = plan.edge(k)
         q_u = plan.vertex_configs[u]
-        self._event(clock, f"fault on edge {u}->{v}: {rec.fault}; recovering", "WARN")
+        self._event(clock, f"fault on edge {u}->{v}: {fault}; recovering", "WARN")
 
         try:
             b.recover()
         except CascoError as e:
-            self._fail(report, clock, f"backend failed on edge {u}->{v} ({rec.fault}) and did not recover: {e}", e)
+            self._fail(report, clock, f"backend failed on edge {u}->{v} ({fault}) and did not recover: {e}", e)
         q_stop = np.asarray(b.read_joints(), dtype=float)
         back = float(np.abs(q_stop - q_u).max())
         duration = 0.0
@@ -573,12 +675,12 @@ class Executor:
                 validate_trajectory(trajectory, q_stop, o.check)
                 b.follow(trajectory)
             except CascoError as e:
-                msg = f"after a fault on edge {u}->{v} ({rec.fault}) the arm could not back off to vertex {u}: {e}"
+                msg = f"after a fault on edge {u}->{v} ({fault}) the arm could not back off to vertex {u}: {e}"
                 self._fail(report, clock, msg, e)
             self._log_motion(trajectory, clock)
             duration = trajectory.duration
         clock += duration
-        rcv = RecoveryRecord(rec.index, (u, v), rec.fault, q_stop, back, duration)
+        rcv = RecoveryRecord(rec.index, (u, v), fault, q_stop, back, duration)
         report.recoveries.append(rcv)
         report.final_vertex = u
         if self.rerun is not None:
