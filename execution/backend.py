@@ -44,7 +44,9 @@ class TrajectoryCheck:
     limit_tolerance: float = 1e-6
 
 
-def validate_trajectory(trajectory: EdgeTrajectory, q_current: np.ndarray, check: TrajectoryCheck | None = None):
+def validate_trajectory(
+    trajectory: EdgeTrajectory, q_current: np.ndarray, check: TrajectoryCheck | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sample ``trajectory`` at the control rate and check it against the limits and the current joints.
 
     Returns the samples ``(t, q, qd, qdd, qddd)`` (the backend streams exactly these). Raises

@@ -39,6 +39,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, NoReturn, Protocol, cast
 
 import numpy as np
 
@@ -48,11 +49,15 @@ from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
 
+if TYPE_CHECKING:
+    from casco_robot.rerun_log import RerunLog
+    from casco_robot.robot import Robot
+
 
 class ExecutionError(CascoError):
     """Execution stopped early (backend fault, bad plan). ``report`` holds what was done up to then."""
 
-    def __init__(self, message: str, report: ExecutionReport):
+    def __init__(self, message: str, report: ExecutionReport) -> None:
         super().__init__(message)
         self.report = report
 
@@ -74,7 +79,7 @@ class Plan:
     cascade: list[int]
     cost: float = math.nan
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.vertices = [int(v) for v in self.vertices]
         self.vertex_configs = np.asarray(self.vertex_configs, dtype=float)
         if not self.vertices:
@@ -98,6 +103,26 @@ class Plan:
 
 
 Replanner = Callable[[int, Arrangement, int], "Plan | None"]
+
+
+class LostObjects(Protocol):
+    """An observation that also tells which objects the observer lost (perception.tracking.Observation;
+    ``vanished``, the lost ones with no observed pose, is read when present)."""
+
+    @property
+    def arrangement(self) -> Arrangement: ...
+
+    @property
+    def lost(self) -> int: ...
+
+
+Observer = Callable[[Arrangement | None, float], "Arrangement | LostObjects | None"]
+
+
+class _Recoverable(Protocol):
+    """A backend that can clear a fault (``recover()``: libfranka's automatic error recovery)."""
+
+    def recover(self) -> None: ...
 
 
 @dataclass
@@ -130,7 +155,7 @@ class ExecutorOptions:
     resync_tolerance: float = 0.1
     max_recoveries: int = 2
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.validate()
 
     def validate(self) -> None:
@@ -201,8 +226,8 @@ class ReplanRecord:
     wall_time: float
     cause: str = "discrepancy"  # "discrepancy" (above delta), "lost" (the observer lost objects) or "blocked" (a recovered fault)
     absent: int = 0  # vanished objects the replan's scene leaves out (bitmask)
-    blocked: tuple = ()  # directed edges blocked in the replan
-    lost_names: tuple = ()  # cause "lost": the objects newly lost
+    blocked: tuple[tuple[int, int], ...] = ()  # directed edges blocked in the replan
+    lost_names: tuple[str, ...] = ()  # cause "lost": the objects newly lost
 
     @property
     def reason(self) -> str:
@@ -294,11 +319,11 @@ class Executor:
         risks: Sequence[float],
         object_names: Sequence[str] | None = None,
         options: ExecutorOptions | None = None,
-        rerun=None,
-        robot=None,
+        rerun: RerunLog | None = None,
+        robot: Robot | None = None,
         base_T: np.ndarray | None = None,
-        observer: Callable | None = None,
-    ):
+        observer: Observer | None = None,
+    ) -> None:
         self.backend = backend
         self.observer = observer
         self.risks = np.asarray(risks, dtype=float)
@@ -314,9 +339,11 @@ class Executor:
         self.rerun = rerun if rerun is not None and getattr(rerun, "enabled", False) else None
         self.robot = robot
         self.base_T = base_T
+        self._absent = 0  # objects the latest observation reports vanished
+        self._blocked: list[tuple[tuple[int, int], Arrangement]] = []  # edges a fault stopped, and from where
 
     def risk_of(self, mask: int) -> float:
-        return pay_once_risk(mask, self.risks)
+        return pay_once_risk(mask, self.risks.tolist())
 
     def run(self, plan: Plan, replan: Replanner, start_arrangement: Arrangement | None = None) -> ExecutionReport:
         """Execute ``plan``; replan with ``replan`` on discrepancies, lost objects and recovered faults.
@@ -602,13 +629,13 @@ class Executor:
 
     def _replan(
         self, replan: Replanner, rp: ReplanRecord, observed: Arrangement, report: ExecutionReport, clock: float
-    ):
+    ) -> Plan | None:
         """Call the replanner (recording ``rp``); the new plan, or None with the report finished."""
         v = rp.vertex
         rp.paid = report.displaced | report.predicted_paid
         rp.absent = self._absent
         rp.blocked = self._blocked_here(observed)
-        extra = {}
+        extra: dict[str, int | tuple[tuple[int, int], ...]] = {}
         if rp.absent:
             extra["absent"] = rp.absent
         if rp.blocked:
@@ -653,7 +680,7 @@ class Executor:
 
     def _recover(
         self, plan: Plan, k: int, rec: EdgeRecord, fault: str, replan: Replanner, report: ExecutionReport, clock: float
-    ):
+    ) -> tuple[Plan | None, float]:
         """After a fault on edge ``k``: recover the backend, back off to the edge's start vertex, observe,
         and replan from it with the edge blocked. Returns (new plan or None when the run ended, clock)."""
         o, b = self.options, self.backend
@@ -662,7 +689,7 @@ class Executor:
         self._event(clock, f"fault on edge {u}->{v}: {fault}; recovering", "WARN")
 
         try:
-            b.recover()
+            cast(_Recoverable, b).recover()  # _recoverable: the backend has one
         except CascoError as e:
             self._fail(report, clock, f"backend failed on edge {u}->{v} ({fault}) and did not recover: {e}", e)
         q_stop = np.asarray(b.read_joints(), dtype=float)
@@ -734,7 +761,7 @@ class Executor:
             f"execution {report.status}: {len(report.edges)} edges, {len(report.replans)} replans, displaced {report.displaced_names}, realized risk {report.realized_risk:g}",
         )
 
-    def _fail(self, report: ExecutionReport, clock: float, message: str, cause: Exception | None = None):
+    def _fail(self, report: ExecutionReport, clock: float, message: str, cause: Exception | None = None) -> NoReturn:
         """End the run on a fault that is not recovered: stop the arm, log, finish the report, raise."""
         report.status, report.error = "fault", message
         self._safe_stop()
@@ -752,7 +779,7 @@ class Executor:
         if self.rerun is not None:
             self.rerun.log_event(clock, text, level)
 
-    def _log_motion(self, trajectory, clock: float) -> None:
+    def _log_motion(self, trajectory: EdgeTrajectory, clock: float) -> None:
         if self.rerun is None or self.robot is None:
             return
         t = trajectory.times(self.options.log_rate_hz)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -30,7 +31,7 @@ class FrankaUnavailable(BackendError):
     """pylibfranka is missing, or no robot answers at the given address."""
 
 
-def import_pylibfranka():
+def import_pylibfranka() -> ModuleType:
     """The ``pylibfranka`` module, or FrankaUnavailable saying how to install it."""
     try:
         return importlib.import_module("pylibfranka")
@@ -93,8 +94,8 @@ class FrankaBackend:
         address: str,
         options: FrankaOptions | None = None,
         observer: Callable[[], Arrangement | None] | None = None,
-        module=None,
-    ):
+        module: ModuleType | None = None,
+    ) -> None:
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address
         self.options = options or FrankaOptions()
@@ -171,8 +172,8 @@ class FrankaBackend:
         d = trajectory.delta
         cmd = q + np.outer(1.0 - s, offset)
         # Exact derivatives of the blended stream: the offset term only subtracts (s', s'', s''') * offset.
-        derivs = [np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd)]
-        bad = check_limits(cmd, *derivs, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
+        cmd_d, cmd_dd, cmd_ddd = (np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd))
+        bad = check_limits(cmd, cmd_d, cmd_dd, cmd_ddd, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
         if bad:
             raise TrajectoryError(
                 f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"

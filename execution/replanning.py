@@ -18,6 +18,7 @@ executor's discrepancy check stays quiet on it until the camera finds it somewhe
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -25,10 +26,10 @@ import numpy as np
 from casco_robot.objectsets import names_of
 from casco_robot.scene import Arrangement
 from execution.executor import Plan
-from planning.planner import Planner, PlanningError
+from planning.planner import Planner, PlanningError, PlanResult
 
 
-def execution_plan(plan_result) -> Plan:
+def execution_plan(plan_result: PlanResult) -> Plan:
     """The executor's Plan of a planner's PlanResult."""
     res = plan_result.search
     return Plan(res.path, plan_result.roadmap.configs, res.arrangements, res.direct, res.cascade, res.cost)
@@ -46,13 +47,20 @@ class PlannerReplanner:
     """Replans with ``planner`` (see the module docstring). ``calls`` records (vertex, observed, paid,
     absent, blocked, PlanResult) per call; ``on_replan(vertex)`` is called first (logging)."""
 
-    def __init__(self, planner: Planner, on_replan=None):
+    def __init__(self, planner: Planner, on_replan: Callable[[int], object] | None = None) -> None:
         self.planner = planner
         self.on_replan = on_replan
         self.calls: list[tuple] = []
         self._reduced: dict[int, Planner] = {}
 
-    def __call__(self, vertex: int, observed: Arrangement, paid: int, absent: int = 0, blocked=()) -> Plan | None:
+    def __call__(
+        self,
+        vertex: int,
+        observed: Arrangement,
+        paid: int,
+        absent: int = 0,
+        blocked: Sequence[tuple[int, int]] = (),
+    ) -> Plan | None:
         if self.on_replan is not None:
             self.on_replan(vertex)
         scene = self.planner.scene
@@ -63,10 +71,11 @@ class PlannerReplanner:
             self.calls.append((vertex, observed, paid, 0, tuple(blocked), res))
             return execution_plan(res) if res.found else None
         goal = scene.goal
-        if goal is not None and goal.kind == "object" and absent >> scene.object_index(goal.target) & 1:
+        target = goal.target if goal is not None and goal.kind == "object" else None
+        if target is not None and absent >> scene.object_index(target) & 1:
             raise PlanningError(
-                f"the target {goal.target!r} vanished from the camera's view; there is nothing to reach "
-                f"(also lost: {names_of(absent & ~(1 << scene.object_index(goal.target)), scene.object_names)})"
+                f"the target {target!r} vanished from the camera's view; there is nothing to reach "
+                f"(also lost: {names_of(absent & ~(1 << scene.object_index(target)), scene.object_names)})"
             )
         keep = [i for i in range(n) if not absent >> i & 1]
         sub = self._planner_without(absent, keep)
@@ -103,8 +112,8 @@ class PlannerReplanner:
             p.close()
         self._reduced.clear()
 
-    def __enter__(self):
+    def __enter__(self) -> PlannerReplanner:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()

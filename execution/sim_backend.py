@@ -135,7 +135,7 @@ class SimulatedBackend:
         options: SimOptions | None = None,
         perturbation: Perturbation | None = None,
         observer: Observer | None = None,
-    ):
+    ) -> None:
         import mujoco
 
         self._mujoco = mujoco
