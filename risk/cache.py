@@ -64,7 +64,7 @@ class CachedAssessment:
 class AssessmentCache:
     """Fingerprint -> CachedAssessment. Plain dict semantics; ``save``/``load`` use JSON (never pickle)."""
 
-    def __init__(self, entries: dict[str, CachedAssessment] | None = None):
+    def __init__(self, entries: dict[str, CachedAssessment] | None = None) -> None:
         self.entries: dict[str, CachedAssessment] = dict(entries or {})
 
     def __len__(self) -> int:
@@ -126,20 +126,22 @@ class AssessmentCache:
             raise RiskCacheError(src, "entries", "expected an object of fingerprint -> assessment")
         out = {}
         dropped = []
-        for k, e in entries.items():
+        for k, entry in entries.items():
             where = f"entries['{k}']"
-            if not isinstance(e, dict):
+            if not isinstance(entry, dict):
                 raise RiskCacheError(src, where, "expected an object")
-            lv = e.get("level")
+            lv = entry.get("level")
             if isinstance(lv, bool) or not isinstance(lv, int) or not 0 <= lv <= 4:
                 raise RiskCacheError(src, f"{where}.level", f"expected an integer 0..4, got {lv!r}")
             for f in ("rationale", "model", "label", "object"):
-                if not isinstance(e.get(f), str):
-                    raise RiskCacheError(src, f"{where}.{f}", f"expected a string, got {e.get(f)!r}")
-            if e.get("digest") != entry_digest(k, lv, e["rationale"], e["model"], e["label"]):
-                dropped.append(f"{e['object']} (level {lv})")
+                if not isinstance(entry.get(f), str):
+                    raise RiskCacheError(src, f"{where}.{f}", f"expected a string, got {entry.get(f)!r}")
+            if entry.get("digest") != entry_digest(k, lv, entry["rationale"], entry["model"], entry["label"]):
+                dropped.append(f"{entry['object']} (level {lv})")
                 continue
-            out[k] = CachedAssessment(RiskLevel(lv), e["rationale"], e["model"], e["label"], e["object"])
+            out[k] = CachedAssessment(
+                RiskLevel(lv), entry["rationale"], entry["model"], entry["label"], entry["object"]
+            )
         if dropped:
             warnings.warn(
                 f"{src}: {len(dropped)} cache entr{'y' if len(dropped) == 1 else 'ies'} do not match their digest "

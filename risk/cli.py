@@ -17,7 +17,7 @@ from risk.cache import AssessmentCache
 from risk.estimators import DEFAULT_LEVEL, FallbackChain, LabelTableEstimator, ManualEstimator
 from risk.labels import LabelTable
 from risk.levels import RiskLevel, RiskWeights
-from risk.report import apply_report, format_risk_table
+from risk.report import RiskEstimator, apply_report, format_risk_table
 from risk.vlm import VLMConfig, VLMEstimator
 
 ESTIMATORS = ("table", "manual", "vlm")
@@ -94,7 +94,7 @@ def risk_main(argv: list[str] | None = None) -> int:
         weights = RiskWeights.parse(args.weights) if args.weights else RiskWeights()
         default_level = RiskLevel.parse(args.default_level)
         cache = None
-        chain = []
+        chain: list[RiskEstimator] = []
         for k, kind in enumerate(args.estimator):
             last = k == len(args.estimator) - 1
             if kind == "table":

@@ -12,7 +12,7 @@ class RiskError(CascoError):
 class RiskNotAssessedError(RiskError):
     """Objects have no risk level yet (run an estimator first, or set levels in the scene file)."""
 
-    def __init__(self, names: list[str], hint: str):
+    def __init__(self, names: list[str], hint: str) -> None:
         self.names = list(names)
         super().__init__(f"objects without a risk level: {self.names}; {hint}")
 
@@ -20,7 +20,7 @@ class RiskNotAssessedError(RiskError):
 class LabelTableError(RiskError):
     """The label table file is malformed. Names the file and the entry."""
 
-    def __init__(self, file: str, field: str, problem: str):
+    def __init__(self, file: str, field: str, problem: str) -> None:
         self.file, self.field, self.problem = str(file), field, problem
         super().__init__(f"{self.file}: {field}: {problem}")
 
@@ -28,7 +28,7 @@ class LabelTableError(RiskError):
 class RiskCacheError(RiskError):
     """An assessment cache file is malformed. Names the file and the entry."""
 
-    def __init__(self, file: str, field: str, problem: str):
+    def __init__(self, file: str, field: str, problem: str) -> None:
         self.file, self.field, self.problem = str(file), field, problem
         super().__init__(f"{self.file}: {field}: {problem}")
 
@@ -40,7 +40,7 @@ class VLMError(RiskError):
     ``attempts`` how many requests were made for this object.
     """
 
-    def __init__(self, object_name: str, message: str, status: int | None = None, attempts: int = 0):
+    def __init__(self, object_name: str, message: str, status: int | None = None, attempts: int = 0) -> None:
         self.object_name = object_name
         self.status = status
         self.attempts = attempts

@@ -9,7 +9,7 @@ from casco_robot.scene import Scene
 from risk.errors import RiskNotAssessedError
 from risk.labels import LabelTable, is_generic_label, normalize_label
 from risk.levels import RiskLevel
-from risk.report import ObjectAssessment, RiskReport
+from risk.report import ObjectAssessment, RiskEstimator, RiskReport
 
 # An object nobody could name is assumed to matter somewhat: neither free to push around
 # (negligible) nor treated like glassware. With every object unknown this makes planning
@@ -39,18 +39,20 @@ class LabelTableEstimator:
     default_level: RiskLevel = DEFAULT_LEVEL
     name: str = field(default="table", init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.default_level = RiskLevel.parse(self.default_level)
         if self.table is None:
             self.table = LabelTable.load()
 
     def assess(self, scene: Scene) -> RiskReport:
+        table = self.table
+        assert table is not None  # __post_init__ loads the shipped table when none is given
         out = []
         for o in scene.objects:
             if is_generic_label(o.label):
                 out.append(default_assessment(o.name, o.label, self.default_level, "no semantic label"))
                 continue
-            m = self.table.match(o.label)
+            m = table.match(o.label)
             if m is None:
                 out.append(default_assessment(o.name, o.label, self.default_level, "label not in the label table"))
                 continue
@@ -65,7 +67,7 @@ class LabelTableEstimator:
                 )
             )
         return RiskReport(
-            self.name, tuple(out), {"label_table": self.table.source, "default_level": int(self.default_level)}
+            self.name, tuple(out), {"label_table": table.source, "default_level": int(self.default_level)}
         )
 
 
@@ -81,7 +83,7 @@ class ManualEstimator:
     default_level: RiskLevel = DEFAULT_LEVEL
     name: str = field(default="manual", init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.missing not in ("error", "default"):
             from casco_robot.errors import ConfigError
 
@@ -122,10 +124,10 @@ class FallbackChain:
     stand as the report's fallbacks.
     """
 
-    estimators: list
+    estimators: list[RiskEstimator]
     name: str = field(default="", init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.estimators:
             from casco_robot.errors import ConfigError
 
@@ -135,7 +137,7 @@ class FallbackChain:
     def assess(self, scene: Scene) -> RiskReport:
         from dataclasses import replace
 
-        final: dict[str, object] = {}
+        final: dict[str, ObjectAssessment] = {}
         info: dict[str, object] = {}
         todo = list(scene.objects)
         for k, est in enumerate(self.estimators):

@@ -99,7 +99,7 @@ class LabelMatch:
 class LabelTable:
     """Categories indexed by normalized phrase. Load the shipped table with ``LabelTable.load()``."""
 
-    def __init__(self, categories: list[LabelCategory], source: str = "<memory>"):
+    def __init__(self, categories: list[LabelCategory], source: str = "<memory>") -> None:
         self.categories = tuple(categories)
         self.source = source
         self._index: dict[tuple[str, ...], tuple[LabelCategory, str]] = {}

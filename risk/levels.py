@@ -40,8 +40,9 @@ class RiskLevel(IntEnum):
         return self.name.lower()
 
     @classmethod
-    def parse(cls, value: int | str | RiskLevel) -> RiskLevel:
-        """A level from an int 0..4, a digit string, or a name ("high", case-insensitive)."""
+    def parse(cls, value: object) -> RiskLevel:
+        """A level from an int 0..4, a digit string, or a name ("high", case-insensitive); ConfigError for
+        anything else (a file's field of any type is parsed here)."""
         valid = ", ".join(f"{int(m)}={m.label}" for m in cls)
         if isinstance(value, bool):
             raise ConfigError(f"invalid risk level {value!r}; valid levels are {valid}")
@@ -71,7 +72,7 @@ class RiskWeights:
     high: float = 10.0
     critical: float = 30.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         w = self.as_tuple()
         names = [m.label for m in RiskLevel]
         for name, v in zip(names, w):

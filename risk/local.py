@@ -23,6 +23,7 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+from typing import Any
 
 from risk.errors import RiskError
 from risk.vlm import VLMConfig
@@ -95,7 +96,7 @@ class LocalModelServer:
     or does not answer raises RiskError with the tail of its log.
     """
 
-    def __init__(self, port: int | None = None, n_threads: int | None = None, startup_timeout_s: float = 120.0):
+    def __init__(self, port: int | None = None, n_threads: int | None = None, startup_timeout_s: float = 120.0) -> None:
         reason = local_vlm_available()
         if reason:
             raise RiskError(reason)
@@ -106,7 +107,7 @@ class LocalModelServer:
         self.proc: subprocess.Popen | None = None
         self.startup_s = float("nan")
 
-    def config(self, **overrides) -> VLMConfig:
+    def config(self, **overrides: Any) -> VLMConfig:
         return VLMConfig(base_url=self.base_url, model=MODEL_ALIAS, images=False, system_role=False, **overrides)
 
     def _log_tail(self) -> str:
@@ -145,7 +146,7 @@ class LocalModelServer:
         self.startup_s = time.perf_counter() - t0
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.terminate()
             try:

@@ -32,7 +32,7 @@ class ObjectAssessment:
     never_disturb: bool = False
     cached: bool = False
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.source not in SOURCES:
             raise RiskError(
                 f"object '{self.name}': unknown assessment source {self.source!r}; valid sources are {list(SOURCES)}"
@@ -52,7 +52,7 @@ class RiskReport:
     assessments: tuple[ObjectAssessment, ...]
     info: Mapping[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         names = [a.name for a in self.assessments]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -118,12 +118,15 @@ def apply_report(scene: Scene, report: RiskReport, *, critical_never_disturb: bo
     return replace(scene, objects=objects, metadata=meta)
 
 
-def _require_levels(scene: Scene) -> None:
-    missing = [o.name for o in scene.objects if o.risk_level is None]
+def _require_levels(scene: Scene) -> list[int]:
+    """Every object's level, in scene order; RiskNotAssessedError naming the objects that have none."""
+    levels = [o.risk_level for o in scene.objects]
+    missing = [o.name for o, level in zip(scene.objects, levels) if level is None]
     if missing:
         raise RiskNotAssessedError(
             missing, "run a risk estimator (casco-robot risk SCENE --save) or set risk_level in the scene file"
         )
+    return [int(level) for level in levels if level is not None]
 
 
 def risks_vector(scene: Scene, weights: RiskWeights | None = None) -> np.ndarray:
@@ -133,8 +136,7 @@ def risks_vector(scene: Scene, weights: RiskWeights | None = None) -> np.ndarray
     keep their weight here; the transition model treats them as hard constraints.
     """
     w = (weights or RiskWeights()).as_array()
-    _require_levels(scene)
-    return np.array([w[int(o.risk_level)] for o in scene.objects], dtype=float)
+    return np.array([w[level] for level in _require_levels(scene)], dtype=float)
 
 
 def never_disturb_mask(scene: Scene) -> np.ndarray:

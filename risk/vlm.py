@@ -19,6 +19,7 @@ forwarded across redirects (they are refused), and never written to a file.
 from __future__ import annotations
 
 import base64
+import email.message
 import hashlib
 import http.client
 import ipaddress
@@ -33,6 +34,7 @@ import urllib.parse
 import urllib.request
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import IO, Any, NoReturn
 
 import numpy as np
 
@@ -113,7 +115,7 @@ class ApiKey:
 
     __slots__ = ("_value",)
 
-    def __init__(self, value: str):
+    def __init__(self, value: str) -> None:
         if not isinstance(value, str) or not value.strip():
             raise ConfigError("API key must be a non-empty string")
         self._value = value.strip()
@@ -126,13 +128,13 @@ class ApiKey:
 
     __str__ = __repr__
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, ApiKey) and other._value == self._value
 
     def __hash__(self) -> int:
         return hash(("ApiKey", self._value))
 
-    def __reduce__(self):
+    def __reduce__(self) -> NoReturn:
         raise TypeError("API keys are not serializable")
 
 
@@ -192,7 +194,7 @@ class VLMConfig:
     images: bool = True
     system_role: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if isinstance(self.api_key, str):
             object.__setattr__(self, "api_key", ApiKey(self.api_key))
         if self.api_key is not None and not isinstance(self.api_key, ApiKey):
@@ -246,7 +248,7 @@ class VLMConfig:
         return self.base_url.rstrip("/") + "/chat/completions"
 
     @classmethod
-    def from_env(cls, env: Mapping[str, str] | None = None, **overrides) -> VLMConfig:
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> VLMConfig:
         """Config from the environment (CASCO_VLM_BASE_URL, CASCO_VLM_MODEL, CASCO_VLM_API_KEY or
         OPENAI_API_KEY, CASCO_VLM_TIMEOUT, CASCO_VLM_IMAGES=0 for a text-only model,
         CASCO_VLM_SYSTEM_ROLE=0 for a chat format without system messages); keyword overrides that
@@ -279,7 +281,7 @@ class _BadAnswer(Exception):
     """An answer that does not follow the schema; the message says why (it is shown to the model)."""
 
 
-def parse_answer(content) -> tuple[RiskLevel, str]:
+def parse_answer(content: object) -> tuple[RiskLevel, str]:
     """Level and rationale from a model's message content; raises _BadAnswer saying what is wrong.
 
     Accepts the JSON object alone, inside a ``` code fence, or surrounded by prose.
@@ -355,14 +357,22 @@ def encode_crop_png(crop: np.ndarray, max_side: int, object_name: str) -> str:
 class _NoRedirect(urllib.request.HTTPRedirectHandler):
     """Refuse redirects: urllib would forward the Authorization header to wherever they point."""
 
-    def redirect_request(self, req, fp, code, msg, headers, newurl):
+    def redirect_request(
+        self,
+        req: urllib.request.Request,
+        fp: IO[bytes],
+        code: int,
+        msg: str,
+        headers: email.message.Message,
+        newurl: str,
+    ) -> urllib.request.Request | None:
         return None
 
 
 class ChatClient:
     """Minimal chat-completions client (stdlib urllib). Knows retries, timeouts and redaction; not risk."""
 
-    def __init__(self, config: VLMConfig):
+    def __init__(self, config: VLMConfig) -> None:
         self.config = config
         self.response_format = config.response_format
         self.send_temperature = True
@@ -594,7 +604,7 @@ class VLMEstimator:
     default_level: RiskLevel = DEFAULT_LEVEL
     name: str = field(default="vlm", init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.default_level = RiskLevel.parse(self.default_level)
         self.client = ChatClient(self.config)
         self.cache_hits = 0
