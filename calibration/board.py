@@ -144,7 +144,7 @@ class BoardPose:
 class BoardDetector:
     """Detects a ChArUco board and estimates its pose; build once, call per image."""
 
-    def __init__(self, spec: CharucoBoardSpec, *, min_corners: int = 8):
+    def __init__(self, spec: CharucoBoardSpec, *, min_corners: int = 8) -> None:
         """min_corners: fewest ChArUco corners a view needs to count (PnP needs 4; more is steadier)."""
         if min_corners < 4:
             raise ConfigError(f"min_corners must be >= 4 (PnP needs four points), got {min_corners}")
@@ -163,7 +163,9 @@ class BoardDetector:
         if ids is None or len(ids) == 0:
             empty = np.zeros((0,), dtype=int)
             return BoardDetection(empty, np.zeros((0, 2)), np.zeros((0, 3)), markers)
-        obj, img = self.board.matchImagePoints(corners, ids)
+        # The stub types detectedCorners as a sequence of arrays (a Board's marker corners); a CharucoBoard
+        # takes its chessboard corners as one array, which is what detectBoard returns.
+        obj, img = self.board.matchImagePoints(corners, ids)  # type: ignore[call-overload]
         return BoardDetection(
             np.asarray(ids, dtype=int).ravel(),
             np.asarray(img, dtype=float).reshape(-1, 2),

@@ -12,7 +12,7 @@ class CalibrationError(CascoError):
 class CalibrationFormatError(CalibrationError):
     """An extrinsics file or a captured-views directory is malformed. Names the file and the field."""
 
-    def __init__(self, file: str, field: str, problem: str):
+    def __init__(self, file: str, field: str, problem: str) -> None:
         self.file = str(file)
         self.field = field
         self.problem = problem

@@ -162,11 +162,17 @@ def load_extrinsics(path: str | os.PathLike) -> Extrinsics:
         ):
             raise bad(f"residuals.{k}", f"must map statistics to non-negative numbers, got {block!r}")
     created = doc.get("created")
-    try:
-        dt.datetime.fromisoformat(created)
-    except (TypeError, ValueError):
-        raise bad("created", f"must be an ISO 8601 date-time string, got {created!r}") from None
+    if not isinstance(created, str) or not _is_iso_datetime(created):
+        raise bad("created", f"must be an ISO 8601 date-time string, got {created!r}")
     return Extrinsics(setup, T_camera, intrinsics, method, residuals, created, T_board, board)
+
+
+def _is_iso_datetime(text: str) -> bool:
+    try:
+        dt.datetime.fromisoformat(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _jsonable(x: Any) -> Any:

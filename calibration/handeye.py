@@ -329,16 +329,19 @@ def refine_reprojection(
         proj, _ = cv2.projectPoints(obj[k], rvec, tvec, K, dist)
         return (proj.reshape(-1, 2) - img[k]).ravel() / sigma_px
 
-    prior_scale = None if not with_robot else np.array([1 / robot_sigma[1]] * 3 + [1 / robot_sigma[0]] * 3)
+    prior_scale = None if robot_sigma is None else np.array([1 / robot_sigma[1]] * 3 + [1 / robot_sigma[0]] * 3)
+
+    def correction(p: np.ndarray, k: int) -> np.ndarray:
+        return p[12 + 6 * k : 18 + 6 * k]
 
     def deltas(p: np.ndarray) -> list[np.ndarray | None]:
-        return [p[12 + 6 * k : 18 + 6 * k] for k in range(n)] if with_robot else [None] * n
+        return [correction(p, k) for k in range(n)] if with_robot else [None] * n
 
     def residual(p: np.ndarray) -> np.ndarray:
         Xp, Yp = unpack(p)
         X_inv = invert(Xp)
         out = [view_residual(k, X_inv, Yp, d) for k, d in enumerate(deltas(p))]
-        if with_robot:
+        if prior_scale is not None:  # with_robot
             out.append((p[12:].reshape(n, 6) * prior_scale).ravel())
         return np.concatenate(out)
 
@@ -354,12 +357,12 @@ def refine_reprojection(
             q = p.copy()
             q[j] += h
             J[:, j] = (residual(q) - r0) / h
-        if with_robot:
+        if prior_scale is not None:  # with_robot
             Xp, Yp = unpack(p)
             X_inv = invert(Xp)
-            for k, d in enumerate(deltas(p)):
+            for k in range(n):
                 for j in range(6):
-                    dq = d.copy()
+                    dq = correction(p, k).copy()
                     dq[j] += h
                     J[rows[k] : rows[k + 1], 12 + 6 * k + j] = (
                         view_residual(k, X_inv, Yp, dq) - r0[rows[k] : rows[k + 1]]
@@ -439,7 +442,7 @@ def calibrate_hand_eye(
         X, Y = solve_closed_form(
             setup, opts.method, [o.T_base_flange for o in active], [o.T_camera_board for o in active]
         )
-        if can_refine:
+        if can_refine and intrinsics is not None:
             X, Y = refine_reprojection(setup, X, Y, active, intrinsics, robot_sigma=robot_sigma)
         res = view_residuals(setup, X, Y, active, center, intrinsics)
         pos = np.array([r.position_mm for r in res])

@@ -114,7 +114,9 @@ class Intrinsics:
         }
 
 
-def validate_intrinsics_values(width, height, fx, fy, cx, cy, distortion) -> list[tuple[str, str]]:
+def validate_intrinsics_values(
+    width: Any, height: Any, fx: Any, fy: Any, cx: Any, cy: Any, distortion: Any
+) -> list[tuple[str, str]]:
     """(field, problem) for every bad value; empty if all are valid."""
     problems: list[tuple[str, str]] = []
     for name, v in (("width", width), ("height", height)):

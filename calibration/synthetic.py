@@ -40,7 +40,7 @@ class RenderOptions:
 class BoardRenderer:
     """Renders a board spec at given camera poses; the board texture is built once."""
 
-    def __init__(self, spec: CharucoBoardSpec, intrinsics: Intrinsics, options: RenderOptions | None = None):
+    def __init__(self, spec: CharucoBoardSpec, intrinsics: Intrinsics, options: RenderOptions | None = None) -> None:
         self.spec = spec
         self.intrinsics = intrinsics
         self.options = options or RenderOptions()

@@ -6,9 +6,10 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 
-def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+def make_transform(R: npt.ArrayLike, t: npt.ArrayLike) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = np.asarray(R, dtype=float).reshape(3, 3)
     T[:3, 3] = np.asarray(t, dtype=float).reshape(3)

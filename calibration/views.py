@@ -16,7 +16,7 @@ views.json:
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,8 @@ from calibration.transforms import is_rigid
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document as _read_document
 from casco_robot.jsondoc import write_json_atomic
+
+BadField = Callable[[str, str], Exception]  # bad(field, problem): the error naming the file and field
 
 VIEWS_FORMAT = "casco-calibration-views"
 VIEWS_VERSION = 1
@@ -142,7 +144,7 @@ def load_views(directory: str | os.PathLike) -> ViewSet:
     return ViewSet(views, board, intrinsics)
 
 
-def parse_transform(value: Any, bad) -> np.ndarray:
+def parse_transform(value: Any, bad: Callable[[str], Exception]) -> np.ndarray:
     """A rigid 4x4 transform from a nested list, or from {"position": [3], "quaternion": [w,x,y,z]}.
 
     bad(problem) builds the exception to raise.
@@ -173,7 +175,7 @@ def parse_transform(value: Any, bad) -> np.ndarray:
     return T
 
 
-def parse_intrinsics(value: Any, bad) -> Intrinsics:
+def parse_intrinsics(value: Any, bad: BadField) -> Intrinsics:
     """Intrinsics from a dict; bad(field, problem) builds the exception to raise."""
     if not isinstance(value, dict):
         raise bad("", f"must be an object, got {value!r}")
@@ -185,13 +187,14 @@ def parse_intrinsics(value: Any, bad) -> Intrinsics:
     if unknown:
         raise bad(sorted(unknown)[0], f"unknown field; valid: {', '.join((*required, 'distortion'))}")
     dist = value.get("distortion", [])
-    problems = validate_intrinsics_values(*(value[k] for k in required), dist)
+    width, height, fx, fy, cx, cy = (value[k] for k in required)
+    problems = validate_intrinsics_values(width, height, fx, fy, cx, cy, dist)
     if problems:
         raise bad(*problems[0])
-    return Intrinsics(*(value[k] for k in required), tuple(dist))
+    return Intrinsics(width, height, fx, fy, cx, cy, tuple(dist))
 
 
-def parse_board(doc: dict, bad) -> CharucoBoardSpec | None:
+def parse_board(doc: dict[str, Any], bad: BadField) -> CharucoBoardSpec | None:
     """The optional ``board`` field of a calibration document (None when absent)."""
     if doc.get("board") is None:
         return None
@@ -201,7 +204,7 @@ def parse_board(doc: dict, bad) -> CharucoBoardSpec | None:
         raise bad("board", str(exc)) from None
 
 
-def read_json_document(path: Path, fmt: str, version: int, missing: str):
+def read_json_document(path: Path, fmt: str, version: int, missing: str) -> tuple[dict[str, Any], BadField]:
     """The JSON object in ``path`` with its ``format`` and ``version`` checked, and a ``bad(field, problem)``
     that builds the CalibrationFormatError naming this file."""
     return _read_document(path, fmt, version, missing, CalibrationFormatError)
