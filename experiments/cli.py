@@ -25,6 +25,7 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from experiments.instances import CRITERION, load_table
@@ -138,80 +139,9 @@ def bench_main(argv: list[str] | None = None) -> int:
     if a.workers < 1:
         raise SystemExit(f"bench: --workers must be >= 1, got {a.workers}")
     if not a.no_run:
-        t0 = time.time()
-        from contextlib import nullcontext
-
-        if a.executor == "ray":
-
-            def execute(path, instances, meths, cfgs):
-                return run_ray(
-                    path,
-                    a.family,
-                    instances,
-                    meths,
-                    cfgs,
-                    address=a.address,
-                    num_cpus=a.workers,
-                    cache_dir=a.cache_dir,
-                    progress=not a.quiet,
-                )
-        else:
-
-            def execute(path, instances, meths, cfgs):
-                return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
-
-        try:
-            with (
-                ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup
-            ):  # one Ray start for both
-                res = execute(
-                    out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg]
-                )
-                sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
-                if a.sweep:
-                    sweep_cfgs = [
-                        BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
-                        for s in range(1, a.sweep + 1)
-                    ]
-                    sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
-        except KeyboardInterrupt:
-            # one line, no traceback: the workers are stopped and every finished run is recorded
-            print(
-                f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue",
-                file=sys.stderr,
-            )
-            return 130
-        except RayUnavailable as e:
-            print(f"bench: {e}", file=sys.stderr)
-            return 2
-        meta = dict(
-            argv=argv,
-            families=a.family,
-            instances=a.instances,
-            methods=methods,
-            config=cfg.name,
-            sweep=a.sweep,
-            started=t0,
-            wall_time_s=time.time() - t0,
-            main=res,
-            sweep_run=sw,
-            machine=machine(),
-            executor=a.executor,
-            startup_s=startup,
-        )
-        with open(out / "runs.jsonl", "a") as f:
-            f.write(json.dumps(meta) + "\n")
-        if not a.quiet:
-            print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
-        failed = res.get("failed", 0) + sw.get("failed", 0)
-        if failed:
-            errs = res.get("errors", []) + sw.get("errors", [])
-            print(
-                f"bench: {failed} runs failed and are not recorded (the same command retries them)"
-                + (f"; first: {errs[0]}" if errs else ""),
-                file=sys.stderr,
-            )
-            return 1
+        rc = _run_benchmark(a, argv, out, methods, cfg)
+        if rc:
+            return rc
     if a.report or a.no_run:
         records = read_records(out / "results.jsonl")
         sweep = read_records(out / "sweep.jsonl")
@@ -219,6 +149,95 @@ def bench_main(argv: list[str] | None = None) -> int:
         path = write_report(records, Path(a.report_path), sweep=sweep, header=report_header(records, sweep, runs))
         if not a.quiet:
             print(f"report: {path}")
+    return 0
+
+
+Execute = Callable[[Path, Sequence[int], list[str], list[BenchConfig]], dict]
+
+
+def _executor(a: argparse.Namespace) -> Execute:
+    """How the runs are carried out: a local pool of worker processes, or Ray tasks."""
+    if a.executor == "ray":
+
+        def execute(path: Path, instances: Sequence[int], meths: list[str], cfgs: list[BenchConfig]) -> dict:
+            return run_ray(
+                path,
+                a.family,
+                instances,
+                meths,
+                cfgs,
+                address=a.address,
+                num_cpus=a.workers,
+                cache_dir=a.cache_dir,
+                progress=not a.quiet,
+            )
+    else:
+
+        def execute(path: Path, instances: Sequence[int], meths: list[str], cfgs: list[BenchConfig]) -> dict:
+            return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
+
+    return execute
+
+
+def _run_benchmark(a: argparse.Namespace, argv: list[str], out: Path, methods: list[str], cfg: BenchConfig) -> int:
+    """The runs (main configuration, then the roadmap sweep) and their entry in ``OUT/runs.jsonl``; the exit
+    code (0: every run recorded)."""
+    t0 = time.time()
+    from contextlib import nullcontext
+
+    execute = _executor(a)
+    try:
+        with (
+            ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup
+        ):  # one Ray start for both
+            res = execute(
+                out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg]
+            )
+            sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
+            if a.sweep:
+                sweep_cfgs = [
+                    BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
+                    for s in range(1, a.sweep + 1)
+                ]
+                sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
+    except KeyboardInterrupt:
+        # one line, no traceback: the workers are stopped and every finished run is recorded
+        print(
+            f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue",
+            file=sys.stderr,
+        )
+        return 130
+    except RayUnavailable as e:
+        print(f"bench: {e}", file=sys.stderr)
+        return 2
+    meta = dict(
+        argv=argv,
+        families=a.family,
+        instances=a.instances,
+        methods=methods,
+        config=cfg.name,
+        sweep=a.sweep,
+        started=t0,
+        wall_time_s=time.time() - t0,
+        main=res,
+        sweep_run=sw,
+        machine=machine(),
+        executor=a.executor,
+        startup_s=startup,
+    )
+    with open(out / "runs.jsonl", "a") as f:
+        f.write(json.dumps(meta) + "\n")
+    if not a.quiet:
+        print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
+    failed = res.get("failed", 0) + sw.get("failed", 0)
+    if failed:
+        errs = res.get("errors", []) + sw.get("errors", [])
+        print(
+            f"bench: {failed} runs failed and are not recorded (the same command retries them)"
+            + (f"; first: {errs[0]}" if errs else ""),
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 

@@ -35,9 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.objectsets import bits
+from casco_robot.scene import Scene
 from experiments.instances import benchmark_instance
-from experiments.replay import replay_path
-from planning.baselines import METHODS, SEARCH_METHODS, StaticLabels, run_method
+from experiments.replay import ReplayResult, replay_path
+from planning.baselines import METHODS, SEARCH_METHODS, MethodResult, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
 from risk.report import risks_vector
@@ -115,18 +116,9 @@ def _append(path: str, record: dict) -> None:
         os.close(fd)
 
 
-def job_records(
-    family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None
-) -> Iterator[dict]:
-    """Plan with every method on one instance and replay each path; yields one record per method as it completes.
-
-    Builds everything from plain values (the instance id through the instance table, the
-    configuration's roadmap parameters), so it runs the same in a pool worker and in a Ray task.
-    """
-    cfg = BenchConfig(**config)
-    scene = benchmark_instance(family, instance)
-    risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
-    base = dict(
+def _base_record(family: str, instance: int, cfg: BenchConfig, scene: Scene, risks: np.ndarray) -> dict:
+    """The fields every record of a job shares: the instance, its objects and the configuration."""
+    return dict(
         family=family,
         instance=int(instance),
         layout_seed=int(scene.metadata["seed"]),
@@ -139,6 +131,78 @@ def job_records(
         object_risks=risks.tolist(),
         object_names=[o.name for o in scene.objects],
     )
+
+
+def _setup_error_record(base: dict, method: str, error: Exception, setup_time: float) -> dict:
+    """The record of a method on an instance the planner could not set up: a failure, recorded."""
+    return dict(
+        base,
+        method=method,
+        status="setup error",
+        success=False,
+        failure=f"{type(error).__name__}: {error}",
+        planned_cost=None,
+        realized_risk=None,
+        direct_count=None,
+        cascade_count=None,
+        displacement_m=None,
+        planning_time_s=None,
+        states=0,
+        rollouts=0,
+        shortcuts=0,
+        path=[],
+        displaced=[],
+        setup_time_s=setup_time,
+        replay_time_s=0.0,
+        done=True,
+    )
+
+
+def _method_record(base: dict, method: str, res: MethodResult, rep: ReplayResult, setup: float) -> dict:
+    """The record of a method's run: what it planned and what the replay of its path did."""
+    r = dict(
+        base,
+        method=method,
+        status=res.status,
+        success=bool(rep.success),
+        failure=rep.failure,
+        planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
+        realized_risk=rep.realized_risk,
+        direct_count=rep.direct_count,
+        cascade_count=rep.cascade_count,
+        displacement_m=rep.displacement_m,
+        planning_time_s=res.planning_time_s,
+        states=int(res.states),
+        rollouts=int(res.rollouts),
+        shortcuts=int(res.shortcuts),
+        path=[int(v) for v in res.path],
+        path_edges=max(0, len(res.path) - 1),
+        edges_replayed=rep.edges_replayed,
+        displaced=bits(rep.displaced),
+        direct=bits(rep.direct),
+        setup_time_s=setup,
+        replay_time_s=rep.replay_time_s,
+        done=True,
+        peak_force_n=rep.peak_force_n,
+        edge_peak_forces=rep.edge_peak_forces,
+    )
+    if res.search is not None:
+        r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
+    return r
+
+
+def job_records(
+    family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None
+) -> Iterator[dict]:
+    """Plan with every method on one instance and replay each path; yields one record per method as it completes.
+
+    Builds everything from plain values (the instance id through the instance table, the
+    configuration's roadmap parameters), so it runs the same in a pool worker and in a Ray task.
+    """
+    cfg = BenchConfig(**config)
+    scene = benchmark_instance(family, instance)
+    risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
+    base = _base_record(family, instance, cfg, scene, risks)
     params = RoadmapParams(
         n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1
     )  # a worker holds one core: no nested pool
@@ -147,27 +211,7 @@ def job_records(
         planner = Planner(scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, cache_dir=cache_dir))
     except Exception as e:  # an instance the planner cannot set up is a failure of every method, recorded
         for m in methods:
-            yield dict(
-                base,
-                method=m,
-                status="setup error",
-                success=False,
-                failure=f"{type(e).__name__}: {e}",
-                planned_cost=None,
-                realized_risk=None,
-                direct_count=None,
-                cascade_count=None,
-                displacement_m=None,
-                planning_time_s=None,
-                states=0,
-                rollouts=0,
-                shortcuts=0,
-                path=[],
-                displaced=[],
-                setup_time_s=time.perf_counter() - t0,
-                replay_time_s=0.0,
-                done=True,
-            )
+            yield _setup_error_record(base, m, e, time.perf_counter() - t0)
         return
     setup = time.perf_counter() - t0
     try:
@@ -193,35 +237,7 @@ def job_records(
                 goals=[int(g) for g in planner.roadmap.goals],
                 options=planner.options.rollout,
             )
-            r = dict(
-                base,
-                method=m,
-                status=res.status,
-                success=bool(rep.success),
-                failure=rep.failure,
-                planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
-                realized_risk=rep.realized_risk,
-                direct_count=rep.direct_count,
-                cascade_count=rep.cascade_count,
-                displacement_m=rep.displacement_m,
-                planning_time_s=res.planning_time_s,
-                states=int(res.states),
-                rollouts=int(res.rollouts),
-                shortcuts=int(res.shortcuts),
-                path=[int(v) for v in res.path],
-                path_edges=max(0, len(res.path) - 1),
-                edges_replayed=rep.edges_replayed,
-                displaced=bits(rep.displaced),
-                direct=bits(rep.direct),
-                setup_time_s=setup,
-                replay_time_s=rep.replay_time_s,
-                done=True,
-                peak_force_n=rep.peak_force_n,
-                edge_peak_forces=rep.edge_peak_forces,
-            )
-            if res.search is not None:
-                r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
-            yield r
+            yield _method_record(base, m, res, rep, setup)
     finally:
         planner.close()
 
