@@ -18,10 +18,13 @@ import numpy as np
 
 from casco_robot.errors import IKError
 from casco_robot.robot import Q_HOME, IKOptions, default_robot
-from casco_robot.scene import Scene
+from casco_robot.scene import Arrangement, Scene
 from casco_robot.world import World
 from experiments.scenarios import tabletop
 from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.transition import Transition
+
+Query = tuple[Arrangement, tuple[int, int]]  # (X, edge)
 
 
 def tcp_down_yaw(p, yaw: float) -> np.ndarray:
@@ -192,7 +195,7 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
     return rates
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_rollouts", description=__doc__.splitlines()[0])
     ap.add_argument("--edges", type=int, default=120, help="random edges to evaluate")
     ap.add_argument("--seed", type=int, default=0)
@@ -212,8 +215,20 @@ def main(argv=None) -> int:
     V, edges = random_edges(scene, n_edges=args.edges, seed=args.seed)
     print(f"{len(edges)} random edges among {len(V)} IK vertices ({time.perf_counter() - t:.1f} s to generate)")
     x0 = scene.arrangement()
+    _shortcut_cost(scene, V, edges, x0)
+    queries = [(x0, e) for e in edges]
+    one, serial = _model_vs_replay(scene, V, queries, args.repeats, raw_cpu)
+    skipped, wall_s, cpu_s = _free_prefix_skip(scene, V, queries, serial)
+    _two_threads(scene, V, queries, skipped, wall_s, cpu_s, one)
+    s1 = one.stats
+    print(
+        f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)"
+    )
+    return 0
 
-    # shortcut cost and coverage (edge preparation excluded: trajectories are cached per edge)
+
+def _shortcut_cost(scene: Scene, V: np.ndarray, edges: list[tuple[int, int]], x0: Arrangement) -> None:
+    """Shortcut cost and coverage (edge preparation excluded: trajectories are cached per edge)."""
     tm = MujocoTransitionModel(scene, V, RolloutOptions())
     t = time.perf_counter()
     for e in edges:
@@ -232,16 +247,21 @@ def main(argv=None) -> int:
         f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges"
     )
 
-    # rollouts through the transition model, one process; the full physics from the edge's first
-    # step, so the bare replay below steps exactly the same states (the free-prefix skip is measured after)
-    queries = [(x0, e) for e in edges]
+
+def _model_vs_replay(
+    scene: Scene, V: np.ndarray, queries: list[Query], repeats: int, raw_cpu: float
+) -> tuple[MujocoTransitionModel, list[Transition]]:
+    """Rollouts through the transition model, one process, against a bare replay of the same steps; the model
+    (its stats those of the last round) and its transitions."""
+    # The full physics from the edge's first step, so the bare replay below steps exactly the same
+    # states (the free-prefix skip is measured after).
     one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
-    for e in edges:
+    for _x, e in queries:
         one._trajectory(one._edge(e))
     # Model and bare replay alternate, ``--repeats`` rounds on the same rollouts: a burst of load on a
     # shared machine then shows as a spread between rounds instead of biasing one side of the ratio.
     ratios, model_rates, replay_rates = [], [], []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         one.stats = type(one.stats)()
         steps, serial = [], []
         t = time.perf_counter()
@@ -287,8 +307,16 @@ def main(argv=None) -> int:
     print(
         f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s"
     )
+    return one, serial
+
+
+def _free_prefix_skip(
+    scene: Scene, V: np.ndarray, queries: list[Query], serial: list[Transition]
+) -> tuple[list[Transition], float, float]:
+    """The same rollouts with the free-prefix skip (the default) against the full ones; its transitions, wall
+    time and CPU time inside rollouts."""
     skip = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
-    for e in edges:
+    for _x, e in queries:
         skip._trajectory(skip._edge(e))
     t = time.perf_counter()
     skipped = [skip.simulate(x, e) for x, e in queries]
@@ -300,11 +328,24 @@ def main(argv=None) -> int:
         f"({ss.skipped_steps / (ss.physics_steps + ss.skipped_steps):.0%} of the steps skipped), {len(queries) / wall_s:.2f} rollouts/s; "
         f"same sets and failure as the full rollout on {agree}/{len(queries)} edges"
     )
+    return skipped, wall_s, ss.simulation_cpu_time
 
+
+def _two_threads(
+    scene: Scene,
+    V: np.ndarray,
+    queries: list[Query],
+    skipped: list[Transition],
+    wall_s: float,
+    cpu_s: float,
+    one: MujocoTransitionModel,
+) -> None:
+    """Two rollout threads on the same queries against one (``wall_s``, ``cpu_s``: the one-thread run with the
+    skip), the machine's parallel ceiling, and MuJoCo's own threaded rollouts for comparison."""
     ceiling = parallel_ceiling(scene)
     print(f"parallel ceiling now: two independent bare mj_step processes run {ceiling:.2f}x one")
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
-        for e in edges:
+        for _x, e in queries:
             two._trajectory(two._edge(e))
         two.simulate_batch(queries[:2])  # start the thread (its model copy) outside the timing
         t = time.perf_counter()
@@ -318,17 +359,13 @@ def main(argv=None) -> int:
     )
     print(
         f"2 threads (simulate_batch): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
-        f"the threads got {cpu2 / wall2:.2f} CPUs on average (1 thread got {ss.simulation_cpu_time / wall_s:.2f})"
+        f"the threads got {cpu2 / wall2:.2f} CPUs on average (1 thread got {cpu_s / wall_s:.2f})"
     )
     rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
     print(
         f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
         f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x"
     )
-    print(
-        f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)"
-    )
-    return 0
 
 
 if __name__ == "__main__":

@@ -325,7 +325,7 @@ def _parse_seeds(text: str) -> list[int]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_routes", description=__doc__.split("\n")[0])
     ap.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=["tabletop", "shelf"])
     ap.add_argument(
@@ -357,6 +357,11 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIELD=VALUE",
         help="RoadmapParams overrides, e.g. n_routes=30 side_fraction=0.3",
     )
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
     a = ap.parse_args(argv)
     budget = a.budget if a.budget is not None else (60.0 if a.smoke else None)
     results = Path(
@@ -371,7 +376,29 @@ def main(argv: list[str] | None = None) -> int:
             overrides[k] = json.loads(v)
         except json.JSONDecodeError:
             ap.error(f"--roadmap {kv}: the value is not a number or JSON literal")
-    done = {}
+    done = _recorded(results)
+    t0 = time.perf_counter()
+    _run_layouts(a, budget, overrides, results, done)
+    wanted = {
+        (fam, s)
+        for fam in a.family
+        for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
+    }
+    records = [r for k, r in done.items() if k in wanted]
+    missing = sorted(wanted - set(done))
+    if missing:
+        print(f"not run: {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing))
+    text, figures = summarize(records)
+    print(text)
+    print(f"wall time {time.perf_counter() - t0:.0f} s")
+    if out is not None:
+        _write_summary(a, out, records, text, missing)
+    return 0
+
+
+def _recorded(results: Path) -> dict[tuple[str, int], dict]:
+    """The layouts already recorded in ``results``, by (family, seed)."""
+    done: dict[tuple[str, int], dict] = {}
     if results.exists():
         for line in results.read_text().splitlines():
             try:
@@ -379,7 +406,13 @@ def main(argv: list[str] | None = None) -> int:
             except json.JSONDecodeError:
                 continue  # a line cut short by an interruption
             done[(r["family"], r["seed"])] = r
-    t0 = time.perf_counter()
+    return done
+
+
+def _run_layouts(
+    a: argparse.Namespace, budget: float | None, overrides: dict, results: Path, done: dict[tuple[str, int], dict]
+) -> None:
+    """Evaluate every requested layout not yet in ``done``, appending each record to ``results`` and ``done``."""
     for fam in a.family:
         seeds = _parse_seeds(a.seeds) if a.seeds else list((SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
         for s in seeds:
@@ -404,43 +437,35 @@ def main(argv: list[str] | None = None) -> int:
                 f"risk={r.get('realized_risk')} dod={r.get('dod', {}).get('realized_risk')}",
                 flush=True,
             )
-    wanted = {
-        (fam, s)
-        for fam in a.family
-        for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
-    }
-    records = [r for k, r in done.items() if k in wanted]
-    missing = sorted(wanted - set(done))
-    if missing:
-        print(f"not run: {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing))
-    text, figures = summarize(records)
-    print(text)
-    print(f"wall time {time.perf_counter() - t0:.0f} s")
-    if out is not None:
-        fig = out.with_suffix(".png")
-        plot(records, fig)
-        out.write_text(
-            "# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
-            "Produced by `python -m experiments.bench_routes --family "
-            + " ".join(a.family)
-            + (f" --seeds {a.seeds}" if a.seeds else "")
-            + (" --smoke" if a.smoke else "")
-            + "`.\n\n"
-            + setting_text()
-            + "\n"
-            + text
-            + (
-                f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n"
-                if missing
-                else ""
-            )
-            + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
-            + per_layout_table(records)
-            + "\n"
-            + WHOLE_ROADMAP
+
+
+def _write_summary(
+    a: argparse.Namespace, out: Path, records: list[dict], text: str, missing: list[tuple[str, int]]
+) -> None:
+    """The markdown summary at ``out`` and its figure beside it."""
+    fig = out.with_suffix(".png")
+    plot(records, fig)
+    out.write_text(
+        "# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
+        "Produced by `python -m experiments.bench_routes --family "
+        + " ".join(a.family)
+        + (f" --seeds {a.seeds}" if a.seeds else "")
+        + (" --smoke" if a.smoke else "")
+        + "`.\n\n"
+        + setting_text()
+        + "\n"
+        + text
+        + (
+            f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n"
+            if missing
+            else ""
         )
-        print(f"wrote {out} and {fig}")
-    return 0
+        + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
+        + per_layout_table(records)
+        + "\n"
+        + WHOLE_ROADMAP
+    )
+    print(f"wrote {out} and {fig}")
 
 
 if __name__ == "__main__":

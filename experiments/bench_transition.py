@@ -39,12 +39,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from casco_robot.scene import Arrangement, Scene
 from casco_robot.world import PhysicsOptions
 from experiments.instances import benchmark_instance, parse_instances
 from planning.planner import Planner, PlannerOptions
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.rollout import nudge_arrangement as nudge
+from planning.transition import Transition
 from risk.levels import RiskWeights
+
+Recorded = tuple[Arrangement, tuple[int, int], Transition]  # a rollout a search ran: (X, edge, its outcome)
+Episode = tuple[Scene, np.ndarray, list[Recorded]]  # a search's scene, roadmap configurations and rollouts
 
 
 def old_settings():
@@ -296,7 +301,7 @@ def settle_options(episodes, picks, opts, variants):
     return out
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="tabletop,shelf")
     ap.add_argument("--instances", default="0-3", help="benchmark instance indices per family: 'a-b' or a comma list")
@@ -321,7 +326,11 @@ def main(argv=None) -> int:
         "--ensemble", type=int, default=1, help="RolloutOptions.ensemble: rollouts per verdict (nudged copies of X)"
     )
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if args.smoke:
         args.instances, args.edges, args.perturb = "0", 6, 2
     families = [f.strip() for f in args.families.split(",") if f.strip()]
@@ -332,6 +341,15 @@ def main(argv=None) -> int:
         flush=True,
     )
 
+    rows, episodes = _searches(families, args, opts)
+    picks = _stability(args, opts, rows, episodes)
+    if not args.no_options:
+        _settle_options(opts, episodes, picks)
+    return 0
+
+
+def _searches(families: list[str], args: argparse.Namespace, opts: RolloutOptions) -> tuple[list[dict], list[Episode]]:
+    """The planner's searches on the benchmark instances, recording their rollout queries; one line per family."""
     print("\n== searches (planner default) ==", flush=True)
     rows, episodes = run_searches(families, parse_instances(args.instances), opts, args.cache_dir)
     for fam in families:
@@ -344,6 +362,13 @@ def main(argv=None) -> int:
                 f"peak contact force per search {[round(r['peak_force']) for r in rs]} N",
                 flush=True,
             )
+    return rows, episodes
+
+
+def _stability(
+    args: argparse.Namespace, opts: RolloutOptions, rows: list[dict], episodes: list[Episode]
+) -> list[tuple[int, int]]:
+    """Verdict stability of the picked recorded queries under nudges, per free-prefix skip setting; the picks."""
     recorded = sum(len(rec) for _, _, rec in episodes)
     picks = pick_queries(episodes, args.edges)
     fam_of = {k: episodes[k][0].name for k in range(len(episodes))}
@@ -393,27 +418,30 @@ def main(argv=None) -> int:
         if diag is not None:
             counts = classify(res, diag, episodes, o.position_tolerance, o.rotation_tolerance)
             print(f"  flipping edges by class (an edge may count in several): {counts}", flush=True)
-    if not args.no_options:
-        print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
-        variants = [
-            ("settle step 2 ms", replace(opts, settle_timestep=None)),
-            ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
-            ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
-            ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
-            ("rest 4 mm/s 0.1/s", replace(opts, settle_linear_speed=0.004, settle_angular_speed=0.1)),
-            (
-                "settle step 6 ms, rest 4 mm/s 0.1/s",
-                replace(opts, settle_timestep=0.006, settle_linear_speed=0.004, settle_angular_speed=0.1),
-            ),
-        ]
-        table = settle_options(episodes, picks, opts, variants)
-        for name, r in table.items():
-            print(
-                f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
-                f"same verdict as default {r['same']}/{r['n']}",
-                flush=True,
-            )
-    return 0
+    return picks
+
+
+def _settle_options(opts: RolloutOptions, episodes: list[Episode], picks: list[tuple[int, int]]) -> None:
+    """The settle-phase option variants against the default on the same queries."""
+    print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
+    variants = [
+        ("settle step 2 ms", replace(opts, settle_timestep=None)),
+        ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
+        ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
+        ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
+        ("rest 4 mm/s 0.1/s", replace(opts, settle_linear_speed=0.004, settle_angular_speed=0.1)),
+        (
+            "settle step 6 ms, rest 4 mm/s 0.1/s",
+            replace(opts, settle_timestep=0.006, settle_linear_speed=0.004, settle_angular_speed=0.1),
+        ),
+    ]
+    table = settle_options(episodes, picks, opts, variants)
+    for name, r in table.items():
+        print(
+            f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
+            f"same verdict as default {r['same']}/{r['n']}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
