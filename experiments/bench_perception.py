@@ -32,9 +32,10 @@ from execution.sim_backend import SimulatedBackend
 from experiments.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate, match_objects, tracking_observer
+from perception.frames import Frame
 from perception.quality import valid_depth_share
 from perception.reconstruction import ReconstructionOptions
-from perception.scene_builder import SceneBuildOptions, build_scene
+from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
 from perception.segmentation import SupportPlaneError, segment_frames
 from perception.simcamera import DepthNoise, SimulatedCamera, look_at
 from perception.tracking import ObjectTracker, Observation, simulated_capture
@@ -42,7 +43,7 @@ from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.transition import Transition
 
 
-def _bracket(name: str, x: float, y: float, yaw: float):
+def _bracket(name: str, x: float, y: float, yaw: float) -> MovableObject:
     return MovableObject(
         name,
         "bracket",
@@ -64,15 +65,18 @@ def _ms(ts: list[float]) -> str:
 class _Clock:
     """Wall and process CPU time of a block (CPU time is what the code costs on a busy machine)."""
 
-    def __enter__(self):
+    wall: float
+    cpu: float
+
+    def __enter__(self) -> _Clock:
         self.w, self.c = time.perf_counter(), time.process_time()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.wall, self.cpu = time.perf_counter() - self.w, time.process_time() - self.c
 
 
-def _hulls():
+def _hulls() -> SceneBuildOptions:
     return SceneBuildOptions(
         progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
     )
@@ -81,10 +85,18 @@ def _hulls():
 HIDDEN_PIXELS = 300  # fewer visible pixels (~0.6 voxels of 4 mm each): too little in view to judge a pose
 
 
-def visible_pixels(truth, camera, arm_q=None) -> np.ndarray:
+def _instance_ids(frame: Frame) -> np.ndarray:
+    """The per-pixel object indices of a simulated camera's frame (it labels every pixel)."""
+    ids = frame.instance_ids
+    assert ids is not None, "a simulated camera's frame has instance ids"
+    return ids
+
+
+def visible_pixels(truth: Scene, camera: SimulatedCamera, arm_q: np.ndarray | None = None) -> np.ndarray:
     """Pixels of each true object in a noise-free render from ``camera``'s pose (the arm at ``arm_q`` in front, if given)."""
     f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth, arm_q=arm_q)
-    return np.bincount(f.instance_ids[f.instance_ids >= 0].ravel(), minlength=len(truth.objects))
+    ids = _instance_ids(f)
+    return np.bincount(ids[ids >= 0].ravel(), minlength=len(truth.objects))
 
 
 # The packed figures are also given over objects with at least this many visible pixels (noise-free
@@ -96,19 +108,19 @@ PERCEIVABLE_PIXELS = 50
 VISIBLE_SHARE = 0.3  # the packed-clutter figures are also given over objects with at least this much of their projected area visible
 
 
-def visible_share(truth, camera, vis: np.ndarray) -> np.ndarray:
+def visible_share(truth: Scene, camera: SimulatedCamera, vis: np.ndarray) -> np.ndarray:
     """Per true object: visible pixels / pixels it covers when rendered alone on the table (noise-free)."""
     cam = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False))
     alone = np.array(
         [
-            max(int((cam.render(dataclasses.replace(truth, objects=[o])).instance_ids == 0).sum()), 1)
+            max(int((_instance_ids(cam.render(dataclasses.replace(truth, objects=[o]))) == 0).sum()), 1)
             for o in truth.objects
         ]
     )
     return vis / alone
 
 
-def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]]:
+def one_to_one(result: SceneBuildResult, truth: Scene, frame: Frame) -> tuple[int, list[float | None], list[str]]:
     """True objects found one-to-one: exactly one segment whose pixels are mostly (> 90 %) this
     object and no other segment mostly it. Returns (count, per true object its centroid error or
     None when not found one-to-one, what went wrong)."""
@@ -117,14 +129,17 @@ def one_to_one(result, truth, frame) -> tuple[int, list[float | None], list[str]
         if seg.instance is not None and seg.label_purity > 0.9:
             owners.setdefault(seg.instance, []).append(obj)
     merged = {seg.instance for seg in result.segments if seg.instance is not None and seg.label_purity <= 0.9}
-    n, errs, notes = 0, [], []
+    n = 0
+    errs: list[float | None] = []
+    notes: list[str] = []
     for i, t in enumerate(truth.objects):
         found = owners.get(i, [])
         if len(found) == 1:
             n += 1
-            errs.append(float(np.linalg.norm(found[0].pose.p - t.pose.p)))
-            if errs[-1] > 0.01:
-                notes.append(f"{t.name} found, centroid {1e3 * errs[-1]:.0f} mm off")
+            err = float(np.linalg.norm(found[0].pose.p - t.pose.p))
+            errs.append(err)
+            if err > 0.01:
+                notes.append(f"{t.name} found, centroid {1e3 * err:.0f} mm off")
         else:
             errs.append(None)
             why = "split" if len(found) > 1 else ("merged" if i in merged else "missed")
@@ -186,7 +201,7 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
                 f"{share[truth.object_index(w.split()[0])]:.0%} visible)"
                 for w in why
             ]
-        e, ev = np.array(errs), np.array(errs_vis)
+        ea, ev = np.array(errs), np.array(errs_vis)
         print(
             f"packed clutter, {name}, {n_scenes} scenes (seeds {first}-{first + n_scenes - 1}), {'one view' if views == 1 else 'two views fused'}, noise on:"
         )
@@ -197,7 +212,7 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
             f"  of objects with >= {PERCEIVABLE_PIXELS} visible pixels: found {found_px}/{n_px} ({100 * found_px / max(n_px, 1):.1f} %); the fewest visible pixels of an object found: {min_found_px}"
         )
         print(
-            f"  centroid error of the objects found: median {1e3 * np.median(e):.2f} mm, p95 {1e3 * np.percentile(e, 95):.2f} mm, max {1e3 * e.max():.2f} mm"
+            f"  centroid error of the objects found: median {1e3 * np.median(ea):.2f} mm, p95 {1e3 * np.percentile(ea, 95):.2f} mm, max {1e3 * ea.max():.2f} mm"
         )
         print(
             f"  objects with >= {VISIBLE_SHARE:.0%} of their projected area visible: found {found_vis}/{n_vis} ({100 * found_vis / max(n_vis, 1):.1f} %); centroid error median {1e3 * np.median(ev):.2f} mm, p95 {1e3 * np.percentile(ev, 95):.2f} mm, max {1e3 * ev.max():.2f} mm"
@@ -400,7 +415,9 @@ def _grade_tracking(
         tally.was_tracked.append(obs.objects[i].status == "tracked")
         if dp[i] > 0.02:
             prior_off = (
-                float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i])) if pred.ok else float("nan")
+                float(np.linalg.norm(pred.arrangement.positions[i] - gt.positions[i]))
+                if pred.ok and pred.arrangement is not None
+                else float("nan")
             )
             # where another object truly is: a swap of look-alikes?
             other = np.linalg.norm(gt.positions - obs.arrangement.positions[i], axis=1)
@@ -583,15 +600,15 @@ def _accuracy(cam: SimulatedCamera, hulls: SceneBuildOptions, n_scenes: int, n_o
         heights.append(e.support_height_error)
         errs += [o.centroid_error for o in e.objects]
         vols += [o.volume_ratio for o in e.objects]
-    errs, vols = np.array(errs), np.array(vols)
+    err_a, vol_a = np.array(errs), np.array(vols)
     print(f"accuracy over {n_scenes} tabletop scenes x {n_objects} objects (gap 3 cm, one view, noise on):")
     print(f"  object count exact: {exact}/{n_scenes}")
     print(
-        f"  centroid error (completed body center vs true center): median {1e3 * np.median(errs):.2f} mm, p95 {1e3 * np.percentile(errs, 95):.2f} mm, max {1e3 * errs.max():.2f} mm"
+        f"  centroid error (completed body center vs true center): median {1e3 * np.median(err_a):.2f} mm, p95 {1e3 * np.percentile(err_a, 95):.2f} mm, max {1e3 * err_a.max():.2f} mm"
     )
     print(f"  support plane height error: max {1e3 * max(heights):.2f} mm")
     print(
-        f"  volume ratio (reconstructed / true): min {vols.min():.3f}, median {np.median(vols):.3f}, max {vols.max():.3f}"
+        f"  volume ratio (reconstructed / true): min {vol_a.min():.3f}, median {np.median(vol_a):.3f}, max {vol_a.max():.3f}"
     )
     print(f"  render + build per scene: {_ms(per_scene)}")
 

@@ -26,12 +26,12 @@ import statistics
 import time
 from dataclasses import replace
 
-import numpy as np
-
 from experiments.instances import benchmark_instance, parse_instances
 from planning.planner import FAST_HEURISTIC, Planner, PlannerOptions, planner_search_options
 from planning.rollout import RolloutOptions
+from planning.search import SearchOptions
 from risk.levels import RiskWeights
+from risk.report import risks_vector
 
 
 def parse_workers(text: str) -> int | None:
@@ -39,7 +39,7 @@ def parse_workers(text: str) -> int | None:
     return None if text == "default" else int(text)
 
 
-def search_options(heuristic: str):
+def search_options(heuristic: str) -> SearchOptions:
     """The planner's default search with ``heuristic``; "certain-lazy" = "certain" with every edge's label
     computed when its entry is first popped (certain_edge_limit 0) instead of all before the first rollout."""
     if heuristic == "certain-lazy":
@@ -47,11 +47,11 @@ def search_options(heuristic: str):
     return planner_search_options(heuristic=heuristic)
 
 
-def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | None) -> dict:
+def plan_once(family: str, i: int, heuristic: str, workers: int | None, cache_dir: str | None) -> dict:
     """One default search of instance ``i`` (``workers``: RolloutOptions.workers)."""
     scene = benchmark_instance(family, i)
     weights = RiskWeights()
-    risks = np.array([weights[o.risk_level] for o in scene.objects])
+    risks = risks_vector(scene, weights)
     opts = PlannerOptions(
         rollout=RolloutOptions() if workers is None else replace(RolloutOptions(), workers=workers),
         search=search_options(heuristic),
@@ -81,7 +81,7 @@ def plan_once(family: str, i: int, heuristic: str, workers, cache_dir: str | Non
         )
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="shelf,tabletop")
     ap.add_argument("--instances", default="0-5")

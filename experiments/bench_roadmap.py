@@ -15,9 +15,11 @@ import gc
 import statistics
 import tempfile
 import time
+from typing import Any
 
 import numpy as np
 
+from casco_robot.scene import Scene
 from experiments.scenarios import tabletop
 from experiments.shelf import shelf
 from planning.collision import MujocoStaticChecker, StaticCollisionChecker
@@ -27,21 +29,24 @@ SCENES = {"tabletop": lambda seed: tabletop(seed, 10), "shelf": lambda seed: she
 
 
 class _Clock:
-    def __enter__(self):
+    wall: float
+    cpu: float
+
+    def __enter__(self) -> _Clock:
         self.wall, self.cpu = time.perf_counter(), time.process_time()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.wall, self.cpu = time.perf_counter() - self.wall, time.process_time() - self.cpu
 
 
-def bench_checks(scene, n: int = 20000, n_ref: int = 2000, seed: int = 0) -> dict:
+def bench_checks(scene: Scene, n: int = 20000, n_ref: int = 2000, seed: int = 0) -> dict[str, tuple[float, float]]:
     """Collision checks per second: our batched sphere checker vs MuJoCo (statics) and pinocchio (self) one at a time."""
     checker = StaticCollisionChecker(scene)
     ref = MujocoStaticChecker(scene)
     Q = np.random.default_rng(seed).uniform(checker.q_min, checker.q_max, (n, 7))
     D = np.random.default_rng(seed + 1).normal(0.0, 0.5, Q.shape)
-    out = {}
+    out: dict[str, tuple[float, float]] = {}
     with _Clock() as c:
         checker.config_free(Q)
     out["batched clearance (statics + self)"] = (n / c.wall, n / c.cpu)
@@ -64,11 +69,12 @@ def bench_checks(scene, n: int = 20000, n_ref: int = 2000, seed: int = 0) -> dic
     return out
 
 
-def bench_build(scene, params: RoadmapParams, cache_dir: str) -> dict:
+def bench_build(scene: Scene, params: RoadmapParams, cache_dir: str) -> dict[str, Any]:
     with _Clock() as c:
         rm = build_roadmap(scene, params, progress=False)
     path = rm.save(cache_path(cache_dir, rm.key))
-    loads, loads_key = [], []
+    loads: list[float] = []
+    loads_key: list[float] = []
     for _ in range(5):
         t = time.perf_counter()
         Roadmap.load(path, expected_key=rm.key)
@@ -87,7 +93,7 @@ def bench_build(scene, params: RoadmapParams, cache_dir: str) -> dict:
     }
 
 
-def bench_ompl(scene, params: RoadmapParams, timeout: float) -> dict | None:
+def bench_ompl(scene: Scene, params: RoadmapParams, timeout: float) -> dict[str, Any] | None:
     """OMPL PRM with the same node count and k, using our checker for states and edges; None if ompl is missing."""
     try:
         from ompl import base as ob
@@ -103,13 +109,13 @@ def bench_ompl(scene, params: RoadmapParams, timeout: float) -> dict | None:
     space.setBounds(bounds)
     si = ob.SpaceInformation(space)
 
-    def vec(s):
+    def vec(s: Any) -> np.ndarray:
         return np.array([s[i] for i in range(7)])
 
     si.setStateValidityChecker(lambda s: checker.is_free(vec(s)))
 
     class CertifiedMotion(ob.MotionValidator):
-        def checkMotion(self, s1, s2, *rest):
+        def checkMotion(self, s1: Any, s2: Any, *rest: Any) -> bool:
             return bool(checker.edges_free(vec(s1)[None], vec(s2)[None])[0])
 
     mv = CertifiedMotion(si)
@@ -168,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"\n{scene_name} ({len(scene.statics)} statics with {sum(len(s.shapes) for s in scene.statics)} shapes, {len(scene.objects)} objects):"
             )
-            builds = {}
+            builds: dict[int, dict[str, Any]] = {}
             for workers in [int(w) for w in args.workers.split(",")]:
                 params = RoadmapParams(
                     n_nodes=args.nodes, n_routes=args.routes, k_neighbors=args.k, seed=args.seed, workers=workers
@@ -177,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                 rm, st = r["roadmap"], r["roadmap"].stats
                 builds[workers] = r
                 region = clutter_region(scene, params)
+                assert region is not None, "the benchmark scenes have clutter"
                 tcp = StaticCollisionChecker(scene).kin.tcp_poses(rm.configs)[:, :3, 3]
                 in_region = np.all((tcp >= region[0]) & (tcp <= region[1]), axis=1)
                 via = sum(bool(in_region[r_[1:-1]].any()) for r_ in rm.routes)

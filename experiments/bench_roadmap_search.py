@@ -82,7 +82,7 @@ def run_instance(family: str, instance: int, budget_s: float | None, seed: bool,
     return rec
 
 
-def _fmt(x, spec=".1f") -> str:
+def _fmt(x: float | None, spec: str = ".1f") -> str:
     return "-" if x is None else format(x, spec)
 
 

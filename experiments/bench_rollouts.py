@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
 
 import numpy as np
 
@@ -27,7 +29,7 @@ from planning.transition import Transition
 Query = tuple[Arrangement, tuple[int, int]]  # (X, edge)
 
 
-def tcp_down_yaw(p, yaw: float) -> np.ndarray:
+def tcp_down_yaw(p: Sequence[float], yaw: float) -> np.ndarray:
     """TCP pose pointing down at ``p`` with the hand turned by ``yaw`` about the vertical."""
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.eye(4)
@@ -36,7 +38,9 @@ def tcp_down_yaw(p, yaw: float) -> np.ndarray:
     return T
 
 
-def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: int = 0, max_tcp_step: float = 0.15):
+def random_edges(
+    scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: int = 0, max_tcp_step: float = 0.15
+) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Random short edges among and above a tabletop's objects: vertices are IK configurations of a
     downward TCP at x in [0.35, 0.8], y in [-0.3, 0.3], z in [0.02, 0.25] (collision-free with the
     statics along the whole edge); edges join vertices whose TCPs are at most ``max_tcp_step`` apart.
@@ -50,7 +54,7 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
     robot_geoms = np.nonzero(world.geom_is_robot)[0]
     static_geoms = np.nonzero(world.geom_is_static)[0]
 
-    def static_clear(q) -> bool:
+    def static_clear(q: np.ndarray) -> bool:
         d.qpos[world.arm_qpos_adr] = q
         mujoco.mj_kinematics(m, d)
         return all(
@@ -58,7 +62,8 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
         )
 
     opts = IKOptions(seeds=4, rng_seed=seed)
-    configs, tcps = [], []
+    configs: list[np.ndarray] = []
+    tcps: list[tuple[float, float, float]] = []
     while len(configs) < n_vertices:
         p = (rng.uniform(0.35, 0.8), rng.uniform(-0.3, 0.3), rng.uniform(0.02, 0.25))
         try:
@@ -78,7 +83,7 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
         if i != j and np.linalg.norm(P[i] - P[j]) < max_tcp_step
     ]
     rng.shuffle(pairs)
-    edges = []
+    edges: list[tuple[int, int]] = []
     for u, v in pairs:
         if len(edges) >= n_edges:
             break
@@ -99,7 +104,18 @@ def raw_steps_per_second(scene: Scene, steps: int = 4000) -> tuple[float, float]
     return steps / (time.perf_counter() - t), steps / (time.process_time() - c)
 
 
-def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, float]:
+def _edge_controls(model: MujocoTransitionModel, e: tuple[int, int]) -> np.ndarray:
+    """The per-step actuator targets of edge ``e``'s timed trajectory (prepared on first use)."""
+    ed = model._edge(e)
+    if ed.ctrl is None:
+        model._trajectory(ed)
+    assert ed.ctrl is not None, "_trajectory prepares the controls"
+    return ed.ctrl
+
+
+def replay_steps_per_second(
+    model: MujocoTransitionModel, queries: list[Query], steps_per_query: list[int]
+) -> tuple[float, float]:
     """Bare ``mj_step`` replaying exactly the rollouts' control sequences, step counts and step sizes
     (the settle phase's coarser step from the same step on: same model, same states, same contacts, no
     checks): the fair physics-only baseline of the transition model's hot loop. ``model`` must run
@@ -112,20 +128,19 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     noslip, settle_noslip = model._noslip, model.options.settle_noslip_iterations
     t, c = time.perf_counter(), time.process_time()
     for (x, e), n in zip(queries, steps_per_query):
+        ed_ctrl = _edge_controls(model, e)
         ed = model._edge(e)
-        if ed.ctrl is None:
-            model._trajectory(ed)
         m.opt.timestep, m.opt.noslip_iterations = dt, noslip
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]
         d.ctrl[:7] = ed.configs[0]
         ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
         ob[:, :3], ob[:, 3:] = x.positions, x.quaternions
-        nt = len(ed.ctrl)
+        nt = len(ed_ctrl)
         switch = nt + model._switch_steps if model._settle_phase else -1
         for k in range(n):
             if k < nt:
-                d.ctrl[:] = ed.ctrl[k]
+                d.ctrl[:] = ed_ctrl[k]
             elif k == nt:
                 d.ctrl[:] = ed.q_end
             if k == switch:
@@ -136,7 +151,7 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
 
-def _raw_child(scene, steps, conn) -> None:
+def _raw_child(scene: Scene, steps: int, conn: Connection) -> None:
     wall, _ = raw_steps_per_second(scene, steps)
     conn.send_bytes(repr(wall).encode())
     conn.close()
@@ -162,7 +177,7 @@ def parallel_ceiling(scene: Scene, steps: int = 6000) -> float:
     return run(2) / run(1)
 
 
-def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]:
+def threaded_rollout_rates(model: MujocoTransitionModel, queries: list[Query], nstep: int = 600) -> dict[int, float]:
     """For comparison with the transition model's threads: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
     fixed-length open-loop rollouts (trajectory then hold, ``nstep`` steps, no early stop, no checks).
     Returns physics steps per wall second for 1 and 2 threads."""
@@ -175,11 +190,10 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
     ctrl = np.zeros((len(queries), nstep, m.nu))
     init = np.zeros((len(queries), mujoco.mj_stateSize(m, spec)))
     for i, (x, e) in enumerate(queries):
+        ed_ctrl = _edge_controls(model, e)
         ed = model._edge(e)
-        if ed.ctrl is None:
-            model._trajectory(ed)
-        n = min(len(ed.ctrl), nstep)
-        ctrl[i, :n] = ed.ctrl[:n]
+        n = min(len(ed_ctrl), nstep)
+        ctrl[i, :n] = ed_ctrl[:n]
         ctrl[i, n:] = ed.q_end
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]

@@ -27,12 +27,15 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from casco_robot.errors import CascoError
-from experiments.replay import replay_path
+from casco_robot.scene import Scene
+from experiments.replay import ReplayResult, replay_path
 from experiments.report import paired_ci
 from experiments.scenarios import FAMILIES
 from planning.baselines import run_method
@@ -43,7 +46,7 @@ DEFAULT_SEEDS = {"tabletop": range(0, 42), "shelf": range(0, 21)}
 SMOKE_SEEDS = {"tabletop": range(0, 2), "shelf": range(0, 2)}
 
 
-def _replay(scene, planner, path, risks):
+def _replay(scene: Scene, planner: Planner, path: Sequence[int], risks: np.ndarray) -> ReplayResult:
     return replay_path(
         scene,
         planner.roadmap.configs,
@@ -104,7 +107,7 @@ def evaluate_layout(
     rec["graph_edges"] = int(sum(len(ws) for ws in planner.graph.neighbors) // 2)
     try:
         if route_replays:
-            ok = []
+            ok: list[dict[str, Any]] = []
             for r in rm.routes:
                 rep = _replay(scene, planner, r, risks)
                 ok.append(dict(success=bool(rep.success), failure=rep.failure, risk=rep.realized_risk))
@@ -151,9 +154,9 @@ def evaluate_layout(
     return rec
 
 
-def _median(xs) -> float:
-    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
-    return float(np.median(xs)) if xs else float("nan")
+def _median(xs: Iterable[float | None]) -> float:
+    vals = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return float(np.median(vals)) if vals else float("nan")
 
 
 def summarize(records: list[dict]) -> tuple[str, dict]:
@@ -174,7 +177,7 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
         for r in rs:
             if not r.get("success") and r.get("failure"):
                 fails[r["failure"]] = fails.get(r["failure"], 0) + 1
-        routes_ok = [r.get("routes_ok") for r in rs if "routes_ok" in r]
+        routes_ok = [r["routes_ok"] for r in rs if "routes_ok" in r]
         t_plan = [r.get("planning_time_s") for r in rs]
         t_build = [r.get("roadmap_build_s") for r in rs]
         both = [r for r in rs if r.get("success") and r.get("dod", {}).get("success")]

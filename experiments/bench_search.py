@@ -24,7 +24,7 @@ import argparse
 import statistics
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -33,9 +33,10 @@ from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
 from planning.rollout import RolloutOptions
-from planning.search import SearchOptions, casco_search
+from planning.search import SearchOptions, SearchResult, casco_search
 from planning.synthetic import DelayedModel, make_instance
 from risk.levels import RiskWeights
+from risk.report import risks_vector
 
 
 def synthetic_problems(
@@ -62,7 +63,7 @@ def synthetic_problems(
     return out
 
 
-def _row(name: str, res, wall: float) -> dict:
+def _row(name: str, res: SearchResult, wall: float) -> dict:
     st = res.stats
     return dict(
         name=name,
@@ -121,7 +122,7 @@ def run_mujoco(
     cache_dir: str | None = ".casco-cache",
     simple_paths: bool = True,
     length_optimal: bool = False,
-    log=print,
+    log: Callable[..., None] = print,
 ) -> dict[str, list[dict]]:
     """The planner on benchmark instances ``seeds`` of ``family`` (tabletop | shelf), every variant with a fresh model."""
     if family not in ("tabletop", "shelf"):
@@ -131,7 +132,7 @@ def run_mujoco(
     rows: dict[str, list[dict]] = {v: [] for v in variants}
     for seed in seeds:
         scene = make(seed)
-        risks = np.array([weights[o.risk_level] for o in scene.objects])
+        risks = risks_vector(scene, weights)
         params = RoadmapParams() if n_nodes is None else RoadmapParams(n_nodes=n_nodes)
         opts = PlannerOptions(roadmap=params, rollout=RolloutOptions(workers=workers), cache_dir=cache_dir)
         roadmap = None
@@ -199,7 +200,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--length-optimal", action="store_true", help="MuJoCo: lexicographic (risk, length) stopping")
     args = ap.parse_args(argv)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-    rng_pair = lambda text: tuple(int(t) for t in text.split(","))  # noqa: E731
+
+    def rng_pair(text: str) -> tuple[int, int]:
+        vals = [int(t) for t in text.split(",")]
+        return vals[0], vals[1]
+
     problems = synthetic_problems(
         args.instances, args.static, args.seed0, args.delay, rng_pair(args.vertices), rng_pair(args.objects)
     )

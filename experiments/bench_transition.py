@@ -35,7 +35,9 @@ import argparse
 import os
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,39 +49,51 @@ from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.rollout import nudge_arrangement as nudge
 from planning.transition import Transition
 from risk.levels import RiskWeights
+from risk.report import risks_vector
+
+if TYPE_CHECKING:
+    from planning.rollout import _EdgeData
 
 Recorded = tuple[Arrangement, tuple[int, int], Transition]  # a rollout a search ran: (X, edge, its outcome)
 Episode = tuple[Scene, np.ndarray, list[Recorded]]  # a search's scene, roadmap configurations and rollouts
+Verdict = tuple[int, int, str | None]  # (direct set, cascade set, failure) of a rollout
 
 
-def old_settings():
+def old_settings() -> RolloutOptions:
     """The transition model's settings before issue 16 (the baseline of ``--physics old``)."""
     phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
     return RolloutOptions(settle_cap=3.0, settle_timestep=None, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
 
 
-def record_rollouts(model) -> list:
+def record_rollouts(model: MujocoTransitionModel) -> list[Recorded]:
     """Wrap ``model._rollout`` so that every physics rollout appends (arrangement, edge, transition)."""
-    log = []
+    log: list[Recorded] = []
     inner = model._rollout
 
-    def recording(x, ed):
+    def recording(x: Arrangement, ed: _EdgeData) -> Transition:
         tr = inner(x, ed)
         log.append((x, ed.key, tr))
         return tr
 
-    model._rollout = recording
+    setattr(model, "_rollout", recording)  # noqa: B010  (a hook on this instance; mypy refuses assigning a method)
     return log
 
 
-def run_searches(families, instances, rollout_opts, cache_dir, log=print):
+def run_searches(
+    families: list[str],
+    instances: list[int],
+    rollout_opts: RolloutOptions,
+    cache_dir: str | None,
+    log: Callable[..., None] = print,
+) -> tuple[list[dict], list[Episode]]:
     """Plan every instance with the planner's default search; returns per-search rows and the recorded queries."""
     weights = RiskWeights()
-    rows, episodes = [], []
+    rows: list[dict] = []
+    episodes: list[Episode] = []
     for family in families:
         for i in instances:
             scene = benchmark_instance(family, i)
-            risks = np.array([weights[o.risk_level] for o in scene.objects])
+            risks = risks_vector(scene, weights)
             with Planner(scene, risks, PlannerOptions(rollout=rollout_opts, cache_dir=cache_dir)) as planner:
                 rec = record_rollouts(planner.model)
                 t, c = time.perf_counter(), time.process_time()
@@ -110,11 +124,11 @@ def run_searches(families, instances, rollout_opts, cache_dir, log=print):
     return rows, episodes
 
 
-def pick_queries(episodes, n: int, seed: int = 0):
+def pick_queries(episodes: list[Episode], n: int, seed: int = 0) -> list[tuple[int, int]]:
     """``n`` recorded queries spread evenly over the episodes (as many from each as it has, round robin)."""
     rng = np.random.default_rng(seed)
     pools = [list(rng.permutation(len(rec))) for _, _, rec in episodes]
-    out = []
+    out: list[tuple[int, int]] = []
     while len(out) < n and any(pools):
         for k, pool in enumerate(pools):
             if pool and len(out) < n:
@@ -122,26 +136,31 @@ def pick_queries(episodes, n: int, seed: int = 0):
     return out
 
 
-def verdict(tr) -> tuple:
+def verdict(tr: Transition) -> Verdict:
     return (tr.direct, tr.cascade, tr.failure)
 
 
 class _Diagnosed:
     """Per-rollout diagnostics for ``--classify``: each object's largest distance (m) and turn (rad)
-    from its episode-start pose over the rollout, and the failure detail; kept on the model as
-    ``last_diag`` (installed by :func:`diagnose`)."""
+    from its episode-start pose over the rollout, and the failure detail; ``last`` holds those of the
+    model's last rollout (installed by :func:`diagnose`)."""
+
+    def __init__(self) -> None:
+        self.last: dict[str, Any] = {}
 
 
-def diagnose(model) -> None:
-    """Make ``model``'s rollouts record :class:`_Diagnosed` figures in ``model.last_diag``."""
+def diagnose(model: MujocoTransitionModel) -> _Diagnosed:
+    """Make ``model``'s rollouts record :class:`_Diagnosed` figures; the record they update."""
     import planning.rollout as pr
 
-    base = pr._Rollout
+    probe = _Diagnosed()
 
-    class Rollout(base):
+    class Rollout(pr._Rollout):
         __slots__ = ("dmax", "rmax")
+        dmax: np.ndarray
+        rmax: np.ndarray
 
-        def _track_displacement(self, c):
+        def _track_displacement(self, c: int) -> None:
             super()._track_displacement(c)
             tm = self.tm
             n = tm._n_obj
@@ -154,10 +173,10 @@ def diagnose(model) -> None:
             self.dmax = np.maximum(getattr(self, "dmax", d), d) if hasattr(self, "dmax") else d
             self.rmax = np.maximum(self.rmax, r) if hasattr(self, "rmax") else r
 
-        def _verdict(self, x, ed):
+        def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
             tr = super()._verdict(x, ed)
             tm = self.tm
-            tm.last_diag = dict(
+            probe.last = dict(
                 dmax=getattr(self, "dmax", np.zeros(tm._n_obj)),
                 rmax=getattr(self, "rmax", np.zeros(tm._n_obj)),
                 detail=tr.detail,
@@ -165,41 +184,50 @@ def diagnose(model) -> None:
             )
             return tr
 
-    model._rollout_cls = Rollout
     inner = model._rollout
 
-    def rollout(x, ed):
+    def rollout(x: Arrangement, ed: _EdgeData) -> Transition:
+        # planning.rollout builds its rollouts from the module's _Rollout: swapped in for this call
         saved = pr._Rollout
-        pr._Rollout = Rollout
+        setattr(pr, "_Rollout", Rollout)  # noqa: B010  (mypy refuses assigning to a class)
         try:
             return inner(x, ed)
         finally:
-            pr._Rollout = saved
+            setattr(pr, "_Rollout", saved)  # noqa: B010
 
-    model._rollout = rollout
+    setattr(model, "_rollout", rollout)  # noqa: B010  (a hook on this instance; mypy refuses assigning a method)
+    return probe
 
 
-def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1, diag=None):
+def stability(
+    episodes: list[Episode],
+    picks: list[tuple[int, int]],
+    opts: RolloutOptions,
+    perturb: int,
+    shift: float,
+    turn_deg: float,
+    seed: int = 1,
+    diag: dict[tuple[int, int], list[dict[str, Any]]] | None = None,
+) -> tuple[dict[tuple[int, int], list[Verdict]], int]:
     """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes
     (with ``diag`` a dict, each rollout's :func:`diagnose` figures are appended to ``diag[query]``)."""
     rng = np.random.default_rng(seed)
     by_ep: dict[int, list[int]] = {}
     for k, j in picks:
         by_ep.setdefault(k, []).append(j)
-    results: dict[tuple[int, int], list[tuple]] = {}
+    results: dict[tuple[int, int], list[Verdict]] = {}
     steps = 0
     for k, js in by_ep.items():
         scene, V, rec = episodes[k]
         x0 = scene.arrangement()
         n = len(scene.objects)
         base = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0)
-        if diag is not None:
-            diagnose(base)
+        probe = diagnose(base) if diag is not None else None
         for j in js:
             x, e, _ = rec[j]
             results[(k, j)] = [verdict(base.simulate(x, e))]
-            if diag is not None:
-                diag.setdefault((k, j), []).append(base.last_diag)
+            if diag is not None and probe is not None:
+                diag.setdefault((k, j), []).append(probe.last)
         steps += base.stats.physics_steps
         base.close()
         for _ in range(perturb):
@@ -209,19 +237,25 @@ def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float
             dth = np.radians(rng.uniform(-turn_deg, turn_deg, n))
             x0p = nudge(x0, dxy, dth)
             model = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0p)
-            if diag is not None:
-                diagnose(model)
+            probe = diagnose(model) if diag is not None else None
             for j in js:
                 x, e, _ = rec[j]
                 results[(k, j)].append(verdict(model.simulate(nudge(x, dxy, dth), e)))
-                if diag is not None:
-                    diag[(k, j)].append(model.last_diag)
+                if diag is not None and probe is not None:
+                    diag[(k, j)].append(probe.last)
             steps += model.stats.physics_steps
             model.close()
     return results, steps
 
 
-def classify(res, diag, episodes, tol: float, rot_tol: float, log=print) -> dict:
+def classify(
+    res: dict[tuple[int, int], list[Verdict]],
+    diag: dict[tuple[int, int], list[dict[str, Any]]],
+    episodes: list[Episode],
+    tol: float,
+    rot_tol: float,
+    log: Callable[..., None] = print,
+) -> dict[str, int]:
     """What makes each unstable edge flip: per flipping object, whether its membership is decided at
     the displacement tolerance (largest displacement within a factor 2 of it on both sides: "near
     tolerance") or by a bifurcation of the physics (displaced far beyond it in some runs, hardly moved
@@ -267,7 +301,12 @@ def classify(res, diag, episodes, tol: float, rot_tol: float, log=print) -> dict
     return counts
 
 
-def settle_options(episodes, picks, opts, variants):
+def settle_options(
+    episodes: list[Episode],
+    picks: list[tuple[int, int]],
+    opts: RolloutOptions,
+    variants: list[tuple[str, RolloutOptions]],
+) -> dict[str, dict[str, float]]:
     """Seconds per rollout and agreement with ``opts`` for each (name, options) variant, same queries."""
     out = {}
     ref = None
@@ -380,10 +419,10 @@ def _stability(
     for skip in {"both": (True, False), "on": (True,), "off": (False,), "none": ()}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
-        diag = {} if args.classify else None
+        diag: dict[tuple[int, int], list[dict[str, Any]]] | None = {} if args.classify else None
         res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn, diag=diag)
         stable = {key: len(set(v)) == 1 for key, v in res.items()}
-        per_fam = {}
+        per_fam: dict[str, tuple[int, int]] = {}
         for (k, _j), ok in stable.items():
             fam = rows[k]["family"]
             a, b = per_fam.get(fam, (0, 0))
@@ -399,7 +438,7 @@ def _stability(
             f"{time.perf_counter() - t:.0f} s",
             flush=True,
         )
-        flips = {}
+        flips: dict[str, int] = {}
         for _key, v in res.items():
             if len(set(v)) > 1:
                 kinds = (

@@ -314,7 +314,7 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         )
     if short:
         lines += ["", "**Not at the issue's full scale:** " + "; ".join(short) + "."]
-    st = {}
+    st: dict[str, dict[str, int]] = {}
     for r in records:
         st.setdefault(r["method"], {}).setdefault(r["status"], 0)
         st[r["method"]][r["status"]] += 1

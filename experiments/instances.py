@@ -25,11 +25,13 @@ import argparse
 import multiprocessing as mp
 import time
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
+from casco_robot.scene import Scene
 from casco_robot.world import World
 from experiments.scenarios import FAMILIES
 from planning.baselines import run_method
@@ -86,7 +88,7 @@ def layout_seed(family: str, instance: int, table: dict | None = None) -> int:
 def parse_instances(text: str) -> list[int]:
     """Instance indices from the benchmarks' ``--instances`` argument: 'N', 'N-M' or a comma list of
     those ('0-2,5')."""
-    out = []
+    out: list[int] = []
     for part in text.split(","):
         a, _, b = part.partition("-")
         try:
@@ -96,7 +98,7 @@ def parse_instances(text: str) -> list[int]:
     return out
 
 
-def benchmark_instance(family: str, instance: int, table: dict | None = None):
+def benchmark_instance(family: str, instance: int, table: dict | None = None) -> Scene:
     """Benchmark instance ``instance`` of ``family`` (a Scene), through the verified table."""
     seed = layout_seed(family, instance, table)
     scene = FAMILIES[family](seed)
@@ -104,7 +106,7 @@ def benchmark_instance(family: str, instance: int, table: dict | None = None):
     return scene
 
 
-def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
+def scene_rest_motion(scene: Scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
     """Largest object displacement (m) after simulating ``scene`` for ``seconds`` with the arm holding, and whose."""
     import mujoco
 
@@ -123,10 +125,10 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     return dict(family=family, seed=int(seed)) | verify_scene(FAMILIES[family](seed), cache_dir)
 
 
-def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
+def verify_scene(scene: Scene, cache_dir: str | None = ".casco-cache") -> dict:
     """The criterion on one scene: {"accepted", "reason", "n_objects", "rest_motion_m", "time_s"}."""
     t0 = time.perf_counter()
-    out = dict(n_objects=len(scene.objects))
+    out: dict[str, Any] = dict(n_objects=len(scene.objects))
     motion, who = scene_rest_motion(scene)
     out["rest_motion_m"] = round(motion, 5)
     if motion > REST_TOLERANCE_M:
@@ -135,7 +137,8 @@ def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
             reason=f"not at rest: {who} moves {motion * 1000:.1f} mm in {REST_SECONDS:g} s",
             time_s=time.perf_counter() - t0,
         )
-    risks = np.array([float(o.risk_level) for o in scene.objects])  # Collision-Free ignores risks
+    # Collision-Free ignores risks; the families give every object a level
+    risks = np.array([float(cast(int, o.risk_level)) for o in scene.objects])
     try:
         planner = Planner(
             scene, risks, PlannerOptions(roadmap=RoadmapParams(workers=1), cache_dir=cache_dir)
@@ -153,7 +156,7 @@ def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
         planner.close()
 
 
-def _verify_args(args) -> dict:
+def _verify_args(args: tuple[str, int, str | None]) -> dict:
     return verify_layout(*args)
 
 
@@ -200,7 +203,7 @@ def select(
 def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
     """Write (or update) the table atomically; families not given keep their entries."""
     opt = PlannerOptions()
-    doc = {
+    doc: dict[str, Any] = {
         "format": TABLE_FORMAT,
         "version": TABLE_VERSION,
         "criterion": CRITERION,

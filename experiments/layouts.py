@@ -6,6 +6,7 @@ python -m experiments.layouts --family tabletop shelf --seeds 0 1 2 3 --out docs
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,12 +17,12 @@ from experiments.scenarios import FAMILIES, category, footprint_radius
 LEVEL_COLORS = ("#4daf4a", "#a6d854", "#ffd92f", "#fc8d62", "#e41a1c")  # levels 0..4
 
 
-def plot_layouts(families, seeds, path: Path) -> Path:
+def plot_layouts(families: Sequence[str], seeds: Sequence[int], path: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.patches import Circle, Patch, Polygon
 
     fig, axes = plt.subplots(len(families), len(seeds), figsize=(3.2 * len(seeds), 3.4 * len(families)), squeeze=False)
     for i, fam in enumerate(families):
@@ -32,7 +33,9 @@ def plot_layouts(families, seeds, path: Path) -> Path:
             for k, o in enumerate(sc.objects):
                 cat = category(o.label)
                 x, y = o.pose.position[:2]
+                assert o.risk_level is not None, "benchmark scenes carry their risk levels"
                 color = LEVEL_COLORS[o.risk_level]
+                patch: Patch
                 if cat.kind == "box":
                     R = quat_to_matrix(np.asarray(o.pose.quaternion))[:2, :2]
                     hx, hy = cat.size[0], cat.size[1]
@@ -87,7 +90,7 @@ def plot_layouts(families, seeds, path: Path) -> Path:
     return path
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=sorted(FAMILIES))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3])

@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 
 from casco_robot.errors import CascoError
 from experiments.runner import BenchConfig, Progress, ResultsWriter, job_records, pending_jobs
@@ -36,7 +37,7 @@ class RayUnavailable(CascoError):
     """``--executor ray`` without Ray installed, or a cluster that cannot be reached."""
 
 
-def _import_ray():
+def _import_ray() -> ModuleType:
     try:
         import ray
     except ImportError as e:
@@ -76,7 +77,7 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ray.shutdown()
 
 
-def _cpus(ray) -> int:
+def _cpus(ray: ModuleType) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 

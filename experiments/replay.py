@@ -105,6 +105,7 @@ def replay_path(
             if not t.ok:
                 failure = t.failure
                 break
+            assert t.arrangement is not None, "a transition that did not fail has its successor"
             direct |= t.direct
             cascade |= t.cascade
             x = t.arrangement
@@ -115,7 +116,7 @@ def replay_path(
         failure = "not at goal"
     cascade &= ~direct
     displaced = direct | cascade
-    risk = pay_once_risk(displaced, risks)
+    risk = pay_once_risk(displaced, risks.tolist())
     disp = float(np.linalg.norm(x.positions - x0.positions, axis=1).sum())
     return ReplayResult(
         failure is None,

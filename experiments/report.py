@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections import defaultdict
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +36,7 @@ OPTIMAL_VARIANTS = ("casco_dijkstra", "casco_hmcr", "casco_certain")
 
 
 def read_records(path: str | Path) -> list[dict]:
-    out = []
+    out: list[dict] = []
     p = Path(path)
     if not p.exists():
         return out
@@ -51,9 +51,9 @@ def read_records(path: str | Path) -> list[dict]:
     return out
 
 
-def _median(xs) -> float:
-    xs = [x for x in xs if x is not None]
-    return float(np.median(xs)) if xs else float("nan")
+def _median(xs: Iterable[float | None]) -> float:
+    vals = [x for x in xs if x is not None]
+    return float(np.median(vals)) if vals else float("nan")
 
 
 def paired_ci(diffs: Iterable[float]) -> tuple[float, float, float, int]:
@@ -75,7 +75,7 @@ def _fmt(x: float, digits: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
-def _methods(records) -> list[str]:
+def _methods(records: list[dict]) -> list[str]:
     present = {r["method"] for r in records}
     return [m for m in METHOD_ORDER if m in present] + sorted(present - set(METHOD_ORDER))
 
@@ -89,9 +89,9 @@ def _failures(rs: list[dict]) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(c.items())) or "–"
 
 
-def _groups(records: list[dict]):
+def _groups(records: list[dict]) -> Iterator[tuple[str, str, list[dict]]]:
     """(family, method, its records) in report order, for every pair that has records."""
-    by = defaultdict(list)
+    by: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in records:
         by[(r["family"], r["method"])].append(r)
     for fam in sorted({r["family"] for r in records}):
@@ -143,7 +143,7 @@ def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> 
         cells = []
         for f in limits:
             got = [success_at(r, f) for r in rs]
-            cells.append("–" if any(g is None for g in got) else f"{sum(got)}/{len(rs)}")
+            cells.append("–" if any(g is None for g in got) else f"{sum(bool(g) for g in got)}/{len(rs)}")
         forces = [r["peak_force_n"] for r in ok if r.get("peak_force_n") is not None]
         lines.append(
             f"| {fam} | {METHOD_NAMES.get(m, m)} | {len(ok)}/{len(rs)} | "
@@ -153,7 +153,7 @@ def table_force(records: list[dict], limits: Iterable[float] = FORCE_LIMITS) -> 
     return "\n".join(lines)
 
 
-def _paired(records, fam, a, b, key):
+def _paired(records: list[dict], fam: str, a: str, b: str, key: str) -> tuple[float, float, float, int]:
     idx = {(r["instance"], r["method"]): r for r in records if r["family"] == fam}
     diffs = []
     for (inst, m), r in idx.items():
@@ -199,7 +199,9 @@ def _charged_risk(r: dict) -> float:
     return float(r["realized_risk"]) if r["success"] else failure_penalty(r)
 
 
-def _all_instances(records, fam, a, b):
+def _all_instances(
+    records: list[dict], fam: str, a: str, b: str
+) -> tuple[tuple[float, float, float, int], tuple[float, float, float, int]]:
     """Per instance both methods ran on: (success_a - success_b, charged risk a - charged risk b)."""
     idx = {(r["instance"], r["method"]): r for r in records if r["family"] == fam}
     ds, dr = [], []
@@ -239,7 +241,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
-def table_iii(records: list[dict], variants=OPTIMAL_VARIANTS) -> str:
+def table_iii(records: list[dict], variants: Sequence[str] = OPTIMAL_VARIANTS) -> str:
     """Search effort of the optimal variants: medians and paired differences against Dijkstra."""
     lines = [
         "| family | variant | proved optimal | median time (s) | median states | median rollouts | Δ time vs Dijkstra [95% CI] | Δ rollouts vs Dijkstra [95% CI] |",
@@ -264,9 +266,9 @@ def table_iii(records: list[dict], variants=OPTIMAL_VARIANTS) -> str:
     return "\n".join(lines)
 
 
-def optimal_agreement(records: list[dict], variants=OPTIMAL_VARIANTS) -> tuple[int, int, list[str]]:
+def optimal_agreement(records: list[dict], variants: Sequence[str] = OPTIMAL_VARIANTS) -> tuple[int, int, list[str]]:
     """(instances where all optimal variants returned the same planned cost, instances compared, disagreements)."""
-    by = defaultdict(dict)
+    by: dict[tuple[str, int], dict[str, float]] = defaultdict(dict)
     for r in records:
         if r["method"] in variants and r.get("status") == "optimal":
             by[(r["family"], r["instance"])][r["method"]] = r["planned_cost"]
@@ -354,7 +356,7 @@ def claims(records: list[dict]) -> list[dict]:
     return out
 
 
-def _path_of(rs, inst, method):
+def _path_of(rs: list[dict], inst: int, method: str) -> tuple[int, ...] | None:
     for r in rs:
         if r["instance"] == inst and r["method"] == method:
             return tuple(r.get("path") or ())
@@ -425,7 +427,7 @@ def plot_risk(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_effort(records: list[dict], path: Path, variants=OPTIMAL_VARIANTS) -> None:
+def plot_effort(records: list[dict], path: Path, variants: Sequence[str] = OPTIMAL_VARIANTS) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -30,7 +30,11 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import Connection
+from multiprocessing.context import SpawnContext
+from multiprocessing.process import BaseProcess
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -256,7 +260,7 @@ def run_job(
 class ResultsWriter:
     """The driver's results file: the one writer, one ``write`` per line, never a key twice."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.done = set(load_done(self.path))
         self.written = 0
@@ -274,7 +278,7 @@ class ResultsWriter:
 class Progress:
     """One bar on the driver over every run (job x method): done, running and failed."""
 
-    def __init__(self, total: int, enabled: bool, desc: str = "bench"):
+    def __init__(self, total: int, enabled: bool, desc: str = "bench") -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(total=total, desc=desc, unit="run", disable=not enabled)
@@ -311,7 +315,7 @@ def _watch_parent(parent: int) -> None:
         time.sleep(0.5)
 
 
-def _pool_worker(conn, parent: int, job: tuple) -> None:
+def _pool_worker(conn: Connection, parent: int, job: tuple) -> None:
     """A pool worker: runs one job, sends each record to the driver over its own pipe; never writes files."""
     _set_parent_death_signal()
     if os.getppid() != parent:  # the driver died before the death signal was armed
@@ -329,7 +333,7 @@ def _pool_worker(conn, parent: int, job: tuple) -> None:
     conn.close()
 
 
-def _start_worker(ctx, job: Job, cache_dir: str | None):
+def _start_worker(ctx: SpawnContext, job: Job, cache_dir: str | None) -> tuple[BaseProcess, Connection]:
     """Start one pool worker on ``job``; it inherits an ignored SIGINT, so Ctrl-C reaches the driver alone."""
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(
@@ -360,7 +364,7 @@ def _run_pool(
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no inherited MuJoCo state or threads
     queue = [(j, 0) for j in jobs]
-    running: dict = {}  # recv connection -> (process, job, attempt)
+    running: dict[Connection, tuple[BaseProcess, Job, int]] = {}  # recv connection -> (process, job, attempt)
     n = 0
     try:
         while queue or running:
@@ -369,7 +373,7 @@ def _run_pool(
                 proc, recv = _start_worker(ctx, job, cache_dir)
                 running[recv] = (proc, job, attempt)
             bar.update(running=len(running))
-            for recv in wait(list(running)):
+            for recv in cast(list[Connection], wait(list(running))):  # the ready ones of those given
                 proc, job, attempt = running[recv]
                 try:
                     kind, r = recv.recv()
@@ -408,7 +412,8 @@ def _stop_resource_tracker() -> None:
     from multiprocessing import resource_tracker
 
     try:
-        resource_tracker._resource_tracker._stop()  # private in 3.11-3.13; it restarts on demand
+        # private in 3.11-3.13 (so not in typeshed's stub); it restarts on demand
+        resource_tracker._resource_tracker._stop()  # type: ignore[attr-defined]
     except Exception:
         pass
 
