@@ -82,7 +82,7 @@ def _hulls() -> SceneBuildOptions:
     )
 
 
-HIDDEN_PIXELS = 300  # fewer visible pixels (~0.6 voxels of 4 mm each): too little in view to judge a pose
+HIDDEN_PIXELS = 300  # fewer visible pixels: too little in view to judge a pose (voxels per pixel: docs/perception.md#packed-clutter)
 
 
 def _instance_ids(frame: Frame) -> np.ndarray:
@@ -100,9 +100,8 @@ def visible_pixels(truth: Scene, camera: SimulatedCamera, arm_q: np.ndarray | No
 
 
 # The packed figures are also given over objects with at least this many visible pixels (noise-free
-# render): a segment has ~0.6 voxels of 4 mm per visible pixel (median over 5 mm-gap scenes), so
-# fewer than 50 pixels make fewer voxels than ``min_cluster_voxels`` (25), a cluster the
-# segmentation discards as noise: no single view perceives such an object
+# render): fewer make fewer voxels than ``min_cluster_voxels``, a cluster the segmentation discards
+# as noise, so no single view perceives such an object (see docs/perception.md#packed-clutter)
 PERCEIVABLE_PIXELS = 50
 
 VISIBLE_SHARE = 0.3  # the packed-clutter figures are also given over objects with at least this much of their projected area visible

@@ -95,8 +95,8 @@ ANSWER_SCHEMA = {
 }
 SCHEMA_NAME = "casco_risk_assessment"
 
-# What the schema needs: JSON framing and a level (~12 tokens) and one short sentence (up to
-# ~40 words, ~60 tokens); the rest is headroom. A model that rambles is cut here instead of at
+# What the schema needs, a level and one short sentence, with headroom (the token counts: see
+# docs/risk.md#vlm-estimator, "Answer length"). A model that rambles is cut here instead of at
 # the timeout, and the cut answer is retried with a note that it was too long.
 ANSWER_MAX_TOKENS = 96
 
