@@ -14,7 +14,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from types import ModuleType
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class FrankaUnavailable(BackendError):
     """pylibfranka is missing, or no robot answers at the given address."""
 
 
-def import_pylibfranka() -> Any:
+def import_pylibfranka() -> ModuleType:
     """The ``pylibfranka`` module, or FrankaUnavailable saying how to install it."""
     try:
         return importlib.import_module("pylibfranka")
@@ -90,8 +90,8 @@ class FrankaBackend:
         address: str,
         options: FrankaOptions | None = None,
         observer: Callable[[], Arrangement | None] | None = None,
-        module: Any = None,
-    ):
+        module: ModuleType | None = None,
+    ) -> None:
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address
         self.options = options or FrankaOptions()
