@@ -152,6 +152,13 @@ def _sim_backend_factory(true_scene: Scene | None = None) -> Callable[[Scene], R
     return make
 
 
+def _simulated(backend: RobotBackend) -> SimulatedBackend:
+    """The simulated backend the demo drives (its camera renders that backend's world)."""
+    if not isinstance(backend, SimulatedBackend):
+        raise TypeError(f"the simulated camera needs the simulated backend, got {type(backend).__name__}")
+    return backend
+
+
 def _finish(result: PipelineResult, log: RerunLog, rrd: str | None, save_plan: str | None) -> int:
     """Print the summary, then write the outputs: a failing save never hides the result."""
     _raise_if_interrupted(log)
@@ -198,7 +205,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     # the first frame shows the arm at its start (the scene builder masks it), as a real capture would
     first = camera.render(true_scene, arm_q=np.asarray(true_scene.q_start))
     # observe through the simulated camera rendering the true world after each edge, not ground truth
-    opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend), opt.tracking))
+    opt = replace(
+        opt, observer=camera_observer(lambda backend: simulated_capture(camera, _simulated(backend)), opt.tracking)
+    )
     result, log = _pipeline_with_log(
         target_spec, lambda log: run_pipeline([first], _sim_backend_factory(true_scene), opt, log)
     )

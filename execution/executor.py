@@ -316,7 +316,7 @@ class Executor:
     def __init__(
         self,
         backend: RobotBackend,
-        risks: Sequence[float],
+        risks: Sequence[float] | np.ndarray,
         object_names: Sequence[str] | None = None,
         options: ExecutorOptions | None = None,
         rerun: RerunLog | None = None,

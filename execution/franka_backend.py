@@ -15,6 +15,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ class FrankaBackend:
         address: str,
         options: FrankaOptions | None = None,
         observer: Callable[[], Arrangement | None] | None = None,
-        module: ModuleType | None = None,
+        module: ModuleType | Any = None,  # pylibfranka, or a stand-in with its API (tests)
     ) -> None:
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address

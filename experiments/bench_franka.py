@@ -98,12 +98,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--cache-dir", default=".casco-cache")
     args = ap.parse_args(argv)
 
+    from casco_robot.instances import benchmark_instance
     from casco_robot.timing import time_edge
     from execution.executor import ExecutionError, Executor, ExecutorOptions
     from execution.franky_backend import CycleStats, FrankyBackend, FrankyOptions, edge_limits, ruckig_commands
     from execution.franky_sim import FrankySim, available
     from execution.replanning import execution_plan
-    from experiments.instances import benchmark_instance
     from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
     from planning.rollout import RolloutOptions

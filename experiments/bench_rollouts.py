@@ -312,7 +312,7 @@ def _model_vs_replay(
     )
     print(
         f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
-        f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)"
+        f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one.setup.dt:.2f} s simulated)"
     )
     fails = {k: v for k, v in sorted(s1.failures.items())}
     displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
@@ -369,7 +369,7 @@ def _two_threads(
     cpu2 = two.stats.simulation_cpu_time
     same = all(
         (a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure)
-        and (a.arrangement is None or a.arrangement.key == b.arrangement.key)
+        and (a.arrangement is None or (b.arrangement is not None and a.arrangement.key == b.arrangement.key))
         for a, b in zip(skipped, batch)
     )
     print(

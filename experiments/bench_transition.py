@@ -53,7 +53,7 @@ from risk.levels import RiskWeights
 from risk.report import risks_vector
 
 if TYPE_CHECKING:
-    from planning.rollout import _EdgeData
+    from planning.rollout import EdgeData as _EdgeData
 
 Recorded = tuple[Arrangement, tuple[int, int], Transition]  # a rollout a search ran: (X, edge, its outcome)
 Episode = tuple[Scene, np.ndarray, list[Recorded]]  # a search's scene, roadmap configurations and rollouts
