@@ -68,7 +68,7 @@ TASK_FILE = "casco-task.json"  # beside a recording: what to reach (written by `
 FLAG_VALUES = {
     "budget": "planner.search.time_budget_s",
     "heuristic": "planner.search.heuristic",
-    "force_limit": "planner.rollout.force_limit",
+    "force_limit": "robot.force_limit",
     "nodes": "planner.roadmap.n_nodes",
     "routes": "planner.roadmap.n_routes",
     "cache_dir": "planner.cache_dir",

@@ -16,7 +16,7 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -231,13 +231,17 @@ def _fmt(v: Any) -> str | None:
     return None
 
 
-def table_lines(obj: Any, name: str) -> list[str]:
-    """TOML lines of ``obj``'s table ``[name]`` and then of its sub-tables, recursively."""
+def table_lines(obj: Any, name: str, skip: Callable[[str], Iterable[str]] | None = None) -> list[str]:
+    """TOML lines of ``obj``'s table ``[name]`` and then of its sub-tables, recursively; ``skip(table)``
+    names fields not to print (values another table decides)."""
     hints = typing.get_type_hints(type(obj))
     out = [f"[{name}]"]
     subs = []
+    skipped = set(skip(name)) if skip is not None else set()
     for f in dataclasses.fields(obj):
         tp = hints[f.name]
+        if f.name in skipped:
+            continue
         raw = getattr(obj, f.name)
         if is_table(tp):
             subs.append((f.name, raw))
@@ -251,7 +255,7 @@ def table_lines(obj: Any, name: str) -> list[str]:
             out.append(f"# {f.name} = (unset)")
     out.append("")
     for key, sub in subs:
-        out.extend(table_lines(sub, f"{name}.{key}"))
+        out.extend(table_lines(sub, f"{name}.{key}", skip))
     return out
 
 

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.robot_settings import RobotSettings, from_robot
 from casco_robot.scene import Goal, MovableObject, Scene
 from execution.backend import RobotBackend
 from execution.executor import ExecutionReport, Executor, ExecutorOptions, Plan
@@ -138,8 +139,11 @@ class PipelineOptions:
     the task expects (a recording's task says); fewer perceived warns, far fewer fails.
     ``observer(perceived_scene, scene_build_result, backend, log)`` makes the executor's observer
     (camera tracking); None: the backend observes. ``execute``: False plans only.
+    ``robot``: the robot section; its speed factor, force limit and settle rule replace the
+    planner's and the executor's (``ROBOT_DECIDES``), so the two cannot disagree.
     """
 
+    robot: RobotSettings = field(default_factory=RobotSettings)
     planner: PlannerOptions = field(default_factory=PlannerOptions)
     executor: ExecutorOptions = field(default_factory=ExecutorOptions)
     perception: SceneBuildOptions = field(default_factory=SceneBuildOptions)
@@ -153,6 +157,11 @@ class PipelineOptions:
     progress: bool = True
     expected_objects: int | None = None
     observer: Callable[..., Any] | None = None
+
+    def __post_init__(self) -> None:
+        # the robot section decides what the planner's rollouts and the executor must agree on
+        self.planner = replace(self.planner, rollout=from_robot(self.robot, self.planner.rollout, "planner.rollout"))
+        self.executor = from_robot(self.robot, self.executor, "executor")
 
     def validate(self) -> None:
         """ConfigError naming the value that means nothing (the option objects check their own)."""
@@ -365,7 +374,7 @@ def franka_factory(
 
     from execution.franka_backend import FrankaBackend
 
-    fopt = replace(options or FrankaOptions(), force_limit=planner.rollout.force_limit)
+    fopt = replace(options or FrankaOptions(), force_limit=planner.rollout.force_limit)  # the robot section's
     return lambda scene: FrankaBackend(address, fopt, module=module)
 
 

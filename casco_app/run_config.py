@@ -12,6 +12,7 @@ defaults; command-line flags override a file through :meth:`RunConfig.set`.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 from casco_app.config import fill, fill_tree, load_toml, sub_tables, table_lines
 from casco_app.pipeline import PipelineOptions
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.robot_settings import decided_fields, from_robot
 from execution.franka_backend import FrankaOptions
 from execution.sim_backend import SimOptions
 
@@ -50,6 +52,12 @@ class RunConfig:
     sim: SimOptions = field(default_factory=SimOptions)
     franka: FrankaOptions = field(default_factory=FrankaOptions)
     demo: DemoOptions = field(default_factory=DemoOptions)
+
+    def __post_init__(self) -> None:
+        # the backends take the robot section's settle rule and force limit (the pipeline's planner
+        # and executor take theirs in PipelineOptions)
+        self.sim = from_robot(self.pipeline.robot, self.sim, "sim")
+        self.franka = from_robot(self.pipeline.robot, self.franka, "franka")
 
     def tables(self) -> dict[str, Any]:
         """The document's top-level tables: table name -> option object."""
@@ -84,6 +92,7 @@ class RunConfig:
             inside = sorted(set(values) & nested)
             if inside:
                 raise ConfigError(f"{where}[pipeline]: {inside} are tables of their own ([{inside[0]}])")
+        _refuse_decided(values, table, where)
         obj = _get(self, path)
         try:
             new = fill_tree(obj, values, table)
@@ -95,6 +104,10 @@ class RunConfig:
         """A copy with one value set: ``dotted`` is ``table.field`` or ``table.sub.field``
         (``"planner.search.time_budget_s"``), checked like a file's value; errors name ``flag``."""
         *tables, key = dotted.split(".")
+        if key in decided_fields(".".join(tables)):
+            raise ConfigError(
+                f"{flag or dotted}: set by the robot section ([robot] {decided_fields('.'.join(tables))[key]})"
+            )
         top, *rest = tables
         path = (*self._path(top), *rest)
         obj = _get(self, path)
@@ -110,8 +123,24 @@ class RunConfig:
         """The whole document, every table with its current values."""
         lines: list[str] = []
         for name, obj in self.tables().items():
-            lines.extend(table_lines(obj, name) if name != "pipeline" else _own_lines(obj))
+            lines.extend(table_lines(obj, name, _decided) if name != "pipeline" else _own_lines(obj))
         return "\n".join(lines)
+
+
+def _decided(table: str) -> Iterable[str]:
+    return decided_fields(table)
+
+
+def _refuse_decided(values: dict[str, Any], table: str, where: str) -> None:
+    """ConfigError for a value of ``table`` (or its sub-tables) that the robot section decides."""
+    for key, value in values.items():
+        if isinstance(value, dict):
+            _refuse_decided(value, f"{table}.{key}", where)
+        elif key in decided_fields(table):
+            raise ConfigError(
+                f"{where}[{table}] {key}: set it as [robot] {decided_fields(table)[key]} (one value for the "
+                "planner's rollouts, the executor and the backends)"
+            )
 
 
 def _own_lines(obj: Any) -> list[str]:

@@ -22,9 +22,10 @@ has the same Denavit-Hartenberg parameters; its links differ by millimetres.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 
@@ -153,3 +154,37 @@ class RobotSettings:
     def arm(self) -> ArmLimits:
         """The model's joint limits."""
         return ARM_MODELS[self.model]
+
+
+# What the robot section decides in the options of its consumers: (consumer table, field) -> the
+# RobotSettings field. The configuration file sets them in [robot] only; ``from_robot`` writes them.
+ROBOT_DECIDES: dict[tuple[str, str], str] = {
+    ("planner.rollout", "speed_factor"): "speed_factor",
+    ("planner.rollout", "force_limit"): "force_limit",
+    ("planner.rollout", "settle_linear_speed"): "settle_linear_speed",
+    ("planner.rollout", "settle_angular_speed"): "settle_angular_speed",
+    ("planner.rollout", "settle_window"): "settle_window",
+    ("planner.rollout", "settle_still_window"): "settle_still_window",
+    ("planner.rollout", "settle_cap"): "settle_cap",
+    ("executor", "speed_factor"): "speed_factor",
+    ("sim", "settle_linear_speed"): "settle_linear_speed",
+    ("sim", "settle_angular_speed"): "settle_angular_speed",
+    ("sim", "settle_window"): "settle_window",
+    ("sim", "settle_time"): "settle_cap",
+    ("franka", "force_limit"): "force_limit",
+}
+
+T = TypeVar("T")
+
+
+def decided_fields(table: str) -> dict[str, str]:
+    """Fields of consumer ``table`` that the robot section decides: field -> RobotSettings field."""
+    return {f: r for (t, f), r in ROBOT_DECIDES.items() if t == table}
+
+
+def from_robot(robot: RobotSettings, options: T, table: str) -> T:
+    """``options`` (the consumer ``table``'s option object) with the robot section's values."""
+    values = {f: getattr(robot, r) for f, r in decided_fields(table).items()}
+    if all(getattr(options, f) == v for f, v in values.items()):
+        return options
+    return dataclasses.replace(options, **values)  # type: ignore[type-var]

@@ -16,6 +16,7 @@ import pytest
 
 from casco_app.run_config import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.robot_settings import decided_fields
 from execution.executor import ExecutorOptions
 from planning.rollout import RolloutOptions
 from planning.search import SearchOptions
@@ -34,7 +35,7 @@ def _numeric_fields() -> list[tuple[str, str, type]]:
             union = typing.get_origin(tp) in (typing.Union, types.UnionType)
             args = [a for a in typing.get_args(tp) if a is not type(None)] if union else []
             base = tp if tp in (int, float) else (args[0] if len(args) == 1 and args[0] in (int, float) else None)
-            if base is not None:
+            if base is not None and f.name not in decided_fields(section):  # the robot section's are its own
                 out.append((section, f.name, base))
     return out
 
@@ -115,21 +116,24 @@ def test_minus_zero_reads_as_zero_and_ints_as_floats(tmp_path):
 # -- positive fields: -0.0 is 0 and is refused by the section's validation -----------------------------
 
 POSITIVE = {
-    "planner.rollout": [
+    "robot": [
         "speed_factor",
+        "settle_window",
+        "settle_cap",
+        "settle_linear_speed",
+        "settle_angular_speed",
+        "settle_still_window",
+        "settle_frame_motion",
+    ],
+    "planner.rollout": [
         "position_tolerance",
         "rotation_tolerance",
         "blocked_deviation",
-        "settle_window",
-        "settle_cap",
         "sweep_resolution",
         "fall_drop",
-        "settle_linear_speed",
-        "settle_angular_speed",
     ],
     "planner.search": ["time_budget_s"],
     "executor": [
-        "speed_factor",
         "discrepancy_position",
         "discrepancy_rotation",
         "displacement_position",
@@ -176,8 +180,7 @@ def test_non_negative_fields_take_zero_and_refuse_negatives(tmp_path, section, f
 @pytest.mark.parametrize(
     "section, field, bad, edge",
     [
-        ("planner.rollout", "speed_factor", "1.0000001", "1.0"),
-        ("executor", "speed_factor", "1.0000001", "1.0"),
+        ("robot", "speed_factor", "1.0000001", "1.0"),
         ("executor", "max_replans", "-1", "0"),
         ("planner.search", "batch_size", "0", "1"),
         ("planner.search", "frontier_cap", "0", "1"),
