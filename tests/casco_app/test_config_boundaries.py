@@ -161,11 +161,10 @@ def test_positive_fields_refuse_zero_minus_zero_and_negatives(tmp_path, section,
     for v in ("0.0", "-0.0", "-1e-12"):
         with pytest.raises(CascoError, match=field):
             _validated(tmp_path, section, f"{field} = {v}")
-    small = (
-        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6)
-        if section == "planner.rollout"
-        else 1e-6
-    )  # above the snap thresholds
+    small = {  # above the snap thresholds; a settle cap no shorter than the settle window
+        "planner.rollout": {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2},
+        "robot": {"settle_cap": 0.1},
+    }.get(section, {}).get(field, 1e-6)
     assert getattr(_validated(tmp_path, section, f"{field} = {small!r}"), field) == small
 
 
