@@ -41,6 +41,7 @@ import numpy as np
 from casco_robot.instances import benchmark_instance
 from casco_robot.objectsets import bits
 from casco_robot.scene import Scene
+from experiments.environment import environment
 from experiments.replay import ReplayResult, replay_path
 from planning.baselines import METHODS, SEARCH_METHODS, MethodResult, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
@@ -125,6 +126,7 @@ def _base_record(family: str, instance: int, cfg: BenchConfig, scene: Scene, ris
     return dict(
         family=family,
         instance=int(instance),
+        environment=environment(),
         layout_seed=int(scene.metadata["seed"]),
         config=cfg.name,
         n_nodes=cfg.n_nodes,
