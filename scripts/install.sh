@@ -22,9 +22,9 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -c constraints.txt -e '.[test]'
 if [ "${CASCO_LOCAL_VLM:-0}" = 1 ]; then
   # A portable build: the default native one can emit instructions this CPU lacks ("Illegal instruction").
   CMAKE_ARGS="${CMAKE_ARGS:--DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_AVX512=OFF -DGGML_AMX_TILE=OFF -DGGML_AMX_INT8=OFF -DGGML_AMX_BF16=OFF}" \
-    .venv/bin/python -m pip install -q -e '.[test,local-vlm]'
+    .venv/bin/python -m pip install -q -c constraints.txt -e '.[test,local-vlm]'
 fi
