@@ -396,7 +396,9 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=float, help="search time budget in seconds")
     p.add_argument("--heuristic", choices=["zero", "mcr", "certain", "max", "combined"], help="search heuristic")
     p.add_argument("--nodes", type=int, help="roadmap nodes (paper: 1200)")
-    p.add_argument("--routes", type=int, help="diversified routes K (paper: 15)")
+    p.add_argument(
+        "--routes", type=int, help="diversified routes K (default 30, RoadmapParams.n_routes; the paper used 15)"
+    )
     p.add_argument("--cache-dir", help="roadmap cache directory (default .casco-cache)")
     p.add_argument(
         "--force-limit",
