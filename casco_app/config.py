@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.robot_settings import SHARED
 
 T = TypeVar("T")
 
@@ -183,11 +184,17 @@ def fill(cls: type[T], values: dict[str, Any] | None, section: str = "", base: T
     return validated(obj, f"[{name}]")
 
 
+def is_shared(f: dataclasses.Field[Any]) -> bool:
+    """Whether field ``f`` points at an object another table holds (a consumer's ``robot``, set from
+    [robot] by the pipeline): neither a key nor a sub-table of its own table."""
+    return bool(f.metadata.get(SHARED))
+
+
 def sub_tables(obj: Any) -> Iterator[tuple[str, Any]]:
     """(field name, value) of ``obj``'s fields that are sub-tables."""
     hints = typing.get_type_hints(type(obj))
     for f in dataclasses.fields(obj):
-        if is_table(hints[f.name]):
+        if is_table(hints[f.name]) and not is_shared(f):
             yield f.name, getattr(obj, f.name)
 
 
@@ -197,6 +204,9 @@ def fill_tree(obj: T, doc: dict[str, Any], section: str) -> T:
     if not isinstance(doc, dict):
         raise ConfigError(f"[{section}] must be a table")
     tables = dict(sub_tables(obj))
+    shared = sorted(set(doc) & {f.name for f in dataclasses.fields(obj) if is_shared(f)})  # type: ignore[arg-type]
+    if shared:
+        raise ConfigError(f"[{section}] {shared[0]}: this table reads the [{shared[0]}] table; set its values there")
     scalars = {k: v for k, v in doc.items() if k not in tables}
     nested = {k: v for k, v in doc.items() if k in tables}
     if any(isinstance(v, dict) for v in scalars.values()):
@@ -240,7 +250,7 @@ def table_lines(obj: Any, name: str, skip: Callable[[str], Iterable[str]] | None
     skipped = set(skip(name)) if skip is not None else set()
     for f in dataclasses.fields(obj):
         tp = hints[f.name]
-        if f.name in skipped:
+        if f.name in skipped or is_shared(f):
             continue
         raw = getattr(obj, f.name)
         if is_table(tp):

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.rerun_log import RerunLog
 from casco_robot.robot import Q_HOME, default_robot
-from casco_robot.robot_settings import RobotSettings, from_robot
+from casco_robot.robot_settings import RobotSettings, with_robot
 from casco_robot.scene import Goal, MovableObject, Scene
 from execution.backend import RobotBackend
 from execution.executor import ExecutionReport, Executor, ExecutorOptions, Plan
@@ -139,8 +139,8 @@ class PipelineOptions:
     the task expects (a recording's task says); fewer perceived warns, far fewer fails.
     ``observer(perceived_scene, scene_build_result, backend, log)`` makes the executor's observer
     (camera tracking); None: the backend observes. ``execute``: False plans only.
-    ``robot``: the robot section; its speed factor, force limit and settle rule replace the
-    planner's and the executor's (``ROBOT_DECIDES``), so the two cannot disagree.
+    ``robot``: the robot section. The planner's rollouts and the executor read this one object
+    (their ``robot`` fields are pointed at it), so they cannot disagree.
     """
 
     robot: RobotSettings = field(default_factory=RobotSettings)
@@ -159,9 +159,11 @@ class PipelineOptions:
     observer: Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
-        # the robot section decides what the planner's rollouts and the executor must agree on
-        self.planner = replace(self.planner, rollout=from_robot(self.robot, self.planner.rollout, "planner.rollout"))
-        self.executor = from_robot(self.robot, self.executor, "executor")
+        # one robot section: the planner's rollouts and the executor read it, none keeps its own
+        rollout = with_robot(self.planner.rollout, self.robot)
+        if rollout is not self.planner.rollout:
+            self.planner = replace(self.planner, rollout=rollout)
+        self.executor = with_robot(self.executor, self.robot)
 
     def validate(self) -> None:
         """ConfigError naming the value that means nothing (the option objects check their own)."""
@@ -308,7 +310,7 @@ def run_pipeline(
         plan = _plan_with_logging(planner, log)
         timings["planning"] = time.perf_counter() - t
         if not plan.found:
-            raise PipelineError(no_plan_message(plan, planner.options.rollout.force_limit))
+            raise PipelineError(no_plan_message(plan, planner.options.rollout.robot.force_limit))
         log.log_path(tcp[np.asarray(plan.path)])
         for k, x in enumerate(plan.search.arrangements):
             log.at_search(plan.search.stats.iterations + k + 1)
@@ -365,16 +367,13 @@ def no_plan_message(plan: PlanResult, force_limit: float | None) -> str:
 def franka_factory(
     address: str, planner: PlannerOptions, options: FrankaOptions | None = None, module: Any = None
 ) -> Callable[[Scene], RobotBackend]:
-    """``make_backend`` for a Franka at ``address`` whose collision thresholds come from the planner's
-    force limit (``planner.rollout.force_limit``, ``[rollout] force_limit`` / ``--force-limit``): one
-    value, so the planner only plans pushes the robot's reflexes allow, and the robot stops where the
-    planner's model says "blocked". ``options`` (FrankaOptions) may set the rest; ``module`` replaces
-    pylibfranka (tests)."""
-    from dataclasses import replace
-
+    """``make_backend`` for a Franka at ``address`` that reads the planner's robot section (``[robot]``,
+    ``--force-limit``): one force limit, so the planner only plans pushes the robot's reflexes allow,
+    and the robot stops where the planner's model says "blocked". ``options`` (FrankaOptions) may set
+    the rest; ``module`` replaces pylibfranka (tests)."""
     from execution.franka_backend import FrankaBackend
 
-    fopt = replace(options or FrankaOptions(), force_limit=planner.rollout.force_limit)  # the robot section's
+    fopt = with_robot(options or FrankaOptions(), planner.rollout.robot)
     return lambda scene: FrankaBackend(address, fopt, module=module)
 
 

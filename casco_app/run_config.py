@@ -12,7 +12,6 @@ defaults; command-line flags override a file through :meth:`RunConfig.set`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from typing import Any
 from casco_app.config import fill, fill_tree, load_toml, sub_tables, table_lines
 from casco_app.pipeline import PipelineOptions
 from casco_robot.errors import CascoError, ConfigError
-from casco_robot.robot_settings import decided_fields, from_robot
+from casco_robot.robot_settings import moved_keys, with_robot
 from execution.franka_backend import FrankaOptions
 from execution.sim_backend import SimOptions
 
@@ -54,10 +53,9 @@ class RunConfig:
     demo: DemoOptions = field(default_factory=DemoOptions)
 
     def __post_init__(self) -> None:
-        # the backends take the robot section's settle rule and force limit (the pipeline's planner
-        # and executor take theirs in PipelineOptions)
-        self.sim = from_robot(self.pipeline.robot, self.sim, "sim")
-        self.franka = from_robot(self.pipeline.robot, self.franka, "franka")
+        # the backends read the pipeline's robot section too (its planner and executor do already)
+        self.sim = with_robot(self.sim, self.pipeline.robot)
+        self.franka = with_robot(self.franka, self.pipeline.robot)
 
     def tables(self) -> dict[str, Any]:
         """The document's top-level tables: table name -> option object."""
@@ -104,9 +102,9 @@ class RunConfig:
         """A copy with one value set: ``dotted`` is ``table.field`` or ``table.sub.field``
         (``"planner.search.time_budget_s"``), checked like a file's value; errors name ``flag``."""
         *tables, key = dotted.split(".")
-        if key in decided_fields(".".join(tables)):
+        if key in moved_keys(".".join(tables)):
             raise ConfigError(
-                f"{flag or dotted}: set by the robot section ([robot] {decided_fields('.'.join(tables))[key]})"
+                f"{flag or dotted}: set by the robot section ([robot] {moved_keys('.'.join(tables))[key]})"
             )
         top, *rest = tables
         path = (*self._path(top), *rest)
@@ -123,22 +121,18 @@ class RunConfig:
         """The whole document, every table with its current values."""
         lines: list[str] = []
         for name, obj in self.tables().items():
-            lines.extend(table_lines(obj, name, _decided) if name != "pipeline" else _own_lines(obj))
+            lines.extend(table_lines(obj, name) if name != "pipeline" else _own_lines(obj))
         return "\n".join(lines)
 
 
-def _decided(table: str) -> Iterable[str]:
-    return decided_fields(table)
-
-
 def _refuse_decided(values: dict[str, Any], table: str, where: str) -> None:
-    """ConfigError for a value of ``table`` (or its sub-tables) that the robot section decides."""
+    """ConfigError for a key of ``table`` (or its sub-tables) that belongs to [robot] now."""
     for key, value in values.items():
         if isinstance(value, dict):
             _refuse_decided(value, f"{table}.{key}", where)
-        elif key in decided_fields(table):
+        elif key in moved_keys(table):
             raise ConfigError(
-                f"{where}[{table}] {key}: set it as [robot] {decided_fields(table)[key]} (one value for the "
+                f"{where}[{table}] {key}: set it as [robot] {moved_keys(table)[key]} (one value for the "
                 "planner's rollouts, the executor and the backends)"
             )
 

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 
 from casco_robot.errors import CascoError, IKError
 from casco_robot.geometry import rotation_error
+from casco_robot.robot_settings import PANDA, ArmLimits
 
 if TYPE_CHECKING:
     import mujoco
@@ -29,12 +30,13 @@ FLANGE_FRAME = "panda_link8"
 FINGER_OPENING = 0.04  # m per finger, fully open
 
 # Franka datasheet / libfranka limits (docs/design.md, Robot).
-Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
-Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
-V_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-A_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-J_MAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
-TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+# the Panda's limits (one source: casco_robot.robot_settings.PANDA)
+Q_MIN = np.array(PANDA.q_min)
+Q_MAX = np.array(PANDA.q_max)
+V_MAX = np.array(PANDA.v_max)
+A_MAX = np.array(PANDA.a_max)
+J_MAX = np.array(PANDA.j_max)
+TAU_MAX = np.array(PANDA.tau_max)
 
 Q_HOME = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # the SRDF's "default" state
 
@@ -104,12 +106,15 @@ class Robot:
     """Pinocchio model of the Panda arm: forward kinematics, Jacobians, IK, self-collision.
 
     Joint vectors are the seven arm joints in order. Poses are in the robot base frame; the
-    world builder places the base in the world with the scene's ``robot_base``.
+    world builder places the base in the world with the scene's ``robot_base``. ``arm``: the joint
+    ranges IK, sampling and the planner keep to (the Panda's, or the FR3's: the same kinematics,
+    narrower ranges; casco_robot.robot_settings).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, arm: ArmLimits = PANDA) -> None:
         import pinocchio as pin
 
+        self.arm = arm
         self._pin = pin
         urdf = panda_urdf(False)
         self.model = pin.buildModelFromXML(urdf)
@@ -123,7 +128,7 @@ class Robot:
         self.geom_data = pin.GeometryData(self.geom_model)
         self.tcp_id = self.model.getFrameId(TCP_FRAME)
         self.flange_id = self.model.getFrameId(FLANGE_FRAME)
-        self.q_min, self.q_max = Q_MIN.copy(), Q_MAX.copy()
+        self.q_min, self.q_max = np.array(arm.q_min), np.array(arm.q_max)
 
     def _drop_same_joint_pairs(self) -> None:
         """Geometries rigidly attached to one joint (hand, fingers and link7) cannot collide with each other."""
@@ -264,6 +269,16 @@ class Robot:
 def default_robot() -> Robot:
     """A Robot with the default Panda model."""
     return Robot()
+
+
+def robot_for(arm: ArmLimits) -> Robot:
+    """The shared Robot with ``arm``'s joint ranges (the default one for the Panda)."""
+    return default_robot() if arm == PANDA else _other_robot(arm)
+
+
+@functools.lru_cache(maxsize=4)
+def _other_robot(arm: ArmLimits) -> Robot:
+    return Robot(arm)
 
 
 def mujoco_robot_spec() -> mujoco.MjSpec:

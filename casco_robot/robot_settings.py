@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 
@@ -38,10 +38,11 @@ RobotModel = Literal["panda", "fr3"]
 class ArmLimits:
     """One arm model's joint limits (rad, rad/s, rad/s^2, rad/s^3, N m), joints 1..7.
 
-    ``decel`` and ``velocity_offset``: the FR3's position-based velocity limit (its URDF's
-    ``position_based_velocity_limits``): near a joint's range end the admissible speed is
+    ``decel`` and ``velocity_offset``: the FR3's position-based velocity limit (libfranka's rate
+    limiter): near a joint's range end the admissible speed is
     ``min(v_max, max(0, sqrt(2 decel d) - velocity_offset))`` with ``d`` the distance to the end
-    the joint moves towards. None: the velocity limit does not depend on the position (Panda).
+    the joint moves towards, the ends being ``velocity_q_min`` / ``velocity_q_max`` (default the
+    joint ranges). None: the velocity limit does not depend on the position (Panda).
     """
 
     name: str
@@ -53,6 +54,13 @@ class ArmLimits:
     tau_max: tuple[float, ...]
     decel: tuple[float, ...] | None = None
     velocity_offset: tuple[float, ...] | None = None
+    velocity_q_min: tuple[float, ...] | None = None
+    velocity_q_max: tuple[float, ...] | None = None
+
+    @property
+    def title(self) -> str:
+        """The model's name as Franka writes it ("Panda", "FR3")."""
+        return {"panda": "Panda", "fr3": "FR3"}.get(self.name, self.name)
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) admissible joint velocities at configurations ``q`` (..., 7)."""
@@ -62,8 +70,10 @@ class ArmLimits:
             return -v, v.copy()
         d2 = 2.0 * np.asarray(self.decel)
         off = np.asarray(self.velocity_offset)
-        up = np.minimum(v, np.maximum(0.0, np.sqrt(np.maximum(0.0, d2 * (np.asarray(self.q_max) - q))) - off))
-        lo = np.minimum(v, np.maximum(0.0, np.sqrt(np.maximum(0.0, d2 * (q - np.asarray(self.q_min)))) - off))
+        top = np.asarray(self.velocity_q_max if self.velocity_q_max is not None else self.q_max)
+        bottom = np.asarray(self.velocity_q_min if self.velocity_q_min is not None else self.q_min)
+        up = np.minimum(v, np.maximum(0.0, np.sqrt(np.maximum(0.0, d2 * (top - q))) - off))
+        lo = np.minimum(v, np.maximum(0.0, np.sqrt(np.maximum(0.0, d2 * (q - bottom))) - off))
         return -lo, up
 
 
@@ -78,19 +88,23 @@ PANDA = ArmLimits(
     tau_max=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
 )
 
-# Franka Research 3: joint ranges, velocities and position-based velocity limits from Franka's
-# FR3 description (franka_description's URDF); acceleration 10 rad/s^2 and jerk 5000 rad/s^3 per
-# joint from the FR3 datasheet.
+# Franka Research 3: the joint ranges of Franka's "Limits for Franka Research 3" (the datasheet's, which
+# franka_ros2's controllers use), its velocity, acceleration (10 rad/s^2) and jerk (5000 rad/s^3) limits,
+# and the position-based velocity law libfranka's rate limiter enforces (rate_limiting.h:
+# min(v_max, max(0, sqrt(2 decel (end - q)) - offset)), mirrored below), whose range ends lie a few
+# milliradians beyond the datasheet's.
 FR3 = ArmLimits(
     name="fr3",
-    q_min=(-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508),
-    q_max=(2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508),
+    q_min=(-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159),
+    q_max=(2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159),
     v_max=(2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26),
     a_max=(10.0,) * 7,
     j_max=(5000.0,) * 7,
     tau_max=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
     decel=(6.0, 2.585, 3.5, 4.0, 17.0, 5.5, 17.0),
-    velocity_offset=(0.652, 0.25, 0.2005, 0.3542, 0.5738, 0.4885, 0.4592),
+    velocity_offset=(0.30, 0.20, 0.20, 0.30, 0.35, 0.35, 0.35),
+    velocity_q_min=(-2.7501, -1.7918, -2.9065, -3.0481, -2.8101, 0.54092, -3.0196),
+    velocity_q_max=(2.7501, 1.7918, 2.9065, -0.1458, 2.8101, 4.5205, 3.0196),
 )
 
 ARM_MODELS: dict[str, ArmLimits] = {"panda": PANDA, "fr3": FR3}
@@ -128,9 +142,13 @@ class RobotSettings:
         """ConfigError naming the value that is out of range."""
         if self.model not in ARM_MODELS:
             raise ConfigError(f"RobotSettings.model must be one of {sorted(ARM_MODELS)}, got {self.model!r}")
-        if not (isinstance(self.speed_factor, (int, float)) and 0 < self.speed_factor <= 1):
+        sf = self.speed_factor
+        if isinstance(sf, bool) or not (isinstance(sf, (int, float)) and 0 < sf <= 1):
             raise ConfigError(f"RobotSettings.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
-        if self.force_limit is not None and not (self.force_limit > 0 and math.isfinite(self.force_limit)):
+        fl = self.force_limit
+        if fl is not None and (
+            isinstance(fl, bool) or not isinstance(fl, (int, float)) or not (fl > 0 and math.isfinite(fl))
+        ):
             raise ConfigError(f"RobotSettings.force_limit must be a force > 0 N (or unset), got {self.force_limit!r}")
         for name in (
             "settle_linear_speed",
@@ -156,9 +174,11 @@ class RobotSettings:
         return ARM_MODELS[self.model]
 
 
-# What the robot section decides in the options of its consumers: (consumer table, field) -> the
-# RobotSettings field. The configuration file sets them in [robot] only; ``from_robot`` writes them.
-ROBOT_DECIDES: dict[tuple[str, str], str] = {
+# Keys that once lived in a consumer's table and are the robot section's now: (consumer table, key) ->
+# the RobotSettings field. The consumers' option objects hold no copy of them: each has a ``robot``
+# field (``shared_robot()``) that the pipeline points at its one RobotSettings; a configuration file
+# that sets one of these keys in the consumer's table is told to write it in [robot].
+MOVED_TO_ROBOT: dict[tuple[str, str], str] = {
     ("planner.rollout", "speed_factor"): "speed_factor",
     ("planner.rollout", "force_limit"): "force_limit",
     ("planner.rollout", "settle_linear_speed"): "settle_linear_speed",
@@ -174,17 +194,27 @@ ROBOT_DECIDES: dict[tuple[str, str], str] = {
     ("franka", "force_limit"): "force_limit",
 }
 
+# The metadata that marks an option object's ``robot`` field: set by the pipeline from [robot], not a
+# table of its own in the configuration file.
+SHARED = "shared from [robot]"
+
+
+def shared_robot() -> Any:
+    """The ``robot`` field of a consumer's option dataclass: the robot section it reads (default
+    ``RobotSettings()``), pointed at the pipeline's one RobotSettings, never written in its table."""
+    return dataclasses.field(default_factory=RobotSettings, metadata={SHARED: True})
+
+
+def moved_keys(table: str) -> dict[str, str]:
+    """Keys of consumer ``table`` that belong to [robot] now: key -> RobotSettings field."""
+    return {f: r for (t, f), r in MOVED_TO_ROBOT.items() if t == table}
+
+
 T = TypeVar("T")
 
 
-def decided_fields(table: str) -> dict[str, str]:
-    """Fields of consumer ``table`` that the robot section decides: field -> RobotSettings field."""
-    return {f: r for (t, f), r in ROBOT_DECIDES.items() if t == table}
-
-
-def from_robot(robot: RobotSettings, options: T, table: str) -> T:
-    """``options`` (the consumer ``table``'s option object) with the robot section's values."""
-    values = {f: getattr(robot, r) for f, r in decided_fields(table).items()}
-    if all(getattr(options, f) == v for f, v in values.items()):
+def with_robot(options: T, robot: RobotSettings) -> T:
+    """``options`` reading ``robot`` (the same object: no copy), itself when it already does."""
+    if getattr(options, "robot") is robot:  # noqa: B009 (T is any option dataclass with a robot field)
         return options
-    return dataclasses.replace(options, **values)  # type: ignore[type-var]
+    return dataclasses.replace(options, robot=robot)  # type: ignore[type-var]

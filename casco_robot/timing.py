@@ -9,31 +9,47 @@ bend the path away from it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from casco_robot.errors import TrajectoryError
-from casco_robot.robot import A_MAX, J_MAX, Q_MAX, Q_MIN, V_MAX
+from casco_robot.robot_settings import PANDA, ArmLimits
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Joint limits scaled by a speed factor in (0, 1] (velocity by f, acceleration by f^2, jerk by f^3)."""
+    """Joint limits scaled by a speed factor in (0, 1] (velocity by f, acceleration by f^2, jerk by f^3),
+    with the arm's joint ranges (``q_min``, ``q_max``, not scaled) and its model (``arm``)."""
 
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray
+    arm: ArmLimits = field(default=PANDA)
+
+    @property
+    def q_min(self) -> np.ndarray:
+        return np.asarray(self.arm.q_min)
+
+    @property
+    def q_max(self) -> np.ndarray:
+        return np.asarray(self.arm.q_max)
 
     @staticmethod
-    def panda(speed_factor: float = 0.5) -> Limits:
-        """The Panda's velocity, acceleration and jerk limits scaled by ``speed_factor`` (f, f^2, f^3)."""
+    def of(arm: ArmLimits, speed_factor: float = 0.5) -> Limits:
+        """``arm``'s velocity, acceleration and jerk limits scaled by ``speed_factor`` (f, f^2, f^3)."""
         if not 0.0 < speed_factor <= 1.0:
             raise TrajectoryError(f"speed factor must lie in (0, 1], got {speed_factor}")
         f = float(speed_factor)
-        return Limits(V_MAX * f, A_MAX * f * f, J_MAX * f**3)
+        v, a, j = (np.asarray(x, dtype=float) for x in (arm.v_max, arm.a_max, arm.j_max))
+        return Limits(v * f, a * f * f, j * f**3, arm)
+
+    @staticmethod
+    def panda(speed_factor: float = 0.5) -> Limits:
+        """The Panda's limits scaled by ``speed_factor``."""
+        return Limits.of(PANDA, speed_factor)
 
 
 class EdgeTrajectory:
@@ -47,11 +63,13 @@ class EdgeTrajectory:
         self.limits = limits
         if self.q_start.shape != (7,) or self.q_end.shape != (7,):
             raise TrajectoryError(f"edge endpoints must be 7-vectors, got {self.q_start.shape} and {self.q_end.shape}")
+        lo, hi = limits.q_min, limits.q_max
         for name, q in (("start", self.q_start), ("end", self.q_end)):
-            if np.any(q < Q_MIN - 1e-9) or np.any(q > Q_MAX + 1e-9):
-                bad = np.nonzero((q < Q_MIN - 1e-9) | (q > Q_MAX + 1e-9))[0]
+            if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
+                bad = np.nonzero((q < lo - 1e-9) | (q > hi + 1e-9))[0]
                 raise TrajectoryError(
-                    f"edge {name} configuration outside the joint limits at joints {(bad + 1).tolist()}: {q[bad].round(4).tolist()}"
+                    f"edge {name} configuration outside the {limits.arm.title}'s joint limits at joints "
+                    f"{(bad + 1).tolist()}: {q[bad].round(4).tolist()}"
                 )
         self.delta = self.q_end - self.q_start
         span = np.abs(self.delta)
@@ -117,9 +135,51 @@ class EdgeTrajectory:
         return (t, *self.sample(t))
 
 
-def time_edge(q_start: ArrayLike, q_end: ArrayLike, speed_factor: float = 0.5) -> EdgeTrajectory:
-    """Time the straight edge q_start -> q_end under the Panda limits scaled by ``speed_factor``."""
-    return EdgeTrajectory(q_start, q_end, Limits.panda(speed_factor))
+def time_edge(
+    q_start: ArrayLike, q_end: ArrayLike, speed_factor: float = 0.5, arm: ArmLimits = PANDA
+) -> EdgeTrajectory:
+    """Time the straight edge q_start -> q_end under ``arm``'s limits scaled by ``speed_factor``.
+
+    An arm whose velocity limit depends on the position (the FR3: near a range end it must be able to
+    stop in time, which libfranka's rate limiter enforces) is checked at 1 kHz; where the scaled law
+    exceeds that limit the edge is timed slower, by the largest excess, until it holds."""
+    traj = EdgeTrajectory(q_start, q_end, Limits.of(arm, speed_factor))
+    if arm.decel is None or traj.duration == 0.0:
+        return traj
+    f = float(speed_factor)
+    for _ in range(12):
+        excess = position_velocity_excess(traj, arm)
+        if excess <= 1.0:
+            return traj
+        if not np.isfinite(excess):
+            raise TrajectoryError(
+                f"edge moves a joint towards a range end it is already too close to for the {arm.title} to stop "
+                "(its position-based velocity limit is 0 there)"
+            )
+        f = f / (excess * 1.01)
+        traj = EdgeTrajectory(q_start, q_end, Limits.of(arm, f))
+    raise TrajectoryError(f"edge cannot be timed within the {arm.title}'s position-based velocity limits")
+
+
+def position_velocity_excess(traj: EdgeTrajectory, arm: ArmLimits, rate_hz: float = 1000.0) -> float:
+    """Largest ratio of a joint's speed to ``arm``'s position-based velocity limit along ``traj``
+    sampled at ``rate_hz`` (<= 1: within)."""
+    _, q, qd, _, _ = traj.sample_rate(rate_hz)
+    return velocity_excess(q, qd, arm)
+
+
+def velocity_excess(q: np.ndarray, qd: np.ndarray, arm: ArmLimits) -> float:
+    """Largest ratio of a joint's speed to ``arm``'s (position-based) velocity limit over the samples
+    (``q``, ``qd``: (n, 7)); a joint that moves where its limit is 0 counts as infinite."""
+    lo, hi = arm.velocity_bounds(q)
+    bound = np.where(qd >= 0, hi, -lo)
+    speed = np.abs(qd)
+    moving = speed > 1e-12
+    if not moving.any():
+        return 0.0
+    with np.errstate(divide="ignore"):
+        ratio = np.where(moving, speed / np.maximum(bound, 0.0), 0.0)
+    return float(ratio.max())
 
 
 def check_limits(
@@ -127,8 +187,9 @@ def check_limits(
 ) -> list[str]:
     """Violations of position/velocity/acceleration/jerk limits in sampled trajectories (empty list = within limits)."""
     out: list[str] = []
-    if np.any(q < Q_MIN - tol) or np.any(q > Q_MAX + tol):
-        out.append("position")
+    outside = np.nonzero(((q < limits.q_min - tol) | (q > limits.q_max + tol)).reshape(-1, 7).any(axis=0))[0]
+    if len(outside):
+        out.append(f"position (joints {(outside + 1).tolist()})")
     checks = [("velocity", qd, limits.velocity), ("acceleration", qdd, limits.acceleration)]
     if qddd is not None:
         checks.append(("jerk", qddd, limits.jerk))

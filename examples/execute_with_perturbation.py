@@ -44,7 +44,7 @@ with Planner(scene, risks, options) as planner:
     # the executor's replan callable: Planner.replan with blocked edges, vanished objects left out
     replan = PlannerReplanner(planner, on_replan=lambda vertex: print(f"  replanning from vertex {vertex}"))
     backend = SimulatedBackend(scene, perturbation=reality)  # realtime=False by default: faster than real time
-    executor = Executor(backend, risks, scene.object_names, ExecutorOptions(speed_factor=options.rollout.speed_factor))
+    executor = Executor(backend, risks, scene.object_names, ExecutorOptions(robot=options.rollout.robot))
     # Displacement is measured from the arrangement observed before the first motion (the true one).
     with replan:
         report = executor.run(execution_plan(plan), replan)

@@ -16,8 +16,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from casco_robot.errors import CascoError, TrajectoryError
+from casco_robot.robot_settings import PANDA, ArmLimits
 from casco_robot.scene import Arrangement
-from casco_robot.timing import EdgeTrajectory, Limits, check_limits, time_edge
+from casco_robot.timing import EdgeTrajectory, Limits, check_limits, time_edge, velocity_excess
 
 CONTROL_RATE_HZ = 1000.0  # libfranka's control loop
 
@@ -30,8 +31,10 @@ class BackendError(CascoError):
 class TrajectoryCheck:
     """Settings of :func:`validate_trajectory`.
 
-    ``limits``: the limits checked against; None = the Panda's full (speed factor 1) limits, since
-    a backend guards the hardware, not the planner's chosen speed.
+    ``limits``: the limits checked against; None = the full (speed factor 1) limits of the arm the
+    trajectory was timed for (the robot section's model), since a backend guards the hardware, not
+    the planner's chosen speed; an arm with a position-based velocity limit (the FR3) is checked
+    against that too.
     ``start_tolerance``: largest allowed distance (rad, per joint) between the trajectory's first
     sample and the measured joints; a larger jump would be a step command.
     ``rest_tolerance``: largest joint speed (rad/s) at the first sample; edges start at rest.
@@ -54,7 +57,8 @@ def validate_trajectory(
     trajectory must not be sent.
     """
     c = check or TrajectoryCheck()
-    limits = c.limits or Limits.panda(1.0)
+    arm: ArmLimits = getattr(getattr(trajectory, "limits", None), "arm", PANDA)
+    limits = c.limits or Limits.of(arm, 1.0)
     duration = float(getattr(trajectory, "duration", np.nan))
     if not np.isfinite(duration) or duration < 0.0:
         raise TrajectoryError(f"trajectory duration must be finite and >= 0, got {duration}")
@@ -74,9 +78,12 @@ def validate_trajectory(
     if np.any(np.abs(qd[0]) > c.rest_tolerance):
         raise TrajectoryError(f"trajectory does not start at rest (|qd| up to {np.abs(qd[0]).max():.3g} rad/s)")
     violations = check_limits(q, qd, qdd, qddd, limits, tol=c.limit_tolerance)
+    if not violations and limits.arm.decel is not None and velocity_excess(q, qd, limits.arm) > 1.0 + c.limit_tolerance:
+        violations.append(f"position-based velocity (up to {velocity_excess(q, qd, limits.arm):.3f} of it)")
     if violations:
         raise TrajectoryError(
-            f"trajectory of {duration:.3f} s sampled at {c.rate_hz:g} Hz violates the Panda limits: {'; '.join(violations)}"
+            f"trajectory of {duration:.3f} s sampled at {c.rate_hz:g} Hz violates the {limits.arm.title} limits: "
+            f"{'; '.join(violations)}"
         )
     return t, q, qd, qdd, qddd
 
@@ -106,8 +113,9 @@ class RobotBackend(Protocol):
         ...
 
 
-def move_to(backend: RobotBackend, q: np.ndarray, speed_factor: float = 0.2) -> EdgeTrajectory:
-    """The shared implementation of ``move_to``: time the segment from the measured joints to ``q`` and follow it."""
-    trajectory = time_edge(backend.read_joints(), np.asarray(q, dtype=float), speed_factor)
+def move_to(backend: RobotBackend, q: np.ndarray, speed_factor: float = 0.2, arm: ArmLimits = PANDA) -> EdgeTrajectory:
+    """The shared implementation of ``move_to``: time the segment from the measured joints to ``q`` under
+    ``arm``'s limits and follow it."""
+    trajectory = time_edge(backend.read_joints(), np.asarray(q, dtype=float), speed_factor, arm)
     backend.follow(trajectory)
     return trajectory

@@ -45,6 +45,7 @@ import numpy as np
 
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.objectsets import mask_where, names_of, pay_once_risk
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
@@ -129,8 +130,8 @@ class _Recoverable(Protocol):
 class ExecutorOptions:
     """Settings of the executor.
 
-    ``speed_factor``: the time law's speed factor (must equal the planner's, so what was
-    predicted is what is executed). ``discrepancy_position`` (m) / ``discrepancy_rotation``
+    ``robot``: the robot section (read, not copied): its speed factor and arm time every edge, the
+    planner's, so what was predicted is what is executed. ``discrepancy_position`` (m) / ``discrepancy_rotation``
     (rad): the threshold delta on the largest object error against the prediction.
     ``displacement_position`` / ``displacement_rotation``: the displacement tolerance against the
     episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
@@ -143,7 +144,7 @@ class ExecutorOptions:
     measured joints. Farther off, the run stops with a fault.
     """
 
-    speed_factor: float = 0.5
+    robot: RobotSettings = shared_robot()
     discrepancy_position: float = 0.02
     discrepancy_rotation: float = math.radians(15.0)
     displacement_position: float = 0.01
@@ -161,7 +162,6 @@ class ExecutorOptions:
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field (also when filled from a config file)."""
         for name in (
-            "speed_factor",
             "discrepancy_position",
             "discrepancy_rotation",
             "displacement_position",
@@ -173,8 +173,6 @@ class ExecutorOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
                 raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
-        if self.speed_factor > 1:
-            raise ConfigError(f"ExecutorOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
         for name in ("max_replans", "max_recoveries"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -438,7 +436,7 @@ class Executor:
             )
         try:
             q_from = q_meas if resync else plan.vertex_configs[u]
-            trajectory = time_edge(q_from, plan.vertex_configs[v], o.speed_factor)
+            trajectory = time_edge(q_from, plan.vertex_configs[v], o.robot.speed_factor, o.robot.arm)
             # Checked here too, so a bad edge is refused before the backend is even asked.
             validate_trajectory(trajectory, q_meas, o.check)
         except CascoError as e:
@@ -698,7 +696,7 @@ class Executor:
         if back > 0.5 * (o.check or TrajectoryCheck()).start_tolerance:
             try:
                 # the straight joint segment back to q_u, timed by the shared law (what was executed, reversed)
-                trajectory = time_edge(q_stop, q_u, o.speed_factor)
+                trajectory = time_edge(q_stop, q_u, o.robot.speed_factor, o.robot.arm)
                 validate_trajectory(trajectory, q_stop, o.check)
                 b.follow(trajectory)
             except CascoError as e:

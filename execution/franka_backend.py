@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from casco_robot.errors import TrajectoryError
-from casco_robot.robot import Q_MAX, Q_MIN
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
@@ -48,12 +48,12 @@ class FrankaOptions:
     ``realtime``: "enforce" (libfranka refuses to run without a real-time kernel) or "ignore".
     ``controller``: the robot's internal controller tracking the joint positions,
     "joint_impedance" or "cartesian_impedance".
-    ``check``: the pre-motion check (None = full Panda limits at 1 kHz).
+    ``check``: the pre-motion check (None = the robot section's arm at full limits, 1 kHz).
     ``collision_thresholds``: (lower torque 7, upper torque 7, lower force 6, upper force 6)
     passed to ``set_collision_behavior`` at connection, or None to keep the robot's settings.
-    ``force_limit``: how hard the arm may push (N), the same value as the planner's
-    ``RolloutOptions.force_limit``; when set (and ``collision_thresholds`` is None) the thresholds
-    are ``collision_thresholds_for(force_limit)``, so a plan never needs a push the reflexes stop.
+    ``robot``: the robot section (read, not copied); its ``force_limit`` (N), the planner's, sets
+    the thresholds ``collision_thresholds_for(force_limit)`` when ``collision_thresholds`` is None,
+    so a plan never needs a push the reflexes stop.
     ``final_tolerance``: largest joint error (rad) at the end of a trajectory before the motion
     counts as failed (the arm was held back, for example by an unexpectedly heavy object).
     """
@@ -62,7 +62,7 @@ class FrankaOptions:
     controller: str = "joint_impedance"
     check: TrajectoryCheck | None = None
     collision_thresholds: tuple | None = None
-    force_limit: float | None = None
+    robot: RobotSettings = shared_robot()
     final_tolerance: float = 0.02
 
 
@@ -117,10 +117,11 @@ class FrankaBackend:
         ) as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
             raise FrankaUnavailable(f"no Franka robot reachable at address {address!r}: {type(e).__name__}: {e}") from e
         thresholds = o.collision_thresholds
-        if thresholds is None and o.force_limit is not None:
-            thresholds = collision_thresholds_for(o.force_limit)
+        if thresholds is None and o.robot.force_limit is not None:
+            thresholds = collision_thresholds_for(o.robot.force_limit)
         if thresholds is not None:
             self.robot.set_collision_behavior(*[list(map(float, x)) for x in thresholds])
+        self._full = Limits.of(o.robot.arm, 1.0)  # the hardware's limits, not the planner's speed
         self.faulted: str | None = None
         self.follow_calls = 0
         self.executed = 0
@@ -135,7 +136,7 @@ class FrankaBackend:
         return self.observer() if self.observer is not None else None
 
     def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
-        move_to(self, q, speed_factor)
+        move_to(self, q, speed_factor, self.options.robot.arm)
 
     def stop(self) -> None:
         try:
@@ -171,7 +172,7 @@ class FrankaBackend:
         cmd = q + np.outer(1.0 - s, offset)
         # Exact derivatives of the blended stream: the offset term only subtracts (s', s'', s''') * offset.
         qd, qdd, qddd = (np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd))
-        bad = check_limits(cmd, qd, qdd, qddd, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
+        bad = check_limits(cmd, qd, qdd, qddd, check.limits or self._full, tol=check.limit_tolerance)
         if bad:
             raise TrajectoryError(
                 f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"
@@ -188,7 +189,8 @@ class FrankaBackend:
         q_measured = self.read_joints()
         cmd = self.command_stream(trajectory, q_measured)
         rate = (self.options.check or TrajectoryCheck()).rate_hz
-        v_step = Limits.panda(1.0).velocity / rate * (1.0 + 1e-6)
+        full = self._full
+        v_step = full.velocity / rate * (1.0 + 1e-6)
         fr = self.franka
         self.executed += 1
         last = len(cmd) - 1
@@ -207,8 +209,8 @@ class FrankaBackend:
                 q_k = cmd[k]
                 # Last line of defence: a command the pre-check did not see (index arithmetic gone wrong) is never written.
                 if (
-                    np.any(q_k < Q_MIN)
-                    or np.any(q_k > Q_MAX)
+                    np.any(q_k < full.q_min)
+                    or np.any(q_k > full.q_max)
                     or np.any(np.abs(q_k - cmd[k_prev]) > v_step * max(k - k_prev, 1))
                 ):
                     raise TrajectoryError(f"command {k} failed the per-cycle limit check")

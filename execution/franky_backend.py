@@ -27,9 +27,10 @@ the simulator reports (docs/robot.md). franky's command k is the time law at (k 
   robot that is not the configured model (fr3 | panda) is refused at connection. franky-control
   from PyPI speaks the FR3's robot server version (10); a Panda answers with an incompatible
   version, which is refused with that reason.
-- Every trajectory passes :func:`execution.backend.validate_trajectory` (Panda limits at 1 kHz)
-  and, on an FR3, the FR3's joint position, velocity, acceleration and jerk limits
-  (``FR3_LIMITS``), before anything moves.
+- Every trajectory passes :func:`execution.backend.validate_trajectory` at 1 kHz against the
+  configured arm's limits (``[robot] model``: the FR3's joint ranges, velocity, acceleration, jerk
+  and position-based velocity limits, casco_robot.robot_settings.FR3), and the command stream
+  franky will send is checked the same way, before anything moves.
 - ``record_cycles``: a Python callback in franky's control loop records every cycle (command,
   measured joints, time step) for :class:`CycleStats`, another the stop's time. Off by default: on
   a real robot a callback that waits for Python's GIL delays the 1 kHz loop; without one no Python
@@ -49,37 +50,16 @@ from typing import Any
 import numpy as np
 
 from casco_robot.errors import ConfigError, TrajectoryError
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
-from casco_robot.timing import EdgeTrajectory, Limits, check_limits
+from casco_robot.timing import EdgeTrajectory, Limits, check_limits, velocity_excess
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
-from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, check_force_limit, collision_thresholds
+from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, collision_thresholds
 
 NOT_INSTALLED = "franky is not installed: pip install 'casco-robot[franka]' (the franky-control package)"
 MODELS = ("fr3", "panda")
 LIMIT_FLOOR = 1e-3  # share of a joint's full limits kept by a joint the edge barely moves (see edge_limits)
 MAX_CUTOFF_HZ = 1000.0  # libfranka's kMaxCutoffFrequency: its low-pass filter on the command is off
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Position, velocity, acceleration and jerk limits of one robot model (rad, rad/s, rad/s², rad/s³)."""
-
-    q_min: np.ndarray
-    q_max: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    jerk: np.ndarray
-
-
-# Franka Research 3 datasheet limits (they differ from the Panda's: joint 6 starts at 0.5445 rad,
-# accelerations are 10 rad/s² on every joint).
-FR3_LIMITS = JointLimits(
-    q_min=np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159]),
-    q_max=np.array([2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159]),
-    velocity=np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]),
-    acceleration=np.full(7, 10.0),
-    jerk=np.full(7, 5000.0),
-)
 
 
 def edge_limits(
@@ -95,7 +75,8 @@ def edge_limits(
     limit exceeds."""
     span = np.abs(trajectory.delta)
     moving = span > 1e-12
-    lim, full = trajectory.limits, Limits.panda(1.0)
+    lim = trajectory.limits
+    full = Limits.of(lim.arm, 1.0)
     d = np.abs(trajectory.q_end - np.asarray(q_start, dtype=float))
     out = []
     for k, (x, f) in enumerate(
@@ -168,12 +149,12 @@ def robot_model_of(urdf: str) -> str | None:
 class FrankyOptions:
     """Settings of the franky backend.
 
-    ``robot_model``: the configured robot, "fr3" or "panda"; a robot that tells another model is
-    refused. ``realtime``: "enforce" (no real-time kernel: no connection) or "ignore".
+    ``robot``: the robot section (read, not copied): its ``model`` ("fr3" or "panda"; a robot that
+    tells another model is refused) and its ``force_limit``. ``realtime``: "enforce" (no real-time kernel: no connection) or "ignore".
     ``controller``: the robot's internal controller, "joint_impedance" or "cartesian_impedance".
     ``check``: the pre-motion check (None: Panda limits at 1 kHz).
-    ``force_limit``: contact force (N) at which the motion stops, the planner's
-    ``RolloutOptions.force_limit``; None: :data:`execution.reflexes.DEFAULT_FORCE_LIMIT`.
+    The robot section's ``force_limit``: contact force (N) at which the motion stops, the planner's;
+    None: :data:`execution.reflexes.DEFAULT_FORCE_LIMIT`.
     ``reflex_margin``: the firmware's collision reflex fires at this multiple of the force limit.
     ``final_tolerance``: largest joint error (rad) once the arm has settled at the end of an edge.
     ``settle_tolerance`` / ``settle_timeout``: after a motion the backend waits (at most
@@ -191,11 +172,10 @@ class FrankyOptions:
     contact would (franky-sim estimates no external force).
     """
 
-    robot_model: str = "fr3"
+    robot: RobotSettings = shared_robot()
     realtime: str = "enforce"
     controller: str = "joint_impedance"
     check: TrajectoryCheck | None = None
-    force_limit: float | None = None
     reflex_margin: float = 1.5
     final_tolerance: float = 0.02
     settle_tolerance: float = 1e-3
@@ -209,16 +189,12 @@ class FrankyOptions:
 
     def validate(self) -> None:
         """Raise ConfigError naming the first bad field."""
-        if self.robot_model not in MODELS:
-            raise ConfigError(f"FrankyOptions.robot_model must be one of {MODELS}, got {self.robot_model!r}")
         if self.realtime not in ("enforce", "ignore"):
             raise ConfigError(f"FrankyOptions.realtime must be 'enforce' or 'ignore', got {self.realtime!r}")
         if self.controller not in ("joint_impedance", "cartesian_impedance"):
             raise ConfigError(
                 f"FrankyOptions.controller must be 'joint_impedance' or 'cartesian_impedance', got {self.controller!r}"
             )
-        if self.force_limit is not None:
-            check_force_limit(self.force_limit, "FrankyOptions.force_limit")
         for name in (
             "reflex_margin",
             "final_tolerance",
@@ -239,7 +215,8 @@ class FrankyOptions:
 
     @property
     def effective_force_limit(self) -> float:
-        return float(self.force_limit) if self.force_limit is not None else DEFAULT_FORCE_LIMIT
+        f = self.robot.force_limit
+        return float(f) if f is not None else DEFAULT_FORCE_LIMIT
 
 
 @dataclass
@@ -318,13 +295,12 @@ class FrankyBackend:
             raise FrankyUnavailable(f"no usable Franka robot at address {address!r}: {why}") from e
         self.connect_time = time.perf_counter() - t0
         self.model = robot_model_of(str(self.robot.model_urdf))
-        if self.model is not None and self.model != o.robot_model:
+        if self.model is not None and self.model != o.robot.model:
             raise FrankyUnavailable(
-                f"the robot at {address!r} is a {self.model}, the configuration says {o.robot_model}: refusing to drive"
-                " it with the other model's limits"
+                f"the robot at {address!r} is a {self.model}, the configuration says {o.robot.model}: refusing to drive"
+                f' it with the other model\'s limits (set [robot] model = "{self.model}")'
             )
-        self.limits = FR3_LIMITS if o.robot_model == "fr3" else None
-        self._full = Limits.panda(1.0)
+        self._full = Limits.of(o.robot.arm, 1.0)  # the hardware's limits, not the planner's speed
         self._max = (
             np.asarray(self.robot.joint_velocity_limit.max, dtype=float),
             np.asarray(self.robot.joint_acceleration_limit.max, dtype=float),
@@ -349,7 +325,7 @@ class FrankyBackend:
         return self.observer() if self.observer is not None else None
 
     def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
-        move_to(self, q, speed_factor)
+        move_to(self, q, speed_factor, self.options.robot.arm)
 
     def stop(self) -> None:
         try:
@@ -379,26 +355,22 @@ class FrankyBackend:
 
     def command_path(self, trajectory: EdgeTrajectory, q_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The commands franky will send for ``trajectory`` from the commanded position ``q_start``, at the
-        1 kHz sample times, checked against the Panda's and (on an FR3) the FR3's limits: (t, q)."""
+        1 kHz sample times, checked against the configured arm's limits: (t, q)."""
         check = self.options.check or TrajectoryCheck()
         t = trajectory.times(check.rate_hz)
         s, sd, sdd, sddd = trajectory.path_parameter(t)
         d = trajectory.q_end - np.asarray(q_start, dtype=float)
         q = q_start + np.outer(s, d)
         qd, qdd, qddd = (np.outer(x, d) for x in (sd, sdd, sddd))
-        bad = check_limits(q, qd, qdd, qddd, check.limits or self._full, tol=check.limit_tolerance)
+        full = check.limits or self._full
+        bad = check_limits(q, qd, qdd, qddd, full, tol=check.limit_tolerance)
+        if not bad and full.arm.decel is not None and velocity_excess(q, qd, full.arm) > 1.0 + check.limit_tolerance:
+            bad.append(f"position-based velocity (up to {velocity_excess(q, qd, full.arm):.3f} of it)")
         if bad:
             raise TrajectoryError(
-                f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"
+                f"command stream to the Franka at {self.address!r} would violate the {full.arm.title}'s limits: "
+                f"{'; '.join(bad)}"
             )
-        if self.limits is not None:
-            lim, tol = self.limits, check.limit_tolerance
-            outside = np.nonzero(((q < lim.q_min - tol) | (q > lim.q_max + tol)).any(axis=0))[0]
-            bad = [f"position (joints {(outside + 1).tolist()})"] if len(outside) else []
-            dyn = check_limits(q, qd, qdd, qddd, Limits(lim.velocity, lim.acceleration, lim.jerk), tol=tol)
-            bad += [b for b in dyn if b != "position"]  # positions: the FR3's own bounds above
-            if bad:
-                raise TrajectoryError(f"trajectory exceeds the FR3's limits: {'; '.join(bad)}")
         return t, q
 
     def _wait_at_rest(self) -> Any:

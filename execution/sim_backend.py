@@ -21,6 +21,7 @@ import numpy as np
 from casco_robot.control import ArmController
 from casco_robot.errors import ConfigError
 from casco_robot.geometry import quat_multiply, yaw_quat
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement, Pose, Scene
 from casco_robot.timing import EdgeTrajectory
 from casco_robot.world import PhysicsOptions, World
@@ -89,10 +90,10 @@ class SimOptions:
     """Settings of the simulated backend.
 
     ``realtime``: pace the physics to the wall clock (False: as fast as it computes).
-    At the end of a trajectory the arm holds q_v until the scene is at rest, with the planner's
-    rollout criterion (planning.rollout.RolloutOptions: every object below ``settle_linear_speed``
-    m/s and ``settle_angular_speed`` rad/s for ``settle_window`` s), so an observation never
-    catches an object still rolling; ``settle_time`` is the cap (s), a safety net as in the rollout.
+    ``robot``: the robot section (read, not copied). At the end of a trajectory the arm holds q_v
+    until the scene is at rest by its settle rule, the planner's rollout criterion (every object
+    below ``settle_linear_speed`` m/s and ``settle_angular_speed`` rad/s for ``settle_window`` s),
+    so an observation never catches an object still rolling; ``settle_cap`` is the safety net (s).
     ``min_hold``: shortest hold (s).
     ``tracking_error_limit``: joint error (rad) between command and state beyond which the arm
     faults, as the Franka's reflexes would.
@@ -102,13 +103,10 @@ class SimOptions:
     ``check``: the pre-motion trajectory check (None = Panda full limits at 1 kHz).
     """
 
+    robot: RobotSettings = shared_robot()
     physics: PhysicsOptions | None = None
     realtime: bool = False
-    settle_time: float = 20.0
     min_hold: float = 0.2
-    settle_linear_speed: float = 0.002
-    settle_angular_speed: float = 0.05
-    settle_window: float = 0.1
     tracking_error_limit: float = 0.2
     fail_on_edge: int | None = None
     fail_at_fraction: float = 0.5
@@ -192,7 +190,7 @@ class SimulatedBackend:
         return self.world.get_arrangement(self.data)
 
     def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
-        move_to(self, q, speed_factor)
+        move_to(self, q, speed_factor, self.options.robot.arm)
 
     def recover(self) -> None:
         """Clear a fault where the arm is (libfranka's automatic error recovery; the world is not reset):
@@ -264,17 +262,17 @@ class SimulatedBackend:
 
     def _hold(self, q_end: np.ndarray, wall0: float, sim0: float) -> None:
         """Hold ``q_end`` until every object has stayed below the settle speeds for ``settle_window``
-        (at least ``min_hold``, at most ``settle_time``). ``settle_seconds`` / ``settled`` record the last hold."""
+        (at least ``min_hold``, at most the robot section's ``settle_cap``). ``settle_seconds`` / ``settled`` record the last hold."""
         m, d, w = self.world.model, self.data, self.world
         d.ctrl[w.arm_actuators] = q_end
         dt = m.opt.timestep
         o = self.options
-        min_steps, max_steps = int(round(o.min_hold / dt)), int(round(o.settle_time / dt))
-        window = int(round(o.settle_window / dt))
+        min_steps, max_steps = int(round(o.min_hold / dt)), int(round(o.robot.settle_cap / dt))
+        window = int(round(o.robot.settle_window / dt))
         adr = w.object_dof_adr
         lin = adr[:, None] + np.arange(3)
         ang = adr[:, None] + np.arange(3, 6)
-        lin2, ang2 = o.settle_linear_speed**2, o.settle_angular_speed**2
+        lin2, ang2 = o.robot.settle_linear_speed**2, o.robot.settle_angular_speed**2
         calm = 0
         self.settled = False
         k = 0

@@ -99,6 +99,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
 
     from casco_robot.instances import benchmark_instance
+    from casco_robot.robot_settings import FR3, RobotSettings
     from casco_robot.timing import time_edge
     from execution.executor import ExecutionError, Executor, ExecutorOptions
     from execution.franky_backend import CycleStats, FrankyBackend, FrankyOptions, edge_limits, ruckig_commands
@@ -114,9 +115,10 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(2)
     scene = benchmark_instance(args.family, args.instance)
     risks = risks_vector(scene)
+    robot = RobotSettings(model="fr3", speed_factor=args.speed)  # franky-sim serves an FR3: plan for it
     options = PlannerOptions(
         roadmap=RoadmapParams(n_nodes=args.nodes, n_routes=args.routes),
-        rollout=RolloutOptions(speed_factor=args.speed),
+        rollout=RolloutOptions(robot=robot),
         search=planner_search_options(time_budget_s=args.budget),
         cache_dir=args.cache_dir,
     )
@@ -133,7 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
     offline = {}
     for k in range(plan.num_edges):
         qa, qb = (plan.vertex_configs[w] for w in plan.edge(k))
-        law = time_edge(qa, qb, args.speed)
+        law = time_edge(qa, qb, args.speed, FR3)
         commands = ruckig_commands(qa, qb, edge_limits(law, qa))
         offline[plan.edge(k)] = float(np.abs(commands - law.sample((np.arange(len(commands)) + 1) / 1000.0)[0]).max())
     names = scene.object_names
@@ -151,7 +153,7 @@ def main(argv: list[str] | None = None) -> dict:
     with FrankySim(slowdown=args.slowdown, wrist_damping=damping) as sim:
         assert sim.address is not None
         fopt = FrankyOptions(
-            realtime="ignore", record_cycles=True, final_tolerance=0.03, rest_timeout=args.rest_timeout
+            robot=robot, realtime="ignore", record_cycles=True, final_tolerance=0.03, rest_timeout=args.rest_timeout
         )
         fb = FrankyBackend(sim.address, fopt)
         out["connect_s"] = fb.connect_time
@@ -164,7 +166,7 @@ def main(argv: list[str] | None = None) -> dict:
         report = None
         try:
             report = Executor(
-                fb, list(map(float, risks)), names, ExecutorOptions(speed_factor=args.speed, start_tolerance=0.03)
+                fb, list(map(float, risks)), names, ExecutorOptions(robot=robot, start_tolerance=0.03)
             ).run(plan, lambda v, x, z, **kw: None, start_arrangement=scene.arrangement())
             status = report.status
         except ExecutionError as e:
@@ -252,7 +254,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     longest = max(range(plan.num_edges), key=span)
     qa, qb = (plan.vertex_configs[w] for w in plan.edge(longest))
-    law = time_edge(qa, qb, args.speed)
+    law = time_edge(qa, qb, args.speed, FR3)
     dt = python_loop_cycles(law)
     out["python_loop"] = dict(
         cycles=int(dt.size),

@@ -335,9 +335,7 @@ def _tracking_scene(robot: Robot, truth: Scene, seed: int) -> _TrackingScene | N
     sim = SimulatedBackend(truth)
     truth_of = tracking_observer(perceived, truth)  # grading only
     tracker = ObjectTracker(perceived, built.segmentation.supports)
-    model = MujocoTransitionModel(
-        perceived, np.array(qs), RolloutOptions(speed_factor=0.5), start_arrangement=perceived.arrangement()
-    )
+    model = MujocoTransitionModel(perceived, np.array(qs), RolloutOptions(), start_arrangement=perceived.arrangement())
     capture = simulated_capture(cam, sim)
     return _TrackingScene(seed - 1, truth, perceived, qs, sim, cam, truth_of, tracker, model, capture)
 

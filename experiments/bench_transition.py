@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from casco_robot.instances import benchmark_instance
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.world import PhysicsOptions
 from experiments.instances import parse_instances
@@ -63,7 +64,13 @@ Verdict = tuple[int, int, str | None]  # (direct set, cascade set, failure) of a
 def old_settings() -> RolloutOptions:
     """The transition model's settings before issue 16 (the baseline of ``--physics old``)."""
     phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
-    return RolloutOptions(settle_cap=3.0, settle_timestep=None, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
+    return RolloutOptions(
+        robot=RobotSettings(settle_cap=3.0),
+        settle_timestep=None,
+        blocked_duration=1e-6,
+        blocked_peak=0.02,
+        physics=phys,
+    )
 
 
 def record_rollouts(model: MujocoTransitionModel) -> list[Recorded]:
@@ -456,10 +463,17 @@ def _settle_options(opts: RolloutOptions, episodes: list[Episode], picks: list[t
         ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
         ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
         ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
-        ("rest 4 mm/s 0.1/s", replace(opts, settle_linear_speed=0.004, settle_angular_speed=0.1)),
+        (
+            "rest 4 mm/s 0.1/s",
+            replace(opts, robot=replace(opts.robot, settle_linear_speed=0.004, settle_angular_speed=0.1)),
+        ),
         (
             "settle step 6 ms, rest 4 mm/s 0.1/s",
-            replace(opts, settle_timestep=0.006, settle_linear_speed=0.004, settle_angular_speed=0.1),
+            replace(
+                opts,
+                settle_timestep=0.006,
+                robot=replace(opts.robot, settle_linear_speed=0.004, settle_angular_speed=0.1),
+            ),
         ),
     ]
     table = settle_options(episodes, picks, opts, variants)

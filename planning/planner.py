@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from casco_robot.errors import CascoError
+from casco_robot.robot import robot_for
 from casco_robot.scene import Arrangement, Scene
 from planning.graph import RoadmapGraph
 from planning.roadmap import Roadmap, RoadmapParams, load_or_build
@@ -162,13 +163,14 @@ class Planner:
             raise PlanningError(f"risks has shape {self.risks.shape}, the scene has {len(scene.objects)} objects")
         t0 = time.perf_counter()
         if roadmap is None:
+            robot = robot_for(self.options.rollout.robot.arm)  # the robot section's joint ranges
             if self.options.cache_dir is None:
                 from planning.roadmap import build_roadmap
 
-                roadmap = build_roadmap(scene, self.options.roadmap, progress=self.options.progress)
+                roadmap = build_roadmap(scene, self.options.roadmap, progress=self.options.progress, robot=robot)
             else:
                 roadmap = load_or_build(
-                    scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress
+                    scene, self.options.roadmap, self.options.cache_dir, progress=self.options.progress, robot=robot
                 )
         self.roadmap = roadmap
         self.graph = self._graph(self.options.graph)

@@ -43,6 +43,7 @@ import numpy as np
 
 from casco_robot.errors import CascoError, IKError
 from casco_robot.robot import Robot, default_robot, panda_srdf, panda_urdf
+from casco_robot.robot_settings import PANDA, ArmLimits
 from casco_robot.scene import Scene, Shape
 from planning.collision import StaticCollisionChecker
 from planning.goals import GoalConfigs, resolve_goal
@@ -315,8 +316,9 @@ def _result_params(params: RoadmapParams) -> dict:
     return d
 
 
-def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
-    """SHA-256 cache key over robot model, statics, robot base, start, goal and parameters."""
+def roadmap_key(scene: Scene, params: RoadmapParams, arm: ArmLimits = PANDA) -> str:
+    """SHA-256 cache key over robot model (its URDF and, for another arm than the Panda, that arm's
+    joint ranges), statics, robot base, start, goal and parameters."""
     g = scene.goal
     goal: dict[str, Any] = {"kind": g.kind, "q": g.q, "standoff": g.standoff, "target": g.target}
     if g.pose is not None:
@@ -342,6 +344,8 @@ def roadmap_key(scene: Scene, params: RoadmapParams) -> str:
         "goal": goal,
         "params": _result_params(params),
     }
+    if arm != PANDA:  # the Panda's keys stay those of the roadmaps cached before arms were told apart
+        doc["arm"] = [arm.name, list(arm.q_min), list(arm.q_max)]
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=float).encode()).hexdigest()
 
 
@@ -495,7 +499,7 @@ def build_roadmap(
         goals=goals,
         routes=routes,
         params=params,
-        key=roadmap_key(scene, params),
+        key=roadmap_key(scene, params, robot.arm),
         vertex_ids=np.arange(n),
         stats=stats,
     )
@@ -633,7 +637,8 @@ def load_or_build(
 ) -> Roadmap:
     """The cached roadmap for (robot, statics, start, goal, params), built and saved when missing, stale or corrupted."""
     params = params or RoadmapParams()
-    key = roadmap_key(scene, params)
+    robot = robot or default_robot()
+    key = roadmap_key(scene, params, robot.arm)
     path = cache_path(cache_dir, key)
     if path.exists():
         try:

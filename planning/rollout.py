@@ -237,7 +237,7 @@ class MujocoTransitionModel:
         settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else dt
         settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
         switch_steps = int(round(0.05 / dt)) if settle_phase else 0  # the arm stops within 50 ms
-        cap_steps = switch_steps + int(round((opt.settle_cap - switch_steps * dt) / settle_dt))
+        cap_steps = switch_steps + int(round((opt.robot.settle_cap - switch_steps * dt) / settle_dt))
         ws = scene.workspace
         # Object points for the support check (lowest point), padded to one array.
         pts = [o.local_vertices() for o in scene.objects]
@@ -477,7 +477,7 @@ class MujocoTransitionModel:
 
     def _trajectory(self, ed: EdgeData) -> None:
         """The edge's control sequence, built on first rollout (shortcut and certain labels need only the sweep)."""
-        traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
+        traj = time_edge(ed.configs[0], ed.q_end, self.options.robot.speed_factor, self.options.robot.arm)
         ed.ctrl, ed.q_cmd = self._controller.targets(traj)
         ed.traj = traj
         # path parameter at the end of each step

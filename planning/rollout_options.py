@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from casco_robot.errors import CascoError
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.world import PhysicsOptions
 
 
@@ -34,9 +35,18 @@ class RolloutError(CascoError):
 
 @dataclass
 class RolloutOptions:
-    """Settings of the MuJoCo transition model. Lengths in m, angles in rad, times in s."""
+    """Settings of the MuJoCo transition model. Lengths in m, angles in rad, times in s.
 
-    speed_factor: float = 0.5  # Ruckig limits scale of the edge time law (same as the executor's)
+    ``robot``: the robot section (casco_robot.robot_settings), read, never copied: the edge time
+    law's speed factor, the force limit (a robot-object contact force above it is "blocked", the
+    Franka's reflex; None = off) and the settle rule (the robot holds q_v until every object is at
+    rest, capped by a safety net; a rollout that hits the cap is "unsettled"; see
+    docs/transition.md#rollouts-run-until-the-scene-is-at-rest and docs/measurements.md#the-settle-cap).
+    Higher rest speeds are cheaper but break the contact-free shortcut (an object called at rest while
+    still moving kept moving on the next edge: docs/transition.md#making-the-settle-phase-cheap).
+    """
+
+    robot: RobotSettings = shared_robot()
     position_tolerance: float = 0.01  # displaced: origin farther than this from its episode-start position
     rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
     snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
@@ -48,26 +58,11 @@ class RolloutOptions:
     # pushes; a held arm stays deflected (see docs/transition.md#blocked--the-arm-is-really-stopped)
     blocked_duration: float = 0.2  # s the deviation must stay above blocked_deviation
     blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
-    force_limit: float | None = (
-        None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
-    )
     # see docs/measurements.md#free-arm-tracking-and-contact-slack for both
     free_deviation: float = 0.002  # bound on the deviation of the freely moving arm (shortcut margin term)
     contact_slack: float = (
         0.005  # geometric robot-object penetration soft contacts may reach (certain-displacement shrink)
     )
-    # Higher rest speeds are cheaper but break the contact-free shortcut (an object called at rest while still
-    # moving kept moving on the next edge): see docs/transition.md#making-the-settle-phase-cheap
-    settle_linear_speed: float = 0.002  # m/s, every object below this ...
-    settle_angular_speed: float = 0.05  # rad/s ... and this ...
-    settle_window: float = 0.1  # ... for this long after the edge ends = settled
-    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts is at
-    # rest although never below the speeds (see docs/transition.md#rollouts-run-until-the-scene-is-at-rest)
-    settle_still_window: float = 0.5
-    # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
-    # (a rollout that hits it is "unsettled" and names the objects still moving; see
-    # docs/measurements.md#the-settle-cap)
-    settle_cap: float = 20.0
     # Physics step once the arm has stopped (settle phase, from 50 ms after the edge's end); None = the
     # physics timestep. The held arm and resting objects stay stable at 4 ms, at the same verdicts for less
     # CPU (see docs/transition.md#making-the-settle-phase-cheap, also for the noslip iterations).
@@ -100,23 +95,17 @@ class RolloutOptions:
     def validate(self) -> None:
         """Raise RolloutError naming the first option outside its range."""
         positive = (
-            "speed_factor",
             "position_tolerance",
             "rotation_tolerance",
             "blocked_deviation",
             "blocked_duration",
             "blocked_peak",
-            "settle_window",
-            "settle_still_window",
-            "settle_cap",
             "sweep_resolution",
             "fall_drop",
         )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 < self.speed_factor <= 1:
-            raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
         if self.snap_position >= self.position_tolerance:
             raise RolloutError(
                 f"RolloutOptions.snap_position {self.snap_position!r} must be below position_tolerance {self.position_tolerance!r}"
@@ -129,8 +118,6 @@ class RolloutOptions:
             raise RolloutError(
                 f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
             )
-        if self.force_limit is not None and not self.force_limit > 0:
-            raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
         if self.settle_timestep is not None and not self.settle_timestep > 0:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
@@ -149,9 +136,6 @@ class RolloutOptions:
         for name in ("free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"):
             if not getattr(self, name) >= 0:
                 raise RolloutError(f"RolloutOptions.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("settle_linear_speed", "settle_angular_speed"):
-            if not getattr(self, name) > 0:
-                raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
 
     @property
     def max_deviation(self) -> float:

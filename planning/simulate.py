@@ -387,11 +387,11 @@ class Rollout:
                 chunk_peak = float(np.sqrt(f2.max()))
                 if chunk_peak > self.peak_force:
                     self.peak_force = chunk_peak
-                    if opt.force_limit is not None and self.peak_force > opt.force_limit:
+                    if opt.robot.force_limit is not None and self.peak_force > opt.robot.force_limit:
                         k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
                         self.failure, self.detail = (
                             "blocked",
-                            f"robot-object contact force {self.peak_force:.0f} N on {setup.names[int(i)]!r} > limit {opt.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
+                            f"robot-object contact force {self.peak_force:.0f} N on {setup.names[int(i)]!r} > limit {opt.robot.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
                         )
                         return True
         if s0 == self.first:
@@ -523,23 +523,25 @@ class Rollout:
         if n_obj:
             if self.step > n_traj and self.over_time == 0.0:
                 vel = self.ctx.vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
-                lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+                lin2, ang2 = opt.robot.settle_linear_speed**2, opt.robot.settle_angular_speed**2
                 calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
                 calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
                 if calm.all():
                     self.calm_time += c * self.dt
                 else:
                     self.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * self.dt
-                if self.calm_time >= opt.settle_window - 1e-9:
+                if self.calm_time >= opt.robot.settle_window - 1e-9:
                     self.settled = True
                     return True
-                if self._still_for(opt) >= opt.settle_still_window - 1e-9:
+                if self._still_for(opt) >= opt.robot.settle_still_window - 1e-9:
                     self.settled = True
                     return True
             elif self.step > n_traj:
                 self.still = None
             return False
-        return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
+        return (
+            self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.robot.settle_window - 1e-9
+        )
 
     def _still_for(self, opt: RolloutOptions) -> float:
         """Seconds every object has stayed within the snap thresholds of where it was when that began
@@ -600,7 +602,7 @@ class Rollout:
         """The failure of a rollout that reached the settle cap, naming what still moves and how fast."""
         setup = self.setup
         opt, n_obj = setup.options, setup.n_obj
-        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
+        lin2, ang2 = opt.robot.settle_linear_speed**2, opt.robot.settle_angular_speed**2
         vel = self.ctx.data.qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
         lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
         moving = [
@@ -609,7 +611,7 @@ class Rollout:
         ]
         return (
             "unsettled",
-            f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}",
+            f"still moving {opt.robot.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}",
         )
 
     def _end_poses(self) -> tuple[np.ndarray, np.ndarray]:

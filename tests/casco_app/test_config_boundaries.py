@@ -16,7 +16,7 @@ import pytest
 
 from casco_app.run_config import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError
-from casco_robot.robot_settings import decided_fields
+from casco_robot.robot_settings import RobotSettings
 from execution.executor import ExecutorOptions
 from planning.rollout import RolloutOptions
 from planning.search import SearchOptions
@@ -35,7 +35,7 @@ def _numeric_fields() -> list[tuple[str, str, type]]:
             union = typing.get_origin(tp) in (typing.Union, types.UnionType)
             args = [a for a in typing.get_args(tp) if a is not type(None)] if union else []
             base = tp if tp in (int, float) else (args[0] if len(args) == 1 and args[0] in (int, float) else None)
-            if base is not None and f.name not in decided_fields(section):  # the robot section's are its own
+            if base is not None:
                 out.append((section, f.name, base))
     return out
 
@@ -223,11 +223,6 @@ def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("speed_factor", True),
-        ("speed_factor", "0.5"),
-        ("speed_factor", math.nan),
-        ("speed_factor", -0.0),
-        ("speed_factor", 1.0000001),
         ("discrepancy_position", 0.0),
         ("discrepancy_position", math.inf),
         ("discrepancy_rotation", -1.0),
@@ -240,14 +235,14 @@ def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
         ("max_replans", 1.0),
     ],
 )
-def test_executor_options_refuse_boundary_values(field, value):
+def test_executor_options_refuse_boundary_values(field: str, value: object) -> None:
     with pytest.raises(ConfigError, match=rf"ExecutorOptions\.{field}"):
         ExecutorOptions(**{field: value})
 
 
 def test_executor_options_accept_their_edges():
-    o = ExecutorOptions(speed_factor=1.0, max_replans=0, discrepancy_position=1e-9)
-    assert o.speed_factor == 1.0 and o.max_replans == 0
+    o = ExecutorOptions(robot=RobotSettings(speed_factor=1.0), max_replans=0, discrepancy_position=1e-9)
+    assert o.robot.speed_factor == 1.0 and o.max_replans == 0
 
 
 @pytest.mark.parametrize(
@@ -272,11 +267,28 @@ def test_search_options_refuse_boundary_values(field, value):
     [
         ("contact_slack", -1e-9),
         ("free_deviation", -1e-9),
-        ("settle_linear_speed", 0.0),
-        ("speed_factor", -0.0),
         ("position_tolerance", math.nan),
     ],
 )
 def test_rollout_options_refuse_boundary_values(field, value):
     with pytest.raises(CascoError, match=field):
         RolloutOptions(**{field: value}).validate()
+
+
+@pytest.mark.parametrize("value", [True, "0.5", math.nan, -0.0, 0.0, 1.0000001, math.inf])
+def test_the_robot_sections_speed_factor_refuses_boundary_values(value: object) -> None:
+    """The one speed factor (the rollouts' and the executor's) is checked once, in [robot]."""
+    with pytest.raises(ConfigError, match=r"RobotSettings\.speed_factor must lie in \(0, 1\]"):
+        RobotSettings(speed_factor=value)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("field", ["settle_linear_speed", "settle_angular_speed", "settle_window", "settle_cap"])
+def test_the_robot_sections_settle_rule_refuses_zero(field: str) -> None:
+    with pytest.raises(ConfigError, match=rf"RobotSettings\.{field} must be > 0"):
+        RobotSettings(**{field: 0.0})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("value", [True, 0.0, -1.0, math.nan, math.inf, "90"])
+def test_the_robot_sections_force_limit_refuses_boundary_values(value: object) -> None:
+    with pytest.raises(ConfigError, match=r"RobotSettings\.force_limit must be a force > 0 N"):
+        RobotSettings(force_limit=value)  # type: ignore[arg-type]

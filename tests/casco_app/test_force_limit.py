@@ -30,8 +30,8 @@ def test_config_key_reaches_the_planner_and_the_franka(tmp_path):
         load_config(str(f)), build_parser().parse_args(["plan", "scene.json", "--config", str(f)])
     )
     assert cfg.pipeline.robot.force_limit == 90.0
-    assert cfg.pipeline.planner.rollout.force_limit == 90.0  # what run_pipeline builds its Planner from
-    assert cfg.franka.force_limit == 90.0
+    # one object, read by what run_pipeline builds its Planner from and by the Franka backend
+    assert cfg.pipeline.planner.rollout.robot is cfg.pipeline.robot and cfg.franka.robot is cfg.pipeline.robot
     assert _franka_forces(cfg.pipeline.planner) == ([90.0] * 3, [90.0] * 3)
 
 
@@ -40,10 +40,10 @@ def test_flag_overrides_the_file_and_default_is_off(tmp_path):
     f.write_text("[robot]\nforce_limit = 90\n")
     args = build_parser().parse_args(["plan", "scene.json", "--config", str(f), "--force-limit", "60"])
     cfg = _apply_common_flags(load_config(str(f)), args)
-    assert cfg.pipeline.planner.rollout.force_limit == 60.0 and cfg.franka.force_limit == 60.0
+    assert cfg.pipeline.planner.rollout.robot.force_limit == 60.0 and cfg.franka.robot.force_limit == 60.0
     assert _franka_forces(cfg.pipeline.planner) == ([60.0] * 3, [60.0] * 3)
     default = _apply_common_flags(load_config(None), build_parser().parse_args(["plan", "scene.json"]))
-    assert default.pipeline.planner.rollout.force_limit is None
+    assert default.pipeline.planner.rollout.robot.force_limit is None
     assert _franka_forces(default.pipeline.planner) is None  # off: the robot keeps its own thresholds
 
 
@@ -62,8 +62,13 @@ def test_the_robot_section_alone_sets_what_planner_executor_and_backends_share(t
     f.write_text("[robot]\nspeed_factor = 0.3\nsettle_cap = 12.0\n")
     cfg = load_config(str(f))
     p = cfg.pipeline
-    assert p.planner.rollout.speed_factor == 0.3 and p.executor.speed_factor == 0.3  # one speed for both
-    assert p.planner.rollout.settle_cap == 12.0 and cfg.sim.settle_time == 12.0
+    # no copies: the rollouts, the executor and both backends read the one robot section
+    assert all(x is p.robot for x in (p.planner.rollout.robot, p.executor.robot, cfg.sim.robot, cfg.franka.robot))
+    assert p.robot.speed_factor == 0.3 and p.robot.settle_cap == 12.0
+    flagged = cfg.set("robot.speed_factor", 0.2)  # a flag replaces the section, and every reader follows
+    fp = flagged.pipeline
+    assert all(x is fp.robot for x in (fp.planner.rollout.robot, fp.executor.robot, flagged.sim.robot))
+    assert fp.executor.robot.speed_factor == 0.2
     for table, key in (("planner.rollout", "speed_factor"), ("executor", "speed_factor"), ("sim", "settle_time")):
         f.write_text(f"[{table}]\n{key} = 0.3\n")
         with pytest.raises(ConfigError, match=rf"\[{table}\] {key}: set it as \[robot\]"):

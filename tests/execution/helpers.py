@@ -10,6 +10,7 @@ import functools
 import numpy as np
 
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement, Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, Workspace
 from execution.executor import Plan
 from execution.sim_backend import SimOptions
@@ -82,7 +83,10 @@ class Rollout:
 
     def __init__(self, scene: Scene, configs: np.ndarray, x0: Arrangement, options: SimOptions | None = None):
         self.model = MujocoTransitionModel(
-            scene, configs, RolloutOptions(speed_factor=SPEED, shortcut=False), start_arrangement=x0
+            scene,
+            configs,
+            RolloutOptions(robot=RobotSettings(speed_factor=SPEED), shortcut=False),
+            start_arrangement=x0,
         )
         self.configs = configs
         self.x0 = x0

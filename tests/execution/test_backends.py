@@ -5,6 +5,7 @@ import pytest
 
 from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot import A_MAX, J_MAX, Q_HOME, V_MAX
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits, time_edge
 from execution.backend import BackendError, RobotBackend, validate_trajectory
 from execution.franka_backend import FrankaBackend, FrankaOptions, FrankaUnavailable
@@ -185,11 +186,12 @@ def test_franka_collision_thresholds_come_from_the_planners_force_limit():
     from execution.franka_backend import collision_thresholds_for
     from planning.rollout import RolloutOptions
 
-    limit = RolloutOptions(force_limit=100.0).force_limit  # one setting for the planner and the robot
+    robot = RobotSettings(force_limit=100.0)  # one setting for the planner and the robot
+    assert RolloutOptions(robot=robot).robot.force_limit == 100.0
     arm = fake_pylibfranka.FakeArm(vertex_configs()[0])
     FrankaBackend(
         "robot",
-        FrankaOptions(realtime="ignore", force_limit=limit),
+        FrankaOptions(robot=robot, realtime="ignore"),
         module=fake_pylibfranka.make_module({"robot": arm}),
     )
     lower_tau, upper_tau, lower_f, upper_f = arm.collision_thresholds
@@ -207,21 +209,16 @@ def test_sim_backend_holds_until_the_scene_is_at_rest_with_the_rollouts_criterio
     from planning.rollout import RolloutOptions
 
     o, r = SimOptions(), RolloutOptions()
-    assert (o.settle_linear_speed, o.settle_angular_speed, o.settle_window, o.settle_time) == (
-        r.settle_linear_speed,
-        r.settle_angular_speed,
-        r.settle_window,
-        r.settle_cap,
-    )
+    assert o.robot == r.robot  # both read a robot section; the pipeline hands them the same one
     q = vertex_configs()
-    for opts in (SimOptions(), SimOptions(settle_time=1.5)):
+    for opts in (SimOptions(), SimOptions(robot=RobotSettings(settle_cap=1.5))):
         # the can slides on almost no friction: it takes ~3.4 s to stop, well past the edge
         b = SimulatedBackend(make_scene(), opts, perturbation=Perturbation(friction_scale={"can": 0.01}))
         adr = b.world.object_dof_adr[2]
         b.data.qvel[adr + 1] = 0.2
         b.follow(time_edge(q[0], q[1], 0.5))
         speed = np.linalg.norm(b.data.qvel[adr : adr + 3])
-        if opts.settle_time == 1.5:  # the cap ends the hold with the can still sliding
+        if opts.robot.settle_cap == 1.5:  # the cap ends the hold with the can still sliding
             assert not b.settled and b.settle_seconds == pytest.approx(1.5) and speed > 0.01
         else:
-            assert b.settled and 2.0 < b.settle_seconds < 5.0 and speed < o.settle_linear_speed
+            assert b.settled and 2.0 < b.settle_seconds < 5.0 and speed < o.robot.settle_linear_speed

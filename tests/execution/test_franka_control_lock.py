@@ -14,6 +14,7 @@ import gc
 import numpy as np
 import pytest
 
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
 from execution.backend import BackendError
@@ -80,7 +81,9 @@ def test_executor_recovers_from_a_reflex_on_the_real_librarys_terms():
         return Plan([vertex, 2], vertex_configs(), [observed], [0], [0])
 
     plan = Plan([0, 1, 2], vertex_configs(), [EMPTY, EMPTY], [0, 0], [0, 0])
-    report = Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED)).run(plan, replan, start_arrangement=EMPTY)
+    report = Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
+        plan, replan, start_arrangement=EMPTY
+    )
     assert report.status == "reached_goal", report.error
     assert arm.recoveries == 1 and arm.motions_started == 5
     (rc,) = report.recoveries

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("pylibfranka")
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement  # noqa: E402
 from execution.backend import TrajectoryCheck  # noqa: E402
 from execution.executor import ExecutorOptions  # noqa: E402
@@ -58,8 +59,8 @@ def test_executor_runs_a_plan_open_loop_on_franka_sim():
     configs = np.array([q0, q0 + np.array([0.1, 0.1, -0.1, 0.1, 0.1, -0.1, 0.1]), q0])
     empty = Arrangement(np.zeros((0, 3)), np.zeros((0, 4)))
     plan = Plan([0, 1, 2], configs, [empty, empty], [0, 0], [0, 0])
-    report = Executor(fb, [], options=ExecutorOptions(speed_factor=0.3, start_tolerance=0.05, check=loose)).run(
-        plan, lambda v, x, z: None, start_arrangement=empty
-    )
+    report = Executor(
+        fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=0.3), start_tolerance=0.05, check=loose)
+    ).run(plan, lambda v, x, z: None, start_arrangement=empty)
     assert report.status == "reached_goal" and len(report.edges) == 2 and report.replans == []
     assert np.abs(fb.read_joints() - q0).max() < 0.05

@@ -15,6 +15,7 @@ import pytest
 
 from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot import TAU_MAX
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
 from execution import franky_sim
@@ -86,10 +87,10 @@ def test_robot_model_is_read_from_the_served_urdf():
 
 
 def test_options_are_checked_and_a_missing_franky_says_how_to_install(monkeypatch):
-    with pytest.raises(ConfigError, match="robot_model must be one of"):
-        FrankyOptions(robot_model="fr4").validate()
-    with pytest.raises(ConfigError, match="force_limit must be a finite number of newtons"):
-        FrankyOptions(force_limit=-5.0).validate()
+    with pytest.raises(ConfigError, match="RobotSettings.model must be one of"):
+        FrankyOptions(robot=RobotSettings(model="fr4"))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="RobotSettings.force_limit must be a force > 0 N"):
+        FrankyOptions(robot=RobotSettings(force_limit=-5.0))
     with pytest.raises(ConfigError, match="reflex_margin must be >= 1"):
         FrankyOptions(reflex_margin=0.5).validate()
     monkeypatch.setitem(sys.modules, "franky", None)
@@ -113,6 +114,7 @@ def sim():
 def backend(sim, **options) -> FrankyBackend:
     # short waits: franky-sim's estimated derivatives and its PD plant take ~1 s to come to rest
     defaults = dict(
+        robot=RobotSettings(model="fr3"),  # franky-sim serves an FR3
         realtime="ignore",
         record_cycles=True,
         final_tolerance=0.03,
@@ -162,7 +164,7 @@ def test_refuses_a_trajectory_outside_the_fr3_limits_before_moving(sim):
 @needs_sim
 def test_a_robot_of_another_model_is_refused(sim):
     with pytest.raises(FrankyUnavailable, match="is a fr3, the configuration says panda"):
-        backend(sim, robot_model="panda")
+        backend(sim, robot=RobotSettings(model="panda"))
 
 
 @needs_sim
@@ -201,7 +203,7 @@ def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_aroun
 
     fb.follow = follow  # type: ignore[method-assign]
     fb.follow_calls = 1
-    opts = ExecutorOptions(speed_factor=0.8, start_tolerance=0.03)
+    opts = ExecutorOptions(robot=RobotSettings(speed_factor=0.8), start_tolerance=0.03)
     report = Executor(fb, [], options=opts).run(Plan([0, 1, 2], configs, [EMPTY] * 2, [0, 0], [0, 0]), replan, EMPTY)
     assert report.status == "reached_goal", report.error
     assert len(report.recoveries) == 1, [(r.edge, r.fault) for r in report.recoveries]

@@ -14,6 +14,7 @@ import pytest
 
 from casco_robot.rerun_log import RerunLog, RerunTarget, read_rrd_entities
 from casco_robot.robot import default_robot
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement, Pose, Shape, StaticObstacle
 from execution.executor import ExecutionError, Executor, ExecutorOptions, Plan
 from execution.franka_backend import FrankaBackend, FrankaOptions
@@ -57,7 +58,9 @@ def test_franka_reflex_is_recovered_backed_off_and_the_blocked_edge_replanned_ar
     q = vertex_configs()
     fb, arm = franka(q[0], fail_after=300, fail_motions={1})  # the reflex 0.3 s into edge 1->2
     replanner = AroundReplanner()
-    report = Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED)).run(PLAN, replanner, start_arrangement=EMPTY)
+    report = Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
+        PLAN, replanner, start_arrangement=EMPTY
+    )
     assert report.status == "reached_goal", report.error
     assert arm.recoveries == 1 and arm.stops == 1  # libfranka's automatic error recovery, after the reflex's stop
     assert replanner.calls == [(1, {"blocked": ((1, 2),)})]
@@ -82,7 +85,9 @@ def test_franka_back_off_is_recorded_as_a_move_to_the_start_vertex():
             n_before.append(np.array(fb.read_joints()))
             return super().__call__(vertex, observed, paid, **extra)
 
-    report = Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED)).run(PLAN, Spy(), start_arrangement=EMPTY)
+    report = Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
+        PLAN, Spy(), start_arrangement=EMPTY
+    )
     assert report.status == "reached_goal"
     # when the replan is asked, the arm is back at vertex 1 (the edge's start), not where it stopped
     assert np.allclose(n_before[0], q[1], atol=1e-9)
@@ -93,7 +98,7 @@ def test_franka_refusing_the_back_off_stops_with_an_error_naming_the_edge():
     q = vertex_configs()
     fb, arm = franka(q[0], fail_after=300, fail_motions={1, 2})  # the back-off trips the reflex too
     with pytest.raises(ExecutionError, match=r"fault on edge 1->2 .*could not back off to vertex 1: .*reflex") as err:
-        Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED)).run(
+        Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
             PLAN, AroundReplanner(), start_arrangement=EMPTY
         )
     assert err.value.report.status == "fault" and arm.recoveries == 1 and arm.motions_started == 3
@@ -103,7 +108,7 @@ def test_franka_refusing_recovery_stops_with_an_error():
     q = vertex_configs()
     fb, arm = franka(q[0], fail_after=300, fail_motions={1}, refuse_recovery=True)
     with pytest.raises(ExecutionError, match=r"edge 1->2 .*did not recover: .*safety state"):
-        Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED)).run(
+        Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
             PLAN, AroundReplanner(), start_arrangement=EMPTY
         )
     assert arm.motions_started == 2
@@ -114,14 +119,14 @@ def test_recoveries_are_bounded_then_a_clear_error():
     # every edge toward vertex 2 trips the reflex: 1->2, then 3->2 of the plan around it
     fb, arm = franka(q[0], fail_after=300, fail_motions={1, 4})
     with pytest.raises(ExecutionError, match=r"backend failed on edge 3->2 .*the 1 allowed recoveries are used up"):
-        Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED, max_recoveries=1)).run(
+        Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED), max_recoveries=1)).run(
             PLAN, AroundReplanner(), start_arrangement=EMPTY
         )
     assert arm.recoveries == 1
     # no recoveries allowed: the first reflex ends the run, nothing more is sent
     fb, arm = franka(q[0], fail_after=300, fail_motions={1})
     with pytest.raises(ExecutionError, match=r"backend failed on edge 1->2") as err:
-        Executor(fb, [], options=ExecutorOptions(speed_factor=SPEED, max_recoveries=0)).run(
+        Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED), max_recoveries=0)).run(
             PLAN, AroundReplanner(), start_arrangement=EMPTY
         )
     assert arm.recoveries == 0 and arm.motions_started == 2 and err.value.report.recoveries == []
@@ -154,7 +159,7 @@ def test_sim_arm_blocked_by_what_perception_missed_recovers_and_reaches_the_goal
     opts = PlannerOptions(
         graph="roadmap",
         cache_dir=None,
-        rollout=RolloutOptions(speed_factor=SPEED),
+        rollout=RolloutOptions(robot=RobotSettings(speed_factor=SPEED)),
         search=planner_search_options(heuristic="certain"),
     )
     with Planner(believed, risks, opts, roadmap=roadmap) as planner:
@@ -165,7 +170,12 @@ def test_sim_arm_blocked_by_what_perception_missed_recovers_and_reaches_the_goal
         rrd = tmp_path / "recovery.rrd"
         log = RerunLog(RerunTarget("save", str(rrd)))
         executor = Executor(
-            sim, risks, believed.object_names, ExecutorOptions(speed_factor=SPEED), rerun=log, robot=default_robot()
+            sim,
+            risks,
+            believed.object_names,
+            ExecutorOptions(robot=RobotSettings(speed_factor=SPEED)),
+            rerun=log,
+            robot=default_robot(),
         )
         report = executor.run(execution_plan(first), replanner, start_arrangement=believed.arrangement())
         log.close()

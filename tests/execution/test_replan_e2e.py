@@ -19,6 +19,7 @@ import pytest
 
 from casco_app.pipeline import to_execution_plan
 from casco_robot.objectsets import bits
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Pose
 from execution.executor import Executor, ExecutorOptions
 from execution.sim_backend import Perturbation, SimulatedBackend
@@ -64,14 +65,16 @@ def episode():
     opts = PlannerOptions(
         graph="roadmap",
         cache_dir=None,
-        rollout=RolloutOptions(speed_factor=SPEED),
+        rollout=RolloutOptions(robot=RobotSettings(speed_factor=SPEED)),
         search=planner_search_options(heuristic="certain"),
     )
     with Planner(scene, np.array(RISKS), opts, roadmap=roadmap) as planner:
         first = planner.plan()
         backend = SimulatedBackend(scene, perturbation=TRUTH)
         replanner = SpyReplanner(planner)
-        executor = Executor(backend, RISKS, scene.object_names, ExecutorOptions(speed_factor=SPEED))
+        executor = Executor(
+            backend, RISKS, scene.object_names, ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))
+        )
         report = executor.run(to_execution_plan(first), replanner, start_arrangement=scene.arrangement())
         yield scene, first, report, replanner, backend
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from casco_robot.objectsets import bits
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scenarios import shelf_instance
 from experiments.replay import replay_path
 from planning.baselines import StaticLabels, run_method
@@ -96,7 +97,12 @@ def test_replay_records_peak_forces_and_success_at_a_force_limit_is_exact(episod
     assert rep.peak_force_n == max(rep.edge_peak_forces) > 0.0  # CaSCo's path pushes something on this shelf
     for f in (0.5 * rep.peak_force_n, 1.01 * rep.peak_force_n):
         limited = replay_path(
-            scene, planner.roadmap.configs, res.path, risks, goals=goals, options=RolloutOptions(force_limit=f)
+            scene,
+            planner.roadmap.configs,
+            res.path,
+            risks,
+            goals=goals,
+            options=RolloutOptions(robot=RobotSettings(force_limit=f)),
         )
         assert limited.success == rep.success_at(f)
         if not limited.success:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from casco_robot.geometry import axis_angle_quat, quat_multiply
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement, MovableObject, Pose, Shape
 from execution.executor import Executor
 from execution.sim_backend import Perturbation, SimulatedBackend
@@ -224,7 +225,9 @@ def test_a_camera_observed_vanishing_triggers_a_replan_without_the_ghost_and_the
     x0 = scene.arrangement()
     roadmap = hand_roadmap(vertex_configs(), list(zip(ROUTE, ROUTE[1:])), ROUTE[0], ROUTE[-1])
     opts = PlannerOptions(
-        cache_dir=None, rollout=RolloutOptions(speed_factor=SPEED), search=planner_search_options(heuristic="certain")
+        cache_dir=None,
+        rollout=RolloutOptions(robot=RobotSettings(speed_factor=SPEED)),
+        search=planner_search_options(heuristic="certain"),
     )
     opts.graph = "roadmap"
     with Planner(scene, np.array(RISKS), opts, roadmap=roadmap) as planner, PlannerReplanner(planner) as replanner:
@@ -235,7 +238,11 @@ def test_a_camera_observed_vanishing_triggers_a_replan_without_the_ghost_and_the
             ObjectTracker(scene, supports), simulated_capture(camera, sim), joints=sim.read_joints
         )
         executor = Executor(
-            Vanishing(sim), RISKS, scene.object_names, ExecutorOptions(speed_factor=SPEED), observer=observer
+            Vanishing(sim),
+            RISKS,
+            scene.object_names,
+            ExecutorOptions(robot=RobotSettings(speed_factor=SPEED)),
+            observer=observer,
         )
         report = executor.run(execution_plan(first), replanner, start_arrangement=x0)
         assert report.status == "reached_goal" and report.final_vertex == ROUTE[-1], report.error

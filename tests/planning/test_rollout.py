@@ -7,7 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from casco_robot.errors import ConfigError
 from casco_robot.robot import Q_HOME, default_robot
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scenarios import category, make_object, table_statics
 from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
 from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
@@ -74,8 +76,8 @@ def test_protocol_and_bad_input():
         tm.simulate(Arrangement(np.zeros((1, 3)), [[1.0, 0, 0, 0]]), (0, 1))
     with pytest.raises(RolloutError, match=r"shape \(N, 7\)"):
         MujocoTransitionModel(sc, np.zeros((3, 6)))
-    with pytest.raises(RolloutError, match="speed_factor"):
-        MujocoTransitionModel(sc, line_configs([-0.2]), RolloutOptions(speed_factor=1.5))
+    with pytest.raises(ConfigError, match="speed_factor must lie in"):  # the robot section checks its own
+        MujocoTransitionModel(sc, line_configs([-0.2]), RolloutOptions(robot=RobotSettings(speed_factor=1.5)))
 
 
 def test_push_box_into_glass_box_direct_glass_cascade():
@@ -292,7 +294,7 @@ def test_free_arm_tracks_within_the_shortcut_bound():
         [Q_HOME]
         + [rob.ik(tcp_down((rng.uniform(0.3, 0.7), rng.uniform(-0.3, 0.3), rng.uniform(0.15, 0.5)))) for _ in range(4)]
     )
-    tm = MujocoTransitionModel(sc, V, RolloutOptions(shortcut=False, speed_factor=1.0))
+    tm = MujocoTransitionModel(sc, V, RolloutOptions(robot=RobotSettings(speed_factor=1.0), shortcut=False))
     for e in [(0, 1), (1, 2), (2, 3), (3, 4)]:
         assert tm.simulate(sc.arrangement(), e).ok
     assert 0 < tm.stats.max_free_deviation < tm.options.free_deviation / 2
@@ -428,10 +430,14 @@ def test_peak_contact_force_recorded_and_force_limit_blocks():
     free = tm.simulate(x0, (2, 0))  # ends 6 cm short of the box: no contact
     assert free.ok and free.peak_force == 0.0
     assert tm.stats.max_peak_force == push.peak_force
-    limited = MujocoTransitionModel(sc, V, RolloutOptions(force_limit=0.5 * push.peak_force)).simulate(x0, (0, 1))
+    limited = MujocoTransitionModel(
+        sc, V, RolloutOptions(robot=RobotSettings(force_limit=0.5 * push.peak_force))
+    ).simulate(x0, (0, 1))
     assert limited.failure == "blocked" and "contact force" in limited.detail and "'box'" in limited.detail
     assert limited.peak_force > 0.5 * push.peak_force
-    loose = MujocoTransitionModel(sc, V, RolloutOptions(force_limit=2.0 * push.peak_force)).simulate(x0, (0, 1))
+    loose = MujocoTransitionModel(
+        sc, V, RolloutOptions(robot=RobotSettings(force_limit=2.0 * push.peak_force))
+    ).simulate(x0, (0, 1))
     assert (loose.direct, loose.cascade, loose.failure, loose.peak_force) == (
         push.direct,
         push.cascade,
@@ -442,17 +448,19 @@ def test_peak_contact_force_recorded_and_force_limit_blocks():
         batch = par.simulate_batch([(x0, (0, 1)), (x0, (2, 0)), (x0, (2, 1))])
         assert par.stats.max_peak_force == max(t.peak_force for t in batch)
     assert batch[0].peak_force == push.peak_force and batch[1].peak_force == 0.0 and batch[2].peak_force > 1.0
-    with pytest.raises(RolloutError, match="force_limit"):
-        RolloutOptions(force_limit=0.0).validate()
+    with pytest.raises(ConfigError, match="force_limit must be a force > 0 N"):
+        RolloutOptions(robot=RobotSettings(force_limit=0.0)).validate()
 
 
 def test_cap_is_a_safety_net_that_names_the_moving_objects():
     sc = box_and_glass()
     V = line_configs([-0.15, -0.09])
     x0 = sc.arrangement()
-    tr = MujocoTransitionModel(sc, V, RolloutOptions(settle_cap=0.005)).simulate(x0, (0, 1))
+    tr = MujocoTransitionModel(
+        sc, V, RolloutOptions(robot=RobotSettings(settle_cap=0.005, settle_window=0.001))
+    ).simulate(x0, (0, 1))
     assert tr.failure == "unsettled" and "glass" in tr.detail and "mm/s" in tr.detail, tr.detail
-    assert RolloutOptions().settle_cap >= 20.0
+    assert RolloutOptions().robot.settle_cap >= 20.0
     with pytest.raises(RolloutError, match="blocked_peak"):
         RolloutOptions(blocked_peak=0.01).validate()
     with pytest.raises(RolloutError, match="settle_timestep"):
@@ -466,14 +474,20 @@ def test_objects_that_stay_within_the_snap_thresholds_are_at_rest_whatever_their
     ref_model = MujocoTransitionModel(sc, V)
     ref = ref_model.simulate(x0, (0, 1))
     # speeds no contact solver ever gets below: only the stillness criterion can end the settle phase
-    still = MujocoTransitionModel(sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12))
+    still = MujocoTransitionModel(
+        sc, V, RolloutOptions(robot=RobotSettings(settle_linear_speed=1e-12, settle_angular_speed=1e-12))
+    )
     tr = still.simulate(x0, (0, 1))
     assert tr.ok and (tr.direct, tr.cascade) == (ref.direct, ref.cascade), tr.detail
     assert still.stats.settle_time < 3.0  # far from the 20 s cap
     pos_dev, _ = tr.arrangement.deviation(ref.arrangement)
     assert pos_dev.max() < 1e-3
     never = MujocoTransitionModel(
-        sc, V, RolloutOptions(settle_linear_speed=1e-12, settle_angular_speed=1e-12, settle_still_window=30.0)
+        sc,
+        V,
+        RolloutOptions(
+            robot=RobotSettings(settle_linear_speed=1e-12, settle_angular_speed=1e-12, settle_still_window=30.0)
+        ),
     )
     assert never.simulate(x0, (0, 1)).failure == "unsettled"
 
