@@ -19,6 +19,7 @@ from typing import Any
 from casco_app.config import fill, fill_tree, load_toml, sub_tables, table_lines
 from casco_app.pipeline import PipelineOptions
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.robot_settings import moved_keys, with_robot
 from execution.franka_backend import FrankaOptions
 from execution.sim_backend import SimOptions
 
@@ -50,6 +51,11 @@ class RunConfig:
     sim: SimOptions = field(default_factory=SimOptions)
     franka: FrankaOptions = field(default_factory=FrankaOptions)
     demo: DemoOptions = field(default_factory=DemoOptions)
+
+    def __post_init__(self) -> None:
+        # the backends read the pipeline's robot section too (its planner and executor do already)
+        self.sim = with_robot(self.sim, self.pipeline.robot)
+        self.franka = with_robot(self.franka, self.pipeline.robot)
 
     def tables(self) -> dict[str, Any]:
         """The document's top-level tables: table name -> option object."""
@@ -84,6 +90,7 @@ class RunConfig:
             inside = sorted(set(values) & nested)
             if inside:
                 raise ConfigError(f"{where}[pipeline]: {inside} are tables of their own ([{inside[0]}])")
+        _refuse_decided(values, table, where)
         obj = _get(self, path)
         try:
             new = fill_tree(obj, values, table)
@@ -95,6 +102,10 @@ class RunConfig:
         """A copy with one value set: ``dotted`` is ``table.field`` or ``table.sub.field``
         (``"planner.search.time_budget_s"``), checked like a file's value; errors name ``flag``."""
         *tables, key = dotted.split(".")
+        if key in moved_keys(".".join(tables)):
+            raise ConfigError(
+                f"{flag or dotted}: set by the robot section ([robot] {moved_keys('.'.join(tables))[key]})"
+            )
         top, *rest = tables
         path = (*self._path(top), *rest)
         obj = _get(self, path)
@@ -112,6 +123,18 @@ class RunConfig:
         for name, obj in self.tables().items():
             lines.extend(table_lines(obj, name) if name != "pipeline" else _own_lines(obj))
         return "\n".join(lines)
+
+
+def _refuse_decided(values: dict[str, Any], table: str, where: str) -> None:
+    """ConfigError for a key of ``table`` (or its sub-tables) that belongs to [robot] now."""
+    for key, value in values.items():
+        if isinstance(value, dict):
+            _refuse_decided(value, f"{table}.{key}", where)
+        elif key in moved_keys(table):
+            raise ConfigError(
+                f"{where}[{table}] {key}: set it as [robot] {moved_keys(table)[key]} (one value for the "
+                "planner's rollouts, the executor and the backends)"
+            )
 
 
 def _own_lines(obj: Any) -> list[str]:

@@ -9,26 +9,34 @@ from __future__ import annotations
 import functools
 import sys
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from casco_robot.errors import CascoError, IKError
 from casco_robot.geometry import rotation_error
+from casco_robot.robot_settings import PANDA, ArmLimits
+
+if TYPE_CHECKING:
+    import mujoco
 
 ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 TCP_FRAME = "panda_hand_tcp"
 FLANGE_FRAME = "panda_link8"
 FINGER_OPENING = 0.04  # m per finger, fully open
 
-# Franka datasheet / libfranka limits (DESIGN.md).
-Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
-Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
-V_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-A_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-J_MAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
-TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
+# Franka datasheet / libfranka limits (docs/design.md, Robot).
+# the Panda's limits (one source: casco_robot.robot_settings.PANDA)
+Q_MIN = np.array(PANDA.q_min)
+Q_MAX = np.array(PANDA.q_max)
+V_MAX = np.array(PANDA.v_max)
+A_MAX = np.array(PANDA.a_max)
+J_MAX = np.array(PANDA.j_max)
+TAU_MAX = np.array(PANDA.tau_max)
 
 Q_HOME = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # the SRDF's "default" state
 
@@ -55,9 +63,13 @@ def panda_urdf(for_mujoco: bool = False) -> str:
     for joint in root.iter("joint"):
         name = joint.get("name", "")
         if name.startswith("panda_finger_joint"):
-            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
-            origin = joint.find("origin")
-            xyz = np.array([float(v) for v in origin.get("xyz").split()]) + FINGER_OPENING * axis
+            axis_el, origin = joint.find("axis"), joint.find("origin")
+            axis_xyz = None if axis_el is None else axis_el.get("xyz")
+            origin_xyz = None if origin is None else origin.get("xyz")
+            if origin is None or axis_xyz is None or origin_xyz is None:
+                raise CascoError(f"the Panda URDF's {name} has no axis or origin xyz; cannot weld the finger open")
+            axis = np.array([float(v) for v in axis_xyz.split()])
+            xyz = np.array([float(v) for v in origin_xyz.split()]) + FINGER_OPENING * axis
             origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
             joint.set("type", "fixed")
             for tag in ("limit", "mimic", "axis", "dynamics", "safety_controller"):
@@ -94,12 +106,15 @@ class Robot:
     """Pinocchio model of the Panda arm: forward kinematics, Jacobians, IK, self-collision.
 
     Joint vectors are the seven arm joints in order. Poses are in the robot base frame; the
-    world builder places the base in the world with the scene's ``robot_base``.
+    world builder places the base in the world with the scene's ``robot_base``. ``arm``: the joint
+    ranges IK, sampling and the planner keep to (the Panda's, or the FR3's: the same kinematics,
+    narrower ranges; casco_robot.robot_settings).
     """
 
-    def __init__(self):
+    def __init__(self, arm: ArmLimits = PANDA) -> None:
         import pinocchio as pin
 
+        self.arm = arm
         self._pin = pin
         urdf = panda_urdf(False)
         self.model = pin.buildModelFromXML(urdf)
@@ -113,9 +128,9 @@ class Robot:
         self.geom_data = pin.GeometryData(self.geom_model)
         self.tcp_id = self.model.getFrameId(TCP_FRAME)
         self.flange_id = self.model.getFrameId(FLANGE_FRAME)
-        self.q_min, self.q_max = Q_MIN.copy(), Q_MAX.copy()
+        self.q_min, self.q_max = np.array(arm.q_min), np.array(arm.q_max)
 
-    def _drop_same_joint_pairs(self):
+    def _drop_same_joint_pairs(self) -> None:
         """Geometries rigidly attached to one joint (hand, fingers and link7) cannot collide with each other."""
         gm = self.geom_model
         keep = []
@@ -174,7 +189,11 @@ class Robot:
     # ------------------------------------------------------------------ inverse kinematics
 
     def ik(
-        self, target: np.ndarray, seeds: list[np.ndarray] | None = None, options: IKOptions | None = None, accept=None
+        self,
+        target: np.ndarray,
+        seeds: list[np.ndarray] | None = None,
+        options: IKOptions | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
     ) -> np.ndarray:
         """Joint configuration whose TCP reaches ``target`` (4x4, base frame), within limits.
 
@@ -187,8 +206,13 @@ class Robot:
         raise IKError(self._last_ik_failure)
 
     def ik_solutions(
-        self, target: np.ndarray, seeds=None, options: IKOptions | None = None, accept=None, max_solutions: int = 8
-    ):
+        self,
+        target: np.ndarray,
+        seeds: Sequence[ArrayLike] | None = None,
+        options: IKOptions | None = None,
+        accept: Callable[[np.ndarray], bool] | None = None,
+        max_solutions: int = 8,
+    ) -> Iterator[np.ndarray]:
         """Distinct IK solutions (generator), one per converging seed."""
         pin = self._pin
         opt = options or IKOptions()
@@ -247,7 +271,17 @@ def default_robot() -> Robot:
     return Robot()
 
 
-def mujoco_robot_spec():
+def robot_for(arm: ArmLimits) -> Robot:
+    """The shared Robot with ``arm``'s joint ranges (the default one for the Panda)."""
+    return default_robot() if arm == PANDA else _other_robot(arm)
+
+
+@functools.lru_cache(maxsize=4)
+def _other_robot(arm: ArmLimits) -> Robot:
+    return Robot(arm)
+
+
+def mujoco_robot_spec() -> mujoco.MjSpec:
     """MuJoCo spec of the Panda from the same URDF: position actuators with the Panda's torque limits, gravity compensated."""
     import mujoco
 

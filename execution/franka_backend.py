@@ -14,14 +14,17 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
 from casco_robot.errors import TrajectoryError
-from casco_robot.robot import Q_MAX, Q_MIN
+from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.reflexes import collision_thresholds
 
 NOT_INSTALLED = "pylibfranka is not installed: pip install casco-robot[franka]"
 
@@ -30,7 +33,7 @@ class FrankaUnavailable(BackendError):
     """pylibfranka is missing, or no robot answers at the given address."""
 
 
-def import_pylibfranka():
+def import_pylibfranka() -> ModuleType:
     """The ``pylibfranka`` module, or FrankaUnavailable saying how to install it."""
     try:
         return importlib.import_module("pylibfranka")
@@ -45,12 +48,12 @@ class FrankaOptions:
     ``realtime``: "enforce" (libfranka refuses to run without a real-time kernel) or "ignore".
     ``controller``: the robot's internal controller tracking the joint positions,
     "joint_impedance" or "cartesian_impedance".
-    ``check``: the pre-motion check (None = full Panda limits at 1 kHz).
+    ``check``: the pre-motion check (None = the robot section's arm at full limits, 1 kHz).
     ``collision_thresholds``: (lower torque 7, upper torque 7, lower force 6, upper force 6)
     passed to ``set_collision_behavior`` at connection, or None to keep the robot's settings.
-    ``force_limit``: how hard the arm may push (N), the same value as the planner's
-    ``RolloutOptions.force_limit``; when set (and ``collision_thresholds`` is None) the thresholds
-    are ``collision_thresholds_for(force_limit)``, so a plan never needs a push the reflexes stop.
+    ``robot``: the robot section (read, not copied); its ``force_limit`` (N), the planner's, sets
+    the thresholds ``collision_thresholds_for(force_limit)`` when ``collision_thresholds`` is None,
+    so a plan never needs a push the reflexes stop.
     ``final_tolerance``: largest joint error (rad) at the end of a trajectory before the motion
     counts as failed (the arm was held back, for example by an unexpectedly heavy object).
     """
@@ -59,24 +62,19 @@ class FrankaOptions:
     controller: str = "joint_impedance"
     check: TrajectoryCheck | None = None
     collision_thresholds: tuple | None = None
-    force_limit: float | None = None
+    robot: RobotSettings = shared_robot()
     final_tolerance: float = 0.02
 
 
-PANDA_TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # Nm, Franka datasheet
-
-
 def collision_thresholds_for(force_limit: float) -> tuple:
-    """``set_collision_behavior`` thresholds that stop the arm at a contact force of ``force_limit`` N:
-    Cartesian force thresholds = the limit, Cartesian torque thresholds = the limit times 0.1 m (a
-    contact on the hand), joint torque thresholds at the joints' torque limits, so the force criterion
-    (the one the planner checks) is the reflex that decides. Lower (contact) = upper (collision)."""
-    f = float(force_limit)
-    if not f > 0:
+    """``set_collision_behavior`` thresholds whose reflex stops the arm at a contact force of ``force_limit``
+    N (:func:`execution.reflexes.collision_thresholds`): Cartesian force thresholds = the limit, moments
+    the limit on a 0.1 m lever, joint torque thresholds the limit on each joint's longest lever, capped
+    below the torque limits (at the torque limits the joint-side detection would be off). pylibfranka
+    has no reactions, so the reflex itself is the stop at the planner's force limit."""
+    if isinstance(force_limit, bool) or not isinstance(force_limit, (int, float)) or not float(force_limit) > 0:
         raise BackendError(f"force_limit must be > 0 N, got {force_limit!r}")
-    torque = list(PANDA_TORQUE_LIMITS)
-    wrench = [f, f, f, 0.1 * f, 0.1 * f, 0.1 * f]
-    return (torque, list(torque), wrench, list(wrench))
+    return collision_thresholds(float(force_limit)).as_lists()
 
 
 class FrankaBackend:
@@ -93,8 +91,8 @@ class FrankaBackend:
         address: str,
         options: FrankaOptions | None = None,
         observer: Callable[[], Arrangement | None] | None = None,
-        module=None,
-    ):
+        module: ModuleType | Any = None,  # pylibfranka, or a stand-in with its API (tests)
+    ) -> None:
         self.franka = module if module is not None else import_pylibfranka()
         self.address = address
         self.options = options or FrankaOptions()
@@ -119,10 +117,11 @@ class FrankaBackend:
         ) as e:  # NetworkException, IncompatibleVersion, RealtimeException: all mean "no usable robot here"
             raise FrankaUnavailable(f"no Franka robot reachable at address {address!r}: {type(e).__name__}: {e}") from e
         thresholds = o.collision_thresholds
-        if thresholds is None and o.force_limit is not None:
-            thresholds = collision_thresholds_for(o.force_limit)
+        if thresholds is None and o.robot.force_limit is not None:
+            thresholds = collision_thresholds_for(o.robot.force_limit)
         if thresholds is not None:
             self.robot.set_collision_behavior(*[list(map(float, x)) for x in thresholds])
+        self._full = Limits.of(o.robot.arm, 1.0)  # the hardware's limits, not the planner's speed
         self.faulted: str | None = None
         self.follow_calls = 0
         self.executed = 0
@@ -137,7 +136,7 @@ class FrankaBackend:
         return self.observer() if self.observer is not None else None
 
     def move_to(self, q: np.ndarray, speed_factor: float = 0.2) -> None:
-        move_to(self, q, speed_factor)
+        move_to(self, q, speed_factor, self.options.robot.arm)
 
     def stop(self) -> None:
         try:
@@ -147,7 +146,8 @@ class FrankaBackend:
 
     def recover(self) -> None:
         """The executor's recovery after a reflex: libfranka's automatic error recovery (as :meth:`reset`);
-        the arm stays where the reflex stopped it. BackendError when the robot refuses."""
+        the arm stays where the reflex stopped it. BackendError when the robot refuses. ``follow`` has
+        released its control (libfranka refuses recovery and reads while one is owned)."""
         self.reset()
 
     def reset(self) -> None:
@@ -171,8 +171,8 @@ class FrankaBackend:
         d = trajectory.delta
         cmd = q + np.outer(1.0 - s, offset)
         # Exact derivatives of the blended stream: the offset term only subtracts (s', s'', s''') * offset.
-        derivs = [np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd)]
-        bad = check_limits(cmd, *derivs, check.limits or Limits.panda(1.0), tol=check.limit_tolerance)
+        qd, qdd, qddd = (np.outer(x, d) - np.outer(x, offset) for x in (sd, sdd, sddd))
+        bad = check_limits(cmd, qd, qdd, qddd, check.limits or self._full, tol=check.limit_tolerance)
         if bad:
             raise TrajectoryError(
                 f"command stream to the Franka at {self.address!r} would violate the limits: {'; '.join(bad)}"
@@ -189,11 +189,17 @@ class FrankaBackend:
         q_measured = self.read_joints()
         cmd = self.command_stream(trajectory, q_measured)
         rate = (self.options.check or TrajectoryCheck()).rate_hz
-        v_step = Limits.panda(1.0).velocity / rate * (1.0 + 1e-6)
+        full = self._full
+        v_step = full.velocity / rate * (1.0 + 1e-6)
         fr = self.franka
         self.executed += 1
         last = len(cmd) - 1
         elapsed, k_prev = 0.0, 0
+        # libfranka's control lock: the ActiveControl holds the robot's control mutex until a write with
+        # motion_finished or until the object is destroyed; meanwhile read_once(), another control (and
+        # recovery) are refused. After a fault the caller recovers inside its except block, whose
+        # traceback keeps this frame alive, so the control is dropped here before stop() and the raise.
+        control = None
         try:
             control = self.robot.start_joint_position_control(self._mode)
             while True:
@@ -203,8 +209,8 @@ class FrankaBackend:
                 q_k = cmd[k]
                 # Last line of defence: a command the pre-check did not see (index arithmetic gone wrong) is never written.
                 if (
-                    np.any(q_k < Q_MIN)
-                    or np.any(q_k > Q_MAX)
+                    np.any(q_k < full.q_min)
+                    or np.any(q_k > full.q_max)
                     or np.any(np.abs(q_k - cmd[k_prev]) > v_step * max(k - k_prev, 1))
                 ):
                     raise TrajectoryError(f"command {k} failed the per-cycle limit check")
@@ -217,6 +223,7 @@ class FrankaBackend:
                 if k == last:
                     break
         except BaseException as e:  # also Ctrl-C: the arm must never be left with a half-streamed motion
+            control = None  # release the control lock (destroying the ActiveControl) before anything else
             self.faulted = f"{type(e).__name__}: {e}"
             try:
                 self.robot.stop()
@@ -227,6 +234,7 @@ class FrankaBackend:
             raise BackendError(
                 f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}"
             ) from e
+        control = None  # finished: the last write released the lock; the object goes too
         q_end = self.read_joints()
         err = np.abs(q_end - trajectory.q_end)
         if err.max() > self.options.final_tolerance:

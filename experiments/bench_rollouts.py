@@ -13,18 +13,23 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Sequence
+from multiprocessing.connection import Connection
 
 import numpy as np
 
 from casco_robot.errors import IKError
 from casco_robot.robot import Q_HOME, IKOptions, default_robot
 from casco_robot.scenarios import tabletop
-from casco_robot.scene import Scene
+from casco_robot.scene import Arrangement, Scene
 from casco_robot.world import World
 from planning.rollout import MujocoTransitionModel, RolloutOptions
+from planning.transition import Transition
+
+Query = tuple[Arrangement, tuple[int, int]]  # (X, edge)
 
 
-def tcp_down_yaw(p, yaw: float) -> np.ndarray:
+def tcp_down_yaw(p: Sequence[float], yaw: float) -> np.ndarray:
     """TCP pose pointing down at ``p`` with the hand turned by ``yaw`` about the vertical."""
     c, s = np.cos(yaw), np.sin(yaw)
     T = np.eye(4)
@@ -33,7 +38,9 @@ def tcp_down_yaw(p, yaw: float) -> np.ndarray:
     return T
 
 
-def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: int = 0, max_tcp_step: float = 0.15):
+def random_edges(
+    scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: int = 0, max_tcp_step: float = 0.15
+) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """Random short edges among and above a tabletop's objects: vertices are IK configurations of a
     downward TCP at x in [0.35, 0.8], y in [-0.3, 0.3], z in [0.02, 0.25] (collision-free with the
     statics along the whole edge); edges join vertices whose TCPs are at most ``max_tcp_step`` apart.
@@ -47,7 +54,7 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
     robot_geoms = np.nonzero(world.geom_is_robot)[0]
     static_geoms = np.nonzero(world.geom_is_static)[0]
 
-    def static_clear(q) -> bool:
+    def static_clear(q: np.ndarray) -> bool:
         d.qpos[world.arm_qpos_adr] = q
         mujoco.mj_kinematics(m, d)
         return all(
@@ -55,7 +62,8 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
         )
 
     opts = IKOptions(seeds=4, rng_seed=seed)
-    configs, tcps = [], []
+    configs: list[np.ndarray] = []
+    tcps: list[tuple[float, float, float]] = []
     while len(configs) < n_vertices:
         p = (rng.uniform(0.35, 0.8), rng.uniform(-0.3, 0.3), rng.uniform(0.02, 0.25))
         try:
@@ -75,7 +83,7 @@ def random_edges(scene: Scene, n_vertices: int = 120, n_edges: int = 500, seed: 
         if i != j and np.linalg.norm(P[i] - P[j]) < max_tcp_step
     ]
     rng.shuffle(pairs)
-    edges = []
+    edges: list[tuple[int, int]] = []
     for u, v in pairs:
         if len(edges) >= n_edges:
             break
@@ -96,7 +104,18 @@ def raw_steps_per_second(scene: Scene, steps: int = 4000) -> tuple[float, float]
     return steps / (time.perf_counter() - t), steps / (time.process_time() - c)
 
 
-def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, float]:
+def _edge_controls(model: MujocoTransitionModel, e: tuple[int, int]) -> np.ndarray:
+    """The per-step actuator targets of edge ``e``'s timed trajectory (prepared on first use)."""
+    ed = model._edge(e)
+    if ed.ctrl is None:
+        model._trajectory(ed)
+    assert ed.ctrl is not None, "_trajectory prepares the controls"
+    return ed.ctrl
+
+
+def replay_steps_per_second(
+    model: MujocoTransitionModel, queries: list[Query], steps_per_query: list[int]
+) -> tuple[float, float]:
     """Bare ``mj_step`` replaying exactly the rollouts' control sequences, step counts and step sizes
     (the settle phase's coarser step from the same step on: same model, same states, same contacts, no
     checks): the fair physics-only baseline of the transition model's hot loop. ``model`` must run
@@ -105,24 +124,24 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
 
     m, d = model.model, model.data
     n_obj = model.num_objects
-    dt, settle_dt = model._dt, model._settle_dt
-    noslip, settle_noslip = model._noslip, model.options.settle_noslip_iterations
+    setup = model.setup
+    dt, settle_dt = setup.dt, setup.settle_dt
+    noslip, settle_noslip = setup.noslip, model.options.settle_noslip_iterations
     t, c = time.perf_counter(), time.process_time()
     for (x, e), n in zip(queries, steps_per_query):
+        ed_ctrl = _edge_controls(model, e)
         ed = model._edge(e)
-        if ed.ctrl is None:
-            model._trajectory(ed)
         m.opt.timestep, m.opt.noslip_iterations = dt, noslip
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]
         d.ctrl[:7] = ed.configs[0]
         ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
         ob[:, :3], ob[:, 3:] = x.positions, x.quaternions
-        nt = len(ed.ctrl)
-        switch = nt + model._switch_steps if model._settle_phase else -1
+        nt = len(ed_ctrl)
+        switch = nt + setup.switch_steps if setup.settle_phase else -1
         for k in range(n):
             if k < nt:
-                d.ctrl[:] = ed.ctrl[k]
+                d.ctrl[:] = ed_ctrl[k]
             elif k == nt:
                 d.ctrl[:] = ed.q_end
             if k == switch:
@@ -133,7 +152,7 @@ def replay_steps_per_second(model, queries, steps_per_query) -> tuple[float, flo
     return total / (time.perf_counter() - t), total / (time.process_time() - c)
 
 
-def _raw_child(scene, steps, conn) -> None:
+def _raw_child(scene: Scene, steps: int, conn: Connection) -> None:
     wall, _ = raw_steps_per_second(scene, steps)
     conn.send_bytes(repr(wall).encode())
     conn.close()
@@ -159,7 +178,7 @@ def parallel_ceiling(scene: Scene, steps: int = 6000) -> float:
     return run(2) / run(1)
 
 
-def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]:
+def threaded_rollout_rates(model: MujocoTransitionModel, queries: list[Query], nstep: int = 600) -> dict[int, float]:
     """For comparison with the transition model's threads: MuJoCo's threaded ``mujoco.rollout`` on the same edges as
     fixed-length open-loop rollouts (trajectory then hold, ``nstep`` steps, no early stop, no checks).
     Returns physics steps per wall second for 1 and 2 threads."""
@@ -172,11 +191,10 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
     ctrl = np.zeros((len(queries), nstep, m.nu))
     init = np.zeros((len(queries), mujoco.mj_stateSize(m, spec)))
     for i, (x, e) in enumerate(queries):
+        ed_ctrl = _edge_controls(model, e)
         ed = model._edge(e)
-        if ed.ctrl is None:
-            model._trajectory(ed)
-        n = min(len(ed.ctrl), nstep)
-        ctrl[i, :n] = ed.ctrl[:n]
+        n = min(len(ed_ctrl), nstep)
+        ctrl[i, :n] = ed_ctrl[:n]
         ctrl[i, n:] = ed.q_end
         mujoco.mj_resetData(m, d)
         d.qpos[:7] = ed.configs[0]
@@ -192,7 +210,7 @@ def threaded_rollout_rates(model, queries, nstep: int = 600) -> dict[int, float]
     return rates
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_rollouts", description=__doc__.splitlines()[0])
     ap.add_argument("--edges", type=int, default=120, help="random edges to evaluate")
     ap.add_argument("--seed", type=int, default=0)
@@ -212,8 +230,20 @@ def main(argv=None) -> int:
     V, edges = random_edges(scene, n_edges=args.edges, seed=args.seed)
     print(f"{len(edges)} random edges among {len(V)} IK vertices ({time.perf_counter() - t:.1f} s to generate)")
     x0 = scene.arrangement()
+    _shortcut_cost(scene, V, edges, x0)
+    queries = [(x0, e) for e in edges]
+    one, serial = _model_vs_replay(scene, V, queries, args.repeats, raw_cpu)
+    skipped, wall_s, cpu_s = _free_prefix_skip(scene, V, queries, serial)
+    _two_threads(scene, V, queries, skipped, wall_s, cpu_s, one)
+    s1 = one.stats
+    print(
+        f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)"
+    )
+    return 0
 
-    # shortcut cost and coverage (edge preparation excluded: trajectories are cached per edge)
+
+def _shortcut_cost(scene: Scene, V: np.ndarray, edges: list[tuple[int, int]], x0: Arrangement) -> None:
+    """Shortcut cost and coverage (edge preparation excluded: trajectories are cached per edge)."""
     tm = MujocoTransitionModel(scene, V, RolloutOptions())
     t = time.perf_counter()
     for e in edges:
@@ -232,16 +262,21 @@ def main(argv=None) -> int:
         f"shortcut: {st.shortcut_time / st.shortcut_checks * 1e3:.3f} ms/test, serves {served}/{len(edges)} = {served / len(edges):.1%} of edges"
     )
 
-    # rollouts through the transition model, one process; the full physics from the edge's first
-    # step, so the bare replay below steps exactly the same states (the free-prefix skip is measured after)
-    queries = [(x0, e) for e in edges]
+
+def _model_vs_replay(
+    scene: Scene, V: np.ndarray, queries: list[Query], repeats: int, raw_cpu: float
+) -> tuple[MujocoTransitionModel, list[Transition]]:
+    """Rollouts through the transition model, one process, against a bare replay of the same steps; the model
+    (its stats those of the last round) and its transitions."""
+    # The full physics from the edge's first step, so the bare replay below steps exactly the same
+    # states (the free-prefix skip is measured after).
     one = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, skip_free_prefix=False))
-    for e in edges:
+    for _x, e in queries:
         one._trajectory(one._edge(e))
     # Model and bare replay alternate, ``--repeats`` rounds on the same rollouts: a burst of load on a
     # shared machine then shows as a spread between rounds instead of biasing one side of the ratio.
     ratios, model_rates, replay_rates = [], [], []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         one.stats = type(one.stats)()
         steps, serial = [], []
         t = time.perf_counter()
@@ -277,7 +312,7 @@ def main(argv=None) -> int:
     )
     print(
         f"mean rollout: {wall1 / len(queries) * 1e3:.1f} ms wall, {s1.simulation_cpu_time / len(queries) * 1e3:.1f} ms CPU, "
-        f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one._dt:.2f} s simulated)"
+        f"{s1.physics_steps / len(queries):.0f} steps ({s1.physics_steps / len(queries) * one.setup.dt:.2f} s simulated)"
     )
     fails = {k: v for k, v in sorted(s1.failures.items())}
     displaced = sum(tr.ok and tr.displaced != 0 for tr in serial)
@@ -287,8 +322,16 @@ def main(argv=None) -> int:
     print(
         f"1 worker (in process): {len(queries) / wall1:.2f} rollouts/s wall, {len(queries) / s1.simulation_cpu_time:.2f} rollouts/CPU-s"
     )
+    return one, serial
+
+
+def _free_prefix_skip(
+    scene: Scene, V: np.ndarray, queries: list[Query], serial: list[Transition]
+) -> tuple[list[Transition], float, float]:
+    """The same rollouts with the free-prefix skip (the default) against the full ones; its transitions, wall
+    time and CPU time inside rollouts."""
     skip = MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False))
-    for e in edges:
+    for _x, e in queries:
         skip._trajectory(skip._edge(e))
     t = time.perf_counter()
     skipped = [skip.simulate(x, e) for x, e in queries]
@@ -300,11 +343,24 @@ def main(argv=None) -> int:
         f"({ss.skipped_steps / (ss.physics_steps + ss.skipped_steps):.0%} of the steps skipped), {len(queries) / wall_s:.2f} rollouts/s; "
         f"same sets and failure as the full rollout on {agree}/{len(queries)} edges"
     )
+    return skipped, wall_s, ss.simulation_cpu_time
 
+
+def _two_threads(
+    scene: Scene,
+    V: np.ndarray,
+    queries: list[Query],
+    skipped: list[Transition],
+    wall_s: float,
+    cpu_s: float,
+    one: MujocoTransitionModel,
+) -> None:
+    """Two rollout threads on the same queries against one (``wall_s``, ``cpu_s``: the one-thread run with the
+    skip), the machine's parallel ceiling, and MuJoCo's own threaded rollouts for comparison."""
     ceiling = parallel_ceiling(scene)
     print(f"parallel ceiling now: two independent bare mj_step processes run {ceiling:.2f}x one")
     with MujocoTransitionModel(scene, V, RolloutOptions(shortcut=False, workers=2)) as two:
-        for e in edges:
+        for _x, e in queries:
             two._trajectory(two._edge(e))
         two.simulate_batch(queries[:2])  # start the thread (its model copy) outside the timing
         t = time.perf_counter()
@@ -313,22 +369,18 @@ def main(argv=None) -> int:
     cpu2 = two.stats.simulation_cpu_time
     same = all(
         (a.direct, a.cascade, a.failure) == (b.direct, b.cascade, b.failure)
-        and (a.arrangement is None or a.arrangement.key == b.arrangement.key)
+        and (a.arrangement is None or (b.arrangement is not None and a.arrangement.key == b.arrangement.key))
         for a, b in zip(skipped, batch)
     )
     print(
         f"2 threads (simulate_batch): {len(queries) / wall2:.2f} rollouts/s wall = {wall_s / wall2:.2f}x one (identical results: {same}); "
-        f"the threads got {cpu2 / wall2:.2f} CPUs on average (1 thread got {ss.simulation_cpu_time / wall_s:.2f})"
+        f"the threads got {cpu2 / wall2:.2f} CPUs on average (1 thread got {cpu_s / wall_s:.2f})"
     )
     rates = threaded_rollout_rates(one, queries[: min(len(queries), 32)])
     print(
         f"mujoco.rollout threads (fixed-length open loop, same edges): {rates[1]:,.0f} steps/s with 1 thread, "
         f"{rates[2]:,.0f} with 2 = {rates[2] / rates[1]:.2f}x"
     )
-    print(
-        f"max free-arm deviation seen: {s1.max_free_deviation * 1e3:.3f} mm (bound {one.options.free_deviation * 1e3:.1f} mm)"
-    )
-    return 0
 
 
 if __name__ == "__main__":

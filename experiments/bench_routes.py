@@ -27,13 +27,16 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from casco_robot.errors import CascoError
 from casco_robot.scenarios import FAMILIES
-from experiments.replay import replay_path
+from casco_robot.scene import Scene
+from experiments.replay import ReplayResult, replay_path
 from experiments.report import paired_ci
 from planning.baselines import run_method
 from planning.planner import Planner, PlannerOptions
@@ -43,7 +46,7 @@ DEFAULT_SEEDS = {"tabletop": range(0, 42), "shelf": range(0, 21)}
 SMOKE_SEEDS = {"tabletop": range(0, 2), "shelf": range(0, 2)}
 
 
-def _replay(scene, planner, path, risks):
+def _replay(scene: Scene, planner: Planner, path: Sequence[int], risks: np.ndarray) -> ReplayResult:
     return replay_path(
         scene,
         planner.roadmap.configs,
@@ -104,7 +107,7 @@ def evaluate_layout(
     rec["graph_edges"] = int(sum(len(ws) for ws in planner.graph.neighbors) // 2)
     try:
         if route_replays:
-            ok = []
+            ok: list[dict[str, Any]] = []
             for r in rm.routes:
                 rep = _replay(scene, planner, r, risks)
                 ok.append(dict(success=bool(rep.success), failure=rep.failure, risk=rep.realized_risk))
@@ -151,9 +154,9 @@ def evaluate_layout(
     return rec
 
 
-def _median(xs) -> float:
-    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
-    return float(np.median(xs)) if xs else float("nan")
+def _median(xs: Iterable[float | None]) -> float:
+    vals = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return float(np.median(vals)) if vals else float("nan")
 
 
 def summarize(records: list[dict]) -> tuple[str, dict]:
@@ -174,7 +177,7 @@ def summarize(records: list[dict]) -> tuple[str, dict]:
         for r in rs:
             if not r.get("success") and r.get("failure"):
                 fails[r["failure"]] = fails.get(r["failure"], 0) + 1
-        routes_ok = [r.get("routes_ok") for r in rs if "routes_ok" in r]
+        routes_ok = [r["routes_ok"] for r in rs if "routes_ok" in r]
         t_plan = [r.get("planning_time_s") for r in rs]
         t_build = [r.get("roadmap_build_s") for r in rs]
         both = [r for r in rs if r.get("success") and r.get("dod", {}).get("success")]
@@ -325,7 +328,7 @@ def _parse_seeds(text: str) -> list[int]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m experiments.bench_routes", description=__doc__.split("\n")[0])
     ap.add_argument("--family", nargs="+", default=["tabletop", "shelf"], choices=["tabletop", "shelf"])
     ap.add_argument(
@@ -357,6 +360,11 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIELD=VALUE",
         help="RoadmapParams overrides, e.g. n_routes=30 side_fraction=0.3",
     )
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
     a = ap.parse_args(argv)
     budget = a.budget if a.budget is not None else (60.0 if a.smoke else None)
     results = Path(
@@ -371,7 +379,29 @@ def main(argv: list[str] | None = None) -> int:
             overrides[k] = json.loads(v)
         except json.JSONDecodeError:
             ap.error(f"--roadmap {kv}: the value is not a number or JSON literal")
-    done = {}
+    done = _recorded(results)
+    t0 = time.perf_counter()
+    _run_layouts(a, budget, overrides, results, done)
+    wanted = {
+        (fam, s)
+        for fam in a.family
+        for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
+    }
+    records = [r for k, r in done.items() if k in wanted]
+    missing = sorted(wanted - set(done))
+    if missing:
+        print(f"not run: {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing))
+    text, figures = summarize(records)
+    print(text)
+    print(f"wall time {time.perf_counter() - t0:.0f} s")
+    if out is not None:
+        _write_summary(a, out, records, text, missing)
+    return 0
+
+
+def _recorded(results: Path) -> dict[tuple[str, int], dict]:
+    """The layouts already recorded in ``results``, by (family, seed)."""
+    done: dict[tuple[str, int], dict] = {}
     if results.exists():
         for line in results.read_text().splitlines():
             try:
@@ -379,7 +409,13 @@ def main(argv: list[str] | None = None) -> int:
             except json.JSONDecodeError:
                 continue  # a line cut short by an interruption
             done[(r["family"], r["seed"])] = r
-    t0 = time.perf_counter()
+    return done
+
+
+def _run_layouts(
+    a: argparse.Namespace, budget: float | None, overrides: dict, results: Path, done: dict[tuple[str, int], dict]
+) -> None:
+    """Evaluate every requested layout not yet in ``done``, appending each record to ``results`` and ``done``."""
     for fam in a.family:
         seeds = _parse_seeds(a.seeds) if a.seeds else list((SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
         for s in seeds:
@@ -404,43 +440,35 @@ def main(argv: list[str] | None = None) -> int:
                 f"risk={r.get('realized_risk')} dod={r.get('dod', {}).get('realized_risk')}",
                 flush=True,
             )
-    wanted = {
-        (fam, s)
-        for fam in a.family
-        for s in (_parse_seeds(a.seeds) if a.seeds else (SMOKE_SEEDS if a.smoke else DEFAULT_SEEDS)[fam])
-    }
-    records = [r for k, r in done.items() if k in wanted]
-    missing = sorted(wanted - set(done))
-    if missing:
-        print(f"not run: {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing))
-    text, figures = summarize(records)
-    print(text)
-    print(f"wall time {time.perf_counter() - t0:.0f} s")
-    if out is not None:
-        fig = out.with_suffix(".png")
-        plot(records, fig)
-        out.write_text(
-            "# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
-            "Produced by `python -m experiments.bench_routes --family "
-            + " ".join(a.family)
-            + (f" --seeds {a.seeds}" if a.seeds else "")
-            + (" --smoke" if a.smoke else "")
-            + "`.\n\n"
-            + setting_text()
-            + "\n"
-            + text
-            + (
-                f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n"
-                if missing
-                else ""
-            )
-            + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
-            + per_layout_table(records)
-            + "\n"
-            + WHOLE_ROADMAP
+
+
+def _write_summary(
+    a: argparse.Namespace, out: Path, records: list[dict], text: str, missing: list[tuple[str, int]]
+) -> None:
+    """The markdown summary at ``out`` and its figure beside it."""
+    fig = out.with_suffix(".png")
+    plot(records, fig)
+    out.write_text(
+        "# Route choice (issue #15): unfiltered layouts, planner defaults\n\n"
+        "Produced by `python -m experiments.bench_routes --family "
+        + " ".join(a.family)
+        + (f" --seeds {a.seeds}" if a.seeds else "")
+        + (" --smoke" if a.smoke else "")
+        + "`.\n\n"
+        + setting_text()
+        + "\n"
+        + text
+        + (
+            f"\nNot run (out of time): {len(missing)} layouts: " + ", ".join(f"{f} {s}" for f, s in missing) + "\n"
+            if missing
+            else ""
         )
-        print(f"wrote {out} and {fig}")
-    return 0
+        + f"\n![routes]({fig.name})\n\n## Per layout\n\n"
+        + per_layout_table(records)
+        + "\n"
+        + WHOLE_ROADMAP
+    )
+    print(f"wrote {out} and {fig}")
 
 
 if __name__ == "__main__":

@@ -35,47 +35,73 @@ import argparse
 import os
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from casco_robot.instances import benchmark_instance
+from casco_robot.robot_settings import RobotSettings
+from casco_robot.scene import Arrangement, Scene
 from casco_robot.world import PhysicsOptions
 from experiments.instances import parse_instances
 from planning.planner import Planner, PlannerOptions
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.rollout import nudge_arrangement as nudge
+from planning.transition import Transition
 from risk.levels import RiskWeights
+from risk.report import risks_vector
+
+if TYPE_CHECKING:
+    from planning.rollout import EdgeData as _EdgeData
+
+Recorded = tuple[Arrangement, tuple[int, int], Transition]  # a rollout a search ran: (X, edge, its outcome)
+Episode = tuple[Scene, np.ndarray, list[Recorded]]  # a search's scene, roadmap configurations and rollouts
+Verdict = tuple[int, int, str | None]  # (direct set, cascade set, failure) of a rollout
 
 
-def old_settings():
+def old_settings() -> RolloutOptions:
     """The transition model's settings before issue 16 (the baseline of ``--physics old``)."""
     phys = PhysicsOptions(cone="pyramidal", impratio=1.0, rolling_friction=0.001, torsional_friction=0.005)
-    return RolloutOptions(settle_cap=3.0, settle_timestep=None, blocked_duration=1e-6, blocked_peak=0.02, physics=phys)
+    return RolloutOptions(
+        robot=RobotSettings(settle_cap=3.0),
+        settle_timestep=None,
+        blocked_duration=1e-6,
+        blocked_peak=0.02,
+        physics=phys,
+    )
 
 
-def record_rollouts(model) -> list:
+def record_rollouts(model: MujocoTransitionModel) -> list[Recorded]:
     """Wrap ``model._rollout`` so that every physics rollout appends (arrangement, edge, transition)."""
-    log = []
+    log: list[Recorded] = []
     inner = model._rollout
 
-    def recording(x, ed):
+    def recording(x: Arrangement, ed: _EdgeData) -> Transition:
         tr = inner(x, ed)
         log.append((x, ed.key, tr))
         return tr
 
-    model._rollout = recording
+    setattr(model, "_rollout", recording)  # noqa: B010  (a hook on this instance; mypy refuses assigning a method)
     return log
 
 
-def run_searches(families, instances, rollout_opts, cache_dir, log=print):
+def run_searches(
+    families: list[str],
+    instances: list[int],
+    rollout_opts: RolloutOptions,
+    cache_dir: str | None,
+    log: Callable[..., None] = print,
+) -> tuple[list[dict], list[Episode]]:
     """Plan every instance with the planner's default search; returns per-search rows and the recorded queries."""
     weights = RiskWeights()
-    rows, episodes = [], []
+    rows: list[dict] = []
+    episodes: list[Episode] = []
     for family in families:
         for i in instances:
             scene = benchmark_instance(family, i)
-            risks = np.array([weights[o.risk_level] for o in scene.objects])
+            risks = risks_vector(scene, weights)
             with Planner(scene, risks, PlannerOptions(rollout=rollout_opts, cache_dir=cache_dir)) as planner:
                 rec = record_rollouts(planner.model)
                 t, c = time.perf_counter(), time.process_time()
@@ -106,11 +132,11 @@ def run_searches(families, instances, rollout_opts, cache_dir, log=print):
     return rows, episodes
 
 
-def pick_queries(episodes, n: int, seed: int = 0):
+def pick_queries(episodes: list[Episode], n: int, seed: int = 0) -> list[tuple[int, int]]:
     """``n`` recorded queries spread evenly over the episodes (as many from each as it has, round robin)."""
     rng = np.random.default_rng(seed)
     pools = [list(rng.permutation(len(rec))) for _, _, rec in episodes]
-    out = []
+    out: list[tuple[int, int]] = []
     while len(out) < n and any(pools):
         for k, pool in enumerate(pools):
             if pool and len(out) < n:
@@ -118,84 +144,85 @@ def pick_queries(episodes, n: int, seed: int = 0):
     return out
 
 
-def verdict(tr) -> tuple:
+def verdict(tr: Transition) -> Verdict:
     return (tr.direct, tr.cascade, tr.failure)
 
 
 class _Diagnosed:
     """Per-rollout diagnostics for ``--classify``: each object's largest distance (m) and turn (rad)
-    from its episode-start pose over the rollout, and the failure detail; kept on the model as
-    ``last_diag`` (installed by :func:`diagnose`)."""
+    from its episode-start pose over the rollout, and the failure detail; ``last`` holds those of the
+    model's last rollout (installed by :func:`diagnose`)."""
+
+    def __init__(self) -> None:
+        self.last: dict[str, Any] = {}
 
 
-def diagnose(model) -> None:
-    """Make ``model``'s rollouts record :class:`_Diagnosed` figures in ``model.last_diag``."""
-    import planning.rollout as pr
+def diagnose(model: MujocoTransitionModel) -> _Diagnosed:
+    """Make ``model``'s rollouts record :class:`_Diagnosed` figures; the record they update."""
+    from planning.simulate import Rollout as base
 
-    base = pr._Rollout
+    probe = _Diagnosed()
 
     class Rollout(base):
         __slots__ = ("dmax", "rmax")
+        dmax: np.ndarray
+        rmax: np.ndarray
 
-        def _track_displacement(self, c):
+        def _track_displacement(self, c: int) -> None:
             super()._track_displacement(c)
-            tm = self.tm
-            n = tm._n_obj
+            n = self.setup.n_obj
             if not n:
                 return
-            obj = self.sim.qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
-            p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
+            obj = self.ctx.qbuf[:c, 7 : 7 + 7 * n].reshape(c, n, 7)
+            p0, q0 = self.setup.x0.positions, self.setup.x0.quaternions
             d = np.sqrt(((obj[:, :, :3] - p0) ** 2).sum(-1)).max(0)
             r = (2 * np.arccos(np.clip(np.abs((obj[:, :, 3:] * q0).sum(-1)), 0, 1))).max(0)
             self.dmax = np.maximum(getattr(self, "dmax", d), d) if hasattr(self, "dmax") else d
             self.rmax = np.maximum(self.rmax, r) if hasattr(self, "rmax") else r
 
-        def _verdict(self, x, ed):
+        def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
             tr = super()._verdict(x, ed)
-            tm = self.tm
-            tm.last_diag = dict(
-                dmax=getattr(self, "dmax", np.zeros(tm._n_obj)),
-                rmax=getattr(self, "rmax", np.zeros(tm._n_obj)),
+            probe.last = dict(
+                dmax=getattr(self, "dmax", np.zeros(self.setup.n_obj)),
+                rmax=getattr(self, "rmax", np.zeros(self.setup.n_obj)),
                 detail=tr.detail,
                 touched=int(sum(1 << i for i in np.nonzero(self.touched)[0])),
             )
             return tr
 
     model._rollout_cls = Rollout
-    inner = model._rollout
-
-    def rollout(x, ed):
-        saved = pr._Rollout
-        pr._Rollout = Rollout
-        try:
-            return inner(x, ed)
-        finally:
-            pr._Rollout = saved
-
-    model._rollout = rollout
+    return probe
 
 
-def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float, seed: int = 1, diag=None):
+def stability(
+    episodes: list[Episode],
+    picks: list[tuple[int, int]],
+    opts: RolloutOptions,
+    perturb: int,
+    shift: float,
+    turn_deg: float,
+    seed: int = 1,
+    diag: dict[tuple[int, int], list[dict[str, Any]]] | None = None,
+) -> tuple[dict[tuple[int, int], list[Verdict]], int]:
     """Per picked query: the verdicts of the unperturbed rollout and of ``perturb`` nudged scenes
     (with ``diag`` a dict, each rollout's :func:`diagnose` figures are appended to ``diag[query]``)."""
     rng = np.random.default_rng(seed)
     by_ep: dict[int, list[int]] = {}
     for k, j in picks:
         by_ep.setdefault(k, []).append(j)
-    results: dict[tuple[int, int], list[tuple]] = {}
+    results: dict[tuple[int, int], list[Verdict]] = {}
     steps = 0
     for k, js in by_ep.items():
         scene, V, rec = episodes[k]
         x0 = scene.arrangement()
         n = len(scene.objects)
         base = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0)
-        if diag is not None:
-            diagnose(base)
+        probe = diagnose(base) if diag is not None else None
         for j in js:
             x, e, _ = rec[j]
             results[(k, j)] = [verdict(base.simulate(x, e))]
-            if diag is not None:
-                diag.setdefault((k, j), []).append(base.last_diag)
+            if diag is not None and probe is not None:
+                diag.setdefault((k, j), []).append(probe.last)
         steps += base.stats.physics_steps
         base.close()
         for _ in range(perturb):
@@ -205,19 +232,25 @@ def stability(episodes, picks, opts, perturb: int, shift: float, turn_deg: float
             dth = np.radians(rng.uniform(-turn_deg, turn_deg, n))
             x0p = nudge(x0, dxy, dth)
             model = MujocoTransitionModel(scene, V, replace(opts, shortcut=False, workers=1), start_arrangement=x0p)
-            if diag is not None:
-                diagnose(model)
+            probe = diagnose(model) if diag is not None else None
             for j in js:
                 x, e, _ = rec[j]
                 results[(k, j)].append(verdict(model.simulate(nudge(x, dxy, dth), e)))
-                if diag is not None:
-                    diag[(k, j)].append(model.last_diag)
+                if diag is not None and probe is not None:
+                    diag[(k, j)].append(probe.last)
             steps += model.stats.physics_steps
             model.close()
     return results, steps
 
 
-def classify(res, diag, episodes, tol: float, rot_tol: float, log=print) -> dict:
+def classify(
+    res: dict[tuple[int, int], list[Verdict]],
+    diag: dict[tuple[int, int], list[dict[str, Any]]],
+    episodes: list[Episode],
+    tol: float,
+    rot_tol: float,
+    log: Callable[..., None] = print,
+) -> dict[str, int]:
     """What makes each unstable edge flip: per flipping object, whether its membership is decided at
     the displacement tolerance (largest displacement within a factor 2 of it on both sides: "near
     tolerance") or by a bifurcation of the physics (displaced far beyond it in some runs, hardly moved
@@ -263,7 +296,12 @@ def classify(res, diag, episodes, tol: float, rot_tol: float, log=print) -> dict
     return counts
 
 
-def settle_options(episodes, picks, opts, variants):
+def settle_options(
+    episodes: list[Episode],
+    picks: list[tuple[int, int]],
+    opts: RolloutOptions,
+    variants: list[tuple[str, RolloutOptions]],
+) -> dict[str, dict[str, float]]:
     """Seconds per rollout and agreement with ``opts`` for each (name, options) variant, same queries."""
     out = {}
     ref = None
@@ -297,7 +335,7 @@ def settle_options(episodes, picks, opts, variants):
     return out
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bench_transition", description=__doc__.splitlines()[0])
     ap.add_argument("--families", default="tabletop,shelf")
     ap.add_argument("--instances", default="0-3", help="benchmark instance indices per family: 'a-b' or a comma list")
@@ -322,7 +360,11 @@ def main(argv=None) -> int:
         "--ensemble", type=int, default=1, help="RolloutOptions.ensemble: rollouts per verdict (nudged copies of X)"
     )
     ap.add_argument("--smoke", action="store_true", help="one instance per family, 6 queries, 2 perturbations")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if args.smoke:
         args.instances, args.edges, args.perturb = "0", 6, 2
     families = [f.strip() for f in args.families.split(",") if f.strip()]
@@ -333,6 +375,15 @@ def main(argv=None) -> int:
         flush=True,
     )
 
+    rows, episodes = _searches(families, args, opts)
+    picks = _stability(args, opts, rows, episodes)
+    if not args.no_options:
+        _settle_options(opts, episodes, picks)
+    return 0
+
+
+def _searches(families: list[str], args: argparse.Namespace, opts: RolloutOptions) -> tuple[list[dict], list[Episode]]:
+    """The planner's searches on the benchmark instances, recording their rollout queries; one line per family."""
     print("\n== searches (planner default) ==", flush=True)
     rows, episodes = run_searches(families, parse_instances(args.instances), opts, args.cache_dir)
     for fam in families:
@@ -345,6 +396,13 @@ def main(argv=None) -> int:
                 f"peak contact force per search {[round(r['peak_force']) for r in rs]} N",
                 flush=True,
             )
+    return rows, episodes
+
+
+def _stability(
+    args: argparse.Namespace, opts: RolloutOptions, rows: list[dict], episodes: list[Episode]
+) -> list[tuple[int, int]]:
+    """Verdict stability of the picked recorded queries under nudges, per free-prefix skip setting; the picks."""
     recorded = sum(len(rec) for _, _, rec in episodes)
     picks = pick_queries(episodes, args.edges)
     fam_of = {k: episodes[k][0].name for k in range(len(episodes))}
@@ -356,10 +414,10 @@ def main(argv=None) -> int:
     for skip in {"both": (True, False), "on": (True,), "off": (False,), "none": ()}[args.skip]:
         o = replace(opts, skip_free_prefix=skip)
         t = time.perf_counter()
-        diag = {} if args.classify else None
+        diag: dict[tuple[int, int], list[dict[str, Any]]] | None = {} if args.classify else None
         res, steps = stability(episodes, picks, o, args.perturb, args.shift, args.turn, diag=diag)
         stable = {key: len(set(v)) == 1 for key, v in res.items()}
-        per_fam = {}
+        per_fam: dict[str, tuple[int, int]] = {}
         for (k, _j), ok in stable.items():
             fam = rows[k]["family"]
             a, b = per_fam.get(fam, (0, 0))
@@ -375,7 +433,7 @@ def main(argv=None) -> int:
             f"{time.perf_counter() - t:.0f} s",
             flush=True,
         )
-        flips = {}
+        flips: dict[str, int] = {}
         for _key, v in res.items():
             if len(set(v)) > 1:
                 kinds = (
@@ -394,27 +452,37 @@ def main(argv=None) -> int:
         if diag is not None:
             counts = classify(res, diag, episodes, o.position_tolerance, o.rotation_tolerance)
             print(f"  flipping edges by class (an edge may count in several): {counts}", flush=True)
-    if not args.no_options:
-        print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
-        variants = [
-            ("settle step 2 ms", replace(opts, settle_timestep=None)),
-            ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
-            ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
-            ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
-            ("rest 4 mm/s 0.1/s", replace(opts, settle_linear_speed=0.004, settle_angular_speed=0.1)),
-            (
-                "settle step 6 ms, rest 4 mm/s 0.1/s",
-                replace(opts, settle_timestep=0.006, settle_linear_speed=0.004, settle_angular_speed=0.1),
+    return picks
+
+
+def _settle_options(opts: RolloutOptions, episodes: list[Episode], picks: list[tuple[int, int]]) -> None:
+    """The settle-phase option variants against the default on the same queries."""
+    print("\n== settle-phase options (same queries, one rollout each) ==", flush=True)
+    variants = [
+        ("settle step 2 ms", replace(opts, settle_timestep=None)),
+        ("settle step 6 ms", replace(opts, settle_timestep=0.006)),
+        ("settle noslip 2", replace(opts, settle_noslip_iterations=2)),
+        ("island sleep", replace(opts, physics=replace(opts.physics, sleep=True))),
+        (
+            "rest 4 mm/s 0.1/s",
+            replace(opts, robot=replace(opts.robot, settle_linear_speed=0.004, settle_angular_speed=0.1)),
+        ),
+        (
+            "settle step 6 ms, rest 4 mm/s 0.1/s",
+            replace(
+                opts,
+                settle_timestep=0.006,
+                robot=replace(opts.robot, settle_linear_speed=0.004, settle_angular_speed=0.1),
             ),
-        ]
-        table = settle_options(episodes, picks, opts, variants)
-        for name, r in table.items():
-            print(
-                f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
-                f"same verdict as default {r['same']}/{r['n']}",
-                flush=True,
-            )
-    return 0
+        ),
+    ]
+    table = settle_options(episodes, picks, opts, variants)
+    for name, r in table.items():
+        print(
+            f"{name:<18} {r['ms']:7.1f} CPU ms/rollout  {r['steps']:6.0f} steps  {r['settle']:5.2f} s settle simulated  "
+            f"same verdict as default {r['same']}/{r['n']}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

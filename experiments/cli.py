@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from casco_robot.instances import load_table
+from experiments.environment import machine, software
 from experiments.instances import CRITERION
 from experiments.ray_runner import RayUnavailable, ray_session, run_ray
 from experiments.report import read_records, write_report
@@ -106,19 +106,11 @@ def _methods(names: list[str]) -> list[str]:
     return names
 
 
-def machine() -> str:
-    try:
-        cpu = next(
-            (ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
-            platform.processor(),
-        )
-    except OSError:
-        cpu = platform.processor()
-    return f"{os.cpu_count()} CPU cores ({cpu}), no GPU, Python {platform.python_version()}, {platform.system()}"
-
-
 def bench_main(argv: list[str] | None = None) -> int:
     """Entry point of ``casco-robot bench``."""
+    from casco_robot.blas import one_blas_thread
+
+    one_blas_thread()  # the in-process runs (--workers 1) as the pool's workers (casco_robot.blas)
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATES:
         import importlib
@@ -140,80 +132,9 @@ def bench_main(argv: list[str] | None = None) -> int:
     if a.workers < 1:
         raise SystemExit(f"bench: --workers must be >= 1, got {a.workers}")
     if not a.no_run:
-        t0 = time.time()
-        from contextlib import nullcontext
-
-        if a.executor == "ray":
-
-            def execute(path, instances, meths, cfgs):
-                return run_ray(
-                    path,
-                    a.family,
-                    instances,
-                    meths,
-                    cfgs,
-                    address=a.address,
-                    num_cpus=a.workers,
-                    cache_dir=a.cache_dir,
-                    progress=not a.quiet,
-                )
-        else:
-
-            def execute(path, instances, meths, cfgs):
-                return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
-
-        try:
-            with (
-                ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup
-            ):  # one Ray start for both
-                res = execute(
-                    out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg]
-                )
-                sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
-                if a.sweep:
-                    sweep_cfgs = [
-                        BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
-                        for s in range(1, a.sweep + 1)
-                    ]
-                    sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
-        except KeyboardInterrupt:
-            # one line, no traceback: the workers are stopped and every finished run is recorded
-            print(
-                f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue",
-                file=sys.stderr,
-            )
-            return 130
-        except RayUnavailable as e:
-            print(f"bench: {e}", file=sys.stderr)
-            return 2
-        meta = dict(
-            argv=argv,
-            families=a.family,
-            instances=a.instances,
-            methods=methods,
-            config=cfg.name,
-            sweep=a.sweep,
-            started=t0,
-            wall_time_s=time.time() - t0,
-            main=res,
-            sweep_run=sw,
-            machine=machine(),
-            executor=a.executor,
-            startup_s=startup,
-        )
-        with open(out / "runs.jsonl", "a") as f:
-            f.write(json.dumps(meta) + "\n")
-        if not a.quiet:
-            print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
-        failed = res.get("failed", 0) + sw.get("failed", 0)
-        if failed:
-            errs = res.get("errors", []) + sw.get("errors", [])
-            print(
-                f"bench: {failed} runs failed and are not recorded (the same command retries them)"
-                + (f"; first: {errs[0]}" if errs else ""),
-                file=sys.stderr,
-            )
-            return 1
+        rc = _run_benchmark(a, argv, out, methods, cfg)
+        if rc:
+            return rc
     if a.report or a.no_run:
         records = read_records(out / "results.jsonl")
         sweep = read_records(out / "sweep.jsonl")
@@ -221,6 +142,96 @@ def bench_main(argv: list[str] | None = None) -> int:
         path = write_report(records, Path(a.report_path), sweep=sweep, header=report_header(records, sweep, runs))
         if not a.quiet:
             print(f"report: {path}")
+    return 0
+
+
+Execute = Callable[[Path, Sequence[int], list[str], list[BenchConfig]], dict]
+
+
+def _executor(a: argparse.Namespace) -> Execute:
+    """How the runs are carried out: a local pool of worker processes, or Ray tasks."""
+    if a.executor == "ray":
+
+        def execute(path: Path, instances: Sequence[int], meths: list[str], cfgs: list[BenchConfig]) -> dict:
+            return run_ray(
+                path,
+                a.family,
+                instances,
+                meths,
+                cfgs,
+                address=a.address,
+                num_cpus=a.workers,
+                cache_dir=a.cache_dir,
+                progress=not a.quiet,
+            )
+    else:
+
+        def execute(path: Path, instances: Sequence[int], meths: list[str], cfgs: list[BenchConfig]) -> dict:
+            return run(path, a.family, instances, meths, cfgs, a.workers, a.cache_dir, not a.quiet)
+
+    return execute
+
+
+def _run_benchmark(a: argparse.Namespace, argv: list[str], out: Path, methods: list[str], cfg: BenchConfig) -> int:
+    """The runs (main configuration, then the roadmap sweep) and their entry in ``OUT/runs.jsonl``; the exit
+    code (0: every run recorded)."""
+    t0 = time.time()
+    from contextlib import nullcontext
+
+    execute = _executor(a)
+    try:
+        with (
+            ray_session(a.address, a.workers) if a.executor == "ray" else nullcontext(0.0) as startup
+        ):  # one Ray start for both
+            res = execute(
+                out / "results.jsonl", range(a.first_instance, a.first_instance + a.instances), methods, [cfg]
+            )
+            sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
+            if a.sweep:
+                sweep_cfgs = [
+                    BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
+                    for s in range(1, a.sweep + 1)
+                ]
+                sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)
+    except KeyboardInterrupt:
+        # one line, no traceback: the workers are stopped and every finished run is recorded
+        print(
+            f"bench: interrupted; finished runs are recorded in {out}; run the same command again to continue",
+            file=sys.stderr,
+        )
+        return 130
+    except RayUnavailable as e:
+        print(f"bench: {e}", file=sys.stderr)
+        return 2
+    meta = dict(
+        argv=argv,
+        families=a.family,
+        instances=a.instances,
+        methods=methods,
+        config=cfg.name,
+        sweep=a.sweep,
+        started=t0,
+        wall_time_s=time.time() - t0,
+        main=res,
+        sweep_run=sw,
+        machine=machine(),
+        software=software(),
+        executor=a.executor,
+        startup_s=startup,
+    )
+    with open(out / "runs.jsonl", "a") as f:
+        f.write(json.dumps(meta) + "\n")
+    if not a.quiet:
+        print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
+    failed = res.get("failed", 0) + sw.get("failed", 0)
+    if failed:
+        errs = res.get("errors", []) + sw.get("errors", [])
+        print(
+            f"bench: {failed} runs failed and are not recorded (the same command retries them)"
+            + (f"; first: {errs[0]}" if errs else ""),
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -263,6 +274,7 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         "Generated by `casco-robot bench ... --report` from the JSON-lines results; every number below comes from those records.",
         "",
         f"- Machine: {runs[-1]['machine'] if runs else machine()}.",
+        f"- Software: {runs[-1].get('software', 'not recorded') if runs else software()}.",
         f"- Total wall time of the runs behind this report: {wall:.0f} s ({wall / 60:.1f} min) over {len(runs)} invocation(s).",
         f"- Configurations: {', '.join(configs)} (N roadmap nodes, K routes, B per-run budget in s, rs roadmap seed, graph = union of the K routes).",
         "- Instances: " + "; ".join(f"{f} {len(inst[f])} ({inst[f][0]}..{inst[f][-1]})" for f in fams if inst[f]) + ".",
@@ -297,7 +309,7 @@ def report_header(records: list[dict], sweep: list[dict], runs: list[dict]) -> s
         )
     if short:
         lines += ["", "**Not at the issue's full scale:** " + "; ".join(short) + "."]
-    st = {}
+    st: dict[str, dict[str, int]] = {}
     for r in records:
         st.setdefault(r["method"], {}).setdefault(r["status"], 0)
         st[r["method"]][r["status"]] += 1

@@ -25,6 +25,7 @@ import argparse
 import multiprocessing as mp
 import time
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from casco_robot.instances import (
 )
 from casco_robot.jsondoc import write_json_atomic
 from casco_robot.scenarios import FAMILIES
+from casco_robot.scene import Scene
 from casco_robot.world import World
 from planning.baselines import run_method
 from planning.planner import Planner, PlannerOptions
@@ -51,7 +53,7 @@ REST_TOLERANCE_M = 0.005
 def parse_instances(text: str) -> list[int]:
     """Instance indices from the benchmarks' ``--instances`` argument: 'N', 'N-M' or a comma list of
     those ('0-2,5')."""
-    out = []
+    out: list[int] = []
     for part in text.split(","):
         a, _, b = part.partition("-")
         try:
@@ -61,7 +63,7 @@ def parse_instances(text: str) -> list[int]:
     return out
 
 
-def scene_rest_motion(scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
+def scene_rest_motion(scene: Scene, seconds: float = REST_SECONDS) -> tuple[float, str]:
     """Largest object displacement (m) after simulating ``scene`` for ``seconds`` with the arm holding, and whose."""
     import mujoco
 
@@ -80,10 +82,10 @@ def verify_layout(family: str, seed: int, cache_dir: str | None = ".casco-cache"
     return dict(family=family, seed=int(seed)) | verify_scene(FAMILIES[family](seed), cache_dir)
 
 
-def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
+def verify_scene(scene: Scene, cache_dir: str | None = ".casco-cache") -> dict:
     """The criterion on one scene: {"accepted", "reason", "n_objects", "rest_motion_m", "time_s"}."""
     t0 = time.perf_counter()
-    out = dict(n_objects=len(scene.objects))
+    out: dict[str, Any] = dict(n_objects=len(scene.objects))
     motion, who = scene_rest_motion(scene)
     out["rest_motion_m"] = round(motion, 5)
     if motion > REST_TOLERANCE_M:
@@ -92,7 +94,8 @@ def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
             reason=f"not at rest: {who} moves {motion * 1000:.1f} mm in {REST_SECONDS:g} s",
             time_s=time.perf_counter() - t0,
         )
-    risks = np.array([float(o.risk_level) for o in scene.objects])  # Collision-Free ignores risks
+    # Collision-Free ignores risks; the families give every object a level
+    risks = np.array([float(cast(int, o.risk_level)) for o in scene.objects])
     try:
         planner = Planner(
             scene, risks, PlannerOptions(roadmap=RoadmapParams(workers=1), cache_dir=cache_dir)
@@ -110,7 +113,7 @@ def verify_scene(scene, cache_dir: str | None = ".casco-cache") -> dict:
         planner.close()
 
 
-def _verify_args(args) -> dict:
+def _verify_args(args: tuple[str, int, str | None]) -> dict:
     return verify_layout(*args)
 
 
@@ -157,7 +160,7 @@ def select(
 def write_table(families: dict[str, dict], path: Path = TABLE_PATH) -> Path:
     """Write (or update) the table atomically; families not given keep their entries."""
     opt = PlannerOptions()
-    doc = {
+    doc: dict[str, Any] = {
         "format": TABLE_FORMAT,
         "version": TABLE_VERSION,
         "criterion": CRITERION,

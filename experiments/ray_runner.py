@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from types import ModuleType
 
 from casco_robot.errors import CascoError
 from experiments.runner import BenchConfig, Progress, ResultsWriter, job_records, pending_jobs
@@ -36,7 +37,7 @@ class RayUnavailable(CascoError):
     """``--executor ray`` without Ray installed, or a cluster that cannot be reached."""
 
 
-def _import_ray():
+def _import_ray() -> ModuleType:
     try:
         import ray
     except ImportError as e:
@@ -48,6 +49,9 @@ def _import_ray():
 
 def run_task(family: str, instance: int, method: str, config: dict, cache_dir: str | None) -> list[dict]:
     """One run on a Ray worker: plain values in, its record out (the worker writes no file but the roadmap cache)."""
+    from casco_robot.blas import one_blas_thread
+
+    one_blas_thread()  # one task per CPU: BLAS helper threads would only wait (casco_robot.blas)
     return list(job_records(family, instance, [method], config, cache_dir))
 
 
@@ -76,7 +80,7 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ray.shutdown()
 
 
-def _cpus(ray) -> int:
+def _cpus(ray: ModuleType) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 

@@ -487,7 +487,8 @@ def execute(
     names = belief.scene.object_names
     replanner: Any = _no_replan
     observer: Any = _blind
-    opts = ExecutorOptions(max_recoveries=0)
+    robot = planner.options.rollout.robot  # the executor reads the planner's robot section
+    opts = ExecutorOptions(robot=robot, max_recoveries=0)
     if loop == "closed":
         from perception.simcamera import SimulatedCamera
         from perception.tracking import CameraObserver, ObjectTracker, simulated_capture
@@ -497,7 +498,7 @@ def execute(
         camera = SimulatedCamera(T_base_camera=belief.camera_pose, seed=int(camera_seed))
         tracker = ObjectTracker(belief.scene, belief.built.segmentation.supports, segmentation=belief.segmentation)
         observer = CameraObserver(tracker, simulated_capture(camera, inner), joints=inner.read_joints)
-        opts = ExecutorOptions()
+        opts = ExecutorOptions(robot=robot)
         if mp_.method in SEARCH_METHODS:
             replanner = PlannerReplanner(planner, search=method_search_options(mp_.method, budget_s))
         else:

@@ -30,14 +30,20 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from multiprocessing.connection import Connection
+from multiprocessing.context import SpawnContext
+from multiprocessing.process import BaseProcess
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from casco_robot.instances import benchmark_instance
 from casco_robot.objectsets import bits
-from experiments.replay import replay_path
-from planning.baselines import METHODS, SEARCH_METHODS, StaticLabels, run_method
+from casco_robot.scene import Scene
+from experiments.environment import environment
+from experiments.replay import ReplayResult, replay_path
+from planning.baselines import METHODS, SEARCH_METHODS, MethodResult, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
 from risk.report import risks_vector
@@ -115,6 +121,87 @@ def _append(path: str, record: dict) -> None:
         os.close(fd)
 
 
+def _base_record(family: str, instance: int, cfg: BenchConfig, scene: Scene, risks: np.ndarray) -> dict:
+    """The fields every record of a job shares: the instance, its objects and the configuration."""
+    return dict(
+        family=family,
+        instance=int(instance),
+        environment=environment(),
+        layout_seed=int(scene.metadata["seed"]),
+        config=cfg.name,
+        n_nodes=cfg.n_nodes,
+        n_routes=cfg.n_routes,
+        budget_s=cfg.budget_s,
+        roadmap_seed=cfg.roadmap_seed,
+        n_objects=len(scene.objects),
+        object_risks=risks.tolist(),
+        object_names=[o.name for o in scene.objects],
+    )
+
+
+def _setup_error_record(base: dict, method: str, error: Exception, setup_time: float) -> dict:
+    """The record of a method on an instance the planner could not set up: a failure, recorded."""
+    return dict(
+        base,
+        method=method,
+        status="setup error",
+        success=False,
+        failure=f"{type(error).__name__}: {error}",
+        planned_cost=None,
+        realized_risk=None,
+        direct_count=None,
+        cascade_count=None,
+        displacement_m=None,
+        planning_time_s=None,
+        states=0,
+        rollouts=0,
+        shortcuts=0,
+        path=[],
+        displaced=[],
+        setup_time_s=setup_time,
+        replay_time_s=0.0,
+        done=True,
+    )
+
+
+def _method_record(
+    base: dict, method: str, res: MethodResult, rep: ReplayResult, setup: float, max_free_deviation: float
+) -> dict:
+    """The record of a method's run: what it planned and what the replay of its path did; a search
+    method's also its failed transitions by kind and the free arm's largest deviation in its rollouts."""
+    r = dict(
+        base,
+        method=method,
+        status=res.status,
+        success=bool(rep.success),
+        failure=rep.failure,
+        planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
+        realized_risk=rep.realized_risk,
+        direct_count=rep.direct_count,
+        cascade_count=rep.cascade_count,
+        displacement_m=rep.displacement_m,
+        planning_time_s=res.planning_time_s,
+        states=int(res.states),
+        rollouts=int(res.rollouts),
+        shortcuts=int(res.shortcuts),
+        path=[int(v) for v in res.path],
+        path_edges=max(0, len(res.path) - 1),
+        edges_replayed=rep.edges_replayed,
+        displaced=bits(rep.displaced),
+        direct=bits(rep.direct),
+        setup_time_s=setup,
+        replay_time_s=rep.replay_time_s,
+        done=True,
+        peak_force_n=rep.peak_force_n,
+        edge_peak_forces=rep.edge_peak_forces,
+    )
+    if res.search is not None:
+        r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
+        r["failure_kinds"] = dict(sorted(res.search.stats.failure_kinds.items()))
+        r["max_free_deviation_m"] = float(max_free_deviation)
+    return r
+
+
 def job_records(
     family: str, instance: int, methods: Sequence[str], config: dict, cache_dir: str | None
 ) -> Iterator[dict]:
@@ -126,19 +213,7 @@ def job_records(
     cfg = BenchConfig(**config)
     scene = benchmark_instance(family, instance)
     risks = risks_vector(scene)  # the default weights (0, 1, 3, 10, 30)
-    base = dict(
-        family=family,
-        instance=int(instance),
-        layout_seed=int(scene.metadata["seed"]),
-        config=cfg.name,
-        n_nodes=cfg.n_nodes,
-        n_routes=cfg.n_routes,
-        budget_s=cfg.budget_s,
-        roadmap_seed=cfg.roadmap_seed,
-        n_objects=len(scene.objects),
-        object_risks=risks.tolist(),
-        object_names=[o.name for o in scene.objects],
-    )
+    base = _base_record(family, instance, cfg, scene, risks)
     params = RoadmapParams(
         n_nodes=cfg.n_nodes, n_routes=cfg.n_routes, seed=cfg.roadmap_seed, workers=1
     )  # a worker holds one core: no nested pool
@@ -147,27 +222,7 @@ def job_records(
         planner = Planner(scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, cache_dir=cache_dir))
     except Exception as e:  # an instance the planner cannot set up is a failure of every method, recorded
         for m in methods:
-            yield dict(
-                base,
-                method=m,
-                status="setup error",
-                success=False,
-                failure=f"{type(e).__name__}: {e}",
-                planned_cost=None,
-                realized_risk=None,
-                direct_count=None,
-                cascade_count=None,
-                displacement_m=None,
-                planning_time_s=None,
-                states=0,
-                rollouts=0,
-                shortcuts=0,
-                path=[],
-                displaced=[],
-                setup_time_s=time.perf_counter() - t0,
-                replay_time_s=0.0,
-                done=True,
-            )
+            yield _setup_error_record(base, m, e, time.perf_counter() - t0)
         return
     setup = time.perf_counter() - t0
     try:
@@ -193,38 +248,7 @@ def job_records(
                 goals=[int(g) for g in planner.roadmap.goals],
                 options=planner.options.rollout,
             )
-            r = dict(
-                base,
-                method=m,
-                status=res.status,
-                success=bool(rep.success),
-                failure=rep.failure,
-                planned_cost=None if not np.isfinite(res.planned_cost) else float(res.planned_cost),
-                realized_risk=rep.realized_risk,
-                direct_count=rep.direct_count,
-                cascade_count=rep.cascade_count,
-                displacement_m=rep.displacement_m,
-                planning_time_s=res.planning_time_s,
-                states=int(res.states),
-                rollouts=int(res.rollouts),
-                shortcuts=int(res.shortcuts),
-                path=[int(v) for v in res.path],
-                path_edges=max(0, len(res.path) - 1),
-                edges_replayed=rep.edges_replayed,
-                displaced=bits(rep.displaced),
-                direct=bits(rep.direct),
-                setup_time_s=setup,
-                replay_time_s=rep.replay_time_s,
-                done=True,
-                peak_force_n=rep.peak_force_n,
-                edge_peak_forces=rep.edge_peak_forces,
-            )
-            if res.search is not None:
-                r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
-                # the search's failed transitions by kind, and the free arm's largest deviation in its rollouts
-                r["failure_kinds"] = dict(sorted(res.search.stats.failure_kinds.items()))
-                r["max_free_deviation_m"] = float(planner.model.stats.max_free_deviation)
-            yield r
+            yield _method_record(base, m, res, rep, setup, planner.model.stats.max_free_deviation)
     finally:
         planner.close()
 
@@ -244,7 +268,7 @@ class ResultsWriter:
     """The driver's results file: the one writer, one ``write`` per line, never a key twice.
     ``key``: a record's identity (another benchmark's records have other keys)."""
 
-    def __init__(self, path: Path, key: Callable[[dict], tuple] = record_key):
+    def __init__(self, path: Path, key: Callable[[dict], tuple] = record_key) -> None:
         self.path = Path(path)
         self.key = key
         self.done = set(load_done(self.path, key))
@@ -263,7 +287,7 @@ class ResultsWriter:
 class Progress:
     """One bar on the driver over every run (job x method): done, running and failed."""
 
-    def __init__(self, total: int, enabled: bool, desc: str = "bench"):
+    def __init__(self, total: int, enabled: bool, desc: str = "bench") -> None:
         from tqdm import tqdm
 
         self.bar = tqdm(total=total, desc=desc, unit="run", disable=not enabled)
@@ -300,13 +324,17 @@ def _watch_parent(parent: int) -> None:
         time.sleep(0.5)
 
 
-def _pool_worker(conn, parent: int, job: tuple) -> None:
+def _pool_worker(conn: Connection, parent: int, job: tuple) -> None:
     """A pool worker: runs one job, sends each record to the driver over its own pipe; never writes files."""
     _set_parent_death_signal()
     if os.getppid() != parent:  # the driver died before the death signal was armed
         os._exit(1)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     from tqdm import tqdm
+
+    from casco_robot.blas import one_blas_thread
+
+    one_blas_thread()  # one worker per core: BLAS helper threads would only wait (casco_robot.blas)
 
     # tqdm's default lock is a named semaphore in a spawned interpreter; one held by a worker the
     # driver kills on Ctrl-C would be reported as leaked. A worker shows no bars: a thread lock does
@@ -318,7 +346,7 @@ def _pool_worker(conn, parent: int, job: tuple) -> None:
     conn.close()
 
 
-def _start_worker(ctx, job: Job, cache_dir: str | None):
+def _start_worker(ctx: SpawnContext, job: Job, cache_dir: str | None) -> tuple[BaseProcess, Connection]:
     """Start one pool worker on ``job``; it inherits an ignored SIGINT, so Ctrl-C reaches the driver alone."""
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(
@@ -349,7 +377,7 @@ def _run_pool(
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no inherited MuJoCo state or threads
     queue = [(j, 0) for j in jobs]
-    running: dict = {}  # recv connection -> (process, job, attempt)
+    running: dict[Connection, tuple[BaseProcess, Job, int]] = {}  # recv connection -> (process, job, attempt)
     n = 0
     try:
         while queue or running:
@@ -358,7 +386,7 @@ def _run_pool(
                 proc, recv = _start_worker(ctx, job, cache_dir)
                 running[recv] = (proc, job, attempt)
             bar.update(running=len(running))
-            for recv in wait(list(running)):
+            for recv in cast(list[Connection], wait(list(running))):  # the ready ones of those given
                 proc, job, attempt = running[recv]
                 try:
                     kind, r = recv.recv()
@@ -397,7 +425,8 @@ def _stop_resource_tracker() -> None:
     from multiprocessing import resource_tracker
 
     try:
-        resource_tracker._resource_tracker._stop()  # private in 3.11-3.13; it restarts on demand
+        # private in 3.11-3.13 (so not in typeshed's stub); it restarts on demand
+        resource_tracker._resource_tracker._stop()  # type: ignore[attr-defined]
     except Exception:
         pass
 

@@ -4,19 +4,20 @@ One rollout: reset the data completely (``mj_resetData``: no warm start survives
 rollouts), robot at rest at q_u, objects at rest at X. Physics step k starts from the state at
 t_k, so its position targets are the Ruckig-timed edge sample q_d(t_k) plus a feed-forward
 offset (kv qd_d + tau_ID) / kp, tau_ID the arm's inverse dynamics along the reference: the
-actuators' PD then acts about the reference, and the free arm tracks the commanded path within
-0.25 mm (measured; without it, it lags by up to a centimetre at the link tips). After the edge's
-duration the arm holds q_v until every object is at rest, however long that takes; the cap
-(``settle_cap``, 20 s) is a safety net. From 50 ms after the edge's end (the arm has stopped) the
-settle phase runs at ``settle_timestep`` (4 ms): the same verdicts at about 28 % less CPU per
-rollout (docs/transition.md, which also has the measurements of noslip and island sleeping).
+actuators' PD then acts about the reference, and the free arm tracks the commanded path closely
+(see docs/measurements.md#free-arm-tracking-and-contact-slack). After the edge's duration the arm
+holds q_v until every object is at rest, however long that takes; the cap (``settle_cap``, 20 s) is
+a safety net. From 50 ms after the edge's end (the arm has stopped) the settle phase runs at
+``settle_timestep`` (4 ms; see docs/transition.md#making-the-settle-phase-cheap, also for noslip and
+island sleeping).
 
 Free prefix (``skip_free_prefix``, on by default): the commanded sweep before the first sample
 that comes within the shortcut margin of an object at X cannot touch anything, and the free arm
 stays within ``free_deviation`` of its command, so the physics starts there with the arm on its
 reference state (position and velocity) and the objects at rest. The outcome is not bit-equal to
-the full rollout (the arm starts without its 0.2 mm tracking error) but differs less than a 20 um
-nudge of the scene does (docs/measurements.md). Replays use the same model, so what is planned is what is replayed.
+the full rollout (the arm starts without its tracking error) but stays within the physics' own
+sensitivity (see docs/measurements.md#the-free-prefix-of-a-rollout). Replays use the same model, so
+what is planned is what is replayed.
 
 Per step the hot loop only sets ctrl, steps, and copies qpos, qvel and sensordata into
 preallocated chunk buffers; robot-object contacts come from one MuJoCo contact sensor per
@@ -34,7 +35,7 @@ Decisions (all thresholds in ``RolloutOptions``):
 - *blocked*: the arm is really stopped: some point of some robot link stays farther than
   ``blocked_deviation`` (2 cm) from where the commanded configuration puts it for
   ``blocked_duration`` (0.2 s), or is ever farther than ``blocked_peak`` (6 cm). An impact
-  transient (a 2.5 kg box hit at full speed: 2.2 cm for 80 ms, then pushed) is not blocked.
+  transient is not blocked (see docs/transition.md#blocked--the-arm-is-really-stopped).
   Screened every step with the cheap bound ``R @ |q - q_d|`` (``RobotSweep.deviation_weights``)
   and decided exactly on the link hulls' vertices. The certain-displacement shrink still assumes
   2 cm (``max_deviation``) and ``contact_slack``: a transition whose deviation went beyond 2 cm or
@@ -58,303 +59,106 @@ Decisions (all thresholds in ``RolloutOptions``):
 from __future__ import annotations
 
 import copy
-import os
 import time
-import warnings
-import zlib
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from functools import partial
+from typing import Any
 
 import numpy as np
 
 from casco_robot.control import ArmController
-from casco_robot.errors import CascoError
-from casco_robot.geometry import normalize_quaternion
-from casco_robot.objectsets import mask_where, names_of
 from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
-from casco_robot.world import PhysicsOptions, World
-from planning.batch import RUNNING, RolloutCancelled, Task, ThreadPool
+from casco_robot.world import World
+from planning import ensemble
+from planning.batch import Task
+from planning.ensemble import nudge_arrangement, random_nudge
+from planning.rollout_options import RolloutError, RolloutOptions, RolloutStats
+from planning.simulate import EdgeData, Rollout, RolloutContext, RolloutSetup, lowest_points
+from planning.speculation import RolloutThreads
 from planning.sweep import RobotSweep
 from planning.transition import Edge, Transition
 
-
-def nudge_arrangement(x: Arrangement, shift: np.ndarray, turn: np.ndarray) -> Arrangement:
-    """Each object moved by ``shift[i]`` (m, horizontal) and turned by ``turn[i]`` (rad) about the vertical
-    through its origin: a nudge of the scene, not a displacement."""
-    c, s = np.cos(turn / 2), np.sin(turn / 2)
-    w, a, b, z = (x.quaternions[:, i] for i in range(4))
-    q = np.stack([c * w - s * z, c * a - s * b, c * b + s * a, c * z + s * w], axis=1)  # yaw(turn) * q
-    p = x.positions.copy()
-    p[:, :2] += shift
-    return Arrangement(p, q)
-
-
-def random_nudge(n: int, shift: float, turn: float, rng) -> tuple[np.ndarray, np.ndarray]:
-    """(shift (n, 2), turn (n,)) uniform over the disk of radius ``shift`` and over [-turn, turn]."""
-    r = shift * np.sqrt(rng.uniform(0, 1, n))
-    ang = rng.uniform(0, 2 * np.pi, n)
-    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1), rng.uniform(-turn, turn, n)
+# RolloutOptions, RolloutStats and RolloutError live in planning.rollout_options, the nudges in
+# planning.ensemble; importable from here too.
+__all__ = [
+    "MujocoTransitionModel",
+    "RolloutError",
+    "RolloutOptions",
+    "RolloutStats",
+    "nudge_arrangement",
+    "random_nudge",
+]
 
 
-# Speculation pays only while a rollout thread runs beside the caller's: when the threads get less than
-# this share of a core (measured per speculative rollout, thread CPU / wall), the cores are busy with other
-# work and speculation pauses, probing every SPECULATION_PROBE_EVERY-th request (docs/transition.md).
-SPECULATION_MIN_SHARE = 0.7
-SPECULATION_PROBE_EVERY = 16
-_CORE_SHARE = [1.0]  # running estimate of that share in this process (the machine's, not one model's)
+def _thread_context(setup: RolloutSetup, model: Any, sweep: RobotSweep) -> RolloutContext:
+    """A rollout thread's context: a copy of the compiled ``model`` (the settle phase writes its options),
+    its own data and the sweep's own kinematics data."""
+    mujoco = setup.mujoco
+    m = copy.copy(model)  # a deep copy: the settle phase writes m.opt
+    thread_sweep = copy.copy(sweep)
+    thread_sweep.model, thread_sweep.data = m, mujoco.MjData(m)
+    return RolloutContext.create(setup, m, mujoco.MjData(m), thread_sweep, RolloutStats())
 
 
-def default_threads() -> int:
-    """``RolloutOptions.workers`` by default: 2 rollout threads (the caller's and one more) where this
-    process may run on at least two CPUs, else 1. More threads gain little: the search rarely has more
-    than two likely transitions ahead (docs/transition.md)."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        n = os.cpu_count() or 1
-    return 2 if n >= 2 else 1
+class CertainLabels:
+    """The certain labels of one model's edges (``MujocoTransitionModel.certain_direct``), one int per
+    directed edge, kept beyond the edge cache. ``of`` computes a prepared edge's label with a given
+    sweep's kinematics data (a rollout thread passes its own; two threads computing one label get the
+    same value)."""
 
+    def __init__(
+        self,
+        scene: Scene,
+        x0: Arrangement,
+        geom_rbound: np.ndarray,
+        object_bounds: np.ndarray,
+        options: RolloutOptions,
+        nudge_reach: float,
+    ) -> None:
+        self.objects = scene.objects
+        self.x0 = x0
+        self.geom_rbound = np.array(geom_rbound)  # bounding sphere radius of every geom
+        self.object_bounds = object_bounds  # largest vertex distance from each object's origin
+        # the shrink: position tolerance, largest non-failing robot deviation, an ensemble nudge's reach
+        self.erosion = options.position_tolerance + options.max_deviation + nudge_reach
+        self.rotation_tol = options.rotation_tolerance
+        self.slack = options.contact_slack
+        self.labels: dict[Edge, int] = {}
 
-class RolloutError(CascoError):
-    """Bad input to the transition model (unknown vertex, wrong arrangement size, bad option)."""
-
-
-@dataclass
-class RolloutOptions:
-    """Settings of the MuJoCo transition model. Lengths in m, angles in rad, times in s."""
-
-    speed_factor: float = 0.5  # Ruckig limits scale of the edge time law (same as the executor's)
-    position_tolerance: float = 0.01  # displaced: origin farther than this from its episode-start position
-    rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
-    snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
-    snap_rotation: float = float(np.radians(0.5))
-    blocked_deviation: float = (
-        0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
-    )
-    # An impact transient is not a stopped arm: a 5 kg box hit at speed deflects the arm beyond 2 cm for
-    # 30-60 ms and the arm then pushes it; an arm held by a wall or a 20 kg box stays deflected for good.
-    blocked_duration: float = (
-        0.2  # s the deviation must stay above blocked_deviation (transients measured 8-170 ms, stuck arms >= 1 s)
-    )
-    blocked_peak: float = 0.06  # beyond this, blocked at once (no transient is that large)
-    force_limit: float | None = (
-        None  # N; a robot-object contact force above this -> "blocked" (the Franka's reflex); None = off
-    )
-    free_deviation: float = (
-        0.002  # bound on the deviation of the freely moving arm (measured <= 0.2 mm; shortcut margin term)
-    )
-    contact_slack: float = 0.005  # geometric robot-object penetration soft contacts may reach (measured <= 3 mm; certain-displacement shrink)
-    # 4 mm/s and 0.1 rad/s (what is left moves less than the snap threshold over the window) gave the same
-    # verdict on 199 of 200 search rollouts at 30 % less CPU, but 3 of 609 second edges then broke the
-    # contact-free shortcut (an object settled while still moving kept moving on the next edge): kept at
-    # 2 mm/s and 0.05 rad/s, where the soundness test finds none (docs/transition.md)
-    settle_linear_speed: float = 0.002  # m/s, every object below this ...
-    settle_angular_speed: float = 0.05  # rad/s ... and this ...
-    settle_window: float = 0.1  # ... for this long after the edge ends = settled
-    # ... or no object has moved beyond the snap thresholds for this long: a can rocking in its contacts
-    # (2-11 mm/s back and forth, 1 mm net over 16 s, measured) is at rest although never below the speeds
-    settle_still_window: float = 0.5
-    # The robot holds q_v until every object is at rest, however long that takes; the cap is a safety net
-    # (a rollout that hits it is "unsettled" and names the objects still moving). With Coulomb-like
-    # rolling resistance (casco_robot.world.RESISTANCE_PRIORS) toppled cylinders stop within 1-3 s.
-    settle_cap: float = 20.0
-    # Physics step once the arm has stopped (settle phase, from 50 ms after the edge's end); None = the
-    # physics timestep. 4 ms cuts a rollout's CPU time by about 28 % with the same verdict on 53 of 54
-    # search rollouts (docs/transition.md); the held arm and resting objects stay stable at that step.
-    settle_timestep: float | None = 0.004
-    settle_noslip_iterations: int = (
-        0  # MuJoCo noslip iterations in the settle phase (ends creep against the held arm sooner; measured, off)
-    )
-    fall_drop: float = 0.02  # lowest point this far below its episode-start value -> "fell_off_support"
-    check_interval: int = 25  # physics steps between vectorised checks
-    shortcut: bool = True  # answer contact-free edges without physics
-    shortcut_clearance: float = 0.005  # extra clearance of the shortcut beyond sampling and deviation terms
-    skip_free_prefix: bool = (
-        True  # start the physics where the sweep first comes within the shortcut margin of an object
-    )
-    sweep_resolution: float = 0.01  # max motion of any robot point between two sweep checks
-    feedforward: bool = True  # inverse-dynamics and velocity feed-forward through the position targets
-    # Ensemble verdict: the edge is rolled out from X and from ``ensemble - 1`` nudged copies of X (every
-    # object shifted up to ``ensemble_shift`` and turned up to ``ensemble_turn`` about the vertical, seeded
-    # by (X, e), so deterministic); A and B are the unions, failure the majority's. 1 = off (one rollout).
-    ensemble: int = 1
-    # "union": A and B are the unions over the members, failure the majority's; "mode": the members' most
-    # frequent verdict (A, B, failure), ties to the earliest member, X' from a member that gave it
-    ensemble_vote: str = "union"
-    ensemble_shift: float = 0.001
-    ensemble_turn: float = float(np.radians(1.0))
-    # threads the physics runs in, the calling one included (planning/batch.py; 1 = no threads): 2 where this
-    # process may use two cores; speculation pauses by itself while other work takes the cores
-    workers: int = field(default_factory=lambda: default_threads())
-    cache_size: int = 4096  # edges whose trajectory and sweep are kept
-    physics: PhysicsOptions = field(default_factory=PhysicsOptions)
-
-    def validate(self) -> None:
-        """Raise RolloutError naming the first option outside its range."""
-        positive = (
-            "speed_factor",
-            "position_tolerance",
-            "rotation_tolerance",
-            "blocked_deviation",
-            "blocked_duration",
-            "blocked_peak",
-            "settle_window",
-            "settle_still_window",
-            "settle_cap",
-            "sweep_resolution",
-            "fall_drop",
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 < self.speed_factor <= 1:
-            raise RolloutError(f"RolloutOptions.speed_factor must lie in (0, 1], got {self.speed_factor!r}")
-        if self.snap_position >= self.position_tolerance:
-            raise RolloutError(
-                f"RolloutOptions.snap_position {self.snap_position!r} must be below position_tolerance {self.position_tolerance!r}"
-            )
-        if self.snap_rotation >= self.rotation_tolerance:
-            raise RolloutError(
-                f"RolloutOptions.snap_rotation {self.snap_rotation!r} must be below rotation_tolerance {self.rotation_tolerance!r}"
-            )
-        if self.blocked_peak < self.blocked_deviation:
-            raise RolloutError(
-                f"RolloutOptions.blocked_peak {self.blocked_peak!r} must be >= blocked_deviation {self.blocked_deviation!r}"
-            )
-        if self.force_limit is not None and not self.force_limit > 0:
-            raise RolloutError(f"RolloutOptions.force_limit must be > 0 N or None, got {self.force_limit!r}")
-        if self.settle_timestep is not None and not self.settle_timestep > 0:
-            raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
-        if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
-            raise RolloutError(f"RolloutOptions.ensemble must be an integer >= 1, got {self.ensemble!r}")
-        if self.ensemble_vote not in ("union", "mode"):
-            raise RolloutError(f"RolloutOptions.ensemble_vote must be 'union' or 'mode', got {self.ensemble_vote!r}")
-        if not (self.ensemble_shift >= 0 and self.ensemble_turn >= 0):
-            raise RolloutError(
-                f"RolloutOptions.ensemble_shift and ensemble_turn must be >= 0, got {self.ensemble_shift!r}, {self.ensemble_turn!r}"
-            )
-        if self.check_interval < 1 or self.workers < 1:
-            raise RolloutError(
-                f"RolloutOptions.check_interval and workers must be >= 1, got {self.check_interval}, {self.workers}"
-            )
-        # Margins the contact-free shortcut and the certain-displacement shrink add: negative would make them unsound.
-        for name in ("free_deviation", "contact_slack", "shortcut_clearance", "snap_position", "snap_rotation"):
-            if not getattr(self, name) >= 0:
-                raise RolloutError(f"RolloutOptions.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("settle_linear_speed", "settle_angular_speed"):
-            if not getattr(self, name) > 0:
-                raise RolloutError(f"RolloutOptions.{name} must be > 0, got {getattr(self, name)!r}")
-
-    @property
-    def max_deviation(self) -> float:
-        """Robot deviation (any point) the certain-displacement shrink covers. A transient beyond it is
-        forgiven only when no certain-labelled object slipped past undisplaced (``_rollout``), so the
-        labels stay sound with the tight bound."""
-        return self.blocked_deviation
-
-
-@dataclass
-class RolloutStats:
-    """Counters of the transition model (the planner's cost is counted in ``rollouts``)."""
-
-    rollouts: int = 0  # physics rollouts run
-    shortcuts: int = 0  # evaluations answered by the contact-free shortcut (no physics)
-    shortcut_checks: int = 0  # shortcut tests run (served or not)
-    physics_steps: int = 0
-    skipped_steps: int = 0  # free-prefix steps not simulated (skip_free_prefix)
-    simulation_time: float = 0.0  # wall s inside physics rollouts
-    simulation_cpu_time: float = 0.0  # CPU s of the simulating process(es) inside physics rollouts
-    shortcut_time: float = 0.0  # wall s inside shortcut tests
-    failures: dict = field(default_factory=dict)  # reason -> count
-    max_free_deviation: float = 0.0  # largest robot deviation seen before any robot-object contact
-    max_penetration: float = (
-        0.0  # deepest robot-object penetration in a transition that did not fail nor start in contact
-    )
-    settle_steps: int = 0  # physics steps after the edge's duration (the robot holding q_v), part of physics_steps
-    settle_time: float = 0.0  # simulated s after the edge's duration, summed over rollouts
-    max_peak_force: float = 0.0  # largest robot-object contact force (N) seen in any rollout
-    speculative: int = 0  # speculative rollouts run (by a rollout thread or a waiting caller), part of rollouts
-    speculative_used: int = 0  # ... whose result a request took (the others were wasted work)
-    speculative_cancelled: int = 0  # speculative rollouts stopped unfinished (the search ended), not in rollouts
-
-    def add(self, other: RolloutStats) -> None:
-        """Accumulate another model's counters (a worker's) into these."""
-        for name in (
-            "rollouts",
-            "shortcuts",
-            "shortcut_checks",
-            "physics_steps",
-            "skipped_steps",
-            "simulation_time",
-            "simulation_cpu_time",
-            "shortcut_time",
-            "settle_steps",
-            "settle_time",
-            "speculative",
-            "speculative_used",
-            "speculative_cancelled",
-        ):
-            setattr(self, name, getattr(self, name) + getattr(other, name))
-        for k, v in other.failures.items():
-            self.failures[k] = self.failures.get(k, 0) + v
-        self.max_free_deviation = max(self.max_free_deviation, other.max_free_deviation)
-        self.max_penetration = max(self.max_penetration, other.max_penetration)
-        self.max_peak_force = max(self.max_peak_force, other.max_peak_force)
-
-
-class _SimContext:
-    """Where a rollout runs: a MuJoCo model and data, the sweep whose kinematics data the rollout's
-    exact checks use, the chunk buffers and the counters it writes. The calling thread's context holds
-    the transition model's own; each rollout thread owns one with a copy of the compiled model (the
-    settle phase changes its timestep) and its own data, so threads share nothing they write."""
-
-    __slots__ = (
-        "model",
-        "data",
-        "sweep",
-        "qbuf",
-        "vbuf",
-        "sbuf",
-        "cmd_rows",
-        "stats",
-        "task",
-        "stepper",
-        "state0",
-        "warm0",
-        "states",
-        "controls",
-    )
-
-    def __init__(self, model, data, sweep: RobotSweep, check_interval: int, stats: RolloutStats):
-        import mujoco
-        from mujoco import _rollout
-
-        self.model, self.data, self.sweep, self.stats = model, data, sweep, stats
-        c = check_interval
-        self.qbuf = np.zeros((c, model.nq))
-        self.vbuf = np.zeros((c, model.nv))
-        self.sbuf = np.zeros((c, max(model.nsensordata, 1)))
-        self.cmd_rows = np.empty((c, 7))  # commanded configurations of a chunk's steps
-        self.task = None  # the thread task being run (its ``cancelled`` flag is checked per chunk)
-        # A chunk's steps in one call to MuJoCo's rollout (in this thread, GIL released for the whole
-        # chunk): from the data's full physics state and warm start, the chunk's controls, its states and
-        # sensor values out; it leaves the data at the chunk's end, as stepping one by one does, bit for bit.
-        self.stepper = _rollout.Rollout(nthread=0)
-        ns = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        self.state0 = np.zeros((1, ns))
-        self.warm0 = np.zeros((1, model.nv))
-        self.states = np.zeros((1, c, ns))
-        self.controls = np.zeros((1, c, model.nu))
-
-
-class _EdgeData:
-    __slots__ = ("key", "ctrl", "q_cmd", "q_end", "configs", "geom_pos", "geom_mat", "certain", "traj", "s_end")
-
-    def __init__(self):
-        self.certain = None
-        self.ctrl = self.q_cmd = self.traj = self.s_end = None
+    def of(self, ed: EdgeData, sweep: RobotSweep) -> int:
+        """The certain label of the prepared edge ``ed`` (its reverse edge's when that is known)."""
+        edge = ed.key
+        if ed.certain is None:
+            rev = self.labels.get((int(edge[1]), int(edge[0])))
+            if rev is not None:
+                ed.certain = rev
+        if ed.certain is None:
+            # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
+            # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
+            x0 = self.x0
+            rb = self.geom_rbound[sweep.robot_geoms]
+            d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
+            near = np.nonzero((d2 < (self.object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
+            label = 0
+            if len(near):
+                sub = sweep.certain_overlaps(
+                    ed.geom_pos,
+                    ed.geom_mat,
+                    [self.objects[i] for i in near],
+                    Arrangement(x0.positions[near], x0.quaternions[near]),
+                    erosion=self.erosion,
+                    rotation_tol=self.rotation_tol,
+                    slack=self.slack,
+                    bounds=self.object_bounds[near],
+                )
+                for k, i in enumerate(near):
+                    if sub >> k & 1:
+                        label |= 1 << int(i)
+            ed.certain = label
+        self.labels[(int(edge[0]), int(edge[1]))] = ed.certain
+        return ed.certain
 
 
 class MujocoTransitionModel:
@@ -362,8 +166,12 @@ class MujocoTransitionModel:
 
     ``vertex_configs`` (N, 7): joint configurations of the roadmap vertices; an edge is a pair
     of indices into it. ``start_arrangement`` is X0, the episode start every displacement is
-    measured from (default: the scene's arrangement).
+    measured from (default: the scene's arrangement). ``setup`` is what every rollout reads
+    (:class:`~planning.simulate.RolloutSetup`); a rollout runs as a :class:`~planning.simulate.Rollout`
+    in a context of its own (``_rollout_cls``: a diagnostic may install a subclass).
     """
+
+    _rollout_cls: type[Rollout] = Rollout
 
     def __init__(
         self,
@@ -371,7 +179,7 @@ class MujocoTransitionModel:
         vertex_configs: np.ndarray,
         options: RolloutOptions | None = None,
         start_arrangement: Arrangement | None = None,
-    ):
+    ) -> None:
         import mujoco
 
         self._mujoco = mujoco
@@ -391,20 +199,28 @@ class MujocoTransitionModel:
         self.start_arrangement = start_arrangement if start_arrangement is not None else scene.arrangement()
         self._check_arrangement(self.start_arrangement, "start_arrangement")
         self.stats = RolloutStats()
-        self._cache: OrderedDict[Edge, _EdgeData] = OrderedDict()
-        self._certain_labels: dict[Edge, int] = {}  # outlives the edge cache: one int per edge
+        self._cache: OrderedDict[Edge, EdgeData] = OrderedDict()
         # largest vertex distance from each object's origin
         self._object_bounds = np.array([np.linalg.norm(o.local_vertices(), axis=1).max() for o in scene.objects])
-        self._pool = None
-        self._spec_calls = 0
+        self._n_obj = w.num_objects
+        self._check_layout()
+        self._controller = ArmController(m, self.options.feedforward)
+        self._free_memo: dict[tuple[bytes, Edge], bool] = {}  # contact-free shortcut verdicts by (X key, edge)
+        self._certain = CertainLabels(
+            scene, self.start_arrangement, m.geom_rbound, self._object_bounds, self.options, self._nudge_reach
+        )
+        self.setup = self._rollout_setup()
+        self._main = RolloutContext.create(self.setup, m, self.data, self.sweep, self.stats)
+        # (the factory holds the compiled model, not this one: a dropped model is freed, and its threads stopped)
+        self._threads = RolloutThreads(self.threads - 1, partial(_thread_context, self.setup, m, self.sweep))
 
-        n_obj = w.num_objects
-        self._n_obj = n_obj
-        # Contiguous layouts let the hot loop use views instead of gathers.
+    def _check_layout(self) -> None:
+        """Contiguous layouts let the hot loop use views instead of gathers: raise RolloutError otherwise."""
+        w, n_obj = self.world, self._n_obj
         if (
             not np.array_equal(w.arm_qpos_adr, np.arange(7))
             or not np.array_equal(w.arm_actuators, np.arange(7))
-            or m.nu != 7
+            or self.model.nu != 7
         ):
             raise RolloutError("world layout: the arm must own qpos[0:7] and actuators 0..6")
         if n_obj and not np.array_equal(w.object_qpos_adr, 7 + 7 * np.arange(n_obj)):
@@ -412,39 +228,50 @@ class MujocoTransitionModel:
         n_robot = int(w.geom_is_robot.sum())
         if not w.geom_is_robot[:n_robot].all():
             raise RolloutError("world layout: robot geoms must have the lowest geom ids")
-        self._controller = ArmController(m, self.options.feedforward)
-        self._warned_free = False
-        self._R = self.sweep.deviation_weights
 
-        opt = self.options
-        self._dt = float(m.opt.timestep)
-        self._noslip = int(m.opt.noslip_iterations)
-        # settle phase: from ``_switch_steps`` after the edge's end the step may be coarser (settle_timestep)
-        self._settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else self._dt
-        self._settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
-        self._switch_steps = int(round(0.05 / self._dt)) if self._settle_phase else 0  # the arm stops within 50 ms
-        self._cap_steps = self._switch_steps + int(
-            round((opt.settle_cap - self._switch_steps * self._dt) / self._settle_dt)
-        )
-        self._main = _SimContext(m, self.data, self.sweep, opt.check_interval, self.stats)
-        # MuJoCo's rollout steps a chunk from the full physics state; island sleeping keeps state outside it
-        self._chunked = not opt.physics.sleep
-        self._ctrl_spec = int(mujoco.mjtState.mjSTATE_CTRL)  # the controls a chunk's rollout call sets per step
-        self._qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
-        self._qvel_at = self._qpos_at + m.nq
-        self._free_memo: dict[tuple[bytes, Edge], bool] = {}  # contact-free shortcut verdicts by (X key, edge)
-        self._cos_rot_tol = np.cos(opt.rotation_tolerance / 2.0)
-        self._cos_snap_rot = np.cos(opt.snap_rotation / 2.0)
+    def _rollout_setup(self) -> RolloutSetup:
+        """What every rollout of this model reads (the step sizes of both phases, X0's derived tables)."""
+        mujoco, m, opt, scene, n_obj = self._mujoco, self.model, self.options, self.scene, self._n_obj
+        dt = float(m.opt.timestep)
+        # settle phase: from ``switch_steps`` after the edge's end the step may be coarser (settle_timestep)
+        settle_dt = float(opt.settle_timestep) if opt.settle_timestep is not None else dt
+        settle_phase = opt.settle_timestep is not None or opt.settle_noslip_iterations > 0
+        switch_steps = int(round(0.05 / dt)) if settle_phase else 0  # the arm stops within 50 ms
+        cap_steps = switch_steps + int(round((opt.robot.settle_cap - switch_steps * dt) / settle_dt))
         ws = scene.workspace
-        self._ws_lower, self._ws_upper = np.array(ws.lower), np.array(ws.upper)
-        self._never_disturb = np.array([o.never_disturb for o in scene.objects], dtype=bool)
         # Object points for the support check (lowest point), padded to one array.
         pts = [o.local_vertices() for o in scene.objects]
         k = max((len(p) for p in pts), default=1)
-        self._obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(
+        obj_pts = np.array([np.concatenate([p, np.repeat(p[:1], k - len(p), axis=0)]) for p in pts]).reshape(
             n_obj, k, 3
         )
-        self._start_low = self._lowest_points(self.start_arrangement.positions, self.start_arrangement.quaternions)
+        x0 = self.start_arrangement
+        qpos_at = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+        return RolloutSetup(
+            options=opt,
+            mujoco=mujoco,
+            x0=x0,
+            names=tuple(o.name for o in scene.objects),
+            never_disturb=np.array([o.never_disturb for o in scene.objects], dtype=bool),
+            obj_pts=obj_pts,
+            start_low=lowest_points(obj_pts, x0.positions, x0.quaternions),
+            ws_lower=np.array(ws.lower),
+            ws_upper=np.array(ws.upper),
+            deviation_weights=self.sweep.deviation_weights,
+            shortcut_margin=self.shortcut_margin,
+            certain=self._certain.of,
+            dt=dt,
+            noslip=int(m.opt.noslip_iterations),
+            settle_dt=settle_dt,
+            settle_phase=settle_phase,
+            switch_steps=switch_steps,
+            cap_steps=cap_steps,
+            # MuJoCo's rollout steps a chunk from the full physics state; island sleeping keeps state outside it
+            chunked=not opt.physics.sleep,
+            ctrl_spec=int(mujoco.mjtState.mjSTATE_CTRL),  # the controls a chunk's rollout call sets per step
+            qpos_at=qpos_at,
+            qvel_at=qpos_at + m.nq,
+        )
 
     # ------------------------------------------------------------------ protocol
 
@@ -460,17 +287,9 @@ class MujocoTransitionModel:
         if tr is not None:
             return tr
         ed = self._edge(edge)
-        if self._pool is not None:
-            self._merge_finished()
-            key = (arrangement.key, ed.key)
-            running = self._pool.keyed.get(key)
-            while running is not None and running.state == RUNNING and self._pool.run_waiting_speculation(self._main):
-                self.stats.speculative += 1  # while a thread simulates this one, the caller simulates the next guesses
-            task = self._pool.take(key)
-            if task is not None:
-                self._merge_finished()  # its counters too
-                self.stats.speculative_used += 1
-                return task.result
+        tr = self._threads.speculated((arrangement.key, ed.key), self._main, self.stats)
+        if tr is not None:
+            return tr
         return self._rollout(arrangement, ed)
 
     def shortcut_answer(self, arrangement: Arrangement, edge: Edge) -> Transition | None:
@@ -494,13 +313,10 @@ class MujocoTransitionModel:
         again is dropped if it has not started. Nothing happens with one thread."""
         if self.threads < 2:
             return
-        pool = self._ensure_pool()
-        self._merge_finished()
-        pool.withdraw_speculation()
-        self._spec_calls += 1
-        if _CORE_SHARE[0] < SPECULATION_MIN_SHARE and self._spec_calls % SPECULATION_PROBE_EVERY:
-            return  # the rollout threads get too little of a core (other work on the cores): probe now and then
-        # one running and depth - 1 queued per thread: 3 measured 0-4 % faster than 2 (shelf, tabletop 0-5)
+        pool = self._threads.begin_speculation(self.stats)
+        if pool is None:
+            return
+        # one running and depth - 1 queued per thread (see docs/measurements.md#speculation)
         room = depth * pool.size - pool.speculative_in_flight()
         for x, e in queries:
             if room <= 0:
@@ -513,15 +329,13 @@ class MujocoTransitionModel:
                 continue
             if ed.ctrl is None:
                 self._trajectory(ed)  # the control sequence is built here: threads only read edge data
-            pool.submit(Task(lambda sim, x=x, ed=ed: self._rollout_in(sim, x, ed), key, speculative=True))
+            pool.submit(Task(partial(self._rollout_in, x=x, ed=ed), key, speculative=True))
             room -= 1
 
     def end_speculation(self) -> None:
         """The caller needs none of the speculative transitions: drop the waiting ones, stop the running
         ones at their next chunk check (finished results are kept for a later request)."""
-        if self._pool is not None:
-            self._pool.cancel_speculation()
-            self._merge_finished()
+        self._threads.end_speculation(self.stats)
 
     def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         """Several (X, e) at once; with ``options.workers > 1`` the rollouts run side by side in threads
@@ -534,80 +348,36 @@ class MujocoTransitionModel:
             if out[i] is None:
                 todo.append(i)
         if self.threads > 1 and (len(todo) > 1 or (todo and self.options.ensemble > 1)):
-            self._merge_finished()
+            self._threads.merge_finished(self.stats)
             rest = []
             for i in todo:
-                task = self._pool.take((queries[i][0].key, self._edge(queries[i][1]).key)) if self._pool else None
-                if task is not None:
-                    self.stats.speculative_used += 1
-                    out[i] = task.result
-                else:
+                out[i] = self._threads.take((queries[i][0].key, self._edge(queries[i][1]).key), self.stats)
+                if out[i] is None:
                     rest.append(i)
-            members = [self._members(queries[i][0], self._edge(queries[i][1])) for i in rest]
-            results = self._run_threads([(xk, self._edge(queries[i][1])) for i, xs in zip(rest, members) for xk in xs])
+            starts = [ensemble.members(queries[i][0], self._edge(queries[i][1]).key, self.options) for i in rest]
+            results = self._run_threads([(xk, self._edge(queries[i][1])) for i, xs in zip(rest, starts) for xk in xs])
             k = 0
-            for i, xs in zip(rest, members):
+            for i, xs in zip(rest, starts):
                 trs = results[k : k + len(xs)]
                 k += len(xs)
-                out[i] = trs[0] if len(xs) == 1 else self._combine(queries[i][0], xs, trs)
+                out[i] = trs[0] if len(xs) == 1 else ensemble.vote(queries[i][0], xs, trs, self.options.ensemble_vote)
         else:
             for i in todo:
                 out[i] = self.simulate(*queries[i])
-        return out  # type: ignore[return-value]
+        done = [tr for tr in out if tr is not None]
+        if len(done) != len(queries):
+            raise RolloutError("simulate_batch left a query unanswered")
+        return done
 
-    def _ensure_pool(self) -> ThreadPool:
-        if self._pool is None:
-            contexts = []
-            for _ in range(self.threads - 1):
-                m = copy.copy(self.model)  # a deep copy: the settle phase writes m.opt
-                sweep = copy.copy(self.sweep)
-                sweep.model, sweep.data = m, self._mujoco.MjData(m)
-                contexts.append(_SimContext(m, self._mujoco.MjData(m), sweep, self.options.check_interval, None))
-            self._pool = ThreadPool(contexts, RolloutStats)
-        return self._pool
-
-    def _merge_finished(self) -> None:
-        """Add the counters of finished thread tasks to the stats (in the calling thread: no races)."""
-        if self._pool is None:
-            return
-        for task in self._pool.finished():
-            if task.stats is not None:
-                self.stats.add(task.stats)
-            if task.speculative and task.result is None and task.error is None:
-                self.stats.speculative_cancelled += 1
-            elif task.speculative:
-                self.stats.speculative += 1
-            if task.speculative and task.wall > 0.005:
-                # the share of a core the thread got: ~0.9-1 on free cores, ~0.5 when another process competes
-                _CORE_SHARE[0] = 0.7 * _CORE_SHARE[0] + 0.3 * min(task.cpu / task.wall, 1.0)
-
-    def _run_threads(self, queries: list[tuple[Arrangement, _EdgeData]]) -> list[Transition]:
+    def _run_threads(self, queries: list[tuple[Arrangement, EdgeData]]) -> list[Transition]:
         """Single rollouts of ``queries`` side by side: the calling thread runs the first, the rollout
         threads the others (ahead of any speculation); one not started when the caller gets to it is
         run by the caller."""
-        pool = self._ensure_pool()
         for _, ed in queries:
             if ed.ctrl is None:
                 self._trajectory(ed)
-        tasks = [Task(lambda sim, x=x, ed=ed: self._single(x, ed, sim)) for x, ed in queries[1:]]
-        for t in reversed(tasks):
-            pool.submit(t, front=True)
-        first = self._single(*queries[0], self._main) if queries else None
-        index = {id(t): k for k, t in enumerate(tasks)}
-        while (t := pool.steal(tasks)) is not None:  # the caller takes the batch's last waiting ones
-            t.result = self._single(*queries[1 + index[id(t)]], self._main)
-        for t in tasks:
-            pool.claim(t)
-        self._merge_finished()
-        return ([first] if queries else []) + [t.result for t in tasks]
-
-    def _beyond_tolerance(self, pos: np.ndarray, quat: np.ndarray, p_ref: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
-        """True where an object's pose (any leading shape, last axis the objects' coordinates) is out of the
-        displacement tolerance (position or rotation) of its reference pose."""
-        o = self.options
-        return (((pos - p_ref) ** 2).sum(-1) > o.position_tolerance**2) | (
-            np.abs((quat * q_ref).sum(-1)) < self._cos_rot_tol
-        )
+        jobs = [partial(self._single, x, ed) for x, ed in queries]
+        return self._threads.side_by_side(jobs, self._main, self.stats)
 
     def certain_direct(self, edge: Edge) -> int:
         """Objects the commanded sweep of ``edge`` penetrates so deeply (with their episode-start shapes
@@ -615,41 +385,7 @@ class MujocoTransitionModel:
         robot deviation and the contact slack) that, if still within tolerance when the edge begins,
         they must be displaced on it (or the transition fails). The label depends only on the swept
         set, so (u, v) and (v, u) share it: a known reverse label is reused."""
-        return self._certain(self._edge(edge), self.sweep)
-
-    def _certain(self, ed: _EdgeData, sweep: RobotSweep) -> int:
-        """``certain_direct`` of a prepared edge, computed with ``sweep``'s kinematics data (a rollout
-        thread passes its own; two threads computing one label get the same value)."""
-        edge = ed.key
-        if ed.certain is None:
-            rev = self._certain_labels.get((int(edge[1]), int(edge[0])))
-            if rev is not None:
-                ed.certain = rev
-        if ed.certain is None:
-            opt = self.options
-            # Broad phase: an inner ball lies inside its robot geom's bounding sphere, so an object can be
-            # labelled only if some geom's sphere comes within the object's vertex bound of its origin.
-            x0 = self.start_arrangement
-            rb = self.model.geom_rbound[sweep.robot_geoms]
-            d2 = ((ed.geom_pos[:, :, None, :] - x0.positions[None, None]) ** 2).sum(-1)
-            near = np.nonzero((d2 < (self._object_bounds[None, None, :] + rb[None, :, None]) ** 2).any(axis=(0, 1)))[0]
-            ed.certain = 0
-            if len(near):
-                sub = sweep.certain_overlaps(
-                    ed.geom_pos,
-                    ed.geom_mat,
-                    [self.scene.objects[i] for i in near],
-                    Arrangement(x0.positions[near], x0.quaternions[near]),
-                    erosion=opt.position_tolerance + opt.max_deviation + self._nudge_reach,
-                    rotation_tol=opt.rotation_tolerance,
-                    slack=opt.contact_slack,
-                    bounds=self._object_bounds[near],
-                )
-                for k, i in enumerate(near):
-                    if sub >> k & 1:
-                        ed.certain |= 1 << int(i)
-        self._certain_labels[(int(edge[0]), int(edge[1]))] = ed.certain
-        return ed.certain
+        return self._certain.of(self._edge(edge), self.sweep)
 
     def contact_free(self, arrangement: Arrangement, edge: Edge) -> bool:
         """The contact-free shortcut's verdict: the commanded sweep of ``edge`` keeps ``shortcut_margin``
@@ -666,17 +402,15 @@ class MujocoTransitionModel:
 
     def close(self) -> None:
         """Stop the rollout threads (if any were started)."""
-        if self._pool is not None:
-            self._pool.close()
-            self._pool = None
+        self._threads.close()
 
-    def __enter__(self):
+    def __enter__(self) -> MujocoTransitionModel:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __del__(self):
+    def __del__(self) -> None:
         try:
             self.close()
         except Exception:
@@ -719,7 +453,7 @@ class MujocoTransitionModel:
         if len(x) != self.world.num_objects:
             raise RolloutError(f"{what} has {len(x)} poses but the scene has {self.world.num_objects} objects")
 
-    def _edge(self, edge: Edge) -> _EdgeData:
+    def _edge(self, edge: Edge) -> EdgeData:
         try:
             u, v = int(edge[0]), int(edge[1])
         except (TypeError, ValueError, IndexError):
@@ -733,37 +467,21 @@ class MujocoTransitionModel:
             self._cache.move_to_end(key)
             return ed
         q_u, q_v = self.vertex_configs[u], self.vertex_configs[v]
-        ed = _EdgeData()
-        ed.key = key
-        ed.q_end = q_v.copy()
-        ed.configs = self.sweep.samples(q_u, q_v, self.options.sweep_resolution)
-        ed.geom_pos, ed.geom_mat = self.sweep.robot_geom_poses(ed.configs)
+        configs = self.sweep.samples(q_u, q_v, self.options.sweep_resolution)
+        geom_pos, geom_mat = self.sweep.robot_geom_poses(configs)
+        ed = EdgeData(key, q_v.copy(), configs, geom_pos, geom_mat)
         self._cache[key] = ed
         if len(self._cache) > self.options.cache_size:
             self._cache.popitem(last=False)
         return ed
 
-    def _trajectory(self, ed: _EdgeData) -> None:
+    def _trajectory(self, ed: EdgeData) -> None:
         """The edge's control sequence, built on first rollout (shortcut and certain labels need only the sweep)."""
-        traj = time_edge(ed.configs[0], ed.q_end, self.options.speed_factor)
+        traj = time_edge(ed.configs[0], ed.q_end, self.options.robot.speed_factor, self.options.robot.arm)
         ed.ctrl, ed.q_cmd = self._controller.targets(traj)
         ed.traj = traj
-        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self._dt)[
-            0
-        ]  # path parameter at the end of each step
-
-    def _free_prefix_steps(self, x: Arrangement, ed: _EdgeData, sweep: RobotSweep | None = None) -> int:
-        """Physics steps at the start of the edge that cannot touch an object at ``x``: the commanded
-        sweep keeps the shortcut margin up to the sample before its first approach, and the free arm
-        stays within ``free_deviation`` of its command, so until then the rollout is the reference
-        motion with the objects at rest (0 when the edge starts near an object)."""
-        if not self.options.skip_free_prefix or self._n_obj == 0 or len(ed.ctrl) == 0:
-            return 0
-        k = (sweep or self.sweep).first_approach(ed.configs, ed.geom_pos, x, self.shortcut_margin)
-        if k == 0:
-            return 0
-        s_safe = (k - 1) / (len(ed.configs) - 1)
-        return int(np.searchsorted(ed.s_end, s_safe, side="right"))
+        # path parameter at the end of each step
+        ed.s_end = traj.path_parameter((np.arange(len(ed.ctrl)) + 1) * self.setup.dt)[0]
 
     @property
     def shortcut_margin(self) -> float:
@@ -776,12 +494,9 @@ class MujocoTransitionModel:
     def _nudge_reach(self) -> float:
         """How far an ensemble nudge can move any point of any object (0 without an ensemble): the
         shortcut margin and the certain labels' erosion include it, so both stay sound for every member."""
-        o = self.options
-        if o.ensemble <= 1 or self._n_obj == 0:
-            return 0.0
-        return o.ensemble_shift + float(self._object_bounds.max()) * 2.0 * np.sin(o.ensemble_turn / 2.0)
+        return ensemble.nudge_reach(self.options, self._object_bounds)
 
-    def _shortcut_free(self, x: Arrangement, ed: _EdgeData) -> bool:
+    def _shortcut_free(self, x: Arrangement, ed: EdgeData) -> bool:
         """The shortcut's geometric test, remembered per (X, e): speculation tests the queries it names,
         and the search's own request then costs a look-up."""
         key = (x.key, ed.key)
@@ -797,58 +512,24 @@ class MujocoTransitionModel:
             self._free_memo[key] = free
         return free
 
-    def _lowest_points(self, positions: np.ndarray, quats: np.ndarray) -> np.ndarray:
-        if self._n_obj == 0:
-            return np.zeros(0)
-        w, x, y, z = (quats[:, i : i + 1] for i in range(4))
-        row = np.concatenate(
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1
-        )  # third row of R
-        return positions[:, 2] + np.einsum("okj,oj->ok", self._obj_pts, row).min(axis=1)
-
     # ------------------------------------------------------------------ the rollout
 
-    def _deviation_over(
-        self, sweep: RobotSweep, dev: np.ndarray, qa: np.ndarray, qc: np.ndarray, ref: list
-    ) -> np.ndarray:
-        """Per step of a chunk: 0 = every robot point within blocked_deviation of its commanded place,
-        1 = some point beyond it, 2 = beyond blocked_peak. ``dev`` is the cheap upper bound R|q - q_d|
-        (about 2x conservative); exact link-hull deviations are computed only where neither it nor the
-        triangle inequality around the last exact value (``ref`` = [actual, commanded, distance])
-        decides: |D(a, c) - D(a_ref, c_ref)| <= R|a - a_ref| + R|c - c_ref|."""
-        opt, R = self.options, self._R
-        thr, peak = opt.blocked_deviation, opt.blocked_peak
-        out = np.zeros(len(dev), dtype=np.int8)
-        for k in np.nonzero(dev > thr)[0]:
-            if ref[0] is not None:
-                slack = float(np.abs(qa[k] - ref[0]) @ R) + float(np.abs(qc[k] - ref[1]) @ R)
-                lo, hi = ref[2] - slack, ref[2] + slack
-                if hi <= thr:
-                    continue
-                if lo > thr and min(hi, dev[k]) <= peak:
-                    out[k] = 1
-                    continue
-            exact = sweep.max_point_deviation(qa[k], qc[k])
-            ref[0], ref[1], ref[2] = qa[k].copy(), qc[k].copy(), exact
-            out[k] = 2 if exact > peak else int(exact > thr)
-        return out
-
-    def _rollout(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """Simulate(X, e) with physics in the calling thread (one :class:`_Rollout`, or the ensemble's,
-        whose members run side by side with more threads); counted in the stats."""
+    def _rollout(self, x: Arrangement, ed: EdgeData) -> Transition:
+        """Simulate(X, e) with physics in the calling thread (one :class:`~planning.simulate.Rollout`, or the
+        ensemble's, whose members run side by side with more threads); counted in the stats."""
         if self.options.ensemble > 1 and self.threads > 1:
-            xs = self._members(x, ed)
-            return self._combine(x, xs, self._run_threads([(xk, ed) for xk in xs]))
+            xs = ensemble.members(x, ed.key, self.options)
+            return ensemble.vote(x, xs, self._run_threads([(xk, ed) for xk in xs]), self.options.ensemble_vote)
         return self._rollout_in(self._main, x, ed)
 
-    def _rollout_in(self, sim: _SimContext, x: Arrangement, ed: _EdgeData) -> Transition:
+    def _rollout_in(self, sim: RolloutContext, x: Arrangement, ed: EdgeData) -> Transition:
         """Simulate(X, e) with physics in the context ``sim`` (the ensemble's members one after the other)."""
         if self.options.ensemble > 1:
-            xs = self._members(x, ed)
-            return self._combine(x, xs, [self._single(xk, ed, sim) for xk in xs])
+            xs = ensemble.members(x, ed.key, self.options)
+            return ensemble.vote(x, xs, [self._single(xk, ed, sim) for xk in xs], self.options.ensemble_vote)
         return self._single(x, ed, sim)
 
-    def _single(self, x: Arrangement, ed: _EdgeData, sim: _SimContext) -> Transition:
+    def _single(self, x: Arrangement, ed: EdgeData, sim: RolloutContext) -> Transition:
         """One physics rollout in the context ``sim``; timed in its stats (CPU time of this thread)."""
         if sim is self._main:
             sim.stats = self.stats  # the model's counters (a caller may have replaced them)
@@ -856,488 +537,7 @@ class MujocoTransitionModel:
         c_start = time.thread_time()
         if ed.ctrl is None:
             self._trajectory(ed)
-        tr = _Rollout(self, sim, x, ed).run()
+        tr = self._rollout_cls(sim, x, ed).run()
         sim.stats.simulation_time += time.perf_counter() - t_start
         sim.stats.simulation_cpu_time += time.thread_time() - c_start
         return tr
-
-    def _members(self, x: Arrangement, ed: _EdgeData) -> list[Arrangement]:
-        """The start arrangements of the ensemble of (X, e): X, then ``ensemble - 1`` nudged copies drawn
-        from a generator seeded by (X, e) (deterministic, the same in every process)."""
-        opt = self.options
-        xs = [x]
-        if opt.ensemble > 1:
-            rng = np.random.default_rng(zlib.crc32(x.key + np.asarray(ed.key, dtype="<i8").tobytes()))
-            for _ in range(opt.ensemble - 1):
-                xs.append(nudge_arrangement(x, *random_nudge(self._n_obj, opt.ensemble_shift, opt.ensemble_turn, rng)))
-        return xs
-
-    def _combine(self, x: Arrangement, xs: list[Arrangement], trs: list[Transition]) -> Transition:
-        """The ensemble verdict (``RolloutOptions.ensemble``) from the members' rollouts (``xs[k]`` -> ``trs[k]``).
-        "mode" vote: the most frequent member verdict. "union" vote: fails when most members fail (the most frequent reason, ties to the earliest member); else A and
-        B are the unions over the members that did not fail, X' is the first such member's outcome with
-        the objects it left unmoved at their exact poses in X, and the peak force is the largest of all."""
-        members = list(zip(xs, trs))
-        peak = max(tr.peak_force for _, tr in members)
-        if self.options.ensemble_vote == "mode":
-            votes = [(tr.direct, tr.cascade, tr.failure) for tr in trs]
-            k = max(range(len(votes)), key=lambda i: (votes.count(votes[i]), -i))
-            xk, tr = members[k]
-            if not tr.ok:
-                detail = f"{votes.count(votes[k])} of {len(votes)} ensemble rollouts: {tr.detail}"
-                return Transition(None, 0, 0, tr.failure, True, detail, peak)
-            return Transition(self._unnudged(x, xk, tr), tr.direct, tr.cascade, None, True, "", peak)
-        failed = [tr for _, tr in members if not tr.ok]
-        if 2 * len(failed) > len(members):
-            reasons = [tr.failure for tr in failed]
-            reason = max(reasons, key=lambda r: (reasons.count(r), -reasons.index(r)))
-            first = next(tr for tr in failed if tr.failure == reason)
-            detail = f"{len(failed)} of {len(members)} ensemble rollouts failed; first {reason}: {first.detail}"
-            return Transition(None, 0, 0, reason, True, detail, peak)
-        ok = [(xk, tr) for xk, tr in members if tr.ok]
-        direct = cascade = 0
-        for _, tr in ok:
-            direct |= tr.direct
-            cascade |= tr.cascade
-        cascade &= ~direct
-        xk, tr = ok[0]
-        return Transition(self._unnudged(x, xk, tr), direct, cascade, None, True, "", peak)
-
-    @staticmethod
-    def _unnudged(x: Arrangement, xk: Arrangement, tr: Transition) -> Arrangement:
-        """X' of the member that started at ``xk``: the objects it left unmoved (snapped to its nudged
-        start) are where X has them, so an untouched object never carries a nudge into the next state."""
-        if xk is x:
-            return tr.arrangement
-        kept = (tr.arrangement.positions == xk.positions).all(axis=1) & (
-            tr.arrangement.quaternions == xk.quaternions
-        ).all(axis=1)
-        if kept.all():
-            return x
-        p, q = tr.arrangement.positions.copy(), tr.arrangement.quaternions.copy()
-        p[kept], q[kept] = x.positions[kept], x.quaternions[kept]
-        return Arrangement(p, q)
-
-
-class _Rollout:
-    """One physics rollout of one edge from one arrangement: its phases (start with the free prefix,
-    chunks of physics steps each checked for every failure, settle, verdict) and what they accumulate
-    (object flags in scene order, lengths in m, times in s)."""
-
-    __slots__ = (
-        "tm",
-        "sim",
-        "x",
-        "ed",
-        "out_tol",
-        "moved",
-        "moved_far",
-        "pre_out",
-        "touched",
-        "first_touch",
-        "contact_seen",
-        "free_dev",
-        "penetration",
-        "peak_force",
-        "start_overlap",
-        "ref",
-        "over_time",
-        "transient",
-        "failure",
-        "detail",
-        "calm_time",
-        "still",
-        "settled",
-        "n_traj",
-        "switch",
-        "total",
-        "dt",
-        "step",
-        "first",
-        "ps",
-        "qs",
-        "pos_last",
-        "quat_last",
-    )
-
-    def __init__(self, tm: MujocoTransitionModel, sim: _SimContext, x: Arrangement, ed: _EdgeData):
-        n_obj = tm._n_obj
-        self.tm, self.x, self.ed = tm, x, ed  # the transition model, X, the edge
-        self.sim = sim  # the MuJoCo model, data, buffers and stats this rollout runs in (one per thread)
-        self.out_tol = np.zeros(n_obj, dtype=bool)  # out of tolerance of X0 at some step
-        self.moved = np.zeros(n_obj, dtype=bool)  # beyond the snap threshold from the edge's start at some step
-        self.moved_far = np.zeros(n_obj, dtype=bool)  # beyond the displacement tolerance from the edge's start
-        self.pre_out = np.zeros(n_obj, dtype=bool)  # already out of tolerance of X0 when the edge starts
-        self.touched = np.zeros(n_obj, dtype=bool)  # a robot contact at some step
-        self.first_touch = -1  # first step of the current chunk with a robot contact (-1: none)
-        self.contact_seen = False
-        self.free_dev = 0.0  # largest deviation bound before the first contact
-        self.penetration = 0.0
-        self.peak_force = 0.0
-        self.start_overlap = False  # the edge starts in contact
-        self.ref = [None, None, 0.0]  # last exactly evaluated deviation (actual, commanded, distance)
-        self.over_time = 0.0  # s the deviation has stayed beyond blocked_deviation
-        self.transient = False  # the deviation went beyond blocked_deviation at some step
-        self.failure: str | None = None
-        self.detail = ""
-        self.calm_time = 0.0
-        self.still = None  # (positions, quaternions, time) the objects have stayed within snap of
-        self.settled = n_obj == 0
-        self.pos_last = self.quat_last = None
-
-    def run(self) -> Transition:
-        """Simulate(X, e) with physics: start, then chunks of physics steps each checked for every
-        failure (contacts, displacement, tracking, objects, settled), then the verdict."""
-        x, ed = self.x, self.ed
-        self._start(x, ed)
-        task = self.sim.task
-        while self.step < self.total:
-            if task is not None and task.cancelled:
-                raise RolloutCancelled
-            c, s0 = self._advance(ed)
-            if self._check_contacts(c, s0):
-                break
-            self._track_displacement(c)
-            if self._check_tracking(ed, c, s0) or self._check_objects(c) or self._check_settled(c, s0):
-                break
-        return self._verdict(x, ed)
-
-    def _start(self, x: Arrangement, ed: _EdgeData) -> None:
-        """Full reset, robot at rest at q_u, objects at rest at X; with a free prefix the physics
-        starts at its end, the arm on its reference state (position and velocity)."""
-        tm = self.tm
-        sim = self.sim
-        m, d = sim.model, sim.data
-        n_obj = tm._n_obj
-        m.opt.timestep = tm._dt  # a previous rollout may have left the settle phase's settings
-        m.opt.noslip_iterations = tm._noslip
-        tm._mujoco.mj_resetData(m, d)
-        q_u = ed.configs[0]
-        d.qpos[:7] = q_u
-        d.ctrl[:7] = q_u
-        if n_obj:
-            ob = d.qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)
-            ob[:, :3] = x.positions
-            ob[:, 3:] = x.quaternions
-        self.n_traj = len(ed.ctrl)
-        self.switch = self.n_traj + tm._switch_steps if tm._settle_phase else -1
-        self.total = self.n_traj + tm._cap_steps
-        self.dt = tm._dt
-        self.step = self.first = tm._free_prefix_steps(x, ed, sim.sweep)
-        if self.first:
-            q0_ref, qd0_ref = (a[0] for a in ed.traj.sample(np.array([self.first * tm._dt]))[:2])
-            d.qpos[:7] = q0_ref
-            d.qvel[:7] = qd0_ref
-        self.ps, self.qs = x.positions, x.quaternions
-        if n_obj:
-            x0 = tm.start_arrangement
-            self.pre_out = tm._beyond_tolerance(x.positions, x.quaternions, x0.positions, x0.quaternions)
-
-    def _time_at(self, k: int) -> float:
-        """Simulated time at the end of step k (0-based count of steps done)."""
-        tm = self.tm
-        if self.switch < 0 or k <= self.switch:
-            return k * tm._dt
-        return self.switch * tm._dt + (k - self.switch) * tm._settle_dt
-
-    def _advance(self, ed: _EdgeData) -> tuple[int, int]:
-        """Up to ``check_interval`` physics steps into the chunk buffers (the edge's targets, then
-        hold q_v); at the settle switch the step may become coarser. Returns (steps, first step)."""
-        tm = self.tm
-        sim = self.sim
-        m, d, opt = sim.model, sim.data, tm.options
-        step = self.step
-        if step == self.switch:  # the arm has stopped: the settle phase may take a coarser step
-            m.opt.timestep = self.dt = tm._settle_dt
-            m.opt.noslip_iterations = opt.settle_noslip_iterations
-        c = min(opt.check_interval, self.total - step, self.switch - step if step < self.switch else opt.check_interval)
-        s0 = step
-        qbuf, vbuf, sbuf = sim.qbuf, sim.vbuf, sim.sbuf
-        ctrl_seq, q_end, n_traj = ed.ctrl, ed.q_end, self.n_traj
-        if tm._chunked:
-            mujoco = tm._mujoco
-            k = min(max(n_traj - step, 0), c)  # steps of the chunk still on the edge's targets; then hold q_v
-            u = sim.controls[0, :c]
-            u[:k] = ctrl_seq[step : step + k]
-            u[k:] = q_end
-            mujoco.mj_getState(m, d, sim.state0[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-            sim.warm0[0] = d.qacc_warmstart
-            states = sim.states[:, :c]
-            sens = sbuf[None, :c] if m.nsensordata else None
-            sim.stepper.rollout(
-                [m], [d], c, tm._ctrl_spec, sim.state0, sim.warm0, sim.controls[:, :c], states, sens, None
-            )
-            qbuf[:c] = states[0, :, tm._qpos_at : tm._qpos_at + m.nq]
-            vbuf[:c] = states[0, :, tm._qvel_at : tm._qvel_at + m.nv]
-            self.step = step + c
-            return c, s0
-        qpos, qvel, ctrl, sens = d.qpos, d.qvel, d.ctrl, d.sensordata
-        step_fn = tm._mujoco.mj_step
-        for j in range(c):
-            if step < n_traj:
-                ctrl[:] = ctrl_seq[step]
-            elif step == n_traj:
-                ctrl[:] = q_end
-            step_fn(m, d)
-            qbuf[j] = qpos
-            vbuf[j] = qvel
-            sbuf[j] = sens
-            step += 1
-        self.step = step
-        return c, s0
-
-    def _check_contacts(self, c: int, s0: int) -> bool:
-        """Robot-object contacts of the chunk: which objects were touched, the deepest penetration,
-        the peak contact force (blocked above ``force_limit``). True when the rollout failed."""
-        tm = self.tm
-        sim = self.sim
-        opt, n_obj = tm.options, tm._n_obj
-        self.first_touch = -1
-        if n_obj:
-            sb = sim.sbuf[:c].reshape(c, n_obj, 5)
-            found = sb[:, :, 0] > 0.5  # (c, n_obj) robot touches object
-            if found.any():
-                self.touched |= found.any(axis=0)
-                self.first_touch = int(np.argmax(found.any(axis=1)))
-                reported = np.where(found, -sb[:, :, 1], 0.0)
-                if reported.max() > self.penetration:
-                    # reported depths above half the slack are re-measured geometrically
-                    for j, i in np.argwhere(reported > max(self.penetration, 0.5 * opt.contact_slack)):
-                        self.penetration = max(self.penetration, sim.sweep.penetration(sim.qbuf[j], int(i)))
-                    small = reported <= 0.5 * opt.contact_slack
-                    self.penetration = max(self.penetration, float(reported[small].max(initial=0.0)))
-                f2 = (sb[:, :, 2:5] ** 2).sum(-1)
-                chunk_peak = float(np.sqrt(f2.max()))
-                if chunk_peak > self.peak_force:
-                    self.peak_force = chunk_peak
-                    if opt.force_limit is not None and self.peak_force > opt.force_limit:
-                        k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
-                        self.failure, self.detail = (
-                            "blocked",
-                            f"robot-object contact force {self.peak_force:.0f} N on {tm.scene.objects[int(i)].name!r} > limit {opt.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
-                        )
-                        return True
-        if s0 == self.first:
-            self.start_overlap = self.first_touch == 0
-        return False
-
-    def _track_displacement(self, c: int) -> None:
-        """Displaced at some step of the chunk = out of tolerance of the episode-start pose X0, and
-        moved beyond the snap threshold from the edge-start pose."""
-        tm = self.tm
-        sim = self.sim
-        n_obj = tm._n_obj
-        if not n_obj:
-            return
-        opt = tm.options
-        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
-        obj = sim.qbuf[:c, 7 : 7 + 7 * n_obj].reshape(c, n_obj, 7)
-        pos, quat = obj[:, :, :3], obj[:, :, 3:]
-        self.out_tol |= tm._beyond_tolerance(pos, quat, p0, q0).any(axis=0)
-        dps = ((pos - self.ps) ** 2).sum(-1)
-        dqs = np.abs((quat * self.qs).sum(-1))
-        self.moved |= ((dps > opt.snap_position**2) | (dqs < tm._cos_snap_rot)).any(axis=0)
-        if self.pre_out.any():
-            self.moved_far |= ((dps > opt.position_tolerance**2) | (dqs < tm._cos_rot_tol)).any(axis=0)
-        self.pos_last, self.quat_last = pos[-1], quat[-1]
-
-    def _check_tracking(self, ed: _EdgeData, c: int, s0: int) -> bool:
-        """Deviation of the arm from its commanded path: the free arm's deviation before the first
-        contact (the shortcut margin's assumption) and *blocked* (sustained or peak deviation).
-        True when the rollout failed."""
-        tm = self.tm
-        sim = self.sim
-        opt = tm.options
-        qbuf, cmd_rows = sim.qbuf, sim.cmd_rows
-        a, b = s0, min(s0 + c, self.n_traj)
-        if b > a:
-            cmd_rows[: b - a] = ed.q_cmd[a:b]
-        cmd_rows[max(b - a, 0) : c] = ed.q_end
-        dev = np.abs(qbuf[:c, :7] - cmd_rows[:c]) @ tm._R
-        if not self.contact_seen:
-            upto = c if self.first_touch < 0 else self.first_touch
-            if upto:
-                self.free_dev = max(self.free_dev, float(dev[:upto].max()))
-            self.contact_seen = self.first_touch >= 0
-        if self.over_time > 0.0 or dev.max() > opt.blocked_deviation:
-            over = tm._deviation_over(sim.sweep, dev, qbuf[:c, :7], cmd_rows[:c], self.ref)
-            if over.any():
-                self.transient = True
-            for k in range(c):
-                if over[k] == 2:
-                    self.failure, self.detail = (
-                        "blocked",
-                        f"robot deviation > {opt.blocked_peak * 100:.1f} cm at t={self._time_at(s0 + k + 1):.3f} s",
-                    )
-                    return True
-                self.over_time = self.over_time + self.dt if over[k] else 0.0
-                if self.over_time >= opt.blocked_duration - 1e-9:
-                    self.failure, self.detail = (
-                        "blocked",
-                        f"robot deviation > {opt.blocked_deviation * 100:.1f} cm for {opt.blocked_duration:.2f} s at t={self._time_at(s0 + k + 1):.3f} s",
-                    )
-                    return True
-        return False
-
-    def _check_objects(self, c: int) -> bool:
-        """Object failures at the chunk's end: fell off its support, left the workspace, a
-        never_disturb object displaced. True when the rollout failed."""
-        tm = self.tm
-        sim = self.sim
-        if not tm._n_obj:
-            return False
-        objects, pos = tm.scene.objects, self.pos_last
-        low = tm._lowest_points(pos, self.quat_last)
-        fell = low < tm._start_low - tm.options.fall_drop
-        if fell.any():
-            i = int(np.argmax(fell))
-            self.failure, self.detail = (
-                "fell_off_support",
-                f"object {objects[i].name!r} dropped {(tm._start_low[i] - low[i]) * 100:.1f} cm below its support",
-            )
-            return True
-        obj = sim.qbuf[:c, 7 : 7 + 7 * tm._n_obj].reshape(c, tm._n_obj, 7)
-        outside = ((obj[:, :, :3] < tm._ws_lower) | (obj[:, :, :3] > tm._ws_upper)).any(axis=(0, 2))
-        if outside.any():
-            i = int(np.argmax(outside))
-            self.failure, self.detail = "left_workspace", f"object {objects[i].name!r} left the workspace"
-            return True
-        bad = self._displaced() & tm._never_disturb
-        if bad.any():
-            i = int(np.argmax(bad))
-            self.failure, self.detail = "never_disturb", f"never-disturb object {objects[i].name!r} displaced"
-            return True
-        return False
-
-    def _displaced(self) -> np.ndarray:
-        """Displaced during this edge: out of tolerance of X0 and moved beyond the snap threshold; an
-        object already out of tolerance when the edge starts only when it moves out of tolerance of its
-        edge-start pose (it is paid already, pay-once: its sub-tolerance jostling by neighbours and
-        contact jitter changes no cost, and would make the sets flip under a 1 mm nudge of the scene)."""
-        return self.out_tol & self.moved & (~self.pre_out | self.moved_far)
-
-    def _check_settled(self, c: int, s0: int) -> bool:
-        """Settle phase (the arm holds q_v): every object below the settle speeds for
-        ``settle_window``. True when the rollout is over (settled)."""
-        tm = self.tm
-        sim = self.sim
-        opt, n_obj, n_traj = tm.options, tm._n_obj, self.n_traj
-        if n_obj:
-            if self.step > n_traj and self.over_time == 0.0:
-                vel = sim.vbuf[:c, 7 : 7 + 6 * n_obj].reshape(c, n_obj, 6)
-                lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
-                calm = (((vel[:, :, :3] ** 2).sum(-1) < lin2) & ((vel[:, :, 3:] ** 2).sum(-1) < ang2)).all(axis=1)
-                calm[: max(n_traj - s0, 0)] = False  # only the hold phase counts
-                if calm.all():
-                    self.calm_time += c * self.dt
-                else:
-                    self.calm_time = (c - 1 - int(np.nonzero(~calm)[0][-1])) * self.dt
-                if self.calm_time >= opt.settle_window - 1e-9:
-                    self.settled = True
-                    return True
-                if self._still_for(opt) >= opt.settle_still_window - 1e-9:
-                    self.settled = True
-                    return True
-            elif self.step > n_traj:
-                self.still = None
-            return False
-        return self.step >= n_traj and self._time_at(self.step) - self._time_at(n_traj) >= opt.settle_window - 1e-9
-
-    def _still_for(self, opt) -> float:
-        """Seconds every object has stayed within the snap thresholds of where it was when that began
-        (checked at chunk ends; restarts when one leaves them)."""
-        tm = self.tm
-        now = self._time_at(self.step)
-        pos, quat = self.pos_last, self.quat_last
-        if self.still is not None:
-            p, q, t0 = self.still
-            if (((pos - p) ** 2).sum(-1) <= opt.snap_position**2).all() and (
-                np.abs((quat * q).sum(-1)) >= tm._cos_snap_rot
-            ).all():
-                return now - t0
-        self.still = (pos.copy(), quat.copy(), now)
-        return 0.0
-
-    def _verdict(self, x: Arrangement, ed: _EdgeData) -> Transition:
-        """The transition: unsettled at the cap, the certain-label check of a forgiven deflection,
-        then snap and the sets A_e (touched) and B_e (the other displaced ones); stats counted."""
-        tm = self.tm
-        sim = self.sim
-        m, d, opt = sim.model, sim.data, tm.options
-        n_obj, step, n_traj, first = tm._n_obj, self.step, self.n_traj, self.first
-        ps, qs = self.ps, self.qs
-        p0, q0 = tm.start_arrangement.positions, tm.start_arrangement.quaternions
-        lin2, ang2 = opt.settle_linear_speed**2, opt.settle_angular_speed**2
-        qpos, qvel = d.qpos, d.qvel
-        failure, detail = self.failure, self.detail
-        if failure is None and not self.settled:
-            vel = qvel[7 : 7 + 6 * n_obj].reshape(n_obj, 6)
-            lin, ang = np.linalg.norm(vel[:, :3], axis=1), np.linalg.norm(vel[:, 3:], axis=1)
-            moving = [
-                f"{tm.scene.objects[i].name} ({lin[i] * 1e3:.1f} mm/s, {ang[i]:.2f} rad/s)"
-                for i in np.nonzero((lin**2 >= lin2) | (ang**2 >= ang2))[0]
-            ]
-            failure, detail = (
-                "unsettled",
-                f"still moving {opt.settle_cap:.1f} s after the edge: {', '.join(moving) or 'calm for less than the settle window'}",
-            )
-        pos_end = qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, :3].copy()
-        quat_end = (
-            normalize_quaternion(qpos[7 : 7 + 7 * n_obj].reshape(n_obj, 7)[:, 3:].copy()) if n_obj else np.zeros((0, 4))
-        )
-        m.opt.timestep = tm._dt
-        m.opt.noslip_iterations = tm._noslip
-        st = sim.stats
-        st.rollouts += 1
-        st.physics_steps += step - first
-        st.skipped_steps += first
-        st.settle_steps += max(step - max(n_traj, first), 0)
-        st.settle_time += max(self._time_at(step) - self._time_at(max(n_traj, first)), 0.0)
-        st.max_free_deviation = max(st.max_free_deviation, self.free_dev)
-        st.max_peak_force = max(st.max_peak_force, self.peak_force)
-        if self.free_dev > opt.free_deviation and not tm._warned_free:
-            # the shortcut's margin assumes the free arm stays this close to its path
-            tm._warned_free = True
-            warnings.warn(
-                f"free-arm deviation {self.free_dev * 1e3:.2f} mm exceeds RolloutOptions.free_deviation "
-                f"{opt.free_deviation * 1e3:.2f} mm: the contact-free shortcut's margin is too small for this robot/speed",
-                RuntimeWarning,
-                stacklevel=4,
-            )
-        displaced = self._displaced()
-        if failure is None and (self.transient or self.penetration > opt.contact_slack) and n_obj:
-            # A forgiven transient deflected the arm beyond the bound the certain labels assume (or a hard impact
-            # pressed deeper than their contact slack): an object the commanded sweep passes through that is still
-            # within tolerance and was not displaced means the arm was pushed around it, i.e. stopped on its path
-            # (keeps certain_direct sound).
-            within = ~tm._beyond_tolerance(ps, qs, p0, q0)
-            missed = tm._certain(ed, sim.sweep) & mask_where(within & ~displaced)
-            if missed:
-                failure, detail = (
-                    "blocked",
-                    f"arm deflected past {', '.join(names_of(missed, [o.name for o in tm.scene.objects]))} (its commanded sweep passes through)",
-                )
-        if failure is None and not self.start_overlap:  # an overlap the edge starts in is not the contact model's doing
-            st.max_penetration = max(st.max_penetration, self.penetration)
-        if failure is not None:
-            st.failures[failure] = st.failures.get(failure, 0) + 1
-            return Transition(None, 0, 0, failure, True, detail, self.peak_force)
-        # snap: objects that ended (almost) where the edge started keep their exact pose
-        dps = ((pos_end - ps) ** 2).sum(-1)
-        dqs = np.abs((quat_end * qs).sum(-1))
-        keep = (dps <= opt.snap_position**2) & (dqs >= tm._cos_snap_rot)
-        if keep.all():
-            x_new = x
-        else:
-            pos_end[keep] = ps[keep]
-            quat_end[keep] = qs[keep]
-            x_new = Arrangement(pos_end, quat_end)
-        return Transition(
-            x_new,
-            mask_where(displaced & self.touched),
-            mask_where(displaced & ~self.touched),
-            None,
-            True,
-            "",
-            self.peak_force,
-        )

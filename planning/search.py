@@ -63,276 +63,55 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from casco_robot.errors import ConfigError
 from casco_robot.objectsets import RiskTable
 from casco_robot.scene import Arrangement
 from planning.graph import RoadmapGraph, SearchInputError
 from planning.heuristics import (
-    HEURISTICS,
     INF,
     CertainHeuristic,
     EdgeCertainHeuristic,
     Heuristic,
     HMCRHeuristic,
     MaxHeuristic,
-    ZeroHeuristic,
+    make_heuristic,
 )
 from planning.lookahead import BatchLookahead
 from planning.openlist import OpenEntry, OpenList, State
+from planning.search_options import COST_MODES, STATUSES, SearchOptions, SearchResult, SearchStats, SearchTrace
 from planning.simple_paths import SimplePathLabels
-from planning.transition import Edge, Transition, TransitionModel
+from planning.transition import Edge, SpeculatingModel, Transition, TransitionModel
+from planning.transition_cache import Arrangements, Outcome, TransitionCache
 
-STATUSES = ("optimal", "budget", "no path")
-COST_MODES = ("full", "direct_only")
-
-
-@dataclass
-class SearchOptions:
-    """Options of :func:`casco_search`.
-
-    Fields:
-        heuristic: "zero" (CaSCo-Dijkstra), "mcr" (the paper's h_MCR), "certain" (certain-
-            displacement bound, no simulation), "max" (max of mcr and certain), "combined"
-            (this project's bound: cached evolution charging A|B, certain suffix). The project's
-            fastest optimal variant on MuJoCo scenes is ``planning.planner.FAST_HEURISTIC``; the
-            planner's defaults are ``planning.planner.planner_search_options()``. These
-            dataclass defaults (walks, lexicographic stopping, no budget) are the reference
-            problem of the synthetic exactness tests.
-        time_budget_s: wall-clock budget (None: unlimited). When exhausted the best route found
-            so far is returned with status "budget". A simulation already started finishes.
-        batch_size: pending transitions simulated per ``model.simulate_batch`` call; the
-            extra ones are the next best pending entries (with a cache-free heuristic the
-            search works ahead in key order, expanding states, to find them). The optimal
-            cost does not change.
-        lambda_length: weight of the secondary path-length term J + lambda * L (default 0:
-            length only breaks ties between equal-risk routes).
-        certain_edge_limit: the certain bound needs a label per edge of the searched graph before
-            the first rollout (a sweep and an overlap test each, ~10 ms); above this many
-            goal-reachable directed edges it is not prepared (stats.certain_skipped) and
-            "certain" bounds each pending edge by its own label instead, computed when the entry
-            is first popped (EdgeCertainHeuristic, stats.edge_labels), so a whole-roadmap search
-            starts at once; "max"/"combined" use empty labels there. None: no limit.
-        frontier_cap: largest certain-label frontier per vertex; beyond it two sets are
-            replaced by their intersection (still admissible and consistent, weaker).
-        mcr_label_limit: most labels one h_MCR / combined frontier computation may create;
-            beyond it the unfinished labels become frontier sets (admissible, possibly
-            inconsistent: states are then re-expanded when reached more cheaply; counted in
-            stats.frontier_truncations). None: no limit.
-        simple_paths: routes may not revisit a roadmap vertex (the planner's optimality: the best
-            *simple* start-goal path). The state then carries C, the set of vertices reachable
-            from its vertex without revisiting (see "Simple paths" in the module docstring);
-            the search stays exact for that problem and the augmented space is finite.
-            False: walks may revisit vertices (DESIGN.md; possibly infinite zero-cost plateaus).
-        length_optimal: True returns the lexicographic optimum in (risk, length) (stops when
-            the smallest key is >= (UB risk, UB length)); False returns a risk-optimal route
-            and stops as soon as no open entry's risk bound is below UB (length then only
-            orders the search: equal-risk alternatives are not explored to prove shortness).
-        cost_mode: "full" charges A_e | B_e (CaSCo); "direct_only" charges only A_e (the
-            Direct-Only Dynamic baseline; only "zero" and "mcr" are valid heuristics there,
-            because certain labels hold only for objects never displaced, paid or not).
-        on_iteration: called with the live SearchStats after every simulation batch and every
-            upper-bound improvement (for logging, e.g. to Rerun).
-        record_trace: keep every generated state and transition with its bounds (tests).
-        clock: time source (seconds); tests inject a fake clock to check the budget.
-    """
-
-    heuristic: str = "mcr"
-    time_budget_s: float | None = None
-    batch_size: int = 1
-    lambda_length: float = 0.0
-    frontier_cap: int = 64
-    certain_edge_limit: int | None = None
-    mcr_label_limit: int | None = 2000
-    cost_mode: str = "full"
-    simple_paths: bool = False
-    length_optimal: bool = True
-    on_iteration: Callable[[SearchStats], None] | None = None
-    record_trace: bool = False
-    clock: Callable[[], float] = time.perf_counter
-
-    def validate(self) -> None:
-        """Raise ConfigError naming the first option outside its range or an inadmissible combination."""
-        if self.heuristic not in HEURISTICS:
-            raise ConfigError(f"heuristic {self.heuristic!r} is not one of {HEURISTICS}")
-        if self.cost_mode not in COST_MODES:
-            raise ConfigError(f"cost_mode {self.cost_mode!r} is not one of {COST_MODES}")
-        if self.cost_mode == "direct_only" and self.heuristic not in ("zero", "mcr"):
-            raise ConfigError(
-                f"heuristic {self.heuristic!r} is not admissible with cost_mode 'direct_only' "
-                "(certain labels may hit objects displaced by an earlier, uncharged cascade); use 'zero' or 'mcr'"
-            )
-        if self.time_budget_s is not None and not self.time_budget_s > 0:
-            raise ConfigError(f"time_budget_s must be > 0 or None, got {self.time_budget_s}")
-        if isinstance(self.batch_size, bool) or int(self.batch_size) != self.batch_size or self.batch_size < 1:
-            raise ConfigError(f"batch_size must be an integer >= 1, got {self.batch_size}")
-        if not (self.lambda_length >= 0 and np.isfinite(self.lambda_length)):
-            raise ConfigError(f"lambda_length must be finite and >= 0, got {self.lambda_length}")
-        if self.mcr_label_limit is not None and (
-            isinstance(self.mcr_label_limit, bool)
-            or int(self.mcr_label_limit) != self.mcr_label_limit
-            or self.mcr_label_limit < 1
-        ):
-            raise ConfigError(f"mcr_label_limit must be an integer >= 1 or None, got {self.mcr_label_limit}")
-        if self.certain_edge_limit is not None and (
-            isinstance(self.certain_edge_limit, bool)
-            or int(self.certain_edge_limit) != self.certain_edge_limit
-            or self.certain_edge_limit < 0
-        ):
-            raise ConfigError(f"certain_edge_limit must be an integer >= 0 or None, got {self.certain_edge_limit}")
-        if isinstance(self.frontier_cap, bool) or int(self.frontier_cap) != self.frontier_cap or self.frontier_cap < 1:
-            raise ConfigError(f"frontier_cap must be an integer >= 1, got {self.frontier_cap}")
+# The options, counters and result live in planning.search_options, the cache in planning.transition_cache;
+# importable from here too.
+__all__ = [
+    "COST_MODES",
+    "STATUSES",
+    "Outcome",
+    "SearchOptions",
+    "SearchResult",
+    "SearchStats",
+    "SearchTrace",
+    "TransitionCache",
+    "casco_search",
+]
 
 
-@dataclass
-class SearchStats:
-    """Counters and timings of one search. Times in seconds; search_time_s excludes simulation."""
-
-    iterations: int = 0  # open-list pops
-    expansions: int = 0  # state entries expanded
-    distinct_states: int = 0  # distinct (v, X, Z) generated, start included
-    rollouts: int = 0  # transitions simulated with physics (Transition.simulated)
-    shortcuts: int = 0  # transitions answered by the contact-free shortcut
-    cache_hits: int = 0  # transition look-ups answered from the cache
-    failures: int = 0  # evaluated transitions that failed
-    failure_kinds: dict[str, int] = field(default_factory=dict)  # failure reason -> count of those
-    simulation_batches: int = 0
-    lazy_reevaluations: int = 0  # entries re-pushed because their bound grew (states: cache; pending: edge label)
-    frontier_computations: int = 0  # h_MCR / combined Pareto frontiers (re)computed
-    frontier_merges: int = 0  # certain-label frontier sets merged by the cap
-    frontier_truncations: int = 0  # h_MCR / combined computations cut at mcr_label_limit
-    certain_skipped: bool = False  # the certain bound was not prepared (certain_edge_limit)
-    certain_labels: int = 0  # edges whose certain label was prepared up front
-    edge_labels: int = 0  # certain labels computed lazily, one per popped pending edge (EdgeCertainHeuristic)
-    seeded: bool = False  # the search started from a given incumbent route (casco_search(incumbent=...))
-    first_route_s: float | None = None  # search start to the first route held (the incumbent or a found one)
-    prepare_time_s: float = 0.0  # setup before the first pop (edge lengths, certain labels, ...)
-    first_simulation_s: float | None = None  # search start to the first transition evaluation
-    search_time_s: float = 0.0
-    simulation_time_s: float = 0.0
-    heuristic_time_s: float = 0.0
-    total_time_s: float = 0.0
-    lower_bound: float = 0.0
-    upper_bound: float = INF
-    bounds: list[tuple[int, float, float]] = field(default_factory=list)  # (iteration, LB, UB) on change
-
-    @property
-    def evaluations(self) -> int:
-        """Transitions evaluated by the model (rollouts + shortcuts)."""
-        return self.rollouts + self.shortcuts
-
-
-@dataclass
-class SearchTrace:
-    """Everything tests need to check admissibility and consistency (record_trace=True).
-
-    ``bounds[state]`` lists every F value the heuristic gave that state (push, re-evaluations);
-    ``transitions`` holds (s, edge, s', F(s), F(s')), both computed on the same cache snapshot
-    right after the transition was looked up; ``pending`` holds (s, edge, F(s), F_pending)
-    when a pending entry is pushed and ``resolved`` (s, edge, F_pending, s', F(s')) when it
-    is answered (F_pending as pushed, F(s') on the cache at that moment).
-    """
-
-    arrangements: list[Arrangement]
-    bounds: dict[State, list[float]] = field(default_factory=dict)
-    transitions: list[tuple[State, Edge, State, float, float]] = field(default_factory=list)
-    pending: list[tuple[State, Edge, float, float]] = field(default_factory=list)
-    resolved: list[tuple[State, Edge, float, State, float]] = field(default_factory=list)
-
-
-@dataclass
-class SearchResult:
-    """Outcome of a search.
-
-    ``path`` is the vertex sequence (empty when no route was found); for its k-th edge,
-    ``arrangements[k]`` is the predicted arrangement after it and ``direct[k]``/``cascade[k]``
-    the bitmasks A_e/B_e. ``cost`` is what the search minimized (pay-once risk under
-    cost_mode, Z0 excluded), ``risk`` the full pay-once risk of A|B along the route under
-    the model (equal to cost in "full" mode), ``length`` the summed edge length.
-    """
-
-    status: str
-    path: list[int]
-    arrangements: list[Arrangement]
-    direct: list[int]
-    cascade: list[int]
-    cost: float
-    risk: float
-    length: float
-    paid: int  # final paid mask, Z0 included
-    stats: SearchStats
-    trace: SearchTrace | None = None
-
-    @property
-    def found(self) -> bool:
-        """True if a route to the goal was found."""
-        return bool(self.path)
-
-
-class Outcome:
-    """A cached transition with the successor arrangement interned."""
-
-    __slots__ = ("next_x", "direct", "cascade", "failure", "simulated")
-
-    def __init__(self, next_x: int, direct: int, cascade: int, failure: str | None, simulated: bool):
-        self.next_x = next_x
-        self.direct = direct
-        self.cascade = cascade
-        self.failure = failure
-        self.simulated = simulated
-
-
-class TransitionCache:
-    """Simulated outcomes keyed by (arrangement id, directed edge); failures are cached too.
-
-    Tracks, per node (u, X), how many of u's goal-reachable out-edges are cached, so the
-    cache-reading heuristics know which nodes are still open (have an unsimulated exit).
-    """
-
-    def __init__(self, relevant_out: Sequence[Sequence[int]]):
-        self.relevant_out = relevant_out
-        self.table: dict[tuple[int, int, int], Outcome] = {}
-        self._count: dict[tuple[int, int], int] = {}
-        self.listeners: list[Callable[[int, int, bool], None]] = []
-
-    def get(self, x: int, u: int, w: int) -> Outcome | None:
-        """The cached outcome of edge (u, w) from arrangement id x, or None."""
-        return self.table.get((x, u, w))
-
-    def is_open(self, u: int, x: int) -> bool:
-        """True while some goal-reachable out-edge of u is not cached at arrangement id x."""
-        return self._count.get((u, x), 0) < len(self.relevant_out[u])
-
-    def put(self, x: int, u: int, w: int, outcome: Outcome) -> None:
-        """Cache an outcome and tell the listeners (the cache-reading heuristics)."""
-        self.table[(x, u, w)] = outcome
-        n = self._count.get((u, x), 0) + 1
-        self._count[(u, x)] = n
-        closed = n >= len(self.relevant_out[u])
-        for listener in self.listeners:
-            listener(u, x, closed)
-
-
-class _Arrangements:
-    """Interning: one id per arrangement key."""
-
-    def __init__(self):
-        self.items: list[Arrangement] = []
-        self.ids: dict[bytes, int] = {}
-
-    def intern(self, arrangement: Arrangement) -> int:
-        i = self.ids.get(arrangement.key)
-        if i is None:
-            i = len(self.items)
-            self.ids[arrangement.key] = i
-            self.items.append(arrangement)
-        return i
-
-
-def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -> tuple[np.ndarray, set[int], int]:
+def _validate_inputs(
+    graph: RoadmapGraph,
+    model: TransitionModel,
+    risks: ArrayLike,
+    start: int,
+    goal: int | Sequence[int],
+    x0: Arrangement,
+    paid: int,
+) -> tuple[np.ndarray, set[int], int]:
+    """The risks as an array, the goal vertices as a set and Z0 as an int; SearchInputError naming the
+    first input that is not what ``casco_search`` documents (the types are checked at run time too)."""
     n = graph.num_vertices
     if not isinstance(model, TransitionModel):
         raise SearchInputError(f"model {type(model).__name__} does not implement the TransitionModel protocol")
@@ -362,7 +141,7 @@ def _validate_inputs(graph: RoadmapGraph, model, risks, start, goal, x0, paid) -
 def casco_search(
     graph: RoadmapGraph | Sequence[Sequence[int]],
     model: TransitionModel,
-    risks,
+    risks: ArrayLike,
     start: int,
     goal: int | Sequence[int],
     x0: Arrangement,
@@ -403,11 +182,21 @@ def casco_search(
 class _Search:
     """One run of Algorithm 1 (see the module docstring); ``casco_search`` validates the inputs."""
 
-    def __init__(self, graph: RoadmapGraph, model, risks, start, goals, x0, paid, options: SearchOptions):
+    def __init__(
+        self,
+        graph: RoadmapGraph,
+        model: TransitionModel,
+        risks: np.ndarray,
+        start: int,
+        goals: set[int],
+        x0: Arrangement,
+        paid: int,
+        options: SearchOptions,
+    ) -> None:
         self.t_begin = options.clock()
         self.graph, self.model, self.start, self.goals, self.opt = graph, model, start, goals, options
         self.stats = SearchStats()
-        self.risk = RiskTable(risks, paid)
+        self.risk = RiskTable(risks.tolist(), paid)  # the r_i as floats, in scene order
         self.paid0 = paid
         self.full = options.cost_mode == "full"
         self.lam = float(options.lambda_length)
@@ -417,7 +206,7 @@ class _Search:
             () if u in goals else tuple(w for w in ws if self.hlen[w] < INF) for u, ws in enumerate(graph.neighbors)
         ]
         self.elen = {(u, w): graph.length(u, w) for u, ws in enumerate(self.relevant_out) for w in ws}
-        self.arr = _Arrangements()
+        self.arr = Arrangements()
         self.cache = TransitionCache(self.relevant_out)
         self.x0 = self.arr.intern(x0)
         self.m = int(model.num_objects)
@@ -428,14 +217,18 @@ class _Search:
         # transitions it will likely ask for next; the model may simulate them meanwhile. The search
         # asks for exactly what it would without, so its order and result do not change. The first
         # guesses (the start's out-edges) go out before the heuristic prepares its labels.
-        self.speculate = getattr(model, "speculate", None) if getattr(model, "threads", 1) > 1 else None
+        self.speculating = model if isinstance(model, SpeculatingModel) and model.threads > 1 else None
         self.free_known: dict[tuple[int, Edge], bool] = {}  # the model's contact-free verdicts the dives asked for
-        if self.speculate is not None and start not in goals:
-            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.simple else 0
+        if self.speculating is not None and start not in goals:
+            c0 = self.paths.successor_reach(start, (1 << graph.num_vertices) - 1) if self.paths is not None else 0
             # the heuristic's preparation takes a while: enough guesses to keep a thread busy meanwhile
-            self.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
+            self.speculating.speculate(self._dive([(self.x0, c0, self._out_edges(start, c0))], set(), most=8), depth=8)
         self.h: Heuristic = self._make_heuristic(options)
+        # a bound whose pending entries are pushed with a cheap bound and raised when first popped
         self.lazy_pending = bool(getattr(self.h, "lazy_pending", False))
+        self.quick_pending: Callable[[int, int, int, Edge], float] | None = (
+            getattr(self.h, "quick_pending_bound", None) if self.lazy_pending else None
+        )
         self.trace = SearchTrace(self.arr.items) if options.record_trace else None
         self.lookahead = BatchLookahead(self, options.batch_size) if options.batch_size > 1 else None
         self.ub = (INF, INF)
@@ -460,7 +253,7 @@ class _Search:
             out = self.cache.get(x, u, w)
             if out is None:
                 self._record_outcome(x, (u, w), self.model.simulate(self.arr.items[x], (u, w)))
-                out = self.cache.get(x, u, w)
+                out = self.cache.outcome(x, u, w)
             if out.failure is not None:
                 return  # not a route under this model: search without it
             z |= self._charged(out)
@@ -480,44 +273,23 @@ class _Search:
         if self.stats.first_route_s is None:
             self.stats.first_route_s = self.opt.clock() - self.t_begin
 
-    def _make_heuristic(self, o: SearchOptions):
-        name = o.heuristic
-        if name == "zero":
-            return ZeroHeuristic(self.risk)
-        certain = None
-        if name in ("certain", "max", "combined"):
-            labels = {}
-            n_edges = sum(len(ws) for ws in self.relevant_out)
-            if o.certain_edge_limit is not None and n_edges > o.certain_edge_limit:
-                self.stats.certain_skipped = True
-                if name == "certain":
-                    return EdgeCertainHeuristic(self._certain_label, self.risk)
-            for u, ws in enumerate(self.relevant_out if not self.stats.certain_skipped else ()):
-                for w in ws:
-                    lab = self._certain_label((u, w))
-                    if lab:
-                        labels[(u, w)] = lab
-            self.stats.certain_labels = 0 if self.stats.certain_skipped else n_edges
-            certain = CertainHeuristic(self.relevant_out, self.goals, labels, self.risk, o.frontier_cap)
-            if name == "certain":
-                return certain
-        if name == "combined":
-            h = HMCRHeuristic(
-                self.cache,
-                self.relevant_out,
-                self.goals,
-                self.risk,
-                charge="displaced" if self.full else "direct",
-                suffix=certain,
-                name="combined",
-                label_limit=o.mcr_label_limit,
-            )
-        else:
-            h = HMCRHeuristic(
-                self.cache, self.relevant_out, self.goals, self.risk, charge="direct", label_limit=o.mcr_label_limit
-            )
-        self.cache.listeners.append(h.on_cached)
-        return h if name != "max" else MaxHeuristic([h, certain])
+    def _make_heuristic(self, o: SearchOptions) -> Heuristic:
+        """The search's bound (planning.heuristics.make_heuristic), its label preparation counted."""
+        prepared = make_heuristic(
+            o.heuristic,
+            self.risk,
+            self.cache,
+            self.relevant_out,
+            self.goals,
+            self._certain_label,
+            charge_displaced=self.full,
+            certain_edge_limit=o.certain_edge_limit,
+            frontier_cap=o.frontier_cap,
+            mcr_label_limit=o.mcr_label_limit,
+        )
+        self.stats.certain_skipped = prepared.certain_skipped
+        self.stats.certain_labels = prepared.certain_labels
+        return prepared.heuristic
 
     def _certain_label(self, e: Edge) -> int:
         """model.certain_direct(e), checked to be a mask of the model's objects."""
@@ -551,8 +323,8 @@ class _Search:
 
     def _pending_bound(self, s: State, e: Edge, quick: bool = False) -> float:
         t = time.perf_counter()
-        if quick and self.lazy_pending:
-            value = self.h.quick_pending_bound(s[0], s[1], s[2], e)
+        if quick and self.quick_pending is not None:
+            value = self.quick_pending(s[0], s[1], s[2], e)
         else:
             value = self.h.pending_bound(s[0], s[1], s[2], e)
         self.stats.heuristic_time_s += time.perf_counter() - t
@@ -567,9 +339,9 @@ class _Search:
         smallest bound in the open list cannot beat UB."""
         o, st = self.opt, self.stats
         all_vertices = (1 << self.graph.num_vertices) - 1
-        c0 = self.paths.successor_reach(self.start, all_vertices) if self.simple else 0
+        c0 = self.paths.successor_reach(self.start, all_vertices) if self.paths is not None else 0
         s0: State = (self.start, self.x0, self.paid0, c0)
-        if self.simple:
+        if self.paths is not None:
             self.paths.insert(s0[:3], c0, 0.0)
         self.best_g: dict[State, float] = {s0: 0.0}
         self.parent: dict[State, tuple[State, Edge]] = {}
@@ -611,7 +383,7 @@ class _Search:
                 self._expand(s, g)
             else:
                 self._raise_lb(entry.key)
-                e = entry.edge
+                e = entry.pending_edge
                 out = self.cache.get(s[1], e[0], e[1])
                 if out is not None:  # answered since it was pushed (by a batch)
                     st.cache_hits += 1
@@ -627,8 +399,8 @@ class _Search:
                             self._push_pending(f_now, g, s, e)
                             continue
                     self._simulate(entry)
-        if self.speculate is not None:
-            self.model.end_speculation()
+        if self.speculating is not None:
+            self.speculating.end_speculation()
         if status is None:
             status = "optimal" if self._has_route() else "no path"
             if self._has_route():
@@ -657,7 +429,7 @@ class _Search:
         st.expansions += 1
         v, x, z, c = s
         for w in self.relevant_out[v]:
-            if self.simple and not self.paths.may_enter(w, c):
+            if self.paths is not None and not self.paths.may_enter(w, c):
                 continue
             e = (v, w)
             out = self.cache.get(x, v, w)
@@ -682,7 +454,7 @@ class _Search:
         is new or shorter, update UB at a goal, else queue it."""
         charged = self._charged(out)
         w = e[1]
-        c2 = self.paths.successor_reach(w, s[3]) if self.simple else 0
+        c2 = self.paths.successor_reach(w, s[3]) if self.paths is not None else 0
         s2: State = (w, out.next_x, s[2] | charged, c2)
         g2 = g + self.elen[e]
         if self.trace is not None:
@@ -690,7 +462,7 @@ class _Search:
             self.trace.transitions.append((s, e, s2, self.h.state_bound(s[0], s[1], s[2]), f2))
             if pending_bound is not None:
                 self.trace.resolved.append((s, e, pending_bound, s2, f2))
-        if self.simple:
+        if self.paths is not None:
             retired = self.paths.insert(s2[:3], c2, g2)
             if retired is None:
                 return  # dominated by a label with a superset of reachable vertices, no longer
@@ -723,10 +495,10 @@ class _Search:
         batch = self.lookahead.collect(first) if self.lookahead is not None else [first]
         if not batch:
             return  # the model answered ``first`` without physics
-        queries = [(self.arr.items[ent.state[1]], ent.edge) for ent in batch]
+        queries = [(self.arr.items[ent.state[1]], ent.pending_edge) for ent in batch]
         t = time.perf_counter()
-        if self.speculate is not None:
-            self.speculate(self._likely_next({(ent.state[1], ent.edge) for ent in batch}))
+        if self.speculating is not None:
+            self.speculating.speculate(self._likely_next({(ent.state[1], ent.pending_edge) for ent in batch}))
         results: list[Transition] = (
             self.model.simulate_batch(queries) if len(queries) > 1 else [self.model.simulate(*queries[0])]
         )
@@ -737,12 +509,13 @@ class _Search:
                 f"model.simulate_batch returned {len(results)} transitions for {len(queries)} queries"
             )
         for ent, tr in zip(batch, results):
-            self._record_outcome(ent.state[1], ent.edge, tr)
+            self._record_outcome(ent.state[1], ent.pending_edge, tr)
         self._finish(batch)
 
     def _out_edges(self, v: int, c: int) -> list[Edge]:
         """The out-edges of v an expansion with reachable mask c queues (simple paths: into C only)."""
-        return [(v, w) for w in self.relevant_out[v] if not self.simple or self.paths.may_enter(w, c)]
+        paths = self.paths
+        return [(v, w) for w in self.relevant_out[v] if paths is None or paths.may_enter(w, c)]
 
     def _likely_next(self, now: set, entries: int = 8) -> list[tuple[Arrangement, Edge]]:
         """Uncached transitions the search will likely evaluate after the ones ``now`` evaluated, best
@@ -756,7 +529,7 @@ class _Search:
                 continue
             v, x, _, c = ent.state
             if ent.pending:
-                seeds.append((x, c, [ent.edge]))
+                seeds.append((x, c, [ent.pending_edge]))
             elif self.expanded.get(ent.state, INF) > ent.g:
                 seeds.append((x, c, self._out_edges(v, c)))
         return self._dive(seeds, now)
@@ -790,7 +563,7 @@ class _Search:
                 if known:
                     w = e[1]
                     if w not in self.goals:
-                        c2 = self.paths.successor_reach(w, c) if self.simple else 0
+                        c2 = self.paths.successor_reach(w, c) if self.paths is not None else 0
                         stack.append((x, c2, self._out_edges(w, c2)))
                     continue
                 out.append((arr, e))
@@ -800,7 +573,7 @@ class _Search:
 
     def _answer(self, ent: OpenEntry, tr: Transition) -> None:
         """A pending entry answered without physics (the look-ahead's shortcut answers)."""
-        self._record_outcome(ent.state[1], ent.edge, tr)
+        self._record_outcome(ent.state[1], ent.pending_edge, tr)
         self._finish([ent])
 
     def _record_outcome(self, x: int, e: Edge, tr: Transition) -> None:
@@ -826,8 +599,8 @@ class _Search:
     def _finish(self, batch: list[OpenEntry]) -> None:
         """Generate the successors of answered entries, then record bounds and report progress."""
         for ent in batch:
-            s, e = ent.state, ent.edge
-            out = self.cache.get(s[1], e[0], e[1])
+            s, e = ent.state, ent.pending_edge
+            out = self.cache.outcome(s[1], e[0], e[1])
             if out.failure is None:
                 self._generate(s, ent.g, e, out, ent.risk_bound)
         self._record_bounds()
@@ -884,7 +657,7 @@ class _Search:
                 prev, e = self.parent[states[-1]]
                 states.append(prev)
                 edges.append(e)
-            chain = [(e, self.cache.get(s[1], e[0], e[1])) for s, e in zip(reversed(states), reversed(edges))]
+            chain = [(e, self.cache.outcome(s[1], e[0], e[1])) for s, e in zip(reversed(states), reversed(edges))]
         path, arrs, direct, cascade = [], [], [], []
         paid, full_paid, length = self.paid0, self.paid0, 0.0
         if chain is not None:

@@ -16,6 +16,7 @@ import pytest
 
 from casco_app.run_config import RunConfig, load_config
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.robot_settings import RobotSettings
 from execution.executor import ExecutorOptions
 from planning.rollout import RolloutOptions
 from planning.search import SearchOptions
@@ -115,21 +116,24 @@ def test_minus_zero_reads_as_zero_and_ints_as_floats(tmp_path):
 # -- positive fields: -0.0 is 0 and is refused by the section's validation -----------------------------
 
 POSITIVE = {
-    "planner.rollout": [
+    "robot": [
         "speed_factor",
+        "settle_window",
+        "settle_cap",
+        "settle_linear_speed",
+        "settle_angular_speed",
+        "settle_still_window",
+        "settle_frame_motion",
+    ],
+    "planner.rollout": [
         "position_tolerance",
         "rotation_tolerance",
         "blocked_deviation",
-        "settle_window",
-        "settle_cap",
         "sweep_resolution",
         "fall_drop",
-        "settle_linear_speed",
-        "settle_angular_speed",
     ],
     "planner.search": ["time_budget_s"],
     "executor": [
-        "speed_factor",
         "discrepancy_position",
         "discrepancy_rotation",
         "displacement_position",
@@ -157,9 +161,10 @@ def test_positive_fields_refuse_zero_minus_zero_and_negatives(tmp_path, section,
     for v in ("0.0", "-0.0", "-1e-12"):
         with pytest.raises(CascoError, match=field):
             _validated(tmp_path, section, f"{field} = {v}")
-    small = (
-        {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2}.get(field, 1e-6) if section == "planner.rollout" else 1e-6
-    )  # above the snap thresholds
+    small = {  # above the snap thresholds; a settle cap no shorter than the settle window
+        "planner.rollout": {"position_tolerance": 1e-3, "rotation_tolerance": 1e-2},
+        "robot": {"settle_cap": 0.1},
+    }.get(section, {}).get(field, 1e-6)
     assert getattr(_validated(tmp_path, section, f"{field} = {small!r}"), field) == small
 
 
@@ -174,8 +179,7 @@ def test_non_negative_fields_take_zero_and_refuse_negatives(tmp_path, section, f
 @pytest.mark.parametrize(
     "section, field, bad, edge",
     [
-        ("planner.rollout", "speed_factor", "1.0000001", "1.0"),
-        ("executor", "speed_factor", "1.0000001", "1.0"),
+        ("robot", "speed_factor", "1.0000001", "1.0"),
         ("executor", "max_replans", "-1", "0"),
         ("planner.search", "batch_size", "0", "1"),
         ("planner.search", "frontier_cap", "0", "1"),
@@ -219,11 +223,6 @@ def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
 @pytest.mark.parametrize(
     "field, value",
     [
-        ("speed_factor", True),
-        ("speed_factor", "0.5"),
-        ("speed_factor", math.nan),
-        ("speed_factor", -0.0),
-        ("speed_factor", 1.0000001),
         ("discrepancy_position", 0.0),
         ("discrepancy_position", math.inf),
         ("discrepancy_rotation", -1.0),
@@ -236,14 +235,14 @@ def test_other_values_name_what_was_wrong(tmp_path, section, text, match):
         ("max_replans", 1.0),
     ],
 )
-def test_executor_options_refuse_boundary_values(field, value):
+def test_executor_options_refuse_boundary_values(field: str, value: object) -> None:
     with pytest.raises(ConfigError, match=rf"ExecutorOptions\.{field}"):
         ExecutorOptions(**{field: value})
 
 
 def test_executor_options_accept_their_edges():
-    o = ExecutorOptions(speed_factor=1.0, max_replans=0, discrepancy_position=1e-9)
-    assert o.speed_factor == 1.0 and o.max_replans == 0
+    o = ExecutorOptions(robot=RobotSettings(speed_factor=1.0), max_replans=0, discrepancy_position=1e-9)
+    assert o.robot.speed_factor == 1.0 and o.max_replans == 0
 
 
 @pytest.mark.parametrize(
@@ -268,11 +267,28 @@ def test_search_options_refuse_boundary_values(field, value):
     [
         ("contact_slack", -1e-9),
         ("free_deviation", -1e-9),
-        ("settle_linear_speed", 0.0),
-        ("speed_factor", -0.0),
         ("position_tolerance", math.nan),
     ],
 )
 def test_rollout_options_refuse_boundary_values(field, value):
     with pytest.raises(CascoError, match=field):
         RolloutOptions(**{field: value}).validate()
+
+
+@pytest.mark.parametrize("value", [True, "0.5", math.nan, -0.0, 0.0, 1.0000001, math.inf])
+def test_the_robot_sections_speed_factor_refuses_boundary_values(value: object) -> None:
+    """The one speed factor (the rollouts' and the executor's) is checked once, in [robot]."""
+    with pytest.raises(ConfigError, match=r"RobotSettings\.speed_factor must lie in \(0, 1\]"):
+        RobotSettings(speed_factor=value)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("field", ["settle_linear_speed", "settle_angular_speed", "settle_window", "settle_cap"])
+def test_the_robot_sections_settle_rule_refuses_zero(field: str) -> None:
+    with pytest.raises(ConfigError, match=rf"RobotSettings\.{field} must be > 0"):
+        RobotSettings(**{field: 0.0})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("value", [True, 0.0, -1.0, math.nan, math.inf, "90"])
+def test_the_robot_sections_force_limit_refuses_boundary_values(value: object) -> None:
+    with pytest.raises(ConfigError, match=r"RobotSettings\.force_limit must be a force > 0 N"):
+        RobotSettings(force_limit=value)  # type: ignore[arg-type]
