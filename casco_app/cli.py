@@ -601,9 +601,6 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import warnings
 
-    from casco_robot.blas import one_blas_thread
-
-    one_blas_thread()  # small products on busy cores: BLAS helper threads only wait (casco_robot.blas)
     argv = list(sys.argv[1:] if argv is None else argv)
     name = argv[0] if argv and argv[0] in _delegated() else None
     prog = f"casco-robot{' ' + name if name else ''}"

@@ -24,11 +24,18 @@ Conventions: lengths in m, angles in rad, masses in kg, times in s. Poses are (p
 unit quaternion (w, x, y, z)) in the world frame, z up; the robot base sits at
 ``Scene.robot_base`` (identity in the shipped scenes); shapes are given in their body's frame.
 Joint configurations are the Panda's 7 arm joints in rad.
+
+Importing the package limits NumPy's BLAS to one thread (unless ``OPENBLAS_NUM_THREADS``,
+``OMP_NUM_THREADS`` or ``MKL_NUM_THREADS`` is set): its products are small and its processes fill
+the cores, where BLAS helper threads only wait (:mod:`casco_robot.blas`).
 """
 
 __version__ = "0.1.0"
 
+from casco_robot.blas import one_blas_thread as _one_blas_thread
 from casco_robot.lazy import lazy_exports
+
+_one_blas_thread()  # every process that plans: the CLI, benchmark and roadmap workers, Ray tasks, examples, tests
 
 _EXPORTS = {
     "bits": "casco_robot.objectsets",

@@ -5,8 +5,9 @@ products are small (a batch of 3x3 rotations times a handful of sphere centres) 
 already use the cores: two rollout threads in a planner, one planner per benchmark worker. There the
 BLAS threads only wait on each other, and a product that takes microseconds alone waits a scheduler
 slice for its helper thread: two benchmark workers on the two cores of this machine ran a roadmap's
-collision checks 10x slower (docs/measurements.md#one-blas-thread-per-process). The entry points (the
-command line, benchmark workers, Ray tasks, the test session) call :func:`one_blas_thread` first.
+collision checks 10x slower (docs/measurements.md#one-blas-thread-per-process). ``import casco_robot``
+calls :func:`one_blas_thread`, so every process that plans (the command line, benchmark and roadmap
+workers, Ray tasks, the examples, the tests) has it before its first product.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ def one_blas_thread() -> bool:
     environment sets a thread count; True when it did."""
     if any(os.environ.get(v) for v in _USER_SET):
         return False
+    import numpy  # noqa: F401  (threadpoolctl limits the libraries loaded: numpy's OpenBLAS first)
     from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 
     threadpool_limits(1, user_api="blas")

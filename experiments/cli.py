@@ -107,9 +107,6 @@ def _methods(names: list[str]) -> list[str]:
 
 def bench_main(argv: list[str] | None = None) -> int:
     """Entry point of ``casco-robot bench``."""
-    from casco_robot.blas import one_blas_thread
-
-    one_blas_thread()  # the in-process runs (--workers 1) as the pool's workers (casco_robot.blas)
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in DELEGATES:
         import importlib

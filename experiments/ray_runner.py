@@ -49,9 +49,6 @@ def _import_ray() -> ModuleType:
 
 def run_task(family: str, instance: int, method: str, config: dict, cache_dir: str | None) -> list[dict]:
     """One run on a Ray worker: plain values in, its record out (the worker writes no file but the roadmap cache)."""
-    from casco_robot.blas import one_blas_thread
-
-    one_blas_thread()  # one task per CPU: BLAS helper threads would only wait (casco_robot.blas)
     return list(job_records(family, instance, [method], config, cache_dir))
 
 

@@ -325,10 +325,6 @@ def _pool_worker(conn: Connection, parent: int, job: tuple) -> None:
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     from tqdm import tqdm
 
-    from casco_robot.blas import one_blas_thread
-
-    one_blas_thread()  # one worker per core: BLAS helper threads would only wait (casco_robot.blas)
-
     # tqdm's default lock is a named semaphore in a spawned interpreter; one held by a worker the
     # driver kills on Ctrl-C would be reported as leaked. A worker shows no bars: a thread lock does
     tqdm.set_lock(threading.RLock())
