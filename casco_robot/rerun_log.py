@@ -587,6 +587,20 @@ class RerunLog:
                 rr.LineStrips3D([np.array([stopped_at, backed_off_to])], colors=[[230, 40, 40]], radii=0.004),
             )
 
+    def log_start(self, preview: str, hand_from: np.ndarray | None = None, hand_to: np.ndarray | None = None) -> None:
+        """Before the first motion (execution time 0): the plan's preview text and, when the arm moves to
+        the plan's start first, a line from the hand's position now to where it will start."""
+        if not self.enabled:
+            return
+        rr = self.rr
+        self.at_time(0.0)
+        self._stream.log("execution/start", rr.TextLog(preview, level="INFO"))
+        if hand_from is not None and hand_to is not None:
+            self._stream.log(
+                "execution/start/move",
+                rr.LineStrips3D([np.array([hand_from, hand_to])], colors=[[40, 120, 230]], radii=0.004),
+            )
+
     def log_event(self, seconds: float, text: str, level: str = "INFO") -> None:
         """Log an execution event (text, level) at execution time ``seconds``."""
         if self.enabled:

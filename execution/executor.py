@@ -49,6 +49,7 @@ from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
+from execution.safety import SegmentChecker, StartMove, plan_preview
 
 if TYPE_CHECKING:
     from casco_robot.rerun_log import RerunLog
@@ -136,7 +137,11 @@ class ExecutorOptions:
     ``displacement_position`` / ``displacement_rotation``: the displacement tolerance against the
     episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
     ``log_rate_hz``: rate of robot poses logged to Rerun. ``check``: the trajectory check.
-    ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex.
+    ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex
+    for the plan to start where the arm stands. ``move_to_start``: farther off, move the arm to the
+    first vertex along the straight joint segment, checked against the static obstacles (the
+    executor's ``static_check``) and timed at ``start_speed_factor``; False (or no ``static_check``):
+    refuse to start.
     ``max_recoveries``: backend faults recovered per run (recover, back off, replan with the edge
     blocked); 0: a fault stops the run.
     ``resync_tolerance``: largest joint distance (rad) between the measured joints and the vertex an
@@ -155,6 +160,8 @@ class ExecutorOptions:
     start_tolerance: float = 1e-2
     resync_tolerance: float = 0.1
     max_recoveries: int = 2
+    move_to_start: bool = True
+    start_speed_factor: float = 0.2
 
     def __post_init__(self) -> None:
         self.validate()
@@ -169,10 +176,15 @@ class ExecutorOptions:
             "log_rate_hz",
             "start_tolerance",
             "resync_tolerance",
+            "start_speed_factor",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
                 raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
+        if self.start_speed_factor > 1:
+            raise ConfigError(f"ExecutorOptions.start_speed_factor must lie in (0, 1], got {self.start_speed_factor!r}")
+        if not isinstance(self.move_to_start, bool):
+            raise ConfigError(f"ExecutorOptions.move_to_start must be true or false, got {self.move_to_start!r}")
         for name in ("max_replans", "max_recoveries"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
@@ -243,8 +255,10 @@ class ExecutionReport:
     """The outcome of one run.
 
     ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
-    "no_plan" (the replanner found none), or "fault" (the backend stopped and was not recovered; see
-    ``error``; ``recoveries`` lists the faults that were).
+    "no_plan" (the replanner found none), "fault" (the backend stopped and was not recovered, or a motion
+    was refused; see ``error``; ``recoveries`` lists the faults that were), or "declined" (the plan was
+    shown and not confirmed: nothing moved).
+    ``start_move`` (rad) / ``start_move_duration`` (s): the move to the plan's start (0: none needed).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
     start after any edge, or reported lost (``lost``: vanished or fell) by the observer;
     ``realized_risk``: the sum of their risks.
@@ -265,6 +279,8 @@ class ExecutionReport:
     execution_time: float = 0.0
     observed_edges: int = 0  # edges after which the backend returned an observation
     error: str | None = None
+    start_move: float = 0.0
+    start_move_duration: float = 0.0
 
     @property
     def reached_goal(self) -> bool:
@@ -309,6 +325,13 @@ class Executor:
     as its prior), returning an Arrangement, or an observation with ``arrangement`` and ``lost``
     (bitmask of the objects that vanished or fell; perception.tracking.Observation);
     None: ``backend.observe_arrangement()``.
+    ``static_check``: checks the motions the roadmap did not certify (the move to the plan's start,
+    re-sync segments, recovery back-offs) against the static obstacles before they are sent
+    (execution.safety; ``planning.collision.StaticCollisionChecker``); None: they are not checked, and
+    an arm away from the plan's start is refused instead of moved.
+    ``confirm(preview)``: asked once per run, after the plan's preview (execution.safety.plan_preview)
+    is logged and before the first motion; False: nothing moves (status "declined"). None: no question
+    (the simulated robot).
     """
 
     def __init__(
@@ -321,9 +344,13 @@ class Executor:
         robot: Robot | None = None,
         base_T: np.ndarray | None = None,
         observer: Observer | None = None,
+        static_check: SegmentChecker | None = None,
+        confirm: Callable[[str], bool] | None = None,
     ) -> None:
         self.backend = backend
         self.observer = observer
+        self.static_check = static_check
+        self.confirm = confirm
         self.risks = np.asarray(risks, dtype=float)
         if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
             raise ConfigError(f"risks must be a vector of finite values >= 0, got {risks}")
@@ -350,12 +377,16 @@ class Executor:
         ``start_arrangement``: the episode-start arrangement displacement is measured from
         (default: observed now, before moving).
 
-        Per edge: time and check it, follow it, and then either handle the fault that stopped it
+        First the arm moves to the plan's start when it stands elsewhere (checked against the static
+        obstacles), after the plan was shown and, with ``confirm``, confirmed. Per edge: time and check
+        it, follow it, and then either handle the fault that stopped it
         (recover, back off, replan with the edge blocked) or observe, compare with the prediction
         and decide whether to go on, to replan from the edge's end vertex, or to stop.
         """
         report = self._begin(plan, start_arrangement)
-        clock = 0.0
+        clock = self._start(plan, report)
+        if report.status == "declined":
+            return report
         k = 0
         while k < plan.num_edges:
             trajectory, start_offset = self._timed_edge(plan, k, report, clock)
@@ -387,9 +418,7 @@ class Executor:
     # ------------------------------------------------------------------ the steps of an edge
 
     def _begin(self, plan: Plan, start_arrangement: Arrangement | None) -> ExecutionReport:
-        """The report of a new run: the episode-start arrangement (given, or observed now) and the
-        check that the robot stands at the plan's first vertex."""
-        o = self.options
+        """The report of a new run, with the episode-start arrangement (given, or observed now)."""
         self._absent = 0
         self._blocked = []
         x0: Arrangement | None
@@ -401,17 +430,73 @@ class Executor:
                 self._event(0.0, f"the start observation lost {names_of(lost0, self.object_names)}", "WARN")
         if x0 is not None and len(x0) != len(self.risks):
             raise ConfigError(f"start arrangement has {len(x0)} objects but {len(self.risks)} risks were given")
-        report = ExecutionReport(
+        return ExecutionReport(
             status="running", start_arrangement=x0, final_vertex=plan.vertices[0], final_arrangement=x0
         )
-        q_now = self.backend.read_joints()
-        off = np.abs(q_now - plan.vertex_configs[plan.vertices[0]]).max()
-        if off > o.start_tolerance:
-            raise ExecutionError(
-                f"robot is {off:.4f} rad from the plan's first vertex {plan.vertices[0]} (tolerance {o.start_tolerance} rad)",
-                report,
-            )
-        return report
+
+    def _start(self, plan: Plan, report: ExecutionReport) -> float:
+        """Before the first motion: the move to the plan's start (when the arm stands elsewhere), the plan
+        shown (Rerun) and confirmed (``confirm``), the move sent. Returns the clock after it; a refused move
+        ends the run (ExecutionError), a declined confirmation leaves the report "declined"."""
+        o = self.options
+        start = self._start_move(plan, report)
+        preview = plan_preview(
+            plan.vertices,
+            plan.vertex_configs,
+            plan.direct,
+            plan.cascade,
+            self.object_names,
+            o.robot.speed_factor,
+            start,
+            o.robot.arm,
+        )
+        if self.rerun is not None:
+            hand = (self._tcp(start.q_from), self._tcp(start.q_to)) if start is not None else (None, None)
+            self.rerun.log_start(preview, *hand)
+        if self.confirm is not None and not self.confirm(preview):
+            report.status, report.error = "declined", "the plan was not confirmed: the arm did not move"
+            self._event(0.0, report.error, "WARN")
+            self._finish(report, 0.0)
+            return 0.0
+        if start is None:
+            return 0.0
+        _, fault = self._follow(start.trajectory)
+        if fault is not None:
+            self._fail(report, 0.0, f"the move to the plan's start (vertex {start.vertex}) failed: {fault}", fault)
+        self._log_motion(start.trajectory, 0.0)
+        report.start_move, report.start_move_duration = start.distance, start.trajectory.duration
+        self._event(
+            start.trajectory.duration, f"moved {start.distance:.3f} rad to the plan's start, vertex {start.vertex}"
+        )
+        return start.trajectory.duration
+
+    def _start_move(self, plan: Plan, report: ExecutionReport) -> StartMove | None:
+        """The timed move from the measured joints to the plan's first vertex, checked against the static
+        obstacles and the limits (None: the arm stands within ``start_tolerance`` of it). A move that would
+        collide, or that cannot be made, ends the run before anything moves."""
+        o = self.options
+        v0 = plan.vertices[0]
+        q0 = plan.vertex_configs[v0]
+        q_now = np.asarray(self.backend.read_joints(), dtype=float)
+        off = float(np.abs(q_now - q0).max())
+        if off <= o.start_tolerance:
+            return None
+        where = f"the robot is {off:.4f} rad from the plan's first vertex {v0} (tolerance {o.start_tolerance} rad)"
+        if not o.move_to_start or self.static_check is None:
+            why = "move_to_start is off" if not o.move_to_start else "no collision checker to check a move to it"
+            self._refuse(report, f"{where}; {why}: move the arm to the start first")
+        hint = (
+            f"move the arm by hand (guiding mode) near the start configuration {np.round(q0, 3).tolist()} and run again"
+        )
+        hit = self.static_check.segment_collision(q_now, q0) if self.static_check is not None else None
+        if hit is not None:
+            self._refuse(report, f"{where}; the straight joint move to it is not sent: {hit}; {hint}")
+        try:
+            trajectory = time_edge(q_now, q0, o.start_speed_factor, o.robot.arm)
+            validate_trajectory(trajectory, q_now, o.check)
+        except CascoError as e:
+            self._refuse(report, f"{where}; the move to it is refused: {e}; {hint}", e)
+        return StartMove(v0, q_now, q0, trajectory, o.start_speed_factor)
 
     def _timed_edge(self, plan: Plan, k: int, report: ExecutionReport, clock: float) -> tuple[EdgeTrajectory, float]:
         """Edge ``k`` timed by the shared law and checked, from the measured joints when a contact held the arm
@@ -433,6 +518,14 @@ class Executor:
                 clock,
                 f"edge {u}->{v}: starting from the measured joints, {start_off:.4f} rad off vertex {u}",
                 "WARN",
+            )
+        if resync:
+            self._check_segment(
+                report,
+                clock,
+                q_meas,
+                plan.vertex_configs[v],
+                f"edge {u}->{v} refused: its re-sync segment from the measured joints",
             )
         try:
             q_from = q_meas if resync else plan.vertex_configs[u]
@@ -694,6 +787,9 @@ class Executor:
         back = float(np.abs(q_stop - q_u).max())
         duration = 0.0
         if back > 0.5 * (o.check or TrajectoryCheck()).start_tolerance:
+            self._check_segment(
+                report, clock, q_stop, q_u, f"after a fault on edge {u}->{v} ({fault}) the back-off to vertex {u}"
+            )
             try:
                 # the straight joint segment back to q_u, timed by the shared law (what was executed, reversed)
                 trajectory = time_edge(q_stop, q_u, o.robot.speed_factor, o.robot.arm)
@@ -725,6 +821,17 @@ class Executor:
         self._blocked.append(((u, v), observed))
         rp = ReplanRecord(rec.index, u, -1, "", 0.0, 0.0, 0, None, 0.0, cause="blocked")
         return self._replan(replan, rp, observed, report, clock), clock
+
+    def _check_segment(
+        self, report: ExecutionReport, clock: float, q_from: np.ndarray, q_to: np.ndarray, what: str
+    ) -> None:
+        """A motion the roadmap did not certify (``what``), checked against the static obstacles before it is
+        sent: one that collides is not sent, and the run stops with the arm where it is."""
+        if self.static_check is None:
+            return
+        hit = self.static_check.segment_collision(q_from, q_to)
+        if hit is not None:
+            self._fail(report, clock, f"{what} is not sent: {hit}; the arm stays where it is (move it clear by hand)")
 
     def _tcp(self, q: np.ndarray) -> np.ndarray | None:
         """The hand's world position at ``q`` (None without a robot model)."""
@@ -765,6 +872,13 @@ class Executor:
         self._safe_stop()
         self._event(clock, message, "ERROR")
         self._finish(report, clock)
+        raise ExecutionError(message, report) from cause
+
+    def _refuse(self, report: ExecutionReport, message: str, cause: Exception | None = None) -> NoReturn:
+        """End the run before the first motion (nothing moved): log, finish the report, raise."""
+        report.status, report.error = "fault", message
+        self._event(0.0, message, "ERROR")
+        self._finish(report, 0.0)
         raise ExecutionError(message, report) from cause
 
     def _safe_stop(self) -> None:

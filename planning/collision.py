@@ -643,6 +643,53 @@ class StaticCollisionChecker:
             undecided = still
         return (alive, log) if log is not None else alive  # log is kept exactly when return_checks
 
+    def segment_collision(self, q_from: np.ndarray, q_to: np.ndarray) -> str | None:
+        """None when the straight joint segment ``q_from`` -> ``q_to`` is certified free (``edges_free``);
+        else one phrase saying where it is not: the fraction of the way, the joints there, and what the
+        sphere model touches (the nearest static shape, or the arm itself). For motions the roadmap did
+        not certify: the executor's move to a plan's start, re-sync segments and recovery back-offs."""
+        qa = np.asarray(q_from, dtype=float).reshape(1, 7)
+        qb = np.asarray(q_to, dtype=float).reshape(1, 7)
+        free, checked = self.edges_free(qa, qb, return_checks=True)
+        if bool(free[0]):
+            return None
+        # where it first fails: samples no robot point moves more than 1 cm between, then the checks made
+        n = int(np.ceil(float(self.motion_bound(qb - qa)[0]) / 0.01))
+        ts = np.unique(np.concatenate([np.linspace(0.0, 1.0, max(n, 1) + 1), [t for _, t in checked]]))
+        Q = qa + ts[:, None] * (qb - qa)
+        c = self.clearance(Q)
+        bad = np.flatnonzero(c <= self.options.eps)
+        k = int(bad[0]) if len(bad) else int(np.argmin(c))
+        q = Q[k]
+        return f"at {ts[k] * 100:.0f} % of the way (joints {np.round(q, 3).tolist()}) it {self._what_is_hit(q)}"
+
+    def _what_is_hit(self, q: np.ndarray) -> str:
+        """What the sphere model at ``q`` comes closest to: a static shape (named) or the arm itself."""
+        C = self.sphere_centers(q[None])[0]
+        r = self.spheres.radii
+        best, name = np.inf, ""
+        for group in self._groups:
+            d = (group.distance(C) - r[:, None]).min(0) - self.options.margin  # per shape of the group
+            i = int(np.argmin(d))
+            if d[i] < best:
+                best, name = float(d[i]), group.names[i]
+        pairs = self.spheres.self_pairs
+        self_d, links = np.inf, ("", "")
+        if len(pairs):
+            gap = np.linalg.norm(C[pairs[:, 0]] - C[pairs[:, 1]], axis=-1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+            j = int(np.argmin(gap))
+            self_d = float(gap[j])
+            if self.spheres.link:
+                links = (self.spheres.link[pairs[j, 0]], self.spheres.link[pairs[j, 1]])
+        if self_d < best:
+            return f"collides with itself ({links[0]} and {links[1]}: {_gap(self_d)})"
+        return f"hits the static obstacle {name.rsplit(':', 1)[0]!r} ({_gap(best)})"
+
+
+def _gap(d: float) -> str:
+    """A sphere-model distance as words: how deep inside, or how close."""
+    return f"{-d * 1000:.0f} mm inside" if d < 0 else f"{d * 1000:.1f} mm away, within the checker's margin"
+
 
 class MujocoStaticChecker:
     """Independent reference checker: MuJoCo (convex hulls of the link meshes) robot vs statics + pinocchio self-collision.
