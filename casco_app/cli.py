@@ -255,6 +255,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     cfg = _apply_common_flags(load_config(args.config), args)
     target_spec = _rerun_target(args, None)
     _check_outputs(args.save_plan)
+    robot = args.robot or ("sim" if args.recording else None)
+    if robot == "franka" and not args.plan_only:
+        if not args.robot_ip:
+            raise ConfigError("--robot franka needs --robot-ip ADDRESS")
+        if not args.yes and not _stdin_is_terminal():
+            raise ConfigError(
+                "run --robot franka asks for a confirmation before the arm moves and stdin is not a terminal: "
+                "run it from a terminal, or pass --yes to start without asking"
+            )
     if args.recording:
         rec = Path(args.recording)
         recording = RecordingSource(rec)
@@ -264,23 +273,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--frames {args.frames}: recording {rec} has only {len(recording)} frame(s)")
         task = _read_task(rec)
         cfg = replace(cfg, pipeline=_task_target(cfg, task, rec))
-        make_backend = _sim_backend_factory(None) if args.robot == "sim" else None
+        make_backend = _sim_backend_factory(None) if robot == "sim" else None
     else:
-        require_realsense()  # a missing camera is the first thing to report
-        if not args.calibration:
-            raise ConfigError(
-                "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
-            )
-        source = RealSenseSource(extrinsics_path=args.calibration)
-        make_backend = _sim_backend_factory(None)
-
-        # the camera watches execution: tracked poses after each edge, on either backend
-        observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking)
-        cfg = replace(cfg, pipeline=replace(cfg.pipeline, observer=observer))
-    if args.robot == "franka":
-        if not args.robot_ip:
-            raise ConfigError("--robot franka needs --robot-ip ADDRESS")
+        source, make_backend, cfg = _camera_run(args, cfg, robot)
+    if robot == "franka":
         make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka)
+        cfg = replace(cfg, pipeline=replace(cfg.pipeline, confirm=_terminal_confirmation(args.yes)))
     if args.plan_only:
         make_backend = None
     try:
@@ -290,6 +288,63 @@ def _cmd_run(args: argparse.Namespace) -> int:
     finally:
         source.close()
     return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
+
+
+def _camera_run(
+    args: argparse.Namespace, cfg: RunConfig, robot: str | None
+) -> tuple[FrameSource, Callable[[Scene], RobotBackend] | None, RunConfig]:
+    """``run --camera``: the RealSense source, and what executes the plan. The camera watches the real
+    table, so it observes only the real robot; without ``--robot`` the run plans only, and with
+    ``--robot sim`` the simulated robot runs in the perceived scene, observed in simulation."""
+    require_realsense()  # a missing camera is the first thing to report
+    if not args.calibration:
+        raise ConfigError(
+            "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
+        )
+    source = RealSenseSource(extrinsics_path=args.calibration)
+    if robot is None:
+        if not args.plan_only:
+            print(
+                "run --camera without --robot franka: planning only (a simulated robot would push nothing on the "
+                "real table the camera watches); add --robot franka --robot-ip ADDRESS to execute"
+            )
+        return source, None, cfg
+    if robot == "sim":
+        if not args.plan_only:
+            print(
+                "run --camera --robot sim: the simulated robot executes in the perceived scene and the simulation "
+                "observes it (the camera, watching the real table, does not)"
+            )
+        return source, _sim_backend_factory(None), cfg
+    # the real robot: the camera tracks the objects after each edge
+    observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking)
+    return source, None, replace(cfg, pipeline=replace(cfg.pipeline, observer=observer))
+
+
+def _stdin_is_terminal() -> bool:
+    try:
+        return bool(sys.stdin is not None and sys.stdin.isatty())
+    except (AttributeError, ValueError, OSError):  # closed or replaced stdin
+        return False
+
+
+def _terminal_confirmation(assume_yes: bool) -> Callable[[str], bool]:
+    """The real robot's question before its first motion: the plan's preview printed, then "yes" typed
+    (``--yes``: printed and not asked). An end of input is a no; Ctrl-C interrupts the run."""
+
+    def confirm(preview: str) -> bool:
+        print()
+        print(preview)
+        if assume_yes:
+            print("--yes: starting the motion without asking")
+            return True
+        try:
+            answer = input("Move the robot now? Type 'yes' to start, anything else stops without moving: ")
+        except EOFError:
+            return False
+        return answer.strip().lower() in ("y", "yes")
+
+    return confirm
 
 
 def _next_frame(source: FrameSource) -> Frame:
@@ -450,8 +505,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)"
     )
-    r.add_argument("--robot", choices=["sim", "franka"], default="sim", help="execution backend (default sim)")
+    r.add_argument(
+        "--robot",
+        choices=["sim", "franka"],
+        default=None,
+        help="execution backend (default: sim with --recording; with --camera, none: plan only)",
+    )
     r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
+    r.add_argument(
+        "--yes",
+        action="store_true",
+        help="with --robot franka: show the plan and start moving without asking (default: ask in the terminal)",
+    )
     r.add_argument("--frames", type=int, default=1, help="frames fused by perception (default 1)")
     r.add_argument("--plan-only", action="store_true", help="stop after planning")
     r.add_argument("--save-plan", metavar="FILE", help="write the plan as JSON")

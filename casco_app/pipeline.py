@@ -32,6 +32,7 @@ from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
 from perception.sources import FrameSource, iter_frames
 from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
+from planning.collision import StaticCollisionChecker
 from planning.planner import Planner, PlannerOptions, PlanResult
 from planning.search import SearchStats
 from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
@@ -141,6 +142,8 @@ class PipelineOptions:
     (camera tracking); None: the backend observes. ``execute``: False plans only.
     ``robot``: the robot section. The planner's rollouts and the executor read this one object
     (their ``robot`` fields are pointed at it), so they cannot disagree.
+    ``confirm(preview)``: asked before the arm's first motion with the plan's preview (the real robot's
+    confirmation; execution.Executor); None: no question (the simulated robot).
     """
 
     robot: RobotSettings = field(default_factory=RobotSettings)
@@ -157,6 +160,7 @@ class PipelineOptions:
     progress: bool = True
     expected_objects: int | None = None
     observer: Callable[..., Any] | None = None
+    confirm: Callable[[str], bool] | None = None
 
     def __post_init__(self) -> None:
         # one robot section: the planner's rollouts and the executor read it, none keeps its own
@@ -217,6 +221,8 @@ class PipelineResult:
                 f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, "
                 f"{len(e.recoveries)} recovered faults, realized risk {e.realized_risk:.1f}"
             )
+            if e.error and not e.reached_goal:
+                rows.append(f"  {e.error}")
         rows.append("time per stage: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
         return "\n".join(rows)
 
@@ -330,6 +336,9 @@ def run_pipeline(
                 robot=robot,
                 base_T=scene.robot_base.matrix(),
                 observer=observer,
+                # the move to the start, re-sync segments and back-offs: checked like the roadmap's edges
+                static_check=StaticCollisionChecker(scene, robot, planner.options.roadmap.collision),
+                confirm=opt.confirm,
             )
 
             # vanished objects are left out of the replan's scene, edges a recovered fault stopped are blocked
