@@ -301,7 +301,7 @@ def _camera_run(
         raise ConfigError(
             "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
         )
-    source = RealSenseSource(extrinsics_path=args.calibration)
+    source = RealSenseSource(extrinsics_path=args.calibration, options=cfg.camera)
     if robot is None:
         if not args.plan_only:
             print(
@@ -391,7 +391,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
     else:
         if not args.calibration:
             raise ConfigError("record from a camera needs --calibration FILE")
-        source = RealSenseSource(extrinsics_path=args.calibration)
+        source = RealSenseSource(extrinsics_path=args.calibration, options=load_config(args.config).camera)
         task = {"source": "realsense"}
     rec = Recorder(out)
     try:
@@ -529,6 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", required=True, help="new directory to write")
     rec.add_argument("--sim", action="store_true", help="record the demo scene through the simulated camera")
     rec.add_argument("--calibration", metavar="FILE", help="extrinsics file (camera recordings)")
+    rec.add_argument("--config", help="TOML configuration file: its [camera] table (camera recordings)")
     rec.add_argument("--frames", type=int, default=1, help="frames to record (default 1)")
     rec.add_argument("--seed", type=int, default=3, help="demo scene seed (with --sim; default 3, the demo's)")
     rec.add_argument("--objects", type=int, default=6, help="demo scene objects (with --sim)")

@@ -22,6 +22,7 @@ from casco_robot.errors import CascoError, ConfigError
 from casco_robot.robot_settings import moved_keys, with_robot
 from execution.franka_backend import FrankaOptions
 from execution.sim_backend import SimOptions
+from perception.camera_checks import CameraOptions
 
 # Tables of the first layout (before the tables nested): a file that still uses them is told where they went.
 MOVED_TABLES = {"roadmap": "planner.roadmap", "rollout": "planner.rollout", "search": "planner.search"}
@@ -45,11 +46,13 @@ class DemoOptions:
 @dataclass
 class RunConfig:
     """Every option of a run: ``pipeline`` (what ``run_pipeline`` takes: robot, planner, executor,
-    perception, target, ...), the simulated and Franka backends' options, and the demo scene."""
+    perception, target, ...), the simulated and Franka backends' options, the live camera's, and the
+    demo scene."""
 
     pipeline: PipelineOptions = field(default_factory=PipelineOptions)
     sim: SimOptions = field(default_factory=SimOptions)
     franka: FrankaOptions = field(default_factory=FrankaOptions)
+    camera: CameraOptions = field(default_factory=CameraOptions)
     demo: DemoOptions = field(default_factory=DemoOptions)
 
     def __post_init__(self) -> None:

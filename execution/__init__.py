@@ -11,6 +11,8 @@ pylibfranka.
 - :mod:`execution.franka_backend`: ``FrankaBackend`` on pylibfranka (extra ``casco-robot[franka]``).
 - :mod:`execution.executor`: ``Plan``, ``Executor``, ``ExecutorOptions``, ``ExecutionReport``,
   ``EdgeRecord``, ``ReplanRecord``, ``RecoveryRecord``.
+- :mod:`execution.safety`: ``SegmentChecker`` (the static check of the motions the roadmap did
+  not certify: the move to a plan's start, re-sync segments, back-offs), ``plan_preview``.
 - :mod:`execution.replanning`: ``PlannerReplanner`` (the executor's replan callable on a
   ``planning.Planner``: blocked edges, vanished objects left out), ``execution_plan``.
 
@@ -41,6 +43,8 @@ _EXPORTS = {
     "EdgeRecord": "execution.executor",
     "ReplanRecord": "execution.executor",
     "RecoveryRecord": "execution.executor",
+    "SegmentChecker": "execution.safety",
+    "plan_preview": "execution.safety",
     "PlannerReplanner": "execution.replanning",
     "execution_plan": "execution.replanning",
 }

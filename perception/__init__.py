@@ -2,6 +2,7 @@
 
 - ``perception.frames``: Frame, Intrinsics, extrinsics-file hook
 - ``perception.sources``: FrameSource protocol, RealSenseSource, BagSource, RecordingSource, Recorder
+- ``perception.camera_checks``: a live camera's options, its intrinsics against the calibration, undistortion
 - ``perception.simcamera``: SimulatedCamera (Open3D raycasting, depth noise, ground-truth masks)
 - ``perception.pointcloud``, ``perception.segmentation``: base-frame points, supports, segments
 - ``perception.segments``: the types segmentation hands on (options, support planes, segments)
@@ -26,6 +27,9 @@ _EXPORTS = {
     "FrameError": "perception.frames",
     "load_T_base_camera": "perception.frames",
     "load_intrinsics": "perception.frames",
+    "load_distortion": "perception.frames",
+    "CameraOptions": "perception.camera_checks",
+    "CameraError": "perception.camera_checks",
     "FrameSource": "perception.sources",
     "RealSenseSource": "perception.sources",
     "BagSource": "perception.sources",

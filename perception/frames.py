@@ -168,6 +168,13 @@ def load_intrinsics(path: str | os.PathLike) -> Intrinsics:
     return Intrinsics(float(k.fx), float(k.fy), float(k.cx), float(k.cy), int(k.width), int(k.height))
 
 
+def load_distortion(path: str | os.PathLike) -> tuple[float, ...]:
+    """The lens distortion coefficients (OpenCV's k1, k2, p1, p2[, k3, ...]) stored with the intrinsics in a
+    calibration extrinsics file; () when it records none."""
+    k = _load_extrinsics(path).intrinsics
+    return tuple(float(d) for d in getattr(k, "distortion", ()))
+
+
 def measured_depth(f: Frame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each point's depth in frame ``f`` and the depth ``f`` measured at its pixel: (inside, z, measured),
     measured 0 where the pixel has no valid depth or the point projects outside the image."""

@@ -31,7 +31,7 @@ read; a problem raises RecordingFormatError naming the file and the field.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -40,6 +40,7 @@ import numpy.typing as npt
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
+from perception.camera_checks import CameraError, CameraOptions, Undistortion, check_intrinsics, distortion_shift
 from perception.frames import (
     Frame,
     FrameError,
@@ -47,6 +48,8 @@ from perception.frames import (
     check_transform,
     depth_from_uint16,
     depth_to_uint16,
+    load_distortion,
+    load_intrinsics,
     load_T_base_camera,
 )
 
@@ -61,7 +64,7 @@ if TYPE_CHECKING:
 _Entry = tuple[str, str, float, np.ndarray, str | None, dict[int, str] | None]
 
 
-class CameraNotFoundError(CascoError):
+class CameraNotFoundError(CameraError):
     """No RealSense camera could be opened (not connected, busy, or unsupported configuration)."""
 
 
@@ -119,11 +122,14 @@ def _frame_from_rgbd(
     return Frame(color.astype(np.uint8), depth_from_uint16(depth, depth_scale), intrinsics, timestamp, T)
 
 
-def require_realsense() -> list[Any]:
-    """The connected RealSense devices; CameraNotFoundError naming the problem when there are none."""
-    import open3d as o3d
+def require_realsense(io: Any = None) -> list[Any]:
+    """The connected RealSense devices; CameraNotFoundError naming the problem when there are none.
+    ``io``: the module with Open3D's ``RealSenseSensor`` (default ``open3d.t.io``; tests pass a fake)."""
+    if io is None:
+        import open3d as o3d
 
-    devices = o3d.t.io.RealSenseSensor.enumerate_devices()
+        io = o3d.t.io
+    devices = list(io.RealSenseSensor.enumerate_devices())
     if not devices:
         raise CameraNotFoundError(
             "no RealSense camera found (Open3D RealSenseSensor.enumerate_devices() lists none): check that it is "
@@ -132,12 +138,27 @@ def require_realsense() -> list[Any]:
     return devices
 
 
+# Open3D's capture_frame(wait=True) waits with librealsense's try_wait_for_frames, whose default is 5 s,
+# and returns an empty image when no frame came.
+CAPTURE_TIMEOUT_S = 5.0
+# color formats Open3D can deliver as 8-bit images, and whether their channels are blue first
+_COLOR_FORMATS = {"RGB8": False, "RGBA8": False, "BGR8": True, "BGRA8": True}
+
+
 class RealSenseSource:
     """Live frames from a RealSense camera, depth aligned to color.
 
     ``config``: RealSense options as Open3D's ``RealSenseSensorConfig`` map, e.g.
-    ``{"serial": "...", "color_resolution": "640,480", "depth_resolution": "640,480", "fps": "30"}``.
+    ``{"serial": "...", "color_resolution": "640,480", "depth_resolution": "640,480", "fps": "30"}``;
+    without a ``color_resolution`` the camera streams at the calibration file's resolution.
     Raises CameraNotFoundError naming the problem when no camera can be opened.
+
+    Before the first frame is delivered (``options``, perception.camera_checks): the stream's
+    intrinsics are checked against the calibration file's (``extrinsics_path``, or ``calibrated``),
+    its lens distortion (``distortion``, else the calibration file's coefficients) is undistorted or
+    refused, and ``warmup_frames`` frames are dropped. A capture that fails, or brings no frame within
+    librealsense's 5 s wait, raises CameraError naming the camera (``name``). ``io``: the module with
+    Open3D's ``RealSenseSensor`` and ``RealSenseSensorConfig`` (default ``open3d.t.io``; tests pass a fake).
     """
 
     def __init__(
@@ -146,10 +167,17 @@ class RealSenseSource:
         extrinsics_path: str | os.PathLike | None = None,
         config: dict[str, str] | None = None,
         device_index: int = 0,
+        options: CameraOptions | None = None,
+        calibrated: Intrinsics | None = None,
+        distortion: Sequence[float] | None = None,
+        io: Any = None,
     ) -> None:
-        import open3d as o3d
+        if io is None:
+            import open3d as o3d
 
-        devices = require_realsense()
+            io = o3d.t.io
+        self.options = options or CameraOptions()
+        devices = require_realsense(io)
         if not (config and "serial" in config) and not 0 <= device_index < len(devices):
             raise CameraNotFoundError(
                 f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected"
@@ -157,23 +185,93 @@ class RealSenseSource:
         self.T_base_camera = resolve_T_base_camera(
             T_base_camera, extrinsics_path
         )  # after the device check: a missing camera is the first thing to report
-        self._sensor = o3d.t.io.RealSenseSensor()
+        if extrinsics_path is not None:
+            calibrated = calibrated or load_intrinsics(extrinsics_path)
+            distortion = load_distortion(extrinsics_path) if distortion is None else distortion
+        self.calibrated = calibrated
+        config = dict(config or {})
+        if calibrated is not None and not config.get("color_resolution"):
+            config["color_resolution"] = f"{calibrated.width},{calibrated.height}"
+        self._sensor = io.RealSenseSensor()
+        self._open(io, config, device_index)
+        md = self._sensor.get_metadata()
+        self.name = f"RealSense {md.device_name or 'camera'} (serial {md.serial_number or '?'})"
+        self.depth_scale = float(md.depth_scale)
+        self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
+        self._undistort: Undistortion | None = None
         try:
-            self._sensor.init_sensor(o3d.t.io.RealSenseSensorConfig(config or {}), device_index, "")
+            self._blue_first = self._check_stream(str(md.color_format), extrinsics_path, tuple(distortion or ()))
+            for _ in range(self.options.warmup_frames):  # auto exposure settles
+                self._capture()
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, io: Any, config: dict[str, str], device_index: int) -> None:
+        try:
+            ok = self._sensor.init_sensor(io.RealSenseSensorConfig(config), device_index, "")
+            if ok is False:  # Open3D logs librealsense's reason and returns false
+                raise RuntimeError("Open3D RealSenseSensor.init_sensor refused the configuration")
             self._sensor.start_capture(False)
         except RuntimeError as e:
             raise CameraNotFoundError(
-                f"RealSense camera could not be opened with config {config or {}}: {str(e).strip().splitlines()[-1]}"
+                f"RealSense camera could not be opened with config {config}: {str(e).strip().splitlines()[-1]}"
             ) from None
-        md = self._sensor.get_metadata()
-        self.depth_scale = float(md.depth_scale)
-        self.intrinsics = _intrinsics_from_o3d(md.intrinsics, md.width, md.height)
+
+    def _check_stream(self, color_format: str, source: str | os.PathLike | None, distortion: tuple[float, ...]) -> bool:
+        """The stream against the calibration (CameraError when it does not fit); whether color is BGR."""
+        o = self.options
+        if color_format not in _COLOR_FORMATS:
+            raise CameraError(
+                f"{self.name}: color format {color_format!r} is not supported; stream one of "
+                f"{sorted(_COLOR_FORMATS)} (config color_format RS2_FORMAT_RGB8)"
+            )
+        K = self.intrinsics
+        if self.calibrated is not None:
+            check_intrinsics(K, self.calibrated, o.intrinsics_tolerance, self.name, str(source or "the calibration"))
+        K_lens = (self.calibrated or K).matrix()
+        shift = distortion_shift(K_lens, distortion, K.width, K.height)
+        if shift > o.distortion_tolerance:
+            if not o.undistort:
+                raise CameraError(
+                    f"{self.name}: the lens distortion {list(distortion)} moves pixels by up to {shift:.1f} px "
+                    f"(tolerance {o.distortion_tolerance:g} px) and perception models a pinhole camera; set "
+                    "[camera] undistort = true"
+                )
+            self._undistort = Undistortion(K_lens, distortion, K)
+        return _COLOR_FORMATS[color_format]
+
+    def _capture(self) -> o3d.t.geometry.RGBDImage:
+        """The next frame set; CameraError naming the camera when the capture fails or brings nothing."""
+        try:
+            im = self._sensor.capture_frame(True, True)
+        except RuntimeError as e:
+            raise CameraError(f"{self.name}: capture failed: {str(e).strip().splitlines()[-1]}") from None
+        if im.is_empty() or im.color.is_empty() or im.depth.is_empty():
+            raise CameraError(
+                f"{self.name} delivered no frame within librealsense's {CAPTURE_TIMEOUT_S:g} s wait (an empty image "
+                "from Open3D's capture_frame): check the USB 3 connection and that no other process streams from it"
+            )
+        return im
 
     def read(self) -> Frame | None:
-        im = self._sensor.capture_frame(True, True)
-        return _frame_from_rgbd(
-            im, self.intrinsics, self.depth_scale, self._sensor.get_timestamp() * 1e-6, self.T_base_camera
-        )
+        im = self._capture()
+        K = self.intrinsics
+        color = np.asarray(im.color.as_tensor().numpy())
+        raw = np.asarray(im.depth.as_tensor().numpy())
+        if color.shape[:2] != (K.height, K.width) or raw.shape[:2] != (K.height, K.width) or color.ndim != 3:
+            raise CameraError(
+                f"{self.name}: a frame of color {color.shape} and depth {raw.shape} for a {K.width}x{K.height} stream"
+            )
+        color = color[..., :3]
+        if self._blue_first:
+            color = color[..., ::-1]
+        raw = raw.reshape(K.height, K.width)
+        if self._undistort is not None:
+            color, raw = self._undistort.color(np.ascontiguousarray(color)), self._undistort.depth(raw)
+        timestamp = self._sensor.get_timestamp() * 1e-6
+        depth = depth_from_uint16(raw, self.depth_scale)
+        return Frame(np.ascontiguousarray(color, dtype=np.uint8), depth, K, timestamp, self.T_base_camera)
 
     def close(self) -> None:
         self._sensor.stop_capture()
