@@ -35,6 +35,7 @@ from casco_app.pipeline import (
     _weights,
     assess_risk,
     camera_observer,
+    frame_settle,
     franka_factory,
     run_pipeline,
 )
@@ -317,7 +318,9 @@ def _camera_run(
             )
         return source, _sim_backend_factory(None), cfg
     # the real robot: the camera tracks the objects after each edge
-    observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking)
+    # the real robot: after each edge the camera waits for the scene to be still, then tracks the objects
+    settle = frame_settle(cfg.pipeline.robot)
+    observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking, settle)
     return source, None, replace(cfg, pipeline=replace(cfg.pipeline, observer=observer))
 
 

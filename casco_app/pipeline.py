@@ -30,6 +30,7 @@ from execution.replanning import PlannerReplanner, execution_plan
 from perception.frames import Frame
 from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
+from perception.settle import FrameSettle
 from perception.sources import FrameSource, iter_frames
 from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
 from planning.collision import StaticCollisionChecker
@@ -390,14 +391,24 @@ def franka_factory(
 
 
 def camera_observer(
-    capture: Callable[[RobotBackend], Callable[[], list[Frame]]], options: TrackingOptions | None = None
+    capture: Callable[[RobotBackend], Callable[[], list[Frame]]],
+    options: TrackingOptions | None = None,
+    settle: FrameSettle | None = None,
 ) -> Callable[..., CameraObserver]:
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
     returns after each edge (perception.tracking), starting from the supports perception found; the arm's
-    points are masked at the backend's measured joints."""
+    points are masked at the backend's measured joints. ``settle``: first wait until consecutive frames
+    show the scene still (``frame_settle``: the real robot's camera); None: track the first capture."""
 
     def make(scene: Scene, built: SceneBuildResult, backend: RobotBackend, log: RerunLog) -> CameraObserver:
         tracker = ObjectTracker(scene, built.segmentation.supports, options)
-        return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints)  # masks the arm
+        # the backend's joints: the arm's points are masked
+        return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints, settle=settle)
 
     return make
+
+
+def frame_settle(robot: RobotSettings) -> FrameSettle:
+    """The robot section's settle rule on a camera: ``settle_frames`` consecutive frames whose depth
+    changed by less than ``settle_frame_motion`` from the one before, waited for at most ``settle_cap``."""
+    return FrameSettle(robot.settle_frame_motion, robot.settle_frames, robot.settle_cap)

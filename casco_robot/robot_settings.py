@@ -121,7 +121,8 @@ class RobotSettings:
     the window = at rest; ``settle_still_window`` (s): or no object moved beyond the snap
     thresholds for this long (a can rocking in its contacts); ``settle_cap`` (s): the safety net.
     ``settle_frame_motion`` (m) and ``settle_frames``: on a camera, at rest = that many
-    consecutive frames whose tracked objects moved less than this between frames.
+    consecutive frames whose depth changed by less than this from the frame before (per image
+    tile, the median change; perception.settle), waited for at most ``settle_cap``.
     """
 
     model: RobotModel = "panda"

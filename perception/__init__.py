@@ -3,6 +3,7 @@
 - ``perception.frames``: Frame, Intrinsics, extrinsics-file hook
 - ``perception.sources``: FrameSource protocol, RealSenseSource, BagSource, RecordingSource, Recorder
 - ``perception.camera_checks``: a live camera's options, its intrinsics against the calibration, undistortion
+- ``perception.settle``: the settle rule on a camera (consecutive depth frames still) before observing
 - ``perception.simcamera``: SimulatedCamera (Open3D raycasting, depth noise, ground-truth masks)
 - ``perception.pointcloud``, ``perception.segmentation``: base-frame points, supports, segments
 - ``perception.segments``: the types segmentation hands on (options, support planes, segments)
@@ -30,6 +31,7 @@ _EXPORTS = {
     "load_distortion": "perception.frames",
     "CameraOptions": "perception.camera_checks",
     "CameraError": "perception.camera_checks",
+    "FrameSettle": "perception.settle",
     "FrameSource": "perception.sources",
     "RealSenseSource": "perception.sources",
     "BagSource": "perception.sources",

@@ -41,6 +41,7 @@ from perception.frames import Frame, measured_depth
 from perception.pointcloud import crop_mask, voxel_downsample
 from perception.segmentation import euclidean_clusters
 from perception.segments import SegmentationOptions, SupportPlane
+from perception.settle import FrameSettle, SettleReport, wait_until_still
 
 if TYPE_CHECKING:
     from perception.arm import ArmModel
@@ -771,6 +772,10 @@ class CameraObserver:
     rendering the simulated true world). ``joints()`` reads the arm's joints (the backend's
     ``read_joints``), so the arm's points are masked; None: not masked. ``rerun`` logs tracked
     poses beside the predicted ones on the ``time`` timeline, with the frame they came from.
+    ``settle``: before tracking, capture until the scene is still by the robot section's settle
+    rule on a camera (perception.settle; ``settle_reports`` keeps each wait, and a wait that
+    reached the cap is logged as a warning); None: track the first capture (the simulated robot
+    holds its vertex until the physics is at rest before it is observed). ``now``: the cap's clock.
     """
 
     tracker: ObjectTracker
@@ -779,11 +784,19 @@ class CameraObserver:
     joints: Callable[[], np.ndarray] | None = None
     observations: list[Observation] = field(default_factory=list)
     capture_seconds: list[float] = field(default_factory=list)
+    settle: FrameSettle | None = None
+    now: Callable[[], float] = time.monotonic
+    settle_reports: list[SettleReport] = field(default_factory=list)
 
     def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Observation:
         """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
         t = time.perf_counter()
-        frames = self.capture()
+        waited = None
+        if self.settle is None:
+            frames = self.capture()
+        else:
+            frames, waited = wait_until_still(self.capture, self.settle, self.now)
+            self.settle_reports.append(waited)
         q = None if self.joints is None else np.asarray(self.joints(), dtype=float)
         self.capture_seconds.append(time.perf_counter() - t)
         obs = self.tracker.observe(frames, predicted, q)
@@ -793,6 +806,13 @@ class CameraObserver:
             log.log_tracking(
                 clock, len(self.observations) - 1, frames[-1], obs, predicted, self.tracker.scene.object_names
             )
+            if waited is not None and not waited.still:
+                log.log_event(
+                    clock,
+                    f"camera: the scene was not still after {waited.seconds:.1f} s ({waited.frames} frames, depth "
+                    f"still changing by {waited.motion * 1000:.1f} mm between frames); observed anyway",
+                    "WARN",
+                )
             for e in obs.events():
                 log.log_event(clock, f"camera: {e}", "WARN")
         return obs
