@@ -42,7 +42,7 @@ def captured(monkeypatch):
     monkeypatch.setattr(cli, "require_realsense", require)
     monkeypatch.setattr(cli, "RealSenseSource", FakeSource)
     monkeypatch.setattr(cli, "run_pipeline", pipeline)
-    monkeypatch.setattr(cli, "_stdin_is_terminal", lambda: False)
+    monkeypatch.setattr(cli, "_stdin_is_terminal", lambda: False, raising=False)
     return seen
 
 
