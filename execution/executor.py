@@ -140,7 +140,8 @@ class ExecutorOptions:
     ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex
     for the plan to start where the arm stands. ``move_to_start``: farther off, move the arm to the
     first vertex along the straight joint segment, checked against the static obstacles (the
-    executor's ``static_check``) and timed at ``start_speed_factor``; False (or no ``static_check``):
+    executor's ``static_check``) and timed by the shared law at ``start_move_speed`` (a speed factor:
+    this move is no plan's edge, the planner predicted nothing of it); False (or no ``static_check``):
     refuse to start.
     ``max_recoveries``: backend faults recovered per run (recover, back off, replan with the edge
     blocked); 0: a fault stops the run.
@@ -161,7 +162,7 @@ class ExecutorOptions:
     resync_tolerance: float = 0.1
     max_recoveries: int = 2
     move_to_start: bool = True
-    start_speed_factor: float = 0.2
+    start_move_speed: float = 0.2
 
     def __post_init__(self) -> None:
         self.validate()
@@ -176,13 +177,13 @@ class ExecutorOptions:
             "log_rate_hz",
             "start_tolerance",
             "resync_tolerance",
-            "start_speed_factor",
+            "start_move_speed",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
                 raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
-        if self.start_speed_factor > 1:
-            raise ConfigError(f"ExecutorOptions.start_speed_factor must lie in (0, 1], got {self.start_speed_factor!r}")
+        if self.start_move_speed > 1:
+            raise ConfigError(f"ExecutorOptions.start_move_speed must lie in (0, 1], got {self.start_move_speed!r}")
         if not isinstance(self.move_to_start, bool):
             raise ConfigError(f"ExecutorOptions.move_to_start must be true or false, got {self.move_to_start!r}")
         for name in ("max_replans", "max_recoveries"):
@@ -492,11 +493,11 @@ class Executor:
         if hit is not None:
             self._refuse(report, f"{where}; the straight joint move to it is not sent: {hit}; {hint}")
         try:
-            trajectory = time_edge(q_now, q0, o.start_speed_factor, o.robot.arm)
+            trajectory = time_edge(q_now, q0, o.start_move_speed, o.robot.arm)
             validate_trajectory(trajectory, q_now, o.check)
         except CascoError as e:
             self._refuse(report, f"{where}; the move to it is refused: {e}; {hint}", e)
-        return StartMove(v0, q_now, q0, trajectory, o.start_speed_factor)
+        return StartMove(v0, q_now, q0, trajectory, o.start_move_speed)
 
     def _timed_edge(self, plan: Plan, k: int, report: ExecutionReport, clock: float) -> tuple[EdgeTrajectory, float]:
         """Edge ``k`` timed by the shared law and checked, from the measured joints when a contact held the arm
