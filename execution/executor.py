@@ -19,6 +19,13 @@ A contact can leave the arm held slightly off the vertex it was sent to; the nex
 starts from the measured joints (a straight segment to its end vertex, timed by the same law)
 as long as they are within ``resync_tolerance`` of the vertex, and the run stops otherwise.
 
+Before the first motion the arm is moved to the plan's first vertex when it stands elsewhere,
+along the straight joint segment certified free of the static obstacles (``static_check``;
+refused otherwise, before anything moves), and the plan's preview (execution.safety) is logged
+and handed to ``confirm`` (the real robot's question); a no moves nothing. Re-sync segments and
+recovery back-offs, which no roadmap check certified either, are checked the same way before
+they are sent; one that collides is not sent and the run stops.
+
 A backend fault during an edge (the Franka's reflex, the simulated arm's tracking-error limit: the
 arm was blocked by what the believed scene did not hold) is recovered up to ``max_recoveries``
 times: the backend's ``recover()`` (libfranka's automatic error recovery), a timed move back to
