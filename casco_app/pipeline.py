@@ -30,8 +30,10 @@ from execution.replanning import PlannerReplanner, execution_plan
 from perception.frames import Frame
 from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
+from perception.settle import FrameSettle
 from perception.sources import FrameSource, iter_frames
 from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
+from planning.collision import StaticCollisionChecker
 from planning.planner import Planner, PlannerOptions, PlanResult
 from planning.search import SearchStats
 from risk.estimators import FallbackChain, LabelTableEstimator, ManualEstimator
@@ -141,6 +143,8 @@ class PipelineOptions:
     (camera tracking); None: the backend observes. ``execute``: False plans only.
     ``robot``: the robot section. The planner's rollouts and the executor read this one object
     (their ``robot`` fields are pointed at it), so they cannot disagree.
+    ``confirm(preview)``: asked before the arm's first motion with the plan's preview (the real robot's
+    confirmation; execution.Executor); None: no question (the simulated robot).
     """
 
     robot: RobotSettings = field(default_factory=RobotSettings)
@@ -157,6 +161,7 @@ class PipelineOptions:
     progress: bool = True
     expected_objects: int | None = None
     observer: Callable[..., Any] | None = None
+    confirm: Callable[[str], bool] | None = None
 
     def __post_init__(self) -> None:
         # one robot section: the planner's rollouts and the executor read it, none keeps its own
@@ -217,6 +222,8 @@ class PipelineResult:
                 f"execution: {e.status}, {len(e.edges)} edges executed, {len(e.replans)} replans, "
                 f"{len(e.recoveries)} recovered faults, realized risk {e.realized_risk:.1f}"
             )
+            if e.error and not e.reached_goal:
+                rows.append(f"  {e.error}")
         rows.append("time per stage: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
         return "\n".join(rows)
 
@@ -330,6 +337,9 @@ def run_pipeline(
                 robot=robot,
                 base_T=scene.robot_base.matrix(),
                 observer=observer,
+                # the move to the start, re-sync segments and back-offs: checked like the roadmap's edges
+                static_check=StaticCollisionChecker(scene, robot, planner.options.roadmap.collision),
+                confirm=opt.confirm,
             )
 
             # vanished objects are left out of the replan's scene, edges a recovered fault stopped are blocked
@@ -381,14 +391,24 @@ def franka_factory(
 
 
 def camera_observer(
-    capture: Callable[[RobotBackend], Callable[[], list[Frame]]], options: TrackingOptions | None = None
+    capture: Callable[[RobotBackend], Callable[[], list[Frame]]],
+    options: TrackingOptions | None = None,
+    settle: FrameSettle | None = None,
 ) -> Callable[..., CameraObserver]:
     """``PipelineOptions.observer`` for a camera: track the perceived objects in the frames ``capture(backend)``
     returns after each edge (perception.tracking), starting from the supports perception found; the arm's
-    points are masked at the backend's measured joints."""
+    points are masked at the backend's measured joints. ``settle``: first wait until consecutive frames
+    show the scene still (``frame_settle``: the real robot's camera); None: track the first capture."""
 
     def make(scene: Scene, built: SceneBuildResult, backend: RobotBackend, log: RerunLog) -> CameraObserver:
         tracker = ObjectTracker(scene, built.segmentation.supports, options)
-        return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints)  # masks the arm
+        # the backend's joints: the arm's points are masked
+        return CameraObserver(tracker, capture(backend), rerun=log, joints=backend.read_joints, settle=settle)
 
     return make
+
+
+def frame_settle(robot: RobotSettings) -> FrameSettle:
+    """The robot section's settle rule on a camera: ``settle_frames`` consecutive frames whose depth
+    changed by less than ``settle_frame_motion`` from the one before, waited for at most ``settle_cap``."""
+    return FrameSettle(robot.settle_frame_motion, robot.settle_frames, robot.settle_cap)
