@@ -49,6 +49,7 @@ from casco_robot.scenarios import tabletop_instance
 from casco_robot.scene import Scene, load_scene
 from casco_robot.world import build_spec
 from execution.backend import RobotBackend
+from execution.reflexes import DEFAULT_FORCE_LIMIT
 from execution.sim_backend import SimulatedBackend
 from perception.evaluation import tracking_observer
 from perception.frames import Frame
@@ -260,6 +261,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if robot == "franka" and not args.plan_only:
         if not args.robot_ip:
             raise ConfigError("--robot franka needs --robot-ip ADDRESS")
+        _require_force_limit(cfg, args)
         if not args.yes and not _stdin_is_terminal():
             raise ConfigError(
                 "run --robot franka asks for a confirmation before the arm moves and stdin is not a terminal: "
@@ -278,7 +280,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         source, make_backend, cfg = _camera_run(args, cfg, robot)
     if robot == "franka":
-        make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka)
+        make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka, franky=cfg.franky)
         cfg = replace(cfg, pipeline=replace(cfg.pipeline, confirm=_terminal_confirmation(args.yes)))
     if args.plan_only:
         make_backend = None
@@ -322,6 +324,17 @@ def _camera_run(
     settle = frame_settle(cfg.pipeline.robot)
     observer = camera_observer(lambda backend: lambda: [_next_frame(source)], cfg.pipeline.tracking, settle)
     return source, None, replace(cfg, pipeline=replace(cfg.pipeline, observer=observer))
+
+
+def _require_force_limit(cfg: RunConfig, args: argparse.Namespace) -> None:
+    """The real robot pushes only with a force limit the planner and its reflexes share: without one
+    the planner plans pushes of any force and the robot keeps whatever thresholds it has."""
+    if cfg.pipeline.robot.force_limit is None and not getattr(args, "no_force_limit", False):
+        raise ConfigError(
+            f"--robot franka needs a force limit: add --force-limit N or [robot] force_limit = N (measured default "
+            f"{DEFAULT_FORCE_LIMIT:g} N: docs/robot.md#the-force-limit), or --no-force-limit to let the planner "
+            "plan pushes of any force (the robot still stops at its backend's own thresholds)"
+        )
 
 
 def _stdin_is_terminal() -> bool:
@@ -515,6 +528,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="execution backend (default: sim with --recording; with --camera, none: plan only)",
     )
     r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
+    r.add_argument(
+        "--no-force-limit",
+        action="store_true",
+        help="with --robot franka: run without a force limit (refused by default: the planner and the robot's "
+        "reflexes should share one, --force-limit N)",
+    )
     r.add_argument(
         "--yes",
         action="store_true",

@@ -43,6 +43,7 @@ from risk.vlm import VLMConfig, VLMEstimator
 
 if TYPE_CHECKING:
     from execution.franka_backend import FrankaOptions
+    from execution.franky_backend import FrankyOptions
 
 
 class PipelineError(CascoError):
@@ -375,15 +376,28 @@ def no_plan_message(plan: PlanResult, force_limit: float | None) -> str:
 
 
 def franka_factory(
-    address: str, planner: PlannerOptions, options: FrankaOptions | None = None, module: Any = None
+    address: str,
+    planner: PlannerOptions,
+    options: FrankaOptions | None = None,
+    module: Any = None,
+    franky: FrankyOptions | None = None,
 ) -> Callable[[Scene], RobotBackend]:
     """``make_backend`` for a Franka at ``address`` that reads the planner's robot section (``[robot]``,
     ``--force-limit``): one force limit, so the planner only plans pushes the robot's reflexes allow,
-    and the robot stops where the planner's model says "blocked". ``options`` (FrankaOptions) may set
-    the rest; ``module`` replaces pylibfranka (tests)."""
-    from execution.franka_backend import FrankaBackend
+    and the robot stops where the planner's model says "blocked". ``options.backend`` chooses the
+    library: "franky" (default; ``franky``: its FrankyOptions, the ``[franky]`` table) or
+    "pylibfranka" (``options``' other fields). ``module`` replaces the library (tests)."""
+    from execution.franka_backend import FrankaOptions
+    from execution.franky_backend import FrankyOptions
 
     fopt = with_robot(options or FrankaOptions(), planner.rollout.robot)
+    if fopt.backend == "franky":
+        from execution.franky_backend import FrankyBackend
+
+        kopt = with_robot(franky or FrankyOptions(), planner.rollout.robot)
+        return lambda scene: FrankyBackend(address, kopt, module=module)
+    from execution.franka_backend import FrankaBackend
+
     return lambda scene: FrankaBackend(address, fopt, module=module)
 
 

@@ -21,6 +21,7 @@ from casco_app.pipeline import PipelineOptions
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.robot_settings import moved_keys, with_robot
 from execution.franka_backend import FrankaOptions
+from execution.franky_backend import FrankyOptions
 from execution.sim_backend import SimOptions
 from perception.camera_checks import CameraOptions
 
@@ -52,12 +53,14 @@ class RunConfig:
     pipeline: PipelineOptions = field(default_factory=PipelineOptions)
     sim: SimOptions = field(default_factory=SimOptions)
     franka: FrankaOptions = field(default_factory=FrankaOptions)
+    franky: FrankyOptions = field(default_factory=FrankyOptions)
     camera: CameraOptions = field(default_factory=CameraOptions)
     demo: DemoOptions = field(default_factory=DemoOptions)
 
     def __post_init__(self) -> None:
         # the backends read the pipeline's robot section too (its planner and executor do already)
         self.sim = with_robot(self.sim, self.pipeline.robot)
+        self.franky = with_robot(self.franky, self.pipeline.robot)
         self.franka = with_robot(self.franka, self.pipeline.robot)
 
     def tables(self) -> dict[str, Any]:

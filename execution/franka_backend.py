@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from casco_robot.errors import TrajectoryError
+from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
@@ -45,6 +45,11 @@ def import_pylibfranka() -> ModuleType:
 class FrankaOptions:
     """Settings of the Franka backend.
 
+    ``backend``: which library drives the arm for ``--robot franka``: "franky" (franky-control: its
+    1 kHz loop in C++, the ``[franky]`` table's options; docs/robot.md#recommendation-for---robot-franka)
+    or "pylibfranka" (this module: the loop in Python, for robots franky does not serve); the
+    remaining fields are this module's.
+
     ``realtime``: "enforce" (libfranka refuses to run without a real-time kernel) or "ignore".
     ``controller``: the robot's internal controller tracking the joint positions,
     "joint_impedance" or "cartesian_impedance".
@@ -58,12 +63,30 @@ class FrankaOptions:
     counts as failed (the arm was held back, for example by an unexpectedly heavy object).
     """
 
+    backend: str = "franky"
     realtime: str = "enforce"
     controller: str = "joint_impedance"
     check: TrajectoryCheck | None = None
     collision_thresholds: tuple | None = None
     robot: RobotSettings = shared_robot()
     final_tolerance: float = 0.02
+
+    def validate(self) -> None:
+        """ConfigError naming the first field out of its choices or range."""
+        for name, choices in (
+            ("backend", BACKENDS),
+            ("realtime", ("enforce", "ignore")),
+            ("controller", ("joint_impedance", "cartesian_impedance")),
+        ):
+            if getattr(self, name) not in choices:
+                raise ConfigError(f"FrankaOptions.{name} must be one of {choices}, got {getattr(self, name)!r}")
+        if not (isinstance(self.final_tolerance, (int, float)) and 0 < self.final_tolerance < np.inf):
+            raise ConfigError(
+                f"FrankaOptions.final_tolerance must be a finite number > 0, got {self.final_tolerance!r}"
+            )
+
+
+BACKENDS = ("franky", "pylibfranka")
 
 
 def collision_thresholds_for(force_limit: float) -> tuple:

@@ -14,7 +14,7 @@ def _franka_forces(planner_options):
     """Cartesian force thresholds (lower, upper) the Franka backend built for ``planner_options`` sets."""
     arm = fake_pylibfranka.FakeArm(vertex_configs()[0])
     make = franka_factory(
-        "robot", planner_options, FrankaOptions(realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})
+        "robot", planner_options, FrankaOptions(backend="pylibfranka", realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})
     )
     make(None)
     if arm.collision_thresholds is None:
@@ -81,3 +81,22 @@ def test_config_command_shows_the_robot_section_once(capsys):
     robot = out.split("[robot]\n")[1].split("\n[")[0]
     assert "# force_limit = (unset)" in robot and "speed_factor = 0.5" in robot
     assert out.count("speed_factor") == 1 and out.count("force_limit") == 1
+
+
+def test_the_real_robot_is_refused_without_a_force_limit_before_anything_opens(capsys):
+    from casco_app.cli import main
+
+    rc = main(["run", "--camera", "--robot", "franka", "--robot-ip", "127.0.0.1", "--rerun", "off"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--robot franka needs a force limit" in err and "--force-limit N" in err, err
+    assert "Traceback" not in err and "calibration" not in err  # refused before the camera is opened
+
+
+def test_the_franka_table_names_its_backend_choices(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('[franka]\nbackend = "libfranka"\n')
+    with pytest.raises(ConfigError, match=r"FrankaOptions.backend must be one of \('franky', 'pylibfranka'\)"):
+        load_config(str(f))
+    f.write_text('[franky]\nreflex_margin = 2.0\n[robot]\nmodel = "fr3"\n')
+    cfg = load_config(str(f))
+    assert cfg.franky.reflex_margin == 2.0 and cfg.franky.robot is cfg.pipeline.robot and cfg.franka.backend == "franky"

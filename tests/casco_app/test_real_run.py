@@ -65,7 +65,7 @@ def test_run_camera_with_the_simulated_robot_is_observed_in_simulation_not_by_th
 
 
 def test_the_real_robot_without_a_terminal_or_yes_is_refused_before_the_camera_opens(captured, capsys):
-    rc = cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2"])
+    rc = cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "stdin is not a terminal" in err and "--yes" in err
@@ -75,14 +75,14 @@ def test_the_real_robot_without_a_terminal_or_yes_is_refused_before_the_camera_o
 def test_the_real_robot_with_yes_executes_observed_by_the_camera_and_confirms_without_asking(
     captured, capsys, monkeypatch
 ):
-    assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--yes"]) == 2
+    assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--yes"]) == 2
     opt = captured["options"]
     assert captured["make_backend"] is not None and opt.observer is not None and opt.confirm is not None
     monkeypatch.setattr("builtins.input", lambda prompt="": pytest.fail("--yes must not ask"))
     assert opt.confirm("motion plan: 2 edges") is True
     assert "motion plan: 2 edges" in capsys.readouterr().out
     # planning only needs no confirmation and no terminal
-    assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--plan-only"]) == 2
+    assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--plan-only"]) == 2
     assert captured["make_backend"] is None
 
 

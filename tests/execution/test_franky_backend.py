@@ -212,3 +212,30 @@ def test_stop_reaction_is_a_fault_until_recovered_and_the_executor_replans_aroun
     assert calls == [(1, {"blocked": ((1, 2),)})]
     assert [e.edge for e in report.edges] == [(0, 1), (1, 2), (1, 3), (3, 2)]
     assert np.abs(fb.read_joints() - configs[2]).max() < 0.03
+
+
+@needs_sim
+def test_robot_franka_drives_franky_by_default_with_the_planners_one_robot_section(sim):
+    """``--robot franka``'s factory: franky unless [franka] backend = "pylibfranka", reading the planner's
+    robot section (the FR3 model, the force limit behind its stop and its reflex)."""
+    from casco_app.pipeline import franka_factory
+    from execution.franka_backend import FrankaBackend, FrankaOptions
+    from planning.planner import PlannerOptions
+    from planning.rollout import RolloutOptions
+    from tests.execution import fake_pylibfranka
+
+    robot = RobotSettings(model="fr3", force_limit=80.0)
+    planner = PlannerOptions(rollout=RolloutOptions(robot=robot))
+    make = franka_factory(sim.address, planner, FrankaOptions(), franky=FrankyOptions(realtime="ignore"))
+    fb = make(None)  # type: ignore[arg-type]
+    assert isinstance(fb, FrankyBackend) and fb.options.robot is robot and fb.model == "fr3"
+    assert fb.thresholds == collision_thresholds(fb.options.reflex_margin * 80.0)
+    arm = fake_pylibfranka.FakeArm(np.array(commanded(fb)))
+    py = franka_factory(
+        "robot",
+        planner,
+        FrankaOptions(backend="pylibfranka", realtime="ignore"),
+        module=fake_pylibfranka.make_module({"robot": arm}),
+    )(None)  # type: ignore[arg-type]
+    assert isinstance(py, FrankaBackend) and py.options.robot is robot
+    assert arm.collision_thresholds[3][:3] == [80.0] * 3  # upper force thresholds at the same limit
