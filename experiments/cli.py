@@ -58,6 +58,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", default=["all"], help=f"'all' or some of {list(METHODS)}")
     p.add_argument("--budget", type=float, default=300.0, help="per-run planning budget (s)")
     p.add_argument(
+        "--force-limit",
+        type=float,
+        default=None,
+        metavar="N",
+        help="the robot section's force limit for the rollouts and the replay (a push above N is blocked; "
+        "its records are another configuration, '-FN'); default off",
+    )
+    p.add_argument(
         "--nodes", type=int, default=RoadmapParams().n_nodes, help="roadmap nodes N (default: the planner's)"
     )
     p.add_argument(
@@ -122,7 +130,9 @@ def bench_main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = _methods(a.methods)
-    cfg = BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget)
+    if a.force_limit is not None and not (0 < a.force_limit < float("inf")):
+        raise SystemExit(f"bench: --force-limit must be a force > 0 N, got {a.force_limit}")
+    cfg = BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, force_limit=a.force_limit)
     if a.address and a.executor != "ray":
         raise SystemExit("bench: --address is the Ray cluster of --executor ray; add --executor ray")
     if a.workers < 1:
@@ -185,7 +195,9 @@ def _run_benchmark(a: argparse.Namespace, argv: list[str], out: Path, methods: l
             sw = {"jobs": 0, "records": 0, "failed": 0, "wall_time_s": 0.0}
             if a.sweep:
                 sweep_cfgs = [
-                    BenchConfig(n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s)
+                    BenchConfig(
+                        n_nodes=a.nodes, n_routes=a.routes, budget_s=a.budget, roadmap_seed=s, force_limit=a.force_limit
+                    )
                     for s in range(1, a.sweep + 1)
                 ]
                 sw = execute(out / "sweep.jsonl", [a.first_instance], _methods(a.sweep_methods), sweep_cfgs)

@@ -40,12 +40,14 @@ import numpy as np
 
 from casco_robot.instances import benchmark_instance
 from casco_robot.objectsets import bits
+from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Scene
 from experiments.environment import environment
 from experiments.replay import ReplayResult, replay_path
 from planning.baselines import METHODS, SEARCH_METHODS, MethodResult, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
 from planning.roadmap import RoadmapParams
+from planning.rollout import RolloutOptions
 from risk.report import risks_vector
 
 
@@ -60,6 +62,8 @@ class BenchConfig:
         roadmap_seed: PRM sampling seed (the sweep varies it over one layout).
         graph: "routes" (union of the K routes, the paper's setting) or "roadmap".
         batch_size: transitions casco_certain simulates per batch (in the worker, one process).
+        force_limit: the robot section's force limit (N) for the planner's rollouts and the replay
+            (a push above it is "blocked", as the real arm's stop); None: off.
     """
 
     n_nodes: int = 1200
@@ -68,10 +72,12 @@ class BenchConfig:
     roadmap_seed: int = 0
     graph: str = "routes"
     batch_size: int = 1
+    force_limit: float | None = None
 
     @property
     def name(self) -> str:
-        return f"N{self.n_nodes}-K{self.n_routes}-B{self.budget_s:g}-rs{self.roadmap_seed}-{self.graph}"
+        name = f"N{self.n_nodes}-K{self.n_routes}-B{self.budget_s:g}-rs{self.roadmap_seed}-{self.graph}"
+        return name if self.force_limit is None else f"{name}-F{self.force_limit:g}"  # unlimited names as before
 
 
 @dataclass
@@ -214,7 +220,10 @@ def job_records(
     )  # a worker holds one core: no nested pool
     t0 = time.perf_counter()
     try:
-        planner = Planner(scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, cache_dir=cache_dir))
+        rollout = RolloutOptions(robot=RobotSettings(force_limit=cfg.force_limit))
+        planner = Planner(
+            scene, risks, PlannerOptions(graph=cfg.graph, roadmap=params, rollout=rollout, cache_dir=cache_dir)
+        )
     except Exception as e:  # an instance the planner cannot set up is a failure of every method, recorded
         for m in methods:
             yield _setup_error_record(base, m, e, time.perf_counter() - t0)

@@ -14,7 +14,10 @@ def _franka_forces(planner_options):
     """Cartesian force thresholds (lower, upper) the Franka backend built for ``planner_options`` sets."""
     arm = fake_pylibfranka.FakeArm(vertex_configs()[0])
     make = franka_factory(
-        "robot", planner_options, FrankaOptions(backend="pylibfranka", realtime="ignore"), module=fake_pylibfranka.make_module({"robot": arm})
+        "robot",
+        planner_options,
+        FrankaOptions(backend="pylibfranka", realtime="ignore"),
+        module=fake_pylibfranka.make_module({"robot": arm}),
     )
     make(None)
     if arm.collision_thresholds is None:

@@ -82,7 +82,9 @@ def test_the_real_robot_with_yes_executes_observed_by_the_camera_and_confirms_wi
     assert opt.confirm("motion plan: 2 edges") is True
     assert "motion plan: 2 edges" in capsys.readouterr().out
     # planning only needs no confirmation and no terminal
-    assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--plan-only"]) == 2
+    assert (
+        cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--plan-only"]) == 2
+    )
     assert captured["make_backend"] is None
 
 

@@ -68,3 +68,10 @@ def test_pending_jobs_per_config_and_unknown_method(tmp_path):
     assert [(j.instance, j.config["roadmap_seed"]) for j in jobs] == [(0, 0), (0, 4), (1, 4)]
     with pytest.raises(ValueError, match="unknown method 'astar'"):
         pending_jobs(out, ["shelf"], [0], ["astar"], [CFG])
+
+
+def test_a_force_limited_configuration_is_named_apart_and_unlimited_names_stay():
+    from experiments.runner import BenchConfig
+
+    assert BenchConfig(n_nodes=1200, n_routes=30, budget_s=300).name == "N1200-K30-B300-rs0-routes"
+    assert BenchConfig(n_nodes=1200, n_routes=30, budget_s=300, force_limit=100.0).name.endswith("-routes-F100")
