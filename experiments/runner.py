@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnContext
@@ -92,8 +92,8 @@ def record_key(r: dict) -> tuple:
     return (r["family"], int(r["instance"]), r["method"], r["config"])
 
 
-def load_done(path: Path) -> dict[tuple, dict]:
-    """Complete records of ``path`` by key (later lines win). Rewrites the file without cut-short lines."""
+def load_done(path: Path, key: Callable[[dict], tuple] = record_key) -> dict[tuple, dict]:
+    """Complete records of ``path`` by ``key`` (later lines win). Rewrites the file without cut-short lines."""
     done: dict[tuple, dict] = {}
     if not path.exists():
         return done
@@ -110,7 +110,7 @@ def load_done(path: Path) -> dict[tuple, dict]:
             bad += 1
             continue
         good.append(line)
-        done[record_key(r)] = r
+        done[key(r)] = r
     if bad or (path.stat().st_size and not path.read_bytes().endswith(b"\n")):
         tmp = path.with_suffix(path.suffix + ".tmp")
         tmp.write_text("".join(g + "\n" for g in good))
@@ -170,8 +170,11 @@ def _setup_error_record(base: dict, method: str, error: Exception, setup_time: f
     )
 
 
-def _method_record(base: dict, method: str, res: MethodResult, rep: ReplayResult, setup: float) -> dict:
-    """The record of a method's run: what it planned and what the replay of its path did."""
+def _method_record(
+    base: dict, method: str, res: MethodResult, rep: ReplayResult, setup: float, max_free_deviation: float
+) -> dict:
+    """The record of a method's run: what it planned and what the replay of its path did; a search
+    method's also its failed transitions by kind and the free arm's largest deviation in its rollouts."""
     r = dict(
         base,
         method=method,
@@ -200,6 +203,8 @@ def _method_record(base: dict, method: str, res: MethodResult, rep: ReplayResult
     )
     if res.search is not None:
         r["predicted_risk"] = float(res.search.risk) if np.isfinite(res.search.risk) else None
+        r["failure_kinds"] = dict(sorted(res.search.stats.failure_kinds.items()))
+        r["max_free_deviation_m"] = float(max_free_deviation)
     return r
 
 
@@ -252,7 +257,7 @@ def job_records(
                 goals=[int(g) for g in planner.roadmap.goals],
                 options=planner.options.rollout,
             )
-            yield _method_record(base, m, res, rep, setup)
+            yield _method_record(base, m, res, rep, setup, planner.model.stats.max_free_deviation)
     finally:
         planner.close()
 
@@ -269,15 +274,17 @@ def run_job(
 
 
 class ResultsWriter:
-    """The driver's results file: the one writer, one ``write`` per line, never a key twice."""
+    """The driver's results file: the one writer, one ``write`` per line, never a key twice.
+    ``key``: a record's identity (another benchmark's records have other keys)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, key: Callable[[dict], tuple] = record_key) -> None:
         self.path = Path(path)
-        self.done = set(load_done(self.path))
+        self.key = key
+        self.done = set(load_done(self.path, key))
         self.written = 0
 
     def append(self, record: dict) -> bool:
-        key = record_key(record)
+        key = self.key(record)
         if key in self.done:  # a retried job can finish a method twice; the first record stands
             return False
         _append(str(self.path), record)
