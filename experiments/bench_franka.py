@@ -97,25 +97,39 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--rest-timeout", type=float, default=5.0, help="wait (s) for franky-sim's commanded state to rest")
     ap.add_argument("--cache-dir", default=".casco-cache")
     args = ap.parse_args(argv)
+    from execution.franky_sim import available
+
+    if not available():
+        print("franky-control and franky-sim are needed: pip install 'casco-robot[test]'", file=sys.stderr)
+        raise SystemExit(2)
+    from casco_robot.robot_settings import RobotSettings
+
+    robot = RobotSettings(model="fr3", speed_factor=args.speed)  # franky-sim serves an FR3: plan for it
+    scene, risks, plan, plan_s, offline = _plan(args, robot)
+    out, stats, report, load = _execute(args, robot, scene, risks, plan)
+    _edge_table(out, stats, report, plan, offline)
+    if stats:
+        _summary(out, stats, offline, load)
+    _python_loop(out, plan, args.speed)
+    return out
+
+
+def _plan(args: argparse.Namespace, robot: Any) -> tuple[Any, Any, Any, float, dict]:
+    """The instance's CaSCo plan for the FR3, and the offline replica of franky's planner per edge:
+    the largest deviation of its commands from the project's time law."""
 
     from casco_robot.instances import benchmark_instance
-    from casco_robot.robot_settings import FR3, RobotSettings
+    from casco_robot.robot_settings import FR3
     from casco_robot.timing import time_edge
-    from execution.executor import ExecutionError, Executor, ExecutorOptions
-    from execution.franky_backend import CycleStats, FrankyBackend, FrankyOptions, edge_limits, ruckig_commands
-    from execution.franky_sim import FrankySim, available
+    from execution.franky_backend import edge_limits, ruckig_commands
     from execution.replanning import execution_plan
     from planning.planner import Planner, PlannerOptions, planner_search_options
     from planning.roadmap import RoadmapParams
     from planning.rollout import RolloutOptions
     from risk.report import risks_vector
 
-    if not available():
-        print("franky-control and franky-sim are needed: pip install 'casco-robot[test]'", file=sys.stderr)
-        raise SystemExit(2)
     scene = benchmark_instance(args.family, args.instance)
     risks = risks_vector(scene)
-    robot = RobotSettings(model="fr3", speed_factor=args.speed)  # franky-sim serves an FR3: plan for it
     options = PlannerOptions(
         roadmap=RoadmapParams(n_nodes=args.nodes, n_routes=args.routes),
         rollout=RolloutOptions(robot=robot),
@@ -145,9 +159,18 @@ def main(argv: list[str] | None = None) -> dict:
         f" ({', '.join(names[i] for k in pushes for i in bits(plan.direct[k])) or 'none'})"
     )
     print("franky-sim's world has no objects: the pushes run as free motions (no contact, no external force)")
+    return scene, risks, plan, plan_s, offline
 
+
+def _execute(args: argparse.Namespace, robot: Any, scene: Any, risks: Any, plan: Any) -> tuple[dict, list, Any, float]:
+    """The plan run by the executor on franky-sim through the franky backend, every cycle recorded."""
+    from execution.executor import ExecutionError, Executor, ExecutorOptions
+    from execution.franky_backend import FrankyBackend, FrankyOptions
+    from execution.franky_sim import WRIST_DAMPING, FrankySim
+
+    pushes = [k for k in range(plan.num_edges) if plan.direct[k]]
+    names = scene.object_names
     out: dict = {"plan_edges": plan.num_edges, "pushing_edges": len(pushes), "edges": []}
-    from execution.franky_sim import WRIST_DAMPING
 
     damping = WRIST_DAMPING if args.wrist_damping is None else args.wrist_damping
     with FrankySim(slowdown=args.slowdown, wrist_damping=damping) as sim:
@@ -173,12 +196,18 @@ def main(argv: list[str] | None = None) -> dict:
             report, status = e.report, f"fault: {e}"
         load = os.getloadavg()[0]
     print(f"execution: {status}")
+    return out, fb.cycle_log[first:], report, load
+
+
+def _edge_table(out: dict, stats: list, report: Any, plan: Any, offline: dict) -> None:
+    """One row per motion (the executed edges in order, each fault's back-off right after its edge)."""
+    from execution.franky_backend import CycleStats, ruckig_commands
+
     header = (
         f"{'edge':>10} {'push':>4} {'law s':>6} {'wall s':>6} {'calls':>6} {'missed':>6} {'step mrad':>9}"
         f" {'track mrad':>10} {'dev mrad':>8} {'off path':>8} {'start a':>8} {'offline':>8} {'replica':>8}"
     )
     print(header)
-    stats = fb.cycle_log[first:]
 
     def replica(c: CycleStats) -> float:
         """franky's commands against the offline replica started from the commanded state of the motion's
@@ -223,38 +252,46 @@ def main(argv: list[str] | None = None) -> dict:
                 max_off_path=c.max_off_path,
             )
         )
-    if stats:
-        clean = [c for c in stats if c.missed == 0]
-        out.update(
-            cycles=sum(c.cycles for c in stats),
-            missed=sum(c.missed for c in stats),
-            max_step=max(c.max_step for c in stats),
-            max_tracking=max(c.max_tracking for c in stats),
-            max_deviation=max(c.max_deviation for c in stats),
-            max_off_path=max(c.max_off_path for c in stats),
-            max_deviation_clean=max((c.max_deviation for c in clean), default=float("nan")),
-            law_s=sum(c.duration for c in stats),
-            wall_s=sum(c.wall for c in stats),
-            load=load,
-        )
-        print(
-            f"all {len(stats)} motions: {out['cycles']} control calls, {out['missed']} missed cycles,"
-            f" max command step {out['max_step'] * 1e3:.2f} mrad, max tracking error {out['max_tracking'] * 1e3:.1f} mrad,"
-            f" max deviation from the time law {out['max_deviation'] * 1e3:.3f} mrad, from the segment"
-            f" {out['max_off_path'] * 1e3:.3f} mrad"
-            f" ({out['max_deviation_clean'] * 1e3:.3f} mrad over the {len(clean)} motions without a missed cycle;"
-            f" offline replica of franky's planner {max(offline.values()):.1e} rad);"
-            f" {out['law_s']:.2f} s of trajectories in {out['wall_s']:.2f} s wall; load average {load:.1f} on {os.cpu_count()} CPUs"
-        )
 
-    # the pylibfranka backend's Python loop on the longest edge, for comparison
+
+def _summary(out: dict, stats: list, offline: dict, load: float) -> None:
+    """The run's totals over every motion."""
+    clean = [c for c in stats if c.missed == 0]
+    out.update(
+        cycles=sum(c.cycles for c in stats),
+        missed=sum(c.missed for c in stats),
+        max_step=max(c.max_step for c in stats),
+        max_tracking=max(c.max_tracking for c in stats),
+        max_deviation=max(c.max_deviation for c in stats),
+        max_off_path=max(c.max_off_path for c in stats),
+        max_deviation_clean=max((c.max_deviation for c in clean), default=float("nan")),
+        law_s=sum(c.duration for c in stats),
+        wall_s=sum(c.wall for c in stats),
+        load=load,
+    )
+    print(
+        f"all {len(stats)} motions: {out['cycles']} control calls, {out['missed']} missed cycles,"
+        f" max command step {out['max_step'] * 1e3:.2f} mrad, max tracking error {out['max_tracking'] * 1e3:.1f} mrad,"
+        f" max deviation from the time law {out['max_deviation'] * 1e3:.3f} mrad, from the segment"
+        f" {out['max_off_path'] * 1e3:.3f} mrad"
+        f" ({out['max_deviation_clean'] * 1e3:.3f} mrad over the {len(clean)} motions without a missed cycle;"
+        f" offline replica of franky's planner {max(offline.values()):.1e} rad);"
+        f" {out['law_s']:.2f} s of trajectories in {out['wall_s']:.2f} s wall; load average {load:.1f} on {os.cpu_count()} CPUs"
+    )
+
+
+def _python_loop(out: dict, plan: Any, speed: float) -> None:
+    """The pylibfranka backend's Python loop on the longest edge, for comparison."""
+    from casco_robot.robot_settings import FR3
+    from casco_robot.timing import time_edge
+
     def span(i: int) -> float:
         qa, qb = (plan.vertex_configs[w] for w in plan.edge(i))
         return float(np.abs(qb - qa).max())
 
     longest = max(range(plan.num_edges), key=span)
     qa, qb = (plan.vertex_configs[w] for w in plan.edge(longest))
-    law = time_edge(qa, qb, args.speed, FR3)
+    law = time_edge(qa, qb, speed, FR3)
     dt = python_loop_cycles(law)
     out["python_loop"] = dict(
         cycles=int(dt.size),
@@ -269,7 +306,6 @@ def main(argv: list[str] | None = None) -> dict:
         f" {pl['cycles']} cycles, per cycle median {pl['median_us']:.0f} us, 99th percentile {pl['p99_us']:.0f} us,"
         f" max {pl['max_us']:.0f} us, {pl['over_1ms']} cycles over 1 ms"
     )
-    return out
 
 
 if __name__ == "__main__":
