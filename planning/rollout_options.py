@@ -51,6 +51,11 @@ class RolloutOptions:
     rotation_tolerance: float = float(np.radians(10.0))  # ... or rotated more than this
     snap_position: float = 5e-4  # moved less than this (and less than snap_rotation): keep the exact pose
     snap_rotation: float = float(np.radians(0.5))
+    # What the force limit is compared with: "object", the largest per-object net robot-object contact force
+    # (the default); "hand", the net force of every object on the robot, which is the Franka's estimated hand
+    # force for contacts on link 7, the hand and the fingers (docs/robot.md#contact-force-and-the-frankas-estimate).
+    # Transition.peak_force reports the chosen measure.
+    force_measure: str = "object"
     blocked_deviation: float = (
         0.02  # any robot point this far off its commanded place for blocked_duration -> "blocked"
     )
@@ -122,6 +127,8 @@ class RolloutOptions:
             raise RolloutError(f"RolloutOptions.settle_timestep must be > 0 s or None, got {self.settle_timestep!r}")
         if isinstance(self.ensemble, bool) or int(self.ensemble) != self.ensemble or self.ensemble < 1:
             raise RolloutError(f"RolloutOptions.ensemble must be an integer >= 1, got {self.ensemble!r}")
+        if self.force_measure not in ("object", "hand"):
+            raise RolloutError(f"RolloutOptions.force_measure must be 'object' or 'hand', got {self.force_measure!r}")
         if self.ensemble_vote not in ("union", "mode"):
             raise RolloutError(f"RolloutOptions.ensemble_vote must be 'union' or 'mode', got {self.ensemble_vote!r}")
         if not (self.ensemble_shift >= 0 and self.ensemble_turn >= 0):

@@ -383,15 +383,18 @@ class Rollout:
                         self.penetration = max(self.penetration, ctx.sweep.penetration(ctx.qbuf[j], int(i)))
                     small = reported <= 0.5 * opt.contact_slack
                     self.penetration = max(self.penetration, float(reported[small].max(initial=0.0)))
-                f2 = (sb[:, :, 2:5] ** 2).sum(-1)
+                hand = opt.force_measure == "hand"
+                # per step and object (c, n_obj); "hand": per step the net force of every object (c, 1)
+                f2 = (sb[:, :, 2:5].sum(axis=1, keepdims=True) ** 2).sum(-1) if hand else (sb[:, :, 2:5] ** 2).sum(-1)
                 chunk_peak = float(np.sqrt(f2.max()))
                 if chunk_peak > self.peak_force:
                     self.peak_force = chunk_peak
                     if opt.robot.force_limit is not None and self.peak_force > opt.robot.force_limit:
                         k, i = np.unravel_index(int(np.argmax(f2)), f2.shape)
+                        on = "on the hand" if hand else f"on {setup.names[int(i)]!r}"
                         self.failure, self.detail = (
                             "blocked",
-                            f"robot-object contact force {self.peak_force:.0f} N on {setup.names[int(i)]!r} > limit {opt.robot.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
+                            f"robot-object contact force {self.peak_force:.0f} N {on} > limit {opt.robot.force_limit:.0f} N at t={self._time_at(s0 + int(k) + 1):.3f} s",
                         )
                         return True
         if s0 == self.first:

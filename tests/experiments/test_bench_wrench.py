@@ -1,14 +1,16 @@
 """The Franka's hand-force estimate from contacts (experiments/bench_wrench.py): the mapping, the
 contact forces it reads from MuJoCo, and a smoke run of the bench."""
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
 
 from casco_robot.instances import benchmark_instance
 from casco_robot.robot import FLANGE_FRAME, TCP_FRAME, Robot, mujoco_robot_spec
-from experiments.bench_wrench import contact_wrench, hand_wrench, jacobian_k, main
-from planning.rollout import MujocoTransitionModel
+from experiments.bench_wrench import contact_wrench, hand_wrench, jacobian_k, main, plan_path, replay_wrench
+from planning.rollout import MujocoTransitionModel, RolloutError
 
 Q = np.array([0.3, -0.4, 0.2, -2.1, 0.1, 1.9, 0.6])
 
@@ -102,3 +104,17 @@ def test_smoke_run(tmp_path, capsys):
     text = (tmp_path / "w.md").read_text()
     assert "ratio of peaks" in text and "panda_link4" in text
     assert "tabletop 0:" in capsys.readouterr().out
+
+
+def test_the_hand_force_measure_is_the_net_force_and_the_default_is_unchanged(tmp_path):
+    """RolloutOptions.force_measure = "hand": a rollout's peak is the net force of every object on the
+    robot (the contacts' sum per step); the default stays the largest per-object force."""
+    scene, configs, path, rollout = plan_path("tabletop", 0, str(tmp_path / "cache"), 30.0, 200, 4)
+    by_object = replay_wrench(scene, configs, path, rollout)
+    hand = replay_wrench(scene, configs, path, replace(rollout, force_measure="hand"))
+    assert any(e.peak_net > 1.01 * e.peak_true for e in by_object)  # this plan pushes two objects at once
+    for a, b in zip(by_object, hand, strict=True):
+        assert a.peak_force == pytest.approx(a.peak_true, rel=1e-9, abs=1e-9)
+        assert b.peak_force == pytest.approx(a.peak_net, rel=1e-9, abs=1e-9)
+    with pytest.raises(RolloutError, match="force_measure"):
+        replace(rollout, force_measure="links").validate()
