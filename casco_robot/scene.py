@@ -473,15 +473,39 @@ def _safe_filename(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
+def _file_stems(names: list[str]) -> dict[str, str]:
+    """A file name stem per body name, distinct even on a case-blind disk and stable across saves.
+
+    A name that is already a safe file name is its own stem; any other (``mug 1``, ``Mug_1``
+    beside ``mug_1``) gets its safe form plus 8 hex digits of its SHA-256, so two names that
+    sanitise alike never share a file; a clash left after that gets a counter, in scene order."""
+    import hashlib
+
+    stems: dict[str, str] = {}
+    used: set[str] = set()
+    plain = {n.casefold() for n in names if _safe_filename(n) == n and not n.startswith(".")}
+    for name in names:
+        stem = _safe_filename(name)
+        if stem != name or stem.startswith(".") or stem.casefold() in used:
+            stem = f"{stem.lstrip('.') or 'body'}-{hashlib.sha256(name.encode('utf-8')).hexdigest()[:8]}"
+        base, k = stem, 2
+        while stem.casefold() in used or (stem != name and stem.casefold() in plain):
+            stem, k = f"{base}-{k}", k + 1
+        used.add(stem.casefold())
+        stems[name] = stem
+    return stems
+
+
 def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
     """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
+    stems = _file_stems([b.name for b in [*scene.objects, *scene.statics]])
 
     def shapes_json(owner: str, shapes: list[Shape]) -> list[dict]:
         out = []
         for k, s in enumerate(shapes):
             d: dict[str, Any] = {"kind": s.kind}
             if s.kind == "mesh":
-                rel = f"meshes/{_safe_filename(owner)}_{k}.obj"
+                rel = f"meshes/{stems[owner]}_{k}.obj"
                 if mesh_writer:
                     mesh_writer(rel, s)
                 d["file"] = rel
@@ -504,7 +528,7 @@ def scene_to_json(scene: Scene, mesh_writer=None, crop_writer=None) -> dict:
     for o in scene.objects:
         crop = None
         if o.crop is not None:
-            crop = f"crops/{_safe_filename(o.name)}.png"
+            crop = f"crops/{stems[o.name]}.png"
             if crop_writer:
                 crop_writer(crop, o.crop)
         objects.append(
