@@ -177,6 +177,23 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     return path
 
 
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: every ``write`` checked (a short write is continued, an error
+    such as a full disk raised), the file synced to the disk, then renamed into place; on any failure
+    the temporary is removed and OutputError names ``path``."""
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    return path
+
+
 def write_json_atomic(path: str | os.PathLike, doc: Any, indent: int | None = 2) -> None:
     """Write JSON so that readers see either the old file or the complete new one, never a partial file."""
     write_text_atomic(path, json.dumps(doc, indent=indent) + "\n")

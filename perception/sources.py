@@ -360,25 +360,42 @@ class Recorder:
             "instances": None,
             "labels": None,
         }
-        self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
-        self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
-        if frame.instance_ids is not None:
-            (self.root / "instances").mkdir(exist_ok=True)
-            entry["instances"] = f"instances/{i:06d}.png"
-            self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
-            entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
-        self._frames.append(entry)
-        self._write_manifest()
+        try:
+            self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+            self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
+            if frame.instance_ids is not None:
+                (self.root / "instances").mkdir(exist_ok=True)
+                entry["instances"] = f"instances/{i:06d}.png"
+                self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
+                entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
+            self._frames.append(entry)
+            self._write_manifest()
+        except BaseException:
+            self._forget_frame(entry)
+            raise
 
     def _imwrite(self, rel: str, img: np.ndarray) -> None:
-        """One image, complete or not at all (the manifest names it only after this returns)."""
+        """One image, complete or not at all (the manifest names it only after this returns). Encoded in
+        memory and written with every write checked: cv2.imwrite reports success for a PNG that a full
+        disk cut short."""
         import cv2
 
-        from casco_robot.jsondoc import atomic_output
+        from casco_robot.errors import OutputError
+        from casco_robot.jsondoc import write_bytes_atomic
 
-        with atomic_output(self.root / rel) as tmp:
-            if not cv2.imwrite(str(tmp), img):
-                raise OSError(f"OpenCV could not write {rel}")
+        ok, png = cv2.imencode(".png", img)
+        if not ok:
+            raise OutputError(f"cannot write {self.root / rel}: OpenCV could not encode the image as PNG")
+        write_bytes_atomic(self.root / rel, png.tobytes())
+
+    def _forget_frame(self, entry: dict) -> None:
+        """After a failed write: the frame's images already in place go (the manifest never named them)."""
+        if self._frames and self._frames[-1] is entry:
+            self._frames.pop()
+        for key in ("color", "depth", "instances"):
+            rel = entry.get(key)
+            if isinstance(rel, str):
+                (self.root / rel).unlink(missing_ok=True)
 
     def _write_manifest(self) -> None:
         doc = {
