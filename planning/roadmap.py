@@ -896,5 +896,11 @@ def load_or_build(
         except RoadmapCacheError as e:
             warnings.warn(f"rebuilding roadmap: {e}", RoadmapCacheWarning, stacklevel=2)
     rm = build_roadmap(scene, params, progress=progress, robot=robot)
-    rm.save(path)
+    from casco_robot.errors import OutputError
+
+    try:
+        rm.save(path)
+    except (OutputError, OSError) as e:  # a full disk or a folder gone read-only: the roadmap is still good
+        why = str(e) if isinstance(e, OutputError) else f"cannot write {path}: {e.strerror or e}"
+        warnings.warn(f"{why}; planning goes on without caching the roadmap", RoadmapCacheWarning, stacklevel=2)
     return rm
