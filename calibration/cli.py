@@ -72,9 +72,12 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _read_json(path: Path) -> dict:
+    from casco_robot.textfile import read_text
+
+    text = read_text(path, "JSON file", CascoError)
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
         raise CascoError(f"{path}: cannot read JSON: {exc}") from None
 
 

@@ -38,11 +38,15 @@ def read_json_document(path: str | os.PathLike, fmt: str, version: int, missing:
     def bad(field: str, problem: str) -> Exception:
         return error(str(path), field, problem)
 
+    from casco_robot.textfile import NotText, decode_text
+
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = json.loads(decode_text(path.read_bytes()))
     except FileNotFoundError:
         raise bad("", missing) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except NotText as exc:
+        raise bad("", exc.problem) from None
+    except json.JSONDecodeError as exc:
         raise bad("", f"not valid JSON: {exc}") from None
     if not isinstance(doc, dict):
         raise bad("", "top level must be an object")

@@ -720,12 +720,14 @@ def load_scene(path: str | os.PathLike) -> Scene:
     r = _Reader(file)
     if not file.is_file():
         raise SceneFormatError(file, "<file>", "no such scene file")
+    from casco_robot.textfile import NotText, decode_text
+
     try:
-        doc = json.loads(file.read_text())
+        doc = json.loads(decode_text(file.read_bytes()))
     except json.JSONDecodeError as e:
         raise SceneFormatError(file, "<file>", f"not valid JSON (truncated or corrupted?): {e}") from None
-    except UnicodeDecodeError as e:
-        raise SceneFormatError(file, "<file>", f"not UTF-8 text: {e}") from None
+    except NotText as e:
+        raise SceneFormatError(file, "<file>", e.problem) from None
     if not isinstance(doc, dict):
         r.fail("<root>", "expected a JSON object")
     if r.get(doc, "format", "") != FORMAT_NAME:

@@ -111,9 +111,13 @@ class AssessmentCache:
         src = str(p)
         if not p.is_file():
             raise RiskCacheError(src, "<file>", "no such cache file")
+        from casco_robot.textfile import NotText, decode_text
+
         try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            doc = json.loads(decode_text(p.read_bytes()))
+        except NotText as e:
+            raise RiskCacheError(src, "<file>", e.problem) from None
+        except json.JSONDecodeError as e:
             raise RiskCacheError(src, "<file>", f"not valid JSON: {e}") from None
         if not isinstance(doc, dict) or doc.get("format") != CACHE_FORMAT:
             raise RiskCacheError(src, "format", f"expected {CACHE_FORMAT!r}")

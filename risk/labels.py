@@ -153,7 +153,12 @@ class LabelTable:
             source = str(p)
             if not p.is_file():
                 raise LabelTableError(source, "<file>", "no such label table file")
-            text = p.read_text(encoding="utf-8")
+            from casco_robot.textfile import NotText, decode_text
+
+            try:
+                text = decode_text(p.read_bytes())
+            except NotText as e:
+                raise LabelTableError(source, "<file>", e.problem) from None
             kind = "json" if p.suffix.lower() == ".json" else "toml"
         try:
             doc = json.loads(text) if kind == "json" else tomllib.loads(text)
