@@ -20,7 +20,6 @@ configuration to ``OUT/runs.jsonl``, which the report states.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -30,6 +29,7 @@ from pathlib import Path
 from casco_robot.instances import load_table
 from experiments.instances import CRITERION
 from experiments.ray_runner import RayUnavailable, ray_session, run_ray
+from experiments.records import append_record
 from experiments.report import read_records, write_report
 from experiments.runner import BenchConfig, run
 from planning.baselines import METHODS
@@ -200,8 +200,7 @@ def bench_main(argv: list[str] | None = None) -> int:
             executor=a.executor,
             startup_s=startup,
         )
-        with open(out / "runs.jsonl", "a") as f:
-            f.write(json.dumps(meta) + "\n")
+        append_record(out / "runs.jsonl", meta)  # whole or not at all, OutputError naming the file
         if not a.quiet:
             print(f"bench: {res['records']} runs + {sw['records']} sweep runs in {meta['wall_time_s']:.0f} s -> {out}")
         failed = res.get("failed", 0) + sw.get("failed", 0)

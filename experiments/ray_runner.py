@@ -27,6 +27,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from casco_robot.errors import CascoError
+from experiments.records import holds_results_lock
 from experiments.runner import BenchConfig, Progress, ResultsWriter, job_records, pending_jobs
 
 INSTALL_HINT = "pip install 'casco-robot[cluster]'"
@@ -80,6 +81,7 @@ def _cpus(ray) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
+@holds_results_lock  # one driver per results file, as the local runner
 def run_ray(
     out_path: str | Path,
     families: Sequence[str],

@@ -9,7 +9,6 @@ the instances where both methods succeeded, with a 95% t-interval of the mean di
 
 from __future__ import annotations
 
-import json
 import math
 from collections import defaultdict
 from collections.abc import Iterable
@@ -36,19 +35,16 @@ OPTIMAL_VARIANTS = ("casco_dijkstra", "casco_hmcr", "casco_certain")
 
 
 def read_records(path: str | Path) -> list[dict]:
-    out = []
-    p = Path(path)
-    if not p.exists():
-        return out
-    for line in p.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut short by an interrupted run; the runner redoes it
-    return out
+    import warnings
+
+    from experiments.records import ResultsFileWarning, read_jsonl, skipped_lines_message
+
+    lines, problems = read_jsonl(path)  # bytes, line by line: a binary tail is a skipped line, not a traceback
+    if problems:  # a line cut short by an interrupted run, or garbage; the runner redoes its run
+        warnings.warn(
+            skipped_lines_message(path, problems, "the report leaves them out"), ResultsFileWarning, stacklevel=2
+        )
+    return [r for _, r in lines]
 
 
 def _median(xs) -> float:

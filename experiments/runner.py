@@ -21,7 +21,6 @@ evaluated on the best route it found, if any; with no route it is a failure.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import signal
@@ -36,6 +35,7 @@ import numpy as np
 
 from casco_robot.instances import benchmark_instance
 from casco_robot.objectsets import bits
+from experiments.records import holds_results_lock
 from experiments.replay import replay_path
 from planning.baselines import METHODS, SEARCH_METHODS, StaticLabels, run_method
 from planning.planner import Planner, PlannerOptions, planner_search_options
@@ -82,37 +82,37 @@ def record_key(r: dict) -> tuple:
 
 def load_done(path: Path) -> dict[tuple, dict]:
     """Complete records of ``path`` by key (later lines win). Rewrites the file without cut-short lines."""
+    import warnings
+
+    from casco_robot.jsondoc import write_bytes_atomic
+    from experiments.records import ResultsFileWarning, read_jsonl, skipped_lines_message
+
     done: dict[tuple, dict] = {}
     if not path.exists():
         return done
-    good, bad = [], 0
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
+    lines, problems = read_jsonl(path)
+    good = []
+    for line, r in lines:
         try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            bad += 1
-            continue
-        if not isinstance(r, dict) or not r.get("done"):
-            bad += 1
+            if not r.get("done"):
+                raise KeyError("done")
+            done[record_key(r)] = r
+        except (KeyError, TypeError, ValueError):
+            problems.append(f"a record without its key or not done: {line[:60]!r}")
             continue
         good.append(line)
-        done[record_key(r)] = r
-    if bad or (path.stat().st_size and not path.read_bytes().endswith(b"\n")):
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_text("".join(g + "\n" for g in good))
-        os.replace(tmp, path)
+    if problems:
+        msg = skipped_lines_message(path, problems, "they are removed from the file and their runs done again")
+        warnings.warn(msg, ResultsFileWarning, stacklevel=2)
+    if problems or (path.stat().st_size and not path.read_bytes().endswith(b"\n")):
+        write_bytes_atomic(path, b"".join(g + b"\n" for g in good))  # atomic: a full disk leaves the file as it was
     return done
 
 
 def _append(path: str, record: dict) -> None:
-    data = (json.dumps(record, sort_keys=True) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, data)
-    finally:
-        os.close(fd)
+    from experiments.records import append_record
+
+    append_record(path, record)  # whole or not at all, OutputError naming the file
 
 
 def job_records(
@@ -419,6 +419,7 @@ def pending_jobs(
     return jobs
 
 
+@holds_results_lock  # one driver per results file: a second bench on the same --out refuses
 def run(
     out_path: str | Path,
     families: Sequence[str],
