@@ -107,6 +107,11 @@ RESPONSE_FORMATS = ("json_schema", "json_object_schema", "json_object", "none")
 # Scene context for a text-only model: objects whose footprints are closer than this are "nearby".
 NEARBY_M = 0.10
 
+# A request's timeout is a deadline for all of it (connect, headers, body), at most an hour; an
+# answer is a few hundred bytes, so a body beyond this is not an answer (a wrong endpoint, a runaway).
+MAX_TIMEOUT_S = 3600.0
+MAX_RESPONSE_BYTES = 4 * 1024 * 1024
+
 
 class ApiKey:
     """An API key that does not show itself: repr/str give ``***``, JSON and pickle refuse it."""
@@ -156,7 +161,7 @@ class VLMConfig:
       ``/chat/completions`` is appended.
     - ``model``: model name as the server knows it.
     - ``api_key``: sent as ``Authorization: Bearer``; None for local servers that need none.
-    - ``timeout_s``: socket timeout per request (connect and each read).
+    - ``timeout_s``: deadline of each request, connect to the last byte of the answer (s, at most an hour).
     - ``max_answer_attempts``: requests allowed per object for a valid answer (malformed or out-of-range answers are retried).
     - ``http_retries``: extra attempts after HTTP 5xx/429 (and timeouts if ``retry_on_timeout``).
     - ``retry_backoff_s``: first backoff between HTTP retries, doubled each time.
@@ -216,6 +221,11 @@ class VLMConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
                 raise ConfigError(f"VLMConfig.{name} must be > 0, got {v!r}")
+        if not self.timeout_s <= MAX_TIMEOUT_S:  # inf, 1e12: a socket cannot wait that long (OverflowError)
+            raise ConfigError(
+                f"VLM timeout (--vlm-timeout, {ENV_TIMEOUT}) must be a finite number of seconds in "
+                f"(0, {MAX_TIMEOUT_S:g}], got {self.timeout_s:g}"
+            )
         if (
             isinstance(self.max_answer_attempts, bool)
             or not isinstance(self.max_answer_attempts, int)
@@ -263,6 +273,10 @@ class VLMConfig:
                 kw["timeout_s"] = float(env[ENV_TIMEOUT])
             except ValueError:
                 raise ConfigError(f"{ENV_TIMEOUT} must be a number of seconds, got {env[ENV_TIMEOUT]!r}") from None
+            if not 0 < kw["timeout_s"] <= MAX_TIMEOUT_S:
+                raise ConfigError(
+                    f"{ENV_TIMEOUT} must be a finite number of seconds in (0, {MAX_TIMEOUT_S:g}], got {env[ENV_TIMEOUT]!r}"
+                )
         for var, name, what in (
             (ENV_IMAGES, "images", "send crops or not"),
             (ENV_SYSTEM_ROLE, "system_role", "send a system message or not"),
@@ -359,6 +373,60 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
         return None
 
 
+class _Deadline:
+    """The end of one request: at ``seconds`` a timer shuts down the sockets the request opened, so a
+    server that trickles bytes (each read well within the socket timeout) cannot hold it longer."""
+
+    def __init__(self, seconds: float):
+        import threading
+
+        self.expired = False
+        self._lock = threading.Lock()
+        self._socks: list[socket.socket] = []
+        self._timer = threading.Timer(seconds, self._expire)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def watch(self, sock: socket.socket) -> None:
+        with self._lock:
+            self._socks.append(sock)
+            if self.expired:
+                self._shut(sock)
+
+    @staticmethod
+    def _shut(sock: socket.socket) -> None:
+        try:
+            sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass  # already closed
+
+    def _expire(self) -> None:
+        with self._lock:
+            self.expired = True
+            for sock in self._socks:
+                self._shut(sock)
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+
+def _watching(handler: type, current: list[_Deadline | None]) -> type:
+    """``handler`` (urllib's HTTP or HTTPS handler) whose connections hand their socket to the current deadline."""
+
+    class Watching(handler):
+        def do_open(self, http_class: type, req: urllib.request.Request, **kw: object) -> http.client.HTTPResponse:
+            class Watched(http_class):
+                def connect(self) -> None:
+                    super().connect()
+                    deadline = current[0]
+                    if deadline is not None and self.sock is not None:
+                        deadline.watch(self.sock)
+
+            return super().do_open(Watched, req, **kw)
+
+    return Watching
+
+
 class ChatClient:
     """Minimal chat-completions client (stdlib urllib). Knows retries, timeouts and redaction; not risk."""
 
@@ -371,7 +439,13 @@ class ChatClient:
         self.requests = 0
         host = urllib.parse.urlsplit(config.url).hostname
         proxy = urllib.request.ProxyHandler({}) if _is_loopback(host) else urllib.request.ProxyHandler()
-        self._opener = urllib.request.build_opener(proxy, _NoRedirect())
+        self._deadline: list[_Deadline | None] = [None]
+        self._opener = urllib.request.build_opener(
+            proxy,
+            _NoRedirect(),
+            _watching(urllib.request.HTTPHandler, self._deadline),
+            _watching(urllib.request.HTTPSHandler, self._deadline),
+        )
         if config.api_key is not None and urllib.parse.urlsplit(config.url).scheme == "http" and not _is_loopback(host):
             log.warning(
                 "VLM endpoint %s is plain http on a non-loopback host: the API key travels unencrypted", config.url
@@ -453,6 +527,49 @@ class ChatClient:
             )
         return change is not None
 
+    def _post(self, req: urllib.request.Request, object_name: str, attempts: int) -> bytes:
+        """The response body of ``req`` within the deadline ``timeout_s`` (TimeoutError when it passes, however
+        the server trickles its bytes); VLMHTTPError when the body exceeds MAX_RESPONSE_BYTES. An HTTPError
+        is raised with its first 2000 body bytes already read, within the same deadline."""
+        cfg = self.config
+        deadline = self._deadline[0] = _Deadline(cfg.timeout_s)
+        try:
+            try:
+                with self._opener.open(req, timeout=cfg.timeout_s) as resp:
+                    length = resp.headers.get("Content-Length", "").strip()
+                    announced = int(length) if length.isdigit() else 0
+                    raw = resp.read(MAX_RESPONSE_BYTES + 1) if announced <= MAX_RESPONSE_BYTES else b""
+                    if len(raw) < announced <= MAX_RESPONSE_BYTES:  # read(n) returns a cut body without a word
+                        raise http.client.IncompleteRead(raw, announced - len(raw))
+            except urllib.error.HTTPError as e:
+                import io
+
+                try:
+                    detail = e.read(2000)
+                except Exception:
+                    detail = b""
+                if deadline.expired:
+                    raise TimeoutError("deadline") from None
+                raise urllib.error.HTTPError(e.url, e.code, e.msg, e.headers, io.BytesIO(detail)) from None
+            except (OSError, http.client.HTTPException):
+                if deadline.expired:  # the timer cut the connection: that is the timeout, not a reset
+                    raise TimeoutError("deadline") from None
+                raise
+            if deadline.expired:  # a close-delimited body cut at the deadline reads as a short body
+                raise TimeoutError("deadline")
+        finally:
+            deadline.cancel()
+            self._deadline[0] = None
+        if len(raw) > MAX_RESPONSE_BYTES or announced > MAX_RESPONSE_BYTES:
+            raise VLMHTTPError(
+                object_name,
+                f"the response from {cfg.url} is larger than {MAX_RESPONSE_BYTES // (1024 * 1024)} MB, which no answer "
+                "is; is base_url a chat-completions endpoint?",
+                None,
+                attempts,
+            )
+        return raw
+
     def complete(self, messages: list, object_name: str) -> str:
         """The assistant message content for ``messages``; raises VLM*Error naming ``object_name``.
         ``finish_reason`` keeps the answer's (``length``: cut at ``max_tokens``).
@@ -482,8 +599,7 @@ class ChatClient:
             kind = "http"
             wait = backoff
             try:
-                with self._opener.open(req, timeout=cfg.timeout_s) as resp:
-                    raw = resp.read()
+                raw = self._post(req, object_name, attempts)
                 break
             except urllib.error.HTTPError as e:
                 status = e.code
