@@ -50,6 +50,27 @@ def mean_transform(transforms: Sequence[np.ndarray]) -> np.ndarray:
     return make_transform(project_to_rotation(Ts[:, :3, :3].sum(axis=0)), Ts[:, :3, 3].mean(axis=0))
 
 
+def rigidity_error(T: np.ndarray) -> float:
+    """How far a 4x4 matrix is from a rigid transform: the largest entry of R^T R - I (its rotation block's
+    departure from orthonormal), of det(R) - 1 and of the last row's departure from 0 0 0 1; inf if not finite."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return float("inf")
+    R = T[:3, :3]
+    return float(
+        max(
+            np.abs(R.T @ R - np.eye(3)).max(),
+            abs(np.linalg.det(R) - 1.0),
+            np.abs(T[3] - [0.0, 0.0, 0.0, 1.0]).max(),
+        )
+    )
+
+
+def orthonormalized(T: np.ndarray) -> np.ndarray:
+    """``T`` with its rotation block replaced by the nearest rotation and its last row 0 0 0 1."""
+    return make_transform(project_to_rotation(np.asarray(T, dtype=float)[:3, :3]), np.asarray(T, dtype=float)[:3, 3])
+
+
 def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
     T = np.asarray(T, dtype=float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):

@@ -169,8 +169,52 @@ def parse_transform(value: Any, bad) -> np.ndarray:
     if T.shape != (4, 4):
         raise bad(f"must be a 4x4 matrix, got shape {T.shape}")
     if not is_rigid(T, tol=1e-5):
-        raise bad("is not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)")
+        return _repaired_transform(T, bad)
     return T
+
+
+# A matrix typed or rounded by hand (4 decimals: 2.6e-5 off orthonormal) is still the pose meant; beyond
+# this it is another matrix (a scale, a shear, a wrong entry) and re-orthonormalizing would guess.
+REPAIR_MAX = 1e-3
+
+
+class TransformRepairWarning(UserWarning):
+    """A transform a little off rigid (rounded digits) was replaced by the nearest rigid transform."""
+
+
+def _repaired_transform(T: np.ndarray, bad: Any) -> np.ndarray:
+    """``T`` (not rigid within 1e-5) re-orthonormalized with a warning when within REPAIR_MAX, else ``bad(...)``
+    saying how far off it is and what to do."""
+    import warnings
+
+    from calibration.transforms import orthonormalized, rigidity_error
+
+    err = rigidity_error(T)
+    if not np.all(np.isfinite(T)):
+        raise bad("is not a rigid transform: it holds NaN or infinite entries")
+    if np.linalg.det(T[:3, :3]) <= 0:
+        raise bad(
+            "is not a rigid transform: its rotation block has determinant <= 0 (a reflection or a singular matrix)"
+        )
+    if err > REPAIR_MAX:
+        raise bad(
+            f"is not a rigid transform: it is {err:.2g} off (largest entry of R^T R - I, det R - 1, last row - 0 0 0 1; "
+            f"up to {REPAIR_MAX:g} is re-orthonormalized, 1e-5 is exact); write the matrix with all its digits or "
+            'as {"position": [...], "quaternion": [...]}, or calibrate again'
+        )
+    fixed = orthonormalized(T)
+    warnings.warn(
+        str(
+            bad(
+                f"is {err:.2g} off a rigid transform (more than 1e-5, within {REPAIR_MAX:g}: rounded digits?); "
+                f"using the nearest rigid transform, {np.abs(fixed - T).max():.2g} away; write the matrix with all "
+                "its digits to silence this"
+            )
+        ),
+        TransformRepairWarning,
+        stacklevel=3,
+    )
+    return fixed
 
 
 def parse_intrinsics(value: Any, bad) -> Intrinsics:

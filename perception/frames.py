@@ -63,8 +63,10 @@ def check_transform(T, what: str = "T_base_camera") -> np.ndarray:
         raise FrameError(f"{what}: contains NaN or inf")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        off = max(float(np.abs(R.T @ R - np.eye(3)).max()), float(np.abs(T[3] - [0, 0, 0, 1]).max()))
         raise FrameError(
-            f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)"
+            f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1; "
+            f"it is {off:.2g} off, det {np.linalg.det(R):.4g}); write it with all its digits"
         )
     return T
 
