@@ -34,6 +34,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -599,6 +600,36 @@ def _side_samples(
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
 
 
+def _quiet_worker() -> None:
+    """Set up a forked edge-checking worker: interrupts are the driver's (it inherited the driver's
+    handlers, which would raise KeyboardInterrupt here too: Ctrl-C goes to the whole process group,
+    and the pool ends its workers with SIGTERM); a write to a pipe whose reader is gone ends it
+    silently instead of a BrokenPipeError traceback; and it ends, silently, as soon as the driver is
+    gone (the other workers hold the pool's pipes open, so it would otherwise wait for work forever)."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    threading.Thread(target=_exit_with_driver, args=(parent,), daemon=True).start()
+
+
+def _exit_with_driver(parent: int) -> None:
+    """Any POSIX: end this worker once its driver ``parent`` is gone."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
 def _check_edges_worker(args):
     QA, QB = args
     c = _WORKER_CHECKER
@@ -797,7 +828,7 @@ def build_roadmap(
         _WORKER_CHECKER = checker
         parts = np.array_split(np.random.default_rng(0).permutation(len(cand)), params.workers)  # balanced halves
         try:
-            with mp.get_context("fork").Pool(params.workers) as pool:
+            with mp.get_context("fork").Pool(params.workers, initializer=_quiet_worker) as pool:
                 res = pool.map(_check_edges_worker, [(configs[cand[p, 0]], configs[cand[p, 1]]) for p in parts])
         finally:
             _WORKER_CHECKER = None
