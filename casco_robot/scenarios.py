@@ -294,6 +294,18 @@ def _cascade_layout(
     return objects, structure
 
 
+def _refuse_short_layout(family: str, seed: int, asked: int | None, placed: int) -> None:
+    """ConfigError when a layout asked for ``asked`` objects holds fewer: a scene of 38 objects must not
+    be reported as one of 60."""
+    if asked is not None and placed < asked:
+        from casco_robot.errors import ConfigError
+
+        raise ConfigError(
+            f"{family} layout seed {seed}: only {placed} of the {asked} objects asked for fit around the target "
+            f"(the layout keeps its gaps and free corridor); ask for at most {placed} objects"
+        )
+
+
 def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
     """Tabletop family: 7-11 objects around a target mid-table, with a cascade side and a free side.
 
@@ -307,6 +319,7 @@ def tabletop_instance(seed: int, n_objects: int | None = None) -> Scene:
     tcat = category(TARGET_LABELS[int(rng.integers(len(TARGET_LABELS)))])
     tx, ty = rng.uniform(0.60, 0.66), rng.uniform(-0.08, 0.08)
     objects, structure = _cascade_layout(rng, tcat, tx, ty, n, CATEGORIES, TABLE_TOP_Z, (0.30, 0.92, -0.45, 0.45), 1.0)
+    _refuse_short_layout("tabletop", seed, n_objects, len(objects))
     return Scene(
         name=f"tabletop-{seed}",
         statics=table_statics(),
@@ -371,6 +384,7 @@ def shelf_instance(seed: int, n_objects: int | None = None) -> Scene:
     region = (SHELF_FRONT_X + 0.01, SHELF_BACK_X - 0.005, -SHELF_HALF_WIDTH + 0.01, SHELF_HALF_WIDTH - 0.01)
     height = BOARD_TOPS[2] - BOARD_THICKNESS - BOARD_TOPS[1] - 0.03
     objects, structure = _cascade_layout(rng, tcat, tx, ty, n, SHELF_CATEGORIES, SHELF_BOARD_Z, region, height)
+    _refuse_short_layout("shelf", seed, n_objects, len(objects))
     return Scene(
         name=f"shelf-{seed}",
         statics=shelf_statics(),
