@@ -49,6 +49,16 @@ class Intrinsics:
 
     @staticmethod
     def from_json(d: dict) -> Intrinsics:
+        """Intrinsics from their JSON object; FrameError naming a field that is not a finite number of pixels
+        (fx, fy, cx, cy) or a whole positive number of pixels (width, height: not 640.7, not "640")."""
+        for k in ("fx", "fy", "cx", "cy"):
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise FrameError(f"intrinsics.{k}: expected a finite number of pixels, got {v!r}")
+        for k in ("width", "height"):
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise FrameError(f"intrinsics.{k}: expected a whole positive number of pixels, got {v!r}")
         return Intrinsics(
             float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"])
         )

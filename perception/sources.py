@@ -217,6 +217,15 @@ def _read_png(path: Path, file_field: str, manifest: Path, *, color: bool) -> np
     return img
 
 
+def _check_inside(root: Path, rel: str, manifest: Path, field: str) -> None:
+    """RecordingFormatError unless ``rel`` is a relative path that stays inside the recording ``root``."""
+    target = (root / rel).resolve()
+    if Path(rel).is_absolute() or root.resolve() not in target.parents:
+        raise RecordingFormatError(
+            manifest, field, f"image path {rel!r} leaves the recording directory; paths are relative to {root}"
+        )
+
+
 class RecordingSource:
     """Frames of a recording directory (format in the module docstring). Validates the manifest on open."""
 
@@ -260,6 +269,7 @@ class RecordingSource:
                 rel = fd.get(key)
                 if not isinstance(rel, str):
                     raise RecordingFormatError(m, f"{p}.{key}", f"expected a relative image path, got {rel!r}")
+                _check_inside(root, rel, m, f"{p}.{key}")
                 if not (root / rel).is_file():
                     raise RecordingFormatError(m, f"{p}.{key}", f"image {rel!r} does not exist")
             ts = fd.get("timestamp")
@@ -270,6 +280,8 @@ class RecordingSource:
             except (FrameError, ValueError, TypeError) as e:
                 raise RecordingFormatError(m, f"{p}.T_base_camera", str(e)) from None
             inst = fd.get("instances")
+            if isinstance(inst, str):
+                _check_inside(root, inst, m, f"{p}.instances")
             if inst is not None and (not isinstance(inst, str) or not (root / inst).is_file()):
                 raise RecordingFormatError(m, f"{p}.instances", f"instance image {inst!r} does not exist")
             labels = fd.get("labels")

@@ -41,3 +41,56 @@ def test_demo_with_more_objects_than_fit_is_one_line_before_it_claims_them(capsy
     assert "with 60 objects" not in cap.out
     line = _one_line(cap.err)
     assert line.startswith("casco-robot: error:") and "of the 60 objects" in line
+
+
+# ----------------------------------------------------------------------------- recording manifests
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    rec = tmp_path_factory.mktemp("rec") / "rec"
+    assert main(["record", "--sim", "--objects", "2", "--out", str(rec)]) == 0
+    return rec
+
+
+def _edited(recording, tmp_path, edit):
+    import shutil
+
+    from perception.sources import RecordingSource
+
+    copy = tmp_path / "rec"
+    shutil.copytree(recording, copy)
+    doc = json.loads((copy / "recording.json").read_text())
+    edit(doc)
+    (copy / "recording.json").write_text(json.dumps(doc))
+    return lambda: RecordingSource(copy)
+
+
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (lambda d: d["frames"][0].update(color="../../etc/passwd"), "frames[0].color", "leaves the recording"),
+        (lambda d: d["frames"][0].update(depth="/etc/hostname"), "frames[0].depth", "leaves the recording"),
+        (lambda d: d["frames"][0].update(instances="../rec/../../x.png"), "frames[0].instances", "leaves"),
+        (lambda d: d["intrinsics"].update(width=640.7), "intrinsics", "intrinsics.width"),
+        (lambda d: d["intrinsics"].update(height="480"), "intrinsics", "intrinsics.height"),
+        (lambda d: d["intrinsics"].update(fx=True), "intrinsics", "intrinsics.fx"),
+    ],
+)
+def test_a_manifest_with_paths_outside_or_a_fractional_size_is_refused(recording, tmp_path, edit, field, words):
+    from perception.sources import RecordingFormatError
+
+    open_it = _edited(recording, tmp_path, edit)
+    with pytest.raises(RecordingFormatError) as e:
+        open_it()
+    assert e.value.field == field and words in str(e.value), str(e.value)
+
+
+def test_a_sibling_folder_with_the_recordings_name_as_prefix_is_outside(recording, tmp_path):
+    from perception.sources import RecordingFormatError
+
+    (tmp_path / "rec-other").mkdir()
+    (tmp_path / "rec-other" / "c.png").write_bytes((recording / "color" / "000000.png").read_bytes())
+    open_it = _edited(recording, tmp_path, lambda d: d["frames"][0].update(color="../rec-other/c.png"))
+    with pytest.raises(RecordingFormatError, match="leaves the recording"):
+        open_it()
