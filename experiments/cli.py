@@ -214,6 +214,8 @@ def bench_main(argv: list[str] | None = None) -> int:
             return 1
     if a.report or a.no_run:
         records = read_records(out / "results.jsonl")
+        if not records:  # before the report's folder is created or a plot of nothing is tried
+            raise SystemExit(f"no benchmark records in {out / 'results.jsonl'} to report; run the benchmark first")
         sweep = read_records(out / "sweep.jsonl")
         runs = read_records(out / "runs.jsonl")
         path = write_report(records, Path(a.report_path), sweep=sweep, header=report_header(records, sweep, runs))

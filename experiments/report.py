@@ -465,7 +465,10 @@ def write_report(records: list[dict], out: Path, sweep: list[dict] | None = None
     """Markdown report with Tables I-III, the sweep and plots beside it. Returns the Markdown path.
 
     A part of the existing report after the ``HAND_WRITTEN`` marker (notes on runs the records
-    do not hold) is carried over unchanged; the generated sections above it are replaced."""
+    do not hold) is carried over unchanged; the generated sections above it are replaced. ValueError when
+    there are no records (nothing is created)."""
+    if not records:
+        raise ValueError("write_report: no records to report")
     out.parent.mkdir(parents=True, exist_ok=True)
     tail = hand_written_tail(out)
     stem = out.with_suffix("")

@@ -94,3 +94,15 @@ def test_a_sibling_folder_with_the_recordings_name_as_prefix_is_outside(recordin
     open_it = _edited(recording, tmp_path, lambda d: d["frames"][0].update(color="../rec-other/c.png"))
     with pytest.raises(RecordingFormatError, match="leaves the recording"):
         open_it()
+
+
+# ----------------------------------------------------------------------------- bench --no-run --report
+
+
+def test_a_report_of_no_records_is_one_line_and_creates_nothing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "empty").mkdir()
+    assert main(["bench", "--out", "empty", "--no-run", "--report"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("casco-robot bench: error:") and "no benchmark records" in line and "results.jsonl" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]  # no ./docs/
