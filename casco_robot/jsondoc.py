@@ -108,18 +108,20 @@ def check_writable(path: str | os.PathLike) -> Path:
 
 
 def check_writable_dir(path: str | os.PathLike) -> Path:
-    """Raise OutputError unless ``path`` is (or can be created as) a folder files can be written into."""
+    """Raise OutputError unless ``path`` is (or can be created as) a folder files can be written into.
+    Creates nothing: a missing folder is probed through its nearest existing ancestor; the writer creates it."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"cannot write into {path}: it is a file, not a folder")
-    for anc in path.parents:
+    probe = path  # a missing folder is not created here (a command that fails later leaves none behind):
+    for anc in path.parents:  # its nearest existing ancestor must take it
         if anc.exists():
             if not anc.is_dir():
                 raise OutputError(f"cannot create folder {path}: {anc} is a file, not a folder")
+            probe = path if path.exists() else anc
             break
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".casco-", suffix=".probe", dir=path)
+        fd, tmp = tempfile.mkstemp(prefix=".casco-", suffix=".probe", dir=probe)
     except OSError as e:
         raise OutputError(f"cannot write into folder {path}: {_why(e)}") from None
     os.close(fd)

@@ -581,6 +581,12 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
     if target.exists() and not target.is_dir():
         raise OutputError(f"cannot save a scene folder at {target}: it is a file")
     check_writable_dir(target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(
+            f"cannot save scene {target}: cannot create folder {target.parent}: {e.strerror or e}"
+        ) from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a saved scene is an ordinary folder

@@ -106,3 +106,31 @@ def test_a_report_of_no_records_is_one_line_and_creates_nothing(tmp_path, monkey
     line = _one_line(capsys.readouterr().err)
     assert line.startswith("casco-robot bench: error:") and "no benchmark records" in line and "results.jsonl" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]  # no ./docs/
+
+
+# ----------------------------------------------------------------------------- failing commands leave no folders
+
+
+def test_plan_on_a_missing_scene_creates_no_cache_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["plan", "nonexistent", "--quiet"]) == 2
+    assert "nonexistent" in _one_line(capsys.readouterr().err)
+    assert list(tmp_path.iterdir()) == []  # no ./.casco-cache
+
+
+def test_probing_a_folder_creates_nothing_but_still_refuses(tmp_path):
+    check_writable_dir(tmp_path / "a" / "b")
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(cli.OutputError, match="is a file"):
+        check_writable_dir(tmp_path / "f" / "sub")
+
+
+def test_record_and_risk_save_still_create_their_folders(tmp_path, capsys):
+    rec = tmp_path / "a" / "b" / "rec"
+    assert main(["record", "--sim", "--objects", "2", "--out", str(rec)]) == 0
+    assert (rec / "recording.json").is_file()
+    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    out = tmp_path / "new" / "deeper" / "assessed"
+    assert main(["risk", str(scene), "--save", str(out)]) == 0
+    assert (out / "scene.json").is_file()
