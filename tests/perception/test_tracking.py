@@ -258,23 +258,31 @@ def test_a_camera_observed_vanishing_triggers_a_replan_without_the_ghost_and_the
 
 
 def test_a_registration_on_a_remnant_of_the_object_is_relocalised(setup):
-    """The block pushed 6 cm along +y with the prior where it stood: ICP from the prior holds on to the
-    few points near it (a remnant of its face), and the pose it reaches is taken for a fall. Fewer
-    points than ``weak_fit`` of those the block showed before sends it to the search, which finds the
-    upright place that explains the depth."""
+    """The block pushed 7.75 cm along +x (towards the camera) with the prior where it stood: ICP from the
+    prior holds on to the few points of its top face that still lie on the prior's (under 25 % of the
+    voxels it showed; its own shadow hides the table there, so the camera never sees past the model and
+    the block is not lost), and stays 1-3 cm off or takes it for a fall. Fewer points than ``weak_fit``
+    of those the block showed before sends it to the search, which finds the place that explains the
+    depth. Each branch renders through its own camera of the same seed, so both see the same frames."""
     from perception.tracking import TrackingOptions
 
-    scene, camera, supports = setup
+    scene, _, supports = setup
     x = scene.arrangement()
     pos = x.positions.copy()
-    pos[0] += (0.0, 0.06, 0.0)
+    pos[0] += (0.0775, 0.0, 0.0)
     moved = Arrangement(pos, x.quaternions.copy())
-    results = {}
-    for weak_fit in (0.0, TrackingOptions().weak_fit):
-        tracker = ObjectTracker(scene, supports, TrackingOptions(weak_fit=weak_fit))
-        tracker.observe(camera.render(scene), x)  # the voxels the block shows, standing where it was
-        obs = tracker.observe(camera.render(scene.with_arrangement(moved)), x)
-        results[weak_fit] = (obs.objects[0].status, float(obs.arrangement.deviation(moved)[0][0]))
-    assert results[0.0][0] == "fell"  # without relocalisation: a false fall (paid, and a needless replan)
-    status, err = results[TrackingOptions().weak_fit]
-    assert status == "tracked" and err < 0.003, results
+    for seed in (2, 4, 6):
+        results = {}
+        for weak_fit in (0.0, TrackingOptions().weak_fit):
+            camera = SimulatedCamera(seed=seed)
+            tracker = ObjectTracker(scene, supports, TrackingOptions(weak_fit=weak_fit))
+            tracker.observe(camera.render(scene), x)  # the voxels the block shows, standing where it was
+            seen = int(tracker.seen[0])
+            obs = tracker.observe(camera.render(scene.with_arrangement(moved)), x)
+            o = obs.objects[0]
+            results[weak_fit] = (o.status, float(obs.arrangement.deviation(moved)[0][0]), o.n_points, seen)
+        status, err, kept, seen = results[0.0]
+        assert kept < 0.25 * seen, results  # the registration really sits on a remnant
+        assert status != "tracked" or err > 0.01, results  # without relocalisation: a wrong place or a false fall
+        status, err, _, _ = results[TrackingOptions().weak_fit]
+        assert status == "tracked" and err < 0.003, results
