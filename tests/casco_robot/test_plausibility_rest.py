@@ -91,3 +91,25 @@ def test_plan_refuses_a_floating_object_in_one_line_with_exit_2_before_any_roadm
         assert lines[0].startswith("casco-robot: error:") and needle in lines[0]
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
     assert np.isfinite(s.objects[0].pose.position).all()
+
+
+@pytest.mark.parametrize("depth", [0.02, 0.035])
+def test_an_overlap_between_1_and_5_cm_is_refused(depth):
+    """The refusal is at 1 cm: 2 and 3.5 cm into the table are refused, not warned about."""
+    s = _scene()
+    x, y, z = s.objects[1].pose.position
+    with pytest.raises(ImplausibleSceneError) as e:
+        check_plausible(_at(s, 1, (x, y, z - depth)), warn=lambda m: None)
+    assert f"{depth * 100:.1f} cm below the top of 'table'" in str(e.value)
+
+
+def test_two_objects_overlapping_by_3_cm_are_refused():
+    s = _scene()
+    a, b = s.objects[1], s.objects[2]
+    gap = float(np.linalg.norm(np.subtract(a.pose.position[:2], b.pose.position[:2])))
+    r = max(np.ptp(a.local_vertices()[:, 0]), np.ptp(a.local_vertices()[:, 1])) / 2
+    rb = max(np.ptp(b.local_vertices()[:, 0]), np.ptp(b.local_vertices()[:, 1])) / 2
+    direction = np.subtract(b.pose.position[:2], a.pose.position[:2]) / gap
+    to = np.r_[np.asarray(a.pose.position[:2]) + direction * (r + rb - 0.03), b.pose.position[2]]
+    with pytest.raises(ImplausibleSceneError, match=f"'{b.name}' is .* cm into '{a.name}'|'{a.name}' is .* into"):
+        check_plausible(_at(s, 2, to), warn=lambda m: None)
