@@ -54,3 +54,14 @@ def test_fewer_objects_than_expected_warns_far_fewer_fails():
     with pytest.raises(DegradedFrameError, match="perceived 4 objects where 9 are expected"):
         check_quality([frame], sup, 4, 9)
     assert check_quality([frame], sup, 7, 9) == []  # 78 % of them: within the tolerance
+
+
+@pytest.mark.parametrize("dropout", [0.75, 0.85])
+def test_between_10_and_30_percent_valid_depth_is_an_error_not_a_warning(dropout):
+    """The stop is at 30 %: a view keeping 15-25 % of its depth is refused (a planted 10 % stop passed)."""
+    _, _, built = _view(0.002)  # the table found on the clean view; the degraded frame is only measured
+    frame = SimulatedCamera(seed=3, noise=DepthNoise(random_dropout=dropout)).render(tabletop_instance(2))
+    share, _ = valid_depth_share(frame, built.segmentation.supports)
+    assert 0.12 < share < 0.28, share
+    with pytest.raises(DegradedFrameError, match=rf"only {share:.0%} of the pixels .* \(< 30%\)"):
+        check_quality([frame], built.segmentation.supports, len(built.scene.objects))
