@@ -101,3 +101,35 @@ def test_replay_records_peak_forces_and_success_at_a_force_limit_is_exact(episod
         assert limited.success == rep.success_at(f)
         if not limited.success:
             assert limited.failure == "blocked"
+
+
+def test_an_object_direct_on_one_edge_and_cascade_on_another_is_charged_once(monkeypatch):
+    """Pay-once in the replay's own accounting, without a planner: object 0 is pushed directly on the first
+    edge and moved again through another object on the second; it counts once, as direct."""
+    from types import SimpleNamespace
+
+    from casco_robot.scenarios import tabletop
+    from experiments import replay
+
+    scene = tabletop(0, 4)
+    x0 = scene.arrangement()
+    script = {(0, 1): (0b0001, 0b0010), (1, 2): (0b0100, 0b0001), (2, 3): (0b0000, 0b0011)}  # (direct, cascade)
+
+    class Scripted:
+        def __init__(self, *a, **k):
+            pass
+
+        def simulate(self, x, edge):
+            a, b = script[edge]
+            return SimpleNamespace(ok=True, failure=None, direct=a, cascade=b, arrangement=x0, peak_force=1.0)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(replay, "MujocoTransitionModel", Scripted)
+    risks = np.array([1.0, 3.0, 10.0, 30.0])
+    rep = replay_path(scene, np.zeros((4, 7)), [0, 1, 2, 3], risks, goals=[3])
+    assert rep.success and rep.edges_replayed == 3
+    assert rep.direct == 0b0101 and rep.cascade == 0b0010  # 0 is direct (first), 1 cascade only, 2 direct
+    assert rep.displaced == 0b0111 and (rep.direct_count, rep.cascade_count) == (2, 1)
+    assert rep.realized_risk == 1.0 + 3.0 + 10.0  # each displaced object once; object 3 never moved
