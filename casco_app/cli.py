@@ -68,7 +68,7 @@ TASK_FILE = "casco-task.json"  # beside a recording: what to reach (written by `
 FLAG_VALUES = {
     "budget": "planner.search.time_budget_s",
     "heuristic": "planner.search.heuristic",
-    "force_limit": "planner.rollout.force_limit",
+    "force_limit": "robot.force_limit",
     "nodes": "planner.roadmap.n_nodes",
     "routes": "planner.roadmap.n_routes",
     "cache_dir": "planner.cache_dir",
@@ -152,6 +152,13 @@ def _sim_backend_factory(true_scene: Scene | None = None) -> Callable[[Scene], R
     return make
 
 
+def _simulated(backend: RobotBackend) -> SimulatedBackend:
+    """The simulated backend the demo drives (its camera renders that backend's world)."""
+    if not isinstance(backend, SimulatedBackend):
+        raise TypeError(f"the simulated camera needs the simulated backend, got {type(backend).__name__}")
+    return backend
+
+
 def _finish(result: PipelineResult, log: RerunLog, rrd: str | None, save_plan: str | None) -> int:
     """Print the summary, then write the outputs: a failing save never hides the result."""
     _raise_if_interrupted(log)
@@ -198,7 +205,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     # the first frame shows the arm at its start (the scene builder masks it), as a real capture would
     first = camera.render(true_scene, arm_q=np.asarray(true_scene.q_start))
     # observe through the simulated camera rendering the true world after each edge, not ground truth
-    opt = replace(opt, observer=camera_observer(lambda backend: simulated_capture(camera, backend), opt.tracking))
+    opt = replace(
+        opt, observer=camera_observer(lambda backend: simulated_capture(camera, _simulated(backend)), opt.tracking)
+    )
     result, log = _pipeline_with_log(
         target_spec, lambda log: run_pipeline([first], _sim_backend_factory(true_scene), opt, log)
     )
@@ -387,7 +396,9 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--budget", type=float, help="search time budget in seconds")
     p.add_argument("--heuristic", choices=["zero", "mcr", "certain", "max", "combined"], help="search heuristic")
     p.add_argument("--nodes", type=int, help="roadmap nodes (paper: 1200)")
-    p.add_argument("--routes", type=int, help="diversified routes K (paper: 15)")
+    p.add_argument(
+        "--routes", type=int, help="diversified routes K (default 30, RoadmapParams.n_routes; the paper used 15)"
+    )
     p.add_argument("--cache-dir", help="roadmap cache directory (default .casco-cache)")
     p.add_argument(
         "--force-limit",

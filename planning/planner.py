@@ -11,7 +11,7 @@ start-goal paths (no roadmap vertex revisited: the augmented space is then finit
 search always terminates), risk-only stopping (length orders the search and breaks ties
 among the routes it finds, but equal-risk alternatives are not explored to prove
 shortness), a 300 s budget as in the paper, and the project's fastest optimal variant
-``FAST_HEURISTIC`` (docs/measurements.md has the measurements behind the choice), prepared up front only
+``FAST_HEURISTIC`` (see docs/measurements.md#the-planners-default-heuristic), prepared up front only
 on graphs of at most ``CERTAIN_EDGE_LIMIT`` edges (larger ones start at once with the per-edge lazy
 certain bound). ``graph="roadmap"`` first solves the routes union and searches the whole roadmap from
 its route as the incumbent (``seed_from_routes``; docs/roadmap-search.md).
@@ -27,6 +27,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -36,23 +37,24 @@ from planning.graph import RoadmapGraph
 from planning.roadmap import Roadmap, RoadmapParams, load_or_build
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.search import SearchOptions, SearchResult, casco_search
-from planning.transition import Edge, Transition
+from planning.transition import Edge, Transition, TransitionModel
 
 GRAPH_MODES = ("routes", "roadmap")
 
-# The planner's default optimal variant, by paired timings of the default search (docs/transition.md, "Planning
-# time with rollout threads"): lazy Dijkstra ("zero") runs 2-5 % more rollouts than the certain bound on the
-# verified instances but skips its up-front labels (0.25-0.4 s) and starts speculating at once.
+# The planner's default optimal variant, by paired timings of the default search: lazy Dijkstra ("zero") runs
+# a few more rollouts than the certain bound but skips its up-front labels and starts speculating at once
+# (see docs/measurements.md#the-planners-default-heuristic).
 FAST_HEURISTIC = "zero"
-# The certain bound labels every goal-reachable edge before the first rollout (a few ms per edge): above
-# this many edges the search starts at once with the per-edge lazy certain bound instead (docs/measurements.md).
+# The certain bound labels every goal-reachable edge before the first rollout: above this many edges the search
+# starts at once with the per-edge lazy certain bound instead
+# (see docs/measurements.md#when-the-certain-bound-is-prepared).
 CERTAIN_EDGE_LIMIT = 400
 
 
-def planner_search_options(**overrides) -> SearchOptions:
+def planner_search_options(**overrides: Any) -> SearchOptions:
     """The planner's default search: simple paths, risk-only stopping, 300 s budget, FAST_HEURISTIC
     (prepared up front only on graphs of at most CERTAIN_EDGE_LIMIT edges)."""
-    base = dict(
+    base: dict[str, Any] = dict(
         heuristic=FAST_HEURISTIC,
         simple_paths=True,
         length_optimal=False,
@@ -114,7 +116,7 @@ class BlockedEdges:
     """``model`` with the directed ``edges`` failing ("blocked") from ``arrangement``: what the real arm
     met there overrides the believed scene's rollout. Every other transition is the model's own."""
 
-    def __init__(self, model, arrangement: Arrangement, edges: Sequence[tuple[int, int]]):
+    def __init__(self, model: TransitionModel, arrangement: Arrangement, edges: Sequence[tuple[int, int]]) -> None:
         self._model = model
         self._at = arrangement
         self._edges = {(int(u), int(v)) for u, v in edges}
@@ -127,7 +129,7 @@ class BlockedEdges:
     def simulate(self, arrangement: Arrangement, edge: Edge) -> Transition:
         return self._blocked(arrangement, edge) or self._model.simulate(arrangement, edge)
 
-    def simulate_batch(self, queries) -> list[Transition]:
+    def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
         out = [self._blocked(x, e) for x, e in queries]
         rest = [q for q, tr in zip(queries, out) if tr is None]
         done = iter(self._model.simulate_batch(rest) if rest else [])
@@ -137,7 +139,7 @@ class BlockedEdges:
         answer = getattr(self._model, "shortcut_answer", None)
         return self._blocked(arrangement, edge) or (answer(arrangement, edge) if answer is not None else None)
 
-    def __getattr__(self, name):  # num_objects, certain_direct, stats, ...: the model's
+    def __getattr__(self, name: str) -> Any:  # num_objects, certain_direct, stats, ...: the model's
         return getattr(self._model, name)
 
 
@@ -150,7 +152,7 @@ class Planner:
 
     def __init__(
         self, scene: Scene, risks: np.ndarray, options: PlannerOptions | None = None, roadmap: Roadmap | None = None
-    ):
+    ) -> None:
         self.options = options or PlannerOptions()
         if self.options.graph not in GRAPH_MODES:
             raise PlanningError(f"PlannerOptions.graph {self.options.graph!r} is not one of {GRAPH_MODES}")
@@ -211,10 +213,10 @@ class Planner:
             self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement()
         )
 
-    def __enter__(self):
+    def __enter__(self) -> Planner:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def plan(self, search: SearchOptions | None = None) -> PlanResult:
@@ -238,9 +240,9 @@ class Planner:
         believed scene does not predict); from that arrangement they are failed transitions."""
         options = search or self.options.search
         goals = [int(g) for g in self.roadmap.goals]
-        model = BlockedEdges(self.model, arrangement, blocked) if blocked else self.model
+        model: TransitionModel = BlockedEdges(self.model, arrangement, blocked) if blocked else self.model
 
-        def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent=None) -> SearchResult:
+        def search_on(graph: RoadmapGraph, options: SearchOptions, incumbent: list[int] | None = None) -> SearchResult:
             return casco_search(
                 graph,
                 model,
