@@ -7,7 +7,8 @@ Configuration: one TOML file (``--config FILE``) whose sections fill the option 
 Exit codes, the same for every subcommand (delegated ones included): 0 done; 1 the command ran
 but its outcome is negative (no plan found, goal not reached); 2 bad input or environment (a
 usage error, an invalid file or value, an unwritable output, a missing device), reported as one
-line ``casco-robot: error: ...``; 130 interrupted (Ctrl-C), reported as one line.
+line ``casco-robot: error: ...``; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM, what systemd and
+``docker stop`` send), each reported as one line.
 
 Every output file is written to a temporary file and renamed into place (``casco_robot.jsondoc``),
 so an interrupt never leaves a truncated recording, plan or export; outputs are probed for
@@ -28,6 +29,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from casco_app import signals
 from casco_app.config import read_text
 from casco_app.pipeline import (
     PipelineOptions,
@@ -607,19 +609,23 @@ def main(argv: list[str] | None = None) -> int:
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
     previous = _install_interrupt_handler()
+    previous_term = signals.install(_Interrupt.handler)  # SIGTERM (systemd, docker stop) takes Ctrl-C's path
     try:
-        if name:
-            return _run_delegated(name, argv[1:])
+        if name:  # a delegated command reports its own interrupt; a terminated one still exits 143
+            return signals.exit_code(_run_delegated(name, argv[1:]))
         args = build_parser().parse_args(argv)
-        if previous is not None and args.command in ("demo", "run", "record", "plan"):
+        if (previous is not None or previous_term is not None) and args.command in ("demo", "run", "record", "plan"):
             _preload_native_modules()
         code = int(args.func(args) or 0)
         _raise_if_interrupted()
         return code
     except BaseException as e:
         if _Interrupt.seen or isinstance(e, KeyboardInterrupt):
-            print(f"{prog}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
             _forget_unhandled_interrupt()
+            if signals.terminated():
+                print(signals.message(prog), file=sys.stderr)
+                return signals.EXIT_TERMINATED
+            print(f"{prog}: interrupted; outputs not written (previous files are left as they were)", file=sys.stderr)
             return EXIT_INTERRUPTED
         if isinstance(e, CascoError):
             print(f"{prog}: error: {e}", file=sys.stderr)
@@ -633,6 +639,7 @@ def main(argv: list[str] | None = None) -> int:
         warnings.showwarning = shown
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+        signals.uninstall(previous_term)
 
 
 if __name__ == "__main__":

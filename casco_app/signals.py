@@ -9,19 +9,10 @@ the handler records that it was SIGTERM, then calls the SIGINT handler it is giv
 interrupt seen and raises KeyboardInterrupt (or defers it while native modules load). The command
 line then asks :func:`terminated` to choose the message and the exit code.
 
-The command line's ``main`` calls, around what it already does for SIGINT::
-
-    previous_term = signals.install(_Interrupt.handler)        # after _install_interrupt_handler()
-    ...
-    except BaseException as e:
-        if _Interrupt.seen or isinstance(e, KeyboardInterrupt):
-            if signals.terminated():
-                print(signals.message(prog), file=sys.stderr)
-                _forget_unhandled_interrupt()
-                return signals.EXIT_TERMINATED
-            ...                                                # the Ctrl-C line and 130, as now
-    finally:
-        signals.uninstall(previous_term)
+``casco_app.cli.main`` installs it next to its SIGINT handler and puts the previous one back when
+it returns; the Ctrl-C branch of its ``except`` prints :func:`message` and returns
+:data:`EXIT_TERMINATED` when :func:`terminated`. A delegated command (``bench``) that reports the
+interrupt itself and returns 130 is mapped by :func:`exit_code`.
 """
 
 from __future__ import annotations

@@ -103,13 +103,7 @@ def test_the_edge_checking_workers_end_quietly_when_the_driver_is_terminated(tmp
         assert p.returncode == -signal.SIGTERM, (p.returncode, out, err)
 
 
-RECORD = """
-import sys
-from casco_app import cli, signals
-previous = signals.install(cli._Interrupt.handler)  # the line casco_app.cli.main is to call
-code = cli.main(sys.argv[1:])
-sys.exit(signals.exit_code(code))
-"""
+CLI = [sys.executable, "-m", "casco_app.cli"]  # the command line as installed: its main installs the handler
 
 
 def _terminate_after(cmd: list[str], cwd: Path, marker: str | None, delay: float) -> tuple[int, str, str]:
@@ -127,7 +121,7 @@ def _terminate_after(cmd: list[str], cwd: Path, marker: str | None, delay: float
 def test_a_terminated_recording_leaves_no_temporary_png(tmp_path):
     out = tmp_path / "rec"
     code, _, err = _terminate_after(
-        [sys.executable, "-c", RECORD, "record", "--sim", "--frames", "400", "--objects", "2", "--out", str(out)],
+        [*CLI, "record", "--sim", "--frames", "400", "--objects", "2", "--out", str(out)],
         tmp_path,
         None,
         delay=25.0,
@@ -145,32 +139,37 @@ def test_a_terminated_demo_leaves_no_partial_recording(tmp_path):
     rrd = tmp_path / "out" / "demo.rrd"
     small = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "3", "--budget", "60", "--quiet"]
     args = ["demo", *small, "--cache-dir", str(tmp_path / "cache"), "--rerun", "save", str(rrd)]
-    code, _, err = _terminate_after([sys.executable, "-c", RECORD, *args], tmp_path, "demo: tabletop", delay=1.0)
+    code, _, err = _terminate_after([*CLI, *args], tmp_path, "demo: tabletop", delay=1.0)
     assert code == 143, err
     assert list(rrd.parent.iterdir()) == []  # no .demo.*.tmp.rrd
 
 
-@pytest.mark.xfail(strict=True, reason="needs the three signals.* lines in casco_app/cli.py main (lead)")
 def test_casco_robot_record_terminated_is_one_line_and_143(tmp_path):
     out = tmp_path / "rec"
     code, _, err = _terminate_after(
-        [
-            sys.executable,
-            "-m",
-            "casco_app.cli",
-            "record",
-            "--sim",
-            "--frames",
-            "400",
-            "--objects",
-            "2",
-            "--out",
-            str(out),
-        ],
-        tmp_path,
-        None,
-        delay=25.0,
+        [*CLI, "record", "--sim", "--frames", "400", "--objects", "2", "--out", str(out)], tmp_path, None, delay=25.0
     )
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 143 and len(lines) == 1 and "terminated (SIGTERM)" in lines[0], err
+    assert code == 143 and len(lines) == 1, err
+    assert lines[0] == signals.message("casco-robot"), err
     assert [q.name for q in out.rglob("*") if q.name.startswith(".")] == []
+
+
+def test_a_delegated_command_that_reports_its_own_interrupt_exits_143_when_terminated(monkeypatch, default_sigterm):
+    """bench catches the interrupt itself (its line says the finished runs are recorded) and returns 130;
+    the command line turns that into 143 when it was SIGTERM, and puts the default handler back."""
+    from casco_app import cli
+
+    def bench_like(name: str, argv: list[str]) -> int:
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            return -1  # no handler: a SIGTERM now would end the process without a word
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5.0)
+        except KeyboardInterrupt:
+            return 130
+        return 0
+
+    monkeypatch.setattr(cli, "_run_delegated", bench_like)
+    assert cli.main(["bench", "--smoke"]) == 143
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
