@@ -429,11 +429,28 @@ def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rerun", nargs="+", metavar="MODE", help="'spawn', 'save FILE', 'connect ADDR' or 'off'")
 
 
+def version_line() -> str:
+    """``casco-robot 0.1.0 (mujoco 4.0.1, open3d 0.20.0, Python 3.11.7)``: the package's installed version
+    and the two packages an upgrade of which changes the answers (docs/measurements.md, reproducibility)."""
+    import platform
+    from importlib import metadata
+
+    def version(name: str) -> str:
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    deps = ", ".join(f"{name} {version(name)}" for name in ("mujoco", "open3d"))
+    return f"casco-robot {version('casco-robot')} ({deps}, Python {platform.python_version()})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``casco-robot`` argument parser with its subcommands."""
     p = argparse.ArgumentParser(
         prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm."
     )
+    p.add_argument("--version", action="version", version=version_line(), help="print the versions and exit")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")

@@ -134,3 +134,21 @@ def test_record_and_risk_save_still_create_their_folders(tmp_path, capsys):
     out = tmp_path / "new" / "deeper" / "assessed"
     assert main(["risk", str(scene), "--save", str(out)]) == 0
     assert (out / "scene.json").is_file()
+
+
+# ----------------------------------------------------------------------------- --version
+
+
+def test_version_names_the_package_and_the_physics_it_runs_on(capsys):
+    import platform
+    from importlib import metadata
+
+    import mujoco
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out.strip()
+    assert out.startswith(f"casco-robot {metadata.version('casco-robot')} (")
+    assert f"mujoco {mujoco.__version__}" in out and f"Python {platform.python_version()}" in out
+    assert len(out.splitlines()) == 1
