@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-refine", action="store_true", help="skip the reprojection refinement of the closed-form solution"
     )
-    p.add_argument("--report", type=Path, help="also write the residual report (JSON) here")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write the residual report (JSON) to FILE")
     return p
 
 

@@ -4,6 +4,7 @@
                       --nodes 1200 --routes 30 --sweep 20 --out bench-results
     casco-robot bench --out bench-results --report           # docs/benchmarks.md + plots
     casco-robot bench --smoke --out /some/dir --report       # 2 instances, small roadmap, short budget
+    casco-robot bench --out bench-results --no-run --report out/report.md   # the report elsewhere
     casco-robot bench rollouts|roadmap|search|perception|calibration|execution [args]
     casco-robot bench select --family tabletop shelf --count 40   # the instance table
 
@@ -46,6 +47,26 @@ DELEGATES = {
 }
 
 SMOKE = dict(instances=2, nodes=200, routes=4, budget=20.0, sweep=2)
+REPORT_PATH = "docs/benchmarks.md"  # where --report and --no-run write the report unless told
+
+
+def _report_path(a: argparse.Namespace) -> Path:
+    """The report's file: ``--report FILE`` (or the default), or the deprecated ``--report-path FILE``."""
+    import warnings
+
+    if a.report_path is None:
+        return Path(a.report or REPORT_PATH)
+    if a.report not in (None, REPORT_PATH, a.report_path):
+        raise SystemExit(
+            f"--report {a.report} and --report-path {a.report_path} name two files; give --report FILE alone"
+        )
+    warnings.warn(
+        f"--report-path is deprecated; use --report {a.report_path} (--report now takes the report's file, "
+        f"as in calibrate; alone it still writes {REPORT_PATH})",
+        FutureWarning,
+        stacklevel=3,
+    )
+    return Path(a.report_path)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -86,10 +107,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
     p.add_argument(
         "--report",
-        action="store_true",
-        help="write the report from the results (after running, if anything is pending)",
+        nargs="?",
+        const=REPORT_PATH,
+        default=None,
+        metavar="FILE",
+        help="write the report from the results to FILE (after running, if anything is pending); "
+        f"FILE defaults to {REPORT_PATH}, as with `calibrate --report FILE`",
     )
-    p.add_argument("--report-path", default="docs/benchmarks.md")
+    # the spelling before --report took its file (kept working, with a one-line deprecation warning)
+    p.add_argument("--report-path", default=None, help=argparse.SUPPRESS)
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument("--smoke", action="store_true", help=f"smoke configuration {SMOKE}")
     p.add_argument("--quiet", action="store_true")
@@ -119,6 +145,7 @@ def bench_main(argv: list[str] | None = None) -> int:
             if _parser().get_default(k) == getattr(a, k):
                 setattr(a, k, v)
 
+    report = _report_path(a)  # before any work: a deprecated spelling is said at once, a conflict refused
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     methods = _methods(a.methods)
@@ -137,7 +164,7 @@ def bench_main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"no benchmark records in {out / 'results.jsonl'} to report; run the benchmark first")
         sweep = read_records(out / "sweep.jsonl")
         runs = read_records(out / "runs.jsonl")
-        path = write_report(records, Path(a.report_path), sweep=sweep, header=report_header(records, sweep, runs))
+        path = write_report(records, report, sweep=sweep, header=report_header(records, sweep, runs))
         if not a.quiet:
             print(f"report: {path}")
     return 0

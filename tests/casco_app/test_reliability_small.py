@@ -152,3 +152,44 @@ def test_version_names_the_package_and_the_physics_it_runs_on(capsys):
     assert out.startswith(f"casco-robot {metadata.version('casco-robot')} (")
     assert f"mujoco {mujoco.__version__}" in out and f"Python {platform.python_version()}" in out
     assert len(out.splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------- --report FILE in bench and calibrate
+
+
+@pytest.mark.parametrize(
+    "argv, path",
+    [
+        ([], "docs/benchmarks.md"),
+        (["--report"], "docs/benchmarks.md"),
+        (["--no-run"], "docs/benchmarks.md"),
+        (["--report", "out/r.md"], "out/r.md"),  # the file, as calibrate --report FILE
+        (["--report", "out/r.md", "--no-run"], "out/r.md"),
+    ],
+)
+def test_bench_report_takes_the_reports_file_like_calibrate(argv, path):
+    from pathlib import Path
+
+    from experiments.cli import _parser, _report_path
+
+    a = _parser().parse_args(argv)
+    assert _report_path(a) == Path(path)
+    assert bool(a.report) == ("--report" in argv)  # writing a report is still asked by --report alone
+
+
+def test_the_old_report_path_spelling_still_works_with_one_warning_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "empty").mkdir()
+    assert main(["bench", "--out", "empty", "--no-run", "--report", "--report-path", "r.md"]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 2 and "Traceback" not in "".join(err), err
+    assert err[0].startswith("casco-robot: warning: --report-path is deprecated; use --report r.md"), err
+    assert "no benchmark records" in err[1]  # the run it asked for went on to the report
+
+
+def test_two_report_files_are_refused_before_anything_is_created(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--out", "new", "--no-run", "--report", "a.md", "--report-path", "b.md"]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "name two files" in line and "a.md" in line and "b.md" in line
+    assert list(tmp_path.iterdir()) == []

@@ -22,7 +22,6 @@ def smoke_run(tmp_path_factory):
             "--cache-dir",
             str(cache),
             "--report",
-            "--report-path",
             str(report),
             "--quiet",
         ]

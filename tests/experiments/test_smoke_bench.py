@@ -102,7 +102,6 @@ def test_full_scale_bench(tmp_path):
                 "--out",
                 str(out),
                 "--report",
-                "--report-path",
                 str(report),
                 "--quiet",
             ]
