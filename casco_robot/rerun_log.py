@@ -1,9 +1,15 @@
 """Rerun logging: the one module that owns entity paths and timelines. Every stage logs through it.
 
-Timelines:
+Timelines, one per stage; each ``at_*`` clears the others first, so a stage's data carries its own
+timeline only (Rerun would otherwise stamp execution events with the last frame and search values):
 - ``frame``  (sequence): perception, one step per camera frame;
 - ``search`` (sequence): planning, one step per search iteration (each simulated transition);
 - ``time``   (duration, s): execution, the robot's clock.
+The start state (the perceived arrangement, the robot's first pose) is on all three, at the last
+frame, search 0 and time 0, so each timeline shows the scene from its start.
+
+Every recording carries :func:`default_blueprint`: the 3-D scene, the camera image, the search's
+bounds and the execution events, instead of the viewer's automatic layout.
 
 Entity paths (all 3-D data in the robot base / world frame, z up):
 
@@ -267,6 +273,24 @@ def _quat_xyzw(q_wxyz: Iterable[SupportsFloat]) -> list[float]:
     return [x, y, z, w]
 
 
+def default_blueprint(rr: Any) -> Any:
+    """The layout a recording opens to: the 3-D scene (world, roadmap and path, camera frustum,
+    perceived points, predicted / observed / tracked objects) beside the camera image, the search's
+    lower and upper bound, and the execution's text logs (events, replans, recoveries)."""
+    rrb = rr.blueprint
+    scene = rrb.Spatial3DView(name="Scene", origin="/", contents=["+ /**", "- /execution/camera/**"])
+    camera = rrb.Spatial2DView(name="Camera", origin="camera", contents=["+ $origin/color", "+ $origin/segments"])
+    bounds = rrb.TimeSeriesView(
+        name="Search bounds", origin="search", contents=["+ $origin/lower_bound", "+ $origin/upper_bound"]
+    )
+    events = rrb.TextLogView(
+        name="Execution events",
+        origin="execution",
+        contents=["+ $origin/events", "+ $origin/replans", "+ $origin/recoveries", "+ $origin/camera/observation"],
+    )
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(camera, bounds, events), column_shares=[3, 2]))
+
+
 class RerunLog:
     """A recording stream plus helpers for every casco-robot stage. ``RerunLog(RerunTarget("off"))`` logs nothing."""
 
@@ -279,6 +303,8 @@ class RerunLog:
         self._tmp: Path | None = None
         self._checked = 0.0
         self._failure: Exception | None = None  # a saved recording that failed: close() raises it again
+        self._frame = 0  # the last perception frame: the start state is logged there
+        self._now: tuple[str, float] | None = None  # the timeline last set and its value (None: the start)
         if not self.enabled:
             return
         rr = _import_rerun()
@@ -312,6 +338,7 @@ class RerunLog:
                 )
                 return
             self.rec.connect_grpc(self._target_path())
+        self.rec.send_blueprint(default_blueprint(rr), make_active=True, make_default=True)
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._check_sink(force=True)
 
@@ -432,22 +459,49 @@ class RerunLog:
     # ------------------------------------------------------------------ timelines
 
     def at_frame(self, k: int) -> None:
-        """Set the ``frame`` timeline (perception frame k)."""
+        """Log on the ``frame`` timeline alone (perception frame k)."""
         if self.enabled:
             self._check_sink()
+            self._frame, self._now = int(k), ("frame", int(k))
+            self._stream.reset_time()
             self._stream.set_time("frame", sequence=int(k))
 
     def at_search(self, k: int) -> None:
-        """Set the ``search`` timeline (search iteration k)."""
+        """Log on the ``search`` timeline alone (search iteration k)."""
         if self.enabled:
             self._check_sink()
+            self._now = ("search", int(k))
+            self._stream.reset_time()
             self._stream.set_time("search", sequence=int(k))
 
     def at_time(self, seconds: float) -> None:
-        """Set the ``time`` timeline (execution time in s)."""
+        """Log on the ``time`` timeline alone (execution time in s)."""
         if self.enabled:
             self._check_sink()
+            self._now = ("time", float(seconds))
+            self._stream.reset_time()
             self._stream.set_time("time", duration=float(seconds))
+
+    def at_start(self) -> None:
+        """Log the start state on every timeline: the last perception frame, search 0, time 0."""
+        if self.enabled:
+            self._check_sink()
+            self._now = None
+            self._stream.reset_time()
+            self._stream.set_time("frame", sequence=self._frame)
+            self._stream.set_time("search", sequence=0)
+            self._stream.set_time("time", duration=0.0)
+
+    def _resume(self, now: tuple[str, float] | None) -> None:
+        """Back to the timeline (and value) ``now`` that was set before an :meth:`at_start`."""
+        if now is None:
+            self.at_start()
+        elif now[0] == "frame":
+            self.at_frame(int(now[1]))
+        elif now[0] == "search":
+            self.at_search(int(now[1]))
+        else:
+            self.at_time(now[1])
 
     # ------------------------------------------------------------------ perception
 
@@ -545,6 +599,7 @@ class RerunLog:
                 static=True,
             )
         self._object_names = scene.object_names
+        self.at_start()  # the perceived arrangement is where search and execution start from
         self.log_arrangement(scene.arrangement())
 
     def log_arrangement(self, arrangement: Arrangement) -> None:
@@ -597,14 +652,24 @@ class RerunLog:
             return
         import pinocchio as pin
 
-        if not self._robot_logged:
+        first = not self._robot_logged
+        if first:
             self._log_robot_meshes(robot)
         base_T = np.eye(4) if base_T is None else base_T
         pin.framesForwardKinematics(robot.model, robot.data, np.asarray(q, dtype=float))
         pin.updateGeometryPlacements(robot.model, robot.data, robot.geom_model, robot.geom_data)
-        for i, go in enumerate(robot.geom_model.geometryObjects):
-            T = base_T @ robot.geom_data.oMg[i].homogeneous
-            self._stream.log(f"world/robot/{go.name}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+        poses = [
+            (f"world/robot/{go.name}", base_T @ robot.geom_data.oMg[i].homogeneous)
+            for i, go in enumerate(robot.geom_model.geometryObjects)
+        ]
+        if first:  # its first pose is its start pose: on every timeline, so frame and search show the arm too
+            now = self._now
+            self.at_start()
+            for path, T in poses:
+                self._stream.log(path, self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            self._resume(now)
+        for path, T in poses:
+            self._stream.log(path, self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
 
     # ------------------------------------------------------------------ planning
 

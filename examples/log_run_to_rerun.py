@@ -59,7 +59,7 @@ for entity, timelines in sorted(entities.items()):
 
 def series(path, entity, column, timeline):
     """(timeline value, component value) rows of one logged entity, read back from the recording.
-    Durations come back in ns; a later stage's rows also carry the earlier timelines' last values."""
+    Durations come back in ns; each stage's rows are on its own timeline (the start state on all three)."""
     rows = []
     for chunk in RrdReader(path).store().stream():
         if str(chunk.entity_path) == entity:
