@@ -62,6 +62,9 @@ SINK_CHECK_S = 1.0
 VIEWER_FLUSH_S = 5.0
 VIEWER_CONNECT_S = 2.0
 VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+# Bytes a saved recording needs free to be sent its blueprint (about 35 kB) without a risk of the disk
+# filling while it is written (see RerunLog._room_for_layout).
+LAYOUT_ROOM = 1_000_000
 
 # Risk level -> RGB (negligible green .. critical red); unassessed objects are grey.
 RISK_COLORS = {
@@ -338,9 +341,33 @@ class RerunLog:
                 )
                 return
             self.rec.connect_grpc(self._target_path())
-        self.rec.send_blueprint(default_blueprint(rr), make_active=True, make_default=True)
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._check_sink(force=True)
+        if self._room_for_layout():  # a saved recording's only once its writer is known to write
+            self.rec.send_blueprint(default_blueprint(rr), make_active=True, make_default=True)
+            self._check_sink(force=True)
+
+    def _room_for_layout(self) -> bool:
+        """Whether the saved recording has LAYOUT_ROOM bytes to take its blueprint: rerun-sdk's flush and
+        disconnect wait forever when its file writer dies with a blueprint in flight (a full disk), while
+        a writer that dies on ordinary data is reported at once. Without that room the run's next writes
+        fail and are reported as usual, so the blueprint is not missed."""
+        import shutil
+
+        if self._tmp is None:
+            return True
+        try:
+            room = shutil.disk_usage(self._tmp.parent).free
+            import resource  # POSIX: a file-size limit stands for a full disk too
+
+            limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+            if limit != resource.RLIM_INFINITY:
+                room = min(room, limit - self._tmp.stat().st_size)
+        except ImportError:
+            pass
+        except OSError:
+            return False
+        return room >= LAYOUT_ROOM
 
     def _without_viewer(self, why: str) -> None:
         """Warn (one line) and log nothing: a missing viewer does not stop a run."""

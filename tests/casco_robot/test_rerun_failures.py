@@ -66,6 +66,30 @@ def test_a_recording_whose_writer_fails_is_an_error_within_seconds_and_leaves_no
     assert list(tmp_path.iterdir()) == []  # the temporary is gone, no truncated recording
 
 
+def test_a_recording_without_room_for_its_layout_goes_without_it(tmp_path):
+    """rerun-sdk's flush and disconnect wait forever when its file writer dies with the blueprint in flight
+    (with 8-16 kB left, about half the runs hung past a minute instead of failing in 1.5 s): a saved
+    recording is sent its layout only with LAYOUT_ROOM to spare, and is written whole without it."""
+    from rerun.chunk import RrdReader
+
+    from casco_robot.rerun_log import LAYOUT_ROOM
+
+    code = LIMITED.format(limit=500_000) + (
+        "from casco_robot.rerun_log import RerunLog, RerunTarget\n"
+        "with RerunLog(RerunTarget('save', sys.argv[1])) as log:\n"
+        "    log.log_search(1, 2, 1, 0.0, 1.0)\n"
+    )
+    rrd = tmp_path / "small.rrd"
+    p = _run(code, str(rrd), cwd=tmp_path)
+    assert p.returncode == 0 and p.stderr.strip() == "", p.stderr
+    reader = RrdReader(str(rrd))
+    assert reader.blueprints() == [] and len(reader.recordings()) == 1  # the data whole, the layout left out
+    assert LAYOUT_ROOM > 500_000
+    with RerunLog(RerunTarget("save", str(tmp_path / "roomy.rrd"))) as log:
+        log.log_search(1, 2, 1, 0.0, 1.0)
+    assert len(RrdReader(str(tmp_path / "roomy.rrd")).blueprints()) == 1
+
+
 def test_demo_with_a_failing_recording_is_one_line_exit_2_and_no_temporary(tmp_path):
     code = LIMITED.format(limit=1_000_000) + "from casco_app.cli import main\nsys.exit(main(sys.argv[1:]))\n"
     out = tmp_path / "out"
