@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-refine", action="store_true", help="skip the reprojection refinement of the closed-form solution"
     )
-    p.add_argument("--report", type=Path, help="also write the residual report (JSON) here")
+    p.add_argument("--report", type=Path, metavar="FILE", help="also write the residual report (JSON) to FILE")
     return p
 
 
@@ -72,9 +72,12 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
 
 
 def _read_json(path: Path) -> dict:
+    from casco_robot.textfile import read_text
+
+    text = read_text(path, "JSON file", CascoError)
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
         raise CascoError(f"{path}: cannot read JSON: {exc}") from None
 
 

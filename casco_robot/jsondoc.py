@@ -40,11 +40,15 @@ def read_json_document(
     def bad(field: str, problem: str) -> Exception:
         return error(str(path), field, problem)
 
+    from casco_robot.textfile import NotText, decode_text
+
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = json.loads(decode_text(path.read_bytes()))
     except FileNotFoundError:
         raise bad("", missing) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except NotText as exc:
+        raise bad("", exc.problem) from None
+    except json.JSONDecodeError as exc:
         raise bad("", f"not valid JSON: {exc}") from None
     if not isinstance(doc, dict):
         raise bad("", "top level must be an object")
@@ -106,18 +110,20 @@ def check_writable(path: str | os.PathLike) -> Path:
 
 
 def check_writable_dir(path: str | os.PathLike) -> Path:
-    """Raise OutputError unless ``path`` is (or can be created as) a folder files can be written into."""
+    """Raise OutputError unless ``path`` is (or can be created as) a folder files can be written into.
+    Creates nothing: a missing folder is probed through its nearest existing ancestor; the writer creates it."""
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"cannot write into {path}: it is a file, not a folder")
-    for anc in path.parents:
+    probe = path  # a missing folder is not created here (a command that fails later leaves none behind):
+    for anc in path.parents:  # its nearest existing ancestor must take it
         if anc.exists():
             if not anc.is_dir():
                 raise OutputError(f"cannot create folder {path}: {anc} is a file, not a folder")
+            probe = path if path.exists() else anc
             break
     try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".casco-", suffix=".probe", dir=path)
+        fd, tmp = tempfile.mkstemp(prefix=".casco-", suffix=".probe", dir=probe)
     except OSError as e:
         raise OutputError(f"cannot write into folder {path}: {_why(e)}") from None
     os.close(fd)
@@ -176,6 +182,23 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+    return path
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: every ``write`` checked (a short write is continued, an error
+    such as a full disk raised), the file synced to the disk, then renamed into place; on any failure
+    the temporary is removed and OutputError names ``path``."""
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
     return path
 
 

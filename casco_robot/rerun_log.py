@@ -1,9 +1,15 @@
 """Rerun logging: the one module that owns entity paths and timelines. Every stage logs through it.
 
-Timelines:
+Timelines, one per stage; each ``at_*`` clears the others first, so a stage's data carries its own
+timeline only (Rerun would otherwise stamp execution events with the last frame and search values):
 - ``frame``  (sequence): perception, one step per camera frame;
 - ``search`` (sequence): planning, one step per search iteration (each simulated transition);
 - ``time``   (duration, s): execution, the robot's clock.
+The start state (the perceived arrangement, the robot's first pose) is on all three, at the last
+frame, search 0 and time 0, so each timeline shows the scene from its start.
+
+Every recording carries :func:`default_blueprint`: the 3-D scene, the camera image, the search's
+bounds and the execution events, instead of the viewer's automatic layout.
 
 Entity paths (all 3-D data in the robot base / world frame, z up):
 
@@ -29,11 +35,14 @@ Entity paths (all 3-D data in the robot base / world frame, z up):
 
 from __future__ import annotations
 
+import os
+import sys
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Protocol, SupportsFloat, cast
+from typing import TYPE_CHECKING, Any, Protocol, SupportsFloat, cast
 
 import numpy as np
 
@@ -45,6 +54,17 @@ if TYPE_CHECKING:
     from casco_robot.scene import Arrangement, Scene, Shape
 
 TIMELINES = ("frame", "search", "time")
+
+# A saved recording's writer thread is asked at most this often (wall s) whether it still writes:
+# a full disk stops it early, and the run must not go on for minutes to an error at the end.
+SINK_CHECK_S = 1.0
+# How long a viewer gets to take what is left when the log is closed, and to accept a connection.
+VIEWER_FLUSH_S = 5.0
+VIEWER_CONNECT_S = 2.0
+VIEWER_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+# Bytes a saved recording needs free to be sent its blueprint (about 35 kB) without a risk of the disk
+# filling while it is written (see RerunLog._room_for_layout).
+LAYOUT_ROOM = 1_000_000
 
 # Risk level -> RGB (negligible green .. critical red); unassessed objects are grey.
 RISK_COLORS = {
@@ -155,11 +175,77 @@ class RerunTarget:
         parts = spec.split(maxsplit=1)
         if parts[0] == "spawn":
             return RerunTarget("spawn")
-        if parts[0] in ("save", "connect") and len(parts) == 2:
+        if parts[0] == "connect" and len(parts) == 2:
+            return RerunTarget("connect", viewer_url(parts[1]))
+        if parts[0] == "save" and len(parts) == 2:
             return RerunTarget(parts[0], parts[1])
         from casco_robot.errors import ConfigError
 
         raise ConfigError(f"rerun target {spec!r} not understood; use 'spawn', 'save FILE', 'connect ADDR' or 'off'")
+
+
+class RerunWarning(UserWarning):
+    """Rerun logging could not start or ended early (no viewer, viewer unreachable); the run goes on."""
+
+
+def viewer_url(address: str) -> str:
+    """The gRPC URL of a Rerun viewer: ``HOST:PORT`` or ``rerun+http://HOST:PORT/proxy`` (``/relay``, and the
+    ``rerun://`` and ``rerun+https://`` schemes, too); ConfigError for anything else, before any work."""
+    import re
+    from urllib.parse import urlsplit
+
+    from casco_robot.errors import ConfigError
+
+    a = address.strip()
+    bare = "://" not in a
+    if bare:
+        a = f"rerun+http://{a}/proxy"
+    u = urlsplit(a)
+    try:
+        port = u.port
+    except ValueError:
+        port = -1
+    if bare and not re.fullmatch(r"([^\s:/\[\]]+|\[[0-9A-Fa-f:.]+\]):\d+", address.strip()):
+        port = -1  # a bare address needs its port: HOST:PORT
+    if not a.startswith(VIEWER_SCHEMES) or not u.hostname or u.path not in ("/proxy", "/relay") or port == -1:
+        raise ConfigError(
+            f"--rerun connect {address!r}: not a Rerun viewer address; use HOST:PORT or "
+            "rerun+http://HOST:PORT/proxy (the address `rerun` prints when it starts)"
+        )
+    return a
+
+
+def _viewer_unreachable(url: str) -> str | None:
+    """Why nothing accepts a connection at the viewer ``url`` (within VIEWER_CONNECT_S), or None."""
+    import socket
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url)
+    port = u.port or (443 if url.startswith("rerun+https://") else 9876)
+    try:
+        socket.create_connection((u.hostname, port), timeout=VIEWER_CONNECT_S).close()
+    except OSError as e:
+        return f"{e.strerror or type(e).__name__}" if not isinstance(e, TimeoutError) else "no answer"
+    return None
+
+
+def _import_rerun() -> Any:
+    """The rerun module, imported with its Rust log quiet unless RUST_LOG says otherwise: its multi-line
+    ERROR reports of a failing sink or viewer would follow the one-line message this module gives."""
+    if "rerun" not in sys.modules and "RUST_LOG" not in os.environ:
+        os.environ["RUST_LOG"] = "off"
+        try:
+            import rerun
+        finally:
+            os.environ.pop("RUST_LOG", None)
+    import rerun
+
+    return rerun
+
+
+def _first_line(e: BaseException) -> str:
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+    return lines[0] if lines else type(e).__name__
 
 
 def _shape_mesh(shape: Shape) -> trimesh.Trimesh:
@@ -190,6 +276,24 @@ def _quat_xyzw(q_wxyz: Iterable[SupportsFloat]) -> list[float]:
     return [x, y, z, w]
 
 
+def default_blueprint(rr: Any) -> Any:
+    """The layout a recording opens to: the 3-D scene (world, roadmap and path, camera frustum,
+    perceived points, predicted / observed / tracked objects) beside the camera image, the search's
+    lower and upper bound, and the execution's text logs (events, replans, recoveries)."""
+    rrb = rr.blueprint
+    scene = rrb.Spatial3DView(name="Scene", origin="/", contents=["+ /**", "- /execution/camera/**"])
+    camera = rrb.Spatial2DView(name="Camera", origin="camera", contents=["+ $origin/color", "+ $origin/segments"])
+    bounds = rrb.TimeSeriesView(
+        name="Search bounds", origin="search", contents=["+ $origin/lower_bound", "+ $origin/upper_bound"]
+    )
+    events = rrb.TextLogView(
+        name="Execution events",
+        origin="execution",
+        contents=["+ $origin/events", "+ $origin/replans", "+ $origin/recoveries", "+ $origin/camera/observation"],
+    )
+    return rrb.Blueprint(rrb.Horizontal(scene, rrb.Vertical(camera, bounds, events), column_shares=[3, 2]))
+
+
 class RerunLog:
     """A recording stream plus helpers for every casco-robot stage. ``RerunLog(RerunTarget("off"))`` logs nothing."""
 
@@ -199,25 +303,122 @@ class RerunLog:
         self.rec: rerun.RecordingStream | None = None
         self._robot_logged = False
         self._object_names: tuple[str, ...] = ()
+        self._tmp: Path | None = None
+        self._checked = 0.0
+        self._failure: Exception | None = None  # a saved recording that failed: close() raises it again
+        self._frame = 0  # the last perception frame: the start state is logged there
+        self._now: tuple[str, float] | None = None  # the timeline last set and its value (None: the start)
         if not self.enabled:
             return
-        import rerun as rr
+        rr = _import_rerun()
 
         self.rr = rr
         self.rec = rr.RecordingStream(application_id)
-        self._tmp: Path | None = None
         if self.target.mode == "save":
             from casco_robot.jsondoc import reserve_temp
 
             # streamed into a temporary file renamed into place on close(): an interrupted run
             # keeps the previous recording instead of a truncated one
             self._tmp = reserve_temp(self._target_path())
-            self.rec.save(str(self._tmp))
+            try:
+                self.rec.save(str(self._tmp))
+            except RuntimeError as e:  # the file sink could not even write its header
+                self._fail_sink(e)
         elif self.target.mode == "spawn":
-            self.rec.spawn()
+            try:
+                self.rec.spawn()
+            except RuntimeError as e:
+                self._without_viewer(
+                    f"--rerun spawn: no Rerun viewer could be started ({_first_line(e)}); "
+                    "install one with `pip install rerun-sdk`, or use --rerun save FILE"
+                )
+                return
         elif self.target.mode == "connect":
+            why = _viewer_unreachable(self._target_path())
+            if why is not None:
+                self._without_viewer(
+                    f"--rerun connect: no Rerun viewer at {self.target.path} ({why}); start `rerun` there first"
+                )
+                return
             self.rec.connect_grpc(self._target_path())
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._check_sink(force=True)
+        if self._room_for_layout():  # a saved recording's only once its writer is known to write
+            self.rec.send_blueprint(default_blueprint(rr), make_active=True, make_default=True)
+            self._check_sink(force=True)
+
+    def _room_for_layout(self) -> bool:
+        """Whether the saved recording has LAYOUT_ROOM bytes to take its blueprint: rerun-sdk's flush and
+        disconnect wait forever when its file writer dies with a blueprint in flight (a full disk), while
+        a writer that dies on ordinary data is reported at once. Without that room the run's next writes
+        fail and are reported as usual, so the blueprint is not missed."""
+        import shutil
+
+        if self._tmp is None:
+            return True
+        try:
+            room = shutil.disk_usage(self._tmp.parent).free
+            import resource  # POSIX: a file-size limit stands for a full disk too
+
+            limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+            if limit != resource.RLIM_INFINITY:
+                room = min(room, limit - self._tmp.stat().st_size)
+        except ImportError:
+            pass
+        except OSError:
+            return False
+        return room >= LAYOUT_ROOM
+
+    def _without_viewer(self, why: str) -> None:
+        """Warn (one line) and log nothing: a missing viewer does not stop a run."""
+        import warnings
+
+        rec, self.rec, self.enabled = self.rec, None, False
+        if rec is not None:
+            try:
+                rec.disconnect()
+            except RuntimeError:
+                pass
+        warnings.warn(f"{why}; the run goes on without Rerun logging", RerunWarning, stacklevel=3)
+
+    def _fail_sink(self, e: BaseException) -> None:
+        """The saved recording's writer failed (a full disk): drop the temporary, raise OutputError naming the file."""
+        import shutil
+
+        from casco_robot.errors import OutputError
+
+        rec, self.rec, self.enabled = self.rec, None, False
+        if rec is not None:
+            try:
+                rec.disconnect()
+            except RuntimeError:
+                pass
+        tmp, self._tmp = self._tmp, None
+        folder = Path(self._target_path()).resolve().parent
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        try:
+            left = shutil.disk_usage(folder).free
+            free = f"; the disk is full: {left / 1e6:.1f} MB free in {folder}" if left < 100e6 else ""
+        except OSError:
+            free = ""
+        self._failure = OutputError(
+            f"cannot write {self.target.path}: the Rerun recording stopped being written ({_first_line(e)}){free}"
+        )
+        raise self._failure from None
+
+    def _check_sink(self, force: bool = False) -> None:
+        """For a saved recording: OutputError as soon as its writer has failed (asked at most every SINK_CHECK_S)."""
+        if self._tmp is None or self.rec is None:
+            return
+        now = time.monotonic()
+        if not force and now - self._checked < SINK_CHECK_S:
+            return
+        self._checked = now
+        try:
+            self.rec.flush(timeout_sec=60.0)
+        except RuntimeError as e:
+            self._fail_sink(e)
 
     def _target_path(self) -> str:
         """The file (save) or address (connect) of the target; ``RerunTarget.parse`` always gives one."""
@@ -235,9 +436,21 @@ class RerunLog:
         return self.rec
 
     def close(self) -> None:
-        """Flush and end the stream; a saved recording replaces the file at its path only now."""
+        """Flush and end the stream; a saved recording replaces the file at its path only now. A saved
+        recording whose writer failed raises that OutputError (again, if something swallowed it)."""
+        if self._failure is not None:
+            raise self._failure
         if self.rec is not None:
-            self.rec.flush()
+            try:
+                self.rec.flush(timeout_sec=1e9 if self._tmp is not None else VIEWER_FLUSH_S)
+            except RuntimeError as e:
+                if self._tmp is not None:
+                    self._fail_sink(e)
+                import warnings
+
+                warnings.warn(
+                    f"the Rerun viewer did not take the whole log ({_first_line(e)})", RerunWarning, stacklevel=2
+                )
             self.rec.disconnect()
             self.rec = None
             self.enabled = False
@@ -273,19 +486,49 @@ class RerunLog:
     # ------------------------------------------------------------------ timelines
 
     def at_frame(self, k: int) -> None:
-        """Set the ``frame`` timeline (perception frame k)."""
+        """Log on the ``frame`` timeline alone (perception frame k)."""
         if self.enabled:
+            self._check_sink()
+            self._frame, self._now = int(k), ("frame", int(k))
+            self._stream.reset_time()
             self._stream.set_time("frame", sequence=int(k))
 
     def at_search(self, k: int) -> None:
-        """Set the ``search`` timeline (search iteration k)."""
+        """Log on the ``search`` timeline alone (search iteration k)."""
         if self.enabled:
+            self._check_sink()
+            self._now = ("search", int(k))
+            self._stream.reset_time()
             self._stream.set_time("search", sequence=int(k))
 
     def at_time(self, seconds: float) -> None:
-        """Set the ``time`` timeline (execution time in s)."""
+        """Log on the ``time`` timeline alone (execution time in s)."""
         if self.enabled:
+            self._check_sink()
+            self._now = ("time", float(seconds))
+            self._stream.reset_time()
             self._stream.set_time("time", duration=float(seconds))
+
+    def at_start(self) -> None:
+        """Log the start state on every timeline: the last perception frame, search 0, time 0."""
+        if self.enabled:
+            self._check_sink()
+            self._now = None
+            self._stream.reset_time()
+            self._stream.set_time("frame", sequence=self._frame)
+            self._stream.set_time("search", sequence=0)
+            self._stream.set_time("time", duration=0.0)
+
+    def _resume(self, now: tuple[str, float] | None) -> None:
+        """Back to the timeline (and value) ``now`` that was set before an :meth:`at_start`."""
+        if now is None:
+            self.at_start()
+        elif now[0] == "frame":
+            self.at_frame(int(now[1]))
+        elif now[0] == "search":
+            self.at_search(int(now[1]))
+        else:
+            self.at_time(now[1])
 
     # ------------------------------------------------------------------ perception
 
@@ -383,6 +626,7 @@ class RerunLog:
                 static=True,
             )
         self._object_names = scene.object_names
+        self.at_start()  # the perceived arrangement is where search and execution start from
         self.log_arrangement(scene.arrangement())
 
     def log_arrangement(self, arrangement: Arrangement) -> None:
@@ -435,14 +679,24 @@ class RerunLog:
             return
         import pinocchio as pin
 
-        if not self._robot_logged:
+        first = not self._robot_logged
+        if first:
             self._log_robot_meshes(robot)
         base_T = np.eye(4) if base_T is None else base_T
         pin.framesForwardKinematics(robot.model, robot.data, np.asarray(q, dtype=float))
         pin.updateGeometryPlacements(robot.model, robot.data, robot.geom_model, robot.geom_data)
-        for i, go in enumerate(robot.geom_model.geometryObjects):
-            T = base_T @ robot.geom_data.oMg[i].homogeneous
-            self._stream.log(f"world/robot/{go.name}", self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+        poses = [
+            (f"world/robot/{go.name}", base_T @ robot.geom_data.oMg[i].homogeneous)
+            for i, go in enumerate(robot.geom_model.geometryObjects)
+        ]
+        if first:  # its first pose is its start pose: on every timeline, so frame and search show the arm too
+            now = self._now
+            self.at_start()
+            for path, T in poses:
+                self._stream.log(path, self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
+            self._resume(now)
+        for path, T in poses:
+            self._stream.log(path, self.rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
 
     # ------------------------------------------------------------------ planning
 

@@ -483,6 +483,29 @@ def _safe_filename(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
+def _file_stems(names: list[str]) -> dict[str, str]:
+    """A file name stem per body name, distinct even on a case-blind disk and stable across saves.
+
+    A name that is already a safe file name is its own stem; any other (``mug 1``, ``Mug_1``
+    beside ``mug_1``) gets its safe form plus 8 hex digits of its SHA-256, so two names that
+    sanitise alike never share a file; a clash left after that gets a counter, in scene order."""
+    import hashlib
+
+    stems: dict[str, str] = {}
+    used: set[str] = set()
+    plain = {n.casefold() for n in names if _safe_filename(n) == n and not n.startswith(".")}
+    for name in names:
+        stem = _safe_filename(name)
+        if stem != name or stem.startswith(".") or stem.casefold() in used:
+            stem = f"{stem.lstrip('.') or 'body'}-{hashlib.sha256(name.encode('utf-8')).hexdigest()[:8]}"
+        base, k = stem, 2
+        while stem.casefold() in used or (stem != name and stem.casefold() in plain):
+            stem, k = f"{base}-{k}", k + 1
+        used.add(stem.casefold())
+        stems[name] = stem
+    return stems
+
+
 MeshWriter = Callable[[str, Shape], None]  # (path relative to the scene folder, mesh part)
 CropWriter = Callable[[str, np.ndarray], None]  # (path relative to the scene folder, RGB image)
 
@@ -491,13 +514,14 @@ def scene_to_json(
     scene: Scene, mesh_writer: MeshWriter | None = None, crop_writer: CropWriter | None = None
 ) -> dict[str, Any]:
     """The scene as the JSON document of the scene file format (meshes and crops through the writers)."""
+    stems = _file_stems([o.name for o in scene.objects] + [s.name for s in scene.statics])
 
     def shapes_json(owner: str, shapes: list[Shape]) -> list[dict[str, Any]]:
         out = []
         for k, s in enumerate(shapes):
             d: dict[str, Any] = {"kind": s.kind}
             if s.kind == "mesh":
-                rel = f"meshes/{_safe_filename(owner)}_{k}.obj"
+                rel = f"meshes/{stems[owner]}_{k}.obj"
                 if mesh_writer:
                     mesh_writer(rel, s)
                 d["file"] = rel
@@ -524,7 +548,7 @@ def scene_to_json(
     for o in scene.objects:
         crop = None
         if o.crop is not None:
-            crop = f"crops/{_safe_filename(o.name)}.png"
+            crop = f"crops/{stems[o.name]}.png"
             if crop_writer:
                 crop_writer(crop, o.crop)
         objects.append(
@@ -577,6 +601,12 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> Path:
     if target.exists() and not target.is_dir():
         raise OutputError(f"cannot save a scene folder at {target}: it is a file")
     check_writable_dir(target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(
+            f"cannot save scene {target}: cannot create folder {target.parent}: {e.strerror or e}"
+        ) from None
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes it 0700; a saved scene is an ordinary folder
@@ -721,12 +751,14 @@ def _read_document(r: _Reader) -> dict[str, Any]:
     file = r.file
     if not file.is_file():
         raise SceneFormatError(file, "<file>", "no such scene file")
+    from casco_robot.textfile import NotText, decode_text
+
     try:
-        doc = json.loads(file.read_text())
+        doc = json.loads(decode_text(file.read_bytes()))
     except json.JSONDecodeError as e:
         raise SceneFormatError(file, "<file>", f"not valid JSON (truncated or corrupted?): {e}") from None
-    except UnicodeDecodeError as e:
-        raise SceneFormatError(file, "<file>", f"not UTF-8 text: {e}") from None
+    except NotText as e:
+        raise SceneFormatError(file, "<file>", e.problem) from None
     if not isinstance(doc, dict):
         r.fail("<root>", "expected a JSON object")
     if r.get(doc, "format", "") != FORMAT_NAME:

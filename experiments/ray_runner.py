@@ -28,6 +28,7 @@ from pathlib import Path
 from types import ModuleType
 
 from casco_robot.errors import CascoError
+from experiments.records import holds_results_lock
 from experiments.runner import BenchConfig, Progress, ResultsWriter, job_records, pending_jobs
 
 INSTALL_HINT = "pip install 'casco-robot[cluster]'"
@@ -81,6 +82,7 @@ def _cpus(ray: ModuleType) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
+@holds_results_lock  # one driver per results file, as the local runner
 def run_ray(
     out_path: str | Path,
     families: Sequence[str],

@@ -841,9 +841,9 @@ def summary(records: list[dict], reference: str = REFERENCE) -> list[dict]:
 
 def _shown(argv: Sequence[str]) -> list[str]:
     """A command line as the report shows it: the output and cache folders named, not spelled out."""
-    out, hide = [], {"--out": "OUT", "--cache-dir": "CACHE", "--report-path": "REPORT"}
+    out, hide = [], {"--out": "OUT", "--cache-dir": "CACHE", "--report-path": "REPORT", "--report": "REPORT"}
     for k, a in enumerate(argv):
-        out.append(hide[argv[k - 1]] if k and argv[k - 1] in hide else a)
+        out.append(hide[argv[k - 1]] if k and argv[k - 1] in hide and not a.startswith("-") else a)
     return out
 
 
@@ -961,8 +961,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="worker processes (one instance each)")
     p.add_argument("--out", default="bench-gap", help="results directory (gap.jsonl, gap-runs.jsonl)")
     p.add_argument("--cache-dir", default=".casco-cache", help="roadmap cache")
-    p.add_argument("--report", action="store_true", help="write the section into --report-path after running")
-    p.add_argument("--report-path", default="docs/benchmarks.md")
+    p.add_argument(
+        "--report",
+        nargs="?",
+        const="docs/benchmarks.md",
+        default=None,
+        metavar="FILE",
+        help="write the section into FILE (default docs/benchmarks.md) after running, as `bench --report FILE`",
+    )
+    p.add_argument("--report-path", default=None, help=argparse.SUPPRESS)  # the spelling before, deprecated
     p.add_argument("--no-run", action="store_true", help="only write the report section")
     p.add_argument("--quiet", action="store_true")
     return p
@@ -972,7 +979,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``casco-robot bench gap``."""
     import json
 
+    from experiments.cli import report_path
     from experiments.instances import parse_instances
+    from experiments.records import append_record
     from planning.baselines import METHODS
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -1007,11 +1016,10 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 130
         meta = dict(argv=argv, config=cfg.name, started=t0, wall_time_s=time.time() - t0, records=res["records"])
-        with open(out / "gap-runs.jsonl", "a", encoding="utf-8") as f:
-            f.write(json.dumps(meta) + "\n")
+        append_record(out / "gap-runs.jsonl", meta)  # whole or not at all, OutputError naming the file
         if not a.quiet:
             print(f"bench gap: {res['records']} runs in {meta['wall_time_s']:.0f} s -> {results}")
-    if a.report or a.no_run:
+    if a.report or a.no_run or a.report_path:
         records = read_records(results)
         runs_file = out / "gap-runs.jsonl"
         runs = (
@@ -1019,7 +1027,7 @@ def main(argv: list[str] | None = None) -> int:
             if runs_file.exists()
             else []
         )
-        path = write_section(Path(a.report_path), report_section(records, runs))
+        path = write_section(report_path(a), report_section(records, runs))
         if not a.quiet:
             print(f"report: {path}")
     return 0

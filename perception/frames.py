@@ -54,6 +54,16 @@ class Intrinsics:
 
     @staticmethod
     def from_json(d: dict[str, Any]) -> Intrinsics:
+        """Intrinsics from their JSON object; FrameError naming a field that is not a finite number of pixels
+        (fx, fy, cx, cy) or a whole positive number of pixels (width, height: not 640.7, not "640")."""
+        for k in ("fx", "fy", "cx", "cy"):
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise FrameError(f"intrinsics.{k}: expected a finite number of pixels, got {v!r}")
+        for k in ("width", "height"):
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise FrameError(f"intrinsics.{k}: expected a whole positive number of pixels, got {v!r}")
         return Intrinsics(
             float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]), int(d["width"]), int(d["height"])
         )
@@ -68,8 +78,10 @@ def check_transform(T: npt.ArrayLike, what: str = "T_base_camera") -> np.ndarray
         raise FrameError(f"{what}: contains NaN or inf")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        off = max(float(np.abs(R.T @ R - np.eye(3)).max()), float(np.abs(T[3] - [0, 0, 0, 1]).max()))
         raise FrameError(
-            f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1)"
+            f"{what}: not a rigid transform (rotation block must be orthonormal with det +1, last row 0 0 0 1; "
+            f"it is {off:.2g} off, det {np.linalg.det(R):.4g}); write it with all its digits"
         )
     return T
 

@@ -335,6 +335,15 @@ def _read_png(path: Path, file_field: str, manifest: Path, *, color: bool) -> np
     return img
 
 
+def _check_inside(root: Path, rel: str, manifest: Path, field: str) -> None:
+    """RecordingFormatError unless ``rel`` is a relative path that stays inside the recording ``root``."""
+    target = (root / rel).resolve()
+    if Path(rel).is_absolute() or root.resolve() not in target.parents:
+        raise RecordingFormatError(
+            manifest, field, f"image path {rel!r} leaves the recording directory; paths are relative to {root}"
+        )
+
+
 class RecordingSource:
     """Frames of a recording directory (format in the module docstring). Validates the manifest on open."""
 
@@ -378,6 +387,7 @@ class RecordingSource:
                 rel = fd.get(key)
                 if not isinstance(rel, str):
                     raise RecordingFormatError(m, f"{p}.{key}", f"expected a relative image path, got {rel!r}")
+                _check_inside(root, rel, m, f"{p}.{key}")
                 if not (root / rel).is_file():
                     raise RecordingFormatError(m, f"{p}.{key}", f"image {rel!r} does not exist")
             ts = fd.get("timestamp")
@@ -388,6 +398,8 @@ class RecordingSource:
             except (FrameError, ValueError, TypeError) as e:
                 raise RecordingFormatError(m, f"{p}.T_base_camera", str(e)) from None
             inst = fd.get("instances")
+            if isinstance(inst, str):
+                _check_inside(root, inst, m, f"{p}.instances")
             if inst is not None and (not isinstance(inst, str) or not (root / inst).is_file()):
                 raise RecordingFormatError(m, f"{p}.instances", f"instance image {inst!r} does not exist")
             labels = fd.get("labels")
@@ -478,25 +490,42 @@ class Recorder:
             "instances": None,
             "labels": None,
         }
-        self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
-        self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
-        if frame.instance_ids is not None:
-            (self.root / "instances").mkdir(exist_ok=True)
-            entry["instances"] = f"instances/{i:06d}.png"
-            self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
-            entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
-        self._frames.append(entry)
-        self._write_manifest(self.intrinsics)
+        try:
+            self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+            self._imwrite(entry["depth"], depth_to_uint16(frame.depth, self.depth_scale))
+            if frame.instance_ids is not None:
+                (self.root / "instances").mkdir(exist_ok=True)
+                entry["instances"] = f"instances/{i:06d}.png"
+                self._imwrite(entry["instances"], np.clip(frame.instance_ids + 1, 0, 65535).astype(np.uint16))
+                entry["labels"] = {str(k): v for k, v in (frame.instance_labels or {}).items()}
+            self._frames.append(entry)
+            self._write_manifest(self.intrinsics)
+        except BaseException:
+            self._forget_frame(entry)
+            raise
 
     def _imwrite(self, rel: str, img: np.ndarray) -> None:
-        """One image, complete or not at all (the manifest names it only after this returns)."""
+        """One image, complete or not at all (the manifest names it only after this returns). Encoded in
+        memory and written with every write checked: cv2.imwrite reports success for a PNG that a full
+        disk cut short."""
         import cv2
 
-        from casco_robot.jsondoc import atomic_output
+        from casco_robot.errors import OutputError
+        from casco_robot.jsondoc import write_bytes_atomic
 
-        with atomic_output(self.root / rel) as tmp:
-            if not cv2.imwrite(str(tmp), img):
-                raise OSError(f"OpenCV could not write {rel}")
+        ok, png = cv2.imencode(".png", img)
+        if not ok:
+            raise OutputError(f"cannot write {self.root / rel}: OpenCV could not encode the image as PNG")
+        write_bytes_atomic(self.root / rel, png.tobytes())
+
+    def _forget_frame(self, entry: dict) -> None:
+        """After a failed write: the frame's images already in place go (the manifest never named them)."""
+        if self._frames and self._frames[-1] is entry:
+            self._frames.pop()
+        for key in ("color", "depth", "instances"):
+            rel = entry.get(key)
+            if isinstance(rel, str):
+                (self.root / rel).unlink(missing_ok=True)
 
     def _write_manifest(self, intrinsics: Intrinsics) -> None:
         doc = {

@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -355,6 +356,36 @@ def roadmap_key(scene: Scene, params: RoadmapParams, arm: ArmLimits = PANDA) -> 
 _WORKER_CHECKER: StaticCollisionChecker | None = None  # inherited by forked edge-checking workers
 
 
+def _quiet_worker() -> None:
+    """Set up a forked edge-checking worker: interrupts are the driver's (it inherited the driver's
+    handlers, which would raise KeyboardInterrupt here too: Ctrl-C goes to the whole process group,
+    and the pool ends its workers with SIGTERM); a write to a pipe whose reader is gone ends it
+    silently instead of a BrokenPipeError traceback; and it ends, silently, as soon as the driver is
+    gone (the other workers hold the pool's pipes open, so it would otherwise wait for work forever)."""
+    import signal
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    threading.Thread(target=_exit_with_driver, args=(parent,), daemon=True).start()
+
+
+def _exit_with_driver(parent: int) -> None:
+    """Any POSIX: end this worker once its driver ``parent`` is gone."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
 def _check_edges_worker(args: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, int]:
     """In a forked worker: (free flag per edge QA[e] -> QB[e], checks run) with the inherited checker."""
     QA, QB = args
@@ -559,7 +590,7 @@ def _check_candidates(
         _WORKER_CHECKER = checker
         parts = np.array_split(np.random.default_rng(0).permutation(len(cand)), params.workers)  # balanced halves
         try:
-            with mp.get_context("fork").Pool(params.workers) as pool:
+            with mp.get_context("fork").Pool(params.workers, initializer=_quiet_worker) as pool:
                 res = pool.map(_check_edges_worker, [(configs[cand[p, 0]], configs[cand[p, 1]]) for p in parts])
         finally:
             _WORKER_CHECKER = None
@@ -646,5 +677,11 @@ def load_or_build(
         except RoadmapCacheError as e:
             warnings.warn(f"rebuilding roadmap: {e}", RoadmapCacheWarning, stacklevel=2)
     rm = build_roadmap(scene, params, progress=progress, robot=robot)
-    rm.save(path)
+    from casco_robot.errors import OutputError
+
+    try:
+        rm.save(path)
+    except (OutputError, OSError) as e:  # a full disk or a folder gone read-only: the roadmap is still good
+        why = str(e) if isinstance(e, OutputError) else f"cannot write {path}: {e.strerror or e}"
+        warnings.warn(f"{why}; planning goes on without caching the roadmap", RoadmapCacheWarning, stacklevel=2)
     return rm

@@ -31,7 +31,7 @@ def _gap(tmp, *extra):
     out, cache, report = tmp / "res", tmp / "cache", tmp / "docs" / "benchmarks.md"
     argv = ["gap", "--family", "tabletop", "--instances", "0", "--worlds", "1", "--methods", "casco_dijkstra"]
     argv += TINY + ["--out", str(out), "--cache-dir", str(cache), "--quiet", *extra]
-    return bench_main(argv + ["--report", "--report-path", str(report)]), out, cache, report
+    return bench_main(argv + ["--report", str(report)]), out, cache, report
 
 
 @pytest.fixture(scope="module")
