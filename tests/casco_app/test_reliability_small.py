@@ -170,10 +170,10 @@ def test_version_names_the_package_and_the_physics_it_runs_on(capsys):
 def test_bench_report_takes_the_reports_file_like_calibrate(argv, path):
     from pathlib import Path
 
-    from experiments.cli import _parser, _report_path
+    from experiments.cli import _parser, report_path
 
     a = _parser().parse_args(argv)
-    assert _report_path(a) == Path(path)
+    assert report_path(a) == Path(path)
     assert bool(a.report) == ("--report" in argv)  # writing a report is still asked by --report alone
 
 
