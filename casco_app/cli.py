@@ -343,6 +343,10 @@ def _cmd_record(args: argparse.Namespace) -> int:
     rec = Recorder(out)
     try:
         n = rec.record(source, max_frames=args.frames)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the recording stays readable up to its last whole frame,
+        if rec.frames_written:  # so it keeps its task too (without it a replay would reach another object)
+            write_json_atomic(out / TASK_FILE, task, indent=1)
+        raise
     finally:
         rec.close()
         source.close()

@@ -439,6 +439,11 @@ class Recorder:
         }
         write_json_atomic(self.root / "recording.json", doc, indent=1)
 
+    @property
+    def frames_written(self) -> int:
+        """Whole frames in the recording so far (what an interrupted recording can be read up to)."""
+        return len(self._frames)
+
     def record(self, source: FrameSource, max_frames: int | None = None) -> int:
         """Copy frames of ``source`` (until it ends or ``max_frames``); returns how many were written."""
         n = 0

@@ -153,6 +153,7 @@ def test_casco_robot_record_terminated_is_one_line_and_143(tmp_path):
     assert code == 143 and len(lines) == 1, err
     assert lines[0] == signals.message("casco-robot"), err
     assert [q.name for q in out.rglob("*") if q.name.startswith(".")] == []
+    assert (out / "casco-task.json").is_file()  # the frames it kept, and what they are for
 
 
 def test_a_delegated_command_that_reports_its_own_interrupt_exits_143_when_terminated(monkeypatch, default_sigterm):
@@ -173,3 +174,31 @@ def test_a_delegated_command_that_reports_its_own_interrupt_exits_143_when_termi
     monkeypatch.setattr(cli, "_run_delegated", bench_like)
     assert cli.main(["bench", "--smoke"]) == 143
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_an_interrupted_recording_keeps_its_task_file(tmp_path, monkeypatch, capsys):
+    """The recording stays readable up to its last whole frame, so it keeps what it is for: without the task
+    file `run --recording` would reach whichever object its default target picks."""
+    import json
+
+    from casco_app import cli
+    from perception.simcamera import SimulatedSource
+    from perception.sources import RecordingSource
+
+    class TwoThenInterrupt(SimulatedSource):
+        reads = 0
+
+        def read(self):
+            TwoThenInterrupt.reads += 1
+            if TwoThenInterrupt.reads > 2:
+                raise KeyboardInterrupt
+            return super().read()
+
+    monkeypatch.setattr(cli, "SimulatedSource", TwoThenInterrupt)
+    out = tmp_path / "rec"
+    assert cli.main(["record", "--sim", "--frames", "10", "--objects", "2", "--out", str(out)]) == 130
+    assert len(RecordingSource(out)) == 2
+    task = json.loads((out / cli.TASK_FILE).read_text())
+    assert task["expected_objects"] >= 2 and len(task["target_point"]) == 3
+    assert [q.name for q in out.rglob("*") if q.name.startswith(".")] == []
+    assert "interrupted" in capsys.readouterr().err
