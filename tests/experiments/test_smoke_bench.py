@@ -41,6 +41,14 @@ def _check_report(out, report, families, n_instances):
     assert (report.parent / f"{report.stem}_risk.png").stat().st_size > 1000
     assert (report.parent / f"{report.stem}_effort.png").stat().st_size > 1000
     assert "Total wall time" in text and "no GPU" in text
+    # reproducibility: every record and every runs.jsonl line names the machine and the package versions
+    from importlib import metadata
+
+    mujoco = f"mujoco {metadata.version('mujoco')}"
+    assert all(mujoco in r["environment"] and "CPU cores" in r["environment"] for r in recs)
+    runs = _records(out / "runs.jsonl")
+    assert runs and all(mujoco in r["software"] and "CPU cores" in r["machine"] for r in runs)
+    assert f"- Software: {runs[-1]['software']}." in text
     return recs
 
 
