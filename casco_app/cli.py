@@ -48,7 +48,8 @@ from casco_robot.objectsets import names_of
 from casco_robot.plausibility import check_plausible
 from casco_robot.rerun_log import RerunLog, RerunTarget
 from casco_robot.scenarios import tabletop_instance
-from casco_robot.scene import Scene, load_scene
+from casco_robot.scene import Scene
+from casco_robot.scene_file import load_scene
 from casco_robot.world import build_spec
 from execution.backend import RobotBackend
 from execution.reflexes import DEFAULT_FORCE_LIMIT

@@ -45,17 +45,27 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, NoReturn, Protocol, cast
 
 import numpy as np
 
 from casco_robot.errors import CascoError, ConfigError
 from casco_robot.objectsets import mask_where, names_of, pay_once_risk
-from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
 from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
+from execution.executor_options import ExecutorOptions
+from execution.run_records import (
+    EdgeRecord,
+    ExecutionError,
+    ExecutionReport,
+    Observer,
+    Plan,
+    RecoveryRecord,
+    Replanner,
+    ReplanRecord,
+)
 from execution.safety import SegmentChecker, StartMove, plan_preview
 
 if TYPE_CHECKING:
@@ -63,236 +73,10 @@ if TYPE_CHECKING:
     from casco_robot.robot import Robot
 
 
-class ExecutionError(CascoError):
-    """Execution stopped early (backend fault, bad plan). ``report`` holds what was done up to then."""
-
-    def __init__(self, message: str, report: ExecutionReport) -> None:
-        super().__init__(message)
-        self.report = report
-
-
-@dataclass
-class Plan:
-    """What the executor needs from a planner's result.
-
-    ``vertices``: the roadmap path v_0..v_n. ``vertex_configs``: (N, 7) joint configurations of
-    all roadmap vertices (indexed by vertex id). ``predicted``: the predicted arrangement after
-    each edge (n entries). ``direct`` / ``cascade``: the predicted A_e / B_e bitmasks per edge.
-    ``cost``: the planner's objective value (informational).
-    """
-
-    vertices: list[int]
-    vertex_configs: np.ndarray
-    predicted: list[Arrangement]
-    direct: list[int]
-    cascade: list[int]
-    cost: float = math.nan
-
-    def __post_init__(self) -> None:
-        self.vertices = [int(v) for v in self.vertices]
-        self.vertex_configs = np.asarray(self.vertex_configs, dtype=float)
-        if not self.vertices:
-            raise ConfigError("plan has no vertices")
-        if self.vertex_configs.ndim != 2 or self.vertex_configs.shape[1] != 7:
-            raise ConfigError(f"plan vertex_configs must have shape (N, 7), got {self.vertex_configs.shape}")
-        n = len(self.vertices) - 1
-        for name in ("predicted", "direct", "cascade"):
-            if len(getattr(self, name)) != n:
-                raise ConfigError(f"plan has {n} edges but {len(getattr(self, name))} entries in '{name}'")
-        bad = [v for v in self.vertices if not 0 <= v < len(self.vertex_configs)]
-        if bad:
-            raise ConfigError(f"plan vertices {bad} are not roadmap vertices (0..{len(self.vertex_configs) - 1})")
-
-    @property
-    def num_edges(self) -> int:
-        return len(self.vertices) - 1
-
-    def edge(self, k: int) -> tuple[int, int]:
-        return self.vertices[k], self.vertices[k + 1]
-
-
-Replanner = Callable[[int, Arrangement, int], "Plan | None"]
-
-
-class LostObjects(Protocol):
-    """An observation that also tells which objects the observer lost (perception.tracking.Observation;
-    ``vanished``, the lost ones with no observed pose, is read when present)."""
-
-    @property
-    def arrangement(self) -> Arrangement: ...
-
-    @property
-    def lost(self) -> int: ...
-
-
-Observer = Callable[[Arrangement | None, float], "Arrangement | LostObjects | None"]
-
-
 class _Recoverable(Protocol):
     """A backend that can clear a fault (``recover()``: libfranka's automatic error recovery)."""
 
     def recover(self) -> None: ...
-
-
-@dataclass
-class ExecutorOptions:
-    """Settings of the executor.
-
-    ``robot``: the robot section (read, not copied): its speed factor and arm time every edge, the
-    planner's, so what was predicted is what is executed. ``discrepancy_position`` (m) / ``discrepancy_rotation``
-    (rad): the threshold delta on the largest object error against the prediction.
-    ``displacement_position`` / ``displacement_rotation``: the displacement tolerance against the
-    episode-start arrangement (the planner's). ``max_replans``: replans allowed per run.
-    ``log_rate_hz``: rate of robot poses logged to Rerun. ``check``: the trajectory check.
-    ``start_tolerance``: largest joint distance (rad) between the robot and the plan's first vertex
-    for the plan to start where the arm stands. ``move_to_start``: farther off, move the arm to the
-    first vertex along the straight joint segment, checked against the static obstacles (the
-    executor's ``static_check``) and timed by the shared law at ``start_move_speed`` (a speed factor:
-    this move is no plan's edge, the planner predicted nothing of it); False (or no ``static_check``):
-    refuse to start.
-    ``max_recoveries``: backend faults recovered per run (recover, back off, replan with the edge
-    blocked); 0: a fault stops the run.
-    ``resync_tolerance``: largest joint distance (rad) between the measured joints and the vertex an
-    edge starts from (an arm a contact held off its last vertex); the edge then starts from the
-    measured joints. Farther off, the run stops with a fault.
-    """
-
-    robot: RobotSettings = shared_robot()
-    discrepancy_position: float = 0.02
-    discrepancy_rotation: float = math.radians(15.0)
-    displacement_position: float = 0.01
-    displacement_rotation: float = math.radians(10.0)
-    max_replans: int = 3
-    log_rate_hz: float = 30.0
-    check: TrajectoryCheck | None = None
-    start_tolerance: float = 1e-2
-    resync_tolerance: float = 0.1
-    max_recoveries: int = 2
-    move_to_start: bool = True
-    start_move_speed: float = 0.2
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        """Raise ConfigError naming the first bad field (also when filled from a config file)."""
-        for name in (
-            "discrepancy_position",
-            "discrepancy_rotation",
-            "displacement_position",
-            "displacement_rotation",
-            "log_rate_hz",
-            "start_tolerance",
-            "resync_tolerance",
-            "start_move_speed",
-        ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < math.inf:
-                raise ConfigError(f"ExecutorOptions.{name} must be a finite number > 0, got {v!r}")
-        if self.start_move_speed > 1:
-            raise ConfigError(f"ExecutorOptions.start_move_speed must lie in (0, 1], got {self.start_move_speed!r}")
-        if not isinstance(self.move_to_start, bool):
-            raise ConfigError(f"ExecutorOptions.move_to_start must be true or false, got {self.move_to_start!r}")
-        for name in ("max_replans", "max_recoveries"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ConfigError(f"ExecutorOptions.{name} must be an integer >= 0, got {v!r}")
-
-
-@dataclass
-class EdgeRecord:
-    """One executed edge: what was commanded and how the observation compared with the prediction."""
-
-    index: int  # position in the execution (0, 1, ... across replans)
-    edge: tuple[int, int]
-    start_time: float  # s on the execution clock (sum of executed trajectory durations)
-    duration: float  # s, the timed trajectory's
-    wall_time: float  # s spent in the backend's follow (real time on hardware)
-    position_error: float  # max over objects of |observed - predicted| (m); nan without observation
-    rotation_error: float  # rad
-    worst_object: int  # index of the object with the largest position error (-1 without observation)
-    predicted_displaced: int  # A_e | B_e of the plan
-    start_offset: float = 0.0  # rad, measured joints vs the edge's start vertex (> 0: timed from the measured joints)
-    lost: int = 0  # objects the observer reported lost after this edge (bitmask)
-    fault: str | None = None  # the backend fault that stopped the edge (recovered: ExecutionReport.recoveries)
-
-
-@dataclass
-class RecoveryRecord:
-    """One recovered backend fault: the edge it stopped, where the arm was, how it backed off."""
-
-    after_edge: int  # EdgeRecord.index of the edge the fault stopped
-    edge: tuple[int, int]
-    fault: str
-    stopped_at: np.ndarray  # measured joints after recover()
-    back_off: float  # rad, largest joint distance moved back to the edge's start vertex (0: already there)
-    back_off_duration: float  # s, the timed move back
-
-
-@dataclass
-class ReplanRecord:
-    """One replan: why (which object, how far off) and what came of it."""
-
-    after_edge: int  # EdgeRecord.index of the edge whose outcome triggered it
-    vertex: int
-    object_index: int
-    object_name: str
-    position_error: float
-    rotation_error: float
-    paid: int  # bitmask handed to the replanner
-    new_plan_edges: int | None  # None: the replanner found no plan
-    wall_time: float
-    cause: str = "discrepancy"  # "discrepancy" (above delta), "lost" (the observer lost objects) or "blocked" (a recovered fault)
-    absent: int = 0  # vanished objects the replan's scene leaves out (bitmask)
-    blocked: tuple[tuple[int, int], ...] = ()  # directed edges blocked in the replan
-    lost_names: tuple[str, ...] = ()  # cause "lost": the objects newly lost
-
-    @property
-    def reason(self) -> str:
-        if self.cause == "blocked":
-            return (
-                f"the arm was stopped on edge {'; '.join(f'{u}->{v}' for u, v in self.blocked)}, blocked in the replan"
-            )
-        if self.cause == "lost":
-            return f"the camera lost {', '.join(self.lost_names)}"
-        return f"{self.object_name} is {self.position_error * 100:.1f} cm / {math.degrees(self.rotation_error):.1f} deg off the prediction"
-
-
-@dataclass
-class ExecutionReport:
-    """The outcome of one run.
-
-    ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
-    "no_plan" (the replanner found none), "fault" (the backend stopped and was not recovered, or a motion
-    was refused; see ``error``; ``recoveries`` lists the faults that were), or "declined" (the plan was
-    shown and not confirmed: nothing moved).
-    ``start_move`` (rad) / ``start_move_duration`` (s): the move to the plan's start (0: none needed).
-    ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
-    start after any edge, or reported lost (``lost``: vanished or fell) by the observer;
-    ``realized_risk``: the sum of their risks.
-    """
-
-    status: str
-    edges: list[EdgeRecord] = field(default_factory=list)
-    replans: list[ReplanRecord] = field(default_factory=list)
-    recoveries: list[RecoveryRecord] = field(default_factory=list)
-    displaced: int = 0  # only as complete as the observations (see ``observed_edges``)
-    displaced_names: list[str] = field(default_factory=list)
-    lost: int = 0
-    realized_risk: float = 0.0
-    predicted_paid: int = 0
-    start_arrangement: Arrangement | None = None
-    final_arrangement: Arrangement | None = None
-    final_vertex: int = -1
-    execution_time: float = 0.0
-    observed_edges: int = 0  # edges after which the backend returned an observation
-    error: str | None = None
-    start_move: float = 0.0
-    start_move_duration: float = 0.0
-
-    @property
-    def reached_goal(self) -> bool:
-        return self.status == "reached_goal"
 
 
 @dataclass

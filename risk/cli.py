@@ -12,7 +12,7 @@ from pathlib import Path
 
 from casco_robot.errors import CascoError
 from casco_robot.jsondoc import check_writable, check_writable_dir
-from casco_robot.scene import load_scene, save_scene
+from casco_robot.scene_file import load_scene, save_scene
 from risk.cache import AssessmentCache
 from risk.estimators import DEFAULT_LEVEL, FallbackChain, LabelTableEstimator, ManualEstimator
 from risk.labels import LabelTable

@@ -7,7 +7,8 @@ import pytest
 from casco_robot.errors import SceneFormatError
 from casco_robot.geometry import yaw_quat
 from casco_robot.scenarios import tabletop
-from casco_robot.scene import Arrangement, Goal, MovableObject, Pose, Scene, Shape, load_scene
+from casco_robot.scene import Arrangement, Goal, MovableObject, Pose, Scene, Shape
+from casco_robot.scene_file import load_scene
 
 
 def rich_scene() -> Scene:

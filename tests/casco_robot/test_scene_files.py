@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from casco_robot.scenarios import tabletop
-from casco_robot.scene import MovableObject, Pose, Scene, Shape, load_scene
+from casco_robot.scene import MovableObject, Pose, Scene, Shape
+from casco_robot.scene_file import load_scene
 
 
 def _box_mesh(hx: float, hy: float, hz: float) -> Shape:

@@ -11,7 +11,7 @@ import pytest
 from casco_app.cli import main
 from casco_robot.errors import CascoError, ConfigError, SceneFormatError
 from casco_robot.scenarios import tabletop_instance
-from casco_robot.scene import load_scene
+from casco_robot.scene_file import load_scene
 from casco_robot.textfile import NotText, decode_text, read_text
 
 LATIN1 = 'format = "casco-label-table"\n# caf\xe9\n'.encode("latin-1")

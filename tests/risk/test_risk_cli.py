@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, load_scene, save_scene
+from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape
+from casco_robot.scene_file import load_scene, save_scene
 from risk.cli import risk_main
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from casco_robot.errors import ConfigError
-from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle, load_scene, save_scene
+from casco_robot.scene import Goal, MovableObject, Pose, Scene, Shape, StaticObstacle
+from casco_robot.scene_file import load_scene, save_scene
 from risk import (
     LabelTable,
     LabelTableError,

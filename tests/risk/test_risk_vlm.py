@@ -558,7 +558,7 @@ def test_parse_answer_rejects(content, problem):
 
 
 def test_cli_vlm_reads_key_from_env_and_keeps_a_cache(vlm, logs, tmp_path, monkeypatch, capsys):
-    from casco_robot.scene import load_scene, save_scene
+    from casco_robot.scene_file import load_scene, save_scene
     from risk.cli import risk_main
 
     s = vlm(answer(3, "Glass, may shatter."))
@@ -601,7 +601,7 @@ def test_chain_asks_the_vlm_only_about_what_the_table_does_not_know(vlm, logs):
 
 
 def test_cli_vlm_text_only_sends_no_crop(vlm, logs, tmp_path, monkeypatch, capsys):
-    from casco_robot.scene import save_scene
+    from casco_robot.scene_file import save_scene
     from risk.cli import risk_main
 
     s = vlm(answer(2, "Ceramic."))
