@@ -369,16 +369,20 @@ class RerunLog:
             return False
         return room >= LAYOUT_ROOM
 
-    def _without_viewer(self, why: str) -> None:
-        """Warn (one line) and log nothing: a missing viewer does not stop a run."""
-        import warnings
-
+    def _drop_recording(self) -> None:
+        """Stop logging: disconnect the recording (a failing one may refuse) and disable the log."""
         rec, self.rec, self.enabled = self.rec, None, False
         if rec is not None:
             try:
                 rec.disconnect()
             except RuntimeError:
                 pass
+
+    def _without_viewer(self, why: str) -> None:
+        """Warn (one line) and log nothing: a missing viewer does not stop a run."""
+        import warnings
+
+        self._drop_recording()
         warnings.warn(f"{why}; the run goes on without Rerun logging", RerunWarning, stacklevel=3)
 
     def _fail_sink(self, e: BaseException) -> None:
@@ -387,12 +391,7 @@ class RerunLog:
 
         from casco_robot.errors import OutputError
 
-        rec, self.rec, self.enabled = self.rec, None, False
-        if rec is not None:
-            try:
-                rec.disconnect()
-            except RuntimeError:
-                pass
+        self._drop_recording()
         tmp, self._tmp = self._tmp, None
         folder = Path(self._target_path()).resolve().parent
         if tmp is not None:

@@ -185,7 +185,8 @@ def velocity_excess(q: np.ndarray, qd: np.ndarray, arm: ArmLimits) -> float:
 def check_limits(
     q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, qddd: np.ndarray | None, limits: Limits, tol: float = 1e-6
 ) -> list[str]:
-    """Violations of position/velocity/acceleration/jerk limits in sampled trajectories (empty list = within limits)."""
+    """Violations of position/velocity/acceleration/jerk limits in sampled trajectories (empty list = within
+    limits); for an arm with a position-based velocity limit (the FR3) that limit too, when the rest hold."""
     out: list[str] = []
     outside = np.nonzero(((q < limits.q_min - tol) | (q > limits.q_max + tol)).reshape(-1, 7).any(axis=0))[0]
     if len(outside):
@@ -198,4 +199,8 @@ def check_limits(
         if np.any(ratio > 1.0 + tol):
             j = int(np.argmax(ratio))
             out.append(f"{name} (joint {j + 1} reaches {ratio[j]:.3f} of its limit)")
+    if not out and limits.arm.decel is not None:  # the FR3's limit near its range ends (libfranka's rate limiter)
+        excess = velocity_excess(q.reshape(-1, 7), qd.reshape(-1, 7), limits.arm)
+        if excess > 1.0 + tol:
+            out.append(f"position-based velocity (up to {excess:.3f} of it)")
     return out

@@ -18,7 +18,7 @@ import numpy as np
 from casco_robot.errors import CascoError, TrajectoryError
 from casco_robot.robot_settings import PANDA, ArmLimits
 from casco_robot.scene import Arrangement
-from casco_robot.timing import EdgeTrajectory, Limits, check_limits, time_edge, velocity_excess
+from casco_robot.timing import EdgeTrajectory, Limits, check_limits, time_edge
 
 CONTROL_RATE_HZ = 1000.0  # libfranka's control loop
 
@@ -78,8 +78,6 @@ def validate_trajectory(
     if np.any(np.abs(qd[0]) > c.rest_tolerance):
         raise TrajectoryError(f"trajectory does not start at rest (|qd| up to {np.abs(qd[0]).max():.3g} rad/s)")
     violations = check_limits(q, qd, qdd, qddd, limits, tol=c.limit_tolerance)
-    if not violations and limits.arm.decel is not None and velocity_excess(q, qd, limits.arm) > 1.0 + c.limit_tolerance:
-        violations.append(f"position-based velocity (up to {velocity_excess(q, qd, limits.arm):.3f} of it)")
     if violations:
         raise TrajectoryError(
             f"trajectory of {duration:.3f} s sampled at {c.rate_hz:g} Hz violates the {limits.arm.title} limits: "

@@ -52,7 +52,7 @@ import numpy as np
 from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
-from casco_robot.timing import EdgeTrajectory, Limits, check_limits, velocity_excess
+from casco_robot.timing import EdgeTrajectory, Limits, check_limits
 from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
 from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, collision_thresholds
 
@@ -364,8 +364,6 @@ class FrankyBackend:
         qd, qdd, qddd = (np.outer(x, d) for x in (sd, sdd, sddd))
         full = check.limits or self._full
         bad = check_limits(q, qd, qdd, qddd, full, tol=check.limit_tolerance)
-        if not bad and full.arm.decel is not None and velocity_excess(q, qd, full.arm) > 1.0 + check.limit_tolerance:
-            bad.append(f"position-based velocity (up to {velocity_excess(q, qd, full.arm):.3f} of it)")
         if bad:
             raise TrajectoryError(
                 f"command stream to the Franka at {self.address!r} would violate the {full.arm.title}'s limits: "
