@@ -52,6 +52,7 @@ from casco_robot.scene import Scene
 from casco_robot.scene_file import load_scene
 from casco_robot.world import build_spec
 from execution.backend import RobotBackend
+from execution.preflight import require_realtime
 from execution.reflexes import DEFAULT_FORCE_LIMIT
 from execution.sim_backend import SimulatedBackend
 from perception.evaluation import tracking_observer
@@ -270,6 +271,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 "run --robot franka asks for a confirmation before the arm moves and stdin is not a terminal: "
                 "run it from a terminal, or pass --yes to start without asking"
             )
+        require_realtime(
+            cfg.franka.backend, cfg.franky.realtime if cfg.franka.backend == "franky" else cfg.franka.realtime
+        )
     if args.recording:
         rec = Path(args.recording)
         recording = RecordingSource(rec)

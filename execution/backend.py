@@ -27,6 +27,11 @@ class BackendError(CascoError):
     """The robot (or its stand-in) faulted or refused to move. After one, a backend accepts no motion until reset."""
 
 
+class UserStopped(BackendError):
+    """The operator pressed the user stop (the external activation device). Unlike a reflex this is a
+    decision, not a fault: nothing recovers it automatically, the run ends and says so."""
+
+
 @dataclass(frozen=True)
 class TrajectoryCheck:
     """Settings of :func:`validate_trajectory`.

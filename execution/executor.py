@@ -54,7 +54,7 @@ from casco_robot.errors import CascoError, ConfigError
 from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
-from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
+from execution.backend import BackendError, RobotBackend, TrajectoryCheck, UserStopped, validate_trajectory
 from execution.executor_options import ExecutorOptions
 from execution.run_records import (
     EdgeRecord,
@@ -382,6 +382,8 @@ class Executor:
         o = self.options
         u, v = plan.edge(k)
         error = f"backend failed on edge {u}->{v} (execution edge {rec.index}): {fault}"
+        if isinstance(fault, UserStopped):
+            self._fail(report, clock, f"{error}; a user stop ends the run (it is never recovered automatically)", fault)
         if not self._recoverable(fault, report):
             if isinstance(fault, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
                 error += f"; the {o.max_recoveries} allowed recoveries are used up"
@@ -659,8 +661,10 @@ class Executor:
         )
 
     def _fail(self, report: ExecutionReport, clock: float, message: str, cause: Exception | None = None) -> NoReturn:
-        """End the run on a fault that is not recovered: stop the arm, log, finish the report, raise."""
-        report.status, report.error = "fault", message
+        """End the run on a fault that is not recovered, or on a user stop (status "user_stop", wherever it came):
+        stop the arm, log, finish the report, raise."""
+        report.status = "user_stop" if isinstance(cause, UserStopped) else "fault"
+        report.error = message
         self._safe_stop()
         self._event(clock, message, "ERROR")
         self._finish(report, clock)

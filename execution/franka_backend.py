@@ -23,7 +23,7 @@ from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
-from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.backend import BackendError, TrajectoryCheck, UserStopped, move_to, validate_trajectory
 from execution.reflexes import collision_thresholds
 
 NOT_INSTALLED = "pylibfranka is not installed: pip install casco-robot[franka]"
@@ -167,10 +167,21 @@ class FrankaBackend:
         except Exception as e:
             raise BackendError(f"Franka at {self.address!r} did not accept stop(): {type(e).__name__}: {e}") from e
 
+    def user_stopped(self) -> bool:
+        """The robot's state reports the user stop pressed (``RobotMode.kUserStopped``)."""
+        try:
+            mode = self.robot.read_once().robot_mode
+            return bool(mode == self.franka.RobotMode.kUserStopped)
+        except Exception:  # no state: the fault at hand is what gets reported
+            return False
+
     def recover(self) -> None:
         """The executor's recovery after a reflex: libfranka's automatic error recovery (as :meth:`reset`);
-        the arm stays where the reflex stopped it. BackendError when the robot refuses. ``follow`` has
-        released its control (libfranka refuses recovery and reads while one is owned)."""
+        the arm stays where the reflex stopped it. BackendError when the robot refuses; UserStopped while the
+        user stop is pressed. ``follow`` has released its control (libfranka refuses recovery and reads while
+        one is owned)."""
+        if self.user_stopped():
+            raise UserStopped(f"the user stop of the Franka at {self.address!r} is pressed: release it, then reset()")
         self.reset()
 
     def reset(self) -> None:
@@ -254,6 +265,11 @@ class FrankaBackend:
                 self.faulted += f" (stop() also failed: {stop_error})"
             if not isinstance(e, Exception):
                 raise
+            if self.user_stopped():
+                raise UserStopped(
+                    f"the user stop was pressed on the Franka at {self.address!r} {elapsed:.3f} s into a "
+                    f"{trajectory.duration:.3f} s trajectory ({self.faulted}); the arm holds where it is"
+                ) from e
             raise BackendError(
                 f"Franka at {self.address!r} stopped {elapsed:.3f} s into a {trajectory.duration:.3f} s trajectory: {self.faulted}"
             ) from e

@@ -53,7 +53,7 @@ from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
-from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.backend import BackendError, TrajectoryCheck, UserStopped, move_to, validate_trajectory
 from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, collision_thresholds
 
 NOT_INSTALLED = "franky is not installed: pip install 'casco-robot[franka]' (the franky-control package)"
@@ -333,9 +333,21 @@ class FrankyBackend:
         except Exception as e:
             raise BackendError(f"Franka at {self.address!r} did not accept stop(): {type(e).__name__}: {e}") from e
 
+    def user_stopped(self) -> bool:
+        """The robot reports its user stop pressed (robot mode ``UserStopped``)."""
+        try:
+            return bool(self.robot.state.robot_mode == self.franky.RobotMode.UserStopped)
+        except Exception:  # no state: the fault at hand is what gets reported
+            return False
+
     def recover(self) -> None:
         """After a fault: franky's ``recover_from_errors`` (libfranka's automatic error recovery); the arm
-        stays where it stopped. BackendError when the robot refuses or still reports errors."""
+        stays where it stopped. BackendError when the robot refuses or still reports errors; UserStopped while
+        the user stop is pressed (the robot refuses recovery then, and it is the operator's to release)."""
+        if self.user_stopped():
+            raise UserStopped(
+                f"the user stop of the Franka at {self.address!r} is pressed: release it, then recover (reset)"
+            )
         try:
             ok = bool(self.robot.recover_from_errors())
         except Exception as e:
@@ -445,6 +457,11 @@ class FrankyBackend:
                     )
         except BaseException as e:  # also Ctrl-C: stop the arm, then report
             self.faulted = f"{type(e).__name__}: {e}"
+            if isinstance(e, Exception) and self.user_stopped():
+                raise UserStopped(
+                    f"the user stop was pressed on the Franka at {self.address!r} during a {trajectory.duration:.3f} s "
+                    f"edge ({self.faulted}); the arm holds where it is"
+                ) from e
             if not isinstance(e, Exception):
                 try:
                     self.robot.stop()

@@ -12,6 +12,12 @@ gone, so a crashed test leaves nothing running.
 Its world holds only the arm: no objects, no contacts, no external force estimate (all zero), no
 reflexes or errors (error recovery always succeeds), ``control_command_success_rate`` fixed at 1.
 
+``--user-stop-after S [--user-stop-hold H]``: the operator presses the user stop S s (robot time)
+into the first motion and releases it H s later (never without ``--user-stop-hold``), as the
+robot answers it: the running motion ends with libfranka's ``kEmergencyAborted``, the state
+reports ``kUserStopped``, and while it is pressed every motion is refused and error recovery
+ends ``kEmergencyAborted`` (:class:`UserStop`).
+
 ``--wrist-damping``: franky-sim's joint controller is a PD with gravity and Coriolis compensation
 applied as an explicit torque; its default damping of joints 5-7 (200 Nms/rad at the 1 ms step,
 armature 0.074) makes joint 7 chatter at rest (±0.08 rad/s alternating every cycle), which the
@@ -30,6 +36,7 @@ import sys
 import threading
 import time
 from types import TracebackType
+from typing import Any
 
 WRIST_DAMPING = 100.0  # Nms/rad on joints 5-7 (franky-sim's default: 200)
 
@@ -48,8 +55,12 @@ class FrankySim:
         wrist_damping: float | None = WRIST_DAMPING,
         max_seconds: float = 600.0,
         start_timeout: float = 60.0,
+        user_stop_after: float | None = None,
+        user_stop_hold: float | None = None,
     ):
         self.slowdown = slowdown
+        self.user_stop_after = user_stop_after
+        self.user_stop_hold = user_stop_hold
         self.wrist_damping = wrist_damping
         self.max_seconds = max_seconds
         self.start_timeout = start_timeout
@@ -61,6 +72,10 @@ class FrankySim:
         cmd += ["--max-seconds", str(self.max_seconds)]
         if self.wrist_damping is not None:
             cmd += ["--wrist-damping", str(self.wrist_damping)]
+        if self.user_stop_after is not None:
+            cmd += ["--user-stop-after", str(self.user_stop_after)]
+        if self.user_stop_hold is not None:
+            cmd += ["--user-stop-hold", str(self.user_stop_hold)]
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
         self.process = subprocess.Popen(
@@ -112,11 +127,74 @@ class FrankySim:
         self.close()
 
 
+class UserStop:
+    """The operator's user stop on a franky-sim robot server (``rs``), driven by its 1 ms cycles: pressed
+    ``after`` s of motion (robot time) into the first motion, released ``hold`` s later (None: never).
+    Pressed: the running motion is answered ``kEmergencyAborted`` and the arm holds where it is, the
+    state reports ``kUserStopped``, a new motion is refused (``kCommandRejectedDueToActivatedSafety-
+    Functions``) and error recovery ends ``kEmergencyAborted``: libfranka's answers to a real one."""
+
+    def __init__(self, rs: Any, after: float, hold: float | None) -> None:
+        from franky_sim import franka_robot_protocol as p
+
+        self.rs, self.after, self.hold = rs, after, hold
+        self.pressed, self.released = False, False
+        self.moving_s = self.held_s = 0.0
+        stop = self
+        base: Any = type(rs)
+
+        class Served(base):
+            @property
+            def robot_state(self) -> Any:
+                s = base.robot_state.fget(self)
+                return s.replace(robot_mode=p.RobotMode.kUserStopped) if stop.pressed else s
+
+        rs.__class__ = Served
+        move, recovery = p.MoveCommand.handle, p.AutomaticErrorRecoveryCommand.handle
+
+        def handle_move(cmd: Any, server: Any) -> None:
+            if stop.pressed:
+                cmd.reply(p.MoveStatus.kCommandRejectedDueToActivatedSafetyFunctions)
+            else:
+                move(cmd, server)
+
+        def handle_recovery(cmd: Any, server: Any) -> None:
+            if stop.pressed:
+                cmd.reply(p.AutomaticErrorRecoveryStatus.kEmergencyAborted)
+            else:
+                recovery(cmd, server)
+
+        p.MoveCommand.handle = handle_move
+        p.AutomaticErrorRecoveryCommand.handle = handle_recovery
+        self.protocol = p
+
+    def tick(self) -> None:
+        """One robot cycle."""
+        p, rs = self.protocol, self.rs
+        if self.pressed:
+            self.held_s += 1e-3
+            if self.hold is not None and self.held_s >= self.hold:
+                self.pressed, self.released = False, True
+            return
+        if self.released or rs.current_motion_id == 0:
+            return
+        self.moving_s += 1e-3
+        if self.moving_s >= self.after:
+            p.BaseCommand.send_response(
+                rs._tcp_socket, p.RobotCommand.kMove, rs.current_motion_id, p.MoveStatus.kEmergencyAborted
+            )
+            rs.stop_motion(send_preemption_signal=False)
+            rs.reset_current_motion_id()
+            self.pressed = True
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slowdown", type=float, default=1.0, help="wall ms per 1 ms robot cycle, at least (default 1)")
     ap.add_argument("--wrist-damping", type=float, default=WRIST_DAMPING, help="Nms/rad on joints 5-7")
     ap.add_argument("--max-seconds", type=float, default=600.0, help="exit after this long (s)")
+    ap.add_argument("--user-stop-after", type=float, help="press the user stop this long into the first motion (s)")
+    ap.add_argument("--user-stop-hold", type=float, help="release it this long after (s; default: never)")
     args = ap.parse_args(argv)
     import franky_sim
     from franky_sim.mujoco_simulator import MUJOCO_DEFAULT_KV, MujocoSimulator
@@ -126,10 +204,15 @@ def main(argv: list[str] | None = None) -> int:
     with MujocoSimulator(enable_visualization=False) as sim:
         robot = sim.add_robot(kv=kv)
         with franky_sim.SimulationServer(sim) as server:
+            stop = None
+            if args.user_stop_after is not None:
+                stop = UserStop(server.robot_servers[0], args.user_stop_after, args.user_stop_hold)
             print(f"ADDRESS {robot.hostname} joint damping {kv}", flush=True)
             k = 0
             while True:
                 server.run_once(args.slowdown)
+                if stop is not None:
+                    stop.tick()
                 k += 1
                 if k % 500 == 0 and (os.getppid() != parent or time.monotonic() > deadline):
                     return 0

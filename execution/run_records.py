@@ -150,8 +150,9 @@ class ExecutionReport:
 
     ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
     "no_plan" (the replanner found none), "fault" (the backend stopped and was not recovered, or a motion
-    was refused; see ``error``; ``recoveries`` lists the faults that were), or "declined" (the plan was
-    shown and not confirmed: nothing moved).
+    was refused; see ``error``; ``recoveries`` lists the faults that were), "user_stop" (the operator pressed
+    the user stop: never recovered automatically), or "declined" (the plan was shown and not confirmed:
+    nothing moved).
     ``start_move`` (rad) / ``start_move_duration`` (s): the move to the plan's start (0: none needed).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
     start after any edge, or reported lost (``lost``: vanished or fell) by the observer;

@@ -43,6 +43,7 @@ def captured(monkeypatch):
     monkeypatch.setattr(cli, "RealSenseSource", FakeSource)
     monkeypatch.setattr(cli, "run_pipeline", pipeline)
     monkeypatch.setattr(cli, "_stdin_is_terminal", lambda: False, raising=False)
+    monkeypatch.setattr(cli, "require_realtime", lambda backend, realtime: None)  # a real-time host
     return seen
 
 
@@ -99,3 +100,34 @@ def test_the_terminal_question_moves_only_on_yes(answer, moves, monkeypatch, cap
     monkeypatch.setattr("builtins.input", ask)
     assert cli._terminal_confirmation(False)("motion plan: 3 edges") is moves
     assert "motion plan: 3 edges" in capsys.readouterr().out
+
+
+def test_a_host_without_a_real_time_kernel_is_refused_before_the_camera_opens(captured, capsys, monkeypatch, tmp_path):
+    from execution import preflight
+
+    flag = tmp_path / "realtime"  # what a stock kernel has: no /sys/kernel/realtime
+    monkeypatch.setattr(
+        cli, "require_realtime", lambda backend, realtime: preflight.require_realtime(backend, realtime, flag=flag)
+    )
+    rc = cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--yes"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1, err
+    assert 'franky backend, [franky] realtime = "enforce"' in err and "is missing" in err and "PREEMPT_RT" in err
+    assert captured["cameras"] == 0 and "make_backend" not in captured
+
+
+def test_realtime_problems_name_the_kernel_and_the_priority_limit(tmp_path):
+    from execution.preflight import realtime_problems, require_realtime
+
+    rt = tmp_path / "realtime"
+    rt.write_text("1\n")
+    assert realtime_problems(rt, rtprio=99, euid=1000) == []
+    assert realtime_problems(rt, rtprio=0, euid=0) == []  # root may take any priority
+    (prio,) = realtime_problems(rt, rtprio=0, euid=1000)
+    assert "ulimit -r is 0" in prio and "rtprio 99" in prio
+    rt.write_text("0\n")
+    kernel, prio = realtime_problems(rt, rtprio=0, euid=1000)
+    assert "reads '0'" in kernel
+    require_realtime("franky", "ignore", flag=tmp_path / "none")  # a simulator: not checked
+    with pytest.raises(CascoError, match=r"\[franka\] realtime"):
+        require_realtime("pylibfranka", "enforce", flag=tmp_path / "none", rtprio=99, euid=1000)

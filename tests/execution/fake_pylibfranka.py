@@ -47,6 +47,8 @@ class FakeArm:
         self.stops = 0
         self.recoveries = 0
         self.collision_thresholds = None  # what set_collision_behavior was given
+        self.user_stop = False  # the failure is the operator's user stop (strict stand-in only)
+        self.user_stop_pressed = False
 
 
 def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:

@@ -19,7 +19,8 @@ is. A Python ``readOnce`` that raises would keep its control alive through the t
 
 ``make_module(arms)`` returns the module; ``arms`` maps addresses to
 :class:`tests.execution.fake_pylibfranka.FakeArm` (``fail_after``, ``fail_motions``,
-``refuse_recovery`` as there; the reflex is raised from ``readOnce`` of the next cycle, or from
+``refuse_recovery`` as there; ``user_stop``: the failure is the user stop, which leaves the state's
+``robot_mode`` at ``kUserStopped`` and refuses recovery while ``user_stop_pressed``; the reflex is raised from ``readOnce`` of the next cycle, or from
 ``writeOnce`` when the arm's ``fail_in`` is "write").
 """
 
@@ -33,6 +34,7 @@ import numpy as np
 from tests.execution.fake_pylibfranka import ControlException, FakeArm, FrankaException, NetworkException
 
 REFLEX = "libfranka: Move command aborted: motion aborted by reflex! ['cartesian_reflex']"
+USER_STOP = "libfranka: Move command aborted: User Stop pressed!"
 
 
 class InvalidOperationException(RuntimeError):
@@ -68,9 +70,15 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
             self.q = [float(v) for v in q]
             self.motion_finished = False
 
+    class RobotMode:
+        kOther, kIdle, kMove, kGuiding, kReflex, kUserStopped, kAutomaticErrorRecovery = range(7)
+
+    mod.RobotMode = RobotMode
+
     class RobotState:
-        def __init__(self, q):
+        def __init__(self, q, user_stopped=False):
             self.q = list(q)
+            self.robot_mode = RobotMode.kUserStopped if user_stopped else RobotMode.kIdle
 
     class Lock:
         """The control mutex of one Robot: the ActiveControl holding it, or None."""
@@ -122,7 +130,8 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
                 raise ControlException("readOnce must not be called after the motion has finished.")
             if self.reflex or (self._failing() and getattr(self.arm, "fail_in", "read") == "read"):
                 self.reflex = True
-                error = self.arm.fail_with or ControlException(REFLEX)
+                error = self.arm.fail_with or ControlException(USER_STOP if self.arm.user_stop else REFLEX)
+                self.arm.user_stop_pressed = self.arm.user_stop
                 del self  # the C++ readOnce leaves no frame that keeps the control alive
                 raise error
             d = Duration(0.0 if self.first else 0.001)
@@ -157,7 +166,7 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
 
         def read_once(self):
             self.lock.check("read_once")
-            return RobotState(self.arm.q)
+            return RobotState(self.arm.q, self.arm.user_stop_pressed)
 
         def start_joint_position_control(self, mode):
             self.lock.check("start_joint_position_control")
@@ -169,6 +178,8 @@ def make_module(arms: dict[str, FakeArm]) -> types.ModuleType:
 
         def automatic_error_recovery(self):
             self.lock.check("automatic_error_recovery")
+            if self.arm.user_stop_pressed:
+                raise ControlException("libfranka: Automatic Error Recovery command aborted: User Stop pressed!")
             if self.arm.refuse_recovery:
                 raise ControlException("libfranka: automatic error recovery failed: the robot is in a safety state")
             self.arm.recoveries += 1

@@ -17,8 +17,8 @@ import pytest
 from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement
 from casco_robot.timing import time_edge
-from execution.backend import BackendError
-from execution.executor import Executor, ExecutorOptions, Plan
+from execution.backend import BackendError, UserStopped
+from execution.executor import ExecutionError, Executor, ExecutorOptions, Plan
 from execution.franka_backend import FrankaBackend, FrankaOptions
 from tests.execution import strict_pylibfranka
 from tests.execution.fake_pylibfranka import FakeArm
@@ -91,3 +91,29 @@ def test_executor_recovers_from_a_reflex_on_the_real_librarys_terms():
     assert [e.edge for e in report.edges] == [(0, 1), (1, 2), (1, 3), (3, 2)]
     gc.collect()
     assert arm.lock.owner is None and arm.lock.released == 5
+
+
+def test_a_user_stop_is_not_recovered_and_ends_the_run_on_the_real_librarys_terms():
+    """The operator's user stop aborts the motion like a reflex does, but the executor neither recovers nor
+    replans: the run ends "user_stop", and recovery stays refused until the stop is released."""
+    q = vertex_configs()
+    fb, arm = strict_franka(q[0], fail_after=300, fail_motions={1})
+    arm.user_stop = True
+    replans = []
+
+    def replan(vertex, observed, paid, **extra):
+        replans.append(vertex)
+        return Plan([vertex, 3, 2], vertex_configs(), [observed] * 2, [0, 0], [0, 0])
+
+    plan = Plan([0, 1, 2], vertex_configs(), [EMPTY, EMPTY], [0, 0], [0, 0])
+    with pytest.raises(ExecutionError, match="user stop was pressed.*never recovered automatically") as err:
+        Executor(fb, [], options=ExecutorOptions(robot=RobotSettings(speed_factor=SPEED))).run(
+            plan, replan, start_arrangement=EMPTY
+        )
+    assert err.value.report.status == "user_stop" and err.value.report.recoveries == []
+    assert replans == [] and arm.recoveries == 0 and arm.motions_started == 2
+    with pytest.raises(UserStopped, match="is pressed: release it"):
+        fb.recover()
+    arm.user_stop_pressed = False  # the operator releases it
+    fb.reset()
+    assert arm.recoveries == 1 and fb.faulted is None

@@ -9,6 +9,7 @@ no objects and estimates no external force, so the contact stop is triggered by 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -241,3 +242,42 @@ def test_robot_franka_drives_franky_by_default_with_the_planners_one_robot_secti
     )(None)  # type: ignore[arg-type]
     assert isinstance(py, FrankaBackend) and py.options.robot is robot
     assert arm.collision_thresholds[3][:3] == [80.0] * 3  # upper force thresholds at the same limit
+
+
+@needs_sim
+def test_a_user_stop_ends_the_run_without_recovery_until_the_operator_releases_it():
+    """franky-sim presses the user stop 0.2 s (robot time) into the first motion and releases it 1 s later,
+    as the robot answers: the motion aborts, recovery and new motions are refused while it is pressed."""
+    from execution.backend import UserStopped
+    from execution.executor import ExecutionError, Executor, ExecutorOptions, Plan
+
+    with franky_sim.FrankySim(max_seconds=300.0, user_stop_after=0.2, user_stop_hold=1.0) as s:
+        fb = backend(s)
+        q = commanded(fb)
+        joint1 = np.eye(7)[0]
+        configs = np.array([q, q + 0.5 * joint1, q + 0.8 * joint1])
+        replans = []
+
+        def replan(vertex, observed, paid, **extra):
+            replans.append(vertex)
+            return None
+
+        opts = ExecutorOptions(robot=RobotSettings(speed_factor=0.3), start_tolerance=0.03)
+        with pytest.raises(ExecutionError, match="user stop was pressed.*never recovered automatically") as err:
+            Executor(fb, [], options=opts).run(Plan([0, 1, 2], configs, [EMPTY] * 2, [0, 0], [0, 0]), replan, EMPTY)
+        report = err.value.report
+        assert report.status == "user_stop" and report.recoveries == [] and replans == []
+        assert fb.recoveries == 0 and fb.user_stopped()
+        moved = (fb.read_joints() - q)[0]
+        assert 0.0 < moved < 0.45  # stopped on the first edge
+        with pytest.raises(UserStopped, match="user stop .* is pressed: release it"):
+            fb.recover()
+        deadline = time.monotonic() + 30.0  # robot time runs behind the wall clock on a loaded machine
+        while fb.user_stopped() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not fb.user_stopped()
+        fb.reset()  # the operator's reset after releasing it
+        assert fb.faulted is None and fb.recoveries == 1
+        here = commanded(fb)
+        fb.follow(time_edge(here, q, 0.3))
+        assert np.abs(fb.read_joints() - q).max() < 0.03
