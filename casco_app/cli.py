@@ -287,6 +287,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         source, make_backend, cfg = _camera_run(args, cfg, robot)
     if robot == "franka":
+        # the robot stops on its estimate of the force at the hand (docs/robot.md, "Contact force and the
+        # Franka's estimate"): the planner's force limit reads the same quantity
+        planner = cfg.pipeline.planner
+        planner = replace(planner, rollout=replace(planner.rollout, force_measure="hand"))
+        cfg = replace(cfg, pipeline=replace(cfg.pipeline, planner=planner))
         make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka, franky=cfg.franky)
         cfg = replace(cfg, pipeline=replace(cfg.pipeline, confirm=_terminal_confirmation(args.yes)))
     if args.plan_only:

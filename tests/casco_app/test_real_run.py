@@ -79,6 +79,8 @@ def test_the_real_robot_with_yes_executes_observed_by_the_camera_and_confirms_wi
     assert cli.main([*CAMERA, "--robot", "franka", "--robot-ip", "172.16.0.2", "--force-limit", "100", "--yes"]) == 2
     opt = captured["options"]
     assert captured["make_backend"] is not None and opt.observer is not None and opt.confirm is not None
+    # the planner's force limit reads the force at the hand, the quantity the robot stops on
+    assert opt.planner.rollout.force_measure == "hand" and opt.planner.rollout.robot is opt.robot
     monkeypatch.setattr("builtins.input", lambda prompt="": pytest.fail("--yes must not ask"))
     assert opt.confirm("motion plan: 2 edges") is True
     assert "motion plan: 2 edges" in capsys.readouterr().out
