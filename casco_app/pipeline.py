@@ -27,6 +27,7 @@ from casco_robot.scene import Goal, MovableObject, Scene
 from execution.backend import RobotBackend
 from execution.executor import ExecutionReport, Executor, ExecutorOptions, Plan
 from execution.replanning import PlannerReplanner, execution_plan
+from execution.safety import objects_as_obstacles
 from perception.frames import Frame
 from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
@@ -341,6 +342,10 @@ def run_pipeline(
                 # the move to the start, re-sync segments and back-offs: checked like the roadmap's edges
                 static_check=StaticCollisionChecker(scene, robot, planner.options.roadmap.collision),
                 confirm=opt.confirm,
+                # the move to the start is in no plan: it must touch no object either
+                start_check=StaticCollisionChecker(
+                    objects_as_obstacles(scene), robot, planner.options.roadmap.collision
+                ),
             )
 
             # vanished objects are left out of the replan's scene, edges a recovered fault stopped are blocked

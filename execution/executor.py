@@ -120,7 +120,9 @@ class Executor:
     ``static_check``: checks the motions the roadmap did not certify (the move to the plan's start,
     re-sync segments, recovery back-offs) against the static obstacles before they are sent
     (execution.safety; ``planning.collision.StaticCollisionChecker``); None: they are not checked, and
-    an arm away from the plan's start is refused instead of moved.
+    an arm away from the plan's start is refused instead of moved. ``start_check``: the move to the plan's
+    start is checked with it instead (the statics and the movable objects: ``execution.safety.
+    objects_as_obstacles``; that move is in no plan, so it must touch nothing); None: ``static_check``.
     ``confirm(preview)``: asked once per run, after the plan's preview (execution.safety.plan_preview)
     is logged and before the first motion; False: nothing moves (status "declined"). None: no question
     (the simulated robot).
@@ -138,10 +140,12 @@ class Executor:
         observer: Observer | None = None,
         static_check: SegmentChecker | None = None,
         confirm: Callable[[str], bool] | None = None,
+        start_check: SegmentChecker | None = None,
     ) -> None:
         self.backend = backend
         self.observer = observer
         self.static_check = static_check
+        self.start_check = start_check or static_check
         self.confirm = confirm
         self.risks = np.asarray(risks, dtype=float)
         if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
@@ -264,7 +268,7 @@ class Executor:
 
     def _start_move(self, plan: Plan, report: ExecutionReport) -> StartMove | None:
         """The timed move from the measured joints to the plan's first vertex, checked against the static
-        obstacles and the limits (None: the arm stands within ``start_tolerance`` of it). A move that would
+        obstacles and the movable objects (``start_check``) and the limits (None: the arm stands within ``start_tolerance`` of it). A move that would
         collide, or that cannot be made, ends the run before anything moves."""
         o = self.options
         v0 = plan.vertices[0]
@@ -274,13 +278,13 @@ class Executor:
         if off <= o.start_tolerance:
             return None
         where = f"the robot is {off:.4f} rad from the plan's first vertex {v0} (tolerance {o.start_tolerance} rad)"
-        if not o.move_to_start or self.static_check is None:
+        if not o.move_to_start or self.start_check is None:
             why = "move_to_start is off" if not o.move_to_start else "no collision checker to check a move to it"
             self._refuse(report, f"{where}; {why}: move the arm to the start first")
         hint = (
             f"move the arm by hand (guiding mode) near the start configuration {np.round(q0, 3).tolist()} and run again"
         )
-        hit = self.static_check.segment_collision(q_now, q0) if self.static_check is not None else None
+        hit = self.start_check.segment_collision(q_now, q0) if self.start_check is not None else None
         if hit is not None:
             self._refuse(report, f"{where}; the straight joint move to it is not sent: {hit}; {hint}")
         try:

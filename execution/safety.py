@@ -6,7 +6,11 @@ vertex, a re-sync segment (an edge started from the measured joints when a conta
 off its vertex) and a recovery back-off (from where a fault stopped the arm to the edge's start
 vertex). The executor checks each against the static obstacles (``SegmentChecker``: the
 planner's ``planning.collision.StaticCollisionChecker``) before it is sent, and refuses one that
-collides. Movable objects are not obstacles here (they are the plan's soft obstacles).
+collides. For the re-sync segments and back-offs the movable objects are not obstacles (the arm is
+among the objects the plan pushes, on purpose). The move to the start is no part of any plan and
+the planner predicted nothing of it, so it is also checked against the objects where the scene
+has them (``objects_as_obstacles``: each object's parts, as boxes bounding them, at its pose): a
+move that would sweep through one is refused before anything moves.
 
 ``plan_preview`` is the text shown before the first motion (and asked to be confirmed on a real
 robot): the move to the start, every edge with its duration and predicted pushes, the total.
@@ -15,7 +19,7 @@ robot): the move to the start, every edge with its duration and predicted pushes
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -23,6 +27,7 @@ import numpy as np
 from casco_robot.errors import CascoError
 from casco_robot.objectsets import names_of
 from casco_robot.robot_settings import PANDA, ArmLimits
+from casco_robot.scene import Scene, StaticObstacle
 from casco_robot.timing import EdgeTrajectory, time_edge
 
 
@@ -32,6 +37,13 @@ class SegmentChecker(Protocol):
     def segment_collision(self, q_from: np.ndarray, q_to: np.ndarray) -> str | None:
         """None when the segment is free; else where and what it hits, as one phrase."""
         ...
+
+
+def objects_as_obstacles(scene: Scene) -> Scene:
+    """``scene`` with every movable object also a static obstacle where it stands (named "NAME (a movable object)"),
+    for checking a motion that must touch nothing: the move to the plan's start."""
+    extra = [StaticObstacle(f"{o.name} (a movable object)", list(o.shapes), o.pose) for o in scene.objects]
+    return replace(scene, statics=[*scene.statics, *extra])
 
 
 @dataclass

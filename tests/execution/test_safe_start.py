@@ -181,3 +181,34 @@ def test_a_re_sync_segment_into_the_table_is_not_sent(checker):
     with pytest.raises(ExecutionError, match=r"edge 1->2 refused: its re-sync segment .*not sent: .*'table'"):
         run(arm, checker)
     assert len(arm.sent) == 1
+
+
+def test_a_move_to_the_start_through_a_movable_object_is_refused_and_nothing_moves(checker):
+    """The move to the start is in no plan, so it may push nothing: from past the block, low (vertex 2), the
+    straight segment back to the start sweeps through the block. Statics alone would send it."""
+    from execution.safety import objects_as_obstacles
+
+    assert checker.segment_collision(Q[2], Q[0]) is None  # the table alone: free
+    with_objects = StaticCollisionChecker(objects_as_obstacles(make_scene()))
+    arm = Arm(Q[2])
+    ex = Executor(
+        arm,
+        [1.0],
+        NAMES,
+        ExecutorOptions(robot=RobotSettings(speed_factor=SPEED)),
+        static_check=checker,
+        start_check=with_objects,
+    )
+    with pytest.raises(ExecutionError, match=r"first vertex 0 .*not sent: at \d+ % .*block \(a movable object\)"):
+        ex.run(PLAN, Replanner(), start_arrangement=ONE)
+    assert arm.sent == []
+    # from a pose clear of every object the move is sent, checked by the same checker
+    report = Executor(
+        Arm(Q_AWAY),
+        [1.0],
+        NAMES,
+        ExecutorOptions(robot=RobotSettings(speed_factor=SPEED)),
+        static_check=checker,
+        start_check=with_objects,
+    ).run(PLAN, Replanner(), start_arrangement=ONE)
+    assert report.status == "reached_goal" and report.start_move == pytest.approx(0.3)
