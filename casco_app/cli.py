@@ -2,7 +2,8 @@
 
 Configuration: one TOML file (``--config FILE``) whose sections fill the option dataclasses
 (``[roadmap]``, ``[rollout]``, ``[search]``, ``[planner]``, ``[executor]``, ``[pipeline]``,
-``[target]``); flags override it. ``casco-robot config`` prints every default.
+``[target]``); flags override it. ``casco-robot config`` prints every default. The subcommands and
+their flags are declared in :mod:`casco_app.parser`; this module holds what each command does.
 
 Exit codes, the same for every subcommand (delegated ones included): 0 done; 1 the command ran
 but its outcome is negative (no plan found, goal not reached); 2 bad input or environment (a
@@ -29,8 +30,10 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from casco_app import signals
+from casco_app import parser, signals
 from casco_app.config import read_text
+from casco_app.parser import delegated_commands
+from casco_app.parser import version_line as version_line  # re-exported: its home was here
 from casco_app.pipeline import (
     PipelineOptions,
     PipelineResult,
@@ -469,157 +472,24 @@ def _cmd_config(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- parser
 
 
-def _add_planning_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", help="TOML configuration file (see `casco-robot config`)")
-    p.add_argument("--budget", type=float, help="search time budget in seconds")
-    p.add_argument("--heuristic", choices=["zero", "mcr", "certain", "max", "combined"], help="search heuristic")
-    p.add_argument("--nodes", type=int, help="roadmap nodes (paper: 1200)")
-    p.add_argument(
-        "--routes", type=int, help="diversified routes K (default 30, RoadmapParams.n_routes; the paper used 15)"
-    )
-    p.add_argument("--cache-dir", help="roadmap cache directory (default .casco-cache)")
-    p.add_argument(
-        "--force-limit",
-        type=float,
-        metavar="N",
-        help="largest robot-object contact force (N) a plan may need; the same value sets the Franka's "
-        "collision thresholds ([rollout] force_limit; default off)",
-    )
-    p.add_argument("--estimator", help="risk estimator chain: table, manual, vlm, or e.g. manual,table")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-
-
-def _add_target_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--target", help="name of the perceived object to reach")
-    p.add_argument("--target-label", help="label of the object to reach (nearest to --target-point if several)")
-    p.add_argument(
-        "--target-point",
-        type=float,
-        nargs=3,
-        metavar=("X", "Y", "Z"),
-        help="reach the object nearest to this point (robot base frame, m)",
-    )
-
-
-def _add_rerun_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rerun", nargs="+", metavar="MODE", help="'spawn', 'save FILE', 'connect ADDR' or 'off'")
-
-
-def version_line() -> str:
-    """``casco-robot 0.1.0 (mujoco 4.0.1, open3d 0.20.0, Python 3.11.7)``: the package's installed version
-    and the two packages an upgrade of which changes the answers (docs/measurements.md, reproducibility)."""
-    import platform
-    from importlib import metadata
-
-    def version(name: str) -> str:
-        try:
-            return metadata.version(name)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
-    deps = ", ".join(f"{name} {version(name)}" for name in ("mujoco", "open3d"))
-    return f"casco-robot {version('casco-robot')} ({deps}, Python {platform.python_version()})"
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The ``casco-robot`` argument parser with its subcommands."""
-    p = argparse.ArgumentParser(
-        prog="casco-robot", description="Cascade-aware soft-collision motion planning for a Franka arm."
+    """The ``casco-robot`` argument parser (:mod:`casco_app.parser`) calling the commands above."""
+    return parser.build_parser(
+        {
+            "demo": _cmd_demo,
+            "run": _cmd_run,
+            "record": _cmd_record,
+            "plan": _cmd_plan,
+            "scene export": _cmd_scene_export,
+            "config": _cmd_config,
+        }
     )
-    p.add_argument("--version", action="version", version=version_line(), help="print the versions and exit")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    d = sub.add_parser("demo", help="the embedded default: simulated tabletop, simulated camera and robot, no network")
-    d.add_argument("--seed", type=int, help="scene seed (default 3)")
-    d.add_argument("--objects", type=int, help="number of movable objects (default 6)")
-    d.add_argument("--save-plan", metavar="FILE", help="write the plan as JSON")
-    _add_planning_flags(d)
-    _add_target_flags(d)
-    _add_rerun_flag(d)
-    d.set_defaults(func=_cmd_demo)
-
-    r = sub.add_parser("run", help="perceive, assess, plan and execute from a camera or a recording")
-    src = r.add_mutually_exclusive_group(required=True)
-    src.add_argument("--camera", action="store_true", help="live RealSense camera")
-    src.add_argument("--recording", metavar="DIR", help="a recording directory (offline replay)")
-    r.add_argument(
-        "--calibration", metavar="FILE", help="extrinsics file from `casco-robot calibrate` (needed with --camera)"
-    )
-    r.add_argument(
-        "--robot",
-        choices=["sim", "franka"],
-        default=None,
-        help="execution backend (default: sim with --recording; with --camera, none: plan only)",
-    )
-    r.add_argument("--robot-ip", help="Franka control address (with --robot franka)")
-    r.add_argument(
-        "--no-force-limit",
-        action="store_true",
-        help="with --robot franka: run without a force limit (refused by default: the planner and the robot's "
-        "reflexes should share one, --force-limit N)",
-    )
-    r.add_argument(
-        "--yes",
-        action="store_true",
-        help="with --robot franka: show the plan and start moving without asking (default: ask in the terminal)",
-    )
-    r.add_argument("--frames", type=int, default=1, help="frames fused by perception (default 1)")
-    r.add_argument("--plan-only", action="store_true", help="stop after planning")
-    r.add_argument("--save-plan", metavar="FILE", help="write the plan as JSON")
-    _add_planning_flags(r)
-    _add_target_flags(r)
-    _add_rerun_flag(r)
-    r.set_defaults(func=_cmd_run)
-
-    rec = sub.add_parser("record", help="record RGB-D frames to a recording directory")
-    rec.add_argument("--out", required=True, help="new directory to write")
-    rec.add_argument("--sim", action="store_true", help="record the demo scene through the simulated camera")
-    rec.add_argument("--calibration", metavar="FILE", help="extrinsics file (camera recordings)")
-    rec.add_argument("--config", help="TOML configuration file: its [camera] table (camera recordings)")
-    rec.add_argument("--frames", type=int, default=1, help="frames to record (default 1)")
-    rec.add_argument("--seed", type=int, default=3, help="demo scene seed (with --sim; default 3, the demo's)")
-    rec.add_argument("--objects", type=int, default=6, help="demo scene objects (with --sim)")
-    rec.set_defaults(func=_cmd_record)
-
-    pl = sub.add_parser("plan", help="plan on a scene file and print the plan")
-    pl.add_argument("scene", help="scene directory or scene.json")
-    _add_planning_flags(pl)
-    pl.set_defaults(func=_cmd_plan)
-
-    s = sub.add_parser("scene", help="scene file tools")
-    ssub = s.add_subparsers(dest="scene_command", required=True, metavar="SUBCOMMAND")
-    e = ssub.add_parser("export", help="export a scene as a MuJoCo MJCF file")
-    e.add_argument("scene", help="scene directory or scene.json")
-    e.add_argument("--mjcf", required=True, help="output .xml path")
-    e.set_defaults(func=_cmd_scene_export)
-
-    c = sub.add_parser("config", help="print the configuration sections with their defaults")
-    c.set_defaults(func=_cmd_config)
-
-    for name, (_, help_text) in _delegated().items():
-        sub.add_parser(name, help=help_text, add_help=False)  # listed in --help; parsed by its package
-    return p
-
-
-def _delegated() -> dict[str, tuple[str, str]]:
-    """Subcommands whose parser lives with their package: name -> (module:function, help)."""
-    return {
-        "risk": ("risk.cli:risk_main", "assess and print each object's risk level and rationale"),
-        "calibrate": (
-            "calibration.cli:calibrate_main",
-            "ChArUco hand-eye calibration; writes the extrinsics file perception reads",
-        ),
-        "bench": (
-            "experiments.cli:bench_main",
-            "the paper's evaluation (families x methods, replayed, reports) and the topic benchmarks",
-        ),
-    }
 
 
 def _run_delegated(name: str, argv: list[str]) -> int:
     import importlib
 
-    target, _ = _delegated()[name]
+    target, _ = delegated_commands()[name]
     mod, fn = target.split(":")
     try:
         return int(getattr(importlib.import_module(mod), fn)(argv) or 0)
@@ -714,7 +584,7 @@ def main(argv: list[str] | None = None) -> int:
     import warnings
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    name = argv[0] if argv and argv[0] in _delegated() else None
+    name = argv[0] if argv and argv[0] in delegated_commands() else None
     prog = f"casco-robot{' ' + name if name else ''}"
     shown = warnings.showwarning
     warnings.showwarning = _one_line_warning
