@@ -14,38 +14,73 @@ The API key comes from the config or the environment (CASCO_VLM_API_KEY, else
 OPENAI_API_KEY). It is sent only in the Authorization header: it is wrapped so that repr,
 str and JSON serialization cannot show it, scrubbed from every logged or raised text, not
 forwarded across redirects (they are refused), and never written to a file.
+
+This module holds the question (config, prompt, scene context) and the estimator; the answer's
+schema and its parser are in :mod:`risk.vlm_answer`, the HTTP client in :mod:`risk.vlm_client`.
 """
 
 from __future__ import annotations
 
 import base64
-import email.message
 import hashlib
-import http.client
-import ipaddress
 import json
 import logging
 import os
-import re
-import socket
-import time
-import urllib.error
 import urllib.parse
-import urllib.request
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import IO, Any, NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
 from casco_robot.errors import ConfigError
 from casco_robot.scene import MovableObject, Scene
 from risk.cache import AssessmentCache, CachedAssessment, fingerprint
-from risk.errors import RiskError, VLMAnswerError, VLMConnectionError, VLMHTTPError, VLMTimeoutError
+from risk.errors import RiskError, VLMAnswerError
 from risk.estimators import DEFAULT_LEVEL, default_assessment
 from risk.labels import is_generic_label
 from risk.levels import RiskLevel
 from risk.report import ObjectAssessment, RiskReport
+from risk.vlm_answer import (
+    _EXCERPT,
+    ANSWER_MAX_TOKENS,
+    ANSWER_SCHEMA,
+    MAX_RATIONALE_CHARS,
+    RESPONSE_FORMATS,
+    SCHEMA_NAME,
+    _BadAnswer,
+    parse_answer,
+)
+from risk.vlm_client import MAX_RESPONSE_BYTES, ChatClient
+
+# The answer's schema and parser live in risk.vlm_answer, the HTTP client in risk.vlm_client;
+# importable from here too.
+__all__ = [
+    "ANSWER_MAX_TOKENS",
+    "ANSWER_SCHEMA",
+    "ENV_API_KEY",
+    "ENV_API_KEY_FALLBACK",
+    "ENV_BASE_URL",
+    "ENV_IMAGES",
+    "ENV_MODEL",
+    "ENV_SYSTEM_ROLE",
+    "ENV_TIMEOUT",
+    "MAX_RATIONALE_CHARS",
+    "MAX_RESPONSE_BYTES",
+    "MAX_TIMEOUT_S",
+    "NEARBY_M",
+    "PROMPT_VERSION",
+    "RESPONSE_FORMATS",
+    "SCHEMA_NAME",
+    "SYSTEM_PROMPT",
+    "ApiKey",
+    "ChatClient",
+    "VLMConfig",
+    "VLMEstimator",
+    "encode_crop_png",
+    "parse_answer",
+    "scene_context",
+]
 
 log = logging.getLogger(__name__)
 
@@ -78,41 +113,11 @@ Answer with only a JSON object with two keys: "level", the integer 0 to 4, and "
 # invalidate cached answers.
 PROMPT_VERSION = "casco-risk-prompt-2-" + hashlib.sha256(SYSTEM_PROMPT.encode()).hexdigest()[:12]
 
-MAX_RATIONALE_CHARS = 400
-_EXCERPT = 300
-
-# The answer's schema, kept to the subset every structured-output server accepts in strict mode
-# (all fields required, no extra fields, no length constraints): the level is an enum, so a
-# constrained decoder cannot produce one out of range.
-ANSWER_SCHEMA = {
-    "type": "object",
-    "properties": {
-        "level": {"type": "integer", "enum": [0, 1, 2, 3, 4]},
-        "rationale": {"type": "string"},
-    },
-    "required": ["level", "rationale"],
-    "additionalProperties": False,
-}
-SCHEMA_NAME = "casco_risk_assessment"
-
-# What the schema needs, a level and one short sentence, with headroom (the token counts: see
-# docs/risk.md#vlm-estimator, "Answer length"). A model that rambles is cut here instead of at
-# the timeout, and the cut answer is retried with a note that it was too long.
-ANSWER_MAX_TOKENS = 96
-
-# Structured-output forms, most specific first. A server that refuses one gets the next, for
-# the rest of the session: OpenAI, vLLM, Ollama and llama.cpp's server take json_schema;
-# llama-cpp-python's server takes a schema inside json_object; plain json_object only promises
-# JSON; "none" sends no response_format at all.
-RESPONSE_FORMATS = ("json_schema", "json_object_schema", "json_object", "none")
+# A request's timeout is a deadline for all of it (connect, headers, body), at most an hour.
+MAX_TIMEOUT_S = 3600.0
 
 # Scene context for a text-only model: objects whose footprints are closer than this are "nearby".
 NEARBY_M = 0.10
-
-# A request's timeout is a deadline for all of it (connect, headers, body), at most an hour; an
-# answer is a few hundred bytes, so a body beyond this is not an answer (a wrong endpoint, a runaway).
-MAX_TIMEOUT_S = 3600.0
-MAX_RESPONSE_BYTES = 4 * 1024 * 1024
 
 
 class ApiKey:
@@ -141,17 +146,6 @@ class ApiKey:
 
     def __reduce__(self) -> NoReturn:
         raise TypeError("API keys are not serializable")
-
-
-def _is_loopback(host: str | None) -> bool:
-    if not host:
-        return False
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 @dataclass(frozen=True)
@@ -291,55 +285,6 @@ class VLMConfig:
         return cls(**kw)
 
 
-class _BadAnswer(Exception):
-    """An answer that does not follow the schema; the message says why (it is shown to the model)."""
-
-
-def parse_answer(content: object) -> tuple[RiskLevel, str]:
-    """Level and rationale from a model's message content; raises _BadAnswer saying what is wrong.
-
-    Accepts the JSON object alone, inside a ``` code fence, or surrounded by prose.
-    """
-    if isinstance(content, list):  # some servers return content parts
-        content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
-    if not isinstance(content, str) or not content.strip():
-        raise _BadAnswer("the answer was empty")
-    text = content.strip()
-    fence = re.fullmatch(r"```[a-zA-Z]*\s*(.*?)\s*```", text, flags=re.S)
-    if fence:
-        text = fence.group(1)
-    try:
-        obj = json.loads(text)
-    except json.JSONDecodeError:
-        a, b = text.find("{"), text.rfind("}")
-        try:
-            obj = json.loads(text[a : b + 1]) if 0 <= a < b else None
-        except json.JSONDecodeError:
-            obj = None
-        if obj is None:
-            raise _BadAnswer("the answer was not a JSON object") from None
-    if not isinstance(obj, dict):
-        raise _BadAnswer(f"the answer was JSON {type(obj).__name__}, not an object")
-    if "level" not in obj:
-        raise _BadAnswer('the answer has no "level"')
-    lv = obj["level"]
-    if isinstance(lv, float) and lv.is_integer():
-        lv = int(lv)
-    if isinstance(lv, bool) or not isinstance(lv, int):
-        raise _BadAnswer(f'"level" must be an integer 0..4, got {lv!r}')
-    if not 0 <= lv <= 4:
-        raise _BadAnswer(f'"level" {lv} is out of range; it must be an integer 0..4')
-    rat = obj.get("rationale")
-    if not isinstance(rat, str) or not rat.strip():
-        raise _BadAnswer('"rationale" must be a non-empty string')
-    rat = " ".join(rat.split())
-    if re.fullmatch(r"<[^<>]*>", rat):  # a small model copying a template's placeholder, e.g. "<one short sentence>"
-        raise _BadAnswer(f'"rationale" {rat!r} is a placeholder; write the reason for this object')
-    if len(rat) > MAX_RATIONALE_CHARS:
-        rat = rat[: MAX_RATIONALE_CHARS - 3] + "..."
-    return RiskLevel(lv), rat
-
-
 def encode_crop_png(crop: np.ndarray, max_side: int, object_name: str) -> str:
     """A data URL (``data:image/png;base64,...``) of an RGB uint8 crop, downscaled to ``max_side``."""
     import cv2
@@ -366,312 +311,6 @@ def encode_crop_png(crop: np.ndarray, max_side: int, object_name: str) -> str:
     if not ok:
         raise RiskError(f"object '{object_name}': could not encode its crop as PNG")
     return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
-
-
-class _NoRedirect(urllib.request.HTTPRedirectHandler):
-    """Refuse redirects: urllib would forward the Authorization header to wherever they point."""
-
-    def redirect_request(
-        self,
-        req: urllib.request.Request,
-        fp: IO[bytes],
-        code: int,
-        msg: str,
-        headers: email.message.Message,
-        newurl: str,
-    ) -> urllib.request.Request | None:
-        return None
-
-
-class _Deadline:
-    """The end of one request: at ``seconds`` a timer shuts down the sockets the request opened, so a
-    server that trickles bytes (each read well within the socket timeout) cannot hold it longer."""
-
-    def __init__(self, seconds: float):
-        import threading
-
-        self.expired = False
-        self._lock = threading.Lock()
-        self._socks: list[socket.socket] = []
-        self._timer = threading.Timer(seconds, self._expire)
-        self._timer.daemon = True
-        self._timer.start()
-
-    def watch(self, sock: socket.socket) -> None:
-        with self._lock:
-            self._socks.append(sock)
-            if self.expired:
-                self._shut(sock)
-
-    @staticmethod
-    def _shut(sock: socket.socket) -> None:
-        try:
-            sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass  # already closed
-
-    def _expire(self) -> None:
-        with self._lock:
-            self.expired = True
-            for sock in self._socks:
-                self._shut(sock)
-
-    def cancel(self) -> None:
-        self._timer.cancel()
-
-
-def _watching(handler: type, current: list[_Deadline | None]) -> type:
-    """``handler`` (urllib's HTTP or HTTPS handler) whose connections hand their socket to the current deadline."""
-
-    class Watching(handler):
-        def do_open(self, http_class: type, req: urllib.request.Request, **kw: object) -> http.client.HTTPResponse:
-            class Watched(http_class):
-                def connect(self) -> None:
-                    super().connect()
-                    deadline = current[0]
-                    if deadline is not None and self.sock is not None:
-                        deadline.watch(self.sock)
-
-            return super().do_open(Watched, req, **kw)
-
-    return Watching
-
-
-class ChatClient:
-    """Minimal chat-completions client (stdlib urllib). Knows retries, timeouts and redaction; not risk."""
-
-    def __init__(self, config: VLMConfig) -> None:
-        self.config = config
-        self.response_format = config.response_format
-        self.send_temperature = True
-        self.finish_reason: str | None = None
-        self.tokens_param = "max_tokens"
-        self.requests = 0
-        host = urllib.parse.urlsplit(config.url).hostname
-        proxy = urllib.request.ProxyHandler({}) if _is_loopback(host) else urllib.request.ProxyHandler()
-        self._deadline: list[_Deadline | None] = [None]
-        self._opener = urllib.request.build_opener(
-            proxy,
-            _NoRedirect(),
-            _watching(urllib.request.HTTPHandler, self._deadline),
-            _watching(urllib.request.HTTPSHandler, self._deadline),
-        )
-        if config.api_key is not None and urllib.parse.urlsplit(config.url).scheme == "http" and not _is_loopback(host):
-            log.warning(
-                "VLM endpoint %s is plain http on a non-loopback host: the API key travels unencrypted", config.url
-            )
-
-    def redact(self, text: str) -> str:
-        """``text`` with the API key (if any) replaced by ``***``."""
-        k = self.config.api_key
-        return text.replace(k.reveal(), "***") if k is not None else text
-
-    def _headers(self) -> dict[str, str]:
-        h = {"Content-Type": "application/json", "Accept": "application/json"}
-        if self.config.api_key is not None:
-            h["Authorization"] = "Bearer " + self.config.api_key.reveal()
-        return h
-
-    def response_format_body(self) -> dict | None:
-        """The ``response_format`` the next request carries (None: the parameter is left out)."""
-        if self.response_format == "json_schema":
-            return {
-                "type": "json_schema",
-                "json_schema": {"name": SCHEMA_NAME, "strict": True, "schema": ANSWER_SCHEMA},
-            }
-        if self.response_format == "json_object_schema":
-            return {"type": "json_object", "schema": ANSWER_SCHEMA}
-        if self.response_format == "json_object":
-            return {"type": "json_object"}
-        return None
-
-    def _body(self, messages: list) -> bytes:
-        body = {"model": self.config.model, "messages": messages, self.tokens_param: self.config.max_tokens}
-        if self.send_temperature:
-            body["temperature"] = self.config.temperature
-        fmt = self.response_format_body()
-        if fmt is not None:
-            body["response_format"] = fmt
-        return json.dumps(body).encode("utf-8")
-
-    def _step_format(self, to: str, status: int, detail: str, object_name: str) -> None:
-        log.warning(
-            "VLM endpoint refused response_format %s for '%s' (HTTP %d: %s); asking with %s from now on",
-            self.response_format,
-            object_name,
-            status,
-            detail,
-            to,
-        )
-        self.response_format = to
-
-    def _refuses_format(self, status: int, detail: str, object_name: str) -> bool:
-        """Step down the structured-output forms if the error names the one sent; False if it does not."""
-        if self.response_format == "none" or status < 400:
-            return False
-        text = detail.lower()
-        if not any(w in text for w in ("response_format", "json_schema", "json_object", "schema")):
-            return False
-        nxt = RESPONSE_FORMATS[RESPONSE_FORMATS.index(self.response_format) + 1]
-        self._step_format(nxt, status, detail, object_name)
-        return True
-
-    def _adapt(self, detail: str, object_name: str) -> bool:
-        """After an HTTP 400 that did not name the response format: drop a parameter the server says it
-        does not take, or else (once) the response format; False if there is nothing left to drop."""
-        text = detail.lower()
-        change = None
-        if "max_tokens" in text and self.tokens_param == "max_tokens":
-            self.tokens_param, change = "max_completion_tokens", "with max_completion_tokens"
-        elif "temperature" in text and self.send_temperature:
-            self.send_temperature, change = False, "without temperature"
-        elif self.response_format != "none":
-            self._step_format("none", 400, detail, object_name)
-            return True
-        if change:
-            log.warning(
-                "VLM endpoint rejected the request for '%s' with HTTP 400 (%s); retrying %s",
-                object_name,
-                detail,
-                change,
-            )
-        return change is not None
-
-    def _post(self, req: urllib.request.Request, object_name: str, attempts: int) -> bytes:
-        """The response body of ``req`` within the deadline ``timeout_s`` (TimeoutError when it passes, however
-        the server trickles its bytes); VLMHTTPError when the body exceeds MAX_RESPONSE_BYTES. An HTTPError
-        is raised with its first 2000 body bytes already read, within the same deadline."""
-        cfg = self.config
-        deadline = self._deadline[0] = _Deadline(cfg.timeout_s)
-        try:
-            try:
-                with self._opener.open(req, timeout=cfg.timeout_s) as resp:
-                    length = resp.headers.get("Content-Length", "").strip()
-                    announced = int(length) if length.isdigit() else 0
-                    raw = resp.read(MAX_RESPONSE_BYTES + 1) if announced <= MAX_RESPONSE_BYTES else b""
-                    if len(raw) < announced <= MAX_RESPONSE_BYTES:  # read(n) returns a cut body without a word
-                        raise http.client.IncompleteRead(raw, announced - len(raw))
-            except urllib.error.HTTPError as e:
-                import io
-
-                try:
-                    detail = e.read(2000)
-                except Exception:
-                    detail = b""
-                if deadline.expired:
-                    raise TimeoutError("deadline") from None
-                raise urllib.error.HTTPError(e.url, e.code, e.msg, e.headers, io.BytesIO(detail)) from None
-            except (OSError, http.client.HTTPException):
-                if deadline.expired:  # the timer cut the connection: that is the timeout, not a reset
-                    raise TimeoutError("deadline") from None
-                raise
-            if deadline.expired:  # a close-delimited body cut at the deadline reads as a short body
-                raise TimeoutError("deadline")
-        finally:
-            deadline.cancel()
-            self._deadline[0] = None
-        if len(raw) > MAX_RESPONSE_BYTES or announced > MAX_RESPONSE_BYTES:
-            raise VLMHTTPError(
-                object_name,
-                f"the response from {cfg.url} is larger than {MAX_RESPONSE_BYTES // (1024 * 1024)} MB, which no answer "
-                "is; is base_url a chat-completions endpoint?",
-                None,
-                attempts,
-            )
-        return raw
-
-    def complete(self, messages: list, object_name: str) -> str:
-        """The assistant message content for ``messages``; raises VLM*Error naming ``object_name``.
-        ``finish_reason`` keeps the answer's (``length``: cut at ``max_tokens``).
-
-        A response that is not chat-completions JSON raises _BadAnswer (the caller retries it
-        like a malformed answer).
-        """
-        cfg = self.config
-        self.finish_reason = None
-        transient_left = cfg.http_retries
-        backoff = cfg.retry_backoff_s
-        attempts = 0
-        while True:
-            attempts += 1
-            self.requests += 1
-            log.debug(
-                "VLM request %d for object '%s': POST %s model=%s response_format=%s",
-                attempts,
-                object_name,
-                cfg.url,
-                cfg.model,
-                self.response_format,
-            )
-            req = urllib.request.Request(cfg.url, data=self._body(messages), headers=self._headers(), method="POST")
-            problem: str | None = None
-            status: int | None = None
-            kind = "http"
-            wait = backoff
-            try:
-                raw = self._post(req, object_name, attempts)
-                break
-            except urllib.error.HTTPError as e:
-                status = e.code
-                try:
-                    detail = e.read(2000).decode("utf-8", "replace")
-                except Exception:
-                    detail = ""
-                detail = self.redact(" ".join(detail.split()))[:_EXCERPT]
-                if 300 <= e.code < 400:
-                    raise VLMConnectionError(
-                        object_name,
-                        f"endpoint redirected (HTTP {e.code}) to {self.redact(e.headers.get('Location', '?'))}; redirects are refused, set base_url to the final address",
-                        e.code,
-                        attempts,
-                    ) from None
-                if self._refuses_format(e.code, detail, object_name):
-                    continue
-                if e.code == 400 and self._adapt(detail, object_name):
-                    continue
-                problem = (
-                    f"HTTP {e.code} {self.redact(str(e.reason))}: {detail}"
-                    if detail
-                    else f"HTTP {e.code} {self.redact(str(e.reason))}"
-                )
-                retry_after = (e.headers.get("Retry-After") or "").strip() if e.headers else ""
-                if retry_after.isdigit():  # the server knows best when it will take requests again
-                    wait = max(backoff, min(float(retry_after), 60.0))
-                if not (e.code >= 500 or e.code == 429):
-                    raise VLMHTTPError(object_name, f"{problem} from {cfg.url}", e.code, attempts) from None
-            except TimeoutError as e:
-                kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s ({type(e).__name__})"
-            except urllib.error.URLError as e:
-                if isinstance(e.reason, (TimeoutError, socket.timeout)):
-                    kind, problem = "timeout", f"no answer within {cfg.timeout_s:g} s (connect)"
-                else:
-                    raise VLMConnectionError(
-                        object_name, f"cannot reach {cfg.url}: {self.redact(str(e.reason))}", None, attempts
-                    ) from None
-            except (ConnectionError, OSError, http.client.HTTPException) as e:  # reset or cut off mid-answer: transient
-                kind, problem = "connection", f"connection failed: {type(e).__name__} {self.redact(str(e))}".rstrip()
-            retryable = kind != "timeout" or cfg.retry_on_timeout
-            if retryable and transient_left > 0:
-                transient_left -= 1
-                log.warning("VLM request for object '%s' failed (%s); retrying in %.2g s", object_name, problem, wait)
-                time.sleep(wait)
-                backoff *= 2
-                continue
-            msg = f"{problem} from {cfg.url} after {attempts} attempt(s)"
-            if kind == "timeout":
-                raise VLMTimeoutError(object_name, msg, None, attempts) from None
-            if kind == "connection":
-                raise VLMConnectionError(object_name, msg, None, attempts) from None
-            raise VLMHTTPError(object_name, msg, status, attempts) from None
-        try:
-            doc = json.loads(raw.decode("utf-8"))
-            choice = doc["choices"][0]
-            content = choice["message"]["content"]
-            self.finish_reason = choice.get("finish_reason")
-        except (UnicodeDecodeError, json.JSONDecodeError, KeyError, IndexError, TypeError):
-            raise _BadAnswer("the server response was not chat-completions JSON") from None
-        log.debug("VLM answer for object '%s': %s", object_name, self.redact(str(content))[:_EXCERPT])
-        return content
 
 
 def _world_points(obj: MovableObject) -> np.ndarray:
