@@ -372,6 +372,8 @@ def no_plan_message(plan: PlanResult, force_limit: float | None) -> str:
         msg += f"; failed transitions: {kinds}"
         if force_limit is not None and "blocked" in st.failure_kinds:
             msg += f" (a contact force above --force-limit {force_limit:g} N counts as blocked)"
+        if "target_displaced" in st.failure_kinds:
+            msg += " (target_displaced: a route may not push the object it goes to grasp)"
     return msg
 
 

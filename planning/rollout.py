@@ -50,6 +50,9 @@ Decisions (all thresholds in ``RolloutOptions``):
   point on the table, so toppling is a displacement, not a failure; dropping off the table
   (or off another object it stood on) is a failure.
 - *never_disturb*: such an object is displaced on this edge.
+- *target_displaced*: the goal's target object (an object goal) is displaced on this edge: the
+  goal's pre-grasp poses were solved for the target where X0 has it, so a plan that pushes it
+  would reach a pre-grasp of a place the target left (docs/design.md, "Rollout of an edge").
 - *unsettled*: some object still moves faster than the settle speeds at the safety cap; the
   detail names the objects and their speeds.
 - *snap*: an object whose final pose is within ``snap_position`` / ``snap_rotation`` of its pose
@@ -90,6 +93,14 @@ __all__ = [
     "nudge_arrangement",
     "random_nudge",
 ]
+
+
+def goal_target(scene: Scene) -> int:
+    """Scene index of the goal's target object, -1 when the goal is not an object."""
+    goal = scene.goal
+    if goal is None or goal.kind != "object" or goal.target is None:
+        return -1
+    return scene.object_index(goal.target)
 
 
 def _thread_context(setup: RolloutSetup, model: Any, sweep: RobotSweep) -> RolloutContext:
@@ -253,6 +264,7 @@ class MujocoTransitionModel:
             x0=x0,
             names=tuple(o.name for o in scene.objects),
             never_disturb=np.array([o.never_disturb for o in scene.objects], dtype=bool),
+            target=goal_target(scene),
             obj_pts=obj_pts,
             start_low=lowest_points(obj_pts, x0.positions, x0.quaternions),
             ws_lower=np.array(ws.lower),

@@ -77,6 +77,7 @@ class RolloutSetup:
     x0: Arrangement
     names: tuple[str, ...]  # object names in scene order (for failure details)
     never_disturb: np.ndarray  # (n,) bool
+    target: int  # the goal's target object (-1: the goal is no object): displacing it fails ("target_displaced")
     obj_pts: np.ndarray  # (n, k, 3) object points in the object frame, padded (support check)
     start_low: np.ndarray  # (n,) lowest point of each object at X0
     ws_lower: np.ndarray
@@ -483,7 +484,7 @@ class Rollout:
 
     def _check_objects(self, c: int) -> bool:
         """Object failures at the chunk's end: fell off its support, left the workspace, a
-        never_disturb object displaced. True when the rollout failed."""
+        never_disturb object or the goal's target displaced. True when the rollout failed."""
         setup = self.setup
         n_obj = setup.n_obj
         if not n_obj:
@@ -508,6 +509,11 @@ class Rollout:
         if bad.any():
             i = int(np.argmax(bad))
             self.failure, self.detail = "never_disturb", f"never-disturb object {names[i]!r} displaced"
+            return True
+        t = setup.target
+        if t >= 0 and self._displaced()[t]:
+            dp = float(np.linalg.norm(pos[t] - setup.x0.positions[t]))
+            self.failure, self.detail = "target_displaced", f"the target {names[t]!r} displaced ({dp * 1e3:.0f} mm)"
             return True
         return False
 

@@ -13,7 +13,7 @@ it). Per directed edge the tables say
 
 and per (object, arrival state) *cascade* rules push a third object when it is in given
 states, transitively, each object moving at most once per edge. A moved never-disturb object
-fails the transition. Edges that reach nothing are answered as the contact-free shortcut
+fails the transition, and so does a moved goal target (``target``, a mask: "target_displaced"). Edges that reach nothing are answered as the contact-free shortcut
 (``simulated=False``).
 
 ``certain_direct(e)`` lists the objects with an unconditional contact rule that pushes them in
@@ -71,8 +71,10 @@ class SyntheticModel:
         blocks: dict[Edge, list[tuple[int, int]]],
         never_disturb: int = 0,
         memoize: bool = True,
+        target: int = 0,
     ) -> None:
         self._m = int(num_objects)
+        self.target = int(target)  # the goal's target object (mask): moving it fails the transition
         self.memoize = bool(memoize)
         self.num_states = int(num_states)
         self.contacts = contacts
@@ -153,8 +155,14 @@ class SyntheticModel:
                 new[c.target] = c.to_state
                 moved |= 1 << c.target
                 queue.append(c.target)
+        return self._verdict(new, direct, moved)
+
+    def _verdict(self, new: list[int], direct: int, moved: int) -> Transition:
+        """The transition that moved ``moved`` (``direct`` by the robot) to the states ``new``."""
         if moved & self.never_disturb:
             return Transition(None, failure="never_disturb", detail="a never-disturb object moved")
+        if moved & self.target:
+            return Transition(None, failure="target_displaced", detail="the target moved")
         return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
 
     def simulate_batch(self, queries: Sequence[tuple[Arrangement, Edge]]) -> list[Transition]:
@@ -375,6 +383,7 @@ class _StaticCascadeModel(SyntheticModel):
             base.blocks,
             base.never_disturb,
             base.memoize,
+            base.target,
         )
 
     def _rollout(self, arrangement: Arrangement, edge: Edge) -> Transition:
@@ -402,9 +411,7 @@ class _StaticCascadeModel(SyntheticModel):
                 new[c.target] = new[c.target] + 1 if new[c.target] + 1 < self.num_states else self.num_states - 2
                 moved |= 1 << c.target
                 queue.append(c.target)
-        if moved & self.never_disturb:
-            return Transition(None, failure="never_disturb", detail="a never-disturb object moved")
-        return Transition(self.encode(new), direct=direct, cascade=moved & ~direct)
+        return self._verdict(new, direct, moved)
 
 
 # ----------------------------------------------------------------------------- brute force

@@ -13,9 +13,10 @@ Semantics (DESIGN.md, "Rollout of an edge"):
 - ``direct`` (A_e) = displaced objects that touched a robot geom during the edge,
   ``cascade`` (B_e) = the other displaced objects; the two are disjoint;
 - a failed transition has ``failure`` set to a short reason ("blocked", "never_disturb",
-  "left_workspace", "fell_off_support", "unsettled") and no successor; "blocked" = the arm
-  stayed off its commanded path (not an impact transient) or, with a force limit set, pushed
-  harder than the limit;
+  "left_workspace", "fell_off_support", "unsettled", "target_displaced") and no successor;
+  "blocked" = the arm stayed off its commanded path (not an impact transient) or, with a force
+  limit set, pushed harder than the limit; "target_displaced" = the goal's target object was
+  displaced (an object goal: its pre-grasp poses hold only where the target stands in X0);
 - ``peak_force`` is the largest robot-object contact force of the rollout, recorded for every
   simulated edge (failed or not), so an evaluation can judge a plan at any force limit.
 """
@@ -30,7 +31,7 @@ from casco_robot.scene import Arrangement
 
 Edge = tuple[int, int]  # directed roadmap edge (u, v), vertex indices
 
-FAILURE_REASONS = ("blocked", "never_disturb", "left_workspace", "fell_off_support", "unsettled")
+FAILURE_REASONS = ("blocked", "never_disturb", "left_workspace", "fell_off_support", "unsettled", "target_displaced")
 
 
 @dataclass(frozen=True)

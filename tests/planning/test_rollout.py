@@ -13,7 +13,7 @@ from casco_robot.robot_settings import RobotSettings
 from casco_robot.scenarios import category, make_object, table_statics
 from casco_robot.scene import Arrangement, Goal, Pose, Scene, Shape, StaticObstacle, Workspace
 from planning.rollout import MujocoTransitionModel, RolloutError, RolloutOptions
-from planning.transition import TransitionModel
+from planning.transition import FAILURE_REASONS, TransitionModel
 
 X_LINE = 0.5  # the TCP moves along y at this x
 Z_PUSH = 0.02  # TCP height: fingertips 2 cm above the table top, below every object's top
@@ -137,6 +137,19 @@ def test_displacing_a_never_disturb_object_fails():
     tm = MujocoTransitionModel(sc, line_configs([-0.15, -0.09]))
     tr = tm.simulate(sc.arrangement(), (0, 1))
     assert tr.failure == "never_disturb" and "'box'" in tr.detail
+
+
+def test_displacing_the_goal_target_fails():
+    # the box is the goal's target: pushing it out of tolerance fails the edge; the same push with a
+    # joint goal is a displacement
+    sc = box_and_glass()
+    edge_configs = line_configs([-0.15, -0.09])
+    free = MujocoTransitionModel(sc, edge_configs).simulate(sc.arrangement(), (0, 1))
+    assert free.ok and free.direct == 0b01
+    sc = replace(sc, goal=Goal.at_object("box"))
+    tr = MujocoTransitionModel(sc, edge_configs).simulate(sc.arrangement(), (0, 1))
+    assert tr.failure == "target_displaced" and "'box'" in tr.detail and tr.arrangement is None
+    assert "target_displaced" in FAILURE_REASONS
 
 
 def test_pushing_an_object_off_the_table_fails():

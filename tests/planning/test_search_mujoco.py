@@ -6,6 +6,7 @@ is the slow test here)."""
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from casco_robot.objectsets import bits
 from casco_robot.robot import Q_HOME, default_robot
 from casco_robot.scenarios import category, make_object, shelf_instance
+from casco_robot.scene import Goal
 from planning.baselines import run_method
 from planning.heuristics import HEURISTICS
 from planning.planner import Planner, PlannerOptions, planner_search_options
@@ -104,6 +106,28 @@ def test_direct_only_dynamic_does_not_see_the_difference(cascade_planner):
     for method in ("casco_dijkstra", "casco_hmcr", "casco_certain"):
         res = run_method(cascade_planner, method, base)
         assert res.path == ROUTE_B and res.planned_cost == W[1], method
+
+
+@pytest.mark.parametrize("target", ["glass", "box"])
+def test_a_route_that_displaces_the_target_is_refused(target):
+    # The goal is a pre-grasp of the glass (or of the box). With the glass at risk 0 the cheapest route is A
+    # (the shorter, pushing the box into the glass): it displaces the glass, so with the glass as the target
+    # it fails ("target_displaced") and the plan takes B. Both routes push the box: with the box as the
+    # target there is no plan at all.
+    scene, roadmap, _ = cascade_scene()
+    scene = replace(scene, goal=Goal.at_object(target))
+    risks = np.array([W[1], 0.0])
+    with Planner(scene, risks, PlannerOptions(graph="roadmap", cache_dir=None), roadmap=roadmap) as pl:
+        res = pl.plan(planner_search_options(length_optimal=True)).search
+        x0 = scene.arrangement()
+        first = pl.model.simulate(x0, (0, 1))
+    if target == "glass":
+        assert first.failure == "target_displaced" and "'glass'" in first.detail  # A's first edge
+        assert res.status == "optimal" and res.path == ROUTE_B and res.risk == W[1]
+        assert res.stats.failure_kinds.get("target_displaced", 0) >= 1
+    else:
+        assert first.failure == "target_displaced" and "'box'" in first.detail
+        assert not res.found and res.status == "no path"
 
 
 @pytest.mark.parametrize("routes", [[ROUTE_A], [ROUTE_B]])

@@ -318,3 +318,37 @@ def test_simple_paths_batched_evaluation_gives_the_same_optimum():
             options=SearchOptions(heuristic="certain", simple_paths=True, batch_size=3, length_optimal=False),
         )
         assert res.cost == risk
+
+
+@functools.cache
+def target_suite():
+    """Instances whose object 0 is the goal's target, with the brute-force optimum with and without the rule."""
+    out = []
+    for seed in range(60):
+        inst = make_instance(seed)
+        inst.model.target = 0b1
+        out.append(
+            (
+                inst,
+                exhaustive_search(**inst.problem()).optimum,
+                exhaustive_search(**make_instance(seed).problem()).optimum,
+            )
+        )
+    return out
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_a_goal_target_that_must_not_move_keeps_every_variant_exact(variant):
+    # Object 0 is the goal's target: a transition that moves it fails ("target_displaced"). A failure only
+    # removes successors, so every bound stays admissible: each variant still returns the brute-force optimum,
+    # no returned route moves the target, and somewhere the rule changes the optimum.
+    changed = refused = 0
+    for inst, optimum, free_optimum in target_suite():
+        res = casco_search(**inst.problem(), options=SearchOptions(heuristic=variant))
+        assert res.cost == optimum, (inst.seed, variant, res.cost, optimum)
+        assert optimum >= free_optimum
+        changed += optimum != free_optimum
+        refused += res.stats.failure_kinds.get("target_displaced", 0) > 0
+        if res.found:
+            assert all(not ((a | b) & 1) for a, b in zip(res.direct, res.cascade))
+    assert changed >= 1 and refused >= 10
