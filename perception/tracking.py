@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,15 +36,30 @@ from casco_robot.geometry import matrix_to_quat, quat_to_matrix
 from casco_robot.scene import Arrangement, Scene
 from perception.footprint import polygon_inside_distance
 from perception.frames import Frame, measured_depth
+from perception.observation import Appeared, Observation, TrackedObject
+from perception.observer import CameraObserver, MujocoWorld, SimulatedWorld, TrackingLog, simulated_capture
 from perception.pointcloud import crop_mask, voxel_downsample
 from perception.segmentation import euclidean_clusters
 from perception.segments import SegmentationOptions, SupportPlane
-from perception.settle import FrameSettle, SettleReport, wait_until_still
 from perception.tracking_geometry import _despin, _is_cylinder, _pose_T, _rx, _rz, _surface_samples, _transform
+
+# The observation's types live in perception.observation, the camera observer in perception.observer,
+# the model geometry in perception.tracking_geometry; the public names are importable from here too.
+__all__ = [
+    "Appeared",
+    "CameraObserver",
+    "MujocoWorld",
+    "ObjectTracker",
+    "Observation",
+    "SimulatedWorld",
+    "TrackedObject",
+    "TrackingLog",
+    "TrackingOptions",
+    "simulated_capture",
+]
 
 if TYPE_CHECKING:
     from perception.arm import ArmModel
-    from perception.simcamera import SimulatedCamera
 
 
 @dataclass
@@ -81,50 +95,6 @@ class TrackingOptions:
     # place that explains the measured depth better (else the registration stands: it may be occluded)
     weak_fit: float = 0.25
     seed: int = 0
-
-
-@dataclass
-class TrackedObject:
-    name: str
-    status: str  # "tracked" | "occluded" | "vanished" | "fell"
-    n_points: int  # voxels assigned on the last stage
-    rmse: float  # m, ICP inlier RMSE on the last stage (nan when not registered)
-
-
-@dataclass
-class Appeared:
-    centroid: tuple[float, float, float]
-    n_voxels: int
-
-
-@dataclass
-class Observation:
-    """One camera observation: the tracked arrangement (scene order) and what happened to each object."""
-
-    arrangement: Arrangement
-    objects: list[TrackedObject]
-    appeared: list[Appeared]
-    timestamp: float  # of the frame it came from
-    seconds: float  # wall time of the estimate (frame capture excluded)
-    phases: dict[str, float] = field(default_factory=dict)  # wall s per step: points, register, search, status
-
-    @property
-    def lost(self) -> int:
-        """Bitmask (scene order) of the objects that vanished or fell."""
-        return sum(1 << i for i, o in enumerate(self.objects) if o.status in ("vanished", "fell"))
-
-    @property
-    def vanished(self) -> int:
-        """Bitmask of the lost objects with no observed pose (their pose is the prior's: a ghost)."""
-        return sum(1 << i for i, o in enumerate(self.objects) if o.status == "vanished")
-
-    def events(self) -> list[str]:
-        out = [f"{o.name} {o.status}" for o in self.objects if o.status in ("vanished", "fell")]
-        out += [
-            f"unknown object appeared at ({a.centroid[0]:.3f}, {a.centroid[1]:.3f}, {a.centroid[2]:.3f}), {a.n_voxels} voxels"
-            for a in self.appeared
-        ]
-        return out
 
 
 @dataclass
@@ -681,110 +651,3 @@ class ObjectTracker:
         """The object's up axis in its body frame (a cylinder's axis, else body z)."""
         obj = self.scene.objects[i]
         return obj.shapes[0].pose.matrix()[:3, 2] if _is_cylinder(obj) else np.array([0.0, 0.0, 1.0])
-
-
-class TrackingLog(Protocol):
-    """What ``CameraObserver`` logs to (``casco_robot.rerun_log.RerunLog``): tracked poses and events."""
-
-    enabled: bool
-
-    def log_tracking(
-        self,
-        seconds: float,
-        k: int,
-        frame: Frame,
-        observation: Observation,
-        predicted: Arrangement | None,
-        names: Sequence[str],
-    ) -> None: ...
-
-    def log_event(self, seconds: float, text: str, level: str = "INFO") -> None: ...
-
-
-@dataclass
-class CameraObserver:
-    """The executor's observer on a camera: capture frames after an edge, track every object.
-
-    ``capture()`` returns the frames of the moment (a RealSense read, or the simulated camera
-    rendering the simulated true world). ``joints()`` reads the arm's joints (the backend's
-    ``read_joints``), so the arm's points are masked; None: not masked. ``rerun`` logs tracked
-    poses beside the predicted ones on the ``time`` timeline, with the frame they came from.
-    ``settle``: before tracking, capture until the scene is still by the robot section's settle
-    rule on a camera (perception.settle; ``settle_reports`` keeps each wait, and a wait that
-    reached the cap is logged as a warning); None: track the first capture (the simulated robot
-    holds its vertex until the physics is at rest before it is observed). ``now``: the cap's clock.
-    """
-
-    tracker: ObjectTracker
-    capture: Callable[[], list[Frame]]
-    rerun: TrackingLog | None = None
-    joints: Callable[[], np.ndarray] | None = None
-    observations: list[Observation] = field(default_factory=list)
-    capture_seconds: list[float] = field(default_factory=list)
-    settle: FrameSettle | None = None
-    now: Callable[[], float] = time.monotonic
-    settle_reports: list[SettleReport] = field(default_factory=list)
-
-    def __call__(self, predicted: Arrangement | None = None, clock: float | None = None) -> Observation:
-        """The observation (its ``arrangement``, and ``lost``: the objects that vanished or fell, which the executor counts displaced)."""
-        t = time.perf_counter()
-        waited = None
-        if self.settle is None:
-            frames = self.capture()
-        else:
-            frames, waited = wait_until_still(self.capture, self.settle, self.now)
-            self.settle_reports.append(waited)
-        q = None if self.joints is None else np.asarray(self.joints(), dtype=float)
-        self.capture_seconds.append(time.perf_counter() - t)
-        obs = self.tracker.observe(frames, predicted, q)
-        self.observations.append(obs)
-        log = self.rerun
-        if log is not None and getattr(log, "enabled", False) and clock is not None:
-            log.log_tracking(
-                clock, len(self.observations) - 1, frames[-1], obs, predicted, self.tracker.scene.object_names
-            )
-            if waited is not None and not waited.still:
-                log.log_event(
-                    clock,
-                    f"camera: the scene was not still after {waited.seconds:.1f} s ({waited.frames} frames, depth "
-                    f"still changing by {waited.motion * 1000:.1f} mm between frames); observed anyway",
-                    "WARN",
-                )
-            for e in obs.events():
-                log.log_event(clock, f"camera: {e}", "WARN")
-        return obs
-
-
-class MujocoWorld(Protocol):
-    """What perception reads of a ``casco_robot.world.World``: the objects' poses in a MuJoCo data."""
-
-    def get_arrangement(self, data: Any) -> Arrangement: ...
-
-
-class SimulatedWorld(Protocol):
-    """What ``simulated_capture`` reads of a simulated robot backend (``execution.sim_backend.SimulatedBackend``):
-    its MuJoCo world and data, the scene it simulates and the arm's joints."""
-
-    @property
-    def world(self) -> MujocoWorld: ...
-
-    @property
-    def data(self) -> Any: ...  # the world's mujoco.MjData
-
-    @property
-    def scene(self) -> Scene: ...
-
-    def read_joints(self) -> np.ndarray: ...
-
-
-def simulated_capture(camera: SimulatedCamera, backend: SimulatedWorld, arm: bool = True) -> Callable[[], list[Frame]]:
-    """Frames of the simulated true world: ``camera`` renders ``backend``'s scene with its objects where
-    the physics has them now (not the ground-truth arrangement handed to the executor), and the arm
-    at its joints (``arm``)."""
-
-    def capture() -> list[Frame]:
-        x = backend.world.get_arrangement(backend.data)
-        q = backend.read_joints() if arm else None
-        return [camera.render(backend.scene.with_arrangement(x), timestamp=float(backend.data.time), arm_q=q)]
-
-    return capture
