@@ -45,7 +45,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NoReturn, Protocol, cast
 
 import numpy as np
@@ -65,6 +64,7 @@ from execution.run_records import (
     RecoveryRecord,
     Replanner,
     ReplanRecord,
+    _Discrepancy,
 )
 from execution.safety import SegmentChecker, StartMove, plan_preview
 
@@ -77,32 +77,6 @@ class _Recoverable(Protocol):
     """A backend that can clear a fault (``recover()``: libfranka's automatic error recovery)."""
 
     def recover(self) -> None: ...
-
-
-@dataclass
-class _Discrepancy:
-    """Why an observation calls for a replan: the object farthest off the prediction relative to delta
-    (``worst``; ``off_prediction``: beyond delta), and the objects the observer newly lost."""
-
-    observed: Arrangement
-    worst: int  # -1: no objects
-    position: np.ndarray  # m per object, observed vs predicted
-    rotation: np.ndarray  # rad per object
-    off_prediction: bool
-    newly_lost: int
-
-    def at_goal(self, names: Sequence[str]) -> str:
-        """What is off, for the event of a discrepancy at the goal."""
-        if self.off_prediction:
-            return f"{names[self.worst]} {self.position[self.worst] * 100:.1f} cm off the prediction"
-        return f"lost {names_of(self.newly_lost, names)}"
-
-    def at_limit(self, names: Sequence[str]) -> str:
-        """What is off, for the error of a discrepancy with the replans used up."""
-        if self.off_prediction:
-            w = self.worst
-            return f"{names[w]} {self.position[w] * 100:.1f} cm, {math.degrees(self.rotation[w]):.1f} deg off"
-        return f"lost {names_of(self.newly_lost, names)}"
 
 
 class Executor:

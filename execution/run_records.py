@@ -3,20 +3,22 @@
 ``Plan`` is what the executor needs from a planner's result; ``ExecutionReport`` holds the executed
 edges (``EdgeRecord``), replans (``ReplanRecord``) and recovered faults (``RecoveryRecord``);
 ``ExecutionError`` carries the report of a run that stopped early; ``Replanner`` and ``Observer``
-are the executor's two callbacks. The executor itself is
+are the executor's two callbacks; ``_Discrepancy`` is the executor's own record of why an
+observation calls for a replan. The executor itself is
 :mod:`execution.executor`, which exports these names too.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.objectsets import names_of
 from casco_robot.scene import Arrangement
 
 
@@ -180,3 +182,29 @@ class ExecutionReport:
     @property
     def reached_goal(self) -> bool:
         return self.status == "reached_goal"
+
+
+@dataclass
+class _Discrepancy:
+    """Why an observation calls for a replan: the object farthest off the prediction relative to delta
+    (``worst``; ``off_prediction``: beyond delta), and the objects the observer newly lost."""
+
+    observed: Arrangement
+    worst: int  # -1: no objects
+    position: np.ndarray  # m per object, observed vs predicted
+    rotation: np.ndarray  # rad per object
+    off_prediction: bool
+    newly_lost: int
+
+    def at_goal(self, names: Sequence[str]) -> str:
+        """What is off, for the event of a discrepancy at the goal."""
+        if self.off_prediction:
+            return f"{names[self.worst]} {self.position[self.worst] * 100:.1f} cm off the prediction"
+        return f"lost {names_of(self.newly_lost, names)}"
+
+    def at_limit(self, names: Sequence[str]) -> str:
+        """What is off, for the error of a discrepancy with the replans used up."""
+        if self.off_prediction:
+            w = self.worst
+            return f"{names[w]} {self.position[w] * 100:.1f} cm, {math.degrees(self.rotation[w]):.1f} deg off"
+        return f"lost {names_of(self.newly_lost, names)}"
