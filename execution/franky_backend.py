@@ -425,14 +425,7 @@ class FrankyBackend:
         motion = fr.JointWaypointMotion([fr.JointWaypoint(trajectory.q_end.tolist())], relative_dynamics_factor=1.0)
         fired: list[float] = []
         F = o.effective_force_limit
-        M = fr.Measure
-        condition = (M.FORCE_X * M.FORCE_X + M.FORCE_Y * M.FORCE_Y + M.FORCE_Z * M.FORCE_Z) > F * F
-        if o.stop_after_s is not None:
-            condition = condition | (M.REL_TIME > float(o.stop_after_s))
-        reaction = fr.JointPositionReaction(condition, fr.JointStopMotion())
-        if o.record_cycles:  # a Python callback would hold up the stop in the control thread until it has the GIL
-            reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
-        motion.add_reaction(reaction)
+        motion.add_reaction(self._stop_reaction(fired))
         rec: list[tuple[float, float, list[float], list[float]]] = []
         first: list[Any] = []  # the commanded state of the motion's first cycle, which franky starts from
         if o.record_cycles:
@@ -496,6 +489,20 @@ class FrankyBackend:
         if err.max() > o.final_tolerance:
             self.faulted = f"arm ended {err.max():.3f} rad from the trajectory's end (joint {int(err.argmax()) + 1})"
             raise BackendError(f"Franka at {self.address!r}: {self.faulted}")
+
+    def _stop_reaction(self, fired: list[float]) -> Any:
+        """franky's reaction that stops the arm (a JointStopMotion) once the hand's force exceeds the
+        force limit, or after ``stop_after_s``; with ``record_cycles`` the time it fired goes to ``fired``."""
+        o, fr = self.options, self.franky
+        F = o.effective_force_limit
+        M = fr.Measure
+        condition = (M.FORCE_X * M.FORCE_X + M.FORCE_Y * M.FORCE_Y + M.FORCE_Z * M.FORCE_Z) > F * F
+        if o.stop_after_s is not None:
+            condition = condition | (M.REL_TIME > float(o.stop_after_s))
+        reaction = fr.JointPositionReaction(condition, fr.JointStopMotion())
+        if o.record_cycles:  # a Python callback would hold up the stop in the control thread until it has the GIL
+            reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
+        return reaction
 
     def _settle(self) -> np.ndarray:
         """The measured joints once the arm has come within ``settle_tolerance`` of its commanded position
