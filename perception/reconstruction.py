@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casco_robot.densities import DEFAULT_DENSITY, DENSITIES, density_of
 from casco_robot.errors import CascoError
 from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
@@ -31,20 +32,10 @@ from perception.decomposition import DecompositionOptions, convex_parts
 from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
 from perception.segments import BoxPrimitive, Segment, SupportPlane
 
-# Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow
-# things such as bowls and glasses are light). Unknown labels get DEFAULT_DENSITY.
-DENSITY_PRIOR: dict[str, float] = {
-    "cardboard box": 270.0,
-    "sponge": 90.0,
-    "plastic bottle": 590.0,
-    "book": 700.0,
-    "soda can": 850.0,
-    "bowl": 450.0,
-    "mug": 600.0,
-    "glass bottle": 600.0,
-    "wine glass": 250.0,
-}
-DEFAULT_DENSITY = 400.0
+# Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow things
+# such as bowls and glasses are light; sources in casco_robot.densities). A label is read through
+# the category it names ("lemon" is a fruit); unknown labels get DEFAULT_DENSITY.
+DENSITY_PRIOR: dict[str, float] = {name: prior.density for name, prior in DENSITIES.items()}
 
 
 class ReconstructionError(CascoError):
@@ -261,5 +252,5 @@ def reconstruct_segment(
     R = T0[:3, :3] @ Rz
     pos = T0[:3, 3] + T0[:3, :3] @ np.array([center[0], center[1], top / 2])
     volume = float(sum(s.volume() for s in shapes))
-    density = opts.density.get(label, opts.default_density)
+    density = density_of(label, opts.density, opts.default_density)
     return ReconstructedObject(shapes, Pose.of(pos, matrix_to_quat(R)), volume, density * volume, kind, top, foot, note)
