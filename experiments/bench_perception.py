@@ -4,7 +4,7 @@ tabletop scenes; packed clutter (the benchmark's tabletop instances and a 5 mm-g
 valid depth vs random dropout; camera tracking over executed pushes.
 
     python -m experiments.bench_perception [--scenes 20] [--objects 10] [--repeats 5]
-    python -m experiments.bench_perception --only packed [--scenes 20] [--first 0] [--views 1]
+    python -m experiments.bench_perception --only packed [--scenes 20] [--first 0] [--views 1] [--family mesh]
     python -m experiments.bench_perception --only dropout
     python -m experiments.bench_perception --only tracking [--push-edges 20]
 """
@@ -24,6 +24,7 @@ import numpy as np
 
 from casco_robot.errors import CascoError
 from casco_robot.geometry import quat_angle, quat_to_matrix, yaw_quat
+from casco_robot.household import household_instance, parts_volume
 from casco_robot.robot import Q_HOME, Robot, default_robot
 from casco_robot.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from casco_robot.scene import Arrangement, MovableObject, Pose, Scene, Shape
@@ -149,7 +150,12 @@ def one_to_one(result: SceneBuildResult, truth: Scene, frame: Frame) -> tuple[in
 SIDE_EYE = (0.6, -0.9, 0.9)  # the second view of ``packed --views 2``: from the robot's right, same target
 
 
-def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
+def _kind_of(truth_name: str) -> str:
+    """The kind of a household object from its name (``lying_food_can_9`` -> ``lying food can``)."""
+    return truth_name.rsplit("_", 1)[0].replace("_", " ")
+
+
+def packed(n_scenes: int, views: int = 1, first: int = 0, family: str = "generated") -> None:
     """Packed clutter, noise on: benchmark tabletop instances and 5 mm-gap scenes of 10 objects,
     one view (or, ``views`` 2, fused with a side view; visibility is counted in the first view).
     Scenes are seeds ``first`` .. ``first + n_scenes - 1`` of each family (``--first 20``: a
@@ -157,14 +163,19 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
 
     Besides the full figure, the figure over objects with at least ``VISIBLE_SHARE`` of their
     projected area visible (visible pixels / pixels when rendered alone): one view cannot place an
-    object of which it sees a sliver, whatever the method."""
+    object of which it sees a sliver, whatever the method. ``family`` "mesh": the household family
+    of mesh objects (``casco_robot.household``) instead, with per-kind volume and mass ratios."""
     cam = SimulatedCamera(seed=0)
     side = SimulatedCamera(T_base_camera=look_at(SIDE_EYE, (0.6, 0.0, 0.0)), seed=1)
     opts = _hulls()
-    for name, make in (
+    families: tuple[tuple[str, Callable[[int], Scene]], ...] = (
         ("tabletop instances (0.5-1.5 cm gaps)", tabletop_instance),
         ("tabletop, 10 objects, 5 mm gaps", lambda s: tabletop(s, 10, gap=0.005)),
-    ):
+    )
+    if family == "mesh":
+        families = (("household meshes (0.5-2 cm gaps)", household_instance),)
+    for name, make in families:
+        per_kind: dict[str, list[tuple[float, float, float]]] = {}
         found = total = exact = n_vis = found_vis = n_px = found_px = 0
         min_found_px = None
         errs, errs_vis, walls, cpus, notes = [], [], [], [], []
@@ -180,6 +191,8 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
             walls.append(c.wall)
             cpus.append(c.cpu)
             k, per_obj, why = one_to_one(r, truth, f)
+            if family == "mesh":
+                _tally_kinds(r, truth, per_obj, per_kind)
             found += k
             total += len(truth.objects)
             exact += k == len(truth.objects) and len(r.scene.objects) == len(truth.objects)
@@ -219,8 +232,34 @@ def packed(n_scenes: int, views: int = 1, first: int = 0) -> None:
         print(
             f"  scene build per frame (warm): wall {_ms(walls)}; cpu median {1e3 * statistics.median(cpus):.1f} ms, max {1e3 * max(cpus):.1f} ms"
         )
+        for kind_name, rows in sorted(per_kind.items()):
+            a = np.array(rows)
+            print(
+                f"  {kind_name:18s} n={len(a):3d}  centroid median {1e3 * np.median(a[:, 0]):5.1f} mm, max {1e3 * a[:, 0].max():5.1f} mm; "
+                f"volume ratio median {np.median(a[:, 1]):.2f} ({a[:, 1].min():.2f}-{a[:, 1].max():.2f}); "
+                f"mass ratio median {np.median(a[:, 2]):.2f} ({a[:, 2].min():.2f}-{a[:, 2].max():.2f})"
+            )
         if notes:
             print("  not one-to-one, or off by more than 10 mm: " + "; ".join(notes))
+
+
+def _tally_kinds(
+    r: SceneBuildResult,
+    truth: Scene,
+    per_obj: list[float | None],
+    per_kind: dict[str, list[tuple[float, float, float]]],
+) -> None:
+    """Per kind of household object found one-to-one: centroid error, volume and mass ratios (perceived / true)."""
+    best: dict[int, tuple[MovableObject, float]] = {}
+    for seg, obj, rec in zip(r.segments, r.scene.objects, r.objects):
+        if seg.instance is not None and seg.label_purity > 0.9:
+            best[seg.instance] = (obj, rec.volume)
+    for i, e in enumerate(per_obj):
+        if e is None or i not in best:
+            continue
+        t = truth.objects[i]
+        obj, vol = best[i]
+        per_kind.setdefault(_kind_of(t.name), []).append((e, vol / parts_volume(t.shapes), obj.mass / t.mass))
 
 
 def dropout(n_scenes: int = 5) -> None:
@@ -486,9 +525,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
     p.add_argument("--views", type=int, choices=(1, 2), default=1, help="packed: one view, or fused with a side view")
     p.add_argument("--first", type=int, default=0, help="packed: first scene seed (20: the held-out seeds 20-39)")
+    p.add_argument(
+        "--family",
+        choices=("generated", "mesh"),
+        default="generated",
+        help="packed: the generated box/cylinder families, or the household family of mesh objects",
+    )
     a = p.parse_args(argv)
     if a.only == "packed":
-        packed(a.scenes, a.views, a.first)
+        packed(a.scenes, a.views, a.first, a.family)
         return 0
     if a.only == "dropout":
         dropout()
