@@ -111,7 +111,8 @@ def one_primitive_fits(
     """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
     by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
     primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
-    ``merge_free`` of it). Two bodies of one color behind one occluder fail: the camera sees the
+    ``merge_free`` of it, at 1 cm and at 2.5 mm below the top: a tall occluder in front hides the
+    deeper samples of a thin visible band). Two bodies of one color behind one occluder fail: the camera sees the
     table where their joint box or cylinder would have to be. Returns the primitive that fits
     (``BoxPrimitive("box", (cx, cy), (w, h), angle_deg)`` or ``CylinderPrimitive("cylinder", (cx, cy), r)``,
     base-frame xy) or None."""
@@ -152,11 +153,16 @@ def one_primitive_fits(
             d = np.minimum(prim.size[0] / 2 - np.abs(local[:, 0]), prim.size[1] / 2 - np.abs(local[:, 1]))
         return float((np.abs(d) < 0.003).mean())
 
-    # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence
+    # sampled 2 gap_depth below the top, so that noise on the top face itself is no evidence, and
+    # half a gap_depth below it: behind a tall occluder the band a camera sees of two bodies' tops
+    # can be thinner than the depth the occluder hides 1 cm lower, and there the deeper samples are
+    # all hidden (no evidence either way) while the top band between the bodies shows the table
     fits = [
         prim
         for prim, c in candidates
-        if len(c) and free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
+        if len(c)
+        and max(free_share(frames, c, top - dz, opts) for dz in (2 * opts.gap_depth, 0.5 * opts.gap_depth))
+        <= opts.merge_free
     ]
     return max(fits, key=on_outline) if fits else None
 

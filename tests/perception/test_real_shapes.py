@@ -1,6 +1,7 @@
 """Perception of household shapes: masses from the category's bulk density, the mesh family, occlusion
 splits behind a tall box, lying round bodies."""
 
+import numpy as np
 import pytest
 
 from casco_robot.densities import density_of
@@ -37,3 +38,39 @@ def test_household_objects_weigh_their_category_density():
     assert milk.mass == pytest.approx(density_of("milk carton") * milk_rec.volume)
     for o, t in ((can, objs[0]), (milk, objs[1])):
         assert o.mass == pytest.approx(t.mass, rel=0.15), o.label
+
+
+def _cans_behind_a_cereal_box() -> Scene:
+    # the box (28 cm tall, broad face to the camera at +x) hides everything of the cans but a
+    # 1.5 cm band of their tops: 1 cm below the top every sample between them is hidden
+    from casco_robot.household import household_object, kind
+
+    rng = np.random.default_rng(0)
+    return _scene(
+        [
+            household_object("can_a", kind("food can"), 0.495, -0.0425, 0.0, rng),
+            household_object("can_b", kind("food can"), 0.495, 0.0425, 0.0, rng),
+            household_object("box", kind("cereal box"), 0.69, 0.0, np.pi / 2, rng),
+        ]
+    )
+
+
+def test_two_cans_behind_a_tall_box_are_not_one_box():
+    from dataclasses import replace
+
+    from perception.footprint import rect_fill
+    from perception.occlusion import one_primitive_fits
+    from perception.segmentation import segment_frames
+    from perception.segments import SegmentationOptions
+
+    f = SimulatedCamera(seed=0).render(_cans_behind_a_cereal_box())
+    opts = SegmentationOptions()
+    cans = [s for s in segment_frames(f, opts).segments if s.instance in (0, 1)]
+    assert sorted(s.instance for s in cans) == [0, 1]
+    pa, pb = cans[0].points, cans[1].points
+    top = max(np.percentile(pa[:, 2], 95), np.percentile(pb[:, 2], 95))
+    # the table between the cans shows in the band of their tops the camera sees
+    assert one_primitive_fits([pa, pb], top, [f], opts, rect_fill(np.concatenate([pa, pb])[:, :2])) is None
+    # with the hidden-line test off, the free-space test alone keeps them apart
+    no_line_test = replace(opts, merge_hidden=0.0)
+    assert sorted(s.instance for s in segment_frames(f, no_line_test).segments if s.instance in (0, 1)) == [0, 1]
