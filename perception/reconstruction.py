@@ -30,7 +30,7 @@ from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
 from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
-from perception.segments import BoxPrimitive, Segment, SupportPlane
+from perception.segments import BoxPrimitive, CylinderPrimitive, Segment, SupportPlane
 
 # Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow things
 # such as bowls and glasses are light; sources in casco_robot.densities). A label is read through
@@ -56,6 +56,14 @@ class ReconstructionOptions:
     arc_fraction: float = 0.6
     arc_tolerance: float = 0.002
     arc_max_radius: float = 0.15
+    # a lying round body (a can or bottle on its side): the points across a horizontal axis lie on
+    # the circle of radius top / 2 within ``lying_residual`` (median), at most ``lying_vs_box`` of
+    # their median distance to the cross-section's bounding rectangle, and the footprint is
+    # ``lying_width`` (min, max) times that circle's diameter wide across the axis
+    lying: bool = True
+    lying_residual: float = 0.0025
+    lying_vs_box: float = 0.75
+    lying_width: tuple[float, float] = (0.6, 1.3)
     seed: int = 0
     convex_solidity: float = 0.75  # footprint occupied / hull area below this -> non-convex body
     grid: float = 0.005  # footprint occupancy cell for the convexity test and column meshes
@@ -73,7 +81,7 @@ class ReconstructedObject:
     pose: Pose
     volume: float
     mass: float
-    kind: str  # "box" | "cylinder" | "hull" | "decomposed" | "hull-fallback"
+    kind: str  # "box" | "cylinder" | "lying cylinder" | "hull" | "decomposed" | "hull-fallback"
     height: float
     footprint: np.ndarray  # (k, 2) footprint hull in the body frame
     note: str = ""
@@ -173,6 +181,59 @@ def footprint_prism(
     return v, f
 
 
+@dataclass(frozen=True)
+class LyingCylinder:
+    """A round body on its side, in the support-plane frame: axis through ``center`` (uv) along
+    ``angle`` (rad), ``radius``, ``half_length``; ``residual`` the points' median distance to it."""
+
+    center: np.ndarray
+    angle: float
+    radius: float
+    half_length: float
+    residual: float
+
+
+def lying_cylinder(
+    uv: np.ndarray, h: np.ndarray, top: float, angles: list[float], opts: ReconstructionOptions
+) -> LyingCylinder | None:
+    """The cylinder of radius ``top / 2`` lying along one of ``angles`` (rad, in the support plane)
+    that the points (footprint ``uv``, heights ``h``) lie on, or None.
+
+    For each axis direction the points away from the axis' ends (the middle 80 %: the end faces are
+    flat discs) are taken in the cross-section (offset across the axis, height); the axis' offset is
+    the one that puts them nearest the circle of radius ``top / 2`` resting on the support. It is a
+    cylinder when their median distance to that circle is within ``lying_residual`` and at most
+    ``lying_vs_box`` of their median distance to the cross-section's bounding rectangle (a box's
+    flat top and sides are nearer its rectangle than any circle), and the footprint is
+    ``lying_width`` times the diameter wide across the axis (the far side of a lying body may be
+    hidden; a lying cereal box is three times wider than it is high)."""
+    r = top / 2
+    best: LyingCylinder | None = None
+    for ang in angles:
+        ax, perp = np.array([np.cos(ang), np.sin(ang)]), np.array([-np.sin(ang), np.cos(ang)])
+        t, sv = uv @ ax, uv @ perp
+        t0, t1 = float(t.min()), float(t.max())
+        lo_w, hi_w = opts.lying_width
+        width = float(sv.max() - sv.min())
+        if not lo_w * 2 * r <= width <= hi_w * 2 * r or t1 - t0 < r:
+            continue
+        mid = (t > t0 + 0.1 * (t1 - t0)) & (t < t1 - 0.1 * (t1 - t0))
+        if mid.sum() < 20:
+            continue
+        s_m, z_m = sv[mid], h[mid]
+        offsets = np.arange(sv.min(), sv.max() + 1e-9, 0.001)
+        d = np.abs(np.hypot(s_m[None, :] - offsets[:, None], z_m[None, :] - r) - r)
+        k = int(np.argmin(np.median(d, axis=1)))
+        res = float(np.median(d[k]))
+        box = np.minimum.reduce([np.abs(z_m - top), np.abs(s_m - sv.min()), np.abs(s_m - sv.max())])
+        if res > opts.lying_residual or res > opts.lying_vs_box * float(np.median(box)):
+            continue
+        if best is None or res < best.residual:
+            center = ax * 0.5 * (t0 + t1) + perp * offsets[k]
+            best = LyingCylinder(center, float(ang), r, 0.5 * (t1 - t0), res)
+    return best
+
+
 def reconstruct_segment(
     seg: Segment, support: SupportPlane, label: str | None = None, options: ReconstructionOptions | None = None
 ) -> ReconstructedObject:
@@ -218,7 +279,24 @@ def reconstruct_segment(
             (rcx, rcy), rect_fill, circ_fill = cuv, 1.0, 0.0
         else:
             (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive.radius, 0.0, 1.0
-    if rect_fill >= opts.box_fill and rect_fill >= circ_fill:
+    lying = None
+    if opts.lying and not isinstance(seg.primitive, CylinderPrimitive) and rect_fill > circ_fill:
+        lying = lying_cylinder(uv, h, top, [np.radians(rang), np.radians(rang) + np.pi / 2], opts)
+        if lying is not None and isinstance(seg.primitive, BoxPrimitive):
+            # a box grown into hidden space: its extent along the axis is the cylinder's length
+            ax = np.array([np.cos(lying.angle), np.sin(lying.angle)])
+            along = abs(np.cos(lying.angle - np.radians(rang)))
+            half = 0.5 * (rw if along > 0.5 else rh)
+            shift = float((np.array([rcx, rcy]) - lying.center) @ ax)
+            lying = LyingCylinder(lying.center + shift * ax, lying.angle, lying.radius, half, lying.residual)
+    if lying is not None:
+        kind, center, yaw = "lying cylinder", lying.center, lying.angle
+        # the cylinder's axis along the body's x
+        along_x = Pose.of((0.0, 0.0, 0.0), (np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0))
+        shapes = [Shape.cylinder(max(lying.radius, ms), max(lying.half_length, ms), along_x)]
+        foot = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * [lying.half_length, lying.radius]
+        note = f"lying round body: points within {1e3 * lying.residual:.1f} mm of a {1e3 * lying.radius:.0f} mm circle"
+    elif rect_fill >= opts.box_fill and rect_fill >= circ_fill:
         kind, center, yaw = "box", np.array([rcx, rcy]), np.radians(rang)
         shapes = [Shape.box((max(rw / 2, ms), max(rh / 2, ms), top / 2))]
         foot = np.array([[-rw, -rh], [rw, -rh], [rw, rh], [-rw, rh]]) / 2

@@ -74,3 +74,25 @@ def test_two_cans_behind_a_tall_box_are_not_one_box():
     # with the hidden-line test off, the free-space test alone keeps them apart
     no_line_test = replace(opts, merge_hidden=0.0)
     assert sorted(s.instance for s in segment_frames(f, no_line_test).segments if s.instance in (0, 1)) == [0, 1]
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, 2.0])
+def test_a_lying_can_is_a_lying_cylinder(yaw):
+    from casco_robot.household import household_object, kind, parts_volume
+
+    rng = np.random.default_rng(0)
+    objs = [
+        household_object("can", kind("lying food can"), 0.6, -0.1, yaw, rng),
+        make_object("box", category("cardboard box"), 0.6, 0.12, 0.3),  # 7 x 8 cm, 10 cm high
+        household_object("upright", kind("food can"), 0.45, 0.1, 0.0, rng),
+    ]
+    r = build_scene(SimulatedCamera(seed=0).render(_scene(objs)), _hulls())
+    got = {objs[s.instance].name: (o, rec) for o, s, rec in zip(r.scene.objects, r.segments, r.objects)}
+    can, rec = got["can"]
+    assert rec.kind == "lying cylinder"
+    assert np.linalg.norm(can.pose.p - objs[0].pose.p) < 0.005
+    assert rec.volume == pytest.approx(parts_volume(objs[0].shapes), rel=0.15)
+    axis = can.pose.matrix()[:3, :3] @ can.shapes[0].pose.matrix()[:3, 2]
+    true_axis = objs[0].pose.matrix()[:3, 0]
+    assert abs(axis @ true_axis) > np.cos(np.radians(5))
+    assert got["box"][1].kind == "box" and got["upright"][1].kind == "cylinder"
