@@ -30,6 +30,7 @@ from casco_robot.geometry import matrix_to_quat
 from casco_robot.scene import Pose, Shape
 from perception.decomposition import DecompositionOptions, convex_parts
 from perception.footprint import arc_circle, hull2d, polygon_area, polygon_centroid
+from perception.revolution import RevolutionOptions, fit_revolution
 from perception.segments import BoxPrimitive, CylinderPrimitive, Segment, SupportPlane
 
 # Density priors in kg/m^3 of the completed body (mass over enclosing volume, so hollow things
@@ -70,6 +71,7 @@ class ReconstructionOptions:
     min_size: float = 0.005  # m; thinner bodies are clamped (MuJoCo needs positive sizes)
     density: dict[str, float] = field(default_factory=lambda: dict(DENSITY_PRIOR))
     default_density: float = DEFAULT_DENSITY
+    revolution: RevolutionOptions = field(default_factory=RevolutionOptions)
     decomposition: DecompositionOptions = field(default_factory=DecompositionOptions)
 
 
@@ -81,7 +83,7 @@ class ReconstructedObject:
     pose: Pose
     volume: float
     mass: float
-    kind: str  # "box" | "cylinder" | "lying cylinder" | "hull" | "decomposed" | "hull-fallback"
+    kind: str  # "box" | "cylinder" | "lying cylinder" | "revolution" | "hull" | "decomposed" | "hull-fallback"
     height: float
     footprint: np.ndarray  # (k, 2) footprint hull in the body frame
     note: str = ""
@@ -289,7 +291,18 @@ def reconstruct_segment(
             half = 0.5 * (rw if along > 0.5 else rh)
             shift = float((np.array([rcx, rcy]) - lying.center) @ ax)
             lying = LyingCylinder(lying.center + shift * ax, lying.angle, lying.radius, half, lying.residual)
-    if lying is not None:
+    rev = fit_revolution(uv, h, top, opts.revolution) if lying is None and seg.primitive is None else None
+    if rev is not None:
+        from casco_robot.household import revolution
+
+        kind, center, yaw = "revolution", rev.center, 0.0
+        shapes = revolution([(r, z - top / 2) for r, z in rev.profile], sections=24)
+        a = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+        foot = max(r for r, _ in rev.profile) * np.c_[np.cos(a), np.sin(a)]
+        note = (
+            f"body of revolution, {len(rev.profile)} rings, bands within {1e3 * rev.residual:.1f} mm of their circles"
+        )
+    elif lying is not None:
         kind, center, yaw = "lying cylinder", lying.center, lying.angle
         # the cylinder's axis along the body's x
         along_x = Pose.of((0.0, 0.0, 0.0), (np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0))

@@ -96,3 +96,27 @@ def test_a_lying_can_is_a_lying_cylinder(yaw):
     true_axis = objs[0].pose.matrix()[:3, 0]
     assert abs(axis @ true_axis) > np.cos(np.radians(5))
     assert got["box"][1].kind == "box" and got["upright"][1].kind == "cylinder"
+
+
+def test_tapered_and_necked_bottles_are_placed_by_their_whole_silhouette():
+    # the footprint of a body narrowing upwards is its base's front arc: its enclosing circle sat
+    # 14-17 mm towards the camera; each height's arc about one axis places it
+    from casco_robot.household import household_object, kind, parts_volume
+
+    rng = np.random.default_rng(0)
+    objs = [
+        household_object("tapered", kind("tapered bottle"), 0.6, -0.15, 0.0, rng),
+        household_object("wine", kind("wine bottle"), 0.6, 0.0, 0.0, rng),
+        make_object("soda", category("soda can"), 0.45, 0.1),
+    ]
+    r = build_scene(SimulatedCamera(seed=0).render(_scene(objs)), _hulls())
+    got = {objs[s.instance].name: (o, rec) for o, s, rec in zip(r.scene.objects, r.segments, r.objects)}
+    for name in ("tapered", "wine"):
+        o, rec = got[name]
+        t = objs[[x.name for x in objs].index(name)]
+        assert rec.kind == "revolution", name
+        assert np.linalg.norm(o.pose.p[:2] - t.pose.p[:2]) < 0.004, name
+        assert np.linalg.norm(o.pose.p - t.pose.p) < 0.006, name
+        assert rec.volume == pytest.approx(parts_volume(t.shapes), rel=0.15), name
+        assert all(s.kind == "mesh" for s in o.shapes) and 2 <= len(o.shapes) <= 8
+    assert got["soda"][1].kind == "cylinder"  # one radius: the exact primitive
