@@ -6,6 +6,7 @@ valid depth vs random dropout; camera tracking over executed pushes.
     python -m experiments.bench_perception [--scenes 20] [--objects 10] [--repeats 5]
     python -m experiments.bench_perception --only packed [--scenes 20] [--first 0] [--views 1] [--family mesh]
     python -m experiments.bench_perception --only dropout
+    python -m experiments.bench_perception --only coacd [--scenes 20]
     python -m experiments.bench_perception --only tracking [--push-edges 20]
 """
 
@@ -260,6 +261,71 @@ def _tally_kinds(
         t = truth.objects[i]
         obj, vol = best[i]
         per_kind.setdefault(_kind_of(t.name), []).append((e, vol / parts_volume(t.shapes), obj.mass / t.mass))
+
+
+COACD_SETTINGS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("default", {}),
+    ("threshold 0.05", {"threshold": 0.05}),
+    ("threshold 0.12", {"threshold": 0.12}),
+    ("threshold 0.05, 10 hulls", {"threshold": 0.05, "max_convex_hull": 10}),
+    ("4 hulls", {"max_convex_hull": 4}),
+    ("resolution 2000", {"resolution": 2000}),
+)
+
+
+def coacd_settings(n_scenes: int, first: int = 0) -> None:
+    """CoACD parameters measured on the bodies the household family's non-convex footprints give
+    (the occupied footprint extruded to the top, as the reconstruction hands it to CoACD): per
+    setting the parts' summed volume over the body's (growth), their number, and the wall time of
+    the subprocess (no cache)."""
+    import trimesh
+
+    from perception.decomposition import CoacdParams, convex_parts
+    from perception.reconstruction import footprint_prism, plane_frame, reconstruct_segment
+
+    cam = SimulatedCamera(seed=0)
+    opts = _hulls()
+    bodies: list[tuple[str, np.ndarray, np.ndarray]] = []
+    kinds: list[str] = []
+    for seed in range(first, first + n_scenes):
+        truth = household_instance(seed)
+        seg = segment_frames(cam.render(truth), opts.segmentation)
+        for sg in seg.segments:
+            sup = seg.supports[sg.support]
+            rec = reconstruct_segment(sg, sup, options=opts.reconstruction)
+            kinds.append(rec.kind)
+            if rec.kind != "hull-fallback":
+                continue
+            T0 = plane_frame(sup, sg.points.mean(axis=0)[:2])
+            local = (sg.points - T0[:3, 3]) @ T0[:3, :3]
+            uv = local[:, :2] - (rec.pose.p - T0[:3, 3]) @ T0[:3, :2]
+            col = footprint_prism(uv, opts.reconstruction.grid, rec.height)
+            if col is not None:
+                name = truth.objects[sg.instance].name if sg.instance is not None else "?"
+                bodies.append((f"seed {seed} {name}", col[0], col[1]))
+    print(
+        f"CoACD settings on the {len(bodies)} non-convex household bodies of seeds {first}-{first + n_scenes - 1} "
+        f"(kinds of the {len(kinds)} completed bodies: "
+        + ", ".join(f"{k} {kinds.count(k)}" for k in sorted(set(kinds)))
+        + "):"
+    )
+    if not bodies:
+        return
+    for label, change in COACD_SETTINGS:
+        params = dataclasses.replace(CoacdParams(), **change)
+        growth, parts, secs = [], [], []
+        for _name, v, f in bodies:
+            t = time.perf_counter()
+            out, info = convex_parts(v, f, DecompositionOptions(cache_dir=None, params=params))
+            secs.append(time.perf_counter() - t)
+            vol = float(trimesh.Trimesh(v, f, process=False).volume)
+            growth.append(sum(float(trimesh.Trimesh(pv, pf).convex_hull.volume) for pv, pf in out) / vol)
+            parts.append(len(out) if info.source == "coacd" else 0)
+        g = np.array(growth)
+        print(
+            f"  {label:26s} volume growth median {np.median(g):.3f}, max {g.max():.3f}; parts median "
+            f"{statistics.median(parts)}, max {max(parts)}; time median {statistics.median(secs):.2f} s, max {max(secs):.2f} s"
+        )
 
 
 def dropout(n_scenes: int = 5) -> None:
@@ -521,7 +587,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, default=20, help="seeded tabletop scenes for the accuracy summary")
     p.add_argument("--objects", type=int, default=10)
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--only", choices=("speed", "packed", "dropout", "tracking"), help="run one part (default: all)")
+    p.add_argument(
+        "--only", choices=("speed", "packed", "dropout", "tracking", "coacd"), help="run one part (default: all)"
+    )
     p.add_argument("--push-edges", type=int, default=20, help="tracking: executed edges that push objects")
     p.add_argument("--views", type=int, choices=(1, 2), default=1, help="packed: one view, or fused with a side view")
     p.add_argument("--first", type=int, default=0, help="packed: first scene seed (20: the held-out seeds 20-39)")
@@ -537,6 +605,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.only == "dropout":
         dropout()
+        return 0
+    if a.only == "coacd":
+        coacd_settings(a.scenes, a.first)
         return 0
     if a.only == "tracking":
         tracking(a.push_edges)
