@@ -82,7 +82,8 @@ def _largest_connected_area(cells: np.ndarray, cell: float, link: int = 3) -> fl
 
 
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
-    """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first.
+    """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first;
+    not the top of an object standing on one of them (``_object_top``).
 
     RANSAC runs on a coarse voxel grid (``plane_voxel``) for speed; each plane is then refit
     by least squares on the fine points within ``plane_distance``.
@@ -133,12 +134,28 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             # one connected surface: the tops of packed objects at one height (a book, two
             # sponges, bowl rims) can together cover a board's area, but each is its own island
             area = _largest_connected_area(cells, opts.voxel)
-            if area >= opts.min_support_area and len(xy) >= 3:
+            if area >= opts.min_support_area and len(xy) >= 3 and not _object_top(n, d, xy, supports, opts):
                 supports.append(SupportPlane(n, d, convex_hull_2d(xy), points[on]))
                 free &= ~on
                 keep &= np.abs(remaining @ n + d) >= opts.plane_distance
         remaining = remaining[keep]
     return supports
+
+
+def _object_top(
+    n: np.ndarray, d: float, xy: np.ndarray, supports: list[SupportPlane], opts: SegmentationOptions
+) -> bool:
+    """Whether the plane (``n``, ``d``) over the points ``xy`` is the top of an object standing on a
+    support found before it: less than ``object_top_height`` above it, and its footprint within
+    ``object_top_extent`` on its long side (``SegmentationOptions``)."""
+    import cv2
+
+    c = xy.mean(axis=0)
+    z = float(-(d + n[0] * c[0] + n[1] * c[1]) / n[2])
+    if not any(0.0 < z - s.height < opts.object_top_height for s in supports):
+        return False
+    _, (w, h), _ = cv2.minAreaRect(xy.astype(np.float32))
+    return max(w, h) < opts.object_top_extent
 
 
 def frames_cloud(frames: list[Frame], opts: SegmentationOptions) -> PointCloud:

@@ -53,6 +53,11 @@ class SegmentationOptions:
     max_tilt_deg: float = 15.0  # supports are near horizontal
     min_support_area: float = 0.04  # m^2 of visible surface: more than any object top, so a book is not a table
     max_supports: int = 3
+    # a plane less than ``object_top_height`` above a support found before it, whose footprint fits in
+    # ``object_top_extent`` x ``object_top_extent``, is an object's top (a cereal box or a laptop lying
+    # flat, 0.05-0.07 m^2), not a board: shelf boards stand 30 cm or more apart and span the shelf
+    object_top_height: float = 0.15
+    object_top_extent: float = 0.40
     max_plane_attempts: int = 8
     min_object_height: float = 0.008  # points closer to a support belong to it
     max_object_height: float = 0.6

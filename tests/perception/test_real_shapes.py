@@ -120,3 +120,21 @@ def test_tapered_and_necked_bottles_are_placed_by_their_whole_silhouette():
         assert rec.volume == pytest.approx(parts_volume(t.shapes), rel=0.15), name
         assert all(s.kind == "mesh" for s in o.shapes) and 2 <= len(o.shapes) <= 8
     assert got["soda"][1].kind == "cylinder"  # one radius: the exact primitive
+
+
+def test_a_cereal_box_lying_flat_is_an_object_not_a_shelf_board():
+    # its top, 28 x 19 cm 7 cm above the table, is a plane larger than min_support_area; taken as a
+    # board it swallowed the top of every object reaching its height and split the rest
+    from casco_robot.household import household_object, kind
+
+    rng = np.random.default_rng(0)
+    objs = [
+        household_object("box", kind("lying cereal box"), 0.6, 0.12, 0.0, rng),
+        household_object("can", kind("lying food can"), 0.6, -0.1, 0.0, rng),
+        household_object("upright", kind("food can"), 0.4, -0.12, 0.0, rng),
+    ]
+    r = build_scene(SimulatedCamera(seed=0).render(_scene(objs)), _hulls())
+    assert len(r.segmentation.supports) == 1
+    assert sorted((s.instance, round(s.label_purity, 1)) for s in r.segments) == [(0, 1.0), (1, 1.0), (2, 1.0)]
+    box = [rec for s, rec in zip(r.segments, r.objects) if s.instance == 0][0]
+    assert box.kind == "box" and box.height == pytest.approx(0.07, abs=0.004)
