@@ -25,6 +25,7 @@ class RevolutionOptions:
 
     enabled: bool = True
     band: float = 0.01  # height of one band
+    top_face: float = 0.008  # points this close below the top are its top face, not a wall
     min_band_points: int = 15
     min_bands: int = 4
     max_residual: float = 0.0015  # median distance of the points to their band's circle (noise ~1 mm)
@@ -65,11 +66,13 @@ def fit_revolution(uv: np.ndarray, h: np.ndarray, top: float, opts: RevolutionOp
     if not opts.enabled:
         return None
     k = np.floor(h / opts.band).astype(np.int64)
-    bands, counts = np.unique(k[(h > 0) & (h <= top)], return_counts=True)
+    # the walls only: a flat top face's points lie inside the circle and would narrow the top band
+    wall = (h > 0) & (h < top - opts.top_face)
+    bands, counts = np.unique(k[wall], return_counts=True)
     bands = bands[counts >= opts.min_band_points]
     if len(bands) < opts.min_bands:
         return None
-    sel = np.isin(k, bands) & (h > 0) & (h <= top)
+    sel = np.isin(k, bands) & wall
     p, kb = uv[sel], np.searchsorted(bands, k[sel])
     A = np.zeros((len(p), 2 + len(bands)))
     A[:, :2] = 2 * p

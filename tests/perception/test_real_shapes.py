@@ -108,6 +108,7 @@ def test_tapered_and_necked_bottles_are_placed_by_their_whole_silhouette():
         household_object("tapered", kind("tapered bottle"), 0.6, -0.15, 0.0, rng),
         household_object("wine", kind("wine bottle"), 0.6, 0.0, 0.0, rng),
         make_object("soda", category("soda can"), 0.45, 0.1),
+        make_object("vase", category("ceramic vase"), 0.45, -0.1),  # 20 cm high: its top face is no taper
     ]
     r = build_scene(SimulatedCamera(seed=0).render(_scene(objs)), _hulls())
     got = {objs[s.instance].name: (o, rec) for o, s, rec in zip(r.scene.objects, r.segments, r.objects)}
@@ -119,7 +120,7 @@ def test_tapered_and_necked_bottles_are_placed_by_their_whole_silhouette():
         assert np.linalg.norm(o.pose.p - t.pose.p) < 0.006, name
         assert rec.volume == pytest.approx(parts_volume(t.shapes), rel=0.15), name
         assert all(s.kind == "mesh" for s in o.shapes) and 2 <= len(o.shapes) <= 8
-    assert got["soda"][1].kind == "cylinder"  # one radius: the exact primitive
+    assert got["soda"][1].kind == "cylinder" and got["vase"][1].kind == "cylinder"  # one radius: the primitive
 
 
 def test_a_cereal_box_lying_flat_is_an_object_not_a_shelf_board():
