@@ -62,23 +62,24 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(-n @ c)
 
 
-def _largest_connected_area(cells: np.ndarray, cell: float, link: int = 3) -> float:
-    """Area (m^2) of the occupied grid cells in the largest 8-connected region of the ``link``
-    times coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one
-    surface (95 % of the pixels dropped) still hangs together while object tops apart do not."""
+def _largest_region(cells: np.ndarray, link: int = 3) -> np.ndarray:
+    """Mask of the occupied grid cells in the largest 8-connected region of the ``link`` times
+    coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one surface (95 % of
+    the pixels dropped) still hangs together while object tops apart do not."""
     from scipy import ndimage
 
     if len(cells) == 0:
-        return 0.0
+        return np.zeros(0, dtype=bool)
     coarse = np.floor_divide(cells, link)
     ij = coarse - coarse.min(axis=0) + 1
     grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
     lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
     if n == 0:
-        return 0.0
-    counts = np.bincount(lab[ij[:, 0], ij[:, 1]])[1:]  # fine cells per coarse region
-    return float(counts.max()) * cell**2
+        return np.zeros(len(cells), dtype=bool)
+    of_cell = lab[ij[:, 0], ij[:, 1]]
+    counts = np.bincount(of_cell)[1:]  # fine cells per coarse region
+    return of_cell == int(np.argmax(counts)) + 1
 
 
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
@@ -133,8 +134,10 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             )
             # one connected surface: the tops of packed objects at one height (a book, two
             # sponges, bowl rims) can together cover a board's area, but each is its own island
-            area = _largest_connected_area(cells, opts.voxel)
-            if area >= opts.min_support_area and len(xy) >= 3 and not _object_top(n, d, xy, supports, opts):
+            region = _largest_region(cells)
+            area = float(region.sum()) * opts.voxel**2
+            top = (cells[region] + 0.5) * opts.voxel
+            if area >= opts.min_support_area and len(xy) >= 3 and not _object_top(n, d, top, supports, opts):
                 supports.append(SupportPlane(n, d, convex_hull_2d(xy), points[on]))
                 free &= ~on
                 keep &= np.abs(remaining @ n + d) >= opts.plane_distance

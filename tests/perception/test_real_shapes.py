@@ -133,9 +133,12 @@ def test_a_cereal_box_lying_flat_is_an_object_not_a_shelf_board():
         household_object("box", kind("lying cereal box"), 0.6, 0.12, 0.0, rng),
         household_object("can", kind("lying food can"), 0.6, -0.1, 0.0, rng),
         household_object("upright", kind("food can"), 0.4, -0.12, 0.0, rng),
+        # walls crossing the box top's height far apart: the plane's inliers span 50 cm, its top 28
+        household_object("bottle_a", kind("wine bottle"), 0.45, -0.3, 0.0, rng),
+        household_object("bottle_b", kind("wine bottle"), 0.78, 0.3, 0.0, rng),
     ]
     r = build_scene(SimulatedCamera(seed=0).render(_scene(objs)), _hulls())
     assert len(r.segmentation.supports) == 1
-    assert sorted((s.instance, round(s.label_purity, 1)) for s in r.segments) == [(0, 1.0), (1, 1.0), (2, 1.0)]
+    assert sorted((s.instance, round(s.label_purity, 1)) for s in r.segments) == [(i, 1.0) for i in range(5)]
     box = [rec for s, rec in zip(r.segments, r.objects) if s.instance == 0][0]
     assert box.kind == "box" and box.height == pytest.approx(0.07, abs=0.004)
