@@ -111,8 +111,8 @@ def one_primitive_fits(
     """Whether one box (the union footprint's minimum-area rectangle, when the footprint fills it
     by ``merge_fill``) or one cylinder (its minimum enclosing circle) explains two pieces: the
     primitive, shrunk by ``merge_margin``, lies where no camera sees past its top face (at most
-    ``merge_free`` of it, at 1 cm and at 2.5 mm below the top: a tall occluder in front hides the
-    deeper samples of a thin visible band). Two bodies of one color behind one occluder fail: the camera sees the
+    ``merge_free`` of it 1 cm below the top, and at most ``merge_free_top`` 2.5 mm below it: a tall
+    occluder in front hides the deeper samples of a thin visible band). Two bodies of one color behind one occluder fail: the camera sees the
     table where their joint box or cylinder would have to be. Returns the primitive that fits
     (``BoxPrimitive("box", (cx, cy), (w, h), angle_deg)`` or ``CylinderPrimitive("cylinder", (cx, cy), r)``,
     base-frame xy) or None."""
@@ -161,8 +161,8 @@ def one_primitive_fits(
         prim
         for prim, c in candidates
         if len(c)
-        and max(free_share(frames, c, top - dz, opts) for dz in (2 * opts.gap_depth, 0.5 * opts.gap_depth))
-        <= opts.merge_free
+        and free_share(frames, c, top - 2 * opts.gap_depth, opts) <= opts.merge_free
+        and free_share(frames, c, top - 0.5 * opts.gap_depth, opts) <= opts.merge_free_top
     ]
     return max(fits, key=on_outline) if fits else None
 

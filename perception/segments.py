@@ -95,6 +95,9 @@ class SegmentationOptions:
     merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
     merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
     merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
+    # the same 2.5 mm below the top (where the rectangle's overshoot past a true edge shows more: a
+    # book cut by a shadow 5 %; two cans behind a tall box 25 %)
+    merge_free_top: float = 0.1
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
     # partly hidden boxes: see perception.occlusion.complete_hidden_boxes
     complete_hidden: bool = True

@@ -142,3 +142,14 @@ def test_a_cereal_box_lying_flat_is_an_object_not_a_shelf_board():
     assert sorted((s.instance, round(s.label_purity, 1)) for s in r.segments) == [(i, 1.0) for i in range(5)]
     box = [rec for s, rec in zip(r.segments, r.objects) if s.instance == 0][0]
     assert box.kind == "box" and box.height == pytest.approx(0.07, abs=0.004)
+
+
+def test_the_top_band_test_still_rejoins_a_book_cut_by_a_shadow():
+    # its pieces' rectangle overshoots the book: 2.5 mm below the top the camera sees past 5 % of
+    # it (1 cm below, 3 %); the top band's own tolerance (merge_free_top) keeps the rejoin
+    from casco_robot.scenarios import tabletop
+    from perception.segmentation import segment_frames
+
+    scene = tabletop(13, 10, gap=0.005)
+    f = SimulatedCamera(seed=0).render(scene)
+    assert [s.instance for s in segment_frames(f).segments].count(scene.object_index("book_4")) == 1
