@@ -62,27 +62,29 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(-n @ c)
 
 
-def _largest_connected_area(cells: np.ndarray, cell: float, link: int = 3) -> float:
-    """Area (m^2) of the occupied grid cells in the largest 8-connected region of the ``link``
-    times coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one
-    surface (95 % of the pixels dropped) still hangs together while object tops apart do not."""
+def _largest_region(cells: np.ndarray, link: int = 3) -> np.ndarray:
+    """Mask of the occupied grid cells in the largest 8-connected region of the ``link`` times
+    coarser grid: 12 mm cells, the clustering distance, so that a sparse view of one surface (95 % of
+    the pixels dropped) still hangs together while object tops apart do not."""
     from scipy import ndimage
 
     if len(cells) == 0:
-        return 0.0
+        return np.zeros(0, dtype=bool)
     coarse = np.floor_divide(cells, link)
     ij = coarse - coarse.min(axis=0) + 1
     grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
     lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
     if n == 0:
-        return 0.0
-    counts = np.bincount(lab[ij[:, 0], ij[:, 1]])[1:]  # fine cells per coarse region
-    return float(counts.max()) * cell**2
+        return np.zeros(len(cells), dtype=bool)
+    of_cell = lab[ij[:, 0], ij[:, 1]]
+    counts = np.bincount(of_cell)[1:]  # fine cells per coarse region
+    return of_cell == int(np.argmax(counts)) + 1
 
 
 def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[SupportPlane]:
-    """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first.
+    """Near-horizontal planes with a visible area of at least ``min_support_area``, largest first;
+    not the top of an object standing on one of them (``_object_top``).
 
     RANSAC runs on a coarse voxel grid (``plane_voxel``) for speed; each plane is then refit
     by least squares on the fine points within ``plane_distance``.
@@ -132,13 +134,31 @@ def detect_supports(points: np.ndarray, opts: SegmentationOptions) -> list[Suppo
             )
             # one connected surface: the tops of packed objects at one height (a book, two
             # sponges, bowl rims) can together cover a board's area, but each is its own island
-            area = _largest_connected_area(cells, opts.voxel)
-            if area >= opts.min_support_area and len(xy) >= 3:
+            region = _largest_region(cells)
+            area = float(region.sum()) * opts.voxel**2
+            top = (cells[region] + 0.5) * opts.voxel
+            if area >= opts.min_support_area and len(xy) >= 3 and not _object_top(n, d, top, supports, opts):
                 supports.append(SupportPlane(n, d, convex_hull_2d(xy), points[on]))
                 free &= ~on
                 keep &= np.abs(remaining @ n + d) >= opts.plane_distance
         remaining = remaining[keep]
     return supports
+
+
+def _object_top(
+    n: np.ndarray, d: float, xy: np.ndarray, supports: list[SupportPlane], opts: SegmentationOptions
+) -> bool:
+    """Whether the plane (``n``, ``d``) over the points ``xy`` is the top of an object standing on a
+    support found before it: less than ``object_top_height`` above it, and its footprint within
+    ``object_top_extent`` on its long side (``SegmentationOptions``)."""
+    import cv2
+
+    c = xy.mean(axis=0)
+    z = float(-(d + n[0] * c[0] + n[1] * c[1]) / n[2])
+    if not any(0.0 < z - s.height < opts.object_top_height for s in supports):
+        return False
+    _, (w, h), _ = cv2.minAreaRect(xy.astype(np.float32))
+    return max(w, h) < opts.object_top_extent
 
 
 def frames_cloud(frames: list[Frame], opts: SegmentationOptions) -> PointCloud:

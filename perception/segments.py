@@ -53,6 +53,11 @@ class SegmentationOptions:
     max_tilt_deg: float = 15.0  # supports are near horizontal
     min_support_area: float = 0.04  # m^2 of visible surface: more than any object top, so a book is not a table
     max_supports: int = 3
+    # a plane less than ``object_top_height`` above a support found before it, whose footprint fits in
+    # ``object_top_extent`` x ``object_top_extent``, is an object's top (a cereal box or a laptop lying
+    # flat, 0.05-0.07 m^2), not a board: shelf boards stand 30 cm or more apart and span the shelf
+    object_top_height: float = 0.15
+    object_top_extent: float = 0.40
     max_plane_attempts: int = 8
     min_object_height: float = 0.008  # points closer to a support belong to it
     max_object_height: float = 0.6
@@ -90,6 +95,9 @@ class SegmentationOptions:
     merge_fill: float = 0.6  # the union footprint fills its rectangle this much before the free-space test
     merge_margin: float = 0.006  # the merged primitive shrunk by this much before the free-space test
     merge_free: float = 0.04  # share of the merged primitive's top face a camera may see past (noise)
+    # the same 2.5 mm below the top (where the rectangle's overshoot past a true edge shows more: a
+    # book cut by a shadow 5 %; two cans behind a tall box 25 %)
+    merge_free_top: float = 0.1
     merge_hidden: float = 0.8  # share of the line between the pieces some camera sees a nearer surface in front of
     # partly hidden boxes: see perception.occlusion.complete_hidden_boxes
     complete_hidden: bool = True
