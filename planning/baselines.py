@@ -5,6 +5,9 @@
 - Shortest Soft: contact allowed, shortest path by length, objects ignored.
 - Uniform-MCR: unit object costs, static labels from X0 (exact MCR, ties by length).
 - Weighted Static MCR: the semantic weights on the same static labels.
+  Both follow the rule every method plans under (docs/design.md, "Rollout of an edge"): a plan may
+  not push the goal's target or a never-disturb object, so an edge whose static label holds one is
+  not used (the search methods' rollouts fail such a transition; the replay does for everyone).
 - Direct-Only Dynamic: the CaSCo search with simulated scene evolution charging only A_e.
 - CaSCo-Dijkstra (h = 0; the planner's default, ``planning.planner.FAST_HEURISTIC``), CaSCo-h_MCR,
   and CaSCo-certain (the certain-displacement bound, with the base options' batch size).
@@ -23,8 +26,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from casco_robot.scene import Arrangement
+from casco_robot.scene import Arrangement, Scene
 from planning.planner import Planner
+from planning.rollout import goal_target
 from planning.search import SearchOptions, SearchResult
 from planning.static_mcr import shortest_path, solve_mcr
 
@@ -54,6 +58,16 @@ class MethodResult:
     rollouts: int
     shortcuts: int
     search: SearchResult | None = None
+
+
+def untouchable(scene: Scene) -> int:
+    """Bitmask of the objects no plan may displace: the goal's target and the never-disturb objects."""
+    mask = 0
+    for i, o in enumerate(scene.objects):
+        if o.never_disturb:
+            mask |= 1 << i
+    t = goal_target(scene)
+    return mask | (1 << t if t >= 0 else 0)
 
 
 class StaticLabels:
@@ -122,7 +136,10 @@ def run_method(
         path, cost = shortest_path(g.neighbors, rm.start, goals, length, blocked=lambda u, v: labels(u, v) != 0)
         return MethodResult(method, "found" if path else "no path", path or [], 0.0, time.perf_counter() - t, 0, 0, 0)
     weights = np.ones(len(planner.risks)) if method == "uniform_mcr" else planner.risks
-    res = solve_mcr(g.neighbors, labels, weights, rm.start, goals, length)
+    forbidden = untouchable(planner.scene)
+    res = solve_mcr(
+        g.neighbors, labels, weights, rm.start, goals, length, blocked=lambda u, v: bool(labels(u, v) & forbidden)
+    )
     return MethodResult(
         method,
         "optimal" if res.path else "no path",

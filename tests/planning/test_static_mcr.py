@@ -71,3 +71,41 @@ def test_shortest_path_with_blocked_edges():
     assert shortest_path(nbr, 0, {3}, length) == ([0, 1, 3], 2.0)
     assert shortest_path(nbr, 0, {3}, length, blocked=lambda u, v: {u, v} == {1, 3}) == ([0, 2, 3], 3.0)
     assert shortest_path(nbr, 0, {3}, length, blocked=lambda u, v: True) == (None, float("inf"))
+
+
+def test_static_baselines_never_use_an_edge_whose_label_holds_the_target_or_a_never_disturb_object():
+    """The rule every method plans under: the cheap route 0-1-3 sweeps the goal's target (weight 1) at X0,
+    the other 0-2-3 a weight-3 object; Weighted Static MCR and Uniform-MCR must take 0-2-3, and with a
+    never-disturb object on 0-2-3 as well there is no route."""
+    from types import SimpleNamespace
+
+    from casco_robot.scene import Goal
+    from planning.baselines import run_method
+
+    def obj(name, nd=False):
+        return SimpleNamespace(name=name, never_disturb=nd)
+
+    def planner(objects):
+        scene = SimpleNamespace(objects=objects, goal=Goal.at_object("target", standoff=0.1))
+        scene.object_index = lambda n: [o.name for o in objects].index(n)
+        nbrs = [np.array([1, 2]), np.array([0, 3]), np.array([0, 3]), np.array([1, 2])]
+        roadmap = SimpleNamespace(start=0, goals=np.array([3]), edge_length=lambda u, v: 1.0)
+        return SimpleNamespace(
+            graph=SimpleNamespace(neighbors=nbrs),
+            roadmap=roadmap,
+            risks=np.array([1.0, 3.0]),
+            scene=scene,
+            options=SimpleNamespace(search=None),
+        )
+
+    touch = {(0, 1): 0, (1, 3): 0b01, (0, 2): 0, (2, 3): 0b10}
+
+    def labels(u, v):
+        return touch[(min(u, v), max(u, v))]
+
+    p = planner([obj("target"), obj("vase")])
+    for method in ("weighted_static_mcr", "uniform_mcr"):
+        res = run_method(p, method, labels=labels)
+        assert res.status == "optimal" and res.path == [0, 2, 3], (method, res.path)
+    res = run_method(planner([obj("target"), obj("vase", nd=True)]), "weighted_static_mcr", labels=labels)
+    assert res.status == "no path" and res.path == []
