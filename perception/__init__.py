@@ -29,6 +29,8 @@ _EXPORTS = {
     "load_T_base_camera": "perception.frames",
     "load_intrinsics": "perception.frames",
     "load_distortion": "perception.frames",
+    "CameraMount": "perception.frames",
+    "load_camera_mount": "perception.frames",
     "CameraOptions": "perception.camera_checks",
     "CameraError": "perception.camera_checks",
     "FrameSettle": "perception.settle",

@@ -86,6 +86,17 @@ def check_transform(T: npt.ArrayLike, what: str = "T_base_camera") -> np.ndarray
     return T
 
 
+def check_joints(q: npt.ArrayLike, what: str = "joints") -> np.ndarray:
+    """``q`` as a 1-D float array of finite joint angles (rad), or FrameError naming what is wrong."""
+    try:
+        a = np.asarray(q, dtype=float)
+    except (TypeError, ValueError):
+        raise FrameError(f"{what}: expected a list of joint angles in radians, got {q!r}") from None
+    if a.ndim != 1 or len(a) == 0 or not np.all(np.isfinite(a)):
+        raise FrameError(f"{what}: expected a list of finite joint angles in radians, got {q!r}")
+    return a
+
+
 @dataclass(eq=False)
 class Frame:
     """One RGB-D frame.
@@ -102,6 +113,9 @@ class Frame:
     T_base_camera: np.ndarray = field(default_factory=lambda: np.eye(4))
     instance_ids: np.ndarray | None = None
     instance_labels: dict[int, str] | None = None
+    # the arm's joints (rad) when the frame was taken, None = not read: a wrist camera's pose came from them,
+    # and the arm's own points are masked at them (None: at the scene's start joints)
+    joints: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         h, w = self.intrinsics.height, self.intrinsics.width
@@ -126,6 +140,8 @@ class Frame:
                     f"frame instance_ids: expected ({h}, {w}) integers, got {self.instance_ids.shape} {self.instance_ids.dtype}"
                 )
             self.instance_ids = self.instance_ids.astype(np.int32, copy=False)
+        if self.joints is not None:
+            self.joints = check_joints(self.joints)
 
     def valid_depth(self) -> np.ndarray:
         """Boolean mask of pixels with a finite, positive depth."""
@@ -157,6 +173,40 @@ def _load_extrinsics(path: str | os.PathLike) -> Extrinsics:
             f"cannot read extrinsics file {path}: calibration.extrinsics is not available ({e}); pass T_base_camera as a 4x4 matrix"
         ) from None
     return load_extrinsics(path)
+
+
+WRIST_NEEDS_JOINTS = (
+    "an eye-in-hand camera needs the arm's joints at each frame (its pose is the flange's, by forward kinematics)"
+)
+
+
+@dataclass(frozen=True)
+class CameraMount:
+    """Where a calibrated camera is: fixed in the robot base frame (eye-to-hand, ``T`` = T_base_camera) or
+    on the flange (eye-in-hand, ``T`` = T_flange_camera), where its pose follows the arm's joints."""
+
+    T: np.ndarray
+    on_flange: bool = False
+
+    def pose(self, joints: npt.ArrayLike | None = None) -> np.ndarray:
+        """T_base_camera; on the flange: T_base_flange(joints) @ T_flange_camera (the default robot's
+        forward kinematics), FrameError when ``joints`` is None."""
+        if not self.on_flange:
+            return self.T.copy()
+        if joints is None:
+            raise FrameError(WRIST_NEEDS_JOINTS)
+        from casco_robot.robot import default_robot
+
+        T_base_flange = default_robot().flange_pose(check_joints(joints))
+        return check_transform(T_base_flange @ self.T, "T_base_flange @ T_flange_camera")
+
+
+def load_camera_mount(path: str | os.PathLike) -> CameraMount:
+    """The camera's mount from a calibration extrinsics file: eye-to-hand (fixed) or eye-in-hand (wrist)."""
+    ext = _load_extrinsics(path)
+    if getattr(ext, "setup", "eye-to-hand") == "eye-in-hand":
+        return CameraMount(check_transform(ext.T_camera, f"{path}: T_flange_camera"), on_flange=True)
+    return CameraMount(check_transform(ext.T_base_camera, f"{path}: T_base_camera"))
 
 
 def load_T_base_camera(path: str | os.PathLike, T_base_flange: npt.ArrayLike | None = None) -> np.ndarray:

@@ -48,8 +48,9 @@ class SceneBuildOptions:
     robot_base: Pose = field(default_factory=Pose)
     workspace: Workspace | None = None
     progress: bool = True  # tqdm bar over the decomposition of segments
-    # The arm at q_start (at robot_base) may be in view: points within this distance of its collision
-    # links are dropped before segmentation, so the arm never becomes an object. None: nothing masked.
+    # The arm at q_start (at robot_base; a frame that carries its joints: at those) may be in view: points
+    # within this distance of its collision links are dropped before segmentation, so the arm never becomes
+    # an object. None: nothing masked.
     arm_margin: float | None = 0.015  # m
 
 
@@ -139,8 +140,19 @@ def build_scene(frames: Frame | list[Frame], options: SceneBuildOptions | None =
 
         arm = ArmModel(opts.robot_base.matrix(), opts.arm_margin)
 
-        def exclude(points: np.ndarray) -> np.ndarray:
-            return arm.mask(points, np.asarray(q_start))
+        # each frame's arm where it was when the frame was taken (a wrist camera's frames: at their joints)
+        frame_q = [np.asarray(q_start) if f.joints is None else f.joints for f in frames]
+
+        def exclude(points: np.ndarray, frame_index: np.ndarray) -> np.ndarray:
+            out = np.zeros(len(points), dtype=bool)
+            groups: dict[bytes, list[int]] = {}
+            for k, q in enumerate(frame_q):
+                groups.setdefault(np.asarray(q, dtype=float).tobytes(), []).append(k)
+            for ks in groups.values():
+                sel = np.isin(frame_index, ks)
+                if sel.any():
+                    out[sel] = arm.mask(points[sel], frame_q[ks[0]])
+            return out
 
     seg = segment_frames(frames, opts.segmentation, exclude=exclude)
     t1 = time.perf_counter()

@@ -406,12 +406,13 @@ def _vote_label(frames: list[Frame], seg_frames: np.ndarray, seg_pixels: np.ndar
 def segment_frames(
     frames: Frame | list[Frame],
     opts: SegmentationOptions | None = None,
-    exclude: Callable[[np.ndarray], np.ndarray] | None = None,
+    exclude: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> Segmentation:
     """Support planes and object segments of one or more calibrated frames of the same scene.
 
-    ``exclude``: optional ``points (N, 3) -> bool (N,)``, True for points that belong to no object
-    or support (the arm's own surface); they are dropped from the cloud before anything else.
+    ``exclude``: optional ``(points (N, 3), frame index (N,)) -> bool (N,)``, True for points that belong
+    to no object or support (the arm's own surface, where it was in that frame); they are dropped from
+    the cloud before anything else.
 
     Raises FrameError for frames without any depth and SupportPlaneError when nothing
     in the crop looks like a table top or shelf board.
@@ -420,7 +421,7 @@ def segment_frames(
     frames = [frames] if isinstance(frames, Frame) else list(frames)
     cloud = frames_cloud(frames, opts)
     if exclude is not None and len(cloud):
-        cloud = cloud.select(~np.asarray(exclude(cloud.points), dtype=bool))
+        cloud = cloud.select(~np.asarray(exclude(cloud.points, cloud.frame_index), dtype=bool))
     if len(cloud) == 0:
         raise SupportPlaneError(
             f"no depth point lies inside the workspace crop {opts.crop_lower}..{opts.crop_upper}; is T_base_camera right?"

@@ -22,7 +22,12 @@ Recording directory format ``casco-recording`` version 1::
                  "color": "color/000000.png", "depth": "depth/000000.png",
                  "T_base_camera": [[4 x 4]],  camera pose in the robot base frame (m)
                  "instances": "instances/000000.png" or null,
-                 "labels": {"0": "mug", ...} or null}]}
+                 "labels": {"0": "mug", ...} or null,
+                 "joints": [q1, ..., q7] or null}]}   the arm's joints (rad) when the frame was taken;
+                                                       optional (older recordings have none)
+
+A wrist (eye-in-hand) camera's ``T_base_camera`` is the one computed from the joints at capture, so
+a replay needs no robot; the joints also place the arm whose points perception masks.
 
 Every field is validated when the recording is opened and every image when its frame is
 read; a problem raises RecordingFormatError naming the file and the field.
@@ -31,7 +36,7 @@ read; a problem raises RecordingFormatError naming the file and the field.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -42,12 +47,16 @@ from casco_robot.errors import CascoError
 from casco_robot.jsondoc import read_json_document, write_json_atomic
 from perception.camera_checks import CameraError, CameraOptions, Undistortion, check_intrinsics, distortion_shift
 from perception.frames import (
+    WRIST_NEEDS_JOINTS,
+    CameraMount,
     Frame,
     FrameError,
     Intrinsics,
+    check_joints,
     check_transform,
     depth_from_uint16,
     depth_to_uint16,
+    load_camera_mount,
     load_distortion,
     load_intrinsics,
     load_T_base_camera,
@@ -60,8 +69,9 @@ DEFAULT_DEPTH_SCALE = 10000.0  # counts per meter
 if TYPE_CHECKING:
     import open3d as o3d
 
-# one validated frame entry of a manifest: color and depth paths, timestamp, pose, instance image path, labels
-_Entry = tuple[str, str, float, np.ndarray, str | None, dict[int, str] | None]
+# one validated frame entry of a manifest: color and depth paths, timestamp, pose, instance image path, labels,
+# joints
+_Entry = tuple[str, str, float, np.ndarray, str | None, dict[int, str] | None, np.ndarray | None]
 
 
 class CameraNotFoundError(CameraError):
@@ -159,6 +169,11 @@ class RealSenseSource:
     refused, and ``warmup_frames`` frames are dropped. A capture that fails, or brings no frame within
     librealsense's 5 s wait, raises CameraError naming the camera (``name``). ``io``: the module with
     Open3D's ``RealSenseSensor`` and ``RealSenseSensorConfig`` (default ``open3d.t.io``; tests pass a fake).
+
+    ``joints``: reads the arm's joints (the robot backend's ``read_joints``); called at each capture,
+    the frame carries them (perception masks the arm there). An eye-in-hand calibration (a wrist
+    camera) needs it: each frame's T_base_camera is FK(joints) @ T_flange_camera; without it the
+    source refuses to open (CameraError).
     """
 
     def __init__(
@@ -171,20 +186,27 @@ class RealSenseSource:
         calibrated: Intrinsics | None = None,
         distortion: Sequence[float] | None = None,
         io: Any = None,
+        joints: Callable[[], npt.ArrayLike] | None = None,
     ) -> None:
         if io is None:
             import open3d as o3d
 
             io = o3d.t.io
+        self.joints = joints
         self.options = options or CameraOptions()
         devices = require_realsense(io)
         if not (config and "serial" in config) and not 0 <= device_index < len(devices):
             raise CameraNotFoundError(
                 f"RealSense device index {device_index} out of range: {len(devices)} camera(s) connected"
             )
-        self.T_base_camera = resolve_T_base_camera(
-            T_base_camera, extrinsics_path
-        )  # after the device check: a missing camera is the first thing to report
+        # after the device check: a missing camera is the first thing to report
+        if extrinsics_path is not None:
+            self.mount = load_camera_mount(extrinsics_path)
+        else:
+            self.mount = CameraMount(resolve_T_base_camera(T_base_camera))
+        if self.mount.on_flange and joints is None:
+            raise CameraError(f"{extrinsics_path}: {WRIST_NEEDS_JOINTS}; pass the robot's read_joints")
+        self.T_base_camera = self.mount.T if not self.mount.on_flange else None
         if extrinsics_path is not None:
             calibrated = calibrated or load_intrinsics(extrinsics_path)
             distortion = load_distortion(extrinsics_path) if distortion is None else distortion
@@ -271,7 +293,10 @@ class RealSenseSource:
             color, raw = self._undistort.color(np.ascontiguousarray(color)), self._undistort.depth(raw)
         timestamp = self._sensor.get_timestamp() * 1e-6
         depth = depth_from_uint16(raw, self.depth_scale)
-        return Frame(np.ascontiguousarray(color, dtype=np.uint8), depth, K, timestamp, self.T_base_camera)
+        # the joints right after the capture: the arm stands still while perception looks
+        q = None if self.joints is None else check_joints(self.joints(), "the arm's joints at the capture")
+        T = self.mount.pose(q)
+        return Frame(np.ascontiguousarray(color, dtype=np.uint8), depth, K, timestamp, T, joints=q)
 
     def close(self) -> None:
         self._sensor.stop_capture()
@@ -414,7 +439,13 @@ class RecordingSource:
                     raise RecordingFormatError(
                         m, f"{p}.labels", f"instance ids must be integers, got {list(labels)}"
                     ) from None
-            self._entries.append((fd["color"], fd["depth"], float(ts), T, inst, labels))
+            q = fd.get("joints")
+            if q is not None:
+                try:
+                    q = check_joints(q)
+                except FrameError as e:
+                    raise RecordingFormatError(m, f"{p}.joints", str(e)) from None
+            self._entries.append((fd["color"], fd["depth"], float(ts), T, inst, labels, q))
         self._next = 0
 
     def __len__(self) -> int:
@@ -422,7 +453,7 @@ class RecordingSource:
 
     def frame(self, i: int) -> Frame:
         """Frame ``i`` (random access); raises RecordingFormatError naming a bad image."""
-        color_rel, depth_rel, ts, T, inst_rel, labels = self._entries[i]
+        color_rel, depth_rel, ts, T, inst_rel, labels, q = self._entries[i]
         p = f"frames[{i}]"
         K = self.intrinsics
         color = _read_png(self.root / color_rel, f"{p}.color", self.manifest, color=True)
@@ -444,7 +475,7 @@ class RecordingSource:
                     f"image is {ids_raw.shape[1]}x{ids_raw.shape[0]} but intrinsics say {K.width}x{K.height}",
                 )
             ids = ids_raw.astype(np.int32) - 1
-        return Frame(color, depth_from_uint16(raw, self.depth_scale), K, ts, T, ids, labels)
+        return Frame(color, depth_from_uint16(raw, self.depth_scale), K, ts, T, ids, labels, q)
 
     def read(self) -> Frame | None:
         if self._next >= len(self._entries):
@@ -489,6 +520,7 @@ class Recorder:
             "T_base_camera": frame.T_base_camera.tolist(),
             "instances": None,
             "labels": None,
+            "joints": None if frame.joints is None else [float(v) for v in frame.joints],
         }
         try:
             self._imwrite(entry["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
