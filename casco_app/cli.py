@@ -287,8 +287,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         task = _read_task(rec)
         cfg = replace(cfg, pipeline=_task_target(cfg, task, rec))
         make_backend = _sim_backend_factory(None) if robot == "sim" else None
+        wrist: _ArmJoints | None = None  # a recording stores each frame's pose (and the joints it was taken at)
     else:
-        source, make_backend, cfg = _camera_run(args, cfg, robot)
+        wrist = _ArmJoints() if _is_wrist_camera(args.calibration) else None
+        source, make_backend, cfg = _camera_run(args, cfg, robot, wrist)
     if robot == "franka":
         # the robot stops on its estimate of the force at the hand (docs/robot.md, "Contact force and the
         # Franka's estimate"): the planner's force limit reads the same quantity
@@ -296,6 +298,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         planner = replace(planner, rollout=replace(planner.rollout, force_measure="hand"))
         cfg = replace(cfg, pipeline=replace(cfg.pipeline, planner=planner))
         make_backend = franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka, franky=cfg.franky)
+        if wrist is not None:  # the wrist camera reads the joints of the robot that executes: one connection
+            make_backend = wrist.connect(make_backend)
         cfg = replace(cfg, pipeline=replace(cfg.pipeline, confirm=_terminal_confirmation(args.yes)))
     if args.plan_only:
         make_backend = None
@@ -308,18 +312,65 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _finish(result, log, target_spec.path if target_spec.mode == "save" else None, args.save_plan)
 
 
+class _ArmJoints:
+    """A wrist camera's joint reader: the real robot's backend, connected at the first frame the camera
+    takes and kept for the execution (``connect`` returns the ``make_backend`` that hands out the same one)."""
+
+    def __init__(self) -> None:
+        self._factory: Callable[[Any], RobotBackend] | None = None
+        self._backend: RobotBackend | None = None
+
+    def connect(self, factory: Callable[[Scene], RobotBackend]) -> Callable[[Scene], RobotBackend]:
+        self._factory = factory
+        return self.backend
+
+    def backend(self, scene: Scene | None = None) -> RobotBackend:
+        if self._backend is None:
+            if self._factory is None:
+                raise ConfigError(WRIST_NEEDS_ROBOT)
+            self._backend = self._factory(scene)  # the Franka's factories connect without the scene
+        return self._backend
+
+    def __call__(self) -> np.ndarray:
+        return np.asarray(self.backend().read_joints(), dtype=float)
+
+
+WRIST_NEEDS_ROBOT = (
+    "an eye-in-hand camera needs the arm's joints (each frame's pose is FK(joints) @ T_flange_camera): add "
+    "--robot franka --robot-ip ADDRESS (--plan-only to plan without moving), or replay a recording that stores "
+    "the joints per frame (run --recording DIR)"
+)
+
+
+def _is_wrist_camera(calibration: str | None) -> bool:
+    """Whether the extrinsics file is an eye-in-hand calibration; False when it cannot be read (the
+    camera source reports that)."""
+    if not calibration:
+        return False
+    from perception.frames import load_camera_mount
+
+    try:
+        return load_camera_mount(calibration).on_flange
+    except (CascoError, OSError):
+        return False
+
+
 def _camera_run(
-    args: argparse.Namespace, cfg: RunConfig, robot: str | None
+    args: argparse.Namespace, cfg: RunConfig, robot: str | None, wrist: _ArmJoints | None = None
 ) -> tuple[FrameSource, Callable[[Scene], RobotBackend] | None, RunConfig]:
     """``run --camera``: the RealSense source, and what executes the plan. The camera watches the real
     table, so it observes only the real robot; without ``--robot`` the run plans only, and with
-    ``--robot sim`` the simulated robot runs in the perceived scene, observed in simulation."""
+    ``--robot sim`` the simulated robot runs in the perceived scene, observed in simulation. A wrist
+    camera (``wrist``: an eye-in-hand calibration) takes its pose from the real robot's joints at each
+    frame, so it needs ``--robot franka``."""
     require_realsense()  # a missing camera is the first thing to report
     if not args.calibration:
         raise ConfigError(
             "run --camera needs --calibration FILE (the extrinsics file written by `casco-robot calibrate`)"
         )
-    source = RealSenseSource(extrinsics_path=args.calibration, options=cfg.camera)
+    if wrist is not None and (robot != "franka" or not args.robot_ip):
+        raise ConfigError(f"run --camera --calibration {args.calibration}: {WRIST_NEEDS_ROBOT}")
+    source = RealSenseSource(extrinsics_path=args.calibration, options=cfg.camera, joints=wrist)
     if robot is None:
         if not args.plan_only:
             print(

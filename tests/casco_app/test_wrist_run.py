@@ -1,0 +1,96 @@
+"""`run --camera` with an eye-in-hand calibration (a wrist camera): the camera's pose follows the arm's
+joints, so the run needs the real robot to read them, and reads them from the robot that executes.
+
+No camera or robot here: the RealSense source, the Franka's factory and the pipeline are stand-ins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calibration.extrinsics import Extrinsics, save_extrinsics
+from calibration.synthetic import SyntheticRig
+from casco_app import cli
+from casco_robot.errors import CascoError
+from casco_robot.robot import Q_HOME
+
+
+class Stop(CascoError):
+    pass
+
+
+@pytest.fixture
+def wrist_json(tmp_path):
+    rig = SyntheticRig.default("eye-in-hand")
+    return str(
+        save_extrinsics(tmp_path / "wrist.json", Extrinsics("eye-in-hand", rig.T_camera, rig.intrinsics, "PARK"))
+    )
+
+
+@pytest.fixture
+def captured(monkeypatch):
+    seen: dict = {"sources": [], "connections": 0}
+
+    class FakeSource:
+        def __init__(self, **kwargs):
+            seen["sources"].append(kwargs)
+
+        def read(self):
+            return None
+
+        def close(self):
+            pass
+
+    class FakeArm:
+        def read_joints(self):
+            return Q_HOME.copy()
+
+    def factory(address, planner, options=None, franky=None):
+        def make(scene):
+            seen["connections"] += 1
+            return FakeArm()
+
+        return make
+
+    def pipeline(source, make_backend, options, log):
+        seen.update(source=source, make_backend=make_backend, options=options)
+        raise Stop("stand-in pipeline")
+
+    monkeypatch.setattr(cli, "require_realsense", lambda: ["fake camera"])
+    monkeypatch.setattr(cli, "RealSenseSource", FakeSource)
+    monkeypatch.setattr(cli, "franka_factory", factory)
+    monkeypatch.setattr(cli, "run_pipeline", pipeline)
+    monkeypatch.setattr(cli, "_stdin_is_terminal", lambda: False, raising=False)
+    monkeypatch.setattr(cli, "require_realtime", lambda backend, realtime: None)
+    return seen
+
+
+@pytest.mark.parametrize("robot", [[], ["--robot", "sim"], ["--robot", "franka", "--plan-only"]])
+def test_a_wrist_camera_without_the_real_robot_is_refused_before_the_camera_opens(wrist_json, captured, capsys, robot):
+    rc = cli.main(["run", "--camera", "--calibration", wrist_json, "--rerun", "off", *robot])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "an eye-in-hand camera needs the arm's joints" in err
+    assert "--robot franka --robot-ip ADDRESS" in err and "run --recording" in err
+    assert captured["sources"] == []  # the camera was not opened
+
+
+def test_a_wrist_camera_reads_the_joints_of_the_robot_that_executes(wrist_json, captured):
+    args = ["run", "--camera", "--calibration", wrist_json, "--rerun", "off", "--robot", "franka"]
+    args += ["--robot-ip", "172.16.0.2", "--force-limit", "100", "--yes"]
+    assert cli.main(args) == 2  # the stand-in pipeline's error
+    (kw,) = captured["sources"]
+    joints = kw["joints"]
+    assert captured["connections"] == 0  # connected at the first frame, not before
+    np.testing.assert_allclose(joints(), Q_HOME)
+    backend = captured["make_backend"](None)
+    assert backend is joints.backend() and captured["connections"] == 1  # one connection for both
+    assert captured["options"].observer is not None  # the camera tracks the objects after each edge
+
+
+def test_a_fixed_camera_gets_no_joint_reader(tmp_path, captured):
+    rig = SyntheticRig.default("eye-to-hand")
+    path = save_extrinsics(tmp_path / "fixed.json", Extrinsics("eye-to-hand", rig.T_camera, rig.intrinsics, "PARK"))
+    assert cli.main(["run", "--camera", "--calibration", str(path), "--rerun", "off"]) == 2
+    assert captured["sources"][0]["joints"] is None
