@@ -337,8 +337,8 @@ class _ArmJoints:
 
 WRIST_NEEDS_ROBOT = (
     "an eye-in-hand camera needs the arm's joints (each frame's pose is FK(joints) @ T_flange_camera): add "
-    "--robot franka --robot-ip ADDRESS (--plan-only to plan without moving), or replay a recording that stores "
-    "the joints per frame (run --recording DIR)"
+    "--robot franka --robot-ip ADDRESS (--plan-only to plan without moving), or record with the joints "
+    "(`casco-robot record --calibration FILE --robot-ip ADDRESS --out DIR`) and replay it (run --recording DIR)"
 )
 
 
@@ -473,7 +473,17 @@ def _cmd_record(args: argparse.Namespace) -> int:
     else:
         if not args.calibration:
             raise ConfigError("record from a camera needs --calibration FILE")
-        source = RealSenseSource(extrinsics_path=args.calibration, options=load_config(args.config).camera)
+        cfg = load_config(args.config)
+        joints = None
+        if args.robot_ip:  # each frame stores the joints it was taken at (a wrist camera's pose is theirs)
+            joints = _ArmJoints()
+            joints.connect(franka_factory(args.robot_ip, cfg.pipeline.planner, cfg.franka, franky=cfg.franky))
+        elif _is_wrist_camera(args.calibration):
+            raise ConfigError(
+                f"record --calibration {args.calibration}: an eye-in-hand camera needs the arm's joints at each "
+                "frame: add --robot-ip ADDRESS (the Franka's joints are read, it does not move)"
+            )
+        source = RealSenseSource(extrinsics_path=args.calibration, options=cfg.camera, joints=joints)
         task = {"source": "realsense"}
     rec = Recorder(out)
     try:

@@ -121,6 +121,10 @@ def build_parser(commands: Mapping[str, Command]) -> argparse.ArgumentParser:
     rec.add_argument("--sim", action="store_true", help="record the demo scene through the simulated camera")
     rec.add_argument("--calibration", metavar="FILE", help="extrinsics file (camera recordings)")
     rec.add_argument("--config", help="TOML configuration file: its [camera] table (camera recordings)")
+    rec.add_argument(
+        "--robot-ip",
+        help="Franka control address: each frame stores the arm's joints (a wrist camera's pose needs them)",
+    )
     rec.add_argument("--frames", type=int, default=1, help="frames to record (default 1)")
     rec.add_argument("--seed", type=int, default=3, help="demo scene seed (with --sim; default 3, the demo's)")
     rec.add_argument("--objects", type=int, default=6, help="demo scene objects (with --sim)")

@@ -94,3 +94,15 @@ def test_a_fixed_camera_gets_no_joint_reader(tmp_path, captured):
     path = save_extrinsics(tmp_path / "fixed.json", Extrinsics("eye-to-hand", rig.T_camera, rig.intrinsics, "PARK"))
     assert cli.main(["run", "--camera", "--calibration", str(path), "--rerun", "off"]) == 2
     assert captured["sources"][0]["joints"] is None
+
+
+def test_recording_a_wrist_camera_needs_the_robot_to_read_its_joints(wrist_json, captured, capsys, tmp_path):
+    rc = cli.main(["record", "--calibration", wrist_json, "--out", str(tmp_path / "rec")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "an eye-in-hand camera needs the arm's joints" in err and "--robot-ip ADDRESS" in err
+    assert captured["sources"] == []
+    assert (
+        cli.main(["record", "--calibration", wrist_json, "--out", str(tmp_path / "rec2"), "--robot-ip", "1.2.3.4"]) == 0
+    )
+    (kw,) = captured["sources"]
+    np.testing.assert_allclose(kw["joints"](), Q_HOME)  # the Franka's joints, read at each frame
