@@ -106,3 +106,31 @@ def test_recording_a_wrist_camera_needs_the_robot_to_read_its_joints(wrist_json,
     )
     (kw,) = captured["sources"]
     np.testing.assert_allclose(kw["joints"](), Q_HOME)  # the Franka's joints, read at each frame
+
+
+def test_a_wrist_camera_recording_replays_with_run_recording_and_no_robot(tmp_path, capsys):
+    import json
+
+    from calibration.intrinsics import Intrinsics as CalibIntrinsics
+    from casco_robot.scenarios import tabletop_instance
+    from perception.frames import load_camera_mount, load_intrinsics
+    from perception.simcamera import SimulatedCamera
+    from perception.sources import Recorder
+
+    rig = SyntheticRig.default("eye-in-hand", intrinsics=CalibIntrinsics(640, 480, 460.0, 459.0, 320.6, 239.1))
+    path = save_extrinsics(tmp_path / "wrist.json", Extrinsics("eye-in-hand", rig.T_camera, rig.intrinsics, "PARK"))
+    q = Q_HOME + np.array([0.0, 0.5, 0.0, 0.5, 0.0, 0.0, 0.0])  # the wrist camera 60 cm above the table
+    camera = SimulatedCamera(intrinsics=load_intrinsics(path), T_base_camera=load_camera_mount(path).pose(q), seed=1)
+    frame = camera.render(tabletop_instance(0, 4), arm_q=q)
+    frame.joints = q
+    with Recorder(tmp_path / "rec") as rec:
+        rec.write(frame)
+    (entry,) = json.loads((tmp_path / "rec" / "recording.json").read_text())["frames"]
+    np.testing.assert_allclose(entry["joints"], q)  # the recording keeps the joints the frame was taken at
+
+    rc = cli.main(
+        ["run", "--recording", str(tmp_path / "rec"), "--plan-only", "--rerun", "off", "--target-label", "mug"]
+    )
+    out = capsys.readouterr().out
+    assert rc == 0 and "plan: optimal" in out
+    assert all(label in out for label in ("mug", "food can", "medicine bottle", "plastic cup"))

@@ -106,3 +106,30 @@ def test_the_arm_is_masked_at_the_joints_its_frame_carries_not_at_the_start_join
     match = match_objects(built, true_scene)
     assert len(built.objects) == len(true_scene.objects)
     assert sorted(match.tolist()) == list(range(len(true_scene.objects)))
+
+
+def test_a_recordings_joints_are_optional_and_validated(tmp_path):
+    import json
+
+    from perception.sources import RecordingFormatError
+
+    true_scene = tabletop_instance(0, 2)
+    frame = SimulatedCamera(intrinsics=load_intrinsics_small(), seed=2).render(true_scene)
+    with Recorder(tmp_path / "rec") as rec:
+        rec.write(frame)  # a fixed camera, no joints read
+    manifest = tmp_path / "rec" / "recording.json"
+    doc = json.loads(manifest.read_text())
+    assert doc["frames"][0]["joints"] is None
+    del doc["frames"][0]["joints"]  # a recording from before the field
+    manifest.write_text(json.dumps(doc))
+    assert RecordingSource(tmp_path / "rec").frame(0).joints is None
+    doc["frames"][0]["joints"] = [0.0, "x", 0.0]
+    manifest.write_text(json.dumps(doc))
+    with pytest.raises(RecordingFormatError, match=r"frames\[0\]\.joints"):
+        RecordingSource(tmp_path / "rec")
+
+
+def load_intrinsics_small():
+    from perception.frames import Intrinsics
+
+    return Intrinsics.from_fov(160, 120, 69.0)
