@@ -103,6 +103,7 @@ def run_searches(
             scene = benchmark_instance(family, i)
             risks = risks_vector(scene, weights)
             with Planner(scene, risks, PlannerOptions(rollout=rollout_opts, cache_dir=cache_dir)) as planner:
+                assert isinstance(planner.model, MujocoTransitionModel)  # nominal options: no hypotheses
                 rec = record_rollouts(planner.model)
                 t, c = time.perf_counter(), time.process_time()
                 res = planner.plan()

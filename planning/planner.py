@@ -35,6 +35,7 @@ from casco_robot.errors import CascoError
 from casco_robot.robot import robot_for
 from casco_robot.scene import Arrangement, Scene
 from planning.graph import RoadmapGraph
+from planning.hypotheses import EnsembleModel, HypothesisOptions, hypothesis_model
 from planning.roadmap import Roadmap, RoadmapParams, load_or_build
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.search import SearchOptions, SearchResult, casco_search
@@ -80,6 +81,8 @@ class PlannerOptions:
         rollout: transition model settings (tolerances, settling, shortcut, workers).
         search: search settings (default ``planner_search_options()``: simple paths, risk-only
             stopping, 300 s budget, the fastest optimal heuristic).
+        hypotheses: physics hypotheses the plan must hold in (``members`` > 1: risk-bounded CaSCo over an
+            ensemble, planning/hypotheses.py; 1, the default: the nominal scene only).
         cache_dir: where roadmaps are cached (None: never cached).
     """
 
@@ -88,6 +91,7 @@ class PlannerOptions:
     roadmap: RoadmapParams = field(default_factory=RoadmapParams)
     rollout: RolloutOptions = field(default_factory=RolloutOptions)
     search: SearchOptions = field(default_factory=planner_search_options)
+    hypotheses: HypothesisOptions = field(default_factory=HypothesisOptions)
     cache_dir: str | None = ".casco-cache"
     progress: bool = False
 
@@ -202,15 +206,21 @@ class Planner:
         """Stop the transition model's rollout threads."""
         self.model.close()
 
-    def fresh_model(self) -> MujocoTransitionModel:
+    def fresh_model(self) -> MujocoTransitionModel | EnsembleModel:
         """Replace the transition model by a new one (empty edge cache, labels and stats), so the next
         search pays its own edge preparation: what comparisons of planning time between methods need."""
         self.model.close()
         self.model = self._new_model()
         return self.model
 
-    def _new_model(self) -> MujocoTransitionModel:
-        """The episode's transition model: X0 = the scene's arrangement, on the roadmap's vertices."""
+    def _new_model(self) -> MujocoTransitionModel | EnsembleModel:
+        """The episode's transition model: X0 = the scene's arrangement, on the roadmap's vertices; with
+        ``options.hypotheses.members`` > 1 the ensemble of the scene's physics hypotheses."""
+        hyp = self.options.hypotheses
+        if hyp.enabled:
+            return hypothesis_model(
+                self.scene, self.roadmap.configs, self.options.rollout, hyp, start_arrangement=self.scene.arrangement()
+            )
         return MujocoTransitionModel(
             self.scene, self.roadmap.configs, self.options.rollout, start_arrangement=self.scene.arrangement()
         )

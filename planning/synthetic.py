@@ -370,6 +370,37 @@ def make_instance(
     return SyntheticInstance(seed, graph, model, risks, start, goal, x0, static, pts)
 
 
+def hypothesis_variant(model: SyntheticModel, seed: int, change: float = 0.3) -> SyntheticModel:
+    """Another physics hypothesis of ``model``'s world: the same objects, states and graph, each contact
+    rule's push table redrawn with probability ``change`` (a state that pushed may not, or push elsewhere),
+    each block rule dropped or an edge newly blocked with probability ``change / 4``; cascades and the
+    never-disturb and target masks kept. Seeded by ``seed``."""
+    rng = np.random.default_rng(seed)
+    K = model.num_states
+    contacts: dict[Edge, list[ContactRule]] = {}
+    for e, rules in model.contacts.items():
+        out = []
+        for r in rules:
+            if rng.random() < change:
+                push = tuple(
+                    (None if s > 0 and rng.random() < 0.4 else int(rng.choice([t for t in range(1, K) if t != s])))
+                    for s in range(K)
+                )
+                r = ContactRule(r.obj, push, r.condition)
+            out.append(r)
+        contacts[e] = out
+    blocks: dict[Edge, list[tuple[int, int]]] = {}
+    for e in sorted(set(model.contacts) | set(model.blocks)):
+        rule = model.blocks.get(e)
+        if rule is not None and rng.random() >= change / 4:
+            blocks[e] = rule
+        elif rule is None and rng.random() < change / 4:
+            blocks[e] = [(int(rng.integers(model.num_objects)), int(rng.integers(K)))]
+    return SyntheticModel(
+        model.num_objects, K, contacts, model.cascades, blocks, model.never_disturb, model.memoize, model.target
+    )
+
+
 class _StaticCascadeModel(SyntheticModel):
     """Static variant: every rule fires whatever the arrangement; a push advances the object's state
     (0 -> 1 -> ... -> K-1 -> K-2 -> K-1 ...), so the sets stay fixed while arrangements keep changing."""
