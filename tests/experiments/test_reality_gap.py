@@ -24,7 +24,7 @@ from experiments.reality_gap import (
     summary,
 )
 
-TINY = ["--nodes", "200", "--routes", "4", "--budget", "30"]
+TINY = ["--nodes", "200", "--routes", "8", "--budget", "30"]  # 8 routes: tabletop 0 has one not pushing its target
 
 
 def _gap(tmp, *extra):
@@ -102,7 +102,7 @@ def test_a_world_without_model_error_realizes_the_plans_own_prediction(gap_run):
 
     scene = benchmark_instance("tabletop", 0)
     belief = identity_belief(scene)
-    params = RoadmapParams(n_nodes=200, n_routes=4, seed=0, workers=1)
+    params = RoadmapParams(n_nodes=200, n_routes=8, seed=0, workers=1)
     with Planner(scene, belief.risks, PlannerOptions(roadmap=params, cache_dir=str(gap_run.cache))) as planner:
         mp_ = plan_method(planner, "casco_dijkstra", 30.0)
         assert mp_.plan is not None and mp_.planned_set
@@ -118,6 +118,39 @@ def test_a_world_without_model_error_realizes_the_plans_own_prediction(gap_run):
     )
     assert out["realized_risk"] == mp_.planned_risk and not out["realized_above_planned"]
     assert out["unplanned"] == []
+
+
+def test_a_hypothesis_method_plans_on_its_ensemble_and_bounds_the_nominal(gap_run):
+    """casco_hyp4 plans CaSCo-Dijkstra over four hypotheses (the nominal one of them): its optimum over the
+    same graph is no lower than the nominal's (every member must complete the route, the union is paid), it
+    says how it was planned, and the next method plans on the nominal model again."""
+    from planning.hypotheses import EnsembleModel
+    from planning.planner import Planner, PlannerOptions
+    from planning.roadmap import RoadmapParams
+    from planning.rollout import MujocoTransitionModel
+
+    scene = benchmark_instance("tabletop", 0)
+    belief = identity_belief(scene)
+    params = RoadmapParams(n_nodes=200, n_routes=8, seed=0, workers=1)
+    with Planner(scene, belief.risks, PlannerOptions(roadmap=params, cache_dir=str(gap_run.cache))) as planner:
+        nominal = plan_method(planner, "casco_dijkstra", 30.0)
+        hyp = plan_method(planner, "casco_hyp4", 30.0)
+        assert isinstance(planner.model, EnsembleModel) and len(planner.model.members) == 4
+        assert hyp.extra["hypotheses"] == 4 and hyp.extra["member_rollouts"] >= hyp.rollouts
+        if hyp.plan is not None:
+            assert nominal.planned_cost is not None and hyp.planned_cost >= nominal.planned_cost
+            out = execute(
+                planner,
+                belief,
+                hyp,
+                draw_world(scene, ModelError(), 0, 0),
+                "open",
+                [int(o.risk_level) for o in scene.objects],
+                belief.risks,
+            )
+            assert "realized_risk" in out
+        plan_method(planner, "casco_dijkstra", 30.0)
+        assert isinstance(planner.model, MujocoTransitionModel)
 
 
 def test_a_perturbed_world_is_another_world_drawn_reproducibly():
