@@ -85,6 +85,7 @@ from experiments.gap_report import (
     summary,
     write_section,
 )
+from experiments.gap_static import StaticReplanner, predict
 from experiments.gap_worlds import (
     DISPLACED_POSITION,
     DISPLACED_ROTATION,
@@ -109,6 +110,7 @@ __all__ = [
     "SHELF_CAMERA_EYE",
     "SHELF_CAMERA_TARGET",
     "SHELF_CROP",
+    "StaticReplanner",
     "TARGET_RADIUS",
     "Belief",
     "GroundTruthBackend",
@@ -164,28 +166,6 @@ def _search_options(budget_s: float) -> Any:
     return planner_search_options(time_budget_s=budget_s, batch_size=1)  # the runner's
 
 
-def _predict(
-    planner: Any, path: list[int], start: Arrangement
-) -> tuple[list[Arrangement], list[int], list[int], str | None]:
-    """A path rolled out in the belief's physics: arrangements and A/B per edge; after a failed edge
-    the arrangement is held and nothing is predicted displaced."""
-    x, xs, direct, cascade, failure = start, [], [], [], None
-    for u, v in zip(path[:-1], path[1:]):
-        if failure is None:
-            t = planner.model.simulate(x, (int(u), int(v)))
-            if t.ok:
-                x = t.arrangement
-                xs.append(x)
-                direct.append(int(t.direct))
-                cascade.append(int(t.cascade) & ~int(t.direct))
-                continue
-            failure = str(t.failure)
-        xs.append(x)
-        direct.append(0)
-        cascade.append(0)
-    return xs, direct, cascade, failure
-
-
 def plan_method(planner: Any, method: str, budget_s: float, labels: Any = None) -> MethodPlan:
     """Plan with ``method`` on the planner's belief (module docstring, step 2)."""
     from planning.baselines import SEARCH_METHODS, run_method
@@ -212,7 +192,7 @@ def plan_method(planner: Any, method: str, budget_s: float, labels: Any = None) 
         s = res.search
         xs, direct, cascade = list(s.arrangements), [int(a) for a in s.direct], [int(b) for b in s.cascade]
     else:
-        xs, direct, cascade, failure = _predict(planner, list(res.path), planner.scene.arrangement())
+        xs, direct, cascade, failure = predict(planner, list(res.path), planner.scene.arrangement())
     planned = 0
     for a, b in zip(direct, cascade):
         planned |= a | b
@@ -229,44 +209,6 @@ def plan_method(planner: Any, method: str, budget_s: float, labels: Any = None) 
         failure,
         extra,
     )
-
-
-class StaticReplanner:
-    """The executor's replan callable for a static baseline: its MCR from the current vertex on labels at
-    the observed arrangement, objects already paid (and vanished ones, which are paid) at weight 0,
-    blocked edges left out; the new path's predictions are the belief's rollouts from there."""
-
-    def __init__(self, planner: Any, method: str):
-        self.planner = planner
-        self.method = method
-        self.calls = 0
-
-    def __call__(
-        self, vertex: int, observed: Arrangement, paid: int, absent: int = 0, blocked: Sequence[tuple[int, int]] = ()
-    ) -> Plan | None:
-        from planning.baselines import StaticLabels
-        from planning.static_mcr import solve_mcr
-
-        self.calls += 1
-        p = self.planner
-        labels = StaticLabels(p, observed)
-        weights = np.ones(len(p.risks)) if self.method == "uniform_mcr" else np.asarray(p.risks, dtype=float).copy()
-        for i in bits(paid | absent):
-            weights[i] = 0.0
-        stop = {(int(u), int(v)) for u, v in blocked}
-        res = solve_mcr(
-            p.graph.neighbors,
-            labels,
-            weights,
-            int(vertex),
-            [int(g) for g in p.roadmap.goals],
-            p.roadmap.edge_length,
-            blocked=(lambda u, v: (u, v) in stop) if stop else None,
-        )
-        if not res.path:
-            return None
-        xs, direct, cascade, _ = _predict(p, list(res.path), observed)
-        return Plan(list(res.path), p.roadmap.configs, xs, direct, cascade, float(res.cost))
 
 
 # ----------------------------------------------------------------------------- execution
