@@ -67,10 +67,12 @@ class ModelError:
 
         for what in ("mass", "friction", "rolling"):
             lo, hi = getattr(self, what)
-            if not 0.0 < lo <= hi:
+            if not (0.0 < lo <= hi < math.inf):
                 raise ConfigError(f"{what} must be (low, high) with 0 < low <= high, got {(lo, hi)}")
-        if self.position_std < 0 or self.yaw_std < 0:
-            raise ConfigError(f"position_std and yaw_std must be >= 0, got {self.position_std}, {self.yaw_std}")
+        for what in ("position_std", "yaw_std"):
+            v = getattr(self, what)
+            if not 0.0 <= v < math.inf:
+                raise ConfigError(f"{what} must be a finite number >= 0, got {v!r}")
         if self.max_redraws < 0:
             raise ConfigError(f"max_redraws must be >= 0, got {self.max_redraws}")
 

@@ -186,6 +186,9 @@ def test_non_negative_fields_take_zero_and_refuse_negatives(tmp_path, section, f
         ("planner.search", "mcr_label_limit", "0", "1"),
         ("planner.rollout", "check_interval", "0", "1"),
         ("planner.rollout", "workers", "0", "1"),
+        ("planner.hypotheses", "members", "0", "1"),
+        ("planner.hypotheses", "failure_share", "1.0", "0.0"),
+        ("planner.hypotheses.error", "position_std", "-1e-9", "0.0"),
     ],
 )
 def test_range_edges(tmp_path, section, field, bad, edge):
