@@ -45,7 +45,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NoReturn, Protocol, cast
 
 import numpy as np
@@ -54,7 +53,7 @@ from casco_robot.errors import CascoError, ConfigError
 from casco_robot.objectsets import mask_where, names_of, pay_once_risk
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, time_edge
-from execution.backend import BackendError, RobotBackend, TrajectoryCheck, validate_trajectory
+from execution.backend import BackendError, RobotBackend, TrajectoryCheck, UserStopped, validate_trajectory
 from execution.executor_options import ExecutorOptions
 from execution.run_records import (
     EdgeRecord,
@@ -65,6 +64,7 @@ from execution.run_records import (
     RecoveryRecord,
     Replanner,
     ReplanRecord,
+    _Discrepancy,
 )
 from execution.safety import SegmentChecker, StartMove, plan_preview
 
@@ -77,32 +77,6 @@ class _Recoverable(Protocol):
     """A backend that can clear a fault (``recover()``: libfranka's automatic error recovery)."""
 
     def recover(self) -> None: ...
-
-
-@dataclass
-class _Discrepancy:
-    """Why an observation calls for a replan: the object farthest off the prediction relative to delta
-    (``worst``; ``off_prediction``: beyond delta), and the objects the observer newly lost."""
-
-    observed: Arrangement
-    worst: int  # -1: no objects
-    position: np.ndarray  # m per object, observed vs predicted
-    rotation: np.ndarray  # rad per object
-    off_prediction: bool
-    newly_lost: int
-
-    def at_goal(self, names: Sequence[str]) -> str:
-        """What is off, for the event of a discrepancy at the goal."""
-        if self.off_prediction:
-            return f"{names[self.worst]} {self.position[self.worst] * 100:.1f} cm off the prediction"
-        return f"lost {names_of(self.newly_lost, names)}"
-
-    def at_limit(self, names: Sequence[str]) -> str:
-        """What is off, for the error of a discrepancy with the replans used up."""
-        if self.off_prediction:
-            w = self.worst
-            return f"{names[w]} {self.position[w] * 100:.1f} cm, {math.degrees(self.rotation[w]):.1f} deg off"
-        return f"lost {names_of(self.newly_lost, names)}"
 
 
 class Executor:
@@ -120,7 +94,9 @@ class Executor:
     ``static_check``: checks the motions the roadmap did not certify (the move to the plan's start,
     re-sync segments, recovery back-offs) against the static obstacles before they are sent
     (execution.safety; ``planning.collision.StaticCollisionChecker``); None: they are not checked, and
-    an arm away from the plan's start is refused instead of moved.
+    an arm away from the plan's start is refused instead of moved. ``start_check``: the move to the plan's
+    start is checked with it instead (the statics and the movable objects: ``execution.safety.
+    objects_as_obstacles``; that move is in no plan, so it must touch nothing); None: ``static_check``.
     ``confirm(preview)``: asked once per run, after the plan's preview (execution.safety.plan_preview)
     is logged and before the first motion; False: nothing moves (status "declined"). None: no question
     (the simulated robot).
@@ -138,10 +114,12 @@ class Executor:
         observer: Observer | None = None,
         static_check: SegmentChecker | None = None,
         confirm: Callable[[str], bool] | None = None,
+        start_check: SegmentChecker | None = None,
     ) -> None:
         self.backend = backend
         self.observer = observer
         self.static_check = static_check
+        self.start_check = start_check or static_check
         self.confirm = confirm
         self.risks = np.asarray(risks, dtype=float)
         if self.risks.ndim != 1 or np.any(self.risks < 0) or not np.all(np.isfinite(self.risks)):
@@ -264,7 +242,7 @@ class Executor:
 
     def _start_move(self, plan: Plan, report: ExecutionReport) -> StartMove | None:
         """The timed move from the measured joints to the plan's first vertex, checked against the static
-        obstacles and the limits (None: the arm stands within ``start_tolerance`` of it). A move that would
+        obstacles and the movable objects (``start_check``) and the limits (None: the arm stands within ``start_tolerance`` of it). A move that would
         collide, or that cannot be made, ends the run before anything moves."""
         o = self.options
         v0 = plan.vertices[0]
@@ -274,13 +252,13 @@ class Executor:
         if off <= o.start_tolerance:
             return None
         where = f"the robot is {off:.4f} rad from the plan's first vertex {v0} (tolerance {o.start_tolerance} rad)"
-        if not o.move_to_start or self.static_check is None:
+        if not o.move_to_start or self.start_check is None:
             why = "move_to_start is off" if not o.move_to_start else "no collision checker to check a move to it"
             self._refuse(report, f"{where}; {why}: move the arm to the start first")
         hint = (
             f"move the arm by hand (guiding mode) near the start configuration {np.round(q0, 3).tolist()} and run again"
         )
-        hit = self.static_check.segment_collision(q_now, q0) if self.static_check is not None else None
+        hit = self.start_check.segment_collision(q_now, q0) if self.start_check is not None else None
         if hit is not None:
             self._refuse(report, f"{where}; the straight joint move to it is not sent: {hit}; {hint}")
         try:
@@ -382,6 +360,8 @@ class Executor:
         o = self.options
         u, v = plan.edge(k)
         error = f"backend failed on edge {u}->{v} (execution edge {rec.index}): {fault}"
+        if isinstance(fault, UserStopped):
+            self._fail(report, clock, f"{error}; a user stop ends the run (it is never recovered automatically)", fault)
         if not self._recoverable(fault, report):
             if isinstance(fault, BackendError) and len(report.recoveries) >= o.max_recoveries > 0:
                 error += f"; the {o.max_recoveries} allowed recoveries are used up"
@@ -659,8 +639,10 @@ class Executor:
         )
 
     def _fail(self, report: ExecutionReport, clock: float, message: str, cause: Exception | None = None) -> NoReturn:
-        """End the run on a fault that is not recovered: stop the arm, log, finish the report, raise."""
-        report.status, report.error = "fault", message
+        """End the run on a fault that is not recovered, or on a user stop (status "user_stop", wherever it came):
+        stop the arm, log, finish the report, raise."""
+        report.status = "user_stop" if isinstance(cause, UserStopped) else "fault"
+        report.error = message
         self._safe_stop()
         self._event(clock, message, "ERROR")
         self._finish(report, clock)

@@ -53,7 +53,7 @@ from casco_robot.errors import ConfigError, TrajectoryError
 from casco_robot.robot_settings import RobotSettings, shared_robot
 from casco_robot.scene import Arrangement
 from casco_robot.timing import EdgeTrajectory, Limits, check_limits
-from execution.backend import BackendError, TrajectoryCheck, move_to, validate_trajectory
+from execution.backend import BackendError, TrajectoryCheck, UserStopped, move_to, validate_trajectory
 from execution.reflexes import DEFAULT_FORCE_LIMIT, CollisionThresholds, collision_thresholds
 
 NOT_INSTALLED = "franky is not installed: pip install 'casco-robot[franka]' (the franky-control package)"
@@ -333,9 +333,21 @@ class FrankyBackend:
         except Exception as e:
             raise BackendError(f"Franka at {self.address!r} did not accept stop(): {type(e).__name__}: {e}") from e
 
+    def user_stopped(self) -> bool:
+        """The robot reports its user stop pressed (robot mode ``UserStopped``)."""
+        try:
+            return bool(self.robot.state.robot_mode == self.franky.RobotMode.UserStopped)
+        except Exception:  # no state: the fault at hand is what gets reported
+            return False
+
     def recover(self) -> None:
         """After a fault: franky's ``recover_from_errors`` (libfranka's automatic error recovery); the arm
-        stays where it stopped. BackendError when the robot refuses or still reports errors."""
+        stays where it stopped. BackendError when the robot refuses or still reports errors; UserStopped while
+        the user stop is pressed (the robot refuses recovery then, and it is the operator's to release)."""
+        if self.user_stopped():
+            raise UserStopped(
+                f"the user stop of the Franka at {self.address!r} is pressed: release it, then recover (reset)"
+            )
         try:
             ok = bool(self.robot.recover_from_errors())
         except Exception as e:
@@ -413,14 +425,7 @@ class FrankyBackend:
         motion = fr.JointWaypointMotion([fr.JointWaypoint(trajectory.q_end.tolist())], relative_dynamics_factor=1.0)
         fired: list[float] = []
         F = o.effective_force_limit
-        M = fr.Measure
-        condition = (M.FORCE_X * M.FORCE_X + M.FORCE_Y * M.FORCE_Y + M.FORCE_Z * M.FORCE_Z) > F * F
-        if o.stop_after_s is not None:
-            condition = condition | (M.REL_TIME > float(o.stop_after_s))
-        reaction = fr.JointPositionReaction(condition, fr.JointStopMotion())
-        if o.record_cycles:  # a Python callback would hold up the stop in the control thread until it has the GIL
-            reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
-        motion.add_reaction(reaction)
+        motion.add_reaction(self._stop_reaction(fired))
         rec: list[tuple[float, float, list[float], list[float]]] = []
         first: list[Any] = []  # the commanded state of the motion's first cycle, which franky starts from
         if o.record_cycles:
@@ -445,6 +450,11 @@ class FrankyBackend:
                     )
         except BaseException as e:  # also Ctrl-C: stop the arm, then report
             self.faulted = f"{type(e).__name__}: {e}"
+            if isinstance(e, Exception) and self.user_stopped():
+                raise UserStopped(
+                    f"the user stop was pressed on the Franka at {self.address!r} during a {trajectory.duration:.3f} s "
+                    f"edge ({self.faulted}); the arm holds where it is"
+                ) from e
             if not isinstance(e, Exception):
                 try:
                     self.robot.stop()
@@ -479,6 +489,20 @@ class FrankyBackend:
         if err.max() > o.final_tolerance:
             self.faulted = f"arm ended {err.max():.3f} rad from the trajectory's end (joint {int(err.argmax()) + 1})"
             raise BackendError(f"Franka at {self.address!r}: {self.faulted}")
+
+    def _stop_reaction(self, fired: list[float]) -> Any:
+        """franky's reaction that stops the arm (a JointStopMotion) once the hand's force exceeds the
+        force limit, or after ``stop_after_s``; with ``record_cycles`` the time it fired goes to ``fired``."""
+        o, fr = self.options, self.franky
+        F = o.effective_force_limit
+        M = fr.Measure
+        condition = (M.FORCE_X * M.FORCE_X + M.FORCE_Y * M.FORCE_Y + M.FORCE_Z * M.FORCE_Z) > F * F
+        if o.stop_after_s is not None:
+            condition = condition | (M.REL_TIME > float(o.stop_after_s))
+        reaction = fr.JointPositionReaction(condition, fr.JointStopMotion())
+        if o.record_cycles:  # a Python callback would hold up the stop in the control thread until it has the GIL
+            reaction.register_callback(lambda s, rel, ab: fired.append(rel.to_sec()))
+        return reaction
 
     def _settle(self) -> np.ndarray:
         """The measured joints once the arm has come within ``settle_tolerance`` of its commanded position

@@ -3,20 +3,22 @@
 ``Plan`` is what the executor needs from a planner's result; ``ExecutionReport`` holds the executed
 edges (``EdgeRecord``), replans (``ReplanRecord``) and recovered faults (``RecoveryRecord``);
 ``ExecutionError`` carries the report of a run that stopped early; ``Replanner`` and ``Observer``
-are the executor's two callbacks. The executor itself is
+are the executor's two callbacks; ``_Discrepancy`` is the executor's own record of why an
+observation calls for a replan. The executor itself is
 :mod:`execution.executor`, which exports these names too.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from casco_robot.errors import CascoError, ConfigError
+from casco_robot.objectsets import names_of
 from casco_robot.scene import Arrangement
 
 
@@ -150,8 +152,9 @@ class ExecutionReport:
 
     ``status``: "reached_goal", "replan_limit" (delta exceeded before the goal with ``max_replans`` used),
     "no_plan" (the replanner found none), "fault" (the backend stopped and was not recovered, or a motion
-    was refused; see ``error``; ``recoveries`` lists the faults that were), or "declined" (the plan was
-    shown and not confirmed: nothing moved).
+    was refused; see ``error``; ``recoveries`` lists the faults that were), "user_stop" (the operator pressed
+    the user stop: never recovered automatically), or "declined" (the plan was shown and not confirmed:
+    nothing moved).
     ``start_move`` (rad) / ``start_move_duration`` (s): the move to the plan's start (0: none needed).
     ``displaced``: bitmask of objects observed out of the displacement tolerance of the episode
     start after any edge, or reported lost (``lost``: vanished or fell) by the observer;
@@ -179,3 +182,29 @@ class ExecutionReport:
     @property
     def reached_goal(self) -> bool:
         return self.status == "reached_goal"
+
+
+@dataclass
+class _Discrepancy:
+    """Why an observation calls for a replan: the object farthest off the prediction relative to delta
+    (``worst``; ``off_prediction``: beyond delta), and the objects the observer newly lost."""
+
+    observed: Arrangement
+    worst: int  # -1: no objects
+    position: np.ndarray  # m per object, observed vs predicted
+    rotation: np.ndarray  # rad per object
+    off_prediction: bool
+    newly_lost: int
+
+    def at_goal(self, names: Sequence[str]) -> str:
+        """What is off, for the event of a discrepancy at the goal."""
+        if self.off_prediction:
+            return f"{names[self.worst]} {self.position[self.worst] * 100:.1f} cm off the prediction"
+        return f"lost {names_of(self.newly_lost, names)}"
+
+    def at_limit(self, names: Sequence[str]) -> str:
+        """What is off, for the error of a discrepancy with the replans used up."""
+        if self.off_prediction:
+            w = self.worst
+            return f"{names[w]} {self.position[w] * 100:.1f} cm, {math.degrees(self.rotation[w]):.1f} deg off"
+        return f"lost {names_of(self.newly_lost, names)}"
