@@ -80,6 +80,7 @@ FLAG_VALUES = {
     "force_limit": "robot.force_limit",
     "nodes": "planner.roadmap.n_nodes",
     "routes": "planner.roadmap.n_routes",
+    "hypotheses": "planner.hypotheses.members",
     "cache_dir": "planner.cache_dir",
     "target": "target.name",
     "target_label": "target.label",

@@ -29,6 +29,13 @@ def _add_planning_flags(p: argparse.ArgumentParser) -> None:
         help="largest robot-object contact force (N) a plan may need; the same value sets the Franka's "
         "collision thresholds ([rollout] force_limit; default off)",
     )
+    p.add_argument(
+        "--hypotheses",
+        type=int,
+        metavar="M",
+        help="plan against M physics hypotheses, the nominal scene one of them (risk-bounded CaSCo; "
+        "[planner.hypotheses] members; default 1 = the nominal scene only)",
+    )
     p.add_argument("--estimator", help="risk estimator chain: table, manual, vlm, or e.g. manual,table")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 

@@ -285,6 +285,7 @@ def test_check_writable_creates_missing_folders_and_refuses_a_folder(tmp_path):
     [
         (["demo", "--nodes", "0"], "--nodes"),
         (["demo", "--routes", "0"], "--routes"),
+        (["demo", "--hypotheses", "0"], "--hypotheses"),
         (["demo", "--objects", "0"], "--objects"),
         (["demo", "--objects", "-3"], "--objects"),
         (["demo", "--seed", "-1"], "--seed"),
