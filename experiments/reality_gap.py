@@ -130,8 +130,14 @@ __all__ = [
 
 STATIC_METHODS = ("uniform_mcr", "weighted_static_mcr")
 # Risk-bounded CaSCo (planning/hypotheses.py): CaSCo-Dijkstra over M physics hypotheses drawn from the model
-# error the true worlds are drawn from (the nominal scene one of them), an edge failing when any member fails.
-HYPOTHESIS_METHODS = {"casco_hyp4": 4, "casco_hyp8": 8}
+# error the true worlds are drawn from (the nominal scene one of them), an edge failing when any member fails
+# ("any"), or when more than a quarter of them have failed (the "s" methods: "share", 0.25).
+HYPOTHESIS_METHODS = {
+    "casco_hyp4": (4, "any"),
+    "casco_hyp8": (8, "any"),
+    "casco_hyp4s": (4, "share"),
+    "casco_hyp8s": (8, "share"),
+}
 RESULTS_FILE = "gap.jsonl"
 
 
@@ -170,16 +176,18 @@ def plan_method(planner: Any, method: str, budget_s: float, labels: Any = None) 
     """Plan with ``method`` on the planner's belief (module docstring, step 2)."""
     from planning.baselines import SEARCH_METHODS, run_method
 
-    members = HYPOTHESIS_METHODS.get(method, 1)
+    members, rule = HYPOTHESIS_METHODS.get(method, (1, "any"))
     extra: dict[str, Any] = {}
     t0 = time.perf_counter()
-    if planner.options.hypotheses.members != members:
-        planner.options = replace(planner.options, hypotheses=replace(planner.options.hypotheses, members=members))
+    hyp = planner.options.hypotheses
+    if (hyp.members, hyp.failure_rule) != (members, rule):
+        hyp = replace(hyp, members=members, failure_rule=rule, failure_share=0.25)
+        planner.options = replace(planner.options, hypotheses=hyp)
         planner.fresh_model()
     elif method in SEARCH_METHODS or members > 1:
         planner.fresh_model()
     if members > 1:
-        extra = dict(hypotheses=members, hypothesis_setup_s=time.perf_counter() - t0)
+        extra = dict(hypotheses=members, failure_rule=rule, hypothesis_setup_s=time.perf_counter() - t0)
     res = run_method(planner, base_method(method), _search_options(budget_s), labels)
     if members > 1:
         extra["member_rollouts"] = int(planner.model.stats.rollouts)
