@@ -257,6 +257,8 @@ def test_run_prints_its_summary_before_failing_to_save_the_plan(tmp_path, a_file
             "--recording",
             str(rec),
             *SMALL[4:],
+            "--routes",  # seed 2's 3 routes all push the target (target_displaced): 8 hold one that does not
+            "8",
             "--cache-dir",
             str(tmp_path / "cache"),
             "--plan-only",
