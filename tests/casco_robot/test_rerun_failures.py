@@ -19,7 +19,8 @@ from casco_robot.errors import ConfigError
 from casco_robot.rerun_log import RerunLog, RerunTarget, RerunWarning
 
 ROOT = Path(__file__).resolve().parents[2]
-SMALL = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "3", "--budget", "60", "--quiet"]
+# 8 routes: with 3, every route of seed 1 pushes its target (target_displaced) and the demo has no plan
+SMALL = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "8", "--budget", "60", "--quiet"]
 LIMITED = (
     "import resource, signal, sys\n"
     "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
