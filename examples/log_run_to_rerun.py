@@ -31,7 +31,7 @@ args = parser.parse_args()
 true_scene = tabletop_instance(0, n_objects=6)
 camera = SimulatedCamera(seed=0)  # looks at the table from (1.3, 0, 0.9) m; noisy 16-bit depth
 frame = camera.render(true_scene)
-roadmap = RoadmapParams(n_nodes=200, n_routes=4) if args.smoke else RoadmapParams()
+roadmap = RoadmapParams(n_nodes=200, n_routes=8) if args.smoke else RoadmapParams()
 options = PipelineOptions(
     target=TargetSpec(
         point=true_scene.objects[0].pose.position, standoff=0.02

@@ -109,7 +109,9 @@ def test_smoke_run(tmp_path, capsys):
 def test_the_hand_force_measure_is_the_net_force_and_the_default_is_unchanged(tmp_path):
     """RolloutOptions.force_measure = "hand": a rollout's peak is the net force of every object on the
     robot (the contacts' sum per step); the default stays the largest per-object force."""
-    scene, configs, path, rollout = plan_path("tabletop", 0, str(tmp_path / "cache"), 30.0, 200, 4)
+    # tabletop 2 on 8 routes: a plan that pushes two objects at once (tabletop 0's on 4 routes did, by pushing
+    # its target, which a plan may no longer do: target_displaced)
+    scene, configs, path, rollout = plan_path("tabletop", 2, str(tmp_path / "cache"), 30.0, 200, 8)
     by_object = replay_wrench(scene, configs, path, rollout)
     hand = replay_wrench(scene, configs, path, replace(rollout, force_measure="hand"))
     assert any(e.peak_net > 1.01 * e.peak_true for e in by_object)  # this plan pushes two objects at once

@@ -179,8 +179,9 @@ def shelf_oracle(seed: int, n_routes: int, roadmap_dir):
 
 
 def test_shelf_oracle_smoke(tmp_path):
-    # 8 routes of shelf instance 4: about 30 rollouts, several feasible routes of different risk.
-    optimum, paths = shelf_oracle(4, 8, tmp_path)
+    # 8 routes of shelf instance 3: several feasible routes of different risk (instance 4's 8 routes, once
+    # the smoke case, now all cost the same: its cheapest pushed the target, which fails: target_displaced).
+    optimum, paths = shelf_oracle(3, 8, tmp_path)
     assert len({r for r, _ in paths}) >= 2, f"the risk must decide between the routes: {paths}"
 
 
