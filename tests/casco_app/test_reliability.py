@@ -257,6 +257,8 @@ def test_run_prints_its_summary_before_failing_to_save_the_plan(tmp_path, a_file
             "--recording",
             str(rec),
             *SMALL[4:],
+            "--routes",  # seed 2's 3 routes all push the target (target_displaced): 8 hold one that does not
+            "8",
             "--cache-dir",
             str(tmp_path / "cache"),
             "--plan-only",
@@ -285,6 +287,7 @@ def test_check_writable_creates_missing_folders_and_refuses_a_folder(tmp_path):
     [
         (["demo", "--nodes", "0"], "--nodes"),
         (["demo", "--routes", "0"], "--routes"),
+        (["demo", "--hypotheses", "0"], "--hypotheses"),
         (["demo", "--objects", "0"], "--objects"),
         (["demo", "--objects", "-3"], "--objects"),
         (["demo", "--seed", "-1"], "--seed"),
