@@ -236,6 +236,48 @@ def lying_cylinder(
     return best
 
 
+def _lying_body(
+    uv: np.ndarray,
+    h: np.ndarray,
+    top: float,
+    primitive: object,
+    rect: tuple[tuple[float, float], tuple[float, float], float],
+    opts: ReconstructionOptions,
+) -> LyingCylinder | None:
+    """A lying cylinder across one of the footprint rectangle's axes (``rect``: cv2.minAreaRect's centre,
+    size, angle in degrees), or None. A box primitive grown into hidden space sets its length."""
+    (rcx, rcy), (rw, rh), rang = rect
+    lying = lying_cylinder(uv, h, top, [np.radians(rang), np.radians(rang) + np.pi / 2], opts)
+    if lying is not None and isinstance(primitive, BoxPrimitive):
+        # a box grown into hidden space: its extent along the axis is the cylinder's length
+        ax = np.array([np.cos(lying.angle), np.sin(lying.angle)])
+        along = abs(np.cos(lying.angle - np.radians(rang)))
+        half = 0.5 * (rw if along > 0.5 else rh)
+        shift = float((np.array([rcx, rcy]) - lying.center) @ ax)
+        lying = LyingCylinder(lying.center + shift * ax, lying.angle, lying.radius, half, lying.residual)
+    return lying
+
+
+def _hull_body(
+    hull: np.ndarray, uv: np.ndarray, top: float, solidity: float, opts: ReconstructionOptions
+) -> tuple[str, list[Shape], np.ndarray, np.ndarray, str]:
+    """The fallback body: the footprint hull extruded, or its convex decomposition when the footprint is
+    far from convex. (kind, shapes, footprint centre, footprint about it, note)."""
+    center = polygon_centroid(hull)
+    foot = hull - center
+    hull_v, hull_f = extrude(foot, top)
+    kind, shapes, note = "hull", [Shape.mesh(hull_v, hull_f)], ""
+    if solidity < opts.convex_solidity:
+        col = footprint_prism(uv - center, opts.grid, top)
+        if col is not None:
+            parts, info = convex_parts(col[0], col[1], opts.decomposition)
+            kind = "decomposed" if info.source in ("coacd", "cache") else "hull-fallback"
+            note = info.note
+            if kind == "decomposed":
+                shapes = [Shape.mesh(v, f) for v, f in parts]
+    return kind, shapes, center, foot, note
+
+
 def reconstruct_segment(
     seg: Segment, support: SupportPlane, label: str | None = None, options: ReconstructionOptions | None = None
 ) -> ReconstructedObject:
@@ -283,14 +325,7 @@ def reconstruct_segment(
             (ccx, ccy), cr, rect_fill, circ_fill = cuv, seg.primitive.radius, 0.0, 1.0
     lying = None
     if opts.lying and not isinstance(seg.primitive, CylinderPrimitive) and rect_fill > circ_fill:
-        lying = lying_cylinder(uv, h, top, [np.radians(rang), np.radians(rang) + np.pi / 2], opts)
-        if lying is not None and isinstance(seg.primitive, BoxPrimitive):
-            # a box grown into hidden space: its extent along the axis is the cylinder's length
-            ax = np.array([np.cos(lying.angle), np.sin(lying.angle)])
-            along = abs(np.cos(lying.angle - np.radians(rang)))
-            half = 0.5 * (rw if along > 0.5 else rh)
-            shift = float((np.array([rcx, rcy]) - lying.center) @ ax)
-            lying = LyingCylinder(lying.center + shift * ax, lying.angle, lying.radius, half, lying.residual)
+        lying = _lying_body(uv, h, top, seg.primitive, ((rcx, rcy), (rw, rh), rang), opts)
     rev = fit_revolution(uv, h, top, opts.revolution) if lying is None and seg.primitive is None else None
     if rev is not None:
         from casco_robot.household import revolution
@@ -327,18 +362,8 @@ def reconstruct_segment(
             foot = ar * np.c_[np.cos(a), np.sin(a)]
             note = f"occluded disc completed from {afrac:.0%} of its boundary"
     if kind is None:
-        center, yaw = polygon_centroid(hull), 0.0
-        foot = hull - center
-        hull_v, hull_f = extrude(foot, top)
-        kind, shapes = "hull", [Shape.mesh(hull_v, hull_f)]
-        if solidity < opts.convex_solidity:
-            col = footprint_prism(uv - center, opts.grid, top)
-            if col is not None:
-                parts, info = convex_parts(col[0], col[1], opts.decomposition)
-                kind = "decomposed" if info.source in ("coacd", "cache") else "hull-fallback"
-                note = info.note
-                if kind == "decomposed":
-                    shapes = [Shape.mesh(v, f) for v, f in parts]
+        kind, shapes, center, foot, note = _hull_body(hull, uv, top, solidity, opts)
+        yaw = 0.0
     Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
     R = T0[:3, :3] @ Rz
     pos = T0[:3, 3] + T0[:3, :3] @ np.array([center[0], center[1], top / 2])
