@@ -60,9 +60,9 @@ from execution.reflexes import DEFAULT_FORCE_LIMIT
 from execution.sim_backend import SimulatedBackend
 from perception.evaluation import tracking_observer
 from perception.frames import Frame
+from perception.observer import simulated_capture
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import FrameSource, RealSenseSource, Recorder, RecordingSource, require_realsense
-from perception.tracking import simulated_capture
 from planning.planner import Planner
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 2, 130

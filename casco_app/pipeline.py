@@ -29,11 +29,12 @@ from execution.executor import ExecutionReport, Executor, ExecutorOptions, Plan
 from execution.replanning import PlannerReplanner, execution_plan
 from execution.safety import objects_as_obstacles
 from perception.frames import Frame
+from perception.observer import CameraObserver
 from perception.quality import QualityOptions, check_quality
 from perception.scene_builder import SceneBuildOptions, SceneBuildResult, build_scene
 from perception.settle import FrameSettle
 from perception.sources import FrameSource, iter_frames
-from perception.tracking import CameraObserver, ObjectTracker, TrackingOptions
+from perception.tracking import ObjectTracker, TrackingOptions
 from planning.collision import StaticCollisionChecker
 from planning.planner import Planner, PlannerOptions, PlanResult
 from planning.search import SearchStats

@@ -37,10 +37,8 @@ previous file (or nothing) in place, never half a scene.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, Literal, SupportsFloat
 
 import numpy as np
@@ -423,19 +421,6 @@ class Scene:
             raise ValueError(f"arrangement has {len(arrangement)} poses, scene has {len(self.objects)} objects")
         objs = [replace(o, pose=arrangement.pose(i)) for i, o in enumerate(self.objects)]
         return replace(self, objects=objs)
-
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the scene file (see :func:`casco_robot.scene_file.save_scene`); returns its path."""
-        from casco_robot.scene_file import save_scene
-
-        return save_scene(self, path)
-
-    @staticmethod
-    def load(path: str | os.PathLike) -> Scene:
-        """Read a scene file (see :func:`casco_robot.scene_file.load_scene`)."""
-        from casco_robot.scene_file import load_scene
-
-        return load_scene(path)
 
 
 # ----------------------------------------------------------------------------- OBJ meshes

@@ -12,6 +12,7 @@ import argparse
 import os
 
 from casco_robot import benchmark_instance, load_scene
+from casco_robot.scene_file import save_scene
 from planning import Planner, PlannerOptions, RoadmapParams, bits, planner_search_options
 from risk import LabelTableEstimator, apply_report, format_risk_table, risks_vector
 
@@ -22,7 +23,7 @@ args = parser.parse_args()
 
 if args.scene is None:
     args.scene = "example_scene"
-    benchmark_instance("shelf", 1).save(args.scene)
+    save_scene(benchmark_instance("shelf", 1), args.scene)
 scene = load_scene(args.scene)  # validates every field; a bad one is named in the error
 
 # Risk levels from the shipped label table, then r_i = w_level (default weights 0, 1, 3, 10, 30).

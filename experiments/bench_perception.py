@@ -27,6 +27,7 @@ from casco_robot.geometry import yaw_quat
 from casco_robot.household import household_instance, parts_volume
 from casco_robot.scenarios import TABLE_TOP_Z, tabletop, tabletop_instance
 from casco_robot.scene import MovableObject, Pose, Scene, Shape
+from experiments.perception_probe import _Clock, _hulls, _instance_ids, _ms, visible_pixels
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate
 from perception.frames import Frame
@@ -48,49 +49,6 @@ def _bracket(name: str, x: float, y: float, yaw: float) -> MovableObject:
         Pose.of((x, y, 0.03), yaw_quat(yaw)),
         0.3,
     )
-
-
-def _ms(ts: list[float]) -> str:
-    return (
-        f"median {1e3 * statistics.median(ts):7.1f} ms  (min {1e3 * min(ts):.1f}, max {1e3 * max(ts):.1f}, n={len(ts)})"
-    )
-
-
-class _Clock:
-    """Wall and process CPU time of a block (CPU time is what the code costs on a busy machine)."""
-
-    wall: float
-    cpu: float
-
-    def __enter__(self) -> _Clock:
-        self.w, self.c = time.perf_counter(), time.process_time()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.wall, self.cpu = time.perf_counter() - self.w, time.process_time() - self.c
-
-
-def _hulls() -> SceneBuildOptions:
-    return SceneBuildOptions(
-        progress=False, reconstruction=ReconstructionOptions(decomposition=DecompositionOptions(enabled=False))
-    )
-
-
-HIDDEN_PIXELS = 300  # fewer visible pixels: too little in view to judge a pose (voxels per pixel: docs/perception.md#packed-clutter)
-
-
-def _instance_ids(frame: Frame) -> np.ndarray:
-    """The per-pixel object indices of a simulated camera's frame (it labels every pixel)."""
-    ids = frame.instance_ids
-    assert ids is not None, "a simulated camera's frame has instance ids"
-    return ids
-
-
-def visible_pixels(truth: Scene, camera: SimulatedCamera, arm_q: np.ndarray | None = None) -> np.ndarray:
-    """Pixels of each true object in a noise-free render from ``camera``'s pose (the arm at ``arm_q`` in front, if given)."""
-    f = SimulatedCamera(camera.intrinsics, camera.T_base_camera, DepthNoise(enabled=False)).render(truth, arm_q=arm_q)
-    ids = _instance_ids(f)
-    return np.bincount(ids[ids >= 0].ravel(), minlength=len(truth.objects))
 
 
 # The packed figures are also given over objects with at least this many visible pixels (noise-free

@@ -22,11 +22,13 @@ from casco_robot.scene import Arrangement, Scene
 from casco_robot.timing import time_edge
 from execution.backend import BackendError
 from execution.sim_backend import SimulatedBackend
-from experiments.bench_perception import HIDDEN_PIXELS, _Clock, _hulls, _ms, visible_pixels
+from experiments.perception_probe import HIDDEN_PIXELS, _Clock, _hulls, _ms, visible_pixels
 from perception.evaluation import match_objects, tracking_observer
+from perception.observation import Observation
+from perception.observer import simulated_capture
 from perception.scene_builder import build_scene
 from perception.simcamera import SimulatedCamera
-from perception.tracking import ObjectTracker, Observation, simulated_capture
+from perception.tracking import ObjectTracker
 from planning.rollout import MujocoTransitionModel, RolloutOptions
 from planning.transition import Transition
 

@@ -254,8 +254,9 @@ def execute(
     robot = planner.options.rollout.robot  # the executor reads the planner's robot section
     opts = ExecutorOptions(robot=robot, max_recoveries=0)
     if loop == "closed":
+        from perception.observer import CameraObserver, simulated_capture
         from perception.simcamera import SimulatedCamera
-        from perception.tracking import CameraObserver, ObjectTracker, simulated_capture
+        from perception.tracking import ObjectTracker
 
         if belief.built is None:
             raise CascoError("a closed loop needs a perceived belief (its supports and segmentation)")

@@ -18,7 +18,7 @@ from casco_robot.scene import Arrangement, Scene
 from perception.scene_builder import SceneBuildResult
 
 if TYPE_CHECKING:
-    from perception.tracking import MujocoWorld
+    from perception.observer import MujocoWorld
 
 
 @dataclass

@@ -37,7 +37,6 @@ from casco_robot.scene import Arrangement, Scene
 from perception.footprint import polygon_inside_distance
 from perception.frames import Frame, measured_depth
 from perception.observation import Appeared, Observation, TrackedObject
-from perception.observer import CameraObserver, MujocoWorld, SimulatedWorld, TrackingLog, simulated_capture
 from perception.pointcloud import crop_mask, voxel_downsample
 from perception.segmentation import euclidean_clusters
 from perception.segments import SegmentationOptions, SupportPlane
@@ -47,15 +46,10 @@ from perception.tracking_geometry import _despin, _is_cylinder, _pose_T, _rx, _r
 # the model geometry in perception.tracking_geometry; the public names are importable from here too.
 __all__ = [
     "Appeared",
-    "CameraObserver",
-    "MujocoWorld",
     "ObjectTracker",
     "Observation",
-    "SimulatedWorld",
     "TrackedObject",
-    "TrackingLog",
     "TrackingOptions",
-    "simulated_capture",
 ]
 
 if TYPE_CHECKING:

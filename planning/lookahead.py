@@ -12,12 +12,36 @@ contact-free shortcut) are answered on the spot, so a batch holds physics rollou
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
-from planning.openlist import OpenEntry
+from planning.heuristics import Heuristic
+from planning.openlist import OpenEntry, OpenList, State
+from planning.search_options import SearchStats
+from planning.transition import Edge, Transition, TransitionModel
+from planning.transition_cache import Arrangements, Outcome, TransitionCache
 
-if TYPE_CHECKING:
-    from planning.search import _Search
+
+class RunningSearch(Protocol):
+    """What the look-ahead reads and calls of the running search (``planning.search._Search``): its
+    open list, costs, caches and the expand / generate / answer steps of Algorithm 1."""
+
+    model: TransitionModel
+    open: OpenList
+    best_g: dict[State, float]
+    expanded: dict[State, float]
+    h: Heuristic
+    stats: SearchStats
+    cache: TransitionCache
+    arr: Arrangements
+
+    def _answer(self, ent: OpenEntry, tr: Transition) -> None: ...
+
+    def _beyond_ub(self, k0: float, k1: float) -> bool: ...
+
+    def _expand(self, s: State, g: float) -> None: ...
+
+    def _generate(self, s: State, g: float, e: Edge, out: Outcome, pending_bound: float | None = None) -> None: ...
+
 
 INF = float("inf")
 
@@ -26,7 +50,7 @@ class BatchLookahead:
     """Collects the batch of pending entries that start with ``first``; ``search`` is the running
     search (its open list, caches and the expand / generate / answer steps of Algorithm 1)."""
 
-    def __init__(self, search: _Search, batch_size: int) -> None:
+    def __init__(self, search: RunningSearch, batch_size: int) -> None:
         self.search = search
         self.batch_size = batch_size
         self.max_pops = 8 * batch_size  # look no further ahead than this many entries

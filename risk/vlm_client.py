@@ -22,7 +22,7 @@ from risk.errors import VLMConnectionError, VLMHTTPError, VLMTimeoutError
 from risk.vlm_answer import _EXCERPT, ANSWER_SCHEMA, RESPONSE_FORMATS, SCHEMA_NAME, _BadAnswer
 
 if TYPE_CHECKING:
-    from risk.vlm import VLMConfig
+    from risk.vlm_config import VLMConfig
 
 log = logging.getLogger("risk.vlm")  # the estimator's logger: one name to turn the VLM's logging up or down
 

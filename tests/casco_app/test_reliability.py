@@ -26,6 +26,7 @@ from casco_robot.errors import ImplausibleSceneError, OutputError
 from casco_robot.jsondoc import atomic_output, check_writable, write_json_atomic, write_text_atomic
 from casco_robot.plausibility import check_plausible, penetrations
 from casco_robot.scene import Pose
+from casco_robot.scene_file import save_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 SMALL = ["--seed", "1", "--objects", "3", "--nodes", "200", "--routes", "3", "--budget", "60", "--quiet"]
@@ -80,7 +81,7 @@ def test_outputs_get_the_users_umask_not_0600_or_0700(tmp_path):
     old = os.umask(0o027)
     try:
         write_text_atomic(tmp_path / "a.txt", "x")
-        scene_dir = tabletop_instance(0, 3).save(tmp_path / "scene")
+        scene_dir = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
         scene = tabletop_instance(0, 3)
         with Recorder(tmp_path / "rec") as rec:
             rec.record(SimulatedSource(SimulatedCamera(seed=0), scene, n_frames=1), max_frames=1)
@@ -201,7 +202,7 @@ def test_an_output_under_a_file_is_one_line_before_any_computation(argv, needle,
 def test_delegated_commands_report_unwritable_outputs_in_one_line(tmp_path, a_file, capsys):
     from casco_robot.scenarios import tabletop_instance
 
-    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    scene = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
     for argv, prefix in (
         (["risk", str(scene), "--save", str(a_file / "out")], "casco-robot risk: error:"),
         (["risk", str(scene), "--estimator", "vlm", "--cache", str(a_file / "c.json")], "casco-robot risk: error:"),
@@ -386,7 +387,7 @@ def test_a_shallow_overlap_warns_and_is_planned():
 
 def test_plan_refuses_an_impossible_scene_file_in_one_line(tmp_path, capsys):
     s = _scene()
-    d = _moved(s, 1, dz=-0.11).save(tmp_path / "sunk")
+    d = save_scene(_moved(s, 1, dz=-0.11), tmp_path / "sunk")
     rc = main(["plan", str(d), "--quiet", "--cache-dir", str(tmp_path / "cache")])
     one_line_error(capsys.readouterr().err, "physically impossible", s.objects[1].name, "table")
     assert rc == 2

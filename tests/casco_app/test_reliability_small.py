@@ -12,6 +12,7 @@ from casco_app.cli import main
 from casco_robot.errors import ConfigError
 from casco_robot.jsondoc import check_writable_dir
 from casco_robot.scenarios import shelf_instance, tabletop_instance
+from casco_robot.scene_file import save_scene
 
 
 def _one_line(err: str) -> str:
@@ -130,7 +131,7 @@ def test_record_and_risk_save_still_create_their_folders(tmp_path, capsys):
     rec = tmp_path / "a" / "b" / "rec"
     assert main(["record", "--sim", "--objects", "2", "--out", str(rec)]) == 0
     assert (rec / "recording.json").is_file()
-    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    scene = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
     out = tmp_path / "new" / "deeper" / "assessed"
     assert main(["risk", str(scene), "--save", str(out)]) == 0
     assert (out / "scene.json").is_file()

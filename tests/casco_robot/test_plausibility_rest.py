@@ -12,6 +12,7 @@ from casco_robot.errors import ImplausibleSceneError
 from casco_robot.plausibility import check_plausible
 from casco_robot.scenarios import shelf_instance, tabletop_instance
 from casco_robot.scene import Pose, Scene
+from casco_robot.scene_file import save_scene
 
 
 def _scene() -> Scene:
@@ -81,8 +82,8 @@ def test_generated_scenes_and_objects_on_shelves_are_at_rest():
 def test_plan_refuses_a_floating_object_in_one_line_with_exit_2_before_any_roadmap(tmp_path, capfd):
     s = _scene()
     x, y, _ = s.objects[1].pose.position
-    d = _at(s, 1, (x, y, 0.5)).save(tmp_path / "floating")
-    far = _at(s, 0, (1e300, 0.0, 0.0)).save(tmp_path / "far")
+    d = save_scene(_at(s, 1, (x, y, 0.5)), tmp_path / "floating")
+    far = save_scene(_at(s, 0, (1e300, 0.0, 0.0)), tmp_path / "far")
     for scene_dir, needle in ((d, "unsupported"), (far, "absurd coordinates")):
         rc = main(["plan", str(scene_dir), "--quiet", "--cache-dir", str(tmp_path / "cache")])
         err = capfd.readouterr().err

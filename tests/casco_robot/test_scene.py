@@ -8,7 +8,7 @@ from casco_robot.errors import SceneFormatError
 from casco_robot.geometry import yaw_quat
 from casco_robot.scenarios import tabletop
 from casco_robot.scene import Arrangement, Goal, MovableObject, Pose, Scene, Shape
-from casco_robot.scene_file import load_scene
+from casco_robot.scene_file import load_scene, save_scene
 
 
 def rich_scene() -> Scene:
@@ -37,31 +37,31 @@ def rich_scene() -> Scene:
 
 def test_save_load_round_trip_is_exact(tmp_path):
     s = rich_scene()
-    s.save(tmp_path / "sc")
+    save_scene(s, tmp_path / "sc")
     back = load_scene(tmp_path / "sc")
     assert back == s
     assert back.arrangement() == s.arrangement()
     assert np.array_equal(back.objects[-1].shapes[0].vertices, s.objects[-1].shapes[0].vertices)
     # saving over an existing scene replaces it whole
     s2 = tabletop(seed=4, n_objects=3)
-    s2.save(tmp_path / "sc")
+    save_scene(s2, tmp_path / "sc")
     assert load_scene(tmp_path / "sc" / "scene.json") == s2
 
 
 def test_failed_save_leaves_previous_file_intact(tmp_path):
     s = tabletop(seed=0, n_objects=3)
-    s.save(tmp_path / "sc")
+    save_scene(s, tmp_path / "sc")
     bad = tabletop(seed=1, n_objects=3)
     bad.metadata["x"] = float("nan")  # not representable in strict JSON
     with pytest.raises(ValueError):
-        bad.save(tmp_path / "sc")
+        save_scene(bad, tmp_path / "sc")
     assert load_scene(tmp_path / "sc") == s
     assert [p.name for p in tmp_path.iterdir()] == ["sc"]  # no temporary left behind
 
 
 def _corrupt(tmp_path, mutate):
     s = rich_scene()
-    s.save(tmp_path / "sc")
+    save_scene(s, tmp_path / "sc")
     f = tmp_path / "sc" / "scene.json"
     doc = json.loads(f.read_text())
     mutate(doc, tmp_path / "sc")
@@ -104,7 +104,7 @@ def test_malformed_files_name_the_problem(tmp_path, mutate, field, words):
 
 def test_truncated_file(tmp_path):
     s = rich_scene()
-    s.save(tmp_path / "sc")
+    save_scene(s, tmp_path / "sc")
     f = tmp_path / "sc" / "scene.json"
     f.write_text(f.read_text()[:200])
     with pytest.raises(SceneFormatError, match="not valid JSON"):

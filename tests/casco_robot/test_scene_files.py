@@ -9,7 +9,7 @@ import numpy as np
 
 from casco_robot.scenarios import tabletop
 from casco_robot.scene import MovableObject, Pose, Scene, Shape
-from casco_robot.scene_file import load_scene
+from casco_robot.scene_file import load_scene, save_scene
 
 
 def _box_mesh(hx: float, hy: float, hz: float) -> Shape:
@@ -33,7 +33,7 @@ def _scene_with(names: list[str]) -> Scene:
 
 def test_objects_whose_names_sanitise_alike_keep_their_own_meshes_and_crops(tmp_path):
     s = _scene_with(["mug 1", "mug_1", "Mug_1", "mug/1"])
-    s.save(tmp_path / "sc")
+    save_scene(s, tmp_path / "sc")
     back = load_scene(tmp_path / "sc")
     assert back == s  # each object its own geometry: the 8x7x10 cm box is still that box
     ext = np.ptp(back.objects[-4].shapes[0].vertices, axis=0)
@@ -48,8 +48,8 @@ def test_objects_whose_names_sanitise_alike_keep_their_own_meshes_and_crops(tmp_
 
 def test_file_names_are_stable_across_saves(tmp_path):
     s = _scene_with(["mug 1", "mug_1"])
-    s.save(tmp_path / "a")
-    s.save(tmp_path / "b")
+    save_scene(s, tmp_path / "a")
+    save_scene(s, tmp_path / "b")
     a = json.loads((tmp_path / "a" / "scene.json").read_text())
     b = json.loads((tmp_path / "b" / "scene.json").read_text())
     assert a == b

@@ -11,7 +11,7 @@ import pytest
 from casco_app.cli import main
 from casco_robot.errors import CascoError, ConfigError, SceneFormatError
 from casco_robot.scenarios import tabletop_instance
-from casco_robot.scene_file import load_scene
+from casco_robot.scene_file import load_scene, save_scene
 from casco_robot.textfile import NotText, decode_text, read_text
 
 LATIN1 = 'format = "casco-label-table"\n# caf\xe9\n'.encode("latin-1")
@@ -57,7 +57,7 @@ def test_read_text_says_what_the_config_reader_says(tmp_path, content):
 
 
 def test_a_latin1_label_table_is_one_line_naming_the_file_and_offset(tmp_path, capsys):
-    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    scene = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
     labels = tmp_path / "labels.toml"
     labels.write_bytes(LATIN1)
     assert main(["risk", str(scene), "--labels", str(labels)]) == 2
@@ -85,7 +85,7 @@ def test_a_latin1_task_file_is_one_line(tmp_path, capsys):
 
 
 def test_binary_scene_and_recording_manifests_name_the_offset(tmp_path):
-    d = tabletop_instance(0, 3).save(tmp_path / "scene")
+    d = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
     raw = (d / "scene.json").read_bytes()
     (d / "scene.json").write_bytes(raw[:40] + b"\xc3\x28" + raw[40:])
     with pytest.raises(SceneFormatError, match="byte 0xc3 at offset 40"):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from casco_robot.scenarios import TABLE_TOP_Z, tabletop
+from casco_robot.scene_file import load_scene, save_scene
 from casco_robot.world import World
 from perception.decomposition import DecompositionOptions
 from perception.evaluation import evaluate
@@ -98,10 +99,9 @@ def test_reconstructed_scene_compiles_and_stays_at_rest_for_1s(runs, k):
 
 
 def test_scene_round_trips_through_the_scene_file_format(runs, tmp_path):
-    from casco_robot.scene import Scene
 
     _, r, _ = runs[0]
-    r.scene.save(tmp_path / "perceived")
-    back = Scene.load(tmp_path / "perceived")
+    save_scene(r.scene, tmp_path / "perceived")
+    back = load_scene(tmp_path / "perceived")
     assert [o.name for o in back.objects] == [o.name for o in r.scene.objects]
     assert np.allclose(back.arrangement().positions, r.scene.arrangement().positions)

@@ -10,8 +10,8 @@ import pytest
 from casco_app.pipeline import camera_observer, frame_settle
 from casco_robot.robot_settings import RobotSettings
 from perception.frames import Frame, Intrinsics
+from perception.observer import CameraObserver
 from perception.settle import FrameSettle, frame_motion, wait_until_still
-from perception.tracking import CameraObserver
 from tests.execution.helpers import make_scene
 
 K = Intrinsics(150.0, 150.0, 79.5, 59.5, 160, 120)

@@ -11,9 +11,10 @@ from casco_robot.robot_settings import RobotSettings
 from casco_robot.scene import Arrangement, MovableObject, Pose, Shape
 from execution.executor import Executor
 from execution.sim_backend import Perturbation, SimulatedBackend
+from perception.observer import CameraObserver, simulated_capture
 from perception.segmentation import segment_frames
 from perception.simcamera import SimulatedCamera
-from perception.tracking import CameraObserver, ObjectTracker, simulated_capture
+from perception.tracking import ObjectTracker
 from tests.execution.helpers import RISKS, RemainingPathReplanner, Rollout, make_scene, vertex_configs
 
 ROUTE = [0, 1, 2, 3]

@@ -14,6 +14,7 @@ import pytest
 from casco_app.cli import main
 from casco_robot.errors import ConfigError
 from casco_robot.scenarios import tabletop_instance
+from casco_robot.scene_file import save_scene
 from risk import VLMConfig, VLMHTTPError, VLMTimeoutError
 from risk.vlm import ChatClient
 
@@ -160,7 +161,7 @@ def test_an_infinite_or_absurd_timeout_in_code_is_refused(value):
 
 
 def test_risk_with_a_huge_timeout_flag_is_one_line_exit_2(tmp_path, monkeypatch, capsys):
-    scene = tabletop_instance(0, 3).save(tmp_path / "scene")
+    scene = save_scene(tabletop_instance(0, 3), tmp_path / "scene")
     monkeypatch.setenv("CASCO_VLM_BASE_URL", "http://127.0.0.1:9/v1")
     monkeypatch.setenv("CASCO_VLM_MODEL", "m")
     assert main(["risk", str(scene), "--estimator", "vlm", "--vlm-timeout", "1e12"]) == 2
