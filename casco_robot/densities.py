@@ -17,8 +17,9 @@ check that every category and phrase of the label table resolves to the same cat
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
+
+from casco_robot.label_words import normalize_label
 
 DEFAULT_DENSITY = 400.0  # kg/m^3 for a label no category names (a guess between hollow and full things)
 
@@ -320,44 +321,12 @@ DENSITIES: dict[str, DensityPrior] = {
     ),
 }
 
-_IRREGULAR = {
-    "potatoes": "potato",
-    "tomatoes": "tomato",
-    "mice": "mouse",
-    "knives": "knife",
-    "leaves": "leaf",
-    "shelves": "shelf",
-    "loaves": "loaf",
-    "lens": "lens",
-    "lenses": "lens",
-}
-
-
-def _singular(word: str) -> str:
-    """The label table's crude singular (``risk.labels.singular``), so both read a label alike."""
-    if word in _IRREGULAR:
-        return _IRREGULAR[word]
-    if len(word) <= 3:
-        return word
-    if word.endswith("ies") and len(word) > 4:
-        return word[:-3] + "y"
-    if word.endswith(("sses", "shes", "ches", "xes", "zes")):
-        return word[:-2]
-    if word.endswith("s") and not word.endswith(("ss", "us", "is")):
-        return word[:-1]
-    return word
-
-
-def _words(label: str) -> tuple[str, ...]:
-    words = (re.sub(r"\d+$", "", w) for w in re.sub(r"[^0-9a-z]+", " ", label.lower()).split())
-    return tuple(_singular(w) for w in words if w)
-
 
 def _index(table: dict[str, DensityPrior]) -> dict[tuple[str, ...], str]:
     index: dict[tuple[str, ...], str] = {}
     for name, prior in table.items():
         for phrase in (name, *prior.synonyms):
-            index.setdefault(_words(phrase), name)
+            index.setdefault(normalize_label(phrase), name)
     return index
 
 
@@ -367,7 +336,7 @@ _LONGEST = max(len(k) for k in _INDEX)
 
 def density_category(label: str) -> str | None:
     """The category a label names (the longest phrase in it, the last one on a tie), or None."""
-    words = _words(label)
+    words = normalize_label(label)
     best: tuple[int, int] | None = None
     name = None
     for i in range(len(words)):

@@ -11,12 +11,12 @@ the careful side.
 from __future__ import annotations
 
 import json
-import re
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from casco_robot.label_words import normalize_label
 from risk.errors import LabelTableError
 from risk.levels import RiskLevel
 
@@ -27,50 +27,6 @@ TABLE_VERSION = 1
 GENERIC_WORDS = frozenset(
     "unknown object objects thing item segment cluster blob unlabeled unlabelled none null na n a obj unk movable instance".split()
 )
-
-_IRREGULAR = {
-    "potatoes": "potato",
-    "tomatoes": "tomato",
-    "mice": "mouse",
-    "knives": "knife",
-    "leaves": "leaf",
-    "shelves": "shelf",
-    "people": "person",
-    "children": "child",
-    "lens": "lens",
-    "lenses": "lens",
-    "dice": "die",
-    "teeth": "tooth",
-    "feet": "foot",
-    "series": "series",
-    "species": "species",
-}
-
-
-def singular(word: str) -> str:
-    """A crude but symmetric singular: table phrases and labels go through the same rules."""
-    if word in _IRREGULAR:
-        return _IRREGULAR[word]
-    if len(word) <= 3:
-        return word
-    if word.endswith("ies") and len(word) > 4:
-        return word[:-3] + "y"
-    if word.endswith(("sses", "shes", "ches", "xes", "zes")):
-        return word[:-2]
-    if word.endswith("s") and not word.endswith(("ss", "us", "is")):
-        return word[:-1]
-    return word
-
-
-def normalize_label(label: str) -> tuple[str, ...]:
-    """Words of a label, lowercase and singular, without instance numbers."""
-    words = re.sub(r"[^0-9a-z]+", " ", label.lower()).split()
-    out = []
-    for w in words:
-        w = re.sub(r"\d+$", "", w)
-        if w:
-            out.append(singular(w))
-    return tuple(out)
 
 
 def is_generic_label(label: str | None) -> bool:
