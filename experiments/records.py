@@ -78,16 +78,19 @@ def append_record(path: str | os.PathLike[str], record: dict[str, Any]) -> None:
         raise OutputError(f"cannot append a record to {path}: {e.strerror or e}") from None
     try:
         size = os.fstat(fd).st_size
+        view = memoryview(data)
         try:
-            view = memoryview(data)
             while view:
                 view = view[os.write(fd, view) :]
             os.fsync(fd)
         except BaseException as e:  # a full disk, or an interrupt between two writes
-            try:
-                os.ftruncate(fd, size)
-            except OSError:
-                pass
+            # an interrupt after the last write (during fsync, slow on a busy disk) leaves the line whole:
+            # it stays; a part-written line, or a disk that refused the data or the sync, is taken back
+            if view or isinstance(e, OSError):
+                try:
+                    os.ftruncate(fd, size)
+                except OSError:
+                    pass
             if isinstance(e, OSError):
                 raise OutputError(
                     f"cannot append a record to {path}: {e.strerror or e}; the file is left as it was"

@@ -95,7 +95,17 @@ def test_the_edge_checking_workers_end_quietly_when_the_driver_is_terminated(tmp
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     assert "Traceback" not in err and "BrokenPipeError" not in err and "KeyboardInterrupt" not in err, err
-    left = [w for w in workers if Path(f"/proc/{w}").exists() and "zombie" not in Path(f"/proc/{w}/status").read_text()]
+
+    def alive() -> list[int]:
+        return [
+            w for w in workers if Path(f"/proc/{w}").exists() and "zombie" not in Path(f"/proc/{w}/status").read_text()
+        ]
+
+    # a worker notices its driver gone within its 0.5 s poll; a loaded machine may schedule it later
+    deadline = time.monotonic() + 15.0
+    while alive() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = alive()
     assert left == [], (left, err)
     if mode == "handler":
         assert p.returncode == 130 and "interrupted" in out, (p.returncode, out, err)

@@ -65,6 +65,41 @@ def test_a_record_that_does_not_fit_is_not_appended_and_the_error_names_the_file
     assert set(load_done(out)) == {("tabletop", 0, "collision_free", CFG.name)}
 
 
+def test_an_interrupt_keeps_a_whole_line_and_takes_back_a_part_written_one(tmp_path, monkeypatch):
+    """Ctrl-C while the finished line is being synced (slow on a busy disk) keeps it: the record is whole and
+    its run need not be redone. Ctrl-C between two writes of one line takes the part back."""
+    out = tmp_path / "results.jsonl"
+    before = write_lines(out, rec("collision_free"))
+    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
+
+    def interrupted_sync(fd):
+        raise KeyboardInterrupt
+
+    proxy.fsync = interrupted_sync
+    monkeypatch.setattr(records, "os", proxy)
+    with pytest.raises(KeyboardInterrupt):
+        records.append_record(out, rec("shortest_soft"))
+    monkeypatch.undo()
+    assert set(load_done(out)) == {("tabletop", 0, k, CFG.name) for k in ("collision_free", "shortest_soft")}
+
+    out.write_bytes(before)
+    calls = [0]
+
+    def half_then_interrupt(fd, data):
+        calls[0] += 1
+        if calls[0] > 1:
+            raise KeyboardInterrupt
+        return os.write(fd, bytes(data[:10]))
+
+    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
+    proxy.write = half_then_interrupt
+    monkeypatch.setattr(records, "os", proxy)
+    with pytest.raises(KeyboardInterrupt):
+        records.append_record(out, rec("uniform_mcr"))
+    monkeypatch.undo()
+    assert out.read_bytes() == before
+
+
 def test_the_writer_appends_whole_records_on_a_full_disk(tmp_path, monkeypatch):
     out = tmp_path / "results.jsonl"
     w = ResultsWriter(out)
