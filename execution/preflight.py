@@ -46,11 +46,13 @@ def realtime_problems(flag: Path = REALTIME_FLAG, rtprio: int | None = None, eui
     return problems
 
 
-def require_realtime(backend: str, realtime: str, **probe: object) -> None:
+def require_realtime(
+    backend: str, realtime: str, flag: Path = REALTIME_FLAG, rtprio: int | None = None, euid: int | None = None
+) -> None:
     """ConfigError naming every problem when ``realtime`` is "enforce" and the host cannot run it."""
     if realtime != "enforce":
         return
-    problems = realtime_problems(**probe)  # type: ignore[arg-type]
+    problems = realtime_problems(flag, rtprio, euid)
     if problems:
         table = "franky" if backend == "franky" else "franka"
         raise ConfigError(

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import errno
 import json
 import os
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import pytest
@@ -18,6 +16,7 @@ from experiments import records, runner
 from experiments.records import ResultsFileWarning, ResultsLock
 from experiments.report import read_records
 from experiments.runner import BenchConfig, ResultsWriter, load_done, pending_jobs
+from tests.os_stand_in import full_disk_write, os_with
 
 ROOT = Path(__file__).resolve().parents[2]
 CFG = BenchConfig(n_nodes=150, n_routes=3, budget_s=10)
@@ -35,17 +34,7 @@ def write_lines(path: Path, *docs: dict, tail: bytes = b"") -> bytes:
 
 def full_disk_after(monkeypatch, free: int) -> None:
     """The device takes ``free`` more bytes: an os.write writes what fits, then fails with ENOSPC."""
-    left = [free]
-
-    def write(fd, data):
-        if left[0] <= 0:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        n = min(len(data), left[0])
-        left[0] -= n
-        return os.write(fd, bytes(data[:n]))
-
-    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
-    proxy.write = write
+    proxy = os_with(write=full_disk_write([free]))
     for module in (runner, records):
         monkeypatch.setattr(module, "os", proxy)
 
@@ -70,13 +59,11 @@ def test_an_interrupt_keeps_a_whole_line_and_takes_back_a_part_written_one(tmp_p
     its run need not be redone. Ctrl-C between two writes of one line takes the part back."""
     out = tmp_path / "results.jsonl"
     before = write_lines(out, rec("collision_free"))
-    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
 
     def interrupted_sync(fd):
         raise KeyboardInterrupt
 
-    proxy.fsync = interrupted_sync
-    monkeypatch.setattr(records, "os", proxy)
+    monkeypatch.setattr(records, "os", os_with(fsync=interrupted_sync))
     with pytest.raises(KeyboardInterrupt):
         records.append_record(out, rec("shortest_soft"))
     monkeypatch.undo()
@@ -91,9 +78,7 @@ def test_an_interrupt_keeps_a_whole_line_and_takes_back_a_part_written_one(tmp_p
             raise KeyboardInterrupt
         return os.write(fd, bytes(data[:10]))
 
-    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
-    proxy.write = half_then_interrupt
-    monkeypatch.setattr(records, "os", proxy)
+    monkeypatch.setattr(records, "os", os_with(write=half_then_interrupt))
     with pytest.raises(KeyboardInterrupt):
         records.append_record(out, rec("uniform_mcr"))
     monkeypatch.undo()

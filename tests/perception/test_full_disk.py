@@ -4,11 +4,9 @@ that both OpenCV's own file writes and the project's checked writes draw from.""
 
 from __future__ import annotations
 
-import errno
 import os
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import pytest
@@ -19,6 +17,7 @@ from casco_robot.scenarios import tabletop
 from perception.frames import Intrinsics
 from perception.simcamera import SimulatedCamera, SimulatedSource
 from perception.sources import Recorder, RecordingSource, iter_frames
+from tests.os_stand_in import full_disk_write, os_with
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -44,17 +43,8 @@ def full_disk(monkeypatch, free: int) -> None:
         Path(path).write_bytes(data)
         return len(data) > 0
 
-    def write(fd, data):
-        if left[0] <= 0:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        n = min(len(data), left[0])
-        left[0] -= n
-        return os.write(fd, bytes(data[:n]))
-
-    proxy = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
-    proxy.write = write
     monkeypatch.setattr(cv2, "imwrite", imwrite)
-    monkeypatch.setattr(jsondoc, "os", proxy)
+    monkeypatch.setattr(jsondoc, "os", os_with(write=full_disk_write(left)))  # one budget with imwrite
 
 
 def test_a_png_cut_short_by_a_full_disk_is_never_renamed_into_place(tmp_path, frame, monkeypatch):
